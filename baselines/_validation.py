@@ -1,0 +1,184 @@
+"""Central input validation: one function per concept, one message format.
+
+Every public function of obsgym reports bad input through these helpers, so the
+messages read alike: ``"<name> must <expectation>; got <actual>"``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from baselines.errors import DimensionError
+
+__all__ = [
+    "as_covariance",
+    "as_finite_array",
+    "as_matrix",
+    "as_positive_int",
+    "as_square",
+    "as_vector",
+    "check_no_extra_kwargs",
+    "describe",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Relative tolerance used for symmetry checks of covariance-like matrices.
+SYMMETRY_RTOL = 1e-8
+#: Eigenvalue tolerance (relative to the largest |eigenvalue|) for PSD checks.
+PSD_RTOL = 1e-10
+
+
+def describe(value: Any) -> str:
+    """Short description of a value for error messages (shape for arrays)."""
+    if isinstance(value, np.ndarray):
+        return f"array of shape {value.shape} and dtype {value.dtype}"
+    if isinstance(value, (list, tuple)):
+        try:
+            return f"{type(value).__name__} of shape {np.shape(value)}"
+        except ValueError:
+            return f"ragged {type(value).__name__} of length {len(value)}"
+    return repr(value)
+
+
+def as_finite_array(name: str, value: ArrayLike) -> FloatArray:
+    """Convert to a float64 array and require every entry to be finite."""
+    try:
+        arr = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise DimensionError(
+            f"{name} must be a real numeric array; got {describe(value)}"
+        ) from exc
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must contain only finite values; got {arr.tolist()!r}")
+    return arr
+
+
+def as_matrix(
+    name: str,
+    value: ArrayLike,
+    shape: tuple[int | None, int | None] = (None, None),
+) -> FloatArray:
+    """Validate a 2-D real matrix, optionally of a given shape.
+
+    Scalars become ``(1, 1)`` matrices. ``None`` in ``shape`` accepts any size.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : array_like
+        The matrix.
+    shape : tuple of (int or None), length 2
+        The required shape.
+
+    Returns
+    -------
+    ndarray, shape (rows, cols)
+    """
+    arr = as_finite_array(name, value)
+    if arr.ndim == 0:
+        arr = arr.reshape(1, 1)
+    if arr.ndim != 2:
+        raise DimensionError(f"{name} must be a 2-D matrix; got {describe(arr)}")
+    for axis, want in enumerate(shape):
+        if want is not None and arr.shape[axis] != want:
+            expect = tuple("any" if s is None else s for s in shape)
+            raise DimensionError(
+                f"{name} must have shape {expect}; got shape {arr.shape}"
+            )
+    return arr
+
+
+def as_square(name: str, value: ArrayLike, n: int | None = None) -> FloatArray:
+    """Validate a square matrix, of size ``n`` when given."""
+    arr = as_matrix(name, value)
+    if arr.shape[0] != arr.shape[1]:
+        raise DimensionError(f"{name} must be square; got shape {arr.shape}")
+    if n is not None and arr.shape[0] != n:
+        raise DimensionError(f"{name} must have shape ({n}, {n}); got shape {arr.shape}")
+    return arr
+
+
+def as_vector(name: str, value: ArrayLike, n: int | None = None) -> FloatArray:
+    """Validate a 1-D vector (a scalar becomes length 1), of length ``n`` when given."""
+    arr = as_finite_array(name, value)
+    if arr.ndim == 0:
+        arr = arr.reshape(1)
+    if arr.ndim == 2 and 1 in arr.shape:
+        arr = arr.reshape(-1)
+    if arr.ndim != 1:
+        raise DimensionError(f"{name} must be a 1-D vector; got {describe(arr)}")
+    if n is not None and arr.shape[0] != n:
+        raise DimensionError(f"{name} must have length {n}; got length {arr.shape[0]}")
+    return arr
+
+
+def as_covariance(
+    name: str,
+    value: ArrayLike,
+    n: int | None = None,
+    *,
+    definite: bool = False,
+) -> FloatArray:
+    """Validate a symmetric positive semidefinite (or definite) matrix.
+
+    Parameters
+    ----------
+    name : str
+        Argument name used in the error message.
+    value : array_like, shape (n, n)
+        The covariance. A scalar is accepted for ``n == 1``; a 1-D array is
+        read as a diagonal.
+    n : int, optional
+        Required size.
+    definite : bool
+        Require positive definiteness instead of semidefiniteness.
+
+    Returns
+    -------
+    ndarray, shape (n, n)
+        The matrix, symmetrised exactly (``(M + M.T) / 2``).
+    """
+    arr = as_finite_array(name, value)
+    if arr.ndim == 1:
+        arr = np.diag(arr)
+    arr = as_square(name, arr, n)
+    scale = max(1.0, float(np.max(np.abs(arr))))
+    asym = float(np.max(np.abs(arr - arr.T)))
+    if asym > SYMMETRY_RTOL * scale:
+        raise ValueError(
+            f"{name} must be symmetric; got max |{name} - {name}.T| = {asym:.3g}"
+        )
+    arr = 0.5 * (arr + arr.T)
+    eig = np.linalg.eigvalsh(arr)
+    tol = PSD_RTOL * max(1.0, float(np.max(np.abs(eig))))
+    if definite and eig[0] <= tol:
+        raise ValueError(
+            f"{name} must be positive definite; got smallest eigenvalue {eig[0]:.3g}"
+        )
+    if eig[0] < -tol:
+        raise ValueError(
+            f"{name} must be positive semidefinite; got smallest eigenvalue {eig[0]:.3g}"
+        )
+    return arr
+
+
+def as_positive_int(name: str, value: Any, minimum: int = 1) -> int:
+    """Validate an integer ``>= minimum`` (bools are rejected)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise TypeError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    if value < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return int(value)
+
+
+def check_no_extra_kwargs(func_name: str, kwargs: dict[str, Any], allowed: Sequence[str] = ()) -> None:
+    """Raise ``TypeError`` for unknown keyword arguments, python-control style."""
+    extra = sorted(set(kwargs) - set(allowed))
+    if extra:
+        raise TypeError(f"{func_name}() got unexpected keyword argument(s): {', '.join(extra)}")

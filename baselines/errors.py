@@ -1,0 +1,63 @@
+"""Exception classes shared by every obsgym package.
+
+Each class refines a builtin so that callers can catch the builtin they expect
+(``ValueError`` for bad input, ``RuntimeError`` for a failed design).
+"""
+
+from __future__ import annotations
+
+__all__ = [
+    "DimensionError",
+    "InfeasibleDesignError",
+    "NotDetectableError",
+    "NotObservableError",
+    "ObsGymError",
+    "UnknownNameError",
+]
+
+
+class ObsGymError(Exception):
+    """Base class of every error raised on purpose by obsgym."""
+
+
+class DimensionError(ObsGymError, ValueError):
+    """An array has the wrong number of dimensions or the wrong shape."""
+
+
+class NotObservableError(ObsGymError, ValueError):
+    """The pair (A, C) is not observable (or not detectable, see subclass).
+
+    Attributes
+    ----------
+    eigenvalues : tuple of complex
+        The eigenvalues of A that fail the PBH test.
+    """
+
+    def __init__(self, message: str, eigenvalues: tuple[complex, ...] = ()) -> None:
+        super().__init__(message)
+        self.eigenvalues = tuple(eigenvalues)
+
+
+class NotDetectableError(NotObservableError):
+    """The pair (A, C) is not detectable: an unobservable mode has |lambda| >= 1."""
+
+
+class InfeasibleDesignError(ObsGymError, RuntimeError):
+    """A convex (LMI) design returned no usable solution.
+
+    Attributes
+    ----------
+    status : str
+        The solver status (cvxpy's ``problem.status``).
+    gamma : float or None
+        The performance level that was asked for, if any.
+    """
+
+    def __init__(self, message: str, status: str = "", gamma: float | None = None) -> None:
+        super().__init__(message)
+        self.status = status
+        self.gamma = gamma
+
+
+class UnknownNameError(ObsGymError, ValueError):
+    """A preset, env id or estimator name is not known; the message lists close matches."""

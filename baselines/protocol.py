@@ -1,0 +1,110 @@
+"""The one runner protocol shared by every estimator in :mod:`baselines`.
+
+Timing convention (``algorithms.md`` section 0): at step ``k`` a runner receives
+the measurement ``y[k]`` (zeros on unsampled channels), the known input ``u[k]``
+applied at step ``k`` and the sampling mask ``mask[k]`` (True = sampled). It
+returns ``x_hat[k|k]``, which uses ``y[0..k]`` and ``u[0..k-1]`` only; ``u[k]`` is
+stored and enters the prediction of ``x_hat[k+1|k]``.
+
+``filter`` runs a whole episode, or a batch of episodes at once:
+
+- ``ys`` of shape ``(T, p)``, ``us`` of shape ``(T, m)``, ``masks`` of shape
+  ``(T, p)`` -> ``x_hats`` of shape ``(T, n)``;
+- with a leading batch axis ``(N, T, ...)`` -> ``(N, T, n)``.
+
+``filter`` starts from the runner's initial condition (as after ``reset()``)
+and leaves the runner's step state untouched.
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from baselines._validation import as_finite_array
+from baselines.errors import DimensionError
+
+__all__ = ["Estimator", "as_episode_batch"]
+
+
+@runtime_checkable
+class Estimator(Protocol):
+    """What every baseline runner provides."""
+
+    #: "filter" if the underlying gain is filter form, "predictor" otherwise.
+    form: str
+    #: Number of states.
+    n: int
+
+    def reset(self) -> None:
+        """Return to the initial condition ``x_hat[0|-1]``."""
+
+    def step(self, y: ArrayLike, u: ArrayLike | None = None, mask: ArrayLike | None = None) -> NDArray[np.float64]:
+        """Process one sample and return ``x_hat[k|k]``, shape ``(n,)``."""
+        ...
+
+    def filter(
+        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
+        """Filter one episode ``(T, p)`` or a batch ``(N, T, p)``; returns ``x_hat[k|k]``."""
+        ...
+
+
+def as_episode_batch(
+    ys: ArrayLike,
+    us: ArrayLike | None,
+    masks: ArrayLike | None,
+    p: int,
+    m: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_], bool]:
+    """Validate and broadcast episode arrays to a batch.
+
+    Parameters
+    ----------
+    ys : array_like, shape (T, p) or (N, T, p)
+        Measurements (values on unsampled channels are ignored).
+    us : array_like, shape (T, m) or (N, T, m), optional
+        Known inputs; zeros when ``None``.
+    masks : array_like, shape (T, p) or (N, T, p), optional
+        Sampling masks; all True when ``None``.
+    p, m : int
+        Output and input dimensions.
+
+    Returns
+    -------
+    ys : ndarray, shape (N, T, p)
+    us : ndarray, shape (N, T, m)
+    masks : ndarray of bool, shape (N, T, p)
+    batched : bool
+        Whether the input had a batch axis (so the caller can squeeze it).
+    """
+    y_arr = np.asarray(ys, dtype=np.float64)
+    if y_arr.ndim not in (2, 3) or y_arr.shape[-1] != p:
+        raise DimensionError(f"ys must have shape (T, {p}) or (N, T, {p}); got shape {y_arr.shape}")
+    batched = y_arr.ndim == 3
+    if not batched:
+        y_arr = y_arr[None]
+    N, T, _ = y_arr.shape
+    if masks is None:
+        mask_arr = np.ones((N, T, p), dtype=bool)
+    else:
+        mask_arr = np.asarray(masks)
+        if mask_arr.shape not in ((T, p), (N, T, p)):
+            raise DimensionError(
+                f"masks must have shape {(T, p)} or {(N, T, p)}; got shape {mask_arr.shape}"
+            )
+        mask_arr = np.broadcast_to(mask_arr.astype(bool), (N, T, p))
+    if us is None:
+        u_arr = np.zeros((N, T, m))
+    else:
+        u_arr = as_finite_array("us", us)
+        if u_arr.shape not in ((T, m), (N, T, m)):
+            raise DimensionError(f"us must have shape {(T, m)} or {(N, T, m)}; got shape {u_arr.shape}")
+        u_arr = np.broadcast_to(u_arr, (N, T, m))
+    # Unsampled channels may hold anything (even NaN); only sampled ones must be finite.
+    y_arr = np.where(mask_arr, y_arr, 0.0)
+    if not np.all(np.isfinite(y_arr)):
+        raise ValueError("ys must be finite on sampled channels; got NaN or inf")
+    return y_arr, u_arr, mask_arr, batched
