@@ -1,0 +1,288 @@
+"""Shared cvxpy machinery for the LMI designs (H-infinity, multirate, MCV).
+
+Every LMI design in :mod:`baselines` builds its problem with the helpers of this
+module and solves it through :func:`solve`, so that the solver policy, the
+strictness margins and the treatment of non-optimal statuses are the same
+everywhere.
+
+Solver policy
+-------------
+1. The problem is solved with CLARABEL (interior point, ``tol_gap_abs``,
+   ``tol_gap_rel`` and ``tol_feas`` tightened to ``1e-9``, see
+   :data:`SOLVER_OPTIONS`).
+2. A status of ``optimal`` is accepted. ``infeasible`` or ``unbounded`` raises
+   :class:`~baselines.errors.InfeasibleDesignError` at once (an interior-point
+   certificate; a second solver would not change it).
+3. Any other outcome (``optimal_inaccurate``, ``infeasible_inaccurate``,
+   ``unbounded_inaccurate``, or a :class:`cvxpy.error.SolverError`) triggers one
+   retry with SCS (``eps_abs = eps_rel = 1e-9``). If SCS reports ``optimal``
+   the result is accepted and the design records ``solver="SCS"``.
+4. If the retry also ends ``optimal_inaccurate``, the solution is returned with
+   an :class:`InaccurateSolutionWarning` that states the objective value and the
+   worst violation of the strict constraints, and the design's ``status`` field
+   says ``"optimal_inaccurate"``. Every other final status raises
+   :class:`~baselines.errors.InfeasibleDesignError` with that status and the
+   ``gamma`` that was asked for.
+
+A gain is therefore never returned after a non-optimal status without a warning
+and a ``status`` field that says so. The design functions additionally verify
+their result independently (e.g. the H-infinity norm of the error system).
+
+Strictness margins
+------------------
+LMIs are strict (``M > 0``) in the theory; a solver only handles ``M >= 0``.
+:func:`positive_definite` imposes ``M >= LMI_MARGIN * I`` and Lyapunov
+matrices are imposed as ``P >= PD_MARGIN * I``. Both margins are absolute;
+every design in :mod:`baselines` normalises its LMI so that the identity-like
+blocks are of order one (``P - Cz^T Cz``, ``gamma^2 I``, ``alpha I``), so the
+margins cost a relative loss of order ``1e-7`` in ``gamma``.
+
+Symmetry
+--------
+cvxpy cannot prove that a block matrix written with products like ``P @ A``
+and their transposes is symmetric. :func:`sym` returns ``(M + M.T) / 2``,
+which is exactly the same matrix when the blocks were written consistently,
+and every PSD constraint of this package goes through it.
+
+Example
+-------
+>>> import cvxpy as cp
+>>> import numpy as np
+>>> P = cp.Variable((2, 2), symmetric=True)
+>>> A = np.array([[0.5, 1.0], [0.0, 0.5]])
+>>> lyap = positive_definite(cp.bmat([[P, P @ A], [A.T @ P, P]]))
+>>> prob = cp.Problem(cp.Minimize(cp.trace(P)), [lyap, positive_definite(P - np.eye(2))])
+>>> result = solve(prob, what="Lyapunov example")
+>>> result.status, result.solver
+('optimal', 'CLARABEL')
+>>> bool(np.max(np.abs(np.linalg.eigvals(A))) < 1)
+True
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.errors import InfeasibleDesignError
+
+__all__ = [
+    "DEFAULT_SOLVER",
+    "FALLBACK_SOLVER",
+    "LMI_MARGIN",
+    "PD_MARGIN",
+    "SOLVER_OPTIONS",
+    "InaccurateSolutionWarning",
+    "SolveResult",
+    "constraint_margin",
+    "positive_definite",
+    "solve",
+    "sym",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Margin of a strict LMI: ``M > 0`` is imposed as ``M >= LMI_MARGIN * I``.
+LMI_MARGIN = 1e-7
+#: Margin of a Lyapunov matrix: ``P > 0`` is imposed as ``P >= PD_MARGIN * I``.
+PD_MARGIN = 1e-7
+#: The first solver tried.
+DEFAULT_SOLVER = "CLARABEL"
+#: The solver tried once when the first does not report ``optimal``.
+FALLBACK_SOLVER = "SCS"
+#: Options passed to each solver (cvxpy keyword arguments).
+SOLVER_OPTIONS: dict[str, dict[str, float | int | bool]] = {
+    "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "max_iter": 300},
+    "SCS": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000},
+}
+
+_ACCEPT = {cp.OPTIMAL}
+_CERTIFIED_FAIL = {cp.INFEASIBLE, cp.UNBOUNDED}
+_CVXPY_INACCURATE_MSG = r"Solution may be inaccurate.*"
+
+
+class InaccurateSolutionWarning(UserWarning):
+    """Both solvers ended ``optimal_inaccurate``; the design is returned anyway."""
+
+
+@dataclass(frozen=True)
+class SolveResult:
+    """Outcome of :func:`solve`.
+
+    Attributes
+    ----------
+    status : str
+        Final cvxpy status (``"optimal"`` or ``"optimal_inaccurate"``).
+    solver : str
+        The solver whose solution is held by the problem's variables.
+    value : float
+        The optimal objective value (0.0 for a feasibility problem).
+    attempts : tuple of (str, str)
+        ``(solver, status)`` of every attempt, in order.
+    margin : float
+        Smallest eigenvalue of the strict (PSD) constraints at the solution minus
+        the margin they were imposed with; ``>= -1e-7`` or so for a clean solve.
+    """
+
+    status: str
+    solver: str
+    value: float
+    attempts: tuple[tuple[str, str], ...]
+    margin: float
+
+
+def sym(expr: cp.Expression) -> cp.Expression:
+    """Symmetric part ``(M + M.T) / 2`` of a square cvxpy expression.
+
+    Parameters
+    ----------
+    expr : cvxpy Expression, shape (N, N)
+
+    Returns
+    -------
+    cvxpy Expression, shape (N, N)
+    """
+    return (expr + expr.T) / 2
+
+
+def positive_definite(expr: cp.Expression, margin: float = LMI_MARGIN) -> cp.Constraint:
+    """The strict LMI ``expr > 0``, imposed as ``sym(expr) >= margin * I``.
+
+    Parameters
+    ----------
+    expr : cvxpy Expression, shape (N, N)
+        A block matrix that is symmetric by construction.
+    margin : float
+        The strictness margin (:data:`LMI_MARGIN` by default, :data:`PD_MARGIN`
+        for Lyapunov matrices).
+
+    Returns
+    -------
+    cvxpy Constraint
+        The PSD constraint ``sym(expr) - margin * I >= 0``.
+    """
+    size = expr.shape[0]
+    if len(expr.shape) != 2 or expr.shape[1] != size:
+        raise ValueError(f"expr must be a square expression; got shape {expr.shape}")
+    return sym(expr) - margin * np.eye(size) >> 0
+
+
+def constraint_margin(constraints: Sequence[cp.Constraint]) -> float:
+    """Smallest eigenvalue of the PSD constraints' matrices at the current values.
+
+    For a constraint built with :func:`positive_definite`, the value is that of
+    ``sym(expr) - margin * I``, so a non-negative result means every strict LMI
+    holds with at least its stated margin. Non-PSD constraints are skipped.
+
+    Returns
+    -------
+    float
+        ``inf`` when there is no PSD constraint, ``nan`` before a solve.
+    """
+    worst = np.inf
+    for constraint in constraints:
+        if not isinstance(constraint, cp.constraints.PSD):
+            continue
+        value = constraint.args[0].value
+        if value is None:
+            return float("nan")
+        mat = np.asarray(value, dtype=np.float64)
+        worst = min(worst, float(np.linalg.eigvalsh(0.5 * (mat + mat.T))[0]))
+    return float(worst)
+
+
+def _attempt(problem: cp.Problem, solver: str) -> str:
+    """Solve once; return the cvxpy status (``"solver_error"`` on a SolverError)."""
+    with warnings.catch_warnings():
+        # cvxpy's generic "Solution may be inaccurate" warning is replaced by the
+        # policy of solve() (retry, then a warning that carries the numbers).
+        warnings.filterwarnings("ignore", message=_CVXPY_INACCURATE_MSG, category=UserWarning)
+        try:
+            problem.solve(solver=solver, **SOLVER_OPTIONS.get(solver, {}))
+        except cp.error.SolverError:
+            return "solver_error"
+    return str(problem.status)
+
+
+def solve(
+    problem: cp.Problem,
+    *,
+    what: str,
+    gamma: float | None = None,
+    solver: str | None = None,
+) -> SolveResult:
+    """Solve an LMI problem with the package's solver policy (see module docstring).
+
+    Parameters
+    ----------
+    problem : cvxpy.Problem
+        The LMI problem (with any cvxpy Parameters already set).
+    what : str
+        Name of the design, used in messages (e.g. ``"hinf_filter"``).
+    gamma : float, optional
+        The performance level asked for, carried by the error.
+    solver : str, optional
+        Override the first solver (``"CLARABEL"`` or ``"SCS"``); the fallback is the
+        other one.
+
+    Returns
+    -------
+    SolveResult
+
+    Raises
+    ------
+    InfeasibleDesignError
+        The problem is infeasible, unbounded, or no solver returned a solution.
+    """
+    first = (solver or DEFAULT_SOLVER).upper()
+    if first not in SOLVER_OPTIONS:
+        raise ValueError(f"solver must be one of {sorted(SOLVER_OPTIONS)}; got {solver!r}")
+    second = FALLBACK_SOLVER if first != FALLBACK_SOLVER else DEFAULT_SOLVER
+    level = "" if gamma is None else f" at gamma = {gamma:.6g}"
+    attempts: list[tuple[str, str]] = []
+    for name in (first, second):
+        status = _attempt(problem, name)
+        attempts.append((name, status))
+        if status in _ACCEPT:
+            return _result(problem, status, name, attempts)
+        if status in _CERTIFIED_FAIL:
+            raise InfeasibleDesignError(
+                f"{what}: the LMI must be feasible{level}; got status {status!r} from {name}",
+                status=status,
+                gamma=gamma,
+            )
+    name, status = attempts[-1]
+    if status == cp.OPTIMAL_INACCURATE:
+        result = _result(problem, status, name, attempts)
+        warnings.warn(
+            f"{what}: solvers returned {attempts}; using the {name} solution with objective "
+            f"{result.value:.6g} and worst strict-constraint margin {result.margin:.3g}"
+            f"{level}",
+            InaccurateSolutionWarning,
+            stacklevel=2,
+        )
+        return result
+    raise InfeasibleDesignError(
+        f"{what}: the LMI must be solved to optimality{level}; got statuses {attempts}",
+        status=status,
+        gamma=gamma,
+    )
+
+
+def _result(
+    problem: cp.Problem, status: str, solver: str, attempts: list[tuple[str, str]]
+) -> SolveResult:
+    value = problem.value
+    numeric = 0.0 if value is None else float(value)
+    return SolveResult(
+        status=status,
+        solver=solver,
+        value=numeric,
+        attempts=tuple(attempts),
+        margin=constraint_margin(problem.constraints),
+    )
