@@ -15,10 +15,15 @@ from numpy.typing import ArrayLike, NDArray
 from baselines.errors import DimensionError
 
 __all__ = [
+    "as_choice",
     "as_covariance",
     "as_finite_array",
+    "as_generator",
     "as_matrix",
+    "as_positive_float",
     "as_positive_int",
+    "as_probability",
+    "as_shape",
     "as_square",
     "as_vector",
     "check_no_extra_kwargs",
@@ -182,3 +187,54 @@ def check_no_extra_kwargs(func_name: str, kwargs: dict[str, Any], allowed: Seque
     extra = sorted(set(kwargs) - set(allowed))
     if extra:
         raise TypeError(f"{func_name}() got unexpected keyword argument(s): {', '.join(extra)}")
+
+
+def as_positive_float(name: str, value: Any, *, allow_zero: bool = False) -> float:
+    """Validate a finite real scalar ``> 0`` (``>= 0`` with ``allow_zero``); bools are rejected."""
+    bound = ">= 0" if allow_zero else "> 0"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a finite real number {bound}; got {value!r}")
+    out = float(value)
+    if not np.isfinite(out) or out < 0.0 or (out == 0.0 and not allow_zero):
+        raise ValueError(f"{name} must be a finite real number {bound}; got {value!r}")
+    return out
+
+
+def as_probability(name: str, value: Any, *, allow_one: bool = False) -> float:
+    """Validate a probability in ``[0, 1)`` (``[0, 1]`` with ``allow_one``); bools are rejected."""
+    interval = "[0, 1]" if allow_one else "[0, 1)"
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a probability in {interval}; got {value!r}")
+    out = float(value)
+    if not (0.0 <= out <= 1.0) or (out == 1.0 and not allow_one):
+        raise ValueError(f"{name} must be a probability in {interval}; got {value!r}")
+    return out
+
+
+def as_choice(name: str, value: Any, choices: Sequence[str]) -> str:
+    """Validate that ``value`` is one of the strings ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        options = ", ".join(repr(c) for c in choices)
+        raise ValueError(f"{name} must be one of {options}; got {value!r}")
+    return value
+
+
+def as_generator(name: str, value: Any) -> np.random.Generator:
+    """Validate a ``numpy.random.Generator`` (all randomness flows through one)."""
+    if not isinstance(value, np.random.Generator):
+        raise TypeError(
+            f"{name} must be a numpy.random.Generator (e.g. np.random.default_rng(seed)); "
+            f"got {describe(value)}"
+        )
+    return value
+
+
+def as_shape(name: str, value: Any, ndim: int) -> tuple[int, ...]:
+    """Validate an array shape: a tuple of ``ndim`` integers ``>= 0``."""
+    expect = f"a tuple of {ndim} integers >= 0"
+    if not isinstance(value, (tuple, list)) or len(value) != ndim:
+        raise DimensionError(f"{name} must be {expect}; got {value!r}")
+    for entry in value:
+        if isinstance(entry, bool) or not isinstance(entry, (int, np.integer)) or entry < 0:
+            raise DimensionError(f"{name} must be {expect}; got {value!r}")
+    return tuple(int(e) for e in value)
