@@ -1,0 +1,1 @@
+"""obsgym: Gymnasium environments and analytic baselines for learned state estimators."""
