@@ -19,10 +19,12 @@ __all__ = [
     "as_covariance",
     "as_finite_array",
     "as_generator",
+    "as_mask",
     "as_matrix",
     "as_positive_float",
     "as_positive_int",
     "as_probability",
+    "as_sample",
     "as_shape",
     "as_square",
     "as_vector",
@@ -238,3 +240,51 @@ def as_shape(name: str, value: Any, ndim: int) -> tuple[int, ...]:
         if isinstance(entry, bool) or not isinstance(entry, (int, np.integer)) or entry < 0:
             raise DimensionError(f"{name} must be {expect}; got {value!r}")
     return tuple(int(e) for e in value)
+
+
+def as_mask(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None = None) -> NDArray[np.bool_]:
+    """Validate a sampling mask: booleans (or 0/1 numbers), optionally of a given shape.
+
+    ``None`` entries of ``shape`` accept any size. True (1) means "sampled".
+    """
+    arr = np.asarray(value)
+    if arr.dtype != np.bool_:
+        if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)) or not np.all(
+            (arr == 0) | (arr == 1)
+        ):
+            raise ValueError(f"{name} must hold booleans (or 0/1); got {describe(value)}")
+        arr = arr.astype(bool)
+    if shape is not None:
+        ok = arr.ndim == len(shape) and all(w is None or w == s for w, s in zip(shape, arr.shape))
+        if not ok:
+            expect = tuple("any" if s is None else s for s in shape)
+            raise DimensionError(f"{name} must have shape {expect}; got shape {arr.shape}")
+    return arr
+
+
+def as_sample(
+    y: ArrayLike, u: ArrayLike | None, mask: ArrayLike | None, p: int, m: int
+) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """Validate one runner step ``(y[k], u[k], mask[k])`` (see :mod:`baselines.protocol`).
+
+    ``y`` may hold anything (even NaN) on unsampled channels; those entries are
+    replaced by 0. ``u`` defaults to zeros, ``mask`` to all True.
+
+    Returns
+    -------
+    y : ndarray, shape (p,)
+    u : ndarray, shape (m,)
+    mask : ndarray of bool, shape (p,)
+    """
+    mask_arr = np.ones(p, dtype=bool) if mask is None else as_mask("mask", np.reshape(mask, -1), (p,))
+    try:
+        y_arr = np.array(y, dtype=np.float64).reshape(-1)
+    except (TypeError, ValueError) as exc:
+        raise DimensionError(f"y must be a real numeric vector; got {describe(y)}") from exc
+    if y_arr.shape != (p,):
+        raise DimensionError(f"y must have length {p}; got {describe(np.asarray(y))}")
+    y_arr = np.where(mask_arr, y_arr, 0.0)
+    if not np.all(np.isfinite(y_arr)):
+        raise ValueError(f"y must be finite on sampled channels; got {y_arr.tolist()!r}")
+    u_arr = np.zeros(m) if u is None else as_vector("u", u, m)
+    return y_arr, u_arr, mask_arr
