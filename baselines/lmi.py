@@ -83,6 +83,7 @@ __all__ = [
     "positive_definite",
     "solve",
     "sym",
+    "value_of",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -148,6 +149,20 @@ def sym(expr: cp.Expression) -> cp.Expression:
     cvxpy Expression, shape (N, N)
     """
     return (expr + expr.T) / 2
+
+
+def value_of(expr: cp.Expression) -> FloatArray:
+    """Numerical value of a cvxpy expression after a solve, as a float64 array.
+
+    Raises
+    ------
+    RuntimeError
+        If the expression has no value (the problem was not solved).
+    """
+    value = expr.value
+    if value is None:
+        raise RuntimeError(f"expression {expr} must have a value after a solve; got None")
+    return np.asarray(value, dtype=np.float64)
 
 
 def positive_definite(expr: cp.Expression, margin: float = LMI_MARGIN) -> cp.Constraint:

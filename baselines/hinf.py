@@ -1,0 +1,536 @@
+"""H-infinity filter from the bounded-real lemma, and the H-infinity norm.
+
+Plant (``algorithms.md`` section 4), one disturbance ``w`` of bounded energy::
+
+    x[k+1] = A x[k] + B u[k] + Bd w[k]
+    y[k]   = C x[k] + D w[k]
+    z[k]   = Cz x[k]                      (the signal to estimate, Cz = I by default)
+
+The predictor observer ``x_hat[k+1|k] = A x_hat[k|k-1] + B u[k] + L (y[k] - C x_hat[k|k-1])``
+has the error system ``e+ = (A - L C) e + (Bd - L D) w``, ``z_e = Cz e``, and
+``||T_(w -> z_e)||_inf < gamma`` iff some ``P > 0`` and ``Y = P L`` satisfy::
+
+    [ P              P A - Y C       P Bd - Y D ]
+    [ (P A - Y C)^T  P - Cz^T Cz     0          ]  > 0.
+    [ (P Bd - Y D)^T 0               gamma^2 I  ]
+
+:func:`hinf_filter` minimises ``gamma^2`` over this LMI (or, with ``gamma`` given,
+finds a feasible point at that level), then verifies the design independently
+with :func:`hinf_norm` on the error system.
+
+:func:`hinf_norm` is independent of the LMI: a frequency sweep gives a lower bound,
+and the Hamiltonian test of Boyd-Balakrishnan / Bruinsma-Steinbuch, applied to the
+bilinear (Cayley) transform of the discrete system, raises it until no frequency
+exceeds it (see its docstring for the accuracy).
+
+Examples
+--------
+>>> import numpy as np
+>>> A, B, C = np.array([[0.5]]), np.array([[1.0]]), np.array([[1.0]])
+>>> round(hinf_norm(A, B, C), 9)        # 1 / (1 - 0.5), attained at omega = 0
+2.0
+>>> round(peak_frequency([[-0.5]], [[1.0]], [[1.0]]), 9)   # attained at omega = pi
+3.141592654
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.optimize import minimize_scalar
+
+from baselines._validation import as_matrix, as_positive_float, as_square
+from baselines.errors import InfeasibleDesignError
+from baselines.lmi import PD_MARGIN, positive_definite, solve, sym, value_of
+from baselines.luenberger import LuenbergerObserver, predictor_to_filter_gain
+from baselines.observability import require_detectable
+
+__all__ = [
+    "VERIFY_RTOL",
+    "HinfDesign",
+    "HinfFilter",
+    "bounded_real_lmi",
+    "hinf_filter",
+    "hinf_norm",
+    "peak_frequency",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: A design is rejected when the verified norm exceeds ``gamma * (1 + VERIFY_RTOL)``.
+VERIFY_RTOL = 1e-3
+#: Relative tolerance of :func:`hinf_norm` (``norm <= value * (1 + 2 * rtol)``).
+NORM_RTOL = 1e-9
+#: A is treated as not Schur (norm = inf) when its spectral radius is ``>= 1 - SCHUR_TOL``.
+SCHUR_TOL = 1e-12
+#: A Hamiltonian eigenvalue counts as imaginary when ``|Re| <= IMAG_TOL * max(1, |lambda|)``.
+IMAG_TOL = 1e-8
+
+
+def _readonly(arr: FloatArray) -> FloatArray:
+    arr = np.array(arr, dtype=np.float64)
+    arr.setflags(write=False)
+    return arr
+
+
+# ---------------------------------------------------------------------------
+# H-infinity norm
+# ---------------------------------------------------------------------------
+
+
+def _system(
+    A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike | None
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    A_arr = as_square("A", A)
+    n = A_arr.shape[0]
+    B_arr = as_matrix("B", B, (n, None))
+    C_arr = as_matrix("C", C, (None, n))
+    if D is None:
+        D_arr = np.zeros((C_arr.shape[0], B_arr.shape[1]))
+    else:
+        D_arr = as_matrix("D", D, (C_arr.shape[0], B_arr.shape[1]))
+    return A_arr, B_arr, C_arr, D_arr
+
+
+def _sigma_max(
+    A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, omega: FloatArray
+) -> FloatArray:
+    """Largest singular value of ``G(e^{j omega})`` for every entry of ``omega``."""
+    n = A.shape[0]
+    z = np.exp(1j * np.asarray(omega, dtype=np.float64))
+    resolvent = z[:, None, None] * np.eye(n)[None] - A[None]
+    G = C[None] @ np.linalg.solve(resolvent, np.broadcast_to(B, (z.size, *B.shape))) + D[None]
+    return np.asarray(np.linalg.svd(G, compute_uv=False)[:, 0], dtype=np.float64)
+
+
+def _imaginary_crossings(
+    Ac: FloatArray, Bc: FloatArray, Cc: FloatArray, Dc: FloatArray, gamma: float
+) -> FloatArray:
+    """Frequencies ``Omega >= 0`` where ``gamma`` is a singular value of ``G_c(j Omega)``.
+
+    The eigenvalues on the imaginary axis of the Hamiltonian of the continuous
+    system ``(Ac, Bc, Cc, Dc)`` at level ``gamma > sigma_max(Dc)``.
+    """
+    p, m = Dc.shape
+    R = gamma**2 * np.eye(m) - Dc.T @ Dc
+    Rinv = np.linalg.inv(R)
+    F = Ac + Bc @ Rinv @ Dc.T @ Cc
+    H = np.block(
+        [
+            [F, Bc @ Rinv @ Bc.T],
+            [-Cc.T @ (np.eye(p) + Dc @ Rinv @ Dc.T) @ Cc, -F.T],
+        ]
+    )
+    lam = np.linalg.eigvals(H)
+    imag = lam[np.abs(lam.real) <= IMAG_TOL * np.maximum(1.0, np.abs(lam))]
+    return np.sort(np.unique(np.round(np.abs(imag.imag), 14)))
+
+
+def _peak(
+    A: FloatArray, B: FloatArray, C: FloatArray, D: FloatArray, rtol: float
+) -> tuple[float, float]:
+    """Return ``(norm, omega_peak)`` of a Schur-stable discrete system."""
+    n = A.shape[0]
+    if n == 0 or not np.any(B) or not np.any(C):
+        return float(np.linalg.norm(D, 2)) if D.size else 0.0, 0.0
+    # 1. Sweep: a uniform grid plus the angles of the poles (lightly damped peaks).
+    poles = np.linalg.eigvals(A)
+    angles = np.abs(np.angle(poles))
+    width = np.maximum(1.0 - np.abs(poles), 1e-6)
+    local = (angles[:, None] + width[:, None] * np.linspace(-2.0, 2.0, 9)[None]).ravel()
+    grid = np.concatenate([np.linspace(0.0, np.pi, 257), angles, local])
+    grid = np.unique(np.clip(grid, 0.0, np.pi))
+    sig = _sigma_max(A, B, C, D, grid)
+    best = int(np.argmax(sig))
+    lower, omega = float(sig[best]), float(grid[best])
+    if lower == 0.0:
+        return 0.0, 0.0
+    # 2. Hamiltonian test on the Cayley transform z = (1 + s) / (1 - s): the unit circle
+    #    maps onto the imaginary axis with omega = 2 arctan(Omega); the norm is unchanged.
+    W = np.linalg.inv(A + np.eye(n))
+    Ac = (A - np.eye(n)) @ W
+    Bc = np.sqrt(2.0) * W @ B
+    Cc = np.sqrt(2.0) * C @ W
+    Dc = D - C @ W @ B
+    for _ in range(100):
+        level = lower * (1.0 + 2.0 * rtol)
+        crossings = _imaginary_crossings(Ac, Bc, Cc, Dc, level)
+        if crossings.size == 0:
+            break
+        edges = np.concatenate([-crossings[::-1], crossings])
+        mids = 0.5 * (edges[1:] + edges[:-1])
+        mids = np.abs(mids)
+        cand = 2.0 * np.arctan(mids)
+        cand_sig = _sigma_max(A, B, C, D, cand)
+        top = int(np.argmax(cand_sig))
+        if cand_sig[top] <= lower * (1.0 + rtol):
+            break  # the crossings are classification noise at this level
+        lower, omega = float(cand_sig[top]), float(cand[top])
+    # 3. Local refinement of the frequency (Brent on the bracket around the peak).
+    step = np.pi / 256
+    lo, hi = max(0.0, omega - step), min(np.pi, omega + step)
+    res = minimize_scalar(
+        lambda w: -float(_sigma_max(A, B, C, D, np.array([w]))[0]),
+        bounds=(lo, hi),
+        method="bounded",
+        options={"xatol": 1e-12},
+    )
+    if -res.fun > lower:
+        lower, omega = float(-res.fun), float(res.x)
+    return lower, omega
+
+
+def hinf_norm(
+    A: ArrayLike, B: ArrayLike, C: ArrayLike, D: ArrayLike | None = None, *, rtol: float = NORM_RTOL
+) -> float:
+    """H-infinity norm of the discrete system ``G(z) = C (z I - A)^-1 B + D``.
+
+    The value returned is ``sigma_max(G(e^{j omega*}))`` at a frequency ``omega*``
+    found as follows: a sweep of 257 uniform frequencies plus the pole angles
+    (and a fan around each pole, width ``1 - |pole|``) gives a lower bound; the
+    Hamiltonian of the Cayley-transformed system is then tested at
+    ``lower * (1 + 2 rtol)``: any imaginary eigenvalue marks a frequency band
+    where the gain exceeds that level, whose midpoints raise the lower bound
+    (Bruinsma-Steinbuch iteration, quadratic convergence); a final bounded Brent
+    search polishes ``omega*``.
+
+    Accuracy: the value is attained (a true lower bound) and, when the loop ends
+    with no imaginary Hamiltonian eigenvalue, no frequency has a gain above
+    ``value * (1 + 2 rtol)``. Imaginary eigenvalues are recognised with the
+    relative tolerance ``IMAG_TOL = 1e-8``, so very flat peaks are certified to
+    about ``1e-8`` relative rather than ``2 rtol``.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    C : array_like, shape (q, n)
+    D : array_like, shape (q, m), optional
+        Zero when omitted.
+    rtol : float
+        Relative tolerance of the certificate (default ``1e-9``).
+
+    Returns
+    -------
+    float
+        The norm; ``inf`` when ``A`` is not Schur (spectral radius ``>= 1 - 1e-12``).
+
+    Examples
+    --------
+    >>> hinf_norm([[1.5]], [[1.0]], [[1.0]])
+    inf
+    >>> round(hinf_norm([[0.0, 1.0], [0.0, 0.0]], [[0.0], [1.0]], [[1.0, 0.0]]), 12)
+    1.0
+    """
+    A_arr, B_arr, C_arr, D_arr = _system(A, B, C, D)
+    rtol = as_positive_float("rtol", rtol)
+    if A_arr.size and np.max(np.abs(np.linalg.eigvals(A_arr))) >= 1.0 - SCHUR_TOL:
+        return float("inf")
+    return _peak(A_arr, B_arr, C_arr, D_arr, rtol)[0]
+
+
+def peak_frequency(
+    A: ArrayLike,
+    B: ArrayLike,
+    C: ArrayLike,
+    D: ArrayLike | None = None,
+    *,
+    dt: float | None = None,
+    rtol: float = NORM_RTOL,
+) -> float:
+    """Frequency at which the H-infinity norm of a discrete system is attained.
+
+    Use it for "the frequency where the Kalman error system has its peak gain":
+    ``peak_frequency(A - L C, Bd - L D, np.eye(n))``.
+
+    Parameters
+    ----------
+    A, B, C, D : array_like
+        As in :func:`hinf_norm`.
+    dt : float, optional
+        Sampling period; when given the result is in rad/s (``omega / dt``).
+    rtol : float
+        As in :func:`hinf_norm`.
+
+    Returns
+    -------
+    float
+        ``omega*`` in rad/sample, in ``[0, pi]`` (rad/s when ``dt`` is given). When
+        the gain is flat (e.g. a static system) the first maximiser found is returned.
+
+    Raises
+    ------
+    ValueError
+        If ``A`` is not Schur (the norm is infinite, no peak frequency exists).
+    """
+    A_arr, B_arr, C_arr, D_arr = _system(A, B, C, D)
+    rtol = as_positive_float("rtol", rtol)
+    rho = float(np.max(np.abs(np.linalg.eigvals(A_arr)))) if A_arr.size else 0.0
+    if rho >= 1.0 - SCHUR_TOL:
+        raise ValueError(
+            f"A must be Schur stable for a peak frequency; got spectral radius {rho:.6g}"
+        )
+    omega = _peak(A_arr, B_arr, C_arr, D_arr, rtol)[1]
+    if dt is not None:
+        return omega / as_positive_float("dt", dt)
+    return omega
+
+
+# ---------------------------------------------------------------------------
+# Bounded-real-lemma LMI and the H-infinity filter design
+# ---------------------------------------------------------------------------
+
+
+def bounded_real_lmi(
+    P: cp.Expression,
+    PF: cp.Expression,
+    PH: cp.Expression,
+    Cz: FloatArray,
+    gamma_sq: cp.Expression | float,
+) -> cp.Expression:
+    """The Schur-form bounded-real block matrix of ``e+ = F e + H w``, ``z = Cz e``.
+
+    ``[[P, PF, PH], [PF^T, P - Cz^T Cz, 0], [PH^T, 0, gamma_sq I]]``; it is ``> 0``
+    (with ``P > 0``) iff ``F`` is Schur and ``||Cz (zI - F)^-1 H||_inf < sqrt(gamma_sq)``.
+
+    Parameters
+    ----------
+    P : cvxpy Expression, shape (N, N)
+        Lyapunov matrix (symmetric variable).
+    PF : cvxpy Expression, shape (N, N)
+        ``P F`` written affinely, e.g. ``P A - Y C``.
+    PH : cvxpy Expression, shape (N, q)
+        ``P H`` written affinely, e.g. ``P Bd - Y D``.
+    Cz : ndarray, shape (r, N)
+    gamma_sq : cvxpy scalar expression or float
+
+    Returns
+    -------
+    cvxpy Expression, shape (2 N + q, 2 N + q)
+    """
+    N = P.shape[0]
+    q = PH.shape[1]
+    return cp.bmat(
+        [
+            [P, PF, PH],
+            [PF.T, P - Cz.T @ Cz, np.zeros((N, q))],
+            [PH.T, np.zeros((q, N)), gamma_sq * np.eye(q)],
+        ]
+    )
+
+
+def _filter_gain_or_none(A: FloatArray, L: FloatArray) -> FloatArray | None:
+    """``K`` with ``A K = L`` (:func:`~baselines.luenberger.predictor_to_filter_gain`), or None."""
+    try:
+        return predictor_to_filter_gain(A, L)
+    except ValueError:
+        return None
+
+
+@dataclass(frozen=True)
+class HinfDesign:
+    """Result of :func:`hinf_filter` (arrays are read-only).
+
+    Attributes
+    ----------
+    L : ndarray, shape (n, p)
+        Predictor gain: ``x_hat[k+1|k] = A x_hat[k|k-1] + B u[k] + L (y[k] - C x_hat[k|k-1])``.
+    K : ndarray, shape (n, p), or None
+        Filter gain with ``A K = L`` (``None`` if ``A K = L`` has no solution).
+    gamma : float
+        The level certified by the LMI: ``||T_(w -> Cz e)||_inf < gamma``.
+    P : ndarray, shape (n, n)
+        The Lyapunov matrix of the LMI.
+    status : str
+        Solver status (``"optimal"``, or ``"optimal_inaccurate"`` after a warning).
+    solver : str
+        The solver whose solution was used.
+    achieved : float
+        The H-infinity norm of the error system with ``L``, computed by :func:`hinf_norm`.
+    form : str
+        ``"predictor"``: ``L`` is the primary gain.
+    """
+
+    L: FloatArray
+    K: FloatArray | None
+    gamma: float
+    P: FloatArray
+    status: str
+    solver: str
+    achieved: float
+    form: str = field(default="predictor")
+
+
+def hinf_filter(
+    A: ArrayLike,
+    C: ArrayLike,
+    Bd: ArrayLike,
+    D: ArrayLike,
+    Cz: ArrayLike | None = None,
+    gamma: float | None = None,
+    *,
+    solver: str | None = None,
+) -> HinfDesign:
+    """H-infinity predictor gain from the bounded-real-lemma LMI (``algorithms.md`` s. 4).
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    C : array_like, shape (p, n)
+    Bd : array_like, shape (n, q)
+        Disturbance input of the state equation.
+    D : array_like, shape (p, q)
+        Disturbance feedthrough to the measurement (the same ``w``).
+    Cz : array_like, shape (r, n), optional
+        Estimated signal ``z = Cz x``; the identity by default.
+    gamma : float, optional
+        When given, return a gain that achieves ``||T||_inf < gamma`` (feasibility
+        problem) instead of minimising ``gamma^2``.
+    solver : str, optional
+        First solver, ``"CLARABEL"`` (default) or ``"SCS"``; see :mod:`baselines.lmi`.
+
+    Returns
+    -------
+    HinfDesign
+
+    Raises
+    ------
+    NotDetectableError
+        If ``(A, C)`` is not detectable (no gain makes ``A - L C`` Schur).
+    InfeasibleDesignError
+        If the LMI is infeasible at the requested ``gamma``, no solver returns a
+        solution, or the independent check fails (error system not Schur or its
+        norm above ``gamma * (1 + 1e-3)``). ``status`` and ``gamma`` are attached.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> design = hinf_filter([[0.5]], [[1.0]], [[1.0, 0.0]], [[0.0, 1.0]])
+    >>> design.form, design.status
+    ('predictor', 'optimal')
+    >>> bool(design.achieved <= design.gamma * (1 + 1e-3))
+    True
+    """
+    A_arr = as_square("A", A)
+    n = A_arr.shape[0]
+    C_arr = as_matrix("C", C, (None, n))
+    p = C_arr.shape[0]
+    Bd_arr = as_matrix("Bd", Bd, (n, None))
+    q = Bd_arr.shape[1]
+    D_arr = as_matrix("D", D, (p, q))
+    Cz_arr = np.eye(n) if Cz is None else as_matrix("Cz", Cz, (None, n))
+    level = None if gamma is None else as_positive_float("gamma", gamma)
+    require_detectable(A_arr, C_arr, what="for the H-infinity filter")
+
+    P = cp.Variable((n, n), symmetric=True)
+    Y = cp.Variable((n, p))
+    gamma_sq: cp.Expression | float
+    if level is None:
+        gamma_sq = cp.Variable(nonneg=True)
+        objective = cp.Minimize(gamma_sq)
+    else:
+        gamma_sq = level**2
+        objective = cp.Minimize(0)
+    lmi = bounded_real_lmi(P, P @ A_arr - Y @ C_arr, P @ Bd_arr - Y @ D_arr, Cz_arr, gamma_sq)
+    problem = cp.Problem(objective, [positive_definite(lmi), positive_definite(P, PD_MARGIN)])
+    result = solve(problem, what="hinf_filter", gamma=level, solver=solver)
+
+    P_val = value_of(sym(P))
+    L: FloatArray = np.asarray(np.linalg.solve(P_val, value_of(Y)), dtype=np.float64)
+    if isinstance(gamma_sq, cp.Expression):
+        gamma_out = float(np.sqrt(float(value_of(gamma_sq))))
+    else:
+        gamma_out = float(np.sqrt(gamma_sq))
+    achieved = verify_error_system(
+        A_arr - L @ C_arr, Bd_arr - L @ D_arr, Cz_arr, gamma_out, what="hinf_filter",
+        status=result.status,
+    )
+    K = _filter_gain_or_none(A_arr, L)
+    return HinfDesign(
+        L=_readonly(L),
+        K=None if K is None else _readonly(K),
+        gamma=gamma_out,
+        P=_readonly(P_val),
+        status=result.status,
+        solver=result.solver,
+        achieved=achieved,
+    )
+
+
+def verify_error_system(
+    F: FloatArray, H: FloatArray, Cz: FloatArray, gamma: float, *, what: str, status: str
+) -> float:
+    """Check that ``F`` is Schur and ``||Cz (zI - F)^-1 H||_inf <= gamma (1 + VERIFY_RTOL)``.
+
+    Returns
+    -------
+    float
+        The computed norm.
+
+    Raises
+    ------
+    InfeasibleDesignError
+        With ``status = "verification_failed: <solver status>"``.
+    """
+    rho = float(np.max(np.abs(np.linalg.eigvals(F))))
+    norm = hinf_norm(F, H, Cz)
+    if rho >= 1.0 or norm > gamma * (1.0 + VERIFY_RTOL):
+        raise InfeasibleDesignError(
+            f"{what}: the designed error system must be Schur with norm <= gamma = {gamma:.6g}; "
+            f"got spectral radius {rho:.6g} and norm {norm:.6g} (solver status {status!r})",
+            status=f"verification_failed: {status}",
+            gamma=gamma,
+        )
+    return norm
+
+
+class HinfFilter(LuenbergerObserver):
+    """Runner of an H-infinity predictor gain; returns ``x_hat[k|k]``.
+
+    The predictor ``x_hat[k+1|k] = A x_hat[k|k-1] + B u[k] + L (y[k] - C x_hat[k|k-1])``
+    is realised as the consistent measurement update
+    ``x_hat[k|k] = x_hat[k|k-1] + K (y[k] - C x_hat[k|k-1])`` with ``A K = L``, followed
+    by ``x_hat[k+1|k] = A x_hat[k|k] + B u[k]`` (this is
+    :class:`~baselines.luenberger.LuenbergerObserver`); the predictions are exactly
+    those of the H-infinity predictor, and the scored ``x_hat[k|k]`` is their
+    measurement update. An unsampled channel (mask False) gives no correction.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    C : array_like, shape (p, n)
+    L : array_like, shape (n, p), or HinfDesign
+        Predictor gain (e.g. ``hinf_filter(...).L``) or the design itself.
+    x0 : array_like, shape (n,), optional
+        Initial prediction ``x_hat[0|-1]`` (zeros by default).
+
+    Raises
+    ------
+    ValueError
+        If ``A K = L`` has no exact solution (``A`` singular and ``L`` outside its
+        range): the H-infinity predictor then has no filter form.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> obs = HinfFilter([[0.5]], [[1.0]], [[1.0]], [[0.25]])
+    >>> obs.K.tolist(), obs.form
+    ([[0.5]], 'predictor')
+    >>> obs.step([2.0], [0.0])        # 0 + 0.5 * (2 - 0)
+    array([1.])
+    """
+
+    def __init__(
+        self,
+        A: ArrayLike,
+        B: ArrayLike,
+        C: ArrayLike,
+        L: ArrayLike | HinfDesign,
+        x0: ArrayLike | None = None,
+    ) -> None:
+        gain = L.L if isinstance(L, HinfDesign) else L
+        super().__init__(A, B, C, gain, x0)
