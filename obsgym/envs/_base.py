@@ -1,0 +1,127 @@
+"""What the single estimate and gain envs share: kwargs, reset/step on a core, info."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from numpy.typing import NDArray
+
+from obsgym.envs._core import EstimateCore, GainCore, check_action
+from obsgym.envs._problem import resolve_scenario
+from obsgym.plants import Plant
+from obsgym.scenarios import Scenario
+
+__all__ = ["SCENARIO_KWARGS", "SingleEnvBase", "unbatch_info"]
+
+#: Keyword arguments that replace fields of the env's scenario.
+SCENARIO_KWARGS = (
+    "plant",
+    "schedule",
+    "horizon",
+    "process_noise",
+    "measurement_noise",
+    "outliers",
+    "excitation",
+)
+
+_ROW0 = np.zeros(1, dtype=np.int64)
+
+
+def unbatch_info(info: dict[str, Any], i: int = 0) -> dict[str, Any]:
+    """Row ``i`` of a batched info dict; scalars become Python scalars."""
+    out: dict[str, Any] = {}
+    for key, val in info.items():
+        item = val[i]
+        if np.ndim(item) == 0:
+            item = item.item()
+        elif isinstance(item, np.ndarray):
+            item = item.copy()
+        out[key] = item
+    return out
+
+
+class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
+    """Runs a batched core with one row; subclasses pick the core and document the env."""
+
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"], "render_fps": 10}
+    core_class: ClassVar[type[EstimateCore] | type[GainCore]]
+
+    def __init__(
+        self,
+        scenario: Scenario | str | None = None,
+        *,
+        plant: Plant | str | None = None,
+        schedule: Any = None,
+        horizon: int | None = None,
+        process_noise: Any = None,
+        measurement_noise: Any = None,
+        outliers: Any = None,
+        excitation: Any = None,
+        render_mode: str | None = None,
+        **core_kwargs: Any,
+    ) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(
+                f"render_mode must be one of {self.metadata['render_modes']} or None; got {render_mode!r}"
+            )
+        self.render_mode = render_mode
+        self.scenario = resolve_scenario(
+            scenario, "lti", plant=plant, schedule=schedule, horizon=horizon,
+            process_noise=process_noise, measurement_noise=measurement_noise,
+            outliers=outliers, excitation=excitation,
+        )
+        self.core = self.core_class(self.scenario, 1, **core_kwargs)
+        self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
+        self.horizon = self.core.horizon
+        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.core.obs_dim,), dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32)
+        self._needs_reset = True
+        self._last_info: dict[str, Any] = {}
+
+    @property
+    def problem(self) -> Any:
+        """The :class:`~obsgym.envs._problem.EstimationProblem` (scales, references)."""
+        return self.core.problem
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[NDArray[np.float32], dict[str, Any]]:
+        super().reset(seed=seed)
+        self.core.reset_rows(_ROW0, [self.np_random])
+        self._needs_reset = False
+        self._last_info = unbatch_info(self.core.info())
+        return self.core.observe()[0], dict(self._last_info)
+
+    def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        if self._needs_reset:
+            raise RuntimeError("reset() must be called before step() (and after an episode ends)")
+        a = check_action(action, (self.core.act_dim,))
+        rewards, terminated, truncated, info = self.core.step(a[None])
+        done = bool(terminated[0] or truncated[0])
+        self._needs_reset = done
+        self._last_info = unbatch_info(info)
+        return self.core.observe()[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), self._last_info
+
+    def baselines(self) -> dict[str, Any]:
+        """The analytic estimators that apply to this env's scenario (name -> runner factory).
+
+        See :func:`obsgym.reference.available_estimators`.
+        """
+        from obsgym.reference import available_estimators
+
+        return available_estimators(self.scenario)
+
+    def render(self) -> str | None:  # type: ignore[override]
+        if self.render_mode != "ansi":
+            return None
+        info = self._last_info
+        if not info:
+            return "obsgym: reset() has not been called"
+        x_hat = info.get("x_hat", info["x_hat_ref"])
+        return (
+            f"k={info['k']:4d}  x={np.array2string(info['state'], precision=3)}  "
+            f"x_hat={np.array2string(x_hat, precision=3)}  mse_ref={info['mse_ref']:.4g}"
+        )

@@ -1,0 +1,199 @@
+"""What every estimation env precomputes for its scenario: scales and references.
+
+:class:`EstimationProblem` is shared by the single and the vectorised envs of
+both kinds. It holds
+
+- the normalisation scales (state scale from the noise-driven state covariance,
+  output scale from ``C`` and ``R``, input scale from the excitation and the
+  feedback), so observations and actions are O(1) and default SB3
+  hyper-parameters work;
+- the reference estimator and the analytic yardstick ``mse_ref[k]`` =
+  ``trace(P[k|k])`` of the covariance-matched time-varying Kalman filter
+  started from the initial-state prior, together with its gains ``K_ref[k]``.
+  Both depend only on the sampling masks, so they are cached per mask pattern.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.kalman import KalmanFilter, kalman_covariances
+from baselines.observability import require_detectable
+from obsgym.plants import Plant
+from obsgym.scenarios import Episode, Scenario
+from obsgym import scenarios as _scenarios
+from obsgym import plants as _plants
+
+__all__ = ["EstimationProblem", "References", "Scales", "resolve_scenario"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Scales:
+    """Normalisation scales (physical = scale * normalised).
+
+    Attributes
+    ----------
+    x : ndarray, shape (n,)
+        State scale: square root of the time-averaged noise-driven state variance.
+    y : ndarray, shape (p,)
+        Output scale: ``sqrt(diag(C Sigma C^T + D R D^T))``.
+    u : ndarray, shape (m,)
+        Input scale: RMS of the excitation plus the feedback's share.
+    """
+
+    x: FloatArray
+    y: FloatArray
+    u: FloatArray
+
+
+@dataclass(frozen=True)
+class References:
+    """Reference quantities of a batch of episodes.
+
+    Attributes
+    ----------
+    x_hat : ndarray, shape (N, T, n)
+        The reference estimator's ``x_hat[k|k]``.
+    mse : ndarray, shape (N, T)
+        ``mse_ref[k]``: trace of the Kalman filter's ``P[k|k]``.
+    K : ndarray, shape (N, T, n, p)
+        The time-varying Kalman gains (filter form), zero on unsampled channels.
+    """
+
+    x_hat: FloatArray
+    mse: FloatArray
+    K: FloatArray
+
+
+def resolve_scenario(
+    scenario: Scenario | str | None,
+    default: str,
+    plant: Plant | str | None = None,
+    **changes: Any,
+) -> Scenario:
+    """Build the scenario of an env from its keyword arguments.
+
+    Parameters
+    ----------
+    scenario : Scenario or str or None
+        A scenario or a preset name of :mod:`obsgym.scenarios`; ``default`` if None.
+    default : str
+        Preset used when ``scenario`` is None.
+    plant : Plant or str, optional
+        Replaces the scenario's plant (a :class:`~obsgym.plants.Plant` or a
+        preset name of :mod:`obsgym.plants`). A plant with a different number
+        of outputs gets an every-step schedule unless ``schedule`` is given.
+    **changes
+        Other :class:`Scenario` fields to replace; ``None`` values are ignored.
+    """
+    if scenario is None:
+        scenario = default
+    sc = _scenarios.get(scenario) if isinstance(scenario, str) else scenario
+    if not isinstance(sc, Scenario):
+        raise TypeError(f"scenario must be a Scenario or a preset name; got {type(sc).__name__}")
+    updates = {key: val for key, val in changes.items() if val is not None}
+    if plant is not None:
+        new_plant = _plants.get(plant) if isinstance(plant, str) else plant
+        if not isinstance(new_plant, Plant):
+            raise TypeError(f"plant must be a Plant or a preset name; got {type(new_plant).__name__}")
+        updates["plant"] = new_plant
+        if "schedule" not in updates and new_plant.p != sc.sensing.p:
+            from obsgym.sensing import SensingSchedule
+
+            updates["schedule"] = SensingSchedule.every_step(new_plant.p)
+    return sc.replace(**updates) if updates else sc
+
+
+class EstimationProblem:
+    """Scales, reference estimator and ``mse_ref`` of one scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+
+    Raises
+    ------
+    NotDetectableError
+        If ``(A, C)`` is not detectable: no estimator has a bounded error.
+    """
+
+    def __init__(self, scenario: Scenario) -> None:
+        self.scenario = scenario
+        plant = scenario.plant
+        require_detectable(plant.A, plant.C, what="state estimation (the reference Kalman filter)")
+        self.plant = plant
+        self.n, self.m, self.p = plant.n, plant.m, plant.p
+        self.horizon = scenario.horizon
+        self.period = scenario.sensing.period
+        self.kalman = KalmanFilter(
+            plant.A, plant.B, plant.C, plant.Q, plant.measurement_cov, G=plant.G,
+            x0=plant.x0_mean, P0=plant.P0,
+        )
+        self.reference_runner = self._make_reference()
+        self.scales = self._scales()
+        self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+
+    # ---------------------------------------------------------------- scales
+    def _scales(self) -> Scales:
+        plant, T = self.plant, self.horizon
+        # Noise-driven covariance, averaged over the horizon from the prior:
+        # the stationary covariance when A_cl is Schur and P0 is stationary.
+        A_cl, GQG = plant.A_cl, plant.process_cov
+        P = plant.P0.copy()
+        acc = np.zeros_like(P)
+        for _ in range(T):
+            acc += P
+            P = A_cl @ P @ A_cl.T + GQG
+        Sigma = acc / T
+        x_std = np.sqrt(np.maximum(np.diag(Sigma), 1e-12))
+        y_std = np.sqrt(np.diag(plant.C @ Sigma @ plant.C.T + plant.measurement_cov))
+        probe = self.scenario.excitation.sample(np.random.default_rng(0), (4, T, plant.m))
+        u_var = np.mean(probe**2, axis=(0, 1))
+        if plant.F is not None:
+            u_var = u_var + np.diag(plant.F @ Sigma @ plant.F.T)
+        u_std = np.sqrt(np.maximum(u_var, 1e-12))
+        u_std = np.where(u_var > 1e-12, u_std, 1.0)
+        return Scales(x=x_std, y=y_std, u=u_std)
+
+    # ------------------------------------------------------------- references
+    def _make_reference(self) -> Any:
+        if self.scenario.reference == "kalman":
+            return self.kalman
+        from baselines.hinf import HinfFilter, hinf_filter
+
+        plant = self.plant
+        Bd = np.hstack([plant.G, np.zeros((plant.n, plant.r))])
+        Dd = np.hstack([np.zeros((plant.p, plant.q)), plant.D])
+        design = hinf_filter(plant.A, plant.C, Bd, Dd)
+        self.hinf_design = design
+        return HinfFilter(plant.A, plant.B, plant.C, design.L, x0=plant.x0_mean)
+
+    def covariances(self, mask: NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
+        """``mse_ref`` (T,) and ``K_ref`` (T, n, p) for one episode's masks, cached."""
+        key = np.packbits(mask).tobytes() + bytes(str(mask.shape), "ascii")
+        hit = self._cache.get(key)
+        if hit is None:
+            cov = kalman_covariances(
+                self.plant.A, self.plant.C, self.plant.Q, self.plant.measurement_cov,
+                mask, G=self.plant.G, P0=self.plant.P0,
+            )
+            hit = (np.trace(cov.P_post, axis1=-2, axis2=-1), cov.K)
+            if len(self._cache) < 256:
+                self._cache[key] = hit
+        return hit
+
+    def references(self, episode: Episode) -> References:
+        """Reference estimate, ``mse_ref`` and Kalman gains of a batch of episodes."""
+        N = episode.x.shape[0]
+        x_hat = self.reference_runner.filter(episode.y, episode.u, episode.mask)
+        mse = np.empty(episode.x.shape[:2])
+        K = np.empty(episode.x.shape[:2] + (self.n, self.p))
+        for i in range(N):
+            mse[i], K[i] = self.covariances(episode.mask[i])
+        return References(x_hat=x_hat, mse=mse, K=K)

@@ -1,0 +1,124 @@
+"""Estimate environment: the agent outputs the state estimate ``x_hat[k|k]``."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from obsgym.envs._base import SingleEnvBase
+from obsgym.envs._core import EstimateCore
+
+__all__ = ["EstimateEnv"]
+
+
+class EstimateEnv(SingleEnvBase):
+    """
+    ## Description
+
+    A discrete-time LTI plant ``x[k+1] = A x[k] + B u[k] + G w[k]`` is observed
+    through ``y[k] = S_k (C x[k] + D v[k]) + outliers``, where ``S_k`` masks the
+    sensors not sampled at step ``k`` (multirate schedules, dropout). At every
+    step the agent has seen ``y[0..k]`` and the known inputs ``u[0..k]`` and
+    outputs its estimate ``x_hat[k|k]`` of the hidden state. The action never
+    changes the plant: the whole episode is drawn at reset.
+
+    ## Action Space
+
+    ``Box(-1, 1, (n,), float32)``: the estimate in normalised units,
+    ``x_hat = action_scale * x_scale * action`` (plus the reference estimate
+    ``x_hat_ref[k]`` when ``residual=True``). ``x_scale`` is the square root of
+    the noise-driven state variance. Actions outside the box are clipped; NaN or
+    infinite actions raise ``ValueError``, a wrong shape raises ``DimensionError``.
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (history * (2 p + m) + M' + n',), float32)``. For each of the
+    last ``history`` steps, newest first: the normalised measurement
+    ``y[k] / y_scale`` (0 on unsampled channels), the sampling mask (0/1) and the
+    normalised input ``u[k] / u_scale``; steps before 0 are all zeros. Then the
+    one-hot sampling phase ``(start + k) mod M`` (only when the frame period
+    ``M > 1``) and, when ``reference_in_obs=True``, the reference estimate
+    ``x_hat_ref[k] / x_scale`` (``n' = n``). The true state is never observed.
+
+    ## Rewards
+
+    ``-||x[k] - x_hat[k|k]||^2 / mse_ref[k]``, where ``mse_ref[k]`` is the
+    trace of ``P[k|k]`` of the covariance-matched time-varying Kalman filter
+    started from the initial-state prior: an agent that matches the Kalman
+    filter earns -1 per step on average under Gaussian noise.
+
+    ## Starting State
+
+    ``x[0] ~ N(x0_mean, P0)`` of the plant; noises, inputs, masks and outliers
+    are drawn from the env's ``np_random`` at reset.
+
+    ## Episode End
+
+    Truncation after ``horizon`` steps; the episode never terminates.
+
+    ## Arguments
+
+    ``gym.make("obsgym/LTIEstimate-v0", scenario=None, plant=None, schedule=None,
+    horizon=None, process_noise=None, measurement_noise=None, outliers=None,
+    excitation=None, history=1, reference_in_obs=False, residual=False,
+    action_scale=4.0, render_mode=None)``
+
+    - ``scenario``: an :class:`obsgym.scenarios.Scenario` or a preset name.
+    - ``plant``, ``schedule``, ``horizon``, ``process_noise``,
+      ``measurement_noise``, ``outliers``, ``excitation``: replace the
+      scenario's fields (``plant`` may be a preset name of ``obsgym.plants``).
+    - ``history``: number of past steps in the observation (``1`` for recurrent policies).
+    - ``reference_in_obs``: put the reference estimate in the observation.
+    - ``residual``: the action is a correction around the reference estimate.
+    - ``action_scale``: half-width of the action box in state-scale units.
+
+    ``info`` (physical units): ``k``, ``state`` (x[k]), ``x_hat`` (the decoded
+    action), ``x_hat_ref``, ``mse_ref``, ``mask``, ``outlier`` (which samples are
+    outliers), ``disturbance`` (``[w[k], v[k]]``), ``K_ref`` (the Kalman gain)
+    and ``error_sq``. At reset the same keys describe step 0 (without ``x_hat``).
+
+    ## Version History
+
+    - v0: initial release.
+
+    ## Example
+
+    >>> import gymnasium as gym
+    >>> import numpy as np
+    >>> import obsgym  # registers the ids
+    >>> env = gym.make("obsgym/LTIEstimate-v0", history=4)
+    >>> obs, info = env.reset(seed=0)
+    >>> obs.shape, obs.dtype
+    ((12,), dtype('float32'))
+    >>> a = env.unwrapped.estimate_to_action(info["x_hat_ref"])
+    >>> obs, reward, terminated, truncated, info = env.step(a)
+    >>> bool(np.allclose(info["x_hat"], info["x_hat_ref"])), terminated, truncated
+    (True, False, False)
+    """
+
+    core_class = EstimateCore
+
+    def __init__(
+        self,
+        scenario: Any = None,
+        *,
+        history: int = 1,
+        reference_in_obs: bool = False,
+        residual: bool = False,
+        action_scale: float = 4.0,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            scenario,
+            history=history,
+            reference_in_obs=reference_in_obs,
+            residual=residual,
+            action_scale=action_scale,
+            **kwargs,
+        )
+
+    def estimate_to_action(self, x_hat: Any) -> NDArray[np.float32]:
+        """The action that makes the env score ``x_hat`` (n,) at the current step."""
+        return self.core.encode(np.asarray(x_hat, dtype=np.float64)[None])[0]

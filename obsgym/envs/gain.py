@@ -1,0 +1,118 @@
+"""Gain environment: the agent outputs the observer gain ``K_k``; the env runs the observer."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from obsgym.envs._base import SingleEnvBase
+from obsgym.envs._core import GainCore
+
+__all__ = ["GainEnv"]
+
+
+class GainEnv(SingleEnvBase):
+    """
+    ## Description
+
+    The same plants and episodes as :class:`~obsgym.envs.estimate.EstimateEnv`,
+    but the env runs the observer and the agent chooses its gain:
+
+        x_hat[k|k]   = x_hat[k|k-1] + K_k S_k (y[k] - C x_hat[k|k-1])
+        x_hat[k+1|k] = A x_hat[k|k] + B u[k]
+
+    ``S_k`` zeroes the columns of unsampled sensors. The constant policy
+    ``K_k = K_kf`` reproduces the steady-state Kalman filter and the policy
+    ``K_k = info["K_ref"]`` the time-varying one, exactly; a clever
+    time-varying policy can reject outliers (it sees the innovation first).
+
+    ## Action Space
+
+    ``Box(-1, 1, (n * p,), float32)``: the gain in normalised units, row-major
+    ``(n, p)``; ``K = diag(x_scale) (gain_scale * action) diag(1 / y_scale)``,
+    plus the reference Kalman gain ``K_ref[k]`` when ``residual=True``. Actions
+    outside the box are clipped; NaN or infinite actions raise ``ValueError``,
+    a wrong size raises ``DimensionError``. :meth:`gain_to_action` maps a
+    physical gain to its action.
+
+    ## Observation Space
+
+    ``Box(-inf, inf, (history * (2 p + n + m) + M' + n',), float32)``. For each
+    of the last ``history`` steps, newest first: the normalised innovation
+    ``(y[k] - C x_hat[k|k-1]) / y_scale`` (0 on unsampled channels), the
+    sampling mask, the normalised prior estimate ``x_hat[k|k-1] / x_scale`` and
+    the normalised input ``u[k] / u_scale``. Then the one-hot sampling phase
+    (when ``M > 1``) and, with ``reference_in_obs=True``, the reference estimate
+    ``x_hat_ref[k] / x_scale``.
+
+    ## Rewards
+
+    ``-||x[k] - x_hat[k|k]||^2 / mse_ref[k]`` as in the estimate env (-1 per
+    step on average for the Kalman filter under Gaussian noise). If the
+    estimate diverges (non-finite, or ``||(x - x_hat) / x_scale||^2 >
+    divergence_threshold``) the episode terminates with the bounded reward
+    ``-divergence_penalty * (horizon - k)``.
+
+    ## Starting State
+
+    As the estimate env; the observer starts from ``x_hat[0|-1] = x0_mean``.
+
+    ## Episode End
+
+    Termination on divergence; truncation after ``horizon`` steps.
+
+    ## Arguments
+
+    Those of :class:`~obsgym.envs.estimate.EstimateEnv` (without
+    ``action_scale``) plus ``gain_scale=2.0`` (half-width of the action box in
+    normalised gain units), ``divergence_threshold=1e6`` and
+    ``divergence_penalty=100.0``. ``info`` has the keys of the estimate env;
+    ``x_hat`` is the observer's ``x_hat[k|k]`` and ``K`` the applied gain.
+
+    ## Version History
+
+    - v0: initial release.
+
+    ## Example
+
+    >>> import gymnasium as gym
+    >>> import numpy as np
+    >>> import obsgym
+    >>> env = gym.make("obsgym/LTIGain-v0")
+    >>> obs, info = env.reset(seed=0)
+    >>> a = env.unwrapped.gain_to_action(info["K_ref"])  # the Kalman filter's own gain
+    >>> obs, reward, terminated, truncated, info = env.step(a)
+    >>> bool(np.allclose(info["x_hat"], info["x_hat_ref"]))
+    True
+    """
+
+    core_class = GainCore
+
+    def __init__(
+        self,
+        scenario: Any = None,
+        *,
+        history: int = 1,
+        reference_in_obs: bool = False,
+        residual: bool = False,
+        gain_scale: float = 2.0,
+        divergence_threshold: float = 1e6,
+        divergence_penalty: float = 100.0,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(
+            scenario,
+            history=history,
+            reference_in_obs=reference_in_obs,
+            residual=residual,
+            gain_scale=gain_scale,
+            divergence_threshold=divergence_threshold,
+            divergence_penalty=divergence_penalty,
+            **kwargs,
+        )
+
+    def gain_to_action(self, K: Any) -> NDArray[np.float32]:
+        """The action that applies the filter-form gain ``K`` (n, p) at the current step."""
+        return self.core.encode(np.asarray(K, dtype=np.float64)[None])[0]

@@ -1,0 +1,81 @@
+"""The registered environment ids and their documentation (one table, one place).
+
+``import obsgym`` calls :func:`register_envs`, which is idempotent. Each id is
+an env class plus keyword arguments: variants differ only in kwargs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+
+__all__ = ["ENV_SPECS", "EnvInfo", "env_ids", "register_envs"]
+
+
+@dataclass(frozen=True)
+class EnvInfo:
+    """Documentation of one registered id (used by ``obsgym list`` and the README)."""
+
+    id: str
+    kind: str  # "estimate" or "gain"
+    scenario: str
+    plant: str
+    sensing: str
+    noise: str
+    reference: str
+    kwargs: tuple[tuple[str, Any], ...] = ()
+
+    @property
+    def entry_point(self) -> str:
+        return {
+            "estimate": "obsgym.envs.estimate:EstimateEnv",
+            "gain": "obsgym.envs.gain:GainEnv",
+        }[self.kind]
+
+    @property
+    def vector_entry_point(self) -> str:
+        return {
+            "estimate": "obsgym.envs.vector:EstimateVectorEnv",
+            "gain": "obsgym.envs.vector:GainVectorEnv",
+        }[self.kind]
+
+
+def _pair(name: str, scenario: str, plant: str, sensing: str, noise: str, reference: str) -> list[EnvInfo]:
+    return [
+        EnvInfo(f"obsgym/{name}{kind.capitalize()}-v0", kind, scenario, plant, sensing, noise, reference,
+                (("scenario", scenario),))
+        for kind in ("estimate", "gain")
+    ]
+
+
+ENV_SPECS: tuple[EnvInfo, ...] = tuple(
+    _pair("LTI", "lti", "second_order (seed 000)", "every step", "Gaussian", "Kalman filter (time-varying)")
+    + _pair("Multirate", "multirate", "okajima_multirate (IEEE Access 2023)", "y1 /2, y2 /6 (M = 6)",
+            "Gaussian", "Kalman filter (time-varying, periodic)")
+    + _pair("Outlier", "outlier", "mcv_outlier (SICE JCMSI 2021)", "every step",
+            "uniform + scheduled and random outliers", "Kalman filter (covariance-matched)")
+    + _pair("Robust", "robust", "mass_spring_damper (ZOH 0.1 s)", "every step",
+            "bounded: uniform / sinusoid at Kalman peak / steps", "H-infinity filter")
+    + _pair("GPSWheel", "gps_wheel", "gps_wheel", "GPS /10, wheel every step", "Gaussian",
+            "Kalman filter (time-varying, periodic)")
+)
+
+
+def env_ids() -> tuple[str, ...]:
+    """Every registered obsgym id."""
+    return tuple(spec.id for spec in ENV_SPECS)
+
+
+def register_envs() -> None:
+    """Register every id of :data:`ENV_SPECS` (no-op for ids already registered)."""
+    for spec in ENV_SPECS:
+        if spec.id in gym.registry:
+            continue
+        gym.register(
+            id=spec.id,
+            entry_point=spec.entry_point,
+            vector_entry_point=spec.vector_entry_point,
+            kwargs=dict(spec.kwargs),
+        )
