@@ -242,16 +242,17 @@ def as_shape(name: str, value: Any, ndim: int) -> tuple[int, ...]:
     return tuple(int(e) for e in value)
 
 
-def as_mask(name: str, value: ArrayLike, shape: tuple[int | None, ...] | None = None) -> NDArray[np.bool_]:
+def as_mask(
+    name: str, value: ArrayLike, shape: tuple[int | None, ...] | None = None
+) -> NDArray[np.bool_]:
     """Validate a sampling mask: booleans (or 0/1 numbers), optionally of a given shape.
 
     ``None`` entries of ``shape`` accept any size. True (1) means "sampled".
     """
     arr = np.asarray(value)
     if arr.dtype != np.bool_:
-        if not (np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)) or not np.all(
-            (arr == 0) | (arr == 1)
-        ):
+        numeric = np.issubdtype(arr.dtype, np.integer) or np.issubdtype(arr.dtype, np.floating)
+        if not numeric or not np.all((arr == 0) | (arr == 1)):
             raise ValueError(f"{name} must hold booleans (or 0/1); got {describe(value)}")
         arr = arr.astype(bool)
     if shape is not None:
@@ -276,7 +277,10 @@ def as_sample(
     u : ndarray, shape (m,)
     mask : ndarray of bool, shape (p,)
     """
-    mask_arr = np.ones(p, dtype=bool) if mask is None else as_mask("mask", np.reshape(mask, -1), (p,))
+    if mask is None:
+        mask_arr = np.ones(p, dtype=bool)
+    else:
+        mask_arr = as_mask("mask", np.reshape(mask, -1), (p,))
     try:
         y_arr = np.array(y, dtype=np.float64).reshape(-1)
     except (TypeError, ValueError) as exc:

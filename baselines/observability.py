@@ -118,7 +118,7 @@ def is_observable(A: ArrayLike, C: ArrayLike, tol: float | None = None) -> bool:
     """
     O = observability_matrix(A, C)
     n = O.shape[1]
-    sigma = np.linalg.svd(O, compute_uv=False)
+    sigma = np.linalg.svd(O, compute_uv=False).astype(np.float64)
     return int(np.sum(sigma > _rank_tol(sigma, O.shape, tol))) == n
 
 
@@ -170,7 +170,8 @@ def unobservable_eigenvalues(A: ArrayLike, C: ArrayLike, tol: float | None = Non
     A_arr, C_arr = _pair(A, C)
     n = A_arr.shape[0]
     if tol is None:
-        scale = max(1.0, float(np.linalg.norm(A_arr, 2)), float(np.linalg.norm(C_arr, 2)) if C_arr.size else 0.0)
+        c_norm = float(np.linalg.norm(C_arr, 2)) if C_arr.size else 0.0
+        scale = max(1.0, float(np.linalg.norm(A_arr, 2)), c_norm)
         tol = _SQRT_EPS * scale
     eye = np.eye(n)
     bad: list[complex] = []
@@ -215,7 +216,9 @@ def is_detectable(A: ArrayLike, C: ArrayLike, tol: float | None = None) -> bool:
     return _unstable(unobservable_eigenvalues(A, C, tol)).size == 0
 
 
-def uncontrollable_eigenvalues(A: ArrayLike, B: ArrayLike, tol: float | None = None) -> ComplexArray:
+def uncontrollable_eigenvalues(
+    A: ArrayLike, B: ArrayLike, tol: float | None = None
+) -> ComplexArray:
     """Eigenvalues of ``A`` that fail the PBH test ``rank [lambda I - A, B] = n``.
 
     By duality, the unobservable eigenvalues of ``(A^T, B^T)``.
@@ -263,7 +266,9 @@ def _format_eigs(lam: ComplexArray) -> str:
     return "[" + ", ".join(parts) + "]"
 
 
-def require_observable(A: ArrayLike, C: ArrayLike, what: str = "", tol: float | None = None) -> None:
+def require_observable(
+    A: ArrayLike, C: ArrayLike, what: str = "", tol: float | None = None
+) -> None:
     """Raise :class:`~baselines.errors.NotObservableError` unless ``(A, C)`` is observable.
 
     Parameters
@@ -283,10 +288,11 @@ def require_observable(A: ArrayLike, C: ArrayLike, what: str = "", tol: float | 
 
     Examples
     --------
-    >>> require_observable([[0.5, 0.0], [0.0, 2.0]], [[0.0, 1.0]], "for pole placement")
-    Traceback (most recent call last):
-    ...
-    baselines.errors.NotObservableError: (A, C) must be observable for pole placement; got unobservable eigenvalue(s) [0.5]
+    >>> try:
+    ...     require_observable([[0.5, 0.0], [0.0, 2.0]], [[0.0, 1.0]], "for pole placement")
+    ... except NotObservableError as exc:
+    ...     print(exc, exc.eigenvalues)
+    (A, C) must be observable for pole placement; got unobservable eigenvalue(s) [0.5] ((0.5+0j),)
     """
     A_arr, C_arr = _pair(A, C)
     if is_observable(A_arr, C_arr, tol):
@@ -306,7 +312,9 @@ def require_observable(A: ArrayLike, C: ArrayLike, what: str = "", tol: float | 
     )
 
 
-def require_detectable(A: ArrayLike, C: ArrayLike, what: str = "", tol: float | None = None) -> None:
+def require_detectable(
+    A: ArrayLike, C: ArrayLike, what: str = "", tol: float | None = None
+) -> None:
     """Raise :class:`~baselines.errors.NotDetectableError` unless ``(A, C)`` is detectable.
 
     Parameters
@@ -326,10 +334,11 @@ def require_detectable(A: ArrayLike, C: ArrayLike, what: str = "", tol: float | 
 
     Examples
     --------
-    >>> require_detectable([[0.5, 0.0], [0.0, 2.0]], [[1.0, 0.0]])
-    Traceback (most recent call last):
-    ...
-    baselines.errors.NotDetectableError: (A, C) must be detectable; got unobservable eigenvalue(s) with |lambda| >= 1 [2]
+    >>> try:
+    ...     require_detectable([[0.5, 0.0], [0.0, 2.0]], [[1.0, 0.0]])
+    ... except NotDetectableError as exc:
+    ...     print(exc)
+    (A, C) must be detectable; got unobservable eigenvalue(s) with |lambda| >= 1 [2]
     """
     lam = _unstable(unobservable_eigenvalues(A, C, tol))
     if lam.size:

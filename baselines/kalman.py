@@ -1,0 +1,785 @@
+"""Kalman filters: time-varying, steady-state and periodic (multirate).
+
+Plant and noise model (``algorithms.md`` section 3)::
+
+    x[k+1] = A x[k] + B u[k] + G w[k],   w ~ N(0, Q)
+    y[k]   = C x[k] + v[k],              v ~ N(0, R),   R > 0
+
+Recursion (step ``k`` first updates with ``y[k]``, then predicts with ``u[k]``)::
+
+    S = C P[k|k-1] C^T + R,   K = P[k|k-1] C^T S^-1
+    x_hat[k|k] = x_hat[k|k-1] + K (y[k] - C x_hat[k|k-1])
+    P[k|k]     = (I - K C) P[k|k-1] (I - K C)^T + K R K^T       (Joseph form)
+    x_hat[k+1|k] = A x_hat[k|k] + B u[k],   P[k+1|k] = A P[k|k] A^T + G Q G^T
+
+with ``x_hat[0|-1] = x0`` (zeros) and ``P[0|-1] = P0`` (identity) by default.
+
+Gains. ``K`` is the **filter-form** gain (it forms ``x_hat[k|k]``) and ``L = A K``
+the **predictor-form** gain of ``x_hat[k+1|k] = A x_hat[k|k-1] + B u[k] + L (y[k] -
+C x_hat[k|k-1])`` (the one python-control's ``dlqe`` returns). Designs hold both.
+
+Missing channels. With ``S_k = diag(mask[k])`` only the active rows of ``C`` and
+the active block of ``R`` enter the update; only the active block of the
+innovation covariance is inverted and the gain columns of inactive channels are
+exactly zero. No active channel means no update. The batch filter does the same
+in one batched solve, ``S_m = M S M + (I - M)``, ``K = P C^T M S_m^-1 M``, which
+equals the active-block formula because ``S_m`` is block diagonal with blocks
+``S_aa`` and ``I``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from baselines._validation import (
+    as_covariance,
+    as_mask,
+    as_matrix,
+    as_positive_float,
+    as_positive_int,
+    as_sample,
+    as_square,
+    as_vector,
+)
+from baselines.errors import InfeasibleDesignError, NotDetectableError
+from baselines.luenberger import GainObserver
+from baselines.observability import (
+    UNIT_CIRCLE_TOL,
+    require_detectable,
+    uncontrollable_eigenvalues,
+    unobservable_eigenvalues,
+)
+from baselines.protocol import as_episode_batch
+
+__all__ = [
+    "KalmanDesign",
+    "KalmanFilter",
+    "KalmanFilterResult",
+    "PeriodicKalmanDesign",
+    "PeriodicKalmanFilter",
+    "SteadyStateKalmanFilter",
+    "kalman_steady_state",
+    "periodic_kalman",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+
+def _frozen(*arrays: NDArray[np.generic]) -> None:
+    for arr in arrays:
+        arr.setflags(write=False)
+
+
+def _format_eigs(lam: NDArray[np.complex128]) -> str:
+    parts = []
+    for z in lam:
+        parts.append(f"{z.real:.6g}" if abs(z.imag) <= 1e-12 else f"{z.real:.6g}{z.imag:+.6g}j")
+    return "[" + ", ".join(parts) + "]"
+
+
+# ----------------------------------------------------------------------------- model
+
+
+@dataclass(frozen=True, eq=False)
+class _NoiseModel:
+    A: FloatArray
+    C: FloatArray
+    G: FloatArray
+    Q: FloatArray
+    R: FloatArray
+    W: FloatArray  # G Q G^T
+
+
+def _noise_model(
+    A: ArrayLike, C: ArrayLike, Q: ArrayLike, R: ArrayLike, G: ArrayLike | None
+) -> _NoiseModel:
+    A_arr = as_square("A", A)
+    n = A_arr.shape[0]
+    C_arr = as_matrix("C", C, (None, n))
+    p = C_arr.shape[0]
+    G_arr = np.eye(n) if G is None else as_matrix("G", G, (n, None))
+    Q_arr = as_covariance("Q", Q, G_arr.shape[1])
+    R_arr = as_covariance("R", R, p, definite=True)
+    W = G_arr @ Q_arr @ G_arr.T
+    W = 0.5 * (W + W.T)
+    model = _NoiseModel(A_arr, C_arr, G_arr, Q_arr, R_arr, W)
+    _frozen(A_arr, C_arr, G_arr, Q_arr, R_arr, W)
+    return model
+
+
+def _psd_sqrt(Q: FloatArray) -> FloatArray:
+    eig, vec = np.linalg.eigh(Q)
+    return (vec * np.sqrt(np.clip(eig, 0.0, None))) @ vec.T
+
+
+def _require_stabilizable(model: _NoiseModel, what: str) -> None:
+    lam = uncontrollable_eigenvalues(model.A, model.G @ _psd_sqrt(model.Q))
+    lam = lam[np.abs(lam) >= 1.0 - UNIT_CIRCLE_TOL]
+    if lam.size:
+        raise ValueError(
+            f"(A, G Q^1/2) must be stabilisable {what}; got uncontrollable eigenvalue(s) "
+            f"with |lambda| >= 1 {_format_eigs(lam)} (no process noise excites them)"
+        )
+
+
+def _active_update(
+    P: FloatArray, C: FloatArray, R: FloatArray, mask: BoolArray
+) -> tuple[FloatArray, FloatArray]:
+    """Measurement update of the covariance on the active channels only.
+
+    Returns the filter gain ``K`` (n, p), zero columns on inactive channels,
+    and the Joseph-form ``P[k|k]`` (n, n).
+    """
+    n, p = P.shape[0], C.shape[0]
+    K = np.zeros((n, p))
+    active = np.flatnonzero(mask)
+    if active.size == 0:
+        return K, P.copy()
+    C_a = C[active]
+    PCt = P @ C_a.T
+    S = C_a @ PCt + R[np.ix_(active, active)]
+    K[:, active] = np.linalg.solve(S, PCt.T).T
+    IKC = np.eye(n) - K @ C
+    P_post = IKC @ P @ IKC.T + K @ R @ K.T
+    return K, 0.5 * (P_post + P_post.T)
+
+
+def _masked_update_batch(
+    P: FloatArray, C: FloatArray, R: FloatArray, mask: BoolArray
+) -> tuple[FloatArray, FloatArray]:
+    """Batched masked update: ``P`` (N, n, n), ``R`` (p, p) or (N, p, p), ``mask`` (N, p).
+
+    Uses ``S_m = M S M + (I - M)`` and ``K = P C^T M S_m^-1 M``; returns ``K``
+    (N, n, p) with exactly zero inactive columns and ``P[k|k]`` (N, n, n).
+    """
+    n, p = P.shape[-1], C.shape[0]
+    Mf = mask.astype(np.float64)
+    PCt = P @ C.T  # (N, n, p)
+    S = np.einsum("ij,njk->nik", C, PCt) + R
+    S_m = Mf[:, :, None] * S * Mf[:, None, :] + np.eye(p) * (1.0 - Mf)[:, None, :]
+    Kt = np.linalg.solve(S_m, Mf[:, :, None] * np.swapaxes(PCt, 1, 2))  # (N, p, n)
+    K = np.swapaxes(Kt * Mf[:, :, None], 1, 2)
+    IKC = np.eye(n) - K @ C
+    P_post = IKC @ P @ np.swapaxes(IKC, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)
+    return K, 0.5 * (P_post + np.swapaxes(P_post, 1, 2))
+
+
+# ----------------------------------------------------------------------------- steady state
+
+
+@dataclass(frozen=True, eq=False)
+class KalmanDesign:
+    """Steady-state Kalman filter design.
+
+    Attributes
+    ----------
+    K : ndarray, shape (n, p)
+        Filter-form gain: ``x_hat[k|k] = x_hat[k|k-1] + K (y[k] - C x_hat[k|k-1])``.
+    L : ndarray, shape (n, p)
+        Predictor-form gain ``A K`` (python-control ``dlqe``'s ``L``).
+    P_prior : ndarray, shape (n, n)
+        Stabilising DARE solution, the steady ``P[k|k-1]`` (``dlqe``'s ``P``).
+    P_post : ndarray, shape (n, n)
+        Steady ``P[k|k] = (I - K C) P_prior``.
+    mse : float
+        ``trace(P_post)``, the steady MMSE of ``x_hat[k|k]``.
+    poles : ndarray of complex, shape (n,)
+        Eigenvalues of ``A - L C`` (error dynamics of the prediction).
+    form : str
+        ``"filter"``: the runner applies ``K``.
+    """
+
+    K: FloatArray
+    L: FloatArray
+    P_prior: FloatArray
+    P_post: FloatArray
+    mse: float
+    poles: NDArray[np.complex128]
+    form: str = "filter"
+
+
+def kalman_steady_state(
+    A: ArrayLike, C: ArrayLike, Q: ArrayLike, R: ArrayLike, G: ArrayLike | None = None
+) -> KalmanDesign:
+    """Steady-state (stationary) Kalman filter from the discrete algebraic Riccati equation.
+
+    ``P_prior = solve_discrete_are(A^T, C^T, G Q G^T, R)``, ``K = P_prior C^T
+    (C P_prior C^T + R)^-1``, ``L = A K``, ``P_post`` by the Joseph form.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    C : array_like, shape (p, n)
+    Q : array_like, shape (q, q)
+        Process-noise covariance (positive semidefinite); ``q = n`` without ``G``.
+    R : array_like, shape (p, p)
+        Measurement-noise covariance (positive definite).
+    G : array_like, shape (n, q), optional
+        Process-noise input matrix (identity by default).
+
+    Returns
+    -------
+    KalmanDesign
+
+    Raises
+    ------
+    NotDetectableError
+        ``(A, C)`` not detectable.
+    ValueError
+        ``(A, G Q^1/2)`` not stabilisable (the message names the modes), ``R``
+        not positive definite, ``Q`` not positive semidefinite.
+    DimensionError
+        Wrong shapes.
+
+    Examples
+    --------
+    >>> d = kalman_steady_state([[0.9]], [[1.0]], [[0.1]], [[1.0]])
+    >>> round(float(d.P_prior[0, 0]), 10), round(float(d.L[0, 0]), 10)
+    (0.2744135251, 0.1937928056)
+    """
+    model = _noise_model(A, C, Q, R, G)
+    what = "for the steady-state Kalman filter"
+    require_detectable(model.A, model.C, what)
+    _require_stabilizable(model, what)
+    try:
+        P = scipy.linalg.solve_discrete_are(model.A.T, model.C.T, model.W, model.R)
+    except (np.linalg.LinAlgError, ValueError) as exc:  # pragma: no cover - excluded by the checks
+        raise InfeasibleDesignError(
+            f"the discrete algebraic Riccati equation must have a stabilising solution; got {exc}",
+            status="dare_failed",
+        ) from exc
+    P = 0.5 * (P + P.T)
+    n, p = model.C.shape[1], model.C.shape[0]
+    K, P_post = _active_update(P, model.C, model.R, np.ones(p, dtype=bool))
+    L = model.A @ K
+    poles = np.linalg.eigvals(model.A - L @ model.C).astype(np.complex128)
+    radius = float(np.max(np.abs(poles))) if n else 0.0
+    if radius >= 1.0:  # pragma: no cover - guaranteed by detectability + stabilisability
+        raise InfeasibleDesignError(
+            "A - L C must be Schur for the steady-state Kalman filter; "
+            f"got spectral radius {radius:.6g}",
+            status="not_stabilising",
+        )
+    _frozen(K, L, P, P_post, poles)
+    return KalmanDesign(
+        K=K, L=L, P_prior=P, P_post=P_post, mse=float(np.trace(P_post)), poles=poles
+    )
+
+
+# ----------------------------------------------------------------------------- periodic
+
+
+@dataclass(frozen=True, eq=False)
+class PeriodicKalmanDesign:
+    """Periodic (multirate) Kalman filter design for an ``M``-periodic sampling schedule.
+
+    Phase ``j`` uses the active channels ``masks[j]``; every array's first axis
+    is the phase.
+
+    Attributes
+    ----------
+    K : ndarray, shape (M, n, p)
+        Filter-form gains, exactly zero columns on inactive channels.
+    L : ndarray, shape (M, n, p)
+        Predictor-form gains ``L_j = A K_j``.
+    P_prior, P_post : ndarray, shape (M, n, n)
+        Periodic ``P[k|k-1]`` and ``P[k|k]`` at phase ``j``.
+    mse : float
+        Mean over the period of ``trace(P_post[j])``.
+    mse_per_phase : ndarray, shape (M,)
+        ``trace(P_post[j])``.
+    masks : ndarray of bool, shape (M, p)
+    iterations : int
+        Periods of the Riccati recursion run until convergence.
+    form : str
+        ``"filter"``.
+    """
+
+    K: FloatArray
+    L: FloatArray
+    P_prior: FloatArray
+    P_post: FloatArray
+    mse: float
+    mse_per_phase: FloatArray
+    masks: BoolArray
+    iterations: int
+    form: str = "filter"
+
+
+def _require_periodic_detectable(model: _NoiseModel, masks: BoolArray) -> None:
+    """Detectability of ``(A, S_k C)`` via the lifted pair ``(A^M, [S_0 C; S_1 C A; ...])``."""
+    M = masks.shape[0]
+    blocks, Ak = [], np.eye(model.A.shape[0])
+    for j in range(M):
+        blocks.append(model.C * masks[j][:, None] @ Ak)
+        Ak = model.A @ Ak
+    mu = unobservable_eigenvalues(Ak, np.vstack(blocks))
+    mu = mu[np.abs(mu) >= 1.0 - UNIT_CIRCLE_TOL]
+    if mu.size:
+        lam = np.linalg.eigvals(model.A).astype(np.complex128)
+        named = lam[[bool(np.min(np.abs(z**M - mu)) <= 1e-6 * max(1.0, abs(z) ** M)) for z in lam]]
+        raise NotDetectableError(
+            "(A, S_k C) must be detectable over the sampling period for the periodic Kalman "
+            f"filter; got unobservable eigenvalue(s) with |lambda| >= 1 {_format_eigs(named)}",
+            tuple(complex(z) for z in named),
+        )
+
+
+def periodic_kalman(
+    A: ArrayLike,
+    C: ArrayLike,
+    Q: ArrayLike,
+    R: ArrayLike,
+    masks: ArrayLike,
+    G: ArrayLike | None = None,
+    tol: float = 1e-12,
+    max_iter: int = 10_000,
+) -> PeriodicKalmanDesign:
+    """Periodic Kalman filter of a multirate schedule by iterating the Riccati recursion.
+
+    Starting from ``P[0|-1] = 0`` the recursion with the phase-``j`` updates on
+    the active channels only is run period by period until ``P[0|-1]`` changes
+    by at most ``tol`` (relative, max-norm) over one period; the converged
+    ``M``-periodic sequence gives the gains. It converges when the periodic
+    system is detectable and ``(A, G Q^1/2)`` is stabilisable, which are checked
+    first.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    C : array_like, shape (p, n)
+    Q : array_like, shape (q, q)
+    R : array_like, shape (p, p)
+        Positive definite; only the active blocks are used.
+    masks : array_like of bool, shape (M, p)
+        ``masks[j]`` are the channels sampled at phase ``j`` (steps ``k`` with
+        ``k mod M == j``).
+    G : array_like, shape (n, q), optional
+    tol : float
+        Relative convergence tolerance.
+    max_iter : int
+        Maximum number of periods.
+
+    Returns
+    -------
+    PeriodicKalmanDesign
+
+    Raises
+    ------
+    NotDetectableError
+        The periodic pair is not detectable (the message names the modes).
+    ValueError
+        ``(A, G Q^1/2)`` not stabilisable, bad covariances.
+    InfeasibleDesignError
+        No convergence within ``max_iter`` periods (status ``"max_iter"``).
+
+    Examples
+    --------
+    >>> d = periodic_kalman([[0.9]], [[1.0]], [[0.1]], [[1.0]], [[True], [False]])
+    >>> d.K[1]  # no sample at phase 1
+    array([[0.]])
+    >>> bool(d.mse_per_phase[1] > d.mse_per_phase[0])
+    True
+    """
+    model = _noise_model(A, C, Q, R, G)
+    n, p = model.C.shape[1], model.C.shape[0]
+    mask_arr = as_mask("masks", masks, (None, p))
+    M = mask_arr.shape[0]
+    if M == 0:
+        raise ValueError(f"masks must hold at least one phase; got shape {mask_arr.shape}")
+    tol = as_positive_float("tol", tol)
+    max_iter = as_positive_int("max_iter", max_iter)
+    _require_periodic_detectable(model, mask_arr)
+    _require_stabilizable(model, "for the periodic Kalman filter")
+
+    def one_period(P0: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        Ks, Pri, Pos = np.empty((M, n, p)), np.empty((M, n, n)), np.empty((M, n, n))
+        P = P0
+        for j in range(M):
+            Pri[j] = P
+            Ks[j], Pos[j] = _active_update(P, model.C, model.R, mask_arr[j])
+            P = model.A @ Pos[j] @ model.A.T + model.W
+            P = 0.5 * (P + P.T)
+        return Ks, Pri, Pos, P
+
+    P = np.zeros((n, n))
+    iterations, converged = 0, False
+    while iterations < max_iter and not converged:
+        *_, P_next = one_period(P)
+        iterations += 1
+        delta = float(np.max(np.abs(P_next - P)))
+        scale = float(np.max(np.abs(P_next)))
+        converged = delta <= tol * scale
+        P = P_next
+    if not converged:
+        raise InfeasibleDesignError(
+            "the periodic Riccati recursion must converge; got a relative change "
+            f"{delta / max(scale, np.finfo(np.float64).tiny):.3g} > tol = {tol:.3g} after "
+            f"max_iter = {max_iter} periods (the periodic system is likely not detectable "
+            "or not stabilisable, or converges slowly: raise max_iter or tol)",
+            status="max_iter",
+        )
+    K, P_prior, P_post, _ = one_period(P)
+    L = np.einsum("ij,mjk->mik", model.A, K)
+    mse_phase = np.trace(P_post, axis1=1, axis2=2).copy()
+    mask_copy = mask_arr.copy()
+    _frozen(K, L, P_prior, P_post, mse_phase)
+    mask_copy.setflags(write=False)
+    return PeriodicKalmanDesign(
+        K=K,
+        L=L,
+        P_prior=P_prior,
+        P_post=P_post,
+        mse=float(np.mean(mse_phase)),
+        mse_per_phase=mse_phase,
+        masks=mask_copy,
+        iterations=iterations,
+    )
+
+
+# ----------------------------------------------------------------------------- runners
+
+
+@dataclass(frozen=True, eq=False)
+class KalmanFilterResult:
+    """Estimates and covariances of :meth:`KalmanFilter.filter` (``return_covariances=True``).
+
+    Shapes are given for a batch; an unbatched call drops the leading ``N``.
+    When every episode shares one mask sequence the covariances are computed
+    once and broadcast (read-only views).
+
+    Attributes
+    ----------
+    x_post : ndarray, shape (N, T, n)
+        ``x_hat[k|k]``.
+    x_prior : ndarray, shape (N, T, n)
+        ``x_hat[k|k-1]``.
+    P_post, P_prior : ndarray, shape (N, T, n, n)
+        ``P[k|k]`` and ``P[k|k-1]``.
+    mse : ndarray, shape (N, T)
+        ``trace(P[k|k])``, the MMSE of ``x_hat[k|k]``.
+    mse_prior : ndarray, shape (N, T)
+        ``trace(P[k|k-1])``.
+    """
+
+    x_post: FloatArray
+    x_prior: FloatArray
+    P_post: FloatArray
+    P_prior: FloatArray
+    mse: FloatArray
+    mse_prior: FloatArray
+
+
+class KalmanFilter:
+    """Time-varying Kalman filter (Joseph form) with missing-channel masks.
+
+    filterpy vocabulary: :meth:`predict` and :meth:`update` (``update(None)``
+    is a missing sample); the protocol of :mod:`baselines.protocol`:
+    :meth:`reset`, :meth:`step` returning ``x_hat[k|k]`` and the batch
+    :meth:`filter`.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    C : array_like, shape (p, n)
+    Q : array_like, shape (q, q)
+        Process-noise covariance (PSD), entering as ``G Q G^T``.
+    R : array_like, shape (p, p)
+        Measurement-noise covariance (positive definite).
+    G : array_like, shape (n, q), optional
+        Process-noise input (identity by default).
+    x0 : array_like, shape (n,), optional
+        ``x_hat[0|-1]`` (zeros by default).
+    P0 : array_like, shape (n, n), optional
+        ``P[0|-1]`` (identity by default).
+
+    Attributes
+    ----------
+    x, P : ndarray
+        Current estimate and covariance (prior after :meth:`predict`,
+        posterior after :meth:`update`).
+    x_prior, P_prior, x_post, P_post : ndarray
+        Last prior and posterior (filterpy names).
+    K : ndarray, shape (n, p)
+        Last filter gain (zero columns on missing channels).
+
+    Examples
+    --------
+    >>> kf = KalmanFilter([[0.9]], [[0.0]], [[1.0]], [[0.1]], [[1.0]], P0=[[10.0]])
+    >>> kf.update([1.0])
+    >>> round(float(kf.A[0, 0] * kf.K[0, 0]), 10)  # predictor gain A K
+    0.8181818182
+    >>> kf.predict()
+    >>> round(float(kf.P[0, 0]), 10)
+    0.8363636364
+    """
+
+    form = "filter"
+
+    def __init__(
+        self,
+        A: ArrayLike,
+        B: ArrayLike,
+        C: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
+        G: ArrayLike | None = None,
+        x0: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
+    ) -> None:
+        model = _noise_model(A, C, Q, R, G)
+        self.A, self.C, self.G, self.Q, self.R, self.W = (
+            model.A,
+            model.C,
+            model.G,
+            model.Q,
+            model.R,
+            model.W,
+        )
+        self.n, self.p = self.C.shape[1], self.C.shape[0]
+        self.B = as_matrix("B", B, (self.n, None))
+        self.m = self.B.shape[1]
+        self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
+        self.P0 = np.eye(self.n) if P0 is None else as_covariance("P0", P0, self.n)
+        _frozen(self.B, self.x0, self.P0)
+        self._cov_cache: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self.reset()
+
+    # -- filterpy-style interface
+    def reset(self) -> None:
+        """Return to ``x_hat[0|-1] = x0``, ``P[0|-1] = P0``."""
+        self.x = self.x0.copy()
+        self.P = self.P0.copy()
+        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+        self.x_post, self.P_post = self.x.copy(), self.P.copy()
+        self.K = np.zeros((self.n, self.p))
+        self.k = 0
+
+    def predict(self, u: ArrayLike | None = None) -> None:
+        """Time update: ``x = A x + B u``, ``P = A P A^T + G Q G^T``."""
+        u_arr = np.zeros(self.m) if u is None else as_vector("u", u, self.m)
+        self.x = self.A @ self.x + self.B @ u_arr
+        P = self.A @ self.P @ self.A.T + self.W
+        self.P = 0.5 * (P + P.T)
+        self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
+
+    def update(self, y: ArrayLike | None, mask: ArrayLike | None = None) -> None:
+        """Measurement update with ``y`` on the channels of ``mask``; ``None`` = missing sample."""
+        if y is None:
+            self.K = np.zeros((self.n, self.p))
+        else:
+            y_arr, _, mask_arr = as_sample(y, None, mask, self.p, 0)
+            self._update(y_arr, mask_arr)
+        self.x_post, self.P_post = self.x.copy(), self.P.copy()
+
+    def _update(self, y: FloatArray, mask: BoolArray) -> None:
+        self.K, P_post = _active_update(self.P, self.C, self.R, mask)
+        self.x = self.x + self.K @ (y - self.C @ self.x)
+        self.P = P_post
+
+    # -- protocol
+    def step(
+        self, y: ArrayLike | None, u: ArrayLike | None = None, mask: ArrayLike | None = None
+    ) -> FloatArray:
+        """Update with ``y[k]``, return ``x_hat[k|k]`` (shape (n,)), then predict with ``u[k]``."""
+        self.update(y, mask)
+        x_post = self.x.copy()
+        self.predict(u)
+        self.k += 1
+        return x_post
+
+    def _covariance_sequence(self, masks: BoolArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Gains (T, n, p), ``P[k|k-1]`` and ``P[k|k]`` (T, n, n) for one mask sequence (cached)."""
+        key = masks.tobytes() + masks.shape[0].to_bytes(8, "little")
+        hit = self._cov_cache.get(key)
+        if hit is not None:
+            return hit
+        T = masks.shape[0]
+        Ks = np.empty((T, self.n, self.p))
+        P_pri, P_pos = np.empty((T, self.n, self.n)), np.empty((T, self.n, self.n))
+        P = self.P0.copy()
+        for t in range(T):
+            P_pri[t] = P
+            Ks[t], P_pos[t] = _active_update(P, self.C, self.R, masks[t])
+            P = self.A @ P_pos[t] @ self.A.T + self.W
+            P = 0.5 * (P + P.T)
+        _frozen(Ks, P_pri, P_pos)
+        if len(self._cov_cache) >= 8:
+            self._cov_cache.pop(next(iter(self._cov_cache)))
+        self._cov_cache[key] = (Ks, P_pri, P_pos)
+        return Ks, P_pri, P_pos
+
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_covariances: bool = False,
+    ) -> FloatArray | KalmanFilterResult:
+        """Filter episodes from ``(x0, P0)``, vectorised over the batch (step state untouched).
+
+        Parameters
+        ----------
+        ys : array_like, shape (T, p) or (N, T, p)
+        us : array_like, shape (T, m) or (N, T, m), optional
+        masks : array_like of bool, shape (T, p) or (N, T, p), optional
+        return_covariances : bool
+            Return a :class:`KalmanFilterResult` instead of the estimates.
+
+        Returns
+        -------
+        x_hats : ndarray, shape (T, n) or (N, T, n)
+            ``x_hat[k|k]``; or a :class:`KalmanFilterResult`.
+
+        Notes
+        -----
+        When all episodes share the mask sequence (the usual case: one
+        schedule), the covariance recursion runs once (and is cached per
+        mask sequence) and only the state recursion is batched; otherwise the
+        covariances are propagated per episode with a batched masked solve.
+        """
+        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
+        N, T, _ = y_arr.shape
+        x_post = np.empty((N, T, self.n))
+        x_prior = np.empty((N, T, self.n))
+        x = np.broadcast_to(self.x0, (N, self.n)).copy()
+        shared = bool(np.all(mask_arr == mask_arr[:1]))
+        if shared:
+            Ks, P_pri_seq, P_pos_seq = self._covariance_sequence(np.ascontiguousarray(mask_arr[0]))
+            for t in range(T):
+                x_prior[:, t] = x
+                x = x + (y_arr[:, t] - x @ self.C.T) @ Ks[t].T
+                x_post[:, t] = x
+                x = x @ self.A.T + u_arr[:, t] @ self.B.T
+            P_pri = np.broadcast_to(P_pri_seq, (N, T, self.n, self.n))
+            P_pos = np.broadcast_to(P_pos_seq, (N, T, self.n, self.n))
+        else:
+            P_pri_w = np.empty((N, T, self.n, self.n))
+            P_pos_w = np.empty((N, T, self.n, self.n))
+            P = np.broadcast_to(self.P0, (N, self.n, self.n)).copy()
+            for t in range(T):
+                x_prior[:, t] = x
+                P_pri_w[:, t] = P
+                K, P_post = _masked_update_batch(P, self.C, self.R, mask_arr[:, t])
+                innovation = (y_arr[:, t] - x @ self.C.T) * mask_arr[:, t]
+                x = x + np.einsum("nij,nj->ni", K, innovation)
+                x_post[:, t] = x
+                P_pos_w[:, t] = P_post
+                x = x @ self.A.T + u_arr[:, t] @ self.B.T
+                P = self.A @ P_post @ self.A.T + self.W
+                P = 0.5 * (P + np.swapaxes(P, 1, 2))
+            P_pri, P_pos = P_pri_w, P_pos_w
+        if not return_covariances:
+            return x_post if batched else x_post[0]
+        mse = np.trace(P_pos, axis1=-2, axis2=-1)
+        mse_prior = np.trace(P_pri, axis1=-2, axis2=-1)
+        if not batched:
+            x_post, x_prior, P_pos, P_pri = x_post[0], x_prior[0], P_pos[0], P_pri[0]
+            mse, mse_prior = mse[0], mse_prior[0]
+        return KalmanFilterResult(
+            x_post=x_post,
+            x_prior=x_prior,
+            P_post=P_pos,
+            P_prior=P_pri,
+            mse=mse,
+            mse_prior=mse_prior,
+        )
+
+
+class SteadyStateKalmanFilter(GainObserver):
+    """Constant-gain (stationary) Kalman filter; design by :func:`kalman_steady_state`.
+
+    Runs ``x_hat[k|k] = x_hat[k|k-1] + K S_k (y[k] - C x_hat[k|k-1])``,
+    ``x_hat[k+1|k] = A x_hat[k|k] + B u[k]`` (an unsampled channel gets no
+    correction: the optimal time-varying filter for dropouts is
+    :class:`KalmanFilter`).
+
+    Parameters
+    ----------
+    A, B, C, Q, R, G
+        As in :class:`KalmanFilter`.
+    x0 : array_like, shape (n,), optional
+        ``x_hat[0|-1]`` (zeros by default).
+
+    Attributes
+    ----------
+    design : KalmanDesign
+    K, L : ndarray, shape (n, p)
+        Filter- and predictor-form gains.
+
+    Examples
+    --------
+    >>> kf = SteadyStateKalmanFilter([[0.9]], [[1.0]], [[1.0]], [[0.1]], [[1.0]])
+    >>> round(float(kf.L[0, 0]), 10)
+    0.1937928056
+    """
+
+    def __init__(
+        self,
+        A: ArrayLike,
+        B: ArrayLike,
+        C: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
+        G: ArrayLike | None = None,
+        x0: ArrayLike | None = None,
+    ) -> None:
+        self.design = kalman_steady_state(A, C, Q, R, G)
+        super().__init__(A, B, C, self.design.K, x0, form="filter")
+        self.K = self.design.K
+        self.L = self.design.L
+
+
+class PeriodicKalmanFilter(GainObserver):
+    """Periodic-gain (multirate) Kalman filter; design by :func:`periodic_kalman`.
+
+    Step ``k`` uses the phase ``j = (phase + k) mod M`` gain ``K_j`` (and the
+    runtime mask, which zeroes the columns of unsampled channels).
+
+    Parameters
+    ----------
+    A, B, C, Q, R, G
+        As in :class:`KalmanFilter`.
+    masks : array_like of bool, shape (M, p)
+        The periodic schedule (see :func:`periodic_kalman`).
+    x0 : array_like, shape (n,), optional
+        ``x_hat[0|-1]`` (zeros by default).
+    phase : int
+        Phase of step 0 (default 0).
+    tol, max_iter
+        Passed to :func:`periodic_kalman`.
+
+    Attributes
+    ----------
+    design : PeriodicKalmanDesign
+
+    Examples
+    --------
+    >>> kf = PeriodicKalmanFilter([[0.9]], [[1.0]], [[1.0]], [[0.1]], [[1.0]], [[True], [False]])
+    >>> kf.period, kf.form
+    (2, 'filter')
+    """
+
+    def __init__(
+        self,
+        A: ArrayLike,
+        B: ArrayLike,
+        C: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
+        masks: ArrayLike,
+        G: ArrayLike | None = None,
+        x0: ArrayLike | None = None,
+        phase: int = 0,
+        tol: float = 1e-12,
+        max_iter: int = 10_000,
+    ) -> None:
+        self.design = periodic_kalman(A, C, Q, R, masks, G, tol=tol, max_iter=max_iter)
+        super().__init__(A, B, C, self.design.K, x0, phase=phase, form="filter")

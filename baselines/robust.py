@@ -1,0 +1,241 @@
+"""Outlier-robust Kalman filter: chi-square gating or a Huber-weighted update.
+
+Same model, conventions and interface as :class:`baselines.kalman.KalmanFilter`
+(``predict``/``update``, ``reset``/``step``/``filter``, masks); only the
+measurement update changes.
+
+``method="chi2"`` (gating). With the prior innovation ``nu = y - C x_hat[k|k-1]``
+and its covariance ``S = C P[k|k-1] C^T + R``:
+
+- ``gating="channel"``: channel ``i`` is rejected when ``nu_i^2 / S_ii >
+  threshold`` (default ``chi2.ppf(GATE_PROBABILITY, 1)``, about 10.83);
+- ``gating="vector"``: all active channels are rejected when ``nu_a^T S_aa^-1
+  nu_a > threshold`` (default ``chi2.ppf(GATE_PROBABILITY, n_active)``).
+
+Rejected channels are treated as missing (no update, ``P`` does not shrink).
+
+``method="huber"`` (M-estimation by iteratively reweighted least squares). The
+update minimises ``(x - x_hat[k|k-1])^T P^-1 (x - x_hat[k|k-1]) + sum_i rho_c(r_i)``
+with ``r = R_a^-1/2 (y_a - C_a x)`` the measurement residuals whitened by the
+Cholesky factor of the active block of ``R`` and ``rho_c`` Huber's loss
+(quadratic for ``|r| <= c``, linear beyond; ``c = threshold``, default 1.345,
+95 % efficiency at the Gaussian). IRLS: start with weights 1 (the Kalman
+update), then repeat ``w_i = min(1, c / |r_i|)``, ``R_w = R_a^1/2 diag(1/w)
+R_a^T/2`` and the Kalman update with ``R_w`` until the weights change by less than
+``1e-6`` or ``max_iter`` updates have run. The covariance is the Joseph update
+with the final ``R_w``. Without outliers (all ``|r_i| <= c``) it is the Kalman
+update exactly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.stats
+from numpy.typing import ArrayLike, NDArray
+
+from baselines._validation import as_choice, as_positive_float, as_positive_int
+from baselines.kalman import KalmanFilter, KalmanFilterResult, _masked_update_batch
+from baselines.protocol import as_episode_batch
+
+__all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Probability of the chi-square gate used by default (false rejection rate 1e-3).
+GATE_PROBABILITY = 0.999
+#: Default Huber constant on whitened residuals (95 % asymptotic efficiency).
+HUBER_THRESHOLD = 1.345
+#: IRLS stops when no weight changes by more than this.
+WEIGHT_TOL = 1e-6
+
+
+class RobustKalmanFilter(KalmanFilter):
+    """Kalman filter with a chi-square-gated or Huber-weighted measurement update.
+
+    Parameters
+    ----------
+    A, B, C, Q, R, G, x0, P0
+        As in :class:`baselines.kalman.KalmanFilter`.
+    method : {"huber", "chi2"}
+        Robust update (see the module docstring).
+    threshold : float, optional
+        ``"huber"``: the constant ``c`` on whitened residuals (default 1.345).
+        ``"chi2"``: the gate on the normalised innovation squared (default the
+        ``GATE_PROBABILITY`` chi-square quantile with 1 or ``n_active`` degrees
+        of freedom).
+    gating : {"channel", "vector"}
+        ``"chi2"`` only: gate each channel or the whole active vector.
+    max_iter : int
+        ``"huber"`` only: maximum number of IRLS updates.
+
+    Attributes
+    ----------
+    weights : ndarray, shape (p,)
+        Last step's measurement weights (1 = full weight; 0 = rejected or
+        missing channel for ``"chi2"``).
+
+    Examples
+    --------
+    >>> kf = RobustKalmanFilter([[0.9]], [[0.0]], [[1.0]], [[0.1]], [[1.0]], method="chi2")
+    >>> kf.step([100.0])  # rejected: 100^2 / 2 > 10.83
+    array([0.])
+    >>> kf.weights
+    array([0.])
+    """
+
+    def __init__(
+        self,
+        A: ArrayLike,
+        B: ArrayLike,
+        C: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
+        G: ArrayLike | None = None,
+        x0: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
+        *,
+        method: str = "huber",
+        threshold: float | None = None,
+        gating: str = "channel",
+        max_iter: int = 10,
+    ) -> None:
+        self.method = as_choice("method", method, ("huber", "chi2"))
+        self.gating = as_choice("gating", gating, ("channel", "vector"))
+        self.max_iter = as_positive_int("max_iter", max_iter)
+        if threshold is None:
+            self.threshold: float | None = HUBER_THRESHOLD if self.method == "huber" else None
+        else:
+            self.threshold = as_positive_float("threshold", threshold)
+        super().__init__(A, B, C, Q, R, G, x0, P0)
+
+    def reset(self) -> None:
+        """Return to ``x_hat[0|-1] = x0``, ``P[0|-1] = P0``."""
+        super().reset()
+        self.weights = np.ones(self.p)
+
+    # -- batched core, shared by step() and filter()
+    def _robust_update(
+        self, x: FloatArray, P: FloatArray, y: FloatArray, mask: BoolArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """One robust update for a batch: x (N, n), P (N, n, n), y and mask (N, p).
+
+        Returns ``x[k|k]``, ``P[k|k]``, the gains (N, n, p) and the weights (N, p).
+        """
+        if self.method == "chi2":
+            return self._gated_update(x, P, y, mask)
+        return self._huber_update(x, P, y, mask)
+
+    def _gated_update(
+        self, x: FloatArray, P: FloatArray, y: FloatArray, mask: BoolArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        C, R = self.C, self.R
+        nu = (y - x @ C.T) * mask
+        S = np.einsum("ij,njk,lk->nil", C, P, C) + R
+        if self.gating == "channel":
+            thr = (
+                self.threshold
+                if self.threshold is not None
+                else scipy.stats.chi2.ppf(GATE_PROBABILITY, 1)
+            )
+            stat = nu**2 / np.diagonal(S, axis1=1, axis2=2)
+            accept = mask & (stat <= thr)
+        else:
+            Mf = mask.astype(np.float64)
+            S_m = Mf[:, :, None] * S * Mf[:, None, :] + np.eye(self.p) * (1.0 - Mf)[:, None, :]
+            stat_v = np.einsum("ni,ni->n", nu, np.linalg.solve(S_m, nu[:, :, None])[:, :, 0])
+            dof = mask.sum(axis=1)
+            if self.threshold is not None:
+                thr_v = np.full(dof.shape, self.threshold)
+            else:
+                thr_v = scipy.stats.chi2.ppf(GATE_PROBABILITY, np.maximum(dof, 1))
+            accept = mask & (stat_v <= thr_v)[:, None]
+        K, P_post = _masked_update_batch(P, C, R, accept)
+        x_post = x + np.einsum("nij,nj->ni", K, nu * accept)
+        return x_post, P_post, K, accept.astype(np.float64)
+
+    def _huber_update(
+        self, x: FloatArray, P: FloatArray, y: FloatArray, mask: BoolArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        C, p = self.C, self.p
+        c = float(self.threshold if self.threshold is not None else HUBER_THRESHOLD)
+        Mf = mask.astype(np.float64)
+        R_m = Mf[:, :, None] * self.R * Mf[:, None, :] + np.eye(p) * (1.0 - Mf)[:, None, :]
+        chol = np.linalg.cholesky(R_m)  # block diagonal: chol(R_aa) and I
+        nu = (y - x @ C.T) * mask
+        w = np.ones_like(Mf)
+        for _ in range(self.max_iter):
+            R_w = (chol / w[:, None, :]) @ np.swapaxes(chol, 1, 2)
+            K, P_post = _masked_update_batch(P, C, R_w, mask)
+            x_post = x + np.einsum("nij,nj->ni", K, nu)
+            e = (y - x_post @ C.T) * mask
+            r = np.linalg.solve(chol, e[:, :, None])[:, :, 0]
+            w_new = np.where(mask, c / np.maximum(np.abs(r), c), 1.0)
+            converged = float(np.max(np.abs(w_new - w))) <= WEIGHT_TOL if w.size else True
+            if converged:
+                break
+            w = w_new
+        return x_post, P_post, K, np.where(mask, w, 0.0)
+
+    def update(self, y: ArrayLike | None, mask: ArrayLike | None = None) -> None:
+        """Robust measurement update; ``None`` = missing sample (all weights 0)."""
+        if y is None:
+            self.weights = np.zeros(self.p)
+        super().update(y, mask)
+
+    def _update(self, y: FloatArray, mask: BoolArray) -> None:
+        x_post, P_post, K, w = self._robust_update(self.x[None], self.P[None], y[None], mask[None])
+        self.x, self.P, self.K, self.weights = x_post[0], P_post[0], K[0], w[0]
+
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_covariances: bool = False,
+    ) -> FloatArray | KalmanFilterResult:
+        """Filter episodes from ``(x0, P0)``, vectorised over the batch (step state untouched).
+
+        Parameters
+        ----------
+        ys : array_like, shape (T, p) or (N, T, p)
+        us : array_like, shape (T, m) or (N, T, m), optional
+        masks : array_like of bool, shape (T, p) or (N, T, p), optional
+        return_covariances : bool
+            Return a :class:`~baselines.kalman.KalmanFilterResult` (the
+            covariances are data dependent, hence per episode).
+
+        Returns
+        -------
+        x_hats : ndarray, shape (T, n) or (N, T, n)
+            ``x_hat[k|k]``; or a :class:`~baselines.kalman.KalmanFilterResult`.
+        """
+        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
+        N, T, _ = y_arr.shape
+        n = self.n
+        x_post, x_prior = np.empty((N, T, n)), np.empty((N, T, n))
+        P_pos_w = np.empty((N, T, n, n)) if return_covariances else None
+        P_pri_w = np.empty((N, T, n, n)) if return_covariances else None
+        x = np.broadcast_to(self.x0, (N, n)).copy()
+        P = np.broadcast_to(self.P0, (N, n, n)).copy()
+        for t in range(T):
+            x_prior[:, t] = x
+            if P_pri_w is not None:
+                P_pri_w[:, t] = P
+            x, P, _, _ = self._robust_update(x, P, y_arr[:, t], mask_arr[:, t])
+            x_post[:, t] = x
+            if P_pos_w is not None:
+                P_pos_w[:, t] = P
+            x = x @ self.A.T + u_arr[:, t] @ self.B.T
+            P = self.A @ P @ self.A.T + self.W
+            P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        if P_pos_w is None or P_pri_w is None:
+            return x_post if batched else x_post[0]
+        mse = np.trace(P_pos_w, axis1=-2, axis2=-1)
+        mse_prior = np.trace(P_pri_w, axis1=-2, axis2=-1)
+        if not batched:
+            return KalmanFilterResult(
+                x_post[0], x_prior[0], P_pos_w[0], P_pri_w[0], mse[0], mse_prior[0]
+            )
+        return KalmanFilterResult(x_post, x_prior, P_pos_w, P_pri_w, mse, mse_prior)
