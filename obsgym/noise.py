@@ -1,0 +1,944 @@
+"""Disturbance generators, measurement-outlier models and known excitation inputs.
+
+Everything is batched over episodes and time, shape ``(N, T, dim)``, and every
+random draw comes from a ``numpy.random.Generator`` passed in by the caller.
+
+- :class:`NoiseModel` generates *unit* noise: zero mean, unit variance per entry,
+  independent across episodes and channels. The caller scales it by a square
+  root of the plant's covariance (:func:`noise_covariance_sqrt`), so every model
+  has exactly the covariance the Kalman reference assumes: Gaussian (Kalman's
+  world), uniform, sinusoidal and piecewise-constant steps (bounded, H-infinity's
+  world), or a heavy-tailed Gaussian mixture.
+- :class:`OutlierModel` corrupts sampled measurements (MCV's world): at random
+  (:class:`BernoulliOutliers`), on a fixed schedule (:class:`ScheduledOutliers`)
+  or both (:class:`CompositeOutliers`). Outliers fall only on sampled channels.
+- :class:`Excitation` generates the known input ``u`` (or the reference ``r`` of
+  a plant under state feedback).
+
+Examples
+--------
+>>> import numpy as np
+>>> from obsgym.noise import UniformNoise, ScheduledOutliers, SinusoidInput
+>>> rng = np.random.default_rng(0)
+>>> w = UniformNoise().sample(rng, (2, 1000, 3))
+>>> w.shape, bool(np.abs(w).max() <= np.sqrt(3))
+((2, 1000, 3), True)
+>>> y = np.zeros((1, 8, 1)); mask = np.ones((1, 8, 1), dtype=bool)
+>>> y_out, flags = ScheduledOutliers(periods=(3,), magnitudes=(10.0,)).apply(rng, y, mask)
+>>> y_out[0, :, 0].tolist()
+[10.0, 0.0, 0.0, -10.0, 0.0, 0.0, 10.0, 0.0]
+>>> SinusoidInput(amplitude=2.0, frequency=0.01).describe()
+'sinusoid amplitude 2, 0.01 rad/sample'
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from baselines._validation import (
+    as_choice,
+    as_covariance,
+    as_finite_array,
+    as_generator,
+    as_positive_float,
+    as_positive_int,
+    as_probability,
+    as_shape,
+    describe,
+)
+from baselines.errors import DimensionError
+
+__all__ = [
+    "BernoulliOutliers",
+    "CompositeOutliers",
+    "Excitation",
+    "GaussianInput",
+    "GaussianNoise",
+    "MixtureNoise",
+    "NoOutliers",
+    "NoiseModel",
+    "OutlierModel",
+    "PRBSInput",
+    "ScheduledOutliers",
+    "SinusoidInput",
+    "SinusoidNoise",
+    "StepNoise",
+    "UniformNoise",
+    "ZeroInput",
+    "mcv_paper_outliers",
+    "noise_covariance_sqrt",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+_SQRT3 = float(np.sqrt(3.0))
+_SQRT2 = float(np.sqrt(2.0))
+
+
+def _generator(rng: Any, needed: bool) -> np.random.Generator | None:
+    """Validate ``rng``; ``None`` is accepted only when no randomness is needed."""
+    if rng is None and not needed:
+        return None
+    return as_generator("rng", rng)
+
+
+def _shape3(shape: Any) -> tuple[int, int, int]:
+    N, T, d = as_shape("shape", shape, 3)
+    return N, T, d
+
+
+def _time_index(start: Any, T: int) -> NDArray[np.int64]:
+    first = as_positive_int("start", start, minimum=0)
+    return np.arange(first, first + T, dtype=np.int64)
+
+
+def _pct(probability: float) -> str:
+    return f"{100.0 * probability:g}%"
+
+
+def noise_covariance_sqrt(Q: ArrayLike, name: str = "Q") -> FloatArray:
+    """Symmetric positive semidefinite square root ``S`` with ``S S = S S^T = Q``.
+
+    Computed by an eigendecomposition (eigenvalues below zero from rounding are
+    clipped), so it works for singular ``Q``. Unit noise ``e`` of shape
+    ``(N, T, q)`` becomes noise of covariance ``Q`` as ``e @ S.T``.
+
+    Parameters
+    ----------
+    Q : array_like, shape (q, q)
+        Symmetric positive semidefinite matrix (a scalar for q = 1).
+    name : str
+        Name used in error messages.
+
+    Returns
+    -------
+    ndarray, shape (q, q)
+
+    Examples
+    --------
+    >>> S = noise_covariance_sqrt([[4.0, 0.0], [0.0, 0.0]])
+    >>> S.tolist()
+    [[2.0, 0.0], [0.0, 0.0]]
+    """
+    cov = as_covariance(name, Q)
+    eig, vec = np.linalg.eigh(cov)
+    root = (vec * np.sqrt(np.clip(eig, 0.0, None))) @ vec.T
+    return np.asarray(0.5 * (root + root.T), dtype=np.float64)
+
+
+# ---------------------------------------------------------------------------
+# Unit-covariance noise
+# ---------------------------------------------------------------------------
+
+
+class NoiseModel(ABC):
+    """Generator of zero-mean, unit-variance noise, batched as ``(N, T, dim)``.
+
+    Entries are independent across episodes and channels; a model may be
+    correlated in time (sinusoid, steps). Subclasses are frozen dataclasses.
+
+    Attributes
+    ----------
+    name : str
+        Short identifier.
+    gaussian : bool
+        True only for :class:`GaussianNoise`: the Kalman filter is then optimal.
+    """
+
+    name: str = "noise"
+    gaussian: bool = False
+
+    @abstractmethod
+    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
+        """Draw noise.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Source of all randomness.
+        shape : tuple of 3 int
+            ``(N, T, dim)``: episodes, time steps, channels.
+
+        Returns
+        -------
+        ndarray, shape (N, T, dim)
+            Zero mean and unit variance per entry.
+        """
+
+    @abstractmethod
+    def describe(self) -> str:
+        """Short human string for tables."""
+
+
+@dataclass(frozen=True)
+class GaussianNoise(NoiseModel):
+    """Standard normal white noise.
+
+    Examples
+    --------
+    >>> GaussianNoise().describe()
+    'Gaussian'
+    """
+
+    name = "gaussian"
+    gaussian = True
+
+    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
+        gen = as_generator("rng", rng)
+        return gen.standard_normal(_shape3(shape))
+
+    def describe(self) -> str:
+        return "Gaussian"
+
+
+@dataclass(frozen=True)
+class UniformNoise(NoiseModel):
+    """White noise uniform on ``[-sqrt(3), sqrt(3)]`` (unit variance, bounded).
+
+    Examples
+    --------
+    >>> UniformNoise().describe()
+    'uniform'
+    """
+
+    name = "uniform"
+
+    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
+        gen = as_generator("rng", rng)
+        return gen.uniform(-_SQRT3, _SQRT3, size=_shape3(shape))
+
+    def describe(self) -> str:
+        return "uniform"
+
+
+@dataclass(frozen=True)
+class SinusoidNoise(NoiseModel):
+    """A sinusoid ``sqrt(2) sin(frequency k + phase)``: unit power, bounded by sqrt(2).
+
+    Every entry uses the same frequency. With ``random_phase`` each (episode,
+    channel) draws an independent phase uniform in ``[0, 2 pi)``, which makes
+    every entry zero-mean with unit variance over the ensemble; otherwise the
+    phase is 0 and the unit power holds as a time average.
+
+    Parameters
+    ----------
+    frequency : float
+        Angular frequency in rad/sample, in ``(0, pi]`` (``pi`` needs
+        ``random_phase``, since ``sin(pi k) = 0``).
+    random_phase : bool
+        Draw a random phase per (episode, channel).
+
+    Examples
+    --------
+    >>> SinusoidNoise(frequency=0.42).describe()
+    'sinusoid 0.42 rad/sample'
+    """
+
+    frequency: float
+    random_phase: bool = True
+    name = "sinusoid"
+
+    def __post_init__(self) -> None:
+        freq = as_positive_float("frequency", self.frequency)
+        if freq > np.pi:
+            raise ValueError(f"frequency must be in (0, pi] rad/sample; got {self.frequency!r}")
+        if not isinstance(self.random_phase, bool):
+            raise TypeError(f"random_phase must be a bool; got {self.random_phase!r}")
+        if freq == np.pi and not self.random_phase:
+            raise ValueError(
+                "frequency must be < pi when random_phase is False (sqrt(2) sin(pi k) is "
+                f"identically 0); got {self.frequency!r}"
+            )
+        object.__setattr__(self, "frequency", freq)
+
+    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
+        N, T, d = _shape3(shape)
+        gen = _generator(rng, self.random_phase)
+        phase = gen.uniform(0.0, 2.0 * np.pi, size=(N, 1, d)) if gen is not None else 0.0
+        k = np.arange(T, dtype=np.float64)[None, :, None]
+        return np.asarray(
+            _SQRT2 * np.sin(self.frequency * k + phase) * np.ones((N, T, d)), dtype=np.float64
+        )
+
+    def describe(self) -> str:
+        return f"sinusoid {self.frequency:.3g} rad/sample"
+
+
+@dataclass(frozen=True)
+class StepNoise(NoiseModel):
+    """Piecewise-constant levels +-1 (a random telegraph signal): unit power, bounded by 1.
+
+    Each (episode, channel) starts at a random sign; at every later step the sign
+    flips with probability ``switch_probability``. The process is stationary with
+    zero mean, unit variance and autocorrelation ``(1 - 2 switch_probability)^lag``.
+
+    Parameters
+    ----------
+    switch_probability : float
+        Flip probability per step, in [0, 1].
+
+    Examples
+    --------
+    >>> StepNoise().describe()
+    'steps +-1, switch 5%/step'
+    """
+
+    switch_probability: float = 0.05
+    name = "step"
+
+    def __post_init__(self) -> None:
+        prob = as_probability("switch_probability", self.switch_probability, allow_one=True)
+        object.__setattr__(self, "switch_probability", prob)
+
+    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
+        N, T, d = _shape3(shape)
+        gen = as_generator("rng", rng)
+        first = np.where(gen.random((N, 1, d)) < 0.5, -1.0, 1.0)
+        flips = gen.random((N, T, d)) < self.switch_probability
+        if T:
+            flips[:, 0, :] = False
+        parity = np.cumsum(flips, axis=1) % 2
+        return np.asarray(first * (1.0 - 2.0 * parity), dtype=np.float64)
+
+    def describe(self) -> str:
+        return f"steps +-1, switch {_pct(self.switch_probability)}/step"
+
+
+@dataclass(frozen=True)
+class MixtureNoise(NoiseModel):
+    """Heavy-tailed contaminated Gaussian, scaled to unit variance.
+
+    Each entry is ``N(0, 1)`` with probability ``1 - probability`` and
+    ``N(0, scale^2)`` otherwise, divided by ``sqrt(1 - probability +
+    probability scale^2)``.
+
+    Parameters
+    ----------
+    probability : float
+        Contamination probability, in [0, 1].
+    scale : float
+        Standard deviation ratio of the contaminating component, > 0.
+
+    Examples
+    --------
+    >>> MixtureNoise(probability=0.05, scale=10.0).describe()
+    'Gaussian mixture 5% x10'
+    """
+
+    probability: float = 0.05
+    scale: float = 10.0
+    name = "mixture"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "probability", as_probability("probability", self.probability, allow_one=True)
+        )
+        object.__setattr__(self, "scale", as_positive_float("scale", self.scale))
+
+    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
+        dims = _shape3(shape)
+        gen = as_generator("rng", rng)
+        wide = gen.random(dims) < self.probability
+        base = gen.standard_normal(dims)
+        norm = np.sqrt(1.0 - self.probability + self.probability * self.scale**2)
+        return np.asarray(np.where(wide, self.scale, 1.0) * base / norm, dtype=np.float64)
+
+    def describe(self) -> str:
+        return f"Gaussian mixture {_pct(self.probability)} x{self.scale:g}"
+
+
+# ---------------------------------------------------------------------------
+# Outliers
+# ---------------------------------------------------------------------------
+
+_MODES = ("additive", "replace")
+
+
+def _check_measurements(y: Any, mask: Any) -> tuple[FloatArray, BoolArray]:
+    y_arr = as_finite_array("y", y)
+    if y_arr.ndim != 3:
+        raise DimensionError(f"y must have shape (N, T, p); got {describe(y_arr)}")
+    mask_arr = np.asarray(mask)
+    if mask_arr.shape != y_arr.shape:
+        raise DimensionError(
+            f"mask must have the shape of y {y_arr.shape}; got shape {mask_arr.shape}"
+        )
+    if mask_arr.dtype != np.bool_:
+        if not np.all(np.isin(mask_arr, (0, 1))):
+            raise ValueError(f"mask must be boolean (or 0/1); got dtype {mask_arr.dtype}")
+        mask_arr = mask_arr.astype(bool)
+    return y_arr, mask_arr
+
+
+def _magnitudes(name: str, value: Any, *, positive: bool) -> float | tuple[float, ...]:
+    if isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, str):
+        entries = list(value)
+        if not entries:
+            raise ValueError(f"{name} must be a float or a non-empty sequence; got {value!r}")
+        if positive:
+            return tuple(as_positive_float(name, v) for v in entries)
+        return tuple(_finite_float(name, v) for v in entries)
+    return as_positive_float(name, value) if positive else _finite_float(name, value)
+
+
+def _finite_float(name: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise TypeError(f"{name} must be a finite real number; got {value!r}")
+    out = float(value)
+    if not np.isfinite(out):
+        raise ValueError(f"{name} must be a finite real number; got {value!r}")
+    return out
+
+
+def _per_channel(name: str, value: float | tuple[float, ...], p: int) -> FloatArray:
+    if isinstance(value, tuple):
+        if len(value) != p:
+            raise DimensionError(
+                f"{name} must have one entry per output channel ({p}); got {len(value)}"
+            )
+        return np.asarray(value, dtype=np.float64)
+    return np.full(p, float(value))
+
+
+def _fmt_magnitude(value: float | tuple[float, ...]) -> str:
+    if isinstance(value, tuple):
+        return "(" + ", ".join(f"{v:g}" for v in value) + ")"
+    return f"{value:g}"
+
+
+class OutlierModel(ABC):
+    """Corrupts sampled measurements; subclasses are frozen dataclasses.
+
+    ``apply`` never modifies its input and only touches sampled entries
+    (``mask`` True).
+    """
+
+    name: str = "outliers"
+
+    @abstractmethod
+    def apply(
+        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
+    ) -> tuple[FloatArray, BoolArray]:
+        """Corrupt a batch of measurements.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Source of all randomness.
+        y : array_like, shape (N, T, p)
+            Measurements in physical units (0 on unsampled channels).
+        mask : array_like of bool, shape (N, T, p)
+            True where a sample was taken.
+        start : int
+            Time index of ``y[:, 0]`` (>= 0); schedules use ``k = start + t``.
+
+        Returns
+        -------
+        y_out : ndarray, shape (N, T, p)
+            A new array: ``y`` with the outliers applied.
+        flags : ndarray of bool, shape (N, T, p)
+            True where a sample was corrupted (always within ``mask``).
+        """
+
+    @abstractmethod
+    def describe(self) -> str:
+        """Short human string for tables."""
+
+
+@dataclass(frozen=True)
+class NoOutliers(OutlierModel):
+    """No outliers: returns a copy of ``y`` and no flags.
+
+    Examples
+    --------
+    >>> NoOutliers().describe()
+    'none'
+    """
+
+    name = "none"
+
+    def apply(
+        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
+    ) -> tuple[FloatArray, BoolArray]:
+        _generator(rng, needed=False)
+        y_arr, mask_arr = _check_measurements(y, mask)
+        as_positive_int("start", start, minimum=0)
+        return y_arr.copy(), np.zeros(mask_arr.shape, dtype=bool)
+
+    def describe(self) -> str:
+        return "none"
+
+
+@dataclass(frozen=True)
+class BernoulliOutliers(OutlierModel):
+    """Each sampled entry is an outlier independently with a given probability.
+
+    The outlier value has a random sign and a size set by ``distribution``:
+    ``"uniform"``: uniform on ``[-magnitude, magnitude]``; ``"gaussian"``:
+    ``N(0, magnitude^2)``; ``"fixed"``: exactly ``+-magnitude``. With
+    ``mode="replace"`` it replaces the sample (a glitching sensor); with
+    ``"additive"`` it is added to it.
+
+    Parameters
+    ----------
+    probability : float
+        Outlier probability per sampled entry, in [0, 1].
+    magnitude : float or sequence of float
+        Size in physical output units, > 0, for all channels or per channel.
+    mode : {"additive", "replace"}
+    distribution : {"uniform", "gaussian", "fixed"}
+
+    Examples
+    --------
+    >>> BernoulliOutliers(0.05, 20.0, mode="replace").describe()
+    'Bernoulli 5% replace +-20'
+    """
+
+    probability: float
+    magnitude: float | tuple[float, ...]
+    mode: str = "additive"
+    distribution: str = "uniform"
+    name = "bernoulli"
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        set_(self, "probability", as_probability("probability", self.probability, allow_one=True))
+        set_(self, "magnitude", _magnitudes("magnitude", self.magnitude, positive=True))
+        as_choice("mode", self.mode, _MODES)
+        as_choice("distribution", self.distribution, ("uniform", "gaussian", "fixed"))
+
+    def apply(
+        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
+    ) -> tuple[FloatArray, BoolArray]:
+        gen = as_generator("rng", rng)
+        y_arr, mask_arr = _check_measurements(y, mask)
+        as_positive_int("start", start, minimum=0)
+        scale = _per_channel("magnitude", self.magnitude, y_arr.shape[2])
+        hits = (gen.random(y_arr.shape) < self.probability) & mask_arr
+        if self.distribution == "uniform":
+            unit = gen.uniform(-1.0, 1.0, size=y_arr.shape)
+        elif self.distribution == "gaussian":
+            unit = gen.standard_normal(y_arr.shape)
+        else:
+            unit = np.where(gen.random(y_arr.shape) < 0.5, -1.0, 1.0)
+        value = unit * scale
+        new = value if self.mode == "replace" else y_arr + value
+        return np.where(hits, new, y_arr), hits
+
+    def describe(self) -> str:
+        size = {
+            "uniform": f"+-{_fmt_magnitude(self.magnitude)}",
+            "fixed": f"fixed +-{_fmt_magnitude(self.magnitude)}",
+            "gaussian": f"gaussian std {_fmt_magnitude(self.magnitude)}",
+        }[self.distribution]
+        return f"Bernoulli {_pct(self.probability)} {self.mode} {size}"
+
+
+@dataclass(frozen=True)
+class ScheduledOutliers(OutlierModel):
+    """Outliers at fixed times, one period per channel (the MCV paper's test).
+
+    Channel ``i`` has its ``j``-th outlier (``j = 0, 1, ...``) at time
+    ``k = offsets[i] + j periods[i]`` (``k = start + t``), of value
+    ``magnitudes[i]``, times ``(-1)^j`` with ``alternate_sign``. An outlier is
+    applied only if the channel is sampled at that time (otherwise it is lost,
+    and the sign sequence is unaffected).
+
+    Parameters
+    ----------
+    periods : sequence of (int or None), length p
+        Steps between outliers of each channel, >= 1; ``None`` = never.
+    magnitudes : sequence of float, length p
+        Value of the first outlier of each channel in output units (its sign is
+        the first outlier's sign; 0 is allowed, e.g. a sample replaced by 0).
+    offsets : sequence of int, length p, optional
+        Time of the first outlier of each channel, >= 0 (may exceed the period).
+        Default zeros.
+    alternate_sign : bool
+        Alternate the sign of consecutive outliers of a channel; otherwise every
+        outlier equals ``magnitudes[i]``.
+    mode : {"replace", "additive"}
+        Replace the sample by the outlier value, or add it.
+
+    Examples
+    --------
+    >>> ScheduledOutliers(periods=(200, 30), magnitudes=(100.0, 80.0)).describe()
+    'scheduled replace: y1 +-100 every 200, y2 +-80 every 30'
+    """
+
+    periods: tuple[int | None, ...]
+    magnitudes: tuple[float, ...]
+    offsets: tuple[int, ...] | None = None
+    alternate_sign: bool = True
+    mode: str = "replace"
+    name = "scheduled"
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if isinstance(self.periods, (str, bytes)) or not isinstance(
+            self.periods, (Sequence, np.ndarray)
+        ):
+            raise TypeError(f"periods must be a tuple of (int >= 1 or None); got {self.periods!r}")
+        periods: list[int | None] = []
+        for entry in self.periods:
+            if entry is None:
+                periods.append(None)
+                continue
+            if isinstance(entry, (bool, np.bool_)) or not isinstance(entry, (int, np.integer)):
+                raise TypeError(
+                    f"periods must be a tuple of (int >= 1 or None); got {tuple(self.periods)!r}"
+                )
+            if entry < 1:
+                raise ValueError(
+                    f"periods must be a tuple of (int >= 1 or None); got {tuple(self.periods)!r}"
+                )
+            periods.append(int(entry))
+        p = len(periods)
+        if p == 0:
+            raise ValueError("periods must have at least one channel; got ()")
+        mags = _magnitudes("magnitudes", self.magnitudes, positive=False)
+        if not isinstance(mags, tuple) or len(mags) != p:
+            raise ValueError(
+                f"magnitudes must have one entry per channel ({p}); got {self.magnitudes!r}"
+            )
+        if self.offsets is None:
+            offsets = (0,) * p
+        else:
+            if isinstance(self.offsets, (str, bytes)) or not isinstance(
+                self.offsets, (Sequence, np.ndarray)
+            ):
+                raise TypeError(
+                    f"offsets must be a tuple of {p} integers >= 0; got {self.offsets!r}"
+                )
+            offsets = tuple(as_positive_int("offsets", o, minimum=0) for o in self.offsets)
+            if len(offsets) != p:
+                raise ValueError(
+                    f"offsets must have one entry per channel ({p}); got {len(offsets)}"
+                )
+        if not isinstance(self.alternate_sign, bool):
+            raise TypeError(f"alternate_sign must be a bool; got {self.alternate_sign!r}")
+        as_choice("mode", self.mode, _MODES)
+        set_(self, "periods", tuple(periods))
+        set_(self, "magnitudes", mags)
+        set_(self, "offsets", offsets)
+
+    @property
+    def p(self) -> int:
+        """Number of channels."""
+        return len(self.periods)
+
+    def schedule(self, T: int, start: int = 0) -> tuple[FloatArray, BoolArray]:
+        """Outlier values and times for steps ``start .. start + T - 1`` (ignoring masks).
+
+        Returns
+        -------
+        values : ndarray, shape (T, p)
+            The outlier value where one is due, 0 elsewhere.
+        due : ndarray of bool, shape (T, p)
+        """
+        T_ = as_positive_int("T", T, minimum=0)
+        k = _time_index(start, T_)
+        values = np.zeros((T_, self.p))
+        due = np.zeros((T_, self.p), dtype=bool)
+        offsets = self.offsets or (0,) * self.p
+        for i, (period, mag, off) in enumerate(zip(self.periods, self.magnitudes, offsets)):
+            if period is None:
+                continue
+            rel = k - off
+            hit = (rel >= 0) & (rel % period == 0)
+            j = rel // period
+            sign = np.where((j % 2 == 1) & self.alternate_sign, -1.0, 1.0)
+            due[:, i] = hit
+            values[:, i] = np.where(hit, mag * sign, 0.0)
+        return values, due
+
+    def apply(
+        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
+    ) -> tuple[FloatArray, BoolArray]:
+        _generator(rng, needed=False)
+        y_arr, mask_arr = _check_measurements(y, mask)
+        if y_arr.shape[2] != self.p:
+            raise DimensionError(
+                f"y must have {self.p} channels (one per period); got shape {y_arr.shape}"
+            )
+        values, due = self.schedule(y_arr.shape[1], start)
+        hits = due[None, :, :] & mask_arr
+        new = values[None] if self.mode == "replace" else y_arr + values[None]
+        return np.where(hits, new, y_arr), hits
+
+    def describe(self) -> str:
+        sign = "+-" if self.alternate_sign else ""
+        parts = []
+        offsets = self.offsets or (0,) * self.p
+        for i, (period, mag, off) in enumerate(zip(self.periods, self.magnitudes, offsets)):
+            if period is None:
+                continue
+            text = f"y{i + 1} {sign}{abs(mag) if sign else mag:g} every {period}"
+            parts.append(text + (f" from {off}" if off else ""))
+        return f"scheduled {self.mode}: " + (", ".join(parts) if parts else "never")
+
+
+@dataclass(frozen=True, init=False)
+class CompositeOutliers(OutlierModel):
+    """Several outlier models applied in turn (e.g. scheduled + random).
+
+    Each model sees the output of the previous one; flags are OR-ed. With
+    ``mode="replace"`` a later model wins where both hit.
+
+    Parameters
+    ----------
+    *models : OutlierModel
+
+    Examples
+    --------
+    >>> CompositeOutliers(ScheduledOutliers((30,), (80.0,)), BernoulliOutliers(0.01, 50.0)).describe()
+    'scheduled replace: y1 +-80 every 30 + Bernoulli 1% additive +-50'
+    """
+
+    models: tuple[OutlierModel, ...]
+    name = "composite"
+
+    def __init__(self, *models: OutlierModel) -> None:
+        for model in models:
+            if not isinstance(model, OutlierModel):
+                raise TypeError(f"models must be OutlierModel instances; got {describe(model)}")
+        object.__setattr__(self, "models", tuple(models))
+
+    def apply(
+        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
+    ) -> tuple[FloatArray, BoolArray]:
+        y_out, mask_arr = _check_measurements(y, mask)
+        y_out = y_out.copy()
+        flags = np.zeros(mask_arr.shape, dtype=bool)
+        for model in self.models:
+            y_out, hit = model.apply(rng, y_out, mask_arr, start)
+            flags |= hit
+        return y_out, flags
+
+    def describe(self) -> str:
+        return " + ".join(m.describe() for m in self.models) if self.models else "none"
+
+
+def mcv_paper_outliers(include_zero_samples: bool = False) -> OutlierModel:
+    """The outlier pattern of the MCV paper's script, in obsgym's 0-based time.
+
+    ``main1.m`` (Hiroshi-Okajima/MATLAB_state_estimation) replaces samples: sensor 1
+    by -100, +100, -100, ... at MATLAB steps 200, 400, 600, ... and sensor 2 by
+    +80, -80, ... at steps 5, 35, 65, ... MATLAB's ``ya(:, k)`` is our ``y[k - 1]``,
+    hence offsets 199 and 4. The script also replaces sensor 1 by 0 at steps 100,
+    300, 500, ...; ``include_zero_samples`` adds those (our 99, 299, ...).
+
+    Examples
+    --------
+    >>> model = mcv_paper_outliers()
+    >>> values, due = model.schedule(240)
+    >>> [(int(k), float(values[k, 1])) for k in np.flatnonzero(due[:, 1])[:3]]
+    [(4, 80.0), (34, -80.0), (64, 80.0)]
+    >>> int(np.flatnonzero(due[:, 0])[0]), float(values[199, 0])
+    (199, -100.0)
+    """
+    main = ScheduledOutliers(
+        periods=(200, 30), magnitudes=(-100.0, 80.0), offsets=(199, 4), mode="replace"
+    )
+    if not include_zero_samples:
+        return main
+    zeros = ScheduledOutliers(
+        periods=(200, None), magnitudes=(0.0, 0.0), offsets=(99, 0), mode="replace"
+    )
+    return CompositeOutliers(main, zeros)
+
+
+# ---------------------------------------------------------------------------
+# Known excitation inputs
+# ---------------------------------------------------------------------------
+
+
+class Excitation(ABC):
+    """Generator of the known input ``u`` (shape ``(N, T, m)``); frozen dataclasses."""
+
+    name: str = "excitation"
+
+    @abstractmethod
+    def sample(
+        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    ) -> FloatArray:
+        """Draw an input batch.
+
+        Parameters
+        ----------
+        rng : numpy.random.Generator
+            Source of all randomness (may be None for a deterministic input).
+        shape : tuple of 3 int
+            ``(N, T, m)``.
+        start : int
+            Time index of the first step (>= 0): ``k = start + t``.
+
+        Returns
+        -------
+        ndarray, shape (N, T, m)
+        """
+
+    @abstractmethod
+    def describe(self) -> str:
+        """Short human string for tables."""
+
+
+@dataclass(frozen=True)
+class ZeroInput(Excitation):
+    """No input: ``u = 0``.
+
+    Examples
+    --------
+    >>> ZeroInput().sample(None, (1, 2, 1)).tolist()
+    [[[0.0], [0.0]]]
+    """
+
+    name = "zero"
+
+    def sample(
+        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    ) -> FloatArray:
+        _generator(rng, needed=False)
+        dims = _shape3(shape)
+        _time_index(start, dims[1])
+        return np.zeros(dims)
+
+    def describe(self) -> str:
+        return "zero"
+
+
+@dataclass(frozen=True)
+class SinusoidInput(Excitation):
+    """``u = amplitude sin(frequency k + phase)`` with ``k = start + t``.
+
+    Parameters
+    ----------
+    amplitude : float
+        >= 0.
+    frequency : float
+        rad/sample, in [0, pi] (0 gives the constant ``amplitude sin(phase)``).
+    phase : float
+        Phase in rad.
+    random_phase : bool
+        Add an independent phase uniform in ``[0, 2 pi)`` per (episode, channel).
+
+    Examples
+    --------
+    >>> SinusoidInput(frequency=0.01).sample(None, (1, 3, 1), start=100)[0, :, 0].round(6).tolist()
+    [0.841471, 0.849162, 0.856677]
+    """
+
+    amplitude: float = 1.0
+    frequency: float = 0.01
+    phase: float = 0.0
+    random_phase: bool = False
+    name = "sinusoid"
+
+    def __post_init__(self) -> None:
+        amp = as_positive_float("amplitude", self.amplitude, allow_zero=True)
+        freq = as_positive_float("frequency", self.frequency, allow_zero=True)
+        if freq > np.pi:
+            raise ValueError(f"frequency must be in [0, pi] rad/sample; got {self.frequency!r}")
+        phase = _finite_float("phase", self.phase)
+        if not isinstance(self.random_phase, bool):
+            raise TypeError(f"random_phase must be a bool; got {self.random_phase!r}")
+        object.__setattr__(self, "amplitude", amp)
+        object.__setattr__(self, "frequency", freq)
+        object.__setattr__(self, "phase", phase)
+
+    def sample(
+        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    ) -> FloatArray:
+        N, T, m = _shape3(shape)
+        gen = _generator(rng, self.random_phase)
+        k = _time_index(start, T).astype(np.float64)[None, :, None]
+        extra = gen.uniform(0.0, 2.0 * np.pi, size=(N, 1, m)) if gen is not None else 0.0
+        u = self.amplitude * np.sin(self.frequency * k + self.phase + extra)
+        return np.asarray(np.broadcast_to(u, (N, T, m)), dtype=np.float64).copy()
+
+    def describe(self) -> str:
+        text = f"sinusoid amplitude {self.amplitude:g}, {self.frequency:g} rad/sample"
+        return text + (", random phase" if self.random_phase else "")
+
+
+@dataclass(frozen=True)
+class GaussianInput(Excitation):
+    """White Gaussian input ``u ~ N(0, std^2)``.
+
+    Examples
+    --------
+    >>> GaussianInput(std=0.5).describe()
+    'Gaussian std 0.5'
+    """
+
+    std: float = 1.0
+    name = "gaussian"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "std", as_positive_float("std", self.std, allow_zero=True))
+
+    def sample(
+        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    ) -> FloatArray:
+        gen = as_generator("rng", rng)
+        dims = _shape3(shape)
+        _time_index(start, dims[1])
+        return self.std * gen.standard_normal(dims)
+
+    def describe(self) -> str:
+        return f"Gaussian std {self.std:g}"
+
+
+@dataclass(frozen=True)
+class PRBSInput(Excitation):
+    """Pseudo-random binary input: ``+-amplitude``, held for ``hold`` steps.
+
+    The blocks are aligned to absolute time: a new random sign is drawn at every
+    ``k`` (``= start + t``) divisible by ``hold``.
+
+    Parameters
+    ----------
+    amplitude : float
+        >= 0.
+    hold : int
+        Steps each level is held, >= 1.
+
+    Examples
+    --------
+    >>> u = PRBSInput(amplitude=2.0, hold=3).sample(np.random.default_rng(1), (1, 9, 1))
+    >>> sorted(set(np.abs(u).ravel().tolist())), bool(np.all(u[0, 0:3] == u[0, 0]))
+    ([2.0], True)
+    """
+
+    amplitude: float = 1.0
+    hold: int = 5
+    name = "prbs"
+
+    def __post_init__(self) -> None:
+        amp = as_positive_float("amplitude", self.amplitude, allow_zero=True)
+        object.__setattr__(self, "amplitude", amp)
+        object.__setattr__(self, "hold", as_positive_int("hold", self.hold))
+
+    def sample(
+        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    ) -> FloatArray:
+        gen = as_generator("rng", rng)
+        N, T, m = _shape3(shape)
+        k = _time_index(start, T)
+        if T == 0:
+            return np.zeros((N, 0, m))
+        block = k // self.hold
+        first = int(block[0])
+        n_blocks = int(block[-1]) - first + 1
+        signs = np.where(gen.random((N, n_blocks, m)) < 0.5, -1.0, 1.0)
+        return np.asarray(self.amplitude * signs[:, block - first, :], dtype=np.float64)
+
+    def describe(self) -> str:
+        return f"PRBS +-{self.amplitude:g}, hold {self.hold}"
