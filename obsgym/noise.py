@@ -698,7 +698,8 @@ class CompositeOutliers(OutlierModel):
 
     Examples
     --------
-    >>> CompositeOutliers(ScheduledOutliers((30,), (80.0,)), BernoulliOutliers(0.01, 50.0)).describe()
+    >>> model = CompositeOutliers(ScheduledOutliers((30,), (80.0,)), BernoulliOutliers(0.01, 50.0))
+    >>> model.describe()
     'scheduled replace: y1 +-80 every 30 + Bernoulli 1% additive +-50'
     """
 
@@ -832,7 +833,7 @@ class SinusoidInput(Excitation):
     Examples
     --------
     >>> SinusoidInput(frequency=0.01).sample(None, (1, 3, 1), start=100)[0, :, 0].round(6).tolist()
-    [0.841471, 0.849162, 0.856677]
+    [0.841471, 0.846832, 0.852108]
     """
 
     amplitude: float = 1.0
