@@ -406,12 +406,23 @@ class Plant:
     def replace(self, **changes: Any) -> Plant:
         """A copy with some fields changed, validated again (``dataclasses.replace``).
 
+        Default labels (``x1..xn`` etc.) are regenerated when a dimension changes.
+
         Raises
         ------
         TypeError
             For a keyword that is not a field of :class:`Plant`.
         """
         check_no_extra_kwargs("Plant.replace", changes, [f.name for f in dataclasses.fields(self)])
+        defaults = (
+            ("state_names", self.n, "x"),
+            ("input_names", self.m, "u"),
+            ("output_names", self.p, "y"),
+        )
+        for label, count, prefix in defaults:
+            # Default labels follow the new dimensions; custom labels must be given again.
+            if label not in changes and getattr(self, label) == _names(label, (), count, prefix):
+                changes[label] = ()
         return dataclasses.replace(self, **changes)
 
     # -- constructors
@@ -1127,13 +1138,13 @@ def _lookup(name: Any) -> Callable[..., Plant]:
         ) from None
 
 
-def get(name: str, **overrides: Any) -> Plant:
+def get(name: str, /, **overrides: Any) -> Plant:
     """A preset plant by name.
 
     Keywords that the preset's factory takes (e.g. ``n`` and ``seed`` of
     ``random_observable``, ``dt`` of ``mass_spring_damper``) go to the factory; any
     other keyword must be a :class:`Plant` field and is applied with
-    :meth:`Plant.replace`.
+    :meth:`Plant.replace` (``name`` is positional-only, so ``name=`` renames the plant).
 
     Raises
     ------
