@@ -341,9 +341,7 @@ def test_plant_defaults_names_and_derived_properties():
     pl = _simple(G=G, Q=[[0.5]], D=[[2.0]], R=[[0.25]])
     np.testing.assert_allclose(pl.process_cov, 0.5 * G @ G.T)
     np.testing.assert_allclose(pl.measurement_cov, [[1.0]])
-    assert repr(plant) == (
-        "Plant(name='plant', n=2, m=1, p=1, q=2, r=1, dt=None, feedback=None)"
-    )
+    assert repr(plant) == ("Plant(name='plant', n=2, m=1, p=1, q=2, r=1, dt=None, feedback=None)")
 
 
 def test_plant_arrays_are_read_only_copies():
@@ -535,7 +533,7 @@ def test_from_scipy_errors():
     disc = scipy.signal.StateSpace([[0.5]], [[1.0]], [[1.0]], [[0.0]], dt=0.1)
     with pytest.raises(ValueError, match=r"dt must agree with sys.dt = 0.1; got 0.2"):
         Plant.from_scipy(disc, Q=1.0, R=1.0, dt=0.2)
-    with pytest.raises(TypeError, match="sys must be a scipy.signal.lti"):
+    with pytest.raises(TypeError, match=r"sys must be a scipy\.signal\.lti"):
         Plant.from_scipy("not a system", Q=1.0, R=1.0)
 
 
@@ -567,5 +565,5 @@ def test_from_control_errors():
         Plant.from_control(control.ss([[0.5]], [[1.0]], [[1.0]], 0, None), Q=1.0, R=1.0)
     with pytest.raises(ValueError, match="must be zero"):
         Plant.from_control(control.ss([[0.5]], [[1.0]], [[1.0]], 1.0, 0.1), Q=1.0, R=1.0)
-    with pytest.raises(TypeError, match="sys must be a control.StateSpace"):
+    with pytest.raises(TypeError, match=r"sys must be a control\.StateSpace"):
         Plant.from_control(np.eye(2), Q=1.0, R=1.0)
