@@ -9,15 +9,22 @@ Two numerical tests are provided, as in ``algorithms.md`` section 1:
   (:func:`unobservable_eigenvalues`) and for detectability, which only asks
   the PBH test of the modes with ``|lambda| >= 1`` (discrete time).
 
-PBH tolerance. Computed eigenvalues of a defective (Jordan) eigenvalue of
-multiplicity ``k`` are only accurate to ``eps^(1/k)``, which ruins a PBH test
-done at each computed eigenvalue. The eigenvalues are therefore first grouped
-into clusters (distance ``<= sqrt(eps) * scale``, transitively) and the test is
-done once at each cluster's centroid, which is accurate to ``O(eps)`` because
-the trace of the cluster is. A mode fails the test when the smallest singular
-value of ``[lambda I - A; C]`` is ``<= tol``, with the default
-``tol = sqrt(eps) * max(1, ||A||_2, ||C||_2)``. Each unobservable cluster is
-reported once (its centroid), whatever its multiplicity.
+PBH tolerance. A mode fails the PBH test when the smallest singular value of
+``[lambda I - A; C]`` is ``<= tol``, with the default
+``tol = sqrt(eps) * max(1, ||A||_2, ||C||_2)``. The test is done at computed
+eigenvalues, which are exact eigenvalues of a matrix within ``O(eps ||A||)`` of
+``A`` (backward stability); so even at the computed copies of a defective
+eigenvalue, which scatter by ``eps^(1/k)``, the pencil singular value of an
+unobservable mode stays of order ``eps ||A||`` times the conditioning of the
+eigenbasis, far below ``tol``.
+Computed eigenvalues closer than ``sqrt(eps) * max(1, ||A||_2)`` (transitively)
+are merged and tested once at their centroid, which is accurate to ``O(eps)``
+(the trace of a cluster is well conditioned); each such cluster is reported
+once. The rank test's default tolerance (numpy's) is much tighter, so a
+*near*-unobservable mode, whose PBH margin lies between the two, passes
+:func:`is_observable` and is still listed by :func:`unobservable_eigenvalues`
+(and counts against :func:`is_detectable` when ``|lambda| >= 1``): such modes
+make any observer design ill-conditioned.
 
 Examples
 --------
@@ -157,8 +164,9 @@ def unobservable_eigenvalues(A: ArrayLike, C: ArrayLike, tol: float | None = Non
     Returns
     -------
     ndarray of complex, shape (r,)
-        One entry per unobservable eigenvalue cluster (a repeated eigenvalue is
-        listed once), sorted by decreasing modulus; empty if ``(A, C)`` passes.
+        The failing eigenvalues (a cluster of merged copies of a repeated
+        eigenvalue is listed once), sorted by decreasing modulus; empty if
+        ``(A, C)`` passes.
 
     Examples
     --------
