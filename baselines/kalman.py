@@ -322,7 +322,12 @@ def _require_periodic_detectable(model: _NoiseModel, masks: BoolArray) -> None:
     mu = mu[np.abs(mu) >= 1.0 - UNIT_CIRCLE_TOL]
     if mu.size:
         lam = np.linalg.eigvals(model.A).astype(np.complex128)
-        named = lam[[bool(np.min(np.abs(z**M - mu)) <= 1e-6 * max(1.0, abs(z) ** M)) for z in lam]]
+        named_list: list[complex] = []
+        for z in lam:  # the eigenvalues of A behind the failing multipliers, each listed once
+            hit = np.min(np.abs(z**M - mu)) <= 1e-6 * max(1.0, abs(z) ** M)
+            if hit and all(abs(z - w) > 1e-6 * max(1.0, abs(z)) for w in named_list):
+                named_list.append(complex(z))
+        named = np.array(named_list, dtype=np.complex128)
         raise NotDetectableError(
             "(A, S_k C) must be detectable over the sampling period for the periodic Kalman "
             f"filter; got unobservable eigenvalue(s) with |lambda| >= 1 {_format_eigs(named)}",
