@@ -5,6 +5,7 @@ from __future__ import annotations
 import copy
 import inspect
 import pickle
+import sys
 
 import control
 import numpy as np
@@ -397,6 +398,18 @@ def test_is_observable_detects_unobservable_pair():
     plant = _simple(A=[[0.5, 0.0], [0.0, 0.8]], C=[[1.0, 0.0]])
     assert not plant.is_observable()
     assert _obsv_rank(plant.A, plant.C) == 1
+
+
+def test_is_observable_pbh_fallback_without_baselines_observability(monkeypatch):
+    # With baselines.observability unavailable the plant uses its own PBH test.
+    monkeypatch.setitem(sys.modules, "baselines.observability", None)
+    assert not _simple(A=[[0.5, 0.0], [0.0, 0.8]], C=[[1.0, 0.0]]).is_observable()
+    assert _simple().is_observable()
+    # Nearly unobservable: the tolerance decides.
+    weak = _simple(A=[[0.5, 0.0], [0.0, 0.8]], C=[[1.0, 1e-6]])
+    assert weak.is_observable() and not weak.is_observable(tol=1e-4)
+    for name in PRESETS:
+        assert plants.get(name).is_observable()
 
 
 @pytest.mark.parametrize(
