@@ -124,15 +124,14 @@ class MixedNoise(NoiseModel):
     """
 
     models: tuple[NoiseModel, ...] = ()
-    name: str = "mixed"
-    gaussian: bool = False
+    name = "mixed"
 
     def __post_init__(self) -> None:
         if len(self.models) == 0 or not all(isinstance(m, NoiseModel) for m in self.models):
             raise ValueError(f"models must be a non-empty tuple of NoiseModel; got {self.models!r}")
 
     def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
-        N, T, d = shape
+        N, _, d = shape
         draws = np.stack([m.sample(rng, shape) for m in self.models])  # (K, N, T, d)
         choice = rng.integers(len(self.models), size=(N, 1, d))
         return np.take_along_axis(draws, choice[None], axis=0)[0]

@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.kalman import KalmanFilter, kalman_covariances
+from baselines.kalman import KalmanFilter
 from baselines.observability import require_detectable
 from obsgym.plants import Plant
 from obsgym.scenarios import Episode, Scenario
@@ -141,25 +141,40 @@ class EstimationProblem:
 
     # ---------------------------------------------------------------- scales
     def _scales(self) -> Scales:
+        """Scales from the noise-driven covariance plus the excitation's share.
+
+        The noise-driven covariance is propagated analytically from ``P0`` over
+        the horizon and the one of largest trace is kept (the stationary
+        covariance when ``A - B F`` is Schur and ``P0`` is stationary; the end
+        of the horizon for a random walk). The known excitation's share is
+        measured on a fixed probe (4 episodes from ``default_rng(0)``, noise
+        free), so the scales are deterministic and do not consume the env's
+        randomness.
+        """
+        from obsgym.scenarios import simulate
+
         plant, T = self.plant, self.horizon
-        # Noise-driven covariance, averaged over the horizon from the prior:
-        # the stationary covariance when A_cl is Schur and P0 is stationary.
         A_cl, GQG = plant.A_cl, plant.process_cov
         P = plant.P0.copy()
-        acc = np.zeros_like(P)
-        for _ in range(T):
-            acc += P
+        Sigma = P.copy()
+        for _ in range(T - 1):
             P = A_cl @ P @ A_cl.T + GQG
-        Sigma = acc / T
-        x_std = np.sqrt(np.maximum(np.diag(Sigma), 1e-12))
-        y_std = np.sqrt(np.diag(plant.C @ Sigma @ plant.C.T + plant.measurement_cov))
-        probe = self.scenario.excitation.sample(np.random.default_rng(0), (4, T, plant.m))
-        u_var = np.mean(probe**2, axis=(0, 1))
+            if np.trace(P) > np.trace(Sigma):
+                Sigma = P
+        r = self.scenario.excitation.sample(np.random.default_rng(0), (4, T, plant.m))
+        x_r, u_r = simulate(plant, np.zeros((4, plant.n)), r, np.zeros((4, T, plant.q)))
+        x_var = np.diag(Sigma) + np.mean(x_r**2, axis=(0, 1))
+        y_var = np.diag(plant.C @ Sigma @ plant.C.T + plant.measurement_cov) + np.mean(
+            (x_r @ plant.C.T) ** 2, axis=(0, 1)
+        )
+        u_var = np.mean(u_r**2, axis=(0, 1))
         if plant.F is not None:
             u_var = u_var + np.diag(plant.F @ Sigma @ plant.F.T)
-        u_std = np.sqrt(np.maximum(u_var, 1e-12))
-        u_std = np.where(u_var > 1e-12, u_std, 1.0)
-        return Scales(x=x_std, y=y_std, u=u_std)
+        return Scales(
+            x=np.sqrt(np.maximum(x_var, 1e-12)),
+            y=np.sqrt(y_var),
+            u=np.where(u_var > 1e-12, np.sqrt(np.maximum(u_var, 1e-12)), 1.0),
+        )
 
     # ------------------------------------------------------------- references
     def _make_reference(self) -> Any:
@@ -179,11 +194,8 @@ class EstimationProblem:
         key = np.packbits(mask).tobytes() + bytes(str(mask.shape), "ascii")
         hit = self._cache.get(key)
         if hit is None:
-            cov = kalman_covariances(
-                self.plant.A, self.plant.C, self.plant.Q, self.plant.measurement_cov,
-                mask, G=self.plant.G, P0=self.plant.P0,
-            )
-            hit = (np.trace(cov.P_post, axis1=-2, axis2=-1), cov.K)
+            K, _, P_post = self.kalman._covariance_sequence(np.ascontiguousarray(mask))
+            hit = (np.trace(P_post, axis1=-2, axis2=-1), K)
             if len(self._cache) < 256:
                 self._cache[key] = hit
         return hit

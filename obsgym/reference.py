@@ -1,0 +1,161 @@
+"""The analytic estimators that apply to a scenario, ready to run on its episodes.
+
+:func:`available_estimators` maps a :class:`~obsgym.scenarios.Scenario` to the
+baselines of :mod:`baselines` that make sense for it, each as an
+:class:`EstimatorSpec` whose ``build()`` designs the estimator (timed by the
+caller: the design time goes into reports) and returns a runner of the
+:mod:`baselines.protocol`. Every runner returns ``x_hat[k|k]`` so all are
+scored alike; ``form`` says whether the underlying gain is filter or predictor
+form.
+
+Which estimators apply:
+
+- always: ``kalman`` (time-varying Kalman filter from the prior: the reference);
+- one-rate schedules: ``kalman_ss`` (steady-state), ``luenberger`` (poles at
+  the magnitudes of the steady-state Kalman error poles, made distinct) and
+  ``hinf`` (bounded-real-lemma H-infinity filter);
+- multirate schedules: ``kalman_periodic`` and ``multirate_lmi`` (periodic
+  observer from the cyclic reformulation);
+- scenarios with outliers: ``robust_huber``, ``robust_chi2`` and ``mcv``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from obsgym.noise import NoOutliers, noise_covariance_sqrt
+from obsgym.scenarios import Scenario
+
+__all__ = ["EstimatorSpec", "available_estimators"]
+
+#: Ratio of the bound to the standard deviation of a uniform disturbance: the
+#: bounded-disturbance designs (MCV) take |w| <= 1 after this scaling.
+UNIFORM_BOUND = float(np.sqrt(3.0))
+
+
+@dataclass(frozen=True)
+class EstimatorSpec:
+    """One applicable estimator.
+
+    Attributes
+    ----------
+    name : str
+        Short name used in reports.
+    form : str
+        ``"filter"`` or ``"predictor"``: the form of the designed gain (the
+        runner always returns ``x_hat[k|k]``).
+    description : str
+        One line for report tables.
+    build : callable
+        ``build(phase=0)`` designs the estimator and returns a runner;
+        ``phase`` is the sampling phase of step 0 (multirate schedules).
+    """
+
+    name: str
+    form: str
+    description: str
+    build: Callable[..., Any]
+
+
+def _disturbance_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
+    """``[w; v]`` as one unit disturbance: ``Bd = [G sqrt(Q), 0]``, ``Dd = [0, D sqrt(R)]``."""
+    plant = scenario.plant
+    Gw = plant.G @ noise_covariance_sqrt(plant.Q)
+    Dv = plant.D @ noise_covariance_sqrt(plant.R)
+    Bd = np.hstack([Gw, np.zeros((plant.n, Dv.shape[1]))])
+    Dd = np.hstack([np.zeros((plant.p, Gw.shape[1])), Dv])
+    return Bd, Dd
+
+
+def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
+    """The baselines that apply to ``scenario`` (name -> :class:`EstimatorSpec`).
+
+    Examples
+    --------
+    >>> from obsgym import scenarios
+    >>> sorted(available_estimators(scenarios.get("multirate")))
+    ['kalman', 'kalman_periodic', 'multirate_lmi']
+    >>> runner = available_estimators(scenarios.get("lti"))["kalman_ss"].build()
+    >>> runner.form
+    'filter'
+    """
+    from baselines.kalman import KalmanFilter, PeriodicKalmanFilter, SteadyStateKalmanFilter, kalman_steady_state
+
+    plant = scenario.plant
+    A, B, C, G, Q, R = plant.A, plant.B, plant.C, plant.G, plant.Q, plant.measurement_cov
+    schedule = scenario.sensing
+    specs: dict[str, EstimatorSpec] = {}
+
+    def add(name: str, form: str, description: str, build: Callable[..., Any]) -> None:
+        specs[name] = EstimatorSpec(name, form, description, build)
+
+    add(
+        "kalman", "filter", "time-varying Kalman filter from the prior (reference)",
+        lambda phase=0: KalmanFilter(A, B, C, Q, R, G=G, x0=plant.x0_mean, P0=plant.P0),
+    )
+    if schedule.period == 1:
+        add(
+            "kalman_ss", "filter", "steady-state Kalman filter",
+            lambda phase=0: SteadyStateKalmanFilter(A, B, C, Q, R, G=G, x0=plant.x0_mean),
+        )
+
+        def luenberger(phase: int = 0) -> Any:
+            from baselines.luenberger import LuenbergerObserver, luenberger_gain
+
+            design = kalman_steady_state(A, C, Q, R, G=G)
+            radii = np.sort(np.abs(np.linalg.eigvals(A - design.L @ C)))
+            # Real, distinct poles at the Kalman error poles' magnitudes.
+            poles = np.maximum(radii, 0.05) * (1.0 - 0.02 * np.arange(plant.n))
+            return LuenbergerObserver(A, B, C, L=luenberger_gain(A, C, poles), x0=plant.x0_mean)
+
+        add("luenberger", "predictor", "pole placement at the Kalman error-pole radii", luenberger)
+
+        def hinf(phase: int = 0) -> Any:
+            from baselines.hinf import HinfFilter, hinf_filter
+
+            Bd, Dd = _disturbance_model(scenario)
+            return HinfFilter(A, B, C, hinf_filter(A, C, Bd, Dd), x0=plant.x0_mean)
+
+        add("hinf", "predictor", "H-infinity filter (bounded-real-lemma LMI)", hinf)
+    elif not schedule.has_dropout:
+        masks = schedule.base_masks()
+        add(
+            "kalman_periodic", "filter", "periodic (multirate) steady-state Kalman filter",
+            lambda phase=0: PeriodicKalmanFilter(A, B, C, Q, R, masks, G=G, x0=plant.x0_mean, phase=phase),
+        )
+
+        def multirate(phase: int = 0) -> Any:
+            from baselines.multirate import PeriodicObserver, multirate_observer
+
+            Bd, Dd = _disturbance_model(scenario)
+            design = multirate_observer(A, Bd, C, Dd, masks)
+            return PeriodicObserver(A, B, C, design, x0=plant.x0_mean, phase=phase)
+
+        add("multirate_lmi", "predictor", "multirate periodic observer (cyclic LMI)", multirate)
+
+    if not isinstance(scenario.outliers, NoOutliers):
+        from baselines.robust import RobustKalmanFilter
+
+        for method in ("huber", "chi2"):
+            add(
+                f"robust_{method}", "filter", f"robust Kalman filter ({method} update)",
+                lambda phase=0, method=method: RobustKalmanFilter(
+                    A, B, C, Q, R, G=G, x0=plant.x0_mean, P0=plant.P0, method=method
+                ),
+            )
+        if schedule.period == 1:
+
+            def mcv(phase: int = 0) -> Any:
+                from baselines.mcv import MCVObserver, mcv_design
+
+                Gw = plant.G @ noise_covariance_sqrt(plant.Q) * UNIFORM_BOUND
+                Dv = plant.D @ noise_covariance_sqrt(plant.R) * UNIFORM_BOUND
+                design = mcv_design(A, C, Gw, Dv, np.ones((1, plant.n)), n_candidates=3)
+                return MCVObserver(A, B, C, design, x0=plant.x0_mean)
+
+            add("mcv", "predictor", "MCV median-of-candidates observer (F1 = 3)", mcv)
+    return specs
