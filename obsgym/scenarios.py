@@ -492,6 +492,9 @@ _PRESETS: dict[str, Callable[[], Scenario]] = {
 }
 
 
+_PRESET_CACHE: dict[str, Scenario] = {}
+
+
 def names() -> tuple[str, ...]:
     """Names of the scenario presets."""
     return tuple(_PRESETS)
@@ -518,5 +521,9 @@ def get(name: str, **changes: Any) -> Scenario:
         raise UnknownNameError(
             f"name must be one of {', '.join(_PRESETS)}; got {name!r}{hint}"
         )
-    scenario = _PRESETS[name]()
+    scenario = _PRESET_CACHE.get(name)
+    if scenario is None:
+        # Scenarios are immutable: one object per preset lets envs share their
+        # precomputed problem (scales, reference covariances).
+        scenario = _PRESET_CACHE[name] = _PRESETS[name]()
     return scenario.replace(**changes) if changes else scenario

@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from obsgym.envs._core import EstimateCore, GainCore, check_action
+from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
 from obsgym.plants import Plant
 from obsgym.scenarios import Scenario
@@ -76,7 +76,7 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.core = self.core_class(self.scenario, 1, **core_kwargs)
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon
-        self.observation_space = spaces.Box(-np.inf, np.inf, shape=(self.core.obs_dim,), dtype=np.float32)
+        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32)
         self._needs_reset = True
         self._last_info: dict[str, Any] = {}

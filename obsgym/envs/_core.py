@@ -23,9 +23,13 @@ from baselines.errors import DimensionError
 from obsgym.envs._problem import EstimationProblem, References
 from obsgym.scenarios import Episode, Scenario
 
-__all__ = ["EstimateCore", "GainCore", "check_action", "check_positive", "make_problem"]
+__all__ = ["OBS_BOUND", "EstimateCore", "GainCore", "check_action", "check_positive", "make_problem"]
 
 FloatArray = NDArray[np.float64]
+
+#: Observations are clipped to [-OBS_BOUND, OBS_BOUND] (normalised units): far
+#: beyond anything but a diverged observer or a gross outlier.
+OBS_BOUND = 1000.0
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -186,7 +190,8 @@ class EstimateCore(_CoreBase):
         parts.append(self.phase_onehot(ep.start[:, None] + np.arange(T)))
         if self.reference_in_obs:
             parts.append((refs.x_hat / self.x_scale).astype(np.float32))
-        return np.ascontiguousarray(np.concatenate(parts, axis=-1), dtype=np.float32)
+        obs = np.concatenate(parts, axis=-1)
+        return np.ascontiguousarray(np.clip(obs, -OBS_BOUND, OBS_BOUND), dtype=np.float32)
 
     def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
         new, refs = self._load(rows, rngs)
@@ -276,7 +281,7 @@ class GainCore(_CoreBase):
         parts = [self.frames[rows].reshape(len(rows), -1), self.phase_onehot(ep.start[rows] + k)]
         if self.reference_in_obs:
             parts.append((refs.x_hat[rows, k] / self.x_scale).astype(np.float32))
-        self._obs[rows] = np.concatenate(parts, axis=-1)
+        self._obs[rows] = np.clip(np.concatenate(parts, axis=-1), -OBS_BOUND, OBS_BOUND)
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""

@@ -34,13 +34,14 @@ class EstimateEnv(SingleEnvBase):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (history * (2 p + m) + M' + n',), float32)``. For each of the
+    ``Box(-1000, 1000, (history * (2 p + m) + M' + n',), float32)``. For each of the
     last ``history`` steps, newest first: the normalised measurement
     ``y[k] / y_scale`` (0 on unsampled channels), the sampling mask (0/1) and the
     normalised input ``u[k] / u_scale``; steps before 0 are all zeros. Then the
     one-hot sampling phase ``(start + k) mod M`` (only when the frame period
     ``M > 1``) and, when ``reference_in_obs=True``, the reference estimate
-    ``x_hat_ref[k] / x_scale`` (``n' = n``). The true state is never observed.
+    ``x_hat_ref[k] / x_scale`` (``n' = n``). Entries are clipped to +-1000; the
+    true state is never observed.
 
     ## Rewards
 

@@ -39,13 +39,13 @@ class GainEnv(SingleEnvBase):
 
     ## Observation Space
 
-    ``Box(-inf, inf, (history * (2 p + n + m) + M' + n',), float32)``. For each
+    ``Box(-1000, 1000, (history * (2 p + n + m) + M' + n',), float32)``. For each
     of the last ``history`` steps, newest first: the normalised innovation
     ``(y[k] - C x_hat[k|k-1]) / y_scale`` (0 on unsampled channels), the
     sampling mask, the normalised prior estimate ``x_hat[k|k-1] / x_scale`` and
     the normalised input ``u[k] / u_scale``. Then the one-hot sampling phase
     (when ``M > 1``) and, with ``reference_in_obs=True``, the reference estimate
-    ``x_hat_ref[k] / x_scale``.
+    ``x_hat_ref[k] / x_scale``. Entries are clipped to +-1000.
 
     ## Rewards
 

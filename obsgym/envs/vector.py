@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from obsgym.envs._base import SCENARIO_KWARGS
-from obsgym.envs._core import EstimateCore, GainCore, check_action
+from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
@@ -59,7 +59,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self.scenario = resolve_scenario(scenario, "lti", **scenario_changes)
         self.core = self.core_class(self.scenario, num_envs, **kwargs)
         self.num_envs = self.core.num_envs
-        self.single_observation_space = spaces.Box(-np.inf, np.inf, shape=(self.core.obs_dim,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
