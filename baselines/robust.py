@@ -8,11 +8,18 @@ measurement update changes.
 and its covariance ``S = C P[k|k-1] C^T + R``:
 
 - ``gating="channel"``: channel ``i`` is rejected when ``nu_i^2 / S_ii >
-  threshold`` (default ``chi2.ppf(GATE_PROBABILITY, 1)``, about 10.83);
+  threshold`` (default ``chi2.ppf(GATE_PROBABILITY, 1)``, about 15.14, i.e.
+  ``|nu_i| > 3.89 sqrt(S_ii)``);
 - ``gating="vector"``: all active channels are rejected when ``nu_a^T S_aa^-1
   nu_a > threshold`` (default ``chi2.ppf(GATE_PROBABILITY, n_active)``).
 
 Rejected channels are treated as missing (no update, ``P`` does not shrink).
+Gating rejects an outlier completely, whatever its size, but it needs a
+consistent prior: an outlier that arrives while ``P`` is large (e.g. the first
+samples after ``P0 = I``) is accepted, and the estimate it corrupts can make the
+gate reject the good samples that follow ("lock-out"). Each false rejection of a
+Gaussian sample also costs accuracy, which is why the gate is wide and why
+vector gating (one large channel rejects all) loses more than channel gating.
 
 ``method="huber"`` (M-estimation by iteratively reweighted least squares). The
 update minimises ``(x - x_hat[k|k-1])^T P^-1 (x - x_hat[k|k-1]) + sum_i rho_c(r_i)``
@@ -24,7 +31,11 @@ update), then repeat ``w_i = min(1, c / |r_i|)``, ``R_w = R_a^1/2 diag(1/w)
 R_a^T/2`` and the Kalman update with ``R_w`` until the weights change by less than
 ``1e-6`` or ``max_iter`` updates have run. The covariance is the Joseph update
 with the final ``R_w``. Without outliers (all ``|r_i| <= c``) it is the Kalman
-update exactly.
+update exactly. The influence of an outlier is bounded, not removed: the
+estimate moves by at most about ``c P C^T R^-1/2`` (per channel), which is
+small only when the prediction is not much less precise than the sensor. For
+gross outliers on precise sensors (``C P C^T >> R``) chi-square gating rejects
+far more of the damage.
 """
 
 from __future__ import annotations
@@ -42,8 +53,8 @@ __all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
-#: Probability of the chi-square gate used by default (false rejection rate 1e-3).
-GATE_PROBABILITY = 0.999
+#: Probability of the chi-square gate used by default (false rejection rate 1e-4).
+GATE_PROBABILITY = 0.9999
 #: Default Huber constant on whitened residuals (95 % asymptotic efficiency).
 HUBER_THRESHOLD = 1.345
 #: IRLS stops when no weight changes by more than this.
@@ -78,7 +89,7 @@ class RobustKalmanFilter(KalmanFilter):
     Examples
     --------
     >>> kf = RobustKalmanFilter([[0.9]], [[0.0]], [[1.0]], [[0.1]], [[1.0]], method="chi2")
-    >>> kf.step([100.0])  # rejected: 100^2 / 2 > 10.83
+    >>> kf.step([100.0])  # rejected: 100^2 / 2 > 15.14
     array([0.])
     >>> kf.weights
     array([0.])

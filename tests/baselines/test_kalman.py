@@ -143,7 +143,9 @@ def test_covariance_validation():
     with pytest.raises(ValueError, match=r"R must be positive definite"):
         KalmanFilter(0.9, 0.0, 1.0, 0.1, [[0.0]])
     with pytest.raises(ValueError, match=r"P0 must be symmetric"):
-        KalmanFilter(np.eye(2), np.zeros((2, 1)), np.eye(2), np.eye(2), np.eye(2), P0=[[1, 1], [0, 1]])
+        KalmanFilter(
+            np.eye(2), np.zeros((2, 1)), np.eye(2), np.eye(2), np.eye(2), P0=[[1, 1], [0, 1]]
+        )
 
 
 def test_shape_validation():
@@ -174,7 +176,9 @@ def test_periodic_not_converging_raises():
 
 def test_periodic_not_detectable_raises():
     masks = np.array([[False, True]])  # wheel speed only: the position is never seen
-    with pytest.raises(NotDetectableError, match=r"must be detectable over the sampling period.*\[1\]"):
+    with pytest.raises(
+        NotDetectableError, match=r"must be detectable over the sampling period.*\[1\]"
+    ):
         periodic_kalman(GPS_A, GPS_C, GPS_Q, GPS_R, masks)
 
 
@@ -310,7 +314,9 @@ def test_periodic_matches_time_varying_at_convergence(A, C, G, Q, R, masks):
     assert d.mse == pytest.approx(np.mean(np.trace(d.P_post, axis1=1, axis2=2)))
     periods = 400
     kf = KalmanFilter(A, np.zeros((3, 1)), C, Q, R, G, P0=np.eye(3))
-    res = kf.filter(np.zeros((M * periods, 2)), masks=np.tile(masks, (periods, 1)), return_covariances=True)
+    res = kf.filter(
+        np.zeros((M * periods, 2)), masks=np.tile(masks, (periods, 1)), return_covariances=True
+    )
     np.testing.assert_allclose(res.P_prior[-M:], d.P_prior, rtol=1e-8, atol=1e-12)
     np.testing.assert_allclose(res.P_post[-M:], d.P_post, rtol=1e-8, atol=1e-12)
     # the periodic error dynamics are stable: monodromy of (I - K_j C) then A
@@ -365,7 +371,9 @@ def test_monte_carlo_periodic_mse():
     rng = np.random.default_rng(7)
     d = periodic_kalman(GPS_A, GPS_C, GPS_Q, GPS_R, GPS_MASKS)
     N, T = 1000, 30
-    xs, ys = simulate(GPS_A, GPS_B, GPS_C, np.eye(3), GPS_Q, GPS_R, d.P_prior[0], np.zeros((T, 1)), rng, N)
+    xs, ys = simulate(
+        GPS_A, GPS_B, GPS_C, np.eye(3), GPS_Q, GPS_R, d.P_prior[0], np.zeros((T, 1)), rng, N
+    )
     pkf = PeriodicKalmanFilter(GPS_A, GPS_B, GPS_C, GPS_Q, GPS_R, GPS_MASKS)
     x_hat = pkf.filter(ys, masks=np.tile(GPS_MASKS, (T // 10, 1)))
     per_episode = np.mean(np.sum((xs - x_hat) ** 2, axis=2), axis=1)

@@ -149,12 +149,16 @@ def test_redundant_outputs_are_compressed():
 
 
 def test_unobservable_plant_raises():
-    with pytest.raises(NotObservableError, match=r"must be observable for pole placement.*\[0\.5\]"):
+    with pytest.raises(
+        NotObservableError, match=r"must be observable for pole placement.*\[0\.5\]"
+    ):
         luenberger_gain(np.diag([0.5, 2.0]), [[0.0, 1.0]], [0.1, 0.2])
 
 
 def test_non_conjugate_poles_raise():
-    with pytest.raises(ValueError, match=r"poles must be closed under complex conjugation; got 0\.1\+0\.2j"):
+    with pytest.raises(
+        ValueError, match=r"poles must be closed under complex conjugation; got 0\.1\+0\.2j"
+    ):
         luenberger_gain(SEED_A, SEED_C, [0.1 + 0.2j, 0.3])
 
 
@@ -166,7 +170,9 @@ def test_wrong_number_of_poles_raises():
 def test_mimo_multiplicity_above_rank_raises():
     rng = np.random.default_rng(11)
     A, C = rng.normal(size=(4, 4)), rng.normal(size=(2, 4))
-    with pytest.raises(ValueError, match=r"poles must repeat at most rank\(C\) = 2 times.*got pole 0 repeated 4"):
+    with pytest.raises(
+        ValueError, match=r"poles must repeat at most rank\(C\) = 2 times.*got pole 0 repeated 4"
+    ):
         luenberger_gain(A, C, np.zeros(4))
 
 
@@ -239,7 +245,9 @@ def test_singular_A_needs_L_in_range():
     A = np.array([[0.0, 1.0], [0.0, 0.0]])
     B, C = np.array([[0.0], [1.0]]), np.array([[1.0, 0.0]])
     L = luenberger_gain(A, C, [0.1, 0.2])  # L = [-0.3, 0.02]: not in range(A) = span(e1)
-    with pytest.raises(ValueError, match=r"L must lie in range\(A\).*pass the filter gain K= instead"):
+    with pytest.raises(
+        ValueError, match=r"L must lie in range\(A\).*pass the filter gain K= instead"
+    ):
         LuenbergerObserver(A, B, C, L)
     obs = LuenbergerObserver(A, B, C, K=[[0.5], [0.1]])
     np.testing.assert_allclose(obs.L, A @ np.array([[0.5], [0.1]]))
@@ -249,7 +257,9 @@ def test_singular_A_needs_L_in_range():
 
 
 def test_exactly_one_of_L_and_K():
-    with pytest.raises(ValueError, match=r"exactly one of L .* and K .* must be given; got neither"):
+    with pytest.raises(
+        ValueError, match=r"exactly one of L .* and K .* must be given; got neither"
+    ):
         LuenbergerObserver(SEED_A, SEED_B, SEED_C)
     with pytest.raises(ValueError, match=r"got both"):
         LuenbergerObserver(SEED_A, SEED_B, SEED_C, [[1.0], [0.0]], K=[[1.0], [0.0]])

@@ -132,7 +132,10 @@ def test_require_observable_message_and_attribute():
 
 
 def test_require_detectable_message():
-    msg = r"^\(A, C\) must be detectable; got unobservable eigenvalue\(s\) with \|lambda\| >= 1 \[2\]$"
+    msg = (
+        r"^\(A, C\) must be detectable; "
+        r"got unobservable eigenvalue\(s\) with \|lambda\| >= 1 \[2\]$"
+    )
     with pytest.raises(NotDetectableError, match=msg):
         require_detectable(np.diag([0.5, 2.0]), [[1.0, 0.0]])
     assert issubclass(NotDetectableError, NotObservableError)
@@ -151,7 +154,11 @@ def test_stabilizability_by_duality():
     [
         (observability_matrix, (np.eye(2), np.ones((1, 3))), r"C must have shape \('any', 2\)"),
         (is_observable, (np.ones((2, 3)), np.ones((1, 3))), r"A must be square"),
-        (uncontrollable_eigenvalues, (np.eye(2), np.ones((3, 1))), r"B must have shape \(2, 'any'\)"),
+        (
+            uncontrollable_eigenvalues,
+            (np.eye(2), np.ones((3, 1))),
+            r"B must have shape \(2, 'any'\)",
+        ),
         (is_detectable, (np.eye(2), [[np.nan, 0.0]]), r"C must contain only finite values"),
     ],
 )
