@@ -298,3 +298,11 @@ def test_runner_input_validation():
         GainObserver(SEED_A, SEED_B, SEED_C, np.ones((2, 2)))
     with pytest.raises(DimensionError, match=r"ys must have shape"):
         obs.filter(np.ones((3, 2)))
+
+
+def test_ill_conditioned_placement_warns():
+    """Ackermann on a 12-state diagonal plant: the achieved polynomial drifts, and says so."""
+    n = 12
+    A, C = np.diag(np.linspace(0.1, 0.9, n)), np.ones((1, n))
+    with pytest.warns(RuntimeWarning, match=r"pole placement is ill-conditioned: .* misses"):
+        luenberger_gain(A, C, np.linspace(-0.9, -0.1, n))
