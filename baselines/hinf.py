@@ -44,7 +44,18 @@ from scipy.optimize import minimize_scalar
 
 from baselines._validation import as_matrix, as_positive_float, as_square
 from baselines.errors import InfeasibleDesignError
-from baselines.lmi import PD_MARGIN, positive_definite, solve, sym, value_of
+from baselines.lmi import (
+    DEFAULT_SOLVER,
+    PD_MARGIN,
+    RESCALE_COND,
+    SolveResult,
+    attempt,
+    congruence_scaling,
+    positive_definite,
+    solve,
+    sym,
+    value_of,
+)
 from baselines.luenberger import LuenbergerObserver, predictor_to_filter_gain
 from baselines.observability import require_detectable
 
@@ -52,10 +63,13 @@ __all__ = [
     "VERIFY_RTOL",
     "HinfDesign",
     "HinfFilter",
+    "PeriodicHinfSolution",
     "bounded_real_lmi",
     "hinf_filter",
     "hinf_norm",
     "peak_frequency",
+    "periodic_hinf_lmi",
+    "verify_error_system",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -322,6 +336,168 @@ def bounded_real_lmi(
     )
 
 
+@dataclass(frozen=True)
+class PeriodicHinfSolution:
+    """Raw solution of :func:`periodic_hinf_lmi` (original coordinates).
+
+    Attributes
+    ----------
+    L : ndarray, shape (M, n, p)
+        Predictor gains ``L_j`` (block ``(j+1 mod M, j)`` of ``L_cyc``).
+    P : ndarray, shape (M, n, n)
+        Lyapunov blocks ``P_j``.
+    gamma : float
+        Certified level (optimal, or the requested one).
+    result : SolveResult
+        The final solve.
+    passes : int
+        1, or 2 when a rescaled pass was needed (see :mod:`baselines.lmi`).
+    """
+
+    L: FloatArray
+    P: FloatArray
+    gamma: float
+    result: SolveResult
+    passes: int
+
+
+def _block_selectors(M: int, size: int) -> list[FloatArray]:
+    eye = np.eye(M * size)
+    return [eye[:, j * size : (j + 1) * size] for j in range(M)]
+
+
+def _blockdiag(blocks: FloatArray) -> FloatArray:
+    M, r, c = blocks.shape
+    out = np.zeros((M * r, M * c))
+    for j in range(M):
+        out[j * r : (j + 1) * r, j * c : (j + 1) * c] = blocks[j]
+    return out
+
+
+def _hinf_pass(
+    A_cyc: FloatArray,
+    Bd_cyc: FloatArray,
+    C_cyc: FloatArray,
+    D_cyc: FloatArray,
+    Cz_cyc: FloatArray,
+    masks: NDArray[np.bool_],
+    T: FloatArray,
+    level: float | None,
+) -> tuple[cp.Problem, list[cp.Variable], list[cp.Variable], cp.Variable | None]:
+    """Bounded-real LMI in the coordinates ``x~ = blkdiag(T_j)^-1 x``."""
+    M, p = masks.shape
+    n = T.shape[1]
+    T_cyc = _blockdiag(T)
+    T_inv = np.linalg.inv(T_cyc)
+    A_t, Bd_t, C_t, Cz_t = T_inv @ A_cyc @ T_cyc, T_inv @ Bd_cyc, C_cyc @ T_cyc, Cz_cyc @ T_cyc
+    En, Ep = _block_selectors(M, n), _block_selectors(M, p)
+    S = [np.diag(masks[j].astype(np.float64)) for j in range(M)]
+    Ps = [cp.Variable((n, n), symmetric=True) for _ in range(M)]
+    Ys = [cp.Variable((n, p)) for _ in range(M)]
+    P_cyc = Ps[0] if M == 1 else sum(En[j] @ Ps[j] @ En[j].T for j in range(M))
+    if M == 1:
+        Y_cyc = Ys[0] @ S[0]
+    else:
+        Y_cyc = sum(En[(j + 1) % M] @ Ys[j] @ S[j] @ Ep[j].T for j in range(M))
+    gamma_sq: cp.Variable | float
+    if level is None:
+        gamma_sq = cp.Variable(nonneg=True)
+        objective = cp.Minimize(gamma_sq)
+    else:
+        gamma_sq = level**2
+        objective = cp.Minimize(0)
+    lmi = bounded_real_lmi(
+        P_cyc, P_cyc @ A_t - Y_cyc @ C_t, P_cyc @ Bd_t - Y_cyc @ D_cyc, Cz_t, gamma_sq
+    )
+    constraints = [positive_definite(lmi)] + [positive_definite(P, PD_MARGIN) for P in Ps]
+    g_var = gamma_sq if isinstance(gamma_sq, cp.Variable) else None
+    return cp.Problem(objective, constraints), Ps, Ys, g_var
+
+
+def periodic_hinf_lmi(
+    A_cyc: FloatArray,
+    Bd_cyc: FloatArray,
+    C_cyc: FloatArray,
+    D_cyc: FloatArray,
+    Cz_cyc: FloatArray,
+    masks: NDArray[np.bool_],
+    n: int,
+    *,
+    gamma: float | None = None,
+    solver: str | None = None,
+    what: str = "periodic_hinf_lmi",
+) -> PeriodicHinfSolution:
+    """Bounded-real LMI with block-diagonal ``P`` and a cyclic-pattern ``Y`` (shared solver).
+
+    Solves the LMI of ``algorithms.md`` section 4 for the error system
+    ``e+ = (A_cyc - L_cyc C_cyc) e + (Bd_cyc - L_cyc D_cyc) w``, ``z = Cz_cyc e``
+    with ``P_cyc = blkdiag(P_j)`` and block ``(j+1 mod M, j)`` of ``Y_cyc`` equal to
+    ``Y_j S_j`` (``S_j = diag(masks[j])``), so ``L_j = P_(j+1)^-1 Y_j S_j``. With
+    ``M = 1`` this is the LTI H-infinity filter. Two passes when needed (see
+    :mod:`baselines.lmi`, "Scaling").
+
+    Parameters
+    ----------
+    A_cyc : ndarray, shape (M n, M n)
+    Bd_cyc : ndarray, shape (M n, q)
+    C_cyc : ndarray, shape (M p, M n)
+    D_cyc : ndarray, shape (M p, q)
+    Cz_cyc : ndarray, shape (r, M n)
+    masks : ndarray of bool, shape (M, p)
+    n : int
+        Plant order.
+    gamma : float, optional
+        Fixed level (feasibility problem) instead of minimising ``gamma^2``.
+    solver : str, optional
+    what : str
+        Name used in messages.
+
+    Returns
+    -------
+    PeriodicHinfSolution
+    """
+    M = masks.shape[0]
+    T = np.broadcast_to(np.eye(n), (M, n, n)).copy()
+    problem, Ps, Ys, g_var = _hinf_pass(A_cyc, Bd_cyc, C_cyc, D_cyc, Cz_cyc, masks, T, gamma)
+    first = attempt(problem, (solver or DEFAULT_SOLVER).upper())
+    passes = 1
+    if first == cp.OPTIMAL and _max_cond(Ps) <= RESCALE_COND:
+        result = SolveResult.from_problem(problem, first, (solver or DEFAULT_SOLVER).upper())
+    else:
+        if all(P.value is not None for P in Ps):
+            T = congruence_scaling(np.stack([value_of(sym(P)) for P in Ps]))
+        problem, Ps, Ys, g_var = _hinf_pass(A_cyc, Bd_cyc, C_cyc, D_cyc, Cz_cyc, masks, T, gamma)
+        result = solve(problem, what=what, gamma=gamma, solver=solver)
+        passes = 2
+    P_t = np.stack([value_of(sym(P)) for P in Ps])
+    S = [np.diag(masks[j].astype(np.float64)) for j in range(M)]
+    L = np.stack(
+        [
+            T[(j + 1) % M] @ np.linalg.solve(P_t[(j + 1) % M], value_of(Ys[j]) @ S[j])
+            for j in range(M)
+        ]
+    )
+    L = L * masks[:, None, :]  # exact zeros on inactive columns (already zero: Y_j S_j)
+    T_inv = np.linalg.inv(T)
+    P = np.swapaxes(T_inv, 1, 2) @ P_t @ T_inv
+    P = 0.5 * (P + np.swapaxes(P, 1, 2))
+    if g_var is not None:
+        gamma_out = float(np.sqrt(float(value_of(g_var))))
+    else:
+        assert gamma is not None
+        gamma_out = gamma
+    return PeriodicHinfSolution(L=L, P=P, gamma=gamma_out, result=result, passes=passes)
+
+
+def _max_cond(Ps: list[cp.Variable]) -> float:
+    worst = 0.0
+    for P in Ps:
+        if P.value is None:
+            return float("inf")
+        worst = max(worst, float(np.linalg.cond(value_of(sym(P)))))
+    return worst
+
+
 def _filter_gain_or_none(A: FloatArray, L: FloatArray) -> FloatArray | None:
     """``K`` with ``A K = L`` (:func:`~baselines.luenberger.predictor_to_filter_gain`), or None."""
     try:
@@ -425,27 +601,25 @@ def hinf_filter(
     level = None if gamma is None else as_positive_float("gamma", gamma)
     require_detectable(A_arr, C_arr, what="for the H-infinity filter")
 
-    P = cp.Variable((n, n), symmetric=True)
-    Y = cp.Variable((n, p))
-    gamma_sq: cp.Expression | float
-    if level is None:
-        gamma_sq = cp.Variable(nonneg=True)
-        objective = cp.Minimize(gamma_sq)
-    else:
-        gamma_sq = level**2
-        objective = cp.Minimize(0)
-    lmi = bounded_real_lmi(P, P @ A_arr - Y @ C_arr, P @ Bd_arr - Y @ D_arr, Cz_arr, gamma_sq)
-    problem = cp.Problem(objective, [positive_definite(lmi), positive_definite(P, PD_MARGIN)])
-    result = solve(problem, what="hinf_filter", gamma=level, solver=solver)
-
-    P_val = value_of(sym(P))
-    L: FloatArray = np.asarray(np.linalg.solve(P_val, value_of(Y)), dtype=np.float64)
-    if isinstance(gamma_sq, cp.Expression):
-        gamma_out = float(np.sqrt(float(value_of(gamma_sq))))
-    else:
-        gamma_out = float(np.sqrt(gamma_sq))
+    sol = periodic_hinf_lmi(
+        A_arr,
+        Bd_arr,
+        C_arr,
+        D_arr,
+        Cz_arr,
+        np.ones((1, p), dtype=bool),
+        n,
+        gamma=level,
+        solver=solver,
+        what="hinf_filter",
+    )
+    L, P_val, gamma_out, result = sol.L[0], sol.P[0], sol.gamma, sol.result
     achieved = verify_error_system(
-        A_arr - L @ C_arr, Bd_arr - L @ D_arr, Cz_arr, gamma_out, what="hinf_filter",
+        A_arr - L @ C_arr,
+        Bd_arr - L @ D_arr,
+        Cz_arr,
+        gamma_out,
+        what="hinf_filter",
         status=result.status,
     )
     K = _filter_gain_or_none(A_arr, L)

@@ -7,16 +7,16 @@ everywhere.
 
 Solver policy
 -------------
-1. The problem is solved with CLARABEL (interior point, ``tol_gap_abs``,
-   ``tol_gap_rel`` and ``tol_feas`` tightened to ``1e-9``, see
-   :data:`SOLVER_OPTIONS`).
+1. The problem is solved with CLARABEL (interior point; ``tol_gap_abs``,
+   ``tol_gap_rel`` and ``tol_feas`` at ``1e-8``, see :data:`SOLVER_OPTIONS`).
 2. A status of ``optimal`` is accepted. ``infeasible`` or ``unbounded`` raises
    :class:`~baselines.errors.InfeasibleDesignError` at once (an interior-point
    certificate; a second solver would not change it).
 3. Any other outcome (``optimal_inaccurate``, ``infeasible_inaccurate``,
    ``unbounded_inaccurate``, or a :class:`cvxpy.error.SolverError`) triggers one
-   retry with SCS (``eps_abs = eps_rel = 1e-9``). If SCS reports ``optimal``
-   the result is accepted and the design records ``solver="SCS"``.
+   retry with SCS (``eps_abs = eps_rel = 1e-7``, at most 20,000 iterations). If
+   SCS reports ``optimal`` the result is accepted and the design records
+   ``solver="SCS"``.
 4. If the retry also ends ``optimal_inaccurate``, the solution is returned with
    an :class:`InaccurateSolutionWarning` that states the objective value and the
    worst violation of the strict constraints, and the design's ``status`` field
@@ -27,6 +27,19 @@ Solver policy
 A gain is therefore never returned after a non-optimal status without a warning
 and a ``status`` field that says so. The design functions additionally verify
 their result independently (e.g. the H-infinity norm of the error system).
+
+Scaling (two passes)
+--------------------
+Interior-point accuracy is lost when the Lyapunov matrix is ill conditioned
+(the periodic Kalman ``X = P^-1`` of the IEEE Access plant has condition number
+``1e5``; the multirate H-infinity ``P`` ``1e3``, where CLARABEL stalls at
+``optimal_inaccurate``). The designs therefore solve once with :func:`attempt`
+(any status with a solution is good enough: it only chooses coordinates), and,
+when that status is not ``optimal`` or the Lyapunov matrix has a condition number
+above :data:`RESCALE_COND`, solve the same LMI again in the coordinates
+``x~ = T^-1 x`` with ``T`` from :func:`congruence_scaling`, in which the
+Lyapunov matrix is close to ``I``. Only the final pass goes through the policy
+above; the result is transformed back exactly.
 
 Strictness margins
 ------------------
@@ -76,9 +89,12 @@ __all__ = [
     "FALLBACK_SOLVER",
     "LMI_MARGIN",
     "PD_MARGIN",
+    "RESCALE_COND",
     "SOLVER_OPTIONS",
     "InaccurateSolutionWarning",
     "SolveResult",
+    "attempt",
+    "congruence_scaling",
     "constraint_margin",
     "positive_definite",
     "solve",
@@ -98,9 +114,11 @@ DEFAULT_SOLVER = "CLARABEL"
 FALLBACK_SOLVER = "SCS"
 #: Options passed to each solver (cvxpy keyword arguments).
 SOLVER_OPTIONS: dict[str, dict[str, float | int | bool]] = {
-    "CLARABEL": {"tol_gap_abs": 1e-9, "tol_gap_rel": 1e-9, "tol_feas": 1e-9, "max_iter": 300},
-    "SCS": {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iters": 200_000},
+    "CLARABEL": {"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8, "max_iter": 200},
+    "SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 20_000},
 }
+#: A first-pass Lyapunov matrix with a larger condition number triggers a rescaled pass.
+RESCALE_COND = 1e2
 
 _ACCEPT = {cp.OPTIMAL}
 _CERTIFIED_FAIL = {cp.INFEASIBLE, cp.UNBOUNDED}
@@ -135,6 +153,11 @@ class SolveResult:
     value: float
     attempts: tuple[tuple[str, str], ...]
     margin: float
+
+    @classmethod
+    def from_problem(cls, problem: cp.Problem, status: str, solver: str) -> SolveResult:
+        """Summarise a problem solved once by :func:`attempt`."""
+        return _result(problem, status, solver, [(solver, status)])
 
 
 def sym(expr: cp.Expression) -> cp.Expression:
@@ -187,6 +210,31 @@ def positive_definite(expr: cp.Expression, margin: float = LMI_MARGIN) -> cp.Con
     return sym(expr) - margin * np.eye(size) >> 0
 
 
+def congruence_scaling(P: FloatArray) -> FloatArray:
+    """``T = P^-1/2`` (symmetric), so that ``T^T P T = I``; eigenvalues floored at ``1e-12``.
+
+    Parameters
+    ----------
+    P : ndarray, shape (n, n) or (M, n, n)
+        Symmetric positive definite matrix (or a stack of them).
+
+    Returns
+    -------
+    ndarray, same shape
+
+    Examples
+    --------
+    >>> congruence_scaling(np.diag([4.0, 0.25])).round(12).tolist()
+    [[0.5, 0.0], [0.0, 2.0]]
+    """
+    arr = np.asarray(P, dtype=np.float64)
+    sym_arr = 0.5 * (arr + np.swapaxes(arr, -1, -2))
+    w, V = np.linalg.eigh(sym_arr)
+    floor = 1e-12 * np.maximum(1.0, w[..., -1:])
+    scale = 1.0 / np.sqrt(np.maximum(w, floor))
+    return np.asarray((V * scale[..., None, :]) @ np.swapaxes(V, -1, -2), dtype=np.float64)
+
+
 def constraint_margin(constraints: Sequence[cp.Constraint]) -> float:
     """Smallest eigenvalue of the PSD constraints' matrices at the current values.
 
@@ -211,8 +259,13 @@ def constraint_margin(constraints: Sequence[cp.Constraint]) -> float:
     return float(worst)
 
 
-def _attempt(problem: cp.Problem, solver: str) -> str:
-    """Solve once; return the cvxpy status (``"solver_error"`` on a SolverError)."""
+def attempt(problem: cp.Problem, solver: str = DEFAULT_SOLVER) -> str:
+    """Solve once, without the policy of :func:`solve`; return the cvxpy status.
+
+    For a first (scaling) pass: cvxpy's "may be inaccurate" warning is
+    suppressed and a :class:`cvxpy.error.SolverError` becomes the status
+    ``"solver_error"``. The caller decides what the status allows.
+    """
     with warnings.catch_warnings():
         # cvxpy's generic "Solution may be inaccurate" warning is replaced by the
         # policy of solve() (retry, then a warning that carries the numbers).
@@ -261,7 +314,7 @@ def solve(
     level = "" if gamma is None else f" at gamma = {gamma:.6g}"
     attempts: list[tuple[str, str]] = []
     for name in (first, second):
-        status = _attempt(problem, name)
+        status = attempt(problem, name)
         attempts.append((name, status))
         if status in _ACCEPT:
             return _result(problem, status, name, attempts)

@@ -1,0 +1,814 @@
+"""MCV observer: median of candidate vectors (Okajima et al., SICE JCMSI 2021).
+
+Plant (``algorithms.md`` section 6), with bounded disturbances ``|w|, |v| <= 1``
+entry-wise and occasional outliers that *replace* samples::
+
+    x[k+1] = A x[k] + B u[k] + Bd w[k]
+    y[k]   = C x[k] + D v[k]            (or an outlier)
+
+Candidates
+----------
+From the estimates ``x_hat[k-i]`` (the MCV estimate of ``x[k-i]`` from data up to
+``k-i-1``, a one-step prediction) and the single sample ``y[k-i]``, candidate
+``i = 0 .. F1-1`` predicts ``x[k+1]``::
+
+    x_i[k+1] = (A^(i+1) - L_i C) x_hat[k-i] + L_i y[k-i] + sum_{j=0..i} A^j B u[k-j]
+
+with error ``e_i[k+1] = G_i e[k-i] + H_i omega_i``, ``G_i = A^(i+1) - L_i C`` and
+``omega_i = [v[k-i]; w[k]; w[k-1]; ...; w[k-i]] / s_i``. Every candidate uses a
+different sample, so an outlier corrupts only the candidates that use it and
+a median over the candidates rejects it while fewer than ``F1 / 2`` of any ``F1``
+consecutive samples are outliers.
+
+Design
+------
+:func:`mcv_design` finds one common ``P`` and ``Y_i`` (``L_i = P^-1 Y_i``) with, for
+each ``i`` and a fixed ``alpha_i`` in ``(0, 1)``::
+
+    [ (1 - alpha_i) P   0            (P A^(i+1) - Y_i C)^T ]
+    [ 0                 alpha_i I    (P Bw_i - Y_i Dw_i)^T ] > 0,   [ P  E^T   ]
+    [ P A^(i+1) - Y_i C  P Bw_i - Y_i Dw_i   P            ]         [ E  mu I  ] > 0,
+
+``Bw_i = s_i [0, Bd, A Bd, ..., A^i Bd]``, ``Dw_i = s_i [D, 0, ..., 0]``. By the
+Schur complement, ``e^T P e <= 1`` and ``|omega_i| <= 1`` give
+``e_i^T P e_i <= (1 - alpha_i) + alpha_i = 1``: the ellipsoid ``{e^T P e <= 1}`` is
+invariant whatever candidate is selected, and on it ``|E e|_2 <= sqrt(mu)``. The
+design reports ``gamma = sqrt(mu)``, a bound on the peak of ``|E e|_2``, and
+minimises it. ``s_i`` turns the entry-wise bound into ``|omega_i|_2 <= 1``: by
+default ``s_i = sqrt(dim omega_i) = sqrt(n_v + (i + 1) n_w)`` (exact for entries in
+``[-1, 1]``); the authors' script uses ``sqrt(p + i + 1)``, one more than needed on
+the paper's plant (``n_v = n_w = 1``, ``p = 2``): pass
+``scales=np.sqrt(p + np.arange(F1) + 1)`` to reproduce it.
+
+Search over alpha
+-----------------
+The problem is bilinear in ``(alpha, P)``; the authors grid 27,000 alpha triples
+with one LMI solve each. Here the LMI is compiled once with cvxpy Parameters for
+``alpha`` (DPP: ``(1 - alpha_i) P`` is parameter-affine times a variable) in the
+coordinates that make ``P`` well conditioned (see :mod:`baselines.lmi`,
+"Scaling"), and the search is coordinate descent: a diagonal scan
+``alpha_i = a`` over :data:`DIAGONAL_GRID` (9 solves), then for each coordinate in
+turn a 1-D scan over :data:`COORD_GRID` (first sweep only) followed by a
+golden-section refinement on the bracket around the best point to a width of
+:data:`ALPHA_XTOL`; sweeps repeat until the relative improvement is below
+:data:`SWEEP_RTOL` (at most :data:`MAX_SWEEPS`). Every evaluation is cached.
+On the paper's plant (F1 = 3) this costs about 100-150 LMI solves (``n_solves``
+of the design), instead of 27,000, and finds a lower ``gamma`` than a
+10 x 10 x 10 grid (see ``benchmarks/design_time.py``). Points whose solve does not
+end ``optimal`` count as infeasible during the search; the final solve at the
+chosen alpha goes through the full solver policy.
+
+Examples
+--------
+>>> import numpy as np
+>>> design = mcv_design([[0.5]], [[1.0]], [[0.1]], [[0.1]], [[1.0]], n_candidates=2)
+>>> design.L.shape, design.form
+((2, 1, 1), 'predictor')
+>>> bool(design.gamma > 0 and design.status == "optimal")
+True
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import cvxpy as cp
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from baselines._validation import (
+    as_choice,
+    as_matrix,
+    as_positive_int,
+    as_sample,
+    as_square,
+    as_vector,
+)
+from baselines.errors import DimensionError, InfeasibleDesignError
+from baselines.lmi import (
+    DEFAULT_SOLVER,
+    PD_MARGIN,
+    attempt,
+    congruence_scaling,
+    positive_definite,
+    solve,
+    sym,
+    value_of,
+)
+from baselines.observability import require_detectable
+from baselines.protocol import as_episode_batch
+
+__all__ = [
+    "ALPHA_BOUNDS",
+    "ALPHA_XTOL",
+    "COORD_GRID",
+    "DIAGONAL_GRID",
+    "GAMMA_SLACK",
+    "MAX_SWEEPS",
+    "SWEEP_RTOL",
+    "MCVDesign",
+    "MCVObserver",
+    "mcv_candidate_matrices",
+    "mcv_design",
+]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+#: Search interval of every ``alpha_i``.
+ALPHA_BOUNDS = (0.01, 0.99)
+#: Values of the initial diagonal scan ``alpha_0 = ... = alpha_(F1-1) = a``.
+DIAGONAL_GRID = tuple(float(a) for a in np.linspace(0.1, 0.9, 9))
+#: 1-D scan of each coordinate in the first sweep.
+COORD_GRID = tuple(float(a) for a in np.linspace(0.05, 0.95, 7))
+#: Final bracket width of the golden-section refinement.
+ALPHA_XTOL = 2e-3
+#: Stop the sweeps when gamma improves by less than this (relative).
+SWEEP_RTOL = 1e-4
+#: Maximum number of coordinate-descent sweeps.
+MAX_SWEEPS = 4
+#: The returned level is ``(1 + GAMMA_SLACK)`` times the smallest gamma found (room for
+#: the centred final solve).
+GAMMA_SLACK = 1e-3
+#: Relative tolerance of the numpy re-check of the invariance LMIs at the result.
+CHECK_RTOL = 1e-6
+
+_GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
+
+
+def _readonly(arr: ArrayLike) -> FloatArray:
+    out = np.array(arr, dtype=np.float64)
+    out.setflags(write=False)
+    return out
+
+
+def mcv_candidate_matrices(
+    A: ArrayLike, Bd: ArrayLike, D: ArrayLike, n_candidates: int, scales: ArrayLike | None = None
+) -> tuple[list[FloatArray], list[FloatArray], list[FloatArray], FloatArray]:
+    """``A^(i+1)``, ``Bw_i`` and ``Dw_i`` of the candidate error systems, and the scales.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    Bd : array_like, shape (n, n_w)
+    D : array_like, shape (p, n_v)
+    n_candidates : int
+        ``F1``.
+    scales : array_like, shape (F1,), optional
+        ``s_i``; default ``sqrt(n_v + (i + 1) n_w)``.
+
+    Returns
+    -------
+    powers : list of ndarray, shape (n, n)
+        ``A^(i+1)``.
+    Bw : list of ndarray, shape (n, n_v + (i + 1) n_w)
+        ``s_i [0, Bd, A Bd, ..., A^i Bd]``.
+    Dw : list of ndarray, shape (p, n_v + (i + 1) n_w)
+        ``s_i [D, 0, ..., 0]``.
+    scales : ndarray, shape (F1,)
+    """
+    A_arr = as_square("A", A)
+    n = A_arr.shape[0]
+    Bd_arr = as_matrix("Bd", Bd, (n, None))
+    D_arr = as_matrix("D", D)
+    F1 = as_positive_int("n_candidates", n_candidates)
+    nw, nv = Bd_arr.shape[1], D_arr.shape[1]
+    if scales is None:
+        s = np.sqrt(nv + (np.arange(F1) + 1.0) * nw)
+    else:
+        s = as_vector("scales", scales, F1)
+        if np.any(s <= 0):
+            raise ValueError(f"scales must be positive; got {s.tolist()!r}")
+    powers, Bw, Dw = [], [], []
+    Aj = np.eye(n)
+    blocks: list[FloatArray] = []
+    for i in range(F1):
+        blocks.append(Aj @ Bd_arr)  # A^i Bd
+        Aj = Aj @ A_arr  # A^(i+1)
+        powers.append(Aj.copy())
+        Bw.append(s[i] * np.hstack([np.zeros((n, nv)), *blocks]))
+        Dw.append(s[i] * np.hstack([D_arr, np.zeros((D_arr.shape[0], (i + 1) * nw))]))
+    return powers, Bw, Dw, np.asarray(s, dtype=np.float64)
+
+
+@dataclass(frozen=True)
+class MCVDesign:
+    """Result of :func:`mcv_design` (arrays are read-only).
+
+    Attributes
+    ----------
+    L : ndarray, shape (F1, n, p)
+        Candidate gains ``L_i = P^-1 Y_i`` (predictor form: candidate ``i`` forms an
+        estimate of ``x[k+1]`` from ``y[k-i]``).
+    gamma : float
+        Peak bound certified for the returned gains: ``|E e[k]|_2 <= gamma`` on the
+        invariant ellipsoid ``e^T P e <= 1`` (``(1 + GAMMA_SLACK) gamma_min``).
+    gamma_min : float
+        The smallest level found by the search (min-``mu`` LMI at ``alphas``).
+    alphas : ndarray, shape (F1,)
+        The ``alpha_i`` used.
+    P : ndarray, shape (n, n)
+        The common Lyapunov (ellipsoid) matrix.
+    status : str
+        Status of the final solve (``"optimal"``, or ``"optimal_inaccurate"`` after a
+        warning).
+    solver : str
+        Solver of the final solve.
+    n_solves : int
+        LMI solves used (scaling pass, alpha search and final solve).
+    scales : ndarray, shape (F1,)
+        The disturbance scalings ``s_i``.
+    E : ndarray, shape (r, n)
+        The peak-output matrix.
+    form : str
+        ``"predictor"``.
+    """
+
+    L: FloatArray
+    gamma: float
+    gamma_min: float
+    alphas: FloatArray
+    P: FloatArray
+    status: str
+    solver: str
+    n_solves: int
+    scales: FloatArray
+    E: FloatArray
+    form: str = field(default="predictor")
+
+
+class _MCVProblem:
+    """The MCV LMI compiled once, with cvxpy Parameters for ``alpha``."""
+
+    def __init__(
+        self,
+        powers: list[FloatArray],
+        Bw: list[FloatArray],
+        Dw: list[FloatArray],
+        C: FloatArray,
+        E: FloatArray,
+        T: FloatArray,
+    ) -> None:
+        n = T.shape[0]
+        p = C.shape[0]
+        r = E.shape[0]
+        T_inv = np.linalg.inv(T)
+        self.T = T
+        self.P = cp.Variable((n, n), symmetric=True)
+        self.mu = cp.Variable(nonneg=True)
+        self.alpha = [cp.Parameter(nonneg=True, value=0.5) for _ in powers]
+        self.Y = [cp.Variable((n, p)) for _ in powers]
+        E_t = E @ T
+        C_t = C @ T
+        constraints = [
+            positive_definite(cp.bmat([[self.P, E_t.T], [E_t, self.mu * np.eye(r)]])),
+            positive_definite(self.P, PD_MARGIN),
+        ]
+        blocks: list[cp.Expression] = []
+        for i, (Ai, Bwi, Dwi) in enumerate(zip(powers, Bw, Dw)):
+            q = Bwi.shape[1]
+            G = self.P @ (T_inv @ Ai @ T) - self.Y[i] @ C_t
+            H = self.P @ (T_inv @ Bwi) - self.Y[i] @ Dwi
+            block = cp.bmat(
+                [
+                    [(1 - self.alpha[i]) * self.P, np.zeros((n, q)), G.T],
+                    [np.zeros((q, n)), self.alpha[i] * np.eye(q), H.T],
+                    [G, H, self.P],
+                ]
+            )
+            blocks.append(block)
+            constraints.append(positive_definite(block))
+        self.problem = cp.Problem(cp.Minimize(self.mu), constraints)
+        # Centred problem: at a fixed level mu_cap, maximise the common margin t of
+        # every LMI (a well-conditioned interior point instead of the degenerate
+        # optimal face of the min-mu problem).
+        self.mu_cap = cp.Parameter(nonneg=True, value=1.0)
+        self.t = cp.Variable()
+        centred = [
+            positive_definite(
+                cp.bmat([[self.P, E_t.T], [E_t, self.mu_cap * np.eye(r)]]) - self.t * np.eye(n + r),
+                0.0,
+            ),
+            positive_definite(self.P, PD_MARGIN),
+            self.t <= 1.0,
+        ]
+        for block in blocks:
+            centred.append(positive_definite(block - self.t * np.eye(block.shape[0]), 0.0))
+        self.centred = cp.Problem(cp.Maximize(self.t), centred)
+        self.solves = 0
+
+    def set_alpha(self, alphas: Sequence[float]) -> None:
+        for par, a in zip(self.alpha, alphas):
+            par.value = float(a)
+
+    def evaluate(self, alphas: Sequence[float], solver: str) -> float:
+        """Minimal ``gamma`` at ``alphas`` (``inf`` unless the solve ends (near) optimal)."""
+        self.set_alpha(alphas)
+        self.solves += 1
+        status = attempt(self.problem, solver)
+        if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.mu.value is None:
+            return math.inf
+        return math.sqrt(max(float(value_of(self.mu)), 0.0))
+
+    def lyapunov(self) -> FloatArray:
+        """``P`` in the original coordinates (``P = T^-T P~ T^-1``)."""
+        T_inv = np.linalg.inv(self.T)
+        P = T_inv.T @ value_of(sym(self.P)) @ T_inv
+        return 0.5 * (P + P.T)
+
+    def gains(self) -> FloatArray:
+        """``L_i = T P~^-1 Y~_i`` in the original coordinates."""
+        P_t = value_of(sym(self.P))
+        return np.stack([self.T @ np.linalg.solve(P_t, value_of(Y)) for Y in self.Y])
+
+
+def _golden(f: Callable[[float], float], lo: float, hi: float, xtol: float) -> tuple[float, float]:
+    """Golden-section minimisation of ``f`` on ``[lo, hi]``; returns ``(x, f(x))``."""
+    a, b = lo, hi
+    c = b - _GOLDEN * (b - a)
+    d = a + _GOLDEN * (b - a)
+    fc, fd = f(c), f(d)
+    while b - a > xtol:
+        if fc <= fd:
+            b, d, fd = d, c, fc
+            c = b - _GOLDEN * (b - a)
+            fc = f(c)
+        else:
+            a, c, fc = c, d, fd
+            d = a + _GOLDEN * (b - a)
+            fd = f(d)
+    return (c, fc) if fc <= fd else (d, fd)
+
+
+def _search(
+    evaluate: Callable[[tuple[float, ...]], float], F1: int
+) -> tuple[tuple[float, ...], float]:
+    """Coordinate descent over ``alpha`` (see the module docstring)."""
+    lo_bound, hi_bound = ALPHA_BOUNDS
+    best_alpha: tuple[float, ...] = (0.5,) * F1
+    best = math.inf
+    for a in DIAGONAL_GRID:
+        value = evaluate((a,) * F1)
+        if value < best:
+            best, best_alpha = value, (a,) * F1
+    if not math.isfinite(best):
+        return best_alpha, best
+    for sweep in range(MAX_SWEEPS):
+        start = best
+        for i in range(F1):
+
+            def along(a: float, i: int = i, base: tuple[float, ...] = best_alpha) -> float:
+                trial = list(base)
+                trial[i] = a
+                return evaluate(tuple(trial))
+
+            centre = best_alpha[i]
+            if sweep == 0:
+                points = sorted({*COORD_GRID, centre})
+                values = [along(a) for a in points]
+                k = int(np.argmin(values))
+                centre = points[k]
+                lo = points[k - 1] if k > 0 else lo_bound
+                hi = points[k + 1] if k + 1 < len(points) else hi_bound
+            else:
+                width = 0.05
+                lo, hi = max(lo_bound, centre - width), min(hi_bound, centre + width)
+            x, fx = _golden(along, lo, hi, ALPHA_XTOL)
+            f_centre = along(centre)
+            if f_centre <= fx:
+                x, fx = centre, f_centre
+            if fx < best:
+                trial = list(best_alpha)
+                trial[i] = x
+                best, best_alpha = fx, tuple(trial)
+        if start - best <= SWEEP_RTOL * best:
+            break
+    return best_alpha, best
+
+
+def _check_invariance(
+    powers: list[FloatArray],
+    Bw: list[FloatArray],
+    Dw: list[FloatArray],
+    C: FloatArray,
+    E: FloatArray,
+    L: FloatArray,
+    P: FloatArray,
+    alphas: FloatArray,
+    gamma: float,
+    status: str,
+) -> None:
+    """Re-check the invariance and peak conditions with numpy at the final design."""
+    worst = 0.0
+    for i, (Ai, Bwi, Dwi) in enumerate(zip(powers, Bw, Dw)):
+        GH = np.hstack([Ai - L[i] @ C, Bwi - L[i] @ Dwi])
+        bound = np.zeros((GH.shape[1], GH.shape[1]))
+        n = P.shape[0]
+        bound[:n, :n] = (1 - alphas[i]) * P
+        bound[n:, n:] = alphas[i] * np.eye(GH.shape[1] - n)
+        gap = bound - GH.T @ P @ GH
+        scale = max(1.0, float(np.linalg.norm(bound, 2)))
+        worst = min(worst, float(np.linalg.eigvalsh(0.5 * (gap + gap.T))[0]) / scale)
+    peak = float(np.sqrt(np.max(np.linalg.eigvalsh(E @ np.linalg.solve(P, E.T)))))
+    if worst < -CHECK_RTOL or peak > gamma * (1.0 + 1e-6):
+        raise InfeasibleDesignError(
+            "mcv_design: the invariance LMIs must hold at the returned gains; got relative "
+            f"violation {-worst:.3g} and peak bound sqrt(max eig E P^-1 E^T) = {peak:.6g} "
+            f"vs gamma = {gamma:.6g} (solver status {status!r})",
+            status=f"verification_failed: {status}",
+            gamma=gamma,
+        )
+
+
+def mcv_design(
+    A: ArrayLike,
+    C: ArrayLike,
+    Bd: ArrayLike,
+    D: ArrayLike,
+    E: ArrayLike,
+    n_candidates: int = 3,
+    alphas: ArrayLike | None = None,
+    *,
+    scales: ArrayLike | None = None,
+    solver: str | None = None,
+) -> MCVDesign:
+    """Candidate gains of the MCV observer from one common ``P`` (module docstring).
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    C : array_like, shape (p, n)
+    Bd : array_like, shape (n, n_w)
+        Process disturbance input (``|w| <= 1`` entry-wise).
+    D : array_like, shape (p, n_v)
+        Measurement noise matrix (``|v| <= 1`` entry-wise).
+    E : array_like, shape (r, n)
+        Output whose peak ``|E e|_2`` is bounded by ``gamma``.
+    n_candidates : int
+        ``F1``, the number of candidates (window length).
+    alphas : array_like, shape (F1,), optional
+        Fixed ``alpha_i`` in ``(0, 1)``; skips the search.
+    scales : array_like, shape (F1,), optional
+        Disturbance scalings ``s_i`` (default ``sqrt(n_v + (i + 1) n_w)``).
+    solver : str, optional
+        First solver (see :mod:`baselines.lmi`).
+
+    Returns
+    -------
+    MCVDesign
+
+    Raises
+    ------
+    NotDetectableError
+        If some ``(A^(i+1), C)`` is not detectable (candidate ``i`` cannot be stable;
+        for ``i = 0`` this is the detectability of ``(A, C)``).
+    InfeasibleDesignError
+        If the LMIs are infeasible for every alpha tried (status ``"infeasible"``),
+        the final solve fails, or the numpy re-check of the LMIs fails.
+    """
+    A_arr = as_square("A", A)
+    n = A_arr.shape[0]
+    C_arr = as_matrix("C", C, (None, n))
+    p = C_arr.shape[0]
+    Bd_arr = as_matrix("Bd", Bd, (n, None))
+    D_arr = as_matrix("D", D, (p, None))
+    E_arr = as_matrix("E", E, (None, n))
+    F1 = as_positive_int("n_candidates", n_candidates)
+    fixed: tuple[float, ...] | None = None
+    if alphas is not None:
+        arr = as_vector("alphas", alphas, F1)
+        if np.any(arr <= 0) or np.any(arr >= 1):
+            raise ValueError(f"alphas must lie in the open interval (0, 1); got {arr.tolist()!r}")
+        fixed = tuple(float(a) for a in arr)
+    powers, Bw, Dw, s = mcv_candidate_matrices(A_arr, Bd_arr, D_arr, F1, scales)
+    for i, Ai in enumerate(powers):
+        require_detectable(Ai, C_arr, what=f"for MCV candidate {i} (pair (A^{i + 1}, C))")
+    first = (solver or DEFAULT_SOLVER).upper()
+
+    # Scaling pass at the starting alphas (identity coordinates), then compile the
+    # problem once in the coordinates where P is close to I.
+    start = fixed if fixed is not None else (0.5,) * F1
+    base = _MCVProblem(powers, Bw, Dw, C_arr, E_arr, np.eye(n))
+    base.set_alpha(start)
+    attempt(base.problem, first)
+    solves = 1
+    T = np.eye(n) if base.P.value is None else congruence_scaling(base.lyapunov())
+    lmi = _MCVProblem(powers, Bw, Dw, C_arr, E_arr, T)
+
+    cache: dict[tuple[float, ...], float] = {}
+
+    def evaluate(alpha: tuple[float, ...]) -> float:
+        key = tuple(round(a, 12) for a in alpha)
+        if key not in cache:
+            cache[key] = lmi.evaluate(key, first)
+        return cache[key]
+
+    if fixed is not None:
+        chosen = fixed
+        gamma_min = evaluate(fixed)
+        if not math.isfinite(gamma_min):
+            raise InfeasibleDesignError(
+                f"mcv_design: the invariance LMIs must be feasible at alphas = {list(fixed)}; "
+                f"got status {lmi.problem.status!r}",
+                status=str(lmi.problem.status),
+            )
+    else:
+        chosen, value = _search(evaluate, F1)
+        if not math.isfinite(value):
+            raise InfeasibleDesignError(
+                f"mcv_design: the invariance LMIs must be feasible for some alpha; got no "
+                f"optimal solve among {lmi.solves} alpha vectors (diagonal scan "
+                f"{DIAGONAL_GRID})",
+                status="infeasible",
+            )
+        gamma_min = value
+    # Final, centred solve at the certified level gamma = (1 + GAMMA_SLACK) gamma_min.
+    gamma = (1.0 + GAMMA_SLACK) * gamma_min
+    lmi.set_alpha(chosen)
+    lmi.mu_cap.value = gamma**2
+    result = solve(lmi.centred, what="mcv_design", gamma=gamma, solver=solver)
+    solves += lmi.solves + 1
+    if float(value_of(lmi.t)) <= 0.0:
+        raise InfeasibleDesignError(
+            f"mcv_design: the invariance LMIs must hold with a positive margin at gamma = "
+            f"{gamma:.6g}; got margin {float(value_of(lmi.t)):.3g}",
+            status=result.status,
+            gamma=gamma,
+        )
+    P = lmi.lyapunov()
+    L = lmi.gains()
+    alpha_arr = np.asarray(chosen, dtype=np.float64)
+    _check_invariance(powers, Bw, Dw, C_arr, E_arr, L, P, alpha_arr, gamma, result.status)
+    return MCVDesign(
+        L=_readonly(L),
+        gamma=gamma,
+        gamma_min=gamma_min,
+        alphas=_readonly(alpha_arr),
+        P=_readonly(P),
+        status=result.status,
+        solver=result.solver,
+        n_solves=solves,
+        scales=_readonly(s),
+        E=_readonly(E_arr),
+    )
+
+
+def _as_weights(weights: ArrayLike | None, F1: int) -> NDArray[np.int64]:
+    if weights is None:
+        return np.ones(F1, dtype=np.int64)
+    arr = np.asarray(weights)
+    if arr.shape != (F1,) or not np.issubdtype(arr.dtype, np.integer) or np.any(arr < 1):
+        raise ValueError(f"weights must be {F1} integers >= 1 (one per candidate); got {weights!r}")
+    return arr.astype(np.int64)
+
+
+@dataclass
+class _History:
+    """Sample history of a batch of MCV runs (index ``i`` = ``i`` steps back)."""
+
+    x: FloatArray  # (N, F1 + 1, n): x_hat[k-i], i = 0..F1
+    y: FloatArray  # (N, F1, p): y[k-i], i = 0..F1-1
+    ok: BoolArray  # (N, F1): sample y[k-i] complete
+    u: FloatArray  # (N, F1, m): u[k-1-i], i = 0..F1-1
+    k: int = 0
+
+
+class MCVObserver:
+    """MCV observer runner: median of candidate vectors; returns ``x_hat[k|k]``.
+
+    State. The observer keeps the MCV estimates ``x_hat[k]`` (a one-step prediction
+    of ``x[k]`` from data up to ``k-1``, as in the paper) and the last ``F1`` samples.
+    At step ``k`` (sample ``y[k]``, input ``u[k]``, mask ``mask[k]``) it forms the
+    candidates of ``x[k+1]`` without the common term ``B u[k]``::
+
+        c_i = (A^(i+1) - L_i C) x_hat[k-i] + L_i y[k-i] + sum_{j=1..i} A^j B u[k-j]
+
+    selects ``m`` from them, and sets ``x_hat[k+1] = m + B u[k]``.
+
+    Selection:
+
+    - ``"median"`` (the seed's method): element-wise (lower) median of the candidate
+      vectors;
+    - ``"score"`` (the authors' code): a scalar score per candidate,
+      ``r_i = 1^T y[k-i] - 1^T C x_hat[k-i-1] + 1^T C B u[k-i-1]`` exactly as the
+      authors coded it, and ``m`` is the candidate whose score is the lower median.
+
+    ``weights`` (integers, one per candidate, e.g. ``(4, 2, 2, 1)``) repeat a
+    candidate (its vector or its score) before the median is taken. The lower median
+    of ``N`` values is the ``(N - 1) // 2``-th smallest; ties are broken by candidate
+    index. A candidate whose sample ``y[k-i]`` has any channel missing (mask False)
+    drops out; with no candidate left the estimate is propagated open loop
+    (``m = A x_hat[k]``). During start-up, for ``k < F1`` (until every candidate
+    and, for the score, the estimate before its sample exist), the plain one-step
+    observer with ``L_0`` is used (``m = c_0``).
+
+    Output (``x_hat[k|k]``). The MCV estimate is a predictor. With
+    ``output="filtered"`` (default) the runner returns ``x_hat[k|k] = A^-1 m``, i.e.
+    ``A^-1 (x_hat[k+1] - B u[k])``: it uses ``y[0..k]`` and ``u[0..k-1]`` only, it is
+    exactly the consistent measurement update ``x_hat[k] + K_0 (y[k] - C x_hat[k])``,
+    ``K_0 = A^-1 L_0``, whenever candidate 0 is the one selected (always during
+    start-up), and, being an affine image of the robust predictor, it keeps the
+    outlier rejection (a plain ``K_0`` update of ``x_hat[k]`` would not). It needs an
+    invertible ``A``. With ``output="predicted"`` the runner returns ``x_hat[k]``
+    (``= x_hat[k|k-1]``) itself; use it for singular ``A`` and say so when comparing.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    B : array_like, shape (n, m)
+    C : array_like, shape (p, n)
+    design : MCVDesign
+        From :func:`mcv_design` (``design.L`` has shape (F1, n, p)).
+    selection : {"median", "score"}
+    weights : sequence of int, length F1, optional
+        Integer weights (all 1 by default).
+    x0 : array_like, shape (n,), optional
+        Initial estimate ``x_hat[0]`` (zeros by default).
+    output : {"filtered", "predicted"}
+
+    Attributes
+    ----------
+    form : str
+        ``"predictor"`` (the gains ``L_i`` are predictor form).
+    output : str
+        What :meth:`step` returns (see above).
+    n, m, p, F1 : int
+
+    Raises
+    ------
+    ValueError
+        ``output="filtered"`` with a singular ``A``; bad ``selection`` or ``weights``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> design = mcv_design([[0.5]], [[1.0]], [[0.1]], [[0.1]], [[1.0]], n_candidates=3)
+    >>> obs = MCVObserver([[0.5]], [[1.0]], [[1.0]], design, selection="score")
+    >>> xs = obs.filter(np.ones((6, 1)), masks=np.ones((6, 1), dtype=bool))
+    >>> xs.shape, obs.form, obs.output
+    ((6, 1), 'predictor', 'filtered')
+    """
+
+    def __init__(
+        self,
+        A: ArrayLike,
+        B: ArrayLike,
+        C: ArrayLike,
+        design: MCVDesign,
+        selection: str = "median",
+        weights: ArrayLike | None = None,
+        x0: ArrayLike | None = None,
+        *,
+        output: str = "filtered",
+    ) -> None:
+        self.A = as_square("A", A)
+        self.n = self.A.shape[0]
+        self.B = as_matrix("B", B, (self.n, None))
+        self.m = self.B.shape[1]
+        self.C = as_matrix("C", C, (None, self.n))
+        self.p = self.C.shape[0]
+        if not isinstance(design, MCVDesign):
+            raise TypeError(f"design must be an MCVDesign (from mcv_design); got {design!r}")
+        L = np.asarray(design.L, dtype=np.float64)
+        if L.ndim != 3 or L.shape[1:] != (self.n, self.p):
+            raise DimensionError(
+                f"design.L must have shape (F1, {self.n}, {self.p}); got shape {L.shape}"
+            )
+        self.L = L
+        self.F1 = L.shape[0]
+        self.selection = as_choice("selection", selection, ("median", "score"))
+        self.weights = _as_weights(weights, self.F1)
+        self.output = as_choice("output", output, ("filtered", "predicted"))
+        self.form = "predictor"
+        self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
+        if self.output == "filtered":
+            rank = int(np.linalg.matrix_rank(self.A))
+            if rank < self.n:
+                raise ValueError(
+                    f"A must be invertible for output='filtered' (x_hat[k|k] = A^-1 m); "
+                    f"got rank {rank} < {self.n}; use output='predicted'"
+                )
+            self._A_inv: FloatArray | None = np.asarray(np.linalg.inv(self.A), dtype=np.float64)
+        else:
+            self._A_inv = None
+        # G_i = A^(i+1) - L_i C and the input maps A^j B (j = 1 .. F1-1).
+        powers = [np.linalg.matrix_power(self.A, i + 1) for i in range(self.F1)]
+        self._G = np.stack([powers[i] - L[i] @ self.C for i in range(self.F1)])
+        self._AjB = np.stack([np.linalg.matrix_power(self.A, j) @ self.B for j in range(self.F1)])
+        self._score_u = np.ones(self.p) @ self.C @ self.B  # 1^T C B, shape (m,)
+        self._score_x = np.ones(self.p) @ self.C  # 1^T C, shape (n,)
+        self._expand = np.repeat(np.arange(self.F1), self.weights)
+        self.reset()
+
+    # -- batch core -----------------------------------------------------------------
+    def _init_state(self, N: int) -> _History:
+        F1 = self.F1
+        return _History(
+            x=np.broadcast_to(self.x0, (N, F1 + 1, self.n)).copy(),
+            y=np.zeros((N, F1, self.p)),
+            ok=np.zeros((N, F1), dtype=bool),
+            u=np.zeros((N, F1, self.m)),
+        )
+
+    def _advance(self, st: _History, y: FloatArray, u: FloatArray, mask: BoolArray) -> FloatArray:
+        """One step for a batch: ``y (N, p)``, ``u (N, m)``, ``mask (N, p)``; returns ``m``."""
+        x, ys, ok, us = st.x, st.y, st.ok, st.u
+        k = st.k
+        ys[:, 1:] = ys[:, :-1].copy()
+        ok[:, 1:] = ok[:, :-1].copy()
+        ys[:, 0] = y
+        ok[:, 0] = np.all(mask, axis=1)
+        N = y.shape[0]
+        F1 = self.F1
+        # Candidates c_i (N, F1, n) without the common B u[k].
+        cand = np.einsum("inj,bij->bin", self._G, x[:, :F1]) + np.einsum("inp,bip->bin", self.L, ys)
+        if F1 > 1:
+            # sum_{j=1..i} A^j B u[k-j]; us[:, j-1] = u[k-j]
+            terms = np.einsum("jnm,bjm->bjn", self._AjB[1:], us[:, : F1 - 1])  # j = 1..F1-1
+            cand[:, 1:] += np.cumsum(terms, axis=1)
+        open_loop = x[:, 0] @ self.A.T
+        if k < F1:
+            chosen = np.where(ok[:, :1], cand[:, 0], open_loop)
+        else:
+            chosen = self._select(cand, x, ys, ok, us, open_loop, N)
+        # shift the estimate and input histories
+        x[:, 1:] = x[:, :-1].copy()
+        x[:, 0] = chosen + u @ self.B.T
+        us[:, 1:] = us[:, :-1].copy()
+        us[:, 0] = u
+        st.k = k + 1
+        return chosen
+
+    def _select(
+        self,
+        cand: FloatArray,
+        x: FloatArray,
+        ys: FloatArray,
+        ok: BoolArray,
+        us: FloatArray,
+        open_loop: FloatArray,
+        N: int,
+    ) -> FloatArray:
+        expand = self._expand  # candidate index of each weighted copy
+        avail = ok[:, expand]  # (N, W)
+        count = avail.sum(axis=1)  # (N,)
+        pos = np.maximum(count - 1, 0) // 2  # lower median position
+        if self.selection == "median":
+            vals = np.where(avail[:, :, None], cand[:, expand], np.nan)  # (N, W, n)
+            vals = np.sort(vals, axis=1)  # NaN last
+            picked = np.take_along_axis(vals, pos[:, None, None], axis=1)[:, 0]
+        else:
+            # r_i = 1^T y[k-i] - 1^T C x_hat[k-i-1] + 1^T C B u[k-i-1]
+            scores = ys.sum(axis=2) - x[:, 1:] @ self._score_x + us @ self._score_u  # (N, F1)
+            s = np.where(avail, scores[:, expand], np.nan)
+            order = np.argsort(s, axis=1, kind="stable")  # NaN last; ties by index
+            which = expand[np.take_along_axis(order, pos[:, None], axis=1)[:, 0]]
+            picked = cand[np.arange(N), which]
+        return np.where((count > 0)[:, None], picked, open_loop)
+
+    def _out(self, chosen: FloatArray, x_prev: FloatArray) -> FloatArray:
+        if self._A_inv is None:
+            return x_prev
+        return chosen @ self._A_inv.T
+
+    # -- protocol ---------------------------------------------------------------------
+    def reset(self) -> None:
+        """Return to ``x_hat[0] = x0`` and an empty sample history."""
+        self._state = self._init_state(1)
+
+    def step(
+        self, y: ArrayLike, u: ArrayLike | None = None, mask: ArrayLike | None = None
+    ) -> FloatArray:
+        """Process ``y[k]`` (and store ``u[k]``); return ``x_hat[k|k]`` (see ``output``)."""
+        y_arr, u_arr, mask_arr = as_sample(y, u, mask, self.p, self.m)
+        x_prev = self._state.x[0, 0].copy()
+        chosen = self._advance(self._state, y_arr[None], u_arr[None], mask_arr[None])
+        return self._out(chosen, x_prev[None])[0]
+
+    def filter(
+        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
+    ) -> FloatArray:
+        """Run episodes from ``x0`` (step state untouched), vectorised over the batch.
+
+        Parameters
+        ----------
+        ys : array_like, shape (T, p) or (N, T, p)
+        us : array_like, shape (T, m) or (N, T, m), optional
+        masks : array_like, shape (T, p) or (N, T, p), optional
+
+        Returns
+        -------
+        ndarray, shape (T, n) or (N, T, n)
+            ``x_hat[k|k]`` (or ``x_hat[k|k-1]`` with ``output="predicted"``).
+        """
+        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
+        N, T, _ = y_arr.shape
+        st = self._init_state(N)
+        out = np.empty((N, T, self.n))
+        for t in range(T):
+            x_prev = st.x[:, 0].copy()
+            chosen = self._advance(st, y_arr[:, t], u_arr[:, t], mask_arr[:, t])
+            out[:, t] = self._out(chosen, x_prev)
+        return out if batched else out[0]
