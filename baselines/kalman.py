@@ -45,7 +45,7 @@ from baselines._validation import (
     as_square,
     as_vector,
 )
-from baselines.errors import InfeasibleDesignError, NotDetectableError
+from baselines.errors import DimensionError, InfeasibleDesignError, NotDetectableError
 from baselines.luenberger import GainObserver
 from baselines.observability import (
     UNIT_CIRCLE_TOL,
@@ -598,6 +598,27 @@ class KalmanFilter:
         self.predict(u)
         self.k += 1
         return x_post
+
+    def covariance_sequence(self, masks: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Gains and covariances of one mask sequence from ``P0`` (cached, read-only).
+
+        They do not depend on the data, only on which channels are sampled.
+
+        Parameters
+        ----------
+        masks : array_like of bool, shape (T, p)
+
+        Returns
+        -------
+        K : ndarray, shape (T, n, p)
+            Filter gains (zero columns on unsampled channels).
+        P_prior, P_post : ndarray, shape (T, n, n)
+            ``P[k|k-1]`` and ``P[k|k]``.
+        """
+        mask_arr = np.asarray(masks)
+        if mask_arr.ndim != 2 or mask_arr.shape[1] != self.p:
+            raise DimensionError(f"masks must have shape (T, {self.p}); got shape {mask_arr.shape}")
+        return self._covariance_sequence(np.ascontiguousarray(mask_arr, dtype=bool))
 
     def _covariance_sequence(self, masks: BoolArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Gains (T, n, p), ``P[k|k-1]`` and ``P[k|k]`` (T, n, n) for one mask sequence (cached)."""

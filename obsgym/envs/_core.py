@@ -168,7 +168,7 @@ class _CoreBase:
 class EstimateCore(_CoreBase):
     """Batched estimate env: actions are normalised state estimates."""
 
-    def __init__(self, scenario: Scenario, num_envs: int, *, action_scale: float = 4.0, **kwargs: Any) -> None:
+    def __init__(self, scenario: Scenario, num_envs: int, *, action_scale: float = 6.0, **kwargs: Any) -> None:
         super().__init__(scenario, num_envs, **kwargs)
         self.action_scale = check_positive("action_scale", action_scale)
         self.action_unit = self.action_scale * self.x_scale

@@ -147,7 +147,7 @@ class EstimationProblem:
         the horizon and the one of largest trace is kept (the stationary
         covariance when ``A - B F`` is Schur and ``P0`` is stationary; the end
         of the horizon for a random walk). The known excitation's share is
-        measured on a fixed probe (4 episodes from ``default_rng(0)``, noise
+        measured on a fixed probe (32 episodes from ``default_rng(0)``, noise
         free), so the scales are deterministic and do not consume the env's
         randomness.
         """
@@ -161,8 +161,8 @@ class EstimationProblem:
             P = A_cl @ P @ A_cl.T + GQG
             if np.trace(P) > np.trace(Sigma):
                 Sigma = P
-        r = self.scenario.excitation.sample(np.random.default_rng(0), (4, T, plant.m))
-        x_r, u_r = simulate(plant, np.zeros((4, plant.n)), r, np.zeros((4, T, plant.q)))
+        r = self.scenario.excitation.sample(np.random.default_rng(0), (32, T, plant.m))
+        x_r, u_r = simulate(plant, np.zeros((32, plant.n)), r, np.zeros((32, T, plant.q)))
         x_var = np.diag(Sigma) + np.mean(x_r**2, axis=(0, 1))
         y_var = np.diag(plant.C @ Sigma @ plant.C.T + plant.measurement_cov) + np.mean(
             (x_r @ plant.C.T) ** 2, axis=(0, 1)
@@ -194,7 +194,7 @@ class EstimationProblem:
         key = np.packbits(mask).tobytes() + bytes(str(mask.shape), "ascii")
         hit = self._cache.get(key)
         if hit is None:
-            K, _, P_post = self.kalman._covariance_sequence(np.ascontiguousarray(mask))
+            K, _, P_post = self.kalman.covariance_sequence(mask)
             hit = (np.trace(P_post, axis1=-2, axis2=-1), K)
             if len(self._cache) < 256:
                 self._cache[key] = hit

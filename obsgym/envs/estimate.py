@@ -64,7 +64,7 @@ class EstimateEnv(SingleEnvBase):
     ``gym.make("obsgym/LTIEstimate-v0", scenario=None, plant=None, schedule=None,
     horizon=None, process_noise=None, measurement_noise=None, outliers=None,
     excitation=None, history=1, reference_in_obs=False, residual=False,
-    action_scale=4.0, render_mode=None)``
+    action_scale=6.0, render_mode=None)``
 
     - ``scenario``: an :class:`obsgym.scenarios.Scenario` or a preset name.
     - ``plant``, ``schedule``, ``horizon``, ``process_noise``,
@@ -108,7 +108,7 @@ class EstimateEnv(SingleEnvBase):
         history: int = 1,
         reference_in_obs: bool = False,
         residual: bool = False,
-        action_scale: float = 4.0,
+        action_scale: float = 6.0,
         **kwargs: Any,
     ) -> None:
         super().__init__(

@@ -1,0 +1,182 @@
+"""Registry-wide checks of every obsgym id (Gymnasium's and SB3's checkers, determinism, pickling)."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import obsgym
+from tests.conftest import ENV_IDS, ESTIMATE_IDS, GAIN_IDS
+
+
+def _rollout(env: gym.Env, seed: int, n_steps: int, action_seed: int = 123):
+    """Obs, rewards, flags and infos of ``n_steps`` random actions (resetting when done)."""
+    env.action_space.seed(action_seed)
+    obs, info = env.reset(seed=seed)
+    out = [(obs, 0.0, False, False, info)]
+    for _ in range(n_steps):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        out.append((obs, reward, terminated, truncated, info))
+        if terminated or truncated:
+            obs, info = env.reset()
+            out.append((obs, 0.0, False, False, info))
+    return out
+
+
+def _assert_same(a, b) -> None:
+    assert len(a) == len(b)
+    for (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) in zip(a, b):
+        assert o1.tobytes() == o2.tobytes()
+        assert r1 == r2 and te1 == te2 and tr1 == tr2
+        assert i1.keys() == i2.keys()
+        for key in i1:
+            np.testing.assert_array_equal(i1[key], i2[key], err_msg=key)
+
+
+def test_every_id_is_registered_and_documented() -> None:
+    assert len(ENV_IDS) >= 8
+    for required in (
+        "obsgym/LTIEstimate-v0", "obsgym/LTIGain-v0", "obsgym/MultirateEstimate-v0",
+        "obsgym/MultirateGain-v0", "obsgym/OutlierEstimate-v0", "obsgym/OutlierGain-v0",
+        "obsgym/RobustEstimate-v0", "obsgym/RobustGain-v0",
+    ):
+        assert required in gym.registry
+    readme = (Path(__file__).parents[2] / "README.md").read_text(encoding="utf-8")
+    for env_id in ENV_IDS:
+        assert f"`{env_id}`" in readme, f"{env_id} missing from the README table"
+
+
+def test_registration_is_idempotent() -> None:
+    before = dict(gym.registry)
+    obsgym.register_envs()
+    assert dict(gym.registry).keys() == before.keys()
+
+
+def test_gymnasium_checker(env_id: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        env = gym.make(env_id)
+        check_env(env.unwrapped, skip_render_check=False)
+
+
+def test_sb3_checker(env_id: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_check_env(gym.make(env_id).unwrapped, warn=True)
+
+
+def test_spaces_and_dtypes(env_id: str, make_env) -> None:
+    env = make_env(env_id)
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.float32 and env.observation_space.contains(obs)
+    assert env.action_space.low.min() == -1.0 and env.action_space.high.max() == 1.0
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
+    assert env.observation_space.contains(obs)
+    for key in ("state", "x_hat", "x_hat_ref", "mse_ref", "mask", "disturbance", "K_ref", "error_sq"):
+        assert key in info, key
+    assert not np.shares_memory(info["state"], env.unwrapped.core.ep.x)
+
+
+def test_true_state_is_not_in_the_observation(env_id: str, make_env) -> None:
+    env = make_env(env_id)
+    obs, info = env.reset(seed=3)
+    x_n = info["state"] / env.unwrapped.core.x_scale
+    for xi in x_n:
+        assert not np.any(np.isclose(obs, np.float32(xi), rtol=0, atol=1e-7) & (np.abs(obs) > 1e-3))
+
+
+def test_same_seed_is_bit_identical(env_id: str, make_env) -> None:
+    horizon = make_env(env_id).unwrapped.horizon
+    a = _rollout(make_env(env_id), seed=7, n_steps=horizon + 5)
+    b = _rollout(make_env(env_id), seed=7, n_steps=horizon + 5)
+    _assert_same(a, b)
+    c = _rollout(make_env(env_id), seed=8, n_steps=5)
+    assert c[1][0].tobytes() != a[1][0].tobytes()
+
+
+def test_truncation_at_horizon(env_id: str, make_env) -> None:
+    env = make_env(env_id)
+    env.reset(seed=0)
+    K_or_x = "x_hat_ref" if env_id in ESTIMATE_IDS else "K_ref"
+    info = env.unwrapped.core.info()
+    steps = 0
+    while True:
+        core = env.unwrapped.core
+        target = core.refs.x_hat[0, core.k[0]] if K_or_x == "x_hat_ref" else core.refs.K[0, core.k[0]]
+        encode = env.unwrapped.estimate_to_action if K_or_x == "x_hat_ref" else env.unwrapped.gain_to_action
+        _, _, terminated, truncated, info = env.step(encode(target))
+        steps += 1
+        assert not terminated
+        if truncated:
+            break
+    assert steps == env.unwrapped.horizon
+    with pytest.raises(RuntimeError, match="reset"):
+        env.step(env.action_space.sample())
+
+
+def test_pickling_mid_episode(env_id: str, make_env) -> None:
+    env = make_env(env_id)
+    env.reset(seed=5)
+    for _ in range(3):
+        env.step(env.action_space.sample())
+    clone = pickle.loads(pickle.dumps(env))
+    action = env.action_space.sample()
+    a = env.step(action)
+    b = clone.step(action)
+    assert a[0].tobytes() == b[0].tobytes() and a[1] == b[1]
+    np.testing.assert_array_equal(a[4]["state"], b[4]["state"])
+
+
+def test_make_vec_sync_matches_single(env_id: str) -> None:
+    vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync")
+    obs, _ = vec.reset(seed=11)
+    single = gym.make(env_id)
+    for i in range(2):
+        o, _ = single.reset(seed=11 + i)
+        np.testing.assert_array_equal(obs[i], o)
+    vec.close()
+
+
+def test_render_ansi(make_env) -> None:
+    env = make_env("obsgym/LTIGain-v0", render_mode="ansi")
+    assert "reset" in env.unwrapped.render()
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    text = env.render()
+    assert text.startswith("k=   0") and "mse_ref" in text
+
+
+@pytest.mark.parametrize("env_id", GAIN_IDS)
+def test_gain_env_with_reference_gains_reproduces_reference_filter(env_id: str, make_env) -> None:
+    """K_k = K_ref[k] gives exactly the time-varying Kalman filter's estimate."""
+    env = make_env(env_id)
+    env.reset(seed=2)
+    core = env.unwrapped.core
+    if env.unwrapped.scenario.reference != "kalman":
+        kalman = core.problem.kalman.filter(core.ep.y[0], core.ep.u[0], core.ep.mask[0])
+    else:
+        kalman = core.refs.x_hat[0]
+    for k in range(env.unwrapped.horizon):
+        _, _, _, _, info = env.step(env.unwrapped.gain_to_action(core.refs.K[0, k]))
+        np.testing.assert_allclose(info["x_hat"], kalman[k], rtol=1e-5, atol=1e-6 * core.x_scale.max())
+
+
+@pytest.mark.parametrize("env_id", ESTIMATE_IDS)
+def test_estimate_env_scores_the_decoded_action(env_id: str, make_env) -> None:
+    env = make_env(env_id)
+    env.reset(seed=4)
+    core = env.unwrapped.core
+    x_hat = core.refs.x_hat[0, 0]
+    _, reward, _, _, info = env.step(env.unwrapped.estimate_to_action(x_hat))
+    clipped = np.clip(x_hat, -core.action_unit, core.action_unit)
+    np.testing.assert_allclose(info["x_hat"], clipped, rtol=1e-6)
+    err = info["state"] - info["x_hat"]
+    assert reward == pytest.approx(-(err @ err) / info["mse_ref"], rel=1e-12)
