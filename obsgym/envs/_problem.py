@@ -180,14 +180,9 @@ class EstimationProblem:
     def _make_reference(self) -> Any:
         if self.scenario.reference == "kalman":
             return self.kalman
-        from baselines.hinf import HinfFilter, hinf_filter
+        from obsgym.reference import available_estimators
 
-        plant = self.plant
-        Bd = np.hstack([plant.G, np.zeros((plant.n, plant.r))])
-        Dd = np.hstack([np.zeros((plant.p, plant.q)), plant.D])
-        design = hinf_filter(plant.A, plant.C, Bd, Dd)
-        self.hinf_design = design
-        return HinfFilter(plant.A, plant.B, plant.C, design.L, x0=plant.x0_mean)
+        return available_estimators(self.scenario)[self.scenario.reference].build()
 
     def covariances(self, mask: NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
         """``mse_ref`` (T,) and ``K_ref`` (T, n, p) for one episode's masks, cached."""
