@@ -83,7 +83,12 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
     >>> runner.form
     'filter'
     """
-    from baselines.kalman import KalmanFilter, PeriodicKalmanFilter, SteadyStateKalmanFilter, kalman_steady_state
+    from baselines.kalman import (
+        KalmanFilter,
+        PeriodicKalmanFilter,
+        SteadyStateKalmanFilter,
+        kalman_steady_state,
+    )
 
     plant = scenario.plant
     A, B, C, G, Q, R = plant.A, plant.B, plant.C, plant.G, plant.Q, plant.measurement_cov
@@ -94,12 +99,16 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
         specs[name] = EstimatorSpec(name, form, description, build)
 
     add(
-        "kalman", "filter", "time-varying Kalman filter from the prior (reference)",
+        "kalman",
+        "filter",
+        "time-varying Kalman filter from the prior (reference)",
         lambda phase=0: KalmanFilter(A, B, C, Q, R, G=G, x0=plant.x0_mean, P0=plant.P0),
     )
     if schedule.period == 1:
         add(
-            "kalman_ss", "filter", "steady-state Kalman filter",
+            "kalman_ss",
+            "filter",
+            "steady-state Kalman filter",
             lambda phase=0: SteadyStateKalmanFilter(A, B, C, Q, R, G=G, x0=plant.x0_mean),
         )
 
@@ -124,8 +133,12 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
     elif not schedule.has_dropout:
         masks = schedule.base_masks()
         add(
-            "kalman_periodic", "filter", "periodic (multirate) steady-state Kalman filter",
-            lambda phase=0: PeriodicKalmanFilter(A, B, C, Q, R, masks, G=G, x0=plant.x0_mean, phase=phase),
+            "kalman_periodic",
+            "filter",
+            "periodic (multirate) steady-state Kalman filter",
+            lambda phase=0: PeriodicKalmanFilter(
+                A, B, C, Q, R, masks, G=G, x0=plant.x0_mean, phase=phase
+            ),
         )
 
         def multirate(phase: int = 0) -> Any:
@@ -142,7 +155,9 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
 
         for method in ("huber", "chi2"):
             add(
-                f"robust_{method}", "filter", f"robust Kalman filter ({method} update)",
+                f"robust_{method}",
+                "filter",
+                f"robust Kalman filter ({method} update)",
                 lambda phase=0, method=method: RobustKalmanFilter(
                     A, B, C, Q, R, G=G, x0=plant.x0_mean, P0=plant.P0, method=method
                 ),

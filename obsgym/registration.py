@@ -54,24 +54,65 @@ def _pair(
 ) -> list[EnvInfo]:
     extra = {"estimate": estimate_kwargs, "gain": gain_kwargs}
     return [
-        EnvInfo(f"obsgym/{name}{kind.capitalize()}-v0", kind, scenario, plant, sensing, noise, reference,
-                (("scenario", scenario), *extra[kind]))
+        EnvInfo(
+            f"obsgym/{name}{kind.capitalize()}-v0",
+            kind,
+            scenario,
+            plant,
+            sensing,
+            noise,
+            reference,
+            (("scenario", scenario), *extra[kind]),
+        )
         for kind in ("estimate", "gain")
     ]
 
 
 ENV_SPECS: tuple[EnvInfo, ...] = tuple(
-    _pair("LTI", "lti", "second_order (seed 000)", "every step", "Gaussian", "Kalman filter (time-varying)")
-    + _pair("Multirate", "multirate", "okajima_multirate (IEEE Access 2023)", "y1 /2, y2 /6 (M = 6)",
-            "Gaussian", "Kalman filter (time-varying, periodic)", gain_kwargs=(("gain_scale", 4.0),))
-    + _pair("Outlier", "outlier", "mcv_outlier (SICE JCMSI 2021)", "every step",
-            "uniform + scheduled and random outliers", "Kalman filter (covariance-matched)",
-            gain_kwargs=(("gain_scale", 3.0),))
-    + _pair("Robust", "robust", "mass_spring_damper (ZOH 0.1 s)", "every step",
-            "bounded: uniform / sinusoid at Kalman peak / steps", "H-infinity filter",
-            estimate_kwargs=(("action_scale", 8.0),))
-    + _pair("GPSWheel", "gps_wheel", "gps_wheel", "GPS /10, wheel every step", "Gaussian",
-            "Kalman filter (time-varying, periodic)", gain_kwargs=(("gain_scale", 3.0),))
+    _pair(
+        "LTI",
+        "lti",
+        "second_order (seed 000)",
+        "every step",
+        "Gaussian",
+        "Kalman filter (time-varying)",
+    )
+    + _pair(
+        "Multirate",
+        "multirate",
+        "okajima_multirate (IEEE Access 2023)",
+        "y1 /2, y2 /6 (M = 6)",
+        "Gaussian",
+        "Kalman filter (time-varying, periodic)",
+        gain_kwargs=(("gain_scale", 4.0),),
+    )
+    + _pair(
+        "Outlier",
+        "outlier",
+        "mcv_outlier (SICE JCMSI 2021)",
+        "every step",
+        "uniform + scheduled and random outliers",
+        "Kalman filter (covariance-matched)",
+        gain_kwargs=(("gain_scale", 3.0),),
+    )
+    + _pair(
+        "Robust",
+        "robust",
+        "mass_spring_damper (ZOH 0.1 s)",
+        "every step",
+        "bounded: uniform / sinusoid at Kalman peak / steps",
+        "H-infinity filter",
+        estimate_kwargs=(("action_scale", 8.0),),
+    )
+    + _pair(
+        "GPSWheel",
+        "gps_wheel",
+        "gps_wheel",
+        "GPS /10, wheel every step",
+        "Gaussian",
+        "Kalman filter (time-varying, periodic)",
+        gain_kwargs=(("gain_scale", 3.0),),
+    )
 )
 
 

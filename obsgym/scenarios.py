@@ -48,6 +48,7 @@ from baselines._validation import as_positive_int
 from baselines.errors import UnknownNameError
 from obsgym import plants
 from obsgym.noise import (
+    BernoulliOutliers,
     CompositeOutliers,
     Excitation,
     GaussianInput,
@@ -56,7 +57,6 @@ from obsgym.noise import (
     NoOutliers,
     OutlierModel,
     ScheduledOutliers,
-    BernoulliOutliers,
     SinusoidInput,
     SinusoidNoise,
     StepNoise,
@@ -186,7 +186,9 @@ class Scenario:
 
     def __post_init__(self) -> None:
         if not isinstance(self.plant, Plant):
-            raise TypeError(f"plant must be an obsgym.plants.Plant; got {type(self.plant).__name__}")
+            raise TypeError(
+                f"plant must be an obsgym.plants.Plant; got {type(self.plant).__name__}"
+            )
         schedule = self.schedule
         if schedule is None:
             schedule = SensingSchedule.every_step(self.plant.p)
@@ -279,12 +281,8 @@ def _draws(
     z0 = rng.standard_normal((N, plant.n))
     w = scenario.process_noise.sample(rng, (N, T, plant.q))
     v = scenario.measurement_noise.sample(rng, (N, T, plant.r))
-    r = np.stack(
-        [scenario.excitation.sample(rng, (1, T, plant.m), start=int(s))[0] for s in start]
-    )
-    mask = np.stack(
-        [scenario.sensing.masks(T, rng=rng, start=int(s)) for s in start]
-    )
+    r = np.stack([scenario.excitation.sample(rng, (1, T, plant.m), start=int(s))[0] for s in start])
+    mask = np.stack([scenario.sensing.masks(T, rng=rng, start=int(s)) for s in start])
     return z0, w, v, r, mask, start.astype(np.int64)
 
 
@@ -309,7 +307,9 @@ def _generate(scenario: Scenario, rngs: list[np.random.Generator], N: int, T: in
             ys, fl = _apply_outliers(scenario.outliers, rngs[0], y_clean, mask, start)
         else:
             out = [
-                _apply_outliers(scenario.outliers, g, y_clean[i : i + 1], mask[i : i + 1], start[i : i + 1])
+                _apply_outliers(
+                    scenario.outliers, g, y_clean[i : i + 1], mask[i : i + 1], start[i : i + 1]
+                )
                 for i, g in enumerate(rngs)
             ]
             ys = np.concatenate([o[0] for o in out])
@@ -327,7 +327,9 @@ def _apply_outliers(
 ) -> tuple[FloatArray, NDArray[np.bool_]]:
     if np.all(start == start[0]):
         return model.apply(rng, y, mask, start=int(start[0]))
-    out = [model.apply(rng, y[i : i + 1], mask[i : i + 1], start=int(s)) for i, s in enumerate(start)]
+    out = [
+        model.apply(rng, y[i : i + 1], mask[i : i + 1], start=int(s)) for i, s in enumerate(start)
+    ]
     return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
 
 
@@ -366,6 +368,7 @@ def simulate(
 
 
 # --------------------------------------------------------------------------- presets
+
 
 def _lti() -> Scenario:
     return Scenario(
@@ -417,10 +420,18 @@ def _robust() -> Scenario:
     return Scenario(
         plant=plant,
         process_noise=MixedNoise(
-            models=(UniformNoise(), SinusoidNoise(frequency=_kalman_peak_frequency(plant)), StepNoise())
+            models=(
+                UniformNoise(),
+                SinusoidNoise(frequency=_kalman_peak_frequency(plant)),
+                StepNoise(),
+            )
         ),
         measurement_noise=MixedNoise(
-            models=(UniformNoise(), SinusoidNoise(frequency=_kalman_peak_frequency(plant)), StepNoise())
+            models=(
+                UniformNoise(),
+                SinusoidNoise(frequency=_kalman_peak_frequency(plant)),
+                StepNoise(),
+            )
         ),
         excitation=GaussianInput(std=1.0),
         horizon=200,
@@ -518,9 +529,7 @@ def get(name: str, **changes: Any) -> Scenario:
     if name not in _PRESETS:
         close = difflib.get_close_matches(str(name), _PRESETS, n=3, cutoff=0.3)
         hint = f"; closest: {', '.join(close)}" if close else ""
-        raise UnknownNameError(
-            f"name must be one of {', '.join(_PRESETS)}; got {name!r}{hint}"
-        )
+        raise UnknownNameError(f"name must be one of {', '.join(_PRESETS)}; got {name!r}{hint}")
     scenario = _PRESET_CACHE.get(name)
     if scenario is None:
         # Scenarios are immutable: one object per preset lets envs share their

@@ -87,7 +87,8 @@ class NativeVecEnv(VecEnv):
         self.batch_info = info
         dones = terminated | truncated
         infos: list[dict[str, Any]] = [
-            {key: float(info[key][i]) for key in SB3_INFO_KEYS if key in info} for i in range(self.num_envs)
+            {key: float(info[key][i]) for key in SB3_INFO_KEYS if key in info}
+            for i in range(self.num_envs)
         ]
         if dones.any():
             final_obs = info["final_obs"]
@@ -99,7 +100,7 @@ class NativeVecEnv(VecEnv):
     def close(self) -> None:
         self.venv.close()
 
-    def seed(self, seed: int | None = None) -> Sequence[None | int]:  # type: ignore[override]
+    def seed(self, seed: int | None = None) -> Sequence[int | None]:  # type: ignore[override]
         self._seed = seed
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
@@ -110,11 +111,19 @@ class NativeVecEnv(VecEnv):
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         setattr(self.venv.unwrapped, attr_name, value)
 
-    def env_method(self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **method_kwargs: Any) -> list[Any]:
+    def env_method(
+        self,
+        method_name: str,
+        *method_args: Any,
+        indices: VecEnvIndices = None,
+        **method_kwargs: Any,
+    ) -> list[Any]:
         result = getattr(self.venv.unwrapped, method_name)(*method_args, **method_kwargs)
         return [result] * len(self._get_indices(indices))
 
-    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None) -> list[bool]:
+    def env_is_wrapped(
+        self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
+    ) -> list[bool]:
         return [False] * len(self._get_indices(indices))
 
 

@@ -46,7 +46,7 @@ def unbatch_info(info: dict[str, Any], i: int = 0) -> dict[str, Any]:
 class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     """Runs a batched core with one row; subclasses pick the core and document the env."""
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"], "render_fps": 10}
+    metadata = {"render_modes": ["ansi"], "render_fps": 10}  # noqa: RUF012  (Gymnasium API)
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
 
     def __init__(
@@ -64,19 +64,26 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         **core_kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(
-                f"render_mode must be one of {self.metadata['render_modes']} or None; got {render_mode!r}"
-            )
+            modes = self.metadata["render_modes"]
+            raise ValueError(f"render_mode must be one of {modes} or None; got {render_mode!r}")
         self.render_mode = render_mode
         self.scenario = resolve_scenario(
-            scenario, "lti", plant=plant, schedule=schedule, horizon=horizon,
-            process_noise=process_noise, measurement_noise=measurement_noise,
-            outliers=outliers, excitation=excitation,
+            scenario,
+            "lti",
+            plant=plant,
+            schedule=schedule,
+            horizon=horizon,
+            process_noise=process_noise,
+            measurement_noise=measurement_noise,
+            outliers=outliers,
+            excitation=excitation,
         )
         self.core = self.core_class(self.scenario, 1, **core_kwargs)
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon
-        self.observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32)
+        self.observation_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32
+        )
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32)
         self._needs_reset = True
         self._last_info: dict[str, Any] = {}
@@ -103,7 +110,13 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         done = bool(terminated[0] or truncated[0])
         self._needs_reset = done
         self._last_info = unbatch_info(info)
-        return self.core.observe()[0], float(rewards[0]), bool(terminated[0]), bool(truncated[0]), self._last_info
+        return (
+            self.core.observe()[0],
+            float(rewards[0]),
+            bool(terminated[0]),
+            bool(truncated[0]),
+            self._last_info,
+        )
 
     def baselines(self) -> dict[str, Any]:
         """The analytic estimators that apply to this env's scenario (name -> runner factory).

@@ -23,7 +23,14 @@ from baselines.errors import DimensionError
 from obsgym.envs._problem import EstimationProblem, References
 from obsgym.scenarios import Episode, Scenario
 
-__all__ = ["OBS_BOUND", "EstimateCore", "GainCore", "check_action", "check_positive", "make_problem"]
+__all__ = [
+    "OBS_BOUND",
+    "EstimateCore",
+    "GainCore",
+    "check_action",
+    "check_positive",
+    "make_problem",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -123,10 +130,12 @@ class _CoreBase:
     def phase_onehot(self, phase: NDArray[np.int64]) -> NDArray[np.float32]:
         """One-hot of ``phase mod M``, shape ``phase.shape + (M,)``; empty when ``M = 1``."""
         if self.period == 1:
-            return np.zeros(phase.shape + (0,), dtype=np.float32)
+            return np.zeros((*phase.shape, 0), dtype=np.float32)
         return np.eye(self.period, dtype=np.float32)[phase % self.period]
 
-    def _load(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> tuple[Episode, References]:
+    def _load(
+        self, rows: NDArray[np.int64], rngs: list[np.random.Generator]
+    ) -> tuple[Episode, References]:
         """Draw new episodes for ``rows`` (one generator each) and store them."""
         if len(rngs) != len(rows):
             raise ValueError(f"rngs must have one generator per row ({len(rows)}); got {len(rngs)}")
@@ -168,7 +177,9 @@ class _CoreBase:
 class EstimateCore(_CoreBase):
     """Batched estimate env: actions are normalised state estimates."""
 
-    def __init__(self, scenario: Scenario, num_envs: int, *, action_scale: float = 6.0, **kwargs: Any) -> None:
+    def __init__(
+        self, scenario: Scenario, num_envs: int, *, action_scale: float = 6.0, **kwargs: Any
+    ) -> None:
         super().__init__(scenario, num_envs, **kwargs)
         self.action_scale = check_positive("action_scale", action_scale)
         self.action_unit = self.action_scale * self.x_scale
@@ -222,7 +233,9 @@ class EstimateCore(_CoreBase):
             x = x - self.refs.x_hat[self.rows, self.k]
         return np.clip(x / self.action_unit, -1.0, 1.0).astype(np.float32)
 
-    def step(self, actions: FloatArray) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+    def step(
+        self, actions: FloatArray
+    ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Score (N, n) actions; returns rewards, terminated, truncated, info; advances k."""
         x_hat = self.decode(actions)
         info = self.info(x_hat)
@@ -273,7 +286,8 @@ class GainCore(_CoreBase):
         x_prior = self.x_prior[rows]
         innov = np.where(mask, ep.y[rows, k] - x_prior @ self.C.T, 0.0)
         frame = np.concatenate(
-            [innov / self.y_scale, mask, x_prior / self.x_scale, ep.u[rows, k] / self.u_scale], axis=-1
+            [innov / self.y_scale, mask, x_prior / self.x_scale, ep.u[rows, k] / self.u_scale],
+            axis=-1,
         )
         if self.history > 1:
             self.frames[rows, 1:] = self.frames[rows, :-1]
@@ -303,7 +317,9 @@ class GainCore(_CoreBase):
             K = K - self.refs.K[self.rows, self.k]
         return np.clip(K / self.gain_unit, -1.0, 1.0).astype(np.float32).reshape(self.num_envs, -1)
 
-    def step(self, actions: FloatArray) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+    def step(
+        self, actions: FloatArray
+    ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Apply (N, n * p) gains; returns rewards, terminated, truncated, info; advances k."""
         ep = self.ep
         assert ep is not None

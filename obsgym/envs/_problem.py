@@ -23,10 +23,10 @@ from numpy.typing import NDArray
 
 from baselines.kalman import KalmanFilter
 from baselines.observability import require_detectable
+from obsgym import plants as _plants
+from obsgym import scenarios as _scenarios
 from obsgym.plants import Plant
 from obsgym.scenarios import Episode, Scenario
-from obsgym import scenarios as _scenarios
-from obsgym import plants as _plants
 
 __all__ = ["EstimationProblem", "References", "Scales", "resolve_scenario"]
 
@@ -101,7 +101,9 @@ def resolve_scenario(
     if plant is not None:
         new_plant = _plants.get(plant) if isinstance(plant, str) else plant
         if not isinstance(new_plant, Plant):
-            raise TypeError(f"plant must be a Plant or a preset name; got {type(new_plant).__name__}")
+            raise TypeError(
+                f"plant must be a Plant or a preset name; got {type(new_plant).__name__}"
+            )
         updates["plant"] = new_plant
         if "schedule" not in updates and new_plant.p != sc.sensing.p:
             from obsgym.sensing import SensingSchedule
@@ -132,8 +134,14 @@ class EstimationProblem:
         self.horizon = scenario.horizon
         self.period = scenario.sensing.period
         self.kalman = KalmanFilter(
-            plant.A, plant.B, plant.C, plant.Q, plant.measurement_cov, G=plant.G,
-            x0=plant.x0_mean, P0=plant.P0,
+            plant.A,
+            plant.B,
+            plant.C,
+            plant.Q,
+            plant.measurement_cov,
+            G=plant.G,
+            x0=plant.x0_mean,
+            P0=plant.P0,
         )
         self.reference_runner = self._make_reference()
         self.scales = self._scales()
@@ -200,7 +208,7 @@ class EstimationProblem:
         N = episode.x.shape[0]
         x_hat = self.reference_runner.filter(episode.y, episode.u, episode.mask)
         mse = np.empty(episode.x.shape[:2])
-        K = np.empty(episode.x.shape[:2] + (self.n, self.p))
+        K = np.empty((*episode.x.shape[:2], self.n, self.p))
         for i in range(N):
             mse[i], K[i] = self.covariances(episode.mask[i])
         return References(x_hat=x_hat, mse=mse, K=K)

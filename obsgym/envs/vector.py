@@ -45,7 +45,9 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         **kwargs: Any,
     ) -> None:
         if render_mode is not None:
-            raise ValueError(f"render_mode must be None for a native vector env; got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be None for a native vector env; got {render_mode!r}"
+            )
         mode = AutoresetMode(autoreset_mode)
         if mode == AutoresetMode.DISABLED:
             raise ValueError(
@@ -59,11 +61,17 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self.scenario = resolve_scenario(scenario, "lti", **scenario_changes)
         self.core = self.core_class(self.scenario, num_envs, **kwargs)
         self.num_envs = self.core.num_envs
-        self.single_observation_space = spaces.Box(-OBS_BOUND, OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32)
+        self.single_observation_space = spaces.Box(
+            -OBS_BOUND, OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32
+        )
+        self.single_action_space = spaces.Box(
+            -1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32
+        )
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._rngs: list[np.random.Generator] = [seeding.np_random()[0] for _ in range(self.num_envs)]
+        self._rngs: list[np.random.Generator] = [
+            seeding.np_random()[0] for _ in range(self.num_envs)
+        ]
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
         self._reset_called = False
 
@@ -80,9 +88,14 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         """Reset every sub-env; ``seed`` is an int (sub-env ``i`` gets ``seed + i``) or a list."""
         if seed is not None:
-            seeds = [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            seeds = (
+                [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
+            )
             if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or a list of {self.num_envs} seeds; got {len(seeds)} seeds")
+                raise ValueError(
+                    f"seed must be an int or a list of {self.num_envs} seeds; "
+                    f"got {len(seeds)} seeds"
+                )
             for i, s in enumerate(seeds):
                 if s is not None:
                     self._rngs[i] = seeding.np_random(s)[0]
@@ -94,7 +107,13 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
 
     def step(
         self, actions: Any
-    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
         if not self._reset_called:
             raise RuntimeError("reset() must be called before step()")
         a = check_action(actions, (self.num_envs, self.core.act_dim))
@@ -110,15 +129,23 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         rows = np.flatnonzero(done)
         info["final_obs"] = self.core.observe()
         info["_final_obs"] = done
-        info["final_info"] = {key: val for key, val in info.items() if not key.startswith(("final", "_final"))}
+        info["final_info"] = {
+            key: val for key, val in info.items() if not key.startswith(("final", "_final"))
+        }
         info["_final_info"] = done
         self.core.reset_rows(rows, [self._rngs[i] for i in rows])
         return self.core.observe(), rewards, terminated, truncated, info
 
     def _next_step_reset(
         self, a: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float32], NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
-        """NEXT_STEP: rows that ended last step are reset (their action ignored), the others step."""
+    ) -> tuple[
+        NDArray[np.float32],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+        NDArray[np.bool_],
+        dict[str, Any],
+    ]:
+        """NEXT_STEP: rows that ended last step reset (action ignored), the others step."""
         reset_rows = np.flatnonzero(self._needs_reset)
         if len(reset_rows) == self.num_envs:
             self.core.reset_rows(reset_rows, self._rngs)
@@ -141,7 +168,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
 
 
 class EstimateVectorEnv(_VectorEnvBase):
-    """Native vectorised :class:`~obsgym.envs.estimate.EstimateEnv` (same kwargs, plus ``num_envs``)."""
+    """Native vectorised :class:`~obsgym.envs.estimate.EstimateEnv` (its kwargs + ``num_envs``)."""
 
     core_class = EstimateCore
 

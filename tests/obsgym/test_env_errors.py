@@ -10,7 +10,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from obsgym import DimensionError, NotDetectableError, UnknownNameError, plants, scenarios
+from obsgym import DimensionError, NotDetectableError, UnknownNameError, scenarios
 from obsgym.envs import EstimateEnv, GainEnv
 from obsgym.noise import BernoulliOutliers, UniformNoise
 from obsgym.plants import Plant
@@ -37,7 +37,9 @@ def test_non_finite_action_raises_value_error(env, bad) -> None:
 
 def test_wrong_action_shape_raises_dimension_error(env) -> None:
     size = env.action_space.shape[0]
-    with pytest.raises(DimensionError, match=rf"action must have shape \({size},\); got shape \({size + 1},\)"):
+    with pytest.raises(
+        DimensionError, match=rf"action must have shape \({size},\); got shape \({size + 1},\)"
+    ):
         env.unwrapped.step(np.zeros(size + 1, dtype=np.float32))
     with pytest.raises(ValueError, match="action must have shape"):
         env.unwrapped.step(np.zeros((1, size), dtype=np.float32))
@@ -134,7 +136,8 @@ def test_diverging_gain_terminates_with_bounded_penalty() -> None:
     action = np.ones(env.action_space.shape, dtype=np.float32)
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no overflow or invalid-value warning either
-        for k in range(env.unwrapped.horizon):
+        for step in range(env.unwrapped.horizon):
+            k = step
             obs, reward, terminated, truncated, info = env.step(action)
             assert np.isfinite(obs).all() and np.isfinite(reward)
             if terminated:
@@ -168,7 +171,11 @@ def _problems(draw):
     A *= draw(st.floats(0.1, 1.05)) / max(np.max(np.abs(np.linalg.eigvals(A))), 1e-9)
     C = rng.standard_normal((p, n))
     plant = Plant.from_arrays(
-        A, rng.standard_normal((n, 1)), C, Q=draw(st.floats(1e-3, 1.0)), R=draw(st.floats(1e-3, 1.0)),
+        A,
+        rng.standard_normal((n, 1)),
+        C,
+        Q=draw(st.floats(1e-3, 1.0)),
+        R=draw(st.floats(1e-3, 1.0)),
         P0=np.eye(n),
     )
     periods = tuple(draw(st.lists(st.integers(1, 4), min_size=p, max_size=p)))
@@ -192,7 +199,9 @@ def test_random_plants_schedules_and_actions(problem, history, level) -> None:
         obs, info = env.reset(seed=seed)
         assert env.observation_space.contains(obs)
         for _ in range(30):
-            action = np.clip(level * rng.standard_normal(env.action_space.shape), -3, 3).astype(np.float32)
+            action = np.clip(level * rng.standard_normal(env.action_space.shape), -3, 3).astype(
+                np.float32
+            )
             obs, reward, terminated, truncated, info = env.step(action)
             assert env.observation_space.contains(obs)
             assert np.isfinite(reward) and np.isfinite(info["mse_ref"]) and info["mse_ref"] > 0

@@ -94,7 +94,9 @@ def test_outliers_make_the_kalman_filter_far_worse_than_mse_ref() -> None:
 def test_robust_reference_is_the_hinf_filter() -> None:
     venv, core = _vector("obsgym/RobustEstimate-v0", seed=3)
     hinf = available_estimators(venv.unwrapped.scenario)["hinf"].build()
-    np.testing.assert_allclose(core.refs.x_hat, hinf.filter(core.ep.y, core.ep.u, core.ep.mask), rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(
+        core.refs.x_hat, hinf.filter(core.ep.y, core.ep.u, core.ep.mask), rtol=1e-9, atol=1e-12
+    )
     # Bounded disturbances: every channel is at most its uniform / sinusoid / step bound.
     d = core.ep.disturbance
     assert np.all(np.isfinite(d)) and np.max(np.abs(d)) < 10.0

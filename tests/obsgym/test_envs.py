@@ -1,4 +1,4 @@
-"""Registry-wide checks of every obsgym id (Gymnasium's and SB3's checkers, determinism, pickling)."""
+"""Registry-wide checks of every obsgym id: Gymnasium and SB3 checkers, determinism, pickling."""
 
 from __future__ import annotations
 
@@ -43,9 +43,14 @@ def _assert_same(a, b) -> None:
 def test_every_id_is_registered_and_documented() -> None:
     assert len(ENV_IDS) >= 8
     for required in (
-        "obsgym/LTIEstimate-v0", "obsgym/LTIGain-v0", "obsgym/MultirateEstimate-v0",
-        "obsgym/MultirateGain-v0", "obsgym/OutlierEstimate-v0", "obsgym/OutlierGain-v0",
-        "obsgym/RobustEstimate-v0", "obsgym/RobustGain-v0",
+        "obsgym/LTIEstimate-v0",
+        "obsgym/LTIGain-v0",
+        "obsgym/MultirateEstimate-v0",
+        "obsgym/MultirateGain-v0",
+        "obsgym/OutlierEstimate-v0",
+        "obsgym/OutlierGain-v0",
+        "obsgym/RobustEstimate-v0",
+        "obsgym/RobustGain-v0",
     ):
         assert required in gym.registry
     readme = (Path(__file__).parents[2] / "README.md").read_text(encoding="utf-8")
@@ -80,7 +85,16 @@ def test_spaces_and_dtypes(env_id: str, make_env) -> None:
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
     assert env.observation_space.contains(obs)
-    for key in ("state", "x_hat", "x_hat_ref", "mse_ref", "mask", "disturbance", "K_ref", "error_sq"):
+    for key in (
+        "state",
+        "x_hat",
+        "x_hat_ref",
+        "mse_ref",
+        "mask",
+        "disturbance",
+        "K_ref",
+        "error_sq",
+    ):
         assert key in info, key
     assert not np.shares_memory(info["state"], env.unwrapped.core.ep.x)
 
@@ -106,13 +120,18 @@ def test_truncation_at_horizon(env_id: str, make_env) -> None:
     env = make_env(env_id)
     env.reset(seed=0)
     K_or_x = "x_hat_ref" if env_id in ESTIMATE_IDS else "K_ref"
-    info = env.unwrapped.core.info()
     steps = 0
     while True:
         core = env.unwrapped.core
-        target = core.refs.x_hat[0, core.k[0]] if K_or_x == "x_hat_ref" else core.refs.K[0, core.k[0]]
-        encode = env.unwrapped.estimate_to_action if K_or_x == "x_hat_ref" else env.unwrapped.gain_to_action
-        _, _, terminated, truncated, info = env.step(encode(target))
+        target = (
+            core.refs.x_hat[0, core.k[0]] if K_or_x == "x_hat_ref" else core.refs.K[0, core.k[0]]
+        )
+        encode = (
+            env.unwrapped.estimate_to_action
+            if K_or_x == "x_hat_ref"
+            else env.unwrapped.gain_to_action
+        )
+        _, _, terminated, truncated, _ = env.step(encode(target))
         steps += 1
         assert not terminated
         if truncated:
@@ -166,7 +185,9 @@ def test_gain_env_with_reference_gains_reproduces_reference_filter(env_id: str, 
         kalman = core.refs.x_hat[0]
     for k in range(env.unwrapped.horizon):
         _, _, _, _, info = env.step(env.unwrapped.gain_to_action(core.refs.K[0, k]))
-        np.testing.assert_allclose(info["x_hat"], kalman[k], rtol=1e-5, atol=1e-6 * core.x_scale.max())
+        np.testing.assert_allclose(
+            info["x_hat"], kalman[k], rtol=1e-5, atol=1e-6 * core.x_scale.max()
+        )
 
 
 @pytest.mark.parametrize("env_id", ESTIMATE_IDS)

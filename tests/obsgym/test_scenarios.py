@@ -8,9 +8,14 @@ import numpy as np
 import pytest
 
 from obsgym import UnknownNameError, scenarios
-from obsgym.noise import noise_covariance_sqrt
+from obsgym.noise import (
+    GaussianNoise,
+    SinusoidNoise,
+    StepNoise,
+    UniformNoise,
+    noise_covariance_sqrt,
+)
 from obsgym.scenarios import MixedNoise, Scenario, simulate
-from obsgym.noise import GaussianNoise, SinusoidNoise, StepNoise, UniformNoise
 
 
 def test_every_preset_generates_consistent_episodes() -> None:
@@ -55,7 +60,9 @@ def test_generate_each_equals_generate_per_generator() -> None:
     for i, s in enumerate((1, 2, 3)):
         one = sc.generate(np.random.default_rng(s), n_episodes=1)
         for field in ("x", "u", "y", "mask", "outliers", "w", "v", "start"):
-            np.testing.assert_allclose(getattr(batch, field)[i], getattr(one, field)[0], rtol=1e-12, err_msg=field)
+            np.testing.assert_allclose(
+                getattr(batch, field)[i], getattr(one, field)[0], rtol=1e-12, err_msg=field
+            )
 
 
 def test_same_generator_state_same_episodes() -> None:
@@ -106,7 +113,11 @@ def test_robust_sinusoid_sits_at_the_kalman_error_peak() -> None:
 def test_simulate_is_linear() -> None:
     plant = scenarios.get("lti").plant
     rng = np.random.default_rng(0)
-    x0, r, w = rng.standard_normal((2, 2)), rng.standard_normal((2, 10, 1)), rng.standard_normal((2, 10, 2))
+    x0, r, w = (
+        rng.standard_normal((2, 2)),
+        rng.standard_normal((2, 10, 1)),
+        rng.standard_normal((2, 10, 2)),
+    )
     x1, _ = simulate(plant, x0, r, w)
     x2, _ = simulate(plant, 2 * x0, 2 * r, 2 * w)
     np.testing.assert_allclose(x2, 2 * x1)
