@@ -247,7 +247,7 @@ def test_runner_realises_the_predictor() -> None:
     assert isinstance(obs, Estimator)
     assert obs.form == "predictor"
     x_post = obs.filter(ys, us)
-    # Reference: x_pred[k+1] = A x_pred + B u + L (y - C x_pred); x_post = x_pred + K (y - C x_pred).
+    # Reference: x_pred+ = A x_pred + B u + L (y - C x_pred); x_post = x_pred + K (y - C x_pred).
     x_pred = np.zeros(2)
     for k in range(T):
         innovation = ys[k] - MSD_C @ x_pred
