@@ -516,10 +516,14 @@ def periodic_kalman_lmi(
     block-diagonal because ``X^-1`` is. These LMIs are non-strict (the optimum is on
     the boundary); only ``X_j >= PD_MARGIN I`` carries a margin.
 
-    Accuracy: the objective is stationary in ``L`` at the optimum, so with a
-    relative solver accuracy ``eps`` on the trace the gains are accurate to about
-    ``sqrt(eps)``; with CLARABEL at ``1e-9`` expect ``P`` to ~``1e-7`` and ``L`` to
-    ~``1e-5`` relative.
+    Numerics: ``P`` is often badly conditioned (``1e5`` on the IEEE Access plant),
+    so the LMI is solved a second time in the periodic coordinates
+    ``x~_j = X_j^1/2 x_j`` of the first solution when needed (see
+    :mod:`baselines.lmi`). Accuracy: the objective is stationary in ``L`` at the
+    optimum, so with a relative solver accuracy ``eps`` (``1e-8``) ``P`` is accurate
+    to about ``eps`` and the gains only to about ``sqrt(eps)``: measured ``1e-9`` /
+    ``1e-8`` (``P`` / ``L``) on the IEEE Access plant and ``1e-9`` / ``2.4e-6`` on the
+    GPS plant, relative to the largest entry.
 
     Parameters
     ----------
