@@ -39,7 +39,7 @@ import dataclasses
 import difflib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -294,9 +294,10 @@ def _generate(scenario: Scenario, rngs: list[np.random.Generator], N: int, T: in
         parts = [_draws(scenario, g, 1, T) for g in rngs]
     z0, w_unit, v_unit, r, mask, start = (np.concatenate(a, axis=0) for a in zip(*parts))
 
-    x0 = plant.x0_mean + z0 @ noise_covariance_sqrt(plant.P0).T
-    w = w_unit @ noise_covariance_sqrt(plant.Q).T
-    v = v_unit @ noise_covariance_sqrt(plant.R).T
+    sqrt_P0, sqrt_Q, sqrt_R = _noise_roots(plant)
+    x0 = plant.x0_mean + z0 @ sqrt_P0.T
+    w = w_unit @ sqrt_Q.T
+    v = v_unit @ sqrt_R.T
     x, u = simulate(plant, x0, r, w)
     y_clean = np.where(mask, x @ plant.C.T + v @ plant.D.T, 0.0)
     if isinstance(scenario.outliers, NoOutliers):
@@ -355,16 +356,151 @@ def simulate(
         Applied inputs.
     """
     N, T, _ = r.shape
-    A_cl_T = plant.A_cl.T
     # Everything that does not depend on x is one matmul over the whole episode.
     drive = r @ plant.B.T + w @ plant.G.T  # (N, T, n)
-    x = np.empty((N, T, plant.n))
-    xk = np.asarray(x0, dtype=np.float64)
-    for k in range(T):
-        x[:, k] = xk
-        xk = xk @ A_cl_T + drive[:, k]
+    scan = AffineScan.cached(plant.A_cl, T, block_size(N, plant.n))
+    x = scan(np.asarray(x0, dtype=np.float64), drive[:, : T - 1])
     u = r if plant.F is None else r - x @ plant.F.T
     return x, u
+
+
+# --------------------------------------------------------------------------- linear recursions
+
+_ROOTS: dict[int, tuple[Plant, FloatArray, FloatArray, FloatArray]] = {}
+
+
+def _noise_roots(plant: Plant) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``noise_covariance_sqrt`` of ``P0``, ``Q`` and ``R`` (cached per plant object)."""
+    hit = _ROOTS.get(id(plant))
+    if hit is None or hit[0] is not plant:
+        if len(_ROOTS) > 64:
+            _ROOTS.clear()
+        roots = tuple(noise_covariance_sqrt(M) for M in (plant.P0, plant.Q, plant.R))
+        hit = _ROOTS[id(plant)] = (plant, *roots)  # type: ignore[assignment]
+    return hit[1], hit[2], hit[3]
+
+
+def block_size(N: int, n: int) -> int:
+    """Steps per block for :class:`AffineScan` of ``N`` sequences of ``n`` states.
+
+    A block trades ``b`` Python-level steps for one matmul whose cost grows as
+    ``N n^2 b^2``: long blocks pay off for a single episode (``reset`` of a
+    single env), the plain loop (1) for a wide batch.
+    """
+    b = 32
+    while b > 1 and N * n * n * b * b > 4096:
+        b //= 2
+    return b if b >= 4 else 1
+
+
+class AffineScan:
+    """Evaluate ``x[k+1] = F_k x[k] + e[k]`` (``k = 0 .. T-2``) for a fixed ``F`` sequence.
+
+    The states of ``b`` consecutive steps are an affine map of the block's first
+    state and its ``b`` inputs: ``X_j = x[jb] Psi_j + E_j Gamma_j`` (row
+    vectors), with the transition products in ``Psi_j`` and the block-Toeplitz
+    ``Gamma_j`` built once. The inputs of all blocks go through one matmul and
+    only the block starts are propagated in Python, so a recursion of ``T``
+    steps costs ``T / b`` small operations instead of ``T``. ``b = 1`` is the
+    plain loop. Results equal the loop up to floating-point rounding (sums
+    taken in a different order).
+
+    Parameters
+    ----------
+    F : ndarray, shape (n, n) or (T - 1, n, n)
+        Constant or time-varying transition matrices.
+    T : int
+        Number of states ``x[0 .. T-1]``.
+    b : int
+        Steps per block (see :func:`block_size`).
+    """
+
+    _cache: ClassVar[dict[tuple[bytes, tuple[int, ...], int, int], AffineScan]] = {}
+
+    def __init__(self, F: FloatArray, T: int, b: int) -> None:
+        F = np.asarray(F, dtype=np.float64)
+        n = F.shape[-1]
+        self.T, self.b, self.n = T, b, n
+        self.constant = F.ndim == 2
+        if not self.constant and F.shape[0] != T - 1:
+            raise ValueError(f"F must have shape ({T - 1}, {n}, {n}); got shape {F.shape}")
+        self.F_T = np.swapaxes(F, -1, -2)
+        if b == 1:
+            return
+        nb = -(-T // b)  # blocks of b states cover x[0 .. T-1]
+        self.nb = nb
+        eye = np.eye(n)
+        lag = np.arange(b + 1)[None, :] - np.arange(b)[:, None] - 1  # (l, i) -> i - l - 1
+        causal = (lag >= 0)[:, None, :, None]
+        lag = np.maximum(lag, 0)
+        if self.constant:
+            powers = [eye]
+            for _ in range(b):
+                powers.append(F @ powers[-1])
+            P = np.stack(powers)  # P[d] = F^d
+            # Row-vector form: x[s + i] = x[s] P[i]^T + sum_l e[s + l] P[i - l - 1]^T.
+            self.Psi = P.transpose(2, 0, 1).reshape(n, (b + 1) * n)
+            G = P[lag].transpose(0, 3, 1, 2) * causal  # (l, a, i, c) = P[i-l-1][c, a]
+            self.Gamma = np.ascontiguousarray(G.reshape(b * n, (b + 1) * n))
+        else:
+            L = nb * b + 1
+            Fp = np.broadcast_to(eye, (L + b, n, n)).copy()
+            Fp[: T - 1] = F
+            prod = np.empty((b + 1, L, n, n))  # prod[d, t] = F_{t+d-1} ... F_t
+            prod[0] = eye
+            for d in range(1, b + 1):
+                prod[d] = Fp[d - 1 : d - 1 + L] @ prod[d - 1]
+            starts = np.arange(nb) * b
+            self.Psi = prod[:, starts].transpose(1, 3, 0, 2).reshape(nb, n, (b + 1) * n)
+            t = starts[:, None, None] + np.arange(b)[None, :, None] + 1  # (j, l, 1)
+            G = prod[lag[None], t].transpose(0, 1, 4, 2, 3) * causal[None]
+            self.Gamma = np.ascontiguousarray(G.reshape(nb, b * n, (b + 1) * n))
+
+    @classmethod
+    def cached(cls, F: FloatArray, T: int, b: int) -> AffineScan:
+        """A scan of ``F`` (built once per matrix, horizon and block size)."""
+        F = np.asarray(F, dtype=np.float64)
+        key = (F.tobytes(), F.shape, T, b)
+        scan = cls._cache.get(key)
+        if scan is None:
+            if len(cls._cache) >= 64:
+                cls._cache.pop(next(iter(cls._cache)))
+            scan = cls._cache[key] = cls(F, T, b)
+        return scan
+
+    def __call__(self, x0: FloatArray, e: FloatArray) -> FloatArray:
+        """States ``x`` (N, T, n) from ``x[0] = x0`` (N, n) and inputs ``e`` (N, T - 1, n)."""
+        N, T, n, b = x0.shape[0], self.T, self.n, self.b
+        if b == 1:
+            x = np.empty((N, T, n))
+            xk = x0
+            for k in range(T - 1):
+                x[:, k] = xk
+                xk = xk @ (self.F_T if self.constant else self.F_T[k]) + e[:, k]
+            x[:, T - 1] = xk
+            return x
+        nb, bn = self.nb, b * n
+        E = np.zeros((N, nb * b, n))
+        E[:, : T - 1] = e
+        if self.constant:
+            local = (E.reshape(N * nb, bn) @ self.Gamma).reshape(N, nb, bn + n)
+            end_map = self.Psi[:, bn:]
+            starts = np.empty((N, nb, n))
+            xk = x0
+            for j in range(nb):
+                starts[:, j] = xk
+                xk = xk @ end_map + local[:, j, bn:]
+            X = (starts.reshape(N * nb, n) @ self.Psi[:, :bn]).reshape(N, nb, bn)
+            X += local[:, :, :bn]
+        else:
+            local = np.matmul(E.reshape(N, nb, bn).transpose(1, 0, 2), self.Gamma)  # (nb, N, .)
+            starts = np.empty((nb, N, n))
+            xk = x0
+            for j in range(nb):
+                starts[j] = xk
+                xk = xk @ self.Psi[j, :, bn:] + local[j, :, bn:]
+            X = (np.matmul(starts, self.Psi[:, :, :bn]) + local[:, :, :bn]).transpose(1, 0, 2)
+        return np.ascontiguousarray(X.reshape(N, nb * b, n)[:, :T])
 
 
 # --------------------------------------------------------------------------- presets
