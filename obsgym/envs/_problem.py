@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.kalman import KalmanFilter
+from baselines.luenberger import GainObserver
 from baselines.observability import require_detectable
 from obsgym import plants as _plants
 from obsgym import scenarios as _scenarios
@@ -146,6 +147,7 @@ class EstimationProblem:
         self.reference_runner = self._make_reference()
         self.scales = self._scales()
         self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+        self._plans: dict[bytes, Any] = {}
 
     # ---------------------------------------------------------------- scales
     def _scales(self) -> Scales:
@@ -204,11 +206,79 @@ class EstimationProblem:
         return hit
 
     def references(self, episode: Episode) -> References:
-        """Reference estimate, ``mse_ref`` and Kalman gains of a batch of episodes."""
-        N = episode.x.shape[0]
-        x_hat = self.reference_runner.filter(episode.y, episode.u, episode.mask)
-        mse = np.empty(episode.x.shape[:2])
-        K = np.empty((*episode.x.shape[:2], self.n, self.p))
-        for i in range(N):
-            mse[i], K[i] = self.covariances(episode.mask[i])
+        """Reference estimate, ``mse_ref`` and Kalman gains of a batch of episodes.
+
+        Episodes are grouped by mask sequence (usually one group: the schedule);
+        each group's reference estimate is one affine map of its ``(y, u)``
+        (:meth:`reference_estimate`).
+        """
+        N, T = episode.x.shape[:2]
+        mse = np.empty((N, T))
+        K = np.empty((N, T, self.n, self.p))
+        x_hat = np.empty((N, T, self.n))
+        for rows in _mask_groups(episode.mask):
+            mask = episode.mask[rows[0]]
+            mse[rows], K[rows] = self.covariances(mask)
+            x_hat[rows] = self.reference_estimate(mask, episode.y[rows], episode.u[rows])
         return References(x_hat=x_hat, mse=mse, K=K)
+
+    def reference_estimate(
+        self, mask: NDArray[np.bool_], y: FloatArray, u: FloatArray
+    ) -> FloatArray:
+        """``x_hat[k|k]`` (G, T, n) of the reference runner on episodes sharing ``mask`` (T, p).
+
+        The reference (time-varying Kalman filter, or a fixed- or periodic-gain
+        observer such as the H-infinity filter) applies a gain ``K_k`` that
+        depends only on the masks, so with ``J_k = I - K_k C``
+
+            x_hat[k+1|k+1] = J_{k+1} A x_hat[k|k] + J_{k+1} B u[k] + K_{k+1} y[k+1]
+
+        is a fixed affine recursion, evaluated by a cached
+        :class:`~obsgym.scenarios.AffineScan`. Equals ``reference_runner.filter``
+        up to floating-point rounding; other runners fall back to their ``filter``.
+        """
+        plan = self._reference_plan(mask, y.shape[0])
+        if plan is None:
+            out: FloatArray = self.reference_runner.filter(y, u, mask[None])
+            return out
+        scan, J0, JB, Keff, x0 = plan
+        x_post0 = x0 @ J0.T + y[:, 0] @ Keff[0].T
+        e = np.einsum("tij,ntj->nti", JB, u[:, :-1]) + np.einsum(
+            "tij,ntj->nti", Keff[1:], y[:, 1:]
+        )
+        return scan(x_post0, e)
+
+    def _reference_plan(self, mask: NDArray[np.bool_], G: int) -> Any:
+        runner = self.reference_runner
+        T, n = mask.shape[0], self.n
+        b = _scenarios.block_size(G, n)
+        key = np.packbits(mask).tobytes() + bytes(f"{mask.shape}/{b}", "ascii")
+        hit = self._plans.get(key)
+        if hit is not None:
+            return hit
+        if runner is self.kalman:
+            Keff = self.covariances(mask)[1]
+        elif isinstance(runner, GainObserver):
+            idx = (runner.phase + np.arange(T)) % runner.period
+            Keff = runner.gains[idx] * mask[:, None, :]
+        else:
+            return None
+        A, B, C = runner.A, runner.B, runner.C
+        J = np.eye(n) - Keff @ C  # (T, n, n)
+        scan = _scenarios.AffineScan(J[1:] @ A, T, b)
+        plan = (scan, J[0], J[1:] @ B, Keff, np.asarray(runner.x0, dtype=np.float64)[None])
+        if len(self._plans) >= 32:
+            self._plans.pop(next(iter(self._plans)))
+        self._plans[key] = plan
+        return plan
+
+
+def _mask_groups(masks: NDArray[np.bool_]) -> list[NDArray[np.int64]]:
+    """Row indices of the episodes (N, T, p) that share a mask sequence, one array per group."""
+    N = masks.shape[0]
+    if N == 1 or bool((masks == masks[:1]).all()):
+        return [np.arange(N)]
+    packed = np.packbits(masks.reshape(N, -1), axis=1)
+    _, inverse = np.unique(packed, axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    return [np.flatnonzero(inverse == g) for g in range(int(inverse.max()) + 1)]
