@@ -13,16 +13,18 @@ Solver policy
    :class:`~baselines.errors.InfeasibleDesignError` at once (an interior-point
    certificate; a second solver would not change it).
 3. Any other outcome (``optimal_inaccurate``, ``infeasible_inaccurate``,
-   ``unbounded_inaccurate``, or a :class:`cvxpy.error.SolverError`) triggers one
-   retry with SCS (``eps_abs = eps_rel = 1e-7``, at most 20,000 iterations). If
-   SCS reports ``optimal`` the result is accepted and the design records
-   ``solver="SCS"``.
-4. If the retry also ends ``optimal_inaccurate``, the solution is returned with
-   an :class:`InaccurateSolutionWarning` that states the objective value and the
-   worst violation of the strict constraints, and the design's ``status`` field
-   says ``"optimal_inaccurate"``. Every other final status raises
-   :class:`~baselines.errors.InfeasibleDesignError` with that status and the
-   ``gamma`` that was asked for.
+   ``unbounded_inaccurate``, ``user_limit``, or a :class:`cvxpy.error.SolverError`)
+   triggers a retry with CLARABEL at tolerances ``1e-7`` (``CLARABEL_RELAXED``:
+   CLARABEL often stalls a hair above ``1e-8`` on the dual residual of these
+   LMIs), then with SCS (``eps_abs = eps_rel = 1e-7``, at most 20,000
+   iterations). The first ``optimal`` is accepted and the design records which
+   label gave it (``solver="CLARABEL_RELAXED"`` means: optimal at ``1e-7``).
+4. If no attempt is ``optimal`` but one ended ``optimal_inaccurate``, the last
+   such solution is returned with an :class:`InaccurateSolutionWarning` that
+   states the attempts, the objective value and the worst violation of the strict
+   constraints, and the design's ``status`` field says ``"optimal_inaccurate"``.
+   Every other outcome raises :class:`~baselines.errors.InfeasibleDesignError`
+   with the last status and the ``gamma`` that was asked for.
 
 A gain is therefore never returned after a non-optimal status without a warning
 and a ``status`` field that says so. The design functions additionally verify
@@ -90,6 +92,8 @@ __all__ = [
     "LMI_MARGIN",
     "PD_MARGIN",
     "RESCALE_COND",
+    "SOLVER_BACKEND",
+    "SOLVER_CHAIN",
     "SOLVER_OPTIONS",
     "InaccurateSolutionWarning",
     "SolveResult",
@@ -110,12 +114,26 @@ LMI_MARGIN = 1e-7
 PD_MARGIN = 1e-7
 #: The first solver tried.
 DEFAULT_SOLVER = "CLARABEL"
-#: The solver tried once when the first does not report ``optimal``.
+#: The solver tried last when the others do not report ``optimal``.
 FALLBACK_SOLVER = "SCS"
-#: Options passed to each solver (cvxpy keyword arguments).
+#: Options of each solver label (cvxpy keyword arguments). ``CLARABEL_RELAXED`` is
+#: CLARABEL at tolerances ``1e-7``, tried before SCS.
 SOLVER_OPTIONS: dict[str, dict[str, float | int | bool]] = {
     "CLARABEL": {"tol_gap_abs": 1e-8, "tol_gap_rel": 1e-8, "tol_feas": 1e-8, "max_iter": 200},
+    "CLARABEL_RELAXED": {
+        "tol_gap_abs": 1e-7,
+        "tol_gap_rel": 1e-7,
+        "tol_feas": 1e-7,
+        "max_iter": 200,
+    },
     "SCS": {"eps_abs": 1e-7, "eps_rel": 1e-7, "max_iters": 20_000},
+}
+#: The cvxpy solver behind each label.
+SOLVER_BACKEND = {"CLARABEL": "CLARABEL", "CLARABEL_RELAXED": "CLARABEL", "SCS": "SCS"}
+#: Order of the attempts for each first solver a caller may choose.
+SOLVER_CHAIN = {
+    "CLARABEL": ("CLARABEL", "CLARABEL_RELAXED", "SCS"),
+    "SCS": ("SCS", "CLARABEL", "CLARABEL_RELAXED"),
 }
 #: A first-pass Lyapunov matrix with a larger condition number triggers a rescaled pass.
 RESCALE_COND = 1e2
@@ -262,6 +280,8 @@ def constraint_margin(constraints: Sequence[cp.Constraint]) -> float:
 def attempt(problem: cp.Problem, solver: str = DEFAULT_SOLVER) -> str:
     """Solve once, without the policy of :func:`solve`; return the cvxpy status.
 
+    ``solver`` is a label of :data:`SOLVER_OPTIONS` (or any cvxpy solver name).
+
     For a first (scaling) pass: cvxpy's "may be inaccurate" warning is
     suppressed and a :class:`cvxpy.error.SolverError` becomes the status
     ``"solver_error"``. The caller decides what the status allows.
@@ -271,7 +291,9 @@ def attempt(problem: cp.Problem, solver: str = DEFAULT_SOLVER) -> str:
         # policy of solve() (retry, then a warning that carries the numbers).
         warnings.filterwarnings("ignore", message=_CVXPY_INACCURATE_MSG, category=UserWarning)
         try:
-            problem.solve(solver=solver, **SOLVER_OPTIONS.get(solver, {}))
+            problem.solve(
+                solver=SOLVER_BACKEND.get(solver, solver), **SOLVER_OPTIONS.get(solver, {})
+            )
         except cp.error.SolverError:
             return "solver_error"
     return str(problem.status)
@@ -295,8 +317,8 @@ def solve(
     gamma : float, optional
         The performance level asked for, carried by the error.
     solver : str, optional
-        Override the first solver (``"CLARABEL"`` or ``"SCS"``); the fallback is the
-        other one.
+        The first solver, ``"CLARABEL"`` (default; then ``CLARABEL_RELAXED``, ``SCS``)
+        or ``"SCS"`` (then ``CLARABEL``, ``CLARABEL_RELAXED``).
 
     Returns
     -------
@@ -308,12 +330,11 @@ def solve(
         The problem is infeasible, unbounded, or no solver returned a solution.
     """
     first = (solver or DEFAULT_SOLVER).upper()
-    if first not in SOLVER_OPTIONS:
-        raise ValueError(f"solver must be one of {sorted(SOLVER_OPTIONS)}; got {solver!r}")
-    second = FALLBACK_SOLVER if first != FALLBACK_SOLVER else DEFAULT_SOLVER
+    if first not in SOLVER_CHAIN:
+        raise ValueError(f"solver must be one of {sorted(SOLVER_CHAIN)}; got {solver!r}")
     level = "" if gamma is None else f" at gamma = {gamma:.6g}"
     attempts: list[tuple[str, str]] = []
-    for name in (first, second):
+    for name in SOLVER_CHAIN[first]:
         status = attempt(problem, name)
         attempts.append((name, status))
         if status in _ACCEPT:
@@ -324,9 +345,12 @@ def solve(
                 status=status,
                 gamma=gamma,
             )
-    name, status = attempts[-1]
-    if status == cp.OPTIMAL_INACCURATE:
-        result = _result(problem, status, name, attempts)
+    inaccurate = [name for name, status in attempts if status == cp.OPTIMAL_INACCURATE]
+    if inaccurate:
+        name = inaccurate[-1]
+        if attempts[-1][0] != name:  # restore that solution in the variables
+            attempt(problem, name)
+        result = _result(problem, cp.OPTIMAL_INACCURATE, name, attempts)
         warnings.warn(
             f"{what}: solvers returned {attempts}; using the {name} solution with objective "
             f"{result.value:.6g} and worst strict-constraint margin {result.margin:.3g}"
@@ -337,7 +361,7 @@ def solve(
         return result
     raise InfeasibleDesignError(
         f"{what}: the LMI must be solved to optimality{level}; got statuses {attempts}",
-        status=status,
+        status=attempts[-1][1],
         gamma=gamma,
     )
 

@@ -52,11 +52,20 @@ turn a 1-D scan over :data:`COORD_GRID` (first sweep only) followed by a
 golden-section refinement on the bracket around the best point to a width of
 :data:`ALPHA_XTOL`; sweeps repeat until the relative improvement is below
 :data:`SWEEP_RTOL` (at most :data:`MAX_SWEEPS`). Every evaluation is cached.
-On the paper's plant (F1 = 3) this costs about 100-150 LMI solves (``n_solves``
-of the design), instead of 27,000, and finds a lower ``gamma`` than a
-10 x 10 x 10 grid (see ``benchmarks/design_time.py``). Points whose solve does not
-end ``optimal`` count as infeasible during the search; the final solve at the
-chosen alpha goes through the full solver policy.
+On the paper's plant (F1 = 3) this costs about 100 LMI solves (``n_solves``
+of the design) instead of 27,000, and finds a lower ``gamma`` (1.2040) than the best
+point of a 10 x 10 x 10 grid (1.2243, 1000 solves; see ``benchmarks/design_time.py``).
+During the search a solve that ends ``optimal`` or ``optimal_inaccurate`` gives a
+value (only a ranking is needed), any other status counts as infeasible.
+
+Final solve. At the chosen alpha the min-``mu`` problem is degenerate (several
+``P`` reach the optimum, and CLARABEL often ends ``optimal_inaccurate`` there), so
+the gains come from a *centred* solve instead: at the level
+``gamma = (1 + GAMMA_SLACK) gamma_min`` maximise the common margin ``t`` of every
+LMI (all ``>= t I``). This solve goes through the full solver policy of
+:mod:`baselines.lmi`, the design records its status, and the LMIs are re-checked
+with numpy at the returned ``(P, L_i)``. ``gamma_min`` is the searched optimum;
+``gamma`` (0.1 % above it) is what the returned gains certify.
 
 Examples
 --------
@@ -298,6 +307,8 @@ class _MCVProblem:
             centred.append(positive_definite(block - self.t * np.eye(block.shape[0]), 0.0))
         self.centred = cp.Problem(cp.Maximize(self.t), centred)
         self.solves = 0
+        self.last_status = "unsolved"
+        self.statuses: dict[str, int] = {}
 
     def set_alpha(self, alphas: Sequence[float]) -> None:
         for par, a in zip(self.alpha, alphas):
@@ -308,6 +319,8 @@ class _MCVProblem:
         self.set_alpha(alphas)
         self.solves += 1
         status = attempt(self.problem, solver)
+        self.last_status = status
+        self.statuses[status] = self.statuses.get(status, 0) + 1
         if status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or self.mu.value is None:
             return math.inf
         return math.sqrt(max(float(value_of(self.mu)), 0.0))
@@ -507,21 +520,18 @@ def mcv_design(
 
     if fixed is not None:
         chosen = fixed
-        gamma_min = evaluate(fixed)
-        if not math.isfinite(gamma_min):
-            raise InfeasibleDesignError(
-                f"mcv_design: the invariance LMIs must be feasible at alphas = {list(fixed)}; "
-                f"got status {lmi.problem.status!r}",
-                status=str(lmi.problem.status),
-            )
+        lmi.set_alpha(fixed)
+        fixed_result = solve(lmi.problem, what="mcv_design at the given alphas", solver=solver)
+        solves += len(fixed_result.attempts)
+        gamma_min = math.sqrt(max(float(value_of(lmi.mu)), 0.0))
     else:
         chosen, value = _search(evaluate, F1)
         if not math.isfinite(value):
             raise InfeasibleDesignError(
                 f"mcv_design: the invariance LMIs must be feasible for some alpha; got no "
-                f"optimal solve among {lmi.solves} alpha vectors (diagonal scan "
-                f"{DIAGONAL_GRID})",
-                status="infeasible",
+                f"(near-)optimal solve among {lmi.solves} alpha vectors (statuses "
+                f"{lmi.statuses}; diagonal scan {DIAGONAL_GRID})",
+                status=lmi.last_status,
             )
         gamma_min = value
     # Final, centred solve at the certified level gamma = (1 + GAMMA_SLACK) gamma_min.

@@ -96,27 +96,55 @@ def test_unbounded_raises() -> None:
     assert info.value.gamma is None
 
 
-def test_fallback_to_scs_when_clarabel_is_not_optimal(monkeypatch: pytest.MonkeyPatch) -> None:
-    # Two interior-point iterations end "optimal_inaccurate": the policy retries with SCS.
+def test_relaxed_clarabel_retry(monkeypatch: pytest.MonkeyPatch) -> None:
+    # Two interior-point iterations end "optimal_inaccurate": CLARABEL at 1e-7 is next.
     monkeypatch.setitem(lmi.SOLVER_OPTIONS, "CLARABEL", {"max_iter": 2})
     problem, P = lyapunov_problem()
     result = solve(problem, what="lyapunov")
-    assert result.attempts[0] == ("CLARABEL", "optimal_inaccurate")
-    assert result.attempts[1] == ("SCS", "optimal")
+    assert result.attempts == (("CLARABEL", "optimal_inaccurate"), ("CLARABEL_RELAXED", "optimal"))
+    assert result.solver == "CLARABEL_RELAXED" and result.status == "optimal"
+    np.testing.assert_allclose(P.value, lyapunov_solution(), rtol=1e-6)
+
+
+def test_fallback_to_scs_when_clarabel_is_not_optimal(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(lmi.SOLVER_OPTIONS, "CLARABEL", {"max_iter": 2})
+    monkeypatch.setitem(lmi.SOLVER_OPTIONS, "CLARABEL_RELAXED", {"max_iter": 1})
+    problem, P = lyapunov_problem()
+    result = solve(problem, what="lyapunov")
+    assert [name for name, _ in result.attempts] == ["CLARABEL", "CLARABEL_RELAXED", "SCS"]
+    assert result.attempts[-1] == ("SCS", "optimal")
     assert result.solver == "SCS" and result.status == "optimal"
     np.testing.assert_allclose(P.value, lyapunov_solution(), rtol=1e-4)
 
 
-def test_both_inaccurate_warns_with_the_numbers(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_all_inaccurate_warns_with_the_numbers(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(lmi.SOLVER_OPTIONS, "CLARABEL", {"max_iter": 2})
+    monkeypatch.setitem(lmi.SOLVER_OPTIONS, "CLARABEL_RELAXED", {"max_iter": 1})  # user_limit
     monkeypatch.setitem(lmi.SOLVER_OPTIONS, "SCS", {"max_iters": 5})
-    problem, _ = lyapunov_problem()
-    with pytest.warns(
-        InaccurateSolutionWarning, match=r"lyapunov: solvers returned .*objective .* margin"
-    ):
+    problem, P = lyapunov_problem()
+    match = r"lyapunov: solvers returned .*objective .* margin"
+    with pytest.warns(InaccurateSolutionWarning, match=match):
         result = solve(problem, what="lyapunov")
     assert result.status == "optimal_inaccurate"
     assert result.solver == "SCS"
+    assert P.value is not None
+
+
+def test_no_solution_at_all_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+    calls: list[str] = []
+
+    def failing(problem: cp.Problem, solver: str = "CLARABEL") -> str:
+        calls.append(solver)
+        return "solver_error"
+
+    monkeypatch.setattr(lmi, "attempt", failing)
+    problem, _ = lyapunov_problem()
+    with pytest.raises(
+        InfeasibleDesignError, match=r"lyapunov: the LMI must be solved to optimality at gamma = 2"
+    ) as info:
+        solve(problem, what="lyapunov", gamma=2.0)
+    assert info.value.status == "solver_error" and info.value.gamma == 2.0
+    assert calls == ["CLARABEL", "CLARABEL_RELAXED", "SCS"]
 
 
 def test_unknown_solver_is_rejected() -> None:
