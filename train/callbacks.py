@@ -1,0 +1,121 @@
+"""The evaluation callback: MSE in dB against ``mse_ref`` on held-out seeded episodes.
+
+SB3 style: one hook (``_on_step``) overridden. Every ``eval_freq`` calls it
+runs :func:`train.rollout.rollout` (the code the reports use) on
+``n_episodes`` episodes seeded ``seed, seed + 1, ...`` (validation seeds,
+disjoint from the training and report seeds), logs ``eval/mse_db``,
+``eval/mse_db_ci_low``, ``eval/mse_db_ci_high`` and ``eval/mean_reward`` to
+TensorBoard, appends a row to the history (``eval_history.csv`` and
+``.json``) and keeps the model of lowest MSE as ``best_model.zip``.
+"""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+from typing import Any
+
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecNormalize
+
+from train.io import write_json
+from train.rollout import rollout, summarize
+
+__all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
+
+HISTORY_FIELDS = (
+    "timesteps",
+    "wall_time_s",
+    "mse_db",
+    "ci_low_db",
+    "ci_high_db",
+    "mean_return",
+    "diverged",
+    "n_episodes",
+)
+
+
+class MSEEvalCallback(BaseCallback):
+    """Evaluate the model's MSE in dB every ``eval_freq`` calls (one call = one step of every env).
+
+    Parameters
+    ----------
+    env_id : str
+    env_kwargs : dict
+        As for training.
+    eval_freq : int
+        Calls between evaluations (``<= 0``: only when :meth:`evaluate` is called).
+    n_episodes : int
+    seed : int
+        First validation seed.
+    run_dir : Path, optional
+        Where the history and ``best_model.zip`` go (nothing is written if None).
+    normalizer : VecNormalize, optional
+        The training env's ``VecNormalize`` (its observation statistics are used, frozen).
+    """
+
+    def __init__(
+        self,
+        env_id: str,
+        env_kwargs: dict[str, Any],
+        eval_freq: int,
+        n_episodes: int,
+        seed: int,
+        run_dir: Path | None = None,
+        normalizer: VecNormalize | None = None,
+        verbose: int = 0,
+    ) -> None:
+        super().__init__(verbose)
+        self.env_id, self.env_kwargs = env_id, dict(env_kwargs)
+        self.eval_freq, self.n_episodes, self.seed = int(eval_freq), int(n_episodes), int(seed)
+        self.run_dir = run_dir
+        self.normalizer = normalizer
+        self.history: list[dict[str, Any]] = []
+        self.best_db = float("inf")
+        self._t0 = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
+            self.evaluate()
+        return True
+
+    def evaluate(self) -> dict[str, Any]:
+        """Evaluate now; log, record and (if best so far) save the model. Returns the history row."""
+        r = rollout(self.model, self.env_id, self.n_episodes, self.seed, self.env_kwargs, normalizer=self.normalizer)
+        s = summarize(r)
+        row = {
+            "timesteps": int(self.model.num_timesteps),
+            "wall_time_s": round(time.perf_counter() - self._t0, 3),
+            "mse_db": s["mse_db"],
+            "ci_low_db": s["ci_low_db"],
+            "ci_high_db": s["ci_high_db"],
+            "mean_return": s["mean_return"],
+            "diverged": s["diverged"],
+            "n_episodes": s["n_episodes"],
+        }
+        self.history.append(row)
+        self.logger.record("eval/mse_db", s["mse_db"])
+        self.logger.record("eval/mse_db_ci_low", s["ci_low_db"])
+        self.logger.record("eval/mse_db_ci_high", s["ci_high_db"])
+        self.logger.record("eval/mean_reward", s["mean_return"])
+        self.logger.record("eval/diverged", s["diverged"])
+        if self.verbose:
+            print(
+                f"eval at {row['timesteps']} steps: {s['mse_db']:+.3f} dB "
+                f"[{s['ci_low_db']:+.3f}, {s['ci_high_db']:+.3f}] vs mse_ref"
+            )
+        if self.run_dir is not None:
+            self.write_history(self.run_dir)
+            if s["mse_db"] < self.best_db:
+                self.model.save(self.run_dir / "best_model.zip")
+        self.best_db = min(self.best_db, s["mse_db"])
+        return row
+
+    def write_history(self, run_dir: Path) -> None:
+        """Write ``eval_history.csv`` and ``eval_history.json``."""
+        with open(run_dir / "eval_history.csv", "w", newline="", encoding="utf-8") as fh:
+            writer = csv.DictWriter(fh, fieldnames=HISTORY_FIELDS)
+            writer.writeheader()
+            writer.writerows(self.history)
+        write_json(run_dir / "eval_history.json", self.history)

@@ -1,0 +1,198 @@
+"""Configuration of training runs: env ids, algorithms, rl-zoo-style hyperparameter files.
+
+Hyperparameters live in ``train/hyperparams/<algo>.yml``, one entry per env id
+plus a ``default`` entry used for ids without their own (rl-zoo semantics: an
+entry is complete, entries are not merged). An entry holds the algorithm's
+constructor arguments plus these keys, which the trainer consumes itself:
+
+``n_envs``         parallel episodes of the training env (native vector env)
+``n_timesteps``    training budget (``--timesteps`` overrides it)
+``policy``         SB3 policy name (``MlpPolicy``, ``MlpLstmPolicy``)
+``env_kwargs``     keyword arguments of the env (``--env-kwargs`` overrides them)
+``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
+``reward_transform``  training-only reward transform (:mod:`train.wrappers`)
+``eval_freq``, ``n_eval_episodes``  the evaluation callback (in env steps per env)
+
+``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
+``learning_rate: lin_3e-4`` is a linear schedule from 3e-4 to 0 (rl-zoo);
+``action_noise: {type: normal, std: 0.1}`` gives SAC/TD3 Gaussian action noise.
+"""
+
+from __future__ import annotations
+
+import copy
+import difflib
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+import obsgym
+from obsgym.registration import ENV_SPECS, EnvInfo
+
+__all__ = [
+    "ALGOS",
+    "HYPERPARAMS_DIR",
+    "TRAINER_KEYS",
+    "CLIError",
+    "UnknownEnvError",
+    "env_info",
+    "load_hyperparams",
+    "paired_estimate_id",
+    "parse_assignments",
+    "resolve_env_id",
+    "set_dotted",
+]
+
+#: Algorithm names of the command line.
+ALGOS = ("ppo", "sac", "td3", "recurrent-ppo")
+
+HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+
+#: Keys of a hyperparameter entry that the trainer consumes (not passed to the algorithm).
+TRAINER_KEYS = (
+    "n_envs",
+    "n_timesteps",
+    "policy",
+    "env_kwargs",
+    "normalize",
+    "reward_transform",
+    "eval_freq",
+    "n_eval_episodes",
+)
+
+
+class CLIError(Exception):
+    """An error the command line reports as a message (no traceback)."""
+
+
+class UnknownEnvError(CLIError, ValueError):
+    """An env id that is not registered; the message lists the closest matches."""
+
+
+def resolve_env_id(name: str) -> str:
+    """The registered obsgym id for ``name`` (the ``obsgym/`` namespace may be left out).
+
+    Raises
+    ------
+    UnknownEnvError
+        With the closest registered ids (difflib) in the message.
+
+    Examples
+    --------
+    >>> resolve_env_id("LTIGain-v0")
+    'obsgym/LTIGain-v0'
+    >>> resolve_env_id("obsgym/LTIGian-v0")  # doctest: +ELLIPSIS
+    Traceback (most recent call last):
+    ...
+    train.config.UnknownEnvError: unknown env id 'obsgym/LTIGian-v0'; closest matches: obsgym/LTIGain-v0, ...
+    """
+    ids = obsgym.env_ids()
+    if name in ids:
+        return name
+    if f"obsgym/{name}" in ids:
+        return f"obsgym/{name}"
+    close = difflib.get_close_matches(name, ids, n=3, cutoff=0.0)
+    short = {i.split("/", 1)[1]: i for i in ids}
+    close_short = [short[c] for c in difflib.get_close_matches(name, list(short), n=3, cutoff=0.0)]
+    matches = list(dict.fromkeys(close + close_short))[:3]
+    raise UnknownEnvError(
+        f"unknown env id {name!r}; closest matches: {', '.join(matches)} "
+        f"(`obsgym list` shows every id)"
+    )
+
+
+def env_info(env_id: str) -> EnvInfo:
+    """The :class:`~obsgym.registration.EnvInfo` of a registered id."""
+    env_id = resolve_env_id(env_id)
+    return next(spec for spec in ENV_SPECS if spec.id == env_id)
+
+
+def paired_estimate_id(env_id: str) -> str:
+    """The Estimate id with the same scenario and defaults as ``env_id`` (itself for an Estimate id).
+
+    Its episodes are the Gain id's episodes for the same seeds: the scenario
+    draws them at reset and the estimator's outputs never change the plant.
+    """
+    info = env_info(env_id)
+    if info.kind == "estimate":
+        return info.id
+    for spec in ENV_SPECS:
+        if spec.kind == "estimate" and spec.scenario == info.scenario:
+            return spec.id
+    raise CLIError(f"{env_id} has no Estimate id with scenario {info.scenario!r}")
+
+
+def _parse_value(text: str) -> Any:
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        raise CLIError(f"value must be YAML (a number, a string, a list, a mapping); got {text!r}: {err}") from err
+
+
+def set_dotted(target: dict[str, Any], key: str, value: Any) -> None:
+    """``target[a][b] = value`` for ``key = "a.b"`` (intermediate mappings are created)."""
+    parts = key.split(".")
+    node = target
+    for part in parts[:-1]:
+        child = node.get(part)
+        if child is None:
+            child = node[part] = {}
+        if not isinstance(child, dict):
+            raise CLIError(f"{key} must name a key inside a mapping; {part!r} holds {child!r}")
+        node = child
+    node[parts[-1]] = value
+
+
+def parse_assignments(items: list[str] | None, what: str = "--hyperparams") -> dict[str, Any]:
+    """``["gamma=0.9", "policy_kwargs.log_std_init=-1"]`` -> a nested dict (values parsed as YAML).
+
+    Examples
+    --------
+    >>> parse_assignments(["gamma=0.9", "policy_kwargs.net_arch=[64, 64]", "policy=MlpPolicy"])
+    {'gamma': 0.9, 'policy_kwargs': {'net_arch': [64, 64]}, 'policy': 'MlpPolicy'}
+    """
+    out: dict[str, Any] = {}
+    for item in items or []:
+        key, sep, text = item.partition("=")
+        if not sep or not key.strip():
+            raise CLIError(f"{what} items must look like key=value; got {item!r}")
+        set_dotted(out, key.strip(), _parse_value(text.strip()))
+    return out
+
+
+def merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
+    """A deep copy of ``base`` with ``changes`` merged in (nested mappings merge key by key)."""
+    out = copy.deepcopy(base)
+    for key, val in changes.items():
+        if isinstance(val, dict) and isinstance(out.get(key), dict):
+            out[key] = merge(out[key], val)
+        else:
+            out[key] = copy.deepcopy(val)
+    return out
+
+
+def load_hyperparams(algo: str, env_id: str, path: Path | None = None) -> tuple[dict[str, Any], str]:
+    """The hyperparameter entry of ``env_id`` (or ``default``) and the key it came from.
+
+    Raises
+    ------
+    CLIError
+        Unknown algorithm, missing file, or a file without the id and without ``default``.
+    """
+    if algo not in ALGOS:
+        raise CLIError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
+    file = path or HYPERPARAMS_DIR / f"{algo}.yml"
+    if not file.is_file():
+        raise CLIError(f"hyperparameter file {file} does not exist")
+    with open(file, encoding="utf-8") as fh:
+        table = yaml.safe_load(fh) or {}
+    if not isinstance(table, dict):
+        raise CLIError(f"{file} must hold a mapping of env id -> hyperparameters")
+    key = env_id if env_id in table else "default"
+    if key not in table:
+        raise CLIError(f"{file} has neither an entry {env_id!r} nor a 'default' entry")
+    entry = table[key] or {}
+    if not isinstance(entry, dict):
+        raise CLIError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
+    return copy.deepcopy(entry), key

@@ -1,0 +1,16 @@
+# RecurrentPPO (sb3-contrib) hyperparameters per obsgym id, rl-zoo style (see ppo.yml for the keys).
+# Recurrent policies carry their own memory: keep the env's history=1.
+default:
+  n_envs: 4
+  n_timesteps: !!float 2e5
+  policy: MlpLstmPolicy
+  n_steps: 200
+  batch_size: 200
+  n_epochs: 10
+  gamma: 0.5
+  gae_lambda: 0.9
+  learning_rate: !!float 3e-4
+  policy_kwargs:
+    log_std_init: -2.0
+    lstm_hidden_size: 64
+    net_arch: [64]

@@ -1,0 +1,312 @@
+"""One rollout code for every estimator: SB3's ``evaluate_policy`` on seeded episodes.
+
+:func:`rollout` runs ``n_episodes`` episodes of an id, episode ``i`` being the
+one ``gym.make(env_id).reset(seed=seed + i)`` draws (sub-env ``i`` of a native
+vector env seeded ``seed``), with any object that has SB3's
+``predict(observation, state, episode_start, deterministic)``: an SB3 model or
+a :class:`train.policies.BaselinePolicy`. :class:`EpisodeRecorder` keeps, per
+episode and step, the physical ``info`` the env reports (true state, scored
+estimate, ``mse_ref``, disturbance ``[w, v]``, outlier flags, masks), so every
+number of a report is computed from what the env scored.
+
+Metric conventions (the same everywhere, :func:`baselines.metrics.db_summary`):
+an episode's MSE is ``mean_{k, i} (x[k, i] - x_hat[k, i])^2``
+(:func:`baselines.metrics.episode_mse`), its reference ``mean_k mse_ref[k] / n``,
+so the episode's ratio is ``sum_k ||e[k]||^2 / sum_k mse_ref[k]``; the summary
+is ``10 log10`` of the mean ratio over episodes with a Student-t 95% interval
+(0 dB = the analytic Kalman MMSE). An episode that diverged (a Gain env ends
+it early with a penalty) has an unbounded MSE: the summary is then ``+inf``.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.stats
+from numpy.typing import NDArray
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
+
+from baselines.metrics import db_summary, episode_mse, l2_gain, peak_error
+from train.vec_env import NativeVecEnv
+
+__all__ = ["EpisodeRecorder", "Rollout", "paired_db", "rollout", "summarize"]
+
+FloatArray = NDArray[np.float64]
+
+#: Physical info keys recorded per step (and their fill value after an episode ends).
+RECORDED = ("state", "x_hat", "mse_ref", "disturbance", "outlier", "mask")
+
+
+class EpisodeRecorder(VecEnvWrapper):
+    """Records the first episode of every sub-env of a :class:`~train.vec_env.NativeVecEnv`.
+
+    Wrap the native env directly (rewards are then the env's own). After
+    the rollout, :meth:`result` returns the arrays of shape ``(N, T, ...)``;
+    steps after an episode's end hold NaN (False for flags).
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv)
+        native = venv.unwrapped
+        if not isinstance(native, NativeVecEnv):
+            raise TypeError(f"EpisodeRecorder needs a NativeVecEnv underneath; got {type(native).__name__}")
+        self.native = native
+        self._active = np.ones(self.num_envs, dtype=bool)
+        self._steps: list[dict[str, Any]] = []
+
+    def reset(self) -> Any:
+        obs = self.venv.reset()
+        self._active = np.ones(self.num_envs, dtype=bool)
+        self._steps = []
+        return obs
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        if self._active.any():
+            info = self.native.batch_info
+            rec = {key: np.array(info[key], copy=True) for key in RECORDED}
+            rec["reward"] = np.asarray(rewards, dtype=np.float64).copy()
+            rec["diverged"] = np.asarray(info.get("diverged", np.zeros(self.num_envs, bool)), dtype=bool)
+            rec["active"] = self._active.copy()
+            self._steps.append(rec)
+            self._active &= ~np.asarray(dones, dtype=bool)
+        return obs, rewards, dones, infos
+
+    def result(self) -> dict[str, NDArray[Any]]:
+        """Arrays ``(N, T, ...)`` of the recorded steps plus ``length`` (N,) and ``diverged`` (N,)."""
+        if not self._steps:
+            raise RuntimeError("nothing recorded: run episodes first")
+        active = np.stack([s["active"] for s in self._steps], axis=1)  # (N, T)
+        out: dict[str, NDArray[Any]] = {}
+        for key in (*RECORDED, "reward"):
+            arr = np.stack([s[key] for s in self._steps], axis=1)
+            if arr.dtype == bool:
+                arr = arr & active.reshape(active.shape + (1,) * (arr.ndim - 2))
+            else:
+                arr = np.where(active.reshape(active.shape + (1,) * (arr.ndim - 2)), arr, np.nan)
+            out[key] = arr
+        out["length"] = active.sum(axis=1)
+        out["diverged"] = np.any(np.stack([s["diverged"] & s["active"] for s in self._steps], axis=1), axis=1)
+        return out
+
+
+@dataclass
+class Rollout:
+    """Seeded episodes of one estimator on one id, in physical units.
+
+    Attributes
+    ----------
+    env_id : str
+    env_kwargs : dict
+    seeds : ndarray of int, shape (N,)
+        Episode ``i`` is ``reset(seed=seeds[i])``.
+    x, x_hat : ndarray, shape (N, T, n)
+        True states and the estimates the env scored (NaN after an episode's end).
+    mse_ref : ndarray, shape (N, T)
+    disturbance : ndarray, shape (N, T, q + r)
+        ``[w[k], v[k]]``.
+    outlier, mask : ndarray of bool, shape (N, T, p)
+    reward : ndarray, shape (N, T)
+        The env's rewards.
+    length : ndarray of int, shape (N,)
+    diverged : ndarray of bool, shape (N,)
+    wall_time : float
+        Seconds of the rollout.
+    """
+
+    env_id: str
+    env_kwargs: dict[str, Any]
+    seeds: NDArray[np.int64]
+    x: FloatArray
+    x_hat: FloatArray
+    mse_ref: FloatArray
+    disturbance: FloatArray
+    outlier: NDArray[np.bool_]
+    mask: NDArray[np.bool_]
+    reward: FloatArray
+    length: NDArray[np.int64]
+    diverged: NDArray[np.bool_]
+    wall_time: float = 0.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def n_episodes(self) -> int:
+        return len(self.seeds)
+
+    @property
+    def errors(self) -> FloatArray:
+        """``x - x_hat``, shape (N, T, n) (NaN after an episode's end)."""
+        return self.x - self.x_hat
+
+    @property
+    def complete(self) -> bool:
+        """Every episode ran to the horizon (none diverged)."""
+        return bool(np.all(self.length == self.x.shape[1]))
+
+    def episode_mse(self) -> FloatArray:
+        """Per-episode MSE ``mean_{k, i} e[k, i]^2`` over the steps the episode ran, shape (N,)."""
+        if self.complete:
+            return np.asarray(episode_mse(self.x, self.x_hat), dtype=np.float64)
+        return np.array([np.mean(e[:L] ** 2) for e, L in zip(self.errors, self.length)])
+
+    def episode_ref(self) -> FloatArray:
+        """Per-episode reference ``mean_k mse_ref[k] / n``, shape (N,)."""
+        n = self.x.shape[2]
+        return np.array([np.mean(m[:L]) / n for m, L in zip(self.mse_ref, self.length)])
+
+    def ratios(self) -> FloatArray:
+        """Per-episode ``sum_k ||e[k]||^2 / sum_k mse_ref[k]`` (inf for a diverged episode)."""
+        r = self.episode_mse() / self.episode_ref()
+        return np.where(self.diverged, np.inf, r)
+
+    def l2_gains(self) -> FloatArray:
+        """Per-episode ``sqrt(sum_k ||e[k]||^2 / sum_k ||[w[k], v[k]]||^2)`` (inf if diverged)."""
+        if self.complete:
+            return np.asarray(l2_gain(self.errors, self.disturbance), dtype=np.float64)
+        return np.array(
+            [np.inf if d else float(l2_gain(e[:L], w[:L]))
+             for e, w, L, d in zip(self.errors, self.disturbance, self.length, self.diverged)]
+        )
+
+    def peak_errors(self) -> FloatArray:
+        """Per-episode ``max_k ||e[k]||`` (inf if diverged)."""
+        if self.complete:
+            return np.asarray(peak_error(self.errors), dtype=np.float64)
+        return np.array(
+            [np.inf if d else float(peak_error(e[:L])) for e, L, d in zip(self.errors, self.length, self.diverged)]
+        )
+
+    def returns(self) -> FloatArray:
+        """Per-episode sum of rewards."""
+        return np.nansum(self.reward, axis=1)
+
+
+def summarize(r: Rollout, confidence: float = 0.95) -> dict[str, float]:
+    """MSE dB vs ``mse_ref`` with its confidence interval, and the other report metrics."""
+    ratios = r.ratios()
+    n_div = int(np.sum(r.diverged))
+    if n_div:
+        mean_db = lo = hi = float("inf")
+        mean_ratio = float("inf")
+    else:
+        s = db_summary(r.episode_mse(), r.episode_ref(), confidence=confidence)
+        mean_db, lo, hi, mean_ratio = s.mean_db, s.ci_low_db, s.ci_high_db, s.mean_ratio
+    l2 = r.l2_gains()
+    peaks = r.peak_errors()
+    return {
+        "n_episodes": r.n_episodes,
+        "mse_db": mean_db,
+        "ci_low_db": lo,
+        "ci_high_db": hi,
+        "mean_ratio": mean_ratio,
+        "median_db": float(10 * np.log10(np.median(ratios))),
+        "l2_gain_max": float(np.max(l2)),
+        "l2_gain_mean": float(np.mean(l2)),
+        "peak_error_max": float(np.max(peaks)),
+        "peak_error_mean": float(np.mean(peaks)),
+        "mean_return": float(np.mean(r.returns())),
+        "diverged": n_div,
+        "wall_time_s": r.wall_time,
+    }
+
+
+def paired_db(a: FloatArray, b: FloatArray, confidence: float = 0.95) -> dict[str, float]:
+    """``10 log10(mean a / mean b)`` for per-episode ratios on the *same* episodes, with a CI.
+
+    The interval is the delta-method (ratio estimator) interval
+    ``R +- t s_d / (b_bar sqrt(N))`` with ``d_i = a_i - R b_i``, mapped to dB.
+    Pairing removes the episode-to-episode variation both estimators share,
+    so it resolves differences far smaller than either absolute interval.
+    """
+    a = np.asarray(a, dtype=np.float64)
+    b = np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1:
+        raise ValueError(f"a and b must be per-episode ratios of the same episodes; got {a.shape} and {b.shape}")
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return {"delta_db": float("inf"), "ci_low_db": float("inf"), "ci_high_db": float("inf")}
+    N = len(a)
+    R = float(np.mean(a) / np.mean(b))
+    if N < 2:
+        return {"delta_db": float(10 * np.log10(R)), "ci_low_db": float("nan"), "ci_high_db": float("nan")}
+    half = float(scipy.stats.t.ppf(0.5 + confidence / 2, N - 1)) * float(np.std(a - R * b, ddof=1)) / (
+        float(np.mean(b)) * np.sqrt(N)
+    )
+
+    def db(v: float) -> float:
+        return float("-inf") if v <= 0 else float(10 * np.log10(v))
+
+    return {"delta_db": db(R), "ci_low_db": db(R - half), "ci_high_db": db(R + half)}
+
+
+def rollout(
+    policy: Any,
+    env_id: str,
+    n_episodes: int,
+    seed: int,
+    env_kwargs: dict[str, Any] | None = None,
+    *,
+    normalizer: VecNormalize | str | None = None,
+    deterministic: bool = True,
+) -> Rollout:
+    """Run ``n_episodes`` seeded episodes of ``env_id`` with ``policy`` through ``evaluate_policy``.
+
+    Parameters
+    ----------
+    policy : object with ``predict``, or callable
+        An SB3 model or a baseline adapter; a callable without ``predict`` is
+        called with the VecEnv and must return such an object (a baseline
+        adapter needs the env it acts on).
+    env_id : str
+    n_episodes : int
+        Episode ``i`` is seeded ``seed + i``.
+    seed : int
+    env_kwargs : dict, optional
+    normalizer : VecNormalize or str, optional
+        Observation normalisation of a model trained under ``VecNormalize``
+        (the object or a saved ``.pkl``); applied frozen, rewards untouched.
+    deterministic : bool
+        Deterministic actions (the mean of a stochastic policy).
+    """
+    kwargs = dict(env_kwargs or {})
+    native = NativeVecEnv(env_id, n_envs=n_episodes, seed=seed, env_kwargs=kwargs)
+    recorder = EpisodeRecorder(native)
+    env: VecEnv = VecMonitor(recorder)
+    if isinstance(normalizer, str):
+        env = VecNormalize.load(normalizer, env)
+        env.training, env.norm_reward = False, False
+    elif isinstance(normalizer, VecNormalize):
+        src = normalizer
+        frozen = VecNormalize(
+            env, training=False, norm_obs=src.norm_obs, norm_reward=False, clip_obs=src.clip_obs,
+            gamma=src.gamma, epsilon=src.epsilon,
+        )
+        frozen.obs_rms = src.obs_rms.copy() if src.norm_obs else frozen.obs_rms
+        env = frozen
+    actor = policy(env) if callable(policy) and not hasattr(policy, "predict") else policy
+    t0 = time.perf_counter()
+    try:
+        evaluate_policy(actor, env, n_eval_episodes=n_episodes, deterministic=deterministic, return_episode_rewards=True)
+    finally:
+        wall = time.perf_counter() - t0
+        env.close()
+    rec = recorder.result()
+    return Rollout(
+        env_id=env_id,
+        env_kwargs=kwargs,
+        seeds=seed + np.arange(n_episodes, dtype=np.int64),
+        x=rec["state"],
+        x_hat=rec["x_hat"],
+        mse_ref=rec["mse_ref"],
+        disturbance=rec["disturbance"],
+        outlier=rec["outlier"],
+        mask=rec["mask"],
+        reward=rec["reward"],
+        length=rec["length"].astype(np.int64),
+        diverged=rec["diverged"],
+        wall_time=wall,
+    )
