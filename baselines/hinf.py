@@ -581,6 +581,16 @@ def hinf_filter(
         solution, or the independent check fails (error system not Schur or its
         norm above ``gamma * (1 + 1e-3)``). ``status`` and ``gamma`` are attached.
 
+    Notes
+    -----
+    The LMI is :func:`periodic_hinf_lmi` with one phase (the multirate observer
+    uses the same code with ``M`` phases): strict LMIs with the margins of
+    :mod:`baselines.lmi`, a second, rescaled pass when the first ``P`` is ill
+    conditioned or the first solve is not ``optimal``. The bounded-real lemma is
+    exact for a given ``L``, so the optimum is tight: ``achieved`` (the independent
+    :func:`hinf_norm` of the error system) equals ``gamma`` up to the solver
+    accuracy (``1.001306`` both, on the mass-spring-damper data).
+
     Examples
     --------
     >>> import numpy as np

@@ -19,6 +19,7 @@ from baselines.hinf import (
 )
 from baselines.kalman import kalman_steady_state
 from baselines.luenberger import luenberger_gain
+from baselines.metrics import l2_gain
 from baselines.protocol import Estimator
 
 # Mass-spring-damper (m = 1, c = 0.5, k = 2), ZOH Ts = 0.1.
@@ -271,8 +272,7 @@ def test_runner_error_energy_below_gamma() -> None:
     obs = HinfFilter(MSD_A, MSD_B, MSD_C, design)
     x_post = obs.filter(ys)
     x_pred = np.vstack([np.zeros((1, 2)), x_post[:-1] @ MSD_A.T])  # x_hat[k|k-1]
-    gain = np.sqrt(np.sum((xs - x_pred) ** 2) / np.sum(w**2))
-    assert gain <= design.gamma
+    assert l2_gain(xs - x_pred, w) <= design.gamma
 
 
 def test_runner_rejects_predictor_without_filter_form() -> None:

@@ -13,6 +13,7 @@ from baselines.kalman import SteadyStateKalmanFilter
 from baselines.lmi import InaccurateSolutionWarning
 from baselines.luenberger import GainObserver
 from baselines.mcv import MCVDesign, MCVObserver, mcv_candidate_matrices, mcv_design
+from baselines.metrics import episode_mse, peak_error
 from baselines.protocol import Estimator
 
 # The paper's plant.
@@ -222,20 +223,20 @@ def test_outlier_rejection(design3: MCVDesign, selection: str) -> None:
     assert hit.any(axis=1).sum() == 72  # outlier instants in 2000 steps
     mcv = MCVObserver(A, BU, C, design3, selection=selection)
     assert isinstance(mcv, Estimator) and mcv.form == "predictor"
-    mse_mcv = np.mean((xs - mcv.filter(ys, us)) ** 2)
+    mse_mcv = episode_mse(xs, mcv.filter(ys, us))
     one_step = GainObserver.from_predictor(A, BU, C, design3.L[0])
-    mse_l0 = np.mean((xs - one_step.filter(ys, us)) ** 2)
+    mse_l0 = episode_mse(xs, one_step.filter(ys, us))
     kf = SteadyStateKalmanFilter(A, BU, C, BD @ BD.T / 3, D @ D.T / 3 + 1e-6 * np.eye(2))
-    mse_kf = np.mean((xs - kf.filter(ys, us)) ** 2)
+    mse_kf = episode_mse(xs, kf.filter(ys, us))
     # Measured (seed 2021): MCV 4.6e-3 (median) / 5.2e-3 (score); L_0 observer ~50, Kalman ~17.
     assert mse_mcv < 1e-3 * mse_l0
     assert mse_mcv < 1e-3 * mse_kf
     # Peak of |E e| of the MCV prediction stays below gamma over the whole run, outliers
     # included (measured 0.94 vs gamma = 1.205); the L_0 observer's error is ~100x larger.
     pred = MCVObserver(A, BU, C, design3, selection=selection, output="predicted").filter(ys, us)
-    assert np.max(np.abs((xs - pred) @ E.T)) < design3.gamma
+    assert peak_error(xs - pred, E) < design3.gamma
     pred_l0 = np.vstack([np.zeros((1, 3)), one_step.filter(ys, us)[:-1] @ A.T + us[:-1] @ BU.T])
-    assert np.max(np.abs((xs - pred_l0) @ E.T)) > 50 * design3.gamma
+    assert peak_error(xs - pred_l0, E) > 50 * design3.gamma
 
 
 def test_peak_bound_without_outliers(design3: MCVDesign) -> None:
