@@ -32,7 +32,10 @@ each ``i`` and a fixed ``alpha_i`` in ``(0, 1)``::
 ``Bw_i = s_i [0, Bd, A Bd, ..., A^i Bd]``, ``Dw_i = s_i [D, 0, ..., 0]``. By the
 Schur complement, ``e^T P e <= 1`` and ``|omega_i| <= 1`` give
 ``e_i^T P e_i <= (1 - alpha_i) + alpha_i = 1``: the ellipsoid ``{e^T P e <= 1}`` is
-invariant whatever candidate is selected, and on it ``|E e|_2 <= sqrt(mu)``. The
+invariant whichever outlier-free candidate is selected, and on it
+``|E e|_2 <= sqrt(mu)``. (The score selection always picks a candidate; the
+element-wise median lies in the candidates' bounding box, not necessarily in the
+ellipsoid, so the bound is not guaranteed for it, although it held in every test.) The
 design reports ``gamma = sqrt(mu)``, a bound on the peak of ``|E e|_2``, and
 minimises it. ``s_i`` turns the entry-wise bound into ``|omega_i|_2 <= 1``: by
 default ``s_i = sqrt(dim omega_i) = sqrt(n_v + (i + 1) n_w)`` (exact for entries in
@@ -54,7 +57,8 @@ golden-section refinement on the bracket around the best point to a width of
 :data:`SWEEP_RTOL` (at most :data:`MAX_SWEEPS`). Every evaluation is cached.
 On the paper's plant (F1 = 3) this costs about 100 LMI solves (``n_solves``
 of the design) instead of 27,000, and finds a lower ``gamma`` (1.2040) than the best
-point of a 10 x 10 x 10 grid (1.2243, 1000 solves; see ``benchmarks/design_time.py``).
+point of a 10 x 10 x 10 grid over ``[0.05, 0.95]^3`` (1.2243 at (0.65, 0.75, 0.95),
+1000 solves, measured once; ``benchmarks/design_time.py`` times a coarse grid).
 During the search a solve that ends ``optimal`` or ``optimal_inaccurate`` gives a
 value (only a ranking is needed), any other status counts as infeasible.
 

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import cvxpy as cp
 import numpy as np
 import pytest
@@ -188,3 +190,16 @@ def test_constraint_margin_and_value_of() -> None:
     P.value = np.diag([0.3, 2.0])
     assert constraint_margin([constraint, P[0, 0] >= 0]) == pytest.approx(0.2)
     assert constraint_margin([]) == np.inf
+
+
+def test_package_exports_are_lazy() -> None:
+    import subprocess
+    import sys
+
+    import baselines
+
+    for name, module in baselines._LMI_EXPORTS.items():
+        assert name in baselines.__all__
+        assert getattr(baselines, name) is getattr(__import__(module, fromlist=[name]), name)
+    code = "import sys, baselines; assert 'cvxpy' not in sys.modules; baselines.hinf_norm"
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=str(Path(__file__).parents[2]))
