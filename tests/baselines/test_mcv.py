@@ -232,7 +232,7 @@ def test_outlier_rejection(design3: MCVDesign, selection: str) -> None:
     assert mse_mcv < 1e-3 * mse_l0
     assert mse_mcv < 1e-3 * mse_kf
     # Peak of |E e| of the MCV prediction stays below gamma over the whole run, outliers
-    # included (measured 0.94 vs gamma = 1.205); the L_0 observer's error is ~100x larger.
+    # included (measured 0.83 median, 0.87 score vs gamma = 1.205); the L_0 observer is ~100x off.
     pred = MCVObserver(A, BU, C, design3, selection=selection, output="predicted").filter(ys, us)
     assert peak_error(xs - pred, E) < design3.gamma
     pred_l0 = np.vstack([np.zeros((1, 3)), one_step.filter(ys, us)[:-1] @ A.T + us[:-1] @ BU.T])
