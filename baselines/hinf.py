@@ -649,6 +649,21 @@ def verify_error_system(
 ) -> float:
     """Check that ``F`` is Schur and ``||Cz (zI - F)^-1 H||_inf <= gamma (1 + VERIFY_RTOL)``.
 
+    Parameters
+    ----------
+    F : ndarray, shape (N, N)
+        Error-system state matrix (``A - L C``, or its cyclic version).
+    H : ndarray, shape (N, w)
+        Error-system disturbance input (``Bd - L D``).
+    Cz : ndarray, shape (z, N)
+        Estimated-signal output.
+    gamma : float
+        The bound the design claims.
+    what : str
+        Name of the design, used in the error message.
+    status : str
+        Solver status of the design, carried by the error.
+
     Returns
     -------
     float

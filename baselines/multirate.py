@@ -290,6 +290,15 @@ def monodromy_matrix(A: ArrayLike, C: ArrayLike, L: ArrayLike, masks: ArrayLike)
 
     The periodic observer is stable iff this matrix is Schur.
 
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    C : array_like, shape (p, n)
+    L : array_like, shape (M, n, p) or (n, p)
+        Predictor-form gains per phase.
+    masks : array_like of bool, shape (M, p)
+        Active sensors per phase (``S_j = diag(masks[j])``).
+
     Returns
     -------
     ndarray, shape (n, n)
