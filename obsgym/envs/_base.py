@@ -9,7 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
-from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
+from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore
 from obsgym.envs._problem import resolve_scenario
 from obsgym.plants import Plant
 from obsgym.scenarios import Scenario
@@ -26,8 +26,6 @@ SCENARIO_KWARGS = (
     "outliers",
     "excitation",
 )
-
-_ROW0 = np.zeros(1, dtype=np.int64)
 
 
 def unbatch_info(info: dict[str, Any], i: int = 0) -> dict[str, Any]:
@@ -97,26 +95,19 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         super().reset(seed=seed)
-        self.core.reset_rows(_ROW0, [self.np_random])
+        self.core.reset1(self.np_random)
         self._needs_reset = False
-        self._last_info = unbatch_info(self.core.info())
-        return self.core.observe()[0], dict(self._last_info)
+        self._last_info = self.core.info1()
+        return self.core.observe1(), dict(self._last_info)
 
     def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise RuntimeError("reset() must be called before step() (and after an episode ends)")
-        a = check_action(action, (self.core.act_dim,))
-        rewards, terminated, truncated, info = self.core.step(a[None])
-        done = bool(terminated[0] or truncated[0])
-        self._needs_reset = done
-        self._last_info = unbatch_info(info)
-        return (
-            self.core.observe()[0],
-            float(rewards[0]),
-            bool(terminated[0]),
-            bool(truncated[0]),
-            self._last_info,
-        )
+        # The core's one-row path: validation, scoring and info with Python scalars.
+        obs, reward, terminated, truncated, info = self.core.step1(action)
+        self._needs_reset = terminated or truncated
+        self._last_info = info
+        return obs, reward, terminated, truncated, info
 
     def baselines(self) -> dict[str, Any]:
         """The analytic estimators that apply to this env's scenario (name -> runner factory).

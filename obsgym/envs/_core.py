@@ -93,7 +93,20 @@ def make_problem(scenario: Scenario) -> EstimationProblem:
 
 
 class _CoreBase:
-    """What both cores share: the problem, scales, episode storage and info."""
+    """What both cores share: the problem, scales, episode storage and info.
+
+    Per-row tables are built once per episode at reset (vectorised over the
+    rows being reset), so a step only gathers rows of them: ``_info_f`` (N, T,
+    F) packs the float ``info`` entries (state, reference estimate, ``mse_ref``,
+    disturbance, reference gain) and ``_info_b`` (N, T, 2 p) the masks and
+    outlier flags. :meth:`step` serves a batch (the vector envs);
+    :meth:`reset1` / :meth:`step1` serve a core with one row (the single envs)
+    with basic indexing into the same tables and Python scalars, which is what
+    makes ``gym.make`` envs fast. Both evaluate the same formulas.
+    """
+
+    act_dim: int
+    obs_dim: int
 
     def __init__(
         self,
@@ -121,6 +134,33 @@ class _CoreBase:
         self.k = np.zeros(self.num_envs, dtype=np.int64)
         self.ep: Episode | None = None
         self.refs: References | None = None
+        n, p = self.n, self.p
+        # Column offsets in _info_f: state, x_hat_ref, mse_ref, disturbance, K_ref.
+        self._o_mse = 2 * n
+        self._o_dist = 2 * n + 1
+        self._o_K = 2 * n + 1 + plant.q + plant.r
+        self._info_f = np.zeros((self.num_envs, self.horizon, self._o_K + n * p))
+        self._info_b = np.zeros((self.num_envs, self.horizon, 2 * p), dtype=bool)
+        self._k1 = 0
+
+    def _action_checks(self) -> None:
+        """Shape and dtypes of the fast path of :meth:`_check1`."""
+        self._act_shape = (self.act_dim,)
+
+    def _check1(self, action: Any) -> NDArray[np.floating[Any]]:
+        """:func:`check_action` for one action, without a copy for float32/float64 arrays.
+
+        Clipping and scaling a float32 action give the same float64 values as
+        converting it first. Anything else takes the general path (which raises).
+        """
+        if (
+            type(action) is np.ndarray
+            and action.shape == self._act_shape
+            and action.dtype in _FAST_DTYPES
+            and np.isfinite(action).all()
+        ):
+            return action
+        return check_action(action, self._act_shape)
 
     @property
     def extra_size(self) -> int:
@@ -133,6 +173,14 @@ class _CoreBase:
             return np.zeros((*phase.shape, 0), dtype=np.float32)
         return np.eye(self.period, dtype=np.float32)[phase % self.period]
 
+    def _extras(self, ep: Episode, refs: References) -> FloatArray:
+        """Phase one-hot and (optionally) normalised reference estimate, (G, T, extra_size)."""
+        T = ep.x.shape[1]
+        parts = [self.phase_onehot(ep.start[:, None] + np.arange(T)).astype(np.float64)]
+        if self.reference_in_obs:
+            parts.append(refs.x_hat / self.x_scale)
+        return np.concatenate(parts, axis=-1)
+
     def _load(
         self, rows: NDArray[np.int64], rngs: list[np.random.Generator]
     ) -> tuple[Episode, References]:
@@ -141,37 +189,103 @@ class _CoreBase:
             raise ValueError(f"rngs must have one generator per row ({len(rows)}); got {len(rngs)}")
         new = self.scenario.generate_each(rngs)
         refs = self.problem.references(new)
+        G, T = len(rows), self.horizon
+        info_f = np.concatenate(
+            [new.x, refs.x_hat, refs.mse[..., None], new.w, new.v, refs.K.reshape(G, T, -1)],
+            axis=-1,
+        )
+        info_b = np.concatenate([new.mask, new.outliers], axis=-1)
         if self.ep is None or self.refs is None or len(rows) == self.num_envs:
             if len(rows) != self.num_envs:
                 raise RuntimeError("the first load must reset every row")
             self.ep, self.refs = new, refs
+            self._info_f, self._info_b = info_f, info_b
         else:
             for name in ("x", "u", "y", "y_clean", "mask", "outliers", "w", "v", "start"):
                 getattr(self.ep, name)[rows] = getattr(new, name)
             for name in ("x_hat", "mse", "K"):
                 getattr(self.refs, name)[rows] = getattr(refs, name)
+            self._info_f[rows] = info_f
+            self._info_b[rows] = info_b
         self.k[rows] = 0
         return new, refs
 
+    # ------------------------------------------------------------------ info
+    def _info_at(
+        self, flat: NDArray[np.int64], k: NDArray[np.int64], F: FloatArray | None = None
+    ) -> dict[str, Any]:
+        """Info of the table rows ``flat`` (= row * T + k); ``F`` if already gathered."""
+        n, p = self.n, self.p
+        if F is None:
+            F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
+        Bm = self._info_b.reshape(-1, 2 * p).take(flat, axis=0)
+        return {
+            "k": k.copy(),
+            "state": F[:, :n],
+            "x_hat_ref": F[:, n : 2 * n],
+            "mse_ref": F[:, self._o_mse],
+            "mask": Bm[:, :p],
+            "outlier": Bm[:, p:],
+            "disturbance": F[:, self._o_dist : self._o_K],
+            "K_ref": F[:, self._o_K :].reshape(len(flat), n, p),
+        }
+
     def info(self, x_hat: FloatArray | None = None) -> dict[str, Any]:
         """Batched info of the current step of every row (physical units)."""
-        ep, refs, k, r = self.ep, self.refs, self.k, self.rows
-        assert ep is not None and refs is not None
-        info: dict[str, Any] = {
-            "k": k.copy(),
-            "state": ep.x[r, k],
-            "x_hat_ref": refs.x_hat[r, k],
-            "mse_ref": refs.mse[r, k],
-            "mask": ep.mask[r, k],
-            "outlier": ep.outliers[r, k],
-            "disturbance": np.concatenate([ep.w[r, k], ep.v[r, k]], axis=-1),
-            "K_ref": refs.K[r, k],
-        }
+        info = self._info_at(self.rows * self.horizon + self.k, self.k)
         if x_hat is not None:
             err = info["state"] - x_hat
             info["x_hat"] = x_hat
             info["error_sq"] = np.einsum("ij,ij->i", err, err)
         return info
+
+    def info_rows(self, rows: NDArray[np.int64]) -> dict[str, Any]:
+        """Batched info (without estimate) of the current step of ``rows`` only."""
+        k = self.k[rows]
+        return self._info_at(rows * self.horizon + k, k)
+
+    # -------------------------------------------------------- one-row path
+    def _bind1(self) -> None:
+        """Views of row 0's tables for :meth:`step1` (after every reset of a one-row core)."""
+        n, p, T = self.n, self.p, self.horizon
+        assert self.refs is not None and self.num_envs == 1
+        F, Bm = self._info_f[0], self._info_b[0]
+        self._s_x = F[:, :n]
+        self._s_ref = F[:, n : 2 * n]
+        self._s_mse = self.refs.mse[0].tolist()
+        self._s_dist = F[:, self._o_dist : self._o_K]
+        self._s_K = F[:, self._o_K :].reshape(T, n, p)
+        self._s_mask = Bm[:, :p]
+        self._s_out = Bm[:, p:]
+        self._k1 = 0
+
+    def _info1(self, k: int) -> dict[str, Any]:
+        """Info of step ``k`` of a one-row core (copies; Python scalars)."""
+        return {
+            "k": k,
+            "state": self._s_x[k].copy(),
+            "x_hat_ref": self._s_ref[k].copy(),
+            "mse_ref": self._s_mse[k],
+            "mask": self._s_mask[k].copy(),
+            "outlier": self._s_out[k].copy(),
+            "disturbance": self._s_dist[k].copy(),
+            "K_ref": self._s_K[k].copy(),
+        }
+
+    def reset1(self, rng: np.random.Generator) -> None:
+        """Reset a one-row core from ``rng`` (the single envs)."""
+        self.reset_rows(_ROW0, [rng])
+
+    def info1(self) -> dict[str, Any]:
+        """Info of the current step of a one-row core (as after reset)."""
+        return self._info1(self._k1)
+
+    def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
+        raise NotImplementedError
+
+
+_ROW0 = np.zeros(1, dtype=np.int64)
+_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class EstimateCore(_CoreBase):
@@ -187,6 +301,7 @@ class EstimateCore(_CoreBase):
         self.obs_dim = self.history * self.frame_size + self.extra_size
         self.act_dim = self.n
         self.obs_all: NDArray[np.float32] | None = None
+        self._action_checks()
 
     def _observations(self, ep: Episode, refs: References) -> NDArray[np.float32]:
         """Every observation of a batch of episodes, shape (N, T, obs_dim)."""
@@ -195,12 +310,14 @@ class EstimateCore(_CoreBase):
         ).astype(np.float32)
         N, T, f = frames.shape
         H = self.history
-        padded = np.concatenate([np.zeros((N, H - 1, f), np.float32), frames], axis=1)
-        windows = np.lib.stride_tricks.sliding_window_view(padded, H, axis=1)  # (N, T, f, H)
-        parts = [windows[..., ::-1].transpose(0, 1, 3, 2).reshape(N, T, H * f)]
-        parts.append(self.phase_onehot(ep.start[:, None] + np.arange(T)))
-        if self.reference_in_obs:
-            parts.append((refs.x_hat / self.x_scale).astype(np.float32))
+        if H == 1:
+            parts = [frames]
+        else:
+            padded = np.concatenate([np.zeros((N, H - 1, f), np.float32), frames], axis=1)
+            windows = np.lib.stride_tricks.sliding_window_view(padded, H, axis=1)  # (N, T, f, H)
+            parts = [windows[..., ::-1].transpose(0, 1, 3, 2).reshape(N, T, H * f)]
+        if self.extra_size:
+            parts.append(self._extras(ep, refs).astype(np.float32))
         obs = np.concatenate(parts, axis=-1)
         return np.ascontiguousarray(np.clip(obs, -OBS_BOUND, OBS_BOUND), dtype=np.float32)
 
@@ -211,11 +328,20 @@ class EstimateCore(_CoreBase):
             self.obs_all = obs
         else:
             self.obs_all[rows] = obs
+        if self.num_envs == 1:
+            self._bind1()
+            self._s_obs = self.obs_all[0]
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""
         assert self.obs_all is not None
-        return self.obs_all[self.rows, np.minimum(self.k, self.horizon - 1)]
+        T = self.horizon
+        flat = self.rows * T + np.minimum(self.k, T - 1)
+        return self.obs_all.reshape(-1, self.obs_dim).take(flat, axis=0)
+
+    def observe1(self) -> NDArray[np.float32]:
+        """Current observation of a one-row core, shape (obs_dim,) (a copy)."""
+        return self._s_obs[min(self._k1, self.horizon - 1)].copy()
 
     def decode(self, actions: FloatArray) -> FloatArray:
         """Physical estimates from (N, n) actions in [-1, 1]."""
@@ -237,16 +363,51 @@ class EstimateCore(_CoreBase):
         self, actions: FloatArray
     ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Score (N, n) actions; returns rewards, terminated, truncated, info; advances k."""
-        x_hat = self.decode(actions)
-        info = self.info(x_hat)
-        rewards = -info["error_sq"] / info["mse_ref"]
-        self.k += 1
-        truncated = self.k >= self.horizon
-        return rewards, np.zeros(self.num_envs, dtype=bool), truncated, info
+        n, T, k = self.n, self.horizon, self.k
+        flat = self.rows * T + k
+        F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
+        x_hat = np.minimum(np.maximum(actions, -1.0), 1.0) * self.action_unit
+        if self.residual:
+            x_hat = x_hat + F[:, n : 2 * n]
+        info = self._info_at(flat, k, F)
+        err = info["state"] - x_hat
+        error_sq = np.einsum("ij,ij->i", err, err)
+        info["x_hat"] = x_hat
+        info["error_sq"] = error_sq
+        rewards = -error_sq / info["mse_ref"]
+        self.k = k + 1
+        return rewards, np.zeros(self.num_envs, dtype=bool), self.k >= T, info
+
+    def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """:meth:`step` of a one-row core: one action (n,), Python scalars, info of the step."""
+        a = self._check1(action)
+        k = self._k1
+        x_hat = np.minimum(np.maximum(a, -1.0), 1.0) * self.action_unit
+        if self.residual:
+            x_hat = x_hat + self._s_ref[k]
+        info = self._info1(k)
+        err = info["state"] - x_hat
+        error_sq = float(err.dot(err))
+        info["x_hat"] = x_hat
+        info["error_sq"] = error_sq
+        k1 = self._k1 = k + 1
+        self.k[0] = k1
+        T = self.horizon
+        obs = self._s_obs[k1 if k1 < T else T - 1].copy()
+        return obs, -error_sq / info["mse_ref"], False, k1 >= T, info
 
 
 class GainCore(_CoreBase):
-    """Batched gain env: actions are normalised filter-form observer gains."""
+    """Batched gain env: actions are normalised filter-form observer gains.
+
+    The state of row ``i`` is the prior ``x_prior`` (n), its innovation
+    ``innov`` (p) and the observation. After the update ``x_post = x_prior +
+    K innov``, everything the next step needs is one affine map of ``x_post``:
+    ``r = c[k+1] + S_{k+1} L x_post`` with ``r = [x_prior; innov; frame;
+    extras]`` of step ``k + 1``, ``c`` built per episode at reset (inputs,
+    measurements, masks, phase, reference) and ``S`` zeroing the innovation
+    rows of unsampled channels.
+    """
 
     def __init__(
         self,
@@ -264,42 +425,112 @@ class GainCore(_CoreBase):
         self.divergence_penalty = check_positive("divergence_penalty", divergence_penalty)
         #: K = gain_unit * action (elementwise), shape (n, p).
         self.gain_unit = self.gain_scale * np.outer(self.x_scale, 1.0 / self.y_scale)
-        self.frame_size = 2 * self.p + self.n + self.m
-        self.obs_dim = self.history * self.frame_size + self.extra_size
-        self.act_dim = self.n * self.p
-        self.x_prior = np.zeros((self.num_envs, self.n))
-        self.frames = np.zeros((self.num_envs, self.history, self.frame_size), dtype=np.float32)
+        n, p, m = self.n, self.p, self.m
+        self.frame_size = f = 2 * p + n + m
+        self.obs_dim = self.history * f + self.extra_size
+        self.act_dim = n * p
+        self._action_checks()
+        # A squared error below this bound cannot be a divergence (||e / x_scale||^2 <= threshold).
+        self._e2_safe = self.divergence_threshold * float(np.min(self.x_scale)) ** 2 * (1 - 1e-9)
+        R = n + p + f + self.extra_size
+        CA = self.C @ self.A
+        L = np.zeros((R, n))
+        L[:n] = self.A
+        L[n : n + p] = -CA
+        L[n + p : n + 2 * p] = -CA / self.y_scale[:, None]
+        L[n + 3 * p : 2 * n + 3 * p] = self.A / self.x_scale[:, None]
+        self._L_T = np.ascontiguousarray(L.T)
+        # Per mask pattern (bit j = channel j sampled) for the one-row path.
+        if p <= 8:
+            bits = (np.arange(2**p)[:, None] >> np.arange(p)) & 1
+            rowmask = np.ones((2**p, R))
+            rowmask[:, n : n + p] = bits
+            rowmask[:, n + p : n + 2 * p] = bits
+            self._L_pat: FloatArray | None = rowmask[:, :, None] * L
+        else:
+            self._L_pat = None
+        self._L = L
+        self._c = np.zeros((self.num_envs, self.horizon, R))
+        self._pat = np.zeros((self.num_envs, self.horizon), dtype=np.int64)
+        self.x_prior = np.zeros((self.num_envs, n))
+        self.innov = np.zeros((self.num_envs, p))
         self._obs = np.zeros((self.num_envs, self.obs_dim), dtype=np.float32)
 
-    def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
-        self._load(rows, rngs)
-        self.x_prior[rows] = self.scenario.plant.x0_mean
-        self.frames[rows] = 0.0
-        self._push_frames(rows)
+    def _constants(self, ep: Episode, refs: References) -> FloatArray:
+        """``c`` (G, T, R): the part of ``r`` that does not depend on ``x_post``.
 
-    def _push_frames(self, rows: NDArray[np.int64]) -> None:
-        """Append the frame of the current step of ``rows`` and refresh their observations."""
-        ep, refs = self.ep, self.refs
-        assert ep is not None and refs is not None
-        k = self.k[rows]
-        mask = ep.mask[rows, k]
-        x_prior = self.x_prior[rows]
-        innov = np.where(mask, ep.y[rows, k] - x_prior @ self.C.T, 0.0)
-        frame = np.concatenate(
-            [innov / self.y_scale, mask, x_prior / self.x_scale, ep.u[rows, k] / self.u_scale],
-            axis=-1,
-        )
-        if self.history > 1:
-            self.frames[rows, 1:] = self.frames[rows, :-1]
-        self.frames[rows, 0] = frame
-        parts = [self.frames[rows].reshape(len(rows), -1), self.phase_onehot(ep.start[rows] + k)]
-        if self.reference_in_obs:
-            parts.append((refs.x_hat[rows, k] / self.x_scale).astype(np.float32))
-        self._obs[rows] = np.clip(np.concatenate(parts, axis=-1), -OBS_BOUND, OBS_BOUND)
+        ``c[:, 0]`` is ``r`` of step 0 itself (prior ``x0_mean``).
+        """
+        n, p, m = self.n, self.p, self.m
+        G, T = ep.x.shape[:2]
+        prev = np.empty((G, T, n))
+        prev[:, 0] = self.scenario.plant.x0_mean
+        prev[:, 1:] = ep.u[:, :-1] @ self.B.T
+        mf = ep.mask.astype(np.float64)
+        innov = ep.y - mf * (prev @ self.C.T)
+        c = np.empty((G, T, self._L.shape[0]))
+        c[..., :n] = prev
+        c[..., n : n + p] = innov
+        c[..., n + p : n + 2 * p] = innov / self.y_scale
+        c[..., n + 2 * p : n + 3 * p] = mf
+        c[..., n + 3 * p : 2 * n + 3 * p] = prev / self.x_scale
+        c[..., 2 * n + 3 * p : 2 * n + 3 * p + m] = ep.u / self.u_scale
+        c[..., n + p + self.frame_size :] = self._extras(ep, refs)
+        return c
+
+    def _frames_to_obs(
+        self, r: FloatArray, prev_obs: NDArray[np.float32] | None
+    ) -> NDArray[np.float32]:
+        """Observation(s) from ``r`` (..., R) and the previous observation(s) (history > 1)."""
+        n, p, f, H = self.n, self.p, self.frame_size, self.history
+        if H == 1:
+            obs = r[..., n + p :].astype(np.float32)
+        else:
+            obs = np.zeros((*r.shape[:-1], self.obs_dim), dtype=np.float32)
+            obs[..., :f] = r[..., n + p : n + p + f]
+            if prev_obs is not None:
+                obs[..., f : H * f] = prev_obs[..., : (H - 1) * f]
+            obs[..., H * f :] = r[..., n + p + f :]
+        np.maximum(obs, -OBS_BOUND, out=obs)
+        np.minimum(obs, OBS_BOUND, out=obs)
+        return obs
+
+    def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
+        new, refs = self._load(rows, rngs)
+        n, p = self.n, self.p
+        c = self._constants(new, refs)
+        pat = new.mask.astype(np.int64) @ (1 << np.arange(p)) if self._L_pat is not None else None
+        r0 = c[:, 0]
+        obs0 = self._frames_to_obs(r0, None)
+        if len(rows) == self.num_envs:
+            self._c = c
+            if pat is not None:
+                self._pat = pat
+            self.x_prior = r0[:, :n].copy()
+            self.innov = r0[:, n : n + p].copy()
+            self._obs = obs0
+        else:
+            self._c[rows] = c
+            if pat is not None:
+                self._pat[rows] = pat
+            self.x_prior[rows] = r0[:, :n]
+            self.innov[rows] = r0[:, n : n + p]
+            self._obs[rows] = obs0
+        if self.num_envs == 1:
+            self._bind1()
+            self._s_c = self._c[0]
+            self._s_pat = self._pat[0].tolist()
+            self._s_xp = self.x_prior[0].copy()
+            self._s_in = self.innov[0].copy()
+            self._s_obs = self._obs[0].copy()
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""
         return self._obs.copy()
+
+    def observe1(self) -> NDArray[np.float32]:
+        """Current observation of a one-row core, shape (obs_dim,) (a copy)."""
+        return self._s_obs.copy()
 
     def decode(self, actions: FloatArray) -> FloatArray:
         """Physical gains (N, n, p) from (N, n * p) actions in [-1, 1]."""
@@ -317,32 +548,114 @@ class GainCore(_CoreBase):
             K = K - self.refs.K[self.rows, self.k]
         return np.clip(K / self.gain_unit, -1.0, 1.0).astype(np.float32).reshape(self.num_envs, -1)
 
+    def _divergence(
+        self, err: FloatArray, x_post: FloatArray, state: FloatArray
+    ) -> tuple[NDArray[np.bool_], FloatArray, FloatArray]:
+        """Rows whose normalised squared error is non-finite or above the threshold.
+
+        Returns the flags, ``x_post`` with non-finite entries zeroed (when any
+        row diverged) and the squared errors of that ``x_post``.
+        """
+        with np.errstate(over="ignore", invalid="ignore"):
+            err_n = err / self.x_scale
+            size = np.einsum("ij,ij->i", err_n, err_n)
+            diverged = ~(np.isfinite(size) & (size <= self.divergence_threshold))
+            if diverged.any():
+                x_post = np.where(np.isfinite(x_post), x_post, 0.0)
+                err = state - x_post
+            error_sq = np.einsum("ij,ij->i", err, err)
+        return diverged, x_post, error_sq
+
+    def _advance(self, flat_next: NDArray[np.int64], x_post: FloatArray) -> tuple[Any, ...]:
+        """``x_prior``, ``innov`` and observation of the next step of rows at ``flat_next``."""
+        n, p = self.n, self.p
+        r = self._c.reshape(-1, self._c.shape[-1]).take(flat_next, axis=0)
+        lin = x_post @ self._L_T
+        mf = r[:, n + 2 * p : n + 3 * p]
+        lin[:, n : n + p] *= mf
+        lin[:, n + p : n + 2 * p] *= mf
+        r += lin
+        return r[:, :n], r[:, n : n + p], r
+
     def step(
         self, actions: FloatArray
     ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Apply (N, n * p) gains; returns rewards, terminated, truncated, info; advances k."""
-        ep = self.ep
-        assert ep is not None
-        r, k = self.rows, self.k
-        K = self.decode(actions)
-        mask = ep.mask[r, k]
-        innov = np.where(mask, ep.y[r, k] - self.x_prior @ self.C.T, 0.0)
-        with np.errstate(over="ignore", invalid="ignore"):
-            x_post = self.x_prior + np.einsum("ijk,ik->ij", K, innov)
-            err_n = (ep.x[r, k] - x_post) / self.x_scale
-            size = np.einsum("ij,ij->i", err_n, err_n)
-        diverged = ~(np.isfinite(size) & (size <= self.divergence_threshold))
-        if diverged.any():
-            x_post = np.where(np.isfinite(x_post), x_post, 0.0)
-        info = self.info(x_post)
+        n, p, T, N = self.n, self.p, self.horizon, self.num_envs
+        k = self.k
+        flat = self.rows * T + k
+        F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
+        K = self.gain_unit * np.minimum(np.maximum(actions, -1.0), 1.0).reshape(N, n, p)
+        if self.residual:
+            K = K + F[:, self._o_K :].reshape(N, n, p)
+        x_post = self.x_prior + np.matmul(K, self.innov[:, :, None])[:, :, 0]
+        state = F[:, :n]
+        err = state - x_post
+        error_sq = np.einsum("ij,ij->i", err, err)
+        if (error_sq <= self._e2_safe).all():
+            diverged = np.zeros(N, dtype=bool)
+            any_diverged = False
+        else:
+            diverged, x_post, error_sq = self._divergence(err, x_post, state)
+            any_diverged = bool(diverged.any())
+        info = self._info_at(flat, k, F)
+        info["x_hat"] = x_post
+        info["error_sq"] = error_sq
         info["K"] = K
         info["diverged"] = diverged
-        rewards = -info["error_sq"] / info["mse_ref"]
-        rewards = np.where(diverged, -self.divergence_penalty * (self.horizon - k), rewards)
-        self.k = k + 1
-        truncated = (self.k >= self.horizon) & ~diverged
-        self.x_prior = x_post @ self.A.T + ep.u[r, k] @ self.B.T
-        live = np.flatnonzero(~(diverged | truncated))
-        if len(live):
-            self._push_frames(live)
+        rewards = -error_sq / info["mse_ref"]
+        if any_diverged:
+            rewards = np.where(diverged, -self.divergence_penalty * (T - k), rewards)
+        self.k = k1 = k + 1
+        truncated = k1 >= T
+        if any_diverged:
+            truncated &= ~diverged
+        done = diverged | truncated
+        if not done.any():
+            self.x_prior, self.innov, r = self._advance(flat + 1, x_post)
+            self._obs = self._frames_to_obs(r, self._obs)
+        else:
+            live = np.flatnonzero(~done)
+            if len(live):
+                nxt = self._advance(flat[live] + 1, x_post[live])
+                self.x_prior[live], self.innov[live], r = nxt
+                self._obs[live] = self._frames_to_obs(r, self._obs[live])
         return rewards, diverged, truncated, info
+
+    def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+        """:meth:`step` of a one-row core: one action (n * p,), Python scalars, info of the step."""
+        a = self._check1(action)
+        k = self._k1
+        n, p = self.n, self.p
+        K = self.gain_unit * np.minimum(np.maximum(a, -1.0), 1.0).reshape(n, p)
+        if self.residual:
+            K = K + self._s_K[k]
+        x_post = self._s_xp + K.dot(self._s_in)
+        info = self._info1(k)
+        state = info["state"]
+        err = state - x_post
+        error_sq = err.dot(err)
+        diverged = False
+        if not error_sq <= self._e2_safe:
+            flags, x_posts, errors = self._divergence(err[None], x_post[None], state[None])
+            diverged, x_post, error_sq = bool(flags[0]), x_posts[0], errors[0]
+        info["x_hat"] = x_post
+        info["error_sq"] = error_sq = float(error_sq)
+        info["K"] = K
+        info["diverged"] = diverged
+        k1 = self._k1 = k + 1
+        self.k[0] = k1
+        if diverged:
+            penalty = -self.divergence_penalty * (self.horizon - k)
+            return self._s_obs.copy(), penalty, True, False, info
+        reward = -error_sq / info["mse_ref"]
+        if k1 >= self.horizon:
+            return self._s_obs.copy(), reward, False, True, info
+        if self._L_pat is not None:
+            r = self._s_c[k1] + self._L_pat[self._s_pat[k1]].dot(x_post)
+        else:
+            r = self._advance(np.array([k1]), x_post[None])[2][0]
+        self._s_xp = r[:n]
+        self._s_in = r[n : n + p]
+        obs = self._s_obs = self._frames_to_obs(r, self._s_obs)
+        return obs.copy(), reward, False, False, info

@@ -243,9 +243,7 @@ class EstimationProblem:
             return out
         scan, J0, JB, Keff, x0 = plan
         x_post0 = x0 @ J0.T + y[:, 0] @ Keff[0].T
-        e = np.einsum("tij,ntj->nti", JB, u[:, :-1]) + np.einsum(
-            "tij,ntj->nti", Keff[1:], y[:, 1:]
-        )
+        e = np.einsum("tij,ntj->nti", JB, u[:, :-1]) + np.einsum("tij,ntj->nti", Keff[1:], y[:, 1:])
         return scan(x_post0, e)
 
     def _reference_plan(self, mask: NDArray[np.bool_], G: int) -> Any:
