@@ -57,9 +57,7 @@ def as_finite_array(name: str, value: ArrayLike) -> FloatArray:
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
-        raise DimensionError(
-            f"{name} must be a real numeric array; got {describe(value)}"
-        ) from exc
+        raise DimensionError(f"{name} must be a real numeric array; got {describe(value)}") from exc
     if not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must contain only finite values; got {arr.tolist()!r}")
     return arr
@@ -95,9 +93,7 @@ def as_matrix(
     for axis, want in enumerate(shape):
         if want is not None and arr.shape[axis] != want:
             expect = tuple("any" if s is None else s for s in shape)
-            raise DimensionError(
-                f"{name} must have shape {expect}; got shape {arr.shape}"
-            )
+            raise DimensionError(f"{name} must have shape {expect}; got shape {arr.shape}")
     return arr
 
 
@@ -158,16 +154,12 @@ def as_covariance(
     scale = max(1.0, float(np.max(np.abs(arr))))
     asym = float(np.max(np.abs(arr - arr.T)))
     if asym > SYMMETRY_RTOL * scale:
-        raise ValueError(
-            f"{name} must be symmetric; got max |{name} - {name}.T| = {asym:.3g}"
-        )
+        raise ValueError(f"{name} must be symmetric; got max |{name} - {name}.T| = {asym:.3g}")
     arr = 0.5 * (arr + arr.T)
     eig = np.linalg.eigvalsh(arr)
     tol = PSD_RTOL * max(1.0, float(np.max(np.abs(eig))))
     if definite and eig[0] <= tol:
-        raise ValueError(
-            f"{name} must be positive definite; got smallest eigenvalue {eig[0]:.3g}"
-        )
+        raise ValueError(f"{name} must be positive definite; got smallest eigenvalue {eig[0]:.3g}")
     if eig[0] < -tol:
         raise ValueError(
             f"{name} must be positive semidefinite; got smallest eigenvalue {eig[0]:.3g}"
@@ -184,7 +176,9 @@ def as_positive_int(name: str, value: Any, minimum: int = 1) -> int:
     return int(value)
 
 
-def check_no_extra_kwargs(func_name: str, kwargs: dict[str, Any], allowed: Sequence[str] = ()) -> None:
+def check_no_extra_kwargs(
+    func_name: str, kwargs: dict[str, Any], allowed: Sequence[str] = ()
+) -> None:
     """Raise ``TypeError`` for unknown keyword arguments, python-control style."""
     extra = sorted(set(kwargs) - set(allowed))
     if extra:

@@ -41,7 +41,9 @@ class Estimator(Protocol):
     def reset(self) -> None:
         """Return to the initial condition ``x_hat[0|-1]``."""
 
-    def step(self, y: ArrayLike, u: ArrayLike | None = None, mask: ArrayLike | None = None) -> NDArray[np.float64]:
+    def step(
+        self, y: ArrayLike, u: ArrayLike | None = None, mask: ArrayLike | None = None
+    ) -> NDArray[np.float64]:
         """Process one sample and return ``x_hat[k|k]``, shape ``(n,)``."""
         ...
 
@@ -101,7 +103,9 @@ def as_episode_batch(
     else:
         u_arr = as_finite_array("us", us)
         if u_arr.shape not in ((T, m), (N, T, m)):
-            raise DimensionError(f"us must have shape {(T, m)} or {(N, T, m)}; got shape {u_arr.shape}")
+            raise DimensionError(
+                f"us must have shape {(T, m)} or {(N, T, m)}; got shape {u_arr.shape}"
+            )
         u_arr = np.broadcast_to(u_arr, (N, T, m))
     # Unsampled channels may hold anything (even NaN); only sampled ones must be finite.
     y_arr = np.where(mask_arr, y_arr, 0.0)

@@ -56,7 +56,9 @@ def _undocumented(obj) -> list[str]:
     return missing
 
 
-@pytest.mark.parametrize(("qualname", "obj"), list(_public_callables()), ids=lambda v: v if isinstance(v, str) else "")
+@pytest.mark.parametrize(
+    ("qualname", "obj"), list(_public_callables()), ids=lambda v: v if isinstance(v, str) else ""
+)
 def test_parameters_are_documented(qualname: str, obj) -> None:
     assert inspect.getdoc(obj), f"{qualname} has no docstring"
     assert _undocumented(obj) == [], f"{qualname} does not document {_undocumented(obj)}"

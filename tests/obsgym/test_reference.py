@@ -25,7 +25,9 @@ def test_which_estimators_apply(name: str) -> None:
 
 
 @pytest.mark.parametrize("name", ["lti", "multirate", "robust"])
-def test_every_estimator_runs_and_none_beats_the_kalman_filter_under_gaussian_noise(name: str) -> None:
+def test_every_estimator_runs_and_none_beats_the_kalman_filter_under_gaussian_noise(
+    name: str,
+) -> None:
     sc = scenarios.get(name)
     ep = sc.generate(np.random.default_rng(0), n_episodes=40)
     mse = {}
