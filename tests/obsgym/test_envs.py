@@ -201,3 +201,41 @@ def test_estimate_env_scores_the_decoded_action(env_id: str, make_env) -> None:
     np.testing.assert_allclose(info["x_hat"], clipped, rtol=1e-6)
     err = info["state"] - info["x_hat"]
     assert reward == pytest.approx(-(err @ err) / info["mse_ref"], rel=1e-12)
+
+
+@pytest.mark.parametrize("env_id", ["obsgym/LTIEstimate-v0", "obsgym/MultirateGain-v0"])
+def test_reference_in_obs_and_residual_actions(env_id: str, make_env) -> None:
+    """Residual learning: the reference estimate is observed, a zero action reproduces it."""
+    env = make_env(env_id, reference_in_obs=True, residual=True)
+    obs, info = env.reset(seed=1)
+    core = env.unwrapped.core
+    n = core.n
+    np.testing.assert_allclose(obs[-n:], info["x_hat_ref"] / core.x_scale, rtol=1e-6)
+    plain = make_env(env_id)
+    assert env.observation_space.shape[0] == plain.observation_space.shape[0] + n
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    for _ in range(20):
+        _, _, _, _, info = env.step(zero)
+        np.testing.assert_allclose(info["x_hat"], info["x_hat_ref"], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "names"),
+    [
+        ("obsgym/OutlierGain-v0", {"mcv", "robust_chi2"}),
+        ("obsgym/MultirateEstimate-v0", {"multirate_lmi"}),
+    ],
+)
+def test_envs_expose_their_baselines(env_id: str, names: set[str], make_env) -> None:
+    assert names <= set(make_env(env_id).unwrapped.baselines())
+
+
+def test_history_window_holds_past_frames_newest_first(make_env) -> None:
+    env = make_env("obsgym/LTIEstimate-v0", history=3)
+    obs0, _ = env.reset(seed=0)
+    obs1, *_ = env.step(env.action_space.sample())
+    obs2, *_ = env.step(env.action_space.sample())
+    f = env.unwrapped.core.frame_size
+    np.testing.assert_array_equal(obs1[f : 2 * f], obs0[:f])
+    np.testing.assert_array_equal(obs2[2 * f : 3 * f], obs0[:f])
+    assert np.all(obs0[f:] == 0.0)  # steps before 0 are zeros
