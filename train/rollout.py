@@ -46,8 +46,8 @@ class EpisodeRecorder(VecEnvWrapper):
     """Records the first episode of every sub-env of a :class:`~train.vec_env.NativeVecEnv`.
 
     Wrap the native env directly (rewards are then the env's own). After
-    the rollout, :meth:`result` returns the arrays of shape ``(N, T, ...)``;
-    steps after an episode's end hold NaN (False for flags).
+    the rollout, :meth:`result` returns the arrays of shape ``(N, T, ...)``
+    (``T`` the horizon); steps after an episode's end hold NaN (False for flags).
     """
 
     def __init__(self, venv: VecEnv) -> None:
@@ -81,17 +81,23 @@ class EpisodeRecorder(VecEnvWrapper):
         """Arrays ``(N, T, ...)`` of the recorded steps plus ``length`` (N,) and ``diverged`` (N,)."""
         if not self._steps:
             raise RuntimeError("nothing recorded: run episodes first")
-        active = np.stack([s["active"] for s in self._steps], axis=1)  # (N, T)
+        # Pad to the horizon (every episode ended early when all of them diverged).
+        T = max(int(self.native.venv.unwrapped.core.horizon), len(self._steps))
+        pad = T - len(self._steps)
+        steps = self._steps + [
+            {key: np.zeros_like(val) for key, val in self._steps[-1].items()} for _ in range(pad)
+        ]
+        active = np.stack([s["active"] for s in steps], axis=1)  # (N, T)
         out: dict[str, NDArray[Any]] = {}
         for key in (*RECORDED, "reward"):
-            arr = np.stack([s[key] for s in self._steps], axis=1)
+            arr = np.stack([s[key] for s in steps], axis=1)
             if arr.dtype == bool:
                 arr = arr & active.reshape(active.shape + (1,) * (arr.ndim - 2))
             else:
                 arr = np.where(active.reshape(active.shape + (1,) * (arr.ndim - 2)), arr, np.nan)
             out[key] = arr
         out["length"] = active.sum(axis=1)
-        out["diverged"] = np.any(np.stack([s["diverged"] & s["active"] for s in self._steps], axis=1), axis=1)
+        out["diverged"] = np.any(np.stack([s["diverged"] & s["active"] for s in steps], axis=1), axis=1)
         return out
 
 
