@@ -388,7 +388,7 @@ def block_size(N: int, n: int) -> int:
     single env), the plain loop (1) for a wide batch.
     """
     b = 32
-    while b > 1 and N * n * n * b * b > 4096:
+    while b > 1 and N * n * n * b * b > 16384:
         b //= 2
     return b if b >= 4 else 1
 
@@ -484,22 +484,20 @@ class AffineScan:
         E[:, : T - 1] = e
         if self.constant:
             local = (E.reshape(N * nb, bn) @ self.Gamma).reshape(N, nb, bn + n)
-            end_map = self.Psi[:, bn:]
-            starts = np.empty((N, nb, n))
-            xk = x0
-            for j in range(nb):
-                starts[:, j] = xk
-                xk = xk @ end_map + local[:, j, bn:]
-            X = (starts.reshape(N * nb, n) @ self.Psi[:, :bn]).reshape(N, nb, bn)
+            end_map, ends = self.Psi[:, bn:], local[:, :, bn:].transpose(1, 0, 2)
+            starts = [x0]
+            for j in range(nb - 1):
+                starts.append(np.dot(starts[-1], end_map) + ends[j])
+            X = (np.stack(starts, axis=1).reshape(N * nb, n) @ self.Psi[:, :bn]).reshape(N, nb, bn)
             X += local[:, :, :bn]
         else:
             local = np.matmul(E.reshape(N, nb, bn).transpose(1, 0, 2), self.Gamma)  # (nb, N, .)
-            starts = np.empty((nb, N, n))
-            xk = x0
-            for j in range(nb):
-                starts[j] = xk
-                xk = xk @ self.Psi[j, :, bn:] + local[j, :, bn:]
-            X = (np.matmul(starts, self.Psi[:, :, :bn]) + local[:, :, :bn]).transpose(1, 0, 2)
+            end_maps, ends = self.Psi[:, :, bn:], local[:, :, bn:]
+            starts = [x0]
+            for j in range(nb - 1):
+                starts.append(np.dot(starts[-1], end_maps[j]) + ends[j])
+            X = np.matmul(np.stack(starts), self.Psi[:, :, :bn]) + local[:, :, :bn]
+            X = X.transpose(1, 0, 2)
         return np.ascontiguousarray(X.reshape(N, nb * b, n)[:, :T])
 
 

@@ -13,6 +13,7 @@ Episode ``i`` only ever draws from generator ``rngs[i]`` (see
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -144,23 +145,40 @@ class _CoreBase:
         self._k1 = 0
 
     def _action_checks(self) -> None:
-        """Shape and dtypes of the fast path of :meth:`_check1`."""
+        """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
+
+        Array bounds (rather than Python floats) spare ``np.maximum`` its scalar
+        conversions; the clipped values are the same.
+        """
         self._act_shape = (self.act_dim,)
+        d = self.act_dim
+        self._box = {
+            char: (np.full(d, -1.0, dtype=char), np.full(d, 1.0, dtype=char)) for char in "fd"
+        }
 
-    def _check1(self, action: Any) -> NDArray[np.floating[Any]]:
-        """:func:`check_action` for one action, without a copy for float32/float64 arrays.
+    def _action1(self, action: Any) -> NDArray[np.floating[Any]]:
+        """One action validated by :func:`check_action` and clipped to the box.
 
-        Clipping and scaling a float32 action give the same float64 values as
-        converting it first. Anything else takes the general path (which raises).
+        Fast path for float32/float64 arrays, without copies: a sum of floats is
+        finite only if every term is (a finite sum can still overflow: then the
+        general check decides), so no NaN or infinity gets through, and an
+        action inside the box (what SB3 sends) needs no clipping. Clipping and
+        scaling a float32 action give the same float64 values as converting it
+        first. Anything else takes the general path (which raises).
         """
         if (
             type(action) is np.ndarray
             and action.shape == self._act_shape
-            and action.dtype in _FAST_DTYPES
-            and np.isfinite(action).all()
+            and action.dtype.char in "fd"
         ):
-            return action
-        return check_action(action, self._act_shape)
+            values = action.tolist()
+            if math.isfinite(sum(values)):
+                if -1.0 <= min(values) and max(values) <= 1.0:
+                    return action
+                lo, hi = self._box[action.dtype.char]
+                return np.minimum(np.maximum(action, lo), hi)
+        lo, hi = self._box["d"]
+        return np.minimum(np.maximum(check_action(action, self._act_shape), lo), hi)
 
     @property
     def extra_size(self) -> int:
@@ -249,27 +267,32 @@ class _CoreBase:
         """Views of row 0's tables for :meth:`step1` (after every reset of a one-row core)."""
         n, p, T = self.n, self.p, self.horizon
         assert self.refs is not None and self.num_envs == 1
-        F, Bm = self._info_f[0], self._info_b[0]
+        F = self._s_F = self._info_f[0]
+        self._s_B = self._info_b[0]
         self._s_x = F[:, :n]
         self._s_ref = F[:, n : 2 * n]
         self._s_mse = self.refs.mse[0].tolist()
-        self._s_dist = F[:, self._o_dist : self._o_K]
         self._s_K = F[:, self._o_K :].reshape(T, n, p)
-        self._s_mask = Bm[:, :p]
-        self._s_out = Bm[:, p:]
         self._k1 = 0
 
     def _info1(self, k: int) -> dict[str, Any]:
-        """Info of step ``k`` of a one-row core (copies; Python scalars)."""
+        """Info of step ``k`` of a one-row core (Python scalars; arrays are fresh).
+
+        One copy of the packed row, sliced: the arrays share no memory with the
+        core or with other steps' info.
+        """
+        row = self._s_F[k].copy()
+        flags = self._s_B[k].copy()
+        n, p = self.n, self.p
         return {
             "k": k,
-            "state": self._s_x[k].copy(),
-            "x_hat_ref": self._s_ref[k].copy(),
+            "state": row[:n],
+            "x_hat_ref": row[n : 2 * n],
             "mse_ref": self._s_mse[k],
-            "mask": self._s_mask[k].copy(),
-            "outlier": self._s_out[k].copy(),
-            "disturbance": self._s_dist[k].copy(),
-            "K_ref": self._s_K[k].copy(),
+            "mask": flags[:p],
+            "outlier": flags[p:],
+            "disturbance": row[self._o_dist : self._o_K],
+            "K_ref": row[self._o_K :].reshape(n, p),
         }
 
     def reset1(self, rng: np.random.Generator) -> None:
@@ -285,7 +308,6 @@ class _CoreBase:
 
 
 _ROW0 = np.zeros(1, dtype=np.int64)
-_FAST_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 class EstimateCore(_CoreBase):
@@ -380,9 +402,8 @@ class EstimateCore(_CoreBase):
 
     def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-row core: one action (n,), Python scalars, info of the step."""
-        a = self._check1(action)
         k = self._k1
-        x_hat = np.minimum(np.maximum(a, -1.0), 1.0) * self.action_unit
+        x_hat = self._action1(action) * self.action_unit
         if self.residual:
             x_hat = x_hat + self._s_ref[k]
         info = self._info1(k)
@@ -440,6 +461,7 @@ class GainCore(_CoreBase):
         L[n + p : n + 2 * p] = -CA / self.y_scale[:, None]
         L[n + 3 * p : 2 * n + 3 * p] = self.A / self.x_scale[:, None]
         self._L_T = np.ascontiguousarray(L.T)
+        self._obs_box = (np.full(R - n - p, -OBS_BOUND), np.full(R - n - p, OBS_BOUND))
         # Per mask pattern (bit j = channel j sampled) for the one-row path.
         if p <= 8:
             bits = (np.arange(2**p)[:, None] >> np.arange(p)) & 1
@@ -484,7 +506,8 @@ class GainCore(_CoreBase):
         """Observation(s) from ``r`` (..., R) and the previous observation(s) (history > 1)."""
         n, p, f, H = self.n, self.p, self.frame_size, self.history
         if H == 1:
-            obs = r[..., n + p :].astype(np.float32)
+            lo, hi = self._obs_box
+            return np.minimum(np.maximum(r[..., n + p :], lo), hi).astype(np.float32)
         else:
             obs = np.zeros((*r.shape[:-1], self.obs_dim), dtype=np.float32)
             obs[..., :f] = r[..., n + p : n + p + f]
@@ -624,10 +647,9 @@ class GainCore(_CoreBase):
 
     def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-row core: one action (n * p,), Python scalars, info of the step."""
-        a = self._check1(action)
+        K = self.gain_unit * self._action1(action).reshape(self.n, self.p)
         k = self._k1
         n, p = self.n, self.p
-        K = self.gain_unit * np.minimum(np.maximum(a, -1.0), 1.0).reshape(n, p)
         if self.residual:
             K = K + self._s_K[k]
         x_post = self._s_xp + K.dot(self._s_in)
@@ -657,5 +679,10 @@ class GainCore(_CoreBase):
             r = self._advance(np.array([k1]), x_post[None])[2][0]
         self._s_xp = r[:n]
         self._s_in = r[n : n + p]
-        obs = self._s_obs = self._frames_to_obs(r, self._s_obs)
+        if self.history == 1:
+            lo, hi = self._obs_box
+            obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
+        else:
+            obs = self._frames_to_obs(r, self._s_obs)
+        self._s_obs = obs
         return obs.copy(), reward, False, False, info
