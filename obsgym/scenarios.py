@@ -282,17 +282,37 @@ def _draws(
     w = scenario.process_noise.sample(rng, (N, T, plant.q))
     v = scenario.measurement_noise.sample(rng, (N, T, plant.r))
     r = np.stack([scenario.excitation.sample(rng, (1, T, plant.m), start=int(s))[0] for s in start])
-    mask = np.stack([scenario.sensing.masks(T, rng=rng, start=int(s)) for s in start])
+    sensing = scenario.sensing
+    if sensing.has_dropout:
+        mask = np.stack([sensing.masks(T, rng=rng, start=int(s)) for s in start])
+    else:  # no draw: the masks of a start time are computed once
+        mask = np.stack([_scheduled_masks(sensing, T, int(s)) for s in start])
     return z0, w, v, r, mask, start.astype(np.int64)
+
+
+_MASKS: dict[tuple[int, int, int], tuple[SensingSchedule, NDArray[np.bool_]]] = {}
+
+
+def _scheduled_masks(sensing: SensingSchedule, T: int, start: int) -> NDArray[np.bool_]:
+    """``sensing.masks(T, start=start)`` of a schedule without dropout (cached, read-only)."""
+    key = (id(sensing), T, start)
+    hit = _MASKS.get(key)
+    if hit is None or hit[0] is not sensing:
+        if len(_MASKS) >= 4096:
+            _MASKS.clear()
+        masks = sensing.masks(T, start=start)
+        masks.setflags(write=False)
+        hit = _MASKS[key] = (sensing, masks)
+    return hit[1]
 
 
 def _generate(scenario: Scenario, rngs: list[np.random.Generator], N: int, T: int) -> Episode:
     plant = scenario.plant
     if len(rngs) == 1:
-        parts = [_draws(scenario, rngs[0], N, T)]
+        z0, w_unit, v_unit, r, mask, start = _draws(scenario, rngs[0], N, T)
     else:
         parts = [_draws(scenario, g, 1, T) for g in rngs]
-    z0, w_unit, v_unit, r, mask, start = (np.concatenate(a, axis=0) for a in zip(*parts))
+        z0, w_unit, v_unit, r, mask, start = (np.concatenate(a, axis=0) for a in zip(*parts))
 
     sqrt_P0, sqrt_Q, sqrt_R = _noise_roots(plant)
     x0 = plant.x0_mean + z0 @ sqrt_P0.T
@@ -358,7 +378,7 @@ def simulate(
     N, T, _ = r.shape
     # Everything that does not depend on x is one matmul over the whole episode.
     drive = r @ plant.B.T + w @ plant.G.T  # (N, T, n)
-    scan = AffineScan.cached(plant.A_cl, T, block_size(N, plant.n))
+    scan = AffineScan.cached(plant.A_cl, T, block_size(N, plant.n, T))
     x = scan(np.asarray(x0, dtype=np.float64), drive[:, : T - 1])
     u = r if plant.F is None else r - x @ plant.F.T
     return x, u
@@ -380,15 +400,17 @@ def _noise_roots(plant: Plant) -> tuple[FloatArray, FloatArray, FloatArray]:
     return hit[1], hit[2], hit[3]
 
 
-def block_size(N: int, n: int) -> int:
-    """Steps per block for :class:`AffineScan` of ``N`` sequences of ``n`` states.
+def block_size(N: int, n: int, T: int) -> int:
+    """Steps per block for :class:`AffineScan` of ``N`` sequences of ``n`` states, ``T`` steps.
 
-    A block trades ``b`` Python-level steps for one matmul whose cost grows as
-    ``N n^2 b^2``: long blocks pay off for a single episode (``reset`` of a
-    single env), the plain loop (1) for a wide batch.
+    A block trades ``b`` Python-level steps for one matmul of ``N T b n^2``
+    multiply-adds: long blocks pay off for a single episode (``reset`` of a
+    single env), the plain loop (1) for a wide batch. The matmul is also kept
+    below the size at which OpenBLAS goes multi-threaded: waking its threads
+    costs milliseconds on a busy machine.
     """
     b = 32
-    while b > 1 and N * n * n * b * b > 16384:
+    while b > 1 and (N * n * n * b * b > 16384 or N * T * b * n * n > 131072):
         b //= 2
     return b if b >= 4 else 1
 

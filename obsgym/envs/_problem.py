@@ -249,7 +249,7 @@ class EstimationProblem:
     def _reference_plan(self, mask: NDArray[np.bool_], G: int) -> Any:
         runner = self.reference_runner
         T, n = mask.shape[0], self.n
-        b = _scenarios.block_size(G, n)
+        b = _scenarios.block_size(G, n, T)
         key = np.packbits(mask).tobytes() + bytes(f"{mask.shape}/{b}", "ascii")
         hit = self._plans.get(key)
         if hit is not None:

@@ -12,6 +12,15 @@ default) or ``SAME_STEP`` (what Stable-Baselines3 expects; the final observation
 and info then go to ``info["final_obs"]`` / ``info["final_info"]`` with the
 masks ``info["_final_obs"]`` / ``info["_final_info"]``), chosen with the
 ``autoreset_mode`` argument.
+
+``info`` is batched like Gymnasium's ``SyncVectorEnv`` builds it: one array per
+key and a ``_key`` mask saying which sub-envs have it. With ``NEXT_STEP`` a
+sub-env that resets reports its reset info (the step-only keys ``x_hat``,
+``error_sq``, ... are zero there and masked out), exactly as the sync env does.
+With ``SAME_STEP`` the top-level ``info`` keeps the step just taken for every
+sub-env (the sync env puts the reset info of the new episode there) and
+``final_obs`` is one ``(num_envs, obs_dim)`` array (rows valid where
+``_final_obs``) instead of an object array.
 """
 
 from __future__ import annotations
@@ -73,6 +82,8 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             seeding.np_random()[0] for _ in range(self.num_envs)
         ]
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
+        self._all = np.ones(self.num_envs, dtype=bool)
+        self._all.setflags(write=False)
         self._reset_called = False
 
     @property
@@ -103,7 +114,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self.core.reset_rows(self.core.rows, self._rngs)
         self._needs_reset[:] = False
         self._reset_called = True
-        return self.core.observe(), self.core.info()
+        return self.core.observe(), self._masked(self.core.info())
 
     def step(
         self, actions: Any
@@ -116,28 +127,73 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
     ]:
         if not self._reset_called:
             raise RuntimeError("reset() must be called before step()")
-        a = check_action(actions, (self.num_envs, self.core.act_dim))
+        a = self._check(actions)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._needs_reset.any():
             return self._next_step_reset(a)
         rewards, terminated, truncated, info = self.core.step(a)
         done = terminated | truncated
-        if not done.any():
-            return self.core.observe(), rewards, terminated, truncated, info
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._needs_reset = done
-            return self.core.observe(), rewards, terminated, truncated, info
+        if not done.any() or self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+                self._needs_reset = done
+            return self.core.observe(), rewards, terminated, truncated, self._masked(info)
+        # SAME_STEP: the last step of the ended rows also goes to final_obs /
+        # final_info, and they start over at once (``info`` keeps describing the
+        # step just taken, for every row).
         rows = np.flatnonzero(done)
+        final_info = self._masked(dict(info), done)
+        info = self._masked(info)
         info["final_obs"] = self.core.observe()
         info["_final_obs"] = done
-        info["final_info"] = {
-            key: val for key, val in info.items() if not key.startswith(("final", "_final"))
-        }
+        info["final_info"] = final_info
         info["_final_info"] = done
         self.core.reset_rows(rows, [self._rngs[i] for i in rows])
         return self.core.observe(), rewards, terminated, truncated, info
 
+    def _check(self, actions: Any) -> NDArray[np.floating[Any]]:
+        """:func:`check_action` without a copy for finite float32/float64 arrays."""
+        shape = (self.num_envs, self.core.act_dim)
+        if (
+            type(actions) is np.ndarray
+            and actions.shape == shape
+            and actions.dtype.char in "fd"
+            and np.isfinite(actions).all()
+        ):
+            return actions
+        return check_action(actions, shape)
+
+    def _masked(
+        self, info: dict[str, Any], mask: NDArray[np.bool_] | None = None
+    ) -> dict[str, Any]:
+        """Add Gymnasium's ``_key`` masks (which sub-envs have ``key``) to a batched info."""
+        if mask is None:
+            mask = self._all
+        for key in list(info):
+            info["_" + key] = mask
+        return info
+
+    def _with_reset_info(self, info: dict[str, Any], rows: NDArray[np.int64]) -> dict[str, Any]:
+        """``info`` with ``rows`` replaced by their reset info, as Gymnasium's sync env does.
+
+        Keys that only a step has (``x_hat``, ``error_sq``, ...) are zero on
+        ``rows`` and their ``_key`` mask is False there. Arrays are new, so the
+        caller's ``info`` (the final info) is left as it was.
+        """
+        reset = self.core.info_rows(rows)
+        stepped = np.ones(self.num_envs, dtype=bool)
+        stepped[rows] = False
+        out: dict[str, Any] = {}
+        for key, val in info.items():
+            new = val.copy()
+            if key in reset:
+                new[rows] = reset[key]
+                out[key], out["_" + key] = new, self._all
+            else:
+                new[rows] = 0
+                out[key], out["_" + key] = new, stepped
+        return out
+
     def _next_step_reset(
-        self, a: NDArray[np.float64]
+        self, a: NDArray[np.floating[Any]]
     ) -> tuple[
         NDArray[np.float32],
         NDArray[np.float64],
@@ -147,19 +203,18 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
     ]:
         """NEXT_STEP: rows that ended last step reset (action ignored), the others step."""
         reset_rows = np.flatnonzero(self._needs_reset)
-        if len(reset_rows) == self.num_envs:
+        N = self.num_envs
+        if len(reset_rows) == N:
             self.core.reset_rows(reset_rows, self._rngs)
             self._needs_reset[:] = False
-            zeros = np.zeros(self.num_envs)
-            no = np.zeros(self.num_envs, dtype=bool)
-            return self.core.observe(), zeros, no, no.copy(), self.core.info()
+            no = np.zeros(N, dtype=bool)
+            return self.core.observe(), np.zeros(N), no, no.copy(), self._masked(self.core.info())
         # Mixed: step everyone (rows that ended step on valid indices of their old
         # episode, and the result is discarded), then reset the rows that ended.
         self.core.k[reset_rows] = 0
         rewards, terminated, truncated, info = self.core.step(a)
         self.core.reset_rows(reset_rows, [self._rngs[i] for i in reset_rows])
-        for key, val in self.core.info().items():
-            info[key][reset_rows] = val[reset_rows]
+        info = self._with_reset_info(info, reset_rows)
         rewards[reset_rows] = 0.0
         terminated[reset_rows] = False
         truncated[reset_rows] = False
