@@ -241,9 +241,9 @@ class EstimationProblem:
         if plan is None:
             out: FloatArray = self.reference_runner.filter(y, u, mask[None])
             return out
-        scan, J0, JB, Keff, x0 = plan
-        x_post0 = x0 @ J0.T + y[:, 0] @ Keff[0].T
-        e = np.einsum("tij,ntj->nti", JB, u[:, :-1]) + np.einsum("tij,ntj->nti", Keff[1:], y[:, 1:])
+        scan, J0, JB_T, K_T, x0 = plan
+        x_post0 = x0 @ J0.T + y[:, 0] @ K_T[0]
+        e = _apply_per_step(JB_T, u[:, :-1]) + _apply_per_step(K_T[1:], y[:, 1:])
         return scan(x_post0, e)
 
     def _reference_plan(self, mask: NDArray[np.bool_], G: int) -> Any:
@@ -264,11 +264,28 @@ class EstimationProblem:
         A, B, C = runner.A, runner.B, runner.C
         J = np.eye(n) - Keff @ C  # (T, n, n)
         scan = _scenarios.AffineScan(J[1:] @ A, T, b)
-        plan = (scan, J[0], J[1:] @ B, Keff, np.asarray(runner.x0, dtype=np.float64)[None])
+        swap = lambda M: np.ascontiguousarray(np.swapaxes(M, 1, 2))  # noqa: E731
+        x0 = np.asarray(runner.x0, dtype=np.float64)[None]
+        plan = (scan, J[0], swap(J[1:] @ B), swap(Keff), x0)
         if len(self._plans) >= 32:
             self._plans.pop(next(iter(self._plans)))
         self._plans[key] = plan
         return plan
+
+
+def _apply_per_step(M_T: FloatArray, v: FloatArray) -> FloatArray:
+    """``out[i, t] = M[t] @ v[i, t]`` for ``M_T = M^T`` (T, k, n) and ``v`` (N, T, k).
+
+    One small matmul per step over the batch (time-major), or for a few
+    episodes a sum of ``k`` broadcast products; ``einsum`` is many times slower.
+    """
+    if v.shape[0] >= 8 or M_T.shape[1] > 4:
+        out: FloatArray = np.matmul(v.transpose(1, 0, 2), M_T).transpose(1, 0, 2)
+        return out
+    out = v[..., 0, None] * M_T[:, 0]
+    for j in range(1, M_T.shape[1]):
+        out += v[..., j, None] * M_T[:, j]
+    return out
 
 
 def _mask_groups(masks: NDArray[np.bool_]) -> list[NDArray[np.int64]]:
