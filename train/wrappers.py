@@ -11,7 +11,13 @@ entry can ask for
 ``reward_transform: {type: scale, value: c}`` ``r -> c r``
 
 or ``normalize: {norm_obs: false, norm_reward: true}`` (SB3's ``VecNormalize``:
-rewards divided by the running standard deviation of the discounted return).
+rewards divided by the running standard deviation of the discounted return,
+which keeps the objective, the MSE, unchanged up to scale).
+
+A Gain env ends a diverged episode with the lump reward
+``-divergence_penalty * (horizon - k)``; the transforms treat it as
+``horizon - k`` steps of ``-divergence_penalty`` each, so compressing the
+rewards never makes diverging cheaper than it was.
 The reports and the evaluation callback read ``info`` (physical units), never
 these rewards.
 """
@@ -50,6 +56,9 @@ class RewardTransform(VecEnvWrapper):
         if not (np.isfinite(value) and value > 0):
             raise CLIError(f"reward_transform value must be a positive number; got {value!r}")
         self.kind, self.value = kind, value
+        core = getattr(getattr(venv.unwrapped, "venv", None), "unwrapped", None)
+        penalty = getattr(getattr(core, "core", None), "divergence_penalty", None)
+        self._penalty: float | None = None if penalty is None else float(penalty)
 
     def transform(self, rewards: np.ndarray) -> np.ndarray:
         r = np.asarray(rewards, dtype=np.float64)
@@ -66,7 +75,16 @@ class RewardTransform(VecEnvWrapper):
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        return obs, self.transform(rewards), dones, infos
+        out = self.transform(rewards)
+        if self._penalty is not None and np.any(dones):
+            # A Gain env ends a diverged episode with one lump penalty
+            # -divergence_penalty * (remaining steps): transform it per remaining step, or a
+            # compressing transform (log, clip) would make diverging cheap.
+            for i in np.flatnonzero(dones):
+                if not infos[i].get("TimeLimit.truncated", False) and rewards[i] < 0:
+                    remaining = -float(rewards[i]) / self._penalty
+                    out[i] = remaining * self.transform(np.array([-self._penalty]))[0]
+        return obs, out, dones, infos
 
 
 def make_reward_transform(venv: VecEnv, spec: Any) -> VecEnv:
