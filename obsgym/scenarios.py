@@ -281,11 +281,19 @@ def _draws(
     z0 = rng.standard_normal((N, plant.n))
     w = scenario.process_noise.sample(rng, (N, T, plant.q))
     v = scenario.measurement_noise.sample(rng, (N, T, plant.r))
-    r = np.stack([scenario.excitation.sample(rng, (1, T, plant.m), start=int(s))[0] for s in start])
     sensing = scenario.sensing
+    if N == 1:  # (the native vector env draws one episode per generator)
+        s0 = int(start[0])
+        r = scenario.excitation.sample(rng, (1, T, plant.m), start=s0)
+        if sensing.has_dropout:
+            mask = sensing.masks(T, rng=rng, start=s0)[None]
+        else:  # no draw: the masks of a start time are computed once
+            mask = _scheduled_masks(sensing, T, s0)[None].copy()
+        return z0, w, v, r, mask, start.astype(np.int64)
+    r = np.stack([scenario.excitation.sample(rng, (1, T, plant.m), start=int(s))[0] for s in start])
     if sensing.has_dropout:
         mask = np.stack([sensing.masks(T, rng=rng, start=int(s)) for s in start])
-    else:  # no draw: the masks of a start time are computed once
+    else:
         mask = np.stack([_scheduled_masks(sensing, T, int(s)) for s in start])
     return z0, w, v, r, mask, start.astype(np.int64)
 
@@ -403,16 +411,18 @@ def _noise_roots(plant: Plant) -> tuple[FloatArray, FloatArray, FloatArray]:
 def block_size(N: int, n: int, T: int) -> int:
     """Steps per block for :class:`AffineScan` of ``N`` sequences of ``n`` states, ``T`` steps.
 
-    A block trades ``b`` Python-level steps for one matmul of ``N T b n^2``
-    multiply-adds: long blocks pay off for a single episode (``reset`` of a
-    single env), the plain loop (1) for a wide batch. The matmul is also kept
-    below the size at which OpenBLAS goes multi-threaded: waking its threads
-    costs milliseconds on a busy machine.
+    A block trades ``b`` Python-level steps for small matmuls whose cost grows
+    with ``N n^2 b``: long blocks pay off for a single episode (``reset`` of a
+    single env) and up to a few dozen, the plain loop (1) for a wide batch
+    (measured: 256 episodes of 3 states). The block matrices are kept below
+    about 4 MB.
     """
-    b = 32
-    while b > 1 and (N * n * n * b * b > 16384 or N * T * b * n * n > 131072):
+    if N * n * n > 1024:
+        return 1
+    b = 32 if N <= 4 else 16
+    while b > 4 and T * n * n * (b + 1) > 2**19:
         b //= 2
-    return b if b >= 4 else 1
+    return b
 
 
 class AffineScan:
@@ -504,23 +514,32 @@ class AffineScan:
         nb, bn = self.nb, b * n
         E = np.zeros((N, nb * b, n))
         E[:, : T - 1] = e
-        if self.constant:
-            local = (E.reshape(N * nb, bn) @ self.Gamma).reshape(N, nb, bn + n)
-            end_map, ends = self.Psi[:, bn:], local[:, :, bn:].transpose(1, 0, 2)
-            starts = [x0]
-            for j in range(nb - 1):
-                starts.append(np.dot(starts[-1], end_map) + ends[j])
-            X = (np.stack(starts, axis=1).reshape(N * nb, n) @ self.Psi[:, :bn]).reshape(N, nb, bn)
-            X += local[:, :, :bn]
+        # Block-local responses, (nb, N, (b+1) n). A few episodes: one product;
+        # more: one (N, bn) x (bn, (b+1) n) product per block (matmul over the
+        # block axis), never one large product, which OpenBLAS would thread.
+        if self.constant and N <= 4:
+            local = (E.reshape(N * nb, bn) @ self.Gamma).reshape(N, nb, bn + n).transpose(1, 0, 2)
         else:
-            local = np.matmul(E.reshape(N, nb, bn).transpose(1, 0, 2), self.Gamma)  # (nb, N, .)
-            end_maps, ends = self.Psi[:, :, bn:], local[:, :, bn:]
-            starts = [x0]
+            local = np.matmul(E.reshape(N, nb, bn).transpose(1, 0, 2), self.Gamma)
+        # Block starts: the only sequential part, nb small steps.
+        starts = np.empty((nb, N, n))
+        starts[0] = x0
+        ends = local[:, :, bn:]
+        if self.constant:
+            end_map = self.Psi[:, bn:]
             for j in range(nb - 1):
-                starts.append(np.dot(starts[-1], end_maps[j]) + ends[j])
-            X = np.matmul(np.stack(starts), self.Psi[:, :, :bn]) + local[:, :, :bn]
-            X = X.transpose(1, 0, 2)
-        return np.ascontiguousarray(X.reshape(N, nb * b, n)[:, :T])
+                np.add(np.dot(starts[j], end_map), ends[j], out=starts[j + 1])
+            if N <= 4:
+                X = (starts.reshape(nb * N, n) @ self.Psi[:, :bn]).reshape(nb, N, bn)
+            else:
+                X = np.matmul(starts, self.Psi[:, :bn])
+        else:
+            end_maps = self.Psi[:, :, bn:]
+            for j in range(nb - 1):
+                np.add(np.dot(starts[j], end_maps[j]), ends[j], out=starts[j + 1])
+            X = np.matmul(starts, self.Psi[:, :, :bn])
+        X += local[:, :, :bn]
+        return np.ascontiguousarray(X.transpose(1, 0, 2).reshape(N, nb * b, n)[:, :T])
 
 
 # --------------------------------------------------------------------------- presets
