@@ -1,0 +1,494 @@
+"""Throughput benchmarks of obsgym, each measured side by side with its yardstick in one run.
+
+``obsgym bench`` (or ``python -m train.bench``) runs, in this order:
+
+``single``
+    ``gym.make`` env of every obsgym id, random actions sampled in advance,
+    reset when an episode ends; steps/s against Gymnasium's ``CartPole-v1``
+    driven the same way. Target: ratio >= 1.
+``vector``
+    The native vector env (``vectorization_mode="vector_entry_point"``) with 256
+    sub-envs against ``gym.make_vec("CartPole-v1", 256,
+    vectorization_mode="vector_entry_point")``. Target: ratio >= 1.
+``kalman``
+    :meth:`baselines.kalman.KalmanFilter.filter` on 256 episodes x 1,000 steps
+    (n = 4, p = 2) against filterpy's ``KalmanFilter`` predict/update loop on
+    the same data (a subset of the episodes: filterpy's cost per sample does not
+    depend on how many there are), time per sample; the estimates must agree
+    (``allclose``). Target: >= 20x.
+``ppo``
+    PPO training throughput (``model.learn``) with the native SB3 path
+    (:class:`train.vec_env.NativeVecEnv`) against SB3's ``DummyVecEnv`` of the
+    same env, 8 sub-envs, ``torch.set_num_threads(1)``, same hyper-parameters.
+    Target: >= 1.3x.
+``memory``
+    Resident memory at ten checkpoints of a 1,000,000-step single-env rollout.
+    Target: flat (growth below 5 MB after the first checkpoint).
+
+Each measurement is repeated (``--repeats``) with the yardstick measured right
+before it, and the median is printed; every ratio line reads ``ratio <value>
+(target <target>: met|NOT met)``. ``--quick`` shrinks every budget so the whole
+run takes seconds (for smoke tests, not for figures). The numbers depend on the
+machine and its load, printed in the header.
+
+Examples
+--------
+``obsgym bench --only single,kalman --ids obsgym/LTIGain-v0`` ;
+``python -m train.bench --quick``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import gc
+import os
+import platform
+import resource
+import statistics
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import obsgym
+
+__all__ = [
+    "BENCHMARKS",
+    "Budget",
+    "kalman_times",
+    "main",
+    "memory_checkpoints",
+    "ppo_rate",
+    "single_env_rate",
+    "vector_env_rate",
+]
+
+BENCHMARKS = ("single", "vector", "kalman", "ppo", "memory")
+
+#: PPO hyper-parameters (the ``default`` entry of ``train/hyperparams/ppo.yml``).
+PPO_KWARGS: dict[str, Any] = {
+    "n_steps": 512,
+    "batch_size": 256,
+    "n_epochs": 10,
+    "gamma": 0.5,
+    "gae_lambda": 0.9,
+    "learning_rate": 3e-4,
+    "ent_coef": 0.0,
+    "policy_kwargs": {"log_std_init": -2.0, "net_arch": [64, 64]},
+}
+
+
+@dataclass(frozen=True)
+class Budget:
+    """Sizes of one run (``--quick`` shrinks them)."""
+
+    single_steps: int = 20_000
+    vector_envs: int = 256
+    vector_steps: int = 1_000
+    kalman_episodes: int = 256
+    kalman_steps: int = 1_000
+    filterpy_episodes: int = 8
+    ppo_envs: int = 8
+    ppo_steps: int = 8_192
+    ppo_n_steps: int = 512
+    memory_steps: int = 1_000_000
+    repeats: int = 3
+
+
+QUICK = Budget(
+    single_steps=1_000,
+    vector_envs=256,
+    vector_steps=40,
+    kalman_episodes=32,
+    kalman_steps=200,
+    filterpy_episodes=1,
+    ppo_envs=8,
+    ppo_steps=512,
+    ppo_n_steps=32,
+    memory_steps=5_000,
+    repeats=1,
+)
+
+
+# ------------------------------------------------------------------------- measurements
+def single_env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
+    """Steps/s of ``gym.make(env_id)`` under random actions, and the mean episode length.
+
+    Actions are sampled before the clock starts; the env is reset when an
+    episode ends (resets are part of the cost).
+    """
+    env = gym.make(env_id)
+    env.action_space.seed(seed)
+    actions = [env.action_space.sample() for _ in range(steps)]
+    env.reset(seed=seed)
+    episodes = 0
+    start = time.perf_counter()
+    for action in actions:
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset()
+            episodes += 1
+    elapsed = time.perf_counter() - start
+    env.close()
+    return steps / elapsed, steps / max(episodes, 1)
+
+
+def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> float:
+    """Env steps/s (``num_envs * steps / time``) of the native vector env under random actions."""
+    venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
+    venv.action_space.seed(seed)
+    actions = [venv.action_space.sample() for _ in range(steps)]
+    venv.reset(seed=seed)
+    start = time.perf_counter()
+    for action in actions:
+        venv.step(action)
+    elapsed = time.perf_counter() - start
+    venv.close()
+    return num_envs * steps / elapsed
+
+
+def _kalman_data(episodes: int, steps: int, seed: int) -> tuple[Any, Any]:
+    from obsgym import plants
+    from obsgym.scenarios import Scenario
+
+    plant = plants.random_observable(n=4, p=2, m=1, seed=seed)
+    scenario = Scenario(plant=plant, horizon=steps, name="bench_kalman")
+    return plant, scenario.generate(np.random.default_rng(seed), n_episodes=episodes)
+
+
+def kalman_times(
+    episodes: int, steps: int, filterpy_episodes: int, seed: int = 0
+) -> tuple[float, float, bool]:
+    """Seconds per sample of obsgym's batch filter and of filterpy's loop; whether they agree.
+
+    obsgym's filter is built fresh (its covariance recursion is part of the
+    time) and runs on all ``episodes``; filterpy's ``predict``/``update`` loop
+    runs on the first ``filterpy_episodes`` of the same data.
+    """
+    from filterpy.kalman import KalmanFilter as FilterpyKalman
+
+    from baselines.kalman import KalmanFilter
+
+    plant, ep = _kalman_data(episodes, steps, seed)
+    start = time.perf_counter()
+    kf = KalmanFilter(
+        plant.A,
+        plant.B,
+        plant.C,
+        plant.Q,
+        plant.measurement_cov,
+        G=plant.G,
+        x0=plant.x0_mean,
+        P0=plant.P0,
+    )
+    x_hat = kf.filter(ep.y, ep.u, ep.mask)
+    ours = (time.perf_counter() - start) / (episodes * steps)
+
+    E = min(filterpy_episodes, episodes)
+    ref = np.empty((E, steps, plant.n))
+    start = time.perf_counter()
+    for i in range(E):
+        fkf = FilterpyKalman(dim_x=plant.n, dim_z=plant.p, dim_u=plant.m)
+        fkf.F, fkf.H, fkf.B = plant.A.copy(), plant.C.copy(), plant.B.copy()
+        fkf.Q, fkf.R = plant.process_cov.copy(), plant.measurement_cov.copy()
+        fkf.x, fkf.P = plant.x0_mean.copy(), plant.P0.copy()
+        for k in range(steps):
+            fkf.update(ep.y[i, k])
+            ref[i, k] = fkf.x
+            fkf.predict(u=ep.u[i, k])
+    theirs = (time.perf_counter() - start) / (E * steps)
+    agree = bool(np.allclose(x_hat[:E], ref, rtol=1e-6, atol=1e-8))
+    return ours, theirs, agree
+
+
+def ppo_rate(
+    env_id: str, native: bool, n_envs: int, total_steps: int, n_steps: int, seed: int = 0
+) -> float:
+    """Steps/s of ``PPO.learn`` on ``n_envs`` sub-envs (native SB3 path or ``DummyVecEnv``).
+
+    Both are wrapped in ``VecMonitor`` as ``obsgym train`` does; torch runs on
+    one thread (restored afterwards).
+    """
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
+
+    from train.vec_env import NativeVecEnv
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        if native:
+            venv: Any = NativeVecEnv(env_id, n_envs, seed=seed)
+        else:
+            venv = DummyVecEnv([lambda: gym.make(env_id) for _ in range(n_envs)])
+            venv.seed(seed)
+        venv = VecMonitor(venv)
+        kwargs = dict(PPO_KWARGS)
+        kwargs["n_steps"] = n_steps
+        kwargs["batch_size"] = min(int(kwargs["batch_size"]), n_steps * n_envs)
+        model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kwargs)
+        start = time.perf_counter()
+        model.learn(total_timesteps=total_steps)
+        elapsed = time.perf_counter() - start
+        venv.close()
+        return model.num_timesteps / elapsed
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _rss_mb() -> float:
+    """Current resident set size in MB (``/proc/self/statm``; peak RSS elsewhere)."""
+    try:
+        with open("/proc/self/statm", encoding="ascii") as fh:
+            pages = int(fh.read().split()[1])
+        return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def memory_checkpoints(
+    env_id: str, steps: int, n_checkpoints: int = 10, seed: int = 0
+) -> list[tuple[int, float]]:
+    """Resident memory (MB) after each tenth of a ``steps``-step single-env rollout.
+
+    Random actions come from one array sampled in advance (uniform in the box).
+    """
+    env = gym.make(env_id)
+    low, high = env.action_space.low, env.action_space.high
+    actions = np.random.default_rng(seed).uniform(low, high, (steps, *low.shape))
+    actions = actions.astype(np.float32)
+    env.reset(seed=seed)
+    every = max(steps // n_checkpoints, 1)
+    out = []
+    gc.collect()
+    for t in range(steps):
+        _, _, terminated, truncated, _ = env.step(actions[t])
+        if terminated or truncated:
+            env.reset()
+        if (t + 1) % every == 0:
+            out.append((t + 1, _rss_mb()))
+    env.close()
+    return out
+
+
+# ----------------------------------------------------------------------------- report
+def _verdict(value: float, target: float) -> str:
+    return "met" if value >= target else "NOT met"
+
+
+def _ratio_line(what: str, ratio: float, target: float, unit: str = "") -> str:
+    return (
+        f"{what}  ratio {ratio:.2f}{unit} (target >= {target:g}{unit}: {_verdict(ratio, target)})"
+    )
+
+
+def _median_pairs(
+    measure: Callable[[], float], yardstick: Callable[[], float], repeats: int
+) -> tuple[float, float, float]:
+    """Medians of ``measure``, ``yardstick`` (measured right before it) and their ratio."""
+    ours, refs, ratios = [], [], []
+    for _ in range(repeats):
+        ref = yardstick()
+        val = measure()
+        ours.append(val)
+        refs.append(ref)
+        ratios.append(val / ref)
+    return statistics.median(ours), statistics.median(refs), statistics.median(ratios)
+
+
+def _header(budget: Budget, quick: bool) -> str:
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    return (
+        f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
+        f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
+        f"repeats {budget.repeats}{' (quick)' if quick else ''}"
+    )
+
+
+def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    steps = budget.single_steps
+    for env_id in ids:
+        lengths: list[float] = []
+
+        def ours(env_id: str = env_id, lengths: list[float] = lengths) -> float:
+            rate, length = single_env_rate(env_id, steps, seed)
+            lengths.append(length)
+            return rate
+
+        rate, ref, ratio = _median_pairs(
+            ours, lambda: single_env_rate("CartPole-v1", steps, seed)[0], budget.repeats
+        )
+        out(
+            _ratio_line(
+                f"[single] {env_id:28s} {rate:10,.0f} steps/s vs CartPole-v1 {ref:10,.0f} steps/s",
+                ratio,
+                1.0,
+            )
+            + f"  mean episode {statistics.median(lengths):.0f} steps"
+        )
+
+
+def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    N, steps = budget.vector_envs, budget.vector_steps
+    for env_id in ids:
+        rate, ref, ratio = _median_pairs(
+            lambda env_id=env_id: vector_env_rate(env_id, N, steps, seed),
+            lambda: vector_env_rate("CartPole-v1", N, steps, seed),
+            budget.repeats,
+        )
+        out(
+            _ratio_line(
+                f"[vector] {env_id:28s} {rate:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} "
+                f"steps/s ({N} envs)",
+                ratio,
+                1.0,
+            )
+        )
+
+
+def run_kalman(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    results = [
+        kalman_times(budget.kalman_episodes, budget.kalman_steps, budget.filterpy_episodes, seed)
+        for _ in range(budget.repeats)
+    ]
+    ours = statistics.median(r[0] for r in results)
+    theirs = statistics.median(r[1] for r in results)
+    ratio = statistics.median(r[1] / r[0] for r in results)
+    agree = all(r[2] for r in results)
+    out(
+        _ratio_line(
+            f"[kalman] KalmanFilter.filter {budget.kalman_episodes} x {budget.kalman_steps} "
+            f"(n=4, p=2) {ours * 1e6:.3f} us/sample vs filterpy {theirs * 1e6:.2f} us/sample",
+            ratio,
+            20.0,
+            "x",
+        )
+        + f"  allclose {agree}"
+    )
+
+
+def run_ppo(env_id: str, budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    args = (budget.ppo_envs, budget.ppo_steps, budget.ppo_n_steps, seed)
+    rate, ref, ratio = _median_pairs(
+        lambda: ppo_rate(env_id, True, *args),
+        lambda: ppo_rate(env_id, False, *args),
+        budget.repeats,
+    )
+    out(
+        _ratio_line(
+            f"[ppo] {env_id} NativeVecEnv {rate:,.0f} steps/s vs DummyVecEnv {ref:,.0f} steps/s "
+            f"({budget.ppo_envs} envs, {budget.ppo_steps} steps)",
+            ratio,
+            1.3,
+            "x",
+        )
+    )
+
+
+def run_memory(env_id: str, budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    points = memory_checkpoints(env_id, budget.memory_steps, seed=seed)
+    first = points[0][1]
+    growth = max(mb for _, mb in points) - first
+    text = ", ".join(f"{t:,}: {mb:.1f}" for t, mb in points)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    verdict = "met" if growth < 5.0 else "NOT met"
+    out(
+        f"[memory] {env_id} {budget.memory_steps:,}-step rollout, RSS MB at steps {text}; "
+        f"growth {growth:.2f} MB after the first checkpoint (target: flat, < 5 MB: {verdict}); "
+        f"process peak RSS {peak:.0f} MB"
+    )
+
+
+# ------------------------------------------------------------------------------- CLI
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="obsgym bench",
+        description=(__doc__ or "").split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument(
+        "--only",
+        default=",".join(BENCHMARKS),
+        help=f"comma-separated benchmarks to run, from {', '.join(BENCHMARKS)} (default: all)",
+    )
+    parser.add_argument(
+        "--ids",
+        nargs="+",
+        default=None,
+        help="obsgym ids of the single and vector benchmarks (default: every registered id)",
+    )
+    parser.add_argument("--quick", action="store_true", help="tiny budgets (seconds in total)")
+    parser.add_argument(
+        "--repeats", type=int, default=None, help="repetitions; the median is printed"
+    )
+    parser.add_argument("--steps", type=int, default=None, help="single-env steps per measurement")
+    parser.add_argument(
+        "--vector-steps", type=int, default=None, help="vector-env steps per measurement"
+    )
+    parser.add_argument("--ppo-env", default="obsgym/LTIGain-v0", help="id of the PPO benchmark")
+    parser.add_argument("--ppo-steps", type=int, default=None, help="PPO timesteps per measurement")
+    parser.add_argument(
+        "--memory-env", default="obsgym/MultirateGain-v0", help="id of the memory benchmark"
+    )
+    parser.add_argument(
+        "--memory-steps", type=int, default=None, help="steps of the memory rollout"
+    )
+    parser.add_argument("--seed", type=int, default=0, help="seed of envs and actions")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the benchmarks selected by ``argv`` (``sys.argv[1:]`` by default); returns 0."""
+    args = build_parser().parse_args(argv)
+    chosen = [name.strip() for name in args.only.split(",") if name.strip()]
+    unknown = [name for name in chosen if name not in BENCHMARKS]
+    if unknown:
+        raise SystemExit(
+            f"--only must name benchmarks among {', '.join(BENCHMARKS)}; got {unknown}"
+        )
+    ids = list(args.ids) if args.ids else list(obsgym.env_ids())
+    bad = [env_id for env_id in ids if env_id not in gym.registry]
+    if bad:
+        raise SystemExit(f"--ids must be registered ids; got {bad}")
+    base = QUICK if args.quick else Budget()
+    changes = {
+        key: val
+        for key, val in (
+            ("repeats", args.repeats),
+            ("single_steps", args.steps),
+            ("vector_steps", args.vector_steps),
+            ("ppo_steps", args.ppo_steps),
+            ("memory_steps", args.memory_steps),
+        )
+        if val is not None
+    }
+    budget = Budget(**{**base.__dict__, **changes})
+    if min(budget.__dict__.values()) < 1:
+        raise SystemExit("--repeats and the step counts must be >= 1")
+
+    def out(line: str) -> None:
+        print(line, flush=True)
+
+    out(_header(budget, args.quick))
+    start = time.perf_counter()
+    if "single" in chosen:
+        run_single(ids, budget, args.seed, out)
+    if "vector" in chosen:
+        run_vector(ids, budget, args.seed, out)
+    if "kalman" in chosen:
+        run_kalman(budget, args.seed, out)
+    if "ppo" in chosen:
+        run_ppo(args.ppo_env, budget, args.seed, out)
+    if "memory" in chosen:
+        run_memory(args.memory_env, budget, args.seed, out)
+    out(f"done in {time.perf_counter() - start:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())
