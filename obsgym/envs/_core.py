@@ -506,8 +506,7 @@ class GainCore(_CoreBase):
         """Observation(s) from ``r`` (..., R) and the previous observation(s) (history > 1)."""
         n, p, f, H = self.n, self.p, self.frame_size, self.history
         if H == 1:
-            lo, hi = self._obs_box
-            return np.minimum(np.maximum(r[..., n + p :], lo), hi).astype(np.float32)
+            obs = r[..., n + p :].astype(np.float32)
         else:
             obs = np.zeros((*r.shape[:-1], self.obs_dim), dtype=np.float32)
             obs[..., :f] = r[..., n + p : n + p + f]
@@ -611,7 +610,7 @@ class GainCore(_CoreBase):
         K = self.gain_unit * np.minimum(np.maximum(actions, -1.0), 1.0).reshape(N, n, p)
         if self.residual:
             K = K + F[:, self._o_K :].reshape(N, n, p)
-        x_post = self.x_prior + np.matmul(K, self.innov[:, :, None])[:, :, 0]
+        x_post = self.x_prior + np.einsum("ijk,ik->ij", K, self.innov)
         state = F[:, :n]
         err = state - x_post
         error_sq = np.einsum("ij,ij->i", err, err)
