@@ -207,11 +207,13 @@ def kalman_times(
 
 def ppo_rate(
     env_id: str, native: bool, n_envs: int, total_steps: int, n_steps: int, seed: int = 0
-) -> float:
+) -> tuple[float, float]:
     """Steps/s of ``PPO.learn`` on ``n_envs`` sub-envs (native SB3 path or ``DummyVecEnv``).
 
-    Both are wrapped in ``VecMonitor`` as ``obsgym train`` does; torch runs on
-    one thread (restored afterwards).
+    Returns the throughput of the whole ``learn`` and of its rollout phase alone
+    (``learn`` minus the time in ``PPO.train``, the gradient updates, which do
+    not depend on the env). Both envs are wrapped in ``VecMonitor`` as
+    ``obsgym train`` does; torch runs on one thread (restored afterwards).
     """
     import torch
     from stable_baselines3 import PPO
@@ -232,11 +234,20 @@ def ppo_rate(
         kwargs["n_steps"] = n_steps
         kwargs["batch_size"] = min(int(kwargs["batch_size"]), n_steps * n_envs)
         model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kwargs)
+        updates = [0.0]
+        train = model.train
+
+        def timed_train() -> None:
+            t0 = time.perf_counter()
+            train()
+            updates[0] += time.perf_counter() - t0
+
+        model.train = timed_train  # type: ignore[method-assign]
         start = time.perf_counter()
         model.learn(total_timesteps=total_steps)
         elapsed = time.perf_counter() - start
         venv.close()
-        return model.num_timesteps / elapsed
+        return model.num_timesteps / elapsed, model.num_timesteps / (elapsed - updates[0])
     finally:
         torch.set_num_threads(threads)
 
@@ -374,19 +385,25 @@ def run_kalman(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
 
 def run_ppo(env_id: str, budget: Budget, seed: int, out: Callable[[str], None]) -> None:
     args = (budget.ppo_envs, budget.ppo_steps, budget.ppo_n_steps, seed)
-    rate, ref, ratio = _median_pairs(
-        lambda: ppo_rate(env_id, True, *args),
-        lambda: ppo_rate(env_id, False, *args),
-        budget.repeats,
-    )
+    rollout: dict[bool, list[float]] = {True: [], False: []}
+
+    def learn(native: bool) -> float:
+        total, collect = ppo_rate(env_id, native, *args)
+        rollout[native].append(collect)
+        return total
+
+    rate, ref, ratio = _median_pairs(lambda: learn(True), lambda: learn(False), budget.repeats)
+    collect_ratio = statistics.median(a / b for a, b in zip(rollout[True], rollout[False]))
     out(
         _ratio_line(
             f"[ppo] {env_id} NativeVecEnv {rate:,.0f} steps/s vs DummyVecEnv {ref:,.0f} steps/s "
-            f"({budget.ppo_envs} envs, {budget.ppo_steps} steps)",
+            f"({budget.ppo_envs} envs, {budget.ppo_steps} steps, learn)",
             ratio,
             1.3,
             "x",
         )
+        + f"  rollout phase alone: {statistics.median(rollout[True]):,.0f} vs "
+        f"{statistics.median(rollout[False]):,.0f} steps/s, {collect_ratio:.2f}x"
     )
 
 
