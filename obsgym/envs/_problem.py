@@ -213,10 +213,19 @@ class EstimationProblem:
         (:meth:`reference_estimate`).
         """
         N, T = episode.x.shape[:2]
+        groups = _mask_groups(episode.mask)
+        if len(groups) == 1:  # one schedule: no per-group copies
+            mask = episode.mask[0]
+            mse_g, K_g = self.covariances(mask)
+            return References(
+                x_hat=self.reference_estimate(mask, episode.y, episode.u),
+                mse=np.broadcast_to(mse_g, (N, T)).copy(),
+                K=np.broadcast_to(K_g, (N, T, self.n, self.p)).copy(),
+            )
         mse = np.empty((N, T))
         K = np.empty((N, T, self.n, self.p))
         x_hat = np.empty((N, T, self.n))
-        for rows in _mask_groups(episode.mask):
+        for rows in groups:
             mask = episode.mask[rows[0]]
             mse[rows], K[rows] = self.covariances(mask)
             x_hat[rows] = self.reference_estimate(mask, episode.y[rows], episode.u[rows])
