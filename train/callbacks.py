@@ -53,6 +53,8 @@ class MSEEvalCallback(BaseCallback):
         Where the history and ``best_model.zip`` go (nothing is written if None).
     normalizer : VecNormalize, optional
         The training env's ``VecNormalize`` (its observation statistics are used, frozen).
+    obs_transform : dict or str, optional
+        The training env's observation transform (:func:`train.wrappers.make_obs_transform`).
     """
 
     def __init__(
@@ -64,6 +66,7 @@ class MSEEvalCallback(BaseCallback):
         seed: int,
         run_dir: Path | None = None,
         normalizer: VecNormalize | None = None,
+        obs_transform: Any = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -71,6 +74,7 @@ class MSEEvalCallback(BaseCallback):
         self.eval_freq, self.n_episodes, self.seed = int(eval_freq), int(n_episodes), int(seed)
         self.run_dir = run_dir
         self.normalizer = normalizer
+        self.obs_transform = obs_transform
         self.history: list[dict[str, Any]] = []
         self.best_db = float("inf")
         self._t0 = time.perf_counter()
@@ -82,7 +86,8 @@ class MSEEvalCallback(BaseCallback):
 
     def evaluate(self) -> dict[str, Any]:
         """Evaluate now; log, record and (if best so far) save the model. Returns the history row."""
-        r = rollout(self.model, self.env_id, self.n_episodes, self.seed, self.env_kwargs, normalizer=self.normalizer)
+        r = rollout(self.model, self.env_id, self.n_episodes, self.seed, self.env_kwargs,
+                    normalizer=self.normalizer, obs_transform=self.obs_transform)
         s = summarize(r)
         row = {
             "timesteps": int(self.model.num_timesteps),

@@ -160,7 +160,7 @@ def cmd_bench(argv: list[str]) -> int:
 
 # --------------------------------------------------------------------------- parser
 def build_parser() -> argparse.ArgumentParser:
-    from train.evaluate import REPORT_SEED
+    from train.config import REPORT_SEED
 
     parser = argparse.ArgumentParser(
         prog="obsgym",

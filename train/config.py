@@ -11,6 +11,7 @@ constructor arguments plus these keys, which the trainer consumes itself:
 ``env_kwargs``     keyword arguments of the env (``--env-kwargs`` overrides them)
 ``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
 ``reward_transform``  training-only reward transform (:mod:`train.wrappers`)
+``obs_transform``  observation transform, part of the policy's input (training and evaluation)
 ``eval_freq``, ``n_eval_episodes``  the evaluation callback (in env steps per env)
 
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
@@ -22,6 +23,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import re
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +35,7 @@ from obsgym.registration import ENV_SPECS, EnvInfo
 __all__ = [
     "ALGOS",
     "HYPERPARAMS_DIR",
+    "REPORT_SEED",
     "TRAINER_KEYS",
     "CLIError",
     "UnknownEnvError",
@@ -43,6 +46,9 @@ __all__ = [
     "resolve_env_id",
     "set_dotted",
 ]
+
+#: First seed of evaluation and report episodes (episode ``i`` is seeded ``REPORT_SEED + i``).
+REPORT_SEED = 10_000
 
 #: Algorithm names of the command line.
 ALGOS = ("ppo", "sac", "td3", "recurrent-ppo")
@@ -57,6 +63,7 @@ TRAINER_KEYS = (
     "env_kwargs",
     "normalize",
     "reward_transform",
+    "obs_transform",
     "eval_freq",
     "n_eval_episodes",
 )
@@ -123,9 +130,23 @@ def paired_estimate_id(env_id: str) -> str:
     raise CLIError(f"{env_id} has no Estimate id with scenario {info.scenario!r}")
 
 
+_NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
+
+
+def numbers(value: Any) -> Any:
+    """``value`` with numeric strings YAML 1.1 leaves as strings (``1e10``, ``3e-4``) as floats."""
+    if isinstance(value, str) and _NUMBER.match(value.strip()):
+        return float(value)
+    if isinstance(value, dict):
+        return {k: numbers(v) for k, v in value.items()}
+    if isinstance(value, list):
+        return [numbers(v) for v in value]
+    return value
+
+
 def _parse_value(text: str) -> Any:
     try:
-        return yaml.safe_load(text)
+        return numbers(yaml.safe_load(text))
     except yaml.YAMLError as err:
         raise CLIError(f"value must be YAML (a number, a string, a list, a mapping); got {text!r}: {err}") from err
 
@@ -195,4 +216,4 @@ def load_hyperparams(algo: str, env_id: str, path: Path | None = None) -> tuple[
     entry = table[key] or {}
     if not isinstance(entry, dict):
         raise CLIError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
-    return copy.deepcopy(entry), key
+    return numbers(copy.deepcopy(entry)), key

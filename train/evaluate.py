@@ -19,7 +19,7 @@ import yaml
 
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.reference import EstimatorSpec, available_estimators
-from train.config import CLIError, paired_estimate_id, resolve_env_id
+from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
 from train.policies import BaselinePolicy
 from train.rollout import Rollout, rollout
 
@@ -33,9 +33,6 @@ __all__ = [
     "find_runs",
     "load_run",
 ]
-
-#: First seed of evaluation and report episodes.
-REPORT_SEED = 10_000
 
 
 @dataclass
@@ -132,7 +129,8 @@ def evaluate_run(
         raise CLIError(f"the model was trained on {run.env_id}; it cannot act on {target} (other spaces)")
     model = run.load_model()
     normalizer = str(run.normalizer_path) if run.normalizer_path else None
-    return rollout(model, target, n_episodes, seed, run.env_kwargs, normalizer=normalizer)
+    return rollout(model, target, n_episodes, seed, run.env_kwargs, normalizer=normalizer,
+                   obs_transform=run.config["hyperparams"].get("obs_transform"))
 
 
 def baseline_specs(env_id: str, env_kwargs: dict[str, Any] | None = None) -> tuple[str, dict[str, EstimatorSpec]]:

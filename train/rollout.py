@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from baselines.metrics import db_summary, episode_mse, l2_gain, peak_error
 from train.vec_env import NativeVecEnv
+from train.wrappers import make_obs_transform
 
 __all__ = ["EpisodeRecorder", "Rollout", "paired_db", "rollout", "summarize"]
 
@@ -257,6 +258,7 @@ def rollout(
     env_kwargs: dict[str, Any] | None = None,
     *,
     normalizer: VecNormalize | str | None = None,
+    obs_transform: Any = None,
     deterministic: bool = True,
 ) -> Rollout:
     """Run ``n_episodes`` seeded episodes of ``env_id`` with ``policy`` through ``evaluate_policy``.
@@ -275,13 +277,16 @@ def rollout(
     normalizer : VecNormalize or str, optional
         Observation normalisation of a model trained under ``VecNormalize``
         (the object or a saved ``.pkl``); applied frozen, rewards untouched.
+    obs_transform : dict or str, optional
+        The observation transform the model was trained with
+        (:func:`train.wrappers.make_obs_transform`); applied before ``normalizer``.
     deterministic : bool
         Deterministic actions (the mean of a stochastic policy).
     """
     kwargs = dict(env_kwargs or {})
     native = NativeVecEnv(env_id, n_envs=n_episodes, seed=seed, env_kwargs=kwargs)
     recorder = EpisodeRecorder(native)
-    env: VecEnv = VecMonitor(recorder)
+    env: VecEnv = make_obs_transform(VecMonitor(recorder), obs_transform)
     if isinstance(normalizer, str):
         env = VecNormalize.load(normalizer, env)
         env.training, env.norm_reward = False, False
@@ -291,7 +296,8 @@ def rollout(
             env, training=False, norm_obs=src.norm_obs, norm_reward=False, clip_obs=src.clip_obs,
             gamma=src.gamma, epsilon=src.epsilon,
         )
-        frozen.obs_rms = src.obs_rms.copy() if src.norm_obs else frozen.obs_rms
+        if src.norm_obs:
+            frozen.obs_rms = src.obs_rms.copy()
         env = frozen
     actor = policy(env) if callable(policy) and not hasattr(policy, "predict") else policy
     t0 = time.perf_counter()

@@ -213,14 +213,15 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from train.vec_env import make_vec_env
-    from train.wrappers import make_reward_transform
+    from train.wrappers import make_obs_transform, make_reward_transform
 
     hp = config["hyperparams"]
     try:
         venv = make_vec_env(config["env_id"], n_envs=int(hp["n_envs"]), seed=config["seed"], env_kwargs=config["env_kwargs"])
-    except TypeError as err:
+    except (TypeError, ValueError) as err:
         raise CLIError(f"env_kwargs of {config['env_id']}: {err}") from err
     venv = VecMonitor(venv)
+    venv = make_obs_transform(venv, hp.get("obs_transform"))
     venv = make_reward_transform(venv, hp.get("reward_transform"))
     normalizer = None
     norm = hp.get("normalize")
@@ -285,25 +286,25 @@ def train_run(
     algo, env_id = config["algo"], config["env_id"]
     venv, normalizer = make_training_env(config)
     run_dir = new_run_dir(Path(runs_root), env_id, algo, config["seed"])
-    config = dict(config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir))
-    with open(run_dir / "config.yml", "w", encoding="utf-8") as fh:
-        yaml.safe_dump(config, fh, sort_keys=False)
-
     kwargs = build_algo_kwargs(algo, hp, int(np.prod(venv.action_space.shape)))
     try:
         model = algo_class(algo)(
             hp["policy"], venv, seed=config["seed"], device="cpu", verbose=verbose,
             tensorboard_log=str(run_dir / "tb"), **kwargs,
         )
-    except TypeError as err:
+    except (TypeError, ValueError) as err:
+        run_dir.rmdir()
         raise CLIError(f"hyperparameters of {algo}: {err}") from err
+    config = dict(config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir))
+    with open(run_dir / "config.yml", "w", encoding="utf-8") as fh:
+        yaml.safe_dump(config, fh, sort_keys=False)
     n_envs = int(hp["n_envs"])
     n_timesteps = config["n_timesteps"]
     eval_every = int(hp.get("eval_freq", max(n_timesteps // 10, 1)))
     callback = MSEEvalCallback(
         env_id, config["env_kwargs"], eval_freq=max(eval_every // n_envs, 1),
         n_episodes=int(hp.get("n_eval_episodes", 64)), seed=VALIDATION_SEED, run_dir=run_dir,
-        normalizer=normalizer, verbose=verbose,
+        normalizer=normalizer, obs_transform=hp.get("obs_transform"), verbose=verbose,
     )
     t0 = time.perf_counter()
     model.learn(total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo)

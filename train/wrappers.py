@@ -1,4 +1,6 @@
-"""Training-only transforms of the reward (evaluation always scores the env's own MSE).
+"""Reward transforms (training only) and observation transforms (training and evaluation).
+
+Evaluation always scores the env's own MSE from ``info``, never these rewards.
 
 Under outliers (``obsgym/Outlier*``) the per-step reward
 ``-||e||^2 / mse_ref`` of an estimator that follows an outlier is of order
@@ -32,7 +34,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from train.config import CLIError
 
-__all__ = ["RewardTransform", "make_reward_transform"]
+__all__ = ["InnovationLogTransform", "RewardTransform", "make_obs_transform", "make_reward_transform"]
 
 KINDS = ("log", "clip", "scale")
 
@@ -99,3 +101,65 @@ def make_reward_transform(venv: VecEnv, spec: Any) -> VecEnv:
     if unknown:
         raise CLIError(f"reward_transform takes the keys type and value; got {sorted(unknown)}")
     return RewardTransform(venv, spec["type"], spec.get("value", 1.0))
+
+
+class InnovationLogTransform(VecEnvWrapper):
+    """Gain envs: innovations in units of their Kalman standard deviation, log-compressed.
+
+    A Gain env's observation holds the innovation ``nu = y - C x_hat[k|k-1]``
+    divided by the output scale ``y_scale`` (the spread of ``y`` itself). On a
+    precise sensor a normal innovation is then ~1e-3 and an outlier ~10: a
+    policy network sees zeros on normal steps and needs enormous weights to
+    gate outliers. This wrapper replaces each innovation entry (every history
+    frame) by ``sign(z) log(1 + |z|)`` with ``z = nu / sqrt(S_ii)``, ``S = C P C^T + R``
+    the steady-state Kalman innovation covariance (all channels sampled), so a
+    normal innovation is O(1) and an outlier of 1e4 standard deviations ~9.
+    The transform is part of the policy's input: training and evaluation both
+    apply it (the run's config records it).
+    """
+
+    def __init__(self, venv: VecEnv) -> None:
+        super().__init__(venv)
+        from baselines.kalman import kalman_steady_state
+        from obsgym.envs._core import GainCore
+
+        native = getattr(venv.unwrapped, "venv", None)
+        core = getattr(getattr(native, "unwrapped", None), "core", None)
+        if not isinstance(core, GainCore):
+            raise CLIError("obs_transform innovation_log needs a Gain env (its observation holds innovations)")
+        plant = core.scenario.plant
+        design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
+        S = plant.C @ design.P_prior @ plant.C.T + plant.measurement_cov
+        self.sigma = np.sqrt(np.diag(S)) / core.y_scale  # innovation std in observation units
+        p, f = core.p, core.frame_size
+        self.index = (np.arange(core.history)[:, None] * f + np.arange(p)[None, :]).ravel()
+        self.scale = np.tile(self.sigma, core.history)
+
+    def transform(self, obs: np.ndarray) -> np.ndarray:
+        out = np.array(obs, dtype=np.float32, copy=True)
+        z = out[..., self.index] / self.scale
+        out[..., self.index] = np.sign(z) * np.log1p(np.abs(z))
+        return out
+
+    def reset(self) -> Any:
+        return self.transform(self.venv.reset())
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for i in np.flatnonzero(dones):
+            if "terminal_observation" in infos[i]:
+                infos[i]["terminal_observation"] = self.transform(infos[i]["terminal_observation"])
+        return self.transform(obs), rewards, dones, infos
+
+
+OBS_TRANSFORMS = {"innovation_log": InnovationLogTransform}
+
+
+def make_obs_transform(venv: VecEnv, spec: Any) -> VecEnv:
+    """Wrap ``venv`` as a hyperparameter entry's ``obs_transform`` asks (None: unchanged)."""
+    if spec is None or spec is False:
+        return venv
+    kind = spec.get("type") if isinstance(spec, dict) else spec
+    if kind not in OBS_TRANSFORMS:
+        raise CLIError(f"obs_transform must be one of {', '.join(OBS_TRANSFORMS)}; got {spec!r}")
+    return OBS_TRANSFORMS[kind](venv)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import textwrap
@@ -125,9 +126,11 @@ def test_bench_delegates_to_add_arguments_and_run(monkeypatch, tmp_path, capsys)
 
 def test_parse_assignments():
     got = parse_assignments(["gamma=0.5", "policy_kwargs.log_std_init=-2", "policy_kwargs.net_arch=[8, 8]",
-                             "normalize={norm_obs: false}", "policy=MlpPolicy"])
+                             "normalize={norm_obs: false}", "policy=MlpPolicy", "divergence_penalty=1e10",
+                             "learning_rate=lin_3e-4"])
     assert got == {"gamma": 0.5, "policy_kwargs": {"log_std_init": -2, "net_arch": [8, 8]},
-                   "normalize": {"norm_obs": False}, "policy": "MlpPolicy"}
+                   "normalize": {"norm_obs": False}, "policy": "MlpPolicy", "divergence_penalty": 1e10,
+                   "learning_rate": "lin_3e-4"}
     with pytest.raises(CLIError, match="key=value"):
         parse_assignments(["gamma"])
     with pytest.raises(CLIError, match="must be YAML"):
@@ -136,11 +139,20 @@ def test_parse_assignments():
         parse_assignments(["gamma=1", "gamma.x=2"])
 
 
-def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys):
-    argv = ["train", "--env", "LTIGain-v0", "--timesteps", "64", "--runs-dir", str(tmp_path),
-            "--no-progress", "--hyperparams", "no_such_argument=1"]
+@pytest.mark.parametrize(
+    ("extra", "message"),
+    [
+        (["--hyperparams", "no_such_argument=1"], "no_such_argument"),
+        (["--env-kwargs", "history=0"], "env_kwargs of obsgym/LTIGain-v0: history must"),
+        (["--env-kwargs", "no_such_kwarg=1"], "env_kwargs of obsgym/LTIGain-v0: .*no_such_kwarg"),
+    ],
+)
+def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
+    argv = ["train", "--env", "LTIGain-v0", "--timesteps", "64", "--runs-dir", str(tmp_path), "--no-progress", *extra]
     assert cli.main(argv) == 2
-    assert "no_such_argument" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert re.search(message, err), err
+    assert not list(tmp_path.rglob("*.yml")), "a failed start must not leave a run folder"
 
 
 @pytest.mark.parametrize("algo", ALGOS)

@@ -20,16 +20,20 @@ ROOT = Path(__file__).resolve().parents[2]
 #: algo -> (env id, command-line overrides) with budgets of a few hundred steps.
 SMOKE = {
     "ppo": ("obsgym/LTIGain-v0", ["--timesteps", "256", "--hyperparams", "n_envs=2", "n_steps=64",
-                                   "batch_size=64", "n_epochs=2", "eval_freq=128", "n_eval_episodes=3"]),
+                                   "batch_size=64", "n_epochs=2", "eval_freq=128", "n_eval_episodes=3",
+                                   "obs_transform=innovation_log", "--env-kwargs", "history=2"]),
     "sac": ("obsgym/LTIEstimate-v0", ["--timesteps", "200", "--hyperparams", "learning_starts=100",
                                        "batch_size=32", "eval_freq=100", "n_eval_episodes=3",
+                                       "normalize={norm_obs: true, norm_reward: true}",
                                        "--env-kwargs", "history=2"]),
     "td3": ("obsgym/LTIEstimate-v0", ["--timesteps", "200", "--hyperparams", "learning_starts=100",
                                        "batch_size=32", "eval_freq=100", "n_eval_episodes=3",
                                        "action_noise={type: normal, std: 0.1}"]),
     "recurrent-ppo": ("obsgym/MultirateGain-v0", ["--timesteps", "128", "--hyperparams", "n_envs=2",
                                                    "n_steps=32", "batch_size=32", "n_epochs=1",
-                                                   "eval_freq=64", "n_eval_episodes=3"]),
+                                                   "eval_freq=64", "n_eval_episodes=3",
+                                                   "normalize={norm_obs: false, norm_reward: true}",
+                                                   "reward_transform={type: clip, value: 100}"]),
 }
 
 
@@ -57,6 +61,7 @@ def test_train_writes_a_complete_run_folder(runs_dir, algo):
     for name in ("model.zip", "best_model.zip", "config.yml", "eval_history.csv", "eval_history.json", "result.json"):
         assert (run_dir / name).is_file(), name
     assert list((run_dir / "tb").rglob("events.out.tfevents.*")), "no TensorBoard log"
+    assert (run_dir / "vecnormalize.pkl").is_file() == (algo in ("sac", "recurrent-ppo"))
     config = yaml.safe_load((run_dir / "config.yml").read_text())
     assert config["algo"] == algo and config["env_id"] == env_id and config["seed"] == 3
     assert config["torch_threads"] == 1
@@ -76,7 +81,9 @@ def test_saved_model_reloads_and_evaluates_identically(runs_dir, algo):
     (run_dir,) = sorted((runs_dir / env_id.replace("/", "_")).glob(f"{algo}_3_*"))
     run = load_run(run_dir)
     final = run.result["final_validation"]  # evaluated by the trainer with the in-memory model
-    r = rollout(run.load_model(), run.env_id, final["n_episodes"], VALIDATION_SEED, run.env_kwargs)
+    normalizer = str(run.normalizer_path) if run.normalizer_path else None
+    r = rollout(run.load_model(), run.env_id, final["n_episodes"], VALIDATION_SEED, run.env_kwargs,
+                normalizer=normalizer)
     s = summarize(r)
     assert s["mse_db"] == pytest.approx(final["mse_db"], abs=1e-9) if s["diverged"] == 0 else final["mse_db"] == "inf"
     assert s["mean_return"] == pytest.approx(final["mean_return"], rel=1e-9)

@@ -56,3 +56,32 @@ def test_bad_transform_is_a_clear_error():
     with pytest.raises(CLIError, match="keys type and value"):
         make_reward_transform(native, {"type": "clip", "level": 1})
     assert make_reward_transform(native, None) is native
+
+
+def test_innovation_log_transform_whitens_and_compresses_innovations():
+    from baselines.kalman import kalman_steady_state
+    from train.wrappers import InnovationLogTransform, make_obs_transform
+
+    native = NativeVecEnv("obsgym/OutlierGain-v0", 4, seed=1, env_kwargs={"history": 2})
+    env = make_obs_transform(native, "innovation_log")
+    assert isinstance(env, InnovationLogTransform)
+    core = native.venv.unwrapped.core
+    plant = core.scenario.plant
+    design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
+    sigma = np.sqrt(np.diag(plant.C @ design.P_prior @ plant.C.T + plant.measurement_cov))
+    obs = env.reset()
+    previous = None
+    for _ in range(5):
+        innov = np.where(core.ep.mask[core.rows, core.k], core.ep.y[core.rows, core.k] - core.x_prior @ core.C.T, 0)
+        z = innov / sigma
+        np.testing.assert_allclose(obs[:, :2], np.sign(z) * np.log1p(np.abs(z)), rtol=1e-4, atol=1e-5)
+        if previous is not None:  # the older frame holds the previous step's innovation
+            np.testing.assert_allclose(obs[:, core.frame_size : core.frame_size + 2], previous, rtol=1e-6)
+        # the rest of the frame is untouched
+        np.testing.assert_array_equal(obs[:, 2:core.frame_size], core.observe()[:, 2:core.frame_size])
+        previous = obs[:, :2].copy()
+        obs, *_ = env.step(np.zeros((4, 6), dtype=np.float32))
+    with pytest.raises(CLIError, match="needs a Gain env"):
+        make_obs_transform(NativeVecEnv("obsgym/LTIEstimate-v0", 1), "innovation_log")
+    with pytest.raises(CLIError, match="obs_transform must be one of"):
+        make_obs_transform(native, "whiten")

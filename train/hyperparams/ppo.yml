@@ -1,22 +1,33 @@
 # PPO (stable-baselines3) hyperparameters per obsgym id, rl-zoo style.
-# Keys besides the PPO arguments: n_envs, n_timesteps, policy, env_kwargs, normalize,
-# reward_transform, eval_freq (total env steps between evaluations), n_eval_episodes
-# (see train/config.py). `default` is used for ids without their own entry.
+#
+# Besides PPO's own arguments an entry holds (train/config.py): n_envs, n_timesteps, policy,
+# env_kwargs, normalize (VecNormalize arguments), reward_transform (train/wrappers.py),
+# eval_freq (total env steps between evaluations) and n_eval_episodes. `default` is used
+# for ids without an entry. Numbers measured with these entries: docs/results.md.
+#
+# What matters here (more than network size): the exploration scale (log_std_init; SB3's
+# default 0 explores with gains of the size of the whole action box and learns nothing)
+# and the discount (an estimate's effect on future errors is short-lived; an Estimate env's
+# action has no effect on the future at all, so gamma = 0 there).
+
 default:
-  n_envs: 4
-  n_timesteps: !!float 3e5
+  n_envs: 8
+  n_timesteps: !!float 1e6
   policy: MlpPolicy
-  n_steps: 512
+  n_steps: 256
   batch_size: 256
   n_epochs: 10
   gamma: 0.5
   gae_lambda: 0.9
   learning_rate: !!float 3e-4
   ent_coef: 0.0
+  reward_transform: {type: log}
   policy_kwargs:
-    log_std_init: -2.0
+    log_std_init: -2.5
     net_arch: [64, 64]
 
+# The main job's agent (obsgym report --quick): an absolute gain in [-2, 2] normalised units
+# (the env's gain_scale), history 1. About 2 minutes on one core.
 obsgym/LTIGain-v0:
   n_envs: 4
   n_timesteps: !!float 6e5
@@ -30,4 +41,46 @@ obsgym/LTIGain-v0:
   ent_coef: 0.0
   policy_kwargs:
     log_std_init: -2.0
+    net_arch: [64, 64]
+
+# A memoryless estimate needs a window: history 8 frames of [y, mask, u]. The best linear
+# window estimator is within 0.03 dB of the Kalman filter for H >= 8, so the policy mean is
+# linear in the window (pi: []); the value function is an MLP. gamma = 0: the action never
+# changes the future (a contextual bandit).
+obsgym/LTIEstimate-v0:
+  n_envs: 8
+  n_timesteps: !!float 1e6
+  policy: MlpPolicy
+  env_kwargs: {history: 8}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.0
+  gae_lambda: 0.0
+  learning_rate: lin_3e-4
+  ent_coef: 0.0
+  policy_kwargs:
+    log_std_init: -2.5
+    net_arch: {pi: [], vf: [64, 64]}
+
+# Periodic gains from the phase one-hot; history 4 lets the policy see the start of the
+# episode (zero frames), where the time-varying Kalman gain differs most. Rewards: log
+# transform (a wrong gain costs up to -1e9 per step before the divergence test fires, which
+# breaks the value function), and a divergence penalty above any per-step cost (the env's
+# default, 100 per remaining step, is cheaper than running open loop here: ~1400 per step).
+obsgym/MultirateGain-v0:
+  n_envs: 8
+  n_timesteps: !!float 3e6
+  policy: MlpPolicy
+  env_kwargs: {history: 4, divergence_penalty: !!float 1e10}
+  reward_transform: {type: log}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.5
+  gae_lambda: 0.9
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  policy_kwargs:
+    log_std_init: -2.5
     net_arch: [64, 64]
