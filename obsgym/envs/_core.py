@@ -264,25 +264,29 @@ class _CoreBase:
 
     # -------------------------------------------------------- one-row path
     def _bind1(self) -> None:
-        """Views of row 0's tables for :meth:`step1` (after every reset of a one-row core)."""
+        """Views of row 0's tables for :meth:`step1` (after every reset of a one-row core).
+
+        ``_s_F`` / ``_s_B`` are copies that only ``info`` uses: step ``k``'s info
+        arrays are views of their row ``k`` (no copy per step), which the core
+        never reads, and no two steps share a row (the reset info is a copy).
+        """
         n, p, T = self.n, self.p, self.horizon
         assert self.refs is not None and self.num_envs == 1
-        F = self._s_F = self._info_f[0]
-        self._s_B = self._info_b[0]
+        F = self._info_f[0]
+        self._s_F = F.copy()
+        self._s_B = self._info_b[0].copy()
         self._s_x = F[:, :n]
         self._s_ref = F[:, n : 2 * n]
         self._s_mse = self.refs.mse[0].tolist()
         self._s_K = F[:, self._o_K :].reshape(T, n, p)
         self._k1 = 0
 
-    def _info1(self, k: int) -> dict[str, Any]:
-        """Info of step ``k`` of a one-row core (Python scalars; arrays are fresh).
-
-        One copy of the packed row, sliced: the arrays share no memory with the
-        core or with other steps' info.
-        """
-        row = self._s_F[k].copy()
-        flags = self._s_B[k].copy()
+    def _info1(self, k: int, copy: bool = False) -> dict[str, Any]:
+        """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info)."""
+        row = self._s_F[k]
+        flags = self._s_B[k]
+        if copy:
+            row, flags = row.copy(), flags.copy()
         n, p = self.n, self.p
         return {
             "k": k,
@@ -300,8 +304,8 @@ class _CoreBase:
         self.reset_rows(_ROW0, [rng])
 
     def info1(self) -> dict[str, Any]:
-        """Info of the current step of a one-row core (as after reset)."""
-        return self._info1(self._k1)
+        """Info of the current step of a one-row core (as after reset; a copy)."""
+        return self._info1(self._k1, copy=True)
 
     def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
         raise NotImplementedError
