@@ -10,17 +10,25 @@ the others step) runs, and later every row truncates at once.
 Floats are compared to ``RTOL``: the batched core sums in a different order than
 the one-row path (matmul vs dot), which changes the last bits; integers, flags
 and masks must be equal.
+
+The baselines' batch ``filter`` (what the envs and reports run on many episodes
+at once) must equal per-episode runs and the step-by-step protocol, for every
+runner type that :func:`obsgym.reference.available_estimators` returns on the
+one-rate, multirate and outlier scenarios.
 """
 
 from __future__ import annotations
+
+import time
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from obsgym import DimensionError
+from obsgym import DimensionError, scenarios
 from obsgym.envs.vector import EstimateVectorEnv, GainVectorEnv
+from obsgym.reference import available_estimators
 from tests.conftest import ENV_IDS, GAIN_IDS
 
 N = 3
@@ -249,3 +257,40 @@ def test_bad_vector_actions_raise() -> None:
     with pytest.raises(DimensionError, match=r"action must have shape \(3, 2\)"):
         venv.step(np.zeros((2, 2), dtype=np.float32))
     assert np.all(venv.unwrapped.core.k == 0)  # nothing was consumed
+
+
+# ------------------------------------------------------------------ batched baselines
+BASELINE_SCENARIOS = ("lti", "multirate", "outlier")  # together: every runner type
+DESIGN_LIMIT = 10.0  # seconds; a slower (LMI) design would be skipped, saying so
+BATCH, SHORT = 4, 40
+
+
+def _estimator_cases() -> list[tuple[str, str]]:
+    return [
+        (name, est)
+        for name in BASELINE_SCENARIOS
+        for est in available_estimators(scenarios.get(name))
+    ]
+
+
+@pytest.mark.parametrize("scenario_name, estimator", _estimator_cases())
+def test_baseline_batch_filter_equals_single_episodes(scenario_name: str, estimator: str) -> None:
+    sc = scenarios.get(scenario_name, horizon=SHORT)
+    ep = sc.generate(np.random.default_rng(5), n_episodes=BATCH)
+    start = time.perf_counter()
+    runner = available_estimators(sc)[estimator].build()
+    design = time.perf_counter() - start
+    if design > DESIGN_LIMIT:
+        pytest.skip(f"{estimator} took {design:.1f} s to design (> {DESIGN_LIMIT:g} s)")
+    batch = runner.filter(ep.y, ep.u, ep.mask)
+    assert batch.shape == (BATCH, SHORT, sc.plant.n)
+    scale = float(np.abs(ep.x).max())
+    # The Huber update iterates its weights until every episode of the batch has
+    # converged (baselines.robust.WEIGHT_TOL): alone, an episode may stop earlier.
+    atol = 1e-4 * scale if estimator == "robust_huber" else 1e-12 * scale
+    for i in range(BATCH):
+        single = runner.filter(ep.y[i], ep.u[i], ep.mask[i])
+        np.testing.assert_allclose(batch[i], single, rtol=0, atol=atol, err_msg=f"episode {i}")
+    runner.reset()
+    steps = np.stack([runner.step(ep.y[-1, k], ep.u[-1, k], ep.mask[-1, k]) for k in range(SHORT)])
+    np.testing.assert_allclose(steps, single, rtol=0, atol=1e-12 * scale)
