@@ -219,8 +219,8 @@ class EstimationProblem:
             mse_g, K_g = self.covariances(mask)
             return References(
                 x_hat=self.reference_estimate(mask, episode.y, episode.u),
-                mse=np.broadcast_to(mse_g, (N, T)).copy(),
-                K=np.broadcast_to(K_g, (N, T, self.n, self.p)).copy(),
+                mse=np.repeat(mse_g[None], N, axis=0),
+                K=np.repeat(K_g[None], N, axis=0),
             )
         mse = np.empty((N, T))
         K = np.empty((N, T, self.n, self.p))
