@@ -294,7 +294,7 @@ def _verdict(value: float, target: float) -> str:
 
 def _ratio_line(what: str, ratio: float, target: float, unit: str = "") -> str:
     return (
-        f"{what}  ratio {ratio:.2f}{unit} (target >= {target:g}{unit}: {_verdict(ratio, target)})"
+        f"{what}  ratio {ratio:.3f}{unit} (target >= {target:g}{unit}: {_verdict(ratio, target)})"
     )
 
 
