@@ -53,8 +53,8 @@ class MSEEvalCallback(BaseCallback):
         Where the history and ``best_model.zip`` go (nothing is written if None).
     normalizer : VecNormalize, optional
         The training env's ``VecNormalize`` (its observation statistics are used, frozen).
-    obs_transform : dict or str, optional
-        The training env's observation transform (:func:`train.wrappers.make_obs_transform`).
+    policy_io : dict, optional
+        The hyperparameters naming the policy's wrappers (:func:`train.wrappers.make_policy_io`).
     """
 
     def __init__(
@@ -66,7 +66,7 @@ class MSEEvalCallback(BaseCallback):
         seed: int,
         run_dir: Path | None = None,
         normalizer: VecNormalize | None = None,
-        obs_transform: Any = None,
+        policy_io: dict[str, Any] | None = None,
         verbose: int = 0,
     ) -> None:
         super().__init__(verbose)
@@ -74,7 +74,7 @@ class MSEEvalCallback(BaseCallback):
         self.eval_freq, self.n_episodes, self.seed = int(eval_freq), int(n_episodes), int(seed)
         self.run_dir = run_dir
         self.normalizer = normalizer
-        self.obs_transform = obs_transform
+        self.policy_io = policy_io
         self.history: list[dict[str, Any]] = []
         self.best_db = float("inf")
         self._t0 = time.perf_counter()
@@ -87,7 +87,7 @@ class MSEEvalCallback(BaseCallback):
     def evaluate(self) -> dict[str, Any]:
         """Evaluate now; log, record and (if best so far) save the model. Returns the history row."""
         r = rollout(self.model, self.env_id, self.n_episodes, self.seed, self.env_kwargs,
-                    normalizer=self.normalizer, obs_transform=self.obs_transform)
+                    normalizer=self.normalizer, policy_io=self.policy_io)
         s = summarize(r)
         row = {
             "timesteps": int(self.model.num_timesteps),

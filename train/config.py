@@ -11,7 +11,7 @@ constructor arguments plus these keys, which the trainer consumes itself:
 ``env_kwargs``     keyword arguments of the env (``--env-kwargs`` overrides them)
 ``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
 ``reward_transform``  training-only reward transform (:mod:`train.wrappers`)
-``obs_transform``  observation transform, part of the policy's input (training and evaluation)
+``obs_transform``, ``action_transform``  wrappers that belong to the policy (training and evaluation)
 ``eval_freq``, ``n_eval_episodes``  the evaluation callback (in env steps per env)
 
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
@@ -64,6 +64,7 @@ TRAINER_KEYS = (
     "normalize",
     "reward_transform",
     "obs_transform",
+    "action_transform",
     "eval_freq",
     "n_eval_episodes",
 )

@@ -130,7 +130,7 @@ def evaluate_run(
     model = run.load_model()
     normalizer = str(run.normalizer_path) if run.normalizer_path else None
     return rollout(model, target, n_episodes, seed, run.env_kwargs, normalizer=normalizer,
-                   obs_transform=run.config["hyperparams"].get("obs_transform"))
+                   policy_io=run.config["hyperparams"])
 
 
 def baseline_specs(env_id: str, env_kwargs: dict[str, Any] | None = None) -> tuple[str, dict[str, EstimatorSpec]]:

@@ -33,7 +33,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from baselines.metrics import db_summary, episode_mse, l2_gain, peak_error
 from train.vec_env import NativeVecEnv
-from train.wrappers import make_obs_transform
+from train.wrappers import make_policy_io
 
 __all__ = ["EpisodeRecorder", "Rollout", "paired_db", "rollout", "summarize"]
 
@@ -258,7 +258,7 @@ def rollout(
     env_kwargs: dict[str, Any] | None = None,
     *,
     normalizer: VecNormalize | str | None = None,
-    obs_transform: Any = None,
+    policy_io: dict[str, Any] | None = None,
     deterministic: bool = True,
 ) -> Rollout:
     """Run ``n_episodes`` seeded episodes of ``env_id`` with ``policy`` through ``evaluate_policy``.
@@ -277,16 +277,17 @@ def rollout(
     normalizer : VecNormalize or str, optional
         Observation normalisation of a model trained under ``VecNormalize``
         (the object or a saved ``.pkl``); applied frozen, rewards untouched.
-    obs_transform : dict or str, optional
-        The observation transform the model was trained with
-        (:func:`train.wrappers.make_obs_transform`); applied before ``normalizer``.
+    policy_io : dict, optional
+        The hyperparameters naming the wrappers the model was trained with
+        (``obs_transform``, ``action_transform``; :func:`train.wrappers.make_policy_io`),
+        applied inside ``normalizer``.
     deterministic : bool
         Deterministic actions (the mean of a stochastic policy).
     """
     kwargs = dict(env_kwargs or {})
     native = NativeVecEnv(env_id, n_envs=n_episodes, seed=seed, env_kwargs=kwargs)
     recorder = EpisodeRecorder(native)
-    env: VecEnv = make_obs_transform(VecMonitor(recorder), obs_transform)
+    env: VecEnv = make_policy_io(VecMonitor(recorder), policy_io)
     if isinstance(normalizer, str):
         env = VecNormalize.load(normalizer, env)
         env.training, env.norm_reward = False, False

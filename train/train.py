@@ -213,7 +213,7 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from train.vec_env import make_vec_env
-    from train.wrappers import make_obs_transform, make_reward_transform
+    from train.wrappers import make_policy_io, make_reward_transform
 
     hp = config["hyperparams"]
     try:
@@ -221,7 +221,7 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     except (TypeError, ValueError) as err:
         raise CLIError(f"env_kwargs of {config['env_id']}: {err}") from err
     venv = VecMonitor(venv)
-    venv = make_obs_transform(venv, hp.get("obs_transform"))
+    venv = make_policy_io(venv, hp)
     venv = make_reward_transform(venv, hp.get("reward_transform"))
     normalizer = None
     norm = hp.get("normalize")
@@ -304,7 +304,7 @@ def train_run(
     callback = MSEEvalCallback(
         env_id, config["env_kwargs"], eval_freq=max(eval_every // n_envs, 1),
         n_episodes=int(hp.get("n_eval_episodes", 64)), seed=VALIDATION_SEED, run_dir=run_dir,
-        normalizer=normalizer, obs_transform=hp.get("obs_transform"), verbose=verbose,
+        normalizer=normalizer, policy_io=hp, verbose=verbose,
     )
     t0 = time.perf_counter()
     model.learn(total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo)

@@ -34,7 +34,14 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from train.config import CLIError
 
-__all__ = ["InnovationLogTransform", "RewardTransform", "make_obs_transform", "make_reward_transform"]
+__all__ = [
+    "InnovationLogTransform",
+    "RewardTransform",
+    "BaselineGain",
+    "SensorGate",
+    "make_policy_io",
+    "make_reward_transform",
+]
 
 KINDS = ("log", "clip", "scale")
 
@@ -152,14 +159,187 @@ class InnovationLogTransform(VecEnvWrapper):
         return self.transform(obs), rewards, dones, infos
 
 
+class SensorGate(VecEnvWrapper):
+    """Gain envs with ``residual=True``: the policy gates the Kalman gain's columns, one weight per sensor.
+
+    The policy's action is ``a`` in ``[-1, 1]^p``; the applied gain is
+    ``K = K_ref[k] diag(w)`` with ``w = 1 + a`` in ``[0, 2]``: ``a = 0`` is the
+    time-varying Kalman filter, ``a = -1`` (the edge of the box, reached
+    exactly by clipping) ignores the sensor's sample (to the float32 rounding
+    of the env's action: 1e-7 of the gain), ``a > 0`` trusts it more
+    (after a rejected sample the prior is less precise). With
+    ``{type: sensor_gate, residual: true}`` the action has ``n p`` more entries
+    ``A_r`` and ``K = (K_ref[k] + gain_unit * A_r) diag(w)`` (the gate still
+    zeroes a column), so gains can also change across channels. It is residual
+    learning around the Kalman baseline in a ``p``-dimensional action space:
+    a full ``n x p`` residual needs its entries to cancel ``K_ref`` to 1e-3 to
+    reject a 1e4-sigma outlier, which PPO's exploration noise never resolves.
+    Part of the policy's output: training and evaluation both apply it.
+    """
+
+    def __init__(self, venv: VecEnv, residual: bool = False) -> None:
+        from gymnasium import spaces
+
+        from obsgym.envs._core import GainCore
+
+        native = getattr(venv.unwrapped, "venv", None)
+        core = getattr(getattr(native, "unwrapped", None), "core", None)
+        if not isinstance(core, GainCore) or not core.residual:
+            raise CLIError("action_transform sensor_gate needs a Gain env with residual=True")
+        self.core = core
+        self.residual = bool(residual)
+        size = core.p + (core.n * core.p if self.residual else 0)
+        super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (size,), dtype=np.float32))
+
+    def gains(self, actions: np.ndarray) -> np.ndarray:
+        """The gains (N, n, p) that gate actions (N, p [+ n p]) apply at the current step."""
+        core = self.core
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(core.num_envs, -1), -1.0, 1.0)
+        assert core.refs is not None
+        K = core.refs.K[core.rows, np.minimum(core.k, core.horizon - 1)]  # K_ref, (N, n, p)
+        if self.residual:
+            K = K + core.gain_unit * a[:, core.p :].reshape(-1, core.n, core.p)
+        return K * (1.0 + a[:, None, : core.p])
+
+    def env_actions(self, actions: np.ndarray) -> np.ndarray:
+        """The Gain env's actions (N, n p): ``(K - K_ref) / gain_unit`` (the env adds ``K_ref``)."""
+        core = self.core
+        assert core.refs is not None
+        K_ref = core.refs.K[core.rows, np.minimum(core.k, core.horizon - 1)]
+        delta = (self.gains(actions) - K_ref) / core.gain_unit
+        return np.clip(delta, -1.0, 1.0).reshape(core.num_envs, -1).astype(np.float32)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(self.env_actions(actions))
+
+    def reset(self) -> Any:
+        return self.venv.reset()
+
+    def step_wait(self) -> VecEnvStepReturn:
+        return self.venv.step_wait()
+
+
+def runner_gain(runner: Any, k: int, mask: np.ndarray) -> np.ndarray:
+    """The filter-form gain (n, p) a baseline runner applied at its last ``step`` (step ``k``).
+
+    Kalman-family runners (``KalmanFilter``, ``RobustKalmanFilter``) store it in
+    ``K`` (zero columns for missing or rejected samples); constant or periodic
+    gain observers (``GainObserver`` and subclasses) give ``gain(k)``, masked.
+    Both update ``x_hat[k|k] = x_hat[k|k-1] + K (y[k] - C x_hat[k|k-1])`` and
+    predict ``A x_hat[k|k] + B u[k]``: the Gain env's observer.
+    """
+    if hasattr(runner, "gains") and hasattr(runner, "gain"):
+        return np.asarray(runner.gain(k)) * np.asarray(mask, dtype=np.float64)[None, :]
+    if hasattr(runner, "K") and hasattr(runner, "P"):
+        return np.asarray(runner.K, dtype=np.float64)
+    raise CLIError(f"{type(runner).__name__} does not expose its gain; it cannot act in a Gain env")
+
+
+class BaselineGain(VecEnvWrapper):
+    """Gain envs: the policy corrects the gain of an analytic baseline (residual learning around it).
+
+    The wrapper runs the baseline's runner (``obsgym.reference.available_estimators``,
+    e.g. ``robust_chi2``) on the episode's measurements ``y[k]``, inputs ``u[k]``
+    and masks (what the observation encodes; read from the env in physical
+    units) and applies ``K = K_base[k] + scale * gain_unit * a``, ``a`` in
+    ``[-1, 1]^{n p}`` the policy's action. With ``a = 0`` the Gain env runs
+    exactly the baseline (same prior, same gains; checked in the tests), so a
+    learned correction starts from the baseline, not from the Kalman filter.
+    The baseline is a time-varying filter with its own covariance, so it keeps
+    its own state (its prior equals the env's while ``a = 0``). Part of the
+    policy's output: training and evaluation both apply it.
+    """
+
+    def __init__(self, venv: VecEnv, baseline: str = "robust_chi2", scale: float = 0.1) -> None:
+        from obsgym.envs._core import GainCore
+        from obsgym.reference import available_estimators
+
+        native = getattr(venv.unwrapped, "venv", None)
+        core = getattr(getattr(native, "unwrapped", None), "core", None)
+        if not isinstance(core, GainCore):
+            raise CLIError("action_transform baseline_gain needs a Gain env")
+        specs = available_estimators(core.scenario)
+        if baseline not in specs:
+            raise CLIError(f"action_transform baseline_gain: baseline must be one of {', '.join(specs)}; got {baseline!r}")
+        self.scale = float(scale)
+        if not (np.isfinite(self.scale) and self.scale >= 0):
+            raise CLIError(f"action_transform baseline_gain: scale must be >= 0; got {scale!r}")
+        super().__init__(venv)
+        self.core = core
+        self.baseline = baseline
+        self._templates: dict[int, Any] = {}
+        self._spec = specs[baseline]
+        self._runners: list[Any] = []
+
+    def _runner(self, row: int) -> Any:
+        import copy
+
+        core = self.core
+        assert core.ep is not None
+        phase = int(core.ep.start[row] % core.period)
+        if phase not in self._templates:
+            self._templates[phase] = self._spec.build(phase=phase)
+        runner = copy.deepcopy(self._templates[phase])
+        runner.reset()
+        return runner
+
+    def reset(self) -> Any:
+        obs = self.venv.reset()
+        self._runners = [self._runner(i) for i in range(self.num_envs)]
+        return obs
+
+    def base_gains(self) -> np.ndarray:
+        """Step every row's baseline on the current sample; its gains (N, n, p)."""
+        core = self.core
+        ep = core.ep
+        assert ep is not None
+        K = np.empty((core.num_envs, core.n, core.p))
+        for i, runner in enumerate(self._runners):
+            k = int(core.k[i])
+            runner.step(ep.y[i, k], ep.u[i, k], ep.mask[i, k])
+            K[i] = runner_gain(runner, k, ep.mask[i, k])
+        return K
+
+    def step_async(self, actions: np.ndarray) -> None:
+        core = self.core
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(core.num_envs, core.n, core.p), -1.0, 1.0)
+        K = self.base_gains() + self.scale * core.gain_unit * a
+        self.venv.step_async(core.encode(K))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        for i in np.flatnonzero(dones):
+            self._runners[i] = self._runner(int(i))
+        return obs, rewards, dones, infos
+
+
 OBS_TRANSFORMS = {"innovation_log": InnovationLogTransform}
+ACTION_TRANSFORMS = {"sensor_gate": SensorGate, "baseline_gain": BaselineGain}
+
+
+def _make(venv: VecEnv, spec: Any, table: dict[str, Any], what: str) -> VecEnv:
+    if spec is None or spec is False:
+        return venv
+    kind = spec.get("type") if isinstance(spec, dict) else spec
+    if kind not in table:
+        raise CLIError(f"{what} must be one of {', '.join(table)}; got {spec!r}")
+    options = {k: v for k, v in spec.items() if k != "type"} if isinstance(spec, dict) else {}
+    try:
+        return table[kind](venv, **options)
+    except TypeError as err:
+        raise CLIError(f"{what} {kind}: {err}") from err
 
 
 def make_obs_transform(venv: VecEnv, spec: Any) -> VecEnv:
     """Wrap ``venv`` as a hyperparameter entry's ``obs_transform`` asks (None: unchanged)."""
-    if spec is None or spec is False:
-        return venv
-    kind = spec.get("type") if isinstance(spec, dict) else spec
-    if kind not in OBS_TRANSFORMS:
-        raise CLIError(f"obs_transform must be one of {', '.join(OBS_TRANSFORMS)}; got {spec!r}")
-    return OBS_TRANSFORMS[kind](venv)
+    return _make(venv, spec, OBS_TRANSFORMS, "obs_transform")
+
+
+def make_policy_io(venv: VecEnv, hyperparams: dict[str, Any] | None) -> VecEnv:
+    """The wrappers that belong to the policy (``obs_transform``, ``action_transform``) of an entry.
+
+    Training and every evaluation of the model apply the same ones.
+    """
+    hp = hyperparams or {}
+    venv = _make(venv, hp.get("action_transform"), ACTION_TRANSFORMS, "action_transform")
+    return make_obs_transform(venv, hp.get("obs_transform"))

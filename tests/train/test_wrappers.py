@@ -85,3 +85,77 @@ def test_innovation_log_transform_whitens_and_compresses_innovations():
         make_obs_transform(NativeVecEnv("obsgym/LTIEstimate-v0", 1), "innovation_log")
     with pytest.raises(CLIError, match="obs_transform must be one of"):
         make_obs_transform(native, "whiten")
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_sensor_gate_scales_the_kalman_gain_columns(residual):
+    from train.wrappers import SensorGate, make_policy_io
+
+    native = NativeVecEnv("obsgym/OutlierGain-v0", 3, seed=2, env_kwargs={"residual": True})
+    spec = {"type": "sensor_gate", "residual": residual}
+    env = make_policy_io(native, {"action_transform": spec})
+    assert isinstance(env, SensorGate)
+    core = native.venv.unwrapped.core
+    n, p = core.n, core.p
+    assert env.action_space.shape == (p + (n * p if residual else 0),)
+    env.reset()
+    # Zero action: exactly the time-varying Kalman filter.
+    for _ in range(3):
+        env.step(np.zeros((3, env.action_space.shape[0]), dtype=np.float32))
+        info = native.batch_info
+        np.testing.assert_allclose(info["K"], info["K_ref"], rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(info["x_hat"], info["x_hat_ref"], rtol=1e-9, atol=1e-12)
+    # Gate -1 on sensor 0 ignores it (to the float32 rounding of the env's action, whatever the
+    # residual part), +1 doubles sensor 1.
+    a = np.zeros((3, env.action_space.shape[0]), dtype=np.float32)
+    a[:, 0], a[:, 1] = -1.0, 1.0
+    if residual:
+        a[:, p:] = 0.01
+    env.step(a)
+    info = native.batch_info
+    assert np.all(np.abs(info["K"][:, :, 0]) <= 1e-6 * np.abs(info["K_ref"][:, :, 0]).max())
+    expected = info["K_ref"][:, :, 1] + (core.gain_unit[:, 1] * 0.01 if residual else 0.0)
+    np.testing.assert_allclose(info["K"][:, :, 1], 2.0 * expected, rtol=1e-5)
+    with pytest.raises(CLIError, match="residual=True"):
+        make_policy_io(NativeVecEnv("obsgym/OutlierGain-v0", 1), {"action_transform": "sensor_gate"})
+    with pytest.raises(CLIError, match="sensor_gate"):
+        make_policy_io(native, {"action_transform": {"type": "sensor_gate", "width": 2}})
+
+
+@pytest.mark.parametrize(
+    ("env_id", "baseline", "env_kwargs"),
+    [
+        ("obsgym/OutlierGain-v0", "robust_chi2", {"gain_scale": 10.0}),  # chi2 gains exceed the default box
+        ("obsgym/LTIGain-v0", "kalman_ss", {}),
+        ("obsgym/MultirateGain-v0", "kalman_periodic", {"residual": True}),
+    ],
+)
+def test_baseline_gain_with_zero_correction_is_the_baseline(env_id, baseline, env_kwargs):
+    from obsgym.reference import available_estimators
+    from train.wrappers import BaselineGain, make_policy_io
+
+    native = NativeVecEnv(env_id, 4, seed=11, env_kwargs=env_kwargs)
+    env = make_policy_io(native, {"action_transform": {"type": "baseline_gain", "baseline": baseline}})
+    assert isinstance(env, BaselineGain)
+    env.reset()
+    core = native.venv.unwrapped.core
+    ep = core.ep
+    x, y, u, mask = ep.x.copy(), ep.y.copy(), ep.u.copy(), ep.mask.copy()
+    expected = available_estimators(core.scenario)[baseline].build().filter(y, u, mask)
+    got = []
+    for _ in range(core.horizon):
+        env.step(np.zeros((4, core.n * core.p), dtype=np.float32))
+        got.append(native.batch_info["x_hat"])
+    got = np.stack(got, axis=1)
+    err_got, err_exp = np.sum((got - x) ** 2, axis=(1, 2)), np.sum((expected - x) ** 2, axis=(1, 2))
+    np.testing.assert_allclose(err_got, err_exp, rtol=1e-5)
+
+
+def test_baseline_gain_errors():
+    from train.wrappers import make_policy_io
+
+    native = NativeVecEnv("obsgym/LTIGain-v0", 1)
+    with pytest.raises(CLIError, match="baseline must be one of"):
+        make_policy_io(native, {"action_transform": {"type": "baseline_gain", "baseline": "mcv"}})
+    with pytest.raises(CLIError, match="needs a Gain env"):
+        make_policy_io(NativeVecEnv("obsgym/LTIEstimate-v0", 1), {"action_transform": "baseline_gain"})
