@@ -485,23 +485,31 @@ class GainCore(_CoreBase):
     def _constants(self, ep: Episode, refs: References) -> FloatArray:
         """``c`` (G, T, R): the part of ``r`` that does not depend on ``x_post``.
 
-        ``c[:, 0]`` is ``r`` of step 0 itself (prior ``x0_mean``).
+        ``c[:, 0]`` is ``r`` of step 0 itself (prior ``x0_mean``). Every column
+        block is written in place (no temporaries: this table is most of a wide
+        reset).
         """
-        n, p, m = self.n, self.p, self.m
+        n, p, m, M = self.n, self.p, self.m, self.period
         G, T = ep.x.shape[:2]
-        prev = np.empty((G, T, n))
-        prev[:, 0] = self.scenario.plant.x0_mean
-        prev[:, 1:] = ep.u[:, :-1] @ self.B.T
-        mf = ep.mask.astype(np.float64)
-        innov = ep.y - mf * (prev @ self.C.T)
         c = np.empty((G, T, self._L.shape[0]))
-        c[..., :n] = prev
-        c[..., n : n + p] = innov
-        c[..., n + p : n + 2 * p] = innov / self.y_scale
-        c[..., n + 2 * p : n + 3 * p] = mf
-        c[..., n + 3 * p : 2 * n + 3 * p] = prev / self.x_scale
-        c[..., 2 * n + 3 * p : 2 * n + 3 * p + m] = ep.u / self.u_scale
-        c[..., n + p + self.frame_size :] = self._extras(ep, refs)
+        prev = c[..., :n]
+        prev[:, 0] = self.scenario.plant.x0_mean
+        np.matmul(ep.u[:, :-1], self.B.T, out=prev[:, 1:])
+        mf = c[..., n + 2 * p : n + 3 * p]
+        mf[...] = ep.mask
+        innov = c[..., n : n + p]
+        np.matmul(prev, self.C.T, out=innov)
+        np.multiply(innov, mf, out=innov)
+        np.subtract(ep.y, innov, out=innov)
+        np.divide(innov, self.y_scale, out=c[..., n + p : n + 2 * p])
+        np.divide(prev, self.x_scale, out=c[..., n + 3 * p : 2 * n + 3 * p])
+        np.divide(ep.u, self.u_scale, out=c[..., 2 * n + 3 * p : 2 * n + 3 * p + m])
+        j = n + p + self.frame_size
+        if M > 1:
+            c[..., j : j + M] = self.phase_onehot(ep.start[:, None] + np.arange(T))
+            j += M
+        if self.reference_in_obs:
+            np.divide(refs.x_hat, self.x_scale, out=c[..., j : j + n])
         return c
 
     def _frames_to_obs(
