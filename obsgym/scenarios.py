@@ -403,8 +403,8 @@ def _noise_roots(plant: Plant) -> tuple[FloatArray, FloatArray, FloatArray]:
     if hit is None or hit[0] is not plant:
         if len(_ROOTS) > 64:
             _ROOTS.clear()
-        roots = tuple(noise_covariance_sqrt(M) for M in (plant.P0, plant.Q, plant.R))
-        hit = _ROOTS[id(plant)] = (plant, *roots)  # type: ignore[assignment]
+        S_P0, S_Q, S_R = (noise_covariance_sqrt(M) for M in (plant.P0, plant.Q, plant.R))
+        hit = _ROOTS[id(plant)] = (plant, S_P0, S_Q, S_R)
     return hit[1], hit[2], hit[3]
 
 
@@ -457,6 +457,8 @@ class AffineScan:
         if not self.constant and F.shape[0] != T - 1:
             raise ValueError(f"F must have shape ({T - 1}, {n}, {n}); got shape {F.shape}")
         self.F_T = np.swapaxes(F, -1, -2)
+        self.Psi: NDArray[np.float64]
+        self.Gamma: NDArray[np.float64]
         if b == 1:
             return
         nb = -(-T // b)  # blocks of b states cover x[0 .. T-1]

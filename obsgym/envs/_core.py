@@ -386,7 +386,7 @@ class EstimateCore(_CoreBase):
         return np.clip(x / self.action_unit, -1.0, 1.0).astype(np.float32)
 
     def step(
-        self, actions: FloatArray
+        self, actions: NDArray[np.floating[Any]]
     ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Score (N, n) actions; returns rewards, terminated, truncated, info; advances k."""
         n, T, k = self.n, self.horizon, self.k
@@ -612,7 +612,7 @@ class GainCore(_CoreBase):
         return r[:, :n], r[:, n : n + p], r
 
     def step(
-        self, actions: FloatArray
+        self, actions: NDArray[np.floating[Any]]
     ) -> tuple[FloatArray, NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """Apply (N, n * p) gains; returns rewards, terminated, truncated, info; advances k."""
         n, p, T, N = self.n, self.p, self.horizon, self.num_envs
