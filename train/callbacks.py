@@ -85,9 +85,16 @@ class MSEEvalCallback(BaseCallback):
         return True
 
     def evaluate(self) -> dict[str, Any]:
-        """Evaluate now; log, record and (if best so far) save the model. Returns the history row."""
-        r = rollout(self.model, self.env_id, self.n_episodes, self.seed, self.env_kwargs,
-                    normalizer=self.normalizer, policy_io=self.policy_io)
+        """Evaluate now; log, record, save the model if best so far; returns the history row."""
+        r = rollout(
+            self.model,
+            self.env_id,
+            self.n_episodes,
+            self.seed,
+            self.env_kwargs,
+            normalizer=self.normalizer,
+            policy_io=self.policy_io,
+        )
         s = summarize(r)
         row = {
             "timesteps": int(self.model.num_timesteps),

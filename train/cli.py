@@ -61,12 +61,18 @@ def cmd_train(args: argparse.Namespace) -> int:
         f"(hyperparameters: {Path(config['hyperparams_file']).name} [{config['hyperparams_key']}], "
         f"seed {config['seed']}, {config['torch_threads']} torch thread(s))"
     )
-    run = train_run(config, args.runs_dir, progress=not args.no_progress, verbose=args.verbose,
-                    command="obsgym " + " ".join(args.argv))
+    run = train_run(
+        config,
+        args.runs_dir,
+        progress=not args.no_progress,
+        verbose=args.verbose,
+        command="obsgym " + " ".join(args.argv),
+    )
     final = run.result["final_validation"]
     print(
         f"done in {run.result['train_time_s']:.1f} s ({run.result['steps_per_s']:.0f} steps/s); "
-        f"validation MSE {final['mse_db']:+.3f} dB [{final['ci_low_db']:+.3f}, {final['ci_high_db']:+.3f}] "
+        f"validation MSE {final['mse_db']:+.3f} dB "
+        f"[{final['ci_low_db']:+.3f}, {final['ci_high_db']:+.3f}] "
         f"vs mse_ref over {final['n_episodes']} episodes"
     )
     print(f"run saved in {run.run_dir}")
@@ -74,7 +80,9 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 # ------------------------------------------------------------------------- evaluate
-def _print_summary(label: str, env_id: str, s: dict[str, Any], seeds: tuple[int, int], extra: str = "") -> None:
+def _print_summary(
+    label: str, env_id: str, s: dict[str, Any], seeds: tuple[int, int], extra: str = ""
+) -> None:
     ci = f"[{s['ci_low_db']:+.3f}, {s['ci_high_db']:+.3f}]"
     div = f", {s['diverged']} diverged" if s["diverged"] else ""
     print(
@@ -85,7 +93,13 @@ def _print_summary(label: str, env_id: str, s: dict[str, Any], seeds: tuple[int,
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from train.config import resolve_env_id
-    from train.evaluate import baseline_by_name, baseline_specs, evaluate_baseline, evaluate_run, load_run
+    from train.evaluate import (
+        baseline_by_name,
+        baseline_specs,
+        evaluate_baseline,
+        evaluate_run,
+        load_run,
+    )
     from train.io import write_json
     from train.rollout import summarize
 
@@ -103,16 +117,23 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     else:
         env_id = resolve_env_id(args.env or DEFAULT_ENV)
         if args.baseline == "all":
-            est_id, specs = baseline_specs(env_id)
+            _, specs = baseline_specs(env_id)
         else:
-            est_id, specs = env_id, {args.baseline: baseline_by_name(env_id, args.baseline)}
+            specs = {args.baseline: baseline_by_name(env_id, args.baseline)}
         for name, spec in specs.items():
             b = evaluate_baseline(spec, env_id, args.episodes, args.seed)
             s = summarize(b.rollout)
             note = f"; scored on {b.scored_on}" if b.scored_on != env_id else ""
             _print_summary(name, env_id, s, seeds, f"; design {b.design_time:.3f} s{note}")
-            results.append({"estimator": name, "env_id": env_id, "scored_on": b.scored_on,
-                            "design_time_s": b.design_time, **s})
+            results.append(
+                {
+                    "estimator": name,
+                    "env_id": env_id,
+                    "scored_on": b.scored_on,
+                    "design_time_s": b.design_time,
+                    **s,
+                }
+            )
     if args.json:
         write_json(Path(args.json), results)
     return 0
@@ -124,14 +145,22 @@ def cmd_report(args: argparse.Namespace) -> int:
 
     if args.quick:
         path = quick_report(
-            out_dir=Path(args.out or "reports/quick"), n_episodes=args.episodes, seed=args.seed,
-            timesteps=args.timesteps, progress=not args.no_progress,
+            out_dir=Path(args.out or "reports/quick"),
+            n_episodes=args.episodes,
+            seed=args.seed,
+            timesteps=args.timesteps,
+            progress=not args.no_progress,
         )
     else:
         path = run_report(
-            env_ids=args.env, runs_dir=Path(args.runs_dir), models=args.model,
-            out_dir=Path(args.out or "reports/latest"), n_episodes=args.episodes or 500, seed=args.seed,
-            checkpoint=args.checkpoint, progress=not args.no_progress,
+            env_ids=args.env,
+            runs_dir=Path(args.runs_dir),
+            models=args.model,
+            out_dir=Path(args.out or "reports/latest"),
+            n_episodes=args.episodes or 500,
+            seed=args.seed,
+            checkpoint=args.checkpoint,
+            progress=not args.no_progress,
         )
     print(f"report written to {path}")
     return 0
@@ -142,7 +171,7 @@ BENCH_MODULE = "train.bench"
 
 
 def cmd_bench(argv: list[str]) -> int:
-    """Delegate to ``train.bench`` (``main(argv)``, or ``add_arguments(parser)`` + ``run(args)``)."""
+    """Delegate to ``train.bench``: ``main(argv)``, or ``add_arguments(parser)`` + ``run(args)``."""
     if importlib.util.find_spec(BENCH_MODULE) is None:
         raise CLIError(
             f"the benchmark module {BENCH_MODULE} is not installed (train/bench.py is missing); "
@@ -152,10 +181,14 @@ def cmd_bench(argv: list[str]) -> int:
     if hasattr(bench, "main"):
         return int(bench.main(argv) or 0)
     if hasattr(bench, "add_arguments") and hasattr(bench, "run"):
-        parser = argparse.ArgumentParser(prog="obsgym bench", description=(bench.__doc__ or "").strip() or None)
+        parser = argparse.ArgumentParser(
+            prog="obsgym bench", description=(bench.__doc__ or "").strip() or None
+        )
         bench.add_arguments(parser)
         return int(bench.run(parser.parse_args(argv)) or 0)
-    raise CLIError(f"{BENCH_MODULE} defines neither main(argv) nor add_arguments(parser) + run(args)")
+    raise CLIError(
+        f"{BENCH_MODULE} defines neither main(argv) nor add_arguments(parser) + run(args)"
+    )
 
 
 # --------------------------------------------------------------------------- parser
@@ -168,25 +201,51 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
-    p = sub.add_parser("list", help="list the registered env ids", description="List every registered obsgym id.")
+    p = sub.add_parser(
+        "list", help="list the registered env ids", description="List every registered obsgym id."
+    )
     p.add_argument("--markdown", action="store_true", help="print a Markdown table")
     p.set_defaults(func=cmd_list)
 
     p = sub.add_parser(
-        "train", help="train an SB3 agent on an id",
+        "train",
+        help="train an SB3 agent on an id",
         description="Train PPO, SAC, TD3 or RecurrentPPO with the shipped hyperparameters "
         "(train/hyperparams/<algo>.yml, keyed by env id) and save the run under "
         "<runs-dir>/<env>/<algo>_<seed>_<timestamp>/.",
     )
     p.add_argument("--algo", choices=ALGOS, default="ppo", help="algorithm (default: ppo)")
     p.add_argument("--env", default=DEFAULT_ENV, help=f"env id (default: {DEFAULT_ENV})")
-    p.add_argument("--timesteps", type=int, default=None, help="training budget (default: the YAML's n_timesteps)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the agent and the training episodes (default: 0)")
-    p.add_argument("--hyperparams", nargs="+", metavar="KEY=VALUE", default=None,
-                   help="override hyperparameters (YAML values; dotted keys nest: policy_kwargs.log_std_init=-1)")
-    p.add_argument("--env-kwargs", nargs="+", metavar="KEY=VALUE", default=None,
-                   help="override env keyword arguments (e.g. history=8 residual=true)")
-    p.add_argument("--hyperparams-file", default=None, help="a YAML file instead of the shipped one")
+    p.add_argument(
+        "--timesteps",
+        type=int,
+        default=None,
+        help="training budget (default: the YAML's n_timesteps)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of the agent and the training episodes (default: 0)",
+    )
+    p.add_argument(
+        "--hyperparams",
+        nargs="+",
+        metavar="KEY=VALUE",
+        default=None,
+        help="override hyperparameters (YAML values; dotted keys nest: "
+        "policy_kwargs.log_std_init=-1)",
+    )
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        metavar="KEY=VALUE",
+        default=None,
+        help="override env keyword arguments (e.g. history=8 residual=true)",
+    )
+    p.add_argument(
+        "--hyperparams-file", default=None, help="a YAML file instead of the shipped one"
+    )
     p.add_argument("--runs-dir", default="runs", help="where runs are saved (default: runs)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -194,43 +253,83 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_train)
 
     p = sub.add_parser(
-        "evaluate", help="evaluate a saved model or a baseline",
-        description="MSE in dB vs the Kalman reference mse_ref (0 dB) with a 95%% confidence interval "
+        "evaluate",
+        help="evaluate a saved model or a baseline",
+        description="MSE in dB vs the Kalman reference mse_ref (0 dB) with a 95%% confidence "
+        "interval "
         "over N seeded episodes (episode i is reset(seed=SEED + i)).",
     )
     what = p.add_mutually_exclusive_group(required=True)
-    what.add_argument("--model", help="a run folder (or a .zip inside one) written by `obsgym train`")
+    what.add_argument(
+        "--model", help="a run folder (or a .zip inside one) written by `obsgym train`"
+    )
     what.add_argument("--baseline", help="a baseline name (e.g. kalman, kalman_ss, hinf), or 'all'")
     p.add_argument("--env", default=None, help=f"env id (default: the model's, or {DEFAULT_ENV})")
     p.add_argument("--episodes", type=int, default=200, help="number of episodes (default: 200)")
-    p.add_argument("--seed", type=int, default=REPORT_SEED, help=f"first episode seed (default: {REPORT_SEED})")
-    p.add_argument("--checkpoint", choices=("final", "best"), default="final",
-                   help="model.zip or best_model.zip of a run folder (default: final)")
+    p.add_argument(
+        "--seed", type=int, default=REPORT_SEED, help=f"first episode seed (default: {REPORT_SEED})"
+    )
+    p.add_argument(
+        "--checkpoint",
+        choices=("final", "best"),
+        default="final",
+        help="model.zip or best_model.zip of a run folder (default: final)",
+    )
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
-        "report", help="compare baselines and trained agents, write report.md",
-        description="Evaluate every applicable baseline and every trained model on the same ids and "
+        "report",
+        help="compare baselines and trained agents, write report.md",
+        description="Evaluate every applicable baseline and every trained model on the same ids "
+        "and "
         "seeds through the same rollout code; write report.md, PNG plots, CSV and JSON. "
         "--quick trains a PPO agent on obsgym/LTIGain-v0 on the spot and reports on "
         "obsgym/LTIGain-v0 and obsgym/LTIEstimate-v0 (into reports/quick/).",
     )
-    p.add_argument("--quick", action="store_true", help="the main job: train PPO on LTIGain-v0, then report")
-    p.add_argument("--env", nargs="+", default=None,
-                   help="ids to report on (default: the ids of the models found, else LTIGain-v0 and LTIEstimate-v0)")
-    p.add_argument("--runs-dir", default="runs", help="where to look for trained models (default: runs)")
-    p.add_argument("--model", nargs="+", default=None, help="run folders to include (instead of scanning --runs-dir)")
-    p.add_argument("--episodes", type=int, default=None, help="episodes per id (default: 500; --quick: 300)")
-    p.add_argument("--seed", type=int, default=REPORT_SEED, help=f"first episode seed (default: {REPORT_SEED})")
-    p.add_argument("--timesteps", type=int, default=None, help="--quick: training budget (default: the YAML's)")
-    p.add_argument("--checkpoint", choices=("final", "best"), default="final", help="which model of each run")
-    p.add_argument("--out", default=None, help="output folder (default: reports/latest, --quick: reports/quick)")
+    p.add_argument(
+        "--quick", action="store_true", help="the main job: train PPO on LTIGain-v0, then report"
+    )
+    p.add_argument(
+        "--env",
+        nargs="+",
+        default=None,
+        help="ids to report on (default: the ids of the models found, "
+        "else LTIGain-v0 and LTIEstimate-v0)",
+    )
+    p.add_argument(
+        "--runs-dir", default="runs", help="where to look for trained models (default: runs)"
+    )
+    p.add_argument(
+        "--model",
+        nargs="+",
+        default=None,
+        help="run folders to include (instead of scanning --runs-dir)",
+    )
+    p.add_argument(
+        "--episodes", type=int, default=None, help="episodes per id (default: 500; --quick: 300)"
+    )
+    p.add_argument(
+        "--seed", type=int, default=REPORT_SEED, help=f"first episode seed (default: {REPORT_SEED})"
+    )
+    p.add_argument(
+        "--timesteps", type=int, default=None, help="--quick: training budget (default: the YAML's)"
+    )
+    p.add_argument(
+        "--checkpoint", choices=("final", "best"), default="final", help="which model of each run"
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="output folder (default: reports/latest, --quick: reports/quick)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
 
     sub.add_parser(
-        "bench", help="throughput and design-time benchmarks (train/bench.py)", add_help=False,
+        "bench",
+        help="throughput and design-time benchmarks (train/bench.py)",
+        add_help=False,
         description="Delegates to train.bench; `obsgym bench --help` shows its options.",
     )
     return parser

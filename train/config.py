@@ -11,7 +11,7 @@ constructor arguments plus these keys, which the trainer consumes itself:
 ``env_kwargs``     keyword arguments of the env (``--env-kwargs`` overrides them)
 ``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
 ``reward_transform``  training-only reward transform (:mod:`train.wrappers`)
-``obs_transform``, ``action_transform``  wrappers that belong to the policy (training and evaluation)
+``obs_transform``, ``action_transform``  the policy's own wrappers (training and evaluation)
 ``eval_freq``, ``n_eval_episodes``  the evaluation callback (in env steps per env)
 
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
@@ -93,7 +93,7 @@ def resolve_env_id(name: str) -> str:
     >>> resolve_env_id("obsgym/LTIGian-v0")  # doctest: +ELLIPSIS
     Traceback (most recent call last):
     ...
-    train.config.UnknownEnvError: unknown env id 'obsgym/LTIGian-v0'; closest matches: obsgym/LTIGain-v0, ...
+    train.config.UnknownEnvError: unknown env id 'obsgym/LTIGian-v0'; closest matches: ...
     """
     ids = obsgym.env_ids()
     if name in ids:
@@ -117,7 +117,7 @@ def env_info(env_id: str) -> EnvInfo:
 
 
 def paired_estimate_id(env_id: str) -> str:
-    """The Estimate id with the same scenario and defaults as ``env_id`` (itself for an Estimate id).
+    """The Estimate id with the scenario and defaults of ``env_id`` (itself for an Estimate id).
 
     Its episodes are the Gain id's episodes for the same seeds: the scenario
     draws them at reset and the estimator's outputs never change the plant.
@@ -149,7 +149,9 @@ def _parse_value(text: str) -> Any:
     try:
         return numbers(yaml.safe_load(text))
     except yaml.YAMLError as err:
-        raise CLIError(f"value must be YAML (a number, a string, a list, a mapping); got {text!r}: {err}") from err
+        raise CLIError(
+            f"value must be YAML (a number, a string, a list, a mapping); got {text!r}: {err}"
+        ) from err
 
 
 def set_dotted(target: dict[str, Any], key: str, value: Any) -> None:
@@ -194,7 +196,9 @@ def merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
-def load_hyperparams(algo: str, env_id: str, path: Path | None = None) -> tuple[dict[str, Any], str]:
+def load_hyperparams(
+    algo: str, env_id: str, path: Path | None = None
+) -> tuple[dict[str, Any], str]:
     """The hyperparameter entry of ``env_id`` (or ``default``) and the key it came from.
 
     Raises

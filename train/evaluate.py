@@ -95,7 +95,9 @@ def load_run(path: str | Path, checkpoint: str = "final") -> SavedRun:
         model_path = p / ("model.zip" if checkpoint == "final" else "best_model.zip")
     cfg_path = run_dir / "config.yml"
     if not cfg_path.is_file():
-        raise CLIError(f"{run_dir} is not a run folder (no config.yml); runs are written by `obsgym train`")
+        raise CLIError(
+            f"{run_dir} is not a run folder (no config.yml); runs are written by `obsgym train`"
+        )
     if not model_path.is_file():
         raise CLIError(f"{model_path} does not exist")
     with open(cfg_path, encoding="utf-8") as fh:
@@ -126,19 +128,32 @@ def evaluate_run(
     """Roll a saved model out on its id (or ``env_id``) with its env kwargs."""
     target = resolve_env_id(env_id) if env_id else run.env_id
     if target != run.env_id:
-        raise CLIError(f"the model was trained on {run.env_id}; it cannot act on {target} (other spaces)")
+        raise CLIError(
+            f"the model was trained on {run.env_id}; it cannot act on {target} (other spaces)"
+        )
     model = run.load_model()
     normalizer = str(run.normalizer_path) if run.normalizer_path else None
-    return rollout(model, target, n_episodes, seed, run.env_kwargs, normalizer=normalizer,
-                   policy_io=run.config["hyperparams"])
+    return rollout(
+        model,
+        target,
+        n_episodes,
+        seed,
+        run.env_kwargs,
+        normalizer=normalizer,
+        policy_io=run.config["hyperparams"],
+    )
 
 
-def baseline_specs(env_id: str, env_kwargs: dict[str, Any] | None = None) -> tuple[str, dict[str, EstimatorSpec]]:
+def baseline_specs(
+    env_id: str, env_kwargs: dict[str, Any] | None = None
+) -> tuple[str, dict[str, EstimatorSpec]]:
     """The Estimate id baselines of ``env_id`` run on, and the estimators that apply there."""
     import gymnasium as gym
 
     est_id = paired_estimate_id(env_id)
-    scenario_kwargs = {k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)}
+    scenario_kwargs = {
+        k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)
+    }
     env = gym.make(est_id, **scenario_kwargs)
     try:
         return est_id, available_estimators(env.unwrapped.scenario)  # type: ignore[attr-defined]
@@ -163,9 +178,11 @@ def evaluate_baseline(
     seed: int = REPORT_SEED,
     env_kwargs: dict[str, Any] | None = None,
 ) -> BaselineResult:
-    """Roll a baseline out through :class:`BaselinePolicy` on (the paired Estimate id of) ``env_id``."""
+    """Roll a baseline out via :class:`BaselinePolicy` on the paired Estimate id of ``env_id``."""
     est_id = paired_estimate_id(env_id)
-    scenario_kwargs = {k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)}
+    scenario_kwargs = {
+        k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)
+    }
     holder: dict[str, BaselinePolicy] = {}
 
     def make(env: Any) -> BaselinePolicy:

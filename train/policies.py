@@ -124,8 +124,10 @@ class BaselinePolicy:
         start = self.history * self.frame_size
         return np.argmax(obs[:, start : start + self.period], axis=1)
 
-    def decode(self, obs: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-        """Physical ``y`` (N, p), ``u`` (N, m) and ``mask`` (N, p) of the newest frame of (N, obs_dim)."""
+    def decode(
+        self, obs: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """Physical ``y`` (N, p), ``u`` (N, m), ``mask`` (N, p) of the newest frames of ``obs``."""
         p, m = self.p, self.m
         y = obs[:, :p] * self.y_scale
         mask = obs[:, p : 2 * p] > 0.5
@@ -138,7 +140,8 @@ class BaselinePolicy:
             return self.cores[0].encode(x_hat)
         if len(self.cores) != len(x_hat):
             raise ValueError(
-                f"observation must hold one row per sub-env ({len(self.cores)}); got {len(x_hat)} rows"
+                f"observation must hold one row per sub-env ({len(self.cores)}); "
+                f"got {len(x_hat)} rows"
             )
         return np.concatenate([core.encode(x_hat[i : i + 1]) for i, core in enumerate(self.cores)])
 
@@ -162,7 +165,11 @@ class BaselinePolicy:
         N = len(obs)
         if len(self._runners) != N:
             self._runners = [None] * N
-        starts = np.zeros(N, dtype=bool) if episode_start is None else np.asarray(episode_start, dtype=bool)
+        starts = (
+            np.zeros(N, dtype=bool)
+            if episode_start is None
+            else np.asarray(episode_start, dtype=bool)
+        )
         starts = np.broadcast_to(starts, (N,))
         phases = self._phases(obs)
         y, u, mask = self.decode(obs)

@@ -38,7 +38,14 @@ import numpy as np
 
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
-from train.evaluate import REPORT_SEED, SavedRun, baseline_specs, evaluate_baseline, find_runs, load_run
+from train.evaluate import (
+    REPORT_SEED,
+    SavedRun,
+    baseline_specs,
+    evaluate_baseline,
+    find_runs,
+    load_run,
+)
 from train.io import slug, write_json
 from train.rollout import Rollout, paired_db, summarize
 
@@ -67,9 +74,9 @@ class Row:
 
 
 def _has_outliers(env_id: str) -> bool:
-    from obsgym.noise import NoOutliers
-
     import gymnasium as gym
+
+    from obsgym.noise import NoOutliers
 
     env = gym.make(paired_estimate_id(env_id))
     try:
@@ -127,7 +134,9 @@ def _check_same_episodes(env_id: str, rows: list[Row]) -> None:
         x = row.rollout.x
         n = min(x.shape[1], x0.shape[1])
         both = np.isfinite(x[:, :n]) & np.isfinite(x0[:, :n])
-        if x.shape[0] != x0.shape[0] or not np.allclose(x[:, :n][both], x0[:, :n][both], rtol=1e-9, atol=1e-9):
+        if x.shape[0] != x0.shape[0] or not np.allclose(
+            x[:, :n][both], x0[:, :n][both], rtol=1e-9, atol=1e-9
+        ):
             raise RuntimeError(
                 f"{env_id}: {row.estimator} did not see the same episodes as {rows[0].estimator} "
                 "(same seeds must give the same true states)"
@@ -164,8 +173,10 @@ def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
 
     base = slug(env_id)
     shown = [r for r in rows if r.kind == "agent" or r.estimator == "kalman"]
-    others = sorted((r for r in rows if r not in shown and np.isfinite(r.summary["mse_db"])),
-                    key=lambda r: r.summary["mse_db"])
+    others = sorted(
+        (r for r in rows if r not in shown and np.isfinite(r.summary["mse_db"])),
+        key=lambda r: r.summary["mse_db"],
+    )
     shown += others[:1]
     files = []
 
@@ -179,7 +190,10 @@ def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
         for r in shown:
             ax.plot(r.rollout.x_hat[0, :T, i], lw=1.0, label=r.estimator)
         ax.set_ylabel(f"x{i + 1}")
-    axes[0, 0].set_title(f"{env_id}: episode seed {int(rows[0].rollout.seeds[0])}, true vs estimated states (first {T} steps)")
+    axes[0, 0].set_title(
+        f"{env_id}: episode seed {int(rows[0].rollout.seeds[0])}, "
+        f"true vs estimated states (first {T} steps)"
+    )
     axes[-1, 0].set_xlabel("step k")
     axes[0, 0].legend(fontsize=7, loc="upper right")
     fig.tight_layout()
@@ -191,7 +205,9 @@ def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
     fig, ax = plt.subplots(figsize=(9, 3.2))
     for r in shown:
         ax.semilogy(np.linalg.norm(r.rollout.errors[0], axis=1), lw=1.0, label=r.estimator)
-    ax.semilogy(np.sqrt(rows[0].rollout.mse_ref[0]), color="black", ls="--", lw=1.0, label="sqrt(mse_ref)")
+    ax.semilogy(
+        np.sqrt(rows[0].rollout.mse_ref[0]), color="black", ls="--", lw=1.0, label="sqrt(mse_ref)"
+    )
     ax.set_xlabel("step k")
     ax.set_ylabel("||x - x_hat||")
     ax.set_title(f"{env_id}: error norm, episode seed {int(rows[0].rollout.seeds[0])}")
@@ -242,53 +258,125 @@ def _table(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[s
             r.form,
             _fmt(s["mse_db"]) + (f" ({s['diverged']} diverged)" if s["diverged"] else ""),
             f"[{_fmt(s['ci_low_db'])}, {_fmt(s['ci_high_db'])}]",
-            "reference row" if r.estimator == "kalman" else
-            f"{_fmt(pd_.get('delta_db'))} [{_fmt(pd_.get('ci_low_db'))}, {_fmt(pd_.get('ci_high_db'))}]",
+            "reference row"
+            if r.estimator == "kalman"
+            else f"{_fmt(pd_.get('delta_db'))} "
+            f"[{_fmt(pd_.get('ci_low_db'))}, {_fmt(pd_.get('ci_high_db'))}]",
         ]
         if outliers:
             cells.append(_fmt(r.unclipped_db) if r.unclipped_db is not None else "")
         if robust:
             cells.append(_fmt(s["l2_gain_max"], ".3f"))
         if outliers:
-            cells.append(f"{_fmt(s['peak_error_mean'], '.2f')} / {_fmt(s['peak_error_max'], '.2f')}")
+            cells.append(
+                f"{_fmt(s['peak_error_mean'], '.2f')} / {_fmt(s['peak_error_max'], '.2f')}"
+            )
         cells.append(_time(r.time_s))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
 
 
-def _write_files(out_dir: Path, tables: dict[str, list[Row]], meta: dict[str, Any], sections: list[str]) -> None:
-    fields = ["env_id", "estimator", "type", "form", "scored_on", "n_episodes", "mse_db", "ci_low_db",
-              "ci_high_db", "mean_ratio", "median_db", "delta_vs_kalman_db", "delta_ci_low_db",
-              "delta_ci_high_db", "unclipped_db", "l2_gain_max", "l2_gain_mean", "peak_error_mean",
-              "peak_error_max", "mean_return", "diverged", "time_s", "rollout_wall_s", "description"]
+def _write_files(
+    out_dir: Path, tables: dict[str, list[Row]], meta: dict[str, Any], sections: list[str]
+) -> None:
+    fields = [
+        "env_id",
+        "estimator",
+        "type",
+        "form",
+        "scored_on",
+        "n_episodes",
+        "mse_db",
+        "ci_low_db",
+        "ci_high_db",
+        "mean_ratio",
+        "median_db",
+        "delta_vs_kalman_db",
+        "delta_ci_low_db",
+        "delta_ci_high_db",
+        "unclipped_db",
+        "l2_gain_max",
+        "l2_gain_mean",
+        "peak_error_mean",
+        "peak_error_max",
+        "mean_return",
+        "diverged",
+        "time_s",
+        "rollout_wall_s",
+        "description",
+    ]
     records = []
     for env_id, rows in tables.items():
         for r in rows:
             s = r.summary
-            records.append({
-                "env_id": env_id, "estimator": r.estimator, "type": r.kind, "form": r.form,
-                "scored_on": r.scored_on, "n_episodes": s["n_episodes"], "mse_db": s["mse_db"],
-                "ci_low_db": s["ci_low_db"], "ci_high_db": s["ci_high_db"], "mean_ratio": s["mean_ratio"],
-                "median_db": s["median_db"], "delta_vs_kalman_db": r.paired.get("delta_db", 0.0),
-                "delta_ci_low_db": r.paired.get("ci_low_db", 0.0), "delta_ci_high_db": r.paired.get("ci_high_db", 0.0),
-                "unclipped_db": r.unclipped_db, "l2_gain_max": s["l2_gain_max"], "l2_gain_mean": s["l2_gain_mean"],
-                "peak_error_mean": s["peak_error_mean"], "peak_error_max": s["peak_error_max"],
-                "mean_return": s["mean_return"], "diverged": s["diverged"], "time_s": r.time_s,
-                "rollout_wall_s": s["wall_time_s"], "description": r.description,
-            })
+            records.append(
+                {
+                    "env_id": env_id,
+                    "estimator": r.estimator,
+                    "type": r.kind,
+                    "form": r.form,
+                    "scored_on": r.scored_on,
+                    "n_episodes": s["n_episodes"],
+                    "mse_db": s["mse_db"],
+                    "ci_low_db": s["ci_low_db"],
+                    "ci_high_db": s["ci_high_db"],
+                    "mean_ratio": s["mean_ratio"],
+                    "median_db": s["median_db"],
+                    "delta_vs_kalman_db": r.paired.get("delta_db", 0.0),
+                    "delta_ci_low_db": r.paired.get("ci_low_db", 0.0),
+                    "delta_ci_high_db": r.paired.get("ci_high_db", 0.0),
+                    "unclipped_db": r.unclipped_db,
+                    "l2_gain_max": s["l2_gain_max"],
+                    "l2_gain_mean": s["l2_gain_mean"],
+                    "peak_error_mean": s["peak_error_mean"],
+                    "peak_error_max": s["peak_error_max"],
+                    "mean_return": s["mean_return"],
+                    "diverged": s["diverged"],
+                    "time_s": r.time_s,
+                    "rollout_wall_s": s["wall_time_s"],
+                    "description": r.description,
+                }
+            )
     with open(out_dir / "results.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=fields)
         w.writeheader()
         w.writerows(records)
     with open(out_dir / "episodes.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
-        w.writerow(["env_id", "estimator", "seed", "length", "diverged", "mse", "mse_ref", "ratio", "l2_gain", "peak_error"])
+        w.writerow(
+            [
+                "env_id",
+                "estimator",
+                "seed",
+                "length",
+                "diverged",
+                "mse",
+                "mse_ref",
+                "ratio",
+                "l2_gain",
+                "peak_error",
+            ]
+        )
         for env_id, rows in tables.items():
             for r in rows:
                 ro = r.rollout
-                for vals in zip(ro.seeds, ro.length, ro.diverged, ro.episode_mse(), ro.episode_ref(), ro.ratios(),
-                                ro.l2_gains(), ro.peak_errors()):
-                    w.writerow([env_id, r.estimator, *(v.item() if hasattr(v, "item") else v for v in vals)])
+                for vals in zip(
+                    ro.seeds,
+                    ro.length,
+                    ro.diverged,
+                    ro.episode_mse(),
+                    ro.episode_ref(),
+                    ro.ratios(),
+                    ro.l2_gains(),
+                    ro.peak_errors(),
+                ):
+                    w.writerow(
+                        [
+                            env_id,
+                            r.estimator,
+                            *(v.item() if hasattr(v, "item") else v for v in vals),
+                        ]
+                    )
     write_json(out_dir / "results.json", {"meta": meta, "results": records})
     (out_dir / "report.md").write_text("\n".join(sections) + "\n", encoding="utf-8")
 
@@ -306,7 +394,7 @@ def run_report(
     title: str = "obsgym report",
     intro: list[str] | None = None,
 ) -> Path:
-    """Evaluate baselines and models on ``env_ids`` and write the report; returns ``report.md``'s path."""
+    """Evaluate baselines and models on ``env_ids``, write the report; returns ``report.md``."""
     from tqdm import tqdm
 
     if n_episodes < 2:
@@ -314,7 +402,11 @@ def run_report(
     runs = [load_run(m, checkpoint) for m in models] if models else find_runs(runs_dir)
     if checkpoint == "best" and not models:
         runs = [load_run(r.path, "best") for r in runs if (r.path / "best_model.zip").is_file()]
-    ids = [resolve_env_id(e) for e in env_ids] if env_ids else sorted({r.env_id for r in runs}) or list(DEFAULT_IDS)
+    ids = (
+        [resolve_env_id(e) for e in env_ids]
+        if env_ids
+        else sorted({r.env_id for r in runs}) or list(DEFAULT_IDS)
+    )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     skipped: list[str] = []
@@ -326,7 +418,9 @@ def run_report(
             if run.env_id != env_id:
                 continue
             if any(k in run.env_kwargs for k in ("scenario", *SCENARIO_KWARGS)):
-                skipped.append(f"{run.path} (its env kwargs change the scenario, so not the same episodes)")
+                skipped.append(
+                    f"{run.path} (its env kwargs change the scenario, so not the same episodes)"
+                )
                 continue
             tasks.append((env_id, "agent", run))
 
@@ -334,38 +428,74 @@ def run_report(
     cache: dict[tuple[str, str], Row] = {}
     bar = tqdm(tasks, desc="report", unit="estimator", disable=not progress, file=sys.stderr)
     for env_id, kind, item in bar:
-        bar.set_postfix_str(f"{env_id.split('/')[-1]}: {item.name if kind == 'baseline' else item.label}")
+        bar.set_postfix_str(
+            f"{env_id.split('/')[-1]}: {item.name if kind == 'baseline' else item.label}"
+        )
         if kind == "baseline":
             est_id = paired_estimate_id(env_id)
             key = (est_id, item.name)
             if key not in cache:
                 b = evaluate_baseline(item, env_id, n_episodes, seed)
-                cache[key] = Row(item.name, "baseline", item.form, b.rollout, b.design_time, b.scored_on,
-                                 description=item.description)
+                cache[key] = Row(
+                    item.name,
+                    "baseline",
+                    item.form,
+                    b.rollout,
+                    b.design_time,
+                    b.scored_on,
+                    description=item.description,
+                )
                 if _has_outliers(env_id):
                     cache[key].unclipped_db = _unclipped_db(item, est_id, n_episodes, seed)
             c = cache[key]
-            tables[env_id].append(Row(c.estimator, c.kind, c.form, c.rollout, c.time_s, c.scored_on,
-                                      c.description, unclipped_db=c.unclipped_db))
+            tables[env_id].append(
+                Row(
+                    c.estimator,
+                    c.kind,
+                    c.form,
+                    c.rollout,
+                    c.time_s,
+                    c.scored_on,
+                    c.description,
+                    unclipped_db=c.unclipped_db,
+                )
+            )
         else:
             tables[env_id].append(_agent_row(item, env_id, n_episodes, seed))
     bar.close()
 
     now = datetime.datetime.now().strftime("%Y-%m-%d %H:%M:%S")
-    meta = {"generated": now, "n_episodes": n_episodes, "seeds": [seed, seed + n_episodes - 1],
-            "ids": ids, "runs": [str(r.path) for r in runs], "skipped": skipped, "command": " ".join(sys.argv)}
-    sections = [f"# {title}", "", *(intro or []),
-                f"Generated {now}. Every estimator of a table ran on the same {n_episodes} episodes "
-                f"(episode i is `reset(seed={seed} + i)`, seeds {seed}..{seed + n_episodes - 1}) through the "
-                "same rollout code (SB3's `evaluate_policy`; baselines act through "
-                "`train.policies.BaselinePolicy`). The true state trajectories of all rows were checked equal.",
-                "",
-                "MSE dB = `10 log10(mean_i r_i)` with `r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]` "
-                "for episode i (0 dB = the analytic MMSE of the covariance-matched Kalman filter, `mse_ref`); "
-                "the 95% CI is Student-t over episodes on the ratio scale (`baselines.metrics.db_summary`). "
-                "Δ vs kalman is `10 log10(mean r / mean r_kalman)` on the same episodes with a paired "
-                "(ratio-estimator) 95% CI. Design time: `spec.build()` of a baseline (all sampling phases "
-                "used); training time: wall time of `obsgym train` (including its evaluations).", ""]
+    meta = {
+        "generated": now,
+        "n_episodes": n_episodes,
+        "seeds": [seed, seed + n_episodes - 1],
+        "ids": ids,
+        "runs": [str(r.path) for r in runs],
+        "skipped": skipped,
+        "command": " ".join(sys.argv),
+    }
+    sections = [
+        f"# {title}",
+        "",
+        *(intro or []),
+        f"Generated {now}. Every estimator of a table ran on the same {n_episodes} episodes "
+        f"(episode i is `reset(seed={seed} + i)`, seeds {seed}..{seed + n_episodes - 1}) "
+        "through the "
+        "same rollout code (SB3's `evaluate_policy`; baselines act through "
+        "`train.policies.BaselinePolicy`). The true state trajectories of all rows were "
+        "checked equal.",
+        "",
+        "MSE dB = `10 log10(mean_i r_i)` with "
+        "`r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]` "
+        "for episode i (0 dB = the analytic MMSE of the covariance-matched Kalman filter, "
+        "`mse_ref`); "
+        "the 95% CI is Student-t over episodes on the ratio scale "
+        "(`baselines.metrics.db_summary`). "
+        "Δ vs kalman is `10 log10(mean r / mean r_kalman)` on the same episodes with a paired "
+        "(ratio-estimator) 95% CI. Design time: `spec.build()` of a baseline (all sampling phases "
+        "used); training time: wall time of `obsgym train` (including its evaluations).",
+        "",
+    ]
     for env_id in ids:
         rows = tables[env_id]
         _check_same_episodes(env_id, rows)
@@ -378,21 +508,35 @@ def run_report(
         info = env_info(env_id)
         robust, outl = _is_robust(env_id), _has_outliers(env_id)
         ref0 = rows[0].rollout
-        sections += [f"## {env_id}", "",
-                     f"{info.plant}; sensing: {info.sensing}; noise: {info.noise}; action: {info.kind}; "
-                     f"reference estimate in info: {info.reference}. Mean mse_ref per state "
-                     f"{np.nanmean(ref0.mse_ref) / ref0.x.shape[2]:.4g}.", ""]
+        sections += [
+            f"## {env_id}",
+            "",
+            f"{info.plant}; sensing: {info.sensing}; noise: {info.noise}; action: {info.kind}; "
+            f"reference estimate in info: {info.reference}. Mean mse_ref per state "
+            f"{np.nanmean(ref0.mse_ref) / ref0.x.shape[2]:.4g}.",
+            "",
+        ]
         if info.kind == "gain":
-            sections += [f"Baselines are estimators, not gain policies: they are scored on "
-                         f"`{paired_estimate_id(env_id)}` (same scenario and seeds, so the same episodes, checked); "
-                         "agents act in this Gain env.", ""]
+            sections += [
+                f"Baselines are estimators, not gain policies: they are scored on "
+                f"`{paired_estimate_id(env_id)}` (same scenario and seeds, so the same episodes, "
+                "checked); "
+                "agents act in this Gain env.",
+                "",
+            ]
         if outl:
-            sections += ["Under outliers the Estimate env clips estimates at `action_scale * x_scale` "
-                         "(4 state scales by default): the MSE column is what the env scored (clipped); "
-                         "'unclipped dB' is the baseline's own `runner.filter` output on the same episodes.", ""]
+            sections += [
+                "Under outliers the Estimate env clips estimates at `action_scale * x_scale` "
+                "(4 state scales by default): the MSE column is what the env scored (clipped); "
+                "'unclipped dB' is the baseline's own `runner.filter` output on the same episodes.",
+                "",
+            ]
         if robust:
-            sections += ["l2 gain: per episode `sqrt(sum_k ||e[k]||^2 / sum_k ||[w[k], v[k]]||^2)` "
-                         "(physical disturbances from `info['disturbance']`), max over episodes.", ""]
+            sections += [
+                "l2 gain: per episode `sqrt(sum_k ||e[k]||^2 / sum_k ||[w[k], v[k]]||^2)` "
+                "(physical disturbances from `info['disturbance']`), max over episodes.",
+                "",
+            ]
         sections += _table(env_id, rows, robust, outl)
         sections.append("")
         for r in rows:
@@ -404,8 +548,11 @@ def run_report(
         sections.append("")
     if skipped:
         sections += ["## Runs left out", "", *[f"- {s}" for s in skipped], ""]
-    sections += ["Files: `results.csv` and `results.json` (every number above), `episodes.csv` "
-                 "(per-episode MSE, reference, l2 gain, peak error).", ""]
+    sections += [
+        "Files: `results.csv` and `results.json` (every number above), `episodes.csv` "
+        "(per-episode MSE, reference, l2 gain, peak error).",
+        "",
+    ]
     _write_files(out, tables, meta, sections)
     return out / "report.md"
 
@@ -417,7 +564,7 @@ def quick_report(
     timesteps: int | None = None,
     progress: bool = True,
 ) -> Path:
-    """The main job: train PPO on ``obsgym/LTIGain-v0`` with the shipped hyperparameters, then report.
+    """The main job: train PPO on ``obsgym/LTIGain-v0`` (shipped hyperparameters), then report.
 
     The run goes to ``<out_dir>/runs/``; the report covers :data:`QUICK_IDS`
     with every applicable baseline and the new agent (``n_episodes`` default 300).
@@ -426,15 +573,28 @@ def quick_report(
 
     out = Path(out_dir)
     config = resolve_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
-    print(f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config['n_timesteps']} steps "
-          f"(train/hyperparams/ppo.yml [{config['hyperparams_key']}], 1 torch thread)", flush=True)
+    print(
+        f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config['n_timesteps']} steps "
+        f"(train/hyperparams/ppo.yml [{config['hyperparams_key']}], 1 torch thread)",
+        flush=True,
+    )
     t0 = time.perf_counter()
     run = train_run(config, out / "runs", progress=progress, command="obsgym report --quick")
     print(f"trained in {time.perf_counter() - t0:.1f} s; run saved in {run.run_dir}", flush=True)
-    intro = [f"The main job (`obsgym report --quick`): a PPO agent trained on the spot on `{QUICK_IDS[0]}` "
-             f"({config['n_timesteps']} steps, shipped hyperparameters, seed 0, run `{run.run_dir}`) "
-             f"against every applicable analytic baseline.", ""]
-    return run_report(env_ids=list(QUICK_IDS), models=[str(run.run_dir)], out_dir=out,
-                      n_episodes=n_episodes or 300, seed=seed, progress=progress,
-                      title="obsgym quick report", intro=intro)
-
+    intro = [
+        f"The main job (`obsgym report --quick`): a PPO agent trained on the spot on "
+        f"`{QUICK_IDS[0]}` "
+        f"({config['n_timesteps']} steps, shipped hyperparameters, seed 0, run `{run.run_dir}`) "
+        f"against every applicable analytic baseline.",
+        "",
+    ]
+    return run_report(
+        env_ids=list(QUICK_IDS),
+        models=[str(run.run_dir)],
+        out_dir=out,
+        n_episodes=n_episodes or 300,
+        seed=seed,
+        progress=progress,
+        title="obsgym quick report",
+        intro=intro,
+    )

@@ -55,7 +55,9 @@ class EpisodeRecorder(VecEnvWrapper):
         super().__init__(venv)
         native = venv.unwrapped
         if not isinstance(native, NativeVecEnv):
-            raise TypeError(f"EpisodeRecorder needs a NativeVecEnv underneath; got {type(native).__name__}")
+            raise TypeError(
+                f"EpisodeRecorder needs a NativeVecEnv underneath; got {type(native).__name__}"
+            )
         self.native = native
         self._active = np.ones(self.num_envs, dtype=bool)
         self._steps: list[dict[str, Any]] = []
@@ -72,14 +74,16 @@ class EpisodeRecorder(VecEnvWrapper):
             info = self.native.batch_info
             rec = {key: np.array(info[key], copy=True) for key in RECORDED}
             rec["reward"] = np.asarray(rewards, dtype=np.float64).copy()
-            rec["diverged"] = np.asarray(info.get("diverged", np.zeros(self.num_envs, bool)), dtype=bool)
+            rec["diverged"] = np.asarray(
+                info.get("diverged", np.zeros(self.num_envs, bool)), dtype=bool
+            )
             rec["active"] = self._active.copy()
             self._steps.append(rec)
             self._active &= ~np.asarray(dones, dtype=bool)
         return obs, rewards, dones, infos
 
     def result(self) -> dict[str, NDArray[Any]]:
-        """Arrays ``(N, T, ...)`` of the recorded steps plus ``length`` (N,) and ``diverged`` (N,)."""
+        """Arrays ``(N, T, ...)`` of the recorded steps, ``length`` (N,) and ``diverged`` (N,)."""
         if not self._steps:
             raise RuntimeError("nothing recorded: run episodes first")
         # Pad to the horizon (every episode ended early when all of them diverged).
@@ -98,7 +102,9 @@ class EpisodeRecorder(VecEnvWrapper):
                 arr = np.where(active.reshape(active.shape + (1,) * (arr.ndim - 2)), arr, np.nan)
             out[key] = arr
         out["length"] = active.sum(axis=1)
-        out["diverged"] = np.any(np.stack([s["diverged"] & s["active"] for s in steps], axis=1), axis=1)
+        out["diverged"] = np.any(
+            np.stack([s["diverged"] & s["active"] for s in steps], axis=1), axis=1
+        )
         return out
 
 
@@ -176,8 +182,10 @@ class Rollout:
         if self.complete:
             return np.asarray(l2_gain(self.errors, self.disturbance), dtype=np.float64)
         return np.array(
-            [np.inf if d else float(l2_gain(e[:L], w[:L]))
-             for e, w, L, d in zip(self.errors, self.disturbance, self.length, self.diverged)]
+            [
+                np.inf if d else float(l2_gain(e[:L], w[:L]))
+                for e, w, L, d in zip(self.errors, self.disturbance, self.length, self.diverged)
+            ]
         )
 
     def peak_errors(self) -> FloatArray:
@@ -185,7 +193,10 @@ class Rollout:
         if self.complete:
             return np.asarray(peak_error(self.errors), dtype=np.float64)
         return np.array(
-            [np.inf if d else float(peak_error(e[:L])) for e, L, d in zip(self.errors, self.length, self.diverged)]
+            [
+                np.inf if d else float(peak_error(e[:L]))
+                for e, L, d in zip(self.errors, self.length, self.diverged)
+            ]
         )
 
     def returns(self) -> FloatArray:
@@ -233,15 +244,23 @@ def paired_db(a: FloatArray, b: FloatArray, confidence: float = 0.95) -> dict[st
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
     if a.shape != b.shape or a.ndim != 1:
-        raise ValueError(f"a and b must be per-episode ratios of the same episodes; got {a.shape} and {b.shape}")
+        raise ValueError(
+            f"a and b must be per-episode ratios of the same episodes; got {a.shape} and {b.shape}"
+        )
     if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
         return {"delta_db": float("inf"), "ci_low_db": float("inf"), "ci_high_db": float("inf")}
     N = len(a)
     R = float(np.mean(a) / np.mean(b))
     if N < 2:
-        return {"delta_db": float(10 * np.log10(R)), "ci_low_db": float("nan"), "ci_high_db": float("nan")}
-    half = float(scipy.stats.t.ppf(0.5 + confidence / 2, N - 1)) * float(np.std(a - R * b, ddof=1)) / (
-        float(np.mean(b)) * np.sqrt(N)
+        return {
+            "delta_db": float(10 * np.log10(R)),
+            "ci_low_db": float("nan"),
+            "ci_high_db": float("nan"),
+        }
+    half = (
+        float(scipy.stats.t.ppf(0.5 + confidence / 2, N - 1))
+        * float(np.std(a - R * b, ddof=1))
+        / (float(np.mean(b)) * np.sqrt(N))
     )
 
     def db(v: float) -> float:
@@ -294,8 +313,13 @@ def rollout(
     elif isinstance(normalizer, VecNormalize):
         src = normalizer
         frozen = VecNormalize(
-            env, training=False, norm_obs=src.norm_obs, norm_reward=False, clip_obs=src.clip_obs,
-            gamma=src.gamma, epsilon=src.epsilon,
+            env,
+            training=False,
+            norm_obs=src.norm_obs,
+            norm_reward=False,
+            clip_obs=src.clip_obs,
+            gamma=src.gamma,
+            epsilon=src.epsilon,
         )
         if src.norm_obs:
             frozen.obs_rms = src.obs_rms.copy()
@@ -303,7 +327,13 @@ def rollout(
     actor = policy(env) if callable(policy) and not hasattr(policy, "predict") else policy
     t0 = time.perf_counter()
     try:
-        evaluate_policy(actor, env, n_eval_episodes=n_episodes, deterministic=deterministic, return_episode_rewards=True)
+        evaluate_policy(
+            actor,
+            env,
+            n_eval_episodes=n_episodes,
+            deterministic=deterministic,
+            return_episode_rewards=True,
+        )
     finally:
         wall = time.perf_counter() - t0
         env.close()

@@ -60,7 +60,12 @@ __all__ = [
 #: reports start at :data:`train.evaluate.REPORT_SEED`).
 VALIDATION_SEED = 5_000
 
-DEFAULT_POLICY = {"ppo": "MlpPolicy", "sac": "MlpPolicy", "td3": "MlpPolicy", "recurrent-ppo": "MlpLstmPolicy"}
+DEFAULT_POLICY = {
+    "ppo": "MlpPolicy",
+    "sac": "MlpPolicy",
+    "td3": "MlpPolicy",
+    "recurrent-ppo": "MlpLstmPolicy",
+}
 
 
 def algo_class(algo: str) -> Any:
@@ -85,7 +90,7 @@ def algo_class(algo: str) -> Any:
 
 
 class LinearSchedule:
-    """``progress_remaining -> initial * progress_remaining`` (rl-zoo's ``lin_<value>``; picklable)."""
+    """``progress_remaining -> initial * progress_remaining`` (rl-zoo's ``lin_<x>``), picklable."""
 
     def __init__(self, initial: float) -> None:
         self.initial = float(initial)
@@ -97,7 +102,14 @@ class LinearSchedule:
         return f"lin_{self.initial:g}"
 
 
-_ACTIVATIONS = {"tanh": "Tanh", "relu": "ReLU", "elu": "ELU", "leaky_relu": "LeakyReLU", "gelu": "GELU", "silu": "SiLU"}
+_ACTIVATIONS = {
+    "tanh": "Tanh",
+    "relu": "ReLU",
+    "elu": "ELU",
+    "leaky_relu": "LeakyReLU",
+    "gelu": "GELU",
+    "silu": "SiLU",
+}
 
 
 def _schedule(name: str, value: Any) -> Any:
@@ -131,7 +143,9 @@ def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -
     act = policy_kwargs.get("activation_fn")
     if isinstance(act, str):
         if act not in _ACTIVATIONS:
-            raise CLIError(f"policy_kwargs.activation_fn must be one of {', '.join(_ACTIVATIONS)}; got {act!r}")
+            raise CLIError(
+                f"policy_kwargs.activation_fn must be one of {', '.join(_ACTIVATIONS)}; got {act!r}"
+            )
         policy_kwargs["activation_fn"] = getattr(torch.nn, _ACTIVATIONS[act])
     if policy_kwargs:
         kwargs["policy_kwargs"] = policy_kwargs
@@ -185,7 +199,9 @@ def resolve_config(
     if timesteps is not None:
         hp["n_timesteps"] = int(timesteps)
     if "n_timesteps" not in hp:
-        raise CLIError(f"the hyperparameters of {env_id} ({key}) set no n_timesteps; pass --timesteps")
+        raise CLIError(
+            f"the hyperparameters of {env_id} ({key}) set no n_timesteps; pass --timesteps"
+        )
     n_timesteps = int(float(hp["n_timesteps"]))
     if n_timesteps <= 0:
         raise CLIError(f"timesteps must be positive; got {n_timesteps}")
@@ -217,7 +233,12 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
 
     hp = config["hyperparams"]
     try:
-        venv = make_vec_env(config["env_id"], n_envs=int(hp["n_envs"]), seed=config["seed"], env_kwargs=config["env_kwargs"])
+        venv = make_vec_env(
+            config["env_id"],
+            n_envs=int(hp["n_envs"]),
+            seed=config["seed"],
+            env_kwargs=config["env_kwargs"],
+        )
     except (TypeError, ValueError) as err:
         raise CLIError(f"env_kwargs of {config['env_id']}: {err}") from err
     venv = VecMonitor(venv)
@@ -289,25 +310,40 @@ def train_run(
     kwargs = build_algo_kwargs(algo, hp, int(np.prod(venv.action_space.shape)))
     try:
         model = algo_class(algo)(
-            hp["policy"], venv, seed=config["seed"], device="cpu", verbose=verbose,
-            tensorboard_log=str(run_dir / "tb"), **kwargs,
+            hp["policy"],
+            venv,
+            seed=config["seed"],
+            device="cpu",
+            verbose=verbose,
+            tensorboard_log=str(run_dir / "tb"),
+            **kwargs,
         )
     except (TypeError, ValueError) as err:
         run_dir.rmdir()
         raise CLIError(f"hyperparameters of {algo}: {err}") from err
-    config = dict(config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir))
+    config = dict(
+        config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir)
+    )
     with open(run_dir / "config.yml", "w", encoding="utf-8") as fh:
         yaml.safe_dump(config, fh, sort_keys=False)
     n_envs = int(hp["n_envs"])
     n_timesteps = config["n_timesteps"]
     eval_every = int(hp.get("eval_freq", max(n_timesteps // 10, 1)))
     callback = MSEEvalCallback(
-        env_id, config["env_kwargs"], eval_freq=max(eval_every // n_envs, 1),
-        n_episodes=int(hp.get("n_eval_episodes", 64)), seed=VALIDATION_SEED, run_dir=run_dir,
-        normalizer=normalizer, policy_io=hp, verbose=verbose,
+        env_id,
+        config["env_kwargs"],
+        eval_freq=max(eval_every // n_envs, 1),
+        n_episodes=int(hp.get("n_eval_episodes", 64)),
+        seed=VALIDATION_SEED,
+        run_dir=run_dir,
+        normalizer=normalizer,
+        policy_io=hp,
+        verbose=verbose,
     )
     t0 = time.perf_counter()
-    model.learn(total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo)
+    model.learn(
+        total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo
+    )
     train_time = time.perf_counter() - t0
     model.save(run_dir / "model.zip")
     if normalizer is not None:

@@ -8,7 +8,7 @@ Under outliers (``obsgym/Outlier*``) the per-step reward
 and PPO's value loss is dominated by a handful of samples. A hyperparameter
 entry can ask for
 
-``reward_transform: {type: log}``         ``r -> -log(1 - r)``  (monotone; -1 -> -0.69, -1e6 -> -13.8)
+``reward_transform: {type: log}``         ``r -> -log(1 - r)`` (-1 -> -0.69, -1e6 -> -13.8)
 ``reward_transform: {type: clip, value: c}``  ``r -> max(r, -c)``
 ``reward_transform: {type: scale, value: c}`` ``r -> c r``
 
@@ -35,9 +35,9 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from train.config import CLIError
 
 __all__ = [
+    "BaselineGain",
     "InnovationLogTransform",
     "RewardTransform",
-    "BaselineGain",
     "SensorGate",
     "make_policy_io",
     "make_reward_transform",
@@ -133,7 +133,9 @@ class InnovationLogTransform(VecEnvWrapper):
         native = getattr(venv.unwrapped, "venv", None)
         core = getattr(getattr(native, "unwrapped", None), "core", None)
         if not isinstance(core, GainCore):
-            raise CLIError("obs_transform innovation_log needs a Gain env (its observation holds innovations)")
+            raise CLIError(
+                "obs_transform innovation_log needs a Gain env (its observation holds innovations)"
+            )
         plant = core.scenario.plant
         design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
         S = plant.C @ design.P_prior @ plant.C.T + plant.measurement_cov
@@ -160,7 +162,7 @@ class InnovationLogTransform(VecEnvWrapper):
 
 
 class SensorGate(VecEnvWrapper):
-    """Gain envs with ``residual=True``: the policy gates the Kalman gain's columns, one weight per sensor.
+    """Gain envs with ``residual=True``: the policy gates the Kalman gain's columns, per sensor.
 
     The policy's action is ``a`` in ``[-1, 1]^p``; the applied gain is
     ``K = K_ref[k] diag(w)`` with ``w = 1 + a`` in ``[0, 2]``: ``a = 0`` is the
@@ -236,13 +238,17 @@ def runner_gain(runner: Any, k: int, mask: np.ndarray) -> np.ndarray:
 
 
 class BaselineGain(VecEnvWrapper):
-    """Gain envs: the policy corrects the gain of an analytic baseline (residual learning around it).
+    """Gain envs: the policy corrects an analytic baseline's gain (residual learning around it).
 
     The wrapper runs the baseline's runner (``obsgym.reference.available_estimators``,
     e.g. ``robust_chi2``) on the episode's measurements ``y[k]``, inputs ``u[k]``
     and masks (what the observation encodes; read from the env in physical
-    units) and applies ``K = K_base[k] + scale * gain_unit * a``, ``a`` in
-    ``[-1, 1]^{n p}`` the policy's action. With ``a = 0`` the Gain env runs
+    units) and applies ``K = K_base[k] + scale * gain_unit * A``, ``A`` in
+    ``[-1, 1]^{n p}`` the policy's action, on the channels the baseline used
+    (a sample it rejected stays rejected). With ``gate: true`` the action has
+    ``p`` more entries ``g`` (first) and the columns are then scaled by
+    ``1 + g`` in ``[0, 2]`` (``g = -1``: reject the sample, exactly, as in
+    :class:`SensorGate`). With a zero action the Gain env runs
     exactly the baseline (same prior, same gains; checked in the tests), so a
     learned correction starts from the baseline, not from the Kalman filter.
     The baseline is a time-varying filter with its own covariance, so it keeps
@@ -250,7 +256,9 @@ class BaselineGain(VecEnvWrapper):
     policy's output: training and evaluation both apply it.
     """
 
-    def __init__(self, venv: VecEnv, baseline: str = "robust_chi2", scale: float = 0.1) -> None:
+    def __init__(
+        self, venv: VecEnv, baseline: str = "robust_chi2", scale: float = 0.1, gate: bool = False
+    ) -> None:
         from obsgym.envs._core import GainCore
         from obsgym.reference import available_estimators
 
@@ -260,11 +268,18 @@ class BaselineGain(VecEnvWrapper):
             raise CLIError("action_transform baseline_gain needs a Gain env")
         specs = available_estimators(core.scenario)
         if baseline not in specs:
-            raise CLIError(f"action_transform baseline_gain: baseline must be one of {', '.join(specs)}; got {baseline!r}")
+            raise CLIError(
+                "action_transform baseline_gain: baseline must be one of "
+                f"{', '.join(specs)}; got {baseline!r}"
+            )
         self.scale = float(scale)
         if not (np.isfinite(self.scale) and self.scale >= 0):
             raise CLIError(f"action_transform baseline_gain: scale must be >= 0; got {scale!r}")
-        super().__init__(venv)
+        from gymnasium import spaces
+
+        self.gate = bool(gate)
+        size = core.n * core.p + (core.p if self.gate else 0)
+        super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (size,), dtype=np.float32))
         self.core = core
         self.baseline = baseline
         self._templates: dict[int, Any] = {}
@@ -300,11 +315,22 @@ class BaselineGain(VecEnvWrapper):
             K[i] = runner_gain(runner, k, ep.mask[i, k])
         return K
 
-    def step_async(self, actions: np.ndarray) -> None:
+    def gains(self, actions: np.ndarray) -> np.ndarray:
+        """Step the baselines; the gains (N, n, p) the actions apply at the current step."""
         core = self.core
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(core.num_envs, core.n, core.p), -1.0, 1.0)
-        K = self.base_gains() + self.scale * core.gain_unit * a
-        self.venv.step_async(core.encode(K))
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(core.num_envs, -1), -1.0, 1.0)
+        K_base = self.base_gains()
+        # Corrections act on the channels the baseline used: a sample it rejected (an outlier
+        # 1e4 standard deviations away) stays rejected exactly, whatever the correction.
+        used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p)
+        A_r = a[:, -core.n * core.p :].reshape(-1, core.n, core.p)
+        K = K_base + self.scale * core.gain_unit * A_r * used
+        if self.gate:
+            K = K * (1.0 + a[:, None, : core.p])
+        return K
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(self.core.encode(self.gains(actions)))
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()

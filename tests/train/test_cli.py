@@ -14,7 +14,14 @@ import yaml
 import obsgym
 from obsgym.registration import ENV_SPECS
 from train import cli
-from train.config import ALGOS, HYPERPARAMS_DIR, CLIError, UnknownEnvError, parse_assignments, resolve_env_id
+from train.config import (
+    ALGOS,
+    HYPERPARAMS_DIR,
+    CLIError,
+    UnknownEnvError,
+    parse_assignments,
+    resolve_env_id,
+)
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -71,8 +78,20 @@ def test_unknown_env_id_is_a_one_line_error(argv, capsys):
 
 def test_console_entry_point_reports_errors_without_traceback(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "train.cli", "evaluate", "--baseline", "kalmann", "--env", "LTIGain-v0"],
-        capture_output=True, text=True, cwd=ROOT, timeout=120,
+        [
+            sys.executable,
+            "-m",
+            "train.cli",
+            "evaluate",
+            "--baseline",
+            "kalmann",
+            "--env",
+            "LTIGain-v0",
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
     )
     assert proc.returncode == 2
     assert "unknown baseline 'kalmann'" in proc.stderr and "kalman_ss" in proc.stderr
@@ -80,9 +99,16 @@ def test_console_entry_point_reports_errors_without_traceback(tmp_path):
 
 
 def test_evaluate_a_baseline(capsys):
-    assert cli.main(["evaluate", "--baseline", "kalman_ss", "--env", "LTIGain-v0", "--episodes", "3"]) == 0
+    assert (
+        cli.main(["evaluate", "--baseline", "kalman_ss", "--env", "LTIGain-v0", "--episodes", "3"])
+        == 0
+    )
     out = capsys.readouterr().out
-    assert "kalman_ss" in out and "obsgym/LTIGain-v0: MSE" in out and "scored on obsgym/LTIEstimate-v0" in out
+    assert (
+        "kalman_ss" in out
+        and "obsgym/LTIGain-v0: MSE" in out
+        and "scored on obsgym/LTIEstimate-v0" in out
+    )
 
 
 def test_missing_run_folder_is_a_clear_error(tmp_path, capsys):
@@ -94,15 +120,20 @@ def test_bench_without_its_module_is_a_clear_error(monkeypatch, capsys):
     monkeypatch.setattr(cli, "BENCH_MODULE", "train._no_such_bench_module")
     assert cli.main(["bench", "--help"]) == 2
     err = capsys.readouterr().err
-    assert "obsgym bench: error: the benchmark module train._no_such_bench_module is not installed" in err
+    assert (
+        "obsgym bench: error: the benchmark module train._no_such_bench_module is not installed"
+        in err
+    )
 
 
 def test_bench_delegates_to_main(monkeypatch, tmp_path, capsys):
-    (tmp_path / "fake_bench_main.py").write_text(textwrap.dedent("""
+    (tmp_path / "fake_bench_main.py").write_text(
+        textwrap.dedent("""
         def main(argv):
             print("bench got", argv)
             return 3
-    """))
+    """)
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(cli, "BENCH_MODULE", "fake_bench_main")
     assert cli.main(["bench", "--episodes", "5"]) == 3
@@ -110,14 +141,16 @@ def test_bench_delegates_to_main(monkeypatch, tmp_path, capsys):
 
 
 def test_bench_delegates_to_add_arguments_and_run(monkeypatch, tmp_path, capsys):
-    (tmp_path / "fake_bench_run.py").write_text(textwrap.dedent("""
+    (tmp_path / "fake_bench_run.py").write_text(
+        textwrap.dedent("""
         def add_arguments(parser):
             parser.add_argument("--n", type=int, default=1)
 
         def run(args):
             print("n =", args.n)
             return 0
-    """))
+    """)
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(cli, "BENCH_MODULE", "fake_bench_run")
     assert cli.main(["bench", "--n", "7"]) == 0
@@ -125,12 +158,25 @@ def test_bench_delegates_to_add_arguments_and_run(monkeypatch, tmp_path, capsys)
 
 
 def test_parse_assignments():
-    got = parse_assignments(["gamma=0.5", "policy_kwargs.log_std_init=-2", "policy_kwargs.net_arch=[8, 8]",
-                             "normalize={norm_obs: false}", "policy=MlpPolicy", "divergence_penalty=1e10",
-                             "learning_rate=lin_3e-4"])
-    assert got == {"gamma": 0.5, "policy_kwargs": {"log_std_init": -2, "net_arch": [8, 8]},
-                   "normalize": {"norm_obs": False}, "policy": "MlpPolicy", "divergence_penalty": 1e10,
-                   "learning_rate": "lin_3e-4"}
+    got = parse_assignments(
+        [
+            "gamma=0.5",
+            "policy_kwargs.log_std_init=-2",
+            "policy_kwargs.net_arch=[8, 8]",
+            "normalize={norm_obs: false}",
+            "policy=MlpPolicy",
+            "divergence_penalty=1e10",
+            "learning_rate=lin_3e-4",
+        ]
+    )
+    assert got == {
+        "gamma": 0.5,
+        "policy_kwargs": {"log_std_init": -2, "net_arch": [8, 8]},
+        "normalize": {"norm_obs": False},
+        "policy": "MlpPolicy",
+        "divergence_penalty": 1e10,
+        "learning_rate": "lin_3e-4",
+    }
     with pytest.raises(CLIError, match="key=value"):
         parse_assignments(["gamma"])
     with pytest.raises(CLIError, match="must be YAML"):
@@ -148,7 +194,17 @@ def test_parse_assignments():
     ],
 )
 def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
-    argv = ["train", "--env", "LTIGain-v0", "--timesteps", "64", "--runs-dir", str(tmp_path), "--no-progress", *extra]
+    argv = [
+        "train",
+        "--env",
+        "LTIGain-v0",
+        "--timesteps",
+        "64",
+        "--runs-dir",
+        str(tmp_path),
+        "--no-progress",
+        *extra,
+    ]
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert re.search(message, err), err

@@ -56,15 +56,20 @@ def test_adapter_gives_the_mse_of_the_baseline_run_directly(env_id, names, rtol)
         clipped = np.clip(x_hat, -unit, unit)
         direct_mse = np.mean((x - clipped) ** 2, axis=(1, 2))
         np.testing.assert_allclose(r.episode_mse(), direct_mse, rtol=rtol, err_msg=name)
-        np.testing.assert_allclose(r.x_hat, clipped, rtol=1e-5, atol=1e-6 * unit.max(), err_msg=name)
+        np.testing.assert_allclose(
+            r.x_hat, clipped, rtol=1e-5, atol=1e-6 * unit.max(), err_msg=name
+        )
         if np.all(np.abs(x_hat) <= unit):
-            np.testing.assert_allclose(r.episode_mse(), np.mean((x - x_hat) ** 2, axis=(1, 2)), rtol=rtol)
+            np.testing.assert_allclose(
+                r.episode_mse(), np.mean((x - x_hat) ** 2, axis=(1, 2)), rtol=rtol
+            )
 
 
 def test_outliers_make_the_env_clip_the_kalman_estimate():
-    # So the clipping branch above is exercised: under outliers the raw Kalman estimate leaves the box.
+    # So the clipping branch above is exercised: under outliers the raw Kalman estimate
+    # leaves the box.
     spec = available_estimators(gym.make("obsgym/OutlierEstimate-v0").unwrapped.scenario)["kalman"]
-    x, x_hat, unit = _direct("obsgym/OutlierEstimate-v0", spec, range(SEED, SEED + N))
+    _, x_hat, unit = _direct("obsgym/OutlierEstimate-v0", spec, range(SEED, SEED + N))
     assert np.any(np.abs(x_hat) > unit)
 
 
@@ -92,7 +97,9 @@ def test_adapter_refuses_a_gain_env():
         BaselinePolicy(spec, env)
 
 
-@pytest.mark.parametrize("gain_id", ["obsgym/LTIGain-v0", "obsgym/MultirateGain-v0", "obsgym/OutlierGain-v0"])
+@pytest.mark.parametrize(
+    "gain_id", ["obsgym/LTIGain-v0", "obsgym/MultirateGain-v0", "obsgym/OutlierGain-v0"]
+)
 def test_gain_id_and_its_paired_estimate_id_draw_the_same_episodes(gain_id):
     est_id = paired_estimate_id(gain_id)
     assert est_id == gain_id.replace("Gain", "Estimate")

@@ -19,27 +19,78 @@ ROOT = Path(__file__).resolve().parents[2]
 
 #: algo -> (env id, command-line overrides) with budgets of a few hundred steps.
 SMOKE = {
-    "ppo": ("obsgym/LTIGain-v0", ["--timesteps", "256", "--hyperparams", "n_envs=2", "n_steps=64",
-                                   "batch_size=64", "n_epochs=2", "eval_freq=128", "n_eval_episodes=3",
-                                   "obs_transform=innovation_log", "--env-kwargs", "history=2"]),
-    "sac": ("obsgym/LTIEstimate-v0", ["--timesteps", "200", "--hyperparams", "learning_starts=100",
-                                       "batch_size=32", "eval_freq=100", "n_eval_episodes=3",
-                                       "normalize={norm_obs: true, norm_reward: true}",
-                                       "--env-kwargs", "history=2"]),
-    "td3": ("obsgym/LTIEstimate-v0", ["--timesteps", "200", "--hyperparams", "learning_starts=100",
-                                       "batch_size=32", "eval_freq=100", "n_eval_episodes=3",
-                                       "action_noise={type: normal, std: 0.1}"]),
-    "recurrent-ppo": ("obsgym/MultirateGain-v0", ["--timesteps", "128", "--hyperparams", "n_envs=2",
-                                                   "n_steps=32", "batch_size=32", "n_epochs=1",
-                                                   "eval_freq=64", "n_eval_episodes=3",
-                                                   "normalize={norm_obs: false, norm_reward: true}",
-                                                   "reward_transform={type: clip, value: 100}"]),
+    "ppo": (
+        "obsgym/LTIGain-v0",
+        [
+            "--timesteps",
+            "256",
+            "--hyperparams",
+            "n_envs=2",
+            "n_steps=64",
+            "batch_size=64",
+            "n_epochs=2",
+            "eval_freq=128",
+            "n_eval_episodes=3",
+            "obs_transform=innovation_log",
+            "--env-kwargs",
+            "history=2",
+        ],
+    ),
+    "sac": (
+        "obsgym/LTIEstimate-v0",
+        [
+            "--timesteps",
+            "200",
+            "--hyperparams",
+            "learning_starts=100",
+            "batch_size=32",
+            "eval_freq=100",
+            "n_eval_episodes=3",
+            "normalize={norm_obs: true, norm_reward: true}",
+            "--env-kwargs",
+            "history=2",
+        ],
+    ),
+    "td3": (
+        "obsgym/LTIEstimate-v0",
+        [
+            "--timesteps",
+            "200",
+            "--hyperparams",
+            "learning_starts=100",
+            "batch_size=32",
+            "eval_freq=100",
+            "n_eval_episodes=3",
+            "action_noise={type: normal, std: 0.1}",
+        ],
+    ),
+    "recurrent-ppo": (
+        "obsgym/MultirateGain-v0",
+        [
+            "--timesteps",
+            "128",
+            "--hyperparams",
+            "n_envs=2",
+            "n_steps=32",
+            "batch_size=32",
+            "n_epochs=1",
+            "eval_freq=64",
+            "n_eval_episodes=3",
+            "normalize={norm_obs: false, norm_reward: true}",
+            "reward_transform={type: clip, value: 100}",
+        ],
+    ),
 }
 
 
 def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    proc = subprocess.run([sys.executable, "-m", "train.cli", *args], capture_output=True, text=True,
-                          cwd=ROOT, timeout=timeout)
+    proc = subprocess.run(
+        [sys.executable, "-m", "train.cli", *args],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=timeout,
+    )
     assert proc.returncode == 0, proc.stderr[-3000:]
     assert "Traceback" not in proc.stderr
     return proc
@@ -49,7 +100,19 @@ def _cli(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
 def runs_dir(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("runs")
     for algo, (env_id, extra) in SMOKE.items():
-        _cli("train", "--algo", algo, "--env", env_id, "--seed", "3", "--runs-dir", str(root), "--no-progress", *extra)
+        _cli(
+            "train",
+            "--algo",
+            algo,
+            "--env",
+            env_id,
+            "--seed",
+            "3",
+            "--runs-dir",
+            str(root),
+            "--no-progress",
+            *extra,
+        )
     return root
 
 
@@ -58,7 +121,14 @@ def runs_dir(tmp_path_factory) -> Path:
 def test_train_writes_a_complete_run_folder(runs_dir, algo):
     env_id, _ = SMOKE[algo]
     (run_dir,) = sorted((runs_dir / env_id.replace("/", "_")).glob(f"{algo}_3_*"))
-    for name in ("model.zip", "best_model.zip", "config.yml", "eval_history.csv", "eval_history.json", "result.json"):
+    for name in (
+        "model.zip",
+        "best_model.zip",
+        "config.yml",
+        "eval_history.csv",
+        "eval_history.json",
+        "result.json",
+    ):
         assert (run_dir / name).is_file(), name
     assert list((run_dir / "tb").rglob("events.out.tfevents.*")), "no TensorBoard log"
     assert (run_dir / "vecnormalize.pkl").is_file() == (algo in ("sac", "recurrent-ppo"))
@@ -82,22 +152,43 @@ def test_saved_model_reloads_and_evaluates_identically(runs_dir, algo):
     run = load_run(run_dir)
     final = run.result["final_validation"]  # evaluated by the trainer with the in-memory model
     normalizer = str(run.normalizer_path) if run.normalizer_path else None
-    r = rollout(run.load_model(), run.env_id, final["n_episodes"], VALIDATION_SEED, run.env_kwargs,
-                normalizer=normalizer)
+    r = rollout(
+        run.load_model(),
+        run.env_id,
+        final["n_episodes"],
+        VALIDATION_SEED,
+        run.env_kwargs,
+        normalizer=normalizer,
+    )
     s = summarize(r)
-    assert s["mse_db"] == pytest.approx(final["mse_db"], abs=1e-9) if s["diverged"] == 0 else final["mse_db"] == "inf"
+    assert (
+        s["mse_db"] == pytest.approx(final["mse_db"], abs=1e-9)
+        if s["diverged"] == 0
+        else final["mse_db"] == "inf"
+    )
     assert s["mean_return"] == pytest.approx(final["mean_return"], rel=1e-9)
 
 
 @pytest.mark.slow
 def test_evaluate_and_report_over_the_trained_models(runs_dir, tmp_path):
     (ppo_dir,) = sorted((runs_dir / "obsgym_LTIGain-v0").glob("ppo_3_*"))
-    out = _cli("evaluate", "--model", str(ppo_dir), "--episodes", "3", "--json", str(tmp_path / "e.json")).stdout
+    out = _cli(
+        "evaluate", "--model", str(ppo_dir), "--episodes", "3", "--json", str(tmp_path / "e.json")
+    ).stdout
     assert "obsgym/LTIGain-v0: MSE" in out and "95% CI" in out
     assert json.loads((tmp_path / "e.json").read_text())[0]["n_episodes"] == 3
 
     report_dir = tmp_path / "report"
-    _cli("report", "--runs-dir", str(runs_dir), "--episodes", "3", "--out", str(report_dir), "--no-progress")
+    _cli(
+        "report",
+        "--runs-dir",
+        str(runs_dir),
+        "--episodes",
+        "3",
+        "--out",
+        str(report_dir),
+        "--no-progress",
+    )
     text = (report_dir / "report.md").read_text()
     runs = find_runs(runs_dir)
     assert len(runs) == len(SMOKE)
@@ -121,7 +212,17 @@ def test_evaluate_and_report_over_the_trained_models(runs_dir, tmp_path):
 @pytest.mark.slow
 def test_main_job_quick_report_with_a_tiny_budget(tmp_path):
     out = tmp_path / "quick"
-    _cli("report", "--quick", "--timesteps", "256", "--episodes", "3", "--out", str(out), "--no-progress")
+    _cli(
+        "report",
+        "--quick",
+        "--timesteps",
+        "256",
+        "--episodes",
+        "3",
+        "--out",
+        str(out),
+        "--no-progress",
+    )
     text = (out / "report.md").read_text()
     assert "## obsgym/LTIGain-v0" in text and "## obsgym/LTIEstimate-v0" in text
     (run,) = find_runs(out / "runs")

@@ -31,7 +31,11 @@ def test_transforms_and_divergence_lump(kind, value):
     env = make_reward_transform(tap, {"type": kind, "value": value})
     assert isinstance(env, RewardTransform)
     env.reset()
-    f = {"log": lambda r: -np.log1p(-r), "clip": lambda r: np.maximum(r, -value), "scale": lambda r: value * r}[kind]
+    f = {
+        "log": lambda r: -np.log1p(-r),
+        "clip": lambda r: np.maximum(r, -value),
+        "scale": lambda r: value * r,
+    }[kind]
     penalty = native.venv.unwrapped.core.divergence_penalty
     seen_divergence = False
     for _ in range(200):  # a gain at the edge of the box makes the observer diverge
@@ -72,13 +76,23 @@ def test_innovation_log_transform_whitens_and_compresses_innovations():
     obs = env.reset()
     previous = None
     for _ in range(5):
-        innov = np.where(core.ep.mask[core.rows, core.k], core.ep.y[core.rows, core.k] - core.x_prior @ core.C.T, 0)
+        innov = np.where(
+            core.ep.mask[core.rows, core.k],
+            core.ep.y[core.rows, core.k] - core.x_prior @ core.C.T,
+            0,
+        )
         z = innov / sigma
-        np.testing.assert_allclose(obs[:, :2], np.sign(z) * np.log1p(np.abs(z)), rtol=1e-4, atol=1e-5)
+        np.testing.assert_allclose(
+            obs[:, :2], np.sign(z) * np.log1p(np.abs(z)), rtol=1e-4, atol=1e-5
+        )
         if previous is not None:  # the older frame holds the previous step's innovation
-            np.testing.assert_allclose(obs[:, core.frame_size : core.frame_size + 2], previous, rtol=1e-6)
+            np.testing.assert_allclose(
+                obs[:, core.frame_size : core.frame_size + 2], previous, rtol=1e-6
+            )
         # the rest of the frame is untouched
-        np.testing.assert_array_equal(obs[:, 2:core.frame_size], core.observe()[:, 2:core.frame_size])
+        np.testing.assert_array_equal(
+            obs[:, 2 : core.frame_size], core.observe()[:, 2 : core.frame_size]
+        )
         previous = obs[:, :2].copy()
         obs, *_ = env.step(np.zeros((4, 6), dtype=np.float32))
     with pytest.raises(CLIError, match="needs a Gain env"):
@@ -117,7 +131,9 @@ def test_sensor_gate_scales_the_kalman_gain_columns(residual):
     expected = info["K_ref"][:, :, 1] + (core.gain_unit[:, 1] * 0.01 if residual else 0.0)
     np.testing.assert_allclose(info["K"][:, :, 1], 2.0 * expected, rtol=1e-5)
     with pytest.raises(CLIError, match="residual=True"):
-        make_policy_io(NativeVecEnv("obsgym/OutlierGain-v0", 1), {"action_transform": "sensor_gate"})
+        make_policy_io(
+            NativeVecEnv("obsgym/OutlierGain-v0", 1), {"action_transform": "sensor_gate"}
+        )
     with pytest.raises(CLIError, match="sensor_gate"):
         make_policy_io(native, {"action_transform": {"type": "sensor_gate", "width": 2}})
 
@@ -125,7 +141,11 @@ def test_sensor_gate_scales_the_kalman_gain_columns(residual):
 @pytest.mark.parametrize(
     ("env_id", "baseline", "env_kwargs"),
     [
-        ("obsgym/OutlierGain-v0", "robust_chi2", {"gain_scale": 10.0}),  # chi2 gains exceed the default box
+        (
+            "obsgym/OutlierGain-v0",
+            "robust_chi2",
+            {"gain_scale": 10.0},
+        ),  # chi2 gains exceed the default box
         ("obsgym/LTIGain-v0", "kalman_ss", {}),
         ("obsgym/MultirateGain-v0", "kalman_periodic", {"residual": True}),
     ],
@@ -135,7 +155,9 @@ def test_baseline_gain_with_zero_correction_is_the_baseline(env_id, baseline, en
     from train.wrappers import BaselineGain, make_policy_io
 
     native = NativeVecEnv(env_id, 4, seed=11, env_kwargs=env_kwargs)
-    env = make_policy_io(native, {"action_transform": {"type": "baseline_gain", "baseline": baseline}})
+    env = make_policy_io(
+        native, {"action_transform": {"type": "baseline_gain", "baseline": baseline}}
+    )
     assert isinstance(env, BaselineGain)
     env.reset()
     core = native.venv.unwrapped.core
@@ -158,4 +180,6 @@ def test_baseline_gain_errors():
     with pytest.raises(CLIError, match="baseline must be one of"):
         make_policy_io(native, {"action_transform": {"type": "baseline_gain", "baseline": "mcv"}})
     with pytest.raises(CLIError, match="needs a Gain env"):
-        make_policy_io(NativeVecEnv("obsgym/LTIEstimate-v0", 1), {"action_transform": "baseline_gain"})
+        make_policy_io(
+            NativeVecEnv("obsgym/LTIEstimate-v0", 1), {"action_transform": "baseline_gain"}
+        )
