@@ -266,37 +266,51 @@ class _CoreBase:
     def _bind1(self) -> None:
         """Views of row 0's tables for :meth:`step1` (after every reset of a one-row core).
 
-        ``_s_F`` / ``_s_B`` are copies that only ``info`` uses: step ``k``'s info
-        arrays are views of their row ``k`` (no copy per step), which the core
-        never reads, and no two steps share a row (the reset info is a copy).
+        The ``_s_i*`` views are of copies that only ``info`` uses: step ``k``'s
+        info arrays are their row ``k`` (no copy per step), which the core never
+        reads, and no two steps share a row (the reset info is a copy).
         """
         n, p, T = self.n, self.p, self.horizon
         assert self.refs is not None and self.num_envs == 1
         F = self._info_f[0]
-        self._s_F = F.copy()
-        self._s_B = self._info_b[0].copy()
         self._s_x = F[:, :n]
         self._s_ref = F[:, n : 2 * n]
         self._s_mse = self.refs.mse[0].tolist()
         self._s_K = F[:, self._o_K :].reshape(T, n, p)
+        F_info, B_info = F.copy(), self._info_b[0].copy()
+        self._s_info = (
+            F_info[:, :n],
+            F_info[:, n : 2 * n],
+            B_info[:, :p],
+            B_info[:, p:],
+            F_info[:, self._o_dist : self._o_K],
+            F_info[:, self._o_K :].reshape(T, n, p),
+        )
         self._k1 = 0
 
     def _info1(self, k: int, copy: bool = False) -> dict[str, Any]:
         """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info)."""
-        row = self._s_F[k]
-        flags = self._s_B[k]
+        state, ref, mask, outlier, dist, K = self._s_info
         if copy:
-            row, flags = row.copy(), flags.copy()
-        n, p = self.n, self.p
+            return {
+                "k": k,
+                "state": state[k].copy(),
+                "x_hat_ref": ref[k].copy(),
+                "mse_ref": self._s_mse[k],
+                "mask": mask[k].copy(),
+                "outlier": outlier[k].copy(),
+                "disturbance": dist[k].copy(),
+                "K_ref": K[k].copy(),
+            }
         return {
             "k": k,
-            "state": row[:n],
-            "x_hat_ref": row[n : 2 * n],
+            "state": state[k],
+            "x_hat_ref": ref[k],
             "mse_ref": self._s_mse[k],
-            "mask": flags[:p],
-            "outlier": flags[p:],
-            "disturbance": row[self._o_dist : self._o_K],
-            "K_ref": row[self._o_K :].reshape(n, p),
+            "mask": mask[k],
+            "outlier": outlier[k],
+            "disturbance": dist[k],
+            "K_ref": K[k],
         }
 
     def reset1(self, rng: np.random.Generator) -> None:
