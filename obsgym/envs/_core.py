@@ -1,11 +1,15 @@
 """Batched cores of the estimate and gain environments.
 
 A core holds ``N`` episodes side by side and implements observations, action
-decoding, rewards and ``info`` in batched numpy. The single envs
-(:mod:`obsgym.envs.estimate`, :mod:`obsgym.envs.gain`) run a core with
-``N = 1``; the native vector envs (:mod:`obsgym.envs.vector`) run one with
-``N = num_envs``. One implementation, so the single and vector envs produce
-the same trajectories for the same seeds.
+decoding, rewards and ``info`` in batched numpy. The native vector envs
+(:mod:`obsgym.envs.vector`) run one with ``N = num_envs`` through :meth:`step`;
+the single envs (:mod:`obsgym.envs.estimate`, :mod:`obsgym.envs.gain`) run one
+with ``N = 1`` through its one-row path (:meth:`reset1`, :meth:`step1`): the
+same per-episode tables and formulas, with basic indexing and Python scalars
+instead of batched gathers. So the single and vector envs produce the same
+trajectories for the same seeds (up to the order of floating-point sums).
+Everything an episode needs is built at reset, vectorised over the rows being
+reset; a step only gathers table rows and scores the action.
 
 Episode ``i`` only ever draws from generator ``rngs[i]`` (see
 :meth:`obsgym.scenarios.Scenario.generate_each`).
