@@ -12,7 +12,8 @@ constructor arguments plus these keys, which the trainer consumes itself:
 ``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
 ``reward_transform``  training-only reward transform (:mod:`train.wrappers`)
 ``obs_transform``, ``action_transform``  the policy's own wrappers (training and evaluation)
-``eval_freq``, ``n_eval_episodes``  the evaluation callback (in env steps per env)
+``eval_freq``, ``n_eval_episodes``  the evaluation callback (``eval_freq`` in total env steps;
+                   default a tenth of the budget, at least 10k; 64 episodes)
 
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
 ``learning_rate: lin_3e-4`` is a linear schedule from 3e-4 to 0 (rl-zoo);

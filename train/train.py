@@ -328,7 +328,8 @@ def train_run(
         yaml.safe_dump(config, fh, sort_keys=False)
     n_envs = int(hp["n_envs"])
     n_timesteps = config["n_timesteps"]
-    eval_every = int(hp.get("eval_freq", max(n_timesteps // 10, 1)))
+    # Default: ten evaluations per run, but none more often than every 10k steps.
+    eval_every = int(hp.get("eval_freq", max(n_timesteps // 10, 10_000)))
     callback = MSEEvalCallback(
         env_id,
         config["env_kwargs"],

@@ -248,7 +248,8 @@ class BaselineGain(VecEnvWrapper):
     (a sample it rejected stays rejected). With ``gate: true`` the action has
     ``p`` more entries ``g`` (first) and the columns are then scaled by
     ``1 + g`` in ``[0, 2]`` (``g = -1``: reject the sample, exactly, as in
-    :class:`SensorGate`). With a zero action the Gain env runs
+    :class:`SensorGate`); ``scale: 0`` leaves the gates only (``p`` actions).
+    With a zero action the Gain env runs
     exactly the baseline (same prior, same gains; checked in the tests), so a
     learned correction starts from the baseline, not from the Kalman filter.
     The baseline is a time-varying filter with its own covariance, so it keeps
@@ -278,7 +279,9 @@ class BaselineGain(VecEnvWrapper):
         from gymnasium import spaces
 
         self.gate = bool(gate)
-        size = core.n * core.p + (core.p if self.gate else 0)
+        size = (core.n * core.p if self.scale > 0 else 0) + (core.p if self.gate else 0)
+        if size == 0:
+            raise CLIError("action_transform baseline_gain: scale = 0 needs gate: true")
         super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (size,), dtype=np.float32))
         self.core = core
         self.baseline = baseline
@@ -322,9 +325,11 @@ class BaselineGain(VecEnvWrapper):
         K_base = self.base_gains()
         # Corrections act on the channels the baseline used: a sample it rejected (an outlier
         # 1e4 standard deviations away) stays rejected exactly, whatever the correction.
-        used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p)
-        A_r = a[:, -core.n * core.p :].reshape(-1, core.n, core.p)
-        K = K_base + self.scale * core.gain_unit * A_r * used
+        K = K_base
+        if self.scale > 0:
+            used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p)
+            A_r = a[:, -core.n * core.p :].reshape(-1, core.n, core.p)
+            K = K_base + self.scale * core.gain_unit * A_r * used
         if self.gate:
             K = K * (1.0 + a[:, None, : core.p])
         return K

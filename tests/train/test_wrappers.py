@@ -139,37 +139,43 @@ def test_sensor_gate_scales_the_kalman_gain_columns(residual):
 
 
 @pytest.mark.parametrize(
-    ("env_id", "baseline", "env_kwargs"),
+    ("env_id", "baseline", "env_kwargs", "options"),
     [
+        # chi2's gains exceed the registered box after rejections: gain_scale 10.
         (
             "obsgym/OutlierGain-v0",
             "robust_chi2",
             {"gain_scale": 10.0},
-        ),  # chi2 gains exceed the default box
-        ("obsgym/LTIGain-v0", "kalman_ss", {}),
-        ("obsgym/MultirateGain-v0", "kalman_periodic", {"residual": True}),
+            {"scale": 0.0, "gate": True},
+        ),
+        ("obsgym/LTIGain-v0", "kalman_ss", {}, {}),
+        ("obsgym/MultirateGain-v0", "kalman_periodic", {"residual": True}, {"gate": True}),
     ],
 )
-def test_baseline_gain_with_zero_correction_is_the_baseline(env_id, baseline, env_kwargs):
+def test_baseline_gain_with_zero_correction_is_the_baseline(env_id, baseline, env_kwargs, options):
     from obsgym.reference import available_estimators
     from train.wrappers import BaselineGain, make_policy_io
 
     native = NativeVecEnv(env_id, 4, seed=11, env_kwargs=env_kwargs)
-    env = make_policy_io(
-        native, {"action_transform": {"type": "baseline_gain", "baseline": baseline}}
-    )
+    spec = {"type": "baseline_gain", "baseline": baseline, **options}
+    env = make_policy_io(native, {"action_transform": spec})
     assert isinstance(env, BaselineGain)
-    env.reset()
     core = native.venv.unwrapped.core
+    size = (0 if options.get("scale") == 0 else core.n * core.p) + (
+        core.p if options.get("gate") else 0
+    )
+    assert env.action_space.shape == (size,)
+    env.reset()
     ep = core.ep
     x, y, u, mask = ep.x.copy(), ep.y.copy(), ep.u.copy(), ep.mask.copy()
     expected = available_estimators(core.scenario)[baseline].build().filter(y, u, mask)
     got = []
     for _ in range(core.horizon):
-        env.step(np.zeros((4, core.n * core.p), dtype=np.float32))
+        env.step(np.zeros((4, size), dtype=np.float32))
         got.append(native.batch_info["x_hat"])
     got = np.stack(got, axis=1)
-    err_got, err_exp = np.sum((got - x) ** 2, axis=(1, 2)), np.sum((expected - x) ** 2, axis=(1, 2))
+    err_got = np.sum((got - x) ** 2, axis=(1, 2))
+    err_exp = np.sum((expected - x) ** 2, axis=(1, 2))
     np.testing.assert_allclose(err_got, err_exp, rtol=1e-5)
 
 
@@ -183,3 +189,6 @@ def test_baseline_gain_errors():
         make_policy_io(
             NativeVecEnv("obsgym/LTIEstimate-v0", 1), {"action_transform": "baseline_gain"}
         )
+    with pytest.raises(CLIError, match="needs gate: true"):
+        spec = {"type": "baseline_gain", "baseline": "kalman", "scale": 0}
+        make_policy_io(native, {"action_transform": spec})

@@ -84,3 +84,29 @@ obsgym/MultirateGain-v0:
   policy_kwargs:
     log_std_init: -2.5
     net_arch: [64, 64]
+
+# Outliers: residual learning around the best analytic outlier baseline (allowed on this id).
+# The env runs the gain K = K_chi2[k] diag(1 + g) (train.wrappers.BaselineGain): the chi-square
+# gated robust Kalman filter's own gain, its columns scaled by the policy's per-sensor gates
+# g in [-1, 1] (-1 rejects the sample exactly); the env's residual/reference_in_obs kwargs are
+# not used. gain_scale 10: the robust filter's gains after rejections leave the registered box
+# (3). Innovations are whitened and log-compressed for the policy (obs_transform); rewards
+# (about -1e6 per step when an outlier gets through) go through VecNormalize.
+obsgym/OutlierGain-v0:
+  n_envs: 8
+  n_timesteps: !!float 5e5
+  policy: MlpPolicy
+  env_kwargs: {history: 2, gain_scale: 10.0}
+  normalize: {norm_obs: false, norm_reward: true}
+  obs_transform: innovation_log
+  action_transform: {type: baseline_gain, baseline: robust_chi2, scale: 0.0, gate: true}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.5
+  gae_lambda: 0.9
+  learning_rate: !!float 1e-4
+  ent_coef: 0.0
+  policy_kwargs:
+    log_std_init: -3.0
+    net_arch: [64, 64]
