@@ -71,6 +71,7 @@ class Row:
     summary: dict[str, Any] = field(default_factory=dict)
     paired: dict[str, float] = field(default_factory=dict)
     unclipped_db: float | None = None
+    vs_best: dict[str, Any] = field(default_factory=dict)
 
 
 def _has_outliers(env_id: str) -> bool:
@@ -241,7 +242,15 @@ def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
 
 # --------------------------------------------------------------------------- tables
 def _table(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[str]:
-    head = ["estimator", "type", "form", "MSE dB vs ref", "95% CI", "Δ vs kalman (paired 95% CI)"]
+    head = [
+        "estimator",
+        "type",
+        "form",
+        "MSE dB vs ref",
+        "95% CI",
+        "Δ vs kalman (paired 95% CI)",
+        "Δ vs best baseline (paired 95% CI)",
+    ]
     if outliers:
         head.append("unclipped dB")
     if robust:
@@ -262,6 +271,10 @@ def _table(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[s
             if r.estimator == "kalman"
             else f"{_fmt(pd_.get('delta_db'))} "
             f"[{_fmt(pd_.get('ci_low_db'))}, {_fmt(pd_.get('ci_high_db'))}]",
+            f"{_fmt(r.vs_best['delta_db'])} [{_fmt(r.vs_best['ci_low_db'])}, "
+            f"{_fmt(r.vs_best['ci_high_db'])}] vs {r.vs_best['baseline']}"
+            if r.vs_best
+            else "",
         ]
         if outliers:
             cells.append(_fmt(r.unclipped_db) if r.unclipped_db is not None else "")
@@ -294,6 +307,10 @@ def _write_files(
         "delta_vs_kalman_db",
         "delta_ci_low_db",
         "delta_ci_high_db",
+        "best_baseline",
+        "delta_vs_best_db",
+        "delta_best_ci_low_db",
+        "delta_best_ci_high_db",
         "unclipped_db",
         "l2_gain_max",
         "l2_gain_mean",
@@ -325,6 +342,10 @@ def _write_files(
                     "delta_vs_kalman_db": r.paired.get("delta_db", 0.0),
                     "delta_ci_low_db": r.paired.get("ci_low_db", 0.0),
                     "delta_ci_high_db": r.paired.get("ci_high_db", 0.0),
+                    "best_baseline": r.vs_best.get("baseline"),
+                    "delta_vs_best_db": r.vs_best.get("delta_db"),
+                    "delta_best_ci_low_db": r.vs_best.get("ci_low_db"),
+                    "delta_best_ci_high_db": r.vs_best.get("ci_high_db"),
                     "unclipped_db": r.unclipped_db,
                     "l2_gain_max": s["l2_gain_max"],
                     "l2_gain_mean": s["l2_gain_mean"],
@@ -492,7 +513,8 @@ def run_report(
         "the 95% CI is Student-t over episodes on the ratio scale "
         "(`baselines.metrics.db_summary`). "
         "Δ vs kalman is `10 log10(mean r / mean r_kalman)` on the same episodes with a paired "
-        "(ratio-estimator) 95% CI. Design time: `spec.build()` of a baseline (all sampling phases "
+        "(ratio-estimator) 95% CI; Δ vs best baseline likewise against the baseline of lowest MSE "
+        "in the table. Design time: `spec.build()` of a baseline (all sampling phases "
         "used); training time: wall time of `obsgym train` (including its evaluations).",
         "",
     ]
@@ -505,6 +527,14 @@ def run_report(
         for r in rows:
             if kalman is not None and r is not kalman:
                 r.paired = paired_db(r.rollout.ratios(), kalman.rollout.ratios())
+        base = [r for r in rows if r.kind == "baseline" and np.isfinite(r.summary["mse_db"])]
+        best = min(base, key=lambda r: r.summary["mse_db"]) if base else None
+        for r in rows:
+            if best is not None and r.kind == "agent":
+                r.vs_best = {
+                    "baseline": best.estimator,
+                    **paired_db(r.rollout.ratios(), best.rollout.ratios()),
+                }
         info = env_info(env_id)
         robust, outl = _is_robust(env_id), _has_outliers(env_id)
         ref0 = rows[0].rollout
