@@ -120,7 +120,7 @@ class InnovationLogTransform(VecEnvWrapper):
     gate outliers. This wrapper replaces each innovation entry (every history
     frame) by ``sign(z) log(1 + |z|)`` with ``z = nu / sqrt(S_ii)``, ``S = C P C^T + R``
     the steady-state Kalman innovation covariance (all channels sampled), so a
-    normal innovation is O(1) and an outlier of 1e4 standard deviations ~9.
+    normal innovation is O(1) and an outlier of 1e3 standard deviations ~7.
     The transform is part of the policy's input: training and evaluation both
     apply it (the run's config records it).
     """
@@ -175,7 +175,7 @@ class SensorGate(VecEnvWrapper):
     zeroes a column), so gains can also change across channels. It is residual
     learning around the Kalman baseline in a ``p``-dimensional action space:
     a full ``n x p`` residual needs its entries to cancel ``K_ref`` to 1e-3 to
-    reject a 1e4-sigma outlier, which PPO's exploration noise never resolves.
+    reject a 1e3-sigma outlier, which PPO's exploration noise never resolves.
     Part of the policy's output: training and evaluation both apply it.
     """
 
@@ -324,7 +324,7 @@ class BaselineGain(VecEnvWrapper):
         a = np.clip(np.asarray(actions, dtype=np.float64).reshape(core.num_envs, -1), -1.0, 1.0)
         K_base = self.base_gains()
         # Corrections act on the channels the baseline used: a sample it rejected (an outlier
-        # 1e4 standard deviations away) stays rejected exactly, whatever the correction.
+        # 1e3 standard deviations away) stays rejected exactly, whatever the correction.
         K = K_base
         if self.scale > 0:
             used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p)
