@@ -16,7 +16,7 @@ the sampling phase of step 0 read from the observation's phase one-hot.
 
 So the env scores exactly the baseline's own estimates, up to two things:
 the float32 rounding of ``y`` and ``u`` in the observation (relative 1e-7) and
-the env's clipping of estimates at ``action_scale * x_scale`` (4 state scales
+the env's clipping of estimates at ``action_scale * x_scale`` (6 state scales
 by default; it only bites under outliers). ``tests/train/test_policies.py``
 checks the adapter against ``runner.filter`` on the same seeded episodes.
 

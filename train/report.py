@@ -557,7 +557,8 @@ def run_report(
         if outl:
             sections += [
                 "Under outliers the Estimate env clips estimates at `action_scale * x_scale` "
-                "(4 state scales by default): the MSE column is what the env scored (clipped); "
+                "(6 state scales by default; 8 on Robust ids): the MSE column is what the env "
+                "scored (clipped); "
                 "'unclipped dB' is the baseline's own `runner.filter` output on the same episodes.",
                 "",
             ]
