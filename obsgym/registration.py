@@ -93,7 +93,9 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
         "every step",
         "uniform + scheduled and random outliers",
         "Kalman filter (covariance-matched)",
-        gain_kwargs=(("gain_scale", 3.0),),
+        # The chi-square-gated Kalman filter's gains reach about 4.7 normalised units
+        # after rejected samples: 10 lets the best outlier baseline act as a gain.
+        gain_kwargs=(("gain_scale", 10.0),),
     )
     + _pair(
         "Robust",
