@@ -56,7 +56,7 @@ from baselines.lmi import (
     sym,
     value_of,
 )
-from baselines.luenberger import LuenbergerObserver, predictor_to_filter_gain
+from baselines.luenberger import LuenbergerObserver, filter_gain_or_none
 from baselines.observability import require_detectable
 
 __all__ = [
@@ -498,14 +498,6 @@ def _max_cond(Ps: list[cp.Variable]) -> float:
     return worst
 
 
-def _filter_gain_or_none(A: FloatArray, L: FloatArray) -> FloatArray | None:
-    """``K`` with ``A K = L`` (:func:`~baselines.luenberger.predictor_to_filter_gain`), or None."""
-    try:
-        return predictor_to_filter_gain(A, L)
-    except ValueError:
-        return None
-
-
 @dataclass(frozen=True)
 class HinfDesign:
     """Result of :func:`hinf_filter` (arrays are read-only).
@@ -632,7 +624,7 @@ def hinf_filter(
         what="hinf_filter",
         status=result.status,
     )
-    K = _filter_gain_or_none(A_arr, L)
+    K = filter_gain_or_none(A_arr, L)
     return HinfDesign(
         L=_readonly(L),
         K=None if K is None else _readonly(K),

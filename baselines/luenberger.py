@@ -47,6 +47,7 @@ from baselines.protocol import as_episode_batch
 __all__ = [
     "GainObserver",
     "LuenbergerObserver",
+    "filter_gain_or_none",
     "luenberger_gain",
     "predictor_to_filter_gain",
 ]
@@ -268,6 +269,21 @@ def predictor_to_filter_gain(A: ArrayLike, L: ArrayLike) -> FloatArray:
         )
     K = np.moveaxis(K_flat.reshape(n, -1, L_arr.shape[-1]), 1, 0)
     return np.asarray(K.reshape(L_arr.shape), dtype=np.float64)
+
+
+def filter_gain_or_none(A: ArrayLike, L: ArrayLike) -> FloatArray | None:
+    """``K`` with ``A K = L`` (:func:`predictor_to_filter_gain`), or None when none exists.
+
+    Parameters
+    ----------
+    A : array_like, shape (n, n)
+    L : array_like, shape (n, p) or (M, n, p)
+        Predictor-form gain(s).
+    """
+    try:
+        return predictor_to_filter_gain(A, L)
+    except ValueError:
+        return None
 
 
 class GainObserver:

@@ -74,7 +74,7 @@ from baselines.lmi import (
     sym,
     value_of,
 )
-from baselines.luenberger import GainObserver, predictor_to_filter_gain
+from baselines.luenberger import GainObserver, filter_gain_or_none, predictor_to_filter_gain
 from baselines.observability import require_detectable
 
 __all__ = [
@@ -316,13 +316,6 @@ def monodromy_matrix(A: ArrayLike, C: ArrayLike, L: ArrayLike, masks: ArrayLike)
     return Phi
 
 
-def _filter_gains_or_none(A: FloatArray, L: FloatArray) -> FloatArray | None:
-    try:
-        return predictor_to_filter_gain(A, L)
-    except ValueError:
-        return None
-
-
 @dataclass(frozen=True)
 class MultirateDesign:
     """Result of :func:`multirate_observer` (arrays are read-only).
@@ -448,7 +441,7 @@ def multirate_observer(
         F, H, np.eye(M * n), gamma, what="multirate_observer", status=result.status
     )
     rho = float(np.max(np.abs(np.linalg.eigvals(monodromy_matrix(A_arr, C_arr, L, mask_arr)))))
-    K = _filter_gains_or_none(A_arr, L)
+    K = filter_gain_or_none(A_arr, L)
     masks_out = mask_arr.copy()
     masks_out.setflags(write=False)
     return MultirateDesign(
@@ -597,7 +590,7 @@ def periodic_kalman_lmi(
         ]
     )
     L = L * mask_arr[:, None, :]
-    K = _filter_gains_or_none(A_arr, L)
+    K = filter_gain_or_none(A_arr, L)
     return PeriodicKalmanLMIDesign(
         L=_readonly(L),
         K=None if K is None else _readonly(K),
