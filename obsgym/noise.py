@@ -15,6 +15,14 @@ random draw comes from a ``numpy.random.Generator`` passed in by the caller.
 - :class:`Excitation` generates the known input ``u`` (or the reference ``r`` of
   a plant under state feedback).
 
+Every model is a deterministic map of raw draws: :meth:`NoiseModel.n_draws` says
+how many standard normals and uniforms on ``[0, 1)`` one episode consumes, and
+:meth:`NoiseModel.from_draws` turns those of ``N`` episodes into the noise, in
+batched numpy. ``sample`` / ``apply`` draw them from a generator (normals first,
+then uniforms: :func:`draw`). A scenario concatenates the draws of all its models,
+so generating an episode takes two generator calls however many models it has
+(:meth:`obsgym.scenarios.Scenario.generate`).
+
 Examples
 --------
 >>> import numpy as np
@@ -33,6 +41,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -71,6 +80,7 @@ __all__ = [
     "StepNoise",
     "UniformNoise",
     "ZeroInput",
+    "draw",
     "mcv_paper_outliers",
     "noise_covariance_sqrt",
 ]
@@ -97,6 +107,42 @@ def _shape3(shape: Any) -> tuple[int, int, int]:
 def _time_index(start: Any, T: int) -> NDArray[np.int64]:
     first = as_positive_int("start", start, minimum=0)
     return np.arange(first, first + T, dtype=np.int64)
+
+
+def _starts(start: Any, N: int) -> NDArray[np.int64]:
+    """A validated scalar ``start`` as the per-episode array ``from_draws`` takes, (N,)."""
+    return np.full(N, as_positive_int("start", start, minimum=0), dtype=np.int64)
+
+
+def draw(
+    rng: np.random.Generator | None, N: int, n_normal: int, n_uniform: int
+) -> tuple[FloatArray, FloatArray]:
+    """The raw draws of ``N`` episodes: standard normals, then uniforms on ``[0, 1)``.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or None
+        Source of all randomness; ``None`` only when nothing is drawn.
+    N : int
+        Episodes.
+    n_normal, n_uniform : int
+        Draws per episode (a model's :meth:`NoiseModel.n_draws`).
+
+    Returns
+    -------
+    z : ndarray, shape (N, n_normal)
+    u : ndarray, shape (N, n_uniform)
+
+    Examples
+    --------
+    >>> z, u = draw(np.random.default_rng(0), 2, 3, 1)
+    >>> z.shape, u.shape, bool(((0 <= u) & (u < 1)).all())
+    ((2, 3), (2, 1), True)
+    """
+    gen = _generator(rng, needed=n_normal + n_uniform > 0)
+    if gen is None:
+        return np.zeros((N, 0)), np.zeros((N, 0))
+    return gen.standard_normal((N, n_normal)), gen.random((N, n_uniform))
 
 
 def _pct(probability: float) -> str:
@@ -142,7 +188,9 @@ class NoiseModel(ABC):
     """Generator of zero-mean, unit-variance noise, batched as ``(N, T, dim)``.
 
     Entries are independent across episodes and channels; a model may be
-    correlated in time (sinusoid, steps). Subclasses are frozen dataclasses.
+    correlated in time (sinusoid, steps). Subclasses are frozen dataclasses that
+    implement :meth:`n_draws` and :meth:`from_draws`; :meth:`sample` draws and
+    maps.
 
     Attributes
     ----------
@@ -156,6 +204,34 @@ class NoiseModel(ABC):
     gaussian: bool = False
 
     @abstractmethod
+    def n_draws(self, T: int, d: int) -> tuple[int, int]:
+        """Draws one episode of ``T`` steps and ``d`` channels consumes.
+
+        Returns
+        -------
+        n_normal, n_uniform : int
+            Standard normals and uniforms on ``[0, 1)``.
+        """
+
+    @abstractmethod
+    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
+        """Noise of ``N`` episodes from their draws.
+
+        Parameters
+        ----------
+        z : ndarray, shape (N, n_normal)
+            Standard normals, one row per episode.
+        u : ndarray, shape (N, n_uniform)
+            Uniforms on ``[0, 1)``.
+        T, d : int
+            Steps and channels.
+
+        Returns
+        -------
+        ndarray, shape (N, T, d)
+            Zero mean and unit variance per entry.
+        """
+
     def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
         """Draw noise.
 
@@ -171,6 +247,9 @@ class NoiseModel(ABC):
         ndarray, shape (N, T, dim)
             Zero mean and unit variance per entry.
         """
+        N, T, d = _shape3(shape)
+        z, u = draw(rng, N, *self.n_draws(T, d))
+        return self.from_draws(z, u, T, d)
 
     @abstractmethod
     def describe(self) -> str:
@@ -190,9 +269,11 @@ class GaussianNoise(NoiseModel):
     name = "gaussian"
     gaussian = True
 
-    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
-        gen = as_generator("rng", rng)
-        return gen.standard_normal(_shape3(shape))
+    def n_draws(self, T: int, d: int) -> tuple[int, int]:
+        return T * d, 0
+
+    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
+        return z.reshape(len(z), T, d)
 
     def describe(self) -> str:
         return "Gaussian"
@@ -210,9 +291,11 @@ class UniformNoise(NoiseModel):
 
     name = "uniform"
 
-    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
-        gen = as_generator("rng", rng)
-        return gen.uniform(-_SQRT3, _SQRT3, size=_shape3(shape))
+    def n_draws(self, T: int, d: int) -> tuple[int, int]:
+        return 0, T * d
+
+    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
+        return (2.0 * _SQRT3) * u.reshape(len(u), T, d) - _SQRT3
 
     def describe(self) -> str:
         return "uniform"
@@ -258,14 +341,14 @@ class SinusoidNoise(NoiseModel):
             )
         object.__setattr__(self, "frequency", freq)
 
-    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
-        N, T, d = _shape3(shape)
-        gen = _generator(rng, self.random_phase)
-        phase = gen.uniform(0.0, 2.0 * np.pi, size=(N, 1, d)) if gen is not None else 0.0
+    def n_draws(self, T: int, d: int) -> tuple[int, int]:
+        return 0, (d if self.random_phase else 0)
+
+    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
+        N = u.shape[0]
         k = np.arange(T, dtype=np.float64)[None, :, None]
-        return np.asarray(
-            _SQRT2 * np.sin(self.frequency * k + phase) * np.ones((N, T, d)), dtype=np.float64
-        )
+        phase = (2.0 * np.pi) * u.reshape(N, 1, d) if self.random_phase else np.zeros((N, 1, d))
+        return np.asarray(_SQRT2 * np.sin(self.frequency * k + phase), dtype=np.float64)
 
     def describe(self) -> str:
         return f"sinusoid {self.frequency:.3g} rad/sample"
@@ -297,13 +380,15 @@ class StepNoise(NoiseModel):
         prob = as_probability("switch_probability", self.switch_probability, allow_one=True)
         object.__setattr__(self, "switch_probability", prob)
 
-    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
-        N, T, d = _shape3(shape)
-        gen = as_generator("rng", rng)
-        first = np.where(gen.random((N, 1, d)) < 0.5, -1.0, 1.0)
-        flips = gen.random((N, T, d)) < self.switch_probability
-        if T:
-            flips[:, 0, :] = False
+    def n_draws(self, T: int, d: int) -> tuple[int, int]:
+        return 0, d + max(T - 1, 0) * d  # the first signs, then a flip per later step
+
+    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
+        N = u.shape[0]
+        first = np.where(u[:, :d] < 0.5, -1.0, 1.0)[:, None, :]
+        flips = np.zeros((N, T, d), dtype=np.int64)
+        if T > 1:
+            flips[:, 1:] = u[:, d:].reshape(N, T - 1, d) < self.switch_probability
         parity = np.cumsum(flips, axis=1) % 2
         return np.asarray(first * (1.0 - 2.0 * parity), dtype=np.float64)
 
@@ -342,12 +427,13 @@ class MixtureNoise(NoiseModel):
         )
         object.__setattr__(self, "scale", as_positive_float("scale", self.scale))
 
-    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
-        dims = _shape3(shape)
-        gen = as_generator("rng", rng)
-        wide = gen.random(dims) < self.probability
-        base = gen.standard_normal(dims)
+    def n_draws(self, T: int, d: int) -> tuple[int, int]:
+        return T * d, T * d
+
+    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
+        wide = u.reshape(len(u), T, d) < self.probability
         norm = np.sqrt(1.0 - self.probability + self.probability * self.scale**2)
+        base = z.reshape(len(z), T, d)
         return np.asarray(np.where(wide, self.scale, 1.0) * base / norm, dtype=np.float64)
 
     def describe(self) -> str:
@@ -417,12 +503,44 @@ class OutlierModel(ABC):
     """Corrupts sampled measurements; subclasses are frozen dataclasses.
 
     ``apply`` never modifies its input and only touches sampled entries
-    (``mask`` True).
+    (``mask`` True). Subclasses implement :meth:`n_draws` and
+    :meth:`from_draws` (and :meth:`check_channels` if they fix ``p``).
     """
 
     name: str = "outliers"
 
     @abstractmethod
+    def n_draws(self, T: int, p: int) -> tuple[int, int]:
+        """Standard normals and uniforms one episode of ``T`` steps and ``p`` channels consumes."""
+
+    @abstractmethod
+    def from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+    ) -> tuple[FloatArray, BoolArray]:
+        """Corrupt ``N`` episodes given their draws (inputs already validated).
+
+        Parameters
+        ----------
+        z, u : ndarray, shapes (N, n_normal) and (N, n_uniform)
+            The episodes' draws (:meth:`n_draws`).
+        y : ndarray, shape (N, T, p)
+        mask : ndarray of bool, shape (N, T, p)
+        start : ndarray of int, shape (N,)
+            Time index of each episode's step 0.
+
+        Returns
+        -------
+        y_out, flags : as :meth:`apply`.
+        """
+
+    def check_channels(self, p: int) -> None:  # noqa: B027 (a hook; most models take any p)
+        """Raise ``DimensionError`` if the model cannot corrupt ``p`` channels."""
+
     def apply(
         self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
     ) -> tuple[FloatArray, BoolArray]:
@@ -446,6 +564,12 @@ class OutlierModel(ABC):
         flags : ndarray of bool, shape (N, T, p)
             True where a sample was corrupted (always within ``mask``).
         """
+        y_arr, mask_arr = _check_measurements(y, mask)
+        N, T, p = y_arr.shape
+        self.check_channels(p)
+        starts = _starts(start, N)
+        z, u = draw(rng, N, *self.n_draws(T, p))
+        return self.from_draws(z, u, y_arr, mask_arr, starts)
 
     @abstractmethod
     def describe(self) -> str:
@@ -464,13 +588,18 @@ class NoOutliers(OutlierModel):
 
     name = "none"
 
-    def apply(
-        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
+    def n_draws(self, T: int, p: int) -> tuple[int, int]:
+        return 0, 0
+
+    def from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
     ) -> tuple[FloatArray, BoolArray]:
-        _generator(rng, needed=False)
-        y_arr, mask_arr = _check_measurements(y, mask)
-        as_positive_int("start", start, minimum=0)
-        return y_arr.copy(), np.zeros(mask_arr.shape, dtype=bool)
+        return y.copy(), np.zeros(mask.shape, dtype=bool)
 
     def describe(self) -> str:
         return "none"
@@ -514,23 +643,36 @@ class BernoulliOutliers(OutlierModel):
         as_choice("mode", self.mode, _MODES)
         as_choice("distribution", self.distribution, ("uniform", "gaussian", "fixed"))
 
-    def apply(
-        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
+    def check_channels(self, p: int) -> None:
+        _per_channel("magnitude", self.magnitude, p)
+
+    def n_draws(self, T: int, p: int) -> tuple[int, int]:
+        # A uniform per entry decides the hit; the size is a normal or a second uniform.
+        if self.distribution == "gaussian":
+            return T * p, T * p
+        return 0, 2 * T * p
+
+    def from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
     ) -> tuple[FloatArray, BoolArray]:
-        gen = as_generator("rng", rng)
-        y_arr, mask_arr = _check_measurements(y, mask)
-        as_positive_int("start", start, minimum=0)
-        scale = _per_channel("magnitude", self.magnitude, y_arr.shape[2])
-        hits = (gen.random(y_arr.shape) < self.probability) & mask_arr
+        shape = y.shape
+        size = shape[1] * shape[2]
+        scale = _per_channel("magnitude", self.magnitude, shape[2])
+        hits = (u[:, :size].reshape(shape) < self.probability) & mask
         if self.distribution == "uniform":
-            unit = gen.uniform(-1.0, 1.0, size=y_arr.shape)
+            unit = 2.0 * u[:, size:].reshape(shape) - 1.0
         elif self.distribution == "gaussian":
-            unit = gen.standard_normal(y_arr.shape)
+            unit = z.reshape(shape)
         else:
-            unit = np.where(gen.random(y_arr.shape) < 0.5, -1.0, 1.0)
+            unit = np.where(u[:, size:].reshape(shape) < 0.5, -1.0, 1.0)
         value = unit * scale
-        new = value if self.mode == "replace" else y_arr + value
-        return np.where(hits, new, y_arr), hits
+        new = value if self.mode == "replace" else y + value
+        return np.where(hits, new, y), hits
 
     def describe(self) -> str:
         size = {
@@ -659,19 +801,35 @@ class ScheduledOutliers(OutlierModel):
             values[:, i] = np.where(hit, mag * sign, 0.0)
         return values, due
 
-    def apply(
-        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
-    ) -> tuple[FloatArray, BoolArray]:
-        _generator(rng, needed=False)
-        y_arr, mask_arr = _check_measurements(y, mask)
-        if y_arr.shape[2] != self.p:
+    def check_channels(self, p: int) -> None:
+        if p != self.p:
             raise DimensionError(
-                f"y must have {self.p} channels (one per period); got shape {y_arr.shape}"
+                f"y must have {self.p} channels (one per period); got {p} channels"
             )
-        values, due = self.schedule(y_arr.shape[1], start)
-        hits = due[None, :, :] & mask_arr
-        new = values[None] if self.mode == "replace" else y_arr + values[None]
-        return np.where(hits, new, y_arr), hits
+
+    def n_draws(self, T: int, p: int) -> tuple[int, int]:
+        return 0, 0
+
+    def from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+    ) -> tuple[FloatArray, BoolArray]:
+        T = y.shape[1]
+        first = int(start.min()) if len(start) else 0
+        if len(start) and bool((start == first).all()):
+            values, due = self.schedule(T, first)
+            vals, hits = values[None], due[None] & mask
+        else:  # rows of one table of absolute times
+            length = int(start.max()) + T
+            values, due = _schedule_table(self, -(-length // 4096) * 4096)
+            k = start[:, None] + np.arange(T)
+            vals, hits = values[k], due[k] & mask
+        new = vals if self.mode == "replace" else y + vals
+        return np.where(hits, new, y), hits
 
     def describe(self) -> str:
         sign = "+-" if self.alternate_sign else ""
@@ -683,6 +841,15 @@ class ScheduledOutliers(OutlierModel):
             text = f"y{i + 1} {sign}{abs(mag) if sign else mag:g} every {period}"
             parts.append(text + (f" from {off}" if off else ""))
         return f"scheduled {self.mode}: " + (", ".join(parts) if parts else "never")
+
+
+@functools.lru_cache(maxsize=64)
+def _schedule_table(model: ScheduledOutliers, length: int) -> tuple[FloatArray, BoolArray]:
+    """``model.schedule(length)`` (absolute times ``0 .. length - 1``), cached and read-only."""
+    values, due = model.schedule(length)
+    values.setflags(write=False)
+    due.setflags(write=False)
+    return values, due
 
 
 @dataclass(frozen=True, init=False)
@@ -712,14 +879,32 @@ class CompositeOutliers(OutlierModel):
                 raise TypeError(f"models must be OutlierModel instances; got {describe(model)}")
         object.__setattr__(self, "models", tuple(models))
 
-    def apply(
-        self, rng: np.random.Generator, y: FloatArray, mask: BoolArray, start: int = 0
-    ) -> tuple[FloatArray, BoolArray]:
-        y_out, mask_arr = _check_measurements(y, mask)
-        y_out = y_out.copy()
-        flags = np.zeros(mask_arr.shape, dtype=bool)
+    def check_channels(self, p: int) -> None:
         for model in self.models:
-            y_out, hit = model.apply(rng, y_out, mask_arr, start)
+            model.check_channels(p)
+
+    def n_draws(self, T: int, p: int) -> tuple[int, int]:
+        counts = [model.n_draws(T, p) for model in self.models]
+        return sum(c[0] for c in counts), sum(c[1] for c in counts)
+
+    def from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+    ) -> tuple[FloatArray, BoolArray]:
+        y_out = y.copy()
+        flags = np.zeros(mask.shape, dtype=bool)
+        T, p = y.shape[1:]
+        iz = iu = 0
+        for model in self.models:
+            kz, ku = model.n_draws(T, p)
+            y_out, hit = model.from_draws(
+                z[:, iz : iz + kz], u[:, iu : iu + ku], y_out, mask, start
+            )
+            iz, iu = iz + kz, iu + ku
             flags |= hit
         return y_out, flags
 
@@ -762,11 +947,25 @@ def mcv_paper_outliers(include_zero_samples: bool = False) -> OutlierModel:
 
 
 class Excitation(ABC):
-    """Generator of the known input ``u`` (shape ``(N, T, m)``); frozen dataclasses."""
+    """Generator of the known input ``u`` (shape ``(N, T, m)``); frozen dataclasses.
+
+    Subclasses implement :meth:`n_draws` and :meth:`from_draws`; :meth:`sample`
+    draws and maps.
+    """
 
     name: str = "excitation"
 
     @abstractmethod
+    def n_draws(self, T: int, m: int) -> tuple[int, int]:
+        """Standard normals and uniforms one episode of ``T`` steps and ``m`` inputs consumes."""
+
+    @abstractmethod
+    def from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64]
+    ) -> FloatArray:
+        """Inputs (N, T, m) of ``N`` episodes from their draws ``z`` (N, n_normal),
+        ``u`` (N, n_uniform) and first time indices ``start`` (N,)."""
+
     def sample(
         self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
     ) -> FloatArray:
@@ -785,6 +984,10 @@ class Excitation(ABC):
         -------
         ndarray, shape (N, T, m)
         """
+        N, T, m = _shape3(shape)
+        starts = _starts(start, N)
+        z, u = draw(rng, N, *self.n_draws(T, m))
+        return self.from_draws(z, u, T, m, starts)
 
     @abstractmethod
     def describe(self) -> str:
@@ -803,13 +1006,13 @@ class ZeroInput(Excitation):
 
     name = "zero"
 
-    def sample(
-        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    def n_draws(self, T: int, m: int) -> tuple[int, int]:
+        return 0, 0
+
+    def from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64]
     ) -> FloatArray:
-        _generator(rng, needed=False)
-        dims = _shape3(shape)
-        _time_index(start, dims[1])
-        return np.zeros(dims)
+        return np.zeros((len(start), T, m))
 
     def describe(self) -> str:
         return "zero"
@@ -854,15 +1057,17 @@ class SinusoidInput(Excitation):
         object.__setattr__(self, "frequency", freq)
         object.__setattr__(self, "phase", phase)
 
-    def sample(
-        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    def n_draws(self, T: int, m: int) -> tuple[int, int]:
+        return 0, (m if self.random_phase else 0)
+
+    def from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64]
     ) -> FloatArray:
-        N, T, m = _shape3(shape)
-        gen = _generator(rng, self.random_phase)
-        k = _time_index(start, T).astype(np.float64)[None, :, None]
-        extra = gen.uniform(0.0, 2.0 * np.pi, size=(N, 1, m)) if gen is not None else 0.0
-        u = self.amplitude * np.sin(self.frequency * k + self.phase + extra)
-        return np.asarray(np.broadcast_to(u, (N, T, m)), dtype=np.float64).copy()
+        N = len(start)
+        k = (start[:, None] + np.arange(T)).astype(np.float64)[:, :, None]
+        extra = (2.0 * np.pi) * u.reshape(N, 1, m) if self.random_phase else 0.0
+        out = self.amplitude * np.sin(self.frequency * k + self.phase + extra)
+        return np.asarray(np.broadcast_to(out, (N, T, m)), dtype=np.float64).copy()
 
     def describe(self) -> str:
         text = f"sinusoid amplitude {self.amplitude:g}, {self.frequency:g} rad/sample"
@@ -885,13 +1090,13 @@ class GaussianInput(Excitation):
     def __post_init__(self) -> None:
         object.__setattr__(self, "std", as_positive_float("std", self.std, allow_zero=True))
 
-    def sample(
-        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    def n_draws(self, T: int, m: int) -> tuple[int, int]:
+        return T * m, 0
+
+    def from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64]
     ) -> FloatArray:
-        gen = as_generator("rng", rng)
-        dims = _shape3(shape)
-        _time_index(start, dims[1])
-        return self.std * gen.standard_normal(dims)
+        return self.std * z.reshape(len(z), T, m)
 
     def describe(self) -> str:
         return f"Gaussian std {self.std:g}"
@@ -927,19 +1132,22 @@ class PRBSInput(Excitation):
         object.__setattr__(self, "amplitude", amp)
         object.__setattr__(self, "hold", as_positive_int("hold", self.hold))
 
-    def sample(
-        self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
+    def n_draws(self, T: int, m: int) -> tuple[int, int]:
+        # Steps start .. start + T - 1 touch at most this many blocks, whatever start is.
+        blocks = (T + self.hold - 2) // self.hold + 1 if T > 0 else 0
+        return 0, blocks * m
+
+    def from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64]
     ) -> FloatArray:
-        gen = as_generator("rng", rng)
-        N, T, m = _shape3(shape)
-        k = _time_index(start, T)
+        N = len(start)
         if T == 0:
             return np.zeros((N, 0, m))
-        block = k // self.hold
-        first = int(block[0])
-        n_blocks = int(block[-1]) - first + 1
-        signs = np.where(gen.random((N, n_blocks, m)) < 0.5, -1.0, 1.0)
-        return np.asarray(self.amplitude * signs[:, block - first, :], dtype=np.float64)
+        signs = np.where(u.reshape(N, -1, m) < 0.5, -1.0, 1.0)
+        k = start[:, None] + np.arange(T)
+        block = k // self.hold - (start // self.hold)[:, None]  # (N, T), from 0
+        out = np.take_along_axis(signs, block[:, :, None], axis=1)
+        return np.asarray(self.amplitude * out, dtype=np.float64)
 
     def describe(self) -> str:
         return f"PRBS +-{self.amplitude:g}, hold {self.hold}"

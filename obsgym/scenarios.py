@@ -61,6 +61,7 @@ from obsgym.noise import (
     SinusoidNoise,
     StepNoise,
     UniformNoise,
+    draw,
     noise_covariance_sqrt,
 )
 from obsgym.plants import Plant
@@ -130,10 +131,19 @@ class MixedNoise(NoiseModel):
         if len(self.models) == 0 or not all(isinstance(m, NoiseModel) for m in self.models):
             raise ValueError(f"models must be a non-empty tuple of NoiseModel; got {self.models!r}")
 
-    def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
-        N, _, d = shape
-        draws = np.stack([m.sample(rng, shape) for m in self.models])  # (K, N, T, d)
-        choice = rng.integers(len(self.models), size=(N, 1, d))
+    def n_draws(self, T: int, d: int) -> tuple[int, int]:
+        counts = [m.n_draws(T, d) for m in self.models]
+        return sum(c[0] for c in counts), sum(c[1] for c in counts) + d  # + the choices
+
+    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
+        K = len(self.models)
+        parts, iz, iu = [], 0, 0
+        for model in self.models:
+            kz, ku = model.n_draws(T, d)
+            parts.append(model.from_draws(z[:, iz : iz + kz], u[:, iu : iu + ku], T, d))
+            iz, iu = iz + kz, iu + ku
+        draws = np.stack(parts)  # (K, N, T, d)
+        choice = np.minimum((u[:, iu : iu + d] * K).astype(np.int64), K - 1)[:, None, :]
         return np.take_along_axis(draws, choice[None], axis=0)[0]
 
     def describe(self) -> str:
@@ -211,6 +221,7 @@ class Scenario:
                     f"{attr} must be an obsgym.noise.{kind.__name__}; "
                     f"got {type(getattr(self, attr)).__name__}"
                 )
+        self.outliers.check_channels(self.plant.p)
         as_positive_int("horizon", self.horizon)
         as_positive_int("random_start", self.random_start, minimum=0)
         if self.reference not in ("kalman", "hinf"):
@@ -268,98 +279,98 @@ class Scenario:
         return _generate(self, rngs, len(rngs), T)
 
 
-def _draws(
-    scenario: Scenario, rng: np.random.Generator, N: int, T: int
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]:
-    """All random draws of ``N`` episodes from one generator, in a fixed order."""
+@dataclass(frozen=True)
+class _Layout:
+    """Where each model's draws sit in an episode's row of normals and of uniforms."""
+
+    n_normal: int
+    n_uniform: int
+    z0: slice
+    w: tuple[slice, slice]
+    v: tuple[slice, slice]
+    r: tuple[slice, slice]
+    mask: slice
+    outliers: tuple[slice, slice]
+    start: slice
+
+
+_LAYOUTS: dict[tuple[int, int], tuple[Scenario, _Layout]] = {}
+
+
+def _layout(scenario: Scenario, T: int) -> _Layout:
+    """The draw layout of one episode of ``T`` steps (cached per scenario object).
+
+    Normals: ``z0`` (n), process noise, measurement noise, excitation, outliers;
+    uniforms: the random start, the same four, then the dropout. The order is
+    part of the definition of an episode: changing it changes every seed's data.
+    """
+    hit = _LAYOUTS.get((id(scenario), T))
+    if hit is not None and hit[0] is scenario:
+        return hit[1]
     plant = scenario.plant
-    start = (
-        rng.integers(scenario.random_start, size=N)
-        if scenario.random_start > 0
-        else np.zeros(N, dtype=np.int64)
-    )
-    z0 = rng.standard_normal((N, plant.n))
-    w = scenario.process_noise.sample(rng, (N, T, plant.q))
-    v = scenario.measurement_noise.sample(rng, (N, T, plant.r))
-    sensing = scenario.sensing
-    if N == 1:  # (the native vector env draws one episode per generator)
-        s0 = int(start[0])
-        r = scenario.excitation.sample(rng, (1, T, plant.m), start=s0)
-        if sensing.has_dropout:
-            mask = sensing.masks(T, rng=rng, start=s0)[None]
-        else:  # no draw: the masks of a start time are computed once
-            mask = _scheduled_masks(sensing, T, s0)[None].copy()
-        return z0, w, v, r, mask, start.astype(np.int64)
-    r = np.stack([scenario.excitation.sample(rng, (1, T, plant.m), start=int(s))[0] for s in start])
-    if sensing.has_dropout:
-        mask = np.stack([sensing.masks(T, rng=rng, start=int(s)) for s in start])
-    else:
-        mask = np.stack([_scheduled_masks(sensing, T, int(s)) for s in start])
-    return z0, w, v, r, mask, start.astype(np.int64)
+    z_at, u_at = plant.n, 1 if scenario.random_start > 0 else 0
+    z0, start = slice(0, z_at), slice(0, u_at)
+    spans = []
+    for kz, ku in (
+        scenario.process_noise.n_draws(T, plant.q),
+        scenario.measurement_noise.n_draws(T, plant.r),
+        scenario.excitation.n_draws(T, plant.m),
+        scenario.outliers.n_draws(T, plant.p),
+    ):
+        spans.append((slice(z_at, z_at + kz), slice(u_at, u_at + ku)))
+        z_at, u_at = z_at + kz, u_at + ku
+    k_mask = scenario.sensing.n_draws(T)
+    mask = slice(u_at, u_at + k_mask)
+    layout = _Layout(z_at, u_at + k_mask, z0, spans[0], spans[1], spans[2], mask, spans[3], start)
+    if len(_LAYOUTS) >= 256:
+        _LAYOUTS.clear()
+    _LAYOUTS[(id(scenario), T)] = (scenario, layout)
+    return layout
 
 
-_MASKS: dict[tuple[int, int, int], tuple[SensingSchedule, NDArray[np.bool_]]] = {}
-
-
-def _scheduled_masks(sensing: SensingSchedule, T: int, start: int) -> NDArray[np.bool_]:
-    """``sensing.masks(T, start=start)`` of a schedule without dropout (cached, read-only)."""
-    key = (id(sensing), T, start)
-    hit = _MASKS.get(key)
-    if hit is None or hit[0] is not sensing:
-        if len(_MASKS) >= 4096:
-            _MASKS.clear()
-        masks = sensing.masks(T, start=start)
-        masks.setflags(write=False)
-        hit = _MASKS[key] = (sensing, masks)
-    return hit[1]
+def _raw_draws(
+    layout: _Layout, rngs: list[np.random.Generator], N: int
+) -> tuple[FloatArray, FloatArray]:
+    """Normals (N, n_normal) and uniforms (N, n_uniform): two calls per generator."""
+    if len(rngs) == 1:
+        return draw(rngs[0], N, layout.n_normal, layout.n_uniform)
+    z = np.empty((N, layout.n_normal))
+    u = np.empty((N, layout.n_uniform))
+    for i, gen in enumerate(rngs):
+        gen.standard_normal(out=z[i])
+        gen.random(out=u[i])
+    return z, u
 
 
 def _generate(scenario: Scenario, rngs: list[np.random.Generator], N: int, T: int) -> Episode:
     plant = scenario.plant
-    if len(rngs) == 1:
-        z0, w_unit, v_unit, r, mask, start = _draws(scenario, rngs[0], N, T)
+    lay = _layout(scenario, T)
+    z, u = _raw_draws(lay, rngs, N)
+    if scenario.random_start > 0:
+        first = (u[:, lay.start.start] * scenario.random_start).astype(np.int64)
+        start = np.minimum(first, scenario.random_start - 1)
     else:
-        parts = [_draws(scenario, g, 1, T) for g in rngs]
-        z0, w_unit, v_unit, r, mask, start = (np.concatenate(a, axis=0) for a in zip(*parts))
+        start = np.zeros(N, dtype=np.int64)
+    w_unit = scenario.process_noise.from_draws(z[:, lay.w[0]], u[:, lay.w[1]], T, plant.q)
+    v_unit = scenario.measurement_noise.from_draws(z[:, lay.v[0]], u[:, lay.v[1]], T, plant.r)
+    r = scenario.excitation.from_draws(z[:, lay.r[0]], u[:, lay.r[1]], T, plant.m, start)
+    mask = scenario.sensing.masks_from_draws(u[:, lay.mask], T, start)
 
     sqrt_P0, sqrt_Q, sqrt_R = _noise_roots(plant)
-    x0 = plant.x0_mean + z0 @ sqrt_P0.T
+    x0 = plant.x0_mean + z[:, lay.z0] @ sqrt_P0.T
     w = w_unit @ sqrt_Q.T
     v = v_unit @ sqrt_R.T
-    x, u = simulate(plant, x0, r, w)
+    x, u_applied = simulate(plant, x0, r, w)
     y_clean = np.where(mask, x @ plant.C.T + v @ plant.D.T, 0.0)
     if isinstance(scenario.outliers, NoOutliers):
         y, flags = y_clean, np.zeros_like(mask)
     else:
-        # Outliers draw from the episode's own generator after everything else.
-        if len(rngs) == 1:
-            ys, fl = _apply_outliers(scenario.outliers, rngs[0], y_clean, mask, start)
-        else:
-            out = [
-                _apply_outliers(
-                    scenario.outliers, g, y_clean[i : i + 1], mask[i : i + 1], start[i : i + 1]
-                )
-                for i, g in enumerate(rngs)
-            ]
-            ys = np.concatenate([o[0] for o in out])
-            fl = np.concatenate([o[1] for o in out])
+        oz, ou = lay.outliers
+        ys, fl = scenario.outliers.from_draws(z[:, oz], u[:, ou], y_clean, mask, start)
         y, flags = np.where(mask, ys, 0.0), fl & mask
-    return Episode(x=x, u=u, y=y, y_clean=y_clean, mask=mask, outliers=flags, w=w, v=v, start=start)
-
-
-def _apply_outliers(
-    model: OutlierModel,
-    rng: np.random.Generator,
-    y: FloatArray,
-    mask: NDArray[np.bool_],
-    start: NDArray[np.int64],
-) -> tuple[FloatArray, NDArray[np.bool_]]:
-    if np.all(start == start[0]):
-        return model.apply(rng, y, mask, start=int(start[0]))
-    out = [
-        model.apply(rng, y[i : i + 1], mask[i : i + 1], start=int(s)) for i, s in enumerate(start)
-    ]
-    return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
+    return Episode(
+        x=x, u=u_applied, y=y, y_clean=y_clean, mask=mask, outliers=flags, w=w, v=v, start=start
+    )
 
 
 def simulate(

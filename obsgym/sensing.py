@@ -166,6 +166,39 @@ class SensingSchedule:
         out: BoolArray = (k[:, None] - offsets[None, :]) % periods[None, :] == 0
         return out
 
+    def n_draws(self, T: int) -> int:
+        """Uniforms on ``[0, 1)`` the dropout of one episode of ``T`` steps consumes."""
+        return T * self.p if self.has_dropout else 0
+
+    def masks_from_draws(
+        self, u: NDArray[np.float64], T: int, start: NDArray[np.int64]
+    ) -> BoolArray:
+        """Masks of ``N`` episodes from their draws (inputs already validated).
+
+        Parameters
+        ----------
+        u : ndarray, shape (N, n_draws(T))
+            Uniforms; entry ``(t, i)`` drops sensor ``i`` at step ``t`` when it is
+            below the sensor's dropout rate.
+        T : int
+            Steps.
+        start : ndarray of int, shape (N,)
+            Time index of each episode's step 0.
+
+        Returns
+        -------
+        ndarray of bool, shape (N, T, p)
+        """
+        N, p, M = len(start), self.p, self.period
+        if N and bool((start == start[0]).all()):
+            base = self._scheduled(np.arange(int(start[0]), int(start[0]) + T, dtype=np.int64))
+            out: BoolArray = np.repeat(base[None], N, axis=0)
+        else:
+            out = self.base_masks()[(start[:, None] + np.arange(T)) % M]
+        if self.has_dropout:
+            out &= u.reshape(N, T, p) >= np.asarray(self.dropout_rates)
+        return out
+
     def masks(
         self,
         T: int,
@@ -193,23 +226,17 @@ class SensingSchedule:
         """
         T_ = as_positive_int("T", T, minimum=0)
         start_ = as_positive_int("start", start, minimum=0)
-        base = self._scheduled(np.arange(start_, start_ + T_, dtype=np.int64))
-        shape: tuple[int, ...] = (T_, self.p)
-        if n_episodes is not None:
-            N = as_positive_int("n_episodes", n_episodes)
-            shape = (N, T_, self.p)
-            base = np.broadcast_to(base, shape)
-        if not self.has_dropout:
-            return np.array(base, dtype=bool)
-        if rng is None:
-            raise ValueError(
-                f"rng must be a numpy.random.Generator when dropout > 0; "
-                f"got None with dropout {self.dropout!r}"
-            )
-        gen = as_generator("rng", rng)
-        kept = gen.random(shape) >= np.asarray(self.dropout_rates)
-        out: BoolArray = base & kept
-        return out
+        N = 1 if n_episodes is None else as_positive_int("n_episodes", n_episodes)
+        u = np.zeros((N, 0))
+        if self.has_dropout:
+            if rng is None:
+                raise ValueError(
+                    f"rng must be a numpy.random.Generator when dropout > 0; "
+                    f"got None with dropout {self.dropout!r}"
+                )
+            u = as_generator("rng", rng).random((N, self.n_draws(T_)))
+        out = self.masks_from_draws(u, T_, np.full(N, start_, dtype=np.int64))
+        return out[0] if n_episodes is None else out
 
     def describe(self) -> str:
         """Short human string for tables, e.g. ``"periods (2, 6)"`` or ``"every step"``.
