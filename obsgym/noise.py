@@ -819,13 +819,13 @@ class ScheduledOutliers(OutlierModel):
         start: NDArray[np.int64],
     ) -> tuple[FloatArray, BoolArray]:
         T = y.shape[1]
-        first = int(start.min()) if len(start) else 0
-        if len(start) and bool((start == first).all()):
-            values, due = self.schedule(T, first)
-            vals, hits = values[None], due[None] & mask
-        else:  # rows of one table of absolute times
-            length = int(start.max()) + T
-            values, due = _schedule_table(self, -(-length // 4096) * 4096)
+        length = (int(start.max()) if len(start) else 0) + T
+        # Rows of one cached table of absolute times 0, 1, ... (its length rounded up).
+        values, due = _schedule_table(self, -(-length // 4096) * 4096)
+        first = int(start[0]) if len(start) else 0
+        if bool((start == first).all()):
+            vals, hits = values[None, first : first + T], due[None, first : first + T] & mask
+        else:
             k = start[:, None] + np.arange(T)
             vals, hits = values[k], due[k] & mask
         new = vals if self.mode == "replace" else y + vals

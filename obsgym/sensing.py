@@ -22,6 +22,7 @@ Examples
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -189,12 +190,16 @@ class SensingSchedule:
         -------
         ndarray of bool, shape (N, T, p)
         """
-        N, p, M = len(start), self.p, self.period
+        N, p = len(start), self.p
+        frame = _frame(self)
+        M = len(frame)
         if N and bool((start == start[0]).all()):
-            base = self._scheduled(np.arange(int(start[0]), int(start[0]) + T, dtype=np.int64))
+            s0 = int(start[0]) % M
+            reps = -(-(s0 + T) // M)
+            base = np.tile(frame, (reps, 1))[s0 : s0 + T] if reps > 1 else frame[s0 : s0 + T]
             out: BoolArray = np.repeat(base[None], N, axis=0)
         else:
-            out = self.base_masks()[(start[:, None] + np.arange(T)) % M]
+            out = frame[(start[:, None] + np.arange(T)) % M]
         if self.has_dropout:
             out &= u.reshape(N, T, p) >= np.asarray(self.dropout_rates)
         return out
@@ -256,3 +261,11 @@ class SensingSchedule:
             else:
                 text += ", dropout (" + ", ".join(f"{100 * r:g}%" for r in rates) + ")"
         return text
+
+
+@functools.lru_cache(maxsize=256)
+def _frame(schedule: SensingSchedule) -> BoolArray:
+    """``schedule.base_masks()``, cached and read-only (the schedule repeats with period M)."""
+    frame = schedule.base_masks()
+    frame.setflags(write=False)
+    return frame
