@@ -19,8 +19,9 @@
 ``ppo``
     PPO training throughput (``model.learn``) with the native SB3 path
     (:class:`train.vec_env.NativeVecEnv`) against SB3's ``DummyVecEnv`` of the
-    same env, 8 sub-envs, ``torch.set_num_threads(1)``, same hyper-parameters.
-    Target: >= 1.3x.
+    same env, 8 sub-envs, ``torch.set_num_threads(1)``, same hyper-parameters,
+    torch's distribution argument checks off on both sides as in ``obsgym train``
+    (:func:`train.train.distribution_validation`). Target: >= 1.3x.
 ``memory``
     Resident memory at ten checkpoints of a 1,000,000-step single-env rollout.
     Target: flat (growth below 5 MB after the first checkpoint).
@@ -69,7 +70,8 @@ __all__ = [
 
 BENCHMARKS = ("single", "vector", "kalman", "ppo", "memory")
 
-#: PPO hyper-parameters (the ``default`` entry of ``train/hyperparams/ppo.yml``).
+#: PPO hyper-parameters (those of ``obsgym/LTIGain-v0`` in ``train/hyperparams/ppo.yml``,
+#: the benchmark's default id, with 8 sub-envs instead of 4).
 PPO_KWARGS: dict[str, Any] = {
     "n_steps": 512,
     "batch_size": 256,
@@ -219,6 +221,7 @@ def ppo_rate(
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
+    from train.train import distribution_validation
     from train.vec_env import NativeVecEnv
 
     threads = torch.get_num_threads()
@@ -243,9 +246,10 @@ def ppo_rate(
             updates[0] += time.perf_counter() - t0
 
         model.train = timed_train  # type: ignore[method-assign]
-        start = time.perf_counter()
-        model.learn(total_timesteps=total_steps)
-        elapsed = time.perf_counter() - start
+        with distribution_validation(False):  # as `obsgym train` runs
+            start = time.perf_counter()
+            model.learn(total_timesteps=total_steps)
+            elapsed = time.perf_counter() - start
         venv.close()
         return model.num_timesteps / elapsed, model.num_timesteps / (elapsed - updates[0])
     finally:

@@ -55,6 +55,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
         hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
         threads=args.threads,
+        validate_distributions=args.validate_distributions,
     )
     print(
         f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} steps "
@@ -248,6 +249,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--runs-dir", default="runs", help="where runs are saved (default: runs)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    p.add_argument(
+        "--validate-distributions",
+        action="store_true",
+        help="keep torch's argument checks of the policy's distributions (off by default: "
+        "slower, and NaN actions are rejected by the envs anyway)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
     p.set_defaults(func=cmd_train)

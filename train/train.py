@@ -22,10 +22,12 @@ Read top to bottom (CleanRL-plain):
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import platform
 import sys
 import time
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -172,6 +174,7 @@ def resolve_config(
     env_kwargs: dict[str, Any] | None = None,
     hyperparams_file: Path | None = None,
     threads: int = 1,
+    validate_distributions: bool = False,
 ) -> dict[str, Any]:
     """The exact config of a run: shipped hyperparameters plus overrides.
 
@@ -191,6 +194,9 @@ def resolve_config(
         Instead of ``train/hyperparams/<algo>.yml``.
     threads : int
         ``torch.set_num_threads``.
+    validate_distributions : bool
+        Keep torch's argument checks of the policy's action distributions
+        (:func:`distribution_validation`); off by default, for speed.
     """
     env_id = resolve_env_id(env_id)
     entry, key = load_hyperparams(algo, env_id, hyperparams_file)
@@ -220,6 +226,7 @@ def resolve_config(
         "hyperparams": hp,
         "env_kwargs": hp["env_kwargs"],
         "torch_threads": int(threads),
+        "validate_distributions": bool(validate_distributions),
         "validation_seed": VALIDATION_SEED,
     }
 
@@ -287,6 +294,27 @@ def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
     return path
 
 
+@contextlib.contextmanager
+def distribution_validation(enabled: bool) -> Iterator[None]:
+    """Turn torch's argument validation of distributions on or off, restored on exit.
+
+    torch checks the parameters and samples of every distribution it builds
+    (``Distribution.set_default_validate_args``). For SB3's Gaussian policies
+    that is a few constraint checks per rollout step and minibatch, about a
+    fifth of PPO's rollout time with a small MLP (docs/performance.md). The
+    checks catch NaN policy outputs; obsgym's envs reject a NaN action with a
+    ``ValueError`` of their own, so training turns them off unless asked.
+    """
+    from torch.distributions import Distribution
+
+    previous = Distribution._validate_args
+    Distribution.set_default_validate_args(enabled)
+    try:
+        yield
+    finally:
+        Distribution.set_default_validate_args(previous)
+
+
 def train_run(
     config: dict[str, Any],
     runs_root: Path | str = "runs",
@@ -341,15 +369,16 @@ def train_run(
         policy_io=hp,
         verbose=verbose,
     )
-    t0 = time.perf_counter()
-    model.learn(
-        total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo
-    )
-    train_time = time.perf_counter() - t0
-    model.save(run_dir / "model.zip")
-    if normalizer is not None:
-        normalizer.save(str(run_dir / "vecnormalize.pkl"))
-    final = callback.evaluate()
+    with distribution_validation(bool(config.get("validate_distributions", False))):
+        t0 = time.perf_counter()
+        model.learn(
+            total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo
+        )
+        train_time = time.perf_counter() - t0
+        model.save(run_dir / "model.zip")
+        if normalizer is not None:
+            normalizer.save(str(run_dir / "vecnormalize.pkl"))
+        final = callback.evaluate()
     result = {
         "train_time_s": round(train_time, 2),
         "timesteps": int(model.num_timesteps),

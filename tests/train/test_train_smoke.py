@@ -134,7 +134,7 @@ def test_train_writes_a_complete_run_folder(runs_dir, algo):
     assert (run_dir / "vecnormalize.pkl").is_file() == (algo in ("sac", "recurrent-ppo"))
     config = yaml.safe_load((run_dir / "config.yml").read_text())
     assert config["algo"] == algo and config["env_id"] == env_id and config["seed"] == 3
-    assert config["torch_threads"] == 1
+    assert config["torch_threads"] == 1 and config["validate_distributions"] is False
     assert config["hyperparams"]["n_timesteps"] == config["n_timesteps"]
     history = json.loads((run_dir / "eval_history.json").read_text())
     with open(run_dir / "eval_history.csv") as fh:
