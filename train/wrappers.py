@@ -32,10 +32,12 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
+from baselines.kalman import _masked_update_batch
 from train.config import CLIError
 
 __all__ = [
     "BaselineGain",
+    "Chi2Gate",
     "InnovationLogTransform",
     "RewardTransform",
     "SensorGate",
@@ -344,8 +346,224 @@ class BaselineGain(VecEnvWrapper):
         return obs, rewards, dones, infos
 
 
+class Chi2Gate(VecEnvWrapper):
+    """Gain envs: the policy may only down-weight samples the chi-square gated filter accepts.
+
+    Residual learning around ``robust_chi2`` (:class:`baselines.robust.RobustKalmanFilter`
+    with ``method="chi2"``, channel gating) in which a zero action is that filter
+    and the policy can only remove information, never add a sample the gate rejected.
+    The wrapper runs the gated filter's covariance recursion on the env's own
+    estimate (so it never keeps a state of its own that an action could corrupt):
+    at step ``k``, with the env's prior ``x_hat[k|k-1]``, the innovation
+    ``nu = y[k] - C x_hat[k|k-1]`` and ``S = C P C^T + R``, channel ``i`` passes the
+    gate when ``nu_i^2 / S_ii <= threshold`` (the filter's own test). The policy's action
+    ``a`` in ``[-1, 1]^p`` sets per-sensor weights ``w_i = gate_i h(a_i)``,
+    ``h(a) = clip((1 + a) / (1 - dead_zone), 0, 1)`` (``h = 1`` for ``a >= -dead_zone``,
+    ``h(-1) = 0``: the sample is rejected exactly), and the env applies the Kalman
+    gain of the update with ``R_w = R^1/2 diag(1 / w) R^T/2`` (a weight-0 channel is
+    missing); ``P`` is updated with the same ``R_w``, so after a rejection the filter's
+    covariance grows exactly as ``robust_chi2``'s does after its own rejections.
+    With ``h = 1`` everywhere the env runs ``robust_chi2`` (checked in the tests).
+
+    The observation gets ``2 p`` more entries, the filter's per-channel test
+    statistics at the current step, each as ``sign(z) log(1 + |z|)``: the whitened
+    innovation ``z_i = nu_i / sqrt(S_ii)`` (the gate's statistic) and the
+    leave-one-out one, ``nu_i`` after an update on the other gated channels,
+    whitened by its own variance (the normalised residual of bad-data detection):
+    with precise sensors and a prior uncertain mostly along the direction of the
+    process noise, a replaced sample that falls inside the gate is still
+    inconsistent with the other channels. Part of the policy's input and output:
+    training and evaluation both apply it.
+
+    Parameters
+    ----------
+    venv : VecEnv
+        A native Gain vector env (scenario with outliers).
+    baseline : str
+        The gated filter whose design (model, prior, gate threshold) is used; must be a
+        chi-square channel-gated :class:`~baselines.robust.RobustKalmanFilter`.
+    dead_zone : float
+        In ``[0, 1)``: actions in ``[-dead_zone, 1]`` leave the sample's weight at 1.
+    reward : {"env", "residual"}
+        ``"residual"`` (training only; evaluations score ``info``): the reward of a step
+        becomes ``(||e_chi2||^2 - ||e||^2) / mse_ref``, the env's reward plus that of
+        ``robust_chi2`` itself run on the same episode (a shadow filter the actions do
+        not reach). The added term does not depend on the actions (it is a function of
+        the episode's data only), so the optimal policy is the same for every ``gamma``;
+        it removes the huge reward noise of the outliers every estimator suffers
+        (about -1e4 per step) and leaves the effect of the actions: 0 while the policy
+        agrees with the gate.
+    """
+
+    def __init__(
+        self,
+        venv: VecEnv,
+        baseline: str = "robust_chi2",
+        dead_zone: float = 0.0,
+        reward: str = "env",
+    ) -> None:
+        import scipy.stats
+        from gymnasium import spaces
+
+        from baselines.robust import GATE_PROBABILITY, RobustKalmanFilter
+        from obsgym.envs._core import GainCore
+        from obsgym.reference import available_estimators
+
+        native = getattr(venv.unwrapped, "venv", None)
+        core = getattr(getattr(native, "unwrapped", None), "core", None)
+        if not isinstance(core, GainCore):
+            raise CLIError("action_transform chi2_gate needs a Gain env")
+        specs = available_estimators(core.scenario)
+        if baseline not in specs:
+            raise CLIError(
+                f"action_transform chi2_gate: baseline must be one of {', '.join(specs)}; "
+                f"got {baseline!r}"
+            )
+        f = specs[baseline].build()
+        if not (isinstance(f, RobustKalmanFilter) and f.method == "chi2" and f.gating == "channel"):
+            raise CLIError(
+                f"action_transform chi2_gate: {baseline} is not a chi-square channel-gated "
+                "RobustKalmanFilter"
+            )
+        self.dead_zone = float(dead_zone)
+        if not (0.0 <= self.dead_zone < 1.0):
+            raise CLIError(
+                f"action_transform chi2_gate: dead_zone must be in [0, 1); got {dead_zone!r}"
+            )
+        if reward not in ("env", "residual"):
+            raise CLIError(
+                f"action_transform chi2_gate: reward must be 'env' or 'residual'; got {reward!r}"
+            )
+        self.residual_reward = reward == "residual"
+        self.core, self.filter, self.baseline = core, f, baseline
+        self.threshold = float(
+            f.threshold if f.threshold is not None else scipy.stats.chi2.ppf(GATE_PROBABILITY, 1)
+        )
+        self._R_half = np.linalg.cholesky(f.R)
+        base = venv.observation_space
+        assert isinstance(base, spaces.Box)
+        low = np.concatenate([base.low, np.full(2 * core.p, -np.inf, dtype=np.float32)])
+        high = np.concatenate([base.high, np.full(2 * core.p, np.inf, dtype=np.float32)])
+        super().__init__(
+            venv,
+            observation_space=spaces.Box(low, high, dtype=np.float32),
+            action_space=spaces.Box(-1.0, 1.0, (core.p,), dtype=np.float32),
+        )
+        self.P = np.broadcast_to(f.P0, (core.num_envs, core.n, core.n)).copy()
+        self.gate = np.ones((core.num_envs, core.p), dtype=bool)
+        # The shadow robust_chi2 of the residual reward: its prior, covariance and the
+        # reward term of the current step.
+        self._xs = np.zeros((core.num_envs, core.n))
+        self._Ps = self.P.copy()
+        self._shadow_r = np.zeros(core.num_envs)
+
+    def _gated_update(
+        self, x: np.ndarray, P: np.ndarray, y: np.ndarray, mask: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The gate of ``robust_chi2`` for a batch: gate (N, p), innovations, ``z``, ``S``."""
+        C, R = self.filter.C, self.filter.R
+        nu = (y - x @ C.T) * mask
+        S = np.einsum("ij,njk,lk->nil", C, P, C) + R
+        z = nu / np.sqrt(np.diagonal(S, axis1=1, axis2=2))
+        return mask & (z**2 <= self.threshold), nu, z, S
+
+    def _reset_rows(self, rows: np.ndarray) -> None:
+        self.P[rows] = self.filter.P0
+        self._Ps[rows] = self.filter.P0
+        self._xs[rows] = self.core.x_prior[rows]
+
+    def _shadow_step(self) -> None:
+        """Step the shadow ``robust_chi2`` on the current samples; store its reward term."""
+        core, f = self.core, self.filter
+        ep, refs = core.ep, core.refs
+        assert ep is not None and refs is not None
+        k = np.minimum(core.k, core.horizon - 1)
+        gate, nu, _, _ = self._gated_update(
+            self._xs, self._Ps, ep.y[core.rows, k], ep.mask[core.rows, k]
+        )
+        K, P_post = _masked_update_batch(self._Ps, f.C, f.R, gate)
+        x_post = self._xs + np.einsum("nij,nj->ni", K, nu * gate)
+        err = ep.x[core.rows, k] - x_post
+        self._shadow_r = np.einsum("ij,ij->i", err, err) / refs.mse[core.rows, k]
+        self._xs = x_post @ f.A.T + ep.u[core.rows, k] @ f.B.T
+        P = f.A @ P_post @ f.A.T + f.W
+        self._Ps = 0.5 * (P + np.swapaxes(P, 1, 2))
+
+    # -- the filter
+    def statistics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The current step's gate (N, p), whitened innovations ``z`` and leave-one-out ones."""
+        core, C, R = self.core, self.filter.C, self.filter.R
+        ep = core.ep
+        assert ep is not None
+        k = np.minimum(core.k, core.horizon - 1)
+        mask = ep.mask[core.rows, k]
+        gate, nu, z, _ = self._gated_update(core.x_prior, self.P, ep.y[core.rows, k], mask)
+        loo = np.zeros_like(z)
+        for i in range(core.p):
+            others = gate.copy()
+            others[:, i] = False
+            K, P_i = _masked_update_batch(self.P, C, R, others)
+            resid = nu[:, i] - np.einsum("nj,nj->n", (K.transpose(0, 2, 1) @ C[i]), nu * others)
+            var = np.einsum("j,njk,k->n", C[i], P_i, C[i]) + R[i, i]
+            loo[:, i] = resid / np.sqrt(var) * mask[:, i]
+        self.gate = gate
+        return gate, z, loo
+
+    def weights(self, actions: np.ndarray) -> np.ndarray:
+        """Per-sensor weights (N, p) in [0, 1] of actions (N, p) at the current step."""
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
+        h = np.clip((1.0 + a) / (1.0 - self.dead_zone), 0.0, 1.0)
+        return self.gate * h
+
+    def gains(self, actions: np.ndarray) -> np.ndarray:
+        """Apply the weights: the gains (N, n, p) of the weighted update; advances ``P``."""
+        f = self.filter
+        w = self.weights(actions)
+        used = w > 0.0
+        inv = np.where(used, 1.0 / np.where(used, w, 1.0), 1.0)
+        R_w = (self._R_half[None] * inv[:, None, :]) @ self._R_half.T[None]
+        K, P_post = _masked_update_batch(self.P, f.C, R_w, used)
+        P = f.A @ P_post @ f.A.T + f.W
+        self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        return K
+
+    def _observe(self, obs: np.ndarray) -> np.ndarray:
+        _, z, loo = self.statistics()
+        extra = np.concatenate([z, loo], axis=1)
+        extra = np.sign(extra) * np.log1p(np.abs(extra))
+        return np.concatenate([np.asarray(obs, dtype=np.float32), extra.astype(np.float32)], axis=1)
+
+    def reset(self) -> Any:
+        obs = self.venv.reset()
+        self._reset_rows(np.arange(self.num_envs))
+        return self._observe(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        if self.residual_reward:
+            self._shadow_step()
+        self.venv.step_async(self.core.encode(self.gains(actions)))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        if self.residual_reward:
+            rewards = (np.asarray(rewards, dtype=np.float64) + self._shadow_r).astype(np.float32)
+        self._reset_rows(np.flatnonzero(dones))
+        for i in np.flatnonzero(dones):
+            if "terminal_observation" in infos[i]:
+                # No sample follows the last step: its statistics are zero.
+                term = np.asarray(infos[i]["terminal_observation"], dtype=np.float32)
+                infos[i]["terminal_observation"] = np.concatenate(
+                    [term, np.zeros(2 * self.core.p, dtype=np.float32)]
+                )
+        return self._observe(obs), rewards, dones, infos
+
+
 OBS_TRANSFORMS = {"innovation_log": InnovationLogTransform}
-ACTION_TRANSFORMS = {"sensor_gate": SensorGate, "baseline_gain": BaselineGain}
+ACTION_TRANSFORMS = {
+    "sensor_gate": SensorGate,
+    "baseline_gain": BaselineGain,
+    "chi2_gate": Chi2Gate,
+}
 
 
 def _make(venv: VecEnv, spec: Any, table: dict[str, Any], what: str) -> VecEnv:

@@ -192,3 +192,137 @@ def test_baseline_gain_errors():
     with pytest.raises(CLIError, match="needs gate: true"):
         spec = {"type": "baseline_gain", "baseline": "kalman", "scale": 0}
         make_policy_io(native, {"action_transform": spec})
+
+
+def _chi2_gate_env(n_envs, seed, **options):
+    from train.wrappers import Chi2Gate, make_policy_io
+
+    native = NativeVecEnv(
+        "obsgym/OutlierGain-v0", n_envs, seed=seed, env_kwargs={"gain_scale": 10.0, "history": 2}
+    )
+    env = make_policy_io(native, {"action_transform": {"type": "chi2_gate", **options}})
+    assert isinstance(env, Chi2Gate)
+    return native, env
+
+
+@pytest.mark.parametrize("action", [0.0, -0.2, 1.0])
+def test_chi2_gate_without_down_weighting_is_robust_chi2(action):
+    from obsgym.reference import available_estimators
+
+    native, env = _chi2_gate_env(4, 11, dead_zone=0.2)
+    core = native.venv.unwrapped.core
+    assert env.action_space.shape == (core.p,)
+    assert env.observation_space.shape == (core.obs_dim + 2 * core.p,)
+    env.reset()
+    ep = core.ep
+    y, u, mask = ep.y.copy(), ep.u.copy(), ep.mask.copy()
+    expected = available_estimators(core.scenario)["robust_chi2"].build().filter(y, u, mask)
+    got = []
+    for _ in range(core.horizon):  # actions in [-dead_zone, 1] keep every weight at 1
+        obs, _, dones, infos = env.step(np.full((4, core.p), action, dtype=np.float32))
+        got.append(native.batch_info["x_hat"])
+    assert dones.all()
+    assert obs.shape == (4, core.obs_dim + 2 * core.p)
+    assert infos[0]["terminal_observation"].shape == (core.obs_dim + 2 * core.p,)
+    np.testing.assert_allclose(np.stack(got, axis=1), expected, rtol=1e-5, atol=1e-8)
+
+
+def test_chi2_gate_rejecting_a_sensor_is_the_filter_without_it():
+    from obsgym.reference import available_estimators
+
+    native, env = _chi2_gate_env(3, 5)
+    core = native.venv.unwrapped.core
+    env.reset()
+    ep = core.ep
+    y, u, mask = ep.y.copy(), ep.u.copy(), ep.mask.copy()
+    mask[:, :, 1] = False
+    expected = available_estimators(core.scenario)["robust_chi2"].build().filter(y, u, mask)
+    got = []
+    for _ in range(core.horizon):
+        env.step(np.tile(np.array([0.0, -1.0], dtype=np.float32), (3, 1)))
+        assert np.all(native.batch_info["K"][:, :, 1] == 0.0)
+        got.append(native.batch_info["x_hat"])
+    np.testing.assert_allclose(np.stack(got, axis=1), expected, rtol=1e-5, atol=1e-8)
+
+
+def test_chi2_gate_statistics_and_weighted_update_in_closed_form():
+    native, env = _chi2_gate_env(6, 3, dead_zone=0.5)
+    core = native.venv.unwrapped.core
+    f = env.filter
+    obs = env.reset()
+    for _ in range(4):
+        P = env.P.copy()
+        k = core.k[0]
+        nu = core.ep.y[:, k] - core.x_prior @ f.C.T  # every channel sampled on this id
+        S = f.C @ P @ f.C.T + f.R  # (N, 2, 2)
+        z = nu / np.sqrt(np.diagonal(S, axis1=1, axis2=2))
+        gate = z**2 <= env.threshold
+        # Leave-one-out with two channels: the Gaussian conditional of nu_i given nu_j.
+        loo = np.empty_like(z)
+        for i, j in ((0, 1), (1, 0)):
+            gj = gate[:, j]
+            mean = np.where(gj, S[:, i, j] / S[:, j, j] * nu[:, j], 0.0)
+            var = S[:, i, i] - np.where(gj, S[:, i, j] ** 2 / S[:, j, j], 0.0)
+            loo[:, i] = (nu[:, i] - mean) / np.sqrt(var)
+        compress = np.sign(np.hstack([z, loo])) * np.log1p(np.abs(np.hstack([z, loo])))
+        np.testing.assert_allclose(obs[:, -4:], compress, rtol=1e-5, atol=1e-6)
+        # a = -0.75 with dead zone 0.5: weight 0.5 on sensor 0, i.e. its R_00 doubled.
+        w = gate * np.array([0.5, 1.0])
+        K = np.zeros((6, core.n, core.p))
+        P_next = np.empty_like(P)
+        for row in range(6):
+            used = w[row] > 0
+            R_w = np.diag(np.diag(f.R)[used] / w[row, used])
+            Ca = f.C[used]
+            if used.any():
+                K[row][:, used] = P[row] @ Ca.T @ np.linalg.inv(Ca @ P[row] @ Ca.T + R_w)
+            P_post = (np.eye(core.n) - K[row] @ f.C) @ P[row]
+            P_next[row] = f.A @ P_post @ f.A.T + f.W
+        obs, *_ = env.step(np.tile(np.array([-0.75, 0.3], dtype=np.float32), (6, 1)))
+        np.testing.assert_allclose(native.batch_info["K"], K, rtol=1e-5, atol=1e-9)
+        np.testing.assert_allclose(env.P, P_next, rtol=1e-7, atol=1e-12)
+
+
+def test_chi2_gate_residual_reward_is_the_error_saved_over_robust_chi2():
+    from obsgym.reference import available_estimators
+
+    native, env = _chi2_gate_env(3, 7, reward="residual")
+    core = native.venv.unwrapped.core
+    env.reset()
+    ep = core.ep
+    x, y, u, mask = ep.x.copy(), ep.y.copy(), ep.u.copy(), ep.mask.copy()
+    mse = core.refs.mse.copy()
+    f = available_estimators(core.scenario)["robust_chi2"].build()
+    e2_chi2 = np.sum((f.filter(y, u, mask) - x) ** 2, axis=2)
+    # Sensor 1 rejected from step 10 on: the reward is the error saved over robust_chi2.
+    rewards, e2 = [], []
+    for k in range(core.horizon):
+        a = np.zeros((3, core.p), dtype=np.float32)
+        a[:, 1] = -1.0 if k >= 10 else 0.0
+        _, r, _, _ = env.step(a)
+        rewards.append(r)
+        e2.append(native.batch_info["error_sq"])
+    rewards, e2 = np.stack(rewards, axis=1), np.stack(e2, axis=1)
+    np.testing.assert_allclose(rewards, (e2_chi2 - e2) / mse, rtol=1e-4, atol=1e-3)
+    assert np.all(np.abs(rewards[:, :10]) <= 1e-3)  # no deviation, no reward
+    assert np.all(rewards[:, 10:].sum(axis=1) < 0)  # a sensor lost costs accuracy
+
+
+def test_chi2_gate_errors():
+    from train.wrappers import make_policy_io
+
+    with pytest.raises(CLIError, match="needs a Gain env"):
+        make_policy_io(
+            NativeVecEnv("obsgym/OutlierEstimate-v0", 1), {"action_transform": "chi2_gate"}
+        )
+    native = NativeVecEnv("obsgym/OutlierGain-v0", 1)
+    with pytest.raises(CLIError, match="not a chi-square channel-gated"):
+        make_policy_io(
+            native, {"action_transform": {"type": "chi2_gate", "baseline": "robust_huber"}}
+        )
+    with pytest.raises(CLIError, match="baseline must be one of"):
+        make_policy_io(native, {"action_transform": {"type": "chi2_gate", "baseline": "hinf2"}})
+    with pytest.raises(CLIError, match="dead_zone"):
+        make_policy_io(native, {"action_transform": {"type": "chi2_gate", "dead_zone": 1.0}})
+    with pytest.raises(CLIError, match="reward must be"):
+        make_policy_io(native, {"action_transform": {"type": "chi2_gate", "reward": "log"}})

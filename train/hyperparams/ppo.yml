@@ -86,12 +86,14 @@ obsgym/MultirateGain-v0:
     net_arch: [64, 64]
 
 # Outliers: residual learning around the best analytic outlier baseline (allowed on this id).
-# The env runs the gain K = K_chi2[k] diag(1 + g) (train.wrappers.BaselineGain): the chi-square
-# gated robust Kalman filter's own gain, its columns scaled by the policy's per-sensor gates
-# g in [-1, 1] (-1 rejects the sample exactly); the env's residual/reference_in_obs kwargs are
-# not used. gain_scale 10: the robust filter's gains after rejections leave the registered box
-# (3). Innovations are whitened and log-compressed for the policy (obs_transform); rewards
-# (about -1e6 per step when an outlier gets through) go through VecNormalize.
+# train.wrappers.Chi2Gate runs robust_chi2 (chi-square channel-gated Kalman filter) on the env's
+# own estimate; the policy's per-sensor action can only down-weight a sample the gate accepted
+# (w = clip((1 + a) / 0.8, 0, 1): a >= -0.2 is robust_chi2 exactly, a = -1 rejects), and sees
+# the gate's whitened innovations and the leave-one-out normalised innovations (a replaced
+# sample inside the gate is inconsistent with the other sensor). reward: residual trains on
+# the error saved over robust_chi2 on the same episode (an action-independent shift of the
+# reward). gain_scale 10: the filter's gains after rejections leave the registered box (3).
+# The env's residual/reference_in_obs kwargs are not used.
 obsgym/OutlierGain-v0:
   n_envs: 8
   n_timesteps: !!float 5e5
@@ -99,7 +101,7 @@ obsgym/OutlierGain-v0:
   env_kwargs: {history: 2, gain_scale: 10.0}
   normalize: {norm_obs: false, norm_reward: true}
   obs_transform: innovation_log
-  action_transform: {type: baseline_gain, baseline: robust_chi2, scale: 0.0, gate: true}
+  action_transform: {type: chi2_gate, baseline: robust_chi2, dead_zone: 0.2, reward: residual}
   n_steps: 256
   batch_size: 256
   n_epochs: 10
@@ -108,5 +110,5 @@ obsgym/OutlierGain-v0:
   learning_rate: !!float 1e-4
   ent_coef: 0.0
   policy_kwargs:
-    log_std_init: -3.0
+    log_std_init: -2.0
     net_arch: [64, 64]
