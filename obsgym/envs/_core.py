@@ -30,6 +30,7 @@ from obsgym.scenarios import Episode, Scenario
 
 __all__ = [
     "OBS_BOUND",
+    "RESET_BATCH",
     "EstimateCore",
     "GainCore",
     "check_action",
@@ -42,6 +43,9 @@ FloatArray = NDArray[np.float64]
 #: Observations are clipped to [-OBS_BOUND, OBS_BOUND] (normalised units): far
 #: beyond anything but a diverged observer or a gross outlier.
 OBS_BOUND = 1000.0
+
+#: Episodes a one-row core (a single env) draws at once; see :meth:`_CoreBase.reset1`.
+RESET_BATCH = 16
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -147,6 +151,11 @@ class _CoreBase:
         self._info_f = np.zeros((self.num_envs, self.horizon, self._o_K + n * p))
         self._info_b = np.zeros((self.num_envs, self.horizon, 2 * p), dtype=bool)
         self._k1 = 0
+        # reset1's batch of episodes drawn ahead (one-row cores only).
+        self._init_kwargs: dict[str, Any] = {}
+        self._batch: _CoreBase | None = None
+        self._batch_rng: np.random.Generator | None = None
+        self._batch_next = RESET_BATCH
 
     def _action_checks(self) -> None:
         """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
@@ -318,8 +327,50 @@ class _CoreBase:
         }
 
     def reset1(self, rng: np.random.Generator) -> None:
-        """Reset a one-row core from ``rng`` (the single envs)."""
-        self.reset_rows(_ROW0, [rng])
+        """Reset a one-row core from ``rng`` (the single envs).
+
+        Episodes are drawn :data:`RESET_BATCH` at a time and served one per
+        reset: building a batch costs little more than building one episode.
+        The draws of consecutive episodes are consecutive in ``rng`` (each takes
+        its row of normals, then its row of uniforms), so episode ``j`` of a
+        batch is exactly what the ``j``-th reset would draw alone, and the
+        trajectories are those of :meth:`reset_rows` (up to the order of
+        floating-point sums). Another generator object (``reset(seed=...)``)
+        discards what is left of the batch.
+        """
+        if self._batch is None:
+            self._batch = type(self)(self.scenario, RESET_BATCH, **self._init_kwargs)
+        batch = self._batch
+        if self._batch_rng is not rng or self._batch_next >= RESET_BATCH:
+            batch.reset_rows(batch.rows, [rng] * RESET_BATCH)
+            self._batch_rng, self._batch_next = rng, 0
+        j = self._batch_next
+        self._batch_next = j + 1
+        self._adopt(batch, j)
+
+    def _adopt_tables(self, src: _CoreBase, j: int) -> slice:
+        """Make row ``j`` of ``src``'s tables this one-row core's (views, no copies)."""
+        assert src.ep is not None and src.refs is not None and self.num_envs == 1
+        sl = slice(j, j + 1)
+        ep, refs = src.ep, src.refs
+        self.ep = Episode(
+            x=ep.x[sl],
+            u=ep.u[sl],
+            y=ep.y[sl],
+            y_clean=ep.y_clean[sl],
+            mask=ep.mask[sl],
+            outliers=ep.outliers[sl],
+            w=ep.w[sl],
+            v=ep.v[sl],
+            start=ep.start[sl],
+        )
+        self.refs = References(x_hat=refs.x_hat[sl], mse=refs.mse[sl], K=refs.K[sl])
+        self._info_f, self._info_b = src._info_f[sl], src._info_b[sl]
+        self.k[0] = 0
+        return sl
+
+    def _adopt(self, src: Any, j: int) -> None:
+        raise NotImplementedError
 
     def info1(self) -> dict[str, Any]:
         """Info of the current step of a one-row core (as after reset; a copy)."""
@@ -329,7 +380,6 @@ class _CoreBase:
         raise NotImplementedError
 
 
-_ROW0 = np.zeros(1, dtype=np.int64)
 
 
 class EstimateCore(_CoreBase):
@@ -339,6 +389,7 @@ class EstimateCore(_CoreBase):
         self, scenario: Scenario, num_envs: int, *, action_scale: float = 6.0, **kwargs: Any
     ) -> None:
         super().__init__(scenario, num_envs, **kwargs)
+        self._init_kwargs = {"action_scale": action_scale, **kwargs}
         self.action_scale = check_positive("action_scale", action_scale)
         self.action_unit = self.action_scale * self.x_scale
         self.frame_size = 2 * self.p + self.m
@@ -375,6 +426,13 @@ class EstimateCore(_CoreBase):
         if self.num_envs == 1:
             self._bind1()
             self._s_obs = self.obs_all[0]
+
+    def _adopt(self, src: EstimateCore, j: int) -> None:
+        sl = self._adopt_tables(src, j)
+        assert src.obs_all is not None
+        self.obs_all = src.obs_all[sl]
+        self._bind1()
+        self._s_obs = self.obs_all[0]
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""
@@ -463,6 +521,12 @@ class GainCore(_CoreBase):
         **kwargs: Any,
     ) -> None:
         super().__init__(scenario, num_envs, **kwargs)
+        self._init_kwargs = {
+            "gain_scale": gain_scale,
+            "divergence_threshold": divergence_threshold,
+            "divergence_penalty": divergence_penalty,
+            **kwargs,
+        }
         self.gain_scale = check_positive("gain_scale", gain_scale)
         self.divergence_threshold = check_positive("divergence_threshold", divergence_threshold)
         self.divergence_penalty = check_positive("divergence_penalty", divergence_penalty)
@@ -569,12 +633,23 @@ class GainCore(_CoreBase):
             self.innov[rows] = r0[:, n : n + p]
             self._obs[rows] = obs0
         if self.num_envs == 1:
-            self._bind1()
-            self._s_c = self._c[0]
-            self._s_pat = self._pat[0].tolist()
-            self._s_xp = self.x_prior[0].copy()
-            self._s_in = self.innov[0].copy()
-            self._s_obs = self._obs[0].copy()
+            self._bind_gain1()
+
+    def _adopt(self, src: GainCore, j: int) -> None:
+        sl = self._adopt_tables(src, j)
+        self._c, self._pat = src._c[sl], src._pat[sl]
+        self.x_prior, self.innov = src.x_prior[sl].copy(), src.innov[sl].copy()
+        self._obs = src._obs[sl].copy()
+        self._bind_gain1()
+
+    def _bind_gain1(self) -> None:
+        """:meth:`_bind1` plus the observer state of the one-row path."""
+        self._bind1()
+        self._s_c = self._c[0]
+        self._s_pat = self._pat[0].tolist()
+        self._s_xp = self.x_prior[0].copy()
+        self._s_in = self.innov[0].copy()
+        self._s_obs = self._obs[0].copy()
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""

@@ -294,3 +294,49 @@ def test_baseline_batch_filter_equals_single_episodes(scenario_name: str, estima
     runner.reset()
     steps = np.stack([runner.step(ep.y[-1, k], ep.u[-1, k], ep.mask[-1, k]) for k in range(SHORT)])
     np.testing.assert_allclose(steps, single, rtol=0, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("env_id", ["obsgym/OutlierEstimate-v0", "obsgym/MultirateGain-v0"])
+def test_single_env_batches_of_episodes_are_the_vector_rows_episodes(env_id: str) -> None:
+    """A single env draws RESET_BATCH episodes at a time; the episodes are unchanged.
+
+    Row 0 of a native vector env seeded ``SEED`` draws one episode per reset from
+    its generator; the single env seeded ``SEED`` draws them in batches. Over
+    more than two batches every episode's states, measurements and masks agree,
+    and ``reset(seed=...)`` in the middle of a batch starts the sequence again.
+    """
+    from obsgym.envs._core import RESET_BATCH
+
+    horizon = 4
+    episodes = 2 * RESET_BATCH + 3
+    single = gym.make(env_id, horizon=horizon)
+    venv = gym.make_vec(
+        env_id,
+        num_envs=2,
+        vectorization_mode="vector_entry_point",
+        autoreset_mode=AutoresetMode.SAME_STEP,
+        horizon=horizon,
+    )
+    core = single.unwrapped.core
+    vcore = venv.unwrapped.core
+    zero = np.zeros((2, venv.single_action_space.shape[0]), dtype=np.float32)
+
+    def vector_episode(first: bool) -> dict[str, np.ndarray]:
+        if first:
+            venv.reset(seed=SEED)
+        ep = {name: getattr(vcore.ep, name)[0].copy() for name in ("x", "y", "mask", "start")}
+        for _ in range(horizon):  # row 0 truncates and starts its next episode
+            venv.step(zero)
+        return ep
+
+    expected = [vector_episode(i == 0) for i in range(episodes)]
+    for i in range(episodes):
+        single.reset(seed=SEED if i == 0 else None)
+        for name, val in expected[i].items():
+            _close(getattr(core.ep, name)[0], val, f"episode {i}: {name}")
+    # A new seed mid-batch discards the rest: episode 0 again, then episode 1.
+    for i in range(2):
+        _, info = single.reset(seed=SEED if i == 0 else None)
+        _close(info["state"], expected[i]["x"][0], f"after reseeding, episode {i}: state")
+    single.close()
+    venv.close()
