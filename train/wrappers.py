@@ -366,14 +366,17 @@ class Chi2Gate(VecEnvWrapper):
     With ``h = 1`` everywhere the env runs ``robust_chi2`` (checked in the tests).
 
     The observation gets ``2 p`` more entries, the filter's per-channel test
-    statistics at the current step, each as ``sign(z) log(1 + |z|)``: the whitened
+    statistics at the current step, each as ``log(1 + |z|)``: the whitened
     innovation ``z_i = nu_i / sqrt(S_ii)`` (the gate's statistic) and the
     leave-one-out one, ``nu_i`` after an update on the other gated channels,
     whitened by its own variance (the normalised residual of bad-data detection):
     with precise sensors and a prior uncertain mostly along the direction of the
     process noise, a replaced sample that falls inside the gate is still
-    inconsistent with the other channels. Part of the policy's input and output:
-    training and evaluation both apply it.
+    inconsistent with the other channels. Magnitudes only, as the gate's own test:
+    noise and outliers are symmetric, so the decision does not depend on the sign
+    (the signed innovations are in the env's observation), and a policy given the
+    signs has to learn each decision twice from rare events. Part of the policy's
+    input and output: training and evaluation both apply it.
 
     Parameters
     ----------
@@ -530,7 +533,7 @@ class Chi2Gate(VecEnvWrapper):
     def _observe(self, obs: np.ndarray) -> np.ndarray:
         _, z, loo = self.statistics()
         extra = np.concatenate([z, loo], axis=1)
-        extra = np.sign(extra) * np.log1p(np.abs(extra))
+        extra = np.log1p(np.abs(extra))
         return np.concatenate([np.asarray(obs, dtype=np.float32), extra.astype(np.float32)], axis=1)
 
     def reset(self) -> Any:

@@ -264,7 +264,7 @@ def test_chi2_gate_statistics_and_weighted_update_in_closed_form():
             mean = np.where(gj, S[:, i, j] / S[:, j, j] * nu[:, j], 0.0)
             var = S[:, i, i] - np.where(gj, S[:, i, j] ** 2 / S[:, j, j], 0.0)
             loo[:, i] = (nu[:, i] - mean) / np.sqrt(var)
-        compress = np.sign(np.hstack([z, loo])) * np.log1p(np.abs(np.hstack([z, loo])))
+        compress = np.log1p(np.abs(np.hstack([z, loo])))
         np.testing.assert_allclose(obs[:, -4:], compress, rtol=1e-5, atol=1e-6)
         # a = -0.75 with dead zone 0.5: weight 0.5 on sensor 0, i.e. its R_00 doubled.
         w = gate * np.array([0.5, 1.0])

@@ -96,7 +96,8 @@ obsgym/MultirateGain-v0:
 # The env's residual/reference_in_obs kwargs are not used.
 obsgym/OutlierGain-v0:
   n_envs: 8
-  n_timesteps: !!float 5e5
+  n_timesteps: !!float 1e6
+  n_eval_episodes: 200
   policy: MlpPolicy
   env_kwargs: {history: 2, gain_scale: 10.0}
   normalize: {norm_obs: false, norm_reward: true}
