@@ -539,6 +539,9 @@ class GainCore(_CoreBase):
         self._action_checks()
         # A squared error below this bound cannot be a divergence (||e / x_scale||^2 <= threshold).
         self._e2_safe = self.divergence_threshold * float(np.min(self.x_scale)) ** 2 * (1 - 1e-9)
+        # Below this bound the normalised error (exact test) cannot overflow; above it, or
+        # when it is not finite, the general test decides (a divergence, once per episode).
+        self._e2_exact = self.divergence_threshold * float(np.max(self.x_scale)) ** 2 * 2.0
         R = n + p + f + self.extra_size
         CA = self.C @ self.A
         L = np.zeros((R, n))
@@ -751,7 +754,7 @@ class GainCore(_CoreBase):
 
     def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-row core: one action (n * p,), Python scalars, info of the step."""
-        K = self.gain_unit * self._action1(action).reshape(self.n, self.p)
+        K = self.gain_unit * self._action1(action).astype(np.float64).reshape(self.n, self.p)
         k = self._k1
         n, p = self.n, self.p
         if self.residual:
@@ -763,8 +766,10 @@ class GainCore(_CoreBase):
         error_sq = err.dot(err)
         diverged = False
         if not error_sq <= self._e2_safe:
-            flags, x_posts, errors = self._divergence(err[None], x_post[None], state[None])
-            diverged, x_post, error_sq = bool(flags[0]), x_posts[0], errors[0]
+            err_n = err / self.x_scale
+            if not (error_sq <= self._e2_exact and err_n.dot(err_n) <= self.divergence_threshold):
+                flags, x_posts, errors = self._divergence(err[None], x_post[None], state[None])
+                diverged, x_post, error_sq = bool(flags[0]), x_posts[0], errors[0]
         info["x_hat"] = x_post
         info["error_sq"] = error_sq = float(error_sq)
         info["K"] = K
