@@ -63,6 +63,7 @@ __all__ = [
     "PeriodicKalmanFilter",
     "SteadyStateKalmanFilter",
     "kalman_steady_state",
+    "masked_update",
     "periodic_kalman",
 ]
 
@@ -149,13 +150,39 @@ def _active_update(
     return K, 0.5 * (P_post + P_post.T)
 
 
-def _masked_update_batch(
+def masked_update(
     P: FloatArray, C: FloatArray, R: FloatArray, mask: BoolArray
 ) -> tuple[FloatArray, FloatArray]:
-    """Batched masked update: ``P`` (N, n, n), ``R`` (p, p) or (N, p, p), ``mask`` (N, p).
+    """Kalman measurement updates of a batch, each with its own sampled channels.
 
-    Uses ``S_m = M S M + (I - M)`` and ``K = P C^T M S_m^-1 M``; returns ``K``
-    (N, n, p) with exactly zero inactive columns and ``P[k|k]`` (N, n, n).
+    With ``M = diag(mask)``, ``S = C P C^T + R`` and ``S_m = M S M + (I - M)``,
+    the gain is ``K = P C^T M S_m^-1 M`` (the update on the sampled channels
+    only; unsampled columns exactly zero) and ``P[k|k]`` is the Joseph form
+    ``(I - K C) P (I - K C)^T + K R K^T``, symmetrised. No validation: the
+    runners call it in their inner loops.
+
+    Parameters
+    ----------
+    P : ndarray, shape (N, n, n)
+        Prior covariances ``P[k|k-1]``.
+    C : ndarray, shape (p, n)
+    R : ndarray, shape (p, p) or (N, p, p)
+        Measurement noise covariance, shared or per row.
+    mask : ndarray of bool, shape (N, p)
+        Sampled (used) channels of each row.
+
+    Returns
+    -------
+    K : ndarray, shape (N, n, p)
+        Filter-form gains.
+    P_post : ndarray, shape (N, n, n)
+        Posterior covariances ``P[k|k]``.
+
+    Examples
+    --------
+    >>> K, P = masked_update(np.eye(2)[None], np.eye(2), np.eye(2), np.array([[True, False]]))
+    >>> K[0].tolist(), P[0].tolist()
+    ([[0.5, 0.0], [0.0, 0.0]], [[0.5, 0.0], [0.0, 1.0]])
     """
     n, p = P.shape[-1], C.shape[0]
     Mf = mask.astype(np.float64)
@@ -693,7 +720,7 @@ class KalmanFilter:
             for t in range(T):
                 x_prior[:, t] = x
                 P_pri_w[:, t] = P
-                K, P_post = _masked_update_batch(P, self.C, self.R, mask_arr[:, t])
+                K, P_post = masked_update(P, self.C, self.R, mask_arr[:, t])
                 innovation = (y_arr[:, t] - x @ self.C.T) * mask_arr[:, t]
                 x = x + np.einsum("nij,nj->ni", K, innovation)
                 x_post[:, t] = x

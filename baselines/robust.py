@@ -45,7 +45,7 @@ import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_choice, as_positive_float, as_positive_int
-from baselines.kalman import KalmanFilter, KalmanFilterResult, _masked_update_batch
+from baselines.kalman import KalmanFilter, KalmanFilterResult, masked_update
 from baselines.protocol import as_episode_batch
 
 __all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]
@@ -161,7 +161,7 @@ class RobustKalmanFilter(KalmanFilter):
             else:
                 thr_v = scipy.stats.chi2.ppf(GATE_PROBABILITY, np.maximum(dof, 1))
             accept = mask & (stat_v <= thr_v)[:, None]
-        K, P_post = _masked_update_batch(P, C, R, accept)
+        K, P_post = masked_update(P, C, R, accept)
         x_post = x + np.einsum("nij,nj->ni", K, nu * accept)
         return x_post, P_post, K, accept.astype(np.float64)
 
@@ -177,7 +177,7 @@ class RobustKalmanFilter(KalmanFilter):
         w = np.ones_like(Mf)
         for _ in range(self.max_iter):
             R_w = (chol / w[:, None, :]) @ np.swapaxes(chol, 1, 2)
-            K, P_post = _masked_update_batch(P, C, R_w, mask)
+            K, P_post = masked_update(P, C, R_w, mask)
             x_post = x + np.einsum("nij,nj->ni", K, nu)
             e = (y - x_post @ C.T) * mask
             r = np.linalg.solve(chol, e[:, :, None])[:, :, 0]

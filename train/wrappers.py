@@ -32,7 +32,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from baselines.kalman import _masked_update_batch
+from baselines.kalman import masked_update
 from train.config import CLIError
 
 __all__ = [
@@ -484,7 +484,7 @@ class Chi2Gate(VecEnvWrapper):
         gate, nu, _, _ = self._gated_update(
             self._xs, self._Ps, ep.y[core.rows, k], ep.mask[core.rows, k]
         )
-        K, P_post = _masked_update_batch(self._Ps, f.C, f.R, gate)
+        K, P_post = masked_update(self._Ps, f.C, f.R, gate)
         x_post = self._xs + np.einsum("nij,nj->ni", K, nu * gate)
         err = ep.x[core.rows, k] - x_post
         self._shadow_r = np.einsum("ij,ij->i", err, err) / refs.mse[core.rows, k]
@@ -505,7 +505,7 @@ class Chi2Gate(VecEnvWrapper):
         for i in range(core.p):
             others = gate.copy()
             others[:, i] = False
-            K, P_i = _masked_update_batch(self.P, C, R, others)
+            K, P_i = masked_update(self.P, C, R, others)
             resid = nu[:, i] - np.einsum("nj,nj->n", (K.transpose(0, 2, 1) @ C[i]), nu * others)
             var = np.einsum("j,njk,k->n", C[i], P_i, C[i]) + R[i, i]
             loo[:, i] = resid / np.sqrt(var) * mask[:, i]
@@ -525,7 +525,7 @@ class Chi2Gate(VecEnvWrapper):
         used = w > 0.0
         inv = np.where(used, 1.0 / np.where(used, w, 1.0), 1.0)
         R_w = (self._R_half[None] * inv[:, None, :]) @ self._R_half.T[None]
-        K, P_post = _masked_update_batch(self.P, f.C, R_w, used)
+        K, P_post = masked_update(self.P, f.C, R_w, used)
         P = f.A @ P_post @ f.A.T + f.W
         self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
         return K

@@ -19,8 +19,8 @@ from baselines.kalman import (
     PeriodicKalmanFilter,
     SteadyStateKalmanFilter,
     _active_update,
-    _masked_update_batch,
     kalman_steady_state,
+    masked_update,
     periodic_kalman,
 )
 from baselines.protocol import Estimator
@@ -210,7 +210,7 @@ def test_masked_solve_equals_active_block_formula():
     Ms = rng.normal(size=(N, n, n))
     P = Ms @ np.swapaxes(Ms, 1, 2) + 0.1 * np.eye(n)
     masks = rng.random(size=(N, p)) < 0.5
-    K_b, P_b = _masked_update_batch(P, C, R, masks)
+    K_b, P_b = masked_update(P, C, R, masks)
     for i in range(N):
         K_a, P_a = _active_update(P[i], C, R, masks[i])
         np.testing.assert_allclose(K_b[i], K_a, rtol=1e-10, atol=1e-12)
