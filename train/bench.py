@@ -95,7 +95,7 @@ class Budget:
     kalman_steps: int = 1_000
     filterpy_episodes: int = 8
     ppo_envs: int = 8
-    ppo_steps: int = 8_192
+    ppo_steps: int = 32_768  # 8 PPO iterations: shorter runs are dominated by warm-up noise
     ppo_n_steps: int = 512
     memory_steps: int = 1_000_000
     repeats: int = 3
