@@ -380,8 +380,6 @@ class _CoreBase:
         raise NotImplementedError
 
 
-
-
 class EstimateCore(_CoreBase):
     """Batched estimate env: actions are normalised state estimates."""
 
