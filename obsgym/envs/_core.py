@@ -31,6 +31,7 @@ from obsgym.scenarios import Episode, Scenario
 __all__ = [
     "OBS_BOUND",
     "RESET_BATCH",
+    "RESET_BATCH_STEPS",
     "EstimateCore",
     "GainCore",
     "check_action",
@@ -46,6 +47,8 @@ OBS_BOUND = 1000.0
 
 #: Episodes a one-row core (a single env) draws at once; see :meth:`_CoreBase.reset1`.
 RESET_BATCH = 16
+#: ... but no more than this many steps in all (long horizons draw fewer episodes at once).
+RESET_BATCH_STEPS = 2**16
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -155,7 +158,7 @@ class _CoreBase:
         self._init_kwargs: dict[str, Any] = {}
         self._batch: _CoreBase | None = None
         self._batch_rng: np.random.Generator | None = None
-        self._batch_next = RESET_BATCH
+        self._batch_next = 0
 
     def _action_checks(self) -> None:
         """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
@@ -329,8 +332,9 @@ class _CoreBase:
     def reset1(self, rng: np.random.Generator) -> None:
         """Reset a one-row core from ``rng`` (the single envs).
 
-        Episodes are drawn :data:`RESET_BATCH` at a time and served one per
-        reset: building a batch costs little more than building one episode.
+        Episodes are drawn :data:`RESET_BATCH` at a time (fewer when that would
+        exceed :data:`RESET_BATCH_STEPS` steps) and served one per reset: a batch
+        is built in one batched pass.
         The draws of consecutive episodes are consecutive in ``rng`` (each takes
         its row of normals, then its row of uniforms), so episode ``j`` of a
         batch is exactly what the ``j``-th reset would draw alone, and the
@@ -339,10 +343,11 @@ class _CoreBase:
         discards what is left of the batch.
         """
         if self._batch is None:
-            self._batch = type(self)(self.scenario, RESET_BATCH, **self._init_kwargs)
+            size = max(1, min(RESET_BATCH, RESET_BATCH_STEPS // self.horizon))
+            self._batch = type(self)(self.scenario, size, **self._init_kwargs)
         batch = self._batch
-        if self._batch_rng is not rng or self._batch_next >= RESET_BATCH:
-            batch.reset_rows(batch.rows, [rng] * RESET_BATCH)
+        if self._batch_rng is not rng or self._batch_next >= batch.num_envs:
+            batch.reset_rows(batch.rows, [rng] * batch.num_envs)
             self._batch_rng, self._batch_next = rng, 0
         j = self._batch_next
         self._batch_next = j + 1

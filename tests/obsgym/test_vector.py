@@ -340,3 +340,24 @@ def test_single_env_batches_of_episodes_are_the_vector_rows_episodes(env_id: str
         _close(info["state"], expected[i]["x"][0], f"after reseeding, episode {i}: state")
     single.close()
     venv.close()
+
+
+def test_long_horizons_draw_fewer_episodes_at_once() -> None:
+    """A batch never holds more than RESET_BATCH_STEPS steps; its episodes are unchanged."""
+    from obsgym.envs._core import RESET_BATCH, RESET_BATCH_STEPS
+
+    horizon = RESET_BATCH_STEPS // 3 + 1  # two episodes per batch
+    env = gym.make("obsgym/LTIGain-v0", horizon=horizon)
+    core = env.unwrapped.core
+    states = []
+    for i in range(3):  # crosses a batch boundary
+        env.reset(seed=SEED if i == 0 else None)
+        states.append(core.ep.x[0].copy())
+    assert core._batch.num_envs == 2 < RESET_BATCH
+    rng = np.random.default_rng(SEED)  # what Gymnasium's reset(seed=SEED) seeds
+    expected = core.scenario.generate_each([rng] * 3, horizon=horizon).x
+    for i in range(3):
+        _close(states[i], expected[i], f"episode {i}: x")
+    short = gym.make("obsgym/LTIGain-v0")
+    short.reset(seed=SEED)
+    assert short.unwrapped.core._batch.num_envs == RESET_BATCH
