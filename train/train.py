@@ -301,7 +301,8 @@ def distribution_validation(enabled: bool) -> Iterator[None]:
     torch checks the parameters and samples of every distribution it builds
     (``Distribution.set_default_validate_args``). For SB3's Gaussian policies
     that is a few constraint checks per rollout step and minibatch; without
-    them PPO's ``learn`` ran 9 to 14 % faster here (docs/performance.md). The
+    them PPO's ``learn`` on LTIGain ran 14 % faster on the native path here
+    (docs/performance.md). The
     checks catch NaN policy outputs; obsgym's envs reject a NaN action with a
     ``ValueError`` of their own, so training turns them off unless asked.
     """
