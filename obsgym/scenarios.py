@@ -278,6 +278,17 @@ class Scenario:
         T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
         return _generate(self, rngs, len(rngs), T)
 
+    def n_draws(self, horizon: int | None = None) -> tuple[int, int]:
+        """Random numbers one episode consumes: ``(standard normals, uniforms)``.
+
+        An episode of ``T`` steps is exactly ``noise.draw(rng, 1, *n_draws(T))``
+        mapped to its signals: the initial state, the four noise and input
+        models and the sensing schedule (see :func:`_layout` for the order).
+        """
+        T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
+        lay = _layout(self, T)
+        return lay.n_normal, lay.n_uniform
+
 
 @dataclass(frozen=True)
 class _Layout:

@@ -32,6 +32,20 @@ before it, and the median is printed; every ratio line reads ``ratio <value>
 run takes seconds (for smoke tests, not for figures). The numbers depend on the
 machine and its load, printed in the header.
 
+Every line also says where the time went, from the same runs:
+
+- ``single`` / ``vector``: the share of the time spent in resets (single env:
+  ``env.reset``; native vector env: building episodes, ``core.reset_rows``), the
+  ratio the steps alone would give, and the *draw floor*: the random numbers of
+  one episode (:meth:`obsgym.scenarios.Scenario.n_draws`) drawn the cheapest
+  way (:func:`draw_time`), per env step of the mean episode, against
+  CartPole's whole step. Any implementation that builds whole episodes from
+  the env's generator pays that much, so the ratio cannot exceed the printed
+  bound.
+- ``ppo``: microseconds per env step of ``learn``, of ``PPO.train`` and of the
+  vec env (``step`` and ``reset``, timed inside ``learn``) on both sides, and
+  the ratio a native env that cost nothing would give.
+
 Examples
 --------
 ``obsgym bench --only single,kalman --ids obsgym/LTIGain-v0`` ;
@@ -48,6 +62,7 @@ import resource
 import statistics
 import sys
 import time
+import timeit
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -60,6 +75,9 @@ import obsgym
 __all__ = [
     "BENCHMARKS",
     "Budget",
+    "EnvRate",
+    "PPORate",
+    "draw_time",
     "kalman_times",
     "main",
     "memory_checkpoints",
@@ -117,40 +135,123 @@ QUICK = Budget(
 
 
 # ------------------------------------------------------------------------- measurements
-def single_env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, float]:
-    """Steps/s of ``gym.make(env_id)`` under random actions, and the mean episode length.
+@dataclass(frozen=True)
+class EnvRate:
+    """Throughput of an env under random actions, and where its time went.
+
+    Attributes
+    ----------
+    steps_per_s : float
+        Env steps per second, resets included (for a vector env: sub-env steps).
+    mean_episode : float
+        Env steps per finished episode (``nan`` if none finished).
+    reset_share : float
+        Fraction of the time spent in resets (single env: ``env.reset``; native
+        vector env: building new episodes, ``core.reset_rows``); ``nan`` where
+        it is not measured (CartPole's vector env).
+    """
+
+    steps_per_s: float
+    mean_episode: float
+    reset_share: float
+
+    @property
+    def steps_alone_per_s(self) -> float:
+        """Steps per second of the time outside resets (``nan`` if not measured)."""
+        return self.steps_per_s / (1.0 - self.reset_share)
+
+
+def single_env_rate(env_id: str, steps: int, seed: int = 0) -> EnvRate:
+    """Throughput of ``gym.make(env_id)`` under random actions.
 
     Actions are sampled before the clock starts; the env is reset when an
-    episode ends (resets are part of the cost).
+    episode ends (resets are part of the cost, and timed on their own too).
     """
     env = gym.make(env_id)
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(steps)]
     env.reset(seed=seed)
     episodes = 0
-    start = time.perf_counter()
+    in_reset = 0.0
+    clock = time.perf_counter
+    start = clock()
     for action in actions:
         _, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
+            t0 = clock()
             env.reset()
+            in_reset += clock() - t0
             episodes += 1
-    elapsed = time.perf_counter() - start
+    elapsed = clock() - start
     env.close()
-    return steps / elapsed, steps / max(episodes, 1)
+    return EnvRate(
+        steps / elapsed, steps / episodes if episodes else float("nan"), in_reset / elapsed
+    )
 
 
-def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> float:
-    """Env steps/s (``num_envs * steps / time``) of the native vector env under random actions."""
+def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> EnvRate:
+    """Throughput (``num_envs * steps / time``) of the native vector env under random actions.
+
+    For obsgym ids the time spent building new episodes (``core.reset_rows``,
+    the autoresets) is measured too.
+    """
     venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
     venv.action_space.seed(seed)
     actions = [venv.action_space.sample() for _ in range(steps)]
     venv.reset(seed=seed)
+    in_reset = [0.0]
+    core = getattr(venv.unwrapped, "core", None)
+    if core is not None:
+        reset_rows = core.reset_rows
+
+        def timed_reset_rows(*args: Any) -> None:
+            t0 = time.perf_counter()
+            reset_rows(*args)
+            in_reset[0] += time.perf_counter() - t0
+
+        core.reset_rows = timed_reset_rows
+    episodes = 0
     start = time.perf_counter()
     for action in actions:
-        venv.step(action)
+        _, _, terminated, truncated, _ = venv.step(action)
+        episodes += int(np.count_nonzero(terminated | truncated))
     elapsed = time.perf_counter() - start
     venv.close()
-    return num_envs * steps / elapsed
+    share = in_reset[0] / elapsed if core is not None else float("nan")
+    total = num_envs * steps
+    return EnvRate(total / elapsed, total / episodes if episodes else float("nan"), share)
+
+
+def draw_time(env_id: str, episodes: int = 16, repeats: int = 5) -> float:
+    """Seconds to draw the random numbers of one episode of ``env_id`` (best of ``repeats``).
+
+    Times :func:`obsgym.noise.draw` of ``episodes`` episodes at once (two
+    generator calls: the cheapest way to draw them, what a single env's batch
+    of episodes does) and divides by ``episodes``. Every implementation that
+    builds whole episodes from the env's ``np_random`` pays at least this per
+    episode, whatever else it does.
+    """
+    from obsgym.noise import draw
+
+    n_normal, n_uniform = gym.make(env_id).unwrapped.scenario.n_draws()
+    rng = np.random.default_rng(0)
+    number = 50
+    best = min(
+        timeit.repeat(
+            lambda: draw(rng, episodes, n_normal, n_uniform), number=number, repeat=repeats
+        )
+    )
+    return best / (number * episodes)
+
+
+def _floor_clause(draw_s: float, mean_episode: float, yardstick_step_s: float) -> str:
+    """What the draws alone cost per env step, and the ratio they leave at most."""
+    per_step = draw_s / mean_episode
+    return (
+        f"; draws alone {draw_s * 1e6:.2f} us per episode = {per_step * 1e6:.3f} us per step "
+        f"vs CartPole's whole step {yardstick_step_s * 1e6:.3f} us: ratio <= "
+        f"{yardstick_step_s / per_step:.2f}"
+    )
 
 
 def _kalman_data(episodes: int, steps: int, seed: int) -> tuple[Any, Any]:
@@ -207,15 +308,46 @@ def kalman_times(
     return ours, theirs, agree
 
 
+@dataclass(frozen=True)
+class PPORate:
+    """Throughput of one ``PPO.learn`` and how its time splits.
+
+    Attributes
+    ----------
+    seconds : float
+        Wall time of ``learn``.
+    timesteps : int
+        Env steps collected.
+    train_seconds : float
+        Time in ``PPO.train`` (the gradient updates; they do not depend on the env).
+    env_seconds : float
+        Time in the vec env's ``step`` and ``reset`` calls (``VecMonitor`` included).
+    """
+
+    seconds: float
+    timesteps: int
+    train_seconds: float
+    env_seconds: float
+
+    @property
+    def steps_per_s(self) -> float:
+        """Env steps per second of the whole ``learn``."""
+        return self.timesteps / self.seconds
+
+    @property
+    def rollout_steps_per_s(self) -> float:
+        """Env steps per second of the rollout phase (``learn`` minus ``PPO.train``)."""
+        return self.timesteps / (self.seconds - self.train_seconds)
+
+
 def ppo_rate(
     env_id: str, native: bool, n_envs: int, total_steps: int, n_steps: int, seed: int = 0
-) -> tuple[float, float]:
-    """Steps/s of ``PPO.learn`` on ``n_envs`` sub-envs (native SB3 path or ``DummyVecEnv``).
+) -> PPORate:
+    """One ``PPO.learn`` on ``n_envs`` sub-envs (native SB3 path or ``DummyVecEnv``), timed.
 
-    Returns the throughput of the whole ``learn`` and of its rollout phase alone
-    (``learn`` minus the time in ``PPO.train``, the gradient updates, which do
-    not depend on the env). Both envs are wrapped in ``VecMonitor`` as
-    ``obsgym train`` does; torch runs on one thread (restored afterwards).
+    Both envs are wrapped in ``VecMonitor`` as ``obsgym train`` does; torch runs
+    on one thread (restored afterwards). ``PPO.train`` and the vec env's
+    ``step`` / ``reset`` are timed inside the run.
     """
     import torch
     from stable_baselines3 import PPO
@@ -237,21 +369,27 @@ def ppo_rate(
         kwargs["n_steps"] = n_steps
         kwargs["batch_size"] = min(int(kwargs["batch_size"]), n_steps * n_envs)
         model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kwargs)
-        updates = [0.0]
-        train = model.train
+        spent = {"train": 0.0, "env": 0.0}
 
-        def timed_train() -> None:
-            t0 = time.perf_counter()
-            train()
-            updates[0] += time.perf_counter() - t0
+        def timed(fn: Callable[..., Any], key: str) -> Callable[..., Any]:
+            def call(*args: Any, **kw: Any) -> Any:
+                t0 = time.perf_counter()
+                try:
+                    return fn(*args, **kw)
+                finally:
+                    spent[key] += time.perf_counter() - t0
 
-        model.train = timed_train  # type: ignore[method-assign]
+            return call
+
+        model.train = timed(model.train, "train")  # type: ignore[method-assign]
+        venv.step = timed(venv.step, "env")
+        venv.reset = timed(venv.reset, "env")
         with distribution_validation(False):  # as `obsgym train` runs
             start = time.perf_counter()
             model.learn(total_timesteps=total_steps)
             elapsed = time.perf_counter() - start
         venv.close()
-        return model.num_timesteps / elapsed, model.num_timesteps / (elapsed - updates[0])
+        return PPORate(elapsed, model.num_timesteps, spent["train"], spent["env"])
     finally:
         torch.set_num_threads(threads)
 
@@ -325,37 +463,71 @@ def _header(budget: Budget, quick: bool) -> str:
     )
 
 
+def _rate_pairs(
+    measure: Callable[[], EnvRate], yardstick: Callable[[], EnvRate], repeats: int
+) -> tuple[list[EnvRate], list[EnvRate], float]:
+    """Every run of ``measure`` and ``yardstick`` (right before it), and the median ratio."""
+    ours: list[EnvRate] = []
+    refs: list[EnvRate] = []
+
+    def ours_rate() -> float:
+        ours.append(measure())
+        return ours[-1].steps_per_s
+
+    def ref_rate() -> float:
+        refs.append(yardstick())
+        return refs[-1].steps_per_s
+
+    _, _, ratio = _median_pairs(ours_rate, ref_rate, repeats)
+    return ours, refs, ratio
+
+
+def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
+    """Reset share, the ratio of the steps alone, and the draw floor (medians over runs)."""
+    med = statistics.median
+    share = med(r.reset_share for r in ours)
+    alone = med(o.steps_alone_per_s / r.steps_per_s for o, r in zip(ours, refs))
+    length = med(r.mean_episode for r in ours)
+    ended = length == length  # not nan: some episode ended
+    text = (
+        f"  {f'mean episode {length:.0f} steps' if ended else 'no episode ended'}; "
+        f"resets {100 * share:.0f}% of the time, steps alone ratio {alone:.2f}"
+    )
+    if ended:  # the floor of the draws of the episodes it went through
+        text += _floor_clause(draw_time(env_id), length, 1.0 / med(r.steps_per_s for r in refs))
+    return text
+
+
 def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
     steps = budget.single_steps
     for env_id in ids:
-        lengths: list[float] = []
-
-        def ours(env_id: str = env_id, lengths: list[float] = lengths) -> float:
-            rate, length = single_env_rate(env_id, steps, seed)
-            lengths.append(length)
-            return rate
-
-        rate, ref, ratio = _median_pairs(
-            ours, lambda: single_env_rate("CartPole-v1", steps, seed)[0], budget.repeats
+        ours, refs, ratio = _rate_pairs(
+            lambda env_id=env_id: single_env_rate(env_id, steps, seed),
+            lambda: single_env_rate("CartPole-v1", steps, seed),
+            budget.repeats,
         )
+        rate = statistics.median(r.steps_per_s for r in ours)
+        ref = statistics.median(r.steps_per_s for r in refs)
         out(
             _ratio_line(
                 f"[single] {env_id:28s} {rate:10,.0f} steps/s vs CartPole-v1 {ref:10,.0f} steps/s",
                 ratio,
                 1.0,
             )
-            + f"  mean episode {statistics.median(lengths):.0f} steps"
+            + _analysis(env_id, ours, refs)
         )
 
 
 def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
     N, steps = budget.vector_envs, budget.vector_steps
     for env_id in ids:
-        rate, ref, ratio = _median_pairs(
+        ours, refs, ratio = _rate_pairs(
             lambda env_id=env_id: vector_env_rate(env_id, N, steps, seed),
             lambda: vector_env_rate("CartPole-v1", N, steps, seed),
             budget.repeats,
         )
+        rate = statistics.median(r.steps_per_s for r in ours)
+        ref = statistics.median(r.steps_per_s for r in refs)
         out(
             _ratio_line(
                 f"[vector] {env_id:28s} {rate:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} "
@@ -363,6 +535,7 @@ def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str
                 ratio,
                 1.0,
             )
+            + _analysis(env_id, ours, refs)
         )
 
 
@@ -389,15 +562,22 @@ def run_kalman(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
 
 def run_ppo(env_id: str, budget: Budget, seed: int, out: Callable[[str], None]) -> None:
     args = (budget.ppo_envs, budget.ppo_steps, budget.ppo_n_steps, seed)
-    rollout: dict[bool, list[float]] = {True: [], False: []}
+    runs: dict[bool, list[PPORate]] = {True: [], False: []}
 
     def learn(native: bool) -> float:
-        total, collect = ppo_rate(env_id, native, *args)
-        rollout[native].append(collect)
-        return total
+        runs[native].append(ppo_rate(env_id, native, *args))
+        return runs[native][-1].steps_per_s
 
     rate, ref, ratio = _median_pairs(lambda: learn(True), lambda: learn(False), budget.repeats)
-    collect_ratio = statistics.median(a / b for a, b in zip(rollout[True], rollout[False]))
+    med = statistics.median
+    pairs = list(zip(runs[True], runs[False]))
+    collect = med(a.rollout_steps_per_s / b.rollout_steps_per_s for a, b in pairs)
+    # The same learn with an env that costs nothing: the native run minus its env time.
+    free_env = med(b.seconds / (a.seconds - a.env_seconds) for a, b in pairs)
+
+    def per_step(key: str, native: bool) -> float:
+        return med(getattr(r, key) / r.timesteps for r in runs[native]) * 1e6
+
     out(
         _ratio_line(
             f"[ppo] {env_id} NativeVecEnv {rate:,.0f} steps/s vs DummyVecEnv {ref:,.0f} steps/s "
@@ -406,8 +586,12 @@ def run_ppo(env_id: str, budget: Budget, seed: int, out: Callable[[str], None]) 
             1.3,
             "x",
         )
-        + f"  rollout phase alone: {statistics.median(rollout[True]):,.0f} vs "
-        f"{statistics.median(rollout[False]):,.0f} steps/s, {collect_ratio:.2f}x"
+        + f"  rollout phase alone: {med(r.rollout_steps_per_s for r in runs[True]):,.0f} vs "
+        f"{med(r.rollout_steps_per_s for r in runs[False]):,.0f} steps/s, {collect:.2f}x; "
+        f"us per step native / DummyVecEnv: learn {per_step('seconds', True):.1f} / "
+        f"{per_step('seconds', False):.1f}, PPO.train {per_step('train_seconds', True):.1f} / "
+        f"{per_step('train_seconds', False):.1f}, env {per_step('env_seconds', True):.1f} / "
+        f"{per_step('env_seconds', False):.1f}; a free native env would give {free_env:.2f}x"
     )
 
 

@@ -216,3 +216,20 @@ def test_random_starts_cover_their_range():
     ep = sc.generate(np.random.default_rng(0), 400, horizon=5)
     assert ep.start.min() >= 0 and ep.start.max() <= sc.random_start - 1
     assert len(np.unique(ep.start)) > min(100, sc.random_start // 2)
+
+
+@pytest.mark.parametrize("name", scenarios.names())
+@pytest.mark.parametrize("horizon", [None, 17])
+def test_scenario_n_draws_is_what_an_episode_consumes(name, horizon):
+    sc = scenarios.get(name)
+    n_normal, n_uniform = sc.n_draws(horizon)
+    assert n_normal + n_uniform > 0
+    rng, ref = np.random.default_rng(5), np.random.default_rng(5)
+    sc.generate(rng, 1, horizon=horizon)
+    draw(ref, 1, n_normal, n_uniform)
+    assert rng.bit_generator.state == ref.bit_generator.state
+
+
+def test_scenario_n_draws_rejects_a_bad_horizon():
+    with pytest.raises(ValueError, match="horizon"):
+        scenarios.get("lti").n_draws(0)

@@ -27,12 +27,81 @@ def test_quick_run_prints_every_ratio_line(capsys) -> None:
         assert all("CartPole-v1" in line for line in found)
     kalman = next(line for line in lines if line.startswith("[kalman]"))
     assert RATIO.search(kalman) and "filterpy" in kalman and "allclose True" in kalman
+    for line in lines:
+        if line.startswith(("[single]", "[vector]")):
+            _check_analysis(line)
     ppo = next(line for line in lines if line.startswith("[ppo]"))
     assert RATIO.search(ppo) and "NativeVecEnv" in ppo and "DummyVecEnv" in ppo
+    _check_ppo_split(ppo)
     memory = next(line for line in lines if line.startswith("[memory]"))
     assert memory.count("2,000-step") == 1 and "growth" in memory
     assert len(re.findall(r"\d[\d,]*: \d+\.\d", memory)) == 10  # ten checkpoints
     assert lines[-1].startswith("done in")
+
+
+ANALYSIS = re.compile(
+    r"(mean episode (\d+) steps|no episode ended); resets (\d+)% of the time, "
+    r"steps alone ratio (\d+\.\d+)"
+)
+FLOOR = re.compile(
+    r"draws alone ([\d.]+) us per episode = ([\d.]+) us per step vs CartPole's whole step "
+    r"([\d.]+) us: ratio <= ([\d.]+)"
+)
+SPLIT = re.compile(
+    r"learn ([\d.]+) / ([\d.]+), PPO.train ([\d.]+) / ([\d.]+), env ([\d.]+) / ([\d.]+); "
+    r"a free native env would give ([\d.]+)x"
+)
+
+
+def _check_analysis(line: str) -> None:
+    """The reset share and the draw floor of a single/vector line, and their arithmetic."""
+    ratio = float(RATIO.search(line).group(1))
+    found = ANALYSIS.search(line)
+    assert found, line
+    share, alone = int(found.group(3)) / 100, float(found.group(4))
+    assert 0 <= share <= 1
+    assert alone >= ratio - 0.01  # the steps alone are never slower than steps plus resets
+    floor = FLOOR.search(line)
+    if found.group(2) is None:  # no episode ended: no floor
+        assert floor is None, line
+        return
+    assert floor, line
+    per_episode, per_step, yardstick, bound = map(float, floor.groups())
+    length = int(found.group(2))
+    assert per_step == pytest.approx(per_episode / length, rel=0.02, abs=2e-3)
+    assert bound == pytest.approx(yardstick / per_step, rel=0.02, abs=0.02)
+
+
+def _check_ppo_split(line: str) -> None:
+    """learn includes PPO.train and the env time, on both sides; the free-env ceiling follows."""
+    found = SPLIT.search(line)
+    assert found, line
+    learn_n, learn_d, train_n, train_d, env_n, env_d, free = map(float, found.groups())
+    assert 0 < train_n + env_n <= learn_n + 0.2 and 0 < train_d + env_d <= learn_d + 0.2
+    assert free == pytest.approx(learn_d / (learn_n - env_n), rel=0.02)  # one repeat: no medians
+
+
+def test_env_rates_count_episodes_and_resets() -> None:
+    # 450 steps of a 200-step horizon that random estimates never end early: two
+    # truncations (per sub-env), so 225 steps per finished episode.
+    single = bench.single_env_rate("obsgym/LTIEstimate-v0", 450)
+    assert single.mean_episode == 225.0 and 0 < single.reset_share < 1
+    vector = bench.vector_env_rate("obsgym/LTIEstimate-v0", 4, 450)
+    assert vector.mean_episode == 225.0 and 0 < vector.reset_share < 1
+    cartpole = bench.vector_env_rate("CartPole-v1", 4, 450)
+    assert np.isnan(cartpole.reset_share) and cartpole.mean_episode < 100
+    rate = bench.EnvRate(steps_per_s=100.0, mean_episode=10.0, reset_share=0.75)
+    assert rate.steps_alone_per_s == 400.0
+
+
+def test_ppo_rate_properties() -> None:
+    rate = bench.PPORate(seconds=4.0, timesteps=1000, train_seconds=3.0, env_seconds=0.5)
+    assert rate.steps_per_s == 250.0 and rate.rollout_steps_per_s == 1000.0
+
+
+def test_draw_time_is_a_positive_time_per_episode() -> None:
+    seconds = bench.draw_time("obsgym/LTIGain-v0", episodes=4, repeats=1)
+    assert 0 < seconds < 1e-2
 
 
 def test_only_selects_benchmarks(capsys) -> None:
