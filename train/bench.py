@@ -71,6 +71,7 @@ import gymnasium as gym
 import numpy as np
 
 import obsgym
+from obsgym.envs._core import RESET_BATCH
 
 __all__ = [
     "BENCHMARKS",
@@ -222,7 +223,7 @@ def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> En
     return EnvRate(total / elapsed, total / episodes if episodes else float("nan"), share)
 
 
-def draw_time(env_id: str, episodes: int = 16, repeats: int = 5) -> float:
+def draw_time(env_id: str, episodes: int = RESET_BATCH, repeats: int = 5) -> float:
     """Seconds to draw the random numbers of one episode of ``env_id`` (best of ``repeats``).
 
     Times :func:`obsgym.noise.draw` of ``episodes`` episodes at once (two
@@ -233,7 +234,9 @@ def draw_time(env_id: str, episodes: int = 16, repeats: int = 5) -> float:
     """
     from obsgym.noise import draw
 
-    n_normal, n_uniform = gym.make(env_id).unwrapped.scenario.n_draws()
+    env = gym.make(env_id)
+    n_normal, n_uniform = env.unwrapped.scenario.n_draws()
+    env.close()
     rng = np.random.default_rng(0)
     number = 50
     best = min(
@@ -498,45 +501,37 @@ def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
     return text
 
 
-def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    steps = budget.single_steps
+def _run_rates(
+    tag: str,
+    ids: Sequence[str],
+    rate: Callable[[str], EnvRate],
+    budget: Budget,
+    out: Callable[[str], None],
+    unit: str = "steps/s",
+) -> None:
+    """One line per id: ``rate(id)`` against ``rate("CartPole-v1")``, ratio and time split."""
     for env_id in ids:
         ours, refs, ratio = _rate_pairs(
-            lambda env_id=env_id: single_env_rate(env_id, steps, seed),
-            lambda: single_env_rate("CartPole-v1", steps, seed),
-            budget.repeats,
+            lambda env_id=env_id: rate(env_id), lambda: rate("CartPole-v1"), budget.repeats
         )
-        rate = statistics.median(r.steps_per_s for r in ours)
+        mine = statistics.median(r.steps_per_s for r in ours)
         ref = statistics.median(r.steps_per_s for r in refs)
-        out(
-            _ratio_line(
-                f"[single] {env_id:28s} {rate:10,.0f} steps/s vs CartPole-v1 {ref:10,.0f} steps/s",
-                ratio,
-                1.0,
-            )
-            + _analysis(env_id, ours, refs)
-        )
+        what = f"[{tag}] {env_id:28s} {mine:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} {unit}"
+        out(_ratio_line(what, ratio, 1.0) + _analysis(env_id, ours, refs))
+
+
+def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    def rate(env_id: str) -> EnvRate:
+        return single_env_rate(env_id, budget.single_steps, seed)
+
+    _run_rates("single", ids, rate, budget, out)
 
 
 def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    N, steps = budget.vector_envs, budget.vector_steps
-    for env_id in ids:
-        ours, refs, ratio = _rate_pairs(
-            lambda env_id=env_id: vector_env_rate(env_id, N, steps, seed),
-            lambda: vector_env_rate("CartPole-v1", N, steps, seed),
-            budget.repeats,
-        )
-        rate = statistics.median(r.steps_per_s for r in ours)
-        ref = statistics.median(r.steps_per_s for r in refs)
-        out(
-            _ratio_line(
-                f"[vector] {env_id:28s} {rate:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} "
-                f"steps/s ({N} envs)",
-                ratio,
-                1.0,
-            )
-            + _analysis(env_id, ours, refs)
-        )
+    def rate(env_id: str) -> EnvRate:
+        return vector_env_rate(env_id, budget.vector_envs, budget.vector_steps, seed)
+
+    _run_rates("vector", ids, rate, budget, out, f"steps/s ({budget.vector_envs} envs)")
 
 
 def run_kalman(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
