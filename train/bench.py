@@ -18,10 +18,10 @@
     (``allclose``). Target: >= 20x.
 ``ppo``
     PPO training throughput (``model.learn``) with the native SB3 path
-    (:class:`train.vec_env.NativeVecEnv`) against SB3's ``DummyVecEnv`` of the
+    (:class:`train.sb3.vec_env.NativeVecEnv`) against SB3's ``DummyVecEnv`` of the
     same env, 8 sub-envs, ``torch.set_num_threads(1)``, same hyper-parameters,
     torch's distribution argument checks off on both sides as in ``obsgym train``
-    (:func:`train.train.distribution_validation`). Target: >= 1.3x.
+    (:func:`train.sb3.train.distribution_validation`). Target: >= 1.3x.
 ``memory``
     Resident memory at ten checkpoints of a 1,000,000-step single-env rollout.
     Target: flat (growth below 5 MB after the first checkpoint).
@@ -356,8 +356,8 @@ def ppo_rate(
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
 
-    from train.train import distribution_validation
-    from train.vec_env import NativeVecEnv
+    from train.sb3.train import distribution_validation
+    from train.sb3.vec_env import NativeVecEnv
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

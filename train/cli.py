@@ -44,7 +44,7 @@ def cmd_list(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- train
 def cmd_train(args: argparse.Namespace) -> int:
     from train.config import parse_assignments
-    from train.train import resolve_config, train_run
+    from train.sb3.train import resolve_config, train_run
 
     config = resolve_config(
         args.algo,
@@ -94,7 +94,7 @@ def _print_summary(
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from train.config import resolve_env_id
-    from train.evaluate import (
+    from train.evaluation.evaluate import (
         baseline_by_name,
         baseline_specs,
         evaluate_baseline,
@@ -102,7 +102,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         load_run,
     )
     from train.io import write_json
-    from train.rollout import summarize
+    from train.evaluation.rollout import summarize
 
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1; got {args.episodes}")
@@ -142,7 +142,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- report
 def cmd_report(args: argparse.Namespace) -> int:
-    from train.report import quick_report, run_report
+    from train.evaluation.report import quick_report, run_report
 
     if args.quick:
         path = quick_report(

@@ -10,7 +10,7 @@ constructor arguments plus these keys, which the trainer consumes itself:
 ``policy``         SB3 policy name (``MlpPolicy``, ``MlpLstmPolicy``)
 ``env_kwargs``     keyword arguments of the env (``--env-kwargs`` overrides them)
 ``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
-``reward_transform``  training-only reward transform (:mod:`train.wrappers`)
+``reward_transform``  training-only reward transform (:mod:`train.sb3.wrappers`)
 ``obs_transform``, ``action_transform``  the policy's own wrappers (training and evaluation)
 ``eval_freq``, ``n_eval_episodes``  the evaluation callback (``eval_freq`` in total env steps;
                    default a tenth of the budget, at least 10k; 64 episodes)

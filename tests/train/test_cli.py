@@ -214,7 +214,7 @@ def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_shipped_hyperparameters_build(algo):
     """Every entry of every shipped YAML names an id, builds its env and its algorithm."""
-    from train.train import algo_class, build_algo_kwargs, make_training_env, resolve_config
+    from train.sb3.train import algo_class, build_algo_kwargs, make_training_env, resolve_config
 
     table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
     assert "default" in table

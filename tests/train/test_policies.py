@@ -9,9 +9,9 @@ import pytest
 import obsgym  # noqa: F401
 from obsgym.reference import available_estimators
 from train.config import paired_estimate_id
-from train.policies import BaselinePolicy
-from train.rollout import paired_db, rollout, summarize
-from train.vec_env import NativeVecEnv
+from train.evaluation.policies import BaselinePolicy
+from train.evaluation.rollout import paired_db, rollout, summarize
+from train.sb3.vec_env import NativeVecEnv
 
 SEED = 321
 N = 6

@@ -1,4 +1,4 @@
-"""``train.train.distribution_validation``: torch's distribution checks, switched and restored."""
+"""``train.sb3.train.distribution_validation``: torch's distribution checks, switched and restored."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import pytest
 import torch
 from torch.distributions import Distribution, Normal
 
-from train.train import distribution_validation
+from train.sb3.train import distribution_validation
 
 
 def test_distribution_validation_switches_and_restores():

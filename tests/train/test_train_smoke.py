@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from train.evaluate import find_runs, load_run
-from train.rollout import rollout, summarize
-from train.train import VALIDATION_SEED
+from train.evaluation.evaluate import find_runs, load_run
+from train.evaluation.rollout import rollout, summarize
+from train.sb3.train import VALIDATION_SEED
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -1,4 +1,4 @@
-"""The fast path into SB3: :class:`train.vec_env.NativeVecEnv` against SB3's ``DummyVecEnv``.
+"""The fast path into SB3: :class:`train.sb3.vec_env.NativeVecEnv` against SB3's ``DummyVecEnv``.
 
 Both run the same env with the same seed (sub-env ``i`` seeded ``seed + i``) and
 the same actions; observations, rewards, dones, ``terminal_observation`` and
@@ -15,7 +15,7 @@ import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 from tests.conftest import ENV_IDS, GAIN_IDS
-from train.vec_env import SB3_INFO_KEYS, NativeVecEnv, make_vec_env
+from train.sb3.vec_env import SB3_INFO_KEYS, NativeVecEnv, make_vec_env
 
 N = 3
 HORIZON = 20

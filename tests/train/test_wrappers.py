@@ -7,8 +7,8 @@ import pytest
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
 from train.config import CLIError
-from train.vec_env import NativeVecEnv
-from train.wrappers import RewardTransform, make_reward_transform
+from train.sb3.vec_env import NativeVecEnv
+from train.sb3.wrappers import RewardTransform, make_reward_transform
 
 
 class _Tap(VecEnvWrapper):
@@ -64,7 +64,7 @@ def test_bad_transform_is_a_clear_error():
 
 def test_innovation_log_transform_whitens_and_compresses_innovations():
     from baselines.kalman import kalman_steady_state
-    from train.wrappers import InnovationLogTransform, make_obs_transform
+    from train.sb3.wrappers import InnovationLogTransform, make_obs_transform
 
     native = NativeVecEnv("obsgym/OutlierGain-v0", 4, seed=1, env_kwargs={"history": 2})
     env = make_obs_transform(native, "innovation_log")
@@ -103,7 +103,7 @@ def test_innovation_log_transform_whitens_and_compresses_innovations():
 
 @pytest.mark.parametrize("residual", [False, True])
 def test_sensor_gate_scales_the_kalman_gain_columns(residual):
-    from train.wrappers import SensorGate, make_policy_io
+    from train.sb3.wrappers import SensorGate, make_policy_io
 
     native = NativeVecEnv("obsgym/OutlierGain-v0", 3, seed=2, env_kwargs={"residual": True})
     spec = {"type": "sensor_gate", "residual": residual}
@@ -154,7 +154,7 @@ def test_sensor_gate_scales_the_kalman_gain_columns(residual):
 )
 def test_baseline_gain_with_zero_correction_is_the_baseline(env_id, baseline, env_kwargs, options):
     from obsgym.reference import available_estimators
-    from train.wrappers import BaselineGain, make_policy_io
+    from train.sb3.wrappers import BaselineGain, make_policy_io
 
     native = NativeVecEnv(env_id, 4, seed=11, env_kwargs=env_kwargs)
     spec = {"type": "baseline_gain", "baseline": baseline, **options}
@@ -180,7 +180,7 @@ def test_baseline_gain_with_zero_correction_is_the_baseline(env_id, baseline, en
 
 
 def test_baseline_gain_errors():
-    from train.wrappers import make_policy_io
+    from train.sb3.wrappers import make_policy_io
 
     native = NativeVecEnv("obsgym/LTIGain-v0", 1)
     with pytest.raises(CLIError, match="baseline must be one of"):
@@ -195,7 +195,7 @@ def test_baseline_gain_errors():
 
 
 def _chi2_gate_env(n_envs, seed, **options):
-    from train.wrappers import Chi2Gate, make_policy_io
+    from train.sb3.wrappers import Chi2Gate, make_policy_io
 
     native = NativeVecEnv(
         "obsgym/OutlierGain-v0", n_envs, seed=seed, env_kwargs={"gain_scale": 10.0, "history": 2}
@@ -309,7 +309,7 @@ def test_chi2_gate_residual_reward_is_the_error_saved_over_robust_chi2():
 
 
 def test_chi2_gate_errors():
-    from train.wrappers import make_policy_io
+    from train.sb3.wrappers import make_policy_io
 
     with pytest.raises(CLIError, match="needs a Gain env"):
         make_policy_io(

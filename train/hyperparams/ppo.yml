@@ -1,7 +1,7 @@
 # PPO (stable-baselines3) hyperparameters per obsgym id, rl-zoo style.
 #
 # Besides PPO's own arguments an entry holds (train/config.py): n_envs, n_timesteps, policy,
-# env_kwargs, normalize (VecNormalize arguments), reward_transform (train/wrappers.py),
+# env_kwargs, normalize (VecNormalize arguments), reward_transform (train/sb3/wrappers.py),
 # eval_freq (total env steps between evaluations) and n_eval_episodes. `default` is used
 # for ids without an entry. Numbers measured with these entries: docs/results.md.
 #
@@ -86,7 +86,7 @@ obsgym/MultirateGain-v0:
     net_arch: [64, 64]
 
 # Outliers: residual learning around the best analytic outlier baseline (allowed on this id).
-# train.wrappers.Chi2Gate runs robust_chi2 (chi-square channel-gated Kalman filter) on the env's
+# train.sb3.wrappers.Chi2Gate runs robust_chi2 (chi-square channel-gated Kalman filter) on the env's
 # own estimate; the policy's per-sensor action can only down-weight a sample the gate accepted
 # (w = clip((1 + a) / 0.8, 0, 1): a >= -0.2 is robust_chi2 exactly, a = -1 rejects), and sees
 # the gate's whitened innovations and the leave-one-out normalised innovations (a replaced

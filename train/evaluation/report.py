@@ -1,9 +1,9 @@
 """``obsgym report``: baselines and trained agents on the same ids, seeds and rollout code.
 
 For every id: every applicable baseline (:func:`obsgym.reference.available_estimators`)
-through :class:`train.policies.BaselinePolicy`, and every trained model found,
+through :class:`train.evaluation.policies.BaselinePolicy`, and every trained model found,
 each over the same ``N`` seeded episodes (episode ``i`` is ``reset(seed=seed + i)``)
-through :func:`train.rollout.rollout` (SB3's ``evaluate_policy``). The report
+through :func:`train.evaluation.rollout.rollout` (SB3's ``evaluate_policy``). The report
 checks that every row of a table saw the same true state trajectories.
 
 Written to the output folder:
@@ -38,7 +38,7 @@ import numpy as np
 
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
-from train.evaluate import (
+from train.evaluation.evaluate import (
     REPORT_SEED,
     SavedRun,
     baseline_specs,
@@ -47,7 +47,7 @@ from train.evaluate import (
     load_run,
 )
 from train.io import slug, write_json
-from train.rollout import Rollout, paired_db, summarize
+from train.evaluation.rollout import Rollout, paired_db, summarize
 
 __all__ = ["DEFAULT_IDS", "QUICK_IDS", "Row", "quick_report", "run_report"]
 
@@ -93,7 +93,7 @@ def _is_robust(env_id: str) -> bool:
 def _unclipped_db(spec: Any, est_id: str, n: int, seed: int) -> float:
     """A baseline's MSE dB from ``runner.filter`` on the same episodes (no action clipping)."""
     from baselines.metrics import db_summary
-    from train.vec_env import NativeVecEnv
+    from train.sb3.vec_env import NativeVecEnv
 
     venv = NativeVecEnv(est_id, n_envs=n, seed=seed)
     venv.reset()
@@ -110,7 +110,7 @@ def _unclipped_db(spec: Any, est_id: str, n: int, seed: int) -> float:
 
 
 def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
-    from train.evaluate import evaluate_run
+    from train.evaluation.evaluate import evaluate_run
 
     r = evaluate_run(run, n, seed, env_id)
     kind = env_info(env_id).kind
@@ -503,7 +503,7 @@ def run_report(
         f"(episode i is `reset(seed={seed} + i)`, seeds {seed}..{seed + n_episodes - 1}) "
         "through the "
         "same rollout code (SB3's `evaluate_policy`; baselines act through "
-        "`train.policies.BaselinePolicy`). The true state trajectories of all rows were "
+        "`train.evaluation.policies.BaselinePolicy`). The true state trajectories of all rows were "
         "checked equal.",
         "",
         "MSE dB = `10 log10(mean_i r_i)` with "
@@ -600,7 +600,7 @@ def quick_report(
     The run goes to ``<out_dir>/runs/``; the report covers :data:`QUICK_IDS`
     with every applicable baseline and the new agent (``n_episodes`` default 300).
     """
-    from train.train import resolve_config, train_run
+    from train.sb3.train import resolve_config, train_run
 
     out = Path(out_dir)
     config = resolve_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)

@@ -4,13 +4,13 @@ Read top to bottom (CleanRL-plain):
 
 1. :func:`resolve_config`: the hyperparameter entry of the id (``train/hyperparams/<algo>.yml``,
    ``default`` if the id has none) with the command line's overrides merged in;
-2. :func:`make_training_env`: the native vector env (:func:`train.vec_env.make_vec_env`),
+2. :func:`make_training_env`: the native vector env (:func:`train.sb3.vec_env.make_vec_env`),
    ``VecMonitor``, then the optional reward transform and ``VecNormalize``;
 3. :func:`train_run`: the algorithm, the MSE evaluation callback, ``learn`` with a
    progress bar and TensorBoard logs, and the run folder::
 
        runs/<env>/<algo>_<seed>_<timestamp>/
-           config.yml          the exact config (reload it with train.evaluate.load_run)
+           config.yml          the exact config (reload it with train.evaluation.evaluate.load_run)
            model.zip           the final model (best_model.zip: lowest validation MSE)
            vecnormalize.pkl    only if the entry normalises
            eval_history.csv    the evaluation history (also .json)
@@ -59,7 +59,7 @@ __all__ = [
 ]
 
 #: First seed of the evaluation callback's episodes (training uses ``seed .. seed + n_envs - 1``,
-#: reports start at :data:`train.evaluate.REPORT_SEED`).
+#: reports start at :data:`train.evaluation.evaluate.REPORT_SEED`).
 VALIDATION_SEED = 5_000
 
 DEFAULT_POLICY = {
@@ -235,8 +235,8 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     """The training VecEnv of a config and its ``VecNormalize`` (or None)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
-    from train.vec_env import make_vec_env
-    from train.wrappers import make_policy_io, make_reward_transform
+    from train.sb3.vec_env import make_vec_env
+    from train.sb3.wrappers import make_policy_io, make_reward_transform
 
     hp = config["hyperparams"]
     try:
@@ -328,7 +328,7 @@ def train_run(
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
-    from train.callbacks import MSEEvalCallback
+    from train.sb3.callbacks import MSEEvalCallback
 
     torch.set_num_threads(config["torch_threads"])
     set_random_seed(config["seed"])

@@ -1,7 +1,7 @@
 """``obsgym evaluate``: a saved model or a baseline on an id, over seeded episodes.
 
-Both go through :func:`train.rollout.rollout` (SB3's ``evaluate_policy``):
-models directly, baselines through :class:`train.policies.BaselinePolicy` on
+Both go through :func:`train.evaluation.rollout.rollout` (SB3's ``evaluate_policy``):
+models directly, baselines through :class:`train.evaluation.policies.BaselinePolicy` on
 the id itself (Estimate ids) or on its paired Estimate id (Gain ids: same
 scenario and seeds, hence the same episodes). Episode ``i`` is seeded
 ``seed + i``; the default first seed :data:`REPORT_SEED` is disjoint from the
@@ -20,8 +20,8 @@ import yaml
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.reference import EstimatorSpec, available_estimators
 from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
-from train.policies import BaselinePolicy
-from train.rollout import Rollout, rollout
+from train.evaluation.policies import BaselinePolicy
+from train.evaluation.rollout import Rollout, rollout
 
 __all__ = [
     "REPORT_SEED",
@@ -37,7 +37,7 @@ __all__ = [
 
 @dataclass
 class SavedRun:
-    """A run folder written by :func:`train.train.train_run`."""
+    """A run folder written by :func:`train.sb3.train.train_run`."""
 
     path: Path
     config: dict[str, Any]
@@ -64,7 +64,7 @@ class SavedRun:
 
     def load_model(self) -> Any:
         """The SB3 model (CPU)."""
-        from train.train import algo_class
+        from train.sb3.train import algo_class
 
         return algo_class(self.algo).load(str(self.model_path), device="cpu")
 

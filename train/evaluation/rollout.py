@@ -4,7 +4,7 @@
 one ``gym.make(env_id).reset(seed=seed + i)`` draws (sub-env ``i`` of a native
 vector env seeded ``seed``), with any object that has SB3's
 ``predict(observation, state, episode_start, deterministic)``: an SB3 model or
-a :class:`train.policies.BaselinePolicy`. :class:`EpisodeRecorder` keeps, per
+a :class:`train.evaluation.policies.BaselinePolicy`. :class:`EpisodeRecorder` keeps, per
 episode and step, the physical ``info`` the env reports (true state, scored
 estimate, ``mse_ref``, disturbance ``[w, v]``, outlier flags, masks), so every
 number of a report is computed from what the env scored.
@@ -32,8 +32,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, 
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from baselines.metrics import db_summary, episode_mse, l2_gain, peak_error
-from train.vec_env import NativeVecEnv
-from train.wrappers import make_policy_io
+from train.sb3.vec_env import NativeVecEnv
+from train.sb3.wrappers import make_policy_io
 
 __all__ = ["EpisodeRecorder", "Rollout", "paired_db", "rollout", "summarize"]
 
@@ -44,7 +44,7 @@ RECORDED = ("state", "x_hat", "mse_ref", "disturbance", "outlier", "mask")
 
 
 class EpisodeRecorder(VecEnvWrapper):
-    """Records the first episode of every sub-env of a :class:`~train.vec_env.NativeVecEnv`.
+    """Records the first episode of every sub-env of a :class:`~train.sb3.vec_env.NativeVecEnv`.
 
     Wrap the native env directly (rewards are then the env's own). After
     the rollout, :meth:`result` returns the arrays of shape ``(N, T, ...)``
@@ -298,7 +298,7 @@ def rollout(
         (the object or a saved ``.pkl``); applied frozen, rewards untouched.
     policy_io : dict, optional
         The hyperparameters naming the wrappers the model was trained with
-        (``obs_transform``, ``action_transform``; :func:`train.wrappers.make_policy_io`),
+        (``obs_transform``, ``action_transform``; :func:`train.sb3.wrappers.make_policy_io`),
         applied inside ``normalizer``.
     deterministic : bool
         Deterministic actions (the mean of a stochastic policy).

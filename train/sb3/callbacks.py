@@ -1,7 +1,7 @@
 """The evaluation callback: MSE in dB against ``mse_ref`` on held-out seeded episodes.
 
 SB3 style: one hook (``_on_step``) overridden. Every ``eval_freq`` calls it
-runs :func:`train.rollout.rollout` (the code the reports use) on
+runs :func:`train.evaluation.rollout.rollout` (the code the reports use) on
 ``n_episodes`` episodes seeded ``seed, seed + 1, ...`` (validation seeds,
 disjoint from the training and report seeds), logs ``eval/mse_db``,
 ``eval/mse_db_ci_low``, ``eval/mse_db_ci_high`` and ``eval/mean_reward`` to
@@ -20,7 +20,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from train.io import write_json
-from train.rollout import rollout, summarize
+from train.evaluation.rollout import rollout, summarize
 
 __all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
 
@@ -54,7 +54,7 @@ class MSEEvalCallback(BaseCallback):
     normalizer : VecNormalize, optional
         The training env's ``VecNormalize`` (its observation statistics are used, frozen).
     policy_io : dict, optional
-        The hyperparameters naming the policy's wrappers (:func:`train.wrappers.make_policy_io`).
+        The hyperparameters naming the policy's wrappers (:func:`train.sb3.wrappers.make_policy_io`).
     """
 
     def __init__(
