@@ -101,8 +101,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         evaluate_run,
         load_run,
     )
-    from train.io import write_json
     from train.evaluation.rollout import summarize
+    from train.io import write_json
 
     if args.episodes < 1:
         raise CLIError(f"--episodes must be >= 1; got {args.episodes}")

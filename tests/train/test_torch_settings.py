@@ -1,4 +1,4 @@
-"""``train.sb3.train.distribution_validation``: torch's distribution checks, switched and restored."""
+"""``train.sb3.train.distribution_validation``: torch distribution checks, switched, restored."""
 
 from __future__ import annotations
 

@@ -46,8 +46,8 @@ from train.evaluation.evaluate import (
     find_runs,
     load_run,
 )
-from train.io import slug, write_json
 from train.evaluation.rollout import Rollout, paired_db, summarize
+from train.io import slug, write_json
 
 __all__ = ["DEFAULT_IDS", "QUICK_IDS", "Row", "quick_report", "run_report"]
 

@@ -19,8 +19,8 @@ from typing import Any
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
-from train.io import write_json
 from train.evaluation.rollout import rollout, summarize
+from train.io import write_json
 
 __all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
 
@@ -54,7 +54,8 @@ class MSEEvalCallback(BaseCallback):
     normalizer : VecNormalize, optional
         The training env's ``VecNormalize`` (its observation statistics are used, frozen).
     policy_io : dict, optional
-        The hyperparameters naming the policy's wrappers (:func:`train.sb3.wrappers.make_policy_io`).
+        The hyperparameters naming the policy's wrappers
+        (:func:`train.sb3.wrappers.make_policy_io`).
     """
 
     def __init__(
