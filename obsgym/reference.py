@@ -53,12 +53,16 @@ class EstimatorSpec:
     build : callable
         ``build(phase=0)`` designs the estimator and returns a runner;
         ``phase`` is the sampling phase of step 0 (multirate schedules).
+    implementable : bool
+        False for a bound that needs what no estimator has (``kalman_oracle``
+        knows the episode's unknowns): reports show it, never rank it.
     """
 
     name: str
     form: str
     description: str
     build: Callable[..., Any]
+    implementable: bool = True
 
 
 def _disturbance_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -89,6 +93,14 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
         SteadyStateKalmanFilter,
         kalman_steady_state,
     )
+
+    # Scenarios with per-episode unknowns (obsgym.uncertain) have their own list.
+    from obsgym.uncertain import UncertainScenario
+
+    if isinstance(scenario, UncertainScenario):
+        from obsgym.uncertain_reference import uncertain_estimators
+
+        return uncertain_estimators(scenario)
 
     plant = scenario.plant
     A, B, C, G, Q, R = plant.A, plant.B, plant.C, plant.G, plant.Q, plant.measurement_cov

@@ -68,6 +68,35 @@ def _pair(
     ]
 
 
+# Uncertain models (obsgym.uncertain): per-episode unknowns theta, clairvoyant yardstick.
+# Gain envs run their observer with the nominal model.
+UNCERTAIN_SPECS: list[EnvInfo] = (
+    _pair(
+        "Mismatch",
+        "mismatch",
+        "mass_spring_damper, unknown k ~ U[0.5, 4.5] N/m, c ~ U[0.1, 0.9] N s/m",
+        "every step",
+        "Gaussian (position noise std 0.1)",
+        "clairvoyant Kalman filter (knows theta)",
+    )
+    + _pair(
+        "NoiseShift",
+        "noise_shift",
+        "second_order (seed 000), unknown Q and R factors ~ log-U[-10, +10] dB",
+        "every step",
+        "Gaussian, scaled per episode",
+        "clairvoyant Kalman filter (knows theta)",
+    )
+    + _pair(
+        "RandomPlant",
+        "random_plant",
+        "random stable plant per episode (n=3, p=1, spectral radius ~ U[0.5, 0.95])",
+        "every step",
+        "Gaussian",
+        "clairvoyant Kalman filter (knows the plant)",
+    )[:1]
+)
+
 ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     _pair(
         "LTI",
@@ -115,6 +144,7 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
         "Kalman filter (time-varying, periodic)",
         gain_kwargs=(("gain_scale", 3.0),),
     )
+    + UNCERTAIN_SPECS
 )
 
 

@@ -725,10 +725,15 @@ def get(name: str, **changes: Any) -> Scenario:
     UnknownNameError
         For an unknown name; the message lists the closest names.
     """
+    from obsgym import uncertain  # scenarios with per-episode unknowns (obsgym.uncertain)
+
+    if name in uncertain.names():
+        return uncertain.get(name, **changes)
     if name not in _PRESETS:
-        close = difflib.get_close_matches(str(name), _PRESETS, n=3, cutoff=0.3)
+        choices = (*_PRESETS, *uncertain.names())
+        close = difflib.get_close_matches(str(name), choices, n=3, cutoff=0.3)
         hint = f"; closest: {', '.join(close)}" if close else ""
-        raise UnknownNameError(f"name must be one of {', '.join(_PRESETS)}; got {name!r}{hint}")
+        raise UnknownNameError(f"name must be one of {', '.join(choices)}; got {name!r}{hint}")
     scenario = _PRESET_CACHE.get(name)
     if scenario is None:
         # Scenarios are immutable: one object per preset lets envs share their

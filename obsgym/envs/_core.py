@@ -97,11 +97,22 @@ def make_problem(scenario: Scenario) -> EstimationProblem:
     hit = _PROBLEMS.get(id(scenario))
     if hit is not None and hit[0] is scenario:
         return hit[1]
-    problem = EstimationProblem(scenario)
+    problem = _problem_class(scenario)(scenario)
     if len(_PROBLEMS) > 64:
         _PROBLEMS.clear()
     _PROBLEMS[id(scenario)] = (scenario, problem)
     return problem
+
+
+def _problem_class(scenario: Scenario) -> type[EstimationProblem]:
+    """:class:`EstimationProblem`, or its per-episode variant for a scenario with unknowns."""
+    from obsgym.uncertain import UncertainScenario
+
+    if isinstance(scenario, UncertainScenario):
+        from obsgym.envs._uncertain import UncertainProblem
+
+        return UncertainProblem
+    return EstimationProblem
 
 
 class _CoreBase:
@@ -135,6 +146,13 @@ class _CoreBase:
         self.history = as_positive_int("history", history)
         self.reference_in_obs = _check_flag("reference_in_obs", reference_in_obs)
         self.residual = _check_flag("residual", residual)
+        # Unknowns theta (scenarios with per-episode plants): info["theta"], never observed.
+        self._theta_names: tuple[str, ...] = getattr(scenario, "theta_names", ())
+        if self._theta_names and self.reference_in_obs:
+            raise ValueError(
+                "reference_in_obs must be False on a scenario with unknowns (the clairvoyant "
+                "reference estimate would reveal them); got True"
+            )
         plant = scenario.plant
         self.n, self.m, self.p = plant.n, plant.m, plant.p
         self.A, self.B, self.C = plant.A, plant.B, plant.C
@@ -151,7 +169,10 @@ class _CoreBase:
         self._o_mse = 2 * n
         self._o_dist = 2 * n + 1
         self._o_K = 2 * n + 1 + plant.q + plant.r
-        self._info_f = np.zeros((self.num_envs, self.horizon, self._o_K + n * p))
+        self._o_theta = self._o_K + n * p
+        self._info_f = np.zeros(
+            (self.num_envs, self.horizon, self._o_theta + len(self._theta_names))
+        )
         self._info_b = np.zeros((self.num_envs, self.horizon, 2 * p), dtype=bool)
         self._k1 = 0
         # reset1's batch of episodes drawn ahead (one-row cores only).
@@ -224,10 +245,11 @@ class _CoreBase:
         new = self.scenario.generate_each(rngs)
         refs = self.problem.references(new)
         G, T = len(rows), self.horizon
-        info_f = np.concatenate(
-            [new.x, refs.x_hat, refs.mse[..., None], new.w, new.v, refs.K.reshape(G, T, -1)],
-            axis=-1,
-        )
+        parts = [new.x, refs.x_hat, refs.mse[..., None], new.w, new.v, refs.K.reshape(G, T, -1)]
+        if self._theta_names:
+            theta = new.theta  # type: ignore[attr-defined]
+            parts.append(np.broadcast_to(theta[:, None, :], (G, T, theta.shape[1])))
+        info_f = np.concatenate(parts, axis=-1)
         info_b = np.concatenate([new.mask, new.outliers], axis=-1)
         if self.ep is None or self.refs is None or len(rows) == self.num_envs:
             if len(rows) != self.num_envs:
@@ -237,6 +259,8 @@ class _CoreBase:
         else:
             for name in ("x", "u", "y", "y_clean", "mask", "outliers", "w", "v", "start"):
                 getattr(self.ep, name)[rows] = getattr(new, name)
+            if self._theta_names:
+                self.ep.theta[rows] = new.theta  # type: ignore[attr-defined]
             for name in ("x_hat", "mse", "K"):
                 getattr(self.refs, name)[rows] = getattr(refs, name)
             self._info_f[rows] = info_f
@@ -253,7 +277,7 @@ class _CoreBase:
         if F is None:
             F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
         Bm = self._info_b.reshape(-1, 2 * p).take(flat, axis=0)
-        return {
+        info = {
             "k": k.copy(),
             "state": F[:, :n],
             "x_hat_ref": F[:, n : 2 * n],
@@ -261,8 +285,11 @@ class _CoreBase:
             "mask": Bm[:, :p],
             "outlier": Bm[:, p:],
             "disturbance": F[:, self._o_dist : self._o_K],
-            "K_ref": F[:, self._o_K :].reshape(len(flat), n, p),
+            "K_ref": F[:, self._o_K : self._o_theta].reshape(len(flat), n, p),
         }
+        if self._theta_names:
+            info["theta"] = F[:, self._o_theta :]
+        return info
 
     def info(self, x_hat: FloatArray | None = None) -> dict[str, Any]:
         """Batched info of the current step of every row (physical units)."""
@@ -292,7 +319,7 @@ class _CoreBase:
         self._s_x = F[:, :n]
         self._s_ref = F[:, n : 2 * n]
         self._s_mse = self.refs.mse[0].tolist()
-        self._s_K = F[:, self._o_K :].reshape(T, n, p)
+        self._s_K = F[:, self._o_K : self._o_theta].reshape(T, n, p)
         F_info, B_info = F.copy(), self._info_b[0].copy()
         self._s_info = (
             F_info[:, :n],
@@ -300,15 +327,16 @@ class _CoreBase:
             B_info[:, :p],
             B_info[:, p:],
             F_info[:, self._o_dist : self._o_K],
-            F_info[:, self._o_K :].reshape(T, n, p),
+            F_info[:, self._o_K : self._o_theta].reshape(T, n, p),
         )
+        self._s_theta = F_info[:, self._o_theta :]
         self._k1 = 0
 
     def _info1(self, k: int, copy: bool = False) -> dict[str, Any]:
         """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info)."""
         state, ref, mask, outlier, dist, K = self._s_info
         if copy:
-            return {
+            info = {
                 "k": k,
                 "state": state[k].copy(),
                 "x_hat_ref": ref[k].copy(),
@@ -318,16 +346,20 @@ class _CoreBase:
                 "disturbance": dist[k].copy(),
                 "K_ref": K[k].copy(),
             }
-        return {
-            "k": k,
-            "state": state[k],
-            "x_hat_ref": ref[k],
-            "mse_ref": self._s_mse[k],
-            "mask": mask[k],
-            "outlier": outlier[k],
-            "disturbance": dist[k],
-            "K_ref": K[k],
-        }
+        else:
+            info = {
+                "k": k,
+                "state": state[k],
+                "x_hat_ref": ref[k],
+                "mse_ref": self._s_mse[k],
+                "mask": mask[k],
+                "outlier": outlier[k],
+                "disturbance": dist[k],
+                "K_ref": K[k],
+            }
+        if self._theta_names:
+            info["theta"] = self._s_theta[k].copy() if copy else self._s_theta[k]
+        return info
 
     def reset1(self, rng: np.random.Generator) -> None:
         """Reset a one-row core from ``rng`` (the single envs).
@@ -394,6 +426,11 @@ class EstimateCore(_CoreBase):
         super().__init__(scenario, num_envs, **kwargs)
         self._init_kwargs = {"action_scale": action_scale, **kwargs}
         self.action_scale = check_positive("action_scale", action_scale)
+        if self._theta_names and self.residual:
+            raise ValueError(
+                "residual must be False in an Estimate env on a scenario with unknowns (the "
+                "reference it would add is the clairvoyant estimate); got True"
+            )
         self.action_unit = self.action_scale * self.x_scale
         self.frame_size = 2 * self.p + self.m
         self.obs_dim = self.history * self.frame_size + self.extra_size
@@ -720,7 +757,7 @@ class GainCore(_CoreBase):
         F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
         K = self.gain_unit * np.minimum(np.maximum(actions, -1.0), 1.0).reshape(N, n, p)
         if self.residual:
-            K = K + F[:, self._o_K :].reshape(N, n, p)
+            K = K + F[:, self._o_K : self._o_theta].reshape(N, n, p)
         x_post = self.x_prior + np.einsum("ijk,ik->ij", K, self.innov)
         state = F[:, :n]
         err = state - x_post

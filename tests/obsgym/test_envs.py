@@ -175,11 +175,16 @@ def test_render_ansi(make_env) -> None:
 
 @pytest.mark.parametrize("env_id", GAIN_IDS)
 def test_gain_env_with_reference_gains_reproduces_reference_filter(env_id: str, make_env) -> None:
-    """K_k = K_ref[k] gives exactly the time-varying Kalman filter's estimate."""
+    """K_k = K_ref[k] gives exactly the time-varying Kalman filter's estimate.
+
+    On ids with unknowns the observer and K_ref are the nominal model's, so the
+    policy reproduces the nominal filter (x_hat_ref is the clairvoyant one).
+    """
     env = make_env(env_id)
     env.reset(seed=2)
     core = env.unwrapped.core
-    if env.unwrapped.scenario.reference != "kalman":
+    uncertain = hasattr(env.unwrapped.scenario, "prior")
+    if env.unwrapped.scenario.reference != "kalman" or uncertain:
         kalman = core.problem.kalman.filter(core.ep.y[0], core.ep.u[0], core.ep.mask[0])
     else:
         kalman = core.refs.x_hat[0]

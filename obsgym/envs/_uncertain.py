@@ -1,0 +1,66 @@
+"""Per-episode references of scenarios with unknowns: the clairvoyant yardstick.
+
+On an :class:`~obsgym.uncertain.UncertainScenario` every episode has its own
+true plant, so the reference cannot be cached per mask pattern as in
+:class:`~obsgym.envs._problem.EstimationProblem`. :class:`UncertainProblem`
+keeps everything else of it and replaces two things:
+
+- ``references``: ``mse_ref[k] = trace P[k|k]`` and ``x_hat_ref[k]`` of the
+  **clairvoyant** time-varying Kalman filter, the one that knows the
+  episode's true plant and noise (:func:`baselines.bank.bank_filter`: one
+  batched Riccati recursion over the episodes' different matrices, started
+  from the nominal prior ``(x0_mean, P0)`` the initial state is drawn from).
+  ``K_ref`` stays the **nominal** filter's gain: it is what a Gain env's
+  nominal observer needs to reproduce the nominal Kalman filter, and it
+  reveals nothing about ``theta``;
+- ``scales``: measured on a fixed probe of 64 episodes (``default_rng(0)``)
+  of the family, since the state variance depends on ``theta``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from baselines.bank import bank_filter
+from obsgym.envs._problem import EstimationProblem, References, Scales, _mask_groups
+from obsgym.scenarios import Episode
+from obsgym.uncertain import UncertainEpisode, UncertainScenario
+
+__all__ = ["PROBE_EPISODES", "UncertainProblem"]
+
+#: Episodes of the fixed probe the scales are measured on.
+PROBE_EPISODES = 64
+
+
+class UncertainProblem(EstimationProblem):
+    """Scales and clairvoyant references of an :class:`~obsgym.uncertain.UncertainScenario`."""
+
+    scenario: UncertainScenario
+
+    def _scales(self) -> Scales:
+        """RMS of state, sampled output and input over a fixed probe of the family."""
+        ep = self.scenario.generate(np.random.default_rng(0), PROBE_EPISODES)
+        x_var = np.mean(ep.x**2, axis=(0, 1))
+        counts = np.maximum(ep.mask.sum(axis=(0, 1)), 1)
+        y_var = np.sum(np.where(ep.mask, ep.y_clean**2, 0.0), axis=(0, 1)) / counts
+        u_var = np.mean(ep.u**2, axis=(0, 1))
+        return Scales(
+            x=np.sqrt(np.maximum(x_var, 1e-12)),
+            y=np.sqrt(np.maximum(y_var, 1e-12)),
+            u=np.where(u_var > 1e-12, np.sqrt(np.maximum(u_var, 1e-12)), 1.0),
+        )
+
+    def references(self, episode: Episode) -> References:
+        """Clairvoyant ``x_hat_ref`` and ``mse_ref``; the nominal filter's gains as ``K_ref``."""
+        if not isinstance(episode, UncertainEpisode):
+            raise TypeError(
+                f"episode must be an UncertainEpisode (with theta); got {type(episode).__name__}"
+            )
+        plant = self.plant
+        models = self.scenario.models(episode.theta)
+        res = bank_filter(models, plant.x0_mean, plant.P0, episode.y, episode.u, episode.mask)
+        N, T = episode.x.shape[:2]
+        K = np.empty((N, T, self.n, self.p))
+        for rows in _mask_groups(episode.mask):
+            K[rows] = self.covariances(episode.mask[rows[0]])[1]
+        return References(x_hat=res.x_post, mse=res.mse, K=K)

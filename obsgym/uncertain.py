@@ -1,0 +1,789 @@
+"""Scenarios whose episodes draw unknowns ``theta``: mismatched parameters, noise levels, plants.
+
+A learned estimator earns its keep when the model is uncertain: parameters
+differ from unit to unit, noise levels are unknown, the plant is new. An
+:class:`UncertainScenario` is a :class:`~obsgym.scenarios.Scenario` (its
+``plant`` is the **nominal** plant, the model an engineer without ``theta``
+has) plus a :class:`Prior` over per-episode unknowns ``theta``. Every episode
+draws its ``theta`` from the env's ``np_random`` (the same seed gives the same
+unknowns), builds its true plant from it and simulates that plant.
+
+The priors are plain frozen dataclasses: copy one with
+:func:`dataclasses.replace` and change its ranges. Each maps ``theta`` to the
+episode's true model (:meth:`Prior.models`), so the clairvoyant Kalman filter,
+a bank of filters over a grid of ``theta`` (:meth:`Prior.grid`) and a tuned
+filter all use one definition.
+
+======================  ============================  ====================================
+prior                   theta (physical units)        plant
+======================  ============================  ====================================
+:class:`SpringDamperPrior`  stiffness k [N/m],        mass-spring-damper (ZOH), A and B
+                        damping c [N s/m], uniform    depend on theta
+:class:`WheelScalePrior`    wheel-speed scale factor  GPS/wheel: C[1, 1] = s
+                        s [-], uniform
+:class:`NoiseScalePrior`    Q and R factors in dB,    any plant: Q -> 10^(q/10) Q,
+                        uniform in dB (log-uniform)   R -> 10^(r/10) R
+:class:`RandomPlantPrior`   the entries of A, B, C    a fresh random stable plant
+======================  ============================  ====================================
+
+What stays fixed across episodes: ``G``, ``D``, ``x0_mean`` and ``P0`` of the
+nominal plant (the initial state is drawn from the nominal prior, which every
+filter here also starts from), the sensing schedule, the excitation. Every
+drawn plant is detectable, by construction: the sampled spring-damper with
+``C = [1, 0]`` is observable whenever ``k < m (pi / dt)^2`` (the ZOH loses
+observability only when the continuous eigenvalues differ by a multiple of
+``2 pi j / dt``), which :class:`SpringDamperPrior` enforces; the wheel scale
+factor is bounded away from 0; noise scaling does not touch ``(A, C)``; a
+random plant is Schur stable (hence detectable whatever ``C``) and is
+redrawn for an observability margin (:class:`RandomPlantPrior`).
+
+Presets (:func:`get`): ``mismatch`` (spring-damper, registered as
+``obsgym/Mismatch*-v0``), ``gps_wheel_mismatch`` (reachable through
+``scenario=``), ``noise_shift`` (``obsgym/NoiseShift*-v0``) and
+``random_plant`` (``obsgym/RandomPlantEstimate-v0``).
+
+Examples
+--------
+>>> import numpy as np
+>>> from obsgym import uncertain
+>>> sc = uncertain.get("mismatch")
+>>> ep = sc.generate(np.random.default_rng(0), n_episodes=3)
+>>> ep.theta.shape, sc.prior.theta_names
+((3, 2), ('stiffness [N/m]', 'damping [N s/m]'))
+>>> bool(((0.5 <= ep.theta[:, 0]) & (ep.theta[:, 0] <= 4.5)).all())
+True
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from baselines._validation import as_positive_float, as_positive_int
+from baselines.bank import LinearModels
+from baselines.errors import UnknownNameError
+from obsgym import plants
+from obsgym.noise import GaussianInput, draw, noise_covariance_sqrt
+from obsgym.plants import Plant
+from obsgym.scenarios import Episode, Scenario, _layout
+from obsgym.sensing import SensingSchedule
+
+__all__ = [
+    "NoiseScalePrior",
+    "Prior",
+    "RandomPlantPrior",
+    "SpringDamperPrior",
+    "UncertainEpisode",
+    "UncertainScenario",
+    "WheelScalePrior",
+    "get",
+    "grid_points",
+    "names",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+# --------------------------------------------------------------------------- validation
+def _bounds(
+    name: str, value: Any, *, lower: float | None = None, what: str = ""
+) -> tuple[float, float]:
+    """A pair ``(low, high)`` of finite floats with ``low <= high`` (and ``low > lower``)."""
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a pair (low, high) of numbers; got {value!r}") from None
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        raise ValueError(f"{name} must be a pair of finite numbers{what}; got {value!r}")
+    if lo > hi:
+        raise ValueError(f"{name} must satisfy low <= high; got {value!r} (reversed)")
+    if lower is not None and lo <= lower:
+        raise ValueError(f"{name} must lie above {lower:g}{what}; got {value!r}")
+    return lo, hi
+
+
+def grid_points(bounds: tuple[tuple[float, float], ...], size: int | tuple[int, ...]) -> FloatArray:
+    """Cell midpoints of a regular grid over a box, shape (prod(size), d).
+
+    Coordinate ``j`` takes ``lo + (hi - lo) (i + 1/2) / size_j``, ``i = 0 ..
+    size_j - 1`` (a point of zero width once when ``lo == hi``); the last
+    coordinate varies fastest.
+
+    Raises
+    ------
+    ValueError
+        If a size is not a positive int or the number of sizes is not ``d``.
+    """
+    d = len(bounds)
+    sizes = (size,) * d if isinstance(size, (int, np.integer)) else tuple(size)
+    if len(sizes) != d:
+        raise ValueError(f"grid_size must be an int or {d} ints; got {size!r}")
+    axes = []
+    for (lo, hi), s in zip(bounds, sizes):
+        s = as_positive_int("grid_size", s)
+        s = 1 if hi == lo else s
+        axes.append(lo + (hi - lo) * (np.arange(s) + 0.5) / s)
+    mesh = np.meshgrid(*axes, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=-1)
+
+
+# --------------------------------------------------------------------------- priors
+class Prior(ABC):
+    """A distribution of per-episode unknowns ``theta`` and the models they define.
+
+    Subclasses are frozen dataclasses; they draw ``theta`` from a fixed number
+    of standard normals and uniforms per episode (:meth:`n_draws`), so an
+    episode's draws are a fixed slice of its generator's stream.
+    """
+
+    #: Names of the coordinates of theta with their units (``info["theta"]``).
+    theta_names: tuple[str, ...]
+
+    @abstractmethod
+    def n_draws(self) -> tuple[int, int]:
+        """Standard normals and uniforms one episode's ``theta`` consumes."""
+
+    @abstractmethod
+    def from_draws(self, z: FloatArray, u: FloatArray) -> FloatArray:
+        """``theta`` (N, d) from normals (N, n_normal) and uniforms (N, n_uniform)."""
+
+    @abstractmethod
+    def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
+        """The true models of the episodes with unknowns ``theta`` (N, d)."""
+
+    @abstractmethod
+    def check(self, nominal: Plant) -> None:
+        """Raise ``ValueError`` when the prior does not fit the nominal plant."""
+
+    def nominal_theta(self) -> FloatArray | None:
+        """The nominal value of ``theta`` (d,), or None when there is none (random plants)."""
+        return None
+
+    def grid(self, size: int | tuple[int, ...]) -> FloatArray:
+        """A grid of ``theta`` values (M, d) covering the prior (multiple-model banks)."""
+        raise NotImplementedError(f"{type(self).__name__} has no theta grid")
+
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        """The box the prior covers, one pair per coordinate of theta."""
+        raise NotImplementedError(f"{type(self).__name__} is not a box")
+
+    def describe(self) -> str:
+        """One line for ``obsgym list``."""
+        return ", ".join(self.theta_names)
+
+
+class _BoxPrior(Prior):
+    """Independent coordinates, uniform on a box (in the units of ``theta``)."""
+
+    def n_draws(self) -> tuple[int, int]:
+        return 0, len(self.theta_names)
+
+    def from_draws(self, z: FloatArray, u: FloatArray) -> FloatArray:
+        lo, hi = (np.array(b) for b in zip(*self.bounds()))
+        return lo + (hi - lo) * u
+
+    def grid(self, size: int | tuple[int, ...]) -> FloatArray:
+        return grid_points(self.bounds(), size)
+
+    def describe(self) -> str:
+        return ", ".join(
+            f"{name} ~ U[{lo:g}, {hi:g}]" for name, (lo, hi) in zip(self.theta_names, self.bounds())
+        )
+
+
+@dataclass(frozen=True)
+class SpringDamperPrior(_BoxPrior):
+    """Unknown stiffness and damping of the mass-spring-damper, uniform on a box.
+
+    The plant is ``m x'' + c x' + k x = u`` under a zero-order hold of period
+    ``dt`` (:func:`obsgym.plants.mass_spring_damper`), position measured;
+    ``theta = (k, c)`` in N/m and N s/m. The defaults (``k`` in [0.5, 4.5]
+    around the nominal 2, ``c`` in [0.1, 0.9] around 0.5) with position
+    noise std 0.1 give the nominal Kalman filter several dB over the
+    clairvoyant one (docs/results.md).
+
+    Parameters
+    ----------
+    stiffness : (float, float)
+        Bounds of ``k``, N/m; ``0 < low <= high``.
+    damping : (float, float)
+        Bounds of ``c``, N s/m; ``0 < low <= high`` (``c > 0`` keeps every
+        drawn plant observable under sampling).
+    mass : float
+        Known mass, kg, > 0.
+    dt : float
+        Sampling period, s, > 0.
+    """
+
+    stiffness: tuple[float, float] = (0.5, 4.5)
+    damping: tuple[float, float] = (0.1, 0.9)
+    mass: float = 1.0
+    dt: float = 0.1
+    theta_names: tuple[str, ...] = field(default=("stiffness [N/m]", "damping [N s/m]"), init=False)
+
+    def __post_init__(self) -> None:
+        unit = " (N/m, a stiffness must be positive)"
+        object.__setattr__(
+            self, "stiffness", _bounds("stiffness", self.stiffness, lower=0.0, what=unit)
+        )
+        unit = " (N s/m, a damping must be positive)"
+        object.__setattr__(self, "damping", _bounds("damping", self.damping, lower=0.0, what=unit))
+        object.__setattr__(self, "mass", as_positive_float("mass", self.mass))
+        object.__setattr__(self, "dt", as_positive_float("dt", self.dt))
+        k_max = self.mass * (np.pi / self.dt) ** 2
+        if self.stiffness[1] >= k_max:
+            raise ValueError(
+                f"stiffness must stay below m (pi / dt)^2 = {k_max:.4g} N/m (above it the "
+                f"sampled plant can lose observability); got {self.stiffness!r}"
+            )
+
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        return (self.stiffness, self.damping)
+
+    def nominal_theta(self) -> FloatArray:
+        return np.array([np.mean(self.stiffness), np.mean(self.damping)])
+
+    def check(self, nominal: Plant) -> None:
+        if nominal.n != 2 or nominal.m != 1 or nominal.p != 1:
+            raise ValueError(
+                "plant must be a mass-spring-damper (n = 2, m = 1, p = 1) for a SpringDamperPrior; "
+                f"got n={nominal.n}, m={nominal.m}, p={nominal.p}"
+            )
+
+    def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
+        N = theta.shape[0]
+        m, h = self.mass, self.dt
+        # ZOH of [[A_c, B_c], [0, 0]] per episode (one 3x3 expm each).
+        M = np.zeros((N, 3, 3))
+        M[:, 0, 1] = 1.0
+        M[:, 1, 0] = -theta[:, 0] / m
+        M[:, 1, 1] = -theta[:, 1] / m
+        M[:, 1, 2] = 1.0 / m
+        E = np.stack([scipy.linalg.expm(Mi * h) for Mi in M])
+        return _models(nominal, A=E[:, :2, :2], B=E[:, :2, 2:])
+
+
+@dataclass(frozen=True)
+class WheelScalePrior(_BoxPrior):
+    """Unknown scale factor of a wheel-speed sensor: ``y_wheel = s v + noise``, uniform.
+
+    ``theta = (s,)`` (dimensionless); it multiplies the entry
+    ``C[channel, state]`` of the nominal plant (the GPS/wheel plant's wheel
+    channel 1 reads velocity, state 1).
+
+    Parameters
+    ----------
+    scale : (float, float)
+        Bounds of ``s``; ``0 < low <= high`` (0 would blind the sensor).
+    channel, state : int
+        Which entry of ``C`` is scaled.
+    """
+
+    scale: tuple[float, float] = (0.9, 1.1)
+    channel: int = 1
+    state: int = 1
+    theta_names: tuple[str, ...] = field(default=("wheel_scale [-]",), init=False)
+
+    def __post_init__(self) -> None:
+        what = " (a scale factor of 0 or below blinds or inverts the sensor)"
+        object.__setattr__(self, "scale", _bounds("scale", self.scale, lower=0.0, what=what))
+        as_positive_int("channel", self.channel, minimum=0)
+        as_positive_int("state", self.state, minimum=0)
+
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        return (self.scale,)
+
+    def nominal_theta(self) -> FloatArray:
+        return np.array([1.0])
+
+    def check(self, nominal: Plant) -> None:
+        if self.channel >= nominal.p or self.state >= nominal.n:
+            raise ValueError(
+                f"channel and state must index C of shape {nominal.C.shape}; "
+                f"got channel={self.channel}, state={self.state}"
+            )
+        if nominal.C[self.channel, self.state] == 0.0:
+            raise ValueError(f"C[{self.channel}, {self.state}] must be nonzero to be scaled; got 0")
+
+    def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
+        C = np.broadcast_to(nominal.C, (theta.shape[0], *nominal.C.shape)).copy()
+        C[:, self.channel, self.state] *= theta[:, 0]
+        return _models(nominal, C=C)
+
+
+@dataclass(frozen=True)
+class NoiseScalePrior(_BoxPrior):
+    """Unknown noise levels: ``Q`` and ``R`` scaled by independent log-uniform factors.
+
+    ``theta = (q_db, r_db)``: the episode's ``Q = 10^(q_db / 10) Q_nominal``
+    and ``R = 10^(r_db / 10) R_nominal``, each uniform in dB (log-uniform in
+    the factor). Any finite dB bounds keep ``Q`` PSD and ``R`` positive
+    definite.
+
+    Parameters
+    ----------
+    q_db, r_db : (float, float)
+        Bounds in dB (finite, ``low <= high``); default +-10 dB.
+    """
+
+    q_db: tuple[float, float] = (-10.0, 10.0)
+    r_db: tuple[float, float] = (-10.0, 10.0)
+    theta_names: tuple[str, ...] = field(default=("q_factor [dB]", "r_factor [dB]"), init=False)
+
+    def __post_init__(self) -> None:
+        what = " in dB (a factor of 0 or infinity is not a covariance)"
+        object.__setattr__(self, "q_db", _bounds("q_db", self.q_db, what=what))
+        object.__setattr__(self, "r_db", _bounds("r_db", self.r_db, what=what))
+
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        return (self.q_db, self.r_db)
+
+    def nominal_theta(self) -> FloatArray:
+        return np.zeros(2)
+
+    def check(self, nominal: Plant) -> None:
+        return None
+
+    def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
+        fq = 10.0 ** (theta[:, 0] / 10.0)
+        fr = 10.0 ** (theta[:, 1] / 10.0)
+        return _models(
+            nominal,
+            W=fq[:, None, None] * nominal.process_cov,
+            V=fr[:, None, None] * nominal.measurement_cov,
+        )
+
+    def noise_factors(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Standard-deviation factors of ``w`` and ``v``, each (N,)."""
+        return 10.0 ** (theta[:, 0] / 20.0), 10.0 ** (theta[:, 1] / 20.0)
+
+
+@dataclass(frozen=True)
+class RandomPlantPrior(Prior):
+    """A fresh random stable observable plant per episode.
+
+    Distribution (one candidate): ``A = rho M / max|eig(M)|`` with ``M``
+    standard normal (n, n) and ``rho`` uniform in ``radius`` (so every
+    eigenvalue lies inside radius ``rho <= radius[1] < 1``); ``B`` standard
+    normal (n, m) divided by ``sqrt(n)``; ``C`` standard normal (p, n) with
+    each row scaled to unit norm. Noise: ``G = I``, ``Q = q I``, ``D = I``,
+    ``R = r I`` (the nominal plant's). Redraw rule: each episode draws
+    ``candidates`` candidates and keeps the first whose PBH observability
+    margin ``min_lambda sigma_min([lambda I - A; C])`` is at least
+    ``min_margin``; if none is, the candidate of largest margin (still
+    detectable: ``A`` is Schur).
+
+    ``theta`` is the plant itself: ``vec(A), vec(B), vec(C)`` (row-major), so
+    ``info["theta"]`` and the clairvoyant filter need nothing else.
+
+    Parameters
+    ----------
+    n, m, p : int
+        States, inputs, outputs (>= 1).
+    radius : (float, float)
+        Bounds of the spectral radius, ``0 < low <= high < 1``.
+    min_margin : float
+        Observability margin a candidate needs, >= 0.
+    candidates : int
+        Candidates per episode, >= 1.
+
+    Raises
+    ------
+    ValueError
+        On bad bounds, or when not one of 256 probe candidates reaches
+        ``min_margin`` (the distribution cannot produce an observable plant).
+    """
+
+    n: int = 3
+    m: int = 1
+    p: int = 1
+    radius: tuple[float, float] = (0.5, 0.95)
+    min_margin: float = 0.02
+    candidates: int = 4
+    theta_names: tuple[str, ...] = field(default=(), init=False)
+
+    def __post_init__(self) -> None:
+        for name in ("n", "m", "p", "candidates"):
+            as_positive_int(name, getattr(self, name))
+        radius = _bounds("radius", self.radius, lower=0.0, what=" (a spectral radius in (0, 1))")
+        if radius[1] >= 1.0:
+            raise ValueError(f"radius must lie in (0, 1) (stable plants); got {self.radius!r}")
+        object.__setattr__(self, "radius", radius)
+        if not (np.isfinite(self.min_margin) and self.min_margin >= 0):
+            raise ValueError(f"min_margin must be a finite number >= 0; got {self.min_margin!r}")
+        n, m, p = self.n, self.m, self.p
+        names = (
+            [f"A[{i},{j}]" for i in range(n) for j in range(n)]
+            + [f"B[{i},{j}]" for i in range(n) for j in range(m)]
+            + [f"C[{i},{j}]" for i in range(p) for j in range(n)]
+        )
+        object.__setattr__(self, "theta_names", tuple(names))
+        z, u = draw(np.random.default_rng(0), 256, *self._one_draw())
+        if self._margins(*self._candidates(z, u)[:2]).max() < self.min_margin:
+            raise ValueError(
+                "min_margin must be reachable: the distribution cannot produce an observable "
+                f"plant with n={n}, p={p}, radius={radius}; got min_margin={self.min_margin!r} "
+                "(no probe candidate reached it)"
+            )
+
+    def _one_draw(self) -> tuple[int, int]:
+        n, m, p = self.n, self.m, self.p
+        return n * n + n * m + p * n, 1
+
+    def n_draws(self) -> tuple[int, int]:
+        kz, ku = self._one_draw()
+        return self.candidates * kz, self.candidates * ku
+
+    def _candidates(
+        self, z: FloatArray, u: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """A (K, n, n), C (K, p, n), B (K, n, m) of K candidates from their draws."""
+        n, m, p = self.n, self.m, self.p
+        K = z.shape[0]
+        Mx = z[:, : n * n].reshape(K, n, n)
+        B = z[:, n * n : n * n + n * m].reshape(K, n, m) / np.sqrt(n)
+        C = z[:, n * n + n * m :].reshape(K, p, n)
+        C = C / np.maximum(np.linalg.norm(C, axis=-1, keepdims=True), 1e-12)
+        lo, hi = self.radius
+        rho = lo + (hi - lo) * u[:, 0]
+        sr = np.max(np.abs(np.linalg.eigvals(Mx)), axis=-1)
+        A = Mx * (rho / np.maximum(sr, 1e-12))[:, None, None]
+        return A, C, B
+
+    @staticmethod
+    def _margins(A: FloatArray, C: FloatArray) -> FloatArray:
+        """PBH margin ``min_lambda sigma_min([lambda I - A; C])`` per candidate, (K,)."""
+        n = A.shape[-1]
+        lam = np.linalg.eigvals(A)  # (K, n)
+        eye = np.eye(n)
+        stacked = np.concatenate(
+            [
+                lam[..., None, None] * eye - A[:, None].astype(complex),
+                np.broadcast_to(C[:, None], (A.shape[0], n, *C.shape[1:])).astype(complex),
+            ],
+            axis=-2,
+        )
+        sv = np.linalg.svd(stacked, compute_uv=False)[..., -1]  # (K, n)
+        return np.asarray(sv.min(axis=-1), dtype=np.float64)
+
+    def from_draws(self, z: FloatArray, u: FloatArray) -> FloatArray:
+        N, K = z.shape[0], self.candidates
+        kz, ku = self._one_draw()
+        A, C, B = self._candidates(z.reshape(N * K, kz), u.reshape(N * K, ku))
+        margin = self._margins(A, C).reshape(N, K)
+        ok = margin >= self.min_margin
+        pick = np.where(ok.any(axis=1), np.argmax(ok, axis=1), np.argmax(margin, axis=1))
+        idx = np.arange(N) * K + pick
+        return np.concatenate(
+            [A[idx].reshape(N, -1), B[idx].reshape(N, -1), C[idx].reshape(N, -1)], axis=1
+        )
+
+    def split(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``A`` (N, n, n), ``B`` (N, n, m), ``C`` (N, p, n) of plants ``theta`` (N, d)."""
+        n, m, p = self.n, self.m, self.p
+        N = theta.shape[0]
+        A = theta[:, : n * n].reshape(N, n, n)
+        B = theta[:, n * n : n * n + n * m].reshape(N, n, m)
+        C = theta[:, n * n + n * m :].reshape(N, p, n)
+        return A, B, C
+
+    def check(self, nominal: Plant) -> None:
+        if (nominal.n, nominal.m, nominal.p) != (self.n, self.m, self.p):
+            raise ValueError(
+                f"plant must have n={self.n}, m={self.m}, p={self.p} like the RandomPlantPrior; "
+                f"got n={nominal.n}, m={nominal.m}, p={nominal.p}"
+            )
+
+    def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
+        A, B, C = self.split(theta)
+        return _models(nominal, A=A, B=B, C=C)
+
+    def describe(self) -> str:
+        lo, hi = self.radius
+        return (
+            f"a random plant per episode (n={self.n}, m={self.m}, p={self.p}, spectral radius "
+            f"~ U[{lo:g}, {hi:g}], unit-norm C rows)"
+        )
+
+
+def _models(nominal: Plant, **given: FloatArray) -> LinearModels:
+    """The nominal plant's model with some matrices replaced per episode (N taken from them)."""
+    N = next(iter(given.values())).shape[0]
+    base = {
+        "A": nominal.A,
+        "B": nominal.B,
+        "C": nominal.C,
+        "W": nominal.process_cov,
+        "V": nominal.measurement_cov,
+    }
+    arrays = {
+        k: np.ascontiguousarray(given[k]) if k in given else np.broadcast_to(v, (N, *v.shape))
+        for k, v in base.items()
+    }
+    return LinearModels(**arrays)
+
+
+# --------------------------------------------------------------------------- scenario
+@dataclass(frozen=True, eq=False)
+class UncertainEpisode(Episode):
+    """A batch of episodes with their unknowns.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (N, d)
+        The episodes' unknowns in physical units (:attr:`Prior.theta_names`).
+    """
+
+    theta: FloatArray = field(default_factory=lambda: np.zeros((0, 0)))
+
+
+@dataclass(frozen=True, eq=False)
+class UncertainScenario(Scenario):
+    """A scenario whose episodes draw unknowns ``theta`` from a :class:`Prior`.
+
+    ``plant`` is the nominal plant (what an estimator without ``theta`` knows;
+    what a Gain env's observer runs); each episode simulates its own true plant
+    ``prior.models(plant, theta)``. Noise models must be Gaussian and there are
+    no outliers: the yardstick is the clairvoyant Kalman filter, the MMSE
+    estimator of the episode's true plant.
+
+    Parameters
+    ----------
+    prior : Prior
+        The distribution of the unknowns.
+    **fields
+        Those of :class:`~obsgym.scenarios.Scenario` (``reference`` must stay
+        ``"kalman"``; the plant must have no state feedback).
+    """
+
+    prior: Prior | None = None
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not isinstance(self.prior, Prior):
+            raise TypeError(f"prior must be an obsgym.uncertain.Prior; got {self.prior!r}")
+        self.prior.check(self.plant)
+        if self.reference != "kalman":
+            raise ValueError(
+                f"reference must be 'kalman' (the clairvoyant filter) on an UncertainScenario; "
+                f"got {self.reference!r}"
+            )
+        if self.plant.F is not None:
+            raise ValueError("plant must have no state feedback F on an UncertainScenario; got F")
+        if not self.gaussian:
+            raise ValueError(
+                "process_noise, measurement_noise and outliers must be Gaussian and none on an "
+                f"UncertainScenario (the clairvoyant Kalman filter is its yardstick); got "
+                f"{self.process_noise.describe()}, {self.measurement_noise.describe()}, "
+                f"{type(self.outliers).__name__}"
+            )
+
+    @property
+    def theta_names(self) -> tuple[str, ...]:
+        """Names (with units) of the coordinates of ``info["theta"]``."""
+        assert self.prior is not None
+        return self.prior.theta_names
+
+    def models(self, theta: FloatArray) -> LinearModels:
+        """The true models of episodes with unknowns ``theta`` (N, d)."""
+        assert self.prior is not None
+        return self.prior.models(self.plant, np.asarray(theta, dtype=np.float64))
+
+    def generate(
+        self, rng: np.random.Generator, n_episodes: int = 1, horizon: int | None = None
+    ) -> UncertainEpisode:
+        N = as_positive_int("n_episodes", n_episodes)
+        T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
+        return _generate_uncertain(self, [rng], N, T)
+
+    def generate_each(
+        self, rngs: list[np.random.Generator], horizon: int | None = None
+    ) -> UncertainEpisode:
+        T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
+        return _generate_uncertain(self, rngs, len(rngs), T)
+
+    def n_draws(self, horizon: int | None = None) -> tuple[int, int]:
+        kz, ku = super().n_draws(horizon)
+        assert self.prior is not None
+        pz, pu = self.prior.n_draws()
+        return kz + pz, ku + pu
+
+
+def _generate_uncertain(
+    scenario: UncertainScenario, rngs: list[np.random.Generator], N: int, T: int
+) -> UncertainEpisode:
+    """Episodes of their own plants: each row's draws are its base draws, then theta's.
+
+    Row ``i`` takes ``n_normal`` normals then ``n_uniform`` uniforms from
+    ``rngs[i]`` (one generator: rows in turn), exactly as a plain scenario's
+    episodes do, with the prior's normals and uniforms appended to each.
+    """
+    assert scenario.prior is not None
+    plant = scenario.plant
+    lay = _layout(scenario, T)
+    pz, pu = scenario.prior.n_draws()
+    nz, nu = lay.n_normal + pz, lay.n_uniform + pu
+    if len(rngs) == 1:
+        z, u = draw(rngs[0], N, nz, nu)
+    else:
+        z, u = np.empty((N, nz)), np.empty((N, nu))
+        for i, gen in enumerate(rngs):
+            gen.standard_normal(out=z[i])
+            gen.random(out=u[i])
+    theta = scenario.prior.from_draws(z[:, lay.n_normal :], u[:, lay.n_uniform :])
+    models = scenario.prior.models(plant, theta)
+    start = np.zeros(N, dtype=np.int64)
+    if scenario.random_start > 0:
+        first = (u[:, lay.start.start] * scenario.random_start).astype(np.int64)
+        start = np.minimum(first, scenario.random_start - 1)
+    w_unit = scenario.process_noise.from_draws(z[:, lay.w[0]], u[:, lay.w[1]], T, plant.q)
+    v_unit = scenario.measurement_noise.from_draws(z[:, lay.v[0]], u[:, lay.v[1]], T, plant.r)
+    r = scenario.excitation.from_draws(z[:, lay.r[0]], u[:, lay.r[1]], T, plant.m, start)
+    mask = scenario.sensing.masks_from_draws(u[:, lay.mask], T, start)
+    sqrt_P0 = _sqrt_psd(plant.P0)
+    x0 = plant.x0_mean + z[:, lay.z0] @ sqrt_P0.T
+    w = w_unit @ _sqrt_psd(plant.Q).T
+    v = v_unit @ _sqrt_psd(plant.R).T
+    if isinstance(scenario.prior, NoiseScalePrior):
+        fw, fv = scenario.prior.noise_factors(theta)
+        w = w * fw[:, None, None]
+        v = v * fv[:, None, None]
+    drive = np.einsum("nij,ntj->nti", models.B, r) + w @ plant.G.T
+    x = np.empty((N, T, plant.n))
+    xk = x0
+    A_T = np.swapaxes(models.A, 1, 2)
+    for k in range(T):
+        x[:, k] = xk
+        if k < T - 1:
+            xk = np.matmul(xk[:, None, :], A_T)[:, 0] + drive[:, k]
+    y_clean = np.where(mask, np.einsum("nij,ntj->nti", models.C, x) + v @ plant.D.T, 0.0)
+    return UncertainEpisode(
+        x=x,
+        u=r,
+        y=y_clean,
+        y_clean=y_clean,
+        mask=mask,
+        outliers=np.zeros_like(mask),
+        w=w,
+        v=v,
+        start=start,
+        theta=theta,
+    )
+
+
+def _sqrt_psd(M: FloatArray) -> FloatArray:
+    return noise_covariance_sqrt(M)
+
+
+# --------------------------------------------------------------------------- presets
+def _mismatch() -> UncertainScenario:
+    plant = plants.get("mass_spring_damper").replace(R=np.array([[0.01]]))
+    return UncertainScenario(
+        plant=plant.replace(name="mass_spring_damper_mismatch"),
+        excitation=GaussianInput(std=1.0),
+        horizon=200,
+        prior=SpringDamperPrior(),
+        name="mismatch",
+        description=(
+            "Mass-spring-damper (m=1, ZOH Ts=0.1, position noise std 0.1) whose stiffness "
+            "k ~ U[0.5, 4.5] N/m and damping c ~ U[0.1, 0.9] N s/m are drawn per episode; "
+            "nominal model k=2, c=0.5."
+        ),
+    )
+
+
+def _gps_wheel_mismatch() -> UncertainScenario:
+    return UncertainScenario(
+        plant=plants.get("gps_wheel"),
+        schedule=SensingSchedule(periods=(10, 1)),
+        excitation=GaussianInput(std=1.0),
+        horizon=200,
+        prior=WheelScalePrior(),
+        name="gps_wheel_mismatch",
+        description=(
+            "GPS /10 + wheel speed every step; the wheel-speed scale factor s ~ U[0.9, 1.1] is "
+            "drawn per episode (nominal 1)."
+        ),
+    )
+
+
+def _noise_shift() -> UncertainScenario:
+    return UncertainScenario(
+        plant=plants.get("second_order"),
+        excitation=GaussianInput(std=1.0),
+        horizon=200,
+        prior=NoiseScalePrior(),
+        name="noise_shift",
+        description=(
+            "Seed 000's second-order plant whose Q and R are scaled per episode by independent "
+            "factors, log-uniform over [-10, +10] dB (nominal Q = 0.1 I, R = 0.5)."
+        ),
+    )
+
+
+def _random_plant() -> UncertainScenario:
+    prior = RandomPlantPrior()
+    n, m, p = prior.n, prior.m, prior.p
+    nominal = Plant.from_arrays(
+        np.zeros((n, n)),
+        np.ones((n, m)) / np.sqrt(n),
+        np.eye(p, n),
+        Q=0.1 * np.eye(n),
+        R=0.1 * np.eye(p),
+        P0=np.eye(n),
+        name="random_plant_placeholder",
+        source="obsgym: dimensions and noise of the random-plant family (not a model)",
+        description="placeholder nominal plant of the random-plant family: A = 0",
+    )
+    return UncertainScenario(
+        plant=nominal,
+        excitation=GaussianInput(std=1.0),
+        horizon=200,
+        prior=prior,
+        name="random_plant",
+        description=(
+            "A fresh random stable observable plant per episode (n=3, m=1, p=1; spectral "
+            "radius ~ U[0.5, 0.95]; unit-norm C; Q = 0.1 I, R = 0.1, x0 ~ N(0, I)); the "
+            "in-context estimation problem of Balim et al. (IEEE L-CSS 2023)."
+        ),
+    )
+
+
+_PRESETS: dict[str, Callable[[], UncertainScenario]] = {
+    "mismatch": _mismatch,
+    "gps_wheel_mismatch": _gps_wheel_mismatch,
+    "noise_shift": _noise_shift,
+    "random_plant": _random_plant,
+}
+_CACHE: dict[str, UncertainScenario] = {}
+
+
+def names() -> tuple[str, ...]:
+    """Names of the uncertain scenario presets."""
+    return tuple(_PRESETS)
+
+
+def get(name: str, **changes: Any) -> UncertainScenario:
+    """An uncertain scenario preset (one object per name), optionally with fields changed.
+
+    Raises
+    ------
+    UnknownNameError
+        For an unknown name; the message lists the closest names.
+    """
+    if name not in _PRESETS:
+        close = difflib.get_close_matches(str(name), _PRESETS, n=3, cutoff=0.3)
+        hint = f"; closest: {', '.join(close)}" if close else ""
+        raise UnknownNameError(f"name must be one of {', '.join(_PRESETS)}; got {name!r}{hint}")
+    sc = _CACHE.get(name)
+    if sc is None:
+        sc = _CACHE[name] = _PRESETS[name]()
+    return dataclasses.replace(sc, **changes) if changes else sc
