@@ -1,0 +1,173 @@
+"""Scenarios with unknowns: priors, per-episode plants, the clairvoyant yardstick, the ids."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from baselines.kalman import KalmanFilter
+from obsgym import scenarios, uncertain
+from obsgym.envs._core import make_problem
+from obsgym.reference import available_estimators
+from obsgym.uncertain import (
+    NoiseScalePrior,
+    RandomPlantPrior,
+    SpringDamperPrior,
+    UncertainScenario,
+    WheelScalePrior,
+)
+from obsgym.uncertain_reference import oracle_estimates, training_episodes
+
+FAMILIES = uncertain.names()
+UNCERTAIN_IDS = (
+    "obsgym/MismatchEstimate-v0",
+    "obsgym/MismatchGain-v0",
+    "obsgym/NoiseShiftEstimate-v0",
+    "obsgym/NoiseShiftGain-v0",
+    "obsgym/RandomPlantEstimate-v0",
+)
+
+
+def _kalman_of(sc: UncertainScenario, theta: np.ndarray) -> KalmanFilter:
+    mod = sc.models(theta[None])
+    pl = sc.plant
+    return KalmanFilter(mod.A[0], mod.B[0], mod.C[0], mod.W[0], mod.V[0], x0=pl.x0_mean, P0=pl.P0)
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_clairvoyant_reference_is_the_kalman_filter_of_each_episodes_true_plant(name) -> None:
+    sc = uncertain.get(name, horizon=60)
+    ep = sc.generate(np.random.default_rng(3), n_episodes=4)
+    refs = make_problem(sc).references(ep)
+    oracle = available_estimators(sc)["kalman_oracle"]
+    assert not oracle.implementable
+    for i in range(4):
+        kf = _kalman_of(sc, ep.theta[i])
+        res = kf.filter(ep.y[i], ep.u[i], ep.mask[i], return_covariances=True)
+        np.testing.assert_allclose(refs.x_hat[i], res.x_post, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(refs.mse[i], res.mse, rtol=1e-10)
+        built = oracle.build(theta=ep.theta[i])
+        np.testing.assert_allclose(built.filter(ep.y[i], ep.u[i], ep.mask[i]), res.x_post)
+    np.testing.assert_allclose(oracle_estimates(sc, ep), refs.x_hat, rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["mismatch", "noise_shift", "random_plant", "gps_wheel_mismatch"])
+def test_monte_carlo_mse_of_the_clairvoyant_estimate_matches_mse_ref(name) -> None:
+    """E[sum_k ||x - x_hat_ref||^2 / sum_k mse_ref] = 1 per episode; 4 standard errors."""
+    sc = uncertain.get(name, horizon=80)
+    ep = sc.generate(np.random.default_rng(12345), n_episodes=600)
+    refs = make_problem(sc).references(ep)
+    ratio = ((ep.x - refs.x_hat) ** 2).sum(axis=(1, 2)) / refs.mse.sum(axis=1)
+    se = ratio.std(ddof=1) / np.sqrt(ratio.size)
+    assert abs(ratio.mean() - 1.0) < 4 * se, (ratio.mean(), se)
+
+
+def test_same_seed_same_unknowns_and_env_episodes_are_the_seeded_draws() -> None:
+    sc = uncertain.get("mismatch")
+    a = sc.generate_each([np.random.default_rng(5)])
+    b = sc.generate_each([np.random.default_rng(5)])
+    c = sc.generate_each([np.random.default_rng(6)])
+    np.testing.assert_array_equal(a.theta, b.theta)
+    assert not np.array_equal(a.theta, c.theta)
+    ep = training_episodes(sc, 3, seed=77)
+    env = gym.make("obsgym/MismatchEstimate-v0")
+    for i in range(3):
+        _, info = env.reset(seed=77 + i)
+        np.testing.assert_array_equal(info["theta"], ep.theta[i])
+        np.testing.assert_array_equal(info["state"], ep.x[i, 0])
+
+
+@pytest.mark.parametrize("env_id", UNCERTAIN_IDS)
+def test_theta_is_in_info_but_not_in_the_observation(env_id) -> None:
+    env = gym.make(env_id)
+    obs, info = env.reset(seed=1)
+    theta = info["theta"]
+    assert theta.shape == (len(env.unwrapped.scenario.theta_names),)
+    for _ in range(3):
+        obs, _, _, _, info = env.step(env.action_space.sample())
+        np.testing.assert_array_equal(info["theta"], theta)
+        assert not np.any(np.isclose(obs[:, None], theta[None].astype(np.float32), atol=1e-7))
+
+
+def test_gain_env_observer_runs_the_nominal_model() -> None:
+    env = gym.make("obsgym/MismatchGain-v0")
+    core = env.unwrapped.core
+    nominal = uncertain.get("mismatch").plant
+    np.testing.assert_array_equal(core.A, nominal.A)
+    _, info = env.reset(seed=0)
+    assert not np.allclose(info["theta"], [2.0, 0.5])
+
+
+def test_gps_wheel_mismatch_is_reachable_through_scenario() -> None:
+    env = gym.make("obsgym/GPSWheelEstimate-v0", scenario="gps_wheel_mismatch")
+    _, info = env.reset(seed=0)
+    assert 0.9 <= info["theta"][0] <= 1.1
+    assert isinstance(scenarios.get("gps_wheel_mismatch"), UncertainScenario)
+
+
+def test_drawn_random_plants_are_stable_and_observable() -> None:
+    prior = RandomPlantPrior()
+    sc = uncertain.get("random_plant")
+    ep = sc.generate(np.random.default_rng(0), n_episodes=200)
+    A, _, C = prior.split(ep.theta)
+    assert np.abs(np.linalg.eigvals(A)).max() <= 0.95 + 1e-12
+    np.testing.assert_allclose(np.linalg.norm(C, axis=-1), 1.0)
+    assert (prior._margins(A, C) >= prior.min_margin).mean() > 0.99
+
+
+@pytest.mark.parametrize(
+    ("make", "match"),
+    [
+        (lambda: SpringDamperPrior(stiffness=(4.5, 0.5)), r"stiffness must satisfy low <= high"),
+        (lambda: SpringDamperPrior(stiffness=(-1.0, 2.0)), r"stiffness must lie above 0"),
+        (lambda: SpringDamperPrior(damping=(0.0, 0.9)), r"damping must lie above 0"),
+        (lambda: SpringDamperPrior(stiffness=(1.0, 2000.0)), r"stiffness must stay below"),
+        (lambda: SpringDamperPrior(stiffness=(1.0,)), r"stiffness must be a pair"),
+        (lambda: WheelScalePrior(scale=(0.0, 1.1)), r"scale must lie above 0"),
+        (lambda: NoiseScalePrior(r_db=(-np.inf, 10.0)), r"r_db must be a pair of finite"),
+        (lambda: NoiseScalePrior(q_db=(10.0, -10.0)), r"q_db must satisfy low <= high"),
+        (lambda: RandomPlantPrior(radius=(0.5, 1.2)), r"radius must lie in \(0, 1\)"),
+        (lambda: RandomPlantPrior(min_margin=50.0), r"cannot produce an observable plant"),
+        (lambda: RandomPlantPrior(n=0), r"n must be"),
+        (lambda: SpringDamperPrior().grid(0), r"grid_size must be"),
+        (lambda: SpringDamperPrior().grid((3, 3, 3)), r"grid_size must be an int or 2 ints"),
+    ],
+)
+def test_bad_priors_fail_at_construction(make, match) -> None:
+    with pytest.raises(ValueError, match=match):
+        make()
+
+
+def test_prior_must_fit_the_plant_and_scenario_rules() -> None:
+    sc = uncertain.get("mismatch")
+    with pytest.raises(ValueError, match=r"plant must be a mass-spring-damper"):
+        dataclasses.replace(sc, plant=uncertain.get("random_plant").plant)
+    with pytest.raises(TypeError, match=r"prior must be an obsgym.uncertain.Prior"):
+        UncertainScenario(plant=sc.plant)
+    with pytest.raises(ValueError, match=r"reference_in_obs must be False"):
+        gym.make("obsgym/MismatchGain-v0", reference_in_obs=True)
+    with pytest.raises(ValueError, match=r"residual must be False in an Estimate env"):
+        gym.make("obsgym/NoiseShiftEstimate-v0", residual=True)
+    with pytest.raises(ValueError, match=r"theta must be given to build kalman_oracle"):
+        available_estimators(sc)["kalman_oracle"].build()
+
+
+def test_which_estimators_apply() -> None:
+    expected = {
+        "mismatch": {"kalman", "kalman_oracle", "mmae", "kalman_tuned", "window_ls"},
+        "gps_wheel_mismatch": {"kalman", "kalman_oracle", "mmae", "kalman_tuned", "window_ls"},
+        "noise_shift": {
+            "kalman",
+            "kalman_oracle",
+            "mmae",
+            "kalman_adaptive",
+            "kalman_tuned",
+            "window_ls",
+        },
+        "random_plant": {"kalman_oracle", "window_ls"},
+    }
+    for name, names in expected.items():
+        assert set(available_estimators(uncertain.get(name))) == names, name
