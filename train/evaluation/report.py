@@ -432,9 +432,13 @@ def run_report(
     out.mkdir(parents=True, exist_ok=True)
     skipped: list[str] = []
     tasks: list[tuple[str, str, Any]] = []
+    from train.evaluation import uncertain_report  # ids with unknowns: own section
+
+    uncertain_ids = {env_id for env_id in ids if uncertain_report.is_uncertain(env_id)}
     for env_id in ids:
         est_id, specs = baseline_specs(env_id)
-        tasks += [(env_id, "baseline", spec) for spec in specs.values()]
+        if env_id not in uncertain_ids:
+            tasks += [(env_id, "baseline", spec) for spec in specs.values()]
         for run in runs:
             if run.env_id != env_id:
                 continue
@@ -520,6 +524,13 @@ def run_report(
     ]
     for env_id in ids:
         rows = tables[env_id]
+        if env_id in uncertain_ids:  # baselines at array level, dB vs the clairvoyant bound
+            for r in rows:
+                r.summary = summarize(r.rollout)
+            agents = [(r.estimator, r.rollout.ratios()) for r in rows]
+            table = uncertain_report.evaluate_uncertain(env_id, n_episodes, seed, agents)
+            sections += uncertain_report.uncertain_section(table, out)
+            continue
         _check_same_episodes(env_id, rows)
         for r in rows:
             r.summary = summarize(r.rollout)

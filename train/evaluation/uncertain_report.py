@@ -1,0 +1,251 @@
+"""Report sections of ids with per-episode unknowns (``obsgym.uncertain``).
+
+On these ids 0 dB is the **clairvoyant** Kalman filter (it knows the
+episode's ``theta``), the nominal filter ``kalman`` sits some dB above it,
+and what matters is how much of that gap an estimator closes.
+:func:`evaluate_uncertain` runs every applicable baseline at array level,
+batched over the report episodes (episode ``i`` is the one
+``reset(seed=seed + i)`` draws, the same episodes the rollout code scores
+agents on), and :func:`uncertain_section` writes the Markdown table and the
+plot of MSE against ``theta``:
+
+- ``MSE dB``: ``10 log10(mean_i r_i)``, ``r_i = sum_k ||x - x_hat||^2 /
+  sum_k mse_ref[k]``, Student-t 95% CI (:func:`baselines.metrics.db_summary`);
+- ``Δ vs kalman``: paired ratio-estimator CI on the same episodes;
+- ``gap closed``: ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``, the share of
+  the nominal filter's gap to the clairvoyant bound that the estimator closes;
+- ``kalman_oracle`` is shown as the bound (it is not implementable) and never
+  ranked. Baselines are scored on their own output (no action clipping).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.metrics import DbSummary, db_summary
+from obsgym.envs._core import make_problem
+from obsgym.uncertain import RandomPlantPrior, UncertainScenario
+from obsgym.uncertain_reference import oracle_estimates, training_episodes
+from train.evaluation.rollout import paired_db
+
+__all__ = [
+    "UncertainRow",
+    "UncertainTable",
+    "evaluate_uncertain",
+    "is_uncertain",
+    "uncertain_scenario",
+    "uncertain_section",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def uncertain_scenario(
+    env_id: str, env_kwargs: dict[str, Any] | None = None
+) -> UncertainScenario | None:
+    """The scenario of ``env_id`` (with ``env_kwargs``) if it has unknowns theta, else None."""
+    import gymnasium as gym
+
+    env = gym.make(env_id, **(env_kwargs or {}))
+    try:
+        sc = env.unwrapped.scenario  # type: ignore[attr-defined]
+    finally:
+        env.close()
+    return sc if isinstance(sc, UncertainScenario) else None
+
+
+def is_uncertain(env_id: str) -> bool:
+    """True for ids whose episodes draw unknowns ``theta``."""
+    return uncertain_scenario(env_id) is not None
+
+
+@dataclass
+class UncertainRow:
+    """One estimator on the report episodes."""
+
+    name: str
+    kind: str  # "baseline", "bound" or "agent"
+    description: str
+    ratios: FloatArray
+    design_time: float = 0.0
+    run_time: float = 0.0
+    summary: DbSummary | None = None
+    paired: dict[str, float] = field(default_factory=dict)
+    gap_closed: float = float("nan")
+
+
+@dataclass
+class UncertainTable:
+    """Every estimator of one uncertain id on the same episodes."""
+
+    env_id: str
+    scenario: UncertainScenario
+    theta: FloatArray
+    n_episodes: int
+    seed: int
+    rows: list[UncertainRow]
+
+    def row(self, name: str) -> UncertainRow | None:
+        return next((r for r in self.rows if r.name == name), None)
+
+
+def evaluate_uncertain(
+    env_id: str,
+    n_episodes: int,
+    seed: int,
+    agents: list[tuple[str, FloatArray]] | None = None,
+    names: list[str] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+) -> UncertainTable:
+    """Score every applicable baseline (and given agents' per-episode ratios) on ``env_id``.
+
+    Parameters
+    ----------
+    env_id : str
+        An id whose scenario is an :class:`~obsgym.uncertain.UncertainScenario`.
+    n_episodes, seed : int
+        Episode ``i`` is ``reset(seed=seed + i)``.
+    agents : list of (label, ratios), optional
+        Agents scored by the rollout code on the same episodes.
+    names : list of str, optional
+        Only these baselines.
+    env_kwargs : dict, optional
+        Scenario keyword arguments of the env (``scenario="gps_wheel_mismatch"``).
+    """
+    from obsgym.reference import available_estimators
+
+    sc = uncertain_scenario(env_id, env_kwargs)
+    if sc is None:
+        raise ValueError(f"env_id must be an id with unknowns theta; got {env_id!r}")
+    ep = training_episodes(sc, n_episodes, seed)
+    refs = make_problem(sc).references(ep)
+    den = refs.mse.sum(axis=1)
+    rows: list[UncertainRow] = []
+    for name, spec in available_estimators(sc).items():
+        if names is not None and name not in names:
+            continue
+        t0 = time.perf_counter()
+        if spec.implementable:
+            runner = spec.build()
+            t1 = time.perf_counter()
+            x_hat = runner.filter(ep.y, ep.u, ep.mask)
+        else:
+            t1 = t0
+            x_hat = oracle_estimates(sc, ep)
+        t2 = time.perf_counter()
+        ratios = ((ep.x - x_hat) ** 2).sum(axis=(1, 2)) / den
+        kind = "baseline" if spec.implementable else "bound"
+        rows.append(UncertainRow(name, kind, spec.description, ratios, t1 - t0, t2 - t1))
+    for label, ratios in agents or []:
+        rows.append(UncertainRow(label, "agent", "trained agent", np.asarray(ratios, float)))
+    for r in rows:
+        if np.all(np.isfinite(r.ratios)):
+            r.summary = db_summary(r.ratios, 1.0)
+        else:  # a diverged agent episode: unbounded MSE
+            inf = float("inf")
+            r.summary = DbSummary(inf, inf, inf, len(r.ratios), inf, float("nan"), inf, inf, 0.95)
+    table = UncertainTable(env_id, sc, ep.theta, n_episodes, seed, rows)
+    kalman, oracle = table.row("kalman"), table.row("kalman_oracle")
+    for r in rows:
+        if kalman is not None and r is not kalman:
+            r.paired = paired_db(r.ratios, kalman.ratios)
+        if kalman is not None and oracle is not None and r.summary is not None:
+            assert kalman.summary is not None and oracle.summary is not None
+            gap = kalman.summary.mean_db - oracle.summary.mean_db
+            r.gap_closed = (kalman.summary.mean_db - r.summary.mean_db) / gap
+    return table
+
+
+def _coordinates(table: UncertainTable) -> list[tuple[str, FloatArray]]:
+    """What MSE is plotted against: each theta coordinate, or a random plant's spectral radius."""
+    prior = table.scenario.prior
+    if isinstance(prior, RandomPlantPrior):
+        A = prior.split(table.theta)[0]
+        return [("spectral radius of A", np.abs(np.linalg.eigvals(A)).max(axis=1))]
+    return [(name, table.theta[:, j]) for j, name in enumerate(prior.theta_names if prior else ())]
+
+
+def _fmt(v: float, spec: str = "+.2f") -> str:
+    return "n/a" if not np.isfinite(v) else format(v, spec)
+
+
+def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> list[str]:
+    """Markdown lines for ``table`` (and its plot, written to ``out_dir``)."""
+    sc = table.scenario
+    assert sc.prior is not None
+    lines = [
+        f"## {table.env_id}",
+        "",
+        f"{sc.description} Unknowns per episode: {sc.prior.describe()}. "
+        f"0 dB = the clairvoyant Kalman filter (knows theta); {table.n_episodes} episodes, "
+        f"seeds {table.seed}..{table.seed + table.n_episodes - 1}. Baselines scored at array "
+        "level on the same episodes (fitted ones trained on seeds "
+        "5000000.., disjoint).",
+        "",
+        "| estimator | kind | MSE dB | 95% CI | Δ vs kalman dB (95% CI) | gap closed | "
+        "design s | run s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+    ]
+    for r in table.rows:
+        s = r.summary
+        assert s is not None
+        delta = (
+            f"{_fmt(r.paired['delta_db'])} ({_fmt(r.paired['ci_low_db'])}, "
+            f"{_fmt(r.paired['ci_high_db'])})"
+            if r.paired
+            else ""
+        )
+        gap = "" if not np.isfinite(r.gap_closed) else f"{100 * r.gap_closed:.0f} %"
+        kind = "bound (not implementable, not ranked)" if r.kind == "bound" else r.kind
+        lines.append(
+            f"| {r.name} | {kind} | {_fmt(s.mean_db, '+.3f')} | "
+            f"[{_fmt(s.ci_low_db, '+.3f')}, {_fmt(s.ci_high_db, '+.3f')}] | {delta} | {gap} | "
+            f"{r.design_time:.2f} | {r.run_time:.2f} |"
+        )
+    lines.append("")
+    for r in table.rows:
+        lines.append(f"- {r.name}: {r.description}")
+    lines.append("")
+    png = _plot(table, out_dir, n_bins)
+    lines += [f"![{png}]({png})", ""]
+    return lines
+
+
+def _plot(table: UncertainTable, out_dir: Path, n_bins: int) -> str:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    coords = _coordinates(table)
+    fig, axes = plt.subplots(1, len(coords), figsize=(5.5 * len(coords), 4), squeeze=False)
+    for ax, (label, values) in zip(axes[0], coords):
+        edges = np.quantile(values, np.linspace(0, 1, n_bins + 1))
+        idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, n_bins - 1)
+        centres = np.array([values[idx == b].mean() for b in range(n_bins)])
+        for r in table.rows:
+            finite = np.isfinite(r.ratios)
+            db = [
+                10 * np.log10(r.ratios[(idx == b) & finite].mean())
+                if ((idx == b) & finite).any()
+                else np.nan
+                for b in range(n_bins)
+            ]
+            style: dict[str, Any] = {"linestyle": "--", "color": "k"} if r.kind == "bound" else {}
+            ax.plot(centres, db, marker="o", label=r.name, **style)
+        ax.set_xlabel(f"{label} (binned, {n_bins} equal-count bins)")
+        ax.set_ylabel("MSE dB vs clairvoyant")
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    fig.suptitle(f"{table.env_id}: MSE against theta")
+    fig.tight_layout()
+    name = f"theta_{table.env_id.split('/')[-1]}.png"
+    fig.savefig(out_dir / name, dpi=110)
+    plt.close(fig)
+    return name
