@@ -246,12 +246,23 @@ class _CoreBase:
 
     # ------------------------------------------------------------------ info
     def _info_at(
-        self, flat: NDArray[np.int64], k: NDArray[np.int64], F: FloatArray | None = None
+        self,
+        flat: NDArray[np.int64],
+        k: NDArray[np.int64],
+        F: FloatArray | None = None,
+        flat_next: NDArray[np.int64] | None = None,
     ) -> dict[str, Any]:
-        """Info of the table rows ``flat`` (= row * T + k); ``F`` if already gathered."""
+        """Info of the table rows ``flat`` (= row * T + k); ``F`` if already gathered.
+
+        The reference-action keys (``K_ref``, ``x_hat_ref_next``) come from the
+        rows ``flat_next`` (the step whose observation is returned; ``flat`` at
+        reset, when the returned observation is that of step ``k`` itself).
+        """
         n, p = self.n, self.p
+        table = self._info_f.reshape(-1, self._info_f.shape[-1])
         if F is None:
-            F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
+            F = table.take(flat, axis=0)
+        Fn = F if flat_next is None else table.take(flat_next, axis=0)
         Bm = self._info_b.reshape(-1, 2 * p).take(flat, axis=0)
         return {
             "k": k.copy(),
@@ -261,8 +272,14 @@ class _CoreBase:
             "mask": Bm[:, :p],
             "outlier": Bm[:, p:],
             "disturbance": F[:, self._o_dist : self._o_K],
-            "K_ref": F[:, self._o_K :].reshape(len(flat), n, p),
+            "K_ref": Fn[:, self._o_K :].reshape(len(flat), n, p),
+            "x_hat_ref_next": Fn[:, n : 2 * n],
         }
+
+    def _flat_next(self, flat: NDArray[np.int64], k: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Table rows of the step after ``k`` (of ``k`` itself at the last step)."""
+        out: NDArray[np.int64] = flat + (k + 1 < self.horizon)
+        return out
 
     def info(self, x_hat: FloatArray | None = None) -> dict[str, Any]:
         """Batched info of the current step of every row (physical units)."""
@@ -284,7 +301,9 @@ class _CoreBase:
 
         The ``_s_i*`` views are of copies that only ``info`` uses: step ``k``'s
         info arrays are their row ``k`` (no copy per step), which the core never
-        reads, and no two steps share a row (the reset info is a copy).
+        reads, and no two steps share a row (the reset info is a copy). The
+        reference-action keys come from a copy shifted by one step (row ``k``
+        holds step ``min(k + 1, T - 1)``), so they too are never shared.
         """
         n, p, T = self.n, self.p, self.horizon
         assert self.refs is not None and self.num_envs == 1
@@ -294,20 +313,31 @@ class _CoreBase:
         self._s_mse = self.refs.mse[0].tolist()
         self._s_K = F[:, self._o_K :].reshape(T, n, p)
         F_info, B_info = F.copy(), self._info_b[0].copy()
+        F_next = F[np.minimum(np.arange(1, T + 1), T - 1)]
         self._s_info = (
             F_info[:, :n],
             F_info[:, n : 2 * n],
             B_info[:, :p],
             B_info[:, p:],
             F_info[:, self._o_dist : self._o_K],
-            F_info[:, self._o_K :].reshape(T, n, p),
+            F_next[:, self._o_K :].reshape(T, n, p),
+            F_next[:, n : 2 * n],
         )
         self._k1 = 0
 
     def _info1(self, k: int, copy: bool = False) -> dict[str, Any]:
-        """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info)."""
-        state, ref, mask, outlier, dist, K = self._s_info
+        """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info).
+
+        ``copy=True`` is the reset info: its reference-action keys are those of
+        step ``k`` itself (the returned observation is step ``k``'s). Otherwise
+        it is the info of step ``k`` just scored, whose reference-action keys
+        (``K_ref``, ``x_hat_ref_next``) are those of step ``k + 1`` (of step
+        ``T - 1`` after the last step, whose observation is returned again).
+        """
+        state, ref, mask, outlier, dist, K_next, ref_next = self._s_info
         if copy:
+            F = self._info_f[0, k]
+            n = self.n
             return {
                 "k": k,
                 "state": state[k].copy(),
@@ -316,7 +346,8 @@ class _CoreBase:
                 "mask": mask[k].copy(),
                 "outlier": outlier[k].copy(),
                 "disturbance": dist[k].copy(),
-                "K_ref": K[k].copy(),
+                "K_ref": F[self._o_K :].reshape(n, self.p).copy(),
+                "x_hat_ref_next": F[n : 2 * n].copy(),
             }
         return {
             "k": k,
@@ -326,7 +357,8 @@ class _CoreBase:
             "mask": mask[k],
             "outlier": outlier[k],
             "disturbance": dist[k],
-            "K_ref": K[k],
+            "K_ref": K_next[k],
+            "x_hat_ref_next": ref_next[k],
         }
 
     def reset1(self, rng: np.random.Generator) -> None:
@@ -474,7 +506,7 @@ class EstimateCore(_CoreBase):
         x_hat = np.minimum(np.maximum(actions, -1.0), 1.0) * self.action_unit
         if self.residual:
             x_hat = x_hat + F[:, n : 2 * n]
-        info = self._info_at(flat, k, F)
+        info = self._info_at(flat, k, F, self._flat_next(flat, k))
         err = info["state"] - x_hat
         error_sq = np.einsum("ij,ij->i", err, err)
         info["x_hat"] = x_hat
@@ -731,7 +763,7 @@ class GainCore(_CoreBase):
         else:
             diverged, x_post, error_sq = self._divergence(err, x_post, state)
             any_diverged = bool(diverged.any())
-        info = self._info_at(flat, k, F)
+        info = self._info_at(flat, k, F, self._flat_next(flat, k))
         info["x_hat"] = x_post
         info["error_sq"] = error_sq
         info["K"] = K

@@ -75,10 +75,18 @@ class EstimateEnv(SingleEnvBase):
     - ``residual``: the action is a correction around the reference estimate.
     - ``action_scale``: half-width of the action box in state-scale units.
 
-    ``info`` (physical units): ``k``, ``state`` (x[k]), ``x_hat`` (the decoded
-    action), ``x_hat_ref``, ``mse_ref``, ``mask``, ``outlier`` (which samples are
-    outliers), ``disturbance`` (``[w[k], v[k]]``), ``K_ref`` (the Kalman gain)
-    and ``error_sq``. At reset the same keys describe step 0 (without ``x_hat``).
+    ``info`` (physical units) of step ``k``: ``k``, ``state`` (x[k]), ``x_hat``
+    (the decoded action), ``x_hat_ref`` (the reference estimate of step ``k``),
+    ``mse_ref``, ``mask``, ``outlier`` (which samples are outliers),
+    ``disturbance`` (``[w[k], v[k]]``) and ``error_sq``; then the
+    reference-action keys, which belong to the step of the returned
+    observation (the next action): ``K_ref`` (the reference Kalman gain,
+    filter form, of step ``k + 1``) and ``x_hat_ref_next`` (the reference
+    estimate of step ``k + 1``: ``estimate_to_action(info["x_hat_ref_next"])``
+    is the reference estimator's action). After the last step (truncation),
+    whose returned observation repeats that of step ``T - 1``, they are those
+    of step ``T - 1``. At reset every key describes step 0 (without
+    ``x_hat``, ``error_sq``).
 
     ## Version History
 

@@ -25,8 +25,11 @@ class GainEnv(SingleEnvBase):
 
     ``S_k`` zeroes the columns of unsampled sensors. The constant policy
     ``K_k = K_kf`` reproduces the steady-state Kalman filter and the policy
-    ``K_k = info["K_ref"]`` the time-varying one, exactly; a clever
-    time-varying policy can reject outliers (it sees the innovation first).
+    ``gain_to_action(info["K_ref"])`` the time-varying one, exactly (to the
+    float32 rounding of the action): ``info["K_ref"]``, after ``reset()`` and
+    after ``step()``, is the reference gain of the step the returned
+    observation belongs to. A clever time-varying policy can reject outliers
+    (it sees the innovation first).
 
     ## Action Space
 
@@ -69,7 +72,11 @@ class GainEnv(SingleEnvBase):
     ``action_scale``) plus ``gain_scale=2.0`` (half-width of the action box in
     normalised gain units), ``divergence_threshold=1e6`` and
     ``divergence_penalty=100.0``. ``info`` has the keys of the estimate env;
-    ``x_hat`` is the observer's ``x_hat[k|k]`` and ``K`` the applied gain.
+    ``x_hat`` is the observer's ``x_hat[k|k]``, ``K`` the applied gain
+    ``K_k`` and ``diverged`` the divergence flag. As there, the info of step
+    ``k`` describes step ``k`` (``state``, ``x_hat_ref``, ``mse_ref``, ...)
+    except the reference-action keys: ``K_ref`` is ``K_ref[k + 1]``, the gain
+    for the next action (``K_ref[k]`` is the previous info's ``K_ref``).
 
     ## Version History
 

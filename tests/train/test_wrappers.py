@@ -113,12 +113,15 @@ def test_sensor_gate_scales_the_kalman_gain_columns(residual):
     n, p = core.n, core.p
     assert env.action_space.shape == (p + (n * p if residual else 0),)
     env.reset()
-    # Zero action: exactly the time-varying Kalman filter.
+    # Zero action: exactly the time-varying Kalman filter. info["K_ref"] is the
+    # reference gain of the next step (the one the returned observation belongs to).
+    K_ref = native.batch_info["K_ref"]
     for _ in range(3):
         env.step(np.zeros((3, env.action_space.shape[0]), dtype=np.float32))
         info = native.batch_info
-        np.testing.assert_allclose(info["K"], info["K_ref"], rtol=1e-6, atol=1e-12)
+        np.testing.assert_allclose(info["K"], K_ref, rtol=1e-6, atol=1e-12)
         np.testing.assert_allclose(info["x_hat"], info["x_hat_ref"], rtol=1e-9, atol=1e-12)
+        K_ref = info["K_ref"]
     # Gate -1 on sensor 0 ignores it (to the float32 rounding of the env's action, whatever the
     # residual part), +1 doubles sensor 1.
     a = np.zeros((3, env.action_space.shape[0]), dtype=np.float32)
@@ -127,8 +130,8 @@ def test_sensor_gate_scales_the_kalman_gain_columns(residual):
         a[:, p:] = 0.01
     env.step(a)
     info = native.batch_info
-    assert np.all(np.abs(info["K"][:, :, 0]) <= 1e-6 * np.abs(info["K_ref"][:, :, 0]).max())
-    expected = info["K_ref"][:, :, 1] + (core.gain_unit[:, 1] * 0.01 if residual else 0.0)
+    assert np.all(np.abs(info["K"][:, :, 0]) <= 1e-6 * np.abs(K_ref[:, :, 0]).max())
+    expected = K_ref[:, :, 1] + (core.gain_unit[:, 1] * 0.01 if residual else 0.0)
     np.testing.assert_allclose(info["K"][:, :, 1], 2.0 * expected, rtol=1e-5)
     with pytest.raises(CLIError, match="residual=True"):
         make_policy_io(
