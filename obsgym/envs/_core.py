@@ -552,7 +552,7 @@ class GainCore(_CoreBase):
         *,
         gain_scale: float = 2.0,
         divergence_threshold: float = 1e6,
-        divergence_penalty: float = 100.0,
+        divergence_penalty: float | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(scenario, num_envs, **kwargs)
@@ -564,7 +564,17 @@ class GainCore(_CoreBase):
         }
         self.gain_scale = check_positive("gain_scale", gain_scale)
         self.divergence_threshold = check_positive("divergence_threshold", divergence_threshold)
-        self.divergence_penalty = check_positive("divergence_penalty", divergence_penalty)
+        #: The largest per-step cost of a step that does not diverge:
+        #: ``||e||^2 <= divergence_threshold * max(x_scale)^2`` over ``mse_ref >= mse_floor``.
+        self.max_step_cost = (
+            self.divergence_threshold * float(np.max(self.x_scale)) ** 2 / self.problem.mse_floor
+        )
+        if divergence_penalty is None:
+            self.divergence_penalty = check_positive(
+                "divergence_penalty (derived: 2 * max_step_cost)", 2.0 * self.max_step_cost
+            )
+        else:
+            self.divergence_penalty = check_positive("divergence_penalty", divergence_penalty)
         #: K = gain_unit * action (elementwise), shape (n, p).
         self.gain_unit = self.gain_scale * np.outer(self.x_scale, 1.0 / self.y_scale)
         n, p, m = self.n, self.p, self.m

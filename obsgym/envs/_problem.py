@@ -186,6 +186,23 @@ class EstimationProblem:
             u=np.where(u_var > 1e-12, np.sqrt(np.maximum(u_var, 1e-12)), 1.0),
         )
 
+    @property
+    def mse_floor(self) -> float:
+        """A lower bound of ``mse_ref[k]`` over every step of every episode.
+
+        ``min_k trace P[k|k]`` of the Kalman filter that samples every channel
+        at every step, from the same prior: adding measurements never increases
+        the posterior covariance and the Riccati map is monotone, so this
+        sequence is below (in the PSD order) that of any mask sequence
+        (schedules, dropout).
+        """
+        floor = getattr(self, "_mse_floor", None)
+        if floor is None:
+            everything = np.ones((self.horizon, self.p), dtype=bool)
+            _, _, P_post = self.kalman.covariance_sequence(everything)
+            floor = self._mse_floor = float(np.trace(P_post, axis1=-2, axis2=-1).min())
+        return floor
+
     # ------------------------------------------------------------- references
     def _make_reference(self) -> Any:
         if self.scenario.reference == "kalman":

@@ -58,6 +58,17 @@ class GainEnv(SingleEnvBase):
     divergence_threshold``) the episode terminates with the bounded reward
     ``-divergence_penalty * (horizon - k)``.
 
+    The default penalty makes diverging cost more than any continuation that
+    does not diverge: a step that does not diverge has ``||x - x_hat||^2 <=
+    divergence_threshold * max(x_scale)^2`` and ``mse_ref[k] >= mse_floor``
+    (``min_k trace P[k|k]`` of the Kalman filter sampling every channel, a
+    lower bound over all mask sequences), so it costs at most
+    ``max_step_cost = divergence_threshold * max(x_scale)^2 / mse_floor``;
+    the default ``divergence_penalty = 2 * max_step_cost`` per remaining step
+    exceeds what the remaining ``horizon - k`` steps can cost. Both are
+    attributes of ``env.unwrapped.core``. A smaller explicit penalty can make
+    diverging pay.
+
     ## Starting State
 
     As the estimate env; the observer starts from ``x_hat[0|-1] = x0_mean``.
@@ -71,7 +82,7 @@ class GainEnv(SingleEnvBase):
     Those of :class:`~obsgym.envs.estimate.EstimateEnv` (without
     ``action_scale``) plus ``gain_scale=2.0`` (half-width of the action box in
     normalised gain units), ``divergence_threshold=1e6`` and
-    ``divergence_penalty=100.0``. ``info`` has the keys of the estimate env;
+    ``divergence_penalty=None`` (derived, see Rewards). ``info`` has the keys of the estimate env;
     ``x_hat`` is the observer's ``x_hat[k|k]``, ``K`` the applied gain
     ``K_k`` and ``diverged`` the divergence flag. As there, the info of step
     ``k`` describes step ``k`` (``state``, ``x_hat_ref``, ``mse_ref``, ...)
@@ -106,7 +117,7 @@ class GainEnv(SingleEnvBase):
         residual: bool = False,
         gain_scale: float = 2.0,
         divergence_threshold: float = 1e6,
-        divergence_penalty: float = 100.0,
+        divergence_penalty: float | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(
