@@ -642,10 +642,8 @@ class KalmanFilter:
         P_prior, P_post : ndarray, shape (T, n, n)
             ``P[k|k-1]`` and ``P[k|k]``.
         """
-        mask_arr = np.asarray(masks)
-        if mask_arr.ndim != 2 or mask_arr.shape[1] != self.p:
-            raise DimensionError(f"masks must have shape (T, {self.p}); got shape {mask_arr.shape}")
-        return self._covariance_sequence(np.ascontiguousarray(mask_arr, dtype=bool))
+        mask_arr = as_mask("masks", masks, (None, self.p))
+        return self._covariance_sequence(np.ascontiguousarray(mask_arr))
 
     def _covariance_sequence(self, masks: BoolArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Gains (T, n, p), ``P[k|k-1]`` and ``P[k|k]`` (T, n, n) for one mask sequence (cached)."""

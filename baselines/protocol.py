@@ -23,7 +23,7 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_finite_array
+from baselines._validation import as_finite_array, as_mask
 from baselines.errors import DimensionError
 
 __all__ = ["Estimator", "as_episode_batch"]
@@ -92,12 +92,13 @@ def as_episode_batch(
     if masks is None:
         mask_arr = np.ones((N, T, p), dtype=bool)
     else:
-        mask_arr = np.asarray(masks)
+        # The same validator as a runner's step(): booleans or 0/1 numbers only.
+        mask_arr = as_mask("masks", masks)
         if mask_arr.shape not in ((T, p), (N, T, p)):
             raise DimensionError(
                 f"masks must have shape {(T, p)} or {(N, T, p)}; got shape {mask_arr.shape}"
             )
-        mask_arr = np.broadcast_to(mask_arr.astype(bool), (N, T, p))
+        mask_arr = np.broadcast_to(mask_arr, (N, T, p))
     if us is None:
         u_arr = np.zeros((N, T, m))
     else:
