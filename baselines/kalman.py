@@ -45,7 +45,7 @@ from baselines._validation import (
     as_square,
     as_vector,
 )
-from baselines.errors import DimensionError, InfeasibleDesignError, NotDetectableError
+from baselines.errors import InfeasibleDesignError, NotDetectableError
 from baselines.luenberger import GainObserver
 from baselines.observability import (
     UNIT_CIRCLE_TOL,

@@ -1,4 +1,4 @@
-"""One mask validator: every runner's ``filter()`` and ``step()`` accept and reject the same masks."""
+"""One mask validator: every runner's ``filter()`` and ``step()`` take and refuse the same masks."""
 
 from __future__ import annotations
 
