@@ -33,9 +33,16 @@ from numpy.typing import NDArray
 
 from baselines._validation import as_generator, as_positive_int, as_probability
 
-__all__ = ["SensingSchedule"]
+__all__ = ["MAX_FRAME_PERIOD", "SensingSchedule"]
 
 BoolArray = NDArray[np.bool_]
+
+#: Largest frame period ``M = lcm(periods)`` a schedule may have. The gain and
+#: estimate envs put an ``M``-long one-hot of the phase in every observation
+#: and the periodic baselines design ``M`` phases (the periodic Riccati
+#: recursion, the cyclic LMI of size ``M n``), so coprime periods such as
+#: ``(997, 991)`` would silently build million-phase frames.
+MAX_FRAME_PERIOD = 1024
 
 
 def _int_tuple(name: str, value: Any, expectation: str) -> tuple[int, ...]:
@@ -76,8 +83,9 @@ class SensingSchedule:
     Raises
     ------
     ValueError
-        For a period < 1, an offset outside ``[0, period)``, a dropout outside
-        [0, 1) or inconsistent lengths.
+        For a period < 1, a frame period ``lcm(periods)`` above
+        :data:`MAX_FRAME_PERIOD`, an offset outside ``[0, period)``, a dropout
+        outside [0, 1) or inconsistent lengths.
     """
 
     periods: tuple[int, ...]
@@ -89,6 +97,12 @@ class SensingSchedule:
         periods = _int_tuple("periods", self.periods, "a non-empty tuple of integers >= 1")
         if len(periods) == 0 or min(periods) < 1:
             raise ValueError(f"periods must be a non-empty tuple of integers >= 1; got {periods!r}")
+        frame = math.lcm(*periods)
+        if frame > MAX_FRAME_PERIOD:
+            raise ValueError(
+                f"periods must have a frame period lcm{periods} <= {MAX_FRAME_PERIOD}; "
+                f"got lcm = {frame}"
+            )
         p = len(periods)
         if self.offsets is None:
             offsets = (0,) * p

@@ -59,9 +59,13 @@ def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
     DimensionError
         If the action does not have shape ``shape``.
     ValueError
-        If the action contains NaN or infinity.
+        If the action is not real (complex, strings, objects) or contains NaN
+        or infinity.
     """
-    a = np.asarray(action, dtype=np.float64)
+    raw = np.asarray(action)
+    if raw.dtype.kind not in "biuf":
+        raise ValueError(f"action must hold real numbers; got dtype {raw.dtype}")
+    a = raw.astype(np.float64, copy=False)
     if a.shape != shape:
         raise DimensionError(f"action must have shape {shape}; got shape {a.shape}")
     if not np.isfinite(a).all():
@@ -563,6 +567,12 @@ class GainCore(_CoreBase):
             **kwargs,
         }
         self.gain_scale = check_positive("gain_scale", gain_scale)
+        limit = self.problem.gain_scale_max
+        if self.gain_scale > limit:
+            raise ValueError(
+                f"gain_scale must be at most {limit:.3g} (beyond it the float32 action of the "
+                f"reference Kalman gain underflows); got {self.gain_scale!r}"
+            )
         self.divergence_threshold = check_positive("divergence_threshold", divergence_threshold)
         #: The largest per-step cost of a step that does not diverge:
         #: ``||e||^2 <= divergence_threshold * max(x_scale)^2`` over ``mse_ref >= mse_floor``.

@@ -196,12 +196,36 @@ class EstimationProblem:
         sequence is below (in the PSD order) that of any mask sequence
         (schedules, dropout).
         """
-        floor = getattr(self, "_mse_floor", None)
-        if floor is None:
+        _, P_post = self._every_channel()
+        return float(np.trace(P_post, axis1=-2, axis2=-1).min())
+
+    @property
+    def gain_scale_max(self) -> float:
+        """The largest ``gain_scale`` whose float32 actions keep the reference gain.
+
+        The reference gain's action is ``K_ref / gain_unit`` with ``gain_unit =
+        gain_scale * x_scale / y_scale``; it stays a normal float32 number (full
+        precision, not flushed to 0) while ``gain_scale * tiny <= |K_ref| *
+        y_scale / x_scale`` for its smallest nonzero entry (``tiny`` = the
+        smallest normal float32). Entries below ``1e-12`` times the largest are
+        taken as zero. Measured on the gains of the filter that samples every
+        channel (:attr:`mse_floor`).
+        """
+        K, _ = self._every_channel()
+        K_n = np.abs(K) * self.scales.y / self.scales.x[:, None]
+        nonzero = K_n[K_n > 1e-12 * K_n.max()] if K_n.max() > 0 else K_n.ravel()[:0]
+        if nonzero.size == 0:
+            return float("inf")
+        return float(nonzero.min()) / float(np.finfo(np.float32).tiny)
+
+    def _every_channel(self) -> tuple[FloatArray, FloatArray]:
+        """Gains (T, n, p) and ``P[k|k]`` of the filter that samples every channel (cached)."""
+        hit = getattr(self, "_every", None)
+        if hit is None:
             everything = np.ones((self.horizon, self.p), dtype=bool)
-            _, _, P_post = self.kalman.covariance_sequence(everything)
-            floor = self._mse_floor = float(np.trace(P_post, axis1=-2, axis2=-1).min())
-        return floor
+            K, _, P_post = self.kalman.covariance_sequence(everything)
+            hit = self._every = (K, P_post)
+        return hit
 
     # ------------------------------------------------------------- references
     def _make_reference(self) -> Any:
