@@ -7,24 +7,58 @@ step is a handful of numpy operations on ``(num_envs, ...)`` arrays. Sub-env
 Gymnasium's ``SyncVectorEnv`` (``seed + i``), so for the same seed both produce
 the same trajectories.
 
-Autoreset follows ``metadata["autoreset_mode"]``: ``NEXT_STEP`` (Gymnasium's
-default) or ``SAME_STEP`` (what Stable-Baselines3 expects; the final observation
-and info then go to ``info["final_obs"]`` / ``info["final_info"]`` with the
-masks ``info["_final_obs"]`` / ``info["_final_info"]``), chosen with the
-``autoreset_mode`` argument.
+What a step, a reset and ``info`` return is what ``SyncVectorEnv`` over
+``gym.make`` of the same id returns, in each of Gymnasium's autoreset modes
+(``metadata["autoreset_mode"]``, chosen with the ``autoreset_mode`` argument):
 
-``info`` is batched like Gymnasium's ``SyncVectorEnv`` builds it: one array per
-key and a ``_key`` mask saying which sub-envs have it. With ``NEXT_STEP`` a
-sub-env that resets reports its reset info (the step-only keys ``x_hat``,
-``error_sq``, ... are zero there and masked out), exactly as the sync env does.
-With ``SAME_STEP`` the top-level ``info`` keeps the step just taken for every
-sub-env (the sync env puts the reset info of the new episode there) and
-``final_obs`` is one ``(num_envs, obs_dim)`` array (rows valid where
-``_final_obs``) instead of an object array.
+- ``NEXT_STEP`` (default): a sub-env that ended resets on the next ``step``
+  (its action is ignored, reward 0) and reports its reset info there.
+- ``SAME_STEP`` (what Stable-Baselines3 expects): a sub-env that ends resets at
+  once; the observation and top-level ``info`` of that row are the new
+  episode's, the finished episode's last observation is in
+  ``info["final_obs"]`` (an object array, ``None`` on rows that did not end)
+  and its last info in ``info["final_info"]`` (a batched info of its own),
+  with the masks ``info["_final_obs"]`` and ``info["_final_info"]``.
+- ``DISABLED``: nothing resets by itself; reset the ended sub-envs with
+  ``reset(options={"reset_mask": mask})`` before the next ``step`` (stepping
+  an ended sub-env raises ``RuntimeError``).
+
+``reset(options={"reset_mask": mask})`` (a bool array, shape ``(num_envs,)``)
+resets only the rows of ``mask`` in every mode; its info has only those rows.
+
+``info`` is batched as ``SyncVectorEnv`` builds it: one array per key and a
+``_key`` mask saying which sub-envs have it; keys only a step has (``x_hat``,
+``error_sq``, ...) are zero and masked out on rows that report a reset, and
+absent when every row does. Rows without a key are zero. Every returned array
+is new: nothing is shared between calls, keys or masks, and all are writable.
+
+``max_episode_steps=N`` (what ``gym.make_vec`` passes, from the spec or the
+caller) caps the episode length as ``TimeLimit`` does in ``sync`` mode: the
+horizon becomes ``min(horizon, N)``. A shorter horizon draws shorter episodes,
+whose data differ from the first ``N`` steps of a longer episode of the same
+seed (the draws of an episode are laid out for its length).
+
+Per-sub-env attributes and methods, as ``SyncVectorEnv.get_attr`` /
+``call`` give them: ``get_attr(name)`` and ``call(name, ...)`` return one
+value per sub-env for the attributes every sub-env shares (``n``, ``m``,
+``p``, ``horizon``, ``scenario``, ``problem``, ``render_mode``, the single
+spaces), the per-row ``np_random`` / ``np_random_seed``, ``baselines()`` and
+the action encoders (``gain_to_action`` / ``estimate_to_action`` at each row's
+current step); ``set_attr`` stores other attributes per sub-env.
+
+Version History
+
+- v0 (issue 13): ``SAME_STEP`` follows ``SyncVectorEnv`` (top-level info of an
+  ended row is its reset info, ``final_obs`` an object array, separate
+  ``_final_obs`` / ``_final_info`` masks); ``DISABLED`` and ``reset_mask``
+  supported; ``max_episode_steps`` accepted; fresh info masks per call;
+  ``np_random_seed`` gives the seed of each sub-env. Before, ``SAME_STEP`` kept
+  the step's info on ended rows and returned ``final_obs`` as one float array.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
@@ -34,15 +68,48 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
+from baselines._validation import as_positive_int
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
 
+StepReturn = tuple[
+    NDArray[np.float32],
+    NDArray[np.float64],
+    NDArray[np.bool_],
+    NDArray[np.bool_],
+    dict[str, Any],
+]
+
+#: Attributes every sub-env shares (one value, returned once per sub-env).
+SHARED_ATTRS = ("n", "m", "p", "horizon", "scenario", "problem", "render_mode")
+
+
+def _autoreset_mode(value: Any) -> AutoresetMode:
+    try:
+        return AutoresetMode(value)
+    except ValueError:
+        modes = [mode.value for mode in AutoresetMode]
+        raise ValueError(f"autoreset_mode must be one of {modes}; got {value!r}") from None
+
+
+def _episode_cap(max_episode_steps: Any) -> int | None:
+    """``max_episode_steps`` as ``gym.make`` reads it: ``None`` or ``-1`` for no cap."""
+    if max_episode_steps is None or (
+        isinstance(max_episode_steps, (int, np.integer))
+        and not isinstance(max_episode_steps, bool)
+        and max_episode_steps == -1
+    ):
+        return None
+    return as_positive_int("max_episode_steps", max_episode_steps)
+
 
 class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray[Any]]):
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
+    #: The per-row action encoder of the single env (``gain_to_action`` / ``estimate_to_action``).
+    encoder_name: ClassVar[str]
 
     def __init__(
         self,
@@ -50,6 +117,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         scenario: Any = None,
         *,
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        max_episode_steps: int | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
@@ -57,19 +125,20 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             raise ValueError(
                 f"render_mode must be None for a native vector env; got {render_mode!r}"
             )
-        mode = AutoresetMode(autoreset_mode)
-        if mode == AutoresetMode.DISABLED:
-            raise ValueError(
-                f"autoreset_mode must be {AutoresetMode.NEXT_STEP.value!r} or "
-                f"{AutoresetMode.SAME_STEP.value!r}; got {mode.value!r}"
-            )
+        mode = _autoreset_mode(autoreset_mode)
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.render_mode = None
         scenario_changes = {key: kwargs.pop(key) for key in SCENARIO_KWARGS if key in kwargs}
-        self.scenario = resolve_scenario(scenario, "lti", **scenario_changes)
-        self.core = self.core_class(self.scenario, num_envs, **kwargs)
+        cap = _episode_cap(max_episode_steps)
+        sc = resolve_scenario(scenario, "lti", **scenario_changes)
+        if cap is not None and cap < sc.horizon:
+            sc = sc.replace(horizon=cap)
+        self.scenario = sc
+        self.core = self.core_class(sc, num_envs, **kwargs)
         self.num_envs = self.core.num_envs
+        self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
+        self.horizon = self.core.horizon
         self.single_observation_space = spaces.Box(
             -OBS_BOUND, OBS_BOUND, shape=(self.core.obs_dim,), dtype=np.float32
         )
@@ -78,18 +147,74 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         )
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._rngs: list[np.random.Generator] = [
-            seeding.np_random()[0] for _ in range(self.num_envs)
-        ]
+        # Sub-env i's generator and its seed (what ``np_random_seed`` reports), as
+        # ``gym.Env`` keeps them: a random seed until ``reset(seed=...)`` sets one.
+        self._rngs: list[np.random.Generator] = []
+        self._seeds: list[int] = []
+        for _ in range(self.num_envs):
+            rng, seed = seeding.np_random()
+            self._rngs.append(rng)
+            self._seeds.append(seed)
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
-        self._all = np.ones(self.num_envs, dtype=bool)
-        self._all.setflags(write=False)
         self._reset_called = False
+        self._sub_attrs: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
 
     @property
     def problem(self) -> Any:
         """The shared :class:`~obsgym.envs._problem.EstimationProblem`."""
         return self.core.problem
+
+    @property
+    def np_random_seed(self) -> tuple[int, ...]:  # type: ignore[override]
+        """The seed of each sub-env's generator (-1 where a generator was set directly)."""
+        return tuple(self._seeds)
+
+    @property  # type: ignore[misc]
+    def np_random(self) -> tuple[np.random.Generator, ...]:  # type: ignore[override]
+        """Each sub-env's generator (sub-env ``i`` draws its episodes only from ``[i]``)."""
+        return tuple(self._rngs)
+
+    def baselines(self) -> dict[str, Any]:
+        """The analytic estimators of this env's scenario (name -> runner factory).
+
+        See :func:`obsgym.reference.available_estimators`.
+        """
+        from obsgym.reference import available_estimators
+
+        return available_estimators(self.scenario)
+
+    # ------------------------------------------------------------------ reset
+    def _seed_list(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
+        N = self.num_envs
+        if seed is None:
+            return [None] * N
+        if isinstance(seed, (int, np.integer)):
+            return [int(seed) + i for i in range(N)]
+        if not isinstance(seed, Sequence):
+            raise TypeError(f"seed must be an int, None or a list of {N} seeds; got {seed!r}")
+        if len(seed) != N:
+            raise ValueError(
+                f"seed must be an int, None or a list of {N} seeds; got {len(seed)} seeds"
+            )
+        return list(seed)
+
+    def _reset_mask(self, options: dict[str, Any] | None) -> NDArray[np.bool_] | None:
+        """``options["reset_mask"]`` validated as ``SyncVectorEnv`` does (None if absent)."""
+        if options is None or "reset_mask" not in options:
+            return None
+        mask = options["reset_mask"]
+        N = self.num_envs
+        if not isinstance(mask, np.ndarray):
+            raise TypeError(
+                f"options['reset_mask'] must be a numpy array; got {type(mask).__name__}"
+            )
+        if mask.shape != (N,):
+            raise ValueError(f"options['reset_mask'] must have shape ({N},); got {mask.shape}")
+        if mask.dtype != np.bool_:
+            raise TypeError(f"options['reset_mask'] must have dtype bool; got {mask.dtype}")
+        if not mask.any():
+            raise ValueError(f"options['reset_mask'] must have at least one True value; got {mask}")
+        return mask.copy()
 
     def reset(
         self,
@@ -97,57 +222,73 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         seed: int | list[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
-        """Reset every sub-env; ``seed`` is an int (sub-env ``i`` gets ``seed + i``) or a list."""
-        if seed is not None:
-            seeds = (
-                [seed + i for i in range(self.num_envs)] if isinstance(seed, int) else list(seed)
-            )
-            if len(seeds) != self.num_envs:
-                raise ValueError(
-                    f"seed must be an int or a list of {self.num_envs} seeds; "
-                    f"got {len(seeds)} seeds"
-                )
-            for i, s in enumerate(seeds):
-                if s is not None:
-                    self._rngs[i] = seeding.np_random(s)[0]
-            self._np_random_seed = seeds[0] if isinstance(seed, int) else None
-        self.core.reset_rows(self.core.rows, self._rngs)
-        self._needs_reset[:] = False
-        self._reset_called = True
-        return self.core.observe(), self._masked(self.core.info())
+        """Reset every sub-env, or the rows of ``options["reset_mask"]`` only.
 
-    def step(
-        self, actions: Any
-    ) -> tuple[
-        NDArray[np.float32],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-        NDArray[np.bool_],
-        dict[str, Any],
-    ]:
+        ``seed`` is an int (sub-env ``i`` gets ``seed + i``), a list of one seed
+        (or None) per sub-env, or None (the generators go on).
+        """
+        seeds = self._seed_list(seed)
+        mask = self._reset_mask(options)
+        if mask is not None and not self._reset_called:
+            raise RuntimeError("reset() must reset every sub-env once before a reset_mask")
+        rows = self.core.rows if mask is None else np.flatnonzero(mask)
+        for i in rows:
+            s = seeds[i]
+            if s is not None:
+                self._rngs[i], self._seeds[i] = seeding.np_random(s)
+        if mask is None:
+            self.core.reset_rows(rows, self._rngs)
+            self._needs_reset[:] = False
+            self._reset_called = True
+            return self.core.observe(), self._masked(self.core.info())
+        self.core.reset_rows(rows, [self._rngs[i] for i in rows])
+        self._needs_reset[rows] = False
+        return self.core.observe(), self._rows_only(self.core.info_rows(rows), rows, mask)
+
+    # ------------------------------------------------------------------- step
+    def step(self, actions: Any) -> StepReturn:
         if not self._reset_called:
             raise RuntimeError("reset() must be called before step()")
         a = self._check(actions)
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._needs_reset.any():
-            return self._next_step_reset(a)
-        rewards, terminated, truncated, info = self.core.step(a)
+        mode = self.autoreset_mode
+        if self._needs_reset.any():
+            if mode == AutoresetMode.NEXT_STEP:
+                return self._next_step_reset(a)
+            if mode == AutoresetMode.DISABLED:
+                ended = np.flatnonzero(self._needs_reset).tolist()
+                raise RuntimeError(
+                    f"sub-envs {ended} have ended: with autoreset_mode DISABLED, reset them "
+                    "with reset(options={'reset_mask': mask}) before step()"
+                )
+        rewards, terminated, truncated, info = self._core_step(a)
         done = terminated | truncated
-        if not done.any() or self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-                self._needs_reset = done
+        if mode != AutoresetMode.SAME_STEP:
+            self._needs_reset = done
             return self.core.observe(), rewards, terminated, truncated, self._masked(info)
-        # SAME_STEP: the last step of the ended rows also goes to final_obs /
-        # final_info, and they start over at once (``info`` keeps describing the
-        # step just taken, for every row).
+        if not done.any():
+            return self.core.observe(), rewards, terminated, truncated, self._masked(info)
+        # SAME_STEP: the ended rows' last observation and info go to final_obs /
+        # final_info; they start over at once and report their reset info.
         rows = np.flatnonzero(done)
-        final_info = self._masked(dict(info), done)
-        info = self._masked(info)
-        info["final_obs"] = self.core.observe()
-        info["_final_obs"] = done
-        info["final_info"] = final_info
-        info["_final_info"] = done
+        last_obs = self.core.observe()
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in rows:
+            final_obs[i] = last_obs[i]
+        final_info = self._rows_only({key: val[rows] for key, val in info.items()}, rows, done)
         self.core.reset_rows(rows, [self._rngs[i] for i in rows])
+        info = self._with_reset_info(info, rows)
+        info["final_obs"], info["_final_obs"] = final_obs, done.copy()
+        info["final_info"], info["_final_info"] = final_info, done.copy()
         return self.core.observe(), rewards, terminated, truncated, info
+
+    def _core_step(
+        self, a: NDArray[np.floating[Any]]
+    ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
+        """The core's step, with ``terminated`` not shared with ``info["diverged"]``."""
+        rewards, terminated, truncated, info = self.core.step(a)
+        if info.get("diverged") is terminated:
+            terminated = terminated.copy()
+        return rewards, terminated, truncated, info
 
     def _check(self, actions: Any) -> NDArray[np.floating[Any]]:
         """:func:`check_action` without a copy for finite float32/float64 arrays."""
@@ -161,46 +302,57 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             return actions
         return check_action(actions, shape)
 
+    # ------------------------------------------------------------------- info
     def _masked(
         self, info: dict[str, Any], mask: NDArray[np.bool_] | None = None
     ) -> dict[str, Any]:
-        """Add Gymnasium's ``_key`` masks (which sub-envs have ``key``) to a batched info."""
-        if mask is None:
-            mask = self._all
-        for key in list(info):
-            info["_" + key] = mask
+        """Add Gymnasium's ``_key`` masks (which sub-envs have ``key``) to a batched info.
+
+        ``mask`` (default: every row) is the same for every key; each key gets
+        its own writable array (rows of one fresh block).
+        """
+        keys = list(info)
+        masks = np.empty((len(keys), self.num_envs), dtype=bool)
+        masks[...] = True if mask is None else mask
+        for key, row in zip(keys, masks, strict=True):
+            info["_" + key] = row
         return info
 
-    def _with_reset_info(self, info: dict[str, Any], rows: NDArray[np.int64]) -> dict[str, Any]:
-        """``info`` with ``rows`` replaced by their reset info, as Gymnasium's sync env does.
+    def _rows_only(
+        self, info: dict[str, Any], rows: NDArray[np.int64], mask: NDArray[np.bool_]
+    ) -> dict[str, Any]:
+        """A batched info with ``info`` (one entry per row of ``rows``) on ``rows``, 0 elsewhere."""
+        out: dict[str, Any] = {}
+        for key, val in info.items():
+            full = np.zeros((self.num_envs, *val.shape[1:]), dtype=val.dtype)
+            full[rows] = val
+            out[key] = full
+        return self._masked(out, mask)
 
-        Keys that only a step has (``x_hat``, ``error_sq``, ...) are zero on
-        ``rows`` and their ``_key`` mask is False there. Arrays are new, so the
-        caller's ``info`` (the final info) is left as it was.
+    def _with_reset_info(self, info: dict[str, Any], rows: NDArray[np.int64]) -> dict[str, Any]:
+        """``info`` (changed in place) with ``rows`` replaced by their reset info.
+
+        As ``SyncVectorEnv`` builds it: keys that only a step has (``x_hat``,
+        ``error_sq``, ...) are zero on ``rows`` and masked out there, and
+        absent when ``rows`` is every row.
         """
         reset = self.core.info_rows(rows)
-        stepped = np.ones(self.num_envs, dtype=bool)
+        N = self.num_envs
+        if len(rows) == N:
+            return self._masked(reset)
+        stepped = np.ones(N, dtype=bool)
         stepped[rows] = False
         out: dict[str, Any] = {}
         for key, val in info.items():
-            new = val.copy()
-            if key in reset:
-                new[rows] = reset[key]
-                out[key], out["_" + key] = new, self._all
-            else:
-                new[rows] = 0
-                out[key], out["_" + key] = new, stepped
+            val[rows] = reset[key] if key in reset else 0
+            out[key] = val
+        masks = np.empty((len(info), N), dtype=bool)
+        for key, row in zip(info, masks, strict=True):
+            row[...] = True if key in reset else stepped
+            out["_" + key] = row
         return out
 
-    def _next_step_reset(
-        self, a: NDArray[np.floating[Any]]
-    ) -> tuple[
-        NDArray[np.float32],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-        NDArray[np.bool_],
-        dict[str, Any],
-    ]:
+    def _next_step_reset(self, a: NDArray[np.floating[Any]]) -> StepReturn:
         """NEXT_STEP: rows that ended last step reset (action ignored), the others step."""
         reset_rows = np.flatnonzero(self._needs_reset)
         N = self.num_envs
@@ -212,7 +364,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         # Mixed: step everyone (rows that ended step on valid indices of their old
         # episode, and the result is discarded), then reset the rows that ended.
         self.core.k[reset_rows] = 0
-        rewards, terminated, truncated, info = self.core.step(a)
+        rewards, terminated, truncated, info = self._core_step(a)
         self.core.reset_rows(reset_rows, [self._rngs[i] for i in reset_rows])
         info = self._with_reset_info(info, reset_rows)
         rewards[reset_rows] = 0.0
@@ -221,14 +373,133 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self._needs_reset = terminated | truncated
         return self.core.observe(), rewards, terminated, truncated, info
 
+    # ------------------------------------------------- per-sub-env attributes
+    def _encode(self, values: Any) -> NDArray[np.float32]:
+        """Actions (N, act_dim) that apply ``values`` (one for all rows, or one per row)."""
+        raise NotImplementedError
+
+    def _sub_attr(self, i: int, name: str) -> Any:
+        """Attribute ``name`` of sub-env ``i``, as its single env has it."""
+        if name in self._sub_attrs[i]:
+            return self._sub_attrs[i][name]
+        if name in SHARED_ATTRS:
+            return getattr(self, name)
+        if name == "observation_space":
+            return self.single_observation_space
+        if name == "action_space":
+            return self.single_action_space
+        if name == "np_random":
+            return self._rngs[i]
+        if name == "np_random_seed":
+            return self._seeds[i]
+        if name == "baselines":
+            return self.baselines
+        if name == self.encoder_name:
+            return lambda values: self._encode(values)[i]
+        known = sorted(
+            {*SHARED_ATTRS, "observation_space", "action_space", "np_random", "np_random_seed"}
+            | {"baselines", self.encoder_name, *self._sub_attrs[i]}
+        )
+        raise AttributeError(
+            f"the sub-envs of {type(self).__name__} have no attribute {name!r}; they have {known}"
+        )
+
+    def get_attr(self, name: str, *, rows: Iterable[int] | None = None) -> tuple[Any, ...]:
+        """Attribute ``name`` of every sub-env (or of ``rows``), as ``SyncVectorEnv.get_attr``.
+
+        A method is returned as a callable per sub-env, not called.
+        """
+        targets = range(self.num_envs) if rows is None else rows
+        return tuple(self._sub_attr(int(i), name) for i in targets)
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """Call method ``name`` of every sub-env (or read the attribute), as ``SyncVectorEnv``."""
+        return tuple(self.call_rows(name, range(self.num_envs), *args, **kwargs))
+
+    def call_rows(self, name: str, rows: Iterable[int], *args: Any, **kwargs: Any) -> list[Any]:
+        """:meth:`call` for the sub-envs ``rows`` only (the encoder runs once, batched)."""
+        targets = [int(i) for i in rows]
+        if name == self.encoder_name:
+            actions = self._encode(*args, **kwargs)
+            return [actions[i] for i in targets]
+        out = []
+        for i in targets:
+            attr = self._sub_attr(i, name)
+            out.append(attr(*args, **kwargs) if callable(attr) else attr)
+        return out
+
+    def set_attr(self, name: str, values: Any, *, rows: Sequence[int] | None = None) -> None:
+        """Set attribute ``name`` of the sub-envs (``rows``, default all), as ``SyncVectorEnv``.
+
+        ``values`` is a list or tuple with one value per sub-env set, or one
+        value for all. ``np_random`` replaces sub-env generators (their seed
+        becomes -1, as ``gym.Env`` does); other new names are stored per
+        sub-env and read back by :meth:`get_attr`. What the batched core
+        shares (``horizon``, ``scenario``, the spaces, ...) cannot be set per
+        sub-env: build the env with the value instead.
+
+        Raises
+        ------
+        AttributeError
+            For a shared attribute, ``np_random_seed`` or a method.
+        ValueError
+            If ``values`` is a list or tuple of the wrong length.
+        """
+        targets = list(range(self.num_envs)) if rows is None else [int(i) for i in rows]
+        if not isinstance(values, (list, tuple)):
+            values = [values] * len(targets)
+        if len(values) != len(targets):
+            raise ValueError(
+                f"values must be one value or a list of {len(targets)} values (one per "
+                f"sub-env); got {len(values)} values"
+            )
+        fixed = {*SHARED_ATTRS, "observation_space", "action_space", "np_random_seed"}
+        if name in fixed | {"baselines", self.encoder_name}:
+            raise AttributeError(
+                f"cannot set {name!r} per sub-env of {type(self).__name__}: the batched "
+                "core shares it (build the env with the value instead)"
+            )
+        for i, value in zip(targets, values, strict=True):
+            if name == "np_random":
+                if not isinstance(value, np.random.Generator):
+                    raise TypeError(f"np_random must be a numpy Generator; got {value!r}")
+                self._rngs[i], self._seeds[i] = value, -1
+            else:
+                self._sub_attrs[i][name] = value
+
 
 class EstimateVectorEnv(_VectorEnvBase):
     """Native vectorised :class:`~obsgym.envs.estimate.EstimateEnv` (its kwargs + ``num_envs``)."""
 
     core_class = EstimateCore
+    encoder_name = "estimate_to_action"
+
+    def estimate_to_action(self, x_hat: Any) -> NDArray[np.float32]:
+        """Actions (num_envs, n) that make each sub-env score ``x_hat`` at its current step.
+
+        ``x_hat`` is one estimate (n,) for every sub-env or one per sub-env (num_envs, n).
+        """
+        return self._encode(x_hat)
+
+    def _encode(self, values: Any) -> NDArray[np.float32]:
+        x = np.broadcast_to(np.asarray(values, dtype=np.float64), (self.num_envs, self.n))
+        return self.core.encode(x)
 
 
 class GainVectorEnv(_VectorEnvBase):
     """Native vectorised :class:`~obsgym.envs.gain.GainEnv` (same kwargs, plus ``num_envs``)."""
 
     core_class = GainCore
+    encoder_name = "gain_to_action"
+
+    def gain_to_action(self, K: Any) -> NDArray[np.float32]:
+        """Actions (num_envs, n * p) that apply the filter-form gain ``K`` at each current step.
+
+        ``K`` is one gain (n, p) for every sub-env or one per sub-env
+        (num_envs, n, p), such as ``info["K_ref"]``.
+        """
+        return self._encode(K)
+
+    def _encode(self, values: Any) -> NDArray[np.float32]:
+        shape = (self.num_envs, self.n, self.p)
+        return self.core.encode(np.broadcast_to(np.asarray(values, dtype=np.float64), shape))

@@ -87,7 +87,7 @@ class _SingleEnvs:
         """(obs, reward, terminated, truncated, info, final) of sub-env ``i``.
 
         ``final`` is (last obs, last info) when SAME_STEP reset the sub-env, and
-        ``info`` is then the step's info (what the native env reports).
+        ``info`` is then the new episode's reset info (Gymnasium's contract).
         """
         env = self.envs[i]
         if self.mode == AutoresetMode.NEXT_STEP and self.ended[i]:
@@ -101,7 +101,7 @@ class _SingleEnvs:
             return obs, reward, terminated, truncated, info, None
         if done:
             final = (obs, info)
-            obs, _ = env.reset()
+            obs, info = env.reset()
             return obs, reward, terminated, truncated, info, final
         return obs, reward, terminated, truncated, info, None
 
@@ -134,7 +134,7 @@ def test_native_sub_env_i_is_the_single_env_seeded_seed_plus_i(env_id: str, mode
             for key, val in inf.items():
                 _close(info[key][i], val, f"{where}: info[{key!r}]")
                 assert info["_" + key][i], f"{where}: _{key}"
-            for key in set(info) - set(inf):  # step-only keys after a NEXT_STEP reset
+            for key in set(info) - set(inf):  # step-only keys on a row that reset
                 if not key.startswith(("_", "final")):
                     assert not info["_" + key][i], f"{where}: {key} must be masked out"
             if final is not None:
@@ -150,9 +150,40 @@ def test_native_sub_env_i_is_the_single_env_seeded_seed_plus_i(env_id: str, mode
     venv.close()
 
 
-@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+def _same_info(actual: dict, expected: dict, where: str) -> None:
+    """Batched infos equal key by key: the same keys and masks, dtypes, shapes and values.
+
+    ``final_obs`` object arrays hold ``None`` on the same rows; nested infos
+    (``final_info``) are compared the same way.
+    """
+    assert set(actual) == set(expected), f"{where}: keys differ: {set(actual) ^ set(expected)}"
+    for key, exp in expected.items():
+        act, what = actual[key], f"{where}[{key!r}]"
+        if isinstance(exp, dict):
+            assert isinstance(act, dict), what
+            _same_info(act, exp, what)
+            continue
+        assert isinstance(act, np.ndarray) and act.dtype == exp.dtype, f"{what}: {act!r}"
+        if exp.dtype == object:
+            assert act.shape == exp.shape, what
+            for i, (a, e) in enumerate(zip(act, exp)):
+                assert (a is None) == (e is None), f"{what}[{i}]"
+                if e is not None:
+                    _close(a, e, f"{what}[{i}]", obs=True)
+        else:
+            _close(act, exp, what)
+
+
+ALL_MODES = (*MODES, AutoresetMode.DISABLED)
+
+
+@pytest.mark.parametrize("mode", ALL_MODES, ids=lambda m: m.value)
 @pytest.mark.parametrize("env_id", ENV_IDS)
 def test_native_equals_make_vec_sync(env_id: str, mode) -> None:
+    """Step by step against ``SyncVectorEnv`` over ``gym.make``: every array and info key.
+
+    With ``DISABLED`` both reset the ended rows with ``reset_mask`` after each step.
+    """
     venv = _native(env_id, mode)
     sync = gym.make_vec(
         env_id,
@@ -164,36 +195,31 @@ def test_native_equals_make_vec_sync(env_id: str, mode) -> None:
     obs, info = venv.reset(seed=SEED)
     obs_s, info_s = sync.reset(seed=SEED)
     _close(obs, obs_s, "reset obs", obs=True)
-    assert set(info) == set(info_s)
-    for key in info_s:
-        _close(info[key], info_s[key], f"reset info[{key!r}]")
+    _same_info(info, info_s, "reset info")
     actions = _actions(env_id, venv.single_action_space.shape[0])
+    partial = mixed = 0
     for t in range(STEPS):
         obs, rewards, terminated, truncated, info = venv.step(actions[t])
         obs_s, rewards_s, terminated_s, truncated_s, info_s = sync.step(actions[t])
-        _close(obs, obs_s, f"step {t}: obs", obs=True)
-        _close(rewards, rewards_s, f"step {t}: rewards")
-        _close(terminated, terminated_s, f"step {t}: terminated")
-        _close(truncated, truncated_s, f"step {t}: truncated")
+        where = f"step {t}"
+        _close(obs, obs_s, f"{where}: obs", obs=True)
+        _close(rewards, rewards_s, f"{where}: rewards")
+        assert rewards.dtype == rewards_s.dtype, where
+        _close(terminated, terminated_s, f"{where}: terminated")
+        _close(truncated, truncated_s, f"{where}: truncated")
+        _same_info(info, info_s, f"{where}: info")
         done = terminated | truncated
-        # SAME_STEP: the sync env reports the new episode's reset info for ended
-        # rows, the native env the step just taken (also in final_info).
-        rows = ~done if mode == AutoresetMode.SAME_STEP else np.ones(N, dtype=bool)
-        for key, val in info_s.items():
-            if key.startswith(("final", "_final")):
-                continue
-            if key.startswith("_"):
-                _close(info[key][rows], val[rows], f"step {t}: info[{key!r}]")
-            else:
-                has = info_s["_" + key] & rows
-                _close(info[key][has], val[has], f"step {t}: info[{key!r}]")
-        if mode == AutoresetMode.SAME_STEP and done.any():
-            _close(info["_final_obs"], info_s["_final_obs"], f"step {t}: _final_obs")
-            for i in np.flatnonzero(done):
-                _close(info["final_obs"][i], info_s["final_obs"][i], "final_obs", obs=True)
-                for key, val in info_s["final_info"].items():
-                    if not key.startswith("_"):
-                        _close(info["final_info"][key][i], val[i], f"final_info[{key!r}]")
+        mixed += int(done.any() and not done.all())
+        if mode == AutoresetMode.DISABLED and done.any():
+            obs, info = venv.reset(options={"reset_mask": done.copy()})
+            obs_s, info_s = sync.reset(options={"reset_mask": done.copy()})
+            _close(obs, obs_s, f"{where}: obs after reset_mask", obs=True)
+            _same_info(info, info_s, f"{where}: info after reset_mask")
+            partial += int(not done.all())
+    if env_id in GAIN_IDS:
+        assert mixed >= 1, "the diverging sub-env must end while the others go on"
+        if mode == AutoresetMode.DISABLED:
+            assert partial >= 1, "reset_mask must have reset some rows only"
     venv.close()
     sync.close()
 
@@ -210,14 +236,11 @@ def test_native_env_is_one_batched_core_with_its_autoreset_mode(env_id: str) -> 
     assert core.ep.x.shape[0] == 4 and core._info_f.shape[:2] == (4, core.horizon)
     assert venv.observation_space.shape == (4, core.obs_dim)
     assert venv.action_space.shape == (4, core.act_dim)
-    same = _native(env_id, AutoresetMode.SAME_STEP)
-    assert same.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
-    with pytest.raises(ValueError, match="autoreset_mode must be"):
+    for mode in ALL_MODES:
+        assert _native(env_id, mode).metadata["autoreset_mode"] == mode
+    with pytest.raises(ValueError, match="autoreset_mode must be one of"):
         gym.make_vec(
-            env_id,
-            num_envs=2,
-            vectorization_mode="vector_entry_point",
-            autoreset_mode=AutoresetMode.DISABLED,
+            env_id, num_envs=2, vectorization_mode="vector_entry_point", autoreset_mode="sometimes"
         )
 
 
@@ -234,6 +257,170 @@ def test_make_vec_in_all_three_modes(env_id: str) -> None:
             _close(g, e, f"{mode} step {t}", obs=True)
         venv.close()
     native.close()
+
+
+def _arrays(out, where: str = "") -> list[tuple[str, np.ndarray]]:
+    """Every numpy array in a reset or step return (infos and final_obs entries included)."""
+    if isinstance(out, np.ndarray) and out.dtype == object:
+        return [a for i, e in enumerate(out) if e is not None for a in _arrays(e, f"{where}[{i}]")]
+    if isinstance(out, np.ndarray):
+        return [(where, out)]
+    if isinstance(out, dict):
+        return [a for key, val in out.items() for a in _arrays(val, f"{where}[{key!r}]")]
+    if isinstance(out, tuple):
+        return [a for i, val in enumerate(out) for a in _arrays(val, f"{where}<{i}>")]
+    return []
+
+
+@pytest.mark.parametrize("mode", ALL_MODES, ids=lambda m: m.value)
+@pytest.mark.parametrize("env_id", ["obsgym/MultirateEstimate-v0", "obsgym/GPSWheelGain-v0"])
+def test_returned_arrays_are_fresh_writable_and_never_reused(env_id: str, mode) -> None:
+    """What Gymnasium's vector envs guarantee: nothing returned is shared or read-only.
+
+    Within a call no two arrays share memory (masks of different keys
+    included); every array is writable; and overwriting everything a call
+    returned changes nothing later: a twin env stepped alike, whose returns
+    are left alone, gives the same results.
+    """
+    venv, twin = _native(env_id, mode), _native(env_id, mode)
+    actions = _actions(env_id, venv.single_action_space.shape[0])
+
+    def check(out, out_twin, where: str) -> None:
+        arrays = _arrays(out)
+        for name, a in arrays:
+            assert a.flags.writeable, f"{where}{name} is read-only"
+        for j, (name, a) in enumerate(arrays):
+            for other, b in arrays[j + 1 :]:
+                assert not np.shares_memory(a, b), f"{where}{name} shares memory with {other}"
+        for (name, a), (_, b) in zip(arrays, _arrays(out_twin), strict=True):
+            _close(a, b, f"{where}{name}", obs=a.dtype == np.float32)
+            a[...] = True if a.dtype == bool else 7  # garbage the env must never see again
+
+    check(venv.reset(seed=SEED), twin.reset(seed=SEED), "reset")
+    for t in range(2 * HORIZON + 3):  # two episode ends, a divergence on the gain id
+        out, out_twin = venv.step(actions[t]), twin.step(actions[t])
+        done = out_twin[2] | out_twin[3]
+        check(out, out_twin, f"step {t}")
+        if mode == AutoresetMode.DISABLED and done.any():
+            mask = done.copy()
+            check(
+                venv.reset(options={"reset_mask": mask}),
+                twin.reset(options={"reset_mask": mask}),
+                f"reset_mask after step {t}",
+            )
+
+
+def test_disabled_autoreset_refuses_to_step_an_ended_sub_env() -> None:
+    venv = _native("obsgym/LTIEstimate-v0", AutoresetMode.DISABLED)
+    venv.reset(seed=SEED)
+    zero = np.zeros(venv.action_space.shape, dtype=np.float32)
+    for _ in range(HORIZON):
+        *_, truncated, _ = venv.step(zero)
+    assert truncated.all()
+    with pytest.raises(RuntimeError, match=r"sub-envs \[0, 1, 2\] have ended.*reset_mask"):
+        venv.step(zero)
+    venv.reset(options={"reset_mask": np.array([True, False, True])})
+    with pytest.raises(RuntimeError, match=r"sub-envs \[1\] have ended"):
+        venv.step(zero)
+    _, info = venv.reset(options={"reset_mask": np.array([False, True, False])})
+    assert info["_k"].tolist() == [False, True, False] and info["k"].tolist() == [0, 0, 0]
+    _, _, _, truncated, info = venv.step(zero)
+    assert info["k"].tolist() == [0, 0, 0] and not truncated.any()
+
+
+@pytest.mark.parametrize(
+    "mask, error, match",
+    [
+        ([True, False, True], TypeError, r"options\['reset_mask'\] must be a numpy array; got li"),
+        (np.ones(2, dtype=bool), ValueError, r"must have shape \(3,\); got \(2,\)"),
+        (np.ones(3, dtype=int), TypeError, r"must have dtype bool; got int64"),
+        (np.zeros(3, dtype=bool), ValueError, r"at least one True value"),
+    ],
+)
+def test_bad_reset_masks_raise(mask, error, match) -> None:
+    venv = _native("obsgym/LTIGain-v0", AutoresetMode.DISABLED)
+    venv.reset(seed=SEED)
+    with pytest.raises(error, match=match):
+        venv.reset(options={"reset_mask": mask})
+    fresh = _native("obsgym/LTIGain-v0", AutoresetMode.DISABLED)
+    with pytest.raises(RuntimeError, match="every sub-env once before a reset_mask"):
+        fresh.reset(options={"reset_mask": np.ones(N, dtype=bool)})
+
+
+@pytest.mark.parametrize("env_id", ["obsgym/LTIGain-v0", "obsgym/OutlierEstimate-v0"])
+def test_np_random_seed_is_each_sub_envs_seed_as_in_sync(env_id: str) -> None:
+    n = 4
+    native = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", horizon=5)
+    sync = gym.make_vec(env_id, num_envs=n, vectorization_mode="sync", horizon=5)
+    first = native.unwrapped.np_random_seed  # before any seed: random, but real seeds
+    assert len(first) == n and all(isinstance(s, int) and s >= 0 for s in first)
+    obs, _ = native.reset()
+    again = gym.make_vec(env_id, num_envs=n, vectorization_mode="vector_entry_point", horizon=5)
+    _close(again.reset(seed=list(first))[0], obs, "reseeded with np_random_seed", obs=True)
+    for seed in ([5, 6, 7, 8], 3, [None, 11, None, 12], None):
+        native.reset(seed=seed)
+        sync.reset(seed=seed)
+        assert native.unwrapped.np_random_seed == sync.unwrapped.np_random_seed, seed
+        assert native.unwrapped.get_attr("np_random_seed") == sync.get_attr("np_random_seed")
+    assert native.unwrapped.np_random_seed == (3, 11, 5, 12)
+    rng = np.random.default_rng(0)
+    native.unwrapped.set_attr("np_random", rng, rows=[2])
+    assert native.unwrapped.np_random_seed == (3, 11, -1, 12)
+    assert native.unwrapped.np_random[2] is rng
+
+
+def _episode_lengths(venv, steps: int) -> list[int]:
+    """Steps at which sub-env 0 truncated (all-zero actions, NEXT_STEP)."""
+    venv.reset(seed=SEED)
+    zero = np.zeros(venv.action_space.shape, dtype=np.float32)
+    ends, start = [], 0
+    for t in range(steps):
+        _, _, terminated, truncated, _ = venv.step(zero)
+        if truncated[0] or terminated[0]:
+            ends.append(t + 1 - start)
+            start = t + 2  # the next step is the reset
+    return ends
+
+
+@pytest.mark.parametrize("env_id", ["obsgym/LTIEstimate-v0", "obsgym/GPSWheelGain-v0"])
+def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None:
+    """``make_vec(..., max_episode_steps=N)`` works natively and ends episodes as sync does.
+
+    The spec's own ``max_episode_steps`` (which ``make_vec`` passes when the
+    caller does not) is tried too: a copy of the spec with it set.
+    """
+    import dataclasses
+
+    def native(spec, **kwargs):
+        return gym.make_vec(spec, num_envs=2, vectorization_mode="vector_entry_point", **kwargs)
+
+    def sync(spec, **kwargs):
+        return gym.make_vec(spec, num_envs=2, vectorization_mode="sync", **kwargs)
+
+    spec = gym.spec(env_id)
+    default = native(spec).unwrapped.horizon
+    with_limit = dataclasses.replace(spec, max_episode_steps=default)
+    for sp in (spec, with_limit):
+        for kwargs, horizon in (
+            ({"max_episode_steps": 7}, 7),
+            ({"max_episode_steps": 7, "horizon": 5}, 5),
+            ({"max_episode_steps": 9, "horizon": 12}, 9),
+            ({"horizon": 12}, 12),
+            ({"max_episode_steps": -1, "horizon": 6}, 6),
+        ):
+            venv = native(sp, **kwargs)
+            assert venv.unwrapped.horizon == horizon, (sp.max_episode_steps, kwargs)
+            assert venv.unwrapped.spec.kwargs.get("max_episode_steps") == kwargs.get(
+                "max_episode_steps", sp.max_episode_steps
+            )
+            lengths = _episode_lengths(venv, 3 * horizon)
+            assert lengths == [horizon, horizon], kwargs
+            assert _episode_lengths(sync(sp, **kwargs), 3 * horizon) == lengths, kwargs
+    assert native(with_limit, max_episode_steps=default + 50).unwrapped.horizon == default
+    with pytest.raises(ValueError, match="max_episode_steps must be an integer >= 1; got 0"):
+        native(spec, max_episode_steps=0)
+    with pytest.raises(TypeError, match="max_episode_steps must be an integer >= 1; got '5'"):
+        native(spec, max_episode_steps="5")
 
 
 def test_float32_and_float64_actions_give_the_same_step() -> None:

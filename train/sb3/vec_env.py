@@ -11,12 +11,12 @@ over sub-envs.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
+from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
@@ -30,6 +30,22 @@ SB3_INFO_KEYS = ("mse_ref", "error_sq")
 
 class NativeVecEnv(VecEnv):
     """SB3 ``VecEnv`` backed by an obsgym native vector env.
+
+    It answers as SB3's ``DummyVecEnv`` over ``gym.make`` of the same id does:
+    the same observations, rewards, dones, ``terminal_observation`` and
+    ``TimeLimit.truncated``, ``reset_infos`` (each sub-env's reset info, also
+    after an autoreset), and the per-sub-env attributes and methods of
+    :meth:`get_attr` / :meth:`env_method` (``horizon``, ``n``, ``scenario``,
+    ``np_random_seed``, ``baselines()``, ``gain_to_action(K)`` /
+    ``estimate_to_action(x_hat)`` at each sub-env's current step, ...; see
+    :mod:`obsgym.envs.vector`). :meth:`set_attr` stores new attributes per
+    sub-env, as ``DummyVecEnv`` does, and refuses the ones the batched core
+    shares (``horizon``, ``scenario``, ...) instead of changing a copy that the
+    env does not use. :meth:`seed` and ``set_options`` are SB3's: the seeds go
+    to the next :meth:`reset`; options are accepted and, as the single envs
+    do, ignored. The native env holds no ``gym.Wrapper``: :meth:`env_is_wrapped`
+    is False for every class (``Monitor`` statistics come from ``VecMonitor``
+    around this env).
 
     Parameters
     ----------
@@ -47,7 +63,10 @@ class NativeVecEnv(VecEnv):
     venv : gymnasium.vector.VectorEnv
         The native vector env.
     batch_info : dict
-        The batched info of the last step (physical units, arrays over envs).
+        The batched info of the last step (physical units, one array per key
+        over envs, without masks): for a sub-env that ended, its last step
+        (not the reset info of its next episode). After :meth:`reset`, the
+        reset info.
     """
 
     def __init__(
@@ -67,15 +86,22 @@ class NativeVecEnv(VecEnv):
         )
         super().__init__(n_envs, self.venv.single_observation_space, self.venv.single_action_space)
         self.env_id = env_id
-        self._seed = seed
+        if seed is not None:
+            self._seeds = [seed + i for i in range(self.num_envs)]
         self._actions: np.ndarray | None = None
         self.batch_info: dict[str, Any] = {}
 
+    @property
+    def _native(self) -> Any:
+        return self.venv.unwrapped
+
     def reset(self) -> VecEnvObs:
-        obs, info = self.venv.reset(seed=self._seed)
-        self._seed = None  # later resets continue the generators
-        self.batch_info = info
-        self.reset_infos = [{} for _ in range(self.num_envs)]
+        seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
+        obs, info = self.venv.reset(seed=seeds)
+        self._reset_seeds()  # later resets continue the generators
+        self._reset_options()
+        self.batch_info = {key: val for key, val in info.items() if not key.startswith("_")}
+        self.reset_infos = [_row_info(info, i) for i in range(self.num_envs)]
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -84,10 +110,10 @@ class NativeVecEnv(VecEnv):
     def step_wait(self) -> VecEnvStepReturn:
         assert self._actions is not None, "step_async() first"
         obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
-        self.batch_info = info
         dones = terminated | truncated
+        step_info = self.batch_info = _step_info(info, dones)
         infos: list[dict[str, Any]] = [
-            {key: float(info[key][i]) for key in SB3_INFO_KEYS if key in info}
+            {key: float(step_info[key][i]) for key in SB3_INFO_KEYS if key in step_info}
             for i in range(self.num_envs)
         ]
         if dones.any():
@@ -95,21 +121,20 @@ class NativeVecEnv(VecEnv):
             for i in np.flatnonzero(dones):
                 infos[i]["terminal_observation"] = final_obs[i]
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
+                self.reset_infos[i] = _row_info(info, i)
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
         self.venv.close()
 
-    def seed(self, seed: int | None = None) -> Sequence[int | None]:  # type: ignore[override]
-        self._seed = seed
-        return [None if seed is None else seed + i for i in range(self.num_envs)]
-
-    # The native env is one object: attribute access goes to it for every index.
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
-        return [getattr(self.venv.unwrapped, attr_name)] * len(self._get_indices(indices))
+        """Attribute ``attr_name`` of the sub-envs ``indices`` (see :mod:`obsgym.envs.vector`)."""
+        return list(self._native.get_attr(attr_name, rows=self._get_indices(indices)))
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
-        setattr(self.venv.unwrapped, attr_name, value)
+        """Give the sub-envs ``indices`` the attribute ``value`` (the same value for each)."""
+        rows = self._get_indices(indices)
+        self._native.set_attr(attr_name, [value] * len(rows), rows=rows)
 
     def env_method(
         self,
@@ -118,13 +143,51 @@ class NativeVecEnv(VecEnv):
         indices: VecEnvIndices = None,
         **method_kwargs: Any,
     ) -> list[Any]:
-        result = getattr(self.venv.unwrapped, method_name)(*method_args, **method_kwargs)
-        return [result] * len(self._get_indices(indices))
+        """Call method ``method_name`` of the sub-envs ``indices`` (the encoders run batched)."""
+        rows = self._get_indices(indices)
+        return self._native.call_rows(method_name, rows, *method_args, **method_kwargs)
 
     def env_is_wrapped(
         self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
     ) -> list[bool]:
+        """False for every sub-env: the native env holds no ``gym.Wrapper``."""
         return [False] * len(self._get_indices(indices))
+
+
+def _item(value: Any) -> Any:
+    """A row of a batched info as a single env has it (Python scalars, arrays owned)."""
+    if np.ndim(value) == 0:
+        return value.item() if isinstance(value, np.generic | np.ndarray) else value
+    return np.array(value, copy=True)
+
+
+def _row_info(info: dict[str, Any], i: int) -> dict[str, Any]:
+    """Sub-env ``i``'s part of a batched (reset) info: the keys its ``_key`` mask marks."""
+    return {
+        key: _item(val[i])
+        for key, val in info.items()
+        if not key.startswith(("_", "final")) and info["_" + key][i]
+    }
+
+
+def _step_info(info: dict[str, Any], dones: NDArray[np.bool_]) -> dict[str, Any]:
+    """The batched info of the step itself for every row (SAME_STEP info, masks dropped).
+
+    Rows that ended report their new episode's reset info at the top level;
+    their step is in ``final_info``, which is put back in its place.
+    """
+    out = {key: val for key, val in info.items() if not key.startswith(("_", "final"))}
+    if not dones.any():
+        return out
+    rows = np.flatnonzero(dones)
+    for key, val in info["final_info"].items():
+        if key.startswith("_"):
+            continue
+        if key in out:
+            out[key][rows] = val[rows]
+        else:  # a key only steps have, and every row ended
+            out[key] = val
+    return out
 
 
 def make_vec_env(
