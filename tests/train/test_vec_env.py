@@ -87,3 +87,94 @@ def test_make_vec_env_builds_both_paths() -> None:
     assert dummy.get_attr("horizon") == [200, 200]
     native.close()
     dummy.close()
+
+
+def _same_info_dicts(actual: dict, expected: dict, where: str) -> None:
+    assert set(actual) == set(expected), f"{where}: keys differ: {set(actual) ^ set(expected)}"
+    for key, exp in expected.items():
+        act = actual[key]
+        assert type(act) is type(exp), f"{where}[{key!r}]: {type(act)} != {type(exp)}"
+        if isinstance(exp, np.ndarray):
+            assert act.dtype == exp.dtype, f"{where}[{key!r}]"
+        np.testing.assert_allclose(act, exp, rtol=1e-7, atol=1e-9, err_msg=f"{where}[{key!r}]")
+
+
+@pytest.mark.parametrize("env_id", ["obsgym/MultirateGain-v0", "obsgym/OutlierEstimate-v0"])
+def test_native_vec_env_answers_as_dummy_vec_env(env_id: str) -> None:
+    """reset_infos, get_attr, env_method, set_attr, seed and env_is_wrapped as DummyVecEnv's.
+
+    ``residual=True`` makes each sub-env's action encoder depend on its own
+    current step (``K_ref[k]`` / ``x_hat_ref[k]``), so the rows must be told apart.
+    """
+    from stable_baselines3.common.monitor import Monitor
+
+    kwargs = {"horizon": HORIZON, "residual": True}
+    native = NativeVecEnv(env_id, N, seed=SEED, env_kwargs=kwargs)
+    dummy = DummyVecEnv([lambda: gym.make(env_id, **kwargs) for _ in range(N)])
+    dummy.seed(SEED)
+    native.reset()
+    dummy.reset()
+    for i in range(N):
+        _same_info_dicts(native.reset_infos[i], dummy.reset_infos[i], f"reset_infos[{i}]")
+    for name in ("horizon", "n", "m", "p", "render_mode", "np_random_seed"):
+        assert native.get_attr(name) == dummy.get_attr(name), name
+    assert native.get_attr("n", indices=[0, 2]) == dummy.get_attr("n", indices=[0, 2])
+    assert native.get_attr("observation_space") == dummy.get_attr("observation_space")
+    assert [s.horizon for s in native.get_attr("scenario")] == [HORIZON] * N
+    both = zip(native.env_method("baselines"), dummy.env_method("baselines"), strict=True)
+    for i, (got, want) in enumerate(both):
+        assert {k: (s.name, s.form, s.description) for k, s in got.items()} == {
+            k: (s.name, s.form, s.description) for k, s in want.items()
+        }, i
+    gain = env_id.endswith("Gain-v0")
+    encoder = "gain_to_action" if gain else "estimate_to_action"
+    core = native.venv.unwrapped.core
+    value = np.random.default_rng(0).normal(size=(core.n, core.p) if gain else (core.n,))
+    value *= core.gain_unit if gain else core.x_scale
+
+    def same_encoder(where: str) -> None:
+        got, want = native.env_method(encoder, value), dummy.env_method(encoder, value)
+        assert len(got) == len(want) == N
+        for i in range(N):
+            np.testing.assert_allclose(got[i], want[i], rtol=1e-6, atol=1e-7, err_msg=where)
+        differed.append(not np.allclose(got[0], got[1]))
+        one = native.env_method(encoder, value, indices=1)
+        np.testing.assert_array_equal(one[0], got[1], err_msg=where)
+        method = native.get_attr(encoder, indices=[2])[0]
+        np.testing.assert_array_equal(method(value), got[2], err_msg=where)
+
+    actions = _actions(env_id, native.action_space.shape[0])
+    differed: list[bool] = []
+    same_encoder("after reset")
+    resets = 0
+    for t in range(STEPS):
+        _, _, dones, _ = native.step(actions[t])
+        _, _, dones_d, _ = dummy.step(actions[t])
+        np.testing.assert_array_equal(dones, dones_d)
+        for i in np.flatnonzero(dones):
+            _same_info_dicts(native.reset_infos[i], dummy.reset_infos[i], f"step {t}: {i}")
+            resets += 1
+        if t % 7 == 0 or dones.any():
+            same_encoder(f"step {t}")
+    assert resets >= N
+    assert any(differed), "residual: the rows' encoders must differ at some step"
+    # set_attr: new attributes per sub-env, read back as DummyVecEnv reads them.
+    for venv in (native, dummy):
+        venv.set_attr("tag", "only one", indices=[1])
+        assert venv.get_attr("tag", indices=1) == ["only one"]
+        with pytest.raises(AttributeError, match="tag"):
+            venv.get_attr("tag", indices=[0])
+    with pytest.raises(AttributeError, match="cannot set 'horizon' per sub-env"):
+        native.set_attr("horizon", 5)
+    assert native.get_attr("horizon") == [HORIZON] * N
+    # seed: SB3's rule (None draws a random base seed), applied at the next reset.
+    assert native.seed(5) == dummy.seed(5) == [5, 6, 7]
+    np.testing.assert_allclose(native.reset(), dummy.reset(), rtol=1e-6, atol=1e-6)
+    assert native.get_attr("np_random_seed") == dummy.get_attr("np_random_seed") == [5, 6, 7]
+    for venv in (native, dummy):
+        seeds = venv.seed()
+        assert all(isinstance(s, int) for s in seeds) and np.all(np.diff(seeds) == 1)
+    assert native.env_is_wrapped(Monitor) == dummy.env_is_wrapped(Monitor) == [False] * N
+    assert native.env_is_wrapped(Monitor, indices=[0]) == [False]
+    native.close()
+    dummy.close()

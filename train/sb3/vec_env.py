@@ -111,17 +111,19 @@ class NativeVecEnv(VecEnv):
         assert self._actions is not None, "step_async() first"
         obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
+        ended = np.flatnonzero(dones)
+        for i in ended:  # before _step_info puts the ended rows' last step back in place
+            self.reset_infos[i] = _row_info(info, i)
         step_info = self.batch_info = _step_info(info, dones)
         infos: list[dict[str, Any]] = [
             {key: float(step_info[key][i]) for key in SB3_INFO_KEYS if key in step_info}
             for i in range(self.num_envs)
         ]
-        if dones.any():
+        if len(ended):
             final_obs = info["final_obs"]
-            for i in np.flatnonzero(dones):
+            for i in ended:
                 infos[i]["terminal_observation"] = final_obs[i]
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
-                self.reset_infos[i] = _row_info(info, i)
         return obs, rewards.astype(np.float32), dones, infos
 
     def close(self) -> None:
@@ -174,7 +176,8 @@ def _step_info(info: dict[str, Any], dones: NDArray[np.bool_]) -> dict[str, Any]
     """The batched info of the step itself for every row (SAME_STEP info, masks dropped).
 
     Rows that ended report their new episode's reset info at the top level;
-    their step is in ``final_info``, which is put back in its place.
+    their step is in ``final_info``, which is put back in its place (in
+    ``info``'s own arrays: read the reset info first).
     """
     out = {key: val for key, val in info.items() if not key.startswith(("_", "final"))}
     if not dones.any():
