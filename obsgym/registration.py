@@ -6,12 +6,13 @@ an env class plus keyword arguments: variants differ only in kwargs.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 
-__all__ = ["ENV_SPECS", "EnvInfo", "env_ids", "register_envs"]
+__all__ = ["ENV_SPECS", "LEGACY_SPECS", "EnvInfo", "env_ids", "register_envs"]
 
 
 @dataclass(frozen=True)
@@ -51,11 +52,12 @@ def _pair(
     reference: str,
     estimate_kwargs: tuple[tuple[str, Any], ...] = (),
     gain_kwargs: tuple[tuple[str, Any], ...] = (),
+    version: int = 0,
 ) -> list[EnvInfo]:
     extra = {"estimate": estimate_kwargs, "gain": gain_kwargs}
     return [
         EnvInfo(
-            f"obsgym/{name}{kind.capitalize()}-v0",
+            f"obsgym/{name}{kind.capitalize()}-v{version}",
             kind,
             scenario,
             plant,
@@ -105,6 +107,9 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
         "bounded: uniform / sinusoid at Kalman peak / steps",
         "H-infinity filter",
         estimate_kwargs=(("action_scale", 8.0),),
+        # v1: the sinusoid's frequency comes from the scaled disturbance model
+        # (G sqrt(Q), D sqrt(R)); see the envs' Version History.
+        version=1,
     )
     + _pair(
         "GPSWheel",
@@ -118,14 +123,26 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
 )
 
 
+#: Superseded versions, still registered so that old scripts run (Gymnasium keeps
+#: old versions registered). Not listed by :func:`env_ids`, ``obsgym list`` or the
+#: README table. ``obsgym/Robust*-v0`` computed the sinusoid's frequency from the
+#: unscaled disturbance model; on ``mass_spring_damper`` both models peak at DC, so
+#: v0 and v1 draw identical episodes (``tests/obsgym/test_scenarios.py``).
+LEGACY_SPECS: tuple[EnvInfo, ...] = tuple(
+    dataclasses.replace(spec, id=spec.id.replace("-v1", "-v0"))
+    for spec in ENV_SPECS
+    if spec.scenario == "robust"
+)
+
+
 def env_ids() -> tuple[str, ...]:
     """Every registered obsgym id."""
     return tuple(spec.id for spec in ENV_SPECS)
 
 
 def register_envs() -> None:
-    """Register every id of :data:`ENV_SPECS` (no-op for ids already registered)."""
-    for spec in ENV_SPECS:
+    """Register every id of :data:`ENV_SPECS` and :data:`LEGACY_SPECS` (idempotent)."""
+    for spec in ENV_SPECS + LEGACY_SPECS:
         if spec.id in gym.registry:
             continue
         gym.register(

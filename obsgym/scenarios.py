@@ -645,16 +645,26 @@ def _robust() -> Scenario:
 
 
 def _kalman_peak_frequency(plant: Plant) -> float:
-    """Frequency (rad/sample) where the steady-state Kalman error system peaks."""
+    """Frequency (rad/sample) where the steady-state Kalman error system peaks.
+
+    The error system is the one the disturbances actually drive: with unit-power
+    ``w`` and ``v`` (the noise models' scaling), ``e[k+1|k] = (A - L C) e[k|k-1] +
+    G sqrt(Q) w[k] - L D sqrt(R) v[k]``, the model the baselines use
+    (:func:`obsgym.reference._disturbance_model`). Its largest singular value over
+    frequency peaks at ``peak_frequency``; the result is clipped to
+    ``[1e-3, pi]`` because :class:`~obsgym.noise.SinusoidNoise` needs a positive
+    frequency (on ``mass_spring_damper`` the peak is at DC, so the sinusoid is the
+    slowest one allowed: a random bias over an episode).
+    """
     from baselines.hinf import peak_frequency
     from baselines.kalman import kalman_steady_state
 
     design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
     L = design.L
-    Bd = np.hstack([plant.G, np.zeros((plant.n, plant.r))])
-    Dd = np.hstack([np.zeros((plant.p, plant.q)), plant.D])
+    sqrt_Q = noise_covariance_sqrt(plant.Q)
+    sqrt_R = noise_covariance_sqrt(plant.R)
     A_e = plant.A - L @ plant.C
-    B_e = Bd - L @ Dd
+    B_e = np.hstack([plant.G @ sqrt_Q, -L @ plant.D @ sqrt_R])
     return float(np.clip(peak_frequency(A_e, B_e, np.eye(plant.n)), 1e-3, np.pi))
 
 

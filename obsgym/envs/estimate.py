@@ -82,6 +82,11 @@ class EstimateEnv(SingleEnvBase):
 
     ## Version History
 
+    - v1 (``obsgym/Robust*`` only): the sinusoid "at the Kalman error peak" is placed at
+      the peak of the error system driven by the scaled disturbances ``G sqrt(Q) w``,
+      ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
+      at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
+      episodes as v0, which stays registered.
     - v0: initial release.
 
     ## Example

@@ -92,7 +92,7 @@ def test_outliers_make_the_kalman_filter_far_worse_than_mse_ref() -> None:
 
 
 def test_robust_reference_is_the_hinf_filter() -> None:
-    venv, core = _vector("obsgym/RobustEstimate-v0", seed=3)
+    venv, core = _vector("obsgym/RobustEstimate-v1", seed=3)
     hinf = available_estimators(venv.unwrapped.scenario)["hinf"].build()
     np.testing.assert_allclose(
         core.refs.x_hat, hinf.filter(core.ep.y, core.ep.u, core.ep.mask), rtol=1e-9, atol=1e-12

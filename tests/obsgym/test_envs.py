@@ -49,8 +49,8 @@ def test_every_id_is_registered_and_documented() -> None:
         "obsgym/MultirateGain-v0",
         "obsgym/OutlierEstimate-v0",
         "obsgym/OutlierGain-v0",
-        "obsgym/RobustEstimate-v0",
-        "obsgym/RobustGain-v0",
+        "obsgym/RobustEstimate-v1",
+        "obsgym/RobustGain-v1",
     ):
         assert required in gym.registry
     readme = (Path(__file__).parents[2] / "README.md").read_text(encoding="utf-8")

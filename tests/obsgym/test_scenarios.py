@@ -15,6 +15,7 @@ from obsgym.noise import (
     UniformNoise,
     noise_covariance_sqrt,
 )
+from obsgym.plants import Plant
 from obsgym.scenarios import MixedNoise, Scenario, simulate
 
 
@@ -95,19 +96,79 @@ def test_mixed_noise_has_unit_power_and_mixes() -> None:
     assert "uniform" in noise.describe()
 
 
-def test_robust_sinusoid_sits_at_the_kalman_error_peak() -> None:
-    from baselines.hinf import hinf_norm
+def _scaled_error_peak(plant) -> float:
+    """Peak frequency of the Kalman error system driven by unit-power w and v, by brute force.
+
+    ``e+ = (A - L C) e + G sqrt(Q) w - L D sqrt(R) v``: the largest singular value of
+    its frequency response on a grid of 20,001 points of ``[0, pi]``, refined by a
+    bounded scalar search on the bracket around the grid maximum (no obsgym or
+    baselines code apart from the Kalman gain, which other tests check).
+    """
+    from scipy.linalg import sqrtm
+    from scipy.optimize import minimize_scalar
+
     from baselines.kalman import kalman_steady_state
 
-    sc = scenarios.get("robust")
-    plant = sc.plant
-    sin = next(m for m in sc.process_noise.models if isinstance(m, SinusoidNoise))
     L = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G).L
     A_e = plant.A - L @ plant.C
-    B_e = np.hstack([plant.G, -L @ plant.D])
-    z = np.exp(1j * sin.frequency)
-    gain_at = np.linalg.norm(np.linalg.solve(z * np.eye(plant.n) - A_e, B_e), 2)
-    assert gain_at == pytest.approx(hinf_norm(A_e, B_e, np.eye(plant.n)), rel=1e-3)
+    B_e = np.hstack([plant.G @ np.real(sqrtm(plant.Q)), -L @ plant.D @ np.real(sqrtm(plant.R))])
+    eye = np.eye(plant.n)
+
+    def gain(omega: float) -> float:
+        return float(np.linalg.norm(np.linalg.solve(np.exp(1j * omega) * eye - A_e, B_e), 2))
+
+    grid = np.linspace(0.0, np.pi, 20001)
+    k = int(np.argmax([gain(w) for w in grid]))
+    lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)]
+    best = minimize_scalar(lambda w: -gain(w), bounds=(lo, hi), method="bounded")
+    omega = float(best.x) if -best.fun >= gain(grid[k]) else float(grid[k])
+    return float(np.clip(omega, 1e-3, np.pi))
+
+
+def test_robust_sinusoid_sits_at_the_scaled_kalman_error_peak() -> None:
+    sc = scenarios.get("robust")
+    expected = _scaled_error_peak(sc.plant)
+    for model in (sc.process_noise, sc.measurement_noise):
+        sin = next(m for m in model.models if isinstance(m, SinusoidNoise))
+        # On mass_spring_damper the peak is at DC: the clip (1e-3 rad/sample) is the answer.
+        assert sin.frequency == pytest.approx(expected, abs=1e-6)
+        assert sin.frequency == pytest.approx(1e-3)
+
+
+def test_peak_frequency_uses_the_scaled_disturbance_model() -> None:
+    # Two modes: a slow real one (0.9) carrying a large G but a tiny Q, and a lightly
+    # damped one at 1 rad/sample carrying a tiny G but a large Q. The unscaled model
+    # [G, 0], [0, D] (obsgym/Robust*-v0) peaks at DC; the noise that is actually drawn,
+    # G sqrt(Q) w, peaks at the resonance.
+    rot = 0.97 * np.array([[np.cos(1.0), -np.sin(1.0)], [np.sin(1.0), np.cos(1.0)]])
+    A = np.zeros((3, 3))
+    A[0, 0], A[1:, 1:] = 0.9, rot
+    G, Q = np.diag([1.0, 0.01, 0.01]), np.diag([1e-4, 1e2, 1e2])
+    plant = Plant.from_arrays(A, None, [[1.0, 1.0, 0.0]], Q=Q, R=[[1.0]], G=G)
+    omega = scenarios._kalman_peak_frequency(plant)
+    assert omega == pytest.approx(_scaled_error_peak(plant), abs=1e-4)
+    assert omega == pytest.approx(1.0, abs=0.02)
+
+
+def test_robust_v0_ids_stay_registered_and_draw_the_v1_episodes() -> None:
+    import gymnasium as gym
+
+    import obsgym
+
+    for kind in ("Estimate", "Gain"):
+        new, old = f"obsgym/Robust{kind}-v1", f"obsgym/Robust{kind}-v0"
+        assert new in obsgym.env_ids() and old not in obsgym.env_ids()
+        # Gymnasium's own deprecation path for an old registered version.
+        with pytest.warns(DeprecationWarning, match=f"{old} is out of date.*`v1`"):
+            legacy = gym.make(old)
+        envs = [gym.make(new), legacy]
+        obs = [env.reset(seed=3)[0] for env in envs]
+        np.testing.assert_array_equal(obs[0], obs[1])
+        for _ in range(5):
+            action = envs[0].action_space.sample()
+            steps = [env.step(action) for env in envs]
+            np.testing.assert_array_equal(steps[0][0], steps[1][0])
+            assert steps[0][1] == steps[1][1]
 
 
 def test_simulate_is_linear() -> None:
