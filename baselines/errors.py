@@ -13,6 +13,7 @@ __all__ = [
     "NotObservableError",
     "ObsGymError",
     "UnknownNameError",
+    "UnsupportedRenderModeError",
 ]
 
 
@@ -61,3 +62,12 @@ class InfeasibleDesignError(ObsGymError, RuntimeError):
 
 class UnknownNameError(ObsGymError, ValueError):
     """A preset, env id or estimator name is not known; the message lists close matches."""
+
+
+class UnsupportedRenderModeError(ObsGymError, ValueError, TypeError):
+    """An env was asked for a ``render_mode`` it does not implement.
+
+    A ``TypeError`` too: Stable-Baselines3's ``make_vec_env`` passes
+    ``render_mode="rgb_array"`` by default and retries without it on a
+    ``TypeError`` (the convention of an env without rendering).
+    """

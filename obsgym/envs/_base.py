@@ -9,6 +9,7 @@ import numpy as np
 from gymnasium import spaces
 from numpy.typing import NDArray
 
+from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore
 from obsgym.envs._problem import resolve_scenario
 from obsgym.plants import Plant
@@ -62,8 +63,12 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         **core_kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            # A TypeError as well as a ValueError: SB3's make_vec_env asks for "rgb_array"
+            # and builds the env without a render mode on a TypeError.
             modes = self.metadata["render_modes"]
-            raise ValueError(f"render_mode must be one of {modes} or None; got {render_mode!r}")
+            raise UnsupportedRenderModeError(
+                f"render_mode must be one of {modes} or None; got {render_mode!r}"
+            )
         self.render_mode = render_mode
         self.scenario = resolve_scenario(
             scenario,
