@@ -6,6 +6,7 @@ messages read alike: ``"<name> must <expectation>; got <actual>"``.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -271,6 +272,28 @@ def as_sample(
     u : ndarray, shape (m,)
     mask : ndarray of bool, shape (p,)
     """
+    if (
+        mask is None
+        and type(y) is np.ndarray
+        and y.dtype == np.float64
+        and y.shape == (p,)
+        and math.isfinite(sum(y.tolist()))
+    ):
+        # Fast path of a runner's inner loop: a finite float64 sample, every channel
+        # sampled (a finite sum means finite terms; an overflowing one takes the
+        # general path, which decides).
+        if u is None:
+            u_fast = np.zeros(m)
+        elif (
+            type(u) is np.ndarray
+            and u.dtype == np.float64
+            and u.shape == (m,)
+            and math.isfinite(sum(u.tolist()))
+        ):
+            u_fast = u.copy()
+        else:
+            u_fast = as_vector("u", u, m)
+        return y.copy(), u_fast, np.ones(p, dtype=bool)
     if mask is None:
         mask_arr = np.ones(p, dtype=bool)
     else:

@@ -134,20 +134,30 @@ def _active_update(
     """Measurement update of the covariance on the active channels only.
 
     Returns the filter gain ``K`` (n, p), zero columns on inactive channels,
-    and the Joseph-form ``P[k|k]`` (n, n).
+    and the Joseph-form ``P[k|k]`` (n, n). A fully sampled step takes the same
+    arithmetic without the index gathers (bitwise the same result).
     """
     n, p = P.shape[0], C.shape[0]
-    K = np.zeros((n, p))
-    active = np.flatnonzero(mask)
-    if active.size == 0:
-        return K, P.copy()
-    C_a = C[active]
-    PCt = P @ C_a.T
-    S = C_a @ PCt + R[np.ix_(active, active)]
-    K[:, active] = np.linalg.solve(S, PCt.T).T
+    if mask.all():
+        PCt = P @ C.T
+        S = C @ PCt + R
+        K = np.linalg.solve(S, PCt.T).T
+    else:
+        K = np.zeros((n, p))
+        active = np.flatnonzero(mask)
+        if active.size == 0:
+            return K, P.copy()
+        C_a = C[active]
+        PCt = P @ C_a.T
+        S = C_a @ PCt + R[np.ix_(active, active)]
+        K[:, active] = np.linalg.solve(S, PCt.T).T
     IKC = np.eye(n) - K @ C
     P_post = IKC @ P @ IKC.T + K @ R @ K.T
     return K, 0.5 * (P_post + P_post.T)
+
+
+#: Entries of a filter's covariance-step cache (see :meth:`KalmanFilter._covariance_step`).
+STEP_CACHE_SIZE = 1024
 
 
 def masked_update(
@@ -184,16 +194,43 @@ def masked_update(
     >>> K[0].tolist(), P[0].tolist()
     ([[0.5, 0.0], [0.0, 0.0]], [[0.5, 0.0], [0.0, 1.0]])
     """
-    n, p = P.shape[-1], C.shape[0]
     Mf = mask.astype(np.float64)
     PCt = P @ C.T  # (N, n, p)
-    S = np.einsum("ij,njk->nik", C, PCt) + R
-    S_m = Mf[:, :, None] * S * Mf[:, None, :] + np.eye(p) * (1.0 - Mf)[:, None, :]
-    Kt = np.linalg.solve(S_m, Mf[:, :, None] * np.swapaxes(PCt, 1, 2))  # (N, p, n)
-    K = np.swapaxes(Kt * Mf[:, :, None], 1, 2)
-    IKC = np.eye(n) - K @ C
-    P_post = IKC @ P @ np.swapaxes(IKC, 1, 2) + K @ R @ np.swapaxes(K, 1, 2)
+    S = C @ PCt + R  # (N, p, p)
+    K = PCt @ _masked_inverse(S, Mf)  # P C^T M S_m^-1 M
+    # The Joseph form expanded, (I - K C) P (I - K C)^T + K R K^T
+    # = P - K (P C^T)^T - (P C^T) K^T + K S K^T: the same for any K, in
+    # products whose inner dimension is p.
+    KPt = K @ np.swapaxes(PCt, 1, 2)
+    P_post = P - KPt - np.swapaxes(KPt, 1, 2) + (K @ S) @ np.swapaxes(K, 1, 2)
     return K, 0.5 * (P_post + np.swapaxes(P_post, 1, 2))
+
+
+def _masked_inverse(S: FloatArray, Mf: FloatArray) -> FloatArray:
+    """``M S_m^-1 M`` with ``S_m = M S M + (I - M)``, ``M = diag(Mf)`` 0/1: (N, p, p).
+
+    The inverse of the sampled block, zero elsewhere. One and two channels
+    (the common cases) by the closed-form inverse, elementwise over the batch.
+    """
+    p = S.shape[-1]
+    if p == 1:
+        return Mf[:, :, None] / S
+    if p == 2:
+        m0, m1 = Mf[:, 0], Mf[:, 1]
+        a = m0 * S[:, 0, 0] + (1.0 - m0)
+        d = m1 * S[:, 1, 1] + (1.0 - m1)
+        m01 = m0 * m1
+        b = m01 * S[:, 0, 1]
+        c = m01 * S[:, 1, 0]
+        det = a * d - b * c
+        out = np.empty_like(S)
+        out[:, 0, 0] = m0 * d / det
+        out[:, 0, 1] = -b / det
+        out[:, 1, 0] = -c / det
+        out[:, 1, 1] = m1 * a / det
+        return out
+    S_m = Mf[:, :, None] * S * Mf[:, None, :] + np.eye(p) * (1.0 - Mf)[:, None, :]
+    return Mf[:, :, None] * np.linalg.inv(S_m) * Mf[:, None, :]
 
 
 # ----------------------------------------------------------------------------- steady state
@@ -270,18 +307,22 @@ def kalman_steady_state(
     (0.2744135251, 0.1937928056)
     """
     model = _noise_model(A, C, Q, R, G)
-    what = "for the steady-state Kalman filter"
-    require_detectable(model.A, model.C, what)
-    _require_stabilizable(model, what)
-    try:
-        P = scipy.linalg.solve_discrete_are(model.A.T, model.C.T, model.W, model.R)
-    except (np.linalg.LinAlgError, ValueError) as exc:  # pragma: no cover - excluded by the checks
-        raise InfeasibleDesignError(
-            f"the discrete algebraic Riccati equation must have a stabilising solution; got {exc}",
-            status="dare_failed",
-        ) from exc
-    P = 0.5 * (P + P.T)
     n, p = model.C.shape[1], model.C.shape[0]
+    P = _fast_stabilising_dare(model)
+    if P is None:
+        # The full checks name what fails; then scipy's Schur-method solver.
+        what = "for the steady-state Kalman filter"
+        require_detectable(model.A, model.C, what)
+        _require_stabilizable(model, what)
+        try:
+            P = scipy.linalg.solve_discrete_are(model.A.T, model.C.T, model.W, model.R)
+        except (np.linalg.LinAlgError, ValueError) as exc:  # pragma: no cover - excluded
+            raise InfeasibleDesignError(
+                "the discrete algebraic Riccati equation must have a stabilising solution; "
+                f"got {exc}",
+                status="dare_failed",
+            ) from exc
+        P = 0.5 * (P + P.T)
     K, P_post = _active_update(P, model.C, model.R, np.ones(p, dtype=bool))
     L = model.A @ K
     poles = np.linalg.eigvals(model.A - L @ model.C).astype(np.complex128)
@@ -296,6 +337,75 @@ def kalman_steady_state(
     return KalmanDesign(
         K=K, L=L, P_prior=P, P_post=P_post, mse=float(np.trace(P_post)), poles=poles
     )
+
+
+#: Doubling steps of :func:`_sda_dare` before it gives up (each squares the error).
+SDA_MAX_ITER = 64
+
+
+def _sda_dare(model: _NoiseModel) -> FloatArray | None:
+    """``P = A P A^T - A P C^T (C P C^T + R)^-1 C P A^T + G Q G^T`` by structured doubling.
+
+    The structure-preserving doubling algorithm (Chu, Fan and Lin, 2005) on
+    ``P = A P (I + C^T R^-1 C P)^-1 A^T + W``: with ``F_0 = A^T``, ``G_0 = C^T
+    R^-1 C``, ``H_0 = W``,
+
+        F+ = F (I + G H)^-1 F,  G+ = G + F (I + G H)^-1 G F^T,
+        H+ = H + F^T H (I + G H)^-1 F,
+
+    ``H`` converges quadratically to the stabilising solution when the
+    closed loop is Schur (``F`` to its ``2^k``-th power). Returns ``None``
+    when it does not converge to a finite matrix within :data:`SDA_MAX_ITER`
+    steps; the caller checks the closed loop.
+    """
+    n = model.A.shape[0]
+    eye = np.eye(n)
+    F = model.A.T.copy()
+    Gm = model.C.T @ np.linalg.solve(model.R, model.C)
+    H = model.W.copy()
+    with np.errstate(all="ignore"):  # a diverging doubling is detected, not warned about
+        for _ in range(SDA_MAX_ITER):
+            try:
+                Z = np.linalg.solve(eye + Gm @ H, np.hstack([F, Gm]))
+            except np.linalg.LinAlgError:
+                return None
+            ZF, ZG = Z[:, :n], Z[:, n:]
+            H_next = H + F.T @ H @ ZF
+            Gm = Gm + F @ ZG @ F.T
+            F = F @ ZF
+            if not (np.isfinite(H_next).all() and np.isfinite(F).all()):
+                return None
+            change = float(np.max(np.abs(H_next - H)))
+            H = H_next
+            if change <= 1e-15 * max(float(np.max(np.abs(H))), 1e-300):
+                return 0.5 * (H + H.T)
+    return None
+
+
+def _fast_stabilising_dare(model: _NoiseModel) -> FloatArray | None:
+    """The stabilising DARE solution when the cheap checks prove it; else ``None``.
+
+    Detectability of ``(A, C)`` follows from the result itself: a solution whose
+    gain makes ``A - L C`` Schur exists only for a detectable pair.
+    Stabilisability of ``(A, G Q^1/2)`` needs a test only on the eigenvalues of
+    ``A`` with ``|lambda| >= 1``: none for a stable ``A`` (then nothing more is
+    computed), the PBH test of :func:`_require_stabilizable` otherwise. ``None``
+    sends the caller to the full checks (which raise the errors that name the
+    failing modes) and scipy's solver.
+    """
+    lam = np.linalg.eigvals(model.A)
+    if np.any(np.abs(lam) >= 1.0 - UNIT_CIRCLE_TOL):
+        lam_u = uncontrollable_eigenvalues(model.A, model.G @ _psd_sqrt(model.Q))
+        if np.any(np.abs(lam_u) >= 1.0 - UNIT_CIRCLE_TOL):
+            return None
+    P = _sda_dare(model)
+    if P is None:
+        return None
+    PCt = P @ model.C.T
+    L = model.A @ np.linalg.solve(model.C @ PCt + model.R, PCt.T).T
+    if np.max(np.abs(np.linalg.eigvals(model.A - L @ model.C))) >= 1.0 - UNIT_CIRCLE_TOL:
+        return None
+    return P
 
 
 # ----------------------------------------------------------------------------- periodic
@@ -581,6 +691,9 @@ class KalmanFilter:
         self.P0 = np.eye(self.n) if P0 is None else as_covariance("P0", P0, self.n)
         _frozen(self.B, self.x0, self.P0)
         self._cov_cache: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._steps: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
+        self._predicts: dict[bytes, FloatArray] = {}
+        self._all = np.ones(self.p, dtype=bool)
         self.reset()
 
     # -- filterpy-style interface
@@ -597,8 +710,7 @@ class KalmanFilter:
         """Time update: ``x = A x + B u``, ``P = A P A^T + G Q G^T``."""
         u_arr = np.zeros(self.m) if u is None else as_vector("u", u, self.m)
         self.x = self.A @ self.x + self.B @ u_arr
-        P = self.A @ self.P @ self.A.T + self.W
-        self.P = 0.5 * (P + P.T)
+        self.P = self._predict_covariance(self.P).copy()
         self.x_prior, self.P_prior = self.x.copy(), self.P.copy()
 
     def update(self, y: ArrayLike | None, mask: ArrayLike | None = None) -> None:
@@ -611,18 +723,69 @@ class KalmanFilter:
         self.x_post, self.P_post = self.x.copy(), self.P.copy()
 
     def _update(self, y: FloatArray, mask: BoolArray) -> None:
-        self.K, P_post = _active_update(self.P, self.C, self.R, mask)
-        self.x = self.x + self.K @ (y - self.C @ self.x)
-        self.P = P_post
+        K, P_post, _ = self._covariance_step(self.P, mask)
+        self.K = K.copy()
+        self.x = self.x + K @ (y - self.C @ self.x)
+        self.P = P_post.copy()
+
+    # -- covariance recursion, cached by value
+    def _covariance_step(
+        self, P: FloatArray, mask: BoolArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``K``, ``P[k|k]`` and ``P[k+1|k]`` from ``P[k|k-1]`` and the mask (read-only, cached).
+
+        The Riccati recursion depends only on the prior covariance and the
+        sampled channels, so its steps are cached by their exact value (the
+        bytes of the mask and of ``P``): a hit returns what the recursion
+        computed for that very input, bitwise. In floating point the recursion
+        of a detectable, stabilisable plant enters an exact cycle (a fixed
+        point, or a cycle of a few steps for a periodic schedule) within a few
+        hundred steps, after which every step is a lookup.
+        """
+        key = mask.tobytes() + P.tobytes()
+        hit = self._steps.get(key)
+        if hit is None:
+            K, P_post = _active_update(P, self.C, self.R, mask)
+            P_next = self._predict_covariance(P_post)
+            _frozen(K, P_post)
+            if len(self._steps) >= STEP_CACHE_SIZE:
+                self._steps.clear()
+            hit = self._steps[key] = (K, P_post, P_next)
+        return hit
+
+    def _predict_covariance(self, P_post: FloatArray) -> FloatArray:
+        """``A P A^T + G Q G^T``, symmetrised (read-only, cached by value like the update)."""
+        key = P_post.tobytes()
+        P = self._predicts.get(key)
+        if P is None:
+            P = self.A @ P_post @ self.A.T + self.W
+            P = 0.5 * (P + P.T)
+            _frozen(P)
+            if len(self._predicts) >= STEP_CACHE_SIZE:
+                self._predicts.clear()
+            self._predicts[key] = P
+        return P
 
     # -- protocol
     def step(
         self, y: ArrayLike | None, u: ArrayLike | None = None, mask: ArrayLike | None = None
     ) -> FloatArray:
         """Update with ``y[k]``, return ``x_hat[k|k]`` (shape (n,)), then predict with ``u[k]``."""
-        self.update(y, mask)
-        x_post = self.x.copy()
-        self.predict(u)
+        if y is None or type(self)._update is not KalmanFilter._update:
+            # A missing sample, or a subclass with its own measurement update.
+            self.update(y, mask)
+            x_post = self.x.copy()
+            self.predict(u)
+            self.k += 1
+            return x_post
+        y_arr, u_arr, mask_arr = as_sample(y, u, mask, self.p, self.m)
+        K, P_post, P_next = self._covariance_step(self.P, mask_arr)
+        x_post = self.x + K @ (y_arr - self.C @ self.x)
+        self.x = self.A @ x_post + self.B @ u_arr
+        self.K = K.copy()
+        self.x_post, self.P_post = x_post.copy(), P_post.copy()
+        self.P = P_next.copy()
+        self.x_prior, self.P_prior = self.x.copy(), P_next.copy()
         self.k += 1
         return x_post
 
@@ -656,12 +819,13 @@ class KalmanFilter:
         T = masks.shape[0]
         Ks = np.empty((T, self.n, self.p))
         P_pri, P_pos = np.empty((T, self.n, self.n)), np.empty((T, self.n, self.n))
-        P = self.P0.copy()
+        P = self.P0
+        step = self._covariance_step
         for t in range(T):
             P_pri[t] = P
-            Ks[t], P_pos[t] = _active_update(P, self.C, self.R, masks[t])
-            P = self.A @ P_pos[t] @ self.A.T + self.W
-            P = 0.5 * (P + P.T)
+            K, P_post, P = step(P, masks[t])
+            Ks[t] = K
+            P_pos[t] = P_post
         _frozen(Ks, P_pri, P_pos)
         if len(self._cov_cache) >= 8:
             self._cov_cache.pop(next(iter(self._cov_cache)))
@@ -706,26 +870,37 @@ class KalmanFilter:
         shared = bool(np.all(mask_arr == mask_arr[:1]))
         if shared:
             Ks, P_pri_seq, P_pos_seq = self._covariance_sequence(np.ascontiguousarray(mask_arr[0]))
-            for t in range(T):
-                x_prior[:, t] = x
-                x = x + (y_arr[:, t] - x @ self.C.T) @ Ks[t].T
-                x_post[:, t] = x
-                x = x @ self.A.T + u_arr[:, t] @ self.B.T
+            # x_hat[k+1|k] = (A - A K_k C) x_hat[k|k-1] + A K_k y[k] + B u[k]: the
+            # transitions and inputs of every step at once, then one small product a step.
+            AK = self.A @ Ks  # (T, n, p)
+            F_T = np.swapaxes(self.A - AK @ self.C, 1, 2)  # (T, n, n), row-vector form
+            drive = np.einsum("ntj,tij->nti", y_arr, AK) + u_arr @ self.B.T  # (N, T, n)
+            x_prior[:, 0] = x
+            for t in range(T - 1):
+                x = x @ F_T[t] + drive[:, t]
+                x_prior[:, t + 1] = x
+            innovation = y_arr - x_prior @ self.C.T  # (N, T, p)
+            x_post[...] = x_prior + np.einsum("tij,ntj->nti", Ks, innovation)
             P_pri = np.broadcast_to(P_pri_seq, (N, T, self.n, self.n))
             P_pos = np.broadcast_to(P_pos_seq, (N, T, self.n, self.n))
         else:
-            P_pri_w = np.empty((N, T, self.n, self.n))
-            P_pos_w = np.empty((N, T, self.n, self.n))
+            # Covariances are stored only when asked for (2 x N T n^2 floats).
+            shape = (N, T, self.n, self.n) if return_covariances else (N, 1, self.n, self.n)
+            P_pri_w, P_pos_w = np.empty(shape), np.empty(shape)
+            keep = return_covariances
             P = np.broadcast_to(self.P0, (N, self.n, self.n)).copy()
+            Bu = u_arr @ self.B.T  # (N, T, n)
             for t in range(T):
                 x_prior[:, t] = x
-                P_pri_w[:, t] = P
+                if keep:
+                    P_pri_w[:, t] = P
                 K, P_post = masked_update(P, self.C, self.R, mask_arr[:, t])
-                innovation = (y_arr[:, t] - x @ self.C.T) * mask_arr[:, t]
-                x = x + np.einsum("nij,nj->ni", K, innovation)
+                innovation = y_arr[:, t] - x @ self.C.T  # K's unsampled columns are zero
+                x = x + (K @ innovation[:, :, None])[:, :, 0]
                 x_post[:, t] = x
-                P_pos_w[:, t] = P_post
-                x = x @ self.A.T + u_arr[:, t] @ self.B.T
+                if keep:
+                    P_pos_w[:, t] = P_post
+                x = x @ self.A.T + Bu[:, t]
                 P = self.A @ P_post @ self.A.T + self.W
                 P = 0.5 * (P + np.swapaxes(P, 1, 2))
             P_pri, P_pos = P_pri_w, P_pos_w

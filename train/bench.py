@@ -5,17 +5,27 @@
 ``single``
     ``gym.make`` env of every obsgym id, random actions sampled in advance,
     reset when an episode ends; steps/s against Gymnasium's ``CartPole-v1``
-    driven the same way. Target: ratio >= 1.
+    driven the same way. Targets (:func:`single_target`): estimate envs >= 1,
+    gain envs >= 0.5, the Outlier gain id >= 0.3.
 ``vector``
     The native vector env (``vectorization_mode="vector_entry_point"``) with 256
     sub-envs against ``gym.make_vec("CartPole-v1", 256,
     vectorization_mode="vector_entry_point")``. Target: ratio >= 1.
 ``kalman``
-    :meth:`baselines.kalman.KalmanFilter.filter` on 256 episodes x 1,000 steps
-    (n = 4, p = 2) against filterpy's ``KalmanFilter`` predict/update loop on
-    the same data (a subset of the episodes: filterpy's cost per sample does not
-    depend on how many there are), time per sample; the estimates must agree
-    (``allclose``). Target: >= 20x.
+    :class:`baselines.kalman.KalmanFilter` against filterpy's ``KalmanFilter``
+    ``update``/``predict`` loop on the same data (n = 4, p = 2, m = 1; the
+    estimates must agree, ``allclose``), three lines: ``filter`` on one fully
+    sampled episode of 10,000 steps, building the filter included (target
+    >= 1.5x); the ``step`` loop on the same episode (>= 1x); ``filter`` on
+    256 episodes x 1,000 steps whose masks differ (30 % dropout, so every
+    episode has its own covariances; filterpy on the first 8 of them, with the
+    sampled rows of ``H`` and block of ``R`` per step), time per sample (>= 20x).
+    Skipped with a note when filterpy is not installed (it is in the test extra).
+``design``
+    :func:`baselines.kalman.kalman_steady_state` (its detectability and
+    stabilisability checks included) against python-control's ``dlqe`` on the
+    same 100 random observable plants (n = 4, p = 2), time per design; the
+    designs must agree. Target >= 1x. Skipped with a note without python-control.
 ``ppo``
     PPO training throughput (``model.learn``) with the native SB3 path
     (:class:`train.sb3.vec_env.NativeVecEnv`) against SB3's ``DummyVecEnv`` of the
@@ -56,6 +66,7 @@ from __future__ import annotations
 
 import argparse
 import gc
+import importlib
 import os
 import platform
 import resource
@@ -77,17 +88,21 @@ __all__ = [
     "BENCHMARKS",
     "Budget",
     "EnvRate",
+    "KalmanTimes",
     "PPORate",
+    "design_times",
     "draw_time",
-    "kalman_times",
+    "kalman_batch_times",
+    "kalman_episode_times",
     "main",
     "memory_checkpoints",
     "ppo_rate",
     "single_env_rate",
+    "single_target",
     "vector_env_rate",
 ]
 
-BENCHMARKS = ("single", "vector", "kalman", "ppo", "memory")
+BENCHMARKS = ("single", "vector", "kalman", "design", "ppo", "memory")
 
 #: PPO hyper-parameters (those of ``obsgym/LTIGain-v0`` in ``train/hyperparams/ppo.yml``,
 #: the benchmark's default id, with 8 sub-envs instead of 4).
@@ -110,9 +125,11 @@ class Budget:
     single_steps: int = 20_000
     vector_envs: int = 256
     vector_steps: int = 1_000
+    kalman_long_steps: int = 10_000
     kalman_episodes: int = 256
     kalman_steps: int = 1_000
     filterpy_episodes: int = 8
+    design_plants: int = 100
     ppo_envs: int = 8
     ppo_steps: int = 32_768  # 8 PPO iterations: shorter runs are dominated by warm-up noise
     ppo_n_steps: int = 512
@@ -124,9 +141,11 @@ QUICK = Budget(
     single_steps=1_000,
     vector_envs=256,
     vector_steps=40,
+    kalman_long_steps=500,
     kalman_episodes=32,
     kalman_steps=200,
     filterpy_episodes=1,
+    design_plants=5,
     ppo_envs=8,
     ppo_steps=512,
     ppo_n_steps=32,
@@ -257,31 +276,16 @@ def _floor_clause(draw_s: float, mean_episode: float, yardstick_step_s: float) -
     )
 
 
-def _kalman_data(episodes: int, steps: int, seed: int) -> tuple[Any, Any]:
+def _kalman_plant(seed: int) -> Any:
     from obsgym import plants
-    from obsgym.scenarios import Scenario
 
-    plant = plants.random_observable(n=4, p=2, m=1, seed=seed)
-    scenario = Scenario(plant=plant, horizon=steps, name="bench_kalman")
-    return plant, scenario.generate(np.random.default_rng(seed), n_episodes=episodes)
+    return plants.random_observable(n=4, p=2, m=1, seed=seed)
 
 
-def kalman_times(
-    episodes: int, steps: int, filterpy_episodes: int, seed: int = 0
-) -> tuple[float, float, bool]:
-    """Seconds per sample of obsgym's batch filter and of filterpy's loop; whether they agree.
-
-    obsgym's filter is built fresh (its covariance recursion is part of the
-    time) and runs on all ``episodes``; filterpy's ``predict``/``update`` loop
-    runs on the first ``filterpy_episodes`` of the same data.
-    """
-    from filterpy.kalman import KalmanFilter as FilterpyKalman
-
+def _our_filter(plant: Any) -> Any:
     from baselines.kalman import KalmanFilter
 
-    plant, ep = _kalman_data(episodes, steps, seed)
-    start = time.perf_counter()
-    kf = KalmanFilter(
+    return KalmanFilter(
         plant.A,
         plant.B,
         plant.C,
@@ -291,24 +295,149 @@ def kalman_times(
         x0=plant.x0_mean,
         P0=plant.P0,
     )
-    x_hat = kf.filter(ep.y, ep.u, ep.mask)
-    ours = (time.perf_counter() - start) / (episodes * steps)
 
-    E = min(filterpy_episodes, episodes)
-    ref = np.empty((E, steps, plant.n))
+
+def _filterpy_filter(plant: Any) -> Any:
+    from filterpy.kalman import KalmanFilter as FilterpyKalman
+
+    fkf = FilterpyKalman(dim_x=plant.n, dim_z=plant.p, dim_u=plant.m)
+    fkf.F, fkf.H, fkf.B = plant.A.copy(), plant.C.copy(), plant.B.copy()
+    fkf.Q, fkf.R = plant.process_cov.copy(), plant.measurement_cov.copy()
+    fkf.x, fkf.P = plant.x0_mean.copy(), plant.P0.copy()
+    return fkf
+
+
+def _filterpy_episode(plant: Any, y: Any, u: Any, mask: Any) -> Any:
+    """filterpy's ``update``/``predict`` loop on one episode; a partly sampled step passes
+    the sampled rows of ``H`` and the block of ``R`` (filterpy's per-call arguments)."""
+    fkf = _filterpy_filter(plant)
+    T = y.shape[0]
+    out = np.empty((T, plant.n))
+    C, R = plant.C, plant.measurement_cov
+    full = bool(mask.all())
+    for k in range(T):
+        if full:
+            fkf.update(y[k])
+        else:
+            active = np.flatnonzero(mask[k])
+            if active.size == plant.p:
+                fkf.update(y[k], R=R, H=C)
+            elif active.size:
+                fkf.update(y[k, active], R=R[np.ix_(active, active)], H=C[active])
+            else:
+                fkf.update(None)
+        out[k] = fkf.x
+        fkf.predict(u=u[k])
+    return out
+
+
+@dataclass(frozen=True)
+class KalmanTimes:
+    """Seconds of obsgym's Kalman filter and of filterpy's loop on the same data.
+
+    Attributes
+    ----------
+    ours : float
+        obsgym (``filter`` or the ``step`` loop), building the filter included.
+    filterpy : float
+        filterpy's ``update``/``predict`` loop, building the filter included.
+    samples_ours, samples_filterpy : int
+        Samples (episode steps) each side processed.
+    agree : bool
+        The estimates are ``allclose`` (rtol 1e-6, atol 1e-8) on the shared episodes.
+    """
+
+    ours: float
+    filterpy: float
+    samples_ours: int
+    samples_filterpy: int
+    agree: bool
+
+    @property
+    def ratio(self) -> float:
+        """filterpy's time per sample over obsgym's (> 1: obsgym is faster)."""
+        return (self.filterpy / self.samples_filterpy) / (self.ours / self.samples_ours)
+
+
+def kalman_episode_times(steps: int, seed: int = 0, loop: bool = False) -> KalmanTimes:
+    """One fully sampled episode (n = 4, p = 2, m = 1): ``filter`` (or the ``step`` loop).
+
+    Both sides build their filter inside the timed region.
+    """
+    plant = _kalman_plant(seed)
+    rng = np.random.default_rng(seed)
+    y = rng.standard_normal((steps, plant.p))
+    u = rng.standard_normal((steps, plant.m))
+    mask = np.ones((steps, plant.p), dtype=bool)
     start = time.perf_counter()
-    for i in range(E):
-        fkf = FilterpyKalman(dim_x=plant.n, dim_z=plant.p, dim_u=plant.m)
-        fkf.F, fkf.H, fkf.B = plant.A.copy(), plant.C.copy(), plant.B.copy()
-        fkf.Q, fkf.R = plant.process_cov.copy(), plant.measurement_cov.copy()
-        fkf.x, fkf.P = plant.x0_mean.copy(), plant.P0.copy()
+    kf = _our_filter(plant)
+    if loop:
+        x_hat = np.empty((steps, plant.n))
         for k in range(steps):
-            fkf.update(ep.y[i, k])
-            ref[i, k] = fkf.x
-            fkf.predict(u=ep.u[i, k])
-    theirs = (time.perf_counter() - start) / (E * steps)
+            x_hat[k] = kf.step(y[k], u[k])
+    else:
+        x_hat = kf.filter(y, u)
+    ours = time.perf_counter() - start
+    start = time.perf_counter()
+    ref = _filterpy_episode(plant, y, u, mask)
+    theirs = time.perf_counter() - start
+    agree = bool(np.allclose(x_hat, ref, rtol=1e-6, atol=1e-8))
+    return KalmanTimes(ours, theirs, steps, steps, agree)
+
+
+def kalman_batch_times(
+    episodes: int, steps: int, filterpy_episodes: int, seed: int = 0, dropout: float = 0.3
+) -> KalmanTimes:
+    """A batch whose masks differ (each channel missing with probability ``dropout``).
+
+    obsgym's ``filter`` runs the per-episode covariance path on all ``episodes``;
+    filterpy's loop runs the first ``filterpy_episodes`` of the same data
+    (its cost per sample does not depend on how many there are).
+    """
+    plant = _kalman_plant(seed)
+    rng = np.random.default_rng(seed)
+    y = rng.standard_normal((episodes, steps, plant.p))
+    u = rng.standard_normal((episodes, steps, plant.m))
+    mask = rng.random((episodes, steps, plant.p)) >= dropout
+    start = time.perf_counter()
+    x_hat = _our_filter(plant).filter(y, u, mask)
+    ours = time.perf_counter() - start
+    E = min(filterpy_episodes, episodes)
+    start = time.perf_counter()
+    ref = np.stack([_filterpy_episode(plant, y[i], u[i], mask[i]) for i in range(E)])
+    theirs = time.perf_counter() - start
     agree = bool(np.allclose(x_hat[:E], ref, rtol=1e-6, atol=1e-8))
-    return ours, theirs, agree
+    return KalmanTimes(ours, theirs, episodes * steps, E * steps, agree)
+
+
+def design_times(plants: int, seed: int = 0) -> tuple[float, float, bool]:
+    """Seconds per design of ``kalman_steady_state`` and ``control.dlqe``; whether they agree.
+
+    The same ``plants`` random observable plants (n = 4, p = 2; seeds
+    ``seed, seed + 1, ...``) on both sides, designs compared by their
+    predictor gains ``L`` and priors ``P`` (rtol 1e-8).
+    """
+    import control
+
+    from baselines.kalman import kalman_steady_state
+
+    models = [_kalman_plant(seed + i) for i in range(plants)]
+    data = []
+    for plant in models:
+        W = plant.G @ plant.Q @ plant.G.T
+        data.append((plant.A, plant.C, 0.5 * (W + W.T), plant.measurement_cov))
+    eye = np.eye(models[0].n)
+    start = time.perf_counter()
+    ours = [kalman_steady_state(A, C, W, R) for A, C, W, R in data]
+    t_ours = (time.perf_counter() - start) / plants
+    start = time.perf_counter()
+    theirs = [control.dlqe(A, eye, C, W, R) for A, C, W, R in data]
+    t_theirs = (time.perf_counter() - start) / plants
+    agree = all(
+        np.allclose(d.L, L, rtol=1e-8, atol=1e-10) and np.allclose(d.P_prior, P, rtol=1e-8)
+        for d, (L, P, _) in zip(ours, theirs)
+    )
+    return t_ours, t_theirs, agree
 
 
 @dataclass(frozen=True)
@@ -501,6 +630,18 @@ def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
     return text
 
 
+def single_target(env_id: str) -> float:
+    """Target ratio of a single env against CartPole-v1 (issue 15's table).
+
+    Estimate envs >= 1; gain envs >= 0.5 (they run an observer and divergence
+    tests per step), the Outlier gain id >= 0.3 (random gains diverge within a
+    few steps there, so it is mostly resets).
+    """
+    if "Gain" not in env_id:
+        return 1.0
+    return 0.3 if "Outlier" in env_id else 0.5
+
+
 def _run_rates(
     tag: str,
     ids: Sequence[str],
@@ -508,6 +649,7 @@ def _run_rates(
     budget: Budget,
     out: Callable[[str], None],
     unit: str = "steps/s",
+    target: Callable[[str], float] = lambda env_id: 1.0,
 ) -> None:
     """One line per id: ``rate(id)`` against ``rate("CartPole-v1")``, ratio and time split."""
     for env_id in ids:
@@ -517,14 +659,14 @@ def _run_rates(
         mine = statistics.median(r.steps_per_s for r in ours)
         ref = statistics.median(r.steps_per_s for r in refs)
         what = f"[{tag}] {env_id:28s} {mine:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} {unit}"
-        out(_ratio_line(what, ratio, 1.0) + _analysis(env_id, ours, refs))
+        out(_ratio_line(what, ratio, target(env_id)) + _analysis(env_id, ours, refs))
 
 
 def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
     def rate(env_id: str) -> EnvRate:
         return single_env_rate(env_id, budget.single_steps, seed)
 
-    _run_rates("single", ids, rate, budget, out)
+    _run_rates("single", ids, rate, budget, out, target=single_target)
 
 
 def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
@@ -534,21 +676,79 @@ def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str
     _run_rates("vector", ids, rate, budget, out, f"steps/s ({budget.vector_envs} envs)")
 
 
+def _missing(module: str) -> str | None:
+    """``None`` if ``module`` imports, else the note printed instead of its comparison."""
+    try:
+        importlib.import_module(module)
+    except ImportError:
+        return (
+            f"skipped: {module} is not installed (it is in the test extra: "
+            f"pip install -e '.[test]')"
+        )
+    return None
+
+
 def run_kalman(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    results = [
-        kalman_times(budget.kalman_episodes, budget.kalman_steps, budget.filterpy_episodes, seed)
-        for _ in range(budget.repeats)
+    note = _missing("filterpy")
+    if note:
+        out(f"[kalman] KalmanFilter vs filterpy {note}")
+        return
+    cases: list[tuple[str, float, Callable[[], KalmanTimes]]] = [
+        (
+            f"KalmanFilter(...).filter one episode of {budget.kalman_long_steps:,} steps "
+            "(n=4, p=2, m=1, all sampled, building included)",
+            1.5,
+            lambda: kalman_episode_times(budget.kalman_long_steps, seed),
+        ),
+        (
+            f"KalmanFilter.step loop on the same episode ({budget.kalman_long_steps:,} steps)",
+            1.0,
+            lambda: kalman_episode_times(budget.kalman_long_steps, seed, loop=True),
+        ),
+        (
+            f"KalmanFilter.filter {budget.kalman_episodes} x {budget.kalman_steps} "
+            "(n=4, p=2), masks differ (30% dropout: per-episode covariances)",
+            20.0,
+            lambda: kalman_batch_times(
+                budget.kalman_episodes, budget.kalman_steps, budget.filterpy_episodes, seed
+            ),
+        ),
     ]
+    for what, target, measure in cases:
+        results = [measure() for _ in range(budget.repeats)]
+        ours = statistics.median(r.ours / r.samples_ours for r in results)
+        theirs = statistics.median(r.filterpy / r.samples_filterpy for r in results)
+        ratio = statistics.median(r.ratio for r in results)
+        agree = all(r.agree for r in results)
+        out(
+            _ratio_line(
+                f"[kalman] {what} {ours * 1e6:.3f} us/sample vs filterpy {theirs * 1e6:.2f} "
+                "us/sample",
+                ratio,
+                target,
+                "x",
+            )
+            + f"  allclose {agree}"
+        )
+
+
+def run_design(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    note = _missing("control")
+    if note:
+        out(f"[design] kalman_steady_state vs control.dlqe {note}")
+        return
+    results = [design_times(budget.design_plants, seed) for _ in range(budget.repeats)]
     ours = statistics.median(r[0] for r in results)
     theirs = statistics.median(r[1] for r in results)
     ratio = statistics.median(r[1] / r[0] for r in results)
     agree = all(r[2] for r in results)
     out(
         _ratio_line(
-            f"[kalman] KalmanFilter.filter {budget.kalman_episodes} x {budget.kalman_steps} "
-            f"(n=4, p=2) {ours * 1e6:.3f} us/sample vs filterpy {theirs * 1e6:.2f} us/sample",
+            f"[design] kalman_steady_state on {budget.design_plants} random plants (n=4, p=2, "
+            f"checks included) {ours * 1e3:.3f} ms vs control.dlqe {theirs * 1e3:.3f} ms "
+            "per design",
             ratio,
-            20.0,
+            1.0,
             "x",
         )
         + f"  allclose {agree}"
@@ -682,6 +882,8 @@ def main(argv: list[str] | None = None) -> int:
         run_vector(ids, budget, args.seed, out)
     if "kalman" in chosen:
         run_kalman(budget, args.seed, out)
+    if "design" in chosen:
+        run_design(budget, args.seed, out)
     if "ppo" in chosen:
         run_ppo(args.ppo_env, budget, args.seed, out)
     if "memory" in chosen:

@@ -25,8 +25,12 @@ def test_quick_run_prints_every_ratio_line(capsys) -> None:
         assert [env_id for env_id in ids if any(env_id in line for line in found)] == ids
         assert all(RATIO.search(line) for line in found), found
         assert all("CartPole-v1" in line for line in found)
-    kalman = next(line for line in lines if line.startswith("[kalman]"))
-    assert RATIO.search(kalman) and "filterpy" in kalman and "allclose True" in kalman
+    kalman = [line for line in lines if line.startswith("[kalman]")]
+    assert [bool(re.search(r"target >= (1\.5|1|20)x", line)) for line in kalman] == [True] * 3
+    for line in kalman:
+        assert RATIO.search(line) and "filterpy" in line and "allclose True" in line
+    design = next(line for line in lines if line.startswith("[design]"))
+    assert RATIO.search(design) and "control.dlqe" in design and "allclose True" in design
     for line in lines:
         if line.startswith(("[single]", "[vector]")):
             _check_analysis(line)
@@ -123,9 +127,41 @@ def test_bad_arguments_exit_with_a_message(argv, message) -> None:
         bench.main(argv)
 
 
-def test_kalman_benchmark_agrees_with_filterpy() -> None:
-    ours, theirs, agree = bench.kalman_times(episodes=4, steps=50, filterpy_episodes=2, seed=1)
+@pytest.mark.parametrize("loop", [False, True])
+def test_kalman_episode_benchmark_agrees_with_filterpy(loop) -> None:
+    times = bench.kalman_episode_times(steps=300, seed=1, loop=loop)
+    assert times.agree and times.samples_ours == times.samples_filterpy == 300
+    assert times.ratio == pytest.approx(times.filterpy / times.ours)
+
+
+def test_kalman_batch_benchmark_agrees_with_filterpy_under_masks() -> None:
+    times = bench.kalman_batch_times(episodes=4, steps=60, filterpy_episodes=2, seed=2)
+    assert times.agree and (times.samples_ours, times.samples_filterpy) == (240, 120)
+
+
+def test_design_benchmark_agrees_with_control_dlqe() -> None:
+    ours, theirs, agree = bench.design_times(plants=3, seed=4)
     assert agree and ours > 0 and theirs > 0
+
+
+def test_comparisons_are_skipped_with_a_note_without_filterpy_or_control(
+    monkeypatch, capsys
+) -> None:
+    import sys
+
+    monkeypatch.setitem(sys.modules, "filterpy", None)  # import filterpy -> ImportError
+    monkeypatch.setitem(sys.modules, "control", None)
+    assert bench.main([*TINY, "--only", "kalman,design"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert any(
+        line.startswith("[kalman]") and "skipped: filterpy is not installed" in line
+        for line in lines
+    )
+    assert any(
+        line.startswith("[design]") and "skipped: control is not installed" in line
+        for line in lines
+    )
+    assert lines[-1].startswith("done in")
 
 
 def test_memory_checkpoints_are_ten_increasing_step_counts() -> None:
