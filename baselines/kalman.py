@@ -138,6 +138,7 @@ def _active_update(
     arithmetic without the index gathers (bitwise the same result).
     """
     n, p = P.shape[0], C.shape[0]
+    K: FloatArray
     if mask.all():
         PCt = P @ C.T
         S = C @ PCt + R
