@@ -142,7 +142,7 @@ def _active_update(
     if mask.all():
         PCt = P @ C.T
         S = C @ PCt + R
-        K = np.linalg.solve(S, PCt.T).T
+        K = np.asarray(np.linalg.solve(S, PCt.T).T, dtype=np.float64)
     else:
         K = np.zeros((n, p))
         active = np.flatnonzero(mask)
