@@ -277,7 +277,9 @@ class _CoreBase:
             "outlier": Bm[:, p:],
             "disturbance": F[:, self._o_dist : self._o_K],
             "K_ref": Fn[:, self._o_K :].reshape(len(flat), n, p),
-            "x_hat_ref_next": Fn[:, n : 2 * n],
+            # At reset (no next rows) the same columns as x_hat_ref: a copy, so no two
+            # returned arrays share memory.
+            "x_hat_ref_next": Fn[:, n : 2 * n] if flat_next is not None else F[:, n : 2 * n].copy(),
         }
 
     def _flat_next(self, flat: NDArray[np.int64], k: NDArray[np.int64]) -> NDArray[np.int64]:
