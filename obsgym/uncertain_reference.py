@@ -10,7 +10,7 @@ name                what                                                       a
 ``kalman_oracle``   the clairvoyant filter (knows theta): a **bound**, not     every family
                     implementable; ``build(theta=...)``
 ``mmae``            bank of Kalman filters over a theta grid, Bayesian         box priors
-                    weights, switching probability 1e-3
+                    weights, switching probability 1e-4
 ``kalman_adaptive`` Sage-Husa adaptive Kalman filter (Q, R factors)            NoiseScalePrior
 ``kalman_tuned``    one Kalman filter with model and noise fitted to the MSE   a nominal model
                     of training episodes (Greenberg et al. 2023)
@@ -138,7 +138,7 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
     if has_model:
 
         def mmae(
-            phase: int = 0, grid_size: Any = MMAE_GRID, switch_probability: float = 1e-3
+            phase: int = 0, grid_size: Any = MMAE_GRID, switch_probability: float = 1e-4
         ) -> Any:
             from baselines.mmae import MultipleModelFilter
 
@@ -152,7 +152,8 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
 
         add(
             "mmae",
-            f"bank of Kalman filters on a {MMAE_GRID}-per-axis theta grid, Bayesian weights",
+            f"bank of Kalman filters on a {MMAE_GRID}-per-axis theta grid, Bayesian weights, "
+            "switching probability 1e-4",
             mmae,
         )
 

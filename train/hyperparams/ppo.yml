@@ -113,3 +113,47 @@ obsgym/OutlierGain-v0:
   policy_kwargs:
     log_std_init: -2.0
     net_arch: [64, 64]
+
+# Uncertain models (issue 10; obsgym.uncertain): k and c of the spring-damper are drawn per
+# episode, 0 dB is the clairvoyant Kalman filter, the nominal one sits about +4 dB above it.
+# Gain: the observer runs the nominal model; the agent corrects the nominal Kalman gain
+# (residual: a zero action is the nominal filter) from a window of 16 frames of innovations,
+# priors and inputs, which carry the information about k and c. gamma 0.9: a gain acts on
+# the observer's memory. Innovations whitened and log-compressed (innovation_log).
+obsgym/MismatchGain-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e6
+  policy: MlpPolicy
+  env_kwargs: {history: 16, residual: true}
+  obs_transform: innovation_log
+  reward_transform: {type: log}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.9
+  gae_lambda: 0.9
+  learning_rate: !!float 3e-4
+  ent_coef: 0.0
+  policy_kwargs:
+    log_std_init: -3.0
+    net_arch: [64, 64]
+
+# Estimate: a memoryless estimate from a window of 32 frames of [y, mask, u] (the damping is
+# slow: the least-squares linear window estimator gains from long windows); gamma = 0, the
+# action never changes the future. residual is not allowed on ids with unknowns (its base
+# would be the clairvoyant estimate).
+obsgym/MismatchEstimate-v0:
+  n_envs: 8
+  n_timesteps: !!float 2e6
+  policy: MlpPolicy
+  env_kwargs: {history: 32}
+  n_steps: 256
+  batch_size: 256
+  n_epochs: 10
+  gamma: 0.0
+  gae_lambda: 0.0
+  learning_rate: lin_3e-4
+  ent_coef: 0.0
+  policy_kwargs:
+    log_std_init: -2.5
+    net_arch: [128, 128]
