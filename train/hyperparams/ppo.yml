@@ -122,7 +122,7 @@ obsgym/OutlierGain-v0:
 # the observer's memory. Innovations whitened and log-compressed (innovation_log).
 obsgym/MismatchGain-v0:
   n_envs: 8
-  n_timesteps: !!float 2e6
+  n_timesteps: !!float 1e6
   policy: MlpPolicy
   env_kwargs: {history: 16, residual: true}
   obs_transform: innovation_log
@@ -144,7 +144,7 @@ obsgym/MismatchGain-v0:
 # would be the clairvoyant estimate).
 obsgym/MismatchEstimate-v0:
   n_envs: 8
-  n_timesteps: !!float 2e6
+  n_timesteps: !!float 1e6
   policy: MlpPolicy
   env_kwargs: {history: 32}
   n_steps: 256
