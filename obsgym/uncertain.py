@@ -179,6 +179,27 @@ class Prior(ABC):
         """One line for ``obsgym list``."""
         return ", ".join(self.theta_names)
 
+    def extreme_models(self, nominal: Plant) -> LinearModels:
+        """Models at which ``lambda_min(W)`` and ``lambda_max(C^T V^-1 C)`` are extreme.
+
+        Box priors: the corners of the box (the presets' ``W``, ``V`` and
+        ``C`` are monotone in each coordinate of theta).
+        """
+        corners = np.array(np.meshgrid(*self.bounds(), indexing="ij")).reshape(
+            len(self.bounds()), -1
+        )
+        return self.models(nominal, corners.T)
+
+    def information_bounds(self, nominal: Plant) -> tuple[float, float]:
+        """``mu = min(lambda_min(P0), min_theta lambda_min(W))`` and
+        ``nu = max_theta lambda_max(C^T V^-1 C)`` over the prior."""
+        mod = self.extreme_models(nominal)
+        lam_W = np.linalg.eigvalsh(mod.W).min()
+        info = np.swapaxes(mod.C, 1, 2) @ np.linalg.solve(mod.V, mod.C)
+        nu = float(np.linalg.eigvalsh(0.5 * (info + np.swapaxes(info, 1, 2))).max())
+        mu = float(min(lam_W, np.linalg.eigvalsh(nominal.P0).min()))
+        return mu, nu
+
 
 class _BoxPrior(Prior):
     """Independent coordinates, uniform on a box (in the units of ``theta``)."""
@@ -505,6 +526,17 @@ class RandomPlantPrior(Prior):
     def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
         A, B, C = self.split(theta)
         return _models(nominal, A=A, B=B, C=C)
+
+    def information_bounds(self, nominal: Plant) -> tuple[float, float]:
+        """``mu`` from the fixed ``W`` and ``P0``; ``nu = p / lambda_min(V)`` (unit-norm C rows).
+
+        ``C^T V^-1 C <= lambda_min(V)^-1 C^T C`` and ``lambda_max(C^T C) <=
+        ||C||_F^2 = p``.
+        """
+        mu = float(
+            min(np.linalg.eigvalsh(nominal.process_cov).min(), np.linalg.eigvalsh(nominal.P0).min())
+        )
+        return mu, self.p / float(np.linalg.eigvalsh(nominal.measurement_cov).min())
 
     def describe(self) -> str:
         lo, hi = self.radius

@@ -171,3 +171,13 @@ def test_which_estimators_apply() -> None:
     }
     for name, names in expected.items():
         assert set(available_estimators(uncertain.get(name))) == names, name
+
+
+@pytest.mark.parametrize("name", FAMILIES)
+def test_mse_floor_bounds_every_clairvoyant_mse_ref(name) -> None:
+    """The analytic floor (information bound) is below every drawn episode's mse_ref."""
+    sc = uncertain.get(name)
+    problem = make_problem(sc)
+    ep = sc.generate(np.random.default_rng(9), n_episodes=300)
+    floor = problem.mse_floor
+    assert 0 < floor <= problem.references(ep).mse.min()
