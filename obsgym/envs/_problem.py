@@ -33,6 +33,13 @@ __all__ = ["EstimationProblem", "References", "Scales", "resolve_scenario"]
 
 FloatArray = NDArray[np.float64]
 
+#: ``mse_ref`` must stay above this fraction of ``sum(x_scale^2)`` (see :class:`EstimationProblem`).
+MSE_FLOOR_RATIO = 1e-10
+#: Spectral radii up to ``1 + STABILITY_TOLERANCE`` count as marginally stable (the
+#: eigenvalues of a Jordan block at 1, such as a constant-velocity model's, are computed
+#: to about the square root of the machine precision).
+STABILITY_TOLERANCE = 1e-6
+
 
 @dataclass(frozen=True)
 class Scales:
@@ -124,12 +131,21 @@ class EstimationProblem:
     ------
     NotDetectableError
         If ``(A, C)`` is not detectable: no estimator has a bounded error.
+    ValueError
+        If the plant (under its feedback ``F``) is unstable: its trajectories
+        and state scale grow without bound (pass a stabilising ``F``); or if
+        ``mse_ref`` falls below :data:`MSE_FLOOR_RATIO` times the squared state
+        scale (a deterministic plant, ``Q = 0``, over a horizon long enough for
+        the Kalman filter to learn the state exactly, or a known initial state,
+        ``P0 = 0``): the rewards ``-||e||^2 / mse_ref`` would be undefined. A
+        plant with ``Q = 0`` whose ``mse_ref`` stays above it is supported.
     """
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         plant = scenario.plant
         require_detectable(plant.A, plant.C, what="state estimation (the reference Kalman filter)")
+        _require_stable(plant)
         self.plant = plant
         self.n, self.m, self.p = plant.n, plant.m, plant.p
         self.horizon = scenario.horizon
@@ -146,8 +162,25 @@ class EstimationProblem:
         )
         self.reference_runner = self._make_reference()
         self.scales = self._scales()
+        self._require_positive_mse()
         self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
         self._plans: dict[bytes, Any] = {}
+
+    def _require_positive_mse(self) -> None:
+        """``mse_ref`` must stay well above 0 relative to the state scale (see Raises)."""
+        floor = self.mse_floor
+        size = float(np.sum(self.scales.x**2))
+        if not floor >= MSE_FLOOR_RATIO * size:
+            plant = self.plant
+            raise ValueError(
+                "mse_ref (trace P[k|k] of the reference Kalman filter) must stay above "
+                f"{MSE_FLOOR_RATIO:g} * sum(x_scale^2) = {MSE_FLOOR_RATIO * size:.3g} over the "
+                f"horizon ({self.horizon} steps), or the rewards -||e||^2 / mse_ref are "
+                f"undefined; got min mse_ref = {floor:.3g} with trace G Q G^T = "
+                f"{np.trace(plant.process_cov):.3g} and trace P0 = {np.trace(plant.P0):.3g} "
+                "(give the plant process noise Q or an uncertain initial state P0, or "
+                "shorten the horizon)"
+            )
 
     # ---------------------------------------------------------------- scales
     def _scales(self) -> Scales:
@@ -321,6 +354,23 @@ class EstimationProblem:
             self._plans.pop(next(iter(self._plans)))
         self._plans[key] = plan
         return plan
+
+
+def _require_stable(plant: Plant) -> None:
+    """The (closed-loop) state matrix must have spectral radius <= 1 (see EstimationProblem)."""
+    radius = float(np.max(np.abs(np.linalg.eigvals(plant.A_cl))))
+    if radius > 1.0 + STABILITY_TOLERANCE:
+        if plant.F is None:
+            raise ValueError(
+                "plant must be stable (spectral radius of A <= 1) for an estimation env, or "
+                "carry a stabilising feedback F (u = r - F x; e.g. an LQR gain, as the "
+                f"cartpole preset does); got spectral radius {radius:.6g} of A and no F: "
+                "pass F, e.g. plant.replace(F=...)"
+            )
+        raise ValueError(
+            "plant feedback F must stabilise A - B F (spectral radius <= 1) for an estimation "
+            f"env; got spectral radius {radius:.6g} of A - B F"
+        )
 
 
 def _apply_per_step(M_T: FloatArray, v: FloatArray) -> FloatArray:
