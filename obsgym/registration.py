@@ -36,6 +36,13 @@ class EnvInfo:
         }[self.kind]
 
     @property
+    def max_episode_steps(self) -> int:
+        """The horizon of the id's scenario: what its spec declares (``TimeLimit``'s limit)."""
+        from obsgym import scenarios
+
+        return scenarios.get(self.scenario).horizon
+
+    @property
     def vector_entry_point(self) -> str:
         return {
             "estimate": "obsgym.envs.vector:EstimateVectorEnv",
@@ -141,7 +148,16 @@ def env_ids() -> tuple[str, ...]:
 
 
 def register_envs() -> None:
-    """Register every id of :data:`ENV_SPECS` and :data:`LEGACY_SPECS` (idempotent)."""
+    """Register every id of :data:`ENV_SPECS` and :data:`LEGACY_SPECS` (idempotent).
+
+    Each spec declares ``max_episode_steps`` = the scenario's horizon, so
+    ``gym.make`` adds ``TimeLimit(horizon)`` and wrappers that need the episode
+    length (``TimeAwareObservation``) work. The episode length is then
+    ``min(horizon, max_episode_steps)`` in every mode (``TimeLimit`` in a
+    single or ``sync`` env, the native vector env's own cap): a shorter
+    ``horizon=`` ends episodes earlier by itself; a longer one also needs
+    ``max_episode_steps=`` (the same value, or ``-1`` for no ``TimeLimit``).
+    """
     for spec in ENV_SPECS + LEGACY_SPECS:
         if spec.id in gym.registry:
             continue
@@ -149,5 +165,6 @@ def register_envs() -> None:
             id=spec.id,
             entry_point=spec.entry_point,
             vector_entry_point=spec.vector_entry_point,
+            max_episode_steps=spec.max_episode_steps,
             kwargs=dict(spec.kwargs),
         )

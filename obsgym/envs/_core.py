@@ -266,7 +266,8 @@ class _CoreBase:
         table = self._info_f.reshape(-1, self._info_f.shape[-1])
         if F is None:
             F = table.take(flat, axis=0)
-        Fn = F if flat_next is None else table.take(flat_next, axis=0)
+        # At reset the reference-action keys are step k's own: a copy, so no two keys share memory.
+        Fn = F.copy() if flat_next is None else table.take(flat_next, axis=0)
         Bm = self._info_b.reshape(-1, 2 * p).take(flat, axis=0)
         return {
             "k": k.copy(),

@@ -35,6 +35,9 @@ FloatArray = NDArray[np.float64]
 
 #: ``mse_ref`` must stay above this fraction of ``sum(x_scale^2)`` (see :class:`EstimationProblem`).
 MSE_FLOOR_RATIO = 1e-10
+#: An unstable plant's state may grow at most this many times over the horizon
+#: (``rho^T`` for the spectral radius ``rho`` of ``A - B F``).
+MAX_GROWTH = 100.0
 #: Spectral radii up to ``1 + STABILITY_TOLERANCE`` count as marginally stable (the
 #: eigenvalues of a Jordan block at 1, such as a constant-velocity model's, are computed
 #: to about the square root of the machine precision).
@@ -132,8 +135,9 @@ class EstimationProblem:
     NotDetectableError
         If ``(A, C)`` is not detectable: no estimator has a bounded error.
     ValueError
-        If the plant (under its feedback ``F``) is unstable: its trajectories
-        and state scale grow without bound (pass a stabilising ``F``); or if
+        If the plant (under its feedback ``F``) is unstable enough that its
+        state grows more than :data:`MAX_GROWTH` times over the horizon
+        (``rho^T``; pass a stabilising ``F`` or shorten the horizon); or if
         ``mse_ref`` falls below :data:`MSE_FLOOR_RATIO` times the squared state
         scale (a deterministic plant, ``Q = 0``, over a horizon long enough for
         the Kalman filter to learn the state exactly, or a known initial state,
@@ -145,7 +149,7 @@ class EstimationProblem:
         self.scenario = scenario
         plant = scenario.plant
         require_detectable(plant.A, plant.C, what="state estimation (the reference Kalman filter)")
-        _require_stable(plant)
+        _require_stable(plant, scenario.horizon)
         self.plant = plant
         self.n, self.m, self.p = plant.n, plant.m, plant.p
         self.horizon = scenario.horizon
@@ -356,21 +360,33 @@ class EstimationProblem:
         return plan
 
 
-def _require_stable(plant: Plant) -> None:
-    """The (closed-loop) state matrix must have spectral radius <= 1 (see EstimationProblem)."""
+def _require_stable(plant: Plant, horizon: int) -> None:
+    """The state may grow at most :data:`MAX_GROWTH` times over the horizon (see EstimationProblem).
+
+    With spectral radius ``rho`` of ``A - B F`` (``A`` without feedback) the
+    state grows like ``rho^k``; the scales are taken over the finite horizon,
+    so a mildly unstable plant over a short horizon is fine, but a growth of
+    ``rho^T`` beyond :data:`MAX_GROWTH` makes them meaningless (or infinite).
+    """
     radius = float(np.max(np.abs(np.linalg.eigvals(plant.A_cl))))
-    if radius > 1.0 + STABILITY_TOLERANCE:
-        if plant.F is None:
-            raise ValueError(
-                "plant must be stable (spectral radius of A <= 1) for an estimation env, or "
-                "carry a stabilising feedback F (u = r - F x; e.g. an LQR gain, as the "
-                f"cartpole preset does); got spectral radius {radius:.6g} of A and no F: "
-                "pass F, e.g. plant.replace(F=...)"
-            )
-        raise ValueError(
-            "plant feedback F must stabilise A - B F (spectral radius <= 1) for an estimation "
-            f"env; got spectral radius {radius:.6g} of A - B F"
+    if radius <= 1.0 + STABILITY_TOLERANCE:
+        return
+    with np.errstate(over="ignore"):
+        growth = float(np.float64(radius) ** horizon)
+    if growth <= MAX_GROWTH:
+        return
+    what = "A" if plant.F is None else "A - B F"
+    if plant.F is None:
+        advice = (
+            "pass a stabilising feedback F (u = r - F x, e.g. an LQR gain, as the cartpole "
+            "preset does: plant.replace(F=...)) or shorten the horizon"
         )
+    else:
+        advice = "F must stabilise A - B F (or shorten the horizon)"
+    raise ValueError(
+        f"plant must not grow more than {MAX_GROWTH:g}x over the horizon; got spectral radius "
+        f"{radius:.6g} of {what}, {radius:.6g}^{horizon} = {growth:.3g}: {advice}"
+    )
 
 
 def _apply_per_step(M_T: FloatArray, v: FloatArray) -> FloatArray:

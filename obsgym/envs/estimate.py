@@ -29,8 +29,9 @@ class EstimateEnv(SingleEnvBase):
     ``Box(-1, 1, (n,), float32)``: the estimate in normalised units,
     ``x_hat = action_scale * x_scale * action`` (plus the reference estimate
     ``x_hat_ref[k]`` when ``residual=True``). ``x_scale`` is the square root of
-    the noise-driven state variance. Actions outside the box are clipped; NaN or
-    infinite actions raise ``ValueError``, a wrong shape raises ``DimensionError``.
+    the noise-driven state variance. Actions outside the box are clipped; NaN,
+    infinite or non-real (complex) actions raise ``ValueError``, a wrong shape
+    raises ``DimensionError``.
 
     ## Observation Space
 
@@ -57,7 +58,11 @@ class EstimateEnv(SingleEnvBase):
 
     ## Episode End
 
-    Truncation after ``horizon`` steps; the episode never terminates.
+    Truncation after ``horizon`` steps; the episode never terminates. The
+    registered ids' specs declare ``max_episode_steps = horizon``, so
+    ``gym.make`` adds ``TimeLimit(horizon)``; an episode lasts
+    ``min(horizon, max_episode_steps)`` steps, so a longer ``horizon=`` needs
+    ``max_episode_steps=`` too (the same value, or ``-1``).
 
     ## Arguments
 

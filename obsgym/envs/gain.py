@@ -36,9 +36,12 @@ class GainEnv(SingleEnvBase):
     ``Box(-1, 1, (n * p,), float32)``: the gain in normalised units, row-major
     ``(n, p)``; ``K = diag(x_scale) (gain_scale * action) diag(1 / y_scale)``,
     plus the reference Kalman gain ``K_ref[k]`` when ``residual=True``. Actions
-    outside the box are clipped; NaN or infinite actions raise ``ValueError``,
-    a wrong size raises ``DimensionError``. :meth:`gain_to_action` maps a
-    physical gain to its action.
+    outside the box are clipped; NaN, infinite or non-real (complex) actions
+    raise ``ValueError``, a wrong size raises ``DimensionError``.
+    :meth:`gain_to_action` maps a physical gain to its action. ``gain_scale``
+    is at most ``problem.gain_scale_max`` (about 1e35 or more on the
+    registered ids), beyond which the float32 action of the reference gain
+    would underflow.
 
     ## Observation Space
 
@@ -75,7 +78,11 @@ class GainEnv(SingleEnvBase):
 
     ## Episode End
 
-    Termination on divergence; truncation after ``horizon`` steps.
+    Termination on divergence; truncation after ``horizon`` steps. The
+    registered ids' specs declare ``max_episode_steps = horizon``, so
+    ``gym.make`` adds ``TimeLimit(horizon)``; an episode lasts
+    ``min(horizon, max_episode_steps)`` steps, so a longer ``horizon=`` needs
+    ``max_episode_steps=`` too (the same value, or ``-1``).
 
     ## Arguments
 

@@ -74,10 +74,23 @@ def _unstable(F=None) -> Plant:
 @pytest.mark.parametrize("env_id", KINDS)
 @pytest.mark.parametrize("vector", [False, True])
 def test_unstable_plant_without_feedback_is_refused(env_id: str, vector: bool) -> None:
-    with pytest.raises(ValueError, match=r"got spectral radius 1\.2 of A and no F: pass F"):
+    with pytest.raises(ValueError, match=r"spectral radius 1\.2 of A, 1\.2\^200 = .*: pass a stab"):
         _make(env_id, vector, plant=_unstable())
-    with pytest.raises(ValueError, match=r"F must stabilise A - B F .*got spectral radius 1\.1"):
+    with pytest.raises(ValueError, match=r"radius 1\.1 of A - B F, .*F must stabilise A - B F"):
         _make(env_id, vector, plant=_unstable(F=[[0.1, 0.0]]))
+
+
+def test_mildly_unstable_plant_over_a_short_horizon_is_supported() -> None:
+    """1.2^20 = 38 <= MAX_GROWTH: the finite-horizon scales are meaningful."""
+    env = gym.make("obsgym/LTIGain-v0", plant=_unstable(), horizon=20)
+    _, info = env.reset(seed=0)
+    assert np.all(np.isfinite(env.unwrapped.core.x_scale))
+    for _ in range(20):
+        action = env.unwrapped.gain_to_action(info["K_ref"])
+        _, reward, terminated, _, info = env.step(action)
+        assert np.isfinite(reward) and not terminated
+    with pytest.raises(ValueError, match=r"1\.2\^26 = 114"):
+        gym.make("obsgym/LTIGain-v0", plant=_unstable(), horizon=26)
 
 
 def test_unstable_plant_with_stabilising_feedback_is_supported() -> None:
