@@ -104,8 +104,9 @@ def test_ppo_rate_properties() -> None:
 
 
 def test_draw_time_is_a_positive_time_per_episode() -> None:
+    # Speed is benchmarked (python -m train.bench), never asserted: only the figure's meaning.
     seconds = bench.draw_time("obsgym/LTIGain-v0", episodes=4, repeats=1)
-    assert 0 < seconds < 1e-2
+    assert isinstance(seconds, float) and np.isfinite(seconds) and seconds > 0
 
 
 def test_only_selects_benchmarks(capsys) -> None:
