@@ -19,8 +19,6 @@ one-rate, multirate and outlier scenarios.
 
 from __future__ import annotations
 
-import time
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -448,7 +446,6 @@ def test_bad_vector_actions_raise() -> None:
 
 # ------------------------------------------------------------------ batched baselines
 BASELINE_SCENARIOS = ("lti", "multirate", "outlier")  # together: every runner type
-DESIGN_LIMIT = 10.0  # seconds; a slower (LMI) design would be skipped, saying so
 BATCH, SHORT = 4, 40
 
 
@@ -464,11 +461,7 @@ def _estimator_cases() -> list[tuple[str, str]]:
 def test_baseline_batch_filter_equals_single_episodes(scenario_name: str, estimator: str) -> None:
     sc = scenarios.get(scenario_name, horizon=SHORT)
     ep = sc.generate(np.random.default_rng(5), n_episodes=BATCH)
-    start = time.perf_counter()
     runner = available_estimators(sc)[estimator].build()
-    design = time.perf_counter() - start
-    if design > DESIGN_LIMIT:
-        pytest.skip(f"{estimator} took {design:.1f} s to design (> {DESIGN_LIMIT:g} s)")
     batch = runner.filter(ep.y, ep.u, ep.mask)
     assert batch.shape == (BATCH, SHORT, sc.plant.n)
     scale = float(np.abs(ep.x).max())
