@@ -69,6 +69,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
+from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
@@ -122,7 +123,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         **kwargs: Any,
     ) -> None:
         if render_mode is not None:
-            raise ValueError(
+            raise UnsupportedRenderModeError(
                 f"render_mode must be None for a native vector env; got {render_mode!r}"
             )
         mode = _autoreset_mode(autoreset_mode)

@@ -421,6 +421,13 @@ def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None
         native(spec, max_episode_steps="5")
 
 
+def test_native_env_does_not_render() -> None:
+    from baselines.errors import UnsupportedRenderModeError
+
+    with pytest.raises(UnsupportedRenderModeError, match=r"render_mode must be None .* got 'ansi'"):
+        gym.make_vec("obsgym/LTIGain-v0", render_mode="ansi")
+
+
 def test_float32_and_float64_actions_give_the_same_step() -> None:
     venvs = [_native("obsgym/LTIGain-v0", AutoresetMode.NEXT_STEP) for _ in range(2)]
     for venv in venvs:
