@@ -44,7 +44,8 @@ value per sub-env for the attributes every sub-env shares (``n``, ``m``,
 ``p``, ``horizon``, ``scenario``, ``problem``, ``render_mode``, the single
 spaces), the per-row ``np_random`` / ``np_random_seed``, ``baselines()`` and
 the action encoders (``gain_to_action`` / ``estimate_to_action`` at each row's
-current step); ``set_attr`` stores other attributes per sub-env.
+current step) and ``render()`` (None: ``render_mode`` is None); ``set_attr``
+stores other attributes per sub-env.
 
 Version History
 
@@ -105,6 +106,11 @@ def _episode_cap(max_episode_steps: Any) -> int | None:
     ):
         return None
     return as_positive_int("max_episode_steps", max_episode_steps)
+
+
+def _render_nothing() -> None:
+    """A sub-env's ``render()``: nothing, as a single env with ``render_mode=None``."""
+    return None
 
 
 class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray[Any]]):
@@ -397,9 +403,11 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             return self.baselines
         if name == self.encoder_name:
             return lambda values: self._encode(values)[i]
+        if name == "render":
+            return _render_nothing
         known = sorted(
             {*SHARED_ATTRS, "observation_space", "action_space", "np_random", "np_random_seed"}
-            | {"baselines", self.encoder_name, *self._sub_attrs[i]}
+            | {"baselines", "render", self.encoder_name, *self._sub_attrs[i]}
         )
         raise AttributeError(
             f"the sub-envs of {type(self).__name__} have no attribute {name!r}; they have {known}"
@@ -455,7 +463,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
                 f"sub-env); got {len(values)} values"
             )
         fixed = {*SHARED_ATTRS, "observation_space", "action_space", "np_random_seed"}
-        if name in fixed | {"baselines", self.encoder_name}:
+        if name in fixed | {"baselines", "render", self.encoder_name}:
             raise AttributeError(
                 f"cannot set {name!r} per sub-env of {type(self).__name__}: the batched "
                 "core shares it (build the env with the value instead)"

@@ -121,6 +121,7 @@ def test_native_vec_env_answers_as_dummy_vec_env(env_id: str) -> None:
     assert native.get_attr("n", indices=[0, 2]) == dummy.get_attr("n", indices=[0, 2])
     assert native.get_attr("observation_space") == dummy.get_attr("observation_space")
     assert [s.horizon for s in native.get_attr("scenario")] == [HORIZON] * N
+    assert native.env_method("render") == dummy.env_method("render") == [None] * N
     both = zip(native.env_method("baselines"), dummy.env_method("baselines"), strict=True)
     for i, (got, want) in enumerate(both):
         assert {k: (s.name, s.form, s.description) for k, s in got.items()} == {
