@@ -25,6 +25,10 @@ What a step, a reset and ``info`` return is what ``SyncVectorEnv`` over
 
 ``reset(options={"reset_mask": mask})`` (a bool array, shape ``(num_envs,)``)
 resets only the rows of ``mask`` in every mode; its info has only those rows.
+Unlike ``SyncVectorEnv``, the env leaves the caller's ``options`` as they were
+(``SyncVectorEnv`` pops ``reset_mask``, so a ``RecordEpisodeStatistics`` above
+it clears every row's statistics on a partial reset: Gymnasium pull request
+#1696); above this env it resets the masked rows' statistics only.
 
 ``info`` is batched as ``SyncVectorEnv`` builds it: one array per key and a
 ``_key`` mask saying which sub-envs have it; keys only a step has (``x_hat``,

@@ -421,6 +421,83 @@ def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None
         native(spec, max_episode_steps="5")
 
 
+def _wrapped(venv, mode):
+    """Gymnasium's vector wrappers (the ones that read the autoreset mode) over ``venv``."""
+    from gymnasium.wrappers import vector as vw
+
+    venv = vw.NormalizeReward(vw.RecordEpisodeStatistics(venv))
+    if mode == AutoresetMode.NEXT_STEP:  # the only mode NormalizeObservation supports
+        venv = vw.NormalizeObservation(venv)
+    return vw.DictInfoToList(venv)
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+@pytest.mark.parametrize("env_id", ["obsgym/MultirateEstimate-v0", "obsgym/GPSWheelGain-v0"])
+def test_gymnasium_vector_wrappers_see_the_sync_env(env_id: str, mode) -> None:
+    """Episode statistics, normalised rewards and observations, list infos: as over sync."""
+    native = _wrapped(_native(env_id, mode), mode)
+    sync = _wrapped(
+        gym.make_vec(
+            env_id,
+            num_envs=N,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": mode},
+            horizon=HORIZON,
+        ),
+        mode,
+    )
+    native.reset(seed=SEED)
+    sync.reset(seed=SEED)
+    actions = _actions(env_id, native.single_action_space.shape[0])
+    episodes = 0
+    for t in range(STEPS):
+        obs, rewards, _, _, infos = native.step(actions[t])
+        obs_s, rewards_s, _, _, infos_s = sync.step(actions[t])
+        _close(obs, obs_s, f"step {t}: obs", obs=True)
+        _close(rewards, rewards_s, f"step {t}: normalised rewards")
+        for i, (inf, inf_s) in enumerate(zip(infos, infos_s, strict=True)):
+            assert set(inf) == set(inf_s), f"step {t}, sub-env {i}"
+            if "episode" in inf_s:
+                episodes += 1
+                _close(inf["episode"]["r"], inf_s["episode"]["r"], f"step {t}: return")
+                assert inf["episode"]["l"] == inf_s["episode"]["l"], f"step {t}: length"
+    assert episodes >= N
+
+
+def test_reset_mask_leaves_the_options_alone_so_wrappers_reset_those_rows_only() -> None:
+    """``reset(options=...)`` does not pop ``reset_mask`` (``SyncVectorEnv`` does).
+
+    So ``RecordEpisodeStatistics`` above the env sees the mask and keeps the
+    running episodes' statistics: every episode's return and length are its own
+    (summed here from the raw rewards). Over ``SyncVectorEnv`` the popped mask
+    makes the wrapper clear every row's statistics on each partial reset
+    (Gymnasium pull request #1696).
+    """
+    from gymnasium.wrappers import vector as vw
+
+    venv = vw.RecordEpisodeStatistics(_native("obsgym/GPSWheelGain-v0", AutoresetMode.DISABLED))
+    venv.reset(seed=SEED)
+    actions = _actions("obsgym/GPSWheelGain-v0", venv.single_action_space.shape[0])
+    returns, lengths = np.zeros(N), np.zeros(N, dtype=int)
+    checked = 0
+    for t in range(STEPS):
+        _, rewards, terminated, truncated, info = venv.step(actions[t])
+        returns += rewards
+        lengths += 1
+        done = terminated | truncated
+        if done.any():
+            ep = info["episode"]
+            np.testing.assert_allclose(ep["r"][done], returns[done], rtol=1e-12)
+            np.testing.assert_array_equal(ep["l"][done], lengths[done])
+            checked += int(done.sum())
+            venv.reset(options={"reset_mask": done.copy()})
+            returns[done], lengths[done] = 0.0, 0
+    assert checked > N  # the diverging sub-env ends several episodes while the others run
+    options = {"reset_mask": np.array([True, False, False]), "other": 1}
+    venv.unwrapped.reset(options=options)
+    assert set(options) == {"reset_mask", "other"}
+
+
 def test_native_env_does_not_render() -> None:
     from baselines.errors import UnsupportedRenderModeError
 
