@@ -25,6 +25,10 @@ What a step, a reset and ``info`` return is what ``SyncVectorEnv`` over
 
 ``reset(options={"reset_mask": mask})`` (a bool array, shape ``(num_envs,)``)
 resets only the rows of ``mask`` in every mode; its info has only those rows.
+Unlike ``SyncVectorEnv``, the env leaves the caller's ``options`` as they were
+(``SyncVectorEnv`` pops ``reset_mask``, so a ``RecordEpisodeStatistics`` above
+it clears every row's statistics on a partial reset: Gymnasium pull request
+#1696); above this env it resets the masked rows' statistics only.
 
 ``info`` is batched as ``SyncVectorEnv`` builds it: one array per key and a
 ``_key`` mask saying which sub-envs have it; keys only a step has (``x_hat``,
@@ -44,7 +48,8 @@ value per sub-env for the attributes every sub-env shares (``n``, ``m``,
 ``p``, ``horizon``, ``scenario``, ``problem``, ``render_mode``, the single
 spaces), the per-row ``np_random`` / ``np_random_seed``, ``baselines()`` and
 the action encoders (``gain_to_action`` / ``estimate_to_action`` at each row's
-current step); ``set_attr`` stores other attributes per sub-env.
+current step) and ``render()`` (None: ``render_mode`` is None); ``set_attr``
+stores other attributes per sub-env.
 
 Version History
 
@@ -69,6 +74,7 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
+from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
@@ -106,6 +112,11 @@ def _episode_cap(max_episode_steps: Any) -> int | None:
     return as_positive_int("max_episode_steps", max_episode_steps)
 
 
+def _render_nothing() -> None:
+    """A sub-env's ``render()``: nothing, as a single env with ``render_mode=None``."""
+    return None
+
+
 class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray[Any]]):
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
     #: The per-row action encoder of the single env (``gain_to_action`` / ``estimate_to_action``).
@@ -122,7 +133,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         **kwargs: Any,
     ) -> None:
         if render_mode is not None:
-            raise ValueError(
+            raise UnsupportedRenderModeError(
                 f"render_mode must be None for a native vector env; got {render_mode!r}"
             )
         mode = _autoreset_mode(autoreset_mode)
@@ -396,9 +407,11 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             return self.baselines
         if name == self.encoder_name:
             return lambda values: self._encode(values)[i]
+        if name == "render":
+            return _render_nothing
         known = sorted(
             {*SHARED_ATTRS, "observation_space", "action_space", "np_random", "np_random_seed"}
-            | {"baselines", self.encoder_name, *self._sub_attrs[i]}
+            | {"baselines", "render", self.encoder_name, *self._sub_attrs[i]}
         )
         raise AttributeError(
             f"the sub-envs of {type(self).__name__} have no attribute {name!r}; they have {known}"
@@ -454,7 +467,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
                 f"sub-env); got {len(values)} values"
             )
         fixed = {*SHARED_ATTRS, "observation_space", "action_space", "np_random_seed"}
-        if name in fixed | {"baselines", self.encoder_name}:
+        if name in fixed | {"baselines", "render", self.encoder_name}:
             raise AttributeError(
                 f"cannot set {name!r} per sub-env of {type(self).__name__}: the batched "
                 "core shares it (build the env with the value instead)"
