@@ -9,8 +9,12 @@ is built on::
 
 with ``w``, ``v`` and ``x[0]`` mutually independent. An unstable plant carries a
 fixed stabilising state feedback ``F``: the applied input is ``u = r - F x`` for an
-excitation ``r``, so trajectories stay bounded, and the estimator is given the
-applied ``u``.
+excitation ``r``, so trajectories stay bounded. The estimator is given ``r`` and
+the closed-loop model (:meth:`Plant.closed_loop`), not the applied ``u``: the
+feedback acts on the true state, so ``u[k]`` would hand the estimator ``F x[k]``
+without noise, information no output-feedback estimator has (and with which the
+Kalman reference, treating ``u`` as exogenous, would no longer be the MMSE
+estimator).
 
 Presets (:func:`names`, :func:`get`): ``second_order``, ``mass_spring_damper``,
 ``okajima_multirate``, ``gps_wheel``, ``mcv_outlier``, ``constant_velocity``,
@@ -197,7 +201,8 @@ class Plant:
         Covariance of the initial state, symmetric positive semidefinite.
     F : array_like, shape (m, n), optional
         Fixed state feedback, the applied input being ``u = r - F x``; ``None`` for
-        an open-loop plant.
+        an open-loop plant. Scenarios estimate the closed loop
+        (:meth:`closed_loop`), with ``r`` as the known input.
     dt : float, optional
         Sampling time in seconds, ``None`` when unspecified.
     name, source, description : str
@@ -424,6 +429,56 @@ class Plant:
             if label not in changes and getattr(self, label) == _names(label, (), count, prefix):
                 changes[label] = ()
         return dataclasses.replace(self, **changes)
+
+    def closed_loop(self) -> Plant:
+        """The plant an estimator of the closed loop sees: ``A - B F`` driven by ``r``.
+
+        Under the state feedback ``u = r - F x`` the state obeys ``x[k+1] = (A - B F)
+        x[k] + B r[k] + G w[k]``. The returned plant has ``A_cl`` as its state matrix,
+        the same ``B`` (its input is now the reference ``r``), the same noise model
+        and initial-state prior, and no feedback. Scenarios use it for every plant
+        with a feedback (:class:`obsgym.scenarios.Scenario`): the estimator is given
+        ``r[k]`` and the closed-loop model, never the applied ``u[k] = r[k] - F x[k]``,
+        which contains ``F x[k]`` without noise.
+
+        Returns
+        -------
+        Plant
+            ``self`` when ``F`` is None; otherwise the closed loop, named
+            ``"<name>_closed_loop"``, its inputs named ``"<input>_reference"``.
+
+        Examples
+        --------
+        >>> plant = Plant.from_arrays([[1.2]], [[1.0]], [[1.0]], Q=0.1, R=1.0, F=[[0.7]])
+        >>> closed = plant.closed_loop()
+        >>> closed.A.round(6).tolist(), closed.F, closed.name, closed.input_names
+        ([[0.5]], None, 'plant_closed_loop', ('u1_reference',))
+        """
+        if self.F is None:
+            return self
+        gain = ", ".join(f"{v:.6g}" for v in self.F.ravel())
+        return Plant(
+            A=self.A_cl,
+            B=self.B,
+            C=self.C,
+            G=self.G,
+            Q=self.Q,
+            D=self.D,
+            R=self.R,
+            x0_mean=self.x0_mean,
+            P0=self.P0,
+            F=None,
+            dt=self.dt,
+            name=f"{self.name}_closed_loop",
+            source=self.source,
+            description=(
+                f"closed loop A - B F of {self.name} under u = r - F x (F = [{gain}]); "
+                f"input: the reference r. {self.description}"
+            ).strip(),
+            state_names=self.state_names,
+            input_names=tuple(f"{name}_reference" for name in self.input_names),
+            output_names=self.output_names,
+        )
 
     # -- constructors
     @classmethod

@@ -18,7 +18,7 @@ name                    plant               sensing         noise / outliers
 ``robust``              ``mass_spring_damper`` every step   uniform, sinusoid, steps
 ``gps_wheel``           ``gps_wheel``       GPS /10, wheel  Gaussian
 ``constant_velocity``   ``constant_velocity`` every step    Gaussian
-``cartpole``            ``cartpole``        every step      Gaussian, under LQR feedback
+``cartpole``            ``cartpole``        every step      Gaussian; LQR loop, input r
 ======================  ==================  ==============  ===========================
 
 Examples
@@ -81,7 +81,8 @@ class Episode:
     x : ndarray, shape (N, T, n)
         True states ``x[0..T-1]``.
     u : ndarray, shape (N, T, m)
-        Applied (known) inputs; ``u[k]`` drives ``x[k+1]``.
+        Known inputs of the scenario's plant; ``u[k]`` drives ``x[k+1]`` (for a
+        closed loop, the reference ``r``: see :class:`Scenario`).
     y : ndarray, shape (N, T, p)
         Measurements with outliers; exactly 0 on unsampled channels.
     y_clean : ndarray, shape (N, T, p)
@@ -165,8 +166,12 @@ class Scenario:
     outliers : OutlierModel
         Outliers added to (or replacing) sampled measurements.
     excitation : Excitation
-        Known reference input ``r``; the applied input is ``u = r - F x``
-        when the plant has a stabilising feedback ``F``.
+        Known input. For a plant with a stabilising feedback ``F`` it is the
+        reference ``r`` of the closed loop ``u = r - F x``: such a plant is
+        replaced by :meth:`~obsgym.plants.Plant.closed_loop` (state matrix
+        ``A - B F``, input ``r``), so episodes, observations and every estimator
+        get ``r``, never the applied ``u``, whose ``F x[k]`` would leak the true
+        state.
     horizon : int
         Episode length ``T`` (steps scored per episode).
     random_start : int
@@ -199,6 +204,9 @@ class Scenario:
             raise TypeError(
                 f"plant must be an obsgym.plants.Plant; got {type(self.plant).__name__}"
             )
+        if self.plant.F is not None:
+            # The estimator knows r and the closed-loop model, not u = r - F x.
+            object.__setattr__(self, "plant", self.plant.closed_loop())
         schedule = self.schedule
         if schedule is None:
             schedule = SensingSchedule.every_step(self.plant.p)
@@ -695,8 +703,9 @@ def _cartpole() -> Scenario:
         horizon=250,
         name="cartpole",
         description=(
-            "Linearised cart-pole (unstable) under a fixed LQR state feedback plus a known "
-            "Gaussian excitation; position and angle measured."
+            "Linearised cart-pole (unstable) under a fixed LQR state feedback u = r - F x; "
+            "the estimator knows the closed loop A - B F and the Gaussian reference r (not "
+            "u, which would reveal F x); position and angle measured."
         ),
     )
 

@@ -7,8 +7,9 @@ import pickle
 import numpy as np
 import pytest
 
-from obsgym import UnknownNameError, scenarios
+from obsgym import UnknownNameError, plants, scenarios
 from obsgym.noise import (
+    GaussianInput,
     GaussianNoise,
     SinusoidNoise,
     StepNoise,
@@ -31,19 +32,84 @@ def test_every_preset_generates_consistent_episodes() -> None:
 
 
 def test_generation_matches_the_plain_recursion() -> None:
-    sc = scenarios.get("cartpole")  # has a feedback F: u = r - F x
+    sc = scenarios.get("gps_wheel")
     plant = sc.plant
-    rng = np.random.default_rng(4)
-    ep = sc.generate(rng, n_episodes=2)
+    ep = sc.generate(np.random.default_rng(4), n_episodes=2)
     for i in range(2):
         for k in range(sc.horizon - 1):
             x_next = plant.A @ ep.x[i, k] + plant.B @ ep.u[i, k] + plant.G @ ep.w[i, k]
             np.testing.assert_allclose(ep.x[i, k + 1], x_next, rtol=1e-9, atol=1e-12)
-        r = ep.u[i] + ep.x[i] @ plant.F.T
-        np.testing.assert_allclose(ep.u[i], r - ep.x[i] @ plant.F.T)
         np.testing.assert_allclose(
             ep.y_clean[i], np.where(ep.mask[i], ep.x[i] @ plant.C.T + ep.v[i] @ plant.D.T, 0.0)
         )
+
+
+def test_a_feedback_plant_enters_as_its_closed_loop_driven_by_r() -> None:
+    open_loop = plants.get("cartpole")  # unstable A, LQR feedback F: u = r - F x
+    sc = scenarios.get("cartpole")
+    plant = sc.plant
+    assert open_loop.F is not None and plant.F is None
+    assert plant.name == "cartpole_closed_loop"
+    np.testing.assert_allclose(plant.A, open_loop.A - open_loop.B @ open_loop.F, atol=1e-15)
+    np.testing.assert_array_equal(plant.B, open_loop.B)
+    assert plant.spectral_radius(closed_loop=False) < 1.0 < open_loop.spectral_radius(False)
+    # Any scenario built with the feedback plant (e.g. gym.make(..., plant="cartpole")).
+    assert Scenario(plant=open_loop).plant.F is None
+    import gymnasium as gym
+
+    import obsgym  # noqa: F401
+
+    env = gym.make("obsgym/LTIGain-v0", plant="cartpole")
+    assert env.unwrapped.scenario.plant.name == "cartpole_closed_loop"  # type: ignore[attr-defined]
+    env.close()
+    ep = sc.generate(np.random.default_rng(4), n_episodes=2)
+    # The same states as the physical loop u = r - F x, with ep.u = r the known input.
+    x, u_applied = simulate(open_loop, ep.x[:, 0], ep.u, ep.w)
+    np.testing.assert_allclose(ep.x, x, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(u_applied, ep.u - ep.x @ open_loop.F.T, atol=1e-12)
+    for i in range(2):
+        for k in range(sc.horizon - 1):
+            x_next = plant.A @ ep.x[i, k] + plant.B @ ep.u[i, k] + plant.G @ ep.w[i, k]
+            np.testing.assert_allclose(ep.x[i, k + 1], x_next, rtol=1e-9, atol=1e-12)
+
+
+def test_the_known_input_does_not_leak_the_state() -> None:
+    # What the estimator is given must carry no information about the reference
+    # Kalman filter's error beyond y. The feedback applies F x[k] = F x_hat[k|k] +
+    # F e[k]; with u[k] given, z[k] = u[k] + F x_hat[k|k] is computable by the
+    # estimator. Given the applied u = r - F x, z = r - F e exposes the error
+    # (strongly, with the small reference of std 0.01 used here); given r (the closed
+    # loop), z = r + F x_hat is uncorrelated with e (e is orthogonal to x_hat and r).
+    # One sample (k = 60) per episode, 3000 independent episodes: the sample
+    # correlation has standard error 1 / sqrt(3000) = 0.018 under independence; the
+    # tolerance is 4 of them.
+    from baselines.kalman import KalmanFilter
+
+    sc = scenarios.get("cartpole", horizon=61, excitation=GaussianInput(std=0.01))
+    ep = sc.generate(np.random.default_rng(7), n_episodes=3000)
+    open_loop = plants.get("cartpole")
+    F = open_loop.F[0]
+    k, tol = 60, 4.0 / np.sqrt(3000)
+
+    def error_correlation(plant: Plant, u: np.ndarray) -> float:
+        kf = KalmanFilter(
+            plant.A,
+            plant.B,
+            plant.C,
+            plant.Q,
+            plant.measurement_cov,
+            G=plant.G,
+            x0=plant.x0_mean,
+            P0=plant.P0,
+        )
+        x_hat = kf.filter(ep.y, u, ep.mask)
+        z = u[:, k, 0] + x_hat[:, k] @ F
+        return float(np.corrcoef((ep.x[:, k] - x_hat[:, k]) @ F, z)[0, 1])
+
+    assert abs(error_correlation(sc.plant, ep.u)) < tol
+    # The leak this rules out: the applied u = r - F x with the open-loop model.
+    u_applied = ep.u - ep.x @ open_loop.F.T
+    assert error_correlation(open_loop, u_applied) < -0.5
 
 
 def test_noise_is_scaled_by_the_covariance_square_roots() -> None:
