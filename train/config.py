@@ -1,19 +1,34 @@
 """Configuration of training runs: env ids, algorithms, rl-zoo-style hyperparameter files.
 
-Hyperparameters live in ``train/hyperparams/<algo>.yml``, one entry per env id
-plus a ``default`` entry used for ids without their own (rl-zoo semantics: an
-entry is complete, entries are not merged). An entry holds the algorithm's
-constructor arguments plus these keys, which the trainer consumes itself:
+Hyperparameters live in ``train/hyperparams/<algo>.yml`` (``ppo_lstm.yml`` for
+``recurrent-ppo``, rl-zoo3's name), one entry per env id plus a ``default``
+entry used for ids without their own (rl-zoo semantics: an entry is complete,
+entries are not merged). An entry holds the algorithm's constructor arguments
+plus these keys, which the trainer consumes itself:
 
 ``n_envs``         parallel episodes of the training env (native vector env)
 ``n_timesteps``    training budget (``--timesteps`` overrides it)
 ``policy``         SB3 policy name (``MlpPolicy``, ``MlpLstmPolicy``)
 ``env_kwargs``     keyword arguments of the env (``--env-kwargs`` overrides them)
 ``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
-``reward_transform``  training-only reward transform (:mod:`train.sb3.wrappers`)
-``obs_transform``, ``action_transform``  the policy's own wrappers (training and evaluation)
-``eval_freq``, ``n_eval_episodes``  the evaluation callback (``eval_freq`` in total env steps;
-                   default a tenth of the budget, at least 10k; 64 episodes)
+``env_wrapper``    rl-zoo3's key: Gymnasium wrappers, innermost first, each a dotted class
+                   name or a one-key mapping ``{name: kwargs}``. ``obsgym train`` accepts
+                   obsgym's own (:data:`train.sb3.gym_wrappers.GYM_WRAPPERS`) and runs
+                   their native counterparts on its vector env
+``vec_env_wrapper``  rl-zoo3's key: ``VecEnvWrapper`` classes (same forms), applied over
+                   the env's wrappers in training and evaluation
+``callback``       rl-zoo3's key: callbacks (same forms). The MSE evaluation callback,
+                   ``train.sb3.zoo_callback.ZooMSEEvalCallback: {eval_freq, n_eval_episodes}``,
+                   holds the evaluation settings (``eval_freq`` in total env steps; default
+                   a tenth of the budget, at least 10k; 64 episodes); ``obsgym train``
+                   builds its own MSE callback from them and instantiates the others
+
+and, older and still read (applied after ``env_wrapper``, in this order):
+``action_transform``, ``obs_transform`` (the policy's wrappers), ``reward_transform``
+(training only), ``eval_freq`` and ``n_eval_episodes`` (they override the callback's).
+Every key above is one rl-zoo3 reads (``n_envs``, ``n_timesteps``, ``policy``,
+``env_kwargs``, ``normalize``, ``env_wrapper``, ``vec_env_wrapper``, ``callback``) or one
+the shipped files no longer use.
 
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
 ``learning_rate: lin_3e-4`` is a linear schedule from 3e-4 to 0 (rl-zoo);
@@ -36,16 +51,23 @@ from obsgym.registration import ENV_SPECS, EnvInfo
 __all__ = [
     "ALGOS",
     "HYPERPARAMS_DIR",
+    "MSE_CALLBACK",
+    "N_EVAL_EPISODES",
     "REPORT_SEED",
     "TRAINER_KEYS",
+    "ZOO_ALGOS",
     "CLIError",
     "UnknownEnvError",
     "env_info",
+    "eval_settings",
+    "hyperparams_path",
+    "import_class",
     "load_hyperparams",
     "paired_estimate_id",
     "parse_assignments",
     "resolve_env_id",
     "set_dotted",
+    "zoo_entries",
 ]
 
 #: First seed of evaluation and report episodes (episode ``i`` is seeded ``REPORT_SEED + i``).
@@ -55,6 +77,15 @@ REPORT_SEED = 10_000
 ALGOS = ("ppo", "sac", "td3", "recurrent-ppo")
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+
+#: rl-zoo3's algorithm names where they differ from obsgym's (its run folders and files).
+ZOO_ALGOS = {"recurrent-ppo": "ppo_lstm"}
+
+
+def hyperparams_path(algo: str) -> Path:
+    """The shipped hyperparameter file of ``algo``, named as rl-zoo3 names it (``ppo_lstm.yml``)."""
+    return HYPERPARAMS_DIR / f"{ZOO_ALGOS.get(algo, algo)}.yml"
+
 
 #: Keys of a hyperparameter entry that the trainer consumes (not passed to the algorithm).
 TRAINER_KEYS = (
@@ -68,7 +99,16 @@ TRAINER_KEYS = (
     "action_transform",
     "eval_freq",
     "n_eval_episodes",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "callback",
 )
+
+#: The dotted name of the MSE evaluation callback of rl-zoo3 entries.
+MSE_CALLBACK = "train.sb3.zoo_callback.ZooMSEEvalCallback"
+
+#: Default number of evaluation episodes of the MSE callback.
+N_EVAL_EPISODES = 64
 
 
 class CLIError(Exception):
@@ -197,6 +237,83 @@ def merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def zoo_entries(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
+    """rl-zoo3's forms of a wrapper or callback key as ``[(dotted name, kwargs), ...]``.
+
+    ``value`` is None, a dotted name, a one-key mapping ``{name: kwargs}`` (kwargs a
+    mapping or None) or a list of those (``rl_zoo3.utils.get_wrapper_class``).
+
+    Examples
+    --------
+    >>> zoo_entries(["a.B", {"a.C": {"x": 1}}], "env_wrapper")
+    [('a.B', {}), ('a.C', {'x': 1})]
+    """
+    if value is None:
+        return []
+    items = value if isinstance(value, list) else [value]
+    out: list[tuple[str, dict[str, Any]]] = []
+    for item in items:
+        if isinstance(item, str) and item.strip():
+            out.append((item.strip(), {}))
+        elif isinstance(item, dict) and len(item) == 1:
+            name, kwargs = next(iter(item.items()))
+            if not isinstance(name, str) or not isinstance(kwargs, dict | None):
+                raise CLIError(
+                    f"{key} entries must map a dotted class name to keyword arguments; got {item!r}"
+                )
+            out.append((name, dict(kwargs or {})))
+        else:
+            raise CLIError(
+                f"{key} must be a dotted class name, a one-key mapping {{name: kwargs}} or a "
+                f"list of those; got {item!r}"
+            )
+    return out
+
+
+def import_class(name: str, key: str) -> Any:
+    """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention)."""
+    import importlib
+
+    module, _, attr = name.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError, ValueError) as err:
+        raise CLIError(f"{key} {name!r} must name an importable class; {err}") from err
+
+
+def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
+    """``(eval_freq, n_eval_episodes)`` of an entry: its MSE callback's, then the old keys.
+
+    ``eval_freq`` is in total env steps (None: the trainer's default).
+    """
+    freq: Any = None
+    episodes: Any = N_EVAL_EPISODES
+    for name, kwargs in zoo_entries(hyperparams.get("callback"), "callback"):
+        if name == MSE_CALLBACK:
+            unknown = set(kwargs) - {"eval_freq", "n_eval_episodes", "seed", "verbose"}
+            if unknown:
+                raise CLIError(
+                    f"{MSE_CALLBACK} takes eval_freq, n_eval_episodes, seed and verbose; "
+                    f"got {sorted(unknown)}"
+                )
+            freq = kwargs.get("eval_freq", freq)
+            episodes = kwargs.get("n_eval_episodes", episodes)
+    freq = hyperparams.get("eval_freq", freq)
+    episodes = hyperparams.get("n_eval_episodes", episodes)
+    try:
+        freq_out = None if freq is None else int(freq)
+        episodes_out = int(episodes)
+    except (TypeError, ValueError) as err:
+        raise CLIError(
+            f"eval_freq and n_eval_episodes must be integers; got {freq!r} and {episodes!r}"
+        ) from err
+    if episodes_out <= 0 or (freq_out is not None and freq_out <= 0):
+        raise CLIError(
+            f"eval_freq and n_eval_episodes must be positive; got {freq!r} and {episodes!r}"
+        )
+    return freq_out, episodes_out
+
+
 def load_hyperparams(
     algo: str, env_id: str, path: Path | None = None
 ) -> tuple[dict[str, Any], str]:
@@ -209,7 +326,7 @@ def load_hyperparams(
     """
     if algo not in ALGOS:
         raise CLIError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
-    file = path or HYPERPARAMS_DIR / f"{algo}.yml"
+    file = path or hyperparams_path(algo)
     if not file.is_file():
         raise CLIError(f"hyperparameter file {file} does not exist")
     with open(file, encoding="utf-8") as fh:

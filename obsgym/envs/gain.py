@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 from obsgym.envs._base import SingleEnvBase
 from obsgym.envs._core import GainCore
+from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
 
 __all__ = ["GainEnv"]
 
@@ -116,3 +117,19 @@ class GainEnv(SingleEnvBase):
     def gain_to_action(self, K: Any) -> NDArray[np.float32]:
         """The action that applies the filter-form gain ``K`` (n, p) at the current step."""
         return self.core.encode(np.asarray(K, dtype=np.float64)[None])[0]
+
+    # -- the public view of the observer (obsgym.envs.observer): what wrappers read
+    def observer_step(self) -> ObserverStep:
+        """The observer at the current step, before the action (batch axis of length 1)."""
+        core = self.core
+        assert isinstance(core, GainCore)
+        if core.ep is None:
+            raise RuntimeError("reset() must be called before observer_step()")
+        return observer_step(core, core._s_xp, core._s_in)
+
+    @property
+    def gain_layout(self) -> GainLayout:
+        """Plant, scales, observation slots and penalty of this env (fixed per env)."""
+        if not hasattr(self, "_gain_layout"):
+            self._gain_layout = gain_layout(self.core)
+        return self._gain_layout

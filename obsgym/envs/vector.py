@@ -37,6 +37,7 @@ from numpy.typing import NDArray
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
+from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
 
@@ -232,3 +233,21 @@ class GainVectorEnv(_VectorEnvBase):
     """Native vectorised :class:`~obsgym.envs.gain.GainEnv` (same kwargs, plus ``num_envs``)."""
 
     core_class = GainCore
+
+    # -- the public view of the observer (obsgym.envs.observer), as on GainEnv
+    def observer_step(self) -> ObserverStep:
+        """The observer of every sub-env at its current step, before the actions."""
+        core = self.core
+        assert isinstance(core, GainCore)
+        return observer_step(core, core.x_prior, core.innov)
+
+    @property
+    def gain_layout(self) -> GainLayout:
+        """Plant, scales, observation slots and penalty of the sub-envs."""
+        if not hasattr(self, "_gain_layout"):
+            self._gain_layout = gain_layout(self.core)
+        return self._gain_layout
+
+    def gain_to_action(self, K: Any) -> NDArray[np.float32]:
+        """The actions (N, n p) that apply the filter-form gains ``K`` (N, n, p)."""
+        return self.core.encode(np.asarray(K, dtype=np.float64))

@@ -16,9 +16,9 @@ from obsgym.registration import ENV_SPECS
 from train import cli
 from train.config import (
     ALGOS,
-    HYPERPARAMS_DIR,
     CLIError,
     UnknownEnvError,
+    hyperparams_path,
     parse_assignments,
     resolve_env_id,
 )
@@ -216,7 +216,7 @@ def test_shipped_hyperparameters_build(algo):
     """Every entry of every shipped YAML names an id, builds its env and its algorithm."""
     from train.sb3.train import algo_class, build_algo_kwargs, make_training_env, resolve_config
 
-    table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
+    table = yaml.safe_load(hyperparams_path(algo).read_text())
     assert "default" in table
     ids_without_entry = [i for i in obsgym.env_ids() if i not in table]
     for key in table:

@@ -1,9 +1,14 @@
-# PPO (stable-baselines3) hyperparameters per obsgym id, rl-zoo style.
+# PPO (stable-baselines3) hyperparameters per obsgym id, valid for rl-zoo3 as they are
+# (python -m rl_zoo3.train --algo ppo --env obsgym/LTIGain-v0 --gym-packages obsgym
+#  --conf-file train/hyperparams/ppo.yml) and read by `obsgym train`.
 #
-# Besides PPO's own arguments an entry holds (train/config.py): n_envs, n_timesteps, policy,
-# env_kwargs, normalize (VecNormalize arguments), reward_transform (train/sb3/wrappers.py),
-# eval_freq (total env steps between evaluations) and n_eval_episodes. `default` is used
-# for ids without an entry. Numbers measured with these entries: docs/results.md.
+# Besides PPO's own arguments an entry holds only keys rl-zoo3 reads (train/config.py):
+# n_envs, n_timesteps, policy, env_kwargs, normalize (VecNormalize arguments),
+# env_wrapper (obsgym's Gymnasium wrappers, train/sb3/gym_wrappers.py, innermost first:
+# rl-zoo3 wraps every sub-env with them, `obsgym train` runs their native counterparts)
+# and callback (train.sb3.zoo_callback.ZooMSEEvalCallback: the MSE-in-dB evaluation;
+# eval_freq in total env steps, n_eval_episodes). `default` is used for ids without an
+# entry. Numbers measured with these entries: docs/results.md.
 #
 # What matters here (more than network size): the exploration scale (log_std_init; SB3's
 # default 0 explores with gains of the size of the whole action box and learns nothing)
@@ -21,7 +26,10 @@ default:
   gae_lambda: 0.9
   learning_rate: !!float 3e-4
   ent_coef: 0.0
-  reward_transform: {type: log}
+  env_wrapper:
+    - train.sb3.gym_wrappers.RewardTransformWrapper: {kind: log}
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     log_std_init: -2.5
     net_arch: [64, 64]
@@ -39,6 +47,8 @@ obsgym/LTIGain-v0:
   gae_lambda: 0.9
   learning_rate: !!float 3e-4
   ent_coef: 0.0
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     log_std_init: -2.0
     net_arch: [64, 64]
@@ -59,6 +69,8 @@ obsgym/LTIEstimate-v0:
   gae_lambda: 0.0
   learning_rate: lin_3e-4
   ent_coef: 0.0
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     log_std_init: -2.5
     net_arch: {pi: [], vf: [64, 64]}
@@ -73,7 +85,10 @@ obsgym/MultirateGain-v0:
   n_timesteps: !!float 3e6
   policy: MlpPolicy
   env_kwargs: {history: 4, divergence_penalty: !!float 1e10}
-  reward_transform: {type: log}
+  env_wrapper:
+    - train.sb3.gym_wrappers.RewardTransformWrapper: {kind: log}
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   n_steps: 256
   batch_size: 256
   n_epochs: 10
@@ -86,7 +101,8 @@ obsgym/MultirateGain-v0:
     net_arch: [64, 64]
 
 # Outliers: residual learning around the best analytic outlier baseline (allowed on this id).
-# train.sb3.wrappers.Chi2Gate runs robust_chi2 (chi-square channel-gated Kalman filter) on the env's
+# train.sb3.gym_wrappers.Chi2GateWrapper (natively train.sb3.wrappers.Chi2Gate) runs
+# robust_chi2 (chi-square channel-gated Kalman filter) on the env's
 # own estimate; the policy's per-sensor action can only down-weight a sample the gate accepted
 # (w = clip((1 + a) / 0.8, 0, 1): a >= -0.2 is robust_chi2 exactly, a = -1 rejects), and sees
 # the gate's whitened innovations and the leave-one-out normalised innovations (a replaced
@@ -97,12 +113,15 @@ obsgym/MultirateGain-v0:
 obsgym/OutlierGain-v0:
   n_envs: 8
   n_timesteps: !!float 1e6
-  n_eval_episodes: 200
   policy: MlpPolicy
   env_kwargs: {history: 2, gain_scale: 10.0}
   normalize: {norm_obs: false, norm_reward: true}
-  obs_transform: innovation_log
-  action_transform: {type: chi2_gate, baseline: robust_chi2, dead_zone: 0.2, reward: residual}
+  env_wrapper:
+    - train.sb3.gym_wrappers.Chi2GateWrapper:
+        {baseline: robust_chi2, dead_zone: 0.2, reward: residual}
+    - train.sb3.gym_wrappers.InnovationLogWrapper
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 200}
   n_steps: 256
   batch_size: 256
   n_epochs: 10

@@ -1,4 +1,5 @@
-# TD3 (stable-baselines3) hyperparameters per obsgym id, rl-zoo style (see ppo.yml for the keys).
+# TD3 (stable-baselines3) hyperparameters per obsgym id, valid for rl-zoo3
+# as they are (see ppo.yml for the keys).
 default:
   n_envs: 1
   n_timesteps: !!float 1e5
@@ -8,5 +9,7 @@ default:
   learning_starts: 1000
   batch_size: 256
   gamma: 0.5
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     net_arch: [64, 64]

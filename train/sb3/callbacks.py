@@ -58,6 +58,9 @@ class MSEEvalCallback(BaseCallback):
         (:func:`train.sb3.wrappers.make_policy_io`).
     """
 
+    #: The file of the model of lowest MSE in ``run_dir``.
+    best_model_name = "best_model.zip"
+
     def __init__(
         self,
         env_id: str,
@@ -121,7 +124,7 @@ class MSEEvalCallback(BaseCallback):
         if self.run_dir is not None:
             self.write_history(self.run_dir)
             if s["mse_db"] < self.best_db:
-                self.model.save(self.run_dir / "best_model.zip")
+                self.model.save(self.run_dir / self.best_model_name)
         self.best_db = min(self.best_db, s["mse_db"])
         return row
 

@@ -37,12 +37,16 @@ import yaml
 
 from train.config import (
     ALGOS,
-    HYPERPARAMS_DIR,
+    MSE_CALLBACK,
     TRAINER_KEYS,
     CLIError,
+    eval_settings,
+    hyperparams_path,
+    import_class,
     load_hyperparams,
     merge,
     resolve_env_id,
+    zoo_entries,
 )
 from train.io import slug, write_json
 
@@ -214,7 +218,7 @@ def resolve_config(
     hp["n_timesteps"] = n_timesteps
     hp.setdefault("n_envs", 1)
     hp.setdefault("policy", DEFAULT_POLICY[algo])
-    file = hyperparams_file or HYPERPARAMS_DIR / f"{algo}.yml"
+    file = hyperparams_file or hyperparams_path(algo)
     return {
         "algo": algo,
         "env_id": env_id,
@@ -236,7 +240,7 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from train.sb3.vec_env import make_vec_env
-    from train.sb3.wrappers import make_policy_io, make_reward_transform
+    from train.sb3.wrappers import make_training_wrappers
 
     hp = config["hyperparams"]
     try:
@@ -249,8 +253,7 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     except (TypeError, ValueError) as err:
         raise CLIError(f"env_kwargs of {config['env_id']}: {err}") from err
     venv = VecMonitor(venv)
-    venv = make_policy_io(venv, hp)
-    venv = make_reward_transform(venv, hp.get("reward_transform"))
+    venv = make_training_wrappers(venv, hp)  # the policy's wrappers, then reward transforms
     normalizer = None
     norm = hp.get("normalize")
     if norm:
@@ -358,22 +361,32 @@ def train_run(
     n_envs = int(hp["n_envs"])
     n_timesteps = config["n_timesteps"]
     # Default: ten evaluations per run, but none more often than every 10k steps.
-    eval_every = int(hp.get("eval_freq", max(n_timesteps // 10, 10_000)))
+    eval_freq, n_eval_episodes = eval_settings(hp)  # the entry's MSE callback (or old keys)
+    eval_every = eval_freq if eval_freq is not None else max(n_timesteps // 10, 10_000)
     callback = MSEEvalCallback(
         env_id,
         config["env_kwargs"],
         eval_freq=max(eval_every // n_envs, 1),
-        n_episodes=int(hp.get("n_eval_episodes", 64)),
+        n_episodes=n_eval_episodes,
         seed=VALIDATION_SEED,
         run_dir=run_dir,
         normalizer=normalizer,
         policy_io=hp,
         verbose=verbose,
     )
+    # The entry's other callbacks (rl-zoo3's `callback` key), after the MSE one.
+    others = [
+        import_class(name, "callback")(**kwargs)
+        for name, kwargs in zoo_entries(hp.get("callback"), "callback")
+        if name != MSE_CALLBACK
+    ]
     with distribution_validation(bool(config.get("validate_distributions", False))):
         t0 = time.perf_counter()
         model.learn(
-            total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo
+            total_timesteps=n_timesteps,
+            callback=[callback, *others],
+            progress_bar=progress,
+            tb_log_name=algo,
         )
         train_time = time.perf_counter() - t0
         model.save(run_dir / "model.zip")

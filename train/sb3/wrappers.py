@@ -6,11 +6,14 @@ Under outliers (``obsgym/Outlier*``) the per-step reward
 ``-||e||^2 / mse_ref`` of an estimator that follows an outlier is of order
 ``-1e6`` while a good step earns about ``-1``: value targets span six decades
 and PPO's value loss is dominated by a handful of samples. A hyperparameter
-entry can ask for
+entry can ask for (rl-zoo3's ``env_wrapper`` key naming
+:class:`train.sb3.gym_wrappers.RewardTransformWrapper`, whose native
+counterpart is :class:`RewardTransform`; the older ``reward_transform: {type: log}``
+is still read)
 
-``reward_transform: {type: log}``         ``r -> -log(1 - r)`` (-1 -> -0.69, -1e6 -> -13.8)
-``reward_transform: {type: clip, value: c}``  ``r -> max(r, -c)``
-``reward_transform: {type: scale, value: c}`` ``r -> c r``
+``{kind: log}``              ``r -> -log(1 - r)`` (-1 -> -0.69, -1e6 -> -13.8)
+``{kind: clip, value: c}``   ``r -> max(r, -c)``
+``{kind: scale, value: c}``  ``r -> c r``
 
 or ``normalize: {norm_obs: false, norm_reward: true}`` (SB3's ``VecNormalize``:
 rewards divided by the running standard deviation of the discounted return,
@@ -32,8 +35,16 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
-from baselines.kalman import masked_update
+from obsgym.envs.vector import GainVectorEnv
 from train.config import CLIError
+from train.sb3.gating import (
+    REWARD_KINDS,
+    Chi2GateFilter,
+    check_reward_transform,
+    innovation_log,
+    innovation_scale,
+    transform_rewards,
+)
 
 __all__ = [
     "BaselineGain",
@@ -41,11 +52,21 @@ __all__ = [
     "InnovationLogTransform",
     "RewardTransform",
     "SensorGate",
+    "make_obs_transform",
     "make_policy_io",
     "make_reward_transform",
+    "make_training_wrappers",
+    "wrapper_chain",
 ]
 
-KINDS = ("log", "clip", "scale")
+KINDS = REWARD_KINDS
+
+
+def _native_gain_env(venv: VecEnv) -> GainVectorEnv | None:
+    """The native :class:`~obsgym.envs.vector.GainVectorEnv` under an SB3 ``NativeVecEnv``."""
+    native = getattr(venv.unwrapped, "venv", None)
+    env = getattr(native, "unwrapped", None)
+    return env if isinstance(env, GainVectorEnv) else None
 
 
 class RewardTransform(VecEnvWrapper):
@@ -61,40 +82,23 @@ class RewardTransform(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv, kind: str, value: float = 1.0) -> None:
         super().__init__(venv)
-        if kind not in KINDS:
-            raise CLIError(f"reward_transform type must be one of {', '.join(KINDS)}; got {kind!r}")
-        value = float(value)
-        if not (np.isfinite(value) and value > 0):
-            raise CLIError(f"reward_transform value must be a positive number; got {value!r}")
-        self.kind, self.value = kind, value
-        core = getattr(getattr(venv.unwrapped, "venv", None), "unwrapped", None)
-        penalty = getattr(getattr(core, "core", None), "divergence_penalty", None)
-        self._penalty: float | None = None if penalty is None else float(penalty)
+        self.kind, self.value = check_reward_transform(kind, value)
+        env = _native_gain_env(venv)
+        self._penalty = None if env is None else env.gain_layout.divergence_penalty
 
     def transform(self, rewards: np.ndarray) -> np.ndarray:
-        r = np.asarray(rewards, dtype=np.float64)
-        if self.kind == "log":
-            out = -np.log1p(np.maximum(-r, 0.0))
-        elif self.kind == "clip":
-            out = np.maximum(r, -self.value)
-        else:
-            out = self.value * r
-        return out.astype(np.float32)
+        return transform_rewards(self.kind, self.value, rewards)
 
     def reset(self) -> Any:
         return self.venv.reset()
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        out = self.transform(rewards)
-        if self._penalty is not None and np.any(dones):
-            # A Gain env ends a diverged episode with one lump penalty
-            # -divergence_penalty * (remaining steps): transform it per remaining step, or a
-            # compressing transform (log, clip) would make diverging cheap.
-            for i in np.flatnonzero(dones):
-                if not infos[i].get("TimeLimit.truncated", False) and rewards[i] < 0:
-                    remaining = -float(rewards[i]) / self._penalty
-                    out[i] = remaining * self.transform(np.array([-self._penalty]))[0]
+        # A diverged episode: done, not a time-limit truncation (its reward is the lump).
+        diverged = [
+            bool(d) and not info.get("TimeLimit.truncated", False) for d, info in zip(dones, infos)
+        ]
+        out = transform_rewards(self.kind, self.value, rewards, diverged, self._penalty)
         return obs, out, dones, infos
 
 
@@ -129,28 +133,18 @@ class InnovationLogTransform(VecEnvWrapper):
 
     def __init__(self, venv: VecEnv) -> None:
         super().__init__(venv)
-        from baselines.kalman import kalman_steady_state
-        from obsgym.envs._core import GainCore
-
-        native = getattr(venv.unwrapped, "venv", None)
-        core = getattr(getattr(native, "unwrapped", None), "core", None)
-        if not isinstance(core, GainCore):
+        env = _native_gain_env(venv)
+        if env is None:
             raise CLIError(
                 "obs_transform innovation_log needs a Gain env (its observation holds innovations)"
             )
-        plant = core.scenario.plant
-        design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
-        S = plant.C @ design.P_prior @ plant.C.T + plant.measurement_cov
-        self.sigma = np.sqrt(np.diag(S)) / core.y_scale  # innovation std in observation units
-        p, f = core.p, core.frame_size
-        self.index = (np.arange(core.history)[:, None] * f + np.arange(p)[None, :]).ravel()
-        self.scale = np.tile(self.sigma, core.history)
+        layout = env.gain_layout
+        self.index = layout.innovation_index
+        self.scale = innovation_scale(layout)
+        self.sigma = self.scale[: layout.p]  # innovation std in observation units
 
     def transform(self, obs: np.ndarray) -> np.ndarray:
-        out = np.array(obs, dtype=np.float32, copy=True)
-        z = out[..., self.index] / self.scale
-        out[..., self.index] = np.sign(z) * np.log1p(np.abs(z))
-        return out
+        return innovation_log(obs, self.index, self.scale)
 
     def reset(self) -> Any:
         return self.transform(self.venv.reset())
@@ -405,158 +399,69 @@ class Chi2Gate(VecEnvWrapper):
         dead_zone: float = 0.0,
         reward: str = "env",
     ) -> None:
-        import scipy.stats
         from gymnasium import spaces
 
-        from baselines.robust import GATE_PROBABILITY, RobustKalmanFilter
-        from obsgym.envs._core import GainCore
-        from obsgym.reference import available_estimators
-
-        native = getattr(venv.unwrapped, "venv", None)
-        core = getattr(getattr(native, "unwrapped", None), "core", None)
-        if not isinstance(core, GainCore):
+        env = _native_gain_env(venv)
+        if env is None:
             raise CLIError("action_transform chi2_gate needs a Gain env")
-        specs = available_estimators(core.scenario)
-        if baseline not in specs:
-            raise CLIError(
-                f"action_transform chi2_gate: baseline must be one of {', '.join(specs)}; "
-                f"got {baseline!r}"
-            )
-        f = specs[baseline].build()
-        if not (isinstance(f, RobustKalmanFilter) and f.method == "chi2" and f.gating == "channel"):
-            raise CLIError(
-                f"action_transform chi2_gate: {baseline} is not a chi-square channel-gated "
-                "RobustKalmanFilter"
-            )
-        self.dead_zone = float(dead_zone)
-        if not (0.0 <= self.dead_zone < 1.0):
-            raise CLIError(
-                f"action_transform chi2_gate: dead_zone must be in [0, 1); got {dead_zone!r}"
-            )
-        if reward not in ("env", "residual"):
-            raise CLIError(
-                f"action_transform chi2_gate: reward must be 'env' or 'residual'; got {reward!r}"
-            )
-        self.residual_reward = reward == "residual"
-        self.core, self.filter, self.baseline = core, f, baseline
-        self.threshold = float(
-            f.threshold if f.threshold is not None else scipy.stats.chi2.ppf(GATE_PROBABILITY, 1)
-        )
-        self._R_half = np.linalg.cholesky(f.R)
+        self.native = venv.unwrapped
+        self.env = env
+        self.gate_filter = Chi2GateFilter(env.scenario, venv.num_envs, baseline, dead_zone, reward)
+        p = env.gain_layout.p
         base = venv.observation_space
         assert isinstance(base, spaces.Box)
-        low = np.concatenate([base.low, np.full(2 * core.p, -np.inf, dtype=np.float32)])
-        high = np.concatenate([base.high, np.full(2 * core.p, np.inf, dtype=np.float32)])
+        low = np.concatenate([base.low, np.full(2 * p, -np.inf, dtype=np.float32)])
+        high = np.concatenate([base.high, np.full(2 * p, np.inf, dtype=np.float32)])
         super().__init__(
             venv,
             observation_space=spaces.Box(low, high, dtype=np.float32),
-            action_space=spaces.Box(-1.0, 1.0, (core.p,), dtype=np.float32),
+            action_space=spaces.Box(-1.0, 1.0, (p,), dtype=np.float32),
         )
-        self.P = np.broadcast_to(f.P0, (core.num_envs, core.n, core.n)).copy()
-        self.gate = np.ones((core.num_envs, core.p), dtype=bool)
-        # The shadow robust_chi2 of the residual reward: its prior, covariance and the
-        # reward term of the current step.
-        self._xs = np.zeros((core.num_envs, core.n))
-        self._Ps = self.P.copy()
-        self._shadow_r = np.zeros(core.num_envs)
 
-    def _gated_update(
-        self, x: np.ndarray, P: np.ndarray, y: np.ndarray, mask: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The gate of ``robust_chi2`` for a batch: gate (N, p), innovations, ``z``, ``S``."""
-        C, R = self.filter.C, self.filter.R
-        nu = (y - x @ C.T) * mask
-        S = np.einsum("ij,njk,lk->nil", C, P, C) + R
-        z = nu / np.sqrt(np.diagonal(S, axis1=1, axis2=2))
-        return mask & (z**2 <= self.threshold), nu, z, S
+    # The gated filter's design and state (Chi2GateFilter), for the tests and the curious.
+    @property
+    def filter(self) -> Any:
+        return self.gate_filter.filter
 
-    def _reset_rows(self, rows: np.ndarray) -> None:
-        self.P[rows] = self.filter.P0
-        self._Ps[rows] = self.filter.P0
-        self._xs[rows] = self.core.x_prior[rows]
+    @property
+    def threshold(self) -> float:
+        return self.gate_filter.threshold
 
-    def _shadow_step(self) -> None:
-        """Step the shadow ``robust_chi2`` on the current samples; store its reward term."""
-        core, f = self.core, self.filter
-        ep, refs = core.ep, core.refs
-        assert ep is not None and refs is not None
-        k = np.minimum(core.k, core.horizon - 1)
-        gate, nu, _, _ = self._gated_update(
-            self._xs, self._Ps, ep.y[core.rows, k], ep.mask[core.rows, k]
-        )
-        K, P_post = masked_update(self._Ps, f.C, f.R, gate)
-        x_post = self._xs + np.einsum("nij,nj->ni", K, nu * gate)
-        err = ep.x[core.rows, k] - x_post
-        self._shadow_r = np.einsum("ij,ij->i", err, err) / refs.mse[core.rows, k]
-        self._xs = x_post @ f.A.T + ep.u[core.rows, k] @ f.B.T
-        P = f.A @ P_post @ f.A.T + f.W
-        self._Ps = 0.5 * (P + np.swapaxes(P, 1, 2))
-
-    # -- the filter
-    def statistics(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The current step's gate (N, p), whitened innovations ``z`` and leave-one-out ones."""
-        core, C, R = self.core, self.filter.C, self.filter.R
-        ep = core.ep
-        assert ep is not None
-        k = np.minimum(core.k, core.horizon - 1)
-        mask = ep.mask[core.rows, k]
-        gate, nu, z, _ = self._gated_update(core.x_prior, self.P, ep.y[core.rows, k], mask)
-        loo = np.zeros_like(z)
-        for i in range(core.p):
-            others = gate.copy()
-            others[:, i] = False
-            K, P_i = masked_update(self.P, C, R, others)
-            resid = nu[:, i] - np.einsum("nj,nj->n", (K.transpose(0, 2, 1) @ C[i]), nu * others)
-            var = np.einsum("j,njk,k->n", C[i], P_i, C[i]) + R[i, i]
-            loo[:, i] = resid / np.sqrt(var) * mask[:, i]
-        self.gate = gate
-        return gate, z, loo
-
-    def weights(self, actions: np.ndarray) -> np.ndarray:
-        """Per-sensor weights (N, p) in [0, 1] of actions (N, p) at the current step."""
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
-        h = np.clip((1.0 + a) / (1.0 - self.dead_zone), 0.0, 1.0)
-        return self.gate * h
-
-    def gains(self, actions: np.ndarray) -> np.ndarray:
-        """Apply the weights: the gains (N, n, p) of the weighted update; advances ``P``."""
-        f = self.filter
-        w = self.weights(actions)
-        used = w > 0.0
-        inv = np.where(used, 1.0 / np.where(used, w, 1.0), 1.0)
-        R_w = (self._R_half[None] * inv[:, None, :]) @ self._R_half.T[None]
-        K, P_post = masked_update(self.P, f.C, R_w, used)
-        P = f.A @ P_post @ f.A.T + f.W
-        self.P = 0.5 * (P + np.swapaxes(P, 1, 2))
-        return K
+    @property
+    def P(self) -> np.ndarray:
+        return self.gate_filter.P
 
     def _observe(self, obs: np.ndarray) -> np.ndarray:
-        _, z, loo = self.statistics()
-        extra = np.concatenate([z, loo], axis=1)
-        extra = np.log1p(np.abs(extra))
+        extra = self.gate_filter.statistics(self.env.observer_step())
         return np.concatenate([np.asarray(obs, dtype=np.float32), extra.astype(np.float32)], axis=1)
 
     def reset(self) -> Any:
         obs = self.venv.reset()
-        self._reset_rows(np.arange(self.num_envs))
+        rows = np.arange(self.num_envs)
+        self.gate_filter.reset_rows(rows, self.env.observer_step().x_prior)
         return self._observe(obs)
 
     def step_async(self, actions: np.ndarray) -> None:
-        if self.residual_reward:
-            self._shadow_step()
-        self.venv.step_async(self.core.encode(self.gains(actions)))
+        if self.gate_filter.residual_reward:
+            self.gate_filter.shadow_update(self.env.observer_step())
+        self.venv.step_async(self.env.gain_to_action(self.gate_filter.gains(actions)))
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        if self.residual_reward:
-            rewards = (np.asarray(rewards, dtype=np.float64) + self._shadow_r).astype(np.float32)
-        self._reset_rows(np.flatnonzero(dones))
-        for i in np.flatnonzero(dones):
+        if self.gate_filter.residual_reward:
+            info = self.native.batch_info  # the step just taken, for every sub-env
+            shadow = self.gate_filter.shadow_reward(info["state"], info["mse_ref"])
+            rewards = (np.asarray(rewards, dtype=np.float64) + shadow).astype(np.float32)
+        done_rows = np.flatnonzero(dones)
+        if len(done_rows):
+            self.gate_filter.reset_rows(done_rows, self.env.observer_step().x_prior[done_rows])
+        p = self.env.gain_layout.p
+        for i in done_rows:
             if "terminal_observation" in infos[i]:
                 # No sample follows the last step: its statistics are zero.
                 term = np.asarray(infos[i]["terminal_observation"], dtype=np.float32)
                 infos[i]["terminal_observation"] = np.concatenate(
-                    [term, np.zeros(2 * self.core.p, dtype=np.float32)]
+                    [term, np.zeros(2 * p, dtype=np.float32)]
                 )
         return self._observe(obs), rewards, dones, infos
 
@@ -587,11 +492,60 @@ def make_obs_transform(venv: VecEnv, spec: Any) -> VecEnv:
     return _make(venv, spec, OBS_TRANSFORMS, "obs_transform")
 
 
-def make_policy_io(venv: VecEnv, hyperparams: dict[str, Any] | None) -> VecEnv:
-    """The wrappers that belong to the policy (``obs_transform``, ``action_transform``) of an entry.
+def wrapper_chain(hyperparams: dict[str, Any] | None) -> list[tuple[str, Any]]:
+    """The wrappers of an entry as ``(slot, spec)`` pairs, innermost first.
 
-    Training and every evaluation of the model apply the same ones.
+    ``env_wrapper`` entries (obsgym's Gymnasium wrappers, :data:`GYM_WRAPPERS`)
+    become their native counterparts: slot ``action_transform``,
+    ``obs_transform`` or ``reward_transform`` with the spec of
+    :func:`make_policy_io`'s old keys; then those old keys, in that order; then
+    ``vec_env_wrapper`` classes (slot ``vec_env_wrapper``, spec ``(class, kwargs)``).
     """
+    from train.config import import_class, zoo_entries
+    from train.sb3.gym_wrappers import GYM_WRAPPERS
+
     hp = hyperparams or {}
-    venv = _make(venv, hp.get("action_transform"), ACTION_TRANSFORMS, "action_transform")
-    return make_obs_transform(venv, hp.get("obs_transform"))
+    chain: list[tuple[str, Any]] = []
+    for name, kwargs in zoo_entries(hp.get("env_wrapper"), "env_wrapper"):
+        if name not in GYM_WRAPPERS:
+            raise CLIError(
+                f"env_wrapper must name obsgym's wrappers ({', '.join(GYM_WRAPPERS)}) for "
+                f"obsgym's native vector env; got {name!r} (rl_zoo3.train runs any wrapper)"
+            )
+        chain.append(GYM_WRAPPERS[name].native_spec(kwargs))
+    for slot in ("action_transform", "obs_transform", "reward_transform"):
+        if hp.get(slot) not in (None, False):
+            chain.append((slot, hp[slot]))
+    for name, kwargs in zoo_entries(hp.get("vec_env_wrapper"), "vec_env_wrapper"):
+        chain.append(("vec_env_wrapper", (import_class(name, "vec_env_wrapper"), kwargs)))
+    return chain
+
+
+def _apply(venv: VecEnv, slot: str, spec: Any) -> VecEnv:
+    if slot == "action_transform":
+        return _make(venv, spec, ACTION_TRANSFORMS, "action_transform")
+    if slot == "obs_transform":
+        return make_obs_transform(venv, spec)
+    if slot == "reward_transform":
+        return make_reward_transform(venv, spec)
+    cls, kwargs = spec
+    return cls(venv, **kwargs)  # type: ignore[no-any-return]
+
+
+def make_policy_io(venv: VecEnv, hyperparams: dict[str, Any] | None) -> VecEnv:
+    """The wrappers that belong to the policy (all but the reward transforms) of an entry.
+
+    Training and every evaluation of the model apply the same ones
+    (:func:`wrapper_chain`, in its order).
+    """
+    for slot, spec in wrapper_chain(hyperparams):
+        if slot != "reward_transform":
+            venv = _apply(venv, slot, spec)
+    return venv
+
+
+def make_training_wrappers(venv: VecEnv, hyperparams: dict[str, Any] | None) -> VecEnv:
+    """Every wrapper of an entry, the training-only reward transforms included, in order."""
+    for slot, spec in wrapper_chain(hyperparams):
+        venv = _apply(venv, slot, spec)
+    return venv

@@ -1,4 +1,5 @@
-# RecurrentPPO (sb3-contrib) hyperparameters per obsgym id, rl-zoo style (see ppo.yml for the keys).
+# RecurrentPPO (sb3-contrib) hyperparameters per obsgym id, valid for rl-zoo3
+# as they are (see ppo.yml for the keys).
 # Recurrent policies carry their own memory: keep the env's history=1.
 default:
   n_envs: 4
@@ -10,6 +11,8 @@ default:
   gamma: 0.5
   gae_lambda: 0.9
   learning_rate: !!float 3e-4
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     log_std_init: -2.0
     lstm_hidden_size: 64
