@@ -75,13 +75,26 @@ class EstimateEnv(SingleEnvBase):
     - ``residual``: the action is a correction around the reference estimate.
     - ``action_scale``: half-width of the action box in state-scale units.
 
-    ``info`` (physical units): ``k``, ``state`` (x[k]), ``x_hat`` (the decoded
-    action), ``x_hat_ref``, ``mse_ref``, ``mask``, ``outlier`` (which samples are
-    outliers), ``disturbance`` (``[w[k], v[k]]``), ``K_ref`` (the Kalman gain)
-    and ``error_sq``. At reset the same keys describe step 0 (without ``x_hat``).
+    ``info`` (physical units) of step ``k``: ``k``, ``state`` (x[k]), ``x_hat``
+    (the decoded action), ``x_hat_ref`` (the reference estimate of step ``k``),
+    ``mse_ref``, ``mask``, ``outlier`` (which samples are outliers),
+    ``disturbance`` (``[w[k], v[k]]``) and ``error_sq``; then the
+    reference-action keys, which belong to the step of the returned
+    observation (the next action): ``K_ref`` (the reference Kalman gain,
+    filter form, of step ``k + 1``) and ``x_hat_ref_next`` (the reference
+    estimate of step ``k + 1``: ``estimate_to_action(info["x_hat_ref_next"])``
+    is the reference estimator's action). After the last step (truncation),
+    whose returned observation repeats that of step ``T - 1``, they are those
+    of step ``T - 1``. At reset every key describes step 0 (without
+    ``x_hat``, ``error_sq``).
 
     ## Version History
 
+    - v1 (``obsgym/Robust*`` only): the sinusoid "at the Kalman error peak" is placed at
+      the peak of the error system driven by the scaled disturbances ``G sqrt(Q) w``,
+      ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
+      at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
+      episodes as v0, which stays registered.
     - v0: initial release.
 
     ## Example
