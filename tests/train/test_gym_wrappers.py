@@ -76,7 +76,9 @@ def _same_trajectories(native, dummy, steps, low, high, seed=0):
         o2, r2, d2, i2 = dummy.step(a.astype(np.float32))
         np.testing.assert_array_equal(d1, d2)
         np.testing.assert_array_equal(o1, o2)
-        np.testing.assert_array_equal(r1, r2)
+        # The single and the native env evaluate the reward's formula in different orders:
+        # equal to float32 rounding (2 ulp).
+        np.testing.assert_allclose(r1, r2, rtol=2.5e-7, atol=0)
         for i in np.flatnonzero(d1):
             n_done += 1
             np.testing.assert_array_equal(
