@@ -18,6 +18,9 @@ from typing import Any
 
 from train.config import ALGOS, CLIError
 
+#: Algorithms trained by backpropagation (train/supervised/), not by SB3.
+SUPERVISED_ALGOS = ("kalmannet", "gru")
+
 __all__ = ["build_parser", "main"]
 
 DEFAULT_ENV = "obsgym/LTIGain-v0"
@@ -46,6 +49,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     from train.config import parse_assignments
     from train.sb3.train import resolve_config, train_run
 
+    if args.algo in SUPERVISED_ALGOS:
+        return cmd_train_supervised(args)
+    if args.device != "auto":
+        raise CLIError(f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo}")
+
     config = resolve_config(
         args.algo,
         args.env,
@@ -72,6 +80,48 @@ def cmd_train(args: argparse.Namespace) -> int:
     final = run.result["final_validation"]
     print(
         f"done in {run.result['train_time_s']:.1f} s ({run.result['steps_per_s']:.0f} steps/s); "
+        f"validation MSE {final['mse_db']:+.3f} dB "
+        f"[{final['ci_low_db']:+.3f}, {final['ci_high_db']:+.3f}] "
+        f"vs mse_ref over {final['n_episodes']} episodes"
+    )
+    print(f"run saved in {run.run_dir}")
+    return 0
+
+
+# ------------------------------------------------- train (supervised: kalmannet, gru)
+def cmd_train_supervised(args: argparse.Namespace) -> int:
+    """``obsgym train --algo kalmannet|gru``: :mod:`train.supervised.train`."""
+    from train.config import parse_assignments
+    from train.supervised.config import resolve_config
+    from train.supervised.train import train_run
+
+    config = resolve_config(
+        args.algo,
+        args.env,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
+        env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
+        hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
+        threads=args.threads,
+        device=args.device,
+    )
+    print(
+        f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} training "
+        f"sequence steps (hyperparameters: {Path(config['hyperparams_file']).name} "
+        f"[{config['hyperparams_key']}], seed {config['seed']}, device {config['device']}, "
+        f"{config['torch_threads']} torch thread(s))"
+    )
+    run = train_run(
+        config,
+        args.runs_dir,
+        progress=not args.no_progress,
+        command="obsgym " + " ".join(args.argv),
+    )
+    final, res = run.result["final_validation"], run.result
+    print(
+        f"done in {res['train_time_s']:.1f} s ({res['steps_per_s']:.0f} sequence steps/s, "
+        f"data {res['data_time_s']:.2f} s{', stopped early' if res['stopped_early'] else ''}); "
         f"validation MSE {final['mse_db']:+.3f} dB "
         f"[{final['ci_low_db']:+.3f}, {final['ci_high_db']:+.3f}] "
         f"vs mse_ref over {final['n_episodes']} episodes"
@@ -211,17 +261,26 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "train",
         help="train an SB3 agent on an id",
-        description="Train PPO, SAC, TD3 or RecurrentPPO with the shipped hyperparameters "
+        description="Train PPO, SAC, TD3, RecurrentPPO (SB3) or KalmanNet, a GRU filter "
+        "(supervised) with the shipped hyperparameters "
         "(train/hyperparams/<algo>.yml, keyed by env id) and save the run under "
         "<runs-dir>/<env>/<algo>_<seed>_<timestamp>/.",
     )
-    p.add_argument("--algo", choices=ALGOS, default="ppo", help="algorithm (default: ppo)")
+    p.add_argument(
+        "--algo",
+        choices=ALGOS + SUPERVISED_ALGOS,
+        default="ppo",
+        help="algorithm (default: ppo); kalmannet and gru are trained by backpropagation "
+        "on the id's episodes (train/supervised/)",
+    )
     p.add_argument("--env", default=DEFAULT_ENV, help=f"env id (default: {DEFAULT_ENV})")
     p.add_argument(
         "--timesteps",
         type=int,
         default=None,
-        help="training budget (default: the YAML's n_timesteps)",
+        help="training budget (default: the YAML's n_timesteps): env steps for the SB3 "
+        "algorithms, training sequence steps for kalmannet and gru (every episode step "
+        "through a forward and backward pass: a batch of B episodes of T steps is B*T)",
     )
     p.add_argument(
         "--seed",
@@ -249,6 +308,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--runs-dir", default="runs", help="where runs are saved (default: runs)")
     p.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    p.add_argument(
+        "--device",
+        choices=("auto", "cpu", "cuda"),
+        default="auto",
+        help="kalmannet, gru: auto uses a GPU when torch sees one (default: auto)",
+    )
     p.add_argument(
         "--validate-distributions",
         action="store_true",

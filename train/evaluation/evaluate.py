@@ -63,7 +63,12 @@ class SavedRun:
         return f"{self.algo} ({self.path.name})"
 
     def load_model(self) -> Any:
-        """The SB3 model (CPU)."""
+        """The SB3 model (CPU), or a supervised run's estimator (runner protocol)."""
+        if self.model_path.suffix == ".pt":
+            from train.supervised.runner import load_estimator
+
+            best = self.model_path.name.startswith("best")
+            return load_estimator(self.path, "best" if best else "final")
         from train.sb3.train import algo_class
 
         return algo_class(self.algo).load(str(self.model_path), device="cpu")
@@ -86,13 +91,15 @@ def load_run(path: str | Path, checkpoint: str = "final") -> SavedRun:
     import json
 
     p = Path(path)
-    if p.suffix == ".zip":
+    if p.suffix in (".zip", ".pt"):
         run_dir, model_path = p.parent, p
     else:
         run_dir = p
         if checkpoint not in ("final", "best"):
             raise CLIError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
         model_path = p / ("model.zip" if checkpoint == "final" else "best_model.zip")
+        if not model_path.is_file() and (p / "model.pt").is_file():  # supervised run
+            model_path = p / ("model.pt" if checkpoint == "final" else "best_model.pt")
     cfg_path = run_dir / "config.yml"
     if not cfg_path.is_file():
         raise CLIError(
@@ -115,7 +122,7 @@ def find_runs(root: str | Path, env_ids: list[str] | None = None) -> list[SavedR
         return []
     runs = []
     for cfg in sorted(root.rglob("config.yml")):
-        if (cfg.parent / "model.zip").is_file():
+        if (cfg.parent / "model.zip").is_file() or (cfg.parent / "model.pt").is_file():
             run = load_run(cfg.parent)
             if env_ids is None or run.env_id in env_ids:
                 runs.append(run)
@@ -126,6 +133,11 @@ def evaluate_run(
     run: SavedRun, n_episodes: int, seed: int = REPORT_SEED, env_id: str | None = None
 ) -> Rollout:
     """Roll a saved model out on its id (or ``env_id``) with its env kwargs."""
+    if run.model_path.suffix == ".pt":  # kalmannet / gru: train.supervised.evaluate
+        from train.supervised.evaluate import evaluate_supervised
+
+        checkpoint = "best" if run.model_path.name.startswith("best") else "final"
+        return evaluate_supervised(run.path, n_episodes, seed, env_id, checkpoint)
     target = resolve_env_id(env_id) if env_id else run.env_id
     if target != run.env_id:
         raise CLIError(

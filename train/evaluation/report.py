@@ -121,7 +121,7 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
         form=f"{kind} policy",
         rollout=r,
         time_s=float(run.result.get("train_time_s", float("nan"))),
-        scored_on=env_id,
+        scored_on=r.env_id,
         description=(
             f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} steps"
             + (f"; env kwargs {kw}" if kw else "")
@@ -422,7 +422,11 @@ def run_report(
         raise CLIError(f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}")
     runs = [load_run(m, checkpoint) for m in models] if models else find_runs(runs_dir)
     if checkpoint == "best" and not models:
-        runs = [load_run(r.path, "best") for r in runs if (r.path / "best_model.zip").is_file()]
+        runs = [
+            load_run(r.path, "best")
+            for r in runs
+            if (r.path / "best_model.zip").is_file() or (r.path / "best_model.pt").is_file()
+        ]
     ids = (
         [resolve_env_id(e) for e in env_ids]
         if env_ids

@@ -1,0 +1,9 @@
+"""The supervised path: learned estimators trained by backpropagation on obsgym episodes.
+
+It owns the torch data adapter over :mod:`obsgym.datasets` (:mod:`.data`), the
+estimators KalmanNet and a GRU filter (:mod:`.models`), their hyperparameters
+(:mod:`.config`), training with validation, early stopping and run folders
+(:mod:`.train`), weights saved and loaded without pickle and the runner
+protocol of :mod:`baselines.protocol` around a trained model (:mod:`.runner`),
+so the evaluation and report code scores them like any baseline.
+"""

@@ -1,0 +1,238 @@
+"""Hyperparameters of the supervised estimators: shipped YAML, defaults and validation.
+
+``train/hyperparams/kalmannet.yml`` and ``gru.yml`` hold one entry per env id
+plus ``default`` (rl-zoo semantics, as for the SB3 algorithms: an entry is
+complete, the keys it leaves out take the values of :data:`DEFAULTS`).
+
+Training keys (both algorithms):
+
+``n_timesteps``       budget in **training sequence steps**: every episode step that goes
+                      through a forward and backward pass counts once (a batch of ``B``
+                      episodes of ``T`` steps is ``B * T``); ``--timesteps`` overrides it
+``learning_rate``     Adam's step size
+``weight_decay``      Adam's L2 penalty
+``batch_size``        episodes per gradient step (per chunk with truncated BPTT)
+``tbptt``             truncated backpropagation through time: chunk length in steps
+                      (the state is carried over, detached); 0 = full BPTT
+``n_train_episodes``  episodes per epoch
+``fresh_data``        draw new episodes every epoch (true) or reuse the first epoch's
+``grad_clip``         clip the gradient's global norm (0 = no clipping)
+``eval_freq``         validation every this many sequence steps
+``n_eval_episodes``   validation episodes (seeds from ``VALIDATION_SEED``)
+``patience``          stop after this many validations without improvement (0 = never)
+``env_kwargs``        keyword arguments of the env (they may change the scenario)
+
+Architecture keys: ``in_mult``, ``out_mult``, ``hidden_mult`` (kalmannet, see
+:class:`train.supervised.models.KalmanNet`); ``hidden_size``, ``num_layers`` (gru).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from train.config import HYPERPARAMS_DIR, CLIError, merge, numbers, resolve_env_id
+
+__all__ = [
+    "DEFAULTS",
+    "SUPERVISED_ALGOS",
+    "HyperparameterError",
+    "check_hyperparams",
+    "resolve_config",
+    "resolve_device",
+]
+
+SUPERVISED_ALGOS = ("kalmannet", "gru")
+
+_COMMON: dict[str, Any] = {
+    "n_timesteps": 2_000_000,
+    "learning_rate": 1e-3,
+    "weight_decay": 0.0,
+    "batch_size": 32,
+    "tbptt": 0,
+    "n_train_episodes": 1024,
+    "fresh_data": True,
+    "grad_clip": 1.0,
+    "eval_freq": 100_000,
+    "n_eval_episodes": 256,
+    "patience": 10,
+    "env_kwargs": {},
+}
+
+#: Every key of each algorithm with its default.
+DEFAULTS: dict[str, dict[str, Any]] = {
+    "kalmannet": {**_COMMON, "in_mult": 5, "out_mult": 40, "hidden_mult": 1},
+    "gru": {**_COMMON, "hidden_size": 64, "num_layers": 1},
+}
+
+_POSITIVE_INT = (
+    "n_timesteps",
+    "batch_size",
+    "n_train_episodes",
+    "eval_freq",
+    "n_eval_episodes",
+    "in_mult",
+    "out_mult",
+    "hidden_mult",
+    "hidden_size",
+    "num_layers",
+)
+_NONNEGATIVE_INT = ("tbptt", "patience")
+_POSITIVE_FLOAT = ("learning_rate",)
+_NONNEGATIVE_FLOAT = ("weight_decay", "grad_clip")
+
+
+class HyperparameterError(CLIError, ValueError):
+    """A supervised hyperparameter out of range or unknown (reported before any run folder)."""
+
+
+def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
+    """The complete, validated entry: defaults filled in, types and ranges checked.
+
+    Raises
+    ------
+    HyperparameterError
+        ``"<key> must <expectation>; got <value>"`` for the first bad key, or
+        the unknown keys with the known ones.
+    """
+    if algo not in DEFAULTS:
+        raise HyperparameterError(f"algo must be one of {', '.join(DEFAULTS)}; got {algo!r}")
+    known = DEFAULTS[algo]
+    unknown = sorted(set(hyperparams) - set(known))
+    if unknown:
+        raise HyperparameterError(
+            f"hyperparameters of {algo} must be among {', '.join(known)}; got unknown "
+            f"{', '.join(unknown)}"
+        )
+    hp = merge(known, hyperparams)
+    for key in _POSITIVE_INT + _NONNEGATIVE_INT:
+        if key not in hp:
+            continue
+        val = hp[key]
+        if isinstance(val, float) and val.is_integer():
+            val = int(val)
+        minimum = 1 if key in _POSITIVE_INT else 0
+        if isinstance(val, bool) or not isinstance(val, int) or val < minimum:
+            what = "a positive integer" if minimum else "a non-negative integer"
+            raise HyperparameterError(f"{key} must be {what}; got {hp[key]!r}")
+        hp[key] = val
+    for key in _POSITIVE_FLOAT + _NONNEGATIVE_FLOAT:
+        val = hp[key]
+        ok = isinstance(val, (int, float)) and not isinstance(val, bool) and math.isfinite(val)
+        positive = key in _POSITIVE_FLOAT
+        if not ok or (val <= 0 if positive else val < 0):
+            what = "a positive finite number" if positive else "a non-negative finite number"
+            raise HyperparameterError(f"{key} must be {what}; got {val!r}")
+        hp[key] = float(val)
+    if not isinstance(hp["fresh_data"], bool):
+        raise HyperparameterError(f"fresh_data must be true or false; got {hp['fresh_data']!r}")
+    if not isinstance(hp["env_kwargs"], dict):
+        raise HyperparameterError(f"env_kwargs must be a mapping; got {hp['env_kwargs']!r}")
+    return hp
+
+
+def _load_entry(algo: str, env_id: str, path: Path | None) -> tuple[dict[str, Any], str]:
+    file = path or HYPERPARAMS_DIR / f"{algo}.yml"
+    if not file.is_file():
+        raise CLIError(f"hyperparameter file {file} does not exist")
+    with open(file, encoding="utf-8") as fh:
+        table = yaml.safe_load(fh) or {}
+    if not isinstance(table, dict):
+        raise CLIError(f"{file} must hold a mapping of env id -> hyperparameters")
+    key = env_id if env_id in table else "default"
+    entry = table.get(key) or {}
+    if not isinstance(entry, dict):
+        raise CLIError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
+    return numbers(copy.deepcopy(entry)), key
+
+
+def resolve_device(device: str) -> str:
+    """``"cpu"`` or ``"cuda"`` from ``"auto"``, ``"cpu"`` or ``"cuda"``.
+
+    Raises
+    ------
+    CLIError
+        For ``"cuda"`` when torch sees no GPU, or an unknown name.
+    """
+    import torch
+
+    if device == "auto":
+        return "cuda" if torch.cuda.is_available() else "cpu"
+    if device == "cpu":
+        return "cpu"
+    if device == "cuda":
+        if not torch.cuda.is_available():
+            raise CLIError(
+                "device must be a GPU torch can see for --device cuda; got none "
+                "(torch.cuda.is_available() is False): use --device auto or cpu"
+            )
+        return "cuda"
+    raise CLIError(f"device must be 'auto', 'cpu' or 'cuda'; got {device!r}")
+
+
+def resolve_config(
+    algo: str,
+    env_id: str,
+    *,
+    timesteps: int | None = None,
+    seed: int = 0,
+    hyperparams: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    hyperparams_file: Path | None = None,
+    threads: int = 1,
+    device: str = "auto",
+) -> dict[str, Any]:
+    """The exact config of a supervised run (validated: nothing is written yet).
+
+    Parameters
+    ----------
+    algo : {"kalmannet", "gru"}
+    env_id : str
+    timesteps : int, optional
+        Replaces ``n_timesteps`` (training sequence steps).
+    seed : int
+        Seeds the weights, the training episodes and their order.
+    hyperparams, env_kwargs : dict, optional
+        Merged into the entry.
+    hyperparams_file : Path, optional
+    threads : int
+        ``torch.set_num_threads``.
+    device : {"auto", "cpu", "cuda"}
+    """
+    from train.sb3.train import VALIDATION_SEED
+
+    if algo not in SUPERVISED_ALGOS:
+        raise HyperparameterError(
+            f"algo must be one of {', '.join(SUPERVISED_ALGOS)}; got {algo!r}"
+        )
+    env_id = resolve_env_id(env_id)
+    entry, key = _load_entry(algo, env_id, hyperparams_file)
+    hp = merge(entry, hyperparams or {})
+    hp["env_kwargs"] = merge(hp.get("env_kwargs") or {}, env_kwargs or {})
+    if timesteps is not None:
+        hp["n_timesteps"] = timesteps
+    hp = check_hyperparams(algo, hp)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise HyperparameterError(f"seed must be a non-negative integer; got {seed!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise HyperparameterError(f"threads must be a positive integer; got {threads!r}")
+    file = hyperparams_file or HYPERPARAMS_DIR / f"{algo}.yml"
+    return {
+        "algo": algo,
+        "env_id": env_id,
+        "seed": int(seed),
+        "n_timesteps": hp["n_timesteps"],
+        "timesteps_unit": "training sequence steps (episodes x steps through forward and backward)",
+        "hyperparams_file": str(file),
+        "hyperparams_key": key,
+        "overrides": {"hyperparams": hyperparams or {}, "env_kwargs": env_kwargs or {}},
+        "hyperparams": hp,
+        "env_kwargs": hp["env_kwargs"],
+        "torch_threads": int(threads),
+        "device": resolve_device(device),
+        "validation_seed": VALIDATION_SEED,
+    }
