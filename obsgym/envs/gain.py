@@ -25,8 +25,11 @@ class GainEnv(SingleEnvBase):
 
     ``S_k`` zeroes the columns of unsampled sensors. The constant policy
     ``K_k = K_kf`` reproduces the steady-state Kalman filter and the policy
-    ``K_k = info["K_ref"]`` the time-varying one, exactly; a clever
-    time-varying policy can reject outliers (it sees the innovation first).
+    ``gain_to_action(info["K_ref"])`` the time-varying one, exactly (to the
+    float32 rounding of the action): ``info["K_ref"]``, after ``reset()`` and
+    after ``step()``, is the reference gain of the step the returned
+    observation belongs to. A clever time-varying policy can reject outliers
+    (it sees the innovation first).
 
     ## Action Space
 
@@ -55,6 +58,17 @@ class GainEnv(SingleEnvBase):
     divergence_threshold``) the episode terminates with the bounded reward
     ``-divergence_penalty * (horizon - k)``.
 
+    The default penalty makes diverging cost more than any continuation that
+    does not diverge: a step that does not diverge has ``||x - x_hat||^2 <=
+    divergence_threshold * max(x_scale)^2`` and ``mse_ref[k] >= mse_floor``
+    (``min_k trace P[k|k]`` of the Kalman filter sampling every channel, a
+    lower bound over all mask sequences), so it costs at most
+    ``max_step_cost = divergence_threshold * max(x_scale)^2 / mse_floor``;
+    the default ``divergence_penalty = 2 * max_step_cost`` per remaining step
+    exceeds what the remaining ``horizon - k`` steps can cost. Both are
+    attributes of ``env.unwrapped.core``. A smaller explicit penalty can make
+    diverging pay.
+
     ## Starting State
 
     As the estimate env; the observer starts from ``x_hat[0|-1] = x0_mean``.
@@ -68,11 +82,20 @@ class GainEnv(SingleEnvBase):
     Those of :class:`~obsgym.envs.estimate.EstimateEnv` (without
     ``action_scale``) plus ``gain_scale=2.0`` (half-width of the action box in
     normalised gain units), ``divergence_threshold=1e6`` and
-    ``divergence_penalty=100.0``. ``info`` has the keys of the estimate env;
-    ``x_hat`` is the observer's ``x_hat[k|k]`` and ``K`` the applied gain.
+    ``divergence_penalty=None`` (derived, see Rewards). ``info`` has the keys of the estimate env;
+    ``x_hat`` is the observer's ``x_hat[k|k]``, ``K`` the applied gain
+    ``K_k`` and ``diverged`` the divergence flag. As there, the info of step
+    ``k`` describes step ``k`` (``state``, ``x_hat_ref``, ``mse_ref``, ...)
+    except the reference-action keys: ``K_ref`` is ``K_ref[k + 1]``, the gain
+    for the next action (``K_ref[k]`` is the previous info's ``K_ref``).
 
     ## Version History
 
+    - v1 (``obsgym/Robust*`` only): the sinusoid "at the Kalman error peak" is placed at
+      the peak of the error system driven by the scaled disturbances ``G sqrt(Q) w``,
+      ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
+      at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
+      episodes as v0, which stays registered.
     - v0: initial release.
 
     ## Example
@@ -99,7 +122,7 @@ class GainEnv(SingleEnvBase):
         residual: bool = False,
         gain_scale: float = 2.0,
         divergence_threshold: float = 1e6,
-        divergence_penalty: float = 100.0,
+        divergence_penalty: float | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(
