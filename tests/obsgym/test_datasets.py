@@ -42,6 +42,7 @@ def _env_episode(env_id: str, seed: int) -> dict[str, np.ndarray]:
             "y": core.ep.y[0].copy(),
             "u": core.ep.u[0].copy(),
             "x0": infos[0]["state"],
+            "theta": infos[0].get("theta"),
         }
     finally:
         env.close()
@@ -61,6 +62,11 @@ def test_dataset_equals_env_episodes(env_id: str) -> None:
         np.testing.assert_array_equal(data.mask[i], ref["mask"])
         np.testing.assert_array_equal(data.outliers[i], ref["outliers"])
         np.testing.assert_allclose(data.x[i, 0], ref["x0"], rtol=RTOL, atol=ATOL)
+        if ref["theta"] is None:
+            assert data.theta is None
+        else:  # scenarios with per-episode unknowns
+            assert data.theta is not None
+            np.testing.assert_allclose(data.theta[i], ref["theta"], rtol=RTOL, atol=ATOL)
 
 
 def test_seed_and_count_follow_the_report_convention() -> None:
