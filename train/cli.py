@@ -17,9 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from train.config import ALGOS, CLIError
-
-#: Algorithms trained by backpropagation (train/supervised/), not by SB3.
-SUPERVISED_ALGOS = ("kalmannet", "gru")
+from train.supervised.config import SUPERVISED_ALGOS  # trained by backpropagation, not SB3
 
 __all__ = ["build_parser", "main"]
 

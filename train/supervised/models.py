@@ -28,8 +28,9 @@ and S) and fully connected layers fed the four difference features
 
 wired as in the paper (F4 -> FC5 -> GRU_Q; [GRU_Q, FC6(F3)] -> GRU_Sigma;
 [FC1(Sigma), FC7([F1, F2])] -> GRU_S; [Sigma, S] -> FC2 -> K; the backward
-flow FC3, FC4 replaces Sigma's hidden state). Two changes, both for obsgym's
-ids:
+flow FC3, FC4 replaces Sigma's hidden state); the hidden states start at zero
+(the paper starts them at its priors of Q, Sigma and S). Two changes, both for
+obsgym's ids:
 
 - **masks**: an unsampled channel gets no update (its innovation is zeroed, so
   its gain column does nothing), its F1 and F2 entries are zero, and

@@ -134,12 +134,11 @@ class LearnedEstimator:
         self, y: ArrayLike, u: ArrayLike | None = None, mask: ArrayLike | None = None
     ) -> NDArray[np.float64]:
         """Process ``y[k]`` (p,), ``u[k]`` (m,), ``mask[k]`` (p,); return ``x_hat[k|k]`` (n,)."""
+        # One step is an episode of length 1: (1, p) -> (1, 1, p).
         ys, us, masks, _ = as_episode_batch(
-            np.asarray(y, dtype=np.float64).reshape(1, -1)
-            if np.ndim(y) == 1
-            else np.asarray(y, dtype=np.float64),
-            None if u is None else np.asarray(u, dtype=np.float64).reshape(1, -1),
-            None if mask is None else np.asarray(mask).reshape(1, -1),
+            np.asarray(y, dtype=np.float64)[None],
+            None if u is None else np.asarray(u, dtype=np.float64)[None],
+            None if mask is None else np.asarray(mask)[None],
             self.p,
             self.m,
         )
