@@ -1,4 +1,4 @@
-"""The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``bench``.
+"""The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``sweep``, ``bench``.
 
 Run ``obsgym <command> --help`` (or ``python -m train.cli <command> --help``)
 for the options of each. Errors the user can fix (an unknown env id, a bad
@@ -167,6 +167,13 @@ def cmd_report(args: argparse.Namespace) -> int:
     return 0
 
 
+# ---------------------------------------------------------------------------- sweep
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from train.sweep.command import run
+
+    return run(args)
+
+
 # ---------------------------------------------------------------------------- bench
 BENCH_MODULE = "train.bench"
 
@@ -332,6 +339,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
+
+    from train.sweep.command import add_arguments as add_sweep_arguments
+
+    p = sub.add_parser(
+        "sweep",
+        help="a grid of `obsgym train` runs (or an Optuna search) on Ray",
+        description="Run env ids x algorithms x hyperparameter overrides x seeds, each trial "
+        "exactly an `obsgym train` run, on an embedded local Ray (default) or a Ray cluster "
+        "(--address). Failed trials are retried; --resume continues an interrupted sweep.",
+    )
+    add_sweep_arguments(p)
+    p.set_defaults(func=cmd_sweep)
 
     sub.add_parser(
         "bench",

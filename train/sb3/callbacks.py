@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -56,6 +57,8 @@ class MSEEvalCallback(BaseCallback):
     policy_io : dict, optional
         The hyperparameters naming the policy's wrappers
         (:func:`train.sb3.wrappers.make_policy_io`).
+    on_evaluation : callable, optional
+        Called with each history row after it is recorded (``obsgym sweep`` reports it to Tune).
     """
 
     def __init__(
@@ -69,6 +72,7 @@ class MSEEvalCallback(BaseCallback):
         normalizer: VecNormalize | None = None,
         policy_io: dict[str, Any] | None = None,
         verbose: int = 0,
+        on_evaluation: Callable[[dict[str, Any]], None] | None = None,
     ) -> None:
         super().__init__(verbose)
         self.env_id, self.env_kwargs = env_id, dict(env_kwargs)
@@ -76,6 +80,7 @@ class MSEEvalCallback(BaseCallback):
         self.run_dir = run_dir
         self.normalizer = normalizer
         self.policy_io = policy_io
+        self.on_evaluation = on_evaluation
         self.history: list[dict[str, Any]] = []
         self.best_db = float("inf")
         self._t0 = time.perf_counter()
@@ -123,6 +128,8 @@ class MSEEvalCallback(BaseCallback):
             if s["mse_db"] < self.best_db:
                 self.model.save(self.run_dir / "best_model.zip")
         self.best_db = min(self.best_db, s["mse_db"])
+        if self.on_evaluation is not None:
+            self.on_evaluation(row)
         return row
 
     def write_history(self, run_dir: Path) -> None:

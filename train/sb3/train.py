@@ -27,7 +27,7 @@ import importlib.metadata
 import platform
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -323,8 +323,13 @@ def train_run(
     progress: bool = True,
     verbose: int = 0,
     command: str | None = None,
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
-    """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder."""
+    """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder.
+
+    ``on_evaluation`` is called with each evaluation's history row (``obsgym sweep``
+    reports them to Ray Tune).
+    """
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
@@ -369,6 +374,7 @@ def train_run(
         normalizer=normalizer,
         policy_io=hp,
         verbose=verbose,
+        on_evaluation=on_evaluation,
     )
     with distribution_validation(bool(config.get("validate_distributions", False))):
         t0 = time.perf_counter()

@@ -1,0 +1,302 @@
+"""``obsgym sweep`` on Ray: equality with ``obsgym train``, retries, resume, a real cluster.
+
+Budgets are tiny (2048 steps, 8 evaluation episodes); a trial costs a few
+seconds, most of it the worker's imports. The module starts one embedded Ray
+in the test process (shared by the in-process sweeps) and, in subprocesses,
+one driver that is killed and one Ray head (``ray start --head --block``)
+stopped by its own process group: never ``ray stop``, which would end every
+Ray process of the machine. About 90 s on an idle 2-core machine.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ray.tune", reason="the sweep tests need the obsgym[sweep] extra")
+
+from train.sb3.train import resolve_config, train_run
+from train.sweep.engine import connect, run_sweep
+from train.sweep.grid import expand, spec_from_flags
+from train.sweep.records import DONE, SweepRecords
+from train.sweep.trial import WORKERS_DIR
+
+pytestmark = pytest.mark.slow
+
+TINY = ["n_eval_episodes=8", "eval_freq=1024"]
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="module")
+def local_ray():
+    import ray
+
+    started = connect(None, num_cpus=2)
+    yield
+    if started:
+        ray.shutdown()
+
+
+def _spec(runs: Path, seeds: list[str], name: str, **kw):
+    return spec_from_flags(
+        ["LTIGain-v0"], ["ppo"], seeds, TINY, timesteps=2048, runs_dir=str(runs), name=name, **kw
+    )
+
+
+def _complete_runs(runs: Path) -> list[Path]:
+    return sorted(p.parent for p in runs.glob("obsgym_LTIGain-v0/*/result.json"))
+
+
+def _all_runs(runs: Path) -> list[Path]:
+    return sorted(p.parent for p in runs.glob("obsgym_LTIGain-v0/*/config.yml"))
+
+
+def _history(run_dir: Path) -> list[float]:
+    rows = json.loads((run_dir / "eval_history.json").read_text())
+    return [r["mse_db"] for r in rows]
+
+
+def _params(run_dir: Path) -> dict[str, np.ndarray]:
+    from stable_baselines3 import PPO
+
+    model = PPO.load(str(run_dir / "model.zip"), device="cpu")
+    return {k: v.numpy() for k, v in model.policy.state_dict().items()}
+
+
+def _env() -> dict[str, str]:
+    return {**os.environ, "PYTHONPATH": str(ROOT), "RAY_ENABLE_UV_RUN_RUNTIME_ENV": "0"}
+
+
+def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path) -> None:
+    """Each trial's run folder holds what `obsgym train` with the same flags writes."""
+    spec = _spec(tmp_path / "runs", ["0-1"], "eq")
+    rec = SweepRecords.create(Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict())
+    out = run_sweep(spec, rec, live=False)
+    assert out.failed == {} and len(out.done) == 2
+    runs = _complete_runs(tmp_path / "runs")
+    assert len(runs) == 2
+    for trial in expand(spec):
+        t = rec.trials[trial.trial_id]
+        assert t["state"] == DONE and t["attempts"] == 1
+        swept = Path(t["run_dir"])
+        assert swept in runs
+        assert sorted(p.name for p in swept.iterdir()) == [
+            "best_model.zip",
+            "config.yml",
+            "eval_history.csv",
+            "eval_history.json",
+            "model.zip",
+            "result.json",
+            "tb",
+        ]
+        config = resolve_config(
+            "ppo",
+            "LTIGain-v0",
+            timesteps=2048,
+            seed=trial.seed,
+            hyperparams=trial.hyperparams,
+            threads=1,
+        )
+        seq = train_run(config, tmp_path / "sequential", progress=False).run_dir
+        a = json.loads((swept / "result.json").read_text())["final_validation"]
+        b = json.loads((seq / "result.json").read_text())["final_validation"]
+        assert a == {**b, "wall_time_s": a["wall_time_s"]}
+        assert t["mse_db"] == a["mse_db"]
+        assert _history(swept) == _history(seq) and len(_history(seq)) == 3
+        pa, pb = _params(swept), _params(seq)
+        assert pa.keys() == pb.keys()
+        for k in pa:
+            np.testing.assert_array_equal(pa[k], pb[k], err_msg=k)
+
+
+def test_killed_worker_is_retried_and_the_sweep_completes(local_ray, tmp_path: Path) -> None:
+    spec = _spec(tmp_path / "runs", ["0-1"], "kill", max_failures=1)
+    rec = SweepRecords.create(Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict())
+    killed: list[str] = []
+
+    def kill_first_worker() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and not killed:
+            for f in sorted((rec.sweep_dir / WORKERS_DIR).glob("*.json")):
+                try:
+                    pid = json.loads(f.read_text())["pid"]
+                except (json.JSONDecodeError, KeyError, FileNotFoundError):
+                    continue
+                os.kill(pid, signal.SIGKILL)
+                killed.append(f.stem)
+                return
+            time.sleep(0.02)
+
+    killer = threading.Thread(target=kill_first_worker)
+    killer.start()
+    out = run_sweep(spec, rec, live=False)
+    killer.join()
+    assert len(killed) == 1
+    assert out.failed == {} and len(out.done) == 2
+    t = rec.trials[killed[0]]
+    assert t["state"] == DONE and t["attempts"] == 2
+    assert len(t["failures"]) == 1 and "worker process died" in t["failures"][0]["reason"]
+    # one complete run per trial, the killed attempt's leftovers removed
+    assert len(_complete_runs(tmp_path / "runs")) == 2 == len(_all_runs(tmp_path / "runs"))
+
+
+def test_interrupted_driver_resumes_without_rerunning_finished_trials(
+    local_ray, tmp_path: Path
+) -> None:
+    runs = tmp_path / "runs"
+    argv = [
+        sys.executable,
+        "-m",
+        "train.cli",
+        "sweep",
+        "--env",
+        "LTIGain-v0",
+        "--algo",
+        "ppo",
+        "--seeds",
+        "0-1",
+        "--timesteps",
+        "2048",
+        "--hyperparams",
+        *TINY,
+        "--runs-dir",
+        str(runs),
+        "--name",
+        "res",
+        "--num-cpus",
+        "1",
+        "--no-live",
+    ]
+    log = tmp_path / "driver.log"
+    with open(log, "wb") as fh:
+        driver = subprocess.Popen(
+            argv, env=_env(), start_new_session=True, stdout=fh, stderr=subprocess.STDOUT
+        )
+    trials_json = runs / "sweeps" / "res" / "trials.json"
+    first: dict = {}
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and driver.poll() is None:
+            try:
+                trials = json.loads(trials_json.read_text())
+            except (FileNotFoundError, json.JSONDecodeError):
+                trials = {}
+            first = {k: v for k, v in trials.items() if v["state"] == DONE}
+            if first:
+                break
+            time.sleep(0.05)
+    finally:
+        os.killpg(driver.pid, signal.SIGKILL)  # the driver and the Ray it started
+        driver.wait(timeout=30)
+    assert len(first) == 1, log.read_text()
+    (done_id, done) = next(iter(first.items()))
+    done_result = (Path(done["run_dir"]) / "result.json").read_text()
+
+    rec = SweepRecords.load(runs / "sweeps" / "res")
+    from train.sweep.grid import SweepSpec
+
+    spec = SweepSpec.from_dict(rec.spec["spec"])
+    out = run_sweep(spec, rec, live=False)
+    assert out.skipped == (done_id,)
+    assert out.failed == {} and len(out.done) == 2
+    assert rec.trials[done_id]["attempts"] == 1  # not run again
+    assert (Path(done["run_dir"]) / "result.json").read_text() == done_result
+    assert len(_complete_runs(runs)) == 2 == len(_all_runs(runs))
+    other = next(k for k in rec.trials if k != done_id)
+    assert rec.trials[other]["state"] == DONE
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def test_one_trial_through_address_of_a_real_ray_head(tmp_path: Path) -> None:
+    port = _free_port()
+    temp = tempfile.mkdtemp(prefix="rayh", dir="/tmp")
+    head = subprocess.Popen(
+        [
+            "ray",
+            "start",
+            "--head",
+            "--block",
+            "--port",
+            str(port),
+            "--node-ip-address",
+            "127.0.0.1",
+            "--num-cpus",
+            "1",
+            "--include-dashboard=false",
+            "--disable-usage-stats",
+            "--temp-dir",
+            temp,
+        ],
+        env=_env(),
+        start_new_session=True,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                time.sleep(0.2)
+        runs = tmp_path / "runs"
+        proc = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "train.cli",
+                "sweep",
+                "--env",
+                "LTIGain-v0",
+                "--algo",
+                "ppo",
+                "--seeds",
+                "2",
+                "--timesteps",
+                "2048",
+                "--hyperparams",
+                *TINY,
+                "--runs-dir",
+                str(runs),
+                "--name",
+                "cluster",
+                "--address",
+                f"127.0.0.1:{port}",
+                "--no-live",
+            ],
+            env=_env(),
+            capture_output=True,
+            text=True,
+            timeout=300,
+            check=False,
+        )
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert f"on Ray at 127.0.0.1:{port}" in proc.stdout
+        trials = json.loads((runs / "sweeps" / "cluster" / "trials.json").read_text())
+        (t,) = trials.values()
+        assert t["state"] == DONE and t["attempts"] == 1
+        assert len(_complete_runs(runs)) == 1
+    finally:
+        os.killpg(head.pid, signal.SIGTERM)
+        try:
+            head.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(head.pid, signal.SIGKILL)
+            head.wait(timeout=15)

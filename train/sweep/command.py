@@ -1,0 +1,196 @@
+"""``obsgym sweep``: its options (:func:`add_arguments`) and what it does (:func:`run`).
+
+Everything the user can get wrong is checked before Ray starts, in this order:
+the grid (ids, algorithms, seeds, overrides, or the sweep YAML's keys), the
+``--resume`` folder, Ray being installed, the ``--address``. Each gets one line
+naming it (exit status 2).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from train.config import ALGOS, CLIError
+from train.sweep.grid import SEARCHERS, SweepSpec, expand, spec_from_flags, spec_from_yaml
+
+__all__ = ["add_arguments", "run"]
+
+_GRID_FLAGS = ("env", "algo", "seeds", "hyperparams", "timesteps", "env_kwargs", "search", "trials")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    """The options of ``obsgym sweep``."""
+    p.add_argument(
+        "sweep_yaml",
+        nargs="?",
+        default=None,
+        help="a sweep YAML (keys: env, algo, seeds, hyperparams, timesteps, env_kwargs, "
+        "runs_dir, threads, cpus_per_trial, gpus_per_trial, max_failures, search, trials, "
+        "name); flags given as well override its keys",
+    )
+    g = p.add_argument_group("grid")
+    g.add_argument("--env", nargs="+", default=None, help="env ids")
+    g.add_argument("--algo", nargs="+", default=None, help=f"algorithms ({', '.join(ALGOS)})")
+    g.add_argument(
+        "--seeds", nargs="+", default=None, help="seeds and ranges, e.g. 0-3 7 (default: 0)"
+    )
+    g.add_argument(
+        "--hyperparams",
+        nargs="+",
+        metavar="KEY=V1|V2",
+        default=None,
+        help="overrides as for `obsgym train`; `|` separates alternatives, and the "
+        "configurations are the product (gamma=0.5|0.9 n_epochs=5|10: four)",
+    )
+    g.add_argument("--timesteps", type=int, default=None, help="every trial's budget")
+    g.add_argument(
+        "--env-kwargs", nargs="+", metavar="KEY=VALUE", default=None, help="env keyword arguments"
+    )
+    g.add_argument("--runs-dir", default=None, help="where the runs go (default: runs)")
+    g.add_argument(
+        "--name", default=None, help="sweep folder name under <runs-dir>/sweeps/ (default: dated)"
+    )
+    g.add_argument(
+        "--search", choices=SEARCHERS, default=None, help="hyperparameter search instead of a grid"
+    )
+    g.add_argument("--trials", type=int, default=None, help="number of search trials")
+    r = p.add_argument_group("resources and failures")
+    r.add_argument("--threads", type=int, default=None, help="torch threads per trial (default 1)")
+    r.add_argument(
+        "--cpus-per-trial", type=float, default=None, help="Ray CPUs per trial (default 1)"
+    )
+    r.add_argument(
+        "--gpus-per-trial", type=float, default=None, help="Ray GPUs per trial, may be a fraction"
+    )
+    r.add_argument(
+        "--max-failures", type=int, default=None, help="retries of a failed trial (default 2)"
+    )
+    c = p.add_argument_group("Ray")
+    c.add_argument(
+        "--address",
+        default=None,
+        help="an existing Ray cluster: HOST:PORT (as `ray start --head` prints) or auto "
+        "(default: an embedded local Ray started by this command)",
+    )
+    c.add_argument(
+        "--num-cpus", type=int, default=None, help="CPUs of the embedded Ray (default: all)"
+    )
+    c.add_argument(
+        "--resume",
+        default=None,
+        metavar="SWEEP_DIR",
+        help="continue the sweep in this folder (<runs-dir>/sweeps/<name>); finished trials "
+        "are not run again",
+    )
+    c.add_argument(
+        "--no-live", action="store_true", help="print one line per event instead of a live table"
+    )
+
+
+def _options(args: argparse.Namespace) -> dict[str, Any]:
+    from train.config import parse_assignments
+
+    opts: dict[str, Any] = {
+        "timesteps": args.timesteps,
+        "runs_dir": args.runs_dir,
+        "threads": args.threads,
+        "cpus_per_trial": args.cpus_per_trial,
+        "gpus_per_trial": args.gpus_per_trial,
+        "max_failures": args.max_failures,
+        "search": args.search,
+        "trials": args.trials,
+        "name": args.name,
+    }
+    if args.env_kwargs:
+        opts["env_kwargs"] = parse_assignments(args.env_kwargs, "--env-kwargs")
+    return opts
+
+
+def build_spec(args: argparse.Namespace) -> SweepSpec:
+    """The validated spec of the command line (a fresh sweep)."""
+    opts = _options(args)
+    if opts["name"] is None and args.sweep_yaml is None:
+        opts["name"] = time.strftime("sweep_%Y%m%d-%H%M%S")
+    if args.sweep_yaml is not None:
+        if args.env is not None:
+            opts["env_ids"] = tuple(args.env)
+        if args.algo is not None:
+            opts["algos"] = tuple(args.algo)
+        if args.seeds is not None:
+            from train.sweep.grid import parse_seeds
+
+            opts["seeds"] = parse_seeds(args.seeds)
+        if args.hyperparams is not None:
+            from train.sweep.grid import _grid_overrides
+
+            opts["hyperparams"] = _grid_overrides(args.hyperparams)
+        spec = spec_from_yaml(Path(args.sweep_yaml), **opts)
+        if args.name is None and spec.name == "sweep":
+            spec = SweepSpec.from_dict(
+                {**spec.to_dict(), "name": time.strftime("sweep_%Y%m%d-%H%M%S")}
+            )
+        return spec
+    if opts.get("runs_dir") is None:
+        opts["runs_dir"] = "runs"
+    return spec_from_flags(args.env, args.algo, args.seeds, args.hyperparams, **opts)
+
+
+def run(args: argparse.Namespace) -> int:
+    """``obsgym sweep``; returns the exit status (1 if a trial failed after its retries)."""
+    from train.sweep.records import SweepRecords
+
+    if args.resume is not None:
+        given = [f"--{f.replace('_', '-')}" for f in _GRID_FLAGS if getattr(args, f) is not None]
+        if args.sweep_yaml is not None:
+            given.insert(0, args.sweep_yaml)
+        if given:
+            raise CLIError(
+                "--resume continues a sweep as recorded, so it takes no grid; "
+                f"got {' '.join(given)}"
+            )
+        records = SweepRecords.load(Path(args.resume))
+        spec = SweepSpec.from_dict(records.spec["spec"])
+        if args.max_failures is not None:
+            spec = SweepSpec.from_dict({**spec.to_dict(), "max_failures": args.max_failures})
+    else:
+        spec = build_spec(args)
+        records = None
+    from train.sweep import engine
+
+    engine.require_ray()
+    started = engine.connect(args.address, args.num_cpus)
+    try:
+        if records is None:
+            records = SweepRecords.create(
+                Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict()
+            )
+        n = spec.trials if spec.search else len(expand(spec))
+        print(
+            f"obsgym sweep: {n} trial(s) ({'optuna search' if spec.search else 'grid'}) on "
+            f"{'the embedded local Ray' if args.address is None else 'Ray at ' + args.address}; "
+            f"{spec.cpus_per_trial:g} CPU, {spec.gpus_per_trial:g} GPU and {spec.threads} torch "
+            f"thread(s) per trial; sweep folder {records.sweep_dir}",
+            flush=True,
+        )
+        t0 = time.perf_counter()
+        outcome = engine.run_sweep(spec, records, live=False if args.no_live else None)
+        wall = time.perf_counter() - t0
+    finally:
+        if started:
+            import ray
+
+            ray.shutdown()
+    print(
+        f"sweep done in {wall:.1f} s: {len(outcome.done)} finished"
+        + (f" ({len(outcome.skipped)} before this run, not rerun)" if outcome.skipped else "")
+        + f", {len(outcome.failed)} failed; records in {outcome.sweep_dir}"
+    )
+    for tid, reason in outcome.failed.items():
+        print(f"  failed: {tid}: {reason}", file=sys.stderr)
+    if outcome.done:
+        print(f"compare them: obsgym report --runs-dir {spec.runs_dir}")
+    return 1 if outcome.failed else 0

@@ -1,0 +1,392 @@
+"""Ray and Ray Tune: where the trials of a sweep run, with what resources, how they retry.
+
+:func:`connect` starts an embedded local Ray (``ray.init()``: no server to set
+up, the command's own processes, gone when it exits) or joins an existing
+cluster (``--address HOST:PORT`` or ``auto``; the address is checked before
+anything starts). :func:`run_sweep` hands the pending trials of a sweep to a
+``tune.Tuner``: a grid search over the trials (or ``OptunaSearch`` with the
+final validation dB as objective), each trial reserving ``cpus_per_trial``
+CPUs and ``gpus_per_trial`` GPUs, retried up to ``max_failures`` times when
+it raises or its worker process dies. :class:`SweepMonitor`, a Tune callback
+on the driver, records every start, evaluation, failure and end in the sweep
+folder and draws the progress table.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import socket
+import sys
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any, TextIO
+
+from train.config import CLIError
+from train.sweep.grid import SweepSpec, Trial, expand
+from train.sweep.records import DONE, ERROR, PENDING, RUNNING, SweepRecords
+from train.sweep.search import search_space
+from train.sweep.trial import run_trial, trial_of
+
+__all__ = ["SweepMonitor", "SweepOutcome", "connect", "require_ray", "run_sweep"]
+
+EXTRA_HINT = "pip install 'obsgym[sweep]'"
+
+
+def require_ray() -> Any:
+    """``ray.tune``, or a one-line :class:`CLIError` naming the extra to install."""
+    try:
+        import ray
+        from ray import tune
+    except ImportError as err:
+        raise CLIError(
+            f"obsgym sweep needs Ray Tune, which is not installed; install the extra: {EXTRA_HINT}"
+        ) from err
+    del ray
+    return tune
+
+
+def _check_reachable(address: str, timeout: float = 5.0) -> None:
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise CLIError(f"--address must be HOST:PORT or auto; got {address!r}")
+    try:
+        with socket.create_connection((host, int(port)), timeout=timeout):
+            pass
+    except OSError as err:
+        raise CLIError(
+            f"--address must be a reachable Ray cluster (`ray start --head` prints it); "
+            f"got {address!r}: {err.strerror or err}"
+        ) from err
+
+
+def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
+    """Start (``address`` None) or join a Ray cluster; returns whether this call started Ray.
+
+    Nothing happens if Ray is already initialised in this process.
+    """
+    require_ray()
+    import ray
+
+    if address is not None and address != "auto":
+        _check_reachable(address)
+    if ray.is_initialized():
+        return False
+    kwargs: dict[str, Any] = {
+        "include_dashboard": False,
+        "log_to_driver": False,
+        "logging_level": logging.WARNING,
+    }
+    if address is None:
+        # "local": a new instance even if `ray start` left a cluster on this machine
+        # (plain ray.init() would join the latest one).
+        ray.init(address="local", num_cpus=num_cpus, **kwargs)
+        return True
+    if num_cpus is not None:
+        raise CLIError(
+            f"--num-cpus applies to the embedded Ray only; got it with --address {address}"
+        )
+    try:
+        ray.init(address=address, **kwargs)
+    except (ConnectionError, RuntimeError) as err:
+        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CLIError(
+            f"--address must name a running Ray cluster (`ray start --head`); got {address!r}: "
+            f"{first}"
+        ) from err
+    return True
+
+
+def _failure_reason(trial: Any) -> str:
+    """The last failure of a Tune trial in one line (from its error file)."""
+    path = Path(trial.error_file) if getattr(trial, "error_file", None) else None
+    if path is None or not path.is_file():
+        return "unknown error (Tune recorded no error file)"
+    text = path.read_text(encoding="utf-8", errors="replace")
+    block = text.rsplit("Failure # ", 1)[-1].splitlines()[1:]
+    lines = [ln.strip() for ln in block if ln.strip()]
+    if not lines:
+        return "unknown error (empty error file)"
+    if "ActorDiedError" in lines[0] or "died" in lines[0]:
+        died = next(
+            (ln for ln in lines if "died" in ln.lower() or "killed" in ln.lower()), lines[0]
+        )
+        return f"worker process died: {died}"[:400]
+    return lines[-1][:400]
+
+
+def _fmt_db(v: Any) -> str:
+    return f"{v:+.3f}" if isinstance(v, (int, float)) else ""
+
+
+class SweepMonitor:
+    """Tune callback (driver side): records trial events and shows the progress table.
+
+    The table (trial, state, attempts, steps, current dB) is a live
+    ``rich`` table on a terminal; elsewhere each event is one printed line.
+    """
+
+    def __init__(self, records: SweepRecords, out: TextIO | None = None, live: bool | None = None):
+        self.records = records
+        self.out = out or sys.stdout
+        self.live_mode = self.out.isatty() if live is None else live
+        self.t0 = time.perf_counter()
+        self._live: Any = None
+
+    # ---------------------------------------------------------------- display
+    def table(self) -> Any:
+        from rich.table import Table
+
+        table = Table(title=f"obsgym sweep {self.records.sweep_dir.name}", title_justify="left")
+        for col in ("trial", "state", "attempts", "steps", "dB vs mse_ref"):
+            table.add_column(col, justify="right" if col in ("attempts", "steps") else "left")
+        for tid, t in self.records.trials.items():
+            table.add_row(
+                tid,
+                t["state"],
+                str(t.get("attempts", 0)),
+                str(t.get("timesteps", "")),
+                _fmt_db(t.get("mse_db")),
+            )
+        return table
+
+    def start(self) -> None:
+        if self.live_mode:
+            from rich.console import Console
+            from rich.live import Live
+
+            self._live = Live(self.table(), console=Console(file=self.out), auto_refresh=False)
+            self._live.start()
+        else:
+            self._line(f"{len(self.records.trials)} trial(s) in {self.records.sweep_dir}")
+
+    def stop(self) -> None:
+        if self._live is not None:
+            self._live.update(self.table(), refresh=True)
+            self._live.stop()
+            self._live = None
+        else:
+            from rich.console import Console
+
+            Console(file=self.out, width=120).print(self.table())
+
+    def _line(self, text: str) -> None:
+        if self._live is not None:
+            self._live.update(self.table(), refresh=True)
+        else:
+            print(f"[{time.perf_counter() - self.t0:7.1f} s] {text}", file=self.out, flush=True)
+
+    # ------------------------------------------------------------ Tune hooks
+    def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+        tid = trial_of(trial.config).trial_id
+        self.records.started(tid, tune_id=trial.trial_id, config=asdict(trial_of(trial.config)))
+        self._line(f"{tid}: running (attempt {self.records.trial(tid)['attempts']})")
+
+    def on_trial_result(
+        self, iteration: int, trials: list, trial: Any, result: dict, **info: Any
+    ) -> None:
+        tid = trial_of(trial.config).trial_id
+        fields: dict[str, Any] = {"mse_db": result["mse_db"], "timesteps": result["timesteps"]}
+        if result.get("final"):
+            fields.update(
+                state=DONE,
+                run_dir=result["run_dir"],
+                adopted=bool(result.get("adopted")),
+                ci_low_db=result["ci_low_db"],
+                ci_high_db=result["ci_high_db"],
+                train_time_s=result["train_time_s"],
+                finished=time.time(),
+            )
+        self.records.update(tid, **fields)
+        what = "done" if result.get("final") else "eval"
+        self._line(f"{tid}: {what} at {result['timesteps']} steps, {result['mse_db']:+.3f} dB")
+
+    def on_trial_recover(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+        tid = trial_of(trial.config).trial_id
+        reason = _failure_reason(trial)
+        self.records.failed(tid, reason, final=False)
+        self._line(f"{tid}: failed ({reason}); retrying")
+
+    def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+        tid = trial_of(trial.config).trial_id
+        reason = _failure_reason(trial)
+        self.records.failed(tid, reason, final=True)
+        self._line(f"{tid}: failed for good ({reason})")
+
+    def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+        tid = trial_of(trial.config).trial_id
+        if self.records.trial(tid)["state"] != DONE:
+            self.records.failed(tid, "the trial ended without a final result", final=True)
+
+
+@dataclass(frozen=True)
+class SweepOutcome:
+    """What :func:`run_sweep` returns.
+
+    Attributes
+    ----------
+    sweep_dir : Path
+    done : tuple of str
+        Trials finished (in this call or before it).
+    failed : dict
+        Trial id -> reason, for trials that failed after their last retry.
+    skipped : tuple of str
+        Trials finished before this call (``--resume``), not run again.
+    """
+
+    sweep_dir: Path
+    done: tuple[str, ...]
+    failed: dict[str, str]
+    skipped: tuple[str, ...]
+
+
+def _tune_callback(monitor: SweepMonitor) -> Any:
+    """A ``tune.Callback`` forwarding the trial events to ``monitor``.
+
+    Tune pickles its callbacks with the experiment state (for ``Tuner.restore``,
+    which sweeps do not use: ``--resume`` rebuilds from the records); the
+    monitor holds open streams, so it is left out of the pickle.
+    """
+    from ray import tune
+
+    class _Callback(tune.Callback):
+        def __init__(self, monitor: SweepMonitor) -> None:
+            self.monitor: SweepMonitor | None = monitor
+
+        def __getstate__(self) -> dict[str, Any]:
+            return {"monitor": None}
+
+        def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.monitor is not None:
+                self.monitor.on_trial_start(iteration, trials, trial, **info)
+
+        def on_trial_result(  # type: ignore[override]
+            self, iteration: int, trials: list, trial: Any, result: dict, **info: Any
+        ) -> None:
+            if self.monitor is not None:
+                self.monitor.on_trial_result(iteration, trials, trial, result, **info)
+
+        def on_trial_recover(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.monitor is not None:
+                self.monitor.on_trial_recover(iteration, trials, trial, **info)
+
+        def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.monitor is not None:
+                self.monitor.on_trial_error(iteration, trials, trial, **info)
+
+        def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+            if self.monitor is not None:
+                self.monitor.on_trial_complete(iteration, trials, trial, **info)
+
+    return _Callback(monitor)
+
+
+@contextlib.contextmanager
+def _quiet_tune() -> Any:
+    """Tune logs each failure with its traceback and prints banners; the monitor says it all.
+
+    Tune's own stdout goes to a sink (the monitor holds the real stream).
+    """
+    loggers = [logging.getLogger(n) for n in ("ray.tune", "ray.train", "ray.air")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL)
+    try:
+        with open(os.devnull, "w", encoding="utf-8") as sink, contextlib.redirect_stdout(sink):
+            yield
+    finally:
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
+def run_sweep(
+    spec: SweepSpec,
+    records: SweepRecords,
+    *,
+    out: TextIO | None = None,
+    live: bool | None = None,
+) -> SweepOutcome:
+    """Run the trials of ``spec`` not yet finished in ``records`` on the connected Ray.
+
+    Call :func:`connect` first. Finished trials (``--resume``) are not
+    scheduled; every other trial is, and retried up to ``spec.max_failures``
+    times.
+    """
+    tune = require_ray()
+    done_before = records.done_ids()
+    sweep_dir = str(records.sweep_dir)
+    trainable = tune.with_resources(
+        run_trial, {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial}
+    )
+    tune_dir = records.sweep_dir / "tune"
+    tune_dir.mkdir(exist_ok=True)
+    name = f"run-{len(list(tune_dir.iterdir()))}"
+    grid = expand(spec)
+    if spec.search:
+        import optuna
+        from ray.tune.search.optuna import OptunaSearch
+
+        base = grid[0]
+        n_done = sum(1 for tid in done_before if tid in records.trials)
+        remaining = spec.trials - n_done
+        searcher = OptunaSearch(
+            space=search_space(base.algo, {"trial": asdict(base), "sweep_dir": sweep_dir}),
+            metric="mse_db",
+            mode="min",
+            sampler=optuna.samplers.TPESampler(seed=base.seed),
+            study_name=spec.name,
+            storage=optuna.storages.RDBStorage(f"sqlite:///{records.sweep_dir / 'optuna.db'}"),
+        )
+        tune_config = tune.TuneConfig(
+            search_alg=searcher,
+            num_samples=max(remaining, 0),
+            trial_dirname_creator=lambda t: trial_of(t.config).trial_id,
+        )
+        param_space: dict[str, Any] = {}
+        todo: list[Trial] = []
+    else:
+        todo = [t for t in grid if t.trial_id not in done_before]
+        for t in todo:
+            records.update(t.trial_id, state=PENDING, config=asdict(t))
+        remaining = len(todo)
+        tune_config = tune.TuneConfig(
+            trial_dirname_creator=lambda t: trial_of(t.config).trial_id,
+            trial_name_creator=lambda t: trial_of(t.config).trial_id,
+        )
+        param_space = {
+            "trial": tune.grid_search([asdict(t) for t in todo]),
+            "sweep_dir": sweep_dir,
+        }
+    monitor = SweepMonitor(records, out=out, live=live)
+    if remaining > 0:
+        tuner = tune.Tuner(
+            trainable,
+            param_space=param_space,
+            tune_config=tune_config,
+            run_config=tune.RunConfig(
+                name=name,
+                storage_path=str(tune_dir.resolve()),
+                failure_config=tune.FailureConfig(max_failures=spec.max_failures),
+                callbacks=[_tune_callback(monitor)],
+                verbose=0,
+            ),
+        )
+        monitor.start()
+        try:
+            with _quiet_tune():
+                tuner.fit()
+        finally:
+            monitor.stop()
+    for tid, t in records.trials.items():
+        if t["state"] == RUNNING:
+            records.update(tid, state=ERROR, reason="the sweep ended while it ran")
+    done = tuple(tid for tid, t in records.trials.items() if t["state"] == DONE)
+    failed = {tid: t.get("reason", "") for tid, t in records.trials.items() if t["state"] == ERROR}
+    return SweepOutcome(
+        sweep_dir=records.sweep_dir,
+        done=done,
+        failed=failed,
+        skipped=tuple(sorted(done_before)),
+    )

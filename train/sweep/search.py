@@ -1,0 +1,64 @@
+"""The Optuna search space of ``obsgym sweep --search optuna`` (define-by-run).
+
+rl-zoo's ``--optimize`` samples the algorithm's main hyperparameters with
+Optuna; these spaces follow its ``hyperparams_opt.py`` ranges, narrowed to what
+matters on obsgym's ids (the exploration scale ``log_std_init`` and the
+discount ``gamma``: see the comments of ``train/hyperparams/ppo.yml``). Each
+function takes an ``optuna.Trial``, samples with ``trial.suggest_*`` and
+returns the override set (nested like ``--hyperparams``), which Ray Tune's
+``OptunaSearch`` passes to the trial as constants under ``sampled``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from train.config import CLIError
+
+__all__ = ["SEARCH_SPACES", "sample_off_policy_params", "sample_ppo_params", "search_space"]
+
+
+def sample_ppo_params(trial: Any) -> dict[str, Any]:
+    """PPO and RecurrentPPO: learning rate, discount, GAE, epochs, rollout length, exploration."""
+    n_steps = trial.suggest_categorical("n_steps", [128, 256, 512, 1024])
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+        "gamma": trial.suggest_categorical("gamma", [0.0, 0.5, 0.9, 0.99]),
+        "gae_lambda": trial.suggest_categorical("gae_lambda", [0.0, 0.5, 0.9, 0.95]),
+        "n_epochs": trial.suggest_categorical("n_epochs", [5, 10, 20]),
+        "n_steps": n_steps,
+        "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256]),
+        "policy_kwargs": {"log_std_init": trial.suggest_float("log_std_init", -4.0, -0.5)},
+    }
+
+
+def sample_off_policy_params(trial: Any) -> dict[str, Any]:
+    """SAC and TD3: learning rate, discount, batch size, soft update rate."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-5, 3e-3, log=True),
+        "gamma": trial.suggest_categorical("gamma", [0.0, 0.5, 0.9, 0.99]),
+        "batch_size": trial.suggest_categorical("batch_size", [64, 128, 256, 512]),
+        "tau": trial.suggest_categorical("tau", [0.005, 0.01, 0.02, 0.05]),
+    }
+
+
+#: Sampler of each algorithm.
+SEARCH_SPACES: dict[str, Callable[[Any], dict[str, Any]]] = {
+    "ppo": sample_ppo_params,
+    "recurrent-ppo": sample_ppo_params,
+    "sac": sample_off_policy_params,
+    "td3": sample_off_policy_params,
+}
+
+
+def search_space(algo: str, constants: dict[str, Any]) -> Callable[[Any], dict[str, Any]]:
+    """The define-by-run space of ``OptunaSearch``: ``constants`` plus ``sampled``."""
+    if algo not in SEARCH_SPACES:
+        raise CLIError(f"algo must be one of {', '.join(SEARCH_SPACES)} to search; got {algo!r}")
+    sampler = SEARCH_SPACES[algo]
+
+    def space(trial: Any) -> dict[str, Any]:
+        return {**constants, "sampled": sampler(trial)}
+
+    return space

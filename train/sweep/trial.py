@@ -1,0 +1,144 @@
+"""What a Ray worker runs for one trial: ``obsgym train`` with the trial's flags.
+
+:func:`run_trial` is the Tune function trainable. It resolves the config
+exactly as ``obsgym train`` does (:func:`train.sb3.train.resolve_config`), adds
+``sweep: {dir, trial}`` to it (recorded in the run's ``config.yml``; it changes
+nothing in training) and calls :func:`train.sb3.train.train_run`, reporting
+every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
+``timesteps``; the last report, ``final: True``, is the final validation and
+carries the run folder).
+
+Before training it looks at the runs folder for earlier attempts of the same
+trial (same sweep folder and trial id in ``config.yml``): a finished one
+(``result.json`` present) is adopted instead of trained again, so a driver
+killed between a trial's end and its record reruns nothing; unfinished ones
+(a killed worker's) are removed, so the report never sees them.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import socket
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from train.config import merge
+from train.io import slug, write_json
+from train.sweep.grid import Trial, config_id
+
+__all__ = ["WORKERS_DIR", "find_attempts", "run_trial", "trial_of"]
+
+#: Sub-folder of the sweep folder where each running trial writes its worker's pid and host.
+WORKERS_DIR = "workers"
+
+
+def trial_of(config: dict[str, Any]) -> Trial:
+    """The :class:`Trial` of a Tune config (``{"trial": ..., "sampled": ...}``).
+
+    A search's sampled hyperparameters (``sampled``) are merged into the
+    trial's override set, and the trial id names the merged set.
+    """
+    t = dict(config["trial"])
+    sampled = config.get("sampled")
+    if sampled:
+        t["hyperparams"] = merge(t["hyperparams"], sampled)
+        t["trial_id"] = (
+            f"{slug(t['env_id'])}.{t['algo']}.{config_id(t['hyperparams'])}.s{t['seed']}"
+        )
+    return Trial(**t)
+
+
+def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]:
+    """Run folders of earlier attempts of ``trial`` in this sweep: (finished, unfinished)."""
+    base = Path(trial.runs_dir) / slug(trial.env_id)
+    finished: list[Path] = []
+    unfinished: list[Path] = []
+    if not base.is_dir():
+        return finished, unfinished
+    for run_dir in sorted(base.glob(f"{trial.algo}_{trial.seed}_*")):
+        cfg_path = run_dir / "config.yml"
+        if not cfg_path.is_file():
+            continue
+        with open(cfg_path, encoding="utf-8") as fh:
+            cfg = yaml.safe_load(fh) or {}
+        mark = cfg.get("sweep") or {}
+        if mark.get("dir") != sweep_dir or mark.get("trial") != trial.trial_id:
+            continue
+        done = (run_dir / "result.json").is_file() and (run_dir / "model.zip").is_file()
+        (finished if done else unfinished).append(run_dir)
+    return finished, unfinished
+
+
+def _metrics(row: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "mse_db": float(row["mse_db"]),
+        "ci_low_db": float(row["ci_low_db"]),
+        "ci_high_db": float(row["ci_high_db"]),
+        "timesteps": int(row["timesteps"]),
+    }
+
+
+def run_trial(config: dict[str, Any]) -> None:
+    """The Tune trainable: train one trial (see the module docstring)."""
+    import json
+
+    trial = trial_of(config)
+    sweep_dir = str(config["sweep_dir"])
+    workers = Path(sweep_dir) / WORKERS_DIR
+    workers.mkdir(parents=True, exist_ok=True)
+    write_json(
+        workers / f"{trial.trial_id}.json",
+        {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()},
+    )
+    from ray import tune
+
+    from train.sb3.train import resolve_config, train_run
+
+    finished, unfinished = find_attempts(trial, sweep_dir)
+    for run_dir in unfinished:
+        shutil.rmtree(run_dir, ignore_errors=True)
+    if finished:
+        run_dir = finished[-1]
+        result = json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
+        final = result["final_validation"]
+        tune.report(
+            {
+                **_metrics({**final, "timesteps": result["timesteps"]}),
+                "final": True,
+                "adopted": True,
+                "run_dir": str(run_dir),
+                "train_time_s": float(result["train_time_s"]),
+            }
+        )
+        return
+    cfg = resolve_config(
+        trial.algo,
+        trial.env_id,
+        timesteps=trial.timesteps,
+        seed=trial.seed,
+        hyperparams=trial.hyperparams,
+        env_kwargs=trial.env_kwargs,
+        threads=trial.threads,
+    )
+    cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
+    run = train_run(
+        cfg,
+        trial.runs_dir,
+        progress=False,
+        command=trial.command(),
+        on_evaluation=lambda row: tune.report({**_metrics(row), "final": False}),
+    )
+    final = run.result["final_validation"]
+    tune.report(
+        {
+            **_metrics({**final, "timesteps": run.result["timesteps"]}),
+            "final": True,
+            "adopted": False,
+            "run_dir": str(run.run_dir),
+            "train_time_s": float(run.result["train_time_s"]),
+        }
+    )
