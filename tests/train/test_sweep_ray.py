@@ -23,6 +23,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 pytest.importorskip("ray.tune", reason="the sweep tests need the obsgym[sweep] extra")
 
@@ -215,6 +216,27 @@ def test_interrupted_driver_resumes_without_rerunning_finished_trials(
     assert len(_complete_runs(runs)) == 2 == len(_all_runs(runs))
     other = next(k for k in rec.trials if k != done_id)
     assert rec.trials[other]["state"] == DONE
+
+
+def test_optuna_search_objective_is_the_validation_db(local_ray, tmp_path: Path) -> None:
+    import optuna
+
+    spec = _spec(tmp_path / "runs", ["0"], "opt", search="optuna", trials=2)
+    rec = SweepRecords.create(Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict())
+    out = run_sweep(spec, rec, live=False)
+    assert out.failed == {} and len(out.done) == 2
+    study = optuna.load_study(study_name="opt", storage=f"sqlite:///{rec.sweep_dir / 'optuna.db'}")
+    complete = [t for t in study.trials if t.state == optuna.trial.TrialState.COMPLETE]
+    assert len(complete) == 2
+    recorded = {rec.trials[tid]["mse_db"] for tid in out.done}
+    assert {t.value for t in complete} == recorded
+    for tid in out.done:
+        t = rec.trials[tid]
+        cfg = yaml.safe_load((Path(t["run_dir"]) / "config.yml").read_text())
+        match = next(s for s in complete if s.value == t["mse_db"])
+        assert cfg["hyperparams"]["gamma"] == match.params["gamma"]
+        assert cfg["hyperparams"]["policy_kwargs"]["log_std_init"] == match.params["log_std_init"]
+        assert cfg["hyperparams"]["n_eval_episodes"] == 8  # the fixed part of the grid
 
 
 def _free_port() -> int:

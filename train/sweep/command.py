@@ -189,6 +189,13 @@ def run(args: argparse.Namespace) -> int:
         + (f" ({len(outcome.skipped)} before this run, not rerun)" if outcome.skipped else "")
         + f", {len(outcome.failed)} failed; records in {outcome.sweep_dir}"
     )
+    if spec.search and outcome.done:
+        best = min(outcome.done, key=lambda tid: records.trials[tid]["mse_db"])
+        t = records.trials[best]
+        print(
+            f"best: {best} at {t['mse_db']:+.3f} dB with {t['config']['hyperparams']} "
+            f"({t['run_dir']})"
+        )
     for tid, reason in outcome.failed.items():
         print(f"  failed: {tid}: {reason}", file=sys.stderr)
     if outcome.done:

@@ -328,6 +328,8 @@ def run_sweep(
         import optuna
         from ray.tune.search.optuna import OptunaSearch
 
+        optuna.logging.set_verbosity(optuna.logging.WARNING)
+
         base = grid[0]
         n_done = sum(1 for tid in done_before if tid in records.trials)
         remaining = spec.trials - n_done

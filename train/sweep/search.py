@@ -16,7 +16,13 @@ from typing import Any
 
 from train.config import CLIError
 
-__all__ = ["SEARCH_SPACES", "sample_off_policy_params", "sample_ppo_params", "search_space"]
+__all__ = [
+    "SEARCH_SPACES",
+    "SearchSpace",
+    "sample_off_policy_params",
+    "sample_ppo_params",
+    "search_space",
+]
 
 
 def sample_ppo_params(trial: Any) -> dict[str, Any]:
@@ -52,13 +58,30 @@ SEARCH_SPACES: dict[str, Callable[[Any], dict[str, Any]]] = {
 }
 
 
-def search_space(algo: str, constants: dict[str, Any]) -> Callable[[Any], dict[str, Any]]:
-    """The define-by-run space of ``OptunaSearch``: ``constants`` plus ``sampled``."""
-    if algo not in SEARCH_SPACES:
-        raise CLIError(f"algo must be one of {', '.join(SEARCH_SPACES)} to search; got {algo!r}")
-    sampler = SEARCH_SPACES[algo]
+class SearchSpace:
+    """The define-by-run space of ``OptunaSearch``: ``constants`` plus ``sampled``.
 
-    def space(trial: Any) -> dict[str, Any]:
-        return {**constants, "sampled": sampler(trial)}
+    A class, not a closure, because Tune pickles its searcher with the experiment state.
 
-    return space
+    Parameters
+    ----------
+    algo : str
+        A key of :data:`SEARCH_SPACES`.
+    constants : dict
+        Returned as they are with every sample (the trial's fixed part).
+    """
+
+    def __init__(self, algo: str, constants: dict[str, Any]) -> None:
+        if algo not in SEARCH_SPACES:
+            raise CLIError(
+                f"algo must be one of {', '.join(SEARCH_SPACES)} to search; got {algo!r}"
+            )
+        self.algo, self.constants = algo, dict(constants)
+
+    def __call__(self, trial: Any) -> dict[str, Any]:
+        return {**self.constants, "sampled": SEARCH_SPACES[self.algo](trial)}
+
+
+def search_space(algo: str, constants: dict[str, Any]) -> SearchSpace:
+    """The :class:`SearchSpace` of ``algo`` with ``constants``."""
+    return SearchSpace(algo, constants)
