@@ -375,8 +375,11 @@ def _require_stable(plant: Plant, horizon: int) -> None:
         growth = float(np.float64(radius) ** horizon)
     if growth <= MAX_GROWTH:
         return
-    what = "A" if plant.F is None else "A - B F"
-    if plant.F is None:
+    # Scenarios replace a feedback plant by its closed loop (Plant.closed_loop, named
+    # "<name>_closed_loop"): its A is A - B F, and the advice is about F.
+    feedback = plant.F is not None or plant.name.endswith("_closed_loop")
+    what = "A - B F" if feedback else "A"
+    if not feedback:
         advice = (
             "pass a stabilising feedback F (u = r - F x, e.g. an LQR gain, as the cartpole "
             "preset does: plant.replace(F=...)) or shorten the horizon"
