@@ -33,6 +33,16 @@ __all__ = ["EstimationProblem", "References", "Scales", "resolve_scenario"]
 
 FloatArray = NDArray[np.float64]
 
+#: ``mse_ref`` must stay above this fraction of ``sum(x_scale^2)`` (see :class:`EstimationProblem`).
+MSE_FLOOR_RATIO = 1e-10
+#: An unstable plant's state may grow at most this many times over the horizon
+#: (``rho^T`` for the spectral radius ``rho`` of ``A - B F``).
+MAX_GROWTH = 100.0
+#: Spectral radii up to ``1 + STABILITY_TOLERANCE`` count as marginally stable (the
+#: eigenvalues of a Jordan block at 1, such as a constant-velocity model's, are computed
+#: to about the square root of the machine precision).
+STABILITY_TOLERANCE = 1e-6
+
 
 @dataclass(frozen=True)
 class Scales:
@@ -124,12 +134,22 @@ class EstimationProblem:
     ------
     NotDetectableError
         If ``(A, C)`` is not detectable: no estimator has a bounded error.
+    ValueError
+        If the plant (under its feedback ``F``) is unstable enough that its
+        state grows more than :data:`MAX_GROWTH` times over the horizon
+        (``rho^T``; pass a stabilising ``F`` or shorten the horizon); or if
+        ``mse_ref`` falls below :data:`MSE_FLOOR_RATIO` times the squared state
+        scale (a deterministic plant, ``Q = 0``, over a horizon long enough for
+        the Kalman filter to learn the state exactly, or a known initial state,
+        ``P0 = 0``): the rewards ``-||e||^2 / mse_ref`` would be undefined. A
+        plant with ``Q = 0`` whose ``mse_ref`` stays above it is supported.
     """
 
     def __init__(self, scenario: Scenario) -> None:
         self.scenario = scenario
         plant = scenario.plant
         require_detectable(plant.A, plant.C, what="state estimation (the reference Kalman filter)")
+        _require_stable(plant, scenario.horizon)
         self.plant = plant
         self.n, self.m, self.p = plant.n, plant.m, plant.p
         self.horizon = scenario.horizon
@@ -146,8 +166,25 @@ class EstimationProblem:
         )
         self.reference_runner = self._make_reference()
         self.scales = self._scales()
+        self._require_positive_mse()
         self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
         self._plans: dict[bytes, Any] = {}
+
+    def _require_positive_mse(self) -> None:
+        """``mse_ref`` must stay well above 0 relative to the state scale (see Raises)."""
+        floor = self.mse_floor
+        size = float(np.sum(self.scales.x**2))
+        if not floor >= MSE_FLOOR_RATIO * size:
+            plant = self.plant
+            raise ValueError(
+                "mse_ref (trace P[k|k] of the reference Kalman filter) must stay above "
+                f"{MSE_FLOOR_RATIO:g} * sum(x_scale^2) = {MSE_FLOOR_RATIO * size:.3g} over the "
+                f"horizon ({self.horizon} steps), or the rewards -||e||^2 / mse_ref are "
+                f"undefined; got min mse_ref = {floor:.3g} with trace G Q G^T = "
+                f"{np.trace(plant.process_cov):.3g} and trace P0 = {np.trace(plant.P0):.3g} "
+                "(give the plant process noise Q or an uncertain initial state P0, or "
+                "shorten the horizon)"
+            )
 
     # ---------------------------------------------------------------- scales
     def _scales(self) -> Scales:
@@ -321,6 +358,38 @@ class EstimationProblem:
             self._plans.pop(next(iter(self._plans)))
         self._plans[key] = plan
         return plan
+
+
+def _require_stable(plant: Plant, horizon: int) -> None:
+    """The state may grow at most :data:`MAX_GROWTH` times over the horizon (see EstimationProblem).
+
+    With spectral radius ``rho`` of ``A - B F`` (``A`` without feedback) the
+    state grows like ``rho^k``; the scales are taken over the finite horizon,
+    so a mildly unstable plant over a short horizon is fine, but a growth of
+    ``rho^T`` beyond :data:`MAX_GROWTH` makes them meaningless (or infinite).
+    """
+    radius = float(np.max(np.abs(np.linalg.eigvals(plant.A_cl))))
+    if radius <= 1.0 + STABILITY_TOLERANCE:
+        return
+    with np.errstate(over="ignore"):
+        growth = float(np.float64(radius) ** horizon)
+    if growth <= MAX_GROWTH:
+        return
+    # Scenarios replace a feedback plant by its closed loop (Plant.closed_loop, named
+    # "<name>_closed_loop"): its A is A - B F, and the advice is about F.
+    feedback = plant.F is not None or plant.name.endswith("_closed_loop")
+    what = "A - B F" if feedback else "A"
+    if not feedback:
+        advice = (
+            "pass a stabilising feedback F (u = r - F x, e.g. an LQR gain, as the cartpole "
+            "preset does: plant.replace(F=...)) or shorten the horizon"
+        )
+    else:
+        advice = "F must stabilise A - B F (or shorten the horizon)"
+    raise ValueError(
+        f"plant must not grow more than {MAX_GROWTH:g}x over the horizon; got spectral radius "
+        f"{radius:.6g} of {what}, {radius:.6g}^{horizon} = {growth:.3g}: {advice}"
+    )
 
 
 def _apply_per_step(M_T: FloatArray, v: FloatArray) -> FloatArray:

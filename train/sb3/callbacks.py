@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import csv
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -56,7 +57,12 @@ class MSEEvalCallback(BaseCallback):
     policy_io : dict, optional
         The hyperparameters naming the policy's wrappers
         (:func:`train.sb3.wrappers.make_policy_io`).
+    on_evaluation : callable, optional
+        Called with each history row after it is recorded (``obsgym sweep`` reports it to Tune).
     """
+
+    #: The file of the model of lowest MSE in ``run_dir``.
+    best_model_name = "best_model.zip"
 
     def __init__(
         self,
@@ -69,6 +75,7 @@ class MSEEvalCallback(BaseCallback):
         normalizer: VecNormalize | None = None,
         policy_io: dict[str, Any] | None = None,
         verbose: int = 0,
+        on_evaluation: Callable[[dict[str, Any]], None] | None = None,
     ) -> None:
         super().__init__(verbose)
         self.env_id, self.env_kwargs = env_id, dict(env_kwargs)
@@ -76,6 +83,7 @@ class MSEEvalCallback(BaseCallback):
         self.run_dir = run_dir
         self.normalizer = normalizer
         self.policy_io = policy_io
+        self.on_evaluation = on_evaluation
         self.history: list[dict[str, Any]] = []
         self.best_db = float("inf")
         self._t0 = time.perf_counter()
@@ -121,8 +129,10 @@ class MSEEvalCallback(BaseCallback):
         if self.run_dir is not None:
             self.write_history(self.run_dir)
             if s["mse_db"] < self.best_db:
-                self.model.save(self.run_dir / "best_model.zip")
+                self.model.save(self.run_dir / self.best_model_name)
         self.best_db = min(self.best_db, s["mse_db"])
+        if self.on_evaluation is not None:
+            self.on_evaluation(row)
         return row
 
     def write_history(self, run_dir: Path) -> None:
