@@ -42,7 +42,10 @@ def _readme_episode(env: gym.Env, seed: int) -> tuple[list[float], list[dict]]:
 
 def test_gaussian_gain_ids_are_the_gaussian_gain_scenarios() -> None:
     for env_id in GAIN_IDS:
-        assert gym.make(env_id).unwrapped.scenario.gaussian == (env_id in GAUSSIAN_GAIN_IDS)
+        scenario = gym.make(env_id).unwrapped.scenario
+        if hasattr(scenario, "prior"):  # unknowns theta: K_ref is the nominal filter's, not
+            continue  # the yardstick's (tests/obsgym/test_uncertain.py)
+        assert scenario.gaussian == (env_id in GAUSSIAN_GAIN_IDS)
 
 
 @pytest.mark.parametrize("env_id", GAUSSIAN_GAIN_IDS)
@@ -64,7 +67,8 @@ def test_readme_pattern_is_the_kalman_filter(env_id: str, make_env) -> None:
     assert len(infos) == core.horizon
     x_hat = np.array([info["x_hat"] for info in infos])
     np.testing.assert_allclose(x_hat, kalman, rtol=1e-5, atol=1e-6 * core.x_scale.max())
-    if env.unwrapped.scenario.reference == "kalman":  # Outlier: the reference is the Kalman filter
+    uncertain = hasattr(env.unwrapped.scenario, "prior")  # x_hat_ref: the clairvoyant filter
+    if env.unwrapped.scenario.reference == "kalman" and not uncertain:  # Outlier: Kalman ref
         x_ref = np.array([info["x_hat_ref"] for info in infos])
         np.testing.assert_allclose(x_hat, x_ref, rtol=1e-5, atol=1e-6 * core.x_scale.max())
 
