@@ -139,6 +139,8 @@ obsgym/OutlierGain-v0:
 # (residual: a zero action is the nominal filter) from a window of 16 frames of innovations,
 # priors and inputs, which carry the information about k and c. gamma 0.9: a gain acts on
 # the observer's memory. Innovations whitened and log-compressed (innovation_log).
+# Measured (docs/results.md): +3.46 dB vs the clairvoyant bound (nominal +3.84, mmae +0.93),
+# 62 min for 1M steps on the shared machine.
 obsgym/MismatchGain-v0:
   n_envs: 8
   n_timesteps: !!float 1e6
@@ -160,7 +162,7 @@ obsgym/MismatchGain-v0:
 # Estimate: a memoryless estimate from a window of 32 frames of [y, mask, u] (the damping is
 # slow: the least-squares linear window estimator gains from long windows); gamma = 0, the
 # action never changes the future. residual is not allowed on ids with unknowns (its base
-# would be the clairvoyant estimate).
+# would be the clairvoyant estimate). Measured: +2.32 dB (40 % of the nominal gap), 69 min.
 obsgym/MismatchEstimate-v0:
   n_envs: 8
   n_timesteps: !!float 1e6
