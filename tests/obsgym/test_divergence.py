@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from tests.conftest import GAIN_IDS
+from tests.obsgym.oracles import PlainObserver
 
 #: Relative distance from the divergence threshold of the placed errors.
 MARGIN = 1e-3
@@ -20,26 +21,6 @@ MARGIN = 1e-3
 def _gain_towards(x_prior, innov, target):
     """A rank-one gain ``K`` with ``x_prior + K innov = target`` (innov nonzero)."""
     return np.outer(target - x_prior, innov) / (innov @ innov)
-
-
-class _PlainObserver:
-    """``x_post = x_prior + K S (y - C x_prior)``, ``x_prior' = A x_post + B u``."""
-
-    def __init__(self, plant, y, u, mask) -> None:
-        self.A, self.B, self.C = plant.A, plant.B, plant.C
-        self.y, self.u, self.mask = y, u, mask
-        self.x_prior = plant.x0_mean.astype(np.float64).copy()
-        self.k = 0
-
-    def innovation(self):
-        k = self.k
-        return np.where(self.mask[k], self.y[k] - self.C @ self.x_prior, 0.0)
-
-    def update(self, K):
-        x_post = self.x_prior + K @ self.innovation()
-        self.x_prior = self.A @ x_post + self.B @ self.u[self.k]
-        self.k += 1
-        return x_post
 
 
 @pytest.mark.parametrize("env_id", GAIN_IDS)
@@ -85,7 +66,7 @@ def test_exact_divergence_step_single_env() -> None:
     T, small, large = core.horizon, int(np.argmin(core.x_scale)), int(np.argmax(core.x_scale))
     assert core.x_scale[large] / core.x_scale[small] > 40
     plant = env.unwrapped.scenario.plant
-    model = _PlainObserver(plant, core.ep.y[0], core.ep.u[0], core.ep.mask[0])
+    model = PlainObserver(plant, core.ep.y[0], core.ep.u[0], core.ep.mask[0])
     for _ in range(10):  # the Kalman filter first (its gain from info, as the README does)
         model.update(info["K_ref"])
         _, reward, terminated, _, info = env.step(env.unwrapped.gain_to_action(info["K_ref"]))
@@ -117,7 +98,7 @@ def test_exact_divergence_step_every_vector_row() -> None:
     core = venv.unwrapped.core
     T, small = core.horizon, int(np.argmin(core.x_scale))
     plant = venv.unwrapped.scenario.plant
-    models = [_PlainObserver(plant, core.ep.y[i], core.ep.u[i], core.ep.mask[i]) for i in range(N)]
+    models = [PlainObserver(plant, core.ep.y[i], core.ep.u[i], core.ep.mask[i]) for i in range(N)]
     k_div = 4 + np.arange(N)
     thr_e = np.sqrt(core.divergence_threshold) * core.x_scale[small]
     for k in range(int(k_div.max()) + 1):
