@@ -1,11 +1,17 @@
 """Native vector envs (``vector_entry_point``): one batched core, Gymnasium's autoreset rules,
 and the same trajectories as ``gym.make`` single envs and ``gym.make_vec(..., "sync")``.
 
-Every registered id runs a few short episodes (``horizon=HORIZON``) in both
-autoreset modes. In the gain envs sub-env 1 applies the largest negative gains
+Every registered id runs a few short episodes (``horizon=HORIZON``) in each
+autoreset mode against ``SyncVectorEnv`` over ``gym.make`` (observations,
+rewards, flags and every info key, mask and dtype, ``final_obs`` /
+``final_info`` included; with ``DISABLED`` both reset the ended rows with
+``reset_mask``). In the gain envs sub-env 1 applies the largest negative gains
 from step 5, which makes its observer diverge within about 10 steps: it
 terminates while the others go on, so the mixed reset path (some rows reset,
-the others step) runs, and later every row truncates at once.
+the others step) runs, and later every row truncates at once. Returned arrays
+must be fresh and writable; ``np_random_seed``, ``max_episode_steps``,
+``reset_mask`` validation, pickling and Gymnasium's own vector wrappers are
+checked against what the sync env gives.
 
 Floats are compared to ``RTOL``: the batched core sums in a different order than
 the one-row path (matmul vs dot), which changes the last bits; integers, flags
@@ -496,6 +502,28 @@ def test_reset_mask_leaves_the_options_alone_so_wrappers_reset_those_rows_only()
     options = {"reset_mask": np.array([True, False, False]), "other": 1}
     venv.unwrapped.reset(options=options)
     assert set(options) == {"reset_mask", "other"}
+
+
+@pytest.mark.parametrize("mode", ALL_MODES, ids=lambda m: m.value)
+def test_a_pickled_native_env_goes_on_as_the_original(mode) -> None:
+    import pickle
+
+    venv = _native("obsgym/OutlierGain-v0", mode)
+    venv.reset(seed=SEED)
+    actions = _actions("obsgym/OutlierGain-v0", venv.single_action_space.shape[0])
+    for t in range(3):
+        venv.step(actions[t])
+    copy = pickle.loads(pickle.dumps(venv))
+    assert copy.unwrapped.np_random_seed == venv.unwrapped.np_random_seed
+    for t in range(3, HORIZON + 5):  # across the end of the episodes
+        out, out_copy = venv.step(actions[t]), copy.step(actions[t])
+        _close(out[0], out_copy[0], f"step {t}: obs", obs=True)
+        _close(out[1], out_copy[1], f"step {t}: rewards")
+        _same_info(out_copy[4], out[4], f"step {t}: info")
+        done = out[2] | out[3]
+        if mode == AutoresetMode.DISABLED and done.any():
+            venv.reset(options={"reset_mask": done.copy()})
+            copy.reset(options={"reset_mask": done.copy()})
 
 
 def test_native_env_does_not_render() -> None:
