@@ -97,7 +97,8 @@ class NativeVecEnv(VecEnv):
 
     def reset(self) -> VecEnvObs:
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
-        obs, info = self.venv.reset(seed=seeds)
+        # A list of per-sub-env seeds, as SyncVectorEnv takes them.
+        obs, info = self.venv.reset(seed=seeds)  # type: ignore[arg-type]
         self._reset_seeds()  # later resets continue the generators
         self._reset_options()
         self.batch_info = {key: val for key, val in info.items() if not key.startswith("_")}
@@ -113,7 +114,7 @@ class NativeVecEnv(VecEnv):
         dones = terminated | truncated
         ended = np.flatnonzero(dones)
         for i in ended:  # before _step_info puts the ended rows' last step back in place
-            self.reset_infos[i] = _row_info(info, i)
+            self.reset_infos[i] = _row_info(info, int(i))
         step_info = self.batch_info = _step_info(info, dones)
         infos: list[dict[str, Any]] = [
             {key: float(step_info[key][i]) for key in SB3_INFO_KEYS if key in step_info}
@@ -135,7 +136,7 @@ class NativeVecEnv(VecEnv):
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         """Give the sub-envs ``indices`` the attribute ``value`` (the same value for each)."""
-        rows = self._get_indices(indices)
+        rows = list(self._get_indices(indices))
         self._native.set_attr(attr_name, [value] * len(rows), rows=rows)
 
     def env_method(
@@ -153,7 +154,7 @@ class NativeVecEnv(VecEnv):
         self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
     ) -> list[bool]:
         """False for every sub-env: the native env holds no ``gym.Wrapper``."""
-        return [False] * len(self._get_indices(indices))
+        return [False] * len(list(self._get_indices(indices)))
 
 
 def _item(value: Any) -> Any:
