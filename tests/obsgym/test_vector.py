@@ -373,6 +373,32 @@ def test_np_random_seed_is_each_sub_envs_seed_as_in_sync(env_id: str) -> None:
     assert native.unwrapped.np_random[2] is rng
 
 
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"max_episode_steps": 5},
+        {"num_envs": 3, "autoreset_mode": AutoresetMode.SAME_STEP, "horizon": 9},
+        {"num_envs": 2, "autoreset_mode": AutoresetMode.DISABLED, "gain_scale": 3.0},
+    ],
+)
+def test_make_vec_from_the_vector_envs_spec_rebuilds_it(kwargs) -> None:
+    """Gymnasium's ``test_make_vec_with_spec`` on a native env (with and without a spec limit)."""
+    import dataclasses
+
+    spec = gym.spec("obsgym/LTIGain-v0")
+    for sp in (spec, dataclasses.replace(spec, max_episode_steps=spec.kwargs.get("horizon", 200))):
+        venv = gym.make_vec(sp, vectorization_mode="vector_entry_point", **kwargs)
+        again = gym.make_vec(venv.spec)
+        assert again.spec == venv.spec and type(again) is type(venv)
+        assert again.num_envs == venv.num_envs
+        assert again.unwrapped.horizon == venv.unwrapped.horizon
+        assert again.metadata["autoreset_mode"] == venv.metadata["autoreset_mode"]
+        assert again.observation_space == venv.observation_space
+        assert again.unwrapped.core.gain_scale == venv.unwrapped.core.gain_scale
+        _close(again.reset(seed=1)[0], venv.reset(seed=1)[0], "reset obs", obs=True)
+
+
 def _episode_lengths(venv, steps: int) -> list[int]:
     """Steps at which sub-env 0 truncated (all-zero actions, NEXT_STEP)."""
     venv.reset(seed=SEED)
