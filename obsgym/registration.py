@@ -36,6 +36,13 @@ class EnvInfo:
         }[self.kind]
 
     @property
+    def max_episode_steps(self) -> int:
+        """The horizon of the id's scenario: what its spec declares (``TimeLimit``'s limit)."""
+        from obsgym import scenarios
+
+        return scenarios.get(self.scenario).horizon
+
+    @property
     def vector_entry_point(self) -> str:
         return {
             "estimate": "obsgym.envs.vector:EstimateVectorEnv",
@@ -69,6 +76,35 @@ def _pair(
         for kind in ("estimate", "gain")
     ]
 
+
+# Uncertain models (obsgym.uncertain): per-episode unknowns theta, clairvoyant yardstick.
+# Gain envs run their observer with the nominal model.
+UNCERTAIN_SPECS: list[EnvInfo] = (
+    _pair(
+        "Mismatch",
+        "mismatch",
+        "mass_spring_damper, unknown k ~ U[0.5, 4.5] N/m, c ~ U[0.1, 0.9] N s/m",
+        "every step",
+        "Gaussian (position noise std 0.1)",
+        "clairvoyant Kalman filter (knows theta)",
+    )
+    + _pair(
+        "NoiseShift",
+        "noise_shift",
+        "second_order (seed 000), unknown Q and R factors ~ log-U[-10, +10] dB",
+        "every step",
+        "Gaussian, scaled per episode",
+        "clairvoyant Kalman filter (knows theta)",
+    )
+    + _pair(
+        "RandomPlant",
+        "random_plant",
+        "random stable plant per episode (n=3, p=1, spectral radius ~ U[0.5, 0.95])",
+        "every step",
+        "Gaussian",
+        "clairvoyant Kalman filter (knows the plant)",
+    )[:1]
+)
 
 ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     _pair(
@@ -120,6 +156,7 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
         "Kalman filter (time-varying, periodic)",
         gain_kwargs=(("gain_scale", 3.0),),
     )
+    + UNCERTAIN_SPECS
 )
 
 
@@ -141,7 +178,16 @@ def env_ids() -> tuple[str, ...]:
 
 
 def register_envs() -> None:
-    """Register every id of :data:`ENV_SPECS` and :data:`LEGACY_SPECS` (idempotent)."""
+    """Register every id of :data:`ENV_SPECS` and :data:`LEGACY_SPECS` (idempotent).
+
+    Each spec declares ``max_episode_steps`` = the scenario's horizon, so
+    ``gym.make`` adds ``TimeLimit(horizon)`` and wrappers that need the episode
+    length (``TimeAwareObservation``) work. The episode length is then
+    ``min(horizon, max_episode_steps)`` in every mode (``TimeLimit`` in a
+    single or ``sync`` env, the native vector env's own cap): a shorter
+    ``horizon=`` ends episodes earlier by itself; a longer one also needs
+    ``max_episode_steps=`` (the same value, or ``-1`` for no ``TimeLimit``).
+    """
     for spec in ENV_SPECS + LEGACY_SPECS:
         if spec.id in gym.registry:
             continue
@@ -149,5 +195,6 @@ def register_envs() -> None:
             id=spec.id,
             entry_point=spec.entry_point,
             vector_entry_point=spec.vector_entry_point,
+            max_episode_steps=spec.max_episode_steps,
             kwargs=dict(spec.kwargs),
         )

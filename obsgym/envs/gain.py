@@ -9,6 +9,7 @@ from numpy.typing import NDArray
 
 from obsgym.envs._base import SingleEnvBase
 from obsgym.envs._core import GainCore
+from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
 
 __all__ = ["GainEnv"]
 
@@ -36,9 +37,12 @@ class GainEnv(SingleEnvBase):
     ``Box(-1, 1, (n * p,), float32)``: the gain in normalised units, row-major
     ``(n, p)``; ``K = diag(x_scale) (gain_scale * action) diag(1 / y_scale)``,
     plus the reference Kalman gain ``K_ref[k]`` when ``residual=True``. Actions
-    outside the box are clipped; NaN or infinite actions raise ``ValueError``,
-    a wrong size raises ``DimensionError``. :meth:`gain_to_action` maps a
-    physical gain to its action.
+    outside the box are clipped; NaN, infinite or non-real (complex) actions
+    raise ``ValueError``, a wrong size raises ``DimensionError``.
+    :meth:`gain_to_action` maps a physical gain to its action. ``gain_scale``
+    is at most ``problem.gain_scale_max`` (about 1e35 or more on the
+    registered ids), beyond which the float32 action of the reference gain
+    would underflow.
 
     ## Observation Space
 
@@ -75,7 +79,11 @@ class GainEnv(SingleEnvBase):
 
     ## Episode End
 
-    Termination on divergence; truncation after ``horizon`` steps.
+    Termination on divergence; truncation after ``horizon`` steps. The
+    registered ids' specs declare ``max_episode_steps = horizon``, so
+    ``gym.make`` adds ``TimeLimit(horizon)``; an episode lasts
+    ``min(horizon, max_episode_steps)`` steps, so a longer ``horizon=`` needs
+    ``max_episode_steps=`` too (the same value, or ``-1``).
 
     ## Arguments
 
@@ -139,3 +147,19 @@ class GainEnv(SingleEnvBase):
     def gain_to_action(self, K: Any) -> NDArray[np.float32]:
         """The action that applies the filter-form gain ``K`` (n, p) at the current step."""
         return self.core.encode(np.asarray(K, dtype=np.float64)[None])[0]
+
+    # -- the public view of the observer (obsgym.envs.observer): what wrappers read
+    def observer_step(self) -> ObserverStep:
+        """The observer at the current step, before the action (batch axis of length 1)."""
+        core = self.core
+        assert isinstance(core, GainCore)
+        if core.ep is None:
+            raise RuntimeError("reset() must be called before observer_step()")
+        return observer_step(core, core._s_xp, core._s_in)
+
+    @property
+    def gain_layout(self) -> GainLayout:
+        """Plant, scales, observation slots and penalty of this env (fixed per env)."""
+        if not hasattr(self, "_gain_layout"):
+            self._gain_layout = gain_layout(self.core)
+        return self._gain_layout

@@ -78,6 +78,7 @@ from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
+from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
 
@@ -516,3 +517,17 @@ class GainVectorEnv(_VectorEnvBase):
     def _encode(self, values: Any) -> NDArray[np.float32]:
         shape = (self.num_envs, self.n, self.p)
         return self.core.encode(np.broadcast_to(np.asarray(values, dtype=np.float64), shape))
+
+    # -- the public view of the observer (obsgym.envs.observer), as on GainEnv
+    def observer_step(self) -> ObserverStep:
+        """The observer of every sub-env at its current step, before the actions."""
+        core = self.core
+        assert isinstance(core, GainCore)
+        return observer_step(core, core.x_prior, core.innov)
+
+    @property
+    def gain_layout(self) -> GainLayout:
+        """Plant, scales, observation slots and penalty of the sub-envs."""
+        if not hasattr(self, "_gain_layout"):
+            self._gain_layout = gain_layout(self.core)
+        return self._gain_layout
