@@ -386,8 +386,8 @@ def test_make_vec_from_the_vector_envs_spec_rebuilds_it(kwargs) -> None:
     """Gymnasium's ``test_make_vec_with_spec`` on a native env (with and without a spec limit)."""
     import dataclasses
 
-    spec = gym.spec("obsgym/LTIGain-v0")
-    for sp in (spec, dataclasses.replace(spec, max_episode_steps=spec.kwargs.get("horizon", 200))):
+    spec = dataclasses.replace(gym.spec("obsgym/LTIGain-v0"), max_episode_steps=None)
+    for sp in (spec, dataclasses.replace(spec, max_episode_steps=200)):
         venv = gym.make_vec(sp, vectorization_mode="vector_entry_point", **kwargs)
         again = gym.make_vec(venv.spec)
         assert again.spec == venv.spec and type(again) is type(venv)
@@ -416,8 +416,9 @@ def _episode_lengths(venv, steps: int) -> list[int]:
 def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None:
     """``make_vec(..., max_episode_steps=N)`` works natively and ends episodes as sync does.
 
-    The spec's own ``max_episode_steps`` (which ``make_vec`` passes when the
-    caller does not) is tried too: a copy of the spec with it set.
+    Both with a spec that declares no limit and with one whose
+    ``max_episode_steps`` is the horizon (what ``make_vec`` passes when the
+    caller does not, as the registered specs declare it).
     """
     import dataclasses
 
@@ -427,9 +428,10 @@ def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None
     def sync(spec, **kwargs):
         return gym.make_vec(spec, num_envs=2, vectorization_mode="sync", **kwargs)
 
-    spec = gym.spec(env_id)
+    spec = dataclasses.replace(gym.spec(env_id), max_episode_steps=None)
     default = native(spec).unwrapped.horizon
     with_limit = dataclasses.replace(spec, max_episode_steps=default)
+    assert gym.spec(env_id).max_episode_steps in (None, default)  # the registered spec
     for sp in (spec, with_limit):
         for kwargs, horizon in (
             ({"max_episode_steps": 7}, 7),
