@@ -53,12 +53,17 @@ stores other attributes per sub-env.
 
 Version History
 
-- v0 (issue 13): ``SAME_STEP`` follows ``SyncVectorEnv`` (top-level info of an
+The native envs of every id (the episodes and rewards are unchanged, so no id
+changes version for these):
+
+- issue 13: ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info of an
   ended row is its reset info, ``final_obs`` an object array, separate
-  ``_final_obs`` / ``_final_info`` masks); ``DISABLED`` and ``reset_mask``
-  supported; ``max_episode_steps`` accepted; fresh info masks per call;
-  ``np_random_seed`` gives the seed of each sub-env. Before, ``SAME_STEP`` kept
-  the step's info on ended rows and returned ``final_obs`` as one float array.
+  ``_final_obs`` / ``_final_info`` masks; before, the top level kept the
+  step's info and ``final_obs`` was one float array); ``DISABLED`` and
+  ``reset_mask`` supported; ``max_episode_steps`` accepted; fresh writable info
+  masks per call; ``np_random_seed`` is each sub-env's seed; per-sub-env
+  ``get_attr`` / ``call`` / ``set_attr``.
+- initial release.
 """
 
 from __future__ import annotations
