@@ -1,11 +1,17 @@
 """Native vector envs (``vector_entry_point``): one batched core, Gymnasium's autoreset rules,
 and the same trajectories as ``gym.make`` single envs and ``gym.make_vec(..., "sync")``.
 
-Every registered id runs a few short episodes (``horizon=HORIZON``) in both
-autoreset modes. In the gain envs sub-env 1 applies the largest negative gains
+Every registered id runs a few short episodes (``horizon=HORIZON``) in each
+autoreset mode against ``SyncVectorEnv`` over ``gym.make`` (observations,
+rewards, flags and every info key, mask and dtype, ``final_obs`` /
+``final_info`` included; with ``DISABLED`` both reset the ended rows with
+``reset_mask``). In the gain envs sub-env 1 applies the largest negative gains
 from step 5, which makes its observer diverge within about 10 steps: it
 terminates while the others go on, so the mixed reset path (some rows reset,
-the others step) runs, and later every row truncates at once.
+the others step) runs, and later every row truncates at once. Returned arrays
+must be fresh and writable; ``np_random_seed``, ``max_episode_steps``,
+``reset_mask`` validation, pickling and Gymnasium's own vector wrappers are
+checked against what the sync env gives.
 
 Floats are compared to ``RTOL``: the batched core sums in a different order than
 the one-row path (matmul vs dot), which changes the last bits; integers, flags
@@ -367,6 +373,32 @@ def test_np_random_seed_is_each_sub_envs_seed_as_in_sync(env_id: str) -> None:
     assert native.unwrapped.np_random[2] is rng
 
 
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"max_episode_steps": 5},
+        {"num_envs": 3, "autoreset_mode": AutoresetMode.SAME_STEP, "horizon": 9},
+        {"num_envs": 2, "autoreset_mode": AutoresetMode.DISABLED, "gain_scale": 3.0},
+    ],
+)
+def test_make_vec_from_the_vector_envs_spec_rebuilds_it(kwargs) -> None:
+    """Gymnasium's ``test_make_vec_with_spec`` on a native env (with and without a spec limit)."""
+    import dataclasses
+
+    spec = dataclasses.replace(gym.spec("obsgym/LTIGain-v0"), max_episode_steps=None)
+    for sp in (spec, dataclasses.replace(spec, max_episode_steps=200)):
+        venv = gym.make_vec(sp, vectorization_mode="vector_entry_point", **kwargs)
+        again = gym.make_vec(venv.spec)
+        assert again.spec == venv.spec and type(again) is type(venv)
+        assert again.num_envs == venv.num_envs
+        assert again.unwrapped.horizon == venv.unwrapped.horizon
+        assert again.metadata["autoreset_mode"] == venv.metadata["autoreset_mode"]
+        assert again.observation_space == venv.observation_space
+        assert again.unwrapped.core.gain_scale == venv.unwrapped.core.gain_scale
+        _close(again.reset(seed=1)[0], venv.reset(seed=1)[0], "reset obs", obs=True)
+
+
 def _episode_lengths(venv, steps: int) -> list[int]:
     """Steps at which sub-env 0 truncated (all-zero actions, NEXT_STEP)."""
     venv.reset(seed=SEED)
@@ -384,8 +416,9 @@ def _episode_lengths(venv, steps: int) -> list[int]:
 def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None:
     """``make_vec(..., max_episode_steps=N)`` works natively and ends episodes as sync does.
 
-    The spec's own ``max_episode_steps`` (which ``make_vec`` passes when the
-    caller does not) is tried too: a copy of the spec with it set.
+    Both with a spec that declares no limit and with one whose
+    ``max_episode_steps`` is the horizon (what ``make_vec`` passes when the
+    caller does not, as the registered specs declare it).
     """
     import dataclasses
 
@@ -395,9 +428,10 @@ def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None
     def sync(spec, **kwargs):
         return gym.make_vec(spec, num_envs=2, vectorization_mode="sync", **kwargs)
 
-    spec = gym.spec(env_id)
+    spec = dataclasses.replace(gym.spec(env_id), max_episode_steps=None)
     default = native(spec).unwrapped.horizon
     with_limit = dataclasses.replace(spec, max_episode_steps=default)
+    assert gym.spec(env_id).max_episode_steps in (None, default)  # the registered spec
     for sp in (spec, with_limit):
         for kwargs, horizon in (
             ({"max_episode_steps": 7}, 7),
@@ -496,6 +530,28 @@ def test_reset_mask_leaves_the_options_alone_so_wrappers_reset_those_rows_only()
     options = {"reset_mask": np.array([True, False, False]), "other": 1}
     venv.unwrapped.reset(options=options)
     assert set(options) == {"reset_mask", "other"}
+
+
+@pytest.mark.parametrize("mode", ALL_MODES, ids=lambda m: m.value)
+def test_a_pickled_native_env_goes_on_as_the_original(mode) -> None:
+    import pickle
+
+    venv = _native("obsgym/OutlierGain-v0", mode)
+    venv.reset(seed=SEED)
+    actions = _actions("obsgym/OutlierGain-v0", venv.single_action_space.shape[0])
+    for t in range(3):
+        venv.step(actions[t])
+    copy = pickle.loads(pickle.dumps(venv))
+    assert copy.unwrapped.np_random_seed == venv.unwrapped.np_random_seed
+    for t in range(3, HORIZON + 5):  # across the end of the episodes
+        out, out_copy = venv.step(actions[t]), copy.step(actions[t])
+        _close(out[0], out_copy[0], f"step {t}: obs", obs=True)
+        _close(out[1], out_copy[1], f"step {t}: rewards")
+        _same_info(out_copy[4], out[4], f"step {t}: info")
+        done = out[2] | out[3]
+        if mode == AutoresetMode.DISABLED and done.any():
+            venv.reset(options={"reset_mask": done.copy()})
+            copy.reset(options={"reset_mask": done.copy()})
 
 
 def test_native_env_does_not_render() -> None:
