@@ -43,6 +43,38 @@ default ``s_i = sqrt(dim omega_i) = sqrt(n_v + (i + 1) n_w)`` (exact for entries
 the paper's plant (``n_v = n_w = 1``, ``p = 2``): pass
 ``scales=np.sqrt(p + np.arange(F1) + 1)`` to reproduce it.
 
+Filter form
+-----------
+The scored estimate is ``x_hat[k|k]`` (``algorithms.md`` section 0), and the
+predictor's ``A^-1 (x_hat[k+1|k] - B u[k])`` is a poor one: its error
+``A^-1 (e[k+1|k] - Bd w[k])`` is bounded by nothing (on the paper's plant it costs
+43 times the MSE of the predictor's own one-step filter on clean data).
+``form="filter"`` designs candidates of ``x[k]`` instead. With the predictions
+``x_p[k] = x_hat[k|k-1] = A x_hat[k-1|k-1] + B u[k-1]``, candidate ``i`` updates
+``x_p[k-i]`` with the single sample ``y[k-i]`` and propagates it ``i`` steps::
+
+    x_i[k] = A^i x_p[k-i] + K_i (y[k-i] - C x_p[k-i]) + sum_{j=1..i} A^(j-1) B u[k-j]
+
+and ``x_hat[k|k]`` is selected from them; candidate 0 is the ordinary measurement
+update of the one-step prediction, which makes the pair consistent: ``x_hat[k+1|k]
+= A x_hat[k|k] + B u[k]``. Since ``y[k-i] = C A x[k-i-1] + C B u[k-i-1] + C Bd
+w[k-i-1] + D v[k-i]``, the error is::
+
+    e_i[k] = (A^(i+1) - K_i C A) e[k-i-1|k-i-1] + (Bw_i - K_i Dw_i) omega_i
+
+with the same ``omega_i`` and ``Bw_i`` as above and ``Dw_i = s_i [D, 0, ..., 0,
+C Bd]``: the predictor LMIs with ``C`` replaced by ``C A`` and ``Dw_i`` extended,
+whose solution ``K_i = P^-1 Y_i`` keeps ``e[k|k]`` in ``{e^T P e <= 1}``, the
+scored error itself. ``L = A K`` holds the same observer's predictor-form gains.
+
+Selections (:class:`MCVObserver`): the seed's element-wise median, the authors'
+score, and ``"gated"``: the newest candidate that is not provably corrupted, else
+the median. Two candidates whose errors are in the ellipsoid differ by at most 2 in
+the ``P`` norm, so a candidate farther than 2 from the median is corrupted (while
+the median is in the ellipsoid); the newest one within 2 is kept. On clean data no
+candidate 0 is ever rejected, so the gated observer is then exactly the one-step
+filter with ``K_0``, and an outlier costs only the samples it replaces.
+
 Search over alpha
 -----------------
 The problem is bilinear in ``(alpha, P)``; the authors grid 27,000 alpha triples
@@ -94,6 +126,7 @@ from numpy.typing import ArrayLike, NDArray
 from baselines._validation import (
     as_choice,
     as_matrix,
+    as_positive_float,
     as_positive_int,
     as_sample,
     as_square,
@@ -118,8 +151,11 @@ __all__ = [
     "ALPHA_XTOL",
     "COORD_GRID",
     "DIAGONAL_GRID",
+    "FORMS",
     "GAMMA_SLACK",
+    "GATE_RADIUS",
     "MAX_SWEEPS",
+    "SELECTIONS",
     "SWEEP_RTOL",
     "MCVDesign",
     "MCVObserver",
@@ -130,6 +166,13 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
+#: The two candidate forms (module docstring).
+FORMS = ("predictor", "filter")
+#: Candidate selections of :class:`MCVObserver`.
+SELECTIONS = ("median", "score", "gated")
+#: Default ``gate`` of ``selection="gated"``: two clean candidates in the invariant
+#: ellipsoid ``e^T P e <= 1`` differ by at most 2 in the ``P`` norm.
+GATE_RADIUS = 2.0
 #: Search interval of every ``alpha_i``.
 ALPHA_BOUNDS = (0.01, 0.99)
 #: Values of the initial diagonal scan ``alpha_0 = ... = alpha_(F1-1) = a``.
@@ -158,7 +201,14 @@ def _readonly(arr: ArrayLike) -> FloatArray:
 
 
 def mcv_candidate_matrices(
-    A: ArrayLike, Bd: ArrayLike, D: ArrayLike, n_candidates: int, scales: ArrayLike | None = None
+    A: ArrayLike,
+    Bd: ArrayLike,
+    D: ArrayLike,
+    n_candidates: int,
+    scales: ArrayLike | None = None,
+    *,
+    form: str = "predictor",
+    C: ArrayLike | None = None,
 ) -> tuple[list[FloatArray], list[FloatArray], list[FloatArray], FloatArray]:
     """``A^(i+1)``, ``Bw_i`` and ``Dw_i`` of the candidate error systems, and the scales.
 
@@ -171,15 +221,19 @@ def mcv_candidate_matrices(
         ``F1``.
     scales : array_like, shape (F1,), optional
         ``s_i``; default ``sqrt(n_v + (i + 1) n_w)``.
+    form : {"predictor", "filter"}
+        The candidate error system (module docstring, "Filter form").
+    C : array_like, shape (p, n)
+        Output matrix; required for ``form="filter"`` (``Dw_i`` holds ``C Bd``).
 
     Returns
     -------
     powers : list of ndarray, shape (n, n)
         ``A^(i+1)``.
     Bw : list of ndarray, shape (n, n_v + (i + 1) n_w)
-        ``s_i [0, Bd, A Bd, ..., A^i Bd]``.
+        ``s_i [0, Bd, A Bd, ..., A^i Bd]`` (both forms).
     Dw : list of ndarray, shape (p, n_v + (i + 1) n_w)
-        ``s_i [D, 0, ..., 0]``.
+        ``s_i [D, 0, ..., 0]`` (predictor) or ``s_i [D, 0, ..., 0, C Bd]`` (filter).
     scales : ndarray, shape (F1,)
     """
     A_arr = as_square("A", A)
@@ -187,6 +241,11 @@ def mcv_candidate_matrices(
     Bd_arr = as_matrix("Bd", Bd, (n, None))
     D_arr = as_matrix("D", D)
     F1 = as_positive_int("n_candidates", n_candidates)
+    kind = as_choice("form", form, FORMS)
+    if kind == "filter":
+        if C is None:
+            raise ValueError("C must be given for form='filter' (Dw_i holds C Bd); got None")
+        CBd = as_matrix("C", C, (D_arr.shape[0], n)) @ Bd_arr
     nw, nv = Bd_arr.shape[1], D_arr.shape[1]
     if scales is None:
         s = np.sqrt(nv + (np.arange(F1) + 1.0) * nw)
@@ -197,12 +256,14 @@ def mcv_candidate_matrices(
     powers, Bw, Dw = [], [], []
     Aj = np.eye(n)
     blocks: list[FloatArray] = []
+    p = D_arr.shape[0]
     for i in range(F1):
         blocks.append(Aj @ Bd_arr)  # A^i Bd
         Aj = Aj @ A_arr  # A^(i+1)
         powers.append(Aj.copy())
         Bw.append(s[i] * np.hstack([np.zeros((n, nv)), *blocks]))
-        Dw.append(s[i] * np.hstack([D_arr, np.zeros((D_arr.shape[0], (i + 1) * nw))]))
+        last = CBd if kind == "filter" else np.zeros((p, nw))
+        Dw.append(s[i] * np.hstack([D_arr, np.zeros((p, i * nw)), last]))
     return powers, Bw, Dw, np.asarray(s, dtype=np.float64)
 
 
@@ -213,8 +274,10 @@ class MCVDesign:
     Attributes
     ----------
     L : ndarray, shape (F1, n, p)
-        Candidate gains ``L_i = P^-1 Y_i`` (predictor form: candidate ``i`` forms an
-        estimate of ``x[k+1]`` from ``y[k-i]``).
+        Predictor-form candidate gains: candidate ``i`` forms an estimate of
+        ``x[k+1]`` from ``y[k-i]``. For ``form="predictor"`` these are the designed
+        ``L_i = P^-1 Y_i``; for ``form="filter"`` they are ``A K_i``, the predictions
+        ``A x_i[k] + B u[k]`` of the filter candidates.
     gamma : float
         Peak bound certified for the returned gains: ``|E e[k]|_2 <= gamma`` on the
         invariant ellipsoid ``e^T P e <= 1`` (``(1 + GAMMA_SLACK) gamma_min``).
@@ -236,7 +299,12 @@ class MCVDesign:
     E : ndarray, shape (r, n)
         The peak-output matrix.
     form : str
-        ``"predictor"``.
+        ``"predictor"`` (the paper's candidates of ``x[k+1]``, error ``e[k+1|k]``
+        bounded) or ``"filter"`` (candidates of ``x[k]``, error ``e[k|k]`` bounded).
+    K : ndarray, shape (F1, n, p), or None
+        Filter-form candidate gains ``K_i = P^-1 Y_i`` of ``form="filter"``
+        (candidate ``i`` of ``x[k]`` is ``A^i x_hat[k-i|k-i-1] + K_i (y[k-i] - C
+        x_hat[k-i|k-i-1]) + ...``); None for ``form="predictor"``.
     """
 
     L: FloatArray
@@ -250,6 +318,7 @@ class MCVDesign:
     scales: FloatArray
     E: FloatArray
     form: str = field(default="predictor")
+    K: FloatArray | None = None
 
 
 class _MCVProblem:
@@ -360,7 +429,7 @@ def _golden(f: Callable[[float], float], lo: float, hi: float, xtol: float) -> t
 
 
 def _search(
-    evaluate: Callable[[tuple[float, ...]], float], F1: int
+    evaluate: Callable[[tuple[float, ...]], float], F1: int, diagonal_only: bool = False
 ) -> tuple[tuple[float, ...], float]:
     """Coordinate descent over ``alpha`` (see the module docstring)."""
     lo_bound, hi_bound = ALPHA_BOUNDS
@@ -370,7 +439,7 @@ def _search(
         value = evaluate((a,) * F1)
         if value < best:
             best, best_alpha = value, (a,) * F1
-    if not math.isfinite(best):
+    if not math.isfinite(best) or diagonal_only:
         return best_alpha, best
     for sweep in range(MAX_SWEEPS):
         start = best
@@ -450,6 +519,8 @@ def mcv_design(
     *,
     scales: ArrayLike | None = None,
     solver: str | None = None,
+    form: str = "predictor",
+    search: str = "coordinate",
 ) -> MCVDesign:
     """Candidate gains of the MCV observer from one common ``P`` (module docstring).
 
@@ -471,6 +542,14 @@ def mcv_design(
         Disturbance scalings ``s_i`` (default ``sqrt(n_v + (i + 1) n_w)``).
     solver : str, optional
         First solver (see :mod:`baselines.lmi`).
+    form : {"predictor", "filter"}
+        ``"predictor"``: the paper's candidates of ``x[k+1]``; ``"filter"``:
+        candidates of ``x[k]`` from ``y[k-i]`` (module docstring, "Filter form"),
+        with ``e[k|k]`` in the invariant ellipsoid.
+    search : {"coordinate", "diagonal"}
+        Alpha search without ``alphas``: the full coordinate descent, or only its
+        first stage, the diagonal scan ``alpha_i = a`` over :data:`DIAGONAL_GRID`
+        (9 solves; many fewer than the descent for large ``F1``).
 
     Returns
     -------
@@ -479,8 +558,9 @@ def mcv_design(
     Raises
     ------
     NotDetectableError
-        If some ``(A^(i+1), C)`` is not detectable (candidate ``i`` cannot be stable;
-        for ``i = 0`` this is the detectability of ``(A, C)``).
+        If some ``(A^(i+1), C)`` (``(A^(i+1), C A)`` for ``form="filter"``) is not
+        detectable (candidate ``i`` cannot be stable; for ``i = 0`` and the predictor
+        form this is the detectability of ``(A, C)``).
     InfeasibleDesignError
         If the LMIs are infeasible for every alpha tried (status ``"infeasible"``),
         the final solve fails, or the numpy re-check of the LMIs fails.
@@ -493,26 +573,31 @@ def mcv_design(
     D_arr = as_matrix("D", D, (p, None))
     E_arr = as_matrix("E", E, (None, n))
     F1 = as_positive_int("n_candidates", n_candidates)
+    kind = as_choice("form", form, FORMS)
+    strategy = as_choice("search", search, ("coordinate", "diagonal"))
     fixed: tuple[float, ...] | None = None
     if alphas is not None:
         arr = as_vector("alphas", alphas, F1)
         if np.any(arr <= 0) or np.any(arr >= 1):
             raise ValueError(f"alphas must lie in the open interval (0, 1); got {arr.tolist()!r}")
         fixed = tuple(float(a) for a in arr)
-    powers, Bw, Dw, s = mcv_candidate_matrices(A_arr, Bd_arr, D_arr, F1, scales)
+    powers, Bw, Dw, s = mcv_candidate_matrices(A_arr, Bd_arr, D_arr, F1, scales, form=kind, C=C_arr)
+    # The filter candidates use y[k-i] = C A x[k-i-1] + ...: the measurement map is C A.
+    C_eff = C_arr if kind == "predictor" else C_arr @ A_arr
+    label = "C" if kind == "predictor" else "C A"
     for i, Ai in enumerate(powers):
-        require_detectable(Ai, C_arr, what=f"for MCV candidate {i} (pair (A^{i + 1}, C))")
+        require_detectable(Ai, C_eff, what=f"for MCV candidate {i} (pair (A^{i + 1}, {label}))")
     first = (solver or DEFAULT_SOLVER).upper()
 
     # Scaling pass at the starting alphas (identity coordinates), then compile the
     # problem once in the coordinates where P is close to I.
     start = fixed if fixed is not None else (0.5,) * F1
-    base = _MCVProblem(powers, Bw, Dw, C_arr, E_arr, np.eye(n))
+    base = _MCVProblem(powers, Bw, Dw, C_eff, E_arr, np.eye(n))
     base.set_alpha(start)
     attempt(base.problem, first)
     solves = 1
     T = np.eye(n) if base.P.value is None else congruence_scaling(base.lyapunov())
-    lmi = _MCVProblem(powers, Bw, Dw, C_arr, E_arr, T)
+    lmi = _MCVProblem(powers, Bw, Dw, C_eff, E_arr, T)
 
     cache: dict[tuple[float, ...], float] = {}
 
@@ -529,7 +614,7 @@ def mcv_design(
         solves += len(fixed_result.attempts)
         gamma_min = math.sqrt(max(float(value_of(lmi.mu)), 0.0))
     else:
-        chosen, value = _search(evaluate, F1)
+        chosen, value = _search(evaluate, F1, diagonal_only=strategy == "diagonal")
         if not math.isfinite(value):
             raise InfeasibleDesignError(
                 f"mcv_design: the invariance LMIs must be feasible for some alpha; got no "
@@ -552,9 +637,10 @@ def mcv_design(
             gamma=gamma,
         )
     P = lmi.lyapunov()
-    L = lmi.gains()
+    gains = lmi.gains()
     alpha_arr = np.asarray(chosen, dtype=np.float64)
-    _check_invariance(powers, Bw, Dw, C_arr, E_arr, L, P, alpha_arr, gamma, result.status)
+    _check_invariance(powers, Bw, Dw, C_eff, E_arr, gains, P, alpha_arr, gamma, result.status)
+    L = gains if kind == "predictor" else np.einsum("ij,fjp->fip", A_arr, gains)
     return MCVDesign(
         L=_readonly(L),
         gamma=gamma,
@@ -566,6 +652,8 @@ def mcv_design(
         n_solves=solves,
         scales=_readonly(s),
         E=_readonly(E_arr),
+        form=kind,
+        K=None if kind == "predictor" else _readonly(gains),
     )
 
 
@@ -592,41 +680,62 @@ class _History:
 class MCVObserver:
     """MCV observer runner: median of candidate vectors; returns ``x_hat[k|k]``.
 
-    State. The observer keeps the MCV estimates ``x_hat[k]`` (a one-step prediction
-    of ``x[k]`` from data up to ``k-1``, as in the paper) and the last ``F1`` samples.
-    At step ``k`` (sample ``y[k]``, input ``u[k]``, mask ``mask[k]``) it forms the
-    candidates of ``x[k+1]`` without the common term ``B u[k]``::
+    The runner follows the design's ``form``.
+
+    Filter form (``design.form == "filter"``). The observer keeps the predictions
+    ``x_p[k] = x_hat[k|k-1] = A x_hat[k-1|k-1] + B u[k-1]`` (``x_p[0] = x0``) and
+    the last ``F1`` samples. At step ``k`` candidate ``i`` of ``x[k]`` uses the
+    single sample ``y[k-i]``::
+
+        x_i[k] = A^i x_p[k-i] + K_i (y[k-i] - C x_p[k-i]) + sum_{j=1..i} A^(j-1) B u[k-j]
+
+    (the measurement update of ``x_p[k-i]`` propagated ``i`` steps with the known
+    inputs); ``x_hat[k|k]`` is selected from them and ``x_p[k+1] = A x_hat[k|k] +
+    B u[k]``. Candidate 0 is the ordinary filter-form update ``x_p[k] + K_0 (y[k] -
+    C x_p[k])``. The score of candidate ``i`` is the sum of its innovation,
+    ``r_i = 1^T (y[k-i] - C x_p[k-i])``.
+
+    Predictor form (``design.form == "predictor"``, the paper's). The observer keeps
+    the MCV estimates ``x_hat[k]`` (a one-step prediction of ``x[k]`` from data up to
+    ``k-1``, as in the paper) and the last ``F1`` samples. At step ``k`` it forms
+    the candidates of ``x[k+1]`` without the common term ``B u[k]``::
 
         c_i = (A^(i+1) - L_i C) x_hat[k-i] + L_i y[k-i] + sum_{j=1..i} A^j B u[k-j]
 
-    selects ``m`` from them, and sets ``x_hat[k+1] = m + B u[k]``.
+    selects ``m`` from them, and sets ``x_hat[k+1] = m + B u[k]``. The score is the
+    authors' ``r_i = 1^T y[k-i] - 1^T C x_hat[k-i-1] + 1^T C B u[k-i-1]``, exactly as
+    they coded it.
 
     Selection:
 
     - ``"median"`` (the seed's method): element-wise (lower) median of the candidate
       vectors;
-    - ``"score"`` (the authors' code): a scalar score per candidate,
-      ``r_i = 1^T y[k-i] - 1^T C x_hat[k-i-1] + 1^T C B u[k-i-1]`` exactly as the
-      authors coded it, and ``m`` is the candidate whose score is the lower median.
+    - ``"score"`` (the authors' code): the candidate whose scalar score is the lower
+      median.
+    - ``"gated"``: the newest candidate within ``gate`` of the median in the ``P``
+      norm (``sqrt(d^T P d)``, ``P`` of the design), else the median (module
+      docstring, "Filter form").
 
     ``weights`` (integers, one per candidate, e.g. ``(4, 2, 2, 1)``) repeat a
     candidate (its vector or its score) before the median is taken. The lower median
     of ``N`` values is the ``(N - 1) // 2``-th smallest; ties are broken by candidate
     index. A candidate whose sample ``y[k-i]`` has any channel missing (mask False)
-    drops out; with no candidate left the estimate is propagated open loop
-    (``m = A x_hat[k]``). During start-up, for ``k < F1`` (until every candidate
-    and, for the score, the estimate before its sample exist), the plain one-step
-    observer with ``L_0`` is used (``m = c_0``).
+    drops out; with no candidate left the estimate is propagated open loop. During
+    start-up, for ``k < F1`` (until every candidate and, for the score, the estimate
+    before its sample exist), the plain one-step observer with ``K_0`` (``L_0``) is
+    used.
 
-    Output (``x_hat[k|k]``). The MCV estimate is a predictor. With
-    ``output="filtered"`` (default) the runner returns ``x_hat[k|k] = A^-1 m``, i.e.
-    ``A^-1 (x_hat[k+1] - B u[k])``: it uses ``y[0..k]`` and ``u[0..k-1]`` only, it is
-    exactly the consistent measurement update ``x_hat[k] + K_0 (y[k] - C x_hat[k])``,
-    ``K_0 = A^-1 L_0``, whenever candidate 0 is the one selected (always during
-    start-up), and, being an affine image of the robust predictor, it keeps the
-    outlier rejection (a plain ``K_0`` update of ``x_hat[k]`` would not). It needs an
-    invertible ``A``. With ``output="predicted"`` the runner returns ``x_hat[k]``
-    (``= x_hat[k|k-1]``) itself; use it for singular ``A`` and say so when comparing.
+    Output. With ``output="filtered"`` (default) :meth:`step` returns
+    ``x_hat[k|k]``; with ``output="predicted"`` it returns ``x_hat[k|k-1]``. The
+    filter form gives both natively: its ``x_hat[k|k]`` is the selected candidate,
+    whose error ``e[k|k]`` the design keeps in the invariant ellipsoid. The
+    predictor form's ``x_hat[k|k]`` is ``A^-1 m = A^-1 (x_hat[k+1] - B u[k])``, the
+    measurement update consistent with the paper's predictor (``x_hat[k] + A^-1 L_0
+    (y[k] - C x_hat[k])`` whenever candidate 0 is selected), which keeps its outlier
+    rejection but nothing bounds its error: it is ``A^-1 (e[k+1|k] - Bd w[k])``, and
+    on the paper's plant costs about 40 times the one-step filter's MSE on clean
+    data. It needs an invertible ``A``. Score ``x_hat[k|k]`` with a filter-form
+    design; use the predictor form for the paper's ``x_hat[k|k-1]``.
 
     Parameters
     ----------
@@ -639,13 +748,23 @@ class MCVObserver:
     weights : sequence of int, length F1, optional
         Integer weights (all 1 by default).
     x0 : array_like, shape (n,), optional
-        Initial estimate ``x_hat[0]`` (zeros by default).
+        Initial estimate ``x_hat[0|-1]`` (zeros by default).
     output : {"filtered", "predicted"}
+    startup : {"one_step", "prior"}
+        For ``k < F1``: ``"one_step"`` (the paper's) runs the one-step observer
+        with candidate 0 only; ``"prior"`` lets the prediction ``x_hat[k|k-1]``
+        (propagated from the prior ``x0``) stand in for each candidate whose sample
+        would precede step 0, so the median (or the gate) protects the first steps
+        too. ``"prior"`` needs ``selection="median"`` or ``"gated"``.
+    gate : float
+        ``P``-norm radius of ``selection="gated"``, > 0; default
+        :data:`GATE_RADIUS` (2, the largest distance between two candidates in the
+        invariant ellipsoid).
 
     Attributes
     ----------
     form : str
-        ``"predictor"`` (the gains ``L_i`` are predictor form).
+        ``design.form``: ``"filter"`` (gains ``K_i``) or ``"predictor"`` (gains ``L_i``).
     output : str
         What :meth:`step` returns (see above).
     n, m, p, F1 : int
@@ -653,7 +772,8 @@ class MCVObserver:
     Raises
     ------
     ValueError
-        ``output="filtered"`` with a singular ``A``; bad ``selection`` or ``weights``.
+        ``output="filtered"`` with a predictor-form design and a singular ``A``; bad
+        ``selection`` or ``weights``.
 
     Examples
     --------
@@ -663,6 +783,9 @@ class MCVObserver:
     >>> xs = obs.filter(np.ones((6, 1)), masks=np.ones((6, 1), dtype=bool))
     >>> xs.shape, obs.form, obs.output
     ((6, 1), 'predictor', 'filtered')
+    >>> fdesign = mcv_design([[0.5]], [[1.0]], [[0.1]], [[0.1]], [[1.0]], 3, form="filter")
+    >>> MCVObserver([[0.5]], [[1.0]], [[1.0]], fdesign).form
+    'filter'
     """
 
     def __init__(
@@ -676,6 +799,8 @@ class MCVObserver:
         x0: ArrayLike | None = None,
         *,
         output: str = "filtered",
+        startup: str = "one_step",
+        gate: float = GATE_RADIUS,
     ) -> None:
         self.A = as_square("A", A)
         self.n = self.A.shape[0]
@@ -685,32 +810,51 @@ class MCVObserver:
         self.p = self.C.shape[0]
         if not isinstance(design, MCVDesign):
             raise TypeError(f"design must be an MCVDesign (from mcv_design); got {design!r}")
-        L = np.asarray(design.L, dtype=np.float64)
-        if L.ndim != 3 or L.shape[1:] != (self.n, self.p):
+        self.form = as_choice("design.form", design.form, FORMS)
+        gains = design.L if self.form == "predictor" else design.K
+        name = "design.L" if self.form == "predictor" else "design.K"
+        G_arr = np.asarray(gains, dtype=np.float64)
+        if G_arr.ndim != 3 or G_arr.shape[1:] != (self.n, self.p):
             raise DimensionError(
-                f"design.L must have shape (F1, {self.n}, {self.p}); got shape {L.shape}"
+                f"{name} must have shape (F1, {self.n}, {self.p}); got shape {G_arr.shape}"
             )
-        self.L = L
-        self.F1 = L.shape[0]
-        self.selection = as_choice("selection", selection, ("median", "score"))
+        self.L = np.asarray(design.L, dtype=np.float64)
+        self.K = None if self.form == "predictor" else G_arr
+        self.F1 = G_arr.shape[0]
+        self.selection = as_choice("selection", selection, SELECTIONS)
         self.weights = _as_weights(weights, self.F1)
         self.output = as_choice("output", output, ("filtered", "predicted"))
-        self.form = "predictor"
+        self.startup = as_choice("startup", startup, ("one_step", "prior"))
+        if self.startup == "prior" and self.selection == "score":
+            raise ValueError(
+                "startup='prior' needs selection='median' or 'gated' (a prediction has no "
+                "score); got selection='score'"
+            )
+        self.gate = as_positive_float("gate", gate)
+        self._P = np.asarray(design.P, dtype=np.float64)
         self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
-        if self.output == "filtered":
+        self._A_inv: FloatArray | None = None
+        if self.output == "filtered" and self.form == "predictor":
             rank = int(np.linalg.matrix_rank(self.A))
             if rank < self.n:
                 raise ValueError(
-                    f"A must be invertible for output='filtered' (x_hat[k|k] = A^-1 m); "
-                    f"got rank {rank} < {self.n}; use output='predicted'"
+                    f"A must be invertible for output='filtered' with a predictor-form design "
+                    f"(x_hat[k|k] = A^-1 m); got rank {rank} < {self.n}; use "
+                    f"output='predicted' or a form='filter' design"
                 )
-            self._A_inv: FloatArray | None = np.asarray(np.linalg.inv(self.A), dtype=np.float64)
+            self._A_inv = np.asarray(np.linalg.inv(self.A), dtype=np.float64)
+        powers = [np.linalg.matrix_power(self.A, i) for i in range(self.F1 + 1)]
+        if self.form == "predictor":
+            # G_i = A^(i+1) - L_i C; input maps A^j B (j = 1 .. F1-1) for u[k-j].
+            self._G = np.stack([powers[i + 1] - G_arr[i] @ self.C for i in range(self.F1)])
+            self._AjB = np.stack([powers[j] @ self.B for j in range(self.F1)])
         else:
-            self._A_inv = None
-        # G_i = A^(i+1) - L_i C and the input maps A^j B (j = 1 .. F1-1).
-        powers = [np.linalg.matrix_power(self.A, i + 1) for i in range(self.F1)]
-        self._G = np.stack([powers[i] - L[i] @ self.C for i in range(self.F1)])
-        self._AjB = np.stack([np.linalg.matrix_power(self.A, j) @ self.B for j in range(self.F1)])
+            # A^i - K_i C; input maps A^(j-1) B (j = 1 .. F1-1) for u[k-j].
+            self._G = np.stack([powers[i] - G_arr[i] @ self.C for i in range(self.F1)])
+            self._AjB = np.stack(
+                [np.zeros((self.n, self.m))] + [powers[j - 1] @ self.B for j in range(1, self.F1)]
+            )
+        self._gains = G_arr
         self._score_u = np.ones(self.p) @ self.C @ self.B  # 1^T C B, shape (m,)
         self._score_x = np.ones(self.p) @ self.C  # 1^T C, shape (n,)
         self._expand = np.repeat(np.arange(self.F1), self.weights)
@@ -727,69 +871,93 @@ class MCVObserver:
         )
 
     def _advance(self, st: _History, y: FloatArray, u: FloatArray, mask: BoolArray) -> FloatArray:
-        """One step for a batch: ``y (N, p)``, ``u (N, m)``, ``mask (N, p)``; returns ``m``."""
+        """One step for a batch: ``y (N, p)``, ``u (N, m)``, ``mask (N, p)``.
+
+        Returns the selection: ``x_hat[k|k]`` (filter form) or ``m`` (predictor form).
+        """
         x, ys, ok, us = st.x, st.y, st.ok, st.u
         k = st.k
         ys[:, 1:] = ys[:, :-1].copy()
         ok[:, 1:] = ok[:, :-1].copy()
         ys[:, 0] = y
         ok[:, 0] = np.all(mask, axis=1)
-        N = y.shape[0]
         F1 = self.F1
-        # Candidates c_i (N, F1, n) without the common B u[k].
-        cand = np.einsum("inj,bij->bin", self._G, x[:, :F1]) + np.einsum("inp,bip->bin", self.L, ys)
+        # Candidates (N, F1, n): the filter form's x_i[k], the predictor's c_i.
+        cand = np.einsum("inj,bij->bin", self._G, x[:, :F1]) + np.einsum(
+            "inp,bip->bin", self._gains, ys
+        )
         if F1 > 1:
-            # sum_{j=1..i} A^j B u[k-j]; us[:, j-1] = u[k-j]
-            terms = np.einsum("jnm,bjm->bjn", self._AjB[1:], us[:, : F1 - 1])  # j = 1..F1-1
+            # sum over j = 1..i of (A^(j-1) or A^j) B u[k-j]; us[:, j-1] = u[k-j]
+            terms = np.einsum("jnm,bjm->bjn", self._AjB[1:], us[:, : F1 - 1])
             cand[:, 1:] += np.cumsum(terms, axis=1)
-        open_loop = x[:, 0] @ self.A.T
-        if k < F1:
-            chosen = np.where(ok[:, :1], cand[:, 0], open_loop)
+        if self.form == "filter":
+            fallback = x[:, 0]  # x_hat[k|k-1]
+            # innovation sums 1^T (y[k-i] - C x_p[k-i])
+            scores = ys.sum(axis=2) - x[:, :F1] @ self._score_x
         else:
-            chosen = self._select(cand, x, ys, ok, us, open_loop, N)
+            fallback = x[:, 0] @ self.A.T
+            # r_i = 1^T y[k-i] - 1^T C x_hat[k-i-1] + 1^T C B u[k-i-1]
+            scores = ys.sum(axis=2) - x[:, 1:] @ self._score_x + us @ self._score_u
+        if k < F1 and self.startup == "one_step":
+            chosen = np.where(ok[:, :1], cand[:, 0], fallback)
+        elif k < F1:
+            # Candidates whose sample would precede step 0 are the prediction itself.
+            cand[:, k + 1 :] = fallback[:, None]
+            avail = ok.copy()
+            avail[:, k + 1 :] = True
+            chosen = self._select(cand, scores, avail, fallback)
+        else:
+            chosen = self._select(cand, scores, ok, fallback)
         # shift the estimate and input histories
         x[:, 1:] = x[:, :-1].copy()
-        x[:, 0] = chosen + u @ self.B.T
+        if self.form == "filter":
+            x[:, 0] = chosen @ self.A.T + u @ self.B.T
+        else:
+            x[:, 0] = chosen + u @ self.B.T
         us[:, 1:] = us[:, :-1].copy()
         us[:, 0] = u
         st.k = k + 1
         return chosen
 
     def _select(
-        self,
-        cand: FloatArray,
-        x: FloatArray,
-        ys: FloatArray,
-        ok: BoolArray,
-        us: FloatArray,
-        open_loop: FloatArray,
-        N: int,
+        self, cand: FloatArray, scores: FloatArray, ok: BoolArray, fallback: FloatArray
     ) -> FloatArray:
         expand = self._expand  # candidate index of each weighted copy
+        avail_c = ok
         avail = ok[:, expand]  # (N, W)
         count = avail.sum(axis=1)  # (N,)
         pos = np.maximum(count - 1, 0) // 2  # lower median position
-        if self.selection == "median":
+        if self.selection in ("median", "gated"):
             vals = np.where(avail[:, :, None], cand[:, expand], np.nan)  # (N, W, n)
             vals = np.sort(vals, axis=1)  # NaN last
             picked = np.take_along_axis(vals, pos[:, None, None], axis=1)[:, 0]
+            if self.selection == "gated":
+                # The newest candidate that is not provably corrupted, else the median.
+                d = cand - picked[:, None]
+                radius2 = np.einsum("bfi,ij,bfj->bf", d, self._P, d)
+                consistent = avail_c & (radius2 <= self.gate**2)
+                newest = np.argmax(consistent, axis=1)
+                any_ok = consistent.any(axis=1)
+                best = cand[np.arange(cand.shape[0]), newest]
+                picked = np.where(any_ok[:, None], best, picked)
         else:
-            # r_i = 1^T y[k-i] - 1^T C x_hat[k-i-1] + 1^T C B u[k-i-1]
-            scores = ys.sum(axis=2) - x[:, 1:] @ self._score_x + us @ self._score_u  # (N, F1)
             s = np.where(avail, scores[:, expand], np.nan)
             order = np.argsort(s, axis=1, kind="stable")  # NaN last; ties by index
             which = expand[np.take_along_axis(order, pos[:, None], axis=1)[:, 0]]
-            picked = cand[np.arange(N), which]
-        return np.where((count > 0)[:, None], picked, open_loop)
+            picked = cand[np.arange(cand.shape[0]), which]
+        return np.where((count > 0)[:, None], picked, fallback)
 
     def _out(self, chosen: FloatArray, x_prev: FloatArray) -> FloatArray:
-        if self._A_inv is None:
+        if self.output == "predicted":
             return x_prev
+        if self.form == "filter":
+            return chosen
+        assert self._A_inv is not None
         return chosen @ self._A_inv.T
 
     # -- protocol ---------------------------------------------------------------------
     def reset(self) -> None:
-        """Return to ``x_hat[0] = x0`` and an empty sample history."""
+        """Return to ``x_hat[0|-1] = x0`` and an empty sample history."""
         self._state = self._init_state(1)
 
     def step(

@@ -16,7 +16,9 @@ Which estimators apply:
   ``hinf`` (bounded-real-lemma H-infinity filter);
 - multirate schedules: ``kalman_periodic`` and ``multirate_lmi`` (periodic
   observer from the cyclic reformulation);
-- scenarios with outliers: ``robust_huber``, ``robust_chi2`` and ``mcv``.
+- scenarios with outliers: ``robust_huber``, ``robust_chi2`` and ``mcv`` (the
+  filter-form MCV observer of :mod:`baselines.mcv`, its candidate count from
+  :func:`mcv_window`, gated selection, prior start-up; one-rate schedules only).
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ import numpy as np
 from obsgym.noise import NoOutliers, noise_covariance_sqrt
 from obsgym.scenarios import Scenario
 
-__all__ = ["EstimatorSpec", "available_estimators"]
+__all__ = ["EstimatorSpec", "available_estimators", "mcv_window"]
 
 #: Ratio of the bound to the standard deviation of a uniform disturbance: the
 #: bounded-disturbance designs (MCV) take |w| <= 1 after this scaling.
@@ -69,6 +71,61 @@ def _disturbance_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
     Bd = np.hstack([Gw, np.zeros((plant.n, Dv.shape[1]))])
     Dd = np.hstack([np.zeros((plant.p, Gw.shape[1])), Dv])
     return Bd, Dd
+
+
+#: Largest mean number of windows per episode in which outliers hold a majority of the
+#: ``F1`` samples (the median can then fail) that :func:`mcv_window` accepts.
+MCV_MAX_BROKEN_WINDOWS = 0.05
+#: Window lengths :func:`mcv_window` tries (odd: a strict majority exists).
+MCV_WINDOWS = (3, 5, 7, 9, 11, 13, 15)
+#: Episodes (seed 0) on which :func:`mcv_window` counts broken windows.
+MCV_WINDOW_EPISODES = 500
+
+_WINDOW_CACHE: dict[int, tuple[Scenario, int]] = {}
+
+
+def mcv_window(scenario: Scenario) -> int:
+    """Number of MCV candidates ``F1`` that the scenario's outliers leave a clean majority.
+
+    The median of ``F1`` candidates (each using one sample) holds while fewer than
+    ``F1 / 2`` of the last ``F1`` samples are outliers. On
+    :data:`MCV_WINDOW_EPISODES` episodes of the scenario (``default_rng(0)``) this
+    counts, per episode, the windows of ``F1`` consecutive samples in which samples
+    with an outlier in any channel hold a majority, and returns the smallest ``F1``
+    of :data:`MCV_WINDOWS` whose mean count is at most
+    :data:`MCV_MAX_BROKEN_WINDOWS` (the largest when none is). More candidates
+    cost accuracy (older candidates are longer predictions), so the smallest safe
+    window is the one to use.
+
+    On the ``outlier`` scenario (scheduled +-100 every 200 steps on y1 and +-80 every
+    30 on y2, plus 1 % random replacements per channel: 5.6 % of the samples) the
+    counts are 1.5 (F1 = 3), 0.16 (5) and 0.017 (7) broken windows per episode
+    (1000 episodes), so ``F1 = 7``.
+
+    Examples
+    --------
+    >>> from obsgym import scenarios
+    >>> mcv_window(scenarios.get("outlier"))
+    7
+    """
+    hit = _WINDOW_CACHE.get(id(scenario))
+    if hit is not None and hit[0] is scenario:
+        return hit[1]
+    ep = scenario.generate(np.random.default_rng(0), MCV_WINDOW_EPISODES)
+    bad = ep.outliers.any(axis=2).astype(np.int64)  # (N, T)
+    counts = np.concatenate([np.zeros((bad.shape[0], 1), np.int64), np.cumsum(bad, axis=1)], 1)
+    choice = MCV_WINDOWS[-1]
+    for F1 in MCV_WINDOWS:
+        if F1 > bad.shape[1]:
+            break
+        in_window = counts[:, F1:] - counts[:, :-F1]
+        if np.mean(np.sum(in_window > F1 // 2, axis=1)) <= MCV_MAX_BROKEN_WINDOWS:
+            choice = F1
+            break
+    if len(_WINDOW_CACHE) >= 64:
+        _WINDOW_CACHE.clear()
+    _WINDOW_CACHE[id(scenario)] = (scenario, choice)
+    return choice
 
 
 def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
@@ -163,14 +220,24 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
                 ),
             )
         if schedule.period == 1:
+            F1 = mcv_window(scenario)
 
             def mcv(phase: int = 0) -> Any:
                 from baselines.mcv import MCVObserver, mcv_design
 
                 Gw = plant.G @ noise_covariance_sqrt(plant.Q) * UNIFORM_BOUND
                 Dv = plant.D @ noise_covariance_sqrt(plant.R) * UNIFORM_BOUND
-                design = mcv_design(A, C, Gw, Dv, np.ones((1, plant.n)), n_candidates=3)
-                return MCVObserver(A, B, C, design, x0=plant.x0_mean)
+                design = mcv_design(
+                    A, C, Gw, Dv, np.eye(plant.n), F1, form="filter", search="diagonal"
+                )
+                return MCVObserver(
+                    A, B, C, design, selection="gated", x0=plant.x0_mean, startup="prior"
+                )
 
-            add("mcv", "predictor", "MCV median-of-candidates observer (F1 = 3)", mcv)
+            add(
+                "mcv",
+                "filter",
+                f"MCV median-of-candidates filter (filter form, F1 = {F1}, gated)",
+                mcv,
+            )
     return specs

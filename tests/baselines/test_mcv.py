@@ -36,6 +36,11 @@ def design4() -> MCVDesign:
     return mcv_design(A, C, BD, D, E, n_candidates=4)
 
 
+@pytest.fixture(scope="module")
+def filter3() -> MCVDesign:
+    return mcv_design(A, C, BD, D, E, n_candidates=3, form="filter")
+
+
 def scenario(seed: int = 2021, outliers: bool = True, T: int = T_SIM):
     """Uniform w, v in [-1, 1]; outliers +-100 every 200 steps (y1), +-80 every 30 (y2)."""
     rng = np.random.default_rng(seed)
@@ -268,7 +273,8 @@ def test_batch_filter_matches_single_runs(design3: MCVDesign) -> None:
 
 
 def test_runner_errors(design3: MCVDesign) -> None:
-    with pytest.raises(ValueError, match=r"selection must be one of 'median', 'score'; got 'mean'"):
+    expected = r"selection must be one of 'median', 'score', 'gated'; got 'mean'"
+    with pytest.raises(ValueError, match=expected):
         MCVObserver(A, BU, C, design3, selection="mean")
     with pytest.raises(ValueError, match=r"weights must be 3 integers >= 1"):
         MCVObserver(A, BU, C, design3, weights=(1, 2))
@@ -278,3 +284,179 @@ def test_runner_errors(design3: MCVDesign) -> None:
         MCVObserver(A, BU, C, design3.L)  # type: ignore[arg-type]
     singular = MCVObserver(np.diag([1.0, 1.0, 0.0]), BU, C, design3, output="predicted")
     assert singular.step([0.0, 0.0]).shape == (3,)
+
+
+# ----------------------------------------------------------------------------- filter form
+
+
+def reference_filter_mcv(K, P, ys, us, masks, selection, startup, gate=2.0):
+    """Brute-force filter-form MCV from the formulas; returns (x_hat[k|k], x_hat[k|k-1])."""
+    F1 = K.shape[0]
+    T = ys.shape[0]
+    xp = [np.zeros(3)]  # x_hat[k|k-1]
+    xf = []
+    for k in range(T):
+        cands = {}
+        for i in range(F1):
+            if k - i < 0:
+                if startup == "prior":
+                    cands[i] = xp[k]
+                continue
+            if not masks[k - i].all():
+                continue
+            c = np.linalg.matrix_power(A, i) @ xp[k - i] + K[i] @ (ys[k - i] - C @ xp[k - i])
+            for j in range(1, i + 1):
+                c = c + np.linalg.matrix_power(A, j - 1) @ BU @ us[k - j]
+            cands[i] = c
+        if k < F1 and startup == "one_step":
+            x = cands.get(0, xp[k])
+        elif not cands:
+            x = xp[k]
+        elif selection == "score":
+            scored = sorted(((ys[k - i] - C @ xp[k - i]).sum(), i) for i in cands)
+            x = cands[scored[(len(scored) - 1) // 2][1]]
+        else:
+            pool = [cands[i] for i in sorted(cands)]
+            med = np.array([sorted(v[d] for v in pool)[(len(pool) - 1) // 2] for d in range(3)])
+            x = med
+            if selection == "gated":
+                for i in sorted(cands):
+                    own = k - i >= 0  # a real candidate, not the prior stand-in
+                    diff = cands[i] - med
+                    if (own or startup == "prior") and np.sqrt(diff @ P @ diff) <= gate:
+                        x = cands[i]
+                        break
+        xf.append(x)
+        xp.append(A @ x + BU @ us[k])
+    return np.array(xf), np.array(xp[:-1])
+
+
+def check_filter_invariance(design: MCVDesign) -> None:
+    """The filter-form LMIs re-derived from the error recursion (not from the module).
+
+    e_i[k] = x[k] - x_i[k] = (A^(i+1) - K_i C A) e[k-i-1] + (A^i - K_i C) Bd w[k-i-1]
+             - K_i D v[k-i] + sum_{j<i} A^j Bd w[k-1-j],
+    with omega_i = [v[k-i]; w[k-1]; ...; w[k-i-1]] / s_i and s_i = sqrt(1 + (i + 1)).
+    """
+    P, K = design.P, design.K
+    assert K is not None
+    for i in range(K.shape[0]):
+        Ai = np.linalg.matrix_power(A, i)
+        s_i = np.sqrt(2.0 + i)
+        G_i = A @ Ai - K[i] @ C @ A
+        H_i = [-K[i] @ D]
+        H_i += [np.linalg.matrix_power(A, j) @ BD for j in range(i)]
+        H_i += [(Ai - K[i] @ C) @ BD]
+        GH = np.hstack([G_i, s_i * np.hstack(H_i)])
+        bound = np.zeros((GH.shape[1],) * 2)
+        bound[:3, :3] = (1 - design.alphas[i]) * P
+        bound[3:, 3:] = design.alphas[i] * np.eye(GH.shape[1] - 3)
+        assert np.linalg.eigvalsh(bound - GH.T @ P @ GH)[0] > 0
+    assert (E @ np.linalg.solve(P, E.T)).item() <= design.gamma**2
+    np.testing.assert_allclose(design.L, np.einsum("ij,fjp->fip", A, K), atol=1e-14)
+
+
+def test_filter_design_on_the_papers_plant(filter3: MCVDesign) -> None:
+    d = filter3
+    assert d.status == "optimal" and d.form == "filter" and d.K is not None
+    assert d.K.shape == (3, 3, 2) and d.n_solves < 300
+    check_filter_invariance(d)
+    # Measured: gamma = 1.0597 for the bound on |E e[k|k]| (1.2052 for e[k+1|k]).
+    assert d.gamma == pytest.approx(1.0597, rel=5e-3)
+
+
+def test_filter_candidate_matrices() -> None:
+    powers, Bw, Dw, _ = mcv_candidate_matrices(A, BD, D, 3, form="filter", C=C)
+    np.testing.assert_allclose(powers[1], A @ A)
+    np.testing.assert_allclose(Bw[1], np.sqrt(3.0) * np.hstack([np.zeros((3, 1)), BD, A @ BD]))
+    np.testing.assert_allclose(Dw[2], 2.0 * np.hstack([D, np.zeros((2, 2)), C @ BD]), atol=1e-15)
+    with pytest.raises(ValueError, match=r"C must be given for form='filter'"):
+        mcv_candidate_matrices(A, BD, D, 3, form="filter")
+    with pytest.raises(ValueError, match=r"form must be one of 'predictor', 'filter'; got 'x'"):
+        mcv_candidate_matrices(A, BD, D, 3, form="x")
+
+
+@pytest.mark.parametrize(
+    ("selection", "startup"),
+    [
+        ("median", "one_step"),
+        ("score", "one_step"),
+        ("gated", "one_step"),
+        ("gated", "prior"),
+        ("median", "prior"),
+    ],
+)
+def test_filter_runner_matches_brute_force(
+    filter3: MCVDesign, selection: str, startup: str
+) -> None:
+    _, ys, us, _ = scenario(T=300)
+    rng = np.random.default_rng(11)
+    masks = rng.random((300, 2)) > 0.08
+    masks[150:156] = False
+    ref_f, ref_p = reference_filter_mcv(filter3.K, filter3.P, ys, us, masks, selection, startup)
+    obs = MCVObserver(A, BU, C, filter3, selection=selection, startup=startup)
+    assert obs.form == "filter"
+    np.testing.assert_allclose(obs.filter(ys, us, masks), ref_f, atol=1e-10)
+    stepped = [obs.step(ys[k], us[k], masks[k]) for k in range(300)]
+    np.testing.assert_allclose(stepped, ref_f, atol=1e-10)
+    pred = MCVObserver(A, BU, C, filter3, selection=selection, startup=startup, output="predicted")
+    np.testing.assert_allclose(pred.filter(ys, us, masks), ref_p, atol=1e-10)
+
+
+def test_filter_form_keeps_the_papers_ranking_in_x_hat_k_given_k(filter3: MCVDesign) -> None:
+    # The paper's test (seed 2021, 72 outlier instants in 2000 steps), scored on
+    # x_hat[k|k]. Measured MSE: median 4.4e-3, score 5.0e-3, gated 4.1e-4; the
+    # one-step filter with K_0 23.3, the steady-state Kalman filter 17.4.
+    xs, ys, us, _ = scenario()
+    kf = SteadyStateKalmanFilter(A, BU, C, BD @ BD.T / 3, D @ D.T / 3 + 1e-6 * np.eye(2))
+    mse_kf = episode_mse(xs, kf.filter(ys, us))
+    mse_k0 = episode_mse(xs, GainObserver(A, BU, C, K=filter3.K[0]).filter(ys, us))
+    for selection in ("median", "score", "gated"):
+        x_hat = MCVObserver(A, BU, C, filter3, selection=selection).filter(ys, us)
+        mse = episode_mse(xs, x_hat)
+        assert mse < 1e-3 * mse_k0 and mse < 1e-3 * mse_kf, (selection, mse)
+        # The design's peak bound on |E e[k|k]| holds through the outliers (measured
+        # 0.65 median, 0.73 score, 0.52 gated vs gamma = 1.06).
+        assert peak_error(xs - x_hat, E) < filter3.gamma
+    gated = episode_mse(xs, MCVObserver(A, BU, C, filter3, selection="gated").filter(ys, us))
+    median = episode_mse(xs, MCVObserver(A, BU, C, filter3).filter(ys, us))
+    assert gated < 0.2 * median
+
+
+def test_filter_form_costs_nothing_on_clean_data(design3: MCVDesign, filter3: MCVDesign) -> None:
+    # Clean data (seed 5). The paper's predictor read out as A^-1 m costs 43x its own
+    # one-step filter (measured 4.3e-3 vs 9.9e-5). The filter-form design keeps e[k|k] in
+    # its ellipsoid whatever the selection, and the gated selection never rejects a
+    # clean sample: it is exactly the one-step filter with K_0 (measured 2.35e-5).
+    xs, ys, us, _ = scenario(seed=5, outliers=False)
+    old = episode_mse(xs, MCVObserver(A, BU, C, design3).filter(ys, us))
+    old_one_step = episode_mse(
+        xs, GainObserver.from_predictor(A, BU, C, design3.L[0]).filter(ys, us)
+    )
+    assert old > 30 * old_one_step
+    one_step = GainObserver(A, BU, C, K=filter3.K[0]).filter(ys, us)
+    gated = MCVObserver(A, BU, C, filter3, selection="gated").filter(ys, us)
+    np.testing.assert_allclose(gated, one_step, atol=1e-10)
+    assert episode_mse(xs, gated) < old_one_step
+    for selection in ("median", "score", "gated"):
+        e = xs - MCVObserver(A, BU, C, filter3, selection=selection).filter(ys, us)
+        assert np.max(np.einsum("ki,ij,kj->k", e, filter3.P, e)) <= 1.0
+
+
+def test_filter_form_options_and_errors(filter3: MCVDesign) -> None:
+    with pytest.raises(ValueError, match=r"startup='prior' needs selection='median' or 'gated'"):
+        MCVObserver(A, BU, C, filter3, selection="score", startup="prior")
+    with pytest.raises(ValueError, match=r"gate must be a finite real number > 0; got -1.0"):
+        MCVObserver(A, BU, C, filter3, selection="gated", gate=-1.0)
+    with pytest.raises(ValueError, match=r"startup must be one of 'one_step', 'prior'"):
+        MCVObserver(A, BU, C, filter3, startup="warm")
+    with pytest.raises(ValueError, match=r"search must be one of 'coordinate', 'diagonal'"):
+        mcv_design(A, C, BD, D, E, 3, form="filter", search="grid")
+    # A filter-form design needs no inverse of A for x_hat[k|k].
+    singular = np.diag([0.5, 0.5, 0.0])
+    design = mcv_design(singular, np.eye(3)[:2] + 0.1, BD, D, E, 2, form="filter")
+    obs = MCVObserver(singular, BU, np.eye(3)[:2] + 0.1, design)
+    assert obs.step([0.1, 0.2], [0.0]).shape == (3,)
+    # The diagonal scan costs 9 alpha solves and lands above the full search's optimum.
+    quick = mcv_design(A, C, BD, D, E, 3, form="filter", search="diagonal")
+    assert quick.n_solves < 20 and quick.gamma >= filter3.gamma_min

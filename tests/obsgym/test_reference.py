@@ -52,3 +52,33 @@ def test_outlier_baselines_beat_the_kalman_filter() -> None:
         for key in ("kalman", "robust_chi2", "mcv")
     }
     assert mse["robust_chi2"] < mse["kalman"] / 100 and mse["mcv"] < mse["kalman"] / 10, mse
+
+
+def _broken_windows(flags: np.ndarray, F1: int) -> float:
+    """Mean count per episode of F1-windows where outliers hold a majority (plain loops)."""
+    total = 0
+    for row in flags:
+        for start in range(len(row) - F1 + 1):
+            total += int(row[start : start + F1].sum() > F1 // 2)
+    return total / len(flags)
+
+
+def test_mcv_window_leaves_the_median_a_clean_majority() -> None:
+    from obsgym.noise import BernoulliOutliers
+    from obsgym.reference import MCV_MAX_BROKEN_WINDOWS, MCV_WINDOW_EPISODES, mcv_window
+
+    sc = scenarios.get("outlier")
+    assert mcv_window(sc) == 7
+    flags = sc.generate(np.random.default_rng(0), MCV_WINDOW_EPISODES).outliers.any(axis=2)
+    assert _broken_windows(flags, 7) <= MCV_MAX_BROKEN_WINDOWS < _broken_windows(flags, 5)
+    rare = sc.replace(outliers=BernoulliOutliers(0.001, 50.0, mode="replace"))
+    assert mcv_window(rare) == 3
+    dense = sc.replace(outliers=BernoulliOutliers(0.3, 50.0, mode="replace"))
+    assert mcv_window(dense) == 15  # none is safe: the longest window
+
+
+def test_mcv_is_the_filter_form_observer_sized_for_the_scenario() -> None:
+    spec = available_estimators(scenarios.get("outlier"))["mcv"]
+    runner = spec.build()
+    assert spec.form == runner.form == "filter" and runner.F1 == 7
+    assert runner.selection == "gated" and runner.startup == "prior"
