@@ -1134,7 +1134,7 @@ def _lookup(name: Any) -> Callable[..., Plant]:
         close = difflib.get_close_matches(name, _PRESETS, n=3, cutoff=0.5)
         hint = f" (closest: {', '.join(close)})" if close else ""
         raise UnknownNameError(
-            f"name must be one of the plant presets {', '.join(_PRESETS)}; got {name!r}{hint}"
+            f"plant must be one of the presets {', '.join(_PRESETS)}; got {name!r}{hint}"
         ) from None
 
 

@@ -535,6 +535,14 @@ def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str
 
 
 def run_kalman(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
+    try:  # filterpy is in the test extra only, not in the README's install
+        import filterpy.kalman  # noqa: F401
+    except ImportError:
+        out(
+            "[kalman] skipped: the comparison with filterpy needs filterpy, which is not "
+            "installed (pip install filterpy, or pip install -e '.[test]')"
+        )
+        return
     results = [
         kalman_times(budget.kalman_episodes, budget.kalman_steps, budget.filterpy_episodes, seed)
         for _ in range(budget.repeats)

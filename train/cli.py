@@ -12,9 +12,9 @@ import argparse
 import importlib
 import importlib.util
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 from train.config import ALGOS, CLIError
 
@@ -44,31 +44,73 @@ def cmd_list(args: argparse.Namespace) -> int:
 # ---------------------------------------------------------------------------- train
 def cmd_train(args: argparse.Namespace) -> int:
     from train.config import parse_assignments
-    from train.sb3.train import resolve_config, train_run
+    from train.io import check_writable_dir
+    from train.sb3.train import resolve_config, resume_run, train_run
 
-    config = resolve_config(
-        args.algo,
-        args.env,
-        timesteps=args.timesteps,
-        seed=args.seed,
-        hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
-        env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
-        hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
-        threads=args.threads,
-        validate_distributions=args.validate_distributions,
-    )
-    print(
-        f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} steps "
-        f"(hyperparameters: {Path(config['hyperparams_file']).name} [{config['hyperparams_key']}], "
-        f"seed {config['seed']}, {config['torch_threads']} torch thread(s))"
-    )
-    run = train_run(
-        config,
-        args.runs_dir,
-        progress=not args.no_progress,
-        verbose=args.verbose,
-        command="obsgym " + " ".join(args.argv),
-    )
+    if args.resume:
+        given = [
+            flag
+            for flag, value in (
+                ("--algo", args.algo),
+                ("--env", args.env),
+                ("--timesteps", args.timesteps),
+                ("--seed", args.seed),
+                ("--hyperparams", args.hyperparams),
+                ("--env-kwargs", args.env_kwargs),
+                ("--hyperparams-file", args.hyperparams_file),
+                ("--runs-dir", args.runs_dir),
+            )
+            if value is not None
+        ]
+        if given:
+            raise CLIError(
+                f"--resume continues a run with its own config.yml; {', '.join(given)} "
+                "cannot be combined with it"
+            )
+        check_writable_dir(args.resume, "--resume")
+
+        def resumed(run_dir: Path) -> None:
+            print(f"resuming the run in {run_dir}", flush=True)
+
+        run = resume_run(
+            args.resume,
+            progress=not args.no_progress,
+            verbose=args.verbose,
+            threads=args.threads,
+            on_start=resumed,
+        )
+    else:
+        runs_dir = args.runs_dir or "runs"
+        check_writable_dir(runs_dir, "--runs-dir")
+        config = resolve_config(
+            args.algo or "ppo",
+            args.env or DEFAULT_ENV,
+            timesteps=args.timesteps,
+            seed=0 if args.seed is None else args.seed,
+            hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
+            env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
+            hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
+            threads=1 if args.threads is None else args.threads,
+            validate_distributions=args.validate_distributions,
+        )
+
+        def announce(run_dir: Path) -> None:  # after every check, just before training
+            print(
+                f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} "
+                f"steps (hyperparameters: {Path(config['hyperparams_file']).name} "
+                f"[{config['hyperparams_key']}], seed {config['seed']}, "
+                f"{config['torch_threads']} torch thread(s)); run folder {run_dir}",
+                flush=True,
+            )
+
+        run = train_run(
+            config,
+            runs_dir,
+            progress=not args.no_progress,
+            verbose=args.verbose,
+            command="obsgym " + " ".join(args.argv),
+            on_start=announce,
+        )
     final = run.result["final_validation"]
     print(
         f"done in {run.result['train_time_s']:.1f} s ({run.result['steps_per_s']:.0f} steps/s); "
@@ -102,15 +144,16 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         load_run,
     )
     from train.evaluation.rollout import summarize
-    from train.io import write_json
+    from train.io import check_writable_file, write_json
 
-    if args.episodes < 1:
-        raise CLIError(f"--episodes must be >= 1; got {args.episodes}")
+    if args.json:
+        check_writable_file(args.json, "--json")
     seeds = (args.seed, args.seed + args.episodes - 1)
     results: list[dict[str, Any]] = []
     if args.model:
-        run = load_run(args.model, args.checkpoint)
+        run = load_run(args.model, args.checkpoint, trust_pickle=args.trust_pickle)
         env_id = resolve_env_id(args.env) if args.env else run.env_id
+        run.check()  # weights and arrays only; a bad file fails here, before any episode
         r = evaluate_run(run, args.episodes, args.seed, env_id)
         s = summarize(r)
         _print_summary(run.label, env_id, s, seeds)
@@ -120,7 +163,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if args.baseline == "all":
             _, specs = baseline_specs(env_id)
         else:
-            specs = {args.baseline: baseline_by_name(env_id, args.baseline)}
+            spec = baseline_by_name(env_id, args.baseline)
+            specs = {spec.name: spec}
         for name, spec in specs.items():
             b = evaluate_baseline(spec, env_id, args.episodes, args.seed)
             s = summarize(b.rollout)
@@ -142,11 +186,22 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 # --------------------------------------------------------------------------- report
 def cmd_report(args: argparse.Namespace) -> int:
-    from train.evaluation.report import quick_report, run_report
+    from train.evaluation.report import NoRunReportedError, quick_report, run_report
+    from train.io import check_writable_dir
 
+    out = args.out or ("reports/quick" if args.quick else "reports/latest")
+    check_writable_dir(out, "--out")
+    try:
+        return _report(args, Path(out), quick_report, run_report)
+    except NoRunReportedError as err:
+        _report_error("report", str(err))
+        return 1
+
+
+def _report(args: argparse.Namespace, out: Path, quick_report: Any, run_report: Any) -> int:
     if args.quick:
         path = quick_report(
-            out_dir=Path(args.out or "reports/quick"),
+            out_dir=out,
             n_episodes=args.episodes,
             seed=args.seed,
             timesteps=args.timesteps,
@@ -157,11 +212,12 @@ def cmd_report(args: argparse.Namespace) -> int:
             env_ids=args.env,
             runs_dir=Path(args.runs_dir),
             models=args.model,
-            out_dir=Path(args.out or "reports/latest"),
+            out_dir=out,
             n_episodes=args.episodes or 500,
             seed=args.seed,
             checkpoint=args.checkpoint,
             progress=not args.no_progress,
+            trust_pickle=args.trust_pickle,
         )
     print(f"report written to {path}")
     return 0
@@ -193,10 +249,38 @@ def cmd_bench(argv: list[str]) -> int:
 
 
 # --------------------------------------------------------------------------- parser
+TRUST_PICKLE_HELP = (
+    "also read pickle-based runs (model.zip, vecnormalize.pkl from older obsgym or plain SB3): "
+    "unpickling runs any code the files name, so only for folders you trust (warns)"
+)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``obsgym train: error: ...``), exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see `{self.prog} --help`)\n")
+
+
+def _integer_arg(minimum: int) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``minimum``; integral floats (``1e4``) are accepted."""
+
+    def parse(text: str) -> int:
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not value.is_integer() or value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}; got {text!r}")
+        return int(value)
+
+    return parse
+
+
 def build_parser() -> argparse.ArgumentParser:
     from train.config import REPORT_SEED
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="obsgym",
         description="Learned state estimators vs analytic baselines on obsgym environments.",
     )
@@ -215,19 +299,26 @@ def build_parser() -> argparse.ArgumentParser:
         "(train/hyperparams/<algo>.yml, keyed by env id) and save the run under "
         "<runs-dir>/<env>/<algo>_<seed>_<timestamp>/.",
     )
-    p.add_argument("--algo", choices=ALGOS, default="ppo", help="algorithm (default: ppo)")
-    p.add_argument("--env", default=DEFAULT_ENV, help=f"env id (default: {DEFAULT_ENV})")
+    p.add_argument("--algo", choices=ALGOS, default=None, help="algorithm (default: ppo)")
+    p.add_argument("--env", default=None, help=f"env id (default: {DEFAULT_ENV})")
     p.add_argument(
         "--timesteps",
-        type=int,
+        type=_integer_arg(1),
         default=None,
-        help="training budget (default: the YAML's n_timesteps)",
+        help="training budget, e.g. 20000 or 2e4 (default: the YAML's n_timesteps)",
     )
     p.add_argument(
         "--seed",
-        type=int,
-        default=0,
+        type=_integer_arg(0),
+        default=None,
         help="seed of the agent and the training episodes (default: 0)",
+    )
+    p.add_argument(
+        "--resume",
+        metavar="RUN",
+        default=None,
+        help="continue an interrupted run folder (SIGINT / SIGTERM saved its state) "
+        "to its budget, with its own config.yml",
     )
     p.add_argument(
         "--hyperparams",
@@ -247,8 +338,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--hyperparams-file", default=None, help="a YAML file instead of the shipped one"
     )
-    p.add_argument("--runs-dir", default="runs", help="where runs are saved (default: runs)")
-    p.add_argument("--threads", type=int, default=1, help="torch threads (default: 1)")
+    p.add_argument("--runs-dir", default=None, help="where runs are saved (default: runs)")
+    p.add_argument(
+        "--threads", type=_integer_arg(1), default=None, help="torch threads (default: 1)"
+    )
     p.add_argument(
         "--validate-distributions",
         action="store_true",
@@ -262,27 +355,33 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser(
         "evaluate",
         help="evaluate a saved model or a baseline",
-        description="MSE in dB vs the Kalman reference mse_ref (0 dB) with a 95%% confidence "
+        description="MSE in dB vs the Kalman reference mse_ref (0 dB) with a 95% confidence "
         "interval "
         "over N seeded episodes (episode i is reset(seed=SEED + i)).",
     )
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument(
-        "--model", help="a run folder (or a .zip inside one) written by `obsgym train`"
+        "--model", help="a run folder (or a model .pt inside one) written by `obsgym train`"
     )
     what.add_argument("--baseline", help="a baseline name (e.g. kalman, kalman_ss, hinf), or 'all'")
     p.add_argument("--env", default=None, help=f"env id (default: the model's, or {DEFAULT_ENV})")
-    p.add_argument("--episodes", type=int, default=200, help="number of episodes (default: 200)")
     p.add_argument(
-        "--seed", type=int, default=REPORT_SEED, help=f"first episode seed (default: {REPORT_SEED})"
+        "--episodes", type=_integer_arg(1), default=200, help="number of episodes (default: 200)"
+    )
+    p.add_argument(
+        "--seed",
+        type=_integer_arg(0),
+        default=REPORT_SEED,
+        help=f"first episode seed (default: {REPORT_SEED})",
     )
     p.add_argument(
         "--checkpoint",
         choices=("final", "best"),
         default="final",
-        help="model.zip or best_model.zip of a run folder (default: final)",
+        help="model.pt or best_model.pt of a run folder (default: final)",
     )
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
+    p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
@@ -314,17 +413,31 @@ def build_parser() -> argparse.ArgumentParser:
         help="run folders to include (instead of scanning --runs-dir)",
     )
     p.add_argument(
-        "--episodes", type=int, default=None, help="episodes per id (default: 500; --quick: 300)"
+        "--episodes",
+        type=_integer_arg(2),
+        default=None,
+        help="episodes per id (default: 500; --quick: 300)",
     )
     p.add_argument(
-        "--seed", type=int, default=REPORT_SEED, help=f"first episode seed (default: {REPORT_SEED})"
+        "--seed",
+        type=_integer_arg(0),
+        default=REPORT_SEED,
+        help=f"first episode seed (default: {REPORT_SEED})",
     )
     p.add_argument(
-        "--timesteps", type=int, default=None, help="--quick: training budget (default: the YAML's)"
+        "--timesteps",
+        type=_integer_arg(1),
+        default=None,
+        help="--quick: training budget (default: the YAML's)",
     )
     p.add_argument(
-        "--checkpoint", choices=("final", "best"), default="final", help="which model of each run"
+        "--checkpoint",
+        choices=("final", "best"),
+        default="final",
+        help="which model of each run: model.pt or best_model.pt (best also finds runs "
+        "that were interrupted before their final model; default: final)",
     )
+    p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument(
         "--out",
         default=None,
@@ -349,6 +462,7 @@ def _report_error(command: str, message: str) -> None:
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``obsgym`` console script; returns the exit status."""
     from baselines.errors import ObsGymError
+    from train.sb3.train import TrainingInterrupted
 
     args_list = list(sys.argv[1:] if argv is None else argv)
     if args_list and args_list[0] == "bench":
@@ -358,10 +472,18 @@ def main(argv: Sequence[str] | None = None) -> int:
             _report_error("bench", str(err))
             return 2
     parser = build_parser()
-    args = parser.parse_args(args_list)
+    try:
+        args = parser.parse_args(args_list)
+    except SystemExit as exc:  # --help exits 0 as usual; a parse error (one line printed) is 2
+        if not exc.code:
+            raise
+        return 2
     args.argv = args_list
     try:
         return int(args.func(args))
+    except TrainingInterrupted as err:  # its state is saved: say where, and how to go on
+        _report_error(args.command, str(err))
+        return 130
     except CLIError as err:
         _report_error(args.command, str(err))
         return 2

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import importlib
 import re
 from pathlib import Path
 from typing import Any
@@ -40,12 +41,17 @@ __all__ = [
     "TRAINER_KEYS",
     "CLIError",
     "UnknownEnvError",
+    "as_integer",
+    "check_env_kwargs",
+    "closest",
     "env_info",
+    "env_kwarg_names",
     "load_hyperparams",
     "paired_estimate_id",
     "parse_assignments",
     "resolve_env_id",
     "set_dotted",
+    "validate_hyperparams",
 ]
 
 #: First seed of evaluation and report episodes (episode ``i`` is seeded ``REPORT_SEED + i``).
@@ -101,14 +107,46 @@ def resolve_env_id(name: str) -> str:
         return name
     if f"obsgym/{name}" in ids:
         return f"obsgym/{name}"
-    close = difflib.get_close_matches(name, ids, n=3, cutoff=0.0)
-    short = {i.split("/", 1)[1]: i for i in ids}
-    close_short = [short[c] for c in difflib.get_close_matches(name, list(short), n=3, cutoff=0.0)]
-    matches = list(dict.fromkeys(close + close_short))[:3]
+    folded = {i.lower(): i for i in ids}
+    folded.update({i.split("/", 1)[1].lower(): i for i in ids})
+    if name.lower() in folded:  # names are matched case-insensitively
+        return folded[name.lower()]
+    matches = closest(name, ids, strip="obsgym/") or closest(name, ids, strip="obsgym/", cutoff=0.0)
     raise UnknownEnvError(
         f"unknown env id {name!r}; closest matches: {', '.join(matches)} "
         f"(`obsgym list` shows every id)"
     )
+
+
+def closest(
+    name: str,
+    choices: list[str] | tuple[str, ...],
+    *,
+    n: int = 3,
+    cutoff: float = 0.6,
+    strip: str = "",
+) -> list[str]:
+    """The ``choices`` closest to ``name``, compared case-insensitively (difflib ratio >= cutoff).
+
+    ``strip`` is a prefix ignored on both sides (``"obsgym/"`` for env ids).
+
+    Examples
+    --------
+    >>> closest("kalmann", ["kalman", "kalman_ss", "luenberger", "hinf"])
+    ['kalman', 'kalman_ss']
+    >>> closest("KALMAN_SS", ["kalman", "kalman_ss"])
+    ['kalman_ss', 'kalman']
+    """
+
+    def key(text: str) -> str:
+        text = text.lower()
+        return text[len(strip) :] if strip and text.startswith(strip.lower()) else text
+
+    keyed: dict[str, str] = {}
+    for c in choices:
+        keyed.setdefault(key(c), c)
+    hits = difflib.get_close_matches(key(name), list(keyed), n=n, cutoff=cutoff)
+    return [keyed[h] for h in hits]
 
 
 def env_info(env_id: str) -> EnvInfo:
@@ -212,8 +250,17 @@ def load_hyperparams(
     file = path or HYPERPARAMS_DIR / f"{algo}.yml"
     if not file.is_file():
         raise CLIError(f"hyperparameter file {file} does not exist")
-    with open(file, encoding="utf-8") as fh:
-        table = yaml.safe_load(fh) or {}
+    try:
+        table = yaml.safe_load(file.read_bytes().decode("utf-8")) or {}
+    except UnicodeDecodeError as err:
+        raise CLIError(
+            f"hyperparameter file {file} must be UTF-8 text; byte {err.start} is not ({err.reason})"
+        ) from None
+    except yaml.YAMLError as err:
+        where = getattr(err, "problem_mark", None)
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise CLIError(f"hyperparameter file {file} must be valid YAML; {problem}{at}") from None
     if not isinstance(table, dict):
         raise CLIError(f"{file} must hold a mapping of env id -> hyperparameters")
     key = env_id if env_id in table else "default"
@@ -223,3 +270,121 @@ def load_hyperparams(
     if not isinstance(entry, dict):
         raise CLIError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
     return numbers(copy.deepcopy(entry)), key
+
+
+# ------------------------------------------------------------------------ validation
+#: Integer hyperparameters and their smallest valid value (SB3 asserts or misbehaves below).
+_MIN_INT = {
+    "n_envs": 1,
+    "n_steps": 1,
+    "n_epochs": 1,
+    "buffer_size": 1,
+    "learning_starts": 0,
+    "n_eval_episodes": 2,
+}
+#: Positive numbers (a float or ``lin_<float>`` schedule where SB3 takes one).
+_POSITIVE = ("learning_rate", "clip_range", "clip_range_vf", "max_grad_norm", "vf_coef")
+#: Numbers in [0, 1].
+_UNIT = ("gamma", "gae_lambda", "tau")
+
+
+def _number(name: str, value: Any) -> float:
+    text = value[4:] if isinstance(value, str) and value.startswith("lin_") else value
+    if isinstance(text, bool):
+        raise CLIError(f"{name} must be a number; got {value!r}")
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        raise CLIError(f"{name} must be a number or lin_<number>; got {value!r}") from None
+
+
+def as_integer(name: str, value: Any) -> int:
+    """``value`` as an int; integral floats such as ``1e4`` are accepted."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise CLIError(f"{name} must be an integer; got {value!r}")
+    try:
+        f = float(value)
+    except ValueError:
+        raise CLIError(f"{name} must be an integer; got {value!r}") from None
+    if not f.is_integer():
+        raise CLIError(f"{name} must be an integer; got {value!r}")
+    return int(f)
+
+
+def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
+    """Refuse out-of-range hyperparameters before anything is built (``CLIError``).
+
+    Checks the counts (``n_envs``, ``n_steps``, ``batch_size``, ``n_epochs``,
+    ``buffer_size``, ``learning_starts``, ``n_eval_episodes`` >= 2, a
+    confidence interval needs two), positive rates and clip ranges, discount
+    factors in [0, 1], and ``eval_freq`` (an integer; <= 0 means no periodic
+    evaluation). SB3 checks the rest when the model is built, still before
+    any run folder exists.
+    """
+    for name, low in _MIN_INT.items():
+        if name in hp and as_integer(name, hp[name]) < low:
+            raise CLIError(f"{name} must be >= {low}; got {hp[name]!r}")
+    if "batch_size" in hp:
+        low = 2 if algo in ("ppo", "recurrent-ppo") else 1  # PPO normalises advantages per batch
+        if as_integer("batch_size", hp["batch_size"]) < low:
+            raise CLIError(f"batch_size must be >= {low} for {algo}; got {hp['batch_size']!r}")
+    if "eval_freq" in hp:
+        as_integer("eval_freq", hp["eval_freq"])
+    for name in _POSITIVE:
+        if name in hp and hp[name] is not None and _number(name, hp[name]) <= 0:
+            raise CLIError(f"{name} must be > 0; got {hp[name]!r}")
+    for name in _UNIT:
+        if name in hp and not 0.0 <= _number(name, hp[name]) <= 1.0:
+            raise CLIError(f"{name} must be in [0, 1]; got {hp[name]!r}")
+    ent = hp.get("ent_coef")
+    if isinstance(ent, (int, float)) and not isinstance(ent, bool) and ent < 0:
+        raise CLIError(f"ent_coef must be >= 0; got {ent!r}")
+    if algo in ("ppo", "recurrent-ppo") and "n_steps" in hp:
+        n = as_integer("n_steps", hp["n_steps"]) * as_integer("n_envs", hp.get("n_envs", 1))
+        if n < 2:
+            raise CLIError(f"n_steps * n_envs must be >= 2 for {algo}; got {n}")
+
+
+def env_kwarg_names(env_id: str) -> list[str]:
+    """The keyword arguments the env of ``env_id`` accepts (from its class signatures)."""
+    import inspect
+
+    import gymnasium as gym
+
+    spec = gym.spec(resolve_env_id(env_id))
+    cls = spec.entry_point
+    if isinstance(cls, str):
+        module, _, attr = cls.partition(":")
+        cls = getattr(importlib.import_module(module), attr)
+    names: set[str] = set(spec.kwargs)
+    for klass in getattr(cls, "__mro__", ()):
+        init = klass.__dict__.get("__init__")
+        if init is None or klass is object:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.name != "self" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL):
+                names.add(p.name)
+        if klass.__module__.startswith("gymnasium"):
+            break
+    core = getattr(cls, "core_class", None)
+    for klass in getattr(core, "__mro__", ()):
+        init = klass.__dict__.get("__init__")
+        if init is None or klass is object:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.kind == p.KEYWORD_ONLY:
+                names.add(p.name)
+    return sorted(names - {"num_envs", "render_mode"})
+
+
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+    """``CLIError`` naming the env and its valid keywords for an unknown one (``histroy=8``)."""
+    valid = env_kwarg_names(env_id)
+    for key in env_kwargs:
+        if key not in valid:
+            near = closest(key, valid)
+            hint = f" (closest: {', '.join(near)})" if near else ""
+            raise CLIError(
+                f"env_kwargs of {resolve_env_id(env_id)} must be among {', '.join(valid)}; "
+                f"got {key!r}{hint}"
+            )

@@ -286,7 +286,7 @@ def test_get_unknown_name_lists_closest():
     with pytest.raises(UnknownNameError, match="closest: second_order") as info:
         plants.get("secnd_order")
     assert isinstance(info.value, ValueError)
-    assert "name must be one of the plant presets" in str(info.value)
+    assert "plant must be one of the presets" in str(info.value)
     with pytest.raises(UnknownNameError, match="got 'zzz'"):
         plants.get("zzz")
     with pytest.raises(TypeError, match="name must be a str"):

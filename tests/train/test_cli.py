@@ -56,8 +56,11 @@ def test_unknown_env_id_lists_the_closest_matches():
     with pytest.raises(UnknownEnvError, match=r"closest matches: obsgym/LTIGain-v0"):
         resolve_env_id("obsgym/LTIGian-v0")
     with pytest.raises(UnknownEnvError, match=r"closest matches: obsgym/MultirateGain-v0"):
-        resolve_env_id("MultiRateGain-v0")
+        resolve_env_id("MultiRateGian-v0")
     assert resolve_env_id("OutlierGain-v0") == "obsgym/OutlierGain-v0"
+    # Names match case-insensitively.
+    assert resolve_env_id("MultiRateGain-v0") == "obsgym/MultirateGain-v0"
+    assert resolve_env_id("OBSGYM/ltiestimate-v0") == "obsgym/LTIEstimate-v0"
 
 
 @pytest.mark.parametrize(
@@ -190,7 +193,10 @@ def test_parse_assignments():
     [
         (["--hyperparams", "no_such_argument=1"], "no_such_argument"),
         (["--env-kwargs", "history=0"], "env_kwargs of obsgym/LTIGain-v0: history must"),
-        (["--env-kwargs", "no_such_kwarg=1"], "env_kwargs of obsgym/LTIGain-v0: .*no_such_kwarg"),
+        (
+            ["--env-kwargs", "no_such_kwarg=1"],
+            r"env_kwargs of obsgym/LTIGain-v0 must be among .*history.*; got 'no_such_kwarg'",
+        ),
     ],
 )
 def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
@@ -208,7 +214,7 @@ def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err
     assert re.search(message, err), err
-    assert not list(tmp_path.rglob("*.yml")), "a failed start must not leave a run folder"
+    assert not list(tmp_path.iterdir()), "a failed start must not leave a run folder"
 
 
 @pytest.mark.parametrize("algo", ALGOS)
@@ -229,3 +235,162 @@ def test_shipped_hyperparameters_build(algo):
         model = algo_class(algo)(config["hyperparams"]["policy"], venv, device="cpu", **kwargs)
         assert model.n_envs == config["hyperparams"]["n_envs"]
         venv.close()
+
+
+# ------------------------------------------------------------- issue 14, items 6, 8, 12
+def _bad_file(tmp_path: Path, content: bytes) -> str:
+    path = tmp_path / "hp.yml"
+    path.write_bytes(content)
+    return str(path)
+
+
+USER_ERRORS = {
+    "malformed-hyperparams-file": (
+        lambda t: ["train", "--hyperparams-file", _bad_file(t, b"obsgym/LTIGain-v0: [1, 2\n")],
+        r"hyperparameter file .*hp\.yml must be valid YAML; .* at line 2",
+    ),
+    "non-utf8-hyperparams-file": (
+        lambda t: ["train", "--hyperparams-file", _bad_file(t, b"default:\n  gamma: 0.9\xff\n")],
+        r"hyperparameter file .*hp\.yml must be UTF-8 text; byte 21 is not",
+    ),
+    "threads-0": (lambda t: ["train", "--threads", "0"], r"--threads: must be an integer >= 1"),
+    "seed-negative": (lambda t: ["train", "--seed", "-1"], r"--seed: must be an integer >= 0"),
+    "evaluate-seed-negative": (
+        lambda t: ["evaluate", "--baseline", "kalman", "--seed", "-3"],
+        r"--seed: must be an integer >= 0; got '-3'",
+    ),
+    "batch-size-0": (
+        lambda t: ["train", "--hyperparams", "batch_size=0"],
+        r"batch_size must be >= 2 for ppo; got 0",
+    ),
+    "negative-learning-rate": (
+        lambda t: ["train", "--hyperparams", "learning_rate=-3e-4"],
+        r"learning_rate must be > 0; got -0.0003",
+    ),
+    "negative-linear-schedule": (
+        lambda t: ["train", "--algo", "sac", "--hyperparams", "learning_rate=lin_-1e-3"],
+        r"learning_rate must be > 0; got 'lin_-1e-3'",
+    ),
+    "n-eval-episodes-0-in-file": (
+        lambda t: [
+            "train",
+            "--hyperparams-file",
+            _bad_file(t, b"default:\n  n_timesteps: 64\n  n_eval_episodes: 0\n"),
+        ],
+        r"n_eval_episodes must be >= 2; got 0",
+    ),
+    "unwritable-runs-dir": (
+        lambda t: ["train", "--runs-dir", _bad_file(t, b"x") + "/runs"],
+        r"--runs-dir must be a writable folder; got .*hp\.yml is a file",
+    ),
+    "unwritable-out": (
+        lambda t: ["report", "--out", _bad_file(t, b"x") + "/out", "--episodes", "2"],
+        r"--out must be a writable folder; got .*hp\.yml is a file",
+    ),
+    "unwritable-json": (
+        lambda t: ["evaluate", "--baseline", "kalman", "--json", _bad_file(t, b"x") + "/e.json"],
+        r"--json must be a writable file path; got .*hp\.yml is a file",
+    ),
+    "env-kwarg-typo": (
+        lambda t: ["train", "--env-kwargs", "histroy=8"],
+        r"env_kwargs of obsgym/LTIGain-v0 must be among .*; got 'histroy' \(closest: history\)",
+    ),
+    "fractional-timesteps": (
+        lambda t: ["train", "--timesteps", "1.5e2"],  # 150: fine; the one below is not
+        None,
+    ),
+}
+
+
+@pytest.mark.parametrize("case", [c for c, (_, m) in USER_ERRORS.items() if m is not None])
+def test_user_errors_are_one_line_exit_2_before_any_work(case, tmp_path, capsys, monkeypatch):
+    make_argv, message = USER_ERRORS[case]
+    argv = make_argv(tmp_path)
+    if argv[0] == "train" and "--runs-dir" not in argv:
+        argv += ["--runs-dir", str(tmp_path / "runs")]
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before the arguments were checked")
+
+    import train.evaluation.evaluate as evaluate
+    import train.sb3.train as trainer
+
+    monkeypatch.setattr(trainer, "make_training_env", no_work)
+    monkeypatch.setattr(evaluate, "rollout", no_work)
+    assert cli.main(argv) == 2
+    out, err = capsys.readouterr()
+    assert len(err.strip().splitlines()) == 1, err
+    assert re.search(message, err), err
+    assert "Traceback" not in err and not out  # nothing announced either
+    assert not (tmp_path / "runs").exists(), "no run folder may be left behind"
+
+
+def test_a_folder_that_cannot_be_written_is_refused(tmp_path, monkeypatch, capsys):
+    import tempfile
+
+    def refuse(*args, **kwargs):
+        raise PermissionError(13, "Permission denied")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", refuse)  # a read-only folder (we run as root)
+    assert cli.main(["train", "--runs-dir", str(tmp_path / "runs")]) == 2
+    err = capsys.readouterr().err
+    assert f"--runs-dir must be a writable folder; got '{tmp_path / 'runs'}'" in err
+    assert "Permission denied" in err
+
+
+def test_integral_floats_are_accepted_for_counts():
+    from train.sb3.train import resolve_config
+
+    parser = cli.build_parser()
+    assert parser.parse_args(["train", "--timesteps", "1e4"]).timesteps == 10_000
+    assert parser.parse_args(["report", "--episodes", "2.0"]).episodes == 2
+    with pytest.raises(SystemExit):
+        parser.parse_args(["train", "--timesteps", "1.5"])
+    assert resolve_config("ppo", "LTIGain-v0", timesteps=1e4)["n_timesteps"] == 10_000
+    config = resolve_config("ppo", "LTIGain-v0", hyperparams={"n_timesteps": "1e6"})
+    assert config["n_timesteps"] == 10**6
+
+
+def test_evaluate_help_prints_a_plain_percent(capsys):
+    with pytest.raises(SystemExit):
+        cli.main(["evaluate", "--help"])
+    out = " ".join(capsys.readouterr().out.split())
+    assert "95% confidence" in out and "%%" not in out
+
+
+def test_baseline_names_are_case_insensitive_and_suggestions_are_close(capsys):
+    from train.evaluation.evaluate import baseline_by_name
+
+    assert baseline_by_name("LTIGain-v0", "KALMAN_SS").name == "kalman_ss"
+    with pytest.raises(
+        CLIError, match=r"unknown baseline 'kalmann'.*\(closest: kalman, kalman_ss\)$"
+    ):
+        baseline_by_name("LTIGain-v0", "kalmann")
+    with pytest.raises(
+        CLIError,
+        match=r"baseline 'mcv' does not apply to obsgym/LTIGain-v0; "
+        r"it applies to obsgym/OutlierEstimate-v0",
+    ):
+        baseline_by_name("LTIGain-v0", "mcv")
+
+
+def test_unknown_plant_says_plant():
+    import gymnasium as gym
+
+    from baselines.errors import UnknownNameError
+
+    with pytest.raises(UnknownNameError, match=r"^plant must be one of .*closest: cartpole"):
+        gym.make("obsgym/LTIGain-v0", plant="cartpol")
+
+
+def test_bench_without_filterpy_skips_the_comparison_with_a_note(monkeypatch, capsys):
+    from train import bench
+
+    monkeypatch.setitem(sys.modules, "filterpy", None)  # as on the README's install
+    monkeypatch.setitem(sys.modules, "filterpy.kalman", None)
+    lines: list[str] = []
+    bench.run_kalman(bench.QUICK, 0, lines.append)
+    assert lines == [
+        "[kalman] skipped: the comparison with filterpy needs filterpy, which is not "
+        "installed (pip install filterpy, or pip install -e '.[test]')"
+    ]

@@ -122,8 +122,8 @@ def test_train_writes_a_complete_run_folder(runs_dir, algo):
     env_id, _ = SMOKE[algo]
     (run_dir,) = sorted((runs_dir / env_id.replace("/", "_")).glob(f"{algo}_3_*"))
     for name in (
-        "model.zip",
-        "best_model.zip",
+        "model.pt",
+        "best_model.pt",
         "config.yml",
         "eval_history.csv",
         "eval_history.json",
@@ -131,7 +131,9 @@ def test_train_writes_a_complete_run_folder(runs_dir, algo):
     ):
         assert (run_dir / name).is_file(), name
     assert list((run_dir / "tb").rglob("events.out.tfevents.*")), "no TensorBoard log"
-    assert (run_dir / "vecnormalize.pkl").is_file() == (algo in ("sac", "recurrent-ppo"))
+    assert (run_dir / "vecnormalize.npz").is_file() == (algo in ("sac", "recurrent-ppo"))
+    assert not list(run_dir.glob("*.zip")) and not list(run_dir.glob("*.pkl")), "a pickle file"
+    assert not list(run_dir.glob("*.tmp")), "a temporary file left behind"
     config = yaml.safe_load((run_dir / "config.yml").read_text())
     assert config["algo"] == algo and config["env_id"] == env_id and config["seed"] == 3
     assert config["torch_threads"] == 1 and config["validate_distributions"] is False
@@ -151,14 +153,13 @@ def test_saved_model_reloads_and_evaluates_identically(runs_dir, algo):
     (run_dir,) = sorted((runs_dir / env_id.replace("/", "_")).glob(f"{algo}_3_*"))
     run = load_run(run_dir)
     final = run.result["final_validation"]  # evaluated by the trainer with the in-memory model
-    normalizer = str(run.normalizer_path) if run.normalizer_path else None
     r = rollout(
         run.load_model(),
         run.env_id,
         final["n_episodes"],
         VALIDATION_SEED,
         run.env_kwargs,
-        normalizer=normalizer,
+        normalizer=run.normalizer(),
         policy_io=run.config["hyperparams"],
     )
     s = summarize(r)

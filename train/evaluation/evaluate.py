@@ -11,7 +11,7 @@ training seeds and the validation seeds of the evaluation callback.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -22,28 +22,50 @@ from obsgym.reference import EstimatorSpec, available_estimators
 from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
 from train.evaluation.policies import BaselinePolicy
 from train.evaluation.rollout import Rollout, rollout
+from train.sb3.checkpoint import (
+    BEST_FILE,
+    BEST_NORMALIZER_FILE,
+    MODEL_FILE,
+    NORMALIZER_FILE,
+    CheckpointError,
+    UntrustedRunError,
+    load_arrays,
+    load_legacy_model,
+    load_legacy_normalizer,
+    load_model,
+    load_normalizer,
+)
 
 __all__ = [
     "REPORT_SEED",
     "BaselineResult",
     "SavedRun",
+    "SkippedRun",
     "baseline_specs",
     "evaluate_baseline",
     "evaluate_run",
     "find_runs",
     "load_run",
+    "scan_runs",
 ]
 
 
 @dataclass
 class SavedRun:
-    """A run folder written by :func:`train.sb3.train.train_run`."""
+    """A run folder written by :func:`train.sb3.train.train_run`.
+
+    Loading never unpickles anything unless ``trust_pickle`` is set: the
+    model is rebuilt from ``config.yml`` and receives the tensors of
+    ``model.pt`` / ``best_model.pt`` (:mod:`train.sb3.checkpoint`).
+    """
 
     path: Path
     config: dict[str, Any]
     model_path: Path
     normalizer_path: Path | None
     result: dict[str, Any]
+    trust_pickle: bool = False
+    _model: Any = field(default=None, init=False, repr=False)
 
     @property
     def algo(self) -> str:
@@ -62,64 +84,185 @@ class SavedRun:
         """``<algo> (<run folder name>)``."""
         return f"{self.algo} ({self.path.name})"
 
+    @property
+    def legacy(self) -> bool:
+        """Whether the model is a pickle-based SB3 ``.zip`` (read only with ``trust_pickle``)."""
+        return self.model_path.suffix == ".zip"
+
+    @property
+    def status(self) -> str:
+        """``complete``, ``interrupted`` or ``unknown`` (no ``result.json``)."""
+        return str(self.result.get("status", "complete" if self.result else "unknown"))
+
     def load_model(self) -> Any:
-        """The SB3 model (CPU)."""
-        from train.sb3.train import algo_class
+        """The SB3 model (CPU), loaded once; raises ``CheckpointError`` for a bad file."""
+        if self._model is None:
+            if self.legacy:
+                self._model = load_legacy_model(
+                    self.model_path, self.algo, trust_pickle=self.trust_pickle
+                )
+            else:
+                self._model = load_model(self.model_path, self.config)
+        return self._model
 
-        return algo_class(self.algo).load(str(self.model_path), device="cpu")
+    def check(self) -> None:
+        """Read the model and the normaliser statistics now (weights and arrays only).
+
+        Raises ``CheckpointError`` naming the bad file; used to skip a bad run
+        before any evaluation starts.
+        """
+        self.load_model()
+        if self.normalizer_path is not None and self.normalizer_path.suffix == ".npz":
+            load_arrays(self.normalizer_path)
+
+    def normalizer(self) -> Any:
+        """``None``, or ``env -> VecNormalize`` with the run's frozen statistics."""
+        path = self.normalizer_path
+        if path is None:
+            return None
+        if path.suffix == ".pkl":
+            return lambda env: load_legacy_normalizer(path, env, trust_pickle=self.trust_pickle)
+        return lambda env: load_normalizer(path, env)
 
 
-def load_run(path: str | Path, checkpoint: str = "final") -> SavedRun:
-    """A run from its folder or from a ``.zip`` inside it.
-
-    Parameters
-    ----------
-    path : str or Path
-    checkpoint : {"final", "best"}
-        ``model.zip`` or ``best_model.zip`` (ignored when ``path`` is a ``.zip``).
-
-    Raises
-    ------
-    CLIError
-        If the folder has no ``config.yml`` or no model.
-    """
-    import json
-
-    p = Path(path)
-    if p.suffix == ".zip":
-        run_dir, model_path = p.parent, p
-    else:
-        run_dir = p
-        if checkpoint not in ("final", "best"):
-            raise CLIError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
-        model_path = p / ("model.zip" if checkpoint == "final" else "best_model.zip")
+def _read_config(run_dir: Path) -> dict[str, Any]:
     cfg_path = run_dir / "config.yml"
     if not cfg_path.is_file():
         raise CLIError(
             f"{run_dir} is not a run folder (no config.yml); runs are written by `obsgym train`"
         )
+    try:
+        config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, yaml.YAMLError) as err:
+        reason = str(err).strip().splitlines()[0]
+        raise CheckpointError(f"{cfg_path} is not readable YAML ({reason})") from None
+    if not isinstance(config, dict) or not {"algo", "env_id"} <= set(config):
+        raise CheckpointError(f"{cfg_path} must be a mapping with algo and env_id")
+    config.setdefault("hyperparams", {})
+    config["hyperparams"] = config["hyperparams"] or {}
+    return config
+
+
+def _model_file(run_dir: Path, checkpoint: str) -> Path:
+    """``model.pt`` / ``best_model.pt``, else the legacy ``.zip`` (refused later unless trusted)."""
+    if checkpoint not in ("final", "best"):
+        raise CLIError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
+    new, old = (MODEL_FILE, "model.zip") if checkpoint == "final" else (BEST_FILE, "best_model.zip")
+    if (run_dir / new).is_file() or not (run_dir / old).is_file():
+        return run_dir / new
+    return run_dir / old
+
+
+def load_run(
+    path: str | Path, checkpoint: str = "final", *, trust_pickle: bool = False
+) -> SavedRun:
+    """A run from its folder, or from a model file (``.pt``, legacy ``.zip``) inside it.
+
+    Parameters
+    ----------
+    path : str or Path
+    checkpoint : {"final", "best"}
+        ``model.pt`` or ``best_model.pt`` (ignored when ``path`` is a file).
+    trust_pickle : bool
+        Allow a pickle-based run (``model.zip``, ``vecnormalize.pkl``) to be
+        read by unpickling, with a warning. Off: such a run is refused.
+
+    Raises
+    ------
+    CLIError
+        If the folder has no ``config.yml`` or no model file.
+    CheckpointError
+        If ``config.yml`` is unreadable; UntrustedRunError for a pickle-based
+        run without ``trust_pickle``.
+    """
+    import json
+
+    p = Path(path)
+    if p.suffix in (".pt", ".zip"):
+        run_dir, model_path = p.parent, p
+    else:
+        run_dir = p
+        model_path = _model_file(p, checkpoint)
+    config = _read_config(run_dir)
     if not model_path.is_file():
-        raise CLIError(f"{model_path} does not exist")
-    with open(cfg_path, encoding="utf-8") as fh:
-        config = yaml.safe_load(fh)
-    norm = run_dir / "vecnormalize.pkl"
+        status = ""
+        if checkpoint == "final" and (run_dir / BEST_FILE).is_file():
+            status = " (it has a best_model.pt: use --checkpoint best)"
+        raise CheckpointError(f"{model_path} does not exist{status}")
+    best = model_path.name.startswith("best_model")
+    candidates = (
+        [BEST_NORMALIZER_FILE, NORMALIZER_FILE, "vecnormalize.pkl"]
+        if best
+        else [NORMALIZER_FILE, "vecnormalize.pkl"]
+    )
+    norm = next((run_dir / c for c in candidates if (run_dir / c).is_file()), None)
+    for legacy in (model_path, norm):
+        if legacy is not None and legacy.suffix in (".zip", ".pkl") and not trust_pickle:
+            raise UntrustedRunError(
+                f"{legacy} is a pickle-based file: loading it could run code from the folder; "
+                "retrain the run, or pass --trust-pickle if you trust its source"
+            )
     res_path = run_dir / "result.json"
-    result = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
-    return SavedRun(run_dir, config, model_path, norm if norm.is_file() else None, result)
+    try:
+        result = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
+    except (UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise CheckpointError(f"{res_path} is not readable JSON ({err})") from None
+    return SavedRun(run_dir, config, model_path, norm, result, trust_pickle)
 
 
-def find_runs(root: str | Path, env_ids: list[str] | None = None) -> list[SavedRun]:
-    """Every finished run (folder with ``config.yml`` and ``model.zip``) under ``root``, sorted."""
+@dataclass(frozen=True)
+class SkippedRun:
+    """A folder under ``--runs-dir`` that could not be used, and why (one line)."""
+
+    path: Path
+    reason: str
+
+
+def scan_runs(
+    root: str | Path,
+    env_ids: list[str] | None = None,
+    *,
+    checkpoint: str = "final",
+    trust_pickle: bool = False,
+    check_models: bool = True,
+) -> tuple[list[SavedRun], list[SkippedRun]]:
+    """Every usable run under ``root`` (a folder with ``config.yml``), and the ones skipped.
+
+    A run is usable if its ``config.yml`` reads, it has the model of
+    ``checkpoint`` (``best`` also finds ``best_model.pt`` in runs that never
+    wrote a final model) and, with ``check_models``, the model loads
+    (weights only). Anything else is skipped with its reason; nothing raises.
+    """
     root = Path(root)
+    runs: list[SavedRun] = []
+    skipped: list[SkippedRun] = []
     if not root.exists():
-        return []
-    runs = []
+        return runs, skipped
     for cfg in sorted(root.rglob("config.yml")):
-        if (cfg.parent / "model.zip").is_file():
-            run = load_run(cfg.parent)
-            if env_ids is None or run.env_id in env_ids:
-                runs.append(run)
-    return runs
+        try:
+            run = load_run(cfg.parent, checkpoint, trust_pickle=trust_pickle)
+            if env_ids is not None and run.env_id not in env_ids:
+                continue
+            if check_models:
+                run.check()
+        except (CLIError, OSError) as err:
+            skipped.append(SkippedRun(cfg.parent, str(err).splitlines()[0]))
+            continue
+        runs.append(run)
+    return runs, skipped
+
+
+def find_runs(
+    root: str | Path,
+    env_ids: list[str] | None = None,
+    *,
+    checkpoint: str = "final",
+    trust_pickle: bool = False,
+) -> list[SavedRun]:
+    """The usable runs of :func:`scan_runs` (models not loaded yet; bad folders left out)."""
+    return scan_runs(
+        root, env_ids, checkpoint=checkpoint, trust_pickle=trust_pickle, check_models=False
+    )[0]
 
 
 def evaluate_run(
@@ -131,15 +274,13 @@ def evaluate_run(
         raise CLIError(
             f"the model was trained on {run.env_id}; it cannot act on {target} (other spaces)"
         )
-    model = run.load_model()
-    normalizer = str(run.normalizer_path) if run.normalizer_path else None
     return rollout(
-        model,
+        run.load_model(),
         target,
         n_episodes,
         seed,
         run.env_kwargs,
-        normalizer=normalizer,
+        normalizer=run.normalizer(),
         policy_io=run.config["hyperparams"],
     )
 
@@ -196,14 +337,34 @@ def evaluate_baseline(
 
 
 def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
-    """The named baseline of ``env_id``; ``CLIError`` listing the available ones otherwise."""
-    _, specs = baseline_specs(env_id)
-    if name not in specs:
-        import difflib
+    """The named baseline of ``env_id`` (case-insensitive); ``CLIError`` explaining otherwise.
 
-        close = difflib.get_close_matches(name, list(specs), n=3, cutoff=0.0)
+    The message lists the baselines of ``env_id`` and the close names among
+    them; a baseline that exists but does not apply to ``env_id`` (``mcv``
+    on an LTI id) is named with the ids it applies to.
+    """
+    from obsgym.registration import ENV_SPECS
+    from train.config import closest
+
+    env_id = resolve_env_id(env_id)
+    _, specs = baseline_specs(env_id)
+    folded = {k.lower(): k for k in specs}
+    if name.lower() in folded:
+        return specs[folded[name.lower()]]
+    where: dict[str, list[str]] = {}
+    for spec in ENV_SPECS:
+        if spec.kind == "estimate":
+            for other in baseline_specs(spec.id)[1]:
+                where.setdefault(other.lower(), []).append(spec.id)
+    if name.lower() in where:
+        ids = where[name.lower()]
         raise CLIError(
-            f"unknown baseline {name!r} for {resolve_env_id(env_id)}; available: {', '.join(specs)}"
-            + (f" (closest: {', '.join(close)})" if close else "")
+            f"baseline {name!r} does not apply to {env_id}; it applies to {', '.join(ids)} "
+            f"({'and its Gain id' if len(ids) == 1 else 'and their Gain ids'}); "
+            f"the baselines of {env_id} are {', '.join(specs)}"
         )
-    return specs[name]
+    close = closest(name, list(specs))
+    raise CLIError(
+        f"unknown baseline {name!r} for {env_id}; available: {', '.join(specs)}"
+        + (f" (closest: {', '.join(close)})" if close else "")
+    )

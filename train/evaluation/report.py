@@ -41,15 +41,16 @@ from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
 from train.evaluation.evaluate import (
     REPORT_SEED,
     SavedRun,
+    SkippedRun,
     baseline_specs,
     evaluate_baseline,
-    find_runs,
     load_run,
+    scan_runs,
 )
 from train.evaluation.rollout import Rollout, paired_db, summarize
 from train.io import slug, write_json
 
-__all__ = ["DEFAULT_IDS", "QUICK_IDS", "Row", "quick_report", "run_report"]
+__all__ = ["DEFAULT_IDS", "QUICK_IDS", "NoRunReportedError", "Row", "quick_report", "run_report"]
 
 #: The ids of ``obsgym report --quick`` (the agent is trained on the first).
 QUICK_IDS = ("obsgym/LTIGain-v0", "obsgym/LTIEstimate-v0")
@@ -181,23 +182,47 @@ def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
     shown += others[:1]
     files = []
 
-    T_all = rows[0].rollout.x.shape[1]
-    T = min(T_all, 120)  # the first steps only: a whole episode is too dense to read
-    x = rows[0].rollout.x[0, :T]
-    n = x.shape[1]
-    fig, axes = plt.subplots(n, 1, figsize=(9, 2.2 * n), sharex=True, squeeze=False)
-    for i, ax in enumerate(axes[:, 0]):
-        ax.plot(x[:, i], color="black", lw=1.5, label="true state")
-        for r in shown:
-            ax.plot(r.rollout.x_hat[0, :T, i], lw=1.0, label=r.estimator)
-        ax.set_ylabel(f"x{i + 1}")
-    axes[0, 0].set_title(
-        f"{env_id}: episode seed {int(rows[0].rollout.seeds[0])}, "
-        f"true vs estimated states (first {T} steps)"
+    T = min(rows[0].rollout.x.shape[1], 120)  # the first steps: a whole episode is too dense
+    episode_seed = int(rows[0].rollout.seeds[0])
+    n = rows[0].rollout.x.shape[2]
+    # Small multiples: one panel per estimator, its own error x - x_hat per state,
+    # on a shared axis, against the Kalman reference's RMS error (a band).
+    band = np.sqrt(rows[0].rollout.mse_ref[0, :T] / n)
+    steps = np.arange(T)
+    colors = [f"C{i}" for i in range(n)]
+    fig, axes = plt.subplots(
+        len(shown), 1, figsize=(9, 1.9 * len(shown) + 0.9), sharex=True, sharey=True, squeeze=False
     )
+    errs = [r.rollout.x[0, :T] - r.rollout.x_hat[0, :T] for r in shown]
+    peaks = [float(np.nanmax(np.abs(e))) if np.isfinite(e).any() else 0.0 for e in errs]
+    # A shared scale, capped so that one diverging estimator does not flatten the others.
+    cap = 10 * max(peaks[0], float(np.nanmax(band)) if np.isfinite(band).any() else 0.0)
+    lim = 1.15 * min(max(peaks), cap) if cap > 0 else 1.0
+    for ax, r, err, peak in zip(axes[:, 0], shown, errs, peaks):
+        ax.fill_between(steps, -band, band, color="0.85", lw=0, label="±sqrt(mse_ref / n)")
+        for i in range(n):
+            ax.plot(steps, err[:, i], color=colors[i], lw=1.0, label=f"x{i + 1} - x_hat{i + 1}")
+        ax.axhline(0.0, color="black", lw=0.6)
+        ep_db = (
+            10 * np.log10(r.rollout.ratios()[0]) if np.isfinite(r.rollout.ratios()[0]) else np.inf
+        )
+        clipped = f" (clipped: peak {peak:.3g})" if peak > lim else ""
+        ax.set_title(
+            f"{r.estimator} ({r.kind}): this episode {ep_db:+.2f} dB vs mse_ref{clipped}",
+            fontsize=9,
+            loc="left",
+        )
+        ax.set_ylabel("error")
+        ax.set_ylim(-lim, lim)
     axes[-1, 0].set_xlabel("step k")
-    axes[0, 0].legend(fontsize=7, loc="upper right")
-    fig.tight_layout()
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=n + 1, fontsize=8, frameon=False)
+    fig.suptitle(
+        f"{env_id}: estimation error per estimator, episode seed {episode_seed}, first {T} steps",
+        fontsize=10,
+        y=0.995,
+    )
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     name = f"{base}_episode.png"
     fig.savefig(out_dir / name, dpi=110)
     plt.close(fig)
@@ -402,6 +427,52 @@ def _write_files(
     (out_dir / "report.md").write_text("\n".join(sections) + "\n", encoding="utf-8")
 
 
+class NoRunReportedError(CLIError):
+    """Every run found was skipped: the report holds the baselines only (exit status 1)."""
+
+
+def _collect_runs(
+    runs_dir: Path | str, models: list[str] | None, checkpoint: str, trust_pickle: bool
+) -> tuple[list[SavedRun], list[SkippedRun]]:
+    """The runs to report (models loaded, weights only) and the ones skipped, with reasons."""
+    if not models:
+        return scan_runs(runs_dir, checkpoint=checkpoint, trust_pickle=trust_pickle)
+    runs, bad = [], []
+    for m in models:
+        try:
+            run = load_run(m, checkpoint, trust_pickle=trust_pickle)
+            run.check()
+        except (CLIError, OSError) as err:
+            bad.append(SkippedRun(Path(m), str(err).splitlines()[0]))
+            continue
+        runs.append(run)
+    return runs, bad
+
+
+def _no_agent_note(env_id: str, ids: list[str], runs: list[SavedRun]) -> str:
+    """Why a table has baseline rows only."""
+    gains = [
+        i
+        for i in ids
+        if i != env_id
+        and env_info(i).kind == "gain"
+        and paired_estimate_id(i) == env_id
+        and any(r.env_id == i for r in runs)
+    ]
+    if gains:
+        return (
+            f"No agent in this table: no run trained on `{env_id}` was included (an agent acts "
+            f"only in the env it was trained in). The table is here because the baselines of "
+            f"{', '.join(f'`{g}`' for g in gains)} are scored on this id's episodes (same "
+            "scenario and seeds): its rows are those baselines' numbers. "
+            f"`obsgym train --env {env_id}` trains an Estimate agent for it."
+        )
+    return (
+        f"No agent in this table: no run trained on `{env_id}` was included; "
+        f"`obsgym train --env {env_id}` trains one."
+    )
+
+
 # --------------------------------------------------------------------------- report
 def run_report(
     env_ids: list[str] | None = None,
@@ -414,20 +485,35 @@ def run_report(
     progress: bool = True,
     title: str = "obsgym report",
     intro: list[str] | None = None,
+    trust_pickle: bool = False,
 ) -> Path:
-    """Evaluate baselines and models on ``env_ids``, write the report; returns ``report.md``."""
+    """Evaluate baselines and models on ``env_ids``, write the report; returns ``report.md``.
+
+    A run that cannot be loaded or evaluated (a truncated model, an unreadable
+    ``config.yml``, a pickle-based run without ``trust_pickle``, ...) is
+    skipped with a one-line warning on stderr and listed in a "Skipped runs"
+    section; the report is written all the same.
+
+    Raises
+    ------
+    NoRunReportedError
+        After writing the report, if runs were found but every one was skipped.
+    """
     from tqdm import tqdm
 
     if n_episodes < 2:
         raise CLIError(f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}")
-    runs = [load_run(m, checkpoint) for m in models] if models else find_runs(runs_dir)
-    if checkpoint == "best" and not models:
-        runs = [load_run(r.path, "best") for r in runs if (r.path / "best_model.zip").is_file()]
-    ids = (
-        [resolve_env_id(e) for e in env_ids]
-        if env_ids
-        else sorted({r.env_id for r in runs}) or list(DEFAULT_IDS)
-    )
+    requested = [resolve_env_id(e) for e in env_ids] if env_ids else None
+    runs, bad = _collect_runs(runs_dir, models, checkpoint, trust_pickle)
+    for skip in bad:
+        print(f"obsgym report: warning: skipped run {skip.path}: {skip.reason}", file=sys.stderr)
+    if not runs and not bad:
+        where = "in the --model folders" if models else f"under {runs_dir}"
+        print(
+            f"obsgym report: no trained runs found {where}; the report covers the baselines only",
+            file=sys.stderr,
+        )
+    ids = requested or sorted({r.env_id for r in runs}) or list(DEFAULT_IDS)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     skipped: list[str] = []
@@ -482,7 +568,12 @@ def run_report(
                 )
             )
         else:
-            tables[env_id].append(_agent_row(item, env_id, n_episodes, seed))
+            try:
+                tables[env_id].append(_agent_row(item, env_id, n_episodes, seed))
+            except (CLIError, ValueError, TypeError, RuntimeError) as err:
+                reason = str(err).strip().splitlines()[0] if str(err).strip() else repr(err)
+                print(f"obsgym report: warning: skipped run {item.path}: {reason}", file=sys.stderr)
+                bad.append(SkippedRun(item.path, reason))
     bar.close()
 
     now = datetime.datetime.now().strftime("%Y-%m-%d %H:%M:%S")
@@ -493,12 +584,24 @@ def run_report(
         "ids": ids,
         "runs": [str(r.path) for r in runs],
         "skipped": skipped,
+        "skipped_runs": [{"path": str(s.path), "reason": s.reason} for s in bad],
         "command": " ".join(sys.argv),
     }
+    where_runs = "in the --model folders" if models else f"under `{runs_dir}`"
     sections = [
         f"# {title}",
         "",
         *(intro or []),
+        *(
+            [
+                f"**No trained runs were found** ({where_runs}): "
+                "this report covers the analytic baselines only. Train an agent with "
+                "`obsgym train` (or run `obsgym report --quick`).",
+                "",
+            ]
+            if not runs and not bad
+            else []
+        ),
         f"Generated {now}. Every estimator of a table ran on the same {n_episodes} episodes "
         f"(episode i is `reset(seed={seed} + i)`, seeds {seed}..{seed + n_episodes - 1}) "
         "through the "
@@ -568,6 +671,8 @@ def run_report(
                 "(physical disturbances from `info['disturbance']`), max over episodes.",
                 "",
             ]
+        if not any(r.kind == "agent" for r in rows):
+            sections += [_no_agent_note(env_id, ids, runs), ""]
         sections += _table(env_id, rows, robust, outl)
         sections.append("")
         for r in rows:
@@ -579,12 +684,26 @@ def run_report(
         sections.append("")
     if skipped:
         sections += ["## Runs left out", "", *[f"- {s}" for s in skipped], ""]
+    if bad:
+        sections += [
+            "## Skipped runs",
+            "",
+            "These run folders could not be loaded or evaluated and are not in the tables:",
+            "",
+            *[f"- `{s.path}`: {s.reason}" for s in bad],
+            "",
+        ]
     sections += [
         "Files: `results.csv` and `results.json` (every number above), `episodes.csv` "
         "(per-episode MSE, reference, l2 gain, peak error).",
         "",
     ]
     _write_files(out, tables, meta, sections)
+    if bad and not any(r.kind == "agent" for rows in tables.values() for r in rows):
+        raise NoRunReportedError(
+            f"every run was skipped ({len(bad)}; see the warnings above); "
+            f"the baselines-only report is in {out / 'report.md'}"
+        )
     return out / "report.md"
 
 

@@ -21,6 +21,7 @@ it early with a penalty) has an unbounded MSE: the summary is then ``+inf``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -276,7 +277,7 @@ def rollout(
     seed: int,
     env_kwargs: dict[str, Any] | None = None,
     *,
-    normalizer: VecNormalize | str | None = None,
+    normalizer: VecNormalize | str | Callable[[VecEnv], VecEnv] | None = None,
     policy_io: dict[str, Any] | None = None,
     deterministic: bool = True,
 ) -> Rollout:
@@ -293,9 +294,10 @@ def rollout(
         Episode ``i`` is seeded ``seed + i``.
     seed : int
     env_kwargs : dict, optional
-    normalizer : VecNormalize or str, optional
+    normalizer : VecNormalize, str or callable, optional
         Observation normalisation of a model trained under ``VecNormalize``
-        (the object or a saved ``.pkl``); applied frozen, rewards untouched.
+        (the object, a ``vecnormalize.npz`` of :mod:`train.sb3.checkpoint`, or
+        ``env -> VecNormalize``); applied frozen, rewards untouched.
     policy_io : dict, optional
         The hyperparameters naming the wrappers the model was trained with
         (``obs_transform``, ``action_transform``; :func:`train.sb3.wrappers.make_policy_io`),
@@ -308,8 +310,9 @@ def rollout(
     recorder = EpisodeRecorder(native)
     env: VecEnv = make_policy_io(VecMonitor(recorder), policy_io)
     if isinstance(normalizer, str):
-        env = VecNormalize.load(normalizer, env)
-        env.training, env.norm_reward = False, False
+        from train.sb3.checkpoint import load_normalizer
+
+        env = load_normalizer(normalizer, env)  # an .npz of arrays; never a pickle
     elif isinstance(normalizer, VecNormalize):
         src = normalizer
         frozen = VecNormalize(
@@ -324,6 +327,8 @@ def rollout(
         if src.norm_obs:
             frozen.obs_rms = src.obs_rms.copy()
         env = frozen
+    elif callable(normalizer):
+        env = normalizer(env)
     actor = policy(env) if callable(policy) and not hasattr(policy, "predict") else policy
     t0 = time.perf_counter()
     try:

@@ -6,12 +6,16 @@ runs :func:`train.evaluation.rollout.rollout` (the code the reports use) on
 disjoint from the training and report seeds), logs ``eval/mse_db``,
 ``eval/mse_db_ci_low``, ``eval/mse_db_ci_high`` and ``eval/mean_reward`` to
 TensorBoard, appends a row to the history (``eval_history.csv`` and
-``.json``) and keeps the model of lowest MSE as ``best_model.zip``.
+``.json``) and keeps the model of lowest MSE as ``best_model.pt`` (tensors only,
+:func:`train.sb3.checkpoint.save_model`, with its normaliser statistics in
+``best_vecnormalize.npz``), each file written atomically.
 """
 
 from __future__ import annotations
 
 import csv
+import io
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -20,7 +24,8 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from train.evaluation.rollout import rollout, summarize
-from train.io import write_json
+from train.io import write_json, write_text
+from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
 
 __all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
 
@@ -45,12 +50,13 @@ class MSEEvalCallback(BaseCallback):
     env_kwargs : dict
         As for training.
     eval_freq : int
-        Calls between evaluations (``<= 0``: only when :meth:`evaluate` is called).
+        Calls between evaluations (``<= 0``: no periodic evaluation, only when
+        :meth:`evaluate` is called).
     n_episodes : int
     seed : int
         First validation seed.
     run_dir : Path, optional
-        Where the history and ``best_model.zip`` go (nothing is written if None).
+        Where the history and ``best_model.pt`` go (nothing is written if None).
     normalizer : VecNormalize, optional
         The training env's ``VecNormalize`` (its observation statistics are used, frozen).
     policy_io : dict, optional
@@ -78,7 +84,14 @@ class MSEEvalCallback(BaseCallback):
         self.policy_io = policy_io
         self.history: list[dict[str, Any]] = []
         self.best_db = float("inf")
+        self.rollout_start_timesteps: int | None = None
         self._t0 = time.perf_counter()
+
+    def _on_rollout_start(self) -> None:
+        # Steps the model has learned from when an on-policy rollout starts: an interrupt
+        # discards the partial rollout (train.sb3.train), so a resumed run counts as the
+        # uninterrupted one does.
+        self.rollout_start_timesteps = int(self.model.num_timesteps)
 
     def _on_step(self) -> bool:
         if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
@@ -121,14 +134,27 @@ class MSEEvalCallback(BaseCallback):
         if self.run_dir is not None:
             self.write_history(self.run_dir)
             if s["mse_db"] < self.best_db:
-                self.model.save(self.run_dir / "best_model.zip")
+                save_model(self.model, self.run_dir / BEST_FILE)
+                if self.normalizer is not None:
+                    save_normalizer(self.normalizer, self.run_dir / BEST_NORMALIZER_FILE)
         self.best_db = min(self.best_db, s["mse_db"])
         return row
 
     def write_history(self, run_dir: Path) -> None:
-        """Write ``eval_history.csv`` and ``eval_history.json``."""
-        with open(run_dir / "eval_history.csv", "w", newline="", encoding="utf-8") as fh:
-            writer = csv.DictWriter(fh, fieldnames=HISTORY_FIELDS)
-            writer.writeheader()
-            writer.writerows(self.history)
+        """Write ``eval_history.csv`` and ``eval_history.json`` (atomically)."""
+        buf = io.StringIO(newline="")
+        writer = csv.DictWriter(buf, fieldnames=HISTORY_FIELDS)
+        writer.writeheader()
+        writer.writerows(self.history)
+        write_text(run_dir / "eval_history.csv", buf.getvalue())
         write_json(run_dir / "eval_history.json", self.history)
+
+    def restore(self, run_dir: Path, best_db: float | str | None) -> None:
+        """Carry on the history and best MSE of an interrupted run (``obsgym train --resume``)."""
+        path = run_dir / "eval_history.json"
+        self.history = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else []
+        finite = [float(h["mse_db"]) for h in self.history if isinstance(h.get("mse_db"), float)]
+        best = float(best_db) if isinstance(best_db, (int, float)) else float("inf")
+        self.best_db = min([best, *finite])
+        if self.history:
+            self._t0 -= float(self.history[-1].get("wall_time_s", 0.0))

@@ -11,11 +11,17 @@ Read top to bottom (CleanRL-plain):
 
        runs/<env>/<algo>_<seed>_<timestamp>/
            config.yml          the exact config (reload it with train.evaluation.evaluate.load_run)
-           model.zip           the final model (best_model.zip: lowest validation MSE)
-           vecnormalize.pkl    only if the entry normalises
+           model.pt            the final model: tensors only (train.sb3.checkpoint)
+           best_model.pt       the model of lowest validation MSE (best_vecnormalize.npz with it)
+           vecnormalize.npz    only if the entry normalises: statistics as arrays
+           replay_buffer.npz   only while an interrupted off-policy run waits for --resume
            eval_history.csv    the evaluation history (also .json)
-           result.json         wall time, steps per second, final validation MSE
+           result.json         status (complete / interrupted), steps, wall time, final MSE
            tb/                 TensorBoard logs
+
+   No file of a run folder is a pickle, and every one is written atomically
+   (:func:`train.io.atomic_write`). SIGINT or SIGTERM saves the state at the
+   current step (:class:`TrainingInterrupted`); :func:`resume_run` continues it.
 
    ``<env>`` is the id with ``/`` replaced by ``_`` (``obsgym_LTIGain-v0``).
 """
@@ -24,10 +30,13 @@ from __future__ import annotations
 
 import contextlib
 import importlib.metadata
+import os
 import platform
+import signal
 import sys
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -40,21 +49,38 @@ from train.config import (
     HYPERPARAMS_DIR,
     TRAINER_KEYS,
     CLIError,
+    as_integer,
+    check_env_kwargs,
     load_hyperparams,
     merge,
     resolve_env_id,
+    validate_hyperparams,
 )
-from train.io import slug, write_json
+from train.io import slug, write_json, write_yaml
+from train.sb3.checkpoint import (
+    MODEL_FILE,
+    NORMALIZER_FILE,
+    REPLAY_FILE,
+    load_model,
+    load_normalizer_stats,
+    load_replay_buffer,
+    save_model,
+    save_normalizer,
+    save_replay_buffer,
+)
 
 __all__ = [
     "DEFAULT_POLICY",
     "VALIDATION_SEED",
     "LinearSchedule",
     "RunResult",
+    "TrainingInterrupted",
     "algo_class",
     "build_algo_kwargs",
     "make_training_env",
+    "new_run_dir",
     "resolve_config",
+    "resume_run",
     "train_run",
 ]
 
@@ -199,21 +225,32 @@ def resolve_config(
         (:func:`distribution_validation`); off by default, for speed.
     """
     env_id = resolve_env_id(env_id)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise CLIError(f"seed must be an integer >= 0; got {seed!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise CLIError(f"threads must be an integer >= 1; got {threads!r}")
     entry, key = load_hyperparams(algo, env_id, hyperparams_file)
     hp = merge(entry, hyperparams or {})
     hp["env_kwargs"] = merge(hp.get("env_kwargs") or {}, env_kwargs or {})
+    if not isinstance(hp["env_kwargs"], dict):
+        raise CLIError(f"env_kwargs must be a mapping; got {hp['env_kwargs']!r}")
     if timesteps is not None:
-        hp["n_timesteps"] = int(timesteps)
+        hp["n_timesteps"] = timesteps
     if "n_timesteps" not in hp:
         raise CLIError(
             f"the hyperparameters of {env_id} ({key}) set no n_timesteps; pass --timesteps"
         )
-    n_timesteps = int(float(hp["n_timesteps"]))
+    n_timesteps = as_integer("timesteps", hp["n_timesteps"])
     if n_timesteps <= 0:
         raise CLIError(f"timesteps must be positive; got {n_timesteps}")
     hp["n_timesteps"] = n_timesteps
     hp.setdefault("n_envs", 1)
     hp.setdefault("policy", DEFAULT_POLICY[algo])
+    validate_hyperparams(algo, hp)
+    for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size", "learning_starts"):
+        if name in hp:
+            hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
+    check_env_kwargs(env_id, hp["env_kwargs"])
     file = hyperparams_file or HYPERPARAMS_DIR / f"{algo}.yml"
     return {
         "algo": algo,
@@ -282,16 +319,24 @@ def _versions() -> dict[str, str]:
 
 
 def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
-    """``runs_root/<env>/<algo>_<seed>_<timestamp>`` (a suffix keeps it unique), created."""
+    """Create ``runs_root/<env>/<algo>_<seed>_<timestamp>`` atomically and return it.
+
+    ``os.mkdir`` either creates the folder or fails because it exists; on
+    ``FileExistsError`` the next suffix (``-1``, ``-2``, ...) is tried, so
+    simultaneous starts with the same name each get their own folder.
+    """
     base = Path(runs_root) / slug(env_id)
+    base.mkdir(parents=True, exist_ok=True)
     stamp = time.strftime("%Y%m%d-%H%M%S")
-    path = base / f"{algo}_{seed}_{stamp}"
-    i = 1
-    while path.exists():
-        path = base / f"{algo}_{seed}_{stamp}-{i}"
-        i += 1
-    path.mkdir(parents=True)
-    return path
+    name = f"{algo}_{seed}_{stamp}"
+    for i in range(100_000):
+        path = base / (name if i == 0 else f"{name}-{i}")
+        try:
+            os.mkdir(path)
+        except FileExistsError:
+            continue
+        return path
+    raise CLIError(f"runs-dir {base} holds 100000 runs named {name}*; choose another --runs-dir")
 
 
 @contextlib.contextmanager
@@ -316,53 +361,86 @@ def distribution_validation(enabled: bool) -> Iterator[None]:
         Distribution.set_default_validate_args(previous)
 
 
-def train_run(
-    config: dict[str, Any],
-    runs_root: Path | str = "runs",
-    *,
-    progress: bool = True,
-    verbose: int = 0,
-    command: str | None = None,
-) -> RunResult:
-    """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder."""
-    import torch
-    from stable_baselines3.common.utils import set_random_seed
+class TrainingInterrupted(Exception):
+    """Training stopped by SIGINT or SIGTERM; the run folder holds its state at that step.
 
+    Attributes
+    ----------
+    run_dir : Path
+    timesteps : int
+        Steps done (saved in ``model.pt`` and ``result.json``).
+    n_timesteps : int
+        The run's budget.
+    """
+
+    def __init__(self, run_dir: Path, timesteps: int, n_timesteps: int) -> None:
+        super().__init__(
+            f"interrupted at {timesteps} of {n_timesteps} steps; model and result.json "
+            f"saved in {run_dir}; continue with `obsgym train --resume {run_dir}`"
+        )
+        self.run_dir, self.timesteps, self.n_timesteps = run_dir, timesteps, n_timesteps
+
+
+@contextlib.contextmanager
+def _sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block, SIGTERM raises ``KeyboardInterrupt`` as SIGINT does (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(signal.Signals(signum).name)
+
+    previous = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+@contextlib.contextmanager
+def _signals_deferred() -> Iterator[None]:
+    """Ignore SIGINT and SIGTERM within the block (a save is not cut short; main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+def _is_off_policy(model: Any) -> bool:
+    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+
+    return isinstance(model, OffPolicyAlgorithm)
+
+
+def _save_state(model: Any, normalizer: Any, run_dir: Path, *, replay: bool) -> None:
+    """The model, normaliser statistics and (``replay``) replay buffer, each saved atomically."""
+    save_model(model, run_dir / MODEL_FILE)
+    if normalizer is not None:
+        save_normalizer(normalizer, run_dir / NORMALIZER_FILE)
+    if replay and _is_off_policy(model):
+        save_replay_buffer(model, run_dir / REPLAY_FILE)
+
+
+def _eval_callback(
+    config: dict[str, Any], run_dir: Path | None, normalizer: Any, verbose: int
+) -> Any:
     from train.sb3.callbacks import MSEEvalCallback
 
-    torch.set_num_threads(config["torch_threads"])
-    set_random_seed(config["seed"])
     hp = config["hyperparams"]
-    algo, env_id = config["algo"], config["env_id"]
-    venv, normalizer = make_training_env(config)
-    run_dir = new_run_dir(Path(runs_root), env_id, algo, config["seed"])
-    kwargs = build_algo_kwargs(algo, hp, int(np.prod(venv.action_space.shape)))
-    try:
-        model = algo_class(algo)(
-            hp["policy"],
-            venv,
-            seed=config["seed"],
-            device="cpu",
-            verbose=verbose,
-            tensorboard_log=str(run_dir / "tb"),
-            **kwargs,
-        )
-    except (TypeError, ValueError) as err:
-        run_dir.rmdir()
-        raise CLIError(f"hyperparameters of {algo}: {err}") from err
-    config = dict(
-        config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir)
-    )
-    with open(run_dir / "config.yml", "w", encoding="utf-8") as fh:
-        yaml.safe_dump(config, fh, sort_keys=False)
     n_envs = int(hp["n_envs"])
-    n_timesteps = config["n_timesteps"]
-    # Default: ten evaluations per run, but none more often than every 10k steps.
-    eval_every = int(hp.get("eval_freq", max(n_timesteps // 10, 10_000)))
-    callback = MSEEvalCallback(
-        env_id,
+    # Default: ten evaluations per run, but none more often than every 10k steps;
+    # eval_freq <= 0: no periodic evaluation (the final one only).
+    eval_every = int(hp.get("eval_freq", max(config["n_timesteps"] // 10, 10_000)))
+    return MSEEvalCallback(
+        config["env_id"],
         config["env_kwargs"],
-        eval_freq=max(eval_every // n_envs, 1),
+        eval_freq=max(eval_every // n_envs, 1) if eval_every > 0 else 0,
         n_episodes=int(hp.get("n_eval_episodes", 64)),
         seed=VALIDATION_SEED,
         run_dir=run_dir,
@@ -370,24 +448,227 @@ def train_run(
         policy_io=hp,
         verbose=verbose,
     )
-    with distribution_validation(bool(config.get("validate_distributions", False))):
-        t0 = time.perf_counter()
-        model.learn(
-            total_timesteps=n_timesteps, callback=callback, progress_bar=progress, tb_log_name=algo
+
+
+def _build_model(config: dict[str, Any], venv: Any, verbose: int) -> Any:
+    """The algorithm of ``config`` on ``venv``; a ``CLIError`` if SB3 refuses its arguments."""
+    hp = config["hyperparams"]
+    algo = config["algo"]
+    kwargs = build_algo_kwargs(algo, hp, int(np.prod(venv.action_space.shape)))
+    try:
+        return algo_class(algo)(
+            hp["policy"], venv, seed=config["seed"], device="cpu", verbose=verbose, **kwargs
         )
-        train_time = time.perf_counter() - t0
-        model.save(run_dir / "model.zip")
+    except (TypeError, ValueError, AssertionError, KeyError) as err:
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CLIError(f"hyperparameters of {algo}: {reason}") from None
+
+
+def _learn(
+    model: Any,
+    venv: Any,
+    normalizer: Any,
+    callback: Any,
+    config: dict[str, Any],
+    run_dir: Path,
+    *,
+    progress: bool,
+    previous: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Train to the budget, save, evaluate, write ``result.json``; save and raise on a signal."""
+    algo, n_timesteps = config["algo"], config["n_timesteps"]
+    previous = previous or {}
+    time_before = float(previous.get("train_time_s", 0.0))
+    resumes = int(previous.get("resumes", -1)) + 1
+    start_steps = int(model.num_timesteps)
+    t0 = time.perf_counter()
+
+    def result(status: str, final: dict[str, Any] | None) -> dict[str, Any]:
+        wall = time_before + time.perf_counter() - t0
+        return {
+            "status": status,
+            "timesteps": int(model.num_timesteps),
+            "n_timesteps": n_timesteps,
+            "train_time_s": round(wall, 2),
+            "steps_per_s": round(
+                (model.num_timesteps - start_steps) / max(time.perf_counter() - t0, 1e-9), 1
+            ),
+            "resumes": resumes,
+            "final_validation": final,
+            "best_validation_db": callback.best_db,
+            "validation_seeds": [VALIDATION_SEED, VALIDATION_SEED + callback.n_episodes - 1],
+        }
+
+    try:
+        with (
+            _sigterm_as_interrupt(),
+            distribution_validation(bool(config.get("validate_distributions", False))),
+        ):
+            remaining = n_timesteps - int(model.num_timesteps)
+            if remaining > 0:
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=callback,
+                    progress_bar=progress,
+                    tb_log_name=algo,
+                    reset_num_timesteps=start_steps == 0,
+                )
+            with _signals_deferred():
+                _save_state(model, normalizer, run_dir, replay=False)
+            final = callback.evaluate()
+    except KeyboardInterrupt:
+        with _signals_deferred():
+            discarded = 0
+            if not _is_off_policy(model) and callback.rollout_start_timesteps is not None:
+                # The weights are those of the last update: the steps of the partial
+                # rollout were not learned from, so they are not counted as done.
+                discarded = int(model.num_timesteps) - callback.rollout_start_timesteps
+                model.num_timesteps = callback.rollout_start_timesteps
+            elif _is_off_policy(model) and not model.replay_buffer.full:
+                # A signal between env.step and storing its transition: count what is stored.
+                stored = int(model.replay_buffer.pos) * int(model.n_envs)
+                discarded = int(model.num_timesteps) - stored
+                model.num_timesteps = stored
+            _save_state(model, normalizer, run_dir, replay=True)
+            write_json(
+                run_dir / "result.json",
+                {**result("interrupted", None), "timesteps_discarded": discarded},
+            )
+        raise TrainingInterrupted(run_dir, int(model.num_timesteps), n_timesteps) from None
+    out = result("complete", final)
+    with _signals_deferred():
+        write_json(run_dir / "result.json", out)
+        (run_dir / REPLAY_FILE).unlink(missing_ok=True)
+    return out
+
+
+def train_run(
+    config: dict[str, Any],
+    runs_root: Path | str = "runs",
+    *,
+    progress: bool = True,
+    verbose: int = 0,
+    command: str | None = None,
+    on_start: Callable[[Path], None] | None = None,
+) -> RunResult:
+    """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder.
+
+    The env and the algorithm are built first, so a bad setting raises
+    ``CLIError`` before any folder exists. ``on_start(run_dir)`` is called
+    once the folder and ``config.yml`` are written, just before training.
+
+    Raises
+    ------
+    TrainingInterrupted
+        On SIGINT or SIGTERM, after the model at the current step, the
+        normaliser statistics, the replay buffer (off-policy) and a
+        ``result.json`` with ``status: interrupted`` are saved;
+        :func:`resume_run` continues the run.
+    """
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+
+    torch.set_num_threads(config["torch_threads"])
+    set_random_seed(config["seed"])
+    venv, normalizer = make_training_env(config)
+    try:
+        model = _build_model(config, venv, verbose)
+        callback = _eval_callback(config, None, normalizer, verbose)
+    except BaseException:
+        venv.close()
+        raise
+    run_dir = new_run_dir(Path(runs_root), config["env_id"], config["algo"], config["seed"])
+    model.tensorboard_log = str(run_dir / "tb")
+    callback.run_dir = run_dir
+    config = dict(
+        config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir)
+    )
+    write_yaml(run_dir / "config.yml", config)
+    if on_start is not None:
+        on_start(run_dir)
+    try:
+        result = _learn(model, venv, normalizer, callback, config, run_dir, progress=progress)
+    finally:
+        venv.close()
+    return RunResult(run_dir=run_dir, model=model, config=config, result=result)
+
+
+def resume_run(
+    run_dir: Path | str,
+    *,
+    progress: bool = True,
+    verbose: int = 0,
+    threads: int | None = None,
+    on_start: Callable[[Path], None] | None = None,
+) -> RunResult:
+    """Continue an interrupted run in its folder, from the step it saved, to its budget.
+
+    The model (weights and optimiser states), the normaliser statistics and,
+    for off-policy algorithms, the replay buffer are restored; timesteps,
+    updates, schedules, the evaluation history and the best model carry on,
+    and TensorBoard appends to the same log. The random streams restart from
+    the config's seed, so a resumed run is not bitwise the uninterrupted one.
+
+    Raises
+    ------
+    CLIError
+        If ``run_dir`` is not an interrupted obsgym run.
+    """
+    import json
+
+    import torch
+    from stable_baselines3.common.utils import set_random_seed
+
+    run_dir = Path(run_dir)
+    cfg_path, res_path, model_path = (
+        run_dir / "config.yml",
+        run_dir / "result.json",
+        run_dir / MODEL_FILE,
+    )
+    if not cfg_path.is_file():
+        raise CLIError(f"--resume must name a run folder; {run_dir} has no config.yml")
+    try:
+        config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+        previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
+        raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
+    if previous.get("status", "complete") != "interrupted":
+        raise CLIError(
+            f"--resume must name an interrupted run; {run_dir} is complete "
+            f"({previous.get('timesteps')} of {config.get('n_timesteps')} steps)"
+            if res_path.is_file()
+            else f"--resume must name an interrupted run; {run_dir} has no result.json"
+        )
+    if not model_path.is_file():
+        raise CLIError(f"--resume: {model_path} does not exist")
+    if threads is not None:
+        config["torch_threads"] = int(threads)
+    torch.set_num_threads(int(config.get("torch_threads", 1)))
+    set_random_seed(int(config["seed"]))
+    venv, normalizer = make_training_env(config)
+    try:
+        model = load_model(model_path, config, env=venv)
+        model.verbose = verbose
         if normalizer is not None:
-            normalizer.save(str(run_dir / "vecnormalize.pkl"))
-        final = callback.evaluate()
-    result = {
-        "train_time_s": round(train_time, 2),
-        "timesteps": int(model.num_timesteps),
-        "steps_per_s": round(model.num_timesteps / max(train_time, 1e-9), 1),
-        "final_validation": final,
-        "best_validation_db": callback.best_db,
-        "validation_seeds": [VALIDATION_SEED, VALIDATION_SEED + callback.n_episodes - 1],
-    }
-    write_json(run_dir / "result.json", result)
-    venv.close()
+            load_normalizer_stats(normalizer, run_dir / NORMALIZER_FILE)
+        if _is_off_policy(model) and (run_dir / REPLAY_FILE).is_file():
+            load_replay_buffer(model, run_dir / REPLAY_FILE)
+        model.tensorboard_log = str(run_dir / "tb")
+        callback = _eval_callback(config, run_dir, normalizer, verbose)
+        callback.restore(run_dir, previous.get("best_validation_db"))
+        callback.n_calls = int(model.num_timesteps) // int(config["hyperparams"]["n_envs"])
+        if on_start is not None:
+            on_start(run_dir)
+        result = _learn(
+            model,
+            venv,
+            normalizer,
+            callback,
+            config,
+            run_dir,
+            progress=progress,
+            previous=previous,
+        )
+    finally:
+        venv.close()
     return RunResult(run_dir=run_dir, model=model, config=config, result=result)

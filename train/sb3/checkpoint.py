@@ -1,0 +1,419 @@
+"""Saving and loading SB3 agents without pickle: tensors and arrays only, rebuilt from config.
+
+Stable-Baselines3's ``model.zip`` holds cloudpickled objects (the learning-rate
+schedule, the spaces, ...) and ``VecNormalize.save`` pickles the whole wrapper,
+so loading either runs whatever code the file names. A run folder of obsgym
+holds no pickle at all:
+
+``model.pt`` / ``best_model.pt``
+    ``torch.save`` of a dict of plain values and tensors: the state dicts of
+    the policy and its optimisers (:meth:`BaseAlgorithm.get_parameters`),
+    SB3's extra torch variables (SAC's ``log_ent_coef``), the observation and
+    action spaces as bounds, and the step and update counters. It is read
+    with ``torch.load(weights_only=True)``, which refuses anything but
+    tensors and primitive containers.
+``vecnormalize.npz``
+    The running mean, variance and count of ``VecNormalize`` and its settings,
+    read with ``numpy.load(allow_pickle=False)``.
+``replay_buffer.npz``
+    The filled part of an off-policy algorithm's replay buffer (for
+    ``obsgym train --resume``), arrays only.
+
+The algorithm itself is rebuilt from the run's ``config.yml``
+(:func:`train.sb3.train.build_algo_kwargs`: algorithm, policy,
+``policy_kwargs``, schedules, action noise) and then receives the tensors, so
+nothing in the folder decides which code runs. Every file is written through
+:func:`train.io.atomic_write`.
+
+Runs written before this format (``model.zip``, ``vecnormalize.pkl``) are
+refused with :class:`UntrustedRunError`; :func:`load_legacy_model` and
+:func:`load_legacy_normalizer` read them only when the caller opts in
+(``--trust-pickle``), with a warning.
+"""
+
+from __future__ import annotations
+
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from train.config import CLIError
+from train.io import atomic_write
+
+__all__ = [
+    "BEST_FILE",
+    "BEST_NORMALIZER_FILE",
+    "FORMAT",
+    "LEGACY_FILES",
+    "MODEL_FILE",
+    "NORMALIZER_FILE",
+    "REPLAY_FILE",
+    "CheckpointError",
+    "UntrustedRunError",
+    "load_arrays",
+    "load_legacy_model",
+    "load_legacy_normalizer",
+    "load_model",
+    "load_normalizer",
+    "load_normalizer_stats",
+    "load_replay_buffer",
+    "load_state",
+    "save_model",
+    "save_normalizer",
+    "save_replay_buffer",
+]
+
+#: Version tag stored in every model file.
+FORMAT = "obsgym-sb3/1"
+MODEL_FILE = "model.pt"
+BEST_FILE = "best_model.pt"
+NORMALIZER_FILE = "vecnormalize.npz"
+#: The normaliser statistics saved with ``best_model.pt`` (the ones it was evaluated with).
+BEST_NORMALIZER_FILE = "best_vecnormalize.npz"
+REPLAY_FILE = "replay_buffer.npz"
+#: The pickle-based files of older runs (and of rl-zoo / plain SB3).
+LEGACY_FILES = ("model.zip", "best_model.zip", "vecnormalize.pkl")
+
+
+class CheckpointError(CLIError, ValueError):
+    """A model, normaliser or buffer file that cannot be read or does not fit its config."""
+
+
+class UntrustedRunError(CheckpointError):
+    """A run that can only be read by unpickling its files (opt in with ``trust_pickle``)."""
+
+
+# ------------------------------------------------------------------------- low level
+def load_state(path: str | Path) -> dict[str, Any]:
+    """A dict of tensors and plain values saved by ``torch.save``, read with ``weights_only=True``.
+
+    Raises
+    ------
+    CheckpointError
+        Naming the file, if it is missing, truncated, not a torch file, or
+        holds anything but tensors and primitive containers (a pickled object
+        is refused, never executed).
+    """
+    import torch
+
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path} does not exist")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as err:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise CheckpointError(
+            f"{path} is not a readable weights-only checkpoint ({type(err).__name__}: {reason})"
+        ) from None
+    if not isinstance(state, dict):
+        raise CheckpointError(f"{path} must hold a dict; got {type(state).__name__}")
+    return state
+
+
+def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
+    """The arrays of an ``.npz`` file, read with ``allow_pickle=False``.
+
+    Raises
+    ------
+    CheckpointError
+        Naming the file, if it is missing, unreadable or holds object arrays.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"{path} does not exist")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            return {key: data[key] for key in data.files}
+    except Exception as err:
+        raise CheckpointError(
+            f"{path} is not a readable array file ({type(err).__name__}: {err})"
+        ) from None
+
+
+def _space_to_state(space: Any, what: str) -> dict[str, Any]:
+    import torch
+    from gymnasium import spaces
+
+    if not isinstance(space, spaces.Box):
+        raise TypeError(f"{what} must be a Box to be saved without pickle; got {space}")
+    return {
+        "type": "Box",
+        "low": torch.from_numpy(np.asarray(space.low).copy()),
+        "high": torch.from_numpy(np.asarray(space.high).copy()),
+        "dtype": np.dtype(space.dtype).name,
+    }
+
+
+def _space_from_state(state: Any, path: Path, what: str) -> Any:
+    from gymnasium import spaces
+
+    if not isinstance(state, dict) or state.get("type") != "Box":
+        raise CheckpointError(f"{path}: {what} must be a saved Box; got {state!r}")
+    dtype = np.dtype(str(state["dtype"]))
+    return spaces.Box(low=state["low"].numpy(), high=state["high"].numpy(), dtype=dtype)  # type: ignore[arg-type]
+
+
+# ----------------------------------------------------------------------------- model
+def save_model(model: Any, path: str | Path) -> None:
+    """Save an SB3 model's tensors, spaces and counters to ``path`` (atomic, no pickle).
+
+    Parameters
+    ----------
+    model : BaseAlgorithm
+        PPO, SAC, TD3 or RecurrentPPO.
+    path : str or Path
+        Usually ``<run>/model.pt`` or ``<run>/best_model.pt``.
+    """
+    import torch
+    from stable_baselines3.common.save_util import recursive_getattr
+
+    _, variable_names = model._get_torch_save_params()
+    state = {
+        "format": FORMAT,
+        "algo_class": type(model).__name__,
+        "params": model.get_parameters(),
+        "variables": {
+            name: recursive_getattr(model, name).detach().cpu() for name in variable_names
+        },
+        "observation_space": _space_to_state(model.observation_space, "observation_space"),
+        "action_space": _space_to_state(model.action_space, "action_space"),
+        "num_timesteps": int(model.num_timesteps),
+        "n_updates": int(getattr(model, "_n_updates", 0)),
+        "episode_num": int(getattr(model, "_episode_num", 0)),
+    }
+    with atomic_write(path) as tmp:
+        torch.save(state, tmp)
+
+
+def load_model(
+    path: str | Path, config: dict[str, Any], *, env: Any = None, device: str = "cpu"
+) -> Any:
+    """Rebuild the SB3 model of ``config`` and load the tensors of ``path`` into it.
+
+    Parameters
+    ----------
+    path : str or Path
+        A file written by :func:`save_model`.
+    config : dict
+        The run's ``config.yml`` (``algo``, ``seed``, ``hyperparams``): the
+        algorithm, policy and constructor arguments come from here, never
+        from the model file.
+    env : VecEnv, optional
+        To continue training (its spaces must equal the saved ones); without
+        it the model can ``predict`` only.
+    device : str
+
+    Raises
+    ------
+    CheckpointError
+        If the file is unreadable, holds anything but tensors and plain
+        values, was saved by another algorithm, or does not fit the config.
+    """
+    from stable_baselines3.common.save_util import recursive_setattr
+    from stable_baselines3.common.utils import check_for_correct_spaces
+
+    from train.sb3.train import algo_class, build_algo_kwargs
+
+    path = Path(path)
+    state = load_state(path)
+    if state.get("format") != FORMAT:
+        raise CheckpointError(f"{path}: format must be {FORMAT!r}; got {state.get('format')!r}")
+    algo = str(config.get("algo"))
+    cls = algo_class(algo)
+    if state.get("algo_class") != cls.__name__:
+        raise CheckpointError(
+            f"{path}: the model must be a {cls.__name__} (config.yml says algo {algo!r}); "
+            f"got a {state.get('algo_class')!r}"
+        )
+    obs_space = _space_from_state(state.get("observation_space"), path, "observation_space")
+    act_space = _space_from_state(state.get("action_space"), path, "action_space")
+    hp = config["hyperparams"]
+    kwargs = build_algo_kwargs(algo, hp, int(np.prod(act_space.shape)))
+    if env is not None:
+        check_for_correct_spaces(env, obs_space, act_space)
+        model = cls(hp["policy"], env, seed=config.get("seed"), device=device, **kwargs)
+    else:
+        if kwargs.get("target_entropy", "auto") == "auto" and algo == "sac":
+            # SAC reads it off the env it has not got here: -dim(action), SB3's "auto".
+            kwargs["target_entropy"] = float(-np.prod(act_space.shape))
+        model = cls(
+            hp["policy"],
+            None,
+            seed=config.get("seed"),
+            device=device,
+            _init_setup_model=False,
+            **kwargs,
+        )
+        model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1
+        model._setup_model()
+    try:
+        model.set_parameters(state["params"], exact_match=True, device=device)
+        for name, value in dict(state.get("variables") or {}).items():
+            recursive_setattr(model, f"{name}.data", value.to(device))
+    except (KeyError, ValueError, RuntimeError, AttributeError) as err:
+        reason = str(err).strip().splitlines()[0]
+        raise CheckpointError(
+            f"{path} does not fit the config's {cls.__name__}: {reason}"
+        ) from None
+    model.num_timesteps = int(state.get("num_timesteps", 0))
+    model._n_updates = int(state.get("n_updates", 0))
+    model._episode_num = int(state.get("episode_num", 0))
+    return model
+
+
+# ------------------------------------------------------------------------ normaliser
+def save_normalizer(normalizer: Any, path: str | Path) -> None:
+    """Save ``VecNormalize`` statistics and settings as an ``.npz`` (atomic, no pickle)."""
+    from stable_baselines3.common.running_mean_std import RunningMeanStd
+
+    arrays: dict[str, Any] = {
+        "norm_obs": np.bool_(normalizer.norm_obs),
+        "norm_reward": np.bool_(normalizer.norm_reward),
+        "clip_obs": np.float64(normalizer.clip_obs),
+        "clip_reward": np.float64(normalizer.clip_reward),
+        "gamma": np.float64(normalizer.gamma),
+        "epsilon": np.float64(normalizer.epsilon),
+        "ret_mean": np.asarray(normalizer.ret_rms.mean, dtype=np.float64),
+        "ret_var": np.asarray(normalizer.ret_rms.var, dtype=np.float64),
+        "ret_count": np.float64(normalizer.ret_rms.count),
+    }
+    if normalizer.norm_obs:
+        if not isinstance(normalizer.obs_rms, RunningMeanStd):
+            raise TypeError("only Box observations can be normalised and saved without pickle")
+        arrays["obs_mean"] = np.asarray(normalizer.obs_rms.mean, dtype=np.float64)
+        arrays["obs_var"] = np.asarray(normalizer.obs_rms.var, dtype=np.float64)
+        arrays["obs_count"] = np.float64(normalizer.obs_rms.count)
+    with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def load_normalizer_stats(normalizer: Any, path: str | Path) -> None:
+    """Put the statistics of ``path`` (from :func:`save_normalizer`) into ``normalizer``."""
+    path = Path(path)
+    a = load_arrays(path)
+    try:
+        if bool(a["norm_obs"]) != bool(normalizer.norm_obs):
+            raise ValueError(f"norm_obs must be {normalizer.norm_obs}; got {bool(a['norm_obs'])}")
+        if normalizer.norm_obs:
+            if normalizer.obs_rms.mean.shape != a["obs_mean"].shape:
+                raise ValueError(
+                    f"observation statistics must have shape {normalizer.obs_rms.mean.shape}; "
+                    f"got {a['obs_mean'].shape}"
+                )
+            normalizer.obs_rms.mean = a["obs_mean"].astype(np.float64)
+            normalizer.obs_rms.var = a["obs_var"].astype(np.float64)
+            normalizer.obs_rms.count = float(a["obs_count"])
+        normalizer.ret_rms.mean = a["ret_mean"].astype(np.float64)
+        normalizer.ret_rms.var = a["ret_var"].astype(np.float64)
+        normalizer.ret_rms.count = float(a["ret_count"])
+    except (KeyError, ValueError) as err:
+        raise CheckpointError(f"{path}: not VecNormalize statistics of this env ({err})") from None
+
+
+def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> Any:
+    """``VecNormalize`` over ``venv`` with the settings and statistics of ``path``.
+
+    ``training=False`` (evaluation): statistics frozen, rewards untouched.
+    ``training=True``: statistics keep updating, rewards normalised as saved.
+    """
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    path = Path(path)
+    a = load_arrays(path)
+    try:
+        normalizer = VecNormalize(
+            venv,
+            training=training,
+            norm_obs=bool(a["norm_obs"]),
+            norm_reward=bool(a["norm_reward"]) and training,
+            clip_obs=float(a["clip_obs"]),
+            clip_reward=float(a["clip_reward"]),
+            gamma=float(a["gamma"]),
+            epsilon=float(a["epsilon"]),
+        )
+    except (KeyError, ValueError) as err:
+        raise CheckpointError(f"{path}: not VecNormalize statistics ({err})") from None
+    load_normalizer_stats(normalizer, path)
+    return normalizer
+
+
+# ---------------------------------------------------------------------- replay buffer
+_BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
+
+
+def save_replay_buffer(model: Any, path: str | Path) -> None:
+    """Save the filled part of an off-policy model's replay buffer as an ``.npz`` (atomic)."""
+    buf = model.replay_buffer
+    size = buf.buffer_size if buf.full else buf.pos
+    arrays: dict[str, Any] = {"pos": np.int64(buf.pos), "full": np.bool_(buf.full)}
+    for name in _BUFFER_ARRAYS:
+        value = getattr(buf, name, None)
+        if value is not None:
+            arrays[name] = value[:size]
+    with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
+
+
+def load_replay_buffer(model: Any, path: str | Path) -> None:
+    """Fill an off-policy model's replay buffer from :func:`save_replay_buffer`'s file."""
+    path = Path(path)
+    a = load_arrays(path)
+    buf = model.replay_buffer
+    try:
+        pos, full = int(a["pos"]), bool(a["full"])
+        size = buf.buffer_size if full else pos
+        for name in _BUFFER_ARRAYS:
+            target = getattr(buf, name, None)
+            if target is None:
+                continue
+            value = a[name]
+            if value.shape != (size, *target.shape[1:]) or size > target.shape[0]:
+                raise ValueError(
+                    f"{name} must have shape {(size, *target.shape[1:])}; got {value.shape}"
+                )
+            target[:size] = value
+    except (KeyError, ValueError) as err:
+        raise CheckpointError(f"{path}: not a replay buffer of this model ({err})") from None
+    buf.pos, buf.full = pos % buf.buffer_size, full or pos == buf.buffer_size
+
+
+# ---------------------------------------------------------------------- legacy runs
+def _legacy_warning(path: Path) -> None:
+    warnings.warn(
+        f"unpickling {path} (--trust-pickle): this runs any code the file names; "
+        "do it only for run folders from a source you trust",
+        stacklevel=3,
+    )
+
+
+def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False) -> Any:
+    """An SB3 ``.zip`` model through SB3's own ``load`` (unpickles), only if ``trust_pickle``."""
+    from train.sb3.train import algo_class
+
+    path = Path(path)
+    if not trust_pickle:
+        raise UntrustedRunError(
+            f"{path} is a pickle-based SB3 file: loading it could run code from the folder; "
+            "retrain the run, or pass --trust-pickle if you trust its source"
+        )
+    _legacy_warning(path)
+    return algo_class(algo).load(str(path), device="cpu")
+
+
+def load_legacy_normalizer(path: str | Path, venv: Any, *, trust_pickle: bool = False) -> Any:
+    """A pickled ``VecNormalize`` (``vecnormalize.pkl``), frozen, only if ``trust_pickle``."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    path = Path(path)
+    if not trust_pickle:
+        raise UntrustedRunError(
+            f"{path} is a pickled VecNormalize: loading it could run code from the folder; "
+            "retrain the run, or pass --trust-pickle if you trust its source"
+        )
+    _legacy_warning(path)
+    normalizer = VecNormalize.load(str(path), venv)
+    normalizer.training, normalizer.norm_reward = False, False
+    return normalizer
