@@ -391,6 +391,6 @@ def test_bench_without_filterpy_skips_the_comparison_with_a_note(monkeypatch, ca
     lines: list[str] = []
     bench.run_kalman(bench.QUICK, 0, lines.append)
     assert lines == [
-        "[kalman] skipped: the comparison with filterpy needs filterpy, which is not "
-        "installed (pip install filterpy, or pip install -e '.[test]')"
+        "[kalman] KalmanFilter vs filterpy skipped: filterpy is not installed (it is in the "
+        "test extra: pip install -e '.[test]')"
     ]
