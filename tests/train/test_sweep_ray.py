@@ -69,9 +69,12 @@ def _history(run_dir: Path) -> list[float]:
 
 
 def _params(run_dir: Path) -> dict[str, np.ndarray]:
-    from stable_baselines3 import PPO
+    import yaml
 
-    model = PPO.load(str(run_dir / "model.zip"), device="cpu")
+    from train.sb3.checkpoint import load_model
+
+    config = yaml.safe_load((run_dir / "config.yml").read_text(encoding="utf-8"))
+    model = load_model(run_dir / "model.pt", config)
     return {k: v.numpy() for k, v in model.policy.state_dict().items()}
 
 
@@ -93,11 +96,11 @@ def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path)
         swept = Path(t["run_dir"])
         assert swept in runs
         assert sorted(p.name for p in swept.iterdir()) == [
-            "best_model.zip",
+            "best_model.pt",
             "config.yml",
             "eval_history.csv",
             "eval_history.json",
-            "model.zip",
+            "model.pt",
             "result.json",
             "tb",
         ]

@@ -231,5 +231,6 @@ def test_bad_zoo_entries_are_clear_errors(tmp_path):
     hp = {"callback": [{"train.sb3.zoo_callback.ZooMSEEvalCallback": {"episodes": 3}}]}
     with pytest.raises(CLIError, match="takes eval_freq, n_eval_episodes"):
         eval_settings(hp)
-    with pytest.raises(CLIError, match="n_eval_episodes must be positive"):
+    with pytest.raises(CLIError, match="n_eval_episodes must be a positive integer; got 0"):
         eval_settings({"n_eval_episodes": 0})
+    assert eval_settings({"eval_freq": 0}) == (0, 64)  # no periodic evaluation

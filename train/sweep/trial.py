@@ -17,6 +17,7 @@ killed between a trial's end and its record reruns nothing; unfinished ones
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import socket
@@ -68,9 +69,21 @@ def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]
         mark = cfg.get("sweep") or {}
         if mark.get("dir") != sweep_dir or mark.get("trial") != trial.trial_id:
             continue
-        done = (run_dir / "result.json").is_file() and (run_dir / "model.zip").is_file()
+        done = _complete(run_dir)
         (finished if done else unfinished).append(run_dir)
     return finished, unfinished
+
+
+def _complete(run_dir: Path) -> bool:
+    """A finished run: its final weights and a ``result.json`` not marked ``interrupted``."""
+    res = run_dir / "result.json"
+    if not ((run_dir / "model.pt").is_file() and res.is_file()):
+        return False
+    try:
+        status = json.loads(res.read_text(encoding="utf-8")).get("status", "complete")
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        return False
+    return status != "interrupted"
 
 
 def _metrics(row: dict[str, Any]) -> dict[str, Any]:
