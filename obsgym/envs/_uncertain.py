@@ -50,6 +50,27 @@ class UncertainProblem(EstimationProblem):
             u=np.where(u_var > 1e-12, np.sqrt(np.maximum(u_var, 1e-12)), 1.0),
         )
 
+    @property
+    def mse_floor(self) -> float:
+        """An estimate of the smallest ``mse_ref[k]`` over the family (it sets the default
+        divergence penalty of the Gain env, :class:`~obsgym.envs.gain.GainEnv`).
+
+        Every episode has its own clairvoyant ``mse_ref``, so no closed-form bound
+        covers the family: this is the smallest ``trace P[k|k]`` of the clairvoyant
+        filter that samples every channel (below that of any mask sequence), over a
+        fixed probe of :data:`PROBE_EPISODES` episodes (``default_rng(1)``), halved
+        as a margin for the episodes the probe misses.
+        """
+        floor = getattr(self, "_family_floor", None)
+        if floor is None:
+            ep = self.scenario.generate(np.random.default_rng(1), PROBE_EPISODES)
+            models = self.scenario.models(ep.theta)
+            every = np.ones_like(ep.mask)
+            plant = self.plant
+            res = bank_filter(models, plant.x0_mean, plant.P0, ep.y, ep.u, every)
+            floor = self._family_floor = 0.5 * float(res.mse.min())
+        return floor
+
     def references(self, episode: Episode) -> References:
         """Clairvoyant ``x_hat_ref`` and ``mse_ref``; the nominal filter's gains as ``K_ref``."""
         if not isinstance(episode, UncertainEpisode):

@@ -31,6 +31,8 @@ def _vector(env_id: str, seed: int):
 def test_gaussian_ids_are_the_gaussian_scenarios() -> None:
     for spec in obsgym.ENV_SPECS:
         scenario = gym.make(spec.id).unwrapped.scenario
+        if getattr(scenario, "theta_names", ()):
+            continue  # per-episode (clairvoyant) references: tests/obsgym/test_uncertain.py
         assert scenario.gaussian == (spec.id in GAUSSIAN_IDS)
 
 

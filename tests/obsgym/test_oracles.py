@@ -18,9 +18,13 @@ import numpy as np
 import pytest
 
 import obsgym
+import obsgym.uncertain
 from baselines.kalman import KalmanFilter
 from tests.conftest import ENV_IDS, ESTIMATE_IDS
 from tests.obsgym.oracles import PlainObserver, kalman_gain, phase_onehot, stack_newest_first
+
+#: Scenario names with per-episode unknowns (``obsgym.uncertain``): no reference in the obs.
+_UNCERTAIN = tuple(obsgym.uncertain.names())
 
 MULTIRATE_GAIN_IDS = ("obsgym/MultirateGain-v0", "obsgym/GPSWheelGain-v0")
 GAUSSIAN_SCENARIOS = ("lti", "multirate", "gps_wheel")
@@ -119,6 +123,25 @@ def test_mse_ref_and_k_ref_are_the_plants_kalman_filter(env_id: str) -> None:
     y, u, mask = ep.y.copy(), ep.u.copy(), ep.mask.copy()
     res = _independent_kalman(plant).filter(y, u, mask, return_covariances=True)
     R = plant.D @ plant.R @ plant.D.T
+    # K_ref is the nominal filter's gain everywhere; mse_ref and x_hat_ref are the
+    # nominal filter's, or on ids with unknowns the clairvoyant one's (each episode's plant).
+    mse, x_ref = res.mse, res.x_post
+    if getattr(venv.unwrapped.scenario, "theta_names", ()):
+        models = venv.unwrapped.scenario.models(ep.theta.copy())
+        true = [
+            KalmanFilter(
+                models.A[i],
+                models.B[i],
+                models.C[i],
+                models.W[i],
+                models.V[i],
+                x0=np.array(plant.x0_mean),
+                P0=np.array(plant.P0),
+            ).filter(y[i], u[i], mask[i], return_covariances=True)
+            for i in range(N)
+        ]
+        mse = np.stack([t.mse for t in true])
+        x_ref = np.stack([t.x_post for t in true])
     K = np.array(
         [
             [kalman_gain(res.P_prior[i, k], plant.C, R, mask[i, k]) for k in range(core.horizon)]
@@ -126,12 +149,10 @@ def test_mse_ref_and_k_ref_are_the_plants_kalman_filter(env_id: str) -> None:
         ]
     )
     k_scale = np.abs(K).max()
-    np.testing.assert_allclose(info["mse_ref"], res.mse[:, 0], rtol=1e-9)
+    np.testing.assert_allclose(info["mse_ref"], mse[:, 0], rtol=1e-9)
     np.testing.assert_allclose(info["K_ref"], K[:, 0], rtol=0, atol=1e-9 * k_scale)
     if venv.unwrapped.scenario.reference == "kalman":
-        np.testing.assert_allclose(
-            info["x_hat_ref"], res.x_post[:, 0], rtol=0, atol=1e-9 * core.x_scale.max()
-        )
+        np.testing.assert_allclose(core.refs.x_hat, x_ref, rtol=0, atol=1e-9 * core.x_scale.max())
     gain = env_id not in ESTIMATE_IDS
     T = core.horizon
     for k in range(T - 1):  # the last step resets the rows (NEXT_STEP): stop before
@@ -141,7 +162,7 @@ def test_mse_ref_and_k_ref_are_the_plants_kalman_filter(env_id: str) -> None:
             action = core.encode(info["x_hat_ref_next"])
         _, _, terminated, _, info = venv.step(action)
         assert not terminated.any()
-        np.testing.assert_allclose(info["mse_ref"], res.mse[:, k], rtol=1e-9)
+        np.testing.assert_allclose(info["mse_ref"], mse[:, k], rtol=1e-9)
         np.testing.assert_allclose(info["K_ref"], K[:, k + 1], rtol=0, atol=1e-9 * k_scale)
     venv.close()
 
@@ -177,7 +198,8 @@ def test_kalman_error_matches_mse_ref_within_four_standard_errors(scenario: str)
 @pytest.mark.parametrize("env_id", ESTIMATE_IDS)
 def test_estimate_observations_recomputed_from_the_episode(env_id: str) -> None:
     H = 3
-    env = gym.make(env_id, history=H, reference_in_obs=True)
+    unknowns = bool(getattr(gym.spec(env_id), "kwargs", {}).get("scenario", "") in _UNCERTAIN)
+    env = gym.make(env_id, history=H, reference_in_obs=not unknowns)
     obs, info = env.reset(seed=50)
     core = env.unwrapped.core
     ep, M = core.ep, core.period
@@ -192,7 +214,7 @@ def test_estimate_observations_recomputed_from_the_episode(env_id: str) -> None:
             [
                 stack_newest_first(frames, H),
                 phase_onehot(int(ep.start[0]), k, M),
-                core.refs.x_hat[0, k] / core.x_scale,
+                np.zeros(0) if unknowns else core.refs.x_hat[0, k] / core.x_scale,
             ]
         )
         np.testing.assert_allclose(obs, np.clip(expected, -1000, 1000), rtol=1e-6, atol=1e-6)

@@ -40,8 +40,16 @@ def _readme_episode(env: gym.Env, seed: int) -> tuple[list[float], list[dict]]:
             return rewards, infos
 
 
+def _has_unknowns(env_id: str) -> bool:
+    """Scenarios with per-episode plants: ``mse_ref`` is the clairvoyant filter's, and
+    ``K_ref`` the nominal one's, so the README loop is the nominal filter (no -1 claim)."""
+    return bool(getattr(gym.make(env_id).unwrapped.scenario, "theta_names", ()))
+
+
 def test_gaussian_gain_ids_are_the_gaussian_gain_scenarios() -> None:
     for env_id in GAIN_IDS:
+        if _has_unknowns(env_id):
+            continue
         assert gym.make(env_id).unwrapped.scenario.gaussian == (env_id in GAUSSIAN_GAIN_IDS)
 
 
@@ -64,7 +72,8 @@ def test_readme_pattern_is_the_kalman_filter(env_id: str, make_env) -> None:
     assert len(infos) == core.horizon
     x_hat = np.array([info["x_hat"] for info in infos])
     np.testing.assert_allclose(x_hat, kalman, rtol=1e-5, atol=1e-6 * core.x_scale.max())
-    if env.unwrapped.scenario.reference == "kalman":  # Outlier: the reference is the Kalman filter
+    if env.unwrapped.scenario.reference == "kalman" and not _has_unknowns(env_id):
+        # Outlier: the reference is the Kalman filter (on ids with unknowns, the clairvoyant one)
         x_ref = np.array([info["x_hat_ref"] for info in infos])
         np.testing.assert_allclose(x_hat, x_ref, rtol=1e-5, atol=1e-6 * core.x_scale.max())
 

@@ -11,7 +11,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from obsgym.sensing import SensingSchedule
+from obsgym.sensing import MAX_FRAME_PERIOD, SensingSchedule
 
 
 def test_okajima_schedule_base_masks():
@@ -149,7 +149,13 @@ def test_value_semantics_pickle_and_describe():
 @st.composite
 def schedules(draw):
     p = draw(st.integers(1, 4))
-    periods = tuple(draw(st.lists(st.integers(1, 12), min_size=p, max_size=p)))
+    periods = tuple(
+        draw(
+            st.lists(st.integers(1, 12), min_size=p, max_size=p).filter(
+                lambda per: math.lcm(*per) <= MAX_FRAME_PERIOD
+            )
+        )
+    )
     offsets = tuple(draw(st.integers(0, per - 1)) for per in periods)
     return SensingSchedule(periods=periods, offsets=offsets)
 
