@@ -100,6 +100,9 @@ class EstimateEnv(SingleEnvBase):
       ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
       at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
       episodes as v0, which stays registered.
+    - Issue 13 (every version; the episodes are unchanged): ``info["K_ref"]`` is the
+      reference gain of the next step, the new ``info["x_hat_ref_next"]`` the next
+      step's reference estimate; specs declare ``max_episode_steps``.
     - v0: initial release.
 
     ## Example

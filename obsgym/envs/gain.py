@@ -95,7 +95,8 @@ class GainEnv(SingleEnvBase):
     ``K_k`` and ``diverged`` the divergence flag. As there, the info of step
     ``k`` describes step ``k`` (``state``, ``x_hat_ref``, ``mse_ref``, ...)
     except the reference-action keys: ``K_ref`` is ``K_ref[k + 1]``, the gain
-    for the next action (``K_ref[k]`` is the previous info's ``K_ref``).
+    for the next action (``K_ref[k]`` is the previous info's ``K_ref``); after
+    the last step, whose observation repeats, ``K_ref[T - 1]``.
 
     ## Version History
 
@@ -104,6 +105,11 @@ class GainEnv(SingleEnvBase):
       ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
       at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
       episodes as v0, which stays registered.
+    - Issue 13 (every version; the episodes are unchanged): ``info["K_ref"]`` is the
+      reference gain of the next step (it was the step just scored's), the new
+      ``info["x_hat_ref_next"]``; the default ``divergence_penalty`` is derived (was
+      100 per remaining step, cheaper than some finite errors); specs declare
+      ``max_episode_steps``.
     - v0: initial release.
 
     ## Example
