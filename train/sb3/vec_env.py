@@ -95,6 +95,27 @@ class NativeVecEnv(VecEnv):
     def _native(self) -> Any:
         return self.venv.unwrapped
 
+    @property
+    def reset_infos(self) -> list[dict[str, Any]]:  # type: ignore[override]
+        """Each sub-env's last reset info (after :meth:`reset` or an autoreset), as in SB3.
+
+        Built when read: a step only keeps the batched reset info of the rows
+        that ended (training never reads it), so reading gives the same dicts
+        as ``DummyVecEnv`` keeps. Read it through this attribute: the list is
+        brought up to date when it is read.
+        """
+        for i, pending in enumerate(self._pending_reset):
+            if pending is not None:
+                src, j = pending
+                self._reset_infos[i] = _row_infos(src, np.array([j]))[0]
+                self._pending_reset[i] = None
+        return self._reset_infos
+
+    @reset_infos.setter
+    def reset_infos(self, value: list[dict[str, Any]]) -> None:
+        self._reset_infos = list(value)
+        self._pending_reset: list[tuple[dict[str, Any], int] | None] = [None] * len(value)
+
     def reset(self) -> VecEnvObs:
         seeds = None if all(s is None for s in self._seeds) else list(self._seeds)
         # A list of per-sub-env seeds, as SyncVectorEnv takes them.
@@ -102,7 +123,7 @@ class NativeVecEnv(VecEnv):
         self._reset_seeds()  # later resets continue the generators
         self._reset_options()
         self.batch_info = {key: val for key, val in info.items() if not key.startswith("_")}
-        self.reset_infos = [_row_info(info, i) for i in range(self.num_envs)]
+        self.reset_infos = _row_infos(info, np.arange(self.num_envs))
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -113,16 +134,19 @@ class NativeVecEnv(VecEnv):
         obs, rewards, terminated, truncated, info = self.venv.step(self._actions)
         dones = terminated | truncated
         ended = np.flatnonzero(dones)
-        for i in ended:  # before _step_info puts the ended rows' last step back in place
-            self.reset_infos[i] = _row_info(info, int(i))
+        if len(ended):  # before _step_info puts the ended rows' last step back in place
+            reset = {key: val[ended] for key, val in info.items() if not key.startswith("final")}
+            for j, i in enumerate(ended.tolist()):
+                self._pending_reset[i] = (reset, j)
         step_info = self.batch_info = _step_info(info, dones)
+        # Every step info has both SB3_INFO_KEYS; a literal per row is the fastest build.
+        mse_ref, error_sq = step_info["mse_ref"].tolist(), step_info["error_sq"].tolist()
         infos: list[dict[str, Any]] = [
-            {key: float(step_info[key][i]) for key in SB3_INFO_KEYS if key in step_info}
-            for i in range(self.num_envs)
+            {"mse_ref": m, "error_sq": e} for m, e in zip(mse_ref, error_sq, strict=True)
         ]
         if len(ended):
             final_obs = info["final_obs"]
-            for i in ended:
+            for i in ended.tolist():
                 infos[i]["terminal_observation"] = final_obs[i]
                 infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         return obs, rewards.astype(np.float32), dones, infos
@@ -157,20 +181,24 @@ class NativeVecEnv(VecEnv):
         return [False] * len(list(self._get_indices(indices)))
 
 
-def _item(value: Any) -> Any:
-    """A row of a batched info as a single env has it (Python scalars, arrays owned)."""
-    if np.ndim(value) == 0:
-        return value.item() if isinstance(value, np.generic | np.ndarray) else value
-    return np.array(value, copy=True)
+def _row_infos(info: dict[str, Any], rows: NDArray[np.int64]) -> list[dict[str, Any]]:
+    """Sub-envs ``rows``' parts of a batched (reset) info, as their single envs give them.
 
-
-def _row_info(info: dict[str, Any], i: int) -> dict[str, Any]:
-    """Sub-env ``i``'s part of a batched (reset) info: the keys its ``_key`` mask marks."""
-    return {
-        key: _item(val[i])
-        for key, val in info.items()
-        if not key.startswith(("_", "final")) and info["_" + key][i]
-    }
+    The keys each row's ``_key`` mask marks; scalars as Python scalars, arrays
+    as rows of a fresh array (one gather per key, not per row).
+    """
+    columns: list[tuple[str, NDArray[np.bool_], list[Any]]] = []
+    for key, val in info.items():
+        if key.startswith(("_", "final")):
+            continue
+        has = info["_" + key][rows]
+        if has.any():
+            picked = val[rows]
+            columns.append((key, has, picked.tolist() if picked.ndim == 1 else list(picked)))
+    if all(has.all() for _, has, _ in columns):
+        keys = [key for key, _, _ in columns]
+        return [dict(zip(keys, row, strict=True)) for row in zip(*(c for _, _, c in columns))]
+    return [{key: column[j] for key, has, column in columns if has[j]} for j in range(len(rows))]
 
 
 def _step_info(info: dict[str, Any], dones: NDArray[np.bool_]) -> dict[str, Any]:
