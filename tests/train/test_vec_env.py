@@ -179,3 +179,22 @@ def test_native_vec_env_answers_as_dummy_vec_env(env_id: str) -> None:
     assert native.env_is_wrapped(Monitor, indices=[0]) == [False]
     native.close()
     dummy.close()
+
+
+def test_reset_infos_read_late_are_each_sub_envs_latest() -> None:
+    """``reset_infos`` read once after many autoresets: each row's latest, as DummyVecEnv's."""
+    env_id = "obsgym/GPSWheelGain-v0"
+    native = NativeVecEnv(env_id, N, seed=SEED, env_kwargs={"horizon": HORIZON})
+    dummy = _dummy(env_id)
+    native.reset()
+    dummy.reset()
+    ends = np.zeros(N, dtype=int)
+    for action in _actions(env_id, native.action_space.shape[0]):
+        ends += native.step(action)[2]
+        dummy.step(action)
+    assert ends[0] > 2 and ends.min() >= 1  # row 0 ended several times, every row once
+    held = native.reset_infos
+    for i in range(N):
+        _same_info_dicts(held[i], dummy.reset_infos[i], f"reset_infos[{i}]")
+    native.close()
+    dummy.close()
