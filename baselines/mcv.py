@@ -111,6 +111,9 @@ Examples
 ((2, 1, 1), 'predictor')
 >>> bool(design.gamma > 0 and design.status == "optimal")
 True
+>>> fdesign = mcv_design([[0.5]], [[1.0]], [[0.1]], [[0.1]], [[1.0]], 2, form="filter")
+>>> fdesign.form, fdesign.K.shape
+('filter', (2, 1, 1))
 """
 
 from __future__ import annotations
@@ -670,7 +673,7 @@ def _as_weights(weights: ArrayLike | None, F1: int) -> NDArray[np.int64]:
 class _History:
     """Sample history of a batch of MCV runs (index ``i`` = ``i`` steps back)."""
 
-    x: FloatArray  # (N, F1 + 1, n): x_hat[k-i], i = 0..F1
+    x: FloatArray  # (N, F1 + 1, n): x_hat[k-i|k-i-1], i = 0..F1 (both forms)
     y: FloatArray  # (N, F1, p): y[k-i], i = 0..F1-1
     ok: BoolArray  # (N, F1): sample y[k-i] complete
     u: FloatArray  # (N, F1, m): u[k-1-i], i = 0..F1-1
