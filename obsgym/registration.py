@@ -6,12 +6,13 @@ an env class plus keyword arguments: variants differ only in kwargs.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 
-__all__ = ["ENV_SPECS", "EnvInfo", "env_ids", "register_envs"]
+__all__ = ["ENV_SPECS", "LEGACY_SPECS", "EnvInfo", "env_ids", "register_envs"]
 
 
 @dataclass(frozen=True)
@@ -35,6 +36,13 @@ class EnvInfo:
         }[self.kind]
 
     @property
+    def max_episode_steps(self) -> int:
+        """The horizon of the id's scenario: what its spec declares (``TimeLimit``'s limit)."""
+        from obsgym import scenarios
+
+        return scenarios.get(self.scenario).horizon
+
+    @property
     def vector_entry_point(self) -> str:
         return {
             "estimate": "obsgym.envs.vector:EstimateVectorEnv",
@@ -51,11 +59,12 @@ def _pair(
     reference: str,
     estimate_kwargs: tuple[tuple[str, Any], ...] = (),
     gain_kwargs: tuple[tuple[str, Any], ...] = (),
+    version: int = 0,
 ) -> list[EnvInfo]:
     extra = {"estimate": estimate_kwargs, "gain": gain_kwargs}
     return [
         EnvInfo(
-            f"obsgym/{name}{kind.capitalize()}-v0",
+            f"obsgym/{name}{kind.capitalize()}-v{version}",
             kind,
             scenario,
             plant,
@@ -67,6 +76,35 @@ def _pair(
         for kind in ("estimate", "gain")
     ]
 
+
+# Uncertain models (obsgym.uncertain): per-episode unknowns theta, clairvoyant yardstick.
+# Gain envs run their observer with the nominal model.
+UNCERTAIN_SPECS: list[EnvInfo] = (
+    _pair(
+        "Mismatch",
+        "mismatch",
+        "mass_spring_damper, unknown k ~ U[0.5, 4.5] N/m, c ~ U[0.1, 0.9] N s/m",
+        "every step",
+        "Gaussian (position noise std 0.1)",
+        "clairvoyant Kalman filter (knows theta)",
+    )
+    + _pair(
+        "NoiseShift",
+        "noise_shift",
+        "second_order (seed 000), unknown Q and R factors ~ log-U[-10, +10] dB",
+        "every step",
+        "Gaussian, scaled per episode",
+        "clairvoyant Kalman filter (knows theta)",
+    )
+    + _pair(
+        "RandomPlant",
+        "random_plant",
+        "random stable plant per episode (n=3, p=1, spectral radius ~ U[0.5, 0.95])",
+        "every step",
+        "Gaussian",
+        "clairvoyant Kalman filter (knows the plant)",
+    )[:1]
+)
 
 ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     _pair(
@@ -105,6 +143,9 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
         "bounded: uniform / sinusoid at Kalman peak / steps",
         "H-infinity filter",
         estimate_kwargs=(("action_scale", 8.0),),
+        # v1: the sinusoid's frequency comes from the scaled disturbance model
+        # (G sqrt(Q), D sqrt(R)); see the envs' Version History.
+        version=1,
     )
     + _pair(
         "GPSWheel",
@@ -115,6 +156,19 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
         "Kalman filter (time-varying, periodic)",
         gain_kwargs=(("gain_scale", 3.0),),
     )
+    + UNCERTAIN_SPECS
+)
+
+
+#: Superseded versions, still registered so that old scripts run (Gymnasium keeps
+#: old versions registered). Not listed by :func:`env_ids`, ``obsgym list`` or the
+#: README table. ``obsgym/Robust*-v0`` computed the sinusoid's frequency from the
+#: unscaled disturbance model; on ``mass_spring_damper`` both models peak at DC, so
+#: v0 and v1 draw identical episodes (``tests/obsgym/test_scenarios.py``).
+LEGACY_SPECS: tuple[EnvInfo, ...] = tuple(
+    dataclasses.replace(spec, id=spec.id.replace("-v1", "-v0"))
+    for spec in ENV_SPECS
+    if spec.scenario == "robust"
 )
 
 
@@ -124,13 +178,23 @@ def env_ids() -> tuple[str, ...]:
 
 
 def register_envs() -> None:
-    """Register every id of :data:`ENV_SPECS` (no-op for ids already registered)."""
-    for spec in ENV_SPECS:
+    """Register every id of :data:`ENV_SPECS` and :data:`LEGACY_SPECS` (idempotent).
+
+    Each spec declares ``max_episode_steps`` = the scenario's horizon, so
+    ``gym.make`` adds ``TimeLimit(horizon)`` and wrappers that need the episode
+    length (``TimeAwareObservation``) work. The episode length is then
+    ``min(horizon, max_episode_steps)`` in every mode (``TimeLimit`` in a
+    single or ``sync`` env, the native vector env's own cap): a shorter
+    ``horizon=`` ends episodes earlier by itself; a longer one also needs
+    ``max_episode_steps=`` (the same value, or ``-1`` for no ``TimeLimit``).
+    """
+    for spec in ENV_SPECS + LEGACY_SPECS:
         if spec.id in gym.registry:
             continue
         gym.register(
             id=spec.id,
             entry_point=spec.entry_point,
             vector_entry_point=spec.vector_entry_point,
+            max_episode_steps=spec.max_episode_steps,
             kwargs=dict(spec.kwargs),
         )

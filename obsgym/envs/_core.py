@@ -59,9 +59,13 @@ def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
     DimensionError
         If the action does not have shape ``shape``.
     ValueError
-        If the action contains NaN or infinity.
+        If the action is not real (complex, strings, objects) or contains NaN
+        or infinity.
     """
-    a = np.asarray(action, dtype=np.float64)
+    raw = np.asarray(action)
+    if raw.dtype.kind not in "biuf":
+        raise ValueError(f"action must hold real numbers; got dtype {raw.dtype}")
+    a = raw.astype(np.float64, copy=False)
     if a.shape != shape:
         raise DimensionError(f"action must have shape {shape}; got shape {a.shape}")
     if not np.isfinite(a).all():
@@ -97,11 +101,22 @@ def make_problem(scenario: Scenario) -> EstimationProblem:
     hit = _PROBLEMS.get(id(scenario))
     if hit is not None and hit[0] is scenario:
         return hit[1]
-    problem = EstimationProblem(scenario)
+    problem = _problem_class(scenario)(scenario)
     if len(_PROBLEMS) > 64:
         _PROBLEMS.clear()
     _PROBLEMS[id(scenario)] = (scenario, problem)
     return problem
+
+
+def _problem_class(scenario: Scenario) -> type[EstimationProblem]:
+    """:class:`EstimationProblem`, or its per-episode variant for a scenario with unknowns."""
+    from obsgym.uncertain import UncertainScenario
+
+    if isinstance(scenario, UncertainScenario):
+        from obsgym.envs._uncertain import UncertainProblem
+
+        return UncertainProblem
+    return EstimationProblem
 
 
 class _CoreBase:
@@ -135,6 +150,13 @@ class _CoreBase:
         self.history = as_positive_int("history", history)
         self.reference_in_obs = _check_flag("reference_in_obs", reference_in_obs)
         self.residual = _check_flag("residual", residual)
+        # Unknowns theta (scenarios with per-episode plants): info["theta"], never observed.
+        self._theta_names: tuple[str, ...] = getattr(scenario, "theta_names", ())
+        if self._theta_names and self.reference_in_obs:
+            raise ValueError(
+                "reference_in_obs must be False on a scenario with unknowns (the clairvoyant "
+                "reference estimate would reveal them); got True"
+            )
         plant = scenario.plant
         self.n, self.m, self.p = plant.n, plant.m, plant.p
         self.A, self.B, self.C = plant.A, plant.B, plant.C
@@ -151,7 +173,10 @@ class _CoreBase:
         self._o_mse = 2 * n
         self._o_dist = 2 * n + 1
         self._o_K = 2 * n + 1 + plant.q + plant.r
-        self._info_f = np.zeros((self.num_envs, self.horizon, self._o_K + n * p))
+        self._o_theta = self._o_K + n * p
+        self._info_f = np.zeros(
+            (self.num_envs, self.horizon, self._o_theta + len(self._theta_names))
+        )
         self._info_b = np.zeros((self.num_envs, self.horizon, 2 * p), dtype=bool)
         self._k1 = 0
         # reset1's batch of episodes drawn ahead (one-row cores only).
@@ -224,10 +249,11 @@ class _CoreBase:
         new = self.scenario.generate_each(rngs)
         refs = self.problem.references(new)
         G, T = len(rows), self.horizon
-        info_f = np.concatenate(
-            [new.x, refs.x_hat, refs.mse[..., None], new.w, new.v, refs.K.reshape(G, T, -1)],
-            axis=-1,
-        )
+        parts = [new.x, refs.x_hat, refs.mse[..., None], new.w, new.v, refs.K.reshape(G, T, -1)]
+        if self._theta_names:
+            theta = new.theta  # type: ignore[attr-defined]
+            parts.append(np.broadcast_to(theta[:, None, :], (G, T, theta.shape[1])))
+        info_f = np.concatenate(parts, axis=-1)
         info_b = np.concatenate([new.mask, new.outliers], axis=-1)
         if self.ep is None or self.refs is None or len(rows) == self.num_envs:
             if len(rows) != self.num_envs:
@@ -237,6 +263,8 @@ class _CoreBase:
         else:
             for name in ("x", "u", "y", "y_clean", "mask", "outliers", "w", "v", "start"):
                 getattr(self.ep, name)[rows] = getattr(new, name)
+            if self._theta_names:
+                self.ep.theta[rows] = new.theta  # type: ignore[attr-defined]
             for name in ("x_hat", "mse", "K"):
                 getattr(self.refs, name)[rows] = getattr(refs, name)
             self._info_f[rows] = info_f
@@ -246,14 +274,26 @@ class _CoreBase:
 
     # ------------------------------------------------------------------ info
     def _info_at(
-        self, flat: NDArray[np.int64], k: NDArray[np.int64], F: FloatArray | None = None
+        self,
+        flat: NDArray[np.int64],
+        k: NDArray[np.int64],
+        F: FloatArray | None = None,
+        flat_next: NDArray[np.int64] | None = None,
     ) -> dict[str, Any]:
-        """Info of the table rows ``flat`` (= row * T + k); ``F`` if already gathered."""
+        """Info of the table rows ``flat`` (= row * T + k); ``F`` if already gathered.
+
+        The reference-action keys (``K_ref``, ``x_hat_ref_next``) come from the
+        rows ``flat_next`` (the step whose observation is returned; ``flat`` at
+        reset, when the returned observation is that of step ``k`` itself).
+        """
         n, p = self.n, self.p
+        table = self._info_f.reshape(-1, self._info_f.shape[-1])
         if F is None:
-            F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
+            F = table.take(flat, axis=0)
+        # At reset the reference-action keys are step k's own: a copy, so no two keys share memory.
+        Fn = F.copy() if flat_next is None else table.take(flat_next, axis=0)
         Bm = self._info_b.reshape(-1, 2 * p).take(flat, axis=0)
-        return {
+        info = {
             "k": k.copy(),
             "state": F[:, :n],
             "x_hat_ref": F[:, n : 2 * n],
@@ -261,8 +301,19 @@ class _CoreBase:
             "mask": Bm[:, :p],
             "outlier": Bm[:, p:],
             "disturbance": F[:, self._o_dist : self._o_K],
-            "K_ref": F[:, self._o_K :].reshape(len(flat), n, p),
+            "K_ref": Fn[:, self._o_K : self._o_theta].reshape(len(flat), n, p),
+            # At reset (no next rows) the same columns as x_hat_ref: a copy, so no two
+            # returned arrays share memory.
+            "x_hat_ref_next": Fn[:, n : 2 * n] if flat_next is not None else F[:, n : 2 * n].copy(),
         }
+        if self._theta_names:
+            info["theta"] = F[:, self._o_theta :]
+        return info
+
+    def _flat_next(self, flat: NDArray[np.int64], k: NDArray[np.int64]) -> NDArray[np.int64]:
+        """Table rows of the step after ``k`` (of ``k`` itself at the last step)."""
+        out: NDArray[np.int64] = flat + (k + 1 < self.horizon)
+        return out
 
     def info(self, x_hat: FloatArray | None = None) -> dict[str, Any]:
         """Batched info of the current step of every row (physical units)."""
@@ -284,7 +335,9 @@ class _CoreBase:
 
         The ``_s_i*`` views are of copies that only ``info`` uses: step ``k``'s
         info arrays are their row ``k`` (no copy per step), which the core never
-        reads, and no two steps share a row (the reset info is a copy).
+        reads, and no two steps share a row (the reset info is a copy). The
+        reference-action keys come from a copy shifted by one step (row ``k``
+        holds step ``min(k + 1, T - 1)``), so they too are never shared.
         """
         n, p, T = self.n, self.p, self.horizon
         assert self.refs is not None and self.num_envs == 1
@@ -292,23 +345,35 @@ class _CoreBase:
         self._s_x = F[:, :n]
         self._s_ref = F[:, n : 2 * n]
         self._s_mse = self.refs.mse[0].tolist()
-        self._s_K = F[:, self._o_K :].reshape(T, n, p)
+        self._s_K = F[:, self._o_K : self._o_theta].reshape(T, n, p)
         F_info, B_info = F.copy(), self._info_b[0].copy()
+        F_next = F[np.minimum(np.arange(1, T + 1), T - 1)]
         self._s_info = (
             F_info[:, :n],
             F_info[:, n : 2 * n],
             B_info[:, :p],
             B_info[:, p:],
             F_info[:, self._o_dist : self._o_K],
-            F_info[:, self._o_K :].reshape(T, n, p),
+            F_next[:, self._o_K : self._o_theta].reshape(T, n, p),
+            F_next[:, n : 2 * n],
         )
+        self._s_theta = F_info[:, self._o_theta :]
         self._k1 = 0
 
     def _info1(self, k: int, copy: bool = False) -> dict[str, Any]:
-        """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info)."""
-        state, ref, mask, outlier, dist, K = self._s_info
+        """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info).
+
+        ``copy=True`` is the reset info: its reference-action keys are those of
+        step ``k`` itself (the returned observation is step ``k``'s). Otherwise
+        it is the info of step ``k`` just scored, whose reference-action keys
+        (``K_ref``, ``x_hat_ref_next``) are those of step ``k + 1`` (of step
+        ``T - 1`` after the last step, whose observation is returned again).
+        """
+        state, ref, mask, outlier, dist, K_next, ref_next = self._s_info
         if copy:
-            return {
+            F = self._info_f[0, k]
+            n = self.n
+            info = {
                 "k": k,
                 "state": state[k].copy(),
                 "x_hat_ref": ref[k].copy(),
@@ -316,18 +381,24 @@ class _CoreBase:
                 "mask": mask[k].copy(),
                 "outlier": outlier[k].copy(),
                 "disturbance": dist[k].copy(),
-                "K_ref": K[k].copy(),
+                "K_ref": F[self._o_K : self._o_theta].reshape(n, self.p).copy(),
+                "x_hat_ref_next": F[n : 2 * n].copy(),
             }
-        return {
-            "k": k,
-            "state": state[k],
-            "x_hat_ref": ref[k],
-            "mse_ref": self._s_mse[k],
-            "mask": mask[k],
-            "outlier": outlier[k],
-            "disturbance": dist[k],
-            "K_ref": K[k],
-        }
+        else:
+            info = {
+                "k": k,
+                "state": state[k],
+                "x_hat_ref": ref[k],
+                "mse_ref": self._s_mse[k],
+                "mask": mask[k],
+                "outlier": outlier[k],
+                "disturbance": dist[k],
+                "K_ref": K_next[k],
+                "x_hat_ref_next": ref_next[k],
+            }
+        if self._theta_names:
+            info["theta"] = self._s_theta[k].copy() if copy else self._s_theta[k]
+        return info
 
     def reset1(self, rng: np.random.Generator) -> None:
         """Reset a one-row core from ``rng`` (the single envs).
@@ -394,6 +465,11 @@ class EstimateCore(_CoreBase):
         super().__init__(scenario, num_envs, **kwargs)
         self._init_kwargs = {"action_scale": action_scale, **kwargs}
         self.action_scale = check_positive("action_scale", action_scale)
+        if self._theta_names and self.residual:
+            raise ValueError(
+                "residual must be False in an Estimate env on a scenario with unknowns (the "
+                "reference it would add is the clairvoyant estimate); got True"
+            )
         self.action_unit = self.action_scale * self.x_scale
         self.frame_size = 2 * self.p + self.m
         self.obs_dim = self.history * self.frame_size + self.extra_size
@@ -474,7 +550,7 @@ class EstimateCore(_CoreBase):
         x_hat = np.minimum(np.maximum(actions, -1.0), 1.0) * self.action_unit
         if self.residual:
             x_hat = x_hat + F[:, n : 2 * n]
-        info = self._info_at(flat, k, F)
+        info = self._info_at(flat, k, F, self._flat_next(flat, k))
         err = info["state"] - x_hat
         error_sq = np.einsum("ij,ij->i", err, err)
         info["x_hat"] = x_hat
@@ -520,7 +596,7 @@ class GainCore(_CoreBase):
         *,
         gain_scale: float = 2.0,
         divergence_threshold: float = 1e6,
-        divergence_penalty: float = 100.0,
+        divergence_penalty: float | None = None,
         **kwargs: Any,
     ) -> None:
         super().__init__(scenario, num_envs, **kwargs)
@@ -531,8 +607,24 @@ class GainCore(_CoreBase):
             **kwargs,
         }
         self.gain_scale = check_positive("gain_scale", gain_scale)
+        limit = self.problem.gain_scale_max
+        if self.gain_scale > limit:
+            raise ValueError(
+                f"gain_scale must be at most {limit:.3g} (beyond it the float32 action of the "
+                f"reference Kalman gain underflows); got {self.gain_scale!r}"
+            )
         self.divergence_threshold = check_positive("divergence_threshold", divergence_threshold)
-        self.divergence_penalty = check_positive("divergence_penalty", divergence_penalty)
+        #: The largest per-step cost of a step that does not diverge:
+        #: ``||e||^2 <= divergence_threshold * max(x_scale)^2`` over ``mse_ref >= mse_floor``.
+        self.max_step_cost = (
+            self.divergence_threshold * float(np.max(self.x_scale)) ** 2 / self.problem.mse_floor
+        )
+        if divergence_penalty is None:
+            self.divergence_penalty = check_positive(
+                "divergence_penalty (derived: 2 * max_step_cost)", 2.0 * self.max_step_cost
+            )
+        else:
+            self.divergence_penalty = check_positive("divergence_penalty", divergence_penalty)
         #: K = gain_unit * action (elementwise), shape (n, p).
         self.gain_unit = self.gain_scale * np.outer(self.x_scale, 1.0 / self.y_scale)
         n, p, m = self.n, self.p, self.m
@@ -720,7 +812,7 @@ class GainCore(_CoreBase):
         F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
         K = self.gain_unit * np.minimum(np.maximum(actions, -1.0), 1.0).reshape(N, n, p)
         if self.residual:
-            K = K + F[:, self._o_K :].reshape(N, n, p)
+            K = K + F[:, self._o_K : self._o_theta].reshape(N, n, p)
         x_post = self.x_prior + np.einsum("ijk,ik->ij", K, self.innov)
         state = F[:, :n]
         err = state - x_post
@@ -731,7 +823,7 @@ class GainCore(_CoreBase):
         else:
             diverged, x_post, error_sq = self._divergence(err, x_post, state)
             any_diverged = bool(diverged.any())
-        info = self._info_at(flat, k, F)
+        info = self._info_at(flat, k, F, self._flat_next(flat, k))
         info["x_hat"] = x_post
         info["error_sq"] = error_sq
         info["K"] = K

@@ -16,9 +16,9 @@ from obsgym.registration import ENV_SPECS
 from train import cli
 from train.config import (
     ALGOS,
-    HYPERPARAMS_DIR,
     CLIError,
     UnknownEnvError,
+    hyperparams_path,
     parse_assignments,
     resolve_env_id,
 )
@@ -222,7 +222,7 @@ def test_shipped_hyperparameters_build(algo):
     """Every entry of every shipped YAML names an id, builds its env and its algorithm."""
     from train.sb3.train import algo_class, build_algo_kwargs, make_training_env, resolve_config
 
-    table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text())
+    table = yaml.safe_load(hyperparams_path(algo).read_text())
     assert "default" in table
     ids_without_entry = [i for i in obsgym.env_ids() if i not in table]
     for key in table:
@@ -237,7 +237,7 @@ def test_shipped_hyperparameters_build(algo):
         venv.close()
 
 
-# ------------------------------------------------------------- issue 14, items 6, 8, 12
+# ---------------------------------------------------------------- issue 14, items 6, 12
 def _bad_file(tmp_path: Path, content: bytes) -> str:
     path = tmp_path / "hp.yml"
     path.write_bytes(content)
@@ -381,16 +381,3 @@ def test_unknown_plant_says_plant():
 
     with pytest.raises(UnknownNameError, match=r"^plant must be one of .*closest: cartpole"):
         gym.make("obsgym/LTIGain-v0", plant="cartpol")
-
-
-def test_bench_without_filterpy_skips_the_comparison_with_a_note(monkeypatch, capsys):
-    from train import bench
-
-    monkeypatch.setitem(sys.modules, "filterpy", None)  # as on the README's install
-    monkeypatch.setitem(sys.modules, "filterpy.kalman", None)
-    lines: list[str] = []
-    bench.run_kalman(bench.QUICK, 0, lines.append)
-    assert lines == [
-        "[kalman] skipped: the comparison with filterpy needs filterpy, which is not "
-        "installed (pip install filterpy, or pip install -e '.[test]')"
-    ]

@@ -17,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.reference import EstimatorSpec, available_estimators
 from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
@@ -85,6 +86,13 @@ class SavedRun:
         return f"{self.algo} ({self.path.name})"
 
     @property
+    def supervised(self) -> bool:
+        """A kalmannet / gru run (:mod:`train.supervised`), not an SB3 agent."""
+        from train.supervised.config import SUPERVISED_ALGOS
+
+        return self.algo in SUPERVISED_ALGOS
+
+    @property
     def legacy(self) -> bool:
         """Whether the model is a pickle-based SB3 ``.zip`` (read only with ``trust_pickle``)."""
         return self.model_path.suffix == ".zip"
@@ -95,9 +103,18 @@ class SavedRun:
         return str(self.result.get("status", "complete" if self.result else "unknown"))
 
     def load_model(self) -> Any:
-        """The SB3 model (CPU), loaded once; raises ``CheckpointError`` for a bad file."""
+        """The SB3 model (CPU), or a supervised run's estimator (runner protocol), loaded once.
+
+        Raises ``CheckpointError`` (SB3) or ``WeightsError`` (kalmannet, gru)
+        naming a bad file; nothing is unpickled unless ``trust_pickle``.
+        """
         if self._model is None:
-            if self.legacy:
+            if self.supervised:
+                from train.supervised.runner import load_estimator
+
+                best = self.model_path.name.startswith("best")
+                self._model = load_estimator(self.path, "best" if best else "final")
+            elif self.legacy:
                 self._model = load_legacy_model(
                     self.model_path, self.algo, trust_pickle=self.trust_pickle
                 )
@@ -245,7 +262,7 @@ def scan_runs(
                 continue
             if check_models:
                 run.check()
-        except (CLIError, OSError) as err:
+        except (CLIError, ObsGymError, OSError) as err:  # WeightsError is an ObsGymError
             skipped.append(SkippedRun(cfg.parent, str(err).splitlines()[0]))
             continue
         runs.append(run)
@@ -269,6 +286,11 @@ def evaluate_run(
     run: SavedRun, n_episodes: int, seed: int = REPORT_SEED, env_id: str | None = None
 ) -> Rollout:
     """Roll a saved model out on its id (or ``env_id``) with its env kwargs."""
+    if run.supervised:  # kalmannet / gru: train.supervised.evaluate
+        from train.supervised.evaluate import evaluate_supervised
+
+        checkpoint = "best" if run.model_path.name.startswith("best") else "final"
+        return evaluate_supervised(run.path, n_episodes, seed, env_id, checkpoint)
     target = resolve_env_id(env_id) if env_id else run.env_id
     if target != run.env_id:
         raise CLIError(

@@ -12,7 +12,7 @@ Written to the output folder:
   a 95% CI, the paired difference to the Kalman filter on the same episodes,
   worst-case l2 gain on Robust ids, peak error on Outlier ids, design or
   training time);
-- ``<id>_episode.png`` (true vs estimated states of the first episode),
+- ``<id>_episode.png`` (each estimator's error x - x_hat on the first episode, one panel each),
   ``<id>_error.png`` (error norms), ``<id>_mse_db.png`` (bar chart);
 - ``results.csv`` / ``results.json`` (every number of the tables) and
   ``episodes.csv`` (per-episode MSE, reference, l2 gain and peak error).
@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
 from train.evaluation.evaluate import (
@@ -122,7 +123,7 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
         form=f"{kind} policy",
         rollout=r,
         time_s=float(run.result.get("train_time_s", float("nan"))),
-        scored_on=env_id,
+        scored_on=r.env_id,
         description=(
             f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} steps"
             + (f"; env kwargs {kw}" if kw else "")
@@ -216,13 +217,22 @@ def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
         ax.set_ylim(-lim, lim)
     axes[-1, 0].set_xlabel("step k")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=n + 1, fontsize=8, frameon=False)
     fig.suptitle(
         f"{env_id}: estimation error per estimator, episode seed {episode_seed}, first {T} steps",
         fontsize=10,
-        y=0.995,
     )
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    fig.tight_layout()
+    top = fig.subplotpars.top
+    fig.subplots_adjust(top=top - 0.3 / fig.get_figheight())  # room for the legend
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, top + 0.2 / fig.get_figheight()),
+        ncol=n + 1,
+        fontsize=8,
+        frameon=False,
+    )
     name = f"{base}_episode.png"
     fig.savefig(out_dir / name, dpi=110)
     plt.close(fig)
@@ -442,7 +452,7 @@ def _collect_runs(
         try:
             run = load_run(m, checkpoint, trust_pickle=trust_pickle)
             run.check()
-        except (CLIError, OSError) as err:
+        except (CLIError, ObsGymError, OSError) as err:
             bad.append(SkippedRun(Path(m), str(err).splitlines()[0]))
             continue
         runs.append(run)
@@ -518,9 +528,13 @@ def run_report(
     out.mkdir(parents=True, exist_ok=True)
     skipped: list[str] = []
     tasks: list[tuple[str, str, Any]] = []
+    from train.evaluation import uncertain_report  # ids with unknowns: own section
+
+    uncertain_ids = {env_id for env_id in ids if uncertain_report.is_uncertain(env_id)}
     for env_id in ids:
         est_id, specs = baseline_specs(env_id)
-        tasks += [(env_id, "baseline", spec) for spec in specs.values()]
+        if env_id not in uncertain_ids:
+            tasks += [(env_id, "baseline", spec) for spec in specs.values()]
         for run in runs:
             if run.env_id != env_id:
                 continue
@@ -623,6 +637,13 @@ def run_report(
     ]
     for env_id in ids:
         rows = tables[env_id]
+        if env_id in uncertain_ids:  # baselines at array level, dB vs the clairvoyant bound
+            for r in rows:
+                r.summary = summarize(r.rollout)
+            agents = [(r.estimator, r.rollout.ratios()) for r in rows]
+            table = uncertain_report.evaluate_uncertain(env_id, n_episodes, seed, agents)
+            sections += uncertain_report.uncertain_section(table, out)
+            continue
         _check_same_episodes(env_id, rows)
         for r in rows:
             r.summary = summarize(r.rollout)

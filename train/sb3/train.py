@@ -46,15 +46,19 @@ import yaml
 
 from train.config import (
     ALGOS,
-    HYPERPARAMS_DIR,
+    MSE_CALLBACK,
     TRAINER_KEYS,
     CLIError,
     as_integer,
     check_env_kwargs,
+    eval_settings,
+    hyperparams_path,
+    import_class,
     load_hyperparams,
     merge,
     resolve_env_id,
     validate_hyperparams,
+    zoo_entries,
 )
 from train.io import slug, write_json, write_yaml
 from train.sb3.checkpoint import (
@@ -247,11 +251,12 @@ def resolve_config(
     hp.setdefault("n_envs", 1)
     hp.setdefault("policy", DEFAULT_POLICY[algo])
     validate_hyperparams(algo, hp)
+    eval_settings(hp)  # the evaluation callback's settings, checked now
     for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size", "learning_starts"):
         if name in hp:
             hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
     check_env_kwargs(env_id, hp["env_kwargs"])
-    file = hyperparams_file or HYPERPARAMS_DIR / f"{algo}.yml"
+    file = hyperparams_file or hyperparams_path(algo)
     return {
         "algo": algo,
         "env_id": env_id,
@@ -273,7 +278,7 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
     from train.sb3.vec_env import make_vec_env
-    from train.sb3.wrappers import make_policy_io, make_reward_transform
+    from train.sb3.wrappers import make_training_wrappers
 
     hp = config["hyperparams"]
     try:
@@ -286,8 +291,7 @@ def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     except (TypeError, ValueError) as err:
         raise CLIError(f"env_kwargs of {config['env_id']}: {err}") from err
     venv = VecMonitor(venv)
-    venv = make_policy_io(venv, hp)
-    venv = make_reward_transform(venv, hp.get("reward_transform"))
+    venv = make_training_wrappers(venv, hp)  # the policy's wrappers, then reward transforms
     normalizer = None
     norm = hp.get("normalize")
     if norm:
@@ -428,7 +432,11 @@ def _save_state(model: Any, normalizer: Any, run_dir: Path, *, replay: bool) -> 
 
 
 def _eval_callback(
-    config: dict[str, Any], run_dir: Path | None, normalizer: Any, verbose: int
+    config: dict[str, Any],
+    run_dir: Path | None,
+    normalizer: Any,
+    verbose: int,
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> Any:
     from train.sb3.callbacks import MSEEvalCallback
 
@@ -436,17 +444,19 @@ def _eval_callback(
     n_envs = int(hp["n_envs"])
     # Default: ten evaluations per run, but none more often than every 10k steps;
     # eval_freq <= 0: no periodic evaluation (the final one only).
-    eval_every = int(hp.get("eval_freq", max(config["n_timesteps"] // 10, 10_000)))
+    eval_freq, n_eval_episodes = eval_settings(hp)  # the entry's MSE callback (or old keys)
+    eval_every = eval_freq if eval_freq is not None else max(config["n_timesteps"] // 10, 10_000)
     return MSEEvalCallback(
         config["env_id"],
         config["env_kwargs"],
         eval_freq=max(eval_every // n_envs, 1) if eval_every > 0 else 0,
-        n_episodes=int(hp.get("n_eval_episodes", 64)),
+        n_episodes=n_eval_episodes,
         seed=VALIDATION_SEED,
         run_dir=run_dir,
         normalizer=normalizer,
         policy_io=hp,
         verbose=verbose,
+        on_evaluation=on_evaluation,
     )
 
 
@@ -504,11 +514,17 @@ def _learn(
             _sigterm_as_interrupt(),
             distribution_validation(bool(config.get("validate_distributions", False))),
         ):
+            # The entry's other callbacks (rl-zoo3's `callback` key), after the MSE one.
+            others = [
+                import_class(name, "callback")(**kwargs)
+                for name, kwargs in zoo_entries(config["hyperparams"].get("callback"), "callback")
+                if name != MSE_CALLBACK
+            ]
             remaining = n_timesteps - int(model.num_timesteps)
             if remaining > 0:
                 model.learn(
                     total_timesteps=remaining,
-                    callback=callback,
+                    callback=[callback, *others],
                     progress_bar=progress,
                     tb_log_name=algo,
                     reset_num_timesteps=start_steps == 0,
@@ -550,12 +566,15 @@ def train_run(
     verbose: int = 0,
     command: str | None = None,
     on_start: Callable[[Path], None] | None = None,
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
     """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder.
 
     The env and the algorithm are built first, so a bad setting raises
     ``CLIError`` before any folder exists. ``on_start(run_dir)`` is called
-    once the folder and ``config.yml`` are written, just before training.
+    once the folder and ``config.yml`` are written, just before training;
+    ``on_evaluation`` with each evaluation's history row (``obsgym sweep``
+    reports them to Ray Tune).
 
     Raises
     ------
@@ -573,7 +592,7 @@ def train_run(
     venv, normalizer = make_training_env(config)
     try:
         model = _build_model(config, venv, verbose)
-        callback = _eval_callback(config, None, normalizer, verbose)
+        callback = _eval_callback(config, None, normalizer, verbose, on_evaluation)
     except BaseException:
         venv.close()
         raise
@@ -600,6 +619,7 @@ def resume_run(
     verbose: int = 0,
     threads: int | None = None,
     on_start: Callable[[Path], None] | None = None,
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
     """Continue an interrupted run in its folder, from the step it saved, to its budget.
 
@@ -632,6 +652,11 @@ def resume_run(
         previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
         raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
+    if not isinstance(config, dict) or config.get("algo") not in ALGOS:
+        raise CLIError(
+            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds "
+            f"{config.get('algo') if isinstance(config, dict) else 'no config'!r}"
+        )
     if previous.get("status", "complete") != "interrupted":
         raise CLIError(
             f"--resume must name an interrupted run; {run_dir} is complete "
@@ -654,7 +679,7 @@ def resume_run(
         if _is_off_policy(model) and (run_dir / REPLAY_FILE).is_file():
             load_replay_buffer(model, run_dir / REPLAY_FILE)
         model.tensorboard_log = str(run_dir / "tb")
-        callback = _eval_callback(config, run_dir, normalizer, verbose)
+        callback = _eval_callback(config, run_dir, normalizer, verbose, on_evaluation)
         callback.restore(run_dir, previous.get("best_validation_db"))
         callback.n_calls = int(model.num_timesteps) // int(config["hyperparams"]["n_envs"])
         if on_start is not None:
