@@ -460,6 +460,15 @@ def _eval_callback(
     )
 
 
+def _other_callbacks(config: dict[str, Any]) -> list[Any]:
+    """The entry's other callbacks (rl-zoo3's ``callback`` key), run after the MSE one."""
+    return [
+        import_class(name, "callback")(**kwargs)
+        for name, kwargs in zoo_entries(config["hyperparams"].get("callback"), "callback")
+        if name != MSE_CALLBACK
+    ]
+
+
 def _build_model(config: dict[str, Any], venv: Any, verbose: int) -> Any:
     """The algorithm of ``config`` on ``venv``; a ``CLIError`` if SB3 refuses its arguments."""
     hp = config["hyperparams"]
@@ -486,6 +495,7 @@ def _learn(
     previous: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train to the budget, save, evaluate, write ``result.json``; save and raise on a signal."""
+    others = _other_callbacks(config)
     algo, n_timesteps = config["algo"], config["n_timesteps"]
     previous = previous or {}
     time_before = float(previous.get("train_time_s", 0.0))
@@ -514,12 +524,6 @@ def _learn(
             _sigterm_as_interrupt(),
             distribution_validation(bool(config.get("validate_distributions", False))),
         ):
-            # The entry's other callbacks (rl-zoo3's `callback` key), after the MSE one.
-            others = [
-                import_class(name, "callback")(**kwargs)
-                for name, kwargs in zoo_entries(config["hyperparams"].get("callback"), "callback")
-                if name != MSE_CALLBACK
-            ]
             remaining = n_timesteps - int(model.num_timesteps)
             if remaining > 0:
                 model.learn(
@@ -529,6 +533,7 @@ def _learn(
                     tb_log_name=algo,
                     reset_num_timesteps=start_steps == 0,
                 )
+            callback.rollout_start_timesteps = int(model.num_timesteps)  # all learned from
             with _signals_deferred():
                 _save_state(model, normalizer, run_dir, replay=False)
             final = callback.evaluate()
@@ -593,6 +598,7 @@ def train_run(
     try:
         model = _build_model(config, venv, verbose)
         callback = _eval_callback(config, None, normalizer, verbose, on_evaluation)
+        _other_callbacks(config)  # a bad callback entry fails here, before any run folder
     except BaseException:
         venv.close()
         raise
