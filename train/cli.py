@@ -134,18 +134,20 @@ def cmd_train(args: argparse.Namespace) -> int:
 def cmd_train_supervised(args: argparse.Namespace) -> int:
     """``obsgym train --algo kalmannet|gru``: :mod:`train.supervised.train`."""
     from train.config import parse_assignments
+    from train.io import check_writable_dir
     from train.supervised.config import resolve_config
     from train.supervised.train import train_run
 
+    check_writable_dir(args.runs_dir or "runs", "--runs-dir")
     config = resolve_config(
         args.algo,
-        args.env,
+        args.env or DEFAULT_ENV,
         timesteps=args.timesteps,
-        seed=args.seed,
+        seed=0 if args.seed is None else args.seed,
         hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
         env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
         hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
-        threads=args.threads,
+        threads=1 if args.threads is None else args.threads,
         device=args.device,
     )
     print(
@@ -156,7 +158,7 @@ def cmd_train_supervised(args: argparse.Namespace) -> int:
     )
     run = train_run(
         config,
-        args.runs_dir,
+        args.runs_dir or "runs",
         progress=not args.no_progress,
         command="obsgym " + " ".join(args.argv),
     )

@@ -575,6 +575,9 @@ def train_run(
 ) -> RunResult:
     """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder.
 
+    ``on_evaluation`` is called with each evaluation's history row (``obsgym sweep``
+    reports them to Ray Tune).
+
     The env and the algorithm are built first, so a bad setting raises
     ``CLIError`` before any folder exists. ``on_start(run_dir)`` is called
     once the folder and ``config.yml`` are written, just before training;

@@ -28,7 +28,7 @@ class ZooMSEEvalCallback(MSEEvalCallback):
     """MSE evaluation of an rl-zoo3 (or any SB3) run on an obsgym id.
 
     rl-zoo3 keeps its own ``best_model.zip`` (highest mean reward): the model of
-    lowest validation MSE is ``best_mse_model.zip`` in ``log_path``.
+    lowest validation MSE is ``best_mse_model.pt`` in ``log_path``.
 
     Parameters
     ----------
@@ -40,11 +40,11 @@ class ZooMSEEvalCallback(MSEEvalCallback):
     seed : int
         First validation seed (:data:`train.sb3.train.VALIDATION_SEED`).
     log_path : str, optional
-        Folder for ``eval_history.csv`` / ``.json`` and ``best_mse_model.zip`` (none if None).
+        Folder for ``eval_history.csv`` / ``.json`` and ``best_mse_model.pt`` (none if None).
     verbose : int
     """
 
-    best_model_name = "best_mse_model.zip"
+    best_model_name = "best_mse_model.pt"
 
     def __init__(
         self,
