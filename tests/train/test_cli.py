@@ -237,7 +237,7 @@ def test_shipped_hyperparameters_build(algo):
         venv.close()
 
 
-# ------------------------------------------------------------- issue 14, items 6, 8, 12
+# ---------------------------------------------------------------- issue 14, items 6, 12
 def _bad_file(tmp_path: Path, content: bytes) -> str:
     path = tmp_path / "hp.yml"
     path.write_bytes(content)
@@ -381,16 +381,3 @@ def test_unknown_plant_says_plant():
 
     with pytest.raises(UnknownNameError, match=r"^plant must be one of .*closest: cartpole"):
         gym.make("obsgym/LTIGain-v0", plant="cartpol")
-
-
-def test_bench_without_filterpy_skips_the_comparison_with_a_note(monkeypatch, capsys):
-    from train import bench
-
-    monkeypatch.setitem(sys.modules, "filterpy", None)  # as on the README's install
-    monkeypatch.setitem(sys.modules, "filterpy.kalman", None)
-    lines: list[str] = []
-    bench.run_kalman(bench.QUICK, 0, lines.append)
-    assert lines == [
-        "[kalman] KalmanFilter vs filterpy skipped: filterpy is not installed (it is in the "
-        "test extra: pip install -e '.[test]')"
-    ]

@@ -69,12 +69,9 @@ def _history(run_dir: Path) -> list[float]:
 
 
 def _params(run_dir: Path) -> dict[str, np.ndarray]:
-    import yaml
+    from train.evaluation.evaluate import load_run
 
-    from train.sb3.checkpoint import load_model
-
-    config = yaml.safe_load((run_dir / "config.yml").read_text(encoding="utf-8"))
-    model = load_model(run_dir / "model.pt", config)
+    model = load_run(run_dir).load_model()  # weights only (train.sb3.checkpoint)
     return {k: v.numpy() for k, v in model.policy.state_dict().items()}
 
 

@@ -25,7 +25,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.vec_env import VecNormalize
 
 from train.evaluation.rollout import rollout, summarize
-from train.io import write_json, write_text
+from train.io import atomic_write, write_json, write_text
 from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
 
 __all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
@@ -67,7 +67,9 @@ class MSEEvalCallback(BaseCallback):
         Called with each history row after it is recorded (``obsgym sweep`` reports it to Tune).
     """
 
-    #: The file of the model of lowest MSE in ``run_dir``.
+    #: The file of the model of lowest MSE in ``run_dir``: ``.pt`` is obsgym's weights-only
+    #: format (:func:`train.sb3.checkpoint.save_model`, with the normaliser statistics in
+    #: ``best_vecnormalize.npz``); ``.zip`` is SB3's own ``model.save`` (rl-zoo3's layout).
     best_model_name = BEST_FILE
 
     def __init__(
@@ -142,13 +144,22 @@ class MSEEvalCallback(BaseCallback):
         if self.run_dir is not None:
             self.write_history(self.run_dir)
             if s["mse_db"] < self.best_db:
-                save_model(self.model, self.run_dir / self.best_model_name)
-                if self.normalizer is not None:
-                    save_normalizer(self.normalizer, self.run_dir / BEST_NORMALIZER_FILE)
+                self._save_best()
         self.best_db = min(self.best_db, s["mse_db"])
         if self.on_evaluation is not None:
             self.on_evaluation(row)
         return row
+
+    def _save_best(self) -> None:
+        assert self.run_dir is not None
+        path = self.run_dir / self.best_model_name
+        if path.suffix == ".pt":
+            save_model(self.model, path)
+            if self.normalizer is not None:
+                save_normalizer(self.normalizer, self.run_dir / BEST_NORMALIZER_FILE)
+        else:
+            with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+                self.model.save(fh)
 
     def write_history(self, run_dir: Path) -> None:
         """Write ``eval_history.csv`` and ``eval_history.json`` (atomically)."""

@@ -75,15 +75,15 @@ def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]
 
 
 def _complete(run_dir: Path) -> bool:
-    """A finished run: its final weights and a ``result.json`` not marked ``interrupted``."""
+    """A final model and a ``result.json`` not marked ``interrupted`` (train.sb3.train)."""
+
     res = run_dir / "result.json"
-    if not ((run_dir / "model.pt").is_file() and res.is_file()):
+    if not res.is_file() or not (run_dir / "model.pt").is_file():
         return False
     try:
-        status = json.loads(res.read_text(encoding="utf-8")).get("status", "complete")
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError, AttributeError):
+        return json.loads(res.read_text(encoding="utf-8")).get("status") != "interrupted"
+    except (OSError, ValueError):
         return False
-    return status != "interrupted"
 
 
 def _metrics(row: dict[str, Any]) -> dict[str, Any]:
@@ -97,7 +97,6 @@ def _metrics(row: dict[str, Any]) -> dict[str, Any]:
 
 def run_trial(config: dict[str, Any]) -> None:
     """The Tune trainable: train one trial (see the module docstring)."""
-    import json
 
     trial = trial_of(config)
     sweep_dir = str(config["sweep_dir"])
