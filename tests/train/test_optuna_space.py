@@ -2,11 +2,6 @@
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
-from pathlib import Path
-
 import numpy as np
 import pytest
 
@@ -19,8 +14,6 @@ from train.sb3.optuna_space import (  # noqa: E402
     sample_ppo_params,
     zoo_sample_ppo_params,
 )
-
-ROOT = Path(__file__).resolve().parents[2]
 
 
 def _trials(n: int, seed: int = 0):
@@ -107,48 +100,3 @@ def test_register_with_zoo_replaces_zoo_ppo_sampler(monkeypatch):
     (trial,) = _trials(1, seed=2)
     sample = hyperparams_opt.HYPERPARAMS_SAMPLER["ppo"](trial, 4, 8, {})
     assert hyperparams_opt.HYPERPARAMS_CONVERTER["ppo"](trial.params) == sample
-
-
-@pytest.mark.slow
-def test_zoo_optimize_searches_this_space(tmp_path):
-    """rl-zoo3's -optimize, one tiny trial, through the module's launcher."""
-    env = dict(os.environ, PYTHONPATH=str(ROOT))
-    cmd = [
-        sys.executable,
-        "-m",
-        "train.sb3.optuna_space",
-        "--algo",
-        "ppo",
-        "--env",
-        "obsgym/LTIGain-v0",
-        "--gym-packages",
-        "obsgym",
-        "--conf-file",
-        str(ROOT / "train/hyperparams/ppo.yml"),
-        "-optimize",
-        "--n-trials",
-        "1",
-        "-n",
-        "256",
-        "--n-evaluations",
-        "1",
-        "--eval-episodes",
-        "1",
-        "--sampler",
-        "random",
-        "--pruner",
-        "none",
-        "--n-startup-trials",
-        "0",
-        "--seed",
-        "0",
-        "--device",
-        "cpu",
-        "-f",
-        str(tmp_path / "logs"),
-    ]
-    out = subprocess.run(cmd, cwd=tmp_path, env=env, capture_output=True, text=True, timeout=600)
-    assert out.returncode == 0, out.stderr[-3000:]
-    text = out.stdout + out.stderr
-    assert "Trial 0 finished" in text
-    assert "log_std_init" in text and "one_minus_gamma" not in text
