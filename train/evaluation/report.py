@@ -121,7 +121,7 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
         form=f"{kind} policy",
         rollout=r,
         time_s=float(run.result.get("train_time_s", float("nan"))),
-        scored_on=env_id,
+        scored_on=r.env_id,
         description=(
             f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} steps"
             + (f"; env kwargs {kw}" if kw else "")
@@ -422,7 +422,11 @@ def run_report(
         raise CLIError(f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}")
     runs = [load_run(m, checkpoint) for m in models] if models else find_runs(runs_dir)
     if checkpoint == "best" and not models:
-        runs = [load_run(r.path, "best") for r in runs if (r.path / "best_model.zip").is_file()]
+        runs = [
+            load_run(r.path, "best")
+            for r in runs
+            if (r.path / "best_model.zip").is_file() or (r.path / "best_model.pt").is_file()
+        ]
     ids = (
         [resolve_env_id(e) for e in env_ids]
         if env_ids
@@ -432,9 +436,13 @@ def run_report(
     out.mkdir(parents=True, exist_ok=True)
     skipped: list[str] = []
     tasks: list[tuple[str, str, Any]] = []
+    from train.evaluation import uncertain_report  # ids with unknowns: own section
+
+    uncertain_ids = {env_id for env_id in ids if uncertain_report.is_uncertain(env_id)}
     for env_id in ids:
         est_id, specs = baseline_specs(env_id)
-        tasks += [(env_id, "baseline", spec) for spec in specs.values()]
+        if env_id not in uncertain_ids:
+            tasks += [(env_id, "baseline", spec) for spec in specs.values()]
         for run in runs:
             if run.env_id != env_id:
                 continue
@@ -520,6 +528,13 @@ def run_report(
     ]
     for env_id in ids:
         rows = tables[env_id]
+        if env_id in uncertain_ids:  # baselines at array level, dB vs the clairvoyant bound
+            for r in rows:
+                r.summary = summarize(r.rollout)
+            agents = [(r.estimator, r.rollout.ratios()) for r in rows]
+            table = uncertain_report.evaluate_uncertain(env_id, n_episodes, seed, agents)
+            sections += uncertain_report.uncertain_section(table, out)
+            continue
         _check_same_episodes(env_id, rows)
         for r in rows:
             r.summary = summarize(r.rollout)
