@@ -1,0 +1,372 @@
+"""rl-zoo3 run folders, read without executing anything they contain.
+
+rl-zoo3 saves a run as::
+
+    <log folder>/<algo>/<env>_<N>/
+        <env>.zip                the final model (SB3's zip: cloudpickled entries + weights)
+        best_model.zip           its EvalCallback's best model (if it evaluated)
+        <env>/config.yml         the hyperparameters, a YAML-dumped OrderedDict
+        <env>/args.yml           the command line, the same way
+        <env>/vecnormalize.pkl   a pickled VecNormalize (if the entry normalises)
+
+with ``<env>`` the id with ``/`` replaced by ``-`` (``obsgym-LTIGain-v0``) and
+``<algo>`` zoo's name (``ppo_lstm`` for obsgym's ``recurrent-ppo``).
+
+Nothing here unpickles or evaluates: the YAML files are read by a
+``SafeLoader`` that knows one Python tag, ``collections.OrderedDict``, built as
+a plain dict from its list of pairs (any other Python tag is an error); the
+model is rebuilt from ``config.yml`` (:func:`train.sb3.train.build_algo_kwargs`,
+the spaces of obsgym's env with the entry's wrappers) and receives the tensors
+of the zip's ``policy.pth``, read with ``torch.load(weights_only=True)``;
+``vecnormalize.pkl`` is needed only when the entry normalises observations,
+and is then read only with ``trust_pickle`` (it is a pickle).
+"""
+
+from __future__ import annotations
+
+import io
+import re
+import zipfile
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from train.config import ZOO_ALGOS, CLIError
+
+__all__ = [
+    "ZOO_TO_OBSGYM",
+    "ZooRun",
+    "ZooRunError",
+    "is_zoo_run",
+    "load_zoo_model",
+    "load_zoo_run",
+    "read_zoo_yaml",
+    "zoo_config",
+]
+
+#: rl-zoo3's algorithm folder names -> obsgym's algorithm names.
+ZOO_TO_OBSGYM = {"ppo": "ppo", "sac": "sac", "td3": "td3"} | {v: k for k, v in ZOO_ALGOS.items()}
+
+_ORDERED_DICT = "tag:yaml.org,2002:python/object/apply:collections.OrderedDict"
+_RUN_NAME = re.compile(r"^(?P<env>.+)_(?P<n>\d+)$")
+
+
+class ZooRunError(CLIError, ValueError):
+    """An rl-zoo3 run folder that cannot be read safely or does not fit obsgym."""
+
+
+class _ZooLoader(yaml.SafeLoader):
+    """``SafeLoader`` plus ``!!python/object/apply:collections.OrderedDict`` (as a dict)."""
+
+
+def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict[Any, Any]:
+    if not isinstance(node, yaml.SequenceNode):
+        raise yaml.constructor.ConstructorError(
+            None, None, "an OrderedDict must be given as a list of pairs", node.start_mark
+        )
+    args = loader.construct_sequence(node, deep=True)
+    pairs = args[0] if len(args) == 1 else args
+    if not (
+        isinstance(pairs, list) and all(isinstance(p, list | tuple) and len(p) == 2 for p in pairs)
+    ):
+        raise yaml.constructor.ConstructorError(
+            None,
+            None,
+            "an OrderedDict must be given as a list of [key, value] pairs",
+            node.start_mark,
+        )
+    return {k: v for k, v in pairs}
+
+
+_ZooLoader.add_constructor(_ORDERED_DICT, _ordered_dict)
+
+
+def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
+    """A zoo ``config.yml`` / ``args.yml`` as a dict (safe: no object but OrderedDict is built).
+
+    Raises
+    ------
+    ZooRunError
+        If the file is missing, not YAML, holds another Python tag, or is not a mapping.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ZooRunError(f"{path} does not exist")
+    try:
+        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_ZooLoader)
+    except (UnicodeDecodeError, yaml.YAMLError) as err:
+        reason = str(err).strip().splitlines()[0]
+        raise ZooRunError(f"{path} must be plain YAML (an OrderedDict at most); {reason}") from None
+    if not isinstance(data, dict):
+        raise ZooRunError(f"{path} must hold a mapping; got {type(data).__name__}")
+    return data
+
+
+def _run_layout(path: Path) -> tuple[Path, str] | None:
+    """``(run folder, <env>)`` if ``path`` is a zoo run folder or a model zip in one."""
+    run_dir = path.parent if path.suffix == ".zip" else path
+    match = _RUN_NAME.match(run_dir.name)
+    if match is None:
+        return None
+    env_name = match["env"]
+    if (run_dir / env_name / "config.yml").is_file():
+        return run_dir, env_name
+    return None
+
+
+def is_zoo_run(path: str | Path) -> bool:
+    """Whether ``path`` is a zoo run folder (``<env>_N``, ``<env>/config.yml``) or a zip in one."""
+    return _run_layout(Path(path)) is not None
+
+
+def _env_id(env_name: str, args: dict[str, Any]) -> str:
+    import obsgym
+
+    env = args.get("env")
+    if isinstance(env, str) and env in obsgym.env_ids():
+        return env
+    for env_id in obsgym.env_ids():
+        if env_id.replace("/", "-") == env_name:
+            return env_id
+    raise ZooRunError(
+        f"the zoo run of {env_name!r} is not of an obsgym id (its folder names obsgym/<Id> "
+        "as obsgym-<Id>)"
+    )
+
+
+def zoo_config(run_dir: Path, env_name: str) -> dict[str, Any]:
+    """The obsgym config of a zoo run: ``algo``, ``env_id``, ``seed``, ``hyperparams``, ...
+
+    ``algo`` is obsgym's name (``recurrent-ppo`` for ``ppo_lstm``); ``env_kwargs``
+    are the command line's (``--env-kwargs``) if given, else the entry's.
+    """
+    from train.sb3.train import DEFAULT_POLICY
+
+    params = run_dir / env_name
+    hp = read_zoo_yaml(params / "config.yml")
+    args = read_zoo_yaml(params / "args.yml") if (params / "args.yml").is_file() else {}
+    zoo_algo = str(args.get("algo") or run_dir.parent.name)
+    if zoo_algo not in ZOO_TO_OBSGYM:
+        raise ZooRunError(
+            f"{run_dir}: algo must be one of {', '.join(ZOO_TO_OBSGYM)} (zoo's names); "
+            f"got {zoo_algo!r}"
+        )
+    algo = ZOO_TO_OBSGYM[zoo_algo]
+    for key in ("policy_kwargs", "normalize"):
+        if isinstance(hp.get(key), str):
+            raise ZooRunError(
+                f"{params / 'config.yml'}: {key} is Python code ({hp[key]!r}); obsgym does not "
+                "evaluate code from run folders: write it as a YAML mapping"
+            )
+    # zoo: --env-kwargs on the command line replace the entry's env_kwargs.
+    env_kwargs = dict(args.get("env_kwargs") or hp.get("env_kwargs") or {})
+    hp["env_kwargs"] = env_kwargs
+    hp.setdefault("policy", DEFAULT_POLICY[algo])
+    return {
+        "algo": algo,
+        "env_id": _env_id(env_name, args),
+        "seed": int(args.get("seed") or 0),
+        "hyperparams": hp,
+        "env_kwargs": env_kwargs,
+        "source": "rl-zoo3",
+        "zoo_algo": zoo_algo,
+    }
+
+
+def _spaces(config: dict[str, Any]) -> tuple[Any, Any]:
+    """The observation and action spaces of the run's env with its policy's wrappers."""
+    from train.sb3.vec_env import NativeVecEnv
+    from train.sb3.wrappers import make_policy_io
+
+    env = make_policy_io(
+        NativeVecEnv(config["env_id"], 1, env_kwargs=config["env_kwargs"]), config["hyperparams"]
+    )
+    try:
+        return env.observation_space, env.action_space
+    finally:
+        env.close()
+
+
+def load_zoo_model(zip_path: str | Path, config: dict[str, Any], device: str = "cpu") -> Any:
+    """The SB3 model of a zoo zip, rebuilt from ``config`` with the zip's ``policy.pth`` weights.
+
+    Only ``policy.pth`` is read from the zip, with ``torch.load(weights_only=True)``
+    (tensors only); its cloudpickled ``data`` entry is never loaded.
+
+    Raises
+    ------
+    ZooRunError
+        If the zip or its weights cannot be read, or do not fit the config's model.
+    """
+    import numpy as np
+    import torch
+
+    from train.sb3.train import algo_class, build_algo_kwargs
+
+    zip_path = Path(zip_path)
+    try:
+        with zipfile.ZipFile(zip_path) as archive:
+            raw = archive.read("policy.pth")
+        state = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
+    except (OSError, KeyError, zipfile.BadZipFile) as err:
+        raise ZooRunError(f"{zip_path} is not an SB3 model zip with policy.pth ({err})") from None
+    except Exception as err:  # torch: UnpicklingError for anything but tensors
+        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+        raise ZooRunError(
+            f"{zip_path}: policy.pth is not a weights-only state dict ({reason})"
+        ) from None
+    if not isinstance(state, dict):
+        raise ZooRunError(f"{zip_path}: policy.pth must hold a state dict")
+    algo = config["algo"]
+    obs_space, act_space = _spaces(config)
+    hp = config["hyperparams"]
+    kwargs = build_algo_kwargs(algo, hp, int(np.prod(act_space.shape)))
+    if algo == "sac" and kwargs.get("target_entropy", "auto") == "auto":
+        kwargs["target_entropy"] = float(-np.prod(act_space.shape))  # SB3's "auto", no env here
+    cls = algo_class(algo)
+    model = cls(hp["policy"], None, device=device, _init_setup_model=False, **kwargs)
+    model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1
+    model._setup_model()
+    try:
+        model.policy.load_state_dict(state)
+    except (RuntimeError, KeyError) as err:
+        reason = str(err).strip().splitlines()[0]
+        raise ZooRunError(
+            f"{zip_path} does not fit the {cls.__name__} of its config.yml: {reason}"
+        ) from None
+    return model
+
+
+@dataclass
+class ZooRun:
+    """An rl-zoo3 run folder, with the interface of obsgym's own saved runs.
+
+    ``load_model`` rebuilds the model from weights (:func:`load_zoo_model`);
+    ``normalizer`` is None unless the entry normalises observations, which needs
+    the pickled ``vecnormalize.pkl`` and so ``trust_pickle``.
+    """
+
+    path: Path
+    config: dict[str, Any]
+    model_path: Path
+    normalizer_path: Path | None
+    result: dict[str, Any] = field(default_factory=dict)
+    trust_pickle: bool = False
+    _model: Any = field(default=None, init=False, repr=False)
+
+    @property
+    def run_dir(self) -> Path:
+        return self.path
+
+    @property
+    def algo(self) -> str:
+        return str(self.config["algo"])
+
+    @property
+    def env_id(self) -> str:
+        return str(self.config["env_id"])
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return dict(self.config.get("env_kwargs") or {})
+
+    @property
+    def label(self) -> str:
+        """``<algo> (zoo <run folder name>)``."""
+        return f"{self.algo} (zoo {self.path.name})"
+
+    supervised = False
+    legacy = False
+
+    @property
+    def status(self) -> str:
+        return "complete"
+
+    @property
+    def normalizes_observations(self) -> bool:
+        norm = self.config["hyperparams"].get("normalize")
+        if not norm:
+            return False
+        return bool(norm.get("norm_obs", True)) if isinstance(norm, dict) else True
+
+    def load_model(self) -> Any:
+        """The SB3 model (CPU), rebuilt from weights; loaded once."""
+        if self._model is None:
+            self._model = load_zoo_model(self.model_path, self.config)
+        return self._model
+
+    def check(self) -> None:
+        """Read the model now and check the normaliser can be used (raises ZooRunError)."""
+        self.load_model()
+        self.normalizer()
+
+    def normalizer(self) -> Any:
+        """None (no observation normalisation), or ``env -> VecNormalize`` (``trust_pickle``)."""
+        if not self.normalizes_observations:
+            return None  # reward normalisation does not change the policy's actions
+        path = self.normalizer_path
+        if path is None:
+            raise ZooRunError(
+                f"{self.path}: the entry normalises observations but there is no vecnormalize.pkl"
+            )
+        if not self.trust_pickle:
+            raise ZooRunError(
+                f"{path} is a pickled VecNormalize the model needs (it normalises observations): "
+                "loading it could run code from the folder; pass --trust-pickle if you trust "
+                "its source"
+            )
+
+        def load(env: Any) -> Any:
+            import warnings
+
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            warnings.warn(
+                f"unpickling {path} (--trust-pickle): this runs any code the file names",
+                stacklevel=2,
+            )
+            normalizer = VecNormalize.load(str(path), env)
+            normalizer.training, normalizer.norm_reward = False, False
+            return normalizer
+
+        return load
+
+
+def load_zoo_run(
+    path: str | Path, checkpoint: str = "final", *, trust_pickle: bool = False
+) -> ZooRun:
+    """An rl-zoo3 run from its folder (``<env>_N``) or a model zip inside it.
+
+    Parameters
+    ----------
+    path : str or Path
+    checkpoint : {"final", "best"}
+        ``<env>.zip`` or zoo's ``best_model.zip`` (ignored when ``path`` is a zip).
+    trust_pickle : bool
+        Allow reading ``vecnormalize.pkl`` (only needed when observations are normalised).
+
+    Raises
+    ------
+    ZooRunError
+        If the folder is not a zoo run of an obsgym id, or cannot be read safely.
+    """
+    p = Path(path)
+    layout = _run_layout(p)
+    if layout is None:
+        raise ZooRunError(
+            f"{p} is not an rl-zoo3 run folder (<algo>/<env>_N with <env>/config.yml)"
+        )
+    run_dir, env_name = layout
+    if p.suffix == ".zip":
+        model_path = p
+    else:
+        if checkpoint not in ("final", "best"):
+            raise CLIError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
+        model_path = run_dir / (f"{env_name}.zip" if checkpoint == "final" else "best_model.zip")
+    if not model_path.is_file():
+        raise ZooRunError(f"{model_path} does not exist")
+    config = zoo_config(run_dir, env_name)
+    norm = run_dir / env_name / "vecnormalize.pkl"
+    return ZooRun(run_dir, config, model_path, norm if norm.is_file() else None, {}, trust_pickle)
