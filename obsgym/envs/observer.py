@@ -50,6 +50,8 @@ class ObserverStep:
         ``y[k] - C x_hat[k|k-1]`` on sampled channels, 0 elsewhere.
     u : ndarray, shape (N, m)
         The known input ``u[k]`` (it drives ``x[k+1]``).
+    K_ref : ndarray, shape (N, n, p)
+        The reference gain of step ``k`` (what ``residual=True`` adds to the action's gain).
     """
 
     k: NDArray[np.int64]
@@ -59,6 +61,7 @@ class ObserverStep:
     mask: NDArray[np.bool_]
     innovation: FloatArray
     u: FloatArray
+    K_ref: FloatArray
 
 
 @dataclass(frozen=True)
@@ -108,8 +111,8 @@ def observer_step(core: Any, x_prior: FloatArray, innovation: FloatArray) -> Obs
     ``x_prior`` and ``innovation`` (N, n) and (N, p) are the core's current
     ones (its batched state, or the one-row path's for a single env).
     """
-    ep = core.ep
-    if ep is None:
+    ep, refs = core.ep, core.refs
+    if ep is None or refs is None:
         raise RuntimeError("reset() must be called before observer_step()")
     k = np.asarray(core.k, dtype=np.int64).copy()
     kk = np.minimum(k, core.horizon - 1)
@@ -122,6 +125,7 @@ def observer_step(core: Any, x_prior: FloatArray, innovation: FloatArray) -> Obs
         mask=ep.mask[rows, kk].astype(bool),
         innovation=np.array(innovation, dtype=np.float64).reshape(core.num_envs, core.p),
         u=ep.u[rows, kk].astype(np.float64),
+        K_ref=np.array(refs.K[rows, kk], dtype=np.float64),
     )
 
 

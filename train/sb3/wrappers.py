@@ -178,34 +178,30 @@ class SensorGate(VecEnvWrapper):
     def __init__(self, venv: VecEnv, residual: bool = False) -> None:
         from gymnasium import spaces
 
-        from obsgym.envs._core import GainCore
-
-        native = getattr(venv.unwrapped, "venv", None)
-        core = getattr(getattr(native, "unwrapped", None), "core", None)
-        if not isinstance(core, GainCore) or not core.residual:
+        env = _native_gain_env(venv)
+        if env is None or not env.gain_layout.residual:
             raise CLIError("action_transform sensor_gate needs a Gain env with residual=True")
-        self.core = core
+        self.env = env
+        self.layout = layout = env.gain_layout
         self.residual = bool(residual)
-        size = core.p + (core.n * core.p if self.residual else 0)
+        size = layout.p + (layout.n * layout.p if self.residual else 0)
         super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (size,), dtype=np.float32))
 
     def gains(self, actions: np.ndarray) -> np.ndarray:
         """The gains (N, n, p) that gate actions (N, p [+ n p]) apply at the current step."""
-        core = self.core
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(core.num_envs, -1), -1.0, 1.0)
-        assert core.refs is not None
-        K = core.refs.K[core.rows, np.minimum(core.k, core.horizon - 1)]  # K_ref, (N, n, p)
+        lay = self.layout
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
+        K = self.env.observer_step().K_ref  # (N, n, p)
         if self.residual:
-            K = K + core.gain_unit * a[:, core.p :].reshape(-1, core.n, core.p)
-        return K * (1.0 + a[:, None, : core.p])
+            K = K + lay.gain_unit * a[:, lay.p :].reshape(-1, lay.n, lay.p)
+        return K * (1.0 + a[:, None, : lay.p])
 
     def env_actions(self, actions: np.ndarray) -> np.ndarray:
         """The Gain env's actions (N, n p): ``(K - K_ref) / gain_unit`` (the env adds ``K_ref``)."""
-        core = self.core
-        assert core.refs is not None
-        K_ref = core.refs.K[core.rows, np.minimum(core.k, core.horizon - 1)]
-        delta = (self.gains(actions) - K_ref) / core.gain_unit
-        return np.clip(delta, -1.0, 1.0).reshape(core.num_envs, -1).astype(np.float32)
+        lay = self.layout
+        K_ref = self.env.observer_step().K_ref
+        delta = (self.gains(actions) - K_ref) / lay.gain_unit
+        return np.clip(delta, -1.0, 1.0).reshape(self.num_envs, -1).astype(np.float32)
 
     def step_async(self, actions: np.ndarray) -> None:
         self.venv.step_async(self.env_actions(actions))
@@ -256,14 +252,12 @@ class BaselineGain(VecEnvWrapper):
     def __init__(
         self, venv: VecEnv, baseline: str = "robust_chi2", scale: float = 0.1, gate: bool = False
     ) -> None:
-        from obsgym.envs._core import GainCore
         from obsgym.reference import available_estimators
 
-        native = getattr(venv.unwrapped, "venv", None)
-        core = getattr(getattr(native, "unwrapped", None), "core", None)
-        if not isinstance(core, GainCore):
+        env = _native_gain_env(venv)
+        if env is None:
             raise CLIError("action_transform baseline_gain needs a Gain env")
-        specs = available_estimators(core.scenario)
+        specs = available_estimators(env.scenario)
         if baseline not in specs:
             raise CLIError(
                 "action_transform baseline_gain: baseline must be one of "
@@ -274,23 +268,22 @@ class BaselineGain(VecEnvWrapper):
             raise CLIError(f"action_transform baseline_gain: scale must be >= 0; got {scale!r}")
         from gymnasium import spaces
 
+        self.env = env
+        self.layout = lay = env.gain_layout
         self.gate = bool(gate)
-        size = (core.n * core.p if self.scale > 0 else 0) + (core.p if self.gate else 0)
+        size = (lay.n * lay.p if self.scale > 0 else 0) + (lay.p if self.gate else 0)
         if size == 0:
             raise CLIError("action_transform baseline_gain: scale = 0 needs gate: true")
         super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (size,), dtype=np.float32))
-        self.core = core
         self.baseline = baseline
         self._templates: dict[int, Any] = {}
         self._spec = specs[baseline]
         self._runners: list[Any] = []
 
-    def _runner(self, row: int) -> Any:
+    def _runner(self, phase: int) -> Any:
+        """A fresh runner of the baseline for an episode starting at sampling ``phase``."""
         import copy
 
-        core = self.core
-        assert core.ep is not None
-        phase = int(core.ep.start[row] % core.period)
         if phase not in self._templates:
             self._templates[phase] = self._spec.build(phase=phase)
         runner = copy.deepcopy(self._templates[phase])
@@ -299,44 +292,45 @@ class BaselineGain(VecEnvWrapper):
 
     def reset(self) -> Any:
         obs = self.venv.reset()
-        self._runners = [self._runner(i) for i in range(self.num_envs)]
+        phases = self.env.observer_step().phase
+        self._runners = [self._runner(int(phases[i])) for i in range(self.num_envs)]
         return obs
 
     def base_gains(self) -> np.ndarray:
         """Step every row's baseline on the current sample; its gains (N, n, p)."""
-        core = self.core
-        ep = core.ep
-        assert ep is not None
-        K = np.empty((core.num_envs, core.n, core.p))
+        lay, step = self.layout, self.env.observer_step()
+        K = np.empty((self.num_envs, lay.n, lay.p))
         for i, runner in enumerate(self._runners):
-            k = int(core.k[i])
-            runner.step(ep.y[i, k], ep.u[i, k], ep.mask[i, k])
-            K[i] = runner_gain(runner, k, ep.mask[i, k])
+            runner.step(step.y[i], step.u[i], step.mask[i])
+            K[i] = runner_gain(runner, int(step.k[i]), step.mask[i])
         return K
 
     def gains(self, actions: np.ndarray) -> np.ndarray:
         """Step the baselines; the gains (N, n, p) the actions apply at the current step."""
-        core = self.core
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(core.num_envs, -1), -1.0, 1.0)
+        lay = self.layout
+        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
         K_base = self.base_gains()
         # Corrections act on the channels the baseline used: a sample it rejected (an outlier
         # 1e3 standard deviations away) stays rejected exactly, whatever the correction.
         K = K_base
         if self.scale > 0:
             used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p)
-            A_r = a[:, -core.n * core.p :].reshape(-1, core.n, core.p)
-            K = K_base + self.scale * core.gain_unit * A_r * used
+            A_r = a[:, -lay.n * lay.p :].reshape(-1, lay.n, lay.p)
+            K = K_base + self.scale * lay.gain_unit * A_r * used
         if self.gate:
-            K = K * (1.0 + a[:, None, : core.p])
+            K = K * (1.0 + a[:, None, : lay.p])
         return K
 
     def step_async(self, actions: np.ndarray) -> None:
-        self.venv.step_async(self.core.encode(self.gains(actions)))
+        self.venv.step_async(self.env.gain_to_action(self.gains(actions)))
 
     def step_wait(self) -> VecEnvStepReturn:
         obs, rewards, dones, infos = self.venv.step_wait()
-        for i in np.flatnonzero(dones):
-            self._runners[i] = self._runner(int(i))
+        done_rows = np.flatnonzero(dones)
+        if len(done_rows):  # the rows that ended start a new episode (same-step autoreset)
+            phases = self.env.observer_step().phase
+            for i in done_rows:
+                self._runners[i] = self._runner(int(phases[i]))
         return obs, rewards, dones, infos
 
 
