@@ -439,7 +439,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     what = p.add_mutually_exclusive_group(required=True)
     what.add_argument(
-        "--model", help="a run folder (or a model .pt inside one) written by `obsgym train`"
+        "--model",
+        help="a run folder (or a model .pt inside one) written by `obsgym train`, or an "
+        "rl-zoo3 run folder (<algo>/<env>_N, or its <env>.zip)",
     )
     what.add_argument("--baseline", help="a baseline name (e.g. kalman, kalman_ss, hinf), or 'all'")
     p.add_argument("--env", default=None, help=f"env id (default: the model's, or {DEFAULT_ENV})")
@@ -488,7 +490,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--model",
         nargs="+",
         default=None,
-        help="run folders to include (instead of scanning --runs-dir)",
+        help="run folders to include (instead of scanning --runs-dir; rl-zoo3 run folders too)",
     )
     p.add_argument(
         "--episodes",

@@ -322,7 +322,8 @@ def import_class(name: str, key: str) -> Any:
 def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
     """``(eval_freq, n_eval_episodes)`` of an entry: its MSE callback's, then the old keys.
 
-    ``eval_freq`` is in total env steps (None: the trainer's default).
+    ``eval_freq`` is in total env steps (None: the trainer's default; ``<= 0``: no
+    periodic evaluation, the final one only).
     """
     freq: Any = None
     episodes: Any = N_EVAL_EPISODES
@@ -345,10 +346,8 @@ def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
         raise CLIError(
             f"eval_freq and n_eval_episodes must be integers; got {freq!r} and {episodes!r}"
         ) from err
-    if episodes_out <= 0 or (freq_out is not None and freq_out <= 0):
-        raise CLIError(
-            f"eval_freq and n_eval_episodes must be positive; got {freq!r} and {episodes!r}"
-        )
+    if episodes_out <= 0:
+        raise CLIError(f"n_eval_episodes must be positive; got {episodes!r}")
     return freq_out, episodes_out
 
 

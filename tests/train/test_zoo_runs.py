@@ -120,11 +120,12 @@ def test_recurrent_run_under_zoo_name_ppo_lstm(zoo_runs):
 def test_normalised_observations_need_trust_pickle(zoo_runs):
     from stable_baselines3.common.vec_env import VecNormalize
 
+    from train.sb3.checkpoint import UntrustedRunError
     from train.sb3.vec_env import NativeVecEnv
 
     run = load_zoo_run(zoo_runs["normalized"])
     assert run.normalizer_path is not None and run.normalizer_path.name == "vecnormalize.pkl"
-    with pytest.raises(ZooRunError, match="pickled VecNormalize the model needs"):
+    with pytest.raises(UntrustedRunError, match="pickled VecNormalize the model needs"):
         run.normalizer()
     trusted = load_zoo_run(zoo_runs["normalized"], trust_pickle=True)
     env = NativeVecEnv(run.env_id, 1)
@@ -192,3 +193,76 @@ def test_bad_zoo_folders_are_clear_errors(zoo_runs, tmp_path):
         load_zoo_run(code)
     with pytest.raises(ZooRunError, match=r"best_model\.zip does not exist"):
         load_zoo_run(zoo_runs["outlier"], "best")
+
+
+# --------------------------------------------------- obsgym evaluate / report on zoo runs
+def test_obsgym_evaluate_reads_a_zoo_run(zoo_runs, capsys):
+    from stable_baselines3 import PPO
+
+    from train import cli
+
+    run_dir = zoo_runs["outlier"]
+    assert cli.main(["evaluate", "--model", str(run_dir), "--episodes", "3"]) == 0
+    out = capsys.readouterr().out
+    assert "ppo (zoo obsgym-OutlierGain-v0_1) obsgym/OutlierGain-v0: MSE" in out
+    reference = PPO.load(run_dir / "obsgym-OutlierGain-v0.zip", device="cpu")  # trusted here
+    run = load_zoo_run(run_dir)
+    expected = summarize(
+        rollout(
+            reference, run.env_id, 3, 10_000, run.env_kwargs, policy_io=run.config["hyperparams"]
+        )
+    )
+    assert f"MSE {expected['mse_db']:+.3f} dB" in out
+    # The zip inside the folder works as well, and zoo's normalised run needs --trust-pickle.
+    assert (
+        cli.main(
+            ["evaluate", "--model", str(run_dir / "obsgym-OutlierGain-v0.zip"), "--episodes", "2"]
+        )
+        == 0
+    )
+    capsys.readouterr()
+    assert cli.main(["evaluate", "--model", str(zoo_runs["normalized"]), "--episodes", "2"]) == 2
+    assert "pickled VecNormalize the model needs" in capsys.readouterr().err
+
+
+def test_scan_and_report_find_zoo_runs(zoo_runs, tmp_path):
+    from train.evaluation.evaluate import load_run, scan_runs
+    from train.evaluation.report import run_report
+    from train.evaluation.zoo_runs import ZooRun
+
+    root = zoo_runs["outlier"].parent.parent
+    assert isinstance(load_run(zoo_runs["outlier"] / "obsgym-OutlierGain-v0"), ZooRun)
+    runs, skipped = scan_runs(root)
+    assert sorted(r.path.name for r in runs) == [
+        "obsgym-LTIEstimate-v0_1",
+        "obsgym-OutlierGain-v0_1",
+    ]
+    assert [s.path.parent.name for s in skipped] == ["obsgym-LTIGain-v0_1"]
+    assert "--trust-pickle" in skipped[0].reason
+    # Trusted, the normalised run is usable (its pickle is read when it is evaluated).
+    trusted, none_skipped = scan_runs(root, trust_pickle=True)
+    assert len(trusted) == 3 and not none_skipped
+    path = run_report(
+        env_ids=["obsgym/OutlierGain-v0"],
+        models=[str(zoo_runs["outlier"])],
+        out_dir=tmp_path / "report",
+        n_episodes=2,
+        progress=False,
+    )
+    assert "ppo (zoo obsgym-OutlierGain-v0_1)" in path.read_text()
+
+
+def test_a_hand_made_config_without_hyperparams_is_a_clear_error(tmp_path):
+    import yaml
+
+    from train.evaluation.evaluate import load_run
+    from train.sb3.checkpoint import CheckpointError
+
+    (tmp_path / "config.yml").write_text(
+        yaml.safe_dump({"algo": "ppo", "env_id": "obsgym/LTIGain-v0"})
+    )
+    (tmp_path / "model.pt").write_bytes(b"")
+    with pytest.raises(
+        CheckpointError, match=r"must hold the hyperparameters .* got no hyperparams"
+    ):
+        load_run(tmp_path)

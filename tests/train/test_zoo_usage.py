@@ -70,7 +70,7 @@ def test_readme_zoo_training_mse_callback_and_plot(checkout: Path) -> None:
         rows = list(csv.DictReader(fh))
     assert rows and all(math.isfinite(float(r["mse_db"])) for r in rows)
     assert rows[0]["n_episodes"] == "4"
-    assert (history / "best_mse_model.zip").is_file()
+    assert (history / "best_mse_model.pt").is_file()
 
     # zoo's plot script finds the run by its folder name, obsgym-<Id>.
     plot = _command(["python", "-m", "rl_zoo3.plots.plot_train"])

@@ -149,6 +149,16 @@ def _read_config(run_dir: Path) -> dict[str, Any]:
         raise CheckpointError(f"{cfg_path} is not readable YAML ({reason})") from None
     if not isinstance(config, dict) or not {"algo", "env_id"} <= set(config):
         raise CheckpointError(f"{cfg_path} must be a mapping with algo and env_id")
+    from train.supervised.config import SUPERVISED_ALGOS
+
+    hp = config.get("hyperparams")
+    if config["algo"] not in SUPERVISED_ALGOS and not (isinstance(hp, dict) and "policy" in hp):
+        # An SB3 model is rebuilt from its entry: without it there is nothing to rebuild.
+        raise CheckpointError(
+            f"{cfg_path} must hold the hyperparameters the model was trained with, a mapping "
+            f"`hyperparams` with at least `policy` (as `obsgym train` writes it); got "
+            f"{'no hyperparams' if hp is None else repr(hp)[:80]}"
+        )
     config.setdefault("hyperparams", {})
     config["hyperparams"] = config["hyperparams"] or {}
     return config
@@ -169,6 +179,9 @@ def load_run(
 ) -> SavedRun:
     """A run from its folder, or from a model file (``.pt``, legacy ``.zip``) inside it.
 
+    rl-zoo3 run folders (``<algo>/<env>_N``, or their ``<env>.zip``) are read too
+    (:func:`train.evaluation.zoo_runs.load_zoo_run`: no unpickling).
+
     Parameters
     ----------
     path : str or Path
@@ -188,7 +201,11 @@ def load_run(
     """
     import json
 
+    from train.evaluation.zoo_runs import is_zoo_run, load_zoo_run
+
     p = Path(path)
+    if is_zoo_run(p):  # rl-zoo3's layout: <algo>/<env>_N/<env>.zip, <env>/config.yml
+        return load_zoo_run(p, checkpoint, trust_pickle=trust_pickle)
     if p.suffix in (".pt", ".zip"):
         run_dir, model_path = p.parent, p
     else:
@@ -280,7 +297,7 @@ def evaluate_run(
     run: SavedRun, n_episodes: int, seed: int = REPORT_SEED, env_id: str | None = None
 ) -> Rollout:
     """Roll a saved model out on its id (or ``env_id``) with its env kwargs."""
-    if run.model_path.suffix == ".pt":  # kalmannet / gru: train.supervised.evaluate
+    if run.supervised:  # kalmannet / gru: train.supervised.evaluate (SB3 runs hold .pt too)
         from train.supervised.evaluate import evaluate_supervised
 
         checkpoint = "best" if run.model_path.name.startswith("best") else "final"

@@ -27,13 +27,15 @@ from __future__ import annotations
 import io
 import re
 import zipfile
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from train.config import ZOO_ALGOS, CLIError
+from train.evaluation.evaluate import SavedRun
+from train.sb3.checkpoint import CheckpointError, UntrustedRunError, load_legacy_normalizer
 
 __all__ = [
     "ZOO_TO_OBSGYM",
@@ -53,7 +55,7 @@ _ORDERED_DICT = "tag:yaml.org,2002:python/object/apply:collections.OrderedDict"
 _RUN_NAME = re.compile(r"^(?P<env>.+)_(?P<n>\d+)$")
 
 
-class ZooRunError(CLIError, ValueError):
+class ZooRunError(CheckpointError):
     """An rl-zoo3 run folder that cannot be read safely or does not fit obsgym."""
 
 
@@ -109,6 +111,10 @@ def _run_layout(path: Path) -> tuple[Path, str] | None:
     run_dir = path.parent if path.suffix == ".zip" else path
     match = _RUN_NAME.match(run_dir.name)
     if match is None:
+        # The folder of zoo's config.yml itself (<run>/<env>), as a scan of config.yml finds it.
+        parent = _RUN_NAME.match(path.parent.name)
+        if parent is not None and parent["env"] == path.name and (path / "config.yml").is_file():
+            return path.parent, path.name
         return None
     env_name = match["env"]
     if (run_dir / env_name / "config.yml").is_file():
@@ -240,45 +246,31 @@ def load_zoo_model(zip_path: str | Path, config: dict[str, Any], device: str = "
 
 
 @dataclass
-class ZooRun:
-    """An rl-zoo3 run folder, with the interface of obsgym's own saved runs.
+class ZooRun(SavedRun):
+    """An rl-zoo3 run folder, as one of obsgym's own :class:`SavedRun` s.
 
     ``load_model`` rebuilds the model from weights (:func:`load_zoo_model`);
     ``normalizer`` is None unless the entry normalises observations, which needs
     the pickled ``vecnormalize.pkl`` and so ``trust_pickle``.
     """
 
-    path: Path
-    config: dict[str, Any]
-    model_path: Path
-    normalizer_path: Path | None
-    result: dict[str, Any] = field(default_factory=dict)
-    trust_pickle: bool = False
-    _model: Any = field(default=None, init=False, repr=False)
-
     @property
     def run_dir(self) -> Path:
         return self.path
-
-    @property
-    def algo(self) -> str:
-        return str(self.config["algo"])
-
-    @property
-    def env_id(self) -> str:
-        return str(self.config["env_id"])
-
-    @property
-    def env_kwargs(self) -> dict[str, Any]:
-        return dict(self.config.get("env_kwargs") or {})
 
     @property
     def label(self) -> str:
         """``<algo> (zoo <run folder name>)``."""
         return f"{self.algo} (zoo {self.path.name})"
 
-    supervised = False
-    legacy = False
+    @property
+    def supervised(self) -> bool:
+        return False
+
+    @property
+    def legacy(self) -> bool:
+        """Never: the zip's weights are read without unpickling its other entries."""
+        return False
 
     @property
     def status(self) -> str:
@@ -312,26 +304,12 @@ class ZooRun:
                 f"{self.path}: the entry normalises observations but there is no vecnormalize.pkl"
             )
         if not self.trust_pickle:
-            raise ZooRunError(
+            raise UntrustedRunError(
                 f"{path} is a pickled VecNormalize the model needs (it normalises observations): "
                 "loading it could run code from the folder; pass --trust-pickle if you trust "
                 "its source"
             )
-
-        def load(env: Any) -> Any:
-            import warnings
-
-            from stable_baselines3.common.vec_env import VecNormalize
-
-            warnings.warn(
-                f"unpickling {path} (--trust-pickle): this runs any code the file names",
-                stacklevel=2,
-            )
-            normalizer = VecNormalize.load(str(path), env)
-            normalizer.training, normalizer.norm_reward = False, False
-            return normalizer
-
-        return load
+        return lambda env: load_legacy_normalizer(path, env, trust_pickle=True)
 
 
 def load_zoo_run(
@@ -369,4 +347,19 @@ def load_zoo_run(
         raise ZooRunError(f"{model_path} does not exist")
     config = zoo_config(run_dir, env_name)
     norm = run_dir / env_name / "vecnormalize.pkl"
-    return ZooRun(run_dir, config, model_path, norm if norm.is_file() else None, {}, trust_pickle)
+    result = {"timesteps": _trained_steps(model_path)}
+    return ZooRun(
+        run_dir, config, model_path, norm if norm.is_file() else None, result, trust_pickle
+    )
+
+
+def _trained_steps(zip_path: Path) -> int | None:
+    """``num_timesteps`` from the zip's ``data`` entry, parsed as JSON (no entry is unpickled)."""
+    import json
+
+    try:
+        with zipfile.ZipFile(zip_path) as archive:
+            data = json.loads(archive.read("data"))
+        return int(data["num_timesteps"])
+    except (OSError, KeyError, ValueError, TypeError, zipfile.BadZipFile):
+        return None
