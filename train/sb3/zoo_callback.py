@@ -68,7 +68,7 @@ class ZooMSEEvalCallback(MSEEvalCallback):
         if eval_freq is not None and int(eval_freq) <= 0:
             raise CLIError(f"eval_freq must be a positive number of env steps; got {eval_freq!r}")
         if self.n_episodes <= 0:
-            raise CLIError(f"n_eval_episodes must be positive; got {n_eval_episodes!r}")
+            raise CLIError(f"n_eval_episodes must be a positive integer; got {n_eval_episodes!r}")
         self.total_eval_freq = None if eval_freq is None else int(eval_freq)
 
     def _init_callback(self) -> None:
