@@ -26,6 +26,7 @@ import pytest
 import torch
 
 from baselines.errors import DimensionError
+from baselines.protocol import Estimator
 from obsgym import datasets
 from train.cli import main
 from train.evaluation.evaluate import evaluate_run, find_runs, load_run
@@ -103,6 +104,7 @@ def test_step_equals_filter_and_chunks_equal_whole() -> None:
     from train.supervised.runner import LearnedEstimator
 
     est = LearnedEstimator(net)
+    assert isinstance(est, Estimator) and est.form == "filter" and est.n == 3
     est.reset()
     steps = np.stack([est.step(data.y[0, k], data.u[0, k], data.mask[0, k]) for k in range(30)])
     np.testing.assert_allclose(steps, est.filter(data.y[0], data.u[0], data.mask[0]), atol=1e-12)

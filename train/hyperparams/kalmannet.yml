@@ -13,3 +13,18 @@ default:
   in_mult: 5
   out_mult: 40
   hidden_mult: 1
+
+# About 1.5M sequence steps reach the Kalman filter's validation MSE within 0.01 dB
+# (docs/results.md); the cosine schedule settles the gain at the end.
+obsgym/LTIEstimate-v0:
+  n_timesteps: 1500000
+  learning_rate: 0.001
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 100000
+  n_eval_episodes: 256
+  patience: 6
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1

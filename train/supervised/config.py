@@ -10,6 +10,7 @@ Training keys (both algorithms):
                       through a forward and backward pass counts once (a batch of ``B``
                       episodes of ``T`` steps is ``B * T``); ``--timesteps`` overrides it
 ``learning_rate``     Adam's step size
+``lr_schedule``       ``constant``, or ``cosine``: annealed to 0 over ``n_timesteps``
 ``weight_decay``      Adam's L2 penalty
 ``batch_size``        episodes per gradient step (per chunk with truncated BPTT)
 ``tbptt``             truncated backpropagation through time: chunk length in steps
@@ -23,7 +24,8 @@ Training keys (both algorithms):
 ``env_kwargs``        keyword arguments of the env (they may change the scenario)
 
 Architecture keys: ``in_mult``, ``out_mult``, ``hidden_mult`` (kalmannet, see
-:class:`train.supervised.models.KalmanNet`); ``hidden_size``, ``num_layers`` (gru).
+:class:`train.supervised.models.KalmanNet`); ``hidden_size``, ``num_layers`` (gru);
+``squash`` (both: ``asinh`` of the scaled inputs, for ids with outliers).
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ SUPERVISED_ALGOS = ("kalmannet", "gru")
 _COMMON: dict[str, Any] = {
     "n_timesteps": 2_000_000,
     "learning_rate": 1e-3,
+    "lr_schedule": "constant",
     "weight_decay": 0.0,
     "batch_size": 32,
     "tbptt": 0,
@@ -65,8 +68,8 @@ _COMMON: dict[str, Any] = {
 
 #: Every key of each algorithm with its default.
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "kalmannet": {**_COMMON, "in_mult": 5, "out_mult": 40, "hidden_mult": 1},
-    "gru": {**_COMMON, "hidden_size": 64, "num_layers": 1},
+    "kalmannet": {**_COMMON, "in_mult": 5, "out_mult": 40, "hidden_mult": 1, "squash": False},
+    "gru": {**_COMMON, "hidden_size": 64, "num_layers": 1, "squash": False},
 }
 
 _POSITIVE_INT = (
@@ -128,8 +131,13 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
             what = "a positive finite number" if positive else "a non-negative finite number"
             raise HyperparameterError(f"{key} must be {what}; got {val!r}")
         hp[key] = float(val)
-    if not isinstance(hp["fresh_data"], bool):
-        raise HyperparameterError(f"fresh_data must be true or false; got {hp['fresh_data']!r}")
+    if hp["lr_schedule"] not in ("constant", "cosine"):
+        raise HyperparameterError(
+            f"lr_schedule must be 'constant' or 'cosine'; got {hp['lr_schedule']!r}"
+        )
+    for key in ("fresh_data", "squash"):
+        if not isinstance(hp[key], bool):
+            raise HyperparameterError(f"{key} must be true or false; got {hp[key]!r}")
     if not isinstance(hp["env_kwargs"], dict):
         raise HyperparameterError(f"env_kwargs must be a mapping; got {hp['env_kwargs']!r}")
     return hp

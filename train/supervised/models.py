@@ -40,9 +40,13 @@ obsgym's ids:
   discards its size; here F1, F2 are divided by the output scale and F3, F4
   by the state scale, so the size of an innovation (an outlier) reaches the
   gain. The gain is output in normalised units: ``K = (x_scale / y_scale^T) * G``.
+  With ``squash=True`` the scaled features go through ``asinh`` (linear near 0,
+  logarithmic beyond): an outlier hundreds of scales away then neither
+  saturates the GRUs nor dominates their inputs, and its size still shows.
 
 :class:`GRUFilter` is model-free: a GRU over ``[mask * y / y_scale, mask,
-u / u_scale]`` and a linear read-out ``x_hat = x0 + x_scale * W h``.
+u / u_scale]`` (``asinh`` of the scaled measurement with ``squash=True``) and
+a linear read-out ``x_hat = x0 + x_scale * W h``.
 """
 
 from __future__ import annotations
@@ -168,6 +172,8 @@ class KalmanNet(_Base):
     hidden_mult : int
         GRU widths: ``hidden_mult * n^2`` (Q, Sigma) and ``hidden_mult * p^2`` (S)
         (paper: 1).
+    squash : bool
+        ``asinh`` of the scaled features (for ids with outliers).
     dtype : torch.dtype
         Of the parameters and buffers.
     """
@@ -178,9 +184,11 @@ class KalmanNet(_Base):
         in_mult: int = 5,
         out_mult: int = 40,
         hidden_mult: int = 1,
+        squash: bool = False,
         dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__(model)
+        self.squash = squash
         n, p = self.n, self.p
         self.d_Q = self.d_Sigma = hidden_mult * n * n
         self.d_S = hidden_mult * p * p
@@ -246,6 +254,8 @@ class KalmanNet(_Base):
                 F2 = innov / ys
                 F3 = (post1 - post2) / xs
                 F4 = (post1 - prior1) / xs
+                if self.squash:
+                    F1, F2, F3, F4 = (torch.asinh(F) for F in (F1, F2, F3, F4))
                 G, (h_Q, h_Sigma, h_S) = self.gain(F1, F2, F3, F4, (h_Q, h_Sigma, h_S))
                 K = G * self.gain_unit
             else:
@@ -267,6 +277,8 @@ class GRUFilter(_Base):
         Only its dimensions, scales and ``x0`` are used (no ``A, B, C``).
     hidden_size : int
     num_layers : int
+    squash : bool
+        ``asinh`` of the scaled measurement (for ids with outliers).
     dtype : torch.dtype
     """
 
@@ -275,9 +287,11 @@ class GRUFilter(_Base):
         model: PlantModel,
         hidden_size: int = 64,
         num_layers: int = 1,
+        squash: bool = False,
         dtype: torch.dtype = torch.float32,
     ) -> None:
         super().__init__(model)
+        self.squash = squash
         self.hidden_size, self.num_layers = hidden_size, num_layers
         self.gru = nn.GRU(2 * self.p + self.m, hidden_size, num_layers, batch_first=True)
         self.head = nn.Linear(hidden_size, self.n)
@@ -295,6 +309,8 @@ class GRUFilter(_Base):
             state = self.initial_state(y.shape[0])
         sampled = mask > 0
         y_in = torch.where(sampled, y, 0.0) / self.y_scale
+        if self.squash:
+            y_in = torch.asinh(y_in)
         inp = torch.cat([y_in, sampled.to(y.dtype), u / self.u_scale], dim=-1)
         h_seq, h = self.gru(inp, state[0])
         return self.x0 + self.x_scale * self.head(h_seq), (h,)
@@ -308,11 +324,13 @@ def build_model(algo: str, model: PlantModel, hyperparams: dict[str, Any]) -> _B
             in_mult=int(hyperparams["in_mult"]),
             out_mult=int(hyperparams["out_mult"]),
             hidden_mult=int(hyperparams["hidden_mult"]),
+            squash=bool(hyperparams.get("squash", False)),
         )
     if algo == "gru":
         return GRUFilter(
             model,
             hidden_size=int(hyperparams["hidden_size"]),
             num_layers=int(hyperparams["num_layers"]),
+            squash=bool(hyperparams.get("squash", False)),
         )
     raise ValueError(f"algo must be 'kalmannet' or 'gru'; got {algo!r}")

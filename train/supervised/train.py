@@ -171,6 +171,7 @@ def train_run(
     gen = torch.Generator()
     gen.manual_seed(seed)
     chunk = hp["tbptt"] or T
+    lr0 = hp["learning_rate"]
     budget, eval_freq = hp["n_timesteps"], hp["eval_freq"]
     history: list[dict[str, Any]] = []
     best_db, best_state, bad_evals = math.inf, None, 0
@@ -194,6 +195,9 @@ def train_run(
                 sl = slice(k0, min(k0 + chunk, T))
                 x_hat, state = module(b["y"][:, sl], b["u"][:, sl], b["mask"][:, sl], state)
                 loss = normalised_loss(x_hat, b["x"][:, sl], b["mse_ref"][:, sl])
+                if hp["lr_schedule"] == "cosine":
+                    for group in optimizer.param_groups:
+                        group["lr"] = 0.5 * lr0 * (1 + math.cos(math.pi * min(steps / budget, 1)))
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 if hp["grad_clip"] > 0:
