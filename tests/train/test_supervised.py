@@ -255,3 +255,22 @@ def test_weights_that_do_not_fit_the_config_are_refused(tmp_path: Path) -> None:
     torch.save({"gru.weight_ih_l0": torch.zeros(3, 3)}, run.run_dir / "model.pt")
     with pytest.raises(WeightsError, match=r"must fit the gru architecture of its config\.yml"):
         load_estimator(run.run_dir)
+
+
+@pytest.mark.slow
+def test_a_diverged_batch_is_skipped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import train.supervised.train as tr
+
+    calls: list[int] = []
+    real = tr.normalised_loss
+
+    def diverging_once(x_hat: torch.Tensor, x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        calls.append(1)
+        loss = real(x_hat, x, m)
+        return loss * float("nan") if len(calls) == 1 else loss
+
+    monkeypatch.setattr(tr, "normalised_loss", diverging_once)
+    run = _tiny_run("gru", tmp_path)
+    assert run.result["skipped_batches"] == 1
+    assert all(torch.isfinite(t).all() for t in load_weights(run.run_dir / "model.pt").values())
+    assert np.isfinite(run.result["final_validation"]["mse_db"])

@@ -115,15 +115,17 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
     r = evaluate_run(run, n, seed, env_id)
     kind = env_info(env_id).kind
     kw = ", ".join(f"{k}={v}" for k, v in sorted(run.env_kwargs.items()))
+    supervised = run.model_path.suffix == ".pt"  # kalmannet / gru (train.supervised)
     return Row(
         estimator=run.label,
         kind="agent",
-        form=f"{kind} policy",
+        form="supervised filter" if supervised else f"{kind} policy",
         rollout=r,
         time_s=float(run.result.get("train_time_s", float("nan"))),
         scored_on=r.env_id,
         description=(
-            f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} steps"
+            f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} "
+            + ("training sequence steps" if supervised else "steps")
             + (f"; env kwargs {kw}" if kw else "")
         ),
     )

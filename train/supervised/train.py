@@ -88,7 +88,11 @@ def validation_summary(module: Any, data: EpisodeDataset, batch: int = 256) -> d
             mse.append((err**2).mean(dim=(1, 2)).cpu().numpy())
             ref.append((b["mse_ref"].double().mean(dim=1) / module.n).cpu().numpy())
     module.train()
-    s = db_summary(np.concatenate(mse), np.concatenate(ref))
+    mse_all = np.concatenate(mse)
+    if not np.isfinite(mse_all).all():  # a diverged estimator: never the best
+        inf = float("inf")
+        return {"mse_db": inf, "ci_low_db": inf, "ci_high_db": inf, "n_episodes": len(mse_all)}
+    s = db_summary(mse_all, np.concatenate(ref))
     return {
         "mse_db": s.mean_db,
         "ci_low_db": s.ci_low_db,
@@ -178,6 +182,7 @@ def train_run(
     steps, next_eval, epoch = 0, eval_freq, 0
     train_loss: list[float] = []
     stopped_early = False
+    skipped = 0
     bar = tqdm(total=budget, desc=f"{algo} {env_id}", unit="step", disable=not progress)
     t0 = time.perf_counter()
     train_data: EpisodeData | None = None
@@ -195,6 +200,14 @@ def train_run(
                 sl = slice(k0, min(k0 + chunk, T))
                 x_hat, state = module(b["y"][:, sl], b["u"][:, sl], b["mask"][:, sl], state)
                 loss = normalised_loss(x_hat, b["x"][:, sl], b["mse_ref"][:, sl])
+                done = B * (sl.stop - sl.start)
+                steps += done
+                bar.update(done)
+                if not torch.isfinite(loss):
+                    # The estimate diverged (a learned gain can destabilise the error
+                    # dynamics): no update from this batch, the weights stay finite.
+                    skipped += 1
+                    break
                 if hp["lr_schedule"] == "cosine":
                     for group in optimizer.param_groups:
                         group["lr"] = 0.5 * lr0 * (1 + math.cos(math.pi * min(steps / budget, 1)))
@@ -204,14 +217,12 @@ def train_run(
                     torch.nn.utils.clip_grad_norm_(module.parameters(), hp["grad_clip"])
                 optimizer.step()
                 state = tuple(s.detach() for s in state)
-                done = B * (sl.stop - sl.start)
-                steps += done
-                bar.update(done)
                 train_loss.append(float(loss.detach()))
             if steps >= next_eval or steps >= budget:
                 next_eval += eval_freq
                 v = validation_summary(module, val)
-                loss_db = 10 * math.log10(max(float(np.mean(train_loss)), 1e-300))
+                mean_loss = float(np.mean(train_loss)) if train_loss else math.inf
+                loss_db = 10 * math.log10(max(mean_loss, 1e-300))
                 train_loss = []
                 row = {"timesteps": steps, "epoch": epoch, "train_loss_db": loss_db, **v}
                 history.append(row)
@@ -251,6 +262,7 @@ def train_run(
         "data_time_s": round(data_time, 3),
         "epochs": epoch,
         "stopped_early": stopped_early,
+        "skipped_batches": skipped,
         "final_validation": final,
         "best_validation_db": best_db if math.isfinite(best_db) else final["mse_db"],
         "validation_seeds": [int(val_seeds[0]), int(val_seeds[-1])],
