@@ -213,8 +213,11 @@ def train_run(
                         group["lr"] = 0.5 * lr0 * (1 + math.cos(math.pi * min(steps / budget, 1)))
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                if hp["grad_clip"] > 0:
-                    torch.nn.utils.clip_grad_norm_(module.parameters(), hp["grad_clip"])
+                clip = hp["grad_clip"] if hp["grad_clip"] > 0 else math.inf
+                norm = torch.nn.utils.clip_grad_norm_(module.parameters(), clip)
+                if not torch.isfinite(norm):  # an overflow in the backward pass: no update
+                    skipped += 1
+                    break
                 optimizer.step()
                 state = tuple(s.detach() for s in state)
                 train_loss.append(float(loss.detach()))
