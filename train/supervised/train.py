@@ -184,7 +184,7 @@ def train_run(
     stopped_early = False
     skipped = 0
     bar = tqdm(total=budget, desc=f"{algo} {env_id}", unit="step", disable=not progress)
-    t0 = time.perf_counter()
+    t0, cpu0 = time.perf_counter(), time.process_time()
     train_data: EpisodeData | None = None
     while steps < budget and not stopped_early:
         if train_data is None or hp["fresh_data"]:
@@ -247,6 +247,7 @@ def train_run(
                 break
         epoch += 1
     train_time = time.perf_counter() - t0
+    cpu_time = time.process_time() - cpu0
     bar.close()
     writer.close()
     save_weights(module, run_dir / WEIGHTS["last"])
@@ -262,6 +263,10 @@ def train_run(
         "timesteps": int(steps),
         "timesteps_unit": "training sequence steps",
         "steps_per_s": round(steps / max(train_time, 1e-9), 1),
+        # CPU seconds of this process: on a shared machine, wall time / CPU time is the
+        # share of a core the run got.
+        "cpu_time_s": round(cpu_time, 2),
+        "steps_per_cpu_s": round(steps / max(cpu_time, 1e-9), 1),
         "data_time_s": round(data_time, 3),
         "epochs": epoch,
         "stopped_early": stopped_early,
