@@ -28,3 +28,34 @@ obsgym/LTIEstimate-v0:
   in_mult: 5
   out_mult: 40
   hidden_mult: 1
+
+# Masks: unsampled channels get no update and zero features. Still improving at 3M
+# steps with a constant learning rate (docs/results.md).
+obsgym/MultirateEstimate-v0:
+  n_timesteps: 6000000
+  learning_rate: 0.001
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 240000
+  n_eval_episodes: 256
+  patience: 10
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1
+
+# Outliers hundreds of scales away: asinh of the scaled features (squash), truncated
+# BPTT over 50 steps (more updates per sequence step), cosine learning rate.
+obsgym/OutlierEstimate-v0:
+  n_timesteps: 1500000
+  learning_rate: 0.001
+  lr_schedule: cosine
+  batch_size: 32
+  tbptt: 50
+  n_train_episodes: 1024
+  eval_freq: 150000
+  n_eval_episodes: 256
+  patience: 10
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1
+  squash: true
