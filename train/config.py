@@ -1,19 +1,34 @@
 """Configuration of training runs: env ids, algorithms, rl-zoo-style hyperparameter files.
 
-Hyperparameters live in ``train/hyperparams/<algo>.yml``, one entry per env id
-plus a ``default`` entry used for ids without their own (rl-zoo semantics: an
-entry is complete, entries are not merged). An entry holds the algorithm's
-constructor arguments plus these keys, which the trainer consumes itself:
+Hyperparameters live in ``train/hyperparams/<algo>.yml`` (``ppo_lstm.yml`` for
+``recurrent-ppo``, rl-zoo3's name), one entry per env id plus a ``default``
+entry used for ids without their own (rl-zoo semantics: an entry is complete,
+entries are not merged). An entry holds the algorithm's constructor arguments
+plus these keys, which the trainer consumes itself:
 
 ``n_envs``         parallel episodes of the training env (native vector env)
 ``n_timesteps``    training budget (``--timesteps`` overrides it)
 ``policy``         SB3 policy name (``MlpPolicy``, ``MlpLstmPolicy``)
 ``env_kwargs``     keyword arguments of the env (``--env-kwargs`` overrides them)
 ``normalize``      ``VecNormalize`` keyword arguments (or ``true``)
-``reward_transform``  training-only reward transform (:mod:`train.sb3.wrappers`)
-``obs_transform``, ``action_transform``  the policy's own wrappers (training and evaluation)
-``eval_freq``, ``n_eval_episodes``  the evaluation callback (``eval_freq`` in total env steps;
-                   default a tenth of the budget, at least 10k; 64 episodes)
+``env_wrapper``    rl-zoo3's key: Gymnasium wrappers, innermost first, each a dotted class
+                   name or a one-key mapping ``{name: kwargs}``. ``obsgym train`` accepts
+                   obsgym's own (:data:`train.sb3.gym_wrappers.GYM_WRAPPERS`) and runs
+                   their native counterparts on its vector env
+``vec_env_wrapper``  rl-zoo3's key: ``VecEnvWrapper`` classes (same forms), applied over
+                   the env's wrappers in training and evaluation
+``callback``       rl-zoo3's key: callbacks (same forms). The MSE evaluation callback,
+                   ``train.sb3.zoo_callback.ZooMSEEvalCallback: {eval_freq, n_eval_episodes}``,
+                   holds the evaluation settings (``eval_freq`` in total env steps; default
+                   a tenth of the budget, at least 10k; 64 episodes); ``obsgym train``
+                   builds its own MSE callback from them and instantiates the others
+
+and, older and still read (applied after ``env_wrapper``, in this order):
+``action_transform``, ``obs_transform`` (the policy's wrappers), ``reward_transform``
+(training only), ``eval_freq`` and ``n_eval_episodes`` (they override the callback's).
+Every key above is one rl-zoo3 reads (``n_envs``, ``n_timesteps``, ``policy``,
+``env_kwargs``, ``normalize``, ``env_wrapper``, ``vec_env_wrapper``, ``callback``) or one
+the shipped files no longer use.
 
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
 ``learning_rate: lin_3e-4`` is a linear schedule from 3e-4 to 0 (rl-zoo);
@@ -24,6 +39,7 @@ from __future__ import annotations
 
 import copy
 import difflib
+import importlib
 import re
 from pathlib import Path
 from typing import Any
@@ -36,16 +52,28 @@ from obsgym.registration import ENV_SPECS, EnvInfo
 __all__ = [
     "ALGOS",
     "HYPERPARAMS_DIR",
+    "MSE_CALLBACK",
+    "N_EVAL_EPISODES",
     "REPORT_SEED",
     "TRAINER_KEYS",
+    "ZOO_ALGOS",
     "CLIError",
     "UnknownEnvError",
+    "as_integer",
+    "check_env_kwargs",
+    "closest",
     "env_info",
+    "env_kwarg_names",
+    "eval_settings",
+    "hyperparams_path",
+    "import_class",
     "load_hyperparams",
     "paired_estimate_id",
     "parse_assignments",
     "resolve_env_id",
     "set_dotted",
+    "validate_hyperparams",
+    "zoo_entries",
 ]
 
 #: First seed of evaluation and report episodes (episode ``i`` is seeded ``REPORT_SEED + i``).
@@ -55,6 +83,15 @@ REPORT_SEED = 10_000
 ALGOS = ("ppo", "sac", "td3", "recurrent-ppo")
 
 HYPERPARAMS_DIR = Path(__file__).resolve().parent / "hyperparams"
+
+#: rl-zoo3's algorithm names where they differ from obsgym's (its run folders and files).
+ZOO_ALGOS = {"recurrent-ppo": "ppo_lstm"}
+
+
+def hyperparams_path(algo: str) -> Path:
+    """The shipped hyperparameter file of ``algo``, named as rl-zoo3 names it (``ppo_lstm.yml``)."""
+    return HYPERPARAMS_DIR / f"{ZOO_ALGOS.get(algo, algo)}.yml"
+
 
 #: Keys of a hyperparameter entry that the trainer consumes (not passed to the algorithm).
 TRAINER_KEYS = (
@@ -68,7 +105,16 @@ TRAINER_KEYS = (
     "action_transform",
     "eval_freq",
     "n_eval_episodes",
+    "env_wrapper",
+    "vec_env_wrapper",
+    "callback",
 )
+
+#: The dotted name of the MSE evaluation callback of rl-zoo3 entries.
+MSE_CALLBACK = "train.sb3.zoo_callback.ZooMSEEvalCallback"
+
+#: Default number of evaluation episodes of the MSE callback.
+N_EVAL_EPISODES = 64
 
 
 class CLIError(Exception):
@@ -101,14 +147,46 @@ def resolve_env_id(name: str) -> str:
         return name
     if f"obsgym/{name}" in ids:
         return f"obsgym/{name}"
-    close = difflib.get_close_matches(name, ids, n=3, cutoff=0.0)
-    short = {i.split("/", 1)[1]: i for i in ids}
-    close_short = [short[c] for c in difflib.get_close_matches(name, list(short), n=3, cutoff=0.0)]
-    matches = list(dict.fromkeys(close + close_short))[:3]
+    folded = {i.lower(): i for i in ids}
+    folded.update({i.split("/", 1)[1].lower(): i for i in ids})
+    if name.lower() in folded:  # names are matched case-insensitively
+        return folded[name.lower()]
+    matches = closest(name, ids, strip="obsgym/") or closest(name, ids, strip="obsgym/", cutoff=0.0)
     raise UnknownEnvError(
         f"unknown env id {name!r}; closest matches: {', '.join(matches)} "
         f"(`obsgym list` shows every id)"
     )
+
+
+def closest(
+    name: str,
+    choices: list[str] | tuple[str, ...],
+    *,
+    n: int = 3,
+    cutoff: float = 0.6,
+    strip: str = "",
+) -> list[str]:
+    """The ``choices`` closest to ``name``, compared case-insensitively (difflib ratio >= cutoff).
+
+    ``strip`` is a prefix ignored on both sides (``"obsgym/"`` for env ids).
+
+    Examples
+    --------
+    >>> closest("kalmann", ["kalman", "kalman_ss", "luenberger", "hinf"])
+    ['kalman', 'kalman_ss']
+    >>> closest("KALMAN_SS", ["kalman", "kalman_ss"])
+    ['kalman_ss', 'kalman']
+    """
+
+    def key(text: str) -> str:
+        text = text.lower()
+        return text[len(strip) :] if strip and text.startswith(strip.lower()) else text
+
+    keyed: dict[str, str] = {}
+    for c in choices:
+        keyed.setdefault(key(c), c)
+    hits = difflib.get_close_matches(key(name), list(keyed), n=n, cutoff=cutoff)
+    return [keyed[h] for h in hits]
 
 
 def env_info(env_id: str) -> EnvInfo:
@@ -197,6 +275,83 @@ def merge(base: dict[str, Any], changes: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def zoo_entries(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
+    """rl-zoo3's forms of a wrapper or callback key as ``[(dotted name, kwargs), ...]``.
+
+    ``value`` is None, a dotted name, a one-key mapping ``{name: kwargs}`` (kwargs a
+    mapping or None) or a list of those (``rl_zoo3.utils.get_wrapper_class``).
+
+    Examples
+    --------
+    >>> zoo_entries(["a.B", {"a.C": {"x": 1}}], "env_wrapper")
+    [('a.B', {}), ('a.C', {'x': 1})]
+    """
+    if value is None:
+        return []
+    items = value if isinstance(value, list) else [value]
+    out: list[tuple[str, dict[str, Any]]] = []
+    for item in items:
+        if isinstance(item, str) and item.strip():
+            out.append((item.strip(), {}))
+        elif isinstance(item, dict) and len(item) == 1:
+            name, kwargs = next(iter(item.items()))
+            if not isinstance(name, str) or not isinstance(kwargs, dict | None):
+                raise CLIError(
+                    f"{key} entries must map a dotted class name to keyword arguments; got {item!r}"
+                )
+            out.append((name, dict(kwargs or {})))
+        else:
+            raise CLIError(
+                f"{key} must be a dotted class name, a one-key mapping {{name: kwargs}} or a "
+                f"list of those; got {item!r}"
+            )
+    return out
+
+
+def import_class(name: str, key: str) -> Any:
+    """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention)."""
+    import importlib
+
+    module, _, attr = name.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), attr)
+    except (ImportError, AttributeError, ValueError) as err:
+        raise CLIError(f"{key} {name!r} must name an importable class; {err}") from err
+
+
+def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
+    """``(eval_freq, n_eval_episodes)`` of an entry: its MSE callback's, then the old keys.
+
+    ``eval_freq`` is in total env steps (None: the trainer's default).
+    """
+    freq: Any = None
+    episodes: Any = N_EVAL_EPISODES
+    for name, kwargs in zoo_entries(hyperparams.get("callback"), "callback"):
+        if name == MSE_CALLBACK:
+            unknown = set(kwargs) - {"eval_freq", "n_eval_episodes", "seed", "verbose"}
+            if unknown:
+                raise CLIError(
+                    f"{MSE_CALLBACK} takes eval_freq, n_eval_episodes, seed and verbose; "
+                    f"got {sorted(unknown)}"
+                )
+            freq = kwargs.get("eval_freq", freq)
+            episodes = kwargs.get("n_eval_episodes", episodes)
+    freq = hyperparams.get("eval_freq", freq)
+    episodes = hyperparams.get("n_eval_episodes", episodes)
+    try:
+        freq_out = None if freq is None else int(freq)
+        episodes_out = int(episodes)
+    except (TypeError, ValueError) as err:
+        raise CLIError(
+            f"eval_freq and n_eval_episodes must be integers; got {freq!r} and {episodes!r}"
+        ) from err
+    if episodes_out <= 0 or (freq_out is not None and freq_out <= 0):
+        raise CLIError(
+            f"eval_freq and n_eval_episodes must be positive; got {freq!r} and {episodes!r}"
+        )
+    return freq_out, episodes_out
+
+
 def load_hyperparams(
     algo: str, env_id: str, path: Path | None = None
 ) -> tuple[dict[str, Any], str]:
@@ -209,11 +364,20 @@ def load_hyperparams(
     """
     if algo not in ALGOS:
         raise CLIError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
-    file = path or HYPERPARAMS_DIR / f"{algo}.yml"
+    file = path or hyperparams_path(algo)
     if not file.is_file():
         raise CLIError(f"hyperparameter file {file} does not exist")
-    with open(file, encoding="utf-8") as fh:
-        table = yaml.safe_load(fh) or {}
+    try:
+        table = yaml.safe_load(file.read_bytes().decode("utf-8")) or {}
+    except UnicodeDecodeError as err:
+        raise CLIError(
+            f"hyperparameter file {file} must be UTF-8 text; byte {err.start} is not ({err.reason})"
+        ) from None
+    except yaml.YAMLError as err:
+        where = getattr(err, "problem_mark", None)
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise CLIError(f"hyperparameter file {file} must be valid YAML; {problem}{at}") from None
     if not isinstance(table, dict):
         raise CLIError(f"{file} must hold a mapping of env id -> hyperparameters")
     key = env_id if env_id in table else "default"
@@ -223,3 +387,121 @@ def load_hyperparams(
     if not isinstance(entry, dict):
         raise CLIError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
     return numbers(copy.deepcopy(entry)), key
+
+
+# ------------------------------------------------------------------------ validation
+#: Integer hyperparameters and their smallest valid value (SB3 asserts or misbehaves below).
+_MIN_INT = {
+    "n_envs": 1,
+    "n_steps": 1,
+    "n_epochs": 1,
+    "buffer_size": 1,
+    "learning_starts": 0,
+    "n_eval_episodes": 2,
+}
+#: Positive numbers (a float or ``lin_<float>`` schedule where SB3 takes one).
+_POSITIVE = ("learning_rate", "clip_range", "clip_range_vf", "max_grad_norm", "vf_coef")
+#: Numbers in [0, 1].
+_UNIT = ("gamma", "gae_lambda", "tau")
+
+
+def _number(name: str, value: Any) -> float:
+    text = value[4:] if isinstance(value, str) and value.startswith("lin_") else value
+    if isinstance(text, bool):
+        raise CLIError(f"{name} must be a number; got {value!r}")
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        raise CLIError(f"{name} must be a number or lin_<number>; got {value!r}") from None
+
+
+def as_integer(name: str, value: Any) -> int:
+    """``value`` as an int; integral floats such as ``1e4`` are accepted."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise CLIError(f"{name} must be an integer; got {value!r}")
+    try:
+        f = float(value)
+    except ValueError:
+        raise CLIError(f"{name} must be an integer; got {value!r}") from None
+    if not f.is_integer():
+        raise CLIError(f"{name} must be an integer; got {value!r}")
+    return int(f)
+
+
+def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
+    """Refuse out-of-range hyperparameters before anything is built (``CLIError``).
+
+    Checks the counts (``n_envs``, ``n_steps``, ``batch_size``, ``n_epochs``,
+    ``buffer_size``, ``learning_starts``, ``n_eval_episodes`` >= 2, a
+    confidence interval needs two), positive rates and clip ranges, discount
+    factors in [0, 1], and ``eval_freq`` (an integer; <= 0 means no periodic
+    evaluation). SB3 checks the rest when the model is built, still before
+    any run folder exists.
+    """
+    for name, low in _MIN_INT.items():
+        if name in hp and as_integer(name, hp[name]) < low:
+            raise CLIError(f"{name} must be >= {low}; got {hp[name]!r}")
+    if "batch_size" in hp:
+        low = 2 if algo in ("ppo", "recurrent-ppo") else 1  # PPO normalises advantages per batch
+        if as_integer("batch_size", hp["batch_size"]) < low:
+            raise CLIError(f"batch_size must be >= {low} for {algo}; got {hp['batch_size']!r}")
+    if "eval_freq" in hp:
+        as_integer("eval_freq", hp["eval_freq"])
+    for name in _POSITIVE:
+        if name in hp and hp[name] is not None and _number(name, hp[name]) <= 0:
+            raise CLIError(f"{name} must be > 0; got {hp[name]!r}")
+    for name in _UNIT:
+        if name in hp and not 0.0 <= _number(name, hp[name]) <= 1.0:
+            raise CLIError(f"{name} must be in [0, 1]; got {hp[name]!r}")
+    ent = hp.get("ent_coef")
+    if isinstance(ent, (int, float)) and not isinstance(ent, bool) and ent < 0:
+        raise CLIError(f"ent_coef must be >= 0; got {ent!r}")
+    if algo in ("ppo", "recurrent-ppo") and "n_steps" in hp:
+        n = as_integer("n_steps", hp["n_steps"]) * as_integer("n_envs", hp.get("n_envs", 1))
+        if n < 2:
+            raise CLIError(f"n_steps * n_envs must be >= 2 for {algo}; got {n}")
+
+
+def env_kwarg_names(env_id: str) -> list[str]:
+    """The keyword arguments the env of ``env_id`` accepts (from its class signatures)."""
+    import inspect
+
+    import gymnasium as gym
+
+    spec = gym.spec(resolve_env_id(env_id))
+    cls = spec.entry_point
+    if isinstance(cls, str):
+        module, _, attr = cls.partition(":")
+        cls = getattr(importlib.import_module(module), attr)
+    names: set[str] = set(spec.kwargs)
+    for klass in getattr(cls, "__mro__", ()):
+        init = klass.__dict__.get("__init__")
+        if init is None or klass is object:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.name != "self" and p.kind not in (p.VAR_KEYWORD, p.VAR_POSITIONAL):
+                names.add(p.name)
+        if klass.__module__.startswith("gymnasium"):
+            break
+    core = getattr(cls, "core_class", None)
+    for klass in getattr(core, "__mro__", ()):
+        init = klass.__dict__.get("__init__")
+        if init is None or klass is object:
+            continue
+        for p in inspect.signature(init).parameters.values():
+            if p.kind == p.KEYWORD_ONLY:
+                names.add(p.name)
+    return sorted(names - {"num_envs", "render_mode"})
+
+
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+    """``CLIError`` naming the env and its valid keywords for an unknown one (``histroy=8``)."""
+    valid = env_kwarg_names(env_id)
+    for key in env_kwargs:
+        if key not in valid:
+            near = closest(key, valid)
+            hint = f" (closest: {', '.join(near)})" if near else ""
+            raise CLIError(
+                f"env_kwargs of {resolve_env_id(env_id)} must be among {', '.join(valid)}; "
+                f"got {key!r}{hint}"
+            )

@@ -25,6 +25,10 @@ What a step, a reset and ``info`` return is what ``SyncVectorEnv`` over
 
 ``reset(options={"reset_mask": mask})`` (a bool array, shape ``(num_envs,)``)
 resets only the rows of ``mask`` in every mode; its info has only those rows.
+Unlike ``SyncVectorEnv``, the env leaves the caller's ``options`` as they were
+(``SyncVectorEnv`` pops ``reset_mask``, so a ``RecordEpisodeStatistics`` above
+it clears every row's statistics on a partial reset: Gymnasium pull request
+#1696); above this env it resets the masked rows' statistics only.
 
 ``info`` is batched as ``SyncVectorEnv`` builds it: one array per key and a
 ``_key`` mask saying which sub-envs have it; keys only a step has (``x_hat``,
@@ -44,16 +48,22 @@ value per sub-env for the attributes every sub-env shares (``n``, ``m``,
 ``p``, ``horizon``, ``scenario``, ``problem``, ``render_mode``, the single
 spaces), the per-row ``np_random`` / ``np_random_seed``, ``baselines()`` and
 the action encoders (``gain_to_action`` / ``estimate_to_action`` at each row's
-current step); ``set_attr`` stores other attributes per sub-env.
+current step) and ``render()`` (None: ``render_mode`` is None); ``set_attr``
+stores other attributes per sub-env.
 
 Version History
 
-- v0 (issue 13): ``SAME_STEP`` follows ``SyncVectorEnv`` (top-level info of an
+The native envs of every id (the episodes and rewards are unchanged, so no id
+changes version for these):
+
+- issue 13: ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info of an
   ended row is its reset info, ``final_obs`` an object array, separate
-  ``_final_obs`` / ``_final_info`` masks); ``DISABLED`` and ``reset_mask``
-  supported; ``max_episode_steps`` accepted; fresh info masks per call;
-  ``np_random_seed`` gives the seed of each sub-env. Before, ``SAME_STEP`` kept
-  the step's info on ended rows and returned ``final_obs`` as one float array.
+  ``_final_obs`` / ``_final_info`` masks; before, the top level kept the
+  step's info and ``final_obs`` was one float array); ``DISABLED`` and
+  ``reset_mask`` supported; ``max_episode_steps`` accepted; fresh writable info
+  masks per call; ``np_random_seed`` is each sub-env's seed; per-sub-env
+  ``get_attr`` / ``call`` / ``set_attr``.
+- initial release.
 """
 
 from __future__ import annotations
@@ -69,9 +79,11 @@ from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
+from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
+from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
 
@@ -106,6 +118,11 @@ def _episode_cap(max_episode_steps: Any) -> int | None:
     return as_positive_int("max_episode_steps", max_episode_steps)
 
 
+def _render_nothing() -> None:
+    """A sub-env's ``render()``: nothing, as a single env with ``render_mode=None``."""
+    return None
+
+
 class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray[Any]]):
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
     #: The per-row action encoder of the single env (``gain_to_action`` / ``estimate_to_action``).
@@ -122,7 +139,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         **kwargs: Any,
     ) -> None:
         if render_mode is not None:
-            raise ValueError(
+            raise UnsupportedRenderModeError(
                 f"render_mode must be None for a native vector env; got {render_mode!r}"
             )
         mode = _autoreset_mode(autoreset_mode)
@@ -396,9 +413,11 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             return self.baselines
         if name == self.encoder_name:
             return lambda values: self._encode(values)[i]
+        if name == "render":
+            return _render_nothing
         known = sorted(
             {*SHARED_ATTRS, "observation_space", "action_space", "np_random", "np_random_seed"}
-            | {"baselines", self.encoder_name, *self._sub_attrs[i]}
+            | {"baselines", "render", self.encoder_name, *self._sub_attrs[i]}
         )
         raise AttributeError(
             f"the sub-envs of {type(self).__name__} have no attribute {name!r}; they have {known}"
@@ -454,7 +473,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
                 f"sub-env); got {len(values)} values"
             )
         fixed = {*SHARED_ATTRS, "observation_space", "action_space", "np_random_seed"}
-        if name in fixed | {"baselines", self.encoder_name}:
+        if name in fixed | {"baselines", "render", self.encoder_name}:
             raise AttributeError(
                 f"cannot set {name!r} per sub-env of {type(self).__name__}: the batched "
                 "core shares it (build the env with the value instead)"
@@ -503,3 +522,17 @@ class GainVectorEnv(_VectorEnvBase):
     def _encode(self, values: Any) -> NDArray[np.float32]:
         shape = (self.num_envs, self.n, self.p)
         return self.core.encode(np.broadcast_to(np.asarray(values, dtype=np.float64), shape))
+
+    # -- the public view of the observer (obsgym.envs.observer), as on GainEnv
+    def observer_step(self) -> ObserverStep:
+        """The observer of every sub-env at its current step, before the actions."""
+        core = self.core
+        assert isinstance(core, GainCore)
+        return observer_step(core, core.x_prior, core.innov)
+
+    @property
+    def gain_layout(self) -> GainLayout:
+        """Plant, scales, observation slots and penalty of the sub-envs."""
+        if not hasattr(self, "_gain_layout"):
+            self._gain_layout = gain_layout(self.core)
+        return self._gain_layout

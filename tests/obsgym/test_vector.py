@@ -1,11 +1,17 @@
 """Native vector envs (``vector_entry_point``): one batched core, Gymnasium's autoreset rules,
 and the same trajectories as ``gym.make`` single envs and ``gym.make_vec(..., "sync")``.
 
-Every registered id runs a few short episodes (``horizon=HORIZON``) in both
-autoreset modes. In the gain envs sub-env 1 applies the largest negative gains
+Every registered id runs a few short episodes (``horizon=HORIZON``) in each
+autoreset mode against ``SyncVectorEnv`` over ``gym.make`` (observations,
+rewards, flags and every info key, mask and dtype, ``final_obs`` /
+``final_info`` included; with ``DISABLED`` both reset the ended rows with
+``reset_mask``). In the gain envs sub-env 1 applies the largest negative gains
 from step 5, which makes its observer diverge within about 10 steps: it
 terminates while the others go on, so the mixed reset path (some rows reset,
-the others step) runs, and later every row truncates at once.
+the others step) runs, and later every row truncates at once. Returned arrays
+must be fresh and writable; ``np_random_seed``, ``max_episode_steps``,
+``reset_mask`` validation, pickling and Gymnasium's own vector wrappers are
+checked against what the sync env gives.
 
 Floats are compared to ``RTOL``: the batched core sums in a different order than
 the one-row path (matmul vs dot), which changes the last bits; integers, flags
@@ -18,8 +24,6 @@ one-rate, multirate and outlier scenarios.
 """
 
 from __future__ import annotations
-
-import time
 
 import gymnasium as gym
 import numpy as np
@@ -369,6 +373,32 @@ def test_np_random_seed_is_each_sub_envs_seed_as_in_sync(env_id: str) -> None:
     assert native.unwrapped.np_random[2] is rng
 
 
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"max_episode_steps": 5},
+        {"num_envs": 3, "autoreset_mode": AutoresetMode.SAME_STEP, "horizon": 9},
+        {"num_envs": 2, "autoreset_mode": AutoresetMode.DISABLED, "gain_scale": 3.0},
+    ],
+)
+def test_make_vec_from_the_vector_envs_spec_rebuilds_it(kwargs) -> None:
+    """Gymnasium's ``test_make_vec_with_spec`` on a native env (with and without a spec limit)."""
+    import dataclasses
+
+    spec = dataclasses.replace(gym.spec("obsgym/LTIGain-v0"), max_episode_steps=None)
+    for sp in (spec, dataclasses.replace(spec, max_episode_steps=200)):
+        venv = gym.make_vec(sp, vectorization_mode="vector_entry_point", **kwargs)
+        again = gym.make_vec(venv.spec)
+        assert again.spec == venv.spec and type(again) is type(venv)
+        assert again.num_envs == venv.num_envs
+        assert again.unwrapped.horizon == venv.unwrapped.horizon
+        assert again.metadata["autoreset_mode"] == venv.metadata["autoreset_mode"]
+        assert again.observation_space == venv.observation_space
+        assert again.unwrapped.core.gain_scale == venv.unwrapped.core.gain_scale
+        _close(again.reset(seed=1)[0], venv.reset(seed=1)[0], "reset obs", obs=True)
+
+
 def _episode_lengths(venv, steps: int) -> list[int]:
     """Steps at which sub-env 0 truncated (all-zero actions, NEXT_STEP)."""
     venv.reset(seed=SEED)
@@ -386,8 +416,9 @@ def _episode_lengths(venv, steps: int) -> list[int]:
 def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None:
     """``make_vec(..., max_episode_steps=N)`` works natively and ends episodes as sync does.
 
-    The spec's own ``max_episode_steps`` (which ``make_vec`` passes when the
-    caller does not) is tried too: a copy of the spec with it set.
+    Both with a spec that declares no limit and with one whose
+    ``max_episode_steps`` is the horizon (what ``make_vec`` passes when the
+    caller does not, as the registered specs declare it).
     """
     import dataclasses
 
@@ -397,9 +428,10 @@ def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None
     def sync(spec, **kwargs):
         return gym.make_vec(spec, num_envs=2, vectorization_mode="sync", **kwargs)
 
-    spec = gym.spec(env_id)
+    spec = dataclasses.replace(gym.spec(env_id), max_episode_steps=None)
     default = native(spec).unwrapped.horizon
     with_limit = dataclasses.replace(spec, max_episode_steps=default)
+    assert gym.spec(env_id).max_episode_steps in (None, default)  # the registered spec
     for sp in (spec, with_limit):
         for kwargs, horizon in (
             ({"max_episode_steps": 7}, 7),
@@ -421,6 +453,112 @@ def test_max_episode_steps_caps_the_horizon_as_in_sync_mode(env_id: str) -> None
         native(spec, max_episode_steps=0)
     with pytest.raises(TypeError, match="max_episode_steps must be an integer >= 1; got '5'"):
         native(spec, max_episode_steps="5")
+
+
+def _wrapped(venv, mode):
+    """Gymnasium's vector wrappers (the ones that read the autoreset mode) over ``venv``."""
+    from gymnasium.wrappers import vector as vw
+
+    venv = vw.NormalizeReward(vw.RecordEpisodeStatistics(venv))
+    if mode == AutoresetMode.NEXT_STEP:  # the only mode NormalizeObservation supports
+        venv = vw.NormalizeObservation(venv)
+    return vw.DictInfoToList(venv)
+
+
+@pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
+@pytest.mark.parametrize("env_id", ["obsgym/MultirateEstimate-v0", "obsgym/GPSWheelGain-v0"])
+def test_gymnasium_vector_wrappers_see_the_sync_env(env_id: str, mode) -> None:
+    """Episode statistics, normalised rewards and observations, list infos: as over sync."""
+    native = _wrapped(_native(env_id, mode), mode)
+    sync = _wrapped(
+        gym.make_vec(
+            env_id,
+            num_envs=N,
+            vectorization_mode="sync",
+            vector_kwargs={"autoreset_mode": mode},
+            horizon=HORIZON,
+        ),
+        mode,
+    )
+    native.reset(seed=SEED)
+    sync.reset(seed=SEED)
+    actions = _actions(env_id, native.single_action_space.shape[0])
+    episodes = 0
+    for t in range(STEPS):
+        obs, rewards, _, _, infos = native.step(actions[t])
+        obs_s, rewards_s, _, _, infos_s = sync.step(actions[t])
+        _close(obs, obs_s, f"step {t}: obs", obs=True)
+        _close(rewards, rewards_s, f"step {t}: normalised rewards")
+        for i, (inf, inf_s) in enumerate(zip(infos, infos_s, strict=True)):
+            assert set(inf) == set(inf_s), f"step {t}, sub-env {i}"
+            if "episode" in inf_s:
+                episodes += 1
+                _close(inf["episode"]["r"], inf_s["episode"]["r"], f"step {t}: return")
+                assert inf["episode"]["l"] == inf_s["episode"]["l"], f"step {t}: length"
+    assert episodes >= N
+
+
+def test_reset_mask_leaves_the_options_alone_so_wrappers_reset_those_rows_only() -> None:
+    """``reset(options=...)`` does not pop ``reset_mask`` (``SyncVectorEnv`` does).
+
+    So ``RecordEpisodeStatistics`` above the env sees the mask and keeps the
+    running episodes' statistics: every episode's return and length are its own
+    (summed here from the raw rewards). Over ``SyncVectorEnv`` the popped mask
+    makes the wrapper clear every row's statistics on each partial reset
+    (Gymnasium pull request #1696).
+    """
+    from gymnasium.wrappers import vector as vw
+
+    venv = vw.RecordEpisodeStatistics(_native("obsgym/GPSWheelGain-v0", AutoresetMode.DISABLED))
+    venv.reset(seed=SEED)
+    actions = _actions("obsgym/GPSWheelGain-v0", venv.single_action_space.shape[0])
+    returns, lengths = np.zeros(N), np.zeros(N, dtype=int)
+    checked = 0
+    for t in range(STEPS):
+        _, rewards, terminated, truncated, info = venv.step(actions[t])
+        returns += rewards
+        lengths += 1
+        done = terminated | truncated
+        if done.any():
+            ep = info["episode"]
+            np.testing.assert_allclose(ep["r"][done], returns[done], rtol=1e-12)
+            np.testing.assert_array_equal(ep["l"][done], lengths[done])
+            checked += int(done.sum())
+            venv.reset(options={"reset_mask": done.copy()})
+            returns[done], lengths[done] = 0.0, 0
+    assert checked > N  # the diverging sub-env ends several episodes while the others run
+    options = {"reset_mask": np.array([True, False, False]), "other": 1}
+    venv.unwrapped.reset(options=options)
+    assert set(options) == {"reset_mask", "other"}
+
+
+@pytest.mark.parametrize("mode", ALL_MODES, ids=lambda m: m.value)
+def test_a_pickled_native_env_goes_on_as_the_original(mode) -> None:
+    import pickle
+
+    venv = _native("obsgym/OutlierGain-v0", mode)
+    venv.reset(seed=SEED)
+    actions = _actions("obsgym/OutlierGain-v0", venv.single_action_space.shape[0])
+    for t in range(3):
+        venv.step(actions[t])
+    copy = pickle.loads(pickle.dumps(venv))
+    assert copy.unwrapped.np_random_seed == venv.unwrapped.np_random_seed
+    for t in range(3, HORIZON + 5):  # across the end of the episodes
+        out, out_copy = venv.step(actions[t]), copy.step(actions[t])
+        _close(out[0], out_copy[0], f"step {t}: obs", obs=True)
+        _close(out[1], out_copy[1], f"step {t}: rewards")
+        _same_info(out_copy[4], out[4], f"step {t}: info")
+        done = out[2] | out[3]
+        if mode == AutoresetMode.DISABLED and done.any():
+            venv.reset(options={"reset_mask": done.copy()})
+            copy.reset(options={"reset_mask": done.copy()})
+
+
+def test_native_env_does_not_render() -> None:
+    from baselines.errors import UnsupportedRenderModeError
+
+    with pytest.raises(UnsupportedRenderModeError, match=r"render_mode must be None .* got 'ansi'"):
+        gym.make_vec("obsgym/LTIGain-v0", render_mode="ansi")
 
 
 def test_float32_and_float64_actions_give_the_same_step() -> None:
@@ -448,7 +586,6 @@ def test_bad_vector_actions_raise() -> None:
 
 # ------------------------------------------------------------------ batched baselines
 BASELINE_SCENARIOS = ("lti", "multirate", "outlier")  # together: every runner type
-DESIGN_LIMIT = 10.0  # seconds; a slower (LMI) design would be skipped, saying so
 BATCH, SHORT = 4, 40
 
 
@@ -464,11 +601,7 @@ def _estimator_cases() -> list[tuple[str, str]]:
 def test_baseline_batch_filter_equals_single_episodes(scenario_name: str, estimator: str) -> None:
     sc = scenarios.get(scenario_name, horizon=SHORT)
     ep = sc.generate(np.random.default_rng(5), n_episodes=BATCH)
-    start = time.perf_counter()
     runner = available_estimators(sc)[estimator].build()
-    design = time.perf_counter() - start
-    if design > DESIGN_LIMIT:
-        pytest.skip(f"{estimator} took {design:.1f} s to design (> {DESIGN_LIMIT:g} s)")
     batch = runner.filter(ep.y, ep.u, ep.mask)
     assert batch.shape == (BATCH, SHORT, sc.plant.n)
     scale = float(np.abs(ep.x).max())
