@@ -280,7 +280,7 @@ def evaluate_run(
     run: SavedRun, n_episodes: int, seed: int = REPORT_SEED, env_id: str | None = None
 ) -> Rollout:
     """Roll a saved model out on its id (or ``env_id``) with its env kwargs."""
-    if run.model_path.suffix == ".pt":  # kalmannet / gru: train.supervised.evaluate
+    if run.supervised:  # kalmannet / gru: train.supervised.evaluate
         from train.supervised.evaluate import evaluate_supervised
 
         checkpoint = "best" if run.model_path.name.startswith("best") else "final"

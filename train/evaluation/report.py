@@ -116,7 +116,7 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
     r = evaluate_run(run, n, seed, env_id)
     kind = env_info(env_id).kind
     kw = ", ".join(f"{k}={v}" for k, v in sorted(run.env_kwargs.items()))
-    supervised = run.model_path.suffix == ".pt"  # kalmannet / gru (train.supervised)
+    supervised = run.supervised  # kalmannet / gru (train.supervised)
     return Row(
         estimator=run.label,
         kind="agent",

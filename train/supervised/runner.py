@@ -15,9 +15,7 @@ batch ``filter``), so it can be used exactly like a baseline from Python and
 
 from __future__ import annotations
 
-import os
 import pickle
-import tempfile
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +26,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.errors import DimensionError, ObsGymError
 from baselines.protocol import as_episode_batch
+from train.io import atomic_write
+from train.sb3.checkpoint import CheckpointError
 from train.supervised.models import PlantModel, build_model
 
 __all__ = [
@@ -41,22 +41,19 @@ __all__ = [
 WEIGHTS = {"final": "model.pt", "best": "best_model.pt", "last": "last_model.pt"}
 
 
-class WeightsError(ObsGymError, ValueError):
-    """A weights file that cannot be read as a plain ``state_dict`` (corrupted, pickled, other)."""
+class WeightsError(CheckpointError, ObsGymError):
+    """A weights file that cannot be read as a plain ``state_dict`` (corrupted, pickled, other).
+
+    A :class:`~train.sb3.checkpoint.CheckpointError` (so run scans skip the run
+    and the command line reports one line) and a ``ValueError``.
+    """
 
 
 def save_weights(module: torch.nn.Module, path: str | Path) -> None:
-    """Write ``module.state_dict()`` (on CPU) to ``path`` atomically."""
-    path = Path(path)
+    """Write ``module.state_dict()`` (on CPU) to ``path`` atomically (``atomic_write``)."""
     state = {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_write(path) as tmp:
         torch.save(state, tmp)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
 
 
 def load_weights(path: str | Path) -> dict[str, torch.Tensor]:
