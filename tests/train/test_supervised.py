@@ -274,3 +274,23 @@ def test_a_diverged_batch_is_skipped(tmp_path: Path, monkeypatch: pytest.MonkeyP
     assert run.result["skipped_batches"] == 1
     assert all(torch.isfinite(t).all() for t in load_weights(run.run_dir / "model.pt").values())
     assert np.isfinite(run.result["final_validation"]["mse_db"])
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import train.supervised.train as tr
+
+    calls: list[int] = []
+    real = tr.normalised_loss
+
+    def interrupted(x_hat: torch.Tensor, x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(x_hat, x, m)
+
+    monkeypatch.setattr(tr, "normalised_loss", interrupted)
+    run = _tiny_run("gru", tmp_path)
+    assert run.result["status"] == "interrupted" and run.result["timesteps"] == 2 * 8 * 100
+    est = load_estimator(run.run_dir)
+    assert est.filter(np.zeros((5, 1)), np.zeros((5, 1))).shape == (5, 2)

@@ -19,7 +19,8 @@ Read top to bottom:
            best_model.pt       the same (``--checkpoint best``)
            last_model.pt       the weights of the last step
            eval_history.csv    the validation history (also .json)
-           result.json         wall time, sequence steps per second, data time, validation
+           result.json         status (complete / interrupted by Ctrl-C), wall and CPU time,
+                               sequence steps per second, data time, validation
            tb/                 TensorBoard scalars
 
 Seeds: training episodes of a run seeded ``s`` are ``reset(seed=TRAIN_SEED *
@@ -186,66 +187,71 @@ def train_run(
     bar = tqdm(total=budget, desc=f"{algo} {env_id}", unit="step", disable=not progress)
     t0, cpu0 = time.perf_counter(), time.process_time()
     train_data: EpisodeData | None = None
-    while steps < budget and not stopped_early:
-        if train_data is None or hp["fresh_data"]:
-            t_data = time.perf_counter()
-            train_data = source.episodes(_training_seeds(seed, epoch, n_train))
-            dataset = EpisodeDataset(train_data, device=device)
-            data_time += time.perf_counter() - t_data
-        order = torch.randperm(n_train, generator=gen)
-        for i in range(0, n_train - B + 1, B):
-            b = dataset.batch(order[i : i + B])
-            state = None
-            for k0 in range(0, T, chunk):
-                sl = slice(k0, min(k0 + chunk, T))
-                x_hat, state = module(b["y"][:, sl], b["u"][:, sl], b["mask"][:, sl], state)
-                loss = normalised_loss(x_hat, b["x"][:, sl], b["mse_ref"][:, sl])
-                done = B * (sl.stop - sl.start)
-                steps += done
-                bar.update(done)
-                if not torch.isfinite(loss):
-                    # The estimate diverged (a learned gain can destabilise the error
-                    # dynamics): no update from this batch, the weights stay finite.
-                    skipped += 1
-                    break
-                if hp["lr_schedule"] == "cosine":
-                    for group in optimizer.param_groups:
-                        group["lr"] = 0.5 * lr0 * (1 + math.cos(math.pi * min(steps / budget, 1)))
-                optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                clip = hp["grad_clip"] if hp["grad_clip"] > 0 else math.inf
-                norm = torch.nn.utils.clip_grad_norm_(module.parameters(), clip)
-                if not torch.isfinite(norm):  # an overflow in the backward pass: no update
-                    skipped += 1
-                    break
-                optimizer.step()
-                state = tuple(s.detach() for s in state)
-                train_loss.append(float(loss.detach()))
-            if steps >= next_eval or steps >= budget:
-                next_eval += eval_freq
-                v = validation_summary(module, val)
-                mean_loss = float(np.mean(train_loss)) if train_loss else math.inf
-                loss_db = 10 * math.log10(max(mean_loss, 1e-300))
-                train_loss = []
-                row = {"timesteps": steps, "epoch": epoch, "train_loss_db": loss_db, **v}
-                history.append(row)
-                writer.add_scalar("train/loss_db", loss_db, steps)
-                writer.add_scalar("eval/mse_db", v["mse_db"], steps)
-                writer.add_scalar("time/steps_per_s", steps / (time.perf_counter() - t0), steps)
-                bar.set_postfix_str(f"val {v['mse_db']:+.3f} dB")
-                _write_history(run_dir, history)
-                if v["mse_db"] < best_db:
-                    best_db, bad_evals = v["mse_db"], 0
-                    best_state = {k: t.detach().clone() for k, t in module.state_dict().items()}
-                    save_weights(module, run_dir / WEIGHTS["best"])
-                else:
-                    bad_evals += 1
-                    if hp["patience"] and bad_evals >= hp["patience"]:
-                        stopped_early = True
+    interrupted = False
+    try:
+        while steps < budget and not stopped_early:
+            if train_data is None or hp["fresh_data"]:
+                t_data = time.perf_counter()
+                train_data = source.episodes(_training_seeds(seed, epoch, n_train))
+                dataset = EpisodeDataset(train_data, device=device)
+                data_time += time.perf_counter() - t_data
+            order = torch.randperm(n_train, generator=gen)
+            for i in range(0, n_train - B + 1, B):
+                b = dataset.batch(order[i : i + B])
+                state = None
+                for k0 in range(0, T, chunk):
+                    sl = slice(k0, min(k0 + chunk, T))
+                    x_hat, state = module(b["y"][:, sl], b["u"][:, sl], b["mask"][:, sl], state)
+                    loss = normalised_loss(x_hat, b["x"][:, sl], b["mse_ref"][:, sl])
+                    done = B * (sl.stop - sl.start)
+                    steps += done
+                    bar.update(done)
+                    if not torch.isfinite(loss):
+                        # The estimate diverged (a learned gain can destabilise the error
+                        # dynamics): no update from this batch, the weights stay finite.
+                        skipped += 1
                         break
-            if steps >= budget:
-                break
-        epoch += 1
+                    if hp["lr_schedule"] == "cosine":
+                        lr = 0.5 * lr0 * (1 + math.cos(math.pi * min(steps / budget, 1)))
+                        for group in optimizer.param_groups:
+                            group["lr"] = lr
+                    optimizer.zero_grad(set_to_none=True)
+                    loss.backward()
+                    clip = hp["grad_clip"] if hp["grad_clip"] > 0 else math.inf
+                    norm = torch.nn.utils.clip_grad_norm_(module.parameters(), clip)
+                    if not torch.isfinite(norm):  # an overflow in the backward pass: no update
+                        skipped += 1
+                        break
+                    optimizer.step()
+                    state = tuple(s.detach() for s in state)
+                    train_loss.append(float(loss.detach()))
+                if steps >= next_eval or steps >= budget:
+                    next_eval += eval_freq
+                    v = validation_summary(module, val)
+                    mean_loss = float(np.mean(train_loss)) if train_loss else math.inf
+                    loss_db = 10 * math.log10(max(mean_loss, 1e-300))
+                    train_loss = []
+                    row = {"timesteps": steps, "epoch": epoch, "train_loss_db": loss_db, **v}
+                    history.append(row)
+                    writer.add_scalar("train/loss_db", loss_db, steps)
+                    writer.add_scalar("eval/mse_db", v["mse_db"], steps)
+                    writer.add_scalar("time/steps_per_s", steps / (time.perf_counter() - t0), steps)
+                    bar.set_postfix_str(f"val {v['mse_db']:+.3f} dB")
+                    _write_history(run_dir, history)
+                    if v["mse_db"] < best_db:
+                        best_db, bad_evals = v["mse_db"], 0
+                        best_state = {k: t.detach().clone() for k, t in module.state_dict().items()}
+                        save_weights(module, run_dir / WEIGHTS["best"])
+                    else:
+                        bad_evals += 1
+                        if hp["patience"] and bad_evals >= hp["patience"]:
+                            stopped_early = True
+                            break
+                if steps >= budget:
+                    break
+            epoch += 1
+    except KeyboardInterrupt:  # Ctrl-C: keep what was trained, say so in result.json
+        interrupted = True
     train_time = time.perf_counter() - t0
     cpu_time = time.process_time() - cpu0
     bar.close()
@@ -259,6 +265,7 @@ def train_run(
     final = validation_summary(module, val)
     _write_history(run_dir, history)
     result = {
+        "status": "interrupted" if interrupted else "complete",
         "train_time_s": round(train_time, 2),
         "timesteps": int(steps),
         "timesteps_unit": "training sequence steps",
