@@ -38,6 +38,7 @@ import numpy as np
 
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
+from train.evaluation.aggregate import SeedGroup, report_sections, seed_groups, write_group_rows
 from train.evaluation.evaluate import (
     REPORT_SEED,
     SavedRun,
@@ -518,6 +519,7 @@ def run_report(
         "used); training time: wall time of `obsgym train` (including its evaluations).",
         "",
     ]
+    groups: list[SeedGroup] = []
     for env_id in ids:
         rows = tables[env_id]
         _check_same_episodes(env_id, rows)
@@ -577,6 +579,10 @@ def run_report(
         files = _plots(env_id, rows, out)
         sections += [f"![{f}]({f})" for f in files]
         sections.append("")
+        # results across seeds (train/evaluation/aggregate.py)
+        id_groups = seed_groups(env_id, rows, runs)
+        sections += report_sections(env_id, id_groups, out)
+        groups += id_groups
     if skipped:
         sections += ["## Runs left out", "", *[f"- {s}" for s in skipped], ""]
     sections += [
@@ -585,6 +591,7 @@ def run_report(
         "",
     ]
     _write_files(out, tables, meta, sections)
+    write_group_rows(out, groups)
     return out / "report.md"
 
 
