@@ -18,7 +18,7 @@ name                    plant               sensing         noise / outliers
 ``robust``              ``mass_spring_damper`` every step   uniform, sinusoid, steps
 ``gps_wheel``           ``gps_wheel``       GPS /10, wheel  Gaussian
 ``constant_velocity``   ``constant_velocity`` every step    Gaussian
-``cartpole``            ``cartpole``        every step      Gaussian, under LQR feedback
+``cartpole``            ``cartpole``        every step      Gaussian; LQR loop, input r
 ======================  ==================  ==============  ===========================
 
 Examples
@@ -81,7 +81,8 @@ class Episode:
     x : ndarray, shape (N, T, n)
         True states ``x[0..T-1]``.
     u : ndarray, shape (N, T, m)
-        Applied (known) inputs; ``u[k]`` drives ``x[k+1]``.
+        Known inputs of the scenario's plant; ``u[k]`` drives ``x[k+1]`` (for a
+        closed loop, the reference ``r``: see :class:`Scenario`).
     y : ndarray, shape (N, T, p)
         Measurements with outliers; exactly 0 on unsampled channels.
     y_clean : ndarray, shape (N, T, p)
@@ -165,8 +166,12 @@ class Scenario:
     outliers : OutlierModel
         Outliers added to (or replacing) sampled measurements.
     excitation : Excitation
-        Known reference input ``r``; the applied input is ``u = r - F x``
-        when the plant has a stabilising feedback ``F``.
+        Known input. For a plant with a stabilising feedback ``F`` it is the
+        reference ``r`` of the closed loop ``u = r - F x``: such a plant is
+        replaced by :meth:`~obsgym.plants.Plant.closed_loop` (state matrix
+        ``A - B F``, input ``r``), so episodes, observations and every estimator
+        get ``r``, never the applied ``u``, whose ``F x[k]`` would leak the true
+        state.
     horizon : int
         Episode length ``T`` (steps scored per episode).
     random_start : int
@@ -199,6 +204,9 @@ class Scenario:
             raise TypeError(
                 f"plant must be an obsgym.plants.Plant; got {type(self.plant).__name__}"
             )
+        if self.plant.F is not None:
+            # The estimator knows r and the closed-loop model, not u = r - F x.
+            object.__setattr__(self, "plant", self.plant.closed_loop())
         schedule = self.schedule
         if schedule is None:
             schedule = SensingSchedule.every_step(self.plant.p)
@@ -645,16 +653,26 @@ def _robust() -> Scenario:
 
 
 def _kalman_peak_frequency(plant: Plant) -> float:
-    """Frequency (rad/sample) where the steady-state Kalman error system peaks."""
+    """Frequency (rad/sample) where the steady-state Kalman error system peaks.
+
+    The error system is the one the disturbances actually drive: with unit-power
+    ``w`` and ``v`` (the noise models' scaling), ``e[k+1|k] = (A - L C) e[k|k-1] +
+    G sqrt(Q) w[k] - L D sqrt(R) v[k]``, the model the baselines use
+    (:func:`obsgym.reference._disturbance_model`). Its largest singular value over
+    frequency peaks at ``peak_frequency``; the result is clipped to
+    ``[1e-3, pi]`` because :class:`~obsgym.noise.SinusoidNoise` needs a positive
+    frequency (on ``mass_spring_damper`` the peak is at DC, so the sinusoid is the
+    slowest one allowed: a random bias over an episode).
+    """
     from baselines.hinf import peak_frequency
     from baselines.kalman import kalman_steady_state
 
     design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
     L = design.L
-    Bd = np.hstack([plant.G, np.zeros((plant.n, plant.r))])
-    Dd = np.hstack([np.zeros((plant.p, plant.q)), plant.D])
+    sqrt_Q = noise_covariance_sqrt(plant.Q)
+    sqrt_R = noise_covariance_sqrt(plant.R)
     A_e = plant.A - L @ plant.C
-    B_e = Bd - L @ Dd
+    B_e = np.hstack([plant.G @ sqrt_Q, -L @ plant.D @ sqrt_R])
     return float(np.clip(peak_frequency(A_e, B_e, np.eye(plant.n)), 1e-3, np.pi))
 
 
@@ -685,8 +703,9 @@ def _cartpole() -> Scenario:
         horizon=250,
         name="cartpole",
         description=(
-            "Linearised cart-pole (unstable) under a fixed LQR state feedback plus a known "
-            "Gaussian excitation; position and angle measured."
+            "Linearised cart-pole (unstable) under a fixed LQR state feedback u = r - F x; "
+            "the estimator knows the closed loop A - B F and the Gaussian reference r (not "
+            "u, which would reveal F x); position and angle measured."
         ),
     )
 
@@ -725,10 +744,15 @@ def get(name: str, **changes: Any) -> Scenario:
     UnknownNameError
         For an unknown name; the message lists the closest names.
     """
+    from obsgym import uncertain  # scenarios with per-episode unknowns (obsgym.uncertain)
+
+    if name in uncertain.names():
+        return uncertain.get(name, **changes)
     if name not in _PRESETS:
-        close = difflib.get_close_matches(str(name), _PRESETS, n=3, cutoff=0.3)
+        choices = (*_PRESETS, *uncertain.names())
+        close = difflib.get_close_matches(str(name), choices, n=3, cutoff=0.3)
         hint = f"; closest: {', '.join(close)}" if close else ""
-        raise UnknownNameError(f"name must be one of {', '.join(_PRESETS)}; got {name!r}{hint}")
+        raise UnknownNameError(f"name must be one of {', '.join(choices)}; got {name!r}{hint}")
     scenario = _PRESET_CACHE.get(name)
     if scenario is None:
         # Scenarios are immutable: one object per preset lets envs share their
