@@ -250,3 +250,15 @@ def test_sweep_help_lists_every_option() -> None:
         "--trials",
     ):
         assert flag in text
+
+
+def test_supervised_algorithms_are_trials_too(tmp_path: Path) -> None:
+    spec = spec_from_flags(
+        ["LTIEstimate-v0"], ["gru", "kalmannet", "ppo"], ["0-1"], runs_dir=str(tmp_path), name="x"
+    )
+    trials = expand(spec)
+    assert [t.algo for t in trials[::2]] == ["gru", "kalmannet", "ppo"]
+    args = build_parser().parse_args(trials[0].train_argv())
+    assert (args.algo, args.env, args.seed) == ("gru", "obsgym/LTIEstimate-v0", 0)
+    with pytest.raises(CLIError, match=r"algo must be one of ppo, sac, td3, recurrent-ppo, kal"):
+        spec_from_flags(["LTIEstimate-v0"], ["lstm"], ["0"], runs_dir=str(tmp_path))

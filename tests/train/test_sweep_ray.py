@@ -121,6 +121,30 @@ def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path)
             np.testing.assert_array_equal(pa[k], pb[k], err_msg=k)
 
 
+def test_supervised_trial_equals_obsgym_train(local_ray, tmp_path: Path) -> None:
+    """A gru trial goes through train.supervised like `obsgym train --algo gru`."""
+    from train.supervised.config import resolve_config as resolve_supervised
+    from train.supervised.train import train_run as train_supervised
+
+    hp = ["n_train_episodes=8", "batch_size=4", "n_eval_episodes=8", "eval_freq=1000"]
+    spec = spec_from_flags(
+        ["LTIEstimate-v0"], ["gru"], ["1"], hp, timesteps=2000, runs_dir=str(tmp_path), name="g"
+    )
+    rec = SweepRecords.create(Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict())
+    out = run_sweep(spec, rec, live=False)
+    assert out.failed == {} and len(out.done) == 1
+    (trial,) = expand(spec)
+    swept = Path(rec.trials[trial.trial_id]["run_dir"])
+    config = resolve_supervised(
+        "gru", "LTIEstimate-v0", timesteps=2000, seed=1, hyperparams=trial.hyperparams
+    )
+    seq = train_supervised(config, tmp_path / "sequential", progress=False).run_dir
+    a = json.loads((swept / "result.json").read_text())["final_validation"]
+    b = json.loads((seq / "result.json").read_text())["final_validation"]
+    assert a["mse_db"] == b["mse_db"] == rec.trials[trial.trial_id]["mse_db"]
+    assert _history(swept) == _history(seq) and len(_history(seq)) >= 2
+
+
 def test_killed_worker_is_retried_and_the_sweep_completes(local_ray, tmp_path: Path) -> None:
     spec = _spec(tmp_path / "runs", ["0-1"], "kill", max_failures=1)
     rec = SweepRecords.create(Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict())

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from train.config import ALGOS, CLIError
+from train.supervised.config import SUPERVISED_ALGOS
 from train.sweep.grid import SEARCHERS, SweepSpec, expand, spec_from_flags, spec_from_yaml
 
 __all__ = ["add_arguments", "run"]
@@ -34,7 +35,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     g = p.add_argument_group("grid")
     g.add_argument("--env", nargs="+", default=None, help="env ids")
-    g.add_argument("--algo", nargs="+", default=None, help=f"algorithms ({', '.join(ALGOS)})")
+    g.add_argument(
+        "--algo",
+        nargs="+",
+        default=None,
+        help=f"algorithms ({', '.join(ALGOS + SUPERVISED_ALGOS)})",
+    )
     g.add_argument(
         "--seeds", nargs="+", default=None, help="seeds and ranges, e.g. 0-3 7 (default: 0)"
     )

@@ -88,7 +88,8 @@ class SweepSpec:
     env_ids : tuple of str
         Registered ids (namespace included).
     algos : tuple of str
-        Names from :data:`train.config.ALGOS`.
+        Names from :data:`train.config.ALGOS` (SB3) or
+        :data:`train.supervised.config.SUPERVISED_ALGOS` (``kalmannet``, ``gru``).
     seeds : tuple of int
     hyperparams : tuple of dict
         Override sets; each is merged into the shipped entry like ``--hyperparams``.
@@ -305,12 +306,19 @@ def validate(spec: SweepSpec) -> SweepSpec:
     if not spec.hyperparams:
         raise CLIError("the grid is empty: hyperparams must hold at least one override set")
     env_ids = tuple(dict.fromkeys(resolve_env_id(str(e)) for e in spec.env_ids))
+    from train.supervised.config import SUPERVISED_ALGOS
+    from train.supervised.config import resolve_config as resolve_supervised
+
+    known = ALGOS + SUPERVISED_ALGOS
     for algo in spec.algos:
-        if algo not in ALGOS:
-            raise CLIError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
+        if algo not in known:
+            raise CLIError(f"algo must be one of {', '.join(known)}; got {algo!r}")
     for algo in spec.algos:
         for env_id in env_ids:
-            load_hyperparams(algo, env_id)
+            if algo in SUPERVISED_ALGOS:
+                resolve_supervised(algo, env_id, device="cpu")
+            else:
+                load_hyperparams(algo, env_id)
     if spec.timesteps is not None and (not isinstance(spec.timesteps, int) or spec.timesteps < 1):
         raise CLIError(f"timesteps must be a positive integer; got {spec.timesteps!r}")
     if not isinstance(spec.env_kwargs, dict):
@@ -324,12 +332,18 @@ def validate(spec: SweepSpec) -> SweepSpec:
     if not isinstance(spec.max_failures, int) or spec.max_failures < 0:
         raise CLIError(f"max_failures must be a non-negative integer; got {spec.max_failures!r}")
     if spec.search is not None:
+        from train.sweep.search import SEARCH_SPACES
+
         if spec.search not in SEARCHERS:
             raise CLIError(f"search must be one of {', '.join(SEARCHERS)}; got {spec.search!r}")
         if len(env_ids) != 1 or len(spec.algos) != 1:
             raise CLIError(
                 f"search needs exactly one env id and one algorithm; got {len(env_ids)} id(s) "
                 f"and {len(spec.algos)} algorithm(s)"
+            )
+        if spec.algos[0] not in SEARCH_SPACES:
+            raise CLIError(
+                f"search algo must be one of {', '.join(SEARCH_SPACES)}; got {spec.algos[0]!r}"
             )
         if len(spec.hyperparams) != 1:
             raise CLIError(

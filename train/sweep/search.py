@@ -21,6 +21,7 @@ __all__ = [
     "SearchSpace",
     "sample_off_policy_params",
     "sample_ppo_params",
+    "sample_supervised_params",
     "search_space",
 ]
 
@@ -49,12 +50,24 @@ def sample_off_policy_params(trial: Any) -> dict[str, Any]:
     }
 
 
+def sample_supervised_params(trial: Any) -> dict[str, Any]:
+    """KalmanNet and the GRU estimator: Adam's step size and L2 penalty, batch, clipping."""
+    return {
+        "learning_rate": trial.suggest_float("learning_rate", 1e-4, 1e-2, log=True),
+        "weight_decay": trial.suggest_categorical("weight_decay", [0.0, 1e-6, 1e-4]),
+        "batch_size": trial.suggest_categorical("batch_size", [16, 32, 64]),
+        "grad_clip": trial.suggest_categorical("grad_clip", [0.5, 1.0, 10.0]),
+    }
+
+
 #: Sampler of each algorithm.
 SEARCH_SPACES: dict[str, Callable[[Any], dict[str, Any]]] = {
     "ppo": sample_ppo_params,
     "recurrent-ppo": sample_ppo_params,
     "sac": sample_off_policy_params,
     "td3": sample_off_policy_params,
+    "kalmannet": sample_supervised_params,
+    "gru": sample_supervised_params,
 }
 
 

@@ -1,7 +1,8 @@
 """What a Ray worker runs for one trial: ``obsgym train`` with the trial's flags.
 
 :func:`run_trial` is the Tune function trainable. It resolves the config
-exactly as ``obsgym train`` does (:func:`train.sb3.train.resolve_config`), adds
+exactly as ``obsgym train`` does (:func:`train.sb3.train.resolve_config`, or
+:func:`train.supervised.config.resolve_config` for ``kalmannet`` and ``gru``), adds
 ``sweep: {dir, trial}`` to it (recorded in the run's ``config.yml``; it changes
 nothing in training) and calls :func:`train.sb3.train.train_run`, reporting
 every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
@@ -28,6 +29,7 @@ import yaml
 
 from train.config import merge
 from train.io import slug, write_json
+from train.supervised.config import SUPERVISED_ALGOS
 from train.sweep.grid import Trial, config_id
 
 __all__ = ["WORKERS_DIR", "find_attempts", "run_trial", "trial_of"]
@@ -68,7 +70,7 @@ def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]
         mark = cfg.get("sweep") or {}
         if mark.get("dir") != sweep_dir or mark.get("trial") != trial.trial_id:
             continue
-        done = (run_dir / "result.json").is_file() and (run_dir / "model.zip").is_file()
+        done = (run_dir / "result.json").is_file()  # written last, by both trainers
         (finished if done else unfinished).append(run_dir)
     return finished, unfinished
 
@@ -115,23 +117,40 @@ def run_trial(config: dict[str, Any]) -> None:
             }
         )
         return
-    cfg = resolve_config(
-        trial.algo,
-        trial.env_id,
-        timesteps=trial.timesteps,
-        seed=trial.seed,
-        hyperparams=trial.hyperparams,
-        env_kwargs=trial.env_kwargs,
-        threads=trial.threads,
-    )
-    cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
-    run = train_run(
-        cfg,
-        trial.runs_dir,
-        progress=False,
-        command=trial.command(),
-        on_evaluation=lambda row: tune.report({**_metrics(row), "final": False}),
-    )
+    if trial.algo in SUPERVISED_ALGOS:
+        from train.supervised.config import resolve_config as resolve_supervised
+        from train.supervised.train import train_run as train_supervised
+
+        cfg = resolve_supervised(
+            trial.algo,
+            trial.env_id,
+            timesteps=trial.timesteps,
+            seed=trial.seed,
+            hyperparams=trial.hyperparams,
+            env_kwargs=trial.env_kwargs,
+            threads=trial.threads,
+        )
+        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
+        # no per-evaluation hook on this path: the table shows the final dB
+        run = train_supervised(cfg, trial.runs_dir, progress=False, command=trial.command())
+    else:
+        cfg = resolve_config(
+            trial.algo,
+            trial.env_id,
+            timesteps=trial.timesteps,
+            seed=trial.seed,
+            hyperparams=trial.hyperparams,
+            env_kwargs=trial.env_kwargs,
+            threads=trial.threads,
+        )
+        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
+        run = train_run(
+            cfg,
+            trial.runs_dir,
+            progress=False,
+            command=trial.command(),
+            on_evaluation=lambda row: tune.report({**_metrics(row), "final": False}),
+        )
     final = run.result["final_validation"]
     tune.report(
         {
