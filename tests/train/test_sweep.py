@@ -262,3 +262,34 @@ def test_supervised_algorithms_are_trials_too(tmp_path: Path) -> None:
     assert (args.algo, args.env, args.seed) == ("gru", "obsgym/LTIEstimate-v0", 0)
     with pytest.raises(CLIError, match=r"algo must be one of ppo, sac, td3, recurrent-ppo, kal"):
         spec_from_flags(["LTIEstimate-v0"], ["lstm"], ["0"], runs_dir=str(tmp_path))
+
+
+def test_search_space_uses_the_obsgym_ppo_sampler_when_installed(monkeypatch) -> None:
+    """PPO searches go through train.sb3.optuna_space.sample_ppo_params(trial, env_id)."""
+    import types
+
+    import optuna
+
+    from train.sweep.search import SearchSpace, sample_ppo_params
+
+    seen: list[str | None] = []
+
+    def fake(trial, env_id=None):
+        seen.append(env_id)
+        return {"gamma": trial.suggest_float("gamma", 0.0, 0.99)}
+
+    constants = {"trial": {"env_id": "obsgym/LTIGain-v0"}, "sweep_dir": "/x"}
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    monkeypatch.setitem(sys.modules, "train.sb3.optuna_space", None)  # not installed
+    ours = SearchSpace("ppo", constants)(study.ask())
+    assert set(ours["sampled"]) == set(sample_ppo_params(study.ask())) and not seen
+    module = types.ModuleType("train.sb3.optuna_space")
+    module.sample_ppo_params = fake  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "train.sb3.optuna_space", module)
+    other = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    out = SearchSpace("ppo", constants)(other.ask())
+    assert seen == ["obsgym/LTIGain-v0"] and set(out["sampled"]) == {"gamma"}
+    assert out["trial"] == constants["trial"] and out["sweep_dir"] == "/x"
+    third = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=2))
+    sac = SearchSpace("sac", constants)(third.ask())  # other algorithms: train.sweep.search's
+    assert "tau" in sac["sampled"] and seen == ["obsgym/LTIGain-v0"]

@@ -7,6 +7,7 @@
         trials.json    per trial: state, attempts, every failure with its reason,
                        the run folder, the final validation dB, the train command
         optuna.db      the Optuna study (``--search optuna`` only)
+        workers/       per running trial, its worker's pid and host (written by the worker)
         tune/          Ray Tune's own experiment folder
 
 The trials' run folders are the usual ``<runs_dir>/<env>/<algo>_<seed>_<timestamp>/``

@@ -1,5 +1,9 @@
 """The Optuna search space of ``obsgym sweep --search optuna`` (define-by-run).
 
+For PPO the space is helper zoo's ``train.sb3.optuna_space.sample_ppo_params(trial,
+env_id)`` when that module is installed (it samples the gain scale of Gain ids
+too); until then, and for the other algorithms, the samplers below.
+
 rl-zoo's ``--optimize`` samples the algorithm's main hyperparameters with
 Optuna; these spaces follow its ``hyperparams_opt.py`` ranges, narrowed to what
 matters on obsgym's ids (the exploration scale ``log_std_init`` and the
@@ -92,7 +96,22 @@ class SearchSpace:
         self.algo, self.constants = algo, dict(constants)
 
     def __call__(self, trial: Any) -> dict[str, Any]:
-        return {**self.constants, "sampled": SEARCH_SPACES[self.algo](trial)}
+        zoo = _zoo_ppo_sampler() if self.algo == "ppo" else None
+        if zoo is not None:
+            env_id = (self.constants.get("trial") or {}).get("env_id")
+            sampled = zoo(trial, env_id)
+        else:
+            sampled = SEARCH_SPACES[self.algo](trial)
+        return {**self.constants, "sampled": sampled}
+
+
+def _zoo_ppo_sampler() -> Callable[[Any, str | None], dict[str, Any]] | None:
+    """``train.sb3.optuna_space.sample_ppo_params`` if that module exists, else None."""
+    try:
+        from train.sb3.optuna_space import sample_ppo_params as zoo  # type: ignore[import-not-found]
+    except ImportError:
+        return None
+    return zoo  # type: ignore[no-any-return]
 
 
 def search_space(algo: str, constants: dict[str, Any]) -> SearchSpace:

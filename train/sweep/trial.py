@@ -117,6 +117,7 @@ def run_trial(config: dict[str, Any]) -> None:
             }
         )
         return
+    run: Any  # train.sb3.train.RunResult or train.supervised.train.RunResult
     if trial.algo in SUPERVISED_ALGOS:
         from train.supervised.config import resolve_config as resolve_supervised
         from train.supervised.train import train_run as train_supervised
