@@ -293,3 +293,46 @@ def test_search_space_uses_the_obsgym_ppo_sampler_when_installed(monkeypatch) ->
     third = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=2))
     sac = SearchSpace("sac", constants)(third.ask())  # other algorithms: train.sweep.search's
     assert "tau" in sac["sampled"] and seen == ["obsgym/LTIGain-v0"]
+
+
+def test_monitor_records_events_and_draws_the_table(tmp_path: Path) -> None:
+    """The driver-side callback on fake Tune trials: records, reasons, live and line modes."""
+    import io
+    from dataclasses import asdict
+    from types import SimpleNamespace
+
+    from train.sweep.engine import SweepMonitor
+
+    spec = spec_from_flags(["LTIGain-v0"], ["ppo"], ["0"], runs_dir=str(tmp_path), name="m")
+    (trial,) = expand(spec)
+    error_file = tmp_path / "error.txt"
+    error_file.write_text(
+        "Failure # 1 (occurred at 2026-12-15_17-00-00)\n"
+        "ray::ImplicitFunc.train() (pid=1, ip=127.0.0.1)\n  File x, line 1\n"
+        "ValueError: gamma must be in [0, 1]; got 2.0\n"
+    )
+    fake = SimpleNamespace(
+        config={"trial": asdict(trial), "sweep_dir": str(tmp_path)},
+        trial_id="abc_00000",
+        error_file=str(error_file),
+    )
+    for live in (True, False):
+        rec = SweepRecords.create(tmp_path / f"s{live}", spec.to_dict())
+        out = io.StringIO()
+        mon = SweepMonitor(rec, out=out, live=live)
+        mon.start()
+        mon.on_trial_start(0, [], fake)
+        mon.on_trial_result(0, [], fake, {"mse_db": 1.5, "timesteps": 100, "final": False})
+        mon.on_trial_recover(0, [], fake)
+        mon.on_trial_start(0, [], fake)
+        final = {"mse_db": -0.25, "timesteps": 200, "final": True, "run_dir": "/r",
+                 "ci_low_db": -0.5, "ci_high_db": 0.0, "train_time_s": 3.0}  # fmt: skip
+        mon.on_trial_result(0, [], fake, final)
+        mon.on_trial_complete(0, [], fake)
+        mon.stop()
+        t = json.loads((rec.sweep_dir / "trials.json").read_text())[trial.trial_id]
+        assert t["state"] == "done" and t["attempts"] == 2 and t["mse_db"] == -0.25
+        assert t["failures"][0]["reason"] == "ValueError: gamma must be in [0, 1]; got 2.0"
+        text = out.getvalue()
+        assert trial.trial_id in text and "-0.250" in text and "done" in text
+    assert "failed (ValueError: gamma must be in [0, 1]; got 2.0); retrying" in text
