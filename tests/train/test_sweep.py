@@ -18,9 +18,9 @@ from train.cli import build_parser, main
 from train.config import CLIError, parse_assignments
 from train.sweep.grid import (
     SweepSpec,
-    _grid_overrides,
     config_id,
     expand,
+    grid_overrides,
     parse_seeds,
     spec_from_flags,
     spec_from_yaml,
@@ -46,7 +46,7 @@ def test_parse_seeds_ranges_and_errors() -> None:
 
 
 def test_hyperparams_alternatives_are_a_product() -> None:
-    sets = _grid_overrides(["gamma=0.5|0.9", "policy_kwargs.log_std_init=-1|-2", "n_epochs=5"])
+    sets = grid_overrides(["gamma=0.5|0.9", "policy_kwargs.log_std_init=-1|-2", "n_epochs=5"])
     assert len(sets) == 4
     assert {(s["gamma"], s["policy_kwargs"]["log_std_init"]) for s in sets} == {
         (0.5, -1),
@@ -56,7 +56,7 @@ def test_hyperparams_alternatives_are_a_product() -> None:
     }
     assert all(s["n_epochs"] == 5 for s in sets)
     # a list value is one alternative, not a grid
-    assert _grid_overrides(["policy_kwargs.net_arch=[64, 64]"]) == (
+    assert grid_overrides(["policy_kwargs.net_arch=[64, 64]"]) == (
         {"policy_kwargs": {"net_arch": [64, 64]}},
     )
 

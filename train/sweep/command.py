@@ -131,9 +131,9 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
 
             opts["seeds"] = parse_seeds(args.seeds)
         if args.hyperparams is not None:
-            from train.sweep.grid import _grid_overrides
+            from train.sweep.grid import grid_overrides
 
-            opts["hyperparams"] = _grid_overrides(args.hyperparams)
+            opts["hyperparams"] = grid_overrides(args.hyperparams)
         spec = spec_from_yaml(Path(args.sweep_yaml), **opts)
         if args.name is None and spec.name == "sweep":
             spec = SweepSpec.from_dict(

@@ -50,6 +50,7 @@ __all__ = [
     "Trial",
     "config_id",
     "expand",
+    "grid_overrides",
     "parse_seeds",
     "spec_from_flags",
     "spec_from_yaml",
@@ -209,7 +210,7 @@ def parse_seeds(items: Any, what: str = "--seeds") -> tuple[int, ...]:
     return tuple(dict.fromkeys(seeds))
 
 
-def _grid_overrides(items: list[str] | None) -> tuple[dict[str, Any], ...]:
+def grid_overrides(items: list[str] | None) -> tuple[dict[str, Any], ...]:
     """``["gamma=0.5|0.9", "n_epochs=5"]`` -> the product of the alternatives, as override sets."""
     if not items:
         return ({},)
@@ -242,7 +243,7 @@ def spec_from_flags(
             env_ids=tuple(env or ()),
             algos=tuple(algo or ()),
             seeds=parse_seeds(seeds if seeds is not None else [0]),
-            hyperparams=_grid_overrides(hyperparams),
+            hyperparams=grid_overrides(hyperparams),
             **{k: v for k, v in options.items() if v is not None},
         )
     )
