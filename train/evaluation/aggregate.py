@@ -414,8 +414,8 @@ def write_group_rows(out_dir: Path, groups: list[SeedGroup]) -> None:
                 **{k: s[k] for k in GROUP_FIELDS[3:]},
             }
         )
-    for rec in group_records:
-        fields += [f for f in rec if f not in fields]
+    for keys in (GROUP_FIELDS, *group_records):  # the group columns even without groups
+        fields += [f for f in keys if f not in fields]
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.DictWriter(fh, fieldnames=fields, restval="")
         w.writeheader()
