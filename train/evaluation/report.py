@@ -39,6 +39,7 @@ import numpy as np
 from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
+from train.evaluation.aggregate import SeedGroup, report_sections, seed_groups, write_group_rows
 from train.evaluation.evaluate import (
     REPORT_SEED,
     SavedRun,
@@ -637,6 +638,7 @@ def run_report(
         "used); training time: wall time of `obsgym train` (including its evaluations).",
         "",
     ]
+    groups: list[SeedGroup] = []
     for env_id in ids:
         rows = tables[env_id]
         if env_id in uncertain_ids:  # baselines at array level, dB vs the clairvoyant bound
@@ -705,6 +707,10 @@ def run_report(
         files = _plots(env_id, rows, out)
         sections += [f"![{f}]({f})" for f in files]
         sections.append("")
+        # results across seeds (train/evaluation/aggregate.py)
+        id_groups = seed_groups(env_id, rows, runs)
+        sections += report_sections(env_id, id_groups, out)
+        groups += id_groups
     if skipped:
         sections += ["## Runs left out", "", *[f"- {s}" for s in skipped], ""]
     if bad:
@@ -722,6 +728,7 @@ def run_report(
         "",
     ]
     _write_files(out, tables, meta, sections)
+    write_group_rows(out, groups)
     if bad and not any(r.kind == "agent" for rows in tables.values() for r in rows):
         raise NoRunReportedError(
             f"every run was skipped ({len(bad)}; see the warnings above); "
