@@ -40,6 +40,12 @@ def _readme_episode(env: gym.Env, seed: int) -> tuple[list[float], list[dict]]:
             return rewards, infos
 
 
+def _has_unknowns(env_id: str) -> bool:
+    """Scenarios with per-episode plants: ``mse_ref`` is the clairvoyant filter's, and
+    ``K_ref`` the nominal one's, so the README loop is the nominal filter (no -1 claim)."""
+    return bool(getattr(gym.make(env_id).unwrapped.scenario, "theta_names", ()))
+
+
 def test_gaussian_gain_ids_are_the_gaussian_gain_scenarios() -> None:
     for env_id in GAIN_IDS:
         scenario = gym.make(env_id).unwrapped.scenario

@@ -26,6 +26,7 @@ import pytest
 import torch
 
 from baselines.errors import DimensionError
+from baselines.protocol import Estimator
 from obsgym import datasets
 from train.cli import main
 from train.evaluation.evaluate import evaluate_run, find_runs, load_run
@@ -103,6 +104,7 @@ def test_step_equals_filter_and_chunks_equal_whole() -> None:
     from train.supervised.runner import LearnedEstimator
 
     est = LearnedEstimator(net)
+    assert isinstance(est, Estimator) and est.form == "filter" and est.n == 3
     est.reset()
     steps = np.stack([est.step(data.y[0, k], data.u[0, k], data.mask[0, k]) for k in range(30)])
     np.testing.assert_allclose(steps, est.filter(data.y[0], data.u[0], data.mask[0]), atol=1e-12)
@@ -253,3 +255,42 @@ def test_weights_that_do_not_fit_the_config_are_refused(tmp_path: Path) -> None:
     torch.save({"gru.weight_ih_l0": torch.zeros(3, 3)}, run.run_dir / "model.pt")
     with pytest.raises(WeightsError, match=r"must fit the gru architecture of its config\.yml"):
         load_estimator(run.run_dir)
+
+
+@pytest.mark.slow
+def test_a_diverged_batch_is_skipped(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import train.supervised.train as tr
+
+    calls: list[int] = []
+    real = tr.normalised_loss
+
+    def diverging_once(x_hat: torch.Tensor, x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        calls.append(1)
+        loss = real(x_hat, x, m)
+        return loss * float("nan") if len(calls) == 1 else loss
+
+    monkeypatch.setattr(tr, "normalised_loss", diverging_once)
+    run = _tiny_run("gru", tmp_path)
+    assert run.result["skipped_batches"] == 1
+    assert all(torch.isfinite(t).all() for t in load_weights(run.run_dir / "model.pt").values())
+    assert np.isfinite(run.result["final_validation"]["mse_db"])
+
+
+@pytest.mark.slow
+def test_ctrl_c_keeps_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import train.supervised.train as tr
+
+    calls: list[int] = []
+    real = tr.normalised_loss
+
+    def interrupted(x_hat: torch.Tensor, x: torch.Tensor, m: torch.Tensor) -> torch.Tensor:
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(x_hat, x, m)
+
+    monkeypatch.setattr(tr, "normalised_loss", interrupted)
+    run = _tiny_run("gru", tmp_path)
+    assert run.result["status"] == "interrupted" and run.result["timesteps"] == 2 * 8 * 100
+    est = load_estimator(run.run_dir)
+    assert est.filter(np.zeros((5, 1)), np.zeros((5, 1))).shape == (5, 2)
