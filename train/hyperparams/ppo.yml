@@ -146,8 +146,9 @@ obsgym/MismatchGain-v0:
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   env_kwargs: {history: 16, residual: true}
-  obs_transform: innovation_log
-  reward_transform: {type: log}
+  env_wrapper:
+    - train.sb3.gym_wrappers.InnovationLogWrapper
+    - train.sb3.gym_wrappers.RewardTransformWrapper: {kind: log}
   n_steps: 256
   batch_size: 256
   n_epochs: 10
@@ -155,6 +156,8 @@ obsgym/MismatchGain-v0:
   gae_lambda: 0.9
   learning_rate: !!float 3e-4
   ent_coef: 0.0
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     log_std_init: -3.0
     net_arch: [64, 64]
@@ -175,6 +178,8 @@ obsgym/MismatchEstimate-v0:
   gae_lambda: 0.0
   learning_rate: lin_3e-4
   ent_coef: 0.0
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     log_std_init: -2.5
     net_arch: [128, 128]
