@@ -231,5 +231,5 @@ def test_bad_zoo_entries_are_clear_errors(tmp_path):
     hp = {"callback": [{"train.sb3.zoo_callback.ZooMSEEvalCallback": {"episodes": 3}}]}
     with pytest.raises(CLIError, match="takes eval_freq, n_eval_episodes"):
         eval_settings(hp)
-    with pytest.raises(CLIError, match="n_eval_episodes must be positive"):
+    with pytest.raises(CLIError, match="n_eval_episodes must be >= 2; got 0"):
         eval_settings({"n_eval_episodes": 0})
