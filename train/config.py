@@ -329,11 +329,13 @@ def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
     episodes: Any = N_EVAL_EPISODES
     for name, kwargs in zoo_entries(hyperparams.get("callback"), "callback"):
         if name == MSE_CALLBACK:
-            unknown = set(kwargs) - {"eval_freq", "n_eval_episodes", "seed", "verbose"}
+            # log_path is zoo's (obsgym train writes into its run folder).
+            allowed = {"eval_freq", "n_eval_episodes", "seed", "log_path", "verbose"}
+            unknown = set(kwargs) - allowed
             if unknown:
                 raise CLIError(
-                    f"{MSE_CALLBACK} takes eval_freq, n_eval_episodes, seed and verbose; "
-                    f"got {sorted(unknown)}"
+                    f"{MSE_CALLBACK} takes eval_freq, n_eval_episodes, seed, log_path and "
+                    f"verbose; got {sorted(unknown)}"
                 )
             freq = kwargs.get("eval_freq", freq)
             episodes = kwargs.get("n_eval_episodes", episodes)

@@ -18,9 +18,9 @@ from train.cli import build_parser, main
 from train.config import CLIError, parse_assignments
 from train.sweep.grid import (
     SweepSpec,
-    _grid_overrides,
     config_id,
     expand,
+    grid_overrides,
     parse_seeds,
     spec_from_flags,
     spec_from_yaml,
@@ -46,7 +46,7 @@ def test_parse_seeds_ranges_and_errors() -> None:
 
 
 def test_hyperparams_alternatives_are_a_product() -> None:
-    sets = _grid_overrides(["gamma=0.5|0.9", "policy_kwargs.log_std_init=-1|-2", "n_epochs=5"])
+    sets = grid_overrides(["gamma=0.5|0.9", "policy_kwargs.log_std_init=-1|-2", "n_epochs=5"])
     assert len(sets) == 4
     assert {(s["gamma"], s["policy_kwargs"]["log_std_init"]) for s in sets} == {
         (0.5, -1),
@@ -56,7 +56,7 @@ def test_hyperparams_alternatives_are_a_product() -> None:
     }
     assert all(s["n_epochs"] == 5 for s in sets)
     # a list value is one alternative, not a grid
-    assert _grid_overrides(["policy_kwargs.net_arch=[64, 64]"]) == (
+    assert grid_overrides(["policy_kwargs.net_arch=[64, 64]"]) == (
         {"policy_kwargs": {"net_arch": [64, 64]}},
     )
 
@@ -250,3 +250,89 @@ def test_sweep_help_lists_every_option() -> None:
         "--trials",
     ):
         assert flag in text
+
+
+def test_supervised_algorithms_are_trials_too(tmp_path: Path) -> None:
+    spec = spec_from_flags(
+        ["LTIEstimate-v0"], ["gru", "kalmannet", "ppo"], ["0-1"], runs_dir=str(tmp_path), name="x"
+    )
+    trials = expand(spec)
+    assert [t.algo for t in trials[::2]] == ["gru", "kalmannet", "ppo"]
+    args = build_parser().parse_args(trials[0].train_argv())
+    assert (args.algo, args.env, args.seed) == ("gru", "obsgym/LTIEstimate-v0", 0)
+    with pytest.raises(CLIError, match=r"algo must be one of ppo, sac, td3, recurrent-ppo, kal"):
+        spec_from_flags(["LTIEstimate-v0"], ["lstm"], ["0"], runs_dir=str(tmp_path))
+
+
+def test_search_space_uses_the_obsgym_ppo_sampler_when_installed(monkeypatch) -> None:
+    """PPO searches go through train.sb3.optuna_space.sample_ppo_params(trial, env_id)."""
+    import types
+
+    import optuna
+
+    from train.sweep.search import SearchSpace, sample_ppo_params
+
+    seen: list[str | None] = []
+
+    def fake(trial, env_id=None):
+        seen.append(env_id)
+        return {"gamma": trial.suggest_float("gamma", 0.0, 0.99)}
+
+    constants = {"trial": {"env_id": "obsgym/LTIGain-v0"}, "sweep_dir": "/x"}
+    study = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=0))
+    monkeypatch.setitem(sys.modules, "train.sb3.optuna_space", None)  # not installed
+    ours = SearchSpace("ppo", constants)(study.ask())
+    assert set(ours["sampled"]) == set(sample_ppo_params(study.ask())) and not seen
+    module = types.ModuleType("train.sb3.optuna_space")
+    module.sample_ppo_params = fake  # type: ignore[attr-defined]
+    monkeypatch.setitem(sys.modules, "train.sb3.optuna_space", module)
+    other = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=1))
+    out = SearchSpace("ppo", constants)(other.ask())
+    assert seen == ["obsgym/LTIGain-v0"] and set(out["sampled"]) == {"gamma"}
+    assert out["trial"] == constants["trial"] and out["sweep_dir"] == "/x"
+    third = optuna.create_study(sampler=optuna.samplers.RandomSampler(seed=2))
+    sac = SearchSpace("sac", constants)(third.ask())  # other algorithms: train.sweep.search's
+    assert "tau" in sac["sampled"] and seen == ["obsgym/LTIGain-v0"]
+
+
+def test_monitor_records_events_and_draws_the_table(tmp_path: Path) -> None:
+    """The driver-side callback on fake Tune trials: records, reasons, live and line modes."""
+    import io
+    from dataclasses import asdict
+    from types import SimpleNamespace
+
+    from train.sweep.engine import SweepMonitor
+
+    spec = spec_from_flags(["LTIGain-v0"], ["ppo"], ["0"], runs_dir=str(tmp_path), name="m")
+    (trial,) = expand(spec)
+    error_file = tmp_path / "error.txt"
+    error_file.write_text(
+        "Failure # 1 (occurred at 2026-12-15_17-00-00)\n"
+        "ray::ImplicitFunc.train() (pid=1, ip=127.0.0.1)\n  File x, line 1\n"
+        "ValueError: gamma must be in [0, 1]; got 2.0\n"
+    )
+    fake = SimpleNamespace(
+        config={"trial": asdict(trial), "sweep_dir": str(tmp_path)},
+        trial_id="abc_00000",
+        error_file=str(error_file),
+    )
+    for live in (True, False):
+        rec = SweepRecords.create(tmp_path / f"s{live}", spec.to_dict())
+        out = io.StringIO()
+        mon = SweepMonitor(rec, out=out, live=live)
+        mon.start()
+        mon.on_trial_start(0, [], fake)
+        mon.on_trial_result(0, [], fake, {"mse_db": 1.5, "timesteps": 100, "final": False})
+        mon.on_trial_recover(0, [], fake)
+        mon.on_trial_start(0, [], fake)
+        final = {"mse_db": -0.25, "timesteps": 200, "final": True, "run_dir": "/r",
+                 "ci_low_db": -0.5, "ci_high_db": 0.0, "train_time_s": 3.0}  # fmt: skip
+        mon.on_trial_result(0, [], fake, final)
+        mon.on_trial_complete(0, [], fake)
+        mon.stop()
+        t = json.loads((rec.sweep_dir / "trials.json").read_text())[trial.trial_id]
+        assert t["state"] == "done" and t["attempts"] == 2 and t["mse_db"] == -0.25
+        assert t["failures"][0]["reason"] == "ValueError: gamma must be in [0, 1]; got 2.0"
+        text = out.getvalue()
+        assert trial.trial_id in text and "-0.250" in text and "done" in text
+    assert "failed (ValueError: gamma must be in [0, 1]; got 2.0); retrying" in text
