@@ -39,6 +39,8 @@ def _set(cmd: list[str], flag: str, value: str) -> list[str]:
 
 def _run(cmd: list[str], cwd: Path, **env: str) -> subprocess.CompletedProcess[str]:
     full_env = dict(os.environ, PYTHONPATH=str(ROOT), MPLBACKEND="Agg", **env)
+    if cmd[0] == "obsgym":  # the console script of this checkout's train package
+        cmd = ["python", "-m", "train", *cmd[1:]]
     cmd = [sys.executable if cmd[0] == "python" else cmd[0], *cmd[1:]]
     return subprocess.run(cmd, cwd=cwd, env=full_env, capture_output=True, text=True, timeout=900)
 
@@ -71,6 +73,12 @@ def test_readme_zoo_training_mse_callback_and_plot(checkout: Path) -> None:
     assert rows and all(math.isfinite(float(r["mse_db"])) for r in rows)
     assert rows[0]["n_episodes"] == "4"
     assert (history / "best_mse_model.pt").is_file()
+
+    # obsgym evaluates zoo's run folder as it stands (weights only, no unpickling).
+    evaluate = _command(["obsgym", "evaluate", "--model"])
+    out = _run([*evaluate, "--episodes", "2"], checkout)
+    assert out.returncode == 0, out.stderr[-3000:]
+    assert "ppo (zoo obsgym-LTIGain-v0_1) obsgym/LTIGain-v0: MSE" in out.stdout
 
     # zoo's plot script finds the run by its folder name, obsgym-<Id>.
     plot = _command(["python", "-m", "rl_zoo3.plots.plot_train"])
