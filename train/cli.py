@@ -48,16 +48,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     from train.io import check_writable_dir
     from train.sb3.train import resolve_config, resume_run, train_run
 
-    if args.algo in SUPERVISED_ALGOS:
-        if args.resume:
-            raise CLIError(
-                f"--resume continues SB3 runs ({', '.join(ALGOS)}); got --algo {args.algo}"
-            )
-        return cmd_train_supervised(args)
-    if args.device != "auto":
-        raise CLIError(
-            f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo or 'ppo'}"
-        )
     if args.resume:
         given = [
             flag
@@ -91,17 +81,24 @@ def cmd_train(args: argparse.Namespace) -> int:
             on_start=resumed,
         )
     else:
-        runs_dir = args.runs_dir or "runs"
-        check_writable_dir(runs_dir, "--runs-dir")
+        args.algo, args.env = args.algo or "ppo", args.env or DEFAULT_ENV
+        args.seed = 0 if args.seed is None else args.seed
+        args.threads = 1 if args.threads is None else args.threads
+        args.runs_dir = args.runs_dir or "runs"
+        check_writable_dir(args.runs_dir, "--runs-dir")
+        if args.algo in SUPERVISED_ALGOS:
+            return cmd_train_supervised(args)
+        if args.device != "auto":
+            raise CLIError(f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo}")
         config = resolve_config(
-            args.algo or "ppo",
-            args.env or DEFAULT_ENV,
+            args.algo,
+            args.env,
             timesteps=args.timesteps,
-            seed=0 if args.seed is None else args.seed,
+            seed=args.seed,
             hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
             env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
             hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
-            threads=1 if args.threads is None else args.threads,
+            threads=args.threads,
             validate_distributions=args.validate_distributions,
         )
 
@@ -116,7 +113,7 @@ def cmd_train(args: argparse.Namespace) -> int:
 
         run = train_run(
             config,
-            runs_dir,
+            args.runs_dir,
             progress=not args.no_progress,
             verbose=args.verbose,
             command="obsgym " + " ".join(args.argv),
@@ -374,10 +371,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--timesteps",
         type=_integer_arg(1),
         default=None,
-        help="training budget, e.g. 20000 or 2e4 (default: the YAML's n_timesteps): env "
-        "steps for the SB3 algorithms, training sequence steps for kalmannet and gru (every "
-        "episode step through a forward and backward pass: a batch of B episodes of T steps "
-        "is B*T)",
+        help="training budget, e.g. 20000 or 2e4 (default: the YAML's n_timesteps): env steps "
+        "for the SB3 algorithms, training sequence steps for kalmannet and gru (every episode "
+        "step through a forward and backward pass: a batch of B episodes of T steps is B*T)",
     )
     p.add_argument(
         "--seed",

@@ -373,8 +373,15 @@ def test_a_signal_saves_the_run_at_the_current_step(tmp_path, sig):
         "eval_freq=64",
         "n_eval_episodes=2",
     )
+
+    def evaluations() -> int:  # two evaluations: at least one PPO update is done
+        try:
+            return len(json.loads(next(tmp_path.rglob("eval_history.json")).read_text()))
+        except (StopIteration, ValueError):
+            return 0
+
     deadline = time.monotonic() + 120
-    while not list(tmp_path.rglob("best_model.pt")) and time.monotonic() < deadline:
+    while evaluations() < 2 and time.monotonic() < deadline:
         time.sleep(0.2)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=120)

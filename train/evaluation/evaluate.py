@@ -17,6 +17,7 @@ from typing import Any
 
 import yaml
 
+from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.reference import EstimatorSpec, available_estimators
 from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
@@ -86,8 +87,10 @@ class SavedRun:
 
     @property
     def supervised(self) -> bool:
-        """Whether the run is a backpropagation-trained estimator (``kalmannet``, ``gru``)."""
-        return self.algo in ("kalmannet", "gru")
+        """A kalmannet / gru run (:mod:`train.supervised`), not an SB3 agent."""
+        from train.supervised.config import SUPERVISED_ALGOS
+
+        return self.algo in SUPERVISED_ALGOS
 
     @property
     def legacy(self) -> bool:
@@ -100,8 +103,11 @@ class SavedRun:
         return str(self.result.get("status", "complete" if self.result else "unknown"))
 
     def load_model(self) -> Any:
-        """The SB3 model (CPU), or a supervised run's estimator (runner protocol), loaded
-        once; raises ``CheckpointError`` (``WeightsError``) for a bad file."""
+        """The SB3 model (CPU), or a supervised run's estimator (runner protocol), loaded once.
+
+        Raises ``CheckpointError`` (SB3) or ``WeightsError`` (kalmannet, gru)
+        naming a bad file; nothing is unpickled unless ``trust_pickle``.
+        """
         if self._model is None:
             if self.supervised:
                 from train.supervised.runner import load_estimator
@@ -273,7 +279,7 @@ def scan_runs(
                 continue
             if check_models:
                 run.check()
-        except (CLIError, OSError) as err:
+        except (CLIError, ObsGymError, OSError) as err:  # WeightsError is an ObsGymError
             skipped.append(SkippedRun(cfg.parent, str(err).splitlines()[0]))
             continue
         runs.append(run)

@@ -12,7 +12,7 @@ Written to the output folder:
   a 95% CI, the paired difference to the Kalman filter on the same episodes,
   worst-case l2 gain on Robust ids, peak error on Outlier ids, design or
   training time);
-- ``<id>_episode.png`` (true vs estimated states of the first episode),
+- ``<id>_episode.png`` (each estimator's error x - x_hat on the first episode, one panel each),
   ``<id>_error.png`` (error norms), ``<id>_mse_db.png`` (bar chart);
 - ``results.csv`` / ``results.json`` (every number of the tables) and
   ``episodes.csv`` (per-episode MSE, reference, l2 gain and peak error).
@@ -36,8 +36,10 @@ from typing import Any
 
 import numpy as np
 
+from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
+from train.evaluation.aggregate import SeedGroup, report_sections, seed_groups, write_group_rows
 from train.evaluation.evaluate import (
     REPORT_SEED,
     SavedRun,
@@ -116,15 +118,17 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
     r = evaluate_run(run, n, seed, env_id)
     kind = env_info(env_id).kind
     kw = ", ".join(f"{k}={v}" for k, v in sorted(run.env_kwargs.items()))
+    supervised = run.supervised  # kalmannet / gru (train.supervised)
     return Row(
         estimator=run.label,
         kind="agent",
-        form=f"{kind} policy",
+        form="supervised filter" if supervised else f"{kind} policy",
         rollout=r,
         time_s=float(run.result.get("train_time_s", float("nan"))),
         scored_on=r.env_id,
         description=(
-            f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} steps"
+            f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} "
+            + ("training sequence steps" if supervised else "steps")
             + (f"; env kwargs {kw}" if kw else "")
         ),
     )
@@ -216,13 +220,22 @@ def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
         ax.set_ylim(-lim, lim)
     axes[-1, 0].set_xlabel("step k")
     handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="upper center", ncol=n + 1, fontsize=8, frameon=False)
     fig.suptitle(
         f"{env_id}: estimation error per estimator, episode seed {episode_seed}, first {T} steps",
         fontsize=10,
-        y=0.995,
     )
-    fig.tight_layout(rect=(0, 0, 1, 0.93))
+    fig.tight_layout()
+    top = fig.subplotpars.top
+    fig.subplots_adjust(top=top - 0.3 / fig.get_figheight())  # room for the legend
+    fig.legend(
+        handles,
+        labels,
+        loc="upper center",
+        bbox_to_anchor=(0.5, top + 0.2 / fig.get_figheight()),
+        ncol=n + 1,
+        fontsize=8,
+        frameon=False,
+    )
     name = f"{base}_episode.png"
     fig.savefig(out_dir / name, dpi=110)
     plt.close(fig)
@@ -442,7 +455,7 @@ def _collect_runs(
         try:
             run = load_run(m, checkpoint, trust_pickle=trust_pickle)
             run.check()
-        except (CLIError, OSError) as err:
+        except (CLIError, ObsGymError, OSError) as err:
             bad.append(SkippedRun(Path(m), str(err).splitlines()[0]))
             continue
         runs.append(run)
@@ -625,6 +638,7 @@ def run_report(
         "used); training time: wall time of `obsgym train` (including its evaluations).",
         "",
     ]
+    groups: list[SeedGroup] = []
     for env_id in ids:
         rows = tables[env_id]
         if env_id in uncertain_ids:  # baselines at array level, dB vs the clairvoyant bound
@@ -693,6 +707,10 @@ def run_report(
         files = _plots(env_id, rows, out)
         sections += [f"![{f}]({f})" for f in files]
         sections.append("")
+        # results across seeds (train/evaluation/aggregate.py)
+        id_groups = seed_groups(env_id, rows, runs)
+        sections += report_sections(env_id, id_groups, out)
+        groups += id_groups
     if skipped:
         sections += ["## Runs left out", "", *[f"- {s}" for s in skipped], ""]
     if bad:
@@ -710,6 +728,7 @@ def run_report(
         "",
     ]
     _write_files(out, tables, meta, sections)
+    write_group_rows(out, groups)
     if bad and not any(r.kind == "agent" for rows in tables.values() for r in rows):
         raise NoRunReportedError(
             f"every run was skipped ({len(bad)}; see the warnings above); "

@@ -251,6 +251,7 @@ def resolve_config(
     hp.setdefault("n_envs", 1)
     hp.setdefault("policy", DEFAULT_POLICY[algo])
     validate_hyperparams(algo, hp)
+    eval_settings(hp)  # the evaluation callback's settings, checked now
     for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size", "learning_starts"):
         if name in hp:
             hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
@@ -444,9 +445,7 @@ def _eval_callback(
     # Default: ten evaluations per run, but none more often than every 10k steps;
     # eval_freq <= 0: no periodic evaluation (the final one only).
     eval_freq, n_eval_episodes = eval_settings(hp)  # the entry's MSE callback (or old keys)
-    eval_every = (
-        int(eval_freq) if eval_freq is not None else max(config["n_timesteps"] // 10, 10_000)
-    )
+    eval_every = eval_freq if eval_freq is not None else max(config["n_timesteps"] // 10, 10_000)
     return MSEEvalCallback(
         config["env_id"],
         config["env_kwargs"],
@@ -496,6 +495,7 @@ def _learn(
     previous: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Train to the budget, save, evaluate, write ``result.json``; save and raise on a signal."""
+    others = _other_callbacks(config)
     algo, n_timesteps = config["algo"], config["n_timesteps"]
     previous = previous or {}
     time_before = float(previous.get("train_time_s", 0.0))
@@ -528,11 +528,12 @@ def _learn(
             if remaining > 0:
                 model.learn(
                     total_timesteps=remaining,
-                    callback=[callback, *_other_callbacks(config)],
+                    callback=[callback, *others],
                     progress_bar=progress,
                     tb_log_name=algo,
                     reset_num_timesteps=start_steps == 0,
                 )
+            callback.rollout_start_timesteps = int(model.num_timesteps)  # all learned from
             with _signals_deferred():
                 _save_state(model, normalizer, run_dir, replay=False)
             final = callback.evaluate()
@@ -579,7 +580,9 @@ def train_run(
 
     The env and the algorithm are built first, so a bad setting raises
     ``CLIError`` before any folder exists. ``on_start(run_dir)`` is called
-    once the folder and ``config.yml`` are written, just before training.
+    once the folder and ``config.yml`` are written, just before training;
+    ``on_evaluation`` with each evaluation's history row (``obsgym sweep``
+    reports them to Ray Tune).
 
     Raises
     ------
@@ -598,6 +601,7 @@ def train_run(
     try:
         model = _build_model(config, venv, verbose)
         callback = _eval_callback(config, None, normalizer, verbose, on_evaluation)
+        _other_callbacks(config)  # a bad callback entry fails here, before any run folder
     except BaseException:
         venv.close()
         raise
@@ -624,6 +628,7 @@ def resume_run(
     verbose: int = 0,
     threads: int | None = None,
     on_start: Callable[[Path], None] | None = None,
+    on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
     """Continue an interrupted run in its folder, from the step it saved, to its budget.
 
@@ -656,6 +661,11 @@ def resume_run(
         previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
     except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
         raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
+    if not isinstance(config, dict) or config.get("algo") not in ALGOS:
+        raise CLIError(
+            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds "
+            f"{config.get('algo') if isinstance(config, dict) else 'no config'!r}"
+        )
     if previous.get("status", "complete") != "interrupted":
         raise CLIError(
             f"--resume must name an interrupted run; {run_dir} is complete "
@@ -678,7 +688,7 @@ def resume_run(
         if _is_off_policy(model) and (run_dir / REPLAY_FILE).is_file():
             load_replay_buffer(model, run_dir / REPLAY_FILE)
         model.tensorboard_log = str(run_dir / "tb")
-        callback = _eval_callback(config, run_dir, normalizer, verbose)
+        callback = _eval_callback(config, run_dir, normalizer, verbose, on_evaluation)
         callback.restore(run_dir, previous.get("best_validation_db"))
         callback.n_calls = int(model.num_timesteps) // int(config["hyperparams"]["n_envs"])
         if on_start is not None:

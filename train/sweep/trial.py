@@ -1,7 +1,8 @@
 """What a Ray worker runs for one trial: ``obsgym train`` with the trial's flags.
 
 :func:`run_trial` is the Tune function trainable. It resolves the config
-exactly as ``obsgym train`` does (:func:`train.sb3.train.resolve_config`), adds
+exactly as ``obsgym train`` does (:func:`train.sb3.train.resolve_config`, or
+:func:`train.supervised.config.resolve_config` for ``kalmannet`` and ``gru``), adds
 ``sweep: {dir, trial}`` to it (recorded in the run's ``config.yml``; it changes
 nothing in training) and calls :func:`train.sb3.train.train_run`, reporting
 every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
@@ -17,6 +18,7 @@ killed between a trial's end and its record reruns nothing; unfinished ones
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import socket
@@ -28,6 +30,7 @@ import yaml
 
 from train.config import merge
 from train.io import slug, write_json
+from train.supervised.config import SUPERVISED_ALGOS
 from train.sweep.grid import Trial, config_id
 
 __all__ = ["WORKERS_DIR", "find_attempts", "run_trial", "trial_of"]
@@ -68,9 +71,20 @@ def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]
         mark = cfg.get("sweep") or {}
         if mark.get("dir") != sweep_dir or mark.get("trial") != trial.trial_id:
             continue
-        done = (run_dir / "result.json").is_file() and (run_dir / "model.zip").is_file()
+        done = _complete(run_dir)
         (finished if done else unfinished).append(run_dir)
     return finished, unfinished
+
+
+def _complete(run_dir: Path) -> bool:
+    """A final model and a ``result.json`` not marked ``interrupted`` (train.sb3.train)."""
+    res = run_dir / "result.json"
+    if not res.is_file() or not (run_dir / "model.pt").is_file():
+        return False
+    try:
+        return json.loads(res.read_text(encoding="utf-8")).get("status") != "interrupted"
+    except (OSError, ValueError):
+        return False
 
 
 def _metrics(row: dict[str, Any]) -> dict[str, Any]:
@@ -84,7 +98,6 @@ def _metrics(row: dict[str, Any]) -> dict[str, Any]:
 
 def run_trial(config: dict[str, Any]) -> None:
     """The Tune trainable: train one trial (see the module docstring)."""
-    import json
 
     trial = trial_of(config)
     sweep_dir = str(config["sweep_dir"])
@@ -115,23 +128,41 @@ def run_trial(config: dict[str, Any]) -> None:
             }
         )
         return
-    cfg = resolve_config(
-        trial.algo,
-        trial.env_id,
-        timesteps=trial.timesteps,
-        seed=trial.seed,
-        hyperparams=trial.hyperparams,
-        env_kwargs=trial.env_kwargs,
-        threads=trial.threads,
-    )
-    cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
-    run = train_run(
-        cfg,
-        trial.runs_dir,
-        progress=False,
-        command=trial.command(),
-        on_evaluation=lambda row: tune.report({**_metrics(row), "final": False}),
-    )
+    run: Any  # train.sb3.train.RunResult or train.supervised.train.RunResult
+    if trial.algo in SUPERVISED_ALGOS:
+        from train.supervised.config import resolve_config as resolve_supervised
+        from train.supervised.train import train_run as train_supervised
+
+        cfg = resolve_supervised(
+            trial.algo,
+            trial.env_id,
+            timesteps=trial.timesteps,
+            seed=trial.seed,
+            hyperparams=trial.hyperparams,
+            env_kwargs=trial.env_kwargs,
+            threads=trial.threads,
+        )
+        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
+        # no per-evaluation hook on this path: the table shows the final dB
+        run = train_supervised(cfg, trial.runs_dir, progress=False, command=trial.command())
+    else:
+        cfg = resolve_config(
+            trial.algo,
+            trial.env_id,
+            timesteps=trial.timesteps,
+            seed=trial.seed,
+            hyperparams=trial.hyperparams,
+            env_kwargs=trial.env_kwargs,
+            threads=trial.threads,
+        )
+        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
+        run = train_run(
+            cfg,
+            trial.runs_dir,
+            progress=False,
+            command=trial.command(),
+            on_evaluation=lambda row: tune.report({**_metrics(row), "final": False}),
+        )
     final = run.result["final_validation"]
     tune.report(
         {
