@@ -138,14 +138,17 @@ obsgym/OutlierGain-v0:
 # Gain: the observer runs the nominal model; the agent corrects the nominal Kalman gain
 # (residual: a zero action is the nominal filter) from a window of 16 frames of innovations,
 # priors and inputs, which carry the information about k and c. gamma 0.9: a gain acts on
-# the observer's memory. Innovations whitened and log-compressed (innovation_log).
+# the observer's memory. Innovations whitened and log-compressed (InnovationLogWrapper).
 obsgym/MismatchGain-v0:
   n_envs: 8
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   env_kwargs: {history: 16, residual: true}
-  obs_transform: innovation_log
-  reward_transform: {type: log}
+  env_wrapper:
+    - train.sb3.gym_wrappers.InnovationLogWrapper
+    - train.sb3.gym_wrappers.RewardTransformWrapper: {kind: log}
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   n_steps: 256
   batch_size: 256
   n_epochs: 10
@@ -166,6 +169,8 @@ obsgym/MismatchEstimate-v0:
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   env_kwargs: {history: 32}
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   n_steps: 256
   batch_size: 256
   n_epochs: 10
