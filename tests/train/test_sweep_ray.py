@@ -10,8 +10,10 @@ Ray process of the machine. About 90 s on an idle 2-core machine.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
+import shutil
 import signal
 import socket
 import subprocess
@@ -346,3 +348,7 @@ def test_one_trial_through_address_of_a_real_ray_head(tmp_path: Path) -> None:
         except subprocess.TimeoutExpired:
             os.killpg(head.pid, signal.SIGKILL)
             head.wait(timeout=15)
+        with contextlib.suppress(ProcessLookupError):  # what outlived `ray start` in its group
+            os.killpg(head.pid, signal.SIGKILL)
+        time.sleep(1)
+        shutil.rmtree(temp, ignore_errors=True)
