@@ -138,7 +138,7 @@ obsgym/OutlierGain-v0:
 # Gain: the observer runs the nominal model; the agent corrects the nominal Kalman gain
 # (residual: a zero action is the nominal filter) from a window of 16 frames of innovations,
 # priors and inputs, which carry the information about k and c. gamma 0.9: a gain acts on
-# the observer's memory. Innovations whitened and log-compressed (innovation_log).
+# the observer's memory. Innovations whitened and log-compressed (InnovationLogWrapper).
 # Measured (docs/results.md): +3.46 dB vs the clairvoyant bound (nominal +3.84, mmae +0.93),
 # 62 min for 1M steps on the shared machine.
 obsgym/MismatchGain-v0:
@@ -171,6 +171,8 @@ obsgym/MismatchEstimate-v0:
   n_timesteps: !!float 1e6
   policy: MlpPolicy
   env_kwargs: {history: 32}
+  callback:
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   n_steps: 256
   batch_size: 256
   n_epochs: 10
@@ -178,8 +180,6 @@ obsgym/MismatchEstimate-v0:
   gae_lambda: 0.0
   learning_rate: lin_3e-4
   ent_coef: 0.0
-  callback:
-    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
   policy_kwargs:
     log_std_init: -2.5
     net_arch: [128, 128]
