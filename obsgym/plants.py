@@ -430,6 +430,32 @@ class Plant:
                 changes[label] = ()
         return dataclasses.replace(self, **changes)
 
+    def kalman_filter(self) -> Any:
+        """The time-varying Kalman filter of this plant from its initial-state prior.
+
+        ``KalmanFilter(A, B, C, Q, measurement_cov, G=G, x0=x0_mean, P0=P0)``
+        (:class:`baselines.kalman.KalmanFilter`): the covariance-matched filter
+        that obsgym's references and the ``kalman`` baseline run.
+
+        Examples
+        --------
+        >>> kf = get("second_order").kalman_filter()
+        >>> kf.n, kf.p
+        (2, 1)
+        """
+        from baselines.kalman import KalmanFilter
+
+        return KalmanFilter(
+            self.A,
+            self.B,
+            self.C,
+            self.Q,
+            self.measurement_cov,
+            G=self.G,
+            x0=self.x0_mean,
+            P0=self.P0,
+        )
+
     def closed_loop(self) -> Plant:
         """The plant an estimator of the closed loop sees: ``A - B F`` driven by ``r``.
 

@@ -145,7 +145,6 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
     'filter'
     """
     from baselines.kalman import (
-        KalmanFilter,
         PeriodicKalmanFilter,
         SteadyStateKalmanFilter,
         kalman_steady_state,
@@ -171,7 +170,7 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
         "kalman",
         "filter",
         "time-varying Kalman filter from the prior (reference)",
-        lambda phase=0: KalmanFilter(A, B, C, Q, R, G=G, x0=plant.x0_mean, P0=plant.P0),
+        lambda phase=0: plant.kalman_filter(),
     )
     if schedule.period == 1:
         add(

@@ -108,16 +108,7 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
         add(
             "kalman",
             "time-varying Kalman filter of the nominal model (theta unknown)",
-            lambda phase=0: KalmanFilter(
-                plant.A,
-                plant.B,
-                plant.C,
-                plant.Q,
-                plant.measurement_cov,
-                G=plant.G,
-                x0=plant.x0_mean,
-                P0=plant.P0,
-            ),
+            lambda phase=0: plant.kalman_filter(),
         )
 
     def oracle(phase: int = 0, theta: Any = None) -> KalmanFilter:

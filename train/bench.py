@@ -283,18 +283,7 @@ def _kalman_plant(seed: int) -> Any:
 
 
 def _our_filter(plant: Any) -> Any:
-    from baselines.kalman import KalmanFilter
-
-    return KalmanFilter(
-        plant.A,
-        plant.B,
-        plant.C,
-        plant.Q,
-        plant.measurement_cov,
-        G=plant.G,
-        x0=plant.x0_mean,
-        P0=plant.P0,
-    )
+    return plant.kalman_filter()
 
 
 def _filterpy_filter(plant: Any) -> Any:

@@ -21,7 +21,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.kalman import KalmanFilter
 from baselines.luenberger import GainObserver
 from baselines.observability import require_detectable
 from obsgym import plants as _plants
@@ -154,16 +153,7 @@ class EstimationProblem:
         self.n, self.m, self.p = plant.n, plant.m, plant.p
         self.horizon = scenario.horizon
         self.period = scenario.sensing.period
-        self.kalman = KalmanFilter(
-            plant.A,
-            plant.B,
-            plant.C,
-            plant.Q,
-            plant.measurement_cov,
-            G=plant.G,
-            x0=plant.x0_mean,
-            P0=plant.P0,
-        )
+        self.kalman = plant.kalman_filter()
         self.reference_runner = self._make_reference()
         self.scales = self._scales()
         self._require_positive_mse()
