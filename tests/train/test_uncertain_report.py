@@ -39,3 +39,46 @@ def test_gps_wheel_mismatch_through_env_kwargs() -> None:
         env_kwargs={"scenario": "gps_wheel_mismatch"},
     )
     assert table.theta.shape == (8, 1)
+
+
+def test_window_ratios_sum_errors_and_references_over_the_window() -> None:
+    import pytest
+
+    from train.evaluation.uncertain_report import window_ratios
+
+    x = np.zeros((2, 4, 2))
+    x_hat = np.zeros((2, 4, 2))
+    x_hat[0, :, 0] = [1.0, 2.0, 3.0, 4.0]  # squared errors 1, 4, 9, 16
+    x_hat[1, 3] = [1.0, 1.0]  # squared error 2 at the last step only
+    mse_ref = np.array([[1.0, 1.0, 2.0, 3.0], [4.0, 4.0, 4.0, 4.0]])
+    np.testing.assert_allclose(window_ratios(x, x_hat, mse_ref), [30 / 7, 2 / 16])
+    np.testing.assert_allclose(window_ratios(x, x_hat, mse_ref, (2, 4)), [25 / 5, 2 / 8])
+    np.testing.assert_allclose(window_ratios(x, x_hat, mse_ref, (0, 1)), [1.0, 0.0])
+    for bad in [(2, 2), (-1, 3), (0, 5), (1.0, 3)]:
+        with pytest.raises(ValueError, match=r"steps must be \(start, stop\) with 0 <= start"):
+            window_ratios(x, x_hat, mse_ref, bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="x, x_hat must have one shape"):
+        window_ratios(x, x_hat[:, :3], mse_ref)
+
+
+def test_a_window_scores_every_row_over_its_steps_only(tmp_path) -> None:
+    from obsgym.envs._core import make_problem
+    from obsgym.uncertain_reference import oracle_estimates, training_episodes
+    from train.evaluation.uncertain_report import uncertain_scenario
+
+    env_id, n = "obsgym/RandomPlantEstimate-v0", 12
+    full = evaluate_uncertain(env_id, n, seed=10_000, names=["kalman_oracle"])
+    also = evaluate_uncertain(env_id, n, 10_000, names=["kalman_oracle"], steps=(0, 200))
+    np.testing.assert_array_equal(full.rows[0].ratios, also.rows[0].ratios)
+    late = evaluate_uncertain(env_id, n, 10_000, names=["kalman_oracle"], steps=(100, 200))
+    sc = uncertain_scenario(env_id)
+    ep = training_episodes(sc, n, 10_000)
+    mse = make_problem(sc).references(ep).mse
+    e2 = ((ep.x - oracle_estimates(sc, ep)) ** 2).sum(axis=2)
+    np.testing.assert_allclose(
+        late.rows[0].ratios, e2[:, 100:].sum(axis=1) / mse[:, 100:].sum(axis=1), rtol=1e-12
+    )
+    assert not np.allclose(late.rows[0].ratios, full.rows[0].ratios)
+    text = "\n".join(uncertain_section(late, tmp_path))
+    assert "Scored over steps 100..199 of each episode only" in text
+    assert (tmp_path / "theta_RandomPlantEstimate-v0_steps100-199.png").is_file()

@@ -122,7 +122,12 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
     return Row(
         estimator=run.label,
         kind="agent",
-        form="supervised filter" if supervised else f"{kind} policy",
+        # a kalmannet on a Gain id drives that env with its gain (LearnedGainPolicy)
+        form=(
+            f"supervised {'gain' if env_info(r.env_id).kind == 'gain' else 'filter'}"
+            if supervised
+            else f"{kind} policy"
+        ),
         rollout=r,
         time_s=float(run.result.get("train_time_s", float("nan"))),
         scored_on=r.env_id,

@@ -16,6 +16,12 @@ plot of MSE against ``theta``:
   the nominal filter's gap to the clairvoyant bound that the estimator closes;
 - ``kalman_oracle`` is shown as the bound (it is not implementable) and never
   ranked. Baselines are scored on their own output (no action clipping).
+
+``steps=(start, stop)`` scores every row over those steps of each episode only
+(:func:`window_ratios`: ``r_i = sum_{start <= k < stop} ||x - x_hat||^2 /
+sum_{start <= k < stop} mse_ref[k]``), for example the second half of each
+episode on RandomPlant, where an in-context estimator has had the first half
+to learn the plant (``benchmarks/window_scores.py``).
 """
 
 from __future__ import annotations
@@ -41,9 +47,56 @@ __all__ = [
     "is_uncertain",
     "uncertain_scenario",
     "uncertain_section",
+    "window_ratios",
 ]
 
 FloatArray = NDArray[np.float64]
+
+
+def window_ratios(
+    x: FloatArray,
+    x_hat: FloatArray,
+    mse_ref: FloatArray,
+    steps: tuple[int, int] | None = None,
+) -> FloatArray:
+    """Per-episode ``sum_k ||x[k] - x_hat[k]||^2 / sum_k mse_ref[k]`` over ``start <= k < stop``.
+
+    Parameters
+    ----------
+    x, x_hat : ndarray, shape (N, T, n)
+    mse_ref : ndarray, shape (N, T)
+    steps : (int, int), optional
+        ``(start, stop)`` with ``0 <= start < stop <= T``; default: every step.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``10 log10`` of their mean is the MSE dB against ``mse_ref`` over the window.
+
+    Raises
+    ------
+    ValueError
+        If ``steps`` is not such a pair, or the shapes disagree.
+    """
+    x, x_hat, mse_ref = (np.asarray(a, dtype=np.float64) for a in (x, x_hat, mse_ref))
+    if x.ndim != 3 or x_hat.shape != x.shape or mse_ref.shape != x.shape[:2]:
+        raise ValueError(
+            f"x, x_hat must have one shape (N, T, n) and mse_ref (N, T); got {x.shape}, "
+            f"{x_hat.shape} and {mse_ref.shape}"
+        )
+    T = x.shape[1]
+    start, stop = (0, T) if steps is None else steps
+    if not (
+        isinstance(start, (int, np.integer))
+        and isinstance(stop, (int, np.integer))
+        and 0 <= start < stop <= T
+    ):
+        raise ValueError(
+            f"steps must be (start, stop) with 0 <= start < stop <= {T}; got {steps!r}"
+        )
+    sl = slice(int(start), int(stop))
+    err = ((x[:, sl] - x_hat[:, sl]) ** 2).sum(axis=(1, 2))
+    return np.asarray(err / mse_ref[:, sl].sum(axis=1), dtype=np.float64)
 
 
 def uncertain_scenario(
@@ -90,6 +143,7 @@ class UncertainTable:
     n_episodes: int
     seed: int
     rows: list[UncertainRow]
+    steps: tuple[int, int] | None = None
 
     def row(self, name: str) -> UncertainRow | None:
         return next((r for r in self.rows if r.name == name), None)
@@ -102,6 +156,7 @@ def evaluate_uncertain(
     agents: list[tuple[str, FloatArray]] | None = None,
     names: list[str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
+    steps: tuple[int, int] | None = None,
 ) -> UncertainTable:
     """Score every applicable baseline (and given agents' per-episode ratios) on ``env_id``.
 
@@ -117,6 +172,9 @@ def evaluate_uncertain(
         Only these baselines.
     env_kwargs : dict, optional
         Scenario keyword arguments of the env (``scenario="gps_wheel_mismatch"``).
+    steps : (int, int), optional
+        Score over steps ``start <= k < stop`` of each episode only
+        (:func:`window_ratios`); ``agents`` must then hold ratios over the same steps.
     """
     from obsgym.reference import available_estimators
 
@@ -125,7 +183,7 @@ def evaluate_uncertain(
         raise ValueError(f"env_id must be an id with unknowns theta; got {env_id!r}")
     ep = training_episodes(sc, n_episodes, seed)
     refs = make_problem(sc).references(ep)
-    den = refs.mse.sum(axis=1)
+    window_ratios(ep.x[:1], ep.x[:1], refs.mse[:1], steps)  # a bad window fails before any run
     rows: list[UncertainRow] = []
     for name, spec in available_estimators(sc).items():
         if names is not None and name not in names:
@@ -139,7 +197,7 @@ def evaluate_uncertain(
             t1 = t0
             x_hat = oracle_estimates(sc, ep)
         t2 = time.perf_counter()
-        ratios = ((ep.x - x_hat) ** 2).sum(axis=(1, 2)) / den
+        ratios = window_ratios(ep.x, x_hat, refs.mse, steps)
         kind = "baseline" if spec.implementable else "bound"
         rows.append(UncertainRow(name, kind, spec.description, ratios, t1 - t0, t2 - t1))
     for label, ratios in agents or []:
@@ -150,7 +208,7 @@ def evaluate_uncertain(
         else:  # a diverged agent episode: unbounded MSE
             inf = float("inf")
             r.summary = DbSummary(inf, inf, inf, len(r.ratios), inf, float("nan"), inf, inf, 0.95)
-    table = UncertainTable(env_id, sc, ep.theta, n_episodes, seed, rows)
+    table = UncertainTable(env_id, sc, ep.theta, n_episodes, seed, rows, steps)
     kalman, oracle = table.row("kalman"), table.row("kalman_oracle")
     for r in rows:
         if kalman is not None and r is not kalman:
@@ -186,7 +244,13 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
         f"0 dB = the clairvoyant Kalman filter (knows theta); {table.n_episodes} episodes, "
         f"seeds {table.seed}..{table.seed + table.n_episodes - 1}. Baselines scored at array "
         "level on the same episodes (fitted ones trained on seeds "
-        "5000000.., disjoint).",
+        "5000000.., disjoint)."
+        + (
+            f" **Scored over steps {table.steps[0]}..{table.steps[1] - 1} of each episode "
+            "only** (per-episode ratio of the squared errors to mse_ref summed over them)."
+            if table.steps
+            else ""
+        ),
         "",
         "| estimator | kind | MSE dB | 95% CI | Δ vs kalman dB (95% CI) | gap closed | "
         "design s | run s |",
@@ -243,9 +307,11 @@ def _plot(table: UncertainTable, out_dir: Path, n_bins: int) -> str:
         ax.set_ylabel("MSE dB vs clairvoyant")
         ax.grid(True, alpha=0.3)
     axes[0][0].legend(fontsize=8)
-    fig.suptitle(f"{table.env_id}: MSE against theta")
+    over = f", steps {table.steps[0]}..{table.steps[1] - 1}" if table.steps else ""
+    fig.suptitle(f"{table.env_id}: MSE against theta{over}")
     fig.tight_layout()
-    name = f"theta_{table.env_id.split('/')[-1]}.png"
+    window = f"_steps{table.steps[0]}-{table.steps[1] - 1}" if table.steps else ""
+    name = f"theta_{table.env_id.split('/')[-1]}{window}.png"
     fig.savefig(out_dir / name, dpi=110)
     plt.close(fig)
     return name

@@ -1,8 +1,13 @@
-"""Scoring a supervised run like any estimator: :class:`LearnedPolicy` through the one rollout.
+"""Scoring a supervised run like any estimator: its policy adapter through the one rollout.
 
-:func:`evaluate_supervised` rolls a trained model out on the paired Estimate id
-of its id (the same scenario and seeds, hence the same episodes, as the
-baselines are scored on), through :func:`train.evaluation.rollout.rollout`.
+:func:`evaluate_supervised` rolls a trained model out through
+:func:`train.evaluation.rollout.rollout`. On an Estimate id, and for a ``gru``
+on any id, that is the paired Estimate id (the same scenario and seeds, hence
+the same episodes, as the baselines are scored on), with
+:class:`~train.supervised.policy.LearnedPolicy`. A ``kalmannet`` on a **Gain**
+id drives that Gain env itself (:class:`~train.supervised.policy.LearnedGainPolicy`:
+the env's nominal observer applies KalmanNet's gain), so the env scores it
+like any gain agent.
 ``train.evaluation.evaluate.evaluate_run`` calls it for ``kalmannet`` and
 ``gru`` runs, so ``obsgym evaluate --model RUN`` and ``obsgym report`` rank
 them as rows on the same episodes as the baselines and the SB3 agents.
@@ -14,10 +19,10 @@ from pathlib import Path
 from typing import Any
 
 from obsgym.envs._base import SCENARIO_KWARGS
-from train.config import paired_estimate_id, resolve_env_id
+from train.config import env_info, paired_estimate_id, resolve_env_id
 from train.evaluation.rollout import Rollout, rollout
 from train.supervised.config import SUPERVISED_ALGOS
-from train.supervised.policy import LearnedPolicy
+from train.supervised.policy import learned_policy
 from train.supervised.runner import load_estimator, read_config
 
 __all__ = ["SUPERVISED_ALGOS", "evaluate_supervised", "is_supervised_run"]
@@ -35,7 +40,7 @@ def evaluate_supervised(
     env_id: str | None = None,
     checkpoint: str = "final",
 ) -> Rollout:
-    """Episodes ``seed + i`` of the paired Estimate id of ``env_id`` (default: the run's id).
+    """Episodes ``seed + i`` of ``env_id`` (default: the run's id), as the module docstring says.
 
     Raises
     ------
@@ -49,8 +54,9 @@ def evaluate_supervised(
     target = resolve_env_id(env_id) if env_id else own
     kwargs = dict(config.get("env_kwargs") or {}) if target == own else {}
     estimator = load_estimator(run_dir, checkpoint, env_id=target, env_kwargs=kwargs)
-    est_id = paired_estimate_id(target)
+    gain_env = config["algo"] == "kalmannet" and env_info(target).kind == "gain"
+    est_id = target if gain_env else paired_estimate_id(target)
     scenario_kwargs = {k: v for k, v in kwargs.items() if k in ("scenario", *SCENARIO_KWARGS)}
     return rollout(
-        lambda env: LearnedPolicy(estimator, env), est_id, n_episodes, seed, scenario_kwargs
+        lambda env: learned_policy(estimator, env), est_id, n_episodes, seed, scenario_kwargs
     )

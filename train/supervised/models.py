@@ -51,6 +51,7 @@ a linear read-out ``x_hat = x0 + x_scale * W h``.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -226,6 +227,63 @@ class KalmanNet(_Base):
         h_Sigma = self.FC4(torch.cat([h_Sigma, back], dim=-1))
         return G.reshape(-1, self.n, self.p), (h_Q, h_Sigma, h_S)
 
+    def update(
+        self,
+        x_prior: Tensor,
+        y: Tensor,
+        sampled: Tensor,
+        memory: tuple[Tensor, ...],
+        gain: Tensor | None = None,
+        applied: Callable[[Tensor], Tensor] | None = None,
+    ) -> tuple[Tensor, Tensor, tuple[Tensor, ...]]:
+        """One update ``x_post = x_prior + K (mask * (y - C x_prior))`` of a batch of rows.
+
+        Parameters
+        ----------
+        x_prior : Tensor, shape (B, n)
+            The prior of this step (from this module's own predict, or an
+            observer's: a Gain env's nominal observer).
+        y : Tensor, shape (B, p)
+            Measurements (values of unsampled channels are never used).
+        sampled : Tensor of bool, shape (B, p)
+        memory : tuple of Tensor
+            ``(x_post[k-1], x_post[k-2], x_prior[k-1], y_last, h_Q, h_Sigma, h_S)``:
+            :meth:`initial_state` without its first entry.
+        gain : Tensor, shape (B, n, p), optional
+            Physical gain replacing the learned one.
+        applied : callable, optional
+            ``K -> K_applied``: the gain an observer actually applies for the
+            gain this module asks for (a Gain env clips its action box); the
+            update and the memory use ``K_applied``.
+
+        Returns
+        -------
+        x_post : Tensor, shape (B, n)
+        K : Tensor, shape (B, n, p)
+            The gain asked for (physical units, before ``applied``).
+        memory : tuple of Tensor
+            Of the next step.
+        """
+        post1, post2, prior1, y_last, h_Q, h_Sigma, h_S = memory
+        yk = torch.where(sampled, y, 0.0)
+        innov = torch.where(sampled, yk - x_prior @ self.C.T, 0.0)
+        if gain is None:
+            ys, xs = self.y_scale, self.x_scale
+            F1 = torch.where(sampled, yk - y_last, 0.0) / ys
+            F2 = innov / ys
+            F3 = (post1 - post2) / xs
+            F4 = (post1 - prior1) / xs
+            if self.squash:
+                F1, F2, F3, F4 = (torch.asinh(F) for F in (F1, F2, F3, F4))
+            G, (h_Q, h_Sigma, h_S) = self.gain(F1, F2, F3, F4, (h_Q, h_Sigma, h_S))
+            K = G * self.gain_unit
+        else:
+            K = gain
+        K_used = K if applied is None else applied(K)
+        x_post = x_prior + (K_used @ innov[..., None])[..., 0]
+        y_last = torch.where(sampled, yk, y_last)
+        return x_post, K, (x_post, post1, x_prior, y_last, h_Q, h_Sigma, h_S)
+
     def forward(
         self,
         y: Tensor,
@@ -242,30 +300,14 @@ class KalmanNet(_Base):
         B, T, _ = y.shape
         if state is None:
             state = self.initial_state(B)
-        x_prior, post1, post2, prior1, y_last, h_Q, h_Sigma, h_S = state
-        ys, xs = self.y_scale, self.x_scale
+        x_prior, memory = state[0], state[1:]
         out = []
         for k in range(T):
-            sampled = mask[:, k] > 0
-            yk = torch.where(sampled, y[:, k], 0.0)
-            innov = torch.where(sampled, yk - x_prior @ self.C.T, 0.0)
-            if gains is None:
-                F1 = torch.where(sampled, yk - y_last, 0.0) / ys
-                F2 = innov / ys
-                F3 = (post1 - post2) / xs
-                F4 = (post1 - prior1) / xs
-                if self.squash:
-                    F1, F2, F3, F4 = (torch.asinh(F) for F in (F1, F2, F3, F4))
-                G, (h_Q, h_Sigma, h_S) = self.gain(F1, F2, F3, F4, (h_Q, h_Sigma, h_S))
-                K = G * self.gain_unit
-            else:
-                K = gains[:, k]
-            x_post = x_prior + (K @ innov[..., None])[..., 0]
+            gain = None if gains is None else gains[:, k]
+            x_post, _, memory = self.update(x_prior, y[:, k], mask[:, k] > 0, memory, gain)
             out.append(x_post)
-            y_last = torch.where(sampled, yk, y_last)
-            post2, post1, prior1 = post1, x_post, x_prior
             x_prior = x_post @ self.A.T + u[:, k] @ self.B.T
-        return torch.stack(out, dim=1), (x_prior, post1, post2, prior1, y_last, h_Q, h_Sigma, h_S)
+        return torch.stack(out, dim=1), (x_prior, *memory)
 
 
 class GRUFilter(_Base):

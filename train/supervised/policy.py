@@ -1,12 +1,30 @@
 """A trained supervised model behind SB3's ``predict``, batched over the env's rows.
 
-:class:`LearnedPolicy` is :class:`train.evaluation.policies.BaselinePolicy`
+Two adapters, one per kind of env (:func:`learned_policy` picks the one the env needs):
+
+**Estimate envs.** :class:`LearnedPolicy` is :class:`train.evaluation.policies.BaselinePolicy`
 (same decoding of observations, same encoding of estimates as actions, so the
 env scores exactly what the model outputs, up to the same float32 rounding and
 action clipping) with one change: instead of one runner per row stepped in a
 Python loop, it steps the model once per call on all rows, keeping a batched
 recurrent state; rows where ``episode_start`` is True restart from the initial
 state. The result equals :meth:`LearnedEstimator.step` per row.
+
+**Gain envs.** :class:`LearnedGainPolicy` drives a Gain env with KalmanNet's
+learned gain: the env's own observer (its nominal model: on an uncertain id, a
+known but wrong one) predicts and updates, KalmanNet only supplies ``K[k]``,
+which is exactly the split of KalmanNet (model-based predict and update,
+learned gain). From the newest frame of the observation, ``[innov / y_scale,
+mask, x_prior / x_scale, u / u_scale]``, it reads the env observer's prior and
+innovation, rebuilds the measurement ``y = innov + C x_prior`` of the sampled
+channels, runs :meth:`KalmanNet.update <train.supervised.models.KalmanNet.update>`
+on them and returns ``encode(K)``. Its memory (the previous posteriors and
+priors its features use) is updated with the gain the env will apply,
+``decode(encode(K))`` (float32 action, clipped to the box), so it follows the
+env's observer step for step. KalmanNet's model must be the env observer's
+model (checked). A model-free estimator (``gru``) outputs no gain: it is
+refused here and scored on the paired Estimate id instead
+(:mod:`train.supervised.evaluate`).
 """
 
 from __future__ import annotations
@@ -17,11 +35,13 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
+from obsgym.envs._core import GainCore
 from obsgym.reference import EstimatorSpec
-from train.evaluation.policies import BaselinePolicy
+from train.evaluation.policies import BaselinePolicy, env_cores
+from train.supervised.models import KalmanNet
 from train.supervised.runner import LearnedEstimator
 
-__all__ = ["LearnedPolicy", "estimator_spec"]
+__all__ = ["LearnedGainPolicy", "LearnedPolicy", "estimator_spec", "learned_policy"]
 
 
 def estimator_spec(estimator: LearnedEstimator, description: str = "") -> EstimatorSpec:
@@ -96,3 +116,158 @@ def _rows(starts: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     if like.dim() == 3:
         return starts[None, :, None]
     return starts[:, None]
+
+
+def learned_policy(estimator: LearnedEstimator, env: Any) -> LearnedPolicy | LearnedGainPolicy:
+    """The adapter ``env`` needs: :class:`LearnedGainPolicy` on a Gain env, else LearnedPolicy."""
+    if isinstance(env_cores(env)[0], GainCore):
+        return LearnedGainPolicy(estimator, env)
+    return LearnedPolicy(estimator, env)
+
+
+def _restart(
+    state: tuple[torch.Tensor, ...] | None,
+    fresh: tuple[torch.Tensor, ...],
+    episode_start: Any,
+    n_rows: int,
+) -> tuple[torch.Tensor, ...]:
+    """``state`` with the rows where ``episode_start`` is True back at ``fresh``."""
+    if state is None or state[0].shape[-2 if state[0].dim() == 3 else 0] != n_rows:
+        return fresh
+    if episode_start is None:
+        return state
+    starts = torch.tensor(np.broadcast_to(np.asarray(episode_start, dtype=bool), (n_rows,)))
+    if not bool(starts.any()):
+        return state
+    return tuple(torch.where(_rows(starts, s), f, s) for s, f in zip(state, fresh))
+
+
+class LearnedGainPolicy:
+    """SB3-style ``predict`` that drives an obsgym Gain env with KalmanNet's gain.
+
+    See the module docstring: the env's observer predicts and updates with its
+    nominal model; this policy outputs KalmanNet's gain ``K[k]`` as the action.
+
+    Parameters
+    ----------
+    estimator : LearnedEstimator
+        Around a :class:`~train.supervised.models.KalmanNet`.
+    env : gym.Env or VectorEnv or VecEnv
+        The Gain env (dimensions and observer model must be the model's).
+
+    Raises
+    ------
+    TypeError
+        If ``env`` is not a Gain env, or the estimator is not a KalmanNet.
+    DimensionError
+        If the env's dimensions are not the model's.
+    ValueError
+        If the env's observer runs another model than the one KalmanNet was trained with.
+    """
+
+    def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
+        self.cores = env_cores(env)
+        core = self.cores[0]
+        if not isinstance(core, GainCore):
+            raise TypeError(
+                f"env must be a Gain env for LearnedGainPolicy; got a {type(core).__name__} "
+                "(use LearnedPolicy on an Estimate env)"
+            )
+        module = estimator.module
+        if not isinstance(module, KalmanNet):
+            raise TypeError(
+                f"estimator must output a gain (kalmannet) to drive a Gain env; got "
+                f"{estimator.name}: score it on the paired Estimate id "
+                "(train.config.paired_estimate_id)"
+            )
+        estimator.check_dims(core.n, core.m, core.p, "the env")
+        for name in ("A", "B", "C"):
+            mine = getattr(module, name).double().cpu().numpy()
+            theirs = np.asarray(getattr(core, name), dtype=np.float64)
+            if not np.allclose(mine, theirs, rtol=1e-6, atol=1e-12 * np.abs(theirs).max()):
+                raise ValueError(
+                    f"the env's observer model must be the model KalmanNet was trained with; "
+                    f"got {name} = {theirs.tolist()} in the env, {mine.tolist()} in the model"
+                )
+        self.estimator = estimator
+        self.name, self.form = estimator.name, "gain"
+        self.n, self.m, self.p = core.n, core.m, core.p
+        self.x_scale = np.asarray(core.x_scale, dtype=np.float64)
+        self.y_scale = np.asarray(core.y_scale, dtype=np.float64)
+        self._C = np.asarray(core.C, dtype=np.float64)
+        self._memory: tuple[torch.Tensor, ...] | None = None
+
+    def reset(self) -> None:
+        """Forget every row's memory: the next :meth:`predict` starts new episodes."""
+        self._memory = None
+
+    def decode_frame(
+        self, obs: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
+        """The env observer's ``x_prior`` (N, n), the measurement ``y`` (N, p) and ``mask`` (N, p).
+
+        From the newest frame ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``;
+        ``y = innov + C x_prior`` on sampled channels (0 elsewhere, never used).
+        """
+        n, p = self.n, self.p
+        mask = obs[:, p : 2 * p] > 0.5
+        x_prior = obs[:, 2 * p : 2 * p + n] * self.x_scale
+        innov = obs[:, :p] * self.y_scale
+        y = np.where(mask, innov + x_prior @ self._C.T, 0.0)
+        return x_prior, y, mask
+
+    def encode(self, K: NDArray[np.float64]) -> NDArray[np.float32]:
+        """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
+        if len(self.cores) == 1 and self.cores[0].num_envs == len(K):
+            return self.cores[0].encode(K)
+        if len(self.cores) != len(K):
+            raise ValueError(
+                f"observation must hold one row per sub-env ({len(self.cores)}); got {len(K)} rows"
+            )
+        return np.concatenate([c.encode(K[i : i + 1]) for i, c in enumerate(self.cores)])
+
+    def decode(self, actions: NDArray[np.float32]) -> NDArray[np.float64]:
+        """The gains (N, n, p) the env applies for ``actions`` (N, n * p)."""
+        a = np.asarray(actions, dtype=np.float64)
+        if len(self.cores) == 1:
+            return self.cores[0].decode(a)
+        return np.concatenate([c.decode(a[i : i + 1]) for i, c in enumerate(self.cores)])
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """KalmanNet's gain for every row's current step; returns ``(actions, state)``.
+
+        Rows where ``episode_start`` is True (and every row on the first call
+        and after :meth:`reset`) start from KalmanNet's initial memory.
+        ``deterministic`` is accepted for SB3 compatibility.
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        if single:
+            obs = obs[None]
+        N = len(obs)
+        est = self.estimator
+        module = est.module
+        fresh = module.initial_state(N)[1:]
+        self._memory = _restart(self._memory, fresh, episode_start, N)
+        x_prior, y, mask = self.decode_frame(obs)
+        actions: list[NDArray[np.float32]] = []
+
+        def applied(K: torch.Tensor) -> torch.Tensor:
+            actions.append(self.encode(K.double().cpu().numpy()))
+            return est._tensor(self.decode(actions[-1]))
+
+        with torch.no_grad():
+            _, _, self._memory = module.update(
+                est._tensor(x_prior),
+                est._tensor(y),
+                est._tensor(mask, torch.bool),
+                self._memory,
+                applied=applied,
+            )
+        return (actions[0][0] if single else actions[0]), state

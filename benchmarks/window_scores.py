@@ -1,0 +1,93 @@
+"""An uncertain id's baselines and trained models scored over a window of steps (default: 2nd half).
+
+Usage::
+
+    python benchmarks/window_scores.py obsgym/RandomPlantEstimate-v0 \\
+        --model runs/obsgym_RandomPlantEstimate-v0/gru_0_<time> --episodes 1000
+
+On RandomPlant an in-context estimator starts each episode knowing nothing of
+its plant; issue 11 scores it over the **second half** of each episode, where
+it has had the first half to learn. This prints, for the report episodes
+(``reset(seed=10000 + i)``, the ones ``obsgym report`` uses), the table of
+:func:`train.evaluation.uncertain_report.uncertain_section` twice: over every
+step, then over steps ``from_step..T-1`` only (``--from-step``, default
+``T // 2``), per-episode ratios from
+:func:`train.evaluation.uncertain_report.window_ratios`. Baselines run at array
+level, the models through the env (:func:`train.evaluation.evaluate.evaluate_run`,
+the rollout code of the report), on the same episodes (checked). Then, for each
+model, paired 95% CIs (ratio estimator, :func:`train.evaluation.rollout.paired_db`)
+against every other row over the window. Plots go to ``--out``.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import numpy as np
+
+from obsgym.envs._core import make_problem
+from obsgym.uncertain_reference import training_episodes
+from train.config import REPORT_SEED
+from train.evaluation.evaluate import evaluate_run, load_run
+from train.evaluation.rollout import paired_db
+from train.evaluation.uncertain_report import (
+    evaluate_uncertain,
+    uncertain_scenario,
+    uncertain_section,
+    window_ratios,
+)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("env_id")
+    parser.add_argument("--model", nargs="*", default=[], help="trained run folders")
+    parser.add_argument("--episodes", type=int, default=1000)
+    parser.add_argument("--seed", type=int, default=REPORT_SEED)
+    parser.add_argument("--from-step", type=int, default=None, help="first scored step (T // 2)")
+    parser.add_argument("--checkpoint", choices=("final", "best"), default="final")
+    parser.add_argument("--out", default="reports/window_scores")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sc = uncertain_scenario(args.env_id)
+    if sc is None:
+        parser.error(f"env_id must be an id with unknowns theta; got {args.env_id!r}")
+    T = int(sc.horizon)
+    window = (T // 2 if args.from_step is None else args.from_step, T)
+    ep = training_episodes(sc, args.episodes, args.seed)
+    mse_ref = make_problem(sc).references(ep).mse
+    whole: list[tuple[str, np.ndarray]] = []
+    late: list[tuple[str, np.ndarray]] = []
+    for path in args.model:
+        run = load_run(Path(path))
+        r = evaluate_run(run, args.episodes, args.seed, args.env_id, args.checkpoint)
+        # the same episodes, and the env's mse_ref is the array-level clairvoyant one
+        if not (np.allclose(r.x, ep.x, rtol=1e-9) and np.allclose(r.mse_ref, mse_ref, rtol=1e-9)):
+            raise SystemExit(f"{path}: its rollout's episodes are not the report episodes")
+        whole.append((run.label, window_ratios(r.x, r.x_hat, r.mse_ref)))
+        late.append((run.label, window_ratios(r.x, r.x_hat, r.mse_ref, window)))
+    tables = [
+        evaluate_uncertain(args.env_id, args.episodes, args.seed, whole),
+        evaluate_uncertain(args.env_id, args.episodes, args.seed, late, steps=window),
+    ]
+    for table in tables:
+        print("\n".join(uncertain_section(table, out)))
+    table = tables[1]
+    print(f"Paired over steps {window[0]}..{window[1] - 1} (Δ dB = model vs row, 95% CI):\n")
+    print("| model | vs | Δ dB | 95% CI |")
+    print("| --- | --- | --- | --- |")
+    for label, ratios in late:
+        for row in table.rows:
+            if row.name == label:
+                continue
+            d = paired_db(ratios, row.ratios)
+            print(
+                f"| {label} | {row.name} | {d['delta_db']:+.3f} | "
+                f"[{d['ci_low_db']:+.3f}, {d['ci_high_db']:+.3f}] |"
+            )
+
+
+if __name__ == "__main__":
+    main()
