@@ -152,7 +152,7 @@ policy_kwargs: {log_std_init: -2.0, net_arch: [64, 64]}
 n_envs: 8
 n_timesteps: !!float 3e6
 policy: MlpPolicy
-env_kwargs: {history: 4, divergence_penalty: !!float 1e10}
+env_kwargs: {history: 4}
 reward_transform: {type: log}
 n_steps: 256
 batch_size: 256

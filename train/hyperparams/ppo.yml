@@ -78,13 +78,15 @@ obsgym/LTIEstimate-v0:
 # Periodic gains from the phase one-hot; history 4 lets the policy see the start of the
 # episode (zero frames), where the time-varying Kalman gain differs most. Rewards: log
 # transform (a wrong gain costs up to -1e9 per step before the divergence test fires, which
-# breaks the value function), and a divergence penalty above any per-step cost (the env's
-# default, 100 per remaining step, is cheaper than running open loop here: ~1400 per step).
+# breaks the value function). The divergence penalty is the env's derived default (2.46e11
+# per remaining step here, above the largest cost of a step that does not diverge); the
+# entry used to set 1e10, against an older default of 100 per step, and 1e10 is below that
+# largest cost (docs/results.md).
 obsgym/MultirateGain-v0:
   n_envs: 8
   n_timesteps: !!float 3e6
   policy: MlpPolicy
-  env_kwargs: {history: 4, divergence_penalty: !!float 1e10}
+  env_kwargs: {history: 4}
   env_wrapper:
     - train.sb3.gym_wrappers.RewardTransformWrapper: {kind: log}
   callback:
