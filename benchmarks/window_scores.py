@@ -14,7 +14,8 @@ step, then over steps ``from_step..T-1`` only (``--from-step``, default
 ``T // 2``), per-episode ratios from
 :func:`train.evaluation.uncertain_report.window_ratios`. Baselines run at array
 level, the models through the env (:func:`train.evaluation.evaluate.evaluate_run`,
-the rollout code of the report), on the same episodes (checked). Then, for each
+the rollout code of the report), on the same episodes (checked); the row
+``prior_mean`` is the estimate ``x_hat[k] = x0_mean`` that uses no data. Then, for each
 model, paired 95% CIs (ratio estimator, :func:`train.evaluation.rollout.paired_db`)
 against every other row over the window. Plots go to ``--out``.
 """
@@ -38,6 +39,8 @@ from train.evaluation.uncertain_report import (
     window_ratios,
 )
 
+PRIOR_MEAN = "prior_mean"
+
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -58,11 +61,15 @@ def main(argv: list[str] | None = None) -> None:
     window = (T // 2 if args.from_step is None else args.from_step, T)
     ep = training_episodes(sc, args.episodes, args.seed)
     mse_ref = make_problem(sc).references(ep).mse
-    whole: list[tuple[str, np.ndarray]] = []
-    late: list[tuple[str, np.ndarray]] = []
+    # The prior mean as the estimate (x_hat[k] = x0_mean, no data used): on RandomPlant the
+    # plant's law is invariant under orthogonal changes of state basis (see docs/results.md),
+    # so this is the Bayes-optimal estimate of an estimator that does not know the plant.
+    prior = np.broadcast_to(sc.plant.x0_mean, ep.x.shape)
+    whole = [(PRIOR_MEAN, window_ratios(ep.x, prior, mse_ref))]
+    late = [(PRIOR_MEAN, window_ratios(ep.x, prior, mse_ref, window))]
     for path in args.model:
-        run = load_run(Path(path))
-        r = evaluate_run(run, args.episodes, args.seed, args.env_id, args.checkpoint)
+        run = load_run(Path(path), args.checkpoint)
+        r = evaluate_run(run, args.episodes, args.seed, args.env_id)
         # the same episodes, and the env's mse_ref is the array-level clairvoyant one
         if not (np.allclose(r.x, ep.x, rtol=1e-9) and np.allclose(r.mse_ref, mse_ref, rtol=1e-9)):
             raise SystemExit(f"{path}: its rollout's episodes are not the report episodes")
@@ -73,12 +80,15 @@ def main(argv: list[str] | None = None) -> None:
         evaluate_uncertain(args.env_id, args.episodes, args.seed, late, steps=window),
     ]
     for table in tables:
+        row = table.row(PRIOR_MEAN)
+        assert row is not None
+        row.kind, row.description = "reference", "x_hat[k] = x0_mean, the prior mean (no data)"
         print("\n".join(uncertain_section(table, out)))
     table = tables[1]
     print(f"Paired over steps {window[0]}..{window[1] - 1} (Δ dB = model vs row, 95% CI):\n")
     print("| model | vs | Δ dB | 95% CI |")
     print("| --- | --- | --- | --- |")
-    for label, ratios in late:
+    for label, ratios in late[1:]:
         for row in table.rows:
             if row.name == label:
                 continue

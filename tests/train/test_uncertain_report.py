@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from train.evaluation.uncertain_report import evaluate_uncertain, is_uncertain, uncertain_section
 
@@ -82,3 +83,35 @@ def test_a_window_scores_every_row_over_its_steps_only(tmp_path) -> None:
     text = "\n".join(uncertain_section(late, tmp_path))
     assert "Scored over steps 100..199 of each episode only" in text
     assert (tmp_path / "theta_RandomPlantEstimate-v0_steps100-199.png").is_file()
+
+
+@pytest.mark.slow
+def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, capsys) -> None:
+    import importlib.util
+    from pathlib import Path
+
+    from train.supervised.config import resolve_config
+    from train.supervised.train import train_run
+
+    hp = {"n_train_episodes": 8, "batch_size": 8, "eval_freq": 1600, "n_eval_episodes": 4}
+    cfg = resolve_config(
+        "gru",
+        "RandomPlantEstimate-v0",
+        timesteps=1600,
+        hyperparams={**hp, "hidden_size": 4},
+        device="cpu",
+    )
+    run = train_run(cfg, tmp_path / "runs", progress=False, command="test")
+    path = Path(__file__).parents[2] / "benchmarks" / "window_scores.py"
+    spec = importlib.util.spec_from_file_location("window_scores", path)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    argv = ["obsgym/RandomPlantEstimate-v0", "--episodes", "24", "--out", str(tmp_path / "out")]
+    module.main([*argv, "--model", str(run.run_dir)])
+    out = capsys.readouterr().out
+    assert "**Scored over steps 100..199 of each episode only**" in out
+    label = f"gru ({run.run_dir.name})"
+    rows = [line for line in out.splitlines() if line.startswith(f"| {label} |")]
+    assert len(rows) == 2 + 3  # two tables, paired against the bound, window_ls, prior_mean
+    assert any("| prior_mean | reference |" in line for line in out.splitlines())
