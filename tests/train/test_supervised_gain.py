@@ -48,14 +48,22 @@ def _source(env_id: str) -> datasets.EpisodeSource:
     return datasets.EpisodeSource(env_id)
 
 
-@pytest.mark.parametrize("env_id", ["obsgym/LTIGain-v0", "obsgym/MultirateGain-v0"])
-def test_the_kalman_gain_reproduces_the_envs_reference_reward(env_id: str) -> None:
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"),
+    [
+        ("obsgym/LTIGain-v0", {}),
+        ("obsgym/LTIGain-v0", {"residual": True, "history": 3}),  # action = K - K_ref
+        ("obsgym/MultirateGain-v0", {}),
+    ],
+)
+def test_the_kalman_gain_reproduces_the_envs_reference_reward(env_id: str, kwargs: dict) -> None:
     n_ep = 5
     source = _source(env_id)
     data = source.episodes(SEED + np.arange(n_ep))
     K = np.stack([source.problem.covariances(m)[1] for m in data.mask])
     net = _KalmanGainNet(PlantModel.from_problem(source.problem), K)
-    r = rollout(lambda env: learned_policy(LearnedEstimator(net), env), env_id, n_ep, SEED)
+    est = LearnedEstimator(net)
+    r = rollout(lambda env: learned_policy(est, env), env_id, n_ep, SEED, kwargs)
     assert net.k == source.horizon  # one gain per step, all rows at once
     np.testing.assert_allclose(r.x, data.x, rtol=1e-12)
     reference = -np.sum((data.x - data.x_hat_ref) ** 2, axis=-1) / data.mse_ref

@@ -59,3 +59,36 @@ obsgym/OutlierEstimate-v0:
   out_mult: 40
   hidden_mult: 1
   squash: true
+
+# Uncertain model (issue 10's MismatchEstimate: k and c drawn per episode): KalmanNet keeps
+# the NOMINAL model's predict and update, so the learned gain is its only lever against the
+# wrong model. The paper's sizes; 6M steps with a cosine schedule (validation flat from
+# about 4M; larger GRUs, hidden_mult 4 or 8, learned no better or diverged: docs/results.md).
+obsgym/MismatchEstimate-v0:
+  n_timesteps: 6000000
+  learning_rate: 0.001
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 200000
+  n_eval_episodes: 256
+  patience: 10
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1
+
+# The same estimator as a gain agent: trained on the same episodes (a Gain id's episodes
+# are its Estimate id's), scored through the Gain env, whose nominal observer applies
+# KalmanNet's gain (train.supervised.policy.LearnedGainPolicy).
+obsgym/MismatchGain-v0:
+  n_timesteps: 6000000
+  learning_rate: 0.001
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 200000
+  n_eval_episodes: 256
+  patience: 10
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1
