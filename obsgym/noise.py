@@ -232,6 +232,16 @@ class NoiseModel(ABC):
             Zero mean and unit variance per entry.
         """
 
+    def prefix_from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, d: int, steps: int
+    ) -> FloatArray:
+        """The first ``steps`` steps of :meth:`from_draws` (N, steps, d), from the same draws.
+
+        Override it where the prefix costs less than the whole episode; the
+        default slices the whole one.
+        """
+        return self.from_draws(z, u, T, d)[:, :steps]
+
     def sample(self, rng: np.random.Generator, shape: tuple[int, int, int]) -> FloatArray:
         """Draw noise.
 
@@ -275,6 +285,11 @@ class GaussianNoise(NoiseModel):
     def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
         return z.reshape(len(z), T, d)
 
+    def prefix_from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, d: int, steps: int
+    ) -> FloatArray:
+        return z[:, : steps * d].reshape(len(z), steps, d)
+
     def describe(self) -> str:
         return "Gaussian"
 
@@ -296,6 +311,11 @@ class UniformNoise(NoiseModel):
 
     def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
         return (2.0 * _SQRT3) * u.reshape(len(u), T, d) - _SQRT3
+
+    def prefix_from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, d: int, steps: int
+    ) -> FloatArray:
+        return (2.0 * _SQRT3) * u[:, : steps * d].reshape(len(u), steps, d) - _SQRT3
 
     def describe(self) -> str:
         return "uniform"
@@ -538,6 +558,33 @@ class OutlierModel(ABC):
         y_out, flags : as :meth:`apply`.
         """
 
+    def prefix_from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+        T: int,
+    ) -> tuple[FloatArray, BoolArray]:
+        """:meth:`from_draws` of the first ``S`` steps (``y``, ``mask``: (N, S, p)) of ``T`` steps.
+
+        Equals the first ``S`` steps of :meth:`from_draws` on the whole
+        episodes: every shipped model corrupts each step from that step's
+        measurement, mask and draws alone. The default runs :meth:`from_draws`
+        on measurements padded with unsampled steps; override it where a
+        prefix costs less.
+        """
+        N, S, p = y.shape
+        if S == T:
+            return self.from_draws(z, u, y, mask, start)
+        y_in = np.zeros((N, T, p))
+        y_in[:, :S] = y
+        mask_in = np.zeros((N, T, p), dtype=bool)
+        mask_in[:, :S] = mask
+        y_out, flags = self.from_draws(z, u, y_in, mask_in, start)
+        return y_out[:, :S], flags[:, :S]
+
     def check_channels(self, p: int) -> None:  # noqa: B027 (a hook; most models take any p)
         """Raise ``DimensionError`` if the model cannot corrupt ``p`` channels."""
 
@@ -601,6 +648,17 @@ class NoOutliers(OutlierModel):
     ) -> tuple[FloatArray, BoolArray]:
         return y.copy(), np.zeros(mask.shape, dtype=bool)
 
+    def prefix_from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+        T: int,
+    ) -> tuple[FloatArray, BoolArray]:
+        return self.from_draws(z, u, y, mask, start)
+
     def describe(self) -> str:
         return "none"
 
@@ -660,16 +718,27 @@ class BernoulliOutliers(OutlierModel):
         mask: BoolArray,
         start: NDArray[np.int64],
     ) -> tuple[FloatArray, BoolArray]:
-        shape = y.shape
-        size = shape[1] * shape[2]
-        scale = _per_channel("magnitude", self.magnitude, shape[2])
-        hits = (u[:, :size].reshape(shape) < self.probability) & mask
+        return self.prefix_from_draws(z, u, y, mask, start, y.shape[1])
+
+    def prefix_from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+        T: int,
+    ) -> tuple[FloatArray, BoolArray]:
+        S, p = y.shape[1:]
+        size, part = T * p, S * p  # the hit uniforms of all T steps come first
+        scale = _per_channel("magnitude", self.magnitude, p)
+        hits = (u[:, :part].reshape(y.shape) < self.probability) & mask
         if self.distribution == "uniform":
-            unit = 2.0 * u[:, size:].reshape(shape) - 1.0
+            unit = 2.0 * u[:, size : size + part].reshape(y.shape) - 1.0
         elif self.distribution == "gaussian":
-            unit = z.reshape(shape)
+            unit = z[:, :part].reshape(y.shape)
         else:
-            unit = np.where(u[:, size:].reshape(shape) < 0.5, -1.0, 1.0)
+            unit = np.where(u[:, size : size + part].reshape(y.shape) < 0.5, -1.0, 1.0)
         value = unit * scale
         new = value if self.mode == "replace" else y + value
         return np.where(hits, new, y), hits
@@ -831,6 +900,17 @@ class ScheduledOutliers(OutlierModel):
         new = vals if self.mode == "replace" else y + vals
         return np.where(hits, new, y), hits
 
+    def prefix_from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+        T: int,
+    ) -> tuple[FloatArray, BoolArray]:
+        return self.from_draws(z, u, y, mask, start)  # no draws: absolute time alone
+
     def describe(self) -> str:
         sign = "+-" if self.alternate_sign else ""
         parts = []
@@ -908,6 +988,27 @@ class CompositeOutliers(OutlierModel):
             flags |= hit
         return y_out, flags
 
+    def prefix_from_draws(
+        self,
+        z: FloatArray,
+        u: FloatArray,
+        y: FloatArray,
+        mask: BoolArray,
+        start: NDArray[np.int64],
+        T: int,
+    ) -> tuple[FloatArray, BoolArray]:
+        flags = np.zeros(mask.shape, dtype=bool)
+        p = y.shape[2]
+        iz = iu = 0
+        for model in self.models:
+            kz, ku = model.n_draws(T, p)
+            y, hit = model.prefix_from_draws(
+                z[:, iz : iz + kz], u[:, iu : iu + ku], y, mask, start, T
+            )
+            iz, iu = iz + kz, iu + ku
+            flags |= hit
+        return y, flags
+
     def describe(self) -> str:
         return " + ".join(m.describe() for m in self.models) if self.models else "none"
 
@@ -966,6 +1067,15 @@ class Excitation(ABC):
         """Inputs (N, T, m) of ``N`` episodes from their draws ``z`` (N, n_normal),
         ``u`` (N, n_uniform) and first time indices ``start`` (N,)."""
 
+    def prefix_from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64], steps: int
+    ) -> FloatArray:
+        """The first ``steps`` steps of :meth:`from_draws` (N, steps, m), from the same draws.
+
+        Override it where the prefix costs less; the default slices the whole input.
+        """
+        return self.from_draws(z, u, T, m, start)[:, :steps]
+
     def sample(
         self, rng: np.random.Generator, shape: tuple[int, int, int], start: int = 0
     ) -> FloatArray:
@@ -1013,6 +1123,11 @@ class ZeroInput(Excitation):
         self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64]
     ) -> FloatArray:
         return np.zeros((len(start), T, m))
+
+    def prefix_from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64], steps: int
+    ) -> FloatArray:
+        return np.zeros((len(start), steps, m))
 
     def describe(self) -> str:
         return "zero"
@@ -1069,6 +1184,11 @@ class SinusoidInput(Excitation):
         out = self.amplitude * np.sin(self.frequency * k + self.phase + extra)
         return np.asarray(np.broadcast_to(out, (N, T, m)), dtype=np.float64).copy()
 
+    def prefix_from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64], steps: int
+    ) -> FloatArray:
+        return self.from_draws(z, u, steps, m, start)  # its draws (phases) do not depend on T
+
     def describe(self) -> str:
         text = f"sinusoid amplitude {self.amplitude:g}, {self.frequency:g} rad/sample"
         return text + (", random phase" if self.random_phase else "")
@@ -1097,6 +1217,11 @@ class GaussianInput(Excitation):
         self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64]
     ) -> FloatArray:
         return self.std * z.reshape(len(z), T, m)
+
+    def prefix_from_draws(
+        self, z: FloatArray, u: FloatArray, T: int, m: int, start: NDArray[np.int64], steps: int
+    ) -> FloatArray:
+        return self.std * z[:, : steps * m].reshape(len(z), steps, m)
 
     def describe(self) -> str:
         return f"Gaussian std {self.std:g}"

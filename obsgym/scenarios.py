@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
-from baselines.errors import UnknownNameError
+from baselines.errors import DimensionError, UnknownNameError
 from obsgym import plants
 from obsgym.noise import (
     BernoulliOutliers,
@@ -286,6 +286,76 @@ class Scenario:
         T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
         return _generate(self, rngs, len(rngs), T)
 
+    #: True when :meth:`episodes_from_draws` builds only the ``steps`` asked for
+    #: (so a prefix costs less than the whole episode); see :meth:`episodes_from_draws`.
+    cheap_prefix: ClassVar[bool] = True
+
+    def draw_each(
+        self, rngs: list[np.random.Generator], horizon: int | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        """The raw draws of one episode per generator, as :meth:`generate_each` takes them.
+
+        Returns
+        -------
+        z : ndarray, shape (N, n_normal)
+            Standard normals, row ``i`` from ``rngs[i]``.
+        u : ndarray, shape (N, n_uniform)
+            Uniforms on ``[0, 1)``.
+
+        ``episodes_from_draws(*draw_each(rngs))`` is ``generate_each(rngs)``.
+        """
+        T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
+        lay = _layout(self, T)
+        return _raw_draws(lay, rngs, len(rngs))
+
+    def episodes_from_draws(
+        self, z: FloatArray, u: FloatArray, horizon: int | None = None, steps: int | None = None
+    ) -> Episode:
+        """The first ``steps`` steps of the ``horizon``-step episodes whose draws are ``z, u``.
+
+        Parameters
+        ----------
+        z, u : ndarray, shapes (N, n_normal) and (N, n_uniform)
+            Raw draws (:meth:`draw_each`, :meth:`n_draws` of ``horizon``).
+        horizon : int, optional
+            Length of the episodes the draws are of (the scenario's by default).
+        steps : int, optional
+            Steps to build, ``1 <= steps <= horizon`` (all by default). The
+            result equals the first ``steps`` steps of the whole episodes (up
+            to floating-point rounding: the simulation and the reference sum in
+            blocks): every signal is built from the whole episode's draws, and
+            the simulation, the measurements and the outliers are causal (an
+            outlier model sees each step's measurements alone). A single env
+            builds a prefix of each episode and the rest only if the episode
+            lasts that long.
+
+        Returns
+        -------
+        Episode
+            Arrays of shape ``(N, steps, ...)``.
+        """
+        T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
+        S = T if steps is None else as_positive_int("steps", steps)
+        if S > T:
+            raise ValueError(f"steps must be at most the horizon {T}; got {S}")
+        lay = _layout(self, T)
+        z, u = np.asarray(z, dtype=np.float64), np.asarray(u, dtype=np.float64)
+        if (
+            z.ndim != 2
+            or u.ndim != 2
+            or z.shape != (len(z), lay.n_normal)
+            or u.shape
+            != (
+                len(z),
+                lay.n_uniform,
+            )
+        ):
+            raise DimensionError(
+                f"z and u must have shapes (N, {lay.n_normal}) and (N, {lay.n_uniform}) (the "
+                f"draws of {T}-step episodes); got {z.shape} and {u.shape}"
+            )
+        return _episodes(self, lay, z, u, T, S)
+
     def n_draws(self, horizon: int | None = None) -> tuple[int, int]:
         """Random numbers one episode consumes: ``(standard normals, uniforms)``.
 
@@ -362,18 +432,38 @@ def _raw_draws(
 
 
 def _generate(scenario: Scenario, rngs: list[np.random.Generator], N: int, T: int) -> Episode:
-    plant = scenario.plant
     lay = _layout(scenario, T)
     z, u = _raw_draws(lay, rngs, N)
+    return _episodes(scenario, lay, z, u, T, T)
+
+
+def _episodes(
+    scenario: Scenario, lay: _Layout, z: FloatArray, u: FloatArray, T: int, S: int
+) -> Episode:
+    """Steps ``0 .. S-1`` of the ``T``-step episodes of draws ``z, u`` (``episodes_from_draws``)."""
+    plant = scenario.plant
+    N = len(z)
     if scenario.random_start > 0:
         first = (u[:, lay.start.start] * scenario.random_start).astype(np.int64)
         start = np.minimum(first, scenario.random_start - 1)
     else:
         start = np.zeros(N, dtype=np.int64)
-    w_unit = scenario.process_noise.from_draws(z[:, lay.w[0]], u[:, lay.w[1]], T, plant.q)
-    v_unit = scenario.measurement_noise.from_draws(z[:, lay.v[0]], u[:, lay.v[1]], T, plant.r)
-    r = scenario.excitation.from_draws(z[:, lay.r[0]], u[:, lay.r[1]], T, plant.m, start)
-    mask = scenario.sensing.masks_from_draws(u[:, lay.mask], T, start)
+    if S == T:
+        w_unit = scenario.process_noise.from_draws(z[:, lay.w[0]], u[:, lay.w[1]], T, plant.q)
+        v_unit = scenario.measurement_noise.from_draws(z[:, lay.v[0]], u[:, lay.v[1]], T, plant.r)
+        r = scenario.excitation.from_draws(z[:, lay.r[0]], u[:, lay.r[1]], T, plant.m, start)
+        mask = scenario.sensing.masks_from_draws(u[:, lay.mask], T, start)
+    else:
+        w_unit = scenario.process_noise.prefix_from_draws(
+            z[:, lay.w[0]], u[:, lay.w[1]], T, plant.q, S
+        )
+        v_unit = scenario.measurement_noise.prefix_from_draws(
+            z[:, lay.v[0]], u[:, lay.v[1]], T, plant.r, S
+        )
+        r = scenario.excitation.prefix_from_draws(
+            z[:, lay.r[0]], u[:, lay.r[1]], T, plant.m, start, S
+        )
+        mask = scenario.sensing.prefix_masks_from_draws(u[:, lay.mask], T, start, S)
 
     sqrt_P0, sqrt_Q, sqrt_R = _noise_roots(plant)
     x0 = plant.x0_mean + z[:, lay.z0] @ sqrt_P0.T
@@ -385,7 +475,12 @@ def _generate(scenario: Scenario, rngs: list[np.random.Generator], N: int, T: in
         y, flags = y_clean, np.zeros_like(mask)
     else:
         oz, ou = lay.outliers
-        ys, fl = scenario.outliers.from_draws(z[:, oz], u[:, ou], y_clean, mask, start)
+        if S == T:
+            ys, fl = scenario.outliers.from_draws(z[:, oz], u[:, ou], y_clean, mask, start)
+        else:
+            ys, fl = scenario.outliers.prefix_from_draws(
+                z[:, oz], u[:, ou], y_clean, mask, start, T
+            )
         y, flags = np.where(mask, ys, 0.0), fl & mask
     return Episode(
         x=x, u=u_applied, y=y, y_clean=y_clean, mask=mask, outliers=flags, w=w, v=v, start=start

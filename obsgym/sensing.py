@@ -218,6 +218,14 @@ class SensingSchedule:
             out &= u.reshape(N, T, p) >= np.asarray(self.dropout_rates)
         return out
 
+    def prefix_masks_from_draws(
+        self, u: NDArray[np.float64], T: int, start: NDArray[np.int64], steps: int
+    ) -> BoolArray:
+        """The first ``steps`` steps of :meth:`masks_from_draws` (N, steps, p), same draws."""
+        if self.has_dropout:  # the dropout uniforms are step-major: a prefix is a prefix
+            u = u[:, : steps * self.p]
+        return self.masks_from_draws(u, steps, start)
+
     def masks(
         self,
         T: int,

@@ -69,7 +69,7 @@ from numpy.typing import NDArray
 
 from baselines._validation import as_positive_float, as_positive_int
 from baselines.bank import LinearModels
-from baselines.errors import UnknownNameError
+from baselines.errors import DimensionError, UnknownNameError
 from obsgym import plants
 from obsgym.noise import GaussianInput, draw, noise_covariance_sqrt
 from obsgym.plants import Plant
@@ -642,6 +642,42 @@ class UncertainScenario(Scenario):
         T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
         return _generate_uncertain(self, rngs, len(rngs), T)
 
+    #: Each episode's plant is simulated step by step over the whole horizon and its
+    #: clairvoyant reference needs the whole episode: a prefix saves nothing.
+    cheap_prefix = False
+
+    def draw_each(
+        self, rngs: list[np.random.Generator], horizon: int | None = None
+    ) -> tuple[FloatArray, FloatArray]:
+        T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
+        return _uncertain_draws(self, rngs, len(rngs), T)
+
+    def episodes_from_draws(
+        self, z: FloatArray, u: FloatArray, horizon: int | None = None, steps: int | None = None
+    ) -> UncertainEpisode:
+        T = self.horizon if horizon is None else as_positive_int("horizon", horizon)
+        S = T if steps is None else as_positive_int("steps", steps)
+        if S > T:
+            raise ValueError(f"steps must be at most the horizon {T}; got {S}")
+        nz, nu = self.n_draws(T)
+        z, u = np.asarray(z, dtype=np.float64), np.asarray(u, dtype=np.float64)
+        if z.ndim != 2 or u.ndim != 2 or z.shape != (len(z), nz) or u.shape != (len(z), nu):
+            raise DimensionError(
+                f"z and u must have shapes (N, {nz}) and (N, {nu}) (the draws of {T}-step "
+                f"episodes); got {z.shape} and {u.shape}"
+            )
+        ep = _uncertain_episodes(self, z, u, T)
+        if S == T:
+            return ep
+        return UncertainEpisode(
+            **{
+                name: getattr(ep, name)[:, :S]
+                for name in ("x", "u", "y", "y_clean", "mask", "outliers", "w", "v")
+            },
+            start=ep.start,
+            theta=ep.theta,
+        )
+
     def n_draws(self, horizon: int | None = None) -> tuple[int, int]:
         kz, ku = super().n_draws(horizon)
         assert self.prior is not None
@@ -658,18 +694,30 @@ def _generate_uncertain(
     ``rngs[i]`` (one generator: rows in turn), exactly as a plain scenario's
     episodes do, with the prior's normals and uniforms appended to each.
     """
+    z, u = _uncertain_draws(scenario, rngs, N, T)
+    return _uncertain_episodes(scenario, z, u, T)
+
+
+def _uncertain_draws(
+    scenario: UncertainScenario, rngs: list[np.random.Generator], N: int, T: int
+) -> tuple[FloatArray, FloatArray]:
+    nz, nu = scenario.n_draws(T)
+    if len(rngs) == 1:
+        return draw(rngs[0], N, nz, nu)
+    z, u = np.empty((N, nz)), np.empty((N, nu))
+    for i, gen in enumerate(rngs):
+        gen.standard_normal(out=z[i])
+        gen.random(out=u[i])
+    return z, u
+
+
+def _uncertain_episodes(
+    scenario: UncertainScenario, z: FloatArray, u: FloatArray, T: int
+) -> UncertainEpisode:
     assert scenario.prior is not None
     plant = scenario.plant
     lay = _layout(scenario, T)
-    pz, pu = scenario.prior.n_draws()
-    nz, nu = lay.n_normal + pz, lay.n_uniform + pu
-    if len(rngs) == 1:
-        z, u = draw(rngs[0], N, nz, nu)
-    else:
-        z, u = np.empty((N, nz)), np.empty((N, nu))
-        for i, gen in enumerate(rngs):
-            gen.standard_normal(out=z[i])
-            gen.random(out=u[i])
+    N = len(z)
     theta = scenario.prior.from_draws(z[:, lay.n_normal :], u[:, lay.n_uniform :])
     models = scenario.prior.models(plant, theta)
     start = np.zeros(N, dtype=np.int64)

@@ -30,7 +30,9 @@ from obsgym.scenarios import Episode, Scenario
 
 __all__ = [
     "OBS_BOUND",
+    "PREFIX_MIN",
     "RESET_BATCH",
+    "RESET_BATCH_MAX",
     "RESET_BATCH_STEPS",
     "EstimateCore",
     "GainCore",
@@ -45,10 +47,14 @@ FloatArray = NDArray[np.float64]
 #: beyond anything but a diverged observer or a gross outlier.
 OBS_BOUND = 1000.0
 
-#: Episodes a one-row core (a single env) draws at once; see :meth:`_CoreBase.reset1`.
+#: Episodes a one-row core (a single env) draws at once after (re)seeding; see
+#: :meth:`_CoreBase.reset1`. Each batch used up doubles the next, up to RESET_BATCH_MAX.
 RESET_BATCH = 16
+RESET_BATCH_MAX = 64
 #: ... but no more than this many steps in all (long horizons draw fewer episodes at once).
 RESET_BATCH_STEPS = 2**16
+#: The shortest prefix a single env builds of each episode (see :meth:`_CoreBase.reset1`).
+PREFIX_MIN = 16
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -166,8 +172,18 @@ class _CoreBase:
         self.x_scale, self.y_scale, self.u_scale = scales.x, scales.y, scales.u
         self.rows = np.arange(self.num_envs)
         self.k = np.zeros(self.num_envs, dtype=np.int64)
-        self.ep: Episode | None = None
-        self.refs: References | None = None
+        self._ep: Episode | None = None
+        self._refs: References | None = None
+        # One-row cores: steps built of the current episode (a prefix when < horizon), the
+        # batch row it was adopted from (its Episode views are made on first access) and
+        # its raw draws (to build the rest).
+        self._built = self.horizon
+        self._extend_at = self.horizon
+        self._pending: tuple[_CoreBase, int] | None = None
+        self._row_draws: tuple[FloatArray, FloatArray] | None = None
+        # Batch cores: the raw draws of a prefix batch; one-row tables of every row.
+        self._draws: tuple[FloatArray, FloatArray] | None = None
+        self._row_tables: tuple[Any, ...] | None = None
         n, p = self.n, self.p
         # Column offsets in _info_f: state, x_hat_ref, mse_ref, disturbance, K_ref.
         self._o_mse = 2 * n
@@ -182,8 +198,10 @@ class _CoreBase:
         # reset1's batch of episodes drawn ahead (one-row cores only).
         self._init_kwargs: dict[str, Any] = {}
         self._batch: _CoreBase | None = None
+        self._batches: dict[int, _CoreBase] = {}  # by number of rows
         self._batch_rng: np.random.Generator | None = None
         self._batch_next = 0
+        self._longest = 0  # the longest episode served from the current batch
 
     def _action_checks(self) -> None:
         """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
@@ -240,37 +258,79 @@ class _CoreBase:
             parts.append(refs.x_hat / self.x_scale)
         return np.concatenate(parts, axis=-1)
 
+    @property
+    def ep(self) -> Episode | None:
+        """The current episodes (whole: a one-row core builds the rest of a prefix first)."""
+        if self._pending is not None:
+            self._materialise()
+        return self._ep
+
+    @ep.setter
+    def ep(self, value: Episode | None) -> None:
+        self._ep = value
+
+    @property
+    def refs(self) -> References | None:
+        """The references of :attr:`ep` (whole episodes, as :attr:`ep`)."""
+        if self._pending is not None:
+            self._materialise()
+        return self._refs
+
+    @refs.setter
+    def refs(self, value: References | None) -> None:
+        self._refs = value
+
     def _load(
-        self, rows: NDArray[np.int64], rngs: list[np.random.Generator]
+        self, rows: NDArray[np.int64], rngs: list[np.random.Generator], steps: int | None = None
     ) -> tuple[Episode, References]:
-        """Draw new episodes for ``rows`` (one generator each) and store them."""
+        """Draw new episodes for ``rows`` (one generator each) and store them.
+
+        ``steps < horizon`` (every row at once) builds the first ``steps`` steps
+        only and keeps the raw draws, from which a one-row core that adopts a
+        row builds the rest (:meth:`_extend`).
+        """
         if len(rngs) != len(rows):
             raise ValueError(f"rngs must have one generator per row ({len(rows)}); got {len(rngs)}")
-        new = self.scenario.generate_each(rngs)
-        refs = self.problem.references(new)
-        G, T = len(rows), self.horizon
-        parts = [new.x, refs.x_hat, refs.mse[..., None], new.w, new.v, refs.K.reshape(G, T, -1)]
-        if self._theta_names:
-            theta = new.theta  # type: ignore[attr-defined]
-            parts.append(np.broadcast_to(theta[:, None, :], (G, T, theta.shape[1])))
-        info_f = np.concatenate(parts, axis=-1)
-        info_b = np.concatenate([new.mask, new.outliers], axis=-1)
-        if self.ep is None or self.refs is None or len(rows) == self.num_envs:
-            if len(rows) != self.num_envs:
-                raise RuntimeError("the first load must reset every row")
-            self.ep, self.refs = new, refs
-            self._info_f, self._info_b = info_f, info_b
+        if steps is None or steps >= self.horizon:
+            new = self.scenario.generate_each(rngs)
+            self._draws = self._row_draws = None
         else:
-            for name in ("x", "u", "y", "y_clean", "mask", "outliers", "w", "v", "start"):
-                getattr(self.ep, name)[rows] = getattr(new, name)
-            if self._theta_names:
-                self.ep.theta[rows] = new.theta  # type: ignore[attr-defined]
-            for name in ("x_hat", "mse", "K"):
-                getattr(self.refs, name)[rows] = getattr(refs, name)
-            self._info_f[rows] = info_f
-            self._info_b[rows] = info_b
+            if len(rows) != self.num_envs:
+                raise RuntimeError("a prefix load must reset every row")
+            z, u = self.scenario.draw_each(rngs)
+            new = self.scenario.episodes_from_draws(z, u, steps=steps)
+            self._draws = (z, u)
+        refs = self.problem.references(new)
+        self._store(rows, new, refs)
         self.k[rows] = 0
         return new, refs
+
+    def _store(self, rows: NDArray[np.int64], new: Episode, refs: References) -> None:
+        """Make ``new`` (and its references) the episodes of ``rows``, with their info tables."""
+        G, S = new.x.shape[:2]
+        parts = [new.x, refs.x_hat, refs.mse[..., None], new.w, new.v, refs.K.reshape(G, S, -1)]
+        if self._theta_names:
+            theta = new.theta  # type: ignore[attr-defined]
+            parts.append(np.broadcast_to(theta[:, None, :], (G, S, theta.shape[1])))
+        info_f = np.concatenate(parts, axis=-1)
+        info_b = np.concatenate([new.mask, new.outliers], axis=-1)
+        self._row_tables = None
+        if self._ep is None or self._refs is None or len(rows) == self.num_envs:
+            if len(rows) != self.num_envs:
+                raise RuntimeError("the first load must reset every row")
+            self._pending = None
+            self._ep, self._refs = new, refs
+            self._info_f, self._info_b = info_f, info_b
+        else:
+            ep, all_refs = self._ep, self._refs
+            for name in ("x", "u", "y", "y_clean", "mask", "outliers", "w", "v", "start"):
+                getattr(ep, name)[rows] = getattr(new, name)
+            if self._theta_names:
+                ep.theta[rows] = new.theta  # type: ignore[attr-defined]
+            for name in ("x_hat", "mse", "K"):
+                getattr(all_refs, name)[rows] = getattr(refs, name)
+            self._info_f[rows] = info_f
+            self._info_b[rows] = info_b
 
     # ------------------------------------------------------------------ info
     def _info_at(
@@ -317,6 +377,7 @@ class _CoreBase:
 
     def info(self, x_hat: FloatArray | None = None) -> dict[str, Any]:
         """Batched info of the current step of every row (physical units)."""
+        self._whole()
         info = self._info_at(self.rows * self.horizon + self.k, self.k)
         if x_hat is not None:
             err = info["state"] - x_hat
@@ -326,39 +387,61 @@ class _CoreBase:
 
     def info_rows(self, rows: NDArray[np.int64]) -> dict[str, Any]:
         """Batched info (without estimate) of the current step of ``rows`` only."""
+        self._whole()
         k = self.k[rows]
         return self._info_at(rows * self.horizon + k, k)
 
     # -------------------------------------------------------- one-row path
-    def _bind1(self) -> None:
-        """Views of row 0's tables for :meth:`step1` (after every reset of a one-row core).
+    def _one_row_tables(self) -> tuple[Any, ...]:
+        """The one-row path's tables of every row (built once per batch, see :meth:`_bind1`).
+
+        ``F_info`` and ``B_info`` are copies of the info tables that only
+        ``info`` uses; ``F_next`` is a copy shifted by one step (row ``k`` holds
+        step ``min(k + 1, S - 1)``); ``mse`` is ``mse_ref`` as lists of floats.
+        """
+        if self._row_tables is None:
+            assert self._refs is not None
+            S = self._info_f.shape[1]
+            self._row_tables = (
+                self._info_f.copy(),
+                self._info_b.copy(),
+                self._info_f[:, np.minimum(np.arange(1, S + 1), S - 1)],
+                self._refs.mse.tolist(),
+            )
+        return self._row_tables
+
+    def _bind1(self, src: _CoreBase | None = None, j: int = 0) -> None:
+        """Views of row ``j`` of ``src``'s tables (this core's own by default) for :meth:`step1`.
 
         The ``_s_i*`` views are of copies that only ``info`` uses: step ``k``'s
         info arrays are their row ``k`` (no copy per step), which the core never
         reads, and no two steps share a row (the reset info is a copy). The
         reference-action keys come from a copy shifted by one step (row ``k``
-        holds step ``min(k + 1, T - 1)``), so they too are never shared.
+        holds step ``k + 1``), so they too are never shared. The step counter is
+        left alone (a reset sets it).
         """
-        n, p, T = self.n, self.p, self.horizon
-        assert self.refs is not None and self.num_envs == 1
-        F = self._info_f[0]
-        self._s_x = F[:, :n]
+        n, p = self.n, self.p
+        src = self if src is None else src
+        F_all, B_all, N_all, mse_all = src._one_row_tables()
+        F = src._info_f[j]
+        S = F.shape[0]
         self._s_ref = F[:, n : 2 * n]
-        self._s_mse = self.refs.mse[0].tolist()
-        self._s_K = F[:, self._o_K : self._o_theta].reshape(T, n, p)
-        F_info, B_info = F.copy(), self._info_b[0].copy()
-        F_next = F[np.minimum(np.arange(1, T + 1), T - 1)]
+        self._s_mse = mse_all[j]
+        self._s_K = F[:, self._o_K : self._o_theta].reshape(S, n, p)
+        F_info, B_info, F_next = F_all[j], B_all[j], N_all[j]
         self._s_info = (
             F_info[:, :n],
             F_info[:, n : 2 * n],
             B_info[:, :p],
             B_info[:, p:],
             F_info[:, self._o_dist : self._o_K],
-            F_next[:, self._o_K : self._o_theta].reshape(T, n, p),
+            F_next[:, self._o_K : self._o_theta].reshape(S, n, p),
             F_next[:, n : 2 * n],
         )
         self._s_theta = F_info[:, self._o_theta :]
-        self._k1 = 0
+        self._built = S
+        # step1 builds the rest of a prefix before the step whose next step is not built.
+        self._extend_at = S - 1 if S < self.horizon else self.horizon
 
     def _info1(self, k: int, copy: bool = False) -> dict[str, Any]:
         """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info).
@@ -403,47 +486,117 @@ class _CoreBase:
     def reset1(self, rng: np.random.Generator) -> None:
         """Reset a one-row core from ``rng`` (the single envs).
 
-        Episodes are drawn :data:`RESET_BATCH` at a time (fewer when that would
-        exceed :data:`RESET_BATCH_STEPS` steps) and served one per reset: a batch
-        is built in one batched pass.
+        Episodes are drawn :data:`RESET_BATCH` at a time after (re)seeding, twice
+        as many each time a batch is used up (at most :data:`RESET_BATCH_MAX`, and
+        fewer when that would exceed :data:`RESET_BATCH_STEPS` steps), and served
+        one per reset: a batch is built in one batched pass.
         The draws of consecutive episodes are consecutive in ``rng`` (each takes
         its row of normals, then its row of uniforms), so episode ``j`` of a
         batch is exactly what the ``j``-th reset would draw alone, and the
         trajectories are those of :meth:`reset_rows` (up to the order of
         floating-point sums). Another generator object (``reset(seed=...)``)
         discards what is left of the batch.
+
+        A batch builds every episode's whole draws but, when the scenario allows
+        it (:attr:`~obsgym.scenarios.Scenario.cheap_prefix`), only a prefix of
+        its steps: half an octave above 1.25 times the longest episode of the
+        previous batch (at least :data:`PREFIX_MIN` steps; the whole horizon for
+        the first batch and whenever episodes run that long). An episode that
+        outlives its prefix builds the rest from its own draws (:meth:`_extend`),
+        so episodes are the same whatever was built ahead: gain envs whose
+        episodes end early (a diverging gain) stop paying for steps never played.
         """
-        if self._batch is None:
-            size = max(1, min(RESET_BATCH, RESET_BATCH_STEPS // self.horizon))
-            self._batch = type(self)(self.scenario, size, **self._init_kwargs)
+        # An episode whose rest was built (it ran long, or its Episode was asked for)
+        # counts as a whole one.
+        played = self.horizon if self._built == self.horizon and self._row_draws else self._k1
+        self._longest = max(self._longest, played)
         batch = self._batch
-        if self._batch_rng is not rng or self._batch_next >= batch.num_envs:
-            batch.reset_rows(batch.rows, [rng] * batch.num_envs)
-            self._batch_rng, self._batch_next = rng, 0
+        if batch is None or self._batch_rng is not rng or self._batch_next >= batch.num_envs:
+            grow = batch is not None and self._batch_rng is rng
+            size = min(2 * batch.num_envs, RESET_BATCH_MAX) if grow and batch else RESET_BATCH
+            size = max(1, min(size, RESET_BATCH_STEPS // self.horizon))
+            batch = self._batches.get(size)
+            if batch is None:
+                batch = self._batches[size] = type(self)(self.scenario, size, **self._init_kwargs)
+            self._batch = batch
+            steps = self._prefix_steps()
+            batch.reset_rows(batch.rows, [rng] * batch.num_envs, steps=steps)
+            self._batch_rng, self._batch_next, self._longest = rng, 0, 0
         j = self._batch_next
         self._batch_next = j + 1
         self._adopt(batch, j)
+        self._k1 = 0
+
+    def _prefix_steps(self) -> int:
+        """Steps a new batch builds of each episode (see :meth:`reset1`)."""
+        T = self.horizon
+        if not self.scenario.cheap_prefix or self._longest == 0:
+            return T
+        want = 1.25 * self._longest
+        steps = PREFIX_MIN
+        while steps < want:  # 16, 24, 32, 48, 64, 96, ...
+            steps = steps * 3 // 2 if steps & (steps - 1) == 0 else steps * 4 // 3
+        return T if steps >= T else steps
 
     def _adopt_tables(self, src: _CoreBase, j: int) -> slice:
-        """Make row ``j`` of ``src``'s tables this one-row core's (views, no copies)."""
-        assert src.ep is not None and src.refs is not None and self.num_envs == 1
+        """Make row ``j`` of ``src``'s tables this one-row core's (views, no copies).
+
+        The :class:`~obsgym.scenarios.Episode` views are made when first asked
+        for (:attr:`ep`), since a step never reads them.
+        """
+        assert src._ep is not None and src._refs is not None and self.num_envs == 1
         sl = slice(j, j + 1)
-        ep, refs = src.ep, src.refs
-        self.ep = Episode(
-            x=ep.x[sl],
-            u=ep.u[sl],
-            y=ep.y[sl],
-            y_clean=ep.y_clean[sl],
-            mask=ep.mask[sl],
-            outliers=ep.outliers[sl],
-            w=ep.w[sl],
-            v=ep.v[sl],
-            start=ep.start[sl],
-        )
-        self.refs = References(x_hat=refs.x_hat[sl], mse=refs.mse[sl], K=refs.K[sl])
+        self._ep = self._refs = None
+        self._pending = (src, j)
+        self._row_draws = None if src._draws is None else (src._draws[0][sl], src._draws[1][sl])
         self._info_f, self._info_b = src._info_f[sl], src._info_b[sl]
+        self._row_tables = None
         self.k[0] = 0
         return sl
+
+    def _materialise(self) -> None:
+        """The whole episode behind :attr:`ep` / :attr:`refs` of a one-row core."""
+        assert self._pending is not None
+        src, j = self._pending
+        if self._built < self.horizon:
+            self._extend()
+            return
+        self._pending = None
+        sl = slice(j, j + 1)
+        ep, refs = src._ep, src._refs
+        assert ep is not None and refs is not None
+        fields = {
+            name: getattr(ep, name)[sl]
+            for name in ("x", "u", "y", "y_clean", "mask", "outliers", "w", "v", "start")
+        }
+        if self._theta_names:
+            fields["theta"] = ep.theta[sl]  # type: ignore[attr-defined]
+        self._ep = type(ep)(**fields)
+        self._refs = References(x_hat=refs.x_hat[sl], mse=refs.mse[sl], K=refs.K[sl])
+
+    def _extend(self) -> None:
+        """Build the whole of a one-row core's prefix episode from its draws, then rebind.
+
+        The steps already played are unchanged (rebuilt from the same draws);
+        the step counter and the one-row path's state are kept.
+        """
+        assert self._row_draws is not None and self.num_envs == 1
+        z, u = self._row_draws
+        new = self.scenario.episodes_from_draws(z, u)
+        refs = self.problem.references(new)
+        self._ep = None
+        self._store(self.rows, new, refs)
+        self._rebind_whole(new, refs)
+        self._bind1()
+
+    def _whole(self) -> None:
+        """Build the rest of a one-row core's prefix episode (before batched table lookups)."""
+        if self._built < self.horizon:
+            self._extend()
+
+    def _rebind_whole(self, new: Episode, refs: References) -> None:
+        """Subclasses: rebuild the per-step tables of a one-row core's whole episode."""
+        raise NotImplementedError
 
     def _adopt(self, src: Any, j: int) -> None:
         raise NotImplementedError
@@ -452,7 +605,9 @@ class _CoreBase:
         """Info of the current step of a one-row core (as after reset; a copy)."""
         return self._info1(self._k1, copy=True)
 
-    def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
+    def reset_rows(
+        self, rows: NDArray[np.int64], rngs: list[np.random.Generator], steps: int | None = None
+    ) -> None:
         raise NotImplementedError
 
 
@@ -495,8 +650,10 @@ class EstimateCore(_CoreBase):
         obs = np.concatenate(parts, axis=-1)
         return np.ascontiguousarray(np.clip(obs, -OBS_BOUND, OBS_BOUND), dtype=np.float32)
 
-    def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
-        new, refs = self._load(rows, rngs)
+    def reset_rows(
+        self, rows: NDArray[np.int64], rngs: list[np.random.Generator], steps: int | None = None
+    ) -> None:
+        new, refs = self._load(rows, rngs, steps)
         obs = self._observations(new, refs)
         if self.obs_all is None or len(rows) == self.num_envs:
             self.obs_all = obs
@@ -504,17 +661,23 @@ class EstimateCore(_CoreBase):
             self.obs_all[rows] = obs
         if self.num_envs == 1:
             self._bind1()
+            self._k1 = 0
             self._s_obs = self.obs_all[0]
 
     def _adopt(self, src: EstimateCore, j: int) -> None:
         sl = self._adopt_tables(src, j)
         assert src.obs_all is not None
         self.obs_all = src.obs_all[sl]
-        self._bind1()
+        self._bind1(src, j)
+        self._s_obs = src.obs_all[j]
+
+    def _rebind_whole(self, new: Episode, refs: References) -> None:
+        self.obs_all = self._observations(new, refs)
         self._s_obs = self.obs_all[0]
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""
+        self._whole()
         assert self.obs_all is not None
         T = self.horizon
         flat = self.rows * T + np.minimum(self.k, T - 1)
@@ -562,6 +725,8 @@ class EstimateCore(_CoreBase):
     def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-row core: one action (n,), Python scalars, info of the step."""
         k = self._k1
+        if k >= self._extend_at:
+            self._extend()
         x_hat = self._action1(action) * self.action_unit
         if self.residual:
             x_hat = x_hat + self._s_ref[k]
@@ -658,6 +823,7 @@ class GainCore(_CoreBase):
         self._L = L
         self._c = np.zeros((self.num_envs, self.horizon, R))
         self._pat = np.zeros((self.num_envs, self.horizon), dtype=np.int64)
+        self._pat_lists: list[list[int]] | None = None
         self.x_prior = np.zeros((self.num_envs, n))
         self.innov = np.zeros((self.num_envs, p))
         self._obs = np.zeros((self.num_envs, self.obs_dim), dtype=np.float32)
@@ -709,11 +875,20 @@ class GainCore(_CoreBase):
         np.minimum(obs, OBS_BOUND, out=obs)
         return obs
 
-    def reset_rows(self, rows: NDArray[np.int64], rngs: list[np.random.Generator]) -> None:
-        new, refs = self._load(rows, rngs)
+    def _patterns(self, ep: Episode) -> NDArray[np.int64] | None:
+        """Mask pattern per step (bit ``j`` = channel ``j`` sampled), (G, S); None if p > 8."""
+        if self._L_pat is None:
+            return None
+        out: NDArray[np.int64] = ep.mask.astype(np.int64) @ (1 << np.arange(self.p))
+        return out
+
+    def reset_rows(
+        self, rows: NDArray[np.int64], rngs: list[np.random.Generator], steps: int | None = None
+    ) -> None:
+        new, refs = self._load(rows, rngs, steps)
         n, p = self.n, self.p
         c = self._constants(new, refs)
-        pat = new.mask.astype(np.int64) @ (1 << np.arange(p)) if self._L_pat is not None else None
+        pat = self._patterns(new)
         r0 = c[:, 0]
         obs0 = self._frames_to_obs(r0, None)
         if len(rows) == self.num_envs:
@@ -730,24 +905,35 @@ class GainCore(_CoreBase):
             self.x_prior[rows] = r0[:, :n]
             self.innov[rows] = r0[:, n : n + p]
             self._obs[rows] = obs0
+        self._pat_lists = None
         if self.num_envs == 1:
-            self._bind_gain1()
+            self._bind_gain1(self, 0)
+            self._k1 = 0
 
     def _adopt(self, src: GainCore, j: int) -> None:
         sl = self._adopt_tables(src, j)
         self._c, self._pat = src._c[sl], src._pat[sl]
-        self.x_prior, self.innov = src.x_prior[sl].copy(), src.innov[sl].copy()
-        self._obs = src._obs[sl].copy()
-        self._bind_gain1()
+        self._bind_gain1(src, j)
 
-    def _bind_gain1(self) -> None:
-        """:meth:`_bind1` plus the observer state of the one-row path."""
-        self._bind1()
+    def _bind_gain1(self, src: GainCore, j: int) -> None:
+        """:meth:`_bind1` plus the observer state of the one-row path, from ``src``'s row ``j``."""
+        self._bind1(src, j)
+        self._s_c = src._c[j]
+        if src._pat_lists is None:
+            src._pat_lists = src._pat.tolist()
+        self._s_pat = src._pat_lists[j]
+        self._s_xp = src.x_prior[j].copy()
+        self._s_in = src.innov[j].copy()
+        self._s_obs = src._obs[j].copy()
+
+    def _rebind_whole(self, new: Episode, refs: References) -> None:
+        # The observer state (_s_xp, _s_in, _s_obs) and the step counter carry on.
+        self._c = self._constants(new, refs)
         self._s_c = self._c[0]
-        self._s_pat = self._pat[0].tolist()
-        self._s_xp = self.x_prior[0].copy()
-        self._s_in = self.innov[0].copy()
-        self._s_obs = self._obs[0].copy()
+        pat = self._patterns(new)
+        if pat is not None:
+            self._pat = pat
+            self._s_pat = pat[0].tolist()
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""
@@ -790,6 +976,15 @@ class GainCore(_CoreBase):
                 err = state - x_post
             error_sq = np.einsum("ij,ij->i", err, err)
         return diverged, x_post, error_sq
+
+    @staticmethod
+    def _finite_post(x_post: FloatArray, state: FloatArray) -> tuple[FloatArray, float]:
+        """A diverged one-row ``x_post`` with non-finite entries zeroed, and its squared error."""
+        with np.errstate(over="ignore", invalid="ignore"):
+            if not np.isfinite(x_post).all():
+                x_post = np.where(np.isfinite(x_post), x_post, 0.0)
+            err = state - x_post
+            return x_post, float(np.einsum("i,i->", err, err))
 
     def _advance(self, flat_next: NDArray[np.int64], x_post: FloatArray) -> tuple[Any, ...]:
         """``x_prior``, ``innov`` and observation of the next step of rows at ``flat_next``."""
@@ -849,9 +1044,11 @@ class GainCore(_CoreBase):
 
     def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-row core: one action (n * p,), Python scalars, info of the step."""
-        K = self.gain_unit * self._action1(action).astype(np.float64).reshape(self.n, self.p)
         k = self._k1
+        if k >= self._extend_at:
+            self._extend()
         n, p = self.n, self.p
+        K = self.gain_unit * self._action1(action).astype(np.float64).reshape(n, p)
         if self.residual:
             K = K + self._s_K[k]
         x_post = self._s_xp + K.dot(self._s_in)
@@ -861,10 +1058,13 @@ class GainCore(_CoreBase):
         error_sq = err.dot(err)
         diverged = False
         if not error_sq <= self._e2_safe:
-            err_n = err / self.x_scale
-            if not (error_sq <= self._e2_exact and err_n.dot(err_n) <= self.divergence_threshold):
-                flags, x_posts, errors = self._divergence(err[None], x_post[None], state[None])
-                diverged, x_post, error_sq = bool(flags[0]), x_posts[0], errors[0]
+            if error_sq <= self._e2_exact:  # finite, and err / x_scale cannot overflow
+                err_n = err / self.x_scale
+                diverged = not err_n.dot(err_n) <= self.divergence_threshold
+            else:  # ||e / x_scale||^2 >= error_sq / max(x_scale)^2 > 2 threshold, or NaN
+                diverged = True
+                if not math.isfinite(error_sq):
+                    x_post, error_sq = self._finite_post(x_post, state)
         info["x_hat"] = x_post
         info["error_sq"] = error_sq = float(error_sq)
         info["K"] = K
