@@ -17,6 +17,7 @@ Episode ``i`` only ever draws from generator ``rngs[i]`` (see
 
 from __future__ import annotations
 
+import bisect
 import math
 from typing import Any
 
@@ -55,6 +56,10 @@ RESET_BATCH_MAX = 64
 RESET_BATCH_STEPS = 2**16
 #: The shortest prefix a single env builds of each episode (see :meth:`_CoreBase.reset1`).
 PREFIX_MIN = 16
+#: Building the rest of one episode alone costs about this many times its horizon in
+#: batched steps (measured: 290-560 us per episode of 200-300 steps, against about
+#: 0.8 us per step and episode in a batch).
+EXTEND_COST = 1.5
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -201,7 +206,8 @@ class _CoreBase:
         self._batches: dict[int, _CoreBase] = {}  # by number of rows
         self._batch_rng: np.random.Generator | None = None
         self._batch_next = 0
-        self._longest = 0  # the longest episode served from the current batch
+        self._played: list[int] = []  # steps played of each episode served from this batch
+        self._asked_whole = False  # the current episode's whole was asked for
 
     def _action_checks(self) -> None:
         """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
@@ -395,17 +401,17 @@ class _CoreBase:
     def _one_row_tables(self) -> tuple[Any, ...]:
         """The one-row path's tables of every row (built once per batch, see :meth:`_bind1`).
 
-        ``F_info`` and ``B_info`` are copies of the info tables that only
-        ``info`` uses; ``F_next`` is a copy shifted by one step (row ``k`` holds
-        step ``min(k + 1, S - 1)``); ``mse`` is ``mse_ref`` as lists of floats.
+        ``K_next`` and ``ref_next`` are the reference gains and estimates
+        shifted by one step (row ``k`` holds step ``min(k + 1, S - 1)``), new
+        arrays; ``mse`` is ``mse_ref`` as lists of floats.
         """
         if self._row_tables is None:
             assert self._refs is not None
             S = self._info_f.shape[1]
+            shift = np.minimum(np.arange(1, S + 1), S - 1)
             self._row_tables = (
-                self._info_f.copy(),
-                self._info_b.copy(),
-                self._info_f[:, np.minimum(np.arange(1, S + 1), S - 1)],
+                self._refs.K[:, shift],
+                self._refs.x_hat[:, shift],
                 self._refs.mse.tolist(),
             )
         return self._row_tables
@@ -413,32 +419,33 @@ class _CoreBase:
     def _bind1(self, src: _CoreBase | None = None, j: int = 0) -> None:
         """Views of row ``j`` of ``src``'s tables (this core's own by default) for :meth:`step1`.
 
-        The ``_s_i*`` views are of copies that only ``info`` uses: step ``k``'s
-        info arrays are their row ``k`` (no copy per step), which the core never
-        reads, and no two steps share a row (the reset info is a copy). The
-        reference-action keys come from a copy shifted by one step (row ``k``
+        Step ``k``'s info arrays are row ``k`` of views of the info tables
+        (``_info_f``, ``_info_b``: copies made at reset), which the one-row path
+        never reads (it reads the references' own arrays), so no copy per step,
+        and no two steps share a row (the reset info is a copy). The
+        reference-action keys come from tables shifted by one step (row ``k``
         holds step ``k + 1``), so they too are never shared. The step counter is
         left alone (a reset sets it).
         """
         n, p = self.n, self.p
         src = self if src is None else src
-        F_all, B_all, N_all, mse_all = src._one_row_tables()
-        F = src._info_f[j]
+        K_next, ref_next, mse_all = src._one_row_tables()
+        assert src._refs is not None
+        F, Bm = src._info_f[j], src._info_b[j]
         S = F.shape[0]
-        self._s_ref = F[:, n : 2 * n]
+        self._s_ref = src._refs.x_hat[j]
         self._s_mse = mse_all[j]
-        self._s_K = F[:, self._o_K : self._o_theta].reshape(S, n, p)
-        F_info, B_info, F_next = F_all[j], B_all[j], N_all[j]
+        self._s_K = src._refs.K[j]
         self._s_info = (
-            F_info[:, :n],
-            F_info[:, n : 2 * n],
-            B_info[:, :p],
-            B_info[:, p:],
-            F_info[:, self._o_dist : self._o_K],
-            F_next[:, self._o_K : self._o_theta].reshape(S, n, p),
-            F_next[:, n : 2 * n],
+            F[:, :n],
+            F[:, n : 2 * n],
+            Bm[:, :p],
+            Bm[:, p:],
+            F[:, self._o_dist : self._o_K],
+            K_next[j],
+            ref_next[j],
         )
-        self._s_theta = F_info[:, self._o_theta :]
+        self._s_theta = F[:, self._o_theta :]
         self._built = S
         # step1 builds the rest of a prefix before the step whose next step is not built.
         self._extend_at = S - 1 if S < self.horizon else self.horizon
@@ -454,8 +461,6 @@ class _CoreBase:
         """
         state, ref, mask, outlier, dist, K_next, ref_next = self._s_info
         if copy:
-            F = self._info_f[0, k]
-            n = self.n
             info = {
                 "k": k,
                 "state": state[k].copy(),
@@ -464,8 +469,8 @@ class _CoreBase:
                 "mask": mask[k].copy(),
                 "outlier": outlier[k].copy(),
                 "disturbance": dist[k].copy(),
-                "K_ref": F[self._o_K : self._o_theta].reshape(n, self.p).copy(),
-                "x_hat_ref_next": F[n : 2 * n].copy(),
+                "K_ref": self._s_K[k].copy(),
+                "x_hat_ref_next": self._s_ref[k].copy(),
             }
         else:
             info = {
@@ -499,17 +504,17 @@ class _CoreBase:
 
         A batch builds every episode's whole draws but, when the scenario allows
         it (:attr:`~obsgym.scenarios.Scenario.cheap_prefix`), only a prefix of
-        its steps: half an octave above 1.25 times the longest episode of the
-        previous batch (at least :data:`PREFIX_MIN` steps; the whole horizon for
-        the first batch and whenever episodes run that long). An episode that
-        outlives its prefix builds the rest from its own draws (:meth:`_extend`),
-        so episodes are the same whatever was built ahead: gain envs whose
-        episodes end early (a diverging gain) stop paying for steps never played.
+        its steps, chosen from the lengths of the previous batch's episodes
+        (:meth:`_prefix_steps`). An episode that outlives its prefix builds the
+        rest from its own draws (:meth:`_extend`), so episodes are the same
+        whatever was built ahead: gain envs whose episodes end early (a
+        diverging gain) stop paying for steps never played.
         """
-        # An episode whose rest was built (it ran long, or its Episode was asked for)
-        # counts as a whole one.
-        played = self.horizon if self._built == self.horizon and self._row_draws else self._k1
-        self._longest = max(self._longest, played)
+        if self._batch is not None:
+            # An episode whose whole was asked for (ep, refs, batched info) counts as
+            # a whole one.
+            self._played.append(self.horizon if self._asked_whole else self._k1)
+        self._asked_whole = False
         batch = self._batch
         if batch is None or self._batch_rng is not rng or self._batch_next >= batch.num_envs:
             grow = batch is not None and self._batch_rng is rng
@@ -521,22 +526,35 @@ class _CoreBase:
             self._batch = batch
             steps = self._prefix_steps()
             batch.reset_rows(batch.rows, [rng] * batch.num_envs, steps=steps)
-            self._batch_rng, self._batch_next, self._longest = rng, 0, 0
+            self._batch_rng, self._batch_next, self._played = rng, 0, []
         j = self._batch_next
         self._batch_next = j + 1
         self._adopt(batch, j)
         self._k1 = 0
 
     def _prefix_steps(self) -> int:
-        """Steps a new batch builds of each episode (see :meth:`reset1`)."""
+        """Steps a new batch builds of each episode (see :meth:`reset1`).
+
+        The prefix ``S`` (16, 24, 32, 48, 64, ... below the horizon ``T``, or
+        ``T``) that minimises the expected cost per episode, ``S`` batched steps
+        plus, for the share of episodes that play ``S`` steps or more (as the
+        previous batch's did), one rebuild of a whole episode alone, which costs
+        about :data:`EXTEND_COST` ``T`` batched steps. The first batch after
+        seeding builds whole episodes.
+        """
         T = self.horizon
-        if not self.scenario.cheap_prefix or self._longest == 0:
+        played = sorted(self._played)
+        if not self.scenario.cheap_prefix or not played:
             return T
-        want = 1.25 * self._longest
+        best, best_cost = T, float(T)
         steps = PREFIX_MIN
-        while steps < want:  # 16, 24, 32, 48, 64, 96, ...
+        while steps < T:  # 16, 24, 32, 48, 64, 96, ...
+            share = (len(played) - bisect.bisect_left(played, steps)) / len(played)
+            cost = steps + share * EXTEND_COST * T
+            if cost < best_cost:
+                best, best_cost = steps, cost
             steps = steps * 3 // 2 if steps & (steps - 1) == 0 else steps * 4 // 3
-        return T if steps >= T else steps
+        return best
 
     def _adopt_tables(self, src: _CoreBase, j: int) -> slice:
         """Make row ``j`` of ``src``'s tables this one-row core's (views, no copies).
@@ -559,6 +577,7 @@ class _CoreBase:
         assert self._pending is not None
         src, j = self._pending
         if self._built < self.horizon:
+            self._asked_whole = True
             self._extend()
             return
         self._pending = None
@@ -592,6 +611,7 @@ class _CoreBase:
     def _whole(self) -> None:
         """Build the rest of a one-row core's prefix episode (before batched table lookups)."""
         if self._built < self.horizon:
+            self._asked_whole = True
             self._extend()
 
     def _rebind_whole(self, new: Episode, refs: References) -> None:
@@ -818,12 +838,16 @@ class GainCore(_CoreBase):
             rowmask[:, n : n + p] = bits
             rowmask[:, n + p : n + 2 * p] = bits
             self._L_pat: FloatArray | None = rowmask[:, :, None] * L
+            # max_i sum_j |L_ij| over the observation rows of every pattern: the
+            # observation moves by at most this times ||x_post||_inf.
+            self._L_obs = float(np.abs(self._L_pat[:, n + p :]).sum(axis=2).max())
         else:
             self._L_pat = None
         self._L = L
         self._c = np.zeros((self.num_envs, self.horizon, R))
         self._pat = np.zeros((self.num_envs, self.horizon), dtype=np.int64)
         self._pat_lists: list[list[int]] | None = None
+        self._safe_lists: list[float] | None = None
         self.x_prior = np.zeros((self.num_envs, n))
         self.innov = np.zeros((self.num_envs, p))
         self._obs = np.zeros((self.num_envs, self.obs_dim), dtype=np.float32)
@@ -906,6 +930,7 @@ class GainCore(_CoreBase):
             self.innov[rows] = r0[:, n : n + p]
             self._obs[rows] = obs0
         self._pat_lists = None
+        self._safe_lists = None
         if self.num_envs == 1:
             self._bind_gain1(self, 0)
             self._k1 = 0
@@ -921,15 +946,39 @@ class GainCore(_CoreBase):
         self._s_c = src._c[j]
         if src._pat_lists is None:
             src._pat_lists = src._pat.tolist()
+            src._safe_lists = src._obs_safe()
+        assert src._safe_lists is not None
         self._s_pat = src._pat_lists[j]
+        self._s_safe = src._safe_lists[j]
         self._s_xp = src.x_prior[j].copy()
         self._s_in = src.innov[j].copy()
         self._s_obs = src._obs[j].copy()
+
+    def _obs_safe(self) -> list[float]:
+        """Per row, a bound on ``||x_post - x[k]||_2`` below which no observation needs clipping.
+
+        With ``r = c[k+1] + L x_post``, every observation entry is at most
+        ``max |c| + L_obs ||x_post||_inf`` and ``||x_post||_inf <= max_k ||x[k]||_2
+        + ||x_post - x[k]||_2``; the bound keeps that below ``OBS_BOUND`` (with a
+        margin for rounding), so :meth:`step1` skips the clip, which would
+        change nothing. Minus infinity (never skip) without mask patterns or
+        with a history.
+        """
+        G = self._c.shape[0]
+        if self._L_pat is None or self.history > 1 or self._L_obs == 0.0:
+            return [-math.inf] * G
+        assert self._ep is not None
+        n, p = self.n, self.p
+        c_max = np.abs(self._c[:, :, n + p :]).max(axis=(1, 2))
+        x_max = np.sqrt(np.einsum("gti,gti->gt", self._ep.x, self._ep.x).max(axis=1))
+        safe: list[float] = ((OBS_BOUND * (1 - 1e-9) - c_max) / self._L_obs - x_max).tolist()
+        return safe
 
     def _rebind_whole(self, new: Episode, refs: References) -> None:
         # The observer state (_s_xp, _s_in, _s_obs) and the step counter carry on.
         self._c = self._constants(new, refs)
         self._s_c = self._c[0]
+        self._s_safe = self._obs_safe()[0]
         pat = self._patterns(new)
         if pat is not None:
             self._pat = pat
@@ -1052,8 +1101,21 @@ class GainCore(_CoreBase):
         if self.residual:
             K = K + self._s_K[k]
         x_post = self._s_xp + K.dot(self._s_in)
-        info = self._info1(k)
-        state = info["state"]
+        state_, ref, mask, outlier, dist, K_next, ref_next = self._s_info
+        state = state_[k]
+        info = {
+            "k": k,
+            "state": state,
+            "x_hat_ref": ref[k],
+            "mse_ref": self._s_mse[k],
+            "mask": mask[k],
+            "outlier": outlier[k],
+            "disturbance": dist[k],
+            "K_ref": K_next[k],
+            "x_hat_ref_next": ref_next[k],
+        }
+        if self._theta_names:
+            info["theta"] = self._s_theta[k]
         err = state - x_post
         error_sq = err.dot(err)
         diverged = False
@@ -1084,8 +1146,11 @@ class GainCore(_CoreBase):
         self._s_xp = r[:n]
         self._s_in = r[n : n + p]
         if self.history == 1:
-            lo, hi = self._obs_box
-            obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
+            if math.sqrt(error_sq) <= self._s_safe:  # no entry beyond OBS_BOUND: no clip
+                obs = r[n + p :].astype(np.float32)
+            else:
+                lo, hi = self._obs_box
+                obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
         else:
             obs = self._frames_to_obs(r, self._s_obs)
         self._s_obs = obs

@@ -202,3 +202,41 @@ def test_batches_grow_while_used_up_and_restart_after_seeding() -> None:
     assert sizes[3 * RESET_BATCH] == RESET_BATCH_MAX == 4 * RESET_BATCH
     env.reset(seed=SEED)
     assert core._batch.num_envs == RESET_BATCH
+
+
+@pytest.mark.parametrize("magnitude", [5.0, 5e4])
+def test_gain_observations_are_clipped_exactly_where_they_exceed_the_bound(magnitude: float):
+    """The one-row step skips the clip only where it cannot matter (a bound on ||x_post||).
+
+    Outliers of 5e4 output units put innovations far beyond ``OBS_BOUND`` (the
+    clip acts); of 5 they never do. Either way the single env's observations
+    equal the native vector env's, which always clips.
+    """
+    from obsgym.envs._core import OBS_BOUND
+
+    sc = scenarios.get("multirate").replace(
+        outliers=BernoulliOutliers(0.05, magnitude, mode="replace"), horizon=60
+    )
+    single = gym.make("obsgym/MultirateGain-v0", scenario=sc, max_episode_steps=60)
+    venv = gym.make_vec(
+        "obsgym/MultirateGain-v0",
+        num_envs=1,
+        vectorization_mode="vector_entry_point",
+        scenario=sc,
+        max_episode_steps=60,
+    )
+    core = single.unwrapped.core
+    clipped = 0
+    for i in range(3):
+        obs, info = single.reset(seed=SEED + i)
+        vobs, _ = venv.reset(seed=SEED + i)
+        np.testing.assert_array_equal(obs, vobs[0])
+        for _ in range(60):
+            action = _reference_action(core, info["K_ref"])
+            obs, _, terminated, truncated, info = single.step(action)
+            vobs, *_ = venv.step(action[None])
+            np.testing.assert_allclose(obs, vobs[0], rtol=1e-6, atol=1e-6)
+            clipped += int((np.abs(obs) >= OBS_BOUND).any())
+            if terminated or truncated:
+                break
+    assert (clipped > 0) == (magnitude > 1e3)
