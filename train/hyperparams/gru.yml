@@ -27,3 +27,37 @@ obsgym/OutlierEstimate-v0:
   hidden_size: 64
   num_layers: 1
   squash: true
+
+# In-context estimation (issue 10's RandomPlant: a fresh random plant per episode). The
+# plant's law is symmetric under a change of sign of the state (B, C -> -B, -C), so without
+# the plant the best estimate of x in the plant's own coordinates is the prior mean 0, and
+# the GRU learns exactly that within 0.4M steps (docs/results.md): more budget buys nothing.
+obsgym/RandomPlantEstimate-v0:
+  n_timesteps: 2000000
+  learning_rate: 0.002
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 200000
+  n_eval_episodes: 256
+  patience: 5
+  hidden_size: 64
+  num_layers: 1
+
+# Uncertain model (issue 10's MismatchEstimate: k and c drawn per episode): model-free, so
+# it identifies the episode's plant in context from [y, mask, u]. Width 128, 32M steps over
+# a fixed set of 16384 training episodes (each seen 10 times; the validation MSE on the
+# disjoint validation episodes kept falling to the end), cosine schedule. About 7 minutes
+# on one idle core (docs/results.md).
+obsgym/MismatchEstimate-v0:
+  n_timesteps: 32000000
+  learning_rate: 0.002
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 16384
+  fresh_data: false
+  eval_freq: 800000
+  n_eval_episodes: 256
+  patience: 10
+  hidden_size: 128
+  num_layers: 1
