@@ -137,3 +137,29 @@ def test_a_kalmannet_run_is_scored_through_a_gain_env(tmp_path: Path) -> None:
     data = datasets.episodes("obsgym/LTIEstimate-v0", seed=SEED, n_episodes=3)
     x_hat = load_estimator(run.run_dir).filter(data.y, data.u, data.mask)
     np.testing.assert_allclose(r.x_hat, x_hat, rtol=0, atol=1e-4 * np.abs(x_hat).max())
+
+
+def test_the_single_env_path_gives_the_same_rewards() -> None:
+    import gymnasium as gym
+
+    import obsgym  # noqa: F401  (registers the ids)
+
+    env_id = "obsgym/LTIGain-v0"
+    source = _source(env_id)
+    data = source.episodes([SEED])
+    K = np.stack([source.problem.covariances(m)[1] for m in data.mask])
+    policy = learned_policy(
+        LearnedEstimator(_KalmanGainNet(PlantModel.from_problem(source.problem), K)),
+        env := gym.make(env_id),
+    )
+    obs, _ = env.reset(seed=SEED)
+    rewards, done, start = [], False, True
+    while not done:
+        action, _ = policy.predict(obs, episode_start=start)
+        assert action.shape == env.action_space.shape
+        obs, reward, terminated, truncated, _ = env.step(action)
+        rewards.append(reward)
+        done, start = terminated or truncated, False
+    env.close()
+    reference = -np.sum((data.x[0] - data.x_hat_ref[0]) ** 2, axis=-1) / data.mse_ref[0]
+    np.testing.assert_allclose(rewards, reference, rtol=1e-5, atol=1e-6)
