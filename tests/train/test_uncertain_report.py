@@ -115,3 +115,27 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
     rows = [line for line in out.splitlines() if line.startswith(f"| {label} |")]
     assert len(rows) == 2 + 3  # two tables, paired against the bound, window_ls, prior_mean
     assert any("| prior_mean | reference |" in line for line in out.splitlines())
+
+
+def test_random_plant_draws_are_symmetric_under_the_sign_of_the_state() -> None:
+    """The basis of the prior_mean row: (A, B, C) and (A, -B, -C) are equally likely.
+
+    The prior's raw draws are standard normals; negating the B and C blocks of every
+    candidate (a map that preserves their law) yields the plant (A, -B, -C), the same
+    candidate picked. With x0 ~ N(0, I) and zero-mean noise, an episode and its mirror
+    (x -> -x) have the same y, u and mse_ref: E[x | data] = 0 (docs/results.md).
+    """
+    from obsgym.noise import draw
+    from train.evaluation.uncertain_report import uncertain_scenario
+
+    prior = uncertain_scenario("obsgym/RandomPlantEstimate-v0").prior
+    n, m, p, K = prior.n, prior.m, prior.p, prior.candidates
+    z, u = draw(np.random.default_rng(7), 64, *prior.n_draws())
+    flip = z.reshape(64, K, -1).copy()
+    flip[:, :, n * n :] *= -1  # the B and C blocks of every candidate
+    A, B, C = prior.split(prior.from_draws(z, u))
+    A2, B2, C2 = prior.split(prior.from_draws(flip.reshape(64, -1), u))
+    np.testing.assert_array_equal(A2, A)
+    np.testing.assert_allclose(B2, -B, rtol=1e-12)
+    np.testing.assert_allclose(C2, -C, rtol=1e-12)
+    assert B.shape == (64, n, m) and C.shape == (64, p, n)
