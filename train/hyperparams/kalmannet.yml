@@ -63,7 +63,9 @@ obsgym/OutlierEstimate-v0:
 # Uncertain model (issue 10's MismatchEstimate: k and c drawn per episode): KalmanNet keeps
 # the NOMINAL model's predict and update, so the learned gain is its only lever against the
 # wrong model. The paper's sizes; 6M steps with a cosine schedule (validation flat from
-# about 4M; larger GRUs, hidden_mult 4 or 8, learned no better or diverged: docs/results.md).
+# about 4M; larger GRUs, hidden_mult 4 or 8, learned no better or diverged). It closes 23 %
+# of the nominal filter's gap (+2.97 dB; mmae +0.93): a gain times the innovation cannot
+# supply the model correction the nominal predict misses (docs/results.md). About 4 min.
 obsgym/MismatchEstimate-v0:
   n_timesteps: 6000000
   learning_rate: 0.001

@@ -142,7 +142,8 @@ obsgym/OutlierGain-v0:
 # priors and inputs, which carry the information about k and c. gamma 0.9: a gain acts on
 # the observer's memory. Innovations whitened and log-compressed (InnovationLogWrapper).
 # Measured (docs/results.md): +3.46 dB vs the clairvoyant bound (nominal +3.84, mmae +0.93),
-# 62 min for 1M steps on the shared machine.
+# 62 min for 1M steps on the heavily shared machine; 4,822 steps/s (1M in about 3.5 min)
+# with one core to itself.
 obsgym/MismatchGain-v0:
   n_envs: 8
   n_timesteps: !!float 1e6
@@ -167,7 +168,9 @@ obsgym/MismatchGain-v0:
 # Estimate: a memoryless estimate from a window of 32 frames of [y, mask, u] (the damping is
 # slow: the least-squares linear window estimator gains from long windows); gamma = 0, the
 # action never changes the future. residual is not allowed on ids with unknowns (its base
-# would be the clairvoyant estimate). Measured: +2.32 dB (40 % of the nominal gap), 69 min.
+# would be the clairvoyant estimate). Measured: +2.32 dB (40 % of the nominal gap), 69 min
+# under heavy load; 3,818 steps/s with one core to itself; 5M steps (16.7 min) gave +2.27 dB
+# (41 %), so the entry keeps 1M.
 obsgym/MismatchEstimate-v0:
   n_envs: 8
   n_timesteps: !!float 1e6
