@@ -294,3 +294,20 @@ def test_ctrl_c_keeps_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
     assert run.result["status"] == "interrupted" and run.result["timesteps"] == 2 * 8 * 100
     est = load_estimator(run.run_dir)
     assert est.filter(np.zeros((5, 1)), np.zeros((5, 1))).shape == (5, 2)
+
+
+@pytest.mark.parametrize("algo", ["kalmannet", "gru"])
+def test_every_shipped_entry_is_a_registered_id_with_valid_hyperparameters(algo: str) -> None:
+    import yaml
+
+    from train.config import HYPERPARAMS_DIR, resolve_env_id
+
+    table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text(encoding="utf-8"))
+    assert "default" in table
+    for key in table:
+        env_id = "obsgym/NoiseShiftEstimate-v0" if key == "default" else key  # no entry
+        assert resolve_env_id(env_id) == env_id
+        cfg = resolve_config(algo, env_id, device="cpu")
+        assert cfg["hyperparams_key"] == key
+        # complete entries (rl-zoo semantics): nothing left to the defaults but env_kwargs
+        assert set(table[key]) >= {"n_timesteps", "learning_rate", "batch_size", "eval_freq"}
