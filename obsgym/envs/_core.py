@@ -1103,11 +1103,12 @@ class GainCore(_CoreBase):
         x_post = self._s_xp + K.dot(self._s_in)
         state_, ref, mask, outlier, dist, K_next, ref_next = self._s_info
         state = state_[k]
+        mse_ref = self._s_mse[k]
         info = {
             "k": k,
             "state": state,
             "x_hat_ref": ref[k],
-            "mse_ref": self._s_mse[k],
+            "mse_ref": mse_ref,
             "mask": mask[k],
             "outlier": outlier[k],
             "disturbance": dist[k],
@@ -1117,7 +1118,7 @@ class GainCore(_CoreBase):
         if self._theta_names:
             info["theta"] = self._s_theta[k]
         err = state - x_post
-        error_sq = err.dot(err)
+        error_sq = float(err.dot(err))
         diverged = False
         if not error_sq <= self._e2_safe:
             if error_sq <= self._e2_exact:  # finite, and err / x_scale cannot overflow
@@ -1128,7 +1129,7 @@ class GainCore(_CoreBase):
                 if not math.isfinite(error_sq):
                     x_post, error_sq = self._finite_post(x_post, state)
         info["x_hat"] = x_post
-        info["error_sq"] = error_sq = float(error_sq)
+        info["error_sq"] = error_sq
         info["K"] = K
         info["diverged"] = diverged
         k1 = self._k1 = k + 1
@@ -1136,22 +1137,21 @@ class GainCore(_CoreBase):
         if diverged:
             penalty = -self.divergence_penalty * (self.horizon - k)
             return self._s_obs.copy(), penalty, True, False, info
-        reward = -error_sq / info["mse_ref"]
         if k1 >= self.horizon:
-            return self._s_obs.copy(), reward, False, True, info
-        if self._L_pat is not None:
-            r = self._s_c[k1] + self._L_pat[self._s_pat[k1]].dot(x_post)
+            return self._s_obs.copy(), -error_sq / mse_ref, False, True, info
+        L_pat = self._L_pat
+        if L_pat is not None:
+            r = self._s_c[k1] + L_pat[self._s_pat[k1]].dot(x_post)
         else:
             r = self._advance(np.array([k1]), x_post[None])[2][0]
         self._s_xp = r[:n]
         self._s_in = r[n : n + p]
-        if self.history == 1:
-            if math.sqrt(error_sq) <= self._s_safe:  # no entry beyond OBS_BOUND: no clip
-                obs = r[n + p :].astype(np.float32)
-            else:
-                lo, hi = self._obs_box
-                obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
-        else:
+        if self.history > 1:
             obs = self._frames_to_obs(r, self._s_obs)
+        elif math.sqrt(error_sq) <= self._s_safe:  # no entry beyond OBS_BOUND: no clip
+            obs = r[n + p :].astype(np.float32)
+        else:
+            lo, hi = self._obs_box
+            obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
         self._s_obs = obs
-        return obs.copy(), reward, False, False, info
+        return obs.copy(), -error_sq / mse_ref, False, False, info
