@@ -628,8 +628,9 @@ def run_report(
         "",
         "MSE dB = `10 log10(mean_i r_i)` with "
         "`r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]` "
-        "for episode i (0 dB = the analytic MMSE of the covariance-matched Kalman filter, "
-        "`mse_ref`); "
+        "for episode i (0 dB = `mse_ref`, the analytic MMSE of the covariance-matched Kalman "
+        "filter; on ids with unknowns (Mismatch, NoiseShift, RandomPlant) that of the "
+        "clairvoyant Kalman filter, which knows each episode's plant and noise); "
         "the 95% CI is Student-t over episodes on the ratio scale "
         "(`baselines.metrics.db_summary`). "
         "Δ vs kalman is `10 log10(mean r / mean r_kalman)` on the same episodes with a paired "
