@@ -841,6 +841,7 @@ class GainCore(_CoreBase):
             # max_i sum_j |L_ij| over the observation rows of every pattern: the
             # observation moves by at most this times ||x_post||_inf.
             self._L_obs = float(np.abs(self._L_pat[:, n + p :]).sum(axis=2).max())
+            self._L_list = list(self._L_pat)  # per pattern, picked by a list index in step1
         else:
             self._L_pat = None
         self._L = L
@@ -1139,9 +1140,8 @@ class GainCore(_CoreBase):
             return self._s_obs.copy(), penalty, True, False, info
         if k1 >= self.horizon:
             return self._s_obs.copy(), -error_sq / mse_ref, False, True, info
-        L_pat = self._L_pat
-        if L_pat is not None:
-            r = self._s_c[k1] + L_pat[self._s_pat[k1]].dot(x_post)
+        if self._L_pat is not None:
+            r = self._s_c[k1] + self._L_list[self._s_pat[k1]].dot(x_post)
         else:
             r = self._advance(np.array([k1]), x_post[None])[2][0]
         self._s_xp = r[:n]
