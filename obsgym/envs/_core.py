@@ -9,7 +9,11 @@ same per-episode tables and formulas, with basic indexing and Python scalars
 instead of batched gathers. So the single and vector envs produce the same
 trajectories for the same seeds (up to the order of floating-point sums).
 Everything an episode needs is built at reset, vectorised over the rows being
-reset; a step only gathers table rows and scores the action.
+reset; a step only gathers table rows and scores the action. A single env
+draws its episodes in batches and builds each one's tables only as far as its
+episodes are likely to last (a prefix; the rest, from the same draws, when an
+episode outlives it), which is what a gain env whose policy diverges early
+needs.
 
 Episode ``i`` only ever draws from generator ``rngs[i]`` (see
 :meth:`obsgym.scenarios.Scenario.generate_each`).
