@@ -240,3 +240,43 @@ def test_gain_observations_are_clipped_exactly_where_they_exceed_the_bound(magni
             if terminated or truncated:
                 break
     assert (clipped > 0) == (magnitude > 1e3)
+
+
+@pytest.mark.parametrize("env_id", ["obsgym/OutlierEstimate-v0", "obsgym/GPSWheelGain-v0"])
+def test_episodes_cut_short_then_played_whole_match_whole_episodes(env_id: str) -> None:
+    """Episodes ended early by ``reset()`` make prefixes; a long one after them is unchanged.
+
+    The oracle is the same env driven the same way but asked for ``core.ep`` at
+    every reset (which builds every episode whole, as before prefixes existed):
+    observations, rewards and info must agree step by step.
+    """
+    a, b = gym.make(env_id), gym.make(env_id)
+    core_a, core_b = a.unwrapped.core, b.unwrapped.core
+    T = core_a.horizon
+    a.action_space.seed(3)
+    lengths = [4] * (2 * RESET_BATCH) + [T, T]
+    prefixes = []
+    for i, length in enumerate(lengths):
+        seed = SEED if i == 0 else None
+        obs_a, info_a = a.reset(seed=seed)
+        obs_b, info_b = b.reset(seed=seed)
+        assert core_b.ep.x.shape[1] == T  # the oracle builds the whole episode
+        prefixes.append(core_a._built)
+        np.testing.assert_array_equal(obs_a, obs_b)
+        for k in range(length):
+            if "Gain" in env_id:
+                action = _reference_action(core_a, info_a["K_ref"])
+            else:
+                action = a.action_space.sample()
+            obs_a, r_a, term_a, trunc_a, info_a = a.step(action)
+            obs_b, r_b, term_b, trunc_b, info_b = b.step(action)
+            what = f"episode {i}, step {k}"
+            np.testing.assert_allclose(obs_a, obs_b, rtol=1e-6, atol=1e-6, err_msg=what)
+            assert r_a == pytest.approx(r_b, rel=1e-9, abs=1e-12), what
+            assert (term_a, trunc_a) == (term_b, trunc_b), what
+            for key in ("state", "x_hat_ref", "K_ref", "x_hat_ref_next", "mask", "disturbance"):
+                np.testing.assert_allclose(info_a[key], info_b[key], rtol=1e-9, atol=1e-12)
+            if term_a or trunc_a:
+                break
+        assert k == length - 1, f"episode {i} ended early"
+    assert min(prefixes) < T  # the short episodes made the single env build prefixes
