@@ -61,9 +61,10 @@ RESET_BATCH_STEPS = 2**16
 #: The shortest prefix a single env builds of each episode (see :meth:`_CoreBase.reset1`).
 PREFIX_MIN = 16
 #: Building the rest of one episode alone costs about this many times its horizon in
-#: batched steps (measured: 290-560 us per episode of 200-300 steps, against about
-#: 0.8 us per step and episode in a batch).
-EXTEND_COST = 1.5
+#: batched steps (measured on the Multirate, GPSWheel and Outlier gain ids: 250 to
+#: 410 us per episode of 200 to 300 steps, against 0.32 to 0.34 us per step and
+#: episode in a batch of 64).
+EXTEND_COST = 3.5
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
