@@ -340,16 +340,8 @@ class Scenario:
             raise ValueError(f"steps must be at most the horizon {T}; got {S}")
         lay = _layout(self, T)
         z, u = np.asarray(z, dtype=np.float64), np.asarray(u, dtype=np.float64)
-        if (
-            z.ndim != 2
-            or u.ndim != 2
-            or z.shape != (len(z), lay.n_normal)
-            or u.shape
-            != (
-                len(z),
-                lay.n_uniform,
-            )
-        ):
+        N = len(z)
+        if z.shape != (N, lay.n_normal) or u.shape != (N, lay.n_uniform):
             raise DimensionError(
                 f"z and u must have shapes (N, {lay.n_normal}) and (N, {lay.n_uniform}) (the "
                 f"draws of {T}-step episodes); got {z.shape} and {u.shape}"
