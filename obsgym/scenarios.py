@@ -340,7 +340,7 @@ class Scenario:
             raise ValueError(f"steps must be at most the horizon {T}; got {S}")
         lay = _layout(self, T)
         z, u = np.asarray(z, dtype=np.float64), np.asarray(u, dtype=np.float64)
-        N = len(z)
+        N = z.shape[0] if z.ndim else 0
         if z.shape != (N, lay.n_normal) or u.shape != (N, lay.n_uniform):
             raise DimensionError(
                 f"z and u must have shapes (N, {lay.n_normal}) and (N, {lay.n_uniform}) (the "

@@ -106,6 +106,8 @@ def test_episodes_from_draws_rejects_wrong_draws_and_steps() -> None:
     z, u = sc.draw_each([np.random.default_rng(0)] * 2)
     with pytest.raises(DimensionError, match=r"z and u must have shapes \(N, \d+\)"):
         sc.episodes_from_draws(z[:, :-1], u)
+    with pytest.raises(DimensionError, match="z and u must have shapes"):
+        sc.episodes_from_draws(np.float64(1.0), u)
     with pytest.raises(ValueError, match=f"steps must be at most the horizon {sc.horizon}; got"):
         sc.episodes_from_draws(z, u, steps=sc.horizon + 1)
     with pytest.raises(ValueError, match="steps"):
