@@ -9,7 +9,11 @@ same per-episode tables and formulas, with basic indexing and Python scalars
 instead of batched gathers. So the single and vector envs produce the same
 trajectories for the same seeds (up to the order of floating-point sums).
 Everything an episode needs is built at reset, vectorised over the rows being
-reset; a step only gathers table rows and scores the action.
+reset; a step only gathers table rows and scores the action. A single env
+draws its episodes in batches and builds each one's tables only as far as its
+episodes are likely to last (a prefix; the rest, from the same draws, when an
+episode outlives it), which is what a gain env whose policy diverges early
+needs.
 
 Episode ``i`` only ever draws from generator ``rngs[i]`` (see
 :meth:`obsgym.scenarios.Scenario.generate_each`).
@@ -57,9 +61,10 @@ RESET_BATCH_STEPS = 2**16
 #: The shortest prefix a single env builds of each episode (see :meth:`_CoreBase.reset1`).
 PREFIX_MIN = 16
 #: Building the rest of one episode alone costs about this many times its horizon in
-#: batched steps (measured: 290-560 us per episode of 200-300 steps, against about
-#: 0.8 us per step and episode in a batch).
-EXTEND_COST = 1.5
+#: batched steps (measured on the Multirate, GPSWheel and Outlier gain ids: 250 to
+#: 410 us per episode of 200 to 300 steps, against 0.32 to 0.34 us per step and
+#: episode in a batch of 64).
+EXTEND_COST = 3.5
 
 
 def check_action(action: Any, shape: tuple[int, ...]) -> FloatArray:
@@ -841,6 +846,7 @@ class GainCore(_CoreBase):
             # max_i sum_j |L_ij| over the observation rows of every pattern: the
             # observation moves by at most this times ||x_post||_inf.
             self._L_obs = float(np.abs(self._L_pat[:, n + p :]).sum(axis=2).max())
+            self._L_list = list(self._L_pat)  # per pattern, picked by a list index in step1
         else:
             self._L_pat = None
         self._L = L
@@ -1103,11 +1109,12 @@ class GainCore(_CoreBase):
         x_post = self._s_xp + K.dot(self._s_in)
         state_, ref, mask, outlier, dist, K_next, ref_next = self._s_info
         state = state_[k]
+        mse_ref = self._s_mse[k]
         info = {
             "k": k,
             "state": state,
             "x_hat_ref": ref[k],
-            "mse_ref": self._s_mse[k],
+            "mse_ref": mse_ref,
             "mask": mask[k],
             "outlier": outlier[k],
             "disturbance": dist[k],
@@ -1117,7 +1124,7 @@ class GainCore(_CoreBase):
         if self._theta_names:
             info["theta"] = self._s_theta[k]
         err = state - x_post
-        error_sq = err.dot(err)
+        error_sq = float(err.dot(err))
         diverged = False
         if not error_sq <= self._e2_safe:
             if error_sq <= self._e2_exact:  # finite, and err / x_scale cannot overflow
@@ -1128,7 +1135,7 @@ class GainCore(_CoreBase):
                 if not math.isfinite(error_sq):
                     x_post, error_sq = self._finite_post(x_post, state)
         info["x_hat"] = x_post
-        info["error_sq"] = error_sq = float(error_sq)
+        info["error_sq"] = error_sq
         info["K"] = K
         info["diverged"] = diverged
         k1 = self._k1 = k + 1
@@ -1136,22 +1143,20 @@ class GainCore(_CoreBase):
         if diverged:
             penalty = -self.divergence_penalty * (self.horizon - k)
             return self._s_obs.copy(), penalty, True, False, info
-        reward = -error_sq / info["mse_ref"]
         if k1 >= self.horizon:
-            return self._s_obs.copy(), reward, False, True, info
+            return self._s_obs.copy(), -error_sq / mse_ref, False, True, info
         if self._L_pat is not None:
-            r = self._s_c[k1] + self._L_pat[self._s_pat[k1]].dot(x_post)
+            r = self._s_c[k1] + self._L_list[self._s_pat[k1]].dot(x_post)
         else:
             r = self._advance(np.array([k1]), x_post[None])[2][0]
         self._s_xp = r[:n]
         self._s_in = r[n : n + p]
-        if self.history == 1:
-            if math.sqrt(error_sq) <= self._s_safe:  # no entry beyond OBS_BOUND: no clip
-                obs = r[n + p :].astype(np.float32)
-            else:
-                lo, hi = self._obs_box
-                obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
-        else:
+        if self.history > 1:
             obs = self._frames_to_obs(r, self._s_obs)
+        elif math.sqrt(error_sq) <= self._s_safe:  # no entry beyond OBS_BOUND: no clip
+            obs = r[n + p :].astype(np.float32)
+        else:
+            lo, hi = self._obs_box
+            obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
         self._s_obs = obs
-        return obs.copy(), reward, False, False, info
+        return obs.copy(), -error_sq / mse_ref, False, False, info
