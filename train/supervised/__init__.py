@@ -5,5 +5,7 @@ estimators KalmanNet and a GRU filter (:mod:`.models`), their hyperparameters
 (:mod:`.config`), training with validation, early stopping and run folders
 (:mod:`.train`), weights saved and loaded without pickle and the runner
 protocol of :mod:`baselines.protocol` around a trained model (:mod:`.runner`),
-so the evaluation and report code scores them like any baseline.
+and its policy adapters (:mod:`.policy`: estimates on Estimate envs, KalmanNet's
+gain on Gain envs), so the evaluation and report code (:mod:`.evaluate`) scores
+them like any baseline or agent.
 """
