@@ -1123,14 +1123,17 @@ class GainCore(_CoreBase):
         }
         if self._theta_names:
             info["theta"] = self._s_theta[k]
-        err = state - x_post
-        error_sq = float(err.dot(err))
+        # ||state - x_post||^2 in Python floats (a third of numpy's cost for a few states;
+        # d * d overflows to inf where d ** 2 would raise).
+        d = math.dist(state.tolist(), x_post.tolist())
+        error_sq = d * d
         diverged = False
         if not error_sq <= self._e2_safe:
-            if error_sq <= self._e2_exact:  # finite, and err / x_scale cannot overflow
-                err_n = err / self.x_scale
+            if error_sq <= self._e2_exact and error_sq != math.inf:
+                # finite, and err / x_scale cannot overflow
+                err_n = (state - x_post) / self.x_scale
                 diverged = not err_n.dot(err_n) <= self.divergence_threshold
-            else:  # ||e / x_scale||^2 >= error_sq / max(x_scale)^2 > 2 threshold, or NaN
+            else:  # ||e / x_scale||^2 >= error_sq / max(x_scale)^2 > 2 threshold, or inf/NaN
                 diverged = True
                 if not math.isfinite(error_sq):
                     x_post, error_sq = self._finite_post(x_post, state)

@@ -23,6 +23,8 @@ check that this is invisible:
 
 from __future__ import annotations
 
+import math
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -282,3 +284,38 @@ def test_episodes_cut_short_then_played_whole_match_whole_episodes(env_id: str) 
                 break
         assert k == length - 1, f"episode {i} ended early"
     assert min(prefixes) < T  # the short episodes made the single env build prefixes
+
+
+@pytest.mark.parametrize("threshold", [1e306, 1e308])
+def test_an_overflowing_observer_diverges_as_in_the_vector_env(threshold: float) -> None:
+    """Thresholds this high let the observer under the largest gains overflow first.
+
+    The one-row step computes the squared error in Python floats; an error
+    that overflowed (1e306: a finite estimate, an infinite squared error) or an
+    estimate that did (1e308: inf and NaN entries, zeroed) must still end the
+    episode with the penalty, exactly as the batched step does.
+    """
+    kwargs = {"divergence_threshold": threshold, "divergence_penalty": 1e12}
+    single = gym.make("obsgym/OutlierGain-v0", **kwargs)
+    venv = gym.make_vec(
+        "obsgym/OutlierGain-v0", num_envs=1, vectorization_mode="vector_entry_point", **kwargs
+    )
+    single.reset(seed=SEED)
+    venv.reset(seed=SEED)
+    action = -np.ones(single.action_space.shape, dtype=np.float32)
+    with np.errstate(over="ignore", invalid="ignore"):
+        for k in range(single.unwrapped.core.horizon):
+            _, reward, terminated, truncated, info = single.step(action)
+            _, vreward, vterminated, _, vinfo = venv.step(action[None])
+            assert terminated == bool(vterminated[0]), k
+            if terminated:
+                break
+    assert terminated and info["diverged"], "the observer never diverged"
+    assert np.isfinite(info["x_hat"]).all()
+    if threshold == 1e306:
+        assert info["error_sq"] == math.inf
+    else:
+        assert np.all(info["x_hat"] == 0.0) and math.isfinite(info["error_sq"])
+    np.testing.assert_allclose(info["x_hat"], vinfo["x_hat"][0], rtol=1e-9)
+    assert info["error_sq"] == pytest.approx(float(vinfo["error_sq"][0]), rel=1e-9)
+    assert reward == pytest.approx(float(vreward[0]), rel=1e-12)
