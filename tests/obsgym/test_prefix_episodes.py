@@ -305,7 +305,7 @@ def test_an_overflowing_observer_diverges_as_in_the_vector_env(threshold: float)
     action = -np.ones(single.action_space.shape, dtype=np.float32)
     with np.errstate(over="ignore", invalid="ignore"):
         for k in range(single.unwrapped.core.horizon):
-            _, reward, terminated, truncated, info = single.step(action)
+            _, reward, terminated, _, info = single.step(action)
             _, vreward, vterminated, _, vinfo = venv.step(action[None])
             assert terminated == bool(vterminated[0]), k
             if terminated:
