@@ -181,7 +181,10 @@ class _CoreBase:
         scales = self.problem.scales
         self.x_scale, self.y_scale, self.u_scale = scales.x, scales.y, scales.u
         self.rows = np.arange(self.num_envs)
-        self.k = np.zeros(self.num_envs, dtype=np.int64)
+        self._k = np.zeros(self.num_envs, dtype=np.int64)
+        # A one-row core stepped by step1 keeps its step in _k1 (a Python int) and
+        # writes it into k only when k is read.
+        self._k1_path = False
         self._ep: Episode | None = None
         self._refs: References | None = None
         # One-row cores: steps built of the current episode (a prefix when < horizon), the
@@ -270,6 +273,17 @@ class _CoreBase:
         return np.concatenate(parts, axis=-1)
 
     @property
+    def k(self) -> NDArray[np.int64]:
+        """The current step of every row, shape (N,)."""
+        if self._k1_path:
+            self._k[0] = self._k1
+        return self._k
+
+    @k.setter
+    def k(self, value: NDArray[np.int64]) -> None:
+        self._k = value
+
+    @property
     def ep(self) -> Episode | None:
         """The current episodes (whole: a one-row core builds the rest of a prefix first)."""
         if self._pending is not None:
@@ -313,7 +327,8 @@ class _CoreBase:
             self._draws = (z, u)
         refs = self.problem.references(new)
         self._store(rows, new, refs)
-        self.k[rows] = 0
+        self._k1_path = False
+        self._k[rows] = 0
         return new, refs
 
     def _store(self, rows: NDArray[np.int64], new: Episode, refs: References) -> None:
@@ -536,6 +551,7 @@ class _CoreBase:
         self._batch_next = j + 1
         self._adopt(batch, j)
         self._k1 = 0
+        self._k1_path = True
 
     def _prefix_steps(self) -> int:
         """Steps a new batch builds of each episode (see :meth:`reset1`).
@@ -574,7 +590,7 @@ class _CoreBase:
         self._row_draws = None if src._draws is None else (src._draws[0][sl], src._draws[1][sl])
         self._info_f, self._info_b = src._info_f[sl], src._info_b[sl]
         self._row_tables = None
-        self.k[0] = 0
+        self._k[0] = 0
         return sl
 
     def _materialise(self) -> None:
@@ -761,7 +777,6 @@ class EstimateCore(_CoreBase):
         info["x_hat"] = x_hat
         info["error_sq"] = error_sq
         k1 = self._k1 = k + 1
-        self.k[0] = k1
         T = self.horizon
         obs = self._s_obs[k1 if k1 < T else T - 1].copy()
         return obs, -error_sq / info["mse_ref"], False, k1 >= T, info
@@ -1142,7 +1157,6 @@ class GainCore(_CoreBase):
         info["K"] = K
         info["diverged"] = diverged
         k1 = self._k1 = k + 1
-        self.k[0] = k1
         if diverged:
             penalty = -self.divergence_penalty * (self.horizon - k)
             return self._s_obs.copy(), penalty, True, False, info
