@@ -319,3 +319,17 @@ def test_an_overflowing_observer_diverges_as_in_the_vector_env(threshold: float)
     np.testing.assert_allclose(info["x_hat"], vinfo["x_hat"][0], rtol=1e-9)
     assert info["error_sq"] == pytest.approx(float(vinfo["error_sq"][0]), rel=1e-9)
     assert reward == pytest.approx(float(vreward[0]), rel=1e-12)
+
+
+@pytest.mark.parametrize("env_id", ["obsgym/LTIEstimate-v0", "obsgym/LTIGain-v0"])
+def test_the_step_counter_of_a_single_env(env_id: str) -> None:
+    """``core.k`` (written only when read on the one-row path) is the step about to be played."""
+    env = gym.make(env_id)
+    core = env.unwrapped.core
+    env.reset(seed=SEED)
+    assert core.k.tolist() == [0]
+    for k in range(5):
+        _, _, _, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+        assert info["k"] == k and core.k.tolist() == [k + 1]
+    env.reset()
+    assert core.k.tolist() == [0]
