@@ -39,7 +39,22 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from obsgym.envs._core import EstimateCore, GainCore
 from obsgym.reference import EstimatorSpec
 
-__all__ = ["BaselinePolicy", "env_cores"]
+__all__ = ["BaselinePolicy", "encode_rows", "env_cores"]
+
+
+def encode_rows(cores: list[EstimateCore | GainCore], values: Any) -> NDArray[np.float32]:
+    """Actions for rows of ``values`` (estimates or gains), by the cores of their sub-envs.
+
+    One core holding every row (a native vector env, a single env) encodes
+    them at once; otherwise row ``i`` is the ``i``-th core's.
+    """
+    if len(cores) == 1 and cores[0].num_envs == len(values):
+        return cores[0].encode(values)
+    if len(cores) != len(values):
+        raise ValueError(
+            f"observation must hold one row per sub-env ({len(cores)}); got {len(values)} rows"
+        )
+    return np.concatenate([core.encode(values[i : i + 1]) for i, core in enumerate(cores)])
 
 
 def env_cores(env: Any) -> list[EstimateCore | GainCore]:
@@ -136,14 +151,7 @@ class BaselinePolicy:
 
     def encode(self, x_hat: NDArray[np.float64]) -> NDArray[np.float32]:
         """Actions (N, n) that make the env score the estimates ``x_hat`` (N, n)."""
-        if len(self.cores) == 1 and self.cores[0].num_envs == len(x_hat):
-            return self.cores[0].encode(x_hat)
-        if len(self.cores) != len(x_hat):
-            raise ValueError(
-                f"observation must hold one row per sub-env ({len(self.cores)}); "
-                f"got {len(x_hat)} rows"
-            )
-        return np.concatenate([core.encode(x_hat[i : i + 1]) for i, core in enumerate(self.cores)])
+        return encode_rows(self.cores, x_hat)
 
     def predict(
         self,

@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from obsgym.envs._core import GainCore
 from obsgym.reference import EstimatorSpec
-from train.evaluation.policies import BaselinePolicy, env_cores
+from train.evaluation.policies import BaselinePolicy, encode_rows, env_cores
 from train.supervised.models import KalmanNet
 from train.supervised.runner import LearnedEstimator
 
@@ -218,13 +218,7 @@ class LearnedGainPolicy:
 
     def encode(self, K: NDArray[np.float64]) -> NDArray[np.float32]:
         """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
-        if len(self.cores) == 1 and self.cores[0].num_envs == len(K):
-            return self.cores[0].encode(K)
-        if len(self.cores) != len(K):
-            raise ValueError(
-                f"observation must hold one row per sub-env ({len(self.cores)}); got {len(K)} rows"
-            )
-        return np.concatenate([c.encode(K[i : i + 1]) for i, c in enumerate(self.cores)])
+        return encode_rows(self.cores, K)
 
     def decode(self, actions: NDArray[np.float32]) -> NDArray[np.float64]:
         """The gains (N, n, p) the env applies for ``actions`` (N, n * p)."""
