@@ -35,6 +35,8 @@ Examples
 
 from __future__ import annotations
 
+import functools
+import operator
 from dataclasses import dataclass, field
 
 import cvxpy as cp
@@ -394,7 +396,9 @@ def _hinf_pass(
     S = [np.diag(masks[j].astype(np.float64)) for j in range(M)]
     Ps = [cp.Variable((n, n), symmetric=True) for _ in range(M)]
     Ys = [cp.Variable((n, p)) for _ in range(M)]
-    P_cyc = Ps[0] if M == 1 else sum(En[j] @ Ps[j] @ En[j].T for j in range(M))
+    # reduce, not sum(): sum's start value 0 is not an Expression (mypy with cvxpy >= 1.9)
+    blocks = [En[j] @ Ps[j] @ En[j].T for j in range(M)]
+    P_cyc: cp.Expression = Ps[0] if M == 1 else functools.reduce(operator.add, blocks)
     if M == 1:
         Y_cyc = Ys[0] @ S[0]
     else:

@@ -2,8 +2,8 @@
 
 Usage::
 
-    python benchmarks/window_scores.py obsgym/RandomPlantEstimate-v0 \\
-        --model runs/obsgym_RandomPlantEstimate-v0/gru_0_<time> --episodes 1000
+    python benchmarks/window_scores.py obsgym/RandomPlantEstimate-v1 \\
+        --model runs/obsgym_RandomPlantEstimate-v1/gru_0_<time> --episodes 1000
 
 On RandomPlant an in-context estimator starts each episode knowing nothing of
 its plant; issue 11 scores it over the **second half** of each episode, where
@@ -61,9 +61,10 @@ def main(argv: list[str] | None = None) -> None:
     window = (T // 2 if args.from_step is None else args.from_step, T)
     ep = training_episodes(sc, args.episodes, args.seed)
     mse_ref = make_problem(sc).references(ep).mse
-    # The prior mean as the estimate (x_hat[k] = x0_mean, no data used): on RandomPlant the
-    # plant's law is invariant under orthogonal changes of state basis (see docs/results.md),
-    # so this is the Bayes-optimal estimate of an estimator that does not know the plant.
+    # The prior mean as the estimate (x_hat[k] = x0_mean, no data used): the score of an
+    # estimator that learned nothing. On RandomPlantEstimate-v0 the plant's law is symmetric
+    # under x -> -x (docs/results.md), so it is also the Bayes-optimal estimate there; on v1
+    # (observability form) the data identify the state and a good estimator beats it.
     prior = np.broadcast_to(sc.plant.x0_mean, ep.x.shape)
     whole = [(PRIOR_MEAN, window_ratios(ep.x, prior, mse_ref))]
     late = [(PRIOR_MEAN, window_ratios(ep.x, prior, mse_ref, window))]

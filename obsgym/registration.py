@@ -98,11 +98,15 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
     )
     + _pair(
         "RandomPlant",
-        "random_plant",
-        "random stable plant per episode (n=3, p=1, spectral radius ~ U[0.5, 0.95])",
+        "random_plant_observable",
+        "random stable plant per episode in observability form (n=3, p=1, "
+        "spectral radius ~ U[0.5, 0.95])",
         "every step",
         "Gaussian",
         "clairvoyant Kalman filter (knows the plant)",
+        # v1: the plant in observability canonical form, so that the data identify the
+        # state (v0's law is symmetric under x -> -x: E[x | data] = 0).
+        version=1,
     )[:1]
 )
 
@@ -165,10 +169,22 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
 #: README table. ``obsgym/Robust*-v0`` computed the sinusoid's frequency from the
 #: unscaled disturbance model; on ``mass_spring_damper`` both models peak at DC, so
 #: v0 and v1 draw identical episodes (``tests/obsgym/test_scenarios.py``).
+#: ``obsgym/RandomPlantEstimate-v0`` draws its plants in random coordinates
+#: (scenario ``random_plant``), where the sign of the state is not identifiable.
 LEGACY_SPECS: tuple[EnvInfo, ...] = tuple(
     dataclasses.replace(spec, id=spec.id.replace("-v1", "-v0"))
     for spec in ENV_SPECS
     if spec.scenario == "robust"
+) + tuple(
+    dataclasses.replace(
+        spec,
+        id=spec.id.replace("-v1", "-v0"),
+        scenario="random_plant",
+        plant="random stable plant per episode (n=3, p=1, spectral radius ~ U[0.5, 0.95])",
+        kwargs=(("scenario", "random_plant"),),
+    )
+    for spec in ENV_SPECS
+    if spec.scenario == "random_plant_observable"
 )
 
 

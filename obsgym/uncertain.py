@@ -40,7 +40,9 @@ redrawn for an observability margin (:class:`RandomPlantPrior`).
 Presets (:func:`get`): ``mismatch`` (spring-damper, registered as
 ``obsgym/Mismatch*-v0``), ``gps_wheel_mismatch`` (reachable through
 ``scenario=``), ``noise_shift`` (``obsgym/NoiseShift*-v0``) and
-``random_plant`` (``obsgym/RandomPlantEstimate-v0``).
+``random_plant_observable`` (``obsgym/RandomPlantEstimate-v1``) and
+``random_plant`` (the superseded ``obsgym/RandomPlantEstimate-v0``: its state's
+sign is not identifiable, see :class:`RandomPlantPrior`).
 
 Examples
 --------
@@ -61,7 +63,7 @@ import difflib
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 import scipy.linalg
@@ -402,6 +404,25 @@ class RandomPlantPrior(Prior):
     ``min_margin``; if none is, the candidate of largest margin (still
     detectable: ``A`` is Schur).
 
+    ``basis`` fixes the coordinates of the state:
+
+    - ``"random"``: the candidate as drawn. The law of ``(A, B, C)`` is then
+      invariant under ``(A, B, C) -> (A, -B, -C)`` (and the noise under
+      ``x -> -x``), so a plant and its mirror give the same data and
+      ``E[x | y, u] = 0``: without the plant, no estimator beats the prior
+      mean (``obsgym/RandomPlantEstimate-v0``).
+    - ``"observable"`` (``p = 1``): the same candidate in observability
+      canonical form, ``x_o = O x`` with ``O = [C; C A; ...; C A^(n-1)]``:
+      ``A_o = O A O^-1`` is the companion matrix of ``A``'s characteristic
+      polynomial (ones on the superdiagonal, last row ``-a_0 ... -a_(n-1)``),
+      ``B_o = O B``, ``C_o = [1, 0, ..., 0]``. ``G``, ``Q``, ``R`` and ``P0``
+      stay the nominal plant's, in these coordinates. The state is then the
+      noise-free output and its next ``n - 1`` predictions, which the data
+      identify: the in-context problem of Balim et al. is well posed
+      (``obsgym/RandomPlantEstimate-v1``). The eigenvalues, hence stability,
+      and observability are those of the candidate (``O`` is invertible for
+      an observable candidate; the rule above picks one).
+
     ``theta`` is the plant itself: ``vec(A), vec(B), vec(C)`` (row-major), so
     ``info["theta"]`` and the clairvoyant filter need nothing else.
 
@@ -415,12 +436,15 @@ class RandomPlantPrior(Prior):
         Observability margin a candidate needs, >= 0.
     candidates : int
         Candidates per episode, >= 1.
+    basis : {"random", "observable"}
+        Coordinates of the state (above); ``"observable"`` needs ``p = 1``.
 
     Raises
     ------
     ValueError
-        On bad bounds, or when not one of 256 probe candidates reaches
-        ``min_margin`` (the distribution cannot produce an observable plant).
+        On bad bounds, an unknown ``basis`` or ``"observable"`` with ``p != 1``,
+        or when not one of 256 probe candidates reaches ``min_margin`` (the
+        distribution cannot produce an observable plant).
     """
 
     n: int = 3
@@ -429,11 +453,21 @@ class RandomPlantPrior(Prior):
     radius: tuple[float, float] = (0.5, 0.95)
     min_margin: float = 0.02
     candidates: int = 4
+    basis: str = "random"
     theta_names: tuple[str, ...] = field(default=(), init=False)
+
+    BASES: ClassVar[tuple[str, ...]] = ("random", "observable")
 
     def __post_init__(self) -> None:
         for name in ("n", "m", "p", "candidates"):
             as_positive_int(name, getattr(self, name))
+        if self.basis not in self.BASES:
+            raise ValueError(f"basis must be one of {self.BASES}; got {self.basis!r}")
+        if self.basis == "observable" and self.p != 1:
+            raise ValueError(
+                f"p must be 1 with basis='observable' (observability canonical form of a "
+                f"single-output plant); got p={self.p!r}"
+            )
         radius = _bounds("radius", self.radius, lower=0.0, what=" (a spectral radius in (0, 1))")
         if radius[1] >= 1.0:
             raise ValueError(f"radius must lie in (0, 1) (stable plants); got {self.radius!r}")
@@ -503,9 +537,50 @@ class RandomPlantPrior(Prior):
         ok = margin >= self.min_margin
         pick = np.where(ok.any(axis=1), np.argmax(ok, axis=1), np.argmax(margin, axis=1))
         idx = np.arange(N) * K + pick
-        return np.concatenate(
-            [A[idx].reshape(N, -1), B[idx].reshape(N, -1), C[idx].reshape(N, -1)], axis=1
-        )
+        A, C, B = A[idx], C[idx], B[idx]
+        if self.basis == "observable":
+            A, B, C = self._observable_form(A, B, C)
+        return np.concatenate([A.reshape(N, -1), B.reshape(N, -1), C.reshape(N, -1)], axis=1)
+
+    @staticmethod
+    def _observable_form(
+        A: FloatArray, B: FloatArray, C: FloatArray
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Observability canonical form of single-output plants, batched.
+
+        Parameters
+        ----------
+        A : ndarray, shape (N, n, n)
+        B : ndarray, shape (N, n, m)
+        C : ndarray, shape (N, 1, n)
+
+        Returns
+        -------
+        A_o : ndarray, shape (N, n, n)
+            Companion matrix: ``A_o[i, i + 1] = 1`` for ``i < n - 1``, last row
+            ``-(a_0, ..., a_(n-1))`` of ``det(lambda I - A) = lambda^n + a_(n-1)
+            lambda^(n-1) + ... + a_0`` (Cayley-Hamilton: ``C A^n = -sum_i a_i C A^i``).
+        B_o : ndarray, shape (N, n, m)
+            ``O B`` with ``O = [C; C A; ...; C A^(n-1)]``.
+        C_o : ndarray, shape (N, 1, n)
+            ``[1, 0, ..., 0]``.
+        """
+        N, n = A.shape[0], A.shape[-1]
+        rows = [C[:, 0, :]]
+        for _ in range(n - 1):
+            rows.append(np.einsum("ki,kij->kj", rows[-1], A))
+        O = np.stack(rows, axis=1)  # (N, n, n)
+        coeffs = np.ones((N, 1), dtype=complex)  # prod_i (lambda - lambda_i), highest power first
+        for lam in np.linalg.eigvals(A).T:
+            shifted = np.pad(coeffs, ((0, 0), (1, 0)))
+            coeffs = np.pad(coeffs, ((0, 0), (0, 1))) - lam[:, None] * shifted
+        coeffs = coeffs.real  # (N, n + 1): 1, a_(n-1), ..., a_0
+        A_o = np.zeros_like(A)
+        A_o[:, np.arange(n - 1), np.arange(1, n)] = 1.0
+        A_o[:, -1, :] = -coeffs[:, :0:-1]
+        C_o = np.zeros_like(C)
+        C_o[:, 0, 0] = 1.0
+        return A_o, O @ B, C_o
 
     def split(self, theta: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``A`` (N, n, n), ``B`` (N, n, m), ``C`` (N, p, n) of plants ``theta`` (N, d)."""
@@ -540,9 +615,12 @@ class RandomPlantPrior(Prior):
 
     def describe(self) -> str:
         lo, hi = self.radius
+        coordinates = (
+            "observability canonical form" if self.basis == "observable" else "unit-norm C rows"
+        )
         return (
             f"a random plant per episode (n={self.n}, m={self.m}, p={self.p}, spectral radius "
-            f"~ U[{lo:g}, {hi:g}], unit-norm C rows)"
+            f"~ U[{lo:g}, {hi:g}], {coordinates})"
         )
 
 
@@ -837,11 +915,28 @@ def _random_plant() -> UncertainScenario:
     )
 
 
+def _random_plant_observable() -> UncertainScenario:
+    sc = _random_plant()
+    return dataclasses.replace(
+        sc,
+        prior=RandomPlantPrior(basis="observable"),
+        name="random_plant_observable",
+        description=(
+            "A fresh random stable observable plant per episode in observability canonical "
+            "form (n=3, m=1, p=1; spectral radius ~ U[0.5, 0.95]; the state is the "
+            "noise-free output and its next two predictions; Q = 0.1 I, R = 0.1, "
+            "x0 ~ N(0, I)); the in-context estimation problem of Balim et al. (IEEE L-CSS "
+            "2023), with the state's coordinates fixed by the data."
+        ),
+    )
+
+
 _PRESETS: dict[str, Callable[[], UncertainScenario]] = {
     "mismatch": _mismatch,
     "gps_wheel_mismatch": _gps_wheel_mismatch,
     "noise_shift": _noise_shift,
     "random_plant": _random_plant,
+    "random_plant_observable": _random_plant_observable,
 }
 _CACHE: dict[str, UncertainScenario] = {}
 

@@ -27,7 +27,7 @@ UNCERTAIN_IDS = (
     "obsgym/MismatchGain-v0",
     "obsgym/NoiseShiftEstimate-v0",
     "obsgym/NoiseShiftGain-v0",
-    "obsgym/RandomPlantEstimate-v0",
+    "obsgym/RandomPlantEstimate-v1",
 )
 
 
@@ -54,7 +54,10 @@ def test_clairvoyant_reference_is_the_kalman_filter_of_each_episodes_true_plant(
     np.testing.assert_allclose(oracle_estimates(sc, ep), refs.x_hat, rtol=1e-12)
 
 
-@pytest.mark.parametrize("name", ["mismatch", "noise_shift", "random_plant", "gps_wheel_mismatch"])
+@pytest.mark.parametrize(
+    "name",
+    ["mismatch", "noise_shift", "random_plant", "random_plant_observable", "gps_wheel_mismatch"],
+)
 def test_monte_carlo_mse_of_the_clairvoyant_estimate_matches_mse_ref(name) -> None:
     """E[sum_k ||x - x_hat_ref||^2 / sum_k mse_ref] = 1 per episode; 4 standard errors."""
     sc = uncertain.get(name, horizon=80)
@@ -86,10 +89,14 @@ def test_theta_is_in_info_but_not_in_the_observation(env_id) -> None:
     obs, info = env.reset(seed=1)
     theta = info["theta"]
     assert theta.shape == (len(env.unwrapped.scenario.theta_names),)
+    # The observability form's structural entries (C = e1, the companion's shift) are 0
+    # or 1 in every episode: no secret, and the sampling mask is 1.
+    secret = theta[~np.isin(theta, (0.0, 1.0))].astype(np.float32)
+    assert secret.size >= 2
     for _ in range(3):
         obs, _, _, _, info = env.step(env.action_space.sample())
         np.testing.assert_array_equal(info["theta"], theta)
-        assert not np.any(np.isclose(obs[:, None], theta[None].astype(np.float32), atol=1e-7))
+        assert not np.any(np.isclose(obs[:, None], secret[None], atol=1e-7))
 
 
 def test_gain_env_observer_runs_the_nominal_model() -> None:
@@ -118,6 +125,73 @@ def test_drawn_random_plants_are_stable_and_observable() -> None:
     assert (prior._margins(A, C) >= prior.min_margin).mean() > 0.99
 
 
+def test_observable_basis_is_the_observability_form_of_the_same_candidate() -> None:
+    """Closed form: A_o = O A O^-1, B_o = O B, C_o = e1 for O = [C; C A; C A^2]."""
+    from obsgym.noise import draw
+
+    raw, obs = RandomPlantPrior(), RandomPlantPrior(basis="observable")
+    assert uncertain.get("random_plant_observable").prior == obs
+    z, u = draw(np.random.default_rng(5), 300, *raw.n_draws())
+    A, B, C = raw.split(raw.from_draws(z, u))
+    A_o, B_o, C_o = obs.split(obs.from_draws(z, u))
+    O = np.concatenate([C, C @ A, C @ A @ A], axis=1)
+    np.testing.assert_allclose(A_o, O @ A @ np.linalg.inv(O), atol=1e-9)
+    np.testing.assert_allclose(B_o, O @ B, rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(C_o, np.broadcast_to([[1.0, 0.0, 0.0]], C_o.shape))
+    np.testing.assert_array_equal(A_o[:, :2], np.broadcast_to([[0, 1, 0], [0, 0, 1]], (300, 2, 3)))
+    # The same eigenvalues, hence as stable; and the form's own observability matrix is I.
+    np.testing.assert_allclose(
+        np.sort_complex(np.linalg.eigvals(A_o)), np.sort_complex(np.linalg.eigvals(A)), atol=1e-8
+    )
+    O_o = np.concatenate([C_o, C_o @ A_o, C_o @ A_o @ A_o], axis=1)
+    np.testing.assert_allclose(O_o, np.broadcast_to(np.eye(3), (300, 3, 3)), atol=1e-9)
+    assert "observability canonical form" in obs.describe()
+
+
+def test_random_plant_v0_stays_registered_and_draws_the_same_candidates_as_v1() -> None:
+    import obsgym
+
+    new, old = "obsgym/RandomPlantEstimate-v1", "obsgym/RandomPlantEstimate-v0"
+    assert new in obsgym.env_ids() and old not in obsgym.env_ids()
+    with pytest.warns(DeprecationWarning, match=f"{old} is out of date.*`v1`"):
+        legacy = gym.make(old)
+    assert legacy.unwrapped.scenario.prior == RandomPlantPrior()
+    prior = RandomPlantPrior(basis="observable")
+    for seed in range(5):
+        theta_old = legacy.reset(seed=seed)[1]["theta"][None]
+        theta_new = gym.make(new).reset(seed=seed)[1]["theta"][None]
+        A_old, _, C_old = prior.split(theta_old)
+        A_new, _, C_new = prior.split(theta_new)
+        np.testing.assert_allclose(
+            np.sort_complex(np.linalg.eigvals(A_new)),
+            np.sort_complex(np.linalg.eigvals(A_old)),
+            atol=1e-9,
+        )
+        np.testing.assert_allclose(np.linalg.norm(C_old), 1.0)
+        np.testing.assert_array_equal(C_new, [[[1.0, 0.0, 0.0]]])
+
+
+def test_observable_basis_breaks_the_sign_symmetry_of_v0() -> None:
+    """Negating the B and C draws gives v0 the mirror plant ``(A, -B, -C)``, v1 the same plant.
+
+    The mirrored candidate's observability matrix is ``-O``, so its form is
+    ``(A_o, (-O)(-B), e1) = (A_o, B_o, e1)``: v1 has no mirror plant, and the state
+    ``x_o = O x`` (the noise-free output and its predictions) has the sign of the data.
+    """
+    from obsgym.noise import draw
+
+    prior = RandomPlantPrior(basis="observable")
+    n, K = prior.n, prior.candidates
+    z, u = draw(np.random.default_rng(7), 64, *prior.n_draws())
+    flip = z.reshape(64, K, -1).copy()
+    flip[:, :, n * n :] *= -1
+    A, B, C = prior.split(prior.from_draws(z, u))
+    A2, B2, C2 = prior.split(prior.from_draws(flip.reshape(64, -1), u))
+    np.testing.assert_allclose(A2, A, atol=1e-12)
+    np.testing.assert_allclose(B2, B, rtol=1e-12, atol=1e-14)  # (-O)(-B) = O B
+    np.testing.assert_array_equal(C2, C)
+
+
 @pytest.mark.parametrize(
     ("make", "match"),
     [
@@ -132,6 +206,8 @@ def test_drawn_random_plants_are_stable_and_observable() -> None:
         (lambda: RandomPlantPrior(radius=(0.5, 1.2)), r"radius must lie in \(0, 1\)"),
         (lambda: RandomPlantPrior(min_margin=50.0), r"cannot produce an observable plant"),
         (lambda: RandomPlantPrior(n=0), r"n must be"),
+        (lambda: RandomPlantPrior(basis="modal"), r"basis must be one of .*got 'modal'"),
+        (lambda: RandomPlantPrior(p=2, basis="observable"), r"p must be 1 with basis="),
         (lambda: SpringDamperPrior().grid(0), r"grid_size must be"),
         (lambda: SpringDamperPrior().grid((3, 3, 3)), r"grid_size must be an int or 2 ints"),
     ],
@@ -168,6 +244,7 @@ def test_which_estimators_apply() -> None:
             "window_ls",
         },
         "random_plant": {"kalman_oracle", "window_ls"},
+        "random_plant_observable": {"kalman_oracle", "window_ls"},
     }
     for name, names in expected.items():
         assert set(available_estimators(uncertain.get(name))) == names, name

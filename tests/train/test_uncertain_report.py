@@ -67,7 +67,7 @@ def test_a_window_scores_every_row_over_its_steps_only(tmp_path) -> None:
     from obsgym.uncertain_reference import oracle_estimates, training_episodes
     from train.evaluation.uncertain_report import uncertain_scenario
 
-    env_id, n = "obsgym/RandomPlantEstimate-v0", 12
+    env_id, n = "obsgym/RandomPlantEstimate-v1", 12
     full = evaluate_uncertain(env_id, n, seed=10_000, names=["kalman_oracle"])
     also = evaluate_uncertain(env_id, n, 10_000, names=["kalman_oracle"], steps=(0, 200))
     np.testing.assert_array_equal(full.rows[0].ratios, also.rows[0].ratios)
@@ -82,7 +82,7 @@ def test_a_window_scores_every_row_over_its_steps_only(tmp_path) -> None:
     assert not np.allclose(late.rows[0].ratios, full.rows[0].ratios)
     text = "\n".join(uncertain_section(late, tmp_path))
     assert "Scored over steps 100..199 of each episode only" in text
-    assert (tmp_path / "theta_RandomPlantEstimate-v0_steps100-199.png").is_file()
+    assert (tmp_path / "theta_RandomPlantEstimate-v1_steps100-199.png").is_file()
 
 
 @pytest.mark.slow
@@ -96,7 +96,7 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
     hp = {"n_train_episodes": 8, "batch_size": 8, "eval_freq": 1600, "n_eval_episodes": 4}
     cfg = resolve_config(
         "gru",
-        "RandomPlantEstimate-v0",
+        "RandomPlantEstimate-v1",
         timesteps=1600,
         hyperparams={**hp, "hidden_size": 4},
         device="cpu",
@@ -107,7 +107,7 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    argv = ["obsgym/RandomPlantEstimate-v0", "--episodes", "24", "--out", str(tmp_path / "out")]
+    argv = ["obsgym/RandomPlantEstimate-v1", "--episodes", "24", "--out", str(tmp_path / "out")]
     module.main([*argv, "--model", str(run.run_dir)])
     out = capsys.readouterr().out
     assert "**Scored over steps 100..199 of each episode only**" in out
@@ -125,10 +125,10 @@ def test_random_plant_draws_are_symmetric_under_the_sign_of_the_state() -> None:
     candidate picked. With x0 ~ N(0, I) and zero-mean noise, an episode and its mirror
     (x -> -x) have the same y, u and mse_ref: E[x | data] = 0 (docs/results.md).
     """
+    from obsgym import uncertain
     from obsgym.noise import draw
-    from train.evaluation.uncertain_report import uncertain_scenario
 
-    prior = uncertain_scenario("obsgym/RandomPlantEstimate-v0").prior
+    prior = uncertain.get("random_plant").prior  # obsgym/RandomPlantEstimate-v0 (legacy)
     n, m, p, K = prior.n, prior.m, prior.p, prior.candidates
     z, u = draw(np.random.default_rng(7), 64, *prior.n_draws())
     flip = z.reshape(64, K, -1).copy()
