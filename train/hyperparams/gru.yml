@@ -28,22 +28,6 @@ obsgym/OutlierEstimate-v0:
   num_layers: 1
   squash: true
 
-# In-context estimation (issue 10's RandomPlant v0: a fresh random plant per episode). The
-# plant's law is symmetric under a change of sign of the state (B, C -> -B, -C), so without
-# the plant the best estimate of x in the plant's own coordinates is the prior mean 0, and
-# the GRU learns exactly that within 0.4M steps (docs/results.md): more budget buys nothing.
-obsgym/RandomPlantEstimate-v0:
-  n_timesteps: 2000000
-  learning_rate: 0.002
-  lr_schedule: cosine
-  batch_size: 32
-  n_train_episodes: 1024
-  eval_freq: 200000
-  n_eval_episodes: 256
-  patience: 5
-  hidden_size: 64
-  num_layers: 1
-
 # In-context estimation, well posed (v1: the random plant in observability canonical form,
 # so the state is the noise-free output and its next two predictions, which the data
 # identify). The Mismatch entry's settings with a 48M-step budget: the validation MSE keeps
