@@ -1,0 +1,610 @@
+"""Clairvoyant gain ceilings of the nominal-model observer of a Gain env (issue 10).
+
+Usage::
+
+    python benchmarks/gain_ceiling.py                       # obsgym/MismatchGain-v0, 1000 episodes
+    python benchmarks/gain_ceiling.py --episodes 200 --mc-episodes 200
+
+A Gain env's observer runs the **nominal** model ``(A_nom, B_nom, C)``; the
+agent only picks the gain ``K_k``:
+
+    x_hat[k|k]   = x_hat[k|k-1] + K_k (y[k] - C x_hat[k|k-1])
+    x_hat[k+1|k] = A_nom x_hat[k|k] + B_nom u[k]
+
+while the episode's true plant is ``x[k+1] = A x[k] + B u[k] + w[k]``,
+``y[k] = C x[k] + v[k]`` (``theta`` drawn per episode). For a gain sequence
+fixed in advance (not a function of the data) the joint second moment
+``S_k = E [x; e] [x; e]^T`` of the state and the prior error ``e = x -
+x_hat[k|k-1]`` obeys an exact linear recursion (:func:`observer_mse`), so the
+expected squared error of every step is computed, not sampled. This script
+gives, for the report episodes' ``theta`` (episode ``i`` is ``reset(seed=seed +
+i)``, seed 10000 by default, the episodes ``obsgym report`` scores):
+
+- ``kalman``: the nominal time-varying Kalman gains (what the ``kalman``
+  baseline applies), exact; and the same on the sampled report episodes
+  (``kalman (MC)``, the report's number);
+- ``const_oracle``: the best **constant** gain per episode knowing ``theta``
+  (L-BFGS-B over the gains of all episodes at once, the objective being
+  separable, started from the nominal and from the true plant's steady-state
+  Kalman gain; the better of the two per episode);
+- ``tv_greedy_oracle``: the time-varying gain chosen **greedily** step by step
+  knowing ``theta`` (each ``K_k`` minimises ``E ||x[k] - x_hat[k|k]||^2``
+  given the gains before it; closed form). Greedy, not the optimum over
+  sequences: a gain that costs more now could leave a state-error correlation
+  that costs less later;
+- ``best_of_both``: per episode the better of the two;
+- ``true_model_greedy``: the greedy gain with the **true** model in the
+  observer, which is the clairvoyant Kalman filter (0 dB, a check).
+
+Scores are those of the report (:func:`train.evaluation.uncertain_report.window_ratios`):
+episode ``i`` scores ``r_i = sum_k ||x - x_hat[k|k]||^2 / sum_k mse_ref[k]``
+and the dB is ``10 log10(mean_i r_i)``; here ``E[r_i | theta_i] = sum_k
+E||x - x_hat||^2 / sum_k mse_ref[k]`` exactly (``mse_ref`` depends on
+``theta`` only), so ``const_oracle`` minimises that per episode (``--objective
+reward`` minimises the sum of the per-step ratios, the env's return,
+instead). ``gap closed`` is ``(dB_kalman - dB) / dB_kalman`` with the exact
+``kalman`` dB (the clairvoyant bound is 0 dB exactly).
+
+Last, a Monte-Carlo check through the env: ``--mc-episodes`` episodes of
+``gym.make(env_id)`` seeded ``seed + i`` (so episode ``i`` has the ``theta`` of
+report episode ``i``) played with episode ``i``'s ``const_oracle`` gain
+(``env.unwrapped.gain_to_action``; ``residual=False`` on the registered ids, so
+the action is the gain itself), the empirical dB set against the exact dB of the
+same episodes, with a 95% interval of the mean of ``r_i - E[r_i | theta_i]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+import scipy.optimize
+from numpy.typing import ArrayLike, NDArray
+
+from baselines.bank import LinearModels, bank_filter
+from baselines.errors import DimensionError
+
+__all__ = ["GainCeilings", "constant_gain_oracle", "gain_ceilings", "main", "observer_mse"]
+
+FloatArray = NDArray[np.float64]
+
+#: The issue-10 target on MismatchGain-v0: 70 % of the nominal filter's gap closed (dB).
+ISSUE10_TARGET_DB = 1.157
+
+
+def _batched(name: str, value: ArrayLike, N: int, shape: tuple[int, ...]) -> FloatArray:
+    """``value`` of shape ``shape`` or ``(N, *shape)``, as ``(N, *shape)`` float64."""
+    a = np.asarray(value, dtype=np.float64)
+    if a.shape == shape:
+        return np.broadcast_to(a, (N, *shape))
+    if a.shape != (N, *shape):
+        raise DimensionError(f"{name} must have shape {shape} or {(N, *shape)}; got {a.shape}")
+    return a
+
+
+def observer_mse(
+    models: LinearModels,
+    A_obs: ArrayLike,
+    B_obs: ArrayLike,
+    C_obs: ArrayLike,
+    x0_mean: ArrayLike,
+    P0: ArrayLike,
+    u_cov: ArrayLike,
+    K: ArrayLike | None = None,
+    horizon: int | None = None,
+) -> tuple[FloatArray, FloatArray]:
+    """Exact ``E ||x[k] - x_hat[k|k]||^2`` of an observer with gains fixed in advance.
+
+    The true plants ``x[k+1] = A x[k] + B u[k] + w[k]``, ``y[k] = C x[k] +
+    v[k]`` (``w ~ N(0, W)``, ``v ~ N(0, V)``, ``u ~ N(0, u_cov)`` white, a
+    signal the observer knows; ``x[0] ~ N(x0_mean, P0)``), one per row of
+    ``models``, are observed by ``x_hat[k|k] = x_hat[k|k-1] + K_k (y[k] - C_obs
+    x_hat[k|k-1])``, ``x_hat[k+1|k] = A_obs x_hat[k|k] + B_obs u[k]``,
+    ``x_hat[0|-1] = x0_mean``. The second moment ``S_k`` of ``z = [x; e]``,
+    ``e = x - x_hat[k|k-1]``, obeys ``S_{k+1} = F_k S_k F_k^T + N_k`` with the
+    innovation ``y - C_obs x_hat = H z + v``, ``H = [C - C_obs, C_obs]``, and
+    ``e_post = J_k z - K_k v``, ``J_k = [0, I] - K_k H``::
+
+        F_k = [[A, 0], [A - A_obs, 0] + A_obs J_k]
+        N_k = Bz u_cov Bz^T + [I; I] W [I; I]^T + [0; A_obs K_k] V [0; A_obs K_k]^T,
+        Bz = [B; B - B_obs]
+
+    and ``E ||e_post||^2 = trace(J_k S_k J_k^T) + trace(K_k V K_k^T)``. With
+    ``K=None`` each ``K_k = S_ez H^T (H S_k H^T + V)^-1`` minimises that
+    step's error given the gains before it (greedy). With the true model in
+    the observer, ``e`` is independent of ``x``'s future and the greedy gains
+    are the Kalman filter's (``S_ee = P[k|k-1]``).
+
+    Parameters
+    ----------
+    models : LinearModels
+        ``N`` true plants (``A, B, C, W, V``).
+    A_obs : array_like, shape (n, n) or (N, n, n)
+    B_obs : array_like, shape (n, m) or (N, n, m)
+    C_obs : array_like, shape (p, n) or (N, p, n)
+        The observer's model.
+    x0_mean : array_like, shape (n,)
+    P0 : array_like, shape (n, n)
+        Initial-state prior (``x_hat[0|-1] = x0_mean``).
+    u_cov : array_like, shape (m, m)
+        Covariance of the white zero-mean input.
+    K : array_like, shape (N, T, n, p) or (N, n, p), optional
+        Gains per step, or one constant gain per row (then ``horizon`` is
+        required); None: greedy.
+    horizon : int, optional
+        ``T`` when ``K`` is constant or None (a time-varying ``K`` gives it).
+
+    Returns
+    -------
+    mse : ndarray, shape (N, T)
+        ``E ||x[k] - x_hat[k|k]||^2``.
+    K : ndarray, shape (N, T, n, p)
+        The gains applied.
+
+    Raises
+    ------
+    DimensionError
+        If an array has the wrong shape.
+    ValueError
+        If ``horizon`` is missing or disagrees with ``K``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> one = LinearModels(*(np.array([[[v]]]) for v in (0.9, 0.0, 1.0, 0.1, 1.0)))
+    >>> mse, K = observer_mse(one, [[0.9]], [[0.0]], [[1.0]], [0.0], [[1.0]], [[1.0]], horizon=2)
+    >>> round(float(mse[0, 0]), 6), round(float(K[0, 0, 0, 0]), 6)  # P0 R / (P0 + R)
+    (0.5, 0.5)
+    """
+    N, n, m, p = models.size, models.n, models.B.shape[-1], models.C.shape[-2]
+    A, B, C, W, V = models.A, models.B, models.C, models.W, models.V
+    A_o = _batched("A_obs", A_obs, N, (n, n))
+    B_o = _batched("B_obs", B_obs, N, (n, m))
+    C_o = _batched("C_obs", C_obs, N, (p, n))
+    m0 = np.asarray(x0_mean, dtype=np.float64)
+    if m0.shape != (n,):
+        raise DimensionError(f"x0_mean must have shape {(n,)}; got {m0.shape}")
+    P = np.asarray(P0, dtype=np.float64)
+    if P.shape != (n, n):
+        raise DimensionError(f"P0 must have shape {(n, n)}; got {P.shape}")
+    Su = np.asarray(u_cov, dtype=np.float64)
+    if Su.shape != (m, m):
+        raise DimensionError(f"u_cov must have shape {(m, m)}; got {Su.shape}")
+    gains: FloatArray | None = None
+    if K is not None:
+        gains = np.asarray(K, dtype=np.float64)
+        if gains.shape == (N, n, p):
+            if horizon is None:
+                raise ValueError("horizon must be given with a constant K (N, n, p); got None")
+            gains = np.broadcast_to(gains[:, None], (N, int(horizon), n, p))
+        elif gains.ndim != 4 or gains.shape[0] != N or gains.shape[2:] != (n, p):
+            raise DimensionError(
+                f"K must have shape (N, T, n, p) or (N, n, p) = {(N, n, p)}; got {gains.shape}"
+            )
+        if horizon is not None and gains.shape[1] != horizon:
+            raise ValueError(f"horizon must equal K's {gains.shape[1]} steps; got {horizon}")
+        T = gains.shape[1]
+    elif horizon is None:
+        raise ValueError("horizon must be given when K is None (greedy); got None")
+    else:
+        T = int(horizon)
+    d = 2 * n
+    S = np.empty((N, d, d))
+    S[:] = np.block([[P + np.outer(m0, m0), P], [P, P]])
+    H = np.concatenate([C - C_o, C_o], axis=-1)  # (N, p, 2n)
+    H_T = np.swapaxes(H, 1, 2)
+    E = np.zeros((n, d))
+    E[:, n:] = np.eye(n)
+    Bz = np.concatenate([B, B - B_o], axis=1)  # (N, 2n, m)
+    II = np.concatenate([np.eye(n), np.eye(n)], axis=0)
+    drive = Bz @ Su @ np.swapaxes(Bz, 1, 2) + II @ W @ II.T  # (N, 2n, 2n)
+    F = np.zeros((N, d, d))
+    F[:, :n, :n] = A
+    dA = A - A_o
+    mse = np.empty((N, T))
+    K_all = np.empty((N, T, n, p))
+    for k in range(T):
+        if gains is None:
+            Sh = S @ H_T  # (N, 2n, p)
+            Kk = np.linalg.solve(H @ Sh + V, np.swapaxes(Sh[:, n:], 1, 2))
+            Kk = np.swapaxes(Kk, 1, 2)
+        else:
+            Kk = gains[:, k]
+        K_all[:, k] = Kk
+        J = E - Kk @ H  # (N, n, 2n)
+        JS = J @ S
+        KV = Kk @ V
+        mse[:, k] = np.einsum("nij,nij->n", JS, J) + np.einsum("nij,nij->n", KV, Kk)
+        if k == T - 1:
+            break
+        F[:, n:, :] = A_o @ J
+        F[:, n:, :n] += dA
+        AK = A_o @ Kk  # (N, n, p)
+        FS = F @ S
+        S = FS @ np.swapaxes(F, 1, 2) + drive
+        S[:, n:, n:] += AK @ V @ np.swapaxes(AK, 1, 2)
+        S = 0.5 * (S + np.swapaxes(S, 1, 2))
+    return mse, K_all
+
+
+def constant_gain_oracle(
+    cost: Any, starts: list[FloatArray], *, step: float = 1e-6, maxiter: int = 2000
+) -> tuple[FloatArray, FloatArray, dict[str, Any]]:
+    """The best constant gain of each row: L-BFGS-B on a separable batched cost.
+
+    ``cost(K)`` maps gains ``(N, n, p)`` to per-row costs ``(N,)``, row ``i``
+    depending on ``K[i]`` only; the gradient is taken by central differences
+    with every row perturbed at once (``2 n p`` calls per gradient). From each
+    start the sum of the rows' costs is minimised; each row keeps its best
+    end point.
+
+    Parameters
+    ----------
+    cost : callable
+        ``(N, n, p) -> (N,)``, separable over rows.
+    starts : list of ndarray, shape (N, n, p)
+        Starting gains.
+    step : float
+        Difference step, relative to ``max(1, |K|)``.
+    maxiter : int
+        L-BFGS-B iterations per start.
+
+    Returns
+    -------
+    K : ndarray, shape (N, n, p)
+    cost : ndarray, shape (N,)
+    info : dict
+        ``start`` (N,) index of the winning start, ``results`` the scipy results,
+        ``grad_max`` the largest per-row gradient norm at the returned gains.
+
+    Raises
+    ------
+    DimensionError
+        If the starts do not share one shape (N, n, p).
+    """
+    if not starts or any(np.shape(s) != np.shape(starts[0]) or np.ndim(s) != 3 for s in starts):
+        raise DimensionError(
+            "starts must be a non-empty list of gains of one shape (N, n, p); got shapes "
+            f"{[np.shape(s) for s in starts]}"
+        )
+    shape = np.shape(starts[0])
+    N = shape[0]
+
+    def grad(K: FloatArray) -> FloatArray:
+        g = np.empty(shape)
+        for idx in np.ndindex(*shape[1:]):
+            h = step * np.maximum(1.0, np.abs(K[(slice(None), *idx)]))
+            Kp, Km = K.copy(), K.copy()
+            Kp[(slice(None), *idx)] += h
+            Km[(slice(None), *idx)] -= h
+            g[(slice(None), *idx)] = (cost(Kp) - cost(Km)) / (2 * h)
+        return g
+
+    def fun(flat: FloatArray) -> tuple[float, FloatArray]:
+        K = flat.reshape(shape)
+        c = cost(K)
+        if not np.isfinite(c).all():
+            return float("inf"), np.zeros(flat.size)
+        return float(c.sum() / N), grad(K).ravel() / N
+
+    best_K = np.asarray(starts[0], dtype=np.float64).copy()
+    best_c = np.full(N, np.inf)
+    best_start = np.zeros(N, dtype=np.int64)
+    results = []
+    for j, K0 in enumerate(starts):
+        res = scipy.optimize.minimize(
+            fun,
+            np.asarray(K0, dtype=np.float64).ravel(),
+            jac=True,
+            method="L-BFGS-B",
+            options={"maxiter": maxiter, "ftol": 1e-15, "gtol": 1e-12, "maxcor": 30},
+        )
+        results.append(res)
+        K = res.x.reshape(shape)
+        c = cost(K)
+        better = c < best_c
+        best_K[better], best_c[better], best_start[better] = K[better], c[better], j
+    g = grad(best_K).reshape(N, -1)
+    info = {
+        "start": best_start,
+        "results": results,
+        "grad_max": float(np.linalg.norm(g, axis=1).max()),
+    }
+    return best_K, best_c, info
+
+
+class GainCeilings:
+    """Exact per-episode ratios ``E[r_i | theta_i]`` of the gain policies of one scenario.
+
+    Attributes
+    ----------
+    theta : ndarray, shape (N, d)
+    mse_ref : ndarray, shape (N, T)
+        ``trace P[k|k]`` of the clairvoyant filter.
+    mse : dict of str to ndarray, shape (N, T)
+        ``E ||x - x_hat[k|k]||^2`` per policy.
+    gains : dict of str to ndarray, shape (N, T, n, p)
+    const_K : ndarray, shape (N, n, p)
+        The ``const_oracle`` gains.
+    info : dict
+        What :func:`constant_gain_oracle` reports.
+    """
+
+    def __init__(self, theta: FloatArray, mse_ref: FloatArray) -> None:
+        self.theta = theta
+        self.mse_ref = mse_ref
+        self.mse: dict[str, FloatArray] = {}
+        self.gains: dict[str, FloatArray] = {}
+        self.const_K = np.zeros((0,))
+        self.info: dict[str, Any] = {}
+
+    def ratios(self, name: str) -> FloatArray:
+        """``sum_k E||x - x_hat||^2 / sum_k mse_ref[k]`` per episode, shape (N,)."""
+        return np.asarray(self.mse[name].sum(axis=1) / self.mse_ref.sum(axis=1))
+
+    def db(self, name: str) -> float:
+        """``10 log10(mean_i r_i)``, the report's estimator."""
+        return float(10 * np.log10(self.ratios(name).mean()))
+
+
+def _steady_gain(A: FloatArray, C: FloatArray, W: FloatArray, V: FloatArray) -> FloatArray:
+    """Filter-form steady-state Kalman gain ``P C^T (C P C^T + V)^-1`` of one model."""
+    import scipy.linalg
+
+    P = scipy.linalg.solve_discrete_are(A.T, C.T, W, V)
+    return np.asarray(P @ C.T @ np.linalg.inv(C @ P @ C.T + V))
+
+
+def gain_ceilings(scenario: Any, theta: ArrayLike, objective: str = "report") -> GainCeilings:
+    """The exact scores of the nominal-observer gain policies on episodes of ``theta``.
+
+    Parameters
+    ----------
+    scenario : obsgym.uncertain.UncertainScenario
+        With a white Gaussian input (:class:`obsgym.noise.GaussianInput`),
+        every channel sampled every step.
+    theta : array_like, shape (N, d)
+        The episodes' unknowns.
+    objective : {"report", "reward"}
+        What ``const_oracle`` minimises per episode: ``sum_k E||e_k||^2 /
+        sum_k mse_ref[k]`` (the report's score) or ``sum_k E||e_k||^2 /
+        mse_ref[k]`` (the env's return).
+
+    Returns
+    -------
+    GainCeilings
+        Policies ``kalman``, ``kalman_ss`` (the nominal steady-state gain),
+        ``const_oracle``, ``tv_greedy_oracle``, ``best_of_both`` and
+        ``true_model_greedy``.
+
+    Raises
+    ------
+    DimensionError
+        If ``theta`` is not (N, d) with the prior's d.
+    ValueError
+        For an unknown objective, a non-Gaussian input or a sensing schedule
+        that skips samples.
+    """
+    from obsgym.noise import GaussianInput
+
+    if objective not in ("report", "reward"):
+        raise ValueError(f"objective must be 'report' or 'reward'; got {objective!r}")
+    d = len(scenario.theta_names)
+    th = np.asarray(theta, dtype=np.float64)
+    if th.ndim != 2 or th.shape[1] != d or th.shape[0] == 0:
+        raise DimensionError(f"theta must have shape (N, {d}) with N >= 1; got {th.shape}")
+    if not isinstance(scenario.excitation, GaussianInput):
+        raise ValueError(
+            f"scenario.excitation must be a GaussianInput (white); got {scenario.excitation!r}"
+        )
+    sens = scenario.sensing
+    if tuple(sens.periods) != (1,) * len(sens.periods) or sens.dropout != 0.0:
+        raise ValueError(f"scenario.sensing must sample every channel every step; got {sens!r}")
+    plant = scenario.plant
+    N, T, n, m, p = len(th), int(scenario.horizon), plant.n, plant.m, plant.p
+    true = scenario.models(th)
+    nominal = LinearModels(
+        *(np.broadcast_to(a, (1, *a.shape)) for a in _nominal_arrays(plant))
+    )
+    ones = np.ones((N, T, p), dtype=bool)
+    zeros_y, zeros_u = np.zeros((N, T, p)), np.zeros((N, T, m))
+    mse_ref = bank_filter(true, plant.x0_mean, plant.P0, zeros_y, zeros_u, ones).mse
+    out = GainCeilings(th, mse_ref)
+    u_cov = scenario.excitation.std**2 * np.eye(m)
+    obs = (plant.A, plant.B, plant.C, plant.x0_mean, plant.P0, u_cov)
+
+    def run(name: str, K: FloatArray | None, observer: tuple[Any, ...] = obs[:3]) -> None:
+        out.mse[name], out.gains[name] = observer_mse(true, *observer, *obs[3:], K=K, horizon=T)
+
+    K_nom = bank_filter(nominal, plant.x0_mean, plant.P0, zeros_y[:1], zeros_u[:1], ones[:1]).K
+    run("kalman", np.broadcast_to(K_nom, (N, T, n, p)))
+    A_n, _, C_n, W_n, V_n = _nominal_arrays(plant)
+    K_ss_nom = _steady_gain(A_n, C_n, W_n, V_n)
+    run("kalman_ss", np.broadcast_to(K_ss_nom, (N, n, p)))
+    run("tv_greedy_oracle", None)
+    run("true_model_greedy", None, observer=(true.A, true.B, true.C))
+    weight = 1.0 / (mse_ref.sum(axis=1, keepdims=True) if objective == "report" else mse_ref)
+
+    def cost(K: FloatArray) -> FloatArray:
+        mse, _ = observer_mse(true, *obs, K=K, horizon=T)
+        return np.asarray((weight * mse).sum(axis=1))
+
+    K_ss_true = np.stack(
+        [_steady_gain(true.A[i], true.C[i], true.W[i], true.V[i]) for i in range(N)]
+    )
+    starts = [np.broadcast_to(K_ss_nom, (N, n, p)).copy(), K_ss_true]
+    out.const_K, _, out.info = constant_gain_oracle(cost, starts)
+    run("const_oracle", out.const_K)
+    best = out.mse["const_oracle"].sum(axis=1) <= out.mse["tv_greedy_oracle"].sum(axis=1)
+    out.mse["best_of_both"] = np.where(
+        best[:, None], out.mse["const_oracle"], out.mse["tv_greedy_oracle"]
+    )
+    out.gains["best_of_both"] = np.where(
+        best[:, None, None, None], out.gains["const_oracle"], out.gains["tv_greedy_oracle"]
+    )
+    return out
+
+
+def _nominal_arrays(plant: Any) -> tuple[FloatArray, ...]:
+    """``A, B, C, W = G Q G^T, V = D R D^T`` of the nominal plant."""
+    return (plant.A, plant.B, plant.C, plant.process_cov, plant.measurement_cov)
+
+
+def env_ratios(
+    env_id: str, K: FloatArray, seed: int, theta: FloatArray | None = None
+) -> tuple[FloatArray, float]:
+    """Per-episode ``sum_k ||x - x_hat||^2 / sum_k mse_ref[k]`` of ``gym.make(env_id)``.
+
+    Episode ``i`` is ``reset(seed=seed + i)`` played with the gains ``K[i]``
+    (constant (N, n, p) or per step (N, T, n, p)) through
+    ``env.unwrapped.gain_to_action``.
+
+    Parameters
+    ----------
+    env_id : str
+        A Gain id with ``residual=False``.
+    K : ndarray, shape (N, n, p) or (N, T, n, p)
+    seed : int
+    theta : ndarray, shape (N, d), optional
+        When given, each episode's ``info["theta"]`` must equal ``theta[i]``.
+
+    Returns
+    -------
+    ratios : ndarray, shape (N,)
+    max_gain_error : float
+        Largest ``|info["K"] - K| / max(1, |K|)``: the float32 rounding of the
+        action, or clipping to the action box when large.
+
+    Raises
+    ------
+    ValueError
+        If the env is residual, or an episode's theta is not ``theta[i]``.
+    DimensionError
+        If ``K`` is not (N, n, p) or (N, T, n, p).
+    """
+    import gymnasium as gym
+
+    import obsgym  # noqa: F401  (registers the ids)
+
+    env = gym.make(env_id)
+    core = env.unwrapped.core  # type: ignore[attr-defined]
+    if core.residual:
+        raise ValueError(f"env_id must be a Gain id with residual=False; got {env_id!r}")
+    n, p = core.n, core.p
+    K = np.asarray(K, dtype=np.float64)
+    if K.ndim == 3 and K.shape[1:] == (n, p):
+        K = K[:, None]
+    elif K.ndim != 4 or K.shape[2:] != (n, p):
+        raise DimensionError(f"K must have shape (N, {n}, {p}) or (N, T, {n}, {p}); got {K.shape}")
+    ratios = np.empty(len(K))
+    worst = 0.0
+    for i in range(len(K)):
+        _, info = env.reset(seed=seed + i)
+        if theta is not None and not np.allclose(info["theta"], theta[i], rtol=0, atol=1e-12):
+            raise ValueError(
+                f"theta must match episode {i}'s info['theta'] {info['theta']}; got {theta[i]}"
+            )
+        err = ref = 0.0
+        k, done = 0, False
+        while not done:
+            Kk = K[i, min(k, K.shape[1] - 1)]
+            _, _, terminated, truncated, info = env.step(env.unwrapped.gain_to_action(Kk))  # type: ignore[attr-defined]
+            if terminated:
+                raise RuntimeError(f"episode {i} diverged under gain {Kk.ravel()}")
+            worst = max(worst, float((np.abs(info["K"] - Kk) / np.maximum(1.0, np.abs(Kk))).max()))
+            err += info["error_sq"]
+            ref += info["mse_ref"]
+            k += 1
+            done = truncated
+        ratios[i] = err / ref
+    env.close()
+    return ratios, worst
+
+
+def main(argv: list[str] | None = None) -> None:
+    from obsgym.uncertain_reference import training_episodes
+    from train.config import REPORT_SEED
+    from train.evaluation.uncertain_report import uncertain_scenario, window_ratios
+
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("env_id", nargs="?", default="obsgym/MismatchGain-v0")
+    parser.add_argument("--episodes", type=int, default=1000, help="report episodes (theta)")
+    parser.add_argument("--seed", type=int, default=REPORT_SEED)
+    parser.add_argument("--objective", choices=("report", "reward"), default="report")
+    parser.add_argument(
+        "--mc-episodes", type=int, default=1000, help="env episodes of the const_oracle check"
+    )
+    args = parser.parse_args(argv)
+    sc = uncertain_scenario(args.env_id)
+    if sc is None:
+        parser.error(f"env_id must be an id with unknowns theta; got {args.env_id!r}")
+    if not 0 <= args.mc_episodes <= args.episodes:
+        parser.error(f"--mc-episodes must be in [0, --episodes]; got {args.mc_episodes}")
+    ep = training_episodes(sc, args.episodes, args.seed)
+    t0 = time.perf_counter()
+    ce = gain_ceilings(sc, ep.theta, args.objective)
+    elapsed = time.perf_counter() - t0
+    # the report's kalman row: the nominal filter on the sampled episodes
+    plant = sc.plant
+    x_nom = bank_filter(
+        LinearModels(*(np.broadcast_to(a, (len(ep.x), *a.shape)) for a in _nominal_arrays(plant))),
+        plant.x0_mean,
+        plant.P0,
+        ep.y,
+        ep.u,
+        ep.mask,
+    ).x_post
+    r_mc = window_ratios(ep.x, x_nom, ce.mse_ref)
+    mc_db = 10 * np.log10(r_mc.mean())
+    base = ce.db("kalman")
+    print(
+        f"{args.env_id}: {args.episodes} episodes seeded {args.seed} + i, objective "
+        f"{args.objective}, exact second moments ({elapsed:.1f} s)\n"
+    )
+    print("| gain policy (nominal-model observer) | MSE dB (exact) | gap closed |")
+    print("| --- | --- | --- |")
+    for name in (
+        "kalman",
+        "kalman_ss",
+        "const_oracle",
+        "tv_greedy_oracle",
+        "best_of_both",
+        "true_model_greedy",
+    ):
+        db = ce.db(name)
+        print(f"| {name} | {db:+.3f} | {100 * (base - db) / base:.1f} % |")
+    print(
+        f"| issue 10 target | {ISSUE10_TARGET_DB:+.3f} | "
+        f"{100 * (base - ISSUE10_TARGET_DB) / base:.1f} % |"
+    )
+    print(f"\nkalman on the sampled episodes (the report's estimator): {mc_db:+.3f} dB")
+    starts = np.bincount(ce.info["start"], minlength=2)
+    print(
+        f"const_oracle: won from the nominal / true steady-state start on {starts[0]} / "
+        f"{starts[1]} episodes; largest per-episode gradient norm {ce.info['grad_max']:.2e}; "
+        f"L-BFGS-B: {[r.message for r in ce.info['results']]}"
+    )
+    err0 = np.abs(ce.mse["true_model_greedy"] / ce.mse_ref - 1).max()
+    print(f"true_model_greedy vs the clairvoyant trace P[k|k]: max relative error {err0:.1e}")
+    if args.mc_episodes:
+        M = args.mc_episodes
+        t0 = time.perf_counter()
+        r_env, worst = env_ratios(args.env_id, ce.const_K[:M], args.seed, ep.theta[:M])
+        r_exact = ce.ratios("const_oracle")[:M]
+        diff = r_env - r_exact
+        half = 1.96 * diff.std(ddof=1) / np.sqrt(M)
+        lo, hi = (10 * np.log10((r_exact.mean() + s) / r_exact.mean()) for s in (-half, half))
+        print(
+            f"\nMonte Carlo through {args.env_id} ({M} episodes, reset(seed={args.seed} + i), "
+            f"const_oracle gain per episode, {time.perf_counter() - t0:.1f} s): "
+            f"{10 * np.log10(r_env.mean()):+.3f} dB vs exact "
+            f"{10 * np.log10(r_exact.mean()):+.3f} dB on the same episodes; "
+            f"95% CI of the difference [{lo:+.3f}, {hi:+.3f}] dB; largest relative gain "
+            f"error of the action {worst:.1e}"
+        )
+
+
+if __name__ == "__main__":
+    main()
