@@ -66,7 +66,15 @@ from numpy.typing import ArrayLike, NDArray
 from baselines.bank import LinearModels, bank_filter
 from baselines.errors import DimensionError
 
-__all__ = ["GainCeilings", "constant_gain_oracle", "gain_ceilings", "main", "observer_mse"]
+__all__ = [
+    "GainCeilings",
+    "constant_gain_oracle",
+    "env_ratios",
+    "gain_ceilings",
+    "main",
+    "nelder_mead_check",
+    "observer_mse",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -405,9 +413,7 @@ def gain_ceilings(scenario: Any, theta: ArrayLike, objective: str = "report") ->
     plant = scenario.plant
     N, T, n, m, p = len(th), int(scenario.horizon), plant.n, plant.m, plant.p
     true = scenario.models(th)
-    nominal = LinearModels(
-        *(np.broadcast_to(a, (1, *a.shape)) for a in _nominal_arrays(plant))
-    )
+    nominal = LinearModels(*(np.broadcast_to(a, (1, *a.shape)) for a in _nominal_arrays(plant)))
     ones = np.ones((N, T, p), dtype=bool)
     zeros_y, zeros_u = np.zeros((N, T, p)), np.zeros((N, T, m))
     mse_ref = bank_filter(true, plant.x0_mean, plant.P0, zeros_y, zeros_u, ones).mse
@@ -415,8 +421,11 @@ def gain_ceilings(scenario: Any, theta: ArrayLike, objective: str = "report") ->
     u_cov = scenario.excitation.std**2 * np.eye(m)
     obs = (plant.A, plant.B, plant.C, plant.x0_mean, plant.P0, u_cov)
 
-    def run(name: str, K: FloatArray | None, observer: tuple[Any, ...] = obs[:3]) -> None:
-        out.mse[name], out.gains[name] = observer_mse(true, *observer, *obs[3:], K=K, horizon=T)
+    def run(name: str, K: FloatArray | None, observer: Any = (plant.A, plant.B, plant.C)) -> None:
+        A_obs, B_obs, C_obs = observer
+        out.mse[name], out.gains[name] = observer_mse(
+            true, A_obs, B_obs, C_obs, plant.x0_mean, plant.P0, u_cov, K=K, horizon=T
+        )
 
     K_nom = bank_filter(nominal, plant.x0_mean, plant.P0, zeros_y[:1], zeros_u[:1], ones[:1]).K
     run("kalman", np.broadcast_to(K_nom, (N, T, n, p)))
@@ -424,7 +433,7 @@ def gain_ceilings(scenario: Any, theta: ArrayLike, objective: str = "report") ->
     K_ss_nom = _steady_gain(A_n, C_n, W_n, V_n)
     run("kalman_ss", np.broadcast_to(K_ss_nom, (N, n, p)))
     run("tv_greedy_oracle", None)
-    run("true_model_greedy", None, observer=(true.A, true.B, true.C))
+    run("true_model_greedy", None, (true.A, true.B, true.C))
     weight = 1.0 / (mse_ref.sum(axis=1, keepdims=True) if objective == "report" else mse_ref)
 
     def cost(K: FloatArray) -> FloatArray:
@@ -453,13 +462,16 @@ def _nominal_arrays(plant: Any) -> tuple[FloatArray, ...]:
 
 
 def env_ratios(
-    env_id: str, K: FloatArray, seed: int, theta: FloatArray | None = None
+    env_id: str,
+    K: FloatArray,
+    seed: int,
+    theta: FloatArray | None = None,
+    vector: bool = False,
 ) -> tuple[FloatArray, float]:
     """Per-episode ``sum_k ||x - x_hat||^2 / sum_k mse_ref[k]`` of ``gym.make(env_id)``.
 
     Episode ``i`` is ``reset(seed=seed + i)`` played with the gains ``K[i]``
-    (constant (N, n, p) or per step (N, T, n, p)) through
-    ``env.unwrapped.gain_to_action``.
+    (constant (N, n, p) or per step (N, T, n, p)) through ``gain_to_action``.
 
     Parameters
     ----------
@@ -469,6 +481,10 @@ def env_ratios(
     seed : int
     theta : ndarray, shape (N, d), optional
         When given, each episode's ``info["theta"]`` must equal ``theta[i]``.
+    vector : bool
+        Play the ``N`` episodes at once in the id's native vector env
+        (``gym.make_vec(..., vectorization_mode="vector_entry_point")``, whose
+        sub-env ``i`` is ``reset(seed=seed + i)`` of ``gym.make``), not one by one.
 
     Returns
     -------
@@ -483,44 +499,123 @@ def env_ratios(
         If the env is residual, or an episode's theta is not ``theta[i]``.
     DimensionError
         If ``K`` is not (N, n, p) or (N, T, n, p).
+    RuntimeError
+        If an episode diverges.
     """
     import gymnasium as gym
 
     import obsgym  # noqa: F401  (registers the ids)
 
-    env = gym.make(env_id)
-    core = env.unwrapped.core  # type: ignore[attr-defined]
-    if core.residual:
-        raise ValueError(f"env_id must be a Gain id with residual=False; got {env_id!r}")
-    n, p = core.n, core.p
     K = np.asarray(K, dtype=np.float64)
-    if K.ndim == 3 and K.shape[1:] == (n, p):
-        K = K[:, None]
-    elif K.ndim != 4 or K.shape[2:] != (n, p):
-        raise DimensionError(f"K must have shape (N, {n}, {p}) or (N, T, {n}, {p}); got {K.shape}")
-    ratios = np.empty(len(K))
-    worst = 0.0
-    for i in range(len(K)):
-        _, info = env.reset(seed=seed + i)
-        if theta is not None and not np.allclose(info["theta"], theta[i], rtol=0, atol=1e-12):
-            raise ValueError(
-                f"theta must match episode {i}'s info['theta'] {info['theta']}; got {theta[i]}"
+    N = len(K)
+    env: Any = (
+        gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point")
+        if vector
+        else gym.make(env_id)
+    )
+    try:
+        core = env.unwrapped.core if not vector else env.core
+        if core.residual:
+            raise ValueError(f"env_id must be a Gain id with residual=False; got {env_id!r}")
+        n, p = core.n, core.p
+        if K.ndim == 3 and K.shape[1:] == (n, p):
+            K = K[:, None]
+        elif K.ndim != 4 or K.shape[2:] != (n, p):
+            raise DimensionError(
+                f"K must have shape (N, {n}, {p}) or (N, T, {n}, {p}); got {K.shape}"
             )
-        err = ref = 0.0
-        k, done = 0, False
-        while not done:
-            Kk = K[i, min(k, K.shape[1] - 1)]
-            _, _, terminated, truncated, info = env.step(env.unwrapped.gain_to_action(Kk))  # type: ignore[attr-defined]
-            if terminated:
-                raise RuntimeError(f"episode {i} diverged under gain {Kk.ravel()}")
-            worst = max(worst, float((np.abs(info["K"] - Kk) / np.maximum(1.0, np.abs(Kk))).max()))
-            err += info["error_sq"]
-            ref += info["mse_ref"]
-            k += 1
-            done = truncated
-        ratios[i] = err / ref
-    env.close()
+        encode = env.gain_to_action if vector else env.unwrapped.gain_to_action
+        batches = [np.arange(N)] if vector else [np.array([i]) for i in range(N)]
+        ratios = np.empty(N)
+        worst = 0.0
+        for rows in batches:
+            _, info = env.reset(seed=seed + int(rows[0]))
+            got = np.atleast_2d(info["theta"])
+            if theta is not None and not np.allclose(got, theta[rows], rtol=0, atol=1e-12):
+                raise ValueError(
+                    f"theta must match the episodes' info['theta'] from seed {seed + rows[0]}; "
+                    f"got {theta[rows][:3]}, the env {got[:3]}"
+                )
+            err = np.zeros(len(rows))
+            ref = np.zeros(len(rows))
+            k, done = 0, False
+            while not done:
+                Kk = K[rows, min(k, K.shape[1] - 1)]
+                action = encode(Kk if vector else Kk[0])
+                _, _, terminated, truncated, info = env.step(action)
+                if np.any(terminated):
+                    raise RuntimeError(f"episodes {rows[np.atleast_1d(terminated)]} diverged")
+                applied = np.reshape(info["K"], Kk.shape)
+                rel = np.abs(applied - Kk) / np.maximum(1.0, np.abs(Kk))
+                worst = max(worst, float(rel.max()))
+                err += info["error_sq"]
+                ref += info["mse_ref"]
+                k += 1
+                done = bool(np.all(truncated))
+            ratios[rows] = err / ref
+    finally:
+        env.close()
     return ratios, worst
+
+
+def nelder_mead_check(
+    scenario: Any, ce: GainCeilings, rows: int, objective: str = "report"
+) -> tuple[float, FloatArray]:
+    """Per-episode Nelder-Mead from several starts on the first ``rows`` episodes.
+
+    A check that L-BFGS-B over all episodes at once found each episode's best
+    constant gain, not a worse local minimum: starts are the ``const_oracle``
+    gain, the nominal and the true steady-state Kalman gains and those scaled by
+    0.5 and 2.
+
+    Returns
+    -------
+    improvement : float
+        Largest relative decrease ``1 - best_NM / const_oracle`` of an episode's
+        objective (0 or a round-off negative when L-BFGS-B found the best).
+    costs : ndarray, shape (rows, 2)
+        The ``const_oracle`` and the best Nelder-Mead objective per episode.
+    """
+    plant = scenario.plant
+    T = int(scenario.horizon)
+    u_cov = scenario.excitation.std**2 * np.eye(plant.m)
+    A_n, _, C_n, W_n, V_n = _nominal_arrays(plant)
+    K_nom = _steady_gain(A_n, C_n, W_n, V_n)
+    shape = (1, plant.n, plant.p)
+    costs = np.empty((rows, 2))
+    for i in range(rows):
+        true = scenario.models(ce.theta[i : i + 1])
+        ref = ce.mse_ref[i : i + 1]
+        weight = 1.0 / (ref.sum() if objective == "report" else ref)
+
+        def cost(flat: FloatArray, true: LinearModels = true, weight: Any = weight) -> float:
+            mse, _ = observer_mse(
+                true,
+                plant.A,
+                plant.B,
+                plant.C,
+                plant.x0_mean,
+                plant.P0,
+                u_cov,
+                K=flat.reshape(shape),
+                horizon=T,
+            )
+            c = float((weight * mse).sum())
+            return c if np.isfinite(c) else float("inf")
+
+        K_true = _steady_gain(true.A[0], true.C[0], true.W[0], true.V[0])
+        starts = [ce.const_K[i]] + [f * K for K in (K_nom, K_true) for f in (0.5, 1.0, 2.0)]
+        best = min(
+            scipy.optimize.minimize(
+                cost,
+                np.ravel(K0),
+                method="Nelder-Mead",
+                options={"xatol": 1e-10, "fatol": 1e-14, "maxiter": 4000},
+            ).fun
+            for K0 in starts
+        )
+        costs[i] = cost(np.ravel(ce.const_K[i])), best
+    return float((1 - costs[:, 1] / costs[:, 0]).max()), costs
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -535,6 +630,9 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--objective", choices=("report", "reward"), default="report")
     parser.add_argument(
         "--mc-episodes", type=int, default=1000, help="env episodes of the const_oracle check"
+    )
+    parser.add_argument(
+        "--nm-check", type=int, default=20, help="episodes re-optimised by Nelder-Mead (check)"
     )
     args = parser.parse_args(argv)
     sc = uncertain_scenario(args.env_id)
@@ -586,6 +684,13 @@ def main(argv: list[str] | None = None) -> None:
         f"{starts[1]} episodes; largest per-episode gradient norm {ce.info['grad_max']:.2e}; "
         f"L-BFGS-B: {[r.message for r in ce.info['results']]}"
     )
+    if args.nm_check:
+        M = min(args.nm_check, args.episodes)
+        gain, _ = nelder_mead_check(sc, ce, M, args.objective)
+        print(
+            f"Nelder-Mead per episode from 7 starts on the first {M} episodes: largest relative "
+            f"improvement on const_oracle's objective {gain:.1e}"
+        )
     err0 = np.abs(ce.mse["true_model_greedy"] / ce.mse_ref - 1).max()
     print(f"true_model_greedy vs the clairvoyant trace P[k|k]: max relative error {err0:.1e}")
     if args.mc_episodes:
@@ -595,13 +700,14 @@ def main(argv: list[str] | None = None) -> None:
         r_exact = ce.ratios("const_oracle")[:M]
         diff = r_env - r_exact
         half = 1.96 * diff.std(ddof=1) / np.sqrt(M)
-        lo, hi = (10 * np.log10((r_exact.mean() + s) / r_exact.mean()) for s in (-half, half))
+        mean = r_exact.mean()
+        lo, hi = (10 * np.log10((mean + diff.mean() + s) / mean) for s in (-half, half))
         print(
             f"\nMonte Carlo through {args.env_id} ({M} episodes, reset(seed={args.seed} + i), "
             f"const_oracle gain per episode, {time.perf_counter() - t0:.1f} s): "
-            f"{10 * np.log10(r_env.mean()):+.3f} dB vs exact "
-            f"{10 * np.log10(r_exact.mean()):+.3f} dB on the same episodes; "
-            f"95% CI of the difference [{lo:+.3f}, {hi:+.3f}] dB; largest relative gain "
+            f"{10 * np.log10(r_env.mean()):+.3f} dB vs exact {10 * np.log10(mean):+.3f} dB on "
+            f"the same episodes; MC minus exact, 95% CI [{lo:+.3f}, {hi:+.3f}] dB "
+            f"({'contains' if lo <= 0 <= hi else 'EXCLUDES'} 0); largest relative gain "
             f"error of the action {worst:.1e}"
         )
 
