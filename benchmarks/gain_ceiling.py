@@ -32,7 +32,11 @@ i)``, seed 10000 by default, the episodes ``obsgym report`` scores):
   given the gains before it; closed form). Greedy, not the optimum over
   sequences: a gain that costs more now could leave a state-error correlation
   that costs less later;
-- ``best_of_both``: per episode the better of the two;
+- ``tv_oracle``: a **local** optimum over gain sequences fixed in advance
+  knowing ``theta`` (L-BFGS-B on the ``T n p`` gains of each episode, exact
+  adjoint gradient, :func:`observer_cost_grad`), started from the greedy and
+  the ``const_oracle`` sequences and never worse than either: the best
+  deterministic clairvoyant gain sequence found, not a proven global optimum;
 - ``true_model_greedy``: the greedy gain with the **true** model in the
   observer, which is the clairvoyant Kalman filter (0 dB, a check).
 
@@ -68,11 +72,12 @@ from baselines.errors import DimensionError
 
 __all__ = [
     "GainCeilings",
-    "constant_gain_oracle",
     "env_ratios",
     "gain_ceilings",
     "main",
+    "minimize_separable",
     "nelder_mead_check",
+    "observer_cost_grad",
     "observer_mse",
 ]
 
@@ -166,6 +171,102 @@ def observer_mse(
     >>> round(float(mse[0, 0]), 6), round(float(K[0, 0, 0, 0]), 6)  # P0 R / (P0 + R)
     (0.5, 0.5)
     """
+    prep = _prepare(models, A_obs, B_obs, C_obs, x0_mean, P0, u_cov)
+    gains, T = _gains(prep, K, horizon)
+    mse, K_all, _ = _forward(prep, gains, T, store=False)
+    return mse, K_all
+
+
+def observer_cost_grad(
+    models: LinearModels,
+    A_obs: ArrayLike,
+    B_obs: ArrayLike,
+    C_obs: ArrayLike,
+    x0_mean: ArrayLike,
+    P0: ArrayLike,
+    u_cov: ArrayLike,
+    K: ArrayLike,
+    weight: ArrayLike,
+) -> tuple[FloatArray, FloatArray]:
+    """``sum_k weight[k] E ||x[k] - x_hat[k|k]||^2`` per row and its gradient in the gains.
+
+    The arguments are those of :func:`observer_mse` (the gains given per step)
+    plus the weights; the gradient is exact, by the adjoint of the
+    second-moment recursion: with ``G_k = dcost / dS_k``, ``G_k = weight[k]
+    J_k^T J_k + F_k^T G_{k+1} F_k`` and::
+
+        dcost / dK_k = weight[k] (2 K_k V - 2 J_k S_k H^T)
+                       - 2 A_obs^T (G_{k+1} F_k S_k)[e rows] H^T
+                       + 2 A_obs^T G_{k+1}[e, e] A_obs K_k V
+
+    Parameters
+    ----------
+    models, A_obs, B_obs, C_obs, x0_mean, P0, u_cov
+        As in :func:`observer_mse`.
+    K : array_like, shape (N, T, n, p)
+    weight : array_like, shape (N, T) or (N, 1)
+
+    Returns
+    -------
+    cost : ndarray, shape (N,)
+    grad : ndarray, shape (N, T, n, p)
+
+    Raises
+    ------
+    DimensionError
+        If an array has the wrong shape.
+    """
+    prep = _prepare(models, A_obs, B_obs, C_obs, x0_mean, P0, u_cov)
+    gains = np.asarray(K, dtype=np.float64)
+    N, n, p = prep["N"], prep["n"], prep["p"]
+    if gains.ndim != 4 or gains.shape[0] != N or gains.shape[2:] != (n, p):
+        raise DimensionError(
+            f"K must have shape (N, T, n, p) with N, n, p = {(N, n, p)}; got {gains.shape}"
+        )
+    T = gains.shape[1]
+    w = np.asarray(weight, dtype=np.float64)
+    if w.shape not in ((N, T), (N, 1)):
+        raise DimensionError(f"weight must have shape {(N, T)} or {(N, 1)}; got {w.shape}")
+    w = np.broadcast_to(w, (N, T))
+    mse, _, S_all = _forward(prep, gains, T, store=True)
+    assert S_all is not None
+    A_o, H, V, E, dA = prep["A_o"], prep["H"], prep["V"], prep["E"], prep["dA"]
+    H_T = np.swapaxes(H, 1, 2)
+    A_o_T = np.swapaxes(A_o, 1, 2)
+    d = 2 * n
+    F = np.zeros((N, d, d))
+    F[:, :n, :n] = prep["A"]
+    grad = np.empty((N, T, n, p))
+    G = np.zeros((N, d, d))
+    for k in range(T - 1, -1, -1):
+        Kk, S = gains[:, k], S_all[:, k]
+        J = E - Kk @ H
+        wk = w[:, k, None, None]
+        SH = S @ H_T
+        g = wk * (2 * Kk @ V - 2 * J @ SH)
+        if k < T - 1:
+            F[:, n:, :] = A_o @ J
+            F[:, n:, :n] += dA
+            GFS = G @ F @ S
+            g -= 2 * A_o_T @ GFS[:, n:] @ H_T
+            g += 2 * A_o_T @ G[:, n:, n:] @ A_o @ Kk @ V
+            G = np.swapaxes(F, 1, 2) @ G @ F
+        grad[:, k] = g
+        G = G + wk * (np.swapaxes(J, 1, 2) @ J)
+        G = 0.5 * (G + np.swapaxes(G, 1, 2))
+    return np.asarray((w * mse).sum(axis=1)), grad
+
+
+def _prepare(
+    models: LinearModels,
+    A_obs: ArrayLike,
+    B_obs: ArrayLike,
+    C_obs: ArrayLike,
+    x0_mean: ArrayLike,
+    P0: ArrayLike,
+    u_cov: ArrayLike,
+) -> dict[str, Any]:
+    """The validated arrays of the joint second-moment recursion."""
     N, n, m, p = models.size, models.n, models.B.shape[-1], models.C.shape[-2]
     A, B, C, W, V = models.A, models.B, models.C, models.W, models.V
     A_o = _batched("A_obs", A_obs, N, (n, n))
@@ -180,40 +281,65 @@ def observer_mse(
     Su = np.asarray(u_cov, dtype=np.float64)
     if Su.shape != (m, m):
         raise DimensionError(f"u_cov must have shape {(m, m)}; got {Su.shape}")
-    gains: FloatArray | None = None
-    if K is not None:
-        gains = np.asarray(K, dtype=np.float64)
-        if gains.shape == (N, n, p):
-            if horizon is None:
-                raise ValueError("horizon must be given with a constant K (N, n, p); got None")
-            gains = np.broadcast_to(gains[:, None], (N, int(horizon), n, p))
-        elif gains.ndim != 4 or gains.shape[0] != N or gains.shape[2:] != (n, p):
-            raise DimensionError(
-                f"K must have shape (N, T, n, p) or (N, n, p) = {(N, n, p)}; got {gains.shape}"
-            )
-        if horizon is not None and gains.shape[1] != horizon:
-            raise ValueError(f"horizon must equal K's {gains.shape[1]} steps; got {horizon}")
-        T = gains.shape[1]
-    elif horizon is None:
-        raise ValueError("horizon must be given when K is None (greedy); got None")
-    else:
-        T = int(horizon)
     d = 2 * n
-    S = np.empty((N, d, d))
-    S[:] = np.block([[P + np.outer(m0, m0), P], [P, P]])
-    H = np.concatenate([C - C_o, C_o], axis=-1)  # (N, p, 2n)
-    H_T = np.swapaxes(H, 1, 2)
     E = np.zeros((n, d))
     E[:, n:] = np.eye(n)
     Bz = np.concatenate([B, B - B_o], axis=1)  # (N, 2n, m)
     II = np.concatenate([np.eye(n), np.eye(n)], axis=0)
-    drive = Bz @ Su @ np.swapaxes(Bz, 1, 2) + II @ W @ II.T  # (N, 2n, 2n)
+    return {
+        "N": N,
+        "n": n,
+        "p": p,
+        "A": A,
+        "A_o": A_o,
+        "dA": A - A_o,
+        "V": V,
+        "E": E,
+        "H": np.concatenate([C - C_o, C_o], axis=-1),  # (N, p, 2n)
+        "S0": np.block([[P + np.outer(m0, m0), P], [P, P]]),
+        "drive": Bz @ Su @ np.swapaxes(Bz, 1, 2) + II @ W @ II.T,  # (N, 2n, 2n)
+    }
+
+
+def _gains(prep: dict[str, Any], K: ArrayLike | None, horizon: int | None) -> tuple[Any, int]:
+    """The gains (N, T, n, p) or None (greedy) and the horizon."""
+    N, n, p = prep["N"], prep["n"], prep["p"]
+    if K is None:
+        if horizon is None:
+            raise ValueError("horizon must be given when K is None (greedy); got None")
+        return None, int(horizon)
+    gains = np.asarray(K, dtype=np.float64)
+    if gains.shape == (N, n, p):
+        if horizon is None:
+            raise ValueError("horizon must be given with a constant K (N, n, p); got None")
+        gains = np.broadcast_to(gains[:, None], (N, int(horizon), n, p))
+    elif gains.ndim != 4 or gains.shape[0] != N or gains.shape[2:] != (n, p):
+        raise DimensionError(
+            f"K must have shape (N, T, n, p) or (N, n, p) = {(N, n, p)}; got {gains.shape}"
+        )
+    if horizon is not None and gains.shape[1] != horizon:
+        raise ValueError(f"horizon must equal K's {gains.shape[1]} steps; got {horizon}")
+    return gains, gains.shape[1]
+
+
+def _forward(
+    prep: dict[str, Any], gains: FloatArray | None, T: int, store: bool
+) -> tuple[FloatArray, FloatArray, FloatArray | None]:
+    """The recursion of :func:`observer_mse`; ``store``: also every ``S_k`` (N, T, 2n, 2n)."""
+    N, n, p = prep["N"], prep["n"], prep["p"]
+    A_o, dA, V, E, H, drive = (prep[k] for k in ("A_o", "dA", "V", "E", "H", "drive"))
+    d = 2 * n
+    S = np.empty((N, d, d))
+    S[:] = prep["S0"]
+    H_T = np.swapaxes(H, 1, 2)
     F = np.zeros((N, d, d))
-    F[:, :n, :n] = A
-    dA = A - A_o
+    F[:, :n, :n] = prep["A"]
     mse = np.empty((N, T))
     K_all = np.empty((N, T, n, p))
+    S_all = np.empty((N, T, d, d)) if store else None
     for k in range(T):
+        if S_all is not None:
+            S_all[:, k] = S
         if gains is None:
             Sh = S @ H_T  # (N, 2n, p)
             Kk = np.linalg.solve(H @ Sh + V, np.swapaxes(Sh[:, n:], 1, 2))
@@ -230,38 +356,34 @@ def observer_mse(
         F[:, n:, :] = A_o @ J
         F[:, n:, :n] += dA
         AK = A_o @ Kk  # (N, n, p)
-        FS = F @ S
-        S = FS @ np.swapaxes(F, 1, 2) + drive
+        S = F @ S @ np.swapaxes(F, 1, 2) + drive
         S[:, n:, n:] += AK @ V @ np.swapaxes(AK, 1, 2)
         S = 0.5 * (S + np.swapaxes(S, 1, 2))
-    return mse, K_all
+    return mse, K_all, S_all
 
 
-def constant_gain_oracle(
-    cost: Any, starts: list[FloatArray], *, step: float = 1e-6, maxiter: int = 2000
+def minimize_separable(
+    cost_and_grad: Any, starts: list[FloatArray], *, maxiter: int = 3000
 ) -> tuple[FloatArray, FloatArray, dict[str, Any]]:
-    """The best constant gain of each row: L-BFGS-B on a separable batched cost.
+    """Minimise a cost separable over rows, from each start; each row keeps its best end point.
 
-    ``cost(K)`` maps gains ``(N, n, p)`` to per-row costs ``(N,)``, row ``i``
-    depending on ``K[i]`` only; the gradient is taken by central differences
-    with every row perturbed at once (``2 n p`` calls per gradient). From each
-    start the sum of the rows' costs is minimised; each row keeps its best
-    end point.
+    ``cost_and_grad(K)`` maps gains ``(N, ...)`` to per-row costs ``(N,)`` and
+    their gradient ``(N, ...)``, row ``i`` depending on ``K[i]`` only.
+    L-BFGS-B (scipy) minimises the mean of the rows' costs over all rows at
+    once (the rows do not interact; one call per iteration serves them all).
 
     Parameters
     ----------
-    cost : callable
-        ``(N, n, p) -> (N,)``, separable over rows.
-    starts : list of ndarray, shape (N, n, p)
-        Starting gains.
-    step : float
-        Difference step, relative to ``max(1, |K|)``.
+    cost_and_grad : callable
+        ``(N, ...) -> ((N,), (N, ...))``.
+    starts : list of ndarray, shape (N, ...)
+        Starting gains, one shape.
     maxiter : int
         L-BFGS-B iterations per start.
 
     Returns
     -------
-    K : ndarray, shape (N, n, p)
+    K : ndarray, shape (N, ...)
     cost : ndarray, shape (N,)
     info : dict
         ``start`` (N,) index of the winning start, ``results`` the scipy results,
@@ -270,32 +392,21 @@ def constant_gain_oracle(
     Raises
     ------
     DimensionError
-        If the starts do not share one shape (N, n, p).
+        If the starts do not share one shape (N, ...).
     """
-    if not starts or any(np.shape(s) != np.shape(starts[0]) or np.ndim(s) != 3 for s in starts):
+    if not starts or any(np.shape(s) != np.shape(starts[0]) or np.ndim(s) < 2 for s in starts):
         raise DimensionError(
-            "starts must be a non-empty list of gains of one shape (N, n, p); got shapes "
+            "starts must be a non-empty list of gains of one shape (N, ...); got shapes "
             f"{[np.shape(s) for s in starts]}"
         )
     shape = np.shape(starts[0])
     N = shape[0]
 
-    def grad(K: FloatArray) -> FloatArray:
-        g = np.empty(shape)
-        for idx in np.ndindex(*shape[1:]):
-            h = step * np.maximum(1.0, np.abs(K[(slice(None), *idx)]))
-            Kp, Km = K.copy(), K.copy()
-            Kp[(slice(None), *idx)] += h
-            Km[(slice(None), *idx)] -= h
-            g[(slice(None), *idx)] = (cost(Kp) - cost(Km)) / (2 * h)
-        return g
-
     def fun(flat: FloatArray) -> tuple[float, FloatArray]:
-        K = flat.reshape(shape)
-        c = cost(K)
-        if not np.isfinite(c).all():
+        c, g = cost_and_grad(flat.reshape(shape))
+        if not (np.isfinite(c).all() and np.isfinite(g).all()):
             return float("inf"), np.zeros(flat.size)
-        return float(c.sum() / N), grad(K).ravel() / N
+        return float(c.sum() / N), np.ravel(g) / N
 
     best_K = np.asarray(starts[0], dtype=np.float64).copy()
     best_c = np.full(N, np.inf)
@@ -307,18 +418,18 @@ def constant_gain_oracle(
             np.asarray(K0, dtype=np.float64).ravel(),
             jac=True,
             method="L-BFGS-B",
-            options={"maxiter": maxiter, "ftol": 1e-15, "gtol": 1e-12, "maxcor": 30},
+            options={"maxiter": maxiter, "ftol": 1e-15, "gtol": 1e-13, "maxcor": 30},
         )
         results.append(res)
         K = res.x.reshape(shape)
-        c = cost(K)
+        c, _ = cost_and_grad(K)
         better = c < best_c
         best_K[better], best_c[better], best_start[better] = K[better], c[better], j
-    g = grad(best_K).reshape(N, -1)
+    _, g = cost_and_grad(best_K)
     info = {
         "start": best_start,
         "results": results,
-        "grad_max": float(np.linalg.norm(g, axis=1).max()),
+        "grad_max": float(np.linalg.norm(np.reshape(g, (N, -1)), axis=1).max()),
     }
     return best_K, best_c, info
 
@@ -336,8 +447,8 @@ class GainCeilings:
     gains : dict of str to ndarray, shape (N, T, n, p)
     const_K : ndarray, shape (N, n, p)
         The ``const_oracle`` gains.
-    info : dict
-        What :func:`constant_gain_oracle` reports.
+    info, info_tv : dict
+        What :func:`minimize_separable` reports for ``const_oracle`` and ``tv_oracle``.
     """
 
     def __init__(self, theta: FloatArray, mse_ref: FloatArray) -> None:
@@ -347,6 +458,7 @@ class GainCeilings:
         self.gains: dict[str, FloatArray] = {}
         self.const_K = np.zeros((0,))
         self.info: dict[str, Any] = {}
+        self.info_tv: dict[str, Any] = {}
 
     def ratios(self, name: str) -> FloatArray:
         """``sum_k E||x - x_hat||^2 / sum_k mse_ref[k]`` per episode, shape (N,)."""
@@ -365,7 +477,9 @@ def _steady_gain(A: FloatArray, C: FloatArray, W: FloatArray, V: FloatArray) -> 
     return np.asarray(P @ C.T @ np.linalg.inv(C @ P @ C.T + V))
 
 
-def gain_ceilings(scenario: Any, theta: ArrayLike, objective: str = "report") -> GainCeilings:
+def gain_ceilings(
+    scenario: Any, theta: ArrayLike, objective: str = "report", tv_maxiter: int = 3000
+) -> GainCeilings:
     """The exact scores of the nominal-observer gain policies on episodes of ``theta``.
 
     Parameters
@@ -379,12 +493,16 @@ def gain_ceilings(scenario: Any, theta: ArrayLike, objective: str = "report") ->
         What ``const_oracle`` minimises per episode: ``sum_k E||e_k||^2 /
         sum_k mse_ref[k]`` (the report's score) or ``sum_k E||e_k||^2 /
         mse_ref[k]`` (the env's return).
+    tv_maxiter : int
+        L-BFGS-B iterations per start of ``tv_oracle`` (0: skip it).
 
     Returns
     -------
     GainCeilings
         Policies ``kalman``, ``kalman_ss`` (the nominal steady-state gain),
-        ``const_oracle``, ``tv_greedy_oracle``, ``best_of_both`` and
+        ``const_oracle``, ``tv_greedy_oracle``, ``tv_oracle`` (a local optimum
+        over gain sequences fixed in advance, from the greedy and the
+        ``const_oracle`` sequences, never worse than either) and
         ``true_model_greedy``.
 
     Raises
@@ -436,23 +554,28 @@ def gain_ceilings(scenario: Any, theta: ArrayLike, objective: str = "report") ->
     run("true_model_greedy", None, (true.A, true.B, true.C))
     weight = 1.0 / (mse_ref.sum(axis=1, keepdims=True) if objective == "report" else mse_ref)
 
-    def cost(K: FloatArray) -> FloatArray:
-        mse, _ = observer_mse(true, *obs, K=K, horizon=T)
-        return np.asarray((weight * mse).sum(axis=1))
+    def cost_tv(K: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return observer_cost_grad(true, *obs, K=K, weight=weight)
+
+    def cost_const(K: FloatArray) -> tuple[FloatArray, FloatArray]:
+        c, g = cost_tv(np.broadcast_to(K[:, None], (N, T, n, p)))
+        return c, g.sum(axis=1)
 
     K_ss_true = np.stack(
         [_steady_gain(true.A[i], true.C[i], true.W[i], true.V[i]) for i in range(N)]
     )
     starts = [np.broadcast_to(K_ss_nom, (N, n, p)).copy(), K_ss_true]
-    out.const_K, _, out.info = constant_gain_oracle(cost, starts)
+    out.const_K, _, out.info = minimize_separable(cost_const, starts)
     run("const_oracle", out.const_K)
-    best = out.mse["const_oracle"].sum(axis=1) <= out.mse["tv_greedy_oracle"].sum(axis=1)
-    out.mse["best_of_both"] = np.where(
-        best[:, None], out.mse["const_oracle"], out.mse["tv_greedy_oracle"]
-    )
-    out.gains["best_of_both"] = np.where(
-        best[:, None, None, None], out.gains["const_oracle"], out.gains["tv_greedy_oracle"]
-    )
+    if tv_maxiter:
+        K_starts = [out.gains["tv_greedy_oracle"], out.gains["const_oracle"]]
+        K_tv, c_tv, out.info_tv = minimize_separable(cost_tv, K_starts, maxiter=tv_maxiter)
+        # never worse than its starts row by row (the sum, not each row, is what descends)
+        for K0 in K_starts:
+            c0, _ = cost_tv(K0)
+            worse = c0 < c_tv
+            K_tv[worse], c_tv[worse] = K0[worse], c0[worse]
+        run("tv_oracle", K_tv)
     return out
 
 
@@ -632,6 +755,9 @@ def main(argv: list[str] | None = None) -> None:
         "--mc-episodes", type=int, default=1000, help="env episodes of the const_oracle check"
     )
     parser.add_argument(
+        "--tv-maxiter", type=int, default=3000, help="L-BFGS-B iterations of tv_oracle (0: skip)"
+    )
+    parser.add_argument(
         "--nm-check", type=int, default=20, help="episodes re-optimised by Nelder-Mead (check)"
     )
     args = parser.parse_args(argv)
@@ -642,7 +768,7 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"--mc-episodes must be in [0, --episodes]; got {args.mc_episodes}")
     ep = training_episodes(sc, args.episodes, args.seed)
     t0 = time.perf_counter()
-    ce = gain_ceilings(sc, ep.theta, args.objective)
+    ce = gain_ceilings(sc, ep.theta, args.objective, args.tv_maxiter)
     elapsed = time.perf_counter() - t0
     # the report's kalman row: the nominal filter on the sampled episodes
     plant = sc.plant
@@ -668,9 +794,11 @@ def main(argv: list[str] | None = None) -> None:
         "kalman_ss",
         "const_oracle",
         "tv_greedy_oracle",
-        "best_of_both",
+        "tv_oracle",
         "true_model_greedy",
     ):
+        if name not in ce.mse:
+            continue
         db = ce.db(name)
         print(f"| {name} | {db:+.3f} | {100 * (base - db) / base:.1f} % |")
     print(
@@ -684,6 +812,13 @@ def main(argv: list[str] | None = None) -> None:
         f"{starts[1]} episodes; largest per-episode gradient norm {ce.info['grad_max']:.2e}; "
         f"L-BFGS-B: {[r.message for r in ce.info['results']]}"
     )
+    if ce.info_tv:
+        res = ce.info_tv["results"]
+        print(
+            f"tv_oracle: L-BFGS-B from the greedy / const_oracle sequences: "
+            f"{[(r.nit, r.message) for r in res]}; largest per-episode gradient norm "
+            f"{ce.info_tv['grad_max']:.2e}"
+        )
     if args.nm_check:
         M = min(args.nm_check, args.episodes)
         gain, _ = nelder_mead_check(sc, ce, M, args.objective)

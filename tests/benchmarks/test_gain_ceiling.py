@@ -95,22 +95,45 @@ def test_exact_mse_of_the_nominal_kalman_gains_matches_the_env() -> None:
     np.testing.assert_allclose(r_one, r_env[:3], rtol=1e-6)
 
 
-def test_constant_oracle_is_a_local_minimum_no_worse_than_its_starts() -> None:
+def test_oracles_are_local_minima_no_worse_than_their_starts() -> None:
     theta = THETA[[0, 3]]
     ce = gc.gain_ceilings(SC, theta)
     r = {name: ce.ratios(name) for name in ce.mse}
     assert np.all(r["const_oracle"] <= r["kalman_ss"] + 1e-12)
     np.testing.assert_allclose(r["true_model_greedy"], 1.0, rtol=1e-12)
-    assert np.all(r["best_of_both"] <= np.minimum(r["const_oracle"], r["tv_greedy_oracle"]) + 1e-15)
+    assert np.all(r["tv_oracle"] <= np.minimum(r["const_oracle"], r["tv_greedy_oracle"]))
+    assert np.all(r["tv_oracle"] < r["const_oracle"] - 1e-3)  # time-varying gains do help
     true = SC.models(theta)
     for delta in ([[0.01], [0.0]], [[0.0], [0.05]], [[-0.01], [-0.05]]):
         K = ce.const_K + np.array(delta)
         mse, _ = gc.observer_mse(true, P.A, P.B, P.C, P.x0_mean, P.P0, U_COV, K=K, horizon=T)
         assert np.all(mse.sum(axis=1) / ce.mse_ref.sum(axis=1) > r["const_oracle"])
     # at the nominal theta the greedy gains are the nominal Kalman filter's
-    nom = gc.gain_ceilings(SC, THETA[[1]])
+    nom = gc.gain_ceilings(SC, THETA[[1]], tv_maxiter=0)
     np.testing.assert_allclose(nom.ratios("tv_greedy_oracle"), nom.ratios("kalman"), rtol=1e-10)
     np.testing.assert_allclose(nom.ratios("kalman"), 1.0, rtol=1e-10)
+
+
+def test_adjoint_gradient_matches_central_differences() -> None:
+    true = SC.models(THETA)
+    obs = (true, P.A, P.B, P.C, P.x0_mean, P.P0, U_COV)
+    _, K = gc.observer_mse(*obs, horizon=30)
+    rng = np.random.default_rng(1)
+    K = K + 0.05 * rng.standard_normal(K.shape)
+    w = rng.random((len(THETA), 30))
+    cost, grad = gc.observer_cost_grad(*obs, K=K, weight=w)
+    mse, _ = gc.observer_mse(*obs, K=K)
+    np.testing.assert_allclose(cost, (w * mse).sum(axis=1), rtol=1e-12)
+    h = 1e-6
+    for k, i in ((0, 0), (0, 1), (13, 0), (29, 1)):
+        Kp, Km = K.copy(), K.copy()
+        Kp[:, k, i] += h
+        Km[:, k, i] -= h
+        fd = (
+            gc.observer_cost_grad(*obs, K=Kp, weight=w)[0]
+            - gc.observer_cost_grad(*obs, K=Km, weight=w)[0]
+        ) / (2 * h)
+        np.testing.assert_allclose(grad[:, k, i, 0], fd, rtol=1e-6, atol=1e-9)
 
 
 def test_bad_input_names_the_argument() -> None:
@@ -131,6 +154,8 @@ def test_bad_input_names_the_argument() -> None:
     with pytest.raises(ValueError, match="objective must be 'report' or 'reward'; got 'mean'"):
         gc.gain_ceilings(SC, THETA, objective="mean")
     with pytest.raises(DimensionError, match=r"starts must be a non-empty list of gains"):
-        gc.constant_gain_oracle(lambda K: K.sum(axis=(1, 2)), [np.zeros((2, 2, 1)), np.zeros(3)])
+        gc.minimize_separable(lambda K: (K.sum(axis=(1, 2)), K), [np.zeros((2, 2, 1)), np.zeros(3)])
+    with pytest.raises(DimensionError, match=r"weight must have shape \(4, 200\) or \(4, 1\)"):
+        gc.observer_cost_grad(*args, K=np.zeros((4, T, 2, 1)), weight=np.ones(4))
     with pytest.raises(DimensionError, match=r"K must have shape \(N, 2, 1\) or \(N, T, 2, 1\)"):
         gc.env_ratios(ENV_ID, np.zeros((1, 1, 2)), 0)
