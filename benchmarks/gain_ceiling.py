@@ -72,6 +72,7 @@ from baselines.errors import DimensionError
 
 __all__ = [
     "GainCeilings",
+    "emulation_ratios",
     "env_ratios",
     "gain_ceilings",
     "main",
@@ -681,6 +682,81 @@ def env_ratios(
     return ratios, worst
 
 
+def emulation_ratios(
+    env_id: str, x_target: FloatArray, seed: int
+) -> tuple[FloatArray, float, FloatArray]:
+    """A data-dependent gain that steers the nominal observer onto another estimator.
+
+    Sub-env ``i`` of the id's native vector env (``reset(seed=seed + i)``)
+    plays ``K_k = (x_target[i, k] - x_hat[k|k-1]) / (y[k] - C x_hat[k|k-1])``
+    (one output, ``p = 1``), clipped to the action box by ``gain_to_action``:
+    whenever the gain fits the box the observer's ``x_hat[k|k]`` is
+    ``x_target[i, k]`` (to the float32 rounding of the action).
+
+    Parameters
+    ----------
+    env_id : str
+        A Gain id with ``residual=False`` and ``p = 1``.
+    x_target : ndarray, shape (N, T, n)
+        The estimates to reproduce (of the episodes ``reset(seed=seed + i)``).
+    seed : int
+
+    Returns
+    -------
+    ratios : ndarray, shape (N,)
+        Per-episode ``sum_k ||x - x_hat||^2 / sum_k mse_ref[k]``.
+    clipped : float
+        Share of steps whose gain left the action box.
+    target_ratios : ndarray, shape (N,)
+        The same score of ``x_target`` itself.
+
+    Raises
+    ------
+    ValueError
+        If the env is residual or has more than one output.
+    DimensionError
+        If ``x_target`` is not (N, T, n).
+    """
+    import gymnasium as gym
+
+    import obsgym  # noqa: F401  (registers the ids)
+
+    x_target = np.asarray(x_target, dtype=np.float64)
+    N = len(x_target)
+    env: Any = gym.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point")
+    try:
+        core = env.core
+        if core.residual or core.p != 1:
+            raise ValueError(
+                f"env_id must be a Gain id with residual=False and p = 1; got {env_id!r}"
+            )
+        if x_target.shape != (N, core.horizon, core.n):
+            raise DimensionError(
+                f"x_target must have shape (N, {core.horizon}, {core.n}); got {x_target.shape}"
+            )
+        env.reset(seed=seed)
+        bound = core.gain_unit[:, 0]
+        err = np.zeros(N)
+        ref = np.zeros(N)
+        err_t = np.zeros(N)
+        n_clipped = 0
+        for k in range(core.horizon):
+            step = env.observer_step()
+            with np.errstate(divide="ignore", invalid="ignore"):
+                K = (x_target[:, k] - step.x_prior) / step.innovation
+            K = np.where(np.isfinite(K), K, 0.0)
+            n_clipped += int((np.abs(K) > bound).any(axis=1).sum())
+            _, _, terminated, _, info = env.step(env.gain_to_action(K[:, :, None]))
+            if np.any(terminated):
+                raise RuntimeError(f"{int(np.sum(terminated))} episodes diverged at step {k}")
+            err += info["error_sq"]
+            ref += info["mse_ref"]
+            err_t += ((info["state"] - x_target[:, k]) ** 2).sum(axis=1)
+    finally:
+        env.close()
+    return err / ref, n_clipped / (N * core.horizon), err_t / ref
+
+
 def nelder_mead_check(
     scenario: Any, ce: GainCeilings, rows: int, objective: str = "report"
 ) -> tuple[float, FloatArray]:
@@ -759,6 +835,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument(
         "--nm-check", type=int, default=20, help="episodes re-optimised by Nelder-Mead (check)"
+    )
+    parser.add_argument(
+        "--no-emulate",
+        dest="emulate",
+        action="store_false",
+        help="skip the mmae emulation by a data-dependent gain",
     )
     args = parser.parse_args(argv)
     sc = uncertain_scenario(args.env_id)
@@ -844,6 +926,19 @@ def main(argv: list[str] | None = None) -> None:
             f"the same episodes; MC minus exact, 95% CI [{lo:+.3f}, {hi:+.3f}] dB "
             f"({'contains' if lo <= 0 <= hi else 'EXCLUDES'} 0); largest relative gain "
             f"error of the action {worst:.1e}"
+        )
+    if args.emulate:
+        from obsgym.uncertain_reference import uncertain_estimators
+
+        t0 = time.perf_counter()
+        x_mmae = uncertain_estimators(sc)["mmae"].build().filter(ep.y, ep.u, ep.mask)
+        r_em, clipped, r_target = emulation_ratios(args.env_id, x_mmae, args.seed)
+        print(
+            f"\nmmae emulated by a data-dependent gain K_k = (x_mmae[k] - x_hat[k|k-1]) / "
+            f"innovation, clipped to the action box, through the vector env ({args.episodes} "
+            f"episodes, {time.perf_counter() - t0:.1f} s): {10 * np.log10(r_em.mean()):+.3f} dB "
+            f"(mmae itself {10 * np.log10(r_target.mean()):+.3f} dB); {100 * clipped:.2f} % of "
+            "steps clipped"
         )
 
 

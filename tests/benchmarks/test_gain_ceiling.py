@@ -96,20 +96,25 @@ def test_exact_mse_of_the_nominal_kalman_gains_matches_the_env() -> None:
 
 
 def test_oracles_are_local_minima_no_worse_than_their_starts() -> None:
+    sc = uncertain.get("mismatch", horizon=60)  # shorter episodes: a faster test
     theta = THETA[[0, 3]]
-    ce = gc.gain_ceilings(SC, theta)
+    ce = gc.gain_ceilings(sc, theta)
     r = {name: ce.ratios(name) for name in ce.mse}
     assert np.all(r["const_oracle"] <= r["kalman_ss"] + 1e-12)
     np.testing.assert_allclose(r["true_model_greedy"], 1.0, rtol=1e-12)
     assert np.all(r["tv_oracle"] <= np.minimum(r["const_oracle"], r["tv_greedy_oracle"]))
     assert np.all(r["tv_oracle"] < r["const_oracle"] - 1e-3)  # time-varying gains do help
-    true = SC.models(theta)
+    true = sc.models(theta)
+    obs = (true, P.A, P.B, P.C, P.x0_mean, P.P0, U_COV)
     for delta in ([[0.01], [0.0]], [[0.0], [0.05]], [[-0.01], [-0.05]]):
-        K = ce.const_K + np.array(delta)
-        mse, _ = gc.observer_mse(true, P.A, P.B, P.C, P.x0_mean, P.P0, U_COV, K=K, horizon=T)
+        mse, _ = gc.observer_mse(*obs, K=ce.const_K + np.array(delta), horizon=60)
         assert np.all(mse.sum(axis=1) / ce.mse_ref.sum(axis=1) > r["const_oracle"])
+        K_tv = ce.gains["tv_oracle"].copy()
+        K_tv[:, 20:40] += np.array(delta) / 4
+        mse, _ = gc.observer_mse(*obs, K=K_tv)
+        assert np.all(mse.sum(axis=1) / ce.mse_ref.sum(axis=1) > r["tv_oracle"])
     # at the nominal theta the greedy gains are the nominal Kalman filter's
-    nom = gc.gain_ceilings(SC, THETA[[1]], tv_maxiter=0)
+    nom = gc.gain_ceilings(sc, THETA[[1]], tv_maxiter=0)
     np.testing.assert_allclose(nom.ratios("tv_greedy_oracle"), nom.ratios("kalman"), rtol=1e-10)
     np.testing.assert_allclose(nom.ratios("kalman"), 1.0, rtol=1e-10)
 
@@ -134,6 +139,30 @@ def test_adjoint_gradient_matches_central_differences() -> None:
             - gc.observer_cost_grad(*obs, K=Km, weight=w)[0]
         ) / (2 * h)
         np.testing.assert_allclose(grad[:, k, i, 0], fd, rtol=1e-6, atol=1e-9)
+
+
+def test_emulated_nominal_filter_is_the_nominal_filter() -> None:
+    """The data-dependent gain (x_target - x_prior) / innovation reproduces a target that
+    the nominal observer can reach: the nominal Kalman filter's own estimates."""
+    from obsgym.uncertain_reference import training_episodes
+    from train.evaluation.uncertain_report import window_ratios
+
+    N, seed = 20, 31
+    ep = training_episodes(SC, N, seed)
+    nominal = LinearModels(
+        *(
+            np.broadcast_to(a, (N, *a.shape))
+            for a in (P.A, P.B, P.C, P.process_cov, P.measurement_cov)
+        )
+    )
+    x_nom = bank_filter(nominal, P.x0_mean, P.P0, ep.y, ep.u, ep.mask).x_post
+    r, clipped, r_target = gc.emulation_ratios(ENV_ID, x_nom, seed)
+    mse_ref = make_problem(SC).references(ep).mse
+    np.testing.assert_allclose(r_target, window_ratios(ep.x, x_nom, mse_ref), rtol=1e-10)
+    assert clipped == 0.0
+    np.testing.assert_allclose(r, r_target, rtol=1e-5)
+    with pytest.raises(DimensionError, match=r"x_target must have shape \(N, 200, 2\); got"):
+        gc.emulation_ratios(ENV_ID, x_nom[:, :10], seed)
 
 
 def test_bad_input_names_the_argument() -> None:
