@@ -3,7 +3,10 @@
 Usage::
 
     python benchmarks/gain_ceiling.py                       # obsgym/MismatchGain-v0, 1000 episodes
-    python benchmarks/gain_ceiling.py --episodes 200 --mc-episodes 200
+    python benchmarks/gain_ceiling.py --episodes 200 --mc-episodes 200 --nm-check 5
+    python benchmarks/gain_ceiling.py --objective reward --mc-episodes 0 --nm-check 0 --no-emulate
+
+The default run takes about 12 minutes on one loaded core (docs/results.md).
 
 A Gain env's observer runs the **nominal** model ``(A_nom, B_nom, C)``; the
 agent only picks the gain ``K_k``:
@@ -21,8 +24,8 @@ gives, for the report episodes' ``theta`` (episode ``i`` is ``reset(seed=seed +
 i)``, seed 10000 by default, the episodes ``obsgym report`` scores):
 
 - ``kalman``: the nominal time-varying Kalman gains (what the ``kalman``
-  baseline applies), exact; and the same on the sampled report episodes
-  (``kalman (MC)``, the report's number);
+  baseline applies), exact; and the nominal filter on the sampled report
+  episodes (the report's number);
 - ``const_oracle``: the best **constant** gain per episode knowing ``theta``
   (L-BFGS-B over the gains of all episodes at once, the objective being
   separable, started from the nominal and from the true plant's steady-state
@@ -46,7 +49,7 @@ and the dB is ``10 log10(mean_i r_i)``; here ``E[r_i | theta_i] = sum_k
 E||x - x_hat||^2 / sum_k mse_ref[k]`` exactly (``mse_ref`` depends on
 ``theta`` only), so ``const_oracle`` minimises that per episode (``--objective
 reward`` minimises the sum of the per-step ratios, the env's return,
-instead). ``gap closed`` is ``(dB_kalman - dB) / dB_kalman`` with the exact
+instead; ``tv_oracle`` likewise). ``gap closed`` is ``(dB_kalman - dB) / dB_kalman`` with the exact
 ``kalman`` dB (the clairvoyant bound is 0 dB exactly).
 
 Last, a Monte-Carlo check through the env: ``--mc-episodes`` episodes of
@@ -54,7 +57,12 @@ Last, a Monte-Carlo check through the env: ``--mc-episodes`` episodes of
 report episode ``i``) played with episode ``i``'s ``const_oracle`` gain
 (``env.unwrapped.gain_to_action``; ``residual=False`` on the registered ids, so
 the action is the gain itself), the empirical dB set against the exact dB of the
-same episodes, with a 95% interval of the mean of ``r_i - E[r_i | theta_i]``.
+same episodes, with a 95% interval of the mean of ``r_i - E[r_i | theta_i]``;
+``--nm-check`` episodes re-optimised one by one by Nelder-Mead from 7 starts
+(:func:`nelder_mead_check`). And, to show that the ceilings are no impossibility
+proof, ``mmae`` emulated by a **data-dependent** gain ``K_k = (x_mmae[k] -
+x_hat[k|k-1]) / innovation`` clipped to the action box, through the vector env
+(:func:`emulation_ratios`; ``--no-emulate`` skips it).
 """
 
 from __future__ import annotations
@@ -846,6 +854,8 @@ def main(argv: list[str] | None = None) -> None:
     sc = uncertain_scenario(args.env_id)
     if sc is None:
         parser.error(f"env_id must be an id with unknowns theta; got {args.env_id!r}")
+    if "Gain-" not in args.env_id:
+        parser.error(f"env_id must be a Gain id (the agent picks K); got {args.env_id!r}")
     if not 0 <= args.mc_episodes <= args.episodes:
         parser.error(f"--mc-episodes must be in [0, --episodes]; got {args.mc_episodes}")
     ep = training_episodes(sc, args.episodes, args.seed)
@@ -883,10 +893,11 @@ def main(argv: list[str] | None = None) -> None:
             continue
         db = ce.db(name)
         print(f"| {name} | {db:+.3f} | {100 * (base - db) / base:.1f} % |")
-    print(
-        f"| issue 10 target | {ISSUE10_TARGET_DB:+.3f} | "
-        f"{100 * (base - ISSUE10_TARGET_DB) / base:.1f} % |"
-    )
+    if args.env_id == "obsgym/MismatchGain-v0":
+        print(
+            f"| issue 10 target | {ISSUE10_TARGET_DB:+.3f} | "
+            f"{100 * (base - ISSUE10_TARGET_DB) / base:.1f} % |"
+        )
     print(f"\nkalman on the sampled episodes (the report's estimator): {mc_db:+.3f} dB")
     starts = np.bincount(ce.info["start"], minlength=2)
     print(
@@ -927,7 +938,7 @@ def main(argv: list[str] | None = None) -> None:
             f"({'contains' if lo <= 0 <= hi else 'EXCLUDES'} 0); largest relative gain "
             f"error of the action {worst:.1e}"
         )
-    if args.emulate:
+    if args.emulate and sc.plant.p == 1:
         from obsgym.uncertain_reference import uncertain_estimators
 
         t0 = time.perf_counter()

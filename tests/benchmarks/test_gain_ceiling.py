@@ -188,3 +188,5 @@ def test_bad_input_names_the_argument() -> None:
         gc.observer_cost_grad(*args, K=np.zeros((4, T, 2, 1)), weight=np.ones(4))
     with pytest.raises(DimensionError, match=r"K must have shape \(N, 2, 1\) or \(N, T, 2, 1\)"):
         gc.env_ratios(ENV_ID, np.zeros((1, 1, 2)), 0)
+    with pytest.raises(SystemExit):
+        gc.main(["obsgym/MismatchEstimate-v0"])  # not a Gain id
