@@ -11,6 +11,12 @@ Oracles:
   own ``forward`` on the same episodes: on an uncertain id the env's nominal
   observer and KalmanNet's predict are the same model;
 - a gru (no gain), an Estimate env and an observer with another model are refused.
+
+A model-free estimator drives a Gain env through the gain that moves the env's
+prior onto its estimate (``EstimateGainPolicy``): with an "estimator" that
+returns the clairvoyant estimate ``x_hat_ref`` and an action box wide enough
+not to clip, the env's nominal observer reproduces the clairvoyant filter on
+MismatchGain (rewards equal the reference reward).
 """
 
 from __future__ import annotations
@@ -21,10 +27,16 @@ import numpy as np
 import pytest
 import torch
 
+from baselines.errors import DimensionError
 from obsgym import datasets
 from train.evaluation.rollout import rollout
 from train.supervised.models import GRUFilter, KalmanNet, PlantModel
-from train.supervised.policy import LearnedGainPolicy, LearnedPolicy, learned_policy
+from train.supervised.policy import (
+    EstimateGainPolicy,
+    LearnedGainPolicy,
+    LearnedPolicy,
+    learned_policy,
+)
 from train.supervised.runner import LearnedEstimator
 
 SEED = 10_000
@@ -163,3 +175,75 @@ def test_the_single_env_path_gives_the_same_rewards() -> None:
     env.close()
     reference = -np.sum((data.x[0] - data.x_hat_ref[0]) ** 2, axis=-1) / data.mse_ref[0]
     np.testing.assert_allclose(rewards, reference, rtol=1e-5, atol=1e-6)
+
+
+class _ReplayFilter(GRUFilter):
+    """A "model-free estimator" that outputs given estimates ``X[:, k]`` at step ``k``."""
+
+    def __init__(self, model: PlantModel, X: np.ndarray) -> None:
+        super().__init__(model, hidden_size=2, dtype=torch.float64)
+        self.X = torch.tensor(X)  # (N, T, n)
+        self.k = 0
+
+    def forward(self, y, u, mask, state=None):  # type: ignore[no-untyped-def]
+        x_hat = self.X[:, self.k : self.k + 1]
+        self.k += 1
+        return x_hat, self.initial_state(y.shape[0]) if state is None else state
+
+
+def test_an_estimate_through_the_gain_env_is_reproduced_where_the_gain_is_not_clipped() -> None:
+    env_id, n_ep = "obsgym/MismatchGain-v0", 6
+    source = _source(env_id)
+    data = source.episodes(SEED + np.arange(n_ep))
+    model = PlantModel.from_problem(source.problem)
+    scale = np.abs(data.x_hat_ref).max()
+    reference = -np.sum((data.x - data.x_hat_ref) ** 2, axis=-1) / data.mse_ref
+    wide = _ReplayFilter(model, data.x_hat_ref)
+    est = LearnedEstimator(wide, name="gru")
+    r = rollout(lambda env: learned_policy(est, env), env_id, n_ep, SEED, {"gain_scale": 1e4})
+    assert wide.k == source.horizon
+    np.testing.assert_allclose(r.x, data.x, rtol=1e-12)
+    np.testing.assert_allclose(r.x_hat, data.x_hat_ref, rtol=0, atol=1e-5 * scale)
+    np.testing.assert_allclose(r.reward, reference, rtol=1e-4, atol=1e-5)
+    # The id's own box clips the gain where |e| is small: there the estimate is missed
+    # (the check can fail), elsewhere it is met.
+    boxed = _ReplayFilter(model, data.x_hat_ref)
+    r2 = rollout(lambda env: learned_policy(LearnedEstimator(boxed), env), env_id, n_ep, SEED)
+    met = np.abs(r2.x_hat - data.x_hat_ref).max(axis=-1) <= 1e-5 * scale
+    assert 0.5 < met.mean() < 1.0
+
+
+def test_the_gain_onto_an_estimate_is_the_minimum_norm_solution() -> None:
+    rng = np.random.default_rng(0)
+    x_hat, x_prior, e = rng.normal(size=(5, 3)), rng.normal(size=(5, 3)), rng.normal(size=(5, 2))
+    e[3] = 0.0  # no sampled channel
+    K = EstimateGainPolicy.gain(x_hat, x_prior, e)
+    assert K.shape == (5, 3, 2)
+    for i in (0, 1, 2, 4):
+        np.testing.assert_allclose(K[i] @ e[i], x_hat[i] - x_prior[i], rtol=1e-12)
+        # least-norm: the pseudo-inverse solution of K e = d
+        pinv = np.linalg.pinv(e[i][:, None])  # (1, 2)
+        np.testing.assert_allclose(K[i], (x_hat[i] - x_prior[i])[:, None] @ pinv, rtol=1e-10)
+    np.testing.assert_array_equal(K[3], 0.0)
+
+
+def test_what_cannot_drive_a_gain_env_through_an_estimate_is_refused() -> None:
+    import gymnasium as gym
+
+    import obsgym  # noqa: F401  (registers the ids)
+
+    gain = gym.make("obsgym/MismatchGain-v0")
+    estimate = gym.make("obsgym/MismatchEstimate-v0")
+    model = PlantModel.from_problem(_source("obsgym/MismatchGain-v0").problem)
+    gru = LearnedEstimator(GRUFilter(model, hidden_size=4), name="gru")
+    assert isinstance(learned_policy(gru, gain), EstimateGainPolicy)
+    assert isinstance(learned_policy(gru, estimate), LearnedPolicy)
+    with pytest.raises(TypeError, match="env must be a Gain env for EstimateGainPolicy"):
+        EstimateGainPolicy(gru, estimate)
+    with pytest.raises(TypeError, match="estimator must be model-free for EstimateGainPolicy"):
+        EstimateGainPolicy(LearnedEstimator(KalmanNet(model, out_mult=2)), gain)
+    lti3 = PlantModel.from_problem(_source("obsgym/MultirateGain-v0").problem)
+    with pytest.raises(DimensionError, match="the env"):
+        EstimateGainPolicy(LearnedEstimator(GRUFilter(lti3, hidden_size=4)), gain)
+    gain.close()
+    estimate.close()

@@ -62,3 +62,21 @@ obsgym/MismatchEstimate-v0:
   patience: 10
   hidden_size: 128
   num_layers: 1
+
+# The same GRU acting in the Gain env (issue 10's MismatchGain: the env's observer runs
+# the nominal model and the gain is the only lever). Trained exactly as the Estimate entry
+# (same scenario, so the same episodes); at evaluation it drives the env with the gain that
+# moves the nominal observer's prior onto its estimate, K = (x_hat - x_prior) e^T / (e^T e),
+# clipped by the action box (train.supervised.policy.EstimateGainPolicy).
+obsgym/MismatchGain-v0:
+  n_timesteps: 32000000
+  learning_rate: 0.002
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 16384
+  fresh_data: false
+  eval_freq: 800000
+  n_eval_episodes: 256
+  patience: 10
+  hidden_size: 128
+  num_layers: 1

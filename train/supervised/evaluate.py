@@ -1,13 +1,14 @@
 """Scoring a supervised run like any estimator: its policy adapter through the one rollout.
 
 :func:`evaluate_supervised` rolls a trained model out through
-:func:`train.evaluation.rollout.rollout`. On an Estimate id, and for a ``gru``
-on any id, that is the paired Estimate id (the same scenario and seeds, hence
-the same episodes, as the baselines are scored on), with
-:class:`~train.supervised.policy.LearnedPolicy`. A ``kalmannet`` on a **Gain**
-id drives that Gain env itself (:class:`~train.supervised.policy.LearnedGainPolicy`:
-the env's nominal observer applies KalmanNet's gain), so the env scores it
-like any gain agent.
+:func:`train.evaluation.rollout.rollout`. On an Estimate id, that is the id
+itself, with :class:`~train.supervised.policy.LearnedPolicy`. On a **Gain** id
+the model drives that Gain env itself, so the env scores it like any gain
+agent: a ``kalmannet`` with its gain
+(:class:`~train.supervised.policy.LearnedGainPolicy`: the env's nominal
+observer applies KalmanNet's gain), a ``gru`` with the gain that moves the
+observer's prior onto its estimate
+(:class:`~train.supervised.policy.EstimateGainPolicy`).
 ``train.evaluation.evaluate.evaluate_run`` calls it for ``kalmannet`` and
 ``gru`` runs, so ``obsgym evaluate --model RUN`` and ``obsgym report`` rank
 them as rows on the same episodes as the baselines and the SB3 agents.
@@ -19,7 +20,7 @@ from pathlib import Path
 from typing import Any
 
 from obsgym.envs._base import SCENARIO_KWARGS
-from train.config import env_info, paired_estimate_id, resolve_env_id
+from train.config import resolve_env_id
 from train.evaluation.rollout import Rollout, rollout
 from train.supervised.config import SUPERVISED_ALGOS
 from train.supervised.policy import learned_policy
@@ -54,9 +55,7 @@ def evaluate_supervised(
     target = resolve_env_id(env_id) if env_id else own
     kwargs = dict(config.get("env_kwargs") or {}) if target == own else {}
     estimator = load_estimator(run_dir, checkpoint, env_id=target, env_kwargs=kwargs)
-    gain_env = config["algo"] == "kalmannet" and env_info(target).kind == "gain"
-    est_id = target if gain_env else paired_estimate_id(target)
     scenario_kwargs = {k: v for k, v in kwargs.items() if k in ("scenario", *SCENARIO_KWARGS)}
     return rollout(
-        lambda env: learned_policy(estimator, env), est_id, n_episodes, seed, scenario_kwargs
+        lambda env: learned_policy(estimator, env), target, n_episodes, seed, scenario_kwargs
     )

@@ -22,9 +22,20 @@ on them and returns ``encode(K)``. Its memory (the previous posteriors and
 priors its features use) is updated with the gain the env will apply,
 ``decode(encode(K))`` (float32 action, clipped to the box), so it follows the
 env's observer step for step. KalmanNet's model must be the env observer's
-model (checked). A model-free estimator (``gru``) outputs no gain: it is
-refused here and scored on the paired Estimate id instead
-(:mod:`train.supervised.evaluate`).
+model (checked).
+
+A model-free estimator (``gru``) outputs an estimate, not a gain.
+:class:`EstimateGainPolicy` drives a Gain env with it through the only lever
+the env gives: at each step it rebuilds ``y`` and reads ``u`` from the newest
+frame, steps the estimator to ``x_hat[k|k]`` and returns the gain that moves the
+env observer's prior onto it, the minimum-norm ``K`` with ``K e = x_hat[k|k] -
+x_prior`` for the sampled innovation ``e``: ``K = (x_hat - x_prior) e^T /
+(e^T e)`` (0 where ``e = 0``). The action box clips that gain where ``|e|`` is
+small, and there the env's posterior falls short of the estimate; elsewhere the
+env scores exactly the estimator's output (to float32 rounding). The estimator
+sees only ``y``, ``u`` and the masks, so its estimates do not depend on the
+env's observer: this is the data-dependent gain that the clairvoyant linear
+gains cannot be (``benchmarks/gain_ceiling.py``).
 """
 
 from __future__ import annotations
@@ -41,7 +52,13 @@ from train.evaluation.policies import BaselinePolicy, encode_rows, env_cores
 from train.supervised.models import KalmanNet
 from train.supervised.runner import LearnedEstimator
 
-__all__ = ["LearnedGainPolicy", "LearnedPolicy", "estimator_spec", "learned_policy"]
+__all__ = [
+    "EstimateGainPolicy",
+    "LearnedGainPolicy",
+    "LearnedPolicy",
+    "estimator_spec",
+    "learned_policy",
+]
 
 
 def estimator_spec(estimator: LearnedEstimator, description: str = "") -> EstimatorSpec:
@@ -118,10 +135,19 @@ def _rows(starts: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
     return starts[:, None]
 
 
-def learned_policy(estimator: LearnedEstimator, env: Any) -> LearnedPolicy | LearnedGainPolicy:
-    """The adapter ``env`` needs: :class:`LearnedGainPolicy` on a Gain env, else LearnedPolicy."""
+def learned_policy(
+    estimator: LearnedEstimator, env: Any
+) -> LearnedPolicy | LearnedGainPolicy | EstimateGainPolicy:
+    """The adapter ``env`` needs.
+
+    On a Gain env :class:`LearnedGainPolicy` for a KalmanNet (its gain) and
+    :class:`EstimateGainPolicy` for a model-free estimator; on an Estimate env
+    :class:`LearnedPolicy`.
+    """
     if isinstance(env_cores(env)[0], GainCore):
-        return LearnedGainPolicy(estimator, env)
+        if isinstance(estimator.module, KalmanNet):
+            return LearnedGainPolicy(estimator, env)
+        return EstimateGainPolicy(estimator, env)
     return LearnedPolicy(estimator, env)
 
 
@@ -177,8 +203,8 @@ class LearnedGainPolicy:
         if not isinstance(module, KalmanNet):
             raise TypeError(
                 f"estimator must output a gain (kalmannet) to drive a Gain env; got "
-                f"{estimator.name}: score it on the paired Estimate id "
-                "(train.config.paired_estimate_id)"
+                f"{estimator.name}: a model-free estimator drives it through "
+                "EstimateGainPolicy (learned_policy picks it)"
             )
         estimator.check_dims(core.n, core.m, core.p, "the env")
         for name in ("A", "B", "C"):
@@ -265,3 +291,133 @@ class LearnedGainPolicy:
                 applied=applied,
             )
         return (actions[0][0] if single else actions[0]), state
+
+
+class EstimateGainPolicy:
+    """SB3-style ``predict`` that drives an obsgym Gain env with a model-free estimator.
+
+    See the module docstring: the action is the minimum-norm gain that moves the
+    env observer's prior ``x_prior`` onto the estimator's ``x_hat[k|k]``,
+    ``K = (x_hat - x_prior) e^T / (e^T e)`` with ``e`` the innovation of the
+    sampled channels (``K = 0`` where no channel is sampled or ``e = 0``),
+    clipped by the action box.
+
+    Parameters
+    ----------
+    estimator : LearnedEstimator
+        Around a model-free module (:class:`~train.supervised.models.GRUFilter`).
+    env : gym.Env or VectorEnv or VecEnv
+        The Gain env (its dimensions must be the model's).
+
+    Raises
+    ------
+    TypeError
+        If ``env`` is not a Gain env, or the estimator is a KalmanNet (it has a
+        gain of its own: :class:`LearnedGainPolicy`).
+    DimensionError
+        If the env's dimensions are not the model's.
+    """
+
+    def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
+        self.cores = env_cores(env)
+        core = self.cores[0]
+        if not isinstance(core, GainCore):
+            raise TypeError(
+                f"env must be a Gain env for EstimateGainPolicy; got a {type(core).__name__} "
+                "(use LearnedPolicy on an Estimate env)"
+            )
+        if isinstance(estimator.module, KalmanNet):
+            raise TypeError(
+                "estimator must be model-free for EstimateGainPolicy; got a kalmannet, which "
+                "outputs its own gain (use LearnedGainPolicy)"
+            )
+        estimator.check_dims(core.n, core.m, core.p, "the env")
+        self.estimator = estimator
+        self.name, self.form = estimator.name, "gain"
+        self.n, self.m, self.p = core.n, core.m, core.p
+        self.x_scale = np.asarray(core.x_scale, dtype=np.float64)
+        self.y_scale = np.asarray(core.y_scale, dtype=np.float64)
+        self.u_scale = np.asarray(core.u_scale, dtype=np.float64)
+        self._C = np.asarray(core.C, dtype=np.float64)
+        self._state: tuple[torch.Tensor, ...] | None = None
+
+    def reset(self) -> None:
+        """Forget every row's memory: the next :meth:`predict` starts new episodes."""
+        self._state = None
+
+    def decode_frame(
+        self, obs: NDArray[np.float64]
+    ) -> tuple[
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+    ]:
+        """``x_prior`` (N, n), sampled innovation ``e`` (N, p), ``y`` (N, p), ``u`` (N, m), mask.
+
+        From the newest frame ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``;
+        ``e`` and ``y = e + C x_prior`` are 0 on unsampled channels. Returns
+        ``(x_prior, e, y, u, mask)``.
+        """
+        n, m, p = self.n, self.m, self.p
+        mask = obs[:, p : 2 * p] > 0.5
+        x_prior = obs[:, 2 * p : 2 * p + n] * self.x_scale
+        e = np.where(mask, obs[:, :p] * self.y_scale, 0.0)
+        y = np.where(mask, e + x_prior @ self._C.T, 0.0)
+        u = obs[:, 2 * p + n : 2 * p + n + m] * self.u_scale
+        return x_prior, e, y, u, mask
+
+    @staticmethod
+    def gain(
+        x_hat: NDArray[np.float64], x_prior: NDArray[np.float64], e: NDArray[np.float64]
+    ) -> NDArray[np.float64]:
+        """Minimum-norm gains (N, n, p) with ``K e = x_hat - x_prior`` (0 where ``e = 0``).
+
+        Parameters
+        ----------
+        x_hat, x_prior : ndarray, shape (N, n)
+        e : ndarray, shape (N, p)
+            Sampled innovations (0 on unsampled channels).
+        """
+        ee = np.einsum("ip,ip->i", e, e)
+        safe = np.where(ee > 0, ee, 1.0)
+        K = (x_hat - x_prior)[:, :, None] * e[:, None, :] / safe[:, None, None]
+        return np.where((ee > 0)[:, None, None], K, 0.0)
+
+    def encode(self, K: NDArray[np.float64]) -> NDArray[np.float32]:
+        """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
+        return encode_rows(self.cores, K)
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """The gain onto the estimator's ``x_hat[k|k]`` for every row; ``(actions, state)``.
+
+        Rows where ``episode_start`` is True (and every row on the first call
+        and after :meth:`reset`) start from the estimator's initial state.
+        ``deterministic`` is accepted for SB3 compatibility.
+        """
+        obs = np.asarray(observation, dtype=np.float64)
+        single = obs.ndim == 1
+        if single:
+            obs = obs[None]
+        N = len(obs)
+        est = self.estimator
+        module = est.module
+        self._state = _restart(self._state, module.initial_state(N), episode_start, N)
+        x_prior, e, y, u, mask = self.decode_frame(obs)
+        with torch.no_grad():
+            x_hat, self._state = module(
+                est._tensor(y[:, None]),
+                est._tensor(u[:, None]),
+                est._tensor(mask[:, None], torch.bool),
+                self._state,
+            )
+        x_hat_np = np.asarray(x_hat[:, 0].double().cpu().numpy(), dtype=np.float64)
+        actions = self.encode(self.gain(x_hat_np, x_prior, e))
+        return (actions[0] if single else actions), state
