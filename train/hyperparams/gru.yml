@@ -30,10 +30,12 @@ obsgym/OutlierEstimate-v0:
 
 # In-context estimation, well posed (v1: the random plant in observability canonical form,
 # so the state is the noise-free output and its next two predictions, which the data
-# identify). The Mismatch entry's settings with a 48M-step budget: the validation MSE keeps
-# falling with the budget (docs/results.md).
+# identify). Width 256, 24M steps over 16384 fixed training episodes, cosine schedule:
+# +1.17 dB over the second half of each episode; width 128 with 48M steps stopped at
+# +2.00, and fresh episodes learned no faster (docs/results.md). About 27 minutes with
+# another training on the other core.
 obsgym/RandomPlantEstimate-v1:
-  n_timesteps: 48000000
+  n_timesteps: 24000000
   learning_rate: 0.002
   lr_schedule: cosine
   batch_size: 32
@@ -42,7 +44,7 @@ obsgym/RandomPlantEstimate-v1:
   eval_freq: 800000
   n_eval_episodes: 256
   patience: 10
-  hidden_size: 128
+  hidden_size: 256
   num_layers: 1
 
 # Uncertain model (issue 10's MismatchEstimate: k and c drawn per episode): model-free, so
