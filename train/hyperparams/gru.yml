@@ -32,8 +32,8 @@ obsgym/OutlierEstimate-v0:
 # so the state is the noise-free output and its next two predictions, which the data
 # identify). Width 256, 24M steps over 16384 fixed training episodes, cosine schedule:
 # +1.17 dB over the second half of each episode; width 128 with 48M steps stopped at
-# +2.00, and fresh episodes learned no faster (docs/results.md). About 27 minutes with
-# another training on the other core.
+# +2.00, and fresh episodes learned no faster (docs/results.md). 12.6 minutes alone on
+# one core (27 with another training on the other core).
 obsgym/RandomPlantEstimate-v1:
   n_timesteps: 24000000
   learning_rate: 0.002
