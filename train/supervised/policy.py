@@ -40,6 +40,7 @@ gains cannot be (``benchmarks/gain_ceiling.py``).
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from typing import Any
 
 import numpy as np
@@ -168,7 +169,77 @@ def _restart(
     return tuple(torch.where(_rows(starts, s), f, s) for s, f in zip(state, fresh))
 
 
-class LearnedGainPolicy:
+class _GainEnvAdapter(ABC):
+    """What the Gain-env adapters share: the env's rows, dimensions, scales, frame and actions.
+
+    Parameters
+    ----------
+    estimator : LearnedEstimator
+        Checked by :meth:`_check_estimator` (per adapter), then against the env's dimensions.
+    env : gym.Env or VectorEnv or VecEnv
+        A Gain env.
+
+    Raises
+    ------
+    TypeError
+        If ``env`` is not a Gain env, or the estimator is not one the adapter drives.
+    DimensionError
+        If the env's dimensions are not the model's.
+    """
+
+    def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
+        self.cores = env_cores(env)
+        core = self.cores[0]
+        if not isinstance(core, GainCore):
+            raise TypeError(
+                f"env must be a Gain env for {type(self).__name__}; got a "
+                f"{type(core).__name__} (use LearnedPolicy on an Estimate env)"
+            )
+        self._check_estimator(estimator)
+        estimator.check_dims(core.n, core.m, core.p, "the env")
+        self.estimator = estimator
+        self.name, self.form = estimator.name, "gain"
+        self.n, self.m, self.p = core.n, core.m, core.p
+        self.x_scale = np.asarray(core.x_scale, dtype=np.float64)
+        self.y_scale = np.asarray(core.y_scale, dtype=np.float64)
+        self.u_scale = np.asarray(core.u_scale, dtype=np.float64)
+        self._C = np.asarray(core.C, dtype=np.float64)
+
+    @abstractmethod
+    def _check_estimator(self, estimator: LearnedEstimator) -> None:
+        """Raise ``TypeError`` unless this adapter drives ``estimator``'s module."""
+
+    def decode_frame(
+        self, obs: NDArray[np.float64]
+    ) -> tuple[
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.float64],
+        NDArray[np.bool_],
+    ]:
+        """``(x_prior, e, y, u, mask)`` of every row, from the newest frame of ``obs``.
+
+        The frame is ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``:
+        the env observer's prior ``x_prior`` (N, n), the sampled innovation ``e``
+        (N, p), the measurement ``y = e + C x_prior`` (N, p), the input ``u``
+        (N, m) and the sampling ``mask`` (N, p); ``e`` and ``y`` are 0 on
+        unsampled channels (never used).
+        """
+        n, m, p = self.n, self.m, self.p
+        mask = obs[:, p : 2 * p] > 0.5
+        x_prior = obs[:, 2 * p : 2 * p + n] * self.x_scale
+        e = np.where(mask, obs[:, :p] * self.y_scale, 0.0)
+        y = np.where(mask, e + x_prior @ self._C.T, 0.0)
+        u = obs[:, 2 * p + n : 2 * p + n + m] * self.u_scale
+        return x_prior, e, y, u, mask
+
+    def encode(self, K: NDArray[np.float64]) -> NDArray[np.float32]:
+        """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
+        return encode_rows(self.cores, K)
+
+
+class LearnedGainPolicy(_GainEnvAdapter):
     """SB3-style ``predict`` that drives an obsgym Gain env with KalmanNet's gain.
 
     See the module docstring: the env's observer predicts and updates with its
@@ -192,59 +263,29 @@ class LearnedGainPolicy:
     """
 
     def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
-        self.cores = env_cores(env)
+        super().__init__(estimator, env)
         core = self.cores[0]
-        if not isinstance(core, GainCore):
-            raise TypeError(
-                f"env must be a Gain env for LearnedGainPolicy; got a {type(core).__name__} "
-                "(use LearnedPolicy on an Estimate env)"
-            )
-        module = estimator.module
-        if not isinstance(module, KalmanNet):
-            raise TypeError(
-                f"estimator must output a gain (kalmannet) to drive a Gain env; got "
-                f"{estimator.name}: a model-free estimator drives it through "
-                "EstimateGainPolicy (learned_policy picks it)"
-            )
-        estimator.check_dims(core.n, core.m, core.p, "the env")
         for name in ("A", "B", "C"):
-            mine = getattr(module, name).double().cpu().numpy()
+            mine = getattr(estimator.module, name).double().cpu().numpy()
             theirs = np.asarray(getattr(core, name), dtype=np.float64)
             if not np.allclose(mine, theirs, rtol=1e-6, atol=1e-12 * np.abs(theirs).max()):
                 raise ValueError(
                     f"the env's observer model must be the model KalmanNet was trained with; "
                     f"got {name} = {theirs.tolist()} in the env, {mine.tolist()} in the model"
                 )
-        self.estimator = estimator
-        self.name, self.form = estimator.name, "gain"
-        self.n, self.m, self.p = core.n, core.m, core.p
-        self.x_scale = np.asarray(core.x_scale, dtype=np.float64)
-        self.y_scale = np.asarray(core.y_scale, dtype=np.float64)
-        self._C = np.asarray(core.C, dtype=np.float64)
         self._memory: tuple[torch.Tensor, ...] | None = None
+
+    def _check_estimator(self, estimator: LearnedEstimator) -> None:
+        if not isinstance(estimator.module, KalmanNet):
+            raise TypeError(
+                f"estimator must output a gain (kalmannet) to drive a Gain env; got "
+                f"{estimator.name}: a model-free estimator drives it through "
+                "EstimateGainPolicy (learned_policy picks it)"
+            )
 
     def reset(self) -> None:
         """Forget every row's memory: the next :meth:`predict` starts new episodes."""
         self._memory = None
-
-    def decode_frame(
-        self, obs: NDArray[np.float64]
-    ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
-        """The env observer's ``x_prior`` (N, n), the measurement ``y`` (N, p) and ``mask`` (N, p).
-
-        From the newest frame ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``;
-        ``y = innov + C x_prior`` on sampled channels (0 elsewhere, never used).
-        """
-        n, p = self.n, self.p
-        mask = obs[:, p : 2 * p] > 0.5
-        x_prior = obs[:, 2 * p : 2 * p + n] * self.x_scale
-        innov = obs[:, :p] * self.y_scale
-        y = np.where(mask, innov + x_prior @ self._C.T, 0.0)
-        return x_prior, y, mask
-
-    def encode(self, K: NDArray[np.float64]) -> NDArray[np.float32]:
-        """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
-        return encode_rows(self.cores, K)
 
     def decode(self, actions: NDArray[np.float32]) -> NDArray[np.float64]:
         """The gains (N, n, p) the env applies for ``actions`` (N, n * p)."""
@@ -275,7 +316,7 @@ class LearnedGainPolicy:
         module = est.module
         fresh = module.initial_state(N)[1:]
         self._memory = _restart(self._memory, fresh, episode_start, N)
-        x_prior, y, mask = self.decode_frame(obs)
+        x_prior, _, y, _, mask = self.decode_frame(obs)
         actions: list[NDArray[np.float32]] = []
 
         def applied(K: torch.Tensor) -> torch.Tensor:
@@ -293,7 +334,7 @@ class LearnedGainPolicy:
         return (actions[0][0] if single else actions[0]), state
 
 
-class EstimateGainPolicy:
+class EstimateGainPolicy(_GainEnvAdapter):
     """SB3-style ``predict`` that drives an obsgym Gain env with a model-free estimator.
 
     See the module docstring: the action is the minimum-norm gain that moves the
@@ -319,54 +360,19 @@ class EstimateGainPolicy:
     """
 
     def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
-        self.cores = env_cores(env)
-        core = self.cores[0]
-        if not isinstance(core, GainCore):
-            raise TypeError(
-                f"env must be a Gain env for EstimateGainPolicy; got a {type(core).__name__} "
-                "(use LearnedPolicy on an Estimate env)"
-            )
+        super().__init__(estimator, env)
+        self._state: tuple[torch.Tensor, ...] | None = None
+
+    def _check_estimator(self, estimator: LearnedEstimator) -> None:
         if isinstance(estimator.module, KalmanNet):
             raise TypeError(
                 "estimator must be model-free for EstimateGainPolicy; got a kalmannet, which "
                 "outputs its own gain (use LearnedGainPolicy)"
             )
-        estimator.check_dims(core.n, core.m, core.p, "the env")
-        self.estimator = estimator
-        self.name, self.form = estimator.name, "gain"
-        self.n, self.m, self.p = core.n, core.m, core.p
-        self.x_scale = np.asarray(core.x_scale, dtype=np.float64)
-        self.y_scale = np.asarray(core.y_scale, dtype=np.float64)
-        self.u_scale = np.asarray(core.u_scale, dtype=np.float64)
-        self._C = np.asarray(core.C, dtype=np.float64)
-        self._state: tuple[torch.Tensor, ...] | None = None
 
     def reset(self) -> None:
         """Forget every row's memory: the next :meth:`predict` starts new episodes."""
         self._state = None
-
-    def decode_frame(
-        self, obs: NDArray[np.float64]
-    ) -> tuple[
-        NDArray[np.float64],
-        NDArray[np.float64],
-        NDArray[np.float64],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-    ]:
-        """``x_prior`` (N, n), sampled innovation ``e`` (N, p), ``y`` (N, p), ``u`` (N, m), mask.
-
-        From the newest frame ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``;
-        ``e`` and ``y = e + C x_prior`` are 0 on unsampled channels. Returns
-        ``(x_prior, e, y, u, mask)``.
-        """
-        n, m, p = self.n, self.m, self.p
-        mask = obs[:, p : 2 * p] > 0.5
-        x_prior = obs[:, 2 * p : 2 * p + n] * self.x_scale
-        e = np.where(mask, obs[:, :p] * self.y_scale, 0.0)
-        y = np.where(mask, e + x_prior @ self._C.T, 0.0)
-        u = obs[:, 2 * p + n : 2 * p + n + m] * self.u_scale
-        return x_prior, e, y, u, mask
 
     @staticmethod
     def gain(
@@ -384,10 +390,6 @@ class EstimateGainPolicy:
         safe = np.where(ee > 0, ee, 1.0)
         K = (x_hat - x_prior)[:, :, None] * e[:, None, :] / safe[:, None, None]
         return np.where((ee > 0)[:, None, None], K, 0.0)
-
-    def encode(self, K: NDArray[np.float64]) -> NDArray[np.float32]:
-        """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
-        return encode_rows(self.cores, K)
 
     def predict(
         self,
