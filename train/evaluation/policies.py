@@ -39,7 +39,18 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 from obsgym.envs._core import EstimateCore, GainCore
 from obsgym.reference import EstimatorSpec
 
-__all__ = ["BaselinePolicy", "encode_rows", "env_cores"]
+__all__ = ["BaselinePolicy", "as_rows", "encode_rows", "env_cores"]
+
+
+def as_rows(observation: Any) -> tuple[NDArray[np.float64], bool]:
+    """``observation`` as rows (N, d) of float64, and whether it was one row (d,).
+
+    The shape handling of every ``predict`` here: SB3 passes one observation
+    (a single env) or a batch (a vector env).
+    """
+    obs = np.asarray(observation, dtype=np.float64)
+    single = obs.ndim == 1
+    return (obs[None] if single else obs), single
 
 
 def encode_rows(cores: list[EstimateCore | GainCore], values: Any) -> NDArray[np.float32]:
@@ -166,10 +177,7 @@ class BaselinePolicy:
         True, on the first call, and after :meth:`reset`. ``deterministic`` is
         accepted for SB3 compatibility (the estimators are deterministic).
         """
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        if single:
-            obs = obs[None]
+        obs, single = as_rows(observation)
         N = len(obs)
         if len(self._runners) != N:
             self._runners = [None] * N

@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from obsgym.envs._core import GainCore
 from obsgym.reference import EstimatorSpec
-from train.evaluation.policies import BaselinePolicy, encode_rows, env_cores
+from train.evaluation.policies import BaselinePolicy, as_rows, encode_rows, env_cores
 from train.supervised.models import KalmanNet
 from train.supervised.runner import LearnedEstimator
 
@@ -101,10 +101,7 @@ class LearnedPolicy(BaselinePolicy):
         deterministic: bool = True,
     ) -> tuple[NDArray[np.float32], Any]:
         """One step of the model on every row; returns ``(actions, state)``."""
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        if single:
-            obs = obs[None]
+        obs, single = as_rows(observation)
         N = len(obs)
         est = self.estimator
         module = est.module
@@ -307,10 +304,7 @@ class LearnedGainPolicy(_GainEnvAdapter):
         and after :meth:`reset`) start from KalmanNet's initial memory.
         ``deterministic`` is accepted for SB3 compatibility.
         """
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        if single:
-            obs = obs[None]
+        obs, single = as_rows(observation)
         N = len(obs)
         est = self.estimator
         module = est.module
@@ -404,10 +398,7 @@ class EstimateGainPolicy(_GainEnvAdapter):
         and after :meth:`reset`) start from the estimator's initial state.
         ``deterministic`` is accepted for SB3 compatibility.
         """
-        obs = np.asarray(observation, dtype=np.float64)
-        single = obs.ndim == 1
-        if single:
-            obs = obs[None]
+        obs, single = as_rows(observation)
         N = len(obs)
         est = self.estimator
         module = est.module
