@@ -1,4 +1,5 @@
-"""The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``sweep``, ``bench``.
+"""The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``score``, ``sweep``,
+``bench``.
 
 Run ``obsgym <command> --help`` (or ``python -m train.cli <command> --help``)
 for the options of each. Errors the user can fix (an unknown env id, a bad
@@ -276,6 +277,12 @@ def _report(args: argparse.Namespace, out: Path, quick_report: Any, run_report: 
 
 
 # ---------------------------------------------------------------------------- sweep
+def cmd_score(args: argparse.Namespace) -> int:
+    from train.evaluation.score_command import run
+
+    return run(args)
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     from train.sweep.command import run
 
@@ -521,6 +528,18 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=cmd_report)
+
+    from train.evaluation.score_command import add_arguments as add_score_arguments
+
+    p = sub.add_parser(
+        "score",
+        help="score your own estimator next to every applicable baseline",
+        description="Score an estimator (module:attr: an object with filter(ys, us, masks), a "
+        "callable on one episode's arrays, a torch module or an SB3 policy) and every "
+        "applicable baseline and bound on the same seeded episodes of an id.",
+    )
+    add_score_arguments(p, integer=_integer_arg)
+    p.set_defaults(func=cmd_score)
 
     from train.sweep.command import add_arguments as add_sweep_arguments
 
