@@ -1,0 +1,133 @@
+"""The documentation site builds strictly, and its pages keep their promises.
+
+``mkdocs build --strict`` fails on a broken link, a missing page, an unresolved API
+reference or a generated part (``docs/hooks.py``) that cannot be made. The Python blocks
+of the pages run as written, every registered id has its env page with a figure drawn
+from the env, and no page speaks of the project's own bookkeeping.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import obsgym
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+sys.path.insert(0, str(DOCS))
+
+import gen_figures  # noqa: E402
+
+#: What no page may say: the project's bookkeeping and machine paths.
+FORBIDDEN = re.compile(
+    r"\bissues? \d+|\brounds? \d+|\bsessions?\b|\bthe lead\b|/work/|/tmp/|"
+    r"algorithms\.md|architecture\.md|results\.md",
+    re.IGNORECASE,
+)
+
+
+def _pages() -> list[Path]:
+    return sorted(DOCS.rglob("*.md"))
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("site")
+    env = {**os.environ, "OBSGYM_DOCS_EPISODES": "20", "MPLBACKEND": "Agg"}
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
+    proc = subprocess.run(
+        [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=1200,
+        check=False,
+    )
+    assert proc.returncode == 0, proc.stderr[-5000:]
+    return out
+
+
+@pytest.mark.slow
+def test_the_site_builds_strictly_with_every_page(site: Path) -> None:
+    for page in _pages():
+        rel = page.relative_to(DOCS).with_suffix("")
+        html = site / ("index.html" if rel.name == "index" and rel.parent == Path(".") else "")
+        if rel.name == "index":
+            html = site / rel.parent / "index.html"
+        else:
+            html = site / rel / "index.html"
+        assert html.is_file(), f"{page} was not built"
+    assert not (site / "hooks.py").exists() and not (site / "gen_figures.py").exists()
+
+
+@pytest.mark.slow
+def test_every_id_has_its_env_page_with_figure_and_scores(site: Path) -> None:
+    for env_id in obsgym.env_ids():
+        fam = gen_figures.family_of(env_id)
+        html = (site / "envs" / fam.slug / "index.html").read_text(encoding="utf-8")
+        assert env_id in html, env_id
+        png = site / "envs" / "img" / f"{fam.slug}.png"
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+        assert f"img/{fam.slug}.png" in html
+        estimate = gen_figures.estimate_id(fam)
+        assert f"obsgym score --env {estimate} --episodes 20" in html
+        assert "kalman_oracle" in html if "Mismatch" in estimate else True
+    for section in ("Action space", "Observation space", "Reward", "Starting state",
+                    "Episode end", "Arguments", "Info keys", "Baselines", "Version history"):
+        for fam in gen_figures.FAMILIES:
+            text = (DOCS / "envs" / f"{fam.slug}.md").read_text(encoding="utf-8")
+            assert f"## {section}" in text, (fam.slug, section)
+
+
+@pytest.mark.slow
+def test_built_pages_do_not_speak_of_bookkeeping(site: Path) -> None:
+    for html in sorted(site.rglob("*.html")):
+        text = re.sub(r"<[^>]+>", " ", html.read_text(encoding="utf-8"))
+        hit = FORBIDDEN.search(text)
+        assert hit is None, f"{html.relative_to(site)}: {text[max(0, hit.start() - 80):hit.end() + 80]!r}"
+
+
+def test_sources_do_not_speak_of_bookkeeping() -> None:
+    for page in [*_pages(), ROOT / "README.md", *sorted((ROOT / "examples").glob("*.py"))]:
+        hit = FORBIDDEN.search(page.read_text(encoding="utf-8"))
+        assert hit is None, f"{page.name}: {hit.group(0)!r}"
+
+
+def test_the_measurement_logs_are_gone() -> None:
+    assert not (DOCS / "results.md").exists()
+
+
+def _python_blocks() -> list[tuple[str, str]]:
+    blocks = []
+    for page in _pages():
+        for code in re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), re.S):
+            blocks.append((page.relative_to(DOCS).as_posix(), code))
+    return blocks
+
+
+@pytest.mark.parametrize("page", sorted({p for p, _ in _python_blocks()}))
+def test_python_blocks_of_each_page_run_in_order(
+    page: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A page's blocks share one namespace, as a reader running them in order would."""
+    scope: dict[str, object] = {"__name__": "docs"}
+    for code in (c for p, c in _python_blocks() if p == page):
+        exec(compile(code, page, "exec"), scope)
+        assert capsys.readouterr().out.strip(), f"every block of {page} prints its result"
+
+
+def test_score_tutorial_prints_its_claims(capsys: pytest.CaptureFixture[str]) -> None:
+    scope: dict[str, object] = {"__name__": "docs"}
+    for code in (c for p, c in _python_blocks() if p == "score.md"):
+        exec(compile(code, "score.md", "exec"), scope)
+    out = capsys.readouterr().out
+    # The kalman_ss runner scores as the kalman_ss row; the untrained PPO is worse than kalman.
+    assert out.count("True") >= 2, out
+    assert re.search(r"mmae closes \d+ % of the gap", out)
