@@ -1,6 +1,6 @@
 """Kalman filters: time-varying, steady-state and periodic (multirate).
 
-Plant and noise model (``algorithms.md`` section 3)::
+Plant and noise model (``docs/baselines.md``, "Kalman filter")::
 
     x[k+1] = A x[k] + B u[k] + G w[k],   w ~ N(0, Q)
     y[k]   = C x[k] + v[k],              v ~ N(0, R),   R > 0

@@ -1,6 +1,6 @@
 """Observability, detectability and (by duality) stabilisability tests.
 
-Two numerical tests are provided, as in ``algorithms.md`` section 1:
+Two numerical tests are provided, as in ``docs/baselines.md`` ("Observability and detectability"):
 
 - the **rank test** on the observability matrix ``O = [C; C A; ...; C A^(n-1)]``
   (an SVD rank with a stated tolerance), used by :func:`is_observable`;

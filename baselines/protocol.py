@@ -1,6 +1,6 @@
 """The one runner protocol shared by every estimator in :mod:`baselines`.
 
-Timing convention (``algorithms.md`` section 0): at step ``k`` a runner receives
+Timing convention (``docs/baselines.md``, "Timing"): at step ``k`` a runner receives
 the measurement ``y[k]`` (zeros on unsampled channels), the known input ``u[k]``
 applied at step ``k`` and the sampling mask ``mask[k]`` (True = sampled). It
 returns ``x_hat[k|k]``, which uses ``y[0..k]`` and ``u[0..k-1]`` only; ``u[k]`` is

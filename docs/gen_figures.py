@@ -135,8 +135,14 @@ def family_figure(fam: Family, seed: int = REPORT_SEED) -> bytes:
             ax.plot(k[bad], ep["y"][:T, j][bad], "x", ms=5, color="tab:red", label="outlier")
         skipped = ~sampled
         if skipped.any():
-            ax.plot(k[skipped], np.zeros(int(skipped.sum())), "|", ms=4, color="0.6",
-                    label="not sampled")
+            ax.plot(
+                k[skipped],
+                np.zeros(int(skipped.sum())),
+                "|",
+                ms=4,
+                color="0.6",
+                label="not sampled",
+            )
         ax.set_ylabel(f"y{j + 1}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, ncol=3, loc="upper right")

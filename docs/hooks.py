@@ -27,7 +27,7 @@ from typing import Any
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import gen_figures  # noqa: E402  (next to this file)
+import gen_figures
 
 MARKER = re.compile(r"<!-- obsgym:(facts|model|figure|scores|ids)(?: (\w+))? -->")
 
@@ -74,7 +74,7 @@ def _figure(fam: gen_figures.Family) -> str:
     return (
         f"![One episode of {env_id}](img/{fam.slug}.png)\n\n"
         f"*One episode of `{env_id}` (`reset(seed={gen_figures.REPORT_SEED})`), drawn from the "
-        f"env: the true state, the reference estimate `info[\"x_hat_ref\"]` and the "
+        f'env: the true state, the reference estimate `info["x_hat_ref"]` and the '
         f"`{fam.baseline}` baseline acting on the env; below, each output channel's samples, "
         "with outliers marked and unsampled steps ticked. Drawn by "
         "`python docs/gen_figures.py --out DIR`.*\n"
@@ -93,7 +93,9 @@ def on_files(files: Any, config: Any) -> Any:
             raise ValueError(f"{env_id} must have its env page docs/envs/{fam.slug}.md")
     for fam in gen_figures.FAMILIES:
         files.append(
-            File.generated(config, f"envs/img/{fam.slug}.png", content=gen_figures.family_figure(fam))
+            File.generated(
+                config, f"envs/img/{fam.slug}.png", content=gen_figures.family_figure(fam)
+            )
         )
     return files
 

@@ -23,11 +23,11 @@ def main(argv: list[str] | None = None) -> float:
     env = gym.make("obsgym/LTIEstimate-v0")
     means = []
     for episode in range(args.episodes):
-        obs, info = env.reset(seed=episode)
+        _, info = env.reset(seed=episode)
         rewards, done = [], False
         while not done:
             action = env.unwrapped.estimate_to_action(info["x_hat_ref_next"])
-            obs, reward, terminated, truncated, info = env.step(action)
+            _, reward, terminated, truncated, info = env.step(action)
             rewards.append(reward)
             done = terminated or truncated
         means.append(np.mean(rewards))

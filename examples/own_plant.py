@@ -45,11 +45,11 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     env = gym.make("obsgym/LTIEstimate-v0", max_episode_steps=150, **kwargs)
     rewards = []
     for seed in range(args.episodes):
-        obs, info = env.reset(seed=seed)
+        _, info = env.reset(seed=seed)
         done = False
         while not done:
             action = env.unwrapped.estimate_to_action(info["x_hat_ref_next"])
-            obs, reward, terminated, truncated, info = env.step(action)
+            _, reward, terminated, truncated, info = env.step(action)
             rewards.append(reward)
             done = terminated or truncated
     print(f"reference Kalman filter: mean reward per step {np.mean(rewards):.3f}")  # about -1

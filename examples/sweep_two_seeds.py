@@ -24,16 +24,41 @@ def main(argv: list[str] | None = None) -> Path:
     args = parser.parse_args(argv)
     runs = str(args.runs_dir)
     status = obsgym(
-        ["sweep", "--env", "LTIGain-v0", "--algo", "ppo", "--seeds", "0-1",
-         "--timesteps", str(args.timesteps), "--runs-dir", runs, "--name", "two_seeds",
-         "--no-live", "--num-cpus", "2"]
+        [
+            "sweep",
+            "--env",
+            "LTIGain-v0",
+            "--algo",
+            "ppo",
+            "--seeds",
+            "0-1",
+            "--timesteps",
+            str(args.timesteps),
+            "--runs-dir",
+            runs,
+            "--name",
+            "two_seeds",
+            "--no-live",
+            "--num-cpus",
+            "2",
+        ]
     )
     if status != 0:
         raise SystemExit(status)
     out = args.runs_dir / "report"
     status = obsgym(
-        ["report", "--runs-dir", runs, "--env", "LTIGain-v0", "--episodes", str(args.episodes),
-         "--out", str(out), "--no-progress"]
+        [
+            "report",
+            "--runs-dir",
+            runs,
+            "--env",
+            "LTIGain-v0",
+            "--episodes",
+            str(args.episodes),
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
     )
     if status != 0:
         raise SystemExit(status)

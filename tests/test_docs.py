@@ -79,8 +79,17 @@ def test_every_id_has_its_env_page_with_figure_and_scores(site: Path) -> None:
         estimate = gen_figures.estimate_id(fam)
         assert f"obsgym score --env {estimate} --episodes 20" in html
         assert "kalman_oracle" in html if "Mismatch" in estimate else True
-    for section in ("Action space", "Observation space", "Reward", "Starting state",
-                    "Episode end", "Arguments", "Info keys", "Baselines", "Version history"):
+    for section in (
+        "Action space",
+        "Observation space",
+        "Reward",
+        "Starting state",
+        "Episode end",
+        "Arguments",
+        "Info keys",
+        "Baselines",
+        "Version history",
+    ):
         for fam in gen_figures.FAMILIES:
             text = (DOCS / "envs" / f"{fam.slug}.md").read_text(encoding="utf-8")
             assert f"## {section}" in text, (fam.slug, section)
@@ -91,7 +100,9 @@ def test_built_pages_do_not_speak_of_bookkeeping(site: Path) -> None:
     for html in sorted(site.rglob("*.html")):
         text = re.sub(r"<[^>]+>", " ", html.read_text(encoding="utf-8"))
         hit = FORBIDDEN.search(text)
-        assert hit is None, f"{html.relative_to(site)}: {text[max(0, hit.start() - 80):hit.end() + 80]!r}"
+        assert hit is None, (
+            f"{html.relative_to(site)}: {text[max(0, hit.start() - 80) : hit.end() + 80]!r}"
+        )
 
 
 def test_sources_do_not_speak_of_bookkeeping() -> None:

@@ -80,7 +80,9 @@ def test_score_estimator_api_and_cli(tmp_path: Path) -> None:
 def test_supervised_gru_learns(capsys: pytest.CaptureFixture[str]) -> None:
     table = _load("supervised_gru").main(["--epochs", "40", "--episodes", "4"])
     out = capsys.readouterr().out
-    losses = [float(line.split("loss ")[1].split()[0]) for line in out.splitlines() if "loss" in line]
+    losses = [
+        float(line.split("loss ")[1].split()[0]) for line in out.splitlines() if "loss" in line
+    ]
     assert losses[-1] < losses[0]
     assert table.row("gru").kind == "yours"
 
@@ -89,9 +91,21 @@ def test_supervised_gru_learns(capsys: pytest.CaptureFixture[str]) -> None:
 def test_two_seed_sweep(tmp_path: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "MPLBACKEND": "Agg"}
     proc = subprocess.run(
-        [sys.executable, str(EXAMPLES / "sweep_two_seeds.py"), "--timesteps", "256",
-         "--runs-dir", str(tmp_path / "runs"), "--episodes", "4"],
-        capture_output=True, text=True, env=env, timeout=900, check=False,
+        [
+            sys.executable,
+            str(EXAMPLES / "sweep_two_seeds.py"),
+            "--timesteps",
+            "256",
+            "--runs-dir",
+            str(tmp_path / "runs"),
+            "--episodes",
+            "4",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=900,
+        check=False,
     )
     assert proc.returncode == 0, proc.stderr[-3000:]
     report = (tmp_path / "runs" / "report" / "report.md").read_text(encoding="utf-8")

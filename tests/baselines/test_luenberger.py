@@ -1,4 +1,4 @@
-"""Pole placement and the fixed-gain runners (algorithms.md section 2)."""
+"""Pole placement and the fixed-gain runners (docs/baselines.md, Luenberger)."""
 
 from __future__ import annotations
 

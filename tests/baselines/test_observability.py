@@ -1,4 +1,4 @@
-"""Observability, detectability and stabilisability tests (algorithms.md section 1)."""
+"""Observability, detectability and stabilisability tests (docs/baselines.md, observability)."""
 
 from __future__ import annotations
 

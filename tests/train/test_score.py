@@ -52,9 +52,10 @@ def test_a_callable_on_one_episode_scores_its_closed_form() -> None:
     assert row.delta_kalman_db == pytest.approx(_db(expected) - _db(kalman), abs=1e-9)
     best = table.ratios[table.best]
     assert row.delta_best_db == pytest.approx(_db(expected) - _db(best), abs=1e-9)
-    assert table.best == min(
-        (r for r in table.rows if r.kind == "baseline"), key=lambda r: r.mse_db
-    ).name
+    assert (
+        table.best
+        == min((r for r in table.rows if r.kind == "baseline"), key=lambda r: r.mse_db).name
+    )
 
 
 def test_an_object_with_filter_scores_as_that_baseline() -> None:
