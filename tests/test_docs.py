@@ -115,6 +115,19 @@ def test_the_measurement_logs_are_gone() -> None:
     assert not (DOCS / "results.md").exists()
 
 
+def test_an_id_without_its_family_page_or_a_bad_marker_fails_the_build() -> None:
+    import hooks
+
+    class NoPages:
+        def get_file_from_path(self, path: str) -> None:
+            return None
+
+    with pytest.raises(ValueError, match=r"obsgym/LTIEstimate-v0 must have its env page"):
+        hooks.on_files(NoPages(), None)
+    with pytest.raises(ValueError, match="an obsgym marker must name a family"):
+        hooks.on_page_markdown("<!-- obsgym:figure Nope -->", None, None, None)
+
+
 def _python_blocks() -> list[tuple[str, str]]:
     blocks = []
     for page in _pages():

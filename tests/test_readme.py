@@ -119,3 +119,17 @@ def test_report_kalman_row_is_0_db_within_its_interval(tmp_path: Path) -> None:
         if line.startswith("| kalman |")
     )
     assert f"{kalman['mse_db']:+.3f}" in row and "reference row" in row
+
+
+def test_front_page_links_picture_docs_and_extras() -> None:
+    """One generated picture, the docs with the command that serves them, every extra."""
+    pictures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", README)
+    assert pictures == ["docs/assets/episode.png"]
+    assert (ROOT / pictures[0]).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "python docs/gen_figures.py --readme" in README  # the command that draws it
+    assert 'pip install -e ".[docs]" && mkdocs serve' in README
+    assert (ROOT / "docs" / "index.md").is_file() and "(docs/index.md)" in README
+    for extra in ("train", "sweep", "zoo", "docs", "test"):
+        assert f'pip install -e ".[{extra}]"' in README, extra
+    assert "rl_zoo3" in README.split('".[zoo]"')[1].splitlines()[0]
+    assert len(README.splitlines()) < 120, "the README stays a short front page"
