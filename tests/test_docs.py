@@ -111,6 +111,12 @@ def test_sources_do_not_speak_of_bookkeeping() -> None:
         assert hit is None, f"{page.name}: {hit.group(0)!r}"
 
 
+def test_every_script_a_page_runs_exists() -> None:
+    for page in [*_pages(), ROOT / "README.md"]:
+        for script in re.findall(r"python3? ([\w./-]+\.py)", page.read_text(encoding="utf-8")):
+            assert (ROOT / script).is_file(), f"{page.name} runs {script}, which does not exist"
+
+
 def test_the_measurement_logs_are_gone() -> None:
     assert not (DOCS / "results.md").exists()
 
