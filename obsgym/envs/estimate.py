@@ -105,7 +105,7 @@ class EstimateEnv(SingleEnvBase):
       identify the state; v0 (scenario ``random_plant``, random coordinates) stays
       registered, but its law is symmetric under ``x -> -x`` and no estimator beats
       the prior mean there.
-    - Issue 13 (every version; the episodes are unchanged): ``info["K_ref"]`` is the
+    - Every version (the episodes are unchanged): ``info["K_ref"]`` is the
       reference gain of the next step, the new ``info["x_hat_ref_next"]`` the next
       step's reference estimate; specs declare ``max_episode_steps``.
     - v0: initial release.

@@ -105,7 +105,7 @@ class GainEnv(SingleEnvBase):
       ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
       at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
       episodes as v0, which stays registered.
-    - Issue 13 (every version; the episodes are unchanged): ``info["K_ref"]`` is the
+    - Every version (the episodes are unchanged): ``info["K_ref"]`` is the
       reference gain of the next step (it was the step just scored's), the new
       ``info["x_hat_ref_next"]``; the default ``divergence_penalty`` is derived (was
       100 per remaining step, cheaper than some finite errors); specs declare

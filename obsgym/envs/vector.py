@@ -56,7 +56,7 @@ Version History
 The native envs of every id (the episodes and rewards are unchanged, so no id
 changes version for these):
 
-- issue 13: ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info of an
+- ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info of an
   ended row is its reset info, ``final_obs`` an object array, separate
   ``_final_obs`` / ``_final_info`` masks; before, the top level kept the
   step's info and ``final_obs`` was one float array); ``DISABLED`` and

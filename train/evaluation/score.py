@@ -157,7 +157,18 @@ class ScoreTable:
     ratios: dict[str, FloatArray]
 
     def row(self, name: str) -> ScoreRow:
-        """The row called ``name``; ``KeyError`` naming the rows otherwise."""
+        """The row called ``name``.
+
+        Parameters
+        ----------
+        name : str
+            A row name (the estimator's ``name``, or a baseline's).
+
+        Raises
+        ------
+        KeyError
+            Naming the rows, if there is no such row.
+        """
         for r in self.rows:
             if r.name == name:
                 return r
@@ -205,7 +216,17 @@ class ScoreTable:
         ]
 
     def to_csv(self, path: str | Path) -> Path:
-        """Write one line per row with the columns :data:`COLUMNS`; returns the path."""
+        """Write one line per row with the columns :data:`COLUMNS`.
+
+        Parameters
+        ----------
+        path : str or Path
+            The CSV file to write.
+
+        Returns
+        -------
+        Path
+        """
         path = Path(path)
         with path.open("w", encoding="utf-8", newline="") as fh:
             writer = csv.DictWriter(fh, fieldnames=list(COLUMNS))
@@ -215,7 +236,17 @@ class ScoreTable:
         return path
 
     def to_json(self, path: str | Path) -> Path:
-        """Write the table (id, episodes, seed, best, rows) as JSON; returns the path."""
+        """Write the table (id, episodes, seed, best, rows) as JSON.
+
+        Parameters
+        ----------
+        path : str or Path
+            The JSON file to write (non-finite numbers become ``null``).
+
+        Returns
+        -------
+        Path
+        """
         path = Path(path)
         doc = {
             "env_id": self.env_id,
@@ -252,6 +283,11 @@ def _is_torch_module(estimator: Any) -> bool:
 
 def estimator_form(estimator: Any) -> str:
     """Which of the four forms ``estimator`` takes.
+
+    Parameters
+    ----------
+    estimator : object
+        The estimator to classify.
 
     Returns
     -------

@@ -26,6 +26,11 @@ def load_estimator(target: str) -> Any:
 
     Naming a module imports it, which runs its code: name only your own modules.
 
+    Parameters
+    ----------
+    target : str
+        ``module:attr`` or ``path/to/file.py:attr``.
+
     Raises
     ------
     CLIError
@@ -38,10 +43,11 @@ def load_estimator(target: str) -> Any:
         path = Path(module_name)
         if not path.is_file():
             raise CLIError(f"--estimator names the file {path}, which does not exist")
-        spec = importlib.util.spec_from_file_location(path.stem, path)
+        name = f"_obsgym_score_{path.stem}"
+        spec = importlib.util.spec_from_file_location(name, path)
         assert spec is not None and spec.loader is not None
         module = importlib.util.module_from_spec(spec)
-        sys.modules.setdefault(path.stem, module)
+        sys.modules[name] = module  # dataclasses and pickling look the module up by name
         spec.loader.exec_module(module)
     else:
         try:
@@ -59,7 +65,14 @@ def load_estimator(target: str) -> Any:
 
 
 def add_arguments(p: argparse.ArgumentParser, *, integer: Any = int) -> None:
-    """The options of ``obsgym score`` (``integer(minimum)`` builds an argparse type)."""
+    """Add the options of ``obsgym score`` to ``p``.
+
+    Parameters
+    ----------
+    p : argparse.ArgumentParser
+    integer : callable
+        ``integer(minimum)`` builds the argparse type of an integer option.
+    """
     p.add_argument(
         "--estimator",
         metavar="MODULE:ATTR",
@@ -85,7 +98,13 @@ def add_arguments(p: argparse.ArgumentParser, *, integer: Any = int) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    """Score, print the Markdown table, write the files of ``--out``; returns 0."""
+    """Score, print the Markdown table, write the files of ``--out``; returns 0.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        The parsed options of :func:`add_arguments`.
+    """
     estimator = load_estimator(args.estimator) if args.estimator else None
     table = score(estimator, args.env, n_episodes=args.episodes, seed=args.seed, name=args.name)
     print(table.to_markdown(), end="")
