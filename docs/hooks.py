@@ -11,6 +11,9 @@ Markers in the Markdown sources are replaced when a page is built:
   Estimate id, as ``obsgym score --env ID --episodes N`` prints it;
 - ``<!-- obsgym:ids -->``: the table of every registered id (``obsgym list --markdown``).
 
+The leaderboard page ``docs/leaderboard.md`` (written by ``obsgym leaderboard``) joins
+the navigation when it exists.
+
 ``OBSGYM_DOCS_EPISODES`` sets ``N`` (default 300, the report's episodes). A registered id
 whose family has no page, or a marker naming an unknown family, fails the build.
 """
@@ -79,6 +82,17 @@ def _figure(fam: gen_figures.Family) -> str:
         "with outliers marked and unsampled steps ticked. Drawn by "
         "`python docs/gen_figures.py --out DIR`.*\n"
     )
+
+
+def on_config(config: Any) -> Any:
+    """Put the generated leaderboard page (``docs/leaderboard.md``) in the navigation, if any."""
+    page = Path(config["docs_dir"]) / "leaderboard.md"
+    nav = config.get("nav") or []
+    listed = any("leaderboard.md" in str(entry) for entry in nav)
+    if page.is_file() and not listed:
+        at = next((i + 1 for i, e in enumerate(nav) if "score.md" in str(e)), len(nav))
+        nav.insert(at, {"Leaderboard": "leaderboard.md"})
+    return config
 
 
 def on_files(files: Any, config: Any) -> Any:

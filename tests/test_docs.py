@@ -117,6 +117,14 @@ def test_every_script_a_page_runs_exists() -> None:
             assert (ROOT / script).is_file(), f"{page.name} runs {script}, which does not exist"
 
 
+def test_the_built_site_is_not_committed() -> None:
+    ignored = (ROOT / ".gitignore").read_text(encoding="utf-8").split()
+    assert "site/" in ignored
+    assert not (ROOT / "site").exists() or subprocess.run(
+        ["git", "ls-files", "site"], cwd=ROOT, capture_output=True, text=True, check=False
+    ).stdout.strip() == ""
+
+
 def test_the_measurement_logs_are_gone() -> None:
     assert not (DOCS / "results.md").exists()
 
@@ -132,6 +140,17 @@ def test_an_id_without_its_family_page_or_a_bad_marker_fails_the_build() -> None
         hooks.on_files(NoPages(), None)
     with pytest.raises(ValueError, match="an obsgym marker must name a family"):
         hooks.on_page_markdown("<!-- obsgym:figure Nope -->", None, None, None)
+
+
+def test_a_leaderboard_page_joins_the_navigation(tmp_path: Path) -> None:
+    import hooks
+
+    nav = [{"Home": "index.md"}, {"Score your own estimator": "score.md"}, {"Sweeps": "sweeps.md"}]
+    config = {"docs_dir": str(tmp_path), "nav": [dict(e) for e in nav]}
+    assert hooks.on_config(config)["nav"] == nav  # no page, no entry
+    (tmp_path / "leaderboard.md").write_text("# Leaderboard\n", encoding="utf-8")
+    assert hooks.on_config(config)["nav"][2] == {"Leaderboard": "leaderboard.md"}
+    assert len(hooks.on_config(config)["nav"]) == 4  # listed once
 
 
 def _python_blocks() -> list[tuple[str, str]]:
