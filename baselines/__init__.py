@@ -13,15 +13,17 @@ from baselines.errors import (
     ObsGymError,
     UnknownNameError,
 )
-from baselines.kalman import (
+from baselines.kalman_designs import (
     KalmanDesign,
-    KalmanFilter,
-    KalmanFilterResult,
     PeriodicKalmanDesign,
-    PeriodicKalmanFilter,
-    SteadyStateKalmanFilter,
     kalman_steady_state,
     periodic_kalman,
+)
+from baselines.kalman_filters import (
+    KalmanFilter,
+    KalmanFilterResult,
+    PeriodicKalmanFilter,
+    SteadyStateKalmanFilter,
 )
 from baselines.luenberger import (
     GainObserver,

@@ -37,7 +37,7 @@ from baselines._validation import (
     as_vector,
 )
 from baselines.bank import kalman_predict, kalman_update
-from baselines.kalman import _noise_model
+from baselines.kalman_designs import _noise_model
 from baselines.protocol import as_episode_batch
 
 __all__ = ["AdaptiveKalmanFilter"]

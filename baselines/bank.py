@@ -4,7 +4,7 @@ The building block of everything that needs many *different* linear-Gaussian
 models at once: the clairvoyant filter of a batch of episodes whose plants
 differ (one model per episode), a bank of filters over a parameter grid
 (:mod:`baselines.mmae`), or a filter whose noise levels adapt per episode
-(:mod:`baselines.adaptive`). Conventions are those of :mod:`baselines.kalman`
+(:mod:`baselines.adaptive`). Conventions are those of :mod:`baselines.kalman_filters`
 (update with ``y[k]``, then predict with ``u[k]``; Joseph form; unsampled
 channels drop out of the update through ``S_m = M S M + (I - M)``), with
 every model array carrying leading batch axes that broadcast against the

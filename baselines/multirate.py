@@ -36,7 +36,7 @@ by the spectral radius of the monodromy matrix.
 
 :func:`periodic_kalman_lmi` is the min-trace LMI of ``algorithms.md`` section 3 on
 the same cyclic reformulation, a convex cross-check of
-:func:`baselines.kalman.periodic_kalman`.
+:func:`baselines.kalman_designs.periodic_kalman`.
 
 Examples
 --------

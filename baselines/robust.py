@@ -1,6 +1,6 @@
 """Outlier-robust Kalman filter: chi-square gating or a Huber-weighted update.
 
-Same model, conventions and interface as :class:`baselines.kalman.KalmanFilter`
+Same model, conventions and interface as :class:`baselines.kalman_filters.KalmanFilter`
 (``predict``/``update``, ``reset``/``step``/``filter``, masks); only the
 measurement update changes.
 
@@ -45,7 +45,7 @@ import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_choice, as_positive_float, as_positive_int
-from baselines.kalman import KalmanFilter, KalmanFilterResult, masked_update
+from baselines.kalman_filters import KalmanFilter, KalmanFilterResult, masked_update
 from baselines.protocol import as_episode_batch
 
 __all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]
@@ -67,7 +67,7 @@ class RobustKalmanFilter(KalmanFilter):
     Parameters
     ----------
     A, B, C, Q, R, G, x0, P0
-        As in :class:`baselines.kalman.KalmanFilter`.
+        As in :class:`baselines.kalman_filters.KalmanFilter`.
     method : {"huber", "chi2"}
         Robust update (see the module docstring).
     threshold : float, optional
@@ -214,13 +214,13 @@ class RobustKalmanFilter(KalmanFilter):
         us : array_like, shape (T, m) or (N, T, m), optional
         masks : array_like of bool, shape (T, p) or (N, T, p), optional
         return_covariances : bool
-            Return a :class:`~baselines.kalman.KalmanFilterResult` (the
+            Return a :class:`~baselines.kalman_filters.KalmanFilterResult` (the
             covariances are data dependent, hence per episode).
 
         Returns
         -------
         x_hats : ndarray, shape (T, n) or (N, T, n)
-            ``x_hat[k|k]``; or a :class:`~baselines.kalman.KalmanFilterResult`.
+            ``x_hat[k|k]``; or a :class:`~baselines.kalman_filters.KalmanFilterResult`.
         """
         y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
         N, T, _ = y_arr.shape

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_finite_array, as_positive_int
 from baselines.errors import DimensionError
-from baselines.kalman import KalmanFilter
+from baselines.kalman_filters import KalmanFilter
 
 __all__ = ["TunedKalman", "fit_kalman"]
 

@@ -26,7 +26,7 @@ import warnings
 
 import numpy as np
 
-from baselines.kalman import KalmanFilter
+from baselines.kalman_filters import KalmanFilter
 from baselines.metrics import db_summary, peak_error
 from obsgym import scenarios
 from obsgym.reference import available_estimators

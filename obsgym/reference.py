@@ -144,11 +144,8 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
     >>> runner.form
     'filter'
     """
-    from baselines.kalman import (
-        PeriodicKalmanFilter,
-        SteadyStateKalmanFilter,
-        kalman_steady_state,
-    )
+    from baselines.kalman_designs import kalman_steady_state
+    from baselines.kalman_filters import PeriodicKalmanFilter, SteadyStateKalmanFilter
 
     # Scenarios with per-episode unknowns (obsgym.uncertain) have their own list.
     from obsgym.uncertain import UncertainScenario

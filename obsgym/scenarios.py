@@ -752,7 +752,7 @@ def _kalman_peak_frequency(plant: Plant) -> float:
     slowest one allowed: a random bias over an episode).
     """
     from baselines.hinf import peak_frequency
-    from baselines.kalman import kalman_steady_state
+    from baselines.kalman_designs import kalman_steady_state
 
     design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
     L = design.L

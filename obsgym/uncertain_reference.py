@@ -79,7 +79,7 @@ def oracle_estimates(scenario: UncertainScenario, episode: UncertainEpisode) -> 
 
 def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
     """Name -> :class:`~obsgym.reference.EstimatorSpec` for a scenario with unknowns."""
-    from baselines.kalman import KalmanFilter
+    from baselines.kalman_filters import KalmanFilter
     from obsgym.reference import EstimatorSpec
 
     prior = scenario.prior

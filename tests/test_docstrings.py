@@ -10,7 +10,8 @@ import pytest
 MODULES = (
     "baselines.observability",
     "baselines.luenberger",
-    "baselines.kalman",
+    "baselines.kalman_designs",
+    "baselines.kalman_filters",
     "baselines.robust",
     "baselines.metrics",
     "baselines.hinf",

@@ -12,7 +12,7 @@
     sub-envs against ``gym.make_vec("CartPole-v1", 256,
     vectorization_mode="vector_entry_point")``. Target: ratio >= 1.
 ``kalman``
-    :class:`baselines.kalman.KalmanFilter` against filterpy's ``KalmanFilter``
+    :class:`baselines.kalman_filters.KalmanFilter` against filterpy's ``KalmanFilter``
     ``update``/``predict`` loop on the same data (n = 4, p = 2, m = 1; the
     estimates must agree, ``allclose``), three lines: ``filter`` on one fully
     sampled episode of 10,000 steps, building the filter included (target
@@ -22,7 +22,7 @@
     sampled rows of ``H`` and block of ``R`` per step), time per sample (>= 20x).
     Skipped with a note when filterpy is not installed (it is in the test extra).
 ``design``
-    :func:`baselines.kalman.kalman_steady_state` (its detectability and
+    :func:`baselines.kalman_designs.kalman_steady_state` (its detectability and
     stabilisability checks included) against python-control's ``dlqe`` on the
     same 100 random observable plants (n = 4, p = 2), time per design; the
     designs must agree. Target >= 1x. Skipped with a note without python-control.
@@ -408,7 +408,7 @@ def design_times(plants: int, seed: int = 0) -> tuple[float, float, bool]:
     """
     import control
 
-    from baselines.kalman import kalman_steady_state
+    from baselines.kalman_designs import kalman_steady_state
 
     models = [_kalman_plant(seed + i) for i in range(plants)]
     data = []

@@ -131,7 +131,7 @@ def observer_step(core: Any, x_prior: FloatArray, innovation: FloatArray) -> Obs
 
 def gain_layout(core: Any) -> GainLayout:
     """The :class:`GainLayout` of a :class:`~obsgym.envs._core.GainCore`."""
-    from baselines.kalman import kalman_steady_state
+    from baselines.kalman_designs import kalman_steady_state
 
     plant = core.scenario.plant
     design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)

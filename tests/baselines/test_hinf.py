@@ -17,7 +17,7 @@ from baselines.hinf import (
     hinf_norm,
     peak_frequency,
 )
-from baselines.kalman import kalman_steady_state
+from baselines.kalman_designs import kalman_steady_state
 from baselines.luenberger import luenberger_gain
 from baselines.metrics import l2_gain
 from baselines.protocol import Estimator

@@ -12,16 +12,18 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from baselines.errors import DimensionError, InfeasibleDesignError, NotDetectableError
-from baselines.kalman import (
+from baselines.kalman_designs import (
     KalmanDesign,
+    _active_update,
+    kalman_steady_state,
+    periodic_kalman,
+)
+from baselines.kalman_filters import (
     KalmanFilter,
     KalmanFilterResult,
     PeriodicKalmanFilter,
     SteadyStateKalmanFilter,
-    _active_update,
-    kalman_steady_state,
     masked_update,
-    periodic_kalman,
 )
 from baselines.protocol import Estimator
 

@@ -11,13 +11,8 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from baselines.kalman import (
-    STEP_CACHE_SIZE,
-    KalmanFilter,
-    _sda_dare,
-    kalman_steady_state,
-    masked_update,
-)
+from baselines.kalman_designs import _noise_model, _sda_dare, kalman_steady_state
+from baselines.kalman_filters import STEP_CACHE_SIZE, KalmanFilter, masked_update
 from obsgym import plants
 
 
@@ -151,7 +146,6 @@ def test_doubling_dare_handles_integrators_and_declines_the_undetectable() -> No
     # An unstable mode that C cannot see: the doubling does not converge (None), and the
     # design falls back to the full checks, which name the mode.
     from baselines.errors import NotDetectableError
-    from baselines.kalman import _noise_model
 
     A_bad, C_bad = np.diag([0.5, 2.0]), np.array([[1.0, 0.0]])
     assert _sda_dare(_noise_model(A_bad, C_bad, np.eye(2), [[1.0]], None)) is None

@@ -9,7 +9,7 @@ import pytest
 
 import baselines.mcv as mcv_module
 from baselines.errors import InfeasibleDesignError, NotDetectableError
-from baselines.kalman import SteadyStateKalmanFilter
+from baselines.kalman_filters import SteadyStateKalmanFilter
 from baselines.lmi import InaccurateSolutionWarning
 from baselines.luenberger import GainObserver
 from baselines.mcv import MCVDesign, MCVObserver, mcv_candidate_matrices, mcv_design

@@ -7,7 +7,7 @@ import pytest
 
 from baselines.errors import DimensionError, NotDetectableError
 from baselines.hinf import hinf_norm
-from baselines.kalman import periodic_kalman
+from baselines.kalman_designs import periodic_kalman
 from baselines.multirate import (
     MultirateDesign,
     PeriodicObserver,

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from baselines.kalman import KalmanFilter, kalman_steady_state
+from baselines.kalman_designs import kalman_steady_state
+from baselines.kalman_filters import KalmanFilter
 from baselines.metrics import episode_mse
 from baselines.protocol import Estimator
 from baselines.robust import RobustKalmanFilter

@@ -7,7 +7,7 @@ import pytest
 
 from baselines.adaptive import AdaptiveKalmanFilter
 from baselines.bank import LinearModels, bank_filter
-from baselines.kalman import KalmanFilter
+from baselines.kalman_filters import KalmanFilter
 from baselines.mmae import MultipleModelFilter
 from baselines.tuned import fit_kalman
 from baselines.window import fit_window_ls, window_features

@@ -19,7 +19,7 @@ import pytest
 
 import obsgym
 import obsgym.uncertain
-from baselines.kalman import KalmanFilter
+from baselines.kalman_filters import KalmanFilter
 from tests.conftest import ENV_IDS, ESTIMATE_IDS
 from tests.obsgym.oracles import PlainObserver, kalman_gain, phase_onehot, stack_newest_first
 

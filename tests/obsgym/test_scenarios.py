@@ -83,7 +83,7 @@ def test_the_known_input_does_not_leak_the_state() -> None:
     # One sample (k = 60) per episode, 3000 independent episodes: the sample
     # correlation has standard error 1 / sqrt(3000) = 0.018 under independence; the
     # tolerance is 4 of them.
-    from baselines.kalman import KalmanFilter
+    from baselines.kalman_filters import KalmanFilter
 
     sc = scenarios.get("cartpole", horizon=61, excitation=GaussianInput(std=0.01))
     ep = sc.generate(np.random.default_rng(7), n_episodes=3000)
@@ -173,7 +173,7 @@ def _scaled_error_peak(plant) -> float:
     from scipy.linalg import sqrtm
     from scipy.optimize import minimize_scalar
 
-    from baselines.kalman import kalman_steady_state
+    from baselines.kalman_designs import kalman_steady_state
 
     L = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G).L
     A_e = plant.A - L @ plant.C

@@ -8,7 +8,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from baselines.kalman import KalmanFilter
+from baselines.kalman_filters import KalmanFilter
 from obsgym import scenarios, uncertain
 from obsgym.envs._core import make_problem
 from obsgym.reference import available_estimators

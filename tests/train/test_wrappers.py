@@ -63,7 +63,7 @@ def test_bad_transform_is_a_clear_error():
 
 
 def test_innovation_log_transform_whitens_and_compresses_innovations():
-    from baselines.kalman import kalman_steady_state
+    from baselines.kalman_designs import kalman_steady_state
     from train.sb3.wrappers import InnovationLogTransform, make_obs_transform
 
     native = NativeVecEnv("obsgym/OutlierGain-v0", 4, seed=1, env_kwargs={"history": 2})

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.kalman import masked_update
+from baselines.kalman_filters import masked_update
 from obsgym.envs.observer import GainLayout, ObserverStep
 from train.config import CLIError
 
