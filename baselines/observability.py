@@ -1,30 +1,38 @@
 """Observability, detectability and (by duality) stabilisability tests.
 
-Two numerical tests are provided, as in ``algorithms.md`` section 1:
+Every test rests on one computation, the orthogonal **observability staircase**
+(the Kalman observability decomposition by orthogonal transformations, as in
+SLICOT's ``TB01UD`` on the dual pair): an orthogonal change of coordinates that
+brings ``(A, C)`` to
 
-- the **rank test** on the observability matrix ``O = [C; C A; ...; C A^(n-1)]``
-  (an SVD rank with a stated tolerance), used by :func:`is_observable`;
-- the **PBH test** ``rank [lambda I - A; C] = n`` for every eigenvalue ``lambda``
-  of ``A``, used to *name* the unobservable modes
-  (:func:`unobservable_eigenvalues`) and for detectability, which only asks
-  the PBH test of the modes with ``|lambda| >= 1`` (discrete time).
+    A ~ [[A_o, *], [0, A_uo]],   C ~ [C_o, 0],   (A_o, C_o) observable,
 
-PBH tolerance. A mode fails the PBH test when the smallest singular value of
-``[lambda I - A; C]`` is ``<= tol``, with the default
-``tol = sqrt(eps) * max(1, ||A||_2, ||C||_2)``. The test is done at computed
-eigenvalues, which are exact eigenvalues of a matrix within ``O(eps ||A||)`` of
-``A`` (backward stability); so even at the computed copies of a defective
-eigenvalue, which scatter by ``eps^(1/k)``, the pencil singular value of an
-unobservable mode stays of order ``eps ||A||`` times the conditioning of the
-eigenbasis, far below ``tol``.
-Computed eigenvalues closer than ``sqrt(eps) * max(1, ||A||_2)`` (transitively)
-are merged and tested once at their centroid, which is accurate to ``O(eps)``
-(the trace of a cluster is well conditioned); each such cluster is reported
-once. The rank test's default tolerance (numpy's) is much tighter, so a
-*near*-unobservable mode, whose PBH margin lies between the two, passes
-:func:`is_observable` and is still listed by :func:`unobservable_eigenvalues`
-(and counts against :func:`is_detectable` when ``|lambda| >= 1``): such modes
-make any observer design ill-conditioned.
+one SVD rank decision per step. ``(A, C)`` is observable when the unobservable
+part ``A_uo`` is empty (:func:`is_observable`); the unobservable modes are the
+eigenvalues of ``A_uo``, the ``lambda`` with ``rank [lambda I - A; C] < n`` (the
+PBH test; :func:`unobservable_eigenvalues`); ``(A, C)`` is detectable (discrete
+time) when every one of them has ``|lambda| < 1`` (:func:`is_detectable`).
+Stabilisability is the dual: the unobservable modes of ``(A^T, B^T)``.
+
+Tolerance. A staircase singular value counts towards the rank when it exceeds
+``tol``, by default ``sqrt(eps) * max(1, ||A||_2, ||C||_2)``, the same for every
+test (so ``is_observable(A, C)`` holds exactly when
+``unobservable_eigenvalues(A, C)`` is empty). The staircase forms no powers of
+``A`` and no eigenvalues, so an exactly hidden mode leaves singular values of
+order ``eps ||A||`` times the conditioning of the data, far below ``tol``, even
+when it is defective: a Jordan block of size ``k`` splits its computed
+eigenvalues by ``eps^(1/k)``, which defeats a rank test with a tolerance near
+``eps`` (on the observability matrix, whose powers of ``A`` amplify the rounding)
+but not the staircase. A *near*-unobservable mode, with a margin below ``tol``,
+counts as unobservable: any observer of it needs a gain of order
+``1 / margin``.
+
+Eigenvalues of ``A_uo`` closer than ``sqrt(eps) * max(1, ||A_uo||_2)``
+(transitively) are merged into their centroid, which is accurate to ``O(eps)``
+(the trace of a cluster is well conditioned), and reported once. The copies of
+a defective eigenvalue that stay apart sum to ``k lambda + O(eps)``, so at least
+one of them has ``|lambda_i| >= |lambda| - O(eps)``: a hidden defective mode on
+or outside the unit circle always fails :func:`is_detectable`.
 
 Examples
 --------
@@ -101,32 +109,71 @@ def observability_matrix(A: ArrayLike, C: ArrayLike) -> FloatArray:
     return np.vstack(blocks)
 
 
-def _rank_tol(sigma: FloatArray, shape: tuple[int, int], tol: float | None) -> float:
-    if tol is not None:
-        return float(tol)
-    top = float(sigma[0]) if sigma.size else 0.0
-    return max(shape) * float(np.finfo(np.float64).eps) * top
+def _default_tol(A: FloatArray, C: FloatArray) -> float:
+    """``sqrt(eps) * max(1, ||A||_2, ||C||_2)``, the default rank tolerance of every test."""
+    c_norm = float(np.linalg.norm(C, 2)) if C.size else 0.0
+    return _SQRT_EPS * max(1.0, float(np.linalg.norm(A, 2)) if A.size else 0.0, c_norm)
+
+
+def _unobservable_block(A: FloatArray, C: FloatArray, tol: float) -> FloatArray:
+    """The unobservable part of ``(A, C)`` by the orthogonal observability staircase.
+
+    Orthogonal transformations only (no powers of ``A``, no eigenvalues), as in
+    the staircase of SLICOT's ``TB01UD`` applied to the dual pair. Start with
+    ``X = C`` and the whole state space. At each step the SVD ``X^T = U diag(s)
+    V^T`` splits the remaining coordinates into the ``r`` directions with ``s >
+    tol``, which ``X`` observes, and the rest; in the rotated coordinates::
+
+        U^T A_rest U = [[A_11, A_12],
+                        [A_21, A_22]]     (A_11 of shape (r, r))
+
+    the rest is seen only through ``A_12`` (its coupling into the observed
+    directions), so the next step takes ``X = A_12`` and ``A_rest = A_22``. It
+    stops when ``r = 0`` (``A_rest`` is the unobservable part) or when nothing
+    remains (observable). Every quantity is a product of orthogonal matrices
+    with the data, so an exactly hidden block stays hidden to ``O(eps ||A||)``
+    however defective it is; only the eigenvalues of the returned block see the
+    ``eps^(1/k)`` split of a Jordan block of size ``k``.
+
+    Returns
+    -------
+    ndarray, shape (n_u, n_u)
+        ``A`` on the unobservable subspace, in an orthonormal basis of it
+        (``n_u = 0``: ``(A, C)`` is observable at ``tol``).
+    """
+    A_rest, X = A, C
+    while A_rest.shape[0]:
+        if X.size == 0:
+            return A_rest
+        U, s, _ = np.linalg.svd(X.T, full_matrices=True)
+        r = int(np.sum(s > tol))
+        if r == 0:
+            return A_rest
+        A_rot = U.T @ A_rest @ U
+        A_rest, X = A_rot[r:, r:], A_rot[:r, r:]
+    return A_rest
 
 
 def is_observable(A: ArrayLike, C: ArrayLike, tol: float | None = None) -> bool:
-    """Whether ``(A, C)`` is observable: ``rank O = n``.
+    """Whether ``(A, C)`` is observable, by the orthogonal observability staircase.
 
     Parameters
     ----------
     A : array_like, shape (n, n)
     C : array_like, shape (p, n)
     tol : float, optional
-        Singular values of ``O`` above ``tol`` count towards the rank. Default
-        (numpy's ``matrix_rank`` rule): ``max(n p, n) * eps * sigma_max(O)``.
+        Rank tolerance of the staircase steps: a singular value above ``tol``
+        adds an observed direction. Default ``sqrt(eps) * max(1, ||A||_2,
+        ||C||_2)``, the same as :func:`unobservable_eigenvalues`, so that
+        ``is_observable(A, C)`` holds exactly when no eigenvalue is listed there.
 
     Returns
     -------
     bool
     """
-    O = observability_matrix(A, C)
-    n = O.shape[1]
-    sigma = np.linalg.svd(O, compute_uv=False).astype(np.float64)
-    return int(np.sum(sigma > _rank_tol(sigma, O.shape, tol))) == n
+    A_arr, C_arr = _pair(A, C)
+    tol = _default_tol(A_arr, C_arr) if tol is None else float(tol)
+    return _unobservable_block(A_arr, C_arr, tol).shape[0] == 0
 
 
 def _eigen_clusters(A: FloatArray) -> tuple[list[complex], float]:
@@ -151,22 +198,26 @@ def _eigen_clusters(A: FloatArray) -> tuple[list[complex], float]:
 
 
 def unobservable_eigenvalues(A: ArrayLike, C: ArrayLike, tol: float | None = None) -> ComplexArray:
-    """Eigenvalues of ``A`` that fail the PBH test ``rank [lambda I - A; C] = n``.
+    """Eigenvalues of the unobservable part of ``(A, C)`` (they fail the PBH test).
+
+    The unobservable part ``A_uo`` comes from the orthogonal observability
+    staircase (see :func:`is_observable`); its eigenvalues are those ``lambda``
+    with ``rank [lambda I - A; C] < n``.
 
     Parameters
     ----------
     A : array_like, shape (n, n)
     C : array_like, shape (p, n)
     tol : float, optional
-        A mode is unobservable when ``sigma_min([lambda I - A; C]) <= tol``.
-        Default ``sqrt(eps) * max(1, ||A||_2, ||C||_2)``.
+        Rank tolerance of the staircase steps. Default ``sqrt(eps) * max(1,
+        ||A||_2, ||C||_2)``.
 
     Returns
     -------
     ndarray of complex, shape (r,)
-        The failing eigenvalues (a cluster of merged copies of a repeated
-        eigenvalue is listed once), sorted by decreasing modulus; empty if
-        ``(A, C)`` passes.
+        The eigenvalues of ``A_uo`` (copies closer than ``sqrt(eps) * max(1,
+        ||A_uo||_2)`` merged into their centroid and listed once), sorted by
+        decreasing modulus; empty if ``(A, C)`` is observable at ``tol``.
 
     Examples
     --------
@@ -176,25 +227,15 @@ def unobservable_eigenvalues(A: ArrayLike, C: ArrayLike, tol: float | None = Non
     array([1.+0.j])
     """
     A_arr, C_arr = _pair(A, C)
-    n = A_arr.shape[0]
-    if tol is None:
-        c_norm = float(np.linalg.norm(C_arr, 2)) if C_arr.size else 0.0
-        scale = max(1.0, float(np.linalg.norm(A_arr, 2)), c_norm)
-        tol = _SQRT_EPS * scale
-    eye = np.eye(n)
+    tol = _default_tol(A_arr, C_arr) if tol is None else float(tol)
+    A_uo = _unobservable_block(A_arr, C_arr, tol)
     bad: list[complex] = []
-    centroids, radius = _eigen_clusters(A_arr)
-    for lam in centroids:
-        if abs(lam.imag) <= radius:
-            lam = complex(lam.real, 0.0)
-        elif lam.imag < 0:
-            continue  # tested with its conjugate partner (A is real)
-        pencil = np.vstack([lam * eye - A_arr, C_arr.astype(np.complex128)])
-        sigma = np.linalg.svd(pencil, compute_uv=False)
-        if sigma[-1] <= tol:
-            if lam.imag == 0.0:
+    if A_uo.shape[0]:
+        centroids, radius = _eigen_clusters(A_uo)
+        for lam in centroids:
+            if abs(lam.imag) <= radius:
                 bad.append(complex(lam.real, 0.0))
-            else:
+            elif lam.imag > 0:  # listed with its conjugate partner (A is real)
                 bad.extend([lam, lam.conjugate()])
     out = np.array(bad, dtype=np.complex128)
     order = np.lexsort((out.imag, out.real, -np.abs(out)))
@@ -302,22 +343,14 @@ def require_observable(
     ...     print(exc, exc.eigenvalues)
     (A, C) must be observable for pole placement; got unobservable eigenvalue(s) [0.5] ((0.5+0j),)
     """
-    A_arr, C_arr = _pair(A, C)
-    if is_observable(A_arr, C_arr, tol):
-        return
-    purpose = f" {what}" if what else ""
-    lam = unobservable_eigenvalues(A_arr, C_arr)
+    lam = unobservable_eigenvalues(A, C, tol)
     if lam.size:
-        actual = f"unobservable eigenvalue(s) {_format_eigs(lam)}"
-    else:
-        sigma = np.linalg.svd(observability_matrix(A_arr, C_arr), compute_uv=False)
-        actual = (
-            f"a numerically rank-deficient observability matrix (singular values "
-            f"{np.array2string(sigma, precision=3)}) although every eigenvalue passes the PBH test"
+        purpose = f" {what}" if what else ""
+        raise NotObservableError(
+            f"(A, C) must be observable{purpose}; got unobservable eigenvalue(s) "
+            f"{_format_eigs(lam)}",
+            tuple(complex(z) for z in lam),
         )
-    raise NotObservableError(
-        f"(A, C) must be observable{purpose}; got {actual}", tuple(complex(z) for z in lam)
-    )
 
 
 def require_detectable(

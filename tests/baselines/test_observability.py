@@ -1,7 +1,8 @@
-"""Observability, detectability and stabilisability tests (algorithms.md section 1)."""
+"""Observability, detectability and stabilisability tests, defective modes included."""
 
 from __future__ import annotations
 
+import control
 import numpy as np
 import pytest
 
@@ -31,6 +32,114 @@ def _hidden_modes(rng: np.random.Generator, A_u: np.ndarray, n_o: int = 2, p: in
     T = rng.normal(size=(n, n)) + 2 * np.eye(n)
     T_inv = np.linalg.inv(T)
     return T @ A_t @ T_inv, C_t @ T_inv
+
+
+def _jordan(lam: float, k: int) -> np.ndarray:
+    """Jordan block of size k at lam."""
+    return lam * np.eye(k) + np.eye(k, k=1)
+
+
+def _similarity(rng: np.random.Generator, n: int, spread: float) -> np.ndarray:
+    """Random similarity ``Q1 diag(s) Q2``, ``log s`` uniform in ``[-spread, spread]``.
+
+    Its condition number is at most ``exp(2 spread)``.
+    """
+    Q1, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    Q2, _ = np.linalg.qr(rng.normal(size=(n, n)))
+    return Q1 @ np.diag(np.exp(rng.uniform(-spread, spread, n))) @ Q2
+
+
+def _jordan_plant(
+    rng: np.random.Generator, lam: float, k: int, hidden: bool, spread: float = 0.7, n_o: int = 2
+):
+    """(A, C, T, n_o) with a Jordan block of size k at lam, hidden from C or seen by it.
+
+    In the coordinates z = T^-1 x the plant is A_t = [[A_o, 0], [R, J]] with C_t =
+    [C_o, 0] (hidden: the unobservable subspace is exactly T [0; I]) or C_t = [C_o,
+    e_1] on a second output (visible: the block's chain starts at the sampled state).
+    """
+    J = _jordan(lam, k)
+    n = n_o + k
+    A_o = 0.5 * rng.normal(size=(n_o, n_o))
+    A_t = np.block([[A_o, np.zeros((n_o, k))], [rng.normal(size=(k, n_o)), J]])
+    C_t = np.zeros((2, n))
+    C_t[:, :n_o] = rng.normal(size=(2, n_o))
+    if not hidden:
+        C_t[1, n_o] = 1.0
+    T = _similarity(rng, n, spread)
+    T_inv = np.linalg.inv(T)
+    return T @ A_t @ T_inv, C_t @ T_inv, T, n_o
+
+
+def _unobservable_basis(A: np.ndarray, C: np.ndarray, tol: float) -> np.ndarray:
+    """Orthonormal basis of the unobservable subspace by block Arnoldi (test-side staircase).
+
+    The observable subspace is the Krylov space of (A^T, C^T): grow an orthonormal
+    basis V from C^T by A^T, orthogonalising twice against V, keeping the directions
+    whose residual singular value exceeds tol; the unobservable subspace is its
+    orthogonal complement.
+    """
+    n = A.shape[0]
+    V = np.zeros((n, 0))
+    block = C.T
+    while V.shape[1] < n and block.size:
+        for _ in range(2):
+            block = block - V @ (V.T @ block)
+        U, s, _ = np.linalg.svd(block, full_matrices=False)
+        new = U[:, s > tol]
+        if new.shape[1] == 0:
+            break
+        V = np.hstack([V, new])
+        block = A.T @ new
+    full, _ = np.linalg.qr(np.hstack([V, np.eye(n)]))
+    return full[:, V.shape[1] :] if V.shape[1] < n else np.zeros((n, 0))
+
+
+@pytest.mark.parametrize("seed", range(25))
+@pytest.mark.parametrize("k", [2, 3])
+@pytest.mark.parametrize("lam", [1.0, 0.5, -1.2])
+@pytest.mark.parametrize("spread", [0.7, 3.0])
+def test_jordan_blocks_hidden_in_random_bases(seed, k, lam, spread):
+    """Hidden defective modes: unobservable, named, detectable exactly when |lam| < 1.
+
+    Similarities of condition number up to about 4 and about 400. Cross-checked
+    against the construction (the unobservable subspace is T [0; I]) and a
+    block-Arnoldi staircase computed here.
+    """
+    A, C, T, n_o = _jordan_plant(np.random.default_rng(seed), lam, k, True, spread)
+    assert not is_observable(A, C)
+    found = unobservable_eigenvalues(A, C)
+    assert found.size >= 1
+    np.testing.assert_allclose(found, lam, atol=1e-6 if k == 2 else 1e-4)
+    assert is_detectable(A, C) == (abs(lam) < 1.0)
+    with pytest.raises(NotObservableError):
+        require_observable(A, C)
+    # The test-side staircase finds a k-dimensional unobservable subspace, the one of
+    # the construction (principal angles ~ 0), on which A has the eigenvalue lam.
+    N = _unobservable_basis(A, C, 1e-8 * max(1.0, np.linalg.norm(A, 2)))
+    assert N.shape[1] == k
+    truth, _ = np.linalg.qr(T[:, n_o:])
+    assert np.linalg.svd(N.T @ truth, compute_uv=False).min() > 1.0 - 1e-10
+    lam_test = np.linalg.eigvals(N.T @ A @ N)
+    np.testing.assert_allclose(np.mean(lam_test), lam, atol=1e-10)
+    # Duality: the same block is uncontrollable for (A^T, C^T).
+    assert is_stabilizable(A.T, C.T) == (abs(lam) < 1.0)
+    np.testing.assert_allclose(uncontrollable_eigenvalues(A.T, C.T), found)
+
+
+@pytest.mark.parametrize("seed", range(25))
+@pytest.mark.parametrize("k", [2, 3])
+@pytest.mark.parametrize("lam", [1.0, 0.5, -1.2])
+def test_jordan_blocks_seen_in_random_bases(seed, k, lam):
+    """Visible defective modes: observable, nothing named, detectable; as the test-side
+    staircase and python-control's observability matrix (well conditioned here) say."""
+    A, C, _, _ = _jordan_plant(np.random.default_rng(1000 + seed), lam, k, hidden=False)
+    assert is_observable(A, C)
+    assert unobservable_eigenvalues(A, C).size == 0
+    assert is_detectable(A, C)
+    require_observable(A, C)
+    assert _unobservable_basis(A, C, 1e-8 * max(1.0, np.linalg.norm(A, 2))).shape[1] == 0
+    assert np.linalg.matrix_rank(control.obsv(A, C)) == A.shape[0]
 
 
 def test_observability_matrix_blocks():
@@ -79,15 +188,17 @@ def test_complex_pair_reported_with_conjugate():
     assert "for the test" in str(info.value)
 
 
-@pytest.mark.parametrize("seed", range(5))
-def test_defective_hidden_mode_in_random_basis(seed):
+@pytest.mark.parametrize("seed", range(40))
+@pytest.mark.parametrize("k", [2, 3])
+def test_defective_hidden_mode_in_random_basis(seed, k):
     """A Jordan block at 1 hidden behind a random similarity: found, not detectable."""
     rng = np.random.default_rng(seed)
-    A, C = _hidden_modes(rng, np.array([[1.0, 1.0], [0.0, 1.0]]))
+    A, C = _hidden_modes(rng, _jordan(1.0, k))
     assert not is_observable(A, C)
     lam = unobservable_eigenvalues(A, C)
     assert lam.size >= 1
-    np.testing.assert_allclose(lam, 1.0, atol=1e-6)
+    # The computed copies of a size-k block split by about eps^(1/k).
+    np.testing.assert_allclose(lam, 1.0, atol=1e-6 if k == 2 else 1e-4)
     assert not is_detectable(A, C)
 
 
@@ -108,16 +219,22 @@ def test_random_plants_are_observable_and_tests_agree(seed):
     assert is_observable(A, C)
     assert unobservable_eigenvalues(A, C).size == 0
     assert is_detectable(A, C)
+    assert np.linalg.matrix_rank(control.obsv(A, C)) == n
 
 
 def test_rank_tolerance_is_used():
     A = np.diag([0.5, 2.0])
     C = np.array([[1e-9, 1.0]])
-    assert is_observable(A, C)  # numpy's rank tolerance
-    assert not is_observable(A, C, tol=1e-6)
-    # the near-unobservable stable mode is named by the (looser) PBH test
+    # The mode 0.5 is seen with a margin of about 1.5e-9: below the default tolerance
+    # sqrt(eps) * ||A|| (unobservable, named), above tol=1e-12 (observable).
+    assert not is_observable(A, C)
     np.testing.assert_allclose(unobservable_eigenvalues(A, C), [0.5])
+    assert is_observable(A, C, tol=1e-12)
     assert unobservable_eigenvalues(A, C, tol=1e-12).size == 0
+    assert not is_observable(A, C, tol=1e-6)
+    with pytest.raises(NotObservableError, match=r"\[0\.5\]"):
+        require_observable(A, C)
+    require_observable(A, C, tol=1e-12)
 
 
 def test_require_observable_message_and_attribute():
