@@ -50,7 +50,7 @@ from baselines.observability import (
     uncontrollable_eigenvalues,
     unobservable_eigenvalues,
 )
-from baselines.protocol import Estimator, as_episode_batch
+from baselines.protocol import Estimator, Runner, as_episode_batch
 from baselines.robust import RobustKalmanFilter
 
 __all__ = [
@@ -69,6 +69,7 @@ __all__ = [
     "PeriodicKalmanDesign",
     "PeriodicKalmanFilter",
     "RobustKalmanFilter",
+    "Runner",
     "SteadyStateKalmanFilter",
     "UnknownNameError",
     "as_episode_batch",

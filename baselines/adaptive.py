@@ -38,14 +38,15 @@ from baselines._validation import (
 )
 from baselines.bank import kalman_predict, kalman_update
 from baselines.kalman_designs import _noise_model
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner
 
 __all__ = ["AdaptiveKalmanFilter"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
-class AdaptiveKalmanFilter:
+class AdaptiveKalmanFilter(Runner):
     """Kalman filter adapting scalar factors of ``Q`` and ``R`` from its innovations.
 
     Parameters
@@ -193,14 +194,11 @@ class AdaptiveKalmanFilter:
         self.factors = np.array([alpha[0], beta[0]])
         return np.asarray(x_post[0])
 
-    def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
-        """Filter one episode ``(T, p)`` or a batch ``(N, T, p)``; returns ``x_hat[k|k]``."""
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
-        N, T, _ = y_arr.shape
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """The adaptive recursion from ``x0``, ``P0`` and factors 1, vectorised over the batch."""
+        N, T, _ = ys.shape
         state = self._start(N)
         out = np.empty((N, T, self.n))
         for t in range(T):
-            out[:, t] = self._advance(state, y_arr[:, t], u_arr[:, t], mask_arr[:, t])
-        return out if batched else out[0]
+            out[:, t] = self._advance(state, ys[:, t], us[:, t], masks[:, t])
+        return out

@@ -22,6 +22,7 @@ equals the active-block formula because ``S_m`` is block diagonal with blocks
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal, overload
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -35,7 +36,7 @@ from baselines.kalman_designs import (
     periodic_kalman,
 )
 from baselines.luenberger import GainObserver
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner, as_episode_batch
 
 __all__ = [
     "KalmanFilter",
@@ -159,7 +160,7 @@ class KalmanFilterResult:
     mse_prior: FloatArray
 
 
-class KalmanFilter:
+class KalmanFilter(Runner):
     """Time-varying Kalman filter (Joseph form) with missing-channel masks.
 
     filterpy vocabulary: :meth:`predict` and :meth:`update` (``update(None)``
@@ -372,6 +373,26 @@ class KalmanFilter:
         self._cov_cache[key] = (Ks, P_pri, P_pos)
         return Ks, P_pri, P_pos
 
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_covariances: Literal[False] = False,
+    ) -> FloatArray: ...
+
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_covariances: Literal[True],
+    ) -> KalmanFilterResult: ...
+
     def filter(
         self,
         ys: ArrayLike,
@@ -380,20 +401,15 @@ class KalmanFilter:
         *,
         return_covariances: bool = False,
     ) -> FloatArray | KalmanFilterResult:
-        """Filter episodes from ``(x0, P0)``, vectorised over the batch (step state untouched).
+        """As :meth:`Runner.filter`, or a :class:`KalmanFilterResult` with the covariances.
 
         Parameters
         ----------
-        ys : array_like, shape (T, p) or (N, T, p)
-        us : array_like, shape (T, m) or (N, T, m), optional
-        masks : array_like of bool, shape (T, p) or (N, T, p), optional
+        ys, us, masks
+            As in :meth:`Runner.filter`.
         return_covariances : bool
-            Return a :class:`KalmanFilterResult` instead of the estimates.
-
-        Returns
-        -------
-        x_hats : ndarray, shape (T, n) or (N, T, n)
-            ``x_hat[k|k]``; or a :class:`KalmanFilterResult`.
+            Return a :class:`KalmanFilterResult` (estimates and covariances,
+            unbatched like the estimates) instead of the estimates.
 
         Notes
         -----
@@ -402,7 +418,36 @@ class KalmanFilter:
         mask sequence) and only the state recursion is batched; otherwise the
         covariances are propagated per episode with a batched masked solve.
         """
+        if not return_covariances:
+            return super().filter(ys, us, masks)
         y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
+        x_post, x_prior, P_pos, P_pri = self._run(y_arr, u_arr, mask_arr, keep=True)
+        mse = np.trace(P_pos, axis1=-2, axis2=-1)
+        mse_prior = np.trace(P_pri, axis1=-2, axis2=-1)
+        if not batched:
+            x_post, x_prior, P_pos, P_pri = x_post[0], x_prior[0], P_pos[0], P_pri[0]
+            mse, mse_prior = mse[0], mse_prior[0]
+        return KalmanFilterResult(
+            x_post=x_post,
+            x_prior=x_prior,
+            P_post=P_pos,
+            P_prior=P_pri,
+            mse=mse,
+            mse_prior=mse_prior,
+        )
+
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """The Kalman recursion from ``(x0, P0)``, vectorised over the batch."""
+        return self._run(ys, us, masks, keep=False)[0]
+
+    def _run(
+        self, y_arr: FloatArray, u_arr: FloatArray, mask_arr: BoolArray, keep: bool
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """``x_hat[k|k]``, ``x_hat[k|k-1]`` (N, T, n), ``P[k|k]`` and ``P[k|k-1]`` (N, T, n, n).
+
+        With ``keep=False`` the covariances of episodes with their own masks are
+        not stored (shape (N, 1, n, n), scratch).
+        """
         N, T, _ = y_arr.shape
         x_post = np.empty((N, T, self.n))
         x_prior = np.empty((N, T, self.n))
@@ -425,9 +470,8 @@ class KalmanFilter:
             P_pos = np.broadcast_to(P_pos_seq, (N, T, self.n, self.n))
         else:
             # Covariances are stored only when asked for (2 x N T n^2 floats).
-            shape = (N, T, self.n, self.n) if return_covariances else (N, 1, self.n, self.n)
+            shape = (N, T, self.n, self.n) if keep else (N, 1, self.n, self.n)
             P_pri_w, P_pos_w = np.empty(shape), np.empty(shape)
-            keep = return_covariances
             P = np.broadcast_to(self.P0, (N, self.n, self.n)).copy()
             Bu = u_arr @ self.B.T  # (N, T, n)
             for t in range(T):
@@ -444,21 +488,7 @@ class KalmanFilter:
                 P = self.A @ P_post @ self.A.T + self.W
                 P = 0.5 * (P + np.swapaxes(P, 1, 2))
             P_pri, P_pos = P_pri_w, P_pos_w
-        if not return_covariances:
-            return x_post if batched else x_post[0]
-        mse = np.trace(P_pos, axis1=-2, axis2=-1)
-        mse_prior = np.trace(P_pri, axis1=-2, axis2=-1)
-        if not batched:
-            x_post, x_prior, P_pos, P_pri = x_post[0], x_prior[0], P_pos[0], P_pri[0]
-            mse, mse_prior = mse[0], mse_prior[0]
-        return KalmanFilterResult(
-            x_post=x_post,
-            x_prior=x_prior,
-            P_post=P_pos,
-            P_prior=P_pri,
-            mse=mse,
-            mse_prior=mse_prior,
-        )
+        return x_post, x_prior, P_pos, P_pri
 
 
 class SteadyStateKalmanFilter(GainObserver):

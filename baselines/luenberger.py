@@ -42,7 +42,7 @@ from baselines._validation import (
 )
 from baselines.errors import DimensionError
 from baselines.observability import observability_matrix, require_observable
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner
 
 __all__ = [
     "GainObserver",
@@ -53,6 +53,7 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 #: Relative tolerance of the conjugate-pair matching of the requested poles.
 POLE_CONJ_RTOL = 1e-9
@@ -286,7 +287,7 @@ def filter_gain_or_none(A: ArrayLike, L: ArrayLike) -> FloatArray | None:
         return None
 
 
-class GainObserver:
+class GainObserver(Runner):
     """Observer with a constant or periodic filter-form gain.
 
     At step ``k`` with phase ``j = (phase + k) mod M``:
@@ -398,32 +399,17 @@ class GainObserver:
         self.k += 1
         return x_post
 
-    def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
-        """Run episodes from ``x0`` (step state untouched), vectorised over the batch.
-
-        Parameters
-        ----------
-        ys : array_like, shape (T, p) or (N, T, p)
-        us : array_like, shape (T, m) or (N, T, m), optional
-        masks : array_like, shape (T, p) or (N, T, p), optional
-
-        Returns
-        -------
-        x_hats : ndarray, shape (T, n) or (N, T, n)
-            ``x_hat[k|k]``.
-        """
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
-        N, T, _ = y_arr.shape
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """The gain recursion from ``x0``, vectorised over the batch."""
+        N, T, _ = ys.shape
         out = np.empty((N, T, self.n))
         x = np.broadcast_to(self.x0, (N, self.n)).copy()
         for t in range(T):
-            innovation = (y_arr[:, t] - x @ self.C.T) * mask_arr[:, t]
+            innovation = (ys[:, t] - x @ self.C.T) * masks[:, t]
             x = x + innovation @ self.gain(t).T
             out[:, t] = x
-            x = x @ self.A.T + u_arr[:, t] @ self.B.T
-        return out if batched else out[0]
+            x = x @ self.A.T + us[:, t] @ self.B.T
+        return out
 
 
 class LuenbergerObserver(GainObserver):

@@ -147,7 +147,7 @@ from baselines.lmi import (
     value_of,
 )
 from baselines.observability import require_detectable
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner
 
 __all__ = [
     "ALPHA_BOUNDS",
@@ -680,7 +680,7 @@ class _History:
     k: int = 0
 
 
-class MCVObserver:
+class MCVObserver(Runner):
     """MCV observer runner: median of candidate vectors; returns ``x_hat[k|k]``.
 
     The runner follows the design's ``form``.
@@ -972,28 +972,13 @@ class MCVObserver:
         chosen = self._advance(self._state, y_arr[None], u_arr[None], mask_arr[None])
         return self._out(chosen, x_prev[None])[0]
 
-    def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
-        """Run episodes from ``x0`` (step state untouched), vectorised over the batch.
-
-        Parameters
-        ----------
-        ys : array_like, shape (T, p) or (N, T, p)
-        us : array_like, shape (T, m) or (N, T, m), optional
-        masks : array_like, shape (T, p) or (N, T, p), optional
-
-        Returns
-        -------
-        ndarray, shape (T, n) or (N, T, n)
-            ``x_hat[k|k]`` (or ``x_hat[k|k-1]`` with ``output="predicted"``).
-        """
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
-        N, T, _ = y_arr.shape
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """The MCV recursion from ``x0``, vectorised over the batch (``output`` as in ``step``)."""
+        N, T, _ = ys.shape
         st = self._init_state(N)
         out = np.empty((N, T, self.n))
         for t in range(T):
             x_prev = st.x[:, 0].copy()
-            chosen = self._advance(st, y_arr[:, t], u_arr[:, t], mask_arr[:, t])
+            chosen = self._advance(st, ys[:, t], us[:, t], masks[:, t])
             out[:, t] = self._out(chosen, x_prev)
-        return out if batched else out[0]
+        return out

@@ -17,20 +17,23 @@ which for a prior concentrated on the grid is the Bayes-optimal estimator.
 
 from __future__ import annotations
 
+from typing import Literal, overload
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import logsumexp
 
 from baselines._validation import as_covariance, as_probability, as_sample, as_vector
 from baselines.bank import LinearModels, kalman_predict, kalman_update
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner, as_episode_batch
 
 __all__ = ["MultipleModelFilter"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
-class MultipleModelFilter:
+class MultipleModelFilter(Runner):
     """A bank of ``M`` Kalman filters with Bayesian model weights (MMAE).
 
     Parameters
@@ -142,6 +145,26 @@ class MultipleModelFilter:
         self.weights = np.exp(self._log_w[0])
         return np.asarray(x_hat[0])
 
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_weights: Literal[False] = False,
+    ) -> FloatArray: ...
+
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_weights: Literal[True],
+    ) -> tuple[FloatArray, FloatArray]: ...
+
     def filter(
         self,
         ys: ArrayLike,
@@ -150,23 +173,38 @@ class MultipleModelFilter:
         *,
         return_weights: bool = False,
     ) -> FloatArray | tuple[FloatArray, FloatArray]:
-        """Filter one episode ``(T, p)`` or a batch ``(N, T, p)``; returns ``x_hat[k|k]``.
+        """As :meth:`Runner.filter`, or with the model weights too.
 
-        With ``return_weights=True`` also the weights after each step,
-        shape ``(T, M)`` or ``(N, T, M)``.
+        Parameters
+        ----------
+        ys, us, masks
+            As in :meth:`Runner.filter`.
+        return_weights : bool
+            Also return the weights after each step, shape ``(T, M)`` or
+            ``(N, T, M)``.
         """
+        if not return_weights:
+            return super().filter(ys, us, masks)
         y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
+        x_hats, weights = self._run(y_arr, u_arr, mask_arr, keep_weights=True)
+        return (x_hats, weights) if batched else (x_hats[0], weights[0])
+
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """The bank recursion from ``x0``, ``P0`` and the prior weights, over the batch."""
+        return self._run(ys, us, masks, keep_weights=False)[0]
+
+    def _run(
+        self, y_arr: FloatArray, u_arr: FloatArray, mask_arr: BoolArray, keep_weights: bool
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]`` (N, T, n) and the weights (N, T, M; (N, 0, M) unless kept)."""
         N, T, _ = y_arr.shape
         shared = bool(np.all(mask_arr == mask_arr[:1]))
         x, P, log_w = self._start(N)
         out = np.empty((N, T, self.n))
-        weights = np.empty((N, T, self.M)) if return_weights else None
+        weights = np.empty((N, T if keep_weights else 0, self.M))
         for t in range(T):
             mask_t = mask_arr[0, t] if shared else mask_arr[:, t]
             out[:, t], x, P, log_w = self._advance(x, P, log_w, y_arr[:, t], u_arr[:, t], mask_t)
-            if weights is not None:
+            if keep_weights:
                 weights[:, t] = np.exp(log_w)
-        x_hats = out if batched else out[0]
-        if weights is None:
-            return x_hats
-        return x_hats, (weights if batched else weights[0])
+        return out, weights

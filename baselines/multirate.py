@@ -747,18 +747,7 @@ class PeriodicObserver(GainObserver):
     def filter(
         self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
     ) -> FloatArray:
-        """Run episodes from ``x0`` (masks default to the schedule); returns ``x_hat[k|k]``.
-
-        Parameters
-        ----------
-        ys : array_like, shape (T, p) or (N, T, p)
-        us : array_like, shape (T, m) or (N, T, m), optional
-        masks : array_like, shape (T, p) or (N, T, p), optional
-
-        Returns
-        -------
-        ndarray, shape (T, n) or (N, T, n)
-        """
+        """As :meth:`Runner.filter`, with the masks of the schedule by default."""
         if masks is None:
             masks = self._schedule(np.shape(ys)[-2])
         return super().filter(ys, us, masks)

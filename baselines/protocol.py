@@ -1,6 +1,6 @@
 """The one runner protocol shared by every estimator in :mod:`baselines`.
 
-Timing convention (``algorithms.md`` section 0): at step ``k`` a runner receives
+Timing convention: at step ``k`` a runner receives
 the measurement ``y[k]`` (zeros on unsampled channels), the known input ``u[k]``
 applied at step ``k`` and the sampling mask ``mask[k]`` (True = sampled). It
 returns ``x_hat[k|k]``, which uses ``y[0..k]`` and ``u[0..k-1]`` only; ``u[k]`` is
@@ -18,6 +18,7 @@ and leaves the runner's step state untouched.
 
 from __future__ import annotations
 
+import abc
 from typing import Protocol, runtime_checkable
 
 import numpy as np
@@ -26,7 +27,10 @@ from numpy.typing import ArrayLike, NDArray
 from baselines._validation import as_finite_array, as_mask
 from baselines.errors import DimensionError
 
-__all__ = ["Estimator", "as_episode_batch"]
+__all__ = ["Estimator", "Runner", "as_episode_batch"]
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 @runtime_checkable
@@ -50,8 +54,73 @@ class Estimator(Protocol):
     def filter(
         self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
     ) -> NDArray[np.float64]:
-        """Filter one episode ``(T, p)`` or a batch ``(N, T, p)``; returns ``x_hat[k|k]``."""
+        """Filter one episode or a batch; the contract is that of :meth:`Runner.filter`."""
         ...
+
+
+class Runner(abc.ABC):
+    """Base class of the runners in :mod:`baselines`: the ``filter`` contract, written once.
+
+    A subclass sets ``n``, ``p``, ``m`` and ``form`` and implements :meth:`reset`,
+    :meth:`step` and :meth:`_filter_batch` (the recursion over validated episode
+    arrays); :meth:`filter` validates, batches and unbatches. Every runner is an
+    :class:`Estimator`.
+    """
+
+    #: "filter" if the underlying gain is filter form, "predictor" otherwise.
+    form: str
+    #: Numbers of states, outputs and inputs.
+    n: int
+    p: int
+    m: int
+
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Return to the initial condition ``x_hat[0|-1]``."""
+
+    @abc.abstractmethod
+    def step(
+        self, y: ArrayLike, u: ArrayLike | None = None, mask: ArrayLike | None = None
+    ) -> FloatArray:
+        """Process ``y[k]`` (storing ``u[k]`` for the prediction); return ``x_hat[k|k]``, (n,)."""
+
+    def filter(
+        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
+    ) -> FloatArray:
+        """Filter one episode or a batch of episodes from the initial condition.
+
+        The runner's step state is left untouched (the run starts as after
+        :meth:`reset`); the estimates are those that :meth:`step` would return.
+
+        Parameters
+        ----------
+        ys : array_like, shape (T, p) or (N, T, p)
+            Measurements; values on unsampled channels are ignored (they may
+            be NaN), sampled ones must be finite.
+        us : array_like, shape (T, m) or (N, T, m), optional
+            Known inputs, ``us[k]`` applied at step ``k``; zeros by default.
+        masks : array_like of bool, shape (T, p) or (N, T, p), optional
+            Sampled channels (True = sampled); all sampled by default.
+
+        Returns
+        -------
+        x_hats : ndarray, shape (T, n) or (N, T, n)
+            ``x_hat[k|k]``, with the batch axis when ``ys`` has one.
+
+        Raises
+        ------
+        DimensionError
+            Arrays of the wrong shapes.
+        ValueError
+            Non-finite sampled measurements or inputs, masks that are not boolean.
+        """
+        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
+        x_hats = self._filter_batch(y_arr, u_arr, mask_arr)
+        return x_hats if batched else x_hats[0]
+
+    @abc.abstractmethod
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """``x_hat[k|k]``, (N, T, n), of validated ``ys``, ``us``, ``masks``: (N, T, p|m|p)."""
 
 
 def as_episode_batch(

@@ -45,8 +45,7 @@ import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_choice, as_positive_float, as_positive_int
-from baselines.kalman_filters import KalmanFilter, KalmanFilterResult, masked_update
-from baselines.protocol import as_episode_batch
+from baselines.kalman_filters import KalmanFilter, masked_update
 
 __all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]
 
@@ -198,55 +197,30 @@ class RobustKalmanFilter(KalmanFilter):
         x_post, P_post, K, w = self._robust_update(self.x[None], self.P[None], y[None], mask[None])
         self.x, self.P, self.K, self.weights = x_post[0], P_post[0], K[0], w[0]
 
-    def filter(
-        self,
-        ys: ArrayLike,
-        us: ArrayLike | None = None,
-        masks: ArrayLike | None = None,
-        *,
-        return_covariances: bool = False,
-    ) -> FloatArray | KalmanFilterResult:
-        """Filter episodes from ``(x0, P0)``, vectorised over the batch (step state untouched).
+    def _run(
+        self, y_arr: FloatArray, u_arr: FloatArray, mask_arr: BoolArray, keep: bool
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The robust recursion from ``(x0, P0)``; outputs as in ``KalmanFilter._run``.
 
-        Parameters
-        ----------
-        ys : array_like, shape (T, p) or (N, T, p)
-        us : array_like, shape (T, m) or (N, T, m), optional
-        masks : array_like of bool, shape (T, p) or (N, T, p), optional
-        return_covariances : bool
-            Return a :class:`~baselines.kalman_filters.KalmanFilterResult` (the
-            covariances are data dependent, hence per episode).
-
-        Returns
-        -------
-        x_hats : ndarray, shape (T, n) or (N, T, n)
-            ``x_hat[k|k]``; or a :class:`~baselines.kalman_filters.KalmanFilterResult`.
+        The covariances are data dependent, hence per episode; with ``keep=False``
+        they are not stored (shape (N, 1, n, n), scratch).
         """
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
         N, T, _ = y_arr.shape
         n = self.n
         x_post, x_prior = np.empty((N, T, n)), np.empty((N, T, n))
-        P_pos_w = np.empty((N, T, n, n)) if return_covariances else None
-        P_pri_w = np.empty((N, T, n, n)) if return_covariances else None
+        shape = (N, T, n, n) if keep else (N, 1, n, n)
+        P_pos_w, P_pri_w = np.empty(shape), np.empty(shape)
         x = np.broadcast_to(self.x0, (N, n)).copy()
         P = np.broadcast_to(self.P0, (N, n, n)).copy()
         for t in range(T):
             x_prior[:, t] = x
-            if P_pri_w is not None:
+            if keep:
                 P_pri_w[:, t] = P
             x, P, _, _ = self._robust_update(x, P, y_arr[:, t], mask_arr[:, t])
             x_post[:, t] = x
-            if P_pos_w is not None:
+            if keep:
                 P_pos_w[:, t] = P
             x = x @ self.A.T + u_arr[:, t] @ self.B.T
             P = self.A @ P @ self.A.T + self.W
             P = 0.5 * (P + np.swapaxes(P, 1, 2))
-        if P_pos_w is None or P_pri_w is None:
-            return x_post if batched else x_post[0]
-        mse = np.trace(P_pos_w, axis1=-2, axis2=-1)
-        mse_prior = np.trace(P_pri_w, axis1=-2, axis2=-1)
-        if not batched:
-            return KalmanFilterResult(
-                x_post[0], x_prior[0], P_pos_w[0], P_pri_w[0], mse[0], mse_prior[0]
-            )
-        return KalmanFilterResult(x_post, x_prior, P_pos_w, P_pri_w, mse, mse_prior)
+        return x_post, x_prior, P_pos_w, P_pri_w

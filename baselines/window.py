@@ -19,11 +19,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_finite_array, as_positive_float, as_positive_int, as_sample
 from baselines.errors import DimensionError
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner, as_episode_batch
 
 __all__ = ["WindowLSEstimator", "fit_window_ls", "window_features"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 def window_features(
@@ -84,7 +85,7 @@ def fit_window_ls(
     return WindowLSEstimator(theta, H, p, m)
 
 
-class WindowLSEstimator:
+class WindowLSEstimator(Runner):
     """Runner of a fitted window estimator ``x_hat[k|k] = Theta^T phi_k``.
 
     Parameters
@@ -121,10 +122,6 @@ class WindowLSEstimator:
         phi = np.concatenate([self._frames.reshape(-1), [1.0]])
         return np.asarray(phi @ self.theta)
 
-    def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
-        """Estimates of one episode ``(T, p)`` or a batch ``(N, T, p)``."""
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
-        out = window_features(y_arr, u_arr, mask_arr, self.window) @ self.theta
-        return out if batched else out[0]
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """The window features of every step times ``theta``."""
+        return np.asarray(window_features(ys, us, masks, self.window) @ self.theta)
