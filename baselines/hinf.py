@@ -44,6 +44,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
+from baselines._arrays import readonly
 from baselines._validation import as_matrix, as_positive_float, as_square
 from baselines.errors import InfeasibleDesignError
 from baselines.lmi import (
@@ -84,12 +85,6 @@ NORM_RTOL = 1e-9
 SCHUR_TOL = 1e-12
 #: A Hamiltonian eigenvalue counts as imaginary when ``|Re| <= IMAG_TOL * max(1, |lambda|)``.
 IMAG_TOL = 1e-8
-
-
-def _readonly(arr: FloatArray) -> FloatArray:
-    arr = np.array(arr, dtype=np.float64)
-    arr.setflags(write=False)
-    return arr
 
 
 # ---------------------------------------------------------------------------
@@ -630,10 +625,10 @@ def hinf_filter(
     )
     K = filter_gain_or_none(A_arr, L)
     return HinfDesign(
-        L=_readonly(L),
-        K=None if K is None else _readonly(K),
+        L=readonly(L),
+        K=None if K is None else readonly(K),
         gamma=gamma_out,
-        P=_readonly(P_val),
+        P=readonly(P_val),
         status=result.status,
         solver=result.solver,
         achieved=achieved,

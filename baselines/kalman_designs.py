@@ -28,6 +28,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
+from baselines._arrays import freeze
 from baselines._validation import (
     as_covariance,
     as_mask,
@@ -53,11 +54,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-
-def _frozen(*arrays: NDArray[np.generic]) -> None:
-    for arr in arrays:
-        arr.setflags(write=False)
 
 
 def _format_eigs(lam: NDArray[np.complex128]) -> str:
@@ -93,7 +89,7 @@ def _noise_model(
     W = G_arr @ Q_arr @ G_arr.T
     W = 0.5 * (W + W.T)
     model = _NoiseModel(A_arr, C_arr, G_arr, Q_arr, R_arr, W)
-    _frozen(A_arr, C_arr, G_arr, Q_arr, R_arr, W)
+    freeze(A_arr, C_arr, G_arr, Q_arr, R_arr, W)
     return model
 
 
@@ -241,7 +237,7 @@ def kalman_steady_state(
             f"got spectral radius {radius:.6g}",
             status="not_stabilising",
         )
-    _frozen(K, L, P, P_post, poles)
+    freeze(K, L, P, P_post, poles)
     return KalmanDesign(
         K=K, L=L, P_prior=P, P_post=P_post, mse=float(np.trace(P_post)), poles=poles
     )
@@ -478,7 +474,7 @@ def periodic_kalman(
     L = np.einsum("ij,mjk->mik", model.A, K)
     mse_phase = np.trace(P_post, axis1=1, axis2=2).copy()
     mask_copy = mask_arr.copy()
-    _frozen(K, L, P_prior, P_post, mse_phase)
+    freeze(K, L, P_prior, P_post, mse_phase)
     mask_copy.setflags(write=False)
     return PeriodicKalmanDesign(
         K=K,

@@ -27,10 +27,10 @@ from typing import Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines._arrays import freeze
 from baselines._validation import as_covariance, as_mask, as_matrix, as_sample, as_vector
 from baselines.kalman_designs import (
     _active_update,
-    _frozen,
     _noise_model,
     kalman_steady_state,
     periodic_kalman,
@@ -232,7 +232,7 @@ class KalmanFilter(Runner):
         self.m = self.B.shape[1]
         self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
         self.P0 = np.eye(self.n) if P0 is None else as_covariance("P0", P0, self.n)
-        _frozen(self.B, self.x0, self.P0)
+        freeze(self.B, self.x0, self.P0)
         self._cov_cache: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
         self._steps: dict[bytes, tuple[FloatArray, FloatArray, FloatArray]] = {}
         self._predicts: dict[bytes, FloatArray] = {}
@@ -290,7 +290,7 @@ class KalmanFilter(Runner):
         if hit is None:
             K, P_post = _active_update(P, self.C, self.R, mask)
             P_next = self._predict_covariance(P_post)
-            _frozen(K, P_post)
+            freeze(K, P_post)
             if len(self._steps) >= STEP_CACHE_SIZE:
                 self._steps.clear()
             hit = self._steps[key] = (K, P_post, P_next)
@@ -303,7 +303,7 @@ class KalmanFilter(Runner):
         if P is None:
             P = self.A @ P_post @ self.A.T + self.W
             P = 0.5 * (P + P.T)
-            _frozen(P)
+            freeze(P)
             if len(self._predicts) >= STEP_CACHE_SIZE:
                 self._predicts.clear()
             self._predicts[key] = P
@@ -367,7 +367,7 @@ class KalmanFilter(Runner):
             K, P_post, P = step(P, masks[t])
             Ks[t] = K
             P_pos[t] = P_post
-        _frozen(Ks, P_pri, P_pos)
+        freeze(Ks, P_pri, P_pos)
         if len(self._cov_cache) >= 8:
             self._cov_cache.pop(next(iter(self._cov_cache)))
         self._cov_cache[key] = (Ks, P_pri, P_pos)

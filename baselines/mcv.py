@@ -126,6 +126,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines._arrays import readonly
 from baselines._validation import (
     as_choice,
     as_matrix,
@@ -195,12 +196,6 @@ GAMMA_SLACK = 1e-3
 CHECK_RTOL = 1e-6
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
-
-
-def _readonly(arr: ArrayLike) -> FloatArray:
-    out = np.array(arr, dtype=np.float64)
-    out.setflags(write=False)
-    return out
 
 
 def mcv_candidate_matrices(
@@ -645,18 +640,18 @@ def mcv_design(
     _check_invariance(powers, Bw, Dw, C_eff, E_arr, gains, P, alpha_arr, gamma, result.status)
     L = gains if kind == "predictor" else np.einsum("ij,fjp->fip", A_arr, gains)
     return MCVDesign(
-        L=_readonly(L),
+        L=readonly(L),
         gamma=gamma,
         gamma_min=gamma_min,
-        alphas=_readonly(alpha_arr),
-        P=_readonly(P),
+        alphas=readonly(alpha_arr),
+        P=readonly(P),
         status=result.status,
         solver=result.solver,
         n_solves=solves,
-        scales=_readonly(s),
-        E=_readonly(E_arr),
+        scales=readonly(s),
+        E=readonly(E_arr),
         form=kind,
-        K=None if kind == "predictor" else _readonly(gains),
+        K=None if kind == "predictor" else readonly(gains),
     )
 
 

@@ -59,6 +59,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines._arrays import readonly
 from baselines._validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
 from baselines.errors import DimensionError
 from baselines.hinf import periodic_hinf_lmi, verify_error_system
@@ -92,12 +93,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-
-def _readonly(arr: ArrayLike) -> FloatArray:
-    out = np.array(arr, dtype=np.float64)
-    out.setflags(write=False)
-    return out
 
 
 def sensor_masks(periods: Sequence[int], offsets: Sequence[int] | None = None) -> BoolArray:
@@ -231,10 +226,10 @@ def cyclic_reformulation(
     Z = _shift(M)
     S = [np.diag(mask_arr[j].astype(np.float64)) for j in range(M)]
     return CyclicSystem(
-        A_cyc=_readonly(np.kron(Z, A_arr)),
-        B_cyc=_readonly(np.kron(Z, B_arr)),
-        C_cyc=_readonly(_blkdiag([S[j] @ C_arr for j in range(M)])),
-        D_cyc=_readonly(_blkdiag([S[j] @ D_arr for j in range(M)])),
+        A_cyc=readonly(np.kron(Z, A_arr)),
+        B_cyc=readonly(np.kron(Z, B_arr)),
+        C_cyc=readonly(_blkdiag([S[j] @ C_arr for j in range(M)])),
+        D_cyc=readonly(_blkdiag([S[j] @ D_arr for j in range(M)])),
         M=M,
     )
 
@@ -445,10 +440,10 @@ def multirate_observer(
     masks_out = mask_arr.copy()
     masks_out.setflags(write=False)
     return MultirateDesign(
-        L=_readonly(L),
-        K=None if K is None else _readonly(K),
+        L=readonly(L),
+        K=None if K is None else readonly(K),
         gamma=gamma,
-        P=_readonly(P_val),
+        P=readonly(P_val),
         status=result.status,
         solver=result.solver,
         achieved=achieved,
@@ -592,9 +587,9 @@ def periodic_kalman_lmi(
     L = L * mask_arr[:, None, :]
     K = filter_gain_or_none(A_arr, L)
     return PeriodicKalmanLMIDesign(
-        L=_readonly(L),
-        K=None if K is None else _readonly(K),
-        P_prior=_readonly(P_prior),
+        L=readonly(L),
+        K=None if K is None else readonly(K),
+        P_prior=readonly(P_prior),
         trace=float(np.trace(P_prior, axis1=1, axis2=2).sum()),
         status=result.status,
         solver=result.solver,
