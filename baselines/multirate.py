@@ -145,6 +145,15 @@ def _as_masks(masks: ArrayLike, p: int) -> BoolArray:
     return arr
 
 
+def _as_sampled_pair(
+    A: ArrayLike, C: ArrayLike, masks: ArrayLike
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Validated ``A`` (n, n), ``C`` (p, n) and sampling schedule ``masks`` (M, p)."""
+    A_arr = as_square("A", A)
+    C_arr = as_matrix("C", C, (None, A_arr.shape[0]))
+    return A_arr, C_arr, _as_masks(masks, C_arr.shape[0])
+
+
 @dataclass(frozen=True)
 class CyclicSystem:
     """Cyclic reformulation of an ``M``-periodic sampled system (arrays read-only).
@@ -215,14 +224,10 @@ def cyclic_reformulation(
     array([[1., 0.],
            [0., 0.]])
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     B_arr = as_matrix("B", B, (n, None))
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
     D_arr = as_matrix("D", D, (p, None))
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
     Z = _shift(M)
     S = [np.diag(mask_arr[j].astype(np.float64)) for j in range(M)]
     return CyclicSystem(
@@ -298,12 +303,8 @@ def monodromy_matrix(A: ArrayLike, C: ArrayLike, L: ArrayLike, masks: ArrayLike)
     -------
     ndarray, shape (n, n)
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     L_arr = _as_periodic_gain("L", L, M, n, p)
     Phi = np.eye(n)
     for j in range(M):
@@ -404,14 +405,10 @@ def multirate_observer(
     >>> bool(design.achieved <= design.gamma * (1 + 1e-3)), design.form
     (True, 'predictor')
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     Bw_arr = as_matrix("Bw", Bw, (n, None))
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
     D_arr = as_matrix("D", D, (p, None))
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
     cyc = cyclic_reformulation(A_arr, Bw_arr, C_arr, D_arr, mask_arr)
     require_detectable(
         cyc.A_cyc, cyc.C_cyc, what="for the multirate observer (cyclic reformulation)"
@@ -547,15 +544,11 @@ def periodic_kalman_lmi(
     InfeasibleDesignError
         If the LMI is not solved to optimality.
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     G_arr = np.eye(n) if G is None else as_matrix("G", G, (n, None))
     Q_arr = as_covariance("Q", Q, G_arr.shape[1])
     R_arr = as_covariance("R", R, p, definite=True)
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
     noise_in = G_arr @ _psd_factor(Q_arr)
     cyc = cyclic_reformulation(A_arr, noise_in, C_arr, np.linalg.cholesky(R_arr), mask_arr)
     require_detectable(cyc.A_cyc, cyc.C_cyc, what="for the periodic Kalman LMI")
