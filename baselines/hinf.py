@@ -1,6 +1,6 @@
 """H-infinity filter from the bounded-real lemma, and the H-infinity norm.
 
-Plant (``algorithms.md`` section 4), one disturbance ``w`` of bounded energy::
+Plant, one disturbance ``w`` of bounded energy::
 
     x[k+1] = A x[k] + B u[k] + Bd w[k]
     y[k]   = C x[k] + D w[k]
@@ -428,7 +428,7 @@ def periodic_hinf_lmi(
 ) -> PeriodicHinfSolution:
     """Bounded-real LMI with block-diagonal ``P`` and a cyclic-pattern ``Y`` (shared solver).
 
-    Solves the LMI of ``algorithms.md`` section 4 for the error system
+    Solves the bounded-real LMI (as in :func:`hinf_filter`) for the error system
     ``e+ = (A_cyc - L_cyc C_cyc) e + (Bd_cyc - L_cyc D_cyc) w``, ``z = Cz_cyc e``
     with ``P_cyc = blkdiag(P_j)`` and block ``(j+1 mod M, j)`` of ``Y_cyc`` equal to
     ``Y_j S_j`` (``S_j = diag(masks[j])``), so ``L_j = P_(j+1)^-1 Y_j S_j``. With
@@ -541,7 +541,7 @@ def hinf_filter(
     *,
     solver: str | None = None,
 ) -> HinfDesign:
-    """H-infinity predictor gain from the bounded-real-lemma LMI (``algorithms.md`` s. 4).
+    """H-infinity predictor gain from the bounded-real-lemma LMI.
 
     Parameters
     ----------

@@ -1,6 +1,6 @@
 """Luenberger observers by pole placement, and the shared fixed-gain runner.
 
-Design (``algorithms.md`` section 2): :func:`luenberger_gain` places the
+Design: :func:`luenberger_gain` places the
 eigenvalues of ``A - L C`` by duality, ``L = place(A^T, C^T, poles)^T``, and
 returns the **predictor-form** gain ``L`` of
 

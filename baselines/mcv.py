@@ -1,6 +1,6 @@
 """MCV observer: median of candidate vectors (Okajima et al., SICE JCMSI 2021).
 
-Plant (``algorithms.md`` section 6), with bounded disturbances ``|w|, |v| <= 1``
+Plant, with bounded disturbances ``|w|, |v| <= 1``
 entry-wise and occasional outliers that *replace* samples::
 
     x[k+1] = A x[k] + B u[k] + Bd w[k]
@@ -45,7 +45,7 @@ the paper's plant (``n_v = n_w = 1``, ``p = 2``): pass
 
 Filter form
 -----------
-The scored estimate is ``x_hat[k|k]`` (``algorithms.md`` section 0), and the
+The scored estimate is ``x_hat[k|k]`` (see :mod:`baselines.protocol`), and the
 predictor's ``A^-1 (x_hat[k+1|k] - B u[k])`` is a poor one: its error
 ``A^-1 (e[k+1|k] - Bd w[k])`` is bounded by nothing (on the paper's plant it costs
 43 times the MSE of the predictor's own one-step filter on clean data).

@@ -1,4 +1,4 @@
-"""Estimation metrics shared by every estimator (``algorithms.md`` section 7).
+"""Estimation metrics shared by every estimator.
 
 Arrays of one episode have shape ``(T, n)``; a batch of episodes ``(N, T, n)``
 gives one value per episode.

@@ -1,6 +1,6 @@
 """Multirate periodic observer by cyclic reformulation (Okajima, Hosoe, Hagiwara 2023).
 
-Sensing model (``algorithms.md`` sections 0 and 5): sensor ``i`` is sampled when
+Sensing model: sensor ``i`` is sampled when
 ``(k - offset_i) mod period_i == 0``; the schedule repeats with the frame period
 ``M = lcm(period_i)``; at phase ``j = k mod M`` the active sensors are
 ``masks[j]`` and ``S_j = diag(masks[j])``. The plant is::
@@ -23,8 +23,8 @@ gain has the cyclic pattern: block ``(j+1, j)`` of ``L_cyc`` is ``L_j``.
 
 Design
 ------
-:func:`multirate_observer` solves the bounded-real LMI of ``algorithms.md``
-section 4 on the cyclic error system
+:func:`multirate_observer` solves the bounded-real LMI (as in
+:func:`baselines.hinf.hinf_filter`) on the cyclic error system
 ``e+ = (A_cyc - L_cyc C_cyc) e + [B_cyc, -L_cyc D_cyc] [w; v]`` with the
 block-diagonal (periodic) Lyapunov matrix ``P_cyc = blkdiag(P_j)`` and
 ``Y_cyc = P_cyc L_cyc`` in the cyclic pattern (block ``(j+1, j)`` is
@@ -34,7 +34,7 @@ optimal l2-induced norm from ``(w, v)`` to the estimation error ``e``; the desig
 is verified with :func:`~baselines.hinf.hinf_norm` on the cyclic error system and
 by the spectral radius of the monodromy matrix.
 
-:func:`periodic_kalman_lmi` is the min-trace LMI of ``algorithms.md`` section 3 on
+:func:`periodic_kalman_lmi` is the min-trace LMI of the Kalman filter on
 the same cyclic reformulation, a convex cross-check of
 :func:`baselines.kalman_designs.periodic_kalman`.
 

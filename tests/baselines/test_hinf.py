@@ -1,4 +1,4 @@
-"""H-infinity norm and bounded-real-lemma filter (algorithms.md section 4)."""
+"""H-infinity norm and bounded-real-lemma filter."""
 
 from __future__ import annotations
 

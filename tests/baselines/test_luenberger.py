@@ -1,4 +1,4 @@
-"""Pole placement and the fixed-gain runners (algorithms.md section 2)."""
+"""Pole placement and the fixed-gain runners."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""MCV observer (median of candidate vectors, SICE JCMSI 2021; algorithms.md section 6)."""
+"""MCV observer (median of candidate vectors, SICE JCMSI 2021)."""
 
 from __future__ import annotations
 

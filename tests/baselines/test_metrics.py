@@ -1,4 +1,4 @@
-"""Estimation metrics (algorithms.md section 7)."""
+"""Estimation metrics."""
 
 from __future__ import annotations
 
