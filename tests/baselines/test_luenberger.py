@@ -1,4 +1,4 @@
-"""Pole placement and the fixed-gain runners (docs/baselines.md, Luenberger)."""
+"""Pole placement and the fixed-gain runners."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Estimation metrics (docs/baselines.md, metrics)."""
+"""Estimation metrics."""
 
 from __future__ import annotations
 
