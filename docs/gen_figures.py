@@ -167,7 +167,7 @@ def facts_table(fam: Family) -> str:
         if spec.id not in family_ids(fam):
             continue
         env = gym.make(spec.id)
-        kwargs = ", ".join(f"`{k}={v!r}`" for k, v in spec.kwargs)
+        kwargs = ", ".join(f"`{k}={v!r}`" for k, v in gym.spec(spec.id).kwargs.items())
         lines.append(
             f"| `{spec.id}` | `{env.action_space}` | `{env.observation_space}` | "
             f"{env.spec.max_episode_steps} | {kwargs} |"  # type: ignore[union-attr]
