@@ -38,11 +38,15 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_positive_int
+from baselines.errors import UnknownNameError
+from obsgym.envs._core import make_problem
 from obsgym.envs._problem import EstimationProblem
+from obsgym.registration import env_ids
 from obsgym.scenarios import Scenario
 
 __all__ = ["EpisodeData", "EpisodeSource", "episodes", "seed_generators"]
@@ -160,22 +164,14 @@ class EpisodeSource:
                 raise TypeError(
                     f"env_kwargs only apply to an env id; got {sorted(env_kwargs)} with a Scenario"
                 )
-            from obsgym.envs._core import make_problem
-
             self.env_id: str | None = None
             self.scenario = env
             self.problem: EstimationProblem = make_problem(env)
             return
         if not isinstance(env, str):
             raise TypeError(f"env must be an env id or a Scenario; got {type(env).__name__}")
-        import gymnasium as gym
-
-        import obsgym
-
-        env_id = env if env in obsgym.env_ids() or "/" in env else f"obsgym/{env}"
-        if env_id not in obsgym.env_ids():
-            from baselines.errors import UnknownNameError
-
+        env_id = env if env in env_ids() or "/" in env else f"obsgym/{env}"
+        if env_id not in env_ids():
             raise UnknownNameError(
                 f"env must be a registered obsgym id; got {env!r} (`obsgym list` shows them)"
             )

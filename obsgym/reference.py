@@ -19,6 +19,30 @@ Which estimators apply:
 - scenarios with outliers: ``robust_huber``, ``robust_chi2`` and ``mcv`` (the
   filter-form MCV observer of :mod:`baselines.mcv`, its candidate count from
   :func:`mcv_window`, gated selection, prior start-up; one-rate schedules only).
+
+On an :class:`~obsgym.uncertain.UncertainScenario` (per-episode unknowns
+``theta``) the list is :func:`uncertain_estimators`:
+
+==================  =========================================================  ===============
+name                what                                                       applies to
+==================  =========================================================  ===============
+``kalman``          time-varying Kalman filter of the nominal model            a nominal model
+``kalman_oracle``   the clairvoyant filter (knows theta): a **bound**, not     every family
+                    implementable; ``build(theta=...)``
+``mmae``            bank of Kalman filters over a theta grid, Bayesian         box priors
+                    weights, switching probability 1e-4
+``kalman_adaptive`` Sage-Husa adaptive Kalman filter (Q, R factors)            NoiseScalePrior
+``kalman_tuned``    one Kalman filter with model and noise fitted to the MSE   a nominal model
+                    of training episodes (Greenberg et al. 2023)
+``window_ls``       least-squares linear estimator on a window of [y, mask,    every family
+                    u] (no model)
+==================  =========================================================  ===============
+
+The fitted estimators train on :data:`FIT_EPISODES` episodes seeded
+``FIT_SEED + i`` (episode ``i`` is what ``reset(seed=FIT_SEED + i)`` draws),
+disjoint from the report seeds (10000 onwards) and from the training seeds of
+agents (small integers). Their ``build()`` fits, so the design time callers
+measure is the fitting time.
 """
 
 from __future__ import annotations
@@ -28,11 +52,48 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+from gymnasium.utils import seeding
+from numpy.typing import NDArray
 
-from obsgym.noise import NoOutliers, noise_covariance_sqrt
+import baselines
+from baselines import (
+    KalmanFilter,
+    LuenbergerObserver,
+    PeriodicKalmanFilter,
+    RobustKalmanFilter,
+    SteadyStateKalmanFilter,
+    kalman_steady_state,
+    luenberger_gain,
+)
+from baselines.adaptive import AdaptiveKalmanFilter
+from baselines.bank import bank_filter
+from baselines.mmae import MultipleModelFilter
+from baselines.tuned import fit_kalman
+from baselines.window import fit_window_ls
+from obsgym.noise import noise_covariance_sqrt
+from obsgym.outliers import NoOutliers
 from obsgym.scenarios import Scenario
+from obsgym.uncertain import (
+    NoiseScalePrior,
+    RandomPlantPrior,
+    UncertainEpisode,
+    UncertainScenario,
+)
 
-__all__ = ["EstimatorSpec", "available_estimators", "mcv_window"]
+__all__ = [
+    "FIT_EPISODES",
+    "FIT_SEED",
+    "MMAE_GRID",
+    "EstimatorSpec",
+    "available_estimators",
+    "mcv_window",
+    "oracle_estimates",
+    "training_episodes",
+    "uncertain_estimators",
+]
+
+FloatArray = NDArray[np.float64]
+Model = tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray]
 
 #: Ratio of the bound to the standard deviation of a uniform disturbance: the
 #: bounded-disturbance designs (MCV) take |w| <= 1 after this scaling.
@@ -108,8 +169,8 @@ def mcv_window(scenario: Scenario) -> int:
 
     Examples
     --------
-    >>> from obsgym import scenarios
-    >>> mcv_window(scenarios.get("outlier"))
+    >>> from obsgym import presets
+    >>> mcv_window(presets.scenario("outlier"))
     7
     """
     hit = _WINDOW_CACHE.get(id(scenario))
@@ -137,25 +198,15 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
 
     Examples
     --------
-    >>> from obsgym import scenarios
-    >>> sorted(available_estimators(scenarios.get("multirate")))
+    >>> from obsgym import presets
+    >>> sorted(available_estimators(presets.scenario("multirate")))
     ['kalman', 'kalman_periodic', 'multirate_lmi']
-    >>> runner = available_estimators(scenarios.get("lti"))["kalman_ss"].build()
+    >>> runner = available_estimators(presets.scenario("lti"))["kalman_ss"].build()
     >>> runner.form
     'filter'
     """
-    from baselines.kalman import (
-        PeriodicKalmanFilter,
-        SteadyStateKalmanFilter,
-        kalman_steady_state,
-    )
-
     # Scenarios with per-episode unknowns (obsgym.uncertain) have their own list.
-    from obsgym.uncertain import UncertainScenario
-
     if isinstance(scenario, UncertainScenario):
-        from obsgym.uncertain_reference import uncertain_estimators
-
         return uncertain_estimators(scenario)
 
     plant = scenario.plant
@@ -181,8 +232,6 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
         )
 
         def luenberger(phase: int = 0) -> Any:
-            from baselines.luenberger import LuenbergerObserver, luenberger_gain
-
             design = kalman_steady_state(A, C, Q, R, G=G)
             radii = np.sort(np.abs(np.linalg.eigvals(A - design.L @ C)))
             # Real, distinct poles at the Kalman error poles' magnitudes.
@@ -192,10 +241,11 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
         add("luenberger", "predictor", "pole placement at the Kalman error-pole radii", luenberger)
 
         def hinf(phase: int = 0) -> Any:
-            from baselines.hinf import HinfFilter, hinf_filter
-
+            # The LMI designs (cvxpy) are the package's lazy exports: imported on first use.
             Bd, Dd = _disturbance_model(scenario)
-            return HinfFilter(A, B, C, hinf_filter(A, C, Bd, Dd), x0=plant.x0_mean)
+            return baselines.HinfFilter(
+                A, B, C, baselines.hinf_filter(A, C, Bd, Dd), x0=plant.x0_mean
+            )
 
         add("hinf", "predictor", "H-infinity filter (bounded-real-lemma LMI)", hinf)
     elif not schedule.has_dropout:
@@ -210,17 +260,13 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
         )
 
         def multirate(phase: int = 0) -> Any:
-            from baselines.multirate import PeriodicObserver, multirate_observer
-
             Bd, Dd = _disturbance_model(scenario)
-            design = multirate_observer(A, Bd, C, Dd, masks)
-            return PeriodicObserver(A, B, C, design, x0=plant.x0_mean, phase=phase)
+            design = baselines.multirate_observer(A, Bd, C, Dd, masks)
+            return baselines.PeriodicObserver(A, B, C, design, x0=plant.x0_mean, phase=phase)
 
         add("multirate_lmi", "predictor", "multirate periodic observer (cyclic LMI)", multirate)
 
     if not isinstance(scenario.outliers, NoOutliers):
-        from baselines.robust import RobustKalmanFilter
-
         for method in ("huber", "chi2"):
             add(
                 f"robust_{method}",
@@ -234,14 +280,12 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
             F1 = mcv_window(scenario)
 
             def mcv(phase: int = 0) -> Any:
-                from baselines.mcv import MCVObserver, mcv_design
-
                 Gw = plant.G @ noise_covariance_sqrt(plant.Q) * UNIFORM_BOUND
                 Dv = plant.D @ noise_covariance_sqrt(plant.R) * UNIFORM_BOUND
-                design = mcv_design(
+                design = baselines.mcv_design(
                     A, C, Gw, Dv, np.eye(plant.n), F1, form="filter", search="diagonal"
                 )
-                return MCVObserver(
+                return baselines.MCVObserver(
                     A, B, C, design, selection="gated", x0=plant.x0_mean, startup="prior"
                 )
 
@@ -251,4 +295,179 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
                 f"MCV median-of-candidates filter (filter form, F1 = {F1}, gated)",
                 mcv,
             )
+    return specs
+
+
+# --------------------------------------------------------------------------- unknowns theta
+
+#: First seed of the training episodes of the fitted baselines.
+FIT_SEED = 5_000_000
+#: Training episodes of the fitted baselines.
+FIT_EPISODES = 300
+#: Default grid of the multiple-model bank: points per coordinate of theta.
+MMAE_GRID = 7
+
+
+def training_episodes(
+    scenario: UncertainScenario, n: int = FIT_EPISODES, seed: int = FIT_SEED
+) -> UncertainEpisode:
+    """The episodes ``reset(seed=seed + i)``, ``i < n``, of an env on ``scenario``."""
+    rngs = [seeding.np_random(seed + i)[0] for i in range(n)]
+    return scenario.generate_each(rngs)
+
+
+def oracle_estimates(scenario: UncertainScenario, episode: UncertainEpisode) -> FloatArray:
+    """The clairvoyant filter's ``x_hat[k|k]`` (N, T, n) on episodes with known ``theta``."""
+    plant = scenario.plant
+    models = scenario.models(episode.theta)
+    return bank_filter(models, plant.x0_mean, plant.P0, episode.y, episode.u, episode.mask).x_post
+
+
+def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec]:
+    """Name -> :class:`EstimatorSpec` for a scenario with unknowns."""
+    prior = scenario.prior
+    assert prior is not None
+    plant = scenario.plant
+    has_model = not isinstance(prior, RandomPlantPrior)
+    specs: dict[str, EstimatorSpec] = {}
+
+    def add(
+        name: str, description: str, build: Callable[..., Any], implementable: bool = True
+    ) -> None:
+        specs[name] = EstimatorSpec(name, "filter", description, build, implementable=implementable)
+
+    def kalman_of(models: Any, i: int = 0) -> KalmanFilter:
+        return KalmanFilter(
+            models.A[i],
+            models.B[i],
+            models.C[i],
+            models.W[i],
+            models.V[i],
+            x0=plant.x0_mean,
+            P0=plant.P0,
+        )
+
+    if has_model:
+        add(
+            "kalman",
+            "time-varying Kalman filter of the nominal model (theta unknown)",
+            lambda phase=0: plant.kalman_filter(),
+        )
+
+    def oracle(phase: int = 0, theta: Any = None) -> KalmanFilter:
+        if theta is None:
+            raise ValueError(
+                "theta must be given to build kalman_oracle (it knows the episode's unknowns: "
+                "a bound, not an implementable estimator); got None"
+            )
+        return kalman_of(scenario.models(np.atleast_2d(np.asarray(theta, dtype=np.float64))))
+
+    add(
+        "kalman_oracle",
+        "clairvoyant Kalman filter (knows theta): a bound, not ranked",
+        oracle,
+        False,
+    )
+
+    if has_model:
+
+        def mmae(
+            phase: int = 0, grid_size: Any = MMAE_GRID, switch_probability: float = 1e-4
+        ) -> Any:
+            grid = prior.grid(grid_size)
+            return MultipleModelFilter(
+                scenario.models(grid),
+                plant.x0_mean,
+                plant.P0,
+                switch_probability=switch_probability,
+            )
+
+        add(
+            "mmae",
+            f"bank of Kalman filters on a {MMAE_GRID}-per-axis theta grid, Bayesian weights, "
+            "switching probability 1e-4",
+            mmae,
+        )
+
+    if isinstance(prior, NoiseScalePrior):
+
+        def adaptive(phase: int = 0) -> Any:
+            lo = min(prior.q_db[0], prior.r_db[0])
+            hi = max(prior.q_db[1], prior.r_db[1])
+            return AdaptiveKalmanFilter(
+                plant.A,
+                plant.B,
+                plant.C,
+                plant.Q,
+                plant.measurement_cov,
+                G=plant.G,
+                x0=plant.x0_mean,
+                P0=plant.P0,
+                factor_min=min(10 ** (lo / 10), 1.0),
+                factor_max=max(10 ** (hi / 10), 1.0),
+            )
+
+        add("kalman_adaptive", "Sage-Husa adaptive Kalman filter (Q and R factors)", adaptive)
+
+    if has_model:
+
+        def tuned(phase: int = 0) -> Any:
+            ep = training_episodes(scenario)
+            if isinstance(prior, NoiseScalePrior):
+                start = prior.nominal_theta()
+
+                def make(params: FloatArray) -> Model:
+                    mod = scenario.models(params[None])
+                    return mod.A[0], mod.B[0], mod.C[0], mod.W[0], mod.V[0]
+
+            else:
+                theta0 = prior.nominal_theta()
+                assert theta0 is not None
+                start = np.concatenate([theta0, [0.0, 0.0]])
+                d = theta0.size
+                lo, hi = (np.array(b) for b in zip(*prior.bounds()))
+
+                def make(params: FloatArray) -> Model:
+                    # Model parameters clipped to the prior's box; noise as log-factors.
+                    mod = scenario.models(np.clip(params[:d], lo, hi)[None])
+                    fq, fr = np.exp(np.clip(params[d:], -5.0, 5.0))
+                    return mod.A[0], mod.B[0], mod.C[0], fq * mod.W[0], fr * mod.V[0]
+
+            if isinstance(prior, NoiseScalePrior):
+                step = np.full(start.size, 3.0)  # dB
+            else:
+                widths = np.array([hi_ - lo_ for lo_, hi_ in prior.bounds()])
+                step = np.concatenate([0.25 * widths, [0.5, 0.5]])
+            fit = fit_kalman(
+                make,
+                start,
+                ep.x,
+                ep.y,
+                ep.u,
+                ep.mask,
+                x0=plant.x0_mean,
+                P0=plant.P0,
+                initial_step=step,
+            )
+            kf = fit.filter
+            kf.tuned = fit  # type: ignore[attr-defined]
+            return kf
+
+        add(
+            "kalman_tuned",
+            f"one Kalman filter, model and noise fitted to the MSE of {FIT_EPISODES} training "
+            "episodes",
+            tuned,
+        )
+
+    def window(phase: int = 0, window: int = 32) -> Any:
+        ep = training_episodes(scenario)
+        return fit_window_ls(ep.x, ep.y, ep.u, ep.mask, window=window)
+
+    add(
+        "window_ls",
+        f"least-squares linear estimator on 32 frames of [y, mask, u] "
+        f"({FIT_EPISODES} training episodes)",
+        window,
+    )
     return specs

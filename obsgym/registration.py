@@ -6,13 +6,14 @@ an env class plus keyword arguments: variants differ only in kwargs.
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
 
-__all__ = ["ENV_SPECS", "LEGACY_SPECS", "EnvInfo", "env_ids", "register_envs"]
+from obsgym import presets
+
+__all__ = ["ENV_SPECS", "EnvInfo", "env_ids", "register_envs"]
 
 
 @dataclass(frozen=True)
@@ -38,9 +39,7 @@ class EnvInfo:
     @property
     def max_episode_steps(self) -> int:
         """The horizon of the id's scenario: what its spec declares (``TimeLimit``'s limit)."""
-        from obsgym import scenarios
-
-        return scenarios.get(self.scenario).horizon
+        return presets.scenario(self.scenario).horizon
 
     @property
     def vector_entry_point(self) -> str:
@@ -105,7 +104,7 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
         "Gaussian",
         "clairvoyant Kalman filter (knows the plant)",
         # v1: the plant in observability canonical form, so that the data identify the
-        # state (v0's law is symmetric under x -> -x: E[x | data] = 0).
+        # state (earlier versions were removed before the first release).
         version=1,
     )[:1]
 )
@@ -164,37 +163,13 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
 )
 
 
-#: Superseded versions, still registered so that old scripts run (Gymnasium keeps
-#: old versions registered). Not listed by :func:`env_ids`, ``obsgym list`` or the
-#: README table. ``obsgym/Robust*-v0`` computed the sinusoid's frequency from the
-#: unscaled disturbance model; on ``mass_spring_damper`` both models peak at DC, so
-#: v0 and v1 draw identical episodes (``tests/obsgym/test_scenarios.py``).
-#: ``obsgym/RandomPlantEstimate-v0`` draws its plants in random coordinates
-#: (scenario ``random_plant``), where the sign of the state is not identifiable.
-LEGACY_SPECS: tuple[EnvInfo, ...] = tuple(
-    dataclasses.replace(spec, id=spec.id.replace("-v1", "-v0"))
-    for spec in ENV_SPECS
-    if spec.scenario == "robust"
-) + tuple(
-    dataclasses.replace(
-        spec,
-        id=spec.id.replace("-v1", "-v0"),
-        scenario="random_plant",
-        plant="random stable plant per episode (n=3, p=1, spectral radius ~ U[0.5, 0.95])",
-        kwargs=(("scenario", "random_plant"),),
-    )
-    for spec in ENV_SPECS
-    if spec.scenario == "random_plant_observable"
-)
-
-
 def env_ids() -> tuple[str, ...]:
     """Every registered obsgym id."""
     return tuple(spec.id for spec in ENV_SPECS)
 
 
 def register_envs() -> None:
-    """Register every id of :data:`ENV_SPECS` and :data:`LEGACY_SPECS` (idempotent).
+    """Register every id of :data:`ENV_SPECS` (idempotent).
 
     Each spec declares ``max_episode_steps`` = the scenario's horizon, so
     ``gym.make`` adds ``TimeLimit(horizon)`` and wrappers that need the episode
@@ -204,7 +179,7 @@ def register_envs() -> None:
     ``horizon=`` ends episodes earlier by itself; a longer one also needs
     ``max_episode_steps=`` (the same value, or ``-1`` for no ``TimeLimit``).
     """
-    for spec in ENV_SPECS + LEGACY_SPECS:
+    for spec in ENV_SPECS:
         if spec.id in gym.registry:
             continue
         gym.register(

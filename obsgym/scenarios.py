@@ -1,43 +1,27 @@
 """Scenarios: a plant with its sensing schedule, noise, outliers, input and horizon.
 
 A :class:`Scenario` is everything an environment needs to generate episodes. It is
-a plain frozen dataclass: copy a preset with :func:`dataclasses.replace` (or
+a plain frozen dataclass: copy one with :func:`dataclasses.replace` (or
 :meth:`Scenario.replace`) and change what you like. :meth:`Scenario.generate`
 draws a whole batch of episodes at once in vectorised numpy: in an *estimation*
 problem the agent's action never changes the plant, so an episode can be drawn
-at reset and a step is only indexing and scoring.
-
-Presets (:func:`names`, :func:`get`):
-
-======================  ==================  ==============  ===========================
-name                    plant               sensing         noise / outliers
-======================  ==================  ==============  ===========================
-``lti``                 ``second_order``    every step      Gaussian
-``multirate``           ``okajima_multirate`` y1 /2, y2 /6  Gaussian
-``outlier``             ``mcv_outlier``     every step      uniform; scheduled + random
-``robust``              ``mass_spring_damper`` every step   uniform, sinusoid, steps
-``gps_wheel``           ``gps_wheel``       GPS /10, wheel  Gaussian
-``constant_velocity``   ``constant_velocity`` every step    Gaussian
-``cartpole``            ``cartpole``        every step      Gaussian; LQR loop, input r
-======================  ==================  ==============  ===========================
+at reset and a step is only indexing and scoring. The named presets
+(``lti``, ``multirate``, ...) are in :mod:`obsgym.presets`.
 
 Examples
 --------
 >>> import numpy as np
->>> from obsgym import scenarios
->>> sc = scenarios.get("multirate")
->>> ep = sc.generate(np.random.default_rng(0), n_episodes=2)
+>>> from obsgym.plants import Plant
+>>> from obsgym.scenarios import Scenario
+>>> plant = Plant.from_arrays([[0.9]], [[1.0]], [[1.0]], Q=0.1, R=1.0)
+>>> ep = Scenario(plant=plant, horizon=50).generate(np.random.default_rng(0), n_episodes=2)
 >>> ep.x.shape, ep.y.shape, ep.mask.shape
-((2, 240, 3), (2, 240, 2), (2, 240, 2))
->>> ep.mask[0, :6].astype(int).T.tolist()
-[[1, 0, 1, 0, 1, 0], [1, 0, 0, 0, 0, 0]]
+((2, 50, 1), (2, 50, 1), (2, 50, 1))
 """
 
 from __future__ import annotations
 
 import dataclasses
-import difflib
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -45,29 +29,16 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
-from baselines.errors import DimensionError, UnknownNameError
-from obsgym import plants
-from obsgym.noise import (
-    BernoulliOutliers,
-    CompositeOutliers,
-    Excitation,
-    GaussianInput,
-    GaussianNoise,
-    NoiseModel,
-    NoOutliers,
-    OutlierModel,
-    ScheduledOutliers,
-    SinusoidInput,
-    SinusoidNoise,
-    StepNoise,
-    UniformNoise,
-    draw,
-    noise_covariance_sqrt,
-)
+from baselines.errors import DimensionError
+from obsgym.draws import draw
+from obsgym.excitation import Excitation, GaussianInput
+from obsgym.noise import GaussianNoise, NoiseModel, noise_covariance_sqrt
+from obsgym.outliers import NoOutliers, OutlierModel
 from obsgym.plants import Plant
+from obsgym.scan import AffineScan, block_size
 from obsgym.sensing import SensingSchedule
 
-__all__ = ["Episode", "MixedNoise", "Scenario", "get", "names"]
+__all__ = ["Episode", "Scenario", "simulate"]
 
 FloatArray = NDArray[np.float64]
 
@@ -113,42 +84,6 @@ class Episode:
     def disturbance(self) -> FloatArray:
         """``[w, v]`` stacked on the last axis, shape (N, T, q + r)."""
         return np.concatenate([self.w, self.v], axis=-1)
-
-
-@dataclass(frozen=True)
-class MixedNoise(NoiseModel):
-    """Each episode and channel draws one of several unit-power noise models.
-
-    Parameters
-    ----------
-    models : tuple of NoiseModel
-        The candidates, chosen uniformly per (episode, channel).
-    """
-
-    models: tuple[NoiseModel, ...] = ()
-    name = "mixed"
-
-    def __post_init__(self) -> None:
-        if len(self.models) == 0 or not all(isinstance(m, NoiseModel) for m in self.models):
-            raise ValueError(f"models must be a non-empty tuple of NoiseModel; got {self.models!r}")
-
-    def n_draws(self, T: int, d: int) -> tuple[int, int]:
-        counts = [m.n_draws(T, d) for m in self.models]
-        return sum(c[0] for c in counts), sum(c[1] for c in counts) + d  # + the choices
-
-    def from_draws(self, z: FloatArray, u: FloatArray, T: int, d: int) -> FloatArray:
-        K = len(self.models)
-        parts, iz, iu = [], 0, 0
-        for model in self.models:
-            kz, ku = model.n_draws(T, d)
-            parts.append(model.from_draws(z[:, iz : iz + kz], u[:, iu : iu + ku], T, d))
-            iz, iu = iz + kz, iu + ku
-        draws = np.stack(parts)  # (K, N, T, d)
-        choice = np.minimum((u[:, iu : iu + d] * K).astype(np.int64), K - 1)[:, None, :]
-        return np.take_along_axis(draws, choice[None], axis=0)[0]
-
-    def describe(self) -> str:
-        return " / ".join(m.describe() for m in self.models)
 
 
 @dataclass(frozen=True, eq=False)
@@ -218,15 +153,15 @@ class Scenario:
                 f"schedule must have one period per output (p = {self.plant.p}); "
                 f"got {schedule.p} periods"
             )
-        for attr, kind in (
-            ("process_noise", NoiseModel),
-            ("measurement_noise", NoiseModel),
-            ("outliers", OutlierModel),
-            ("excitation", Excitation),
+        for attr, kind, module in (
+            ("process_noise", NoiseModel, "noise"),
+            ("measurement_noise", NoiseModel, "noise"),
+            ("outliers", OutlierModel, "outliers"),
+            ("excitation", Excitation, "excitation"),
         ):
             if not isinstance(getattr(self, attr), kind):
                 raise TypeError(
-                    f"{attr} must be an obsgym.noise.{kind.__name__}; "
+                    f"{attr} must be an obsgym.{module}.{kind.__name__}; "
                     f"got {type(getattr(self, attr)).__name__}"
                 )
         self.outliers.check_channels(self.plant.p)
@@ -509,7 +444,7 @@ def simulate(
     return x, u
 
 
-# --------------------------------------------------------------------------- linear recursions
+# --------------------------------------------------------------------------- noise roots
 
 _ROOTS: dict[int, tuple[Plant, FloatArray, FloatArray, FloatArray]] = {}
 
@@ -523,326 +458,3 @@ def _noise_roots(plant: Plant) -> tuple[FloatArray, FloatArray, FloatArray]:
         S_P0, S_Q, S_R = (noise_covariance_sqrt(M) for M in (plant.P0, plant.Q, plant.R))
         hit = _ROOTS[id(plant)] = (plant, S_P0, S_Q, S_R)
     return hit[1], hit[2], hit[3]
-
-
-def block_size(N: int, n: int, T: int) -> int:
-    """Steps per block for :class:`AffineScan` of ``N`` sequences of ``n`` states, ``T`` steps.
-
-    A block trades ``b`` Python-level steps for small matmuls whose cost grows
-    with ``N n^2 b``: long blocks pay off for a single episode (``reset`` of a
-    single env) and up to a few dozen, the plain loop (1) for a wide batch
-    (measured: 256 episodes of 3 states). The block matrices are kept below
-    about 4 MB.
-    """
-    if N * n * n > 1024:
-        return 1
-    b = 32 if N <= 4 else 16
-    while b > 4 and T * n * n * (b + 1) > 2**19:
-        b //= 2
-    return b
-
-
-class AffineScan:
-    """Evaluate ``x[k+1] = F_k x[k] + e[k]`` (``k = 0 .. T-2``) for a fixed ``F`` sequence.
-
-    The states of ``b`` consecutive steps are an affine map of the block's first
-    state and its ``b`` inputs: ``X_j = x[jb] Psi_j + E_j Gamma_j`` (row
-    vectors), with the transition products in ``Psi_j`` and the block-Toeplitz
-    ``Gamma_j`` built once. The inputs of all blocks go through one matmul and
-    only the block starts are propagated in Python, so a recursion of ``T``
-    steps costs ``T / b`` small operations instead of ``T``. ``b = 1`` is the
-    plain loop. Results equal the loop up to floating-point rounding (sums
-    taken in a different order).
-
-    Parameters
-    ----------
-    F : ndarray, shape (n, n) or (T - 1, n, n)
-        Constant or time-varying transition matrices.
-    T : int
-        Number of states ``x[0 .. T-1]``.
-    b : int
-        Steps per block (see :func:`block_size`).
-    """
-
-    _cache: ClassVar[dict[tuple[bytes, tuple[int, ...], int, int], AffineScan]] = {}
-
-    def __init__(self, F: FloatArray, T: int, b: int) -> None:
-        F = np.asarray(F, dtype=np.float64)
-        n = F.shape[-1]
-        self.T, self.b, self.n = T, b, n
-        self.constant = F.ndim == 2
-        if not self.constant and F.shape[0] != T - 1:
-            raise ValueError(f"F must have shape ({T - 1}, {n}, {n}); got shape {F.shape}")
-        self.F_T = np.swapaxes(F, -1, -2)
-        self.Psi: NDArray[np.float64]
-        self.Gamma: NDArray[np.float64]
-        if b == 1:
-            return
-        nb = -(-T // b)  # blocks of b states cover x[0 .. T-1]
-        self.nb = nb
-        eye = np.eye(n)
-        lag = np.arange(b + 1)[None, :] - np.arange(b)[:, None] - 1  # (l, i) -> i - l - 1
-        causal = (lag >= 0)[:, None, :, None]
-        lag = np.maximum(lag, 0)
-        if self.constant:
-            powers = [eye]
-            for _ in range(b):
-                powers.append(F @ powers[-1])
-            P = np.stack(powers)  # P[d] = F^d
-            # Row-vector form: x[s + i] = x[s] P[i]^T + sum_l e[s + l] P[i - l - 1]^T.
-            self.Psi = P.transpose(2, 0, 1).reshape(n, (b + 1) * n)
-            G = P[lag].transpose(0, 3, 1, 2) * causal  # (l, a, i, c) = P[i-l-1][c, a]
-            self.Gamma = np.ascontiguousarray(G.reshape(b * n, (b + 1) * n))
-        else:
-            L = nb * b + 1
-            Fp = np.broadcast_to(eye, (L + b, n, n)).copy()
-            Fp[: T - 1] = F
-            prod = np.empty((b + 1, L, n, n))  # prod[d, t] = F_{t+d-1} ... F_t
-            prod[0] = eye
-            for d in range(1, b + 1):
-                prod[d] = Fp[d - 1 : d - 1 + L] @ prod[d - 1]
-            starts = np.arange(nb) * b
-            self.Psi = prod[:, starts].transpose(1, 3, 0, 2).reshape(nb, n, (b + 1) * n)
-            t = starts[:, None, None] + np.arange(b)[None, :, None] + 1  # (j, l, 1)
-            G = prod[lag[None], t].transpose(0, 1, 4, 2, 3) * causal[None]
-            self.Gamma = np.ascontiguousarray(G.reshape(nb, b * n, (b + 1) * n))
-
-    @classmethod
-    def cached(cls, F: FloatArray, T: int, b: int) -> AffineScan:
-        """A scan of ``F`` (built once per matrix, horizon and block size)."""
-        F = np.asarray(F, dtype=np.float64)
-        key = (F.tobytes(), F.shape, T, b)
-        scan = cls._cache.get(key)
-        if scan is None:
-            if len(cls._cache) >= 64:
-                cls._cache.pop(next(iter(cls._cache)))
-            scan = cls._cache[key] = cls(F, T, b)
-        return scan
-
-    def __call__(self, x0: FloatArray, e: FloatArray) -> FloatArray:
-        """States ``x`` (N, T, n) from ``x[0] = x0`` (N, n) and inputs ``e`` (N, T - 1, n)."""
-        N, T, n, b = x0.shape[0], self.T, self.n, self.b
-        if b == 1:
-            x = np.empty((N, T, n))
-            xk = x0
-            for k in range(T - 1):
-                x[:, k] = xk
-                xk = xk @ (self.F_T if self.constant else self.F_T[k]) + e[:, k]
-            x[:, T - 1] = xk
-            return x
-        nb, bn = self.nb, b * n
-        E = np.zeros((N, nb * b, n))
-        E[:, : T - 1] = e
-        # Block-local responses, (nb, N, (b+1) n). A few episodes: one product;
-        # more: one (N, bn) x (bn, (b+1) n) product per block (matmul over the
-        # block axis), never one large product, which OpenBLAS would thread.
-        if self.constant and N <= 4:
-            local = (E.reshape(N * nb, bn) @ self.Gamma).reshape(N, nb, bn + n).transpose(1, 0, 2)
-        else:
-            local = np.matmul(E.reshape(N, nb, bn).transpose(1, 0, 2), self.Gamma)
-        # Block starts: the only sequential part, nb small steps.
-        starts = np.empty((nb, N, n))
-        starts[0] = x0
-        ends = local[:, :, bn:]
-        if self.constant:
-            end_map = self.Psi[:, bn:]
-            for j in range(nb - 1):
-                np.add(np.dot(starts[j], end_map), ends[j], out=starts[j + 1])
-            if N <= 4:
-                X = (starts.reshape(nb * N, n) @ self.Psi[:, :bn]).reshape(nb, N, bn)
-            else:
-                X = np.matmul(starts, self.Psi[:, :bn])
-        else:
-            end_maps = self.Psi[:, :, bn:]
-            for j in range(nb - 1):
-                np.add(np.dot(starts[j], end_maps[j]), ends[j], out=starts[j + 1])
-            X = np.matmul(starts, self.Psi[:, :, :bn])
-        X += local[:, :, :bn]
-        return np.ascontiguousarray(X.transpose(1, 0, 2).reshape(N, nb * b, n)[:, :T])
-
-
-# --------------------------------------------------------------------------- presets
-
-
-def _lti() -> Scenario:
-    return Scenario(
-        plant=plants.get("second_order"),
-        excitation=GaussianInput(std=1.0),
-        horizon=200,
-        name="lti",
-        description="Seed 000's second-order plant, Gaussian noise, every sensor every step.",
-    )
-
-
-def _multirate() -> Scenario:
-    return Scenario(
-        plant=plants.get("okajima_multirate"),
-        schedule=SensingSchedule(periods=(2, 6)),
-        excitation=GaussianInput(std=1.0),
-        horizon=240,
-        name="multirate",
-        description=(
-            "Okajima, Hosoe, Hagiwara (IEEE Access 2023) 3-state plant; y1 every 2 steps, "
-            "y2 every 6 steps (frame period M = 6); Gaussian noise."
-        ),
-    )
-
-
-def _outlier() -> Scenario:
-    return Scenario(
-        plant=plants.get("mcv_outlier"),
-        process_noise=UniformNoise(),
-        measurement_noise=UniformNoise(),
-        outliers=CompositeOutliers(
-            ScheduledOutliers(periods=(200, 30), magnitudes=(100.0, 80.0), alternate_sign=True),
-            BernoulliOutliers(probability=0.01, magnitude=50.0, mode="replace"),
-        ),
-        excitation=SinusoidInput(amplitude=1.0, frequency=0.01),
-        horizon=300,
-        random_start=600,
-        name="outlier",
-        description=(
-            "MCV paper plant (Okajima, SICE JCMSI 2021): uniform disturbances, input sin(0.01 k), "
-            "scheduled outliers (+-100 every 200 steps on y1, +-80 every 30 steps on y2, "
-            "alternating signs) plus 1% random replacement outliers of magnitude up to 50."
-        ),
-    )
-
-
-def _robust() -> Scenario:
-    plant = plants.get("mass_spring_damper")
-    return Scenario(
-        plant=plant,
-        process_noise=MixedNoise(
-            models=(
-                UniformNoise(),
-                SinusoidNoise(frequency=_kalman_peak_frequency(plant)),
-                StepNoise(),
-            )
-        ),
-        measurement_noise=MixedNoise(
-            models=(
-                UniformNoise(),
-                SinusoidNoise(frequency=_kalman_peak_frequency(plant)),
-                StepNoise(),
-            )
-        ),
-        excitation=GaussianInput(std=1.0),
-        horizon=200,
-        reference="hinf",
-        name="robust",
-        description=(
-            "Mass-spring-damper (m=1, c=0.5, k=2, ZOH Ts=0.1) under bounded-energy, non-Gaussian "
-            "disturbances: per channel uniform, a sinusoid at the peak-gain frequency of the "
-            "Kalman error system, or random steps; reference: H-infinity filter."
-        ),
-    )
-
-
-def _kalman_peak_frequency(plant: Plant) -> float:
-    """Frequency (rad/sample) where the steady-state Kalman error system peaks.
-
-    The error system is the one the disturbances actually drive: with unit-power
-    ``w`` and ``v`` (the noise models' scaling), ``e[k+1|k] = (A - L C) e[k|k-1] +
-    G sqrt(Q) w[k] - L D sqrt(R) v[k]``, the model the baselines use
-    (:func:`obsgym.reference._disturbance_model`). Its largest singular value over
-    frequency peaks at ``peak_frequency``; the result is clipped to
-    ``[1e-3, pi]`` because :class:`~obsgym.noise.SinusoidNoise` needs a positive
-    frequency (on ``mass_spring_damper`` the peak is at DC, so the sinusoid is the
-    slowest one allowed: a random bias over an episode).
-    """
-    from baselines.hinf import peak_frequency
-    from baselines.kalman import kalman_steady_state
-
-    design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
-    L = design.L
-    sqrt_Q = noise_covariance_sqrt(plant.Q)
-    sqrt_R = noise_covariance_sqrt(plant.R)
-    A_e = plant.A - L @ plant.C
-    B_e = np.hstack([plant.G @ sqrt_Q, -L @ plant.D @ sqrt_R])
-    return float(np.clip(peak_frequency(A_e, B_e, np.eye(plant.n)), 1e-3, np.pi))
-
-
-def _gps_wheel() -> Scenario:
-    return Scenario(
-        plant=plants.get("gps_wheel"),
-        schedule=SensingSchedule(periods=(10, 1)),
-        excitation=GaussianInput(std=1.0),
-        horizon=200,
-        name="gps_wheel",
-        description="GPS position every 10 steps + wheel speed every step (dt = 0.1 s).",
-    )
-
-
-def _constant_velocity() -> Scenario:
-    return Scenario(
-        plant=plants.get("constant_velocity"),
-        horizon=100,
-        name="constant_velocity",
-        description="KalmanNet's constant-velocity plant F = [[1, 1], [0, 1]], H = I.",
-    )
-
-
-def _cartpole() -> Scenario:
-    return Scenario(
-        plant=plants.get("cartpole"),
-        excitation=GaussianInput(std=1.0),
-        horizon=250,
-        name="cartpole",
-        description=(
-            "Linearised cart-pole (unstable) under a fixed LQR state feedback u = r - F x; "
-            "the estimator knows the closed loop A - B F and the Gaussian reference r (not "
-            "u, which would reveal F x); position and angle measured."
-        ),
-    )
-
-
-_PRESETS: dict[str, Callable[[], Scenario]] = {
-    "lti": _lti,
-    "multirate": _multirate,
-    "outlier": _outlier,
-    "robust": _robust,
-    "gps_wheel": _gps_wheel,
-    "constant_velocity": _constant_velocity,
-    "cartpole": _cartpole,
-}
-
-
-_PRESET_CACHE: dict[str, Scenario] = {}
-
-
-def names() -> tuple[str, ...]:
-    """Names of the scenario presets."""
-    return tuple(_PRESETS)
-
-
-def get(name: str, **changes: Any) -> Scenario:
-    """A scenario preset, optionally with fields changed.
-
-    Parameters
-    ----------
-    name : str
-        One of :func:`names`.
-    **changes
-        Fields of :class:`Scenario` to replace (``horizon=500``, ``plant=...``).
-
-    Raises
-    ------
-    UnknownNameError
-        For an unknown name; the message lists the closest names.
-    """
-    from obsgym import uncertain  # scenarios with per-episode unknowns (obsgym.uncertain)
-
-    if name in uncertain.names():
-        return uncertain.get(name, **changes)
-    if name not in _PRESETS:
-        choices = (*_PRESETS, *uncertain.names())
-        close = difflib.get_close_matches(str(name), choices, n=3, cutoff=0.3)
-        hint = f"; closest: {', '.join(close)}" if close else ""
-        raise UnknownNameError(f"name must be one of {', '.join(choices)}; got {name!r}{hint}")
-    scenario = _PRESET_CACHE.get(name)
-    if scenario is None:
-        # Scenarios are immutable: one object per preset lets envs share their
-        # precomputed problem (scales, reference covariances).
-        scenario = _PRESET_CACHE[name] = _PRESETS[name]()
-    return scenario.replace(**changes) if changes else scenario

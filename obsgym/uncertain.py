@@ -37,18 +37,16 @@ factor is bounded away from 0; noise scaling does not touch ``(A, C)``; a
 random plant is Schur stable (hence detectable whatever ``C``) and is
 redrawn for an observability margin (:class:`RandomPlantPrior`).
 
-Presets (:func:`get`): ``mismatch`` (spring-damper, registered as
-``obsgym/Mismatch*-v0``), ``gps_wheel_mismatch`` (reachable through
-``scenario=``), ``noise_shift`` (``obsgym/NoiseShift*-v0``) and
-``random_plant_observable`` (``obsgym/RandomPlantEstimate-v1``) and
-``random_plant`` (the superseded ``obsgym/RandomPlantEstimate-v0``: its state's
-sign is not identifiable, see :class:`RandomPlantPrior`).
+Presets (:func:`obsgym.presets.scenario`): ``mismatch`` (spring-damper,
+registered as ``obsgym/Mismatch*-v0``), ``gps_wheel_mismatch`` (reachable
+through ``scenario=``), ``noise_shift`` (``obsgym/NoiseShift*-v0``) and
+``random_plant_observable`` (``obsgym/RandomPlantEstimate-v1``).
 
 Examples
 --------
 >>> import numpy as np
->>> from obsgym import uncertain
->>> sc = uncertain.get("mismatch")
+>>> from obsgym import presets
+>>> sc = presets.scenario("mismatch")
 >>> ep = sc.generate(np.random.default_rng(0), n_episodes=3)
 >>> ep.theta.shape, sc.prior.theta_names
 ((3, 2), ('stiffness [N/m]', 'damping [N s/m]'))
@@ -58,10 +56,7 @@ True
 
 from __future__ import annotations
 
-import dataclasses
-import difflib
 from abc import ABC, abstractmethod
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
@@ -71,12 +66,11 @@ from numpy.typing import NDArray
 
 from baselines._validation import as_positive_float, as_positive_int
 from baselines.bank import LinearModels
-from baselines.errors import DimensionError, UnknownNameError
-from obsgym import plants
-from obsgym.noise import GaussianInput, draw, noise_covariance_sqrt
+from baselines.errors import DimensionError
+from obsgym.draws import draw
+from obsgym.noise import noise_covariance_sqrt
 from obsgym.plants import Plant
 from obsgym.scenarios import Episode, Scenario, _layout
-from obsgym.sensing import SensingSchedule
 
 __all__ = [
     "NoiseScalePrior",
@@ -86,9 +80,7 @@ __all__ = [
     "UncertainEpisode",
     "UncertainScenario",
     "WheelScalePrior",
-    "get",
     "grid_points",
-    "names",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -227,7 +219,7 @@ class SpringDamperPrior(_BoxPrior):
     """Unknown stiffness and damping of the mass-spring-damper, uniform on a box.
 
     The plant is ``m x'' + c x' + k x = u`` under a zero-order hold of period
-    ``dt`` (:func:`obsgym.plants.mass_spring_damper`), position measured;
+    ``dt`` (:func:`obsgym.presets.mass_spring_damper`), position measured;
     ``theta = (k, c)`` in N/m and N s/m. The defaults (``k`` in [0.5, 4.5]
     around the nominal 2, ``c`` in [0.1, 0.9] around 0.5) with position
     noise std 0.1 give the nominal Kalman filter several dB over the
@@ -806,10 +798,10 @@ def _uncertain_episodes(
     v_unit = scenario.measurement_noise.from_draws(z[:, lay.v[0]], u[:, lay.v[1]], T, plant.r)
     r = scenario.excitation.from_draws(z[:, lay.r[0]], u[:, lay.r[1]], T, plant.m, start)
     mask = scenario.sensing.masks_from_draws(u[:, lay.mask], T, start)
-    sqrt_P0 = _sqrt_psd(plant.P0)
+    sqrt_P0 = noise_covariance_sqrt(plant.P0)
     x0 = plant.x0_mean + z[:, lay.z0] @ sqrt_P0.T
-    w = w_unit @ _sqrt_psd(plant.Q).T
-    v = v_unit @ _sqrt_psd(plant.R).T
+    w = w_unit @ noise_covariance_sqrt(plant.Q).T
+    v = v_unit @ noise_covariance_sqrt(plant.R).T
     if isinstance(scenario.prior, NoiseScalePrior):
         fw, fv = scenario.prior.noise_factors(theta)
         w = w * fw[:, None, None]
@@ -835,130 +827,3 @@ def _uncertain_episodes(
         start=start,
         theta=theta,
     )
-
-
-def _sqrt_psd(M: FloatArray) -> FloatArray:
-    return noise_covariance_sqrt(M)
-
-
-# --------------------------------------------------------------------------- presets
-def _mismatch() -> UncertainScenario:
-    plant = plants.get("mass_spring_damper").replace(R=np.array([[0.01]]))
-    return UncertainScenario(
-        plant=plant.replace(name="mass_spring_damper_mismatch"),
-        excitation=GaussianInput(std=1.0),
-        horizon=200,
-        prior=SpringDamperPrior(),
-        name="mismatch",
-        description=(
-            "Mass-spring-damper (m=1, ZOH Ts=0.1, position noise std 0.1) whose stiffness "
-            "k ~ U[0.5, 4.5] N/m and damping c ~ U[0.1, 0.9] N s/m are drawn per episode; "
-            "nominal model k=2, c=0.5."
-        ),
-    )
-
-
-def _gps_wheel_mismatch() -> UncertainScenario:
-    return UncertainScenario(
-        plant=plants.get("gps_wheel"),
-        schedule=SensingSchedule(periods=(10, 1)),
-        excitation=GaussianInput(std=1.0),
-        horizon=200,
-        prior=WheelScalePrior(),
-        name="gps_wheel_mismatch",
-        description=(
-            "GPS /10 + wheel speed every step; the wheel-speed scale factor s ~ U[0.9, 1.1] is "
-            "drawn per episode (nominal 1)."
-        ),
-    )
-
-
-def _noise_shift() -> UncertainScenario:
-    return UncertainScenario(
-        plant=plants.get("second_order"),
-        excitation=GaussianInput(std=1.0),
-        horizon=200,
-        prior=NoiseScalePrior(),
-        name="noise_shift",
-        description=(
-            "Seed 000's second-order plant whose Q and R are scaled per episode by independent "
-            "factors, log-uniform over [-10, +10] dB (nominal Q = 0.1 I, R = 0.5)."
-        ),
-    )
-
-
-def _random_plant() -> UncertainScenario:
-    prior = RandomPlantPrior()
-    n, m, p = prior.n, prior.m, prior.p
-    nominal = Plant.from_arrays(
-        np.zeros((n, n)),
-        np.ones((n, m)) / np.sqrt(n),
-        np.eye(p, n),
-        Q=0.1 * np.eye(n),
-        R=0.1 * np.eye(p),
-        P0=np.eye(n),
-        name="random_plant_placeholder",
-        source="obsgym: dimensions and noise of the random-plant family (not a model)",
-        description="placeholder nominal plant of the random-plant family: A = 0",
-    )
-    return UncertainScenario(
-        plant=nominal,
-        excitation=GaussianInput(std=1.0),
-        horizon=200,
-        prior=prior,
-        name="random_plant",
-        description=(
-            "A fresh random stable observable plant per episode (n=3, m=1, p=1; spectral "
-            "radius ~ U[0.5, 0.95]; unit-norm C; Q = 0.1 I, R = 0.1, x0 ~ N(0, I)); the "
-            "in-context estimation problem of Balim et al. (IEEE L-CSS 2023)."
-        ),
-    )
-
-
-def _random_plant_observable() -> UncertainScenario:
-    sc = _random_plant()
-    return dataclasses.replace(
-        sc,
-        prior=RandomPlantPrior(basis="observable"),
-        name="random_plant_observable",
-        description=(
-            "A fresh random stable observable plant per episode in observability canonical "
-            "form (n=3, m=1, p=1; spectral radius ~ U[0.5, 0.95]; the state is the "
-            "noise-free output and its next two predictions; Q = 0.1 I, R = 0.1, "
-            "x0 ~ N(0, I)); the in-context estimation problem of Balim et al. (IEEE L-CSS "
-            "2023), with the state's coordinates fixed by the data."
-        ),
-    )
-
-
-_PRESETS: dict[str, Callable[[], UncertainScenario]] = {
-    "mismatch": _mismatch,
-    "gps_wheel_mismatch": _gps_wheel_mismatch,
-    "noise_shift": _noise_shift,
-    "random_plant": _random_plant,
-    "random_plant_observable": _random_plant_observable,
-}
-_CACHE: dict[str, UncertainScenario] = {}
-
-
-def names() -> tuple[str, ...]:
-    """Names of the uncertain scenario presets."""
-    return tuple(_PRESETS)
-
-
-def get(name: str, **changes: Any) -> UncertainScenario:
-    """An uncertain scenario preset (one object per name), optionally with fields changed.
-
-    Raises
-    ------
-    UnknownNameError
-        For an unknown name; the message lists the closest names.
-    """
-    if name not in _PRESETS:
-        close = difflib.get_close_matches(str(name), _PRESETS, n=3, cutoff=0.3)
-        hint = f"; closest: {', '.join(close)}" if close else ""
-        raise UnknownNameError(f"name must be one of {', '.join(_PRESETS)}; got {name!r}{hint}")
-    sc = _CACHE.get(name)
-    if sc is None:
-        sc = _CACHE[name] = _PRESETS[name]()
-    return dataclasses.replace(sc, **changes) if changes else sc

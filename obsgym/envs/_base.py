@@ -13,6 +13,7 @@ from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore
 from obsgym.envs._problem import resolve_scenario
 from obsgym.plants import Plant
+from obsgym.reference import available_estimators
 from obsgym.scenarios import Scenario
 
 __all__ = ["SCENARIO_KWARGS", "SingleEnvBase", "unbatch_info"]
@@ -119,8 +120,6 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
 
         See :func:`obsgym.reference.available_estimators`.
         """
-        from obsgym.reference import available_estimators
-
         return available_estimators(self.scenario)
 
     def render(self) -> str | None:  # type: ignore[override]

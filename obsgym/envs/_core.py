@@ -31,7 +31,9 @@ from numpy.typing import NDArray
 from baselines._validation import as_positive_int
 from baselines.errors import DimensionError
 from obsgym.envs._problem import EstimationProblem, References
+from obsgym.envs._uncertain import UncertainProblem
 from obsgym.scenarios import Episode, Scenario
+from obsgym.uncertain import UncertainScenario
 
 __all__ = [
     "OBS_BOUND",
@@ -126,11 +128,7 @@ def make_problem(scenario: Scenario) -> EstimationProblem:
 
 def _problem_class(scenario: Scenario) -> type[EstimationProblem]:
     """:class:`EstimationProblem`, or its per-episode variant for a scenario with unknowns."""
-    from obsgym.uncertain import UncertainScenario
-
     if isinstance(scenario, UncertainScenario):
-        from obsgym.envs._uncertain import UncertainProblem
-
         return UncertainProblem
     return EstimationProblem
 

@@ -23,10 +23,12 @@ from numpy.typing import NDArray
 
 from baselines.luenberger import GainObserver
 from baselines.observability import require_detectable
-from obsgym import plants as _plants
-from obsgym import scenarios as _scenarios
+from obsgym import presets
 from obsgym.plants import Plant
-from obsgym.scenarios import Episode, Scenario
+from obsgym.reference import available_estimators
+from obsgym.scan import AffineScan, block_size
+from obsgym.scenarios import Episode, Scenario, simulate
+from obsgym.sensing import SensingSchedule
 
 __all__ = ["EstimationProblem", "References", "Scales", "resolve_scenario"]
 
@@ -92,32 +94,30 @@ def resolve_scenario(
     Parameters
     ----------
     scenario : Scenario or str or None
-        A scenario or a preset name of :mod:`obsgym.scenarios`; ``default`` if None.
+        A scenario or a preset name of :func:`obsgym.presets.scenario`; ``default`` if None.
     default : str
         Preset used when ``scenario`` is None.
     plant : Plant or str, optional
         Replaces the scenario's plant (a :class:`~obsgym.plants.Plant` or a
-        preset name of :mod:`obsgym.plants`). A plant with a different number
+        preset name of :func:`obsgym.presets.plant`). A plant with a different number
         of outputs gets an every-step schedule unless ``schedule`` is given.
     **changes
         Other :class:`Scenario` fields to replace; ``None`` values are ignored.
     """
     if scenario is None:
         scenario = default
-    sc = _scenarios.get(scenario) if isinstance(scenario, str) else scenario
+    sc = presets.scenario(scenario) if isinstance(scenario, str) else scenario
     if not isinstance(sc, Scenario):
         raise TypeError(f"scenario must be a Scenario or a preset name; got {type(sc).__name__}")
     updates = {key: val for key, val in changes.items() if val is not None}
     if plant is not None:
-        new_plant = _plants.get(plant) if isinstance(plant, str) else plant
+        new_plant = presets.plant(plant) if isinstance(plant, str) else plant
         if not isinstance(new_plant, Plant):
             raise TypeError(
                 f"plant must be a Plant or a preset name; got {type(new_plant).__name__}"
             )
         updates["plant"] = new_plant
         if "schedule" not in updates and new_plant.p != sc.sensing.p:
-            from obsgym.sensing import SensingSchedule
-
             updates["schedule"] = SensingSchedule.every_step(new_plant.p)
     return sc.replace(**updates) if updates else sc
 
@@ -188,8 +188,6 @@ class EstimationProblem:
         free), so the scales are deterministic and do not consume the env's
         randomness.
         """
-        from obsgym.scenarios import simulate
-
         plant, T = self.plant, self.horizon
         A_cl, GQG = plant.A_cl, plant.process_cov
         P = plant.P0.copy()
@@ -258,8 +256,6 @@ class EstimationProblem:
     def _make_reference(self) -> Any:
         if self.scenario.reference == "kalman":
             return self.kalman
-        from obsgym.reference import available_estimators
-
         return available_estimators(self.scenario)[self.scenario.reference].build()
 
     def covariances(self, mask: NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
@@ -311,7 +307,7 @@ class EstimationProblem:
             x_hat[k+1|k+1] = J_{k+1} A x_hat[k|k] + J_{k+1} B u[k] + K_{k+1} y[k+1]
 
         is a fixed affine recursion, evaluated by a cached
-        :class:`~obsgym.scenarios.AffineScan`. Equals ``reference_runner.filter``
+        :class:`~obsgym.scan.AffineScan`. Equals ``reference_runner.filter``
         up to floating-point rounding; other runners fall back to their ``filter``.
         """
         plan = self._reference_plan(mask, y.shape[0])
@@ -326,7 +322,7 @@ class EstimationProblem:
     def _reference_plan(self, mask: NDArray[np.bool_], G: int) -> Any:
         runner = self.reference_runner
         T, n = mask.shape[0], self.n
-        b = _scenarios.block_size(G, n, T)
+        b = block_size(G, n, T)
         key = np.packbits(mask).tobytes() + bytes(f"{mask.shape}/{b}", "ascii")
         hit = self._plans.get(key)
         if hit is not None:
@@ -340,7 +336,7 @@ class EstimationProblem:
             return None
         A, B, C = runner.A, runner.B, runner.C
         J = np.eye(n) - Keff @ C  # (T, n, n)
-        scan = _scenarios.AffineScan(J[1:] @ A, T, b)
+        scan = AffineScan(J[1:] @ A, T, b)
         swap = lambda M: np.ascontiguousarray(np.swapaxes(M, 1, 2))  # noqa: E731
         x0 = np.asarray(runner.x0, dtype=np.float64)[None]
         plan = (scan, J[0], swap(J[1:] @ B), swap(Keff), x0)

@@ -97,18 +97,13 @@ class EstimateEnv(SingleEnvBase):
 
     - v1 (``obsgym/Robust*`` only): the sinusoid "at the Kalman error peak" is placed at
       the peak of the error system driven by the scaled disturbances ``G sqrt(Q) w``,
-      ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
-      at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
-      episodes as v0, which stays registered.
+      ``D sqrt(R) v``. Earlier versions were removed before the first release.
     - v1 (``obsgym/RandomPlantEstimate`` only): the random plants are drawn in
       observability canonical form (scenario ``random_plant_observable``), so the data
-      identify the state; v0 (scenario ``random_plant``, random coordinates) stays
-      registered, but its law is symmetric under ``x -> -x`` and no estimator beats
-      the prior mean there.
-    - Issue 13 (every version; the episodes are unchanged): ``info["K_ref"]`` is the
-      reference gain of the next step, the new ``info["x_hat_ref_next"]`` the next
-      step's reference estimate; specs declare ``max_episode_steps``.
-    - v0: initial release.
+      identify the state. Earlier versions were removed before the first release.
+    - v0: initial release. ``info["K_ref"]`` is the reference gain of the next step and
+      ``info["x_hat_ref_next"]`` the next step's reference estimate; specs declare
+      ``max_episode_steps``.
 
     ## Example
 

@@ -102,15 +102,11 @@ class GainEnv(SingleEnvBase):
 
     - v1 (``obsgym/Robust*`` only): the sinusoid "at the Kalman error peak" is placed at
       the peak of the error system driven by the scaled disturbances ``G sqrt(Q) w``,
-      ``D sqrt(R) v`` (v0 used ``G`` and ``D``). On ``mass_spring_damper`` both peak
-      at DC (the frequency is clipped to 1e-3 rad/sample), so v1 draws the same
-      episodes as v0, which stays registered.
-    - Issue 13 (every version; the episodes are unchanged): ``info["K_ref"]`` is the
-      reference gain of the next step (it was the step just scored's), the new
-      ``info["x_hat_ref_next"]``; the default ``divergence_penalty`` is derived (was
-      100 per remaining step, cheaper than some finite errors); specs declare
+      ``D sqrt(R) v``. Earlier versions were removed before the first release.
+    - v0: initial release. ``info["K_ref"]`` is the reference gain of the next step,
+      ``info["x_hat_ref_next"]`` the next step's reference estimate; the default
+      ``divergence_penalty`` is derived (see Rewards); specs declare
       ``max_episode_steps``.
-    - v0: initial release.
 
     ## Example
 

@@ -25,6 +25,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines import kalman_steady_state
+
 __all__ = ["GainLayout", "ObserverStep", "gain_layout", "observer_step"]
 
 FloatArray = NDArray[np.float64]
@@ -131,8 +133,6 @@ def observer_step(core: Any, x_prior: FloatArray, innovation: FloatArray) -> Obs
 
 def gain_layout(core: Any) -> GainLayout:
     """The :class:`GainLayout` of a :class:`~obsgym.envs._core.GainCore`."""
-    from baselines.kalman import kalman_steady_state
-
     plant = core.scenario.plant
     design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
     S = plant.C @ design.P_prior @ plant.C.T + plant.measurement_cov

@@ -56,14 +56,12 @@ Version History
 The native envs of every id (the episodes and rewards are unchanged, so no id
 changes version for these):
 
-- issue 13: ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info of an
-  ended row is its reset info, ``final_obs`` an object array, separate
-  ``_final_obs`` / ``_final_info`` masks; before, the top level kept the
-  step's info and ``final_obs`` was one float array); ``DISABLED`` and
-  ``reset_mask`` supported; ``max_episode_steps`` accepted; fresh writable info
-  masks per call; ``np_random_seed`` is each sub-env's seed; per-sub-env
-  ``get_attr`` / ``call`` / ``set_attr``.
-- initial release.
+- initial release: ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info
+  of an ended row is its reset info, ``final_obs`` an object array, separate
+  ``_final_obs`` / ``_final_info`` masks); ``DISABLED`` and ``reset_mask``
+  supported; ``max_episode_steps`` accepted; fresh writable info masks per
+  call; ``np_random_seed`` is each sub-env's seed; per-sub-env ``get_attr`` /
+  ``call`` / ``set_attr``.
 """
 
 from __future__ import annotations
@@ -84,6 +82,7 @@ from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import resolve_scenario
 from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
+from obsgym.reference import available_estimators
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
 
@@ -196,8 +195,6 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
 
         See :func:`obsgym.reference.available_estimators`.
         """
-        from obsgym.reference import available_estimators
-
         return available_estimators(self.scenario)
 
     # ------------------------------------------------------------------ reset
