@@ -522,7 +522,7 @@ def gain_ceilings(
         For an unknown objective, a non-Gaussian input or a sensing schedule
         that skips samples.
     """
-    from obsgym.noise import GaussianInput
+    from obsgym.excitation import GaussianInput
 
     if objective not in ("report", "reward"):
         raise ValueError(f"objective must be 'report' or 'reward'; got {objective!r}")
@@ -826,7 +826,7 @@ def nelder_mead_check(
 
 
 def main(argv: list[str] | None = None) -> None:
-    from obsgym.uncertain_reference import training_episodes
+    from obsgym.reference import training_episodes
     from train.config import REPORT_SEED
     from train.evaluation.uncertain_report import uncertain_scenario, window_ratios
 
@@ -939,7 +939,7 @@ def main(argv: list[str] | None = None) -> None:
             f"error of the action {worst:.1e}"
         )
     if args.emulate and sc.plant.p == 1:
-        from obsgym.uncertain_reference import uncertain_estimators
+        from obsgym.reference import uncertain_estimators
 
         t0 = time.perf_counter()
         x_mmae = uncertain_estimators(sc)["mmae"].build().filter(ep.y, ep.u, ep.mask)

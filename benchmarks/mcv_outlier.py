@@ -28,7 +28,7 @@ import numpy as np
 
 from baselines.kalman import KalmanFilter
 from baselines.metrics import db_summary, peak_error
-from obsgym import scenarios
+from obsgym import presets
 from obsgym.reference import available_estimators
 
 
@@ -38,7 +38,7 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
 
-    sc = scenarios.get("outlier")
+    sc = presets.scenario("outlier")
     plant = sc.plant
     ep = sc.generate(np.random.default_rng(args.seed), args.episodes)
     kf = KalmanFilter(

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from obsgym.envs._core import make_problem
-from obsgym.uncertain_reference import training_episodes
+from obsgym.reference import training_episodes
 from train.config import REPORT_SEED
 from train.evaluation.evaluate import evaluate_run, load_run
 from train.evaluation.rollout import paired_db

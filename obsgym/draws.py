@@ -18,7 +18,7 @@ from numpy.typing import NDArray
 
 from baselines._validation import as_generator, as_positive_int, as_shape
 
-__all__ = ["draw", "finite_float", "generator", "pct", "shape3", "start_array", "time_index"]
+__all__ = ["draw"]
 
 FloatArray = NDArray[np.float64]
 

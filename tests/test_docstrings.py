@@ -17,8 +17,12 @@ MODULES = (
     "baselines.multirate",
     "baselines.mcv",
     "obsgym.plants",
+    "obsgym.presets",
     "obsgym.sensing",
+    "obsgym.draws",
     "obsgym.noise",
+    "obsgym.outliers",
+    "obsgym.excitation",
     "obsgym.scenarios",
     "obsgym.reference",
 )

@@ -82,6 +82,7 @@ import gymnasium as gym
 import numpy as np
 
 import obsgym
+from obsgym import presets
 from obsgym.envs._core import RESET_BATCH
 
 __all__ = [
@@ -251,7 +252,7 @@ def draw_time(env_id: str, episodes: int = RESET_BATCH, repeats: int = 5) -> flo
     builds whole episodes from the env's ``np_random`` pays at least this per
     episode, whatever else it does.
     """
-    from obsgym.noise import draw
+    from obsgym.draws import draw
 
     env = gym.make(env_id)
     n_normal, n_uniform = env.unwrapped.scenario.n_draws()
@@ -277,9 +278,7 @@ def _floor_clause(draw_s: float, mean_episode: float, yardstick_step_s: float) -
 
 
 def _kalman_plant(seed: int) -> Any:
-    from obsgym import plants
-
-    return plants.random_observable(n=4, p=2, m=1, seed=seed)
+    return presets.random_observable(n=4, p=2, m=1, seed=seed)
 
 
 def _our_filter(plant: Any) -> Any:

@@ -47,6 +47,7 @@ from typing import Any
 import yaml
 
 import obsgym
+from obsgym.envs._problem import SCENARIO_KWARGS
 from obsgym.registration import ENV_SPECS, EnvInfo
 
 __all__ = [
@@ -474,7 +475,7 @@ def env_kwarg_names(env_id: str) -> list[str]:
     if isinstance(cls, str):
         module, _, attr = cls.partition(":")
         cls = getattr(importlib.import_module(module), attr)
-    names: set[str] = set(spec.kwargs)
+    names: set[str] = set(spec.kwargs) | set(SCENARIO_KWARGS)
     for klass in getattr(cls, "__mro__", ()):
         init = klass.__dict__.get("__init__")
         if init is None or klass is object:

@@ -11,23 +11,11 @@ from numpy.typing import NDArray
 
 from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore
-from obsgym.envs._problem import resolve_scenario
-from obsgym.plants import Plant
+from obsgym.envs._problem import SCENARIO_KWARGS, ScenarioFields
 from obsgym.reference import available_estimators
 from obsgym.scenarios import Scenario
 
 __all__ = ["SCENARIO_KWARGS", "SingleEnvBase", "unbatch_info"]
-
-#: Keyword arguments that replace fields of the env's scenario.
-SCENARIO_KWARGS = (
-    "plant",
-    "schedule",
-    "horizon",
-    "process_noise",
-    "measurement_noise",
-    "outliers",
-    "excitation",
-)
 
 
 def unbatch_info(info: dict[str, Any], i: int = 0) -> dict[str, Any]:
@@ -44,7 +32,13 @@ def unbatch_info(info: dict[str, Any], i: int = 0) -> dict[str, Any]:
 
 
 class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
-    """Runs a batched core with one row; subclasses pick the core and document the env."""
+    """Runs a batched core with one row; subclasses pick the core and document the env.
+
+    Keyword arguments: those of :class:`~obsgym.envs._problem.ScenarioFields`
+    (they replace fields of the scenario) and those of the core class (``history``,
+    ``reference_in_obs``, ``residual`` and the kind's own), declared there once and
+    taken alike by the native vector envs.
+    """
 
     metadata = {"render_modes": ["ansi"], "render_fps": 10}  # noqa: RUF012  (Gymnasium API)
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
@@ -53,15 +47,8 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self,
         scenario: Scenario | str | None = None,
         *,
-        plant: Plant | str | None = None,
-        schedule: Any = None,
-        horizon: int | None = None,
-        process_noise: Any = None,
-        measurement_noise: Any = None,
-        outliers: Any = None,
-        excitation: Any = None,
         render_mode: str | None = None,
-        **core_kwargs: Any,
+        **kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             # A TypeError as well as a ValueError: SB3's make_vec_env asks for "rgb_array"
@@ -71,18 +58,8 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
                 f"render_mode must be one of {modes} or None; got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.scenario = resolve_scenario(
-            scenario,
-            "lti",
-            plant=plant,
-            schedule=schedule,
-            horizon=horizon,
-            process_noise=process_noise,
-            measurement_noise=measurement_noise,
-            outliers=outliers,
-            excitation=excitation,
-        )
-        self.core = self.core_class(self.scenario, 1, **core_kwargs)
+        self.scenario = ScenarioFields.pop(kwargs).apply(scenario)
+        self.core = self.core_class(self.scenario, 1, **kwargs)
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon
         self.observation_space = spaces.Box(

@@ -15,7 +15,7 @@ both kinds. It holds
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -24,13 +24,16 @@ from numpy.typing import NDArray
 from baselines.luenberger import GainObserver
 from baselines.observability import require_detectable
 from obsgym import presets
+from obsgym.excitation import Excitation
+from obsgym.noise import NoiseModel
+from obsgym.outliers import OutlierModel
 from obsgym.plants import Plant
 from obsgym.reference import available_estimators
 from obsgym.scan import AffineScan, block_size
 from obsgym.scenarios import Episode, Scenario, simulate
 from obsgym.sensing import SensingSchedule
 
-__all__ = ["EstimationProblem", "References", "Scales", "resolve_scenario"]
+__all__ = ["SCENARIO_KWARGS", "EstimationProblem", "References", "Scales", "ScenarioFields"]
 
 FloatArray = NDArray[np.float64]
 
@@ -83,43 +86,74 @@ class References:
     K: FloatArray
 
 
-def resolve_scenario(
-    scenario: Scenario | str | None,
-    default: str,
-    plant: Plant | str | None = None,
-    **changes: Any,
-) -> Scenario:
-    """Build the scenario of an env from its keyword arguments.
+@dataclass(frozen=True)
+class ScenarioFields:
+    """The env keywords that replace fields of the env's scenario (``None``: keep it).
 
-    Parameters
+    The one declaration of these keywords: the single envs and the native vector
+    envs take them alike (:meth:`pop` from their keyword arguments, then
+    :meth:`apply`).
+
+    Attributes
     ----------
-    scenario : Scenario or str or None
-        A scenario or a preset name of :func:`obsgym.presets.scenario`; ``default`` if None.
-    default : str
-        Preset used when ``scenario`` is None.
     plant : Plant or str, optional
-        Replaces the scenario's plant (a :class:`~obsgym.plants.Plant` or a
-        preset name of :func:`obsgym.presets.plant`). A plant with a different number
-        of outputs gets an every-step schedule unless ``schedule`` is given.
-    **changes
-        Other :class:`Scenario` fields to replace; ``None`` values are ignored.
+        A :class:`~obsgym.plants.Plant` or a preset name of
+        :func:`obsgym.presets.plant`. A plant with a different number of outputs
+        gets an every-step schedule unless ``schedule`` is given.
+    schedule : SensingSchedule, optional
+    horizon : int, optional
+    process_noise, measurement_noise : NoiseModel, optional
+    outliers : OutlierModel, optional
+    excitation : Excitation, optional
     """
-    if scenario is None:
-        scenario = default
-    sc = presets.scenario(scenario) if isinstance(scenario, str) else scenario
-    if not isinstance(sc, Scenario):
-        raise TypeError(f"scenario must be a Scenario or a preset name; got {type(sc).__name__}")
-    updates = {key: val for key, val in changes.items() if val is not None}
-    if plant is not None:
-        new_plant = presets.plant(plant) if isinstance(plant, str) else plant
-        if not isinstance(new_plant, Plant):
+
+    plant: Plant | str | None = None
+    schedule: SensingSchedule | None = None
+    horizon: int | None = None
+    process_noise: NoiseModel | None = None
+    measurement_noise: NoiseModel | None = None
+    outliers: OutlierModel | None = None
+    excitation: Excitation | None = None
+
+    @classmethod
+    def pop(cls, kwargs: dict[str, Any]) -> ScenarioFields:
+        """The fields named in ``kwargs``, removed from it (the rest go to the core)."""
+        return cls(**{f.name: kwargs.pop(f.name) for f in fields(cls) if f.name in kwargs})
+
+    def apply(self, scenario: Scenario | str | None, default: str = "lti") -> Scenario:
+        """The env's scenario: ``scenario`` (a preset name, ``default`` if None) with these fields.
+
+        Raises
+        ------
+        TypeError
+            If ``scenario`` or ``plant`` is neither an object of its class nor a name.
+        """
+        if scenario is None:
+            scenario = default
+        sc = presets.scenario(scenario) if isinstance(scenario, str) else scenario
+        if not isinstance(sc, Scenario):
             raise TypeError(
-                f"plant must be a Plant or a preset name; got {type(new_plant).__name__}"
+                f"scenario must be a Scenario or a preset name; got {type(sc).__name__}"
             )
-        updates["plant"] = new_plant
-        if "schedule" not in updates and new_plant.p != sc.sensing.p:
-            updates["schedule"] = SensingSchedule.every_step(new_plant.p)
-    return sc.replace(**updates) if updates else sc
+        updates = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name != "plant" and getattr(self, f.name) is not None
+        }
+        if self.plant is not None:
+            new_plant = presets.plant(self.plant) if isinstance(self.plant, str) else self.plant
+            if not isinstance(new_plant, Plant):
+                raise TypeError(
+                    f"plant must be a Plant or a preset name; got {type(new_plant).__name__}"
+                )
+            updates["plant"] = new_plant
+            if "schedule" not in updates and new_plant.p != sc.sensing.p:
+                updates["schedule"] = SensingSchedule.every_step(new_plant.p)
+        return sc.replace(**updates) if updates else sc
+
+
+#: The names of :class:`ScenarioFields`.
+SCENARIO_KWARGS: tuple[str, ...] = tuple(f.name for f in fields(ScenarioFields))
 
 
 class EstimationProblem:

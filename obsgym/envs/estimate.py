@@ -122,25 +122,6 @@ class EstimateEnv(SingleEnvBase):
 
     core_class = EstimateCore
 
-    def __init__(
-        self,
-        scenario: Any = None,
-        *,
-        history: int = 1,
-        reference_in_obs: bool = False,
-        residual: bool = False,
-        action_scale: float = 6.0,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            scenario,
-            history=history,
-            reference_in_obs=reference_in_obs,
-            residual=residual,
-            action_scale=action_scale,
-            **kwargs,
-        )
-
     def estimate_to_action(self, x_hat: Any) -> NDArray[np.float32]:
         """The action that makes the env score ``x_hat`` (n,) at the current step."""
         return self.core.encode(np.asarray(x_hat, dtype=np.float64)[None])[0]

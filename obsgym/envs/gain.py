@@ -123,29 +123,6 @@ class GainEnv(SingleEnvBase):
 
     core_class = GainCore
 
-    def __init__(
-        self,
-        scenario: Any = None,
-        *,
-        history: int = 1,
-        reference_in_obs: bool = False,
-        residual: bool = False,
-        gain_scale: float = 2.0,
-        divergence_threshold: float = 1e6,
-        divergence_penalty: float | None = None,
-        **kwargs: Any,
-    ) -> None:
-        super().__init__(
-            scenario,
-            history=history,
-            reference_in_obs=reference_in_obs,
-            residual=residual,
-            gain_scale=gain_scale,
-            divergence_threshold=divergence_threshold,
-            divergence_penalty=divergence_penalty,
-            **kwargs,
-        )
-
     def gain_to_action(self, K: Any) -> NDArray[np.float32]:
         """The action that applies the filter-form gain ``K`` (n, p) at the current step."""
         return self.core.encode(np.asarray(K, dtype=np.float64)[None])[0]

@@ -78,9 +78,8 @@ from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
 from baselines.errors import UnsupportedRenderModeError
-from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
-from obsgym.envs._problem import resolve_scenario
+from obsgym.envs._problem import ScenarioFields
 from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
 from obsgym.reference import available_estimators
 
@@ -145,9 +144,8 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.render_mode = None
-        scenario_changes = {key: kwargs.pop(key) for key in SCENARIO_KWARGS if key in kwargs}
         cap = _episode_cap(max_episode_steps)
-        sc = resolve_scenario(scenario, "lti", **scenario_changes)
+        sc = ScenarioFields.pop(kwargs).apply(scenario)
         if cap is not None and cap < sc.horizon:
             sc = sc.replace(horizon=cap)
         self.scenario = sc
@@ -243,8 +241,6 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         """
         seeds = self._seed_list(seed)
         mask = self._reset_mask(options)
-        if mask is not None and not self._reset_called:
-            raise RuntimeError("reset() must reset every sub-env once before a reset_mask")
         rows = self.core.rows if mask is None else np.flatnonzero(mask)
         for i in rows:
             s = seeds[i]
@@ -255,6 +251,18 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             self._needs_reset[:] = False
             self._reset_called = True
             return self.core.observe(), self._masked(self.core.info())
+        if not self._reset_called:
+            # The first reset, with a mask (as SyncVectorEnv allows): every row at once, the
+            # info in the format of a masked reset.
+            if not mask.all():
+                raise ValueError(
+                    "options['reset_mask'] must be all True on the first reset (every sub-env "
+                    f"starts an episode once); got {mask}"
+                )
+            self.core.reset_rows(rows, self._rngs)
+            self._needs_reset[:] = False
+            self._reset_called = True
+            return self.core.observe(), self._rows_only(self.core.info_rows(rows), rows, mask)
         self.core.reset_rows(rows, [self._rngs[i] for i in rows])
         self._needs_reset[rows] = False
         return self.core.observe(), self._rows_only(self.core.info_rows(rows), rows, mask)

@@ -18,7 +18,7 @@ from baselines.kalman import (
     kalman_steady_state,
     masked_update,
 )
-from obsgym import plants
+from obsgym import presets
 
 
 def joseph_reference(A, B, C, W, R, x0, P0, ys, us, masks):
@@ -42,7 +42,7 @@ def joseph_reference(A, B, C, W, R, x0, P0, ys, us, masks):
 
 
 def _case(seed: int, T: int):
-    plant = plants.random_observable(n=4, p=2, m=1, seed=seed)
+    plant = presets.random_observable(n=4, p=2, m=1, seed=seed)
     rng = np.random.default_rng(seed)
     ys = rng.standard_normal((T, 2))
     us = rng.standard_normal((T, 1))
@@ -132,7 +132,7 @@ def test_masked_update_equals_the_active_block_joseph_form(p) -> None:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_doubling_dare_equals_scipy(seed) -> None:
-    plant = plants.random_observable(n=4, p=2, m=1, seed=seed)
+    plant = presets.random_observable(n=4, p=2, m=1, seed=seed)
     design = kalman_steady_state(plant.A, plant.C, plant.Q, plant.measurement_cov, G=plant.G)
     W = plant.G @ plant.Q @ plant.G.T
     P = scipy.linalg.solve_discrete_are(plant.A.T, plant.C.T, W, plant.measurement_cov)

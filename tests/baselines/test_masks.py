@@ -7,12 +7,12 @@ import functools
 import numpy as np
 import pytest
 
-from obsgym import scenarios
+from obsgym import presets
 from obsgym.reference import available_estimators
 
 #: Every runner the reports use: one-rate ones (with the outlier baselines) and periodic ones.
-RUNNERS = [("outlier", name) for name in available_estimators(scenarios.get("outlier"))] + [
-    ("multirate", name) for name in available_estimators(scenarios.get("multirate"))
+RUNNERS = [("outlier", name) for name in available_estimators(presets.scenario("outlier"))] + [
+    ("multirate", name) for name in available_estimators(presets.scenario("multirate"))
 ]
 BAD = [0.5, 2.0, -1.0, float("nan")]
 
@@ -20,7 +20,7 @@ BAD = [0.5, 2.0, -1.0, float("nan")]
 @functools.cache
 def _built(scenario_name: str, name: str):
     """One design per runner (the LMI designs take a while); tests reset it before use."""
-    sc = scenarios.get(scenario_name)
+    sc = presets.scenario(scenario_name)
     runner = available_estimators(sc)[name].build()
     ep = sc.generate(np.random.default_rng(0), n_episodes=1)
     return runner, ep.y[0, :8], ep.u[0, :8], sc.plant.p

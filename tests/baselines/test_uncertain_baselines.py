@@ -11,14 +11,14 @@ from baselines.kalman import KalmanFilter
 from baselines.mmae import MultipleModelFilter
 from baselines.tuned import fit_kalman
 from baselines.window import fit_window_ls, window_features
-from obsgym import uncertain
+from obsgym import presets, uncertain
 from obsgym.envs._core import make_problem
 from obsgym.reference import available_estimators
 from obsgym.uncertain import SpringDamperPrior
 
 
 def _episodes(name: str, n: int, horizon: int = 100, seed: int = 0, **changes):
-    sc = uncertain.get(name, horizon=horizon, **changes)
+    sc = presets.scenario(name, horizon=horizon, **changes)
     return sc, sc.generate(np.random.default_rng(seed), n_episodes=n)
 
 
@@ -122,7 +122,7 @@ def test_mmae_bad_input() -> None:
 
 
 def test_window_ls_recovers_a_linear_estimator_and_step_equals_filter() -> None:
-    _, ep = _episodes("random_plant", 200, horizon=60)
+    _, ep = _episodes("random_plant_observable", 200, horizon=60)
     est = fit_window_ls(ep.x, ep.y, ep.u, ep.mask, window=8)
     batch = est.filter(ep.y, ep.u, ep.mask)
     steps = np.array([est.step(ep.y[0, k], ep.u[0, k], ep.mask[0, k]) for k in range(60)])

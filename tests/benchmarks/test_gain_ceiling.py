@@ -17,7 +17,7 @@ import pytest
 
 from baselines.bank import LinearModels, bank_filter
 from baselines.errors import DimensionError
-from obsgym import uncertain
+from obsgym import presets
 from obsgym.envs._core import make_problem
 
 _PATH = Path(__file__).parents[2] / "benchmarks" / "gain_ceiling.py"
@@ -27,7 +27,7 @@ gc = importlib.util.module_from_spec(_SPEC)
 _SPEC.loader.exec_module(gc)
 
 ENV_ID = "obsgym/MismatchGain-v0"
-SC = uncertain.get("mismatch")
+SC = presets.scenario("mismatch")
 P = SC.plant
 T = SC.horizon
 THETA = np.array([[0.5, 0.1], [2.0, 0.5], [4.5, 0.9], [3.7, 0.2]])  # corners, nominal, inside
@@ -96,7 +96,7 @@ def test_exact_mse_of_the_nominal_kalman_gains_matches_the_env() -> None:
 
 
 def test_oracles_are_local_minima_no_worse_than_their_starts() -> None:
-    sc = uncertain.get("mismatch", horizon=60)  # shorter episodes: a faster test
+    sc = presets.scenario("mismatch", horizon=60)  # shorter episodes: a faster test
     theta = THETA[[0, 3]]
     ce = gc.gain_ceilings(sc, theta)
     r = {name: ce.ratios(name) for name in ce.mse}
@@ -144,7 +144,7 @@ def test_adjoint_gradient_matches_central_differences() -> None:
 def test_emulated_nominal_filter_is_the_nominal_filter() -> None:
     """The data-dependent gain (x_target - x_prior) / innovation reproduces a target that
     the nominal observer can reach: the nominal Kalman filter's own estimates."""
-    from obsgym.uncertain_reference import training_episodes
+    from obsgym.reference import training_episodes
     from train.evaluation.uncertain_report import window_ratios
 
     N, seed = 20, 31

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from baselines.errors import UnknownNameError
-from obsgym import datasets, scenarios
+from obsgym import datasets, presets
 
 SEEDS = (3, 10_000, 123_457)
 RTOL, ATOL = 1e-9, 1e-12
@@ -88,7 +88,7 @@ def test_stream_equals_consecutive_resets() -> None:
 
 
 def test_scenario_source_and_take() -> None:
-    sc = scenarios.get("multirate", horizon=30)
+    sc = presets.scenario("multirate", horizon=30)
     data = datasets.episodes(sc, [1, 2, 3])
     assert data.x.shape == (3, 30, 3) and data.mask.dtype == bool
     env = gym.make("obsgym/MultirateEstimate-v0", horizon=30)
@@ -112,4 +112,4 @@ def test_bad_input() -> None:
     with pytest.raises(ValueError, match="n_episodes"):
         datasets.episodes("LTIEstimate-v0", seed=0, n_episodes=0)
     with pytest.raises(TypeError, match="env_kwargs only apply to an env id"):
-        datasets.EpisodeSource(scenarios.get("lti"), horizon=3)
+        datasets.EpisodeSource(presets.scenario("lti"), horizon=3)

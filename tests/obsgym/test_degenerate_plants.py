@@ -6,7 +6,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from obsgym import plants
+from obsgym import presets
 from obsgym.plants import Plant
 
 KINDS = ["obsgym/LTIEstimate-v0", "obsgym/LTIGain-v0"]
@@ -22,7 +22,7 @@ def _make(env_id: str, vector: bool, **kwargs):
 @pytest.mark.parametrize("vector", [False, True])
 def test_deterministic_plant_over_a_long_horizon_is_refused(env_id: str, vector: bool) -> None:
     """Q = 0: the Kalman filter learns the state (mse_ref -> 1e-60); before, ZeroDivisionError."""
-    plant = plants.get("second_order")
+    plant = presets.plant("second_order")
     deterministic = plant.replace(Q=np.zeros_like(plant.Q))
     with pytest.raises(ValueError, match=r"mse_ref .* must stay above .*trace G Q G\^T = 0"):
         _make(env_id, vector, plant=deterministic)
@@ -33,7 +33,7 @@ def test_deterministic_plant_over_a_long_horizon_is_refused(env_id: str, vector:
 
 def test_known_initial_state_is_refused() -> None:
     """P0 = 0 makes mse_ref[0] = 0 (the first reward would divide by zero)."""
-    plant = plants.get("second_order")
+    plant = presets.plant("second_order")
     with pytest.raises(ValueError, match=r"trace P0 = 0"):
         gym.make("obsgym/LTIGain-v0", plant=plant.replace(P0=np.zeros_like(plant.P0)))
 
@@ -41,7 +41,7 @@ def test_known_initial_state_is_refused() -> None:
 @pytest.mark.parametrize("env_id", KINDS)
 def test_deterministic_plant_over_a_short_horizon_is_supported(env_id: str) -> None:
     """While mse_ref stays positive, Q = 0 is a valid plant and the Kalman reference earns -1."""
-    plant = plants.get("second_order")
+    plant = presets.plant("second_order")
     env = gym.make(env_id, plant=plant.replace(Q=np.zeros_like(plant.Q)), horizon=10)
     core = env.unwrapped.core
     rewards = []

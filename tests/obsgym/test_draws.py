@@ -13,25 +13,20 @@ import numpy as np
 import pytest
 
 from baselines.errors import DimensionError
-from obsgym import scenarios
+from obsgym import presets
+from obsgym.draws import draw
+from obsgym.excitation import GaussianInput, PRBSInput, SinusoidInput, ZeroInput
 from obsgym.noise import (
-    BernoulliOutliers,
-    CompositeOutliers,
-    GaussianInput,
     GaussianNoise,
+    MixedNoise,
     MixtureNoise,
-    NoOutliers,
-    PRBSInput,
-    ScheduledOutliers,
-    SinusoidInput,
     SinusoidNoise,
     StepNoise,
     UniformNoise,
-    ZeroInput,
-    draw,
 )
-from obsgym.plants import second_order
-from obsgym.scenarios import MixedNoise, Scenario
+from obsgym.outliers import BernoulliOutliers, CompositeOutliers, NoOutliers, ScheduledOutliers
+from obsgym.presets import second_order
+from obsgym.scenarios import Scenario
 from obsgym.sensing import SensingSchedule
 
 NOISES = [
@@ -190,9 +185,9 @@ def test_masks_from_draws_per_row_start(dropout):
         assert 0.1 < rate < 0.5  # about 0.3 of 45 scheduled samples
 
 
-@pytest.mark.parametrize("name", scenarios.names())
+@pytest.mark.parametrize("name", presets.scenario_names())
 def test_generate_each_row_is_generate_of_its_generator(name):
-    sc = scenarios.get(name).replace(horizon=40)
+    sc = presets.scenario(name).replace(horizon=40)
     seeds = (11, 12, 13)
     batch = sc.generate_each([np.random.default_rng(s) for s in seeds])
     for i, s in enumerate(seeds):
@@ -211,17 +206,17 @@ def test_generate_each_row_is_generate_of_its_generator(name):
 
 
 def test_random_starts_cover_their_range():
-    sc = scenarios.get("outlier")
+    sc = presets.scenario("outlier")
     assert sc.random_start > 1
     ep = sc.generate(np.random.default_rng(0), 400, horizon=5)
     assert ep.start.min() >= 0 and ep.start.max() <= sc.random_start - 1
     assert len(np.unique(ep.start)) > min(100, sc.random_start // 2)
 
 
-@pytest.mark.parametrize("name", scenarios.names())
+@pytest.mark.parametrize("name", presets.scenario_names())
 @pytest.mark.parametrize("horizon", [None, 17])
 def test_scenario_n_draws_is_what_an_episode_consumes(name, horizon):
-    sc = scenarios.get(name)
+    sc = presets.scenario(name)
     n_normal, n_uniform = sc.n_draws(horizon)
     assert n_normal + n_uniform > 0
     rng, ref = np.random.default_rng(5), np.random.default_rng(5)
@@ -232,4 +227,4 @@ def test_scenario_n_draws_is_what_an_episode_consumes(name, horizon):
 
 def test_scenario_n_draws_rejects_a_bad_horizon():
     with pytest.raises(ValueError, match="horizon"):
-        scenarios.get("lti").n_draws(0)
+        presets.scenario("lti").n_draws(0)

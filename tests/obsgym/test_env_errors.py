@@ -10,9 +10,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from obsgym import DimensionError, NotDetectableError, UnknownNameError, scenarios
+from obsgym import DimensionError, NotDetectableError, UnknownNameError, presets
 from obsgym.envs import EstimateEnv, GainEnv
-from obsgym.noise import BernoulliOutliers, UniformNoise
+from obsgym.noise import UniformNoise
+from obsgym.outliers import BernoulliOutliers
 from obsgym.plants import Plant
 from obsgym.sensing import SensingSchedule
 
@@ -149,7 +150,7 @@ def test_diverging_gain_terminates_with_bounded_penalty() -> None:
 def test_user_plant_scenario_and_preset_names() -> None:
     env = gym.make("obsgym/LTIGain-v0", plant="mass_spring_damper")
     assert env.unwrapped.scenario.plant.name == "mass_spring_damper"
-    sc = scenarios.get("lti", horizon=50, measurement_noise=UniformNoise())
+    sc = presets.scenario("lti", horizon=50, measurement_noise=UniformNoise())
     env = gym.make("obsgym/LTIEstimate-v0", scenario=sc, history=3)
     obs, _ = env.reset(seed=1)
     assert obs.shape == (3 * 3,) and env.unwrapped.horizon == 50

@@ -14,25 +14,23 @@ import numpy as np
 import pytest
 
 from baselines.errors import DimensionError
+from obsgym.excitation import Excitation, GaussianInput, PRBSInput, SinusoidInput, ZeroInput
 from obsgym.noise import (
-    BernoulliOutliers,
-    CompositeOutliers,
-    Excitation,
-    GaussianInput,
     GaussianNoise,
     MixtureNoise,
     NoiseModel,
-    NoOutliers,
-    OutlierModel,
-    PRBSInput,
-    ScheduledOutliers,
-    SinusoidInput,
     SinusoidNoise,
     StepNoise,
     UniformNoise,
-    ZeroInput,
-    mcv_paper_outliers,
     noise_covariance_sqrt,
+)
+from obsgym.outliers import (
+    BernoulliOutliers,
+    CompositeOutliers,
+    NoOutliers,
+    OutlierModel,
+    ScheduledOutliers,
+    mcv_paper_outliers,
 )
 from obsgym.sensing import SensingSchedule
 

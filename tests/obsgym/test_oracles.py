@@ -18,13 +18,18 @@ import numpy as np
 import pytest
 
 import obsgym
+import obsgym.presets
 import obsgym.uncertain
 from baselines.kalman import KalmanFilter
 from tests.conftest import ENV_IDS, ESTIMATE_IDS
 from tests.obsgym.oracles import PlainObserver, kalman_gain, phase_onehot, stack_newest_first
 
 #: Scenario names with per-episode unknowns (``obsgym.uncertain``): no reference in the obs.
-_UNCERTAIN = tuple(obsgym.uncertain.names())
+_UNCERTAIN = tuple(
+    name
+    for name in obsgym.presets.scenario_names()
+    if isinstance(obsgym.presets.scenario(name), obsgym.uncertain.UncertainScenario)
+)
 
 MULTIRATE_GAIN_IDS = ("obsgym/MultirateGain-v0", "obsgym/GPSWheelGain-v0")
 GAUSSIAN_SCENARIOS = ("lti", "multirate", "gps_wheel")

@@ -14,7 +14,7 @@ import scipy.linalg
 import scipy.signal
 
 from baselines.errors import DimensionError, UnknownNameError
-from obsgym import plants
+from obsgym import plants, presets
 from obsgym.plants import Plant
 
 PRESETS = (
@@ -56,12 +56,12 @@ def _obsv_rank(A, C):
 
 
 def test_names_lists_exactly_the_presets():
-    assert plants.names() == PRESETS
+    assert presets.plant_names() == PRESETS
 
 
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_constructs_valid_and_observable(name):
-    plant = plants.get(name)
+    plant = presets.plant(name)
     assert isinstance(plant, Plant)
     assert plant.name == name
     n, m, p, q, r = plant.n, plant.m, plant.p, plant.q, plant.r
@@ -83,7 +83,7 @@ def test_preset_constructs_valid_and_observable(name):
 
 @pytest.mark.parametrize("name", PRESETS)
 def test_preset_factory_has_docstring_citing_source(name):
-    factory = getattr(plants, name)
+    factory = getattr(presets, name)
     doc = inspect.getdoc(factory)
     assert doc and len(doc) > 100
     # Every parameter of a factory is documented.
@@ -92,7 +92,7 @@ def test_preset_factory_has_docstring_citing_source(name):
 
 
 def test_second_order_data():
-    plant = plants.get("second_order")
+    plant = presets.plant("second_order")
     np.testing.assert_array_equal(plant.A, [[0.0, 1.0], [-0.5, 1.2]])
     np.testing.assert_array_equal(plant.B, [[0.0], [1.0]])
     np.testing.assert_array_equal(plant.C, [[1.0, 0.0]])
@@ -108,7 +108,7 @@ def test_second_order_data():
 
 
 def test_mass_spring_damper_matches_cont2discrete():
-    plant = plants.get("mass_spring_damper")
+    plant = presets.plant("mass_spring_damper")
     Ac = np.array([[0.0, 1.0], [-2.0, -0.5]])
     Bc = np.array([[0.0], [1.0]])
     Ad, Bd, *_ = scipy.signal.cont2discrete((Ac, Bc, np.eye(2), np.zeros((2, 1))), 0.1, "zoh")
@@ -119,7 +119,7 @@ def test_mass_spring_damper_matches_cont2discrete():
     np.testing.assert_allclose(plant.measurement_cov, [[0.09]])
     assert plant.dt == 0.1
     # Physical parameters go through: m = 2 halves B_c and the stiffness term.
-    heavy = plants.get("mass_spring_damper", mass=2.0)
+    heavy = presets.plant("mass_spring_damper", mass=2.0)
     Ad2, Bd2, *_ = scipy.signal.cont2discrete(
         (np.array([[0.0, 1.0], [-1.0, -0.25]]), Bc / 2.0, np.eye(2), np.zeros((2, 1))),
         0.1,
@@ -130,7 +130,7 @@ def test_mass_spring_damper_matches_cont2discrete():
 
 
 def test_okajima_multirate_data():
-    plant = plants.get("okajima_multirate")
+    plant = presets.plant("okajima_multirate")
     T = np.array([[1.0, 1.0, -1.0], [0.0, 1.0, 1.0], [0.0, 0.0, 1.0]])
     A0 = np.array([[0.92, 0.1, 0.2], [0.0, 0.90, -0.25], [0.0, 0.0, 0.95]])
     np.testing.assert_allclose(T @ plant.A, A0 @ T, atol=1e-14)  # A = T^-1 A0 T
@@ -148,7 +148,7 @@ def test_okajima_multirate_data():
 
 
 def test_gps_wheel_data():
-    plant = plants.get("gps_wheel")
+    plant = presets.plant("gps_wheel")
     dt = 0.1
     np.testing.assert_allclose(plant.A, [[1, dt, dt**2 / 2], [0, 1, dt], [0, 0, 0.8]])
     np.testing.assert_array_equal(plant.B, [[0.0], [0.0], [1.0]])
@@ -158,11 +158,11 @@ def test_gps_wheel_data():
     assert plant.dt == dt
     assert plant.stationary_cov() is None  # double integrator
     np.testing.assert_array_equal(plant.P0, np.eye(3))
-    assert plants.get("gps_wheel", dt=0.2).A[0, 1] == 0.2
+    assert presets.plant("gps_wheel", dt=0.2).A[0, 1] == 0.2
 
 
 def test_mcv_outlier_data():
-    plant = plants.get("mcv_outlier")
+    plant = presets.plant("mcv_outlier")
     np.testing.assert_array_equal(plant.A, [[0.7, 0.5, -0.1], [0, 0.7, 0.1], [-0.3, 0, 0.9]])
     np.testing.assert_array_equal(plant.B, [[-1.2], [-0.8], [1.4]])
     np.testing.assert_array_equal(plant.G, [[0.1], [0.1], [0.2]])
@@ -177,14 +177,14 @@ def test_mcv_outlier_data():
 
 
 def test_constant_velocity_data():
-    plant = plants.get("constant_velocity")
+    plant = presets.plant("constant_velocity")
     np.testing.assert_array_equal(plant.A, [[1.0, 1.0], [0.0, 1.0]])
     np.testing.assert_array_equal(plant.C, np.eye(2))
     np.testing.assert_array_equal(plant.B, np.zeros((2, 1)))
     np.testing.assert_allclose(plant.Q, 0.01 * np.array([[1 / 3, 1 / 2], [1 / 2, 1]]))
     np.testing.assert_allclose(plant.R, 0.1 * np.eye(2))
     np.testing.assert_array_equal(plant.P0, np.eye(2))
-    custom = plants.get("constant_velocity", q2=1.0, r2=2.0)
+    custom = presets.plant("constant_velocity", q2=1.0, r2=2.0)
     np.testing.assert_allclose(custom.Q, [[1 / 3, 1 / 2], [1 / 2, 1]])
     np.testing.assert_allclose(custom.R, 2.0 * np.eye(2))
 
@@ -222,13 +222,13 @@ def test_cartpole_linearisation_matches_gymnasium():
     Ad, Bd, *_ = scipy.signal.cont2discrete(
         (Ac, Bc.reshape(4, 1), np.eye(4), np.zeros((4, 1))), 0.02, "zoh"
     )
-    plant = plants.get("cartpole")
+    plant = presets.plant("cartpole")
     np.testing.assert_allclose(plant.A, Ad, atol=2e-5)
     np.testing.assert_allclose(plant.B, Bd, atol=2e-5)
 
 
 def test_cartpole_feedback_is_lqr_and_stabilising():
-    plant = plants.get("cartpole")
+    plant = presets.plant("cartpole")
     assert plant.spectral_radius(closed_loop=False) > 1.0  # open loop unstable
     assert plant.spectral_radius() < 1.0  # A - B F Schur
     np.testing.assert_allclose(plant.A_cl, plant.A - plant.B @ plant.F)
@@ -249,9 +249,9 @@ def test_cartpole_feedback_is_lqr_and_stabilising():
 
 
 def test_random_observable_deterministic_and_parametrised():
-    a = plants.get("random_observable", n=4, seed=3)
-    b = plants.random_observable(n=4, seed=3)
-    c = plants.random_observable(n=4, seed=4)
+    a = presets.plant("random_observable", n=4, seed=3)
+    b = presets.random_observable(n=4, seed=3)
+    c = presets.random_observable(n=4, seed=4)
     np.testing.assert_array_equal(a.A, b.A)
     np.testing.assert_array_equal(a.C, b.C)
     assert not np.allclose(a.A, c.A)
@@ -259,12 +259,12 @@ def test_random_observable_deterministic_and_parametrised():
     assert a.spectral_radius() == pytest.approx(0.95, abs=1e-12)
     np.testing.assert_allclose(a.process_cov, 0.1 * np.eye(4))
     np.testing.assert_allclose(a.measurement_cov, 0.1 * np.eye(1))
-    big = plants.random_observable(n=6, p=2, m=3, seed=11, spectral_radius=0.5)
+    big = presets.random_observable(n=6, p=2, m=3, seed=11, spectral_radius=0.5)
     assert (big.n, big.p, big.m) == (6, 2, 3)
     assert big.spectral_radius() == pytest.approx(0.5, abs=1e-12)
     assert _obsv_rank(big.A, big.C) == 6
     for seed in range(10):
-        assert plants.random_observable(n=5, seed=seed).is_observable()
+        assert presets.random_observable(n=5, seed=seed).is_observable()
 
 
 @pytest.mark.parametrize(
@@ -279,32 +279,32 @@ def test_random_observable_deterministic_and_parametrised():
 )
 def test_random_observable_rejects_bad_arguments(kwargs, exc, match):
     with pytest.raises(exc, match=match):
-        plants.random_observable(**kwargs)
+        presets.random_observable(**kwargs)
 
 
 def test_get_unknown_name_lists_closest():
     with pytest.raises(UnknownNameError, match="closest: second_order") as info:
-        plants.get("secnd_order")
+        presets.plant("secnd_order")
     assert isinstance(info.value, ValueError)
     assert "plant must be one of the presets" in str(info.value)
     with pytest.raises(UnknownNameError, match="got 'zzz'"):
-        plants.get("zzz")
+        presets.plant("zzz")
     with pytest.raises(TypeError, match="name must be a str"):
-        plants.get(3)
+        presets.plant(3)
 
 
 def test_get_unknown_keyword_raises_type_error():
     with pytest.raises(TypeError, match=r"unexpected keyword argument\(s\): bogus"):
-        plants.get("second_order", bogus=1)
+        presets.plant("second_order", bogus=1)
     with pytest.raises(TypeError, match=r"unexpected keyword argument\(s\): mass"):
-        plants.get("gps_wheel", mass=1.0)
+        presets.plant("gps_wheel", mass=1.0)
 
 
 def test_get_applies_field_overrides_and_factory_parameters():
-    plant = plants.get("second_order", R=[[2.0]], name="mine")
+    plant = presets.plant("second_order", R=[[2.0]], name="mine")
     np.testing.assert_array_equal(plant.R, [[2.0]])
     assert plant.name == "mine"
-    fast = plants.get("mass_spring_damper", dt=0.05)
+    fast = presets.plant("mass_spring_damper", dt=0.05)
     assert fast.dt == 0.05
     np.testing.assert_allclose(fast.A, scipy.linalg.expm(np.array([[0, 1], [-2, -0.5]]) * 0.05))
 
@@ -313,17 +313,17 @@ def test_register_adds_a_preset_and_refuses_duplicates():
     def tiny() -> Plant:
         return Plant.from_arrays([[0.5]], None, [[1.0]], Q=1.0, R=1.0, name="tiny_test")
 
-    plants.register("tiny_test", tiny)
+    presets.register_plant("tiny_test", tiny)
     try:
-        assert "tiny_test" in plants.names()
-        assert plants.get("tiny_test").n == 1
+        assert "tiny_test" in presets.plant_names()
+        assert presets.plant("tiny_test").n == 1
         with pytest.raises(ValueError, match="name must not be an existing preset"):
-            plants.register("tiny_test", tiny)
+            presets.register_plant("tiny_test", tiny)
         with pytest.raises(TypeError, match="factory must be callable"):
-            plants.register("other_test", 3)  # type: ignore[arg-type]
+            presets.register_plant("other_test", 3)  # type: ignore[arg-type]
     finally:
-        plants._PRESETS.pop("tiny_test", None)
-    assert "tiny_test" not in plants.names()
+        presets._PLANTS.pop("tiny_test", None)
+    assert "tiny_test" not in presets.plant_names()
 
 
 # ---------------------------------------------------------------------------
@@ -371,7 +371,7 @@ def test_stationary_cov_solves_lyapunov_or_is_none():
 
 
 def test_plant_pickles_and_copies():
-    plant = plants.get("cartpole")
+    plant = presets.plant("cartpole")
     for clone in (pickle.loads(pickle.dumps(plant)), copy.deepcopy(plant), copy.copy(plant)):
         assert isinstance(clone, Plant)
         for name in ("A", "B", "C", "G", "Q", "D", "R", "x0_mean", "P0", "F"):
@@ -409,7 +409,7 @@ def test_is_observable_pbh_fallback_without_baselines_observability(monkeypatch)
     weak = _simple(A=[[0.5, 0.0], [0.0, 0.8]], C=[[1.0, 1e-6]])
     assert weak.is_observable() and not weak.is_observable(tol=1e-4)
     for name in PRESETS:
-        assert plants.get(name).is_observable()
+        assert presets.plant(name).is_observable()
 
 
 @pytest.mark.parametrize(
@@ -519,7 +519,7 @@ def _assert_same_dynamics(a: Plant, b: Plant) -> None:
 
 
 def test_from_scipy_round_trip_discrete_and_continuous():
-    plant = plants.get("okajima_multirate")
+    plant = presets.plant("okajima_multirate")
     sys = scipy.signal.StateSpace(plant.A, plant.B, plant.C, np.zeros((2, 1)), dt=0.5)
     back = Plant.from_scipy(sys, plant.Q, plant.R, G=plant.G, D=plant.D)
     _assert_same_dynamics(plant, back)
@@ -528,7 +528,7 @@ def test_from_scipy_round_trip_discrete_and_continuous():
     Ac = np.array([[0.0, 1.0], [-2.0, -0.5]])
     lti = scipy.signal.StateSpace(Ac, [[0.0], [1.0]], [[1.0, 0.0]], [[0.0]])
     disc = Plant.from_scipy(lti, Q=np.diag([0.01, 0.01]), R=[[0.09]], dt=0.1)
-    _assert_same_dynamics(disc, plants.get("mass_spring_damper"))
+    _assert_same_dynamics(disc, presets.plant("mass_spring_damper"))
     # A discrete transfer function is converted to state space.
     tf = scipy.signal.dlti([1.0], [1.0, -0.5], dt=0.2)
     tf_plant = Plant.from_scipy(tf, Q=0.1, R=1.0)
@@ -551,7 +551,7 @@ def test_from_scipy_errors():
 
 
 def test_from_control_round_trip():
-    plant = plants.get("mcv_outlier")
+    plant = presets.plant("mcv_outlier")
     sys = control.ss(plant.A, plant.B, plant.C, np.zeros((2, 1)), True)
     back = Plant.from_control(sys, plant.Q, plant.R, G=plant.G, D=plant.D, name="mcv_copy")
     _assert_same_dynamics(plant, back)
@@ -562,7 +562,7 @@ def test_from_control_round_trip():
     Ac = np.array([[0.0, 1.0], [-2.0, -0.5]])
     cont = control.ss(Ac, [[0.0], [1.0]], [[1.0, 0.0]], 0)
     disc = Plant.from_control(cont, Q=np.diag([0.01, 0.01]), R=[[0.09]], dt=0.1)
-    _assert_same_dynamics(disc, plants.get("mass_spring_damper"))
+    _assert_same_dynamics(disc, presets.plant("mass_spring_damper"))
     ref = control.c2d(cont, 0.1, "zoh")
     np.testing.assert_allclose(disc.A, ref.A, rtol=1e-10)
     np.testing.assert_allclose(disc.B, ref.B, rtol=1e-10)

@@ -29,26 +29,19 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from obsgym import DimensionError, scenarios
+from obsgym import DimensionError, presets, scenarios
 from obsgym.envs._core import PREFIX_MIN, RESET_BATCH, RESET_BATCH_MAX
-from obsgym.noise import (
-    BernoulliOutliers,
-    CompositeOutliers,
-    GaussianInput,
-    PRBSInput,
-    ScheduledOutliers,
-    SinusoidInput,
-    StepNoise,
-    UniformNoise,
-)
+from obsgym.excitation import GaussianInput, PRBSInput, SinusoidInput
+from obsgym.noise import StepNoise, UniformNoise
+from obsgym.outliers import BernoulliOutliers, CompositeOutliers, ScheduledOutliers
 from obsgym.sensing import SensingSchedule
 
 SEED = 11
 
 
 def _variants() -> list[tuple[str, scenarios.Scenario]]:
-    base = scenarios.get("multirate")
-    return [(name, scenarios.get(name)) for name in scenarios.names()] + [
+    base = presets.scenario("multirate")
+    return [(name, presets.scenario(name)) for name in presets.scenario_names()] + [
         (
             "gaussian outliers, PRBS",
             base.replace(
@@ -104,7 +97,7 @@ def test_a_prefix_is_the_whole_episodes_first_steps(name: str, scenario: scenari
 
 
 def test_episodes_from_draws_rejects_wrong_draws_and_steps() -> None:
-    sc = scenarios.get("lti")
+    sc = presets.scenario("lti")
     z, u = sc.draw_each([np.random.default_rng(0)] * 2)
     with pytest.raises(DimensionError, match=r"z and u must have shapes \(N, \d+\)"):
         sc.episodes_from_draws(z[:, :-1], u)
@@ -218,7 +211,7 @@ def test_gain_observations_are_clipped_exactly_where_they_exceed_the_bound(magni
     """
     from obsgym.envs._core import OBS_BOUND
 
-    sc = scenarios.get("multirate").replace(
+    sc = presets.scenario("multirate").replace(
         outliers=BernoulliOutliers(0.05, magnitude, mode="replace"), horizon=60
     )
     single = gym.make("obsgym/MultirateGain-v0", scenario=sc, max_episode_steps=60)

@@ -7,7 +7,7 @@ import pytest
 
 from baselines.metrics import episode_mse
 from baselines.protocol import Estimator
-from obsgym import scenarios
+from obsgym import presets
 from obsgym.reference import available_estimators
 
 EXPECTED = {
@@ -21,14 +21,14 @@ EXPECTED = {
 
 @pytest.mark.parametrize("name", sorted(EXPECTED))
 def test_which_estimators_apply(name: str) -> None:
-    assert set(available_estimators(scenarios.get(name))) == EXPECTED[name]
+    assert set(available_estimators(presets.scenario(name))) == EXPECTED[name]
 
 
 @pytest.mark.parametrize("name", ["lti", "multirate", "robust"])
 def test_every_estimator_runs_and_none_beats_the_kalman_filter_under_gaussian_noise(
     name: str,
 ) -> None:
-    sc = scenarios.get(name)
+    sc = presets.scenario(name)
     ep = sc.generate(np.random.default_rng(0), n_episodes=40)
     mse = {}
     for key, spec in available_estimators(sc).items():
@@ -44,7 +44,7 @@ def test_every_estimator_runs_and_none_beats_the_kalman_filter_under_gaussian_no
 
 
 def test_outlier_baselines_beat_the_kalman_filter() -> None:
-    sc = scenarios.get("outlier")
+    sc = presets.scenario("outlier")
     ep = sc.generate(np.random.default_rng(1), n_episodes=10)
     specs = available_estimators(sc)
     mse = {
@@ -64,10 +64,10 @@ def _broken_windows(flags: np.ndarray, F1: int) -> float:
 
 
 def test_mcv_window_leaves_the_median_a_clean_majority() -> None:
-    from obsgym.noise import BernoulliOutliers
+    from obsgym.outliers import BernoulliOutliers
     from obsgym.reference import MCV_MAX_BROKEN_WINDOWS, MCV_WINDOW_EPISODES, mcv_window
 
-    sc = scenarios.get("outlier")
+    sc = presets.scenario("outlier")
     assert mcv_window(sc) == 7
     flags = sc.generate(np.random.default_rng(0), MCV_WINDOW_EPISODES).outliers.any(axis=2)
     assert _broken_windows(flags, 7) <= MCV_MAX_BROKEN_WINDOWS < _broken_windows(flags, 5)
@@ -78,7 +78,7 @@ def test_mcv_window_leaves_the_median_a_clean_majority() -> None:
 
 
 def test_mcv_is_the_filter_form_observer_sized_for_the_scenario() -> None:
-    spec = available_estimators(scenarios.get("outlier"))["mcv"]
+    spec = available_estimators(presets.scenario("outlier"))["mcv"]
     runner = spec.build()
     assert spec.form == runner.form == "filter" and runner.F1 == 7
     assert runner.selection == "gated" and runner.startup == "prior"

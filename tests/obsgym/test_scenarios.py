@@ -7,22 +7,23 @@ import pickle
 import numpy as np
 import pytest
 
-from obsgym import UnknownNameError, plants, scenarios
+from obsgym import UnknownNameError, presets
+from obsgym.excitation import GaussianInput
 from obsgym.noise import (
-    GaussianInput,
     GaussianNoise,
+    MixedNoise,
     SinusoidNoise,
     StepNoise,
     UniformNoise,
     noise_covariance_sqrt,
 )
 from obsgym.plants import Plant
-from obsgym.scenarios import MixedNoise, Scenario, simulate
+from obsgym.scenarios import Scenario, simulate
 
 
 def test_every_preset_generates_consistent_episodes() -> None:
-    for name in scenarios.names():
-        sc = scenarios.get(name)
+    for name in presets.scenario_names():
+        sc = presets.scenario(name)
         ep = sc.generate(np.random.default_rng(0), n_episodes=3)
         T, (n, m, p) = sc.horizon, (sc.plant.n, sc.plant.m, sc.plant.p)
         assert ep.x.shape == (3, T, n) and ep.u.shape == (3, T, m) and ep.y.shape == (3, T, p)
@@ -32,7 +33,7 @@ def test_every_preset_generates_consistent_episodes() -> None:
 
 
 def test_generation_matches_the_plain_recursion() -> None:
-    sc = scenarios.get("gps_wheel")
+    sc = presets.scenario("gps_wheel")
     plant = sc.plant
     ep = sc.generate(np.random.default_rng(4), n_episodes=2)
     for i in range(2):
@@ -45,8 +46,8 @@ def test_generation_matches_the_plain_recursion() -> None:
 
 
 def test_a_feedback_plant_enters_as_its_closed_loop_driven_by_r() -> None:
-    open_loop = plants.get("cartpole")  # unstable A, LQR feedback F: u = r - F x
-    sc = scenarios.get("cartpole")
+    open_loop = presets.plant("cartpole")  # unstable A, LQR feedback F: u = r - F x
+    sc = presets.scenario("cartpole")
     plant = sc.plant
     assert open_loop.F is not None and plant.F is None
     assert plant.name == "cartpole_closed_loop"
@@ -85,9 +86,9 @@ def test_the_known_input_does_not_leak_the_state() -> None:
     # tolerance is 4 of them.
     from baselines.kalman import KalmanFilter
 
-    sc = scenarios.get("cartpole", horizon=61, excitation=GaussianInput(std=0.01))
+    sc = presets.scenario("cartpole", horizon=61, excitation=GaussianInput(std=0.01))
     ep = sc.generate(np.random.default_rng(7), n_episodes=3000)
-    open_loop = plants.get("cartpole")
+    open_loop = presets.plant("cartpole")
     F = open_loop.F[0]
     k, tol = 60, 4.0 / np.sqrt(3000)
 
@@ -113,7 +114,7 @@ def test_the_known_input_does_not_leak_the_state() -> None:
 
 
 def test_noise_is_scaled_by_the_covariance_square_roots() -> None:
-    sc = scenarios.get("gps_wheel")
+    sc = presets.scenario("gps_wheel")
     ep = sc.generate(np.random.default_rng(0), n_episodes=200)
     # Gaussian, 40,000 samples per channel: sample variance within 3% (about 4 sigma).
     np.testing.assert_allclose(np.var(ep.w, axis=(0, 1)), np.diag(sc.plant.Q), rtol=0.03)
@@ -122,7 +123,7 @@ def test_noise_is_scaled_by_the_covariance_square_roots() -> None:
 
 
 def test_generate_each_equals_generate_per_generator() -> None:
-    sc = scenarios.get("outlier")  # random start, outliers: every random part
+    sc = presets.scenario("outlier")  # random start, outliers: every random part
     batch = sc.generate_each([np.random.default_rng(s) for s in (1, 2, 3)])
     for i, s in enumerate((1, 2, 3)):
         one = sc.generate(np.random.default_rng(s), n_episodes=1)
@@ -133,14 +134,14 @@ def test_generate_each_equals_generate_per_generator() -> None:
 
 
 def test_same_generator_state_same_episodes() -> None:
-    sc = scenarios.get("multirate")
+    sc = presets.scenario("multirate")
     a = sc.generate(np.random.default_rng(9), 2)
     b = sc.generate(np.random.default_rng(9), 2)
     assert a.x.tobytes() == b.x.tobytes() and a.y.tobytes() == b.y.tobytes()
 
 
 def test_outlier_scenario_has_its_scheduled_outliers() -> None:
-    sc = scenarios.get("outlier")
+    sc = presets.scenario("outlier")
     ep = sc.generate(np.random.default_rng(0), n_episodes=20)
     t = ep.start[:, None] + np.arange(sc.horizon)
     # Sensor 2: +-80 every 30 steps (absolute time), replacing the sample; a
@@ -192,7 +193,7 @@ def _scaled_error_peak(plant) -> float:
 
 
 def test_robust_sinusoid_sits_at_the_scaled_kalman_error_peak() -> None:
-    sc = scenarios.get("robust")
+    sc = presets.scenario("robust")
     expected = _scaled_error_peak(sc.plant)
     for model in (sc.process_noise, sc.measurement_noise):
         sin = next(m for m in model.models if isinstance(m, SinusoidNoise))
@@ -204,41 +205,29 @@ def test_robust_sinusoid_sits_at_the_scaled_kalman_error_peak() -> None:
 def test_peak_frequency_uses_the_scaled_disturbance_model() -> None:
     # Two modes: a slow real one (0.9) carrying a large G but a tiny Q, and a lightly
     # damped one at 1 rad/sample carrying a tiny G but a large Q. The unscaled model
-    # [G, 0], [0, D] (obsgym/Robust*-v0) peaks at DC; the noise that is actually drawn,
+    # [G, 0], [0, D] peaks at DC; the noise that is actually drawn,
     # G sqrt(Q) w, peaks at the resonance.
     rot = 0.97 * np.array([[np.cos(1.0), -np.sin(1.0)], [np.sin(1.0), np.cos(1.0)]])
     A = np.zeros((3, 3))
     A[0, 0], A[1:, 1:] = 0.9, rot
     G, Q = np.diag([1.0, 0.01, 0.01]), np.diag([1e-4, 1e2, 1e2])
     plant = Plant.from_arrays(A, None, [[1.0, 1.0, 0.0]], Q=Q, R=[[1.0]], G=G)
-    omega = scenarios._kalman_peak_frequency(plant)
+    omega = presets._kalman_peak_frequency(plant)
     assert omega == pytest.approx(_scaled_error_peak(plant), abs=1e-4)
     assert omega == pytest.approx(1.0, abs=0.02)
 
 
-def test_robust_v0_ids_stay_registered_and_draw_the_v1_episodes() -> None:
+def test_legacy_robust_ids_are_gone() -> None:
+    """Robust*-v0 drew the same episodes as v1: removed before the first release."""
     import gymnasium as gym
 
-    import obsgym
-
     for kind in ("Estimate", "Gain"):
-        new, old = f"obsgym/Robust{kind}-v1", f"obsgym/Robust{kind}-v0"
-        assert new in obsgym.env_ids() and old not in obsgym.env_ids()
-        # Gymnasium's own deprecation path for an old registered version.
-        with pytest.warns(DeprecationWarning, match=f"{old} is out of date.*`v1`"):
-            legacy = gym.make(old)
-        envs = [gym.make(new), legacy]
-        obs = [env.reset(seed=3)[0] for env in envs]
-        np.testing.assert_array_equal(obs[0], obs[1])
-        for _ in range(5):
-            action = envs[0].action_space.sample()
-            steps = [env.step(action) for env in envs]
-            np.testing.assert_array_equal(steps[0][0], steps[1][0])
-            assert steps[0][1] == steps[1][1]
+        assert f"obsgym/Robust{kind}-v1" in gym.registry
+        assert f"obsgym/Robust{kind}-v0" not in gym.registry
 
 
 def test_simulate_is_linear() -> None:
-    plant = scenarios.get("lti").plant
+    plant = presets.scenario("lti").plant
     rng = np.random.default_rng(0)
     x0, r, w = (
         rng.standard_normal((2, 2)),
@@ -252,8 +241,8 @@ def test_simulate_is_linear() -> None:
 
 def test_unknown_preset_and_bad_fields() -> None:
     with pytest.raises(UnknownNameError, match="closest: outlier"):
-        scenarios.get("outlir")
-    plant = scenarios.get("lti").plant
+        presets.scenario("outlir")
+    plant = presets.scenario("lti").plant
     with pytest.raises(TypeError, match="plant must be"):
         Scenario(plant="second_order")  # type: ignore[arg-type]
     with pytest.raises(TypeError, match="process_noise must be"):
@@ -265,10 +254,10 @@ def test_unknown_preset_and_bad_fields() -> None:
 
 
 def test_scenarios_pickle_and_replace() -> None:
-    sc = scenarios.get("multirate")
+    sc = presets.scenario("multirate")
     clone = pickle.loads(pickle.dumps(sc))
     assert clone.sensing.periods == (2, 6) and clone.horizon == sc.horizon
     longer = sc.replace(horizon=480)
     assert longer.horizon == 480 and sc.horizon == 240
-    assert scenarios.get("lti").gaussian and not scenarios.get("outlier").gaussian
-    assert isinstance(scenarios.get("lti").process_noise, GaussianNoise)
+    assert presets.scenario("lti").gaussian and not presets.scenario("outlier").gaussian
+    assert isinstance(presets.scenario("lti").process_noise, GaussianNoise)

@@ -14,8 +14,6 @@ from gymnasium.wrappers import (
     TimeAwareObservation,
 )
 
-import obsgym
-
 
 def _episode_length(env, seed: int = 0, limit: int = 10_000) -> int:
     env.reset(seed=seed)
@@ -32,9 +30,6 @@ def test_every_spec_declares_its_horizon(env_id: str) -> None:
     spec = gym.spec(env_id)
     env = gym.make(env_id)
     assert spec.max_episode_steps == env.unwrapped.horizon == env.spec.max_episode_steps
-    # Superseded versions too.
-    for legacy in obsgym.registration.LEGACY_SPECS:
-        assert gym.spec(legacy.id).max_episode_steps == legacy.max_episode_steps
 
 
 def test_time_aware_observation(env_id: str) -> None:

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from baselines.kalman import KalmanFilter
-from obsgym import scenarios, uncertain
+from obsgym import presets
 from obsgym.envs._core import make_problem
-from obsgym.reference import available_estimators
+from obsgym.reference import available_estimators, oracle_estimates, training_episodes
 from obsgym.uncertain import (
     NoiseScalePrior,
     RandomPlantPrior,
@@ -19,9 +19,16 @@ from obsgym.uncertain import (
     UncertainScenario,
     WheelScalePrior,
 )
-from obsgym.uncertain_reference import oracle_estimates, training_episodes
 
-FAMILIES = uncertain.names()
+FAMILIES = tuple(
+    name
+    for name in presets.scenario_names()
+    if isinstance(presets.scenario(name), UncertainScenario)
+)
+#: The random-plant family in random coordinates (the prior's default basis).
+RANDOM_BASIS = dataclasses.replace(
+    presets.scenario("random_plant_observable"), prior=RandomPlantPrior(), name="random_basis"
+)
 UNCERTAIN_IDS = (
     "obsgym/MismatchEstimate-v0",
     "obsgym/MismatchGain-v0",
@@ -39,7 +46,7 @@ def _kalman_of(sc: UncertainScenario, theta: np.ndarray) -> KalmanFilter:
 
 @pytest.mark.parametrize("name", FAMILIES)
 def test_clairvoyant_reference_is_the_kalman_filter_of_each_episodes_true_plant(name) -> None:
-    sc = uncertain.get(name, horizon=60)
+    sc = presets.scenario(name, horizon=60)
     ep = sc.generate(np.random.default_rng(3), n_episodes=4)
     refs = make_problem(sc).references(ep)
     oracle = available_estimators(sc)["kalman_oracle"]
@@ -56,11 +63,11 @@ def test_clairvoyant_reference_is_the_kalman_filter_of_each_episodes_true_plant(
 
 @pytest.mark.parametrize(
     "name",
-    ["mismatch", "noise_shift", "random_plant", "random_plant_observable", "gps_wheel_mismatch"],
+    ["mismatch", "noise_shift", "random_plant_observable", "gps_wheel_mismatch"],
 )
 def test_monte_carlo_mse_of_the_clairvoyant_estimate_matches_mse_ref(name) -> None:
     """E[sum_k ||x - x_hat_ref||^2 / sum_k mse_ref] = 1 per episode; 4 standard errors."""
-    sc = uncertain.get(name, horizon=80)
+    sc = presets.scenario(name, horizon=80)
     ep = sc.generate(np.random.default_rng(12345), n_episodes=600)
     refs = make_problem(sc).references(ep)
     ratio = ((ep.x - refs.x_hat) ** 2).sum(axis=(1, 2)) / refs.mse.sum(axis=1)
@@ -69,7 +76,7 @@ def test_monte_carlo_mse_of_the_clairvoyant_estimate_matches_mse_ref(name) -> No
 
 
 def test_same_seed_same_unknowns_and_env_episodes_are_the_seeded_draws() -> None:
-    sc = uncertain.get("mismatch")
+    sc = presets.scenario("mismatch")
     a = sc.generate_each([np.random.default_rng(5)])
     b = sc.generate_each([np.random.default_rng(5)])
     c = sc.generate_each([np.random.default_rng(6)])
@@ -102,7 +109,7 @@ def test_theta_is_in_info_but_not_in_the_observation(env_id) -> None:
 def test_gain_env_observer_runs_the_nominal_model() -> None:
     env = gym.make("obsgym/MismatchGain-v0")
     core = env.unwrapped.core
-    nominal = uncertain.get("mismatch").plant
+    nominal = presets.scenario("mismatch").plant
     np.testing.assert_array_equal(core.A, nominal.A)
     _, info = env.reset(seed=0)
     assert not np.allclose(info["theta"], [2.0, 0.5])
@@ -112,12 +119,12 @@ def test_gps_wheel_mismatch_is_reachable_through_scenario() -> None:
     env = gym.make("obsgym/GPSWheelEstimate-v0", scenario="gps_wheel_mismatch")
     _, info = env.reset(seed=0)
     assert 0.9 <= info["theta"][0] <= 1.1
-    assert isinstance(scenarios.get("gps_wheel_mismatch"), UncertainScenario)
+    assert isinstance(presets.scenario("gps_wheel_mismatch"), UncertainScenario)
 
 
 def test_drawn_random_plants_are_stable_and_observable() -> None:
     prior = RandomPlantPrior()
-    sc = uncertain.get("random_plant")
+    sc = RANDOM_BASIS
     ep = sc.generate(np.random.default_rng(0), n_episodes=200)
     A, _, C = prior.split(ep.theta)
     assert np.abs(np.linalg.eigvals(A)).max() <= 0.95 + 1e-12
@@ -127,10 +134,10 @@ def test_drawn_random_plants_are_stable_and_observable() -> None:
 
 def test_observable_basis_is_the_observability_form_of_the_same_candidate() -> None:
     """Closed form: A_o = O A O^-1, B_o = O B, C_o = e1 for O = [C; C A; C A^2]."""
-    from obsgym.noise import draw
+    from obsgym.draws import draw
 
     raw, obs = RandomPlantPrior(), RandomPlantPrior(basis="observable")
-    assert uncertain.get("random_plant_observable").prior == obs
+    assert presets.scenario("random_plant_observable").prior == obs
     z, u = draw(np.random.default_rng(5), 300, *raw.n_draws())
     A, B, C = raw.split(raw.from_draws(z, u))
     A_o, B_o, C_o = obs.split(obs.from_draws(z, u))
@@ -148,37 +155,20 @@ def test_observable_basis_is_the_observability_form_of_the_same_candidate() -> N
     assert "observability canonical form" in obs.describe()
 
 
-def test_random_plant_v0_stays_registered_and_draws_the_same_candidates_as_v1() -> None:
-    import obsgym
-
-    new, old = "obsgym/RandomPlantEstimate-v1", "obsgym/RandomPlantEstimate-v0"
-    assert new in obsgym.env_ids() and old not in obsgym.env_ids()
-    with pytest.warns(DeprecationWarning, match=f"{old} is out of date.*`v1`"):
-        legacy = gym.make(old)
-    assert legacy.unwrapped.scenario.prior == RandomPlantPrior()
-    prior = RandomPlantPrior(basis="observable")
-    for seed in range(5):
-        theta_old = legacy.reset(seed=seed)[1]["theta"][None]
-        theta_new = gym.make(new).reset(seed=seed)[1]["theta"][None]
-        A_old, _, C_old = prior.split(theta_old)
-        A_new, _, C_new = prior.split(theta_new)
-        np.testing.assert_allclose(
-            np.sort_complex(np.linalg.eigvals(A_new)),
-            np.sort_complex(np.linalg.eigvals(A_old)),
-            atol=1e-9,
-        )
-        np.testing.assert_allclose(np.linalg.norm(C_old), 1.0)
-        np.testing.assert_array_equal(C_new, [[[1.0, 0.0, 0.0]]])
+def test_legacy_random_plant_id_and_preset_are_gone() -> None:
+    """RandomPlantEstimate-v0 (random coordinates: no estimator beats the prior mean) is removed."""
+    assert "obsgym/RandomPlantEstimate-v0" not in gym.registry
+    assert "random_plant" not in presets.scenario_names()
 
 
-def test_observable_basis_breaks_the_sign_symmetry_of_v0() -> None:
+def test_observable_basis_breaks_the_sign_symmetry_of_random_coordinates() -> None:
     """Negating the B and C draws gives v0 the mirror plant ``(A, -B, -C)``, v1 the same plant.
 
     The mirrored candidate's observability matrix is ``-O``, so its form is
     ``(A_o, (-O)(-B), e1) = (A_o, B_o, e1)``: v1 has no mirror plant, and the state
     ``x_o = O x`` (the noise-free output and its predictions) has the sign of the data.
     """
-    from obsgym.noise import draw
+    from obsgym.draws import draw
 
     prior = RandomPlantPrior(basis="observable")
     n, K = prior.n, prior.candidates
@@ -218,9 +208,9 @@ def test_bad_priors_fail_at_construction(make, match) -> None:
 
 
 def test_prior_must_fit_the_plant_and_scenario_rules() -> None:
-    sc = uncertain.get("mismatch")
+    sc = presets.scenario("mismatch")
     with pytest.raises(ValueError, match=r"plant must be a mass-spring-damper"):
-        dataclasses.replace(sc, plant=uncertain.get("random_plant").plant)
+        dataclasses.replace(sc, plant=RANDOM_BASIS.plant)
     with pytest.raises(TypeError, match=r"prior must be an obsgym.uncertain.Prior"):
         UncertainScenario(plant=sc.plant)
     with pytest.raises(ValueError, match=r"reference_in_obs must be False"):
@@ -243,17 +233,16 @@ def test_which_estimators_apply() -> None:
             "kalman_tuned",
             "window_ls",
         },
-        "random_plant": {"kalman_oracle", "window_ls"},
         "random_plant_observable": {"kalman_oracle", "window_ls"},
     }
     for name, names in expected.items():
-        assert set(available_estimators(uncertain.get(name))) == names, name
+        assert set(available_estimators(presets.scenario(name))) == names, name
 
 
 @pytest.mark.parametrize("name", FAMILIES)
 def test_mse_floor_bounds_every_clairvoyant_mse_ref(name) -> None:
     """The analytic floor (information bound) is below every drawn episode's mse_ref."""
-    sc = uncertain.get(name)
+    sc = presets.scenario(name)
     problem = make_problem(sc)
     ep = sc.generate(np.random.default_rng(9), n_episodes=300)
     floor = problem.mse_floor

@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from obsgym import DimensionError, scenarios
+from obsgym import DimensionError, presets
 from obsgym.envs.vector import EstimateVectorEnv, GainVectorEnv
 from obsgym.reference import available_estimators
 from tests.conftest import ENV_IDS, GAIN_IDS
@@ -593,13 +593,13 @@ def _estimator_cases() -> list[tuple[str, str]]:
     return [
         (name, est)
         for name in BASELINE_SCENARIOS
-        for est in available_estimators(scenarios.get(name))
+        for est in available_estimators(presets.scenario(name))
     ]
 
 
 @pytest.mark.parametrize("scenario_name, estimator", _estimator_cases())
 def test_baseline_batch_filter_equals_single_episodes(scenario_name: str, estimator: str) -> None:
-    sc = scenarios.get(scenario_name, horizon=SHORT)
+    sc = presets.scenario(scenario_name, horizon=SHORT)
     ep = sc.generate(np.random.default_rng(5), n_episodes=BATCH)
     runner = available_estimators(sc)[estimator].build()
     batch = runner.filter(ep.y, ep.u, ep.mask)

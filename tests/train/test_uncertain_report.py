@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from obsgym.uncertain import RandomPlantPrior
 from train.evaluation.uncertain_report import evaluate_uncertain, is_uncertain, uncertain_section
 
 
@@ -64,7 +65,7 @@ def test_window_ratios_sum_errors_and_references_over_the_window() -> None:
 
 def test_a_window_scores_every_row_over_its_steps_only(tmp_path) -> None:
     from obsgym.envs._core import make_problem
-    from obsgym.uncertain_reference import oracle_estimates, training_episodes
+    from obsgym.reference import oracle_estimates, training_episodes
     from train.evaluation.uncertain_report import uncertain_scenario
 
     env_id, n = "obsgym/RandomPlantEstimate-v1", 12
@@ -125,10 +126,9 @@ def test_random_plant_draws_are_symmetric_under_the_sign_of_the_state() -> None:
     candidate picked. With x0 ~ N(0, I) and zero-mean noise, an episode and its mirror
     (x -> -x) have the same y, u and mse_ref: E[x | data] = 0 (docs/results.md).
     """
-    from obsgym import uncertain
-    from obsgym.noise import draw
+    from obsgym.draws import draw
 
-    prior = uncertain.get("random_plant").prior  # obsgym/RandomPlantEstimate-v0 (legacy)
+    prior = RandomPlantPrior()  # plants in random coordinates
     n, m, p, K = prior.n, prior.m, prior.p, prior.candidates
     z, u = draw(np.random.default_rng(7), 64, *prior.n_draws())
     flip = z.reshape(64, K, -1).copy()

@@ -80,7 +80,7 @@ class Row:
 def _has_outliers(env_id: str) -> bool:
     import gymnasium as gym
 
-    from obsgym.noise import NoOutliers
+    from obsgym.outliers import NoOutliers
 
     env = gym.make(paired_estimate_id(env_id))
     try:

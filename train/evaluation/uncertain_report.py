@@ -36,8 +36,8 @@ from numpy.typing import NDArray
 
 from baselines.metrics import DbSummary, db_summary
 from obsgym.envs._core import make_problem
+from obsgym.reference import oracle_estimates, training_episodes
 from obsgym.uncertain import RandomPlantPrior, UncertainScenario
-from obsgym.uncertain_reference import oracle_estimates, training_episodes
 from train.evaluation.rollout import paired_db
 
 __all__ = [
