@@ -347,8 +347,10 @@ def test_bad_reset_masks_raise(mask, error, match) -> None:
     with pytest.raises(error, match=match):
         venv.reset(options={"reset_mask": mask})
     fresh = _native("obsgym/LTIGain-v0", AutoresetMode.DISABLED)
-    with pytest.raises(RuntimeError, match="every sub-env once before a reset_mask"):
-        fresh.reset(options={"reset_mask": np.ones(N, dtype=bool)})
+    partial = np.ones(N, dtype=bool)
+    partial[0] = False
+    with pytest.raises(ValueError, match="must be all True on the first reset"):
+        fresh.reset(options={"reset_mask": partial})
 
 
 @pytest.mark.parametrize("env_id", ["obsgym/LTIGain-v0", "obsgym/OutlierEstimate-v0"])
