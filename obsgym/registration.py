@@ -12,6 +12,7 @@ from typing import Any
 import gymnasium as gym
 
 from obsgym import presets
+from obsgym.uncertain import UncertainScenario
 
 __all__ = ["ENV_SPECS", "EnvInfo", "env_ids", "register_envs"]
 
@@ -40,6 +41,14 @@ class EnvInfo:
     def max_episode_steps(self) -> int:
         """The horizon of the id's scenario: what its spec declares (``TimeLimit``'s limit)."""
         return presets.scenario(self.scenario).horizon
+
+    @property
+    def registered_kwargs(self) -> dict[str, Any]:
+        """The id's keyword arguments; an id with unknowns refuses a scenario without them."""
+        kwargs = dict(self.kwargs)
+        if isinstance(presets.scenario(self.scenario), UncertainScenario):
+            kwargs["require_unknowns"] = True
+        return kwargs
 
     @property
     def vector_entry_point(self) -> str:
@@ -187,5 +196,5 @@ def register_envs() -> None:
             entry_point=spec.entry_point,
             vector_entry_point=spec.vector_entry_point,
             max_episode_steps=spec.max_episode_steps,
-            kwargs=dict(spec.kwargs),
+            kwargs=spec.registered_kwargs,
         )

@@ -48,6 +48,7 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         scenario: Scenario | str | None = None,
         *,
         render_mode: str | None = None,
+        require_unknowns: bool = False,
         **kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -58,7 +59,8 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
                 f"render_mode must be one of {modes} or None; got {render_mode!r}"
             )
         self.render_mode = render_mode
-        self.scenario = ScenarioFields.pop(kwargs).apply(scenario)
+        fields = ScenarioFields.pop(kwargs)
+        self.scenario = fields.apply(scenario, require_unknowns=require_unknowns)
         self.core = self.core_class(self.scenario, 1, **kwargs)
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon

@@ -32,6 +32,7 @@ from obsgym.reference import available_estimators
 from obsgym.scan import AffineScan, block_size
 from obsgym.scenarios import Episode, Scenario, simulate
 from obsgym.sensing import SensingSchedule
+from obsgym.uncertain import UncertainScenario
 
 __all__ = ["SCENARIO_KWARGS", "EstimationProblem", "References", "Scales", "ScenarioFields"]
 
@@ -120,13 +121,25 @@ class ScenarioFields:
         """The fields named in ``kwargs``, removed from it (the rest go to the core)."""
         return cls(**{f.name: kwargs.pop(f.name) for f in fields(cls) if f.name in kwargs})
 
-    def apply(self, scenario: Scenario | str | None, default: str = "lti") -> Scenario:
+    def apply(
+        self,
+        scenario: Scenario | str | None,
+        default: str = "lti",
+        *,
+        require_unknowns: bool = False,
+    ) -> Scenario:
         """The env's scenario: ``scenario`` (a preset name, ``default`` if None) with these fields.
+
+        ``require_unknowns=True`` (what the ids with unknowns register) refuses a
+        scenario without per-episode unknowns, so that no keyword turns such an id
+        into a problem whose model is known.
 
         Raises
         ------
         TypeError
             If ``scenario`` or ``plant`` is neither an object of its class nor a name.
+        ValueError
+            If ``require_unknowns`` and the scenario has no unknowns.
         """
         if scenario is None:
             scenario = default
@@ -149,6 +162,14 @@ class ScenarioFields:
             updates["plant"] = new_plant
             if "schedule" not in updates and new_plant.p != sc.sensing.p:
                 updates["schedule"] = SensingSchedule.every_step(new_plant.p)
+        if not isinstance(require_unknowns, (bool, np.bool_)):
+            raise TypeError(f"require_unknowns must be a bool; got {require_unknowns!r}")
+        if require_unknowns and not isinstance(sc, UncertainScenario):
+            raise ValueError(
+                "scenario must have per-episode unknowns theta (an UncertainScenario) on an id "
+                f"with unknowns; got {sc.name!r}, whose model is known (pass "
+                "require_unknowns=False to run it anyway)"
+            )
         return sc.replace(**updates) if updates else sc
 
 

@@ -134,6 +134,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        require_unknowns: bool = False,
         **kwargs: Any,
     ) -> None:
         if render_mode is not None:
@@ -145,7 +146,8 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.render_mode = None
         cap = _episode_cap(max_episode_steps)
-        sc = ScenarioFields.pop(kwargs).apply(scenario)
+        fields = ScenarioFields.pop(kwargs)
+        sc = fields.apply(scenario, require_unknowns=require_unknowns)
         if cap is not None and cap < sc.horizon:
             sc = sc.replace(horizon=cap)
         self.scenario = sc

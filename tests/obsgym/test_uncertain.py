@@ -12,6 +12,7 @@ from baselines.kalman import KalmanFilter
 from obsgym import presets
 from obsgym.envs._core import make_problem
 from obsgym.reference import available_estimators, oracle_estimates, training_episodes
+from obsgym.registration import ENV_SPECS
 from obsgym.uncertain import (
     NoiseScalePrior,
     RandomPlantPrior,
@@ -247,3 +248,23 @@ def test_mse_floor_bounds_every_clairvoyant_mse_ref(name) -> None:
     ep = sc.generate(np.random.default_rng(9), n_episodes=300)
     floor = problem.mse_floor
     assert 0 < floor <= problem.references(ep).mse.min()
+
+
+UNCERTAIN_IDS = [
+    spec.id for spec in ENV_SPECS if isinstance(presets.scenario(spec.scenario), UncertainScenario)
+]
+
+
+@pytest.mark.parametrize("env_id", UNCERTAIN_IDS)
+def test_a_keyword_cannot_drop_an_ids_unknowns(env_id: str) -> None:
+    """``scenario="lti"`` would make a Mismatch id the plain LTI problem: refused, in both envs."""
+    match = r"scenario must have per-episode unknowns theta .* got 'lti'"
+    with pytest.raises(ValueError, match=match):
+        gym.make(env_id, scenario="lti")
+    with pytest.raises(ValueError, match=match):
+        gym.make_vec(env_id, 2, vectorization_mode="vector_entry_point", scenario="lti")
+    # Other unknowns are still unknowns; an explicit opt-out is the user's choice.
+    assert isinstance(
+        gym.make(env_id, scenario="noise_shift").unwrapped.scenario, UncertainScenario
+    )
+    assert gym.make(env_id, scenario="lti", require_unknowns=False).unwrapped.scenario.name == "lti"
