@@ -16,6 +16,7 @@ from baselines.errors import (
     ObsGymError,
     UnknownNameError,
 )
+from obsgym.envs._core import InsufficientMemoryError
 from obsgym.registration import ENV_SPECS, env_ids, register_envs
 
 __version__ = "0.1.0"
@@ -24,6 +25,7 @@ __all__ = [
     "ENV_SPECS",
     "DimensionError",
     "InfeasibleDesignError",
+    "InsufficientMemoryError",
     "NotDetectableError",
     "NotObservableError",
     "ObsGymError",

@@ -253,7 +253,8 @@ class SpringDamperPrior(_BoxPrior):
         object.__setattr__(self, "damping", _bounds("damping", self.damping, lower=0.0, what=unit))
         object.__setattr__(self, "mass", as_positive_float("mass", self.mass))
         object.__setattr__(self, "dt", as_positive_float("dt", self.dt))
-        k_max = self.mass * (np.pi / self.dt) ** 2
+        with np.errstate(over="ignore"):
+            k_max = float(self.mass * (np.pi / np.float64(self.dt)) ** 2)
         if self.stiffness[1] >= k_max:
             raise ValueError(
                 f"stiffness must stay below m (pi / dt)^2 = {k_max:.4g} N/m (above it the "
@@ -271,6 +272,11 @@ class SpringDamperPrior(_BoxPrior):
             raise ValueError(
                 "plant must be a mass-spring-damper (n = 2, m = 1, p = 1) for a SpringDamperPrior; "
                 f"got n={nominal.n}, m={nominal.m}, p={nominal.p}"
+            )
+        if nominal.dt is not None and not np.isclose(self.dt, nominal.dt, rtol=1e-9, atol=0.0):
+            raise ValueError(
+                f"dt must be the nominal plant's sampling period {nominal.dt:g} s (the true "
+                f"plants are sampled as the nominal one); got {self.dt!r}"
             )
 
     def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
@@ -616,6 +622,27 @@ class RandomPlantPrior(Prior):
         )
 
 
+def _check_finite_models(prior: Prior, nominal: Plant) -> None:
+    """One clear error when the prior's models overflow or lose a positive definite ``V``.
+
+    The information bounds of the prior (:meth:`Prior.information_bounds`, from its
+    extreme models) must be finite, which needs finite ``A``, ``B``, ``C``, ``W``
+    and an invertible ``V`` at the ends of the prior.
+    """
+    try:
+        with np.errstate(all="ignore"):
+            mu, nu = prior.information_bounds(nominal)
+            ok = bool(np.isfinite(mu) and np.isfinite(nu) and nu >= 0.0)
+    except (ArithmeticError, np.linalg.LinAlgError):
+        ok = False
+    if not ok:
+        raise ValueError(
+            "prior must give finite models with a positive definite measurement covariance "
+            f"on the plant {nominal.name!r} (its bounds overflow or underflow the model); "
+            f"got {prior!r}"
+        )
+
+
 def _models(nominal: Plant, **given: FloatArray) -> LinearModels:
     """The nominal plant's model with some matrices replaced per episode (N taken from them)."""
     N = next(iter(given.values())).shape[0]
@@ -673,6 +700,7 @@ class UncertainScenario(Scenario):
         if not isinstance(self.prior, Prior):
             raise TypeError(f"prior must be an obsgym.uncertain.Prior; got {self.prior!r}")
         self.prior.check(self.plant)
+        _check_finite_models(self.prior, self.plant)
         if self.reference != "kalman":
             raise ValueError(
                 f"reference must be 'kalman' (the clairvoyant filter) on an UncertainScenario; "

@@ -209,11 +209,12 @@ class EstimationProblem:
         self.horizon = scenario.horizon
         self.period = scenario.sensing.period
         self.kalman = plant.kalman_filter()
+        # The caches first: the scales and the mse floor of a subclass may need references.
+        self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+        self._plans: dict[bytes, Any] = {}
         self.reference_runner = self._make_reference()
         self.scales = self._scales()
         self._require_positive_mse()
-        self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
-        self._plans: dict[bytes, Any] = {}
 
     def _require_positive_mse(self) -> None:
         """``mse_ref`` must stay well above 0 relative to the state scale (see Raises)."""

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import warnings
 
 import gymnasium as gym
@@ -10,12 +11,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+import obsgym
 from obsgym import DimensionError, NotDetectableError, UnknownNameError, presets
 from obsgym.envs import EstimateEnv, GainEnv
 from obsgym.noise import UniformNoise
 from obsgym.outliers import BernoulliOutliers
 from obsgym.plants import Plant
 from obsgym.sensing import SensingSchedule
+from obsgym.uncertain import NoiseScalePrior, SpringDamperPrior, WheelScalePrior
 
 
 @pytest.fixture(params=["obsgym/LTIEstimate-v0", "obsgym/LTIGain-v0"])
@@ -208,3 +211,42 @@ def test_random_plants_schedules_and_actions(problem, history, level) -> None:
             assert np.isfinite(reward) and np.isfinite(info["mse_ref"]) and info["mse_ref"] > 0
             if terminated or truncated:
                 break
+
+
+@pytest.mark.parametrize("kind", ["Estimate", "Gain"])
+def test_noise_shift_with_a_singular_process_noise_builds(kind: str) -> None:
+    """cartpole's W = B q B^T is singular: the mse floor falls back on references, which
+    needed the problem's caches before they were made (AttributeError '_cache')."""
+    env = gym.make(f"obsgym/NoiseShift{kind}-v0", plant="cartpole")
+    obs, info = env.reset(seed=0)
+    assert np.isfinite(obs).all() and info["mse_ref"] > 0
+    assert env.unwrapped.problem.mse_floor > 0
+
+
+@pytest.mark.parametrize(
+    ("name", "prior", "match"),
+    [
+        ("noise_shift", NoiseScalePrior(q_db=(4000.0, 4000.0)), r"prior must give finite models"),
+        ("noise_shift", NoiseScalePrior(r_db=(-4000.0, -4000.0)), r"prior must give finite"),
+        ("gps_wheel_mismatch", WheelScalePrior(scale=(1e300, 1e300)), r"prior must give finite"),
+        ("mismatch", SpringDamperPrior(dt=0.05), r"dt must be the nominal plant's sampling"),
+    ],
+)
+def test_extreme_priors_fail_in_one_line(name: str, prior: object, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        dataclasses.replace(presets.scenario(name), prior=prior)
+
+
+def test_a_tiny_sampling_period_fails_in_one_line() -> None:
+    # (pi / 1e-300)^2 overflows: the stiffness bound is then infinite, not an OverflowError.
+    prior = SpringDamperPrior(dt=1e-300)
+    with pytest.raises(ValueError, match=r"dt must be the nominal plant's sampling period"):
+        dataclasses.replace(presets.scenario("mismatch"), prior=prior)
+
+
+def test_too_many_envs_fail_before_allocating_and_say_how_much_memory() -> None:
+    with pytest.raises(MemoryError, match=r"num_envs must fit in memory: 1000000000 envs .* need"):
+        gym.make_vec("obsgym/LTIGain-v0", num_envs=10**9, vectorization_mode="vector_entry_point")
+    with pytest.raises(obsgym.InsufficientMemoryError, match=r"TB for their episode tables"):
+        gym.make_vec("obsgym/MismatchEstimate-v0", 10**9, vectorization_mode="vector_entry_point")
+    assert isinstance(obsgym.InsufficientMemoryError("x"), obsgym.ObsGymError)
