@@ -48,6 +48,7 @@ from obsgym.envs._core import make_problem
 from obsgym.envs._problem import EstimationProblem
 from obsgym.registration import env_ids
 from obsgym.scenarios import Scenario
+from obsgym.threads import blas_threads, limit_blas_threads
 
 __all__ = ["EpisodeData", "EpisodeSource", "episodes", "seed_generators"]
 
@@ -203,12 +204,19 @@ class EpisodeSource:
     def from_generators(
         self, rngs: Sequence[np.random.Generator], seeds: ArrayLike | None = None
     ) -> EpisodeData:
-        """One episode per generator, as a single env draws it from that generator."""
+        """One episode per generator, as a single env draws it from that generator.
+
+        Generation is thousands of small linear-algebra problems (a 3x3 ``expm`` per
+        episode of a spring-damper prior), which a multi-threaded BLAS only slows
+        down: it runs with :func:`obsgym.threads.blas_threads` threads (one unless
+        ``OBSGYM_BLAS_THREADS`` says otherwise; ``0`` lifts the limit).
+        """
         rngs = list(rngs)
         if not rngs:
             raise ValueError("rngs must hold at least one generator; got none")
-        ep = self.scenario.generate_each(rngs)
-        refs = self.problem.references(ep)
+        with limit_blas_threads(blas_threads()):
+            ep = self.scenario.generate_each(rngs)
+            refs = self.problem.references(ep)
         theta = getattr(ep, "theta", None)
         if theta is None:
             theta = getattr(refs, "theta", None)

@@ -113,3 +113,24 @@ def test_bad_input() -> None:
         datasets.episodes("LTIEstimate-v0", seed=0, n_episodes=0)
     with pytest.raises(TypeError, match="env_kwargs only apply to an env id"):
         datasets.EpisodeSource(presets.scenario("lti"), horizon=3)
+
+
+def test_generation_limits_blas_threads_unless_the_user_lifts_it(monkeypatch) -> None:
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    seen: list[int] = []
+    source = datasets.EpisodeSource("obsgym/MismatchEstimate-v0")
+    generate = source.scenario.generate_each
+
+    def spy(rngs, horizon=None):  # type: ignore[no-untyped-def]
+        seen.append(max(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas"))
+        return generate(rngs, horizon)
+
+    monkeypatch.setattr(type(source.scenario), "generate_each", lambda self, r, h=None: spy(r, h))
+    with threadpool_limits(limits=2, user_api="blas"):  # a pool of more than one thread
+        monkeypatch.delenv("OBSGYM_BLAS_THREADS", raising=False)
+        source.episodes([0, 1])
+        monkeypatch.setenv("OBSGYM_BLAS_THREADS", "0")
+        source.episodes([0, 1])
+        outside = max(p["num_threads"] for p in threadpool_info() if p["user_api"] == "blas")
+    assert seen == [1, outside]
