@@ -163,10 +163,9 @@ def mass_spring_damper(
 
     Continuous model ``m x'' + c x' + k x = u``: ``A_c = [[0, 1], [-k/m, -c/m]]``,
     ``B_c = [0; 1/m]``, ``C = [1, 0]``; defaults ``m = 1``, ``c = 0.5``, ``k = 2``,
-    ``Ts = 0.1`` (Okajima's MATLAB_state_observer examples; ``algorithms.md``
-    sections 2 and 4). Noise of section 4: ``Bd = diag(0.1, 0.1)`` becomes
-    ``G = I_2``, ``Q = diag(0.01, 0.01)``; ``D = 0.3`` becomes ``D = [[1]]``,
-    ``R = [[0.09]]``. ``P0`` is the stationary covariance.
+    ``Ts = 0.1`` (H. Okajima's MATLAB_state_observer examples). Their noise,
+    ``Bd = diag(0.1, 0.1)`` and ``D = 0.3``, becomes ``G = I_2``, ``Q = diag(0.01,
+    0.01)``, ``D = [[1]]``, ``R = [[0.09]]``. ``P0`` is the stationary covariance.
 
     Parameters
     ----------
@@ -236,8 +235,7 @@ def gps_wheel(dt: float = 0.1) -> Plant:
     ``A = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 0.8]]``, ``B = [0; 0; 1]``,
     ``C = [[1, 0, 0], [0, 1, 0]]`` (GPS position, wheel speed), ``G = I_3``,
     ``Q = diag(0.01, 0.1, 0.5)``, ``R = diag(1.0, 0.1)``, ``dt = 0.1``: the multirate
-    Kalman example of ``algorithms.md`` section 5 (after H. Okajima's
-    multirate-kalman-filter material). The scenario samples GPS every 10 steps and
+    Kalman example after H. Okajima's multirate-kalman-filter material. The scenario samples GPS every 10 steps and
     the wheel speed every step. ``A`` has a double eigenvalue at 1 (not Schur), so
     ``P0 = I_3``.
 
@@ -255,7 +253,7 @@ def gps_wheel(dt: float = 0.1) -> Plant:
         R=np.diag([1.0, 0.1]),
         dt=h,
         name="gps_wheel",
-        source="algorithms.md section 5: GPS + wheel-speed multirate Kalman example "
+        source="GPS + wheel-speed multirate Kalman example "
         "(after H. Okajima, multirate-kalman-filter); GPS every 10 steps, wheel every step",
         description="navigation: position (GPS) and speed (wheel) of a vehicle",
         state_names=("position", "velocity", "acceleration"),

@@ -3,7 +3,7 @@
 Sensor ``i`` is sampled at step ``k`` iff ``(k - offset_i) % period_i == 0``; the
 pattern repeats with the frame period ``M = lcm(periods)``. A sampled value may
 additionally be lost with a per-sensor dropout probability. An unsampled channel
-reads 0 and its mask bit is False (``architecture.md``, "The estimation problem").
+reads 0 and its mask bit is False.
 
 Examples
 --------

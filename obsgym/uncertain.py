@@ -223,7 +223,7 @@ class SpringDamperPrior(_BoxPrior):
     ``theta = (k, c)`` in N/m and N s/m. The defaults (``k`` in [0.5, 4.5]
     around the nominal 2, ``c`` in [0.1, 0.9] around 0.5) with position
     noise std 0.1 give the nominal Kalman filter several dB over the
-    clairvoyant one (docs/results.md).
+    clairvoyant one.
 
     Parameters
     ----------
