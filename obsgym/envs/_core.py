@@ -4,7 +4,7 @@ A core holds ``N`` episodes side by side and implements observations, action
 decoding, rewards and ``info`` in batched numpy. The native vector envs
 (:mod:`obsgym.envs.vector`) run one with ``N = num_envs`` through :meth:`step`;
 the single envs (:mod:`obsgym.envs.estimate`, :mod:`obsgym.envs.gain`) run one
-with ``N = 1`` through its one-row path (:meth:`reset1`, :meth:`step1`): the
+with ``N = 1`` through its one-row path (:class:`OneRowPath`): the
 same per-episode tables and formulas, with basic indexing and Python scalars
 instead of batched gathers. So the single and vector envs produce the same
 trajectories for the same seeds (up to the order of floating-point sums).
@@ -45,6 +45,7 @@ __all__ = [
     "EstimateCore",
     "GainCore",
     "InsufficientMemoryError",
+    "OneRowPath",
     "check_action",
     "check_positive",
     "make_problem",
@@ -59,12 +60,12 @@ FloatArray = NDArray[np.float64]
 OBS_BOUND = 1000.0
 
 #: Episodes a one-row core (a single env) draws at once after (re)seeding; see
-#: :meth:`_CoreBase.reset1`. Each batch used up doubles the next, up to RESET_BATCH_MAX.
+#: :meth:`OneRowPath.reset1`. Each batch used up doubles the next, up to RESET_BATCH_MAX.
 RESET_BATCH = 16
 RESET_BATCH_MAX = 64
 #: ... but no more than this many steps in all (long horizons draw fewer episodes at once).
 RESET_BATCH_STEPS = 2**16
-#: The shortest prefix a single env builds of each episode (see :meth:`_CoreBase.reset1`).
+#: The shortest prefix a single env builds of each episode (see :meth:`OneRowPath.reset1`).
 PREFIX_MIN = 16
 #: Building the rest of one episode alone costs about this many times its horizon in
 #: batched steps (measured on the Multirate, GPSWheel and Outlier gain ids: 250 to
@@ -216,9 +217,9 @@ class _CoreBase:
     F) packs the float ``info`` entries (state, reference estimate, ``mse_ref``,
     disturbance, reference gain) and ``_info_b`` (N, T, 2 p) the masks and
     outlier flags. :meth:`step` serves a batch (the vector envs);
-    :meth:`reset1` / :meth:`step1` serve a core with one row (the single envs)
-    with basic indexing into the same tables and Python scalars, which is what
-    makes ``gym.make`` envs fast. Both evaluate the same formulas.
+    :class:`OneRowPath` serves a core with one row (the single envs) with basic
+    indexing into the same tables and Python scalars, which is what makes
+    ``gym.make`` envs fast. Both evaluate the same formulas.
     """
 
     act_dim: int
@@ -266,7 +267,7 @@ class _CoreBase:
         # its raw draws (to build the rest).
         self._built = self.horizon
         self._extend_at = self.horizon
-        self._pending: tuple[_CoreBase, int] | None = None
+        self._pending: tuple[Any, int] | None = None
         self._row_draws: tuple[FloatArray, FloatArray] | None = None
         # Batch cores: the raw draws of a prefix batch; one-row tables of every row.
         self._draws: tuple[FloatArray, FloatArray] | None = None
@@ -284,48 +285,12 @@ class _CoreBase:
         self._k1 = 0
         # reset1's batch of episodes drawn ahead (one-row cores only).
         self._init_kwargs: dict[str, Any] = {}
-        self._batch: _CoreBase | None = None
-        self._batches: dict[int, _CoreBase] = {}  # by number of rows
+        self._batch: Any = None  # a OneRowPath core of several rows
+        self._batches: dict[int, Any] = {}  # by number of rows
         self._batch_rng: np.random.Generator | None = None
         self._batch_next = 0
         self._played: list[int] = []  # steps played of each episode served from this batch
         self._asked_whole = False  # the current episode's whole was asked for
-
-    def _action_checks(self) -> None:
-        """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
-
-        Array bounds (rather than Python floats) spare ``np.maximum`` its scalar
-        conversions; the clipped values are the same.
-        """
-        self._act_shape = (self.act_dim,)
-        d = self.act_dim
-        self._box = {
-            char: (np.full(d, -1.0, dtype=char), np.full(d, 1.0, dtype=char)) for char in "fd"
-        }
-
-    def _action1(self, action: Any) -> NDArray[np.floating[Any]]:
-        """One action validated by :func:`check_action` and clipped to the box.
-
-        Fast path for float32/float64 arrays, without copies: a sum of floats is
-        finite only if every term is (a finite sum can still overflow: then the
-        general check decides), so no NaN or infinity gets through, and an
-        action inside the box (what SB3 sends) needs no clipping. Clipping and
-        scaling a float32 action give the same float64 values as converting it
-        first. Anything else takes the general path (which raises).
-        """
-        if (
-            type(action) is np.ndarray
-            and action.shape == self._act_shape
-            and action.dtype.char in "fd"
-        ):
-            values = action.tolist()
-            if math.isfinite(sum(values)):
-                if -1.0 <= min(values) and max(values) <= 1.0:
-                    return action
-                lo, hi = self._box[action.dtype.char]
-                return np.minimum(np.maximum(action, lo), hi)
-        lo, hi = self._box["d"]
-        return np.minimum(np.maximum(check_action(action, self._act_shape), lo), hi)
 
     @property
     def extra_size(self) -> int:
@@ -491,7 +456,71 @@ class _CoreBase:
         k = self.k[rows]
         return self._info_at(rows * self.horizon + k, k)
 
-    # -------------------------------------------------------- one-row path
+    # ------------------------------------------------ hooks of the one-row path
+    def _materialise(self) -> None:
+        """The whole episode behind :attr:`ep` of a one-row core (:class:`OneRowPath`)."""
+        raise NotImplementedError
+
+    def _whole(self) -> None:
+        """Build the rest of a one-row core's prefix episode (:class:`OneRowPath`)."""
+
+    def reset_rows(
+        self, rows: NDArray[np.int64], rngs: list[np.random.Generator], steps: int | None = None
+    ) -> None:
+        raise NotImplementedError
+
+
+class OneRowPath(_CoreBase):
+    """The single envs' fast path: a core with one row, stepped with Python scalars.
+
+    A single env (``gym.make``) runs its core through :meth:`reset1` and the
+    kind's ``step1`` / ``observe1`` instead of the batched :meth:`reset_rows` /
+    ``step``: episodes are drawn :data:`RESET_BATCH` at a time into a batch core
+    and adopted one per reset (views, no copies), a batch builds only a prefix of
+    each episode when episodes end early, and a step uses basic indexing into the
+    per-episode tables and Python scalars. The formulas are the batched core's, so
+    single and vector envs give the same trajectories (up to the order of
+    floating-point sums). ``python benchmarks/one_row_path.py`` measures it against
+    the batched core with one row: 6.5x to 13x faster per step on the
+    registered ids (Estimate and Gain, one BLAS thread).
+    """
+
+    def _action_checks(self) -> None:
+        """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
+
+        Array bounds (rather than Python floats) spare ``np.maximum`` its scalar
+        conversions; the clipped values are the same.
+        """
+        self._act_shape = (self.act_dim,)
+        d = self.act_dim
+        self._box = {
+            char: (np.full(d, -1.0, dtype=char), np.full(d, 1.0, dtype=char)) for char in "fd"
+        }
+
+    def _action1(self, action: Any) -> NDArray[np.floating[Any]]:
+        """One action validated by :func:`check_action` and clipped to the box.
+
+        Fast path for float32/float64 arrays, without copies: a sum of floats is
+        finite only if every term is (a finite sum can still overflow: then the
+        general check decides), so no NaN or infinity gets through, and an
+        action inside the box (what SB3 sends) needs no clipping. Clipping and
+        scaling a float32 action give the same float64 values as converting it
+        first. Anything else takes the general path (which raises).
+        """
+        if (
+            type(action) is np.ndarray
+            and action.shape == self._act_shape
+            and action.dtype.char in "fd"
+        ):
+            values = action.tolist()
+            if math.isfinite(sum(values)):
+                if -1.0 <= min(values) and max(values) <= 1.0:
+                    return action
+                lo, hi = self._box[action.dtype.char]
+                return np.minimum(np.maximum(action, lo), hi)
+        lo, hi = self._box["d"]
+        return np.minimum(np.maximum(check_action(action, self._act_shape), lo), hi)
+
     def _one_row_tables(self) -> tuple[Any, ...]:
         """The one-row path's tables of every row (built once per batch, see :meth:`_bind1`).
 
@@ -510,7 +539,7 @@ class _CoreBase:
             )
         return self._row_tables
 
-    def _bind1(self, src: _CoreBase | None = None, j: int = 0) -> None:
+    def _bind1(self, src: OneRowPath | None = None, j: int = 0) -> None:
         """Views of row ``j`` of ``src``'s tables (this core's own by default) for :meth:`step1`.
 
         Step ``k``'s info arrays are row ``k`` of views of the info tables
@@ -651,7 +680,7 @@ class _CoreBase:
             steps = steps * 3 // 2 if steps & (steps - 1) == 0 else steps * 4 // 3
         return best
 
-    def _adopt_tables(self, src: _CoreBase, j: int) -> slice:
+    def _adopt_tables(self, src: OneRowPath, j: int) -> slice:
         """Make row ``j`` of ``src``'s tables this one-row core's (views, no copies).
 
         The :class:`~obsgym.scenarios.Episode` views are made when first asked
@@ -720,13 +749,8 @@ class _CoreBase:
         """Info of the current step of a one-row core (as after reset; a copy)."""
         return self._info1(self._k1, copy=True)
 
-    def reset_rows(
-        self, rows: NDArray[np.int64], rngs: list[np.random.Generator], steps: int | None = None
-    ) -> None:
-        raise NotImplementedError
 
-
-class EstimateCore(_CoreBase):
+class EstimateCore(OneRowPath):
     """Batched estimate env: actions are normalised state estimates."""
 
     def __init__(
@@ -856,7 +880,7 @@ class EstimateCore(_CoreBase):
         return obs, -error_sq / info["mse_ref"], False, k1 >= T, info
 
 
-class GainCore(_CoreBase):
+class GainCore(OneRowPath):
     """Batched gain env: actions are normalised filter-form observer gains.
 
     The state of row ``i`` is the prior ``x_prior`` (n), its innovation
