@@ -16,7 +16,7 @@ from baselines.errors import (
     ObsGymError,
     UnknownNameError,
 )
-from obsgym.envs._core import InsufficientMemoryError
+from obsgym.envs._memory import InsufficientMemoryError
 from obsgym.registration import ENV_SPECS, env_ids, register_envs
 
 __version__ = "0.1.0"

@@ -37,6 +37,7 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from baselines import KalmanFilter, is_observable
@@ -632,8 +633,6 @@ class Plant:
         >>> Plant.from_scipy(sys, Q=0.1, R=1.0).dt
         0.5
         """
-        import scipy.signal
-
         if isinstance(sys, (scipy.signal.lti, scipy.signal.dlti)):
             ss = sys.to_ss()
         else:

@@ -235,9 +235,9 @@ def gps_wheel(dt: float = 0.1) -> Plant:
     ``A = [[1, dt, dt^2/2], [0, 1, dt], [0, 0, 0.8]]``, ``B = [0; 0; 1]``,
     ``C = [[1, 0, 0], [0, 1, 0]]`` (GPS position, wheel speed), ``G = I_3``,
     ``Q = diag(0.01, 0.1, 0.5)``, ``R = diag(1.0, 0.1)``, ``dt = 0.1``: the multirate
-    Kalman example after H. Okajima's multirate-kalman-filter material. The scenario samples GPS every 10 steps and
-    the wheel speed every step. ``A`` has a double eigenvalue at 1 (not Schur), so
-    ``P0 = I_3``.
+    Kalman example after H. Okajima's multirate-kalman-filter material. The scenario
+    samples GPS every 10 steps and the wheel speed every step. ``A`` has a double
+    eigenvalue at 1 (not Schur), so ``P0 = I_3``.
 
     Parameters
     ----------

@@ -23,14 +23,14 @@ from __future__ import annotations
 
 import bisect
 import math
-import os
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
-from baselines.errors import DimensionError, ObsGymError
+from baselines.errors import DimensionError
+from obsgym.envs._memory import require_memory
 from obsgym.envs._problem import EstimationProblem, References
 from obsgym.envs._uncertain import UncertainProblem
 from obsgym.scenarios import Episode, Scenario
@@ -44,13 +44,10 @@ __all__ = [
     "RESET_BATCH_STEPS",
     "EstimateCore",
     "GainCore",
-    "InsufficientMemoryError",
     "OneRowPath",
     "check_action",
     "check_positive",
     "make_problem",
-    "require_memory",
-    "table_bytes",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -109,77 +106,6 @@ def _check_flag(name: str, value: Any) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise TypeError(f"{name} must be a bool; got {value!r}")
     return bool(value)
-
-
-class InsufficientMemoryError(ObsGymError, MemoryError):
-    """A request for more episode tables than the machine's available memory holds."""
-
-
-#: Requests above this many bytes are checked against the available memory.
-MEMORY_CHECK_BYTES = 2**28
-
-
-def table_bytes(scenario: Scenario, num_envs: int, history: int = 1) -> int:
-    """About how many bytes a core of ``num_envs`` rows holds for one episode per row.
-
-    Per row and step, in float64: the episode (``x, u, y, y_clean, w, v``), its
-    references (``x_hat_ref, mse_ref, K_ref``), the info table (the same again and
-    the unknowns) and an observation-sized table (the estimate env's observations,
-    the gain env's affine constants), plus the masks; twice that for the
-    temporaries of building them.
-    """
-    plant = scenario.plant
-    n, m, p, q, r = plant.n, plant.m, plant.p, plant.q, plant.r
-    d = len(getattr(scenario, "theta_names", ()))
-    episode = n + m + 2 * p + q + r
-    refs = n + 1 + n * p
-    info = 2 * n + 1 + q + r + n * p + d
-    obs = history * (2 * p + n + m) + scenario.sensing.period + 2 * n + p
-    per_step = 8 * (episode + refs + info + obs) + 4 * p
-    return 2 * per_step * scenario.horizon * num_envs
-
-
-def _available_bytes() -> int | None:
-    """The memory available to a new allocation (``MemAvailable``), or None if unknown."""
-    try:
-        with open("/proc/meminfo", encoding="ascii") as f:
-            for line in f:
-                if line.startswith("MemAvailable:"):
-                    return int(line.split()[1]) * 1024
-    except OSError:
-        pass
-    try:
-        return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
-    except (AttributeError, OSError, ValueError):
-        return None
-
-
-def _size(count: float) -> str:
-    for unit in ("B", "KB", "MB", "GB", "TB", "PB"):
-        if count < 1000 or unit == "PB":
-            return f"{count:.3g} {unit}"
-        count /= 1000
-    raise AssertionError("unreachable")
-
-
-def require_memory(scenario: Scenario, num_envs: int, history: int = 1) -> None:
-    """Fail before allocating when ``num_envs`` episodes cannot fit in the available memory.
-
-    Raises
-    ------
-    InsufficientMemoryError
-        With the memory the request needs (:func:`table_bytes`) and what is available.
-    """
-    need = table_bytes(scenario, num_envs, history)
-    if need < MEMORY_CHECK_BYTES:
-        return
-    available = _available_bytes()
-    if available is not None and need > available:
-        raise InsufficientMemoryError(
-            f"num_envs must fit in memory: {num_envs} envs of {scenario.horizon} steps need about "
-            f"{_size(need)} for their episode tables, and {_size(available)} are available; "
-            f"got {num_envs}"
-        )
 
 
 _PROBLEMS: dict[int, tuple[Scenario, EstimationProblem]] = {}
