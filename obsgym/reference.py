@@ -311,20 +311,47 @@ MMAE_GRID = 7
 def training_episodes(
     scenario: UncertainScenario, n: int = FIT_EPISODES, seed: int = FIT_SEED
 ) -> UncertainEpisode:
-    """The episodes ``reset(seed=seed + i)``, ``i < n``, of an env on ``scenario``."""
+    """The episodes ``reset(seed=seed + i)``, ``i < n``, of an env on ``scenario``.
+
+    Parameters
+    ----------
+    scenario : UncertainScenario
+    n : int
+        Number of episodes.
+    seed : int
+        Seed of the first episode.
+    """
     rngs = [seeding.np_random(seed + i)[0] for i in range(n)]
     return scenario.generate_each(rngs)
 
 
 def oracle_estimates(scenario: UncertainScenario, episode: UncertainEpisode) -> FloatArray:
-    """The clairvoyant filter's ``x_hat[k|k]`` (N, T, n) on episodes with known ``theta``."""
+    """The clairvoyant filter's ``x_hat[k|k]`` on episodes with known ``theta``.
+
+    Parameters
+    ----------
+    scenario : UncertainScenario
+        The family the episodes are drawn from (its nominal prior starts the filter).
+    episode : UncertainEpisode
+        Episodes (N, T, ...) with their unknowns ``theta`` (N, d).
+
+    Returns
+    -------
+    ndarray, shape (N, T, n)
+    """
     plant = scenario.plant
     models = scenario.models(episode.theta)
     return bank_filter(models, plant.x0_mean, plant.P0, episode.y, episode.u, episode.mask).x_post
 
 
 def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec]:
-    """Name -> :class:`EstimatorSpec` for a scenario with unknowns."""
+    """Name -> :class:`EstimatorSpec` for a scenario with unknowns.
+
+    Parameters
+    ----------
+    scenario : UncertainScenario
+        The family; which estimators apply depends on its prior.
+    """
     prior = scenario.prior
     assert prior is not None
     plant = scenario.plant
