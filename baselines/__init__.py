@@ -13,15 +13,17 @@ from baselines.errors import (
     ObsGymError,
     UnknownNameError,
 )
-from baselines.kalman import (
+from baselines.kalman_designs import (
     KalmanDesign,
-    KalmanFilter,
-    KalmanFilterResult,
     PeriodicKalmanDesign,
-    PeriodicKalmanFilter,
-    SteadyStateKalmanFilter,
     kalman_steady_state,
     periodic_kalman,
+)
+from baselines.kalman_filters import (
+    KalmanFilter,
+    KalmanFilterResult,
+    PeriodicKalmanFilter,
+    SteadyStateKalmanFilter,
 )
 from baselines.luenberger import (
     GainObserver,
@@ -48,7 +50,7 @@ from baselines.observability import (
     uncontrollable_eigenvalues,
     unobservable_eigenvalues,
 )
-from baselines.protocol import Estimator, as_episode_batch
+from baselines.protocol import Estimator, Runner, as_episode_batch
 from baselines.robust import RobustKalmanFilter
 
 __all__ = [
@@ -67,6 +69,7 @@ __all__ = [
     "PeriodicKalmanDesign",
     "PeriodicKalmanFilter",
     "RobustKalmanFilter",
+    "Runner",
     "SteadyStateKalmanFilter",
     "UnknownNameError",
     "as_episode_batch",

@@ -405,7 +405,7 @@ class Plant:
         """The time-varying Kalman filter of this plant from its initial-state prior.
 
         ``KalmanFilter(A, B, C, Q, measurement_cov, G=G, x0=x0_mean, P0=P0)``
-        (:class:`baselines.kalman.KalmanFilter`): the covariance-matched filter
+        (:class:`baselines.kalman_filters.KalmanFilter`): the covariance-matched filter
         that obsgym's references and the ``kalman`` baseline run.
 
         Examples
