@@ -38,12 +38,17 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_positive_int
+from baselines.errors import UnknownNameError
+from obsgym.envs._core import make_problem
 from obsgym.envs._problem import EstimationProblem
+from obsgym.registration import env_ids
 from obsgym.scenarios import Scenario
+from obsgym.threads import blas_threads, limit_blas_threads
 
 __all__ = ["EpisodeData", "EpisodeSource", "episodes", "seed_generators"]
 
@@ -160,22 +165,14 @@ class EpisodeSource:
                 raise TypeError(
                     f"env_kwargs only apply to an env id; got {sorted(env_kwargs)} with a Scenario"
                 )
-            from obsgym.envs._core import make_problem
-
             self.env_id: str | None = None
             self.scenario = env
             self.problem: EstimationProblem = make_problem(env)
             return
         if not isinstance(env, str):
             raise TypeError(f"env must be an env id or a Scenario; got {type(env).__name__}")
-        import gymnasium as gym
-
-        import obsgym
-
-        env_id = env if env in obsgym.env_ids() or "/" in env else f"obsgym/{env}"
-        if env_id not in obsgym.env_ids():
-            from baselines.errors import UnknownNameError
-
+        env_id = env if env in env_ids() or "/" in env else f"obsgym/{env}"
+        if env_id not in env_ids():
             raise UnknownNameError(
                 f"env must be a registered obsgym id; got {env!r} (`obsgym list` shows them)"
             )
@@ -207,12 +204,19 @@ class EpisodeSource:
     def from_generators(
         self, rngs: Sequence[np.random.Generator], seeds: ArrayLike | None = None
     ) -> EpisodeData:
-        """One episode per generator, as a single env draws it from that generator."""
+        """One episode per generator, as a single env draws it from that generator.
+
+        Generation is thousands of small linear-algebra problems (a 3x3 ``expm`` per
+        episode of a spring-damper prior), which a multi-threaded BLAS only slows
+        down: it runs with :func:`obsgym.threads.blas_threads` threads (one unless
+        ``OBSGYM_BLAS_THREADS`` says otherwise; ``0`` lifts the limit).
+        """
         rngs = list(rngs)
         if not rngs:
             raise ValueError("rngs must hold at least one generator; got none")
-        ep = self.scenario.generate_each(rngs)
-        refs = self.problem.references(ep)
+        with limit_blas_threads(blas_threads()):
+            ep = self.scenario.generate_each(rngs)
+            refs = self.problem.references(ep)
         theta = getattr(ep, "theta", None)
         if theta is None:
             theta = getattr(refs, "theta", None)

@@ -56,14 +56,12 @@ Version History
 The native envs of every id (the episodes and rewards are unchanged, so no id
 changes version for these):
 
-- ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info of an
-  ended row is its reset info, ``final_obs`` an object array, separate
-  ``_final_obs`` / ``_final_info`` masks; before, the top level kept the
-  step's info and ``final_obs`` was one float array); ``DISABLED`` and
-  ``reset_mask`` supported; ``max_episode_steps`` accepted; fresh writable info
-  masks per call; ``np_random_seed`` is each sub-env's seed; per-sub-env
-  ``get_attr`` / ``call`` / ``set_attr``.
-- initial release.
+- initial release: ``SAME_STEP`` follows ``SyncVectorEnv`` (the top-level info
+  of an ended row is its reset info, ``final_obs`` an object array, separate
+  ``_final_obs`` / ``_final_info`` masks); ``DISABLED`` and ``reset_mask``
+  supported; ``max_episode_steps`` accepted; fresh writable info masks per
+  call; ``np_random_seed`` is each sub-env's seed; per-sub-env ``get_attr`` /
+  ``call`` / ``set_attr``.
 """
 
 from __future__ import annotations
@@ -80,10 +78,10 @@ from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
 from baselines.errors import UnsupportedRenderModeError
-from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
-from obsgym.envs._problem import resolve_scenario
+from obsgym.envs._problem import ScenarioFields
 from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
+from obsgym.reference import available_estimators
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
 
@@ -136,6 +134,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        require_unknowns: bool = False,
         **kwargs: Any,
     ) -> None:
         if render_mode is not None:
@@ -146,9 +145,9 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self.autoreset_mode = mode
         self.metadata = {"autoreset_mode": mode, "render_modes": []}
         self.render_mode = None
-        scenario_changes = {key: kwargs.pop(key) for key in SCENARIO_KWARGS if key in kwargs}
         cap = _episode_cap(max_episode_steps)
-        sc = resolve_scenario(scenario, "lti", **scenario_changes)
+        fields = ScenarioFields.pop(kwargs)
+        sc = fields.apply(scenario, require_unknowns=require_unknowns)
         if cap is not None and cap < sc.horizon:
             sc = sc.replace(horizon=cap)
         self.scenario = sc
@@ -196,8 +195,6 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
 
         See :func:`obsgym.reference.available_estimators`.
         """
-        from obsgym.reference import available_estimators
-
         return available_estimators(self.scenario)
 
     # ------------------------------------------------------------------ reset
@@ -246,8 +243,6 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         """
         seeds = self._seed_list(seed)
         mask = self._reset_mask(options)
-        if mask is not None and not self._reset_called:
-            raise RuntimeError("reset() must reset every sub-env once before a reset_mask")
         rows = self.core.rows if mask is None else np.flatnonzero(mask)
         for i in rows:
             s = seeds[i]
@@ -258,6 +253,18 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             self._needs_reset[:] = False
             self._reset_called = True
             return self.core.observe(), self._masked(self.core.info())
+        if not self._reset_called:
+            # The first reset, with a mask (as SyncVectorEnv allows): every row at once, the
+            # info in the format of a masked reset.
+            if not mask.all():
+                raise ValueError(
+                    "options['reset_mask'] must be all True on the first reset (every sub-env "
+                    f"starts an episode once); got {mask}"
+                )
+            self.core.reset_rows(rows, self._rngs)
+            self._needs_reset[:] = False
+            self._reset_called = True
+            return self.core.observe(), self._rows_only(self.core.info_rows(rows), rows, mask)
         self.core.reset_rows(rows, [self._rngs[i] for i in rows])
         self._needs_reset[rows] = False
         return self.core.observe(), self._rows_only(self.core.info_rows(rows), rows, mask)
