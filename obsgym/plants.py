@@ -41,6 +41,7 @@ import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from baselines import KalmanFilter, is_observable
+from baselines._arrays import readonly
 from baselines._validation import (
     as_covariance,
     as_matrix,
@@ -74,12 +75,6 @@ _META_FIELDS = (
     "input_names",
     "output_names",
 )
-
-
-def _readonly(arr: FloatArray) -> FloatArray:
-    out = np.array(arr, dtype=np.float64, copy=True)
-    out.setflags(write=False)
-    return out
 
 
 def _names(field: str, value: Any, count: int, prefix: str) -> tuple[str, ...]:
@@ -273,17 +268,17 @@ class Plant:
             ("x0_mean", x0_mean),
             ("P0", P0),
         ):
-            set_(self, label, _readonly(value))
-        set_(self, "F", None if F is None else _readonly(F))
+            set_(self, label, readonly(value))
+        set_(self, "F", None if F is None else readonly(F))
         set_(self, "dt", dt)
         set_(self, "state_names", _names("state_names", self.state_names, n, "x"))
         set_(self, "input_names", _names("input_names", self.input_names, B.shape[1], "u"))
         set_(self, "output_names", _names("output_names", self.output_names, C.shape[0], "y"))
         process = G @ Q @ G.T
-        set_(self, "_process_cov", _readonly(0.5 * (process + process.T)))
-        set_(self, "_measurement_cov", _readonly(meas))
+        set_(self, "_process_cov", readonly(0.5 * (process + process.T)))
+        set_(self, "_measurement_cov", readonly(meas))
         A_cl = A if F is None else A - B @ F
-        set_(self, "_A_cl", _readonly(A_cl))
+        set_(self, "_A_cl", readonly(A_cl))
 
     # -- pickling: rebuild through __init__ so that validation and read-only flags survive
     def __reduce__(self) -> tuple[Any, ...]:
