@@ -46,7 +46,8 @@ def cmd_list(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     from train.config import parse_assignments
     from train.io import check_writable_dir
-    from train.sb3.train import resolve_config, resume_run, train_run
+    from train.run_config import resolve_run_config
+    from train.sb3.train import resume_run, train_run
 
     if args.resume:
         given = [
@@ -79,6 +80,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             verbose=args.verbose,
             threads=args.threads,
             on_start=resumed,
+            trust=args.trust_code,
         )
     else:
         args.algo, args.env = args.algo or "ppo", args.env or DEFAULT_ENV
@@ -90,7 +92,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             return cmd_train_supervised(args)
         if args.device != "auto":
             raise CLIError(f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo}")
-        config = resolve_config(
+        config = resolve_run_config(
             args.algo,
             args.env,
             timesteps=args.timesteps,
@@ -100,6 +102,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
             threads=args.threads,
             validate_distributions=args.validate_distributions,
+            trust=args.trust_code,
         )
 
         def announce(run_dir: Path) -> None:  # after every check, just before training
@@ -135,11 +138,11 @@ def cmd_train_supervised(args: argparse.Namespace) -> int:
     """``obsgym train --algo kalmannet|gru``: :mod:`train.supervised.train`."""
     from train.config import parse_assignments
     from train.io import check_writable_dir
-    from train.supervised.config import resolve_config
+    from train.run_config import resolve_run_config
     from train.supervised.train import train_run
 
     check_writable_dir(args.runs_dir or "runs", "--runs-dir")
-    config = resolve_config(
+    config = resolve_run_config(
         args.algo,
         args.env or DEFAULT_ENV,
         timesteps=args.timesteps,
@@ -149,6 +152,7 @@ def cmd_train_supervised(args: argparse.Namespace) -> int:
         hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
         threads=1 if args.threads is None else args.threads,
         device=args.device,
+        trust=args.trust_code,
     )
     print(
         f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} training "
@@ -203,7 +207,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     seeds = (args.seed, args.seed + args.episodes - 1)
     results: list[dict[str, Any]] = []
     if args.model:
-        run = load_run(args.model, args.checkpoint, trust_pickle=args.trust_pickle)
+        run = load_run(
+            args.model, args.checkpoint, trust_pickle=args.trust_pickle, trust=args.trust_code
+        )
         env_id = resolve_env_id(args.env) if args.env else run.env_id
         run.check()  # weights and arrays only; a bad file fails here, before any episode
         r = evaluate_run(run, args.episodes, args.seed, env_id)
@@ -270,6 +276,7 @@ def _report(args: argparse.Namespace, out: Path, quick_report: Any, run_report: 
             checkpoint=args.checkpoint,
             progress=not args.no_progress,
             trust_pickle=args.trust_pickle,
+            trust=args.trust_code,
         )
     print(f"report written to {path}")
     return 0
@@ -311,6 +318,13 @@ def cmd_bench(argv: list[str]) -> int:
 TRUST_PICKLE_HELP = (
     "also read pickle-based runs (model.zip, vecnormalize.pkl from older obsgym or plain SB3): "
     "unpickling runs any code the files name, so only for folders you trust (warns)"
+)
+
+
+TRUST_CODE_HELP = (
+    "also import wrapper and callback classes that files name outside obsgym's, Gymnasium's "
+    "and SB3's own (env_wrapper, vec_env_wrapper, callback): importing a module runs its code, "
+    "so only for files you trust"
 )
 
 
@@ -422,6 +436,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep torch's argument checks of the policy's distributions (off by default: "
         "slower, and NaN actions are rejected by the envs anyway)",
     )
+    p.add_argument("--trust-code", action="store_true", help=TRUST_CODE_HELP)
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
     p.set_defaults(func=cmd_train)
@@ -458,6 +473,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
+    p.add_argument("--trust-code", action="store_true", help=TRUST_CODE_HELP)
     p.set_defaults(func=cmd_evaluate)
 
     p = sub.add_parser(
@@ -514,6 +530,7 @@ def build_parser() -> argparse.ArgumentParser:
         "that were interrupted before their final model; default: final)",
     )
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
+    p.add_argument("--trust-code", action="store_true", help=TRUST_CODE_HELP)
     p.add_argument(
         "--out",
         default=None,

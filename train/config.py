@@ -23,12 +23,16 @@ plus these keys, which the trainer consumes itself:
                    a tenth of the budget, at least 10k; 64 episodes); ``obsgym train``
                    builds its own MSE callback from them and instantiates the others
 
-and, older and still read (applied after ``env_wrapper``, in this order):
-``action_transform``, ``obs_transform`` (the policy's wrappers), ``reward_transform``
-(training only), ``eval_freq`` and ``n_eval_episodes`` (they override the callback's).
-Every key above is one rl-zoo3 reads (``n_envs``, ``n_timesteps``, ``policy``,
-``env_kwargs``, ``normalize``, ``env_wrapper``, ``vec_env_wrapper``, ``callback``) or one
-the shipped files no longer use.
+Every key above is one rl-zoo3 reads. Older keys of obsgym's own (``action_transform``,
+``obs_transform``, ``reward_transform``, and ``eval_freq`` / ``n_eval_episodes`` at entry
+level) are refused with their replacement (:data:`LEGACY_KEYS`).
+
+Names of classes (``env_wrapper``, ``vec_env_wrapper``, ``callback``) resolve only from
+:data:`ALLOWED_NAMES` (obsgym's own wrappers and callbacks, Gymnasium's and SB3's own
+wrappers), in the shipped files, the user's ``--hyperparams-file`` and every file read
+back from a run folder alike: importing any other module runs its code, so another name
+is refused, before anything is imported, unless the user passes ``--trust-code``
+(``trust=True``; :func:`import_class` is the one place where a name becomes code).
 
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
 ``learning_rate: lin_3e-4`` is a linear schedule from 3e-4 to 0 (rl-zoo);
@@ -100,11 +104,6 @@ TRAINER_KEYS = (
     "policy",
     "env_kwargs",
     "normalize",
-    "reward_transform",
-    "obs_transform",
-    "action_transform",
-    "eval_freq",
-    "n_eval_episodes",
     "env_wrapper",
     "vec_env_wrapper",
     "callback",
@@ -112,6 +111,29 @@ TRAINER_KEYS = (
 
 #: The dotted name of the MSE evaluation callback of rl-zoo3 entries.
 MSE_CALLBACK = "train.sb3.zoo_callback.ZooMSEEvalCallback"
+
+#: Keys of SB3 entries that are no longer read, and what replaces each.
+LEGACY_KEYS = {
+    "action_transform": "a wrapper under vec_env_wrapper (train.sb3.wrappers.SensorGate, "
+    "BaselineGain or Chi2Gate) or env_wrapper (train.sb3.gym_wrappers.Chi2GateWrapper)",
+    "obs_transform": "env_wrapper: [train.sb3.gym_wrappers.InnovationLogWrapper]",
+    "reward_transform": "env_wrapper: [{train.sb3.gym_wrappers.RewardTransformWrapper: "
+    "{kind: ..., value: ...}}]",
+    "eval_freq": f"callback: [{{{MSE_CALLBACK}: {{eval_freq: ...}}}}]",
+    "n_eval_episodes": f"callback: [{{{MSE_CALLBACK}: {{n_eval_episodes: ...}}}}]",
+}
+
+#: First seed of the evaluation callback's episodes (training uses ``seed .. seed + n_envs - 1``,
+#: reports start at :data:`REPORT_SEED`).
+VALIDATION_SEED = 5_000
+
+#: The SB3 policy of each algorithm when the entry names none.
+DEFAULT_POLICY = {
+    "ppo": "MlpPolicy",
+    "sac": "MlpPolicy",
+    "td3": "MlpPolicy",
+    "recurrent-ppo": "MlpLstmPolicy",
+}
 
 #: Default number of evaluation episodes of the MSE callback.
 N_EVAL_EPISODES = 64
@@ -308,10 +330,111 @@ def zoo_entries(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
-def import_class(name: str, key: str) -> Any:
-    """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention)."""
-    import importlib
+# ------------------------------------------------------------------- named callables
+#: The classes a name in a hyperparameter entry or a run folder may resolve to without
+#: ``trust``: obsgym's own wrappers and callbacks, and Gymnasium's, SB3's and
+#: sb3-contrib's own wrappers that write no files and take no callables.
+ALLOWED_NAMES: frozenset[str] = frozenset(
+    [
+        MSE_CALLBACK,
+        "train.sb3.callbacks.MSEEvalCallback",
+        "train.sb3.gym_wrappers.RewardTransformWrapper",
+        "train.sb3.gym_wrappers.InnovationLogWrapper",
+        "train.sb3.gym_wrappers.Chi2GateWrapper",
+        "train.sb3.wrappers.RewardTransform",
+        "train.sb3.wrappers.InnovationLogTransform",
+        "train.sb3.wrappers.SensorGate",
+        "train.sb3.wrappers.BaselineGain",
+        "train.sb3.wrappers.Chi2Gate",
+        *(
+            f"gymnasium.wrappers.{name}"
+            for name in (
+                "ClipAction",
+                "ClipReward",
+                "DelayObservation",
+                "DtypeObservation",
+                "FilterObservation",
+                "FlattenObservation",
+                "FrameStackObservation",
+                "MaxAndSkipObservation",
+                "NormalizeObservation",
+                "NormalizeReward",
+                "RecordEpisodeStatistics",
+                "RepeatAction",
+                "RescaleAction",
+                "RescaleObservation",
+                "ReshapeObservation",
+                "StickyAction",
+                "TimeAwareObservation",
+                "TimeLimit",
+            )
+        ),
+        *(
+            f"stable_baselines3.common.vec_env.{name}"
+            for name in (
+                "VecCheckNan",
+                "VecExtractDictObs",
+                "VecFrameStack",
+                "VecNormalize",
+                "VecTransposeImage",
+            )
+        ),
+        "sb3_contrib.common.wrappers.TimeFeatureWrapper",
+    ]
+)
 
+#: Names outside :data:`ALLOWED_NAMES` admitted in this process by a call with ``trust``.
+_ADMITTED: set[str] = set()
+
+#: The command-line flag that passes ``trust`` (named in refusals).
+TRUST_CODE_FLAG = "--trust-code"
+
+
+class UntrustedNameError(CLIError, ValueError):
+    """A name in a file that would import code outside :data:`ALLOWED_NAMES` without trust."""
+
+
+def check_name(name: Any, key: str, *, trust: bool = False) -> str:
+    """``name`` if it may be imported; refused otherwise, before anything is imported.
+
+    A name is allowed if it is in :data:`ALLOWED_NAMES`, or if ``trust`` is given
+    (the user's ``--trust-code``), which admits it for the rest of the process
+    (so the wrappers and callbacks built later from the same entry resolve).
+
+    Raises
+    ------
+    UntrustedNameError
+        ``"<key> must name ...; got <name>"``: importing a module runs its code.
+    """
+    if not isinstance(name, str) or not name:
+        raise UntrustedNameError(f"{key} must be a dotted class name; got {name!r}")
+    if name in ALLOWED_NAMES or name in _ADMITTED:
+        return name
+    if trust:
+        _ADMITTED.add(name)
+        return name
+    raise UntrustedNameError(
+        f"{key} must name one of obsgym's, Gymnasium's or SB3's own wrappers or callbacks "
+        f"(importing any other module runs its code; pass {TRUST_CODE_FLAG} if you trust "
+        f"the file); got {name!r}"
+    )
+
+
+def check_names(hyperparams: dict[str, Any], *, trust: bool = False) -> None:
+    """:func:`check_name` on every wrapper and callback an entry names (nothing imported)."""
+    for key in ("env_wrapper", "vec_env_wrapper", "callback"):
+        for name, _ in zoo_entries(hyperparams.get(key), key):
+            check_name(name, key, trust=trust)
+
+
+def import_class(name: str, key: str, *, trust: bool = False) -> Any:
+    """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention).
+
+    The name is checked against :data:`ALLOWED_NAMES` (:func:`check_name`) before
+    its module is imported; this is the one place where a name read from a file
+    becomes code.
+    """
+    check_name(name, key, trust=trust)
     module, _, attr = name.rpartition(".")
     try:
         return getattr(importlib.import_module(module), attr)
@@ -320,7 +443,7 @@ def import_class(name: str, key: str) -> Any:
 
 
 def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
-    """``(eval_freq, n_eval_episodes)`` of an entry: its MSE callback's, then the old keys.
+    """``(eval_freq, n_eval_episodes)`` of an entry: its MSE callback's (or the defaults).
 
     ``eval_freq`` is in total env steps (None: the trainer's default; <= 0: no periodic
     evaluation, the final one only).
@@ -339,8 +462,10 @@ def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
                 )
             freq = kwargs.get("eval_freq", freq)
             episodes = kwargs.get("n_eval_episodes", episodes)
-    freq = hyperparams.get("eval_freq", freq)
-    episodes = hyperparams.get("n_eval_episodes", episodes)
+    if isinstance(freq, bool) or isinstance(episodes, bool):
+        raise CLIError(
+            f"eval_freq and n_eval_episodes must be integers; got {freq!r} and {episodes!r}"
+        )
     try:
         freq_out = None if freq is None else int(freq)
         episodes_out = int(episodes)
@@ -398,7 +523,6 @@ _MIN_INT = {
     "n_epochs": 1,
     "buffer_size": 1,
     "learning_starts": 0,
-    "n_eval_episodes": 2,
 }
 #: Positive numbers (a float or ``lin_<float>`` schedule where SB3 takes one).
 _POSITIVE = ("learning_rate", "clip_range", "clip_range_vf", "max_grad_norm", "vf_coef")
@@ -433,11 +557,10 @@ def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
     """Refuse out-of-range hyperparameters before anything is built (``CLIError``).
 
     Checks the counts (``n_envs``, ``n_steps``, ``batch_size``, ``n_epochs``,
-    ``buffer_size``, ``learning_starts``, ``n_eval_episodes`` >= 2, a
-    confidence interval needs two), positive rates and clip ranges, discount
-    factors in [0, 1], and ``eval_freq`` (an integer; <= 0 means no periodic
-    evaluation). SB3 checks the rest when the model is built, still before
-    any run folder exists.
+    ``buffer_size``, ``learning_starts``), positive rates and clip ranges,
+    discount factors in [0, 1], and refuses the keys no longer read
+    (:data:`LEGACY_KEYS`, naming the replacement). SB3 checks the rest when
+    the model is built, still before any run folder exists.
     """
     for name, low in _MIN_INT.items():
         if name in hp and as_integer(name, hp[name]) < low:
@@ -446,8 +569,12 @@ def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
         low = 2 if algo in ("ppo", "recurrent-ppo") else 1  # PPO normalises advantages per batch
         if as_integer("batch_size", hp["batch_size"]) < low:
             raise CLIError(f"batch_size must be >= {low} for {algo}; got {hp['batch_size']!r}")
-    if "eval_freq" in hp:
-        as_integer("eval_freq", hp["eval_freq"])
+    for key, replacement in LEGACY_KEYS.items():
+        if key in hp:
+            raise CLIError(
+                f"{key} is no longer read in {algo} hyperparameters; got {key}: {hp[key]!r} "
+                f"(write {replacement})"
+            )
     for name in _POSITIVE:
         if name in hp and hp[name] is not None and _number(name, hp[name]) <= 0:
             raise CLIError(f"{name} must be > 0; got {hp[name]!r}")

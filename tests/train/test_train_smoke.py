@@ -13,7 +13,7 @@ import yaml
 
 from train.evaluation.evaluate import find_runs, load_run
 from train.evaluation.rollout import rollout, summarize
-from train.sb3.train import VALIDATION_SEED
+from train.config import VALIDATION_SEED
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -450,15 +450,19 @@ class NoRunReportedError(CLIError):
 
 
 def _collect_runs(
-    runs_dir: Path | str, models: list[str] | None, checkpoint: str, trust_pickle: bool
+    runs_dir: Path | str,
+    models: list[str] | None,
+    checkpoint: str,
+    trust_pickle: bool,
+    trust: bool = False,
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
     """The runs to report (models loaded, weights only) and the ones skipped, with reasons."""
     if not models:
-        return scan_runs(runs_dir, checkpoint=checkpoint, trust_pickle=trust_pickle)
+        return scan_runs(runs_dir, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust)
     runs, bad = [], []
     for m in models:
         try:
-            run = load_run(m, checkpoint, trust_pickle=trust_pickle)
+            run = load_run(m, checkpoint, trust_pickle=trust_pickle, trust=trust)
             run.check()
         except (CLIError, ObsGymError, OSError) as err:
             bad.append(SkippedRun(Path(m), str(err).splitlines()[0]))
@@ -504,8 +508,12 @@ def run_report(
     title: str = "obsgym report",
     intro: list[str] | None = None,
     trust_pickle: bool = False,
+    trust: bool = False,
 ) -> Path:
     """Evaluate baselines and models on ``env_ids``, write the report; returns ``report.md``.
+
+    ``trust`` admits the wrapper and callback names of run folders outside
+    :data:`train.config.ALLOWED_NAMES` (``--trust-code``).
 
     A run that cannot be loaded or evaluated (a truncated model, an unreadable
     ``config.yml``, a pickle-based run without ``trust_pickle``, ...) is
@@ -522,7 +530,7 @@ def run_report(
     if n_episodes < 2:
         raise CLIError(f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}")
     requested = [resolve_env_id(e) for e in env_ids] if env_ids else None
-    runs, bad = _collect_runs(runs_dir, models, checkpoint, trust_pickle)
+    runs, bad = _collect_runs(runs_dir, models, checkpoint, trust_pickle, trust)
     for skip in bad:
         print(f"obsgym report: warning: skipped run {skip.path}: {skip.reason}", file=sys.stderr)
     if not runs and not bad:
@@ -755,10 +763,11 @@ def quick_report(
     The run goes to ``<out_dir>/runs/``; the report covers :data:`QUICK_IDS`
     with every applicable baseline and the new agent (``n_episodes`` default 300).
     """
-    from train.sb3.train import resolve_config, train_run
+    from train.run_config import resolve_run_config
+    from train.sb3.train import train_run
 
     out = Path(out_dir)
-    config = resolve_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
+    config = resolve_run_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
     print(
         f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config['n_timesteps']} steps "
         f"(train/hyperparams/ppo.yml [{config['hyperparams_key']}], 1 torch thread)",

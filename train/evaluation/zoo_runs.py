@@ -25,27 +25,32 @@ and is then read only with ``trust_pickle`` (it is a pickle).
 from __future__ import annotations
 
 import io
+import json
 import re
 import zipfile
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
-from train.config import ZOO_ALGOS, CLIError
-from train.evaluation.evaluate import SavedRun
-from train.sb3.checkpoint import CheckpointError, UntrustedRunError, load_legacy_normalizer
+import obsgym
+from train.config import DEFAULT_POLICY, ZOO_ALGOS
+from train.run_config import RunConfig, RunConfigError, safe_yaml, validate_config
+from train.sb3.checkpoint import CheckpointError
+from train.sb3.train import algo_class, build_algo_kwargs
+from train.sb3.vec_env import NativeVecEnv
+from train.sb3.wrappers import make_policy_io
 
 __all__ = [
     "ZOO_TO_OBSGYM",
-    "ZooRun",
     "ZooRunError",
     "is_zoo_run",
     "load_zoo_model",
-    "load_zoo_run",
     "read_zoo_yaml",
+    "trained_steps",
     "zoo_config",
+    "zoo_layout",
 ]
 
 #: rl-zoo3's algorithm folder names -> obsgym's algorithm names.
@@ -97,16 +102,15 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
     if not path.is_file():
         raise ZooRunError(f"{path} does not exist")
     try:
-        data = yaml.load(path.read_text(encoding="utf-8"), Loader=_ZooLoader)
-    except (UnicodeDecodeError, yaml.YAMLError) as err:
-        reason = str(err).strip().splitlines()[0]
-        raise ZooRunError(f"{path} must be plain YAML (an OrderedDict at most); {reason}") from None
+        data = safe_yaml(path, _ZooLoader)
+    except RunConfigError as err:
+        raise ZooRunError(f"{err} (plain YAML, an OrderedDict at most)") from None
     if not isinstance(data, dict):
         raise ZooRunError(f"{path} must hold a mapping; got {type(data).__name__}")
     return data
 
 
-def _run_layout(path: Path) -> tuple[Path, str] | None:
+def zoo_layout(path: Path) -> tuple[Path, str] | None:
     """``(run folder, <env>)`` if ``path`` is a zoo run folder or a model zip in one."""
     run_dir = path.parent if path.suffix == ".zip" else path
     match = _RUN_NAME.match(run_dir.name)
@@ -124,12 +128,10 @@ def _run_layout(path: Path) -> tuple[Path, str] | None:
 
 def is_zoo_run(path: str | Path) -> bool:
     """Whether ``path`` is a zoo run folder (``<env>_N``, ``<env>/config.yml``) or a zip in one."""
-    return _run_layout(Path(path)) is not None
+    return zoo_layout(Path(path)) is not None
 
 
 def _env_id(env_name: str, args: dict[str, Any]) -> str:
-    import obsgym
-
     env = args.get("env")
     if isinstance(env, str) and env in obsgym.env_ids():
         return env
@@ -142,14 +144,19 @@ def _env_id(env_name: str, args: dict[str, Any]) -> str:
     )
 
 
-def zoo_config(run_dir: Path, env_name: str) -> dict[str, Any]:
-    """The obsgym config of a zoo run: ``algo``, ``env_id``, ``seed``, ``hyperparams``, ...
+def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfig:
+    """The obsgym config of a zoo run (``source: rl-zoo3``), validated as obsgym's own.
 
     ``algo`` is obsgym's name (``recurrent-ppo`` for ``ppo_lstm``); ``env_kwargs``
-    are the command line's (``--env-kwargs``) if given, else the entry's.
-    """
-    from train.sb3.train import DEFAULT_POLICY
+    are the command line's (``--env-kwargs``) if given, else the entry's. The
+    names of wrappers and callbacks resolve from :data:`train.config.ALLOWED_NAMES`
+    only, unless ``trust``.
 
+    Raises
+    ------
+    ZooRunError
+        Naming the file and the key outside the schema.
+    """
     params = run_dir / env_name
     hp = read_zoo_yaml(params / "config.yml")
     args = read_zoo_yaml(params / "args.yml") if (params / "args.yml").is_file() else {}
@@ -167,25 +174,26 @@ def zoo_config(run_dir: Path, env_name: str) -> dict[str, Any]:
                 "evaluate code from run folders: write it as a YAML mapping"
             )
     # zoo: --env-kwargs on the command line replace the entry's env_kwargs.
-    env_kwargs = dict(args.get("env_kwargs") or hp.get("env_kwargs") or {})
+    env_kwargs = args.get("env_kwargs") or hp.get("env_kwargs") or {}
     hp["env_kwargs"] = env_kwargs
     hp.setdefault("policy", DEFAULT_POLICY[algo])
-    return {
+    data = {
         "algo": algo,
         "env_id": _env_id(env_name, args),
-        "seed": int(args.get("seed") or 0),
+        "seed": args.get("seed") or 0,
         "hyperparams": hp,
         "env_kwargs": env_kwargs,
         "source": "rl-zoo3",
         "zoo_algo": zoo_algo,
     }
+    try:
+        return validate_config(data, trust=trust, need_budget=False)
+    except RunConfigError as err:
+        raise ZooRunError(f"{params / 'config.yml'}: {err}") from None
 
 
-def _spaces(config: dict[str, Any]) -> tuple[Any, Any]:
+def _spaces(config: RunConfig) -> tuple[Any, Any]:
     """The observation and action spaces of the run's env with its policy's wrappers."""
-    from train.sb3.vec_env import NativeVecEnv
-    from train.sb3.wrappers import make_policy_io
-
     env = make_policy_io(
         NativeVecEnv(config["env_id"], 1, env_kwargs=config["env_kwargs"]), config["hyperparams"]
     )
@@ -195,7 +203,7 @@ def _spaces(config: dict[str, Any]) -> tuple[Any, Any]:
         env.close()
 
 
-def load_zoo_model(zip_path: str | Path, config: dict[str, Any], device: str = "cpu") -> Any:
+def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu") -> Any:
     """The SB3 model of a zoo zip, rebuilt from ``config`` with the zip's ``policy.pth`` weights.
 
     Only ``policy.pth`` is read from the zip, with ``torch.load(weights_only=True)``
@@ -206,10 +214,7 @@ def load_zoo_model(zip_path: str | Path, config: dict[str, Any], device: str = "
     ZooRunError
         If the zip or its weights cannot be read, or do not fit the config's model.
     """
-    import numpy as np
     import torch
-
-    from train.sb3.train import algo_class, build_algo_kwargs
 
     zip_path = Path(zip_path)
     try:
@@ -245,118 +250,8 @@ def load_zoo_model(zip_path: str | Path, config: dict[str, Any], device: str = "
     return model
 
 
-@dataclass
-class ZooRun(SavedRun):
-    """An rl-zoo3 run folder, as one of obsgym's own :class:`SavedRun` s.
-
-    ``load_model`` rebuilds the model from weights (:func:`load_zoo_model`);
-    ``normalizer`` is None unless the entry normalises observations, which needs
-    the pickled ``vecnormalize.pkl`` and so ``trust_pickle``.
-    """
-
-    @property
-    def run_dir(self) -> Path:
-        return self.path
-
-    @property
-    def label(self) -> str:
-        """``<algo> (zoo <run folder name>)``."""
-        return f"{self.algo} (zoo {self.path.name})"
-
-    @property
-    def supervised(self) -> bool:
-        return False
-
-    @property
-    def legacy(self) -> bool:
-        """Never: the zip's weights are read without unpickling its other entries."""
-        return False
-
-    @property
-    def status(self) -> str:
-        return "complete"
-
-    @property
-    def normalizes_observations(self) -> bool:
-        norm = self.config["hyperparams"].get("normalize")
-        if not norm:
-            return False
-        return bool(norm.get("norm_obs", True)) if isinstance(norm, dict) else True
-
-    def load_model(self) -> Any:
-        """The SB3 model (CPU), rebuilt from weights; loaded once."""
-        if self._model is None:
-            self._model = load_zoo_model(self.model_path, self.config)
-        return self._model
-
-    def check(self) -> None:
-        """Read the model now and check the normaliser can be used (raises ZooRunError)."""
-        self.load_model()
-        self.normalizer()
-
-    def normalizer(self) -> Any:
-        """None (no observation normalisation), or ``env -> VecNormalize`` (``trust_pickle``)."""
-        if not self.normalizes_observations:
-            return None  # reward normalisation does not change the policy's actions
-        path = self.normalizer_path
-        if path is None:
-            raise ZooRunError(
-                f"{self.path}: the entry normalises observations but there is no vecnormalize.pkl"
-            )
-        if not self.trust_pickle:
-            raise UntrustedRunError(
-                f"{path} is a pickled VecNormalize the model needs (it normalises observations): "
-                "loading it could run code from the folder; pass --trust-pickle if you trust "
-                "its source"
-            )
-        return lambda env: load_legacy_normalizer(path, env, trust_pickle=True)
-
-
-def load_zoo_run(
-    path: str | Path, checkpoint: str = "final", *, trust_pickle: bool = False
-) -> ZooRun:
-    """An rl-zoo3 run from its folder (``<env>_N``) or a model zip inside it.
-
-    Parameters
-    ----------
-    path : str or Path
-    checkpoint : {"final", "best"}
-        ``<env>.zip`` or zoo's ``best_model.zip`` (ignored when ``path`` is a zip).
-    trust_pickle : bool
-        Allow reading ``vecnormalize.pkl`` (only needed when observations are normalised).
-
-    Raises
-    ------
-    ZooRunError
-        If the folder is not a zoo run of an obsgym id, or cannot be read safely.
-    """
-    p = Path(path)
-    layout = _run_layout(p)
-    if layout is None:
-        raise ZooRunError(
-            f"{p} is not an rl-zoo3 run folder (<algo>/<env>_N with <env>/config.yml)"
-        )
-    run_dir, env_name = layout
-    if p.suffix == ".zip":
-        model_path = p
-    else:
-        if checkpoint not in ("final", "best"):
-            raise CLIError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
-        model_path = run_dir / (f"{env_name}.zip" if checkpoint == "final" else "best_model.zip")
-    if not model_path.is_file():
-        raise ZooRunError(f"{model_path} does not exist")
-    config = zoo_config(run_dir, env_name)
-    norm = run_dir / env_name / "vecnormalize.pkl"
-    result = {"timesteps": _trained_steps(model_path)}
-    return ZooRun(
-        run_dir, config, model_path, norm if norm.is_file() else None, result, trust_pickle
-    )
-
-
-def _trained_steps(zip_path: Path) -> int | None:
+def trained_steps(zip_path: Path) -> int | None:
     """``num_timesteps`` from the zip's ``data`` entry, parsed as JSON (no entry is unpickled)."""
-    import json
-
     try:
         with zipfile.ZipFile(zip_path) as archive:
             data = json.loads(archive.read("data"))

@@ -2,8 +2,9 @@
 
 Read top to bottom (CleanRL-plain):
 
-1. :func:`resolve_config`: the hyperparameter entry of the id (``train/hyperparams/<algo>.yml``,
-   ``default`` if the id has none) with the command line's overrides merged in;
+1. :func:`train.run_config.resolve_run_config`: the :class:`~train.run_config.RunConfig`,
+   the hyperparameter entry of the id (``train/hyperparams/<algo>.yml``, ``default`` if
+   the id has none) with the command line's overrides merged in;
 2. :func:`make_training_env`: the native vector env (:func:`train.sb3.vec_env.make_vec_env`),
    ``VecMonitor``, then the optional reward transform and ``VecNormalize``;
 3. :func:`train_run`: the algorithm, the MSE evaluation callback, ``learn`` with a
@@ -29,6 +30,7 @@ Read top to bottom (CleanRL-plain):
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib.metadata
 import os
 import platform
@@ -42,25 +44,20 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
 
 from train.config import (
     ALGOS,
+    DEFAULT_POLICY,
     MSE_CALLBACK,
     TRAINER_KEYS,
+    VALIDATION_SEED,
     CLIError,
-    as_integer,
-    check_env_kwargs,
     eval_settings,
-    hyperparams_path,
     import_class,
-    load_hyperparams,
-    merge,
-    resolve_env_id,
-    validate_hyperparams,
     zoo_entries,
 )
 from train.io import slug, write_json, write_yaml
+from train.run_config import RunConfig, read_result, read_run_config
 from train.sb3.checkpoint import (
     MODEL_FILE,
     NORMALIZER_FILE,
@@ -83,22 +80,9 @@ __all__ = [
     "build_algo_kwargs",
     "make_training_env",
     "new_run_dir",
-    "resolve_config",
     "resume_run",
     "train_run",
 ]
-
-#: First seed of the evaluation callback's episodes (training uses ``seed .. seed + n_envs - 1``,
-#: reports start at :data:`train.evaluation.evaluate.REPORT_SEED`).
-VALIDATION_SEED = 5_000
-
-DEFAULT_POLICY = {
-    "ppo": "MlpPolicy",
-    "sac": "MlpPolicy",
-    "td3": "MlpPolicy",
-    "recurrent-ppo": "MlpLstmPolicy",
-}
-
 
 def algo_class(algo: str) -> Any:
     """The SB3 / sb3-contrib class of an algorithm name."""
@@ -194,86 +178,7 @@ def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -
     return kwargs
 
 
-def resolve_config(
-    algo: str,
-    env_id: str,
-    *,
-    timesteps: int | None = None,
-    seed: int = 0,
-    hyperparams: dict[str, Any] | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-    hyperparams_file: Path | None = None,
-    threads: int = 1,
-    validate_distributions: bool = False,
-) -> dict[str, Any]:
-    """The exact config of a run: shipped hyperparameters plus overrides.
-
-    Parameters
-    ----------
-    algo : {"ppo", "sac", "td3", "recurrent-ppo"}
-    env_id : str
-        A registered id (``obsgym/`` may be left out).
-    timesteps : int, optional
-        Replaces the entry's ``n_timesteps``.
-    seed : int
-    hyperparams : dict, optional
-        Merged into the entry (nested mappings key by key).
-    env_kwargs : dict, optional
-        Merged into the entry's ``env_kwargs``.
-    hyperparams_file : Path, optional
-        Instead of ``train/hyperparams/<algo>.yml``.
-    threads : int
-        ``torch.set_num_threads``.
-    validate_distributions : bool
-        Keep torch's argument checks of the policy's action distributions
-        (:func:`distribution_validation`); off by default, for speed.
-    """
-    env_id = resolve_env_id(env_id)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise CLIError(f"seed must be an integer >= 0; got {seed!r}")
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise CLIError(f"threads must be an integer >= 1; got {threads!r}")
-    entry, key = load_hyperparams(algo, env_id, hyperparams_file)
-    hp = merge(entry, hyperparams or {})
-    hp["env_kwargs"] = merge(hp.get("env_kwargs") or {}, env_kwargs or {})
-    if not isinstance(hp["env_kwargs"], dict):
-        raise CLIError(f"env_kwargs must be a mapping; got {hp['env_kwargs']!r}")
-    if timesteps is not None:
-        hp["n_timesteps"] = timesteps
-    if "n_timesteps" not in hp:
-        raise CLIError(
-            f"the hyperparameters of {env_id} ({key}) set no n_timesteps; pass --timesteps"
-        )
-    n_timesteps = as_integer("timesteps", hp["n_timesteps"])
-    if n_timesteps <= 0:
-        raise CLIError(f"timesteps must be positive; got {n_timesteps}")
-    hp["n_timesteps"] = n_timesteps
-    hp.setdefault("n_envs", 1)
-    hp.setdefault("policy", DEFAULT_POLICY[algo])
-    validate_hyperparams(algo, hp)
-    eval_settings(hp)  # the evaluation callback's settings, checked now
-    for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size", "learning_starts"):
-        if name in hp:
-            hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
-    check_env_kwargs(env_id, hp["env_kwargs"])
-    file = hyperparams_file or hyperparams_path(algo)
-    return {
-        "algo": algo,
-        "env_id": env_id,
-        "seed": int(seed),
-        "n_timesteps": n_timesteps,
-        "hyperparams_file": str(file),
-        "hyperparams_key": key,
-        "overrides": {"hyperparams": hyperparams or {}, "env_kwargs": env_kwargs or {}},
-        "hyperparams": hp,
-        "env_kwargs": hp["env_kwargs"],
-        "torch_threads": int(threads),
-        "validate_distributions": bool(validate_distributions),
-        "validation_seed": VALIDATION_SEED,
-    }
-
-
-def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
+def make_training_env(config: RunConfig) -> tuple[Any, Any]:
     """The training VecEnv of a config and its ``VecNormalize`` (or None)."""
     from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
 
@@ -308,7 +213,7 @@ class RunResult:
 
     run_dir: Path
     model: Any
-    config: dict[str, Any]
+    config: RunConfig
     result: dict[str, Any]
 
 
@@ -432,7 +337,7 @@ def _save_state(model: Any, normalizer: Any, run_dir: Path, *, replay: bool) -> 
 
 
 def _eval_callback(
-    config: dict[str, Any],
+    config: RunConfig,
     run_dir: Path | None,
     normalizer: Any,
     verbose: int,
@@ -460,7 +365,7 @@ def _eval_callback(
     )
 
 
-def _other_callbacks(config: dict[str, Any]) -> list[Any]:
+def _other_callbacks(config: RunConfig) -> list[Any]:
     """The entry's other callbacks (rl-zoo3's ``callback`` key), run after the MSE one."""
     return [
         import_class(name, "callback")(**kwargs)
@@ -469,7 +374,7 @@ def _other_callbacks(config: dict[str, Any]) -> list[Any]:
     ]
 
 
-def _build_model(config: dict[str, Any], venv: Any, verbose: int) -> Any:
+def _build_model(config: RunConfig, venv: Any, verbose: int) -> Any:
     """The algorithm of ``config`` on ``venv``; a ``CLIError`` if SB3 refuses its arguments."""
     hp = config["hyperparams"]
     algo = config["algo"]
@@ -488,7 +393,7 @@ def _learn(
     venv: Any,
     normalizer: Any,
     callback: Any,
-    config: dict[str, Any],
+    config: RunConfig,
     run_dir: Path,
     *,
     progress: bool,
@@ -564,7 +469,7 @@ def _learn(
 
 
 def train_run(
-    config: dict[str, Any],
+    config: RunConfig,
     runs_root: Path | str = "runs",
     *,
     progress: bool = True,
@@ -573,7 +478,7 @@ def train_run(
     on_start: Callable[[Path], None] | None = None,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
-    """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder.
+    """Train the agent of ``config`` (:func:`train.run_config.resolve_run_config`), save the run.
 
     ``on_evaluation`` is called with each evaluation's history row (``obsgym sweep``
     reports them to Ray Tune).
@@ -608,10 +513,10 @@ def train_run(
     run_dir = new_run_dir(Path(runs_root), config["env_id"], config["algo"], config["seed"])
     model.tensorboard_log = str(run_dir / "tb")
     callback.run_dir = run_dir
-    config = dict(
+    config = dataclasses.replace(
         config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir)
     )
-    write_yaml(run_dir / "config.yml", config)
+    write_yaml(run_dir / "config.yml", config.as_dict())
     if on_start is not None:
         on_start(run_dir)
     try:
@@ -629,6 +534,7 @@ def resume_run(
     threads: int | None = None,
     on_start: Callable[[Path], None] | None = None,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
+    trust: bool = False,
 ) -> RunResult:
     """Continue an interrupted run in its folder, from the step it saved, to its budget.
 
@@ -638,13 +544,16 @@ def resume_run(
     and TensorBoard appends to the same log. The random streams restart from
     the config's seed, so a resumed run is not bitwise the uninterrupted one.
 
+    ``config.yml`` is read back through the run-folder schema
+    (:func:`train.run_config.read_run_config`): a wrapper or callback it names
+    outside :data:`train.config.ALLOWED_NAMES` is refused unless ``trust``
+    (``--trust-code``).
+
     Raises
     ------
     CLIError
-        If ``run_dir`` is not an interrupted obsgym run.
+        If ``run_dir`` is not an interrupted obsgym run, or its files are outside the schema.
     """
-    import json
-
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
@@ -656,29 +565,25 @@ def resume_run(
     )
     if not cfg_path.is_file():
         raise CLIError(f"--resume must name a run folder; {run_dir} has no config.yml")
-    try:
-        config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
-        previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
-        raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
-    if not isinstance(config, dict) or config.get("algo") not in ALGOS:
+    config = read_run_config(run_dir, trust=trust)
+    previous = read_result(run_dir)
+    if config.algo not in ALGOS:
         raise CLIError(
-            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds "
-            f"{config.get('algo') if isinstance(config, dict) else 'no config'!r}"
+            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds {config.algo!r}"
         )
     if previous.get("status", "complete") != "interrupted":
         raise CLIError(
             f"--resume must name an interrupted run; {run_dir} is complete "
-            f"({previous.get('timesteps')} of {config.get('n_timesteps')} steps)"
+            f"({previous.get('timesteps')} of {config.n_timesteps} steps)"
             if res_path.is_file()
             else f"--resume must name an interrupted run; {run_dir} has no result.json"
         )
     if not model_path.is_file():
         raise CLIError(f"--resume: {model_path} does not exist")
     if threads is not None:
-        config["torch_threads"] = int(threads)
-    torch.set_num_threads(int(config.get("torch_threads", 1)))
-    set_random_seed(int(config["seed"]))
+        config = dataclasses.replace(config, torch_threads=int(threads))
+    torch.set_num_threads(config.torch_threads)
+    set_random_seed(config.seed)
     venv, normalizer = make_training_env(config)
     try:
         model = load_model(model_path, config, env=venv)

@@ -54,7 +54,7 @@ class ZooMSEEvalCallback(MSEEvalCallback):
         log_path: str | None = None,
         verbose: int = 0,
     ) -> None:
-        from train.sb3.train import VALIDATION_SEED
+        from train.config import VALIDATION_SEED
 
         super().__init__(
             "",

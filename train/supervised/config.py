@@ -37,15 +37,17 @@ from typing import Any
 
 import yaml
 
-from train.config import HYPERPARAMS_DIR, CLIError, merge, numbers, resolve_env_id
+from train.config import HYPERPARAMS_DIR, CLIError, merge, numbers
 
 __all__ = [
     "DEFAULTS",
     "SUPERVISED_ALGOS",
     "HyperparameterError",
     "check_hyperparams",
-    "resolve_config",
+    "MAX_SIZES",
+    "load_entry",
     "resolve_device",
+    "supervised_hyperparams_path",
 ]
 
 SUPERVISED_ALGOS = ("kalmannet", "gru")
@@ -85,6 +87,8 @@ _POSITIVE_INT = (
     "num_layers",
 )
 _NONNEGATIVE_INT = ("tbptt", "patience")
+#: Largest architecture sizes (a wider model is refused, not allocated).
+MAX_SIZES = {"hidden_size": 4096, "num_layers": 16, "in_mult": 256, "out_mult": 256, "hidden_mult": 64}
 _POSITIVE_FLOAT = ("learning_rate",)
 _NONNEGATIVE_FLOAT = ("weight_decay", "grad_clip")
 
@@ -122,6 +126,8 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
         if isinstance(val, bool) or not isinstance(val, int) or val < minimum:
             what = "a positive integer" if minimum else "a non-negative integer"
             raise HyperparameterError(f"{key} must be {what}; got {hp[key]!r}")
+        if key in MAX_SIZES and val > MAX_SIZES[key]:
+            raise HyperparameterError(f"{key} must be at most {MAX_SIZES[key]}; got {hp[key]!r}")
         hp[key] = val
     for key in _POSITIVE_FLOAT + _NONNEGATIVE_FLOAT:
         val = hp[key]
@@ -143,12 +149,21 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
     return hp
 
 
-def _load_entry(algo: str, env_id: str, path: Path | None) -> tuple[dict[str, Any], str]:
-    file = path or HYPERPARAMS_DIR / f"{algo}.yml"
+def supervised_hyperparams_path(algo: str) -> Path:
+    """The shipped hyperparameter file of a supervised algorithm (``gru.yml``)."""
+    return HYPERPARAMS_DIR / f"{algo}.yml"
+
+
+def load_entry(algo: str, env_id: str, path: Path | None) -> tuple[dict[str, Any], str]:
+    """The entry of ``env_id`` (or ``default``) in ``path`` (default: the shipped file) and its key."""
+    file = path or supervised_hyperparams_path(algo)
     if not file.is_file():
         raise CLIError(f"hyperparameter file {file} does not exist")
-    with open(file, encoding="utf-8") as fh:
-        table = yaml.safe_load(fh) or {}
+    try:
+        table = yaml.safe_load(file.read_bytes().decode("utf-8")) or {}
+    except (UnicodeDecodeError, yaml.YAMLError) as err:
+        reason = str(err).strip().splitlines()[0]
+        raise CLIError(f"hyperparameter file {file} must be UTF-8 YAML; {reason}") from None
     if not isinstance(table, dict):
         raise CLIError(f"{file} must hold a mapping of env id -> hyperparameters")
     key = env_id if env_id in table else "default"
@@ -180,67 +195,3 @@ def resolve_device(device: str) -> str:
             )
         return "cuda"
     raise CLIError(f"device must be 'auto', 'cpu' or 'cuda'; got {device!r}")
-
-
-def resolve_config(
-    algo: str,
-    env_id: str,
-    *,
-    timesteps: int | None = None,
-    seed: int = 0,
-    hyperparams: dict[str, Any] | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-    hyperparams_file: Path | None = None,
-    threads: int = 1,
-    device: str = "auto",
-) -> dict[str, Any]:
-    """The exact config of a supervised run (validated: nothing is written yet).
-
-    Parameters
-    ----------
-    algo : {"kalmannet", "gru"}
-    env_id : str
-    timesteps : int, optional
-        Replaces ``n_timesteps`` (training sequence steps).
-    seed : int
-        Seeds the weights, the training episodes and their order.
-    hyperparams, env_kwargs : dict, optional
-        Merged into the entry.
-    hyperparams_file : Path, optional
-    threads : int
-        ``torch.set_num_threads``.
-    device : {"auto", "cpu", "cuda"}
-    """
-    from train.sb3.train import VALIDATION_SEED
-
-    if algo not in SUPERVISED_ALGOS:
-        raise HyperparameterError(
-            f"algo must be one of {', '.join(SUPERVISED_ALGOS)}; got {algo!r}"
-        )
-    env_id = resolve_env_id(env_id)
-    entry, key = _load_entry(algo, env_id, hyperparams_file)
-    hp = merge(entry, hyperparams or {})
-    hp["env_kwargs"] = merge(hp.get("env_kwargs") or {}, env_kwargs or {})
-    if timesteps is not None:
-        hp["n_timesteps"] = timesteps
-    hp = check_hyperparams(algo, hp)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise HyperparameterError(f"seed must be a non-negative integer; got {seed!r}")
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise HyperparameterError(f"threads must be a positive integer; got {threads!r}")
-    file = hyperparams_file or HYPERPARAMS_DIR / f"{algo}.yml"
-    return {
-        "algo": algo,
-        "env_id": env_id,
-        "seed": int(seed),
-        "n_timesteps": hp["n_timesteps"],
-        "timesteps_unit": "training sequence steps (episodes x steps through forward and backward)",
-        "hyperparams_file": str(file),
-        "hyperparams_key": key,
-        "overrides": {"hyperparams": hyperparams or {}, "env_kwargs": env_kwargs or {}},
-        "hyperparams": hp,
-        "env_kwargs": hp["env_kwargs"],
-        "torch_threads": int(threads),
-        "device": resolve_device(device),
-        "validation_seed": VALIDATION_SEED,
-    }

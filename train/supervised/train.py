@@ -2,7 +2,7 @@
 
 Read top to bottom:
 
-1. :func:`train.supervised.config.resolve_config` validates everything (no folder yet);
+1. :func:`train.run_config.resolve_run_config` validates everything (no folder yet);
 2. :func:`train_run` builds the episode source (:mod:`obsgym.datasets`), the
    model (:mod:`train.supervised.models`) and the validation episodes, then
    the run folder, and trains with Adam on the env's reward: the loss of a
@@ -128,7 +128,7 @@ def train_run(
     progress: bool = True,
     command: str | None = None,
 ) -> RunResult:
-    """Train the estimator of ``config`` (from ``resolve_config``) and save its run folder."""
+    """Train the estimator of ``config`` (``resolve_run_config``) and save its run folder."""
     from torch.utils.tensorboard import SummaryWriter
     from tqdm import tqdm
 

@@ -308,7 +308,7 @@ def validate(spec: SweepSpec) -> SweepSpec:
         raise CLIError("the grid is empty: hyperparams must hold at least one override set")
     env_ids = tuple(dict.fromkeys(resolve_env_id(str(e)) for e in spec.env_ids))
     from train.supervised.config import SUPERVISED_ALGOS
-    from train.supervised.config import resolve_config as resolve_supervised
+    from train.run_config import resolve_run_config
 
     known = ALGOS + SUPERVISED_ALGOS
     for algo in spec.algos:
@@ -317,7 +317,7 @@ def validate(spec: SweepSpec) -> SweepSpec:
     for algo in spec.algos:
         for env_id in env_ids:
             if algo in SUPERVISED_ALGOS:
-                resolve_supervised(algo, env_id, device="cpu")
+                resolve_run_config(algo, env_id, device="cpu")
             else:
                 load_hyperparams(algo, env_id)
     if spec.timesteps is not None and (not isinstance(spec.timesteps, int) or spec.timesteps < 1):

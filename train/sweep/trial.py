@@ -1,8 +1,7 @@
 """What a Ray worker runs for one trial: ``obsgym train`` with the trial's flags.
 
 :func:`run_trial` is the Tune function trainable. It resolves the config
-exactly as ``obsgym train`` does (:func:`train.sb3.train.resolve_config`, or
-:func:`train.supervised.config.resolve_config` for ``kalmannet`` and ``gru``), adds
+exactly as ``obsgym train`` does (:func:`train.run_config.resolve_run_config`), adds
 ``sweep: {dir, trial}`` to it (recorded in the run's ``config.yml``; it changes
 nothing in training) and calls :func:`train.sb3.train.train_run`, reporting
 every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
@@ -18,6 +17,7 @@ killed between a trial's end and its record reruns nothing; unfinished ones
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -109,7 +109,8 @@ def run_trial(config: dict[str, Any]) -> None:
     )
     from ray import tune
 
-    from train.sb3.train import resolve_config, train_run
+    from train.run_config import resolve_run_config
+    from train.sb3.train import train_run
 
     finished, unfinished = find_attempts(trial, sweep_dir)
     for run_dir in unfinished:
@@ -130,10 +131,9 @@ def run_trial(config: dict[str, Any]) -> None:
         return
     run: Any  # train.sb3.train.RunResult or train.supervised.train.RunResult
     if trial.algo in SUPERVISED_ALGOS:
-        from train.supervised.config import resolve_config as resolve_supervised
         from train.supervised.train import train_run as train_supervised
 
-        cfg = resolve_supervised(
+        cfg = resolve_run_config(
             trial.algo,
             trial.env_id,
             timesteps=trial.timesteps,
@@ -142,11 +142,11 @@ def run_trial(config: dict[str, Any]) -> None:
             env_kwargs=trial.env_kwargs,
             threads=trial.threads,
         )
-        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
+        cfg = dataclasses.replace(cfg, sweep={"dir": sweep_dir, "trial": trial.trial_id})
         # no per-evaluation hook on this path: the table shows the final dB
         run = train_supervised(cfg, trial.runs_dir, progress=False, command=trial.command())
     else:
-        cfg = resolve_config(
+        cfg = resolve_run_config(
             trial.algo,
             trial.env_id,
             timesteps=trial.timesteps,
@@ -155,7 +155,7 @@ def run_trial(config: dict[str, Any]) -> None:
             env_kwargs=trial.env_kwargs,
             threads=trial.threads,
         )
-        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
+        cfg = dataclasses.replace(cfg, sweep={"dir": sweep_dir, "trial": trial.trial_id})
         run = train_run(
             cfg,
             trial.runs_dir,

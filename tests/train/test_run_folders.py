@@ -1,0 +1,398 @@
+"""Run folders read back: names resolve from an allowlist only, and every folder outside the
+schema is refused in one line (``evaluate``) or skipped with one line (``report``)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from train import cli
+from train.config import ALLOWED_NAMES, MSE_CALLBACK, UntrustedNameError, import_class
+from train.evaluation.evaluate import evaluate_run
+from train.evaluation.rollout import summarize
+from train.evaluation.runs import RunFolderError, load_run, scan_runs
+from train.run_config import RunConfig, RunConfigError, read_run_config, resolve_run_config
+from train.sb3.train import train_run
+from train.supervised.train import train_run as train_supervised
+
+MSE = {MSE_CALLBACK: {"eval_freq": 64, "n_eval_episodes": 2}}
+TINY = {
+    "n_envs": 2,
+    "n_steps": 32,
+    "batch_size": 32,
+    "n_epochs": 1,
+    "callback": [MSE],
+    "normalize": {"norm_obs": True, "norm_reward": False},
+}
+GRU_TINY = {
+    "n_train_episodes": 8,
+    "batch_size": 4,
+    "eval_freq": 800,
+    "n_eval_episodes": 4,
+    "hidden_size": 4,
+}
+
+
+@pytest.fixture(scope="module")
+def good_run(tmp_path_factory) -> Path:
+    config = resolve_run_config(
+        "ppo",
+        "LTIGain-v0",
+        timesteps=64,
+        seed=1,
+        hyperparams=TINY,
+        env_kwargs={"history": 2},
+    )
+    return train_run(config, tmp_path_factory.mktemp("ppo"), progress=False).run_dir
+
+
+@pytest.fixture(scope="module")
+def gru_run(tmp_path_factory) -> Path:
+    config = resolve_run_config(
+        "gru",
+        "LTIEstimate-v0",
+        timesteps=1600,
+        hyperparams=GRU_TINY,
+        env_kwargs={"horizon": 100},
+        device="cpu",
+    )
+    return train_supervised(config, tmp_path_factory.mktemp("gru"), progress=False).run_dir
+
+
+def _copy(run: Path, root: Path, name: str) -> Path:
+    dst = root / name
+    shutil.copytree(run, dst)
+    return dst
+
+
+def _edit_config(run: Path, change) -> None:
+    path = run / "config.yml"
+    config = yaml.safe_load(path.read_text())
+    change(config)
+    path.write_text(yaml.safe_dump(config, sort_keys=False))
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+# ------------------------------------------------------------------------ security
+PIPEPAGER = [{"pydoc.pipepager": {"cmd": "touch MARKER"}}]
+
+
+def test_a_name_outside_the_allowlist_is_refused_before_any_import(monkeypatch):
+    imported = []
+    monkeypatch.setattr("importlib.import_module", lambda name: imported.append(name))
+    with pytest.raises(UntrustedNameError, match=r"vec_env_wrapper .*--trust-code.*'pydoc.pipepager'"):
+        import_class("pydoc.pipepager", "vec_env_wrapper")
+    assert imported == []
+    assert import_class.__module__ == "train.config"
+    assert "gymnasium.wrappers.TimeLimit" in ALLOWED_NAMES
+    # No wrapper that writes files or takes a callable.
+    for name in ("RecordVideo", "TransformObservation", "VecMonitor", "VecVideoRecorder"):
+        assert not [n for n in ALLOWED_NAMES if n.endswith(f".{name}")]
+
+
+def test_every_allowed_name_imports():
+    for name in sorted(ALLOWED_NAMES):
+        assert isinstance(import_class(name, "env_wrapper"), type), name
+
+
+@pytest.mark.parametrize("command", ["evaluate", "report"])
+def test_a_wrapper_named_in_config_yml_never_runs(good_run, tmp_path, monkeypatch, capsys, command):
+    monkeypatch.chdir(tmp_path)
+    runs = tmp_path / "runs"
+    bad = _copy(good_run, runs, "ppo_payload")
+    _edit_config(bad, lambda c: c["hyperparams"].update(vec_env_wrapper=PIPEPAGER))
+    if command == "evaluate":
+        code = cli.main(["evaluate", "--model", str(bad), "--episodes", "2"])
+        assert code == 1
+        line = _one_line(capsys)
+    else:
+        _copy(good_run, runs, "ppo_good")
+        out = tmp_path / "report"
+        argv = ["report", "--runs-dir", str(runs), "--episodes", "2", "--no-progress"]
+        assert cli.main([*argv, "--out", str(out), "--env", "LTIGain-v0"]) == 0
+        err = capsys.readouterr().err
+        (line,) = [x for x in err.splitlines() if "ppo_payload" in x]
+        assert "ppo_good" in (out / "report.md").read_text()
+    assert "vec_env_wrapper" in line and "pydoc.pipepager" in line and str(bad) in line
+    assert not (tmp_path / "MARKER").exists()
+
+
+def test_resume_never_builds_a_callback_named_in_config_yml(good_run, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    bad = _copy(good_run, tmp_path, "ppo_resume")
+    popen = {"subprocess.Popen": {"args": "touch MARKER", "shell": True}}
+    _edit_config(bad, lambda c: c["hyperparams"].update(callback=[MSE, popen]))
+    result = json.loads((bad / "result.json").read_text())
+    (bad / "result.json").write_text(json.dumps({**result, "status": "interrupted"}))
+    assert cli.main(["train", "--resume", str(bad), "--no-progress"]) != 0
+    line = _one_line(capsys)
+    assert "callback" in line and "subprocess.Popen" in line
+    assert not (tmp_path / "MARKER").exists()
+
+
+def test_a_zoo_run_folder_never_imports_its_wrappers(good_run, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)
+    run = tmp_path / "logs" / "ppo" / "obsgym-LTIGain-v0_1"
+    (run / "obsgym-LTIGain-v0").mkdir(parents=True)
+    hp = {"policy": "MlpPolicy", "n_timesteps": 64, "vec_env_wrapper": PIPEPAGER}
+    (run / "obsgym-LTIGain-v0" / "config.yml").write_text(yaml.safe_dump(hp))
+    (run / "obsgym-LTIGain-v0.zip").write_bytes(b"")
+    assert cli.main(["evaluate", "--model", str(run), "--episodes", "2"]) == 1
+    line = _one_line(capsys)
+    assert "vec_env_wrapper" in line and "pydoc.pipepager" in line
+    out = tmp_path / "report"
+    _copy(good_run, tmp_path / "logs", "ppo_good")
+    argv = ["report", "--runs-dir", str(tmp_path / "logs"), "--episodes", "2", "--no-progress"]
+    assert cli.main([*argv, "--out", str(out), "--env", "LTIGain-v0"]) == 0
+    assert "pydoc.pipepager" in capsys.readouterr().err
+    assert not (tmp_path / "MARKER").exists()
+
+
+def test_trust_code_admits_a_name_the_user_vouches_for(good_run, tmp_path):
+    # A class of the test suite itself: importable, and in no allowlist.
+    name = f"{__name__}.CountingWrapper"
+    run = _copy(good_run, tmp_path, "ppo_trusted")
+    _edit_config(run, lambda c: c["hyperparams"].update(vec_env_wrapper=[name]))
+    with pytest.raises(RunFolderError, match="CountingWrapper"):
+        load_run(run)
+    trusted = load_run(run, trust=True)
+    trusted.check()
+    assert summarize(evaluate_run(trusted, 2))["n_episodes"] == 2
+
+
+class CountingWrapper:
+    """A VecEnvWrapper-like pass-through for the trust test (never imported without trust)."""
+
+    def __new__(cls, venv):
+        return venv
+
+
+def test_a_hyperparameter_file_naming_other_code_needs_trust(tmp_path):
+    file = tmp_path / "ppo.yml"
+    file.write_text(
+        yaml.safe_dump({"default": {"n_timesteps": 64, "callback": ["subprocess.Popen"]}})
+    )
+    with pytest.raises(RunConfigError, match=r"callback .*'subprocess.Popen'"):
+        resolve_run_config("ppo", "LTIGain-v0", hyperparams_file=file)
+    resolve_run_config("ppo", "LTIGain-v0", hyperparams_file=file, trust=True)
+
+
+# -------------------------------------------------------------------------- faults
+def _set(key, value):
+    def change(config):
+        node = config
+        *parents, last = key.split(".")
+        for part in parents:
+            node = node[part]
+        if value is _DELETE:
+            del node[last]
+        else:
+            node[last] = value
+
+    return change
+
+
+_DELETE = object()
+BILLION_LAUGHS = (
+    "a: &a [x, x, x, x, x, x, x, x, x, x]\n"
+    + "".join(
+        f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join([f'*{chr(97 + i)}'] * 10)}]\n"
+        for i in range(9)
+    )
+    + "algo: ppo\n"
+)
+
+CONFIG_FAULTS = {
+    "unknown-env": _set("env_id", "obsgym/NoSuchId-v0"),
+    "malformed-env": _set("env_id", "obsgym/LTIGain-v0 x"),
+    "integer-env": _set("env_id", 3),
+    "path-env": _set("env_id", "../../x"),
+    "string-seed": _set("seed", "abc"),
+    "list-env-kwargs": _set("env_kwargs", [1, 2]),
+    "unknown-policy": _set("hyperparams.policy", "CnnPolicy"),
+    "integer-policy": _set("hyperparams.policy", 3),
+    "string-policy-kwargs": _set("hyperparams.policy_kwargs", "dict(net_arch=[64])"),
+    "huge-net-arch": _set("hyperparams.policy_kwargs", {"net_arch": [10**9]}),
+    "negative-net-arch": _set("hyperparams.policy_kwargs", {"net_arch": [-4]}),
+    "bogus-normalize": _set("hyperparams.normalize", {"bogus": 1}),
+    "legacy-key": _set("hyperparams.obs_transform", "innovation_log"),
+}
+
+
+def _weights(run: Path, change) -> None:
+    state = torch.load(run / "model.pt", weights_only=True)
+    change(state)
+    torch.save(state, run / "model.pt")
+
+
+def _nan_weights(state):
+    params = state["params"]["policy"]
+    key = next(iter(params))
+    params[key] = torch.full_like(params[key], float("nan"))
+
+
+def _bogus_dtype(state):
+    state["observation_space"]["dtype"] = "bogus"
+
+
+WEIGHT_FAULTS = {
+    "params-not-a-dict": lambda s: s.update(params=[1, 2]),
+    "bogus-dtype": _bogus_dtype,
+    "string-num-timesteps": lambda s: s.update(num_timesteps="64"),
+    "nan-weights": _nan_weights,
+}
+
+FILE_FAULTS = {
+    "result-list": ("result.json", "[1, 2]"),
+    "result-not-json": ("result.json", "{not json"),
+    "result-no-timesteps": ("result.json", '{"status": "complete"}'),
+    "history-dict": ("eval_history.json", '{"timesteps": 1}'),
+    "history-not-json": ("eval_history.json", "[{"),
+    "history-no-timesteps": ("eval_history.json", '[{"mse_db": 1.0}]'),
+    "history-list-of-lists": ("eval_history.json", "[[1, 2]]"),
+    "config-anchor-bomb": ("config.yml", BILLION_LAUGHS),
+}
+
+
+def _nan_normalizer(run: Path) -> None:
+    with np.load(run / "vecnormalize.npz") as data:
+        arrays = dict(data)
+    arrays["obs_mean"] = np.full_like(arrays["obs_mean"], np.nan)
+    np.savez(run / "vecnormalize.npz", **arrays)
+
+
+def _plant_sb3(good_run: Path, root: Path) -> dict[str, Path]:
+    planted = {}
+    for name, change in CONFIG_FAULTS.items():
+        planted[name] = _copy(good_run, root, f"bad_{name}")
+        _edit_config(planted[name], change)
+    for name, change in WEIGHT_FAULTS.items():
+        planted[name] = _copy(good_run, root, f"bad_{name}")
+        _weights(planted[name], change)
+    for name, (file, text) in FILE_FAULTS.items():
+        planted[name] = _copy(good_run, root, f"bad_{name}")
+        (planted[name] / file).write_text(text)
+    planted["nan-normalizer"] = _copy(good_run, root, "bad_nan-normalizer")
+    _nan_normalizer(planted["nan-normalizer"])
+    return planted
+
+
+GRU_FAULTS = {
+    "gru-no-hyperparams": _set("hyperparams", _DELETE),
+    "gru-string-hidden-size": _set("hyperparams.hidden_size", "64"),
+    "gru-huge-hidden-size": _set("hyperparams.hidden_size", 10**7),
+    "gru-unknown-env-kwarg": _set("env_kwargs", {"horizon": 100, "histroy": 2}),
+}
+
+
+def _plant_gru(gru_run: Path, root: Path) -> dict[str, Path]:
+    planted = {}
+    for name, change in GRU_FAULTS.items():
+        planted[name] = _copy(gru_run, root, f"bad_{name}")
+        _edit_config(planted[name], change)
+    return planted
+
+
+def test_evaluate_refuses_each_bad_run_in_one_line(good_run, gru_run, tmp_path, capsys):
+    planted = {**_plant_sb3(good_run, tmp_path), **_plant_gru(gru_run, tmp_path)}
+    for name, run in planted.items():
+        code = cli.main(["evaluate", "--model", str(run), "--episodes", "2"])
+        line = _one_line(capsys)
+        assert code == 1, (name, line)
+        assert str(run) in line, (name, line)
+
+
+def test_report_skips_each_bad_run_and_reports_the_good_ones(
+    good_run, gru_run, tmp_path, capsys
+):
+    root = tmp_path / "runs"
+    planted = {**_plant_sb3(good_run, root), **_plant_gru(gru_run, root)}
+    _copy(good_run, root, "good_ppo")
+    _copy(gru_run, root, "good_gru")
+    runs, skipped = scan_runs(root)
+    assert sorted(r.path.name for r in runs) == ["good_gru", "good_ppo"]
+    assert sorted(s.path for s in skipped) == sorted(planted.values())
+    assert all("\n" not in s.reason for s in skipped)
+    out = tmp_path / "report"
+    argv = ["report", "--runs-dir", str(root), "--episodes", "2", "--no-progress", "--out"]
+    assert cli.main([*argv, str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    skipped_lines = [x for x in err.splitlines() if "skipped run" in x]
+    assert len(skipped_lines) == len(planted)
+    for run in planted.values():
+        assert any(str(run) in x for x in skipped_lines), run
+    text = (out / "report.md").read_text()
+    assert "good_ppo" in text and "good_gru" in text
+
+
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (_set("env_id", "../../x"), r"env_id must be a registered obsgym id; got '\.\./\.\./x'"),
+        (_set("seed", "abc"), r"seed must be an integer >= 0; got 'abc'"),
+        (_set("hyperparams.normalize", {"bogus": 1}), r"normalize keys must be among .*'bogus'"),
+        (
+            _set("hyperparams.policy_kwargs", {"net_arch": [10**9]}),
+            r"net_arch widths must be integers in \[1, 4096\]",
+        ),
+        (_set("hyperparams.eval_freq", 64), r"eval_freq is no longer read .*ZooMSEEvalCallback"),
+    ],
+)
+def test_each_fault_names_its_key(good_run, tmp_path, change, match):
+    run = _copy(good_run, tmp_path, "bad")
+    _edit_config(run, change)
+    with pytest.raises(RunConfigError, match=match):
+        read_run_config(run)
+
+
+def test_an_anchor_bomb_is_refused_before_it_expands(good_run, tmp_path):
+    run = _copy(good_run, tmp_path, "bomb")
+    (run / "config.yml").write_text(BILLION_LAUGHS)
+    with pytest.raises(RunConfigError, match="YAML aliases"):
+        read_run_config(run)
+
+
+def test_the_config_round_trips_and_is_frozen(good_run):
+    config = read_run_config(good_run)
+    assert isinstance(config, RunConfig)
+    assert yaml.safe_load((good_run / "config.yml").read_text()) == config.as_dict()
+    assert config["env_id"] == config.env_id == "obsgym/LTIGain-v0"
+    with pytest.raises(AttributeError):
+        config.seed = 2  # type: ignore[misc]
+
+
+@pytest.mark.parametrize("key", ["action_transform", "obs_transform", "reward_transform",
+                                 "eval_freq", "n_eval_episodes"])
+def test_the_older_keys_are_refused_with_their_replacement(key):
+    with pytest.raises(RunConfigError, match=rf"{key} is no longer read .*\(write .+\)"):
+        resolve_run_config("ppo", "LTIGain-v0", hyperparams={key: 1})
+
+
+def test_normalize_with_a_bogus_key_is_one_line(capsys, tmp_path):
+    argv = ["train", "--env", "LTIGain-v0", "--timesteps", "64", "--runs-dir", str(tmp_path)]
+    assert cli.main([*argv, "--hyperparams", "normalize={bogus: 1}"]) != 0
+    assert "normalize keys must be among" in _one_line(capsys)
+
+
+def test_supervised_and_sb3_runs_share_one_resolver():
+    sb3 = resolve_run_config("ppo", "LTIGain-v0")
+    gru = resolve_run_config("gru", "LTIEstimate-v0", device="cpu")
+    assert type(sb3) is type(gru) is RunConfig
+    assert gru.supervised and not sb3.supervised
+    assert gru.device == "cpu" and "device" not in sb3
+    with pytest.raises(RunConfigError, match="env_kwargs of obsgym/LTIEstimate-v0 must be"):
+        resolve_run_config("gru", "LTIEstimate-v0", env_kwargs={"histroy": 2}, device="cpu")

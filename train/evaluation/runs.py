@@ -1,0 +1,553 @@
+"""Run folders read back, obsgym's own and rl-zoo3's, each checked once before use.
+
+A run folder is validated against one schema before anything is built from it:
+
+- ``config.yml`` through :func:`train.run_config.read_run_config` (the
+  :class:`~train.run_config.RunConfig` schema: ids, seeds, hyperparameters, the
+  names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` unless
+  ``trust``), read with a size and alias limit;
+- ``result.json`` and ``eval_history.json`` (:func:`train.run_config.read_result`,
+  :func:`~train.run_config.read_history`);
+- with :meth:`SavedRun.check`: the weights (tensors only, finite, the saved spaces,
+  integer counters), the normaliser statistics (finite, variances >= 0) and the env of
+  the config, then the model itself.
+
+Anything outside it is a :class:`RunFolderError` naming the folder and the cause, so
+:func:`scan_runs` skips the run with one line and ``obsgym evaluate`` exits with one
+line. Loading never unpickles anything unless ``trust_pickle``: the model is rebuilt
+from ``config.yml`` and receives the tensors of ``model.pt`` / ``best_model.pt``
+(:mod:`train.sb3.checkpoint`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from baselines.errors import ObsGymError
+from train.config import CLIError
+from train.evaluation.zoo_runs import (
+    ZooRunError,
+    is_zoo_run,
+    load_zoo_model,
+    trained_steps,
+    zoo_config,
+    zoo_layout,
+)
+from train.run_config import RunConfig, read_history, read_result, read_run_config
+from train.sb3.checkpoint import (
+    BEST_FILE,
+    BEST_NORMALIZER_FILE,
+    FORMAT,
+    MODEL_FILE,
+    NORMALIZER_FILE,
+    CheckpointError,
+    UntrustedRunError,
+    load_arrays,
+    load_legacy_model,
+    load_legacy_normalizer,
+    load_model,
+    load_normalizer,
+    load_state,
+)
+from train.supervised.runner import load_estimator, load_weights
+
+__all__ = [
+    "RunFolderError",
+    "SavedRun",
+    "SkippedRun",
+    "ZooRun",
+    "find_runs",
+    "load_run",
+    "load_zoo_run",
+    "scan_runs",
+]
+
+#: dtypes a saved Box space may have.
+_BOX_DTYPES = ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8")
+
+#: Errors of building a model or an env from a validated folder, reported as its cause.
+_BUILD_ERRORS = (
+    CLIError,
+    ObsGymError,
+    OSError,
+    TypeError,
+    ValueError,
+    KeyError,
+    AssertionError,
+    RuntimeError,
+    MemoryError,
+    OverflowError,
+)
+
+
+class RunFolderError(ObsGymError, ValueError):
+    """A run folder outside the schema, or whose model cannot be built: one line, its cause."""
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
+
+
+def _in_folder(path: Path, err: BaseException) -> RunFolderError:
+    reason = _first_line(err)
+    return RunFolderError(reason if str(path) in reason else f"{path}: {reason}")
+
+
+# ------------------------------------------------------------------- weights schema
+def _finite_tensors(path: Path, what: str, value: Any) -> None:
+    """Every tensor in ``value`` (nested dicts and lists) is finite; plain values pass."""
+    import torch
+
+    if isinstance(value, dict):
+        for key, sub in value.items():
+            _finite_tensors(path, f"{what}.{key}", sub)
+    elif isinstance(value, list | tuple):
+        for i, sub in enumerate(value):
+            _finite_tensors(path, f"{what}[{i}]", sub)
+    elif isinstance(value, torch.Tensor):
+        if value.is_floating_point() and not bool(torch.isfinite(value).all()):
+            raise RunFolderError(f"{path}: {what} must be finite; got NaN or inf weights")
+    elif value is not None and not isinstance(value, int | float | str):
+        raise RunFolderError(f"{path}: {what} must be a tensor; got {type(value).__name__}")
+
+
+def _check_space(path: Path, what: str, state: Any) -> None:
+    import torch
+
+    if not isinstance(state, dict) or state.get("type") != "Box":
+        raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r:.80}")
+    dtype = state.get("dtype")
+    if dtype not in _BOX_DTYPES:
+        raise RunFolderError(f"{path}: {what} dtype must be one of {', '.join(_BOX_DTYPES)}; "
+                             f"got {dtype!r:.80}")
+    low, high = state.get("low"), state.get("high")
+    if not (isinstance(low, torch.Tensor) and isinstance(high, torch.Tensor)) or (
+        low.shape != high.shape
+    ):
+        raise RunFolderError(f"{path}: {what} bounds must be two tensors of one shape")
+
+
+def check_sb3_weights(path: Path) -> None:
+    """The schema of an SB3 ``model.pt`` (:func:`train.sb3.checkpoint.save_model`).
+
+    Raises
+    ------
+    RunFolderError
+        Not the format, ``params`` not a mapping of state dicts, NaN or inf weights, a
+        bogus space, or counters that are not integers >= 0.
+    """
+    state = load_state(path)
+    if state.get("format") != FORMAT:
+        raise RunFolderError(f"{path}: format must be {FORMAT!r}; got {state.get('format')!r:.80}")
+    params = state.get("params")
+    if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
+        raise RunFolderError(
+            f"{path}: params must be a mapping of state dicts; got {type(params).__name__}"
+        )
+    _finite_tensors(path, "params", params)
+    _finite_tensors(path, "variables", state.get("variables") or {})
+    for what in ("observation_space", "action_space"):
+        _check_space(path, what, state.get(what))
+    for key in ("num_timesteps", "n_updates", "episode_num"):
+        value = state.get(key, 0)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise RunFolderError(f"{path}: {key} must be an integer >= 0; got {value!r:.80}")
+
+
+def check_normalizer(path: Path) -> None:
+    """``vecnormalize.npz``: finite statistics, variances >= 0, counts > 0."""
+    arrays = load_arrays(path)
+    for key, value in arrays.items():
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            raise RunFolderError(f"{path}: {key} must be finite; got NaN or inf statistics")
+    for key in ("obs_var", "ret_var"):
+        if key in arrays and np.any(arrays[key] < 0):
+            raise RunFolderError(f"{path}: {key} must be >= 0")
+    for key in ("obs_count", "ret_count"):
+        if key in arrays and not float(arrays[key]) > 0:
+            raise RunFolderError(f"{path}: {key} must be > 0; got {float(arrays[key])}")
+
+
+def _check_env(config: RunConfig) -> None:
+    """The env of the config can be made (its kwargs' values are the env's to check)."""
+    env = gym.make(config.env_id, **config.env_kwargs)
+    env.close()
+
+
+# ------------------------------------------------------------------------ run folders
+@dataclass
+class SavedRun:
+    """A run folder written by ``obsgym train`` (SB3 or supervised), its files checked.
+
+    Loading never unpickles anything unless ``trust_pickle`` is set: the
+    model is rebuilt from ``config.yml`` and receives the tensors of
+    ``model.pt`` / ``best_model.pt`` (:mod:`train.sb3.checkpoint`).
+    """
+
+    path: Path
+    config: RunConfig
+    model_path: Path
+    normalizer_path: Path | None
+    result: dict[str, Any]
+    trust_pickle: bool = False
+    _model: Any = field(default=None, init=False, repr=False)
+
+    @property
+    def algo(self) -> str:
+        return self.config.algo
+
+    @property
+    def env_id(self) -> str:
+        return self.config.env_id
+
+    @property
+    def env_kwargs(self) -> dict[str, Any]:
+        return dict(self.config.env_kwargs)
+
+    @property
+    def label(self) -> str:
+        """``<algo> (<run folder name>)``."""
+        return f"{self.algo} ({self.path.name})"
+
+    @property
+    def supervised(self) -> bool:
+        """A kalmannet / gru run (:mod:`train.supervised`), not an SB3 agent."""
+        return self.config.supervised
+
+    @property
+    def legacy(self) -> bool:
+        """Whether the model is a pickle-based SB3 ``.zip`` (read only with ``trust_pickle``)."""
+        return self.model_path.suffix == ".zip"
+
+    @property
+    def status(self) -> str:
+        """``complete``, ``interrupted`` or ``unknown`` (no ``result.json``)."""
+        return str(self.result.get("status", "complete" if self.result else "unknown"))
+
+    def load_model(self) -> Any:
+        """The SB3 model (CPU), or a supervised run's estimator (runner protocol), loaded once.
+
+        Raises ``CheckpointError`` (SB3) or ``WeightsError`` (kalmannet, gru)
+        naming a bad file; nothing is unpickled unless ``trust_pickle``.
+        """
+        if self._model is None:
+            if self.supervised:
+                best = self.model_path.name.startswith("best")
+                self._model = load_estimator(self.path, "best" if best else "final")
+            elif self.legacy:
+                self._model = load_legacy_model(
+                    self.model_path, self.algo, trust_pickle=self.trust_pickle
+                )
+            else:
+                self._model = load_model(self.model_path, self.config)
+        return self._model
+
+    def _check_files(self) -> None:
+        if self.supervised:
+            _finite_tensors(self.model_path, "weights", load_weights(self.model_path))
+        elif not self.legacy:
+            check_sb3_weights(self.model_path)
+        if self.normalizer_path is not None and self.normalizer_path.suffix == ".npz":
+            check_normalizer(self.normalizer_path)
+
+    def check(self) -> None:
+        """Check the weights and normaliser files, the env and the model, now.
+
+        Used to skip a bad run before any evaluation starts.
+
+        Raises
+        ------
+        RunFolderError
+            Naming the folder (or its file) and the cause.
+        UntrustedRunError
+            A pickle the run needs, without ``trust_pickle``.
+        """
+        try:
+            self._check_files()
+            _check_env(self.config)
+            self.load_model()
+            self.normalizer()
+        except (UntrustedRunError, RunFolderError):
+            raise
+        except _BUILD_ERRORS as err:
+            raise _in_folder(self.path, err) from None
+
+    def normalizer(self) -> Any:
+        """``None``, or ``env -> VecNormalize`` with the run's frozen statistics."""
+        path = self.normalizer_path
+        if path is None:
+            return None
+        if path.suffix == ".pkl":
+            return lambda env: load_legacy_normalizer(path, env, trust_pickle=self.trust_pickle)
+        return lambda env: load_normalizer(path, env)
+
+
+@dataclass
+class ZooRun(SavedRun):
+    """An rl-zoo3 run folder, as one of obsgym's own :class:`SavedRun` s.
+
+    ``load_model`` rebuilds the model from weights
+    (:func:`train.evaluation.zoo_runs.load_zoo_model`); ``normalizer`` is None
+    unless the entry normalises observations, which needs the pickled
+    ``vecnormalize.pkl`` and so ``trust_pickle``.
+    """
+
+    @property
+    def run_dir(self) -> Path:
+        return self.path
+
+    @property
+    def label(self) -> str:
+        """``<algo> (zoo <run folder name>)``."""
+        return f"{self.algo} (zoo {self.path.name})"
+
+    @property
+    def supervised(self) -> bool:
+        return False
+
+    @property
+    def legacy(self) -> bool:
+        """Never: the zip's weights are read without unpickling its other entries."""
+        return False
+
+    @property
+    def status(self) -> str:
+        return "complete"
+
+    @property
+    def normalizes_observations(self) -> bool:
+        norm = self.config.hyperparams.get("normalize")
+        if not norm:
+            return False
+        return bool(norm.get("norm_obs", True)) if isinstance(norm, dict) else True
+
+    def load_model(self) -> Any:
+        """The SB3 model (CPU), rebuilt from weights; loaded once."""
+        if self._model is None:
+            self._model = load_zoo_model(self.model_path, self.config)
+        return self._model
+
+    def _check_files(self) -> None:
+        """The zip's weights are checked as they are read (:func:`load_zoo_model`)."""
+
+    def normalizer(self) -> Any:
+        """None (no observation normalisation), or ``env -> VecNormalize`` (``trust_pickle``)."""
+        if not self.normalizes_observations:
+            return None  # reward normalisation does not change the policy's actions
+        path = self.normalizer_path
+        if path is None:
+            raise ZooRunError(
+                f"{self.path}: the entry normalises observations but there is no vecnormalize.pkl"
+            )
+        if not self.trust_pickle:
+            raise UntrustedRunError(
+                f"{path} is a pickled VecNormalize the model needs (it normalises observations): "
+                "loading it could run code from the folder; pass --trust-pickle if you trust "
+                "its source"
+            )
+        return lambda env: load_legacy_normalizer(path, env, trust_pickle=True)
+
+
+def _checkpoint(checkpoint: str) -> None:
+    if checkpoint not in ("final", "best"):
+        raise CLIError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
+
+
+def load_zoo_run(
+    path: str | Path,
+    checkpoint: str = "final",
+    *,
+    trust_pickle: bool = False,
+    trust: bool = False,
+) -> ZooRun:
+    """An rl-zoo3 run from its folder (``<env>_N``) or a model zip inside it.
+
+    Parameters
+    ----------
+    path : str or Path
+    checkpoint : {"final", "best"}
+        ``<env>.zip`` or zoo's ``best_model.zip`` (ignored when ``path`` is a zip).
+    trust_pickle : bool
+        Allow reading ``vecnormalize.pkl`` (only needed when observations are normalised).
+    trust : bool
+        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`.
+
+    Raises
+    ------
+    ZooRunError
+        If the folder is not a zoo run of an obsgym id, or cannot be read safely.
+    """
+    p = Path(path)
+    layout = zoo_layout(p)
+    if layout is None:
+        raise ZooRunError(
+            f"{p} is not an rl-zoo3 run folder (<algo>/<env>_N with <env>/config.yml)"
+        )
+    run_dir, env_name = layout
+    if p.suffix == ".zip":
+        model_path = p
+    else:
+        _checkpoint(checkpoint)
+        model_path = run_dir / (f"{env_name}.zip" if checkpoint == "final" else "best_model.zip")
+    if not model_path.is_file():
+        raise ZooRunError(f"{model_path} does not exist")
+    config = zoo_config(run_dir, env_name, trust=trust)
+    norm = run_dir / env_name / "vecnormalize.pkl"
+    result = {"timesteps": trained_steps(model_path)}
+    return ZooRun(
+        run_dir, config, model_path, norm if norm.is_file() else None, result, trust_pickle
+    )
+
+
+def _model_file(run_dir: Path, checkpoint: str) -> Path:
+    """``model.pt`` / ``best_model.pt``, else the legacy ``.zip`` (refused later unless trusted)."""
+    _checkpoint(checkpoint)
+    new, old = (MODEL_FILE, "model.zip") if checkpoint == "final" else (BEST_FILE, "best_model.zip")
+    if (run_dir / new).is_file() or not (run_dir / old).is_file():
+        return run_dir / new
+    return run_dir / old
+
+
+def load_run(
+    path: str | Path,
+    checkpoint: str = "final",
+    *,
+    trust_pickle: bool = False,
+    trust: bool = False,
+) -> SavedRun:
+    """A run from its folder, or from a model file (``.pt``, legacy ``.zip``) inside it.
+
+    rl-zoo3 run folders (``<algo>/<env>_N``, or their ``<env>.zip``) are read too
+    (:func:`load_zoo_run`: no unpickling). The folder's ``config.yml``,
+    ``result.json`` and ``eval_history.json`` are checked here; the weights with
+    :meth:`SavedRun.check`.
+
+    Parameters
+    ----------
+    path : str or Path
+    checkpoint : {"final", "best"}
+        ``model.pt`` or ``best_model.pt`` (ignored when ``path`` is a file).
+    trust_pickle : bool
+        Allow a pickle-based run (``model.zip``, ``vecnormalize.pkl``) to be
+        read by unpickling, with a warning. Off: such a run is refused.
+    trust : bool
+        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`
+        (``--trust-code``). Off: such a name is refused before anything is imported.
+
+    Raises
+    ------
+    RunFolderError
+        If a file of the folder is missing or outside the schema.
+    UntrustedRunError
+        For a pickle-based run without ``trust_pickle``.
+    """
+    p = Path(path)
+    if is_zoo_run(p):  # rl-zoo3's layout: <algo>/<env>_N/<env>.zip, <env>/config.yml
+        try:
+            return load_zoo_run(p, checkpoint, trust_pickle=trust_pickle, trust=trust)
+        except (ZooRunError, CLIError) as err:
+            if isinstance(err, UntrustedRunError):
+                raise
+            raise _in_folder(p, err) from None
+    if p.suffix in (".pt", ".zip"):
+        run_dir, model_path = p.parent, p
+    else:
+        run_dir = p
+        model_path = _model_file(p, checkpoint)
+    try:
+        config = read_run_config(run_dir, trust=trust)
+        result = read_result(run_dir)
+        read_history(run_dir)
+    except CLIError as err:
+        raise _in_folder(run_dir, err) from None
+    if not model_path.is_file():
+        status = ""
+        if checkpoint == "final" and (run_dir / BEST_FILE).is_file():
+            status = " (it has a best_model.pt: use --checkpoint best)"
+        raise RunFolderError(f"{model_path} does not exist{status}")
+    best = model_path.name.startswith("best_model")
+    candidates = (
+        [BEST_NORMALIZER_FILE, NORMALIZER_FILE, "vecnormalize.pkl"]
+        if best
+        else [NORMALIZER_FILE, "vecnormalize.pkl"]
+    )
+    norm = next((run_dir / c for c in candidates if (run_dir / c).is_file()), None)
+    if config.supervised:
+        norm = None
+    for legacy in (model_path, norm):
+        if legacy is not None and legacy.suffix in (".zip", ".pkl") and not trust_pickle:
+            raise UntrustedRunError(
+                f"{legacy} is a pickle-based file: loading it could run code from the folder; "
+                "retrain the run, or pass --trust-pickle if you trust its source"
+            )
+    return SavedRun(run_dir, config, model_path, norm, result, trust_pickle)
+
+
+@dataclass(frozen=True)
+class SkippedRun:
+    """A folder under ``--runs-dir`` that could not be used, and why (one line)."""
+
+    path: Path
+    reason: str
+
+
+def scan_runs(
+    root: str | Path,
+    env_ids: list[str] | None = None,
+    *,
+    checkpoint: str = "final",
+    trust_pickle: bool = False,
+    trust: bool = False,
+    check_models: bool = True,
+) -> tuple[list[SavedRun], list[SkippedRun]]:
+    """Every usable run under ``root`` (a folder with ``config.yml``), and the ones skipped.
+
+    A run is usable if its files fit the schema (:func:`load_run`), it has the
+    model of ``checkpoint`` (``best`` also finds ``best_model.pt`` in runs that
+    never wrote a final model) and, with ``check_models``, its weights, env and
+    model check (:meth:`SavedRun.check`). Anything else is skipped with its
+    reason; nothing raises.
+    """
+    root = Path(root)
+    runs: list[SavedRun] = []
+    skipped: list[SkippedRun] = []
+    if not root.exists():
+        return runs, skipped
+    for cfg in sorted(root.rglob("config.yml")):
+        try:
+            run = load_run(cfg.parent, checkpoint, trust_pickle=trust_pickle, trust=trust)
+            if env_ids is not None and run.env_id not in env_ids:
+                continue
+            if check_models:
+                run.check()
+        except _BUILD_ERRORS as err:  # RunFolderError, UntrustedRunError, WeightsError, ...
+            skipped.append(SkippedRun(cfg.parent, _first_line(err)))
+            continue
+        runs.append(run)
+    return runs, skipped
+
+
+def find_runs(
+    root: str | Path,
+    env_ids: list[str] | None = None,
+    *,
+    checkpoint: str = "final",
+    trust_pickle: bool = False,
+    trust: bool = False,
+) -> list[SavedRun]:
+    """The usable runs of :func:`scan_runs` (models not loaded yet; bad folders left out)."""
+    return scan_runs(
+        root,
+        env_ids,
+        checkpoint=checkpoint,
+        trust_pickle=trust_pickle,
+        trust=trust,
+        check_models=False,
+    )[0]
+

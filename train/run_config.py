@@ -1,0 +1,610 @@
+"""The typed configuration of a run, for SB3 agents and supervised estimators alike.
+
+:class:`RunConfig` is what a run is trained from and what its folder's ``config.yml``
+holds. It comes out of one validation, :func:`validate_config`, on either path:
+
+- :func:`resolve_run_config`: the hyperparameter entry of an id (the shipped file or
+  ``--hyperparams-file``) with the command line's overrides merged in;
+- :func:`read_run_config`: a ``config.yml`` read back (``evaluate``, ``report``,
+  ``train --resume``), so a run folder is checked against the same schema before
+  anything is built from it.
+
+The schema: ``algo`` one of :data:`train.config.ALGOS` or the supervised ones;
+``env_id`` a registered id (exactly); ``seed`` and ``n_timesteps`` integers (>= 0,
+> 0); ``env_kwargs`` a mapping of the env's keyword arguments; ``hyperparams`` a
+mapping: for SB3 with a ``policy`` of the algorithm, ``policy_kwargs`` a mapping with
+layer widths in [1, :data:`MAX_UNITS`], ``normalize`` a bool or ``VecNormalize``'s
+keyword arguments, the ranges of :func:`train.config.validate_hyperparams` and the
+names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` (or
+``trust``); for kalmannet and gru the keys and ranges of
+:func:`train.supervised.config.check_hyperparams`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+import obsgym
+from train.config import (
+    ALGOS,
+    DEFAULT_POLICY,
+    VALIDATION_SEED,
+    CLIError,
+    as_integer,
+    check_env_kwargs,
+    check_names,
+    closest,
+    eval_settings,
+    hyperparams_path,
+    load_hyperparams,
+    merge,
+    resolve_env_id,
+    validate_hyperparams,
+)
+from train.supervised.config import (
+    SUPERVISED_ALGOS,
+    HyperparameterError,
+    check_hyperparams,
+    load_entry,
+    resolve_device,
+    supervised_hyperparams_path,
+)
+
+__all__ = [
+    "MAX_CONFIG_BYTES",
+    "MAX_UNITS",
+    "POLICIES",
+    "RunConfig",
+    "RunConfigError",
+    "read_history",
+    "read_json",
+    "read_result",
+    "read_run_config",
+    "resolve_run_config",
+    "safe_yaml",
+    "validate_config",
+]
+
+#: The SB3 policies each algorithm may name (SB3's own aliases; nothing is imported by name).
+POLICIES = {
+    "ppo": ("MlpPolicy",),
+    "sac": ("MlpPolicy",),
+    "td3": ("MlpPolicy",),
+    "recurrent-ppo": ("MlpLstmPolicy",),
+}
+
+#: Widest layer (and LSTM state) a config may ask for: 4096 units.
+MAX_UNITS = 4096
+#: Most layers a ``net_arch`` may list.
+MAX_LAYERS = 32
+#: ``VecNormalize`` keyword arguments an entry's ``normalize`` mapping may set.
+NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
+#: Largest ``config.yml`` read back (bytes), and most YAML aliases in it: 16 aliases expand
+#: a document at most a few hundred times, an alias bomb needs dozens (obsgym writes none).
+MAX_CONFIG_BYTES = 1 << 20
+MAX_ALIASES = 16
+
+_UNIT_SUPERVISED = "training sequence steps (episodes x steps through forward and backward)"
+
+
+class RunConfigError(CLIError, ValueError):
+    """A run configuration outside the schema (``"<key> must ...; got ..."``)."""
+
+
+@dataclass(frozen=True)
+class RunConfig(Mapping[str, Any]):
+    """The exact configuration of one run (SB3 or supervised); ``config.yml`` holds it.
+
+    It reads as a mapping too (``config["hyperparams"]``), with the keys of
+    :meth:`as_dict`. ``hyperparams`` and ``env_kwargs`` are owned by the config:
+    change a copy (:func:`dataclasses.replace`), not them.
+
+    Attributes
+    ----------
+    algo : str
+        ``ppo``, ``sac``, ``td3``, ``recurrent-ppo``, ``kalmannet`` or ``gru``.
+    env_id : str
+        The registered id.
+    seed : int
+    n_timesteps : int
+        Budget: env steps (SB3), training sequence steps (supervised).
+    hyperparams : dict
+        The complete entry the run trains with.
+    env_kwargs : dict
+        Keyword arguments of the env (also ``hyperparams["env_kwargs"]``).
+    hyperparams_file, hyperparams_key : str or None
+        Where the entry came from.
+    overrides : dict
+        The command line's ``hyperparams`` and ``env_kwargs``.
+    torch_threads : int
+    validation_seed : int
+        First seed of the validation episodes.
+    validate_distributions : bool
+        SB3: torch's argument checks of the action distributions.
+    device : str or None
+        Supervised: ``cpu`` or ``cuda``.
+    timesteps_unit : str or None
+        Supervised: what ``n_timesteps`` counts.
+    source, zoo_algo : str or None
+        ``rl-zoo3`` and its algorithm name for a run read from rl-zoo3's folder.
+    sweep : dict or None
+        ``{dir, trial}`` of a sweep trial.
+    command, versions, run_dir
+        Recorded when the run starts.
+    """
+
+    algo: str
+    env_id: str
+    seed: int
+    n_timesteps: int
+    hyperparams: dict[str, Any]
+    env_kwargs: dict[str, Any]
+    hyperparams_file: str | None = None
+    hyperparams_key: str | None = None
+    overrides: dict[str, Any] = field(default_factory=dict)
+    torch_threads: int = 1
+    validation_seed: int = VALIDATION_SEED
+    validate_distributions: bool = False
+    device: str | None = None
+    timesteps_unit: str | None = None
+    source: str | None = None
+    zoo_algo: str | None = None
+    sweep: dict[str, Any] | None = None
+    command: str | None = None
+    versions: dict[str, str] | None = None
+    run_dir: str | None = None
+
+    @property
+    def supervised(self) -> bool:
+        """A kalmannet / gru run, not an SB3 agent."""
+        return self.algo in SUPERVISED_ALGOS
+
+    def as_dict(self) -> dict[str, Any]:
+        """The fields that apply, in order (what ``config.yml`` holds); unset ones left out."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if value is None or (f.name == "validate_distributions" and self.supervised):
+                continue
+            out[f.name] = value
+        return out
+
+    def __getitem__(self, key: str) -> Any:
+        return self.as_dict()[key]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.as_dict())
+
+    def __len__(self) -> int:
+        return len(self.as_dict())
+
+
+# ------------------------------------------------------------------------ the schema
+def _integer(name: str, value: Any, minimum: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise RunConfigError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    try:
+        n = as_integer(name, value)
+    except CLIError:
+        raise RunConfigError(f"{name} must be an integer >= {minimum}; got {value!r}") from None
+    if n < minimum:
+        raise RunConfigError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    return n
+
+
+def _mapping(name: str, value: Any) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
+        raise RunConfigError(f"{name} must be a mapping with string keys; got {value!r:.80}")
+    return dict(value)
+
+
+def _env_id(value: Any) -> str:
+    ids = obsgym.env_ids()
+    if isinstance(value, str) and value in ids:
+        return value
+    near = closest(str(value), ids, strip="obsgym/") if isinstance(value, str) else []
+    hint = f" (closest: {', '.join(near)})" if near else ""
+    raise RunConfigError(f"env_id must be a registered obsgym id; got {value!r:.80}{hint}")
+
+
+def _widths(name: str, value: Any) -> None:
+    """``net_arch``: a list of widths, or a mapping of such lists (``pi``, ``vf``, ``qf``)."""
+    if isinstance(value, dict):
+        for key, sub in value.items():
+            if key not in ("pi", "vf", "qf"):
+                raise RunConfigError(f"{name} keys must be among pi, vf, qf; got {key!r}")
+            _widths(f"{name}.{key}", sub)
+        return
+    if not isinstance(value, list) or len(value) > MAX_LAYERS:
+        raise RunConfigError(
+            f"{name} must be a list of at most {MAX_LAYERS} layer widths; got {value!r:.80}"
+        )
+    for width in value:
+        if isinstance(width, dict):  # SB3's older [64, {pi: [..], vf: [..]}] form
+            _widths(name, width)
+            continue
+        if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= MAX_UNITS:
+            raise RunConfigError(
+                f"{name} widths must be integers in [1, {MAX_UNITS}]; got {width!r:.80}"
+            )
+
+
+def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
+    policy = hp.get("policy")
+    if policy not in POLICIES[algo]:
+        raise RunConfigError(
+            f"policy must be one of {', '.join(POLICIES[algo])} for {algo}; got {policy!r:.80}"
+        )
+    pk = _mapping("policy_kwargs", hp.get("policy_kwargs"))
+    if "net_arch" in pk:
+        _widths("policy_kwargs.net_arch", pk["net_arch"])
+    for key in ("lstm_hidden_size", "n_lstm_layers"):
+        if key in pk:
+            top = MAX_UNITS if key == "lstm_hidden_size" else MAX_LAYERS
+            width = pk[key]
+            if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= top:
+                raise RunConfigError(
+                    f"policy_kwargs.{key} must be an integer in [1, {top}]; got {width!r:.80}"
+                )
+    norm = hp.get("normalize")
+    if norm is not None and not isinstance(norm, bool):
+        unknown = sorted(set(_mapping("normalize", norm)) - set(NORMALIZE_KEYS))
+        if unknown:
+            raise RunConfigError(
+                f"normalize keys must be among {', '.join(NORMALIZE_KEYS)} (VecNormalize's); "
+                f"got {', '.join(map(repr, unknown))}"
+            )
+    try:
+        validate_hyperparams(algo, hp)
+        eval_settings(hp)
+        check_names(hp, trust=trust)
+    except RunConfigError:
+        raise
+    except CLIError as err:
+        raise RunConfigError(str(err)) from None
+
+
+def validate_config(
+    data: Any, *, trust: bool = False, need_budget: bool = True
+) -> RunConfig:
+    """The :class:`RunConfig` of a mapping (a ``config.yml``, or a resolved entry), validated.
+
+    Parameters
+    ----------
+    data : Any
+        The mapping; keys outside :class:`RunConfig`'s fields are ignored.
+    trust : bool
+        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`.
+    need_budget : bool
+        Require ``n_timesteps`` (rl-zoo3 runs may leave it out: then 0).
+
+    Raises
+    ------
+    RunConfigError
+        ``"<key> must <expectation>; got <value>"`` for the first key outside the schema.
+    """
+    if not isinstance(data, dict):
+        raise RunConfigError(f"the run config must be a mapping; got {type(data).__name__}")
+    algo = data.get("algo")
+    if algo not in ALGOS + SUPERVISED_ALGOS:
+        raise RunConfigError(
+            f"algo must be one of {', '.join(ALGOS + SUPERVISED_ALGOS)}; got {algo!r:.80}"
+        )
+    env_id = _env_id(data.get("env_id"))
+    seed = _integer("seed", data.get("seed", 0), 0)
+    if "hyperparams" not in data or not isinstance(data["hyperparams"], dict):
+        raise RunConfigError(
+            f"hyperparams must be the mapping the run trains with; got "
+            f"{'none' if data.get('hyperparams') is None else repr(data['hyperparams'])[:80]}"
+        )
+    hp = _mapping("hyperparams", data["hyperparams"])
+    env_kwargs = _mapping("env_kwargs", data.get("env_kwargs", hp.get("env_kwargs")))
+    hp["env_kwargs"] = _mapping("hyperparams.env_kwargs", hp.get("env_kwargs", env_kwargs))
+    try:
+        check_env_kwargs(env_id, env_kwargs)
+        check_env_kwargs(env_id, hp["env_kwargs"])
+    except CLIError as err:
+        raise RunConfigError(str(err)) from None
+    budget = data.get("n_timesteps", hp.get("n_timesteps"))
+    if budget is None and not need_budget:
+        budget = 0
+    n_timesteps = _integer("n_timesteps", budget, 0 if not need_budget else 1)
+    if algo in SUPERVISED_ALGOS:
+        try:
+            hp = check_hyperparams(algo, hp)
+        except HyperparameterError as err:
+            raise RunConfigError(str(err)) from None
+    else:
+        hp.setdefault("policy", DEFAULT_POLICY[algo])
+        _check_sb3(algo, hp, trust=trust)
+    threads = _integer("torch_threads", data.get("torch_threads", 1), 1)
+    validation_seed = _integer("validation_seed", data.get("validation_seed", VALIDATION_SEED), 0)
+    device = data.get("device")
+    if device is not None and device not in ("cpu", "cuda"):
+        raise RunConfigError(f"device must be 'cpu' or 'cuda'; got {device!r:.80}")
+    texts = {}
+    for key in ("hyperparams_file", "hyperparams_key", "timesteps_unit", "source", "zoo_algo"):
+        value = data.get(key)
+        if value is not None and not isinstance(value, str):
+            raise RunConfigError(f"{key} must be a string; got {value!r:.80}")
+        texts[key] = value
+    for key in ("overrides", "sweep", "versions"):
+        _mapping(key, data.get(key))
+    return RunConfig(
+        algo=str(algo),
+        env_id=env_id,
+        seed=seed,
+        n_timesteps=n_timesteps,
+        hyperparams=hp,
+        env_kwargs=env_kwargs,
+        overrides=dict(data.get("overrides") or {}),
+        torch_threads=threads,
+        validation_seed=validation_seed,
+        validate_distributions=bool(data.get("validate_distributions", False)),
+        device=device,
+        sweep=data.get("sweep"),
+        command=None if data.get("command") is None else str(data["command"]),
+        versions=data.get("versions"),
+        run_dir=None if data.get("run_dir") is None else str(data["run_dir"]),
+        **texts,
+    )
+
+
+# ------------------------------------------------------------------ reading YAML back
+class _CountingLoader(yaml.SafeLoader):
+    """``SafeLoader`` that refuses more than :data:`MAX_ALIASES` aliases (before expanding)."""
+
+    aliases = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            self.aliases += 1
+            if self.aliases > MAX_ALIASES:
+                raise yaml.YAMLError(
+                    f"more than {MAX_ALIASES} YAML aliases (refused: an alias bomb expands "
+                    "exponentially)"
+                )
+        return super().compose_node(parent, index)
+
+
+def safe_yaml(path: Path, loader: type[yaml.SafeLoader] = yaml.SafeLoader) -> Any:
+    """The YAML of a file read back from a run folder: at most :data:`MAX_CONFIG_BYTES`
+    bytes and :data:`MAX_ALIASES` aliases, safe types only (``loader`` a ``SafeLoader``).
+
+    Raises
+    ------
+    RunConfigError
+        Too large, not UTF-8, not YAML, or too many aliases.
+    """
+    size = path.stat().st_size
+    if size > MAX_CONFIG_BYTES:
+        raise RunConfigError(f"{path} must be at most {MAX_CONFIG_BYTES} bytes; got {size}")
+
+    class Loader(_CountingLoader, loader):  # type: ignore[valid-type,misc]
+        pass
+
+    try:
+        return yaml.load(path.read_bytes().decode("utf-8"), Loader=Loader)  # noqa: S506
+    except (UnicodeDecodeError, yaml.YAMLError) as err:
+        reason = str(err).strip().splitlines()[0]
+        raise RunConfigError(f"{path} must be plain UTF-8 YAML; {reason}") from None
+
+
+def read_run_config(run_dir: str | Path, *, trust: bool = False) -> RunConfig:
+    """The validated :class:`RunConfig` of a run folder's ``config.yml``.
+
+    Raises
+    ------
+    RunConfigError
+        ``"<folder>/config.yml: <key> must ...; got ..."``, or a missing / unreadable file.
+    """
+    path = Path(run_dir) / "config.yml"
+    if not path.is_file():
+        raise RunConfigError(
+            f"{run_dir} is not a run folder (no config.yml); runs are written by `obsgym train`"
+        )
+    data = safe_yaml(path)
+    try:
+        return validate_config(data, trust=trust)
+    except RunConfigError as err:
+        raise RunConfigError(f"{path}: {err}") from None
+
+
+# ------------------------------------------------------------------- run records
+def read_json(path: Path, expect: type, what: str) -> Any:
+    """A JSON file of a run folder, which must hold an ``expect`` (dict or list).
+
+    Raises
+    ------
+    RunConfigError
+        Naming the file: too large, not UTF-8 JSON, or not an ``expect``.
+    """
+    size = path.stat().st_size
+    if size > 16 * MAX_CONFIG_BYTES:
+        raise RunConfigError(f"{path} must be at most {16 * MAX_CONFIG_BYTES} bytes; got {size}")
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except (UnicodeDecodeError, ValueError) as err:
+        raise RunConfigError(f"{path} must be UTF-8 JSON; {err}") from None
+    if not isinstance(data, expect):
+        raise RunConfigError(f"{path} must hold {what}; got {type(data).__name__}")
+    return data
+
+
+def _count(path: Path, key: str, value: Any) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise RunConfigError(f"{path}: {key} must be an integer >= 0; got {value!r:.80}")
+
+
+def read_result(run_dir: str | Path) -> dict[str, Any]:
+    """``result.json`` of a run folder (``{}`` if there is none), checked.
+
+    It must be a mapping with ``timesteps`` (an integer >= 0), ``status``
+    ``complete`` or ``interrupted`` if given, and numbers where numbers are written.
+    """
+    path = Path(run_dir) / "result.json"
+    if not path.is_file():
+        return {}
+    result: dict[str, Any] = read_json(path, dict, "a mapping (status, timesteps, ...)")
+    if "timesteps" not in result:
+        raise RunConfigError(f"{path} must hold timesteps (the steps trained); got none")
+    _count(path, "timesteps", result["timesteps"])
+    for key in ("n_timesteps", "resumes", "timesteps_discarded"):
+        if key in result:
+            _count(path, key, result[key])
+    status = result.get("status", "complete")
+    if status not in ("complete", "interrupted"):
+        raise RunConfigError(f"{path}: status must be complete or interrupted; got {status!r:.80}")
+    for key in ("train_time_s", "steps_per_s", "best_validation_db", "data_time_s"):
+        value = result.get(key)
+        if value is not None and value not in ("inf", "-inf") and (
+            isinstance(value, bool) or not isinstance(value, int | float)
+        ):
+            raise RunConfigError(f"{path}: {key} must be a number; got {value!r:.80}")
+    final = result.get("final_validation")
+    if final is not None and not isinstance(final, dict):
+        raise RunConfigError(f"{path}: final_validation must be a mapping; got {final!r:.80}")
+    return result
+
+
+def read_history(run_dir: str | Path) -> list[dict[str, Any]]:
+    """``eval_history.json`` of a run folder (``[]`` if there is none), checked.
+
+    A list of mappings, each with ``timesteps`` (an integer >= 0) and ``mse_db``
+    (a number, ``null`` or ``"inf"``).
+    """
+    path = Path(run_dir) / "eval_history.json"
+    if not path.is_file():
+        return []
+    rows: list[Any] = read_json(path, list, "a list of evaluations")
+    for i, row in enumerate(rows):
+        if not isinstance(row, dict):
+            raise RunConfigError(f"{path}: row {i} must be a mapping; got {row!r:.80}")
+        if "timesteps" not in row:
+            raise RunConfigError(f"{path}: row {i} must hold timesteps; got none")
+        _count(path, f"row {i} timesteps", row["timesteps"])
+        v = row.get("mse_db")
+        if v is not None and v not in ("inf", "-inf") and (
+            isinstance(v, bool) or not isinstance(v, int | float)
+        ):
+            raise RunConfigError(f"{path}: row {i} mse_db must be a number; got {v!r:.80}")
+    return rows
+
+
+# ----------------------------------------------------------------- the one resolver
+def resolve_run_config(
+    algo: str,
+    env_id: str,
+    *,
+    timesteps: int | None = None,
+    seed: int = 0,
+    hyperparams: dict[str, Any] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    hyperparams_file: Path | None = None,
+    threads: int = 1,
+    device: str = "auto",
+    validate_distributions: bool = False,
+    trust: bool = False,
+) -> RunConfig:
+    """The exact config of a new run: its hyperparameter entry plus the command line's.
+
+    Parameters
+    ----------
+    algo : {"ppo", "sac", "td3", "recurrent-ppo", "kalmannet", "gru"}
+    env_id : str
+        A registered id (``obsgym/`` may be left out, any case).
+    timesteps : int, optional
+        Replaces the entry's ``n_timesteps``.
+    seed : int
+    hyperparams : dict, optional
+        Merged into the entry (nested mappings key by key).
+    env_kwargs : dict, optional
+        Merged into the entry's ``env_kwargs``.
+    hyperparams_file : Path, optional
+        Instead of ``train/hyperparams/<algo>.yml``.
+    threads : int
+        ``torch.set_num_threads``.
+    device : {"auto", "cpu", "cuda"}
+        kalmannet and gru (SB3 agents train on the CPU).
+    validate_distributions : bool
+        SB3: keep torch's argument checks of the policy's action distributions.
+    trust : bool
+        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`
+        (``--trust-code``).
+
+    Raises
+    ------
+    CLIError
+        Anything outside the schema, before any run folder exists.
+    """
+    if algo not in ALGOS + SUPERVISED_ALGOS:
+        raise RunConfigError(f"algo must be one of {', '.join(ALGOS + SUPERVISED_ALGOS)}; got {algo!r}")
+    env_id = resolve_env_id(env_id)
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise RunConfigError(f"seed must be an integer >= 0; got {seed!r}")
+    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+        raise RunConfigError(f"threads must be an integer >= 1; got {threads!r}")
+    supervised = algo in SUPERVISED_ALGOS
+    if supervised:
+        file = hyperparams_file or supervised_hyperparams_path(algo)
+        entry, key = load_entry(algo, env_id, hyperparams_file)
+    else:
+        file = hyperparams_file or hyperparams_path(algo)
+        entry, key = load_hyperparams(algo, env_id, hyperparams_file)
+    hp = merge(entry, hyperparams or {})
+    merged = merge(hp.get("env_kwargs") or {}, env_kwargs or {})
+    if not isinstance(merged, dict):
+        raise RunConfigError(f"env_kwargs must be a mapping; got {merged!r}")
+    hp["env_kwargs"] = merged
+    if timesteps is not None:
+        hp["n_timesteps"] = timesteps
+    if not supervised:
+        if "n_timesteps" not in hp:
+            raise RunConfigError(
+                f"the hyperparameters of {env_id} ({key}) set no n_timesteps; pass --timesteps"
+            )
+        n = as_integer("timesteps", hp["n_timesteps"])
+        if n <= 0:
+            raise RunConfigError(f"timesteps must be positive; got {n}")
+        hp["n_timesteps"] = n
+        hp.setdefault("n_envs", 1)
+        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size"):
+            if name in hp:
+                hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
+        if "learning_starts" in hp:
+            hp["learning_starts"] = as_integer("learning_starts", hp["learning_starts"])
+    else:
+        hp = check_hyperparams(algo, hp)
+    data: dict[str, Any] = {
+        "algo": algo,
+        "env_id": env_id,
+        "seed": seed,
+        "n_timesteps": hp["n_timesteps"],
+        "hyperparams": hp,
+        "env_kwargs": hp["env_kwargs"],
+        "hyperparams_file": str(file),
+        "hyperparams_key": key,
+        "overrides": {"hyperparams": hyperparams or {}, "env_kwargs": env_kwargs or {}},
+        "torch_threads": threads,
+        "validation_seed": VALIDATION_SEED,
+    }
+    if supervised:
+        data["timesteps_unit"] = _UNIT_SUPERVISED
+        data["device"] = resolve_device(device)
+    else:
+        if device != "auto":
+            raise RunConfigError(
+                f"device applies to {', '.join(SUPERVISED_ALGOS)}; got {device!r} for {algo}"
+            )
+        data["validate_distributions"] = bool(validate_distributions)
+    return validate_config(data, trust=trust)
+
