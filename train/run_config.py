@@ -273,9 +273,7 @@ def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
         raise RunConfigError(str(err)) from None
 
 
-def validate_config(
-    data: Any, *, trust: bool = False, need_budget: bool = True
-) -> RunConfig:
+def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True) -> RunConfig:
     """The :class:`RunConfig` of a mapping (a ``config.yml``, or a resolved entry), validated.
 
     Parameters
@@ -393,7 +391,7 @@ def safe_yaml(path: Path, loader: type[yaml.SafeLoader] = yaml.SafeLoader) -> An
         pass
 
     try:
-        return yaml.load(path.read_bytes().decode("utf-8"), Loader=Loader)  # noqa: S506
+        return yaml.load(path.read_bytes().decode("utf-8"), Loader=Loader)
     except (UnicodeDecodeError, yaml.YAMLError) as err:
         reason = str(err).strip().splitlines()[0]
         raise RunConfigError(f"{path} must be plain UTF-8 YAML; {reason}") from None
@@ -466,8 +464,10 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
         raise RunConfigError(f"{path}: status must be complete or interrupted; got {status!r:.80}")
     for key in ("train_time_s", "steps_per_s", "best_validation_db", "data_time_s"):
         value = result.get(key)
-        if value is not None and value not in ("inf", "-inf") and (
-            isinstance(value, bool) or not isinstance(value, int | float)
+        if (
+            value is not None
+            and value not in ("inf", "-inf")
+            and (isinstance(value, bool) or not isinstance(value, int | float))
         ):
             raise RunConfigError(f"{path}: {key} must be a number; got {value!r:.80}")
     final = result.get("final_validation")
@@ -493,8 +493,10 @@ def read_history(run_dir: str | Path) -> list[dict[str, Any]]:
             raise RunConfigError(f"{path}: row {i} must hold timesteps; got none")
         _count(path, f"row {i} timesteps", row["timesteps"])
         v = row.get("mse_db")
-        if v is not None and v not in ("inf", "-inf") and (
-            isinstance(v, bool) or not isinstance(v, int | float)
+        if (
+            v is not None
+            and v not in ("inf", "-inf")
+            and (isinstance(v, bool) or not isinstance(v, int | float))
         ):
             raise RunConfigError(f"{path}: row {i} mse_db must be a number; got {v!r:.80}")
     return rows
@@ -547,7 +549,9 @@ def resolve_run_config(
         Anything outside the schema, before any run folder exists.
     """
     if algo not in ALGOS + SUPERVISED_ALGOS:
-        raise RunConfigError(f"algo must be one of {', '.join(ALGOS + SUPERVISED_ALGOS)}; got {algo!r}")
+        raise RunConfigError(
+            f"algo must be one of {', '.join(ALGOS + SUPERVISED_ALGOS)}; got {algo!r}"
+        )
     env_id = resolve_env_id(env_id)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise RunConfigError(f"seed must be an integer >= 0; got {seed!r}")
@@ -607,4 +611,3 @@ def resolve_run_config(
             )
         data["validate_distributions"] = bool(validate_distributions)
     return validate_config(data, trust=trust)
-

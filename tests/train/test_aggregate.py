@@ -181,11 +181,16 @@ def test_seed_groups_by_configuration(tmp_path: Path) -> None:
 def test_report_groups_real_runs(tmp_path: Path) -> None:
     """Two seeds of one configuration and one of another: two groups in every report file."""
     from train.evaluation.report import run_report
-    from train.sb3.train import resolve_config, train_run
+    from train.run_config import resolve_run_config
+    from train.sb3.train import train_run
 
-    hp = {"n_eval_episodes": 4, "eval_freq": 1024}
+    hp = {
+        "callback": [
+            {"train.sb3.zoo_callback.ZooMSEEvalCallback": {"n_eval_episodes": 4, "eval_freq": 1024}}
+        ]
+    }
     for seed, extra in ((0, {}), (1, {}), (0, {"gamma": 0.9})):
-        cfg = resolve_config(
+        cfg = resolve_run_config(
             "ppo", "LTIGain-v0", timesteps=2048, seed=seed, hyperparams={**hp, **extra}
         )
         train_run(cfg, tmp_path / "runs", progress=False)

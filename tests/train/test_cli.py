@@ -115,7 +115,7 @@ def test_evaluate_a_baseline(capsys):
 
 
 def test_missing_run_folder_is_a_clear_error(tmp_path, capsys):
-    assert cli.main(["evaluate", "--model", str(tmp_path)]) == 2
+    assert cli.main(["evaluate", "--model", str(tmp_path)]) == 1
     assert "is not a run folder" in capsys.readouterr().err
 
 
@@ -220,7 +220,8 @@ def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_shipped_hyperparameters_build(algo):
     """Every entry of every shipped YAML names an id, builds its env and its algorithm."""
-    from train.sb3.train import algo_class, build_algo_kwargs, make_training_env, resolve_config
+    from train.run_config import resolve_run_config
+    from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 
     table = yaml.safe_load(hyperparams_path(algo).read_text())
     assert "default" in table
@@ -228,7 +229,7 @@ def test_shipped_hyperparameters_build(algo):
     for key in table:
         env_id = ids_without_entry[0] if key == "default" else key
         assert env_id in obsgym.env_ids(), key
-        config = resolve_config(algo, env_id)
+        config = resolve_run_config(algo, env_id)
         assert config["hyperparams_key"] == key
         venv, _ = make_training_env(config)
         kwargs = build_algo_kwargs(algo, config["hyperparams"], venv.action_space.shape[0])
@@ -277,7 +278,8 @@ USER_ERRORS = {
             "--hyperparams-file",
             _bad_file(t, b"default:\n  n_timesteps: 64\n  n_eval_episodes: 0\n"),
         ],
-        r"n_eval_episodes must be >= 2; got 0",
+        r"n_eval_episodes is no longer read in ppo hyperparameters; got n_eval_episodes: 0 "
+        r"\(write callback: .*ZooMSEEvalCallback",
     ),
     "unwritable-runs-dir": (
         lambda t: ["train", "--runs-dir", _bad_file(t, b"x") + "/runs"],
@@ -339,15 +341,15 @@ def test_a_folder_that_cannot_be_written_is_refused(tmp_path, monkeypatch, capsy
 
 
 def test_integral_floats_are_accepted_for_counts():
-    from train.sb3.train import resolve_config
+    from train.run_config import resolve_run_config
 
     parser = cli.build_parser()
     assert parser.parse_args(["train", "--timesteps", "1e4"]).timesteps == 10_000
     assert parser.parse_args(["report", "--episodes", "2.0"]).episodes == 2
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--timesteps", "1.5"])
-    assert resolve_config("ppo", "LTIGain-v0", timesteps=1e4)["n_timesteps"] == 10_000
-    config = resolve_config("ppo", "LTIGain-v0", hyperparams={"n_timesteps": "1e6"})
+    assert resolve_run_config("ppo", "LTIGain-v0", timesteps=1e4)["n_timesteps"] == 10_000
+    config = resolve_run_config("ppo", "LTIGain-v0", hyperparams={"n_timesteps": "1e6"})
     assert config["n_timesteps"] == 10**6
 
 

@@ -70,11 +70,12 @@ def test_fixed_parameters_convert_exactly():
 
 def test_a_sample_merged_into_the_shipped_entry_builds_the_model():
     """What obsgym sweep does with a sample: merge it into the entry and build the model."""
-    from train.sb3.train import algo_class, build_algo_kwargs, make_training_env, resolve_config
+    from train.run_config import resolve_run_config
+    from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 
     for trial in _trials(3, seed=4):
         sample = sample_ppo_params(trial, "obsgym/MultirateGain-v0")
-        config = resolve_config("ppo", "obsgym/MultirateGain-v0", hyperparams=sample)
+        config = resolve_run_config("ppo", "obsgym/MultirateGain-v0", hyperparams=sample)
         hp = config["hyperparams"]
         assert config["env_kwargs"]["gain_scale"] == sample["env_kwargs"]["gain_scale"]
         assert config["env_kwargs"]["history"] == 4  # the entry's own env kwargs are kept

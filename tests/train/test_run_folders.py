@@ -93,7 +93,9 @@ PIPEPAGER = [{"pydoc.pipepager": {"cmd": "touch MARKER"}}]
 def test_a_name_outside_the_allowlist_is_refused_before_any_import(monkeypatch):
     imported = []
     monkeypatch.setattr("importlib.import_module", lambda name: imported.append(name))
-    with pytest.raises(UntrustedNameError, match=r"vec_env_wrapper .*--trust-code.*'pydoc.pipepager'"):
+    with pytest.raises(
+        UntrustedNameError, match=r"vec_env_wrapper .*--trust-code.*'pydoc.pipepager'"
+    ):
         import_class("pydoc.pipepager", "vec_env_wrapper")
     assert imported == []
     assert import_class.__module__ == "train.config"
@@ -130,7 +132,9 @@ def test_a_wrapper_named_in_config_yml_never_runs(good_run, tmp_path, monkeypatc
     assert not (tmp_path / "MARKER").exists()
 
 
-def test_resume_never_builds_a_callback_named_in_config_yml(good_run, tmp_path, monkeypatch, capsys):
+def test_resume_never_builds_a_callback_named_in_config_yml(
+    good_run, tmp_path, monkeypatch, capsys
+):
     monkeypatch.chdir(tmp_path)
     bad = _copy(good_run, tmp_path, "ppo_resume")
     popen = {"subprocess.Popen": {"args": "touch MARKER", "shell": True}}
@@ -209,8 +213,7 @@ _DELETE = object()
 BILLION_LAUGHS = (
     "a: &a [x, x, x, x, x, x, x, x, x, x]\n"
     + "".join(
-        f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join([f'*{chr(97 + i)}'] * 10)}]\n"
-        for i in range(9)
+        f"{chr(98 + i)}: &{chr(98 + i)} [{', '.join([f'*{chr(97 + i)}'] * 10)}]\n" for i in range(9)
     )
     + "algo: ppo\n"
 )
@@ -315,9 +318,7 @@ def test_evaluate_refuses_each_bad_run_in_one_line(good_run, gru_run, tmp_path, 
         assert str(run) in line, (name, line)
 
 
-def test_report_skips_each_bad_run_and_reports_the_good_ones(
-    good_run, gru_run, tmp_path, capsys
-):
+def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, tmp_path, capsys):
     root = tmp_path / "runs"
     planted = {**_plant_sb3(good_run, root), **_plant_gru(gru_run, root)}
     _copy(good_run, root, "good_ppo")
@@ -375,8 +376,9 @@ def test_the_config_round_trips_and_is_frozen(good_run):
         config.seed = 2  # type: ignore[misc]
 
 
-@pytest.mark.parametrize("key", ["action_transform", "obs_transform", "reward_transform",
-                                 "eval_freq", "n_eval_episodes"])
+@pytest.mark.parametrize(
+    "key", ["action_transform", "obs_transform", "reward_transform", "eval_freq", "n_eval_episodes"]
+)
 def test_the_older_keys_are_refused_with_their_replacement(key):
     with pytest.raises(RunConfigError, match=rf"{key} is no longer read .*\(write .+\)"):
         resolve_run_config("ppo", "LTIGain-v0", hyperparams={key: 1})

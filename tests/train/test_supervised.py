@@ -30,7 +30,8 @@ from baselines.protocol import Estimator
 from obsgym import datasets
 from train.cli import main
 from train.evaluation.evaluate import evaluate_run, find_runs, load_run
-from train.supervised.config import HyperparameterError, resolve_config, resolve_device
+from train.run_config import resolve_run_config
+from train.supervised.config import HyperparameterError, resolve_device
 from train.supervised.data import EpisodeDataset, episode_loader
 from train.supervised.models import GRUFilter, KalmanNet, PlantModel
 from train.supervised.runner import WeightsError, load_estimator, load_weights
@@ -126,7 +127,7 @@ def test_loader_and_loss() -> None:
 
 
 def _tiny_run(algo: str, root: Path, seed: int = 0, env: str = "LTIEstimate-v0"):
-    cfg = resolve_config(
+    cfg = resolve_run_config(
         algo,
         env,
         timesteps=4800,
@@ -198,7 +199,7 @@ def test_bad_hyperparameters_refused_before_any_folder(
     assert message in capsys.readouterr().err
     assert not tmp_path.exists() or not any(tmp_path.iterdir())
     with pytest.raises(HyperparameterError, match="hidden_mult must be a positive integer"):
-        resolve_config("kalmannet", "LTIEstimate-v0", hyperparams={"hidden_mult": 0})
+        resolve_run_config("kalmannet", "LTIEstimate-v0", hyperparams={"hidden_mult": 0})
 
 
 def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -307,7 +308,7 @@ def test_every_shipped_entry_is_a_registered_id_with_valid_hyperparameters(algo:
     for key in table:
         env_id = "obsgym/NoiseShiftEstimate-v0" if key == "default" else key  # no entry
         assert resolve_env_id(env_id) == env_id
-        cfg = resolve_config(algo, env_id, device="cpu")
+        cfg = resolve_run_config(algo, env_id, device="cpu")
         assert cfg["hyperparams_key"] == key
         # complete entries (rl-zoo semantics): nothing left to the defaults but env_kwargs
         assert set(table[key]) >= {"n_timesteps", "learning_rate", "batch_size", "eval_freq"}

@@ -131,12 +131,12 @@ def test_what_cannot_drive_a_gain_env_is_refused() -> None:
 @pytest.mark.slow
 def test_a_kalmannet_run_is_scored_through_a_gain_env(tmp_path: Path) -> None:
     from train.evaluation.evaluate import evaluate_run, load_run
-    from train.supervised.config import resolve_config
+    from train.run_config import resolve_run_config
     from train.supervised.runner import load_estimator
     from train.supervised.train import train_run
 
     hp = {"n_train_episodes": 16, "batch_size": 8, "eval_freq": 1600, "n_eval_episodes": 4}
-    cfg = resolve_config(
+    cfg = resolve_run_config(
         "kalmannet",
         "obsgym/LTIEstimate-v0",
         timesteps=1600,

@@ -84,7 +84,7 @@ def test_expand_is_the_full_product_with_stable_ids(tmp_path: Path) -> None:
 
 def test_trial_command_is_the_obsgym_train_run(tmp_path: Path) -> None:
     """The recorded command parses back (``obsgym train``) to the trial's own config."""
-    from train.sb3.train import resolve_config
+    from train.run_config import resolve_run_config
 
     spec = spec_from_flags(
         ["LTIGain-v0"],
@@ -98,7 +98,7 @@ def test_trial_command_is_the_obsgym_train_run(tmp_path: Path) -> None:
     )
     (trial,) = expand(spec)
     args = build_parser().parse_args(trial.train_argv())
-    from_cli = resolve_config(
+    from_cli = resolve_run_config(
         args.algo,
         args.env,
         timesteps=args.timesteps,
@@ -107,7 +107,7 @@ def test_trial_command_is_the_obsgym_train_run(tmp_path: Path) -> None:
         env_kwargs=parse_assignments(args.env_kwargs),
         threads=args.threads,
     )
-    from_trial = resolve_config(
+    from_trial = resolve_run_config(
         trial.algo,
         trial.env_id,
         timesteps=trial.timesteps,

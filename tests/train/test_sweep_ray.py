@@ -29,7 +29,8 @@ import yaml
 
 pytest.importorskip("ray.tune", reason="the sweep tests need the obsgym[sweep] extra")
 
-from train.sb3.train import resolve_config, train_run
+from train.run_config import resolve_run_config
+from train.sb3.train import train_run
 from train.sweep.engine import connect, run_sweep
 from train.sweep.grid import expand, spec_from_flags
 from train.sweep.records import DONE, SweepRecords
@@ -37,7 +38,9 @@ from train.sweep.trial import WORKERS_DIR
 
 pytestmark = pytest.mark.slow
 
-TINY = ["n_eval_episodes=8", "eval_freq=1024"]
+TINY = [
+    "callback={train.sb3.zoo_callback.ZooMSEEvalCallback: {eval_freq: 1024, n_eval_episodes: 8}}"
+]
 ROOT = Path(__file__).resolve().parents[2]
 
 
@@ -103,7 +106,7 @@ def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path)
             "result.json",
             "tb",
         ]
-        config = resolve_config(
+        config = resolve_run_config(
             "ppo",
             "LTIGain-v0",
             timesteps=2048,
@@ -125,7 +128,7 @@ def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path)
 
 def test_supervised_trial_equals_obsgym_train(local_ray, tmp_path: Path) -> None:
     """A gru trial goes through train.supervised like `obsgym train --algo gru`."""
-    from train.supervised.config import resolve_config as resolve_supervised
+    from train.run_config import resolve_run_config
     from train.supervised.train import train_run as train_supervised
 
     hp = ["n_train_episodes=8", "batch_size=4", "n_eval_episodes=8", "eval_freq=1000"]
@@ -137,7 +140,7 @@ def test_supervised_trial_equals_obsgym_train(local_ray, tmp_path: Path) -> None
     assert out.failed == {} and len(out.done) == 1
     (trial,) = expand(spec)
     swept = Path(rec.trials[trial.trial_id]["run_dir"])
-    config = resolve_supervised(
+    config = resolve_run_config(
         "gru", "LTIEstimate-v0", timesteps=2000, seed=1, hyperparams=trial.hyperparams
     )
     seq = train_supervised(config, tmp_path / "sequential", progress=False).run_dir
@@ -262,7 +265,8 @@ def test_optuna_search_objective_is_the_validation_db(local_ray, tmp_path: Path)
         match = next(s for s in complete if s.value == t["mse_db"])
         assert cfg["hyperparams"]["gamma"] == match.params["gamma"]
         assert cfg["hyperparams"]["policy_kwargs"]["log_std_init"] == match.params["log_std_init"]
-        assert cfg["hyperparams"]["n_eval_episodes"] == 8  # the fixed part of the grid
+        (mse,) = cfg["hyperparams"]["callback"].values()
+        assert mse["n_eval_episodes"] == 8  # the fixed part of the grid
 
 
 def _free_port() -> int:

@@ -11,11 +11,17 @@ from pathlib import Path
 import pytest
 import yaml
 
+from train.config import MSE_CALLBACK, VALIDATION_SEED
 from train.evaluation.evaluate import find_runs, load_run
 from train.evaluation.rollout import rollout, summarize
-from train.config import VALIDATION_SEED
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def _mse(eval_freq: int) -> str:
+    """The ``--hyperparams`` item of the MSE callback: every ``eval_freq`` steps, 3 episodes."""
+    return f"callback={{{MSE_CALLBACK}: {{eval_freq: {eval_freq}, n_eval_episodes: 3}}}}"
+
 
 #: algo -> (env id, command-line overrides) with budgets of a few hundred steps.
 SMOKE = {
@@ -29,9 +35,8 @@ SMOKE = {
             "n_steps=64",
             "batch_size=64",
             "n_epochs=2",
-            "eval_freq=128",
-            "n_eval_episodes=3",
-            "obs_transform=innovation_log",
+            _mse(128),
+            "env_wrapper=[train.sb3.gym_wrappers.InnovationLogWrapper]",
             "--env-kwargs",
             "history=2",
         ],
@@ -44,8 +49,7 @@ SMOKE = {
             "--hyperparams",
             "learning_starts=100",
             "batch_size=32",
-            "eval_freq=100",
-            "n_eval_episodes=3",
+            _mse(100),
             "normalize={norm_obs: true, norm_reward: true}",
             "--env-kwargs",
             "history=2",
@@ -59,8 +63,7 @@ SMOKE = {
             "--hyperparams",
             "learning_starts=100",
             "batch_size=32",
-            "eval_freq=100",
-            "n_eval_episodes=3",
+            _mse(100),
             "action_noise={type: normal, std: 0.1}",
         ],
     ),
@@ -74,10 +77,10 @@ SMOKE = {
             "n_steps=32",
             "batch_size=32",
             "n_epochs=1",
-            "eval_freq=64",
-            "n_eval_episodes=3",
+            _mse(64),
             "normalize={norm_obs: false, norm_reward: true}",
-            "reward_transform={type: clip, value: 100}",
+            "env_wrapper=[{train.sb3.gym_wrappers.RewardTransformWrapper: "
+            "{kind: clip, value: 100}}]",
         ],
     ),
 }

@@ -16,7 +16,8 @@ import yaml
 
 import obsgym
 from train.config import ALGOS, ZOO_ALGOS, CLIError, eval_settings, hyperparams_path, zoo_entries
-from train.sb3.train import algo_class, build_algo_kwargs, make_training_env, resolve_config
+from train.run_config import resolve_run_config
+from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 from train.sb3.zoo_callback import ZooMSEEvalCallback
 
 #: Attributes of the built models that the hyperparameters set.
@@ -64,7 +65,7 @@ def zoo_setup(algo: str, env_id: str, tmp_path, **kwargs):
 def test_every_entry_builds_under_rl_zoo3_and_matches_obsgym_train(algo, env_id, tmp_path, capsys):
     manager, model, saved = zoo_setup(algo, env_id, tmp_path)
     capsys.readouterr()  # zoo prints the hyperparameters
-    config = resolve_config(algo, env_id)
+    config = resolve_run_config(algo, env_id)
     hp = config["hyperparams"]
     venv, normalizer = make_training_env(config)
     try:
@@ -106,7 +107,7 @@ def test_every_entry_builds_under_rl_zoo3_and_matches_obsgym_train(algo, env_id,
 def test_the_recurrent_file_has_zoo_name_and_obsgym_name():
     assert hyperparams_path("recurrent-ppo").name == "ppo_lstm.yml"
     assert hyperparams_path("recurrent-ppo").is_file()
-    config = resolve_config("recurrent-ppo", "obsgym/LTIGain-v0")
+    config = resolve_run_config("recurrent-ppo", "obsgym/LTIGain-v0")
     assert config["hyperparams"]["policy"] == "MlpLstmPolicy"
 
 
@@ -127,8 +128,7 @@ def test_shipped_files_use_only_keys_zoo_reads():
                 assert name.startswith("train.sb3.gym_wrappers."), name
 
 
-# Entries as the files held them before (obsgym's own keys): obsgym train still reads them,
-# with the same wrappers and the same arguments as the zoo-valid entries that replace them.
+# Entries as the files held them before (obsgym's own keys): obsgym train refuses them.
 LEGACY = {
     "obsgym/OutlierGain-v0": """
 n_envs: 8
@@ -175,32 +175,12 @@ def _stack(venv) -> list[type]:
 
 
 @pytest.mark.parametrize("env_id", sorted(LEGACY))
-def test_obsgym_train_reads_old_and_new_entries_alike(env_id, tmp_path):
+def test_obsgym_train_refuses_the_older_entries_naming_the_replacement(env_id, tmp_path):
     old_file = tmp_path / "ppo.yml"
     old_file.write_text(yaml.safe_dump({env_id: yaml.safe_load(LEGACY[env_id])}))
-    new = resolve_config("ppo", env_id)
-    old = resolve_config("ppo", env_id, hyperparams_file=old_file)
-    assert eval_settings(new["hyperparams"]) == eval_settings(old["hyperparams"])
-    envs = [make_training_env(c)[0] for c in (new, old)]
-    try:
-        assert _stack(envs[0]) == _stack(envs[1])
-        kw = [
-            build_algo_kwargs("ppo", c["hyperparams"], int(np.prod(e.action_space.shape)))
-            for c, e in zip((new, old), envs)
-        ]
-        assert kw[0] == kw[1]
-        # Same seeded episodes, same actions: the same observations and rewards.
-        rng = np.random.default_rng(3)
-        obs = [e.reset() for e in envs]
-        for _ in range(40):
-            np.testing.assert_array_equal(obs[0], obs[1])
-            a = rng.uniform(-1, 1, (envs[0].num_envs, *envs[0].action_space.shape))
-            steps = [e.step(a.astype(np.float32)) for e in envs]
-            obs = [s[0] for s in steps]
-            np.testing.assert_array_equal(steps[0][1], steps[1][1])
-    finally:
-        for e in envs:
-            e.close()
+    resolve_run_config("ppo", env_id)  # the shipped, zoo-valid entry
+    with pytest.raises(CLIError, match=r" is no longer read in ppo hyperparameters; .*\(write "):
+        resolve_run_config("ppo", env_id, hyperparams_file=old_file)
 
 
 def test_bad_zoo_entries_are_clear_errors(tmp_path):
@@ -210,7 +190,11 @@ def test_bad_zoo_entries_are_clear_errors(tmp_path):
         zoo_entries([{"a.B": [1]}], "callback")
     file = tmp_path / "ppo.yml"
     file.write_text(yaml.safe_dump({"default": {"n_timesteps": 10, "env_wrapper": "my.Wrapper"}}))
-    config = resolve_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
+    with pytest.raises(CLIError, match=r"env_wrapper must name one of obsgym's.*'my\.Wrapper'"):
+        resolve_run_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
+    allowed = {"default": {"n_timesteps": 10, "env_wrapper": "gymnasium.wrappers.TimeLimit"}}
+    file.write_text(yaml.safe_dump(allowed))
+    config = resolve_run_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
     with pytest.raises(CLIError, match="env_wrapper must name obsgym's wrappers"):
         make_training_env(config)
     file.write_text(
@@ -225,12 +209,13 @@ def test_bad_zoo_entries_are_clear_errors(tmp_path):
             }
         )
     )
-    config = resolve_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
+    config = resolve_run_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
     with pytest.raises(CLIError, match="RewardTransformWrapper takes kind, value; got"):
         make_training_env(config)
     hp = {"callback": [{"train.sb3.zoo_callback.ZooMSEEvalCallback": {"episodes": 3}}]}
     with pytest.raises(CLIError, match="takes eval_freq, n_eval_episodes"):
         eval_settings(hp)
+    mse = "train.sb3.zoo_callback.ZooMSEEvalCallback"
     with pytest.raises(CLIError, match="n_eval_episodes must be >= 2; got 0"):
-        eval_settings({"n_eval_episodes": 0})
-    assert eval_settings({"eval_freq": 0}) == (0, 64)  # no periodic evaluation
+        eval_settings({"callback": {mse: {"n_eval_episodes": 0}}})
+    assert eval_settings({"callback": {mse: {"eval_freq": 0}}}) == (0, 64)  # final one only

@@ -45,7 +45,6 @@ from train.sb3.checkpoint import (
     FORMAT,
     MODEL_FILE,
     NORMALIZER_FILE,
-    CheckpointError,
     UntrustedRunError,
     load_arrays,
     load_legacy_model,
@@ -124,8 +123,9 @@ def _check_space(path: Path, what: str, state: Any) -> None:
         raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r:.80}")
     dtype = state.get("dtype")
     if dtype not in _BOX_DTYPES:
-        raise RunFolderError(f"{path}: {what} dtype must be one of {', '.join(_BOX_DTYPES)}; "
-                             f"got {dtype!r:.80}")
+        raise RunFolderError(
+            f"{path}: {what} dtype must be one of {', '.join(_BOX_DTYPES)}; got {dtype!r:.80}"
+        )
     low, high = state.get("low"), state.get("high")
     if not (isinstance(low, torch.Tensor) and isinstance(high, torch.Tensor)) or (
         low.shape != high.shape
@@ -550,4 +550,3 @@ def find_runs(
         trust=trust,
         check_models=False,
     )[0]
-

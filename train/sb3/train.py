@@ -84,6 +84,7 @@ __all__ = [
     "train_run",
 ]
 
+
 def algo_class(algo: str) -> Any:
     """The SB3 / sb3-contrib class of an algorithm name."""
     if algo == "ppo":

@@ -41,10 +41,10 @@ from train.config import HYPERPARAMS_DIR, CLIError, merge, numbers
 
 __all__ = [
     "DEFAULTS",
+    "MAX_SIZES",
     "SUPERVISED_ALGOS",
     "HyperparameterError",
     "check_hyperparams",
-    "MAX_SIZES",
     "load_entry",
     "resolve_device",
     "supervised_hyperparams_path",
@@ -88,7 +88,13 @@ _POSITIVE_INT = (
 )
 _NONNEGATIVE_INT = ("tbptt", "patience")
 #: Largest architecture sizes (a wider model is refused, not allocated).
-MAX_SIZES = {"hidden_size": 4096, "num_layers": 16, "in_mult": 256, "out_mult": 256, "hidden_mult": 64}
+MAX_SIZES = {
+    "hidden_size": 4096,
+    "num_layers": 16,
+    "in_mult": 256,
+    "out_mult": 256,
+    "hidden_mult": 64,
+}
 _POSITIVE_FLOAT = ("learning_rate",)
 _NONNEGATIVE_FLOAT = ("weight_decay", "grad_clip")
 
@@ -155,7 +161,7 @@ def supervised_hyperparams_path(algo: str) -> Path:
 
 
 def load_entry(algo: str, env_id: str, path: Path | None) -> tuple[dict[str, Any], str]:
-    """The entry of ``env_id`` (or ``default``) in ``path`` (default: the shipped file) and its key."""
+    """The entry of ``env_id`` (or ``default``) in ``path`` (or the shipped file), and its key."""
     file = path or supervised_hyperparams_path(algo)
     if not file.is_file():
         raise CLIError(f"hyperparameter file {file} does not exist")

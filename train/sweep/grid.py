@@ -307,8 +307,8 @@ def validate(spec: SweepSpec) -> SweepSpec:
     if not spec.hyperparams:
         raise CLIError("the grid is empty: hyperparams must hold at least one override set")
     env_ids = tuple(dict.fromkeys(resolve_env_id(str(e)) for e in spec.env_ids))
-    from train.supervised.config import SUPERVISED_ALGOS
     from train.run_config import resolve_run_config
+    from train.supervised.config import SUPERVISED_ALGOS
 
     known = ALGOS + SUPERVISED_ALGOS
     for algo in spec.algos:
