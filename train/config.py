@@ -44,10 +44,12 @@ from __future__ import annotations
 import copy
 import difflib
 import importlib
+import inspect
 import re
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import yaml
 
 import obsgym
@@ -592,10 +594,6 @@ def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
 
 def env_kwarg_names(env_id: str) -> list[str]:
     """The keyword arguments the env of ``env_id`` accepts (from its class signatures)."""
-    import inspect
-
-    import gymnasium as gym
-
     spec = gym.spec(resolve_env_id(env_id))
     cls = spec.entry_point
     if isinstance(cls, str):

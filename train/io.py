@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 import yaml
 
+from train.config import CLIError
+
 __all__ = [
     "atomic_write",
     "check_writable_dir",
@@ -112,8 +114,6 @@ def write_yaml(path: str | Path, obj: Any) -> None:
 
 def _check_creatable(p: Path, shown: str, name: str, what: str) -> None:
     """``p``'s nearest existing ancestor must be a folder in which a file can be made."""
-    from train.config import CLIError
-
     ancestor = p
     while not ancestor.exists():
         ancestor = ancestor.parent
@@ -134,8 +134,6 @@ def check_writable_dir(path: str | Path, name: str) -> None:
     Nothing is created: the nearest existing ancestor must be a folder in
     which a file can be made (probed with a temporary file, removed at once).
     """
-    from train.config import CLIError
-
     p = Path(path).absolute()
     if p.exists() and not p.is_dir():
         raise CLIError(f"{name} must be a writable folder; got {str(path)!r}, which is a file")
@@ -144,8 +142,6 @@ def check_writable_dir(path: str | Path, name: str) -> None:
 
 def check_writable_file(path: str | Path, name: str) -> None:
     """Raise ``CLIError`` unless a file can be written at ``path`` (nothing is created)."""
-    from train.config import CLIError
-
     p = Path(path).absolute()
     if p.is_dir():
         raise CLIError(f"{name} must be a writable file path; got {str(path)!r}, a folder")

@@ -394,7 +394,7 @@ def safe_yaml(path: Path, loader: type[yaml.SafeLoader] = yaml.SafeLoader) -> An
         return yaml.load(path.read_bytes().decode("utf-8"), Loader=Loader)
     except (UnicodeDecodeError, yaml.YAMLError) as err:
         reason = str(err).strip().splitlines()[0]
-        raise RunConfigError(f"{path} must be plain UTF-8 YAML; {reason}") from None
+        raise RunConfigError(f"{path} must be plain YAML (UTF-8, safe types); {reason}") from None
 
 
 def read_run_config(run_dir: str | Path, *, trust: bool = False) -> RunConfig:

@@ -306,6 +306,10 @@ def _plant_gru(gru_run: Path, root: Path) -> dict[str, Path]:
     for name, change in GRU_FAULTS.items():
         planted[name] = _copy(gru_run, root, f"bad_{name}")
         _edit_config(planted[name], change)
+    planted["gru-nan-weights"] = _copy(gru_run, root, "bad_gru-nan-weights")
+    state = torch.load(gru_run / "model.pt", weights_only=True)
+    state = {k: torch.full_like(v, float("nan")) for k, v in state.items()}
+    torch.save(state, planted["gru-nan-weights"] / "model.pt")
     return planted
 
 

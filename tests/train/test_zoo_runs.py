@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from train.evaluation.rollout import rollout, summarize
+from train.evaluation.runs import load_zoo_run
 from train.evaluation.zoo_runs import (
     ZooRunError,
     is_zoo_run,
-    load_zoo_run,
     read_zoo_yaml,
 )
 
@@ -228,7 +228,7 @@ def test_obsgym_evaluate_reads_a_zoo_run(zoo_runs, capsys):
 def test_scan_and_report_find_zoo_runs(zoo_runs, tmp_path):
     from train.evaluation.evaluate import load_run, scan_runs
     from train.evaluation.report import run_report
-    from train.evaluation.zoo_runs import ZooRun
+    from train.evaluation.runs import ZooRun
 
     root = zoo_runs["outlier"].parent.parent
     assert isinstance(load_run(zoo_runs["outlier"] / "obsgym-OutlierGain-v0"), ZooRun)
@@ -256,13 +256,13 @@ def test_a_hand_made_config_without_hyperparams_is_a_clear_error(tmp_path):
     import yaml
 
     from train.evaluation.evaluate import load_run
-    from train.sb3.checkpoint import CheckpointError
+    from train.evaluation.runs import RunFolderError
 
     (tmp_path / "config.yml").write_text(
         yaml.safe_dump({"algo": "ppo", "env_id": "obsgym/LTIGain-v0"})
     )
     (tmp_path / "model.pt").write_bytes(b"")
     with pytest.raises(
-        CheckpointError, match=r"must hold the hyperparameters .* got no hyperparams"
+        RunFolderError, match=r"hyperparams must be the mapping the run trains with; got none"
     ):
         load_run(tmp_path)

@@ -27,6 +27,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+import torch
 
 from baselines.errors import ObsGymError
 from train.config import CLIError
@@ -101,8 +102,6 @@ def _in_folder(path: Path, err: BaseException) -> RunFolderError:
 # ------------------------------------------------------------------- weights schema
 def _finite_tensors(path: Path, what: str, value: Any) -> None:
     """Every tensor in ``value`` (nested dicts and lists) is finite; plain values pass."""
-    import torch
-
     if isinstance(value, dict):
         for key, sub in value.items():
             _finite_tensors(path, f"{what}.{key}", sub)
@@ -117,8 +116,6 @@ def _finite_tensors(path: Path, what: str, value: Any) -> None:
 
 
 def _check_space(path: Path, what: str, state: Any) -> None:
-    import torch
-
     if not isinstance(state, dict) or state.get("type") != "Box":
         raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r:.80}")
     dtype = state.get("dtype")

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 import yaml
 
 import obsgym
@@ -104,7 +105,7 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
     try:
         data = safe_yaml(path, _ZooLoader)
     except RunConfigError as err:
-        raise ZooRunError(f"{err} (plain YAML, an OrderedDict at most)") from None
+        raise ZooRunError(f"{err} (OrderedDict is the one Python tag read)") from None
     if not isinstance(data, dict):
         raise ZooRunError(f"{path} must hold a mapping; got {type(data).__name__}")
     return data
@@ -214,8 +215,6 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
     ZooRunError
         If the zip or its weights cannot be read, or do not fit the config's model.
     """
-    import torch
-
     zip_path = Path(zip_path)
     try:
         with zipfile.ZipFile(zip_path) as archive:
