@@ -260,7 +260,7 @@ def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
         unknown = sorted(set(_mapping("normalize", norm)) - set(NORMALIZE_KEYS))
         if unknown:
             raise RunConfigError(
-                f"normalize keys must be among {', '.join(NORMALIZE_KEYS)} (VecNormalize's); "
+                f"normalize keys must be among VecNormalize's {', '.join(NORMALIZE_KEYS)}; "
                 f"got {', '.join(map(repr, unknown))}"
             )
     try:
