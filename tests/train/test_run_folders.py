@@ -349,7 +349,10 @@ def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, 
     [
         (_set("env_id", "../../x"), r"env_id must be a registered obsgym id; got '\.\./\.\./x'"),
         (_set("seed", "abc"), r"seed must be an integer >= 0; got 'abc'"),
-        (_set("hyperparams.normalize", {"bogus": 1}), r"normalize keys must be among VecNormalize.s .*'bogus'"),
+        (
+            _set("hyperparams.normalize", {"bogus": 1}),
+            r"normalize keys must be among VecNormalize.s .*'bogus'",
+        ),
         (
             _set("hyperparams.policy_kwargs", {"net_arch": [10**9]}),
             r"net_arch widths must be integers in \[1, 4096\]",
