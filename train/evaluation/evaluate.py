@@ -20,6 +20,7 @@ from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_
 from train.evaluation.policies import BaselinePolicy
 from train.evaluation.rollout import Rollout, rollout
 from train.evaluation.runs import SavedRun, SkippedRun, find_runs, load_run, scan_runs
+from train.supervised.evaluate import evaluate_supervised
 
 __all__ = [
     "REPORT_SEED",
@@ -40,8 +41,6 @@ def evaluate_run(
 ) -> Rollout:
     """Roll a saved model out on its id (or ``env_id``) with its env kwargs."""
     if run.supervised:  # kalmannet / gru: train.supervised.evaluate
-        from train.supervised.evaluate import evaluate_supervised
-
         checkpoint = "best" if run.model_path.name.startswith("best") else "final"
         return evaluate_supervised(run.path, n_episodes, seed, env_id, checkpoint)
     target = resolve_env_id(env_id) if env_id else run.env_id
