@@ -225,6 +225,8 @@ CONFIG_FAULTS = {
     "path-env": _set("env_id", "../../x"),
     "string-seed": _set("seed", "abc"),
     "list-env-kwargs": _set("env_kwargs", [1, 2]),
+    "env-kwargs-of-other-spaces": _set("env_kwargs", {"history": 3}),
+    "env-kwarg-value": _set("env_kwargs", {"history": "abc"}),
     "unknown-policy": _set("hyperparams.policy", "CnnPolicy"),
     "integer-policy": _set("hyperparams.policy", 3),
     "string-policy-kwargs": _set("hyperparams.policy_kwargs", "dict(net_arch=[64])"),

@@ -35,6 +35,7 @@ from train.evaluation.zoo_runs import (
     ZooRunError,
     is_zoo_run,
     load_zoo_model,
+    policy_spaces,
     trained_steps,
     zoo_config,
     zoo_layout,
@@ -177,6 +178,32 @@ def _check_env(config: RunConfig) -> None:
     env.close()
 
 
+def _check_normalizer_shape(path: Path | None, model: Any) -> None:
+    """``vecnormalize.npz``'s observation statistics have the model's observation shape."""
+    if path is None or path.suffix != ".npz":
+        return
+    arrays = load_arrays(path)
+    if "obs_mean" in arrays and arrays["obs_mean"].shape != model.observation_space.shape:
+        raise RunFolderError(
+            f"{path}: the observation statistics must have the model's shape "
+            f"{model.observation_space.shape}; got {arrays['obs_mean'].shape}"
+        )
+
+
+def _check_spaces(path: Path, model: Any, config: RunConfig) -> None:
+    """The model's spaces are those of its env with the policy's wrappers (SB3 models)."""
+    obs_space, act_space = policy_spaces(config)
+    for what, saved, env_space in (
+        ("observation", model.observation_space, obs_space),
+        ("action", model.action_space, act_space),
+    ):
+        if saved.shape != env_space.shape:
+            raise RunFolderError(
+                f"{path}: the model's {what} shape must be {env_space.shape} (its env's with "
+                f"config.yml's env_kwargs and wrappers); got {saved.shape}"
+            )
+
+
 # ------------------------------------------------------------------------ run folders
 @dataclass
 class SavedRun:
@@ -268,7 +295,10 @@ class SavedRun:
         try:
             self._check_files()
             _check_env(self.config)
-            self.load_model()
+            model = self.load_model()
+            if not self.supervised:
+                _check_spaces(self.path, model, self.config)
+                _check_normalizer_shape(self.normalizer_path, model)
             self.normalizer()
         except (UntrustedRunError, RunFolderError):
             raise

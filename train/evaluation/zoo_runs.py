@@ -48,6 +48,7 @@ __all__ = [
     "ZooRunError",
     "is_zoo_run",
     "load_zoo_model",
+    "policy_spaces",
     "read_zoo_yaml",
     "trained_steps",
     "zoo_config",
@@ -193,7 +194,7 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
         raise ZooRunError(f"{params / 'config.yml'}: {err}") from None
 
 
-def _spaces(config: RunConfig) -> tuple[Any, Any]:
+def policy_spaces(config: RunConfig) -> tuple[Any, Any]:
     """The observation and action spaces of the run's env with its policy's wrappers."""
     env = make_policy_io(
         NativeVecEnv(config["env_id"], 1, env_kwargs=config["env_kwargs"]), config["hyperparams"]
@@ -230,7 +231,7 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
     if not isinstance(state, dict):
         raise ZooRunError(f"{zip_path}: policy.pth must hold a state dict")
     algo = config["algo"]
-    obs_space, act_space = _spaces(config)
+    obs_space, act_space = policy_spaces(config)
     hp = config["hyperparams"]
     kwargs = build_algo_kwargs(algo, hp, int(np.prod(act_space.shape)))
     if algo == "sac" and kwargs.get("target_entropy", "auto") == "auto":
