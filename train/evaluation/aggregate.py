@@ -216,7 +216,7 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
     env_id : str
     rows : sequence of train.evaluation.report.Row
         The table (its ``summary`` filled); agent rows are matched to runs by label.
-    runs : sequence of train.evaluation.evaluate.SavedRun
+    runs : sequence of train.evaluation.runs.SavedRun
     """
     by_label = {r.label: r for r in runs}
     groups: dict[tuple[str, str], SeedGroup] = {}
