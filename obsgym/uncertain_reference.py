@@ -11,6 +11,9 @@ name                what                                                       a
                     implementable; ``build(theta=...)``
 ``mmae``            bank of Kalman filters over a theta grid, Bayesian         box priors
                     weights, switching probability 1e-4
+``bayes``           the Bayes bound: posterior mean under the prior, a grid    box priors,
+                    bank with exact weights refined to convergence             d <= 3
+                    (:mod:`obsgym.bayes_bound`); ``build(grid_size=...)``
 ``kalman_adaptive`` Sage-Husa adaptive Kalman filter (Q, R factors)            NoiseScalePrior
 ``kalman_tuned``    one Kalman filter with model and noise fitted to the MSE   a nominal model
                     of training episodes (Greenberg et al. 2023)
@@ -35,6 +38,7 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from baselines.bank import bank_filter
+from obsgym import bayes_bound
 from obsgym.uncertain import (
     NoiseScalePrior,
     RandomPlantPrior,
@@ -75,6 +79,19 @@ def oracle_estimates(scenario: UncertainScenario, episode: UncertainEpisode) -> 
     plant = scenario.plant
     models = scenario.models(episode.theta)
     return bank_filter(models, plant.x0_mean, plant.P0, episode.y, episode.u, episode.mask).x_post
+
+
+def bayes_description(scenario: UncertainScenario) -> str:
+    """The ``bayes`` row's description: the converged grid (cached presets) or the method."""
+    prior = scenario.prior
+    assert prior is not None
+    cached = bayes_bound.cached_grid(scenario)
+    if cached is not None:
+        return f"Bayes bound: posterior mean under the prior; {cached.describe(len(prior.bounds()))}"
+    return (
+        "Bayes bound: posterior mean under the prior; midpoint grid refined until a doubling "
+        f"moves it by < {bayes_bound.TOLERANCE_DB:g} dB, exact Bayesian weights"
+    )
 
 
 def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
@@ -147,6 +164,14 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
             "switching probability 1e-4",
             mmae,
         )
+
+    if has_model and bayes_bound.applies(scenario):
+
+        def bayes(phase: int = 0, grid_size: Any = None) -> Any:
+            size = bayes_bound.converged_grid(scenario).size if grid_size is None else grid_size
+            return bayes_bound.bayes_filter(scenario, size)
+
+        add("bayes", bayes_description(scenario), bayes)
 
     if isinstance(prior, NoiseScalePrior):
 

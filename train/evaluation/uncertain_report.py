@@ -15,7 +15,15 @@ plot of MSE against ``theta``:
 - ``gap closed``: ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``, the share of
   the nominal filter's gap to the clairvoyant bound that the estimator closes;
 - ``kalman_oracle`` is shown as the bound (it is not implementable) and never
-  ranked. Baselines are scored on their own output (no action clipping).
+  ranked. Baselines are scored on their own output (no action clipping);
+- ``bayes`` (box priors of at most three coordinates, :mod:`obsgym.bayes_bound`)
+  is the **Bayes bound**: the posterior mean under the id's prior, the best
+  any estimator can do on average; it is implementable and ranked. ``gap to
+  Bayes`` is each row's paired dB difference to it (ratio-estimator CI);
+- ``abs MSE dB``: the literature's number, ``10 log10`` of the mean over
+  episodes of the per-episode mean squared error per state component,
+  ``(1 / (T n)) sum_k ||x - x_hat||^2`` (over the scored steps), in the
+  state's own units.
 
 ``steps=(start, stop)`` scores every row over those steps of each episode only
 (:func:`window_ratios`: ``r_i = sum_{start <= k < stop} ||x - x_hat||^2 /
@@ -41,6 +49,7 @@ from obsgym.uncertain_reference import oracle_estimates, training_episodes
 from train.evaluation.rollout import paired_db
 
 __all__ = [
+    "BAYES",
     "UncertainRow",
     "UncertainTable",
     "evaluate_uncertain",
@@ -51,6 +60,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: The name of the Bayes-bound row (:mod:`obsgym.bayes_bound`).
+BAYES = "bayes"
 
 
 def window_ratios(
@@ -131,6 +143,15 @@ class UncertainRow:
     summary: DbSummary | None = None
     paired: dict[str, float] = field(default_factory=dict)
     gap_closed: float = float("nan")
+    abs_mse: FloatArray | None = None
+    bayes_gap: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def abs_db(self) -> float:
+        """``10 log10`` of the mean per-episode MSE per state component (literature's dB)."""
+        if self.abs_mse is None or not np.all(np.isfinite(self.abs_mse)):
+            return float("inf") if self.abs_mse is not None else float("nan")
+        return float(10.0 * np.log10(np.mean(self.abs_mse)))
 
 
 @dataclass
@@ -202,6 +223,12 @@ def evaluate_uncertain(
         rows.append(UncertainRow(name, kind, spec.description, ratios, t1 - t0, t2 - t1))
     for label, ratios in agents or []:
         rows.append(UncertainRow(label, "agent", "trained agent", np.asarray(ratios, float)))
+    # Absolute MSE per state component from the ratios: the ratio's denominator is known.
+    T = ep.x.shape[1]
+    start, stop = (0, T) if steps is None else steps
+    ref_sum = refs.mse[:, start:stop].sum(axis=1)
+    for r in rows:
+        r.abs_mse = r.ratios * ref_sum / ((stop - start) * sc.plant.n)
     for r in rows:
         if np.all(np.isfinite(r.ratios)):
             r.summary = db_summary(r.ratios, 1.0)
@@ -210,6 +237,10 @@ def evaluate_uncertain(
             r.summary = DbSummary(inf, inf, inf, len(r.ratios), inf, float("nan"), inf, inf, 0.95)
     table = UncertainTable(env_id, sc, ep.theta, n_episodes, seed, rows, steps)
     kalman, oracle = table.row("kalman"), table.row("kalman_oracle")
+    bayes = table.row(BAYES)
+    for r in rows:
+        if bayes is not None and r is not bayes:
+            r.bayes_gap = paired_db(r.ratios, bayes.ratios)
     for r in rows:
         if kalman is not None and r is not kalman:
             r.paired = paired_db(r.ratios, kalman.ratios)
@@ -253,9 +284,16 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
         ),
         "",
         "| estimator | kind | MSE dB | 95% CI | Δ vs kalman dB (95% CI) | gap closed | "
-        "design s | run s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "gap to Bayes dB (95% CI) | abs MSE dB | design s | run s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    bayes = table.row(BAYES)
+    if bayes is not None:
+        lines[2:2] = [
+            f"**Bayes bound**: row `{BAYES}`, the posterior mean under the prior (no estimator "
+            f"does better on average). {bayes.description}.",
+            "",
+        ]
     for r in table.rows:
         s = r.summary
         assert s is not None
@@ -267,10 +305,18 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
         )
         gap = "" if not np.isfinite(r.gap_closed) else f"{100 * r.gap_closed:.0f} %"
         kind = "bound (not implementable, not ranked)" if r.kind == "bound" else r.kind
+        if r.name == BAYES and r.kind == "baseline":
+            kind = "**Bayes bound** (baseline)"
+        to_bayes = (
+            f"{_fmt(r.bayes_gap['delta_db'], '+.3f')} ({_fmt(r.bayes_gap['ci_low_db'], '+.3f')}, "
+            f"{_fmt(r.bayes_gap['ci_high_db'], '+.3f')})"
+            if r.bayes_gap
+            else ""
+        )
         lines.append(
             f"| {r.name} | {kind} | {_fmt(s.mean_db, '+.3f')} | "
             f"[{_fmt(s.ci_low_db, '+.3f')}, {_fmt(s.ci_high_db, '+.3f')}] | {delta} | {gap} | "
-            f"{r.design_time:.2f} | {r.run_time:.2f} |"
+            f"{to_bayes} | {_fmt(r.abs_db, '+.2f')} | {r.design_time:.2f} | {r.run_time:.2f} |"
         )
     lines.append("")
     for r in table.rows:
