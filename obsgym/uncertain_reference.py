@@ -19,6 +19,12 @@ name                what                                                       a
                     of training episodes (Greenberg et al. 2023)
 ``window_ls``       least-squares linear estimator on a window of [y, mask,    every family
                     u] (no model)
+``rls_kalman``      extended least squares (ARMAX of order n, forgetting       RandomPlant,
+                    0.998) + certainty-equivalence Kalman filter of the        observability
+                    identified model, rebuilt every step                       form, p = 1
+``joint_ekf``       extended Kalman filter on the state augmented with the     RandomPlant,
+                    companion row and B (Gaussian prior fitted to the          observability
+                    family)                                                    form, p = 1
 ==================  =========================================================  ===============
 
 The fitted estimators train on :data:`FIT_EPISODES` episodes seeded
@@ -38,7 +44,10 @@ from gymnasium.utils import seeding
 from numpy.typing import NDArray
 
 from baselines.bank import bank_filter
+from baselines.joint_ekf import JointEKF
+from baselines.rls import RLSKalmanFilter
 from obsgym import bayes_bound
+from obsgym.noise import draw
 from obsgym.uncertain import (
     NoiseScalePrior,
     RandomPlantPrior,
@@ -47,9 +56,13 @@ from obsgym.uncertain import (
 )
 
 __all__ = [
+    "COMPANION_PRIOR_DRAWS",
     "FIT_EPISODES",
     "FIT_SEED",
+    "JOINT_EKF_STATE_BOUND",
     "MMAE_GRID",
+    "bayes_description",
+    "companion_prior",
     "oracle_estimates",
     "training_episodes",
     "uncertain_estimators",
@@ -64,6 +77,10 @@ FIT_SEED = 5_000_000
 FIT_EPISODES = 300
 #: Default grid of the multiple-model bank: points per coordinate of theta.
 MMAE_GRID = 7
+#: Plants of the family the joint EKF's Gaussian parameter prior is fitted to.
+COMPANION_PRIOR_DRAWS = 20_000
+#: The joint EKF clips its state estimate to this many RMS of the family's state.
+JOINT_EKF_STATE_BOUND = 10.0
 
 
 def training_episodes(
@@ -81,13 +98,26 @@ def oracle_estimates(scenario: UncertainScenario, episode: UncertainEpisode) -> 
     return bank_filter(models, plant.x0_mean, plant.P0, episode.y, episode.u, episode.mask).x_post
 
 
+def companion_prior(prior: RandomPlantPrior) -> tuple[FloatArray, FloatArray]:
+    """Mean and covariance of ``(last row of A, vec(B))`` over the family's plants.
+
+    Fitted to :data:`COMPANION_PRIOR_DRAWS` plants drawn with ``default_rng(FIT_SEED)``
+    (observability form: the companion row and the Markov parameters).
+    """
+    z, u = draw(np.random.default_rng(FIT_SEED), COMPANION_PRIOR_DRAWS, *prior.n_draws())
+    A, B, _ = prior.split(prior.from_draws(z, u))
+    params = np.concatenate([A[:, -1, :], B.reshape(len(B), -1)], axis=1)
+    return params.mean(axis=0), np.atleast_2d(np.cov(params.T))
+
+
 def bayes_description(scenario: UncertainScenario) -> str:
     """The ``bayes`` row's description: the converged grid (cached presets) or the method."""
     prior = scenario.prior
     assert prior is not None
     cached = bayes_bound.cached_grid(scenario)
     if cached is not None:
-        return f"Bayes bound: posterior mean under the prior; {cached.describe(len(prior.bounds()))}"
+        grid = cached.describe(len(prior.bounds()))
+        return f"Bayes bound: posterior mean under the prior; {grid}"
     return (
         "Bayes bound: posterior mean under the prior; midpoint grid refined until a doubling "
         f"moves it by < {bayes_bound.TOLERANCE_DB:g} dB, exact Bayesian weights"
@@ -253,6 +283,53 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
 
         ep = training_episodes(scenario)
         return fit_window_ls(ep.x, ep.y, ep.u, ep.mask, window=window)
+
+    if isinstance(prior, RandomPlantPrior) and prior.basis == "observable" and prior.p == 1:
+        n, m = prior.n, prior.m
+
+        def rls_kalman(phase: int = 0, forgetting: float = 0.998) -> Any:
+            return RLSKalmanFilter(
+                n,
+                m,
+                plant.process_cov,
+                plant.measurement_cov,
+                plant.x0_mean,
+                plant.P0,
+                forgetting=forgetting,
+                radius_max=prior.radius[1],
+            )
+
+        add(
+            "rls_kalman",
+            f"extended least squares on the ARMAX({n}, {n}, {n}) innovations model "
+            "(forgetting 0.998) + Kalman filter of the identified model, every step",
+            rls_kalman,
+        )
+
+        def joint_ekf(phase: int = 0) -> Any:
+            mean, cov = companion_prior(prior)
+            ep = training_episodes(scenario, 64)
+            x_rms = np.sqrt(np.mean(ep.x**2, axis=(0, 1)))
+            return JointEKF(
+                n,
+                m,
+                plant.process_cov,
+                plant.measurement_cov,
+                mean,
+                cov,
+                plant.x0_mean,
+                plant.P0,
+                radius_max=prior.radius[1],
+                state_bound=JOINT_EKF_STATE_BOUND * x_rms,
+            )
+
+        add(
+            "joint_ekf",
+            "extended Kalman filter on [x, companion row, B] (Gaussian prior fitted to "
+            f"{COMPANION_PRIOR_DRAWS} plants of the family; x_hat clipped to "
+            f"{JOINT_EKF_STATE_BOUND:g} RMS)",
+            joint_ekf,
+        )
 
     add(
         "window_ls",

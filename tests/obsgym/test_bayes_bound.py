@@ -43,9 +43,7 @@ def _error_and_variance(bank_points: tuple[tuple[float, float], ...]) -> tuple[f
     """Mean per-step squared error, mean claimed variance and the SE of their difference."""
     sc = dataclasses.replace(uncertain.get("mismatch"), prior=PointsPrior())
     ep = sc.generate(np.random.default_rng(123), n_episodes=3000)
-    bank = PosteriorMeanFilter(
-        sc.models(np.asarray(bank_points)), sc.plant.x0_mean, sc.plant.P0
-    )
+    bank = PosteriorMeanFilter(sc.models(np.asarray(bank_points)), sc.plant.x0_mean, sc.plant.P0)
     x_hat, var = bank.filter(ep.y, ep.u, ep.mask, return_variance=True)
     err = ((ep.x - x_hat) ** 2).sum(axis=-1).mean(axis=1)  # (N,)
     claimed = var.mean(axis=1)
@@ -72,7 +70,10 @@ def test_on_a_finite_support_prior_the_bank_is_the_bayes_estimator() -> None:
 def test_the_bank_weights_follow_bayes_rule_on_one_step() -> None:
     """After one sample the weights are prior x N(y; C x0, C P0 C^T + V), normalised."""
     models = LinearModels(
-        *(np.array([[[a]], [[b]]]) for a, b in [(0.9, 0.5), (0.0, 0.0), (1.0, 2.0), (0.1, 0.1), (1.0, 0.5)])
+        *(
+            np.array([[[a]], [[b]]])
+            for a, b in [(0.9, 0.5), (0.0, 0.0), (1.0, 2.0), (0.1, 0.1), (1.0, 0.5)]
+        )
     )
     f = PosteriorMeanFilter(models, x0=np.zeros(1), P0=np.eye(1), prior_weights=[0.3, 0.7])
     y = 0.8
