@@ -27,9 +27,13 @@ class EnvInfo:
     noise: str
     reference: str
     kwargs: tuple[tuple[str, Any], ...] = ()
+    #: A module of its own entry points (``make_<kind>_env``, ``make_<kind>_vector_env``).
+    factory: str | None = None
 
     @property
     def entry_point(self) -> str:
+        if self.factory is not None:
+            return f"{self.factory}:make_{self.kind}_env"
         return {
             "estimate": "obsgym.envs.estimate:EstimateEnv",
             "gain": "obsgym.envs.gain:GainEnv",
@@ -44,6 +48,8 @@ class EnvInfo:
 
     @property
     def vector_entry_point(self) -> str:
+        if self.factory is not None:
+            return f"{self.factory}:make_{self.kind}_vector_env"
         return {
             "estimate": "obsgym.envs.vector:EstimateVectorEnv",
             "gain": "obsgym.envs.vector:GainVectorEnv",
@@ -96,18 +102,22 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
         "Gaussian, scaled per episode",
         "clairvoyant Kalman filter (knows theta)",
     )
-    + _pair(
-        "RandomPlant",
-        "random_plant_observable",
-        "random stable plant per episode in observability form (n=3, p=1, "
-        "spectral radius ~ U[0.5, 0.95])",
-        "every step",
-        "Gaussian",
-        "clairvoyant Kalman filter (knows the plant)",
-        # v1: the plant in observability canonical form, so that the data identify the
-        # state (v0's law is symmetric under x -> -x: E[x | data] = 0).
-        version=1,
-    )[:1]
+    + [
+        # n, m, p and spectral_radius are arguments (obsgym.random_plant_envs).
+        dataclasses.replace(spec, factory="obsgym.random_plant_envs")
+        for spec in _pair(
+            "RandomPlant",
+            "random_plant_observable",
+            "random stable plant per episode in observability form (n=3, p=1, "
+            "spectral radius ~ U[0.5, 0.95])",
+            "every step",
+            "Gaussian",
+            "clairvoyant Kalman filter (knows the plant)",
+            # v1: the plant in observability canonical form, so that the data identify the
+            # state (v0's law is symmetric under x -> -x: E[x | data] = 0).
+            version=1,
+        )[:1]
+    ]
 )
 
 ENV_SPECS: tuple[EnvInfo, ...] = tuple(
@@ -182,6 +192,7 @@ LEGACY_SPECS: tuple[EnvInfo, ...] = tuple(
         scenario="random_plant",
         plant="random stable plant per episode (n=3, p=1, spectral radius ~ U[0.5, 0.95])",
         kwargs=(("scenario", "random_plant"),),
+        factory=None,
     )
     for spec in ENV_SPECS
     if spec.scenario == "random_plant_observable"

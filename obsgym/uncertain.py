@@ -89,6 +89,7 @@ __all__ = [
     "get",
     "grid_points",
     "names",
+    "random_plant_scenario",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -411,7 +412,7 @@ class RandomPlantPrior(Prior):
       ``x -> -x``), so a plant and its mirror give the same data and
       ``E[x | y, u] = 0``: without the plant, no estimator beats the prior
       mean (``obsgym/RandomPlantEstimate-v0``).
-    - ``"observable"`` (``p = 1``): the same candidate in observability
+    - ``"observable"``: the same candidate in observability
       canonical form, ``x_o = O x`` with ``O = [C; C A; ...; C A^(n-1)]``:
       ``A_o = O A O^-1`` is the companion matrix of ``A``'s characteristic
       polynomial (ones on the superdiagonal, last row ``-a_0 ... -a_(n-1)``),
@@ -421,7 +422,15 @@ class RandomPlantPrior(Prior):
       identify: the in-context problem of Balim et al. is well posed
       (``obsgym/RandomPlantEstimate-v1``). The eigenvalues, hence stability,
       and observability are those of the candidate (``O`` is invertible for
-      an observable candidate; the rule above picks one).
+      an observable candidate; the rule above picks one). With ``p > 1``
+      outputs (``p <= n``) the form is the Luenberger (Popov-order)
+      observability form: ``x_o = T x`` with the rows of ``T`` taken from
+      ``c_1, ..., c_p, c_1 A, ..., c_p A, c_1 A^2, ...`` in this order,
+      skipping a row (and every later row of its chain ``c_i A^j``) that
+      depends on those taken, until ``n`` are taken; ``A_o = T A T^-1``,
+      ``B_o = T B``, ``C_o = C T^-1`` (``C_o`` has a 1 in the column of each
+      ``c_i``). The state is again noise-free outputs and their predictions
+      ``c_i A^j x``, which do not depend on the coordinates of the candidate.
 
     ``theta`` is the plant itself: ``vec(A), vec(B), vec(C)`` (row-major), so
     ``info["theta"]`` and the clairvoyant filter need nothing else.
@@ -437,12 +446,12 @@ class RandomPlantPrior(Prior):
     candidates : int
         Candidates per episode, >= 1.
     basis : {"random", "observable"}
-        Coordinates of the state (above); ``"observable"`` needs ``p = 1``.
+        Coordinates of the state (above); ``"observable"`` needs ``p <= n``.
 
     Raises
     ------
     ValueError
-        On bad bounds, an unknown ``basis`` or ``"observable"`` with ``p != 1``,
+        On bad bounds, an unknown ``basis`` or ``"observable"`` with ``p > n``,
         or when not one of 256 probe candidates reaches ``min_margin`` (the
         distribution cannot produce an observable plant).
     """
@@ -463,10 +472,10 @@ class RandomPlantPrior(Prior):
             as_positive_int(name, getattr(self, name))
         if self.basis not in self.BASES:
             raise ValueError(f"basis must be one of {self.BASES}; got {self.basis!r}")
-        if self.basis == "observable" and self.p != 1:
+        if self.basis == "observable" and self.p > self.n:
             raise ValueError(
-                f"p must be 1 with basis='observable' (observability canonical form of a "
-                f"single-output plant); got p={self.p!r}"
+                f"p must be at most n={self.n} with basis='observable' (the outputs are "
+                f"states of the observability form); got p={self.p!r}"
             )
         radius = _bounds("radius", self.radius, lower=0.0, what=" (a spectral radius in (0, 1))")
         if radius[1] >= 1.0:
@@ -539,7 +548,8 @@ class RandomPlantPrior(Prior):
         idx = np.arange(N) * K + pick
         A, C, B = A[idx], C[idx], B[idx]
         if self.basis == "observable":
-            A, B, C = self._observable_form(A, B, C)
+            form = self._observable_form if self.p == 1 else _popov_form
+            A, B, C = form(A, B, C)
         return np.concatenate([A.reshape(N, -1), B.reshape(N, -1), C.reshape(N, -1)], axis=1)
 
     @staticmethod
@@ -622,6 +632,49 @@ class RandomPlantPrior(Prior):
             f"a random plant per episode (n={self.n}, m={self.m}, p={self.p}, spectral radius "
             f"~ U[{lo:g}, {hi:g}], {coordinates})"
         )
+
+
+def _popov_form(
+    A: FloatArray, B: FloatArray, C: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Luenberger observability form (Popov order) of multi-output plants, batched.
+
+    Parameters
+    ----------
+    A : ndarray, shape (N, n, n)
+    B : ndarray, shape (N, n, m)
+    C : ndarray, shape (N, p, n)
+
+    Returns
+    -------
+    A_o, B_o, C_o : ndarray, shapes (N, n, n), (N, n, m), (N, p, n)
+        ``T A T^-1``, ``T B``, ``C T^-1`` with ``T``'s rows the first ``n``
+        independent rows of ``c_1, ..., c_p, c_1 A, ..., c_p A, ...`` (a
+        dependent row ends its chain; relative tolerance 1e-9).
+    """
+    N, n = A.shape[0], A.shape[-1]
+    p = C.shape[1]
+    T = np.empty((N, n, n))
+    for k in range(N):
+        rows: list[FloatArray] = []
+        basis = np.zeros((0, n))
+        live = list(range(p))
+        current = C[k].copy()
+        while len(rows) < n and live:
+            for i in list(live):
+                r = current[i]
+                resid = r - basis.T @ (basis @ r)
+                if np.linalg.norm(resid) <= 1e-9 * max(float(np.linalg.norm(r)), 1e-300):
+                    live.remove(i)
+                    continue
+                rows.append(r)
+                basis = np.vstack([basis, resid / np.linalg.norm(resid)])
+                if len(rows) == n:
+                    break
+            current = current @ A[k]
+        T[k] = np.array(rows)
+    T_inv = np.linalg.inv(T)
+    return T @ A @ T_inv, T @ B, C @ T_inv
 
 
 def _models(nominal: Plant, **given: FloatArray) -> LinearModels:
@@ -927,6 +980,75 @@ def _random_plant_observable() -> UncertainScenario:
             "noise-free output and its next two predictions; Q = 0.1 I, R = 0.1, "
             "x0 ~ N(0, I)); the in-context estimation problem of Balim et al. (IEEE L-CSS "
             "2023), with the state's coordinates fixed by the data."
+        ),
+    )
+
+
+def random_plant_scenario(
+    n: int = 3, m: int = 1, p: int = 1, spectral_radius: Any = (0.5, 0.95)
+) -> UncertainScenario:
+    """The ``random_plant_observable`` family with other dimensions or spectral radii.
+
+    ``random_plant_scenario()`` is the preset itself (the same object); other
+    arguments give the same construction (``Q = 0.1 I_n``, ``R = 0.1 I_p``,
+    ``x0 ~ N(0, I_n)``, unit Gaussian input, 200 steps) with ``n`` states,
+    ``m`` inputs, ``p`` outputs (``p <= n``, Popov-order observability form
+    for ``p > 1``: :class:`RandomPlantPrior`). The setting of Du, Balim,
+    Oymak and Ozay (IEEE L-CSS 2023) is ``n=10, p=5,
+    spectral_radius=(0.95, 0.95)`` with a horizon (context) of 50.
+
+    Parameters
+    ----------
+    n, m, p : int
+        States, inputs, outputs (>= 1, ``p <= n``).
+    spectral_radius : float or (float, float)
+        The spectral radius of A, or the bounds of its uniform law, in (0, 1).
+
+    Raises
+    ------
+    ValueError
+        On a non-positive dimension, ``p > n`` or a radius outside (0, 1).
+    """
+    for name, value in (("n", n), ("m", m), ("p", p)):
+        as_positive_int(name, value)
+    if p > n:
+        raise ValueError(f"p must be at most n={n} (observability form); got p={p!r}")
+    if isinstance(spectral_radius, (int, float, np.integer, np.floating)):
+        spectral_radius = (float(spectral_radius), float(spectral_radius))
+    radius = _bounds(
+        "spectral_radius", spectral_radius, lower=0.0, what=" (a spectral radius in (0, 1))"
+    )
+    if radius[1] >= 1.0:
+        raise ValueError(
+            f"spectral_radius must lie in (0, 1) (stable plants); got {spectral_radius!r}"
+        )
+    if (n, m, p, radius) == (3, 1, 1, (0.5, 0.95)):
+        return get("random_plant_observable")
+    prior = RandomPlantPrior(n=n, m=m, p=p, radius=radius, basis="observable")
+    nominal = Plant.from_arrays(
+        np.zeros((n, n)),
+        np.ones((n, m)) / np.sqrt(n),
+        np.eye(p, n),
+        Q=0.1 * np.eye(n),
+        R=0.1 * np.eye(p),
+        P0=np.eye(n),
+        name="random_plant_placeholder",
+        source="obsgym: dimensions and noise of the random-plant family (not a model)",
+        description="placeholder nominal plant of the random-plant family: A = 0",
+    )
+    lo, hi = radius
+    rho = f"{lo:g}" if lo == hi else f"~ U[{lo:g}, {hi:g}]"
+    return dataclasses.replace(
+        get("random_plant_observable"),
+        plant=nominal,
+        schedule=SensingSchedule.every_step(p),
+        prior=prior,
+        name="random_plant_observable",
+        description=(
+            f"A fresh random stable observable plant per episode in observability canonical "
+            f"form (n={n}, m={m}, p={p}; spectral radius {rho}; Q = 0.1 I, R = 0.1 I, "
+            "x0 ~ N(0, I)); the in-context estimation problem of Du, Balim, Oymak and Ozay "
+            "(IEEE L-CSS 2023)."
         ),
     )
 

@@ -207,7 +207,7 @@ def test_observable_basis_breaks_the_sign_symmetry_of_v0() -> None:
         (lambda: RandomPlantPrior(min_margin=50.0), r"cannot produce an observable plant"),
         (lambda: RandomPlantPrior(n=0), r"n must be"),
         (lambda: RandomPlantPrior(basis="modal"), r"basis must be one of .*got 'modal'"),
-        (lambda: RandomPlantPrior(p=2, basis="observable"), r"p must be 1 with basis="),
+        (lambda: RandomPlantPrior(n=2, p=3, basis="observable"), r"p must be at most n=2"),
         (lambda: SpringDamperPrior().grid(0), r"grid_size must be"),
         (lambda: SpringDamperPrior().grid((3, 3, 3)), r"grid_size must be an int or 2 ints"),
     ],
@@ -233,18 +233,26 @@ def test_prior_must_fit_the_plant_and_scenario_rules() -> None:
 
 def test_which_estimators_apply() -> None:
     expected = {
-        "mismatch": {"kalman", "kalman_oracle", "mmae", "kalman_tuned", "window_ls"},
-        "gps_wheel_mismatch": {"kalman", "kalman_oracle", "mmae", "kalman_tuned", "window_ls"},
+        "mismatch": {"kalman", "kalman_oracle", "mmae", "bayes", "kalman_tuned", "window_ls"},
+        "gps_wheel_mismatch": {
+            "kalman",
+            "kalman_oracle",
+            "mmae",
+            "bayes",
+            "kalman_tuned",
+            "window_ls",
+        },
         "noise_shift": {
             "kalman",
             "kalman_oracle",
             "mmae",
+            "bayes",
             "kalman_adaptive",
             "kalman_tuned",
             "window_ls",
         },
         "random_plant": {"kalman_oracle", "window_ls"},
-        "random_plant_observable": {"kalman_oracle", "window_ls"},
+        "random_plant_observable": {"kalman_oracle", "window_ls", "rls_kalman", "joint_ekf"},
     }
     for name, names in expected.items():
         assert set(available_estimators(uncertain.get(name))) == names, name

@@ -113,7 +113,8 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
     assert "**Scored over steps 100..199 of each episode only**" in out
     label = f"gru ({run.run_dir.name})"
     rows = [line for line in out.splitlines() if line.startswith(f"| {label} |")]
-    assert len(rows) == 2 + 3  # two tables, paired against the bound, window_ls, prior_mean
+    # two tables, then paired against the bound, rls_kalman, joint_ekf, window_ls, prior_mean
+    assert len(rows) == 2 + 5
     assert any("| prior_mean | reference |" in line for line in out.splitlines())
 
 
