@@ -118,6 +118,29 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
             version=1,
         )[:1]
     ]
+    + [
+        # The KalmanNet papers' linear canonical model and its observation mismatch.
+        # Estimate ids only: on this random-walk plant a Gain env's float32 gain actions
+        # reproduce the reference filter to about 4e-4 relative, not to 1e-5.
+        dataclasses.replace(spec, factory="obsgym.canonical_envs")
+        for spec in _pair(
+            "Canonical",
+            "canonical",
+            "linear_canonical (KalmanNet, IEEE TSP 2022): F = [[1, 1], [0, 1]], H = I",
+            "every step",
+            "Gaussian (q^2 = 0.01, r^2 = 1)",
+            "Kalman filter (time-varying)",
+        )
+        + _pair(
+            "CanonicalRotated",
+            "canonical_rotated",
+            "linear_canonical, true H rotated by 10 degrees (nominal H = I)",
+            "every step",
+            "Gaussian (q^2 = 0.01, r^2 = 1)",
+            "clairvoyant Kalman filter (knows the rotation)",
+        )
+        if spec.kind == "estimate"
+    ]
 )
 
 ENV_SPECS: tuple[EnvInfo, ...] = tuple(

@@ -20,8 +20,13 @@ from collections.abc import Iterator, Mapping
 
 from threadpoolctl import threadpool_limits
 
-__all__ = ["BLAS_ENV_VARS", "DEFAULT_BLAS_THREADS", "blas_thread_env", "blas_threads",
-           "limit_blas_threads"]
+__all__ = [
+    "BLAS_ENV_VARS",
+    "DEFAULT_BLAS_THREADS",
+    "blas_thread_env",
+    "blas_threads",
+    "limit_blas_threads",
+]
 
 #: The threads per process obsgym uses for BLAS unless the user asks otherwise.
 DEFAULT_BLAS_THREADS = 1

@@ -82,10 +82,12 @@ __all__ = [
     "NoiseScalePrior",
     "Prior",
     "RandomPlantPrior",
+    "RotationPrior",
     "SpringDamperPrior",
     "UncertainEpisode",
     "UncertainScenario",
     "WheelScalePrior",
+    "canonical_plant",
     "get",
     "grid_points",
     "names",
@@ -388,6 +390,56 @@ class NoiseScalePrior(_BoxPrior):
     def noise_factors(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
         """Standard-deviation factors of ``w`` and ``v``, each (N,)."""
         return 10.0 ** (theta[:, 0] / 20.0), 10.0 ** (theta[:, 1] / 20.0)
+
+
+@dataclass(frozen=True)
+class RotationPrior(_BoxPrior):
+    """True model rotated from the nominal one by ``R(alpha)``, alpha uniform (degrees).
+
+    ``R(alpha) = [[cos alpha, -sin alpha], [sin alpha, cos alpha]]``, ``theta =
+    (alpha,)`` in degrees. ``matrix="C"``: the true ``C = C_nominal R(alpha)``
+    (the observation-model mismatch of the KalmanNet papers, ``H_rotated = H
+    R``); ``matrix="A"``: the true ``A = A_nominal R(alpha)`` (their
+    evolution-model mismatch, ``F_rotated = F R``). ``angle_deg = (a, a)``
+    fixes the rotation (a prior of one point: an estimator that knows the
+    prior knows the true model).
+
+    Parameters
+    ----------
+    angle_deg : (float, float)
+        Bounds of ``alpha`` in degrees (finite, ``low <= high``).
+    matrix : {"A", "C"}
+        Which matrix is rotated.
+    """
+
+    angle_deg: tuple[float, float] = (10.0, 10.0)
+    matrix: str = "C"
+    theta_names: tuple[str, ...] = field(default=("rotation [deg]",), init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "angle_deg", _bounds("angle_deg", self.angle_deg, what=" in degrees")
+        )
+        if self.matrix not in ("A", "C"):
+            raise ValueError(f"matrix must be 'A' or 'C'; got {self.matrix!r}")
+
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        return (self.angle_deg,)
+
+    def nominal_theta(self) -> FloatArray:
+        return np.zeros(1)
+
+    def check(self, nominal: Plant) -> None:
+        if nominal.n != 2:
+            raise ValueError(f"plant must have n = 2 states for a RotationPrior; got n={nominal.n}")
+
+    def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
+        a = np.deg2rad(theta[:, 0])
+        c, s = np.cos(a), np.sin(a)
+        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (N, 2, 2)
+        if self.matrix == "A":
+            return _models(nominal, A=nominal.A @ R)
+        return _models(nominal, C=nominal.C @ R)
 
 
 @dataclass(frozen=True)
@@ -984,6 +1036,83 @@ def _random_plant_observable() -> UncertainScenario:
     )
 
 
+def canonical_plant(q2: float = 0.01, r2: float = 1.0) -> Plant:
+    """The 2-state "linear canonical" model of the KalmanNet papers (Revach et al. 2022).
+
+    ``A = F = [[1, 1], [0, 1]]``, ``C = H = I``, ``G = D = I``, ``Q = q2 I``,
+    ``R = r2 I``, no input. The papers start from a known ``x_0 = 0`` (``P_0 =
+    0``) and measure ``x_1 .. x_T``; obsgym's first state is their ``x_1 ~ N(F
+    x_0, Q)``, so ``x0_mean = 0`` and ``P0 = Q`` reproduce them exactly (and
+    keep ``mse_ref > 0`` at step 0). The papers' noise grid is ``1/r2`` in dB
+    with ``nu = q2 / r2 = -20 dB``; the default ``r2 = 1`` is their ``1/r2 = 0
+    dB``.
+
+    Parameters
+    ----------
+    q2, r2 : float
+        Process- and measurement-noise variances, > 0.
+    """
+    q = as_positive_float("q2", q2)
+    r = as_positive_float("r2", r2)
+    return Plant.from_arrays(
+        [[1.0, 1.0], [0.0, 1.0]],
+        None,
+        np.eye(2),
+        Q=q * np.eye(2),
+        R=r * np.eye(2),
+        P0=q * np.eye(2),
+        name="linear_canonical",
+        source="G. Revach, N. Shlezinger, X. Ni, A. L. Escoriza, R. J. G. van Sloun and "
+        "Y. C. Eldar, KalmanNet: Neural Network Aided Kalman Filtering for Partially Known "
+        "Dynamics, IEEE Trans. Signal Processing 70, 2022 (linear canonical model, 2x2)",
+        description="F = [[1, 1], [0, 1]], H = I, Q = q2 I, R = r2 I",
+    )
+
+
+def _canonical() -> UncertainScenario:
+    return UncertainScenario(
+        plant=canonical_plant(),
+        horizon=100,
+        prior=RotationPrior(angle_deg=(0.0, 0.0)),
+        name="canonical",
+        description=(
+            "The KalmanNet papers' 2-state linear canonical model F = [[1, 1], [0, 1]], H = I, "
+            "Q = 0.01 I, R = I (1/r^2 = 0 dB, q^2/r^2 = -20 dB), x_0 = 0 known one step "
+            "before the first measurement, T = 100; the model is known (rotation 0)."
+        ),
+    )
+
+
+def _canonical_rotated() -> UncertainScenario:
+    return dataclasses.replace(
+        _canonical(),
+        prior=RotationPrior(angle_deg=(10.0, 10.0), matrix="C"),
+        name="canonical_rotated",
+        description=(
+            "The linear canonical model whose true H is the nominal one rotated by 10 degrees "
+            "(H R(10 deg), the papers' observation-model mismatch); the nominal filter keeps "
+            "H = I. Q = 0.01 I, R = I, T = 100."
+        ),
+    )
+
+
+def _canonical_rotated_f() -> UncertainScenario:
+    # F R(10 deg) has eigenvalues 1.457 and 0.686: the state grows ~1.457^k, so the
+    # horizon is 20 (at 100 the state reaches 1e16 and mse_ref / x_scale^2 underflows).
+    return dataclasses.replace(
+        _canonical(),
+        horizon=20,
+        prior=RotationPrior(angle_deg=(10.0, 10.0), matrix="A"),
+        name="canonical_rotated_f",
+        description=(
+            "The linear canonical model whose true F is the nominal one rotated by 10 degrees "
+            "(F R(10 deg), the papers' evolution-model mismatch: unstable, eigenvalues 1.457 "
+            "and 0.686, hence T = 20); the nominal filter keeps F = [[1, 1], [0, 1]]. "
+            "Q = 0.01 I, R = I."
+        ),
+    )
+
+
 def random_plant_scenario(
     n: int = 3, m: int = 1, p: int = 1, spectral_radius: Any = (0.5, 0.95)
 ) -> UncertainScenario:
@@ -1059,6 +1188,9 @@ _PRESETS: dict[str, Callable[[], UncertainScenario]] = {
     "noise_shift": _noise_shift,
     "random_plant": _random_plant,
     "random_plant_observable": _random_plant_observable,
+    "canonical": _canonical,
+    "canonical_rotated": _canonical_rotated,
+    "canonical_rotated_f": _canonical_rotated_f,
 }
 _CACHE: dict[str, UncertainScenario] = {}
 

@@ -105,6 +105,9 @@ class EstimateEnv(SingleEnvBase):
       identify the state; v0 (scenario ``random_plant``, random coordinates) stays
       registered, but its law is symmetric under ``x -> -x`` and no estimator beats
       the prior mean there.
+    - v1 (``obsgym/RandomPlantEstimate`` only): ``n``, ``m``, ``p`` and
+      ``spectral_radius`` are arguments (:mod:`obsgym.random_plant_envs`); without
+      them the episodes are unchanged.
     - Issue 13 (every version; the episodes are unchanged): ``info["K_ref"]`` is the
       reference gain of the next step, the new ``info["x_hat_ref_next"]`` the next
       step's reference estimate; specs declare ``max_episode_steps``.

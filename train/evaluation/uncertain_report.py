@@ -247,7 +247,8 @@ def evaluate_uncertain(
         if kalman is not None and oracle is not None and r.summary is not None:
             assert kalman.summary is not None and oracle.summary is not None
             gap = kalman.summary.mean_db - oracle.summary.mean_db
-            r.gap_closed = (kalman.summary.mean_db - r.summary.mean_db) / gap
+            if gap != 0.0:  # 0 when the nominal model is the true one (no gap to close)
+                r.gap_closed = (kalman.summary.mean_db - r.summary.mean_db) / gap
     return table
 
 
