@@ -126,7 +126,7 @@ def bayes_description(scenario: UncertainScenario) -> str:
 
 def uncertain_estimators(scenario: UncertainScenario) -> dict[str, Any]:
     """Name -> :class:`~obsgym.reference.EstimatorSpec` for a scenario with unknowns."""
-    from baselines.kalman import KalmanFilter
+    from baselines.kalman_filters import KalmanFilter
     from obsgym.reference import EstimatorSpec
 
     prior = scenario.prior
