@@ -101,12 +101,12 @@ class GridRefinement:
     def converged(self) -> bool:
         return bool(self.change_db < self.tolerance_db)
 
-    def describe(self, dimension: int) -> str:
-        """One sentence for a report: the grid and its convergence."""
-        cells = self.size**dimension
+    def describe(self, n_models: int) -> str:
+        """One sentence for a report: the grid (of ``n_models`` models) and its convergence."""
         state = "converged" if self.converged else "NOT converged"
         return (
-            f"{self.size}-per-axis midpoint grid ({cells} models), exact Bayesian weights; "
+            f"{self.size}-per-axis midpoint grid ({n_models} model{'s' * (n_models != 1)}), "
+            "exact Bayesian weights; "
             f"{state}: doubling to {2 * self.size} per axis moves it by {self.change_db:.4f} dB "
             f"(tolerance {self.tolerance_db:g}) on {self.n_episodes} episodes from seed "
             f"{self.seed}"
@@ -124,6 +124,9 @@ CONVERGED: dict[str, GridRefinement] = {
     "gps_wheel_mismatch": GridRefinement(
         "gps_wheel_mismatch", (4, 8, 16), (0.3941, 0.3551, 0.3518), 8, 0.0033
     ),
+    # A prior of one point (the rotation is fixed): every grid is that point.
+    "canonical": GridRefinement("canonical", (4, 8), (0.0121, 0.0121), 4, 0.0),
+    "canonical_rotated": GridRefinement("canonical_rotated", (4, 8), (0.0157, 0.0157), 4, 0.0),
 }
 
 

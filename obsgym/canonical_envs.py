@@ -27,8 +27,11 @@ _DOC = """
       rotated by 10 degrees (``H R(10 deg)``, the papers' observation-model
       mismatch); the nominal filter ``kalman`` keeps ``H = I``, the reference
       (0 dB) is the clairvoyant filter of the true model. Their evolution-model
-      mismatch ``F R(10 deg)`` is unstable (eigenvalues 1.457 and 0.686) and is
-      the scenario ``canonical_rotated_f`` (``T = 20``).
+      mismatch ``F R(10 deg)`` is unstable (eigenvalues 1.457 and 0.686: over
+      100 steps the state grows by about 1e16, beyond what the rewards can be
+      normalised over); it is ``dataclasses.replace(obsgym.uncertain.get(
+      "canonical"), prior=RotationPrior(angle_deg=(10, 10), matrix="A"),
+      horizon=20)``.
 
     The papers' grid (``nu = -20 dB``, ``T = 100``) and the absolute MSE dB of the
     Kalman filter of the true model that obsgym computes for it (Riccati recursion):

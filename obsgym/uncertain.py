@@ -1096,23 +1096,6 @@ def _canonical_rotated() -> UncertainScenario:
     )
 
 
-def _canonical_rotated_f() -> UncertainScenario:
-    # F R(10 deg) has eigenvalues 1.457 and 0.686: the state grows ~1.457^k, so the
-    # horizon is 20 (at 100 the state reaches 1e16 and mse_ref / x_scale^2 underflows).
-    return dataclasses.replace(
-        _canonical(),
-        horizon=20,
-        prior=RotationPrior(angle_deg=(10.0, 10.0), matrix="A"),
-        name="canonical_rotated_f",
-        description=(
-            "The linear canonical model whose true F is the nominal one rotated by 10 degrees "
-            "(F R(10 deg), the papers' evolution-model mismatch: unstable, eigenvalues 1.457 "
-            "and 0.686, hence T = 20); the nominal filter keeps F = [[1, 1], [0, 1]]. "
-            "Q = 0.01 I, R = I."
-        ),
-    )
-
-
 def random_plant_scenario(
     n: int = 3, m: int = 1, p: int = 1, spectral_radius: Any = (0.5, 0.95)
 ) -> UncertainScenario:
@@ -1190,7 +1173,6 @@ _PRESETS: dict[str, Callable[[], UncertainScenario]] = {
     "random_plant_observable": _random_plant_observable,
     "canonical": _canonical,
     "canonical_rotated": _canonical_rotated,
-    "canonical_rotated_f": _canonical_rotated_f,
 }
 _CACHE: dict[str, UncertainScenario] = {}
 

@@ -116,7 +116,7 @@ def bayes_description(scenario: UncertainScenario) -> str:
     assert prior is not None
     cached = bayes_bound.cached_grid(scenario)
     if cached is not None:
-        grid = cached.describe(len(prior.bounds()))
+        grid = cached.describe(len(prior.grid(cached.size)))
         return f"Bayes bound: posterior mean under the prior; {grid}"
     return (
         "Bayes bound: posterior mean under the prior; midpoint grid refined until a doubling "

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -73,7 +75,8 @@ def test_the_rotation_prior() -> None:
     a = np.deg2rad(10.0)
     np.testing.assert_allclose(mod.C[0], [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
     np.testing.assert_allclose(mod.A[0], sc.plant.A)
-    f = uncertain.get("canonical_rotated_f").models(np.array([[10.0]]))
+    f_prior = RotationPrior(angle_deg=(10.0, 10.0), matrix="A")
+    f = dataclasses.replace(sc, prior=f_prior, horizon=20).models(np.array([[10.0]]))
     np.testing.assert_allclose(
         np.sort(np.abs(np.linalg.eigvals(f.A[0]))), [0.686, 1.457], atol=1e-3
     )
