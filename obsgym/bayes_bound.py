@@ -17,10 +17,11 @@ weights (:class:`baselines.bayes.PosteriorMeanFilter`, no switching floor).
 until one doubling moves the bank's MSE dB (against the clairvoyant filter,
 on the report episodes) by less than :data:`TOLERANCE_DB`; the coarser of
 the two grids is the converged one. :data:`CONVERGED` caches the result for
-the presets (so reports do not redo it); ``refine_grid(uncertain.get(name))``
-reproduces an entry (its cost: the ``seconds`` of the result, about 70 s for
-``mismatch``, 100 s for ``noise_shift``, 30 s for ``gps_wheel_mismatch`` on
-one core).
+the presets (so reports do not redo it); ``refine_grid(presets.scenario(name))``
+reproduces an entry (its cost: the ``seconds`` of the result; measured on a
+shared 2-core machine, one BLAS thread, 1000 episodes: 135 to 275 s for
+``mismatch`` (grids 4, 8, 16, 32 per axis, the range under load), about 100 s
+for ``noise_shift`` and 12 s for ``gps_wheel_mismatch`` (grids 4, 8, 16)).
 """
 
 from __future__ import annotations
@@ -33,7 +34,7 @@ from gymnasium.utils import seeding
 
 from baselines.bank import bank_filter
 from baselines.bayes import PosteriorMeanFilter
-from obsgym import uncertain
+from obsgym import presets
 from obsgym.uncertain import RandomPlantPrior, UncertainEpisode, UncertainScenario
 
 __all__ = [
@@ -122,7 +123,7 @@ CONVERGED: dict[str, GridRefinement] = {
         "noise_shift", (4, 8, 16, 32), (0.8112, 0.5140, 0.4897, 0.4889), 16, 0.0008
     ),
     "gps_wheel_mismatch": GridRefinement(
-        "gps_wheel_mismatch", (4, 8, 16), (0.3941, 0.3551, 0.3518), 8, 0.0033
+        "gps_wheel_mismatch", (4, 8, 16), (0.3941, 0.3551, 0.3518), 8, 0.0032
     ),
     # A prior of one point (the rotation is fixed): every grid is that point.
     "canonical": GridRefinement("canonical", (4, 8), (0.0121, 0.0121), 4, 0.0),
@@ -223,13 +224,13 @@ def refine_grid(
 def cached_grid(scenario: UncertainScenario) -> GridRefinement | None:
     """The :data:`CONVERGED` entry of a preset, None for any other scenario.
 
-    A scenario is the preset when it is the object :func:`obsgym.uncertain.get`
+    A scenario is the preset when it is the object :func:`obsgym.presets.scenario`
     returns for its name (an env made with no scenario changes).
     """
     name = scenario.name
-    if name in CONVERGED and name in uncertain.names() and uncertain.get(name) is scenario:
-        return CONVERGED[name]
-    return None
+    if name not in CONVERGED or name not in presets.scenario_names():
+        return None
+    return CONVERGED[name] if presets.scenario(name) is scenario else None
 
 
 def converged_grid(scenario: UncertainScenario) -> GridRefinement:

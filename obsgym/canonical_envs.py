@@ -20,7 +20,7 @@ _DOC = """
     N(0, Q)`` is the papers' ``x_1``, ``P0 = Q``), ``T = 100`` by default
     (``horizon=``). The registered noise is the papers' ``1/r^2 = 0 dB``,
     ``nu = q^2 / r^2 = -20 dB`` (``q^2 = 0.01``, ``r^2 = 1``); other points of
-    their grid: ``plant=obsgym.uncertain.canonical_plant(q2=..., r2=...)``.
+    their grid: ``plant=obsgym.presets.canonical_plant(q2=..., r2=...)``.
 
     - ``obsgym/CanonicalEstimate-v0``: the model is known; 0 dB is its Kalman filter.
     - ``obsgym/CanonicalRotatedEstimate-v0``: the true ``H`` is the nominal one
@@ -29,7 +29,7 @@ _DOC = """
       (0 dB) is the clairvoyant filter of the true model. Their evolution-model
       mismatch ``F R(10 deg)`` is unstable (eigenvalues 1.457 and 0.686: over
       100 steps the state grows by about 1e16, beyond what the rewards can be
-      normalised over); it is ``dataclasses.replace(obsgym.uncertain.get(
+      normalised over); it is ``dataclasses.replace(obsgym.presets.scenario(
       "canonical"), prior=RotationPrior(angle_deg=(10, 10), matrix="A"),
       horizon=20)``.
 

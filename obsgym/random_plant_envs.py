@@ -3,7 +3,7 @@
 ``gym.make("obsgym/RandomPlantEstimate-v1")`` is the registered family (n = 3,
 m = 1, p = 1, spectral radius ~ U[0.5, 0.95]); the keyword arguments ``n``,
 ``m``, ``p`` and ``spectral_radius`` rebuild it with other dimensions
-(:func:`obsgym.uncertain.random_plant_scenario`), for example the in-context
+(:func:`obsgym.presets.random_plant_scenario`), for example the in-context
 setting of Du, Balim, Oymak and Ozay (IEEE L-CSS 2023)::
 
     gym.make("obsgym/RandomPlantEstimate-v1", n=10, p=5, spectral_radius=0.95, horizon=50)
@@ -18,7 +18,7 @@ from typing import Any
 
 from obsgym.envs.estimate import EstimateEnv
 from obsgym.envs.vector import EstimateVectorEnv
-from obsgym.uncertain import random_plant_scenario
+from obsgym.presets import random_plant_scenario
 
 __all__ = ["make_estimate_env", "make_estimate_vector_env"]
 

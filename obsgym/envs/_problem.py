@@ -15,7 +15,7 @@ both kinds. It holds
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Any
 
 import numpy as np
@@ -23,12 +23,18 @@ from numpy.typing import NDArray
 
 from baselines.luenberger import GainObserver
 from baselines.observability import require_detectable
-from obsgym import plants as _plants
-from obsgym import scenarios as _scenarios
+from obsgym import presets
+from obsgym.excitation import Excitation
+from obsgym.noise import NoiseModel
+from obsgym.outliers import OutlierModel
 from obsgym.plants import Plant
-from obsgym.scenarios import Episode, Scenario
+from obsgym.reference import available_estimators
+from obsgym.scan import AffineScan, block_size
+from obsgym.scenarios import Episode, Scenario, simulate
+from obsgym.sensing import SensingSchedule
+from obsgym.uncertain import UncertainScenario
 
-__all__ = ["EstimationProblem", "References", "Scales", "resolve_scenario"]
+__all__ = ["SCENARIO_KWARGS", "EstimationProblem", "References", "Scales", "ScenarioFields"]
 
 FloatArray = NDArray[np.float64]
 
@@ -81,45 +87,94 @@ class References:
     K: FloatArray
 
 
-def resolve_scenario(
-    scenario: Scenario | str | None,
-    default: str,
-    plant: Plant | str | None = None,
-    **changes: Any,
-) -> Scenario:
-    """Build the scenario of an env from its keyword arguments.
+@dataclass(frozen=True)
+class ScenarioFields:
+    """The env keywords that replace fields of the env's scenario (``None``: keep it).
 
-    Parameters
+    The one declaration of these keywords: the single envs and the native vector
+    envs take them alike (:meth:`pop` from their keyword arguments, then
+    :meth:`apply`).
+
+    Attributes
     ----------
-    scenario : Scenario or str or None
-        A scenario or a preset name of :mod:`obsgym.scenarios`; ``default`` if None.
-    default : str
-        Preset used when ``scenario`` is None.
     plant : Plant or str, optional
-        Replaces the scenario's plant (a :class:`~obsgym.plants.Plant` or a
-        preset name of :mod:`obsgym.plants`). A plant with a different number
-        of outputs gets an every-step schedule unless ``schedule`` is given.
-    **changes
-        Other :class:`Scenario` fields to replace; ``None`` values are ignored.
+        A :class:`~obsgym.plants.Plant` or a preset name of
+        :func:`obsgym.presets.plant`. A plant with a different number of outputs
+        gets an every-step schedule unless ``schedule`` is given.
+    schedule : SensingSchedule, optional
+    horizon : int, optional
+    process_noise, measurement_noise : NoiseModel, optional
+    outliers : OutlierModel, optional
+    excitation : Excitation, optional
     """
-    if scenario is None:
-        scenario = default
-    sc = _scenarios.get(scenario) if isinstance(scenario, str) else scenario
-    if not isinstance(sc, Scenario):
-        raise TypeError(f"scenario must be a Scenario or a preset name; got {type(sc).__name__}")
-    updates = {key: val for key, val in changes.items() if val is not None}
-    if plant is not None:
-        new_plant = _plants.get(plant) if isinstance(plant, str) else plant
-        if not isinstance(new_plant, Plant):
-            raise TypeError(
-                f"plant must be a Plant or a preset name; got {type(new_plant).__name__}"
-            )
-        updates["plant"] = new_plant
-        if "schedule" not in updates and new_plant.p != sc.sensing.p:
-            from obsgym.sensing import SensingSchedule
 
-            updates["schedule"] = SensingSchedule.every_step(new_plant.p)
-    return sc.replace(**updates) if updates else sc
+    plant: Plant | str | None = None
+    schedule: SensingSchedule | None = None
+    horizon: int | None = None
+    process_noise: NoiseModel | None = None
+    measurement_noise: NoiseModel | None = None
+    outliers: OutlierModel | None = None
+    excitation: Excitation | None = None
+
+    @classmethod
+    def pop(cls, kwargs: dict[str, Any]) -> ScenarioFields:
+        """The fields named in ``kwargs``, removed from it (the rest go to the core)."""
+        return cls(**{f.name: kwargs.pop(f.name) for f in fields(cls) if f.name in kwargs})
+
+    def apply(
+        self,
+        scenario: Scenario | str | None,
+        default: str = "lti",
+        *,
+        require_unknowns: bool = False,
+    ) -> Scenario:
+        """The env's scenario: ``scenario`` (a preset name, ``default`` if None) with these fields.
+
+        ``require_unknowns=True`` (what the ids with unknowns register) refuses a
+        scenario without per-episode unknowns, so that no keyword turns such an id
+        into a problem whose model is known.
+
+        Raises
+        ------
+        TypeError
+            If ``scenario`` or ``plant`` is neither an object of its class nor a name.
+        ValueError
+            If ``require_unknowns`` and the scenario has no unknowns.
+        """
+        if scenario is None:
+            scenario = default
+        sc = presets.scenario(scenario) if isinstance(scenario, str) else scenario
+        if not isinstance(sc, Scenario):
+            raise TypeError(
+                f"scenario must be a Scenario or a preset name; got {type(sc).__name__}"
+            )
+        updates = {
+            f.name: getattr(self, f.name)
+            for f in fields(self)
+            if f.name != "plant" and getattr(self, f.name) is not None
+        }
+        if self.plant is not None:
+            new_plant = presets.plant(self.plant) if isinstance(self.plant, str) else self.plant
+            if not isinstance(new_plant, Plant):
+                raise TypeError(
+                    f"plant must be a Plant or a preset name; got {type(new_plant).__name__}"
+                )
+            updates["plant"] = new_plant
+            if "schedule" not in updates and new_plant.p != sc.sensing.p:
+                updates["schedule"] = SensingSchedule.every_step(new_plant.p)
+        if not isinstance(require_unknowns, (bool, np.bool_)):
+            raise TypeError(f"require_unknowns must be a bool; got {require_unknowns!r}")
+        if require_unknowns and not isinstance(sc, UncertainScenario):
+            raise ValueError(
+                "scenario must have per-episode unknowns theta (an UncertainScenario) on an id "
+                f"with unknowns; got {sc.name!r}, whose model is known (pass "
+                "require_unknowns=False to run it anyway)"
+            )
+        return sc.replace(**updates) if updates else sc
+
+
+#: The names of :class:`ScenarioFields`.
+SCENARIO_KWARGS: tuple[str, ...] = tuple(f.name for f in fields(ScenarioFields))
 
 
 class EstimationProblem:
@@ -154,11 +209,12 @@ class EstimationProblem:
         self.horizon = scenario.horizon
         self.period = scenario.sensing.period
         self.kalman = plant.kalman_filter()
+        # The caches first: the scales and the mse floor of a subclass may need references.
+        self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+        self._plans: dict[bytes, Any] = {}
         self.reference_runner = self._make_reference()
         self.scales = self._scales()
         self._require_positive_mse()
-        self._cache: dict[bytes, tuple[FloatArray, FloatArray]] = {}
-        self._plans: dict[bytes, Any] = {}
 
     def _require_positive_mse(self) -> None:
         """``mse_ref`` must stay well above 0 relative to the state scale (see Raises)."""
@@ -188,8 +244,6 @@ class EstimationProblem:
         free), so the scales are deterministic and do not consume the env's
         randomness.
         """
-        from obsgym.scenarios import simulate
-
         plant, T = self.plant, self.horizon
         A_cl, GQG = plant.A_cl, plant.process_cov
         P = plant.P0.copy()
@@ -258,8 +312,6 @@ class EstimationProblem:
     def _make_reference(self) -> Any:
         if self.scenario.reference == "kalman":
             return self.kalman
-        from obsgym.reference import available_estimators
-
         return available_estimators(self.scenario)[self.scenario.reference].build()
 
     def covariances(self, mask: NDArray[np.bool_]) -> tuple[FloatArray, FloatArray]:
@@ -311,7 +363,7 @@ class EstimationProblem:
             x_hat[k+1|k+1] = J_{k+1} A x_hat[k|k] + J_{k+1} B u[k] + K_{k+1} y[k+1]
 
         is a fixed affine recursion, evaluated by a cached
-        :class:`~obsgym.scenarios.AffineScan`. Equals ``reference_runner.filter``
+        :class:`~obsgym.scan.AffineScan`. Equals ``reference_runner.filter``
         up to floating-point rounding; other runners fall back to their ``filter``.
         """
         plan = self._reference_plan(mask, y.shape[0])
@@ -326,7 +378,7 @@ class EstimationProblem:
     def _reference_plan(self, mask: NDArray[np.bool_], G: int) -> Any:
         runner = self.reference_runner
         T, n = mask.shape[0], self.n
-        b = _scenarios.block_size(G, n, T)
+        b = block_size(G, n, T)
         key = np.packbits(mask).tobytes() + bytes(f"{mask.shape}/{b}", "ascii")
         hit = self._plans.get(key)
         if hit is not None:
@@ -340,7 +392,7 @@ class EstimationProblem:
             return None
         A, B, C = runner.A, runner.B, runner.C
         J = np.eye(n) - Keff @ C  # (T, n, n)
-        scan = _scenarios.AffineScan(J[1:] @ A, T, b)
+        scan = AffineScan(J[1:] @ A, T, b)
         swap = lambda M: np.ascontiguousarray(np.swapaxes(M, 1, 2))  # noqa: E731
         x0 = np.asarray(runner.x0, dtype=np.float64)[None]
         plan = (scan, J[0], swap(J[1:] @ B), swap(Keff), x0)

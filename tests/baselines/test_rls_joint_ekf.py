@@ -7,8 +7,8 @@ import pytest
 
 from baselines.joint_ekf import JointEKF
 from baselines.rls import RLSKalmanFilter, companion_model
-from obsgym import uncertain
-from obsgym.uncertain_reference import oracle_estimates, uncertain_estimators
+from obsgym import presets
+from obsgym.reference import oracle_estimates, uncertain_estimators
 
 #: Steps of the long episode and the scored tail (its second half).
 LONG, TAIL = 5000, 2500
@@ -18,7 +18,7 @@ TOLERANCE_DB = {"rls_kalman": 0.2, "joint_ekf": 0.15}
 
 
 def _tail_gap(name: str, seed: int) -> float:
-    sc = uncertain.get("random_plant_observable")
+    sc = presets.scenario("random_plant_observable")
     ep = sc.generate(np.random.default_rng(seed), n_episodes=1, horizon=LONG)
     x_hat = uncertain_estimators(sc)[name].build().filter(ep.y, ep.u, ep.mask)
     x_ref = oracle_estimates(sc, ep)
@@ -36,7 +36,7 @@ def test_converges_to_the_clairvoyant_filter_on_a_long_episode(name: str) -> Non
 
 def test_without_forgetting_rls_kalman_gets_closer() -> None:
     """Forgetting 1 (an infinite memory) on the same plant: within 0.05 dB."""
-    sc = uncertain.get("random_plant_observable")
+    sc = presets.scenario("random_plant_observable")
     ep = sc.generate(np.random.default_rng(7), n_episodes=1, horizon=LONG)
     f = uncertain_estimators(sc)["rls_kalman"].build(forgetting=1.0)
     err = ((ep.x - f.filter(ep.y, ep.u, ep.mask)) ** 2)[:, -TAIL:].sum()
@@ -62,7 +62,7 @@ def test_companion_model_gives_the_markov_parameters() -> None:
 
 
 def test_step_and_filter_agree() -> None:
-    sc = uncertain.get("random_plant_observable")
+    sc = presets.scenario("random_plant_observable")
     ep = sc.generate(np.random.default_rng(1), n_episodes=1, horizon=30)
     for name in ("rls_kalman", "joint_ekf"):
         f = uncertain_estimators(sc)[name].build()

@@ -10,10 +10,10 @@ import pytest
 
 from baselines.bank import LinearModels
 from baselines.bayes import PosteriorMeanFilter
-from obsgym import bayes_bound, uncertain
+from obsgym import bayes_bound, presets
 from obsgym.plants import Plant
+from obsgym.reference import uncertain_estimators
 from obsgym.uncertain import Prior, SpringDamperPrior
-from obsgym.uncertain_reference import uncertain_estimators
 from train.evaluation.rollout import paired_db
 from train.evaluation.uncertain_report import evaluate_uncertain
 
@@ -41,7 +41,7 @@ class PointsPrior(Prior):
 
 def _error_and_variance(bank_points: tuple[tuple[float, float], ...]) -> tuple[float, float, float]:
     """Mean per-step squared error, mean claimed variance and the SE of their difference."""
-    sc = dataclasses.replace(uncertain.get("mismatch"), prior=PointsPrior())
+    sc = dataclasses.replace(presets.scenario("mismatch"), prior=PointsPrior())
     ep = sc.generate(np.random.default_rng(123), n_episodes=3000)
     bank = PosteriorMeanFilter(sc.models(np.asarray(bank_points)), sc.plant.x0_mean, sc.plant.P0)
     x_hat, var = bank.filter(ep.y, ep.u, ep.mask, return_variance=True)
@@ -99,7 +99,7 @@ def test_the_bayes_row_is_below_mmae_and_above_the_clairvoyant_filter() -> None:
 
 def test_the_cached_grids_are_what_a_refinement_starts_like() -> None:
     """The refinement's first grid reproduces the cached dB (cheap part of the refinement)."""
-    sc = uncertain.get("gps_wheel_mismatch")
+    sc = presets.scenario("gps_wheel_mismatch")
     ref = bayes_bound.refine_grid(sc, start=4, max_size=8)
     cached = bayes_bound.CONVERGED["gps_wheel_mismatch"]
     assert ref.sizes == (4, 8) and ref.db == cached.db[:2]
@@ -108,8 +108,8 @@ def test_the_cached_grids_are_what_a_refinement_starts_like() -> None:
 
 def test_bayes_applies_to_box_priors_of_at_most_three_coordinates() -> None:
     for name in ("mismatch", "noise_shift", "gps_wheel_mismatch"):
-        spec = uncertain_estimators(uncertain.get(name))["bayes"]
+        spec = uncertain_estimators(presets.scenario(name))["bayes"]
         assert spec.implementable and "converged" in spec.description
-    assert "bayes" not in uncertain_estimators(uncertain.get("random_plant_observable"))
+    assert "bayes" not in uncertain_estimators(presets.scenario("random_plant_observable"))
     with pytest.raises(ValueError, match="scenario must have a box prior"):
-        bayes_bound.refine_grid(uncertain.get("random_plant_observable"))
+        bayes_bound.refine_grid(presets.scenario("random_plant_observable"))

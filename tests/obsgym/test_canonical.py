@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import obsgym  # noqa: F401  (registers the ids)
-from obsgym import uncertain
-from obsgym.uncertain import RotationPrior, canonical_plant
+from obsgym import presets
+from obsgym.presets import canonical_plant
+from obsgym.uncertain import RotationPrior
 from train.evaluation.uncertain_report import evaluate_uncertain
 
 
@@ -70,7 +71,7 @@ def test_other_points_of_the_papers_grid_and_horizons() -> None:
 
 
 def test_the_rotation_prior() -> None:
-    sc = uncertain.get("canonical_rotated")
+    sc = presets.scenario("canonical_rotated")
     mod = sc.models(np.array([[10.0]]))
     a = np.deg2rad(10.0)
     np.testing.assert_allclose(mod.C[0], [[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])

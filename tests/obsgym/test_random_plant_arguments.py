@@ -8,15 +8,16 @@ import pytest
 
 import obsgym  # noqa: F401  (registers the ids)
 from baselines.observability import observability_matrix
-from obsgym import uncertain
-from obsgym.uncertain import RandomPlantPrior, random_plant_scenario
+from obsgym import presets
+from obsgym.presets import random_plant_scenario
+from obsgym.uncertain import RandomPlantPrior, _popov_form
 
 ID = "obsgym/RandomPlantEstimate-v1"
 
 
 def test_the_defaults_are_the_registered_family() -> None:
     """No argument: the preset itself, so every episode is the one it always was."""
-    assert random_plant_scenario() is uncertain.get("random_plant_observable")
+    assert random_plant_scenario() is presets.scenario("random_plant_observable")
     a, b = gym.make(ID), gym.make(ID, n=3, m=1, p=1, spectral_radius=(0.5, 0.95))
     assert a.unwrapped.scenario is b.unwrapped.scenario
     oa, ia = a.reset(seed=3)
@@ -48,7 +49,7 @@ def test_the_popov_form_keeps_the_outputs_and_the_transfer_function() -> None:
     z = np.random.default_rng(1).standard_normal((3, prior.n_draws()[0]))
     u = np.random.default_rng(2).random((3, prior.n_draws()[1]))
     A, B, C = prior.split(prior.from_draws(z, u))
-    A_o, B_o, C_o = uncertain._popov_form(A, B, C)
+    A_o, B_o, C_o = _popov_form(A, B, C)
     for k in range(3):
         for j in range(4):  # Markov parameters are invariant
             np.testing.assert_allclose(
