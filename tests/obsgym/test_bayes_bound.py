@@ -38,6 +38,11 @@ class PointsPrior(Prior):
     def check(self, nominal: Plant) -> None:
         SpringDamperPrior().check(nominal)
 
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        """The box around the points (its corners bound the information, as for a box)."""
+        pts = np.asarray(self.points)
+        return tuple((float(lo), float(hi)) for lo, hi in zip(pts.min(0), pts.max(0)))
+
 
 def _error_and_variance(bank_points: tuple[tuple[float, float], ...]) -> tuple[float, float, float]:
     """Mean per-step squared error, mean claimed variance and the SE of their difference."""
