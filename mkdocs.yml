@@ -53,6 +53,7 @@ nav:
       - Mismatch: envs/mismatch.md
       - NoiseShift: envs/noiseshift.md
       - RandomPlant: envs/randomplant.md
+      - Canonical: envs/canonical.md
   - Baselines: baselines.md
   - Score your own estimator: score.md
   - Learned estimators: learned.md

@@ -41,6 +41,10 @@ class Family:
     prefix: str
     baseline: str
     steps: int = 200
+    #: Further id prefixes documented on the same page.
+    more: tuple[str, ...] = ()
+    #: The id of the figure (default: the first Estimate id).
+    figure_id: str = ""
 
 
 #: Every env family, in the order of the site's navigation.
@@ -53,6 +57,14 @@ FAMILIES = (
     Family("mismatch", "Mismatch", "Mismatch", "kalman"),
     Family("noiseshift", "NoiseShift", "NoiseShift", "kalman"),
     Family("randomplant", "RandomPlant", "RandomPlant", "window_ls"),
+    Family(
+        "canonical",
+        "Canonical",
+        "Canonical",
+        "kalman",
+        more=("CanonicalRotated",),
+        figure_id="obsgym/CanonicalRotatedEstimate-v0",
+    ),
 )
 
 
@@ -60,8 +72,9 @@ def family_of(env_id: str) -> Family:
     """The family of a registered id (``obsgym/MultirateGain-v0`` -> Multirate)."""
     name = env_id.split("/")[-1].split("-")[0]
     for fam in FAMILIES:
-        if name in (f"{fam.prefix}Estimate", f"{fam.prefix}Gain"):
-            return fam
+        for prefix in (fam.prefix, *fam.more):
+            if name in (f"{prefix}Estimate", f"{prefix}Gain"):
+                return fam
     raise KeyError(f"env_id must belong to one of the documented families; got {env_id!r}")
 
 
@@ -111,7 +124,7 @@ def family_figure(fam: Family, seed: int = REPORT_SEED) -> bytes:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    env_id = estimate_id(fam)
+    env_id = fam.figure_id or estimate_id(fam)
     ep = episode(env_id, fam.baseline, seed)
     T = min(fam.steps, len(ep["state"]))
     k = np.arange(T)

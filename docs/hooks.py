@@ -62,18 +62,22 @@ def _ids_table() -> str:
 def _scores(fam: gen_figures.Family) -> str:
     from train.evaluation.score import score
 
-    env_id = gen_figures.estimate_id(fam)
     n = _episodes()
-    table = score(None, env_id, n_episodes=n)
-    return (
-        f"```console\nobsgym score --env {env_id} --episodes {n}\n```\n\n"
-        + table.to_markdown()
-        + "\n"
-    )
+    parts = []
+    for env_id in gen_figures.family_ids(fam):
+        if "Estimate" not in env_id:
+            continue
+        table = score(None, env_id, n_episodes=n)
+        parts.append(
+            f"```console\nobsgym score --env {env_id} --episodes {n}\n```\n\n"
+            + table.to_markdown()
+            + "\n"
+        )
+    return "\n".join(parts)
 
 
 def _figure(fam: gen_figures.Family) -> str:
-    env_id = gen_figures.estimate_id(fam)
+    env_id = fam.figure_id or gen_figures.estimate_id(fam)
     return (
         f"![One episode of {env_id}](img/{fam.slug}.png)\n\n"
         f"*One episode of `{env_id}` (`reset(seed={gen_figures.REPORT_SEED})`), drawn from the "

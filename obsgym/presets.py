@@ -25,9 +25,11 @@ name                         plant                   sensing          noise / ou
 ``gps_wheel_mismatch``       ``gps_wheel``           GPS /10, wheel   unknown wheel scale
 ``noise_shift``              ``second_order``        every step       unknown Q, R factors
 ``random_plant_observable``  a random plant          every step       the whole plant
+``canonical``                ``canonical_plant``     every step       Gaussian (rotation 0)
+``canonical_rotated``        ``canonical_plant``     every step       H rotated by 10 degrees
 ===========================  ======================  ===============  ===========================
 
-The last four are :class:`~obsgym.uncertain.UncertainScenario` presets, whose
+The last six are :class:`~obsgym.uncertain.UncertainScenario` presets, whose
 episodes draw unknowns ``theta``.
 
 Examples
@@ -70,12 +72,14 @@ from obsgym.sensing import SensingSchedule
 from obsgym.uncertain import (
     NoiseScalePrior,
     RandomPlantPrior,
+    RotationPrior,
     SpringDamperPrior,
     UncertainScenario,
     WheelScalePrior,
 )
 
 __all__ = [
+    "canonical_plant",
     "cartpole",
     "constant_velocity",
     "gps_wheel",
@@ -86,6 +90,7 @@ __all__ = [
     "plant",
     "plant_names",
     "random_observable",
+    "random_plant_scenario",
     "register_plant",
     "scenario",
     "scenario_names",
@@ -754,6 +759,146 @@ def _random_plant_observable() -> UncertainScenario:
     )
 
 
+def canonical_plant(q2: float = 0.01, r2: float = 1.0) -> Plant:
+    """The 2-state "linear canonical" model of the KalmanNet papers (Revach et al. 2022).
+
+    ``A = F = [[1, 1], [0, 1]]``, ``C = H = I``, ``G = D = I``, ``Q = q2 I``,
+    ``R = r2 I``, no input. The papers start from a known ``x_0 = 0`` (``P_0 =
+    0``) and measure ``x_1 .. x_T``; obsgym's first state is their ``x_1 ~ N(F
+    x_0, Q)``, so ``x0_mean = 0`` and ``P0 = Q`` reproduce them exactly (and
+    keep ``mse_ref > 0`` at step 0). The papers' noise grid is ``1/r2`` in dB
+    with ``nu = q2 / r2 = -20 dB``; the default ``r2 = 1`` is their ``1/r2 = 0
+    dB``.
+
+    Parameters
+    ----------
+    q2, r2 : float
+        Process- and measurement-noise variances, > 0.
+    """
+    q = as_positive_float("q2", q2)
+    r = as_positive_float("r2", r2)
+    return Plant.from_arrays(
+        [[1.0, 1.0], [0.0, 1.0]],
+        None,
+        np.eye(2),
+        Q=q * np.eye(2),
+        R=r * np.eye(2),
+        P0=q * np.eye(2),
+        name="linear_canonical",
+        source="G. Revach, N. Shlezinger, X. Ni, A. L. Escoriza, R. J. G. van Sloun and "
+        "Y. C. Eldar, KalmanNet: Neural Network Aided Kalman Filtering for Partially Known "
+        "Dynamics, IEEE Trans. Signal Processing 70, 2022 (linear canonical model, 2x2)",
+        description="F = [[1, 1], [0, 1]], H = I, Q = q2 I, R = r2 I",
+    )
+
+
+def _canonical() -> UncertainScenario:
+    return UncertainScenario(
+        plant=canonical_plant(),
+        horizon=100,
+        prior=RotationPrior(angle_deg=(0.0, 0.0)),
+        name="canonical",
+        description=(
+            "The KalmanNet papers' 2-state linear canonical model F = [[1, 1], [0, 1]], H = I, "
+            "Q = 0.01 I, R = I (1/r^2 = 0 dB, q^2/r^2 = -20 dB), x_0 = 0 known one step "
+            "before the first measurement, T = 100; the model is known (rotation 0)."
+        ),
+    )
+
+
+def _canonical_rotated() -> UncertainScenario:
+    return dataclasses.replace(
+        _canonical(),
+        prior=RotationPrior(angle_deg=(10.0, 10.0), matrix="C"),
+        name="canonical_rotated",
+        description=(
+            "The linear canonical model whose true H is the nominal one rotated by 10 degrees "
+            "(H R(10 deg), the papers' observation-model mismatch); the nominal filter keeps "
+            "H = I. Q = 0.01 I, R = I, T = 100."
+        ),
+    )
+
+
+def random_plant_scenario(
+    n: int = 3, m: int = 1, p: int = 1, spectral_radius: Any = (0.5, 0.95)
+) -> UncertainScenario:
+    """The ``random_plant_observable`` family with other dimensions or spectral radii.
+
+    ``random_plant_scenario()`` is the preset itself (the same object); other
+    arguments give the same construction (``Q = 0.1 I_n``, ``R = 0.1 I_p``,
+    ``x0 ~ N(0, I_n)``, unit Gaussian input, 200 steps) with ``n`` states,
+    ``m`` inputs, ``p`` outputs (``p <= n``, Popov-order observability form
+    for ``p > 1``: :class:`RandomPlantPrior`). The setting of Du, Balim,
+    Oymak and Ozay (IEEE L-CSS 2023) is ``n=10, p=5,
+    spectral_radius=(0.95, 0.95)`` with a horizon (context) of 50.
+
+    Parameters
+    ----------
+    n, m, p : int
+        States, inputs, outputs (>= 1, ``p <= n``).
+    spectral_radius : float or (float, float)
+        The spectral radius of A, or the bounds of its uniform law, in (0, 1).
+
+    Raises
+    ------
+    ValueError
+        On a non-positive dimension, ``p > n`` or a radius outside (0, 1).
+    """
+    for name, value in (("n", n), ("m", m), ("p", p)):
+        as_positive_int(name, value)
+    if p > n:
+        raise ValueError(f"p must be at most n={n} (observability form); got p={p!r}")
+    if isinstance(spectral_radius, (int, float, np.integer, np.floating)):
+        spectral_radius = (float(spectral_radius), float(spectral_radius))
+    try:
+        radius = tuple(float(v) for v in spectral_radius)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"spectral_radius must be a number or a pair (low, high); got {spectral_radius!r}"
+        ) from None
+    if len(radius) != 2 or not all(np.isfinite(radius)):
+        raise ValueError(
+            f"spectral_radius must be a pair of finite numbers; got {spectral_radius!r}"
+        )
+    if radius[0] > radius[1]:
+        raise ValueError(
+            f"spectral_radius must satisfy low <= high; got {spectral_radius!r} (reversed)"
+        )
+    if radius[0] <= 0.0 or radius[1] >= 1.0:
+        raise ValueError(
+            f"spectral_radius must lie in (0, 1) (stable plants); got {spectral_radius!r}"
+        )
+    if (n, m, p, radius) == (3, 1, 1, (0.5, 0.95)):
+        return _random_plant_preset()
+    prior = RandomPlantPrior(n=n, m=m, p=p, radius=(radius[0], radius[1]), basis="observable")
+    nominal = Plant.from_arrays(
+        np.zeros((n, n)),
+        np.ones((n, m)) / np.sqrt(n),
+        np.eye(p, n),
+        Q=0.1 * np.eye(n),
+        R=0.1 * np.eye(p),
+        P0=np.eye(n),
+        name="random_plant_placeholder",
+        source="obsgym: dimensions and noise of the random-plant family (not a model)",
+        description="placeholder nominal plant of the random-plant family: A = 0",
+    )
+    lo, hi = radius
+    rho = f"{lo:g}" if lo == hi else f"~ U[{lo:g}, {hi:g}]"
+    return dataclasses.replace(
+        _random_plant_preset(),
+        plant=nominal,
+        schedule=SensingSchedule.every_step(p),
+        prior=prior,
+        name="random_plant_observable",
+        description=(
+            f"A fresh random stable observable plant per episode in observability canonical "
+            f"form (n={n}, m={m}, p={p}; spectral radius {rho}; Q = 0.1 I, R = 0.1 I, "
+            "x0 ~ N(0, I)); the in-context estimation problem of Du, Balim, Oymak and Ozay "
+            "(IEEE L-CSS 2023)."
+        ),
+    )
+
+
 _SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "lti": _lti,
     "multirate": _multirate,
@@ -766,6 +911,8 @@ _SCENARIOS: dict[str, Callable[[], Scenario]] = {
     "gps_wheel_mismatch": _gps_wheel_mismatch,
     "noise_shift": _noise_shift,
     "random_plant_observable": _random_plant_observable,
+    "canonical": _canonical,
+    "canonical_rotated": _canonical_rotated,
 }
 _SCENARIO_CACHE: dict[str, Scenario] = {}
 
@@ -798,3 +945,10 @@ def scenario(name: str, **changes: Any) -> Scenario:
         # precomputed problem (scales, reference covariances).
         made = _SCENARIO_CACHE[key] = _SCENARIOS[key]()
     return made.replace(**changes) if changes else made
+
+
+def _random_plant_preset() -> UncertainScenario:
+    """The ``random_plant_observable`` preset (the one object :func:`scenario` returns)."""
+    sc = scenario("random_plant_observable")
+    assert isinstance(sc, UncertainScenario)
+    return sc

@@ -76,9 +76,9 @@ def test_every_id_has_its_env_page_with_figure_and_scores(site: Path) -> None:
         png = site / "envs" / "img" / f"{fam.slug}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
         assert f"img/{fam.slug}.png" in html
-        estimate = gen_figures.estimate_id(fam)
-        assert f"obsgym score --env {estimate} --episodes 20" in html
-        assert "kalman_oracle" in html if "Mismatch" in estimate else True
+        if "Estimate" in env_id:
+            assert f"obsgym score --env {env_id} --episodes 20" in html
+        assert "kalman_oracle" in html if "Mismatch" in env_id else True
     for section in (
         "Action space",
         "Observation space",

@@ -101,6 +101,9 @@ class EstimateEnv(SingleEnvBase):
     - v1 (``obsgym/RandomPlantEstimate`` only): the random plants are drawn in
       observability canonical form (scenario ``random_plant_observable``), so the data
       identify the state. Earlier versions were removed before the first release.
+    - v1 (``obsgym/RandomPlantEstimate`` only): ``n``, ``m``, ``p`` and
+      ``spectral_radius`` are arguments (:mod:`obsgym.random_plant_envs`); without
+      them the episodes are unchanged.
     - v0: initial release. ``info["K_ref"]`` is the reference gain of the next step and
       ``info["x_hat_ref_next"]`` the next step's reference estimate; specs declare
       ``max_episode_steps``.

@@ -73,6 +73,10 @@ __all__ = ["EstimatorFormError", "ScoreRow", "ScoreTable", "estimator_form", "sc
 
 FloatArray = NDArray[np.float64]
 
+#: Smallest gap (dB) between ``kalman`` and the clairvoyant bound for which ``gap closed``
+#: is defined: where the nominal filter is the clairvoyant one, there is no gap to close.
+GAP_MIN_DB = 1e-6
+
 #: The columns of :meth:`ScoreTable.to_csv` and the keys of each row of :meth:`ScoreTable.to_json`.
 COLUMNS = (
     "name",
@@ -492,7 +496,7 @@ def score(
     for n, kind, desc, ratios in entries:
         db, lo, hi = summaries[n]
         closed = math.nan
-        if math.isfinite(gap) and gap != 0:
+        if math.isfinite(gap) and abs(gap) > GAP_MIN_DB:
             closed = (summaries["kalman"][0] - db) / gap
         rows.append(
             ScoreRow(
