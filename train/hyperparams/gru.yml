@@ -82,3 +82,21 @@ obsgym/MismatchGain-v0:
   patience: 10
   hidden_size: 128
   num_layers: 1
+
+# Unknown noise statistics on a correct model (the Q and R factors are drawn per episode):
+# the GRU infers the noise levels in context. The Mismatch recipe (width 128, 32M steps over
+# 16384 fixed training episodes, cosine schedule). Seed 0 on 1000 report episodes: +0.487 dB,
+# gap to the Bayes row -0.002 dB (95% CI -0.042, +0.037). Training: 662 s of CPU time
+# (one torch thread, one BLAS thread), 83 min of wall time on a machine shared with other jobs.
+obsgym/NoiseShiftEstimate-v0:
+  n_timesteps: 32000000
+  learning_rate: 0.002
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 16384
+  fresh_data: false
+  eval_freq: 800000
+  n_eval_episodes: 256
+  patience: 10
+  hidden_size: 128
+  num_layers: 1

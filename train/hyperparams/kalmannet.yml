@@ -94,3 +94,23 @@ obsgym/MismatchGain-v0:
   in_mult: 5
   out_mult: 40
   hidden_mult: 1
+
+# Unknown noise statistics on a correct model (the Q and R factors are drawn per episode),
+# the setting KalmanNet was designed for. Seed 0 on 1000 report episodes: +1.743 dB, gap to
+# the Bayes row +1.253 dB (95% CI +1.155, +1.348): the validation MSE stays between +1.49 and
+# +1.68 dB from the first evaluation (300k steps) to the end (6M steps), so this recipe learns
+# about the nominal filter's gain and not the episode's noise level. Training: 509 s of CPU
+# time (one torch thread), 60 min of wall time on a machine shared with other jobs.
+obsgym/NoiseShiftEstimate-v0:
+  n_timesteps: 6000000
+  learning_rate: 0.001
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 4096
+  fresh_data: false
+  eval_freq: 300000
+  n_eval_episodes: 256
+  patience: 10
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1
