@@ -98,8 +98,8 @@ obsgym/MismatchGain-v0:
 # Unknown noise statistics on a correct model (the Q and R factors are drawn per episode),
 # the setting KalmanNet was designed for. Seed 0 on 1000 report episodes: +1.743 dB, gap to
 # the Bayes row +1.253 dB (95% CI +1.155, +1.348): the validation MSE stays between +1.49 and
-# +1.68 dB from the first evaluation (300k steps) to the end (6M steps), so this recipe learns
-# about the nominal filter's gain and not the episode's noise level. Training: 509 s of CPU
+# +1.68 dB from the first evaluation (300k steps) to the end (6M steps): it closes 27 % of the
+# nominal filter's gap (+2.381 dB) in the first epoch and no more after. Training: 509 s of CPU
 # time (one torch thread), 60 min of wall time on a machine shared with other jobs.
 obsgym/NoiseShiftEstimate-v0:
   n_timesteps: 6000000
