@@ -1,77 +1,41 @@
-"""Throughput benchmarks of obsgym, each measured side by side with its yardstick in one run.
+"""``obsgym bench``: how fast obsgym's envs step on this machine, against CartPole-v1.
 
-``obsgym bench`` (or ``python -m train.bench``) runs, in this order:
+Two measurements, each side by side with its yardstick in the same run:
 
 ``single``
-    ``gym.make`` env of every obsgym id, random actions sampled in advance,
-    reset when an episode ends; steps/s against Gymnasium's ``CartPole-v1``
-    driven the same way. Targets (:func:`single_target`): estimate envs >= 1,
-    gain envs >= 0.5, the Outlier gain id >= 0.3.
+    ``gym.make`` env of every obsgym id (or ``--ids``), random actions sampled in
+    advance, reset when an episode ends; steps/s against Gymnasium's
+    ``CartPole-v1`` driven the same way. Targets (:func:`single_target`): estimate
+    envs >= 1, gain envs >= 0.5, the Outlier gain id >= 0.3.
 ``vector``
     The native vector env (``vectorization_mode="vector_entry_point"``) with 256
     sub-envs against ``gym.make_vec("CartPole-v1", 256,
     vectorization_mode="vector_entry_point")``. Target: ratio >= 1.
-``kalman``
-    :class:`baselines.kalman.KalmanFilter` against filterpy's ``KalmanFilter``
-    ``update``/``predict`` loop on the same data (n = 4, p = 2, m = 1; the
-    estimates must agree, ``allclose``), three lines: ``filter`` on one fully
-    sampled episode of 10,000 steps, building the filter included (target
-    >= 1.5x); the ``step`` loop on the same episode (>= 1x); ``filter`` on
-    256 episodes x 1,000 steps whose masks differ (30 % dropout, so every
-    episode has its own covariances; filterpy on the first 8 of them, with the
-    sampled rows of ``H`` and block of ``R`` per step), time per sample (>= 20x).
-    Skipped with a note when filterpy is not installed (it is in the test extra).
-``design``
-    :func:`baselines.kalman.kalman_steady_state` (its detectability and
-    stabilisability checks included) against python-control's ``dlqe`` on the
-    same 100 random observable plants (n = 4, p = 2), time per design; the
-    designs must agree. Target >= 1x. Skipped with a note without python-control.
-``ppo``
-    PPO training throughput (``model.learn``) with the native SB3 path
-    (:class:`train.sb3.vec_env.NativeVecEnv`) against SB3's ``DummyVecEnv`` of the
-    same env, 8 sub-envs, ``torch.set_num_threads(1)``, same hyper-parameters,
-    torch's distribution argument checks off on both sides as in ``obsgym train``
-    (:func:`train.sb3.train.distribution_validation`). Target: >= 1.3x.
-``memory``
-    Resident memory at ten checkpoints of a 1,000,000-step single-env rollout.
-    Target: flat (growth below 5 MB after the first checkpoint).
 
 Each measurement is repeated (``--repeats``) with the yardstick measured right
 before it, and the median is printed; every ratio line reads ``ratio <value>
-(target <target>: met|NOT met)``. ``--quick`` shrinks every budget so the whole
-run takes seconds (for smoke tests, not for figures). The numbers depend on the
-machine and its load, printed in the header.
+(target <target>: met|NOT met)``, followed by where the time went: the share
+spent in resets, the ratio the steps alone would give, and the *draw floor* (the
+random numbers of one episode drawn the cheapest way, :func:`draw_time`, per env
+step, against CartPole's whole step: any implementation that builds whole
+episodes from the env's generator pays that much). ``--quick`` shrinks the budgets
+to seconds (a smoke test, not figures). The header names the machine and its load.
 
-Every line also says where the time went, from the same runs:
-
-- ``single`` / ``vector``: the share of the time spent in resets (single env:
-  ``env.reset``; native vector env: building episodes, ``core.reset_rows``), the
-  ratio the steps alone would give, and the *draw floor*: the random numbers of
-  one episode (:meth:`obsgym.scenarios.Scenario.n_draws`) drawn the cheapest
-  way (:func:`draw_time`), per env step of the mean episode, against
-  CartPole's whole step. Any implementation that builds whole episodes from
-  the env's generator pays that much, so the ratio cannot exceed the printed
-  bound.
-- ``ppo``: microseconds per env step of ``learn``, of ``PPO.train`` and of the
-  vec env (``step`` and ``reset``, timed inside ``learn``) on both sides, and
-  the ratio a native env that cost nothing would give.
+The benchmarks of the project's internals (the Kalman filter against filterpy, the
+steady-state design against python-control, PPO's training throughput, memory)
+are in ``benchmarks/throughput.py`` of the repository.
 
 Examples
 --------
-``obsgym bench --only single,kalman --ids obsgym/LTIGain-v0`` ;
-``python -m train.bench --quick``.
+``obsgym bench --only single --ids obsgym/LTIGain-v0`` ; ``obsgym bench --quick``.
 """
 
 from __future__ import annotations
 
 import argparse
-import gc
-import importlib
 import os
 import platform
-import resource
 import statistics
-import sys
 import time
 import timeit
 from collections.abc import Callable, Sequence
@@ -83,39 +47,25 @@ import numpy as np
 
 import obsgym
 from obsgym.envs._core import RESET_BATCH
+from obsgym.noise import draw
+from train.config import CLIError
 
 __all__ = [
     "BENCHMARKS",
+    "QUICK",
     "Budget",
     "EnvRate",
-    "KalmanTimes",
-    "PPORate",
-    "design_times",
+    "add_arguments",
     "draw_time",
-    "kalman_batch_times",
-    "kalman_episode_times",
-    "main",
-    "memory_checkpoints",
-    "ppo_rate",
+    "median_pairs",
+    "ratio_line",
+    "run",
     "single_env_rate",
     "single_target",
     "vector_env_rate",
 ]
 
-BENCHMARKS = ("single", "vector", "kalman", "design", "ppo", "memory")
-
-#: PPO hyper-parameters (those of ``obsgym/LTIGain-v0`` in ``train/hyperparams/ppo.yml``,
-#: the benchmark's default id, with 8 sub-envs instead of 4).
-PPO_KWARGS: dict[str, Any] = {
-    "n_steps": 512,
-    "batch_size": 256,
-    "n_epochs": 10,
-    "gamma": 0.5,
-    "gae_lambda": 0.9,
-    "learning_rate": 3e-4,
-    "ent_coef": 0.0,
-    "policy_kwargs": {"log_std_init": -2.0, "net_arch": [64, 64]},
-}
+BENCHMARKS = ("single", "vector")
 
 
 @dataclass(frozen=True)
@@ -125,33 +75,10 @@ class Budget:
     single_steps: int = 20_000
     vector_envs: int = 256
     vector_steps: int = 1_000
-    kalman_long_steps: int = 10_000
-    kalman_episodes: int = 256
-    kalman_steps: int = 1_000
-    filterpy_episodes: int = 8
-    design_plants: int = 100
-    ppo_envs: int = 8
-    ppo_steps: int = 32_768  # 8 PPO iterations: shorter runs are dominated by warm-up noise
-    ppo_n_steps: int = 512
-    memory_steps: int = 1_000_000
     repeats: int = 3
 
 
-QUICK = Budget(
-    single_steps=1_000,
-    vector_envs=256,
-    vector_steps=40,
-    kalman_long_steps=500,
-    kalman_episodes=32,
-    kalman_steps=200,
-    filterpy_episodes=1,
-    design_plants=5,
-    ppo_envs=8,
-    ppo_steps=512,
-    ppo_n_steps=32,
-    memory_steps=5_000,
-    repeats=1,
-)
+QUICK = Budget(single_steps=1_000, vector_envs=256, vector_steps=40, repeats=1)
 
 
 # ------------------------------------------------------------------------- measurements
@@ -251,8 +178,6 @@ def draw_time(env_id: str, episodes: int = RESET_BATCH, repeats: int = 5) -> flo
     builds whole episodes from the env's ``np_random`` pays at least this per
     episode, whatever else it does.
     """
-    from obsgym.noise import draw
-
     env = gym.make(env_id)
     n_normal, n_uniform = env.unwrapped.scenario.n_draws()
     env.close()
@@ -276,292 +201,16 @@ def _floor_clause(draw_s: float, mean_episode: float, yardstick_step_s: float) -
     )
 
 
-def _kalman_plant(seed: int) -> Any:
-    from obsgym import plants
-
-    return plants.random_observable(n=4, p=2, m=1, seed=seed)
-
-
-def _our_filter(plant: Any) -> Any:
-    return plant.kalman_filter()
-
-
-def _filterpy_filter(plant: Any) -> Any:
-    from filterpy.kalman import KalmanFilter as FilterpyKalman
-
-    fkf = FilterpyKalman(dim_x=plant.n, dim_z=plant.p, dim_u=plant.m)
-    fkf.F, fkf.H, fkf.B = plant.A.copy(), plant.C.copy(), plant.B.copy()
-    fkf.Q, fkf.R = plant.process_cov.copy(), plant.measurement_cov.copy()
-    fkf.x, fkf.P = plant.x0_mean.copy(), plant.P0.copy()
-    return fkf
-
-
-def _filterpy_episode(plant: Any, y: Any, u: Any, mask: Any) -> Any:
-    """filterpy's ``update``/``predict`` loop on one episode; a partly sampled step passes
-    the sampled rows of ``H`` and the block of ``R`` (filterpy's per-call arguments)."""
-    fkf = _filterpy_filter(plant)
-    T = y.shape[0]
-    out = np.empty((T, plant.n))
-    C, R = plant.C, plant.measurement_cov
-    full = bool(mask.all())
-    for k in range(T):
-        if full:
-            fkf.update(y[k])
-        else:
-            active = np.flatnonzero(mask[k])
-            if active.size == plant.p:
-                fkf.update(y[k], R=R, H=C)
-            elif active.size:
-                fkf.update(y[k, active], R=R[np.ix_(active, active)], H=C[active])
-            else:
-                fkf.update(None)
-        out[k] = fkf.x
-        fkf.predict(u=u[k])
-    return out
-
-
-@dataclass(frozen=True)
-class KalmanTimes:
-    """Seconds of obsgym's Kalman filter and of filterpy's loop on the same data.
-
-    Attributes
-    ----------
-    ours : float
-        obsgym (``filter`` or the ``step`` loop), building the filter included.
-    filterpy : float
-        filterpy's ``update``/``predict`` loop, building the filter included.
-    samples_ours, samples_filterpy : int
-        Samples (episode steps) each side processed.
-    agree : bool
-        The estimates are ``allclose`` (rtol 1e-6, atol 1e-8) on the shared episodes.
-    """
-
-    ours: float
-    filterpy: float
-    samples_ours: int
-    samples_filterpy: int
-    agree: bool
-
-    @property
-    def ratio(self) -> float:
-        """filterpy's time per sample over obsgym's (> 1: obsgym is faster)."""
-        return (self.filterpy / self.samples_filterpy) / (self.ours / self.samples_ours)
-
-
-def kalman_episode_times(steps: int, seed: int = 0, loop: bool = False) -> KalmanTimes:
-    """One fully sampled episode (n = 4, p = 2, m = 1): ``filter`` (or the ``step`` loop).
-
-    Both sides build their filter inside the timed region.
-    """
-    plant = _kalman_plant(seed)
-    rng = np.random.default_rng(seed)
-    y = rng.standard_normal((steps, plant.p))
-    u = rng.standard_normal((steps, plant.m))
-    mask = np.ones((steps, plant.p), dtype=bool)
-    start = time.perf_counter()
-    kf = _our_filter(plant)
-    if loop:
-        x_hat = np.empty((steps, plant.n))
-        for k in range(steps):
-            x_hat[k] = kf.step(y[k], u[k])
-    else:
-        x_hat = kf.filter(y, u)
-    ours = time.perf_counter() - start
-    start = time.perf_counter()
-    ref = _filterpy_episode(plant, y, u, mask)
-    theirs = time.perf_counter() - start
-    agree = bool(np.allclose(x_hat, ref, rtol=1e-6, atol=1e-8))
-    return KalmanTimes(ours, theirs, steps, steps, agree)
-
-
-def kalman_batch_times(
-    episodes: int, steps: int, filterpy_episodes: int, seed: int = 0, dropout: float = 0.3
-) -> KalmanTimes:
-    """A batch whose masks differ (each channel missing with probability ``dropout``).
-
-    obsgym's ``filter`` runs the per-episode covariance path on all ``episodes``;
-    filterpy's loop runs the first ``filterpy_episodes`` of the same data
-    (its cost per sample does not depend on how many there are).
-    """
-    plant = _kalman_plant(seed)
-    rng = np.random.default_rng(seed)
-    y = rng.standard_normal((episodes, steps, plant.p))
-    u = rng.standard_normal((episodes, steps, plant.m))
-    mask = rng.random((episodes, steps, plant.p)) >= dropout
-    start = time.perf_counter()
-    x_hat = _our_filter(plant).filter(y, u, mask)
-    ours = time.perf_counter() - start
-    E = min(filterpy_episodes, episodes)
-    start = time.perf_counter()
-    ref = np.stack([_filterpy_episode(plant, y[i], u[i], mask[i]) for i in range(E)])
-    theirs = time.perf_counter() - start
-    agree = bool(np.allclose(x_hat[:E], ref, rtol=1e-6, atol=1e-8))
-    return KalmanTimes(ours, theirs, episodes * steps, E * steps, agree)
-
-
-def design_times(plants: int, seed: int = 0) -> tuple[float, float, bool]:
-    """Seconds per design of ``kalman_steady_state`` and ``control.dlqe``; whether they agree.
-
-    The same ``plants`` random observable plants (n = 4, p = 2; seeds
-    ``seed, seed + 1, ...``) on both sides, designs compared by their
-    predictor gains ``L`` and priors ``P`` (rtol 1e-8).
-    """
-    import control
-
-    from baselines.kalman import kalman_steady_state
-
-    models = [_kalman_plant(seed + i) for i in range(plants)]
-    data = []
-    for plant in models:
-        W = plant.G @ plant.Q @ plant.G.T
-        data.append((plant.A, plant.C, 0.5 * (W + W.T), plant.measurement_cov))
-    eye = np.eye(models[0].n)
-    start = time.perf_counter()
-    ours = [kalman_steady_state(A, C, W, R) for A, C, W, R in data]
-    t_ours = (time.perf_counter() - start) / plants
-    start = time.perf_counter()
-    theirs = [control.dlqe(A, eye, C, W, R) for A, C, W, R in data]
-    t_theirs = (time.perf_counter() - start) / plants
-    agree = all(
-        np.allclose(d.L, L, rtol=1e-8, atol=1e-10) and np.allclose(d.P_prior, P, rtol=1e-8)
-        for d, (L, P, _) in zip(ours, theirs)
-    )
-    return t_ours, t_theirs, agree
-
-
-@dataclass(frozen=True)
-class PPORate:
-    """Throughput of one ``PPO.learn`` and how its time splits.
-
-    Attributes
-    ----------
-    seconds : float
-        Wall time of ``learn``.
-    timesteps : int
-        Env steps collected.
-    train_seconds : float
-        Time in ``PPO.train`` (the gradient updates; they do not depend on the env).
-    env_seconds : float
-        Time in the vec env's ``step`` and ``reset`` calls (``VecMonitor`` included).
-    """
-
-    seconds: float
-    timesteps: int
-    train_seconds: float
-    env_seconds: float
-
-    @property
-    def steps_per_s(self) -> float:
-        """Env steps per second of the whole ``learn``."""
-        return self.timesteps / self.seconds
-
-    @property
-    def rollout_steps_per_s(self) -> float:
-        """Env steps per second of the rollout phase (``learn`` minus ``PPO.train``)."""
-        return self.timesteps / (self.seconds - self.train_seconds)
-
-
-def ppo_rate(
-    env_id: str, native: bool, n_envs: int, total_steps: int, n_steps: int, seed: int = 0
-) -> PPORate:
-    """One ``PPO.learn`` on ``n_envs`` sub-envs (native SB3 path or ``DummyVecEnv``), timed.
-
-    Both envs are wrapped in ``VecMonitor`` as ``obsgym train`` does; torch runs
-    on one thread (restored afterwards). ``PPO.train`` and the vec env's
-    ``step`` / ``reset`` are timed inside the run.
-    """
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.vec_env import DummyVecEnv, VecMonitor
-
-    from train.sb3.train import distribution_validation
-    from train.sb3.vec_env import NativeVecEnv
-
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    try:
-        if native:
-            venv: Any = NativeVecEnv(env_id, n_envs, seed=seed)
-        else:
-            venv = DummyVecEnv([lambda: gym.make(env_id) for _ in range(n_envs)])
-            venv.seed(seed)
-        venv = VecMonitor(venv)
-        kwargs = dict(PPO_KWARGS)
-        kwargs["n_steps"] = n_steps
-        kwargs["batch_size"] = min(int(kwargs["batch_size"]), n_steps * n_envs)
-        model = PPO("MlpPolicy", venv, seed=seed, device="cpu", verbose=0, **kwargs)
-        spent = {"train": 0.0, "env": 0.0}
-
-        def timed(fn: Callable[..., Any], key: str) -> Callable[..., Any]:
-            def call(*args: Any, **kw: Any) -> Any:
-                t0 = time.perf_counter()
-                try:
-                    return fn(*args, **kw)
-                finally:
-                    spent[key] += time.perf_counter() - t0
-
-            return call
-
-        model.train = timed(model.train, "train")  # type: ignore[method-assign]
-        venv.step = timed(venv.step, "env")
-        venv.reset = timed(venv.reset, "env")
-        with distribution_validation(False):  # as `obsgym train` runs
-            start = time.perf_counter()
-            model.learn(total_timesteps=total_steps)
-            elapsed = time.perf_counter() - start
-        venv.close()
-        return PPORate(elapsed, model.num_timesteps, spent["train"], spent["env"])
-    finally:
-        torch.set_num_threads(threads)
-
-
-def _rss_mb() -> float:
-    """Current resident set size in MB (``/proc/self/statm``; peak RSS elsewhere)."""
-    try:
-        with open("/proc/self/statm", encoding="ascii") as fh:
-            pages = int(fh.read().split()[1])
-        return pages * os.sysconf("SC_PAGE_SIZE") / 2**20
-    except (OSError, ValueError, IndexError):  # pragma: no cover - not Linux
-        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-
-
-def memory_checkpoints(
-    env_id: str, steps: int, n_checkpoints: int = 10, seed: int = 0
-) -> list[tuple[int, float]]:
-    """Resident memory (MB) after each tenth of a ``steps``-step single-env rollout.
-
-    Random actions come from one array sampled in advance (uniform in the box).
-    """
-    env = gym.make(env_id)
-    low, high = env.action_space.low, env.action_space.high
-    actions = np.random.default_rng(seed).uniform(low, high, (steps, *low.shape))
-    actions = actions.astype(np.float32)
-    env.reset(seed=seed)
-    every = max(steps // n_checkpoints, 1)
-    out = []
-    gc.collect()
-    for t in range(steps):
-        _, _, terminated, truncated, _ = env.step(actions[t])
-        if terminated or truncated:
-            env.reset()
-        if (t + 1) % every == 0:
-            out.append((t + 1, _rss_mb()))
-    env.close()
-    return out
-
-
 # ----------------------------------------------------------------------------- report
-def _verdict(value: float, target: float) -> str:
+def verdict(value: float, target: float) -> str:
     return "met" if value >= target else "NOT met"
 
 
-def _ratio_line(what: str, ratio: float, target: float, unit: str = "") -> str:
-    return (
-        f"{what}  ratio {ratio:.3f}{unit} (target >= {target:g}{unit}: {_verdict(ratio, target)})"
-    )
+def ratio_line(what: str, ratio: float, target: float, unit: str = "") -> str:
+    return f"{what}  ratio {ratio:.3f}{unit} (target >= {target:g}{unit}: {verdict(ratio, target)})"
 
 
-def _median_pairs(
+def median_pairs(
     measure: Callable[[], float], yardstick: Callable[[], float], repeats: int
 ) -> tuple[float, float, float]:
     """Medians of ``measure``, ``yardstick`` (measured right before it) and their ratio."""
@@ -575,12 +224,12 @@ def _median_pairs(
     return statistics.median(ours), statistics.median(refs), statistics.median(ratios)
 
 
-def _header(budget: Budget, quick: bool) -> str:
+def header(repeats: int, quick: bool) -> str:
     load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
     return (
         f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
         f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
-        f"repeats {budget.repeats}{' (quick)' if quick else ''}"
+        f"repeats {repeats}{' (quick)' if quick else ''}"
     )
 
 
@@ -599,7 +248,7 @@ def _rate_pairs(
         refs.append(yardstick())
         return refs[-1].steps_per_s
 
-    _, _, ratio = _median_pairs(ours_rate, ref_rate, repeats)
+    _, _, ratio = median_pairs(ours_rate, ref_rate, repeats)
     return ours, refs, ratio
 
 
@@ -620,7 +269,7 @@ def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
 
 
 def single_target(env_id: str) -> float:
-    """Target ratio of a single env against CartPole-v1 (issue 15's table).
+    """Target ratio of a single env against CartPole-v1.
 
     Estimate envs >= 1; gain envs >= 0.5 (they run an observer and divergence
     tests per step), the Outlier gain id >= 0.3 (random gains diverge within a
@@ -648,7 +297,7 @@ def _run_rates(
         mine = statistics.median(r.steps_per_s for r in ours)
         ref = statistics.median(r.steps_per_s for r in refs)
         what = f"[{tag}] {env_id:28s} {mine:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} {unit}"
-        out(_ratio_line(what, ratio, target(env_id)) + _analysis(env_id, ours, refs))
+        out(ratio_line(what, ratio, target(env_id)) + _analysis(env_id, ours, refs))
 
 
 def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
@@ -665,141 +314,9 @@ def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str
     _run_rates("vector", ids, rate, budget, out, f"steps/s ({budget.vector_envs} envs)")
 
 
-def _missing(module: str) -> str | None:
-    """``None`` if ``module`` imports, else the note printed instead of its comparison."""
-    try:
-        importlib.import_module(module)
-    except ImportError:
-        return (
-            f"skipped: {module} is not installed (it is in the test extra: "
-            f"pip install -e '.[test]')"
-        )
-    return None
-
-
-def run_kalman(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    note = _missing("filterpy")
-    if note:
-        out(f"[kalman] KalmanFilter vs filterpy {note}")
-        return
-    cases: list[tuple[str, float, Callable[[], KalmanTimes]]] = [
-        (
-            f"KalmanFilter(...).filter one episode of {budget.kalman_long_steps:,} steps "
-            "(n=4, p=2, m=1, all sampled, building included)",
-            1.5,
-            lambda: kalman_episode_times(budget.kalman_long_steps, seed),
-        ),
-        (
-            f"KalmanFilter.step loop on the same episode ({budget.kalman_long_steps:,} steps)",
-            1.0,
-            lambda: kalman_episode_times(budget.kalman_long_steps, seed, loop=True),
-        ),
-        (
-            f"KalmanFilter.filter {budget.kalman_episodes} x {budget.kalman_steps} "
-            "(n=4, p=2), masks differ (30% dropout: per-episode covariances)",
-            20.0,
-            lambda: kalman_batch_times(
-                budget.kalman_episodes, budget.kalman_steps, budget.filterpy_episodes, seed
-            ),
-        ),
-    ]
-    for what, target, measure in cases:
-        results = [measure() for _ in range(budget.repeats)]
-        ours = statistics.median(r.ours / r.samples_ours for r in results)
-        theirs = statistics.median(r.filterpy / r.samples_filterpy for r in results)
-        ratio = statistics.median(r.ratio for r in results)
-        agree = all(r.agree for r in results)
-        out(
-            _ratio_line(
-                f"[kalman] {what} {ours * 1e6:.3f} us/sample vs filterpy {theirs * 1e6:.2f} "
-                "us/sample",
-                ratio,
-                target,
-                "x",
-            )
-            + f"  allclose {agree}"
-        )
-
-
-def run_design(budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    note = _missing("control")
-    if note:
-        out(f"[design] kalman_steady_state vs control.dlqe {note}")
-        return
-    results = [design_times(budget.design_plants, seed) for _ in range(budget.repeats)]
-    ours = statistics.median(r[0] for r in results)
-    theirs = statistics.median(r[1] for r in results)
-    ratio = statistics.median(r[1] / r[0] for r in results)
-    agree = all(r[2] for r in results)
-    out(
-        _ratio_line(
-            f"[design] kalman_steady_state on {budget.design_plants} random plants (n=4, p=2, "
-            f"checks included) {ours * 1e3:.3f} ms vs control.dlqe {theirs * 1e3:.3f} ms "
-            "per design",
-            ratio,
-            1.0,
-            "x",
-        )
-        + f"  allclose {agree}"
-    )
-
-
-def run_ppo(env_id: str, budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    args = (budget.ppo_envs, budget.ppo_steps, budget.ppo_n_steps, seed)
-    runs: dict[bool, list[PPORate]] = {True: [], False: []}
-
-    def learn(native: bool) -> float:
-        runs[native].append(ppo_rate(env_id, native, *args))
-        return runs[native][-1].steps_per_s
-
-    rate, ref, ratio = _median_pairs(lambda: learn(True), lambda: learn(False), budget.repeats)
-    med = statistics.median
-    pairs = list(zip(runs[True], runs[False]))
-    collect = med(a.rollout_steps_per_s / b.rollout_steps_per_s for a, b in pairs)
-    # The same learn with an env that costs nothing: the native run minus its env time.
-    free_env = med(b.seconds / (a.seconds - a.env_seconds) for a, b in pairs)
-
-    def per_step(key: str, native: bool) -> float:
-        return med(getattr(r, key) / r.timesteps for r in runs[native]) * 1e6
-
-    out(
-        _ratio_line(
-            f"[ppo] {env_id} NativeVecEnv {rate:,.0f} steps/s vs DummyVecEnv {ref:,.0f} steps/s "
-            f"({budget.ppo_envs} envs, {budget.ppo_steps} steps, learn)",
-            ratio,
-            1.3,
-            "x",
-        )
-        + f"  rollout phase alone: {med(r.rollout_steps_per_s for r in runs[True]):,.0f} vs "
-        f"{med(r.rollout_steps_per_s for r in runs[False]):,.0f} steps/s, {collect:.2f}x; "
-        f"us per step native / DummyVecEnv: learn {per_step('seconds', True):.1f} / "
-        f"{per_step('seconds', False):.1f}, PPO.train {per_step('train_seconds', True):.1f} / "
-        f"{per_step('train_seconds', False):.1f}, env {per_step('env_seconds', True):.1f} / "
-        f"{per_step('env_seconds', False):.1f}; a free native env would give {free_env:.2f}x"
-    )
-
-
-def run_memory(env_id: str, budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    points = memory_checkpoints(env_id, budget.memory_steps, seed=seed)
-    first = points[0][1]
-    growth = max(mb for _, mb in points) - first
-    text = ", ".join(f"{t:,}: {mb:.1f}" for t, mb in points)
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    verdict = "met" if growth < 5.0 else "NOT met"
-    out(
-        f"[memory] {env_id} {budget.memory_steps:,}-step rollout, RSS MB at steps {text}; "
-        f"growth {growth:.2f} MB after the first checkpoint (target: flat, < 5 MB: {verdict}); "
-        f"process peak RSS {peak:.0f} MB"
-    )
-
-
 # ------------------------------------------------------------------------------- CLI
-def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="obsgym bench",
-        description=(__doc__ or "").split("\n\n")[0],
-        formatter_class=argparse.RawDescriptionHelpFormatter,
-    )
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options of ``obsgym bench``."""
     parser.add_argument(
         "--only",
         default=",".join(BENCHMARKS),
@@ -809,7 +326,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--ids",
         nargs="+",
         default=None,
-        help="obsgym ids of the single and vector benchmarks (default: every registered id)",
+        help="obsgym ids to measure (default: every registered id)",
     )
     parser.add_argument("--quick", action="store_true", help="tiny budgets (seconds in total)")
     parser.add_argument(
@@ -819,31 +336,25 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--vector-steps", type=int, default=None, help="vector-env steps per measurement"
     )
-    parser.add_argument("--ppo-env", default="obsgym/LTIGain-v0", help="id of the PPO benchmark")
-    parser.add_argument("--ppo-steps", type=int, default=None, help="PPO timesteps per measurement")
-    parser.add_argument(
-        "--memory-env", default="obsgym/MultirateGain-v0", help="id of the memory benchmark"
-    )
-    parser.add_argument(
-        "--memory-steps", type=int, default=None, help="steps of the memory rollout"
-    )
     parser.add_argument("--seed", type=int, default=0, help="seed of envs and actions")
-    return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Run the benchmarks selected by ``argv`` (``sys.argv[1:]`` by default); returns 0."""
-    args = build_parser().parse_args(argv)
+class BenchArgumentError(CLIError, ValueError):
+    """A bad ``obsgym bench`` option (one line, exit status 2)."""
+
+
+def run(args: argparse.Namespace) -> int:
+    """Run the benchmarks selected by ``args``; returns 0."""
     chosen = [name.strip() for name in args.only.split(",") if name.strip()]
     unknown = [name for name in chosen if name not in BENCHMARKS]
     if unknown:
-        raise SystemExit(
+        raise BenchArgumentError(
             f"--only must name benchmarks among {', '.join(BENCHMARKS)}; got {unknown}"
         )
     ids = list(args.ids) if args.ids else list(obsgym.env_ids())
     bad = [env_id for env_id in ids if env_id not in gym.registry]
     if bad:
-        raise SystemExit(f"--ids must be registered ids; got {bad}")
+        raise BenchArgumentError(f"--ids must be registered ids; got {bad}")
     base = QUICK if args.quick else Budget()
     changes = {
         key: val
@@ -851,35 +362,21 @@ def main(argv: list[str] | None = None) -> int:
             ("repeats", args.repeats),
             ("single_steps", args.steps),
             ("vector_steps", args.vector_steps),
-            ("ppo_steps", args.ppo_steps),
-            ("memory_steps", args.memory_steps),
         )
         if val is not None
     }
     budget = Budget(**{**base.__dict__, **changes})
     if min(budget.__dict__.values()) < 1:
-        raise SystemExit("--repeats and the step counts must be >= 1")
+        raise BenchArgumentError("--repeats and the step counts must be >= 1")
 
     def out(line: str) -> None:
         print(line, flush=True)
 
-    out(_header(budget, args.quick))
+    out(header(budget.repeats, args.quick))
     start = time.perf_counter()
     if "single" in chosen:
         run_single(ids, budget, args.seed, out)
     if "vector" in chosen:
         run_vector(ids, budget, args.seed, out)
-    if "kalman" in chosen:
-        run_kalman(budget, args.seed, out)
-    if "design" in chosen:
-        run_design(budget, args.seed, out)
-    if "ppo" in chosen:
-        run_ppo(args.ppo_env, budget, args.seed, out)
-    if "memory" in chosen:
-        run_memory(args.memory_env, budget, args.seed, out)
     out(f"done in {time.perf_counter() - start:.1f} s")
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 from baselines.errors import ObsGymError
@@ -22,7 +23,8 @@ from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.reference import EstimatorSpec, available_estimators
 from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
 from train.evaluation.policies import BaselinePolicy
-from train.evaluation.rollout import Rollout, rollout
+from train.evaluation.rollout import Rollout, rollout, summarize
+from train.evaluation.uncertain_report import evaluate_uncertain, is_uncertain
 from train.sb3.checkpoint import (
     BEST_FILE,
     BEST_NORMALIZER_FILE,
@@ -40,6 +42,7 @@ from train.sb3.checkpoint import (
 __all__ = [
     "REPORT_SEED",
     "BaselineResult",
+    "BaselineScore",
     "SavedRun",
     "SkippedRun",
     "baseline_specs",
@@ -48,6 +51,7 @@ __all__ = [
     "find_runs",
     "load_run",
     "scan_runs",
+    "score_baselines",
 ]
 
 
@@ -407,3 +411,72 @@ def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
         f"unknown baseline {name!r} for {env_id}; available: {', '.join(specs)}"
         + (f" (closest: {', '.join(close)})" if close else "")
     )
+
+
+@dataclass(frozen=True)
+class BaselineScore:
+    """One baseline (or bound) of an id scored on the report episodes, as ``report`` scores it.
+
+    Attributes
+    ----------
+    name : str
+    kind : {"baseline", "bound"}
+        ``bound``: not implementable (``kalman_oracle`` knows each episode's unknowns).
+    scored_on : str
+        The id whose episodes it ran on (a Gain id's paired Estimate id).
+    design_time_s : float
+        Seconds in ``spec.build()``, all sampling phases.
+    summary : dict
+        ``n_episodes``, ``mse_db``, ``ci_low_db``, ``ci_high_db``, ``diverged`` (and, on ids
+        without unknowns, every metric of :func:`train.evaluation.rollout.summarize`).
+    """
+
+    name: str
+    kind: str
+    scored_on: str
+    design_time_s: float
+    summary: dict[str, Any]
+
+
+def score_baselines(
+    env_id: str, n_episodes: int, seed: int = REPORT_SEED, names: list[str] | None = None
+) -> list[BaselineScore]:
+    """Every applicable baseline of ``env_id`` (or those in ``names``) on the report episodes.
+
+    The same numbers as ``obsgym report``: on ids with unknowns theta every
+    baseline and bound is scored at array level against the clairvoyant bound
+    (:func:`train.evaluation.uncertain_report.evaluate_uncertain`), on the
+    others each baseline acts through the rollout code
+    (:func:`evaluate_baseline`).
+    """
+    env_id = resolve_env_id(env_id)
+    if is_uncertain(env_id):
+        table = evaluate_uncertain(env_id, n_episodes, seed, names=names)
+        return [
+            BaselineScore(
+                r.name,
+                r.kind,
+                env_id,
+                r.design_time,
+                {
+                    "n_episodes": r.summary.n_episodes,
+                    "mse_db": r.summary.mean_db,
+                    "ci_low_db": r.summary.ci_low_db,
+                    "ci_high_db": r.summary.ci_high_db,
+                    "mean_ratio": r.summary.mean_ratio,
+                    "diverged": int(np.sum(~np.isfinite(r.ratios))),
+                },
+            )
+            for r in table.rows
+            if r.summary is not None
+        ]
+    _, specs = baseline_specs(env_id)
+    out = []
+    for name, spec in specs.items():
+        if names is not None and name not in names:
+            continue
+        b = evaluate_baseline(spec, env_id, n_episodes, seed)
+        out.append(
+            BaselineScore(name, "baseline", b.scored_on, b.design_time, summarize(b.rollout))
+        )
+    return out

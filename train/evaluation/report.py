@@ -13,7 +13,9 @@ Written to the output folder:
   worst-case l2 gain on Robust ids, peak error on Outlier ids, design or
   training time);
 - ``<id>_episode.png`` (each estimator's error x - x_hat on the first episode, one panel each),
-  ``<id>_error.png`` (error norms), ``<id>_mse_db.png`` (bar chart);
+  ``<id>_error.png`` (error norms), ``<id>_mse_db.png`` (bar chart), on every id
+  (:mod:`train.evaluation.report_plots`); ids with unknowns add the plot of MSE
+  against ``theta`` (:mod:`train.evaluation.uncertain_report`);
 - ``results.csv`` / ``results.json`` (every number of the tables) and
   ``episodes.csv`` (per-episode MSE, reference, l2 gain and peak error).
 
@@ -22,6 +24,13 @@ id (same scenario and seeds, hence the same episodes; checked). The Estimate
 env clips estimates at ``action_scale * x_scale``; under outliers this can
 change a baseline's score, so Outlier tables also give each baseline's
 unclipped MSE from ``runner.filter`` on the same episodes.
+
+Names and text read from run folders are escaped (:func:`train.evaluation.markdown.md`):
+a folder name cannot add lines to ``report.md``.
+
+:func:`run_report` goes in steps: collect the runs (:func:`_collect_runs`), plan
+the rows of every id (:func:`_plan`), evaluate them (:func:`_evaluate`), write one
+section per id (:func:`_id_section`, :func:`_uncertain_id_section`), then the files.
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ import numpy as np
 from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
+from train.evaluation import uncertain_report
 from train.evaluation.aggregate import SeedGroup, report_sections, seed_groups, write_group_rows
 from train.evaluation.evaluate import (
     REPORT_SEED,
@@ -46,11 +56,16 @@ from train.evaluation.evaluate import (
     SkippedRun,
     baseline_specs,
     evaluate_baseline,
+    evaluate_run,
     load_run,
     scan_runs,
 )
+from train.evaluation.markdown import md
+from train.evaluation.memory import check_episode_memory
+from train.evaluation.report_plots import Bar, Trace, id_plots
 from train.evaluation.rollout import Rollout, paired_db, summarize
-from train.io import slug, write_json
+from train.evaluation.uncertain_report import AgentScores, UncertainTable
+from train.io import write_json
 
 __all__ = ["DEFAULT_IDS", "QUICK_IDS", "NoRunReportedError", "Row", "quick_report", "run_report"]
 
@@ -60,9 +75,9 @@ QUICK_IDS = ("obsgym/LTIGain-v0", "obsgym/LTIEstimate-v0")
 DEFAULT_IDS = QUICK_IDS
 
 
-@dataclass
+@dataclass(eq=False)
 class Row:
-    """One estimator on one id."""
+    """One estimator on one id (compared by identity: it holds arrays)."""
 
     estimator: str
     kind: str  # "baseline" or "agent"
@@ -75,6 +90,7 @@ class Row:
     paired: dict[str, float] = field(default_factory=dict)
     unclipped_db: float | None = None
     vs_best: dict[str, Any] = field(default_factory=dict)
+    gap_closed: float | None = None  # ids with unknowns only
 
 
 def _has_outliers(env_id: str) -> bool:
@@ -113,8 +129,6 @@ def _unclipped_db(spec: Any, est_id: str, n: int, seed: int) -> float:
 
 
 def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
-    from train.evaluation.evaluate import evaluate_run
-
     r = evaluate_run(run, n, seed, env_id)
     kind = env_info(env_id).kind
     kw = ", ".join(f"{k}={v}" for k, v in sorted(run.env_kwargs.items()))
@@ -175,114 +189,6 @@ def _time(s: float) -> str:
     return f"{s / 60:.1f} min"
 
 
-# ---------------------------------------------------------------------------- plots
-def _plots(env_id: str, rows: list[Row], out_dir: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    base = slug(env_id)
-    shown = [r for r in rows if r.kind == "agent" or r.estimator == "kalman"]
-    others = sorted(
-        (r for r in rows if r not in shown and np.isfinite(r.summary["mse_db"])),
-        key=lambda r: r.summary["mse_db"],
-    )
-    shown += others[:1]
-    files = []
-
-    T = min(rows[0].rollout.x.shape[1], 120)  # the first steps: a whole episode is too dense
-    episode_seed = int(rows[0].rollout.seeds[0])
-    n = rows[0].rollout.x.shape[2]
-    # Small multiples: one panel per estimator, its own error x - x_hat per state,
-    # on a shared axis, against the Kalman reference's RMS error (a band).
-    band = np.sqrt(rows[0].rollout.mse_ref[0, :T] / n)
-    steps = np.arange(T)
-    colors = [f"C{i}" for i in range(n)]
-    fig, axes = plt.subplots(
-        len(shown), 1, figsize=(9, 1.9 * len(shown) + 0.9), sharex=True, sharey=True, squeeze=False
-    )
-    errs = [r.rollout.x[0, :T] - r.rollout.x_hat[0, :T] for r in shown]
-    peaks = [float(np.nanmax(np.abs(e))) if np.isfinite(e).any() else 0.0 for e in errs]
-    # A shared scale, capped so that one diverging estimator does not flatten the others.
-    cap = 10 * max(peaks[0], float(np.nanmax(band)) if np.isfinite(band).any() else 0.0)
-    lim = 1.15 * min(max(peaks), cap) if cap > 0 else 1.0
-    for ax, r, err, peak in zip(axes[:, 0], shown, errs, peaks):
-        ax.fill_between(steps, -band, band, color="0.85", lw=0, label="±sqrt(mse_ref / n)")
-        for i in range(n):
-            ax.plot(steps, err[:, i], color=colors[i], lw=1.0, label=f"x{i + 1} - x_hat{i + 1}")
-        ax.axhline(0.0, color="black", lw=0.6)
-        ep_db = (
-            10 * np.log10(r.rollout.ratios()[0]) if np.isfinite(r.rollout.ratios()[0]) else np.inf
-        )
-        clipped = f" (clipped: peak {peak:.3g})" if peak > lim else ""
-        ax.set_title(
-            f"{r.estimator} ({r.kind}): this episode {ep_db:+.2f} dB vs mse_ref{clipped}",
-            fontsize=9,
-            loc="left",
-        )
-        ax.set_ylabel("error")
-        ax.set_ylim(-lim, lim)
-    axes[-1, 0].set_xlabel("step k")
-    handles, labels = axes[0, 0].get_legend_handles_labels()
-    fig.suptitle(
-        f"{env_id}: estimation error per estimator, episode seed {episode_seed}, first {T} steps",
-        fontsize=10,
-    )
-    fig.tight_layout()
-    top = fig.subplotpars.top
-    fig.subplots_adjust(top=top - 0.3 / fig.get_figheight())  # room for the legend
-    fig.legend(
-        handles,
-        labels,
-        loc="upper center",
-        bbox_to_anchor=(0.5, top + 0.2 / fig.get_figheight()),
-        ncol=n + 1,
-        fontsize=8,
-        frameon=False,
-    )
-    name = f"{base}_episode.png"
-    fig.savefig(out_dir / name, dpi=110)
-    plt.close(fig)
-    files.append(name)
-
-    fig, ax = plt.subplots(figsize=(9, 3.2))
-    for r in shown:
-        ax.semilogy(np.linalg.norm(r.rollout.errors[0], axis=1), lw=1.0, label=r.estimator)
-    ax.semilogy(
-        np.sqrt(rows[0].rollout.mse_ref[0]), color="black", ls="--", lw=1.0, label="sqrt(mse_ref)"
-    )
-    ax.set_xlabel("step k")
-    ax.set_ylabel("||x - x_hat||")
-    ax.set_title(f"{env_id}: error norm, episode seed {int(rows[0].rollout.seeds[0])}")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    name = f"{base}_error.png"
-    fig.savefig(out_dir / name, dpi=110)
-    plt.close(fig)
-    files.append(name)
-
-    finite = [r for r in rows if np.isfinite(r.summary["mse_db"])]
-    fig, ax = plt.subplots(figsize=(9, 0.45 * len(finite) + 1.5))
-    vals = np.array([r.summary["mse_db"] for r in finite])
-    lo = vals - np.array([r.summary["ci_low_db"] for r in finite])
-    hi = np.array([r.summary["ci_high_db"] for r in finite]) - vals
-    lo = np.where(np.isfinite(lo), lo, 0.0)
-    colors = ["tab:orange" if r.kind == "agent" else "tab:blue" for r in finite]
-    ax.barh(range(len(finite)), vals, xerr=[lo, hi], color=colors, capsize=3)
-    ax.set_yticks(range(len(finite)), [r.estimator for r in finite], fontsize=8)
-    ax.axvline(0.0, color="black", lw=0.8)
-    ax.invert_yaxis()
-    ax.set_xlabel("MSE, dB vs mse_ref (0 dB = Kalman MMSE); bars: 95% CI")
-    ax.set_title(f"{env_id}: {rows[0].rollout.n_episodes} episodes")
-    fig.tight_layout()
-    name = f"{base}_mse_db.png"
-    fig.savefig(out_dir / name, dpi=110)
-    plt.close(fig)
-    files.append(name)
-    return files
-
-
 # --------------------------------------------------------------------------- tables
 def _table(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[str]:
     head = [
@@ -305,9 +211,9 @@ def _table(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[s
     for r in rows:
         s, pd_ = r.summary, r.paired
         cells = [
-            r.estimator,
+            md(r.estimator),
             r.kind,
-            r.form,
+            md(r.form),
             _fmt(s["mse_db"]) + (f" ({s['diverged']} diverged)" if s["diverged"] else ""),
             f"[{_fmt(s['ci_low_db'])}, {_fmt(s['ci_high_db'])}]",
             "reference row"
@@ -315,7 +221,7 @@ def _table(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[s
             else f"{_fmt(pd_.get('delta_db'))} "
             f"[{_fmt(pd_.get('ci_low_db'))}, {_fmt(pd_.get('ci_high_db'))}]",
             f"{_fmt(r.vs_best['delta_db'])} [{_fmt(r.vs_best['ci_low_db'])}, "
-            f"{_fmt(r.vs_best['ci_high_db'])}] vs {r.vs_best['baseline']}"
+            f"{_fmt(r.vs_best['ci_high_db'])}] vs {md(r.vs_best['baseline'])}"
             if r.vs_best
             else "",
         ]
@@ -332,8 +238,49 @@ def _table(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[s
     return lines
 
 
+def _uncertain_records(table: UncertainTable) -> list[dict[str, Any]]:
+    """The baseline and bound rows of an id with unknowns, as rows of ``results.csv``."""
+    records = []
+    for r in table.rows:
+        if r.kind == "agent" or r.summary is None:
+            continue  # agents are written from their rollouts
+        s = r.summary
+        records.append(
+            {
+                "env_id": table.env_id,
+                "estimator": r.name,
+                "type": r.kind,
+                "form": "array level" + (" (a bound, not ranked)" if r.kind == "bound" else ""),
+                "scored_on": table.env_id,
+                "n_episodes": s.n_episodes,
+                "mse_db": s.mean_db,
+                "ci_low_db": s.ci_low_db,
+                "ci_high_db": s.ci_high_db,
+                "mean_ratio": s.mean_ratio,
+                "median_db": float(10 * np.log10(np.median(r.ratios))),
+                "delta_vs_kalman_db": r.paired.get("delta_db", 0.0),
+                "delta_ci_low_db": r.paired.get("ci_low_db", 0.0),
+                "delta_ci_high_db": r.paired.get("ci_high_db", 0.0),
+                "best_baseline": r.vs_best.get("baseline"),
+                "delta_vs_best_db": r.vs_best.get("delta_db"),
+                "delta_best_ci_low_db": r.vs_best.get("ci_low_db"),
+                "delta_best_ci_high_db": r.vs_best.get("ci_high_db"),
+                "gap_closed": r.gap_closed,
+                "diverged": int(np.sum(~np.isfinite(r.ratios))),
+                "time_s": r.design_time,
+                "rollout_wall_s": r.run_time,
+                "description": r.description,
+            }
+        )
+    return records
+
+
 def _write_files(
-    out_dir: Path, tables: dict[str, list[Row]], meta: dict[str, Any], sections: list[str]
+    out_dir: Path,
+    tables: dict[str, list[Row]],
+    uncertain: dict[str, UncertainTable],
+    meta: dict[str, Any],
+    sections: list[str],
 ) -> None:
     fields = [
         "env_id",
@@ -355,6 +302,7 @@ def _write_files(
         "delta_best_ci_low_db",
         "delta_best_ci_high_db",
         "unclipped_db",
+        "gap_closed",
         "l2_gain_max",
         "l2_gain_mean",
         "peak_error_mean",
@@ -367,6 +315,8 @@ def _write_files(
     ]
     records = []
     for env_id, rows in tables.items():
+        if env_id in uncertain:
+            records += _uncertain_records(uncertain[env_id])
         for r in rows:
             s = r.summary
             records.append(
@@ -390,6 +340,7 @@ def _write_files(
                     "delta_best_ci_low_db": r.vs_best.get("ci_low_db"),
                     "delta_best_ci_high_db": r.vs_best.get("ci_high_db"),
                     "unclipped_db": r.unclipped_db,
+                    "gap_closed": r.gap_closed,
                     "l2_gain_max": s["l2_gain_max"],
                     "l2_gain_mean": s["l2_gain_mean"],
                     "peak_error_mean": s["peak_error_mean"],
@@ -402,7 +353,7 @@ def _write_files(
                 }
             )
     with open(out_dir / "results.csv", "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields)
+        w = csv.DictWriter(fh, fieldnames=fields, restval="")
         w.writeheader()
         w.writerows(records)
     with open(out_dir / "episodes.csv", "w", newline="", encoding="utf-8") as fh:
@@ -448,21 +399,37 @@ def _write_files(
 class NoRunReportedError(CLIError):
     """Every run found was skipped: the report holds the baselines only (exit status 1)."""
 
+    exit_status = 1
+
 
 def _collect_runs(
     runs_dir: Path | str, models: list[str] | None, checkpoint: str, trust_pickle: bool
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
-    """The runs to report (models loaded, weights only) and the ones skipped, with reasons."""
+    """The runs to report (models loaded, weights only) and the ones skipped, with reasons.
+
+    A run named twice in ``models`` (the same folder, or a model file inside it) is
+    reported once.
+    """
     if not models:
         return scan_runs(runs_dir, checkpoint=checkpoint, trust_pickle=trust_pickle)
-    runs, bad = [], []
+    runs: list[SavedRun] = []
+    bad: list[SkippedRun] = []
+    seen: set[Path] = set()
     for m in models:
         try:
             run = load_run(m, checkpoint, trust_pickle=trust_pickle)
+            if run.path.resolve() in seen:
+                print(
+                    f"obsgym report: warning: --model names {m} more than once; "
+                    "it is reported once",
+                    file=sys.stderr,
+                )
+                continue
             run.check()
         except (CLIError, ObsGymError, OSError) as err:
             bad.append(SkippedRun(Path(m), str(err).splitlines()[0]))
             continue
+        seen.add(run.path.resolve())
         runs.append(run)
     return runs, bad
 
@@ -491,6 +458,343 @@ def _no_agent_note(env_id: str, ids: list[str], runs: list[SavedRun]) -> str:
     )
 
 
+# ----------------------------------------------------------------------------- steps
+@dataclass(frozen=True)
+class _Task:
+    """One row to evaluate: a baseline spec or a saved run, on one id."""
+
+    env_id: str
+    kind: str  # "baseline" or "agent"
+    item: Any  # EstimatorSpec or SavedRun
+
+    @property
+    def label(self) -> str:
+        return str(self.item.name if self.kind == "baseline" else self.item.label)
+
+
+def _plan(
+    ids: list[str], runs: list[SavedRun], uncertain_ids: set[str]
+) -> tuple[list[_Task], list[str]]:
+    """The rows of every id, and the runs left out (their env kwargs change the episodes).
+
+    On ids with unknowns the baselines are scored at array level
+    (:func:`train.evaluation.uncertain_report.evaluate_uncertain`), not as tasks.
+    """
+    tasks: list[_Task] = []
+    left_out: list[str] = []
+    for env_id in ids:
+        if env_id not in uncertain_ids:
+            tasks += [
+                _Task(env_id, "baseline", spec) for spec in baseline_specs(env_id)[1].values()
+            ]
+        for run in runs:
+            if run.env_id != env_id:
+                continue
+            if any(k in run.env_kwargs for k in ("scenario", *SCENARIO_KWARGS)):
+                left_out.append(
+                    f"{run.path} (its env kwargs change the scenario, so not the same episodes)"
+                )
+                continue
+            tasks.append(_Task(env_id, "agent", run))
+    return tasks, left_out
+
+
+def _baseline_row(spec: Any, env_id: str, n: int, seed: int) -> Row:
+    b = evaluate_baseline(spec, env_id, n, seed)
+    row = Row(
+        spec.name,
+        "baseline",
+        spec.form,
+        b.rollout,
+        b.design_time,
+        b.scored_on,
+        description=spec.description,
+    )
+    if _has_outliers(env_id):
+        row.unclipped_db = _unclipped_db(spec, paired_estimate_id(env_id), n, seed)
+    return row
+
+
+def _evaluate(
+    tasks: list[_Task], ids: list[str], n: int, seed: int, progress: bool, bad: list[SkippedRun]
+) -> dict[str, list[Row]]:
+    """Every task's row, by id; a run that fails is added to ``bad`` with its reason.
+
+    A baseline is evaluated once per Estimate id: a Gain id and its paired
+    Estimate id share the rows (same episodes).
+    """
+    from tqdm import tqdm
+
+    tables: dict[str, list[Row]] = {env_id: [] for env_id in ids}
+    cache: dict[tuple[str, str], Row] = {}
+    bar = tqdm(tasks, desc="report", unit="estimator", disable=not progress, file=sys.stderr)
+    for task in bar:
+        bar.set_postfix_str(f"{task.env_id.split('/')[-1]}: {task.label}")
+        if task.kind == "baseline":
+            key = (paired_estimate_id(task.env_id), task.item.name)
+            if key not in cache:
+                cache[key] = _baseline_row(task.item, task.env_id, n, seed)
+            c = cache[key]
+            tables[task.env_id].append(
+                Row(
+                    c.estimator,
+                    c.kind,
+                    c.form,
+                    c.rollout,
+                    c.time_s,
+                    c.scored_on,
+                    c.description,
+                    unclipped_db=c.unclipped_db,
+                )
+            )
+            continue
+        try:
+            tables[task.env_id].append(_agent_row(task.item, task.env_id, n, seed))
+        except (CLIError, ValueError, TypeError, RuntimeError) as err:
+            reason = str(err).strip().splitlines()[0] if str(err).strip() else repr(err)
+            print(
+                f"obsgym report: warning: skipped run {task.item.path}: {reason}", file=sys.stderr
+            )
+            bad.append(SkippedRun(task.item.path, reason))
+    bar.close()
+    return tables
+
+
+def _preamble(
+    title: str,
+    intro: list[str],
+    no_runs: bool,
+    where_runs: str,
+    now: str,
+    n_episodes: int,
+    seed: int,
+) -> list[str]:
+    """The title, the intro and what every table measures."""
+    return [
+        f"# {md(title)}",
+        "",
+        *intro,
+        *(
+            [
+                f"**No trained runs were found** ({where_runs}): "
+                "this report covers the analytic baselines only. Train an agent with "
+                "`obsgym train` (or run `obsgym report --quick`).",
+                "",
+            ]
+            if no_runs
+            else []
+        ),
+        f"Generated {now}. Every estimator of a table ran on the same {n_episodes} episodes "
+        f"(episode i is `reset(seed={seed} + i)`, seeds {seed}..{seed + n_episodes - 1}) "
+        "through the same rollout code (SB3's `evaluate_policy`; baselines act through "
+        "`train.evaluation.policies.BaselinePolicy`). The true state trajectories of all rows "
+        "were checked equal.",
+        "",
+        "MSE dB = `10 log10(mean_i r_i)` with "
+        "`r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]` "
+        "for episode i (0 dB = `mse_ref`, the analytic MMSE of the covariance-matched Kalman "
+        "filter; on ids with unknowns (Mismatch, NoiseShift, RandomPlant) that of the "
+        "clairvoyant Kalman filter, which knows each episode's plant and noise); "
+        "the 95% CI is Student-t over episodes on the ratio scale "
+        "(`baselines.metrics.db_summary`). "
+        "Δ vs kalman is `10 log10(mean r / mean r_kalman)` on the same episodes with a paired "
+        "(ratio-estimator) 95% CI; Δ vs best baseline likewise against the baseline of lowest MSE "
+        "in the table. Design time: `spec.build()` of a baseline (all sampling phases "
+        "used); training time: wall time of `obsgym train` (including its evaluations).",
+        "",
+    ]
+
+
+def _rank(rows: list[Row]) -> None:
+    """Fill each row's summary, its paired Δ vs kalman, and the agents' Δ vs best baseline."""
+    for r in rows:
+        r.summary = summarize(r.rollout)
+    kalman = next((r for r in rows if r.estimator == "kalman"), None)
+    for r in rows:
+        if kalman is not None and r is not kalman:
+            r.paired = paired_db(r.rollout.ratios(), kalman.rollout.ratios())
+    base = [r for r in rows if r.kind == "baseline" and np.isfinite(r.summary["mse_db"])]
+    best = min(base, key=lambda r: r.summary["mse_db"]) if base else None
+    for r in rows:
+        if best is not None and r.kind == "agent":
+            delta = paired_db(r.rollout.ratios(), best.rollout.ratios())
+            r.vs_best = {"baseline": best.estimator, **delta}
+
+
+def _id_notes(env_id: str, rows: list[Row], robust: bool, outliers: bool) -> list[str]:
+    """The paragraphs above an id's table: the id, and how its columns are measured."""
+    info = env_info(env_id)
+    ref0 = rows[0].rollout
+    lines = [
+        f"## {md(env_id)}",
+        "",
+        f"{info.plant}; sensing: {info.sensing}; noise: {info.noise}; action: {info.kind}; "
+        f"reference estimate in info: {info.reference}. Mean mse_ref per state "
+        f"{np.nanmean(ref0.mse_ref) / ref0.x.shape[2]:.4g}.",
+        "",
+    ]
+    if info.kind == "gain":
+        lines += [
+            f"Baselines are estimators, not gain policies: they are scored on "
+            f"`{paired_estimate_id(env_id)}` (same scenario and seeds, so the same episodes, "
+            "checked); agents act in this Gain env.",
+            "",
+        ]
+    if outliers:
+        lines += [
+            "Under outliers the Estimate env clips estimates at `action_scale * x_scale` "
+            "(6 state scales by default; 8 on Robust ids): the MSE column is what the env "
+            "scored (clipped); "
+            "'unclipped dB' is the baseline's own `runner.filter` output on the same episodes.",
+            "",
+        ]
+    if robust:
+        lines += [
+            "l2 gain: per episode `sqrt(sum_k ||e[k]||^2 / sum_k ||[w[k], v[k]]||^2)` "
+            "(physical disturbances from `info['disturbance']`), max over episodes.",
+            "",
+        ]
+    return lines
+
+
+def _traces(rows: list[Row]) -> list[Trace]:
+    """The rows drawn on the first episode: the agents, kalman, and the best other baseline."""
+    shown = [r for r in rows if r.kind == "agent" or r.estimator == "kalman"]
+    others = sorted(
+        (r for r in rows if r not in shown and np.isfinite(r.summary["mse_db"])),
+        key=lambda r: r.summary["mse_db"],
+    )
+    shown += others[:1]
+    return [
+        Trace(r.estimator, r.kind, r.rollout.x[0], r.rollout.x_hat[0], r.rollout.mse_ref[0])
+        for r in shown
+    ]
+
+
+def _bars(rows: list[Row]) -> list[Bar]:
+    return [
+        Bar(
+            r.estimator,
+            r.kind,
+            r.summary["mse_db"],
+            r.summary["ci_low_db"],
+            r.summary["ci_high_db"],
+        )
+        for r in rows
+    ]
+
+
+def _agents_block(
+    env_id: str, rows: list[Row], ids: list[str], runs: list[SavedRun], out: Path
+) -> tuple[list[str], list[SeedGroup]]:
+    """The results across seeds of an id's agents (:mod:`train.evaluation.aggregate`)."""
+    groups = seed_groups(env_id, rows, runs)
+    return report_sections(env_id, groups, out), groups
+
+
+def _id_section(
+    env_id: str, rows: list[Row], ids: list[str], runs: list[SavedRun], out: Path
+) -> tuple[list[str], list[SeedGroup]]:
+    """An id without unknowns: notes, the table, descriptions, plots, results across seeds."""
+    _check_same_episodes(env_id, rows)
+    _rank(rows)
+    robust, outliers = _is_robust(env_id), _has_outliers(env_id)
+    lines = _id_notes(env_id, rows, robust, outliers)
+    if not any(r.kind == "agent" for r in rows):
+        lines += [_no_agent_note(env_id, ids, runs), ""]
+    lines += _table(env_id, rows, robust, outliers)
+    lines.append("")
+    lines += [f"- {md(r.estimator)}: {md(r.description)}" for r in rows if r.description]
+    lines.append("")
+    ro = rows[0].rollout
+    files = id_plots(env_id, _traces(rows), _bars(rows), int(ro.seeds[0]), ro.n_episodes, out)
+    lines += [f"![{f}]({f})" for f in files]
+    lines.append("")
+    more, groups = _agents_block(env_id, rows, ids, runs, out)
+    return lines + more, groups
+
+
+def _uncertain_id_section(
+    env_id: str,
+    rows: list[Row],
+    ids: list[str],
+    runs: list[SavedRun],
+    n: int,
+    seed: int,
+    out: Path,
+) -> tuple[list[str], list[SeedGroup], UncertainTable]:
+    """An id with unknowns: every baseline and bound at array level, the agents' rollouts.
+
+    The table and the theta plot are :func:`train.evaluation.uncertain_report.uncertain_section`;
+    then the plots of every id, and the results across seeds.
+    """
+    for r in rows:
+        r.summary = summarize(r.rollout)
+    agents = [
+        AgentScores(
+            r.estimator, r.rollout.ratios(), r.time_s, r.rollout.wall_time, r.rollout.x_hat[0]
+        )
+        for r in rows
+    ]
+    table = uncertain_report.evaluate_uncertain(env_id, n, seed, agents)
+    assert table.first_x is not None and table.first_mse_ref is not None
+    for r in rows:
+        x = r.rollout.x[0]
+        ok = np.isfinite(x)
+        if not np.allclose(x[ok], table.first_x[ok], rtol=1e-9, atol=1e-9):
+            raise RuntimeError(
+                f"{env_id}: {r.estimator} did not see the same episodes as the baselines "
+                "(same seeds must give the same true states)"
+            )
+        scored = table.row(r.estimator)
+        if scored is not None:  # the agent's paired numbers, as the table shows them
+            r.paired, r.vs_best, r.gap_closed = scored.paired, scored.vs_best, scored.gap_closed
+    lines = uncertain_report.uncertain_section(table, out)
+    best = table.best_baseline()
+    shown = [r for r in table.rows if r.kind == "agent" or r.name in ("kalman", "kalman_oracle")]
+    if best is not None and best not in shown:
+        shown.append(best)
+    traces = [
+        Trace(r.name, r.kind, table.first_x, r.first_x_hat, table.first_mse_ref)
+        for r in shown
+        if r.first_x_hat is not None
+    ]
+    bars = [
+        Bar(r.name, r.kind, r.summary.mean_db, r.summary.ci_low_db, r.summary.ci_high_db)
+        for r in table.rows
+        if r.summary is not None
+    ]
+    if not rows:
+        lines += [_no_agent_note(env_id, ids, runs), ""]
+    files = id_plots(env_id, traces, bars, seed, n, out)
+    lines += [f"![{f}]({f})" for f in files]
+    lines.append("")
+    more, groups = _agents_block(env_id, rows, ids, runs, out)
+    return lines + more, groups, table
+
+
+def _closing(left_out: list[str], bad: list[SkippedRun]) -> list[str]:
+    """The runs left out or skipped, and the files written."""
+    lines: list[str] = []
+    if left_out:
+        lines += ["## Runs left out", "", *[f"- {md(s)}" for s in left_out], ""]
+    if bad:
+        lines += [
+            "## Skipped runs",
+            "",
+            "These run folders could not be loaded or evaluated and are not in the tables:",
+            "",
+            *[f"- {md(s.path)}: {md(s.reason)}" for s in bad],
+            "",
+        ]
+    return [
+        *lines,
+        "Files: `results.csv` and `results.json` (every number above), `episodes.csv` "
+        "(per-episode MSE, reference, l2 gain, peak error).",
+        "",
+    ]
+
+
 # --------------------------------------------------------------------------- report
 def run_report(
     env_ids: list[str] | None = None,
@@ -516,224 +820,58 @@ def run_report(
     ------
     NoRunReportedError
         After writing the report, if runs were found but every one was skipped.
+    EpisodeMemoryError
+        Before any work, if ``n_episodes`` episodes of an id do not fit in memory.
     """
-    from tqdm import tqdm
-
     if n_episodes < 2:
         raise CLIError(f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}")
     requested = [resolve_env_id(e) for e in env_ids] if env_ids else None
+    for env_id in requested or []:
+        check_episode_memory(env_id, n_episodes)
     runs, bad = _collect_runs(runs_dir, models, checkpoint, trust_pickle)
     for skip in bad:
         print(f"obsgym report: warning: skipped run {skip.path}: {skip.reason}", file=sys.stderr)
+    where = "in the --model folders" if models else f"under {runs_dir}"
     if not runs and not bad:
-        where = "in the --model folders" if models else f"under {runs_dir}"
         print(
             f"obsgym report: no trained runs found {where}; the report covers the baselines only",
             file=sys.stderr,
         )
     ids = requested or sorted({r.env_id for r in runs}) or list(DEFAULT_IDS)
+    for env_id in ids if requested is None else []:
+        check_episode_memory(env_id, n_episodes)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    skipped: list[str] = []
-    tasks: list[tuple[str, str, Any]] = []
-    from train.evaluation import uncertain_report  # ids with unknowns: own section
-
     uncertain_ids = {env_id for env_id in ids if uncertain_report.is_uncertain(env_id)}
-    for env_id in ids:
-        est_id, specs = baseline_specs(env_id)
-        if env_id not in uncertain_ids:
-            tasks += [(env_id, "baseline", spec) for spec in specs.values()]
-        for run in runs:
-            if run.env_id != env_id:
-                continue
-            if any(k in run.env_kwargs for k in ("scenario", *SCENARIO_KWARGS)):
-                skipped.append(
-                    f"{run.path} (its env kwargs change the scenario, so not the same episodes)"
-                )
-                continue
-            tasks.append((env_id, "agent", run))
-
-    tables: dict[str, list[Row]] = {env_id: [] for env_id in ids}
-    cache: dict[tuple[str, str], Row] = {}
-    bar = tqdm(tasks, desc="report", unit="estimator", disable=not progress, file=sys.stderr)
-    for env_id, kind, item in bar:
-        bar.set_postfix_str(
-            f"{env_id.split('/')[-1]}: {item.name if kind == 'baseline' else item.label}"
-        )
-        if kind == "baseline":
-            est_id = paired_estimate_id(env_id)
-            key = (est_id, item.name)
-            if key not in cache:
-                b = evaluate_baseline(item, env_id, n_episodes, seed)
-                cache[key] = Row(
-                    item.name,
-                    "baseline",
-                    item.form,
-                    b.rollout,
-                    b.design_time,
-                    b.scored_on,
-                    description=item.description,
-                )
-                if _has_outliers(env_id):
-                    cache[key].unclipped_db = _unclipped_db(item, est_id, n_episodes, seed)
-            c = cache[key]
-            tables[env_id].append(
-                Row(
-                    c.estimator,
-                    c.kind,
-                    c.form,
-                    c.rollout,
-                    c.time_s,
-                    c.scored_on,
-                    c.description,
-                    unclipped_db=c.unclipped_db,
-                )
-            )
-        else:
-            try:
-                tables[env_id].append(_agent_row(item, env_id, n_episodes, seed))
-            except (CLIError, ValueError, TypeError, RuntimeError) as err:
-                reason = str(err).strip().splitlines()[0] if str(err).strip() else repr(err)
-                print(f"obsgym report: warning: skipped run {item.path}: {reason}", file=sys.stderr)
-                bad.append(SkippedRun(item.path, reason))
-    bar.close()
+    tasks, left_out = _plan(ids, runs, uncertain_ids)
+    tables = _evaluate(tasks, ids, n_episodes, seed, progress, bad)
 
     now = datetime.datetime.now().strftime("%Y-%m-%d %H:%M:%S")
+    where_md = "in the --model folders" if models else f"under `{md(runs_dir)}`"
+    sections = _preamble(title, intro or [], not runs and not bad, where_md, now, n_episodes, seed)
+    groups: list[SeedGroup] = []
+    uncertain: dict[str, UncertainTable] = {}
+    for env_id in ids:
+        if env_id in uncertain_ids:
+            lines, id_groups, uncertain[env_id] = _uncertain_id_section(
+                env_id, tables[env_id], ids, runs, n_episodes, seed, out
+            )
+        else:
+            lines, id_groups = _id_section(env_id, tables[env_id], ids, runs, out)
+        sections += lines
+        groups += id_groups
+    sections += _closing(left_out, bad)
     meta = {
         "generated": now,
         "n_episodes": n_episodes,
         "seeds": [seed, seed + n_episodes - 1],
         "ids": ids,
         "runs": [str(r.path) for r in runs],
-        "skipped": skipped,
+        "skipped": left_out,
         "skipped_runs": [{"path": str(s.path), "reason": s.reason} for s in bad],
         "command": " ".join(sys.argv),
     }
-    where_runs = "in the --model folders" if models else f"under `{runs_dir}`"
-    sections = [
-        f"# {title}",
-        "",
-        *(intro or []),
-        *(
-            [
-                f"**No trained runs were found** ({where_runs}): "
-                "this report covers the analytic baselines only. Train an agent with "
-                "`obsgym train` (or run `obsgym report --quick`).",
-                "",
-            ]
-            if not runs and not bad
-            else []
-        ),
-        f"Generated {now}. Every estimator of a table ran on the same {n_episodes} episodes "
-        f"(episode i is `reset(seed={seed} + i)`, seeds {seed}..{seed + n_episodes - 1}) "
-        "through the "
-        "same rollout code (SB3's `evaluate_policy`; baselines act through "
-        "`train.evaluation.policies.BaselinePolicy`). The true state trajectories of all rows were "
-        "checked equal.",
-        "",
-        "MSE dB = `10 log10(mean_i r_i)` with "
-        "`r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]` "
-        "for episode i (0 dB = `mse_ref`, the analytic MMSE of the covariance-matched Kalman "
-        "filter; on ids with unknowns (Mismatch, NoiseShift, RandomPlant) that of the "
-        "clairvoyant Kalman filter, which knows each episode's plant and noise); "
-        "the 95% CI is Student-t over episodes on the ratio scale "
-        "(`baselines.metrics.db_summary`). "
-        "Δ vs kalman is `10 log10(mean r / mean r_kalman)` on the same episodes with a paired "
-        "(ratio-estimator) 95% CI; Δ vs best baseline likewise against the baseline of lowest MSE "
-        "in the table. Design time: `spec.build()` of a baseline (all sampling phases "
-        "used); training time: wall time of `obsgym train` (including its evaluations).",
-        "",
-    ]
-    groups: list[SeedGroup] = []
-    for env_id in ids:
-        rows = tables[env_id]
-        if env_id in uncertain_ids:  # baselines at array level, dB vs the clairvoyant bound
-            for r in rows:
-                r.summary = summarize(r.rollout)
-            agents = [(r.estimator, r.rollout.ratios()) for r in rows]
-            table = uncertain_report.evaluate_uncertain(env_id, n_episodes, seed, agents)
-            sections += uncertain_report.uncertain_section(table, out)
-            continue
-        _check_same_episodes(env_id, rows)
-        for r in rows:
-            r.summary = summarize(r.rollout)
-        kalman = next((r for r in rows if r.estimator == "kalman"), None)
-        for r in rows:
-            if kalman is not None and r is not kalman:
-                r.paired = paired_db(r.rollout.ratios(), kalman.rollout.ratios())
-        base = [r for r in rows if r.kind == "baseline" and np.isfinite(r.summary["mse_db"])]
-        best = min(base, key=lambda r: r.summary["mse_db"]) if base else None
-        for r in rows:
-            if best is not None and r.kind == "agent":
-                r.vs_best = {
-                    "baseline": best.estimator,
-                    **paired_db(r.rollout.ratios(), best.rollout.ratios()),
-                }
-        info = env_info(env_id)
-        robust, outl = _is_robust(env_id), _has_outliers(env_id)
-        ref0 = rows[0].rollout
-        sections += [
-            f"## {env_id}",
-            "",
-            f"{info.plant}; sensing: {info.sensing}; noise: {info.noise}; action: {info.kind}; "
-            f"reference estimate in info: {info.reference}. Mean mse_ref per state "
-            f"{np.nanmean(ref0.mse_ref) / ref0.x.shape[2]:.4g}.",
-            "",
-        ]
-        if info.kind == "gain":
-            sections += [
-                f"Baselines are estimators, not gain policies: they are scored on "
-                f"`{paired_estimate_id(env_id)}` (same scenario and seeds, so the same episodes, "
-                "checked); "
-                "agents act in this Gain env.",
-                "",
-            ]
-        if outl:
-            sections += [
-                "Under outliers the Estimate env clips estimates at `action_scale * x_scale` "
-                "(6 state scales by default; 8 on Robust ids): the MSE column is what the env "
-                "scored (clipped); "
-                "'unclipped dB' is the baseline's own `runner.filter` output on the same episodes.",
-                "",
-            ]
-        if robust:
-            sections += [
-                "l2 gain: per episode `sqrt(sum_k ||e[k]||^2 / sum_k ||[w[k], v[k]]||^2)` "
-                "(physical disturbances from `info['disturbance']`), max over episodes.",
-                "",
-            ]
-        if not any(r.kind == "agent" for r in rows):
-            sections += [_no_agent_note(env_id, ids, runs), ""]
-        sections += _table(env_id, rows, robust, outl)
-        sections.append("")
-        for r in rows:
-            if r.description:
-                sections.append(f"- {r.estimator}: {r.description}")
-        sections.append("")
-        files = _plots(env_id, rows, out)
-        sections += [f"![{f}]({f})" for f in files]
-        sections.append("")
-        # results across seeds (train/evaluation/aggregate.py)
-        id_groups = seed_groups(env_id, rows, runs)
-        sections += report_sections(env_id, id_groups, out)
-        groups += id_groups
-    if skipped:
-        sections += ["## Runs left out", "", *[f"- {s}" for s in skipped], ""]
-    if bad:
-        sections += [
-            "## Skipped runs",
-            "",
-            "These run folders could not be loaded or evaluated and are not in the tables:",
-            "",
-            *[f"- `{s.path}`: {s.reason}" for s in bad],
-            "",
-        ]
-    sections += [
-        "Files: `results.csv` and `results.json` (every number above), `episodes.csv` "
-        "(per-episode MSE, reference, l2 gain, peak error).",
-        "",
-    ]
-    _write_files(out, tables, meta, sections)
+    _write_files(out, tables, uncertain, meta, sections)
     write_group_rows(out, groups)
     if bad and not any(r.kind == "agent" for rows in tables.values() for r in rows):
         raise NoRunReportedError(
@@ -758,6 +896,7 @@ def quick_report(
     from train.sb3.train import resolve_config, train_run
 
     out = Path(out_dir)
+    check_episode_memory(QUICK_IDS[0], n_episodes or 300)
     config = resolve_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
     print(
         f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config['n_timesteps']} steps "
@@ -770,8 +909,8 @@ def quick_report(
     intro = [
         f"The main job (`obsgym report --quick`): a PPO agent trained on the spot on "
         f"`{QUICK_IDS[0]}` "
-        f"({config['n_timesteps']} steps, shipped hyperparameters, seed 0, run `{run.run_dir}`) "
-        f"against every applicable analytic baseline.",
+        f"({config['n_timesteps']} steps, shipped hyperparameters, seed 0, run "
+        f"{md(run.run_dir)}) against every applicable analytic baseline.",
         "",
     ]
     return run_report(

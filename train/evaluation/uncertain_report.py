@@ -12,6 +12,7 @@ plot of MSE against ``theta``:
 - ``MSE dB``: ``10 log10(mean_i r_i)``, ``r_i = sum_k ||x - x_hat||^2 /
   sum_k mse_ref[k]``, Student-t 95% CI (:func:`baselines.metrics.db_summary`);
 - ``Δ vs kalman``: paired ratio-estimator CI on the same episodes;
+- ``Δ vs best baseline``: the same against the implementable baseline of lowest MSE;
 - ``gap closed``: ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``, the share of
   the nominal filter's gap to the clairvoyant bound that the estimator closes;
 - ``kalman_oracle`` is shown as the bound (it is not implementable) and never
@@ -29,7 +30,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,9 +39,11 @@ from baselines.metrics import DbSummary, db_summary
 from obsgym.envs._core import make_problem
 from obsgym.uncertain import RandomPlantPrior, UncertainScenario
 from obsgym.uncertain_reference import oracle_estimates, training_episodes
+from train.evaluation.markdown import md
 from train.evaluation.rollout import paired_db
 
 __all__ = [
+    "AgentScores",
     "UncertainRow",
     "UncertainTable",
     "evaluate_uncertain",
@@ -118,9 +121,35 @@ def is_uncertain(env_id: str) -> bool:
     return uncertain_scenario(env_id) is not None
 
 
+class AgentScores(NamedTuple):
+    """A trained estimator scored by the rollout code on the report episodes.
+
+    Attributes
+    ----------
+    label : str
+    ratios : ndarray, shape (N,)
+        Per-episode ``sum_k ||x - x_hat||^2 / sum_k mse_ref[k]``.
+    train_time_s : float
+        Its training wall time (``result.json``), NaN if unknown.
+    run_time_s : float
+        The rollout's wall time, NaN if unknown.
+    first_x_hat : ndarray, shape (T, n), optional
+        Its estimates on the first episode (for the plots).
+    """
+
+    label: str
+    ratios: FloatArray
+    train_time_s: float = float("nan")
+    run_time_s: float = float("nan")
+    first_x_hat: FloatArray | None = None
+
+
 @dataclass
 class UncertainRow:
-    """One estimator on the report episodes."""
+    """One estimator on the report episodes.
+
+    ``design_time`` is a baseline's design time, or an agent's training time.
+    """
 
     name: str
     kind: str  # "baseline", "bound" or "agent"
@@ -131,6 +160,8 @@ class UncertainRow:
     summary: DbSummary | None = None
     paired: dict[str, float] = field(default_factory=dict)
     gap_closed: float = float("nan")
+    vs_best: dict[str, Any] = field(default_factory=dict)
+    first_x_hat: FloatArray | None = None
 
 
 @dataclass
@@ -144,6 +175,17 @@ class UncertainTable:
     seed: int
     rows: list[UncertainRow]
     steps: tuple[int, int] | None = None
+    first_x: FloatArray | None = None  # (T, n): the first episode's true states
+    first_mse_ref: FloatArray | None = None  # (T,)
+
+    def best_baseline(self) -> UncertainRow | None:
+        """The implementable baseline of lowest MSE (bounds and agents are not ranked)."""
+        ranked = [
+            r
+            for r in self.rows
+            if r.kind == "baseline" and r.summary is not None and np.isfinite(r.summary.mean_db)
+        ]
+        return min(ranked, key=lambda r: r.summary.mean_db) if ranked else None  # type: ignore[union-attr]
 
     def row(self, name: str) -> UncertainRow | None:
         return next((r for r in self.rows if r.name == name), None)
@@ -153,7 +195,7 @@ def evaluate_uncertain(
     env_id: str,
     n_episodes: int,
     seed: int,
-    agents: list[tuple[str, FloatArray]] | None = None,
+    agents: list[AgentScores] | list[tuple[str, FloatArray]] | None = None,
     names: list[str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
     steps: tuple[int, int] | None = None,
@@ -166,7 +208,7 @@ def evaluate_uncertain(
         An id whose scenario is an :class:`~obsgym.uncertain.UncertainScenario`.
     n_episodes, seed : int
         Episode ``i`` is ``reset(seed=seed + i)``.
-    agents : list of (label, ratios), optional
+    agents : list of AgentScores (or of (label, ratios)), optional
         Agents scored by the rollout code on the same episodes.
     names : list of str, optional
         Only these baselines.
@@ -199,20 +241,40 @@ def evaluate_uncertain(
         t2 = time.perf_counter()
         ratios = window_ratios(ep.x, x_hat, refs.mse, steps)
         kind = "baseline" if spec.implementable else "bound"
-        rows.append(UncertainRow(name, kind, spec.description, ratios, t1 - t0, t2 - t1))
-    for label, ratios in agents or []:
-        rows.append(UncertainRow(label, "agent", "trained agent", np.asarray(ratios, float)))
+        rows.append(
+            UncertainRow(
+                name, kind, spec.description, ratios, t1 - t0, t2 - t1, first_x_hat=x_hat[0]
+            )
+        )
+    for agent in agents or []:
+        a = AgentScores(*agent)
+        rows.append(
+            UncertainRow(
+                a.label,
+                "agent",
+                "trained agent",
+                np.asarray(a.ratios, float),
+                a.train_time_s,
+                a.run_time_s,
+                first_x_hat=a.first_x_hat,
+            )
+        )
     for r in rows:
         if np.all(np.isfinite(r.ratios)):
             r.summary = db_summary(r.ratios, 1.0)
         else:  # a diverged agent episode: unbounded MSE
             inf = float("inf")
             r.summary = DbSummary(inf, inf, inf, len(r.ratios), inf, float("nan"), inf, inf, 0.95)
-    table = UncertainTable(env_id, sc, ep.theta, n_episodes, seed, rows, steps)
+    table = UncertainTable(
+        env_id, sc, ep.theta, n_episodes, seed, rows, steps, ep.x[0], refs.mse[0]
+    )
     kalman, oracle = table.row("kalman"), table.row("kalman_oracle")
+    best = table.best_baseline()
     for r in rows:
         if kalman is not None and r is not kalman:
             r.paired = paired_db(r.ratios, kalman.ratios)
+        if best is not None and r is not best:
+            r.vs_best = {"baseline": best.name, **paired_db(r.ratios, best.ratios)}
         if kalman is not None and oracle is not None and r.summary is not None:
             assert kalman.summary is not None and oracle.summary is not None
             gap = kalman.summary.mean_db - oracle.summary.mean_db
@@ -238,7 +300,7 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
     sc = table.scenario
     assert sc.prior is not None
     lines = [
-        f"## {table.env_id}",
+        f"## {md(table.env_id)}",
         "",
         f"{sc.description} Unknowns per episode: {sc.prior.describe()}. "
         f"0 dB = the clairvoyant Kalman filter (knows theta); {table.n_episodes} episodes, "
@@ -252,10 +314,11 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
             else ""
         ),
         "",
-        "| estimator | kind | MSE dB | 95% CI | Δ vs kalman dB (95% CI) | gap closed | "
-        "design s | run s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| estimator | kind | MSE dB | 95% CI | Δ vs kalman dB (95% CI) | "
+        "Δ vs best baseline dB (95% CI) | gap closed | design / training s | run s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    best = table.best_baseline()
     for r in table.rows:
         s = r.summary
         assert s is not None
@@ -265,16 +328,22 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
             if r.paired
             else ""
         )
+        vs_best = (
+            f"{_fmt(r.vs_best['delta_db'])} ({_fmt(r.vs_best['ci_low_db'])}, "
+            f"{_fmt(r.vs_best['ci_high_db'])}) vs {md(r.vs_best['baseline'])}"
+            if r.vs_best
+            else ("best baseline" if r is best else "")
+        )
         gap = "" if not np.isfinite(r.gap_closed) else f"{100 * r.gap_closed:.0f} %"
         kind = "bound (not implementable, not ranked)" if r.kind == "bound" else r.kind
         lines.append(
-            f"| {r.name} | {kind} | {_fmt(s.mean_db, '+.3f')} | "
-            f"[{_fmt(s.ci_low_db, '+.3f')}, {_fmt(s.ci_high_db, '+.3f')}] | {delta} | {gap} | "
-            f"{r.design_time:.2f} | {r.run_time:.2f} |"
+            f"| {md(r.name)} | {kind} | {_fmt(s.mean_db, '+.3f')} | "
+            f"[{_fmt(s.ci_low_db, '+.3f')}, {_fmt(s.ci_high_db, '+.3f')}] | {delta} | "
+            f"{vs_best} | {gap} | {_fmt(r.design_time, '.2f')} | {_fmt(r.run_time, '.2f')} |"
         )
     lines.append("")
     for r in table.rows:
-        lines.append(f"- {r.name}: {r.description}")
+        lines.append(f"- {md(r.name)}: {md(r.description)}")
     lines.append("")
     png = _plot(table, out_dir, n_bins)
     lines += [f"![{png}]({png})", ""]

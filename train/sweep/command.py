@@ -93,7 +93,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "are not run again",
     )
     c.add_argument(
-        "--no-live", action="store_true", help="print one line per event instead of a live table"
+        "--no-progress",
+        "--no-live",
+        dest="no_live",
+        action="store_true",
+        help="print one line per event instead of a live table (--no-live: the same)",
     )
 
 

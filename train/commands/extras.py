@@ -1,0 +1,59 @@
+"""Which ``pip`` extra a command needs, checked before the command imports it.
+
+The light core of obsgym (envs and baselines) needs no torch; ``obsgym train``,
+``evaluate``, ``report`` and ``bench`` need the ``train`` extra, ``obsgym sweep``
+the ``sweep`` extra. :func:`require_extra` turns the missing import into one line
+that names the extra to install.
+"""
+
+from __future__ import annotations
+
+import importlib
+
+from train.config import CLIError
+
+__all__ = ["EXTRA_MODULES", "CommandInterrupted", "MissingExtraError", "require_extra"]
+
+#: The modules each extra provides that the commands import.
+EXTRA_MODULES: dict[str, tuple[str, ...]] = {
+    "train": ("torch", "stable_baselines3", "sb3_contrib", "matplotlib", "tqdm"),
+    "sweep": ("ray",),
+}
+
+
+class MissingExtraError(CLIError):
+    """A command needs an extra that is not installed (one line, exit status 1)."""
+
+    exit_status = 1
+
+
+class CommandInterrupted(CLIError):
+    """A command stopped by SIGINT or SIGTERM after saving its state (exit status 130)."""
+
+    exit_status = 130
+
+
+def require_extra(command: str, extra: str) -> None:
+    """Import the modules of ``extra``; raise :class:`MissingExtraError` naming it if one fails.
+
+    Parameters
+    ----------
+    command : str
+        The command's name, for the message (``"train"``).
+    extra : str
+        A key of :data:`EXTRA_MODULES`.
+
+    Raises
+    ------
+    MissingExtraError
+        ``obsgym train needs the train extra: pip install 'obsgym[train]' (no module named
+        'torch')``.
+    """
+    for module in EXTRA_MODULES[extra]:
+        try:
+            importlib.import_module(module)
+        except ImportError:
+            raise MissingExtraError(
+                f"obsgym {command} needs the {extra} extra: pip install 'obsgym[{extra}]' "
+                f"(no module named {module!r})"
+            ) from None

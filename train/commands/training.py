@@ -1,0 +1,240 @@
+"""``obsgym train``: an SB3 agent (PPO, SAC, TD3, RecurrentPPO) or a supervised filter.
+
+SB3 runs go through :func:`train.sb3.train.train_run`, KalmanNet and the GRU filter
+through :func:`train.supervised.train.train_run`; both need the ``train`` extra.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+from train.commands.extras import CommandInterrupted, require_extra
+from train.commands.options import DEFAULT_ENV, add_progress_option, integer_arg
+from train.config import ALGOS, CLIError, parse_assignments
+from train.io import check_writable_dir
+from train.supervised.config import SUPERVISED_ALGOS
+
+__all__ = ["NAME", "add_parser", "run"]
+
+NAME = "train"
+
+#: The flags that a resumed run takes from its own config.yml instead.
+_NEW_RUN_FLAGS = (
+    ("--algo", "algo"),
+    ("--env", "env"),
+    ("--timesteps", "timesteps"),
+    ("--seed", "seed"),
+    ("--hyperparams", "hyperparams"),
+    ("--env-kwargs", "env_kwargs"),
+    ("--hyperparams-file", "hyperparams_file"),
+    ("--runs-dir", "runs_dir"),
+)
+
+
+def add_parser(sub: Any) -> argparse.ArgumentParser:
+    p: argparse.ArgumentParser = sub.add_parser(
+        NAME,
+        help="train an SB3 agent on an id",
+        description="Train PPO, SAC, TD3, RecurrentPPO (SB3) or KalmanNet, a GRU filter "
+        "(supervised) with the shipped hyperparameters "
+        "(train/hyperparams/<algo>.yml, keyed by env id) and save the run under "
+        "<runs-dir>/<env>/<algo>_<seed>_<timestamp>/.",
+    )
+    p.add_argument(
+        "--algo",
+        choices=ALGOS + SUPERVISED_ALGOS,
+        default=None,
+        help="algorithm (default: ppo); kalmannet and gru are trained by backpropagation "
+        "on the id's episodes (train/supervised/)",
+    )
+    p.add_argument("--env", default=None, help=f"env id (default: {DEFAULT_ENV})")
+    p.add_argument(
+        "--timesteps",
+        type=integer_arg(1),
+        default=None,
+        help="training budget, e.g. 20000 or 2e4 (default: the YAML's n_timesteps): env steps "
+        "for the SB3 algorithms, training sequence steps for kalmannet and gru (every episode "
+        "step through a forward and backward pass: a batch of B episodes of T steps is B*T)",
+    )
+    p.add_argument(
+        "--seed",
+        type=integer_arg(0),
+        default=None,
+        help="seed of the agent and the training episodes (default: 0)",
+    )
+    p.add_argument(
+        "--resume",
+        metavar="RUN",
+        default=None,
+        help="continue an interrupted run folder (SIGINT / SIGTERM saved its state) "
+        "to its budget, with its own config.yml",
+    )
+    p.add_argument(
+        "--hyperparams",
+        nargs="+",
+        metavar="KEY=VALUE",
+        default=None,
+        help="override hyperparameters (YAML values; dotted keys nest: "
+        "policy_kwargs.log_std_init=-1)",
+    )
+    p.add_argument(
+        "--env-kwargs",
+        nargs="+",
+        metavar="KEY=VALUE",
+        default=None,
+        help="override env keyword arguments (e.g. history=8 residual=true)",
+    )
+    p.add_argument(
+        "--hyperparams-file", default=None, help="a YAML file instead of the shipped one"
+    )
+    p.add_argument("--runs-dir", default=None, help="where runs are saved (default: runs)")
+    p.add_argument(
+        "--threads", type=integer_arg(1), default=None, help="torch threads (default: 1)"
+    )
+    p.add_argument(
+        "--device",
+        choices=("auto", "cpu", "cuda"),
+        default="auto",
+        help="kalmannet, gru: auto uses a GPU when torch sees one (default: auto)",
+    )
+    p.add_argument(
+        "--validate-distributions",
+        action="store_true",
+        help="keep torch's argument checks of the policy's distributions (off by default: "
+        "slower, and NaN actions are rejected by the envs anyway)",
+    )
+    add_progress_option(p)
+    p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
+    return p
+
+
+def run(args: argparse.Namespace) -> int:
+    require_extra(NAME, "train")
+    from train.sb3.train import TrainingInterrupted  # the train extra (torch, SB3)
+
+    try:
+        return _run(args)
+    except TrainingInterrupted as err:  # its state is saved: say where, and how to go on
+        raise CommandInterrupted(str(err)) from None
+
+
+def _run(args: argparse.Namespace) -> int:
+    if args.resume:
+        return _resume(args)
+    args.algo, args.env = args.algo or "ppo", args.env or DEFAULT_ENV
+    args.seed = 0 if args.seed is None else args.seed
+    args.threads = 1 if args.threads is None else args.threads
+    args.runs_dir = args.runs_dir or "runs"
+    check_writable_dir(args.runs_dir, "--runs-dir")
+    if args.algo in SUPERVISED_ALGOS:
+        return _train_supervised(args)
+    if args.device != "auto":
+        raise CLIError(f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo}")
+    from train.sb3.train import resolve_config, train_run  # the train extra (torch, SB3)
+
+    config = resolve_config(
+        args.algo,
+        args.env,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
+        env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
+        hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
+        threads=args.threads,
+        validate_distributions=args.validate_distributions,
+    )
+
+    def announce(run_dir: Path) -> None:  # after every check, just before training
+        print(
+            f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} "
+            f"steps (hyperparameters: {Path(config['hyperparams_file']).name} "
+            f"[{config['hyperparams_key']}], seed {config['seed']}, "
+            f"{config['torch_threads']} torch thread(s)); run folder {run_dir}",
+            flush=True,
+        )
+
+    run_ = train_run(
+        config,
+        args.runs_dir,
+        progress=not args.no_progress,
+        verbose=args.verbose,
+        command="obsgym " + " ".join(args.argv),
+        on_start=announce,
+    )
+    _done(run_.result, run_.run_dir, "steps/s")
+    return 0
+
+
+def _resume(args: argparse.Namespace) -> int:
+    given = [flag for flag, dest in _NEW_RUN_FLAGS if getattr(args, dest) is not None]
+    if given:
+        raise CLIError(
+            f"--resume continues a run with its own config.yml; {', '.join(given)} "
+            "cannot be combined with it"
+        )
+    check_writable_dir(args.resume, "--resume")
+    from train.sb3.train import resume_run  # the train extra (torch, SB3)
+
+    def resumed(run_dir: Path) -> None:
+        print(f"resuming the run in {run_dir}", flush=True)
+
+    run_ = resume_run(
+        args.resume,
+        progress=not args.no_progress,
+        verbose=args.verbose,
+        threads=args.threads,
+        on_start=resumed,
+    )
+    _done(run_.result, run_.run_dir, "steps/s")
+    return 0
+
+
+def _train_supervised(args: argparse.Namespace) -> int:
+    """``obsgym train --algo kalmannet|gru``: :mod:`train.supervised.train`."""
+    from train.supervised.config import resolve_config
+    from train.supervised.train import train_run  # the train extra (torch)
+
+    config = resolve_config(
+        args.algo,
+        args.env,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
+        env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
+        hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
+        threads=args.threads,
+        device=args.device,
+    )
+    print(
+        f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} training "
+        f"sequence steps (hyperparameters: {Path(config['hyperparams_file']).name} "
+        f"[{config['hyperparams_key']}], seed {config['seed']}, device {config['device']}, "
+        f"{config['torch_threads']} torch thread(s))"
+    )
+    run_ = train_run(
+        config,
+        args.runs_dir,
+        progress=not args.no_progress,
+        command="obsgym " + " ".join(args.argv),
+    )
+    res = run_.result
+    _done(
+        res,
+        run_.run_dir,
+        f"sequence steps/s, data {res['data_time_s']:.2f} s"
+        + (", stopped early" if res["stopped_early"] else ""),
+    )
+    return 0
+
+
+def _done(result: dict[str, Any], run_dir: Path, rate: str) -> None:
+    final = result["final_validation"]
+    print(
+        f"done in {result['train_time_s']:.1f} s ({result['steps_per_s']:.0f} {rate}); "
+        f"validation MSE {final['mse_db']:+.3f} dB "
+        f"[{final['ci_low_db']:+.3f}, {final['ci_high_db']:+.3f}] "
+        f"vs mse_ref over {final['n_episodes']} episodes"
+    )
+    print(f"run saved in {run_dir}")
