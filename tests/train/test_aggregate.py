@@ -123,7 +123,38 @@ def test_learning_curve_keeps_common_steps_and_the_last_row_of_a_step(tmp_path: 
     np.testing.assert_array_equal(hi, [5.0, 3.0])
     steps, mean, lo, hi = learning_curve([a])
     np.testing.assert_array_equal(mean, [3.0, 1.0])
-    np.testing.assert_array_equal(lo, mean)
+    # one run whose history records no interval: no band (none is drawn or promised)
+    assert np.isnan(lo).all() and np.isnan(hi).all()
+
+
+def test_one_seed_curve_draws_each_evaluation_interval(tmp_path: Path) -> None:
+    d = tmp_path / "one"
+    d.mkdir()
+    rows = [
+        {"timesteps": t, "mse_db": v, "ci_low_db": v - 0.1, "ci_high_db": v + 0.2}
+        for t, v in ((60_000, 1.0), (120_000, 0.5), (600_000, 0.2), (600_064, 0.1))
+    ]
+    (d / "eval_history.json").write_text(json.dumps(rows))
+    steps, mean, lo, hi = learning_curve([d])
+    # the final evaluation one rollout after the last periodic one replaces it: the
+    # curve ends in one point at the end of training, not in a vertical segment
+    np.testing.assert_array_equal(steps, [60_000, 120_000, 600_064])
+    np.testing.assert_array_equal(mean, [1.0, 0.5, 0.1])
+    np.testing.assert_allclose(lo, mean - 0.1)
+    np.testing.assert_allclose(hi, mean + 0.2)
+
+
+def test_curve_title_promises_only_the_band_it_draws(tmp_path: Path) -> None:
+    from train.evaluation.aggregate import _curve_title
+
+    one = SimpleNamespace(n_seeds=1)
+    three = SimpleNamespace(n_seeds=3)
+    finite = (np.ones(2), np.ones(2), np.ones(2), np.ones(2))
+    missing = (np.ones(2), np.ones(2), np.full(2, np.nan), np.full(2, np.nan))
+    assert "bootstrap" not in _curve_title("x", [(one, finite)])
+    assert "95% CI of each evaluation" in _curve_title("x", [(one, finite)])
+    assert "no interval" in _curve_title("x", [(one, missing)])
+    assert "bootstrap band" in _curve_title("x", [(three, finite)])
 
 
 def _fake(tmp_path: Path, label: str, seed: int, gamma: float, db: float):

@@ -1,11 +1,10 @@
-"""The command line: list, help, errors, bench delegation, key=value parsing, shipped YAML."""
+"""The command line: list, help, errors, bench, key=value parsing, shipped YAML."""
 
 from __future__ import annotations
 
 import re
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
@@ -44,7 +43,7 @@ def test_list_markdown(capsys):
     assert sum(ln.startswith("| `obsgym/") for ln in lines) == len(ENV_SPECS)
 
 
-@pytest.mark.parametrize("command", ["list", "train", "evaluate", "report"])
+@pytest.mark.parametrize("command", ["list", "train", "evaluate", "report", "sweep", "bench"])
 def test_every_subcommand_has_help(command, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main([command, "--help"])
@@ -119,45 +118,13 @@ def test_missing_run_folder_is_a_clear_error(tmp_path, capsys):
     assert "is not a run folder" in capsys.readouterr().err
 
 
-def test_bench_without_its_module_is_a_clear_error(monkeypatch, capsys):
-    monkeypatch.setattr(cli, "BENCH_MODULE", "train._no_such_bench_module")
-    assert cli.main(["bench", "--help"]) == 2
-    err = capsys.readouterr().err
-    assert (
-        "obsgym bench: error: the benchmark module train._no_such_bench_module is not installed"
-        in err
-    )
-
-
-def test_bench_delegates_to_main(monkeypatch, tmp_path, capsys):
-    (tmp_path / "fake_bench_main.py").write_text(
-        textwrap.dedent("""
-        def main(argv):
-            print("bench got", argv)
-            return 3
-    """)
-    )
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(cli, "BENCH_MODULE", "fake_bench_main")
-    assert cli.main(["bench", "--episodes", "5"]) == 3
-    assert "bench got ['--episodes', '5']" in capsys.readouterr().out
-
-
-def test_bench_delegates_to_add_arguments_and_run(monkeypatch, tmp_path, capsys):
-    (tmp_path / "fake_bench_run.py").write_text(
-        textwrap.dedent("""
-        def add_arguments(parser):
-            parser.add_argument("--n", type=int, default=1)
-
-        def run(args):
-            print("n =", args.n)
-            return 0
-    """)
-    )
-    monkeypatch.syspath_prepend(str(tmp_path))
-    monkeypatch.setattr(cli, "BENCH_MODULE", "fake_bench_run")
-    assert cli.main(["bench", "--n", "7"]) == 0
-    assert "n = 7" in capsys.readouterr().out
+def test_bench_has_its_own_builder_and_measures_env_throughput(capsys):
+    argv = ["bench", "--quick", "--only", "single", "--ids", "obsgym/LTIEstimate-v0"]
+    assert cli.main([*argv, "--steps", "200"]) == 0
+    out = capsys.readouterr().out
+    assert "[single] obsgym/LTIEstimate-v0" in out and "vs CartPole-v1" in out
+    assert cli.main(["bench", "--only", "kalman"]) == 2
+    assert "--only must name benchmarks among single, vector" in capsys.readouterr().err
 
 
 def test_parse_assignments():

@@ -18,7 +18,10 @@ report episodes):
 - the number of seeds;
 - ``<id>_seeds.png``: each seed's point with the group's mean and IQM (with CIs);
 - ``<id>_learning_curves.png``: validation dB against training steps from each
-  run's ``eval_history.json``, the across-seed mean with its bootstrap band.
+  run's ``eval_history.json``: with several seeds the across-seed mean and its
+  stratified-bootstrap band over seeds; with one seed the run's own validation
+  points, each with its 95 % CI over that evaluation's validation episodes (the
+  title says which band is drawn; none is promised where none is drawn).
 
 :func:`seed_groups` builds the groups, :func:`report_sections` the Markdown and
 the plots, :func:`write_group_rows` adds one ``results.csv`` row per group (the
@@ -29,6 +32,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import itertools
 import json
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -38,7 +42,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from train.io import jsonable, slug
+from train.evaluation.markdown import md
+from train.io import jsonable, slug, write_json
 
 __all__ = [
     "BOOTSTRAP_REPS",
@@ -241,26 +246,52 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
 
 
 # -------------------------------------------------------------- learning curves
-def _history(run_dir: Path) -> dict[int, float]:
-    """``timesteps -> mse_db`` of a run's evaluations (the last one of a step wins)."""
+#: Two evaluations closer than this share of the run's last step are one point (the later).
+MERGE_SHARE = 0.01
+
+
+def _db(v: Any) -> float:
+    return float("inf") if v in (None, "inf") else float("nan") if v == "nan" else float(v)
+
+
+def _history(run_dir: Path) -> dict[int, tuple[float, float, float]]:
+    """``timesteps -> (mse_db, ci_low_db, ci_high_db)`` of a run's evaluations.
+
+    The last evaluation of a step wins, and so does the later of two evaluations
+    closer than :data:`MERGE_SHARE` of the last step (a final evaluation one
+    rollout after the last periodic one: the curve ends in one point, not in a
+    vertical segment). The CI is NaN where the history does not record it.
+    """
     path = run_dir / "eval_history.json"
     if not path.is_file():
         return {}
     rows = json.loads(path.read_text(encoding="utf-8"))
-    out: dict[int, float] = {}
+    out: dict[int, tuple[float, float, float]] = {}
     for r in rows:
-        v = r.get("mse_db")
-        out[int(r["timesteps"])] = float("inf") if v in (None, "inf") else float(v)
+        out[int(r["timesteps"])] = (
+            _db(r.get("mse_db")),
+            _db(r.get("ci_low_db", "nan")),
+            _db(r.get("ci_high_db", "nan")),
+        )
+    steps = sorted(out)
+    if steps:
+        gap = MERGE_SHARE * steps[-1]
+        for a, b in itertools.pairwise(steps):
+            if b - a < gap:
+                del out[a]
     return out
 
 
 def learning_curve(
     run_dirs: Sequence[Path],
 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """Across-seed validation curve: steps, mean dB, bootstrap 95 % band (low, high).
+    """Validation curve: steps, mean dB, and its 95 % band (low, high).
 
     Only the steps every run evaluated at are kept (runs of one configuration
-    evaluate at the same steps). With one run the band is the curve itself.
+    evaluate at the same steps). With several runs the band is the
+    stratified-bootstrap interval of the across-seed mean; with one run it is
+    each evaluation's own CI over its validation episodes (NaN where the history
+    does not record one: no band).
 
     Returns
     -------
@@ -269,15 +300,34 @@ def learning_curve(
     hist = [_history(Path(d)) for d in run_dirs]
     common = sorted(set.intersection(*(set(h) for h in hist))) if hist else []
     steps = np.array(common, dtype=float)
-    vals = np.array([[h[s] for s in common] for h in hist], dtype=float)  # (n_runs, n_steps)
+    # (n_runs, n_steps, 3): mse_db, ci_low_db, ci_high_db
+    vals = np.array([[h[s] for s in common] for h in hist], dtype=float).reshape(
+        len(hist), len(common), 3
+    )
     if vals.size == 0:
         empty = np.empty(0)
         return steps, empty, empty, empty
-    mean = vals.mean(axis=0)
+    mean = vals[:, :, 0].mean(axis=0)
     if len(hist) < 2:
-        return steps, mean, mean.copy(), mean.copy()
-    band = np.array([stratified_bootstrap_ci(vals[:, j], _mean)[:2] for j in range(len(common))])
+        return steps, mean, vals[0, :, 1].copy(), vals[0, :, 2].copy()
+    band = np.array([stratified_bootstrap_ci(vals[:, j, 0], _mean)[:2] for j in range(len(common))])
     return steps, mean, band[:, 0], band[:, 1]
+
+
+def _curve_title(env_id: str, curves: list[tuple[SeedGroup, Any]]) -> str:
+    """What the learning-curve figure draws, band included only where one is drawn."""
+    banded = [g for g, c in curves if np.isfinite(c[2]).any() and np.isfinite(c[3]).any()]
+    several = any(g.n_seeds > 1 for g in banded)
+    single = any(g.n_seeds == 1 for g in banded)
+    if not banded:
+        what = "validation MSE (no interval recorded)"
+    elif several and single:
+        what = "mean over seeds with a 95% bootstrap band; one seed: 95% CI per evaluation"
+    elif several:
+        what = "mean over seeds with its 95% stratified-bootstrap band"
+    else:
+        what = "one seed, 95% CI of each evaluation over its validation episodes"
+    return f"{env_id}: learning curves, {what}"
 
 
 # -------------------------------------------------------------------- report
@@ -325,13 +375,13 @@ def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
     if curves:
         fig, ax = plt.subplots(figsize=(9, 4))
         for g, (steps, mean, lo, hi) in curves:
-            (line,) = ax.plot(steps, mean, lw=1.4, label=f"{g.name} (n={g.n_seeds})")
+            (line,) = ax.plot(steps, mean, lw=1.4, marker=".", label=f"{g.name} (n={g.n_seeds})")
             ok = np.isfinite(lo) & np.isfinite(hi)
             ax.fill_between(steps[ok], lo[ok], hi[ok], color=line.get_color(), alpha=0.2)
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_xlabel("training steps")
         ax.set_ylabel("validation MSE, dB vs mse_ref")
-        ax.set_title(f"{env_id}: learning curves, across-seed mean and 95% bootstrap band")
+        ax.set_title(_curve_title(env_id, curves), fontsize=9)
         ax.legend(fontsize=7)
         fig.tight_layout()
         name = f"{base}_learning_curves.png"
@@ -346,7 +396,7 @@ def report_sections(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list
     if not groups:
         return []
     lines = [
-        f"### {env_id}: results across seeds",
+        f"### {md(env_id)}: results across seeds",
         "",
         "Agent runs grouped by algorithm and configuration (seed excluded). Over the runs' "
         "report MSE dB: mean and IQM (mean of the middle 50 % of seeds) with 95 % "
@@ -360,7 +410,7 @@ def report_sections(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list
         s = g.stats
         per_seed = ", ".join(f"{seed}: {_fmt(v)}" for seed, v in zip(g.seeds, g.scores_db))
         lines.append(
-            f"| {g.name} | {g.description} | {g.n_seeds} | "
+            f"| {md(g.name)} | {md(g.description)} | {g.n_seeds} | "
             f"{_fmt(s['mean_db'])} [{_fmt(s['mean_ci_low_db'])}, {_fmt(s['mean_ci_high_db'])}] | "
             f"{_fmt(s['iqm_db'])} [{_fmt(s['iqm_ci_low_db'])}, {_fmt(s['iqm_ci_high_db'])}] | "
             f"{per_seed} |"
@@ -428,6 +478,4 @@ def write_group_rows(out_dir: Path, groups: list[SeedGroup]) -> None:
             {**rec, "run_dirs": [str(p) for p in g.run_dirs], "scores_db": g.scores_db}
             for rec, g in zip(group_records, groups)
         ]
-        from train.io import write_json
-
         write_json(jpath, data)

@@ -357,6 +357,7 @@ def _plot(table: UncertainTable, out_dir: Path, n_bins: int) -> str:
     import matplotlib.pyplot as plt
 
     coords = _coordinates(table)
+    n_bins = max(1, min(n_bins, table.n_episodes))  # no empty bin with few episodes
     fig, axes = plt.subplots(1, len(coords), figsize=(5.5 * len(coords), 4), squeeze=False)
     for ax, (label, values) in zip(axes[0], coords):
         edges = np.quantile(values, np.linspace(0, 1, n_bins + 1))

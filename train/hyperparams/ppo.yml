@@ -35,7 +35,9 @@ default:
     net_arch: [64, 64]
 
 # The main job's agent (obsgym report --quick): an absolute gain in [-2, 2] normalised units
-# (the env's gain_scale), history 1. About 2 minutes on one core.
+# (the env's gain_scale), history 1. About 2 minutes on one core. Validation on 512 episodes:
+# the agent ends within about 0.1 dB of the Kalman filter, and 64 episodes give a +-0.13 dB
+# interval per point of the learning curve, 512 about +-0.06 dB (at about 1 s per evaluation).
 obsgym/LTIGain-v0:
   n_envs: 4
   n_timesteps: !!float 6e5
@@ -48,7 +50,7 @@ obsgym/LTIGain-v0:
   learning_rate: !!float 3e-4
   ent_coef: 0.0
   callback:
-    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 64}
+    - train.sb3.zoo_callback.ZooMSEEvalCallback: {n_eval_episodes: 512}
   policy_kwargs:
     log_std_init: -2.0
     net_arch: [64, 64]
