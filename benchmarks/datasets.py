@@ -13,7 +13,7 @@ Prints, for ``N`` episodes seeded ``0 .. N-1`` (best of ``--repeat``):
 - for comparison, ``N`` single-env ``reset(seed=s)`` calls (measured on a
   tenth of the episodes and scaled).
 
-The issue's target: 10,000 episodes of LTIEstimate-v0 in at most 2 s.
+The target: 10,000 episodes of LTIEstimate-v0 in at most 2 s.
 """
 
 from __future__ import annotations
@@ -23,6 +23,8 @@ import os
 import time
 
 import numpy as np
+
+from obsgym.threads import blas_threads, limit_blas_threads
 
 
 def _best(fn, repeat: int) -> float:  # type: ignore[no-untyped-def]
@@ -85,4 +87,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    with limit_blas_threads(blas_threads()):
+        raise SystemExit(main())

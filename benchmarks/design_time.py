@@ -37,6 +37,7 @@ from baselines.hinf import hinf_filter
 from baselines.lmi import DEFAULT_SOLVER, attempt, congruence_scaling
 from baselines.mcv import _MCVProblem, mcv_candidate_matrices, mcv_design
 from baselines.multirate import multirate_observer, periodic_kalman_lmi, sensor_masks
+from obsgym.threads import blas_threads, limit_blas_threads
 
 AUTHORS_GRID_POINTS = 27_000
 
@@ -156,4 +157,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    with limit_blas_threads(blas_threads()):
+        main()

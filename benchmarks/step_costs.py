@@ -24,6 +24,7 @@ import timeit
 import gymnasium as gym
 
 import obsgym
+from obsgym.threads import blas_threads, limit_blas_threads
 
 
 def _best(fn, number: int, repeat: int = 5) -> float:
@@ -94,4 +95,5 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    with limit_blas_threads(blas_threads()):
+        raise SystemExit(main())

@@ -1,4 +1,4 @@
-"""``obsgym sweep`` against the same runs in sequence (issue 12's target; run by hand).
+"""``obsgym sweep`` against the same runs in sequence (run by hand).
 
 Runs, back to back on this machine and in this order:
 

@@ -1,6 +1,5 @@
-"""``train/bench.py`` runs and prints its ratio lines (never timed here: figures are the
-benchmark's business, see docs/performance.md); the Kalman benchmark's estimates must
-equal filterpy's."""
+"""``obsgym bench`` (:mod:`train.bench`): env throughput against CartPole-v1, its ratio lines
+and where the time went (never timed here: figures are the benchmark's business)."""
 
 from __future__ import annotations
 
@@ -9,40 +8,10 @@ import re
 import numpy as np
 import pytest
 
-from train import bench
+from train import bench, cli
 
-TINY = ["--quick", "--steps", "300", "--vector-steps", "5", "--ppo-steps", "256"]
+TINY = ["--quick", "--steps", "300", "--vector-steps", "5"]
 RATIO = re.compile(r"ratio (\d+\.\d+)x? \(target >= [\d.]+x?: (met|NOT met)\)")
-
-
-def test_quick_run_prints_every_ratio_line(capsys) -> None:
-    ids = ["obsgym/LTIGain-v0", "obsgym/MultirateEstimate-v0"]
-    assert bench.main([*TINY, "--memory-steps", "2000", "--ids", *ids]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert lines[0].startswith("obsgym bench:") and "load average" in lines[0]
-    for tag in ("[single]", "[vector]"):
-        found = [line for line in lines if line.startswith(tag)]
-        assert [env_id for env_id in ids if any(env_id in line for line in found)] == ids
-        assert all(RATIO.search(line) for line in found), found
-        assert all("CartPole-v1" in line for line in found)
-    kalman = [line for line in lines if line.startswith("[kalman]")]
-    assert [bool(re.search(r"target >= (1\.5|1|20)x", line)) for line in kalman] == [True] * 3
-    for line in kalman:
-        assert RATIO.search(line) and "filterpy" in line and "allclose True" in line
-    design = next(line for line in lines if line.startswith("[design]"))
-    assert RATIO.search(design) and "control.dlqe" in design and "allclose True" in design
-    for line in lines:
-        if line.startswith(("[single]", "[vector]")):
-            _check_analysis(line)
-    ppo = next(line for line in lines if line.startswith("[ppo]"))
-    assert RATIO.search(ppo) and "NativeVecEnv" in ppo and "DummyVecEnv" in ppo
-    _check_ppo_split(ppo)
-    memory = next(line for line in lines if line.startswith("[memory]"))
-    assert memory.count("2,000-step") == 1 and "growth" in memory
-    assert len(re.findall(r"\d[\d,]*: \d+\.\d", memory)) == 10  # ten checkpoints
-    assert lines[-1].startswith("done in")
-
-
 ANALYSIS = re.compile(
     r"(mean episode (\d+) steps|no episode ended); resets (\d+)% of the time, "
     r"steps alone ratio (\d+\.\d+)"
@@ -51,15 +20,26 @@ FLOOR = re.compile(
     r"draws alone ([\d.]+) us per episode = ([\d.]+) us per step vs CartPole's whole step "
     r"([\d.]+) us: ratio <= ([\d.]+)"
 )
-SPLIT = re.compile(
-    r"learn ([\d.]+) / ([\d.]+), PPO.train ([\d.]+) / ([\d.]+), env ([\d.]+) / ([\d.]+); "
-    r"a free native env would give ([\d.]+)x"
-)
+
+
+def test_obsgym_bench_prints_a_ratio_line_per_id(capsys) -> None:
+    ids = ["obsgym/LTIGain-v0", "obsgym/MultirateEstimate-v0"]
+    assert cli.main(["bench", *TINY, "--ids", *ids]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines[0].startswith("obsgym bench:") and "load average" in lines[0]
+    for tag in ("[single]", "[vector]"):
+        found = [line for line in lines if line.startswith(tag)]
+        assert [env_id for env_id in ids if any(env_id in line for line in found)] == ids
+        assert all(RATIO.search(line) for line in found), found
+        assert all("CartPole-v1" in line for line in found)
+        for line in found:
+            _check_analysis(line)
+    assert lines[-1].startswith("done in")
 
 
 def _check_analysis(line: str) -> None:
     """The reset share and the draw floor of a single/vector line, and their arithmetic."""
-    ratio = float(RATIO.search(line).group(1))
+    ratio = float(RATIO.search(line).group(1))  # type: ignore[union-attr]
     found = ANALYSIS.search(line)
     assert found, line
     share, alone = int(found.group(3)) / 100, float(found.group(4))
@@ -76,15 +56,6 @@ def _check_analysis(line: str) -> None:
     assert bound == pytest.approx(yardstick / per_step, rel=0.02, abs=0.02)
 
 
-def _check_ppo_split(line: str) -> None:
-    """learn includes PPO.train and the env time, on both sides; the free-env ceiling follows."""
-    found = SPLIT.search(line)
-    assert found, line
-    learn_n, learn_d, train_n, train_d, env_n, env_d, free = map(float, found.groups())
-    assert 0 < train_n + env_n <= learn_n + 0.2 and 0 < train_d + env_d <= learn_d + 0.2
-    assert free == pytest.approx(learn_d / (learn_n - env_n), rel=0.02)  # one repeat: no medians
-
-
 def test_env_rates_count_episodes_and_resets() -> None:
     # 450 steps of a 200-step horizon that random estimates never end early: two
     # truncations (per sub-env), so 225 steps per finished episode.
@@ -98,81 +69,21 @@ def test_env_rates_count_episodes_and_resets() -> None:
     assert rate.steps_alone_per_s == 400.0
 
 
-def test_ppo_rate_properties() -> None:
-    rate = bench.PPORate(seconds=4.0, timesteps=1000, train_seconds=3.0, env_seconds=0.5)
-    assert rate.steps_per_s == 250.0 and rate.rollout_steps_per_s == 1000.0
-
-
 def test_draw_time_is_a_positive_time_per_episode() -> None:
-    # Speed is benchmarked (python -m train.bench), never asserted: only the figure's meaning.
+    # Speed is benchmarked (obsgym bench), never asserted: only the figure's meaning.
     seconds = bench.draw_time("obsgym/LTIGain-v0", episodes=4, repeats=1)
     assert isinstance(seconds, float) and np.isfinite(seconds) and seconds > 0
-
-
-def test_only_selects_benchmarks(capsys) -> None:
-    assert bench.main([*TINY, "--only", "kalman"]) == 0
-    out = capsys.readouterr().out
-    assert "[kalman]" in out and "[single]" not in out and "[ppo]" not in out
 
 
 @pytest.mark.parametrize(
     "argv, message",
     [
-        (["--only", "nonsense"], "--only must name benchmarks"),
+        (["--only", "kalman"], "--only must name benchmarks among single, vector; got"),
         (["--ids", "CartPole-v9"], "--ids must be registered ids"),
         (["--repeats", "0"], "must be >= 1"),
     ],
 )
-def test_bad_arguments_exit_with_a_message(argv, message) -> None:
-    with pytest.raises(SystemExit, match=message):
-        bench.main(argv)
-
-
-@pytest.mark.parametrize("loop", [False, True])
-def test_kalman_episode_benchmark_agrees_with_filterpy(loop) -> None:
-    times = bench.kalman_episode_times(steps=300, seed=1, loop=loop)
-    assert times.agree and times.samples_ours == times.samples_filterpy == 300
-    assert times.ratio == pytest.approx(times.filterpy / times.ours)
-
-
-def test_kalman_batch_benchmark_agrees_with_filterpy_under_masks() -> None:
-    times = bench.kalman_batch_times(episodes=4, steps=60, filterpy_episodes=2, seed=2)
-    assert times.agree and (times.samples_ours, times.samples_filterpy) == (240, 120)
-
-
-def test_design_benchmark_agrees_with_control_dlqe() -> None:
-    ours, theirs, agree = bench.design_times(plants=3, seed=4)
-    assert agree and ours > 0 and theirs > 0
-
-
-def test_comparisons_are_skipped_with_a_note_without_filterpy_or_control(
-    monkeypatch, capsys
-) -> None:
-    import sys
-
-    monkeypatch.setitem(sys.modules, "filterpy", None)  # import filterpy -> ImportError
-    monkeypatch.setitem(sys.modules, "control", None)
-    assert bench.main([*TINY, "--only", "kalman,design"]) == 0
-    lines = capsys.readouterr().out.splitlines()
-    assert any(
-        line.startswith("[kalman]") and "skipped: filterpy is not installed" in line
-        for line in lines
-    )
-    assert any(
-        line.startswith("[design]") and "skipped: control is not installed" in line
-        for line in lines
-    )
-    assert lines[-1].startswith("done in")
-
-
-def test_memory_checkpoints_are_ten_increasing_step_counts() -> None:
-    points = bench.memory_checkpoints("obsgym/LTIEstimate-v0", steps=500)
-    assert [t for t, _ in points] == list(range(50, 501, 50))
-    assert all(np.isfinite(mb) and mb > 0 for _, mb in points)
-
-
-def test_obsgym_bench_command_delegates_to_main(capsys) -> None:
-    from train import cli
-
-    assert cli.main(["bench", *TINY, "--only", "kalman"]) == 0
-    assert "[kalman]" in capsys.readouterr().out
+def test_bad_arguments_are_one_line_exit_2(argv, message, capsys) -> None:
+    assert cli.main(["bench", *argv]) == 2
+    err = capsys.readouterr().err
+    assert len(err.strip().splitlines()) == 1 and message in err and "Traceback" not in err

@@ -102,7 +102,7 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
         device="cpu",
     )
     run = train_run(cfg, tmp_path / "runs", progress=False, command="test")
-    path = Path(__file__).parents[2] / "benchmarks" / "window_scores.py"
+    path = Path(__file__).parents[2] / "research" / "window_scores.py"
     spec = importlib.util.spec_from_file_location("window_scores", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)

@@ -22,7 +22,7 @@ plot of MSE against ``theta``:
 (:func:`window_ratios`: ``r_i = sum_{start <= k < stop} ||x - x_hat||^2 /
 sum_{start <= k < stop} mse_ref[k]``), for example the second half of each
 episode on RandomPlant, where an in-context estimator has had the first half
-to learn the plant (``benchmarks/window_scores.py``).
+to learn the plant (``research/window_scores.py``).
 """
 
 from __future__ import annotations

@@ -35,7 +35,7 @@ small, and there the env's posterior falls short of the estimate; elsewhere the
 env scores exactly the estimator's output (to float32 rounding). The estimator
 sees only ``y``, ``u`` and the masks, so its estimates do not depend on the
 env's observer: this is the data-dependent gain that the clairvoyant linear
-gains cannot be (``benchmarks/gain_ceiling.py``).
+gains cannot be (``research/gain_ceiling.py``).
 """
 
 from __future__ import annotations

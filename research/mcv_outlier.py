@@ -16,7 +16,7 @@ signal ``E = [1, 1, 1]``), for:
 
 Usage, from the repository root (``PYTHONPATH=.`` or the package installed)::
 
-    python benchmarks/mcv_outlier.py [--episodes 300] [--seed 0]
+    python research/mcv_outlier.py [--episodes 300] [--seed 0]
 """
 
 from __future__ import annotations

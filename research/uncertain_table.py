@@ -2,8 +2,8 @@
 
 Usage::
 
-    python benchmarks/uncertain_table.py obsgym/MismatchEstimate-v0 --episodes 1000
-    python benchmarks/uncertain_table.py obsgym/GPSWheelEstimate-v0 --scenario gps_wheel_mismatch
+    python research/uncertain_table.py obsgym/MismatchEstimate-v0 --episodes 1000
+    python research/uncertain_table.py obsgym/GPSWheelEstimate-v0 --scenario gps_wheel_mismatch
 
 Prints the Markdown table of :func:`train.evaluation.uncertain_report.uncertain_section`
 (episodes ``reset(seed=10000 + i)``; design and run times in seconds, measured in this

@@ -1,12 +1,12 @@
-"""Clairvoyant gain ceilings of the nominal-model observer of a Gain env (issue 10).
+"""Research: clairvoyant gain ceilings of the nominal-model observer of a Gain env.
 
 Usage::
 
-    python benchmarks/gain_ceiling.py                       # obsgym/MismatchGain-v0, 1000 episodes
-    python benchmarks/gain_ceiling.py --episodes 200 --mc-episodes 200 --nm-check 5
-    python benchmarks/gain_ceiling.py --objective reward --mc-episodes 0 --nm-check 0 --no-emulate
+    python research/gain_ceiling.py                       # obsgym/MismatchGain-v0, 1000 episodes
+    python research/gain_ceiling.py --episodes 200 --mc-episodes 200 --nm-check 5
+    python research/gain_ceiling.py --objective reward --mc-episodes 0 --nm-check 0 --no-emulate
 
-The default run takes about 12 minutes on one loaded core (docs/results.md).
+The default run takes about 12 minutes on one loaded core.
 
 A Gain env's observer runs the **nominal** model ``(A_nom, B_nom, C)``; the
 agent only picks the gain ``K_k``:
@@ -92,8 +92,8 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: The issue-10 target on MismatchGain-v0: 70 % of the nominal filter's gap closed (dB).
-ISSUE10_TARGET_DB = 1.157
+#: A target on MismatchGain-v0: 70 % of the nominal filter's gap closed (dB).
+GAP_TARGET_DB = 1.157
 
 
 def _batched(name: str, value: ArrayLike, N: int, shape: tuple[int, ...]) -> FloatArray:
@@ -895,8 +895,8 @@ def main(argv: list[str] | None = None) -> None:
         print(f"| {name} | {db:+.3f} | {100 * (base - db) / base:.1f} % |")
     if args.env_id == "obsgym/MismatchGain-v0":
         print(
-            f"| issue 10 target | {ISSUE10_TARGET_DB:+.3f} | "
-            f"{100 * (base - ISSUE10_TARGET_DB) / base:.1f} % |"
+            f"| 70 % of the gap | {GAP_TARGET_DB:+.3f} | "
+            f"{100 * (base - GAP_TARGET_DB) / base:.1f} % |"
         )
     print(f"\nkalman on the sampled episodes (the report's estimator): {mc_db:+.3f} dB")
     starts = np.bincount(ce.info["start"], minlength=2)

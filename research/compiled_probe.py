@@ -1,7 +1,7 @@
 """What a compiled core would buy (run by hand, not a test; needs ``pip install numba``).
 
 numba is not a dependency of obsgym. This script measures, for the decision on
-issue 4's speed targets (``docs/performance.md``, "What would unblock it"),
+the env's speed targets (what a compiled core would unblock),
 in one run:
 
 1. whether numba's ``np.random.Generator`` methods reproduce numpy's streams
@@ -18,7 +18,7 @@ in one run:
 
 Usage, from the repository root (``pip install -e .`` and ``pip install numba``)::
 
-    python benchmarks/compiled_probe.py [--id obsgym/LTIGain-v0]
+    python research/compiled_probe.py [--id obsgym/LTIGain-v0]
 """
 
 from __future__ import annotations

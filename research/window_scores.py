@@ -2,11 +2,11 @@
 
 Usage::
 
-    python benchmarks/window_scores.py obsgym/RandomPlantEstimate-v1 \\
+    python research/window_scores.py obsgym/RandomPlantEstimate-v1 \\
         --model runs/obsgym_RandomPlantEstimate-v1/gru_0_<time> --episodes 1000
 
 On RandomPlant an in-context estimator starts each episode knowing nothing of
-its plant; issue 11 scores it over the **second half** of each episode, where
+its plant; this scores it over the **second half** of each episode, where
 it has had the first half to learn. This prints, for the report episodes
 (``reset(seed=10000 + i)``, the ones ``obsgym report`` uses), the table of
 :func:`train.evaluation.uncertain_report.uncertain_section` twice: over every
@@ -63,7 +63,7 @@ def main(argv: list[str] | None = None) -> None:
     mse_ref = make_problem(sc).references(ep).mse
     # The prior mean as the estimate (x_hat[k] = x0_mean, no data used): the score of an
     # estimator that learned nothing. On RandomPlantEstimate-v0 the plant's law is symmetric
-    # under x -> -x (docs/results.md), so it is also the Bayes-optimal estimate there; on v1
+    # under x -> -x, so it is also the Bayes-optimal estimate there; on v1
     # (observability form) the data identify the state and a good estimator beats it.
     prior = np.broadcast_to(sc.plant.x0_mean, ep.x.shape)
     whole = [(PRIOR_MEAN, window_ratios(ep.x, prior, mse_ref))]

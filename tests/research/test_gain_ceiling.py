@@ -1,4 +1,4 @@
-"""``benchmarks/gain_ceiling.py``: the exact second moments of a nominal-model observer.
+"""``research/gain_ceiling.py``: the exact second moments of a nominal-model observer.
 
 Closed form first (the greedy gain of the true model is the clairvoyant Kalman
 filter), then the env (the exact MSE of the nominal Kalman gains against a
@@ -20,7 +20,7 @@ from baselines.errors import DimensionError
 from obsgym import uncertain
 from obsgym.envs._core import make_problem
 
-_PATH = Path(__file__).parents[2] / "benchmarks" / "gain_ceiling.py"
+_PATH = Path(__file__).parents[2] / "research" / "gain_ceiling.py"
 _SPEC = importlib.util.spec_from_file_location("gain_ceiling", _PATH)
 assert _SPEC is not None and _SPEC.loader is not None
 gc = importlib.util.module_from_spec(_SPEC)
