@@ -14,6 +14,7 @@ from train.commands.extras import CommandInterrupted, require_extra
 from train.commands.options import DEFAULT_ENV, add_progress_option, integer_arg
 from train.config import ALGOS, CLIError, parse_assignments
 from train.io import check_writable_dir
+from train.supervised import config as supervised_config
 from train.supervised.config import SUPERVISED_ALGOS
 
 __all__ = ["NAME", "add_parser", "run"]
@@ -193,10 +194,9 @@ def _resume(args: argparse.Namespace) -> int:
 
 def _train_supervised(args: argparse.Namespace) -> int:
     """``obsgym train --algo kalmannet|gru``: :mod:`train.supervised.train`."""
-    from train.supervised.config import resolve_config
     from train.supervised.train import train_run  # the train extra (torch)
 
-    config = resolve_config(
+    config = supervised_config.resolve_config(
         args.algo,
         args.env,
         timesteps=args.timesteps,

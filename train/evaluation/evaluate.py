@@ -15,13 +15,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 import yaml
 
 from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.reference import EstimatorSpec, available_estimators
-from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
+from obsgym.registration import ENV_SPECS
+from train.config import REPORT_SEED, CLIError, closest, paired_estimate_id, resolve_env_id
 from train.evaluation.policies import BaselinePolicy
 from train.evaluation.rollout import Rollout, rollout, summarize
 from train.evaluation.uncertain_report import evaluate_uncertain, is_uncertain
@@ -332,8 +334,6 @@ def baseline_specs(
     env_id: str, env_kwargs: dict[str, Any] | None = None
 ) -> tuple[str, dict[str, EstimatorSpec]]:
     """The Estimate id baselines of ``env_id`` run on, and the estimators that apply there."""
-    import gymnasium as gym
-
     est_id = paired_estimate_id(env_id)
     scenario_kwargs = {
         k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)
@@ -386,9 +386,6 @@ def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
     them; a baseline that exists but does not apply to ``env_id`` (``mcv``
     on an LTI id) is named with the ids it applies to.
     """
-    from obsgym.registration import ENV_SPECS
-    from train.config import closest
-
     env_id = resolve_env_id(env_id)
     _, specs = baseline_specs(env_id)
     folded = {k.lower(): k for k in specs}

@@ -29,6 +29,7 @@ the estimator's output never changes the plant); see
 from __future__ import annotations
 
 import copy
+import time
 from typing import Any
 
 import gymnasium as gym
@@ -127,8 +128,6 @@ class BaselinePolicy:
 
     def _template(self, phase: int) -> Any:
         if phase not in self._templates:
-            import time
-
             t0 = time.perf_counter()
             self._templates[phase] = self.spec.build(phase=phase)
             self.design_time += time.perf_counter() - t0

@@ -43,10 +43,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from tqdm import tqdm
 
 from baselines.errors import ObsGymError
+from baselines.metrics import db_summary
 from obsgym.envs._base import SCENARIO_KWARGS
+from obsgym.noise import NoOutliers
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
 from train.evaluation import uncertain_report
 from train.evaluation.aggregate import SeedGroup, report_sections, seed_groups, write_group_rows
@@ -66,6 +70,8 @@ from train.evaluation.report_plots import Bar, Trace, id_plots
 from train.evaluation.rollout import Rollout, paired_db, summarize
 from train.evaluation.uncertain_report import AgentScores, UncertainTable
 from train.io import write_json
+from train.sb3.train import resolve_config, train_run
+from train.sb3.vec_env import NativeVecEnv
 
 __all__ = ["DEFAULT_IDS", "QUICK_IDS", "NoRunReportedError", "Row", "quick_report", "run_report"]
 
@@ -94,10 +100,6 @@ class Row:
 
 
 def _has_outliers(env_id: str) -> bool:
-    import gymnasium as gym
-
-    from obsgym.noise import NoOutliers
-
     env = gym.make(paired_estimate_id(env_id))
     try:
         return not isinstance(env.unwrapped.scenario.outliers, NoOutliers)  # type: ignore[attr-defined]
@@ -111,9 +113,6 @@ def _is_robust(env_id: str) -> bool:
 
 def _unclipped_db(spec: Any, est_id: str, n: int, seed: int) -> float:
     """A baseline's MSE dB from ``runner.filter`` on the same episodes (no action clipping)."""
-    from baselines.metrics import db_summary
-    from train.sb3.vec_env import NativeVecEnv
-
     venv = NativeVecEnv(est_id, n_envs=n, seed=seed)
     venv.reset()
     core = venv.venv.unwrapped.core
@@ -523,8 +522,6 @@ def _evaluate(
     A baseline is evaluated once per Estimate id: a Gain id and its paired
     Estimate id share the rows (same episodes).
     """
-    from tqdm import tqdm
-
     tables: dict[str, list[Row]] = {env_id: [] for env_id in ids}
     cache: dict[tuple[str, str], Row] = {}
     bar = tqdm(tasks, desc="report", unit="estimator", disable=not progress, file=sys.stderr)
@@ -893,8 +890,6 @@ def quick_report(
     The run goes to ``<out_dir>/runs/``; the report covers :data:`QUICK_IDS`
     with every applicable baseline and the new agent (``n_episodes`` default 300).
     """
-    from train.sb3.train import resolve_config, train_run
-
     out = Path(out_dir)
     check_episode_memory(QUICK_IDS[0], n_episodes or 300)
     config = resolve_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
