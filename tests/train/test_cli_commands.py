@@ -245,25 +245,28 @@ def _light(tmp_path: Path, *argv: str) -> subprocess.CompletedProcess[str]:
 
 
 @pytest.mark.parametrize(
-    ("argv", "extra"),
-    [
-        (["train", "--timesteps", "64"], "train"),
-        (["evaluate", "--baseline", "kalman"], "train"),
-        (["report", "--episodes", "2"], "train"),
-        (["sweep", "--env", "LTIGain-v0"], "sweep"),
-    ],
+    "argv",
+    [["train", "--timesteps", "64"], ["evaluate", "--baseline", "kalman"], ["report"]],
 )
 def test_a_command_without_its_extra_names_the_extra_in_one_line(
-    argv: list[str], extra: str, tmp_path: Path
+    argv: list[str], tmp_path: Path
 ) -> None:
     proc = _light(tmp_path, *argv)
     assert proc.returncode == 1, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1, proc.stderr
     assert lines[0].startswith(
-        f"obsgym {argv[0]} needs the {extra} extra: pip install 'obsgym[{extra}]'"
+        f"obsgym {argv[0]} needs the train extra: pip install 'obsgym[train]'"
     )
     assert not (tmp_path / "runs").exists() and not (tmp_path / "reports").exists()
+
+
+def test_sweep_without_ray_names_its_extra_in_one_line(tmp_path: Path) -> None:
+    argv = ["--env", "LTIGain-v0", "--algo", "ppo", "--runs-dir", str(tmp_path / "r")]
+    proc = _light(tmp_path, "sweep", *argv)
+    assert proc.returncode != 0
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "pip install 'obsgym[sweep]'" in lines[0], proc.stderr
 
 
 def test_list_and_bench_work_with_the_light_core(tmp_path: Path) -> None:

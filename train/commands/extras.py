@@ -1,9 +1,9 @@
 """Which ``pip`` extra a command needs, checked before the command imports it.
 
 The light core of obsgym (envs and baselines) needs no torch; ``obsgym train``,
-``evaluate``, ``report`` and ``bench`` need the ``train`` extra, ``obsgym sweep``
-the ``sweep`` extra. :func:`require_extra` turns the missing import into one line
-that names the extra to install.
+``evaluate`` and ``report`` need the ``train`` extra (``obsgym sweep`` checks its
+``sweep`` extra itself, after its grid). :func:`require_extra` turns the missing
+import into one line that names the extra to install.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ __all__ = ["EXTRA_MODULES", "CommandInterrupted", "MissingExtraError", "require_
 #: The modules each extra provides that the commands import.
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     "train": ("torch", "stable_baselines3", "sb3_contrib", "matplotlib", "tqdm"),
-    "sweep": ("ray",),
 }
 
 

@@ -1,7 +1,7 @@
 """``obsgym sweep``: a grid of ``obsgym train`` runs (or an Optuna search) on Ray.
 
-Its options and its work are :mod:`train.sweep.command`; it needs the ``sweep``
-extra (Ray) and the ``train`` extra of its trials.
+Its options and its work are :mod:`train.sweep.command`, which checks the grid and
+then that the ``sweep`` extra (Ray) is installed, naming the extra in one line.
 """
 
 from __future__ import annotations
@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from train.commands.extras import require_extra
 from train.sweep import command
 
 __all__ = ["NAME", "add_parser", "run"]
@@ -30,6 +29,4 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    require_extra(NAME, "sweep")
-    require_extra(NAME, "train")
     return int(command.run(args))
