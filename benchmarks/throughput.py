@@ -59,6 +59,7 @@ import gymnasium as gym
 import numpy as np
 
 import obsgym
+from obsgym import presets
 from obsgym.threads import blas_threads, limit_blas_threads
 from train import bench
 from train.bench import median_pairs, ratio_line, run_single, run_vector
@@ -117,9 +118,7 @@ QUICK = Budget(
 
 # ------------------------------------------------------------------------- measurements
 def _kalman_plant(seed: int) -> Any:
-    from obsgym import plants
-
-    return plants.random_observable(n=4, p=2, m=1, seed=seed)
+    return presets.random_observable(n=4, p=2, m=1, seed=seed)
 
 
 def _our_filter(plant: Any) -> Any:

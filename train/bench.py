@@ -46,8 +46,8 @@ import gymnasium as gym
 import numpy as np
 
 import obsgym
+from obsgym.draws import draw
 from obsgym.envs._core import RESET_BATCH
-from obsgym.noise import draw
 from train.config import CLIError
 
 __all__ = [
@@ -172,7 +172,7 @@ def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> En
 def draw_time(env_id: str, episodes: int = RESET_BATCH, repeats: int = 5) -> float:
     """Seconds to draw the random numbers of one episode of ``env_id`` (best of ``repeats``).
 
-    Times :func:`obsgym.noise.draw` of ``episodes`` episodes at once (two
+    Times :func:`obsgym.draws.draw` of ``episodes`` episodes at once (two
     generator calls: the cheapest way to draw them, what a single env's batch
     of episodes does) and divides by ``episodes``. Every implementation that
     builds whole episodes from the env's ``np_random`` pays at least this per

@@ -30,7 +30,7 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from obsgym import DimensionError, scenarios
+from obsgym import DimensionError, presets
 from obsgym.envs.vector import EstimateVectorEnv, GainVectorEnv
 from obsgym.reference import available_estimators
 from tests.conftest import ENV_IDS, GAIN_IDS
@@ -347,8 +347,10 @@ def test_bad_reset_masks_raise(mask, error, match) -> None:
     with pytest.raises(error, match=match):
         venv.reset(options={"reset_mask": mask})
     fresh = _native("obsgym/LTIGain-v0", AutoresetMode.DISABLED)
-    with pytest.raises(RuntimeError, match="every sub-env once before a reset_mask"):
-        fresh.reset(options={"reset_mask": np.ones(N, dtype=bool)})
+    partial = np.ones(N, dtype=bool)
+    partial[0] = False
+    with pytest.raises(ValueError, match="must be all True on the first reset"):
+        fresh.reset(options={"reset_mask": partial})
 
 
 @pytest.mark.parametrize("env_id", ["obsgym/LTIGain-v0", "obsgym/OutlierEstimate-v0"])
@@ -593,13 +595,13 @@ def _estimator_cases() -> list[tuple[str, str]]:
     return [
         (name, est)
         for name in BASELINE_SCENARIOS
-        for est in available_estimators(scenarios.get(name))
+        for est in available_estimators(presets.scenario(name))
     ]
 
 
 @pytest.mark.parametrize("scenario_name, estimator", _estimator_cases())
 def test_baseline_batch_filter_equals_single_episodes(scenario_name: str, estimator: str) -> None:
-    sc = scenarios.get(scenario_name, horizon=SHORT)
+    sc = presets.scenario(scenario_name, horizon=SHORT)
     ep = sc.generate(np.random.default_rng(5), n_episodes=BATCH)
     runner = available_estimators(sc)[estimator].build()
     batch = runner.filter(ep.y, ep.u, ep.mask)
