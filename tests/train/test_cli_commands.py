@@ -30,11 +30,12 @@ UNCERTAIN_IDS = (
 @pytest.fixture(scope="module")
 def ppo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny PPO run on LTIGain-v0 (one rollout, four validation episodes)."""
-    from train.sb3.train import resolve_config, train_run
+    from train.run_config import resolve_run_config
+    from train.sb3.train import train_run
 
     root = tmp_path_factory.mktemp("runs")
     hp = {"n_eval_episodes": 4, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
-    cfg = resolve_config("ppo", "LTIGain-v0", timesteps=256, seed=0, hyperparams=hp)
+    cfg = resolve_run_config("ppo", "LTIGain-v0", timesteps=256, seed=0, hyperparams=hp)
     return Path(train_run(cfg, root, progress=False).run_dir)
 
 

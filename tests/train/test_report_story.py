@@ -19,13 +19,13 @@ ENV_ID = "obsgym/MismatchEstimate-v0"
 @pytest.fixture(scope="module")
 def gru_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     from train.evaluation.report import run_report
-    from train.supervised.config import resolve_config
+    from train.run_config import resolve_run_config
     from train.supervised.train import train_run
 
     root = tmp_path_factory.mktemp("story")
     hp = {"n_train_episodes": 8, "batch_size": 8, "eval_freq": 1600, "n_eval_episodes": 4,
           "hidden_size": 4}  # fmt: skip
-    cfg = resolve_config("gru", ENV_ID, timesteps=1600, hyperparams=hp, device="cpu")
+    cfg = resolve_run_config("gru", ENV_ID, timesteps=1600, hyperparams=hp, device="cpu")
     run = train_run(cfg, root / "runs", progress=False, command="test")
     path = run_report(
         env_ids=[ENV_ID], models=[str(run.run_dir)], out_dir=root / "rep", n_episodes=12,

@@ -77,7 +77,9 @@ def run(args: argparse.Namespace) -> int:
     seeds = (args.seed, args.seed + args.episodes - 1)
     results: list[dict[str, Any]] = []
     if args.model:
-        run_ = load_run(args.model, args.checkpoint, trust_pickle=args.trust_pickle)
+        run_ = load_run(
+            args.model, args.checkpoint, trust_pickle=args.trust_pickle, trust=args.trust_code
+        )
         env_id = resolve_env_id(args.env) if args.env else run_.env_id
         run_.check()  # weights and arrays only; a bad file fails here, before any episode
         check_episode_memory(env_id, args.episodes)

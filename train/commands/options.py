@@ -19,6 +19,7 @@ from train.config import REPORT_SEED
 
 __all__ = [
     "DEFAULT_ENV",
+    "TRUST_CODE_HELP",
     "TRUST_PICKLE_HELP",
     "Parser",
     "add_episode_options",
@@ -33,6 +34,13 @@ DEFAULT_ENV = "obsgym/LTIGain-v0"
 TRUST_PICKLE_HELP = (
     "also read pickle-based runs (model.zip, vecnormalize.pkl from older obsgym or plain SB3): "
     "unpickling runs any code the files name, so only for folders you trust (warns)"
+)
+
+
+TRUST_CODE_HELP = (
+    "also import wrapper and callback classes that files name outside obsgym's, Gymnasium's "
+    "and SB3's own (env_wrapper, vec_env_wrapper, callback): importing a module runs its code, "
+    "so only for files you trust"
 )
 
 
@@ -77,7 +85,7 @@ def add_episode_options(
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
-    """``--checkpoint`` and ``--trust-pickle``: which model of a run folder, and how to read it."""
+    """``--checkpoint``, ``--trust-pickle``, ``--trust-code``: which model, read how."""
     p.add_argument(
         "--checkpoint",
         choices=("final", "best"),
@@ -86,6 +94,7 @@ def add_run_options(p: argparse.ArgumentParser) -> None:
         "interrupted before their final model; default: final)",
     )
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
+    p.add_argument("--trust-code", action="store_true", help=TRUST_CODE_HELP)
 
 
 def add_progress_option(p: argparse.ArgumentParser, *aliases: str) -> None:

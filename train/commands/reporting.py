@@ -94,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
             checkpoint=args.checkpoint,
             progress=not args.no_progress,
             trust_pickle=args.trust_pickle,
+            trust=args.trust_code,
         )
     print(f"report written to {path}")
     return 0

@@ -11,10 +11,15 @@ from pathlib import Path
 from typing import Any
 
 from train.commands.extras import CommandInterrupted, require_extra
-from train.commands.options import DEFAULT_ENV, add_progress_option, integer_arg
+from train.commands.options import (
+    DEFAULT_ENV,
+    TRUST_CODE_HELP,
+    add_progress_option,
+    integer_arg,
+)
 from train.config import ALGOS, CLIError, parse_assignments
 from train.io import check_writable_dir
-from train.supervised import config as supervised_config
+from train.run_config import resolve_run_config
 from train.supervised.config import SUPERVISED_ALGOS
 
 __all__ = ["NAME", "add_parser", "run"]
@@ -106,6 +111,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         help="keep torch's argument checks of the policy's distributions (off by default: "
         "slower, and NaN actions are rejected by the envs anyway)",
     )
+    p.add_argument("--trust-code", action="store_true", help=TRUST_CODE_HELP)
     add_progress_option(p)
     p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
     return p
@@ -133,9 +139,9 @@ def _run(args: argparse.Namespace) -> int:
         return _train_supervised(args)
     if args.device != "auto":
         raise CLIError(f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo}")
-    from train.sb3.train import resolve_config, train_run  # the train extra (torch, SB3)
+    from train.sb3.train import train_run  # the train extra (torch, SB3)
 
-    config = resolve_config(
+    config = resolve_run_config(
         args.algo,
         args.env,
         timesteps=args.timesteps,
@@ -145,6 +151,7 @@ def _run(args: argparse.Namespace) -> int:
         hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
         threads=args.threads,
         validate_distributions=args.validate_distributions,
+        trust=args.trust_code,
     )
 
     def announce(run_dir: Path) -> None:  # after every check, just before training
@@ -187,6 +194,7 @@ def _resume(args: argparse.Namespace) -> int:
         verbose=args.verbose,
         threads=args.threads,
         on_start=resumed,
+        trust=args.trust_code,
     )
     _done(run_.result, run_.run_dir, "steps/s")
     return 0
@@ -196,7 +204,7 @@ def _train_supervised(args: argparse.Namespace) -> int:
     """``obsgym train --algo kalmannet|gru``: :mod:`train.supervised.train`."""
     from train.supervised.train import train_run  # the train extra (torch)
 
-    config = supervised_config.resolve_config(
+    config = resolve_run_config(
         args.algo,
         args.env,
         timesteps=args.timesteps,
@@ -206,6 +214,7 @@ def _train_supervised(args: argparse.Namespace) -> int:
         hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
         threads=args.threads,
         device=args.device,
+        trust=args.trust_code,
     )
     print(
         f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} training "

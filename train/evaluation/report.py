@@ -70,7 +70,8 @@ from train.evaluation.report_plots import Bar, Trace, id_plots
 from train.evaluation.rollout import Rollout, paired_db, summarize
 from train.evaluation.uncertain_report import AgentScores, UncertainTable
 from train.io import write_json
-from train.sb3.train import resolve_config, train_run
+from train.run_config import resolve_run_config
+from train.sb3.train import train_run
 from train.sb3.vec_env import NativeVecEnv
 
 __all__ = ["DEFAULT_IDS", "QUICK_IDS", "NoRunReportedError", "Row", "quick_report", "run_report"]
@@ -402,7 +403,11 @@ class NoRunReportedError(CLIError):
 
 
 def _collect_runs(
-    runs_dir: Path | str, models: list[str] | None, checkpoint: str, trust_pickle: bool
+    runs_dir: Path | str,
+    models: list[str] | None,
+    checkpoint: str,
+    trust_pickle: bool,
+    trust: bool = False,
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
     """The runs to report (models loaded, weights only) and the ones skipped, with reasons.
 
@@ -410,13 +415,13 @@ def _collect_runs(
     reported once.
     """
     if not models:
-        return scan_runs(runs_dir, checkpoint=checkpoint, trust_pickle=trust_pickle)
+        return scan_runs(runs_dir, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust)
     runs: list[SavedRun] = []
     bad: list[SkippedRun] = []
     seen: set[Path] = set()
     for m in models:
         try:
-            run = load_run(m, checkpoint, trust_pickle=trust_pickle)
+            run = load_run(m, checkpoint, trust_pickle=trust_pickle, trust=trust)
             if run.path.resolve() in seen:
                 print(
                     f"obsgym report: warning: --model names {m} more than once; "
@@ -805,8 +810,12 @@ def run_report(
     title: str = "obsgym report",
     intro: list[str] | None = None,
     trust_pickle: bool = False,
+    trust: bool = False,
 ) -> Path:
     """Evaluate baselines and models on ``env_ids``, write the report; returns ``report.md``.
+
+    ``trust`` admits the wrapper and callback names of run folders outside
+    :data:`train.config.ALLOWED_NAMES` (``--trust-code``).
 
     A run that cannot be loaded or evaluated (a truncated model, an unreadable
     ``config.yml``, a pickle-based run without ``trust_pickle``, ...) is
@@ -825,7 +834,7 @@ def run_report(
     requested = [resolve_env_id(e) for e in env_ids] if env_ids else None
     for env_id in requested or []:
         check_episode_memory(env_id, n_episodes)
-    runs, bad = _collect_runs(runs_dir, models, checkpoint, trust_pickle)
+    runs, bad = _collect_runs(runs_dir, models, checkpoint, trust_pickle, trust)
     for skip in bad:
         print(f"obsgym report: warning: skipped run {skip.path}: {skip.reason}", file=sys.stderr)
     where = "in the --model folders" if models else f"under {runs_dir}"
@@ -892,7 +901,7 @@ def quick_report(
     """
     out = Path(out_dir)
     check_episode_memory(QUICK_IDS[0], n_episodes or 300)
-    config = resolve_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
+    config = resolve_run_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
     print(
         f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config['n_timesteps']} steps "
         f"(train/hyperparams/ppo.yml [{config['hyperparams_key']}], 1 torch thread)",
