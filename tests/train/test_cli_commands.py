@@ -34,7 +34,8 @@ def ppo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     from train.sb3.train import train_run
 
     root = tmp_path_factory.mktemp("runs")
-    hp = {"n_eval_episodes": 4, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
+    evaluation = [{"train.sb3.zoo_callback.ZooMSEEvalCallback": {"n_eval_episodes": 4}}]
+    hp = {"callback": evaluation, "n_steps": 64, "batch_size": 64, "n_epochs": 1}
     cfg = resolve_run_config("ppo", "LTIGain-v0", timesteps=256, seed=0, hyperparams=hp)
     return Path(train_run(cfg, root, progress=False).run_dir)
 
