@@ -6,6 +6,7 @@ an env class plus keyword arguments: variants differ only in kwargs.
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,9 +30,13 @@ class EnvInfo:
     noise: str
     reference: str
     kwargs: tuple[tuple[str, Any], ...] = ()
+    #: A module of its own entry points (``make_<kind>_env``, ``make_<kind>_vector_env``).
+    factory: str | None = None
 
     @property
     def entry_point(self) -> str:
+        if self.factory is not None:
+            return f"{self.factory}:make_{self.kind}_env"
         return {
             "estimate": "obsgym.envs.estimate:EstimateEnv",
             "gain": "obsgym.envs.gain:GainEnv",
@@ -52,6 +57,8 @@ class EnvInfo:
 
     @property
     def vector_entry_point(self) -> str:
+        if self.factory is not None:
+            return f"{self.factory}:make_{self.kind}_vector_env"
         return {
             "estimate": "obsgym.envs.vector:EstimateVectorEnv",
             "gain": "obsgym.envs.vector:GainVectorEnv",
@@ -104,18 +111,45 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
         "Gaussian, scaled per episode",
         "clairvoyant Kalman filter (knows theta)",
     )
-    + _pair(
-        "RandomPlant",
-        "random_plant_observable",
-        "random stable plant per episode in observability form (n=3, p=1, "
-        "spectral radius ~ U[0.5, 0.95])",
-        "every step",
-        "Gaussian",
-        "clairvoyant Kalman filter (knows the plant)",
-        # v1: the plant in observability canonical form, so that the data identify the
-        # state (earlier versions were removed before the first release).
-        version=1,
-    )[:1]
+    + [
+        # n, m, p and spectral_radius are arguments (obsgym.random_plant_envs).
+        dataclasses.replace(spec, factory="obsgym.random_plant_envs")
+        for spec in _pair(
+            "RandomPlant",
+            "random_plant_observable",
+            "random stable plant per episode in observability form (n=3, p=1, "
+            "spectral radius ~ U[0.5, 0.95])",
+            "every step",
+            "Gaussian",
+            "clairvoyant Kalman filter (knows the plant)",
+            # v1: the plant in observability canonical form, so that the data identify the
+            # state (earlier versions were removed before the first release).
+            version=1,
+        )[:1]
+    ]
+    + [
+        # The KalmanNet papers' linear canonical model and its observation mismatch.
+        # Estimate ids only: on this random-walk plant a Gain env's float32 gain actions
+        # reproduce the reference filter to about 4e-4 relative, not to 1e-5.
+        dataclasses.replace(spec, factory="obsgym.canonical_envs")
+        for spec in _pair(
+            "Canonical",
+            "canonical",
+            "linear_canonical (KalmanNet, IEEE TSP 2022): F = [[1, 1], [0, 1]], H = I",
+            "every step",
+            "Gaussian (q^2 = 0.01, r^2 = 1)",
+            "Kalman filter (time-varying)",
+        )
+        + _pair(
+            "CanonicalRotated",
+            "canonical_rotated",
+            "linear_canonical, true H rotated by 10 degrees (nominal H = I)",
+            "every step",
+            "Gaussian (q^2 = 0.01, r^2 = 1)",
+            "clairvoyant Kalman filter (knows the rotation)",
+        )
+        if spec.kind == "estimate"
+    ]
 )
 
 ENV_SPECS: tuple[EnvInfo, ...] = tuple(
