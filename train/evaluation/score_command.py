@@ -1,4 +1,4 @@
-"""``obsgym score``: your estimator on an id's report episodes, next to every baseline.
+"""The work of ``obsgym score`` (its options: :mod:`train.commands.scoring`).
 
 ``--estimator module:attr`` (or ``path/to/file.py:attr``) names the estimator in one of
 the four forms of :func:`train.evaluation.score.score`; without it only the baselines
@@ -15,10 +15,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from train.config import REPORT_SEED, CLIError
+from train.config import CLIError
 from train.evaluation.score import score
 
-__all__ = ["add_arguments", "load_estimator", "run"]
+__all__ = ["load_estimator", "run"]
 
 
 def load_estimator(target: str) -> Any:
@@ -64,46 +64,13 @@ def load_estimator(target: str) -> Any:
     return obj
 
 
-def add_arguments(p: argparse.ArgumentParser, *, integer: Any = int) -> None:
-    """Add the options of ``obsgym score`` to ``p``.
-
-    Parameters
-    ----------
-    p : argparse.ArgumentParser
-    integer : callable
-        ``integer(minimum)`` builds the argparse type of an integer option.
-    """
-    p.add_argument(
-        "--estimator",
-        metavar="MODULE:ATTR",
-        help="your estimator: an object with filter(ys, us, masks), a callable on one "
-        "episode's (y, u, mask), a torch.nn.Module or an SB3 model or policy "
-        "(module:attr or file.py:attr); default: the baselines only",
-    )
-    p.add_argument("--env", default="obsgym/LTIEstimate-v0", help="the id to score on")
-    p.add_argument(
-        "--episodes",
-        type=integer(2),
-        default=300,
-        help="number of episodes (default 300, the report's)",
-    )
-    p.add_argument(
-        "--seed",
-        type=integer(0),
-        default=REPORT_SEED,
-        help=f"episode i is reset(seed=SEED + i) (default {REPORT_SEED}, the report's)",
-    )
-    p.add_argument("--name", default="yours", help="the estimator's row name")
-    p.add_argument("--out", type=Path, help="also write score.md, score.csv, score.json here")
-
-
 def run(args: argparse.Namespace) -> int:
     """Score, print the Markdown table, write the files of ``--out``; returns 0.
 
     Parameters
     ----------
     args : argparse.Namespace
-        The parsed options of :func:`add_arguments`.
+        The parsed options of :func:`train.commands.scoring.add_parser`.
     """
     estimator = load_estimator(args.estimator) if args.estimator else None
     table = score(estimator, args.env, n_episodes=args.episodes, seed=args.seed, name=args.name)
