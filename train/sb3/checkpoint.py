@@ -20,7 +20,7 @@ holds no pickle at all:
     ``obsgym train --resume``), arrays only.
 
 The algorithm itself is rebuilt from the run's ``config.yml``
-(:func:`train.sb3.train.build_algo_kwargs`: algorithm, policy,
+(:func:`train.sb3.algorithms.build_algo_kwargs`: algorithm, policy,
 ``policy_kwargs``, schedules, action noise) and then receives the tensors, so
 nothing in the folder decides which code runs. Every file is written through
 :func:`train.io.atomic_write`.
@@ -38,9 +38,16 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.save_util import recursive_getattr, recursive_setattr
+from stable_baselines3.common.utils import check_for_correct_spaces
+from stable_baselines3.common.vec_env import VecNormalize
 
 from train.config import CLIError
 from train.io import atomic_write
+from train.sb3.algorithms import algo_class, build_algo_kwargs
 
 __all__ = [
     "BEST_FILE",
@@ -96,7 +103,6 @@ def load_state(path: str | Path) -> dict[str, Any]:
         holds anything but tensors and primitive containers (a pickled object
         is refused, never executed).
     """
-    import torch
 
     path = Path(path)
     if not path.is_file():
@@ -134,8 +140,6 @@ def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _space_to_state(space: Any, what: str) -> dict[str, Any]:
-    import torch
-    from gymnasium import spaces
 
     if not isinstance(space, spaces.Box):
         raise TypeError(f"{what} must be a Box to be saved without pickle; got {space}")
@@ -148,7 +152,6 @@ def _space_to_state(space: Any, what: str) -> dict[str, Any]:
 
 
 def _space_from_state(state: Any, path: Path, what: str) -> Any:
-    from gymnasium import spaces
 
     if not isinstance(state, dict) or state.get("type") != "Box":
         raise CheckpointError(f"{path}: {what} must be a saved Box; got {state!r}")
@@ -167,8 +170,6 @@ def save_model(model: Any, path: str | Path) -> None:
     path : str or Path
         Usually ``<run>/model.pt`` or ``<run>/best_model.pt``.
     """
-    import torch
-    from stable_baselines3.common.save_util import recursive_getattr
 
     _, variable_names = model._get_torch_save_params()
     state = {
@@ -212,10 +213,7 @@ def load_model(
         If the file is unreadable, holds anything but tensors and plain
         values, was saved by another algorithm, or does not fit the config.
     """
-    from stable_baselines3.common.save_util import recursive_setattr
-    from stable_baselines3.common.utils import check_for_correct_spaces
 
-    from train.sb3.train import algo_class, build_algo_kwargs
 
     path = Path(path)
     state = load_state(path)
@@ -267,7 +265,6 @@ def load_model(
 # ------------------------------------------------------------------------ normaliser
 def save_normalizer(normalizer: Any, path: str | Path) -> None:
     """Save ``VecNormalize`` statistics and settings as an ``.npz`` (atomic, no pickle)."""
-    from stable_baselines3.common.running_mean_std import RunningMeanStd
 
     arrays: dict[str, Any] = {
         "norm_obs": np.bool_(normalizer.norm_obs),
@@ -319,7 +316,6 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
     ``training=False`` (evaluation): statistics frozen, rewards untouched.
     ``training=True``: statistics keep updating, rewards normalised as saved.
     """
-    from stable_baselines3.common.vec_env import VecNormalize
 
     path = Path(path)
     a = load_arrays(path)
@@ -391,7 +387,6 @@ def _legacy_warning(path: Path) -> None:
 
 def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False) -> Any:
     """An SB3 ``.zip`` model through SB3's own ``load`` (unpickles), only if ``trust_pickle``."""
-    from train.sb3.train import algo_class
 
     path = Path(path)
     if not trust_pickle:
@@ -405,7 +400,6 @@ def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False
 
 def load_legacy_normalizer(path: str | Path, venv: Any, *, trust_pickle: bool = False) -> Any:
     """A pickled ``VecNormalize`` (``vecnormalize.pkl``), frozen, only if ``trust_pickle``."""
-    from stable_baselines3.common.vec_env import VecNormalize
 
     path = Path(path)
     if not trust_pickle:

@@ -61,6 +61,7 @@ from train.config import (
     zoo_entries,
 )
 from train.io import slug, write_json, write_yaml
+from train.sb3.algorithms import DEFAULT_POLICY, LinearSchedule, algo_class, build_algo_kwargs
 from train.sb3.checkpoint import (
     MODEL_FILE,
     NORMALIZER_FILE,
@@ -91,108 +92,6 @@ __all__ = [
 #: First seed of the evaluation callback's episodes (training uses ``seed .. seed + n_envs - 1``,
 #: reports start at :data:`train.evaluation.evaluate.REPORT_SEED`).
 VALIDATION_SEED = 5_000
-
-DEFAULT_POLICY = {
-    "ppo": "MlpPolicy",
-    "sac": "MlpPolicy",
-    "td3": "MlpPolicy",
-    "recurrent-ppo": "MlpLstmPolicy",
-}
-
-
-def algo_class(algo: str) -> Any:
-    """The SB3 / sb3-contrib class of an algorithm name."""
-    if algo == "ppo":
-        from stable_baselines3 import PPO
-
-        return PPO
-    if algo == "sac":
-        from stable_baselines3 import SAC
-
-        return SAC
-    if algo == "td3":
-        from stable_baselines3 import TD3
-
-        return TD3
-    if algo == "recurrent-ppo":
-        from sb3_contrib import RecurrentPPO
-
-        return RecurrentPPO
-    raise CLIError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
-
-
-class LinearSchedule:
-    """``progress_remaining -> initial * progress_remaining`` (rl-zoo's ``lin_<x>``), picklable."""
-
-    def __init__(self, initial: float) -> None:
-        self.initial = float(initial)
-
-    def __call__(self, progress_remaining: float) -> float:
-        return self.initial * progress_remaining
-
-    def __repr__(self) -> str:
-        return f"lin_{self.initial:g}"
-
-
-_ACTIVATIONS = {
-    "tanh": "Tanh",
-    "relu": "ReLU",
-    "elu": "ELU",
-    "leaky_relu": "LeakyReLU",
-    "gelu": "GELU",
-    "silu": "SiLU",
-}
-
-
-def _schedule(name: str, value: Any) -> Any:
-    if isinstance(value, str) and value.startswith("lin_"):
-        try:
-            return LinearSchedule(float(value[4:]))
-        except ValueError as err:
-            raise CLIError(f"{name} must be a number or lin_<number>; got {value!r}") from err
-    if isinstance(value, str):
-        try:
-            return float(value)
-        except ValueError as err:
-            raise CLIError(f"{name} must be a number or lin_<number>; got {value!r}") from err
-    return value
-
-
-def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -> dict[str, Any]:
-    """Constructor keyword arguments of the algorithm from a hyperparameter entry.
-
-    Converts ``policy_kwargs.activation_fn`` names to torch classes,
-    ``lin_<x>`` learning rates / clip ranges to schedules, ``action_noise``
-    mappings to SB3 action noise and ``train_freq`` lists to tuples.
-    """
-    import torch
-
-    kwargs = {k: v for k, v in hyperparams.items() if k not in TRAINER_KEYS}
-    for key in ("learning_rate", "clip_range", "clip_range_vf"):
-        if key in kwargs:
-            kwargs[key] = _schedule(key, kwargs[key])
-    policy_kwargs = dict(kwargs.get("policy_kwargs") or {})
-    act = policy_kwargs.get("activation_fn")
-    if isinstance(act, str):
-        if act not in _ACTIVATIONS:
-            raise CLIError(
-                f"policy_kwargs.activation_fn must be one of {', '.join(_ACTIVATIONS)}; got {act!r}"
-            )
-        policy_kwargs["activation_fn"] = getattr(torch.nn, _ACTIVATIONS[act])
-    if policy_kwargs:
-        kwargs["policy_kwargs"] = policy_kwargs
-    noise = kwargs.get("action_noise")
-    if isinstance(noise, dict):
-        from stable_baselines3.common.noise import NormalActionNoise
-
-        if noise.get("type", "normal") != "normal":
-            raise CLIError(f"action_noise type must be 'normal'; got {noise.get('type')!r}")
-        std = float(noise.get("std", 0.1))
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(action_dim), std * np.ones(action_dim))
-    if isinstance(kwargs.get("train_freq"), list):
-        kwargs["train_freq"] = tuple(kwargs["train_freq"])
-    return kwargs
-
 
 def resolve_config(
     algo: str,
