@@ -47,7 +47,6 @@ import yaml
 from train.config import (
     ALGOS,
     MSE_CALLBACK,
-    TRAINER_KEYS,
     CLIError,
     as_integer,
     check_env_kwargs,
