@@ -214,7 +214,6 @@ def load_model(
         values, was saved by another algorithm, or does not fit the config.
     """
 
-
     path = Path(path)
     state = load_state(path)
     if state.get("format") != FORMAT:

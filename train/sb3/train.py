@@ -92,6 +92,7 @@ __all__ = [
 #: reports start at :data:`train.evaluation.evaluate.REPORT_SEED`).
 VALIDATION_SEED = 5_000
 
+
 def resolve_config(
     algo: str,
     env_id: str,
