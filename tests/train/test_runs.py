@@ -290,7 +290,7 @@ def test_a_model_save_cut_short_leaves_the_best_model_intact(tiny_run, run_copy,
     before = best.read_bytes()
 
     def dying_save(obj, f, *args, **kwargs):
-        Path(f).write_bytes(b"PK\x03\x04 half a zip")
+        f.write(b"PK\x03\x04 half a zip")  # a file object (torch.save's writes keep their errno)
         raise KeyboardInterrupt
 
     monkeypatch.setattr(torch, "save", dying_save)

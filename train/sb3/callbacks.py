@@ -22,13 +22,19 @@ from pathlib import Path
 from typing import Any
 
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from train.evaluation.rollout import rollout, summarize
 from train.io import atomic_write, write_json, write_text
 from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
+from train.sb3.run_files import writing
 
-__all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
+__all__ = ["HISTORY_FIELDS", "VALIDATION_SEED", "MSEEvalCallback"]
+
+#: First seed of the evaluation callback's episodes (training uses ``seed .. seed + n_envs - 1``,
+#: reports start at :data:`train.evaluation.evaluate.REPORT_SEED`).
+VALIDATION_SEED = 5_000
 
 HISTORY_FIELDS = (
     "timesteps",
@@ -65,6 +71,16 @@ class MSEEvalCallback(BaseCallback):
         (:func:`train.sb3.wrappers.make_policy_io`).
     on_evaluation : callable, optional
         Called with each history row after it is recorded (``obsgym sweep`` reports it to Tune).
+    budget : int, optional
+        The run's budget in steps: no periodic evaluation at or after it (the
+        trainer's final evaluation is the last point of the history, once).
+
+    Notes
+    -----
+    On-policy algorithms (PPO, RecurrentPPO) update once per rollout, so a
+    periodic evaluation that falls due inside a rollout runs when the next
+    rollout starts: it scores the model updated on every step it is labelled
+    with. Off-policy algorithms update every few steps and are evaluated at once.
     """
 
     #: The file of the model of lowest MSE in ``run_dir``: ``.pt`` is obsgym's weights-only
@@ -84,6 +100,7 @@ class MSEEvalCallback(BaseCallback):
         policy_io: dict[str, Any] | None = None,
         verbose: int = 0,
         on_evaluation: Callable[[dict[str, Any]], None] | None = None,
+        budget: int | None = None,
     ) -> None:
         super().__init__(verbose)
         self.env_id, self.env_kwargs = env_id, dict(env_kwargs)
@@ -94,18 +111,34 @@ class MSEEvalCallback(BaseCallback):
         self.on_evaluation = on_evaluation
         self.history: list[dict[str, Any]] = []
         self.best_db = float("inf")
+        self.budget = budget
         self.rollout_start_timesteps: int | None = None
+        self._due = False
         self._t0 = time.perf_counter()
+
+    #: Defer an evaluation due inside an on-policy rollout to the next rollout's start.
+    defer_to_rollout_start = True
+
+    def _defers(self) -> bool:
+        return self.defer_to_rollout_start and isinstance(self.model, OnPolicyAlgorithm)
 
     def _on_rollout_start(self) -> None:
         # Steps the model has learned from when an on-policy rollout starts: an interrupt
         # discards the partial rollout (train.sb3.train), so a resumed run counts as the
         # uninterrupted one does.
         self.rollout_start_timesteps = int(self.model.num_timesteps)
+        if self._due:
+            self._due = False
+            self.evaluate()
 
     def _on_step(self) -> bool:
         if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
-            self.evaluate()
+            if self.budget is not None and self.model.num_timesteps >= self.budget:
+                return True  # the final evaluation scores this model
+            if self._defers():
+                self._due = True
+            else:
+                self.evaluate()
         return True
 
     def evaluate(self) -> dict[str, Any]:
@@ -158,7 +191,7 @@ class MSEEvalCallback(BaseCallback):
             if self.normalizer is not None:
                 save_normalizer(self.normalizer, self.run_dir / BEST_NORMALIZER_FILE)
         else:
-            with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+            with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
                 self.model.save(fh)
 
     def write_history(self, run_dir: Path) -> None:
@@ -167,8 +200,10 @@ class MSEEvalCallback(BaseCallback):
         writer = csv.DictWriter(buf, fieldnames=HISTORY_FIELDS)
         writer.writeheader()
         writer.writerows(self.history)
-        write_text(run_dir / "eval_history.csv", buf.getvalue())
-        write_json(run_dir / "eval_history.json", self.history)
+        with writing(run_dir / "eval_history.csv"):
+            write_text(run_dir / "eval_history.csv", buf.getvalue())
+        with writing(run_dir / "eval_history.json"):
+            write_json(run_dir / "eval_history.json", self.history)
 
     def restore(self, run_dir: Path, best_db: float | str | None) -> None:
         """Carry on the history and best MSE of an interrupted run (``obsgym train --resume``)."""

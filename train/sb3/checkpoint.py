@@ -48,6 +48,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from train.config import CLIError
 from train.io import atomic_write
 from train.sb3.algorithms import algo_class, build_algo_kwargs
+from train.sb3.run_files import save_torch, writing
 
 __all__ = [
     "BEST_FILE",
@@ -67,6 +68,7 @@ __all__ = [
     "load_normalizer_stats",
     "load_replay_buffer",
     "load_state",
+    "model_state",
     "save_model",
     "save_normalizer",
     "save_replay_buffer",
@@ -160,19 +162,10 @@ def _space_from_state(state: Any, path: Path, what: str) -> Any:
 
 
 # ----------------------------------------------------------------------------- model
-def save_model(model: Any, path: str | Path) -> None:
-    """Save an SB3 model's tensors, spaces and counters to ``path`` (atomic, no pickle).
-
-    Parameters
-    ----------
-    model : BaseAlgorithm
-        PPO, SAC, TD3 or RecurrentPPO.
-    path : str or Path
-        Usually ``<run>/model.pt`` or ``<run>/best_model.pt``.
-    """
-
+def model_state(model: Any) -> dict[str, Any]:
+    """The tensors, spaces and counters of an SB3 model, as :func:`save_model` writes them."""
     _, variable_names = model._get_torch_save_params()
-    state = {
+    return {
         "format": FORMAT,
         "algo_class": type(model).__name__,
         "params": model.get_parameters(),
@@ -185,8 +178,24 @@ def save_model(model: Any, path: str | Path) -> None:
         "n_updates": int(getattr(model, "_n_updates", 0)),
         "episode_num": int(getattr(model, "_episode_num", 0)),
     }
-    with atomic_write(path) as tmp:
-        torch.save(state, tmp)
+
+
+def save_model(model: Any, path: str | Path) -> None:
+    """Save an SB3 model's tensors, spaces and counters to ``path`` (atomic, no pickle).
+
+    Parameters
+    ----------
+    model : BaseAlgorithm
+        PPO, SAC, TD3 or RecurrentPPO.
+    path : str or Path
+        Usually ``<run>/model.pt`` or ``<run>/best_model.pt``.
+
+    Raises
+    ------
+    RunWriteError
+        If the file cannot be written (naming it and the cause); the old file is kept.
+    """
+    save_torch(model_state(model), path)
 
 
 def load_model(
@@ -282,7 +291,7 @@ def save_normalizer(normalizer: Any, path: str | Path) -> None:
         arrays["obs_mean"] = np.asarray(normalizer.obs_rms.mean, dtype=np.float64)
         arrays["obs_var"] = np.asarray(normalizer.obs_rms.var, dtype=np.float64)
         arrays["obs_count"] = np.float64(normalizer.obs_rms.count)
-    with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+    with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
 
@@ -348,7 +357,7 @@ def save_replay_buffer(model: Any, path: str | Path) -> None:
         value = getattr(buf, name, None)
         if value is not None:
             arrays[name] = value[:size]
-    with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+    with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
 

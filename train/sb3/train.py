@@ -16,25 +16,39 @@ Read top to bottom (CleanRL-plain):
            vecnormalize.npz    only if the entry normalises: statistics as arrays
            replay_buffer.npz   only while an interrupted off-policy run waits for --resume
            eval_history.csv    the evaluation history (also .json)
-           result.json         status (complete / interrupted), steps, wall time, final MSE
+           result.json         status (complete / interrupted / failed), steps, wall time,
+                               final MSE
            tb/                 TensorBoard logs
+           .lock               held by the training that writes the folder (train.sb3.run_lock)
 
    No file of a run folder is a pickle, and every one is written atomically
    (:func:`train.io.atomic_write`). SIGINT or SIGTERM saves the state at the
-   current step (:class:`TrainingInterrupted`); :func:`resume_run` continues it.
+   current step (:class:`TrainingInterrupted`); :func:`resume_run` continues it,
+   also when the signal came during the final evaluation (the resumed run then
+   only evaluates). Before training, a file as large as the weights is written
+   and removed, so a read-only folder, a full disk or a file-size limit stops
+   the run at once; a write that fails later stops it with one line naming the
+   file and the cause (:class:`~train.sb3.run_files.RunWriteError`), leaving
+   every file saved before intact.
 
    ``<env>`` is the id with ``/`` replaced by ``_`` (``obsgym_LTIGain-v0``).
+
+The budget is counted as SB3 counts it: training stops at the first update at or
+after ``n_timesteps`` steps, so PPO trains whole rollouts of ``n_steps * n_envs``
+steps and may end a little past the budget; the progress bar's total, the last
+evaluation and ``result.json`` all give that step.
 """
 
 from __future__ import annotations
 
 import contextlib
 import importlib.metadata
+import json
+import math
 import os
 import platform
-import signal
+import shutil
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -42,8 +56,18 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 import yaml
+from stable_baselines3.common.callbacks import ProgressBarCallback
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
+from stable_baselines3.common.type_aliases import TrainFrequencyUnit
+from stable_baselines3.common.utils import configure_logger, set_random_seed
+from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from torch.distributions import Distribution
+from tqdm.rich import tqdm
 
+from obsgym.threads import blas_threads, limit_blas_threads
 from train.config import (
     ALGOS,
     MSE_CALLBACK,
@@ -61,6 +85,7 @@ from train.config import (
 )
 from train.io import slug, write_json, write_yaml
 from train.sb3.algorithms import DEFAULT_POLICY, LinearSchedule, algo_class, build_algo_kwargs
+from train.sb3.callbacks import VALIDATION_SEED, MSEEvalCallback
 from train.sb3.checkpoint import (
     MODEL_FILE,
     NORMALIZER_FILE,
@@ -68,10 +93,16 @@ from train.sb3.checkpoint import (
     load_model,
     load_normalizer_stats,
     load_replay_buffer,
+    model_state,
     save_model,
     save_normalizer,
     save_replay_buffer,
 )
+from train.sb3.interrupts import Interrupts, TrainingInterrupted
+from train.sb3.run_files import RunWriteError, describe, probe_write, writing
+from train.sb3.run_lock import run_folder_lock
+from train.sb3.vec_env import make_vec_env
+from train.sb3.wrappers import make_training_wrappers
 
 __all__ = [
     "DEFAULT_POLICY",
@@ -83,14 +114,11 @@ __all__ = [
     "build_algo_kwargs",
     "make_training_env",
     "new_run_dir",
+    "planned_timesteps",
     "resolve_config",
     "resume_run",
     "train_run",
 ]
-
-#: First seed of the evaluation callback's episodes (training uses ``seed .. seed + n_envs - 1``,
-#: reports start at :data:`train.evaluation.evaluate.REPORT_SEED`).
-VALIDATION_SEED = 5_000
 
 
 def resolve_config(
@@ -174,11 +202,6 @@ def resolve_config(
 
 def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
     """The training VecEnv of a config and its ``VecNormalize`` (or None)."""
-    from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
-
-    from train.sb3.vec_env import make_vec_env
-    from train.sb3.wrappers import make_training_wrappers
-
     hp = config["hyperparams"]
     try:
         venv = make_vec_env(
@@ -229,7 +252,8 @@ def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
     simultaneous starts with the same name each get their own folder.
     """
     base = Path(runs_root) / slug(env_id)
-    base.mkdir(parents=True, exist_ok=True)
+    with writing(base):
+        base.mkdir(parents=True, exist_ok=True)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     name = f"{algo}_{seed}_{stamp}"
     for i in range(100_000):
@@ -238,6 +262,8 @@ def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
             os.mkdir(path)
         except FileExistsError:
             continue
+        except OSError as err:
+            raise RunWriteError(f"cannot write {path}: {describe(err)}") from None
         return path
     raise CLIError(f"runs-dir {base} holds 100000 runs named {name}*; choose another --runs-dir")
 
@@ -249,13 +275,10 @@ def distribution_validation(enabled: bool) -> Iterator[None]:
     torch checks the parameters and samples of every distribution it builds
     (``Distribution.set_default_validate_args``). For SB3's Gaussian policies
     that is a few constraint checks per rollout step and minibatch; without
-    them PPO's ``learn`` on LTIGain ran 14 % faster on the native path here
-    (docs/performance.md). The
+    them PPO's ``learn`` on LTIGain ran 14 % faster on the native path. The
     checks catch NaN policy outputs; obsgym's envs reject a NaN action with a
     ``ValueError`` of their own, so training turns them off unless asked.
     """
-    from torch.distributions import Distribution
-
     previous = Distribution._validate_args
     Distribution.set_default_validate_args(enabled)
     try:
@@ -264,61 +287,35 @@ def distribution_validation(enabled: bool) -> Iterator[None]:
         Distribution.set_default_validate_args(previous)
 
 
-class TrainingInterrupted(Exception):
-    """Training stopped by SIGINT or SIGTERM; the run folder holds its state at that step.
+def planned_timesteps(model: Any, budget: int) -> int:
+    """The step at which ``model.learn`` stops for ``budget``, counted from its current step.
 
-    Attributes
-    ----------
-    run_dir : Path
-    timesteps : int
-        Steps done (saved in ``model.pt`` and ``result.json``).
-    n_timesteps : int
-        The run's budget.
+    SB3 checks the budget between updates: an on-policy algorithm collects whole
+    rollouts of ``n_steps * n_envs`` steps, an off-policy one ``train_freq`` steps
+    of every env (one env step per ``n_envs`` steps if its frequency is in episodes).
     """
-
-    def __init__(self, run_dir: Path, timesteps: int, n_timesteps: int) -> None:
-        super().__init__(
-            f"interrupted at {timesteps} of {n_timesteps} steps; model and result.json "
-            f"saved in {run_dir}; continue with `obsgym train --resume {run_dir}`"
-        )
-        self.run_dir, self.timesteps, self.n_timesteps = run_dir, timesteps, n_timesteps
-
-
-@contextlib.contextmanager
-def _sigterm_as_interrupt() -> Iterator[None]:
-    """Within the block, SIGTERM raises ``KeyboardInterrupt`` as SIGINT does (main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-
-    def handler(signum: int, frame: Any) -> None:
-        raise KeyboardInterrupt(signal.Signals(signum).name)
-
-    previous = signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    start = int(model.num_timesteps)
+    if start >= budget:
+        return start
+    if isinstance(model, OnPolicyAlgorithm):
+        chunk = int(model.n_steps) * int(model.n_envs)
+    else:
+        freq = model.train_freq  # TrainFreq(frequency, unit)
+        steps = int(freq.frequency) if freq.unit == TrainFrequencyUnit.STEP else 1
+        chunk = steps * int(model.n_envs)
+    return start + math.ceil((budget - start) / chunk) * chunk
 
 
-@contextlib.contextmanager
-def _signals_deferred() -> Iterator[None]:
-    """Ignore SIGINT and SIGTERM within the block (a save is not cut short; main thread only)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = {sig: signal.signal(sig, signal.SIG_IGN) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        yield
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
+class _ProgressBar(ProgressBarCallback):
+    """SB3's progress bar with the total the training will reach (:func:`planned_timesteps`)."""
 
+    def __init__(self, budget: int) -> None:
+        super().__init__()
+        self.budget = budget
 
-def _is_off_policy(model: Any) -> bool:
-    from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
-
-    return isinstance(model, OffPolicyAlgorithm)
+    def _on_training_start(self) -> None:
+        start = int(self.model.num_timesteps)
+        self.pbar = tqdm(total=planned_timesteps(self.model, self.budget) - start)
 
 
 def _save_state(model: Any, normalizer: Any, run_dir: Path, *, replay: bool) -> None:
@@ -326,7 +323,7 @@ def _save_state(model: Any, normalizer: Any, run_dir: Path, *, replay: bool) -> 
     save_model(model, run_dir / MODEL_FILE)
     if normalizer is not None:
         save_normalizer(normalizer, run_dir / NORMALIZER_FILE)
-    if replay and _is_off_policy(model):
+    if replay and isinstance(model, OffPolicyAlgorithm):
         save_replay_buffer(model, run_dir / REPLAY_FILE)
 
 
@@ -336,9 +333,7 @@ def _eval_callback(
     normalizer: Any,
     verbose: int,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
-) -> Any:
-    from train.sb3.callbacks import MSEEvalCallback
-
+) -> MSEEvalCallback:
     hp = config["hyperparams"]
     n_envs = int(hp["n_envs"])
     # Default: ten evaluations per run, but none more often than every 10k steps;
@@ -356,6 +351,7 @@ def _eval_callback(
         policy_io=hp,
         verbose=verbose,
         on_evaluation=on_evaluation,
+        budget=int(config["n_timesteps"]),
     )
 
 
@@ -382,11 +378,28 @@ def _build_model(config: dict[str, Any], venv: Any, verbose: int) -> Any:
         raise CLIError(f"hyperparameters of {algo}: {reason}") from None
 
 
+def _discard_unlearned(model: Any, callback: MSEEvalCallback) -> int:
+    """Set ``model.num_timesteps`` to the steps its weights have learned from; the rest."""
+    if not isinstance(model, OffPolicyAlgorithm) and callback.rollout_start_timesteps is not None:
+        # The weights are those of the last update: the steps of the partial
+        # rollout were not learned from, so they are not counted as done.
+        discarded = int(model.num_timesteps) - callback.rollout_start_timesteps
+        model.num_timesteps = callback.rollout_start_timesteps
+        return discarded
+    if isinstance(model, OffPolicyAlgorithm) and not model.replay_buffer.full:
+        # A signal between env.step and storing its transition: count what is stored.
+        stored = int(model.replay_buffer.pos) * int(model.n_envs)
+        discarded = int(model.num_timesteps) - stored
+        model.num_timesteps = stored
+        return discarded
+    return 0
+
+
 def _learn(
     model: Any,
     venv: Any,
     normalizer: Any,
-    callback: Any,
+    callback: MSEEvalCallback,
     config: dict[str, Any],
     run_dir: Path,
     *,
@@ -418,48 +431,65 @@ def _learn(
             "validation_seeds": [VALIDATION_SEED, VALIDATION_SEED + callback.n_episodes - 1],
         }
 
-    try:
-        with (
-            _sigterm_as_interrupt(),
-            distribution_validation(bool(config.get("validate_distributions", False))),
-        ):
-            remaining = n_timesteps - int(model.num_timesteps)
-            if remaining > 0:
-                model.learn(
-                    total_timesteps=remaining,
-                    callback=[callback, *others],
-                    progress_bar=progress,
-                    tb_log_name=algo,
-                    reset_num_timesteps=start_steps == 0,
-                )
-            callback.rollout_start_timesteps = int(model.num_timesteps)  # all learned from
-            with _signals_deferred():
-                _save_state(model, normalizer, run_dir, replay=False)
-            final = callback.evaluate()
-    except KeyboardInterrupt:
-        with _signals_deferred():
-            discarded = 0
-            if not _is_off_policy(model) and callback.rollout_start_timesteps is not None:
-                # The weights are those of the last update: the steps of the partial
-                # rollout were not learned from, so they are not counted as done.
-                discarded = int(model.num_timesteps) - callback.rollout_start_timesteps
-                model.num_timesteps = callback.rollout_start_timesteps
-            elif _is_off_policy(model) and not model.replay_buffer.full:
-                # A signal between env.step and storing its transition: count what is stored.
-                stored = int(model.replay_buffer.pos) * int(model.n_envs)
-                discarded = int(model.num_timesteps) - stored
-                model.num_timesteps = stored
-            _save_state(model, normalizer, run_dir, replay=True)
-            write_json(
-                run_dir / "result.json",
-                {**result("interrupted", None), "timesteps_discarded": discarded},
+    trained = False  # every step of the budget learned from: only the final evaluation is left
+    with Interrupts() as guard:
+        try:
+            with distribution_validation(bool(config.get("validate_distributions", False))):
+                if n_timesteps - int(model.num_timesteps) > 0:
+                    bar = [_ProgressBar(n_timesteps)] if progress else []
+                    model.learn(
+                        total_timesteps=n_timesteps - int(model.num_timesteps),
+                        callback=[callback, *others, *bar],
+                        tb_log_name=algo,
+                        reset_num_timesteps=start_steps == 0,
+                    )
+                else:  # resumed after the last update: the logger and callback learn never set
+                    model.set_logger(
+                        configure_logger(
+                            model.verbose, model.tensorboard_log, algo, reset_num_timesteps=False
+                        )
+                    )
+                    callback.init_callback(model)
+                callback.rollout_start_timesteps = int(model.num_timesteps)  # all learned from
+                trained = True
+                with guard.held():
+                    _save_state(model, normalizer, run_dir, replay=False)
+                final = callback.evaluate()
+        except KeyboardInterrupt:
+            with guard.held(raise_after=False):
+                discarded = _discard_unlearned(model, callback)
+                _save_state(model, normalizer, run_dir, replay=True)
+                with writing(run_dir / "result.json"):
+                    write_json(
+                        run_dir / "result.json",
+                        {**result("interrupted", None), "timesteps_discarded": discarded},
+                    )
+            where = (
+                f"in the final evaluation, after all {int(model.num_timesteps)} steps"
+                if trained
+                else ""
             )
-        raise TrainingInterrupted(run_dir, int(model.num_timesteps), n_timesteps) from None
-    out = result("complete", final)
-    with _signals_deferred():
-        write_json(run_dir / "result.json", out)
-        (run_dir / REPLAY_FILE).unlink(missing_ok=True)
+            raise TrainingInterrupted(
+                run_dir, int(model.num_timesteps), n_timesteps, where
+            ) from None
+        except RunWriteError as err:
+            with guard.held(raise_after=False), contextlib.suppress(OSError):
+                write_json(run_dir / "result.json", {**result("failed", None), "error": str(err)})
+            raise RunWriteError(
+                f"{err}; training stopped at {int(model.num_timesteps)} of {n_timesteps} steps "
+                f"(the files saved before in {run_dir} are intact)"
+            ) from None
+        out = result("complete", final)
+        with guard.held(raise_after=False):  # complete: a signal now changes nothing
+            with writing(run_dir / "result.json"):
+                write_json(run_dir / "result.json", out)
+            (run_dir / REPLAY_FILE).unlink(missing_ok=True)
     return out
+
+
+def _probe(model: Any, normalizer: Any, run_dir: Path) -> None:
+    """Write and remove a file of the model's size in ``run_dir`` (before any training)."""
+    probe_write(run_dir / f".{MODEL_FILE}.probe", model_state(model))
 
 
 def train_run(
@@ -474,14 +504,12 @@ def train_run(
 ) -> RunResult:
     """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder.
 
-    ``on_evaluation`` is called with each evaluation's history row (``obsgym sweep``
-    reports them to Ray Tune).
-
     The env and the algorithm are built first, so a bad setting raises
     ``CLIError`` before any folder exists. ``on_start(run_dir)`` is called
     once the folder and ``config.yml`` are written, just before training;
     ``on_evaluation`` with each evaluation's history row (``obsgym sweep``
-    reports them to Ray Tune).
+    reports them to Ray Tune). BLAS runs on :func:`obsgym.threads.blas_threads`
+    threads (one unless ``OBSGYM_BLAS_THREADS`` says otherwise).
 
     Raises
     ------
@@ -490,34 +518,72 @@ def train_run(
         normaliser statistics, the replay buffer (off-policy) and a
         ``result.json`` with ``status: interrupted`` are saved;
         :func:`resume_run` continues the run.
+    RunWriteError
+        If a file of the run folder cannot be written (before training if the
+        folder cannot take the weights at all; the new folder is then removed).
     """
-    import torch
-    from stable_baselines3.common.utils import set_random_seed
-
-    torch.set_num_threads(config["torch_threads"])
-    set_random_seed(config["seed"])
-    venv, normalizer = make_training_env(config)
-    try:
-        model = _build_model(config, venv, verbose)
-        callback = _eval_callback(config, None, normalizer, verbose, on_evaluation)
-        _other_callbacks(config)  # a bad callback entry fails here, before any run folder
-    except BaseException:
-        venv.close()
-        raise
-    run_dir = new_run_dir(Path(runs_root), config["env_id"], config["algo"], config["seed"])
-    model.tensorboard_log = str(run_dir / "tb")
-    callback.run_dir = run_dir
-    config = dict(
-        config, command=command or " ".join(sys.argv), versions=_versions(), run_dir=str(run_dir)
-    )
-    write_yaml(run_dir / "config.yml", config)
-    if on_start is not None:
-        on_start(run_dir)
-    try:
-        result = _learn(model, venv, normalizer, callback, config, run_dir, progress=progress)
-    finally:
-        venv.close()
+    with limit_blas_threads(blas_threads()):
+        torch.set_num_threads(config["torch_threads"])
+        set_random_seed(config["seed"])
+        venv, normalizer = make_training_env(config)
+        try:
+            model = _build_model(config, venv, verbose)
+            callback = _eval_callback(config, None, normalizer, verbose, on_evaluation)
+            _other_callbacks(config)  # a bad callback entry fails here, before any run folder
+            run_dir = new_run_dir(Path(runs_root), config["env_id"], config["algo"], config["seed"])
+            with run_folder_lock(run_dir):
+                model.tensorboard_log = str(run_dir / "tb")
+                callback.run_dir = run_dir
+                config = dict(
+                    config,
+                    command=command or " ".join(sys.argv),
+                    versions=_versions(),
+                    run_dir=str(run_dir),
+                )
+                try:
+                    with writing(run_dir / "config.yml"):
+                        write_yaml(run_dir / "config.yml", config)
+                    _probe(model, normalizer, run_dir)
+                except RunWriteError as err:
+                    shutil.rmtree(run_dir, ignore_errors=True)  # nothing in it yet
+                    raise RunWriteError(f"{err}; nothing was trained") from None
+                if on_start is not None:
+                    on_start(run_dir)
+                result = _learn(
+                    model, venv, normalizer, callback, config, run_dir, progress=progress
+                )
+        finally:
+            venv.close()
     return RunResult(run_dir=run_dir, model=model, config=config, result=result)
+
+
+def _read_interrupted(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The config and the ``result.json`` of an interrupted SB3 run (``CLIError`` otherwise)."""
+    cfg_path, res_path = run_dir / "config.yml", run_dir / "result.json"
+    if not cfg_path.is_file():
+        raise CLIError(f"--resume must name a run folder; {run_dir} has no config.yml")
+    try:
+        config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
+        previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
+    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
+        raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
+    if not isinstance(config, dict) or config.get("algo") not in ALGOS:
+        raise CLIError(
+            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds "
+            f"{config.get('algo') if isinstance(config, dict) else 'no config'!r}"
+        )
+    if not isinstance(previous, dict) or previous.get("status", "complete") != "interrupted":
+        status = previous.get("status", "complete") if isinstance(previous, dict) else "unread"
+        raise CLIError(
+            f"--resume must name an interrupted run; {run_dir} is {status} "
+            f"({previous.get('timesteps') if isinstance(previous, dict) else None} of "
+            f"{config.get('n_timesteps')} steps)"
+            if res_path.is_file()
+            else f"--resume must name an interrupted run; {run_dir} has no result.json"
+        )
+    if not (run_dir / MODEL_FILE).is_file():
+        raise CLIError(f"--resume: {run_dir / MODEL_FILE} does not exist")
+    return config, previous
 
 
 def resume_run(
@@ -536,72 +602,47 @@ def resume_run(
     updates, schedules, the evaluation history and the best model carry on,
     and TensorBoard appends to the same log. The random streams restart from
     the config's seed, so a resumed run is not bitwise the uninterrupted one.
+    A run interrupted during its final evaluation is only evaluated.
 
     Raises
     ------
     CLIError
         If ``run_dir`` is not an interrupted obsgym run.
+    RunFolderBusyError
+        If another process trains in ``run_dir`` (its lock is held).
     """
-    import json
-
-    import torch
-    from stable_baselines3.common.utils import set_random_seed
-
     run_dir = Path(run_dir)
-    cfg_path, res_path, model_path = (
-        run_dir / "config.yml",
-        run_dir / "result.json",
-        run_dir / MODEL_FILE,
-    )
-    if not cfg_path.is_file():
-        raise CLIError(f"--resume must name a run folder; {run_dir} has no config.yml")
-    try:
-        config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
-        previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
-        raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
-    if not isinstance(config, dict) or config.get("algo") not in ALGOS:
-        raise CLIError(
-            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds "
-            f"{config.get('algo') if isinstance(config, dict) else 'no config'!r}"
-        )
-    if previous.get("status", "complete") != "interrupted":
-        raise CLIError(
-            f"--resume must name an interrupted run; {run_dir} is complete "
-            f"({previous.get('timesteps')} of {config.get('n_timesteps')} steps)"
-            if res_path.is_file()
-            else f"--resume must name an interrupted run; {run_dir} has no result.json"
-        )
-    if not model_path.is_file():
-        raise CLIError(f"--resume: {model_path} does not exist")
-    if threads is not None:
-        config["torch_threads"] = int(threads)
-    torch.set_num_threads(int(config.get("torch_threads", 1)))
-    set_random_seed(int(config["seed"]))
-    venv, normalizer = make_training_env(config)
-    try:
-        model = load_model(model_path, config, env=venv)
-        model.verbose = verbose
-        if normalizer is not None:
-            load_normalizer_stats(normalizer, run_dir / NORMALIZER_FILE)
-        if _is_off_policy(model) and (run_dir / REPLAY_FILE).is_file():
-            load_replay_buffer(model, run_dir / REPLAY_FILE)
-        model.tensorboard_log = str(run_dir / "tb")
-        callback = _eval_callback(config, run_dir, normalizer, verbose, on_evaluation)
-        callback.restore(run_dir, previous.get("best_validation_db"))
-        callback.n_calls = int(model.num_timesteps) // int(config["hyperparams"]["n_envs"])
-        if on_start is not None:
-            on_start(run_dir)
-        result = _learn(
-            model,
-            venv,
-            normalizer,
-            callback,
-            config,
-            run_dir,
-            progress=progress,
-            previous=previous,
-        )
-    finally:
-        venv.close()
+    with limit_blas_threads(blas_threads()), run_folder_lock(run_dir):
+        config, previous = _read_interrupted(run_dir)
+        if threads is not None:
+            config["torch_threads"] = int(threads)
+        torch.set_num_threads(int(config.get("torch_threads", 1)))
+        set_random_seed(int(config["seed"]))
+        venv, normalizer = make_training_env(config)
+        try:
+            model = load_model(run_dir / MODEL_FILE, config, env=venv)
+            model.verbose = verbose
+            if normalizer is not None:
+                load_normalizer_stats(normalizer, run_dir / NORMALIZER_FILE)
+            if isinstance(model, OffPolicyAlgorithm) and (run_dir / REPLAY_FILE).is_file():
+                load_replay_buffer(model, run_dir / REPLAY_FILE)
+            model.tensorboard_log = str(run_dir / "tb")
+            callback = _eval_callback(config, run_dir, normalizer, verbose, on_evaluation)
+            callback.restore(run_dir, previous.get("best_validation_db"))
+            callback.n_calls = int(model.num_timesteps) // int(config["hyperparams"]["n_envs"])
+            _probe(model, normalizer, run_dir)
+            if on_start is not None:
+                on_start(run_dir)
+            result = _learn(
+                model,
+                venv,
+                normalizer,
+                callback,
+                config,
+                run_dir,
+                progress=progress,
+                previous=previous,
+            )
+        finally:
+            venv.close()
     return RunResult(run_dir=run_dir, model=model, config=config, result=result)

@@ -19,7 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from train.config import N_EVAL_EPISODES, CLIError
-from train.sb3.callbacks import MSEEvalCallback
+from train.sb3.callbacks import VALIDATION_SEED, MSEEvalCallback
 
 __all__ = ["ZooMSEEvalCallback"]
 
@@ -38,13 +38,15 @@ class ZooMSEEvalCallback(MSEEvalCallback):
     n_eval_episodes : int
         Validation episodes per evaluation (seeds ``seed, seed + 1, ...``).
     seed : int
-        First validation seed (:data:`train.sb3.train.VALIDATION_SEED`).
+        First validation seed (:data:`train.sb3.callbacks.VALIDATION_SEED`).
     log_path : str, optional
         Folder for ``eval_history.csv`` / ``.json`` and ``best_mse_model.pt`` (none if None).
     verbose : int
     """
 
     best_model_name = "best_mse_model.pt"
+    #: rl-zoo3 runs no final evaluation of ours: an evaluation falls due and runs at once.
+    defer_to_rollout_start = False
 
     def __init__(
         self,
@@ -54,8 +56,6 @@ class ZooMSEEvalCallback(MSEEvalCallback):
         log_path: str | None = None,
         verbose: int = 0,
     ) -> None:
-        from train.sb3.train import VALIDATION_SEED
-
         super().__init__(
             "",
             {},

@@ -1,0 +1,61 @@
+"""One training at a time per run folder: an exclusive ``flock`` on ``<run>/.lock``.
+
+``obsgym train`` holds the lock from the moment its run folder exists (a new
+run) or before it reads the folder (``--resume``) until it has written its
+last file. A second training of the same folder, a ``--resume`` started twice
+for instance, finds the lock taken and stops before it reads or writes
+anything, with one line that names the folder and the process holding it. The
+kernel releases the lock when the process ends, however it ends (``kill -9``
+included), so a stale lock never blocks a later resume. The file itself stays
+(removing it would let a third process lock a new file while a second still
+holds the old one).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from collections.abc import Iterator
+from pathlib import Path
+
+from train.config import CLIError
+from train.sb3.run_files import writing
+
+__all__ = ["LOCK_FILE", "RunFolderBusyError", "run_folder_lock"]
+
+LOCK_FILE = ".lock"
+
+
+class RunFolderBusyError(CLIError):
+    """Another process trains in the run folder."""
+
+
+@contextlib.contextmanager
+def run_folder_lock(run_dir: str | Path) -> Iterator[None]:
+    """Hold the exclusive lock of ``run_dir`` inside the block.
+
+    Raises
+    ------
+    RunFolderBusyError
+        At once (no waiting) if another process holds it.
+    RunWriteError
+        If the lock file cannot be made (a read-only folder).
+    """
+    path = Path(run_dir) / LOCK_FILE
+    with writing(path):
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            raise RunFolderBusyError(
+                f"run folder {run_dir} is in use by another training (pid {holder}); "
+                "wait for it to end"
+            ) from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        yield
+    finally:
+        os.close(fd)  # releases the lock
