@@ -292,6 +292,6 @@ def test_the_lock_is_released_when_its_holder_ends(tmp_path):
             pass
     finally:
         holder.kill()  # however it ends, the kernel releases its lock
-        holder.wait(timeout=60)
+        holder.communicate(timeout=60)
     with run_folder_lock(tmp_path):  # free again
         assert (tmp_path / ".lock").read_text().strip() == str(os.getpid())
