@@ -73,7 +73,11 @@ def cmd_train(args: argparse.Namespace) -> int:
         def resumed(run_dir: Path) -> None:
             print(f"resuming the run in {run_dir}", flush=True)
 
-        run = resume_run(
+        from train.supervised.train import is_supervised_run
+        from train.supervised.train import resume_run as resume_supervised
+
+        resume = resume_supervised if is_supervised_run(args.resume) else resume_run
+        run = resume(
             args.resume,
             progress=not args.no_progress,
             verbose=args.verbose,

@@ -17,6 +17,7 @@ Oracles:
 
 from __future__ import annotations
 
+import json
 import pickle
 import re
 from pathlib import Path
@@ -30,6 +31,7 @@ from baselines.protocol import Estimator
 from obsgym import datasets
 from train.cli import main
 from train.evaluation.evaluate import evaluate_run, find_runs, load_run
+from train.sb3.interrupts import TrainingInterrupted
 from train.supervised.config import HyperparameterError, resolve_config, resolve_device
 from train.supervised.data import EpisodeDataset, episode_loader
 from train.supervised.models import GRUFilter, KalmanNet, PlantModel
@@ -290,9 +292,11 @@ def test_ctrl_c_keeps_the_run(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -
         return real(x_hat, x, m)
 
     monkeypatch.setattr(tr, "normalised_loss", interrupted)
-    run = _tiny_run("gru", tmp_path)
-    assert run.result["status"] == "interrupted" and run.result["timesteps"] == 2 * 8 * 100
-    est = load_estimator(run.run_dir)
+    with pytest.raises(TrainingInterrupted) as ex:
+        _tiny_run("gru", tmp_path)
+    result = json.loads((ex.value.run_dir / "result.json").read_text())
+    assert result["status"] == "interrupted" and result["timesteps"] == 2 * 8 * 100
+    est = load_estimator(ex.value.run_dir)
     assert est.filter(np.zeros((5, 1)), np.zeros((5, 1))).shape == (5, 2)
 
 
