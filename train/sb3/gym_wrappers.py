@@ -1,8 +1,9 @@
 """obsgym's transforms as Gymnasium wrappers: any Gain env, any VecEnv, rl-zoo3's ``env_wrapper``.
 
-The same transforms as :mod:`train.sb3.wrappers` (same arithmetic,
-:mod:`train.sb3.gating`), as ``gym.Wrapper`` s of one env, reading it through
-the public observer view :meth:`~obsgym.envs.gain.GainEnv.observer_step` /
+The transforms of :mod:`train.sb3.transforms` (the very objects that
+:mod:`train.sb3.wrappers` runs on obsgym's vector env) as ``gym.Wrapper`` s of one
+env (:class:`TransformWrapper`: a batch of one row), reading it through the
+public observer view :meth:`~obsgym.envs.gain.GainEnv.observer_step` /
 :attr:`~obsgym.envs.gain.GainEnv.gain_layout`. A hyperparameter entry names them
 with rl-zoo3's key, innermost first::
 
@@ -12,28 +13,23 @@ with rl-zoo3's key, innermost first::
       - train.sb3.gym_wrappers.RewardTransformWrapper: {kind: log}
 
 rl-zoo3 applies them to every sub-env (``make_vec_env(wrapper_class=...)``);
-``obsgym train`` runs each one's native counterpart (:attr:`NATIVE`) on its own
-vector env. ``RewardTransformWrapper`` is training-only (obsgym's evaluations
-skip it); the other two belong to the policy (training and evaluation).
+``obsgym train`` runs the same transform on all rows of its own vector env
+(:meth:`ObsgymWrapper.native_spec` names it). ``RewardTransformWrapper`` is
+training-only (obsgym's evaluations skip it); the other two belong to the
+policy (training and evaluation).
 """
 
 from __future__ import annotations
 
+import inspect
 from typing import Any, ClassVar, SupportsFloat
 
 import gymnasium as gym
 import numpy as np
-from gymnasium import spaces
 from numpy.typing import NDArray
 
 from train.config import CLIError
-from train.sb3.gating import (
-    Chi2GateFilter,
-    check_reward_transform,
-    innovation_log,
-    innovation_scale,
-    transform_rewards,
-)
+from train.sb3.transforms import Chi2GateT, GainRows, InnovationLogT, RewardTransformT, Transform
 
 __all__ = [
     "GYM_WRAPPERS",
@@ -41,16 +37,10 @@ __all__ = [
     "InnovationLogWrapper",
     "ObsgymWrapper",
     "RewardTransformWrapper",
+    "TransformWrapper",
 ]
 
 ObsType = NDArray[np.float32]
-
-
-def _gain_env(env: gym.Env[Any, Any], what: str) -> Any:
-    base = env.unwrapped
-    if not (hasattr(base, "observer_step") and hasattr(base, "gain_layout")):
-        raise CLIError(f"{what} needs a Gain env; got {type(base).__name__}")
-    return base
 
 
 class ObsgymWrapper(gym.Wrapper[ObsType, Any, ObsType, Any]):
@@ -77,8 +67,6 @@ class ObsgymWrapper(gym.Wrapper[ObsType, Any, ObsType, Any]):
     @classmethod
     def native_spec(cls, kwargs: dict[str, Any]) -> tuple[str, Any]:
         """``(slot, spec)`` of the native counterpart (:func:`train.sb3.wrappers.wrapper_chain`)."""
-        import inspect
-
         params = inspect.signature(cls.__init__).parameters
         allowed = [name for name in params if name not in ("self", "env")]
         unknown = sorted(set(kwargs) - set(allowed))
@@ -107,8 +95,54 @@ class ObsgymWrapper(gym.Wrapper[ObsType, Any, ObsType, Any]):
         return [*inner, {name: dict(self.wrapper_kwargs)}]
 
 
-class RewardTransformWrapper(ObsgymWrapper):
-    """Training-only monotone reward transform (``log``, ``clip``, ``scale``; see wrappers.py).
+class TransformWrapper(ObsgymWrapper):
+    """A :class:`~train.sb3.transforms.Transform` on one env (a batch of one row).
+
+    Subclasses name the transform (:attr:`transform_class`) and its native slot.
+    """
+
+    transform_class: ClassVar[type[Transform]] = Transform
+
+    def __init__(self, env: gym.Env[Any, Any], **kwargs: Any) -> None:
+        super().__init__(env, **kwargs)
+        base = env.unwrapped
+        is_gain = hasattr(base, "observer_step") and hasattr(base, "gain_layout")
+        rows = GainRows(base, single=True) if is_gain else None
+        try:
+            self.transform = self.transform_class(rows, 1, **kwargs)
+        except CLIError as err:
+            if rows is None:  # say which wrapper and which env
+                raise CLIError(f"{type(self).__name__}: {err}; got {type(base).__name__}") from None
+            raise
+        self.observation_space = self.transform.observation_space(env.observation_space)
+        self.action_space = self.transform.action_space(env.action_space)
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[ObsType, dict[str, Any]]:
+        obs, info = self.env.reset(seed=seed, options=options)
+        self.transform.reset_rows(np.array([0]))
+        return self.transform.observe(np.asarray(obs)[None])[0], info
+
+    def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
+        env_action = self.transform.act(np.asarray(action)[None])[0]
+        obs, reward, terminated, truncated, info = self.env.step(env_action)
+        if self.transform_class.reward is not Transform.reward:
+            batch = None
+            if self.transform.needs_info:
+                batch = {
+                    "state": np.asarray(info["state"], dtype=np.float64)[None],
+                    "mse_ref": np.array([info["mse_ref"]]),
+                }
+            out = self.transform.reward(np.array([reward]), np.array([terminated]), batch)
+            reward = float(out[0])
+        if terminated or truncated:
+            return self.transform.terminal(obs), reward, terminated, truncated, info
+        return self.transform.observe(np.asarray(obs)[None])[0], reward, terminated, truncated, info
+
+
+class RewardTransformWrapper(TransformWrapper):
+    """Training-only monotone reward transform (:class:`~train.sb3.transforms.RewardTransformT`).
 
     Parameters
     ----------
@@ -120,6 +154,7 @@ class RewardTransformWrapper(ObsgymWrapper):
 
     native = "reward_transform"
     training_only = True
+    transform_class = RewardTransformT
 
     @classmethod
     def _native_spec(cls, kwargs: dict[str, Any]) -> tuple[str, Any]:
@@ -127,23 +162,13 @@ class RewardTransformWrapper(ObsgymWrapper):
 
     def __init__(self, env: gym.Env[Any, Any], kind: str = "log", value: float = 1.0) -> None:
         super().__init__(env, kind=kind, value=value)
-        self.kind, self.value = check_reward_transform(kind, value)
-        layout = getattr(env.unwrapped, "gain_layout", None)
-        self._penalty = None if layout is None else layout.divergence_penalty
-
-    def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        out = transform_rewards(self.kind, self.value, [reward], [terminated], self._penalty)
-        return obs, float(out[0]), terminated, truncated, info
 
 
-class InnovationLogWrapper(ObsgymWrapper):
-    """Gain envs: innovations whitened by their Kalman standard deviation, log-compressed.
-
-    :class:`train.sb3.wrappers.InnovationLogTransform` as a Gymnasium wrapper.
-    """
+class InnovationLogWrapper(TransformWrapper):
+    """Gain envs: whitened, log-compressed innovations (:class:`.transforms.InnovationLogT`)."""
 
     native = "obs_transform"
+    transform_class = InnovationLogT
 
     @classmethod
     def _native_spec(cls, kwargs: dict[str, Any]) -> tuple[str, Any]:
@@ -151,31 +176,19 @@ class InnovationLogWrapper(ObsgymWrapper):
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
         super().__init__(env)
-        layout = _gain_env(env, "InnovationLogWrapper").gain_layout
-        self.index = layout.innovation_index
-        self.scale = innovation_scale(layout)
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[ObsType, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)
-        return innovation_log(obs, self.index, self.scale), info
-
-    def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        return innovation_log(obs, self.index, self.scale), reward, terminated, truncated, info
 
 
-class Chi2GateWrapper(ObsgymWrapper):
+class Chi2GateWrapper(TransformWrapper):
     """Gain envs: the policy may only down-weight samples the chi-square gated filter accepts.
 
-    :class:`train.sb3.wrappers.Chi2Gate` as a Gymnasium wrapper (same parameters):
-    the action is ``p`` per-sensor weights in ``[-1, 1]``, the observation gets
-    ``2 p`` gate statistics, ``reward="residual"`` adds ``robust_chi2``'s own
-    normalised squared error on the episode (read from ``info``).
+    :class:`~train.sb3.transforms.Chi2GateT` (same parameters): the action is
+    ``p`` per-sensor weights in ``[-1, 1]``, the observation gets ``2 p`` gate
+    statistics, ``reward="residual"`` adds ``robust_chi2``'s own normalised
+    squared error on the episode (read from ``info``).
     """
 
     native = "action_transform"
+    transform_class = Chi2GateT
 
     @classmethod
     def _native_spec(cls, kwargs: dict[str, Any]) -> tuple[str, Any]:
@@ -189,44 +202,10 @@ class Chi2GateWrapper(ObsgymWrapper):
         reward: str = "env",
     ) -> None:
         super().__init__(env, baseline=baseline, dead_zone=dead_zone, reward=reward)
-        self.base = _gain_env(env, "action_transform chi2_gate")
-        self.gate_filter = Chi2GateFilter(self.base.scenario, 1, baseline, dead_zone, reward)
-        p = self.base.gain_layout.p
-        box = env.observation_space
-        assert isinstance(box, spaces.Box)
-        self.observation_space = spaces.Box(
-            np.concatenate([box.low, np.full(2 * p, -np.inf, dtype=np.float32)]),
-            np.concatenate([box.high, np.full(2 * p, np.inf, dtype=np.float32)]),
-            dtype=np.float32,
-        )
-        self.action_space = spaces.Box(-1.0, 1.0, (p,), dtype=np.float32)
-        self._p = p
 
-    def _observe(self, obs: Any, done: bool = False) -> ObsType:
-        if done:  # no sample follows the last step: its statistics are zero
-            extra = np.zeros(2 * self._p, dtype=np.float32)
-        else:
-            extra = self.gate_filter.statistics(self.base.observer_step())[0].astype(np.float32)
-        return np.concatenate([np.asarray(obs, dtype=np.float32), extra])
-
-    def reset(
-        self, *, seed: int | None = None, options: dict[str, Any] | None = None
-    ) -> tuple[ObsType, dict[str, Any]]:
-        obs, info = self.env.reset(seed=seed, options=options)
-        self.gate_filter.reset_rows(np.array([0]), self.base.observer_step().x_prior)
-        return self._observe(obs), info
-
-    def step(self, action: Any) -> tuple[ObsType, SupportsFloat, bool, bool, dict[str, Any]]:
-        if self.gate_filter.residual_reward:
-            self.gate_filter.shadow_update(self.base.observer_step())
-        K = self.gate_filter.gains(np.asarray(action, dtype=np.float64)[None])
-        obs, reward, terminated, truncated, info = self.env.step(self.base.gain_to_action(K[0]))
-        if self.gate_filter.residual_reward:
-            state = np.asarray(info["state"], dtype=np.float64)[None]
-            shadow = self.gate_filter.shadow_reward(state, np.array([info["mse_ref"]]))
-            # As on the native path: the env reward in float32 (SB3 VecEnvs), then the sum.
-            reward = float(np.float32(float(np.float32(reward)) + float(shadow[0])))
-        return self._observe(obs, terminated or truncated), reward, terminated, truncated, info
+    @property
+    def gate_filter(self) -> Any:
+        return self.transform.gate_filter  # type: ignore[attr-defined]
 
 
 #: The wrappers ``obsgym train`` maps to its native vector env, by class.

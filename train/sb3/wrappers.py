@@ -1,4 +1,9 @@
-"""Reward transforms (training only) and observation transforms (training and evaluation).
+"""obsgym's transforms on a vector env: :class:`TransformVecEnv` and what an entry asks for.
+
+The transforms themselves (:mod:`train.sb3.transforms`) are the ones the
+Gymnasium wrappers of :mod:`train.sb3.gym_wrappers` run on a single env; here
+they run on all rows of obsgym's native vector env at once. Reward transforms
+are training only, observation and action transforms belong to the policy.
 
 Evaluation always scores the env's own MSE from ``info``, never these rewards.
 
@@ -7,8 +12,8 @@ Under outliers (``obsgym/Outlier*``) the per-step reward
 ``-1e6`` while a good step earns about ``-1``: value targets span six decades
 and PPO's value loss is dominated by a handful of samples. A hyperparameter
 entry can ask for (rl-zoo3's ``env_wrapper`` key naming
-:class:`train.sb3.gym_wrappers.RewardTransformWrapper`, whose native
-counterpart is :class:`RewardTransform`; the older ``reward_transform: {type: log}``
+:class:`train.sb3.gym_wrappers.RewardTransformWrapper`, which runs the same
+transform as :class:`RewardTransform`; the older ``reward_transform: {type: log}``
 is still read)
 
 ``{kind: log}``              ``r -> -log(1 - r)`` (-1 -> -0.69, -1e6 -> -13.8)
@@ -36,14 +41,18 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from obsgym.envs.vector import GainVectorEnv
-from train.config import CLIError
-from train.sb3.gating import (
-    REWARD_KINDS,
-    Chi2GateFilter,
-    check_reward_transform,
-    innovation_log,
-    innovation_scale,
-    transform_rewards,
+from train.config import CLIError, import_class, zoo_entries
+from train.sb3.gating import REWARD_KINDS
+from train.sb3.gym_wrappers import GYM_WRAPPERS
+from train.sb3.transforms import (
+    BaselineGainT,
+    Chi2GateT,
+    GainRows,
+    InnovationLogT,
+    RewardTransformT,
+    SensorGateT,
+    Transform,
+    runner_gain,
 )
 
 __all__ = [
@@ -52,10 +61,12 @@ __all__ = [
     "InnovationLogTransform",
     "RewardTransform",
     "SensorGate",
+    "TransformVecEnv",
     "make_obs_transform",
     "make_policy_io",
     "make_reward_transform",
     "make_training_wrappers",
+    "runner_gain",
     "wrapper_chain",
 ]
 
@@ -69,8 +80,56 @@ def _native_gain_env(venv: VecEnv) -> GainVectorEnv | None:
     return env if isinstance(env, GainVectorEnv) else None
 
 
-class RewardTransform(VecEnvWrapper):
-    """Apply a monotone transform to the rewards of a VecEnv.
+class TransformVecEnv(VecEnvWrapper):
+    """A :class:`~train.sb3.transforms.Transform` on every sub-env of obsgym's native vector env.
+
+    Subclasses name the transform (:attr:`transform_class`); keyword arguments
+    go to it. ``transform`` is the transform object (its state: gate filters,
+    baseline runners).
+    """
+
+    transform_class: type[Transform] = Transform
+
+    def __init__(self, venv: VecEnv, **kwargs: Any) -> None:
+        env = _native_gain_env(venv)
+        rows = None if env is None else GainRows(env, single=False)
+        self.transform = self.transform_class(rows, venv.num_envs, **kwargs)
+        self.native = venv.unwrapped
+        super().__init__(
+            venv,
+            observation_space=self.transform.observation_space(venv.observation_space),
+            action_space=self.transform.action_space(venv.action_space),
+        )
+
+    def reset(self) -> Any:
+        obs = self.venv.reset()
+        self.transform.reset_rows(np.arange(self.num_envs))
+        return self.transform.observe(obs)
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self.venv.step_async(self.transform.act(actions))
+
+    def step_wait(self) -> VecEnvStepReturn:
+        obs, rewards, dones, infos = self.venv.step_wait()
+        # A diverged episode: done, not a time-limit truncation (its reward is the lump).
+        diverged = [
+            bool(d) and not info.get("TimeLimit.truncated", False) for d, info in zip(dones, infos)
+        ]
+        info = self.native.batch_info if self.transform.needs_info else None
+        rewards = self.transform.reward(rewards, diverged, info)
+        done_rows = np.flatnonzero(dones)
+        if len(done_rows):  # the rows that ended start a new episode (same-step autoreset)
+            self.transform.reset_rows(done_rows)
+        for i in done_rows:
+            if "terminal_observation" in infos[i]:
+                infos[i]["terminal_observation"] = self.transform.terminal(
+                    infos[i]["terminal_observation"]
+                )
+        return self.transform.observe(obs), rewards, dones, infos
+
+
+class RewardTransform(TransformVecEnv):
+    """A monotone transform of the rewards (:class:`~train.sb3.transforms.RewardTransformT`).
 
     Parameters
     ----------
@@ -80,26 +139,10 @@ class RewardTransform(VecEnvWrapper):
         The clip level ``c`` (``r -> max(r, -c)``) or the factor (``r -> c r``).
     """
 
+    transform_class = RewardTransformT
+
     def __init__(self, venv: VecEnv, kind: str, value: float = 1.0) -> None:
-        super().__init__(venv)
-        self.kind, self.value = check_reward_transform(kind, value)
-        env = _native_gain_env(venv)
-        self._penalty = None if env is None else env.gain_layout.divergence_penalty
-
-    def transform(self, rewards: np.ndarray) -> np.ndarray:
-        return transform_rewards(self.kind, self.value, rewards)
-
-    def reset(self) -> Any:
-        return self.venv.reset()
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        # A diverged episode: done, not a time-limit truncation (its reward is the lump).
-        diverged = [
-            bool(d) and not info.get("TimeLimit.truncated", False) for d, info in zip(dones, infos)
-        ]
-        out = transform_rewards(self.kind, self.value, rewards, diverged, self._penalty)
-        return obs, out, dones, infos
+        super().__init__(venv, kind=kind, value=value)
 
 
 def make_reward_transform(venv: VecEnv, spec: Any) -> VecEnv:
@@ -116,348 +159,54 @@ def make_reward_transform(venv: VecEnv, spec: Any) -> VecEnv:
     return RewardTransform(venv, spec["type"], spec.get("value", 1.0))
 
 
-class InnovationLogTransform(VecEnvWrapper):
-    """Gain envs: innovations in units of their Kalman standard deviation, log-compressed.
+class InnovationLogTransform(TransformVecEnv):
+    """Gain envs: whitened, log-compressed innovations (:class:`.transforms.InnovationLogT`).
 
-    A Gain env's observation holds the innovation ``nu = y - C x_hat[k|k-1]``
-    divided by the output scale ``y_scale`` (the spread of ``y`` itself). On a
-    precise sensor a normal innovation is then ~1e-3 and an outlier ~10: a
-    policy network sees zeros on normal steps and needs enormous weights to
-    gate outliers. This wrapper replaces each innovation entry (every history
-    frame) by ``sign(z) log(1 + |z|)`` with ``z = nu / sqrt(S_ii)``, ``S = C P C^T + R``
-    the steady-state Kalman innovation covariance (all channels sampled), so a
-    normal innovation is O(1) and an outlier of 1e3 standard deviations ~7.
-    The transform is part of the policy's input: training and evaluation both
-    apply it (the run's config records it).
+    Part of the policy's input: training and evaluation both apply it (the run's
+    config records it).
     """
 
-    def __init__(self, venv: VecEnv) -> None:
-        super().__init__(venv)
-        env = _native_gain_env(venv)
-        if env is None:
-            raise CLIError(
-                "obs_transform innovation_log needs a Gain env (its observation holds innovations)"
-            )
-        layout = env.gain_layout
-        self.index = layout.innovation_index
-        self.scale = innovation_scale(layout)
-        self.sigma = self.scale[: layout.p]  # innovation std in observation units
-
-    def transform(self, obs: np.ndarray) -> np.ndarray:
-        return innovation_log(obs, self.index, self.scale)
-
-    def reset(self) -> Any:
-        return self.transform(self.venv.reset())
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        for i in np.flatnonzero(dones):
-            if "terminal_observation" in infos[i]:
-                infos[i]["terminal_observation"] = self.transform(infos[i]["terminal_observation"])
-        return self.transform(obs), rewards, dones, infos
+    transform_class = InnovationLogT
 
 
-class SensorGate(VecEnvWrapper):
-    """Gain envs with ``residual=True``: the policy gates the Kalman gain's columns, per sensor.
+class SensorGate(TransformVecEnv):
+    """Gain envs with ``residual=True``: per-sensor gates (:class:`.transforms.SensorGateT`).
 
-    The policy's action is ``a`` in ``[-1, 1]^p``; the applied gain is
-    ``K = K_ref[k] diag(w)`` with ``w = 1 + a`` in ``[0, 2]``: ``a = 0`` is the
-    time-varying Kalman filter, ``a = -1`` (the edge of the box, reached
-    exactly by clipping) ignores the sensor's sample (to the float32 rounding
-    of the env's action: 1e-7 of the gain), ``a > 0`` trusts it more
-    (after a rejected sample the prior is less precise). With
-    ``{type: sensor_gate, residual: true}`` the action has ``n p`` more entries
-    ``A_r`` and ``K = (K_ref[k] + gain_unit * A_r) diag(w)`` (the gate still
-    zeroes a column), so gains can also change across channels. It is residual
-    learning around the Kalman baseline in a ``p``-dimensional action space:
-    a full ``n x p`` residual needs its entries to cancel ``K_ref`` to 1e-3 to
-    reject a 1e3-sigma outlier, which PPO's exploration noise never resolves.
     Part of the policy's output: training and evaluation both apply it.
     """
 
-    def __init__(self, venv: VecEnv, residual: bool = False) -> None:
-        from gymnasium import spaces
-
-        env = _native_gain_env(venv)
-        if env is None or not env.gain_layout.residual:
-            raise CLIError("action_transform sensor_gate needs a Gain env with residual=True")
-        self.env = env
-        self.layout = layout = env.gain_layout
-        self.residual = bool(residual)
-        size = layout.p + (layout.n * layout.p if self.residual else 0)
-        super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (size,), dtype=np.float32))
-
-    def gains(self, actions: np.ndarray) -> np.ndarray:
-        """The gains (N, n, p) that gate actions (N, p [+ n p]) apply at the current step."""
-        lay = self.layout
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
-        K = self.env.observer_step().K_ref  # (N, n, p)
-        if self.residual:
-            K = K + lay.gain_unit * a[:, lay.p :].reshape(-1, lay.n, lay.p)
-        return K * (1.0 + a[:, None, : lay.p])
-
-    def env_actions(self, actions: np.ndarray) -> np.ndarray:
-        """The Gain env's actions (N, n p): ``(K - K_ref) / gain_unit`` (the env adds ``K_ref``)."""
-        lay = self.layout
-        K_ref = self.env.observer_step().K_ref
-        delta = (self.gains(actions) - K_ref) / lay.gain_unit
-        return np.clip(delta, -1.0, 1.0).reshape(self.num_envs, -1).astype(np.float32)
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self.venv.step_async(self.env_actions(actions))
-
-    def reset(self) -> Any:
-        return self.venv.reset()
-
-    def step_wait(self) -> VecEnvStepReturn:
-        return self.venv.step_wait()
+    transform_class = SensorGateT
 
 
-def runner_gain(runner: Any, k: int, mask: np.ndarray) -> np.ndarray:
-    """The filter-form gain (n, p) a baseline runner applied at its last ``step`` (step ``k``).
+class BaselineGain(TransformVecEnv):
+    """Gain envs: corrections of a baseline's gain (:class:`~train.sb3.transforms.BaselineGainT`).
 
-    Kalman-family runners (``KalmanFilter``, ``RobustKalmanFilter``) store it in
-    ``K`` (zero columns for missing or rejected samples); constant or periodic
-    gain observers (``GainObserver`` and subclasses) give ``gain(k)``, masked.
-    Both update ``x_hat[k|k] = x_hat[k|k-1] + K (y[k] - C x_hat[k|k-1])`` and
-    predict ``A x_hat[k|k] + B u[k]``: the Gain env's observer.
-    """
-    if hasattr(runner, "gains") and hasattr(runner, "gain"):
-        return np.asarray(runner.gain(k)) * np.asarray(mask, dtype=np.float64)[None, :]
-    if hasattr(runner, "K") and hasattr(runner, "P"):
-        return np.asarray(runner.K, dtype=np.float64)
-    raise CLIError(f"{type(runner).__name__} does not expose its gain; it cannot act in a Gain env")
-
-
-class BaselineGain(VecEnvWrapper):
-    """Gain envs: the policy corrects an analytic baseline's gain (residual learning around it).
-
-    The wrapper runs the baseline's runner (``obsgym.reference.available_estimators``,
-    e.g. ``robust_chi2``) on the episode's measurements ``y[k]``, inputs ``u[k]``
-    and masks (what the observation encodes; read from the env in physical
-    units) and applies ``K = K_base[k] + scale * gain_unit * A``, ``A`` in
-    ``[-1, 1]^{n p}`` the policy's action, on the channels the baseline used
-    (a sample it rejected stays rejected). With ``gate: true`` the action has
-    ``p`` more entries ``g`` (first) and the columns are then scaled by
-    ``1 + g`` in ``[0, 2]`` (``g = -1``: reject the sample, exactly, as in
-    :class:`SensorGate`); ``scale: 0`` leaves the gates only (``p`` actions).
-    With a zero action the Gain env runs
-    exactly the baseline (same prior, same gains; checked in the tests), so a
-    learned correction starts from the baseline, not from the Kalman filter.
-    The baseline is a time-varying filter with its own covariance, so it keeps
-    its own state (its prior equals the env's while ``a = 0``). Part of the
-    policy's output: training and evaluation both apply it.
+    Part of the policy's output: training and evaluation both apply it.
     """
 
-    def __init__(
-        self, venv: VecEnv, baseline: str = "robust_chi2", scale: float = 0.1, gate: bool = False
-    ) -> None:
-        from obsgym.reference import available_estimators
-
-        env = _native_gain_env(venv)
-        if env is None:
-            raise CLIError("action_transform baseline_gain needs a Gain env")
-        specs = available_estimators(env.scenario)
-        if baseline not in specs:
-            raise CLIError(
-                "action_transform baseline_gain: baseline must be one of "
-                f"{', '.join(specs)}; got {baseline!r}"
-            )
-        self.scale = float(scale)
-        if not (np.isfinite(self.scale) and self.scale >= 0):
-            raise CLIError(f"action_transform baseline_gain: scale must be >= 0; got {scale!r}")
-        from gymnasium import spaces
-
-        self.env = env
-        self.layout = lay = env.gain_layout
-        self.gate = bool(gate)
-        size = (lay.n * lay.p if self.scale > 0 else 0) + (lay.p if self.gate else 0)
-        if size == 0:
-            raise CLIError("action_transform baseline_gain: scale = 0 needs gate: true")
-        super().__init__(venv, action_space=spaces.Box(-1.0, 1.0, (size,), dtype=np.float32))
-        self.baseline = baseline
-        self._templates: dict[int, Any] = {}
-        self._spec = specs[baseline]
-        self._runners: list[Any] = []
-
-    def _runner(self, phase: int) -> Any:
-        """A fresh runner of the baseline for an episode starting at sampling ``phase``."""
-        import copy
-
-        if phase not in self._templates:
-            self._templates[phase] = self._spec.build(phase=phase)
-        runner = copy.deepcopy(self._templates[phase])
-        runner.reset()
-        return runner
-
-    def reset(self) -> Any:
-        obs = self.venv.reset()
-        phases = self.env.observer_step().phase
-        self._runners = [self._runner(int(phases[i])) for i in range(self.num_envs)]
-        return obs
-
-    def base_gains(self) -> np.ndarray:
-        """Step every row's baseline on the current sample; its gains (N, n, p)."""
-        lay, step = self.layout, self.env.observer_step()
-        K = np.empty((self.num_envs, lay.n, lay.p))
-        for i, runner in enumerate(self._runners):
-            runner.step(step.y[i], step.u[i], step.mask[i])
-            K[i] = runner_gain(runner, int(step.k[i]), step.mask[i])
-        return K
-
-    def gains(self, actions: np.ndarray) -> np.ndarray:
-        """Step the baselines; the gains (N, n, p) the actions apply at the current step."""
-        lay = self.layout
-        a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1), -1.0, 1.0)
-        K_base = self.base_gains()
-        # Corrections act on the channels the baseline used: a sample it rejected (an outlier
-        # 1e3 standard deviations away) stays rejected exactly, whatever the correction.
-        K = K_base
-        if self.scale > 0:
-            used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p)
-            A_r = a[:, -lay.n * lay.p :].reshape(-1, lay.n, lay.p)
-            K = K_base + self.scale * lay.gain_unit * A_r * used
-        if self.gate:
-            K = K * (1.0 + a[:, None, : lay.p])
-        return K
-
-    def step_async(self, actions: np.ndarray) -> None:
-        self.venv.step_async(self.env.gain_to_action(self.gains(actions)))
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        done_rows = np.flatnonzero(dones)
-        if len(done_rows):  # the rows that ended start a new episode (same-step autoreset)
-            phases = self.env.observer_step().phase
-            for i in done_rows:
-                self._runners[i] = self._runner(int(phases[i]))
-        return obs, rewards, dones, infos
+    transform_class = BaselineGainT
 
 
-class Chi2Gate(VecEnvWrapper):
-    """Gain envs: the policy may only down-weight samples the chi-square gated filter accepts.
+class Chi2Gate(TransformVecEnv):
+    """Gain envs: down-weights of the chi-square gate's samples (:class:`.transforms.Chi2GateT`).
 
-    Residual learning around ``robust_chi2`` (:class:`baselines.robust.RobustKalmanFilter`
-    with ``method="chi2"``, channel gating) in which a zero action is that filter
-    and the policy can only remove information, never add a sample the gate rejected.
-    The wrapper runs the gated filter's covariance recursion on the env's own
-    estimate (so it never keeps a state of its own that an action could corrupt):
-    at step ``k``, with the env's prior ``x_hat[k|k-1]``, the innovation
-    ``nu = y[k] - C x_hat[k|k-1]`` and ``S = C P C^T + R``, channel ``i`` passes the
-    gate when ``nu_i^2 / S_ii <= threshold`` (the filter's own test). The policy's action
-    ``a`` in ``[-1, 1]^p`` sets per-sensor weights ``w_i = gate_i h(a_i)``,
-    ``h(a) = clip((1 + a) / (1 - dead_zone), 0, 1)`` (``h = 1`` for ``a >= -dead_zone``,
-    ``h(-1) = 0``: the sample is rejected exactly), and the env applies the Kalman
-    gain of the update with ``R_w = R^1/2 diag(1 / w) R^T/2`` (a weight-0 channel is
-    missing); ``P`` is updated with the same ``R_w``, so after a rejection the filter's
-    covariance grows exactly as ``robust_chi2``'s does after its own rejections.
-    With ``h = 1`` everywhere the env runs ``robust_chi2`` (checked in the tests).
-
-    The observation gets ``2 p`` more entries, the filter's per-channel test
-    statistics at the current step, each as ``log(1 + |z|)``: the whitened
-    innovation ``z_i = nu_i / sqrt(S_ii)`` (the gate's statistic) and the
-    leave-one-out one, ``nu_i`` after an update on the other gated channels,
-    whitened by its own variance (the normalised residual of bad-data detection):
-    with precise sensors and a prior uncertain mostly along the direction of the
-    process noise, a replaced sample that falls inside the gate is still
-    inconsistent with the other channels. Magnitudes only, as the gate's own test:
-    noise and outliers are symmetric, so the decision does not depend on the sign
-    (the signed innovations are in the env's observation), and a policy given the
-    signs has to learn each decision twice from rare events. Part of the policy's
-    input and output: training and evaluation both apply it.
-
-    Parameters
-    ----------
-    venv : VecEnv
-        A native Gain vector env (scenario with outliers).
-    baseline : str
-        The gated filter whose design (model, prior, gate threshold) is used; must be a
-        chi-square channel-gated :class:`~baselines.robust.RobustKalmanFilter`.
-    dead_zone : float
-        In ``[0, 1)``: actions in ``[-dead_zone, 1]`` leave the sample's weight at 1.
-    reward : {"env", "residual"}
-        ``"residual"`` (training only; evaluations score ``info``): the reward of a step
-        becomes ``(||e_chi2||^2 - ||e||^2) / mse_ref``, the env's reward plus that of
-        ``robust_chi2`` itself run on the same episode (a shadow filter the actions do
-        not reach). The added term does not depend on the actions (it is a function of
-        the episode's data only), so the optimal policy is the same for every ``gamma``;
-        it removes the huge reward noise of the outliers every estimator suffers
-        (about -1e4 per step) and leaves the effect of the actions: 0 while the policy
-        agrees with the gate.
+    Part of the policy's input and output: training and evaluation both apply it.
     """
 
-    def __init__(
-        self,
-        venv: VecEnv,
-        baseline: str = "robust_chi2",
-        dead_zone: float = 0.0,
-        reward: str = "env",
-    ) -> None:
-        from gymnasium import spaces
+    transform_class = Chi2GateT
 
-        env = _native_gain_env(venv)
-        if env is None:
-            raise CLIError("action_transform chi2_gate needs a Gain env")
-        self.native = venv.unwrapped
-        self.env = env
-        self.gate_filter = Chi2GateFilter(env.scenario, venv.num_envs, baseline, dead_zone, reward)
-        p = env.gain_layout.p
-        base = venv.observation_space
-        assert isinstance(base, spaces.Box)
-        low = np.concatenate([base.low, np.full(2 * p, -np.inf, dtype=np.float32)])
-        high = np.concatenate([base.high, np.full(2 * p, np.inf, dtype=np.float32)])
-        super().__init__(
-            venv,
-            observation_space=spaces.Box(low, high, dtype=np.float32),
-            action_space=spaces.Box(-1.0, 1.0, (p,), dtype=np.float32),
-        )
-
-    # The gated filter's design and state (Chi2GateFilter), for the tests and the curious.
+    # The gated filter's design and state, for the tests and the curious.
     @property
     def filter(self) -> Any:
-        return self.gate_filter.filter
+        return self.transform.filter  # type: ignore[attr-defined]
 
     @property
     def threshold(self) -> float:
-        return self.gate_filter.threshold
+        return self.transform.threshold  # type: ignore[attr-defined, no-any-return]
 
     @property
     def P(self) -> np.ndarray:
-        return self.gate_filter.P
-
-    def _observe(self, obs: np.ndarray) -> np.ndarray:
-        extra = self.gate_filter.statistics(self.env.observer_step())
-        return np.concatenate([np.asarray(obs, dtype=np.float32), extra.astype(np.float32)], axis=1)
-
-    def reset(self) -> Any:
-        obs = self.venv.reset()
-        rows = np.arange(self.num_envs)
-        self.gate_filter.reset_rows(rows, self.env.observer_step().x_prior)
-        return self._observe(obs)
-
-    def step_async(self, actions: np.ndarray) -> None:
-        if self.gate_filter.residual_reward:
-            self.gate_filter.shadow_update(self.env.observer_step())
-        self.venv.step_async(self.env.gain_to_action(self.gate_filter.gains(actions)))
-
-    def step_wait(self) -> VecEnvStepReturn:
-        obs, rewards, dones, infos = self.venv.step_wait()
-        if self.gate_filter.residual_reward:
-            info = self.native.batch_info  # the step just taken, for every sub-env
-            shadow = self.gate_filter.shadow_reward(info["state"], info["mse_ref"])
-            rewards = (np.asarray(rewards, dtype=np.float64) + shadow).astype(np.float32)
-        done_rows = np.flatnonzero(dones)
-        if len(done_rows):
-            self.gate_filter.reset_rows(done_rows, self.env.observer_step().x_prior[done_rows])
-        p = self.env.gain_layout.p
-        for i in done_rows:
-            if "terminal_observation" in infos[i]:
-                # No sample follows the last step: its statistics are zero.
-                term = np.asarray(infos[i]["terminal_observation"], dtype=np.float32)
-                infos[i]["terminal_observation"] = np.concatenate(
-                    [term, np.zeros(2 * p, dtype=np.float32)]
-                )
-        return self._observe(obs), rewards, dones, infos
+        return self.transform.P  # type: ignore[attr-defined, no-any-return]
 
 
 OBS_TRANSFORMS = {"innovation_log": InnovationLogTransform}
@@ -495,9 +244,6 @@ def wrapper_chain(hyperparams: dict[str, Any] | None) -> list[tuple[str, Any]]:
     :func:`make_policy_io`'s old keys; then those old keys, in that order; then
     ``vec_env_wrapper`` classes (slot ``vec_env_wrapper``, spec ``(class, kwargs)``).
     """
-    from train.config import import_class, zoo_entries
-    from train.sb3.gym_wrappers import GYM_WRAPPERS
-
     hp = hyperparams or {}
     chain: list[tuple[str, Any]] = []
     for name, kwargs in zoo_entries(hp.get("env_wrapper"), "env_wrapper"):
