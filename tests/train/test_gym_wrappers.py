@@ -152,10 +152,8 @@ def test_chi2_gate_wrapper_without_down_weighting_is_robust_chi2():
 
 
 def test_wrapper_errors():
-    with pytest.raises(
-        CLIError,
-        match="InnovationLogWrapper: obs_transform innovation_log needs a Gain env; got EstimateEnv",
-    ):
+    message = "InnovationLogWrapper: obs_transform innovation_log needs a Gain env; got EstimateEnv"
+    with pytest.raises(CLIError, match=message):
         InnovationLogWrapper(gym.make("obsgym/LTIEstimate-v0"))
     with pytest.raises(CLIError, match="chi2_gate needs a Gain env"):
         Chi2GateWrapper(gym.make("obsgym/OutlierEstimate-v0"))
