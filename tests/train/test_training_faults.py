@@ -295,3 +295,69 @@ def test_the_lock_is_released_when_its_holder_ends(tmp_path):
         holder.communicate(timeout=60)
     with run_folder_lock(tmp_path):  # free again
         assert (tmp_path / ".lock").read_text().strip() == str(os.getpid())
+
+
+# ------------------------------------------------------------------------------ BLAS threads
+_BLAS_PROBE = """
+import json, sys
+from threadpoolctl import threadpool_info
+import train.sb3.train as trainer
+import train.supervised.train as sup
+
+def blas() -> int:
+    return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
+
+seen = {"outside": blas()}
+real_learn, real_validation = trainer._learn, sup._validation
+def learn(*args, **kwargs):
+    seen["sb3"] = blas()
+    return real_learn(*args, **kwargs)
+def validation(*args, **kwargs):  # the supervised run's episode generation
+    seen["supervised"] = blas()
+    return real_validation(*args, **kwargs)
+trainer._learn, sup._validation = learn, validation
+from train.cli import main
+root = sys.argv[1]
+assert main(["train", "--timesteps", "64", "--runs-dir", root, "--no-progress",
+             "--hyperparams", "n_envs=2", "n_steps=32", "batch_size=32", "n_epochs=1",
+             "n_eval_episodes=2"]) == 0
+assert main(["train", "--algo", "gru", "--env", "LTIEstimate-v0", "--timesteps", "100",
+             "--runs-dir", root, "--no-progress", "--env-kwargs", "horizon=50", "--hyperparams",
+             "n_train_episodes=2", "batch_size=2", "n_eval_episodes=2", "hidden_size=2"]) == 0
+print(json.dumps(seen))
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("asked", "expected"), [(None, 1), ("2", 2)])
+def test_train_limits_blas_threads_unless_asked_otherwise(tmp_path, asked, expected):
+    blas_vars = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+    env = {k: v for k, v in os.environ.items() if k not in blas_vars}
+    env.pop("OBSGYM_BLAS_THREADS", None)
+    if asked is not None:
+        env["OBSGYM_BLAS_THREADS"] = asked
+    env["OPENBLAS_NUM_THREADS"] = "2"  # BLAS's own pool before obsgym limits it
+    proc = subprocess.run(
+        [sys.executable, "-c", _BLAS_PROBE, str(tmp_path)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=env,
+    )
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    seen = json.loads(proc.stdout.strip().splitlines()[-1])
+    # OpenBLAS caps its pool at the machine's cores
+    assert seen["outside"] == min(2, os.cpu_count() or 1)
+    expected = min(expected, seen["outside"])
+    assert seen == {"outside": seen["outside"], "sb3": expected, "supervised": expected}
+
+
+def test_a_bad_blas_thread_setting_is_one_line(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("OBSGYM_BLAS_THREADS", "many")
+    argv = ["train", "--timesteps", "64", "--runs-dir", str(tmp_path), "--no-progress"]
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == (
+        "obsgym train: error: OBSGYM_BLAS_THREADS must be a non-negative integer; got 'many'"
+    )

@@ -1,11 +1,10 @@
-"""The arithmetic of obsgym's transforms, on batches, shared by both wrapper families.
+"""The arithmetic of obsgym's transforms, on batches of rows (:mod:`train.sb3.transforms`).
 
-:mod:`train.sb3.wrappers` wraps obsgym's native vector env (``VecEnvWrapper``:
-the fast path of ``obsgym train``); :mod:`train.sb3.gym_wrappers` wraps any
-Gymnasium Gain env (``gym.Wrapper``: rl-zoo3's ``env_wrapper``, any VecEnv).
-Both read the env through its public observer view
+The transforms read the env through its public observer view
 (:mod:`obsgym.envs.observer`) and compute with the functions and the
-:class:`Chi2GateFilter` here, so they give the same numbers.
+:class:`Chi2GateFilter` here; the same transform objects run on obsgym's native
+vector env (:mod:`train.sb3.wrappers`) and on one Gymnasium env
+(:mod:`train.sb3.gym_wrappers`).
 """
 
 from __future__ import annotations
@@ -13,10 +12,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.stats
 from numpy.typing import NDArray
 
 from baselines.kalman import masked_update
+from baselines.robust import GATE_PROBABILITY, RobustKalmanFilter
 from obsgym.envs.observer import GainLayout, ObserverStep
+from obsgym.reference import available_estimators
 from train.config import CLIError
 
 __all__ = [
@@ -127,11 +129,6 @@ class Chi2GateFilter:
         dead_zone: float = 0.0,
         reward: str = "env",
     ) -> None:
-        import scipy.stats
-
-        from baselines.robust import GATE_PROBABILITY, RobustKalmanFilter
-        from obsgym.reference import available_estimators
-
         specs = available_estimators(scenario)
         if baseline not in specs:
             raise CLIError(

@@ -51,6 +51,9 @@ from __future__ import annotations
 import sys
 from typing import Any
 
+import obsgym  # noqa: F401  (registers the ids, for rl-zoo3's train in this process)
+from train.config import env_info
+
 __all__ = [
     "NET_ARCHS",
     "convert_ppo_params",
@@ -72,8 +75,6 @@ NET_ARCHS: dict[str, dict[str, list[int]]] = {
 def _is_gain_id(env_id: str | None) -> bool:
     if env_id is None:
         return True
-    from train.config import env_info
-
     return env_info(env_id).kind == "gain"
 
 
@@ -177,8 +178,6 @@ def _zoo_convert(params: dict[str, Any]) -> dict[str, Any]:
 def main(argv: list[str] | None = None) -> None:
     """``python -m train.sb3.optuna_space ...``: rl-zoo3's ``train.py`` with this space."""
     from rl_zoo3.train import train
-
-    import obsgym  # noqa: F401  (registers the ids in this process)
 
     register_with_zoo()
     sys.argv = [sys.argv[0], *(sys.argv[1:] if argv is None else argv)]

@@ -111,6 +111,7 @@ __all__ = [
     "RunResult",
     "TrainingInterrupted",
     "algo_class",
+    "blas_limit",
     "build_algo_kwargs",
     "make_training_env",
     "new_run_dir",
@@ -266,6 +267,19 @@ def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
             raise RunWriteError(f"cannot write {path}: {describe(err)}") from None
         return path
     raise CLIError(f"runs-dir {base} holds 100000 runs named {name}*; choose another --runs-dir")
+
+
+def blas_limit() -> contextlib.AbstractContextManager[None]:
+    """BLAS limited to :func:`obsgym.threads.blas_threads` threads (``OBSGYM_BLAS_THREADS``).
+
+    A training runs many small linear-algebra problems (the episodes' ``expm``,
+    the references' Riccati steps), for which one BLAS thread is the fast setting.
+    """
+    try:
+        limit = blas_threads()
+    except ValueError as err:
+        raise CLIError(str(err)) from None
+    return limit_blas_threads(limit)
 
 
 @contextlib.contextmanager
@@ -522,7 +536,7 @@ def train_run(
         If a file of the run folder cannot be written (before training if the
         folder cannot take the weights at all; the new folder is then removed).
     """
-    with limit_blas_threads(blas_threads()):
+    with blas_limit():
         torch.set_num_threads(config["torch_threads"])
         set_random_seed(config["seed"])
         venv, normalizer = make_training_env(config)
@@ -612,7 +626,7 @@ def resume_run(
         If another process trains in ``run_dir`` (its lock is held).
     """
     run_dir = Path(run_dir)
-    with limit_blas_threads(blas_threads()), run_folder_lock(run_dir):
+    with blas_limit(), run_folder_lock(run_dir):
         config, previous = _read_interrupted(run_dir)
         if threads is not None:
             config["torch_threads"] = int(threads)

@@ -26,6 +26,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines.errors import DimensionError, ObsGymError
 from baselines.protocol import as_episode_batch
+from obsgym.datasets import EpisodeSource
 from train.io import atomic_write
 from train.sb3.checkpoint import CheckpointError
 from train.supervised.models import PlantModel, build_model
@@ -198,8 +199,6 @@ def load_estimator(
     DimensionError
         If ``env_id`` has other dimensions than the training id.
     """
-    from obsgym.datasets import EpisodeSource
-
     run_dir = Path(run_dir)
     if checkpoint not in WEIGHTS:
         raise ValueError(f"checkpoint must be one of {', '.join(WEIGHTS)}; got {checkpoint!r}")

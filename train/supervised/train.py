@@ -66,14 +66,13 @@ from tqdm import tqdm
 
 from baselines.metrics import db_summary
 from obsgym.datasets import EpisodeData, EpisodeSource
-from obsgym.threads import blas_threads, limit_blas_threads
 from train.config import CLIError
 from train.io import write_json, write_text, write_yaml
 from train.sb3.checkpoint import CheckpointError, load_state
 from train.sb3.interrupts import Interrupts, TrainingInterrupted
 from train.sb3.run_files import RunWriteError, probe_write, save_torch, writing
 from train.sb3.run_lock import run_folder_lock
-from train.sb3.train import _versions, new_run_dir
+from train.sb3.train import _versions, blas_limit, new_run_dir
 from train.supervised.config import SUPERVISED_ALGOS, HyperparameterError
 from train.supervised.data import EpisodeDataset
 from train.supervised.models import PlantModel, build_model
@@ -460,7 +459,7 @@ def train_run(
     """
     hp = config["hyperparams"]
     algo, env_id, seed = config["algo"], config["env_id"], int(config["seed"])
-    with limit_blas_threads(blas_threads()), Interrupts() as guard:
+    with blas_limit(), Interrupts() as guard:
         torch.set_num_threads(int(config["torch_threads"]))
         torch.manual_seed(seed)
         source, module, _ = _build(config)
@@ -563,7 +562,7 @@ def resume_run(
         If another process trains in ``run_dir``.
     """
     run_dir = Path(run_dir)
-    with limit_blas_threads(blas_threads()), Interrupts() as guard, run_folder_lock(run_dir):
+    with blas_limit(), Interrupts() as guard, run_folder_lock(run_dir):
         config, state = _read_interrupted(run_dir)
         if threads is not None:
             config["torch_threads"] = int(threads)
