@@ -1,6 +1,6 @@
 """MCV observer: median of candidate vectors (Okajima et al., SICE JCMSI 2021).
 
-Plant (``algorithms.md`` section 6), with bounded disturbances ``|w|, |v| <= 1``
+Plant, with bounded disturbances ``|w|, |v| <= 1``
 entry-wise and occasional outliers that *replace* samples::
 
     x[k+1] = A x[k] + B u[k] + Bd w[k]
@@ -45,7 +45,7 @@ the paper's plant (``n_v = n_w = 1``, ``p = 2``): pass
 
 Filter form
 -----------
-The scored estimate is ``x_hat[k|k]`` (``algorithms.md`` section 0), and the
+The scored estimate is ``x_hat[k|k]`` (see :mod:`baselines.protocol`), and the
 predictor's ``A^-1 (x_hat[k+1|k] - B u[k])`` is a poor one: its error
 ``A^-1 (e[k+1|k] - Bd w[k])`` is bounded by nothing (on the paper's plant it costs
 43 times the MSE of the predictor's own one-step filter on clean data).
@@ -126,6 +126,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines._arrays import readonly
 from baselines._validation import (
     as_choice,
     as_matrix,
@@ -147,7 +148,7 @@ from baselines.lmi import (
     value_of,
 )
 from baselines.observability import require_detectable
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner
 
 __all__ = [
     "ALPHA_BOUNDS",
@@ -195,12 +196,6 @@ GAMMA_SLACK = 1e-3
 CHECK_RTOL = 1e-6
 
 _GOLDEN = (math.sqrt(5.0) - 1.0) / 2.0
-
-
-def _readonly(arr: ArrayLike) -> FloatArray:
-    out = np.array(arr, dtype=np.float64)
-    out.setflags(write=False)
-    return out
 
 
 def mcv_candidate_matrices(
@@ -645,18 +640,18 @@ def mcv_design(
     _check_invariance(powers, Bw, Dw, C_eff, E_arr, gains, P, alpha_arr, gamma, result.status)
     L = gains if kind == "predictor" else np.einsum("ij,fjp->fip", A_arr, gains)
     return MCVDesign(
-        L=_readonly(L),
+        L=readonly(L),
         gamma=gamma,
         gamma_min=gamma_min,
-        alphas=_readonly(alpha_arr),
-        P=_readonly(P),
+        alphas=readonly(alpha_arr),
+        P=readonly(P),
         status=result.status,
         solver=result.solver,
         n_solves=solves,
-        scales=_readonly(s),
-        E=_readonly(E_arr),
+        scales=readonly(s),
+        E=readonly(E_arr),
         form=kind,
-        K=None if kind == "predictor" else _readonly(gains),
+        K=None if kind == "predictor" else readonly(gains),
     )
 
 
@@ -680,7 +675,7 @@ class _History:
     k: int = 0
 
 
-class MCVObserver:
+class MCVObserver(Runner):
     """MCV observer runner: median of candidate vectors; returns ``x_hat[k|k]``.
 
     The runner follows the design's ``form``.
@@ -972,28 +967,13 @@ class MCVObserver:
         chosen = self._advance(self._state, y_arr[None], u_arr[None], mask_arr[None])
         return self._out(chosen, x_prev[None])[0]
 
-    def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
-        """Run episodes from ``x0`` (step state untouched), vectorised over the batch.
-
-        Parameters
-        ----------
-        ys : array_like, shape (T, p) or (N, T, p)
-        us : array_like, shape (T, m) or (N, T, m), optional
-        masks : array_like, shape (T, p) or (N, T, p), optional
-
-        Returns
-        -------
-        ndarray, shape (T, n) or (N, T, n)
-            ``x_hat[k|k]`` (or ``x_hat[k|k-1]`` with ``output="predicted"``).
-        """
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
-        N, T, _ = y_arr.shape
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """The MCV recursion from ``x0``, vectorised over the batch (``output`` as in ``step``)."""
+        N, T, _ = ys.shape
         st = self._init_state(N)
         out = np.empty((N, T, self.n))
         for t in range(T):
             x_prev = st.x[:, 0].copy()
-            chosen = self._advance(st, y_arr[:, t], u_arr[:, t], mask_arr[:, t])
+            chosen = self._advance(st, ys[:, t], us[:, t], masks[:, t])
             out[:, t] = self._out(chosen, x_prev)
-        return out if batched else out[0]
+        return out

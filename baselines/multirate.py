@@ -1,6 +1,6 @@
 """Multirate periodic observer by cyclic reformulation (Okajima, Hosoe, Hagiwara 2023).
 
-Sensing model (``algorithms.md`` sections 0 and 5): sensor ``i`` is sampled when
+Sensing model: sensor ``i`` is sampled when
 ``(k - offset_i) mod period_i == 0``; the schedule repeats with the frame period
 ``M = lcm(period_i)``; at phase ``j = k mod M`` the active sensors are
 ``masks[j]`` and ``S_j = diag(masks[j])``. The plant is::
@@ -23,8 +23,8 @@ gain has the cyclic pattern: block ``(j+1, j)`` of ``L_cyc`` is ``L_j``.
 
 Design
 ------
-:func:`multirate_observer` solves the bounded-real LMI of ``algorithms.md``
-section 4 on the cyclic error system
+:func:`multirate_observer` solves the bounded-real LMI (as in
+:func:`baselines.hinf.hinf_filter`) on the cyclic error system
 ``e+ = (A_cyc - L_cyc C_cyc) e + [B_cyc, -L_cyc D_cyc] [w; v]`` with the
 block-diagonal (periodic) Lyapunov matrix ``P_cyc = blkdiag(P_j)`` and
 ``Y_cyc = P_cyc L_cyc`` in the cyclic pattern (block ``(j+1, j)`` is
@@ -34,9 +34,9 @@ optimal l2-induced norm from ``(w, v)`` to the estimation error ``e``; the desig
 is verified with :func:`~baselines.hinf.hinf_norm` on the cyclic error system and
 by the spectral radius of the monodromy matrix.
 
-:func:`periodic_kalman_lmi` is the min-trace LMI of ``algorithms.md`` section 3 on
+:func:`periodic_kalman_lmi` is the min-trace LMI of the Kalman filter on
 the same cyclic reformulation, a convex cross-check of
-:func:`baselines.kalman.periodic_kalman`.
+:func:`baselines.kalman_designs.periodic_kalman`.
 
 Examples
 --------
@@ -59,6 +59,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines._arrays import readonly
 from baselines._validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
 from baselines.errors import DimensionError
 from baselines.hinf import periodic_hinf_lmi, verify_error_system
@@ -92,12 +93,6 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
-
-
-def _readonly(arr: ArrayLike) -> FloatArray:
-    out = np.array(arr, dtype=np.float64)
-    out.setflags(write=False)
-    return out
 
 
 def sensor_masks(periods: Sequence[int], offsets: Sequence[int] | None = None) -> BoolArray:
@@ -148,6 +143,15 @@ def _as_masks(masks: ArrayLike, p: int) -> BoolArray:
             f"masks must have at least one phase, shape (M, {p}); got shape {arr.shape}"
         )
     return arr
+
+
+def _as_sampled_pair(
+    A: ArrayLike, C: ArrayLike, masks: ArrayLike
+) -> tuple[FloatArray, FloatArray, BoolArray]:
+    """Validated ``A`` (n, n), ``C`` (p, n) and sampling schedule ``masks`` (M, p)."""
+    A_arr = as_square("A", A)
+    C_arr = as_matrix("C", C, (None, A_arr.shape[0]))
+    return A_arr, C_arr, _as_masks(masks, C_arr.shape[0])
 
 
 @dataclass(frozen=True)
@@ -220,21 +224,17 @@ def cyclic_reformulation(
     array([[1., 0.],
            [0., 0.]])
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     B_arr = as_matrix("B", B, (n, None))
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
     D_arr = as_matrix("D", D, (p, None))
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
     Z = _shift(M)
     S = [np.diag(mask_arr[j].astype(np.float64)) for j in range(M)]
     return CyclicSystem(
-        A_cyc=_readonly(np.kron(Z, A_arr)),
-        B_cyc=_readonly(np.kron(Z, B_arr)),
-        C_cyc=_readonly(_blkdiag([S[j] @ C_arr for j in range(M)])),
-        D_cyc=_readonly(_blkdiag([S[j] @ D_arr for j in range(M)])),
+        A_cyc=readonly(np.kron(Z, A_arr)),
+        B_cyc=readonly(np.kron(Z, B_arr)),
+        C_cyc=readonly(_blkdiag([S[j] @ C_arr for j in range(M)])),
+        D_cyc=readonly(_blkdiag([S[j] @ D_arr for j in range(M)])),
         M=M,
     )
 
@@ -303,12 +303,8 @@ def monodromy_matrix(A: ArrayLike, C: ArrayLike, L: ArrayLike, masks: ArrayLike)
     -------
     ndarray, shape (n, n)
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     L_arr = _as_periodic_gain("L", L, M, n, p)
     Phi = np.eye(n)
     for j in range(M):
@@ -409,14 +405,10 @@ def multirate_observer(
     >>> bool(design.achieved <= design.gamma * (1 + 1e-3)), design.form
     (True, 'predictor')
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     Bw_arr = as_matrix("Bw", Bw, (n, None))
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
     D_arr = as_matrix("D", D, (p, None))
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
     cyc = cyclic_reformulation(A_arr, Bw_arr, C_arr, D_arr, mask_arr)
     require_detectable(
         cyc.A_cyc, cyc.C_cyc, what="for the multirate observer (cyclic reformulation)"
@@ -445,10 +437,10 @@ def multirate_observer(
     masks_out = mask_arr.copy()
     masks_out.setflags(write=False)
     return MultirateDesign(
-        L=_readonly(L),
-        K=None if K is None else _readonly(K),
+        L=readonly(L),
+        K=None if K is None else readonly(K),
         gamma=gamma,
-        P=_readonly(P_val),
+        P=readonly(P_val),
         status=result.status,
         solver=result.solver,
         achieved=achieved,
@@ -552,15 +544,11 @@ def periodic_kalman_lmi(
     InfeasibleDesignError
         If the LMI is not solved to optimality.
     """
-    A_arr = as_square("A", A)
-    n = A_arr.shape[0]
-    C_arr = as_matrix("C", C, (None, n))
-    p = C_arr.shape[0]
+    A_arr, C_arr, mask_arr = _as_sampled_pair(A, C, masks)
+    (p, n), M = C_arr.shape, mask_arr.shape[0]
     G_arr = np.eye(n) if G is None else as_matrix("G", G, (n, None))
     Q_arr = as_covariance("Q", Q, G_arr.shape[1])
     R_arr = as_covariance("R", R, p, definite=True)
-    mask_arr = _as_masks(masks, p)
-    M = mask_arr.shape[0]
     noise_in = G_arr @ _psd_factor(Q_arr)
     cyc = cyclic_reformulation(A_arr, noise_in, C_arr, np.linalg.cholesky(R_arr), mask_arr)
     require_detectable(cyc.A_cyc, cyc.C_cyc, what="for the periodic Kalman LMI")
@@ -592,9 +580,9 @@ def periodic_kalman_lmi(
     L = L * mask_arr[:, None, :]
     K = filter_gain_or_none(A_arr, L)
     return PeriodicKalmanLMIDesign(
-        L=_readonly(L),
-        K=None if K is None else _readonly(K),
-        P_prior=_readonly(P_prior),
+        L=readonly(L),
+        K=None if K is None else readonly(K),
+        P_prior=readonly(P_prior),
         trace=float(np.trace(P_prior, axis1=1, axis2=2).sum()),
         status=result.status,
         solver=result.solver,
@@ -747,18 +735,7 @@ class PeriodicObserver(GainObserver):
     def filter(
         self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
     ) -> FloatArray:
-        """Run episodes from ``x0`` (masks default to the schedule); returns ``x_hat[k|k]``.
-
-        Parameters
-        ----------
-        ys : array_like, shape (T, p) or (N, T, p)
-        us : array_like, shape (T, m) or (N, T, m), optional
-        masks : array_like, shape (T, p) or (N, T, p), optional
-
-        Returns
-        -------
-        ndarray, shape (T, n) or (N, T, n)
-        """
+        """As :meth:`Runner.filter`, with the masks of the schedule by default."""
         if masks is None:
             masks = self._schedule(np.shape(ys)[-2])
         return super().filter(ys, us, masks)

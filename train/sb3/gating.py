@@ -15,7 +15,7 @@ import numpy as np
 import scipy.stats
 from numpy.typing import NDArray
 
-from baselines.kalman import masked_update
+from baselines.kalman_filters import masked_update
 from baselines.robust import GATE_PROBABILITY, RobustKalmanFilter
 from obsgym.envs.observer import GainLayout, ObserverStep
 from obsgym.reference import available_estimators
