@@ -161,3 +161,35 @@ def test_a_folder_that_cannot_take_the_state_stops_before_training(tmp_path, mon
     with pytest.raises(RunWriteError, match=r"File too large \(EFBIG\); nothing was trained"):
         train_run(config, tmp_path, progress=False)
     assert not trained and not list((tmp_path / "obsgym_LTIEstimate-v0").iterdir())
+
+
+@pytest.mark.slow
+def test_a_full_disk_during_training_is_one_line_and_keeps_the_best_weights(
+    tmp_path, monkeypatch, capsys
+):
+    from train.cli import main
+
+    real_replace, written = os.replace, []
+
+    def full_after_the_first_validation(src, dst, *args, **kwargs):
+        if Path(dst).name == "eval_history.json":
+            written.append(dst)
+            if len(written) == 2:  # the second validation's history: the disk is full
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_replace(src, dst, *args, **kwargs)
+
+    monkeypatch.setattr(os, "replace", full_after_the_first_validation)
+    assert main(_argv("gru", tmp_path)) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    (run_dir,) = (p.parent for p in tmp_path.rglob("config.yml"))
+    assert f"cannot write {run_dir / 'eval_history.json'}: No space left on device (ENOSPC)" in err
+    assert f"training stopped at 1600 of {BUDGET} steps" in err
+    monkeypatch.undo()
+    result = json.loads((run_dir / "result.json").read_text())
+    assert result["status"] == "failed" and "ENOSPC" in result["error"]
+    load_weights(run_dir / "best_model.pt")  # the weights of the first validation, intact
+    assert [h["timesteps"] for h in json.loads((run_dir / "eval_history.json").read_text())] == [
+        800
+    ]
+    assert not [p for p in run_dir.iterdir() if p.name.endswith(".tmp")]

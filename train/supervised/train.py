@@ -413,14 +413,22 @@ def _finish(session: _Session) -> dict[str, Any]:
 
 
 def _run(session: _Session, guard: Interrupts, *, progress: bool) -> dict[str, Any]:
-    """Train, then finish; on a signal save the state and raise :class:`TrainingInterrupted`."""
+    """Train, then finish; on a signal save the state and raise :class:`TrainingInterrupted`.
+
+    A write that fails (during training, the final saves or the saves of an
+    interrupt) stops the run with one :class:`RunWriteError`; ``result.json``
+    then says ``failed`` if it can still be written.
+    """
     budget = int(session.config["hyperparams"]["n_timesteps"])
     try:
-        _train(session, guard, progress=progress)
-    except KeyboardInterrupt:
-        with guard.held(raise_after=False):
-            _save_interrupted(session)
-        raise TrainingInterrupted(session.run_dir, session.progress.steps, budget) from None
+        try:
+            _train(session, guard, progress=progress)
+        except KeyboardInterrupt:
+            with guard.held(raise_after=False):
+                _save_interrupted(session)
+            raise TrainingInterrupted(session.run_dir, session.progress.steps, budget) from None
+        with guard.held(raise_after=False):  # the last saves: a signal now changes nothing
+            return _finish(session)
     except RunWriteError as err:
         with guard.held(raise_after=False), contextlib.suppress(OSError):
             write_json(
@@ -431,8 +439,6 @@ def _run(session: _Session, guard: Interrupts, *, progress: bool) -> dict[str, A
             f"{err}; training stopped at {session.progress.steps} of {budget} steps "
             f"(the files saved before in {session.run_dir} are intact)"
         ) from None
-    with guard.held(raise_after=False):  # the last saves: a signal now changes nothing
-        return _finish(session)
 
 
 def train_run(
