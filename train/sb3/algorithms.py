@@ -19,14 +19,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 
 from train.config import ALGOS, TRAINER_KEYS, CLIError
 
-__all__ = ["DEFAULT_POLICY", "LinearSchedule", "algo_class", "build_algo_kwargs", "schedule"]
-
-DEFAULT_POLICY = {
-    "ppo": "MlpPolicy",
-    "sac": "MlpPolicy",
-    "td3": "MlpPolicy",
-    "recurrent-ppo": "MlpLstmPolicy",
-}
+__all__ = ["LinearSchedule", "algo_class", "build_algo_kwargs", "schedule"]
 
 _CLASSES: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3, "recurrent-ppo": RecurrentPPO}
 

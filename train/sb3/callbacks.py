@@ -30,11 +30,7 @@ from train.io import atomic_write, write_json, write_text
 from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
 from train.sb3.run_files import writing
 
-__all__ = ["HISTORY_FIELDS", "VALIDATION_SEED", "MSEEvalCallback"]
-
-#: First seed of the evaluation callback's episodes (training uses ``seed .. seed + n_envs - 1``,
-#: reports start at :data:`train.evaluation.evaluate.REPORT_SEED`).
-VALIDATION_SEED = 5_000
+__all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
 
 HISTORY_FIELDS = (
     "timesteps",

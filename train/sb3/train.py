@@ -2,8 +2,9 @@
 
 Read top to bottom (CleanRL-plain):
 
-1. :func:`resolve_config`: the hyperparameter entry of the id (``train/hyperparams/<algo>.yml``,
-   ``default`` if the id has none) with the command line's overrides merged in;
+1. :func:`train.run_config.resolve_run_config`: the :class:`~train.run_config.RunConfig`,
+   the hyperparameter entry of the id (``train/hyperparams/<algo>.yml``, ``default`` if
+   the id has none) with the command line's overrides merged in;
 2. :func:`make_training_env`: the native vector env (:func:`train.sb3.vec_env.make_vec_env`),
    ``VecMonitor``, then the optional reward transform and ``VecNormalize``;
 3. :func:`train_run`: the algorithm, the MSE evaluation callback, ``learn`` with a
@@ -42,8 +43,8 @@ evaluation and ``result.json`` all give that step.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import importlib.metadata
-import json
 import math
 import os
 import platform
@@ -57,7 +58,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 from stable_baselines3.common.callbacks import ProgressBarCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
@@ -70,22 +70,18 @@ from tqdm.rich import tqdm
 from obsgym.threads import blas_threads, limit_blas_threads
 from train.config import (
     ALGOS,
+    DEFAULT_POLICY,
     MSE_CALLBACK,
+    VALIDATION_SEED,
     CLIError,
-    as_integer,
-    check_env_kwargs,
     eval_settings,
-    hyperparams_path,
     import_class,
-    load_hyperparams,
-    merge,
-    resolve_env_id,
-    validate_hyperparams,
     zoo_entries,
 )
 from train.io import slug, write_json, write_yaml
-from train.sb3.algorithms import DEFAULT_POLICY, LinearSchedule, algo_class, build_algo_kwargs
-from train.sb3.callbacks import VALIDATION_SEED, MSEEvalCallback
+from train.run_config import RunConfig, read_result, read_run_config
+from train.sb3.algorithms import LinearSchedule, algo_class, build_algo_kwargs
+from train.sb3.callbacks import MSEEvalCallback
 from train.sb3.checkpoint import (
     MODEL_FILE,
     NORMALIZER_FILE,
@@ -116,92 +112,12 @@ __all__ = [
     "make_training_env",
     "new_run_dir",
     "planned_timesteps",
-    "resolve_config",
     "resume_run",
     "train_run",
 ]
 
 
-def resolve_config(
-    algo: str,
-    env_id: str,
-    *,
-    timesteps: int | None = None,
-    seed: int = 0,
-    hyperparams: dict[str, Any] | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-    hyperparams_file: Path | None = None,
-    threads: int = 1,
-    validate_distributions: bool = False,
-) -> dict[str, Any]:
-    """The exact config of a run: shipped hyperparameters plus overrides.
-
-    Parameters
-    ----------
-    algo : {"ppo", "sac", "td3", "recurrent-ppo"}
-    env_id : str
-        A registered id (``obsgym/`` may be left out).
-    timesteps : int, optional
-        Replaces the entry's ``n_timesteps``.
-    seed : int
-    hyperparams : dict, optional
-        Merged into the entry (nested mappings key by key).
-    env_kwargs : dict, optional
-        Merged into the entry's ``env_kwargs``.
-    hyperparams_file : Path, optional
-        Instead of ``train/hyperparams/<algo>.yml``.
-    threads : int
-        ``torch.set_num_threads``.
-    validate_distributions : bool
-        Keep torch's argument checks of the policy's action distributions
-        (:func:`distribution_validation`); off by default, for speed.
-    """
-    env_id = resolve_env_id(env_id)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise CLIError(f"seed must be an integer >= 0; got {seed!r}")
-    if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise CLIError(f"threads must be an integer >= 1; got {threads!r}")
-    entry, key = load_hyperparams(algo, env_id, hyperparams_file)
-    hp = merge(entry, hyperparams or {})
-    hp["env_kwargs"] = merge(hp.get("env_kwargs") or {}, env_kwargs or {})
-    if not isinstance(hp["env_kwargs"], dict):
-        raise CLIError(f"env_kwargs must be a mapping; got {hp['env_kwargs']!r}")
-    if timesteps is not None:
-        hp["n_timesteps"] = timesteps
-    if "n_timesteps" not in hp:
-        raise CLIError(
-            f"the hyperparameters of {env_id} ({key}) set no n_timesteps; pass --timesteps"
-        )
-    n_timesteps = as_integer("timesteps", hp["n_timesteps"])
-    if n_timesteps <= 0:
-        raise CLIError(f"timesteps must be positive; got {n_timesteps}")
-    hp["n_timesteps"] = n_timesteps
-    hp.setdefault("n_envs", 1)
-    hp.setdefault("policy", DEFAULT_POLICY[algo])
-    validate_hyperparams(algo, hp)
-    eval_settings(hp)  # the evaluation callback's settings, checked now
-    for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size", "learning_starts"):
-        if name in hp:
-            hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
-    check_env_kwargs(env_id, hp["env_kwargs"])
-    file = hyperparams_file or hyperparams_path(algo)
-    return {
-        "algo": algo,
-        "env_id": env_id,
-        "seed": int(seed),
-        "n_timesteps": n_timesteps,
-        "hyperparams_file": str(file),
-        "hyperparams_key": key,
-        "overrides": {"hyperparams": hyperparams or {}, "env_kwargs": env_kwargs or {}},
-        "hyperparams": hp,
-        "env_kwargs": hp["env_kwargs"],
-        "torch_threads": int(threads),
-        "validate_distributions": bool(validate_distributions),
-        "validation_seed": VALIDATION_SEED,
-    }
-
-
-def make_training_env(config: dict[str, Any]) -> tuple[Any, Any]:
+def make_training_env(config: RunConfig) -> tuple[Any, Any]:
     """The training VecEnv of a config and its ``VecNormalize`` (or None)."""
     hp = config["hyperparams"]
     try:
@@ -231,7 +147,7 @@ class RunResult:
 
     run_dir: Path
     model: Any
-    config: dict[str, Any]
+    config: RunConfig
     result: dict[str, Any]
 
 
@@ -342,7 +258,7 @@ def _save_state(model: Any, normalizer: Any, run_dir: Path, *, replay: bool) -> 
 
 
 def _eval_callback(
-    config: dict[str, Any],
+    config: RunConfig,
     run_dir: Path | None,
     normalizer: Any,
     verbose: int,
@@ -369,7 +285,7 @@ def _eval_callback(
     )
 
 
-def _other_callbacks(config: dict[str, Any]) -> list[Any]:
+def _other_callbacks(config: RunConfig) -> list[Any]:
     """The entry's other callbacks (rl-zoo3's ``callback`` key), run after the MSE one."""
     return [
         import_class(name, "callback")(**kwargs)
@@ -378,7 +294,7 @@ def _other_callbacks(config: dict[str, Any]) -> list[Any]:
     ]
 
 
-def _build_model(config: dict[str, Any], venv: Any, verbose: int) -> Any:
+def _build_model(config: RunConfig, venv: Any, verbose: int) -> Any:
     """The algorithm of ``config`` on ``venv``; a ``CLIError`` if SB3 refuses its arguments."""
     hp = config["hyperparams"]
     algo = config["algo"]
@@ -414,7 +330,7 @@ def _learn(
     venv: Any,
     normalizer: Any,
     callback: MSEEvalCallback,
-    config: dict[str, Any],
+    config: RunConfig,
     run_dir: Path,
     *,
     progress: bool,
@@ -507,7 +423,7 @@ def _probe(model: Any, normalizer: Any, run_dir: Path) -> None:
 
 
 def train_run(
-    config: dict[str, Any],
+    config: RunConfig,
     runs_root: Path | str = "runs",
     *,
     progress: bool = True,
@@ -548,7 +464,7 @@ def train_run(
             with run_folder_lock(run_dir):
                 model.tensorboard_log = str(run_dir / "tb")
                 callback.run_dir = run_dir
-                config = dict(
+                config = dataclasses.replace(
                     config,
                     command=command or " ".join(sys.argv),
                     versions=_versions(),
@@ -556,7 +472,7 @@ def train_run(
                 )
                 try:
                     with writing(run_dir / "config.yml"):
-                        write_yaml(run_dir / "config.yml", config)
+                        write_yaml(run_dir / "config.yml", config.as_dict())
                     _probe(model, normalizer, run_dir)
                 except RunWriteError as err:
                     shutil.rmtree(run_dir, ignore_errors=True)  # nothing in it yet
@@ -571,27 +487,22 @@ def train_run(
     return RunResult(run_dir=run_dir, model=model, config=config, result=result)
 
 
-def _read_interrupted(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+def _read_interrupted(run_dir: Path, trust: bool) -> tuple[RunConfig, dict[str, Any]]:
     """The config and the ``result.json`` of an interrupted SB3 run (``CLIError`` otherwise)."""
     cfg_path, res_path = run_dir / "config.yml", run_dir / "result.json"
     if not cfg_path.is_file():
         raise CLIError(f"--resume must name a run folder; {run_dir} has no config.yml")
-    try:
-        config = yaml.safe_load(cfg_path.read_text(encoding="utf-8"))
-        previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
-        raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
-    if not isinstance(config, dict) or config.get("algo") not in ALGOS:
+    config = read_run_config(run_dir, trust=trust)
+    previous = read_result(run_dir)
+    if config.algo not in ALGOS:
         raise CLIError(
-            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds "
-            f"{config.get('algo') if isinstance(config, dict) else 'no config'!r}"
+            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds {config.algo!r}"
         )
-    if not isinstance(previous, dict) or previous.get("status", "complete") != "interrupted":
-        status = previous.get("status", "complete") if isinstance(previous, dict) else "unread"
+    status = previous.get("status", "complete")
+    if status != "interrupted":
         raise CLIError(
             f"--resume must name an interrupted run; {run_dir} is {status} "
-            f"({previous.get('timesteps') if isinstance(previous, dict) else None} of "
-            f"{config.get('n_timesteps')} steps)"
+            f"({previous.get('timesteps')} of {config.n_timesteps} steps)"
             if res_path.is_file()
             else f"--resume must name an interrupted run; {run_dir} has no result.json"
         )
@@ -608,6 +519,7 @@ def resume_run(
     threads: int | None = None,
     on_start: Callable[[Path], None] | None = None,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
+    trust: bool = False,
 ) -> RunResult:
     """Continue an interrupted run in its folder, from the step it saved, to its budget.
 
@@ -618,20 +530,25 @@ def resume_run(
     the config's seed, so a resumed run is not bitwise the uninterrupted one.
     A run interrupted during its final evaluation is only evaluated.
 
+    ``config.yml`` is read back through the run-folder schema
+    (:func:`train.run_config.read_run_config`): a wrapper or callback it names
+    outside :data:`train.config.ALLOWED_NAMES` is refused unless ``trust``
+    (``--trust-code``).
+
     Raises
     ------
     CLIError
-        If ``run_dir`` is not an interrupted obsgym run.
+        If ``run_dir`` is not an interrupted obsgym run, or its files are outside the schema.
     RunFolderBusyError
         If another process trains in ``run_dir`` (its lock is held).
     """
     run_dir = Path(run_dir)
     with blas_limit(), run_folder_lock(run_dir):
-        config, previous = _read_interrupted(run_dir)
+        config, previous = _read_interrupted(run_dir, trust)
         if threads is not None:
-            config["torch_threads"] = int(threads)
-        torch.set_num_threads(int(config.get("torch_threads", 1)))
-        set_random_seed(int(config["seed"]))
+            config = dataclasses.replace(config, torch_threads=int(threads))
+        torch.set_num_threads(config.torch_threads)
+        set_random_seed(config.seed)
         venv, normalizer = make_training_env(config)
         try:
             model = load_model(run_dir / MODEL_FILE, config, env=venv)

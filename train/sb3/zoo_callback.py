@@ -18,8 +18,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from train.config import N_EVAL_EPISODES, CLIError
-from train.sb3.callbacks import VALIDATION_SEED, MSEEvalCallback
+from train.config import N_EVAL_EPISODES, VALIDATION_SEED, CLIError
+from train.sb3.callbacks import MSEEvalCallback
 
 __all__ = ["ZooMSEEvalCallback"]
 
@@ -38,7 +38,7 @@ class ZooMSEEvalCallback(MSEEvalCallback):
     n_eval_episodes : int
         Validation episodes per evaluation (seeds ``seed, seed + 1, ...``).
     seed : int
-        First validation seed (:data:`train.sb3.callbacks.VALIDATION_SEED`).
+        First validation seed (:data:`train.config.VALIDATION_SEED`).
     log_path : str, optional
         Folder for ``eval_history.csv`` / ``.json`` and ``best_mse_model.pt`` (none if None).
     verbose : int
@@ -56,6 +56,11 @@ class ZooMSEEvalCallback(MSEEvalCallback):
         log_path: str | None = None,
         verbose: int = 0,
     ) -> None:
+<<<<<<< HEAD
+=======
+        from train.config import VALIDATION_SEED
+
+>>>>>>> main
         super().__init__(
             "",
             {},

@@ -2,7 +2,7 @@
 
 Read top to bottom:
 
-1. :func:`train.supervised.config.resolve_config` validates everything (no folder yet);
+1. :func:`train.run_config.resolve_run_config` validates everything (no folder yet);
 2. :func:`train_run` builds the episode source (:mod:`obsgym.datasets`), the
    model (:mod:`train.supervised.models`) and the validation episodes, then
    the run folder, and trains with Adam on the env's reward: the loss of a
@@ -48,8 +48,8 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import io
-import json
 import math
 import shutil
 import sys
@@ -60,7 +60,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 from torch.utils.tensorboard import SummaryWriter
 from tqdm import tqdm
 
@@ -68,6 +67,7 @@ from baselines.metrics import db_summary
 from obsgym.datasets import EpisodeData, EpisodeSource
 from train.config import CLIError
 from train.io import write_json, write_text, write_yaml
+from train.run_config import RunConfig, read_result, read_run_config, safe_yaml
 from train.sb3.checkpoint import CheckpointError, load_state
 from train.sb3.interrupts import Interrupts, TrainingInterrupted
 from train.sb3.run_files import RunWriteError, probe_write, save_torch, writing
@@ -449,7 +449,7 @@ def train_run(
     command: str | None = None,
     on_start: Any = None,
 ) -> RunResult:
-    """Train the estimator of ``config`` (from ``resolve_config``) and save its run folder.
+    """Train the estimator of ``config`` (``resolve_run_config``) and save its run folder.
 
     BLAS runs on :func:`obsgym.threads.blas_threads` threads (one unless
     ``OBSGYM_BLAS_THREADS`` says otherwise), the episode generation included.
@@ -510,27 +510,23 @@ def train_run(
 def is_supervised_run(run_dir: str | Path) -> bool:
     """Whether ``run_dir`` holds a supervised run (its ``config.yml`` names kalmannet or gru)."""
     try:
-        config = yaml.safe_load((Path(run_dir) / "config.yml").read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        config = safe_yaml(Path(run_dir) / "config.yml")
+    except (OSError, ValueError, CLIError):
         return False
     return isinstance(config, dict) and config.get("algo") in SUPERVISED_ALGOS
 
 
-def _read_interrupted(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+def _read_interrupted(run_dir: Path, trust: bool) -> tuple[RunConfig, dict[str, Any]]:
     """The config and the saved training state of an interrupted supervised run."""
-    try:
-        config = yaml.safe_load((run_dir / "config.yml").read_text(encoding="utf-8"))
-        res_path = run_dir / "result.json"
-        previous = json.loads(res_path.read_text(encoding="utf-8")) if res_path.is_file() else {}
-    except (OSError, UnicodeDecodeError, yaml.YAMLError, json.JSONDecodeError) as err:
-        raise CLIError(f"--resume: cannot read {run_dir}: {err}") from None
-    if not isinstance(config, dict) or config.get("algo") not in SUPERVISED_ALGOS:
+    config = read_run_config(run_dir, trust=trust)
+    previous = read_result(run_dir)
+    if config.algo not in SUPERVISED_ALGOS:
         raise CLIError(f"--resume: {run_dir} is not a {' or '.join(SUPERVISED_ALGOS)} run")
-    status = previous.get("status", "complete") if isinstance(previous, dict) else "unread"
+    status = previous.get("status", "complete")
     if status != "interrupted":
         raise CLIError(
             f"--resume must name an interrupted run; {run_dir} is {status}"
-            if res_path.is_file()
+            if previous
             else f"--resume must name an interrupted run; {run_dir} has no result.json"
         )
     try:
@@ -552,13 +548,15 @@ def resume_run(
     threads: int | None = None,
     on_start: Any = None,
     verbose: int = 0,
+    trust: bool = False,
 ) -> RunResult:
     """Continue an interrupted supervised run in its folder from its last batch, to its budget.
 
     The weights, Adam's state, the batch order's random stream, the counters,
     the validation history and the best weights are restored, so the resumed run
     ends with the weights of the uninterrupted one. ``verbose`` is accepted for
-    the command line's sake (the supervised trainer prints nothing more).
+    the command line's sake (the supervised trainer prints nothing more);
+    ``trust`` as for :func:`train.run_config.read_run_config`.
 
     Raises
     ------
@@ -569,10 +567,10 @@ def resume_run(
     """
     run_dir = Path(run_dir)
     with blas_limit(), Interrupts() as guard, run_folder_lock(run_dir):
-        config, state = _read_interrupted(run_dir)
+        config, state = _read_interrupted(run_dir, trust)
         if threads is not None:
-            config["torch_threads"] = int(threads)
-        torch.set_num_threads(int(config.get("torch_threads", 1)))
+            config = dataclasses.replace(config, torch_threads=int(threads))
+        torch.set_num_threads(config.torch_threads)
         source, module, _ = _build(config)
         optimizer = _optimizer(module, config["hyperparams"])
         generator = torch.Generator()
