@@ -21,7 +21,7 @@ import torch
 import obsgym  # noqa: F401  (registers the ids)
 import train.supervised.train as tr
 from obsgym.datasets import EpisodeSource
-from train.supervised.config import resolve_config
+from train.run_config import resolve_run_config
 from train.supervised.models import KalmanNet, PlantModel
 
 # ------------------------------------------------------------------------ KalmanNet features
@@ -130,7 +130,7 @@ def test_the_trainer_is_fed_the_env_episodes_with_their_masks(tmp_path, monkeypa
 
     monkeypatch.setattr(tr, "_batch_step", spy)
     n_train, seed = 6, 2
-    config = resolve_config(
+    config = resolve_run_config(
         "gru",
         ENV,
         timesteps=2 * n_train * HORIZON,  # two epochs (fresh episodes in the second)

@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from train.run_config import resolve_run_config
 from train.sb3.run_files import RunWriteError
-from train.supervised.config import resolve_config
 from train.supervised.runner import load_weights
 from train.supervised.train import STATE_FILE, train_run
 
@@ -138,7 +138,7 @@ sys.exit(main(["train", "--resume", sys.argv[1], "--no-progress"]))
 
 
 def test_a_folder_that_cannot_take_the_state_stops_before_training(tmp_path, monkeypatch):
-    config = resolve_config(
+    config = resolve_run_config(
         "gru",
         "LTIEstimate-v0",
         timesteps=BUDGET,

@@ -18,6 +18,7 @@ import torch
 import train.io
 from train import cli
 from train.evaluation.evaluate import load_run
+from train.run_config import resolve_run_config
 from train.sb3 import train as trainer
 from train.sb3.callbacks import MSEEvalCallback
 from train.sb3.interrupts import TrainingInterrupted
@@ -38,7 +39,7 @@ TINY = {
 
 
 def _config(timesteps: int = 128, **hp):
-    return trainer.resolve_config(
+    return resolve_run_config(
         "ppo",
         "obsgym/LTIGain-v0",
         timesteps=timesteps,
@@ -123,7 +124,7 @@ def test_planned_timesteps_counts_whole_rollouts_and_off_policy_steps(tmp_path):
         assert trainer.planned_timesteps(model, 200) == 256
     finally:
         venv.close()
-    sac = trainer.resolve_config(
+    sac = resolve_run_config(
         "sac", "obsgym/LTIEstimate-v0", timesteps=101, hyperparams={"n_envs": 2}
     )
     venv, _ = trainer.make_training_env(sac)

@@ -56,11 +56,6 @@ class ZooMSEEvalCallback(MSEEvalCallback):
         log_path: str | None = None,
         verbose: int = 0,
     ) -> None:
-<<<<<<< HEAD
-=======
-        from train.config import VALIDATION_SEED
-
->>>>>>> main
         super().__init__(
             "",
             {},
