@@ -17,6 +17,7 @@ import torch
 
 import train.io
 from train import cli
+from train.config import MSE_CALLBACK
 from train.evaluation.evaluate import load_run
 from train.run_config import resolve_run_config
 from train.sb3 import train as trainer
@@ -33,9 +34,19 @@ TINY = {
     "n_steps": 32,
     "batch_size": 32,
     "n_epochs": 1,
-    "n_eval_episodes": 2,
     "normalize": {"norm_obs": True, "norm_reward": False},
 }
+
+
+def _mse(eval_freq: int | None) -> dict:
+    """The entry's MSE evaluation callback: 2 episodes, every ``eval_freq`` steps."""
+    settings = {"n_eval_episodes": 2} | ({} if eval_freq is None else {"eval_freq": eval_freq})
+    return {MSE_CALLBACK: settings}
+
+
+def _cli_callback(eval_freq: int | None = None) -> str:
+    every = "" if eval_freq is None else f", eval_freq: {eval_freq}"
+    return f"callback={{{MSE_CALLBACK}: {{n_eval_episodes: 2{every}}}}}"
 
 
 def _config(timesteps: int = 128, **hp):
@@ -44,7 +55,7 @@ def _config(timesteps: int = 128, **hp):
         "obsgym/LTIGain-v0",
         timesteps=timesteps,
         seed=1,
-        hyperparams={**TINY, **hp},
+        hyperparams={**TINY, "callback": [_mse(hp.pop("eval_freq", None))], **hp},
         env_kwargs={"history": 2},
     )
 
@@ -148,7 +159,7 @@ def test_a_full_disk_at_the_final_save_is_one_line_and_keeps_what_was_saved(
 
     monkeypatch.setattr(train.io.os, "replace", full_disk)
     argv = ["train", "--timesteps", "128", "--runs-dir", str(tmp_path), "--no-progress"]
-    argv += ["--env-kwargs", "history=2", "--hyperparams", "eval_freq=64"]
+    argv += ["--env-kwargs", "history=2", "--hyperparams", _cli_callback(64)]
     argv += [f"{k}={v}" for k, v in TINY.items() if k != "normalize"]
     assert cli.main(argv) == 1
     err = capsys.readouterr().err.strip()
@@ -229,7 +240,7 @@ sys.exit(main(sys.argv[1:]))
 def test_a_second_resume_of_a_run_folder_refuses_while_the_first_trains(tmp_path):
     argv = ["train", "--timesteps", "1e7", "--runs-dir", str(tmp_path), "--no-progress"]
     argv += ["--env-kwargs", "history=2", "--hyperparams"]
-    argv += [f"{k}={v}" for k, v in TINY.items() if k != "normalize"]
+    argv += [f"{k}={v}" for k, v in TINY.items() if k != "normalize"] + [_cli_callback()]
     first = subprocess.run(
         [sys.executable, "-c", _SELF_SIGNAL, *argv],
         cwd=ROOT,
@@ -321,7 +332,7 @@ from train.cli import main
 root = sys.argv[1]
 assert main(["train", "--timesteps", "64", "--runs-dir", root, "--no-progress",
              "--hyperparams", "n_envs=2", "n_steps=32", "batch_size=32", "n_epochs=1",
-             "n_eval_episodes=2"]) == 0
+             sys.argv[2]]) == 0
 assert main(["train", "--algo", "gru", "--env", "LTIEstimate-v0", "--timesteps", "100",
              "--runs-dir", root, "--no-progress", "--env-kwargs", "horizon=50", "--hyperparams",
              "n_train_episodes=2", "batch_size=2", "n_eval_episodes=2", "hidden_size=2"]) == 0
@@ -339,7 +350,7 @@ def test_train_limits_blas_threads_unless_asked_otherwise(tmp_path, asked, expec
         env["OBSGYM_BLAS_THREADS"] = asked
     env["OPENBLAS_NUM_THREADS"] = "2"  # BLAS's own pool before obsgym limits it
     proc = subprocess.run(
-        [sys.executable, "-c", _BLAS_PROBE, str(tmp_path)],
+        [sys.executable, "-c", _BLAS_PROBE, str(tmp_path), _cli_callback()],
         cwd=ROOT,
         capture_output=True,
         text=True,
