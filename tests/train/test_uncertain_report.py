@@ -103,7 +103,7 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
         device="cpu",
     )
     run = train_run(cfg, tmp_path / "runs", progress=False, command="test")
-    path = Path(__file__).parents[2] / "benchmarks" / "window_scores.py"
+    path = Path(__file__).parents[2] / "research" / "window_scores.py"
     spec = importlib.util.spec_from_file_location("window_scores", path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
@@ -114,7 +114,8 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
     assert "**Scored over steps 100..199 of each episode only**" in out
     label = f"gru ({run.run_dir.name})"
     rows = [line for line in out.splitlines() if line.startswith(f"| {label} |")]
-    assert len(rows) == 2 + 3  # two tables, paired against the bound, window_ls, prior_mean
+    # two tables, then paired against the bound, rls_kalman, joint_ekf, window_ls, prior_mean
+    assert len(rows) == 2 + 5
     assert any("| prior_mean | reference |" in line for line in out.splitlines())
 
 
