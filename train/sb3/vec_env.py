@@ -17,6 +17,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode
 from numpy.typing import NDArray
+from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvObs, VecEnvStepReturn
 
@@ -236,8 +237,6 @@ def make_vec_env(
     """
     if native:
         return NativeVecEnv(env_id, n_envs, seed=seed, env_kwargs=env_kwargs)
-    from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
-
     # SB3 asks for render_mode="rgb_array" unless told otherwise; obsgym renders text only.
     kwargs = {"render_mode": None, **(env_kwargs or {})}
     return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=kwargs)
