@@ -184,11 +184,14 @@ def _resume(args: argparse.Namespace) -> int:
         )
     check_writable_dir(args.resume, "--resume")
     from train.sb3.train import resume_run  # the train extra (torch, SB3)
+    from train.supervised.train import is_supervised_run
+    from train.supervised.train import resume_run as resume_supervised
 
     def resumed(run_dir: Path) -> None:
         print(f"resuming the run in {run_dir}", flush=True)
 
-    run_ = resume_run(
+    resume = resume_supervised if is_supervised_run(args.resume) else resume_run
+    run_ = resume(
         args.resume,
         progress=not args.no_progress,
         verbose=args.verbose,
