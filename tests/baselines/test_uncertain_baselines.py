@@ -69,7 +69,7 @@ def test_mmae_step_equals_filter_and_respects_the_weight_floor() -> None:
 
 
 def test_mmae_and_adaptive_beat_the_nominal_kalman_filter_on_noise_shift() -> None:
-    """Fixed seeds, 300 episodes: differences of several standard errors (docs/results.md)."""
+    """Fixed seeds, 300 episodes: differences of several standard errors."""
     sc, ep = _episodes("noise_shift", 300, horizon=200, seed=1)
     refs = make_problem(sc).references(ep)
     specs = available_estimators(sc)

@@ -1,4 +1,4 @@
-"""Degenerate plants: refused at construction with a clear error, or supported (issue 13)."""
+"""Degenerate plants: refused at construction with a clear error, or supported."""
 
 from __future__ import annotations
 

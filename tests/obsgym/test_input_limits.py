@@ -1,4 +1,4 @@
-"""Actions, gain scales and schedules the envs refuse (issue 13, item 14)."""
+"""Actions, gain scales and schedules the envs refuse."""
 
 from __future__ import annotations
 

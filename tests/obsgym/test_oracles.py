@@ -1,4 +1,4 @@
-"""The envs against independent oracles (issue 13, "Tests that would have caught these").
+"""The envs against independent oracles.
 
 - Unsampled channels: random gains with large columns on the channels a step
   does not sample change nothing; the env's estimates equal a plain numpy

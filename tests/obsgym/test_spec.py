@@ -1,4 +1,4 @@
-"""Every spec declares its episode length; wrappers that need it work (issue 13, item 6)."""
+"""Every spec declares its episode length; wrappers that need it work."""
 
 from __future__ import annotations
 

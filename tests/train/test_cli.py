@@ -205,7 +205,7 @@ def test_shipped_hyperparameters_build(algo):
         venv.close()
 
 
-# ---------------------------------------------------------------- issue 14, items 6, 12
+# ---------------------------------------------------------------- user mistakes: one line each
 def _bad_file(tmp_path: Path, content: bytes) -> str:
     path = tmp_path / "hp.yml"
     path.write_bytes(content)

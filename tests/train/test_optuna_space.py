@@ -1,4 +1,4 @@
-"""The Optuna search space for PPO on obsgym (issue 16.5)."""
+"""The Optuna search space for PPO on obsgym."""
 
 from __future__ import annotations
 

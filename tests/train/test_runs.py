@@ -1,5 +1,5 @@
 """Run folders: no pickle is ever loaded, bad runs are skipped, saves are atomic, interrupts keep
-the work and resume, run folders are created atomically (issue 14, items 1-5, 7, 9-11)."""
+the work and resume, run folders are created atomically."""
 
 from __future__ import annotations
 

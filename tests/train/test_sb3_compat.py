@@ -1,4 +1,4 @@
-"""Stable-Baselines3's documented calls with their defaults work on every obsgym id (issue 16.1).
+"""Stable-Baselines3's documented calls with their defaults work on every obsgym id.
 
 SB3's ``make_vec_env(env_id)`` asks for ``render_mode="rgb_array"`` and builds
 the env without it on a ``TypeError``. obsgym renders text only: the env

@@ -120,13 +120,13 @@ def test_the_trainer_is_fed_the_env_episodes_with_their_masks(tmp_path, monkeypa
     batches: list[dict[str, np.ndarray]] = []
     real = tr._batch_step
 
-    def spy(session, b, *args, **kwargs):
+    def spy(job, b, *args, **kwargs):
         batches.append({k: v.numpy().copy() for k, v in b.items()})
-        batches[-1]["epoch"] = session.progress.epoch
+        batches[-1]["epoch"] = job.progress.epoch
         batches[-1]["rows"] = np.array(
-            session.progress.order[session.progress.batch :][: len(b["y"])]
+            job.progress.order[job.progress.batch :][: len(b["y"])]
         )
-        return real(session, b, *args, **kwargs)
+        return real(job, b, *args, **kwargs)
 
     monkeypatch.setattr(tr, "_batch_step", spy)
     n_train, seed = 6, 2

@@ -125,7 +125,7 @@ def test_random_plant_draws_are_symmetric_under_the_sign_of_the_state() -> None:
     The prior's raw draws are standard normals; negating the B and C blocks of every
     candidate (a map that preserves their law) yields the plant (A, -B, -C), the same
     candidate picked. With x0 ~ N(0, I) and zero-mean noise, an episode and its mirror
-    (x -> -x) have the same y, u and mse_ref: E[x | data] = 0 (docs/results.md).
+    (x -> -x) have the same y, u and mse_ref: E[x | data] = 0.
     """
     from obsgym.draws import draw
 

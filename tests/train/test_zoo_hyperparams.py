@@ -1,4 +1,4 @@
-"""Every shipped hyperparameter entry is valid for rl-zoo3 as is (issue 16.2).
+"""Every shipped hyperparameter entry is valid for rl-zoo3 as is.
 
 Each entry goes through rl-zoo3's own parsing (``ExperimentManager.setup_experiment``:
 ``read_hyperparameters`` and ``_preprocess_hyperparams``: schedules, ``normalize``,

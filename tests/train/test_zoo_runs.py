@@ -1,4 +1,4 @@
-"""rl-zoo3 run folders read by obsgym without executing their contents (issue 16.4)."""
+"""rl-zoo3 run folders read by obsgym without executing their contents."""
 
 from __future__ import annotations
 

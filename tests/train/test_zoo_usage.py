@@ -1,4 +1,4 @@
-"""The README's rl-zoo3 commands run as written (issue 16.6): tiny budgets, subprocesses."""
+"""The README's rl-zoo3 commands run as written: tiny budgets, subprocesses."""
 
 from __future__ import annotations
 

@@ -32,7 +32,7 @@ obsgym/OutlierEstimate-v0:
 # so the state is the noise-free output and its next two predictions, which the data
 # identify). Width 256, 24M steps over 16384 fixed training episodes, cosine schedule:
 # +1.17 dB over the second half of each episode; width 128 with 48M steps stopped at
-# +2.00, and fresh episodes learned no faster (docs/results.md). 12.6 minutes alone on
+# +2.00, and fresh episodes learned no faster. 12.6 minutes alone on
 # one core (27 with another training on the other core).
 obsgym/RandomPlantEstimate-v1:
   n_timesteps: 24000000
@@ -47,11 +47,11 @@ obsgym/RandomPlantEstimate-v1:
   hidden_size: 256
   num_layers: 1
 
-# Uncertain model (issue 10's MismatchEstimate: k and c drawn per episode): model-free, so
+# Uncertain model: model-free, so
 # it identifies the episode's plant in context from [y, mask, u]. Width 128, 32M steps over
 # a fixed set of 16384 training episodes (each seen 10 times; the validation MSE on the
 # disjoint validation episodes kept falling to the end), cosine schedule. About 7 minutes
-# on one idle core (docs/results.md).
+# on one idle core.
 obsgym/MismatchEstimate-v0:
   n_timesteps: 32000000
   learning_rate: 0.002
@@ -65,8 +65,7 @@ obsgym/MismatchEstimate-v0:
   hidden_size: 128
   num_layers: 1
 
-# The same GRU acting in the Gain env (issue 10's MismatchGain: the env's observer runs
-# the nominal model and the gain is the only lever). Trained exactly as the Estimate entry
+# The same GRU acting in the Gain env. Trained exactly as the Estimate entry
 # (same scenario, so the same episodes); at evaluation it drives the env with the gain that
 # moves the nominal observer's prior onto its estimate, K = (x_hat - x_prior) e^T / (e^T e),
 # clipped by the action box (train.supervised.policy.EstimateGainPolicy).

@@ -15,7 +15,7 @@ default:
   hidden_mult: 1
 
 # About 1.5M sequence steps reach the Kalman filter's validation MSE within 0.01 dB
-# (docs/results.md); the cosine schedule settles the gain at the end.
+#; the cosine schedule settles the gain at the end.
 obsgym/LTIEstimate-v0:
   n_timesteps: 1500000
   learning_rate: 0.001
@@ -30,7 +30,7 @@ obsgym/LTIEstimate-v0:
   hidden_mult: 1
 
 # Masks: unsampled channels get no update and zero features. Still improving at 3M
-# steps with a constant learning rate (docs/results.md).
+# steps with a constant learning rate.
 obsgym/MultirateEstimate-v0:
   n_timesteps: 6000000
   learning_rate: 0.001
@@ -60,12 +60,12 @@ obsgym/OutlierEstimate-v0:
   hidden_mult: 1
   squash: true
 
-# Uncertain model (issue 10's MismatchEstimate: k and c drawn per episode): KalmanNet keeps
+# Uncertain model: KalmanNet keeps
 # the NOMINAL model's predict and update, so the learned gain is its only lever against the
 # wrong model. The paper's sizes; 6M steps with a cosine schedule (validation flat from
 # about 4M; larger GRUs, hidden_mult 4 or 8, learned no better or diverged). It closes 23 %
 # of the nominal filter's gap (+2.97 dB; mmae +0.93): a gain times the innovation cannot
-# supply the model correction the nominal predict misses (docs/results.md). About 4 min.
+# supply the model correction the nominal predict misses. About 4 min.
 obsgym/MismatchEstimate-v0:
   n_timesteps: 6000000
   learning_rate: 0.001

@@ -8,7 +8,7 @@
 # rl-zoo3 wraps every sub-env with them, `obsgym train` runs their native counterparts)
 # and callback (train.sb3.zoo_callback.ZooMSEEvalCallback: the MSE-in-dB evaluation;
 # eval_freq in total env steps, n_eval_episodes). `default` is used for ids without an
-# entry. Numbers measured with these entries: docs/results.md.
+# entry. Their scores: the leaderboard (docs/leaderboard.md).
 #
 # What matters here (more than network size): the exploration scale (log_std_init; SB3's
 # default 0 explores with gains of the size of the whole action box and learns nothing)
@@ -83,7 +83,7 @@ obsgym/LTIEstimate-v0:
 # breaks the value function). The divergence penalty is the env's derived default (2.46e11
 # per remaining step here, above the largest cost of a step that does not diverge); the
 # entry used to set 1e10, against an older default of 100 per step, and 1e10 is below that
-# largest cost (docs/results.md).
+# largest cost.
 obsgym/MultirateGain-v0:
   n_envs: 8
   n_timesteps: !!float 3e6
@@ -137,13 +137,13 @@ obsgym/OutlierGain-v0:
     log_std_init: -2.0
     net_arch: [64, 64]
 
-# Uncertain models (issue 10; obsgym.uncertain): k and c of the spring-damper are drawn per
+# Uncertain models: k and c of the spring-damper are drawn per
 # episode, 0 dB is the clairvoyant Kalman filter, the nominal one sits about +4 dB above it.
 # Gain: the observer runs the nominal model; the agent corrects the nominal Kalman gain
 # (residual: a zero action is the nominal filter) from a window of 16 frames of innovations,
 # priors and inputs, which carry the information about k and c. gamma 0.9: a gain acts on
 # the observer's memory. Innovations whitened and log-compressed (InnovationLogWrapper).
-# Measured (docs/results.md): +3.46 dB vs the clairvoyant bound (nominal +3.84, mmae +0.93),
+# Measured: +3.46 dB vs the clairvoyant bound (nominal +3.84, mmae +0.93),
 # 62 min for 1M steps on the heavily shared machine; 4,822 steps/s (1M in about 3.5 min)
 # with one core to itself.
 obsgym/MismatchGain-v0:

@@ -182,7 +182,7 @@ class _Progress:
 
 
 @dataclass
-class _Session:
+class _Training:
     """What a training works on: built from the config, and from a saved state on resume."""
 
     config: dict[str, Any]
@@ -241,13 +241,13 @@ def _validation(config: dict[str, Any], source: EpisodeSource) -> tuple[EpisodeD
     return val, val_seeds, time.perf_counter() - t_data
 
 
-def _result(session: _Session, status: str, final: dict[str, Any] | None) -> dict[str, Any]:
-    pr, module = session.progress, session.module
+def _result(job: _Training, status: str, final: dict[str, Any] | None) -> dict[str, Any]:
+    pr, module = job.progress, job.module
     result = {
         "status": status,
         "train_time_s": round(pr.train_time, 2),
         "timesteps": int(pr.steps),
-        "n_timesteps": int(session.config["hyperparams"]["n_timesteps"]),
+        "n_timesteps": int(job.config["hyperparams"]["n_timesteps"]),
         "timesteps_unit": "training sequence steps",
         "steps_per_s": round(pr.steps / max(pr.train_time, 1e-9), 1),
         # CPU seconds of this process: on a shared machine, wall time / CPU time is the
@@ -263,17 +263,17 @@ def _result(session: _Session, status: str, final: dict[str, Any] | None) -> dic
         "best_validation_db": pr.best_db
         if math.isfinite(pr.best_db) or final is None
         else final["mse_db"],
-        "validation_seeds": [int(session.val_seeds[0]), int(session.val_seeds[-1])],
+        "validation_seeds": [int(job.val_seeds[0]), int(job.val_seeds[-1])],
         "n_parameters": int(sum(p.numel() for p in module.parameters())),
     }
     return result
 
 
 def _batch_step(
-    session: _Session, b: dict[str, torch.Tensor], T: int, writer: Any, bar: Any, t0: float
+    job: _Training, b: dict[str, torch.Tensor], T: int, writer: Any, bar: Any, t0: float
 ) -> None:
     """Train on one batch (chunked with truncated BPTT), then validate if one is due."""
-    hp, pr, module = session.config["hyperparams"], session.progress, session.module
+    hp, pr, module = job.config["hyperparams"], job.progress, job.module
     chunk = hp["tbptt"] or T
     budget, lr0 = hp["n_timesteps"], hp["learning_rate"]
     state = None
@@ -291,21 +291,21 @@ def _batch_step(
             break
         if hp["lr_schedule"] == "cosine":
             lr = 0.5 * lr0 * (1 + math.cos(math.pi * min(pr.steps / budget, 1)))
-            for group in session.optimizer.param_groups:
+            for group in job.optimizer.param_groups:
                 group["lr"] = lr
-        session.optimizer.zero_grad(set_to_none=True)
+        job.optimizer.zero_grad(set_to_none=True)
         loss.backward()
         clip = hp["grad_clip"] if hp["grad_clip"] > 0 else math.inf
         norm = torch.nn.utils.clip_grad_norm_(module.parameters(), clip)
         if not torch.isfinite(norm):  # an overflow in the backward pass: no update
             pr.skipped += 1
             break
-        session.optimizer.step()
+        job.optimizer.step()
         state = tuple(s.detach() for s in state)
         pr.train_loss.append(float(loss.detach()))
     if pr.steps >= pr.next_eval or pr.steps >= budget:
         pr.next_eval += hp["eval_freq"]
-        v = validation_summary(module, session.val)
+        v = validation_summary(module, job.val)
         mean_loss = float(np.mean(pr.train_loss)) if pr.train_loss else math.inf
         loss_db = 10 * math.log10(max(mean_loss, 1e-300))
         pr.train_loss = []
@@ -315,31 +315,31 @@ def _batch_step(
         writer.add_scalar("eval/mse_db", v["mse_db"], pr.steps)
         writer.add_scalar("time/steps_per_s", pr.steps / (time.perf_counter() - t0), pr.steps)
         bar.set_postfix_str(f"val {v['mse_db']:+.3f} dB")
-        _write_history(session.run_dir, pr.history)
+        _write_history(job.run_dir, pr.history)
         if v["mse_db"] < pr.best_db:
             pr.best_db, pr.bad_evals = v["mse_db"], 0
-            session.best_state = {k: t.detach().clone() for k, t in module.state_dict().items()}
-            save_weights(module, session.run_dir / WEIGHTS["best"])
+            job.best_state = {k: t.detach().clone() for k, t in module.state_dict().items()}
+            save_weights(module, job.run_dir / WEIGHTS["best"])
         else:
             pr.bad_evals += 1
             if hp["patience"] and pr.bad_evals >= hp["patience"]:
                 pr.stopped_early = True
 
 
-def _train(session: _Session, guard: Interrupts, *, progress: bool) -> None:
-    """The epochs and batches from ``session.progress`` on, to the budget or early stop.
+def _train(job: _Training, guard: Interrupts, *, progress: bool) -> None:
+    """The epochs and batches from ``job.progress`` on, to the budget or early stop.
 
     Each batch is a held section of ``guard``: a signal stops training after the
     batch (and its validation), never inside it, so the saved state is that of a
     batch boundary.
     """
-    config, pr = session.config, session.progress
+    config, pr = job.config, job.progress
     hp, seed = config["hyperparams"], int(config["seed"])
     algo, env_id = config["algo"], config["env_id"]
     device = torch.device(config["device"])
-    n_train, T, B = hp["n_train_episodes"], session.source.horizon, hp["batch_size"]
+    n_train, T, B = hp["n_train_episodes"], job.source.horizon, hp["batch_size"]
     budget = hp["n_timesteps"]
-    writer = SummaryWriter(str(session.run_dir / "tb" / f"{algo}_1"))
+    writer = SummaryWriter(str(job.run_dir / "tb" / f"{algo}_1"))
     bar = tqdm(
         total=budget, initial=pr.steps, desc=f"{algo} {env_id}", unit="step", disable=not progress
     )
@@ -350,20 +350,20 @@ def _train(session: _Session, guard: Interrupts, *, progress: bool) -> None:
         while pr.steps < budget and not pr.stopped_early:
             if dataset is None or (hp["fresh_data"] and pr.order is None):
                 t_data = time.perf_counter()
-                data: EpisodeData = session.source.episodes(
+                data: EpisodeData = job.source.episodes(
                     _training_seeds(seed, pr.epoch if hp["fresh_data"] else 0, n_train)
                 )
                 dataset = EpisodeDataset(data, device=device)
                 pr.data_time += time.perf_counter() - t_data
             if pr.order is None:
                 with guard.held():
-                    pr.order = torch.randperm(n_train, generator=session.generator).tolist()
+                    pr.order = torch.randperm(n_train, generator=job.generator).tolist()
                     pr.batch = 0
             order = torch.tensor(pr.order)
             while pr.batch + B <= n_train and pr.steps < budget and not pr.stopped_early:
                 with guard.held():
                     _batch_step(
-                        session, dataset.batch(order[pr.batch : pr.batch + B]), T, writer, bar, t0
+                        job, dataset.batch(order[pr.batch : pr.batch + B]), T, writer, bar, t0
                     )
                     pr.batch += B
                     pr.train_time = time_before + time.perf_counter() - t0
@@ -377,67 +377,67 @@ def _train(session: _Session, guard: Interrupts, *, progress: bool) -> None:
         writer.close()
 
 
-def _save_interrupted(session: _Session) -> None:
+def _save_interrupted(job: _Training) -> None:
     """Weights (current as ``last``, best so far as the model), state, history, result."""
-    run_dir, module = session.run_dir, session.module
-    save_torch(session.state(), run_dir / STATE_FILE)
+    run_dir, module = job.run_dir, job.module
+    save_torch(job.state(), run_dir / STATE_FILE)
     save_weights(module, run_dir / WEIGHTS["last"])
     current = {k: t.detach().clone() for k, t in module.state_dict().items()}
-    if session.best_state is not None:
-        module.load_state_dict(session.best_state)
+    if job.best_state is not None:
+        module.load_state_dict(job.best_state)
     save_weights(module, run_dir / WEIGHTS["final"])
-    if session.best_state is None:
+    if job.best_state is None:
         save_weights(module, run_dir / WEIGHTS["best"])
     module.load_state_dict(current)
-    _write_history(run_dir, session.progress.history)
+    _write_history(run_dir, job.progress.history)
     with writing(run_dir / "result.json"):
-        write_json(run_dir / "result.json", _result(session, "interrupted", None))
+        write_json(run_dir / "result.json", _result(job, "interrupted", None))
 
 
-def _finish(session: _Session) -> dict[str, Any]:
+def _finish(job: _Training) -> dict[str, Any]:
     """The final weights (best validation restored), the final validation, ``result.json``."""
-    run_dir, module = session.run_dir, session.module
+    run_dir, module = job.run_dir, job.module
     save_weights(module, run_dir / WEIGHTS["last"])
-    if session.best_state is not None:
-        module.load_state_dict(session.best_state)
+    if job.best_state is not None:
+        module.load_state_dict(job.best_state)
     save_weights(module, run_dir / WEIGHTS["final"])
-    if session.best_state is None:
+    if job.best_state is None:
         save_weights(module, run_dir / WEIGHTS["best"])
-    final = validation_summary(module, session.val)
-    _write_history(run_dir, session.progress.history)
-    result = _result(session, "complete", final)
+    final = validation_summary(module, job.val)
+    _write_history(run_dir, job.progress.history)
+    result = _result(job, "complete", final)
     with writing(run_dir / "result.json"):
         write_json(run_dir / "result.json", result)
     (run_dir / STATE_FILE).unlink(missing_ok=True)
     return result
 
 
-def _run(session: _Session, guard: Interrupts, *, progress: bool) -> dict[str, Any]:
+def _run(job: _Training, guard: Interrupts, *, progress: bool) -> dict[str, Any]:
     """Train, then finish; on a signal save the state and raise :class:`TrainingInterrupted`.
 
     A write that fails (during training, the final saves or the saves of an
     interrupt) stops the run with one :class:`RunWriteError`; ``result.json``
     then says ``failed`` if it can still be written.
     """
-    budget = int(session.config["hyperparams"]["n_timesteps"])
+    budget = int(job.config["hyperparams"]["n_timesteps"])
     try:
         try:
-            _train(session, guard, progress=progress)
+            _train(job, guard, progress=progress)
         except KeyboardInterrupt:
             with guard.held(raise_after=False):
-                _save_interrupted(session)
-            raise TrainingInterrupted(session.run_dir, session.progress.steps, budget) from None
+                _save_interrupted(job)
+            raise TrainingInterrupted(job.run_dir, job.progress.steps, budget) from None
         with guard.held(raise_after=False):  # the last saves: a signal now changes nothing
-            return _finish(session)
+            return _finish(job)
     except RunWriteError as err:
         with guard.held(raise_after=False), contextlib.suppress(OSError):
             write_json(
-                session.run_dir / "result.json",
-                {**_result(session, "failed", None), "error": str(err)},
+                job.run_dir / "result.json",
+                {**_result(job, "failed", None), "error": str(err)},
             )
         raise RunWriteError(
-            f"{err}; training stopped at {session.progress.steps} of {budget} steps "
-            f"(the files saved before in {session.run_dir} are intact)"
+            f"{err}; training stopped at {job.progress.steps} of {budget} steps "
+            f"(the files saved before in {job.run_dir} are intact)"
         ) from None
 
 
@@ -482,7 +482,7 @@ def train_run(
             )
             generator = torch.Generator()
             generator.manual_seed(seed)
-            session = _Session(
+            job = _Training(
                 config=config,
                 run_dir=run_dir,
                 source=source,
@@ -497,14 +497,14 @@ def train_run(
                 with guard.held():
                     with writing(run_dir / "config.yml"):
                         write_yaml(run_dir / "config.yml", config)
-                    probe_write(run_dir / f".{STATE_FILE}.probe", session.state())
+                    probe_write(run_dir / f".{STATE_FILE}.probe", job.state())
             except RunWriteError as err:
                 shutil.rmtree(run_dir, ignore_errors=True)  # nothing in it yet
                 raise RunWriteError(f"{err}; nothing was trained") from None
             if on_start is not None:
                 on_start(run_dir)
-            result = _run(session, guard, progress=progress)
-    return RunResult(run_dir=run_dir, model=session.module, config=config, result=result)
+            result = _run(job, guard, progress=progress)
+    return RunResult(run_dir=run_dir, model=job.module, config=config, result=result)
 
 
 def is_supervised_run(run_dir: str | Path) -> bool:
@@ -587,7 +587,7 @@ def resume_run(
         progress_state.resumes += 1
         val, val_seeds, data_time = _validation(config, source)
         progress_state.data_time += data_time
-        session = _Session(
+        job = _Training(
             config=config,
             run_dir=run_dir,
             source=source,
@@ -600,8 +600,8 @@ def resume_run(
             best_state=dict(state["best"]) or None,
         )
         with guard.held():
-            probe_write(run_dir / f".{STATE_FILE}.probe", session.state())
+            probe_write(run_dir / f".{STATE_FILE}.probe", job.state())
         if on_start is not None:
             on_start(run_dir)
-        result = _run(session, guard, progress=progress)
-    return RunResult(run_dir=run_dir, model=session.module, config=config, result=result)
+        result = _run(job, guard, progress=progress)
+    return RunResult(run_dir=run_dir, model=job.module, config=config, result=result)
