@@ -308,11 +308,31 @@ def zoo_entries(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
-def import_class(name: str, key: str) -> Any:
-    """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention)."""
-    import importlib
+#: Modules whose classes a name read from a file resolves to without ``trust``: the
+#: project's own, Gymnasium's wrappers, SB3's vec-env wrappers and callbacks.
+TRUSTED_MODULES = (
+    "obsgym",
+    "baselines",
+    "train",
+    "gymnasium.wrappers",
+    "stable_baselines3.common.vec_env",
+    "stable_baselines3.common.callbacks",
+)
 
+
+def import_class(name: str, key: str, *, trust: bool = True) -> Any:
+    """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention).
+
+    With ``trust`` False the name must lie in :data:`TRUSTED_MODULES` (checked
+    before anything is imported); otherwise one :class:`CLIError` names the key
+    and the value.
+    """
     module, _, attr = name.rpartition(".")
+    if not trust and not any(module == m or module.startswith(m + ".") for m in TRUSTED_MODULES):
+        raise CLIError(
+            f"{key} {name!r} must name a class of {', '.join(TRUSTED_MODULES)} (a name read "
+            "from a file runs no other code); pass --trust-code to allow it"
+        )
     try:
         return getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError, ValueError) as err:

@@ -207,7 +207,8 @@ def test_resume_of_a_folder_that_is_not_a_sweep(
     assert code == 2 and len(err.splitlines()) == 1
     assert "--resume must name a sweep folder (one holding sweep.json" in err
     assert repr(str(tmp_path)) in err
-    rec = SweepRecords.create(tmp_path / "s", {"name": "s"})
+    spec = spec_from_flags(["LTIGain-v0"], ["ppo"], ["0"], runs_dir=str(tmp_path), name="s")
+    rec = SweepRecords.create(tmp_path / "s", spec.to_dict())
     code, err = _sweep(capsys, "--resume", str(rec.sweep_dir), "--env", "LTIGain-v0")
     assert code == 2 and "--resume continues a sweep as recorded, so it takes no grid" in err
 

@@ -1,9 +1,18 @@
 """``obsgym sweep``: its options (:func:`add_arguments`) and what it does (:func:`run`).
 
 Everything the user can get wrong is checked before Ray starts, in this order:
-the grid (ids, algorithms, seeds, overrides, or the sweep YAML's keys), the
-``--resume`` folder, Ray being installed, the ``--address``. Each gets one line
-naming it (exit status 2).
+the grid (ids, algorithms, seeds, overrides, or the sweep YAML's keys), every
+trial's resolved configuration (the trainer's own checks, and every class it
+names), the ``--resume`` folder, Ray being installed, ``--num-cpus`` and the
+``--address``; once Ray runs, that a node can hold one trial's CPUs and GPUs.
+Each gets one line naming it.
+
+Names of classes (callbacks, wrappers) resolve from the project's allowlist
+(:func:`train.config.import_class`) unless ``--trust-code`` is given: the
+records of ``--resume`` are files, and a file never runs code by itself.
+
+The driver starts a watchdog (:mod:`train.sweep.reaper`) so that the
+processes it starts, Ray's included, end with it even when it is killed.
 """
 
 from __future__ import annotations
@@ -14,9 +23,19 @@ import time
 from pathlib import Path
 from typing import Any
 
-from train.config import ALGOS, CLIError
+from train.config import ALGOS, CLIError, parse_assignments
 from train.supervised.config import SUPERVISED_ALGOS
-from train.sweep.grid import SEARCHERS, SweepSpec, expand, spec_from_flags, spec_from_yaml
+from train.sweep.grid import (
+    SEARCHERS,
+    SweepSpec,
+    expand,
+    grid_overrides,
+    parse_seeds,
+    spec_from_flags,
+    spec_from_yaml,
+)
+from train.sweep.reaper import start_watchdog
+from train.sweep.records import SweepRecords
 
 __all__ = ["add_arguments", "run"]
 
@@ -93,13 +112,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "are not run again",
     )
     c.add_argument(
+        "--trust-code",
+        action="store_true",
+        help="let the names of callbacks and wrappers (in the grid, or in the records of "
+        "--resume) resolve outside the project's allowlist; only for sweeps you wrote",
+    )
+    c.add_argument(
         "--no-live", action="store_true", help="print one line per event instead of a live table"
     )
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
-    from train.config import parse_assignments
-
     opts: dict[str, Any] = {
         "timesteps": args.timesteps,
         "runs_dir": args.runs_dir,
@@ -127,28 +150,36 @@ def build_spec(args: argparse.Namespace) -> SweepSpec:
         if args.algo is not None:
             opts["algos"] = tuple(args.algo)
         if args.seeds is not None:
-            from train.sweep.grid import parse_seeds
-
             opts["seeds"] = parse_seeds(args.seeds)
         if args.hyperparams is not None:
-            from train.sweep.grid import grid_overrides
-
             opts["hyperparams"] = grid_overrides(args.hyperparams)
-        spec = spec_from_yaml(Path(args.sweep_yaml), **opts)
+        spec = spec_from_yaml(Path(args.sweep_yaml), trust=args.trust_code, **opts)
         if args.name is None and spec.name == "sweep":
             spec = SweepSpec.from_dict(
-                {**spec.to_dict(), "name": time.strftime("sweep_%Y%m%d-%H%M%S")}
+                {**spec.to_dict(), "name": time.strftime("sweep_%Y%m%d-%H%M%S")},
+                trust=args.trust_code,
             )
         return spec
     if opts.get("runs_dir") is None:
         opts["runs_dir"] = "runs"
-    return spec_from_flags(args.env, args.algo, args.seeds, args.hyperparams, **opts)
+    return spec_from_flags(
+        args.env, args.algo, args.seeds, args.hyperparams, trust=args.trust_code, **opts
+    )
+
+
+def resumed_spec(records: SweepRecords, trust: bool, max_failures: int | None) -> SweepSpec:
+    """The spec recorded in a sweep folder, validated (one line naming the folder if bad)."""
+    d = records.spec_dict()
+    if max_failures is not None:
+        d["max_failures"] = max_failures
+    try:
+        return SweepSpec.from_dict(d, trust=trust)
+    except CLIError as err:
+        raise CLIError(f"--resume: {records.sweep_dir}: {err}") from None
 
 
 def run(args: argparse.Namespace) -> int:
     """``obsgym sweep``; returns the exit status (1 if a trial failed after its retries)."""
-    from train.sweep.records import SweepRecords
-
     if args.resume is not None:
         given = [f"--{f.replace('_', '-')}" for f in _GRID_FLAGS if getattr(args, f) is not None]
         if args.sweep_yaml is not None:
@@ -159,17 +190,17 @@ def run(args: argparse.Namespace) -> int:
                 f"got {' '.join(given)}"
             )
         records = SweepRecords.load(Path(args.resume))
-        spec = SweepSpec.from_dict(records.spec["spec"])
-        if args.max_failures is not None:
-            spec = SweepSpec.from_dict({**spec.to_dict(), "max_failures": args.max_failures})
+        spec = resumed_spec(records, args.trust_code, args.max_failures)
     else:
         spec = build_spec(args)
         records = None
     from train.sweep import engine
 
-    engine.require_ray()
-    started = engine.connect(args.address, args.num_cpus)
+    address = engine.check_connect(args.address, args.num_cpus)
+    start_watchdog()
+    started = engine.connect(address, args.num_cpus)
     try:
+        engine.check_resources(spec)
         if records is None:
             records = SweepRecords.create(
                 Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict()

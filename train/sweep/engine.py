@@ -2,8 +2,11 @@
 
 :func:`connect` starts an embedded local Ray (``ray.init()``: no server to set
 up, the command's own processes, gone when it exits) or joins an existing
-cluster (``--address HOST:PORT`` or ``auto``; the address is checked before
-anything starts). :func:`run_sweep` hands the pending trials of a sweep to a
+cluster (``--address HOST:PORT`` or ``auto``; the address is looked up and
+checked to answer before anything starts); the job's workers start with the
+BLAS thread limit of :mod:`obsgym.threads` in their environment.
+:func:`check_resources` refuses trial resources that no node holds (Tune
+would wait for them for ever). :func:`run_sweep` hands the pending trials of a sweep to a
 ``tune.Tuner``: a grid search over the trials (or ``OptunaSearch`` with the
 final validation dB as objective), each trial reserving ``cpus_per_trial``
 CPUs and ``gpus_per_trial`` GPUs, retried up to ``max_failures`` times when
@@ -24,13 +27,24 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any, TextIO
 
+from obsgym.threads import blas_thread_env, blas_threads
 from train.config import CLIError
 from train.sweep.grid import SweepSpec, Trial, expand
 from train.sweep.records import DONE, ERROR, PENDING, RUNNING, SweepRecords
 from train.sweep.search import search_space
 from train.sweep.trial import run_trial, trial_of
 
-__all__ = ["SweepMonitor", "SweepOutcome", "connect", "require_ray", "run_sweep"]
+__all__ = [
+    "SweepMonitor",
+    "SweepOutcome",
+    "check_connect",
+    "check_resources",
+    "connect",
+    "require_ray",
+    "resolve_address",
+    "run_sweep",
+    "worker_env",
+]
 
 EXTRA_HINT = "pip install 'obsgym[sweep]'"
 
@@ -62,16 +76,77 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
         ) from err
 
 
+def resolve_address(address: str) -> str:
+    """``HOST:PORT`` of ``address``; ``auto`` is looked up as Ray does, and checked reachable.
+
+    ``auto`` reads ``RAY_ADDRESS``, then the address the last ``ray start`` on
+    this machine recorded, then a running GCS process. Ray's own ``ray.init``
+    waits minutes for a recorded cluster that is gone; this looks the address
+    up, then checks it answers within seconds.
+    """
+    if address == "auto":
+        from ray._private.services import canonicalize_bootstrap_address
+
+        try:
+            found = canonicalize_bootstrap_address("auto")
+        except (ConnectionError, ValueError) as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise CLIError(
+                f"--address auto must find a running Ray cluster; got none: {first}"
+            ) from None
+        if found is None:
+            raise CLIError("--address auto must find a running Ray cluster; got none")
+        try:
+            _check_reachable(found)
+        except CLIError as err:
+            raise CLIError(
+                f"--address auto must find a running Ray cluster; the recorded one, {found}, "
+                f"does not answer ({str(err).rsplit(': ', 1)[-1]})"
+            ) from None
+        return found
+    _check_reachable(address)
+    return address
+
+
+def worker_env() -> dict[str, str]:
+    """Environment of the trial workers: the BLAS thread limit of :mod:`obsgym.threads`.
+
+    ``OBSGYM_BLAS_THREADS`` chooses it (unset: one thread; ``0``: no limit, no variable set).
+    """
+    try:
+        limit = blas_threads()
+    except ValueError as err:
+        raise CLIError(str(err)) from None
+    return blas_thread_env(limit)
+
+
+def check_connect(address: str | None = None, num_cpus: int | None = None) -> str | None:
+    """The checks of :func:`connect` (nothing starts); returns the address as ``HOST:PORT``."""
+    require_ray()
+    if num_cpus is not None and (
+        isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or num_cpus < 1
+    ):
+        raise CLIError(f"--num-cpus must be a positive integer; got {num_cpus!r}")
+    if address is not None:
+        if num_cpus is not None:
+            raise CLIError(
+                f"--num-cpus applies to the embedded Ray only; got it with --address {address}"
+            )
+        address = resolve_address(address)
+    worker_env()
+    return address
+
+
 def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     """Start (``address`` None) or join a Ray cluster; returns whether this call started Ray.
 
-    Nothing happens if Ray is already initialised in this process.
+    Nothing happens if Ray is already initialised in this process. The job's
+    workers get :func:`worker_env` (Ray's ``runtime_env``), set before they import numpy.
     """
-    require_ray()
     import ray
 
-    if address is not None and address != "auto":
-        _check_reachable(address)
+    address = check_connect(address, num_cpus)
+    env = worker_env()
     if ray.is_initialized():
         return False
     kwargs: dict[str, Any] = {
@@ -79,15 +154,13 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
         "log_to_driver": False,
         "logging_level": logging.WARNING,
     }
+    if env:
+        kwargs["runtime_env"] = {"env_vars": env}
     if address is None:
         # "local": a new instance even if `ray start` left a cluster on this machine
         # (plain ray.init() would join the latest one).
         ray.init(address="local", num_cpus=num_cpus, **kwargs)
         return True
-    if num_cpus is not None:
-        raise CLIError(
-            f"--num-cpus applies to the embedded Ray only; got it with --address {address}"
-        )
     try:
         ray.init(address=address, **kwargs)
     except (ConnectionError, RuntimeError) as err:
@@ -97,6 +170,31 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
             f"{first}"
         ) from err
     return True
+
+
+def check_resources(spec: SweepSpec) -> None:
+    """One :class:`CLIError` if no node of the connected cluster can hold one trial.
+
+    Tune would otherwise wait for ever for a trial's CPUs or GPUs.
+    """
+    import ray
+
+    need = {"CPU": spec.cpus_per_trial, "GPU": spec.gpus_per_trial}
+    nodes = [n.get("Resources", {}) for n in ray.nodes() if n.get("Alive")]
+    if any(all(res.get(k, 0.0) >= v for k, v in need.items() if v > 0) for res in nodes):
+        return
+    total = ray.cluster_resources()
+    for key, flag in (("CPU", "cpus_per_trial"), ("GPU", "gpus_per_trial")):
+        have = max((res.get(key, 0.0) for res in nodes), default=0.0)
+        if need[key] > have:
+            raise CLIError(
+                f"{flag} must be at most the {key}s of one Ray node ({have:g}; the cluster has "
+                f"{total.get(key, 0.0):g}); got {need[key]:g}"
+            )
+    raise CLIError(
+        f"cpus_per_trial {need['CPU']:g} and gpus_per_trial {need['GPU']:g} must fit on one Ray "
+        f"node together; no node has both"
+    )
 
 
 def _failure_reason(trial: Any) -> str:

@@ -34,20 +34,29 @@ import yaml
 
 from train.config import (
     ALGOS,
+    MSE_CALLBACK,
     CLIError,
+    check_env_kwargs,
+    import_class,
     load_hyperparams,
     numbers,
     parse_assignments,
     resolve_env_id,
     set_dotted,
+    zoo_entries,
 )
 from train.io import slug
+from train.sb3.train import resolve_config
+from train.supervised.config import SUPERVISED_ALGOS
+from train.supervised.config import resolve_config as resolve_supervised
 
 __all__ = [
     "SEARCHERS",
     "YAML_KEYS",
     "SweepSpec",
     "Trial",
+    "check_names",
+    "check_trials",
     "config_id",
     "expand",
     "grid_overrides",
@@ -129,11 +138,36 @@ class SweepSpec:
         return asdict(self)
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> SweepSpec:
+    def from_dict(cls, d: Any, *, trust: bool = False) -> SweepSpec:
+        """The validated spec of a recorded dict (``sweep.json``); :class:`CLIError` if malformed.
+
+        ``trust`` is passed on to :func:`validate` (names of callables in the records
+        resolve from the allowlist of :func:`train.config.import_class` unless it is set).
+        """
+        if not isinstance(d, dict):
+            raise CLIError(f"the sweep spec must be a mapping; got {type(d).__name__}")
+        names = set(_SPEC_FIELDS)
+        unknown = sorted(map(str, set(d) - names))
+        missing = sorted(set(_REQUIRED) - set(d))
+        if unknown or missing:
+            raise CLIError(
+                f"the sweep spec must hold the keys {', '.join(_SPEC_FIELDS)}; got "
+                + (f"unknown {', '.join(map(repr, unknown))}" if unknown else "")
+                + (" and " if unknown and missing else "")
+                + (f"missing {', '.join(map(repr, missing))}" if missing else "")
+            )
         d = dict(d)
         for key in ("env_ids", "algos", "seeds", "hyperparams"):
-            d[key] = tuple(d[key])
-        return validate(cls(**d))
+            if key in d:
+                if not isinstance(d[key], (list, tuple)):
+                    raise CLIError(f"{key} must be a list; got {d[key]!r}")
+                d[key] = tuple(d[key])
+        return validate(cls(**d), trust=trust)
+
+
+#: Fields of a spec, in order, and the ones without a default.
+_SPEC_FIELDS = tuple(SweepSpec.__dataclass_fields__)
+_REQUIRED = ("env_ids", "algos", "seeds")
 
 
 @dataclass(frozen=True)
@@ -219,6 +253,11 @@ def grid_overrides(items: list[str] | None) -> tuple[dict[str, Any], ...]:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
             raise CLIError(f"--hyperparams items must look like key=value; got {item!r}")
+        if any(not alt.strip() for alt in text.split("|")):
+            raise CLIError(
+                f"--hyperparams alternatives must be non-empty values separated by '|'; "
+                f"got {item!r}"
+            )
         keys.append(key.strip())
         choices.append([parse_assignments([f"k={alt}"])["k"] for alt in text.split("|")])
     out = []
@@ -235,9 +274,14 @@ def spec_from_flags(
     algo: list[str] | None,
     seeds: list[str] | None,
     hyperparams: list[str] | None = None,
+    *,
+    trust: bool = False,
     **options: Any,
 ) -> SweepSpec:
-    """The spec of ``obsgym sweep --env .. --algo .. --seeds .. --hyperparams ..``."""
+    """The spec of ``obsgym sweep --env .. --algo .. --seeds .. --hyperparams ..``.
+
+    ``trust``: names of callables may resolve outside the allowlist (:func:`check_names`).
+    """
     return validate(
         SweepSpec(
             env_ids=tuple(env or ()),
@@ -245,20 +289,35 @@ def spec_from_flags(
             seeds=parse_seeds(seeds if seeds is not None else [0]),
             hyperparams=grid_overrides(hyperparams),
             **{k: v for k, v in options.items() if v is not None},
-        )
+        ),
+        trust=trust,
     )
 
 
-def spec_from_yaml(path: Path, **overrides: Any) -> SweepSpec:
-    """The spec of a sweep YAML; ``overrides`` (flags given explicitly) win over its keys."""
+def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> SweepSpec:
+    """The spec of a sweep YAML; ``overrides`` (flags given explicitly) win over its keys.
+
+    ``trust``: names of callables may resolve outside the allowlist (:func:`check_names`).
+    """
     path = Path(path)
     if not path.is_file():
         raise CLIError(f"sweep YAML must be an existing file; got {str(path)!r}")
-    with open(path, encoding="utf-8") as fh:
-        try:
-            raw = yaml.safe_load(fh) or {}
-        except yaml.YAMLError as err:
-            raise CLIError(f"sweep YAML {path} must be valid YAML; got {err}") from err
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise CLIError(
+            f"sweep YAML {path} must be UTF-8 text; got byte {err.object[err.start]:#04x} "
+            f"at offset {err.start}"
+        ) from None
+    except OSError as err:
+        raise CLIError(f"sweep YAML {path} must be readable; got {err.strerror or err}") from None
+    try:
+        raw = yaml.safe_load(text) or {}
+    except yaml.YAMLError as err:
+        where = getattr(err, "problem_mark", None)
+        at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
+        problem = getattr(err, "problem", None) or str(err).splitlines()[0]
+        raise CLIError(f"sweep YAML {path} must be valid YAML; got {problem}{at}") from None
     if not isinstance(raw, dict):
         raise CLIError(f"sweep YAML {path} must hold a mapping; got {type(raw).__name__}")
     unknown = sorted(set(raw) - set(YAML_KEYS))
@@ -285,7 +344,11 @@ def spec_from_yaml(path: Path, **overrides: Any) -> SweepSpec:
     for key, val in overrides.items():
         if val is not None:
             fields[key] = val
-    return validate(SweepSpec(**fields))
+    try:
+        spec = SweepSpec(**fields)
+    except TypeError as err:
+        raise CLIError(f"sweep YAML {path}: {err}") from None
+    return validate(spec, trust=trust)
 
 
 def _as_tuple(value: Any) -> tuple[Any, ...]:
@@ -296,8 +359,42 @@ def _as_tuple(value: Any) -> tuple[Any, ...]:
     return (value,)
 
 
-def validate(spec: SweepSpec) -> SweepSpec:
-    """The spec with ids resolved and paths absolute; :class:`CLIError` on any bad field."""
+def _positive_int(name: str, value: Any, low: int = 1) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        adjective = "positive" if low == 1 else "non-negative"
+        raise CLIError(f"{name} must be a {adjective} integer; got {value!r}")
+
+
+def _number_at_least(name: str, value: Any, low: float, strict: bool) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if ok and not (value > low if strict else value >= low):
+        ok = False
+    if not ok or value != value:  # NaN
+        raise CLIError(f"{name} must be a number {'>' if strict else '>='} {low:g}; got {value!r}")
+
+
+def check_name(name: Any) -> str:
+    """``name`` if it is a plain folder name (not ``.``, ``..``, no separator); else CLIError."""
+    text = name if isinstance(name, str) else None
+    if (
+        text is None
+        or text.strip() in ("", ".", "..")
+        or any(c in text for c in "/\\\0")
+        or any(ord(c) < 32 for c in text)
+    ):
+        raise CLIError(
+            f"name must be a folder name (not '.' or '..', no '/', '\\' or control "
+            f"characters); got {name!r}"
+        )
+    return text
+
+
+def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
+    """The spec with ids resolved and paths absolute; :class:`CLIError` on any bad field.
+
+    Every trial of the grid is resolved as its worker will resolve it
+    (:func:`check_trials`), so a bad value costs one line before Ray starts.
+    """
     if not spec.env_ids:
         raise CLIError("the grid is empty: env must name at least one id; got none")
     if not spec.algos:
@@ -306,32 +403,35 @@ def validate(spec: SweepSpec) -> SweepSpec:
         raise CLIError("the grid is empty: seeds must hold at least one seed; got none")
     if not spec.hyperparams:
         raise CLIError("the grid is empty: hyperparams must hold at least one override set")
-    env_ids = tuple(dict.fromkeys(resolve_env_id(str(e)) for e in spec.env_ids))
-    from train.supervised.config import SUPERVISED_ALGOS
-    from train.supervised.config import resolve_config as resolve_supervised
-
+    for env_id in spec.env_ids:
+        if not isinstance(env_id, str):
+            raise CLIError(f"env must name registered ids; got {env_id!r}")
+    env_ids = tuple(dict.fromkeys(resolve_env_id(e) for e in spec.env_ids))
     known = ALGOS + SUPERVISED_ALGOS
     for algo in spec.algos:
-        if algo not in known:
+        if not isinstance(algo, str) or algo not in known:
             raise CLIError(f"algo must be one of {', '.join(known)}; got {algo!r}")
+    for seed in spec.seeds:
+        _positive_int("seeds", seed, low=0)
+    for hp in spec.hyperparams:
+        if not isinstance(hp, dict):
+            raise CLIError(f"hyperparams must be a list of mappings; got {hp!r}")
     for algo in spec.algos:
         for env_id in env_ids:
             if algo in SUPERVISED_ALGOS:
                 resolve_supervised(algo, env_id, device="cpu")
             else:
                 load_hyperparams(algo, env_id)
-    if spec.timesteps is not None and (not isinstance(spec.timesteps, int) or spec.timesteps < 1):
-        raise CLIError(f"timesteps must be a positive integer; got {spec.timesteps!r}")
+    if spec.timesteps is not None:
+        _positive_int("timesteps", spec.timesteps)
     if not isinstance(spec.env_kwargs, dict):
         raise CLIError(f"env_kwargs must be a mapping; got {spec.env_kwargs!r}")
-    if not isinstance(spec.threads, int) or spec.threads < 1:
-        raise CLIError(f"threads must be a positive integer; got {spec.threads!r}")
-    if not spec.cpus_per_trial > 0:
-        raise CLIError(f"cpus_per_trial must be > 0; got {spec.cpus_per_trial!r}")
-    if not spec.gpus_per_trial >= 0:
-        raise CLIError(f"gpus_per_trial must be >= 0; got {spec.gpus_per_trial!r}")
-    if not isinstance(spec.max_failures, int) or spec.max_failures < 0:
-        raise CLIError(f"max_failures must be a non-negative integer; got {spec.max_failures!r}")
+    _positive_int("threads", spec.threads)
+    _number_at_least("cpus_per_trial", spec.cpus_per_trial, 0.0, strict=True)
+    _number_at_least("gpus_per_trial", spec.gpus_per_trial, 0.0, strict=False)
+    _positive_int("max_failures", spec.max_failures, low=0)
+    if not isinstance(spec.runs_dir, str) or not spec.runs_dir.strip():
+        raise CLIError(f"runs_dir must be a folder path; got {spec.runs_dir!r}")
     if spec.search is not None:
         from train.sweep.search import SEARCH_SPACES
 
@@ -351,13 +451,11 @@ def validate(spec: SweepSpec) -> SweepSpec:
                 f"search takes one fixed override set (the searcher adds the rest); "
                 f"got {len(spec.hyperparams)}"
             )
-        if not isinstance(spec.trials, int) or spec.trials < 1:
-            raise CLIError(f"trials must be a positive integer with search; got {spec.trials!r}")
+        _positive_int("trials (with search)", spec.trials)
     elif spec.trials:
-        raise CLIError(f"trials needs search (--search optuna); got trials={spec.trials}")
-    if not str(spec.name) or "/" in str(spec.name):
-        raise CLIError(f"name must be a folder name without '/'; got {spec.name!r}")
-    return SweepSpec(
+        raise CLIError(f"trials needs search (--search optuna); got trials={spec.trials!r}")
+    check_name(spec.name)
+    out = SweepSpec(
         **{
             **spec.to_dict(),
             "env_ids": env_ids,
@@ -367,6 +465,66 @@ def validate(spec: SweepSpec) -> SweepSpec:
             "gpus_per_trial": float(spec.gpus_per_trial),
         }
     )
+    check_trials(out, trust=trust)
+    return out
+
+
+#: Keys of a hyperparameter entry that name classes (rl-zoo3's forms, :func:`zoo_entries`).
+NAME_KEYS = ("env_wrapper", "vec_env_wrapper", "callback")
+
+
+def check_names(hyperparams: dict[str, Any], *, trust: bool = False) -> None:
+    """Resolve every class a trial's entry names, through :func:`train.config.import_class`.
+
+    Names read from a file resolve only from the project's allowlist unless
+    ``trust`` is set; a name that does not resolve is one :class:`CLIError`
+    naming the key and the value.
+    """
+    for key in NAME_KEYS:
+        for name, _ in zoo_entries(hyperparams.get(key), key):
+            if name != MSE_CALLBACK:
+                import_class(name, key, trust=trust)
+
+
+def trial_config(trial: Trial) -> dict[str, Any]:
+    """The config ``obsgym train`` resolves for ``trial``'s flags (what its worker trains)."""
+    if trial.algo in SUPERVISED_ALGOS:
+        cfg = resolve_supervised(
+            trial.algo,
+            trial.env_id,
+            timesteps=trial.timesteps,
+            seed=trial.seed,
+            hyperparams=trial.hyperparams,
+            env_kwargs=trial.env_kwargs,
+            threads=trial.threads,
+        )
+        check_env_kwargs(trial.env_id, cfg["env_kwargs"])
+        return cfg
+    return resolve_config(
+        trial.algo,
+        trial.env_id,
+        timesteps=trial.timesteps,
+        seed=trial.seed,
+        hyperparams=trial.hyperparams,
+        env_kwargs=trial.env_kwargs,
+        threads=trial.threads,
+    )
+
+
+def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
+    """Resolve every trial of ``spec`` as its worker will; one :class:`CLIError` naming the trial.
+
+    The checks are the trainer's own (:func:`train.sb3.train.resolve_config`:
+    hyperparameter ranges, env keywords, evaluation settings; or
+    :func:`train.supervised.config.resolve_config`) plus :func:`check_names`.
+    """
+    for trial in expand(spec):
+        try:
+            cfg = trial_config(trial)
+            check_names(cfg["hyperparams"], trust=trust)
+        except CLIError as err:
+            flags = " ".join(_assignments(trial.hyperparams)) or "the shipped entry"
+            raise CLIError(f"trial {trial.trial_id} ({flags}): {err}") from None
 
 
 def expand(spec: SweepSpec) -> list[Trial]:

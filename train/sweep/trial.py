@@ -10,7 +10,8 @@ every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
 carries the run folder).
 
 Before training it looks at the runs folder for earlier attempts of the same
-trial (same sweep folder and trial id in ``config.yml``): a finished one
+trial (same sweep folder, recorded relative to the runs folder, and trial id
+in ``config.yml``): a finished one
 (``result.json`` present) is adopted instead of trained again, so a driver
 killed between a trial's end and its record reruns nothing; unfinished ones
 (a killed worker's) are removed, so the report never sees them.
@@ -28,10 +29,13 @@ from typing import Any
 
 import yaml
 
+from obsgym.threads import BLAS_ENV_VARS
 from train.config import merge
 from train.io import slug, write_json
+from train.sb3.train import train_run
 from train.supervised.config import SUPERVISED_ALGOS
-from train.sweep.grid import Trial, config_id
+from train.supervised.train import train_run as train_supervised
+from train.sweep.grid import Trial, config_id, trial_config
 
 __all__ = ["WORKERS_DIR", "find_attempts", "run_trial", "trial_of"]
 
@@ -55,8 +59,17 @@ def trial_of(config: dict[str, Any]) -> Trial:
     return Trial(**t)
 
 
+def sweep_mark(trial: Trial, sweep_dir: str) -> dict[str, str]:
+    """``sweep: {dir, trial}`` of a trial's ``config.yml`` (``dir`` relative to the runs folder)."""
+    return {
+        "dir": os.path.relpath(Path(sweep_dir).resolve(), trial.runs_dir),
+        "trial": trial.trial_id,
+    }
+
+
 def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]:
     """Run folders of earlier attempts of ``trial`` in this sweep: (finished, unfinished)."""
+    mine = sweep_mark(trial, sweep_dir)
     base = Path(trial.runs_dir) / slug(trial.env_id)
     finished: list[Path] = []
     unfinished: list[Path] = []
@@ -66,10 +79,13 @@ def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]
         cfg_path = run_dir / "config.yml"
         if not cfg_path.is_file():
             continue
-        with open(cfg_path, encoding="utf-8") as fh:
-            cfg = yaml.safe_load(fh) or {}
-        mark = cfg.get("sweep") or {}
-        if mark.get("dir") != sweep_dir or mark.get("trial") != trial.trial_id:
+        try:
+            with open(cfg_path, encoding="utf-8") as fh:
+                cfg = yaml.safe_load(fh) or {}
+        except (OSError, ValueError, yaml.YAMLError):
+            continue
+        mark = cfg.get("sweep") if isinstance(cfg, dict) else None
+        if mark != mine:
             continue
         done = _complete(run_dir)
         (finished if done else unfinished).append(run_dir)
@@ -105,11 +121,14 @@ def run_trial(config: dict[str, Any]) -> None:
     workers.mkdir(parents=True, exist_ok=True)
     write_json(
         workers / f"{trial.trial_id}.json",
-        {"pid": os.getpid(), "host": socket.gethostname(), "started": time.time()},
+        {
+            "pid": os.getpid(),
+            "host": socket.gethostname(),
+            "started": time.time(),
+            "blas_env": {name: os.environ.get(name) for name in BLAS_ENV_VARS},
+        },
     )
     from ray import tune
-
-    from train.sb3.train import resolve_config, train_run
 
     finished, unfinished = find_attempts(trial, sweep_dir)
     for run_dir in unfinished:
@@ -129,33 +148,12 @@ def run_trial(config: dict[str, Any]) -> None:
         )
         return
     run: Any  # train.sb3.train.RunResult or train.supervised.train.RunResult
+    cfg = trial_config(trial)
+    cfg["sweep"] = sweep_mark(trial, sweep_dir)
     if trial.algo in SUPERVISED_ALGOS:
-        from train.supervised.config import resolve_config as resolve_supervised
-        from train.supervised.train import train_run as train_supervised
-
-        cfg = resolve_supervised(
-            trial.algo,
-            trial.env_id,
-            timesteps=trial.timesteps,
-            seed=trial.seed,
-            hyperparams=trial.hyperparams,
-            env_kwargs=trial.env_kwargs,
-            threads=trial.threads,
-        )
-        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
         # no per-evaluation hook on this path: the table shows the final dB
         run = train_supervised(cfg, trial.runs_dir, progress=False, command=trial.command())
     else:
-        cfg = resolve_config(
-            trial.algo,
-            trial.env_id,
-            timesteps=trial.timesteps,
-            seed=trial.seed,
-            hyperparams=trial.hyperparams,
-            env_kwargs=trial.env_kwargs,
-            threads=trial.threads,
-        )
-        cfg["sweep"] = {"dir": sweep_dir, "trial": trial.trial_id}
         run = train_run(
             cfg,
             trial.runs_dir,
