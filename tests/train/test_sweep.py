@@ -1,6 +1,6 @@
 """``obsgym sweep`` without Ray running: the grid, its validation, the one-line errors.
 
-Every bad input of issue 12 fails before any trial starts (and before Ray is
+Every bad input fails before any trial starts (and before Ray is
 imported); the Ray-backed behaviour is in ``test_sweep_ray.py``.
 """
 

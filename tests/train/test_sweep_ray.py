@@ -78,7 +78,9 @@ def _params(run_dir: Path) -> dict[str, np.ndarray]:
 
 
 def _env() -> dict[str, str]:
-    return {**os.environ, "PYTHONPATH": str(ROOT), "RAY_ENABLE_UV_RUN_RUNTIME_ENV": "0"}
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "RAY_ENABLE_UV_RUN_RUNTIME_ENV": "0"}
+    env["PATH"] = "/usr/bin:/bin"  # the venv's bin is not needed on PATH
+    return env
 
 
 def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path) -> None:
@@ -92,7 +94,7 @@ def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path)
     for trial in expand(spec):
         t = rec.trials[trial.trial_id]
         assert t["state"] == DONE and t["attempts"] == 1
-        swept = Path(t["run_dir"])
+        swept = rec.run_dir(trial.trial_id)
         assert swept in runs
         assert sorted(p.name for p in swept.iterdir()) == [
             "best_model.pt",
@@ -136,7 +138,7 @@ def test_supervised_trial_equals_obsgym_train(local_ray, tmp_path: Path) -> None
     out = run_sweep(spec, rec, live=False)
     assert out.failed == {} and len(out.done) == 1
     (trial,) = expand(spec)
-    swept = Path(rec.trials[trial.trial_id]["run_dir"])
+    swept = rec.run_dir(trial.trial_id)
     config = resolve_supervised(
         "gru", "LTIEstimate-v0", timesteps=2000, seed=1, hyperparams=trial.hyperparams
     )
@@ -228,7 +230,8 @@ def test_interrupted_driver_resumes_without_rerunning_finished_trials(
         driver.wait(timeout=30)
     assert len(first) == 1, log.read_text()
     (done_id, done) = next(iter(first.items()))
-    done_result = (Path(done["run_dir"]) / "result.json").read_text()
+    done_dir = (runs / "sweeps" / "res" / done["run_dir"]).resolve()  # relative to the sweep
+    done_result = (done_dir / "result.json").read_text()
 
     rec = SweepRecords.load(runs / "sweeps" / "res")
     from train.sweep.grid import SweepSpec
@@ -238,7 +241,7 @@ def test_interrupted_driver_resumes_without_rerunning_finished_trials(
     assert out.skipped == (done_id,)
     assert out.failed == {} and len(out.done) == 2
     assert rec.trials[done_id]["attempts"] == 1  # not run again
-    assert (Path(done["run_dir"]) / "result.json").read_text() == done_result
+    assert (done_dir / "result.json").read_text() == done_result
     assert len(_complete_runs(runs)) == 2 == len(_all_runs(runs))
     other = next(k for k in rec.trials if k != done_id)
     assert rec.trials[other]["state"] == DONE
@@ -258,7 +261,7 @@ def test_optuna_search_objective_is_the_validation_db(local_ray, tmp_path: Path)
     assert {t.value for t in complete} == recorded
     for tid in out.done:
         t = rec.trials[tid]
-        cfg = yaml.safe_load((Path(t["run_dir"]) / "config.yml").read_text())
+        cfg = yaml.safe_load((rec.run_dir(tid) / "config.yml").read_text())
         match = next(s for s in complete if s.value == t["mse_db"])
         assert cfg["hyperparams"]["gamma"] == match.params["gamma"]
         assert cfg["hyperparams"]["policy_kwargs"]["log_std_init"] == match.params["log_std_init"]
@@ -276,7 +279,7 @@ def test_one_trial_through_address_of_a_real_ray_head(tmp_path: Path) -> None:
     temp = tempfile.mkdtemp(prefix="rayh", dir="/tmp")
     head = subprocess.Popen(
         [
-            "ray",
+            str(Path(sys.executable).parent / "ray"),  # the venv's, whatever PATH holds
             "start",
             "--head",
             "--block",
@@ -352,3 +355,93 @@ def test_one_trial_through_address_of_a_real_ray_head(tmp_path: Path) -> None:
             os.killpg(head.pid, signal.SIGKILL)
         time.sleep(1)
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def _alive(procs: set[tuple[int, int]]) -> list[str]:
+    """The processes of ``procs`` (pid, start time) still running, as ``pid cmdline``."""
+    from train.sweep.reaper import process_table
+
+    table = process_table()
+    out = []
+    for pid, start in sorted(procs):
+        if table.get(pid, (0, -1))[1] != start:
+            continue
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            cmd = Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:
+            continue
+        if state != "Z":  # a zombie has ended; only its parent's wait is missing
+            out.append(f"{pid} {cmd[:80]}")
+    return out
+
+
+def test_killed_driver_leaves_no_process_and_workers_limit_blas(tmp_path: Path) -> None:
+    """kill -9 of a sweep driver: none of its descendants (Ray's included) outlives it.
+
+    The trial worker also shows the BLAS thread limit of ``OBSGYM_BLAS_THREADS``
+    in its environment, although the driver's own environment sets none.
+    """
+    from train.sweep.reaper import descendants, process_table
+
+    runs = tmp_path / "runs"
+    argv = [sys.executable, "-m", "train.cli", "sweep", "--env", "LTIGain-v0", "--algo", "ppo",
+            "--seeds", "0", "--timesteps", "100000", "--hyperparams", *TINY,
+            "--runs-dir", str(runs), "--name", "k", "--num-cpus", "1", "--no-live"]  # fmt: skip
+    env = {k: v for k, v in _env().items() if k not in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS",
+                                                        "MKL_NUM_THREADS")}  # fmt: skip
+    env["OBSGYM_BLAS_THREADS"] = "2"
+    log = tmp_path / "driver.log"
+    seen: set[tuple[int, int]] = set()
+    with open(log, "wb") as fh:
+        driver = subprocess.Popen(
+            argv, env=env, start_new_session=True, stdout=fh, stderr=subprocess.STDOUT
+        )
+    workers = runs / "sweeps" / "k" / WORKERS_DIR
+    worker: dict = {}
+    try:
+        deadline = time.monotonic() + 240
+        while time.monotonic() < deadline and driver.poll() is None and not worker:
+            seen |= descendants(driver.pid, process_table())
+            for f in workers.glob("*.json"):
+                with contextlib.suppress(json.JSONDecodeError, OSError):
+                    worker = json.loads(f.read_text())
+            time.sleep(0.1)
+        seen |= descendants(driver.pid, process_table())
+        assert worker, log.read_text()
+        assert driver.poll() is None, log.read_text()
+        os.kill(driver.pid, signal.SIGKILL)
+        driver.wait(timeout=30)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline and _alive(seen):
+            time.sleep(0.2)
+        left = _alive(seen)
+    finally:
+        for pid, start in seen:  # whatever is left, by its own pid (never `ray stop`)
+            if process_table().get(pid, (0, -1))[1] == start:
+                with contextlib.suppress(ProcessLookupError):
+                    os.kill(pid, signal.SIGKILL)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(driver.pid, signal.SIGKILL)
+    assert len(seen) >= 3, seen  # at least the watchdog, Ray's GCS server and raylet
+    assert left == [], left
+    assert worker["blas_env"] == {"OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2",
+                                  "MKL_NUM_THREADS": "2"}  # fmt: skip
+
+
+def test_trial_resources_no_node_holds_fail_in_seconds(tmp_path: Path) -> None:
+    """``--gpus-per-trial 1`` on a machine without a GPU (and too many CPUs): one line."""
+    for flag, value, message in (
+        ("--gpus-per-trial", "1", "gpus_per_trial must be at most the GPUs of one Ray node (0"),
+        ("--cpus-per-trial", "2", "cpus_per_trial must be at most the CPUs of one Ray node (1"),
+    ):
+        proc = subprocess.run(
+            [sys.executable, "-m", "train.cli", "sweep", "--env", "LTIGain-v0", "--algo", "ppo",
+             "--timesteps", "2048", "--runs-dir", str(tmp_path), "--num-cpus", "1", flag, value,
+             "--no-live"],
+            env=_env(), capture_output=True, text=True, timeout=150, check=False,
+        )  # fmt: skip
+        err = proc.stderr.strip().splitlines()
+        assert proc.returncode in (1, 2) and len(err) == 1, proc.stdout + proc.stderr
+        assert message in err[0], err
+        assert not list(tmp_path.glob("sweeps/*/trials.json"))  # no trial was scheduled
