@@ -1,4 +1,5 @@
-"""The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``sweep``, ``bench``.
+"""The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``sweep``,
+``leaderboard``, ``bench``.
 
 Run ``obsgym <command> --help`` (or ``python -m train.cli <command> --help``)
 for the options of each. Errors the user can fix (an unknown env id, a bad
@@ -282,6 +283,81 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     return run(args)
 
 
+# ---------------------------------------------------------------------- leaderboard
+def add_leaderboard_parser(sub: Any) -> None:
+    """``obsgym leaderboard``: its options."""
+    from train.config import REPORT_SEED
+
+    p = sub.add_parser(
+        "leaderboard",
+        help="the results page: every id, baseline, bound and learned entry found",
+        description="Score every applicable baseline and bound of every registered id, and "
+        "every learned entry (the runs of one algorithm and configuration, one per seed: IQM "
+        "over seeds with a stratified-bootstrap interval) found under --runs-dir and in "
+        "--sweep folders, on the ids' seeded report episodes; write <out>/<name>.md with its "
+        "data (CSV, JSON) and a bar chart per id under <out>/<name>/.",
+    )
+    p.add_argument(
+        "--runs-dir",
+        nargs="+",
+        default=[],
+        help="folders to search for run folders (default: none)",
+    )
+    p.add_argument(
+        "--sweep", nargs="+", default=[], help="sweep folders (<runs-dir>/sweeps/<name>)"
+    )
+    p.add_argument("--env", nargs="+", default=None, help="ids (default: every registered id)")
+    p.add_argument(
+        "--episodes",
+        type=_integer_arg(2),
+        default=200,
+        help="report episodes per id (default: 200)",
+    )
+    p.add_argument(
+        "--seed",
+        type=_integer_arg(0),
+        default=REPORT_SEED,
+        help=f"first episode seed (default: {REPORT_SEED})",
+    )
+    p.add_argument(
+        "--checkpoint", choices=("final", "best"), default="final", help="model of each run"
+    )
+    p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
+    p.add_argument("--out", default="docs", help="output folder (default: docs)")
+    p.add_argument("--name", default="leaderboard", help="page name (default: leaderboard)")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines")
+    p.set_defaults(func=cmd_leaderboard)
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    import shlex
+
+    from train.evaluation.leaderboard import build_leaderboard, write_leaderboard
+    from train.sweep.grid import check_name
+
+    check_name(args.name)
+
+    def progress(line: str) -> None:
+        print(f"obsgym leaderboard: {line}", file=sys.stderr, flush=True)
+
+    board = build_leaderboard(
+        args.env,
+        args.runs_dir,
+        args.sweep,
+        n_episodes=args.episodes,
+        seed=args.seed,
+        checkpoint=args.checkpoint,
+        trust_pickle=args.trust_pickle,
+        command="obsgym " + shlex.join(getattr(args, "argv", ["leaderboard"])),
+        progress=None if args.no_progress else progress,
+    )
+    for path, reason in board.skipped:
+        print(f"obsgym leaderboard: warning: left out {path}: {reason}", file=sys.stderr)
+    page = write_leaderboard(board, args.out, args.name)
+    print(f"leaderboard written to {page} ({len(board.rows)} rows, {len(board.ids)} ids)")
+    return 0
+
+
 # ---------------------------------------------------------------------------- bench
 BENCH_MODULE = "train.bench"
 
@@ -533,6 +609,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_sweep_arguments(p)
     p.set_defaults(func=cmd_sweep)
+
+    add_leaderboard_parser(sub)
 
     sub.add_parser(
         "bench",

@@ -1,0 +1,160 @@
+"""``obsgym leaderboard`` from tiny runs: every registered id, every row of its data on the page.
+
+Two PPO seeds on LTIGain-v0 (one found through a sweep's records, one under
+--runs-dir) and one GRU on LTIEstimate-v0, a few hundred steps each; two
+report episodes per id. The learned rows are cross-checked against
+``obsgym report`` on the same episodes and against the IQM of the seeds.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import obsgym
+from train.cli import main
+from train.evaluation.aggregate import iqm, stratified_bootstrap_ci
+from train.evaluation.report import run_report
+from train.io import slug
+from train.sb3.train import resolve_config, train_run
+from train.supervised.config import resolve_config as resolve_supervised
+from train.supervised.train import train_run as train_supervised
+from train.sweep.grid import expand, spec_from_flags
+from train.sweep.records import DONE, SweepRecords
+
+pytestmark = pytest.mark.slow
+
+PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1, "n_eval_episodes": 2, "eval_freq": 0}
+GRU = {"n_train_episodes": 4, "batch_size": 2, "n_eval_episodes": 2, "eval_freq": 400,
+       "hidden_size": 8}  # fmt: skip
+EPISODES = 2
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    root = tmp_path_factory.mktemp("lb")
+    runs, other = root / "runs", root / "other"
+    ppo = [
+        train_run(
+            resolve_config("ppo", "LTIGain-v0", timesteps=512, seed=s, hyperparams=PPO),
+            runs if s == 0 else other,
+            progress=False,
+        ).run_dir
+        for s in (0, 1)
+    ]
+    gru = train_supervised(
+        resolve_supervised("gru", "LTIEstimate-v0", timesteps=400, seed=0, hyperparams=GRU),
+        runs,
+        progress=False,
+    ).run_dir
+    # the seed-1 run is found through the records of a sweep (no Ray needed to read them)
+    spec = spec_from_flags(["LTIGain-v0"], ["ppo"], ["1"], runs_dir=str(other), name="s")
+    rec = SweepRecords.create(other / "sweeps" / "s", spec.to_dict())
+    (trial,) = expand(spec)
+    rec.update(trial.trial_id, state=DONE, run_dir=str(ppo[1]))
+    return {"root": root, "runs": runs, "sweep": rec.sweep_dir, "ppo0": ppo[0], "ppo1": ppo[1],
+            "gru": gru}  # fmt: skip
+
+
+def _rows(path: Path) -> list[dict[str, str]]:
+    with open(path, newline="", encoding="utf-8") as fh:
+        return list(csv.DictReader(fh))
+
+
+def _section(page: str, env_id: str) -> str:
+    start = page.index(f"## {env_id}\n")
+    nxt = page.find("\n## ", start + 1)
+    return page[start : nxt if nxt >= 0 else len(page)]
+
+
+def test_leaderboard_names_every_id_and_every_row(
+    tiny: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tiny["root"] / "docs"
+    argv = ["leaderboard", "--runs-dir", str(tiny["runs"]), "--sweep", str(tiny["sweep"]),
+            "--episodes", str(EPISODES), "--out", str(out), "--no-progress"]  # fmt: skip
+    assert main(argv) == 0, capsys.readouterr().err
+    page = (out / "leaderboard.md").read_text(encoding="utf-8")
+    rows = _rows(out / "leaderboard" / "leaderboard.csv")
+    data = json.loads((out / "leaderboard" / "leaderboard.json").read_text())
+    ids = obsgym.env_ids()
+    assert data["ids"] == list(ids) and len(data["rows"]) == len(rows)
+    for env_id in ids:
+        assert f"## {env_id}\n" in page
+        assert (out / "leaderboard" / f"{slug(env_id)}.png").stat().st_size > 1000
+        assert any(r["env_id"] == env_id and r["kind"] == "baseline" for r in rows), env_id
+    for r in rows:  # every row of the data is a line of its id's table, with its numbers
+        section = _section(page, r["env_id"])
+        entry = re.escape(r["entry"].replace("[", "\\[").replace("]", "\\]"))
+        db = f"{float(r['mse_db']):+.3f}" if r["mse_db"] not in ("", "inf") else "n/a"
+        assert re.search(rf"^\| {entry} \| {r['kind']} \| {re.escape(db)} \|", section, re.M), r
+    # the machine, the commit, the date and the exact command
+    assert "obsgym " + " ".join(argv) in page
+    assert re.search(r"- commit: `([0-9a-f]{40}|unknown)", page)
+    assert re.search(r"- machine: .*\d+ core\(s\)", page) and re.search(r"- date: \d{4}-", page)
+    # uncertain ids show the gap closed, with kalman at 0 % and the oracle at 100 %
+    checked = 0
+    for env_id in ids:
+        mine = {r["entry"]: r for r in rows if r["env_id"] == env_id}
+        if "kalman_oracle" in mine and "kalman" in mine:  # RandomPlant has no nominal filter
+            assert float(mine["kalman"]["gap_closed"]) == 0.0
+            assert float(mine["kalman_oracle"]["gap_closed"]) == pytest.approx(1.0)
+            assert mine["kalman_oracle"]["kind"] == "bound"
+            assert "| gap closed |" in _section(page, env_id)
+            checked += 1
+    assert checked >= 4  # Mismatch and NoiseShift, Estimate and Gain
+
+
+def test_learned_rows_are_report_numbers_aggregated_over_seeds(tiny: dict[str, Path]) -> None:
+    out = tiny["root"] / "docs"
+    data = json.loads((out / "leaderboard" / "leaderboard.json").read_text())
+    learned = [r for r in data["rows"] if r["kind"] == "learned"]
+    assert {(r["env_id"], r["entry"].split(" ")[0], r["n_seeds"]) for r in learned} == {
+        ("obsgym/LTIGain-v0", "ppo", 2),
+        ("obsgym/LTIEstimate-v0", "gru", 1),
+    }
+    ppo = next(r for r in learned if r["entry"].startswith("ppo"))
+    gru = next(r for r in learned if r["entry"].startswith("gru"))
+    # each seed's dB is what `obsgym report` gives that run on the same episodes
+    rep = run_report(
+        ["LTIGain-v0", "LTIEstimate-v0"], models=[str(tiny["ppo0"]), str(tiny["ppo1"]),
+        str(tiny["gru"])], out_dir=tiny["root"] / "report", n_episodes=EPISODES, progress=False,
+    )  # fmt: skip
+    reported = json.loads((rep.parent / "results.json").read_text())
+    by_label = {(r["env_id"], r["estimator"]): r["mse_db"] for r in reported["results"]}
+    want = [
+        by_label[("obsgym/LTIGain-v0", f"ppo ({d.name})")] for d in (tiny["ppo0"], tiny["ppo1"])
+    ]
+    assert ppo["seeds"] == [0, 1] and ppo["seed_mse_db"] == pytest.approx(want, rel=1e-12)
+    assert gru["seed_mse_db"] == pytest.approx(
+        [by_label[("obsgym/LTIEstimate-v0", f"gru ({tiny['gru'].name})")]], rel=1e-12
+    )
+    # the entry is the IQM of its seeds with the stratified-bootstrap interval
+    assert ppo["mse_db"] == pytest.approx(float(iqm(np.array(want))), rel=1e-12)
+    lo, hi, _ = stratified_bootstrap_ci(np.array(want), iqm)
+    assert (ppo["ci_low_db"], ppo["ci_high_db"]) == pytest.approx((lo, hi), rel=1e-12)
+    assert gru["ci_low_db"] is None and gru["ci_high_db"] is None  # one seed: no interval
+    times = [json.loads((d / "result.json").read_text())["train_time_s"]
+             for d in (tiny["ppo0"], tiny["ppo1"])]  # fmt: skip
+    assert ppo["train_time_s"] == pytest.approx(float(np.mean(times)))
+    assert math.isfinite(gru["train_time_s"])
+
+
+def test_bad_inputs_are_one_line(tiny: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:
+    for argv, message in (
+        (["--runs-dir", str(tiny["root"] / "nope")], "--runs-dir must be an existing folder"),
+        (["--sweep", str(tiny["runs"])], "--sweep must name a sweep folder"),
+        (["--env", "LTIGian-v0"], "unknown env id 'LTIGian-v0'"),
+        (["--name", ".."], "name must be a folder name"),
+        (["--episodes", "1"], "--episodes"),
+    ):
+        code = main(["leaderboard", *argv, "--out", str(tiny["root"] / "bad")])
+        err = capsys.readouterr().err.strip()
+        assert code in (1, 2) and len(err.splitlines()) == 1 and message in err, err
+    assert not (tiny["root"] / "bad").exists()
