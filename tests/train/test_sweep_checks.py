@@ -178,6 +178,8 @@ def test_records_hold_paths_relative_to_the_sweep_folder(tmp_path: Path) -> None
         == (tmp_path / "b" / "runs" / "obsgym_LTIGain-v0" / "ppo_0_x").resolve()
     )
     assert copy.done_ids() == {trial.trial_id}
+    with pytest.raises(CLIError, match=r"runs_dir of a recorded spec must be absolute"):
+        SweepSpec.from_dict(copy.spec["spec"])  # the raw record: relative to its folder
 
 
 # ----------------------------------------------------------- one line, exit != 0

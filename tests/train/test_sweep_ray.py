@@ -5,7 +5,9 @@ seconds, most of it the worker's imports. The module starts one embedded Ray
 in the test process (shared by the in-process sweeps) and, in subprocesses,
 one driver that is killed and one Ray head (``ray start --head --block``)
 stopped by its own process group: never ``ray stop``, which would end every
-Ray process of the machine. About 90 s on an idle 2-core machine.
+Ray process of the machine. A driver killed with SIGKILL is checked to leave
+none of its descendants (tracked by pid and start time from ``/proc``). About
+three minutes on an idle 2-core machine.
 """
 
 from __future__ import annotations
@@ -236,7 +238,7 @@ def test_interrupted_driver_resumes_without_rerunning_finished_trials(
     rec = SweepRecords.load(runs / "sweeps" / "res")
     from train.sweep.grid import SweepSpec
 
-    spec = SweepSpec.from_dict(rec.spec["spec"])
+    spec = SweepSpec.from_dict(rec.spec_dict())
     out = run_sweep(spec, rec, live=False)
     assert out.skipped == (done_id,)
     assert out.failed == {} and len(out.done) == 2

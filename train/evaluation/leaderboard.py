@@ -359,22 +359,22 @@ def _score_uncertain(
         return (kalman.summary.mean_db - db) / width if width else math.nan
 
     rows = []
-    for r in table.rows:
-        if r.kind == "agent":
+    for u in table.rows:
+        if u.kind == "agent":
             continue
-        assert r.summary is not None
+        assert u.summary is not None
         rows.append(
             Entry(
                 env_id=env_id,
-                entry=r.name,
-                kind=BOUND if r.kind == "bound" else BASELINE,
+                entry=u.name,
+                kind=BOUND if u.kind == "bound" else BASELINE,
                 statistic="mean over episodes",
-                mse_db=float(r.summary.mean_db),
-                ci_low_db=float(r.summary.ci_low_db),
-                ci_high_db=float(r.summary.ci_high_db),
-                gap_closed=float(r.gap_closed),
+                mse_db=float(u.summary.mean_db),
+                ci_low_db=float(u.summary.ci_low_db),
+                ci_high_db=float(u.summary.ci_high_db),
+                gap_closed=float(u.gap_closed),
                 scored_on=env_id,
-                description=r.description,
+                description=u.description,
             )
         )
     scored = []

@@ -231,10 +231,13 @@ def run(args: argparse.Namespace) -> int:
         t = records.trials[best]
         print(
             f"best: {best} at {t['mse_db']:+.3f} dB with {t['config']['hyperparams']} "
-            f"({t['run_dir']})"
+            f"({records.run_dir(best)})"
         )
     for tid, reason in outcome.failed.items():
         print(f"  failed: {tid}: {reason}", file=sys.stderr)
     if outcome.done:
-        print(f"compare them: obsgym report --runs-dir {spec.runs_dir}")
+        print(
+            f"compare them: obsgym report --runs-dir {spec.runs_dir}, or across seeds: "
+            f"obsgym leaderboard --sweep {outcome.sweep_dir}"
+        )
     return 1 if outcome.failed else 0

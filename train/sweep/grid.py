@@ -17,6 +17,11 @@ holds the same keys as the flags::
 
 On the command line, ``--hyperparams KEY=V1|V2 ...`` gives alternatives per key and
 the configurations are their product (``gamma=0.5|0.9 n_epochs=5|10``: four).
+
+:func:`validate` resolves every trial of the grid as its worker will
+(:func:`check_trials`: the trainer's own checks of hyperparameters and env
+keywords, and every class the entry names through the allowlist of
+:func:`train.config.import_class`), so no bad trial reaches Ray.
 """
 
 from __future__ import annotations
@@ -155,6 +160,12 @@ class SweepSpec:
                 + (f"unknown {', '.join(map(repr, unknown))}" if unknown else "")
                 + (" and " if unknown and missing else "")
                 + (f"missing {', '.join(map(repr, missing))}" if missing else "")
+            )
+        runs_dir = d.get("runs_dir", "")
+        if not isinstance(runs_dir, str) or not Path(runs_dir).is_absolute():
+            raise CLIError(
+                "runs_dir of a recorded spec must be absolute (SweepRecords.spec_dict resolves "
+                f"the records' relative one); got {runs_dir!r}"
             )
         d = dict(d)
         for key in ("env_ids", "algos", "seeds", "hyperparams"):

@@ -94,9 +94,11 @@ class SearchSpace:
                 f"algo must be one of {', '.join(SEARCH_SPACES)} to search; got {algo!r}"
             )
         self.algo, self.constants = algo, dict(constants)
+        # looked up once, here: Tune warns when one sample takes more than a second
+        self._zoo = _zoo_ppo_sampler() if algo == "ppo" else None
 
     def __call__(self, trial: Any) -> dict[str, Any]:
-        zoo = _zoo_ppo_sampler() if self.algo == "ppo" else None
+        zoo = self._zoo
         if zoo is not None:
             env_id = (self.constants.get("trial") or {}).get("env_id")
             sampled = zoo(trial, env_id)
