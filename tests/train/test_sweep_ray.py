@@ -425,10 +425,10 @@ def test_killed_driver_leaves_no_process_and_workers_limit_blas(tmp_path: Path) 
                     os.kill(pid, signal.SIGKILL)
         with contextlib.suppress(ProcessLookupError):
             os.killpg(driver.pid, signal.SIGKILL)
-    assert len(seen) >= 3, seen  # at least the watchdog, Ray's GCS server and raylet
-    assert left == [], left
     assert worker["blas_env"] == {"OPENBLAS_NUM_THREADS": "2", "OMP_NUM_THREADS": "2",
                                   "MKL_NUM_THREADS": "2"}  # fmt: skip
+    assert len(seen) >= 3, seen  # at least the watchdog, Ray's GCS server and raylet
+    assert left == [], left
 
 
 def test_trial_resources_no_node_holds_fail_in_seconds(tmp_path: Path) -> None:
