@@ -320,12 +320,21 @@ TRUSTED_MODULES = (
 )
 
 
+def _wrapper_or_callback(obj: Any) -> bool:
+    """Whether ``obj`` is a Gymnasium wrapper, an SB3 vec-env wrapper or an SB3 callback class."""
+    import gymnasium as gym
+    from stable_baselines3.common.callbacks import BaseCallback
+    from stable_baselines3.common.vec_env import VecEnvWrapper
+
+    return isinstance(obj, type) and issubclass(obj, (gym.Wrapper, VecEnvWrapper, BaseCallback))
+
+
 def import_class(name: str, key: str, *, trust: bool = True) -> Any:
     """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention).
 
     With ``trust`` False the name must lie in :data:`TRUSTED_MODULES` (checked
-    before anything is imported); otherwise one :class:`CLIError` names the key
-    and the value.
+    before anything is imported) and name a wrapper or callback class;
+    otherwise one :class:`CLIError` names the key and the value.
     """
     module, _, attr = name.rpartition(".")
     if not trust and not any(module == m or module.startswith(m + ".") for m in TRUSTED_MODULES):
@@ -334,9 +343,15 @@ def import_class(name: str, key: str, *, trust: bool = True) -> Any:
             "from a file runs no other code); pass --trust-code to allow it"
         )
     try:
-        return getattr(importlib.import_module(module), attr)
+        obj = getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError, ValueError) as err:
         raise CLIError(f"{key} {name!r} must name an importable class; {err}") from err
+    if not trust and not _wrapper_or_callback(obj):
+        raise CLIError(
+            f"{key} {name!r} must name a wrapper or callback class (gymnasium.Wrapper, "
+            "VecEnvWrapper, BaseCallback); pass --trust-code to allow it"
+        )
+    return obj
 
 
 def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:

@@ -141,6 +141,16 @@ def test_resume_never_runs_a_callable_planted_in_the_records(
     _one_line(code, err)
     assert "vec_env_wrapper 'antigravity.Fly' must name a class of" in err
     assert "antigravity" not in sys.modules
+    # a function of the project's own modules is no callback either
+    target = tmp_path / "written"
+    record["spec"]["hyperparams"] = [
+        {"callback": [{"train.io.write_text": {"path": str(target), "text": "x"}}]}
+    ]
+    (rec.sweep_dir / "sweep.json").write_text(json.dumps(record))
+    code, err = _sweep(capsys, "--resume", str(rec.sweep_dir))
+    _one_line(code, err)
+    assert "callback 'train.io.write_text' must name a wrapper or callback class" in err
+    assert not target.exists() and reached == []
     # with --trust-code the records' names resolve (the user vouches for the folder)
     trusted = SweepSpec.from_dict(rec.spec_dict() | {"hyperparams": [{"vec_env_wrapper": [
         "stable_baselines3.common.vec_env.VecMonitor"]}]})  # fmt: skip
@@ -302,3 +312,14 @@ def test_address_auto_without_a_cluster_fails_in_seconds(tmp_path: Path) -> None
         err,
     ), err
     assert not (tmp_path / "sweeps").exists(), wall
+
+
+def test_every_shipped_entry_is_a_valid_trial_without_trust(tmp_path: Path) -> None:
+    """The allowlist admits every wrapper and callback the shipped hyperparameters name."""
+    import obsgym
+    from train.config import ALGOS
+    from train.supervised.config import SUPERVISED_ALGOS
+
+    ids = list(obsgym.env_ids())
+    spec = spec_from_flags(ids, list(ALGOS + SUPERVISED_ALGOS), ["0"], runs_dir=str(tmp_path))
+    assert len(expand(spec)) == len(ids) * len(ALGOS + SUPERVISED_ALGOS)
