@@ -22,15 +22,17 @@ from train.cli import main
 from train.evaluation.aggregate import iqm, stratified_bootstrap_ci
 from train.evaluation.report import run_report
 from train.io import slug
-from train.sb3.train import resolve_config, train_run
-from train.supervised.config import resolve_config as resolve_supervised
+from train.run_config import resolve_run_config
+from train.sb3.train import train_run
 from train.supervised.train import train_run as train_supervised
 from train.sweep.grid import expand, spec_from_flags
 from train.sweep.records import DONE, SweepRecords
 
 pytestmark = pytest.mark.slow
 
-PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1, "n_eval_episodes": 2, "eval_freq": 0}
+MSE = "train.sb3.zoo_callback.ZooMSEEvalCallback"
+PPO = {"n_steps": 64, "batch_size": 64, "n_epochs": 1,
+       "callback": [{MSE: {"n_eval_episodes": 2, "eval_freq": 0}}]}  # fmt: skip
 GRU = {"n_train_episodes": 4, "batch_size": 2, "n_eval_episodes": 2, "eval_freq": 400,
        "hidden_size": 8}  # fmt: skip
 EPISODES = 2
@@ -42,14 +44,14 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
     runs, other = root / "runs", root / "other"
     ppo = [
         train_run(
-            resolve_config("ppo", "LTIGain-v0", timesteps=512, seed=s, hyperparams=PPO),
+            resolve_run_config("ppo", "LTIGain-v0", timesteps=512, seed=s, hyperparams=PPO),
             runs if s == 0 else other,
             progress=False,
         ).run_dir
         for s in (0, 1)
     ]
     gru = train_supervised(
-        resolve_supervised("gru", "LTIEstimate-v0", timesteps=400, seed=0, hyperparams=GRU),
+        resolve_run_config("gru", "LTIEstimate-v0", timesteps=400, seed=0, hyperparams=GRU),
         runs,
         progress=False,
     ).run_dir

@@ -29,6 +29,12 @@ ROOT = Path(__file__).resolve().parents[2]
 POPEN = "{subprocess.Popen: {args: 'touch MARKER', shell: true}}"
 
 
+@pytest.fixture(autouse=True)
+def _no_admitted_names(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A trusted name is admitted for the rest of its process: each test starts without any."""
+    monkeypatch.setattr("train.config._ADMITTED", set())
+
+
 def _sweep(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str]:
     code = main(["sweep", *argv])
     return code, capsys.readouterr().err.strip()
@@ -52,6 +58,10 @@ def _one_line(code: int, err: str) -> None:
         (["--hyperparams", "gamma=0.5|2"], r"\(gamma=2\): gamma must be in \[0, 1\]; got 2"),
         (
             ["--hyperparams", "callback=train.sb3.callbacks.NoSuchCallback"],
+            r"callback must name one of obsgym's.*got 'train.sb3.callbacks.NoSuchCallback'",
+        ),
+        (
+            ["--hyperparams", "callback=train.sb3.callbacks.NoSuchCallback", "--trust-code"],
             r"callback 'train.sb3.callbacks.NoSuchCallback' must name an importable class",
         ),
         (
@@ -100,7 +110,8 @@ def test_a_name_outside_the_allowlist_needs_trust_code(
     argv = ["--env", "LTIGain-v0", "--algo", "ppo", "--hyperparams", f"callback={POPEN}"]
     code, err = _sweep(capsys, *argv, "--runs-dir", str(tmp_path))
     _one_line(code, err)
-    assert "callback 'subprocess.Popen' must name a class of obsgym" in err
+    assert "callback must name one of obsgym's, Gymnasium's or SB3's own" in err
+    assert "got 'subprocess.Popen'" in err
     assert "--trust-code" in err and not (tmp_path / "sweeps").exists()
     trusted = spec_from_flags(
         ["LTIGain-v0"], ["ppo"], ["0"], [f"callback={POPEN}"], runs_dir=str(tmp_path), trust=True
@@ -111,7 +122,7 @@ def test_a_name_outside_the_allowlist_needs_trust_code(
 
 def _recorded_sweep(root: Path, name: str = "s", **kw: object) -> SweepRecords:
     spec = spec_from_flags(
-        ["LTIGain-v0"], ["ppo"], ["0"], ["n_eval_episodes=8"], timesteps=2048,
+        ["LTIGain-v0"], ["ppo"], ["0"], ["gamma=0.9"], timesteps=2048,
         runs_dir=str(root / "runs"), name=name, **kw,
     )  # fmt: skip
     return SweepRecords.create(Path(spec.runs_dir) / "sweeps" / spec.name, spec.to_dict())
@@ -131,7 +142,8 @@ def test_resume_never_runs_a_callable_planted_in_the_records(
     monkeypatch.setattr("train.sweep.engine.connect", lambda *a, **k: reached.append("ray"))
     code, err = _sweep(capsys, "--resume", str(rec.sweep_dir))
     _one_line(code, err)
-    assert "callback 'subprocess.Popen' must name a class of" in err and str(rec.sweep_dir) in err
+    assert "callback must name one of obsgym's" in err and "got 'subprocess.Popen'" in err
+    assert str(rec.sweep_dir) in err
     assert reached == [] and not (tmp_path / "MARKER").exists()
     assert not list(tmp_path.rglob("MARKER"))
     # naming a module is not enough to import it
@@ -139,7 +151,7 @@ def test_resume_never_runs_a_callable_planted_in_the_records(
     (rec.sweep_dir / "sweep.json").write_text(json.dumps(record))
     code, err = _sweep(capsys, "--resume", str(rec.sweep_dir))
     _one_line(code, err)
-    assert "vec_env_wrapper 'antigravity.Fly' must name a class of" in err
+    assert "vec_env_wrapper must name one of obsgym's" in err and "'antigravity.Fly'" in err
     assert "antigravity" not in sys.modules
     # a function of the project's own modules is no callback either
     target = tmp_path / "written"
@@ -149,14 +161,12 @@ def test_resume_never_runs_a_callable_planted_in_the_records(
     (rec.sweep_dir / "sweep.json").write_text(json.dumps(record))
     code, err = _sweep(capsys, "--resume", str(rec.sweep_dir))
     _one_line(code, err)
-    assert "callback 'train.io.write_text' must name a wrapper or callback class" in err
+    assert "callback must name one of obsgym's" in err and "'train.io.write_text'" in err
     assert not target.exists() and reached == []
+    allowed = {"vec_env_wrapper": ["stable_baselines3.common.vec_env.VecCheckNan"]}
+    spec = SweepSpec.from_dict(rec.spec_dict() | {"hyperparams": [allowed]})
+    assert spec.hyperparams == (allowed,)  # an allowlisted name needs no trust
     # with --trust-code the records' names resolve (the user vouches for the folder)
-    trusted = SweepSpec.from_dict(rec.spec_dict() | {"hyperparams": [{"vec_env_wrapper": [
-        "stable_baselines3.common.vec_env.VecMonitor"]}]})  # fmt: skip
-    assert trusted.hyperparams[0]["vec_env_wrapper"] == [
-        "stable_baselines3.common.vec_env.VecMonitor"
-    ]
     record["spec"]["hyperparams"] = [{"callback": [{"subprocess.Popen": {"args": "x"}}]}]
     (rec.sweep_dir / "sweep.json").write_text(json.dumps(record))
     spec = SweepSpec.from_dict(SweepRecords.load(rec.sweep_dir).spec_dict(), trust=True)

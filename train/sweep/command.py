@@ -214,7 +214,9 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
         t0 = time.perf_counter()
-        outcome = engine.run_sweep(spec, records, live=False if args.no_live else None)
+        outcome = engine.run_sweep(
+            spec, records, live=False if args.no_live else None, trust=args.trust_code
+        )
         wall = time.perf_counter() - t0
     finally:
         if started:

@@ -405,12 +405,14 @@ def run_sweep(
     *,
     out: TextIO | None = None,
     live: bool | None = None,
+    trust: bool = False,
 ) -> SweepOutcome:
     """Run the trials of ``spec`` not yet finished in ``records`` on the connected Ray.
 
     Call :func:`connect` first. Finished trials (``--resume``) are not
     scheduled; every other trial is, and retried up to ``spec.max_failures``
-    times.
+    times. ``trust`` (``--trust-code``) reaches the workers through the Tune
+    config, never through the records.
     """
     tune = require_ray()
     done_before = records.done_ids()
@@ -432,7 +434,9 @@ def run_sweep(
         n_done = sum(1 for tid in done_before if tid in records.trials)
         remaining = spec.trials - n_done
         searcher = OptunaSearch(
-            space=search_space(base.algo, {"trial": asdict(base), "sweep_dir": sweep_dir}),
+            space=search_space(
+                base.algo, {"trial": asdict(base), "sweep_dir": sweep_dir, "trust": trust}
+            ),
             metric="mse_db",
             mode="min",
             sampler=optuna.samplers.TPESampler(seed=base.seed),
@@ -458,6 +462,7 @@ def run_sweep(
         param_space = {
             "trial": tune.grid_search([asdict(t) for t in todo]),
             "sweep_dir": sweep_dir,
+            "trust": trust,
         }
     monitor = SweepMonitor(records, out=out, live=live)
     if remaining > 0:

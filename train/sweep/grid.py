@@ -21,7 +21,7 @@ the configurations are their product (``gamma=0.5|0.9 n_epochs=5|10``: four).
 :func:`validate` resolves every trial of the grid as its worker will
 (:func:`check_trials`: the trainer's own checks of hyperparameters and env
 keywords, and every class the entry names through the allowlist of
-:func:`train.config.import_class`), so no bad trial reaches Ray.
+:func:`train.config.check_name`), so no bad trial reaches Ray.
 """
 
 from __future__ import annotations
@@ -39,9 +39,7 @@ import yaml
 
 from train.config import (
     ALGOS,
-    MSE_CALLBACK,
     CLIError,
-    check_env_kwargs,
     import_class,
     load_hyperparams,
     numbers,
@@ -51,16 +49,14 @@ from train.config import (
     zoo_entries,
 )
 from train.io import slug
-from train.sb3.train import resolve_config
+from train.run_config import RunConfig, resolve_run_config
 from train.supervised.config import SUPERVISED_ALGOS
-from train.supervised.config import resolve_config as resolve_supervised
 
 __all__ = [
     "SEARCHERS",
     "YAML_KEYS",
     "SweepSpec",
     "Trial",
-    "check_names",
     "check_trials",
     "config_id",
     "expand",
@@ -68,6 +64,7 @@ __all__ = [
     "parse_seeds",
     "spec_from_flags",
     "spec_from_yaml",
+    "trial_config",
 ]
 
 #: Keys a sweep YAML may hold.
@@ -291,7 +288,7 @@ def spec_from_flags(
 ) -> SweepSpec:
     """The spec of ``obsgym sweep --env .. --algo .. --seeds .. --hyperparams ..``.
 
-    ``trust``: names of callables may resolve outside the allowlist (:func:`check_names`).
+    ``trust``: names of callables may resolve outside the allowlist (:func:`trial_config`).
     """
     return validate(
         SweepSpec(
@@ -308,7 +305,7 @@ def spec_from_flags(
 def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> SweepSpec:
     """The spec of a sweep YAML; ``overrides`` (flags given explicitly) win over its keys.
 
-    ``trust``: names of callables may resolve outside the allowlist (:func:`check_names`).
+    ``trust``: names of callables may resolve outside the allowlist (:func:`trial_config`).
     """
     path = Path(path)
     if not path.is_file():
@@ -430,7 +427,7 @@ def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
     for algo in spec.algos:
         for env_id in env_ids:
             if algo in SUPERVISED_ALGOS:
-                resolve_supervised(algo, env_id, device="cpu")
+                resolve_run_config(algo, env_id, device="cpu")
             else:
                 load_hyperparams(algo, env_id)
     if spec.timesteps is not None:
@@ -484,34 +481,14 @@ def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
 NAME_KEYS = ("env_wrapper", "vec_env_wrapper", "callback")
 
 
-def check_names(hyperparams: dict[str, Any], *, trust: bool = False) -> None:
-    """Resolve every class a trial's entry names, through :func:`train.config.import_class`.
+def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
+    """The config ``obsgym train`` resolves for ``trial``'s flags (what its worker trains).
 
-    Names read from a file resolve only from the project's allowlist unless
-    ``trust`` is set; a name that does not resolve is one :class:`CLIError`
-    naming the key and the value.
+    ``trust`` admits names of wrappers and callbacks outside the allowlist
+    (:func:`train.run_config.resolve_run_config`); they are then imported here,
+    so a name that does not resolve fails now, not in the worker.
     """
-    for key in NAME_KEYS:
-        for name, _ in zoo_entries(hyperparams.get(key), key):
-            if name != MSE_CALLBACK:
-                import_class(name, key, trust=trust)
-
-
-def trial_config(trial: Trial) -> dict[str, Any]:
-    """The config ``obsgym train`` resolves for ``trial``'s flags (what its worker trains)."""
-    if trial.algo in SUPERVISED_ALGOS:
-        cfg = resolve_supervised(
-            trial.algo,
-            trial.env_id,
-            timesteps=trial.timesteps,
-            seed=trial.seed,
-            hyperparams=trial.hyperparams,
-            env_kwargs=trial.env_kwargs,
-            threads=trial.threads,
-        )
-        check_env_kwargs(trial.env_id, cfg["env_kwargs"])
-        return cfg
-    return resolve_config(
+    cfg = resolve_run_config(
         trial.algo,
         trial.env_id,
         timesteps=trial.timesteps,
@@ -519,20 +496,25 @@ def trial_config(trial: Trial) -> dict[str, Any]:
         hyperparams=trial.hyperparams,
         env_kwargs=trial.env_kwargs,
         threads=trial.threads,
+        trust=trust,
     )
+    if trust:  # the allowlist's names exist; a trusted one is imported to see that it does
+        for key in NAME_KEYS:
+            for name, _ in zoo_entries(cfg.hyperparams.get(key), key):
+                import_class(name, key, trust=True)
+    return cfg
 
 
 def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
     """Resolve every trial of ``spec`` as its worker will; one :class:`CLIError` naming the trial.
 
-    The checks are the trainer's own (:func:`train.sb3.train.resolve_config`:
-    hyperparameter ranges, env keywords, evaluation settings; or
-    :func:`train.supervised.config.resolve_config`) plus :func:`check_names`.
+    The checks are the trainer's own (:func:`train.run_config.resolve_run_config`:
+    hyperparameter ranges, env keywords, evaluation settings, and every wrapper and
+    callback name through the allowlist of :func:`train.config.check_name`).
     """
     for trial in expand(spec):
         try:
-            cfg = trial_config(trial)
-            check_names(cfg["hyperparams"], trust=trust)
+            trial_config(trial, trust=trust)
         except CLIError as err:
             flags = " ".join(_assignments(trial.hyperparams)) or "the shipped entry"
             raise CLIError(f"trial {trial.trial_id} ({flags}): {err}") from None

@@ -1,8 +1,7 @@
 """What a Ray worker runs for one trial: ``obsgym train`` with the trial's flags.
 
 :func:`run_trial` is the Tune function trainable. It resolves the config
-exactly as ``obsgym train`` does (:func:`train.sb3.train.resolve_config`, or
-:func:`train.supervised.config.resolve_config` for ``kalmannet`` and ``gru``), adds
+exactly as ``obsgym train`` does (:func:`train.run_config.resolve_run_config`), adds
 ``sweep: {dir, trial}`` to it (recorded in the run's ``config.yml``; it changes
 nothing in training) and calls :func:`train.sb3.train.train_run`, reporting
 every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
@@ -19,6 +18,7 @@ killed between a trial's end and its record reruns nothing; unfinished ones
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -148,8 +148,9 @@ def run_trial(config: dict[str, Any]) -> None:
         )
         return
     run: Any  # train.sb3.train.RunResult or train.supervised.train.RunResult
-    cfg = trial_config(trial)
-    cfg["sweep"] = sweep_mark(trial, sweep_dir)
+    # the driver's --trust-code (never read from the records): admits the entry's names here too
+    cfg = trial_config(trial, trust=bool(config.get("trust", False)))
+    cfg = dataclasses.replace(cfg, sweep=sweep_mark(trial, sweep_dir))
     if trial.algo in SUPERVISED_ALGOS:
         # no per-evaluation hook on this path: the table shows the final dB
         run = train_supervised(cfg, trial.runs_dir, progress=False, command=trial.command())
