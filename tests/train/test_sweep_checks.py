@@ -333,3 +333,34 @@ def test_every_shipped_entry_is_a_valid_trial_without_trust(tmp_path: Path) -> N
     ids = list(obsgym.env_ids())
     spec = spec_from_flags(ids, list(ALGOS + SUPERVISED_ALGOS), ["0"], runs_dir=str(tmp_path))
     assert len(expand(spec)) == len(ids) * len(ALGOS + SUPERVISED_ALGOS)
+
+
+def test_trust_code_reaches_the_worker_through_its_config(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The worker admits a trusted name only when the driver's Tune config says so."""
+    from dataclasses import asdict
+
+    pytest.importorskip("ray.tune")
+    import ray.tune
+
+    from train.config import ALLOWED_NAMES
+    from train.sweep.trial import run_trial
+
+    stop = "stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes"
+    assert stop not in ALLOWED_NAMES
+    mse = "{train.sb3.zoo_callback.ZooMSEEvalCallback: {eval_freq: 0, n_eval_episodes: 2}}"
+    hp = [f"callback=[{mse}, {{{stop}: {{max_episodes: 1000000}}}}]", "n_steps=64",
+          "batch_size=64", "n_epochs=1"]  # fmt: skip
+    spec = spec_from_flags(["LTIGain-v0"], ["ppo"], ["0"], hp, timesteps=256,
+                           runs_dir=str(tmp_path), name="t", trust=True)  # fmt: skip
+    monkeypatch.setattr("train.config._ADMITTED", set())  # a new worker process admits nothing
+    (trial,) = expand(spec)
+    reports: list[dict] = []
+    monkeypatch.setattr(ray.tune, "report", reports.append)
+    config = {"trial": asdict(trial), "sweep_dir": str(tmp_path / "sweeps" / "t")}
+    with pytest.raises(CLIError, match=rf"callback must name one of obsgym's.*got '{stop}'"):
+        run_trial(config)
+    assert reports == []
+    run_trial({**config, "trust": True})
+    assert reports[-1]["final"] and Path(reports[-1]["run_dir"]).joinpath("result.json").is_file()
