@@ -76,6 +76,7 @@ __all__ = [
     "NoiseScalePrior",
     "Prior",
     "RandomPlantPrior",
+    "RotationPrior",
     "SpringDamperPrior",
     "UncertainEpisode",
     "UncertainScenario",
@@ -388,6 +389,56 @@ class NoiseScalePrior(_BoxPrior):
 
 
 @dataclass(frozen=True)
+class RotationPrior(_BoxPrior):
+    """True model rotated from the nominal one by ``R(alpha)``, alpha uniform (degrees).
+
+    ``R(alpha) = [[cos alpha, -sin alpha], [sin alpha, cos alpha]]``, ``theta =
+    (alpha,)`` in degrees. ``matrix="C"``: the true ``C = C_nominal R(alpha)``
+    (the observation-model mismatch of the KalmanNet papers, ``H_rotated = H
+    R``); ``matrix="A"``: the true ``A = A_nominal R(alpha)`` (their
+    evolution-model mismatch, ``F_rotated = F R``). ``angle_deg = (a, a)``
+    fixes the rotation (a prior of one point: an estimator that knows the
+    prior knows the true model).
+
+    Parameters
+    ----------
+    angle_deg : (float, float)
+        Bounds of ``alpha`` in degrees (finite, ``low <= high``).
+    matrix : {"A", "C"}
+        Which matrix is rotated.
+    """
+
+    angle_deg: tuple[float, float] = (10.0, 10.0)
+    matrix: str = "C"
+    theta_names: tuple[str, ...] = field(default=("rotation [deg]",), init=False)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(
+            self, "angle_deg", _bounds("angle_deg", self.angle_deg, what=" in degrees")
+        )
+        if self.matrix not in ("A", "C"):
+            raise ValueError(f"matrix must be 'A' or 'C'; got {self.matrix!r}")
+
+    def bounds(self) -> tuple[tuple[float, float], ...]:
+        return (self.angle_deg,)
+
+    def nominal_theta(self) -> FloatArray:
+        return np.zeros(1)
+
+    def check(self, nominal: Plant) -> None:
+        if nominal.n != 2:
+            raise ValueError(f"plant must have n = 2 states for a RotationPrior; got n={nominal.n}")
+
+    def models(self, nominal: Plant, theta: FloatArray) -> LinearModels:
+        a = np.deg2rad(theta[:, 0])
+        c, s = np.cos(a), np.sin(a)
+        R = np.stack([np.stack([c, -s], -1), np.stack([s, c], -1)], -2)  # (N, 2, 2)
+        if self.matrix == "A":
+            return _models(nominal, A=nominal.A @ R)
+        return _models(nominal, C=nominal.C @ R)
+
+
+@dataclass(frozen=True)
 class RandomPlantPrior(Prior):
     """A fresh random stable observable plant per episode.
 
@@ -409,7 +460,7 @@ class RandomPlantPrior(Prior):
       ``x -> -x``), so a plant and its mirror give the same data and
       ``E[x | y, u] = 0``: without the plant, no estimator beats the prior
       mean (``obsgym/RandomPlantEstimate-v0``).
-    - ``"observable"`` (``p = 1``): the same candidate in observability
+    - ``"observable"``: the same candidate in observability
       canonical form, ``x_o = O x`` with ``O = [C; C A; ...; C A^(n-1)]``:
       ``A_o = O A O^-1`` is the companion matrix of ``A``'s characteristic
       polynomial (ones on the superdiagonal, last row ``-a_0 ... -a_(n-1)``),
@@ -419,7 +470,15 @@ class RandomPlantPrior(Prior):
       identify: the in-context problem of Balim et al. is well posed
       (``obsgym/RandomPlantEstimate-v1``). The eigenvalues, hence stability,
       and observability are those of the candidate (``O`` is invertible for
-      an observable candidate; the rule above picks one).
+      an observable candidate; the rule above picks one). With ``p > 1``
+      outputs (``p <= n``) the form is the Luenberger (Popov-order)
+      observability form: ``x_o = T x`` with the rows of ``T`` taken from
+      ``c_1, ..., c_p, c_1 A, ..., c_p A, c_1 A^2, ...`` in this order,
+      skipping a row (and every later row of its chain ``c_i A^j``) that
+      depends on those taken, until ``n`` are taken; ``A_o = T A T^-1``,
+      ``B_o = T B``, ``C_o = C T^-1`` (``C_o`` has a 1 in the column of each
+      ``c_i``). The state is again noise-free outputs and their predictions
+      ``c_i A^j x``, which do not depend on the coordinates of the candidate.
 
     ``theta`` is the plant itself: ``vec(A), vec(B), vec(C)`` (row-major), so
     ``info["theta"]`` and the clairvoyant filter need nothing else.
@@ -435,12 +494,12 @@ class RandomPlantPrior(Prior):
     candidates : int
         Candidates per episode, >= 1.
     basis : {"random", "observable"}
-        Coordinates of the state (above); ``"observable"`` needs ``p = 1``.
+        Coordinates of the state (above); ``"observable"`` needs ``p <= n``.
 
     Raises
     ------
     ValueError
-        On bad bounds, an unknown ``basis`` or ``"observable"`` with ``p != 1``,
+        On bad bounds, an unknown ``basis`` or ``"observable"`` with ``p > n``,
         or when not one of 256 probe candidates reaches ``min_margin`` (the
         distribution cannot produce an observable plant).
     """
@@ -461,10 +520,10 @@ class RandomPlantPrior(Prior):
             as_positive_int(name, getattr(self, name))
         if self.basis not in self.BASES:
             raise ValueError(f"basis must be one of {self.BASES}; got {self.basis!r}")
-        if self.basis == "observable" and self.p != 1:
+        if self.basis == "observable" and self.p > self.n:
             raise ValueError(
-                f"p must be 1 with basis='observable' (observability canonical form of a "
-                f"single-output plant); got p={self.p!r}"
+                f"p must be at most n={self.n} with basis='observable' (the outputs are "
+                f"states of the observability form); got p={self.p!r}"
             )
         radius = _bounds("radius", self.radius, lower=0.0, what=" (a spectral radius in (0, 1))")
         if radius[1] >= 1.0:
@@ -537,7 +596,8 @@ class RandomPlantPrior(Prior):
         idx = np.arange(N) * K + pick
         A, C, B = A[idx], C[idx], B[idx]
         if self.basis == "observable":
-            A, B, C = self._observable_form(A, B, C)
+            form = self._observable_form if self.p == 1 else _popov_form
+            A, B, C = form(A, B, C)
         return np.concatenate([A.reshape(N, -1), B.reshape(N, -1), C.reshape(N, -1)], axis=1)
 
     @staticmethod
@@ -620,6 +680,49 @@ class RandomPlantPrior(Prior):
             f"a random plant per episode (n={self.n}, m={self.m}, p={self.p}, spectral radius "
             f"~ U[{lo:g}, {hi:g}], {coordinates})"
         )
+
+
+def _popov_form(
+    A: FloatArray, B: FloatArray, C: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Luenberger observability form (Popov order) of multi-output plants, batched.
+
+    Parameters
+    ----------
+    A : ndarray, shape (N, n, n)
+    B : ndarray, shape (N, n, m)
+    C : ndarray, shape (N, p, n)
+
+    Returns
+    -------
+    A_o, B_o, C_o : ndarray, shapes (N, n, n), (N, n, m), (N, p, n)
+        ``T A T^-1``, ``T B``, ``C T^-1`` with ``T``'s rows the first ``n``
+        independent rows of ``c_1, ..., c_p, c_1 A, ..., c_p A, ...`` (a
+        dependent row ends its chain; relative tolerance 1e-9).
+    """
+    N, n = A.shape[0], A.shape[-1]
+    p = C.shape[1]
+    T = np.empty((N, n, n))
+    for k in range(N):
+        rows: list[FloatArray] = []
+        basis = np.zeros((0, n))
+        live = list(range(p))
+        current = C[k].copy()
+        while len(rows) < n and live:
+            for i in list(live):
+                r = current[i]
+                resid = r - basis.T @ (basis @ r)
+                if np.linalg.norm(resid) <= 1e-9 * max(float(np.linalg.norm(r)), 1e-300):
+                    live.remove(i)
+                    continue
+                rows.append(r)
+                basis = np.vstack([basis, resid / np.linalg.norm(resid)])
+                if len(rows) == n:
+                    break
+            current = current @ A[k]
+        T[k] = np.array(rows)
+    T_inv = np.linalg.inv(T)
+    return T @ A @ T_inv, T @ B, C @ T_inv
 
 
 def _check_finite_models(prior: Prior, nominal: Plant) -> None:

@@ -40,21 +40,14 @@ from typing import Any
 import numpy as np
 
 import obsgym
+from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from obsgym.threads import blas_threads, limit_blas_threads
-from train.config import CLIError, resolve_env_id
+from train.config import REPORT_SEED, CLIError, resolve_env_id
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci
-from train.evaluation.evaluate import (
-    REPORT_SEED,
-    SavedRun,
-    SkippedRun,
-    baseline_specs,
-    evaluate_baseline,
-    evaluate_run,
-    load_run,
-    scan_runs,
-)
+from train.evaluation.evaluate import baseline_specs, evaluate_baseline, evaluate_run
 from train.evaluation.rollout import summarize
+from train.evaluation.runs import SavedRun, SkippedRun, load_run, scan_runs
 from train.evaluation.uncertain_report import evaluate_uncertain, is_uncertain
 from train.io import jsonable, slug, write_json
 from train.sweep.records import DONE, SweepRecords
@@ -235,18 +228,20 @@ def collect_runs(
     *,
     checkpoint: str = "final",
     trust_pickle: bool = False,
+    trust: bool = False,
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
     """The usable runs under ``runs_dirs`` and of the finished trials of ``sweeps``.
 
     Each run folder counts once (a sweep's runs usually lie under a runs folder
     given too). Folders that cannot be used are returned with their reason.
+    ``trust_pickle`` and ``trust`` are :func:`train.evaluation.runs.load_run`'s.
     """
     runs: dict[Path, SavedRun] = {}
     skipped: list[SkippedRun] = []
     for root in runs_dirs:
         if not Path(root).is_dir():
             raise CLIError(f"--runs-dir must be an existing folder; got {str(root)!r}")
-        found, bad = scan_runs(root, checkpoint=checkpoint, trust_pickle=trust_pickle)
+        found, bad = scan_runs(root, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust)
         for run in found:
             runs.setdefault(run.path.resolve(), run)
         skipped += bad
@@ -260,9 +255,9 @@ def collect_runs(
             if t["state"] != DONE or run_dir is None or run_dir.resolve() in runs:
                 continue
             try:
-                run = load_run(run_dir, checkpoint, trust_pickle=trust_pickle)
+                run = load_run(run_dir, checkpoint, trust_pickle=trust_pickle, trust=trust)
                 run.check()
-            except (CLIError, OSError, ValueError) as err:
+            except (CLIError, ObsGymError, OSError, ValueError, TypeError) as err:
                 skipped.append(SkippedRun(run_dir, str(err).splitlines()[0]))
                 continue
             runs[run_dir.resolve()] = run
@@ -431,6 +426,7 @@ def build_leaderboard(
     seed: int = REPORT_SEED,
     checkpoint: str = "final",
     trust_pickle: bool = False,
+    trust: bool = False,
     command: str = "",
     progress: Callable[[str], None] | None = None,
 ) -> Leaderboard:
@@ -449,6 +445,8 @@ def build_leaderboard(
     checkpoint : {"final", "best"}
     trust_pickle : bool
         Read pickle-based (SB3 ``.zip``) runs too.
+    trust : bool
+        Admit wrapper and callback names of run folders outside the allowlist.
     command : str
         The command line written on the page.
     progress : callable, optional
@@ -466,7 +464,9 @@ def build_leaderboard(
         if env_ids
         else tuple(obsgym.env_ids())
     )
-    runs, bad = collect_runs(runs_dirs, sweeps, checkpoint=checkpoint, trust_pickle=trust_pickle)
+    runs, bad = collect_runs(
+        runs_dirs, sweeps, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust
+    )
     skipped = [(_shown(s.path), s.reason) for s in bad]
 
     def skip(run: SavedRun, reason: str) -> None:

@@ -12,16 +12,25 @@ plot of MSE against ``theta``:
 - ``MSE dB``: ``10 log10(mean_i r_i)``, ``r_i = sum_k ||x - x_hat||^2 /
   sum_k mse_ref[k]``, Student-t 95% CI (:func:`baselines.metrics.db_summary`);
 - ``Δ vs kalman``: paired ratio-estimator CI on the same episodes;
+- ``Δ vs best baseline``: the same against the implementable baseline of lowest MSE;
 - ``gap closed``: ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``, the share of
   the nominal filter's gap to the clairvoyant bound that the estimator closes;
 - ``kalman_oracle`` is shown as the bound (it is not implementable) and never
-  ranked. Baselines are scored on their own output (no action clipping).
+  ranked. Baselines are scored on their own output (no action clipping);
+- ``bayes`` (box priors of at most three coordinates, :mod:`obsgym.bayes_bound`)
+  is the **Bayes bound**: the posterior mean under the id's prior, the best
+  any estimator can do on average; it is implementable and ranked. ``gap to
+  Bayes`` is each row's paired dB difference to it (ratio-estimator CI);
+- ``abs MSE dB``: the literature's number, ``10 log10`` of the mean over
+  episodes of the per-episode mean squared error per state component,
+  ``(1 / (T n)) sum_k ||x - x_hat||^2`` (over the scored steps), in the
+  state's own units.
 
 ``steps=(start, stop)`` scores every row over those steps of each episode only
 (:func:`window_ratios`: ``r_i = sum_{start <= k < stop} ||x - x_hat||^2 /
 sum_{start <= k < stop} mse_ref[k]``), for example the second half of each
 episode on RandomPlant, where an in-context estimator has had the first half
-to learn the plant (``benchmarks/window_scores.py``).
+to learn the plant (``research/window_scores.py``).
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ from __future__ import annotations
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -38,9 +47,12 @@ from baselines.metrics import DbSummary, db_summary
 from obsgym.envs._core import make_problem
 from obsgym.reference import oracle_estimates, training_episodes
 from obsgym.uncertain import RandomPlantPrior, UncertainScenario
+from train.evaluation.markdown import md
 from train.evaluation.rollout import paired_db
 
 __all__ = [
+    "BAYES",
+    "AgentScores",
     "UncertainRow",
     "UncertainTable",
     "evaluate_uncertain",
@@ -51,6 +63,9 @@ __all__ = [
 ]
 
 FloatArray = NDArray[np.float64]
+
+#: The name of the Bayes-bound row (:mod:`obsgym.bayes_bound`).
+BAYES = "bayes"
 
 
 def window_ratios(
@@ -118,9 +133,35 @@ def is_uncertain(env_id: str) -> bool:
     return uncertain_scenario(env_id) is not None
 
 
+class AgentScores(NamedTuple):
+    """A trained estimator scored by the rollout code on the report episodes.
+
+    Attributes
+    ----------
+    label : str
+    ratios : ndarray, shape (N,)
+        Per-episode ``sum_k ||x - x_hat||^2 / sum_k mse_ref[k]``.
+    train_time_s : float
+        Its training wall time (``result.json``), NaN if unknown.
+    run_time_s : float
+        The rollout's wall time, NaN if unknown.
+    first_x_hat : ndarray, shape (T, n), optional
+        Its estimates on the first episode (for the plots).
+    """
+
+    label: str
+    ratios: FloatArray
+    train_time_s: float = float("nan")
+    run_time_s: float = float("nan")
+    first_x_hat: FloatArray | None = None
+
+
 @dataclass
 class UncertainRow:
-    """One estimator on the report episodes."""
+    """One estimator on the report episodes.
+
+    ``design_time`` is a baseline's design time, or an agent's training time.
+    """
 
     name: str
     kind: str  # "baseline", "bound" or "agent"
@@ -131,6 +172,17 @@ class UncertainRow:
     summary: DbSummary | None = None
     paired: dict[str, float] = field(default_factory=dict)
     gap_closed: float = float("nan")
+    vs_best: dict[str, Any] = field(default_factory=dict)
+    first_x_hat: FloatArray | None = None
+    abs_mse: FloatArray | None = None
+    bayes_gap: dict[str, float] = field(default_factory=dict)
+
+    @property
+    def abs_db(self) -> float:
+        """``10 log10`` of the mean per-episode MSE per state component (literature's dB)."""
+        if self.abs_mse is None or not np.all(np.isfinite(self.abs_mse)):
+            return float("inf") if self.abs_mse is not None else float("nan")
+        return float(10.0 * np.log10(np.mean(self.abs_mse)))
 
 
 @dataclass
@@ -144,6 +196,17 @@ class UncertainTable:
     seed: int
     rows: list[UncertainRow]
     steps: tuple[int, int] | None = None
+    first_x: FloatArray | None = None  # (T, n): the first episode's true states
+    first_mse_ref: FloatArray | None = None  # (T,)
+
+    def best_baseline(self) -> UncertainRow | None:
+        """The implementable baseline of lowest MSE (bounds and agents are not ranked)."""
+        ranked = [
+            r
+            for r in self.rows
+            if r.kind == "baseline" and r.summary is not None and np.isfinite(r.summary.mean_db)
+        ]
+        return min(ranked, key=lambda r: r.summary.mean_db) if ranked else None  # type: ignore[union-attr]
 
     def row(self, name: str) -> UncertainRow | None:
         return next((r for r in self.rows if r.name == name), None)
@@ -153,7 +216,7 @@ def evaluate_uncertain(
     env_id: str,
     n_episodes: int,
     seed: int,
-    agents: list[tuple[str, FloatArray]] | None = None,
+    agents: list[AgentScores] | list[tuple[str, FloatArray]] | None = None,
     names: list[str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
     steps: tuple[int, int] | None = None,
@@ -166,7 +229,7 @@ def evaluate_uncertain(
         An id whose scenario is an :class:`~obsgym.uncertain.UncertainScenario`.
     n_episodes, seed : int
         Episode ``i`` is ``reset(seed=seed + i)``.
-    agents : list of (label, ratios), optional
+    agents : list of AgentScores (or of (label, ratios)), optional
         Agents scored by the rollout code on the same episodes.
     names : list of str, optional
         Only these baselines.
@@ -199,24 +262,55 @@ def evaluate_uncertain(
         t2 = time.perf_counter()
         ratios = window_ratios(ep.x, x_hat, refs.mse, steps)
         kind = "baseline" if spec.implementable else "bound"
-        rows.append(UncertainRow(name, kind, spec.description, ratios, t1 - t0, t2 - t1))
-    for label, ratios in agents or []:
-        rows.append(UncertainRow(label, "agent", "trained agent", np.asarray(ratios, float)))
+        rows.append(
+            UncertainRow(
+                name, kind, spec.description, ratios, t1 - t0, t2 - t1, first_x_hat=x_hat[0]
+            )
+        )
+    for agent in agents or []:
+        a = AgentScores(*agent)
+        rows.append(
+            UncertainRow(
+                a.label,
+                "agent",
+                "trained agent",
+                np.asarray(a.ratios, float),
+                a.train_time_s,
+                a.run_time_s,
+                first_x_hat=a.first_x_hat,
+            )
+        )
+    # Absolute MSE per state component from the ratios: the ratio's denominator is known.
+    T = ep.x.shape[1]
+    start, stop = (0, T) if steps is None else steps
+    ref_sum = refs.mse[:, start:stop].sum(axis=1)
+    for r in rows:
+        r.abs_mse = r.ratios * ref_sum / ((stop - start) * sc.plant.n)
     for r in rows:
         if np.all(np.isfinite(r.ratios)):
             r.summary = db_summary(r.ratios, 1.0)
         else:  # a diverged agent episode: unbounded MSE
             inf = float("inf")
             r.summary = DbSummary(inf, inf, inf, len(r.ratios), inf, float("nan"), inf, inf, 0.95)
-    table = UncertainTable(env_id, sc, ep.theta, n_episodes, seed, rows, steps)
+    table = UncertainTable(
+        env_id, sc, ep.theta, n_episodes, seed, rows, steps, ep.x[0], refs.mse[0]
+    )
     kalman, oracle = table.row("kalman"), table.row("kalman_oracle")
+    best = table.best_baseline()
+    bayes = table.row(BAYES)
+    for r in rows:
+        if bayes is not None and r is not bayes:
+            r.bayes_gap = paired_db(r.ratios, bayes.ratios)
     for r in rows:
         if kalman is not None and r is not kalman:
             r.paired = paired_db(r.ratios, kalman.ratios)
+        if best is not None and r is not best:
+            r.vs_best = {"baseline": best.name, **paired_db(r.ratios, best.ratios)}
         if kalman is not None and oracle is not None and r.summary is not None:
             assert kalman.summary is not None and oracle.summary is not None
             gap = kalman.summary.mean_db - oracle.summary.mean_db
-            r.gap_closed = (kalman.summary.mean_db - r.summary.mean_db) / gap
+            if gap != 0.0:  # 0 when the nominal model is the true one (no gap to close)
+                r.gap_closed = (kalman.summary.mean_db - r.summary.mean_db) / gap
     return table
 
 
@@ -238,7 +332,7 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
     sc = table.scenario
     assert sc.prior is not None
     lines = [
-        f"## {table.env_id}",
+        f"## {md(table.env_id)}",
         "",
         f"{sc.description} Unknowns per episode: {sc.prior.describe()}. "
         f"0 dB = the clairvoyant Kalman filter (knows theta); {table.n_episodes} episodes, "
@@ -252,10 +346,19 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
             else ""
         ),
         "",
-        "| estimator | kind | MSE dB | 95% CI | Δ vs kalman dB (95% CI) | gap closed | "
-        "design s | run s |",
-        "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        "| estimator | kind | MSE dB | 95% CI | Δ vs kalman dB (95% CI) | "
+        "Δ vs best baseline dB (95% CI) | gap closed | gap to Bayes dB (95% CI) | abs MSE dB | "
+        "design / training s | run s |",
+        "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |",
     ]
+    best = table.best_baseline()
+    bayes = table.row(BAYES)
+    if bayes is not None:
+        lines[2:2] = [
+            f"**Bayes bound**: row `{BAYES}`, the posterior mean under the prior (no estimator "
+            f"does better on average). {bayes.description}.",
+            "",
+        ]
     for r in table.rows:
         s = r.summary
         assert s is not None
@@ -265,16 +368,31 @@ def uncertain_section(table: UncertainTable, out_dir: Path, n_bins: int = 8) -> 
             if r.paired
             else ""
         )
+        vs_best = (
+            f"{_fmt(r.vs_best['delta_db'])} ({_fmt(r.vs_best['ci_low_db'])}, "
+            f"{_fmt(r.vs_best['ci_high_db'])}) vs {md(r.vs_best['baseline'])}"
+            if r.vs_best
+            else ("best baseline" if r is best else "")
+        )
         gap = "" if not np.isfinite(r.gap_closed) else f"{100 * r.gap_closed:.0f} %"
         kind = "bound (not implementable, not ranked)" if r.kind == "bound" else r.kind
+        if r.name == BAYES and r.kind == "baseline":
+            kind = "**Bayes bound** (baseline)"
+        to_bayes = (
+            f"{_fmt(r.bayes_gap['delta_db'], '+.3f')} ({_fmt(r.bayes_gap['ci_low_db'], '+.3f')}, "
+            f"{_fmt(r.bayes_gap['ci_high_db'], '+.3f')})"
+            if r.bayes_gap
+            else ""
+        )
         lines.append(
-            f"| {r.name} | {kind} | {_fmt(s.mean_db, '+.3f')} | "
-            f"[{_fmt(s.ci_low_db, '+.3f')}, {_fmt(s.ci_high_db, '+.3f')}] | {delta} | {gap} | "
-            f"{r.design_time:.2f} | {r.run_time:.2f} |"
+            f"| {md(r.name)} | {kind} | {_fmt(s.mean_db, '+.3f')} | "
+            f"[{_fmt(s.ci_low_db, '+.3f')}, {_fmt(s.ci_high_db, '+.3f')}] | {delta} | "
+            f"{vs_best} | {gap} | {to_bayes} | {_fmt(r.abs_db, '+.2f')} | "
+            f"{_fmt(r.design_time, '.2f')} | {_fmt(r.run_time, '.2f')} |"
         )
     lines.append("")
     for r in table.rows:
-        lines.append(f"- {r.name}: {r.description}")
+        lines.append(f"- {md(r.name)}: {md(r.description)}")
     lines.append("")
     png = _plot(table, out_dir, n_bins)
     lines += [f"![{png}]({png})", ""]
@@ -288,6 +406,7 @@ def _plot(table: UncertainTable, out_dir: Path, n_bins: int) -> str:
     import matplotlib.pyplot as plt
 
     coords = _coordinates(table)
+    n_bins = max(1, min(n_bins, table.n_episodes))  # no empty bin with few episodes
     fig, axes = plt.subplots(1, len(coords), figsize=(5.5 * len(coords), 4), squeeze=False)
     for ax, (label, values) in zip(axes[0], coords):
         edges = np.quantile(values, np.linspace(0, 1, n_bins + 1))

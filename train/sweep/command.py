@@ -118,7 +118,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--resume) resolve outside the project's allowlist; only for sweeps you wrote",
     )
     c.add_argument(
-        "--no-live", action="store_true", help="print one line per event instead of a live table"
+        "--no-progress",
+        "--no-live",
+        dest="no_live",
+        action="store_true",
+        help="print one line per event instead of a live table (--no-live: the same)",
     )
 
 
