@@ -460,8 +460,10 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
         if key in result:
             _count(path, key, result[key])
     status = result.get("status", "complete")
-    if status not in ("complete", "interrupted"):
-        raise RunConfigError(f"{path}: status must be complete or interrupted; got {status!r:.80}")
+    if status not in ("complete", "interrupted", "failed"):
+        raise RunConfigError(
+            f"{path}: status must be complete, interrupted or failed; got {status!r:.80}"
+        )
     for key in ("train_time_s", "steps_per_s", "best_validation_db", "data_time_s"):
         value = result.get(key)
         if (

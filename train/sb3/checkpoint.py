@@ -20,7 +20,7 @@ holds no pickle at all:
     ``obsgym train --resume``), arrays only.
 
 The algorithm itself is rebuilt from the run's ``config.yml``
-(:func:`train.sb3.train.build_algo_kwargs`: algorithm, policy,
+(:func:`train.sb3.algorithms.build_algo_kwargs`: algorithm, policy,
 ``policy_kwargs``, schedules, action noise) and then receives the tensors, so
 nothing in the folder decides which code runs. Every file is written through
 :func:`train.io.atomic_write`.
@@ -38,9 +38,17 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
+from gymnasium import spaces
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.save_util import recursive_getattr, recursive_setattr
+from stable_baselines3.common.utils import check_for_correct_spaces
+from stable_baselines3.common.vec_env import VecNormalize
 
 from train.config import CLIError
 from train.io import atomic_write
+from train.sb3.algorithms import algo_class, build_algo_kwargs
+from train.sb3.run_files import save_torch, writing
 
 __all__ = [
     "BEST_FILE",
@@ -60,6 +68,7 @@ __all__ = [
     "load_normalizer_stats",
     "load_replay_buffer",
     "load_state",
+    "model_state",
     "save_model",
     "save_normalizer",
     "save_replay_buffer",
@@ -96,7 +105,6 @@ def load_state(path: str | Path) -> dict[str, Any]:
         holds anything but tensors and primitive containers (a pickled object
         is refused, never executed).
     """
-    import torch
 
     path = Path(path)
     if not path.is_file():
@@ -134,8 +142,6 @@ def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _space_to_state(space: Any, what: str) -> dict[str, Any]:
-    import torch
-    from gymnasium import spaces
 
     if not isinstance(space, spaces.Box):
         raise TypeError(f"{what} must be a Box to be saved without pickle; got {space}")
@@ -148,7 +154,6 @@ def _space_to_state(space: Any, what: str) -> dict[str, Any]:
 
 
 def _space_from_state(state: Any, path: Path, what: str) -> Any:
-    from gymnasium import spaces
 
     if not isinstance(state, dict) or state.get("type") != "Box":
         raise CheckpointError(f"{path}: {what} must be a saved Box; got {state!r}")
@@ -157,21 +162,10 @@ def _space_from_state(state: Any, path: Path, what: str) -> Any:
 
 
 # ----------------------------------------------------------------------------- model
-def save_model(model: Any, path: str | Path) -> None:
-    """Save an SB3 model's tensors, spaces and counters to ``path`` (atomic, no pickle).
-
-    Parameters
-    ----------
-    model : BaseAlgorithm
-        PPO, SAC, TD3 or RecurrentPPO.
-    path : str or Path
-        Usually ``<run>/model.pt`` or ``<run>/best_model.pt``.
-    """
-    import torch
-    from stable_baselines3.common.save_util import recursive_getattr
-
+def model_state(model: Any) -> dict[str, Any]:
+    """The tensors, spaces and counters of an SB3 model, as :func:`save_model` writes them."""
     _, variable_names = model._get_torch_save_params()
-    state = {
+    return {
         "format": FORMAT,
         "algo_class": type(model).__name__,
         "params": model.get_parameters(),
@@ -184,8 +178,24 @@ def save_model(model: Any, path: str | Path) -> None:
         "n_updates": int(getattr(model, "_n_updates", 0)),
         "episode_num": int(getattr(model, "_episode_num", 0)),
     }
-    with atomic_write(path) as tmp:
-        torch.save(state, tmp)
+
+
+def save_model(model: Any, path: str | Path) -> None:
+    """Save an SB3 model's tensors, spaces and counters to ``path`` (atomic, no pickle).
+
+    Parameters
+    ----------
+    model : BaseAlgorithm
+        PPO, SAC, TD3 or RecurrentPPO.
+    path : str or Path
+        Usually ``<run>/model.pt`` or ``<run>/best_model.pt``.
+
+    Raises
+    ------
+    RunWriteError
+        If the file cannot be written (naming it and the cause); the old file is kept.
+    """
+    save_torch(model_state(model), path)
 
 
 def load_model(
@@ -212,10 +222,6 @@ def load_model(
         If the file is unreadable, holds anything but tensors and plain
         values, was saved by another algorithm, or does not fit the config.
     """
-    from stable_baselines3.common.save_util import recursive_setattr
-    from stable_baselines3.common.utils import check_for_correct_spaces
-
-    from train.sb3.train import algo_class, build_algo_kwargs
 
     path = Path(path)
     state = load_state(path)
@@ -267,7 +273,6 @@ def load_model(
 # ------------------------------------------------------------------------ normaliser
 def save_normalizer(normalizer: Any, path: str | Path) -> None:
     """Save ``VecNormalize`` statistics and settings as an ``.npz`` (atomic, no pickle)."""
-    from stable_baselines3.common.running_mean_std import RunningMeanStd
 
     arrays: dict[str, Any] = {
         "norm_obs": np.bool_(normalizer.norm_obs),
@@ -286,7 +291,7 @@ def save_normalizer(normalizer: Any, path: str | Path) -> None:
         arrays["obs_mean"] = np.asarray(normalizer.obs_rms.mean, dtype=np.float64)
         arrays["obs_var"] = np.asarray(normalizer.obs_rms.var, dtype=np.float64)
         arrays["obs_count"] = np.float64(normalizer.obs_rms.count)
-    with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+    with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
 
@@ -319,7 +324,6 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
     ``training=False`` (evaluation): statistics frozen, rewards untouched.
     ``training=True``: statistics keep updating, rewards normalised as saved.
     """
-    from stable_baselines3.common.vec_env import VecNormalize
 
     path = Path(path)
     a = load_arrays(path)
@@ -353,7 +357,7 @@ def save_replay_buffer(model: Any, path: str | Path) -> None:
         value = getattr(buf, name, None)
         if value is not None:
             arrays[name] = value[:size]
-    with atomic_write(path) as tmp, open(tmp, "wb") as fh:
+    with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
 
@@ -391,7 +395,6 @@ def _legacy_warning(path: Path) -> None:
 
 def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False) -> Any:
     """An SB3 ``.zip`` model through SB3's own ``load`` (unpickles), only if ``trust_pickle``."""
-    from train.sb3.train import algo_class
 
     path = Path(path)
     if not trust_pickle:
@@ -405,7 +408,6 @@ def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False
 
 def load_legacy_normalizer(path: str | Path, venv: Any, *, trust_pickle: bool = False) -> Any:
     """A pickled ``VecNormalize`` (``vecnormalize.pkl``), frozen, only if ``trust_pickle``."""
-    from stable_baselines3.common.vec_env import VecNormalize
 
     path = Path(path)
     if not trust_pickle:
