@@ -1,5 +1,5 @@
 """The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``score``, ``sweep``,
-``bench``.
+``leaderboard``, ``bench``.
 
 Each command is a module of :mod:`train.commands` with its own builder; this module
 only dispatches. Run ``obsgym <command> --help`` for the options of each. Errors
@@ -18,6 +18,7 @@ from obsgym.threads import blas_threads, limit_blas_threads
 from train.commands import (
     benching,
     evaluating,
+    leaderboard,
     list_ids,
     reporting,
     scoring,
@@ -31,7 +32,9 @@ from train.config import CLIError
 __all__ = ["COMMANDS", "build_parser", "main"]
 
 #: The commands, in the order of ``obsgym --help``.
-COMMANDS = (list_ids, training, evaluating, reporting, scoring, sweeping, benching)
+COMMANDS = (
+    list_ids, training, evaluating, reporting, scoring, sweeping, leaderboard, benching,
+)
 
 
 def build_parser() -> Parser:
