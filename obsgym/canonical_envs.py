@@ -65,9 +65,9 @@ class CanonicalEstimateEnv(EstimateEnv):
     __doc__ = _DOC
 
 
-def make_estimate_env(**kwargs: Any) -> CanonicalEstimateEnv:
-    """``gym.make`` entry point of ``obsgym/Canonical*Estimate-v0``."""
-    return CanonicalEstimateEnv(**kwargs)
+#: ``gym.make`` entry point of ``obsgym/Canonical*Estimate-v0``: the class itself, so that
+#: Gymnasium reads its ``metadata`` (render modes) as for any class entry point.
+make_estimate_env = CanonicalEstimateEnv
 
 
 def make_estimate_vector_env(num_envs: int = 1, **kwargs: Any) -> EstimateVectorEnv:

@@ -20,7 +20,7 @@ from obsgym.envs.estimate import EstimateEnv
 from obsgym.envs.vector import EstimateVectorEnv
 from obsgym.presets import random_plant_scenario
 
-__all__ = ["make_estimate_env", "make_estimate_vector_env"]
+__all__ = ["RandomPlantEstimateEnv", "make_estimate_env", "make_estimate_vector_env"]
 
 #: The family's arguments and their registered values.
 FAMILY_DEFAULTS: dict[str, Any] = {"n": 3, "m": 1, "p": 1, "spectral_radius": (0.5, 0.95)}
@@ -38,18 +38,29 @@ def _scenario(scenario: Any, family: dict[str, Any]) -> Any:
     return random_plant_scenario(**{**FAMILY_DEFAULTS, **given})
 
 
-def make_estimate_env(
-    scenario: Any = "random_plant_observable",
-    *,
-    n: int | None = None,
-    m: int | None = None,
-    p: int | None = None,
-    spectral_radius: Any = None,
-    **kwargs: Any,
-) -> EstimateEnv:
-    """An :class:`~obsgym.envs.estimate.EstimateEnv` on the random-plant family of these sizes."""
-    family = {"n": n, "m": m, "p": p, "spectral_radius": spectral_radius}
-    return EstimateEnv(scenario=_scenario(scenario, family), **kwargs)
+class RandomPlantEstimateEnv(EstimateEnv):
+    """An :class:`~obsgym.envs.estimate.EstimateEnv` on the random-plant family of these sizes.
+
+    ``n``, ``m``, ``p`` and ``spectral_radius`` choose the family (defaults:
+    :data:`FAMILY_DEFAULTS`); every other keyword is the env's own.
+    """
+
+    def __init__(
+        self,
+        scenario: Any = "random_plant_observable",
+        *,
+        n: int | None = None,
+        m: int | None = None,
+        p: int | None = None,
+        spectral_radius: Any = None,
+        **kwargs: Any,
+    ) -> None:
+        family = {"n": n, "m": m, "p": p, "spectral_radius": spectral_radius}
+        super().__init__(scenario=_scenario(scenario, family), **kwargs)
+
+
+#: ``gym.make`` entry point: the class itself, so that Gymnasium reads its ``metadata``.
+make_estimate_env = RandomPlantEstimateEnv
 
 
 def make_estimate_vector_env(

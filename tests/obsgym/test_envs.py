@@ -53,9 +53,10 @@ def test_every_id_is_registered_and_documented() -> None:
         "obsgym/RobustGain-v1",
     ):
         assert required in gym.registry
-    readme = (Path(__file__).parents[2] / "README.md").read_text(encoding="utf-8")
+    pages = sorted((Path(__file__).parents[2] / "docs" / "envs").glob("*.md"))
+    documented = "\n".join(page.read_text(encoding="utf-8") for page in pages)
     for env_id in ENV_IDS:
-        assert f"`{env_id}`" in readme, f"{env_id} missing from the README table"
+        assert env_id in documented, f"{env_id} has no env page under docs/envs/"
 
 
 def test_registration_is_idempotent() -> None:

@@ -310,7 +310,7 @@ def test_every_shipped_entry_is_a_registered_id_with_valid_hyperparameters(algo:
     table = yaml.safe_load((HYPERPARAMS_DIR / f"{algo}.yml").read_text(encoding="utf-8"))
     assert "default" in table
     for key in table:
-        env_id = "obsgym/NoiseShiftEstimate-v0" if key == "default" else key  # no entry
+        env_id = "obsgym/GPSWheelEstimate-v0" if key == "default" else key  # no entry
         assert resolve_env_id(env_id) == env_id
         cfg = resolve_run_config(algo, env_id, device="cpu")
         assert cfg["hyperparams_key"] == key
