@@ -33,6 +33,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor, 
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from baselines.metrics import db_summary, episode_mse, l2_gain, peak_error
+from train.sb3.checkpoint import load_normalizer
 from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import make_policy_io
 
@@ -310,8 +311,6 @@ def rollout(
     recorder = EpisodeRecorder(native)
     env: VecEnv = make_policy_io(VecMonitor(recorder), policy_io)
     if isinstance(normalizer, str):
-        from train.sb3.checkpoint import load_normalizer
-
         env = load_normalizer(normalizer, env)  # an .npz of arrays; never a pickle
     elif isinstance(normalizer, VecNormalize):
         src = normalizer

@@ -45,7 +45,7 @@ from numpy.typing import NDArray
 
 from baselines.metrics import DbSummary, db_summary
 from obsgym.envs._core import make_problem
-from obsgym.reference import oracle_estimates, training_episodes
+from obsgym.reference import available_estimators, oracle_estimates, training_episodes
 from obsgym.uncertain import RandomPlantPrior, UncertainScenario
 from train.evaluation.markdown import md
 from train.evaluation.rollout import paired_db
@@ -239,8 +239,6 @@ def evaluate_uncertain(
         Score over steps ``start <= k < stop`` of each episode only
         (:func:`window_ratios`); ``agents`` must then hold ratios over the same steps.
     """
-    from obsgym.reference import available_estimators
-
     sc = uncertain_scenario(env_id, env_kwargs)
     if sc is None:
         raise ValueError(f"env_id must be an id with unknowns theta; got {env_id!r}")
