@@ -1,4 +1,4 @@
-"""The README's rl-zoo3 commands run as written: tiny budgets, subprocesses."""
+"""The rl-zoo3 commands of the SB3 and rl-zoo3 page run as written: tiny budgets, subprocesses."""
 
 from __future__ import annotations
 
@@ -14,11 +14,10 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-README = (ROOT / "README.md").read_text(encoding="utf-8")
-SECTION = README.split("## Stable-Baselines3 and RL Baselines3 Zoo", 1)[1]
+PAGE = (ROOT / "docs" / "sb3-zoo.md").read_text(encoding="utf-8")
 COMMANDS = [
     shlex.split(line)
-    for block in re.findall(r"```console\n(.*?)```", SECTION, flags=re.S)
+    for block in re.findall(r"```console\n(.*?)```", PAGE, flags=re.S)
     for line in block.splitlines()
     if line.strip()
 ]
