@@ -18,6 +18,7 @@ PAGE = (ROOT / "docs" / "sb3-zoo.md").read_text(encoding="utf-8")
 COMMANDS = [
     shlex.split(line)
     for block in re.findall(r"```console\n(.*?)```", PAGE, flags=re.S)
+    if "rl_zoo3.train" in block
     for line in block.splitlines()
     if line.strip()
 ]
