@@ -223,10 +223,9 @@ def test_without_ray_one_line_names_the_extra(tmp_path: Path) -> None:
     proc = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False
     )
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == 1, proc.stderr
     assert proc.stderr.strip() == (
-        "obsgym sweep: error: obsgym sweep needs Ray Tune, which is not installed; "
-        "install the extra: pip install 'obsgym[sweep]'"
+        "obsgym sweep needs the sweep extra: pip install 'obsgym[sweep]' (no module named 'ray')"
     )
 
 

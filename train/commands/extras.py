@@ -17,6 +17,8 @@ __all__ = ["EXTRA_MODULES", "CommandInterrupted", "MissingExtraError", "require_
 #: The modules each extra provides that the commands import.
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     "train": ("torch", "stable_baselines3", "sb3_contrib", "matplotlib", "tqdm"),
+    # The sweep extra holds the train extra: every trial is an ``obsgym train`` run.
+    "sweep": ("ray", "torch", "stable_baselines3", "sb3_contrib", "matplotlib", "tqdm"),
 }
 
 

@@ -23,6 +23,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from train.commands.extras import require_extra
 from train.config import ALGOS, CLIError, parse_assignments
 from train.supervised.config import SUPERVISED_ALGOS
 from train.sweep.grid import (
@@ -198,7 +199,8 @@ def run(args: argparse.Namespace) -> int:
     else:
         spec = build_spec(args)
         records = None
-    from train.sweep import engine
+    require_extra("sweep", "sweep")
+    from train.sweep import engine  # Ray and the trainer: the sweep extra
 
     address = engine.check_connect(args.address, args.num_cpus)
     start_watchdog()
