@@ -5,7 +5,7 @@ part: ``ray.init`` starts its GCS server and raylet with
 ``prctl(PR_SET_PDEATHSIG)``, but what the raylet starts (the dashboard and
 runtime-env agents, the trial workers) outlives a driver killed with SIGKILL,
 and Ray's agents keep running for good. :func:`start_watchdog` starts one small
-process, in a session of its own, that
+process, detached from the driver by setsid(), that
 
 - holds the read end of a pipe whose write end only the driver holds: when the
   driver dies, whatever the signal, the kernel closes it and the read returns;
