@@ -25,11 +25,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
+from baselines._validation import as_vector
 from baselines.errors import DimensionError
 
-__all__ = ["BankResult", "LinearModels", "bank_filter", "kalman_predict", "kalman_update"]
+__all__ = [
+    "BankResult",
+    "LinearModels",
+    "bank_filter",
+    "kalman_predict",
+    "kalman_update",
+    "log_prior_weights",
+]
 
 FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
@@ -236,3 +244,18 @@ def bank_filter(
         mse[:, t] = np.trace(Pp, axis1=-2, axis2=-1)
         x, P = kalman_predict(xp, Pp, us[:, t], models.A, models.B, models.W)
     return BankResult(x_post=x_post, mse=mse, K=K_all)
+
+
+def log_prior_weights(prior_weights: ArrayLike | None, M: int) -> FloatArray:
+    """The log of a bank's prior model weights, shape (M,), normalised to sum 1.
+
+    ``None`` gives equal weights; otherwise the weights must be positive.
+    """
+    if prior_weights is None:
+        w0 = np.full(M, 1.0 / M)
+    else:
+        w0 = as_vector("prior_weights", prior_weights, M)
+        if not (w0 > 0).all():
+            raise ValueError(f"prior_weights must be positive; got {w0}")
+        w0 = w0 / w0.sum()
+    return np.log(w0)

@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import logsumexp
 
 from baselines._validation import as_covariance, as_sample, as_vector
-from baselines.bank import LinearModels, kalman_predict, kalman_update
+from baselines.bank import LinearModels, kalman_predict, kalman_update, log_prior_weights
 from baselines.protocol import as_episode_batch
 
 __all__ = ["PosteriorMeanFilter"]
@@ -86,14 +86,7 @@ class PosteriorMeanFilter:
         self.M, self.n, self.p, self.m = models.size, models.n, models.p, models.m
         self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
         self.P0 = np.eye(self.n) if P0 is None else as_covariance("P0", P0, self.n)
-        if prior_weights is None:
-            w0 = np.full(self.M, 1.0 / self.M)
-        else:
-            w0 = as_vector("prior_weights", prior_weights, self.M)
-            if not (w0 > 0).all():
-                raise ValueError(f"prior_weights must be positive; got {w0}")
-            w0 = w0 / w0.sum()
-        self.log_w0 = np.log(w0)
+        self.log_w0 = log_prior_weights(prior_weights, self.M)
         self.reset()
 
     def _start(self, N: int) -> tuple[FloatArray, FloatArray, FloatArray]:

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.special import logsumexp
 
 from baselines._validation import as_covariance, as_probability, as_sample, as_vector
-from baselines.bank import LinearModels, kalman_predict, kalman_update
+from baselines.bank import LinearModels, kalman_predict, kalman_update, log_prior_weights
 from baselines.protocol import Runner, as_episode_batch
 
 __all__ = ["MultipleModelFilter"]
@@ -86,14 +86,7 @@ class MultipleModelFilter(Runner):
         self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
         self.P0 = np.eye(self.n) if P0 is None else as_covariance("P0", P0, self.n)
         self.switch_probability = as_probability("switch_probability", switch_probability)
-        if prior_weights is None:
-            w0 = np.full(self.M, 1.0 / self.M)
-        else:
-            w0 = as_vector("prior_weights", prior_weights, self.M)
-            if not (w0 > 0).all():
-                raise ValueError(f"prior_weights must be positive; got {w0}")
-            w0 = w0 / w0.sum()
-        self.log_w0 = np.log(w0)
+        self.log_w0 = log_prior_weights(prior_weights, self.M)
         self.reset()
 
     # -- batched state machine (rows: episodes; models on the second axis)
