@@ -6,6 +6,7 @@ runners that share one protocol (``reset``, ``step(y, u, mask) -> x_hat[k|k]``,
 """
 
 from baselines.errors import (
+    CovarianceUnavailableError,
     DimensionError,
     InfeasibleDesignError,
     NotDetectableError,
@@ -54,6 +55,7 @@ from baselines.protocol import Estimator, Runner, as_episode_batch
 from baselines.robust import RobustKalmanFilter
 
 __all__ = [
+    "CovarianceUnavailableError",
     "DbSummary",
     "DimensionError",
     "Estimator",

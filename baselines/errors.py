@@ -7,6 +7,7 @@ Each class refines a builtin so that callers can catch the builtin they expect
 from __future__ import annotations
 
 __all__ = [
+    "CovarianceUnavailableError",
     "DimensionError",
     "InfeasibleDesignError",
     "NotDetectableError",
@@ -58,6 +59,14 @@ class InfeasibleDesignError(ObsGymError, RuntimeError):
         super().__init__(message)
         self.status = status
         self.gamma = gamma
+
+
+class CovarianceUnavailableError(ObsGymError, TypeError):
+    """An estimator asked for its error covariance has none to report.
+
+    Raised by ``filter(..., return_cov=True)`` on a runner whose theory gives no
+    covariance (it never reports a made-up matrix).
+    """
 
 
 class UnknownNameError(ObsGymError, ValueError):

@@ -206,6 +206,7 @@ class KalmanFilter(Runner):
     """
 
     form = "filter"
+    has_covariance = True
 
     def __init__(
         self,
@@ -380,6 +381,7 @@ class KalmanFilter(Runner):
         us: ArrayLike | None = None,
         masks: ArrayLike | None = None,
         *,
+        return_cov: Literal[False] = False,
         return_covariances: Literal[False] = False,
     ) -> FloatArray: ...
 
@@ -390,6 +392,18 @@ class KalmanFilter(Runner):
         us: ArrayLike | None = None,
         masks: ArrayLike | None = None,
         *,
+        return_cov: Literal[True],
+        return_covariances: Literal[False] = False,
+    ) -> tuple[FloatArray, FloatArray]: ...
+
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_cov: Literal[False] = False,
         return_covariances: Literal[True],
     ) -> KalmanFilterResult: ...
 
@@ -399,14 +413,15 @@ class KalmanFilter(Runner):
         us: ArrayLike | None = None,
         masks: ArrayLike | None = None,
         *,
+        return_cov: bool = False,
         return_covariances: bool = False,
-    ) -> FloatArray | KalmanFilterResult:
+    ) -> FloatArray | tuple[FloatArray, FloatArray] | KalmanFilterResult:
         """As :meth:`Runner.filter`, or a :class:`KalmanFilterResult` with the covariances.
 
         Parameters
         ----------
-        ys, us, masks
-            As in :meth:`Runner.filter`.
+        ys, us, masks, return_cov
+            As in :meth:`Runner.filter` (``return_cov``: ``x_hat[k|k]`` and ``P[k|k]``).
         return_covariances : bool
             Return a :class:`KalmanFilterResult` (estimates and covariances,
             unbatched like the estimates) instead of the estimates.
@@ -419,6 +434,8 @@ class KalmanFilter(Runner):
         covariances are propagated per episode with a batched masked solve.
         """
         if not return_covariances:
+            if return_cov:
+                return super().filter(ys, us, masks, return_cov=True)
             return super().filter(ys, us, masks)
         y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
         x_post, x_prior, P_pos, P_pri = self._run(y_arr, u_arr, mask_arr, keep=True)
@@ -439,6 +456,13 @@ class KalmanFilter(Runner):
     def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
         """The Kalman recursion from ``(x0, P0)``, vectorised over the batch."""
         return self._run(ys, us, masks, keep=False)[0]
+
+    def _filter_batch_cov(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]`` and the Riccati ``P[k|k]`` of the same recursion."""
+        x_post, _, P_pos, _ = self._run(ys, us, masks, keep=True)
+        return x_post, P_pos
 
     def _run(
         self, y_arr: FloatArray, u_arr: FloatArray, mask_arr: BoolArray, keep: bool

@@ -146,6 +146,7 @@ class MultipleModelFilter(Runner):
         masks: ArrayLike | None = None,
         *,
         return_weights: Literal[False] = False,
+        return_cov: Literal[False] = False,
     ) -> FloatArray: ...
 
     @overload
@@ -156,6 +157,18 @@ class MultipleModelFilter(Runner):
         masks: ArrayLike | None = None,
         *,
         return_weights: Literal[True],
+        return_cov: Literal[False] = False,
+    ) -> tuple[FloatArray, FloatArray]: ...
+
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_weights: Literal[False] = False,
+        return_cov: Literal[True],
     ) -> tuple[FloatArray, FloatArray]: ...
 
     def filter(
@@ -165,6 +178,7 @@ class MultipleModelFilter(Runner):
         masks: ArrayLike | None = None,
         *,
         return_weights: bool = False,
+        return_cov: bool = False,
     ) -> FloatArray | tuple[FloatArray, FloatArray]:
         """As :meth:`Runner.filter`, or with the model weights too.
 
@@ -176,6 +190,8 @@ class MultipleModelFilter(Runner):
             Also return the weights after each step, shape ``(T, M)`` or
             ``(N, T, M)``.
         """
+        if return_cov:
+            return super().filter(ys, us, masks, return_cov=True)
         if not return_weights:
             return super().filter(ys, us, masks)
         y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)

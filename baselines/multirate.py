@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Literal, overload
 
 import cvxpy as cp
 import numpy as np
@@ -732,10 +733,37 @@ class PeriodicObserver(GainObserver):
             mask = self.masks[(self.phase + self.k) % self.period]
         return super().step(y, u, mask)
 
+    @overload
     def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_cov: Literal[False] = False,
+    ) -> FloatArray: ...
+
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_cov: Literal[True],
+    ) -> tuple[FloatArray, FloatArray]: ...
+
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_cov: bool = False,
+    ) -> FloatArray | tuple[FloatArray, FloatArray]:
         """As :meth:`Runner.filter`, with the masks of the schedule by default."""
         if masks is None:
             masks = self._schedule(np.shape(ys)[-2])
+        if return_cov:
+            return super().filter(ys, us, masks, return_cov=True)
         return super().filter(ys, us, masks)

@@ -13,19 +13,22 @@ stored and enters the prediction of ``x_hat[k+1|k]``.
 - with a leading batch axis ``(N, T, ...)`` -> ``(N, T, n)``.
 
 ``filter`` starts from the runner's initial condition (as after ``reset()``)
-and leaves the runner's step state untouched.
+and leaves the runner's step state untouched. With ``return_cov=True`` it also
+returns the runner's error covariance ``P[k|k]``, shape ``(T, n, n)`` or
+``(N, T, n, n)``, for runners whose theory gives one (``has_covariance``); the
+others raise :class:`~baselines.errors.CovarianceUnavailableError`.
 """
 
 from __future__ import annotations
 
 import abc
-from typing import Protocol, runtime_checkable
+from typing import Literal, Protocol, overload, runtime_checkable
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_finite_array, as_mask
-from baselines.errors import DimensionError
+from baselines.errors import CovarianceUnavailableError, DimensionError
 
 __all__ = ["Estimator", "Runner", "as_episode_batch"]
 
@@ -73,6 +76,8 @@ class Runner(abc.ABC):
     n: int
     p: int
     m: int
+    #: Whether ``filter(..., return_cov=True)`` reports an error covariance.
+    has_covariance: bool = False
 
     @abc.abstractmethod
     def reset(self) -> None:
@@ -84,9 +89,34 @@ class Runner(abc.ABC):
     ) -> FloatArray:
         """Process ``y[k]`` (storing ``u[k]`` for the prediction); return ``x_hat[k|k]``, (n,)."""
 
+    @overload
     def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_cov: Literal[False] = False,
+    ) -> FloatArray: ...
+
+    @overload
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_cov: Literal[True],
+    ) -> tuple[FloatArray, FloatArray]: ...
+
+    def filter(
+        self,
+        ys: ArrayLike,
+        us: ArrayLike | None = None,
+        masks: ArrayLike | None = None,
+        *,
+        return_cov: bool = False,
+    ) -> FloatArray | tuple[FloatArray, FloatArray]:
         """Filter one episode or a batch of episodes from the initial condition.
 
         The runner's step state is left untouched (the run starts as after
@@ -102,10 +132,17 @@ class Runner(abc.ABC):
         masks : array_like of bool, shape (T, p) or (N, T, p), optional
             Sampled channels (True = sampled); all sampled by default.
 
+        return_cov : bool, default False
+            Also return the error covariance ``P[k|k]`` the runner reports.
+
         Returns
         -------
         x_hats : ndarray, shape (T, n) or (N, T, n)
             ``x_hat[k|k]``, with the batch axis when ``ys`` has one.
+        P : ndarray, shape (T, n, n) or (N, T, n, n)
+            Only with ``return_cov=True``: the covariance of ``x[k] - x_hat[k|k]``
+            under the runner's own model. The estimates are those of
+            ``return_cov=False``, bit for bit.
 
         Raises
         ------
@@ -113,14 +150,34 @@ class Runner(abc.ABC):
             Arrays of the wrong shapes.
         ValueError
             Non-finite sampled measurements or inputs, masks that are not boolean.
+        CovarianceUnavailableError
+            ``return_cov=True`` on a runner without a covariance (``has_covariance``
+            is False).
         """
         y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, self.p, self.m)
-        x_hats = self._filter_batch(y_arr, u_arr, mask_arr)
-        return x_hats if batched else x_hats[0]
+        if not return_cov:
+            x_hats = self._filter_batch(y_arr, u_arr, mask_arr)
+            return x_hats if batched else x_hats[0]
+        if not self.has_covariance:
+            raise CovarianceUnavailableError(
+                f"{type(self).__name__} reports no error covariance: "
+                "call filter(..., return_cov=False)"
+            )
+        x_hats, P = self._filter_batch_cov(y_arr, u_arr, mask_arr)
+        return (x_hats, P) if batched else (x_hats[0], P[0])
 
     @abc.abstractmethod
     def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
         """``x_hat[k|k]``, (N, T, n), of validated ``ys``, ``us``, ``masks``: (N, T, p|m|p)."""
+
+    def _filter_batch_cov(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]``, (N, T, n), and ``P[k|k]``, (N, T, n, n): runners with a covariance.
+
+        Only called when ``has_covariance`` is True; such a runner overrides it.
+        """
+        raise CovarianceUnavailableError(f"{type(self).__name__} reports no error covariance")
 
 
 def as_episode_batch(

@@ -136,6 +136,10 @@ class EstimatorSpec:
     implementable : bool
         False for a bound that needs what no estimator has (``kalman_oracle``
         knows the episode's unknowns): reports show it, never rank it.
+    bound_of : {None, "mse", "abs_mse"}
+        The score this row is the Bayes bound of: ``"mse"`` the normalised MSE
+        (the headline MSE dB), ``"abs_mse"`` the absolute MSE. None for every
+        other row.
     """
 
     name: str
@@ -143,6 +147,7 @@ class EstimatorSpec:
     description: str
     build: Callable[..., Any]
     implementable: bool = True
+    bound_of: str | None = None
 
 
 def _disturbance_model(scenario: Scenario) -> tuple[np.ndarray, np.ndarray]:
@@ -422,9 +427,15 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec
     specs: dict[str, EstimatorSpec] = {}
 
     def add(
-        name: str, description: str, build: Callable[..., Any], implementable: bool = True
+        name: str,
+        description: str,
+        build: Callable[..., Any],
+        implementable: bool = True,
+        bound_of: str | None = None,
     ) -> None:
-        specs[name] = EstimatorSpec(name, "filter", description, build, implementable=implementable)
+        specs[name] = EstimatorSpec(
+            name, "filter", description, build, implementable=implementable, bound_of=bound_of
+        )
 
     def kalman_of(models: Any, i: int = 0) -> KalmanFilter:
         return KalmanFilter(
@@ -485,7 +496,7 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec
             size = bayes_bound.converged_grid(scenario).size if grid_size is None else grid_size
             return bayes_bound.bayes_filter(scenario, size)
 
-        add("bayes", bayes_description(scenario), bayes)
+        add("bayes", bayes_description(scenario), bayes, bound_of="abs_mse")
 
     if isinstance(prior, NoiseScalePrior):
 
