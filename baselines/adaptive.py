@@ -70,9 +70,17 @@ class AdaptiveKalmanFilter(Runner):
     ----------
     factors : ndarray, shape (2,)
         Current ``(alpha, beta)`` after :meth:`step`.
+
+    Notes
+    -----
+    ``filter(..., return_cov=True)`` reports the covariance the filter
+    propagates: the Joseph-form ``P[k|k]`` of the Kalman update with ``beta R_0``,
+    where ``P[k|k-1] = A P[k-1|k-1] A^T + alpha G Q_0 G^T`` uses the factors of
+    the step before (data dependent, hence one sequence per episode).
     """
 
     form = "filter"
+    has_covariance = True
 
     def __init__(
         self,
@@ -172,6 +180,7 @@ class AdaptiveKalmanFilter(Runner):
         st["c0"], st["c1"] = c0, c1
         st["nu_prev"] = np.where(mask, nu, st["nu_prev"])
         st["mask_prev"] = np.where(active[:, None], Mf, st["mask_prev"])
+        st["P_post"] = P_post
         st["x"], st["P"] = kalman_predict(
             x_post, P_post, u, self.A, self.B, alpha[:, None, None] * self.W0
         )
@@ -202,3 +211,16 @@ class AdaptiveKalmanFilter(Runner):
         for t in range(T):
             out[:, t] = self._advance(state, ys[:, t], us[:, t], masks[:, t])
         return out
+
+    def _filter_batch_cov(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """The same recursion, with the ``P[k|k]`` it propagates, (N, T, n, n)."""
+        N, T, _ = ys.shape
+        state = self._start(N)
+        out = np.empty((N, T, self.n))
+        P = np.empty((N, T, self.n, self.n))
+        for t in range(T):
+            out[:, t] = self._advance(state, ys[:, t], us[:, t], masks[:, t])
+            P[:, t] = state["P_post"]
+        return out, P

@@ -697,6 +697,10 @@ class HinfFilter(LuenbergerObserver):
         Predictor gain (e.g. ``hinf_filter(...).L``) or the design itself.
     x0 : array_like, shape (n,), optional
         Initial prediction ``x_hat[0|-1]`` (zeros by default).
+    Q, R, G, P0 : array_like, optional
+        The nominal Gaussian noise model: given ``Q`` and ``R``,
+        ``filter(..., return_cov=True)`` reports the exact error covariance of
+        the gain recursion (:class:`~baselines.luenberger.GainObserver`).
 
     Raises
     ------
@@ -721,6 +725,11 @@ class HinfFilter(LuenbergerObserver):
         C: ArrayLike,
         L: ArrayLike | HinfDesign,
         x0: ArrayLike | None = None,
+        *,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+        G: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
     ) -> None:
         gain = L.L if isinstance(L, HinfDesign) else L
-        super().__init__(A, B, C, gain, x0)
+        super().__init__(A, B, C, gain, x0, Q=Q, R=R, G=G, P0=P0)

@@ -6,8 +6,8 @@ unknown input matrix ``beta`` (row-major ``vec``)::
 
     x[k+1] = S x[k] + e_n (alpha . x[k]) + beta u[k] + w[k],   y[k] = x_1[k] + v[k]
 
-with ``S`` the shift (ones on the superdiagonal) and ``w ~ N(0, W)``,
-``v ~ N(0, V)`` known. :class:`JointEKF` runs the extended Kalman filter on
+with ``S`` the shift (ones on the superdiagonal) and ``w ~ N(0, Q)``,
+``v ~ N(0, R)`` known. :class:`JointEKF` runs the extended Kalman filter on
 the augmented state ``z = (x, alpha, beta)`` whose parameters are constant
 (plus an optional random walk of variance ``param_noise`` per step). The
 measurement is linear in ``z``; the time update is bilinear, with Jacobian::
@@ -18,6 +18,12 @@ measurement is linear in ``z``; the time update is bilinear, with Jacobian::
 
 The prior of ``(alpha, beta)`` is a Gaussian (mean and covariance; the
 caller fits them to the family's prior), independent of ``x[0]``.
+
+Covariance. ``filter(..., return_cov=True)`` reports the state block
+``P_xx[k|k]`` (the first ``n`` rows and columns) of the EKF's covariance of
+``z``: its linearised covariance of ``x[k] - x_hat[k|k]``, the parameter
+uncertainty propagated into it through the Jacobian. The projections of the
+estimate (``radius_max``, ``beta_bound``, ``state_bound``) keep the covariance.
 """
 
 from __future__ import annotations
@@ -27,23 +33,24 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_covariance, as_sample, as_vector
 from baselines.bank import kalman_update
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner
 
 __all__ = ["JointEKF"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
-class JointEKF:
+class JointEKF(Runner):
     """Extended Kalman filter on the state augmented with the unknown ``alpha`` and ``beta``.
 
     Parameters
     ----------
     n, m : int
         States and inputs; one output, ``C = [1, 0, ..., 0]``.
-    W : array_like, shape (n, n)
+    Q : array_like, shape (n, n)
         Process-noise covariance.
-    V : array_like, shape (1, 1)
+    R : array_like, shape (1, 1)
         Measurement-noise variance.
     theta_mean : array_like, shape (n + n m,)
         Prior mean of ``(alpha, vec(beta))``.
@@ -78,13 +85,14 @@ class JointEKF:
 
     form = "filter"
     p = 1
+    has_covariance = True
 
     def __init__(
         self,
         n: int,
         m: int,
-        W: ArrayLike,
-        V: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
         theta_mean: ArrayLike,
         theta_cov: ArrayLike,
         x0: ArrayLike | None = None,
@@ -100,10 +108,10 @@ class JointEKF:
             raise ValueError(f"n and m must be positive ints; got n={n!r}, m={m!r}")
         n, m = self.n, self.m
         d = n + n * m
-        self.W = as_covariance("W", W, n)
-        self.V = np.asarray(V, dtype=np.float64).reshape(1, 1)
-        if not self.V[0, 0] > 0:
-            raise ValueError(f"V must be a positive variance; got {self.V[0, 0]!r}")
+        self.Q = as_covariance("Q", Q, n)
+        self.R = np.asarray(R, dtype=np.float64).reshape(1, 1)
+        if not self.R[0, 0] > 0:
+            raise ValueError(f"R must be a positive variance; got {self.R[0, 0]!r}")
         self.theta_mean = as_vector("theta_mean", theta_mean, d)
         self.theta_cov = as_covariance("theta_cov", theta_cov, d)
         self.x0 = np.zeros(n) if x0 is None else as_vector("x0", x0, n)
@@ -122,7 +130,7 @@ class JointEKF:
         self.H = np.zeros((1, self.nz))
         self.H[0, 0] = 1.0
         Qz = np.zeros((self.nz, self.nz))
-        Qz[:n, :n] = self.W
+        Qz[:n, :n] = self.Q
         Qz[n:, n:] += self.param_noise * np.eye(d)
         self.Qz = Qz
         self.reset()
@@ -139,11 +147,14 @@ class JointEKF:
 
     def _advance(
         self, z: FloatArray, Pz: FloatArray, yt: FloatArray, ut: FloatArray, mt: NDArray[np.bool_]
-    ) -> tuple[FloatArray, FloatArray, FloatArray]:
-        """Update with ``y[k]`` and predict: ``x_hat[k|k]`` (N, n) and ``z``, ``Pz`` next."""
+    ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Update with ``y[k]`` and predict.
+
+        Returns ``x_hat[k|k]`` (N, n), ``P_z[k|k]`` (N, nz, nz), and ``z``, ``P_z`` next.
+        """
         n, m = self.n, self.m
         N = z.shape[0]
-        z_post, P_post, _, _ = kalman_update(z, Pz, yt, mt, self.H, self.V)
+        z_post, P_post, _, _ = kalman_update(z, Pz, yt, mt, self.H, self.R)
         if self.radius_max is not None:  # project alpha onto the prior's stable set
             z_post = z_post.copy()
             z_post[:, n : 2 * n] = _stable_alpha(z_post[:, n : 2 * n], self.radius_max)
@@ -168,7 +179,7 @@ class JointEKF:
             F[:, i, 2 * n + i * m : 2 * n + (i + 1) * m] = ut
         z_next = np.concatenate([x_next, z_post[:, n:]], axis=1)
         P_next = F @ P_post @ np.swapaxes(F, 1, 2) + self.Qz
-        return x, z_next, 0.5 * (P_next + np.swapaxes(P_next, 1, 2))
+        return x, P_post, z_next, 0.5 * (P_next + np.swapaxes(P_next, 1, 2))
 
     def reset(self) -> None:
         """Back to the prior of ``(x[0], alpha, beta)``."""
@@ -179,22 +190,35 @@ class JointEKF:
     ) -> FloatArray:
         """Update with ``y[k]``, then predict; return ``x_hat[k|k]``, (n,)."""
         y_arr, u_arr, mask_arr = as_sample(y, u, mask, 1, self.m)
-        x, self._z, self._Pz = self._advance(
+        x, _, self._z, self._Pz = self._advance(
             self._z, self._Pz, y_arr[None], u_arr[None], np.atleast_2d(mask_arr)
         )
         return np.asarray(x[0])
 
-    def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
-        """``x_hat[k|k]`` of one episode ``(T, 1)`` or a batch ``(N, T, 1)``, from the prior."""
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, 1, self.m)
-        N, T, _ = y_arr.shape
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """``x_hat[k|k]``, (N, T, n), of every row from the prior."""
+        return self._run(ys, us, masks, keep=False)[0]
+
+    def _filter_batch_cov(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]`` and the state block of the EKF's ``P_z[k|k]``, (N, T, n, n)."""
+        return self._run(ys, us, masks, keep=True)
+
+    def _run(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray, keep: bool
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]`` (N, T, n) and, with ``keep``, ``P_xx[k|k]`` (N, T, n, n; else empty)."""
+        N, T, _ = ys.shape
+        n = self.n
         z, Pz = self._start(N)
-        out = np.empty((N, T, self.n))
+        out = np.empty((N, T, n))
+        P = np.empty((N, T if keep else 0, n, n))
         for t in range(T):
-            out[:, t], z, Pz = self._advance(z, Pz, y_arr[:, t], u_arr[:, t], mask_arr[:, t])
-        return out if batched else out[0]
+            out[:, t], P_post, z, Pz = self._advance(z, Pz, ys[:, t], us[:, t], masks[:, t])
+            if keep:
+                P[:, t] = P_post[:, :n, :n]
+        return out, P
 
     @property
     def theta_hat(self) -> FloatArray:

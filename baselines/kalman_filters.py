@@ -423,8 +423,10 @@ class KalmanFilter(Runner):
         ys, us, masks, return_cov
             As in :meth:`Runner.filter` (``return_cov``: ``x_hat[k|k]`` and ``P[k|k]``).
         return_covariances : bool
-            Return a :class:`KalmanFilterResult` (estimates and covariances,
-            unbatched like the estimates) instead of the estimates.
+            Return a :class:`KalmanFilterResult` (estimates, priors and
+            covariances, unbatched like the estimates) instead of the estimates.
+            Its ``x_post`` and ``P_post`` are what ``return_cov=True`` returns;
+            the two cannot be asked for at once.
 
         Notes
         -----
@@ -433,6 +435,11 @@ class KalmanFilter(Runner):
         mask sequence) and only the state recursion is batched; otherwise the
         covariances are propagated per episode with a batched masked solve.
         """
+        if return_cov and return_covariances:
+            raise ValueError(
+                "return_cov and return_covariances must not both be True "
+                "(the KalmanFilterResult holds P[k|k] as P_post); got both"
+            )
         if not return_covariances:
             if return_cov:
                 return super().filter(ys, us, masks, return_cov=True)
@@ -529,12 +536,25 @@ class SteadyStateKalmanFilter(GainObserver):
         As in :class:`KalmanFilter`.
     x0 : array_like, shape (n,), optional
         ``x_hat[0|-1]`` (zeros by default).
+    P0 : array_like, shape (n, n), optional
+        Covariance of ``x[0] - x0``; by default the design's stationary
+        ``P[k|k-1]``, from which the reported ``P[k|k]`` is the Riccati
+        solution's ``design.P_post`` at every fully sampled step.
 
     Attributes
     ----------
     design : KalmanDesign
     K, L : ndarray, shape (n, p)
         Filter- and predictor-form gains.
+
+    Notes
+    -----
+    ``filter(..., return_cov=True)`` reports the exact error covariance of the
+    constant gain from ``P0`` (the Lyapunov-type recursion of
+    :class:`~baselines.luenberger.GainObserver`): from the stationary ``P0`` it
+    is the Riccati ``P``; from another ``P0`` (an episode's prior) it converges to
+    it, and with dropouts it is the covariance of the constant gain, larger than
+    the time-varying filter's.
 
     Examples
     --------
@@ -552,9 +572,11 @@ class SteadyStateKalmanFilter(GainObserver):
         R: ArrayLike,
         G: ArrayLike | None = None,
         x0: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
     ) -> None:
         self.design = kalman_steady_state(A, C, Q, R, G)
-        super().__init__(A, B, C, self.design.K, x0, form="filter")
+        P_start = self.design.P_prior if P0 is None else P0
+        super().__init__(A, B, C, self.design.K, x0, form="filter", Q=Q, R=R, G=G, P0=P_start)
         self.K = self.design.K
         self.L = self.design.L
 
@@ -577,10 +599,21 @@ class PeriodicKalmanFilter(GainObserver):
         Phase of step 0 (default 0).
     tol, max_iter
         Passed to :func:`periodic_kalman`.
+    P0 : array_like, shape (n, n), optional
+        Covariance of ``x[0] - x0``; by default the design's periodic
+        ``P[k|k-1]`` at the phase of step 0, from which the reported ``P[k|k]``
+        is the periodic Riccati solution ``design.P_post`` on the design schedule.
 
     Attributes
     ----------
     design : PeriodicKalmanDesign
+
+    Notes
+    -----
+    ``filter(..., return_cov=True)`` reports the exact error covariance of the
+    periodic gains from ``P0`` with the masks used (the recursion of
+    :class:`~baselines.luenberger.GainObserver`), as for
+    :class:`SteadyStateKalmanFilter`.
 
     Examples
     --------
@@ -602,6 +635,21 @@ class PeriodicKalmanFilter(GainObserver):
         phase: int = 0,
         tol: float = 1e-12,
         max_iter: int = 10_000,
+        P0: ArrayLike | None = None,
     ) -> None:
         self.design = periodic_kalman(A, C, Q, R, masks, G, tol=tol, max_iter=max_iter)
-        super().__init__(A, B, C, self.design.K, x0, phase=phase, form="filter")
+        start = int(phase) % self.design.K.shape[0] if isinstance(phase, (int, np.integer)) else 0
+        P_start = self.design.P_prior[start] if P0 is None else P0
+        super().__init__(
+            A,
+            B,
+            C,
+            self.design.K,
+            x0,
+            phase=phase,
+            form="filter",
+            Q=Q,
+            R=R,
+            G=G,
+            P0=P_start,
+        )

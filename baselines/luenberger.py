@@ -34,6 +34,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import (
     as_choice,
+    as_covariance,
     as_finite_array,
     as_matrix,
     as_sample,
@@ -311,6 +312,13 @@ class GainObserver(Runner):
     form : {"filter", "predictor"}
         Form in which the gain was designed (reported by :attr:`form`; the
         runner always applies ``K`` as above).
+    Q, R, G, P0 : array_like, optional
+        The nominal noise model, as in :class:`~baselines.kalman_filters.KalmanFilter`:
+        process noise ``G w``, ``w ~ N(0, Q)`` (``G`` identity by default),
+        measurement noise ``v ~ N(0, R)`` and ``x[0] - x0 ~ N(0, P0)`` (``P0``
+        identity by default). Given ``Q`` and ``R``, ``filter(..., return_cov=True)``
+        reports the exact error covariance of the recursion (below); without them
+        the runner has no covariance.
 
     Attributes
     ----------
@@ -322,6 +330,26 @@ class GainObserver(Runner):
     form : str
     x_prior : ndarray, shape (n,)
         Current ``x_hat[k|k-1]``.
+    has_covariance : bool
+        Whether the noise model was given.
+    W, R, P0 : ndarray or None
+        ``G Q G^T`` (n, n), ``R`` (p, p) and ``P0`` (n, n) of the noise model.
+
+    Notes
+    -----
+    Error covariance. Under the noise model the errors ``e[k|k-1] = x[k] -
+    x_hat[k|k-1]`` and ``e[k|k] = x[k] - x_hat[k|k]`` obey, with the masked gain
+    ``K_k = K_j S_k``,
+    ``e[k|k] = (I - K_k C) e[k|k-1] - K_k v[k]`` and
+    ``e[k+1|k] = A e[k|k] + G w[k]``, so their covariances follow the discrete
+    Lyapunov-type recursion (the Joseph form, valid for any gain)::
+
+        P[0|-1]  = P0
+        P[k|k]   = (I - K_k C) P[k|k-1] (I - K_k C)^T + K_k R K_k^T
+        P[k+1|k] = A P[k|k] A^T + G Q G^T
+
+    exact at every step of a finite episode (time-varying through the phase of a
+    periodic gain and through the masks), not only in steady state.
 
     Examples
     --------
@@ -342,6 +370,10 @@ class GainObserver(Runner):
         *,
         phase: int = 0,
         form: str = "filter",
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+        G: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
     ) -> None:
         self.A = as_square("A", A)
         self.n = self.A.shape[0]
@@ -359,6 +391,8 @@ class GainObserver(Runner):
         self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
         for arr in (self.A, self.B, self.C, self.gains, self.predictor_gains, self.x0):
             arr.setflags(write=False)
+        self.W, self.R, self.P0 = _gain_noise_model(self.A, self.C, Q, R, G, P0)
+        self.has_covariance = self.W is not None
         self.reset()
 
     @classmethod
@@ -371,13 +405,30 @@ class GainObserver(Runner):
         x0: ArrayLike | None = None,
         *,
         phase: int = 0,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+        G: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
     ) -> GainObserver:
         """Runner for a predictor-form gain ``L`` (or ``(M, n, p)`` sequence) via ``A K = L``.
 
-        Raises ``ValueError`` when ``L`` is not in ``range(A)`` (see
+        ``Q``, ``R``, ``G`` and ``P0`` are the optional noise model (as in the
+        constructor). Raises ``ValueError`` when ``L`` is not in ``range(A)`` (see
         :func:`predictor_to_filter_gain`).
         """
-        return cls(A, B, C, predictor_to_filter_gain(A, L), x0, phase=phase, form="predictor")
+        return cls(
+            A,
+            B,
+            C,
+            predictor_to_filter_gain(A, L),
+            x0,
+            phase=phase,
+            form="predictor",
+            Q=Q,
+            R=R,
+            G=G,
+            P0=P0,
+        )
 
     def reset(self) -> None:
         """Return to ``x_hat[0|-1] = x0`` and step 0."""
@@ -411,6 +462,69 @@ class GainObserver(Runner):
             x = x @ self.A.T + us[:, t] @ self.B.T
         return out
 
+    def _filter_batch_cov(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]`` and the exact ``P[k|k]`` of the gain recursion (class Notes)."""
+        x_hats = self._filter_batch(ys, us, masks)
+        N, T, _ = masks.shape
+        if bool(np.all(masks == masks[:1])):
+            # The covariance depends on the masks only: one recursion for a shared schedule.
+            P = np.broadcast_to(self._covariances(masks[:1]), (N, T, self.n, self.n))
+        else:
+            P = self._covariances(masks)
+        return x_hats, P
+
+    def _covariances(self, masks: BoolArray) -> FloatArray:
+        """``P[k|k]``, (N, T, n, n), of the recursion from ``P0`` for masks (N, T, p)."""
+        assert self.W is not None and self.R is not None and self.P0 is not None
+        N, T, _ = masks.shape
+        out = np.empty((N, T, self.n, self.n))
+        P = np.broadcast_to(self.P0, (N, self.n, self.n))
+        eye = np.eye(self.n)
+        for t in range(T):
+            K = self.gain(t) * masks[:, t, None, :]  # (N, n, p), unsampled columns zero
+            F = eye - K @ self.C
+            P_post = F @ P @ np.swapaxes(F, 1, 2) + K @ self.R @ np.swapaxes(K, 1, 2)
+            P_post = 0.5 * (P_post + np.swapaxes(P_post, 1, 2))
+            out[:, t] = P_post
+            P = self.A @ P_post @ self.A.T + self.W
+            P = 0.5 * (P + np.swapaxes(P, 1, 2))
+        return out
+
+
+def _gain_noise_model(
+    A: FloatArray,
+    C: FloatArray,
+    Q: ArrayLike | None,
+    R: ArrayLike | None,
+    G: ArrayLike | None,
+    P0: ArrayLike | None,
+) -> tuple[FloatArray | None, FloatArray | None, FloatArray | None]:
+    """``(G Q G^T, R, P0)`` of a fixed-gain observer's noise model, or Nones without one."""
+    if Q is None and R is None:
+        if G is not None or P0 is not None:
+            raise ValueError(
+                "Q and R must be given with G or P0 (the noise model of the covariance); "
+                "got neither"
+            )
+        return None, None, None
+    if Q is None or R is None:
+        raise ValueError(
+            "Q and R must be given together (the noise model of the covariance); "
+            f"got only {'Q' if R is None else 'R'}"
+        )
+    n, p = A.shape[0], C.shape[0]
+    G_arr = np.eye(n) if G is None else as_matrix("G", G, (n, None))
+    Q_arr = as_covariance("Q", Q, G_arr.shape[1])
+    W = G_arr @ Q_arr @ G_arr.T
+    W = 0.5 * (W + W.T)
+    R_arr = as_covariance("R", R, p)
+    P0_arr = np.eye(n) if P0 is None else as_covariance("P0", P0, n)
+    for arr in (W, R_arr, P0_arr):
+        arr.setflags(write=False)
+    return W, R_arr, P0_arr
+
 
 class LuenbergerObserver(GainObserver):
     """Luenberger observer: a predictor-form gain run as a filter (returns ``x_hat[k|k]``).
@@ -430,6 +544,8 @@ class LuenbergerObserver(GainObserver):
     K : array_like, shape (n, p), optional
         Filter-form gain, alternative to ``L`` (needed when ``A`` is singular
         and the desired ``L`` is not in ``range(A)``).
+    Q, R, G, P0 : array_like, optional
+        The nominal noise model of the error covariance (see :class:`GainObserver`).
 
     Attributes
     ----------
@@ -459,6 +575,10 @@ class LuenbergerObserver(GainObserver):
         x0: ArrayLike | None = None,
         *,
         K: ArrayLike | None = None,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+        G: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
     ) -> None:
         if (L is None) == (K is None):
             raise ValueError(
@@ -473,6 +593,6 @@ class LuenbergerObserver(GainObserver):
         else:
             assert K is not None
             K_arr = as_matrix("K", K, (n, p))
-        super().__init__(A_arr, B, C, K_arr, x0, form="predictor")
+        super().__init__(A_arr, B, C, K_arr, x0, form="predictor", Q=Q, R=R, G=G, P0=P0)
         self.K = self.gains[0]
         self.L = self.predictor_gains[0]

@@ -672,6 +672,11 @@ class PeriodicObserver(GainObserver):
         Initial prediction ``x_hat[0|-1]``.
     phase : int
         Phase of step 0 (the schedule position of the first sample).
+    Q, R, G, P0 : array_like, optional
+        The nominal Gaussian noise model: given ``Q`` and ``R``,
+        ``filter(..., return_cov=True)`` reports the exact error covariance of
+        the periodic gain recursion with the masks used
+        (:class:`~baselines.luenberger.GainObserver`).
 
     Raises
     ------
@@ -696,6 +701,10 @@ class PeriodicObserver(GainObserver):
         x0: ArrayLike | None = None,
         *,
         phase: int = 0,
+        Q: ArrayLike | None = None,
+        R: ArrayLike | None = None,
+        G: ArrayLike | None = None,
+        P0: ArrayLike | None = None,
     ) -> None:
         if isinstance(L, (MultirateDesign, PeriodicKalmanLMIDesign)):
             gains: ArrayLike = L.L
@@ -708,7 +717,9 @@ class PeriodicObserver(GainObserver):
         if gain_arr.ndim != 3:
             raise DimensionError(f"L must have shape (M, n, p); got shape {gain_arr.shape}")
         K = predictor_to_filter_gain(A_arr, gain_arr)
-        super().__init__(A_arr, B, C, K, x0, phase=phase, form="predictor")
+        super().__init__(
+            A_arr, B, C, K, x0, phase=phase, form="predictor", Q=Q, R=R, G=G, P0=P0
+        )
         if masks is None:
             sched = np.ones((self.period, self.p), dtype=bool)
         else:

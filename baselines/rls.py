@@ -3,7 +3,7 @@
 For a plant in observability canonical form (``n`` states, ``m`` inputs, one
 output: ``A`` the companion matrix with last row ``-(a_0, ..., a_(n-1))``,
 ``B = [h_1; ...; h_n]`` its first Markov parameters ``h_i = C A^(i-1) B``,
-``C = [1, 0, ..., 0]``, known noise ``W``, ``V``), the output obeys the
+``C = [1, 0, ..., 0]``, known noise covariances ``Q``, ``R``), the output obeys the
 ARMAX innovations model of order ``n``::
 
     y[k] + a_(n-1) y[k-1] + ... + a_0 y[k-n]
@@ -23,6 +23,11 @@ and runs the Kalman filter of the identified model, rebuilt at every step
 identified polynomial with spectral radius above ``radius_max`` has its roots
 scaled onto that radius (``a_(n-j) -> a_(n-j) s^j``). Every row of a batch has
 its own identification: ``filter`` runs ``N`` episodes at once.
+
+Covariance. ``filter(..., return_cov=True)`` reports the ``P[k|k]`` of that
+Kalman filter: the covariance of ``x[k] - x_hat[k|k]`` if the identified models
+were the plant (certainty equivalence; the uncertainty of the identification
+is not in it).
 """
 
 from __future__ import annotations
@@ -32,11 +37,12 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_covariance, as_sample, as_vector
 from baselines.bank import kalman_predict, kalman_update
-from baselines.protocol import as_episode_batch
+from baselines.protocol import Runner
 
 __all__ = ["RLSKalmanFilter", "companion_model"]
 
 FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
 
 
 def companion_model(
@@ -76,16 +82,16 @@ def _companion(alpha: FloatArray) -> FloatArray:
     return A
 
 
-class RLSKalmanFilter:
+class RLSKalmanFilter(Runner):
     """Extended-least-squares identification + certainty-equivalence Kalman filter.
 
     Parameters
     ----------
     n, m : int
         States (the ARMAX order) and inputs; one output.
-    W : array_like, shape (n, n)
+    Q : array_like, shape (n, n)
         Process-noise covariance in the observability coordinates.
-    V : array_like, shape (1, 1)
+    R : array_like, shape (1, 1)
         Measurement-noise variance.
     x0 : array_like, shape (n,), optional
         ``x_hat[0|-1]`` (zeros by default).
@@ -108,13 +114,14 @@ class RLSKalmanFilter:
 
     form = "filter"
     p = 1
+    has_covariance = True
 
     def __init__(
         self,
         n: int,
         m: int,
-        W: ArrayLike,
-        V: ArrayLike,
+        Q: ArrayLike,
+        R: ArrayLike,
         x0: ArrayLike | None = None,
         P0: ArrayLike | None = None,
         *,
@@ -125,10 +132,10 @@ class RLSKalmanFilter:
         self.n, self.m = int(n), int(m)
         if self.n < 1 or self.m < 1:
             raise ValueError(f"n and m must be positive ints; got n={n!r}, m={m!r}")
-        self.W = as_covariance("W", W, self.n)
-        self.V = np.asarray(V, dtype=np.float64).reshape(1, 1)
-        if not self.V[0, 0] > 0:
-            raise ValueError(f"V must be a positive variance; got {self.V[0, 0]!r}")
+        self.Q = as_covariance("Q", Q, self.n)
+        self.R = np.asarray(R, dtype=np.float64).reshape(1, 1)
+        if not self.R[0, 0] > 0:
+            raise ValueError(f"R must be a positive variance; got {self.R[0, 0]!r}")
         self.x0 = np.zeros(self.n) if x0 is None else as_vector("x0", x0, self.n)
         self.P0 = np.eye(self.n) if P0 is None else as_covariance("P0", P0, self.n)
         if not 0.0 < forgetting <= 1.0:
@@ -155,12 +162,12 @@ class RLSKalmanFilter:
 
     def _advance(
         self, state: tuple[FloatArray, ...], yt: FloatArray, ut: FloatArray, mt: NDArray[np.bool_]
-    ) -> tuple[FloatArray, tuple[FloatArray, ...]]:
-        """One step of every row: ``x_hat[k|k]`` (N, n) and the next state."""
+    ) -> tuple[FloatArray, FloatArray, tuple[FloatArray, ...]]:
+        """One step of every row: ``x_hat[k|k]`` (N, n), ``P[k|k]`` (N, n, n), the next state."""
         theta, P_rls, y_hist, u_hist, e_hist, x, P = state
         N = theta.shape[0]
         n, m, lam = self.n, self.m, self.forgetting
-        x_post, P_post, _, _ = kalman_update(x, P, yt, mt, self.C, self.V)
+        x_post, P_post, _, _ = kalman_update(x, P, yt, mt, self.C, self.R)
         ok = mt[:, 0]
         # y of an unsampled step: the filter's estimate of the noise-free output
         y_used = np.where(ok, yt[:, 0], x_post[:, 0])
@@ -178,8 +185,8 @@ class RLSKalmanFilter:
         A, B = companion_model(
             theta[:, :n], theta[:, n : n + n * m].reshape(N, n, m), self.radius_max
         )
-        x, P = kalman_predict(x_post, P_post, ut, A, B, self.W)
-        return x_post, (theta, P_rls, y_hist, u_hist, e_hist, x, P)
+        x, P = kalman_predict(x_post, P_post, ut, A, B, self.Q)
+        return x_post, P_post, (theta, P_rls, y_hist, u_hist, e_hist, x, P)
 
     def reset(self) -> None:
         """Back to the prior: no identified model, ``x_hat[0|-1] = x0``, ``P[0|-1] = P0``."""
@@ -190,19 +197,31 @@ class RLSKalmanFilter:
     ) -> FloatArray:
         """Update with ``y[k]`` (identification, then filter); return ``x_hat[k|k]``, (n,)."""
         y_arr, u_arr, mask_arr = as_sample(y, u, mask, 1, self.m)
-        x_post, self._state = self._advance(
+        x_post, _, self._state = self._advance(
             self._state, y_arr[None], u_arr[None], np.atleast_2d(mask_arr)
         )
         return np.asarray(x_post[0])
 
-    def filter(
-        self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
-    ) -> FloatArray:
-        """``x_hat[k|k]`` of one episode ``(T, 1)`` or a batch ``(N, T, 1)``, from the prior."""
-        y_arr, u_arr, mask_arr, batched = as_episode_batch(ys, us, masks, 1, self.m)
-        N, T, _ = y_arr.shape
+    def _filter_batch(self, ys: FloatArray, us: FloatArray, masks: BoolArray) -> FloatArray:
+        """``x_hat[k|k]``, (N, T, n), of every row from the prior."""
+        return self._run(ys, us, masks, keep=False)[0]
+
+    def _filter_batch_cov(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]`` and the Kalman filter's ``P[k|k]``, (N, T, n, n)."""
+        return self._run(ys, us, masks, keep=True)
+
+    def _run(
+        self, ys: FloatArray, us: FloatArray, masks: BoolArray, keep: bool
+    ) -> tuple[FloatArray, FloatArray]:
+        """``x_hat[k|k]`` (N, T, n) and, with ``keep``, ``P[k|k]`` (N, T, n, n; else empty)."""
+        N, T, _ = ys.shape
         state = self._start(N)
         out = np.empty((N, T, self.n))
+        P = np.empty((N, T if keep else 0, self.n, self.n))
         for t in range(T):
-            out[:, t], state = self._advance(state, y_arr[:, t], u_arr[:, t], mask_arr[:, t])
-        return out if batched else out[0]
+            out[:, t], P_post, state = self._advance(state, ys[:, t], us[:, t], masks[:, t])
+            if keep:
+                P[:, t] = P_post
+        return out, P

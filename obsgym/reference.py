@@ -234,6 +234,8 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
     plant = scenario.plant
     A, B, C, G, Q, R = plant.A, plant.B, plant.C, plant.G, plant.Q, plant.measurement_cov
     schedule = scenario.sensing
+    # The nominal noise model of the fixed-gain observers' error covariances.
+    noise = {"Q": Q, "R": R, "G": G, "P0": plant.P0}
     specs: dict[str, EstimatorSpec] = {}
 
     def add(name: str, form: str, description: str, build: Callable[..., Any]) -> None:
@@ -250,7 +252,9 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
             "kalman_ss",
             "filter",
             "steady-state Kalman filter",
-            lambda phase=0: SteadyStateKalmanFilter(A, B, C, Q, R, G=G, x0=plant.x0_mean),
+            lambda phase=0: SteadyStateKalmanFilter(
+                A, B, C, Q, R, G=G, x0=plant.x0_mean, P0=plant.P0
+            ),
         )
 
         def luenberger(phase: int = 0) -> Any:
@@ -258,7 +262,9 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
             radii = np.sort(np.abs(np.linalg.eigvals(A - design.L @ C)))
             # Real, distinct poles at the Kalman error poles' magnitudes.
             poles = np.maximum(radii, 0.05) * (1.0 - 0.02 * np.arange(plant.n))
-            return LuenbergerObserver(A, B, C, L=luenberger_gain(A, C, poles), x0=plant.x0_mean)
+            return LuenbergerObserver(
+                A, B, C, L=luenberger_gain(A, C, poles), x0=plant.x0_mean, **noise
+            )
 
         add("luenberger", "predictor", "pole placement at the Kalman error-pole radii", luenberger)
 
@@ -266,7 +272,7 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
             # The LMI designs (cvxpy) are the package's lazy exports: imported on first use.
             Bd, Dd = _disturbance_model(scenario)
             return baselines.HinfFilter(
-                A, B, C, baselines.hinf_filter(A, C, Bd, Dd), x0=plant.x0_mean
+                A, B, C, baselines.hinf_filter(A, C, Bd, Dd), x0=plant.x0_mean, **noise
             )
 
         add("hinf", "predictor", "H-infinity filter (bounded-real-lemma LMI)", hinf)
@@ -277,14 +283,16 @@ def available_estimators(scenario: Scenario) -> dict[str, EstimatorSpec]:
             "filter",
             "periodic (multirate) steady-state Kalman filter",
             lambda phase=0: PeriodicKalmanFilter(
-                A, B, C, Q, R, masks, G=G, x0=plant.x0_mean, phase=phase
+                A, B, C, Q, R, masks, G=G, x0=plant.x0_mean, phase=phase, P0=plant.P0
             ),
         )
 
         def multirate(phase: int = 0) -> Any:
             Bd, Dd = _disturbance_model(scenario)
             design = baselines.multirate_observer(A, Bd, C, Dd, masks)
-            return baselines.PeriodicObserver(A, B, C, design, x0=plant.x0_mean, phase=phase)
+            return baselines.PeriodicObserver(
+                A, B, C, design, x0=plant.x0_mean, phase=phase, **noise
+            )
 
         add("multirate_lmi", "predictor", "multirate periodic observer (cyclic LMI)", multirate)
 
