@@ -393,6 +393,8 @@ class GainObserver(Runner):
             arr.setflags(write=False)
         self.W, self.R, self.P0 = _gain_noise_model(self.A, self.C, Q, R, G, P0)
         self.has_covariance = self.W is not None
+        if not self.has_covariance:
+            self.no_covariance_reason = "built without a noise model: pass Q and R"
         self.reset()
 
     @classmethod

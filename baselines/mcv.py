@@ -103,6 +103,15 @@ LMI (all ``>= t I``). This solve goes through the full solver policy of
 with numpy at the returned ``(P, L_i)``. ``gamma_min`` is the searched optimum;
 ``gamma`` (0.1 % above it) is what the returned gains certify.
 
+Covariance
+----------
+None: ``filter(..., return_cov=True)`` raises
+:class:`~baselines.errors.CovarianceUnavailableError`. The theory gives a set,
+not a covariance: under bounded noise the error stays in ``{e^T P e <= 1}``, so
+``e e^T <= P^-1`` bounds the second moment, but only for ``|w|, |v| <= 1`` (not
+under Gaussian noise), and the median selection is nonlinear in the data, so no
+recursion gives the covariance of the selected candidate.
+
 Examples
 --------
 >>> import numpy as np
@@ -785,6 +794,10 @@ class MCVObserver(Runner):
     >>> MCVObserver([[0.5]], [[1.0]], [[1.0]], fdesign).form
     'filter'
     """
+
+    no_covariance_reason = (
+        "the median selection has none; its invariant ellipsoid is a bound under bounded noise"
+    )
 
     def __init__(
         self,

@@ -717,9 +717,7 @@ class PeriodicObserver(GainObserver):
         if gain_arr.ndim != 3:
             raise DimensionError(f"L must have shape (M, n, p); got shape {gain_arr.shape}")
         K = predictor_to_filter_gain(A_arr, gain_arr)
-        super().__init__(
-            A_arr, B, C, K, x0, phase=phase, form="predictor", Q=Q, R=R, G=G, P0=P0
-        )
+        super().__init__(A_arr, B, C, K, x0, phase=phase, form="predictor", Q=Q, R=R, G=G, P0=P0)
         if masks is None:
             sched = np.ones((self.period, self.p), dtype=bool)
         else:

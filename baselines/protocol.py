@@ -78,6 +78,8 @@ class Runner(abc.ABC):
     m: int
     #: Whether ``filter(..., return_cov=True)`` reports an error covariance.
     has_covariance: bool = False
+    #: Why a runner without a covariance has none (ends the error's message).
+    no_covariance_reason: str = "its theory gives none"
 
     @abc.abstractmethod
     def reset(self) -> None:
@@ -160,8 +162,8 @@ class Runner(abc.ABC):
             return x_hats if batched else x_hats[0]
         if not self.has_covariance:
             raise CovarianceUnavailableError(
-                f"{type(self).__name__} reports no error covariance: "
-                "call filter(..., return_cov=False)"
+                f"{type(self).__name__} reports no error covariance "
+                f"({self.no_covariance_reason}): call filter(..., return_cov=False)"
             )
         x_hats, P = self._filter_batch_cov(y_arr, u_arr, mask_arr)
         return (x_hats, P) if batched else (x_hats[0], P[0])

@@ -10,6 +10,11 @@ squared estimation error over training episodes (ridge ``lam`` relative to
 the mean diagonal of ``Phi^T Phi``). It needs no model at all, so it applies
 where no nominal model exists (random plants): it is the linear
 "learned estimator" every learned one must beat.
+
+It reports no error covariance (``filter(..., return_cov=True)`` raises
+:class:`~baselines.errors.CovarianceUnavailableError`): without a model there is
+no noise model to propagate, and the training residuals would give an empirical
+covariance of the training episodes, not one of the estimator.
 """
 
 from __future__ import annotations
@@ -95,6 +100,7 @@ class WindowLSEstimator(Runner):
     """
 
     form = "filter"
+    no_covariance_reason = "a fitted linear map of the data, without a noise model"
 
     def __init__(self, theta: ArrayLike, window: int, p: int, m: int) -> None:
         self.window, self.p, self.m = as_positive_int("window", window), p, m
