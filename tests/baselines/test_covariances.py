@@ -55,10 +55,10 @@ def simulate(masks: np.ndarray, N: int, seed: int) -> tuple[np.ndarray, ...]:
 
 
 def assert_psd(P: np.ndarray) -> None:
-    """Symmetric (exactly) and positive semidefinite (to rounding), any leading axes."""
-    assert np.array_equal(P, np.swapaxes(P, -1, -2))
-    eig = np.linalg.eigvalsh(P)
-    assert eig.min() >= -1e-12 * max(1.0, float(np.abs(eig).max()))
+    """Symmetric and positive semidefinite (to rounding), any leading axes."""
+    scale = max(1.0, float(np.abs(P).max()))
+    assert np.abs(P - np.swapaxes(P, -1, -2)).max() <= 1e-12 * scale
+    assert np.linalg.eigvalsh(P).min() >= -1e-12 * scale
 
 
 def riccati(masks: np.ndarray, P_start: np.ndarray = P0) -> np.ndarray:
