@@ -10,6 +10,8 @@ of ``return_cov=False`` bit for bit, or the clear error).
 
 from __future__ import annotations
 
+import functools
+
 import control
 import numpy as np
 import pytest
@@ -357,6 +359,41 @@ def test_kalman_filter_is_consistent_on_lti_estimate() -> None:
     assert abs(covered.mean() - 0.95) <= 3 * se_c, (covered.mean(), se_c)
     # The same checks reject a covariance 20 % too small.
     assert (nees.mean(axis=0) / 0.8 / n > hi).mean() > 0.5
+
+
+@functools.lru_cache(maxsize=4)
+def _gaussian_episodes(env_id: str):
+    return datasets.episodes(env_id, seed=777_000, n_episodes=1000)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "name"),
+    [
+        ("obsgym/LTIEstimate-v0", "kalman_ss"),
+        ("obsgym/LTIEstimate-v0", "luenberger"),
+        ("obsgym/LTIEstimate-v0", "hinf"),
+        ("obsgym/MultirateEstimate-v0", "kalman_periodic"),
+        ("obsgym/MultirateEstimate-v0", "multirate_lmi"),
+        ("obsgym/GPSWheelEstimate-v0", "kalman_periodic"),
+        ("obsgym/GPSWheelEstimate-v0", "multirate_lmi"),
+    ],
+)
+def test_fixed_gain_rows_are_consistent_on_gaussian_ids(env_id: str, name: str) -> None:
+    # The rows' covariances use the noise model and prior that available_estimators
+    # passes: on the Gaussian ids their ANEES and 95 % coverage over 1000 episodes are
+    # within 3.5 standard errors (from the independent per-episode means) of 1 and 95 %.
+    data = _gaussian_episodes(env_id)
+    runner = reference.available_estimators(datasets.EpisodeSource(env_id).scenario)[name].build()
+    x_hat, P = runner.filter(data.y, data.u, data.mask, return_cov=True)
+    e = np.asarray(data.x) - x_hat
+    N, _, n = e.shape
+    nees = np.einsum("nti,nti->nt", e, np.linalg.solve(P, e[..., None])[..., 0])
+    per_episode = nees.mean(axis=1) / n
+    se = per_episode.std(ddof=1) / np.sqrt(N)
+    assert abs(per_episode.mean() - 1.0) <= 3.5 * se, (per_episode.mean(), se)
+    covered = (nees <= scipy.stats.chi2.ppf(0.95, n)).mean(axis=1)
+    se_c = covered.std(ddof=1) / np.sqrt(N)
+    assert abs(covered.mean() - 0.95) <= 3.5 * se_c, (covered.mean(), se_c)
 
 
 # ----------------------------------------------------------------------------- registry
