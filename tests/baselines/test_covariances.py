@@ -106,7 +106,9 @@ def test_fixed_gain_lyapunov_covariance_matches_monte_carlo() -> None:
     emp = np.einsum("nti,ntj->tij", err, err) / N
     sd = np.sqrt(np.diagonal(P[0], axis1=1, axis2=2))  # (T, 2)
     assert np.all(np.abs(err.mean(axis=0)) <= 4.5 * sd / np.sqrt(N))
-    # 25 steps x 3 entries, each within 4.5 standard errors of the sample covariance.
+    # 25 steps x 3 entries, each within 4.5 standard errors of the sample covariance
+    # (under the null each comparison fails with probability 7e-6, all 75 with 5e-4;
+    # ignoring the masks, a phase off by one or the steady-state solution fail it).
     assert np.all(np.abs(emp - P[0]) <= mc_tolerance(P[0], N))
     # The steady-state (infinite-horizon) Lyapunov solution is not the covariance at step 0.
     assert not np.allclose(P[0, 0], P[0, -1], rtol=0.05)
