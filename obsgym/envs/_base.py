@@ -12,6 +12,7 @@ from numpy.typing import NDArray
 from baselines.errors import UnsupportedRenderModeError
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore
 from obsgym.envs._problem import SCENARIO_KWARGS, ScenarioFields
+from obsgym.envs.render import EpisodeTrace, blank_frame, draw_frame
 from obsgym.reference import available_estimators
 from obsgym.scenarios import Scenario
 
@@ -38,9 +39,13 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     (they replace fields of the scenario) and those of the core class (``history``,
     ``reference_in_obs``, ``residual`` and the kind's own), declared there once and
     taken alike by the native vector envs.
+
+    ``render_mode="rgb_array"`` makes :meth:`render` return a frame of the episode
+    so far (:mod:`obsgym.envs.render`); the env then keeps the agent's estimates of
+    the episode. ``"ansi"`` returns a line of text about the last step.
     """
 
-    metadata = {"render_modes": ["ansi"], "render_fps": 10}  # noqa: RUF012  (Gymnasium API)
+    metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 10}  # noqa: RUF012
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
 
     def __init__(
@@ -70,6 +75,9 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.action_space = spaces.Box(-1.0, 1.0, shape=(self.core.act_dim,), dtype=np.float32)
         self._needs_reset = True
         self._last_info: dict[str, Any] = {}
+        # rgb_array: the agent's estimates of the current episode, and how many are scored.
+        self._x_hats = np.zeros((self.horizon, self.n)) if render_mode == "rgb_array" else None
+        self._scored = 0
 
     @property
     def problem(self) -> Any:
@@ -83,6 +91,7 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.core.reset1(self.np_random)
         self._needs_reset = False
         self._last_info = self.core.info1()
+        self._scored = 0
         return self.core.observe1(), dict(self._last_info)
 
     def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
@@ -92,6 +101,9 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         obs, reward, terminated, truncated, info = self.core.step1(action)
         self._needs_reset = terminated or truncated
         self._last_info = info
+        if self._x_hats is not None:
+            self._x_hats[info["k"]] = info["x_hat"]
+            self._scored = info["k"] + 1
         return obs, reward, terminated, truncated, info
 
     def baselines(self) -> dict[str, Any]:
@@ -101,7 +113,10 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         """
         return available_estimators(self.scenario)
 
-    def render(self) -> str | None:  # type: ignore[override]
+    def render(self) -> str | NDArray[np.uint8] | None:  # type: ignore[override]
+        """The frame (``rgb_array``), the text line (``ansi``) or None (no render mode)."""
+        if self.render_mode == "rgb_array":
+            return self._frame()
         if self.render_mode != "ansi":
             return None
         info = self._last_info
@@ -112,3 +127,32 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
             f"k={info['k']:4d}  x={np.array2string(info['state'], precision=3)}  "
             f"x_hat={np.array2string(x_hat, precision=3)}  mse_ref={info['mse_ref']:.4g}"
         )
+
+    def _frame(self) -> NDArray[np.uint8]:
+        """The ``rgb_array`` frame of the episode so far (blank before the first reset)."""
+        if not self._last_info or self._x_hats is None:
+            return blank_frame()
+        return draw_frame(episode_trace(self.core, 0, self._scored, self._x_hats))
+
+
+def episode_trace(core: Any, row: int, scored: int, x_hats: NDArray[np.float64]) -> EpisodeTrace:
+    """The :class:`~obsgym.envs.render.EpisodeTrace` of row ``row`` of a core.
+
+    ``scored`` steps have an estimate (``x_hats[:scored]``, shape (scored, n)); the
+    steps shown are those, or step 0 alone right after a reset.
+    """
+    ep, refs = core.ep, core.refs
+    S = min(max(scored, 1), core.horizon)
+    plant = core.scenario.plant
+    return EpisodeTrace(
+        horizon=core.horizon,
+        x=ep.x[row, :S],
+        x_hat_ref=refs.x_hat[row, :S],
+        x_hat=x_hats[:scored],
+        y=ep.y[row, :S],
+        mask=ep.mask[row, :S],
+        outliers=ep.outliers[row, :S],
+        C=plant.C,
+        x_scale=core.x_scale,
+        y_scale=core.y_scale,
+    )

@@ -31,12 +31,13 @@ from numpy.typing import NDArray
 from baselines._validation import as_positive_int
 from baselines.errors import DimensionError
 from obsgym.envs._memory import require_memory
-from obsgym.envs._problem import EstimationProblem, References
+from obsgym.envs._problem import EstimationProblem, References, require_horizon
 from obsgym.envs._uncertain import UncertainProblem
 from obsgym.scenarios import Episode, Scenario
 from obsgym.uncertain import UncertainScenario
 
 __all__ = [
+    "ACTION_SCALE_MAX",
     "OBS_BOUND",
     "PREFIX_MIN",
     "RESET_BATCH",
@@ -55,6 +56,10 @@ FloatArray = NDArray[np.float64]
 #: Observations are clipped to [-OBS_BOUND, OBS_BOUND] (normalised units): far
 #: beyond anything but a diverged observer or a gross outlier.
 OBS_BOUND = 1000.0
+
+#: The largest ``action_scale`` of an estimate env: a box a million state scales wide
+#: already holds any estimate worth scoring, and keeps every reward finite.
+ACTION_SCALE_MAX = 1e6
 
 #: Episodes a one-row core (a single env) draws at once after (re)seeding; see
 #: :meth:`OneRowPath.reset1`. Each batch used up doubles the next, up to RESET_BATCH_MAX.
@@ -161,10 +166,12 @@ class _CoreBase:
         residual: bool = False,
     ) -> None:
         self.scenario = scenario
-        self.problem = make_problem(scenario)
+        # Every size check before the problem's O(horizon) work.
+        require_horizon(scenario.horizon)
         self.num_envs = as_positive_int("num_envs", num_envs)
         self.history = as_positive_int("history", history)
         require_memory(scenario, self.num_envs, self.history)
+        self.problem = make_problem(scenario)
         self.reference_in_obs = _check_flag("reference_in_obs", reference_in_obs)
         self.residual = _check_flag("residual", residual)
         # Unknowns theta (scenarios with per-episode plants): info["theta"], never observed.
@@ -685,6 +692,10 @@ class EstimateCore(OneRowPath):
         super().__init__(scenario, num_envs, **kwargs)
         self._init_kwargs = {"action_scale": action_scale, **kwargs}
         self.action_scale = check_positive("action_scale", action_scale)
+        if self.action_scale > ACTION_SCALE_MAX:
+            raise ValueError(
+                f"action_scale must be at most {ACTION_SCALE_MAX:g}; got {action_scale!r}"
+            )
         if self._theta_names and self.residual:
             raise ValueError(
                 "residual must be False in an Estimate env on a scenario with unknowns (the "
@@ -848,12 +859,26 @@ class GainCore(OneRowPath):
         self.max_step_cost = (
             self.divergence_threshold * float(np.max(self.x_scale)) ** 2 / self.problem.mse_floor
         )
+        # Rewards stay finite: a step costs at most max_step_cost, a divergence at most
+        # divergence_penalty * horizon, with a factor 2 to spare for rounding.
+        penalty_max = float(np.finfo(np.float64).max) / (2 * self.horizon)
+        if not self.max_step_cost <= 0.5 * penalty_max:
+            limit = 0.5 * penalty_max * self.problem.mse_floor / float(np.max(self.x_scale)) ** 2
+            raise ValueError(
+                f"divergence_threshold must be at most {limit:.3g} on this env (rewards stay "
+                f"finite over its horizon); got {divergence_threshold!r}"
+            )
         if divergence_penalty is None:
             self.divergence_penalty = check_positive(
                 "divergence_penalty (derived: 2 * max_step_cost)", 2.0 * self.max_step_cost
             )
         else:
             self.divergence_penalty = check_positive("divergence_penalty", divergence_penalty)
+            if self.divergence_penalty > penalty_max:
+                raise ValueError(
+                    f"divergence_penalty must be at most {penalty_max:.3g} (so that "
+                    f"divergence_penalty * horizon stays finite); got {divergence_penalty!r}"
+                )
         #: K = gain_unit * action (elementwise), shape (n, p).
         self.gain_unit = self.gain_scale * np.outer(self.x_scale, 1.0 / self.y_scale)
         n, p, m = self.n, self.p, self.m

@@ -72,13 +72,25 @@ def require_memory(scenario: Scenario, num_envs: int, history: int = 1) -> None:
     Raises
     ------
     InsufficientMemoryError
-        With the memory the request needs (:func:`table_bytes`) and what is available.
+        With the memory the request needs (:func:`table_bytes`) and what is available,
+        naming ``history`` when one episode alone does not fit, ``num_envs`` otherwise.
     """
     need = table_bytes(scenario, num_envs, history)
     if need < MEMORY_CHECK_BYTES:
         return
     available = _available_bytes()
-    if available is not None and need > available:
+    if available is None:
+        return
+    one = table_bytes(scenario, 1, history)
+    if one > available:
+        # One episode alone does not fit: the history (or the horizon) is the culprit.
+        name, value = ("history", history) if history > 1 else ("horizon", scenario.horizon)
+        raise InsufficientMemoryError(
+            f"{name} must fit in memory: one episode of {scenario.horizon} steps with history "
+            f"{history} needs about {_size(one)} for its tables, and {_size(available)} are "
+            f"available; got {value}"
+        )
+    if need > available:
         raise InsufficientMemoryError(
             f"num_envs must fit in memory: {num_envs} envs of {scenario.horizon} steps need about "
             f"{_size(need)} for their episode tables, and {_size(available)} are available; "

@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines._validation import as_positive_int
 from baselines.luenberger import GainObserver
 from baselines.observability import require_detectable
 from obsgym import presets
@@ -34,7 +35,15 @@ from obsgym.scenarios import Episode, Scenario, simulate
 from obsgym.sensing import SensingSchedule
 from obsgym.uncertain import UncertainScenario
 
-__all__ = ["SCENARIO_KWARGS", "EstimationProblem", "References", "Scales", "ScenarioFields"]
+__all__ = [
+    "MAX_HORIZON",
+    "SCENARIO_KWARGS",
+    "EstimationProblem",
+    "References",
+    "Scales",
+    "ScenarioFields",
+    "require_horizon",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -47,6 +56,30 @@ MAX_GROWTH = 100.0
 #: eigenvalues of a Jordan block at 1, such as a constant-velocity model's, are computed
 #: to about the square root of the machine precision).
 STABILITY_TOLERANCE = 1e-6
+#: The longest episode an env takes (steps). Building an env costs time and memory in
+#: proportion to its horizon (the reference Kalman filter's Riccati recursion, the scale
+#: probe, the per-episode tables of every reset), about a second and 100 MB per row at
+#: this limit.
+MAX_HORIZON = 100_000
+#: Steps of the noise-free probe on which the excitation's share of the scales is
+#: measured: 32 episodes, fewer for horizons beyond ``PROBE_STEPS / 32``.
+PROBE_STEPS = 2**17
+
+
+def require_horizon(horizon: Any) -> int:
+    """``horizon`` as an int in ``[1, MAX_HORIZON]``, or the error naming it (before any work).
+
+    Raises
+    ------
+    TypeError
+        If ``horizon`` is not an integer.
+    ValueError
+        If it is below 1 or above :data:`MAX_HORIZON`.
+    """
+    T = as_positive_int("horizon", horizon)
+    if T > MAX_HORIZON:
+        raise ValueError(f"horizon must be an integer in [1, {MAX_HORIZON}]; got {horizon!r}")
+    return T
 
 
 @dataclass(frozen=True)
@@ -148,6 +181,8 @@ class ScenarioFields:
             raise TypeError(
                 f"scenario must be a Scenario or a preset name; got {type(sc).__name__}"
             )
+        if self.horizon is not None:
+            require_horizon(self.horizon)
         updates = {
             f.name: getattr(self, f.name)
             for f in fields(self)
@@ -186,6 +221,8 @@ class EstimationProblem:
 
     Raises
     ------
+    ValueError
+        If the horizon exceeds :data:`MAX_HORIZON` (checked first).
     NotDetectableError
         If ``(A, C)`` is not detectable: no estimator has a bounded error.
     ValueError
@@ -200,6 +237,7 @@ class EstimationProblem:
     """
 
     def __init__(self, scenario: Scenario) -> None:
+        require_horizon(scenario.horizon)
         self.scenario = scenario
         plant = scenario.plant
         require_detectable(plant.A, plant.C, what="state estimation (the reference Kalman filter)")
@@ -242,18 +280,14 @@ class EstimationProblem:
         of the horizon for a random walk). The known excitation's share is
         measured on a fixed probe (32 episodes from ``default_rng(0)``, noise
         free), so the scales are deterministic and do not consume the env's
-        randomness.
+        randomness; beyond :data:`PROBE_STEPS` steps in all, the probe has fewer
+        episodes.
         """
         plant, T = self.plant, self.horizon
-        A_cl, GQG = plant.A_cl, plant.process_cov
-        P = plant.P0.copy()
-        Sigma = P.copy()
-        for _ in range(T - 1):
-            P = A_cl @ P @ A_cl.T + GQG
-            if np.trace(P) > np.trace(Sigma):
-                Sigma = P
-        r = self.scenario.excitation.sample(np.random.default_rng(0), (32, T, plant.m))
-        x_r, u_r = simulate(plant, np.zeros((32, plant.n)), r, np.zeros((32, T, plant.q)))
+        Sigma = _largest_covariance(plant.A_cl, plant.process_cov, plant.P0, T)
+        N = max(1, min(32, PROBE_STEPS // T))
+        r = self.scenario.excitation.sample(np.random.default_rng(0), (N, T, plant.m))
+        x_r, u_r = simulate(plant, np.zeros((N, plant.n)), r, np.zeros((N, T, plant.q)))
         x_var = np.diag(Sigma) + np.mean(x_r**2, axis=(0, 1))
         y_var = np.diag(plant.C @ Sigma @ plant.C.T + plant.measurement_cov) + np.mean(
             (x_r @ plant.C.T) ** 2, axis=(0, 1)
@@ -400,6 +434,28 @@ class EstimationProblem:
             self._plans.pop(next(iter(self._plans)))
         self._plans[key] = plan
         return plan
+
+
+def _largest_covariance(A: FloatArray, W: FloatArray, P0: FloatArray, T: int) -> FloatArray:
+    """The ``P[k]`` of largest trace, ``k < T``, of ``P[k+1] = A P[k] A^T + W`` from ``P0``.
+
+    The first of the largest (ties keep the earlier). The recursion stops once it
+    repeats itself exactly (a fixed point, or a cycle of two, which the rounding of
+    a converged recursion can settle into): no later step can then have a larger
+    trace, so the result is that of all ``T`` steps, bit for bit.
+    """
+    P = P0.copy()
+    Sigma, best = P, P.trace()
+    before = None
+    for _ in range(T - 1):
+        new = A @ P @ A.T + W
+        trace = new.trace()
+        if trace > best:
+            Sigma, best = new, trace
+        if np.array_equal(new, P) or (before is not None and np.array_equal(new, before)):
+            break
+        before, P = P, new
+    return Sigma
 
 
 def _require_stable(plant: Plant, horizon: int) -> None:

@@ -14,7 +14,8 @@ keeps everything else of it and replaces two things:
   nominal observer needs to reproduce the nominal Kalman filter, and it
   reveals nothing about ``theta``;
 - ``scales``: measured on a fixed probe of 64 episodes (``default_rng(0)``)
-  of the family, since the state variance depends on ``theta``.
+  of the family (fewer, at least 8, for horizons beyond 2048 steps), since the
+  state variance depends on ``theta``.
 """
 
 from __future__ import annotations
@@ -26,10 +27,19 @@ from obsgym.envs._problem import EstimationProblem, References, Scales, _mask_gr
 from obsgym.scenarios import Episode
 from obsgym.uncertain import UncertainEpisode, UncertainScenario
 
-__all__ = ["PROBE_EPISODES", "UncertainProblem"]
+__all__ = ["PROBE_EPISODES", "UncertainProblem", "probe_episodes"]
 
-#: Episodes of the fixed probe the scales are measured on.
+#: Episodes of the fixed probe the scales are measured on (at most).
 PROBE_EPISODES = 64
+#: ... and at least this many: horizons beyond ``PROBE_STEPS / PROBE_EPISODES`` have
+#: fewer, so that the probe holds about ``PROBE_STEPS`` steps.
+PROBE_EPISODES_MIN = 8
+PROBE_STEPS = 2**17
+
+
+def probe_episodes(horizon: int) -> int:
+    """Episodes of the scale probe for ``horizon`` steps (64 up to 2048 steps)."""
+    return max(PROBE_EPISODES_MIN, min(PROBE_EPISODES, PROBE_STEPS // horizon))
 
 
 class UncertainProblem(EstimationProblem):
@@ -39,7 +49,7 @@ class UncertainProblem(EstimationProblem):
 
     def _scales(self) -> Scales:
         """RMS of state, sampled output and input over a fixed probe of the family."""
-        ep = self.scenario.generate(np.random.default_rng(0), PROBE_EPISODES)
+        ep = self.scenario.generate(np.random.default_rng(0), probe_episodes(self.horizon))
         x_var = np.mean(ep.x**2, axis=(0, 1))
         counts = np.maximum(ep.mask.sum(axis=(0, 1)), 1)
         y_var = np.sum(np.where(ep.mask, ep.y_clean**2, 0.0), axis=(0, 1)) / counts
@@ -71,7 +81,7 @@ class UncertainProblem(EstimationProblem):
         mu, nu = prior.information_bounds(self.plant)
         if mu > 0:
             return float(self.n / (1.0 / mu + nu))
-        ep = self.scenario.generate(np.random.default_rng(0), PROBE_EPISODES)
+        ep = self.scenario.generate(np.random.default_rng(0), probe_episodes(self.horizon))
         return 0.5 * float(self.references(ep).mse.min())
 
     def references(self, episode: Episode) -> References:

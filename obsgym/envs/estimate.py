@@ -78,7 +78,12 @@ class EstimateEnv(SingleEnvBase):
     - ``history``: number of past steps in the observation (``1`` for recurrent policies).
     - ``reference_in_obs``: put the reference estimate in the observation.
     - ``residual``: the action is a correction around the reference estimate.
-    - ``action_scale``: half-width of the action box in state-scale units.
+    - ``action_scale``: half-width of the action box in state-scale units, at most
+      ``1e6`` (so every reward is finite).
+    - ``horizon``: at most ``100_000`` steps (``obsgym.envs._problem.MAX_HORIZON``).
+    - ``render_mode``: ``"rgb_array"`` (a frame of the episode so far: true state,
+      the agent's and the reference estimate, samples and outliers; see
+      :mod:`obsgym.envs.render`), ``"ansi"`` (a line of text) or ``None``.
 
     ``info`` (physical units) of step ``k``: ``k``, ``state`` (x[k]), ``x_hat``
     (the decoded action), ``x_hat_ref`` (the reference estimate of step ``k``),

@@ -90,8 +90,10 @@ class GainEnv(SingleEnvBase):
     Those of :class:`~obsgym.envs.estimate.EstimateEnv` (without
     ``action_scale``) plus ``gain_scale=2.0`` (half-width of the action box in
     normalised gain units), ``divergence_threshold=1e6`` and
-    ``divergence_penalty=None`` (derived, see Rewards). ``info`` has the keys of the estimate env;
-    ``x_hat`` is the observer's ``x_hat[k|k]``, ``K`` the applied gain
+    ``divergence_penalty=None`` (derived, see Rewards); both are refused when a reward
+    could overflow (``divergence_penalty * horizon`` and the largest step cost stay
+    finite). ``render_mode`` and ``horizon`` are as there. ``info`` has the keys of the
+    estimate env; ``x_hat`` is the observer's ``x_hat[k|k]``, ``K`` the applied gain
     ``K_k`` and ``diverged`` the divergence flag. As there, the info of step
     ``k`` describes step ``k`` (``state``, ``x_hat_ref``, ``mse_ref``, ...)
     except the reference-action keys: ``K_ref`` is ``K_ref[k + 1]``, the gain

@@ -44,12 +44,20 @@ seed (the draws of an episode are laid out for its length).
 
 Per-sub-env attributes and methods, as ``SyncVectorEnv.get_attr`` /
 ``call`` give them: ``get_attr(name)`` and ``call(name, ...)`` return one
-value per sub-env for the attributes every sub-env shares (``n``, ``m``,
-``p``, ``horizon``, ``scenario``, ``problem``, ``render_mode``, the single
-spaces), the per-row ``np_random`` / ``np_random_seed``, ``baselines()`` and
+value per sub-env, what ``gym.make`` of the same id and kwargs has: the
+attributes every sub-env shares (``n``, ``m``, ``p``, ``horizon``,
+``scenario``, ``problem``, ``render_mode``, ``core_class``, the single
+spaces, ``metadata``, ``spec``: the single env's, without the vector
+arguments), the per-row ``np_random`` / ``np_random_seed``, ``baselines()``,
 the action encoders (``gain_to_action`` / ``estimate_to_action`` at each row's
-current step) and ``render()`` (None: ``render_mode`` is None); ``set_attr``
-stores other attributes per sub-env.
+current step), the Gain envs' ``observer_step()`` (the row's, batch axis 1)
+and ``gain_layout``, and ``render()`` (the row's frame, or None without a
+render mode); ``set_attr`` stores other attributes per sub-env. What only a
+single env object has (its ``core``, its wrappers) is not there.
+
+``render_mode="rgb_array"`` makes :meth:`render` return one frame per sub-env
+(:mod:`obsgym.envs.render`), as ``SyncVectorEnv`` does; the env then keeps
+every row's estimates of its current episode.
 
 Version History
 
@@ -61,16 +69,20 @@ changes version for these):
   ``_final_obs`` / ``_final_info`` masks); ``DISABLED`` and ``reset_mask``
   supported; ``max_episode_steps`` accepted; fresh writable info masks per
   call; ``np_random_seed`` is each sub-env's seed; per-sub-env ``get_attr`` /
-  ``call`` / ``set_attr``.
+  ``call`` / ``set_attr``; ``render_mode="rgb_array"``; the sub-envs' ``spec``,
+  ``metadata``, ``core_class``, ``observer_step`` and ``gain_layout``.
 """
 
 from __future__ import annotations
 
+import copy
+import dataclasses
 from collections.abc import Iterable, Sequence
 from typing import Any, ClassVar
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -78,9 +90,11 @@ from numpy.typing import NDArray
 
 from baselines._validation import as_positive_int
 from baselines.errors import UnsupportedRenderModeError
+from obsgym.envs._base import SingleEnvBase, episode_trace
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import ScenarioFields
 from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
+from obsgym.envs.render import blank_frame, draw_frame
 from obsgym.reference import available_estimators
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
@@ -94,7 +108,11 @@ StepReturn = tuple[
 ]
 
 #: Attributes every sub-env shares (one value, returned once per sub-env).
-SHARED_ATTRS = ("n", "m", "p", "horizon", "scenario", "problem", "render_mode")
+SHARED_ATTRS = ("n", "m", "p", "horizon", "scenario", "problem", "render_mode", "core_class")
+#: The render modes of the native envs (the single envs' also have ``"ansi"``).
+RENDER_MODES = ("rgb_array",)
+#: Keyword arguments of ``gym.make_vec`` and of the vector env that a single env does not take.
+VECTOR_KWARGS = ("num_envs", "vectorization_mode", "vector_kwargs", "wrappers", "autoreset_mode")
 
 
 def _autoreset_mode(value: Any) -> AutoresetMode:
@@ -116,9 +134,25 @@ def _episode_cap(max_episode_steps: Any) -> int | None:
     return as_positive_int("max_episode_steps", max_episode_steps)
 
 
-def _render_nothing() -> None:
-    """A sub-env's ``render()``: nothing, as a single env with ``render_mode=None``."""
-    return None
+def _sub_spec(spec: EnvSpec | None) -> EnvSpec | None:
+    """The spec ``gym.make`` gives a single env of the vector env's id and kwargs.
+
+    ``gym.make_vec`` records ``num_envs``, the vectorization mode and
+    ``max_episode_steps`` in the kwargs; ``gym.make`` keeps ``max_episode_steps``
+    in the spec's field (None without ``TimeLimit``, for -1) and wraps the env in
+    the checker and ``OrderEnforcing``.
+    """
+    if spec is None:
+        return None
+    kwargs = {key: val for key, val in spec.kwargs.items() if key not in VECTOR_KWARGS}
+    cap = kwargs.pop("max_episode_steps", spec.max_episode_steps)
+    return dataclasses.replace(
+        spec,
+        kwargs=copy.deepcopy(kwargs),
+        max_episode_steps=None if cap == -1 else cap,
+        order_enforce=True,
+        disable_env_checker=False,
+    )
 
 
 class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray[Any]]):
@@ -137,14 +171,19 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         require_unknowns: bool = False,
         **kwargs: Any,
     ) -> None:
-        if render_mode is not None:
+        if render_mode not in (None, *RENDER_MODES):
             raise UnsupportedRenderModeError(
-                f"render_mode must be None for a native vector env; got {render_mode!r}"
+                f"render_mode must be None or one of {list(RENDER_MODES)} for a native vector "
+                f"env; got {render_mode!r}"
             )
         mode = _autoreset_mode(autoreset_mode)
         self.autoreset_mode = mode
-        self.metadata = {"autoreset_mode": mode, "render_modes": []}
-        self.render_mode = None
+        self.metadata = {
+            "autoreset_mode": mode,
+            "render_modes": list(RENDER_MODES),
+            "render_fps": SingleEnvBase.metadata["render_fps"],
+        }
+        self.render_mode = render_mode
         cap = _episode_cap(max_episode_steps)
         fields = ScenarioFields.pop(kwargs)
         sc = fields.apply(scenario, require_unknowns=require_unknowns)
@@ -174,6 +213,10 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         self._needs_reset = np.ones(self.num_envs, dtype=bool)
         self._reset_called = False
         self._sub_attrs: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
+        # rgb_array: the agents' estimates of the current episodes (row, step, state).
+        self._x_hats = (
+            np.zeros((self.num_envs, self.horizon, self.n)) if render_mode == "rgb_array" else None
+        )
 
     @property
     def problem(self) -> Any:
@@ -310,6 +353,8 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
     ) -> tuple[NDArray[np.float64], NDArray[np.bool_], NDArray[np.bool_], dict[str, Any]]:
         """The core's step, with ``terminated`` not shared with ``info["diverged"]``."""
         rewards, terminated, truncated, info = self.core.step(a)
+        if self._x_hats is not None:
+            self._x_hats[self.core.rows, info["k"]] = info["x_hat"]
         if info.get("diverged") is terminated:
             terminated = terminated.copy()
         return rewards, terminated, truncated, info
@@ -402,33 +447,59 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         """Actions (N, act_dim) that apply ``values`` (one for all rows, or one per row)."""
         raise NotImplementedError
 
+    # ----------------------------------------------------------------- render
+    def render(self) -> tuple[NDArray[np.uint8], ...] | None:
+        """One frame per sub-env (``render_mode="rgb_array"``), as ``SyncVectorEnv.render``.
+
+        Sub-env ``i``'s frame is what its single env draws (:mod:`obsgym.envs.render`);
+        None without a render mode.
+        """
+        if self.render_mode is None:
+            return None
+        return tuple(self._frame(i) for i in range(self.num_envs))
+
+    def _frame(self, i: int) -> NDArray[np.uint8] | None:
+        """Sub-env ``i``'s frame of the episode so far (blank before the first reset)."""
+        if self._x_hats is None:
+            return None
+        if not self._reset_called:
+            return blank_frame()
+        scored = int(self.core.k[i])
+        return draw_frame(episode_trace(self.core, i, scored, self._x_hats[i]))
+
+    # ------------------------------------------------- per-sub-env attributes
     def _sub_attr(self, i: int, name: str) -> Any:
         """Attribute ``name`` of sub-env ``i``, as its single env has it."""
         if name in self._sub_attrs[i]:
             return self._sub_attrs[i][name]
         if name in SHARED_ATTRS:
             return getattr(self, name)
-        if name == "observation_space":
-            return self.single_observation_space
-        if name == "action_space":
-            return self.single_action_space
-        if name == "np_random":
-            return self._rngs[i]
-        if name == "np_random_seed":
-            return self._seeds[i]
-        if name == "baselines":
-            return self.baselines
-        if name == self.encoder_name:
-            return lambda values: self._encode(values)[i]
-        if name == "render":
-            return _render_nothing
-        known = sorted(
-            {*SHARED_ATTRS, "observation_space", "action_space", "np_random", "np_random_seed"}
-            | {"baselines", "render", self.encoder_name, *self._sub_attrs[i]}
-        )
+        attrs = self._row_attrs(i)
+        if name in attrs:
+            return attrs[name]()
+        known = sorted({*SHARED_ATTRS, *attrs, *self._sub_attrs[i]})
         raise AttributeError(
             f"the sub-envs of {type(self).__name__} have no attribute {name!r}; they have {known}"
         )
+
+    def _row_attrs(self, i: int) -> dict[str, Any]:
+        """Sub-env ``i``'s attributes other than :data:`SHARED_ATTRS`: name -> getter."""
+        return {
+            "spec": lambda: _sub_spec(self.spec),
+            "metadata": lambda: copy.deepcopy(SingleEnvBase.metadata),
+            "observation_space": lambda: self.single_observation_space,
+            "action_space": lambda: self.single_action_space,
+            "np_random": lambda: self._rngs[i],
+            "np_random_seed": lambda: self._seeds[i],
+            "baselines": lambda: self.baselines,
+            self.encoder_name: lambda: lambda values: self._encode(values)[i],
+            "render": lambda: lambda: self._frame(i),
+            **self._kind_attrs(i),
+        }
+
+    def _kind_attrs(self, i: int) -> dict[str, Any]:
+        """The kind's own per-sub-env attributes (name -> getter)."""
+        return {}
 
     def get_attr(self, name: str, *, rows: Iterable[int] | None = None) -> tuple[Any, ...]:
         """Attribute ``name`` of every sub-env (or of ``rows``), as ``SyncVectorEnv.get_attr``.
@@ -479,8 +550,8 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
                 f"values must be one value or a list of {len(targets)} values (one per "
                 f"sub-env); got {len(values)} values"
             )
-        fixed = {*SHARED_ATTRS, "observation_space", "action_space", "np_random_seed"}
-        if name in fixed | {"baselines", "render", self.encoder_name}:
+        fixed = {*SHARED_ATTRS, *self._row_attrs(0)} - {"np_random"}
+        if name in fixed:
             raise AttributeError(
                 f"cannot set {name!r} per sub-env of {type(self).__name__}: the batched "
                 "core shares it (build the env with the value instead)"
@@ -530,11 +601,19 @@ class GainVectorEnv(_VectorEnvBase):
         shape = (self.num_envs, self.n, self.p)
         return self.core.encode(np.broadcast_to(np.asarray(values, dtype=np.float64), shape))
 
+    def _kind_attrs(self, i: int) -> dict[str, Any]:
+        return {
+            "observer_step": lambda: lambda: _row_of(self.observer_step(), i),
+            "gain_layout": lambda: self.gain_layout,
+        }
+
     # -- the public view of the observer (obsgym.envs.observer), as on GainEnv
     def observer_step(self) -> ObserverStep:
         """The observer of every sub-env at its current step, before the actions."""
         core = self.core
         assert isinstance(core, GainCore)
+        if not self._reset_called:
+            raise RuntimeError("reset() must be called before observer_step()")
         return observer_step(core, core.x_prior, core.innov)
 
     @property
@@ -543,3 +622,10 @@ class GainVectorEnv(_VectorEnvBase):
         if not hasattr(self, "_gain_layout"):
             self._gain_layout = gain_layout(self.core)
         return self._gain_layout
+
+
+def _row_of(step: ObserverStep, i: int) -> ObserverStep:
+    """Row ``i`` of a batched :class:`ObserverStep` (batch axis of length 1, as a single env's)."""
+    return ObserverStep(
+        **{f.name: getattr(step, f.name)[i : i + 1].copy() for f in dataclasses.fields(step)}
+    )

@@ -556,10 +556,11 @@ def test_a_pickled_native_env_goes_on_as_the_original(mode) -> None:
             copy.reset(options={"reset_mask": done.copy()})
 
 
-def test_native_env_does_not_render() -> None:
+def test_native_env_renders_rgb_array_only() -> None:
     from baselines.errors import UnsupportedRenderModeError
 
-    with pytest.raises(UnsupportedRenderModeError, match=r"render_mode must be None .* got 'ansi'"):
+    match = r"render_mode must be None or one of \['rgb_array'\] .* got 'ansi'"
+    with pytest.raises(UnsupportedRenderModeError, match=match):
         gym.make_vec("obsgym/LTIGain-v0", render_mode="ansi")
 
 

@@ -1,10 +1,11 @@
 """Stable-Baselines3's documented calls with their defaults work on every obsgym id.
 
-SB3's ``make_vec_env(env_id)`` asks for ``render_mode="rgb_array"`` and builds
-the env without it on a ``TypeError``. obsgym renders text only: the env
-raises :class:`~baselines.errors.UnsupportedRenderModeError` (a ``TypeError``
-and a ``ValueError``); Gymnasium's ``make`` warns about the mode first, which
-the tests catch explicitly (the suite turns warnings into errors).
+SB3's ``make_vec_env(env_id)`` asks for ``render_mode="rgb_array"``, which every
+obsgym id draws. A mode an env does not have (``"depth_array"``) raises
+:class:`~baselines.errors.UnsupportedRenderModeError`, a ``TypeError`` (on which
+SB3 builds the env without a render mode) and a ``ValueError``; Gymnasium's
+``make`` warns about the mode first, which the tests catch explicitly (the suite
+turns warnings into errors).
 """
 
 from __future__ import annotations
@@ -20,25 +21,25 @@ from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
 from baselines.errors import UnsupportedRenderModeError
 
-RGB_WARNING = "render_mode='rgb_array' that is not in the possible render_modes"
+MODE_WARNING = "render_mode='depth_array' that is not in the possible render_modes"
 
 
 def test_unsupported_render_mode_is_a_type_error_and_a_value_error() -> None:
     with (
-        pytest.warns(UserWarning, match=RGB_WARNING),
+        pytest.warns(UserWarning, match=MODE_WARNING),
         pytest.raises(UnsupportedRenderModeError, match="render_mode must be one of") as err,
     ):
-        gym.make("obsgym/LTIGain-v0", render_mode="rgb_array")
+        gym.make("obsgym/LTIGain-v0", render_mode="depth_array")
     assert isinstance(err.value, TypeError)
     assert isinstance(err.value, ValueError)
 
 
 def test_sb3_make_vec_env_with_defaults(env_id) -> None:
-    with pytest.warns(UserWarning, match=RGB_WARNING):
-        venv = make_vec_env(env_id, n_envs=4)
+    venv = make_vec_env(env_id, n_envs=4)
     try:
         assert venv.num_envs == 4
-        assert venv.get_attr("render_mode") == [None] * 4
+        assert venv.get_attr("render_mode") == ["rgb_array"] * 4
+        assert venv.render().ndim == 3  # the sub-envs' frames, tiled
         obs = venv.reset()
         assert obs.shape == (4, *venv.observation_space.shape)
         # Default seeding of make_vec_env: sub-envs draw different episodes.
@@ -76,7 +77,6 @@ def test_dummy_vec_env_over_gym_make_and_evaluate_policy_on_a_gym_env(env_id) ->
 def test_subproc_vec_env(env_id) -> None:
     # SubprocVecEnv starts fresh interpreters (forkserver): Gymnasium's "module:id" form
     # imports obsgym there, which registers the ids (as for any third-party env).
-    # (Gymnasium's render_mode warning is emitted, and printed, in the sub-processes.)
     env_id = f"obsgym:{env_id}"
     venv = make_vec_env(env_id, n_envs=2, vec_env_cls=SubprocVecEnv)
     try:

@@ -11,6 +11,7 @@ over sub-envs.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -175,6 +176,14 @@ class NativeVecEnv(VecEnv):
         rows = self._get_indices(indices)
         return self._native.call_rows(method_name, rows, *method_args, **method_kwargs)
 
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One frame per sub-env (``render_mode="rgb_array"``), as ``DummyVecEnv.get_images``."""
+        if self.render_mode != "rgb_array":
+            return [None] * self.num_envs
+        frames = self.venv.render()
+        assert frames is not None
+        return list(frames)
+
     def env_is_wrapped(
         self, wrapper_class: type[gym.Wrapper], indices: VecEnvIndices = None
     ) -> list[bool]:
@@ -237,6 +246,6 @@ def make_vec_env(
     """
     if native:
         return NativeVecEnv(env_id, n_envs, seed=seed, env_kwargs=env_kwargs)
-    # SB3 asks for render_mode="rgb_array" unless told otherwise; obsgym renders text only.
+    # SB3 asks for render_mode="rgb_array" unless told otherwise: frames only when asked for.
     kwargs = {"render_mode": None, **(env_kwargs or {})}
     return sb3_make_vec_env(env_id, n_envs=n_envs, seed=seed, env_kwargs=kwargs)
