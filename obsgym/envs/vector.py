@@ -454,18 +454,20 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         Sub-env ``i``'s frame is what its single env draws (:mod:`obsgym.envs.render`);
         None without a render mode.
         """
-        if self.render_mode is None:
-            return None
-        return tuple(self._frame(i) for i in range(self.num_envs))
-
-    def _frame(self, i: int) -> NDArray[np.uint8] | None:
-        """Sub-env ``i``'s frame of the episode so far (blank before the first reset)."""
         if self._x_hats is None:
             return None
+        return tuple(self._rgb_frame(i) for i in range(self.num_envs))
+
+    def _rgb_frame(self, i: int) -> NDArray[np.uint8]:
+        """Sub-env ``i``'s frame (``render_mode="rgb_array"``)."""
+        assert self._x_hats is not None
         if not self._reset_called:
             return blank_frame()
-        scored = int(self.core.k[i])
-        return draw_frame(episode_trace(self.core, i, scored, self._x_hats[i]))
+        return draw_frame(episode_trace(self.core, i, int(self.core.k[i]), self._x_hats[i]))
+
+    def _frame(self, i: int) -> NDArray[np.uint8] | None:
+        """Sub-env ``i``'s ``render()``: its frame (blank before the first reset), or None."""
+        return None if self._x_hats is None else self._rgb_frame(i)
 
     # ------------------------------------------------- per-sub-env attributes
     def _sub_attr(self, i: int, name: str) -> Any:

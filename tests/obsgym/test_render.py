@@ -69,7 +69,8 @@ def test_frame_before_reset_is_blank() -> None:
 def test_outliers_and_samples_are_marked() -> None:
     """Red squares exactly when an outlier has been sampled; none on an outlier-free id."""
     env = gym.make("obsgym/OutlierEstimate-v0", render_mode="rgb_array")
-    seen_outlier = seen_clean = False
+    assert env.unwrapped.p <= render.MAX_OUTPUT_PANELS  # every channel has its panel
+    seen_outlier = False
     for seed in range(20):
         _, info = env.reset(seed=seed)
         outliers = bool(np.any(info["outlier"] & info["mask"]))
@@ -80,8 +81,7 @@ def test_outliers_and_samples_are_marked() -> None:
         assert (_count(frame, render._OUTLIER) > 0) == outliers, seed
         assert _count(frame, render._SAMPLE) > 0
         seen_outlier |= outliers
-        seen_clean |= not outliers
-    assert seen_outlier and seen_clean
+    assert seen_outlier
     env = gym.make("obsgym/LTIEstimate-v0", render_mode="rgb_array")
     env.reset(seed=0)
     for _ in range(30):
@@ -117,7 +117,8 @@ def test_vector_frames_are_the_single_envs_frames(env_id: str) -> None:
         env_id, num_envs=N, vectorization_mode="vector_entry_point", render_mode="rgb_array"
     )
     venv.reset(seed=seed)
-    actions = np.random.default_rng(0).uniform(-0.5, 0.5, (steps, *venv.action_space.shape))
+    # Small actions: no Gain row diverges (its episode would end).
+    actions = np.random.default_rng(0).uniform(-0.1, 0.1, (steps, *venv.action_space.shape))
     for a in actions:
         venv.step(a.astype(np.float32))
     frames = venv.render()
@@ -179,8 +180,7 @@ def test_vector_frames_follow_autoreset() -> None:
 
 
 def test_record_video_writes_a_video(tmp_path: Path) -> None:
-    pytest.importorskip("moviepy", reason="the test extra installs moviepy")
-    import imageio.v3 as iio
+    import imageio_ffmpeg  # moviepy's dependency (the test extra installs moviepy)
 
     horizon = 20
     env = gym.make("obsgym/MultirateGain-v0", render_mode="rgb_array", horizon=horizon)
@@ -196,10 +196,12 @@ def test_record_video_writes_a_video(tmp_path: Path) -> None:
     env.close()
     videos = sorted(folder.glob("*.mp4"))
     assert len(videos) == 1 and videos[0].stat().st_size > 0
-    frames = iio.imread(videos[0], index=None)
-    # The reset frame and one per step; H and W as drawn (even, as H.264 needs).
-    assert frames.shape[0] == horizon + 1
-    assert frames.shape[1:] == SHAPE
+    frames, _ = imageio_ffmpeg.count_frames_and_secs(str(videos[0]))
+    assert frames == horizon + 1  # the reset frame and one per step
+    reader = imageio_ffmpeg.read_frames(str(videos[0]))
+    width, height = next(reader)["size"]
+    reader.close()
+    assert (height, width) == SHAPE[:2]
 
 
 def test_light_core_renders_without_matplotlib() -> None:

@@ -37,8 +37,8 @@ class NativeVecEnv(VecEnv):
     the same observations, rewards, dones, ``terminal_observation`` and
     ``TimeLimit.truncated``, ``reset_infos`` (each sub-env's reset info, also
     after an autoreset), and the per-sub-env attributes and methods of
-    :meth:`get_attr` / :meth:`env_method` (``horizon``, ``n``, ``scenario``,
-    ``np_random_seed``, ``baselines()``, ``gain_to_action(K)`` /
+    :meth:`get_attr` / :meth:`env_method` (``spec``, ``metadata``, ``horizon``,
+    ``n``, ``scenario``, ``np_random_seed``, ``baselines()``, ``gain_to_action(K)`` /
     ``estimate_to_action(x_hat)`` at each sub-env's current step, ...; see
     :mod:`obsgym.envs.vector`). :meth:`set_attr` stores new attributes per
     sub-env, as ``DummyVecEnv`` does, and refuses the ones the batched core
@@ -47,7 +47,8 @@ class NativeVecEnv(VecEnv):
     to the next :meth:`reset`; options are accepted and, as the single envs
     do, ignored. The native env holds no ``gym.Wrapper``: :meth:`env_is_wrapped`
     is False for every class (``Monitor`` statistics come from ``VecMonitor``
-    around this env).
+    around this env). With ``render_mode="rgb_array"`` in ``env_kwargs``,
+    :meth:`get_images` (and so SB3's ``render()``) gives each sub-env's frame.
 
     Parameters
     ----------
@@ -180,7 +181,7 @@ class NativeVecEnv(VecEnv):
         """One frame per sub-env (``render_mode="rgb_array"``), as ``DummyVecEnv.get_images``."""
         if self.render_mode != "rgb_array":
             return [None] * self.num_envs
-        frames = self.venv.render()
+        frames: Sequence[np.ndarray] | None = self.venv.render()  # type: ignore[assignment]
         assert frames is not None
         return list(frames)
 
