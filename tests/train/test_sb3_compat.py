@@ -39,8 +39,8 @@ def test_sb3_make_vec_env_with_defaults(env_id) -> None:
     try:
         assert venv.num_envs == 4
         assert venv.get_attr("render_mode") == ["rgb_array"] * 4
-        assert venv.render().ndim == 3  # the sub-envs' frames, tiled
         obs = venv.reset()
+        assert venv.render().ndim == 3  # the sub-envs' frames, tiled
         assert obs.shape == (4, *venv.observation_space.shape)
         # Default seeding of make_vec_env: sub-envs draw different episodes.
         assert not np.allclose(obs[0], obs[1]) or venv.observation_space.shape == (0,)
