@@ -65,20 +65,28 @@ def _naive_largest_covariance(A, W, P0, T):
     return Sigma
 
 
-@pytest.mark.parametrize(
-    "plant",
-    [
-        presets.plant("second_order"),
-        presets.plant("mass_spring_damper"),
-        Plant.from_arrays([[1.0, 1.0], [0.0, 1.0]], None, np.eye(2), Q=0.01 * np.eye(2), R=1.0),
-        Plant.from_arrays([[0.999]], None, [[1.0]], Q=1.0, R=1.0),
-    ],
-    ids=["second_order", "mass_spring_damper", "random_walk", "slow"],
-)
+def _plant_args(plant: Plant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return plant.A_cl, plant.process_cov, plant.P0
+
+
+#: (A, W, P0): registered plants, a random walk (no fixed point), a slow pole, and a
+#: non-normal A whose trace dips after step 0 and then exceeds it (the largest is late).
+RECURSIONS = {
+    "second_order": _plant_args(presets.plant("second_order")),
+    "mass_spring_damper": _plant_args(presets.plant("mass_spring_damper")),
+    "random_walk": _plant_args(
+        Plant.from_arrays([[1.0, 1.0], [0.0, 1.0]], None, np.eye(2), Q=0.01 * np.eye(2), R=1.0)
+    ),
+    "slow": _plant_args(Plant.from_arrays([[0.999]], None, [[1.0]], Q=1.0, R=1.0)),
+    "dip": (np.array([[0.5, 2.0], [0.0, 0.5]]), np.diag([0.0, 1.0]), np.diag([5.0, 0.0])),
+}
+
+
+@pytest.mark.parametrize("name", sorted(RECURSIONS))
 @pytest.mark.parametrize("T", [1, 2, 50, 3000])
-def test_largest_covariance_is_the_loop_over_every_step(plant: Plant, T: int) -> None:
+def test_largest_covariance_is_the_loop_over_every_step(name: str, T: int) -> None:
     """Stopping at an exact repeat changes nothing, bit for bit."""
-    args = (plant.A_cl, plant.process_cov, plant.P0, T)
+    args = (*RECURSIONS[name], T)
     np.testing.assert_array_equal(_largest_covariance(*args), _naive_largest_covariance(*args))
 
 
