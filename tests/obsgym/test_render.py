@@ -58,6 +58,17 @@ def test_frames_of_every_id_grow_with_the_episode(env_id: str) -> None:
     assert bars[0] == 0 and bars[1] < bars[2] < bars[3], bars
     for before, after in itertools.pairwise(frames):
         assert not np.array_equal(before, after)
+    venv = gym.make_vec(
+        env_id, num_envs=2, vectorization_mode="vector_entry_point", render_mode="rgb_array"
+    )
+    venv.reset(seed=0)
+    first = venv.render()
+    venv.step(np.zeros(venv.action_space.shape, dtype=np.float32))
+    second = venv.render()
+    assert len(first) == len(second) == 2
+    for a, b in zip(first, second, strict=True):
+        assert a.shape == b.shape == SHAPE and a.dtype == b.dtype == np.uint8
+        assert _bar(a) == 0 < _bar(b)
 
 
 def test_frame_before_reset_is_blank() -> None:
