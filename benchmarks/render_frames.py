@@ -137,11 +137,11 @@ def main() -> None:
 
     for env_id in IDS:
         env = gym.make(env_id, render_mode="rgb_array")
+        base: Any = env.unwrapped
         env.reset(seed=0)
-        action = np.full(env.action_space.shape, 0.01, dtype=np.float32)
-        for _ in range(env.unwrapped.horizon // 2):
+        action = np.full(base.action_space.shape, 0.01, dtype=np.float32)
+        for _ in range(base.horizon // 2):
             env.step(action)
-        base = env.unwrapped
         trace = episode_trace(base.core, 0, base._scored, base._x_hats)
         numpy_ms = _best(lambda t=trace: render.draw_frame(t), args.frames, args.repeats)
         mpl_ms = _best(lambda t=trace: _matplotlib_frame(t, plt), args.frames, args.repeats)

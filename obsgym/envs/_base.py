@@ -57,8 +57,8 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         **kwargs: Any,
     ) -> None:
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            # A TypeError as well as a ValueError: SB3's make_vec_env asks for "rgb_array"
-            # and builds the env without a render mode on a TypeError.
+            # A TypeError as well as a ValueError: on a TypeError, SB3's make_vec_env builds
+            # the env again without a render mode.
             modes = self.metadata["render_modes"]
             raise UnsupportedRenderModeError(
                 f"render_mode must be one of {modes} or None; got {render_mode!r}"
