@@ -3,7 +3,14 @@
 The bottom layer of obsgym: design functions that return frozen dataclasses and
 runners that share one protocol (``reset``, ``step(y, u, mask) -> x_hat[k|k]``,
 ``filter(ys, us, masks)``).
+
+``import baselines`` loads the error classes only; every other name is imported
+from its module on first use (PEP 562), so ``from baselines import KalmanFilter``
+loads what the Kalman filter needs and only the LMI designs (``HinfFilter``,
+``multirate_observer``, ``mcv_design``, ...) load cvxpy.
 """
+
+from typing import TYPE_CHECKING
 
 from baselines.errors import (
     CovarianceUnavailableError,
@@ -14,150 +21,170 @@ from baselines.errors import (
     ObsGymError,
     UnknownNameError,
 )
-from baselines.kalman_designs import (
-    KalmanDesign,
-    PeriodicKalmanDesign,
-    kalman_steady_state,
-    periodic_kalman,
-)
-from baselines.kalman_filters import (
-    KalmanFilter,
-    KalmanFilterResult,
-    PeriodicKalmanFilter,
-    SteadyStateKalmanFilter,
-)
-from baselines.luenberger import (
-    GainObserver,
-    LuenbergerObserver,
-    luenberger_gain,
-    predictor_to_filter_gain,
-)
-from baselines.metrics import (
-    DbSummary,
-    db_summary,
-    episode_mse,
-    l2_gain,
-    mse_db,
-    outlier_move_fraction,
-    peak_error,
-)
-from baselines.observability import (
-    is_detectable,
-    is_observable,
-    is_stabilizable,
-    observability_matrix,
-    require_detectable,
-    require_observable,
-    uncontrollable_eigenvalues,
-    unobservable_eigenvalues,
-)
-from baselines.protocol import Estimator, Runner, as_episode_batch
-from baselines.robust import RobustKalmanFilter
+
+#: The module of each public name, imported on first use.
+_EXPORTS: dict[str, tuple[str, ...]] = {
+    "baselines.kalman_designs": (
+        "KalmanDesign",
+        "PeriodicKalmanDesign",
+        "kalman_steady_state",
+        "periodic_kalman",
+    ),
+    "baselines.kalman_filters": (
+        "KalmanFilter",
+        "KalmanFilterResult",
+        "PeriodicKalmanFilter",
+        "SteadyStateKalmanFilter",
+    ),
+    "baselines.luenberger": (
+        "GainObserver",
+        "LuenbergerObserver",
+        "luenberger_gain",
+        "predictor_to_filter_gain",
+    ),
+    "baselines.metrics": (
+        "DbSummary",
+        "db_summary",
+        "episode_mse",
+        "l2_gain",
+        "mse_db",
+        "outlier_move_fraction",
+        "peak_error",
+    ),
+    "baselines.observability": (
+        "is_detectable",
+        "is_observable",
+        "is_stabilizable",
+        "observability_matrix",
+        "require_detectable",
+        "require_observable",
+        "uncontrollable_eigenvalues",
+        "unobservable_eigenvalues",
+    ),
+    "baselines.protocol": ("Estimator", "Runner", "as_episode_batch"),
+    "baselines.robust": ("RobustKalmanFilter",),
+    "baselines.hinf": ("HinfDesign", "HinfFilter", "hinf_filter", "hinf_norm", "peak_frequency"),
+    "baselines.lmi": ("InaccurateSolutionWarning",),
+    "baselines.multirate": (
+        "CyclicSystem",
+        "MultirateDesign",
+        "PeriodicKalmanLMIDesign",
+        "PeriodicObserver",
+        "cyclic_reformulation",
+        "multirate_observer",
+        "periodic_kalman_lmi",
+        "sensor_masks",
+    ),
+    "baselines.mcv": ("MCVDesign", "MCVObserver", "mcv_design"),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = [
     "CovarianceUnavailableError",
+    "CyclicSystem",
     "DbSummary",
     "DimensionError",
     "Estimator",
     "GainObserver",
+    "HinfDesign",
+    "HinfFilter",
+    "InaccurateSolutionWarning",
     "InfeasibleDesignError",
     "KalmanDesign",
     "KalmanFilter",
     "KalmanFilterResult",
     "LuenbergerObserver",
+    "MCVDesign",
+    "MCVObserver",
+    "MultirateDesign",
     "NotDetectableError",
     "NotObservableError",
     "ObsGymError",
     "PeriodicKalmanDesign",
     "PeriodicKalmanFilter",
+    "PeriodicKalmanLMIDesign",
+    "PeriodicObserver",
     "RobustKalmanFilter",
     "Runner",
     "SteadyStateKalmanFilter",
     "UnknownNameError",
     "as_episode_batch",
+    "cyclic_reformulation",
     "db_summary",
     "episode_mse",
+    "hinf_filter",
+    "hinf_norm",
     "is_detectable",
     "is_observable",
     "is_stabilizable",
     "kalman_steady_state",
     "l2_gain",
     "luenberger_gain",
+    "mcv_design",
     "mse_db",
+    "multirate_observer",
     "observability_matrix",
     "outlier_move_fraction",
     "peak_error",
+    "peak_frequency",
     "periodic_kalman",
+    "periodic_kalman_lmi",
     "predictor_to_filter_gain",
     "require_detectable",
     "require_observable",
+    "sensor_masks",
     "uncontrollable_eigenvalues",
     "unobservable_eigenvalues",
 ]
 
-# H-infinity, multirate-LMI and MCV exports are appended below by their modules' authors.
-# They are resolved lazily (PEP 562), so that ``import baselines`` does not import cvxpy.
-_LMI_EXPORTS = {
-    "HinfDesign": "baselines.hinf",
-    "HinfFilter": "baselines.hinf",
-    "hinf_filter": "baselines.hinf",
-    "hinf_norm": "baselines.hinf",
-    "peak_frequency": "baselines.hinf",
-    "InaccurateSolutionWarning": "baselines.lmi",
-    "CyclicSystem": "baselines.multirate",
-    "MultirateDesign": "baselines.multirate",
-    "PeriodicKalmanLMIDesign": "baselines.multirate",
-    "PeriodicObserver": "baselines.multirate",
-    "cyclic_reformulation": "baselines.multirate",
-    "multirate_observer": "baselines.multirate",
-    "periodic_kalman_lmi": "baselines.multirate",
-    "sensor_masks": "baselines.multirate",
-    "MCVDesign": "baselines.mcv",
-    "MCVObserver": "baselines.mcv",
-    "mcv_design": "baselines.mcv",
-}
-__all__ += [  # the keys of _LMI_EXPORTS, written out for linters
-    "CyclicSystem",
-    "HinfDesign",
-    "HinfFilter",
-    "InaccurateSolutionWarning",
-    "MCVDesign",
-    "MCVObserver",
-    "MultirateDesign",
-    "PeriodicKalmanLMIDesign",
-    "PeriodicObserver",
-    "cyclic_reformulation",
-    "hinf_filter",
-    "hinf_norm",
-    "mcv_design",
-    "multirate_observer",
-    "peak_frequency",
-    "periodic_kalman_lmi",
-    "sensor_masks",
-]
-
 
 def __getattr__(name: str) -> object:
-    """Import the LMI-based exports on first use."""
-    if name in _LMI_EXPORTS:
-        import importlib
+    """Import a public name's module on first use."""
+    module = _MODULE_OF.get(name)
+    if module is None:
+        raise AttributeError(f"module 'baselines' has no attribute {name!r}")
+    import importlib
 
-        value = getattr(importlib.import_module(_LMI_EXPORTS[name]), name)
-        globals()[name] = value
-        return value
-    raise AttributeError(f"module 'baselines' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
 
 
 def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(_LMI_EXPORTS))
+    return sorted(set(globals()) | set(_MODULE_OF))
 
 
-from typing import TYPE_CHECKING  # noqa: E402
-
-if TYPE_CHECKING:  # static view of the lazy exports for type checkers
+if TYPE_CHECKING:  # the static view of the names resolved on first use
     from baselines.hinf import HinfDesign, HinfFilter, hinf_filter, hinf_norm, peak_frequency
+    from baselines.kalman_designs import (
+        KalmanDesign,
+        PeriodicKalmanDesign,
+        kalman_steady_state,
+        periodic_kalman,
+    )
+    from baselines.kalman_filters import (
+        KalmanFilter,
+        KalmanFilterResult,
+        PeriodicKalmanFilter,
+        SteadyStateKalmanFilter,
+    )
     from baselines.lmi import InaccurateSolutionWarning
+    from baselines.luenberger import (
+        GainObserver,
+        LuenbergerObserver,
+        luenberger_gain,
+        predictor_to_filter_gain,
+    )
     from baselines.mcv import MCVDesign, MCVObserver, mcv_design
+    from baselines.metrics import (
+        DbSummary,
+        db_summary,
+        episode_mse,
+        l2_gain,
+        mse_db,
+        outlier_move_fraction,
+        peak_error,
+    )
     from baselines.multirate import (
         CyclicSystem,
         MultirateDesign,
@@ -168,3 +195,15 @@ if TYPE_CHECKING:  # static view of the lazy exports for type checkers
         periodic_kalman_lmi,
         sensor_masks,
     )
+    from baselines.observability import (
+        is_detectable,
+        is_observable,
+        is_stabilizable,
+        observability_matrix,
+        require_detectable,
+        require_observable,
+        uncontrollable_eigenvalues,
+        unobservable_eigenvalues,
+    )
+    from baselines.protocol import Estimator, Runner, as_episode_batch
+    from baselines.robust import RobustKalmanFilter

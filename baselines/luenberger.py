@@ -29,7 +29,6 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import (
@@ -191,6 +190,8 @@ def luenberger_gain(A: ArrayLike, C: ArrayLike, poles: ArrayLike) -> FloatArray:
                 f"got pole {_format_pole(values[worst])} repeated {counts[worst]} times "
                 f"(use distinct poles, or a single-output design)"
             )
+        import scipy.signal  # on first use: it is the slowest scipy module to import
+
         result = scipy.signal.place_poles(A_arr.T, C_red.T, poles_arr)
         L_red = np.asarray(result.gain_matrix, dtype=np.float64).T
     L = L_red @ T

@@ -18,7 +18,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_finite_array, as_matrix, as_probability
@@ -198,6 +197,8 @@ def db_summary(
     N = int(ratio.size)
     mean = float(np.mean(ratio))
     if N >= 2:
+        import scipy.stats  # on first use, so that importing the metrics stays cheap
+
         std = float(np.std(ratio, ddof=1))
         half = float(scipy.stats.t.ppf(0.5 + conf / 2.0, N - 1)) * std / np.sqrt(N)
         lo, hi = mean - half, mean + half

@@ -41,7 +41,6 @@ far more of the damage.
 from __future__ import annotations
 
 import numpy as np
-import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_choice, as_positive_float, as_positive_int
@@ -139,6 +138,8 @@ class RobustKalmanFilter(KalmanFilter):
     def _gated_update(
         self, x: FloatArray, P: FloatArray, y: FloatArray, mask: BoolArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        import scipy.stats  # on first use, so that importing the filter stays cheap
+
         C, R = self.C, self.R
         nu = (y - x @ C.T) * mask
         S = np.einsum("ij,njk,lk->nil", C, P, C) + R

@@ -19,7 +19,6 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 from numpy.typing import ArrayLike, NDArray
 
 from baselines._validation import as_finite_array, as_positive_int
@@ -120,6 +119,8 @@ def fit_kalman(
         err = x_arr - np.asarray(kf.filter(ys, us, masks))
         value = float(np.mean(err**2))
         return value if np.isfinite(value) else float("inf")
+
+    import scipy.optimize  # on first use, so that importing the tuner stays cheap
 
     initial = mse(p0)
     step = np.broadcast_to(as_finite_array("initial_step", initial_step), p0.shape)

@@ -61,7 +61,9 @@ def time_import(module: str, env: dict[str, str]) -> tuple[float, list[str]]:
     return float(result["seconds"]), list(result["loaded"])
 
 
-def measure(rounds: int, env: dict[str, str]) -> tuple[dict[str, list[float]], dict[str, list[str]]]:
+def measure(
+    rounds: int, env: dict[str, str]
+) -> tuple[dict[str, list[float]], dict[str, list[str]]]:
     """Per module, the import times of ``rounds`` rounds and the heavy modules it loaded."""
     times: dict[str, list[float]] = {module: [] for module in MODULES}
     loaded: dict[str, list[str]] = {}

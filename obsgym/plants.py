@@ -37,7 +37,6 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from baselines import KalmanFilter, is_observable
@@ -628,6 +627,8 @@ class Plant:
         >>> Plant.from_scipy(sys, Q=0.1, R=1.0).dt
         0.5
         """
+        import scipy.signal  # on first use: it is the slowest scipy module to import
+
         if isinstance(sys, (scipy.signal.lti, scipy.signal.dlti)):
             ss = sys.to_ss()
         else:

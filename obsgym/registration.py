@@ -1,7 +1,9 @@
 """The registered environment ids and their documentation (one table, one place).
 
 ``import obsgym`` calls :func:`register_envs`, which is idempotent. Each id is
-an env class plus keyword arguments: variants differ only in kwargs.
+an env class plus keyword arguments: variants differ only in kwargs. The table
+holds constants only (entry points as strings, each scenario's horizon and
+whether it has unknowns), so registering builds no scenario and imports no env.
 """
 
 from __future__ import annotations
@@ -11,9 +13,6 @@ from dataclasses import dataclass
 from typing import Any
 
 import gymnasium as gym
-
-from obsgym import presets
-from obsgym.uncertain import UncertainScenario
 
 __all__ = ["ENV_SPECS", "EnvInfo", "env_ids", "register_envs"]
 
@@ -25,6 +24,10 @@ class EnvInfo:
     id: str
     kind: str  # "estimate" or "gain"
     scenario: str
+    #: The scenario's horizon (``presets.scenario(scenario).horizon``).
+    horizon: int
+    #: Whether the scenario draws unknowns per episode (an ``UncertainScenario``).
+    unknowns: bool
     plant: str
     sensing: str
     noise: str
@@ -45,13 +48,13 @@ class EnvInfo:
     @property
     def max_episode_steps(self) -> int:
         """The horizon of the id's scenario: what its spec declares (``TimeLimit``'s limit)."""
-        return presets.scenario(self.scenario).horizon
+        return self.horizon
 
     @property
     def registered_kwargs(self) -> dict[str, Any]:
         """The id's keyword arguments; an id with unknowns refuses a scenario without them."""
         kwargs = dict(self.kwargs)
-        if isinstance(presets.scenario(self.scenario), UncertainScenario):
+        if self.unknowns:
             kwargs["require_unknowns"] = True
         return kwargs
 
@@ -68,6 +71,7 @@ class EnvInfo:
 def _pair(
     name: str,
     scenario: str,
+    horizon: int,
     plant: str,
     sensing: str,
     noise: str,
@@ -75,6 +79,7 @@ def _pair(
     estimate_kwargs: tuple[tuple[str, Any], ...] = (),
     gain_kwargs: tuple[tuple[str, Any], ...] = (),
     version: int = 0,
+    unknowns: bool = False,
 ) -> list[EnvInfo]:
     extra = {"estimate": estimate_kwargs, "gain": gain_kwargs}
     return [
@@ -82,6 +87,8 @@ def _pair(
             f"obsgym/{name}{kind.capitalize()}-v{version}",
             kind,
             scenario,
+            horizon,
+            unknowns,
             plant,
             sensing,
             noise,
@@ -98,18 +105,22 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
     _pair(
         "Mismatch",
         "mismatch",
+        200,
         "mass_spring_damper, unknown k ~ U[0.5, 4.5] N/m, c ~ U[0.1, 0.9] N s/m",
         "every step",
         "Gaussian (position noise std 0.1)",
         "clairvoyant Kalman filter (knows theta)",
+        unknowns=True,
     )
     + _pair(
         "NoiseShift",
         "noise_shift",
+        200,
         "second_order (seed 000), unknown Q and R factors ~ log-U[-10, +10] dB",
         "every step",
         "Gaussian, scaled per episode",
         "clairvoyant Kalman filter (knows theta)",
+        unknowns=True,
     )
     + [
         # n, m, p and spectral_radius are arguments (obsgym.random_plant_envs).
@@ -117,14 +128,16 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
         for spec in _pair(
             "RandomPlant",
             "random_plant_observable",
+            200,
             "random stable plant per episode in observability form (n=3, p=1, "
             "spectral radius ~ U[0.5, 0.95])",
             "every step",
             "Gaussian",
             "clairvoyant Kalman filter (knows the plant)",
             # v1: the plant in observability canonical form, so that the data identify the
-            # state (earlier versions were removed before the first release).
+            # state; see the env's Version History.
             version=1,
+            unknowns=True,
         )[:1]
     ]
     + [
@@ -135,18 +148,22 @@ UNCERTAIN_SPECS: list[EnvInfo] = (
         for spec in _pair(
             "Canonical",
             "canonical",
+            100,
             "linear_canonical (KalmanNet, IEEE TSP 2022): F = [[1, 1], [0, 1]], H = I",
             "every step",
             "Gaussian (q^2 = 0.01, r^2 = 1)",
             "Kalman filter (time-varying)",
+            unknowns=True,
         )
         + _pair(
             "CanonicalRotated",
             "canonical_rotated",
+            100,
             "linear_canonical, true H rotated by 10 degrees (nominal H = I)",
             "every step",
             "Gaussian (q^2 = 0.01, r^2 = 1)",
             "clairvoyant Kalman filter (knows the rotation)",
+            unknowns=True,
         )
         if spec.kind == "estimate"
     ]
@@ -156,6 +173,7 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     _pair(
         "LTI",
         "lti",
+        200,
         "second_order (seed 000)",
         "every step",
         "Gaussian",
@@ -164,6 +182,7 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     + _pair(
         "Multirate",
         "multirate",
+        240,
         "okajima_multirate (IEEE Access 2023)",
         "y1 /2, y2 /6 (M = 6)",
         "Gaussian",
@@ -173,6 +192,7 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     + _pair(
         "Outlier",
         "outlier",
+        300,
         "mcv_outlier (SICE JCMSI 2021)",
         "every step",
         "uniform + scheduled and random outliers",
@@ -184,6 +204,7 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     + _pair(
         "Robust",
         "robust",
+        200,
         "mass_spring_damper (ZOH 0.1 s)",
         "every step",
         "bounded: uniform / sinusoid at Kalman peak / steps",
@@ -196,6 +217,7 @@ ENV_SPECS: tuple[EnvInfo, ...] = tuple(
     + _pair(
         "GPSWheel",
         "gps_wheel",
+        200,
         "gps_wheel",
         "GPS /10, wheel every step",
         "Gaussian",
