@@ -28,7 +28,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import (
+from baselines.validation import (
     as_covariance,
     as_matrix,
     as_positive_float,

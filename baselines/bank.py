@@ -27,7 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_vector
+from baselines.validation import as_vector
 from baselines.errors import DimensionError
 
 __all__ = [

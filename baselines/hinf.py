@@ -44,8 +44,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
-from baselines._arrays import readonly
-from baselines._validation import as_matrix, as_positive_float, as_square
+from baselines.arrays import readonly
+from baselines.validation import as_matrix, as_positive_float, as_square
 from baselines.errors import InfeasibleDesignError
 from baselines.lmi import (
     DEFAULT_SOLVER,

@@ -28,8 +28,8 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._arrays import freeze
-from baselines._validation import (
+from baselines.arrays import freeze
+from baselines.validation import (
     as_covariance,
     as_mask,
     as_matrix,

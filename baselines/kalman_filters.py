@@ -27,8 +27,8 @@ from typing import Literal, overload
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._arrays import freeze
-from baselines._validation import as_covariance, as_mask, as_matrix, as_sample, as_vector
+from baselines.arrays import freeze
+from baselines.validation import as_covariance, as_mask, as_matrix, as_sample, as_vector
 from baselines.kalman_designs import (
     _active_update,
     _noise_model,

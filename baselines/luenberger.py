@@ -31,7 +31,7 @@ import warnings
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import (
+from baselines.validation import (
     as_choice,
     as_finite_array,
     as_matrix,

@@ -126,8 +126,8 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._arrays import readonly
-from baselines._validation import (
+from baselines.arrays import readonly
+from baselines.validation import (
     as_choice,
     as_matrix,
     as_positive_float,

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_finite_array, as_matrix, as_probability
+from baselines.validation import as_finite_array, as_matrix, as_probability
 from baselines.errors import DimensionError
 
 __all__ = [

@@ -60,8 +60,8 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._arrays import readonly
-from baselines._validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
+from baselines.arrays import readonly
+from baselines.validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
 from baselines.errors import DimensionError
 from baselines.hinf import periodic_hinf_lmi, verify_error_system
 from baselines.lmi import (

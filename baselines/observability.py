@@ -49,7 +49,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_matrix, as_square
+from baselines.validation import as_matrix, as_square
 from baselines.errors import NotDetectableError, NotObservableError
 
 __all__ = [

@@ -27,7 +27,7 @@ from typing import Literal, Protocol, overload, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_finite_array, as_mask
+from baselines.validation import as_finite_array, as_mask
 from baselines.errors import CovarianceUnavailableError, DimensionError
 
 __all__ = ["Estimator", "Runner", "as_episode_batch"]

@@ -30,7 +30,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_covariance, as_sample, as_vector
+from baselines.validation import as_covariance, as_sample, as_vector
 from baselines.bank import kalman_predict, kalman_update
 from baselines.protocol import as_episode_batch
 

@@ -43,7 +43,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_choice, as_positive_float, as_positive_int
+from baselines.validation import as_choice, as_positive_float, as_positive_int
 from baselines.kalman_filters import KalmanFilter, masked_update
 
 __all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]

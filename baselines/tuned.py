@@ -21,7 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_finite_array, as_positive_int
+from baselines.validation import as_finite_array, as_positive_int
 from baselines.errors import DimensionError
 from baselines.kalman_filters import KalmanFilter
 

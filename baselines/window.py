@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_finite_array, as_positive_float, as_positive_int, as_sample
+from baselines.validation import as_finite_array, as_positive_float, as_positive_int, as_sample
 from baselines.errors import DimensionError
 from baselines.protocol import Runner, as_episode_batch
 

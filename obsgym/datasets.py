@@ -42,7 +42,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_positive_int
+from baselines.validation import as_positive_int
 from baselines.errors import UnknownNameError
 from obsgym.envs._core import make_problem
 from obsgym.envs._problem import EstimationProblem

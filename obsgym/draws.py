@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines._validation import as_generator, as_positive_int, as_shape
+from baselines.validation import as_generator, as_positive_int, as_shape
 
 __all__ = ["draw"]
 

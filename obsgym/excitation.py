@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines._validation import as_positive_float, as_positive_int
+from baselines.validation import as_positive_float, as_positive_int
 from obsgym.draws import draw, finite_float, shape3, start_array
 
 __all__ = ["Excitation", "GaussianInput", "PRBSInput", "SinusoidInput", "ZeroInput"]

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import (
+from baselines.validation import (
     as_covariance,
     as_positive_float,
     as_probability,

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines._validation import (
+from baselines.validation import (
     as_choice,
     as_finite_array,
     as_positive_float,

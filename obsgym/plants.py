@@ -40,8 +40,8 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from baselines import KalmanFilter, is_observable
-from baselines._arrays import readonly
-from baselines._validation import (
+from baselines.arrays import readonly
+from baselines.validation import (
     as_covariance,
     as_matrix,
     as_positive_float,

@@ -61,7 +61,7 @@ import numpy as np
 import scipy.linalg
 
 import baselines
-from baselines._validation import as_positive_float, as_positive_int, describe
+from baselines.validation import as_positive_float, as_positive_int, describe
 from baselines.errors import UnknownNameError
 from obsgym.excitation import GaussianInput, SinusoidInput
 from obsgym.noise import MixedNoise, SinusoidNoise, StepNoise, UniformNoise, noise_covariance_sqrt

@@ -28,7 +28,7 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines._validation import as_positive_int
+from baselines.validation import as_positive_int
 from baselines.errors import DimensionError
 from obsgym.draws import draw
 from obsgym.excitation import Excitation, GaussianInput

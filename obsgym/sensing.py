@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines._validation import as_generator, as_positive_int, as_probability
+from baselines.validation import as_generator, as_positive_int, as_probability
 
 __all__ = ["MAX_FRAME_PERIOD", "SensingSchedule"]
 

@@ -64,7 +64,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from baselines._validation import as_positive_float, as_positive_int
+from baselines.validation import as_positive_float, as_positive_int
 from baselines.bank import LinearModels
 from baselines.errors import DimensionError
 from obsgym.draws import draw

@@ -47,7 +47,7 @@ import numpy as np
 
 import obsgym
 from obsgym.draws import draw
-from obsgym.envs._core import RESET_BATCH
+from obsgym.envs import RESET_BATCH
 from train.config import CLIError
 
 __all__ = [

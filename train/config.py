@@ -53,7 +53,7 @@ import gymnasium as gym
 import yaml
 
 import obsgym
-from obsgym.envs._problem import SCENARIO_KWARGS
+from obsgym.envs import SCENARIO_KWARGS
 from obsgym.registration import ENV_SPECS, EnvInfo
 
 __all__ = [

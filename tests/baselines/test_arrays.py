@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from baselines import hinf, kalman_designs, mcv, multirate
-from baselines._arrays import freeze, readonly
+from baselines.arrays import freeze, readonly
 
 
 def test_readonly_is_a_float_copy_that_cannot_be_written():

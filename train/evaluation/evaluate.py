@@ -17,7 +17,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from obsgym.envs._base import SCENARIO_KWARGS
+from obsgym.envs import SCENARIO_KWARGS
 from obsgym.reference import EstimatorSpec, available_estimators
 from obsgym.registration import ENV_SPECS
 from train.config import REPORT_SEED, CLIError, closest, paired_estimate_id, resolve_env_id

@@ -41,7 +41,7 @@ import numpy as np
 
 import obsgym
 from baselines.errors import ObsGymError
-from obsgym.envs._base import SCENARIO_KWARGS
+from obsgym.envs import SCENARIO_KWARGS
 from obsgym.threads import blas_threads, limit_blas_threads
 from train.config import REPORT_SEED, CLIError, resolve_env_id
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci

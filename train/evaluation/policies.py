@@ -37,7 +37,7 @@ import numpy as np
 from numpy.typing import NDArray
 from stable_baselines3.common.vec_env import DummyVecEnv, VecEnv
 
-from obsgym.envs._core import EstimateCore, GainCore
+from obsgym.envs import EstimateCore, GainCore
 from obsgym.reference import EstimatorSpec
 
 __all__ = ["BaselinePolicy", "as_rows", "encode_rows", "env_cores"]

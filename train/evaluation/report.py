@@ -49,7 +49,7 @@ from tqdm import tqdm
 
 from baselines.errors import ObsGymError
 from baselines.metrics import db_summary
-from obsgym.envs._base import SCENARIO_KWARGS
+from obsgym.envs import SCENARIO_KWARGS
 from obsgym.outliers import NoOutliers
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
 from train.evaluation import uncertain_report

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.metrics import DbSummary, db_summary
-from obsgym.envs._core import make_problem
+from obsgym.envs import make_problem
 from obsgym.reference import available_estimators, oracle_estimates, training_episodes
 from obsgym.uncertain import RandomPlantPrior, UncertainScenario
 from train.evaluation.markdown import md

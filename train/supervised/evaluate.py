@@ -19,7 +19,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from obsgym.envs._base import SCENARIO_KWARGS
+from obsgym.envs import SCENARIO_KWARGS
 from train.config import resolve_env_id
 from train.evaluation.rollout import Rollout, rollout
 from train.supervised.config import SUPERVISED_ALGOS

@@ -47,7 +47,7 @@ import numpy as np
 import torch
 from numpy.typing import NDArray
 
-from obsgym.envs._core import GainCore
+from obsgym.envs import GainCore
 from obsgym.reference import EstimatorSpec
 from train.evaluation.policies import BaselinePolicy, as_rows, encode_rows, env_cores
 from train.supervised.models import KalmanNet

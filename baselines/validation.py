@@ -1,7 +1,8 @@
 """Central input validation: one function per concept, one message format.
 
 Every public function of obsgym reports bad input through these helpers, so the
-messages read alike: ``"<name> must <expectation>; got <actual>"``.
+messages read alike: ``"<name> must <expectation>; got <actual>"``. The
+``obsgym`` package validates its arguments with the same functions.
 """
 
 from __future__ import annotations
