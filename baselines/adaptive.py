@@ -28,6 +28,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.bank import kalman_predict, kalman_update
+from baselines.kalman_designs import _noise_model
+from baselines.protocol import Runner
 from baselines.validation import (
     as_covariance,
     as_matrix,
@@ -36,9 +39,6 @@ from baselines.validation import (
     as_sample,
     as_vector,
 )
-from baselines.bank import kalman_predict, kalman_update
-from baselines.kalman_designs import _noise_model
-from baselines.protocol import Runner
 
 __all__ = ["AdaptiveKalmanFilter"]
 

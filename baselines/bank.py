@@ -27,8 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_vector
 from baselines.errors import DimensionError
+from baselines.validation import as_vector
 
 __all__ = [
     "BankResult",

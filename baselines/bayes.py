@@ -27,9 +27,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import logsumexp
 
-from baselines.validation import as_covariance, as_sample, as_vector
 from baselines.bank import LinearModels, kalman_predict, kalman_update, log_prior_weights
 from baselines.protocol import as_episode_batch
+from baselines.validation import as_covariance, as_sample, as_vector
 
 __all__ = ["PosteriorMeanFilter"]
 

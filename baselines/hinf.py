@@ -45,7 +45,6 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.optimize import minimize_scalar
 
 from baselines.arrays import readonly
-from baselines.validation import as_matrix, as_positive_float, as_square
 from baselines.errors import InfeasibleDesignError
 from baselines.lmi import (
     DEFAULT_SOLVER,
@@ -61,6 +60,7 @@ from baselines.lmi import (
 )
 from baselines.luenberger import LuenbergerObserver, filter_gain_or_none
 from baselines.observability import require_detectable
+from baselines.validation import as_matrix, as_positive_float, as_square
 
 __all__ = [
     "VERIFY_RTOL",

@@ -25,9 +25,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_covariance, as_sample, as_vector
 from baselines.bank import kalman_update
 from baselines.protocol import as_episode_batch
+from baselines.validation import as_covariance, as_sample, as_vector
 
 __all__ = ["JointEKF"]
 

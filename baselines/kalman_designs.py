@@ -29,6 +29,13 @@ import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.arrays import freeze
+from baselines.errors import InfeasibleDesignError, NotDetectableError
+from baselines.observability import (
+    UNIT_CIRCLE_TOL,
+    require_detectable,
+    uncontrollable_eigenvalues,
+    unobservable_eigenvalues,
+)
 from baselines.validation import (
     as_covariance,
     as_mask,
@@ -36,13 +43,6 @@ from baselines.validation import (
     as_positive_float,
     as_positive_int,
     as_square,
-)
-from baselines.errors import InfeasibleDesignError, NotDetectableError
-from baselines.observability import (
-    UNIT_CIRCLE_TOL,
-    require_detectable,
-    uncontrollable_eigenvalues,
-    unobservable_eigenvalues,
 )
 
 __all__ = [

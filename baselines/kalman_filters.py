@@ -28,7 +28,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.arrays import freeze
-from baselines.validation import as_covariance, as_mask, as_matrix, as_sample, as_vector
 from baselines.kalman_designs import (
     _active_update,
     _noise_model,
@@ -37,6 +36,7 @@ from baselines.kalman_designs import (
 )
 from baselines.luenberger import GainObserver
 from baselines.protocol import Runner, as_episode_batch
+from baselines.validation import as_covariance, as_mask, as_matrix, as_sample, as_vector
 
 __all__ = [
     "KalmanFilter",

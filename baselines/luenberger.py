@@ -31,6 +31,9 @@ import warnings
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from baselines.errors import DimensionError
+from baselines.observability import observability_matrix, require_observable
+from baselines.protocol import Runner
 from baselines.validation import (
     as_choice,
     as_finite_array,
@@ -39,9 +42,6 @@ from baselines.validation import (
     as_square,
     as_vector,
 )
-from baselines.errors import DimensionError
-from baselines.observability import observability_matrix, require_observable
-from baselines.protocol import Runner
 
 __all__ = [
     "GainObserver",

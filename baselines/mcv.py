@@ -127,15 +127,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.arrays import readonly
-from baselines.validation import (
-    as_choice,
-    as_matrix,
-    as_positive_float,
-    as_positive_int,
-    as_sample,
-    as_square,
-    as_vector,
-)
 from baselines.errors import DimensionError, InfeasibleDesignError
 from baselines.lmi import (
     DEFAULT_SOLVER,
@@ -149,6 +140,15 @@ from baselines.lmi import (
 )
 from baselines.observability import require_detectable
 from baselines.protocol import Runner
+from baselines.validation import (
+    as_choice,
+    as_matrix,
+    as_positive_float,
+    as_positive_int,
+    as_sample,
+    as_square,
+    as_vector,
+)
 
 __all__ = [
     "ALPHA_BOUNDS",

@@ -20,8 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_finite_array, as_matrix, as_probability
 from baselines.errors import DimensionError
+from baselines.validation import as_finite_array, as_matrix, as_probability
 
 __all__ = [
     "DbSummary",

@@ -23,9 +23,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.special import logsumexp
 
-from baselines.validation import as_covariance, as_probability, as_sample, as_vector
 from baselines.bank import LinearModels, kalman_predict, kalman_update, log_prior_weights
 from baselines.protocol import Runner, as_episode_batch
+from baselines.validation import as_covariance, as_probability, as_sample, as_vector
 
 __all__ = ["MultipleModelFilter"]
 

@@ -61,7 +61,6 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.arrays import readonly
-from baselines.validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
 from baselines.errors import DimensionError
 from baselines.hinf import periodic_hinf_lmi, verify_error_system
 from baselines.lmi import (
@@ -78,6 +77,7 @@ from baselines.lmi import (
 )
 from baselines.luenberger import GainObserver, filter_gain_or_none, predictor_to_filter_gain
 from baselines.observability import require_detectable
+from baselines.validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
 
 __all__ = [
     "CyclicSystem",

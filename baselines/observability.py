@@ -49,8 +49,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_matrix, as_square
 from baselines.errors import NotDetectableError, NotObservableError
+from baselines.validation import as_matrix, as_square
 
 __all__ = [
     "is_detectable",

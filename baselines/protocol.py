@@ -27,8 +27,8 @@ from typing import Literal, Protocol, overload, runtime_checkable
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_finite_array, as_mask
 from baselines.errors import CovarianceUnavailableError, DimensionError
+from baselines.validation import as_finite_array, as_mask
 
 __all__ = ["Estimator", "Runner", "as_episode_batch"]
 

@@ -43,8 +43,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_choice, as_positive_float, as_positive_int
 from baselines.kalman_filters import KalmanFilter, masked_update
+from baselines.validation import as_choice, as_positive_float, as_positive_int
 
 __all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]
 

@@ -21,9 +21,9 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_finite_array, as_positive_int
 from baselines.errors import DimensionError
 from baselines.kalman_filters import KalmanFilter
+from baselines.validation import as_finite_array, as_positive_int
 
 __all__ = ["TunedKalman", "fit_kalman"]
 

@@ -17,9 +17,9 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_finite_array, as_positive_float, as_positive_int, as_sample
 from baselines.errors import DimensionError
 from baselines.protocol import Runner, as_episode_batch
+from baselines.validation import as_finite_array, as_positive_float, as_positive_int, as_sample
 
 __all__ = ["WindowLSEstimator", "fit_window_ls", "window_features"]
 

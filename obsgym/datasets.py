@@ -42,8 +42,8 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.validation import as_positive_int
 from baselines.errors import UnknownNameError
+from baselines.validation import as_positive_int
 from obsgym.envs._core import make_problem
 from obsgym.envs._problem import EstimationProblem
 from obsgym.registration import env_ids

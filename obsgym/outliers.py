@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.errors import DimensionError
 from baselines.validation import (
     as_choice,
     as_finite_array,
@@ -36,7 +37,6 @@ from baselines.validation import (
     as_probability,
     describe,
 )
-from baselines.errors import DimensionError
 from obsgym.draws import draw, finite_float, pct, start_array, time_index
 
 __all__ = [

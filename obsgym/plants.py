@@ -41,6 +41,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from baselines import KalmanFilter, is_observable
 from baselines.arrays import readonly
+from baselines.errors import DimensionError
 from baselines.validation import (
     as_covariance,
     as_matrix,
@@ -50,7 +51,6 @@ from baselines.validation import (
     check_no_extra_kwargs,
     describe,
 )
-from baselines.errors import DimensionError
 
 __all__ = [
     "Plant",

@@ -61,8 +61,8 @@ import numpy as np
 import scipy.linalg
 
 import baselines
-from baselines.validation import as_positive_float, as_positive_int, describe
 from baselines.errors import UnknownNameError
+from baselines.validation import as_positive_float, as_positive_int, describe
 from obsgym.excitation import GaussianInput, SinusoidInput
 from obsgym.noise import MixedNoise, SinusoidNoise, StepNoise, UniformNoise, noise_covariance_sqrt
 from obsgym.outliers import BernoulliOutliers, CompositeOutliers, ScheduledOutliers

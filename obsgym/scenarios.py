@@ -28,8 +28,8 @@ from typing import Any, ClassVar
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.validation import as_positive_int
 from baselines.errors import DimensionError
+from baselines.validation import as_positive_int
 from obsgym.draws import draw
 from obsgym.excitation import Excitation, GaussianInput
 from obsgym.noise import GaussianNoise, NoiseModel, noise_covariance_sqrt

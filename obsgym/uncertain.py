@@ -64,9 +64,9 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
 
-from baselines.validation import as_positive_float, as_positive_int
 from baselines.bank import LinearModels
 from baselines.errors import DimensionError
+from baselines.validation import as_positive_float, as_positive_int
 from obsgym.draws import draw
 from obsgym.noise import noise_covariance_sqrt
 from obsgym.plants import Plant

@@ -76,8 +76,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numpy.typing import NDArray
 
-from baselines.validation import as_positive_int
 from baselines.errors import UnsupportedRenderModeError
+from baselines.validation import as_positive_int
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
 from obsgym.envs._problem import ScenarioFields
 from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
