@@ -30,7 +30,8 @@ def generator(rng: Any, needed: bool) -> np.random.Generator | None:
     return as_generator("rng", rng)
 
 
-def shape3(shape: Any) -> tuple[int, int, int]:
+def episode_shape(shape: Any) -> tuple[int, int, int]:
+    """A validated ``(N, T, d)``: episodes, steps and channels of a model's signal."""
     N, T, d = as_shape("shape", shape, 3)
     return N, T, d
 
@@ -76,7 +77,8 @@ def draw(
     return gen.standard_normal((N, n_normal)), gen.random((N, n_uniform))
 
 
-def pct(probability: float) -> str:
+def percent(probability: float) -> str:
+    """``probability`` as a percentage for a model's description (``0.05`` -> ``"5%"``)."""
     return f"{100.0 * probability:g}%"
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.validation import as_positive_float, as_positive_int
-from obsgym.draws import draw, finite_float, shape3, start_array
+from obsgym.draws import draw, episode_shape, finite_float, start_array
 
 __all__ = ["Excitation", "GaussianInput", "PRBSInput", "SinusoidInput", "ZeroInput"]
 
@@ -74,7 +74,7 @@ class Excitation(ABC):
         -------
         ndarray, shape (N, T, m)
         """
-        N, T, m = shape3(shape)
+        N, T, m = episode_shape(shape)
         starts = start_array(start, N)
         z, u = draw(rng, N, *self.n_draws(T, m))
         return self.from_draws(z, u, T, m, starts)

@@ -39,7 +39,7 @@ from baselines.validation import (
     as_positive_float,
     as_probability,
 )
-from obsgym.draws import draw, pct, shape3
+from obsgym.draws import draw, episode_shape, percent
 
 __all__ = [
     "GaussianNoise",
@@ -166,7 +166,7 @@ class NoiseModel(ABC):
         ndarray, shape (N, T, dim)
             Zero mean and unit variance per entry.
         """
-        N, T, d = shape3(shape)
+        N, T, d = episode_shape(shape)
         z, u = draw(rng, N, *self.n_draws(T, d))
         return self.from_draws(z, u, T, d)
 
@@ -322,7 +322,7 @@ class StepNoise(NoiseModel):
         return np.asarray(first * (1.0 - 2.0 * parity), dtype=np.float64)
 
     def describe(self) -> str:
-        return f"steps +-1, switch {pct(self.switch_probability)}/step"
+        return f"steps +-1, switch {percent(self.switch_probability)}/step"
 
 
 @dataclass(frozen=True)
@@ -366,7 +366,7 @@ class MixtureNoise(NoiseModel):
         return np.asarray(np.where(wide, self.scale, 1.0) * base / norm, dtype=np.float64)
 
     def describe(self) -> str:
-        return f"Gaussian mixture {pct(self.probability)} x{self.scale:g}"
+        return f"Gaussian mixture {percent(self.probability)} x{self.scale:g}"
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,7 @@ from baselines.validation import (
     as_probability,
     describe,
 )
-from obsgym.draws import draw, finite_float, pct, start_array, time_index
+from obsgym.draws import draw, finite_float, percent, start_array, time_index
 
 __all__ = [
     "BernoulliOutliers",
@@ -327,7 +327,7 @@ class BernoulliOutliers(OutlierModel):
             "fixed": f"fixed +-{_fmt_magnitude(self.magnitude)}",
             "gaussian": f"gaussian std {_fmt_magnitude(self.magnitude)}",
         }[self.distribution]
-        return f"Bernoulli {pct(self.probability)} {self.mode} {size}"
+        return f"Bernoulli {percent(self.probability)} {self.mode} {size}"
 
 
 @dataclass(frozen=True)

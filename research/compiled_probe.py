@@ -165,7 +165,7 @@ def step_costs(env_id: str, rows: int = 256) -> tuple[float, float, float, bool]
         core.x_prior.copy(),
         core.innov.copy(),
         info_f,
-        core._o_mse,
+        core._col_mse_ref,
         c,
         core.rows * T + core.k,
         core._L,

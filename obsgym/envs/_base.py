@@ -80,16 +80,16 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[NDArray[np.float32], dict[str, Any]]:
         super().reset(seed=seed)
-        self.core.reset1(self.np_random)
+        self.core.reset_single(self.np_random)
         self._needs_reset = False
-        self._last_info = self.core.info1()
-        return self.core.observe1(), dict(self._last_info)
+        self._last_info = self.core.info_single()
+        return self.core.observe_single(), dict(self._last_info)
 
     def step(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise RuntimeError("reset() must be called before step() (and after an episode ends)")
         # The core's one-row path: validation, scoring and info with Python scalars.
-        obs, reward, terminated, truncated, info = self.core.step1(action)
+        obs, reward, terminated, truncated, info = self.core.step_single(action)
         self._needs_reset = terminated or truncated
         self._last_info = info
         return obs, reward, terminated, truncated, info

@@ -28,8 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines.validation import as_positive_int
 from baselines.errors import DimensionError
+from baselines.validation import as_positive_int
 from obsgym.envs._memory import require_memory
 from obsgym.envs._problem import EstimationProblem, References
 from obsgym.envs._uncertain import UncertainProblem
@@ -57,12 +57,12 @@ FloatArray = NDArray[np.float64]
 OBS_BOUND = 1000.0
 
 #: Episodes a one-row core (a single env) draws at once after (re)seeding; see
-#: :meth:`OneRowPath.reset1`. Each batch used up doubles the next, up to RESET_BATCH_MAX.
+#: :meth:`OneRowPath.reset_single`. Each batch used up doubles the next, up to RESET_BATCH_MAX.
 RESET_BATCH = 16
 RESET_BATCH_MAX = 64
 #: ... but no more than this many steps in all (long horizons draw fewer episodes at once).
 RESET_BATCH_STEPS = 2**16
-#: The shortest prefix a single env builds of each episode (see :meth:`OneRowPath.reset1`).
+#: The shortest prefix a single env builds of each episode (see :meth:`OneRowPath.reset_single`).
 PREFIX_MIN = 16
 #: Building the rest of one episode alone costs about this many times its horizon in
 #: batched steps (measured on the Multirate, GPSWheel and Outlier gain ids: 250 to
@@ -183,9 +183,9 @@ class _CoreBase:
         self.x_scale, self.y_scale, self.u_scale = scales.x, scales.y, scales.u
         self.rows = np.arange(self.num_envs)
         self._k = np.zeros(self.num_envs, dtype=np.int64)
-        # A one-row core stepped by step1 keeps its step in _k1 (a Python int) and
+        # A one-row core stepped by step_single keeps its step in _single_k (a Python int) and
         # writes it into k only when k is read.
-        self._k1_path = False
+        self._single_path = False
         self._ep: Episode | None = None
         self._refs: References | None = None
         # One-row cores: steps built of the current episode (a prefix when < horizon), the
@@ -200,16 +200,16 @@ class _CoreBase:
         self._row_tables: tuple[Any, ...] | None = None
         n, p = self.n, self.p
         # Column offsets in _info_f: state, x_hat_ref, mse_ref, disturbance, K_ref.
-        self._o_mse = 2 * n
-        self._o_dist = 2 * n + 1
-        self._o_K = 2 * n + 1 + plant.q + plant.r
-        self._o_theta = self._o_K + n * p
+        self._col_mse_ref = 2 * n
+        self._col_disturbance = 2 * n + 1
+        self._col_K_ref = 2 * n + 1 + plant.q + plant.r
+        self._col_theta = self._col_K_ref + n * p
         self._info_f = np.zeros(
-            (self.num_envs, self.horizon, self._o_theta + len(self._theta_names))
+            (self.num_envs, self.horizon, self._col_theta + len(self._theta_names))
         )
         self._info_b = np.zeros((self.num_envs, self.horizon, 2 * p), dtype=bool)
-        self._k1 = 0
-        # reset1's batch of episodes drawn ahead (one-row cores only).
+        self._single_k = 0
+        # reset_single's batch of episodes drawn ahead (one-row cores only).
         self._init_kwargs: dict[str, Any] = {}
         self._batch: Any = None  # a OneRowPath core of several rows
         self._batches: dict[int, Any] = {}  # by number of rows
@@ -240,8 +240,8 @@ class _CoreBase:
     @property
     def k(self) -> NDArray[np.int64]:
         """The current step of every row, shape (N,)."""
-        if self._k1_path:
-            self._k[0] = self._k1
+        if self._single_path:
+            self._k[0] = self._single_k
         return self._k
 
     @k.setter
@@ -292,7 +292,7 @@ class _CoreBase:
             self._draws = (z, u)
         refs = self.problem.references(new)
         self._store(rows, new, refs)
-        self._k1_path = False
+        self._single_path = False
         self._k[rows] = 0
         return new, refs
 
@@ -348,17 +348,17 @@ class _CoreBase:
             "k": k.copy(),
             "state": F[:, :n],
             "x_hat_ref": F[:, n : 2 * n],
-            "mse_ref": F[:, self._o_mse],
+            "mse_ref": F[:, self._col_mse_ref],
             "mask": Bm[:, :p],
             "outlier": Bm[:, p:],
-            "disturbance": F[:, self._o_dist : self._o_K],
-            "K_ref": Fn[:, self._o_K : self._o_theta].reshape(len(flat), n, p),
+            "disturbance": F[:, self._col_disturbance : self._col_K_ref],
+            "K_ref": Fn[:, self._col_K_ref : self._col_theta].reshape(len(flat), n, p),
             # At reset (no next rows) the same columns as x_hat_ref: a copy, so no two
             # returned arrays share memory.
             "x_hat_ref_next": Fn[:, n : 2 * n] if flat_next is not None else F[:, n : 2 * n].copy(),
         }
         if self._theta_names:
-            info["theta"] = F[:, self._o_theta :]
+            info["theta"] = F[:, self._col_theta :]
         return info
 
     def _flat_next(self, flat: NDArray[np.int64], k: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -399,8 +399,8 @@ class _CoreBase:
 class OneRowPath(_CoreBase):
     """The single envs' fast path: a core with one row, stepped with Python scalars.
 
-    A single env (``gym.make``) runs its core through :meth:`reset1` and the
-    kind's ``step1`` / ``observe1`` instead of the batched :meth:`reset_rows` /
+    A single env (``gym.make``) runs its core through :meth:`reset_single` and the
+    kind's ``step_single`` / ``observe_single`` instead of the batched :meth:`reset_rows` /
     ``step``: episodes are drawn :data:`RESET_BATCH` at a time into a batch core
     and adopted one per reset (views, no copies), a batch builds only a prefix of
     each episode when episodes end early, and a step uses basic indexing into the
@@ -412,7 +412,7 @@ class OneRowPath(_CoreBase):
     """
 
     def _action_checks(self) -> None:
-        """Shape of the fast path of :meth:`_action1`; the action box as arrays per dtype.
+        """Shape of the fast path of :meth:`_single_action`; the action box as arrays per dtype.
 
         Array bounds (rather than Python floats) spare ``np.maximum`` its scalar
         conversions; the clipped values are the same.
@@ -423,7 +423,7 @@ class OneRowPath(_CoreBase):
             char: (np.full(d, -1.0, dtype=char), np.full(d, 1.0, dtype=char)) for char in "fd"
         }
 
-    def _action1(self, action: Any) -> NDArray[np.floating[Any]]:
+    def _single_action(self, action: Any) -> NDArray[np.floating[Any]]:
         """One action validated by :func:`check_action` and clipped to the box.
 
         Fast path for float32/float64 arrays, without copies: a sum of floats is
@@ -448,7 +448,7 @@ class OneRowPath(_CoreBase):
         return np.minimum(np.maximum(check_action(action, self._act_shape), lo), hi)
 
     def _one_row_tables(self) -> tuple[Any, ...]:
-        """The one-row path's tables of every row (built once per batch, see :meth:`_bind1`).
+        """The one-row path's tables of every row (built once per batch, see :meth:`_bind_single`).
 
         ``K_next`` and ``ref_next`` are the reference gains and estimates
         shifted by one step (row ``k`` holds step ``min(k + 1, S - 1)``), new
@@ -465,8 +465,8 @@ class OneRowPath(_CoreBase):
             )
         return self._row_tables
 
-    def _bind1(self, src: OneRowPath | None = None, j: int = 0) -> None:
-        """Views of row ``j`` of ``src``'s tables (this core's own by default) for :meth:`step1`.
+    def _bind_single(self, src: OneRowPath | None = None, j: int = 0) -> None:
+        """Views of row ``j`` of ``src``'s tables (by default this core's) for :meth:`step_single`.
 
         Step ``k``'s info arrays are row ``k`` of views of the info tables
         (``_info_f``, ``_info_b``: copies made at reset), which the one-row path
@@ -482,24 +482,24 @@ class OneRowPath(_CoreBase):
         assert src._refs is not None
         F, Bm = src._info_f[j], src._info_b[j]
         S = F.shape[0]
-        self._s_ref = src._refs.x_hat[j]
-        self._s_mse = mse_all[j]
-        self._s_K = src._refs.K[j]
-        self._s_info = (
+        self._row_x_hat_ref = src._refs.x_hat[j]
+        self._row_mse_ref = mse_all[j]
+        self._row_K_ref = src._refs.K[j]
+        self._row_info = (
             F[:, :n],
             F[:, n : 2 * n],
             Bm[:, :p],
             Bm[:, p:],
-            F[:, self._o_dist : self._o_K],
+            F[:, self._col_disturbance : self._col_K_ref],
             K_next[j],
             ref_next[j],
         )
-        self._s_theta = F[:, self._o_theta :]
+        self._row_theta = F[:, self._col_theta :]
         self._built = S
-        # step1 builds the rest of a prefix before the step whose next step is not built.
+        # step_single builds the rest of a prefix before the step whose next step is not built.
         self._extend_at = S - 1 if S < self.horizon else self.horizon
 
-    def _info1(self, k: int, copy: bool = False) -> dict[str, Any]:
+    def _single_info(self, k: int, copy: bool = False) -> dict[str, Any]:
         """Info of step ``k`` of a one-row core (Python scalars; arrays owned by this info).
 
         ``copy=True`` is the reset info: its reference-action keys are those of
@@ -508,25 +508,25 @@ class OneRowPath(_CoreBase):
         (``K_ref``, ``x_hat_ref_next``) are those of step ``k + 1`` (of step
         ``T - 1`` after the last step, whose observation is returned again).
         """
-        state, ref, mask, outlier, dist, K_next, ref_next = self._s_info
+        state, ref, mask, outlier, dist, K_next, ref_next = self._row_info
         if copy:
             info = {
                 "k": k,
                 "state": state[k].copy(),
                 "x_hat_ref": ref[k].copy(),
-                "mse_ref": self._s_mse[k],
+                "mse_ref": self._row_mse_ref[k],
                 "mask": mask[k].copy(),
                 "outlier": outlier[k].copy(),
                 "disturbance": dist[k].copy(),
-                "K_ref": self._s_K[k].copy(),
-                "x_hat_ref_next": self._s_ref[k].copy(),
+                "K_ref": self._row_K_ref[k].copy(),
+                "x_hat_ref_next": self._row_x_hat_ref[k].copy(),
             }
         else:
             info = {
                 "k": k,
                 "state": state[k],
                 "x_hat_ref": ref[k],
-                "mse_ref": self._s_mse[k],
+                "mse_ref": self._row_mse_ref[k],
                 "mask": mask[k],
                 "outlier": outlier[k],
                 "disturbance": dist[k],
@@ -534,10 +534,10 @@ class OneRowPath(_CoreBase):
                 "x_hat_ref_next": ref_next[k],
             }
         if self._theta_names:
-            info["theta"] = self._s_theta[k].copy() if copy else self._s_theta[k]
+            info["theta"] = self._row_theta[k].copy() if copy else self._row_theta[k]
         return info
 
-    def reset1(self, rng: np.random.Generator) -> None:
+    def reset_single(self, rng: np.random.Generator) -> None:
         """Reset a one-row core from ``rng`` (the single envs).
 
         Episodes are drawn :data:`RESET_BATCH` at a time after (re)seeding, twice
@@ -562,7 +562,7 @@ class OneRowPath(_CoreBase):
         if self._batch is not None:
             # An episode whose whole was asked for (ep, refs, batched info) counts as
             # a whole one.
-            self._played.append(self.horizon if self._asked_whole else self._k1)
+            self._played.append(self.horizon if self._asked_whole else self._single_k)
         self._asked_whole = False
         batch = self._batch
         if batch is None or self._batch_rng is not rng or self._batch_next >= batch.num_envs:
@@ -579,11 +579,11 @@ class OneRowPath(_CoreBase):
         j = self._batch_next
         self._batch_next = j + 1
         self._adopt(batch, j)
-        self._k1 = 0
-        self._k1_path = True
+        self._single_k = 0
+        self._single_path = True
 
     def _prefix_steps(self) -> int:
-        """Steps a new batch builds of each episode (see :meth:`reset1`).
+        """Steps a new batch builds of each episode (see :meth:`reset_single`).
 
         The prefix ``S`` (16, 24, 32, 48, 64, ... below the horizon ``T``, or
         ``T``) that minimises the expected cost per episode, ``S`` batched steps
@@ -656,7 +656,7 @@ class OneRowPath(_CoreBase):
         self._ep = None
         self._store(self.rows, new, refs)
         self._rebind_whole(new, refs)
-        self._bind1()
+        self._bind_single()
 
     def _whole(self) -> None:
         """Build the rest of a one-row core's prefix episode (before batched table lookups)."""
@@ -671,9 +671,9 @@ class OneRowPath(_CoreBase):
     def _adopt(self, src: Any, j: int) -> None:
         raise NotImplementedError
 
-    def info1(self) -> dict[str, Any]:
+    def info_single(self) -> dict[str, Any]:
         """Info of the current step of a one-row core (as after reset; a copy)."""
-        return self._info1(self._k1, copy=True)
+        return self._single_info(self._single_k, copy=True)
 
 
 class EstimateCore(OneRowPath):
@@ -725,20 +725,20 @@ class EstimateCore(OneRowPath):
         else:
             self.obs_all[rows] = obs
         if self.num_envs == 1:
-            self._bind1()
-            self._k1 = 0
-            self._s_obs = self.obs_all[0]
+            self._bind_single()
+            self._single_k = 0
+            self._row_observations = self.obs_all[0]
 
     def _adopt(self, src: EstimateCore, j: int) -> None:
         sl = self._adopt_tables(src, j)
         assert src.obs_all is not None
         self.obs_all = src.obs_all[sl]
-        self._bind1(src, j)
-        self._s_obs = src.obs_all[j]
+        self._bind_single(src, j)
+        self._row_observations = src.obs_all[j]
 
     def _rebind_whole(self, new: Episode, refs: References) -> None:
         self.obs_all = self._observations(new, refs)
-        self._s_obs = self.obs_all[0]
+        self._row_observations = self.obs_all[0]
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""
@@ -748,9 +748,9 @@ class EstimateCore(OneRowPath):
         flat = self.rows * T + np.minimum(self.k, T - 1)
         return self.obs_all.reshape(-1, self.obs_dim).take(flat, axis=0)
 
-    def observe1(self) -> NDArray[np.float32]:
+    def observe_single(self) -> NDArray[np.float32]:
         """Current observation of a one-row core, shape (obs_dim,) (a copy)."""
-        return self._s_obs[min(self._k1, self.horizon - 1)].copy()
+        return self._row_observations[min(self._single_k, self.horizon - 1)].copy()
 
     def decode(self, actions: FloatArray) -> FloatArray:
         """Physical estimates from (N, n) actions in [-1, 1]."""
@@ -787,23 +787,25 @@ class EstimateCore(OneRowPath):
         self.k = k + 1
         return rewards, np.zeros(self.num_envs, dtype=bool), self.k >= T, info
 
-    def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+    def step_single(
+        self, action: Any
+    ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-row core: one action (n,), Python scalars, info of the step."""
-        k = self._k1
+        k = self._single_k
         if k >= self._extend_at:
             self._extend()
-        x_hat = self._action1(action) * self.action_unit
+        x_hat = self._single_action(action) * self.action_unit
         if self.residual:
-            x_hat = x_hat + self._s_ref[k]
-        info = self._info1(k)
+            x_hat = x_hat + self._row_x_hat_ref[k]
+        info = self._single_info(k)
         err = info["state"] - x_hat
         error_sq = float(err.dot(err))
         info["x_hat"] = x_hat
         info["error_sq"] = error_sq
-        k1 = self._k1 = k + 1
+        k_next = self._single_k = k + 1
         T = self.horizon
-        obs = self._s_obs[k1 if k1 < T else T - 1].copy()
-        return obs, -error_sq / info["mse_ref"], False, k1 >= T, info
+        obs = self._row_observations[k_next if k_next < T else T - 1].copy()
+        return obs, -error_sq / info["mse_ref"], False, k_next >= T, info
 
 
 class GainCore(OneRowPath):
@@ -862,10 +864,12 @@ class GainCore(OneRowPath):
         self.act_dim = n * p
         self._action_checks()
         # A squared error below this bound cannot be a divergence (||e / x_scale||^2 <= threshold).
-        self._e2_safe = self.divergence_threshold * float(np.min(self.x_scale)) ** 2 * (1 - 1e-9)
+        self._error_sq_safe = (
+            self.divergence_threshold * float(np.min(self.x_scale)) ** 2 * (1 - 1e-9)
+        )
         # Below this bound the normalised error (exact test) cannot overflow; above it, or
         # when it is not finite, the general test decides (a divergence, once per episode).
-        self._e2_exact = self.divergence_threshold * float(np.max(self.x_scale)) ** 2 * 2.0
+        self._error_sq_exact = self.divergence_threshold * float(np.max(self.x_scale)) ** 2 * 2.0
         R = n + p + f + self.extra_size
         CA = self.C @ self.A
         L = np.zeros((R, n))
@@ -881,18 +885,19 @@ class GainCore(OneRowPath):
             rowmask = np.ones((2**p, R))
             rowmask[:, n : n + p] = bits
             rowmask[:, n + p : n + 2 * p] = bits
-            self._L_pat: FloatArray | None = rowmask[:, :, None] * L
+            self._L_masked: FloatArray | None = rowmask[:, :, None] * L
             # max_i sum_j |L_ij| over the observation rows of every pattern: the
             # observation moves by at most this times ||x_post||_inf.
-            self._L_obs = float(np.abs(self._L_pat[:, n + p :]).sum(axis=2).max())
-            self._L_list = list(self._L_pat)  # per pattern, picked by a list index in step1
+            self._L_obs = float(np.abs(self._L_masked[:, n + p :]).sum(axis=2).max())
+            # Per pattern, picked by a list index in step_single.
+            self._L_masked_list = list(self._L_masked)
         else:
-            self._L_pat = None
+            self._L_masked = None
         self._L = L
         self._c = np.zeros((self.num_envs, self.horizon, R))
-        self._pat = np.zeros((self.num_envs, self.horizon), dtype=np.int64)
-        self._pat_lists: list[list[int]] | None = None
-        self._safe_lists: list[float] | None = None
+        self._mask_patterns = np.zeros((self.num_envs, self.horizon), dtype=np.int64)
+        self._mask_pattern_lists: list[list[int]] | None = None
+        self._obs_safe_lists: list[float] | None = None
         self.x_prior = np.zeros((self.num_envs, n))
         self.innov = np.zeros((self.num_envs, p))
         self._obs = np.zeros((self.num_envs, self.obs_dim), dtype=np.float32)
@@ -946,7 +951,7 @@ class GainCore(OneRowPath):
 
     def _patterns(self, ep: Episode) -> NDArray[np.int64] | None:
         """Mask pattern per step (bit ``j`` = channel ``j`` sampled), (G, S); None if p > 8."""
-        if self._L_pat is None:
+        if self._L_masked is None:
             return None
         out: NDArray[np.int64] = ep.mask.astype(np.int64) @ (1 << np.arange(self.p))
         return out
@@ -963,41 +968,41 @@ class GainCore(OneRowPath):
         if len(rows) == self.num_envs:
             self._c = c
             if pat is not None:
-                self._pat = pat
+                self._mask_patterns = pat
             self.x_prior = r0[:, :n].copy()
             self.innov = r0[:, n : n + p].copy()
             self._obs = obs0
         else:
             self._c[rows] = c
             if pat is not None:
-                self._pat[rows] = pat
+                self._mask_patterns[rows] = pat
             self.x_prior[rows] = r0[:, :n]
             self.innov[rows] = r0[:, n : n + p]
             self._obs[rows] = obs0
-        self._pat_lists = None
-        self._safe_lists = None
+        self._mask_pattern_lists = None
+        self._obs_safe_lists = None
         if self.num_envs == 1:
-            self._bind_gain1(self, 0)
-            self._k1 = 0
+            self._bind_single_gain(self, 0)
+            self._single_k = 0
 
     def _adopt(self, src: GainCore, j: int) -> None:
         sl = self._adopt_tables(src, j)
-        self._c, self._pat = src._c[sl], src._pat[sl]
-        self._bind_gain1(src, j)
+        self._c, self._mask_patterns = src._c[sl], src._mask_patterns[sl]
+        self._bind_single_gain(src, j)
 
-    def _bind_gain1(self, src: GainCore, j: int) -> None:
-        """:meth:`_bind1` plus the observer state of the one-row path, from ``src``'s row ``j``."""
-        self._bind1(src, j)
-        self._s_c = src._c[j]
-        if src._pat_lists is None:
-            src._pat_lists = src._pat.tolist()
-            src._safe_lists = src._obs_safe()
-        assert src._safe_lists is not None
-        self._s_pat = src._pat_lists[j]
-        self._s_safe = src._safe_lists[j]
-        self._s_xp = src.x_prior[j].copy()
-        self._s_in = src.innov[j].copy()
-        self._s_obs = src._obs[j].copy()
+    def _bind_single_gain(self, src: GainCore, j: int) -> None:
+        """:meth:`_bind_single` plus the one-row path's observer state, from ``src``'s row ``j``."""
+        self._bind_single(src, j)
+        self._row_c = src._c[j]
+        if src._mask_pattern_lists is None:
+            src._mask_pattern_lists = src._mask_patterns.tolist()
+            src._obs_safe_lists = src._obs_safe()
+        assert src._obs_safe_lists is not None
+        self._row_patterns = src._mask_pattern_lists[j]
+        self._row_obs_safe = src._obs_safe_lists[j]
+        self._row_x_prior = src.x_prior[j].copy()
+        self._row_innov = src.innov[j].copy()
+        self._row_obs = src._obs[j].copy()
 
     def _obs_safe(self) -> list[float]:
         """Per row, a bound on ``||x_post - x[k]||_2`` below which no observation needs clipping.
@@ -1005,12 +1010,12 @@ class GainCore(OneRowPath):
         With ``r = c[k+1] + L x_post``, every observation entry is at most
         ``max |c| + L_obs ||x_post||_inf`` and ``||x_post||_inf <= max_k ||x[k]||_2
         + ||x_post - x[k]||_2``; the bound keeps that below ``OBS_BOUND`` (with a
-        margin for rounding), so :meth:`step1` skips the clip, which would
+        margin for rounding), so :meth:`step_single` skips the clip, which would
         change nothing. Minus infinity (never skip) without mask patterns or
         with a history.
         """
         G = self._c.shape[0]
-        if self._L_pat is None or self.history > 1 or self._L_obs == 0.0:
+        if self._L_masked is None or self.history > 1 or self._L_obs == 0.0:
             return [-math.inf] * G
         assert self._ep is not None
         n, p = self.n, self.p
@@ -1020,22 +1025,22 @@ class GainCore(OneRowPath):
         return safe
 
     def _rebind_whole(self, new: Episode, refs: References) -> None:
-        # The observer state (_s_xp, _s_in, _s_obs) and the step counter carry on.
+        # The observer state (_row_x_prior, _row_innov, _row_obs) and the step counter carry on.
         self._c = self._constants(new, refs)
-        self._s_c = self._c[0]
-        self._s_safe = self._obs_safe()[0]
+        self._row_c = self._c[0]
+        self._row_obs_safe = self._obs_safe()[0]
         pat = self._patterns(new)
         if pat is not None:
-            self._pat = pat
-            self._s_pat = pat[0].tolist()
+            self._mask_patterns = pat
+            self._row_patterns = pat[0].tolist()
 
     def observe(self) -> NDArray[np.float32]:
         """Current observations, shape (N, obs_dim) (a copy)."""
         return self._obs.copy()
 
-    def observe1(self) -> NDArray[np.float32]:
+    def observe_single(self) -> NDArray[np.float32]:
         """Current observation of a one-row core, shape (obs_dim,) (a copy)."""
-        return self._s_obs.copy()
+        return self._row_obs.copy()
 
     def decode(self, actions: FloatArray) -> FloatArray:
         """Physical gains (N, n, p) from (N, n * p) actions in [-1, 1]."""
@@ -1101,12 +1106,12 @@ class GainCore(OneRowPath):
         F = self._info_f.reshape(-1, self._info_f.shape[-1]).take(flat, axis=0)
         K = self.gain_unit * np.minimum(np.maximum(actions, -1.0), 1.0).reshape(N, n, p)
         if self.residual:
-            K = K + F[:, self._o_K : self._o_theta].reshape(N, n, p)
+            K = K + F[:, self._col_K_ref : self._col_theta].reshape(N, n, p)
         x_post = self.x_prior + np.einsum("ijk,ik->ij", K, self.innov)
         state = F[:, :n]
         err = state - x_post
         error_sq = np.einsum("ij,ij->i", err, err)
-        if (error_sq <= self._e2_safe).all():
+        if (error_sq <= self._error_sq_safe).all():
             diverged = np.zeros(N, dtype=bool)
             any_diverged = False
         else:
@@ -1120,8 +1125,8 @@ class GainCore(OneRowPath):
         rewards = -error_sq / info["mse_ref"]
         if any_diverged:
             rewards = np.where(diverged, -self.divergence_penalty * (T - k), rewards)
-        self.k = k1 = k + 1
-        truncated = k1 >= T
+        self.k = k_next = k + 1
+        truncated = k_next >= T
         if any_diverged:
             truncated &= ~diverged
         done = diverged | truncated
@@ -1136,19 +1141,21 @@ class GainCore(OneRowPath):
                 self._obs[live] = self._frames_to_obs(r, self._obs[live])
         return rewards, diverged, truncated, info
 
-    def step1(self, action: Any) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
+    def step_single(
+        self, action: Any
+    ) -> tuple[NDArray[np.float32], float, bool, bool, dict[str, Any]]:
         """:meth:`step` of a one-row core: one action (n * p,), Python scalars, info of the step."""
-        k = self._k1
+        k = self._single_k
         if k >= self._extend_at:
             self._extend()
         n, p = self.n, self.p
-        K = self.gain_unit * self._action1(action).astype(np.float64).reshape(n, p)
+        K = self.gain_unit * self._single_action(action).astype(np.float64).reshape(n, p)
         if self.residual:
-            K = K + self._s_K[k]
-        x_post = self._s_xp + K.dot(self._s_in)
-        state_, ref, mask, outlier, dist, K_next, ref_next = self._s_info
+            K = K + self._row_K_ref[k]
+        x_post = self._row_x_prior + K.dot(self._row_innov)
+        state_, ref, mask, outlier, dist, K_next, ref_next = self._row_info
         state = state_[k]
-        mse_ref = self._s_mse[k]
+        mse_ref = self._row_mse_ref[k]
         info = {
             "k": k,
             "state": state,
@@ -1161,14 +1168,14 @@ class GainCore(OneRowPath):
             "x_hat_ref_next": ref_next[k],
         }
         if self._theta_names:
-            info["theta"] = self._s_theta[k]
+            info["theta"] = self._row_theta[k]
         # ||state - x_post||^2 in Python floats (a third of numpy's cost for a few states;
         # d * d overflows to inf where d ** 2 would raise).
         d = math.dist(state.tolist(), x_post.tolist())
         error_sq = d * d
         diverged = False
-        if not error_sq <= self._e2_safe:
-            if error_sq <= self._e2_exact and error_sq != math.inf:
+        if not error_sq <= self._error_sq_safe:
+            if error_sq <= self._error_sq_exact and error_sq != math.inf:
                 # finite, and err / x_scale cannot overflow
                 err_n = (state - x_post) / self.x_scale
                 diverged = not err_n.dot(err_n) <= self.divergence_threshold
@@ -1180,24 +1187,24 @@ class GainCore(OneRowPath):
         info["error_sq"] = error_sq
         info["K"] = K
         info["diverged"] = diverged
-        k1 = self._k1 = k + 1
+        k_next = self._single_k = k + 1
         if diverged:
             penalty = -self.divergence_penalty * (self.horizon - k)
-            return self._s_obs.copy(), penalty, True, False, info
-        if k1 >= self.horizon:
-            return self._s_obs.copy(), -error_sq / mse_ref, False, True, info
-        if self._L_pat is not None:
-            r = self._s_c[k1] + self._L_list[self._s_pat[k1]].dot(x_post)
+            return self._row_obs.copy(), penalty, True, False, info
+        if k_next >= self.horizon:
+            return self._row_obs.copy(), -error_sq / mse_ref, False, True, info
+        if self._L_masked is not None:
+            r = self._row_c[k_next] + self._L_masked_list[self._row_patterns[k_next]].dot(x_post)
         else:
-            r = self._advance(np.array([k1]), x_post[None])[2][0]
-        self._s_xp = r[:n]
-        self._s_in = r[n : n + p]
+            r = self._advance(np.array([k_next]), x_post[None])[2][0]
+        self._row_x_prior = r[:n]
+        self._row_innov = r[n : n + p]
         if self.history > 1:
-            obs = self._frames_to_obs(r, self._s_obs)
-        elif math.sqrt(error_sq) <= self._s_safe:  # no entry beyond OBS_BOUND: no clip
+            obs = self._frames_to_obs(r, self._row_obs)
+        elif math.sqrt(error_sq) <= self._row_obs_safe:  # no entry beyond OBS_BOUND: no clip
             obs = r[n + p :].astype(np.float32)
         else:
             lo, hi = self._obs_box
             obs = np.minimum(np.maximum(r[n + p :], lo), hi).astype(np.float32)
-        self._s_obs = obs
+        self._row_obs = obs
         return obs.copy(), -error_sq / mse_ref, False, False, info

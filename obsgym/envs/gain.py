@@ -134,7 +134,7 @@ class GainEnv(SingleEnvBase):
         assert isinstance(core, GainCore)
         if core.ep is None:
             raise RuntimeError("reset() must be called before observer_step()")
-        return observer_step(core, core._s_xp, core._s_in)
+        return observer_step(core, core._row_x_prior, core._row_innov)
 
     @property
     def gain_layout(self) -> GainLayout:

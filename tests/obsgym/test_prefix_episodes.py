@@ -3,7 +3,7 @@
 A gain env's episodes end at the first divergence, often within a few steps
 under an untrained policy, so a single env builds each episode's whole draws
 but only a prefix of its steps, and the rest from the same draws when the
-episode lasts longer (``obsgym.envs._core.OneRowPath.reset1``). These tests
+episode lasts longer (``obsgym.envs._core.OneRowPath.reset_single``). These tests
 check that this is invisible:
 
 - ``Scenario.episodes_from_draws(z, u, steps=S)`` equals the first ``S`` steps
