@@ -90,7 +90,7 @@ golden-section refinement on the bracket around the best point to a width of
 On the paper's plant (F1 = 3) this costs about 100 LMI solves (``n_solves``
 of the design) instead of 27,000, and finds a lower ``gamma`` (1.2040) than the best
 point of a 10 x 10 x 10 grid over ``[0.05, 0.95]^3`` (1.2243 at (0.65, 0.75, 0.95),
-1000 solves, measured once; ``benchmarks/design_time.py`` times a coarse grid).
+1000 solves; ``benchmarks/design_time.py`` times the search against a coarse grid).
 During the search a solve that ends ``optimal`` or ``optimal_inaccurate`` gives a
 value (only a ranking is needed), any other status counts as infeasible.
 

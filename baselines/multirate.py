@@ -516,9 +516,8 @@ def periodic_kalman_lmi(
     ``x~_j = X_j^1/2 x_j`` of the first solution when needed (see
     :mod:`baselines.lmi`). Accuracy: the objective is stationary in ``L`` at the
     optimum, so with a relative solver accuracy ``eps`` (``1e-8``) ``P`` is accurate
-    to about ``eps`` and the gains only to about ``sqrt(eps)``: measured ``1e-9`` /
-    ``1e-8`` (``P`` / ``L``) on the IEEE Access plant and ``1e-9`` / ``2.4e-6`` on the
-    GPS plant, relative to the largest entry.
+    to about ``eps`` and the gains only to about ``sqrt(eps)``, relative to the
+    largest entry.
 
     Parameters
     ----------

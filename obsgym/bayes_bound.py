@@ -18,10 +18,8 @@ until one doubling moves the bank's MSE dB (against the clairvoyant filter,
 on the report episodes) by less than :data:`TOLERANCE_DB`; the coarser of
 the two grids is the converged one. :data:`CONVERGED` caches the result for
 the presets (so reports do not redo it); ``refine_grid(presets.scenario(name))``
-reproduces an entry (its cost: the ``seconds`` of the result; measured on a
-shared 2-core machine, one BLAS thread, 1000 episodes: 135 to 275 s for
-``mismatch`` (grids 4, 8, 16, 32 per axis, the range under load), about 100 s
-for ``noise_shift`` and 12 s for ``gps_wheel_mismatch`` (grids 4, 8, 16)).
+reproduces an entry and reports its cost (the ``seconds`` of the result; the
+performance page gives figures).
 """
 
 from __future__ import annotations

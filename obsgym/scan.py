@@ -25,8 +25,8 @@ def block_size(N: int, n: int, T: int) -> int:
     A block trades ``b`` Python-level steps for small matmuls whose cost grows
     with ``N n^2 b``: long blocks pay off for a single episode (``reset`` of a
     single env) and up to a few dozen, the plain loop (1) for a wide batch
-    (measured: 256 episodes of 3 states). The block matrices are kept below
-    about 4 MB.
+    (``N n^2 > 1024``, e.g. 256 episodes of 3 states). The block matrices are
+    kept below about 4 MB.
     """
     if N * n * n > 1024:
         return 1

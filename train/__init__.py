@@ -1,7 +1,8 @@
 """Training, evaluation and reports: the ``obsgym`` command and what it runs.
 
 - :mod:`train.cli`: the ``obsgym`` command line (``list``, ``train``, ``evaluate``,
-  ``report``, ``sweep``, ``bench``), one module per command in :mod:`train.commands`;
+  ``report``, ``score``, ``sweep``, ``leaderboard``, ``bench``), one module per command
+  in :mod:`train.commands`;
 - :mod:`train.config`: env ids, algorithms and rl-zoo-style hyperparameter files;
 - :mod:`train.sb3`: the Stable-Baselines3 path (training runs, callbacks, vec envs,
   wrappers);

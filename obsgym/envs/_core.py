@@ -65,9 +65,8 @@ RESET_BATCH_STEPS = 2**16
 #: The shortest prefix a single env builds of each episode (see :meth:`OneRowPath.reset_single`).
 PREFIX_MIN = 16
 #: Building the rest of one episode alone costs about this many times its horizon in
-#: batched steps (measured on the Multirate, GPSWheel and Outlier gain ids: 250 to
-#: 410 us per episode of 200 to 300 steps, against 0.32 to 0.34 us per step and
-#: episode in a batch of 64).
+#: batched steps: alone, the episode pays the per-call overhead of every numpy call
+#: that a batch shares among its rows (figures on the performance page).
 EXTEND_COST = 3.5
 
 
@@ -407,8 +406,7 @@ class OneRowPath(_CoreBase):
     per-episode tables and Python scalars. The formulas are the batched core's, so
     single and vector envs give the same trajectories (up to the order of
     floating-point sums). ``python benchmarks/one_row_path.py`` measures it against
-    the batched core with one row: 6.5x to 13x faster per step on the
-    registered ids (Estimate and Gain, one BLAS thread).
+    the batched core with one row.
     """
 
     def _action_checks(self) -> None:
