@@ -198,7 +198,7 @@ def test_package_exports_are_lazy() -> None:
 
     import baselines
 
-    for name, module in baselines._LMI_EXPORTS.items():
+    for name, module in baselines._MODULE_OF.items():
         assert name in baselines.__all__
         assert getattr(baselines, name) is getattr(__import__(module, fromlist=[name]), name)
     code = "import sys, baselines; assert 'cvxpy' not in sys.modules; baselines.hinf_norm"
