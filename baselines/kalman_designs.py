@@ -28,21 +28,21 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._arrays import freeze
-from baselines._validation import (
-    as_covariance,
-    as_mask,
-    as_matrix,
-    as_positive_float,
-    as_positive_int,
-    as_square,
-)
+from baselines.arrays import freeze
 from baselines.errors import InfeasibleDesignError, NotDetectableError
 from baselines.observability import (
     UNIT_CIRCLE_TOL,
     require_detectable,
     uncontrollable_eigenvalues,
     unobservable_eigenvalues,
+)
+from baselines.validation import (
+    as_covariance,
+    as_mask,
+    as_matrix,
+    as_positive_float,
+    as_positive_int,
+    as_square,
 )
 
 __all__ = [

@@ -29,10 +29,12 @@ from __future__ import annotations
 import warnings
 
 import numpy as np
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import (
+from baselines.errors import DimensionError
+from baselines.observability import observability_matrix, require_observable
+from baselines.protocol import Runner
+from baselines.validation import (
     as_choice,
     as_covariance,
     as_finite_array,
@@ -41,9 +43,6 @@ from baselines._validation import (
     as_square,
     as_vector,
 )
-from baselines.errors import DimensionError
-from baselines.observability import observability_matrix, require_observable
-from baselines.protocol import Runner
 
 __all__ = [
     "GainObserver",
@@ -192,6 +191,8 @@ def luenberger_gain(A: ArrayLike, C: ArrayLike, poles: ArrayLike) -> FloatArray:
                 f"got pole {_format_pole(values[worst])} repeated {counts[worst]} times "
                 f"(use distinct poles, or a single-output design)"
             )
+        import scipy.signal  # on first use: it is the slowest scipy module to import
+
         result = scipy.signal.place_poles(A_arr.T, C_red.T, poles_arr)
         L_red = np.asarray(result.gain_matrix, dtype=np.float64).T
     L = L_red @ T

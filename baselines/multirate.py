@@ -60,8 +60,7 @@ import cvxpy as cp
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._arrays import readonly
-from baselines._validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
+from baselines.arrays import readonly
 from baselines.errors import DimensionError
 from baselines.hinf import periodic_hinf_lmi, verify_error_system
 from baselines.lmi import (
@@ -78,6 +77,7 @@ from baselines.lmi import (
 )
 from baselines.luenberger import GainObserver, filter_gain_or_none, predictor_to_filter_gain
 from baselines.observability import require_detectable
+from baselines.validation import as_covariance, as_mask, as_matrix, as_positive_int, as_square
 
 __all__ = [
     "CyclicSystem",
@@ -516,9 +516,8 @@ def periodic_kalman_lmi(
     ``x~_j = X_j^1/2 x_j`` of the first solution when needed (see
     :mod:`baselines.lmi`). Accuracy: the objective is stationary in ``L`` at the
     optimum, so with a relative solver accuracy ``eps`` (``1e-8``) ``P`` is accurate
-    to about ``eps`` and the gains only to about ``sqrt(eps)``: measured ``1e-9`` /
-    ``1e-8`` (``P`` / ``L``) on the IEEE Access plant and ``1e-9`` / ``2.4e-6`` on the
-    GPS plant, relative to the largest entry.
+    to about ``eps`` and the gains only to about ``sqrt(eps)``, relative to the
+    largest entry.
 
     Parameters
     ----------

@@ -41,11 +41,10 @@ far more of the damage.
 from __future__ import annotations
 
 import numpy as np
-import scipy.stats
 from numpy.typing import ArrayLike, NDArray
 
-from baselines._validation import as_choice, as_positive_float, as_positive_int
 from baselines.kalman_filters import KalmanFilter, masked_update
+from baselines.validation import as_choice, as_positive_float, as_positive_int
 
 __all__ = ["GATE_PROBABILITY", "HUBER_THRESHOLD", "RobustKalmanFilter"]
 
@@ -139,6 +138,8 @@ class RobustKalmanFilter(KalmanFilter):
     def _gated_update(
         self, x: FloatArray, P: FloatArray, y: FloatArray, mask: BoolArray
     ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        import scipy.stats  # on first use, so that importing the filter stays cheap
+
         C, R = self.C, self.R
         nu = (y - x @ C.T) * mask
         S = np.einsum("ij,njk,lk->nil", C, P, C) + R

@@ -28,7 +28,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines._validation import (
+from baselines.errors import DimensionError
+from baselines.validation import (
     as_choice,
     as_finite_array,
     as_positive_float,
@@ -36,8 +37,7 @@ from baselines._validation import (
     as_probability,
     describe,
 )
-from baselines.errors import DimensionError
-from obsgym.draws import draw, finite_float, pct, start_array, time_index
+from obsgym.draws import draw, finite_float, percent, start_array, time_index
 
 __all__ = [
     "BernoulliOutliers",
@@ -327,7 +327,7 @@ class BernoulliOutliers(OutlierModel):
             "fixed": f"fixed +-{_fmt_magnitude(self.magnitude)}",
             "gaussian": f"gaussian std {_fmt_magnitude(self.magnitude)}",
         }[self.distribution]
-        return f"Bernoulli {pct(self.probability)} {self.mode} {size}"
+        return f"Bernoulli {percent(self.probability)} {self.mode} {size}"
 
 
 @dataclass(frozen=True)

@@ -37,12 +37,12 @@ from typing import Any
 
 import numpy as np
 import scipy.linalg
-import scipy.signal
 from numpy.typing import ArrayLike, NDArray
 
 from baselines import KalmanFilter, is_observable
-from baselines._arrays import readonly
-from baselines._validation import (
+from baselines.arrays import readonly
+from baselines.errors import DimensionError
+from baselines.validation import (
     as_covariance,
     as_matrix,
     as_positive_float,
@@ -51,7 +51,6 @@ from baselines._validation import (
     check_no_extra_kwargs,
     describe,
 )
-from baselines.errors import DimensionError
 
 __all__ = [
     "Plant",
@@ -628,6 +627,8 @@ class Plant:
         >>> Plant.from_scipy(sys, Q=0.1, R=1.0).dt
         0.5
         """
+        import scipy.signal  # on first use: it is the slowest scipy module to import
+
         if isinstance(sys, (scipy.signal.lti, scipy.signal.dlti)):
             ss = sys.to_ss()
         else:

@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from baselines._validation import as_positive_int
 from baselines.luenberger import GainObserver
 from baselines.observability import require_detectable
+from baselines.validation import as_positive_int
 from obsgym import presets
 from obsgym.excitation import Excitation
 from obsgym.noise import NoiseModel
