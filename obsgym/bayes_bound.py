@@ -1,36 +1,53 @@
-"""The Bayes bound of a scenario with a low-dimensional box prior: a converged grid bank.
+"""The Bayes bounds of a scenario with a low-dimensional box prior: a converged grid bank.
 
 On an :class:`~obsgym.uncertain.UncertainScenario` whose unknowns ``theta``
 are uniform on a box (in the units of ``theta``: a log-uniform noise factor
-is uniform in dB) of at most :data:`MAX_DIMENSION` coordinates, the
-posterior-mean (Bayes, minimum-MSE) estimator is the integral over ``theta``
+is uniform in dB) of at most :data:`MAX_DIMENSION` coordinates, the Bayes
+estimators are integrals over ``theta`` of the models' Kalman filters
+``x_theta[k|k]`` weighted by the posterior ``p(theta | y) ∝ pi(theta) L_k(theta)``
+(``L_k`` the innovation likelihood), one per score:
 
-    x_hat[k|k] = int p(theta | y) E[x[k] | y, theta] d theta
-               = int pi(theta) L_k(theta) x_theta[k|k] d theta / int pi(theta) L_k(theta) d theta
+- the absolute squared error ``sum_k ||x - x_hat||^2`` (the "abs MSE dB") has
+  the posterior mean
 
-with ``x_theta`` the Kalman filter of model ``theta`` and ``L_k`` its
-innovation likelihood. The midpoint rule on a regular grid with equal prior
-weight per cell (:func:`obsgym.uncertain.grid_points`) turns both integrals
-into sums over the cells: the bank of Kalman filters with exact Bayesian
-weights (:class:`baselines.bayes.PosteriorMeanFilter`, no switching floor).
-:func:`refine_grid` doubles the points per axis from :data:`START_SIZE`
-until one doubling moves the bank's MSE dB (against the clairvoyant filter,
-on the report episodes) by less than :data:`TOLERANCE_DB`; the coarser of
-the two grids is the converged one. :data:`CONVERGED` caches the result for
-the presets (so reports do not redo it); ``refine_grid(presets.scenario(name))``
-reproduces an entry (its cost: the ``seconds`` of the result; measured on a
-shared 2-core machine, one BLAS thread, 1000 episodes: 135 to 275 s for
-``mismatch`` (grids 4, 8, 16, 32 per axis, the range under load), about 100 s
-for ``noise_shift`` and 12 s for ``gps_wheel_mismatch`` (grids 4, 8, 16)).
+      x_hat[k|k] = int p(theta | y) x_theta[k|k] d theta;
+
+- the normalised error ``r = sum_k ||x - x_hat||^2 / M(theta)`` (the headline
+  "MSE dB", ``10 log10`` of the mean of ``r`` over episodes), where ``M(theta)
+  = sum_k trace P_theta[k|k]`` is the sum of ``mse_ref`` of the episode's
+  clairvoyant filter, has the metric-weighted posterior mean
+
+      x_hat[k|k] = E[x[k] / M(theta) | y] / E[1 / M(theta) | y]
+                 = int p(theta | y) x_theta[k|k] / M(theta) d theta
+                   / int p(theta | y) / M(theta) d theta.
+
+  Each step's term of ``E[r | y]``, ``E[||x[k] - x_hat||^2 / M(theta) | y]``,
+  is a quadratic in ``x_hat`` that only ``x_hat[k|k]`` enters, minimised there.
+  ``M`` depends on ``theta`` and on the masks; it is known before the episode
+  when the masks are the same in every episode (:func:`weighted_applies`).
+
+The midpoint rule on a regular grid with equal prior weight per cell
+(:func:`obsgym.uncertain.grid_points`) turns the integrals into sums over the
+cells: a bank of Kalman filters with exact Bayesian weights
+(:class:`baselines.bayes.PosteriorMeanFilter`, no switching floor; the
+weighted estimator with ``loss_weights = 1 / M(theta_j)``). :func:`refine_grid`
+doubles the points per axis from :data:`START_SIZE` until one doubling moves
+both bounds by less than :data:`TOLERANCE_DB`, each in the score it bounds (on
+the report episodes); the coarser of the two grids is the converged one, for
+both. :data:`CONVERGED` caches the result for the presets (so reports do not
+redo it); ``refine_grid(presets.scenario(name))`` reproduces an entry (its wall
+time is the ``seconds`` of the result).
 """
 
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from gymnasium.utils import seeding
+from numpy.typing import NDArray
 
 from baselines.bank import bank_filter
 from baselines.bayes import PosteriorMeanFilter
@@ -49,14 +66,20 @@ __all__ = [
     "bayes_filter",
     "cached_grid",
     "converged_grid",
+    "fixed_masks",
+    "reference_mse",
     "refine_grid",
+    "refine_sizes",
+    "weighted_applies",
 ]
+
+FloatArray = NDArray[np.float64]
 
 #: Largest number of coordinates of theta a grid bank integrates over.
 MAX_DIMENSION = 3
 #: Points per axis of the first grid of a refinement.
 START_SIZE = 4
-#: A refinement has converged when one doubling moves the MSE dB by less than this.
+#: A refinement has converged when one doubling moves each bound by less than this.
 TOLERANCE_DB = 0.005
 #: Episodes ``reset(seed=REPORT_SEED + i)`` the refinement measures on: the report's.
 REPORT_EPISODES = 1000
@@ -75,12 +98,17 @@ class GridRefinement:
         The scenario's name.
     sizes : tuple of int
         Points per axis tried, each twice the previous.
-    db : tuple of float
-        The bank's MSE dB (against the clairvoyant filter) on each grid.
+    abs_db : tuple of float
+        The posterior mean's absolute MSE dB on each grid (``10 log10`` of the
+        mean over episodes of ``sum_k ||x - x_hat||^2 / (T n)``).
+    mse_db : tuple of float
+        The metric-weighted posterior mean's MSE dB against the clairvoyant
+        filter on each grid; NaN where :func:`weighted_applies` does not hold.
     size : int
         Points per axis of the converged grid (the coarser of the last pair).
     change_db : float
-        ``|dB(2 size) - dB(size)|``, below ``tolerance_db`` when converged.
+        The larger of the two bounds' moves between the last pair, below
+        ``tolerance_db`` when converged.
     tolerance_db : float
     n_episodes, seed : int
         The episodes measured on (``reset(seed=seed + i)``).
@@ -90,7 +118,8 @@ class GridRefinement:
 
     scenario: str
     sizes: tuple[int, ...]
-    db: tuple[float, ...]
+    abs_db: tuple[float, ...]
+    mse_db: tuple[float, ...]
     size: int
     change_db: float
     tolerance_db: float = TOLERANCE_DB
@@ -108,27 +137,14 @@ class GridRefinement:
         return (
             f"{self.size}-per-axis midpoint grid ({n_models} model{'s' * (n_models != 1)}), "
             "exact Bayesian weights; "
-            f"{state}: doubling to {2 * self.size} per axis moves it by {self.change_db:.4f} dB "
-            f"(tolerance {self.tolerance_db:g}) on {self.n_episodes} episodes from seed "
-            f"{self.seed}"
+            f"{state}: doubling to {2 * self.size} per axis moves either bound by at most "
+            f"{self.change_db:.4f} dB (tolerance {self.tolerance_db:g}) on {self.n_episodes} "
+            f"episodes from seed {self.seed}"
         )
 
 
 #: Converged grids of the presets, as :func:`refine_grid` computes them (defaults).
-CONVERGED: dict[str, GridRefinement] = {
-    "mismatch": GridRefinement(
-        "mismatch", (4, 8, 16, 32), (1.0456, 0.9293, 0.9187, 0.9186), 16, 0.0001
-    ),
-    "noise_shift": GridRefinement(
-        "noise_shift", (4, 8, 16, 32), (0.8112, 0.5140, 0.4897, 0.4889), 16, 0.0008
-    ),
-    "gps_wheel_mismatch": GridRefinement(
-        "gps_wheel_mismatch", (4, 8, 16), (0.3941, 0.3551, 0.3518), 8, 0.0032
-    ),
-    # A prior of one point (the rotation is fixed): every grid is that point.
-    "canonical": GridRefinement("canonical", (4, 8), (0.0121, 0.0121), 4, 0.0),
-    "canonical_rotated": GridRefinement("canonical_rotated", (4, 8), (0.0157, 0.0157), 4, 0.0),
-}
+CONVERGED: dict[str, GridRefinement] = {}
 
 
 def applies(scenario: UncertainScenario) -> bool:
@@ -143,20 +159,136 @@ def applies(scenario: UncertainScenario) -> bool:
     return len(bounds) <= MAX_DIMENSION
 
 
-def bayes_filter(scenario: UncertainScenario, size: int) -> PosteriorMeanFilter:
-    """The grid bank of ``size`` midpoints per axis, equal prior weights, exact weights."""
+def fixed_masks(scenario: UncertainScenario) -> NDArray[np.bool_] | None:
+    """The masks (T, p) every episode of the scenario has, or None when they vary.
+
+    They vary with dropout, and with a random start on a multirate schedule.
+    """
+    sensing = scenario.sensing
+    if sensing.has_dropout or (scenario.random_start > 0 and not sensing.is_single_rate):
+        return None
+    return sensing.masks(scenario.horizon)
+
+
+def weighted_applies(scenario: UncertainScenario) -> bool:
+    """True when :func:`applies` holds and every episode has the same masks.
+
+    The metric-weighted bound needs ``M(theta)`` before the episode starts.
+    """
+    return applies(scenario) and fixed_masks(scenario) is not None
+
+
+def reference_mse(scenario: UncertainScenario, theta: FloatArray) -> FloatArray:
+    """``M(theta) = sum_k trace P_theta[k|k]``, shape (L,), for ``theta`` of shape (L, d).
+
+    The sum of ``mse_ref`` over an episode whose unknowns are ``theta``: the
+    clairvoyant filter's Riccati recursion from the nominal ``(x0_mean, P0)``
+    over the scenario's horizon on its :func:`fixed_masks`.
+
+    Raises
+    ------
+    ValueError
+        If the scenario's masks vary between episodes.
+    """
+    masks = fixed_masks(scenario)
+    if masks is None:
+        raise ValueError(
+            "scenario must have the same masks in every episode (no dropout, no random start "
+            f"on a multirate schedule); got {scenario.sensing!r} with random_start "
+            f"{scenario.random_start} on {scenario.name!r}"
+        )
+    theta = np.atleast_2d(np.asarray(theta, dtype=np.float64))
+    L, (T, p) = len(theta), masks.shape
+    plant = scenario.plant
+    res = bank_filter(
+        scenario.models(theta),
+        plant.x0_mean,
+        plant.P0,
+        np.zeros((L, T, p)),
+        np.zeros((L, T, plant.m)),
+        np.broadcast_to(masks, (L, T, p)),
+    )
+    return np.asarray(res.mse.sum(axis=1), dtype=np.float64)
+
+
+def bayes_filter(
+    scenario: UncertainScenario, size: int | tuple[int, ...], weighted: bool = False
+) -> PosteriorMeanFilter:
+    """The grid bank of ``size`` midpoints per axis, equal prior weights, exact weights.
+
+    With ``weighted`` its loss weights are ``1 / M(theta_j)`` (:func:`reference_mse`):
+    the bound of the normalised MSE; else the posterior mean, the bound of the
+    absolute MSE.
+    """
     prior = scenario.prior
     assert prior is not None
     plant = scenario.plant
-    return PosteriorMeanFilter(scenario.models(prior.grid(size)), plant.x0_mean, plant.P0)
+    grid = prior.grid(size)
+    loss_weights = 1.0 / reference_mse(scenario, grid) if weighted else None
+    return PosteriorMeanFilter(
+        scenario.models(grid), plant.x0_mean, plant.P0, loss_weights=loss_weights
+    )
 
 
-def _grid_db(
-    scenario: UncertainScenario, size: int, ep: UncertainEpisode, mse_ref: np.ndarray
-) -> float:
-    x_hat = bayes_filter(scenario, size).filter(ep.y, ep.u, ep.mask)
-    err = ((ep.x - x_hat) ** 2).sum(axis=(1, 2))
-    return float(10.0 * np.log10(np.mean(err / mse_ref.sum(axis=1))))
+def _grid_scores(
+    scenario: UncertainScenario, size: int, ep: UncertainEpisode, ref_sum: FloatArray
+) -> tuple[float, float]:
+    """The posterior mean's abs MSE dB and the weighted one's MSE dB, from one bank pass."""
+    plain = bayes_filter(scenario, size)
+    weighted = bayes_filter(scenario, size, weighted=True) if weighted_applies(scenario) else None
+    N, T, n = ep.x.shape
+    err, err_w = np.zeros(N), np.zeros(N)
+    for t, mixture in enumerate(plain.mixtures(ep.y, ep.u, ep.mask)):
+        err += ((ep.x[:, t] - plain.estimate(mixture)) ** 2).sum(axis=-1)
+        if weighted is not None:
+            err_w += ((ep.x[:, t] - weighted.estimate(mixture)) ** 2).sum(axis=-1)
+    abs_db = float(10.0 * np.log10(np.mean(err / (T * n))))
+    mse_db = float(10.0 * np.log10(np.mean(err_w / ref_sum))) if weighted else float("nan")
+    return abs_db, mse_db
+
+
+def refine_sizes(
+    measure: Callable[[int], tuple[float, ...]],
+    start: int = START_SIZE,
+    tolerance_db: float = TOLERANCE_DB,
+    max_size: int = MAX_SIZE,
+) -> tuple[list[int], list[tuple[float, ...]], int, float]:
+    """The doubling rule of :func:`refine_grid`, on any measurement of a grid.
+
+    Parameters
+    ----------
+    measure : callable
+        ``measure(size)`` gives the dB of each bound on the grid of ``size``
+        points per axis (NaN for a bound that does not apply).
+    start, tolerance_db, max_size
+        As in :func:`refine_grid`.
+
+    Returns
+    -------
+    sizes : list of int
+        ``start, 2 start, ...``: each grid measured.
+    values : list of tuple of float
+        ``measure`` of each.
+    size : int
+        The coarser grid of the first doubling that moves every bound by less
+        than ``tolerance_db`` (else the coarser of the last pair).
+    change_db : float
+        The largest move of a bound over that doubling (inf with one grid).
+    """
+
+    def change(a: tuple[float, ...], b: tuple[float, ...]) -> float:
+        moves = [abs(y - x) for x, y in zip(a, b) if np.isfinite(x) and np.isfinite(y)]
+        return max(moves, default=0.0)
+
+    sizes, values = [start], [measure(start)]
+    while 2 * sizes[-1] <= max_size:
+        sizes.append(2 * sizes[-1])
+        values.append(measure(sizes[-1]))
+        if change(values[-2], values[-1]) < tolerance_db:
+            break
+    if len(sizes) == 1:
+        return sizes, values, start, float("inf")
+    return sizes, values, sizes[-2], change(values[-2], values[-1])
 
 
 def refine_grid(
@@ -167,7 +299,11 @@ def refine_grid(
     tolerance_db: float = TOLERANCE_DB,
     max_size: int = MAX_SIZE,
 ) -> GridRefinement:
-    """Double the points per axis until one doubling moves the MSE dB by < ``tolerance_db``.
+    """Double the points per axis until one doubling moves both bounds by < ``tolerance_db``.
+
+    Each bound is measured in the score it bounds on the same episodes: the
+    posterior mean in absolute MSE dB, the metric-weighted posterior mean (where
+    :func:`weighted_applies`) in MSE dB against the clairvoyant filter.
 
     Parameters
     ----------
@@ -196,24 +332,17 @@ def refine_grid(
     ep = scenario.generate_each(rngs)
     plant = scenario.plant
     models = scenario.models(ep.theta)
-    mse_ref = bank_filter(models, plant.x0_mean, plant.P0, ep.y, ep.u, ep.mask).mse
-    sizes, dbs = [start], [_grid_db(scenario, start, ep, mse_ref)]
-    while True:
-        nxt = 2 * sizes[-1]
-        if nxt > max_size:
-            break
-        sizes.append(nxt)
-        dbs.append(_grid_db(scenario, nxt, ep, mse_ref))
-        if abs(dbs[-1] - dbs[-2]) < tolerance_db:
-            break
-    change = abs(dbs[-1] - dbs[-2]) if len(dbs) > 1 else float("inf")
-    size = sizes[-2] if len(dbs) > 1 else sizes[-1]
+    ref_sum = bank_filter(models, plant.x0_mean, plant.P0, ep.y, ep.u, ep.mask).mse.sum(axis=1)
+    sizes, values, size, change = refine_sizes(
+        lambda s: _grid_scores(scenario, s, ep, ref_sum), start, tolerance_db, max_size
+    )
     return GridRefinement(
         scenario.name,
         tuple(sizes),
-        tuple(round(d, 4) for d in dbs),
+        tuple(round(v[0], 4) for v in values),
+        tuple(round(v[1], 4) for v in values),
         size,
-        round(change, 4),
+        round(change, 6),
         tolerance_db,
         n_episodes,
         seed,

@@ -31,9 +31,13 @@ name                what                                                       a
                     implementable; ``build(theta=...)``
 ``mmae``            bank of Kalman filters over a theta grid, Bayesian         box priors
                     weights, switching probability 1e-4
-``bayes``           the Bayes bound: posterior mean under the prior, a grid    box priors,
-                    bank with exact weights refined to convergence             d <= 3
-                    (:mod:`obsgym.bayes_bound`); ``build(grid_size=...)``
+``bayes``           the Bayes bound of the absolute MSE: posterior mean under  box priors,
+                    the prior, a grid bank with exact weights refined to       d <= 3
+                    convergence (:mod:`obsgym.bayes_bound`);
+                    ``build(grid_size=...)``
+``bayes_weighted``  the Bayes bound of the normalised MSE (the headline MSE    box priors,
+                    dB): the same bank, each model's weight divided by its     d <= 3, masks
+                    clairvoyant ``sum_k mse_ref[k]``; ``build(grid_size=...)`` fixed
 ``kalman_adaptive`` Sage-Husa adaptive Kalman filter (Q, R factors)            NoiseScalePrior
 ``kalman_tuned``    one Kalman filter with model and noise fitted to the MSE   a nominal model
                     of training episodes (Greenberg et al. 2023)
@@ -392,23 +396,31 @@ def companion_prior(prior: RandomPlantPrior) -> tuple[FloatArray, FloatArray]:
     return params.mean(axis=0), np.atleast_2d(np.cov(params.T))
 
 
-def bayes_description(scenario: UncertainScenario) -> str:
-    """The ``bayes`` row's description: the converged grid (cached presets) or the method.
+def bayes_description(scenario: UncertainScenario, weighted: bool = False) -> str:
+    """A Bayes row's description: the converged grid (cached presets) or the method.
 
     Parameters
     ----------
     scenario : UncertainScenario
         A scenario with a box prior of at most three coordinates.
+    weighted : bool
+        The ``bayes_weighted`` row (the bound of the normalised MSE) rather than
+        ``bayes`` (the bound of the absolute MSE).
     """
     prior = scenario.prior
     assert prior is not None
+    what = (
+        "Bayes bound of MSE dB: posterior mean with each model's weight divided by its "
+        "clairvoyant sum_k mse_ref[k]"
+        if weighted
+        else "Bayes bound of abs MSE dB: posterior mean under the prior"
+    )
     cached = bayes_bound.cached_grid(scenario)
     if cached is not None:
-        grid = cached.describe(len(prior.grid(cached.size)))
-        return f"Bayes bound: posterior mean under the prior; {grid}"
+        return f"{what}; {cached.describe(len(prior.grid(cached.size)))}"
     return (
-        "Bayes bound: posterior mean under the prior; midpoint grid refined until a doubling "
-        f"moves it by < {bayes_bound.TOLERANCE_DB:g} dB, exact Bayesian weights"
+        f"{what}; midpoint grid refined until a doubling moves both bounds by < "
+        f"{bayes_bound.TOLERANCE_DB:g} dB, exact Bayesian weights"
     )
 
 
@@ -442,8 +454,8 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec
             models.A[i],
             models.B[i],
             models.C[i],
-            models.W[i],
-            models.V[i],
+            models.Q[i],
+            models.R[i],
             x0=plant.x0_mean,
             P0=plant.P0,
         )
@@ -492,11 +504,21 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec
 
     if has_model and bayes_bound.applies(scenario):
 
-        def bayes(phase: int = 0, grid_size: Any = None) -> Any:
-            size = bayes_bound.converged_grid(scenario).size if grid_size is None else grid_size
-            return bayes_bound.bayes_filter(scenario, size)
+        def grid_bank(weighted: bool) -> Callable[..., Any]:
+            def build(phase: int = 0, grid_size: Any = None) -> Any:
+                size = bayes_bound.converged_grid(scenario).size if grid_size is None else grid_size
+                return bayes_bound.bayes_filter(scenario, size, weighted=weighted)
 
-        add("bayes", bayes_description(scenario), bayes, bound_of="abs_mse")
+            return build
+
+        add("bayes", bayes_description(scenario), grid_bank(False), bound_of="abs_mse")
+        if bayes_bound.weighted_applies(scenario):
+            add(
+                "bayes_weighted",
+                bayes_description(scenario, weighted=True),
+                grid_bank(True),
+                bound_of="mse",
+            )
 
     if isinstance(prior, NoiseScalePrior):
 
@@ -527,7 +549,7 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec
 
                 def make(params: FloatArray) -> Model:
                     mod = scenario.models(params[None])
-                    return mod.A[0], mod.B[0], mod.C[0], mod.W[0], mod.V[0]
+                    return mod.A[0], mod.B[0], mod.C[0], mod.Q[0], mod.R[0]
 
             else:
                 theta0 = prior.nominal_theta()
@@ -540,7 +562,7 @@ def uncertain_estimators(scenario: UncertainScenario) -> dict[str, EstimatorSpec
                     # Model parameters clipped to the prior's box; noise as log-factors.
                     mod = scenario.models(np.clip(params[:d], lo, hi)[None])
                     fq, fr = np.exp(np.clip(params[d:], -5.0, 5.0))
-                    return mod.A[0], mod.B[0], mod.C[0], fq * mod.W[0], fr * mod.V[0]
+                    return mod.A[0], mod.B[0], mod.C[0], fq * mod.Q[0], fr * mod.R[0]
 
             if isinstance(prior, NoiseScalePrior):
                 step = np.full(start.size, 3.0)  # dB

@@ -175,9 +175,9 @@ class Prior(ABC):
         return ", ".join(self.theta_names)
 
     def extreme_models(self, nominal: Plant) -> LinearModels:
-        """Models at which ``lambda_min(W)`` and ``lambda_max(C^T V^-1 C)`` are extreme.
+        """Models at which ``lambda_min(Q)`` and ``lambda_max(C^T R^-1 C)`` are extreme.
 
-        Box priors: the corners of the box (the presets' ``W``, ``V`` and
+        Box priors: the corners of the box (the presets' ``Q``, ``R`` and
         ``C`` are monotone in each coordinate of theta).
         """
         corners = np.array(np.meshgrid(*self.bounds(), indexing="ij")).reshape(
@@ -186,13 +186,13 @@ class Prior(ABC):
         return self.models(nominal, corners.T)
 
     def information_bounds(self, nominal: Plant) -> tuple[float, float]:
-        """``mu = min(lambda_min(P0), min_theta lambda_min(W))`` and
-        ``nu = max_theta lambda_max(C^T V^-1 C)`` over the prior."""
+        """``mu = min(lambda_min(P0), min_theta lambda_min(Q))`` and
+        ``nu = max_theta lambda_max(C^T R^-1 C)`` over the prior."""
         mod = self.extreme_models(nominal)
-        lam_W = np.linalg.eigvalsh(mod.W).min()
-        info = np.swapaxes(mod.C, 1, 2) @ np.linalg.solve(mod.V, mod.C)
+        lam_Q = np.linalg.eigvalsh(mod.Q).min()
+        info = np.swapaxes(mod.C, 1, 2) @ np.linalg.solve(mod.R, mod.C)
         nu = float(np.linalg.eigvalsh(0.5 * (info + np.swapaxes(info, 1, 2))).max())
-        mu = float(min(lam_W, np.linalg.eigvalsh(nominal.P0).min()))
+        mu = float(min(lam_Q, np.linalg.eigvalsh(nominal.P0).min()))
         return mu, nu
 
 
@@ -379,8 +379,8 @@ class NoiseScalePrior(_BoxPrior):
         fr = 10.0 ** (theta[:, 1] / 10.0)
         return _models(
             nominal,
-            W=fq[:, None, None] * nominal.process_cov,
-            V=fr[:, None, None] * nominal.measurement_cov,
+            Q=fq[:, None, None] * nominal.process_cov,
+            R=fr[:, None, None] * nominal.measurement_cov,
         )
 
     def noise_factors(self, theta: FloatArray) -> tuple[FloatArray, FloatArray]:
@@ -661,9 +661,9 @@ class RandomPlantPrior(Prior):
         return _models(nominal, A=A, B=B, C=C)
 
     def information_bounds(self, nominal: Plant) -> tuple[float, float]:
-        """``mu`` from the fixed ``W`` and ``P0``; ``nu = p / lambda_min(V)`` (unit-norm C rows).
+        """``mu`` from the fixed ``Q`` and ``P0``; ``nu = p / lambda_min(R)`` (unit-norm C rows).
 
-        ``C^T V^-1 C <= lambda_min(V)^-1 C^T C`` and ``lambda_max(C^T C) <=
+        ``C^T R^-1 C <= lambda_min(R)^-1 C^T C`` and ``lambda_max(C^T C) <=
         ||C||_F^2 = p``.
         """
         mu = float(
@@ -726,11 +726,11 @@ def _popov_form(
 
 
 def _check_finite_models(prior: Prior, nominal: Plant) -> None:
-    """One clear error when the prior's models overflow or lose a positive definite ``V``.
+    """One clear error when the prior's models overflow or lose a positive definite ``R``.
 
     The information bounds of the prior (:meth:`Prior.information_bounds`, from its
-    extreme models) must be finite, which needs finite ``A``, ``B``, ``C``, ``W``
-    and an invertible ``V`` at the ends of the prior.
+    extreme models) must be finite, which needs finite ``A``, ``B``, ``C``, ``Q``
+    and an invertible ``R`` at the ends of the prior.
     """
     try:
         with np.errstate(all="ignore"):
@@ -753,8 +753,8 @@ def _models(nominal: Plant, **given: FloatArray) -> LinearModels:
         "A": nominal.A,
         "B": nominal.B,
         "C": nominal.C,
-        "W": nominal.process_cov,
-        "V": nominal.measurement_cov,
+        "Q": nominal.process_cov,
+        "R": nominal.measurement_cov,
     }
     arrays = {
         k: np.ascontiguousarray(given[k]) if k in given else np.broadcast_to(v, (N, *v.shape))

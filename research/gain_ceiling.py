@@ -277,7 +277,7 @@ def _prepare(
 ) -> dict[str, Any]:
     """The validated arrays of the joint second-moment recursion."""
     N, n, m, p = models.size, models.n, models.B.shape[-1], models.C.shape[-2]
-    A, B, C, W, V = models.A, models.B, models.C, models.W, models.V
+    A, B, C, W, V = models.A, models.B, models.C, models.Q, models.R
     A_o = _batched("A_obs", A_obs, N, (n, n))
     B_o = _batched("B_obs", B_obs, N, (n, m))
     C_o = _batched("C_obs", C_obs, N, (p, n))
@@ -571,7 +571,7 @@ def gain_ceilings(
         return c, g.sum(axis=1)
 
     K_ss_true = np.stack(
-        [_steady_gain(true.A[i], true.C[i], true.W[i], true.V[i]) for i in range(N)]
+        [_steady_gain(true.A[i], true.C[i], true.Q[i], true.R[i]) for i in range(N)]
     )
     starts = [np.broadcast_to(K_ss_nom, (N, n, p)).copy(), K_ss_true]
     out.const_K, _, out.info = minimize_separable(cost_const, starts)
@@ -810,7 +810,7 @@ def nelder_mead_check(
             c = float((weight * mse).sum())
             return c if np.isfinite(c) else float("inf")
 
-        K_true = _steady_gain(true.A[0], true.C[0], true.W[0], true.V[0])
+        K_true = _steady_gain(true.A[0], true.C[0], true.Q[0], true.R[0])
         starts = [ce.const_K[i]] + [f * K for K in (K_nom, K_true) for f in (0.5, 1.0, 2.0)]
         best = min(
             scipy.optimize.minimize(

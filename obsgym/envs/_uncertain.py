@@ -55,14 +55,14 @@ class UncertainProblem(EstimationProblem):
         """A lower bound of the clairvoyant ``mse_ref[k]`` over every episode of the prior.
 
         ``P[k|k-1] >= mu I`` with ``mu = min(lambda_min(P0), min_theta
-        lambda_min(W_theta))`` (``P[0|-1] = P0``, ``P[k|k-1] = A P A^T + W >=
-        W``), and the information a step's measurements add is at most
-        ``nu I``, ``nu = max_theta lambda_max(C^T V^-1 C)`` (fewer sampled
+        lambda_min(Q_theta))`` (``P[0|-1] = P0``, ``P[k|k-1] = A P A^T + Q >=
+        Q``), and the information a step's measurements add is at most
+        ``nu I``, ``nu = max_theta lambda_max(C^T R^-1 C)`` (fewer sampled
         channels add less), so ``P[k|k] >= (1 / mu + nu)^-1 I`` and ``trace
         P[k|k] >= n / (1 / mu + nu)``. The extremes over theta are taken from
         :meth:`~obsgym.uncertain.Prior.extreme_models` (the corners of a box
         prior, where these eigenvalues are extreme for the presets; the
-        analytic bounds for random plants). If ``W`` is singular the bound is
+        analytic bounds for random plants). If ``Q`` is singular the bound is
         0 and the floor falls back to half the smallest ``mse_ref`` of the
         scale probe (then an estimate, not a bound).
         """

@@ -33,7 +33,7 @@ def test_mmae_with_a_one_point_grid_is_the_kalman_filter_of_that_point() -> None
     models = sc.models(theta)
     pl = sc.plant
     kf = KalmanFilter(
-        models.A[0], models.B[0], models.C[0], models.W[0], models.V[0], x0=pl.x0_mean, P0=pl.P0
+        models.A[0], models.B[0], models.C[0], models.Q[0], models.R[0], x0=pl.x0_mean, P0=pl.P0
     )
     bank = MultipleModelFilter(models, pl.x0_mean, pl.P0, switch_probability=1e-3)
     expected = kf.filter(ep.y, ep.u, ep.mask)
@@ -41,6 +41,54 @@ def test_mmae_with_a_one_point_grid_is_the_kalman_filter_of_that_point() -> None
     bank.reset()
     steps = np.array([bank.step(ep.y[0, k], ep.u[0, k], ep.mask[0, k]) for k in range(100)])
     np.testing.assert_allclose(steps, expected[0], rtol=1e-10, atol=1e-12)
+
+
+def test_mmae_covariance_of_a_one_point_grid_is_the_kalman_filters_riccati_p() -> None:
+    sc, ep = _episodes("mismatch", 3, horizon=60)
+    models = sc.models(np.array([[3.0, 0.3]]))
+    pl = sc.plant
+    kf = KalmanFilter(
+        models.A[0], models.B[0], models.C[0], models.Q[0], models.R[0], x0=pl.x0_mean, P0=pl.P0
+    )
+    bank = MultipleModelFilter(models, pl.x0_mean, pl.P0, switch_probability=1e-3)
+    x_kf, P_kf = kf.filter(ep.y, ep.u, ep.mask, return_cov=True)
+    x_hat, P = bank.filter(ep.y, ep.u, ep.mask, return_cov=True)
+    np.testing.assert_allclose(x_hat, x_kf, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(P, P_kf, rtol=1e-10, atol=1e-12)
+
+
+def test_mmae_covariance_is_the_mixture_of_its_floored_weights() -> None:
+    """x_hat = sum_j w_j x_j, P = sum_j w_j (P_j + (x_j - x_hat)(x_j - x_hat)^T), w reported.
+
+    The components are each model's own KalmanFilter; asked together or apart, the
+    outputs are the same bit for bit.
+    """
+    sc, ep = _episodes("noise_shift", 4, horizon=30)
+    pl = sc.plant
+    models = sc.models(sc.prior.grid(2))
+    bank = MultipleModelFilter(models, pl.x0_mean, pl.P0, switch_probability=0.05)
+    x_hat, P, w = bank.filter(ep.y, ep.u, ep.mask, return_cov=True, return_weights=True)
+    assert np.array_equal(x_hat, bank.filter(ep.y, ep.u, ep.mask))
+    assert np.array_equal(w, bank.filter(ep.y, ep.u, ep.mask, return_weights=True)[1])
+    assert np.array_equal(P, bank.filter(ep.y, ep.u, ep.mask, return_cov=True)[1])
+    assert w.min() >= 0.05 / 4 - 1e-15
+    mean, second = np.zeros_like(x_hat), np.zeros_like(P)
+    for j in range(models.size):
+        kf = KalmanFilter(
+            models.A[j],
+            models.B[j],
+            models.C[j],
+            models.Q[j],
+            models.R[j],
+            x0=pl.x0_mean,
+            P0=pl.P0,
+        )
+        x_j, P_j = kf.filter(ep.y, ep.u, ep.mask, return_cov=True)
+        d = x_j - x_hat
+        mean += w[..., j, None] * x_j
+        second += w[..., j, None, None] * (P_j + d[..., :, None] * d[..., None, :])
+    np.testing.assert_allclose(x_hat, mean, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(P, second, rtol=1e-9, atol=1e-12)
 
 
 def test_mmae_weights_concentrate_on_the_true_theta_over_long_episodes() -> None:
@@ -144,7 +192,7 @@ def test_tuned_kalman_never_does_worse_than_its_start_on_training_data() -> None
 
     def make(params):
         mod = sc.models(params[None])
-        return mod.A[0], mod.B[0], mod.C[0], mod.W[0], mod.V[0]
+        return mod.A[0], mod.B[0], mod.C[0], mod.Q[0], mod.R[0]
 
     fit = fit_kalman(
         make,

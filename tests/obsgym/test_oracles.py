@@ -138,8 +138,8 @@ def test_mse_ref_and_k_ref_are_the_plants_kalman_filter(env_id: str) -> None:
                 models.A[i],
                 models.B[i],
                 models.C[i],
-                models.W[i],
-                models.V[i],
+                models.Q[i],
+                models.R[i],
                 x0=np.array(plant.x0_mean),
                 P0=np.array(plant.P0),
             ).filter(y[i], u[i], mask[i], return_covariances=True)

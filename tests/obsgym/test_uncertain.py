@@ -42,7 +42,7 @@ UNCERTAIN_IDS = (
 def _kalman_of(sc: UncertainScenario, theta: np.ndarray) -> KalmanFilter:
     mod = sc.models(theta[None])
     pl = sc.plant
-    return KalmanFilter(mod.A[0], mod.B[0], mod.C[0], mod.W[0], mod.V[0], x0=pl.x0_mean, P0=pl.P0)
+    return KalmanFilter(mod.A[0], mod.B[0], mod.C[0], mod.Q[0], mod.R[0], x0=pl.x0_mean, P0=pl.P0)
 
 
 @pytest.mark.parametrize("name", FAMILIES)
