@@ -144,7 +144,37 @@ class GridRefinement:
 
 
 #: Converged grids of the presets, as :func:`refine_grid` computes them (defaults).
-CONVERGED: dict[str, GridRefinement] = {}
+CONVERGED: dict[str, GridRefinement] = {
+    "mismatch": GridRefinement(
+        "mismatch",
+        (4, 8, 16, 32),
+        (-13.0125, -13.1468, -13.1594, -13.1596),
+        (1.0398, 0.9246, 0.9142, 0.914),
+        16,
+        0.000201,
+    ),
+    "noise_shift": GridRefinement(
+        "noise_shift",
+        (4, 8, 16, 32),
+        (-3.1579, -3.3267, -3.3461, -3.3472),
+        (0.6274, 0.3867, 0.371, 0.371),
+        16,
+        0.001085,
+    ),
+    "gps_wheel_mismatch": GridRefinement(
+        "gps_wheel_mismatch",
+        (4, 8, 16),
+        (-2.2551, -2.2943, -2.2975),
+        (0.3942, 0.3551, 0.3519),
+        8,
+        0.003257,
+    ),
+    # A prior of one point (the rotation is fixed): every grid is that point.
+    "canonical": GridRefinement("canonical", (4, 8), (-7.3101, -7.3101), (0.0121, 0.0121), 4, 0.0),
+    "canonical_rotated": GridRefinement(
+        "canonical_rotated", (4, 8), (-7.3065, -7.3065), (0.0157, 0.0157), 4, 0.0
+    ),
+}
 
 
 def applies(scenario: UncertainScenario) -> bool:
