@@ -336,7 +336,7 @@ def test_bayes_applies_to_box_priors_of_at_most_three_coordinates() -> None:
 
 def test_the_weighted_bound_needs_masks_known_before_the_episode() -> None:
     sc = presets.scenario("noise_shift")
-    dropout = dataclasses.replace(sc, sensing=dataclasses.replace(sc.sensing, dropout=0.1))
+    dropout = dataclasses.replace(sc, schedule=dataclasses.replace(sc.sensing, dropout=0.1))
     specs = uncertain_estimators(dropout)
     assert "bayes" in specs and "bayes_weighted" not in specs
     with pytest.raises(ValueError, match="scenario must have the same masks in every episode"):
