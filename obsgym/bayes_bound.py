@@ -392,10 +392,24 @@ def cached_grid(scenario: UncertainScenario) -> GridRefinement | None:
     return CONVERGED[name] if presets.scenario(name) is scenario else None
 
 
+#: Refinements of scenarios other than the presets, by object (scenarios are immutable).
+_REFINED: dict[int, tuple[UncertainScenario, GridRefinement]] = {}
+
+
 def converged_grid(scenario: UncertainScenario) -> GridRefinement:
     """The cached refinement of a preset (:data:`CONVERGED`), else :func:`refine_grid`'s.
 
-    Any change of a preset (horizon, noise, prior) refines afresh (:func:`cached_grid`).
+    Any change of a preset (horizon, noise, prior) refines afresh (:func:`cached_grid`),
+    once per scenario object: the two Bayes rows of a scenario share the refinement.
     """
     hit = cached_grid(scenario)
-    return hit if hit is not None else refine_grid(scenario)
+    if hit is not None:
+        return hit
+    done = _REFINED.get(id(scenario))
+    if done is not None and done[0] is scenario:
+        return done[1]
+    result = refine_grid(scenario)
+    if len(_REFINED) >= 16:
+        _REFINED.clear()
+    _REFINED[id(scenario)] = (scenario, result)
+    return result

@@ -341,3 +341,23 @@ def test_the_weighted_bound_needs_masks_known_before_the_episode() -> None:
     assert "bayes" in specs and "bayes_weighted" not in specs
     with pytest.raises(ValueError, match="scenario must have the same masks in every episode"):
         bayes_bound.reference_mse(dropout, np.zeros((1, 2)))
+
+
+def test_a_changed_preset_is_refined_once_for_both_rows(monkeypatch) -> None:
+    """Off the cache, the two rows share one refinement of the scenario object."""
+    sc = dataclasses.replace(presets.scenario("gps_wheel_mismatch"), horizon=20)
+    calls: list[str] = []
+    refine = bayes_bound.refine_grid
+
+    def counted(scenario, *args, **kwargs):
+        calls.append(scenario.name)
+        return refine(scenario, *args, **kwargs)
+
+    monkeypatch.setattr(bayes_bound, "refine_grid", counted)
+    specs = uncertain_estimators(sc)
+    plain, weighted = specs["bayes"].build(), specs["bayes_weighted"].build()
+    assert len(calls) == 1
+    assert plain.M == weighted.M and weighted.loss_weights is not None
+    np.testing.assert_array_equal(
+        1.0 / weighted.loss_weights, bayes_bound.reference_mse(sc, sc.prior.grid(plain.M))
+    )
