@@ -37,7 +37,8 @@ name                what                                                       a
                     ``build(grid_size=...)``
 ``bayes_weighted``  the Bayes bound of the normalised MSE (the headline MSE    box priors,
                     dB): the same bank, each model's weight divided by its     d <= 3, masks
-                    clairvoyant ``sum_k mse_ref[k]``; ``build(grid_size=...)`` fixed
+                    clairvoyant ``sum_k mse_ref[k]``;                          fixed
+                    ``build(grid_size=...)``
 ``kalman_adaptive`` Sage-Husa adaptive Kalman filter (Q, R factors)            NoiseScalePrior
 ``kalman_tuned``    one Kalman filter with model and noise fitted to the MSE   a nominal model
                     of training episodes (Greenberg et al. 2023)
