@@ -42,7 +42,7 @@ UNCERTAIN_IDS = (
 def _kalman_of(sc: UncertainScenario, theta: np.ndarray) -> KalmanFilter:
     mod = sc.models(theta[None])
     pl = sc.plant
-    return KalmanFilter(mod.A[0], mod.B[0], mod.C[0], mod.W[0], mod.V[0], x0=pl.x0_mean, P0=pl.P0)
+    return KalmanFilter(mod.A[0], mod.B[0], mod.C[0], mod.Q[0], mod.R[0], x0=pl.x0_mean, P0=pl.P0)
 
 
 @pytest.mark.parametrize("name", FAMILIES)
@@ -224,12 +224,21 @@ def test_prior_must_fit_the_plant_and_scenario_rules() -> None:
 
 def test_which_estimators_apply() -> None:
     expected = {
-        "mismatch": {"kalman", "kalman_oracle", "mmae", "bayes", "kalman_tuned", "window_ls"},
+        "mismatch": {
+            "kalman",
+            "kalman_oracle",
+            "mmae",
+            "bayes",
+            "bayes_weighted",
+            "kalman_tuned",
+            "window_ls",
+        },
         "gps_wheel_mismatch": {
             "kalman",
             "kalman_oracle",
             "mmae",
             "bayes",
+            "bayes_weighted",
             "kalman_tuned",
             "window_ls",
         },
@@ -238,17 +247,27 @@ def test_which_estimators_apply() -> None:
             "kalman_oracle",
             "mmae",
             "bayes",
+            "bayes_weighted",
             "kalman_adaptive",
             "kalman_tuned",
             "window_ls",
         },
         "random_plant_observable": {"kalman_oracle", "window_ls", "rls_kalman", "joint_ekf"},
-        "canonical": {"kalman", "kalman_oracle", "mmae", "bayes", "kalman_tuned", "window_ls"},
+        "canonical": {
+            "kalman",
+            "kalman_oracle",
+            "mmae",
+            "bayes",
+            "bayes_weighted",
+            "kalman_tuned",
+            "window_ls",
+        },
         "canonical_rotated": {
             "kalman",
             "kalman_oracle",
             "mmae",
             "bayes",
+            "bayes_weighted",
             "kalman_tuned",
             "window_ls",
         },
