@@ -5,6 +5,8 @@ site_dir: site
 strict: true
 theme:
   name: material
+  # The system fonts: a page fetches no web font when it is viewed.
+  font: false
   features:
     - navigation.sections
     - content.code.copy
@@ -22,9 +24,11 @@ markdown_extensions:
       generic: true
   - pymdownx.highlight
   - pymdownx.superfences
+# MathJax 3 is served by the site itself (docs/hooks.py copies it from the docs extra):
+# equations render without a network.
 extra_javascript:
   - assets/mathjax-config.js
-  - https://cdn.jsdelivr.net/npm/mathjax@3/es5/tex-mml-chtml.js
+  - assets/mathjax/tex-mml-chtml.js
 plugins:
   - search
   - mkdocstrings:

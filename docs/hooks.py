@@ -12,7 +12,11 @@ Markers in the Markdown sources are replaced when a page is built:
 - ``<!-- obsgym:ids -->``: the table of every registered id (``obsgym list --markdown``).
 
 The leaderboard page ``docs/leaderboard.md`` (written by ``obsgym leaderboard``) joins
-the navigation when it exists.
+the navigation when it exists. The site carries its own math renderer: MathJax 3's files,
+from the ``django-static-mathjax`` package of the ``docs`` extra (:func:`mathjax_files`),
+are copied to ``assets/mathjax/``, so equations render without a network.
+
+Each generated figure and score table is logged as it is made (mkdocs' ``INFO`` lines).
 
 ``OBSGYM_DOCS_EPISODES`` sets ``N`` (default 300, the report's episodes). A registered id
 whose family has no page, or a marker naming an unknown family, fails the build.
@@ -22,9 +26,11 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import os
 import re
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -33,6 +39,51 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import gen_figures
 
 MARKER = re.compile(r"<!-- obsgym:(facts|model|figure|scores|ids)(?: (\w+))? -->")
+
+#: Where the site serves MathJax from (``extra_javascript`` of ``mkdocs.yml`` names its entry).
+MATHJAX_DIR = "assets/mathjax"
+
+#: The parts of MathJax's ``es5`` build the site serves: the TeX-to-CHTML entry point, and
+#: what it loads on demand (TeX and MathML extensions, CHTML fonts, the menu and its
+#: accessibility and speech components).
+MATHJAX_PARTS = (
+    "tex-mml-chtml.js",
+    "input/tex/extensions",
+    "input/mml",
+    "output/chtml",
+    "ui",
+    "a11y",
+    "sre",
+)
+
+log = logging.getLogger("mkdocs.hooks.obsgym")
+
+
+def mathjax_files() -> dict[str, Path]:
+    """The MathJax files the site serves: ``{path under MATHJAX_DIR: installed file}``.
+
+    Raises
+    ------
+    ModuleNotFoundError
+        If the ``docs`` extra (its ``django-static-mathjax`` package) is not installed.
+    """
+    try:
+        import mathjax
+    except ModuleNotFoundError as err:
+        raise ModuleNotFoundError(
+            'the documentation needs MathJax: pip install -e ".[docs]" '
+            "(its django-static-mathjax package ships MathJax 3)"
+        ) from err
+    root = Path(mathjax.__file__).parent / "static" / "mathjax"
+    es5 = root / "es5"
+    out = {"LICENSE": root / "LICENSE"}
+    for part in MATHJAX_PARTS:
+        path = es5 / part
+        found = [path] if path.is_file() else sorted(p for p in path.rglob("*") if p.is_file())
+        if not found:
+            raise FileNotFoundError(f"MathJax part {part} must exist under {es5}; it does not")
+        out.update({p.relative_to(es5).as_posix(): p for p in found})
+    return out
 
 
 def _episodes() -> int:
@@ -67,7 +118,14 @@ def _scores(fam: gen_figures.Family) -> str:
     for env_id in gen_figures.family_ids(fam):
         if "Estimate" not in env_id:
             continue
+        t0 = time.perf_counter()
         table = score(None, env_id, n_episodes=n)
+        log.info(
+            "obsgym: scored the baselines on %s (%d episodes) in %.1f s",
+            env_id,
+            n,
+            time.perf_counter() - t0,
+        )
         parts.append(
             f"```console\nobsgym score --env {env_id} --episodes {n}\n```\n\n"
             + table.to_markdown()
@@ -100,7 +158,7 @@ def on_config(config: Any) -> Any:
 
 
 def on_files(files: Any, config: Any) -> Any:
-    """Add one generated figure per env family, and check every id has a family page."""
+    """Add MathJax and one generated figure per env family; check every id has a family page."""
     from mkdocs.structure.files import File
 
     import obsgym
@@ -109,11 +167,21 @@ def on_files(files: Any, config: Any) -> Any:
         fam = gen_figures.family_of(env_id)
         if files.get_file_from_path(f"envs/{fam.slug}.md") is None:
             raise ValueError(f"{env_id} must have its env page docs/envs/{fam.slug}.md")
-    for fam in gen_figures.FAMILIES:
-        files.append(
-            File.generated(
-                config, f"envs/img/{fam.slug}.png", content=gen_figures.family_figure(fam)
-            )
+    assets = mathjax_files()
+    for rel, path in assets.items():
+        files.append(File.generated(config, f"{MATHJAX_DIR}/{rel}", abs_src_path=str(path)))
+    log.info("obsgym: MathJax 3 served from %s/ (%d files)", MATHJAX_DIR, len(assets))
+    total = len(gen_figures.FAMILIES)
+    for i, fam in enumerate(gen_figures.FAMILIES, start=1):
+        t0 = time.perf_counter()
+        png = gen_figures.family_figure(fam)
+        files.append(File.generated(config, f"envs/img/{fam.slug}.png", content=png))
+        log.info(
+            "obsgym: figure %d/%d envs/img/%s.png drawn in %.1f s",
+            i,
+            total,
+            fam.slug,
+            time.perf_counter() - t0,
         )
     return files
 

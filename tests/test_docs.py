@@ -4,6 +4,11 @@
 reference or a generated part (``docs/hooks.py``) that cannot be made. The Python blocks
 of the pages run as written, every registered id has its env page with a figure drawn
 from the env, and no page speaks of the project's own bookkeeping.
+
+The built site works offline: it fetches nothing from another host, and headless
+Chromium (:mod:`site_browser`) shows its pages with their equations typeset, their
+images loaded and no console error. Without Chromium and chromedriver those tests skip,
+unless ``OBSGYM_REQUIRE_BROWSER=1`` (as CI sets it) makes them fail.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ DOCS = ROOT / "docs"
 sys.path.insert(0, str(DOCS))
 
 import gen_figures  # noqa: E402
+from site_browser import BROWSER_PACKAGES, PageCheck, SiteBrowser, find_browser  # noqa: E402
 
 #: What no page may say: the project's bookkeeping and machine paths.
 FORBIDDEN = re.compile(
@@ -180,3 +186,67 @@ def test_score_tutorial_prints_its_claims(capsys: pytest.CaptureFixture[str]) ->
     # The kalman_ss runner scores as the kalman_ss row; the untrained PPO is worse than kalman.
     assert out.count("True") >= 2, out
     assert re.search(r"mmae closes \d+ % of the gap", out)
+
+
+# ------------------------------------------------------------------ the site offline
+#: The pages opened in the browser: the equations, an env page (math and its figure) and
+#: the leaderboard (its figures).
+BROWSER_PAGES = ("baselines/", "envs/lti/", "leaderboard/")
+
+#: A reference to another host: what a page would fetch when it is viewed.
+REMOTE = re.compile(r"""<(?:script|link|img|iframe)\b[^>]*\b(?:src|href)=["']?(?:https?:)?//""")
+
+
+@pytest.mark.slow
+def test_the_built_site_fetches_nothing_from_another_host(site: Path) -> None:
+    for html in sorted(site.rglob("*.html")):
+        hit = REMOTE.search(html.read_text(encoding="utf-8"))
+        assert hit is None, f"{html.relative_to(site)} loads {hit.group(0)!r} when viewed"
+    assert (site / "assets" / "mathjax" / "tex-mml-chtml.js").is_file()
+    assert sorted((site / "assets" / "mathjax" / "output" / "chtml" / "fonts").rglob("*.woff"))
+
+
+@pytest.fixture(scope="module")
+def browsed(site: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, PageCheck]:
+    """The pages of :data:`BROWSER_PAGES` as headless Chromium shows them."""
+    found = find_browser()
+    if found is None:
+        message = (
+            "headless Chromium and chromedriver are needed to open the built site "
+            f"(apt-get install -y {BROWSER_PACKAGES})"
+        )
+        if os.environ.get("OBSGYM_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"OBSGYM_REQUIRE_BROWSER=1 but {message}", pytrace=False)
+        pytest.skip(message)
+    assert (DOCS / "leaderboard.md").is_file(), "the leaderboard page is part of the site"
+    shots = tmp_path_factory.mktemp("screenshots")
+    with SiteBrowser(site, shots, *found) as browser:
+        return {page: browser.check(page) for page in BROWSER_PAGES}
+
+
+@pytest.mark.slow
+def test_the_browser_shows_typeset_math_not_tex(
+    browsed: dict[str, PageCheck], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with capsys.disabled():
+        for check in browsed.values():
+            print(f"\nscreenshot of {check.url}: {check.screenshot}")
+    for page, check in browsed.items():
+        assert check.screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", check.screenshot
+        assert check.rendered == check.math, f"{page}: {check.rendered} of {check.math} typeset"
+        assert check.raw_tex == (), f"{page} shows TeX delimiters: {check.raw_tex[:3]}"
+        assert check.math_errors == (), f"{page} shows TeX errors: {check.math_errors[:3]}"
+    assert browsed["baselines/"].math > 50 and browsed["envs/lti/"].math > 5
+
+
+@pytest.mark.slow
+def test_the_browser_loads_every_image(browsed: dict[str, PageCheck]) -> None:
+    for page, check in browsed.items():
+        assert check.broken_images == (), f"{page}: images not loaded {check.broken_images}"
+    assert browsed["envs/lti/"].images >= 1 and browsed["leaderboard/"].images >= 1
+
+
+@pytest.mark.slow
+def test_the_browser_console_has_no_error(browsed: dict[str, PageCheck]) -> None:
+    for page, check in browsed.items():
+        assert check.console_errors == (), f"{page}: {check.console_errors}"
