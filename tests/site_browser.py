@@ -38,7 +38,8 @@ function inspect() {
   const walker = document.createTreeWalker(document.body, NodeFilter.SHOW_TEXT);
   for (let node = walker.nextNode(); node; node = walker.nextNode()) {
     const text = node.nodeValue;
-    if (/\\\(|\\\)|\\\[|\\\]|\$\$/.test(text) && !skipped(node)) raw.push(text.trim().slice(0, 120));
+    const delimited = /\\\(|\\\)|\\\[|\\\]|\$\$/.test(text);
+    if (delimited && !skipped(node)) raw.push(text.trim().slice(0, 120));
   }
   const math = document.querySelectorAll(".arithmatex");
   const first = math.length ? math[0] : null;
