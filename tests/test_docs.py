@@ -94,11 +94,13 @@ def test_every_id_has_its_env_page_with_figure_and_scores(site: Path) -> None:
         "Arguments",
         "Info keys",
         "Baselines",
+        "How to cite",
         "Version history",
     ):
         for fam in gen_figures.FAMILIES:
             text = (DOCS / "envs" / f"{fam.slug}.md").read_text(encoding="utf-8")
             assert f"## {section}" in text, (fam.slug, section)
+            assert "(../index.md#cite-obsgym)" in text, fam.slug
 
 
 @pytest.mark.slow
