@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_list_prints_every_registered_id_with_its_description(capsys):
-    assert cli.main(["list"]) == 0
+    assert cli.main(["list", "--wide"]) == 0
     out = capsys.readouterr().out
     lines = out.splitlines()
     for spec in ENV_SPECS:
