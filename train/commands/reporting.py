@@ -71,7 +71,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     require_extra(NAME, "train")
-    from train.evaluation.report import quick_report, run_report  # the train extra
+    from train.evaluation.report import quick_headline, quick_report, run_report  # train extra
 
     out = Path(args.out or ("reports/quick" if args.quick else "reports/latest"))
     check_writable_dir(out, "--out")
@@ -83,18 +83,19 @@ def run(args: argparse.Namespace) -> int:
             timesteps=args.timesteps,
             progress=not args.no_progress,
         )
-    else:
-        path = run_report(
-            env_ids=args.env,
-            runs_dir=Path(args.runs_dir),
-            models=args.model,
-            out_dir=out,
-            n_episodes=args.episodes or 500,
-            seed=args.seed,
-            checkpoint=args.checkpoint,
-            progress=not args.no_progress,
-            trust_pickle=args.trust_pickle,
-            trust=args.trust_code,
-        )
+        print(quick_headline(path))  # the last line: the result and where the report is
+        return 0
+    path = run_report(
+        env_ids=args.env,
+        runs_dir=Path(args.runs_dir),
+        models=args.model,
+        out_dir=out,
+        n_episodes=args.episodes or 500,
+        seed=args.seed,
+        checkpoint=args.checkpoint,
+        progress=not args.no_progress,
+        trust_pickle=args.trust_pickle,
+        trust=args.trust_code,
+    )
     print(f"report written to {path}")
     return 0

@@ -887,6 +887,101 @@ def run_report(
     return out / "report.md"
 
 
+#: Training steps per second of the main job's PPO (one torch thread), when no earlier run
+#: under the output folder recorded its own (``steps_per_s`` of its ``result.json``).
+QUICK_TYPICAL_STEPS_PER_S = 2500.0
+
+#: Seconds the main job's scoring takes per report episode (both ids, every row).
+QUICK_TYPICAL_SCORING_S_PER_EPISODE = 0.1
+
+
+def _duration(seconds: float) -> str:
+    """``"about 40 s"``, ``"about 4.5 min"``: a rough duration for a message."""
+    if seconds < 90:
+        return f"about {max(seconds, 1):.0f} s"
+    return f"about {seconds / 60:.1f} min"
+
+
+def _recorded_rate(runs_root: Path, env_id: str, algo: str) -> float | None:
+    """The training steps/s the newest ``algo`` run of ``env_id`` under ``runs_root`` recorded."""
+    import json
+
+    from train.io import slug
+
+    best: tuple[float, float] | None = None
+    for path in (runs_root / slug(env_id)).glob(f"{algo}_*/result.json"):
+        try:
+            rate = float(json.loads(path.read_text(encoding="utf-8")).get("steps_per_s"))
+            mtime = path.stat().st_mtime
+        except (OSError, ValueError, TypeError, AttributeError):
+            continue  # unreadable, or not a number: not a measurement
+        if np.isfinite(rate) and 1.0 <= rate <= 1e7 and (best is None or mtime > best[0]):
+            best = (mtime, rate)
+    return None if best is None else best[1]
+
+
+def _quick_plan(config: Any, n_episodes: int, out: Path) -> tuple[str, float]:
+    """What the main job will do and about how long it takes; and the training rate assumed."""
+    steps = int(config["n_timesteps"])
+    recorded = _recorded_rate(out / "runs", QUICK_IDS[0], config["algo"])
+    rate = recorded or QUICK_TYPICAL_STEPS_PER_S
+    where = "as the last run here measured" if recorded else "a typical rate on one core"
+    train_s = steps / rate
+    score_s = n_episodes * QUICK_TYPICAL_SCORING_S_PER_EPISODE
+    text = "\n".join(
+        [
+            f"obsgym report --quick: the main job, {_duration(train_s + score_s)} in all:",
+            f"  1. train PPO on {QUICK_IDS[0]} for {steps} steps (train/hyperparams/ppo.yml, "
+            "1 torch thread):",
+            f"     {_duration(train_s)} at {rate:,.0f} steps/s ({where}); a line per validation "
+            "gives PPO's",
+            "     MSE in dB against the Kalman filter's (0 dB = optimal; lower is better);",
+            f"  2. score it and every applicable baseline on the same {n_episodes} seeded "
+            "episodes of",
+            f"     {' and '.join(QUICK_IDS)} into {out / 'report.md'}: {_duration(score_s)}.",
+        ]
+    )
+    return text, rate
+
+
+def _validation_line(row: dict[str, Any], steps: int, rate: float, t0: float) -> str:
+    """One validation during training: where it is, its score and the time left."""
+    done = int(row["timesteps"])
+    elapsed = time.perf_counter() - t0
+    measured = done / elapsed if elapsed > 0 and done > 0 else rate
+    left_s = max(steps - done, 0) / measured
+    left = "training done" if done >= steps else f"{_duration(left_s)} left"
+    return (
+        f"  validation at {done}/{steps} steps ({100 * done / max(steps, 1):.0f} %): "
+        f"PPO {_fmt(float(row['mse_db']))} dB; {elapsed:.0f} s in, {left}"
+    )
+
+
+def quick_headline(report: Path) -> str:
+    """The main job's last line: the agent against the Kalman filter, and where the report is.
+
+    Read from the ``results.json`` beside ``report`` (the agent's and the ``kalman`` row of
+    ``QUICK_IDS[0]``).
+    """
+    import json
+
+    results = json.loads((report.parent / "results.json").read_text(encoding="utf-8"))
+    rows = [r for r in results["results"] if r["env_id"] == QUICK_IDS[0]]
+    kalman = next(r for r in rows if r["estimator"] == "kalman")
+    agent = next((r for r in rows if r["type"] == "agent"), None)
+    where = f"on {QUICK_IDS[0]} (0 dB = optimal; lower is better); report: {report}"
+    if agent is None:
+        return f"the Kalman filter {_fmt(float(kalman['mse_db']))} dB {where}"
+    delta = (
+        f"paired Δ {_fmt(float(agent['delta_vs_kalman_db']))} "
+        f"[{_fmt(float(agent['delta_ci_low_db']))}, {_fmt(float(agent['delta_ci_high_db']))}]"
+    )
+    return (
+        f"PPO {_fmt(float(agent['mse_db']))} dB vs the Kalman filter's "
+        f"{_fmt(float(kalman['mse_db']))} dB ({delta}) {where}"
+    )
+
+
 def quick_report(
     out_dir: Path | str = "reports/quick",
     n_episodes: int | None = None,
@@ -898,18 +993,31 @@ def quick_report(
 
     The run goes to ``<out_dir>/runs/``; the report covers :data:`QUICK_IDS`
     with every applicable baseline and the new agent (``n_episodes`` default 300).
+    It prints its plan and an estimate of its duration first (training steps over the
+    rate the last run under ``out_dir`` recorded, else :data:`QUICK_TYPICAL_STEPS_PER_S`),
+    then a line per validation with the time left; :func:`quick_headline` is its result.
     """
     out = Path(out_dir)
-    check_episode_memory(QUICK_IDS[0], n_episodes or 300)
+    n = n_episodes or 300
+    check_episode_memory(QUICK_IDS[0], n)
     config = resolve_run_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
-    print(
-        f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config['n_timesteps']} steps "
-        f"(train/hyperparams/ppo.yml [{config['hyperparams_key']}], 1 torch thread)",
-        flush=True,
-    )
+    plan, rate = _quick_plan(config, n, out)
+    print(plan, flush=True)
+    steps = int(config["n_timesteps"])
     t0 = time.perf_counter()
-    run = train_run(config, out / "runs", progress=progress, command="obsgym report --quick")
+
+    def validation(row: dict[str, Any]) -> None:
+        print(_validation_line(row, steps, rate, t0), flush=True)
+
+    run = train_run(
+        config,
+        out / "runs",
+        progress=progress,
+        command="obsgym report --quick",
+        on_evaluation=validation,
+    )
     print(f"trained in {time.perf_counter() - t0:.1f} s; run saved in {run.run_dir}", flush=True)
+    print(f"scoring on {n} episodes of {' and '.join(QUICK_IDS)} ...", flush=True)
     intro = [
         f"The main job (`obsgym report --quick`): a PPO agent trained on the spot on "
         f"`{QUICK_IDS[0]}` "
@@ -921,7 +1029,7 @@ def quick_report(
         env_ids=list(QUICK_IDS),
         models=[str(run.run_dir)],
         out_dir=out,
-        n_episodes=n_episodes or 300,
+        n_episodes=n,
         seed=seed,
         progress=progress,
         title="obsgym quick report",
