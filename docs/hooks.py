@@ -110,6 +110,13 @@ def _ids_table() -> str:
     return buf.getvalue()
 
 
+def _reference(env_id: str) -> str:
+    """What 0 dB is on ``env_id``: its registered reference estimator."""
+    import obsgym
+
+    return next(spec.reference for spec in obsgym.ENV_SPECS if spec.id == env_id)
+
+
 def _scores(fam: gen_figures.Family) -> str:
     from train.evaluation.score import score
 
@@ -129,7 +136,8 @@ def _scores(fam: gen_figures.Family) -> str:
         parts.append(
             f"```console\nobsgym score --env {env_id} --episodes {n}\n```\n\n"
             + table.to_markdown()
-            + "\n"
+            + f"\n*Lower is better; 0 dB is the id's reference `mse_ref`, the "
+            f"{_reference(env_id)}.*\n"
         )
     return "\n".join(parts)
 

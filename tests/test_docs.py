@@ -13,6 +13,7 @@ unless ``OBSGYM_REQUIRE_BROWSER=1`` (as CI sets it) makes them fail.
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 import subprocess
@@ -161,33 +162,92 @@ def test_a_leaderboard_page_joins_the_navigation(tmp_path: Path) -> None:
     assert len(hooks.on_config(config)["nav"]) == 4  # listed once
 
 
-def _python_blocks() -> list[tuple[str, str]]:
+#: A page's Python block; a fence that names a file (```` ```python title="my_estimators.py" ````)
+#: holds a module the reader saves, which the page's later blocks import.
+PYTHON_BLOCK = re.compile(r'```python(?: title="(\w+\.py)")?\n(.*?)```', re.S)
+
+
+def _python_blocks() -> list[tuple[str, str, str]]:
+    """Every Python block of the pages: (page, file name or "", code)."""
     blocks = []
     for page in _pages():
-        for code in re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), re.S):
-            blocks.append((page.relative_to(DOCS).as_posix(), code))
+        for title, code in PYTHON_BLOCK.findall(page.read_text(encoding="utf-8")):
+            blocks.append((page.relative_to(DOCS).as_posix(), title, code))
     return blocks
 
 
-@pytest.mark.parametrize("page", sorted({p for p, _ in _python_blocks()}))
+def _import_saved_module(
+    folder: Path, title: str, code: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Save a page's module block as ``folder/title`` and import it, as a reader would.
+
+    Importing must do nothing: no output, no env made, nothing scored.
+    """
+    import gymnasium
+
+    import train.evaluation.score
+
+    (folder / title).write_text(code, encoding="utf-8")
+    name = Path(title).stem
+    sys.modules.pop(name, None)
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError(f"importing {title} must only define its estimators")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(gymnasium, "make", refuse)
+        patch.setattr(train.evaluation.score, "score", refuse)
+        module = importlib.import_module(name)
+    monkeypatch.setitem(sys.modules, name, module)  # removed again after the test
+
+
+def _run_page(
+    page: str,
+    folder: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> str:
+    """Run the blocks of ``page`` in order in one namespace, as a reader would; the output."""
+    monkeypatch.syspath_prepend(str(folder))
+    scope: dict[str, object] = {"__name__": "docs"}
+    printed = []
+    for _, title, code in (b for b in _python_blocks() if b[0] == page):
+        if title:
+            _import_saved_module(folder, title, code, monkeypatch)
+            assert capsys.readouterr().out == "", f"importing {title} of {page} prints nothing"
+            continue
+        exec(compile(code, page, "exec"), scope)
+        out = capsys.readouterr().out
+        assert out.strip(), f"every block of {page} prints its result"
+        printed.append(out)
+    return "".join(printed)
+
+
+@pytest.mark.parametrize("page", sorted({p for p, _, _ in _python_blocks()}))
 def test_python_blocks_of_each_page_run_in_order(
-    page: str, capsys: pytest.CaptureFixture[str]
+    page: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """A page's blocks share one namespace, as a reader running them in order would."""
-    scope: dict[str, object] = {"__name__": "docs"}
-    for code in (c for p, c in _python_blocks() if p == page):
-        exec(compile(code, page, "exec"), scope)
-        assert capsys.readouterr().out.strip(), f"every block of {page} prints its result"
+    _run_page(page, tmp_path, capsys, monkeypatch)
 
 
-def test_score_tutorial_prints_its_claims(capsys: pytest.CaptureFixture[str]) -> None:
-    scope: dict[str, object] = {"__name__": "docs"}
-    for code in (c for p, c in _python_blocks() if p == "score.md"):
-        exec(compile(code, "score.md", "exec"), scope)
-    out = capsys.readouterr().out
+def test_score_tutorial_prints_its_claims(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from train.evaluation.score_command import load_estimator
+
+    out = _run_page("score.md", tmp_path, capsys, monkeypatch)
     # The kalman_ss runner scores as the kalman_ss row; the untrained PPO is worse than kalman.
     assert out.count("True") >= 2, out
     assert re.search(r"mmae closes \d+ % of the gap", out)
+    # The page's module is what its command line names: obsgym score loads the saved file.
+    (module,) = [t for p, t, _ in _python_blocks() if p == "score.md" and t]
+    command = "obsgym score --estimator my_estimators.py:my_observer"
+    assert module == "my_estimators.py" and command in (DOCS / "score.md").read_text()
+    assert load_estimator(f"{tmp_path / module}:my_observer").__name__ == "my_observer"
 
 
 # ------------------------------------------------------------------ the site offline
