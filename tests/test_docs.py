@@ -44,7 +44,8 @@ def _pages() -> list[Path]:
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """The site built by ``mkdocs build --strict``, and what the build logged."""
     out = tmp_path_factory.mktemp("site")
     env = {**os.environ, "OBSGYM_DOCS_EPISODES": "20", "MPLBACKEND": "Agg"}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
@@ -58,7 +59,26 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
         check=False,
     )
     assert proc.returncode == 0, proc.stderr[-5000:]
-    return out
+    return out, proc.stderr
+
+
+@pytest.fixture(scope="module")
+def site(built: tuple[Path, str]) -> Path:
+    return built[0]
+
+
+@pytest.mark.slow
+def test_the_build_logs_each_figure_and_score_table_as_it_makes_them(
+    built: tuple[Path, str],
+) -> None:
+    log = built[1]
+    total = len(gen_figures.FAMILIES)
+    at = [log.index(f"obsgym: figure {i}/{total} envs/img/{fam.slug}.png drawn in ")
+          for i, fam in enumerate(gen_figures.FAMILIES, start=1)]  # fmt: skip
+    assert at == sorted(at)
+    for env_id in (i for i in obsgym.env_ids() if "Estimate" in i):
+        assert f"obsgym: scored the baselines on {env_id} (20 episodes) in " in log, env_id
+    assert "obsgym: MathJax 3 served from assets/mathjax/" in log
 
 
 @pytest.mark.slow

@@ -889,7 +889,7 @@ def run_report(
 
 #: Training steps per second of the main job's PPO (one torch thread), when no earlier run
 #: under the output folder recorded its own (``steps_per_s`` of its ``result.json``).
-QUICK_TYPICAL_STEPS_PER_S = 2500.0
+QUICK_TYPICAL_STEPS_PER_S = 4000.0
 
 #: Seconds the main job's scoring takes per report episode (both ids, every row).
 QUICK_TYPICAL_SCORING_S_PER_EPISODE = 0.1
