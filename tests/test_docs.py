@@ -289,8 +289,8 @@ def test_the_built_site_fetches_nothing_from_another_host(site: Path) -> None:
 
 
 @pytest.fixture(scope="module")
-def browsed(site: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, PageCheck]:
-    """The pages of :data:`BROWSER_PAGES` as headless Chromium shows them."""
+def browser() -> tuple[str, str]:
+    """The system Chromium and chromedriver; a skip without them, a failure if CI needs them."""
     found = find_browser()
     if found is None:
         message = (
@@ -300,10 +300,18 @@ def browsed(site: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, P
         if os.environ.get("OBSGYM_REQUIRE_BROWSER") == "1":
             pytest.fail(f"OBSGYM_REQUIRE_BROWSER=1 but {message}", pytrace=False)
         pytest.skip(message)
+    return found
+
+
+@pytest.fixture(scope="module")
+def browsed(
+    browser: tuple[str, str], site: Path, tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, PageCheck]:
+    """The pages of :data:`BROWSER_PAGES` as headless Chromium shows them."""
     assert (DOCS / "leaderboard.md").is_file(), "the leaderboard page is part of the site"
     shots = tmp_path_factory.mktemp("screenshots")
-    with SiteBrowser(site, shots, *found) as browser:
-        return {page: browser.check(page) for page in BROWSER_PAGES}
+    with SiteBrowser(site, shots, *browser) as chromium:
+        return {page: chromium.check(page) for page in BROWSER_PAGES}
 
 
 @pytest.mark.slow
