@@ -71,3 +71,18 @@ def test_the_estimate_uses_the_rate_the_newest_run_recorded(tmp_path: Path) -> N
     assert "about 3.3 min at" in plan  # 600000 steps / 3000 steps/s = 200 s
     plan, rate = _quick_plan(config, 300, tmp_path / "elsewhere")
     assert rate == QUICK_TYPICAL_STEPS_PER_S and "a typical rate on one core" in plan
+
+
+def test_the_getting_started_page_shows_the_plan_the_job_prints(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    page = Path(__file__).resolve().parents[2] / "docs" / "getting-started.md"
+    block = next(
+        b
+        for b in re.findall(r"```text\n(.*?)```", page.read_text(encoding="utf-8"), re.S)
+        if b.startswith("obsgym report --quick: the main job")
+    )
+    monkeypatch.chdir(tmp_path)  # a first run: no earlier run recorded a rate
+    config = resolve_run_config("ppo", QUICK_IDS[0], seed=0)
+    plan, _ = _quick_plan(config, 300, Path("reports/quick"))
+    assert block.splitlines()[: len(plan.splitlines())] == plan.splitlines()

@@ -892,7 +892,7 @@ def run_report(
 QUICK_TYPICAL_STEPS_PER_S = 4000.0
 
 #: Seconds the main job's scoring takes per report episode (both ids, every row).
-QUICK_TYPICAL_SCORING_S_PER_EPISODE = 0.1
+QUICK_TYPICAL_SCORING_S_PER_EPISODE = 0.05
 
 
 def _duration(seconds: float) -> str:
