@@ -4,10 +4,16 @@
 reference or a generated part (``docs/hooks.py``) that cannot be made. The Python blocks
 of the pages run as written, every registered id has its env page with a figure drawn
 from the env, and no page speaks of the project's own bookkeeping.
+
+The built site works offline: it fetches nothing from another host, and headless
+Chromium (:mod:`site_browser`) shows its pages with their equations typeset, their
+images loaded and no console error. Without Chromium and chromedriver those tests skip,
+unless ``OBSGYM_REQUIRE_BROWSER=1`` (as CI sets it) makes them fail.
 """
 
 from __future__ import annotations
 
+import importlib
 import os
 import re
 import subprocess
@@ -23,6 +29,7 @@ DOCS = ROOT / "docs"
 sys.path.insert(0, str(DOCS))
 
 import gen_figures  # noqa: E402
+from site_browser import BROWSER_PACKAGES, PageCheck, SiteBrowser, find_browser  # noqa: E402
 
 #: What no page may say: the project's bookkeeping and machine paths.
 FORBIDDEN = re.compile(
@@ -37,7 +44,8 @@ def _pages() -> list[Path]:
 
 
 @pytest.fixture(scope="module")
-def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
+    """The site built by ``mkdocs build --strict``, and what the build logged."""
     out = tmp_path_factory.mktemp("site")
     env = {**os.environ, "OBSGYM_DOCS_EPISODES": "20", "MPLBACKEND": "Agg"}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
@@ -51,7 +59,26 @@ def site(tmp_path_factory: pytest.TempPathFactory) -> Path:
         check=False,
     )
     assert proc.returncode == 0, proc.stderr[-5000:]
-    return out
+    return out, proc.stderr
+
+
+@pytest.fixture(scope="module")
+def site(built: tuple[Path, str]) -> Path:
+    return built[0]
+
+
+@pytest.mark.slow
+def test_the_build_logs_each_figure_and_score_table_as_it_makes_them(
+    built: tuple[Path, str],
+) -> None:
+    log = built[1]
+    total = len(gen_figures.FAMILIES)
+    at = [log.index(f"obsgym: figure {i}/{total} envs/img/{fam.slug}.png drawn in ")
+          for i, fam in enumerate(gen_figures.FAMILIES, start=1)]  # fmt: skip
+    assert at == sorted(at)
+    for env_id in (i for i in obsgym.env_ids() if "Estimate" in i):
+        assert f"obsgym: scored the baselines on {env_id} (20 episodes) in " in log, env_id
+    assert "obsgym: MathJax 3 served from assets/mathjax/" in log
 
 
 @pytest.mark.slow
@@ -88,11 +115,13 @@ def test_every_id_has_its_env_page_with_figure_and_scores(site: Path) -> None:
         "Arguments",
         "Info keys",
         "Baselines",
+        "How to cite",
         "Version history",
     ):
         for fam in gen_figures.FAMILIES:
             text = (DOCS / "envs" / f"{fam.slug}.md").read_text(encoding="utf-8")
             assert f"## {section}" in text, (fam.slug, section)
+            assert "(../index.md#cite-obsgym)" in text, fam.slug
 
 
 @pytest.mark.slow
@@ -153,30 +182,161 @@ def test_a_leaderboard_page_joins_the_navigation(tmp_path: Path) -> None:
     assert len(hooks.on_config(config)["nav"]) == 4  # listed once
 
 
-def _python_blocks() -> list[tuple[str, str]]:
+#: A page's Python block; a fence that names a file (```` ```python title="my_estimators.py" ````)
+#: holds a module the reader saves, which the page's later blocks import.
+PYTHON_BLOCK = re.compile(r'```python(?: title="(\w+\.py)")?\n(.*?)```', re.S)
+
+
+def _python_blocks() -> list[tuple[str, str, str]]:
+    """Every Python block of the pages: (page, file name or "", code)."""
     blocks = []
     for page in _pages():
-        for code in re.findall(r"```python\n(.*?)```", page.read_text(encoding="utf-8"), re.S):
-            blocks.append((page.relative_to(DOCS).as_posix(), code))
+        for title, code in PYTHON_BLOCK.findall(page.read_text(encoding="utf-8")):
+            blocks.append((page.relative_to(DOCS).as_posix(), title, code))
     return blocks
 
 
-@pytest.mark.parametrize("page", sorted({p for p, _ in _python_blocks()}))
+def _import_saved_module(
+    folder: Path, title: str, code: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Save a page's module block as ``folder/title`` and import it, as a reader would.
+
+    Importing must do nothing: no output, no env made, nothing scored.
+    """
+    import gymnasium
+
+    import train.evaluation.score
+
+    (folder / title).write_text(code, encoding="utf-8")
+    name = Path(title).stem
+    sys.modules.pop(name, None)
+
+    def refuse(*args: object, **kwargs: object) -> None:
+        raise AssertionError(f"importing {title} must only define its estimators")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(gymnasium, "make", refuse)
+        patch.setattr(train.evaluation.score, "score", refuse)
+        module = importlib.import_module(name)
+    monkeypatch.setitem(sys.modules, name, module)  # removed again after the test
+
+
+def _run_page(
+    page: str,
+    folder: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
+) -> str:
+    """Run the blocks of ``page`` in order in one namespace, as a reader would; the output."""
+    monkeypatch.syspath_prepend(str(folder))
+    scope: dict[str, object] = {"__name__": "docs"}
+    printed = []
+    for _, title, code in (b for b in _python_blocks() if b[0] == page):
+        if title:
+            _import_saved_module(folder, title, code, monkeypatch)
+            assert capsys.readouterr().out == "", f"importing {title} of {page} prints nothing"
+            continue
+        exec(compile(code, page, "exec"), scope)
+        out = capsys.readouterr().out
+        assert out.strip(), f"every block of {page} prints its result"
+        printed.append(out)
+    return "".join(printed)
+
+
+@pytest.mark.parametrize("page", sorted({p for p, _, _ in _python_blocks()}))
 def test_python_blocks_of_each_page_run_in_order(
-    page: str, capsys: pytest.CaptureFixture[str]
+    page: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """A page's blocks share one namespace, as a reader running them in order would."""
-    scope: dict[str, object] = {"__name__": "docs"}
-    for code in (c for p, c in _python_blocks() if p == page):
-        exec(compile(code, page, "exec"), scope)
-        assert capsys.readouterr().out.strip(), f"every block of {page} prints its result"
+    _run_page(page, tmp_path, capsys, monkeypatch)
 
 
-def test_score_tutorial_prints_its_claims(capsys: pytest.CaptureFixture[str]) -> None:
-    scope: dict[str, object] = {"__name__": "docs"}
-    for code in (c for p, c in _python_blocks() if p == "score.md"):
-        exec(compile(code, "score.md", "exec"), scope)
-    out = capsys.readouterr().out
+def test_score_tutorial_prints_its_claims(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from train.evaluation.score_command import load_estimator
+
+    out = _run_page("score.md", tmp_path, capsys, monkeypatch)
     # The kalman_ss runner scores as the kalman_ss row; the untrained PPO is worse than kalman.
     assert out.count("True") >= 2, out
     assert re.search(r"mmae closes \d+ % of the gap", out)
+    # The page's module is what its command line names: obsgym score loads the saved file.
+    (module,) = [t for p, t, _ in _python_blocks() if p == "score.md" and t]
+    command = "obsgym score --estimator my_estimators.py:my_observer"
+    assert module == "my_estimators.py" and command in (DOCS / "score.md").read_text()
+    assert load_estimator(f"{tmp_path / module}:my_observer").__name__ == "my_observer"
+
+
+# ------------------------------------------------------------------ the site offline
+#: The pages opened in the browser: the equations, an env page (math and its figure) and
+#: the leaderboard (its figures).
+BROWSER_PAGES = ("baselines/", "envs/lti/", "leaderboard/")
+
+#: A reference to another host: what a page would fetch when it is viewed.
+REMOTE = re.compile(r"""<(?:script|link|img|iframe)\b[^>]*\b(?:src|href)=["']?(?:https?:)?//""")
+
+
+@pytest.mark.slow
+def test_the_built_site_fetches_nothing_from_another_host(site: Path) -> None:
+    for html in sorted(site.rglob("*.html")):
+        hit = REMOTE.search(html.read_text(encoding="utf-8"))
+        assert hit is None, f"{html.relative_to(site)} loads {hit.group(0)!r} when viewed"
+    assert (site / "assets" / "mathjax" / "tex-mml-chtml.js").is_file()
+    assert sorted((site / "assets" / "mathjax" / "output" / "chtml" / "fonts").rglob("*.woff"))
+
+
+@pytest.fixture(scope="module")
+def browser() -> tuple[str, str]:
+    """The system Chromium and chromedriver; a skip without them, a failure if CI needs them."""
+    found = find_browser()
+    if found is None:
+        message = (
+            "headless Chromium and chromedriver are needed to open the built site "
+            f"(apt-get install -y {BROWSER_PACKAGES})"
+        )
+        if os.environ.get("OBSGYM_REQUIRE_BROWSER") == "1":
+            pytest.fail(f"OBSGYM_REQUIRE_BROWSER=1 but {message}", pytrace=False)
+        pytest.skip(message)
+    return found
+
+
+@pytest.fixture(scope="module")
+def browsed(
+    browser: tuple[str, str], site: Path, tmp_path_factory: pytest.TempPathFactory
+) -> dict[str, PageCheck]:
+    """The pages of :data:`BROWSER_PAGES` as headless Chromium shows them."""
+    assert (DOCS / "leaderboard.md").is_file(), "the leaderboard page is part of the site"
+    shots = tmp_path_factory.mktemp("screenshots")
+    with SiteBrowser(site, shots, *browser) as chromium:
+        return {page: chromium.check(page) for page in BROWSER_PAGES}
+
+
+@pytest.mark.slow
+def test_the_browser_shows_typeset_math_not_tex(
+    browsed: dict[str, PageCheck], capsys: pytest.CaptureFixture[str]
+) -> None:
+    with capsys.disabled():
+        for check in browsed.values():
+            print(f"\nscreenshot of {check.url}: {check.screenshot}")
+    for page, check in browsed.items():
+        assert check.screenshot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", check.screenshot
+        assert check.rendered == check.math, f"{page}: {check.rendered} of {check.math} typeset"
+        assert check.raw_tex == (), f"{page} shows TeX delimiters: {check.raw_tex[:3]}"
+        assert check.math_errors == (), f"{page} shows TeX errors: {check.math_errors[:3]}"
+    assert browsed["baselines/"].math > 50 and browsed["envs/lti/"].math > 5
+
+
+@pytest.mark.slow
+def test_the_browser_loads_every_image(browsed: dict[str, PageCheck]) -> None:
+    for page, check in browsed.items():
+        assert check.broken_images == (), f"{page}: images not loaded {check.broken_images}"
+    assert browsed["envs/lti/"].images >= 1 and browsed["leaderboard/"].images >= 1
+
+
+@pytest.mark.slow
+def test_the_browser_console_has_no_error(browsed: dict[str, PageCheck]) -> None:
+    for page, check in browsed.items():
+        assert check.console_errors == (), f"{page}: {check.console_errors}"
