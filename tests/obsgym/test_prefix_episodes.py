@@ -279,16 +279,26 @@ def test_episodes_cut_short_then_played_whole_match_whole_episodes(env_id: str) 
     assert min(prefixes) < T  # the short episodes made the single env build prefixes
 
 
-@pytest.mark.parametrize("threshold", [1e306, 1e308])
-def test_an_overflowing_observer_diverges_as_in_the_vector_env(threshold: float) -> None:
-    """Thresholds this high let the observer under the largest gains overflow first.
+def test_an_observer_at_the_largest_threshold_diverges_as_in_the_vector_env() -> None:
+    """At the largest accepted threshold the observer under the largest gains still diverges.
 
-    The one-row step computes the squared error in Python floats; an error
-    that overflowed (1e306: a finite estimate, an infinite squared error) or an
-    estimate that did (1e308: inf and NaN entries, zeroed) must still end the
-    episode with the penalty, exactly as the batched step does.
+    ``divergence_threshold`` is capped so that every reward stays finite over the
+    horizon (1e306 and 1e308 are refused on this id); at 0.9 times that cap the
+    one-row step must end the episode with the penalty, with a finite estimate and
+    squared error, exactly as the batched step does.
     """
-    kwargs = {"divergence_threshold": threshold, "divergence_penalty": 1e12}
+    core = gym.make("obsgym/OutlierGain-v0").unwrapped.core
+    cap = (
+        0.25
+        * float(np.finfo(np.float64).max)
+        / core.horizon
+        * core.problem.mse_floor
+        / float(np.max(core.x_scale)) ** 2
+    )
+    for refused in (1e306, 1e308):
+        with pytest.raises(ValueError, match=r"^divergence_threshold must be at most"):
+            gym.make("obsgym/OutlierGain-v0", divergence_threshold=refused)
+    kwargs = {"divergence_threshold": 0.9 * cap, "divergence_penalty": 1e12}
     single = gym.make("obsgym/OutlierGain-v0", **kwargs)
     venv = gym.make_vec(
         "obsgym/OutlierGain-v0", num_envs=1, vectorization_mode="vector_entry_point", **kwargs
@@ -296,7 +306,8 @@ def test_an_overflowing_observer_diverges_as_in_the_vector_env(threshold: float)
     single.reset(seed=SEED)
     venv.reset(seed=SEED)
     action = -np.ones(single.action_space.shape, dtype=np.float32)
-    with np.errstate(over="ignore", invalid="ignore"):
+    # Observation frames beyond float32's range overflow in the cast, then are clipped.
+    with np.errstate(over="ignore"):
         for k in range(single.unwrapped.core.horizon):
             _, reward, terminated, _, info = single.step(action)
             _, vreward, vterminated, _, vinfo = venv.step(action[None])
@@ -304,11 +315,8 @@ def test_an_overflowing_observer_diverges_as_in_the_vector_env(threshold: float)
             if terminated:
                 break
     assert terminated and info["diverged"], "the observer never diverged"
-    assert np.isfinite(info["x_hat"]).all()
-    if threshold == 1e306:
-        assert info["error_sq"] == math.inf
-    else:
-        assert np.all(info["x_hat"] == 0.0) and math.isfinite(info["error_sq"])
+    assert np.isfinite(info["x_hat"]).all() and math.isfinite(info["error_sq"])
+    assert math.isfinite(reward)
     np.testing.assert_allclose(info["x_hat"], vinfo["x_hat"][0], rtol=1e-9)
     assert info["error_sq"] == pytest.approx(float(vinfo["error_sq"][0]), rel=1e-9)
     assert reward == pytest.approx(float(vreward[0]), rel=1e-12)
