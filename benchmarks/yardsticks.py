@@ -4,7 +4,7 @@ Usage::
 
     python benchmarks/yardsticks.py --episodes 1000 [--out reports/yardsticks]
 
-Prints the Markdown table of :func:`train.evaluation.uncertain_report.uncertain_section`
+Prints the Markdown table of :func:`train.evaluation.render.score_table`
 (MSE dB against the clairvoyant filter, gap to Bayes, absolute MSE dB) for
 ``obsgym/MismatchEstimate-v0``, ``obsgym/NoiseShiftEstimate-v0``, the
 ``gps_wheel_mismatch`` scenario, ``obsgym/RandomPlantEstimate-v1`` over every
@@ -22,7 +22,8 @@ from pathlib import Path
 
 from obsgym.threads import blas_threads, limit_blas_threads
 from train.config import REPORT_SEED
-from train.evaluation.uncertain_report import evaluate_uncertain, uncertain_section
+from train.evaluation.engine import score_id
+from train.evaluation.render import score_table, theta_plot
 
 CASES = (
     ("obsgym/MismatchEstimate-v0", None, None),
@@ -52,19 +53,19 @@ def main(argv: list[str] | None = None) -> None:
             if args.only is not None and env_id not in args.only:
                 continue
             t0 = time.perf_counter()
-            table = evaluate_uncertain(
-                env_id, args.episodes, args.seed, env_kwargs=kwargs, steps=steps
-            )
-            print("\n".join(uncertain_section(table, out)))
+            table = score_id(env_id, args.episodes, args.seed, env_kwargs=kwargs, steps=steps)
+            print(score_table(table))
+            theta_plot(table, out)
             print(f"({env_id} {kwargs or ''} {steps or ''}: {time.perf_counter() - t0:.1f} s)\n")
         if args.only is not None and "in-context" not in args.only:
             return
         t0 = time.perf_counter()
-        table = evaluate_uncertain(
+        table = score_id(
             "obsgym/RandomPlantEstimate-v1", args.episodes, args.seed, env_kwargs=IN_CONTEXT
         )
         total = time.perf_counter() - t0
-        print("\n".join(uncertain_section(table, out)))
+        print(score_table(table))
+        theta_plot(table, out)
         print(
             f"in-context setting {IN_CONTEXT}: {args.episodes} episodes, every row, "
             f"{total:.1f} s in all"

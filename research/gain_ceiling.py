@@ -43,7 +43,7 @@ i)``, seed 10000 by default, the episodes ``obsgym report`` scores):
 - ``true_model_greedy``: the greedy gain with the **true** model in the
   observer, which is the clairvoyant Kalman filter (0 dB, a check).
 
-Scores are those of the report (:func:`train.evaluation.uncertain_report.window_ratios`):
+Scores are those of the report (:func:`train.evaluation.engine.window_ratios`):
 episode ``i`` scores ``r_i = sum_k ||x - x_hat[k|k]||^2 / sum_k mse_ref[k]``
 and the dB is ``10 log10(mean_i r_i)``; here ``E[r_i | theta_i] = sum_k
 E||x - x_hat||^2 / sum_k mse_ref[k]`` exactly (``mse_ref`` depends on
@@ -828,7 +828,7 @@ def nelder_mead_check(
 def main(argv: list[str] | None = None) -> None:
     from obsgym.reference import training_episodes
     from train.config import REPORT_SEED
-    from train.evaluation.uncertain_report import uncertain_scenario, window_ratios
+    from train.evaluation.engine import uncertain_scenario, window_ratios
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("env_id", nargs="?", default="obsgym/MismatchGain-v0")

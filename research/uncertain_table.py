@@ -5,7 +5,7 @@ Usage::
     python research/uncertain_table.py obsgym/MismatchEstimate-v0 --episodes 1000
     python research/uncertain_table.py obsgym/GPSWheelEstimate-v0 --scenario gps_wheel_mismatch
 
-Prints the Markdown table of :func:`train.evaluation.uncertain_report.uncertain_section`
+Prints the Markdown table of :func:`train.evaluation.render.score_table`
 (episodes ``reset(seed=10000 + i)``; design and run times in seconds, measured in this
 run) and writes the MSE-against-theta plot to ``--out``.
 """
@@ -16,7 +16,8 @@ import argparse
 from pathlib import Path
 
 from train.config import REPORT_SEED
-from train.evaluation.uncertain_report import evaluate_uncertain, uncertain_section
+from train.evaluation.engine import score_id
+from train.evaluation.render import score_table, theta_plot
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -30,8 +31,9 @@ def main(argv: list[str] | None = None) -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     kwargs = {"scenario": args.scenario} if args.scenario else None
-    table = evaluate_uncertain(args.env_id, args.episodes, args.seed, env_kwargs=kwargs)
-    print("\n".join(uncertain_section(table, out)))
+    scores = score_id(args.env_id, args.episodes, args.seed, env_kwargs=kwargs)
+    print(score_table(scores))
+    print(f"![theta]({theta_plot(scores, out)})")
 
 
 if __name__ == "__main__":

@@ -9,12 +9,12 @@ On RandomPlant an in-context estimator starts each episode knowing nothing of
 its plant; this scores it over the **second half** of each episode, where
 it has had the first half to learn. This prints, for the report episodes
 (``reset(seed=10000 + i)``, the ones ``obsgym report`` uses), the table of
-:func:`train.evaluation.uncertain_report.uncertain_section` twice: over every
+:func:`train.evaluation.render.score_table` twice: over every
 step, then over steps ``from_step..T-1`` only (``--from-step``, default
 ``T // 2``), per-episode ratios from
-:func:`train.evaluation.uncertain_report.window_ratios`. Baselines run at array
+:func:`train.evaluation.engine.window_ratios`. Baselines run at array
 level, the models through the env (:func:`train.evaluation.evaluate.evaluate_run`,
-the rollout code of the report), on the same episodes (checked); the row
+the rollout code of the report), on the same episodes (checked by the engine); the row
 ``prior_mean`` is the estimate ``x_hat[k] = x0_mean`` that uses no data. Then, for each
 model, paired 95% CIs (ratio estimator, :func:`train.evaluation.rollout.paired_db`)
 against every other row over the window. Plots go to ``--out``.
@@ -27,17 +27,11 @@ from pathlib import Path
 
 import numpy as np
 
-from obsgym.envs._core import make_problem
-from obsgym.reference import training_episodes
 from train.config import REPORT_SEED
-from train.evaluation.evaluate import evaluate_run, load_run
+from train.evaluation.engine import Candidate, score_id, uncertain_scenario
+from train.evaluation.evaluate import agent_candidate, load_run
+from train.evaluation.render import score_table, theta_plot
 from train.evaluation.rollout import paired_db
-from train.evaluation.uncertain_report import (
-    evaluate_uncertain,
-    uncertain_scenario,
-    uncertain_section,
-    window_ratios,
-)
 
 PRIOR_MEAN = "prior_mean"
 
@@ -59,41 +53,28 @@ def main(argv: list[str] | None = None) -> None:
         parser.error(f"env_id must be an id with unknowns theta; got {args.env_id!r}")
     T = int(sc.horizon)
     window = (T // 2 if args.from_step is None else args.from_step, T)
-    ep = training_episodes(sc, args.episodes, args.seed)
-    mse_ref = make_problem(sc).references(ep).mse
     # The prior mean as the estimate (x_hat[k] = x0_mean, no data used): the score of an
     # estimator that learned nothing. On RandomPlantEstimate-v0 the plant's law is symmetric
     # under x -> -x, so it is also the Bayes-optimal estimate there; on v1
     # (observability form) the data identify the state and a good estimator beats it.
-    prior = np.broadcast_to(sc.plant.x0_mean, ep.x.shape)
-    whole = [(PRIOR_MEAN, window_ratios(ep.x, prior, mse_ref))]
-    late = [(PRIOR_MEAN, window_ratios(ep.x, prior, mse_ref, window))]
-    for path in args.model:
-        run = load_run(Path(path), args.checkpoint)
-        r = evaluate_run(run, args.episodes, args.seed, args.env_id)
-        # the same episodes, and the env's mse_ref is the array-level clairvoyant one
-        if not (np.allclose(r.x, ep.x, rtol=1e-9) and np.allclose(r.mse_ref, mse_ref, rtol=1e-9)):
-            raise SystemExit(f"{path}: its rollout's episodes are not the report episodes")
-        whole.append((run.label, window_ratios(r.x, r.x_hat, r.mse_ref)))
-        late.append((run.label, window_ratios(r.x, r.x_hat, r.mse_ref, window)))
-    tables = [
-        evaluate_uncertain(args.env_id, args.episodes, args.seed, whole),
-        evaluate_uncertain(args.env_id, args.episodes, args.seed, late, steps=window),
-    ]
+    prior = Candidate(PRIOR_MEAN, "yours", "x_hat[k] = x0_mean, the prior mean (no data)",
+                      lambda eps: np.broadcast_to(sc.plant.x0_mean, eps.data.x.shape))  # fmt: skip
+    models = [agent_candidate(load_run(Path(p), args.checkpoint)) for p in args.model]
+    tables = [score_id(args.env_id, args.episodes, args.seed, candidates=[prior, *models],
+                       steps=steps) for steps in (None, window)]  # fmt: skip
     for table in tables:
-        row = table.row(PRIOR_MEAN)
-        assert row is not None
-        row.kind, row.description = "reference", "x_hat[k] = x0_mean, the prior mean (no data)"
-        print("\n".join(uncertain_section(table, out)))
+        print(score_table(table))
+        theta_plot(table, out)
     table = tables[1]
     print(f"Paired over steps {window[0]}..{window[1] - 1} (Δ dB = model vs row, 95% CI):\n")
     print("| model | vs | Δ dB | 95% CI |")
     print("| --- | --- | --- | --- |")
-    for label, ratios in late[1:]:
+    for model in (r for r in table.rows if r.kind == "agent"):
+        label = model.name
         for row in table.rows:
-            if row.name == label:
+            if row is model:
                 continue
-            d = paired_db(ratios, row.ratios)
+            d = paired_db(model.ratios, row.ratios)
             print(
                 f"| {label} | {row.name} | {d['delta_db']:+.3f} | "
                 f"[{d['ci_low_db']:+.3f}, {d['ci_high_db']:+.3f}] |"

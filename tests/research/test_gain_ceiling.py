@@ -145,7 +145,7 @@ def test_emulated_nominal_filter_is_the_nominal_filter() -> None:
     """The data-dependent gain (x_target - x_prior) / innovation reproduces a target that
     the nominal observer can reach: the nominal Kalman filter's own estimates."""
     from obsgym.reference import training_episodes
-    from train.evaluation.uncertain_report import window_ratios
+    from train.evaluation.engine import window_ratios
 
     N, seed = 20, 31
     ep = training_episodes(SC, N, seed)

@@ -43,7 +43,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     what.add_argument("--baseline", help="a baseline name (e.g. kalman, kalman_ss, hinf), or 'all'")
     p.add_argument("--env", default=None, help=f"env id (default: the model's, or {DEFAULT_ENV})")
-    add_episode_options(p, default=200, minimum=1, help_default="200")
+    add_episode_options(p, default=1000, minimum=2, help_default="1000")
     add_run_options(p)
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
     add_progress_option(p)
@@ -53,22 +53,20 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 def _print_summary(
     label: str, env_id: str, s: dict[str, Any], seeds: tuple[int, int], extra: str = ""
 ) -> None:
-    ci = f"[{s['ci_low_db']:+.3f}, {s['ci_high_db']:+.3f}]"
+    from train.evaluation.render import fmt
+
+    ci = f"[{fmt(s['ci_low_db'])}, {fmt(s['ci_high_db'])}]"
     div = f", {s['diverged']} diverged" if s["diverged"] else ""
     print(
-        f"{label:<28s} {env_id}: MSE {s['mse_db']:+.3f} dB vs mse_ref, 95% CI {ci} "
+        f"{label:<28s} {env_id}: MSE {fmt(s['mse_db'])} dB vs mse_ref, 95% CI {ci} "
         f"({s['n_episodes']} episodes, seeds {seeds[0]}..{seeds[1]}{div}){extra}"
     )
 
 
 def run(args: argparse.Namespace) -> int:
     require_extra(NAME, "train")
-    from train.evaluation.evaluate import (  # the train extra (torch, SB3)
-        baseline_by_name,
-        evaluate_run,
-        load_run,
-        score_baselines,
-    )
+    from train.evaluation.engine import check_episodes  # the train extra (torch, SB3)
+    from train.evaluation.evaluate import baseline_by_name, evaluate_run, load_run, score_baselines
     from train.evaluation.memory import check_episode_memory
     from train.evaluation.rollout import summarize
 
@@ -89,10 +87,10 @@ def run(args: argparse.Namespace) -> int:
     else:
         env_id = resolve_env_id(args.env or DEFAULT_ENV)
         names = None if args.baseline == "all" else [baseline_by_name(env_id, args.baseline).name]
-        check_episode_memory(env_id, args.episodes)
+        check_episodes(args.episodes, env_id)
         for b in score_baselines(env_id, args.episodes, args.seed, names):
             note = f"; scored on {b.scored_on}" if b.scored_on != env_id else ""
-            bound = "; a bound (not implementable)" if b.kind == "bound" else ""
+            bound = "; a bound" if b.kind == "bound" else ""
             _print_summary(
                 b.name, env_id, b.summary, seeds, f"; design {b.design_time_s:.3f} s{note}{bound}"
             )
@@ -106,6 +104,14 @@ def run(args: argparse.Namespace) -> int:
                     **b.summary,
                 }
             )
+    zero = "the clairvoyant Kalman filter" if _uncertain(env_id) else "the Kalman reference"
+    print(f"MSE dB vs mse_ref: lower is better; 0 dB = {zero} (mse_ref).")
     if args.json:
         write_json(Path(args.json), results)
     return 0
+
+
+def _uncertain(env_id: str) -> bool:
+    from train.evaluation.engine import baseline_specs
+
+    return "kalman_oracle" in baseline_specs(env_id)[1]

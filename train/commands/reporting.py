@@ -52,7 +52,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         default=None,
         help="run folders to include (instead of scanning --runs-dir; rl-zoo3 run folders too)",
     )
-    add_episode_options(p, default=None, minimum=2, help_default="500; --quick: 300")
+    add_episode_options(p, default=1000, minimum=2, help_default="1000")
     p.add_argument(
         "--timesteps",
         type=integer_arg(1),
@@ -89,12 +89,13 @@ def run(args: argparse.Namespace) -> int:
             runs_dir=Path(args.runs_dir),
             models=args.model,
             out_dir=out,
-            n_episodes=args.episodes or 500,
+            n_episodes=args.episodes,
             seed=args.seed,
             checkpoint=args.checkpoint,
             progress=not args.no_progress,
             trust_pickle=args.trust_pickle,
             trust=args.trust_code,
         )
-    print(f"report written to {path}")
+    print(f"report written to {path} (MSE dB vs mse_ref: lower is better; 0 dB = the Kalman "
+          "reference)")
     return 0

@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from train.evaluation.markdown import md
+from train.evaluation.render import fmt, md
 from train.io import jsonable, slug, write_json
 
 __all__ = [
@@ -219,14 +219,14 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
     Parameters
     ----------
     env_id : str
-    rows : sequence of train.evaluation.report.Row
-        The table (its ``summary`` filled); agent rows are matched to runs by label.
+    rows : sequence of train.evaluation.engine.Row
+        The rows of the table; agent rows are matched to runs by label.
     runs : sequence of train.evaluation.runs.SavedRun
     """
     by_label = {r.label: r for r in runs}
     groups: dict[tuple[str, str], SeedGroup] = {}
     for row in rows:
-        run = by_label.get(row.estimator) if row.kind == "agent" else None
+        run = by_label.get(row.name) if row.kind == "agent" else None
         if run is None:
             continue
         key = config_key(run.config)
@@ -235,7 +235,7 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
             g = groups[(run.algo, key)] = SeedGroup(
                 env_id, run.algo, key, _describe(run.config), [], [], [], np.empty(0)
             )
-        g.labels.append(row.estimator)
+        g.labels.append(row.name)
         g.seeds.append(int(run.config.get("seed", -1)))
         g.run_dirs.append(Path(run.path))
         g.scores_db = np.append(g.scores_db, float(row.summary["mse_db"]))
@@ -331,12 +331,6 @@ def _curve_title(env_id: str, curves: list[tuple[SeedGroup, Any]]) -> str:
 
 
 # -------------------------------------------------------------------- report
-def _fmt(v: float) -> str:
-    if not np.isfinite(v):
-        return "n/a" if np.isnan(v) else ("inf" if v > 0 else "-inf")
-    return f"{v:+.3f}"
-
-
 def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
     import matplotlib
 
@@ -408,11 +402,11 @@ def report_sections(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list
     ]
     for g in groups:
         s = g.stats
-        per_seed = ", ".join(f"{seed}: {_fmt(v)}" for seed, v in zip(g.seeds, g.scores_db))
+        per_seed = ", ".join(f"{seed}: {fmt(v)}" for seed, v in zip(g.seeds, g.scores_db))
         lines.append(
             f"| {md(g.name)} | {md(g.description)} | {g.n_seeds} | "
-            f"{_fmt(s['mean_db'])} [{_fmt(s['mean_ci_low_db'])}, {_fmt(s['mean_ci_high_db'])}] | "
-            f"{_fmt(s['iqm_db'])} [{_fmt(s['iqm_ci_low_db'])}, {_fmt(s['iqm_ci_high_db'])}] | "
+            f"{fmt(s['mean_db'])} [{fmt(s['mean_ci_low_db'])}, {fmt(s['mean_ci_high_db'])}] | "
+            f"{fmt(s['iqm_db'])} [{fmt(s['iqm_ci_low_db'])}, {fmt(s['iqm_ci_high_db'])}] | "
             f"{per_seed} |"
         )
     lines.append("")

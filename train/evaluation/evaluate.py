@@ -1,40 +1,34 @@
-"""``obsgym evaluate``: a saved model or a baseline on an id, over seeded episodes.
+"""``obsgym evaluate``: a saved model or the baselines of an id, over seeded episodes.
 
-Both go through :func:`train.evaluation.rollout.rollout` (SB3's ``evaluate_policy``):
-models directly, baselines through :class:`train.evaluation.policies.BaselinePolicy` on
-the id itself (Estimate ids) or on its paired Estimate id (Gain ids: same
-scenario and seeds, hence the same episodes). Episode ``i`` is seeded
-``seed + i``; the default first seed :data:`REPORT_SEED` is disjoint from the
-training seeds and the validation seeds of the evaluation callback.
+Models roll out through :func:`train.evaluation.rollout.rollout` (SB3's
+``evaluate_policy``; the supervised ones through :mod:`train.supervised.evaluate`);
+baselines are the engine's rows (:func:`train.evaluation.engine.score_id`), the numbers
+of ``obsgym report``. Episode ``i`` is seeded ``seed + i``; the default first seed
+:data:`REPORT_SEED` is disjoint from the training seeds and the validation seeds of the
+evaluation callback.
 """
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any
 
-import gymnasium as gym
-import numpy as np
-
-from obsgym.envs._base import SCENARIO_KWARGS
-from obsgym.reference import EstimatorSpec, available_estimators
+from obsgym.reference import EstimatorSpec
 from obsgym.registration import ENV_SPECS
-from train.config import REPORT_SEED, CLIError, closest, paired_estimate_id, resolve_env_id
-from train.evaluation.policies import BaselinePolicy
-from train.evaluation.rollout import Rollout, rollout, summarize
+from train.config import REPORT_SEED, CLIError, closest, resolve_env_id
+from train.evaluation.engine import DEFAULT_EPISODES, Candidate, baseline_specs, score_id
+from train.evaluation.rollout import Rollout, rollout
 from train.evaluation.runs import SavedRun, SkippedRun, find_runs, load_run, scan_runs
-from train.evaluation.uncertain_report import evaluate_uncertain, is_uncertain
 from train.supervised.evaluate import evaluate_supervised
 
 __all__ = [
     "REPORT_SEED",
-    "BaselineResult",
     "BaselineScore",
     "SavedRun",
     "SkippedRun",
+    "agent_candidate",
+    "baseline_by_name",
     "baseline_specs",
-    "evaluate_baseline",
     "evaluate_run",
     "find_runs",
     "load_run",
@@ -66,53 +60,20 @@ def evaluate_run(
     )
 
 
-def baseline_specs(
-    env_id: str, env_kwargs: dict[str, Any] | None = None
-) -> tuple[str, dict[str, EstimatorSpec]]:
-    """The Estimate id baselines of ``env_id`` run on, and the estimators that apply there."""
-    est_id = paired_estimate_id(env_id)
-    scenario_kwargs = {
-        k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)
-    }
-    env = gym.make(est_id, **scenario_kwargs)
-    try:
-        return est_id, available_estimators(env.unwrapped.scenario)  # type: ignore[attr-defined]
-    finally:
-        env.close()
-
-
-@dataclass
-class BaselineResult:
-    """A baseline's rollout and its design time (seconds in ``build``, all phases)."""
-
-    spec: EstimatorSpec
-    rollout: Rollout
-    design_time: float
-    scored_on: str
-
-
-def evaluate_baseline(
-    spec: EstimatorSpec,
-    env_id: str,
-    n_episodes: int,
-    seed: int = REPORT_SEED,
-    env_kwargs: dict[str, Any] | None = None,
-) -> BaselineResult:
-    """Roll a baseline out via :class:`BaselinePolicy` on the paired Estimate id of ``env_id``."""
-    est_id = paired_estimate_id(env_id)
-    scenario_kwargs = {
-        k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)
-    }
-    holder: dict[str, BaselinePolicy] = {}
-
-    def make(env: Any) -> BaselinePolicy:
-        holder["policy"] = BaselinePolicy(spec, env)
-        return holder["policy"]
-
-    t0 = time.perf_counter()
-    r = rollout(make, est_id, n_episodes, seed, scenario_kwargs)
-    r.wall_time = time.perf_counter() - t0
-    return BaselineResult(spec, r, holder["policy"].design_time, est_id)
+def agent_candidate(run: SavedRun, name: str | None = None, time_s: float = float("nan")) -> Candidate:
+    """A saved run as an ``agent`` row of the engine (it acts on the table's id)."""
+    supervised = run.supervised  # kalmannet / gru (train.supervised)
+    steps = run.result.get("timesteps", run.config.get("n_timesteps"))
+    kw = ", ".join(f"{k}={v}" for k, v in sorted(run.env_kwargs.items()))
+    return Candidate(
+        name or run.label,
+        "agent",
+        f"{run.algo} trained {steps} " + ("training sequence steps" if supervised else "steps")
+        + (f"; env kwargs {kw}" if kw else ""),
+        lambda eps: evaluate_run(run, eps.n_episodes, eps.seed, eps.env_id),
+        form="supervised" if supervised else "policy",
+        time_s=time_s,
+    )
 
 
 def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
@@ -154,14 +115,12 @@ class BaselineScore:
     ----------
     name : str
     kind : {"baseline", "bound"}
-        ``bound``: not implementable (``kalman_oracle`` knows each episode's unknowns).
     scored_on : str
         The id whose episodes it ran on (a Gain id's paired Estimate id).
     design_time_s : float
         Seconds in ``spec.build()``, all sampling phases.
     summary : dict
-        ``n_episodes``, ``mse_db``, ``ci_low_db``, ``ci_high_db``, ``diverged`` (and, on ids
-        without unknowns, every metric of :func:`train.evaluation.rollout.summarize`).
+        The engine row's summary (:attr:`train.evaluation.engine.Row.summary`).
     """
 
     name: str
@@ -172,44 +131,11 @@ class BaselineScore:
 
 
 def score_baselines(
-    env_id: str, n_episodes: int, seed: int = REPORT_SEED, names: list[str] | None = None
+    env_id: str,
+    n_episodes: int = DEFAULT_EPISODES,
+    seed: int = REPORT_SEED,
+    names: list[str] | None = None,
 ) -> list[BaselineScore]:
-    """Every applicable baseline of ``env_id`` (or those in ``names``) on the report episodes.
-
-    The same numbers as ``obsgym report``: on ids with unknowns theta every
-    baseline and bound is scored at array level against the clairvoyant bound
-    (:func:`train.evaluation.uncertain_report.evaluate_uncertain`), on the
-    others each baseline acts through the rollout code
-    (:func:`evaluate_baseline`).
-    """
-    env_id = resolve_env_id(env_id)
-    if is_uncertain(env_id):
-        table = evaluate_uncertain(env_id, n_episodes, seed, names=names)
-        return [
-            BaselineScore(
-                r.name,
-                r.kind,
-                env_id,
-                r.design_time,
-                {
-                    "n_episodes": r.summary.n_episodes,
-                    "mse_db": r.summary.mean_db,
-                    "ci_low_db": r.summary.ci_low_db,
-                    "ci_high_db": r.summary.ci_high_db,
-                    "mean_ratio": r.summary.mean_ratio,
-                    "diverged": int(np.sum(~np.isfinite(r.ratios))),
-                },
-            )
-            for r in table.rows
-            if r.summary is not None
-        ]
-    _, specs = baseline_specs(env_id)
-    out = []
-    for name, spec in specs.items():
-        if names is not None and name not in names:
-            continue
-        b = evaluate_baseline(spec, env_id, n_episodes, seed)
-        out.append(
-            BaselineScore(name, "baseline", b.scored_on, b.design_time, summarize(b.rollout))
-        )
-    return out
+    """Every applicable baseline of ``env_id`` (or those in ``names``) on the report episodes."""
+    scores = score_id(env_id, n_episodes, seed, names=names)
+    return [BaselineScore(r.name, r.kind, r.scored_on, r.time_s, r.summary) for r in scores.rows]

@@ -1,32 +1,29 @@
-"""``obsgym leaderboard``: the results page, generated from run folders and sweep records.
+"""``obsgym leaderboard``: the results page, generated from run folders.
 
-Rows, for every requested id (default: every registered id):
+Rows, for every requested id (default: every registered id), all from one table of the
+scoring engine (:func:`train.evaluation.engine.score_id`) on the id's seeded report
+episodes:
 
-- every applicable baseline and bound (:func:`train.evaluation.evaluate.baseline_specs`;
-  on an id with unknowns :func:`train.evaluation.uncertain_report.evaluate_uncertain`),
-  scored on the id's seeded report episodes (episode ``i`` is
-  ``reset(seed=seed + i)``) by the code of ``obsgym report``; the column is the
-  MSE dB vs the id's reference with its Student-t 95 % CI over episodes;
-- every learned entry found in the run folders and sweeps given: the runs of one
-  (id, algorithm, configuration) (:func:`train.evaluation.aggregate.config_key`,
-  the seed excluded) form one entry; each run is scored on the same episodes,
-  and the entry's value is the interquartile mean (IQM) of its runs' MSE dB with
-  a 95 % stratified-bootstrap interval (:func:`train.evaluation.aggregate.iqm`,
-  :func:`train.evaluation.aggregate.stratified_bootstrap_ci`; no interval for a
-  single seed), with the mean training time per seed from each run's ``result.json``;
-- on ids with unknowns, the gap closed ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``:
-  the share of the nominal filter's gap to the clairvoyant bound an entry closes.
+- every applicable baseline and bound: the MSE dB with its Student-t 95 % CI over
+  episodes (lower is better; 0 dB is the id's ``mse_ref``);
+- every learned entry found: the runs of one (id, algorithm, configuration)
+  (:func:`train.evaluation.aggregate.config_key`, the seed excluded) form one entry; its
+  value is the interquartile mean (IQM) of its runs' MSE dB with a 95 %
+  stratified-bootstrap interval (:func:`train.evaluation.aggregate.iqm`,
+  :func:`train.evaluation.aggregate.stratified_bootstrap_ci`; none for a single seed),
+  with the mean training time per seed from each run's ``result.json`` (a time that is not
+  a number of seconds in ``[0, MAX_TRAIN_TIME_S]`` is shown as unknown, with a note);
+- on ids with unknowns, the gap closed of :meth:`train.evaluation.engine.Scores.gap_closed`
+  (where defined) and the gap to the Bayes bound of MSE dB, where the id has one.
 
-:func:`build_leaderboard` computes a :class:`Leaderboard`;
-:func:`write_leaderboard` writes the Markdown page, its data (CSV and JSON, every
-number of the page) and one bar chart with intervals per id. The page names the
-commit, the machine, the date and the command that regenerates it; no number on
-it is typed by hand.
+:func:`build_leaderboard` computes a :class:`Leaderboard`; :func:`write_leaderboard`
+writes the Markdown page, its data (CSV and JSON, every number of the page) and one bar
+chart per id. The page names the commit, the machine, the date and the command that
+regenerates it; no number on it is typed by hand.
 """
 
 from __future__ import annotations
 
-import csv
 import datetime
 import math
 import os
@@ -42,17 +39,17 @@ import numpy as np
 import obsgym
 from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
-from obsgym.threads import blas_threads, limit_blas_threads
 from train.config import REPORT_SEED, CLIError, resolve_env_id
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci
-from train.evaluation.evaluate import baseline_specs, evaluate_baseline, evaluate_run
-from train.evaluation.rollout import summarize
+from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, check_episodes, score_id
+from train.evaluation.evaluate import agent_candidate
+from train.evaluation.render import Bar, bar_chart, fenced, fmt, fmt_interval, fmt_percent, md
+from train.evaluation.render import fmt_time, write_csv
 from train.evaluation.runs import SavedRun, SkippedRun, load_run, scan_runs
-from train.evaluation.uncertain_report import evaluate_uncertain, is_uncertain
 from train.io import jsonable, slug, write_json
-from train.sweep.records import DONE, SweepRecords
 
 __all__ = [
+    "MAX_TRAIN_TIME_S",
     "Entry",
     "Leaderboard",
     "Provenance",
@@ -65,24 +62,13 @@ __all__ = [
 #: Kinds of rows.
 BASELINE, BOUND, LEARNED = "baseline", "bound", "learned"
 
+#: Largest training time (seconds, about three years) the page takes from a ``result.json``.
+MAX_TRAIN_TIME_S = 1e8
+
 #: Columns of the CSV file (the fields of :class:`Entry`).
-FIELDS = (
-    "env_id",
-    "entry",
-    "kind",
-    "statistic",
-    "mse_db",
-    "ci_low_db",
-    "ci_high_db",
-    "gap_closed",
-    "n_seeds",
-    "seeds",
-    "seed_mse_db",
-    "train_time_s",
-    "scored_on",
-    "description",
-    "runs",
-)
+FIELDS = ("env_id", "entry", "kind", "statistic", "mse_db", "ci_low_db", "ci_high_db",
+          "gap_closed", "to_bayes_db", "n_seeds", "seeds", "seed_mse_db", "train_time_s",
+          "scored_on", "description", "runs")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -100,14 +86,16 @@ class Entry:
     mse_db, ci_low_db, ci_high_db : float
         MSE dB vs the id's reference and its 95 % interval (NaN: none, one seed).
     gap_closed : float
-        On ids with unknowns; NaN elsewhere.
+        On ids with unknowns where defined; NaN elsewhere.
+    to_bayes_db : float
+        MSE dB minus that of the id's Bayes bound of MSE dB (NaN: the id has none).
     n_seeds : int
         Runs of a learned entry (0 for baselines and bounds).
     seeds : tuple of int
     seed_mse_db : tuple of float
         Each run's MSE dB on the report episodes, in the order of ``seeds``.
     train_time_s : float
-        Mean training wall time per seed (``result.json``); NaN for baselines.
+        Mean training wall time per seed (``result.json``); NaN for baselines or unknown.
     scored_on : str
         The id whose episodes were rolled out (a Gain id's baselines run on its Estimate id).
     description : str
@@ -123,6 +111,7 @@ class Entry:
     ci_low_db: float
     ci_high_db: float
     gap_closed: float = math.nan
+    to_bayes_db: float = math.nan
     n_seeds: int = 0
     seeds: tuple[int, ...] = ()
     seed_mse_db: tuple[float, ...] = ()
@@ -158,6 +147,8 @@ class Leaderboard:
     provenance : Provenance
     skipped : tuple of (str, str)
         Run folders left out, and why.
+    notes : tuple of (str, str)
+        Run folders used with a value shown as unknown, and why.
     """
 
     ids: tuple[str, ...]
@@ -166,6 +157,7 @@ class Leaderboard:
     seed: int
     provenance: Provenance
     skipped: tuple[tuple[str, str], ...] = field(default=())
+    notes: tuple[tuple[str, str], ...] = field(default=())
 
     def rows_of(self, env_id: str) -> list[Entry]:
         """The rows of one id, best (lowest MSE dB) first."""
@@ -174,22 +166,15 @@ class Leaderboard:
 
 
 # ----------------------------------------------------------------- provenance
+def _git(where: Path, *args: str) -> str:
+    return subprocess.run(["git", "-C", str(where), *args], capture_output=True, text=True,
+                          timeout=10, check=True).stdout.strip()  # fmt: skip
+
+
 def _git_commit(where: Path) -> str:
     try:
-        head = subprocess.run(
-            ["git", "-C", str(where), "rev-parse", "HEAD"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
-        dirty = subprocess.run(
-            ["git", "-C", str(where), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            timeout=10,
-            check=True,
-        ).stdout.strip()
+        head = _git(where, "rev-parse", "HEAD")
+        dirty = _git(where, "status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.SubprocessError):
         return "unknown (not a git checkout)"
     return head + (" with uncommitted changes" if dirty else "")
@@ -224,17 +209,17 @@ def provenance(command: str) -> Provenance:
 # ---------------------------------------------------------------------- runs
 def collect_runs(
     runs_dirs: Sequence[str | Path] = (),
-    sweeps: Sequence[str | Path] = (),
+    run_folders: Sequence[str | Path] = (),
     *,
     checkpoint: str = "final",
     trust_pickle: bool = False,
     trust: bool = False,
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
-    """The usable runs under ``runs_dirs`` and of the finished trials of ``sweeps``.
+    """The usable runs under ``runs_dirs`` and the run folders ``run_folders``.
 
-    Each run folder counts once (a sweep's runs usually lie under a runs folder
-    given too). Folders that cannot be used are returned with their reason.
-    ``trust_pickle`` and ``trust`` are :func:`train.evaluation.runs.load_run`'s.
+    Each run folder counts once (a sweep's runs usually lie under a runs folder given too).
+    Folders that cannot be used are returned with their reason. ``trust_pickle`` and
+    ``trust`` are :func:`train.evaluation.runs.load_run`'s.
     """
     runs: dict[Path, SavedRun] = {}
     skipped: list[SkippedRun] = []
@@ -245,22 +230,16 @@ def collect_runs(
         for run in found:
             runs.setdefault(run.path.resolve(), run)
         skipped += bad
-    for sweep in sweeps:
+    for folder in map(Path, run_folders):
+        if folder.resolve() in runs:
+            continue
         try:
-            records = SweepRecords.load(Path(sweep))
-        except CLIError as err:
-            raise CLIError(str(err).replace("--resume", "--sweep", 1)) from None
-        for tid, t in sorted(records.trials.items()):
-            run_dir = records.run_dir(tid)
-            if t["state"] != DONE or run_dir is None or run_dir.resolve() in runs:
-                continue
-            try:
-                run = load_run(run_dir, checkpoint, trust_pickle=trust_pickle, trust=trust)
-                run.check()
-            except (CLIError, ObsGymError, OSError, ValueError, TypeError) as err:
-                skipped.append(SkippedRun(run_dir, str(err).splitlines()[0]))
-                continue
-            runs[run_dir.resolve()] = run
+            run = load_run(folder, checkpoint, trust_pickle=trust_pickle, trust=trust)
+            run.check()
+        except (CLIError, ObsGymError, OSError, ValueError, TypeError) as err:
+            skipped.append(SkippedRun(folder, str(err).splitlines()[0]))
+            continue
+        runs[folder.resolve()] = run
     return sorted(runs.values(), key=lambda r: str(r.path)), skipped
 
 
@@ -271,6 +250,25 @@ def _shown(path: str | Path) -> str:
         return str(p.relative_to(Path.cwd().resolve()))
     except ValueError:
         return str(path)
+
+
+def train_time(run: SavedRun) -> tuple[float, str]:
+    """A run's ``train_time_s`` and, if it is not seconds in ``[0, MAX_TRAIN_TIME_S]``, why.
+
+    Returns ``(seconds, "")``, or ``(nan, reason)`` for a missing, non-finite or absurd value.
+    """
+    v = run.result.get("train_time_s")
+    if v is None:
+        return math.nan, ""
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
+        0 <= float(v) <= MAX_TRAIN_TIME_S
+    ):
+        shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:40] + "..."
+        return math.nan, (
+            f"train_time_s of result.json must be seconds in [0, {MAX_TRAIN_TIME_S:g}]; "
+            f"got {shown}: shown as unknown"
+        )
+    return float(v), ""
 
 
 # ------------------------------------------------------------------- scoring
@@ -284,151 +282,60 @@ def _seed_stats(scores: list[float]) -> tuple[float, float, float]:
     return centre, lo, hi
 
 
-def _learned_entries(
-    env_id: str,
-    scored: list[tuple[SavedRun, float, str]],
-    gap: Callable[[float], float],
-) -> list[Entry]:
-    """Group runs by (algorithm, configuration) into entries (IQM over seeds)."""
-    groups: dict[tuple[str, str], list[tuple[SavedRun, float, str]]] = {}
-    for item in scored:
-        run = item[0]
-        groups.setdefault((run.algo, config_key(run.config)), []).append(item)
+def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float]) -> list[Entry]:
+    """The baseline and bound rows of ``scores``, and its agents grouped into learned entries."""
+    bound = scores.bound("mse")
+    bound_db = bound.mse_db if bound is not None else math.nan
     out = []
+    for r in scores.rows:
+        if r.kind in (BASELINE, BOUND):
+            st = scores.stats(r)
+            out.append(Entry(
+                env_id=scores.env_id, entry=r.name, kind=r.kind, statistic="mean over episodes",
+                mse_db=st.mse_db, ci_low_db=st.ci_low_db, ci_high_db=st.ci_high_db,
+                gap_closed=st.gap_closed,
+                to_bayes_db=st.to_bound_mse.delta_db if st.to_bound_mse else math.nan,
+                scored_on=r.scored_on, description=r.description,
+            ))  # fmt: skip
+    groups: dict[tuple[str, str], list[tuple[SavedRun, float, str]]] = {}
+    for r in scores.rows:
+        if r.kind == "agent":
+            run = runs[r.name]
+            groups.setdefault((run.algo, config_key(run.config)), []).append(
+                (run, r.mse_db, r.scored_on)
+            )
     for (algo, key), items in sorted(groups.items()):
         items.sort(key=lambda it: int(it[0].config.get("seed", -1)))
-        scores = [db for _, db, _ in items]
-        centre, lo, hi = _seed_stats(scores)
-        times = [float(it[0].result.get("train_time_s", math.nan)) for it in items]
+        dbs = [db for _, db, _ in items]
+        centre, lo, hi = _seed_stats(dbs)
+        secs = [times[str(it[0].path)] for it in items]
         steps = items[0][0].result.get("timesteps", items[0][0].config.get("n_timesteps"))
-        out.append(
-            Entry(
-                env_id=env_id,
-                entry=f"{algo} [{key}]",
-                kind=LEARNED,
-                statistic="IQM over seeds",
-                mse_db=centre,
-                ci_low_db=lo,
-                ci_high_db=hi,
-                gap_closed=gap(centre),
-                n_seeds=len(items),
-                seeds=tuple(int(it[0].config.get("seed", -1)) for it in items),
-                seed_mse_db=tuple(scores),
-                train_time_s=float(np.mean(times)) if times else math.nan,
-                scored_on=items[0][2],
-                description=f"{algo}, {steps} training steps per seed",
-                runs=tuple(_shown(it[0].path) for it in items),
-            )
-        )
+        out.append(Entry(
+            env_id=scores.env_id, entry=f"{algo} [{key}]", kind=LEARNED,
+            statistic="IQM over seeds", mse_db=centre, ci_low_db=lo, ci_high_db=hi,
+            gap_closed=scores.gap_closed(centre), to_bayes_db=centre - bound_db,
+            n_seeds=len(items), seeds=tuple(int(it[0].config.get("seed", -1)) for it in items),
+            seed_mse_db=tuple(dbs),
+            train_time_s=float(np.mean(secs)) if all(map(math.isfinite, secs)) else math.nan,
+            scored_on=items[0][2], description=f"{algo}, {steps} training steps per seed",
+            runs=tuple(_shown(it[0].path) for it in items),
+        ))  # fmt: skip
     return out
-
-
-def _same_episodes(run: SavedRun) -> bool:
-    return not any(k in run.env_kwargs for k in ("scenario", *SCENARIO_KWARGS))
-
-
-def _score_uncertain(
-    env_id: str,
-    runs: list[SavedRun],
-    n_episodes: int,
-    seed: int,
-    skip: Callable[[SavedRun, str], None],
-) -> list[Entry]:
-    agents: list[tuple[str, Any]] = []
-    kept: list[tuple[SavedRun, str]] = []
-    for run in runs:
-        try:
-            r = evaluate_run(run, n_episodes, seed, env_id)
-        except (CLIError, ValueError, TypeError, RuntimeError, OSError) as err:
-            skip(run, str(err).strip().splitlines()[0] if str(err).strip() else repr(err))
-            continue
-        agents.append((str(run.path), r.ratios()))
-        kept.append((run, r.env_id))
-    table = evaluate_uncertain(env_id, n_episodes, seed, agents)
-    kalman, oracle = table.row("kalman"), table.row("kalman_oracle")
-
-    def gap(db: float) -> float:
-        if kalman is None or oracle is None or kalman.summary is None or oracle.summary is None:
-            return math.nan
-        width = kalman.summary.mean_db - oracle.summary.mean_db
-        return (kalman.summary.mean_db - db) / width if width else math.nan
-
-    rows = []
-    for u in table.rows:
-        if u.kind == "agent":
-            continue
-        assert u.summary is not None
-        rows.append(
-            Entry(
-                env_id=env_id,
-                entry=u.name,
-                kind=BOUND if u.kind == "bound" else BASELINE,
-                statistic="mean over episodes",
-                mse_db=float(u.summary.mean_db),
-                ci_low_db=float(u.summary.ci_low_db),
-                ci_high_db=float(u.summary.ci_high_db),
-                gap_closed=float(u.gap_closed),
-                scored_on=env_id,
-                description=u.description,
-            )
-        )
-    scored = []
-    for run, scored_on in kept:
-        row = table.row(str(run.path))
-        assert row is not None and row.summary is not None
-        scored.append((run, float(row.summary.mean_db), scored_on))
-    return rows + _learned_entries(env_id, scored, gap)
-
-
-def _score_plain(
-    env_id: str,
-    runs: list[SavedRun],
-    n_episodes: int,
-    seed: int,
-    skip: Callable[[SavedRun, str], None],
-    cache: dict[tuple[str, str], Entry],
-) -> list[Entry]:
-    est_id, specs = baseline_specs(env_id)
-    rows = []
-    for name, spec in specs.items():
-        key = (est_id, name)
-        if key not in cache:
-            s = summarize(evaluate_baseline(spec, env_id, n_episodes, seed).rollout)
-            cache[key] = Entry(
-                env_id=est_id,
-                entry=name,
-                kind=BASELINE if spec.implementable else BOUND,
-                statistic="mean over episodes",
-                mse_db=float(s["mse_db"]),
-                ci_low_db=float(s["ci_low_db"]),
-                ci_high_db=float(s["ci_high_db"]),
-                scored_on=est_id,
-                description=spec.description,
-            )
-        rows.append(Entry(**{**asdict(cache[key]), "env_id": env_id}))
-    scored = []
-    for run in runs:
-        try:
-            r = evaluate_run(run, n_episodes, seed, env_id)
-        except (CLIError, ValueError, TypeError, RuntimeError, OSError) as err:
-            skip(run, str(err).strip().splitlines()[0] if str(err).strip() else repr(err))
-            continue
-        scored.append((run, float(summarize(r)["mse_db"]), r.env_id))
-    return rows + _learned_entries(env_id, scored, lambda db: math.nan)
 
 
 def build_leaderboard(
     env_ids: Sequence[str] | None = None,
     runs_dirs: Sequence[str | Path] = (),
-    sweeps: Sequence[str | Path] = (),
+    run_folders: Sequence[str | Path] = (),
     *,
-    n_episodes: int = 200,
+    n_episodes: int = DEFAULT_EPISODES,
     seed: int = REPORT_SEED,
     checkpoint: str = "final",
     trust_pickle: bool = False,
     trust: bool = False,
     command: str = "",
     progress: Callable[[str], None] | None = None,
+    skipped: Sequence[tuple[str, str]] = (),
 ) -> Leaderboard:
     """Score every baseline, bound and learned entry on every id (see the module docstring).
 
@@ -436,9 +343,10 @@ def build_leaderboard(
     ----------
     env_ids : sequence of str, optional
         Default: every registered id.
-    runs_dirs, sweeps : sequence of path
-        Run folders are found under ``runs_dirs`` and among the finished
-        trials of the sweep folders ``sweeps``.
+    runs_dirs : sequence of path
+        Folders searched for run folders.
+    run_folders : sequence of path
+        Run folders given one by one (a sweep's finished trials).
     n_episodes : int
         Report episodes per id (>= 2: an interval needs two).
     seed : int
@@ -451,131 +359,59 @@ def build_leaderboard(
         The command line written on the page.
     progress : callable, optional
         Called with a line before each id is scored.
-
-    The scoring runs with the BLAS thread limit of :mod:`obsgym.threads`
-    (``OBSGYM_BLAS_THREADS``; one thread unless the user asks otherwise).
+    skipped : sequence of (str, str)
+        Run folders the caller left out already, and why.
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 2:
         raise CLIError(
             f"episodes must be an integer >= 2 (an interval needs two); got {n_episodes!r}"
         )
-    ids = (
-        tuple(dict.fromkeys(resolve_env_id(e) for e in env_ids))
-        if env_ids
-        else tuple(obsgym.env_ids())
-    )
-    runs, bad = collect_runs(
-        runs_dirs, sweeps, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust
-    )
-    skipped = [(_shown(s.path), s.reason) for s in bad]
-
-    def skip(run: SavedRun, reason: str) -> None:
-        skipped.append((_shown(run.path), reason))
-
-    try:
-        limit = blas_threads()
-    except ValueError as err:
-        raise CLIError(str(err)) from None
-    with limit_blas_threads(limit):
-        rows = _score_all(ids, runs, n_episodes, seed, skip, progress)
+    ids = (tuple(dict.fromkeys(resolve_env_id(e) for e in env_ids)) if env_ids
+           else tuple(obsgym.env_ids()))  # fmt: skip
+    for env_id in ids:
+        check_episodes(n_episodes, env_id)
+    runs, bad = collect_runs(runs_dirs, run_folders, checkpoint=checkpoint,
+                             trust_pickle=trust_pickle, trust=trust)  # fmt: skip
+    left = [*skipped, *((_shown(s.path), s.reason) for s in bad)]
+    notes = []
+    times = {}
     for run in runs:
-        if run.env_id not in ids:
-            skip(run, f"its id {run.env_id} is not among the ids of the leaderboard")
-    return Leaderboard(
-        ids=ids,
-        rows=tuple(rows),
-        n_episodes=n_episodes,
-        seed=seed,
-        provenance=provenance(command),
-        skipped=tuple(skipped),
-    )
+        times[str(run.path)], why = train_time(run)
+        if why:
+            notes.append((_shown(run.path), why))
+    by_name = {str(run.path): run for run in runs}
 
+    def skip(c: Candidate, reason: str) -> None:
+        left.append((_shown(c.name), reason))
 
-def _score_all(
-    ids: tuple[str, ...],
-    runs: list[SavedRun],
-    n_episodes: int,
-    seed: int,
-    skip: Callable[[SavedRun, str], None],
-    progress: Callable[[str], None] | None,
-) -> list[Entry]:
-    """The rows of every id, in the order of ``ids``."""
     rows: list[Entry] = []
-    cache: dict[tuple[str, str], Entry] = {}
     for env_id in ids:
         mine = []
         for run in runs:
             if run.env_id != env_id:
                 continue
-            if _same_episodes(run):
-                mine.append(run)
+            if any(k in run.env_kwargs for k in ("scenario", *SCENARIO_KWARGS)):
+                left.append((_shown(run.path),
+                             "its env kwargs change the scenario, so not the same episodes"))  # fmt: skip
             else:
-                skip(run, "its env kwargs change the scenario, so not the same episodes")
+                mine.append(agent_candidate(run, name=str(run.path)))
         if progress is not None:
             progress(f"{env_id}: baselines and {len(mine)} run(s)")
-        if is_uncertain(env_id):
-            rows += _score_uncertain(env_id, mine, n_episodes, seed, skip)
-        else:
-            rows += _score_plain(env_id, mine, n_episodes, seed, skip, cache)
-    return rows
+        scores = score_id(env_id, n_episodes, seed, candidates=mine, cache=True, skip=skip)
+        rows += _entries(scores, by_name, times)
+    for run in runs:
+        if run.env_id not in ids:
+            left.append((_shown(run.path), f"its id {run.env_id} is not among the ids of the "
+                         "leaderboard"))  # fmt: skip
+    return Leaderboard(ids, tuple(rows), n_episodes, seed, provenance(command), tuple(left),
+                       tuple(notes))  # fmt: skip
 
 
 # ------------------------------------------------------------------- writing
-def _md(text: Any) -> str:
-    """``text`` safe inside a Markdown table cell (no line breaks, pipes escaped)."""
-    out = " ".join(str(text).split())
-    for ch in ("\\", "|", "`", "*", "[", "]", "<", ">"):
-        out = out.replace(ch, "\\" + ch)
-    return out
-
-
-def _db(v: float) -> str:
-    return "n/a" if not math.isfinite(v) else f"{v:+.3f}"
-
-
 def _interval(e: Entry) -> str:
     if not (math.isfinite(e.ci_low_db) and math.isfinite(e.ci_high_db)):
         return "n/a (one seed)" if e.kind == LEARNED else "n/a"
-    return f"[{e.ci_low_db:+.3f}, {e.ci_high_db:+.3f}]"
-
-
-def _percent(v: float) -> str:
-    return "" if not math.isfinite(v) else f"{100 * v:.1f} %"
-
-
-def _seconds(v: float) -> str:
-    if not math.isfinite(v):
-        return ""
-    return f"{v:.1f} s" if v < 600 else f"{v / 60:.1f} min"
-
-
-def _bar_chart(board: Leaderboard, env_id: str, path: Path) -> None:
-    """One horizontal bar per row of ``env_id`` (MSE dB) with its interval."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    rows = [r for r in board.rows_of(env_id) if math.isfinite(r.mse_db)]
-    colours = {BASELINE: "tab:blue", BOUND: "tab:gray", LEARNED: "tab:orange"}
-    fig, ax = plt.subplots(figsize=(8.5, 1.2 + 0.32 * max(len(rows), 1)))
-    y = np.arange(len(rows))
-    values = np.array([r.mse_db for r in rows])
-    low = np.array([r.mse_db - r.ci_low_db if math.isfinite(r.ci_low_db) else 0.0 for r in rows])
-    high = np.array([r.ci_high_db - r.mse_db if math.isfinite(r.ci_high_db) else 0.0 for r in rows])
-    ax.barh(y, values, xerr=np.vstack([low, high]) if rows else None,
-            color=[colours[r.kind] for r in rows], capsize=3)  # fmt: skip
-    ax.set_yticks(y, [r.entry for r in rows])
-    ax.invert_yaxis()
-    ax.axvline(0.0, color="black", linewidth=0.8)
-    ax.set_xlabel("MSE dB vs the reference (95 % interval)")
-    ax.set_title(f"{env_id} ({board.n_episodes} episodes)", fontsize=10)
-    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in colours.values()]
-    ax.legend(handles, ["baseline", "bound", "learned\n(IQM over seeds)"], fontsize=7,
-              loc="upper left", bbox_to_anchor=(1.01, 1.0))  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    return fmt_interval(e.ci_low_db, e.ci_high_db)
 
 
 def _page(board: Leaderboard, data_dir: str, charts: dict[str, str]) -> list[str]:
@@ -584,53 +420,58 @@ def _page(board: Leaderboard, data_dir: str, charts: dict[str, str]) -> list[str
     lines = [
         "# obsgym leaderboard",
         "",
-        "Generated by `obsgym leaderboard`; every number below comes from the run folders, "
-        "sweep records and baselines of this command:",
+        "Generated by `obsgym leaderboard`; every number below comes from the run folders "
+        "and baselines of this command:",
         "",
-        "```",
-        p.command,
-        "```",
+        *fenced(p.command, "console"),
         "",
-        f"- commit: `{p.commit}`",
-        f"- machine: {_md(p.machine)}, {p.cores} core(s), {_md(p.cpu_model)}; Python {p.python}",
-        f"- date: {p.date}",
-        f"- data: [leaderboard.csv]({data_dir}/leaderboard.csv), "
-        f"[leaderboard.json]({data_dir}/leaderboard.json)",
+        f"- commit: `{md(p.commit)}`",
+        f"- machine: {md(p.machine)}, {p.cores} core(s), {md(p.cpu_model)}; Python {md(p.python)}",
+        f"- date: {md(p.date)}",
+        f"- data: [leaderboard.csv]({md(data_dir)}/leaderboard.csv), "
+        f"[leaderboard.json]({md(data_dir)}/leaderboard.json)",
         "",
         f"Every row of an id is scored on the same {board.n_episodes} report episodes "
         f"(episode i is `reset(seed={board.seed} + i)`, seeds {board.seed}..{last}) by the "
-        "code of `obsgym report`. MSE dB = `10 log10(mean_i r_i)`, "
-        "`r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]`: 0 dB is the id's reference "
-        "(the covariance-matched Kalman filter; on ids with unknowns the clairvoyant one, "
-        "which knows each episode's unknowns). Baselines and bounds: the mean over episodes "
-        "with a Student-t 95 % interval. Learned entries (the runs of one algorithm and "
-        "configuration, one per seed): the interquartile mean (IQM) of the runs' MSE dB "
-        "with a 95 % stratified-bootstrap interval (2000 resamples), and the mean training "
-        "time per seed. Gap closed (ids with unknowns): "
-        "`(dB_kalman - dB) / (dB_kalman - dB_kalman_oracle)`.",
+        "scoring engine of `obsgym report`. **Lower is better.** MSE dB = "
+        "`10 log10(mean_i r_i)`, `r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]`: "
+        "0 dB is the id's reference (the covariance-matched Kalman filter; on ids with "
+        "unknowns the clairvoyant one, which knows each episode's unknowns). Baselines and "
+        "bounds: the mean over episodes with a Student-t 95 % interval. Learned entries (the "
+        "runs of one algorithm and configuration, one per seed): the interquartile mean (IQM) "
+        "of the runs' MSE dB with a 95 % stratified-bootstrap interval (2000 resamples), and "
+        "the mean training time per seed. Gap closed (ids with unknowns, where the nominal "
+        "filter's gap to the clairvoyant one is significant): "
+        "`(dB_kalman - dB) / (dB_kalman - dB_kalman_oracle)`. Gap to Bayes: the MSE dB "
+        "minus that of the Bayes bound of MSE dB.",
         "",
     ]
     for env_id in board.ids:
         rows = board.rows_of(env_id)
-        uncertain = any(math.isfinite(r.gap_closed) for r in rows)
+        gap = any(math.isfinite(r.gap_closed) for r in rows)
+        bayes = any(math.isfinite(r.to_bayes_db) for r in rows)
         head = ["entry", "kind", "MSE dB", "95 % interval"]
-        head += ["gap closed"] if uncertain else []
-        head += ["seeds", "training time", "scored on"]
-        lines += [f"## {env_id}", "", "| " + " | ".join(head) + " |",
-                  "|" + "|".join("---" for _ in head) + "|"]  # fmt: skip
+        head += (["gap closed"] if gap else []) + (["gap to Bayes dB"] if bayes else [])
+        head += ["seeds", "training time"]
+        on = sorted({r.scored_on for r in rows if r.kind != LEARNED and r.scored_on != env_id})
+        lines += [f"## {md(env_id)}", ""]
+        if on:
+            lines += [f"Baselines and bounds scored on {', '.join(md(o) for o in on)} (the same "
+                      "episodes).", ""]  # fmt: skip
+        lines += ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
         for r in rows:
-            cells = [_md(r.entry), r.kind, _db(r.mse_db), _interval(r)]
-            cells += [_percent(r.gap_closed)] if uncertain else []
-            cells += [str(r.n_seeds) if r.kind == LEARNED else "", _seconds(r.train_time_s),
-                      f"`{r.scored_on}`"]  # fmt: skip
+            cells = [md(r.entry), r.kind, fmt(r.mse_db), _interval(r)]
+            cells += [fmt_percent(r.gap_closed)] if gap else []
+            cells += [fmt(r.to_bayes_db) if math.isfinite(r.to_bayes_db) else ""] if bayes else []
+            cells += [str(r.n_seeds) if r.kind == LEARNED else "",
+                      fmt_time(r.train_time_s) if math.isfinite(r.train_time_s) else ""]  # fmt: skip
             lines.append("| " + " | ".join(cells) + " |")
         if not any(r.kind == LEARNED for r in rows):
             lines += ["", "No learned entry was found for this id."]
-        lines += ["", f"![{_md(env_id)}]({charts[env_id]})", ""]
-    if board.skipped:
-        lines += ["## Runs left out", ""]
-        lines += [f"- {_md(path)}: {_md(reason)}" for path, reason in board.skipped]
-        lines.append("")
+        lines += ["", f"![{md(env_id)}]({md(charts[env_id])})", ""]
+    for title, items in (("Runs left out", board.skipped), ("Notes", board.notes)):
+        if items:
+            lines += [f"## {title}", "", *(f"- {md(path)}: {md(why)}" for path, why in items), ""]
     return lines
 
 
@@ -648,30 +489,24 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
         data.mkdir(parents=True, exist_ok=True)
         charts = {}
         for env_id in board.ids:
-            file = f"{slug(env_id)}.png"
-            _bar_chart(board, env_id, data / file)
+            bars = [Bar(r.entry, r.kind, r.mse_db, r.ci_low_db, r.ci_high_db)
+                    for r in board.rows_of(env_id)]  # fmt: skip
+            file = bar_chart(bars, f"{env_id} ({board.n_episodes} episodes)",
+                             data / f"{slug(env_id)}.png")  # fmt: skip
             charts[env_id] = f"{name}/{file}"
-        with open(data / "leaderboard.csv", "w", newline="", encoding="utf-8") as fh:
-            writer = csv.writer(fh)
-            writer.writerow(FIELDS)
-            for r in board.rows:
-                d = asdict(r)
-                writer.writerow(
-                    [" ".join(map(str, d[f])) if isinstance(d[f], tuple) else d[f] for f in FIELDS]
-                )
-        write_json(
-            data / "leaderboard.json",
-            jsonable(
-                {
-                    "provenance": asdict(board.provenance),
-                    "ids": list(board.ids),
-                    "n_episodes": board.n_episodes,
-                    "seed": board.seed,
-                    "rows": [asdict(r) for r in board.rows],
-                    "skipped": [{"path": p, "reason": why} for p, why in board.skipped],
-                }
-            ),
-        )
+        flat = [{k: " ".join(map(str, v)) if isinstance(v, tuple) else v
+                 for k, v in asdict(r).items()} for r in board.rows]  # fmt: skip
+        write_csv(data / "leaderboard.csv", flat, FIELDS)
+        doc: dict[str, Any] = {
+            "provenance": asdict(board.provenance),
+            "ids": list(board.ids),
+            "n_episodes": board.n_episodes,
+            "seed": board.seed,
+            "rows": [asdict(r) for r in board.rows],
+            "skipped": [{"path": p, "reason": why} for p, why in board.skipped],
+            "notes": [{"path": p, "reason": why} for p, why in board.notes],
+        }
+        write_json(data / "leaderboard.json", jsonable(doc))
         page = out / f"{name}.md"
         page.write_text("\n".join(_page(board, name, charts)) + "\n", encoding="utf-8")
     except OSError as err:

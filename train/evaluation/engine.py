@@ -1,0 +1,721 @@
+"""The one scoring engine: estimators x one id's seeded report episodes -> one :class:`Scores`.
+
+Every number ``obsgym evaluate``, ``report``, ``score`` and ``leaderboard`` prints, and
+the docs' score tables, comes from :func:`score_id`. Episode ``i`` is the one
+``reset(seed=seed + i)`` draws; every row of one :class:`Scores` is scored on the same
+episodes, at the seed the caller passes (candidates are called with it).
+
+How each row is scored:
+
+- ``baseline`` and ``bound`` rows (:func:`obsgym.reference.available_estimators`): on an id
+  with per-episode unknowns ``theta`` at array level (``runner.filter`` on the episodes;
+  ``kalman_oracle`` from the known ``theta``); on the other ids through the rollout code
+  (:func:`train.evaluation.rollout.rollout` with
+  :class:`train.evaluation.policies.BaselinePolicy` on the paired Estimate id), which is
+  what the env scores. A row is a ``bound`` when it is not implementable (``kalman_oracle``)
+  or is the Bayes bound of a score (:attr:`obsgym.reference.EstimatorSpec.bound_of`);
+- ``agent`` and ``yours`` rows are :class:`Candidate` objects: ``estimate(episodes)``
+  returns a :class:`~train.evaluation.rollout.Rollout` (a policy that acted on the env) or
+  the estimates ``x_hat`` of shape ``(N, T, n)`` on :attr:`Episodes.data`.
+
+Each row keeps its per-episode ratios ``r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k
+mse_ref[k]`` (``inf`` for a diverged episode) and its per-episode absolute errors
+``(1 / (T n)) sum_k ||x[k] - x_hat[k|k]||^2``. :meth:`Scores.stats` derives every column
+(lower is better everywhere; 0 dB is the id's ``mse_ref``: the covariance-matched Kalman
+filter, on ids with unknowns the clairvoyant one):
+
+- ``MSE dB`` = ``10 log10(mean_i r_i)`` with a Student-t 95 % interval
+  (:func:`baselines.metrics.db_summary`);
+- ``Δ vs kalman`` and ``Δ vs best baseline``: paired differences on the same episodes
+  (:func:`train.evaluation.rollout.paired_db`); the best baseline is the ``baseline`` row
+  of lowest MSE dB (bounds are never ranked);
+- ``gap closed`` (ids with unknowns only): ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``,
+  the share of the nominal filter's gap to the clairvoyant bound ``kalman_oracle`` that a
+  row closes. It is defined only where that gap is significant, the lower end of the
+  paired 95 % interval of ``kalman`` against ``kalman_oracle`` at least
+  :data:`GAP_MIN_DB`; elsewhere (the nominal filter is the clairvoyant one) it is NaN;
+- ``gap to Bayes``: the paired difference to the Bayes bound of that column: the row with
+  ``bound_of == "mse"`` beside ``MSE dB``, the row with ``bound_of == "abs_mse"`` beside
+  ``abs MSE dB`` (``10 log10`` of the mean absolute error, in the state's units).
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from numpy.typing import NDArray
+
+from baselines.errors import ObsGymError
+from baselines.metrics import db_summary
+from obsgym import datasets
+from obsgym.envs._base import SCENARIO_KWARGS
+from obsgym.envs._core import make_problem
+from obsgym.outliers import NoOutliers
+from obsgym.reference import (
+    EstimatorSpec,
+    available_estimators,
+    oracle_estimates,
+    training_episodes,
+)
+from obsgym.uncertain import UncertainScenario
+from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
+from train.evaluation.memory import check_episode_memory
+from train.evaluation.policies import BaselinePolicy
+from train.evaluation.rollout import Rollout, paired_db, rollout, summarize
+
+__all__ = [
+    "DEFAULT_EPISODES",
+    "GAP_MIN_DB",
+    "KINDS",
+    "Candidate",
+    "Episodes",
+    "Paired",
+    "Row",
+    "RowStats",
+    "Scores",
+    "baseline_specs",
+    "check_episodes",
+    "score_id",
+    "uncertain_scenario",
+    "window_ratios",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Report episodes per id, the default of every command: one number per baseline, id, count.
+DEFAULT_EPISODES = 1000
+
+#: The row kinds, in table order.
+KINDS = ("yours", "agent", "baseline", "bound")
+
+#: Smallest gap (dB, the lower end of its paired 95 % interval) from ``kalman`` to the
+#: clairvoyant bound for which ``gap closed`` is defined.
+GAP_MIN_DB = 0.05
+
+
+def window_ratios(
+    x: FloatArray, x_hat: FloatArray, mse_ref: FloatArray, steps: tuple[int, int] | None = None
+) -> FloatArray:
+    """Per-episode ``sum_k ||x[k] - x_hat[k]||^2 / sum_k mse_ref[k]`` over ``start <= k < stop``.
+
+    Parameters
+    ----------
+    x, x_hat : ndarray, shape (N, T, n)
+    mse_ref : ndarray, shape (N, T)
+    steps : (int, int), optional
+        ``(start, stop)`` with ``0 <= start < stop <= T``; default: every step.
+
+    Returns
+    -------
+    ndarray, shape (N,)
+        ``inf`` for an episode whose estimate is not finite (diverged).
+
+    Raises
+    ------
+    ValueError
+        If ``steps`` is not such a pair, or the shapes disagree.
+    """
+    x, x_hat, mse_ref = (np.asarray(a, dtype=np.float64) for a in (x, x_hat, mse_ref))
+    if x.ndim != 3 or x_hat.shape != x.shape or mse_ref.shape != x.shape[:2]:
+        raise ValueError(
+            f"x, x_hat must have one shape (N, T, n) and mse_ref (N, T); got {x.shape}, "
+            f"{x_hat.shape} and {mse_ref.shape}"
+        )
+    sl = _window(x.shape[1], steps)
+    finite = np.all(np.isfinite(x_hat[:, sl]), axis=(1, 2))
+    err = ((x[:, sl] - np.where(finite[:, None, None], x_hat[:, sl], 0.0)) ** 2).sum(axis=(1, 2))
+    return np.where(finite, err / mse_ref[:, sl].sum(axis=1), np.inf)
+
+
+def _window(T: int, steps: tuple[int, int] | None) -> slice:
+    start, stop = (0, T) if steps is None else steps
+    if not (
+        isinstance(start, (int, np.integer))
+        and isinstance(stop, (int, np.integer))
+        and 0 <= start < stop <= T
+    ):
+        raise ValueError(f"steps must be (start, stop) with 0 <= start < stop <= {T}; got {steps!r}")
+    return slice(int(start), int(stop))
+
+
+def check_episodes(n_episodes: Any, env_id: str) -> int:
+    """``n_episodes`` as an int >= 2 that fits in memory for ``env_id``; one-line errors.
+
+    Raises
+    ------
+    ValueError
+        If it is not an integer >= 2 (an interval needs two episodes).
+    train.evaluation.memory.EpisodeMemoryError
+        If that many episodes of ``env_id`` do not fit in the available memory.
+    """
+    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or (
+        n_episodes < 2
+    ):
+        raise ValueError(f"n_episodes must be an integer >= 2; got {n_episodes!r}")
+    check_episode_memory(env_id, int(n_episodes))
+    return int(n_episodes)
+
+
+@dataclass(frozen=True)
+class Episodes:
+    """The seeded report episodes a :class:`Candidate` is scored on.
+
+    Attributes
+    ----------
+    env_id : str
+        The id of the table (a Gain or an Estimate id).
+    est_id : str
+        Its Estimate id (array-level estimates are scored on its episodes, the same ones).
+    n_episodes, seed : int
+        Episode ``i`` is ``reset(seed=seed + i)``.
+    env_kwargs : dict
+        Keyword arguments of ``gym.make``.
+    """
+
+    env_id: str
+    est_id: str
+    n_episodes: int
+    seed: int
+    env_kwargs: dict[str, Any] = field(default_factory=dict)
+
+    @functools.cached_property
+    def data(self) -> datasets.EpisodeData:
+        """The episodes' arrays (``y``, ``u``, ``mask``, ``x``, ``mse_ref``) on the Estimate id."""
+        kwargs = {k: v for k, v in self.env_kwargs.items() if k != "gain_scale"}
+        return datasets.episodes(self.est_id, seed=self.seed, n_episodes=self.n_episodes, **kwargs)
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """An estimator to score beside the baselines: a trained run (``agent``) or ``yours``.
+
+    Attributes
+    ----------
+    name, kind, description, form : str
+    estimate : callable
+        ``estimate(episodes)`` with an :class:`Episodes`: a
+        :class:`~train.evaluation.rollout.Rollout` of those episodes (a policy acting on
+        the env) or ``x_hat`` of shape ``(N, T, n)`` on ``episodes.data``.
+    time_s : float
+        Training wall time (NaN if unknown).
+    """
+
+    name: str
+    kind: str
+    description: str
+    estimate: Callable[[Episodes], Rollout | FloatArray]
+    form: str = ""
+    time_s: float = math.nan
+
+
+@dataclass(frozen=True, eq=False)
+class Row:
+    """One estimator on the episodes of a :class:`Scores` (compared by identity: arrays).
+
+    Attributes
+    ----------
+    name : str
+    kind : {"yours", "agent", "baseline", "bound"}
+    description, form : str
+    ratios : ndarray, shape (N,)
+        Per-episode ``sum_k ||x - x_hat||^2 / sum_k mse_ref[k]`` (inf: diverged).
+    abs_mse : ndarray, shape (N,)
+        Per-episode mean squared error per state component.
+    summary : dict
+        ``n_episodes``, ``mse_db``, ``ci_low_db``, ``ci_high_db``, ``mean_ratio``,
+        ``diverged``; rows that acted on the env add every metric of
+        :func:`train.evaluation.rollout.summarize`.
+    bound_of : {None, "mse", "abs_mse"}
+        The score this row is the Bayes bound of.
+    time_s : float
+        Design time of a baseline (``spec.build``, all phases), training time of an agent.
+    scored_on : str
+        The id whose env it ran on (a Gain id's baselines run on its Estimate id).
+    unclipped_db : float or None
+        On ids with outliers, a baseline's MSE dB from ``runner.filter`` (no action clipping).
+    first_x_hat : ndarray, shape (T, n), optional
+        Its estimates on the first episode (plots).
+    rollout : Rollout or None
+        The rollout, for rows that acted on the env.
+    """
+
+    name: str
+    kind: str
+    description: str
+    ratios: FloatArray
+    abs_mse: FloatArray
+    summary: dict[str, Any]
+    form: str = ""
+    bound_of: str | None = None
+    time_s: float = math.nan
+    scored_on: str = ""
+    unclipped_db: float | None = None
+    first_x_hat: FloatArray | None = None
+    rollout: Rollout | None = None
+
+    @property
+    def mse_db(self) -> float:
+        return float(self.summary["mse_db"])
+
+
+@dataclass(frozen=True)
+class Paired:
+    """A paired difference on the same episodes: ``10 log10(mean a / mean b)`` and its 95 % CI."""
+
+    against: str
+    delta_db: float
+    ci_low_db: float
+    ci_high_db: float
+
+    @classmethod
+    def of(cls, a: FloatArray, b: FloatArray, against: str) -> Paired:
+        d = paired_db(a, b)
+        return cls(against, d["delta_db"], d["ci_low_db"], d["ci_high_db"])
+
+
+@dataclass(frozen=True)
+class RowStats:
+    """Every derived column of one row (see the module docstring). None/NaN: not defined."""
+
+    mse_db: float
+    ci_low_db: float
+    ci_high_db: float
+    diverged: int
+    vs_kalman: Paired | None
+    vs_best: Paired | None
+    gap_closed: float
+    to_bound_mse: Paired | None
+    abs_db: float
+    to_bound_abs: Paired | None
+
+
+@dataclass(frozen=True)
+class Scores:
+    """Every row of one id on the same seeded episodes: the engine's one result type.
+
+    Attributes
+    ----------
+    env_id : str
+    n_episodes, seed : int
+        Episode ``i`` is ``reset(seed=seed + i)``.
+    uncertain : bool
+        The id draws unknowns ``theta`` per episode (0 dB is then the clairvoyant filter).
+    rows : tuple of Row
+        Yours, agents, baselines, bounds (in that order).
+    scenario : object
+        The id's scenario (its description, prior and outlier model).
+    steps : (int, int) or None
+        Rows scored over steps ``start <= k < stop`` only.
+    first_x : ndarray, shape (T, n)
+        The first episode's true states.
+    first_mse_ref : ndarray, shape (T,)
+    theta : ndarray, shape (N, d), optional
+        The episodes' unknowns (ids with unknowns).
+    """
+
+    env_id: str
+    n_episodes: int
+    seed: int
+    uncertain: bool
+    rows: tuple[Row, ...]
+    scenario: Any
+    steps: tuple[int, int] | None = None
+    first_x: FloatArray | None = None
+    first_mse_ref: FloatArray | None = None
+    theta: FloatArray | None = None
+
+    def row(self, name: str) -> Row:
+        """The row called ``name``; ``KeyError`` naming the rows otherwise."""
+        for r in self.rows:
+            if r.name == name:
+                return r
+        raise KeyError(f"no row {name!r}; the rows are {', '.join(r.name for r in self.rows)}")
+
+    def find(self, name: str) -> Row | None:
+        return next((r for r in self.rows if r.name == name), None)
+
+    @property
+    def has_outliers(self) -> bool:
+        return not isinstance(getattr(self.scenario, "outliers", None), (NoOutliers, type(None)))
+
+    def best(self) -> Row | None:
+        """The ``baseline`` row of lowest MSE dB (bounds, agents and yours are not ranked)."""
+        ranked = [r for r in self.rows if r.kind == "baseline" and math.isfinite(r.mse_db)]
+        return min(ranked, key=lambda r: r.mse_db) if ranked else None
+
+    def bound(self, metric: str) -> Row | None:
+        """The Bayes bound of ``metric`` (``"mse"`` or ``"abs_mse"``), if the id has one."""
+        return next((r for r in self.rows if r.bound_of == metric), None)
+
+    @functools.cached_property
+    def _gap(self) -> tuple[Row, Row] | None:
+        kalman, oracle = self.find("kalman"), self.find("kalman_oracle")
+        if not self.uncertain or kalman is None or oracle is None:
+            return None
+        if Paired.of(kalman.ratios, oracle.ratios, oracle.name).ci_low_db < GAP_MIN_DB:
+            return None
+        return kalman, oracle
+
+    @property
+    def gap_defined(self) -> bool:
+        """``gap closed`` is defined on this id (see :data:`GAP_MIN_DB`)."""
+        return self._gap is not None
+
+    def gap_closed(self, mse_db: float) -> float:
+        """``(dB_kalman - mse_db) / (dB_kalman - dB_oracle)``; NaN where not defined."""
+        if self._gap is None:
+            return math.nan
+        k, o = self._gap
+        return (k.mse_db - mse_db) / (k.mse_db - o.mse_db)
+
+    def stats(self, row: Row | str) -> RowStats:
+        """The derived columns of ``row`` (a row or its name)."""
+        r = self.row(row) if isinstance(row, str) else row
+        s = r.summary
+        kalman, best = self.find("kalman"), self.best()
+        gap = self.gap_closed(r.mse_db)
+        mse_bound, abs_bound = self.bound("mse"), self.bound("abs_mse")
+        finite = np.all(np.isfinite(r.abs_mse))
+        return RowStats(
+            mse_db=float(s["mse_db"]),
+            ci_low_db=float(s["ci_low_db"]),
+            ci_high_db=float(s["ci_high_db"]),
+            diverged=int(s["diverged"]),
+            vs_kalman=None if kalman in (None, r) else Paired.of(r.ratios, kalman.ratios, "kalman"),
+            vs_best=None if best in (None, r) else Paired.of(r.ratios, best.ratios, best.name),
+            gap_closed=gap,
+            to_bound_mse=None
+            if mse_bound in (None, r)
+            else Paired.of(r.ratios, mse_bound.ratios, mse_bound.name),
+            abs_db=float(10 * np.log10(np.mean(r.abs_mse))) if finite else math.inf,
+            to_bound_abs=None
+            if abs_bound in (None, r)
+            else Paired.of(r.abs_mse, abs_bound.abs_mse, abs_bound.name),
+        )
+
+    def to_markdown(self) -> str:
+        """The table as ``obsgym score`` prints it (:func:`train.evaluation.render.score_table`)."""
+        from train.evaluation.render import score_table
+
+        return score_table(self)
+
+    def __str__(self) -> str:
+        return self.to_markdown()
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write every number of the table, one line per row; returns ``path``."""
+        from train.evaluation.render import FIELDS, records, write_csv
+
+        write_csv(Path(path), records(self), FIELDS)
+        return Path(path)
+
+    def to_json(self, path: str | Path) -> Path:
+        """Write the id, episodes, seed and every row's numbers as strict JSON; returns ``path``."""
+        from train.evaluation.render import records
+        from train.io import write_json
+
+        doc = {"env_id": self.env_id, "n_episodes": self.n_episodes, "seed": self.seed,
+               "rows": records(self)}  # fmt: skip
+        write_json(Path(path), doc)
+        return Path(path)
+
+
+# ------------------------------------------------------------------------ scoring
+def _scenario(env_id: str, env_kwargs: dict[str, Any]) -> Any:
+    env = gym.make(env_id, **env_kwargs)
+    try:
+        return env.unwrapped.scenario  # type: ignore[attr-defined]
+    finally:
+        env.close()
+
+
+def _scenario_kwargs(env_kwargs: dict[str, Any] | None) -> dict[str, Any]:
+    return {k: v for k, v in (env_kwargs or {}).items() if k in ("scenario", *SCENARIO_KWARGS)}
+
+
+def uncertain_scenario(
+    env_id: str, env_kwargs: dict[str, Any] | None = None
+) -> UncertainScenario | None:
+    """The scenario of ``env_id`` (with ``env_kwargs``) if it has unknowns theta, else None."""
+    sc = _scenario(resolve_env_id(env_id), dict(env_kwargs or {}))
+    return sc if isinstance(sc, UncertainScenario) else None
+
+
+def baseline_specs(
+    env_id: str, env_kwargs: dict[str, Any] | None = None
+) -> tuple[str, dict[str, EstimatorSpec]]:
+    """The Estimate id baselines of ``env_id`` run on, and the estimators that apply there."""
+    est_id = paired_estimate_id(env_id)
+    return est_id, available_estimators(_scenario(est_id, _scenario_kwargs(env_kwargs)))
+
+
+def _kind(spec: EstimatorSpec) -> str:
+    return "bound" if not spec.implementable or spec.bound_of is not None else "baseline"
+
+
+def _array_summary(ratios: FloatArray) -> dict[str, Any]:
+    n = len(ratios)
+    if np.all(np.isfinite(ratios)):
+        s = db_summary(ratios, 1.0)
+        db, lo, hi, mean = s.mean_db, s.ci_low_db, s.ci_high_db, s.mean_ratio
+    else:
+        db = lo = hi = mean = math.inf
+    return {
+        "n_episodes": n,
+        "mse_db": db,
+        "ci_low_db": lo,
+        "ci_high_db": hi,
+        "mean_ratio": mean,
+        "diverged": int(np.sum(~np.isfinite(ratios))),
+    }
+
+
+def _abs_mse(x: FloatArray, x_hat: FloatArray, steps: tuple[int, int] | None) -> FloatArray:
+    sl = _window(x.shape[1], steps)
+    err = np.mean((x[:, sl] - x_hat[:, sl]) ** 2, axis=(1, 2))
+    return np.where(np.isfinite(err), err, np.inf)
+
+
+def _rollout_row(
+    r: Rollout, steps: tuple[int, int] | None, **fields: Any
+) -> Row:
+    if steps is None:
+        ratios = r.ratios()
+        summary = summarize(r)
+        abs_mse = np.where(r.diverged, np.inf, r.episode_mse())
+    else:
+        ratios = window_ratios(r.x, r.x_hat, r.mse_ref, steps)
+        summary = _array_summary(ratios)
+        abs_mse = _abs_mse(r.x, r.x_hat, steps)
+    return Row(
+        ratios=np.asarray(ratios, dtype=np.float64),
+        abs_mse=np.asarray(abs_mse, dtype=np.float64),
+        summary=summary,
+        first_x_hat=r.x_hat[0],
+        rollout=r,
+        **fields,
+    )
+
+
+def _array_row(
+    x: FloatArray, x_hat: FloatArray, mse_ref: FloatArray, steps: tuple[int, int] | None, **fields: Any
+) -> Row:
+    ratios = window_ratios(x, x_hat, mse_ref, steps)
+    return Row(
+        ratios=ratios,
+        abs_mse=_abs_mse(x, x_hat, steps),
+        summary=_array_summary(ratios),
+        first_x_hat=x_hat[0],
+        **fields,
+    )
+
+
+def _unclipped_db(spec: EstimatorSpec, data: datasets.EpisodeData, period: int) -> float:
+    """A baseline's MSE dB from ``runner.filter`` on the episodes (no action clipping)."""
+    x_hat = _filter_by_phase(spec, data, period)
+    mse = np.mean((data.x - x_hat) ** 2, axis=(1, 2))
+    return float(db_summary(mse, data.mse_ref.mean(axis=1) / data.x.shape[2]).mean_db)
+
+
+def _filter_by_phase(spec: EstimatorSpec, data: datasets.EpisodeData, period: int) -> FloatArray:
+    """``runner.filter`` of ``spec`` on ``data``, one design per sampling phase of step 0."""
+    phases = np.asarray(data.start) % period
+    x_hat = np.empty_like(data.x)
+    for phase in np.unique(phases):
+        rows = np.flatnonzero(phases == phase)
+        x_hat[rows] = spec.build(phase=int(phase)).filter(data.y[rows], data.u[rows], data.mask[rows])
+    return x_hat
+
+
+def _rollout_baseline(spec: EstimatorSpec, eps: Episodes) -> Row:
+    """A baseline acting on the Estimate env through :class:`BaselinePolicy`."""
+    holder: dict[str, BaselinePolicy] = {}
+
+    def make(env: Any) -> BaselinePolicy:
+        holder["policy"] = BaselinePolicy(spec, env)
+        return holder["policy"]
+
+    t0 = time.perf_counter()
+    r = rollout(make, eps.est_id, eps.n_episodes, eps.seed, _scenario_kwargs(eps.env_kwargs))
+    r.wall_time = time.perf_counter() - t0
+    return _rollout_row(
+        r,
+        None,
+        name=spec.name,
+        kind=_kind(spec),
+        description=spec.description,
+        form=spec.form,
+        bound_of=spec.bound_of,
+        time_s=holder["policy"].design_time,
+        scored_on=eps.est_id,
+    )
+
+
+#: Baseline rows already scored, by (Estimate id, scenario kwargs, name, N, seed): a Gain id
+#: and its Estimate id share them (the same episodes).
+_CACHE: dict[tuple[str, str, str, int, int], Row] = {}
+
+
+def _plain_baselines(
+    specs: dict[str, EstimatorSpec], eps: Episodes, sc: Any, cache: bool
+) -> list[Row]:
+    outliers = not isinstance(sc.outliers, NoOutliers)
+    rows = []
+    for name, spec in specs.items():
+        key = (eps.est_id, repr(sorted(_scenario_kwargs(eps.env_kwargs).items())), name,
+               eps.n_episodes, eps.seed)  # fmt: skip
+        row = _CACHE.get(key) if cache else None
+        if row is None:
+            row = _rollout_baseline(spec, eps)
+            if outliers:
+                row = _replace(row, unclipped_db=_unclipped_db(spec, eps.data, sc.sensing.period))
+            if cache:
+                _CACHE[key] = row
+        rows.append(row)
+    return rows
+
+
+def _replace(row: Row, **changes: Any) -> Row:
+    import dataclasses
+
+    return dataclasses.replace(row, **changes)
+
+
+def _uncertain_baselines(
+    sc: UncertainScenario, specs: dict[str, EstimatorSpec], eps: Episodes, steps: Any
+) -> tuple[list[Row], Any, FloatArray]:
+    ep = training_episodes(sc, eps.n_episodes, eps.seed)
+    refs = make_problem(sc).references(ep)
+    _window(ep.x.shape[1], steps)  # a bad window fails before any run
+    rows = []
+    for name, spec in specs.items():
+        t0 = time.perf_counter()
+        if spec.implementable:
+            runner = spec.build()
+            t1 = time.perf_counter()
+            x_hat = runner.filter(ep.y, ep.u, ep.mask)
+        else:
+            t1 = t0
+            x_hat = oracle_estimates(sc, ep)
+        rows.append(
+            _array_row(ep.x, x_hat, refs.mse, steps, name=name, kind=_kind(spec),
+                       description=spec.description, form=spec.form, bound_of=spec.bound_of,
+                       time_s=t1 - t0, scored_on=eps.est_id)  # fmt: skip
+        )
+    return rows, ep, refs.mse
+
+
+def _candidate_row(c: Candidate, eps: Episodes, steps: Any) -> Row:
+    fields = {"name": c.name, "kind": c.kind, "description": c.description, "form": c.form,
+              "time_s": c.time_s}  # fmt: skip
+    out = c.estimate(eps)
+    if isinstance(out, Rollout):
+        return _rollout_row(out, steps, scored_on=out.env_id, **fields)
+    data = eps.data
+    return _array_row(data.x, out, data.mse_ref, steps, scored_on=eps.est_id, **fields)
+
+
+class EpisodeMismatchError(ObsGymError, RuntimeError):
+    """Two rows of one table did not see the same true states."""
+
+
+def _check_same(env_id: str, first_x: FloatArray, rows: Sequence[Row]) -> None:
+    for r in rows:
+        if r.rollout is None:
+            continue
+        x = r.rollout.x[0]
+        ok = np.isfinite(x)
+        if x.shape != first_x.shape or not np.allclose(x[ok], first_x[ok], rtol=1e-9, atol=1e-9):
+            raise EpisodeMismatchError(
+                f"{env_id}: {r.name} did not see the same episodes as the baselines "
+                "(same seeds must give the same true states)"
+            )
+
+
+def score_id(
+    env_id: str,
+    n_episodes: int = DEFAULT_EPISODES,
+    seed: int = REPORT_SEED,
+    *,
+    candidates: Sequence[Candidate] = (),
+    names: Sequence[str] | None = None,
+    env_kwargs: dict[str, Any] | None = None,
+    steps: tuple[int, int] | None = None,
+    cache: bool = False,
+    skip: Callable[[Candidate, str], None] | None = None,
+) -> Scores:
+    """Score the candidates and every applicable baseline and bound of ``env_id``.
+
+    Parameters
+    ----------
+    env_id : str
+        A registered id (the ``obsgym/`` namespace may be left out).
+    n_episodes : int
+        At least 2 (an interval needs two); checked against the available memory.
+    seed : int
+        Episode ``i`` is ``reset(seed=seed + i)``, for every row.
+    candidates : sequence of Candidate
+        Agents and your estimators, each called with the :class:`Episodes` of this table.
+    names : sequence of str, optional
+        Only these baselines and bounds (default: all).
+    env_kwargs : dict, optional
+        Keyword arguments of ``gym.make`` (``scenario=...``).
+    steps : (int, int), optional
+        Score over steps ``start <= k < stop`` of each episode only.
+    cache : bool
+        Reuse baseline rows scored earlier in this process (a Gain id shares its Estimate
+        id's baseline rows).
+    skip : callable, optional
+        ``skip(candidate, reason)``: a candidate that fails (a run that cannot act on the
+        id, a truncated model) is left out with its one-line reason; without it the error
+        propagates.
+
+    Returns
+    -------
+    Scores
+    """
+    env_id = resolve_env_id(env_id)
+    n_episodes = check_episodes(n_episodes, env_id)
+    kwargs = dict(env_kwargs or {})
+    eps = Episodes(env_id, paired_estimate_id(env_id), n_episodes, int(seed), kwargs)
+    sc = _scenario(eps.est_id, _scenario_kwargs(kwargs))
+    specs = {
+        k: v for k, v in available_estimators(sc).items() if names is None or k in names
+    }
+    uncertain = isinstance(sc, UncertainScenario)
+    theta = None
+    if uncertain:
+        base, ep, mse_ref = _uncertain_baselines(sc, specs, eps, steps)
+        first_x, first_ref, theta = ep.x[0], mse_ref[0], ep.theta
+    else:
+        if steps is not None:
+            raise ValueError("steps applies to ids with unknowns theta only")
+        base = _plain_baselines(specs, eps, sc, cache)
+        if base:
+            first_x, first_ref = base[0].rollout.x[0], base[0].rollout.mse_ref[0]  # type: ignore[union-attr]
+        else:
+            first_x, first_ref = eps.data.x[0], eps.data.mse_ref[0]
+    mine = []
+    for c in candidates:
+        try:
+            mine.append(_candidate_row(c, eps, steps))
+        except (CLIError, ObsGymError, ValueError, TypeError, RuntimeError, OSError) as err:
+            if skip is None:
+                raise
+            skip(c, str(err).strip().splitlines()[0] if str(err).strip() else repr(err))
+    for r in mine:
+        if r.rollout is None and not np.allclose(eps.data.x[0], first_x, rtol=1e-9, atol=1e-9):
+            raise EpisodeMismatchError(f"{env_id}: {r.name} did not see the baselines' episodes")
+    _check_same(env_id, first_x, mine)
+    order = {k: i for i, k in enumerate(KINDS)}
+    rows = sorted([*mine, *base], key=lambda r: order[r.kind])
+    return Scores(env_id, n_episodes, int(seed), uncertain, tuple(rows), sc, steps, first_x,
+                  first_ref, theta)  # fmt: skip

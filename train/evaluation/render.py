@@ -1,0 +1,488 @@
+"""The one renderer of :class:`train.evaluation.engine.Scores`: Markdown, CSV, JSON and plots.
+
+- :func:`md` is the one Markdown escaper. Names, command lines and reasons come from
+  files and arguments the page does not control: :func:`md` writes control characters as
+  visible escapes (``\\n``) and backslash-escapes every character that would make markup
+  (CommonMark allows a backslash before any ASCII punctuation), so a text is one line of
+  literal text in a paragraph or a table cell. :func:`fenced` puts a text into a code
+  block the same way (control characters visible, a fence longer than any backtick run of
+  the text), so nothing in it can close the fence;
+- :func:`fmt` is the one number formatter (``n/a`` for NaN, ``inf`` for a diverged score);
+- :func:`table` is the one score table; :func:`legend` says what it measures (lower is
+  better, and what 0 dB is); :func:`records` gives every number of a table as rows of a
+  CSV or JSON file;
+- :func:`id_plots`, :func:`theta_plot` and :func:`bar_chart` draw the figures.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import re
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from train.evaluation.engine import Paired, Row, Scores
+from train.io import slug
+
+__all__ = [
+    "Bar",
+    "Trace",
+    "bar_chart",
+    "fenced",
+    "fmt",
+    "fmt_time",
+    "id_plots",
+    "legend",
+    "md",
+    "records",
+    "score_table",
+    "table",
+    "theta_plot",
+    "write_csv",
+]
+
+FloatArray = NDArray[np.float64]
+
+#: Characters that start or end Markdown markup inside a line (tables, links, HTML, code).
+_MARKUP = frozenset("\\`*|<>[]!#&{}~")
+
+
+def _visible(ch: str) -> str:
+    if ch == "\n":
+        return "\\n"
+    if ch == "\r":
+        return "\\r"
+    if ch == "\t":
+        return "\\t"
+    if ord(ch) < 32 or ord(ch) == 127 or ch in "\u2028\u2029\x85":
+        return f"\\x{ord(ch):02x}"
+    return ch
+
+
+def md(text: object) -> str:
+    """``text`` as one line of literal Markdown (safe in a paragraph or a table cell).
+
+    Examples
+    --------
+    >>> md("ppo_0\\n## injected | x")
+    'ppo_0\\\\n\\\\#\\\\# injected \\\\| x'
+    >>> md("<img src=x onerror=alert(1)>")
+    '\\\\<img src=x onerror=alert(1)\\\\>'
+    """
+    return "".join("\\" + ch if ch in _MARKUP else _visible(ch) for ch in str(text))
+
+
+def fenced(text: object, info: str = "") -> list[str]:
+    """The lines of a fenced code block holding ``text`` on one line, literally.
+
+    Control characters are written visibly (``\\n``), so the text stays on its line; the
+    fence is one backtick longer than the longest backtick run of the text, so the text
+    cannot close it. Inside a code block HTML is shown, never interpreted.
+
+    Examples
+    --------
+    >>> fenced("a\\n```\\n<img>")
+    ['````', 'a\\\\n```\\\\n<img>', '````']
+    """
+    line = "".join(_visible(ch) for ch in str(text))
+    longest = max((len(m) for m in re.findall(r"`+", line)), default=0)
+    fence = "`" * max(3, longest + 1)
+    return [fence + info, line, fence]
+
+
+def fmt(v: Any, spec: str = "+.3f") -> str:
+    """A number of a table: ``""`` for None, ``n/a`` for NaN, ``inf``/``-inf``, else ``spec``."""
+    if v is None:
+        return ""
+    v = float(v)
+    if math.isnan(v):
+        return "n/a"
+    if math.isinf(v):
+        return "inf" if v > 0 else "-inf"
+    return format(v, spec)
+
+
+def fmt_interval(lo: float, hi: float) -> str:
+    return f"[{fmt(lo)}, {fmt(hi)}]"
+
+
+def fmt_paired(p: Paired | None, against: bool = False) -> str:
+    """``Δ [low, high]`` of a paired difference (``vs <name>`` with ``against``)."""
+    if p is None:
+        return ""
+    return f"{fmt(p.delta_db)} {fmt_interval(p.ci_low_db, p.ci_high_db)}" + (
+        f" vs {md(p.against)}" if against else ""
+    )
+
+
+def fmt_time(s: float) -> str:
+    """Seconds as ``ms``, ``s`` or ``min``; ``n/a`` if unknown."""
+    if not math.isfinite(s):
+        return "n/a"
+    if s < 1:
+        return f"{s * 1000:.1f} ms"
+    if s < 600:
+        return f"{s:.1f} s"
+    return f"{s / 60:.1f} min"
+
+
+def fmt_percent(v: float) -> str:
+    return "" if not math.isfinite(v) else f"{100 * v:.1f} %"
+
+
+def legend(scores: Scores) -> str:
+    """What the table measures: its episodes, lower is better, and what 0 dB is."""
+    zero = (
+        "the clairvoyant Kalman filter, which knows each episode's unknowns"
+        if scores.uncertain
+        else "the covariance-matched Kalman filter's analytic MSE (mse_ref)"
+    )
+    last = scores.seed + scores.n_episodes - 1
+    window = (
+        f", scored over steps {scores.steps[0]}..{scores.steps[1] - 1} only" if scores.steps else ""
+    )
+    return (
+        f"{md(scores.env_id)}: MSE in dB against mse_ref, {scores.n_episodes} episodes "
+        f"(episode i is reset(seed={scores.seed} + i), seeds {scores.seed}..{last}{window}). "
+        f"Lower is better; 0 dB = {zero}."
+    )
+
+
+def _kind(scores: Scores, r: Row) -> str:
+    if r.bound_of == "mse":
+        return "bound (Bayes, of MSE dB)"
+    if r.bound_of == "abs_mse":
+        return "bound (Bayes, of abs MSE dB)"
+    return r.kind
+
+
+def table(scores: Scores, *, times: bool = True) -> list[str]:
+    """The Markdown score table of ``scores``, one line per row.
+
+    Columns: estimator, kind, MSE dB and its 95 % CI, the paired Δ vs ``kalman`` and vs the
+    best baseline; on ids with unknowns the gap closed (where defined), the gap to the
+    Bayes bound of MSE dB, the absolute MSE dB and the gap to its Bayes bound; on ids with
+    outliers the unclipped dB and the peak error; on Robust ids the worst l2 gain; the
+    design or training time.
+    """
+    best = scores.best()
+    robust = any("l2_gain_max" in r.summary for r in scores.rows) and _robust(scores)
+    outliers = scores.has_outliers
+    mse_bound, abs_bound = scores.bound("mse"), scores.bound("abs_mse")
+    head = ["estimator", "kind", "MSE dB", "95% CI", "Δ vs kalman dB (95% CI)",
+            "Δ vs best baseline dB (95% CI)"]  # fmt: skip
+    if scores.gap_defined:
+        head.append("gap closed")
+    if mse_bound is not None:
+        head.append("gap to Bayes (MSE) dB (95% CI)")
+    if scores.uncertain:
+        head.append("abs MSE dB")
+    if abs_bound is not None:
+        head.append("gap to Bayes (abs MSE) dB (95% CI)")
+    if outliers:
+        head += ["unclipped dB", "peak error (mean / max)"]
+    if robust:
+        head.append("l2 gain (max)")
+    if times:
+        head.append("design / training time")
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in scores.rows:
+        st = scores.stats(r)
+        s = r.summary
+        div = f" ({st.diverged} diverged)" if st.diverged else ""
+        cells = [
+            md(r.name),
+            md(_kind(scores, r)),
+            fmt(st.mse_db) + div,
+            fmt_interval(st.ci_low_db, st.ci_high_db),
+            "reference row" if r.name == "kalman" else fmt_paired(st.vs_kalman),
+            "best baseline" if r is best else fmt_paired(st.vs_best, against=True),
+        ]
+        if scores.gap_defined:
+            cells.append(fmt_percent(st.gap_closed))
+        if mse_bound is not None:
+            cells.append("the bound" if r is mse_bound else fmt_paired(st.to_bound_mse))
+        if scores.uncertain:
+            cells.append(fmt(st.abs_db, "+.2f"))
+        if abs_bound is not None:
+            cells.append("the bound" if r is abs_bound else fmt_paired(st.to_bound_abs))
+        if outliers:
+            cells.append(fmt(r.unclipped_db))
+            cells.append(
+                f"{fmt(s['peak_error_mean'], '.2f')} / {fmt(s['peak_error_max'], '.2f')}"
+                if "peak_error_max" in s
+                else ""
+            )
+        if robust:
+            cells.append(fmt(s.get("l2_gain_max"), ".3f"))
+        if times:
+            cells.append(fmt_time(r.time_s))
+        lines.append("| " + " | ".join(cells) + " |")
+    return lines
+
+
+def _robust(scores: Scores) -> bool:
+    from train.config import env_info
+
+    return env_info(scores.env_id).scenario == "robust"
+
+
+def score_table(scores: Scores) -> str:
+    """The legend, the table and each row's description, as ``obsgym score`` prints them."""
+    lines = [legend(scores), "", *table(scores), ""]
+    lines += [f"- {md(r.name)}: {md(r.description)}" for r in scores.rows if r.description]
+    return "\n".join(lines) + "\n"
+
+
+#: The columns of :func:`records` (``results.csv``, ``score.csv``).
+FIELDS = (
+    "env_id", "estimator", "kind", "bound_of", "form", "scored_on", "n_episodes", "seed",
+    "mse_db", "ci_low_db", "ci_high_db", "mean_ratio", "median_db", "diverged",
+    "delta_kalman_db", "delta_kalman_low_db", "delta_kalman_high_db",
+    "best_baseline", "delta_best_db", "delta_best_low_db", "delta_best_high_db",
+    "gap_closed", "bayes_mse", "to_bayes_mse_db", "to_bayes_mse_low_db", "to_bayes_mse_high_db",
+    "abs_mse_db", "bayes_abs_mse", "to_bayes_abs_db", "to_bayes_abs_low_db",
+    "to_bayes_abs_high_db", "unclipped_db", "l2_gain_max", "l2_gain_mean", "peak_error_mean",
+    "peak_error_max", "mean_return", "time_s", "rollout_wall_s", "description",
+)  # fmt: skip
+
+
+def _paired_fields(prefix: str, p: Paired | None) -> dict[str, Any]:
+    if p is None:
+        return {}
+    return {f"{prefix}_db": p.delta_db, f"{prefix}_low_db": p.ci_low_db,
+            f"{prefix}_high_db": p.ci_high_db}  # fmt: skip
+
+
+def records(scores: Scores) -> list[dict[str, Any]]:
+    """Every number of the table of ``scores``, one dict per row (keys of :data:`FIELDS`)."""
+    out = []
+    for r in scores.rows:
+        st = scores.stats(r)
+        s = r.summary
+        finite = np.isfinite(r.ratios)
+        rec: dict[str, Any] = {
+            "env_id": scores.env_id,
+            "estimator": r.name,
+            "kind": r.kind,
+            "bound_of": r.bound_of or "",
+            "form": r.form,
+            "scored_on": r.scored_on,
+            "n_episodes": scores.n_episodes,
+            "seed": scores.seed,
+            "mse_db": st.mse_db,
+            "ci_low_db": st.ci_low_db,
+            "ci_high_db": st.ci_high_db,
+            "mean_ratio": s["mean_ratio"],
+            "median_db": float(10 * np.log10(np.median(r.ratios))) if finite.any() else math.inf,
+            "diverged": st.diverged,
+            **_paired_fields("delta_kalman", st.vs_kalman),
+            "best_baseline": st.vs_best.against if st.vs_best else "",
+            **_paired_fields("delta_best", st.vs_best),
+            "gap_closed": st.gap_closed,
+            "bayes_mse": st.to_bound_mse.against if st.to_bound_mse else "",
+            **_paired_fields("to_bayes_mse", st.to_bound_mse),
+            "abs_mse_db": st.abs_db,
+            "bayes_abs_mse": st.to_bound_abs.against if st.to_bound_abs else "",
+            **_paired_fields("to_bayes_abs", st.to_bound_abs),
+            "unclipped_db": r.unclipped_db,
+            "time_s": r.time_s,
+            "rollout_wall_s": s.get("wall_time_s"),
+            "description": r.description,
+        }
+        for key in ("l2_gain_max", "l2_gain_mean", "peak_error_mean", "peak_error_max",
+                    "mean_return"):  # fmt: skip
+            rec[key] = s.get(key)
+        out.append(rec)
+    return out
+
+
+def write_csv(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str]) -> None:
+    """One line per dict, the columns ``fields`` (missing values empty)."""
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(fields), restval="", extrasaction="ignore")
+        w.writeheader()
+        w.writerows(rows)
+
+
+# ------------------------------------------------------------------------ plots
+_COLORS = {"agent": "tab:orange", "yours": "tab:orange", "learned": "tab:orange",
+           "baseline": "tab:blue", "bound": "tab:gray"}  # fmt: skip
+
+
+@dataclass(frozen=True)
+class Trace:
+    """One estimator on the first episode of an id: ``x``, ``x_hat`` (T, n), ``mse_ref`` (T,)."""
+
+    name: str
+    kind: str
+    x: FloatArray
+    x_hat: FloatArray
+    mse_ref: FloatArray
+
+    @property
+    def ratio(self) -> float:
+        """``sum_k ||x[k] - x_hat[k]||^2 / sum_k mse_ref[k]`` over the steps both are finite."""
+        err = np.sum((self.x - self.x_hat) ** 2, axis=1)
+        ok = np.isfinite(err) & np.isfinite(self.mse_ref)
+        return float(np.sum(err[ok]) / np.sum(self.mse_ref[ok])) if ok.any() else math.inf
+
+
+@dataclass(frozen=True)
+class Bar:
+    """One bar: a value (dB) and its 95 % interval (NaN: none)."""
+
+    name: str
+    kind: str
+    mse_db: float
+    ci_low_db: float
+    ci_high_db: float
+
+
+def _plt() -> Any:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def _save(fig: Any, path: Path) -> str:
+    plt = _plt()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path.name
+
+
+def bar_chart(bars: Sequence[Bar], title: str, path: Path) -> str:
+    """Horizontal bars of MSE dB with their intervals (bounds grey); returns the file name."""
+    plt = _plt()
+    shown = [b for b in bars if math.isfinite(b.mse_db)]
+    fig, ax = plt.subplots(figsize=(9, 1.5 + 0.4 * max(len(shown), 1)))
+    vals = np.array([b.mse_db for b in shown])
+    lo = np.array([b.mse_db - b.ci_low_db for b in shown])
+    hi = np.array([b.ci_high_db - b.mse_db for b in shown])
+    err = np.vstack([np.where(np.isfinite(lo), lo, 0.0), np.where(np.isfinite(hi), hi, 0.0)])
+    ax.barh(range(len(shown)), vals, xerr=err if shown else None,
+            color=[_COLORS.get(b.kind, "tab:blue") for b in shown], capsize=3)  # fmt: skip
+    ax.set_yticks(range(len(shown)), [b.name for b in shown], fontsize=8)
+    ax.axvline(0.0, color="black", lw=0.8)
+    ax.invert_yaxis()
+    ax.set_xlabel("MSE dB vs mse_ref (lower is better); bars: 95% interval; grey: a bound")
+    ax.set_title(title, fontsize=10)
+    fig.tight_layout()
+    return _save(fig, path)
+
+
+def id_plots(scores: Scores, out_dir: Path) -> list[str]:
+    """The figures of one id: errors on the first episode, their norms, the bar chart.
+
+    Drawn: the agents and yours, ``kalman``, ``kalman_oracle`` and the best other baseline.
+    """
+    plt = _plt()
+    assert scores.first_x is not None and scores.first_mse_ref is not None
+    best = scores.best()
+    shown = [r for r in scores.rows
+             if r.kind in ("agent", "yours") or r.name in ("kalman", "kalman_oracle") or r is best]  # fmt: skip
+    traces = [Trace(r.name, r.kind, scores.first_x, r.first_x_hat, scores.first_mse_ref)
+              for r in shown if r.first_x_hat is not None]  # fmt: skip
+    base = slug(scores.env_id)
+    T = min(scores.first_x.shape[0], 120)  # the first steps: a whole episode is too dense
+    n = scores.first_x.shape[1]
+    band = np.sqrt(scores.first_mse_ref[:T] / n)
+    steps = np.arange(T)
+    fig, axes = plt.subplots(len(traces), 1, figsize=(9, 1.9 * len(traces) + 0.9), sharex=True,
+                             sharey=True, squeeze=False)  # fmt: skip
+    errs = [t.x[:T] - t.x_hat[:T] for t in traces]
+    peaks = [float(np.nanmax(np.abs(e))) if np.isfinite(e).any() else 0.0 for e in errs]
+    # A shared scale, capped so that one diverging estimator does not flatten the others.
+    cap = 10 * max(peaks[0], float(np.nanmax(band)) if np.isfinite(band).any() else 0.0)
+    lim = 1.15 * min(max(peaks), cap) if cap > 0 else 1.0
+    for ax, t, err, peak in zip(axes[:, 0], traces, errs, peaks):
+        ax.fill_between(steps, -band, band, color="0.85", lw=0, label="±sqrt(mse_ref / n)")
+        for i in range(n):
+            ax.plot(steps, err[:, i], color=f"C{i}", lw=1.0, label=f"x{i + 1} - x_hat{i + 1}")
+        ax.axhline(0.0, color="black", lw=0.6)
+        ep_db = 10 * np.log10(t.ratio) if np.isfinite(t.ratio) and t.ratio > 0 else np.inf
+        clipped = f" (clipped: peak {peak:.3g})" if peak > lim else ""
+        ax.set_title(f"{t.name} ({t.kind}): this episode {ep_db:+.2f} dB vs mse_ref{clipped}",
+                     fontsize=9, loc="left")  # fmt: skip
+        ax.set_ylabel("error")
+        ax.set_ylim(-lim, lim)
+    axes[-1, 0].set_xlabel("step k")
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.suptitle(f"{scores.env_id}: estimation error per estimator, episode seed {scores.seed}, "
+                 f"first {T} steps", fontsize=10)  # fmt: skip
+    fig.tight_layout()
+    top = fig.subplotpars.top
+    fig.subplots_adjust(top=top - 0.3 / fig.get_figheight())  # room for the legend
+    fig.legend(handles, labels, loc="upper center", ncol=n + 1, fontsize=8, frameon=False,
+               bbox_to_anchor=(0.5, top + 0.2 / fig.get_figheight()))  # fmt: skip
+    files = [_save(fig, out_dir / f"{base}_episode.png")]
+
+    fig, ax = plt.subplots(figsize=(9, 3.2))
+    for t in traces:
+        style = {"color": "0.4", "ls": ":"} if t.kind == "bound" else {}
+        ax.semilogy(np.linalg.norm(t.x - t.x_hat, axis=1), lw=1.0, label=t.name, **style)
+    ax.semilogy(np.sqrt(scores.first_mse_ref), color="black", ls="--", lw=1.0,
+                label="sqrt(mse_ref)")  # fmt: skip
+    ax.set_xlabel("step k")
+    ax.set_ylabel("||x - x_hat||")
+    ax.set_title(f"{scores.env_id}: error norm, episode seed {scores.seed}")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    files.append(_save(fig, out_dir / f"{base}_error.png"))
+    bars = [Bar(r.name, r.kind, r.mse_db, r.summary["ci_low_db"], r.summary["ci_high_db"])
+            for r in scores.rows]  # fmt: skip
+    files.append(bar_chart(bars, f"{scores.env_id}: {scores.n_episodes} episodes",
+                           out_dir / f"{base}_mse_db.png"))  # fmt: skip
+    if scores.uncertain:
+        files.append(theta_plot(scores, out_dir))
+    return files
+
+
+def _coordinates(scores: Scores) -> list[tuple[str, FloatArray]]:
+    """What MSE is plotted against: each theta coordinate, or a random plant's spectral radius."""
+    from obsgym.uncertain import RandomPlantPrior
+
+    prior, theta = scores.scenario.prior, scores.theta
+    assert theta is not None
+    if isinstance(prior, RandomPlantPrior):
+        A = prior.split(theta)[0]
+        return [("spectral radius of A", np.abs(np.linalg.eigvals(A)).max(axis=1))]
+    return [(name, theta[:, j]) for j, name in enumerate(prior.theta_names if prior else ())]
+
+
+def theta_plot(scores: Scores, out_dir: Path, n_bins: int = 8) -> str:
+    """Each row's MSE dB in equal-count bins of each unknown; returns the file name."""
+    plt = _plt()
+    coords = _coordinates(scores)
+    n_bins = max(1, min(n_bins, scores.n_episodes))  # no empty bin with few episodes
+    fig, axes = plt.subplots(1, max(len(coords), 1), figsize=(5.5 * max(len(coords), 1), 4),
+                             squeeze=False)  # fmt: skip
+    for ax, (label, values) in zip(axes[0], coords):
+        edges = np.quantile(values, np.linspace(0, 1, n_bins + 1))
+        idx = np.clip(np.searchsorted(edges, values, side="right") - 1, 0, n_bins - 1)
+        centres = np.array([values[idx == b].mean() for b in range(n_bins)])
+        for r in scores.rows:
+            finite = np.isfinite(r.ratios)
+            db = [10 * np.log10(r.ratios[(idx == b) & finite].mean())
+                  if ((idx == b) & finite).any() else np.nan for b in range(n_bins)]  # fmt: skip
+            style: dict[str, Any] = {"linestyle": "--", "color": "k"} if r.kind == "bound" else {}
+            ax.plot(centres, db, marker="o", label=r.name, **style)
+        ax.set_xlabel(f"{label} (binned, {n_bins} equal-count bins)")
+        ax.set_ylabel("MSE dB vs clairvoyant (lower is better)")
+        ax.grid(True, alpha=0.3)
+    axes[0][0].legend(fontsize=8)
+    over = f", steps {scores.steps[0]}..{scores.steps[1] - 1}" if scores.steps else ""
+    fig.suptitle(f"{scores.env_id}: MSE against theta{over}")
+    fig.tight_layout()
+    window = f"_steps{scores.steps[0]}-{scores.steps[1] - 1}" if scores.steps else ""
+    return _save(fig, out_dir / f"theta_{scores.env_id.split('/')[-1]}{window}.png")
