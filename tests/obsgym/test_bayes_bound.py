@@ -14,8 +14,8 @@ from obsgym import bayes_bound, presets
 from obsgym.plants import Plant
 from obsgym.reference import uncertain_estimators
 from obsgym.uncertain import Prior, SpringDamperPrior
+from train.evaluation.engine import score_id
 from train.evaluation.rollout import paired_db
-from train.evaluation.uncertain_report import evaluate_uncertain
 
 
 @dataclass(frozen=True)
@@ -90,16 +90,18 @@ def test_the_bank_weights_follow_bayes_rule_on_one_step() -> None:
 
 def test_the_bayes_row_is_below_mmae_and_above_the_clairvoyant_filter() -> None:
     """On 500 report episodes of NoiseShift, paired 95 % intervals on either side exclude 0."""
-    table = evaluate_uncertain(
+    table = score_id(
         "obsgym/NoiseShiftEstimate-v0", 500, 10_000, names=["kalman_oracle", "mmae", "bayes"]
     )
     bayes, mmae, oracle = (table.row(n) for n in ("bayes", "mmae", "kalman_oracle"))
-    assert bayes is not None and mmae is not None and oracle is not None
     above_bayes = paired_db(mmae.ratios, bayes.ratios)
     below_bayes = paired_db(oracle.ratios, bayes.ratios)
     assert above_bayes["ci_low_db"] > 0.0
     assert below_bayes["ci_high_db"] < 0.0
-    assert mmae.bayes_gap == above_bayes
+    assert table.stats(mmae).vs_best is None  # mmae is the best baseline; bayes is a bound
+    assert paired_db(mmae.abs_mse, bayes.abs_mse)["delta_db"] == (
+        table.stats(mmae).to_bound_abs.delta_db  # type: ignore[union-attr]
+    )
 
 
 def test_the_cached_grids_are_what_a_refinement_starts_like() -> None:

@@ -12,7 +12,7 @@ import obsgym  # noqa: F401  (registers the ids)
 from obsgym import presets
 from obsgym.presets import canonical_plant
 from obsgym.uncertain import RotationPrior
-from train.evaluation.uncertain_report import evaluate_uncertain
+from train.evaluation.engine import score_id
 
 
 def riccati_abs_db(q2: float, r2: float, T: int) -> float:
@@ -48,13 +48,14 @@ def test_the_monte_carlo_absolute_mse_db_matches_the_riccati_recursion(env_id: s
     (measured), so the standard error of the mean over 2000 episodes is 0.025 dB:
     0.08 dB is about 3 of them (measured difference 0.016 dB; the test is seeded).
     """
-    table = evaluate_uncertain(env_id, 2000, 10_000, names=["kalman", "kalman_oracle"])
+    table = score_id(env_id, 2000, 10_000, names=["kalman", "kalman_oracle"])
     analytic = riccati_abs_db(0.01, 1.0, 100)
-    oracle, kalman = table.row("kalman_oracle"), table.row("kalman")
-    assert oracle is not None and kalman is not None
+    oracle, kalman = (table.stats(n) for n in ("kalman_oracle", "kalman"))
     assert oracle.abs_db == pytest.approx(analytic, abs=0.08)
     if env_id == "obsgym/CanonicalEstimate-v0":  # the nominal model is the true one
-        np.testing.assert_allclose(kalman.ratios, oracle.ratios, rtol=1e-9)
+        np.testing.assert_allclose(
+            table.row("kalman").ratios, table.row("kalman_oracle").ratios, rtol=1e-9
+        )
     else:  # the nominal filter ignores the rotation of H
         assert kalman.abs_db > oracle.abs_db + 1.0
 

@@ -142,7 +142,9 @@ def _window(T: int, steps: tuple[int, int] | None) -> slice:
         and isinstance(stop, (int, np.integer))
         and 0 <= start < stop <= T
     ):
-        raise ValueError(f"steps must be (start, stop) with 0 <= start < stop <= {T}; got {steps!r}")
+        raise ValueError(
+            f"steps must be (start, stop) with 0 <= start < stop <= {T}; got {steps!r}"
+        )
     return slice(int(start), int(stop))
 
 
@@ -506,7 +508,7 @@ def _rollout_row(
 
 
 def _array_row(
-    x: FloatArray, x_hat: FloatArray, mse_ref: FloatArray, steps: tuple[int, int] | None, **fields: Any
+    x: FloatArray, x_hat: FloatArray, mse_ref: FloatArray, steps: Any, **fields: Any
 ) -> Row:
     ratios = window_ratios(x, x_hat, mse_ref, steps)
     return Row(
@@ -531,7 +533,8 @@ def _filter_by_phase(spec: EstimatorSpec, data: datasets.EpisodeData, period: in
     x_hat = np.empty_like(data.x)
     for phase in np.unique(phases):
         rows = np.flatnonzero(phases == phase)
-        x_hat[rows] = spec.build(phase=int(phase)).filter(data.y[rows], data.u[rows], data.mask[rows])
+        runner = spec.build(phase=int(phase))
+        x_hat[rows] = runner.filter(data.y[rows], data.u[rows], data.mask[rows])
     return x_hat
 
 
@@ -605,11 +608,10 @@ def _uncertain_baselines(
         else:
             t1 = t0
             x_hat = oracle_estimates(sc, ep)
-        rows.append(
-            _array_row(ep.x, x_hat, refs.mse, steps, name=name, kind=_kind(spec),
-                       description=spec.description, form=spec.form, bound_of=spec.bound_of,
-                       time_s=t1 - t0, scored_on=eps.est_id)  # fmt: skip
-        )
+        fields = {"name": name, "kind": _kind(spec), "description": spec.description,
+                  "form": spec.form, "bound_of": spec.bound_of, "time_s": t1 - t0,
+                  "scored_on": eps.est_id}  # fmt: skip
+        rows.append(_array_row(ep.x, x_hat, refs.mse, steps, **fields))
     return rows, ep, refs.mse
 
 

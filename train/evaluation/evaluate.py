@@ -60,7 +60,9 @@ def evaluate_run(
     )
 
 
-def agent_candidate(run: SavedRun, name: str | None = None, time_s: float = float("nan")) -> Candidate:
+def agent_candidate(
+    run: SavedRun, name: str | None = None, time_s: float = float("nan")
+) -> Candidate:
     """A saved run as an ``agent`` row of the engine (it acts on the table's id)."""
     supervised = run.supervised  # kalmannet / gru (train.supervised)
     steps = run.result.get("timesteps", run.config.get("n_timesteps"))

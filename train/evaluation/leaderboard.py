@@ -43,8 +43,17 @@ from train.config import REPORT_SEED, CLIError, resolve_env_id
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, check_episodes, score_id
 from train.evaluation.evaluate import agent_candidate
-from train.evaluation.render import Bar, bar_chart, fenced, fmt, fmt_interval, fmt_percent, md
-from train.evaluation.render import fmt_time, write_csv
+from train.evaluation.render import (
+    Bar,
+    bar_chart,
+    fenced,
+    fmt,
+    fmt_interval,
+    fmt_percent,
+    fmt_time,
+    md,
+    write_csv,
+)
 from train.evaluation.runs import SavedRun, SkippedRun, load_run, scan_runs
 from train.io import jsonable, slug, write_json
 
@@ -391,8 +400,8 @@ def build_leaderboard(
             if run.env_id != env_id:
                 continue
             if any(k in run.env_kwargs for k in ("scenario", *SCENARIO_KWARGS)):
-                left.append((_shown(run.path),
-                             "its env kwargs change the scenario, so not the same episodes"))  # fmt: skip
+                why = "its env kwargs change the scenario, so not the same episodes"
+                left.append((_shown(run.path), why))
             else:
                 mine.append(agent_candidate(run, name=str(run.path)))
         if progress is not None:
@@ -463,8 +472,8 @@ def _page(board: Leaderboard, data_dir: str, charts: dict[str, str]) -> list[str
             cells = [md(r.entry), r.kind, fmt(r.mse_db), _interval(r)]
             cells += [fmt_percent(r.gap_closed)] if gap else []
             cells += [fmt(r.to_bayes_db) if math.isfinite(r.to_bayes_db) else ""] if bayes else []
-            cells += [str(r.n_seeds) if r.kind == LEARNED else "",
-                      fmt_time(r.train_time_s) if math.isfinite(r.train_time_s) else ""]  # fmt: skip
+            cells.append(str(r.n_seeds) if r.kind == LEARNED else "")
+            cells.append(fmt_time(r.train_time_s) if math.isfinite(r.train_time_s) else "")
             lines.append("| " + " | ".join(cells) + " |")
         if not any(r.kind == LEARNED for r in rows):
             lines += ["", "No learned entry was found for this id."]

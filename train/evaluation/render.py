@@ -389,8 +389,8 @@ def id_plots(scores: Scores, out_dir: Path) -> list[str]:
     plt = _plt()
     assert scores.first_x is not None and scores.first_mse_ref is not None
     best = scores.best()
-    shown = [r for r in scores.rows
-             if r.kind in ("agent", "yours") or r.name in ("kalman", "kalman_oracle") or r is best]  # fmt: skip
+    drawn = ("kalman", "kalman_oracle")
+    shown = [r for r in scores.rows if r.kind in ("agent", "yours") or r.name in drawn or r is best]
     traces = [Trace(r.name, r.kind, scores.first_x, r.first_x_hat, scores.first_mse_ref)
               for r in shown if r.first_x_hat is not None]  # fmt: skip
     base = slug(scores.env_id)

@@ -108,13 +108,14 @@ def _no_agent_note(env_id: str, ids: list[str], runs: list[SavedRun]) -> str:
 def _preamble(title: str, intro: list[str], no_runs: str | None, now: str, n: int,
               seed: int) -> list[str]:  # fmt: skip
     """The title, the intro and what every table measures."""
+    none = [f"**No trained runs were found** ({no_runs}): this report covers the analytic "
+            "baselines only. Train an agent with `obsgym train` (or run `obsgym report "
+            "--quick`).", ""]  # fmt: skip
     return [
         f"# {md(title)}",
         "",
         *intro,
-        *([f"**No trained runs were found** ({no_runs}): this report covers the analytic "
-           "baselines only. Train an agent with `obsgym train` (or run `obsgym report "
-           "--quick`).", ""] if no_runs else []),  # fmt: skip
+        *(none if no_runs else []),
         f"Generated {now}. Every estimator of a table ran on the same {n} episodes "
         f"(episode i is `reset(seed={seed} + i)`, seeds {seed}..{seed + n - 1}); the true "
         "state trajectories of all rows were checked equal.",
@@ -158,7 +159,8 @@ def _id_notes(scores: Scores, ids: list[str], runs: list[SavedRun]) -> list[str]
     if scores.has_outliers and not scores.uncertain:
         lines += ["Under outliers the Estimate env clips estimates at `action_scale * "
                   "x_scale`: the MSE column is what the env scored (clipped); 'unclipped dB' "
-                  "is the baseline's own `runner.filter` output on the same episodes.", ""]  # fmt: skip
+                  "is the baseline's own `runner.filter` output on the same episodes.",
+                  ""]  # fmt: skip
     if info.scenario == "robust":
         lines += ["l2 gain: per episode `sqrt(sum_k ||e[k]||^2 / sum_k ||[w[k], v[k]]||^2)`, "
                   "max over episodes.", ""]  # fmt: skip

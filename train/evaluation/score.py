@@ -139,8 +139,8 @@ def _torch_estimates(module: Any, data: Any) -> FloatArray:
     module.eval()
     try:
         with torch.no_grad():
-            out = module(*(torch.as_tensor(a, dtype=torch.float32) for a in (data.y, data.u,
-                                                                               data.mask)))  # fmt: skip
+            args = (torch.as_tensor(a, dtype=torch.float32) for a in (data.y, data.u, data.mask))
+            out = module(*args)
     finally:
         module.train(was_training)
     if not isinstance(out, torch.Tensor):
