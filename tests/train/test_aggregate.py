@@ -15,11 +15,11 @@ from scipy import stats
 
 from train.evaluation.aggregate import (
     config_key,
+    group_records,
     iqm,
     learning_curve,
     seed_groups,
     stratified_bootstrap_ci,
-    write_group_rows,
 )
 
 
@@ -162,7 +162,7 @@ def _fake(tmp_path: Path, label: str, seed: int, gamma: float, db: float):
               "hyperparams": {"gamma": gamma, "n_timesteps": 10},
               "overrides": {"hyperparams": {"gamma": gamma}}}  # fmt: skip
     run = SimpleNamespace(label=label, algo="ppo", config=config, path=tmp_path / label)
-    row = SimpleNamespace(estimator=label, kind="agent", summary={"mse_db": db})
+    row = SimpleNamespace(name=label, kind="agent", summary={"mse_db": db})
     return run, row
 
 
@@ -174,7 +174,7 @@ def test_seed_groups_by_configuration(tmp_path: Path) -> None:
         _fake(tmp_path, "ppo (d)", 0, 0.9, -1.0),
     ]
     runs, rows = [m[0] for m in made], [m[1] for m in made]
-    kalman = SimpleNamespace(estimator="kalman", kind="baseline", summary={"mse_db": 0.0})
+    kalman = SimpleNamespace(name="kalman", kind="baseline", summary={"mse_db": 0.0})
     groups = seed_groups("obsgym/LTIGain-v0", [kalman, *rows], runs)
     assert len(groups) == 2
     g = next(g for g in groups if g.n_seeds == 3)
@@ -186,26 +186,16 @@ def test_seed_groups_by_configuration(tmp_path: Path) -> None:
     one = next(g for g in groups if g.n_seeds == 1)
     assert one.stats["mean_db"] == -1.0 and np.isnan(one.stats["mean_ci_low_db"])
 
-    out = tmp_path / "report"
-    out.mkdir()
-    with open(out / "results.csv", "w", newline="") as fh:
-        w = csv.DictWriter(fh, fieldnames=["env_id", "estimator", "type", "mse_db"])
-        w.writeheader()
-        w.writerow({"env_id": "obsgym/LTIGain-v0", "estimator": "kalman", "type": "baseline",
-                    "mse_db": 0.0})  # fmt: skip
-        for r in rows:
-            w.writerow({"env_id": "obsgym/LTIGain-v0", "estimator": r.estimator, "type": "agent",
-                        "mse_db": r.summary["mse_db"]})  # fmt: skip
-    (out / "results.json").write_text(json.dumps({"meta": {}, "results": []}))
-    write_group_rows(out, groups)
-    with open(out / "results.csv", newline="") as fh:
-        table = list(csv.DictReader(fh))
-    assert [r["type"] for r in table] == ["baseline", *["agent"] * 4, "group", "group"]
+    records = [{"env_id": "obsgym/LTIGain-v0", "estimator": "kalman", "kind": "baseline",
+                "mse_db": 0.0}]  # fmt: skip
+    records += [{"env_id": "obsgym/LTIGain-v0", "estimator": r.name, "kind": "agent",
+                 "mse_db": r.summary["mse_db"]} for r in rows]  # fmt: skip
+    table = group_records(records, groups)
+    assert [r["kind"] for r in table] == ["baseline", *["agent"] * 4, "group", "group"]
     assert table[1]["group"] == g.name and table[0]["group"] == ""
-    grow = next(r for r in table if r["type"] == "group" and r["n_seeds"] == "3")
-    assert float(grow["mse_db"]) == 3.0 and grow["seeds"] == "0 1 2"
-    data = json.loads((out / "results.json").read_text())
-    assert {d["n_seeds"] for d in data["groups"]} == {1, 3}
+    grow = next(r for r in table if r["kind"] == "group" and r["n_seeds"] == 3)
+    assert grow["mse_db"] == 3.0 and grow["seeds"] == "0 1 2"
+    assert {r["n_seeds"] for r in table if r["kind"] == "group"} == {1, 3}
 
 
 @pytest.mark.slow
@@ -236,8 +226,8 @@ def test_report_groups_real_runs(tmp_path: Path) -> None:
     assert "### obsgym/LTIGain-v0: results across seeds" in text
     with open(tmp_path / "rep" / "results.csv", newline="") as fh:
         table = list(csv.DictReader(fh))
-    agents = [r for r in table if r["type"] == "agent"]
-    groups = [r for r in table if r["type"] == "group"]
+    agents = [r for r in table if r["kind"] == "agent"]
+    groups = [r for r in table if r["kind"] == "group"]
     assert len(agents) == 3 and sorted(r["n_seeds"] for r in groups) == ["1", "2"]
     two = next(r for r in groups if r["n_seeds"] == "2")
     members = [float(r["mse_db"]) for r in agents if r["group"] == two["estimator"]]

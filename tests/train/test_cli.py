@@ -281,11 +281,13 @@ def test_user_errors_are_one_line_exit_2_before_any_work(case, tmp_path, capsys,
     def no_work(*args, **kwargs):
         raise AssertionError("work started before the arguments were checked")
 
+    import train.evaluation.engine as engine
     import train.evaluation.evaluate as evaluate
     import train.sb3.train as trainer
 
     monkeypatch.setattr(trainer, "make_training_env", no_work)
     monkeypatch.setattr(evaluate, "rollout", no_work)
+    monkeypatch.setattr(engine, "rollout", no_work)
     assert cli.main(argv) == 2
     out, err = capsys.readouterr()
     assert len(err.strip().splitlines()) == 1, err

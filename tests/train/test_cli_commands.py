@@ -88,18 +88,18 @@ def _no_work(*args: object, **kwargs: object) -> None:
         ["evaluate", "--baseline", "kalman", "--episodes", "1e9"],
         ["evaluate", "--baseline", "all", "--env", "MismatchEstimate-v0", "--episodes", "1e9"],
         ["report", "--env", "LTIGain-v0", "--episodes", "1e9"],
+        ["score", "--env", "LTIGain-v0", "--episodes", "1e9"],
+        ["leaderboard", "--env", "LTIGain-v0", "--episodes", "1e9"],
     ],
 )
 def test_episodes_beyond_memory_say_how_much_is_needed_before_allocating(
     argv: list[str], tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch
 ) -> None:
-    import train.evaluation.evaluate as evaluate
-    import train.evaluation.report as report
+    import train.evaluation.engine as engine
 
-    monkeypatch.setattr(evaluate, "rollout", _no_work)
-    monkeypatch.setattr(evaluate, "evaluate_uncertain", _no_work)
-    monkeypatch.setattr(report, "_evaluate", _no_work)
-    argv = [*argv, "--out", str(tmp_path / "out")] if argv[0] == "report" else argv
+    for name in ("rollout", "_uncertain_baselines", "_plain_baselines"):
+        monkeypatch.setattr(engine, name, _no_work)
+    argv = [*argv, "--out", str(tmp_path / "out")] if argv[0] in ("report", "leaderboard") else argv
     assert cli.main(argv) == 1
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1, err
@@ -118,7 +118,7 @@ def test_a_run_named_twice_is_reported_once(
     err = capsys.readouterr().err
     assert "names" in err and "more than once; it is reported once" in err
     rows = json.loads((out / "results.json").read_text())["results"]
-    assert sum(r["type"] == "agent" for r in rows) == 1
+    assert sum(r["kind"] == "agent" for r in rows) == 1
 
 
 def test_a_run_folder_name_cannot_write_lines_into_the_report(
@@ -170,10 +170,10 @@ def test_evaluate_scores_every_baseline_of_an_uncertain_id_as_report_does(
         for name, r in scored.items():
             assert r["mse_db"] == expected[name]["mse_db"], (env_id, name)
             assert r["ci_low_db"] == expected[name]["ci_low_db"], (env_id, name)
-            assert r["kind"] == expected[name]["type"]
+            assert r["kind"] == expected[name]["kind"]
         assert scored["kalman_oracle"]["kind"] == "bound"
         oracle = next(line for line in printed.splitlines() if line.startswith("kalman_oracle"))
-        assert "a bound (not implementable)" in oracle
+        assert "; a bound" in oracle
     one = tmp_path / "one.json"
     argv = ["evaluate", "--baseline", "kalman_oracle", "--env", UNCERTAIN_IDS[0]]
     assert cli.main([*argv, "--episodes", str(n), "--json", str(one)]) == 0
@@ -184,6 +184,38 @@ def test_evaluate_scores_every_baseline_of_an_uncertain_id_as_report_does(
         if r["env_id"] == UNCERTAIN_IDS[0] and r["estimator"] == "kalman_oracle"
     ]
     assert row["mse_db"] == first["mse_db"]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("env_id", ["obsgym/LTIGain-v0", "obsgym/NoiseShiftEstimate-v0"])
+def test_one_number_everywhere(
+    env_id: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """evaluate, score, report and leaderboard print one number for one baseline, id, count."""
+    n = ["--env", env_id, "--episodes", "3"]
+    evaluate = ["evaluate", "--baseline", "kalman", *n, "--json", str(tmp_path / "e.json")]
+    assert cli.main(evaluate) == 0
+    assert cli.main(["score", *n, "--out", str(tmp_path / "s")]) == 0
+    assert cli.main(["report", *n, "--out", str(tmp_path / "r"), "--runs-dir", str(tmp_path)]) == 0
+    assert cli.main(["leaderboard", *n, "--out", str(tmp_path / "l"), "--no-progress"]) == 0
+    printed = capsys.readouterr().out
+    (evaluated,) = json.loads((tmp_path / "e.json").read_text())
+    scored = json.loads((tmp_path / "s" / "score.json").read_text())["rows"]
+    reported = json.loads((tmp_path / "r" / "results.json").read_text())["results"]
+    board = json.loads((tmp_path / "l" / "leaderboard" / "leaderboard.json").read_text())["rows"]
+    values = {
+        evaluated["mse_db"],
+        next(r["mse_db"] for r in scored if r["estimator"] == "kalman"),
+        next(r["mse_db"] for r in reported if r["estimator"] == "kalman"),
+        next(r["mse_db"] for r in board if r["entry"] == "kalman"),
+    }
+    assert len(values) == 1, values
+    shown = f"{values.pop():+.3f}"
+    assert f"kalman{' ' * 22} {env_id}: MSE {shown} dB" in printed
+    for page in (tmp_path / "s" / "score.md", tmp_path / "r" / "report.md",
+                 tmp_path / "l" / "leaderboard.md"):  # fmt: skip
+        assert f"| kalman | baseline | {shown} |" in page.read_text(encoding="utf-8"), page
+    assert printed.count("lower is better") >= 3 and "Lower is better; 0 dB = " in printed
 
 
 # ------------------------------------------------------------------- BLAS threads

@@ -64,7 +64,7 @@ def test_every_row_has_its_delta_vs_the_best_baseline(gru_report) -> None:
     rows = {r["estimator"]: r for r in _table(path.read_text(encoding="utf-8"))}
     col = "Δ vs best baseline dB (95% CI)"
     data = json.loads((path.parent / "results.json").read_text())["results"]
-    ranked = [r for r in data if r["type"] == "baseline"]
+    ranked = [r for r in data if r["kind"] == "baseline"]
     best = min(ranked, key=lambda r: r["mse_db"])["estimator"]
     assert rows[best][col] == "best baseline"
     label = f"gru ({run_dir.name})"
@@ -91,7 +91,7 @@ def test_uncertain_baselines_and_the_bound_are_rows_of_results_csv(gru_report) -
     path, run_dir = gru_report
     with open(path.parent / "results.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    kinds = {r["estimator"]: r["type"] for r in rows if r["env_id"] == ENV_ID}
+    kinds = {r["estimator"]: r["kind"] for r in rows if r["env_id"] == ENV_ID}
     assert kinds["kalman"] == "baseline" and kinds["kalman_oracle"] == "bound"
     assert kinds[f"gru ({run_dir.name})"] == "agent"
     oracle = next(r for r in rows if r["estimator"] == "kalman_oracle")

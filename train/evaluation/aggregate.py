@@ -24,13 +24,12 @@ report episodes):
   title says which band is drawn; none is promised where none is drawn).
 
 :func:`seed_groups` builds the groups, :func:`report_sections` the Markdown and
-the plots, :func:`write_group_rows` adds one ``results.csv`` row per group (the
-per-run rows stay) and a ``groups`` entry to ``results.json``.
+the plots, :func:`group_records` adds one row per group to ``results.csv`` and
+``results.json`` (the per-run rows stay, their group named).
 """
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import itertools
 import json
@@ -43,18 +42,18 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from train.evaluation.render import fmt, md
-from train.io import jsonable, slug, write_json
+from train.io import jsonable, slug
 
 __all__ = [
     "BOOTSTRAP_REPS",
     "SeedGroup",
     "config_key",
+    "group_records",
     "iqm",
     "learning_curve",
     "report_sections",
     "seed_groups",
     "stratified_bootstrap_ci",
-    "write_group_rows",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -415,61 +414,25 @@ def report_sections(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list
     return lines
 
 
-GROUP_FIELDS = (
-    "group",
-    "n_seeds",
-    "seeds",
-    "iqm_db",
-    "mean_ci_low_db",
-    "mean_ci_high_db",
-    "iqm_ci_low_db",
-    "iqm_ci_high_db",
-)
+#: The columns a group adds to ``results.csv``.
+GROUP_FIELDS = ("group", "n_seeds", "seeds", "iqm_db", "mean_ci_low_db", "mean_ci_high_db",
+                "iqm_ci_low_db", "iqm_ci_high_db")  # fmt: skip
 
 
-def write_group_rows(out_dir: Path, groups: list[SeedGroup]) -> None:
-    """Add the group rows (``type`` ``group``) and columns to ``results.csv`` and ``.json``.
+def group_records(records: list[dict[str, Any]], groups: list[SeedGroup]) -> list[dict[str, Any]]:
+    """``records`` (rows of ``results.csv``) with their group named, then one row per group.
 
-    Every per-run row stays as written, with its group named in ``group``; a
-    group row's ``mse_db`` is the across-seed mean.
+    A group row has kind ``group``; its ``mse_db`` is the across-seed mean, and ``run_dirs``
+    and ``scores_db`` list its runs (``results.json``).
     """
-    path = out_dir / "results.csv"
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        fields = list(reader.fieldnames or [])
-        rows = list(reader)
     member = {(g.env_id, label): g.name for g in groups for label in g.labels}
-    for r in rows:
-        r["group"] = member.get((r.get("env_id", ""), r.get("estimator", "")), "")
-    group_records = []
+    out = [{**r, "group": member.get((r["env_id"], r["estimator"]), "")} for r in records]
     for g in groups:
         s = g.stats
-        group_records.append(
-            {
-                "env_id": g.env_id,
-                "estimator": g.name,
-                "type": "group",
-                "form": f"{g.algo}, {g.n_seeds} seed(s)",
-                "mse_db": s["mean_db"],
-                "description": g.description,
-                "group": g.name,
-                "n_seeds": g.n_seeds,
-                "seeds": " ".join(map(str, g.seeds)),
-                **{k: s[k] for k in GROUP_FIELDS[3:]},
-            }
-        )
-    for keys in (GROUP_FIELDS, *group_records):  # the group columns even without groups
-        fields += [f for f in keys if f not in fields]
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields, restval="")
-        w.writeheader()
-        w.writerows(rows)
-        w.writerows(group_records)
-    jpath = out_dir / "results.json"
-    if jpath.is_file():
-        data = json.loads(jpath.read_text(encoding="utf-8"))
-        data["groups"] = [
-            {**rec, "run_dirs": [str(p) for p in g.run_dirs], "scores_db": g.scores_db}
-            for rec, g in zip(group_records, groups)
-        ]
-        write_json(jpath, data)
+        out.append({"env_id": g.env_id, "estimator": g.name, "kind": "group",
+                    "form": f"{g.algo}, {g.n_seeds} seed(s)", "mse_db": s["mean_db"],
+                    "description": g.description, "group": g.name, "n_seeds": g.n_seeds,
+                    "seeds": " ".join(map(str, g.seeds)), **{k: s[k] for k in GROUP_FIELDS[3:]},
+                    "run_dirs": [str(p) for p in g.run_dirs],
+                    "scores_db": g.scores_db})  # fmt: skip
+    return out

@@ -33,7 +33,13 @@ from tqdm import tqdm
 from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
-from train.evaluation.aggregate import SeedGroup, report_sections, seed_groups, write_group_rows
+from train.evaluation.aggregate import (
+    GROUP_FIELDS,
+    SeedGroup,
+    group_records,
+    report_sections,
+    seed_groups,
+)
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, score_id
 from train.evaluation.evaluate import REPORT_SEED, SavedRun, SkippedRun, agent_candidate
 from train.evaluation.memory import check_episode_memory
@@ -180,9 +186,10 @@ def _section(scores: Scores, ids: list[str], runs: list[SavedRun], out: Path
     return lines + report_sections(scores.env_id, groups, out), groups
 
 
-def _write_files(out: Path, tables: list[Scores], meta: dict[str, Any], text: list[str]) -> None:
-    recs = [rec for s in tables for rec in records(s)]
-    write_csv(out / "results.csv", recs, FIELDS)
+def _write_files(out: Path, tables: list[Scores], groups: list[SeedGroup], meta: dict[str, Any],
+                 text: list[str]) -> None:  # fmt: skip
+    recs = group_records([rec for s in tables for rec in records(s)], groups)
+    write_csv(out / "results.csv", recs, (*FIELDS, *GROUP_FIELDS))
     with open(out / "episodes.csv", "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(["env_id", "estimator", "seed", "ratio", "abs_mse"])
@@ -190,7 +197,9 @@ def _write_files(out: Path, tables: list[Scores], meta: dict[str, Any], text: li
             for r in s.rows:
                 for i, (ratio, err) in enumerate(zip(r.ratios, r.abs_mse)):
                     w.writerow([s.env_id, r.name, s.seed + i, float(ratio), float(err)])
-    write_json(out / "results.json", {"meta": meta, "results": recs})
+    rows = [r for r in recs if r["kind"] != "group"]
+    groups_ = [r for r in recs if r["kind"] == "group"]
+    write_json(out / "results.json", {"meta": meta, "results": rows, "groups": groups_})
     (out / "report.md").write_text("\n".join(text) + "\n", encoding="utf-8")
 
 
@@ -287,8 +296,7 @@ def run_report(
         "skipped_runs": [{"path": str(s.path), "reason": s.reason} for s in bad],
         "command": " ".join(sys.argv),
     }
-    _write_files(out, tables, meta, text)
-    write_group_rows(out, groups)
+    _write_files(out, tables, groups, meta, text)
     if bad and not any(r.kind == "agent" for s in tables for r in s.rows):
         raise NoRunReportedError(
             f"every run was skipped ({len(bad)}; see the warnings above); "
