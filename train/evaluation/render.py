@@ -2,9 +2,10 @@
 
 - :func:`md` is the one Markdown escaper. Names, command lines and reasons come from
   files and arguments the page does not control: :func:`md` writes control characters as
-  visible escapes (``\\n``) and backslash-escapes every character that would make markup
-  (CommonMark allows a backslash before any ASCII punctuation), so a text is one line of
-  literal text in a paragraph or a table cell. :func:`fenced` puts a text into a code
+  visible escapes (``\\n``), ``&``, ``<``, ``>`` and ``~`` as HTML entities (no tag can
+  open) and backslash-escapes the punctuation that would make markup, so a text is one
+  line of literal text in a paragraph or a table cell (CommonMark and python-markdown,
+  the site's, alike). :func:`fenced` puts a text into a code
   block the same way (control characters visible, a fence longer than any backtick run of
   the text), so nothing in it can close the fence;
 - :func:`fmt` is the one number formatter (``n/a`` for NaN, ``inf`` for a diverged score);
@@ -49,8 +50,11 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 
-#: Characters that start or end Markdown markup inside a line (tables, links, HTML, code).
-_MARKUP = frozenset("\\`*|<>[]!#&{}~")
+#: Punctuation that starts or ends Markdown markup inside a line (tables, links, code).
+_MARKUP = frozenset("\\`*|[]!#{}")
+
+#: Characters written as HTML entities: no tag or entity of the text can open.
+_ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", "~": "&#126;"}
 
 
 def _visible(ch: str) -> str:
@@ -73,9 +77,11 @@ def md(text: object) -> str:
     >>> md("ppo_0\\n## injected | x")
     'ppo_0\\\\n\\\\#\\\\# injected \\\\| x'
     >>> md("<img src=x onerror=alert(1)>")
-    '\\\\<img src=x onerror=alert(1)\\\\>'
+    '&lt;img src=x onerror=alert(1)&gt;'
     """
-    return "".join("\\" + ch if ch in _MARKUP else _visible(ch) for ch in str(text))
+    return "".join(
+        "\\" + ch if ch in _MARKUP else _ENTITIES.get(ch) or _visible(ch) for ch in str(text)
+    )
 
 
 def fenced(text: object, info: str = "") -> list[str]:
