@@ -12,6 +12,7 @@ import csv
 import json
 import math
 import re
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -20,6 +21,7 @@ import pytest
 import obsgym
 from train.cli import main
 from train.evaluation.aggregate import iqm, stratified_bootstrap_ci
+from train.evaluation.render import fmt
 from train.evaluation.report import run_report
 from train.io import slug
 from train.run_config import resolve_run_config
@@ -94,23 +96,21 @@ def test_leaderboard_names_every_id_and_every_row(
     for r in rows:  # every row of the data is a line of its id's table, with its numbers
         section = _section(page, r["env_id"])
         entry = re.escape(r["entry"].replace("[", "\\[").replace("]", "\\]"))
-        db = f"{float(r['mse_db']):+.3f}" if r["mse_db"] not in ("", "inf") else "n/a"
+        db = fmt(float(r["mse_db"]))
         assert re.search(rf"^\| {entry} \| {r['kind']} \| {re.escape(db)} \|", section, re.M), r
     # the machine, the commit, the date and the exact command
     assert "obsgym " + " ".join(argv) in page
     assert re.search(r"- commit: `([0-9a-f]{40}|unknown)", page)
     assert re.search(r"- machine: .*\d+ core\(s\)", page) and re.search(r"- date: \d{4}-", page)
-    # uncertain ids show the gap closed, with kalman at 0 % and the oracle at 100 %
-    checked = 0
+    # on two episodes no nominal filter's gap to the clairvoyant one is significant: no
+    # gap closed anywhere (the engine's tests check it where it is); the bounds are bounds
     for env_id in ids:
         mine = {r["entry"]: r for r in rows if r["env_id"] == env_id}
-        if "kalman_oracle" in mine and "kalman" in mine:  # RandomPlant has no nominal filter
-            assert float(mine["kalman"]["gap_closed"]) == 0.0
-            assert float(mine["kalman_oracle"]["gap_closed"]) == pytest.approx(1.0)
-            assert mine["kalman_oracle"]["kind"] == "bound"
-            assert "| gap closed |" in _section(page, env_id)
-            checked += 1
-    assert checked >= 4  # Mismatch and NoiseShift, Estimate and Gain
+        assert all(r["gap_closed"] == "nan" for r in mine.values())
+        assert "| gap closed |" not in _section(page, env_id)
+        for bound in ("kalman_oracle", "bayes"):
+            assert mine.get(bound, {"kind": "bound"})["kind"] == "bound"
+    assert "lower is better" in capsys.readouterr().out
 
 
 def test_learned_rows_are_report_numbers_aggregated_over_seeds(tiny: dict[str, Path]) -> None:
@@ -155,8 +155,52 @@ def test_bad_inputs_are_one_line(tiny: dict[str, Path], capsys: pytest.CaptureFi
         (["--env", "LTIGian-v0"], "unknown env id 'LTIGian-v0'"),
         (["--name", ".."], "name must be a folder name"),
         (["--episodes", "1"], "--episodes"),
+        (["--episodes", "1e9", "--env", "LTIGain-v0"], "--episodes must fit in memory"),
     ):
         code = main(["leaderboard", *argv, "--out", str(tiny["root"] / "bad")])
         err = capsys.readouterr().err.strip()
         assert code in (1, 2) and len(err.splitlines()) == 1 and message in err, err
     assert not (tiny["root"] / "bad").exists()
+
+
+def test_the_default_folder_is_not_docs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    argv = ["leaderboard", "--env", "LTIEstimate-v0", "--episodes", "2", "--no-progress"]
+    assert main(argv) == 0
+    assert (tmp_path / "leaderboard" / "leaderboard.md").is_file()
+    assert not (tmp_path / "docs").exists()
+
+
+def test_crafted_sweep_trials_and_train_times_are_refused(
+    tiny: dict[str, Path], capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A trial whose run_dir climbs out of the sweep's runs folder is never read; a
+    train_time_s of +-1e308 is shown as unknown, with a note, never as a 300-digit time."""
+    root = tiny["root"]
+    outside = root / "elsewhere" / "run"
+    shutil.copytree(tiny["gru"], outside)
+    inside = tiny["runs"] / "odd_time"
+    shutil.copytree(tiny["ppo0"], inside)
+    result = json.loads((inside / "result.json").read_text())
+    (inside / "result.json").write_text(json.dumps({**result, "train_time_s": 1e308}))
+    spec = spec_from_flags(["LTIGain-v0"], ["ppo"], ["0"], runs_dir=str(tiny["runs"]), name="c")
+    rec = SweepRecords.create(tiny["runs"] / "sweeps" / "c", spec.to_dict())
+    (trial,) = expand(spec)
+    rec.update(trial.trial_id, state=DONE, run_dir=str(outside))  # ../../../elsewhere/run
+    assert json.loads((rec.sweep_dir / "trials.json").read_text())[trial.trial_id][
+        "run_dir"].startswith("../../../")  # fmt: skip
+    out = root / "crafted"
+    argv = ["leaderboard", "--env", "LTIGain-v0", "LTIEstimate-v0", "--episodes", "2",
+            "--sweep", str(rec.sweep_dir), "--runs-dir", str(inside), "--out", str(out),
+            "--no-progress"]  # fmt: skip
+    assert main(argv) == 0, capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "its run_dir must lie under" in err and "train_time_s of result.json must be" in err
+    data = json.loads((out / "leaderboard" / "leaderboard.json").read_text())
+    assert not any(str(outside) in " ".join(r["runs"]) for r in data["rows"])
+    (ppo,) = [r for r in data["rows"] if r["kind"] == "learned"]
+    assert ppo["train_time_s"] is None and ppo["n_seeds"] == 1
+    page = (out / "leaderboard.md").read_text()
+    table = [line for line in page.splitlines() if line.startswith("| ")]
+    assert table and not any(re.search(r"\d{20}|-\d", line.split(" | ")[-1]) for line in table)
+    assert "shown as unknown" in page
