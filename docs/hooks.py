@@ -8,13 +8,14 @@ Markers in the Markdown sources are replaced when a page is built:
 - ``<!-- obsgym:figure FAMILY -->``: one episode drawn from the env
   (``docs/gen_figures.py``), added to the site as ``envs/img/<family>.png``;
 - ``<!-- obsgym:scores FAMILY -->``: every applicable baseline and bound on the family's
-  Estimate id, as ``obsgym score --env ID --episodes N`` prints it;
+  Estimate id, as ``obsgym score --env ID --episodes N`` prints it (the table of the
+  scoring engine, :func:`train.evaluation.engine.score_id`);
 - ``<!-- obsgym:ids -->``: the table of every registered id (``obsgym list --markdown``).
 
 The leaderboard page ``docs/leaderboard.md`` (written by ``obsgym leaderboard``) joins
 the navigation when it exists.
 
-``OBSGYM_DOCS_EPISODES`` sets ``N`` (default 300, the report's episodes). A registered id
+``OBSGYM_DOCS_EPISODES`` sets ``N`` (default 1000, the episodes of every command). A registered id
 whose family has no page, or a marker naming an unknown family, fails the build.
 """
 
@@ -36,7 +37,7 @@ MARKER = re.compile(r"<!-- obsgym:(facts|model|figure|scores|ids)(?: (\w+))? -->
 
 
 def _episodes() -> int:
-    text = os.environ.get("OBSGYM_DOCS_EPISODES", "300")
+    text = os.environ.get("OBSGYM_DOCS_EPISODES", "1000")
     if not text.isdigit() or int(text) < 2:
         raise ValueError(f"OBSGYM_DOCS_EPISODES must be an integer >= 2; got {text!r}")
     return int(text)
@@ -68,11 +69,8 @@ def _scores(fam: gen_figures.Family) -> str:
         if "Estimate" not in env_id:
             continue
         table = score(None, env_id, n_episodes=n)
-        parts.append(
-            f"```console\nobsgym score --env {env_id} --episodes {n}\n```\n\n"
-            + table.to_markdown()
-            + "\n"
-        )
+        command = f"obsgym score --env {env_id} --episodes {n}"
+        parts.append(f"```console\n{command}\n```\n\n{table.to_markdown()}\n")
     return "\n".join(parts)
 
 

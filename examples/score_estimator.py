@@ -50,7 +50,7 @@ AlphaBeta = _AlphaBeta()
 
 def main(argv: list[str] | None = None) -> object:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--episodes", type=int, default=300)
+    parser.add_argument("--episodes", type=int, default=1000)
     parser.add_argument("--out", type=Path, help="also write score.csv and score.json here")
     args = parser.parse_args(argv)
     table = score(AlphaBeta, ENV, n_episodes=args.episodes, name="alpha_beta")

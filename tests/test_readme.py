@@ -89,7 +89,7 @@ def test_luenberger_example_gives_the_commented_gain() -> None:
 def test_report_kalman_row_is_0_db_within_its_interval(tmp_path: Path) -> None:
     """The README: the report's tables give MSE in dB against the Kalman reference (0 dB).
 
-    Run as ``obsgym report --quick`` evaluates (its 300 episodes from the report
+    Run as ``obsgym report --quick`` evaluates (its 1000 episodes from the report
     seed), on one of its two ids and without an agent: about 10 s of CPU.
     """
     import json
@@ -103,12 +103,12 @@ def test_report_kalman_row_is_0_db_within_its_interval(tmp_path: Path) -> None:
         env_ids=["obsgym/LTIEstimate-v0"],
         runs_dir=runs,
         out_dir=tmp_path / "report",
-        n_episodes=300,
+        n_episodes=1000,
         progress=False,
     )
     results = json.loads((report.parent / "results.json").read_text(encoding="utf-8"))
     kalman = next(r for r in results["results"] if r["estimator"] == "kalman")
-    assert kalman["n_episodes"] == 300
+    assert kalman["n_episodes"] == 1000
     assert kalman["ci_low_db"] <= 0.0 <= kalman["ci_high_db"], kalman
     assert (
         kalman["ci_high_db"] - kalman["ci_low_db"] < 1.0
