@@ -74,7 +74,7 @@ def test_score_estimator_api_and_cli(tmp_path: Path) -> None:
     ref = GainObserver(est.A, est.B, est.C, K=est.K, x0=est.x0).filter(data.y, data.u, data.mask)
     np.testing.assert_allclose(est.filter(data.y, data.u, data.mask), ref, atol=1e-10)
     ratios = ((data.x - ref) ** 2).sum(axis=(1, 2)) / data.mse_ref.sum(axis=1)
-    np.testing.assert_allclose(table.ratios["alpha_beta"], ratios, rtol=1e-9)
+    np.testing.assert_allclose(table.row("alpha_beta").ratios, ratios, rtol=1e-9)
 
 
 def test_supervised_gru_learns(capsys: pytest.CaptureFixture[str]) -> None:

@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from train.evaluation.render import fmt_time
+
 pytestmark = pytest.mark.slow  # trains a (tiny) GRU
 
 ENV_ID = "obsgym/MismatchEstimate-v0"
@@ -75,7 +77,7 @@ def test_every_row_has_its_delta_vs_the_best_baseline(gru_report) -> None:
     agent = next(r for r in data if r["estimator"] == label)
     assert agent["best_baseline"] == best
     shown = float(rows[label][col].split()[0])
-    assert shown == pytest.approx(agent["delta_vs_best_db"], abs=0.005)
+    assert shown == pytest.approx(agent["delta_best_db"], abs=0.0005)
 
 
 def test_a_learned_row_shows_its_training_time(gru_report) -> None:
@@ -83,8 +85,8 @@ def test_a_learned_row_shows_its_training_time(gru_report) -> None:
     rows = {r["estimator"]: r for r in _table(path.read_text(encoding="utf-8"))}
     result = json.loads((run_dir / "result.json").read_text())
     row = rows[f"gru ({run_dir.name})"]
-    assert float(row["design / training s"]) == pytest.approx(result["train_time_s"], abs=0.005)
-    assert result["train_time_s"] > 0 and float(row["run s"]) > 0
+    assert result["train_time_s"] > 0
+    assert row["design / training time"] == fmt_time(result["train_time_s"])
 
 
 def test_uncertain_baselines_and_the_bound_are_rows_of_results_csv(gru_report) -> None:
@@ -97,4 +99,4 @@ def test_uncertain_baselines_and_the_bound_are_rows_of_results_csv(gru_report) -
     oracle = next(r for r in rows if r["estimator"] == "kalman_oracle")
     assert float(oracle["gap_closed"]) == pytest.approx(1.0)
     agent = next(r for r in rows if r["estimator"] == f"gru ({run_dir.name})")
-    assert np.isfinite(float(agent["delta_vs_kalman_db"])) and agent["gap_closed"] != ""
+    assert np.isfinite(float(agent["delta_kalman_db"])) and agent["gap_closed"] != "nan"
