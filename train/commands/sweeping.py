@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from train.commands.extras import require_extra
 from train.sweep import command
 
 __all__ = ["NAME", "add_parser", "run"]
@@ -29,4 +30,4 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 
 def run(args: argparse.Namespace) -> int:
-    return int(command.run(args))
+    return int(command.run(args, lambda: require_extra(NAME, "sweep")))

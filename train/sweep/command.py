@@ -20,10 +20,10 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from train.commands.extras import require_extra
 from train.config import ALGOS, CLIError, parse_assignments
 from train.supervised.config import SUPERVISED_ALGOS
 from train.sweep.grid import (
@@ -183,8 +183,12 @@ def resumed_spec(records: SweepRecords, trust: bool, max_failures: int | None) -
         raise CLIError(f"--resume: {records.sweep_dir}: {err}") from None
 
 
-def run(args: argparse.Namespace) -> int:
-    """``obsgym sweep``; returns the exit status (1 if a trial failed after its retries)."""
+def run(args: argparse.Namespace, require_extra: Callable[[], None]) -> int:
+    """``obsgym sweep``; returns the exit status (1 if a trial failed after its retries).
+
+    ``require_extra()`` checks the sweep extra (Ray), after the grid and before Ray is
+    imported (:func:`train.commands.extras.require_extra`, the command line's check).
+    """
     if args.resume is not None:
         given = [f"--{f.replace('_', '-')}" for f in _GRID_FLAGS if getattr(args, f) is not None]
         if args.sweep_yaml is not None:
@@ -199,7 +203,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         spec = build_spec(args)
         records = None
-    require_extra("sweep", "sweep")
+    require_extra()
     from train.sweep import engine  # Ray and the trainer: the sweep extra
 
     address = engine.check_connect(args.address, args.num_cpus)
