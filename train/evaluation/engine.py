@@ -562,26 +562,21 @@ def _rollout_baseline(spec: EstimatorSpec, eps: Episodes) -> Row:
     )
 
 
-#: Baseline rows already scored, by (Estimate id, scenario kwargs, name, N, seed): a Gain id
-#: and its Estimate id share them (the same episodes).
-_CACHE: dict[tuple[str, str, str, int, int], Row] = {}
-
-
 def _plain_baselines(
-    specs: dict[str, EstimatorSpec], eps: Episodes, sc: Any, cache: bool
+    specs: dict[str, EstimatorSpec], eps: Episodes, sc: Any, cache: dict[Any, Row] | None
 ) -> list[Row]:
     outliers = not isinstance(sc.outliers, NoOutliers)
     rows = []
     for name, spec in specs.items():
         key = (eps.est_id, repr(sorted(_scenario_kwargs(eps.env_kwargs).items())), name,
                eps.n_episodes, eps.seed)  # fmt: skip
-        row = _CACHE.get(key) if cache else None
+        row = None if cache is None else cache.get(key)
         if row is None:
             row = _rollout_baseline(spec, eps)
             if outliers:
                 row = _replace(row, unclipped_db=_unclipped_db(spec, eps.data, sc.sensing.period))
-            if cache:
-                _CACHE[key] = row
+            if cache is not None:
+                cache[key] = row
         rows.append(row)
     return rows
 
@@ -651,7 +646,7 @@ def score_id(
     names: Sequence[str] | None = None,
     env_kwargs: dict[str, Any] | None = None,
     steps: tuple[int, int] | None = None,
-    cache: bool = False,
+    cache: dict[Any, Row] | None = None,
     skip: Callable[[Candidate, str], None] | None = None,
 ) -> Scores:
     """Score the candidates and every applicable baseline and bound of ``env_id``.
@@ -672,9 +667,9 @@ def score_id(
         Keyword arguments of ``gym.make`` (``scenario=...``).
     steps : (int, int), optional
         Score over steps ``start <= k < stop`` of each episode only.
-    cache : bool
-        Reuse baseline rows scored earlier in this process (a Gain id shares its Estimate
-        id's baseline rows).
+    cache : dict, optional
+        Baseline rows scored by earlier calls given the same dict, reused (a Gain id shares
+        its Estimate id's baseline rows: the same episodes).
     skip : callable, optional
         ``skip(candidate, reason)``: a candidate that fails (a run that cannot act on the
         id, a truncated model) is left out with its one-line reason; without it the error

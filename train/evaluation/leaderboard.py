@@ -394,6 +394,7 @@ def build_leaderboard(
         left.append((_shown(c.name), reason))
 
     rows: list[Entry] = []
+    cache: dict[Any, Any] = {}
     for env_id in ids:
         mine = []
         for run in runs:
@@ -406,7 +407,7 @@ def build_leaderboard(
                 mine.append(agent_candidate(run, name=str(run.path)))
         if progress is not None:
             progress(f"{env_id}: baselines and {len(mine)} run(s)")
-        scores = score_id(env_id, n_episodes, seed, candidates=mine, cache=True, skip=skip)
+        scores = score_id(env_id, n_episodes, seed, candidates=mine, cache=cache, skip=skip)
         rows += _entries(scores, by_name, times)
     for run in runs:
         if run.env_id not in ids:

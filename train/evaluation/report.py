@@ -258,14 +258,15 @@ def run_report(
         print(f"obsgym report: warning: skipped run {path}: {reason}", file=sys.stderr)
         bad.append(SkippedRun(path, reason))
 
-    tables = []
+    tables: list[Scores] = []
+    cache: dict[Any, Any] = {}
     bar = tqdm(ids, desc="report", unit="id", disable=not progress, file=sys.stderr)
     for env_id in bar:
         mine = [r for r in kept if r.env_id == env_id]
         bar.set_postfix_str(f"{env_id.split('/')[-1]}: baselines and {len(mine)} run(s)")
         candidates = [agent_candidate(r, time_s=float(r.result.get("train_time_s", np.nan)))
                       for r in mine]  # fmt: skip
-        tables.append(score_id(env_id, n_episodes, seed, candidates=candidates, cache=True,
+        tables.append(score_id(env_id, n_episodes, seed, candidates=candidates, cache=cache,
                                skip=skip))  # fmt: skip
     bar.close()
     now = datetime.datetime.now().strftime("%Y-%m-%d %H:%M:%S")
