@@ -392,9 +392,9 @@ def report_sections(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list
         f"### {md(env_id)}: results across seeds",
         "",
         "Agent runs grouped by algorithm and configuration (seed excluded). Over the runs' "
-        "report MSE dB: mean and IQM (mean of the middle 50 % of seeds) with 95 % "
-        f"stratified-bootstrap CIs ({BOOTSTRAP_REPS} resamples of the seeds, percentile "
-        "interval; rliable's method); no CI for one seed.",
+        "report MSE dB (lower is better; 0 dB = mse_ref): mean and IQM (mean of the middle "
+        f"50 % of seeds) with 95 % stratified-bootstrap CIs ({BOOTSTRAP_REPS} resamples of "
+        "the seeds, percentile interval; rliable's method); no CI for one seed.",
         "",
         "| group | configuration | seeds | mean dB (95% CI) | IQM dB (95% CI) | per seed |",
         "|---|---|---|---|---|---|",

@@ -43,7 +43,7 @@ from train.evaluation.aggregate import (
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, score_id
 from train.evaluation.evaluate import REPORT_SEED, SavedRun, SkippedRun, agent_candidate
 from train.evaluation.memory import check_episode_memory
-from train.evaluation.render import FIELDS, id_plots, md, records, table, write_csv
+from train.evaluation.render import FIELDS, id_plots, legend, md, records, table, write_csv
 from train.evaluation.runs import load_run, scan_runs
 from train.io import write_json
 from train.run_config import resolve_run_config
@@ -177,7 +177,7 @@ def _id_notes(scores: Scores, ids: list[str], runs: list[SavedRun]) -> list[str]
 
 def _section(scores: Scores, ids: list[str], runs: list[SavedRun], out: Path
              ) -> tuple[list[str], list[SeedGroup]]:  # fmt: skip
-    lines = _id_notes(scores, ids, runs) + table(scores) + [""]
+    lines = [*_id_notes(scores, ids, runs), legend(scores), "", *table(scores), ""]
     lines += [f"- {md(r.name)}: {md(r.description)}" for r in scores.rows if r.description]
     lines.append("")
     lines += [f"![{f}]({f})" for f in id_plots(scores, out)]
