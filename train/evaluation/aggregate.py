@@ -150,7 +150,7 @@ def stratified_bootstrap_ci(
 
 
 # ---------------------------------------------------------------------- groups
-def config_key(config: dict[str, Any]) -> str:
+def config_key(config: Any) -> str:
     """Eight hex digits naming a run's configuration (algorithm, id, hyperparameters; no seed)."""
     what = {
         "algo": config.get("algo"),
@@ -367,10 +367,10 @@ def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
     curves = [(g, c) for g, c in curves if c[0].size]
     if curves:
         fig, ax = plt.subplots(figsize=(9, 4))
-        for g, (steps, mean, lo, hi) in curves:
+        for g, (steps, mean, low, high) in curves:
             (line,) = ax.plot(steps, mean, lw=1.4, marker=".", label=f"{g.name} (n={g.n_seeds})")
-            ok = np.isfinite(lo) & np.isfinite(hi)
-            ax.fill_between(steps[ok], lo[ok], hi[ok], color=line.get_color(), alpha=0.2)
+            ok = np.isfinite(low) & np.isfinite(high)
+            ax.fill_between(steps[ok], low[ok], high[ok], color=line.get_color(), alpha=0.2)
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_xlabel("training steps")
         ax.set_ylabel("validation MSE, dB vs mse_ref")
