@@ -30,7 +30,7 @@ def gru_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     cfg = resolve_run_config("gru", ENV_ID, timesteps=1600, hyperparams=hp, device="cpu")
     run = train_run(cfg, root / "runs", progress=False, command="test")
     path = run_report(
-        env_ids=[ENV_ID], models=[str(run.run_dir)], out_dir=root / "rep", n_episodes=12,
+        env_ids=[ENV_ID], models=[str(run.run_dir)], out_dir=root / "rep", n_episodes=40,
         progress=False,
     )  # fmt: skip
     return path, Path(run.run_dir)
