@@ -26,7 +26,7 @@ ENV = "obsgym/LTIGain-v0"
 def main(argv: list[str] | None = None) -> object:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timesteps", type=int, default=100_000)
-    parser.add_argument("--episodes", type=int, default=100, help="scored episodes")
+    parser.add_argument("--episodes", type=int, default=1000, help="scored episodes")
     args = parser.parse_args(argv)
     venv = make_vec_env(lambda: gym.make(ENV), n_envs=4, seed=0)
     model = PPO("MlpPolicy", venv, n_steps=256, batch_size=256, seed=0, device="cpu")

@@ -37,7 +37,7 @@ class GRUFilter(torch.nn.Module):
 def main(argv: list[str] | None = None) -> object:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--epochs", type=int, default=300)
-    parser.add_argument("--episodes", type=int, default=300, help="scored episodes")
+    parser.add_argument("--episodes", type=int, default=1000, help="scored episodes")
     args = parser.parse_args(argv)
     torch.manual_seed(0)
     train = datasets.episodes(ENV, seed=1_000_000, n_episodes=256)

@@ -20,7 +20,7 @@ def main(argv: list[str] | None = None) -> Path:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--timesteps", type=int, default=100_000)
     parser.add_argument("--runs-dir", type=Path, default=Path("runs_sweep_example"))
-    parser.add_argument("--episodes", type=int, default=300, help="report episodes")
+    parser.add_argument("--episodes", type=int, default=1000, help="report episodes")
     args = parser.parse_args(argv)
     runs = str(args.runs_dir)
     status = obsgym(

@@ -49,7 +49,7 @@ def test_gym_loop_earns_about_minus_one(capsys: pytest.CaptureFixture[str]) -> N
 def test_sb3_ppo_trains_and_is_scored() -> None:
     table = _load("sb3_ppo").main(["--timesteps", "1024", "--episodes", "3"])
     assert table.rows[0].name == "ppo" and table.rows[0].kind == "yours"
-    assert {"kalman", "kalman_ss", "luenberger", "hinf"} <= set(table.ratios)
+    assert {"kalman", "kalman_ss", "luenberger", "hinf"} <= {r.name for r in table.rows}
 
 
 def test_own_plant_reference_matches_the_time_varying_kalman_row() -> None:
