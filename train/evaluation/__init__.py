@@ -1,8 +1,13 @@
-"""Evaluation and reports: one rollout code for every estimator, on seeded episodes.
+"""Scoring and reports: one engine scores every estimator on an id's seeded episodes.
 
-- :mod:`train.evaluation.rollout`: SB3's ``evaluate_policy`` on seeded episodes, the
-  per-episode recorder and the dB summaries;
-- :mod:`train.evaluation.policies`: analytic baselines behind SB3's ``predict``;
-- :mod:`train.evaluation.evaluate`: ``obsgym evaluate`` (saved runs and baselines);
-- :mod:`train.evaluation.report`: ``obsgym report`` (tables, plots, CSV and JSON).
+- :mod:`train.evaluation.engine`: the one scoring engine (estimators x seeded report
+  episodes -> :class:`~train.evaluation.engine.Scores`);
+- :mod:`train.evaluation.render`: its one renderer (Markdown, CSV, JSON, plots), escaper
+  and number formatter;
+- :mod:`train.evaluation.rollout` and :mod:`train.evaluation.policies`: SB3's
+  ``evaluate_policy`` on seeded episodes, and the analytic baselines behind ``predict``;
+- the views: :mod:`~train.evaluation.evaluate` (``obsgym evaluate``),
+  :mod:`~train.evaluation.report` (``obsgym report``), :mod:`~train.evaluation.score`
+  (``obsgym score``), :mod:`~train.evaluation.leaderboard` (``obsgym leaderboard``),
+  with the results across seeds of :mod:`~train.evaluation.aggregate`.
 """
