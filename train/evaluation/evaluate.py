@@ -10,9 +10,13 @@ evaluation callback.
 
 from __future__ import annotations
 
+import sys
+from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
+from baselines.errors import ObsGymError
 from obsgym.reference import EstimatorSpec
 from obsgym.registration import ENV_SPECS
 from train.config import REPORT_SEED, CLIError, closest, resolve_env_id
@@ -29,6 +33,7 @@ __all__ = [
     "agent_candidate",
     "baseline_by_name",
     "baseline_specs",
+    "collect_runs",
     "evaluate_run",
     "find_runs",
     "load_run",
@@ -58,6 +63,48 @@ def evaluate_run(
         normalizer=run.normalizer(),
         policy_io=run.config["hyperparams"],
     )
+
+
+def collect_runs(
+    runs_dirs: Sequence[str | Path] = (),
+    run_folders: Sequence[str | Path] = (),
+    *,
+    checkpoint: str = "final",
+    trust_pickle: bool = False,
+    trust: bool = False,
+    command: str = "obsgym",
+) -> tuple[list[SavedRun], list[SkippedRun]]:
+    """The usable runs under ``runs_dirs`` and among ``run_folders`` (weights checked).
+
+    Each run folder counts once (a sweep's runs usually lie under a runs folder given too;
+    a folder named twice in ``run_folders`` is warned about on stderr, as ``command``).
+    Folders that cannot be used are returned with their one-line reason; ``trust_pickle``
+    and ``trust`` are :func:`train.evaluation.runs.load_run`'s.
+    """
+    runs: dict[Path, SavedRun] = {}
+    skipped: list[SkippedRun] = []
+    for root in runs_dirs:
+        found, bad = scan_runs(root, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust)
+        for run in found:
+            runs.setdefault(run.path.resolve(), run)
+        skipped += bad
+    named: set[Path] = set()
+    for folder in map(Path, run_folders):
+        try:
+            run = load_run(folder, checkpoint, trust_pickle=trust_pickle, trust=trust)
+            where = run.path.resolve()
+            if where in named:
+                print(f"{command}: warning: the run list names {folder} more than once; it is "
+                      "reported once", file=sys.stderr)  # fmt: skip
+            named.add(where)
+            if where in runs:
+                continue
+            run.check()
+        except (CLIError, ObsGymError, OSError, ValueError, TypeError) as err:
+            skipped.append(SkippedRun(folder, str(err).splitlines()[0]))
+            continue
+        runs[where] = run
+    return sorted(runs.values(), key=lambda r: str(r.path)), skipped
 
 
 def agent_candidate(

@@ -37,12 +37,11 @@ from typing import Any
 import numpy as np
 
 import obsgym
-from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import REPORT_SEED, CLIError, resolve_env_id
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, check_episodes, score_id
-from train.evaluation.evaluate import agent_candidate
+from train.evaluation.evaluate import agent_candidate, collect_runs
 from train.evaluation.render import (
     Bar,
     bar_chart,
@@ -54,7 +53,7 @@ from train.evaluation.render import (
     md,
     write_csv,
 )
-from train.evaluation.runs import SavedRun, SkippedRun, load_run, scan_runs
+from train.evaluation.runs import SavedRun
 from train.io import jsonable, slug, write_json
 
 __all__ = [
@@ -63,7 +62,6 @@ __all__ = [
     "Leaderboard",
     "Provenance",
     "build_leaderboard",
-    "collect_runs",
     "provenance",
     "write_leaderboard",
 ]
@@ -216,42 +214,6 @@ def provenance(command: str) -> Provenance:
 
 
 # ---------------------------------------------------------------------- runs
-def collect_runs(
-    runs_dirs: Sequence[str | Path] = (),
-    run_folders: Sequence[str | Path] = (),
-    *,
-    checkpoint: str = "final",
-    trust_pickle: bool = False,
-    trust: bool = False,
-) -> tuple[list[SavedRun], list[SkippedRun]]:
-    """The usable runs under ``runs_dirs`` and the run folders ``run_folders``.
-
-    Each run folder counts once (a sweep's runs usually lie under a runs folder given too).
-    Folders that cannot be used are returned with their reason. ``trust_pickle`` and
-    ``trust`` are :func:`train.evaluation.runs.load_run`'s.
-    """
-    runs: dict[Path, SavedRun] = {}
-    skipped: list[SkippedRun] = []
-    for root in runs_dirs:
-        if not Path(root).is_dir():
-            raise CLIError(f"--runs-dir must be an existing folder; got {str(root)!r}")
-        found, bad = scan_runs(root, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust)
-        for run in found:
-            runs.setdefault(run.path.resolve(), run)
-        skipped += bad
-    for folder in map(Path, run_folders):
-        if folder.resolve() in runs:
-            continue
-        try:
-            run = load_run(folder, checkpoint, trust_pickle=trust_pickle, trust=trust)
-            run.check()
-        except (CLIError, ObsGymError, OSError, ValueError, TypeError) as err:
-            skipped.append(SkippedRun(folder, str(err).splitlines()[0]))
-            continue
-        runs[folder.resolve()] = run
-    return sorted(runs.values(), key=lambda r: str(r.path)), skipped
-
-
 def _shown(path: str | Path) -> str:
     """A run folder as the page shows it: relative to the working folder when under it."""
     p = Path(path).resolve()
@@ -379,8 +341,12 @@ def build_leaderboard(
            else tuple(obsgym.env_ids()))  # fmt: skip
     for env_id in ids:
         check_episodes(n_episodes, env_id)
+    for root in runs_dirs:
+        if not Path(root).is_dir():
+            raise CLIError(f"--runs-dir must be an existing folder; got {str(root)!r}")
     runs, bad = collect_runs(runs_dirs, run_folders, checkpoint=checkpoint,
-                             trust_pickle=trust_pickle, trust=trust)  # fmt: skip
+                             trust_pickle=trust_pickle, trust=trust,
+                             command="obsgym leaderboard")  # fmt: skip
     left = [*skipped, *((_shown(s.path), s.reason) for s in bad)]
     notes = []
     times = {}

@@ -30,7 +30,6 @@ from typing import Any
 import numpy as np
 from tqdm import tqdm
 
-from baselines.errors import ObsGymError
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
 from train.evaluation.aggregate import (
@@ -41,10 +40,15 @@ from train.evaluation.aggregate import (
     seed_groups,
 )
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, score_id
-from train.evaluation.evaluate import REPORT_SEED, SavedRun, SkippedRun, agent_candidate
+from train.evaluation.evaluate import (
+    REPORT_SEED,
+    SavedRun,
+    SkippedRun,
+    agent_candidate,
+    collect_runs,
+)
 from train.evaluation.memory import check_episode_memory
 from train.evaluation.render import FIELDS, id_plots, legend, md, records, table, write_csv
-from train.evaluation.runs import load_run, scan_runs
 from train.io import write_json
 from train.run_config import resolve_run_config
 from train.sb3.train import train_run
@@ -61,36 +65,6 @@ class NoRunReportedError(CLIError):
     """Every run found was skipped: the report holds the baselines only (exit status 1)."""
 
     exit_status = 1
-
-
-def _collect_runs(
-    runs_dir: Path | str, models: list[str] | None, checkpoint: str, trust_pickle: bool,
-    trust: bool = False,
-) -> tuple[list[SavedRun], list[SkippedRun]]:  # fmt: skip
-    """The runs to report (weights checked) and the ones skipped, with reasons.
-
-    A run named twice in ``models`` (the same folder, or a model file inside it) is
-    reported once.
-    """
-    if not models:
-        return scan_runs(runs_dir, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust)
-    runs: list[SavedRun] = []
-    bad: list[SkippedRun] = []
-    seen: set[Path] = set()
-    for m in models:
-        try:
-            run = load_run(m, checkpoint, trust_pickle=trust_pickle, trust=trust)
-            if run.path.resolve() in seen:
-                print(f"obsgym report: warning: --model names {m} more than once; it is "
-                      "reported once", file=sys.stderr)  # fmt: skip
-                continue
-            run.check()
-        except (CLIError, ObsGymError, OSError) as err:
-            bad.append(SkippedRun(Path(m), str(err).splitlines()[0]))
-            continue
-        seen.add(run.path.resolve())
-        runs.append(run)
-    return runs, bad
 
 
 def _no_agent_note(env_id: str, ids: list[str], runs: list[SavedRun]) -> str:
@@ -236,7 +210,9 @@ def run_report(
     requested = [resolve_env_id(e) for e in env_ids] if env_ids else None
     for env_id in requested or []:
         check_episode_memory(env_id, n_episodes)
-    runs, bad = _collect_runs(runs_dir, models, checkpoint, trust_pickle, trust)
+    runs, bad = collect_runs([] if models else [runs_dir], models or [], checkpoint=checkpoint,
+                             trust_pickle=trust_pickle, trust=trust,
+                             command="obsgym report")  # fmt: skip
     for s in bad:
         print(f"obsgym report: warning: skipped run {s.path}: {s.reason}", file=sys.stderr)
     where = "in the --model folders" if models else f"under {runs_dir}"
