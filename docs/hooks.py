@@ -8,7 +8,8 @@ Markers in the Markdown sources are replaced when a page is built:
 - ``<!-- obsgym:figure FAMILY -->``: one episode drawn from the env
   (``docs/gen_figures.py``), added to the site as ``envs/img/<family>.png``;
 - ``<!-- obsgym:scores FAMILY -->``: every applicable baseline and bound on the family's
-  Estimate id, as ``obsgym score --env ID --episodes N`` prints it;
+  Estimate id, as ``obsgym score --env ID --episodes N`` prints it (the table of the
+  scoring engine, :func:`train.evaluation.engine.score_id`);
 - ``<!-- obsgym:ids -->``: the table of every registered id (``obsgym list --markdown``).
 
 The leaderboard page ``docs/leaderboard.md`` (written by ``obsgym leaderboard``) joins
@@ -18,7 +19,7 @@ are copied to ``assets/mathjax/``, so equations render without a network.
 
 Each generated figure and score table is logged as it is made (mkdocs' ``INFO`` lines).
 
-``OBSGYM_DOCS_EPISODES`` sets ``N`` (default 300, the report's episodes). A registered id
+``OBSGYM_DOCS_EPISODES`` sets ``N`` (default 1000, the episodes of every command). A registered id
 whose family has no page, or a marker naming an unknown family, fails the build.
 """
 
@@ -87,7 +88,7 @@ def mathjax_files() -> dict[str, Path]:
 
 
 def _episodes() -> int:
-    text = os.environ.get("OBSGYM_DOCS_EPISODES", "300")
+    text = os.environ.get("OBSGYM_DOCS_EPISODES", "1000")
     if not text.isdigit() or int(text) < 2:
         raise ValueError(f"OBSGYM_DOCS_EPISODES must be an integer >= 2; got {text!r}")
     return int(text)
@@ -133,12 +134,8 @@ def _scores(fam: gen_figures.Family) -> str:
             n,
             time.perf_counter() - t0,
         )
-        parts.append(
-            f"```console\nobsgym score --env {env_id} --episodes {n}\n```\n\n"
-            + table.to_markdown()
-            + f"\n*Lower is better; 0 dB is the id's reference `mse_ref`, the "
-            f"{_reference(env_id)}.*\n"
-        )
+        command = f"obsgym score --env {env_id} --episodes {n}"
+        parts.append(f"```console\n{command}\n```\n\n{table.to_markdown()}\n")
     return "\n".join(parts)
 
 

@@ -49,7 +49,7 @@ def test_gym_loop_earns_about_minus_one(capsys: pytest.CaptureFixture[str]) -> N
 def test_sb3_ppo_trains_and_is_scored() -> None:
     table = _load("sb3_ppo").main(["--timesteps", "1024", "--episodes", "3"])
     assert table.rows[0].name == "ppo" and table.rows[0].kind == "yours"
-    assert {"kalman", "kalman_ss", "luenberger", "hinf"} <= set(table.ratios)
+    assert {"kalman", "kalman_ss", "luenberger", "hinf"} <= {r.name for r in table.rows}
 
 
 def test_own_plant_reference_matches_the_time_varying_kalman_row() -> None:
@@ -74,7 +74,7 @@ def test_score_estimator_api_and_cli(tmp_path: Path) -> None:
     ref = GainObserver(est.A, est.B, est.C, K=est.K, x0=est.x0).filter(data.y, data.u, data.mask)
     np.testing.assert_allclose(est.filter(data.y, data.u, data.mask), ref, atol=1e-10)
     ratios = ((data.x - ref) ** 2).sum(axis=(1, 2)) / data.mse_ref.sum(axis=1)
-    np.testing.assert_allclose(table.ratios["alpha_beta"], ratios, rtol=1e-9)
+    np.testing.assert_allclose(table.row("alpha_beta").ratios, ratios, rtol=1e-9)
 
 
 def test_supervised_gru_learns(capsys: pytest.CaptureFixture[str]) -> None:

@@ -17,8 +17,8 @@ from obsgym.envs._core import make_problem
 from obsgym.plants import Plant
 from obsgym.reference import uncertain_estimators
 from obsgym.uncertain import NoiseScalePrior, Prior, SpringDamperPrior
+from train.evaluation.engine import Scores, score_id
 from train.evaluation.rollout import paired_db
-from train.evaluation.uncertain_report import UncertainTable, evaluate_uncertain
 
 
 @dataclass(frozen=True)
@@ -236,8 +236,8 @@ def test_the_weighted_covariance_is_its_error_covariance() -> None:
 
 # --------------------------------------------------------------------------- on the report ids
 @pytest.fixture(scope="module")
-def noise_shift_table() -> UncertainTable:
-    return evaluate_uncertain(
+def noise_shift_table() -> Scores:
+    return score_id(
         "obsgym/NoiseShiftEstimate-v0",
         500,
         10_000,
@@ -246,31 +246,34 @@ def noise_shift_table() -> UncertainTable:
 
 
 def test_the_bayes_rows_are_below_mmae_and_above_the_clairvoyant_filter(
-    noise_shift_table: UncertainTable,
+    noise_shift_table: Scores,
 ) -> None:
     """On 500 report episodes of NoiseShift, paired 95 % intervals on either side exclude 0."""
     table = noise_shift_table
     bayes, weighted, mmae, oracle = (
         table.row(n) for n in ("bayes", "bayes_weighted", "mmae", "kalman_oracle")
     )
-    assert bayes is not None and weighted is not None and mmae is not None and oracle is not None
     for bound in (bayes, weighted):
+        assert bound.kind == "bound"
         assert paired_db(mmae.ratios, bound.ratios)["ci_low_db"] > 0.0
         assert paired_db(oracle.ratios, bound.ratios)["ci_high_db"] < 0.0
-    assert mmae.bayes_gap == paired_db(mmae.ratios, bayes.ratios)
+    # Each gap to Bayes is to the bound of its own column.
+    stats = table.stats(mmae)
+    assert stats.vs_best is None  # mmae is the best baseline; the Bayes rows are bounds
+    assert stats.to_bound_mse is not None and stats.to_bound_abs is not None
+    assert stats.to_bound_mse.delta_db == paired_db(mmae.ratios, weighted.ratios)["delta_db"]
+    assert stats.to_bound_abs.delta_db == paired_db(mmae.abs_mse, bayes.abs_mse)["delta_db"]
 
 
 def test_each_bayes_row_wins_the_score_it_bounds_on_noise_shift(
-    noise_shift_table: UncertainTable,
+    noise_shift_table: Scores,
 ) -> None:
     """The weighted row below the posterior mean in MSE dB, and above it in abs MSE dB.
 
     Paired 95 % intervals of the dB differences on 500 report episodes exclude 0.
     """
     bayes, weighted = noise_shift_table.row("bayes"), noise_shift_table.row("bayes_weighted")
-    assert bayes is not None and weighted is not None
     assert paired_db(weighted.ratios, bayes.ratios)["ci_high_db"] < 0.0
-    assert bayes.abs_mse is not None and weighted.abs_mse is not None
     assert paired_db(bayes.abs_mse, weighted.abs_mse)["ci_high_db"] < 0.0
 
 

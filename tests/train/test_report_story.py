@@ -11,6 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from train.evaluation.render import fmt_time
+
 pytestmark = pytest.mark.slow  # trains a (tiny) GRU
 
 ENV_ID = "obsgym/MismatchEstimate-v0"
@@ -28,7 +30,7 @@ def gru_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     cfg = resolve_run_config("gru", ENV_ID, timesteps=1600, hyperparams=hp, device="cpu")
     run = train_run(cfg, root / "runs", progress=False, command="test")
     path = run_report(
-        env_ids=[ENV_ID], models=[str(run.run_dir)], out_dir=root / "rep", n_episodes=12,
+        env_ids=[ENV_ID], models=[str(run.run_dir)], out_dir=root / "rep", n_episodes=40,
         progress=False,
     )  # fmt: skip
     return path, Path(run.run_dir)
@@ -64,7 +66,7 @@ def test_every_row_has_its_delta_vs_the_best_baseline(gru_report) -> None:
     rows = {r["estimator"]: r for r in _table(path.read_text(encoding="utf-8"))}
     col = "Δ vs best baseline dB (95% CI)"
     data = json.loads((path.parent / "results.json").read_text())["results"]
-    ranked = [r for r in data if r["type"] == "baseline"]
+    ranked = [r for r in data if r["kind"] == "baseline"]
     best = min(ranked, key=lambda r: r["mse_db"])["estimator"]
     assert rows[best][col] == "best baseline"
     label = f"gru ({run_dir.name})"
@@ -75,7 +77,7 @@ def test_every_row_has_its_delta_vs_the_best_baseline(gru_report) -> None:
     agent = next(r for r in data if r["estimator"] == label)
     assert agent["best_baseline"] == best
     shown = float(rows[label][col].split()[0])
-    assert shown == pytest.approx(agent["delta_vs_best_db"], abs=0.005)
+    assert shown == pytest.approx(agent["delta_best_db"], abs=0.0005)
 
 
 def test_a_learned_row_shows_its_training_time(gru_report) -> None:
@@ -83,18 +85,18 @@ def test_a_learned_row_shows_its_training_time(gru_report) -> None:
     rows = {r["estimator"]: r for r in _table(path.read_text(encoding="utf-8"))}
     result = json.loads((run_dir / "result.json").read_text())
     row = rows[f"gru ({run_dir.name})"]
-    assert float(row["design / training s"]) == pytest.approx(result["train_time_s"], abs=0.005)
-    assert result["train_time_s"] > 0 and float(row["run s"]) > 0
+    assert result["train_time_s"] > 0
+    assert row["design / training time"] == fmt_time(result["train_time_s"])
 
 
 def test_uncertain_baselines_and_the_bound_are_rows_of_results_csv(gru_report) -> None:
     path, run_dir = gru_report
     with open(path.parent / "results.csv", newline="", encoding="utf-8") as fh:
         rows = list(csv.DictReader(fh))
-    kinds = {r["estimator"]: r["type"] for r in rows if r["env_id"] == ENV_ID}
+    kinds = {r["estimator"]: r["kind"] for r in rows if r["env_id"] == ENV_ID}
     assert kinds["kalman"] == "baseline" and kinds["kalman_oracle"] == "bound"
     assert kinds[f"gru ({run_dir.name})"] == "agent"
     oracle = next(r for r in rows if r["estimator"] == "kalman_oracle")
     assert float(oracle["gap_closed"]) == pytest.approx(1.0)
     agent = next(r for r in rows if r["estimator"] == f"gru ({run_dir.name})")
-    assert np.isfinite(float(agent["delta_vs_kalman_db"])) and agent["gap_closed"] != ""
+    assert np.isfinite(float(agent["delta_kalman_db"])) and agent["gap_closed"] != "nan"

@@ -24,13 +24,12 @@ report episodes):
   title says which band is drawn; none is promised where none is drawn).
 
 :func:`seed_groups` builds the groups, :func:`report_sections` the Markdown and
-the plots, :func:`write_group_rows` adds one ``results.csv`` row per group (the
-per-run rows stay) and a ``groups`` entry to ``results.json``.
+the plots, :func:`group_records` adds one row per group to ``results.csv`` and
+``results.json`` (the per-run rows stay, their group named).
 """
 
 from __future__ import annotations
 
-import csv
 import hashlib
 import itertools
 import json
@@ -42,19 +41,19 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from train.evaluation.markdown import md
-from train.io import jsonable, slug, write_json
+from train.evaluation.render import fmt, md
+from train.io import jsonable, slug
 
 __all__ = [
     "BOOTSTRAP_REPS",
     "SeedGroup",
     "config_key",
+    "group_records",
     "iqm",
     "learning_curve",
     "report_sections",
     "seed_groups",
     "stratified_bootstrap_ci",
-    "write_group_rows",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -151,7 +150,7 @@ def stratified_bootstrap_ci(
 
 
 # ---------------------------------------------------------------------- groups
-def config_key(config: dict[str, Any]) -> str:
+def config_key(config: Any) -> str:
     """Eight hex digits naming a run's configuration (algorithm, id, hyperparameters; no seed)."""
     what = {
         "algo": config.get("algo"),
@@ -219,14 +218,14 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
     Parameters
     ----------
     env_id : str
-    rows : sequence of train.evaluation.report.Row
-        The table (its ``summary`` filled); agent rows are matched to runs by label.
+    rows : sequence of train.evaluation.engine.Row
+        The rows of the table; agent rows are matched to runs by label.
     runs : sequence of train.evaluation.runs.SavedRun
     """
     by_label = {r.label: r for r in runs}
     groups: dict[tuple[str, str], SeedGroup] = {}
     for row in rows:
-        run = by_label.get(row.estimator) if row.kind == "agent" else None
+        run = by_label.get(row.name) if row.kind == "agent" else None
         if run is None:
             continue
         key = config_key(run.config)
@@ -235,7 +234,7 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
             g = groups[(run.algo, key)] = SeedGroup(
                 env_id, run.algo, key, _describe(run.config), [], [], [], np.empty(0)
             )
-        g.labels.append(row.estimator)
+        g.labels.append(row.name)
         g.seeds.append(int(run.config.get("seed", -1)))
         g.run_dirs.append(Path(run.path))
         g.scores_db = np.append(g.scores_db, float(row.summary["mse_db"]))
@@ -331,12 +330,6 @@ def _curve_title(env_id: str, curves: list[tuple[SeedGroup, Any]]) -> str:
 
 
 # -------------------------------------------------------------------- report
-def _fmt(v: float) -> str:
-    if not np.isfinite(v):
-        return "n/a" if np.isnan(v) else ("inf" if v > 0 else "-inf")
-    return f"{v:+.3f}"
-
-
 def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
     import matplotlib
 
@@ -374,10 +367,10 @@ def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
     curves = [(g, c) for g, c in curves if c[0].size]
     if curves:
         fig, ax = plt.subplots(figsize=(9, 4))
-        for g, (steps, mean, lo, hi) in curves:
+        for g, (steps, mean, low, high) in curves:
             (line,) = ax.plot(steps, mean, lw=1.4, marker=".", label=f"{g.name} (n={g.n_seeds})")
-            ok = np.isfinite(lo) & np.isfinite(hi)
-            ax.fill_between(steps[ok], lo[ok], hi[ok], color=line.get_color(), alpha=0.2)
+            ok = np.isfinite(low) & np.isfinite(high)
+            ax.fill_between(steps[ok], low[ok], high[ok], color=line.get_color(), alpha=0.2)
         ax.axhline(0.0, color="black", lw=0.8)
         ax.set_xlabel("training steps")
         ax.set_ylabel("validation MSE, dB vs mse_ref")
@@ -399,20 +392,20 @@ def report_sections(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list
         f"### {md(env_id)}: results across seeds",
         "",
         "Agent runs grouped by algorithm and configuration (seed excluded). Over the runs' "
-        "report MSE dB: mean and IQM (mean of the middle 50 % of seeds) with 95 % "
-        f"stratified-bootstrap CIs ({BOOTSTRAP_REPS} resamples of the seeds, percentile "
-        "interval; rliable's method); no CI for one seed.",
+        "report MSE dB (lower is better; 0 dB = mse_ref): mean and IQM (mean of the middle "
+        f"50 % of seeds) with 95 % stratified-bootstrap CIs ({BOOTSTRAP_REPS} resamples of "
+        "the seeds, percentile interval; rliable's method); no CI for one seed.",
         "",
         "| group | configuration | seeds | mean dB (95% CI) | IQM dB (95% CI) | per seed |",
         "|---|---|---|---|---|---|",
     ]
     for g in groups:
         s = g.stats
-        per_seed = ", ".join(f"{seed}: {_fmt(v)}" for seed, v in zip(g.seeds, g.scores_db))
+        per_seed = ", ".join(f"{seed}: {fmt(v)}" for seed, v in zip(g.seeds, g.scores_db))
         lines.append(
             f"| {md(g.name)} | {md(g.description)} | {g.n_seeds} | "
-            f"{_fmt(s['mean_db'])} [{_fmt(s['mean_ci_low_db'])}, {_fmt(s['mean_ci_high_db'])}] | "
-            f"{_fmt(s['iqm_db'])} [{_fmt(s['iqm_ci_low_db'])}, {_fmt(s['iqm_ci_high_db'])}] | "
+            f"{fmt(s['mean_db'])} [{fmt(s['mean_ci_low_db'])}, {fmt(s['mean_ci_high_db'])}] | "
+            f"{fmt(s['iqm_db'])} [{fmt(s['iqm_ci_low_db'])}, {fmt(s['iqm_ci_high_db'])}] | "
             f"{per_seed} |"
         )
     lines.append("")
@@ -421,61 +414,25 @@ def report_sections(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list
     return lines
 
 
-GROUP_FIELDS = (
-    "group",
-    "n_seeds",
-    "seeds",
-    "iqm_db",
-    "mean_ci_low_db",
-    "mean_ci_high_db",
-    "iqm_ci_low_db",
-    "iqm_ci_high_db",
-)
+#: The columns a group adds to ``results.csv``.
+GROUP_FIELDS = ("group", "n_seeds", "seeds", "iqm_db", "mean_ci_low_db", "mean_ci_high_db",
+                "iqm_ci_low_db", "iqm_ci_high_db")  # fmt: skip
 
 
-def write_group_rows(out_dir: Path, groups: list[SeedGroup]) -> None:
-    """Add the group rows (``type`` ``group``) and columns to ``results.csv`` and ``.json``.
+def group_records(records: list[dict[str, Any]], groups: list[SeedGroup]) -> list[dict[str, Any]]:
+    """``records`` (rows of ``results.csv``) with their group named, then one row per group.
 
-    Every per-run row stays as written, with its group named in ``group``; a
-    group row's ``mse_db`` is the across-seed mean.
+    A group row has kind ``group``; its ``mse_db`` is the across-seed mean, and ``run_dirs``
+    and ``scores_db`` list its runs (``results.json``).
     """
-    path = out_dir / "results.csv"
-    with open(path, newline="", encoding="utf-8") as fh:
-        reader = csv.DictReader(fh)
-        fields = list(reader.fieldnames or [])
-        rows = list(reader)
     member = {(g.env_id, label): g.name for g in groups for label in g.labels}
-    for r in rows:
-        r["group"] = member.get((r.get("env_id", ""), r.get("estimator", "")), "")
-    group_records = []
+    out = [{**r, "group": member.get((r["env_id"], r["estimator"]), "")} for r in records]
     for g in groups:
         s = g.stats
-        group_records.append(
-            {
-                "env_id": g.env_id,
-                "estimator": g.name,
-                "type": "group",
-                "form": f"{g.algo}, {g.n_seeds} seed(s)",
-                "mse_db": s["mean_db"],
-                "description": g.description,
-                "group": g.name,
-                "n_seeds": g.n_seeds,
-                "seeds": " ".join(map(str, g.seeds)),
-                **{k: s[k] for k in GROUP_FIELDS[3:]},
-            }
-        )
-    for keys in (GROUP_FIELDS, *group_records):  # the group columns even without groups
-        fields += [f for f in keys if f not in fields]
-    with open(path, "w", newline="", encoding="utf-8") as fh:
-        w = csv.DictWriter(fh, fieldnames=fields, restval="")
-        w.writeheader()
-        w.writerows(rows)
-        w.writerows(group_records)
-    jpath = out_dir / "results.json"
-    if jpath.is_file():
-        data = json.loads(jpath.read_text(encoding="utf-8"))
-        data["groups"] = [
-            {**rec, "run_dirs": [str(p) for p in g.run_dirs], "scores_db": g.scores_db}
-            for rec, g in zip(group_records, groups)
-        ]
-        write_json(jpath, data)
+        out.append({"env_id": g.env_id, "estimator": g.name, "kind": "group",
+                    "form": f"{g.algo}, {g.n_seeds} seed(s)", "mse_db": s["mean_db"],
+                    "description": g.description, "group": g.name, "n_seeds": g.n_seeds,
+                    "seeds": " ".join(map(str, g.seeds)), **{k: s[k] for k in GROUP_FIELDS[3:]},
+                    "run_dirs": [str(p) for p in g.run_dirs],
+                    "scores_db": g.scores_db})  # fmt: skip
+    return out
