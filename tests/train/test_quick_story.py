@@ -36,12 +36,12 @@ def test_the_main_job_says_what_it_does_and_ends_with_its_headline(
     assert any(re.match(r"  validation at \d+/256 steps \(\d+ %\): PPO [+-]", ln) for ln in lines)
     results = json.loads((out / "results.json").read_text(encoding="utf-8"))["results"]
     rows = [r for r in results if r["env_id"] == QUICK_IDS[0]]
-    agent = next(r for r in rows if r["type"] == "agent")
+    agent = next(r for r in rows if r["kind"] == "agent")
     kalman = next(r for r in rows if r["estimator"] == "kalman")
     assert lines[-1] == (
         f"PPO {agent['mse_db']:+.3f} dB vs the Kalman filter's {kalman['mse_db']:+.3f} dB "
-        f"(paired Δ {agent['delta_vs_kalman_db']:+.3f} [{agent['delta_ci_low_db']:+.3f}, "
-        f"{agent['delta_ci_high_db']:+.3f}]) on {QUICK_IDS[0]} "
+        f"(paired Δ {agent['delta_kalman_db']:+.3f} [{agent['delta_kalman_low_db']:+.3f}, "
+        f"{agent['delta_kalman_high_db']:+.3f}]) on {QUICK_IDS[0]} "
         f"(0 dB = optimal; lower is better); report: {out / 'report.md'}"
     )
 
