@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from train import cli
+from train.evaluation.engine import DEFAULT_EPISODES
 from train.evaluation.report import (
     QUICK_IDS,
     QUICK_TYPICAL_STEPS_PER_S,
@@ -84,5 +85,5 @@ def test_the_getting_started_page_shows_the_plan_the_job_prints(
     )
     monkeypatch.chdir(tmp_path)  # a first run: no earlier run recorded a rate
     config = resolve_run_config("ppo", QUICK_IDS[0], seed=0)
-    plan, _ = _quick_plan(config, 300, Path("reports/quick"))
+    plan, _ = _quick_plan(config, DEFAULT_EPISODES, Path("reports/quick"))
     assert block.splitlines()[: len(plan.splitlines())] == plan.splitlines()
