@@ -111,13 +111,6 @@ def _ids_table() -> str:
     return buf.getvalue()
 
 
-def _reference(env_id: str) -> str:
-    """What 0 dB is on ``env_id``: its registered reference estimator."""
-    import obsgym
-
-    return next(spec.reference for spec in obsgym.ENV_SPECS if spec.id == env_id)
-
-
 def _scores(fam: gen_figures.Family) -> str:
     from train.evaluation.score import score
 
