@@ -212,7 +212,7 @@ def test_seed_groups_by_configuration(tmp_path: Path) -> None:
 def test_report_groups_real_runs(tmp_path: Path) -> None:
     """Two seeds of one configuration and one of another: two groups in every report file."""
     from train.evaluation.report import run_report
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.sb3.train import train_run
 
     hp = {

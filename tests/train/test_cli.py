@@ -187,7 +187,7 @@ def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_shipped_hyperparameters_build(algo):
     """Every entry of every shipped YAML names an id, builds its env and its algorithm."""
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 
     table = yaml.safe_load(hyperparams_path(algo).read_text())
@@ -308,7 +308,7 @@ def test_a_folder_that_cannot_be_written_is_refused(tmp_path, monkeypatch, capsy
 
 
 def test_integral_floats_are_accepted_for_counts():
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
 
     parser = cli.build_parser()
     assert parser.parse_args(["train", "--timesteps", "1e4"]).timesteps == 10_000

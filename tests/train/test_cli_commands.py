@@ -30,7 +30,7 @@ UNCERTAIN_IDS = (
 @pytest.fixture(scope="module")
 def ppo_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A tiny PPO run on LTIGain-v0 (one rollout, four validation episodes)."""
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.sb3.train import train_run
 
     root = tmp_path_factory.mktemp("runs")

@@ -22,7 +22,7 @@ from train.cli import main
 from train.evaluation.aggregate import iqm, stratified_bootstrap_ci
 from train.evaluation.report import run_report
 from train.io import slug
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.sb3.train import train_run
 from train.supervised.train import train_run as train_supervised
 from train.sweep.grid import expand, spec_from_flags

@@ -70,7 +70,7 @@ def test_fixed_parameters_convert_exactly():
 
 def test_a_sample_merged_into_the_shipped_entry_builds_the_model():
     """What obsgym sweep does with a sample: merge it into the entry and build the model."""
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 
     for trial in _trials(3, seed=4):

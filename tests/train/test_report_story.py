@@ -19,7 +19,7 @@ ENV_ID = "obsgym/MismatchEstimate-v0"
 @pytest.fixture(scope="module")
 def gru_report(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     from train.evaluation.report import run_report
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.supervised.train import train_run
 
     root = tmp_path_factory.mktemp("story")

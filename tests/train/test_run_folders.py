@@ -17,7 +17,7 @@ from train.config import ALLOWED_NAMES, MSE_CALLBACK, UntrustedNameError, import
 from train.evaluation.evaluate import evaluate_run
 from train.evaluation.rollout import summarize
 from train.evaluation.runs import RunFolderError, load_run, scan_runs
-from train.run_config import RunConfig, RunConfigError, read_run_config, resolve_run_config
+from train.runs.config import RunConfig, RunConfigError, read_run_config, resolve_run_config
 from train.sb3.train import train_run
 from train.supervised.train import train_run as train_supervised
 

@@ -25,7 +25,7 @@ from train.config import MSE_CALLBACK
 from train.evaluation.evaluate import evaluate_run, load_run, scan_runs
 from train.evaluation.report import NoRunReportedError, run_report
 from train.io import atomic_write, write_json
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.sb3 import checkpoint
 from train.sb3.checkpoint import CheckpointError, UntrustedRunError
 from train.sb3.train import make_training_env, new_run_dir, train_run

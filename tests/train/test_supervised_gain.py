@@ -131,7 +131,7 @@ def test_what_cannot_drive_a_gain_env_is_refused() -> None:
 @pytest.mark.slow
 def test_a_kalmannet_run_is_scored_through_a_gain_env(tmp_path: Path) -> None:
     from train.evaluation.evaluate import evaluate_run, load_run
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.supervised.runner import load_estimator
     from train.supervised.train import train_run
 

@@ -21,7 +21,7 @@ import torch
 import obsgym  # noqa: F401  (registers the ids)
 import train.supervised.train as tr
 from obsgym.datasets import EpisodeSource
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.supervised.models import KalmanNet, PlantModel
 
 # ------------------------------------------------------------------------ KalmanNet features

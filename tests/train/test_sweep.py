@@ -84,7 +84,7 @@ def test_expand_is_the_full_product_with_stable_ids(tmp_path: Path) -> None:
 
 def test_trial_command_is_the_obsgym_train_run(tmp_path: Path) -> None:
     """The recorded command parses back (``obsgym train``) to the trial's own config."""
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
 
     spec = spec_from_flags(
         ["LTIGain-v0"],

@@ -328,7 +328,7 @@ def test_every_shipped_entry_is_a_valid_trial_without_trust(tmp_path: Path) -> N
     """The allowlist admits every wrapper and callback the shipped hyperparameters name."""
     import obsgym
     from train.config import ALGOS
-    from train.supervised.config import SUPERVISED_ALGOS
+    from train.runs.hyperparams import SUPERVISED_ALGOS
 
     ids = list(obsgym.env_ids())
     spec = spec_from_flags(ids, list(ALGOS + SUPERVISED_ALGOS), ["0"], runs_dir=str(tmp_path))

@@ -31,7 +31,7 @@ import yaml
 
 pytest.importorskip("ray.tune", reason="the sweep tests need the obsgym[sweep] extra")
 
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.sb3.train import train_run
 from train.sweep.engine import connect, run_sweep
 from train.sweep.grid import expand, spec_from_flags
@@ -102,7 +102,7 @@ def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path)
         swept = rec.run_dir(trial.trial_id)
         assert swept in runs
         assert sorted(p.name for p in swept.iterdir()) == [
-            ".lock",  # the run folder's lock (train.sb3.run_lock)
+            ".lock",  # the run folder's lock (train.runs.lock)
             "best_model.pt",
             "config.yml",
             "eval_history.csv",
@@ -133,7 +133,7 @@ def test_two_trial_sweep_equals_sequential_train_runs(local_ray, tmp_path: Path)
 
 def test_supervised_trial_equals_obsgym_train(local_ray, tmp_path: Path) -> None:
     """A gru trial goes through train.supervised like `obsgym train --algo gru`."""
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.supervised.train import train_run as train_supervised
 
     hp = ["n_train_episodes=8", "batch_size=4", "n_eval_episodes=8", "eval_freq=1000"]

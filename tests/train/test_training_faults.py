@@ -19,12 +19,12 @@ import train.io
 from train import cli
 from train.config import MSE_CALLBACK
 from train.evaluation.evaluate import load_run
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.sb3 import train as trainer
 from train.sb3.callbacks import MSEEvalCallback
-from train.sb3.interrupts import TrainingInterrupted
-from train.sb3.run_files import RunWriteError
-from train.sb3.run_lock import RunFolderBusyError, run_folder_lock
+from train.runs.interrupts import TrainingInterrupted
+from train.runs.files import RunWriteError
+from train.runs.lock import RunFolderBusyError, run_folder_lock
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -286,7 +286,7 @@ def test_the_lock_is_released_when_its_holder_ends(tmp_path):
         [
             sys.executable,
             "-c",
-            "import sys, time; from train.sb3.run_lock import run_folder_lock\n"
+            "import sys, time; from train.runs.lock import run_folder_lock\n"
             "with run_folder_lock(sys.argv[1]):\n"
             "    print('locked', flush=True); time.sleep(60)",
             str(tmp_path),

@@ -91,7 +91,7 @@ def test_window_scores_benchmark_scores_a_model_over_the_second_half(tmp_path, c
     import importlib.util
     from pathlib import Path
 
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.supervised.train import train_run
 
     hp = {"n_train_episodes": 8, "batch_size": 8, "eval_freq": 1600, "n_eval_episodes": 4}

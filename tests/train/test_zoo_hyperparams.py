@@ -16,7 +16,7 @@ import yaml
 
 import obsgym
 from train.config import ALGOS, ZOO_ALGOS, CLIError, eval_settings, hyperparams_path, zoo_entries
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 from train.sb3.zoo_callback import ZooMSEEvalCallback
 

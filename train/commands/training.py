@@ -19,8 +19,9 @@ from train.commands.options import (
 )
 from train.config import ALGOS, CLIError, parse_assignments
 from train.io import check_writable_dir
-from train.run_config import resolve_run_config
-from train.supervised.config import SUPERVISED_ALGOS
+from train.runs.config import CHECKPOINT_EVERY_S, RunConfig, resolve_run_config
+from train.runs.hyperparams import SUPERVISED_ALGOS
+from train.runs.records import run_algo
 
 __all__ = ["NAME", "add_parser", "run"]
 
@@ -74,8 +75,16 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--resume",
         metavar="RUN",
         default=None,
-        help="continue an interrupted run folder (SIGINT / SIGTERM saved its state) "
-        "to its budget, with its own config.yml",
+        help="continue an unfinished run folder (interrupted, failed or killed) from its "
+        "last checkpoint to its budget, with its own config.yml",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=float,
+        metavar="SECONDS",
+        default=None,
+        help="wall-clock seconds between two checkpoints of the training state "
+        f"(train_state.pt; default: {CHECKPOINT_EVERY_S:g}; 0: at every rollout or batch)",
     )
     p.add_argument(
         "--hyperparams",
@@ -119,7 +128,10 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
 
 def run(args: argparse.Namespace) -> int:
     require_extra(NAME, "train")
-    from train.sb3.train import TrainingInterrupted  # the train extra (torch, SB3)
+    from train.runs.interrupts import TrainingInterrupted
+
+    if args.checkpoint_every is not None and not args.checkpoint_every >= 0:
+        raise CLIError(f"--checkpoint-every must be >= 0 seconds; got {args.checkpoint_every}")
 
     try:
         return _run(args)
@@ -135,78 +147,9 @@ def _run(args: argparse.Namespace) -> int:
     args.threads = 1 if args.threads is None else args.threads
     args.runs_dir = args.runs_dir or "runs"
     check_writable_dir(args.runs_dir, "--runs-dir")
-    if args.algo in SUPERVISED_ALGOS:
-        return _train_supervised(args)
-    if args.device != "auto":
+    supervised = args.algo in SUPERVISED_ALGOS
+    if not supervised and args.device != "auto":
         raise CLIError(f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo}")
-    from train.sb3.train import train_run  # the train extra (torch, SB3)
-
-    config = resolve_run_config(
-        args.algo,
-        args.env,
-        timesteps=args.timesteps,
-        seed=args.seed,
-        hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
-        env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
-        hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
-        threads=args.threads,
-        validate_distributions=args.validate_distributions,
-        trust=args.trust_code,
-    )
-
-    def announce(run_dir: Path) -> None:  # after every check, just before training
-        print(
-            f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} "
-            f"steps (hyperparameters: {Path(config['hyperparams_file']).name} "
-            f"[{config['hyperparams_key']}], seed {config['seed']}, "
-            f"{config['torch_threads']} torch thread(s)); run folder {run_dir}",
-            flush=True,
-        )
-
-    run_ = train_run(
-        config,
-        args.runs_dir,
-        progress=not args.no_progress,
-        verbose=args.verbose,
-        command="obsgym " + " ".join(args.argv),
-        on_start=announce,
-    )
-    _done(run_.result, run_.run_dir, "steps/s")
-    return 0
-
-
-def _resume(args: argparse.Namespace) -> int:
-    given = [flag for flag, dest in _NEW_RUN_FLAGS if getattr(args, dest) is not None]
-    if given:
-        raise CLIError(
-            f"--resume continues a run with its own config.yml; {', '.join(given)} "
-            "cannot be combined with it"
-        )
-    check_writable_dir(args.resume, "--resume")
-    from train.sb3.train import resume_run  # the train extra (torch, SB3)
-    from train.supervised.train import is_supervised_run
-    from train.supervised.train import resume_run as resume_supervised
-
-    def resumed(run_dir: Path) -> None:
-        print(f"resuming the run in {run_dir}", flush=True)
-
-    resume = resume_supervised if is_supervised_run(args.resume) else resume_run
-    run_ = resume(
-        args.resume,
-        progress=not args.no_progress,
-        verbose=args.verbose,
-        threads=args.threads,
-        on_start=resumed,
-        trust=args.trust_code,
-    )
-    _done(run_.result, run_.run_dir, "steps/s")
-    return 0
-
-
-def _train_supervised(args: argparse.Namespace) -> int:
-    """``obsgym train --algo kalmannet|gru``: :mod:`train.supervised.train`."""
-    from train.supervised.train import train_run  # the train extra (torch)
-
     config = resolve_run_config(
         args.algo,
         args.env,
@@ -217,32 +160,92 @@ def _train_supervised(args: argparse.Namespace) -> int:
         hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
         threads=args.threads,
         device=args.device,
+        validate_distributions=args.validate_distributions,
+        checkpoint_every=CHECKPOINT_EVERY_S
+        if args.checkpoint_every is None
+        else args.checkpoint_every,
         trust=args.trust_code,
     )
-    print(
-        f"training {config['algo']} on {config['env_id']} for {config['n_timesteps']} training "
-        f"sequence steps (hyperparameters: {Path(config['hyperparams_file']).name} "
-        f"[{config['hyperparams_key']}], seed {config['seed']}, device {config['device']}, "
-        f"{config['torch_threads']} torch thread(s))"
-    )
-    run_ = train_run(
-        config,
-        args.runs_dir,
-        progress=not args.no_progress,
-        command="obsgym " + " ".join(args.argv),
-    )
-    res = run_.result
-    _done(
-        res,
-        run_.run_dir,
-        f"sequence steps/s, data {res['data_time_s']:.2f} s"
-        + (", stopped early" if res["stopped_early"] else ""),
-    )
+    command = "obsgym " + " ".join(args.argv)
+    if supervised:
+        from train.supervised.train import train_run as train_supervised  # the train extra
+
+        run_ = train_supervised(
+            config,
+            args.runs_dir,
+            progress=not args.no_progress,
+            command=command,
+            on_start=lambda run_dir: _announce(config, run_dir),
+        )
+    else:
+        from train.sb3.train import train_run  # the train extra (torch, SB3)
+
+        run_ = train_run(
+            config,
+            args.runs_dir,
+            progress=not args.no_progress,
+            verbose=args.verbose,
+            command=command,
+            on_start=lambda run_dir: _announce(config, run_dir),
+        )
+    _done(run_.result, run_.run_dir)
     return 0
 
 
-def _done(result: dict[str, Any], run_dir: Path, rate: str) -> None:
+def _announce(config: RunConfig, run_dir: Path) -> None:
+    """What is trained, with what, where: after every check, just before training."""
+    if config.supervised:
+        what = f"{config.n_timesteps} training sequence steps"
+        where = f", device {config.device}"
+    else:
+        what, where = f"{config.n_timesteps} steps", ""
+    print(
+        f"training {config.algo} on {config.env_id} for {what} (hyperparameters: "
+        f"{Path(config.hyperparams_file or '').name} [{config.hyperparams_key}], seed "
+        f"{config.seed}{where}, {config.torch_threads} torch thread(s)); run folder {run_dir}",
+        flush=True,
+    )
+
+
+def _resume(args: argparse.Namespace) -> int:
+    given = [flag for flag, dest in _NEW_RUN_FLAGS if getattr(args, dest) is not None]
+    if given:
+        raise CLIError(
+            f"--resume continues a run with its own config.yml; {', '.join(given)} "
+            "cannot be combined with it"
+        )
+    check_writable_dir(args.resume, "--resume")
+
+    def resumed(run_dir: Path) -> None:
+        print(f"resuming the run in {run_dir}", flush=True)
+
+    options: dict[str, Any] = {
+        "progress": not args.no_progress,
+        "threads": args.threads,
+        "checkpoint_every": args.checkpoint_every,
+        "on_start": resumed,
+        "trust": args.trust_code,
+    }
+    if run_algo(args.resume) in SUPERVISED_ALGOS:
+        from train.supervised.train import resume_run as resume_supervised  # the train extra
+
+        run_ = resume_supervised(args.resume, **options)
+    else:
+        from train.sb3.train import resume_run  # the train extra (torch, SB3)
+
+        run_ = resume_run(args.resume, verbose=args.verbose, **options)
+    _done(run_.result, run_.run_dir)
+    return 0
+
+
+def _done(result: dict[str, Any], run_dir: Path) -> None:
     final = result["final_validation"]
+    if "data_time_s" in result:  # supervised
+        rate = f"sequence steps/s, data {result['data_time_s']:.2f} s" + (
+            ", stopped early" if result["stopped_early"] else ""
+        )
+    else:
+        rate = "steps/s"
     print(
         f"done in {result['train_time_s']:.1f} s ({result['steps_per_s']:.0f} {rate}); "
         f"validation MSE {final['mse_db']:+.3f} dB "

@@ -229,14 +229,14 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
         run = by_label.get(row.estimator) if row.kind == "agent" else None
         if run is None:
             continue
-        key = config_key(run.config)
+        key = config_key(run.config.as_dict())
         g = groups.get((run.algo, key))
         if g is None:
             g = groups[(run.algo, key)] = SeedGroup(
-                env_id, run.algo, key, _describe(run.config), [], [], [], np.empty(0)
+                env_id, run.algo, key, _describe(run.config.as_dict()), [], [], [], np.empty(0)
             )
         g.labels.append(row.estimator)
-        g.seeds.append(int(run.config.get("seed", -1)))
+        g.seeds.append(run.config.seed)
         g.run_dirs.append(Path(run.path))
         g.scores_db = np.append(g.scores_db, float(row.summary["mse_db"]))
     out = sorted(groups.values(), key=lambda g: (g.algo, g.key))

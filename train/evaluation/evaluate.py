@@ -62,7 +62,7 @@ def evaluate_run(
         seed,
         run.env_kwargs,
         normalizer=run.normalizer(),
-        policy_io=run.config["hyperparams"],
+        policy_io=run.config.hyperparams,
     )
 
 

@@ -293,14 +293,14 @@ def _learned_entries(
     groups: dict[tuple[str, str], list[tuple[SavedRun, float, str]]] = {}
     for item in scored:
         run = item[0]
-        groups.setdefault((run.algo, config_key(run.config)), []).append(item)
+        groups.setdefault((run.algo, config_key(run.config.as_dict())), []).append(item)
     out = []
     for (algo, key), items in sorted(groups.items()):
-        items.sort(key=lambda it: int(it[0].config.get("seed", -1)))
+        items.sort(key=lambda it: it[0].config.seed)
         scores = [db for _, db, _ in items]
         centre, lo, hi = _seed_stats(scores)
         times = [float(it[0].result.get("train_time_s", math.nan)) for it in items]
-        steps = items[0][0].result.get("timesteps", items[0][0].config.get("n_timesteps"))
+        steps = items[0][0].result.get("timesteps", items[0][0].config.n_timesteps)
         out.append(
             Entry(
                 env_id=env_id,
@@ -312,7 +312,7 @@ def _learned_entries(
                 ci_high_db=hi,
                 gap_closed=gap(centre),
                 n_seeds=len(items),
-                seeds=tuple(int(it[0].config.get("seed", -1)) for it in items),
+                seeds=tuple(it[0].config.seed for it in items),
                 seed_mse_db=tuple(scores),
                 train_time_s=float(np.mean(times)) if times else math.nan,
                 scored_on=items[0][2],

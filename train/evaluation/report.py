@@ -70,7 +70,7 @@ from train.evaluation.report_plots import Bar, Trace, id_plots
 from train.evaluation.rollout import Rollout, paired_db, summarize
 from train.evaluation.uncertain_report import AgentScores, UncertainTable
 from train.io import write_json
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.sb3.train import train_run
 from train.sb3.vec_env import NativeVecEnv
 
@@ -146,7 +146,7 @@ def _agent_row(run: SavedRun, env_id: str, n: int, seed: int) -> Row:
         time_s=float(run.result.get("train_time_s", float("nan"))),
         scored_on=r.env_id,
         description=(
-            f"{run.algo} trained {run.result.get('timesteps', run.config.get('n_timesteps'))} "
+            f"{run.algo} trained {run.result.get('timesteps', run.config.n_timesteps)} "
             + ("training sequence steps" if supervised else "steps")
             + (f"; env kwargs {kw}" if kw else "")
         ),
@@ -903,8 +903,8 @@ def quick_report(
     check_episode_memory(QUICK_IDS[0], n_episodes or 300)
     config = resolve_run_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
     print(
-        f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config['n_timesteps']} steps "
-        f"(train/hyperparams/ppo.yml [{config['hyperparams_key']}], 1 torch thread)",
+        f"obsgym report --quick: training PPO on {QUICK_IDS[0]} for {config.n_timesteps} steps "
+        f"(train/hyperparams/ppo.yml [{config.hyperparams_key}], 1 torch thread)",
         flush=True,
     )
     t0 = time.perf_counter()
@@ -913,7 +913,7 @@ def quick_report(
     intro = [
         f"The main job (`obsgym report --quick`): a PPO agent trained on the spot on "
         f"`{QUICK_IDS[0]}` "
-        f"({config['n_timesteps']} steps, shipped hyperparameters, seed 0, run "
+        f"({config.n_timesteps} steps, shipped hyperparameters, seed 0, run "
         f"{md(run.run_dir)}) against every applicable analytic baseline.",
         "",
     ]

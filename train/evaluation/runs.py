@@ -2,12 +2,12 @@
 
 A run folder is validated against one schema before anything is built from it:
 
-- ``config.yml`` through :func:`train.run_config.read_run_config` (the
-  :class:`~train.run_config.RunConfig` schema: ids, seeds, hyperparameters, the
+- ``config.yml`` through :func:`train.runs.config.read_run_config` (the
+  :class:`~train.runs.config.RunConfig` schema: ids, seeds, hyperparameters, the
   names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` unless
   ``trust``), read with a size and alias limit;
-- ``result.json`` and ``eval_history.json`` (:func:`train.run_config.read_result`,
-  :func:`~train.run_config.read_history`);
+- ``result.json`` and ``eval_history.json`` (:func:`train.runs.records.read_result`,
+  :func:`~train.runs.records.read_history`);
 - with :meth:`SavedRun.check`: the weights (tensors only, finite, the saved spaces,
   integer counters), the normaliser statistics (finite, variances >= 0) and the env of
   the config, then the model itself.
@@ -40,7 +40,9 @@ from train.evaluation.zoo_runs import (
     zoo_config,
     zoo_layout,
 )
-from train.run_config import RunConfig, read_history, read_result, read_run_config
+from train.runs.config import RunConfig, read_run_config
+from train.runs.files import load_state
+from train.runs.records import read_history, read_result
 from train.sb3.checkpoint import (
     BEST_FILE,
     BEST_NORMALIZER_FILE,
@@ -53,7 +55,6 @@ from train.sb3.checkpoint import (
     load_legacy_normalizer,
     load_model,
     load_normalizer,
-    load_state,
 )
 from train.supervised.runner import load_estimator, load_weights
 

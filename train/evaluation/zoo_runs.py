@@ -37,9 +37,10 @@ import yaml
 
 import obsgym
 from train.config import DEFAULT_POLICY, ZOO_ALGOS
-from train.run_config import RunConfig, RunConfigError, safe_yaml, validate_config
-from train.sb3.checkpoint import CheckpointError
-from train.sb3.train import algo_class, build_algo_kwargs
+from train.runs.config import RunConfig, RunConfigError, validate_config
+from train.runs.records import safe_yaml
+from train.runs.files import CheckpointError
+from train.sb3.algorithms import algo_class, build_algo_kwargs
 from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import make_policy_io
 
@@ -197,7 +198,7 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
 def policy_spaces(config: RunConfig) -> tuple[Any, Any]:
     """The observation and action spaces of the run's env with its policy's wrappers."""
     env = make_policy_io(
-        NativeVecEnv(config["env_id"], 1, env_kwargs=config["env_kwargs"]), config["hyperparams"]
+        NativeVecEnv(config.env_id, 1, env_kwargs=config.env_kwargs), config.hyperparams
     )
     try:
         return env.observation_space, env.action_space
@@ -230,9 +231,9 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
         ) from None
     if not isinstance(state, dict):
         raise ZooRunError(f"{zip_path}: policy.pth must hold a state dict")
-    algo = config["algo"]
+    algo = config.algo
     obs_space, act_space = policy_spaces(config)
-    hp = config["hyperparams"]
+    hp = config.hyperparams
     kwargs = build_algo_kwargs(algo, hp, int(np.prod(act_space.shape)))
     if algo == "sac" and kwargs.get("target_entropy", "auto") == "auto":
         kwargs["target_entropy"] = float(-np.prod(act_space.shape))  # SB3's "auto", no env here

@@ -11,7 +11,7 @@
 - :mod:`train.sb3.transforms`: obsgym's observation, action and reward transforms,
   one implementation on ``N`` rows (arithmetic in :mod:`train.sb3.gating`), run on a
   vector env by :mod:`train.sb3.wrappers` and on one env by :mod:`train.sb3.gym_wrappers`;
-- :mod:`train.sb3.interrupts`, :mod:`train.sb3.run_lock`, :mod:`train.sb3.run_files`:
+- :mod:`train.runs.interrupts`, :mod:`train.runs.lock`, :mod:`train.runs.files`:
   what every training (SB3 and supervised) shares: signals that stop it at a point where
   its state can be saved, one training per run folder, writes that fail in one line.
 """

@@ -13,9 +13,6 @@ TensorBoard, appends a row to the history (``eval_history.csv`` and
 
 from __future__ import annotations
 
-import csv
-import io
-import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -26,9 +23,10 @@ from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
 from train.evaluation.rollout import rollout, summarize
-from train.io import atomic_write, write_json, write_text
+from train.io import atomic_write
 from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
-from train.sb3.run_files import writing
+from train.runs.files import writing
+from train.runs.records import write_history
 
 __all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
 
@@ -108,7 +106,6 @@ class MSEEvalCallback(BaseCallback):
         self.history: list[dict[str, Any]] = []
         self.best_db = float("inf")
         self.budget = budget
-        self.rollout_start_timesteps: int | None = None
         self._due = False
         self._t0 = time.perf_counter()
 
@@ -119,10 +116,6 @@ class MSEEvalCallback(BaseCallback):
         return self.defer_to_rollout_start and isinstance(self.model, OnPolicyAlgorithm)
 
     def _on_rollout_start(self) -> None:
-        # Steps the model has learned from when an on-policy rollout starts: an interrupt
-        # discards the partial rollout (train.sb3.train), so a resumed run counts as the
-        # uninterrupted one does.
-        self.rollout_start_timesteps = int(self.model.num_timesteps)
         if self._due:
             self._due = False
             self.evaluate()
@@ -192,21 +185,22 @@ class MSEEvalCallback(BaseCallback):
 
     def write_history(self, run_dir: Path) -> None:
         """Write ``eval_history.csv`` and ``eval_history.json`` (atomically)."""
-        buf = io.StringIO(newline="")
-        writer = csv.DictWriter(buf, fieldnames=HISTORY_FIELDS)
-        writer.writeheader()
-        writer.writerows(self.history)
-        with writing(run_dir / "eval_history.csv"):
-            write_text(run_dir / "eval_history.csv", buf.getvalue())
-        with writing(run_dir / "eval_history.json"):
-            write_json(run_dir / "eval_history.json", self.history)
+        write_history(run_dir, self.history, HISTORY_FIELDS)
 
-    def restore(self, run_dir: Path, best_db: float | str | None) -> None:
-        """Carry on the history and best MSE of an interrupted run (``obsgym train --resume``)."""
-        path = run_dir / "eval_history.json"
-        self.history = json.loads(path.read_text(encoding="utf-8")) if path.is_file() else []
-        finite = [float(h["mse_db"]) for h in self.history if isinstance(h.get("mse_db"), float)]
-        best = float(best_db) if isinstance(best_db, (int, float)) else float("inf")
-        self.best_db = min([best, *finite])
-        if self.history:
-            self._t0 -= float(self.history[-1].get("wall_time_s", 0.0))
+    def state(self) -> dict[str, Any]:
+        """The history, best MSE and counters: what a resumed training continues from."""
+        return {
+            "history": [dict(row) for row in self.history],
+            "best_db": float(self.best_db),
+            "n_calls": int(self.n_calls),
+            "due": bool(self._due),
+            "wall_time_s": time.perf_counter() - self._t0,
+        }
+
+    def load_state(self, state: dict[str, Any]) -> None:
+        """Continue from :meth:`state` (``obsgym train --resume``)."""
+        self.history = [dict(row) for row in state["history"]]
+        self.best_db = float(state["best_db"])
+        self.n_calls = int(state["n_calls"])
+        self._due = bool(state["due"])
+        self._t0 = time.perf_counter() - float(state["wall_time_s"])

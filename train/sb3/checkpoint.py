@@ -6,18 +6,16 @@ so loading either runs whatever code the file names. A run folder of obsgym
 holds no pickle at all:
 
 ``model.pt`` / ``best_model.pt``
-    ``torch.save`` of a dict of plain values and tensors: the state dicts of
-    the policy and its optimisers (:meth:`BaseAlgorithm.get_parameters`),
-    SB3's extra torch variables (SAC's ``log_ent_coef``), the observation and
-    action spaces as bounds, and the step and update counters. It is read
-    with ``torch.load(weights_only=True)``, which refuses anything but
-    tensors and primitive containers.
+    ``torch.save`` of a dict of plain values and tensors: the state dict of
+    the policy (:meth:`BaseAlgorithm.get_parameters` without the optimisers,
+    which only the training state ``train_state.pt`` holds), SB3's extra torch
+    variables (SAC's ``log_ent_coef``), the observation and action spaces as
+    bounds, and the step and update counters. It is read with
+    ``torch.load(weights_only=True)``, which refuses anything but tensors and
+    primitive containers.
 ``vecnormalize.npz``
     The running mean, variance and count of ``VecNormalize`` and its settings,
     read with ``numpy.load(allow_pickle=False)``.
-``replay_buffer.npz``
-    The filled part of an off-policy algorithm's replay buffer (for
-    ``obsgym train --resume``), arrays only.
 
 The algorithm itself is rebuilt from the run's ``config.yml``
 (:func:`train.sb3.algorithms.build_algo_kwargs`: algorithm, policy,
@@ -45,10 +43,10 @@ from stable_baselines3.common.save_util import recursive_getattr, recursive_seta
 from stable_baselines3.common.utils import check_for_correct_spaces
 from stable_baselines3.common.vec_env import VecNormalize
 
-from train.config import CLIError
 from train.io import atomic_write
+from train.runs.config import RunConfig
+from train.runs.files import CheckpointError, load_state, save_torch, writing
 from train.sb3.algorithms import algo_class, build_algo_kwargs
-from train.sb3.run_files import save_torch, writing
 
 __all__ = [
     "BEST_FILE",
@@ -57,21 +55,21 @@ __all__ = [
     "LEGACY_FILES",
     "MODEL_FILE",
     "NORMALIZER_FILE",
-    "REPLAY_FILE",
-    "CheckpointError",
     "UntrustedRunError",
     "load_arrays",
     "load_legacy_model",
     "load_legacy_normalizer",
     "load_model",
+    "load_model_state",
+    "model_from_state",
     "load_normalizer",
     "load_normalizer_stats",
-    "load_replay_buffer",
-    "load_state",
+    "load_replay_state",
     "model_state",
     "save_model",
     "save_normalizer",
-    "save_replay_buffer",
+    "replay_bytes",
+    "replay_state",
 ]
 
 #: Version tag stored in every model file.
@@ -81,13 +79,8 @@ BEST_FILE = "best_model.pt"
 NORMALIZER_FILE = "vecnormalize.npz"
 #: The normaliser statistics saved with ``best_model.pt`` (the ones it was evaluated with).
 BEST_NORMALIZER_FILE = "best_vecnormalize.npz"
-REPLAY_FILE = "replay_buffer.npz"
 #: The pickle-based files of older runs (and of rl-zoo / plain SB3).
 LEGACY_FILES = ("model.zip", "best_model.zip", "vecnormalize.pkl")
-
-
-class CheckpointError(CLIError, ValueError):
-    """A model, normaliser or buffer file that cannot be read or does not fit its config."""
 
 
 class UntrustedRunError(CheckpointError):
@@ -95,32 +88,6 @@ class UntrustedRunError(CheckpointError):
 
 
 # ------------------------------------------------------------------------- low level
-def load_state(path: str | Path) -> dict[str, Any]:
-    """A dict of tensors and plain values saved by ``torch.save``, read with ``weights_only=True``.
-
-    Raises
-    ------
-    CheckpointError
-        Naming the file, if it is missing, truncated, not a torch file, or
-        holds anything but tensors and primitive containers (a pickled object
-        is refused, never executed).
-    """
-
-    path = Path(path)
-    if not path.is_file():
-        raise CheckpointError(f"{path} does not exist")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as err:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
-        reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CheckpointError(
-            f"{path} is not a readable weights-only checkpoint ({type(err).__name__}: {reason})"
-        ) from None
-    if not isinstance(state, dict):
-        raise CheckpointError(f"{path} must hold a dict; got {type(state).__name__}")
-    return state
-
-
 def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
     """The arrays of an ``.npz`` file, read with ``allow_pickle=False``.
 
@@ -162,13 +129,21 @@ def _space_from_state(state: Any, path: Path, what: str) -> Any:
 
 
 # ----------------------------------------------------------------------------- model
-def model_state(model: Any) -> dict[str, Any]:
-    """The tensors, spaces and counters of an SB3 model, as :func:`save_model` writes them."""
+def _is_optimizer(name: str) -> bool:
+    return name.endswith("optimizer")
+
+
+def model_state(model: Any, *, optimizers: bool = False) -> dict[str, Any]:
+    """The tensors, spaces and counters of an SB3 model, as :func:`save_model` writes them.
+
+    ``optimizers``: with the optimisers' state dicts (the training state, not the agent).
+    """
     _, variable_names = model._get_torch_save_params()
+    params = model.get_parameters()
     return {
         "format": FORMAT,
         "algo_class": type(model).__name__,
-        "params": model.get_parameters(),
+        "params": {k: v for k, v in params.items() if optimizers or not _is_optimizer(k)},
         "variables": {
             name: recursive_getattr(model, name).detach().cpu() for name in variable_names
         },
@@ -199,7 +174,7 @@ def save_model(model: Any, path: str | Path) -> None:
 
 
 def load_model(
-    path: str | Path, config: dict[str, Any], *, env: Any = None, device: str = "cpu"
+    path: str | Path, config: RunConfig, *, env: Any = None, device: str = "cpu"
 ) -> Any:
     """Rebuild the SB3 model of ``config`` and load the tensors of ``path`` into it.
 
@@ -207,7 +182,7 @@ def load_model(
     ----------
     path : str or Path
         A file written by :func:`save_model`.
-    config : dict
+    config : RunConfig
         The run's ``config.yml`` (``algo``, ``seed``, ``hyperparams``): the
         algorithm, policy and constructor arguments come from here, never
         from the model file.
@@ -224,50 +199,77 @@ def load_model(
     """
 
     path = Path(path)
-    state = load_state(path)
+    return model_from_state(load_state(path), config, path, env=env, device=device)
+
+
+def _check_state(state: dict[str, Any], config: RunConfig, path: Path) -> tuple[Any, Any]:
+    """The saved spaces of a model state of ``config``'s algorithm (``CheckpointError`` if not)."""
     if state.get("format") != FORMAT:
         raise CheckpointError(f"{path}: format must be {FORMAT!r}; got {state.get('format')!r}")
-    algo = str(config.get("algo"))
-    cls = algo_class(algo)
+    cls = algo_class(config.algo)
     if state.get("algo_class") != cls.__name__:
         raise CheckpointError(
-            f"{path}: the model must be a {cls.__name__} (config.yml says algo {algo!r}); "
+            f"{path}: the model must be a {cls.__name__} (config.yml says algo {config.algo!r}); "
             f"got a {state.get('algo_class')!r}"
         )
     obs_space = _space_from_state(state.get("observation_space"), path, "observation_space")
     act_space = _space_from_state(state.get("action_space"), path, "action_space")
-    hp = config["hyperparams"]
-    kwargs = build_algo_kwargs(algo, hp, int(np.prod(act_space.shape)))
+    return obs_space, act_space
+
+
+def model_from_state(
+    state: dict[str, Any], config: RunConfig, path: Path, *, env: Any = None, device: str = "cpu"
+) -> Any:
+    """The SB3 model of ``config`` with the tensors of ``state`` (read from ``path``)."""
+    obs_space, act_space = _check_state(state, config, path)
+    cls, hp = algo_class(config.algo), config.hyperparams
+    kwargs = build_algo_kwargs(config.algo, hp, int(np.prod(act_space.shape)))
     if env is not None:
         check_for_correct_spaces(env, obs_space, act_space)
-        model = cls(hp["policy"], env, seed=config.get("seed"), device=device, **kwargs)
+        model = cls(hp["policy"], env, seed=config.seed, device=device, **kwargs)
     else:
-        if kwargs.get("target_entropy", "auto") == "auto" and algo == "sac":
+        if kwargs.get("target_entropy", "auto") == "auto" and config.algo == "sac":
             # SAC reads it off the env it has not got here: -dim(action), SB3's "auto".
             kwargs["target_entropy"] = float(-np.prod(act_space.shape))
         model = cls(
-            hp["policy"],
-            None,
-            seed=config.get("seed"),
-            device=device,
-            _init_setup_model=False,
-            **kwargs,
+            hp["policy"], None, seed=config.seed, device=device, _init_setup_model=False, **kwargs
         )
         model.observation_space, model.action_space, model.n_envs = obs_space, act_space, 1
         model._setup_model()
+    load_model_state(model, state, config, path, device=device)
+    return model
+
+
+def load_model_state(
+    model: Any, state: dict[str, Any], config: RunConfig, path: Path, *, device: str = "cpu"
+) -> None:
+    """Put the tensors and counters of ``state`` (read from ``path``) into ``model``.
+
+    The optimisers keep their state where ``state`` holds none (a saved agent).
+
+    Raises
+    ------
+    CheckpointError
+        If ``state`` is not a model of ``config``'s algorithm and spaces.
+    """
+    obs_space, act_space = _check_state(state, config, path)
     try:
-        model.set_parameters(state["params"], exact_match=True, device=device)
+        check_for_correct_spaces(model, obs_space, act_space)
+        params = dict(state["params"])
+        for name in model.get_parameters():
+            if _is_optimizer(name) and name not in params:
+                params[name] = recursive_getattr(model, name).state_dict()
+        model.set_parameters(params, exact_match=True, device=device)
         for name, value in dict(state.get("variables") or {}).items():
             recursive_setattr(model, f"{name}.data", value.to(device))
-    except (KeyError, ValueError, RuntimeError, AttributeError) as err:
+    except (KeyError, ValueError, RuntimeError, AttributeError, TypeError) as err:
         reason = str(err).strip().splitlines()[0]
         raise CheckpointError(
-            f"{path} does not fit the config's {cls.__name__}: {reason}"
+            f"{path} does not fit the config's {type(model).__name__}: {reason}"
         ) from None
     model.num_timesteps = int(state.get("num_timesteps", 0))
     model._n_updates = int(state.get("n_updates", 0))
     model._episode_num = int(state.get("episode_num", 0))
-    return model
 
 
 # ------------------------------------------------------------------------ normaliser
@@ -348,38 +350,41 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
 _BUFFER_ARRAYS = ("observations", "next_observations", "actions", "rewards", "dones", "timeouts")
 
 
-def save_replay_buffer(model: Any, path: str | Path) -> None:
-    """Save the filled part of an off-policy model's replay buffer as an ``.npz`` (atomic)."""
+def replay_state(model: Any) -> dict[str, Any]:
+    """The filled part of an off-policy model's replay buffer, as tensors (the training state)."""
     buf = model.replay_buffer
     size = buf.buffer_size if buf.full else buf.pos
-    arrays: dict[str, Any] = {"pos": np.int64(buf.pos), "full": np.bool_(buf.full)}
+    state: dict[str, Any] = {"pos": int(buf.pos), "full": bool(buf.full)}
     for name in _BUFFER_ARRAYS:
         value = getattr(buf, name, None)
         if value is not None:
-            arrays[name] = value[:size]
-    with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
-        np.savez(fh, **arrays)
+            state[name] = torch.from_numpy(np.ascontiguousarray(value[:size]))
+    return state
 
 
-def load_replay_buffer(model: Any, path: str | Path) -> None:
-    """Fill an off-policy model's replay buffer from :func:`save_replay_buffer`'s file."""
-    path = Path(path)
-    a = load_arrays(path)
+def replay_bytes(model: Any) -> int:
+    """Bytes of the replay buffer once full (what :func:`replay_state` holds at most)."""
+    buf = model.replay_buffer
+    return sum(int(getattr(buf, n).nbytes) for n in _BUFFER_ARRAYS if getattr(buf, n, None) is not None)
+
+
+def load_replay_state(model: Any, state: dict[str, Any], path: Path) -> None:
+    """Fill an off-policy model's replay buffer from :func:`replay_state` (read from ``path``)."""
     buf = model.replay_buffer
     try:
-        pos, full = int(a["pos"]), bool(a["full"])
+        pos, full = int(state["pos"]), bool(state["full"])
         size = buf.buffer_size if full else pos
         for name in _BUFFER_ARRAYS:
             target = getattr(buf, name, None)
             if target is None:
                 continue
-            value = a[name]
+            value = state[name].numpy()
             if value.shape != (size, *target.shape[1:]) or size > target.shape[0]:
                 raise ValueError(
                     f"{name} must have shape {(size, *target.shape[1:])}; got {value.shape}"
                 )
             target[:size] = value
-    except (KeyError, ValueError) as err:
+    except (KeyError, ValueError, TypeError, AttributeError) as err:
         raise CheckpointError(f"{path}: not a replay buffer of this model ({err})") from None
     buf.pos, buf.full = pos % buf.buffer_size, full or pos == buf.buffer_size
 

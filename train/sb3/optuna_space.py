@@ -31,7 +31,7 @@ Three ways in:
 - :func:`sample_ppo_params` ``(trial, env_id=None) -> dict``: a hyperparameter
   entry's keys in obsgym's form (``policy_kwargs``, ``env_kwargs``), merged into
   the shipped entry by ``obsgym sweep --search optuna`` (and
-  :func:`train.run_config.resolve_run_config`'s ``hyperparams``).
+  :func:`train.runs.config.resolve_run_config`'s ``hyperparams``).
 - :func:`zoo_sample_ppo_params` and :func:`convert_ppo_params`: the signatures of
   rl-zoo3's ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER`` registries;
   :func:`register_with_zoo` puts them in place of zoo's PPO ones.

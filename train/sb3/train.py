@@ -2,37 +2,28 @@
 
 Read top to bottom (CleanRL-plain):
 
-1. :func:`train.run_config.resolve_run_config`: the :class:`~train.run_config.RunConfig`,
+1. :func:`train.runs.config.resolve_run_config`: the :class:`~train.runs.config.RunConfig`,
    the hyperparameter entry of the id (``train/hyperparams/<algo>.yml``, ``default`` if
    the id has none) with the command line's overrides merged in;
 2. :func:`make_training_env`: the native vector env (:func:`train.sb3.vec_env.make_vec_env`),
-   ``VecMonitor``, then the optional reward transform and ``VecNormalize``;
-3. :func:`train_run`: the algorithm, the MSE evaluation callback, ``learn`` with a
-   progress bar and TensorBoard logs, and the run folder::
+   ``VecMonitor``, then the optional reward transform and ``VecNormalize``, and outermost
+   :class:`ActionLog`, which records the actions the env is stepped with;
+3. :class:`SB3Trainer`: the algorithm, the MSE evaluation callback and ``learn`` with a
+   progress bar and TensorBoard logs, behind the run lifecycle of
+   :mod:`train.runs.lifecycle` (run folder, checkpoints, interrupts, resume). Its
+   files besides the lifecycle's: ``model.pt`` and ``best_model.pt`` (tensors only,
+   :mod:`train.sb3.checkpoint`), ``vecnormalize.npz`` and ``best_vecnormalize.npz``
+   if the entry normalises.
 
-       runs/<env>/<algo>_<seed>_<timestamp>/
-           config.yml          the exact config (reload it with train.evaluation.evaluate.load_run)
-           model.pt            the final model: tensors only (train.sb3.checkpoint)
-           best_model.pt       the model of lowest validation MSE (best_vecnormalize.npz with it)
-           vecnormalize.npz    only if the entry normalises: statistics as arrays
-           replay_buffer.npz   only while an interrupted off-policy run waits for --resume
-           eval_history.csv    the evaluation history (also .json)
-           result.json         status (complete / interrupted / failed), steps, wall time,
-                               final MSE
-           tb/                 TensorBoard logs
-           .lock               held by the training that writes the folder (train.sb3.run_lock)
-
-   No file of a run folder is a pickle, and every one is written atomically
-   (:func:`train.io.atomic_write`). SIGINT or SIGTERM saves the state at the
-   current step (:class:`TrainingInterrupted`); :func:`resume_run` continues it,
-   also when the signal came during the final evaluation (the resumed run then
-   only evaluates). Before training, a file as large as the weights is written
-   and removed, so a read-only folder, a full disk or a file-size limit stops
-   the run at once; a write that fails later stops it with one line naming the
-   file and the cause (:class:`~train.sb3.run_files.RunWriteError`), leaving
-   every file saved before intact.
-
-   ``<env>`` is the id with ``/`` replaced by ``_`` (``obsgym_LTIGain-v0``).
+A boundary is the start of a rollout (``collect_rollouts``), where the weights are
+those of the last update. The training state there holds the model with its
+optimisers, the random streams (torch, numpy, Python, the action space's), the
+evaluation callback's history, best MSE and counters, the replay buffer
+(off-policy), the LSTM states (RecurrentPPO) and the actions the env was stepped
+with since its reset. The env is restored by stepping a new one, built from the
+config's seed, through those actions: its episodes, wrappers, ``VecMonitor`` and
+``VecNormalize`` statistics come out as they were, so a resumed run ends with
+the weights of the uninterrupted one.
 
 The budget is counted as SB3 counts it: training stops at the first update at or
 after ``n_timesteps`` steps, so PPO trains whole rollouts of ``n_steps * n_envs``
@@ -43,31 +34,24 @@ evaluation and ``result.json`` all give that step.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
-import importlib.metadata
+import functools
 import math
-import os
-import platform
-import shutil
-import sys
 import time
 from collections.abc import Callable, Iterator
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3.common.callbacks import ProgressBarCallback
+from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.type_aliases import TrainFrequencyUnit
 from stable_baselines3.common.utils import configure_logger, set_random_seed
-from stable_baselines3.common.vec_env import VecMonitor, VecNormalize
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor, VecNormalize
 from torch.distributions import Distribution
 from tqdm.rich import tqdm
 
-from obsgym.threads import blas_threads, limit_blas_threads
 from train.config import (
     ALGOS,
     DEFAULT_POLICY,
@@ -78,33 +62,35 @@ from train.config import (
     import_class,
     zoo_entries,
 )
-from train.io import slug, write_json, write_yaml
-from train.run_config import RunConfig, read_result, read_run_config
+from train.runs import lifecycle
+from train.runs.checkpoint import random_state, set_random_state
+from train.runs.config import RunConfig
+from train.runs.files import CheckpointError
+from train.runs.interrupts import TrainingInterrupted
+from train.runs.lifecycle import RunResult, blas_limit, new_run_dir
 from train.sb3.algorithms import LinearSchedule, algo_class, build_algo_kwargs
 from train.sb3.callbacks import MSEEvalCallback
 from train.sb3.checkpoint import (
     MODEL_FILE,
     NORMALIZER_FILE,
-    REPLAY_FILE,
-    load_model,
-    load_normalizer_stats,
-    load_replay_buffer,
+    load_model_state,
+    load_replay_state,
     model_state,
+    replay_bytes,
+    replay_state,
     save_model,
     save_normalizer,
-    save_replay_buffer,
 )
-from train.sb3.interrupts import Interrupts, TrainingInterrupted
-from train.sb3.run_files import RunWriteError, describe, probe_write, writing
-from train.sb3.run_lock import run_folder_lock
 from train.sb3.vec_env import make_vec_env
 from train.sb3.wrappers import make_training_wrappers
 
 __all__ = [
     "DEFAULT_POLICY",
     "VALIDATION_SEED",
+    "ActionLog",
     "LinearSchedule",
     "RunResult",
+    "SB3Trainer",
     "TrainingInterrupted",
     "algo_class",
     "blas_limit",
@@ -117,18 +103,64 @@ __all__ = [
 ]
 
 
+class ActionLog(VecEnvWrapper):
+    """A pass-through ``VecEnv`` wrapper that records every action batch it is stepped with.
+
+    With the seed of its first reset, the actions are all an env's state depends
+    on: :meth:`replay` steps a new env of the same config through them.
+
+    Attributes
+    ----------
+    n_steps : int
+        Batches recorded since the reset.
+    """
+
+    def __init__(self, venv: Any) -> None:
+        super().__init__(venv)
+        self._actions = np.zeros((0, 0), dtype=np.float32)
+        self.n_steps = 0
+
+    @property
+    def actions(self) -> np.ndarray:
+        """The recorded batches, shape (n_steps, n_envs, ...)."""
+        return self._actions[: self.n_steps]
+
+    def reset(self) -> Any:
+        self.n_steps = 0
+        return self.venv.reset()
+
+    def step_async(self, actions: np.ndarray) -> None:
+        actions = np.asarray(actions)
+        if self.n_steps == 0 and self._actions.shape[1:] != actions.shape:
+            self._actions = np.zeros((64, *actions.shape), actions.dtype)
+        elif self.n_steps == len(self._actions):
+            self._actions = np.concatenate([self._actions, np.zeros_like(self._actions)])
+        self._actions[self.n_steps] = actions
+        self.n_steps += 1
+        self.venv.step_async(actions)
+
+    def step_wait(self) -> Any:
+        return self.venv.step_wait()
+
+    def replay(self, actions: np.ndarray) -> tuple[Any, np.ndarray]:
+        """Reset and step through ``actions``; the last observation and dones."""
+        obs = self.reset()
+        dones = np.ones(self.num_envs, dtype=bool)
+        for batch in actions:
+            self.step_async(batch)
+            obs, _, dones, _ = self.step_wait()
+        return obs, dones
+
+
 def make_training_env(config: RunConfig) -> tuple[Any, Any]:
     """The training VecEnv of a config and its ``VecNormalize`` (or None)."""
-    hp = config["hyperparams"]
+    hp = config.hyperparams
     try:
         venv = make_vec_env(
-            config["env_id"],
-            n_envs=int(hp["n_envs"]),
-            seed=config["seed"],
-            env_kwargs=config["env_kwargs"],
+            config.env_id, n_envs=int(hp["n_envs"]), seed=config.seed, env_kwargs=config.env_kwargs
         )
     except (TypeError, ValueError) as err:
-        raise CLIError(f"env_kwargs of {config['env_id']}: {err}") from err
+        raise CLIError(f"env_kwargs of {config.env_id}: {err}") from err
     venv = VecMonitor(venv)
     venv = make_training_wrappers(venv, hp)  # the policy's wrappers, then reward transforms
     normalizer = None
@@ -138,64 +170,7 @@ def make_training_env(config: RunConfig) -> tuple[Any, Any]:
         norm_kwargs.setdefault("gamma", float(hp.get("gamma", 0.99)))
         normalizer = VecNormalize(venv, **norm_kwargs)
         venv = normalizer
-    return venv, normalizer
-
-
-@dataclass
-class RunResult:
-    """What :func:`train_run` returns."""
-
-    run_dir: Path
-    model: Any
-    config: RunConfig
-    result: dict[str, Any]
-
-
-def _versions() -> dict[str, str]:
-    out = {"python": platform.python_version()}
-    for dist in ("numpy", "torch", "stable-baselines3", "sb3-contrib", "gymnasium", "obsgym"):
-        try:
-            out[dist] = importlib.metadata.version(dist)
-        except importlib.metadata.PackageNotFoundError:
-            out[dist] = "not installed"
-    return out
-
-
-def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
-    """Create ``runs_root/<env>/<algo>_<seed>_<timestamp>`` atomically and return it.
-
-    ``os.mkdir`` either creates the folder or fails because it exists; on
-    ``FileExistsError`` the next suffix (``-1``, ``-2``, ...) is tried, so
-    simultaneous starts with the same name each get their own folder.
-    """
-    base = Path(runs_root) / slug(env_id)
-    with writing(base):
-        base.mkdir(parents=True, exist_ok=True)
-    stamp = time.strftime("%Y%m%d-%H%M%S")
-    name = f"{algo}_{seed}_{stamp}"
-    for i in range(100_000):
-        path = base / (name if i == 0 else f"{name}-{i}")
-        try:
-            os.mkdir(path)
-        except FileExistsError:
-            continue
-        except OSError as err:
-            raise RunWriteError(f"cannot write {path}: {describe(err)}") from None
-        return path
-    raise CLIError(f"runs-dir {base} holds 100000 runs named {name}*; choose another --runs-dir")
-
-
-def blas_limit() -> contextlib.AbstractContextManager[None]:
-    """BLAS limited to :func:`obsgym.threads.blas_threads` threads (``OBSGYM_BLAS_THREADS``).
-
-    A training runs many small linear-algebra problems (the episodes' ``expm``,
-    the references' Riccati steps), for which one BLAS thread is the fast setting.
-    """
-    try:
-        limit = blas_threads()
-    except ValueError as err:
-        raise CLIError(str(err)) from None
-    return limit_blas_threads(limit)
+    return ActionLog(venv), normalizer
 
 
 @contextlib.contextmanager
@@ -203,11 +178,10 @@ def distribution_validation(enabled: bool) -> Iterator[None]:
     """Turn torch's argument validation of distributions on or off, restored on exit.
 
     torch checks the parameters and samples of every distribution it builds
-    (``Distribution.set_default_validate_args``). For SB3's Gaussian policies
-    that is a few constraint checks per rollout step and minibatch; without
-    them PPO's ``learn`` on LTIGain ran 14 % faster on the native path. The
-    checks catch NaN policy outputs; obsgym's envs reject a NaN action with a
-    ``ValueError`` of their own, so training turns them off unless asked.
+    (``Distribution.set_default_validate_args``): for SB3's Gaussian policies a
+    few constraint checks per rollout step and minibatch. They catch NaN policy
+    outputs, which obsgym's envs reject with a ``ValueError`` of their own, so
+    training turns them off unless asked.
     """
     previous = Distribution._validate_args
     Distribution.set_default_validate_args(enabled)
@@ -248,40 +222,43 @@ class _ProgressBar(ProgressBarCallback):
         self.pbar = tqdm(total=planned_timesteps(self.model, self.budget) - start)
 
 
-def _save_state(model: Any, normalizer: Any, run_dir: Path, *, replay: bool) -> None:
-    """The model, normaliser statistics and (``replay``) replay buffer, each saved atomically."""
-    save_model(model, run_dir / MODEL_FILE)
-    if normalizer is not None:
-        save_normalizer(normalizer, run_dir / NORMALIZER_FILE)
-    if replay and isinstance(model, OffPolicyAlgorithm):
-        save_replay_buffer(model, run_dir / REPLAY_FILE)
+class _Boundary(BaseCallback):
+    """Calls ``boundary()`` at the start of every rollout (after the evaluation due there)."""
+
+    def __init__(self, boundary: Callable[[], None]) -> None:
+        super().__init__()
+        self.boundary = boundary
+
+    def _on_rollout_start(self) -> None:
+        self.boundary()
+
+    def _on_step(self) -> bool:
+        return True
 
 
 def _eval_callback(
     config: RunConfig,
-    run_dir: Path | None,
     normalizer: Any,
     verbose: int,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> MSEEvalCallback:
-    hp = config["hyperparams"]
+    hp = config.hyperparams
     n_envs = int(hp["n_envs"])
     # Default: ten evaluations per run, but none more often than every 10k steps;
     # eval_freq <= 0: no periodic evaluation (the final one only).
     eval_freq, n_eval_episodes = eval_settings(hp)  # the entry's MSE callback (or old keys)
-    eval_every = eval_freq if eval_freq is not None else max(config["n_timesteps"] // 10, 10_000)
+    eval_every = eval_freq if eval_freq is not None else max(config.n_timesteps // 10, 10_000)
     return MSEEvalCallback(
-        config["env_id"],
-        config["env_kwargs"],
+        config.env_id,
+        config.env_kwargs,
         eval_freq=max(eval_every // n_envs, 1) if eval_every > 0 else 0,
         n_episodes=n_eval_episodes,
         seed=VALIDATION_SEED,
-        run_dir=run_dir,
         normalizer=normalizer,
         policy_io=hp,
         verbose=verbose,
         on_evaluation=on_evaluation,
-        budget=int(config["n_timesteps"]),
+        budget=int(config.n_timesteps),
     )
 
 
@@ -289,137 +266,180 @@ def _other_callbacks(config: RunConfig) -> list[Any]:
     """The entry's other callbacks (rl-zoo3's ``callback`` key), run after the MSE one."""
     return [
         import_class(name, "callback")(**kwargs)
-        for name, kwargs in zoo_entries(config["hyperparams"].get("callback"), "callback")
+        for name, kwargs in zoo_entries(config.hyperparams.get("callback"), "callback")
         if name != MSE_CALLBACK
     ]
 
 
 def _build_model(config: RunConfig, venv: Any, verbose: int) -> Any:
     """The algorithm of ``config`` on ``venv``; a ``CLIError`` if SB3 refuses its arguments."""
-    hp = config["hyperparams"]
-    algo = config["algo"]
-    kwargs = build_algo_kwargs(algo, hp, int(np.prod(venv.action_space.shape)))
+    hp = config.hyperparams
+    kwargs = build_algo_kwargs(config.algo, hp, int(np.prod(venv.action_space.shape)))
     try:
-        return algo_class(algo)(
-            hp["policy"], venv, seed=config["seed"], device="cpu", verbose=verbose, **kwargs
+        return algo_class(config.algo)(
+            hp["policy"], venv, seed=config.seed, device="cpu", verbose=verbose, **kwargs
         )
     except (TypeError, ValueError, AssertionError, KeyError) as err:
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CLIError(f"hyperparameters of {algo}: {reason}") from None
+        raise CLIError(f"hyperparameters of {config.algo}: {reason}") from None
 
 
-def _discard_unlearned(model: Any, callback: MSEEvalCallback) -> int:
-    """Set ``model.num_timesteps`` to the steps its weights have learned from; the rest."""
-    if not isinstance(model, OffPolicyAlgorithm) and callback.rollout_start_timesteps is not None:
-        # The weights are those of the last update: the steps of the partial
-        # rollout were not learned from, so they are not counted as done.
-        discarded = int(model.num_timesteps) - callback.rollout_start_timesteps
-        model.num_timesteps = callback.rollout_start_timesteps
-        return discarded
-    if isinstance(model, OffPolicyAlgorithm) and not model.replay_buffer.full:
-        # A signal between env.step and storing its transition: count what is stored.
-        stored = int(model.replay_buffer.pos) * int(model.n_envs)
-        discarded = int(model.num_timesteps) - stored
-        model.num_timesteps = stored
-        return discarded
-    return 0
+class SB3Trainer:
+    """PPO, SAC, TD3 or RecurrentPPO on an obsgym id (a :class:`train.runs.lifecycle.Trainer`).
 
+    Parameters
+    ----------
+    config : RunConfig
+    progress : bool
+        Show a progress bar.
+    verbose : int
+        SB3's verbosity.
+    on_evaluation : callable, optional
+        Called with each evaluation's history row (``obsgym sweep`` reports them to Ray Tune).
+    """
 
-def _learn(
-    model: Any,
-    venv: Any,
-    normalizer: Any,
-    callback: MSEEvalCallback,
-    config: RunConfig,
-    run_dir: Path,
-    *,
-    progress: bool,
-    previous: dict[str, Any] | None = None,
-) -> dict[str, Any]:
-    """Train to the budget, save, evaluate, write ``result.json``; save and raise on a signal."""
-    others = _other_callbacks(config)
-    algo, n_timesteps = config["algo"], config["n_timesteps"]
-    previous = previous or {}
-    time_before = float(previous.get("train_time_s", 0.0))
-    resumes = int(previous.get("resumes", -1)) + 1
-    start_steps = int(model.num_timesteps)
-    t0 = time.perf_counter()
+    state_format = "obsgym-sb3-state/1"
 
-    def result(status: str, final: dict[str, Any] | None) -> dict[str, Any]:
-        wall = time_before + time.perf_counter() - t0
+    def __init__(
+        self,
+        config: RunConfig,
+        *,
+        progress: bool = True,
+        verbose: int = 0,
+        on_evaluation: Callable[[dict[str, Any]], None] | None = None,
+    ) -> None:
+        self.config, self.progress = config, progress
+        set_random_seed(config.seed)
+        self.venv, self.normalizer = make_training_env(config)
+        try:
+            self.model = _build_model(config, self.venv, verbose)
+            self.callback = _eval_callback(config, self.normalizer, verbose, on_evaluation)
+            self.others = _other_callbacks(config)  # a bad entry fails here, before any folder
+        except BaseException:
+            self.venv.close()
+            raise
+        self.run_dir: Path | None = None
+        self.time_before, self.resumes = 0.0, 0
+        self._t0 = time.perf_counter()
+        self._start_steps = 0
+
+    @property
+    def timesteps(self) -> int:
+        return int(self.model.num_timesteps)
+
+    def facts(self) -> dict[str, Any]:
+        return {}
+
+    def state_bytes(self) -> int:
+        """The model with its optimisers' moments, the actions of the budget, the replay buffer."""
+        params = sum(p.numel() * p.element_size() for p in self.model.policy.parameters())
+        budget_batches = planned_timesteps(self.model, self.config.n_timesteps) // self.venv.num_envs
+        action = np.zeros(self.venv.action_space.shape, np.float32)
+        actions = budget_batches * self.venv.num_envs * action.nbytes
+        buffer = replay_bytes(self.model) if isinstance(self.model, OffPolicyAlgorithm) else 0
+        return 3 * params + actions + buffer + (1 << 16)
+
+    def open(self, run_dir: Path) -> None:
+        self.run_dir = run_dir
+        self.model.tensorboard_log = str(run_dir / "tb")
+        self.callback.run_dir = run_dir
+        if self.callback.history:
+            self.callback.write_history(run_dir)
+
+    # ------------------------------------------------------------------ the training state
+    def state(self) -> dict[str, Any]:
+        model = self.model
+        space_rng = model.action_space.np_random.bit_generator.state
+        state: dict[str, Any] = {
+            "format": self.state_format,
+            "model": model_state(model, optimizers=True),
+            "random": {**random_state(), "action_space": space_rng},
+            "actions": torch.from_numpy(np.ascontiguousarray(self.venv.actions)),
+            "callback": self.callback.state(),
+            "progress_remaining": float(model._current_progress_remaining),
+            "train_time_s": self.time_before + time.perf_counter() - self._t0,
+            "resumes": self.resumes,
+        }
+        if isinstance(model, OffPolicyAlgorithm):
+            state["replay"] = replay_state(model)
+        lstm = getattr(model, "_last_lstm_states", None)
+        if lstm is not None:
+            state["lstm"] = {"pi": list(lstm.pi), "vf": list(lstm.vf)}
+        return state
+
+    def restore(self, state: dict[str, Any], path: Path) -> None:
+        model = self.model
+        load_model_state(model, state["model"], self.config, path)
+        try:
+            actions = state["actions"].numpy()
+            if isinstance(model, OffPolicyAlgorithm):
+                load_replay_state(model, state["replay"], path)
+            if len(actions):
+                model._last_obs, model._last_episode_starts = self.venv.replay(actions)
+                if self.normalizer is not None and isinstance(model, OffPolicyAlgorithm):
+                    model._last_original_obs = self.normalizer.get_original_obs()
+            if "lstm" in state:
+                lstm = model._last_lstm_states
+                model._last_lstm_states = type(lstm)(
+                    tuple(state["lstm"]["pi"]), tuple(state["lstm"]["vf"])
+                )
+            model._current_progress_remaining = float(state["progress_remaining"])
+            self.callback.load_state(state["callback"])
+            self.time_before = float(state["train_time_s"])
+            self.resumes = int(state["resumes"]) + 1
+            model.action_space.np_random.bit_generator.state = state["random"]["action_space"]
+        except (KeyError, TypeError, ValueError, AttributeError, AssertionError) as err:
+            raise CheckpointError(f"{path} does not fit the run ({err!r:.200})") from None
+        set_random_state(state["random"], path)  # last: nothing draws from them after
+        self._t0 = time.perf_counter()
+
+    # -------------------------------------------------------------------------- training
+    def learn(self, boundary: Callable[[], None]) -> None:
+        model, budget = self.model, self.config.n_timesteps
+        self._start_steps = self.timesteps
+        with distribution_validation(self.config.validate_distributions):
+            if budget - self.timesteps > 0:
+                bar = [_ProgressBar(budget)] if self.progress else []
+                model.learn(
+                    total_timesteps=budget - self.timesteps,
+                    callback=[self.callback, *self.others, *bar, _Boundary(boundary)],
+                    tb_log_name=self.config.algo,
+                    reset_num_timesteps=self.timesteps == 0,
+                )
+            else:  # resumed after the last update: the logger and callback learn never set
+                model.set_logger(
+                    configure_logger(
+                        model.verbose, model.tensorboard_log, self.config.algo, False
+                    )
+                )
+                self.callback.init_callback(model)
+
+    def save_agent(self) -> None:
+        assert self.run_dir is not None
+        save_model(self.model, self.run_dir / MODEL_FILE)
+        if self.normalizer is not None:
+            save_normalizer(self.normalizer, self.run_dir / NORMALIZER_FILE)
+
+    def evaluate(self) -> dict[str, Any]:
+        with distribution_validation(self.config.validate_distributions):
+            return self.callback.evaluate()
+
+    def result(self, status: str, final: dict[str, Any] | None) -> dict[str, Any]:
+        elapsed = time.perf_counter() - self._t0
         return {
             "status": status,
-            "timesteps": int(model.num_timesteps),
-            "n_timesteps": n_timesteps,
-            "train_time_s": round(wall, 2),
-            "steps_per_s": round(
-                (model.num_timesteps - start_steps) / max(time.perf_counter() - t0, 1e-9), 1
-            ),
-            "resumes": resumes,
+            "timesteps": self.timesteps,
+            "n_timesteps": self.config.n_timesteps,
+            "train_time_s": round(self.time_before + elapsed, 2),
+            "steps_per_s": round((self.timesteps - self._start_steps) / max(elapsed, 1e-9), 1),
+            "resumes": self.resumes,
             "final_validation": final,
-            "best_validation_db": callback.best_db,
-            "validation_seeds": [VALIDATION_SEED, VALIDATION_SEED + callback.n_episodes - 1],
+            "best_validation_db": self.callback.best_db,
+            "validation_seeds": [VALIDATION_SEED, VALIDATION_SEED + self.callback.n_episodes - 1],
         }
 
-    trained = False  # every step of the budget learned from: only the final evaluation is left
-    with Interrupts() as guard:
-        try:
-            with distribution_validation(bool(config.get("validate_distributions", False))):
-                if n_timesteps - int(model.num_timesteps) > 0:
-                    bar = [_ProgressBar(n_timesteps)] if progress else []
-                    model.learn(
-                        total_timesteps=n_timesteps - int(model.num_timesteps),
-                        callback=[callback, *others, *bar],
-                        tb_log_name=algo,
-                        reset_num_timesteps=start_steps == 0,
-                    )
-                else:  # resumed after the last update: the logger and callback learn never set
-                    model.set_logger(
-                        configure_logger(
-                            model.verbose, model.tensorboard_log, algo, reset_num_timesteps=False
-                        )
-                    )
-                    callback.init_callback(model)
-                callback.rollout_start_timesteps = int(model.num_timesteps)  # all learned from
-                trained = True
-                with guard.held():
-                    _save_state(model, normalizer, run_dir, replay=False)
-                final = callback.evaluate()
-        except KeyboardInterrupt:
-            with guard.held(raise_after=False):
-                discarded = _discard_unlearned(model, callback)
-                _save_state(model, normalizer, run_dir, replay=True)
-                with writing(run_dir / "result.json"):
-                    write_json(
-                        run_dir / "result.json",
-                        {**result("interrupted", None), "timesteps_discarded": discarded},
-                    )
-            where = (
-                f"in the final evaluation, after all {int(model.num_timesteps)} steps"
-                if trained
-                else ""
-            )
-            raise TrainingInterrupted(
-                run_dir, int(model.num_timesteps), n_timesteps, where
-            ) from None
-        except RunWriteError as err:
-            with guard.held(raise_after=False), contextlib.suppress(OSError):
-                write_json(run_dir / "result.json", {**result("failed", None), "error": str(err)})
-            raise RunWriteError(
-                f"{err}; training stopped at {int(model.num_timesteps)} of {n_timesteps} steps "
-                f"(the files saved before in {run_dir} are intact)"
-            ) from None
-        out = result("complete", final)
-        with guard.held(raise_after=False):  # complete: a signal now changes nothing
-            with writing(run_dir / "result.json"):
-                write_json(run_dir / "result.json", out)
-            (run_dir / REPLAY_FILE).unlink(missing_ok=True)
-    return out
-
-
-def _probe(model: Any, normalizer: Any, run_dir: Path) -> None:
-    """Write and remove a file of the model's size in ``run_dir`` (before any training)."""
-    probe_write(run_dir / f".{MODEL_FILE}.probe", model_state(model))
+    def close(self) -> None:
+        self.venv.close()
 
 
 def train_run(
@@ -432,83 +452,25 @@ def train_run(
     on_start: Callable[[Path], None] | None = None,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
-    """Train the agent of ``config`` (from :func:`resolve_config`) and save the run folder.
+    """Train the agent of ``config`` and save its run folder (:func:`train.runs.lifecycle.train_run`).
 
-    The env and the algorithm are built first, so a bad setting raises
-    ``CLIError`` before any folder exists. ``on_start(run_dir)`` is called
-    once the folder and ``config.yml`` are written, just before training;
-    ``on_evaluation`` with each evaluation's history row (``obsgym sweep``
-    reports them to Ray Tune). BLAS runs on :func:`obsgym.threads.blas_threads`
-    threads (one unless ``OBSGYM_BLAS_THREADS`` says otherwise).
+    ``on_start(run_dir)`` is called once the folder and ``config.yml`` are
+    written, just before training; ``on_evaluation`` with each evaluation's
+    history row.
 
     Raises
     ------
     TrainingInterrupted
-        On SIGINT or SIGTERM, after the model at the current step, the
-        normaliser statistics, the replay buffer (off-policy) and a
-        ``result.json`` with ``status: interrupted`` are saved;
-        :func:`resume_run` continues the run.
+        On SIGINT or SIGTERM, at the next rollout's start (or at once in the
+        final evaluation), once the training state, the model and a
+        ``result.json`` with ``status: interrupted`` are saved.
     RunWriteError
-        If a file of the run folder cannot be written (before training if the
-        folder cannot take the weights at all; the new folder is then removed).
+        If a file of the run folder cannot be written.
     """
-    with blas_limit():
-        torch.set_num_threads(config["torch_threads"])
-        set_random_seed(config["seed"])
-        venv, normalizer = make_training_env(config)
-        try:
-            model = _build_model(config, venv, verbose)
-            callback = _eval_callback(config, None, normalizer, verbose, on_evaluation)
-            _other_callbacks(config)  # a bad callback entry fails here, before any run folder
-            run_dir = new_run_dir(Path(runs_root), config["env_id"], config["algo"], config["seed"])
-            with run_folder_lock(run_dir):
-                model.tensorboard_log = str(run_dir / "tb")
-                callback.run_dir = run_dir
-                config = dataclasses.replace(
-                    config,
-                    command=command or " ".join(sys.argv),
-                    versions=_versions(),
-                    run_dir=str(run_dir),
-                )
-                try:
-                    with writing(run_dir / "config.yml"):
-                        write_yaml(run_dir / "config.yml", config.as_dict())
-                    _probe(model, normalizer, run_dir)
-                except RunWriteError as err:
-                    shutil.rmtree(run_dir, ignore_errors=True)  # nothing in it yet
-                    raise RunWriteError(f"{err}; nothing was trained") from None
-                if on_start is not None:
-                    on_start(run_dir)
-                result = _learn(
-                    model, venv, normalizer, callback, config, run_dir, progress=progress
-                )
-        finally:
-            venv.close()
-    return RunResult(run_dir=run_dir, model=model, config=config, result=result)
-
-
-def _read_interrupted(run_dir: Path, trust: bool) -> tuple[RunConfig, dict[str, Any]]:
-    """The config and the ``result.json`` of an interrupted SB3 run (``CLIError`` otherwise)."""
-    cfg_path, res_path = run_dir / "config.yml", run_dir / "result.json"
-    if not cfg_path.is_file():
-        raise CLIError(f"--resume must name a run folder; {run_dir} has no config.yml")
-    config = read_run_config(run_dir, trust=trust)
-    previous = read_result(run_dir)
-    if config.algo not in ALGOS:
-        raise CLIError(
-            f"--resume continues SB3 runs ({', '.join(ALGOS)}); {run_dir} holds {config.algo!r}"
-        )
-    status = previous.get("status", "complete")
-    if status != "interrupted":
-        raise CLIError(
-            f"--resume must name an interrupted run; {run_dir} is {status} "
-            f"({previous.get('timesteps')} of {config.n_timesteps} steps)"
-            if res_path.is_file()
-            else f"--resume must name an interrupted run; {run_dir} has no result.json"
-        )
-    if not (run_dir / MODEL_FILE).is_file():
-        raise CLIError(f"--resume: {run_dir / MODEL_FILE} does not exist")
-    return config, previous
+    build = functools.partial(
+        SB3Trainer, progress=progress, verbose=verbose, on_evaluation=on_evaluation
+    )
+    return lifecycle.train_run(build, config, runs_root, command=command, on_start=on_start)
 
 
 def resume_run(
@@ -517,63 +479,33 @@ def resume_run(
     progress: bool = True,
     verbose: int = 0,
     threads: int | None = None,
+    checkpoint_every: float | None = None,
     on_start: Callable[[Path], None] | None = None,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
     trust: bool = False,
 ) -> RunResult:
-    """Continue an interrupted run in its folder, from the step it saved, to its budget.
+    """Continue an SB3 run from its training state, to its budget (:func:`train.runs.lifecycle.resume_run`).
 
-    The model (weights and optimiser states), the normaliser statistics and,
-    for off-policy algorithms, the replay buffer are restored; timesteps,
-    updates, schedules, the evaluation history and the best model carry on,
-    and TensorBoard appends to the same log. The random streams restart from
-    the config's seed, so a resumed run is not bitwise the uninterrupted one.
-    A run interrupted during its final evaluation is only evaluated.
-
-    ``config.yml`` is read back through the run-folder schema
-    (:func:`train.run_config.read_run_config`): a wrapper or callback it names
-    outside :data:`train.config.ALLOWED_NAMES` is refused unless ``trust``
-    (``--trust-code``).
+    The resumed run ends with the weights of the uninterrupted one; TensorBoard
+    appends to the same log. ``trust`` admits wrapper and callback names outside
+    :data:`train.config.ALLOWED_NAMES` (``--trust-code``).
 
     Raises
     ------
     CLIError
-        If ``run_dir`` is not an interrupted obsgym run, or its files are outside the schema.
+        If ``run_dir`` is not an unfinished SB3 run, or its files are outside the schema.
     RunFolderBusyError
         If another process trains in ``run_dir`` (its lock is held).
     """
-    run_dir = Path(run_dir)
-    with blas_limit(), run_folder_lock(run_dir):
-        config, previous = _read_interrupted(run_dir, trust)
-        if threads is not None:
-            config = dataclasses.replace(config, torch_threads=int(threads))
-        torch.set_num_threads(config.torch_threads)
-        set_random_seed(config.seed)
-        venv, normalizer = make_training_env(config)
-        try:
-            model = load_model(run_dir / MODEL_FILE, config, env=venv)
-            model.verbose = verbose
-            if normalizer is not None:
-                load_normalizer_stats(normalizer, run_dir / NORMALIZER_FILE)
-            if isinstance(model, OffPolicyAlgorithm) and (run_dir / REPLAY_FILE).is_file():
-                load_replay_buffer(model, run_dir / REPLAY_FILE)
-            model.tensorboard_log = str(run_dir / "tb")
-            callback = _eval_callback(config, run_dir, normalizer, verbose, on_evaluation)
-            callback.restore(run_dir, previous.get("best_validation_db"))
-            callback.n_calls = int(model.num_timesteps) // int(config["hyperparams"]["n_envs"])
-            _probe(model, normalizer, run_dir)
-            if on_start is not None:
-                on_start(run_dir)
-            result = _learn(
-                model,
-                venv,
-                normalizer,
-                callback,
-                config,
-                run_dir,
-                progress=progress,
-                previous=previous,
-            )
-        finally:
-            venv.close()
-    return RunResult(run_dir=run_dir, model=model, config=config, result=result)
+    build = functools.partial(
+        SB3Trainer, progress=progress, verbose=verbose, on_evaluation=on_evaluation
+    )
+    return lifecycle.resume_run(
+        build,
+        run_dir,
+        algos=ALGOS,
+        threads=threads,
+        checkpoint_every=checkpoint_every,
+        on_start=on_start,
+        trust=trust,
+    )

@@ -22,7 +22,7 @@ from typing import Any
 from obsgym.envs._base import SCENARIO_KWARGS
 from train.config import resolve_env_id
 from train.evaluation.rollout import Rollout, rollout
-from train.supervised.config import SUPERVISED_ALGOS
+from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.supervised.policy import learned_policy
 from train.supervised.runner import load_estimator, read_config
 

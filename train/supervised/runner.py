@@ -27,8 +27,7 @@ from numpy.typing import ArrayLike, NDArray
 from baselines.errors import DimensionError, ObsGymError
 from baselines.protocol import as_episode_batch
 from obsgym.datasets import EpisodeSource
-from train.io import atomic_write
-from train.sb3.checkpoint import CheckpointError
+from train.runs.files import CheckpointError, save_torch
 from train.supervised.models import PlantModel, build_model
 
 __all__ = [
@@ -45,16 +44,14 @@ WEIGHTS = {"final": "model.pt", "best": "best_model.pt", "last": "last_model.pt"
 class WeightsError(CheckpointError, ObsGymError):
     """A weights file that cannot be read as a plain ``state_dict`` (corrupted, pickled, other).
 
-    A :class:`~train.sb3.checkpoint.CheckpointError` (so run scans skip the run
+    A :class:`~train.runs.files.CheckpointError` (so run scans skip the run
     and the command line reports one line) and a ``ValueError``.
     """
 
 
 def save_weights(module: torch.nn.Module, path: str | Path) -> None:
-    """Write ``module.state_dict()`` (on CPU) to ``path`` atomically (``atomic_write``)."""
-    state = {k: v.detach().cpu().clone() for k, v in module.state_dict().items()}
-    with atomic_write(path) as tmp:
-        torch.save(state, tmp)
+    """Write ``module.state_dict()`` (on CPU) to ``path`` atomically; a failure is a ``RunWriteError``."""
+    save_torch({k: v.detach().cpu().clone() for k, v in module.state_dict().items()}, path)
 
 
 def load_weights(path: str | Path) -> dict[str, torch.Tensor]:

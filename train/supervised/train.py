@@ -2,39 +2,23 @@
 
 Read top to bottom:
 
-1. :func:`train.run_config.resolve_run_config` validates everything (no folder yet);
-2. :func:`train_run` builds the episode source (:mod:`obsgym.datasets`), the
-   model (:mod:`train.supervised.models`) and the validation episodes, then
-   the run folder, and trains with Adam on the env's reward: the loss of a
-   batch is ``mean_{i, k} ||x[k] - x_hat[k|k]||^2 / mse_ref[k]`` (minus the
-   env's mean reward), with full or truncated BPTT. Every ``eval_freq``
-   sequence steps it scores the validation episodes in the report's metric
-   (``10 log10`` of the mean per-episode ratio ``sum_k ||e||^2 / sum_k
-   mse_ref``), keeps the best weights and stops after ``patience``
-   validations without improvement. The run folder::
+1. :func:`train.runs.config.resolve_run_config` validates everything (no folder yet);
+2. :class:`SupervisedTrainer` builds the episode source (:mod:`obsgym.datasets`),
+   the model (:mod:`train.supervised.models`) and the validation episodes, and
+   trains with Adam on the env's reward: the loss of a batch is
+   ``mean_{i, k} ||x[k] - x_hat[k|k]||^2 / mse_ref[k]`` (minus the env's mean
+   reward), with full or truncated BPTT. Every ``eval_freq`` sequence steps it
+   scores the validation episodes in the report's metric (``10 log10`` of the
+   mean per-episode ratio ``sum_k ||e||^2 / sum_k mse_ref``), keeps the best
+   weights and stops after ``patience`` validations without improvement.
 
-       runs/<env>/<algo>_<seed>_<timestamp>/
-           config.yml          the exact config (architecture included)
-           model.pt            state_dict of the best validation weights (restored at the end)
-           best_model.pt       the same (``--checkpoint best``)
-           last_model.pt       the weights of the last step
-           eval_history.csv    the validation history (also .json)
-           result.json         status (complete / interrupted / failed), wall and CPU time,
-                               sequence steps per second, data time, validation
-           train_state.pt      only while an interrupted run waits for --resume: weights,
-                               optimiser, random streams and counters at the last batch
-           tb/                 TensorBoard scalars
-           .lock               held by the training that writes the folder
-
-SIGINT and SIGTERM stop training between two batches (a batch in progress is
-finished first): the weights, the optimiser's state, the batch order's random
-stream and the counters are saved in ``train_state.pt``, ``result.json`` says
-``interrupted`` and :class:`~train.sb3.interrupts.TrainingInterrupted` is
-raised (``obsgym train`` exits with status 130). :func:`resume_run` continues
-from that batch; the resumed run ends with the weights the uninterrupted one
-has. A folder that cannot take the training state stops the run before
-training, and a write that fails later names the file and the cause
-(:class:`~train.sb3.run_files.RunWriteError`).
+The run folder is the lifecycle's (:mod:`train.runs.lifecycle`), with
+``model.pt`` the state_dict of the best validation weights (restored at the
+end; also ``best_model.pt``) and ``last_model.pt`` the weights of the last step.
+A boundary is the end of a batch: the training state there (``train_state.pt``)
+holds the weights, Adam's state, the best weights, the batch order's random
+stream, the counters and the history, so a resumed run ends with the weights of
+the uninterrupted one.
 
 Seeds: training episodes of a run seeded ``s`` are ``reset(seed=TRAIN_SEED *
 (s + 1) + j)``, ``j = 0, 1, ...`` (``j < TRAIN_SEED``); validation episodes
@@ -46,14 +30,11 @@ a run is deterministic on a given machine.
 
 from __future__ import annotations
 
-import contextlib
-import csv
-import dataclasses
-import io
+import copy
+import functools
 import math
-import shutil
-import sys
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -66,14 +47,13 @@ from tqdm import tqdm
 from baselines.metrics import db_summary
 from obsgym.datasets import EpisodeData, EpisodeSource
 from train.config import CLIError
-from train.io import write_json, write_text, write_yaml
-from train.run_config import RunConfig, read_result, read_run_config, safe_yaml
-from train.sb3.checkpoint import CheckpointError, load_state
-from train.sb3.interrupts import Interrupts, TrainingInterrupted
-from train.sb3.run_files import RunWriteError, probe_write, save_torch, writing
-from train.sb3.run_lock import run_folder_lock
-from train.sb3.train import _versions, blas_limit, new_run_dir
-from train.supervised.config import SUPERVISED_ALGOS, HyperparameterError
+from train.runs import lifecycle
+from train.runs.checkpoint import STATE_FILE, random_state, set_random_state
+from train.runs.config import RunConfig
+from train.runs.files import CheckpointError
+from train.runs.hyperparams import SUPERVISED_ALGOS, HyperparameterError
+from train.runs.lifecycle import RunResult
+from train.runs.records import write_history
 from train.supervised.data import EpisodeDataset
 from train.supervised.models import PlantModel, build_model
 from train.supervised.runner import WEIGHTS, save_weights
@@ -81,31 +61,17 @@ from train.supervised.runner import WEIGHTS, save_weights
 __all__ = [
     "STATE_FILE",
     "TRAIN_SEED",
-    "RunResult",
+    "SupervisedTrainer",
     "normalised_loss",
     "resume_run",
     "train_run",
     "validation_summary",
 ]
 
-#: The training state of an interrupted run (``--resume`` reads it; removed when complete).
-STATE_FILE = "train_state.pt"
-_STATE_FORMAT = "obsgym-supervised-state/1"
-
 #: Training episode seeds of a run seeded ``s``: ``TRAIN_SEED * (s + 1) + j``, ``j < TRAIN_SEED``.
 TRAIN_SEED = 1_000_000
 
 HISTORY_FIELDS = ("timesteps", "epoch", "train_loss_db", "mse_db", "ci_low_db", "ci_high_db")
-
-
-@dataclass
-class RunResult:
-    """What :func:`train_run` returns."""
-
-    run_dir: Path
-    model: Any
-    config: dict[str, Any]
-    result: dict[str, Any]
 
 
 def normalised_loss(x_hat: torch.Tensor, x: torch.Tensor, mse_ref: torch.Tensor) -> torch.Tensor:
@@ -148,18 +114,6 @@ def _training_seeds(seed: int, epoch: int, n: int) -> np.ndarray:
     return TRAIN_SEED * (seed + 1) + start + np.arange(n, dtype=np.int64)
 
 
-def _write_history(run_dir: Path, history: list[dict[str, Any]]) -> None:
-    """``eval_history.csv`` and ``.json`` (rewritten after every validation, atomically)."""
-    buf = io.StringIO(newline="")
-    out = csv.DictWriter(buf, fieldnames=HISTORY_FIELDS, extrasaction="ignore")
-    out.writeheader()
-    out.writerows(history)
-    with writing(run_dir / "eval_history.csv"):
-        write_text(run_dir / "eval_history.csv", buf.getvalue())
-    with writing(run_dir / "eval_history.json"):
-        write_json(run_dir / "eval_history.json", history)
-
-
 @dataclass
 class _Progress:
     """The counters of a training, saved with its state (plain values only)."""
@@ -181,42 +135,15 @@ class _Progress:
     resumes: int = 0
 
 
-@dataclass
-class _Training:
-    """What a training works on: built from the config, and from a saved state on resume."""
-
-    config: dict[str, Any]
-    run_dir: Path
-    source: EpisodeSource
-    module: Any
-    optimizer: torch.optim.Optimizer
-    generator: torch.Generator
-    val: EpisodeDataset
-    val_seeds: np.ndarray
-    progress: _Progress
-    best_state: dict[str, torch.Tensor] | None = None
-
-    def state(self) -> dict[str, Any]:
-        """Everything :func:`resume_run` needs, as tensors and plain values."""
-        return {
-            "format": _STATE_FORMAT,
-            "module": {k: v.detach().cpu().clone() for k, v in self.module.state_dict().items()},
-            "optimizer": self.optimizer.state_dict(),
-            "best": self.best_state or {},
-            "generator": self.generator.get_state(),
-            "progress": asdict(self.progress),
-        }
-
-
-def _build(config: dict[str, Any]) -> tuple[EpisodeSource, Any, int]:
+def _build(config: RunConfig) -> tuple[EpisodeSource, Any, int]:
     """The episode source and the model of ``config`` (checked: nothing is written)."""
-    hp = config["hyperparams"]
+    hp = config.hyperparams
     try:
-        source = EpisodeSource(config["env_id"], **config["env_kwargs"])
+        source = EpisodeSource(config.env_id, **config.env_kwargs)
     except (TypeError, ValueError) as err:
-        raise CLIError(f"env_kwargs of {config['env_id']}: {err}") from err
-    module = build_model(config["algo"], PlantModel.from_problem(source.problem), hp)
-    module = module.to(torch.device(config["device"]))
+        raise CLIError(f"env_kwargs of {config.env_id}: {err}") from err
+    module = build_model(config.algo, PlantModel.from_problem(source.problem), hp)
+    module = module.to(torch.device(config.device or "cpu"))
     n_train, B = hp["n_train_episodes"], hp["batch_size"]
     if B > n_train:
         raise HyperparameterError(
@@ -224,56 +151,22 @@ def _build(config: dict[str, Any]) -> tuple[EpisodeSource, Any, int]:
         )
     n_epochs = math.ceil(hp["n_timesteps"] / (n_train * source.horizon))
     if hp["fresh_data"]:
-        _training_seeds(int(config["seed"]), n_epochs - 1, n_train)  # fails now, not after hours
+        _training_seeds(config.seed, n_epochs - 1, n_train)  # fails now, not after hours
     return source, module, n_epochs
 
 
-def _optimizer(module: Any, hp: dict[str, Any]) -> torch.optim.Optimizer:
-    return torch.optim.Adam(
-        module.parameters(), lr=hp["learning_rate"], weight_decay=hp["weight_decay"]
-    )
-
-
-def _validation(config: dict[str, Any], source: EpisodeSource) -> tuple[EpisodeDataset, Any, float]:
+def _validation(config: RunConfig, source: EpisodeSource) -> tuple[EpisodeDataset, Any, float]:
     t_data = time.perf_counter()
-    val_seeds = config["validation_seed"] + np.arange(config["hyperparams"]["n_eval_episodes"])
-    val = EpisodeDataset(source.episodes(val_seeds), device=torch.device(config["device"]))
+    val_seeds = config.validation_seed + np.arange(config.hyperparams["n_eval_episodes"])
+    val = EpisodeDataset(source.episodes(val_seeds), device=torch.device(config.device or "cpu"))
     return val, val_seeds, time.perf_counter() - t_data
 
 
-def _result(job: _Training, status: str, final: dict[str, Any] | None) -> dict[str, Any]:
-    pr, module = job.progress, job.module
-    result = {
-        "status": status,
-        "train_time_s": round(pr.train_time, 2),
-        "timesteps": int(pr.steps),
-        "n_timesteps": int(job.config["hyperparams"]["n_timesteps"]),
-        "timesteps_unit": "training sequence steps",
-        "steps_per_s": round(pr.steps / max(pr.train_time, 1e-9), 1),
-        # CPU seconds of this process: on a shared machine, wall time / CPU time is the
-        # share of a core the run got.
-        "cpu_time_s": round(pr.cpu_time, 2),
-        "steps_per_cpu_s": round(pr.steps / max(pr.cpu_time, 1e-9), 1),
-        "data_time_s": round(pr.data_time, 3),
-        "epochs": pr.epoch,
-        "stopped_early": pr.stopped_early,
-        "skipped_batches": pr.skipped,
-        "resumes": pr.resumes,
-        "final_validation": final,
-        "best_validation_db": pr.best_db
-        if math.isfinite(pr.best_db) or final is None
-        else final["mse_db"],
-        "validation_seeds": [int(job.val_seeds[0]), int(job.val_seeds[-1])],
-        "n_parameters": int(sum(p.numel() for p in module.parameters())),
-    }
-    return result
-
-
 def _batch_step(
-    job: _Training, b: dict[str, torch.Tensor], T: int, writer: Any, bar: Any, t0: float
+    job: SupervisedTrainer, b: dict[str, torch.Tensor], T: int, writer: Any, bar: Any, t0: float
 ) -> None:
     """Train on one batch (chunked with truncated BPTT), then validate if one is due."""
-    hp, pr, module = job.config["hyperparams"], job.progress, job.module
+    hp, pr, module = job.config.hyperparams, job.progress, job.module
     chunk = hp["tbptt"] or T
     budget, lr0 = hp["n_timesteps"], hp["learning_rate"]
     state = None
@@ -315,7 +208,7 @@ def _batch_step(
         writer.add_scalar("eval/mse_db", v["mse_db"], pr.steps)
         writer.add_scalar("time/steps_per_s", pr.steps / (time.perf_counter() - t0), pr.steps)
         bar.set_postfix_str(f"val {v['mse_db']:+.3f} dB")
-        _write_history(job.run_dir, pr.history)
+        write_history(job.run_dir, pr.history, HISTORY_FIELDS)
         if v["mse_db"] < pr.best_db:
             pr.best_db, pr.bad_evals = v["mse_db"], 0
             job.best_state = {k: t.detach().clone() for k, t in module.state_dict().items()}
@@ -326,219 +219,204 @@ def _batch_step(
                 pr.stopped_early = True
 
 
-def _train(job: _Training, guard: Interrupts, *, progress: bool) -> None:
-    """The epochs and batches from ``job.progress`` on, to the budget or early stop.
 
-    Each batch is a held section of ``guard``: a signal stops training after the
-    batch (and its validation), never inside it, so the saved state is that of a
-    batch boundary.
+class SupervisedTrainer:
+    """KalmanNet or the GRU filter on an id's episodes (a :class:`train.runs.lifecycle.Trainer`).
+
+    Parameters
+    ----------
+    config : RunConfig
+    progress : bool
+        Show a progress bar.
     """
-    config, pr = job.config, job.progress
-    hp, seed = config["hyperparams"], int(config["seed"])
-    algo, env_id = config["algo"], config["env_id"]
-    device = torch.device(config["device"])
-    n_train, T, B = hp["n_train_episodes"], job.source.horizon, hp["batch_size"]
-    budget = hp["n_timesteps"]
-    writer = SummaryWriter(str(job.run_dir / "tb" / f"{algo}_1"))
-    bar = tqdm(
-        total=budget, initial=pr.steps, desc=f"{algo} {env_id}", unit="step", disable=not progress
-    )
-    t0, cpu0 = time.perf_counter(), time.process_time()
-    time_before, cpu_before = pr.train_time, pr.cpu_time
-    dataset: EpisodeDataset | None = None
-    try:
-        while pr.steps < budget and not pr.stopped_early:
-            if dataset is None or (hp["fresh_data"] and pr.order is None):
-                t_data = time.perf_counter()
-                data: EpisodeData = job.source.episodes(
-                    _training_seeds(seed, pr.epoch if hp["fresh_data"] else 0, n_train)
-                )
-                dataset = EpisodeDataset(data, device=device)
-                pr.data_time += time.perf_counter() - t_data
-            if pr.order is None:
-                with guard.held():
-                    pr.order = torch.randperm(n_train, generator=job.generator).tolist()
+
+    state_format = "obsgym-supervised-state/2"
+
+    def __init__(self, config: RunConfig, *, progress: bool = True) -> None:
+        self.config, self.show_progress = config, progress
+        torch.manual_seed(config.seed)
+        self.source, self.module, _ = _build(config)
+        self.val, self.val_seeds, data_time = _validation(config, self.source)
+        self.optimizer = torch.optim.Adam(
+            self.module.parameters(),
+            lr=config.hyperparams["learning_rate"],
+            weight_decay=config.hyperparams["weight_decay"],
+        )
+        self.generator = torch.Generator()
+        self.generator.manual_seed(config.seed)
+        self.progress = _Progress(next_eval=config.hyperparams["eval_freq"], data_time=data_time)
+        self.best_state: dict[str, torch.Tensor] | None = None
+        self.final: Any = None  # the module with the best weights, once evaluated
+        self.run_dir = Path()
+
+    @property
+    def model(self) -> Any:
+        return self.final if self.final is not None else self.module
+
+    @property
+    def timesteps(self) -> int:
+        return int(self.progress.steps)
+
+    def facts(self) -> dict[str, Any]:
+        s = self.source
+        return {
+            "dims": {"n": s.n, "m": s.m, "p": s.p, "horizon": s.horizon},
+            "training_seeds": f"{TRAIN_SEED * (self.config.seed + 1)} + j",
+        }
+
+    def state_bytes(self) -> int:
+        """The weights four times (current, best, Adam's two moments) and the history."""
+        params = sum(p.numel() * p.element_size() for p in self.module.parameters())
+        n_evals = self.config.n_timesteps // self.config.hyperparams["eval_freq"] + 2
+        return 4 * params + 512 * n_evals + (1 << 16)
+
+    def open(self, run_dir: Path) -> None:
+        self.run_dir = run_dir
+        if self.progress.history:
+            write_history(run_dir, self.progress.history, HISTORY_FIELDS)
+
+    def state(self) -> dict[str, Any]:
+        return {
+            "format": self.state_format,
+            "module": {k: v.detach().cpu().clone() for k, v in self.module.state_dict().items()},
+            "optimizer": self.optimizer.state_dict(),
+            "best": self.best_state or {},
+            "generator": self.generator.get_state(),
+            "progress": asdict(self.progress),
+            "random": random_state(),
+        }
+
+    def restore(self, state: dict[str, Any], path: Path) -> None:
+        try:
+            self.module.load_state_dict(state["module"])
+            self.optimizer.load_state_dict(state["optimizer"])
+            self.generator.set_state(state["generator"])
+            data_time = self.progress.data_time
+            self.progress = _Progress(**state["progress"])
+        except (KeyError, TypeError, ValueError, RuntimeError) as err:
+            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
+            raise CheckpointError(f"{path} does not fit the run: {first}") from None
+        self.progress.resumes += 1
+        self.progress.data_time += data_time
+        self.best_state = dict(state["best"]) or None
+        set_random_state(state["random"], path)
+
+    def learn(self, boundary: Callable[[], None]) -> None:
+        """The epochs and batches from ``self.progress`` on, to the budget or early stop."""
+        config, pr = self.config, self.progress
+        hp, seed = config.hyperparams, config.seed
+        device = torch.device(config.device or "cpu")
+        n_train, T, B = hp["n_train_episodes"], self.source.horizon, hp["batch_size"]
+        budget = hp["n_timesteps"]
+        writer = SummaryWriter(str(self.run_dir / "tb" / f"{config.algo}_1"))
+        bar = tqdm(
+            total=budget,
+            initial=pr.steps,
+            desc=f"{config.algo} {config.env_id}",
+            unit="step",
+            disable=not self.show_progress,
+        )
+        t0, cpu0 = time.perf_counter(), time.process_time()
+        time_before, cpu_before = pr.train_time, pr.cpu_time
+        dataset: EpisodeDataset | None = None
+        try:
+            while pr.steps < budget and not pr.stopped_early:
+                if dataset is None or (hp["fresh_data"] and pr.order is None):
+                    t_data = time.perf_counter()
+                    data: EpisodeData = self.source.episodes(
+                        _training_seeds(seed, pr.epoch if hp["fresh_data"] else 0, n_train)
+                    )
+                    dataset = EpisodeDataset(data, device=device)
+                    pr.data_time += time.perf_counter() - t_data
+                if pr.order is None:
+                    pr.order = torch.randperm(n_train, generator=self.generator).tolist()
                     pr.batch = 0
-            order = torch.tensor(pr.order)
-            while pr.batch + B <= n_train and pr.steps < budget and not pr.stopped_early:
-                with guard.held():
+                order = torch.tensor(pr.order)
+                while pr.batch + B <= n_train and pr.steps < budget and not pr.stopped_early:
                     _batch_step(
-                        job, dataset.batch(order[pr.batch : pr.batch + B]), T, writer, bar, t0
+                        self, dataset.batch(order[pr.batch : pr.batch + B]), T, writer, bar, t0
                     )
                     pr.batch += B
                     pr.train_time = time_before + time.perf_counter() - t0
                     pr.cpu_time = cpu_before + time.process_time() - cpu0
-            with guard.held():  # the epoch is over (or training is): as counted so far
-                pr.epoch, pr.order, pr.batch = pr.epoch + 1, None, 0
-    finally:
-        pr.train_time = time_before + time.perf_counter() - t0
-        pr.cpu_time = cpu_before + time.process_time() - cpu0
-        bar.close()
-        writer.close()
+                    boundary()
+                pr.epoch, pr.order, pr.batch = pr.epoch + 1, None, 0  # as counted so far
+                boundary()
+        finally:
+            pr.train_time = time_before + time.perf_counter() - t0
+            pr.cpu_time = cpu_before + time.process_time() - cpu0
+            bar.close()
+            writer.close()
 
+    def save_agent(self) -> None:
+        """``last_model.pt`` (the current weights), ``model.pt`` and ``best_model.pt`` (the best)."""
+        save_weights(self.module, self.run_dir / WEIGHTS["last"])
+        best = self._best_module()
+        save_weights(best, self.run_dir / WEIGHTS["final"])
+        if self.best_state is None:
+            save_weights(best, self.run_dir / WEIGHTS["best"])
+        write_history(self.run_dir, self.progress.history, HISTORY_FIELDS)
 
-def _save_interrupted(job: _Training) -> None:
-    """Weights (current as ``last``, best so far as the model), state, history, result."""
-    run_dir, module = job.run_dir, job.module
-    save_torch(job.state(), run_dir / STATE_FILE)
-    save_weights(module, run_dir / WEIGHTS["last"])
-    current = {k: t.detach().clone() for k, t in module.state_dict().items()}
-    if job.best_state is not None:
-        module.load_state_dict(job.best_state)
-    save_weights(module, run_dir / WEIGHTS["final"])
-    if job.best_state is None:
-        save_weights(module, run_dir / WEIGHTS["best"])
-    module.load_state_dict(current)
-    _write_history(run_dir, job.progress.history)
-    with writing(run_dir / "result.json"):
-        write_json(run_dir / "result.json", _result(job, "interrupted", None))
+    def _best_module(self) -> Any:
+        if self.best_state is None:
+            return self.module
+        best = copy.deepcopy(self.module)
+        best.load_state_dict(self.best_state)
+        return best
 
+    def evaluate(self) -> dict[str, Any]:
+        self.final = self._best_module()
+        return validation_summary(self.final, self.val)
 
-def _finish(job: _Training) -> dict[str, Any]:
-    """The final weights (best validation restored), the final validation, ``result.json``."""
-    run_dir, module = job.run_dir, job.module
-    save_weights(module, run_dir / WEIGHTS["last"])
-    if job.best_state is not None:
-        module.load_state_dict(job.best_state)
-    save_weights(module, run_dir / WEIGHTS["final"])
-    if job.best_state is None:
-        save_weights(module, run_dir / WEIGHTS["best"])
-    final = validation_summary(module, job.val)
-    _write_history(run_dir, job.progress.history)
-    result = _result(job, "complete", final)
-    with writing(run_dir / "result.json"):
-        write_json(run_dir / "result.json", result)
-    (run_dir / STATE_FILE).unlink(missing_ok=True)
-    return result
+    def result(self, status: str, final: dict[str, Any] | None) -> dict[str, Any]:
+        pr = self.progress
+        return {
+            "status": status,
+            "train_time_s": round(pr.train_time, 2),
+            "timesteps": int(pr.steps),
+            "n_timesteps": int(self.config.hyperparams["n_timesteps"]),
+            "timesteps_unit": "training sequence steps",
+            "steps_per_s": round(pr.steps / max(pr.train_time, 1e-9), 1),
+            # CPU seconds of this process: on a shared machine, wall time / CPU time is the
+            # share of a core the run got.
+            "cpu_time_s": round(pr.cpu_time, 2),
+            "steps_per_cpu_s": round(pr.steps / max(pr.cpu_time, 1e-9), 1),
+            "data_time_s": round(pr.data_time, 3),
+            "epochs": pr.epoch,
+            "stopped_early": pr.stopped_early,
+            "skipped_batches": pr.skipped,
+            "resumes": pr.resumes,
+            "final_validation": final,
+            "best_validation_db": pr.best_db
+            if math.isfinite(pr.best_db) or final is None
+            else final["mse_db"],
+            "validation_seeds": [int(self.val_seeds[0]), int(self.val_seeds[-1])],
+            "n_parameters": int(sum(p.numel() for p in self.module.parameters())),
+        }
 
-
-def _run(job: _Training, guard: Interrupts, *, progress: bool) -> dict[str, Any]:
-    """Train, then finish; on a signal save the state and raise :class:`TrainingInterrupted`.
-
-    A write that fails (during training, the final saves or the saves of an
-    interrupt) stops the run with one :class:`RunWriteError`; ``result.json``
-    then says ``failed`` if it can still be written.
-    """
-    budget = int(job.config["hyperparams"]["n_timesteps"])
-    try:
-        try:
-            _train(job, guard, progress=progress)
-        except KeyboardInterrupt:
-            with guard.held(raise_after=False):
-                _save_interrupted(job)
-            raise TrainingInterrupted(job.run_dir, job.progress.steps, budget) from None
-        with guard.held(raise_after=False):  # the last saves: a signal now changes nothing
-            return _finish(job)
-    except RunWriteError as err:
-        with guard.held(raise_after=False), contextlib.suppress(OSError):
-            write_json(
-                job.run_dir / "result.json",
-                {**_result(job, "failed", None), "error": str(err)},
-            )
-        raise RunWriteError(
-            f"{err}; training stopped at {job.progress.steps} of {budget} steps "
-            f"(the files saved before in {job.run_dir} are intact)"
-        ) from None
+    def close(self) -> None:
+        pass
 
 
 def train_run(
-    config: dict[str, Any],
+    config: RunConfig,
     runs_root: Path | str = "runs",
     *,
     progress: bool = True,
     command: str | None = None,
-    on_start: Any = None,
+    on_start: Callable[[Path], None] | None = None,
 ) -> RunResult:
-    """Train the estimator of ``config`` (``resolve_run_config``) and save its run folder.
-
-    BLAS runs on :func:`obsgym.threads.blas_threads` threads (one unless
-    ``OBSGYM_BLAS_THREADS`` says otherwise), the episode generation included.
-    ``on_start(run_dir)`` is called once the folder and ``config.yml`` exist.
+    """Train the estimator of ``config`` and save its run folder (:func:`train.runs.lifecycle.train_run`).
 
     Raises
     ------
     TrainingInterrupted
-        On SIGINT or SIGTERM, once the state is saved (:func:`resume_run` continues).
+        On SIGINT or SIGTERM, after the batch in progress, once the state is saved.
     RunWriteError
-        If the run folder cannot be written (before training if it cannot take
-        the training state at all; the new folder is then removed).
+        If the run folder cannot be written.
     """
-    hp = config["hyperparams"]
-    algo, env_id, seed = config["algo"], config["env_id"], int(config["seed"])
-    with blas_limit(), Interrupts() as guard:
-        torch.set_num_threads(int(config["torch_threads"]))
-        torch.manual_seed(seed)
-        source, module, _ = _build(config)
-        val, val_seeds, data_time = _validation(config, source)
-        run_dir = new_run_dir(Path(runs_root), env_id, algo, seed)
-        with run_folder_lock(run_dir):
-            config = dict(
-                config,
-                command=command or " ".join(sys.argv),
-                versions=_versions(),
-                run_dir=str(run_dir),
-                dims={"n": source.n, "m": source.m, "p": source.p, "horizon": source.horizon},
-                training_seeds=f"{TRAIN_SEED * (seed + 1)} + j",
-            )
-            generator = torch.Generator()
-            generator.manual_seed(seed)
-            job = _Training(
-                config=config,
-                run_dir=run_dir,
-                source=source,
-                module=module,
-                optimizer=_optimizer(module, hp),
-                generator=generator,
-                val=val,
-                val_seeds=val_seeds,
-                progress=_Progress(next_eval=hp["eval_freq"], data_time=data_time),
-            )
-            try:
-                with guard.held():
-                    with writing(run_dir / "config.yml"):
-                        write_yaml(run_dir / "config.yml", config)
-                    probe_write(run_dir / f".{STATE_FILE}.probe", job.state())
-            except RunWriteError as err:
-                shutil.rmtree(run_dir, ignore_errors=True)  # nothing in it yet
-                raise RunWriteError(f"{err}; nothing was trained") from None
-            if on_start is not None:
-                on_start(run_dir)
-            result = _run(job, guard, progress=progress)
-    return RunResult(run_dir=run_dir, model=job.module, config=config, result=result)
-
-
-def is_supervised_run(run_dir: str | Path) -> bool:
-    """Whether ``run_dir`` holds a supervised run (its ``config.yml`` names kalmannet or gru)."""
-    try:
-        config = safe_yaml(Path(run_dir) / "config.yml")
-    except (OSError, ValueError, CLIError):
-        return False
-    return isinstance(config, dict) and config.get("algo") in SUPERVISED_ALGOS
-
-
-def _read_interrupted(run_dir: Path, trust: bool) -> tuple[RunConfig, dict[str, Any]]:
-    """The config and the saved training state of an interrupted supervised run."""
-    config = read_run_config(run_dir, trust=trust)
-    previous = read_result(run_dir)
-    if config.algo not in SUPERVISED_ALGOS:
-        raise CLIError(f"--resume: {run_dir} is not a {' or '.join(SUPERVISED_ALGOS)} run")
-    status = previous.get("status", "complete")
-    if status != "interrupted":
-        raise CLIError(
-            f"--resume must name an interrupted run; {run_dir} is {status}"
-            if previous
-            else f"--resume must name an interrupted run; {run_dir} has no result.json"
-        )
-    try:
-        state = load_state(run_dir / STATE_FILE)
-    except CheckpointError as err:
-        raise CLIError(f"--resume: {err}") from None
-    if state.get("format") != _STATE_FORMAT:
-        raise CLIError(
-            f"--resume: {run_dir / STATE_FILE} must be a {_STATE_FORMAT!r} state; "
-            f"got {state.get('format')!r}"
-        )
-    return config, state
+    build = functools.partial(SupervisedTrainer, progress=progress)
+    return lifecycle.train_run(build, config, runs_root, command=command, on_start=on_start)
 
 
 def resume_run(
@@ -546,62 +424,30 @@ def resume_run(
     *,
     progress: bool = True,
     threads: int | None = None,
-    on_start: Any = None,
-    verbose: int = 0,
+    checkpoint_every: float | None = None,
+    on_start: Callable[[Path], None] | None = None,
     trust: bool = False,
 ) -> RunResult:
-    """Continue an interrupted supervised run in its folder from its last batch, to its budget.
+    """Continue a supervised run from its training state (:func:`train.runs.lifecycle.resume_run`).
 
     The weights, Adam's state, the batch order's random stream, the counters,
     the validation history and the best weights are restored, so the resumed run
-    ends with the weights of the uninterrupted one. ``verbose`` is accepted for
-    the command line's sake (the supervised trainer prints nothing more);
-    ``trust`` as for :func:`train.run_config.read_run_config`.
+    ends with the weights of the uninterrupted one.
 
     Raises
     ------
     CLIError
-        If ``run_dir`` is not an interrupted supervised run.
+        If ``run_dir`` is not an unfinished supervised run.
     RunFolderBusyError
         If another process trains in ``run_dir``.
     """
-    run_dir = Path(run_dir)
-    with blas_limit(), Interrupts() as guard, run_folder_lock(run_dir):
-        config, state = _read_interrupted(run_dir, trust)
-        if threads is not None:
-            config = dataclasses.replace(config, torch_threads=int(threads))
-        torch.set_num_threads(config.torch_threads)
-        source, module, _ = _build(config)
-        optimizer = _optimizer(module, config["hyperparams"])
-        generator = torch.Generator()
-        try:
-            module.load_state_dict(state["module"])
-            optimizer.load_state_dict(state["optimizer"])
-            generator.set_state(state["generator"])
-            progress_state = _Progress(**state["progress"])
-        except (KeyError, TypeError, ValueError, RuntimeError) as err:
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise CLIError(
-                f"--resume: {run_dir / STATE_FILE} does not fit the run: {first}"
-            ) from None
-        progress_state.resumes += 1
-        val, val_seeds, data_time = _validation(config, source)
-        progress_state.data_time += data_time
-        job = _Training(
-            config=config,
-            run_dir=run_dir,
-            source=source,
-            module=module,
-            optimizer=optimizer,
-            generator=generator,
-            val=val,
-            val_seeds=val_seeds,
-            progress=progress_state,
-            best_state=dict(state["best"]) or None,
-        )
-        with guard.held():
-            probe_write(run_dir / f".{STATE_FILE}.probe", job.state())
-        if on_start is not None:
-            on_start(run_dir)
-        result = _run(job, guard, progress=progress)
-    return RunResult(run_dir=run_dir, model=job.module, config=config, result=result)
+    build = functools.partial(SupervisedTrainer, progress=progress)
+    return lifecycle.resume_run(
+        build,
+        run_dir,
+        algos=SUPERVISED_ALGOS,
+        threads=threads,
+        checkpoint_every=checkpoint_every,
+        on_start=on_start,
+        trust=trust,
+    )

@@ -8,7 +8,7 @@ This package owns the sweep command and nothing else of training:
 - :mod:`train.sweep.records`: the sweep folder (``sweep.json``, ``trials.json``),
   which makes ``--resume`` possible and records every failure with its reason;
 - :mod:`train.sweep.trial`: what one Ray worker runs: exactly
-  :func:`train.sb3.train.train_run` on the config :func:`train.run_config.resolve_run_config`
+  :func:`train.sb3.train.train_run` on the config :func:`train.runs.config.resolve_run_config`
   gives for the trial's flags, so a trial's run folder is the one ``obsgym train``
   writes with the same flags;
 - :mod:`train.sweep.search`: the Optuna search space of ``--search optuna``;

@@ -25,7 +25,7 @@ from typing import Any
 
 from train.commands.extras import require_extra
 from train.config import ALGOS, CLIError, parse_assignments
-from train.supervised.config import SUPERVISED_ALGOS
+from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.sweep.grid import (
     SEARCHERS,
     SweepSpec,

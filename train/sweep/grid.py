@@ -49,8 +49,8 @@ from train.config import (
     zoo_entries,
 )
 from train.io import slug
-from train.run_config import RunConfig, resolve_run_config
-from train.supervised.config import SUPERVISED_ALGOS
+from train.runs.config import RunConfig, resolve_run_config
+from train.runs.hyperparams import SUPERVISED_ALGOS
 
 __all__ = [
     "SEARCHERS",
@@ -101,7 +101,7 @@ class SweepSpec:
         Registered ids (namespace included).
     algos : tuple of str
         Names from :data:`train.config.ALGOS` (SB3) or
-        :data:`train.supervised.config.SUPERVISED_ALGOS` (``kalmannet``, ``gru``).
+        :data:`train.runs.hyperparams.SUPERVISED_ALGOS` (``kalmannet``, ``gru``).
     seeds : tuple of int
     hyperparams : tuple of dict
         Override sets; each is merged into the shipped entry like ``--hyperparams``.
@@ -485,7 +485,7 @@ def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
     """The config ``obsgym train`` resolves for ``trial``'s flags (what its worker trains).
 
     ``trust`` admits names of wrappers and callbacks outside the allowlist
-    (:func:`train.run_config.resolve_run_config`); they are then imported here,
+    (:func:`train.runs.config.resolve_run_config`); they are then imported here,
     so a name that does not resolve fails now, not in the worker.
     """
     cfg = resolve_run_config(
@@ -508,7 +508,7 @@ def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
 def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
     """Resolve every trial of ``spec`` as its worker will; one :class:`CLIError` naming the trial.
 
-    The checks are the trainer's own (:func:`train.run_config.resolve_run_config`:
+    The checks are the trainer's own (:func:`train.runs.config.resolve_run_config`:
     hyperparameter ranges, env keywords, evaluation settings, and every wrapper and
     callback name through the allowlist of :func:`train.config.check_name`).
     """

@@ -1,7 +1,7 @@
 """What a Ray worker runs for one trial: ``obsgym train`` with the trial's flags.
 
 :func:`run_trial` is the Tune function trainable. It resolves the config
-exactly as ``obsgym train`` does (:func:`train.run_config.resolve_run_config`), adds
+exactly as ``obsgym train`` does (:func:`train.runs.config.resolve_run_config`), adds
 ``sweep: {dir, trial}`` to it (recorded in the run's ``config.yml``; it changes
 nothing in training) and calls :func:`train.sb3.train.train_run`, reporting
 every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
@@ -33,7 +33,7 @@ from obsgym.threads import BLAS_ENV_VARS
 from train.config import merge
 from train.io import slug, write_json
 from train.sb3.train import train_run
-from train.supervised.config import SUPERVISED_ALGOS
+from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.supervised.train import train_run as train_supervised
 from train.sweep.grid import Trial, config_id, trial_config
 

@@ -37,10 +37,9 @@ class TrainingInterrupted(Exception):
     """
 
     def __init__(self, run_dir: Path, timesteps: int, n_timesteps: int, where: str = "") -> None:
-        at = f"at {timesteps} of {n_timesteps} steps"
-        at = f"interrupted {where or at}"
+        at = f"interrupted {where or f'at {timesteps} of {n_timesteps} steps'}"
         super().__init__(
-            f"{at}; model and result.json saved in {run_dir}; "
+            f"{at}; model, training state and result.json saved in {run_dir}; "
             f"continue with `obsgym train --resume {run_dir}`"
         )
         self.run_dir, self.timesteps, self.n_timesteps = run_dir, timesteps, n_timesteps
@@ -82,6 +81,11 @@ class Interrupts:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)  # type: ignore[arg-type]
         self._previous = {}
+
+    def take(self) -> str | None:
+        """The signal held back so far (its name), now cleared; None if none came."""
+        name, self._pending = self._pending, None
+        return name
 
     @contextlib.contextmanager
     def held(self, *, raise_after: bool = True) -> Iterator[None]:

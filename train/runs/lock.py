@@ -8,19 +8,23 @@ anything, with one line that names the folder and the process holding it. The
 kernel releases the lock when the process ends, however it ends (``kill -9``
 included), so a stale lock never blocks a later resume. The file itself stays
 (removing it would let a third process lock a new file while a second still
-holds the old one).
+holds the old one). The file is opened without following a link
+(``O_NOFOLLOW``), and one with more than one name (a hard link) is refused.
+The process id is written for the message of a second training; on a full
+disk it is left out (the lock is the ``flock``, not the text).
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import os
 from collections.abc import Iterator
 from pathlib import Path
 
 from train.config import CLIError
-from train.sb3.run_files import writing
+from train.runs.files import RunFolderLinkError, writing
 
 __all__ = ["LOCK_FILE", "RunFolderBusyError", "run_folder_lock"]
 
@@ -41,11 +45,24 @@ def run_folder_lock(run_dir: str | Path) -> Iterator[None]:
         At once (no waiting) if another process holds it.
     RunWriteError
         If the lock file cannot be made (a read-only folder).
+    RunFolderLinkError
+        If ``<run>/.lock`` is a symbolic or hard link.
     """
     path = Path(run_dir) / LOCK_FILE
-    with writing(path):
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise RunFolderLinkError(
+                f"run folder {run_dir} must hold no links; got a symbolic link {path}"
+            ) from None
+        with writing(path):
+            raise
+    try:
+        if os.fstat(fd).st_nlink > 1:
+            raise RunFolderLinkError(
+                f"run folder {run_dir} must hold no links; got a hard link {path}"
+            )
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -54,8 +71,9 @@ def run_folder_lock(run_dir: str | Path) -> Iterator[None]:
                 f"run folder {run_dir} is in use by another training (pid {holder}); "
                 "wait for it to end"
             ) from None
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        with contextlib.suppress(OSError):  # a full disk: the lock holds without the text
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
         yield
     finally:
         os.close(fd)  # releases the lock

@@ -17,19 +17,16 @@ layer widths in [1, :data:`MAX_UNITS`], ``normalize`` a bool or ``VecNormalize``
 keyword arguments, the ranges of :func:`train.config.validate_hyperparams` and the
 names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` (or
 ``trust``); for kalmannet and gru the keys and ranges of
-:func:`train.supervised.config.check_hyperparams`.
+:func:`train.runs.hyperparams.check_hyperparams`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
-from collections.abc import Iterator, Mapping
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
-
-import yaml
 
 import obsgym
 from train.config import (
@@ -48,7 +45,7 @@ from train.config import (
     resolve_env_id,
     validate_hyperparams,
 )
-from train.supervised.config import (
+from train.runs.hyperparams import (
     SUPERVISED_ALGOS,
     HyperparameterError,
     check_hyperparams,
@@ -56,19 +53,16 @@ from train.supervised.config import (
     resolve_device,
     supervised_hyperparams_path,
 )
+from train.runs.records import RunConfigError, safe_yaml
 
 __all__ = [
-    "MAX_CONFIG_BYTES",
+    "CHECKPOINT_EVERY_S",
     "MAX_UNITS",
     "POLICIES",
     "RunConfig",
     "RunConfigError",
-    "read_history",
-    "read_json",
-    "read_result",
     "read_run_config",
     "resolve_run_config",
-    "safe_yaml",
     "validate_config",
 ]
 
@@ -86,25 +80,18 @@ MAX_UNITS = 4096
 MAX_LAYERS = 32
 #: ``VecNormalize`` keyword arguments an entry's ``normalize`` mapping may set.
 NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma", "epsilon")
-#: Largest ``config.yml`` read back (bytes), and most YAML aliases in it: 16 aliases expand
-#: a document at most a few hundred times, an alias bomb needs dozens (obsgym writes none).
-MAX_CONFIG_BYTES = 1 << 20
-MAX_ALIASES = 16
+#: Wall-clock seconds between two checkpoints of a training (``--checkpoint-every``).
+CHECKPOINT_EVERY_S = 300.0
 
 _UNIT_SUPERVISED = "training sequence steps (episodes x steps through forward and backward)"
 
 
-class RunConfigError(CLIError, ValueError):
-    """A run configuration outside the schema (``"<key> must ...; got ..."``)."""
-
-
 @dataclass(frozen=True)
-class RunConfig(Mapping[str, Any]):
+class RunConfig:
     """The exact configuration of one run (SB3 or supervised); ``config.yml`` holds it.
 
-    It reads as a mapping too (``config["hyperparams"]``), with the keys of
-    :meth:`as_dict`. ``hyperparams`` and ``env_kwargs`` are owned by the config:
-    change a copy (:func:`dataclasses.replace`), not them.
+    ``hyperparams`` and ``env_kwargs`` are owned by the config: change a copy
+    (:func:`dataclasses.replace`), not them.
 
     Attributes
     ----------
@@ -128,6 +115,9 @@ class RunConfig(Mapping[str, Any]):
         First seed of the validation episodes.
     validate_distributions : bool
         SB3: torch's argument checks of the action distributions.
+    checkpoint_every_s : float
+        Wall-clock seconds between two checkpoints (``train_state.pt``); 0: at every
+        boundary (an SB3 rollout, a supervised batch).
     device : str or None
         Supervised: ``cpu`` or ``cuda``.
     timesteps_unit : str or None
@@ -138,6 +128,9 @@ class RunConfig(Mapping[str, Any]):
         ``{dir, trial}`` of a sweep trial.
     command, versions, run_dir
         Recorded when the run starts.
+    facts : dict or None
+        What the trainer records about the run when it starts (supervised: the
+        dimensions and the training seeds).
     """
 
     algo: str
@@ -152,6 +145,7 @@ class RunConfig(Mapping[str, Any]):
     torch_threads: int = 1
     validation_seed: int = VALIDATION_SEED
     validate_distributions: bool = False
+    checkpoint_every_s: float = CHECKPOINT_EVERY_S
     device: str | None = None
     timesteps_unit: str | None = None
     source: str | None = None
@@ -160,6 +154,7 @@ class RunConfig(Mapping[str, Any]):
     command: str | None = None
     versions: dict[str, str] | None = None
     run_dir: str | None = None
+    facts: dict[str, Any] | None = None
 
     @property
     def supervised(self) -> bool:
@@ -173,17 +168,11 @@ class RunConfig(Mapping[str, Any]):
             value = getattr(self, f.name)
             if value is None or (f.name == "validate_distributions" and self.supervised):
                 continue
+            if f.name == "facts":
+                out.update(value)
+                continue
             out[f.name] = value
         return out
-
-    def __getitem__(self, key: str) -> Any:
-        return self.as_dict()[key]
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self.as_dict())
-
-    def __len__(self) -> int:
-        return len(self.as_dict())
 
 
 # ------------------------------------------------------------------------ the schema
@@ -326,6 +315,16 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
         _check_sb3(algo, hp, trust=trust)
     threads = _integer("torch_threads", data.get("torch_threads", 1), 1)
     validation_seed = _integer("validation_seed", data.get("validation_seed", VALIDATION_SEED), 0)
+    every = data.get("checkpoint_every_s", CHECKPOINT_EVERY_S)
+    if (
+        isinstance(every, bool)
+        or not isinstance(every, int | float)
+        or not math.isfinite(every)
+        or every < 0
+    ):
+        raise RunConfigError(
+            f"checkpoint_every_s must be a number of seconds >= 0; got {every!r:.80}"
+        )
     device = data.get("device")
     if device is not None and device not in ("cpu", "cuda"):
         raise RunConfigError(f"device must be 'cpu' or 'cuda'; got {device!r:.80}")
@@ -348,6 +347,7 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
         torch_threads=threads,
         validation_seed=validation_seed,
         validate_distributions=bool(data.get("validate_distributions", False)),
+        checkpoint_every_s=float(every),
         device=device,
         sweep=data.get("sweep"),
         command=None if data.get("command") is None else str(data["command"]),
@@ -355,46 +355,6 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
         run_dir=None if data.get("run_dir") is None else str(data["run_dir"]),
         **texts,
     )
-
-
-# ------------------------------------------------------------------ reading YAML back
-class _CountingLoader(yaml.SafeLoader):
-    """``SafeLoader`` that refuses more than :data:`MAX_ALIASES` aliases (before expanding)."""
-
-    aliases = 0
-
-    def compose_node(self, parent: Any, index: Any) -> Any:
-        if self.check_event(yaml.AliasEvent):
-            self.aliases += 1
-            if self.aliases > MAX_ALIASES:
-                raise yaml.YAMLError(
-                    f"more than {MAX_ALIASES} YAML aliases (refused: an alias bomb expands "
-                    "exponentially)"
-                )
-        return super().compose_node(parent, index)
-
-
-def safe_yaml(path: Path, loader: type[yaml.SafeLoader] = yaml.SafeLoader) -> Any:
-    """The YAML of a file read back from a run folder: at most :data:`MAX_CONFIG_BYTES`
-    bytes and :data:`MAX_ALIASES` aliases, safe types only (``loader`` a ``SafeLoader``).
-
-    Raises
-    ------
-    RunConfigError
-        Too large, not UTF-8, not YAML, or too many aliases.
-    """
-    size = path.stat().st_size
-    if size > MAX_CONFIG_BYTES:
-        raise RunConfigError(f"{path} must be at most {MAX_CONFIG_BYTES} bytes; got {size}")
-
-    class Loader(_CountingLoader, loader):  # type: ignore[valid-type,misc]
-        pass
-
-    try:
-        return yaml.load(path.read_bytes().decode("utf-8"), Loader=Loader)
-    except (UnicodeDecodeError, yaml.YAMLError) as err:
-        reason = str(err).strip().splitlines()[0]
-        raise RunConfigError(f"{path} must be plain YAML (UTF-8, safe types); {reason}") from None
 
 
 def read_run_config(run_dir: str | Path, *, trust: bool = False) -> RunConfig:
@@ -417,93 +377,6 @@ def read_run_config(run_dir: str | Path, *, trust: bool = False) -> RunConfig:
         raise RunConfigError(f"{path}: {err}") from None
 
 
-# ------------------------------------------------------------------- run records
-def read_json(path: Path, expect: type, what: str) -> Any:
-    """A JSON file of a run folder, which must hold an ``expect`` (dict or list).
-
-    Raises
-    ------
-    RunConfigError
-        Naming the file: too large, not UTF-8 JSON, or not an ``expect``.
-    """
-    size = path.stat().st_size
-    if size > 16 * MAX_CONFIG_BYTES:
-        raise RunConfigError(f"{path} must be at most {16 * MAX_CONFIG_BYTES} bytes; got {size}")
-    try:
-        data = json.loads(path.read_bytes().decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as err:
-        raise RunConfigError(f"{path} must be UTF-8 JSON; {err}") from None
-    if not isinstance(data, expect):
-        raise RunConfigError(f"{path} must hold {what}; got {type(data).__name__}")
-    return data
-
-
-def _count(path: Path, key: str, value: Any) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise RunConfigError(f"{path}: {key} must be an integer >= 0; got {value!r:.80}")
-
-
-def read_result(run_dir: str | Path) -> dict[str, Any]:
-    """``result.json`` of a run folder (``{}`` if there is none), checked.
-
-    It must be a mapping with ``timesteps`` (an integer >= 0), ``status``
-    ``complete`` or ``interrupted`` if given, and numbers where numbers are written.
-    """
-    path = Path(run_dir) / "result.json"
-    if not path.is_file():
-        return {}
-    result: dict[str, Any] = read_json(path, dict, "a mapping (status, timesteps, ...)")
-    if "timesteps" not in result:
-        raise RunConfigError(f"{path} must hold timesteps (the steps trained); got none")
-    _count(path, "timesteps", result["timesteps"])
-    for key in ("n_timesteps", "resumes", "timesteps_discarded"):
-        if key in result:
-            _count(path, key, result[key])
-    status = result.get("status", "complete")
-    if status not in ("complete", "interrupted", "failed"):
-        raise RunConfigError(
-            f"{path}: status must be complete, interrupted or failed; got {status!r:.80}"
-        )
-    for key in ("train_time_s", "steps_per_s", "best_validation_db", "data_time_s"):
-        value = result.get(key)
-        if (
-            value is not None
-            and value not in ("inf", "-inf")
-            and (isinstance(value, bool) or not isinstance(value, int | float))
-        ):
-            raise RunConfigError(f"{path}: {key} must be a number; got {value!r:.80}")
-    final = result.get("final_validation")
-    if final is not None and not isinstance(final, dict):
-        raise RunConfigError(f"{path}: final_validation must be a mapping; got {final!r:.80}")
-    return result
-
-
-def read_history(run_dir: str | Path) -> list[dict[str, Any]]:
-    """``eval_history.json`` of a run folder (``[]`` if there is none), checked.
-
-    A list of mappings, each with ``timesteps`` (an integer >= 0) and ``mse_db``
-    (a number, ``null`` or ``"inf"``).
-    """
-    path = Path(run_dir) / "eval_history.json"
-    if not path.is_file():
-        return []
-    rows: list[Any] = read_json(path, list, "a list of evaluations")
-    for i, row in enumerate(rows):
-        if not isinstance(row, dict):
-            raise RunConfigError(f"{path}: row {i} must be a mapping; got {row!r:.80}")
-        if "timesteps" not in row:
-            raise RunConfigError(f"{path}: row {i} must hold timesteps; got none")
-        _count(path, f"row {i} timesteps", row["timesteps"])
-        v = row.get("mse_db")
-        if (
-            v is not None
-            and v not in ("inf", "-inf")
-            and (isinstance(v, bool) or not isinstance(v, int | float))
-        ):
-            raise RunConfigError(f"{path}: row {i} mse_db must be a number; got {v!r:.80}")
-    return rows
-
-
 # ----------------------------------------------------------------- the one resolver
 def resolve_run_config(
     algo: str,
@@ -517,6 +390,7 @@ def resolve_run_config(
     threads: int = 1,
     device: str = "auto",
     validate_distributions: bool = False,
+    checkpoint_every: float = CHECKPOINT_EVERY_S,
     trust: bool = False,
 ) -> RunConfig:
     """The exact config of a new run: its hyperparameter entry plus the command line's.
@@ -541,6 +415,8 @@ def resolve_run_config(
         kalmannet and gru (SB3 agents train on the CPU).
     validate_distributions : bool
         SB3: keep torch's argument checks of the policy's action distributions.
+    checkpoint_every : float
+        Wall-clock seconds between two checkpoints (:data:`CHECKPOINT_EVERY_S`).
     trust : bool
         Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`
         (``--trust-code``).
@@ -602,6 +478,7 @@ def resolve_run_config(
         "overrides": {"hyperparams": hyperparams or {}, "env_kwargs": env_kwargs or {}},
         "torch_threads": threads,
         "validation_seed": VALIDATION_SEED,
+        "checkpoint_every_s": checkpoint_every,
     }
     if supervised:
         data["timesteps_unit"] = _UNIT_SUPERVISED
