@@ -197,11 +197,11 @@ def test_shipped_hyperparameters_build(algo):
         env_id = ids_without_entry[0] if key == "default" else key
         assert env_id in obsgym.env_ids(), key
         config = resolve_run_config(algo, env_id)
-        assert config["hyperparams_key"] == key
+        assert config.hyperparams_key == key
         venv, _ = make_training_env(config)
-        kwargs = build_algo_kwargs(algo, config["hyperparams"], venv.action_space.shape[0])
-        model = algo_class(algo)(config["hyperparams"]["policy"], venv, device="cpu", **kwargs)
-        assert model.n_envs == config["hyperparams"]["n_envs"]
+        kwargs = build_algo_kwargs(algo, config.hyperparams, venv.action_space.shape[0])
+        model = algo_class(algo)(config.hyperparams["policy"], venv, device="cpu", **kwargs)
+        assert model.n_envs == config.hyperparams["n_envs"]
         venv.close()
 
 
@@ -315,9 +315,9 @@ def test_integral_floats_are_accepted_for_counts():
     assert parser.parse_args(["report", "--episodes", "2.0"]).episodes == 2
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--timesteps", "1.5"])
-    assert resolve_run_config("ppo", "LTIGain-v0", timesteps=1e4)["n_timesteps"] == 10_000
+    assert resolve_run_config("ppo", "LTIGain-v0", timesteps=1e4).n_timesteps == 10_000
     config = resolve_run_config("ppo", "LTIGain-v0", hyperparams={"n_timesteps": "1e6"})
-    assert config["n_timesteps"] == 10**6
+    assert config.n_timesteps == 10**6
 
 
 def test_evaluate_help_prints_a_plain_percent(capsys):

@@ -76,9 +76,9 @@ def test_a_sample_merged_into_the_shipped_entry_builds_the_model():
     for trial in _trials(3, seed=4):
         sample = sample_ppo_params(trial, "obsgym/MultirateGain-v0")
         config = resolve_run_config("ppo", "obsgym/MultirateGain-v0", hyperparams=sample)
-        hp = config["hyperparams"]
-        assert config["env_kwargs"]["gain_scale"] == sample["env_kwargs"]["gain_scale"]
-        assert config["env_kwargs"]["history"] == 4  # the entry's own env kwargs are kept
+        hp = config.hyperparams
+        assert config.env_kwargs["gain_scale"] == sample["env_kwargs"]["gain_scale"]
+        assert config.env_kwargs["history"] == 4  # the entry's own env kwargs are kept
         venv, _ = make_training_env(config)
         try:
             kwargs = build_algo_kwargs("ppo", hp, int(np.prod(venv.action_space.shape)))

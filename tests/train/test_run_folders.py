@@ -380,7 +380,7 @@ def test_the_config_round_trips_and_is_frozen(good_run):
     config = read_run_config(good_run)
     assert isinstance(config, RunConfig)
     assert yaml.safe_load((good_run / "config.yml").read_text()) == config.as_dict()
-    assert config["env_id"] == config.env_id == "obsgym/LTIGain-v0"
+    assert config.as_dict()["env_id"] == config.env_id == "obsgym/LTIGain-v0"
     with pytest.raises(AttributeError):
         config.seed = 2  # type: ignore[misc]
 

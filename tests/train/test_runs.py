@@ -27,8 +27,10 @@ from train.evaluation.report import NoRunReportedError, run_report
 from train.io import atomic_write, write_json
 from train.runs.config import resolve_run_config
 from train.sb3 import checkpoint
-from train.sb3.checkpoint import CheckpointError, UntrustedRunError
-from train.sb3.train import make_training_env, new_run_dir, train_run
+from train.runs.files import CheckpointError
+from train.sb3.checkpoint import UntrustedRunError
+from train.runs.lifecycle import new_run_dir
+from train.sb3.train import make_training_env, train_run
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -436,14 +438,14 @@ sys.exit(main(sys.argv[3:]))
         ),
     ],
 )
-def test_resume_continues_an_interrupted_run_to_its_budget(
-    tmp_path, monkeypatch, algo, env_id, extra, sig
+def test_resume_continues_an_interrupted_run_to_the_uninterrupted_weights(
+    tmp_path, algo, env_id, extra, sig
 ):
     budget = 300
     argv = ["train", "--algo", algo, "--env", env_id, "--timesteps", str(budget)]
-    argv += ["--runs-dir", str(tmp_path), "--no-progress", "--hyperparams", *extra]
+    argv += ["--no-progress", "--hyperparams", *extra]
     proc = subprocess.run(
-        [sys.executable, "-c", _SELF_SIGNAL, "150", sig, *argv],
+        [sys.executable, "-c", _SELF_SIGNAL, "150", sig, *argv, "--runs-dir", str(tmp_path)],
         cwd=ROOT,
         capture_output=True,
         text=True,
@@ -452,45 +454,35 @@ def test_resume_continues_an_interrupted_run_to_its_budget(
     assert proc.returncode == 130, proc.stderr[-2000:]
     (run_dir,) = (p.parent for p in tmp_path.rglob("config.yml"))
     first = json.loads((run_dir / "result.json").read_text())
-    assert first["status"] == "interrupted" and 0 < first["timesteps"] < budget
-    assert first["timesteps"] + first["timesteps_discarded"] >= 150
+    # stopped at the first boundary after the signal: a rollout's start (PPO: 64 steps)
+    assert first["status"] == "interrupted" and 150 <= first["timesteps"] < budget
+    assert algo == "sac" or first["timesteps"] % 64 == 0
+    state = torch.load(run_dir / "train_state.pt", weights_only=True)
     if algo == "sac":
-        with np.load(run_dir / "replay_buffer.npz", allow_pickle=False) as buf:
-            assert int(buf["pos"]) == first["timesteps"]
-            saved_obs = buf["observations"][:50].copy()
-    restored = {}
-    if algo == "sac":  # in-process, to look at the buffer the resumed model starts from
-        import train.sb3.train as trainer
-
-        def spy(model, path):
-            checkpoint.load_replay_buffer(model, path)
-            restored["pos"] = model.replay_buffer.pos
-            restored["obs"] = model.replay_buffer.observations[:50].copy()
-
-        monkeypatch.setattr(trainer, "load_replay_buffer", spy)
-        trainer.resume_run(run_dir, progress=False)
-    else:
-        proc = _cli_proc("train", "--resume", str(run_dir), "--no-progress")
-        out, err = proc.communicate(timeout=300)
-        assert proc.returncode == 0, err[-2000:]
-        assert f"resuming the run in {run_dir}" in out
+        assert state["replay"]["pos"] == first["timesteps"]
+    proc = _cli_proc("train", "--resume", str(run_dir), "--no-progress")
+    out, err = proc.communicate(timeout=300)
+    assert proc.returncode == 0, err[-2000:]
+    assert f"resuming the run in {run_dir}" in out
     result = json.loads((run_dir / "result.json").read_text())
     assert result["status"] == "complete" and result["resumes"] == 1
-    # Counted on from the saved step, not from 0; PPO ends on whole rollouts of 64 steps,
-    # as the uninterrupted run does (the partial rollout at the signal was discarded).
-    done = budget if algo == "sac" else -(-budget // 64) * 64
-    assert result["timesteps"] == done
     assert result["train_time_s"] >= first["train_time_s"]
-    history = json.loads((run_dir / "eval_history.json").read_text())
-    steps = [h["timesteps"] for h in history]
-    assert steps == sorted(steps) and steps[0] < first["timesteps"] < steps[-1] == done
-    model = load_run(run_dir).load_model()
-    assert model.num_timesteps == done
-    assert not (run_dir / "replay_buffer.npz").exists()
-    if algo == "sac":
-        assert restored["pos"] == first["timesteps"]
-        np.testing.assert_array_equal(restored["obs"], saved_obs)
+    assert not (run_dir / "train_state.pt").exists()
     assert cli.main(["train", "--resume", str(run_dir)]) == 2  # complete: nothing to resume
+
+    assert cli.main([*argv, "--runs-dir", str(tmp_path / "whole")]) == 0
+    (whole,) = (p.parent for p in (tmp_path / "whole").rglob("config.yml"))
+    expected = json.loads((whole / "result.json").read_text())
+    assert result["timesteps"] == expected["timesteps"]  # counted on from the saved step
+    assert result["final_validation"] == expected["final_validation"]
+    def curve(run: Path) -> list[tuple[int, float]]:
+        rows = json.loads((run / "eval_history.json").read_text())
+        return [(row["timesteps"], row["mse_db"]) for row in rows]
+
+    assert curve(run_dir) == curve(whole)
+    a = load_run(run_dir).load_model().policy.state_dict()
+    b = load_run(whole).load_model().policy.state_dict()
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
 
 
 def test_report_checkpoint_best_finds_runs_without_a_final_model(run_copy, tmp_path):
@@ -519,13 +511,13 @@ def test_replay_buffer_round_trip(tmp_path):
         tmp_path, "td3", "obsgym/LTIEstimate-v0", timesteps=120, learning_starts=60, eval_freq=0
     )
     model = run.model
-    checkpoint.save_replay_buffer(model, tmp_path / "rb.npz")
+    torch.save(checkpoint.replay_state(model), tmp_path / "rb.pt")
     venv, _ = make_training_env(run.config)
     other = checkpoint.load_model(run.run_dir / "model.pt", run.config, env=venv)
     venv.close()
-    checkpoint.load_replay_buffer(other, tmp_path / "rb.npz")
+    saved = torch.load(tmp_path / "rb.pt", weights_only=True)
+    checkpoint.load_replay_state(other, saved, tmp_path / "rb.pt")
     a, b = model.replay_buffer, other.replay_buffer
     assert b.pos == a.pos == 120 and not b.full
     for name in ("observations", "next_observations", "actions", "rewards", "dones"):
         np.testing.assert_array_equal(getattr(b, name)[:120], getattr(a, name)[:120])
-    os.remove(tmp_path / "rb.npz")

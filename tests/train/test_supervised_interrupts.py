@@ -146,18 +146,18 @@ def test_a_folder_that_cannot_take_the_state_stops_before_training(tmp_path, mon
         env_kwargs={"horizon": 50},
         device="cpu",
     )
-    real_open = open
+    real_fdopen = os.fdopen
 
-    def efbig_open(file, mode="r", *args, **kwargs):  # the probe of the state: too large
-        if "probe" in str(file) and "w" in mode:
+    def efbig_fdopen(fd, mode="r", *args, **kwargs):  # the probe of the state: too large
+        if "w" in mode:
             raise OSError(errno.EFBIG, os.strerror(errno.EFBIG))
-        return real_open(file, mode, *args, **kwargs)
+        return real_fdopen(fd, mode, *args, **kwargs)
 
-    monkeypatch.setattr("builtins.open", efbig_open)
+    monkeypatch.setattr(os, "fdopen", efbig_fdopen)
     trained = []
-    import train.supervised.train as tr
+    import train.runs.lifecycle as lifecycle
 
-    monkeypatch.setattr(tr, "_run", lambda *a, **k: trained.append(1))
+    monkeypatch.setattr(lifecycle, "_run", lambda *a, **k: trained.append(1))
     with pytest.raises(RunWriteError, match=r"File too large \(EFBIG\); nothing was trained"):
         train_run(config, tmp_path, progress=False)
     assert not trained and not list((tmp_path / "obsgym_LTIEstimate-v0").iterdir())
@@ -193,3 +193,10 @@ def test_a_full_disk_during_training_is_one_line_and_keeps_the_best_weights(
         800
     ]
     assert not [p for p in run_dir.iterdir() if p.name.endswith(".tmp")]
+    # space freed: the run goes on from its last checkpoint to the uninterrupted weights
+    assert main(["train", "--resume", str(run_dir), "--no-progress"]) == 0
+    assert main(_argv("gru", tmp_path / "whole")) == 0
+    (other,) = (p.parent for p in (tmp_path / "whole").rglob("config.yml"))
+    for name in ("model.pt", "last_model.pt"):
+        a, b = load_weights(run_dir / name), load_weights(other / name)
+        assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a), name

@@ -163,7 +163,7 @@ def test_saved_model_reloads_and_evaluates_identically(runs_dir, algo):
         VALIDATION_SEED,
         run.env_kwargs,
         normalizer=run.normalizer(),
-        policy_io=run.config["hyperparams"],
+        policy_io=run.config.hyperparams,
     )
     s = summarize(r)
     assert (

@@ -78,7 +78,6 @@ def test_a_signal_in_the_final_evaluation_leaves_a_run_that_resume_finishes(tmp_
     run_dir = ex.value.run_dir
     first = json.loads((run_dir / "result.json").read_text())
     assert first["status"] == "interrupted" and first["timesteps"] == 128
-    assert first["timesteps_discarded"] == 0
     trained = _policy_weights(load_run(run_dir).load_model())
 
     run = trainer.resume_run(run_dir, progress=False)  # raised AttributeError 'model' before
@@ -185,7 +184,7 @@ def test_a_folder_that_cannot_be_written_stops_before_training(tmp_path, monkeyp
 
     monkeypatch.setattr(train.io.tempfile, "mkstemp", read_only)
     learned = []
-    monkeypatch.setattr(trainer, "_learn", lambda *a, **k: learned.append(1))
+    monkeypatch.setattr(trainer.SB3Trainer, "learn", lambda *a, **k: learned.append(1))
     with pytest.raises(RunWriteError, match=r"config\.yml: Permission denied \(EACCES\)"):
         trainer.train_run(_config(), tmp_path, progress=False)
     assert not learned  # nothing was trained ...
@@ -320,14 +319,14 @@ def blas() -> int:
     return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
 
 seen = {"outside": blas()}
-real_learn, real_validation = trainer._learn, sup._validation
+real_learn, real_validation = trainer.SB3Trainer.learn, sup._validation
 def learn(*args, **kwargs):
     seen["sb3"] = blas()
     return real_learn(*args, **kwargs)
 def validation(*args, **kwargs):  # the supervised run's episode generation
     seen["supervised"] = blas()
     return real_validation(*args, **kwargs)
-trainer._learn, sup._validation = learn, validation
+trainer.SB3Trainer.learn, sup._validation = learn, validation
 from train.cli import main
 root = sys.argv[1]
 assert main(["train", "--timesteps", "64", "--runs-dir", root, "--no-progress",

@@ -66,7 +66,7 @@ def test_every_entry_builds_under_rl_zoo3_and_matches_obsgym_train(algo, env_id,
     manager, model, saved = zoo_setup(algo, env_id, tmp_path)
     capsys.readouterr()  # zoo prints the hyperparameters
     config = resolve_run_config(algo, env_id)
-    hp = config["hyperparams"]
+    hp = config.hyperparams
     venv, normalizer = make_training_env(config)
     try:
         # Same entry: what zoo saved is the file's entry (zoo adds gamma to `normalize`, SAC
@@ -88,7 +88,7 @@ def test_every_entry_builds_under_rl_zoo3_and_matches_obsgym_train(algo, env_id,
             ours.lr_schedule(0.5)
         )
         assert model.env.num_envs == hp["n_envs"]
-        assert manager.env_kwargs == config["env_kwargs"]
+        assert manager.env_kwargs == config.env_kwargs
         assert (model.get_vec_normalize_env() is not None) == (normalizer is not None)
         if normalizer is not None:
             zoo_norm = model.get_vec_normalize_env()
@@ -108,7 +108,7 @@ def test_the_recurrent_file_has_zoo_name_and_obsgym_name():
     assert hyperparams_path("recurrent-ppo").name == "ppo_lstm.yml"
     assert hyperparams_path("recurrent-ppo").is_file()
     config = resolve_run_config("recurrent-ppo", "obsgym/LTIGain-v0")
-    assert config["hyperparams"]["policy"] == "MlpLstmPolicy"
+    assert config.hyperparams["policy"] == "MlpLstmPolicy"
 
 
 def test_shipped_files_use_only_keys_zoo_reads():

@@ -85,7 +85,7 @@ def test_layout_and_config_are_read_as_zoo_wrote_them(zoo_runs):
     assert run.algo == "ppo" and run.env_id == "obsgym/OutlierGain-v0"
     assert run.env_kwargs == {"history": 2, "gain_scale": 10.0}
     assert (
-        run.config["hyperparams"]["env_wrapper"][1] == "train.sb3.gym_wrappers.InnovationLogWrapper"
+        run.config.hyperparams["env_wrapper"][1] == "train.sb3.gym_wrappers.InnovationLogWrapper"
     )
     assert run.normalizer() is None  # rewards only: the actions need no statistics
 
@@ -102,7 +102,7 @@ def test_model_from_weights_acts_as_zoo_saved_it(zoo_runs):
         model.predict(obs.astype(np.float32), deterministic=True)[0],
         reference.predict(obs.astype(np.float32), deterministic=True)[0],
     )
-    hp = run.config["hyperparams"]
+    hp = run.config.hyperparams
     ours = summarize(rollout(model, run.env_id, 4, 10_000, run.env_kwargs, policy_io=hp))
     theirs = summarize(rollout(reference, run.env_id, 4, 10_000, run.env_kwargs, policy_io=hp))
     assert ours["mse_db"] == theirs["mse_db"]
@@ -209,7 +209,7 @@ def test_obsgym_evaluate_reads_a_zoo_run(zoo_runs, capsys):
     run = load_zoo_run(run_dir)
     expected = summarize(
         rollout(
-            reference, run.env_id, 3, 10_000, run.env_kwargs, policy_io=run.config["hyperparams"]
+            reference, run.env_id, 3, 10_000, run.env_kwargs, policy_io=run.config.hyperparams
         )
     )
     assert f"MSE {expected['mse_db']:+.3f} dB" in out
