@@ -107,7 +107,10 @@ def test_the_lock_refuses_links_by_itself(tmp_path):
     target.write_text(_SECRET)
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / ".lock").symlink_to(target)
-    with pytest.raises(RunFolderLinkError, match="symbolic link"), run_folder_lock(tmp_path / "run"):
+    with (
+        pytest.raises(RunFolderLinkError, match="symbolic link"),
+        run_folder_lock(tmp_path / "run"),
+    ):
         pass
     (tmp_path / "run" / ".lock").unlink()
     os.link(target, tmp_path / "run" / ".lock")

@@ -26,10 +26,10 @@ from train.evaluation.evaluate import evaluate_run, load_run, scan_runs
 from train.evaluation.report import NoRunReportedError, run_report
 from train.io import atomic_write, write_json
 from train.runs.config import resolve_run_config
-from train.sb3 import checkpoint
 from train.runs.files import CheckpointError
-from train.sb3.checkpoint import UntrustedRunError
 from train.runs.lifecycle import new_run_dir
+from train.sb3 import checkpoint
+from train.sb3.checkpoint import UntrustedRunError
 from train.sb3.train import make_training_env, train_run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -475,6 +475,7 @@ def test_resume_continues_an_interrupted_run_to_the_uninterrupted_weights(
     expected = json.loads((whole / "result.json").read_text())
     assert result["timesteps"] == expected["timesteps"]  # counted on from the saved step
     assert result["final_validation"] == expected["final_validation"]
+
     def curve(run: Path) -> list[tuple[int, float]]:
         rows = json.loads((run / "eval_history.json").read_text())
         return [(row["timesteps"], row["mse_db"]) for row in rows]

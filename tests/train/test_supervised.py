@@ -32,8 +32,8 @@ from obsgym import datasets
 from train.cli import main
 from train.evaluation.evaluate import evaluate_run, find_runs, load_run
 from train.runs.config import resolve_run_config
-from train.runs.interrupts import TrainingInterrupted
 from train.runs.hyperparams import HyperparameterError, resolve_device
+from train.runs.interrupts import TrainingInterrupted
 from train.supervised.data import EpisodeDataset, episode_loader
 from train.supervised.models import GRUFilter, KalmanNet, PlantModel
 from train.supervised.runner import WeightsError, load_estimator, load_weights

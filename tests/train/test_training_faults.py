@@ -20,11 +20,11 @@ from train import cli
 from train.config import MSE_CALLBACK
 from train.evaluation.evaluate import load_run
 from train.runs.config import resolve_run_config
+from train.runs.files import RunWriteError
+from train.runs.interrupts import TrainingInterrupted
+from train.runs.lock import RunFolderBusyError, run_folder_lock
 from train.sb3 import train as trainer
 from train.sb3.callbacks import MSEEvalCallback
-from train.runs.interrupts import TrainingInterrupted
-from train.runs.files import RunWriteError
-from train.runs.lock import RunFolderBusyError, run_folder_lock
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -38,8 +38,8 @@ import yaml
 import obsgym
 from train.config import DEFAULT_POLICY, ZOO_ALGOS
 from train.runs.config import RunConfig, RunConfigError, validate_config
-from train.runs.records import safe_yaml
 from train.runs.files import CheckpointError
+from train.runs.records import safe_yaml
 from train.sb3.algorithms import algo_class, build_algo_kwargs
 from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import make_policy_io

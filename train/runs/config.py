@@ -328,7 +328,7 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
     device = data.get("device")
     if device is not None and device not in ("cpu", "cuda"):
         raise RunConfigError(f"device must be 'cpu' or 'cuda'; got {device!r:.80}")
-    texts = {}
+    texts: dict[str, Any] = {}
     for key in ("hyperparams_file", "hyperparams_key", "timesteps_unit", "source", "zoo_algo"):
         value = data.get(key)
         if value is not None and not isinstance(value, str):

@@ -24,9 +24,9 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 from train.evaluation.rollout import rollout, summarize
 from train.io import atomic_write
-from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
 from train.runs.files import writing
 from train.runs.records import write_history
+from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
 
 __all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
 

@@ -61,15 +61,15 @@ __all__ = [
     "load_legacy_normalizer",
     "load_model",
     "load_model_state",
-    "model_from_state",
     "load_normalizer",
     "load_normalizer_stats",
     "load_replay_state",
+    "model_from_state",
     "model_state",
-    "save_model",
-    "save_normalizer",
     "replay_bytes",
     "replay_state",
+    "save_model",
+    "save_normalizer",
 ]
 
 #: Version tag stored in every model file.
@@ -173,9 +173,7 @@ def save_model(model: Any, path: str | Path) -> None:
     save_torch(model_state(model), path)
 
 
-def load_model(
-    path: str | Path, config: RunConfig, *, env: Any = None, device: str = "cpu"
-) -> Any:
+def load_model(path: str | Path, config: RunConfig, *, env: Any = None, device: str = "cpu") -> Any:
     """Rebuild the SB3 model of ``config`` and load the tensors of ``path`` into it.
 
     Parameters
@@ -365,7 +363,9 @@ def replay_state(model: Any) -> dict[str, Any]:
 def replay_bytes(model: Any) -> int:
     """Bytes of the replay buffer once full (what :func:`replay_state` holds at most)."""
     buf = model.replay_buffer
-    return sum(int(getattr(buf, n).nbytes) for n in _BUFFER_ARRAYS if getattr(buf, n, None) is not None)
+    return sum(
+        int(getattr(buf, n).nbytes) for n in _BUFFER_ARRAYS if getattr(buf, n, None) is not None
+    )
 
 
 def load_replay_state(model: Any, state: dict[str, Any], path: Path) -> None:

@@ -333,7 +333,9 @@ class SB3Trainer:
     def state_bytes(self) -> int:
         """The model with its optimisers' moments, the actions of the budget, the replay buffer."""
         params = sum(p.numel() * p.element_size() for p in self.model.policy.parameters())
-        budget_batches = planned_timesteps(self.model, self.config.n_timesteps) // self.venv.num_envs
+        budget_batches = (
+            planned_timesteps(self.model, self.config.n_timesteps) // self.venv.num_envs
+        )
         action = np.zeros(self.venv.action_space.shape, np.float32)
         actions = budget_batches * self.venv.num_envs * action.nbytes
         buffer = replay_bytes(self.model) if isinstance(self.model, OffPolicyAlgorithm) else 0
@@ -408,9 +410,7 @@ class SB3Trainer:
                 )
             else:  # resumed after the last update: the logger and callback learn never set
                 model.set_logger(
-                    configure_logger(
-                        model.verbose, model.tensorboard_log, self.config.algo, False
-                    )
+                    configure_logger(model.verbose, model.tensorboard_log, self.config.algo, False)
                 )
                 self.callback.init_callback(model)
 
@@ -452,7 +452,7 @@ def train_run(
     on_start: Callable[[Path], None] | None = None,
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
 ) -> RunResult:
-    """Train the agent of ``config`` and save its run folder (:func:`train.runs.lifecycle.train_run`).
+    """Train the agent of ``config`` and save its run folder (the lifecycle's ``train_run``).
 
     ``on_start(run_dir)`` is called once the folder and ``config.yml`` are
     written, just before training; ``on_evaluation`` with each evaluation's
@@ -484,7 +484,7 @@ def resume_run(
     on_evaluation: Callable[[dict[str, Any]], None] | None = None,
     trust: bool = False,
 ) -> RunResult:
-    """Continue an SB3 run from its training state, to its budget (:func:`train.runs.lifecycle.resume_run`).
+    """Continue an SB3 run from its training state to its budget (the lifecycle's ``resume_run``).
 
     The resumed run ends with the weights of the uninterrupted one; TensorBoard
     appends to the same log. ``trust`` admits wrapper and callback names outside

@@ -50,7 +50,7 @@ class WeightsError(CheckpointError, ObsGymError):
 
 
 def save_weights(module: torch.nn.Module, path: str | Path) -> None:
-    """Write ``module.state_dict()`` (on CPU) to ``path`` atomically; a failure is a ``RunWriteError``."""
+    """Write ``module.state_dict()`` (on CPU) to ``path`` atomically (``RunWriteError`` if not)."""
     save_torch({k: v.detach().cpu().clone() for k, v in module.state_dict().items()}, path)
 
 

@@ -219,7 +219,6 @@ def _batch_step(
                 pr.stopped_early = True
 
 
-
 class SupervisedTrainer:
     """KalmanNet or the GRU filter on an id's episodes (a :class:`train.runs.lifecycle.Trainer`).
 
@@ -349,7 +348,7 @@ class SupervisedTrainer:
             writer.close()
 
     def save_agent(self) -> None:
-        """``last_model.pt`` (the current weights), ``model.pt`` and ``best_model.pt`` (the best)."""
+        """``last_model.pt`` (the current weights), ``model.pt`` and ``best_model.pt`` (best)."""
         save_weights(self.module, self.run_dir / WEIGHTS["last"])
         best = self._best_module()
         save_weights(best, self.run_dir / WEIGHTS["final"])
@@ -406,7 +405,7 @@ def train_run(
     command: str | None = None,
     on_start: Callable[[Path], None] | None = None,
 ) -> RunResult:
-    """Train the estimator of ``config`` and save its run folder (:func:`train.runs.lifecycle.train_run`).
+    """Train the estimator of ``config`` and save its run folder (the lifecycle's ``train_run``).
 
     Raises
     ------

@@ -32,8 +32,8 @@ import yaml
 from obsgym.threads import BLAS_ENV_VARS
 from train.config import merge
 from train.io import slug, write_json
-from train.sb3.train import train_run
 from train.runs.hyperparams import SUPERVISED_ALGOS
+from train.sb3.train import train_run
 from train.supervised.train import train_run as train_supervised
 from train.sweep.grid import Trial, config_id, trial_config
 
