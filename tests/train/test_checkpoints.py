@@ -150,3 +150,31 @@ def test_writing_the_state_does_not_change_the_weights(tmp_path):
     wa, wb = _weights(a), _weights(b)
     assert wa.keys() == wb.keys() == {"best_model.pt", "last_model.pt", "model.pt"}
     assert all(_same(wa[name], wb[name]) for name in wa)
+
+
+#: What an agent ships with: no training state, no TensorBoard log.
+_SHIPPED = ("config.yml", "result.json", "eval_history.csv", "eval_history.json")
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        [*_PPO, "--timesteps", "128"],
+        ["--algo", "gru", *_SUPERVISED, *_ARCH["gru"], "--timesteps", "1000"],
+    ],
+    ids=["ppo", "gru"],
+)
+def test_a_shipped_agent_loads_without_its_training_state(tmp_path, capsys, args):
+    assert cli.main(_argv(args, tmp_path / "runs")) == 0
+    (run_dir,) = (p.parent for p in (tmp_path / "runs").rglob("config.yml"))
+    shipped = tmp_path / "shipped"
+    shipped.mkdir()
+    for path in run_dir.iterdir():
+        if path.name in _SHIPPED or path.suffix in (".pt", ".npz"):
+            (shipped / path.name).write_bytes(path.read_bytes())
+    if "ppo" in args:  # the agent's weights hold no optimiser state
+        params = load_state(shipped / "model.pt")["params"]
+        assert list(params) == ["policy"]
+    capsys.readouterr()
+    assert cli.main(["evaluate", "--model", str(shipped), "--episodes", "2", "--no-progress"]) == 0
+    assert "MSE" in capsys.readouterr().out

@@ -1,7 +1,7 @@
 """The Stable-Baselines3 path: training runs, the evaluation callback, vec envs, transforms.
 
-- :mod:`train.sb3.train`: ``obsgym train`` for PPO, SAC, TD3 and RecurrentPPO
-  (run folders, hyperparameters, interrupts and ``--resume``);
+- :mod:`train.sb3.train`: ``obsgym train`` for PPO, SAC, TD3 and RecurrentPPO, the
+  :class:`~train.runs.lifecycle.Trainer` of the run lifecycle;
 - :mod:`train.sb3.algorithms`: the algorithm classes and their constructor arguments
   (schedules, activations, action noise) from a hyperparameter entry;
 - :mod:`train.sb3.checkpoint`: saving and loading models, ``VecNormalize`` statistics
@@ -11,7 +11,4 @@
 - :mod:`train.sb3.transforms`: obsgym's observation, action and reward transforms,
   one implementation on ``N`` rows (arithmetic in :mod:`train.sb3.gating`), run on a
   vector env by :mod:`train.sb3.wrappers` and on one env by :mod:`train.sb3.gym_wrappers`;
-- :mod:`train.runs.interrupts`, :mod:`train.runs.lock`, :mod:`train.runs.files`:
-  what every training (SB3 and supervised) shares: signals that stop it at a point where
-  its state can be saved, one training per run folder, writes that fail in one line.
 """
