@@ -78,7 +78,7 @@ def crafted(unfinished, tmp_path) -> tuple[Path, Path]:
 
 
 @pytest.mark.parametrize(
-    "name", [".lock", ".model.pt.probe", ".train_state.pt.probe", "tb/PPO_1/events.out"]
+    "name", [".lock", ".model.pt.probe", ".train_state.pt.probe", "tb/ppo_1/events.out"]
 )
 def test_resume_never_writes_through_a_symbolic_link(crafted, capsys, name):
     run_dir, target = crafted
