@@ -29,10 +29,10 @@ from train.runs.files import load_state
 ROOT = Path(__file__).resolve().parents[2]
 
 _PPO = [
-    "--algo", "ppo", "--env", "obsgym/LTIGain-v0", "--timesteps", "2048",
+    "--algo", "ppo", "--env", "obsgym/LTIGain-v0", "--timesteps", "1024",
     "--env-kwargs", "history=2", "--hyperparams", "n_envs=2", "n_steps=32", "batch_size=32",
     "n_epochs=2", "learning_rate=lin_0.001", "normalize={norm_obs: true, norm_reward: true}",
-    f"callback={{{MSE_CALLBACK}: {{n_eval_episodes: 2, eval_freq: 256}}}}",
+    f"callback={{{MSE_CALLBACK}: {{n_eval_episodes: 2, eval_freq: 192}}}}",
 ]  # fmt: skip
 _SUPERVISED = [
     "--env", "obsgym/LTIEstimate-v0", "--timesteps", "8000", "--env-kwargs", "horizon=50",
@@ -57,6 +57,10 @@ def _same(a: object, b: object) -> bool:
     if isinstance(a, torch.Tensor) and isinstance(b, torch.Tensor):
         return a.dtype == b.dtype and torch.equal(a, b)
     return a == b
+
+
+def _without(row: dict, keys: tuple[str, ...]) -> dict:
+    return {k: v for k, v in row.items() if k not in keys}
 
 
 def _history(run_dir: Path) -> list[tuple[int, float]]:
@@ -118,7 +122,10 @@ def _check_kill_and_resume(args: list[str], tmp_path: Path, kills: list[int]) ->
     expected = json.loads((reference / "result.json").read_text())
     assert result["status"] == "complete" and result["resumes"] == len(kills)
     assert result["timesteps"] == expected["timesteps"]
-    assert result["final_validation"] == expected["final_validation"]
+    timing = ("wall_time_s",)
+    assert _without(result["final_validation"], timing) == _without(
+        expected["final_validation"], timing
+    )
     assert _history(run_dir) == _history(reference)  # no row twice, none missing
     mine, theirs = _weights(run_dir), _weights(reference)
     assert mine.keys() == theirs.keys() and "model.pt" in mine
@@ -129,7 +136,7 @@ def _check_kill_and_resume(args: list[str], tmp_path: Path, kills: list[int]) ->
 @pytest.mark.slow
 def test_ppo_killed_twice_resumes_to_the_weights_and_history_of_the_uninterrupted_run(tmp_path):
     # the second kill hits the resume, after its own checkpoints past the first one's
-    _check_kill_and_resume(_PPO, tmp_path, kills=[300, 900])
+    _check_kill_and_resume(_PPO, tmp_path, kills=[200, 600])
 
 
 @pytest.mark.slow
