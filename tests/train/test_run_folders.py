@@ -404,6 +404,6 @@ def test_supervised_and_sb3_runs_share_one_resolver():
     gru = resolve_run_config("gru", "LTIEstimate-v0", device="cpu")
     assert type(sb3) is type(gru) is RunConfig
     assert gru.supervised and not sb3.supervised
-    assert gru.device == "cpu" and "device" not in sb3
+    assert gru.device == "cpu" and "device" not in sb3.as_dict()
     with pytest.raises(RunConfigError, match="env_kwargs of obsgym/LTIEstimate-v0 must be"):
         resolve_run_config("gru", "LTIEstimate-v0", env_kwargs={"histroy": 2}, device="cpu")
