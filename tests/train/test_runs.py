@@ -25,7 +25,7 @@ from train.config import MSE_CALLBACK
 from train.evaluation.evaluate import evaluate_run, load_run, scan_runs
 from train.evaluation.report import NoRunReportedError, run_report
 from train.io import atomic_write, write_json
-from train.runs.config import resolve_run_config
+from train.runs.config import resolve_run_config, validate_config
 from train.runs.files import CheckpointError
 from train.runs.lifecycle import new_run_dir
 from train.sb3 import checkpoint
@@ -186,8 +186,8 @@ def test_a_corrupted_weights_file_names_the_file(run_copy):
 
 
 def test_a_model_file_of_another_algorithm_is_refused(run_copy):
-    config = yaml.safe_load((run_copy / "config.yml").read_text())
-    config["algo"] = "td3"
+    data = yaml.safe_load((run_copy / "config.yml").read_text())
+    config = validate_config({**data, "algo": "td3", "hyperparams": {"policy": "MlpPolicy"}})
     with pytest.raises(CheckpointError, match=r"must be a TD3 .*got a 'PPO'"):
         checkpoint.load_model(run_copy / "model.pt", config)
 
