@@ -474,7 +474,10 @@ def test_resume_continues_an_interrupted_run_to_the_uninterrupted_weights(
     (whole,) = (p.parent for p in (tmp_path / "whole").rglob("config.yml"))
     expected = json.loads((whole / "result.json").read_text())
     assert result["timesteps"] == expected["timesteps"]  # counted on from the saved step
-    assert result["final_validation"] == expected["final_validation"]
+    final, same = result["final_validation"], expected["final_validation"]
+    assert {k: final[k] for k in final if k != "wall_time_s"} == {
+        k: same[k] for k in same if k != "wall_time_s"
+    }
 
     def curve(run: Path) -> list[tuple[int, float]]:
         rows = json.loads((run / "eval_history.json").read_text())
