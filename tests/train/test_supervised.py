@@ -313,6 +313,6 @@ def test_every_shipped_entry_is_a_registered_id_with_valid_hyperparameters(algo:
         env_id = "obsgym/GPSWheelEstimate-v0" if key == "default" else key  # no entry
         assert resolve_env_id(env_id) == env_id
         cfg = resolve_run_config(algo, env_id, device="cpu")
-        assert cfg["hyperparams_key"] == key
+        assert cfg.hyperparams_key == key
         # complete entries (rl-zoo semantics): nothing left to the defaults but env_kwargs
         assert set(table[key]) >= {"n_timesteps", "learning_rate", "batch_size", "eval_freq"}
