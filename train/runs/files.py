@@ -27,8 +27,6 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-import torch
-
 from baselines.errors import ObsGymError
 from train.config import CLIError
 from train.io import atomic_write
@@ -99,6 +97,8 @@ def writing(path: str | Path) -> Iterator[None]:
 
 def save_torch(obj: Any, path: str | Path) -> None:
     """``torch.save(obj)`` to ``path``, atomically; a failure is a :class:`RunWriteError`."""
+    import torch  # the train extra; the rest of this module needs none
+
     with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
         torch.save(obj, fh)
 
@@ -166,6 +166,8 @@ def load_state(path: str | Path) -> dict[str, Any]:
         holds anything but tensors and primitive containers (a pickled object
         is refused, never executed).
     """
+    import torch
+
     path = Path(path)
     if not path.is_file():
         raise CheckpointError(f"{path} does not exist")
