@@ -21,6 +21,7 @@ from train.evaluation.aggregate import (
     stratified_bootstrap_ci,
     write_group_rows,
 )
+from train.runs.config import RunConfig
 
 
 # ------------------------------------------------------------------------- IQM
@@ -158,9 +159,9 @@ def test_curve_title_promises_only_the_band_it_draws(tmp_path: Path) -> None:
 
 
 def _fake(tmp_path: Path, label: str, seed: int, gamma: float, db: float):
-    config = {"algo": "ppo", "env_id": "obsgym/LTIGain-v0", "seed": seed, "n_timesteps": 10,
-              "hyperparams": {"gamma": gamma, "n_timesteps": 10},
-              "overrides": {"hyperparams": {"gamma": gamma}}}  # fmt: skip
+    config = RunConfig(algo="ppo", env_id="obsgym/LTIGain-v0", seed=seed, n_timesteps=10,
+                       hyperparams={"gamma": gamma, "n_timesteps": 10}, env_kwargs={},
+                       overrides={"hyperparams": {"gamma": gamma}})  # fmt: skip
     run = SimpleNamespace(label=label, algo="ppo", config=config, path=tmp_path / label)
     row = SimpleNamespace(estimator=label, kind="agent", summary={"mse_db": db})
     return run, row
@@ -178,7 +179,7 @@ def test_seed_groups_by_configuration(tmp_path: Path) -> None:
     groups = seed_groups("obsgym/LTIGain-v0", [kalman, *rows], runs)
     assert len(groups) == 2
     g = next(g for g in groups if g.n_seeds == 3)
-    assert g.key == config_key(runs[0].config) != config_key(runs[3].config)
+    assert g.key == config_key(runs[0].config.as_dict()) != config_key(runs[3].config.as_dict())
     assert g.seeds == [0, 1, 2] and g.stats["mean_db"] == 3.0 and g.stats["iqm_db"] == 3.0
     assert g.stats["mean_ci_low_db"] <= 3.0 <= g.stats["mean_ci_high_db"]
     assert g.stats["mean_ci_low_db"] >= 1.0 and g.stats["mean_ci_high_db"] <= 6.0

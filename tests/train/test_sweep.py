@@ -118,7 +118,7 @@ def test_trial_command_is_the_obsgym_train_run(tmp_path: Path) -> None:
     )
     assert from_cli == from_trial
     assert args.runs_dir == str(tmp_path)
-    assert from_trial["hyperparams"]["policy_kwargs"]["net_arch"] == [32, 32]
+    assert from_trial.hyperparams["policy_kwargs"]["net_arch"] == [32, 32]
     assert trial.command().startswith("obsgym train --algo ppo --env obsgym/LTIGain-v0")
 
 
