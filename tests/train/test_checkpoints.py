@@ -29,10 +29,10 @@ from train.runs.files import load_state
 ROOT = Path(__file__).resolve().parents[2]
 
 _PPO = [
-    "--algo", "ppo", "--env", "obsgym/LTIGain-v0", "--timesteps", "1024",
+    "--algo", "ppo", "--env", "obsgym/LTIGain-v0", "--timesteps", "2048",
     "--env-kwargs", "history=2", "--hyperparams", "n_envs=2", "n_steps=32", "batch_size=32",
     "n_epochs=2", "learning_rate=lin_0.001", "normalize={norm_obs: true, norm_reward: true}",
-    f"callback={{{MSE_CALLBACK}: {{n_eval_episodes: 2, eval_freq: 192}}}}",
+    f"callback={{{MSE_CALLBACK}: {{n_eval_episodes: 2, eval_freq: 128}}}}",
 ]  # fmt: skip
 _SUPERVISED = [
     "--env", "obsgym/LTIEstimate-v0", "--timesteps", "8000", "--env-kwargs", "horizon=50",
@@ -79,8 +79,17 @@ def _steps_saved(run_dir: Path) -> int:
     return int(state["progress"]["steps"])
 
 
-def _kill_once_saved(argv: list[str], runs_root: Path, run_dir: Path | None, past: int) -> Path:
-    """Start ``obsgym <argv>``; SIGKILL it once its state on disk is past ``past`` steps."""
+def _history_past_state(run_dir: Path) -> bool:
+    """The history on disk holds rows past the training state: a kill now leaves them stale."""
+    try:
+        rows = json.loads((run_dir / "eval_history.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return bool(rows) and rows[-1]["timesteps"] > _steps_saved(run_dir) + 256
+
+
+def _kill_when(argv: list[str], runs_root: Path, run_dir: Path | None, ready) -> Path:
+    """Start ``obsgym <argv>``; SIGKILL it once ``ready(run_dir)`` holds."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "train", *argv],
         cwd=ROOT,
@@ -94,7 +103,7 @@ def _kill_once_saved(argv: list[str], runs_root: Path, run_dir: Path | None, pas
             if run_dir is None:
                 found = [p.parent for p in runs_root.rglob("config.yml")]
                 run_dir = found[0] if found else None
-            if run_dir is not None and _steps_saved(run_dir) > past:
+            if run_dir is not None and ready(run_dir):
                 os.kill(proc.pid, signal.SIGKILL)
                 break
             time.sleep(0.02)
@@ -107,20 +116,23 @@ def _kill_once_saved(argv: list[str], runs_root: Path, run_dir: Path | None, pas
     return run_dir
 
 
-def _check_kill_and_resume(args: list[str], tmp_path: Path, kills: list[int]) -> None:
+def _check_kill_and_resume(args: list[str], tmp_path: Path, past: int, again: bool) -> None:
+    """Kill a run once its state is past ``past`` steps; ``again``: kill its resume too."""
     assert cli.main(_argv(args, tmp_path / "reference")) == 0
     (reference,) = (p.parent for p in (tmp_path / "reference").rglob("config.yml"))
 
     runs = tmp_path / "killed"
-    run_dir = _kill_once_saved(_argv(args, runs, "--checkpoint-every", "0"), runs, None, kills[0])
-    for past in kills[1:]:  # a resume killed in its turn
-        resume = ["train", "--resume", str(run_dir), "--no-progress", "--checkpoint-every", "0"]
-        _kill_once_saved(resume, runs, run_dir, past)
+    argv = _argv(args, runs, "--checkpoint-every", "0")
+    run_dir = _kill_when(argv, runs, None, lambda run: _steps_saved(run) > past)
+    if again:  # a resume that writes no state, killed once its history is past the state's
+        resume = ["train", "--resume", str(run_dir), "--no-progress", "--checkpoint-every", "300"]
+        _kill_when(resume, runs, run_dir, _history_past_state)
     assert cli.main(["train", "--resume", str(run_dir), "--no-progress"]) == 0
 
     result = json.loads((run_dir / "result.json").read_text())
     expected = json.loads((reference / "result.json").read_text())
-    assert result["status"] == "complete" and result["resumes"] == len(kills)
+    # the killed resume wrote no state: the count is that of the state resumed from, plus one
+    assert result["status"] == "complete" and result["resumes"] == 1
     assert result["timesteps"] == expected["timesteps"]
     timing = ("wall_time_s",)
     assert _without(result["final_validation"], timing) == _without(
@@ -135,15 +147,14 @@ def _check_kill_and_resume(args: list[str], tmp_path: Path, kills: list[int]) ->
 
 @pytest.mark.slow
 def test_ppo_killed_twice_resumes_to_the_weights_and_history_of_the_uninterrupted_run(tmp_path):
-    # the second kill hits the resume, after its own checkpoints past the first one's
-    _check_kill_and_resume(_PPO, tmp_path, kills=[200, 600])
+    _check_kill_and_resume(_PPO, tmp_path, past=200, again=True)
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("algo", ["gru", "kalmannet"])
 def test_a_supervised_run_killed_resumes_to_the_weights_of_the_uninterrupted_run(tmp_path, algo):
     args = ["--algo", algo, *_SUPERVISED, *_ARCH[algo]]
-    _check_kill_and_resume(args, tmp_path, kills=[2500])
+    _check_kill_and_resume(args, tmp_path, past=2500, again=False)
 
 
 def test_writing_the_state_does_not_change_the_weights(tmp_path):
