@@ -84,9 +84,7 @@ def test_layout_and_config_are_read_as_zoo_wrote_them(zoo_runs):
     run = load_zoo_run(run_dir)
     assert run.algo == "ppo" and run.env_id == "obsgym/OutlierGain-v0"
     assert run.env_kwargs == {"history": 2, "gain_scale": 10.0}
-    assert (
-        run.config.hyperparams["env_wrapper"][1] == "train.sb3.gym_wrappers.InnovationLogWrapper"
-    )
+    assert run.config.hyperparams["env_wrapper"][1] == "train.sb3.gym_wrappers.InnovationLogWrapper"
     assert run.normalizer() is None  # rewards only: the actions need no statistics
 
 
@@ -208,9 +206,7 @@ def test_obsgym_evaluate_reads_a_zoo_run(zoo_runs, capsys):
     reference = PPO.load(run_dir / "obsgym-OutlierGain-v0.zip", device="cpu")  # trusted here
     run = load_zoo_run(run_dir)
     expected = summarize(
-        rollout(
-            reference, run.env_id, 3, 10_000, run.env_kwargs, policy_io=run.config.hyperparams
-        )
+        rollout(reference, run.env_id, 3, 10_000, run.env_kwargs, policy_io=run.config.hyperparams)
     )
     assert f"MSE {expected['mse_db']:+.3f} dB" in out
     # The zip inside the folder works as well, and zoo's normalised run needs --trust-pickle.

@@ -35,7 +35,8 @@ STATE_FILE = "train_state.pt"
 
 def random_state() -> dict[str, Any]:
     """The global random streams of torch, numpy and Python, as tensors and plain values."""
-    name, keys, pos, has_gauss, gauss = np.random.get_state()  # type: ignore[misc]
+    # numpy's global stream (what SB3's rollout buffer draws from), not a Generator
+    name, keys, pos, has_gauss, gauss = np.random.get_state()  # type: ignore[misc]  # noqa: NPY002
     version, py_keys, py_gauss = random.getstate()
     return {
         "torch": torch.get_rng_state(),
@@ -56,7 +57,8 @@ def set_random_state(state: dict[str, Any], path: Path) -> None:
         torch.set_rng_state(state["torch"])
         n = state["numpy"]
         keys = n["keys"].numpy().astype(np.uint32)
-        np.random.set_state((n["name"], keys, int(n["pos"]), int(n["has_gauss"]), n["gauss"]))
+        saved = (n["name"], keys, int(n["pos"]), int(n["has_gauss"]), n["gauss"])
+        np.random.set_state(saved)  # noqa: NPY002
         py = state["python"]
         random.setstate((py["version"], tuple(py["keys"]), py["gauss"]))
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as err:

@@ -104,7 +104,7 @@ def save_torch(obj: Any, path: str | Path) -> None:
 
 
 def probe_write(path: str | Path, n_bytes: int) -> None:
-    """Write ``n_bytes`` next to ``path`` in a new file, then remove it: the folder takes such a file.
+    """Write ``n_bytes`` next to ``path`` in a new file, then remove it: the folder takes that.
 
     Run before a training starts with the size of the largest file it will
     write, so that a read-only folder, a full disk or a file-size limit

@@ -125,7 +125,7 @@ class Trainer(Protocol):
         """The final validation of the agent."""
 
     def result(self, status: str, final: dict[str, Any] | None) -> dict[str, Any]:
-        """``result.json``: ``status``, ``timesteps``, ``n_timesteps``, times, ``final_validation``."""
+        """``result.json``: ``status``, ``timesteps``, ``n_timesteps``, times, final validation."""
 
     def close(self) -> None:
         """Release what the trainer holds (envs)."""
