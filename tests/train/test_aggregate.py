@@ -21,6 +21,7 @@ from train.evaluation.aggregate import (
     seed_groups,
     stratified_bootstrap_ci,
 )
+from train.runs.config import RunConfig
 
 
 # ------------------------------------------------------------------------- IQM
@@ -158,9 +159,9 @@ def test_curve_title_promises_only_the_band_it_draws(tmp_path: Path) -> None:
 
 
 def _fake(tmp_path: Path, label: str, seed: int, gamma: float, db: float):
-    config = {"algo": "ppo", "env_id": "obsgym/LTIGain-v0", "seed": seed, "n_timesteps": 10,
-              "hyperparams": {"gamma": gamma, "n_timesteps": 10},
-              "overrides": {"hyperparams": {"gamma": gamma}}}  # fmt: skip
+    config = RunConfig(algo="ppo", env_id="obsgym/LTIGain-v0", seed=seed, n_timesteps=10,
+                       hyperparams={"gamma": gamma, "n_timesteps": 10}, env_kwargs={},
+                       overrides={"hyperparams": {"gamma": gamma}})  # fmt: skip
     run = SimpleNamespace(label=label, algo="ppo", config=config, path=tmp_path / label)
     row = SimpleNamespace(name=label, kind="agent", summary={"mse_db": db})
     return run, row
@@ -202,7 +203,7 @@ def test_seed_groups_by_configuration(tmp_path: Path) -> None:
 def test_report_groups_real_runs(tmp_path: Path) -> None:
     """Two seeds of one configuration and one of another: two groups in every report file."""
     from train.evaluation.report import run_report
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.sb3.train import train_run
 
     hp = {

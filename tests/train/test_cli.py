@@ -187,7 +187,7 @@ def test_bad_hyperparameter_is_a_clear_error(tmp_path, capsys, extra, message):
 @pytest.mark.parametrize("algo", ALGOS)
 def test_shipped_hyperparameters_build(algo):
     """Every entry of every shipped YAML names an id, builds its env and its algorithm."""
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
     from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 
     table = yaml.safe_load(hyperparams_path(algo).read_text())
@@ -197,11 +197,11 @@ def test_shipped_hyperparameters_build(algo):
         env_id = ids_without_entry[0] if key == "default" else key
         assert env_id in obsgym.env_ids(), key
         config = resolve_run_config(algo, env_id)
-        assert config["hyperparams_key"] == key
+        assert config.hyperparams_key == key
         venv, _ = make_training_env(config)
-        kwargs = build_algo_kwargs(algo, config["hyperparams"], venv.action_space.shape[0])
-        model = algo_class(algo)(config["hyperparams"]["policy"], venv, device="cpu", **kwargs)
-        assert model.n_envs == config["hyperparams"]["n_envs"]
+        kwargs = build_algo_kwargs(algo, config.hyperparams, venv.action_space.shape[0])
+        model = algo_class(algo)(config.hyperparams["policy"], venv, device="cpu", **kwargs)
+        assert model.n_envs == config.hyperparams["n_envs"]
         venv.close()
 
 
@@ -310,16 +310,16 @@ def test_a_folder_that_cannot_be_written_is_refused(tmp_path, monkeypatch, capsy
 
 
 def test_integral_floats_are_accepted_for_counts():
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
 
     parser = cli.build_parser()
     assert parser.parse_args(["train", "--timesteps", "1e4"]).timesteps == 10_000
     assert parser.parse_args(["report", "--episodes", "2.0"]).episodes == 2
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--timesteps", "1.5"])
-    assert resolve_run_config("ppo", "LTIGain-v0", timesteps=1e4)["n_timesteps"] == 10_000
+    assert resolve_run_config("ppo", "LTIGain-v0", timesteps=1e4).n_timesteps == 10_000
     config = resolve_run_config("ppo", "LTIGain-v0", hyperparams={"n_timesteps": "1e6"})
-    assert config["n_timesteps"] == 10**6
+    assert config.n_timesteps == 10**6
 
 
 def test_evaluate_help_prints_a_plain_percent(capsys):

@@ -18,7 +18,7 @@ from train.evaluation.report import (
     _quick_plan,
     _recorded_rate,
 )
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 
 
 @pytest.mark.slow

@@ -17,7 +17,7 @@ from train.config import ALLOWED_NAMES, MSE_CALLBACK, UntrustedNameError, import
 from train.evaluation.evaluate import evaluate_run
 from train.evaluation.rollout import summarize
 from train.evaluation.runs import RunFolderError, load_run, scan_runs
-from train.run_config import RunConfig, RunConfigError, read_run_config, resolve_run_config
+from train.runs.config import RunConfig, RunConfigError, read_run_config, resolve_run_config
 from train.sb3.train import train_run
 from train.supervised.train import train_run as train_supervised
 
@@ -380,7 +380,7 @@ def test_the_config_round_trips_and_is_frozen(good_run):
     config = read_run_config(good_run)
     assert isinstance(config, RunConfig)
     assert yaml.safe_load((good_run / "config.yml").read_text()) == config.as_dict()
-    assert config["env_id"] == config.env_id == "obsgym/LTIGain-v0"
+    assert config.as_dict()["env_id"] == config.env_id == "obsgym/LTIGain-v0"
     with pytest.raises(AttributeError):
         config.seed = 2  # type: ignore[misc]
 
@@ -404,6 +404,6 @@ def test_supervised_and_sb3_runs_share_one_resolver():
     gru = resolve_run_config("gru", "LTIEstimate-v0", device="cpu")
     assert type(sb3) is type(gru) is RunConfig
     assert gru.supervised and not sb3.supervised
-    assert gru.device == "cpu" and "device" not in sb3
+    assert gru.device == "cpu" and "device" not in sb3.as_dict()
     with pytest.raises(RunConfigError, match="env_kwargs of obsgym/LTIEstimate-v0 must be"):
         resolve_run_config("gru", "LTIEstimate-v0", env_kwargs={"histroy": 2}, device="cpu")

@@ -31,9 +31,9 @@ from baselines.protocol import Estimator
 from obsgym import datasets
 from train.cli import main
 from train.evaluation.evaluate import evaluate_run, find_runs, load_run
-from train.run_config import resolve_run_config
-from train.sb3.interrupts import TrainingInterrupted
-from train.supervised.config import HyperparameterError, resolve_device
+from train.runs.config import resolve_run_config
+from train.runs.hyperparams import HyperparameterError, resolve_device
+from train.runs.interrupts import TrainingInterrupted
 from train.supervised.data import EpisodeDataset, episode_loader
 from train.supervised.models import GRUFilter, KalmanNet, PlantModel
 from train.supervised.runner import WeightsError, load_estimator, load_weights
@@ -313,6 +313,6 @@ def test_every_shipped_entry_is_a_registered_id_with_valid_hyperparameters(algo:
         env_id = "obsgym/GPSWheelEstimate-v0" if key == "default" else key  # no entry
         assert resolve_env_id(env_id) == env_id
         cfg = resolve_run_config(algo, env_id, device="cpu")
-        assert cfg["hyperparams_key"] == key
+        assert cfg.hyperparams_key == key
         # complete entries (rl-zoo semantics): nothing left to the defaults but env_kwargs
         assert set(table[key]) >= {"n_timesteps", "learning_rate", "batch_size", "eval_freq"}

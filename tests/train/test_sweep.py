@@ -84,7 +84,7 @@ def test_expand_is_the_full_product_with_stable_ids(tmp_path: Path) -> None:
 
 def test_trial_command_is_the_obsgym_train_run(tmp_path: Path) -> None:
     """The recorded command parses back (``obsgym train``) to the trial's own config."""
-    from train.run_config import resolve_run_config
+    from train.runs.config import resolve_run_config
 
     spec = spec_from_flags(
         ["LTIGain-v0"],
@@ -118,7 +118,7 @@ def test_trial_command_is_the_obsgym_train_run(tmp_path: Path) -> None:
     )
     assert from_cli == from_trial
     assert args.runs_dir == str(tmp_path)
-    assert from_trial["hyperparams"]["policy_kwargs"]["net_arch"] == [32, 32]
+    assert from_trial.hyperparams["policy_kwargs"]["net_arch"] == [32, 32]
     assert trial.command().startswith("obsgym train --algo ppo --env obsgym/LTIGain-v0")
 
 

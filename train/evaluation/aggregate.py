@@ -43,6 +43,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from train.evaluation.render import fmt, md
 from train.io import jsonable, slug
+from train.runs.config import RunConfig
 
 __all__ = [
     "BOOTSTRAP_REPS",
@@ -150,21 +151,17 @@ def stratified_bootstrap_ci(
 
 
 # ---------------------------------------------------------------------- groups
-def config_key(config: Any) -> str:
+def config_key(config: RunConfig) -> str:
     """Eight hex digits naming a run's configuration (algorithm, id, hyperparameters; no seed)."""
-    what = {
-        "algo": config.get("algo"),
-        "env_id": config.get("env_id"),
-        "hyperparams": config.get("hyperparams"),
-    }
+    what = {"algo": config.algo, "env_id": config.env_id, "hyperparams": config.hyperparams}
     text = json.dumps(jsonable(what), sort_keys=True, default=str)
     return hashlib.sha1(text.encode()).hexdigest()[:8]
 
 
-def _describe(config: dict[str, Any]) -> str:
-    over = (config.get("overrides") or {}).get("hyperparams") or {}
-    env_kw = (config.get("overrides") or {}).get("env_kwargs") or {}
-    parts = [f"{config.get('n_timesteps')} steps"]
+def _describe(config: RunConfig) -> str:
+    over = config.overrides.get("hyperparams") or {}
+    env_kw = config.overrides.get("env_kwargs") or {}
+    parts = [f"{config.n_timesteps} steps"]
     if over:
         parts.append(" ".join(f"{k}={json.dumps(v)}" for k, v in sorted(over.items())))
     if env_kw:
@@ -235,7 +232,7 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
                 env_id, run.algo, key, _describe(run.config), [], [], [], np.empty(0)
             )
         g.labels.append(row.name)
-        g.seeds.append(int(run.config.get("seed", -1)))
+        g.seeds.append(run.config.seed)
         g.run_dirs.append(Path(run.path))
         g.scores_db = np.append(g.scores_db, float(row.summary["mse_db"]))
     out = sorted(groups.values(), key=lambda g: (g.algo, g.key))

@@ -61,7 +61,7 @@ def evaluate_run(
         seed,
         run.env_kwargs,
         normalizer=run.normalizer(),
-        policy_io=run.config["hyperparams"],
+        policy_io=run.config.hyperparams,
     )
 
 
@@ -112,7 +112,7 @@ def agent_candidate(
 ) -> Candidate:
     """A saved run as an ``agent`` row of the engine (it acts on the table's id)."""
     supervised = run.supervised  # kalmannet / gru (train.supervised)
-    steps = run.result.get("timesteps", run.config.get("n_timesteps"))
+    steps = run.result.get("timesteps", run.config.n_timesteps)
     kw = ", ".join(f"{k}={v}" for k, v in sorted(run.env_kwargs.items()))
     return Candidate(
         name or run.label,

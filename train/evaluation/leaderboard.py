@@ -276,16 +276,16 @@ def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float])
                 (run, r.mse_db, r.scored_on)
             )
     for (algo, key), items in sorted(groups.items()):
-        items.sort(key=lambda it: int(it[0].config.get("seed", -1)))
+        items.sort(key=lambda it: it[0].config.seed)
         dbs = [db for _, db, _ in items]
         centre, lo, hi = _seed_stats(dbs)
         secs = [times[str(it[0].path)] for it in items]
-        steps = items[0][0].result.get("timesteps", items[0][0].config.get("n_timesteps"))
+        steps = items[0][0].result.get("timesteps", items[0][0].config.n_timesteps)
         out.append(Entry(
             env_id=scores.env_id, entry=f"{algo} [{key}]", kind=LEARNED,
             statistic="IQM over seeds", mse_db=centre, ci_low_db=lo, ci_high_db=hi,
             gap_closed=scores.gap_closed(centre), to_bayes_db=centre - bound_db,
-            n_seeds=len(items), seeds=tuple(int(it[0].config.get("seed", -1)) for it in items),
+            n_seeds=len(items), seeds=tuple(it[0].config.seed for it in items),
             seed_mse_db=tuple(dbs),
             train_time_s=float(np.mean(secs)) if all(map(math.isfinite, secs)) else math.nan,
             scored_on=items[0][2], description=f"{algo}, {steps} training steps per seed",

@@ -51,7 +51,7 @@ from train.evaluation.evaluate import (
 from train.evaluation.memory import check_episode_memory
 from train.evaluation.render import FIELDS, fmt, id_plots, legend, md, records, table, write_csv
 from train.io import write_json
-from train.run_config import resolve_run_config
+from train.runs.config import resolve_run_config
 from train.sb3.train import train_run
 
 __all__ = ["DEFAULT_IDS", "QUICK_IDS", "NoRunReportedError", "quick_report", "run_report"]
@@ -318,8 +318,8 @@ def _recorded_rate(runs_root: Path, env_id: str, algo: str) -> float | None:
 
 def _quick_plan(config: Any, n_episodes: int, out: Path) -> tuple[str, float]:
     """What the main job will do and about how long it takes; and the training rate assumed."""
-    steps = int(config["n_timesteps"])
-    recorded = _recorded_rate(out / "runs", QUICK_IDS[0], config["algo"])
+    steps = int(config.n_timesteps)
+    recorded = _recorded_rate(out / "runs", QUICK_IDS[0], config.algo)
     rate = recorded or QUICK_TYPICAL_STEPS_PER_S
     where = "as the last run here measured" if recorded else "a typical rate on one core"
     train_s = steps / rate
@@ -398,7 +398,7 @@ def quick_report(
     config = resolve_run_config("ppo", QUICK_IDS[0], timesteps=timesteps, seed=0)
     plan, rate = _quick_plan(config, n, out)
     print(plan, flush=True)
-    steps = int(config["n_timesteps"])
+    steps = int(config.n_timesteps)
     t0 = time.perf_counter()
 
     def validation(row: dict[str, Any]) -> None:
@@ -415,7 +415,7 @@ def quick_report(
     print(f"scoring on {n} episodes of {' and '.join(QUICK_IDS)} ...", flush=True)
     intro = [
         f"The main job (`obsgym report --quick`): a PPO agent trained on the spot on "
-        f"`{QUICK_IDS[0]}` ({config['n_timesteps']} steps, shipped hyperparameters, seed 0, "
+        f"`{QUICK_IDS[0]}` ({config.n_timesteps} steps, shipped hyperparameters, seed 0, "
         f"run {md(run.run_dir)}) against every applicable analytic baseline.",
         "",
     ]
