@@ -46,7 +46,6 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -158,8 +157,10 @@ def check_episodes(n_episodes: Any, env_id: str) -> int:
     train.evaluation.memory.EpisodeMemoryError
         If that many episodes of ``env_id`` do not fit in the available memory.
     """
-    if isinstance(n_episodes, bool) or not isinstance(n_episodes, (int, np.integer)) or (
-        n_episodes < 2
+    if (
+        isinstance(n_episodes, bool)
+        or not isinstance(n_episodes, (int, np.integer))
+        or (n_episodes < 2)
     ):
         raise ValueError(f"n_episodes must be an integer >= 2; got {n_episodes!r}")
     check_episode_memory(env_id, int(n_episodes))
@@ -403,32 +404,6 @@ class Scores:
             else Paired.of(r.abs_mse, abs_bound.abs_mse, abs_bound.name),
         )
 
-    def to_markdown(self) -> str:
-        """The table as ``obsgym score`` prints it (:func:`train.evaluation.render.score_table`)."""
-        from train.evaluation.render import score_table
-
-        return score_table(self)
-
-    def __str__(self) -> str:
-        return self.to_markdown()
-
-    def to_csv(self, path: str | Path) -> Path:
-        """Write every number of the table, one line per row; returns ``path``."""
-        from train.evaluation.render import FIELDS, records, write_csv
-
-        write_csv(Path(path), records(self), FIELDS)
-        return Path(path)
-
-    def to_json(self, path: str | Path) -> Path:
-        """Write the id, episodes, seed and every row's numbers as strict JSON; returns ``path``."""
-        from train.evaluation.render import records
-        from train.io import write_json
-
-        doc = {"env_id": self.env_id, "n_episodes": self.n_episodes, "seed": self.seed,
-               "rows": records(self)}  # fmt: skip
-        write_json(Path(path), doc)
-        return Path(path)
-
 
 # ------------------------------------------------------------------------ scoring
 def _scenario(env_id: str, env_kwargs: dict[str, Any]) -> Any:
@@ -486,9 +461,7 @@ def _abs_mse(x: FloatArray, x_hat: FloatArray, steps: tuple[int, int] | None) ->
     return np.where(np.isfinite(err), err, np.inf)
 
 
-def _rollout_row(
-    r: Rollout, steps: tuple[int, int] | None, **fields: Any
-) -> Row:
+def _rollout_row(r: Rollout, steps: tuple[int, int] | None, **fields: Any) -> Row:
     if steps is None:
         ratios = r.ratios()
         summary = summarize(r)
@@ -684,9 +657,7 @@ def score_id(
     kwargs = dict(env_kwargs or {})
     eps = Episodes(env_id, paired_estimate_id(env_id), n_episodes, int(seed), kwargs)
     sc = _scenario(eps.est_id, _scenario_kwargs(kwargs))
-    specs = {
-        k: v for k, v in available_estimators(sc).items() if names is None or k in names
-    }
+    specs = {k: v for k, v in available_estimators(sc).items() if names is None or k in names}
     uncertain = isinstance(sc, UncertainScenario)
     theta = None
     if uncertain:

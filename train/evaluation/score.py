@@ -39,6 +39,8 @@ True
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, fields
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -55,9 +57,11 @@ from train.evaluation.engine import (
     check_episodes,
     score_id,
 )
+from train.evaluation.render import FIELDS, records, score_table, write_csv
 from train.evaluation.rollout import rollout
+from train.io import write_json
 
-__all__ = ["EstimatorFormError", "estimator_form", "score"]
+__all__ = ["EstimatorFormError", "ScoreTable", "estimator_form", "score"]
 
 FloatArray = NDArray[np.float64]
 
@@ -180,6 +184,34 @@ def _candidate(estimator: Any, form: str, name: str, env_id: str) -> Candidate:
         estimator, form, eps.data), form=form)  # fmt: skip
 
 
+@dataclass(frozen=True)
+class ScoreTable(Scores):
+    """The :class:`~train.evaluation.engine.Scores` of :func:`score`, with its own output.
+
+    ``str(table)`` and :meth:`to_markdown` give the table as ``obsgym score`` prints it;
+    :meth:`to_csv` and :meth:`to_json` write every number of every row.
+    """
+
+    def to_markdown(self) -> str:
+        """The table as ``obsgym score`` prints it (:func:`train.evaluation.render.score_table`)."""
+        return score_table(self)
+
+    def __str__(self) -> str:
+        return self.to_markdown()
+
+    def to_csv(self, path: str | Path) -> Path:
+        """Write every number of the table, one line per row; returns ``path``."""
+        write_csv(Path(path), records(self), FIELDS)
+        return Path(path)
+
+    def to_json(self, path: str | Path) -> Path:
+        """Write the id, episodes, seed and every row's numbers as strict JSON; returns ``path``."""
+        doc = {"env_id": self.env_id, "n_episodes": self.n_episodes, "seed": self.seed,
+               "rows": records(self)}  # fmt: skip
+        write_json(Path(path), doc)
+        return Path(path)
+
+
 def score(
     estimator: Any | None,
     env_id: str = "obsgym/LTIEstimate-v0",
@@ -188,7 +220,7 @@ def score(
     seed: int = REPORT_SEED,
     name: str = "yours",
     env_kwargs: dict[str, Any] | None = None,
-) -> Scores:
+) -> ScoreTable:
     """Score ``estimator`` and every applicable baseline and bound on the same episodes.
 
     Parameters
@@ -211,7 +243,7 @@ def score(
 
     Returns
     -------
-    Scores
+    ScoreTable
         The estimator's row first, then the baselines, then the bounds.
 
     Raises
@@ -235,4 +267,5 @@ def score(
                 f"name must differ from the baselines' names ({', '.join(taken)}); got {name!r}"
             )
         candidates.append(_candidate(estimator, form, name, env_id))
-    return score_id(env_id, n_episodes, seed, candidates=candidates, env_kwargs=env_kwargs)
+    scores = score_id(env_id, n_episodes, seed, candidates=candidates, env_kwargs=env_kwargs)
+    return ScoreTable(**{f.name: getattr(scores, f.name) for f in fields(scores) if f.init})
