@@ -265,6 +265,12 @@ def _corrupt(sweep_dir: Path, which: str) -> None:
     elif which == "name escapes":
         record["spec"]["name"] = ".."
         spec_path.write_text(json.dumps(record))
+    elif which == "huge number":
+        spec_path.write_text('{"spec": {}, "created": ' + "9" * 5000 + "}")
+    elif which == "deep nesting":
+        spec_path.write_text("[" * 100_000 + "]" * 100_000)
+    elif which == "huge number in trials":
+        trials_path.write_text('{"t": {"state": "done", "attempts": ' + "9" * 5000 + "}}")
     elif which == "trials a list":
         trials_path.write_text("[]")
     elif which == "trial state":
@@ -279,8 +285,9 @@ def _corrupt(sweep_dir: Path, which: str) -> None:
 
 
 CORRUPTIONS = ["not json", "binary", "a list", "no spec", "absolute runs_dir", "unknown key",
-               "string seeds", "threads string", "bad env", "name escapes", "trials a list",
-               "trial state", "trial absolute run_dir"]  # fmt: skip
+               "string seeds", "threads string", "bad env", "name escapes", "huge number",
+               "deep nesting", "huge number in trials", "trials a list", "trial state",
+               "trial absolute run_dir"]  # fmt: skip
 
 
 @pytest.mark.parametrize("which", CORRUPTIONS)
@@ -294,6 +301,20 @@ def test_corrupt_records_given_to_resume_are_one_line(
     code, err = _sweep(capsys, "--resume", str(rec.sweep_dir))
     _one_line(code, err)
     assert "--resume" in err and reached == []
+
+
+@pytest.mark.parametrize("which", ["huge number", "deep nesting", "huge number in trials"])
+def test_oversized_records_given_to_leaderboard_are_one_line(
+    which: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A 5000-digit number or 100000 nested lists: the reader's one line, no traceback."""
+    rec = _recorded_sweep(tmp_path)
+    _corrupt(rec.sweep_dir, which)
+    code = main(["leaderboard", "--sweep", str(rec.sweep_dir), "--out", str(tmp_path / "lb")])
+    err = capsys.readouterr().err.strip()
+    assert code in (1, 2) and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith("obsgym leaderboard: error: --sweep: ") and "must hold" in err, err
+    assert not (tmp_path / "lb").exists()
 
 
 # ------------------------------------------------------------------ no hangs

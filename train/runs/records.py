@@ -96,8 +96,9 @@ def read_json(path: Path, expect: type, what: str) -> Any:
         raise RunConfigError(f"{path} must be at most {16 * MAX_CONFIG_BYTES} bytes; got {size}")
     try:
         data = json.loads(path.read_bytes().decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as err:
-        raise RunConfigError(f"{path} must be UTF-8 JSON; {err}") from None
+    except (ValueError, RecursionError) as err:  # not UTF-8, not JSON, too many digits or levels
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise RunConfigError(f"{path} must be UTF-8 JSON; {reason}") from None
     if not isinstance(data, expect):
         raise RunConfigError(f"{path} must hold {what}; got {type(data).__name__}")
     return data

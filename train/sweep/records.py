@@ -180,8 +180,9 @@ class SweepRecords:
 def _read_record(path: Path) -> Any:
     try:
         return json.loads(path.read_bytes().decode("utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise CLIError(f"--resume: {path} must hold a sweep record (JSON); got {err}") from None
+    except (ValueError, RecursionError) as err:  # not UTF-8, not JSON, too many digits or levels
+        reason = str(err).splitlines()[0] if str(err) else type(err).__name__
+        raise CLIError(f"--resume: {path} must hold a sweep record (JSON); got {reason}") from None
     except OSError as err:
         raise CLIError(f"--resume: {path} must be readable; got {err.strerror or err}") from None
 
