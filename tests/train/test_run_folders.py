@@ -268,15 +268,32 @@ FILE_FAULTS = {
     "history-not-json": ("eval_history.json", "[{"),
     "history-no-timesteps": ("eval_history.json", '[{"mse_db": 1.0}]'),
     "history-list-of-lists": ("eval_history.json", "[[1, 2]]"),
+    "result-5000-digits": ("result.json", '{"timesteps": ' + "9" * 5000 + "}"),
+    "history-deep": ("eval_history.json", "[" * 100_000 + "]" * 100_000),
     "config-anchor-bomb": ("config.yml", BILLION_LAUGHS),
 }
 
 
-def _nan_normalizer(run: Path) -> None:
+def _normalizer(run: Path, **change) -> None:
     with np.load(run / "vecnormalize.npz") as data:
         arrays = dict(data)
-    arrays["obs_mean"] = np.full_like(arrays["obs_mean"], np.nan)
+    for key, value in change.items():
+        if value is None:
+            del arrays[key]
+        else:
+            arrays[key] = value(arrays) if callable(value) else value
     np.savez(run / "vecnormalize.npz", **arrays)
+
+
+NORMALIZER_FAULTS = {
+    "nan-normalizer": {"obs_mean": lambda a: np.full_like(a["obs_mean"], np.nan)},
+    "clip-obs-2d": {"clip_obs": np.ones((2, 2))},
+    "clip-obs-negative": {"clip_obs": np.float64(-1.0)},
+    "clip-reward-inf": {"clip_reward": np.float64(np.inf)},
+    "zero-epsilon": {"epsilon": np.float64(0.0), "obs_var": lambda a: np.zeros_like(a["obs_var"])},
+    "gamma-2": {"gamma": np.float64(2.0)},
+    "no-clip-obs": {"clip_obs": None},
+}
 
 
 def _plant_sb3(good_run: Path, root: Path) -> dict[str, Path]:
@@ -290,8 +307,9 @@ def _plant_sb3(good_run: Path, root: Path) -> dict[str, Path]:
     for name, (file, text) in FILE_FAULTS.items():
         planted[name] = _copy(good_run, root, f"bad_{name}")
         (planted[name] / file).write_text(text)
-    planted["nan-normalizer"] = _copy(good_run, root, "bad_nan-normalizer")
-    _nan_normalizer(planted["nan-normalizer"])
+    for name, change in NORMALIZER_FAULTS.items():
+        planted[name] = _copy(good_run, root, f"bad_{name}")
+        _normalizer(planted[name], **change)
     return planted
 
 
@@ -322,6 +340,41 @@ def test_evaluate_refuses_each_bad_run_in_one_line(good_run, gru_run, tmp_path, 
         line = _one_line(capsys)
         assert code == 1, (name, line)
         assert str(run) in line, (name, line)
+
+
+def test_evaluate_refuses_a_normaliser_setting_outside_its_range(good_run, tmp_path, capsys):
+    expected = {
+        "clip-obs-2d": "clip_obs must be a positive finite scalar; got an array of shape (2, 2)",
+        "clip-obs-negative": "clip_obs must be a positive finite scalar; got -1.0",
+        "clip-reward-inf": "clip_reward must be a positive finite scalar; got inf",
+        "zero-epsilon": "epsilon must be a positive finite scalar; got 0.0",
+        "gamma-2": "gamma must be a scalar in [0, 1]; got 2.0",
+        "no-clip-obs": "not VecNormalize statistics (no 'clip_obs')",
+    }
+    for name, message in expected.items():
+        run = _copy(good_run, tmp_path, name)
+        _normalizer(run, **NORMALIZER_FAULTS[name])
+        assert cli.main(["evaluate", "--model", str(run), "--episodes", "2"]) == 1
+        line = _one_line(capsys)
+        assert f"{run / 'vecnormalize.npz'}: {message}" in line, (name, line)
+
+
+def _huge_weights(state):
+    for params in state["params"]["policy"].values():
+        params.fill_(1e38)
+
+
+@pytest.mark.parametrize("json_out", [False, True])
+def test_evaluate_refuses_a_model_whose_actions_overflow(good_run, tmp_path, capsys, json_out):
+    """Weights of 1e38 are finite, the actions they give are not: one line, no file."""
+    run = _copy(good_run, tmp_path, "huge")
+    _weights(run, _huge_weights)
+    out = tmp_path / "eval.json"
+    argv = ["evaluate", "--model", str(run), "--episodes", "2"]
+    assert cli.main([*argv, *(["--json", str(out)] if json_out else [])]) == 1
+    line = _one_line(capsys)
+    assert f"{run}: the model's actions must be finite; got" in line, line
+    assert not out.exists()
 
 
 def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, tmp_path, capsys):

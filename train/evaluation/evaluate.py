@@ -22,7 +22,14 @@ from obsgym.registration import ENV_SPECS
 from train.config import REPORT_SEED, CLIError, closest, resolve_env_id
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, baseline_specs, score_id
 from train.evaluation.rollout import Rollout, rollout
-from train.evaluation.runs import SavedRun, SkippedRun, find_runs, load_run, scan_runs
+from train.evaluation.runs import (
+    FiniteActions,
+    SavedRun,
+    SkippedRun,
+    find_runs,
+    load_run,
+    scan_runs,
+)
 from train.supervised.evaluate import evaluate_supervised
 
 __all__ = [
@@ -55,7 +62,7 @@ def evaluate_run(
             f"the model was trained on {run.env_id}; it cannot act on {target} (other spaces)"
         )
     return rollout(
-        run.load_model(),
+        FiniteActions(run.load_model(), run.path),
         target,
         n_episodes,
         seed,

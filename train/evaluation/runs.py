@@ -55,10 +55,12 @@ from train.sb3.checkpoint import (
     load_legacy_normalizer,
     load_model,
     load_normalizer,
+    normalizer_settings,
 )
 from train.supervised.runner import load_estimator, load_weights
 
 __all__ = [
+    "FiniteActions",
     "RunFolderError",
     "SavedRun",
     "SkippedRun",
@@ -99,6 +101,36 @@ def _first_line(err: BaseException) -> str:
 def _in_folder(path: Path, err: BaseException) -> RunFolderError:
     reason = _first_line(err)
     return RunFolderError(reason if str(path) in reason else f"{path}: {reason}")
+
+
+class FiniteActions:
+    """An SB3 model whose ``predict`` raises :class:`RunFolderError` on non-finite actions.
+
+    Finite weights can still overflow (weights of 1e38): the policy's NaN mean makes
+    SB3's distribution raise, or the actions come back NaN or inf. Either is one
+    line naming the run folder ``path``.
+    """
+
+    def __init__(self, model: Any, path: Path) -> None:
+        self.model = model
+        self.path = path
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
+        try:
+            actions, state = self.model.predict(observation, state, episode_start, deterministic)
+        except ValueError as err:  # torch.distributions: a NaN or inf mean
+            raise RunFolderError(
+                f"{self.path}: the model's actions must be finite; got {_first_line(err)}"
+            ) from None
+        if not np.all(np.isfinite(actions)):
+            raise RunFolderError(f"{self.path}: the model's actions must be finite; got NaN or inf")
+        return actions, state
 
 
 # ------------------------------------------------------------------- weights schema
@@ -160,8 +192,9 @@ def check_sb3_weights(path: Path) -> None:
 
 
 def check_normalizer(path: Path) -> None:
-    """``vecnormalize.npz``: finite statistics, variances >= 0, counts > 0."""
+    """``vecnormalize.npz``: valid settings, finite statistics, variances >= 0, counts > 0."""
     arrays = load_arrays(path)
+    normalizer_settings(path, arrays)
     for key, value in arrays.items():
         if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
             raise RunFolderError(f"{path}: {key} must be finite; got NaN or inf statistics")

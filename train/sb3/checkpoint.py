@@ -31,6 +31,7 @@ refused with :class:`UntrustedRunError`; :func:`load_legacy_model` and
 
 from __future__ import annotations
 
+import math
 import warnings
 from pathlib import Path
 from typing import Any
@@ -66,6 +67,7 @@ __all__ = [
     "load_replay_state",
     "model_from_state",
     "model_state",
+    "normalizer_settings",
     "replay_bytes",
     "replay_state",
     "save_model",
@@ -295,6 +297,46 @@ def save_normalizer(normalizer: Any, path: str | Path) -> None:
         np.savez(fh, **arrays)
 
 
+def _scalar(path: Path, value: np.ndarray, key: str, what: str, ok: Any) -> float:
+    """``value`` as a float if it is a finite number scalar and ``ok(value)``, else one line."""
+    if value.ndim != 0 or value.dtype.kind not in "fiu":
+        raise CheckpointError(
+            f"{path}: {key} must be {what}; got an array of shape {value.shape} ({value.dtype})"
+        )
+    v = float(value)
+    if not (math.isfinite(v) and ok(v)):
+        raise CheckpointError(f"{path}: {key} must be {what}; got {v}")
+    return v
+
+
+def normalizer_settings(path: str | Path, a: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The ``VecNormalize`` settings of the arrays ``a`` of ``path``, checked.
+
+    ``clip_obs``, ``clip_reward`` and ``epsilon`` must be positive finite scalars,
+    ``gamma`` a scalar in [0, 1], ``norm_obs`` and ``norm_reward`` scalars.
+
+    Raises
+    ------
+    CheckpointError
+        Naming the file and the setting (a missing one included).
+    """
+    path = Path(path)
+    try:
+        out: dict[str, Any] = {
+            key: _scalar(path, a[key], key, "a positive finite scalar", lambda v: v > 0)
+            for key in ("clip_obs", "clip_reward", "epsilon")
+        }
+        in_01 = "a scalar in [0, 1]"
+        out["gamma"] = _scalar(path, a["gamma"], "gamma", in_01, lambda v: 0 <= v <= 1)
+        for key in ("norm_obs", "norm_reward"):
+            if a[key].ndim != 0:
+                raise CheckpointError(f"{path}: {key} must be a scalar; got shape {a[key].shape}")
+            out[key] = bool(a[key])
+    except KeyError as err:
+        raise CheckpointError(f"{path}: not VecNormalize statistics (no {err})") from None
+    return out
+
+
 def load_normalizer_stats(normalizer: Any, path: str | Path) -> None:
     """Put the statistics of ``path`` (from :func:`save_normalizer`) into ``normalizer``."""
     path = Path(path)
@@ -327,16 +369,17 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
 
     path = Path(path)
     a = load_arrays(path)
+    settings = normalizer_settings(path, a)
     try:
         normalizer = VecNormalize(
             venv,
             training=training,
-            norm_obs=bool(a["norm_obs"]),
-            norm_reward=bool(a["norm_reward"]) and training,
-            clip_obs=float(a["clip_obs"]),
-            clip_reward=float(a["clip_reward"]),
-            gamma=float(a["gamma"]),
-            epsilon=float(a["epsilon"]),
+            norm_obs=settings["norm_obs"],
+            norm_reward=settings["norm_reward"] and training,
+            clip_obs=settings["clip_obs"],
+            clip_reward=settings["clip_reward"],
+            gamma=settings["gamma"],
+            epsilon=settings["epsilon"],
         )
     except (KeyError, ValueError) as err:
         raise CheckpointError(f"{path}: not VecNormalize statistics ({err})") from None
