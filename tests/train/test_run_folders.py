@@ -415,6 +415,49 @@ def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, 
         (_set("hyperparams.eval_freq", 64), r"eval_freq is no longer read .*ZooMSEEvalCallback"),
     ],
 )
+def _deep(root: Path, depth: int) -> Path:
+    """``root/d/d/.../d``, ``depth`` levels, made one level at a time (no recursion)."""
+    folder = root
+    for _ in range(depth):
+        folder = folder / "d"
+        folder.mkdir()
+    return folder
+
+
+@pytest.fixture
+def deep_root(good_run, tmp_path):
+    """A runs folder with a run on top and one 1500 folders down; removed bottom-up after."""
+    root = tmp_path / "runs"
+    _copy(good_run, root, "top")
+    deepest = _deep(root, 1500)
+    _copy(good_run, deepest, "bottom")
+    yield root, deepest / "bottom"
+    shutil.rmtree(deepest / "bottom")
+    while deepest != root:  # shutil.rmtree recurses: the levels go one at a time
+        deepest.rmdir()
+        deepest = deepest.parent
+
+
+@pytest.mark.parametrize("command", ["scan", "report", "leaderboard"])
+def test_a_1500_deep_runs_tree_is_scanned(deep_root, tmp_path, capsys, command):
+    """Deeper than Python's recursion limit: the run at its bottom is found, no traceback."""
+    root, bottom = deep_root
+    link = root / "loop"
+    link.symlink_to(root, target_is_directory=True)  # a symlinked folder is not followed
+    if command == "scan":
+        runs, skipped = scan_runs(root)
+        assert sorted(r.path for r in runs) == [bottom, root / "top"] and skipped == []
+        return
+    out = tmp_path / "out"
+    argv = [command, "--runs-dir", str(root), "--env", "LTIGain-v0", "--episodes", "2"]
+    assert cli.main([*argv, "--no-progress", "--out", str(out)]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    if command == "report":
+        assert "ppo (bottom)" in (out / "report.md").read_text()
+    else:
+        assert str(bottom) in (out / "leaderboard" / "leaderboard.json").read_text()
+
+
 def test_each_fault_names_its_key(good_run, tmp_path, change, match):
     run = _copy(good_run, tmp_path, "bad")
     _edit_config(run, change)

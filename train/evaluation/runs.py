@@ -21,6 +21,7 @@ from ``config.yml`` and receives the tensors of ``model.pt`` / ``best_model.pt``
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -558,6 +559,30 @@ class SkippedRun:
     reason: str
 
 
+def _config_files(root: Path) -> tuple[list[Path], list[SkippedRun]]:
+    """Every ``config.yml`` under ``root`` (sorted), and the folders that could not be listed.
+
+    The tree is walked with an explicit stack, so its depth is bounded by the
+    file system, not by Python's recursion limit; symlinked folders are not followed.
+    """
+    found: list[Path] = []
+    unlisted: list[SkippedRun] = []
+    stack = [root]
+    while stack:
+        folder = stack.pop()
+        try:
+            with os.scandir(folder) as entries:
+                for entry in entries:
+                    if entry.name == "config.yml":
+                        found.append(Path(entry.path))
+                    if entry.is_dir(follow_symlinks=False):
+                        stack.append(Path(entry.path))
+        except OSError as err:
+            reason = f"the folder must be readable; got {err.strerror or err}"
+            unlisted.append(SkippedRun(folder, reason))
+    return sorted(found), unlisted
+
+
 def scan_runs(
     root: str | Path,
     env_ids: list[str] | None = None,
@@ -577,10 +602,10 @@ def scan_runs(
     """
     root = Path(root)
     runs: list[SavedRun] = []
-    skipped: list[SkippedRun] = []
-    if not root.exists():
-        return runs, skipped
-    for cfg in sorted(root.rglob("config.yml")):
+    if not root.is_dir():
+        return runs, []
+    configs, skipped = _config_files(root)
+    for cfg in configs:
         try:
             run = load_run(cfg.parent, checkpoint, trust_pickle=trust_pickle, trust=trust)
             if env_ids is not None and run.env_id not in env_ids:
