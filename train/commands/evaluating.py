@@ -20,6 +20,7 @@ from train.commands.options import (
 )
 from train.config import resolve_env_id
 from train.io import check_writable_file, write_json
+from train.runs.files import writing
 
 __all__ = ["NAME", "add_parser", "run"]
 
@@ -107,7 +108,8 @@ def run(args: argparse.Namespace) -> int:
     zero = "the clairvoyant Kalman filter" if _uncertain(env_id) else "the Kalman reference"
     print(f"MSE dB vs mse_ref: lower is better; 0 dB = {zero} (mse_ref).")
     if args.json:
-        write_json(Path(args.json), results)
+        with writing(args.json):  # a full disk: one line naming the file, no partial file
+            write_json(Path(args.json), results)
     return 0
 
 

@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from train.evaluation.render import fmt, md
+from train.evaluation.render import fmt, md, save_figure
 from train.io import jsonable, slug
 from train.runs.config import RunConfig
 
@@ -355,10 +355,7 @@ def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
     ax.set_title(f"{env_id}: results across seeds")
     ax.legend(fontsize=7, loc="best")
     fig.tight_layout()
-    name = f"{base}_seeds.png"
-    fig.savefig(out_dir / name, dpi=110)
-    plt.close(fig)
-    files.append(name)
+    files.append(save_figure(fig, out_dir / f"{base}_seeds.png"))
 
     curves = [(g, learning_curve(g.run_dirs)) for g in groups]
     curves = [(g, c) for g, c in curves if c[0].size]
@@ -374,10 +371,7 @@ def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
         ax.set_title(_curve_title(env_id, curves), fontsize=9)
         ax.legend(fontsize=7)
         fig.tight_layout()
-        name = f"{base}_learning_curves.png"
-        fig.savefig(out_dir / name, dpi=110)
-        plt.close(fig)
-        files.append(name)
+        files.append(save_figure(fig, out_dir / f"{base}_learning_curves.png"))
     return files
 
 

@@ -54,7 +54,7 @@ from train.evaluation.render import (
     write_csv,
 )
 from train.evaluation.runs import SavedRun
-from train.io import jsonable, slug, write_json
+from train.io import jsonable, slug, write_json, write_text
 
 __all__ = [
     "MAX_TRAIN_TIME_S",
@@ -484,7 +484,7 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
         }
         write_json(data / "leaderboard.json", jsonable(doc))
         page = out / f"{name}.md"
-        page.write_text("\n".join(_page(board, name, charts)) + "\n", encoding="utf-8")
+        write_text(page, "\n".join(_page(board, name, charts)) + "\n")
     except OSError as err:
         where = err.filename or str(out)
         raise CLIError(

@@ -29,7 +29,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from train.evaluation.engine import Paired, Row, Scores
-from train.io import slug
+from train.io import atomic_write, slug
+from train.runs.files import writing
 
 __all__ = [
     "Bar",
@@ -42,6 +43,7 @@ __all__ = [
     "legend",
     "md",
     "records",
+    "save_figure",
     "score_table",
     "table",
     "theta_plot",
@@ -310,8 +312,15 @@ def records(scores: Scores) -> list[dict[str, Any]]:
 
 
 def write_csv(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str]) -> None:
-    """One line per dict, the columns ``fields`` (missing values empty)."""
-    with open(path, "w", newline="", encoding="utf-8") as fh:
+    """One line per dict, the columns ``fields`` (missing values empty), written atomically.
+
+    A failed write is a one-line :class:`~train.runs.files.RunWriteError` naming ``path``.
+    """
+    with (
+        writing(path),
+        atomic_write(path) as tmp,
+        open(tmp, "w", newline="", encoding="utf-8") as fh,
+    ):
         w = csv.DictWriter(fh, fieldnames=list(fields), restval="", extrasaction="ignore")
         w.writeheader()
         w.writerows(rows)
@@ -360,10 +369,18 @@ def _plt() -> Any:
     return plt
 
 
-def _save(fig: Any, path: Path) -> str:
+def save_figure(fig: Any, path: Path) -> str:
+    """Save and close ``fig`` as ``path`` (atomically); its file name.
+
+    A failed write is a one-line :class:`~train.runs.files.RunWriteError` naming
+    ``path``; no partial file is left.
+    """
     plt = _plt()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        with writing(path), atomic_write(path) as tmp:
+            fig.savefig(tmp, dpi=110, format=path.suffix.lstrip(".") or "png")
+    finally:
+        plt.close(fig)
     return path.name
 
 
@@ -384,7 +401,7 @@ def bar_chart(bars: Sequence[Bar], title: str, path: Path) -> str:
     ax.set_xlabel("MSE dB vs mse_ref (lower is better); bars: 95% interval; grey: a bound")
     ax.set_title(title, fontsize=10)
     fig.tight_layout()
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def id_plots(scores: Scores, out_dir: Path) -> list[str]:
@@ -431,7 +448,7 @@ def id_plots(scores: Scores, out_dir: Path) -> list[str]:
     fig.subplots_adjust(top=top - 0.3 / fig.get_figheight())  # room for the legend
     fig.legend(handles, labels, loc="upper center", ncol=n + 1, fontsize=8, frameon=False,
                bbox_to_anchor=(0.5, top + 0.2 / fig.get_figheight()))  # fmt: skip
-    files = [_save(fig, out_dir / f"{base}_episode.png")]
+    files = [save_figure(fig, out_dir / f"{base}_episode.png")]
 
     fig, ax = plt.subplots(figsize=(9, 3.2))
     for t in traces:
@@ -444,7 +461,7 @@ def id_plots(scores: Scores, out_dir: Path) -> list[str]:
     ax.set_title(f"{scores.env_id}: error norm, episode seed {scores.seed}")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    files.append(_save(fig, out_dir / f"{base}_error.png"))
+    files.append(save_figure(fig, out_dir / f"{base}_error.png"))
     bars = [Bar(r.name, r.kind, r.mse_db, r.summary["ci_low_db"], r.summary["ci_high_db"])
             for r in scores.rows]  # fmt: skip
     files.append(bar_chart(bars, f"{scores.env_id}: {scores.n_episodes} episodes",
@@ -491,4 +508,4 @@ def theta_plot(scores: Scores, out_dir: Path, n_bins: int = 8) -> str:
     fig.suptitle(f"{scores.env_id}: MSE against theta{over}")
     fig.tight_layout()
     window = f"_steps{scores.steps[0]}-{scores.steps[1] - 1}" if scores.steps else ""
-    return _save(fig, out_dir / f"theta_{scores.env_id.split('/')[-1]}{window}.png")
+    return save_figure(fig, out_dir / f"theta_{scores.env_id.split('/')[-1]}{window}.png")

@@ -50,8 +50,9 @@ from train.evaluation.evaluate import (
 )
 from train.evaluation.memory import check_episode_memory
 from train.evaluation.render import FIELDS, fmt, id_plots, legend, md, records, table, write_csv
-from train.io import write_json
+from train.io import atomic_write, write_json, write_text
 from train.runs.config import resolve_run_config
+from train.runs.files import writing
 from train.sb3.train import train_run
 
 __all__ = ["DEFAULT_IDS", "QUICK_IDS", "NoRunReportedError", "quick_report", "run_report"]
@@ -165,7 +166,12 @@ def _write_files(out: Path, tables: list[Scores], groups: list[SeedGroup], meta:
                  text: list[str]) -> None:  # fmt: skip
     recs = group_records([rec for s in tables for rec in records(s)], groups)
     write_csv(out / "results.csv", recs, (*FIELDS, *GROUP_FIELDS))
-    with open(out / "episodes.csv", "w", newline="", encoding="utf-8") as fh:
+    episodes = out / "episodes.csv"
+    with (
+        writing(episodes),
+        atomic_write(episodes) as tmp,
+        open(tmp, "w", newline="", encoding="utf-8") as fh,
+    ):
         w = csv.writer(fh)
         w.writerow(["env_id", "estimator", "seed", "ratio", "abs_mse"])
         for s in tables:
@@ -174,8 +180,10 @@ def _write_files(out: Path, tables: list[Scores], groups: list[SeedGroup], meta:
                     w.writerow([s.env_id, r.name, s.seed + i, float(ratio), float(err)])
     rows = [r for r in recs if r["kind"] != "group"]
     groups_ = [r for r in recs if r["kind"] == "group"]
-    write_json(out / "results.json", {"meta": meta, "results": rows, "groups": groups_})
-    (out / "report.md").write_text("\n".join(text) + "\n", encoding="utf-8")
+    with writing(out / "results.json"):
+        write_json(out / "results.json", {"meta": meta, "results": rows, "groups": groups_})
+    with writing(out / "report.md"):
+        write_text(out / "report.md", "\n".join(text) + "\n")
 
 
 def run_report(

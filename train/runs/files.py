@@ -48,7 +48,7 @@ MAX_ENTRIES = 100_000
 
 
 class RunWriteError(ObsGymError, OSError):
-    """A file of a run folder could not be written (the message names it and the cause)."""
+    """A file (of a run folder, a report) could not be written: one line, the file and the cause."""
 
 
 class CheckpointError(CLIError, ValueError):
