@@ -399,22 +399,6 @@ def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, 
     assert "good_ppo" in text and "good_gru" in text
 
 
-@pytest.mark.parametrize(
-    ("change", "match"),
-    [
-        (_set("env_id", "../../x"), r"env_id must be a registered obsgym id; got '\.\./\.\./x'"),
-        (_set("seed", "abc"), r"seed must be an integer >= 0; got 'abc'"),
-        (
-            _set("hyperparams.normalize", {"bogus": 1}),
-            r"normalize keys must be among VecNormalize.s .*'bogus'",
-        ),
-        (
-            _set("hyperparams.policy_kwargs", {"net_arch": [10**9]}),
-            r"net_arch widths must be integers in \[1, 4096\]",
-        ),
-        (_set("hyperparams.eval_freq", 64), r"eval_freq is no longer read .*ZooMSEEvalCallback"),
-    ],
-)
 def _deep(root: Path, depth: int) -> Path:
     """``root/d/d/.../d``, ``depth`` levels, made one level at a time (no recursion)."""
     folder = root
@@ -458,6 +442,22 @@ def test_a_1500_deep_runs_tree_is_scanned(deep_root, tmp_path, capsys, command):
         assert str(bottom) in (out / "leaderboard" / "leaderboard.json").read_text()
 
 
+@pytest.mark.parametrize(
+    ("change", "match"),
+    [
+        (_set("env_id", "../../x"), r"env_id must be a registered obsgym id; got '\.\./\.\./x'"),
+        (_set("seed", "abc"), r"seed must be an integer >= 0; got 'abc'"),
+        (
+            _set("hyperparams.normalize", {"bogus": 1}),
+            r"normalize keys must be among VecNormalize.s .*'bogus'",
+        ),
+        (
+            _set("hyperparams.policy_kwargs", {"net_arch": [10**9]}),
+            r"net_arch widths must be integers in \[1, 4096\]",
+        ),
+        (_set("hyperparams.eval_freq", 64), r"eval_freq is no longer read .*ZooMSEEvalCallback"),
+    ],
+)
 def test_each_fault_names_its_key(good_run, tmp_path, change, match):
     run = _copy(good_run, tmp_path, "bad")
     _edit_config(run, change)
