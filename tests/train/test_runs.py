@@ -265,7 +265,8 @@ def test_episode_plot_has_one_panel_per_estimator(tiny_run, tmp_path, monkeypatc
     original = matplotlib.figure.Figure.savefig
 
     def record(fig, fname, *args, **kwargs):
-        titles[Path(fname).name] = [ax.get_title(loc="left") for ax in fig.axes]
+        target = Path(fname).name.removeprefix(".").rsplit(".", 2)[0]  # atomic_write's temp file
+        titles[target] = [ax.get_title(loc="left") for ax in fig.axes]
         return original(fig, fname, *args, **kwargs)
 
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", record)
