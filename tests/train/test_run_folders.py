@@ -377,6 +377,19 @@ def test_evaluate_refuses_a_model_whose_actions_overflow(good_run, tmp_path, cap
     assert not out.exists()
 
 
+def test_report_skips_a_model_whose_actions_overflow_with_one_line(good_run, tmp_path, capsys):
+    runs = tmp_path / "runs"
+    _weights(_copy(good_run, runs, "huge"), _huge_weights)
+    out = tmp_path / "report"
+    argv = ["report", "--runs-dir", str(runs), "--env", "LTIGain-v0", "--episodes", "2"]
+    assert cli.main([*argv, "--no-progress", "--out", str(out)]) == 1  # every run skipped
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    (line,) = [x for x in err.splitlines() if "must be finite" in x]
+    assert f"{runs / 'huge'}: the model's actions must be finite; got" in line, line
+    assert "ppo (huge)" not in (out / "report.md").read_text()  # the baselines only
+
+
 def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, tmp_path, capsys):
     root = tmp_path / "runs"
     planted = {**_plant_sb3(good_run, root), **_plant_gru(gru_run, root)}
