@@ -268,15 +268,32 @@ FILE_FAULTS = {
     "history-not-json": ("eval_history.json", "[{"),
     "history-no-timesteps": ("eval_history.json", '[{"mse_db": 1.0}]'),
     "history-list-of-lists": ("eval_history.json", "[[1, 2]]"),
+    "result-5000-digits": ("result.json", '{"timesteps": ' + "9" * 5000 + "}"),
+    "history-deep": ("eval_history.json", "[" * 100_000 + "]" * 100_000),
     "config-anchor-bomb": ("config.yml", BILLION_LAUGHS),
 }
 
 
-def _nan_normalizer(run: Path) -> None:
+def _normalizer(run: Path, **change) -> None:
     with np.load(run / "vecnormalize.npz") as data:
         arrays = dict(data)
-    arrays["obs_mean"] = np.full_like(arrays["obs_mean"], np.nan)
+    for key, value in change.items():
+        if value is None:
+            del arrays[key]
+        else:
+            arrays[key] = value(arrays) if callable(value) else value
     np.savez(run / "vecnormalize.npz", **arrays)
+
+
+NORMALIZER_FAULTS = {
+    "nan-normalizer": {"obs_mean": lambda a: np.full_like(a["obs_mean"], np.nan)},
+    "clip-obs-2d": {"clip_obs": np.ones((2, 2))},
+    "clip-obs-negative": {"clip_obs": np.float64(-1.0)},
+    "clip-reward-inf": {"clip_reward": np.float64(np.inf)},
+    "zero-epsilon": {"epsilon": np.float64(0.0), "obs_var": lambda a: np.zeros_like(a["obs_var"])},
+    "gamma-2": {"gamma": np.float64(2.0)},
+    "no-clip-obs": {"clip_obs": None},
+}
 
 
 def _plant_sb3(good_run: Path, root: Path) -> dict[str, Path]:
@@ -290,8 +307,9 @@ def _plant_sb3(good_run: Path, root: Path) -> dict[str, Path]:
     for name, (file, text) in FILE_FAULTS.items():
         planted[name] = _copy(good_run, root, f"bad_{name}")
         (planted[name] / file).write_text(text)
-    planted["nan-normalizer"] = _copy(good_run, root, "bad_nan-normalizer")
-    _nan_normalizer(planted["nan-normalizer"])
+    for name, change in NORMALIZER_FAULTS.items():
+        planted[name] = _copy(good_run, root, f"bad_{name}")
+        _normalizer(planted[name], **change)
     return planted
 
 
@@ -324,6 +342,54 @@ def test_evaluate_refuses_each_bad_run_in_one_line(good_run, gru_run, tmp_path, 
         assert str(run) in line, (name, line)
 
 
+def test_evaluate_refuses_a_normaliser_setting_outside_its_range(good_run, tmp_path, capsys):
+    expected = {
+        "clip-obs-2d": "clip_obs must be a positive finite scalar; got an array of shape (2, 2)",
+        "clip-obs-negative": "clip_obs must be a positive finite scalar; got -1.0",
+        "clip-reward-inf": "clip_reward must be a positive finite scalar; got inf",
+        "zero-epsilon": "epsilon must be a positive finite scalar; got 0.0",
+        "gamma-2": "gamma must be a scalar in [0, 1]; got 2.0",
+        "no-clip-obs": "not VecNormalize statistics (no 'clip_obs')",
+    }
+    for name, message in expected.items():
+        run = _copy(good_run, tmp_path, name)
+        _normalizer(run, **NORMALIZER_FAULTS[name])
+        assert cli.main(["evaluate", "--model", str(run), "--episodes", "2"]) == 1
+        line = _one_line(capsys)
+        assert f"{run / 'vecnormalize.npz'}: {message}" in line, (name, line)
+
+
+def _huge_weights(state):
+    for params in state["params"]["policy"].values():
+        params.fill_(1e38)
+
+
+@pytest.mark.parametrize("json_out", [False, True])
+def test_evaluate_refuses_a_model_whose_actions_overflow(good_run, tmp_path, capsys, json_out):
+    """Weights of 1e38 are finite, the actions they give are not: one line, no file."""
+    run = _copy(good_run, tmp_path, "huge")
+    _weights(run, _huge_weights)
+    out = tmp_path / "eval.json"
+    argv = ["evaluate", "--model", str(run), "--episodes", "2"]
+    assert cli.main([*argv, *(["--json", str(out)] if json_out else [])]) == 1
+    line = _one_line(capsys)
+    assert f"{run}: the model's actions must be finite; got" in line, line
+    assert not out.exists()
+
+
+def test_report_skips_a_model_whose_actions_overflow_with_one_line(good_run, tmp_path, capsys):
+    runs = tmp_path / "runs"
+    _weights(_copy(good_run, runs, "huge"), _huge_weights)
+    out = tmp_path / "report"
+    argv = ["report", "--runs-dir", str(runs), "--env", "LTIGain-v0", "--episodes", "2"]
+    assert cli.main([*argv, "--no-progress", "--out", str(out)]) == 1  # every run skipped
+    err = capsys.readouterr().err
+    assert "Traceback" not in err
+    (line,) = [x for x in err.splitlines() if "must be finite" in x]
+    assert f"{runs / 'huge'}: the model's actions must be finite; got" in line, line
+    assert "ppo (huge)" not in (out / "report.md").read_text()  # the baselines only
+
+
 def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, tmp_path, capsys):
     root = tmp_path / "runs"
     planted = {**_plant_sb3(good_run, root), **_plant_gru(gru_run, root)}
@@ -344,6 +410,49 @@ def test_report_skips_each_bad_run_and_reports_the_good_ones(good_run, gru_run, 
         assert any(str(run) in x for x in skipped_lines), run
     text = (out / "report.md").read_text()
     assert "good_ppo" in text and "good_gru" in text
+
+
+def _deep(root: Path, depth: int) -> Path:
+    """``root/d/d/.../d``, ``depth`` levels, made one level at a time (no recursion)."""
+    folder = root
+    for _ in range(depth):
+        folder = folder / "d"
+        folder.mkdir()
+    return folder
+
+
+@pytest.fixture
+def deep_root(good_run, tmp_path):
+    """A runs folder with a run on top and one 1500 folders down; removed bottom-up after."""
+    root = tmp_path / "runs"
+    _copy(good_run, root, "top")
+    deepest = _deep(root, 1500)
+    _copy(good_run, deepest, "bottom")
+    yield root, deepest / "bottom"
+    shutil.rmtree(deepest / "bottom")
+    while deepest != root:  # shutil.rmtree recurses: the levels go one at a time
+        deepest.rmdir()
+        deepest = deepest.parent
+
+
+@pytest.mark.parametrize("command", ["scan", "report", "leaderboard"])
+def test_a_1500_deep_runs_tree_is_scanned(deep_root, tmp_path, capsys, command):
+    """Deeper than Python's recursion limit: the run at its bottom is found, no traceback."""
+    root, bottom = deep_root
+    link = root / "loop"
+    link.symlink_to(root, target_is_directory=True)  # a symlinked folder is not followed
+    if command == "scan":
+        runs, skipped = scan_runs(root)
+        assert sorted(r.path for r in runs) == [bottom, root / "top"] and skipped == []
+        return
+    out = tmp_path / "out"
+    argv = [command, "--runs-dir", str(root), "--env", "LTIGain-v0", "--episodes", "2"]
+    assert cli.main([*argv, "--no-progress", "--out", str(out)]) == 0
+    assert "Traceback" not in capsys.readouterr().err
+    if command == "report":
+        assert "ppo (bottom)" in (out / "report.md").read_text()
+    else:
+        assert str(bottom) in (out / "leaderboard" / "leaderboard.json").read_text()
 
 
 @pytest.mark.parametrize(

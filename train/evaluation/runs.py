@@ -21,6 +21,7 @@ from ``config.yml`` and receives the tensors of ``model.pt`` / ``best_model.pt``
 
 from __future__ import annotations
 
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,10 +56,12 @@ from train.sb3.checkpoint import (
     load_legacy_normalizer,
     load_model,
     load_normalizer,
+    normalizer_settings,
 )
 from train.supervised.runner import load_estimator, load_weights
 
 __all__ = [
+    "FiniteActions",
     "RunFolderError",
     "SavedRun",
     "SkippedRun",
@@ -99,6 +102,36 @@ def _first_line(err: BaseException) -> str:
 def _in_folder(path: Path, err: BaseException) -> RunFolderError:
     reason = _first_line(err)
     return RunFolderError(reason if str(path) in reason else f"{path}: {reason}")
+
+
+class FiniteActions:
+    """An SB3 model whose ``predict`` raises :class:`RunFolderError` on non-finite actions.
+
+    Finite weights can still overflow (weights of 1e38): the policy's NaN mean makes
+    SB3's distribution raise, or the actions come back NaN or inf. Either is one
+    line naming the run folder ``path``.
+    """
+
+    def __init__(self, model: Any, path: Path) -> None:
+        self.model = model
+        self.path = path
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, Any]:
+        try:
+            actions, state = self.model.predict(observation, state, episode_start, deterministic)
+        except ValueError as err:  # torch.distributions: a NaN or inf mean
+            raise RunFolderError(
+                f"{self.path}: the model's actions must be finite; got {_first_line(err)}"
+            ) from None
+        if not np.all(np.isfinite(actions)):
+            raise RunFolderError(f"{self.path}: the model's actions must be finite; got NaN or inf")
+        return actions, state
 
 
 # ------------------------------------------------------------------- weights schema
@@ -160,8 +193,9 @@ def check_sb3_weights(path: Path) -> None:
 
 
 def check_normalizer(path: Path) -> None:
-    """``vecnormalize.npz``: finite statistics, variances >= 0, counts > 0."""
+    """``vecnormalize.npz``: valid settings, finite statistics, variances >= 0, counts > 0."""
     arrays = load_arrays(path)
+    normalizer_settings(path, arrays)
     for key, value in arrays.items():
         if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
             raise RunFolderError(f"{path}: {key} must be finite; got NaN or inf statistics")
@@ -525,6 +559,30 @@ class SkippedRun:
     reason: str
 
 
+def _config_files(root: Path) -> tuple[list[Path], list[SkippedRun]]:
+    """Every ``config.yml`` under ``root`` (sorted), and the folders that could not be listed.
+
+    The tree is walked with an explicit stack, so its depth is bounded by the
+    file system, not by Python's recursion limit; symlinked folders are not followed.
+    """
+    found: list[Path] = []
+    unlisted: list[SkippedRun] = []
+    stack = [root]
+    while stack:
+        folder = stack.pop()
+        try:
+            with os.scandir(folder) as entries:
+                for entry in entries:
+                    if entry.name == "config.yml":
+                        found.append(Path(entry.path))
+                    if entry.is_dir(follow_symlinks=False):
+                        stack.append(Path(entry.path))
+        except OSError as err:
+            reason = f"the folder must be readable; got {err.strerror or err}"
+            unlisted.append(SkippedRun(folder, reason))
+    return sorted(found), unlisted
+
+
 def scan_runs(
     root: str | Path,
     env_ids: list[str] | None = None,
@@ -544,10 +602,10 @@ def scan_runs(
     """
     root = Path(root)
     runs: list[SavedRun] = []
-    skipped: list[SkippedRun] = []
-    if not root.exists():
-        return runs, skipped
-    for cfg in sorted(root.rglob("config.yml")):
+    if not root.is_dir():
+        return runs, []
+    configs, skipped = _config_files(root)
+    for cfg in configs:
         try:
             run = load_run(cfg.parent, checkpoint, trust_pickle=trust_pickle, trust=trust)
             if env_ids is not None and run.env_id not in env_ids:
