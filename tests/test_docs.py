@@ -257,7 +257,7 @@ def test_python_blocks_of_each_page_run_in_order(
 def test_score_tutorial_prints_its_claims(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from train.evaluation.score_command import load_estimator
+    from train.commands.scoring import load_estimator
 
     out = _run_page("score.md", tmp_path, capsys, monkeypatch)
     # The kalman_ss runner scores as the kalman_ss row; the untrained PPO is worse than kalman.

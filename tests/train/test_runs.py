@@ -278,9 +278,11 @@ def test_episode_plot_has_one_panel_per_estimator(tiny_run, tmp_path, monkeypatc
         progress=False,
     )
     panels = titles["obsgym_LTIGain-v0_episode.png"]
-    assert len(panels) == 3  # kalman, the agent, the best other baseline: one panel each
-    assert panels[0].startswith("kalman (baseline)")
-    assert panels[1].startswith(f"{load_run(tiny_run.run_dir).label} (agent)")
+    # One panel each, in the table's order: the agent, then kalman, then the best other baseline.
+    assert len(panels) == 3
+    assert panels[0].startswith(f"{load_run(tiny_run.run_dir).label} (agent)")
+    assert panels[1].startswith("kalman (baseline)")
+    assert "(baseline)" in panels[2]
     assert all("dB vs mse_ref" in t for t in panels)
 
 

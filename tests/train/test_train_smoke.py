@@ -208,9 +208,9 @@ def test_evaluate_and_report_over_the_trained_models(runs_dir, tmp_path):
     estimators = {(r["env_id"], r["estimator"]) for r in results}
     assert ("obsgym/MultirateGain-v0", "kalman_periodic") in estimators
     assert ("obsgym/LTIEstimate-v0", "hinf") in estimators
-    assert sum(r["type"] == "agent" for r in results) == len(SMOKE)
-    estimator_rows = [r for r in results if r["type"] != "group"]  # groups: across seeds
-    assert sum(r["type"] == "group" for r in results) == len(SMOKE)  # one seed each
+    assert sum(r["kind"] == "agent" for r in results) == len(SMOKE)
+    estimator_rows = [r for r in results if r["kind"] != "group"]  # groups: across seeds
+    assert sum(r["kind"] == "group" for r in results) == len(SMOKE)  # one seed each
     with open(report_dir / "episodes.csv") as fh:
         assert sum(1 for _ in fh) == 1 + 3 * len(estimator_rows)
     assert json.loads((report_dir / "results.json").read_text())["meta"]["seeds"] == [10000, 10002]

@@ -55,8 +55,8 @@ from numpy.typing import NDArray
 from baselines.errors import ObsGymError
 from baselines.metrics import db_summary
 from obsgym import datasets
-from obsgym.envs._base import SCENARIO_KWARGS
-from obsgym.envs._core import make_problem
+from obsgym.envs import SCENARIO_KWARGS
+from obsgym.envs import make_problem
 from obsgym.outliers import NoOutliers
 from obsgym.reference import (
     EstimatorSpec,

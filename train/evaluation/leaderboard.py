@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 import obsgym
-from obsgym.envs._base import SCENARIO_KWARGS
+from obsgym.envs import SCENARIO_KWARGS
 from train.config import REPORT_SEED, CLIError, resolve_env_id
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, check_episodes, score_id
