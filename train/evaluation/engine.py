@@ -55,8 +55,7 @@ from numpy.typing import NDArray
 from baselines.errors import ObsGymError
 from baselines.metrics import db_summary
 from obsgym import datasets
-from obsgym.envs import SCENARIO_KWARGS
-from obsgym.envs import make_problem
+from obsgym.envs import SCENARIO_KWARGS, make_problem
 from obsgym.outliers import NoOutliers
 from obsgym.reference import (
     EstimatorSpec,
