@@ -8,7 +8,7 @@ The documentation build (``docs/hooks.py``) calls :func:`family_figure` and
 Each figure is one seeded episode of the family's Estimate id, run through
 ``gym.make``: the env's own ``info`` gives the true state, the reference estimate
 ``x_hat_ref`` and the masks and outliers of every step; a baseline acts on the env
-through :class:`train.evaluation.policies.BaselinePolicy` (it decodes each observation
+through :class:`train.sb3.policies.BaselinePolicy` (it decodes each observation
 into ``y``, ``u`` and the mask, as any agent sees them) and the env's ``info["x_hat"]``
 is the estimate it scored.
 """
@@ -27,7 +27,7 @@ import numpy as np
 import obsgym
 from obsgym.reference import available_estimators
 from train.config import REPORT_SEED
-from train.evaluation.policies import BaselinePolicy
+from train.sb3.policies import BaselinePolicy
 
 HERE = Path(__file__).resolve().parent
 

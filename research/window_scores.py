@@ -16,7 +16,7 @@ step, then over steps ``from_step..T-1`` only (``--from-step``, default
 level, the models through the env (:func:`train.evaluation.evaluate.evaluate_run`,
 the rollout code of the report), on the same episodes (checked by the engine); the row
 ``prior_mean`` is the estimate ``x_hat[k] = x0_mean`` that uses no data. Then, for each
-model, paired 95% CIs (ratio estimator, :func:`train.evaluation.rollout.paired_db`)
+model, paired 95% CIs (ratio estimator, :func:`train.sb3.rollout.paired_db`)
 against every other row over the window. Plots go to ``--out``.
 """
 
@@ -31,7 +31,7 @@ from train.config import REPORT_SEED
 from train.evaluation.engine import Candidate, score_id, uncertain_scenario
 from train.evaluation.evaluate import agent_candidate, load_run
 from train.evaluation.render import score_table, theta_plot
-from train.evaluation.rollout import paired_db
+from train.sb3.rollout import paired_db
 
 PRIOR_MEAN = "prior_mean"
 

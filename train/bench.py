@@ -48,7 +48,7 @@ import numpy as np
 import obsgym
 from obsgym.draws import draw
 from obsgym.envs import RESET_BATCH
-from train.config import CLIError
+from train.errors import ConfigError
 
 __all__ = [
     "BENCHMARKS",
@@ -339,22 +339,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of envs and actions")
 
 
-class BenchArgumentError(CLIError, ValueError):
-    """A bad ``obsgym bench`` option (one line, exit status 2)."""
-
 
 def run(args: argparse.Namespace) -> int:
     """Run the benchmarks selected by ``args``; returns 0."""
     chosen = [name.strip() for name in args.only.split(",") if name.strip()]
     unknown = [name for name in chosen if name not in BENCHMARKS]
     if unknown:
-        raise BenchArgumentError(
+        raise ConfigError(
             f"--only must name benchmarks among {', '.join(BENCHMARKS)}; got {unknown}"
         )
     ids = list(args.ids) if args.ids else list(obsgym.env_ids())
     bad = [env_id for env_id in ids if env_id not in gym.registry]
     if bad:
-        raise BenchArgumentError(f"--ids must be registered ids; got {bad}")
+        raise ConfigError(f"--ids must be registered ids; got {bad}")
     base = QUICK if args.quick else Budget()
     changes = {
         key: val
@@ -367,7 +364,7 @@ def run(args: argparse.Namespace) -> int:
     }
     budget = Budget(**{**base.__dict__, **changes})
     if min(budget.__dict__.values()) < 1:
-        raise BenchArgumentError("--repeats and the step counts must be >= 1")
+        raise ConfigError("--repeats and the step counts must be >= 1")
 
     def out(line: str) -> None:
         print(line, flush=True)

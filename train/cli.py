@@ -25,9 +25,8 @@ from train.commands import (
     sweeping,
     training,
 )
-from train.commands.extras import MissingExtraError
 from train.commands.options import Parser
-from train.config import CLIError
+from train.errors import MissingExtraError
 
 __all__ = ["COMMANDS", "build_parser", "main"]
 
@@ -73,10 +72,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except MissingExtraError as err:
         print(err, file=sys.stderr)
         return 1
-    except CLIError as err:  # exit_status: 2 for arguments, 1 for a failed command, 130
+    except ObsGymError as err:  # exit_status: 2 for a setting, 1 for a failed command, 130
         _error(args.command, str(err))
-        return int(getattr(err, "exit_status", 2))
-    except (ObsGymError, FileNotFoundError) as err:
+        return int(getattr(err, "exit_status", 1))
+    except FileNotFoundError as err:
         _error(args.command, str(err))
         return 1
     except KeyboardInterrupt:

@@ -55,6 +55,7 @@ import yaml
 import obsgym
 from obsgym.envs import SCENARIO_KWARGS
 from obsgym.registration import ENV_SPECS, EnvInfo
+from train.errors import ConfigError, UnknownEnvError
 
 __all__ = [
     "ALGOS",
@@ -69,9 +70,6 @@ __all__ = [
     "TRUST_CODE_FLAG",
     "VALIDATION_SEED",
     "ZOO_ALGOS",
-    "CLIError",
-    "UnknownEnvError",
-    "UntrustedNameError",
     "as_integer",
     "check_env_kwargs",
     "check_name",
@@ -152,12 +150,6 @@ DEFAULT_POLICY = {
 N_EVAL_EPISODES = 64
 
 
-class CLIError(Exception):
-    """An error the command line reports as a message (no traceback)."""
-
-
-class UnknownEnvError(CLIError, ValueError):
-    """An env id that is not registered; the message lists the closest matches."""
 
 
 def resolve_env_id(name: str) -> str:
@@ -242,7 +234,7 @@ def paired_estimate_id(env_id: str) -> str:
     for spec in ENV_SPECS:
         if spec.kind == "estimate" and spec.scenario == info.scenario:
             return spec.id
-    raise CLIError(f"{env_id} has no Estimate id with scenario {info.scenario!r}")
+    raise ConfigError(f"{env_id} has no Estimate id with scenario {info.scenario!r}")
 
 
 _NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
@@ -263,7 +255,7 @@ def _parse_value(text: str) -> Any:
     try:
         return numbers(yaml.safe_load(text))
     except yaml.YAMLError as err:
-        raise CLIError(
+        raise ConfigError(
             f"value must be YAML (a number, a string, a list, a mapping); got {text!r}: {err}"
         ) from err
 
@@ -277,7 +269,7 @@ def set_dotted(target: dict[str, Any], key: str, value: Any) -> None:
         if child is None:
             child = node[part] = {}
         if not isinstance(child, dict):
-            raise CLIError(f"{key} must name a key inside a mapping; {part!r} holds {child!r}")
+            raise ConfigError(f"{key} must name a key inside a mapping; {part!r} holds {child!r}")
         node = child
     node[parts[-1]] = value
 
@@ -294,7 +286,7 @@ def parse_assignments(items: list[str] | None, what: str = "--hyperparams") -> d
     for item in items or []:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
-            raise CLIError(f"{what} items must look like key=value; got {item!r}")
+            raise ConfigError(f"{what} items must look like key=value; got {item!r}")
         set_dotted(out, key.strip(), _parse_value(text.strip()))
     return out
 
@@ -331,12 +323,12 @@ def zoo_entries(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
         elif isinstance(item, dict) and len(item) == 1:
             name, kwargs = next(iter(item.items()))
             if not isinstance(name, str) or not isinstance(kwargs, dict | None):
-                raise CLIError(
+                raise ConfigError(
                     f"{key} entries must map a dotted class name to keyword arguments; got {item!r}"
                 )
             out.append((name, dict(kwargs or {})))
         else:
-            raise CLIError(
+            raise ConfigError(
                 f"{key} must be a dotted class name, a one-key mapping {{name: kwargs}} or a "
                 f"list of those; got {item!r}"
             )
@@ -403,9 +395,6 @@ _ADMITTED: set[str] = set()
 TRUST_CODE_FLAG = "--trust-code"
 
 
-class UntrustedNameError(CLIError, ValueError):
-    """A name in a file that would import code outside :data:`ALLOWED_NAMES` without trust."""
-
 
 def check_name(name: Any, key: str, *, trust: bool = False) -> str:
     """``name`` if it may be imported; refused otherwise, before anything is imported.
@@ -416,17 +405,17 @@ def check_name(name: Any, key: str, *, trust: bool = False) -> str:
 
     Raises
     ------
-    UntrustedNameError
+    ConfigError
         ``"<key> must name ...; got <name>"``: importing a module runs its code.
     """
     if not isinstance(name, str) or not name:
-        raise UntrustedNameError(f"{key} must be a dotted class name; got {name!r}")
+        raise ConfigError(f"{key} must be a dotted class name; got {name!r}")
     if name in ALLOWED_NAMES or name in _ADMITTED:
         return name
     if trust:
         _ADMITTED.add(name)
         return name
-    raise UntrustedNameError(
+    raise ConfigError(
         f"{key} must name one of obsgym's, Gymnasium's or SB3's own wrappers or callbacks "
         f"(importing any other module runs its code; pass {TRUST_CODE_FLAG} if you trust "
         f"the file); got {name!r}"
@@ -452,7 +441,7 @@ def import_class(name: str, key: str, *, trust: bool = False) -> Any:
     try:
         return getattr(importlib.import_module(module), attr)
     except (ImportError, AttributeError, ValueError) as err:
-        raise CLIError(f"{key} {name!r} must name an importable class; {err}") from err
+        raise ConfigError(f"{key} {name!r} must name an importable class; {err}") from err
 
 
 def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
@@ -469,25 +458,25 @@ def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
             allowed = {"eval_freq", "n_eval_episodes", "seed", "log_path", "verbose"}
             unknown = set(kwargs) - allowed
             if unknown:
-                raise CLIError(
+                raise ConfigError(
                     f"{MSE_CALLBACK} takes eval_freq, n_eval_episodes, seed, log_path and "
                     f"verbose; got {sorted(unknown)}"
                 )
             freq = kwargs.get("eval_freq", freq)
             episodes = kwargs.get("n_eval_episodes", episodes)
     if isinstance(freq, bool) or isinstance(episodes, bool):
-        raise CLIError(
+        raise ConfigError(
             f"eval_freq and n_eval_episodes must be integers; got {freq!r} and {episodes!r}"
         )
     try:
         freq_out = None if freq is None else int(freq)
         episodes_out = int(episodes)
     except (TypeError, ValueError) as err:
-        raise CLIError(
+        raise ConfigError(
             f"eval_freq and n_eval_episodes must be integers; got {freq!r} and {episodes!r}"
         ) from err
     if episodes_out < 2:  # a confidence interval needs two
-        raise CLIError(f"n_eval_episodes must be >= 2; got {episodes!r}")
+        raise ConfigError(f"n_eval_episodes must be >= 2; got {episodes!r}")
     return freq_out, episodes_out  # eval_freq <= 0: no periodic evaluation
 
 
@@ -498,33 +487,33 @@ def load_hyperparams(
 
     Raises
     ------
-    CLIError
+    ConfigError
         Unknown algorithm, missing file, or a file without the id and without ``default``.
     """
     if algo not in ALGOS:
-        raise CLIError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
+        raise ConfigError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
     file = path or hyperparams_path(algo)
     if not file.is_file():
-        raise CLIError(f"hyperparameter file {file} does not exist")
+        raise ConfigError(f"hyperparameter file {file} does not exist")
     try:
         table = yaml.safe_load(file.read_bytes().decode("utf-8")) or {}
     except UnicodeDecodeError as err:
-        raise CLIError(
+        raise ConfigError(
             f"hyperparameter file {file} must be UTF-8 text; byte {err.start} is not ({err.reason})"
         ) from None
     except yaml.YAMLError as err:
         where = getattr(err, "problem_mark", None)
         at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise CLIError(f"hyperparameter file {file} must be valid YAML; {problem}{at}") from None
+        raise ConfigError(f"hyperparameter file {file} must be valid YAML; {problem}{at}") from None
     if not isinstance(table, dict):
-        raise CLIError(f"{file} must hold a mapping of env id -> hyperparameters")
+        raise ConfigError(f"{file} must hold a mapping of env id -> hyperparameters")
     key = env_id if env_id in table else "default"
     if key not in table:
-        raise CLIError(f"{file} has neither an entry {env_id!r} nor a 'default' entry")
+        raise ConfigError(f"{file} has neither an entry {env_id!r} nor a 'default' entry")
     entry = table[key] or {}
     if not isinstance(entry, dict):
-        raise CLIError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
+        raise ConfigError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
     return numbers(copy.deepcopy(entry)), key
 
 
@@ -546,28 +535,28 @@ _UNIT = ("gamma", "gae_lambda", "tau")
 def _number(name: str, value: Any) -> float:
     text = value[4:] if isinstance(value, str) and value.startswith("lin_") else value
     if isinstance(text, bool):
-        raise CLIError(f"{name} must be a number; got {value!r}")
+        raise ConfigError(f"{name} must be a number; got {value!r}")
     try:
         return float(text)
     except (TypeError, ValueError):
-        raise CLIError(f"{name} must be a number or lin_<number>; got {value!r}") from None
+        raise ConfigError(f"{name} must be a number or lin_<number>; got {value!r}") from None
 
 
 def as_integer(name: str, value: Any) -> int:
     """``value`` as an int; integral floats such as ``1e4`` are accepted."""
     if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise CLIError(f"{name} must be an integer; got {value!r}")
+        raise ConfigError(f"{name} must be an integer; got {value!r}")
     try:
         f = float(value)
     except ValueError:
-        raise CLIError(f"{name} must be an integer; got {value!r}") from None
+        raise ConfigError(f"{name} must be an integer; got {value!r}") from None
     if not f.is_integer():
-        raise CLIError(f"{name} must be an integer; got {value!r}")
+        raise ConfigError(f"{name} must be an integer; got {value!r}")
     return int(f)
 
 
 def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
-    """Refuse out-of-range hyperparameters before anything is built (``CLIError``).
+    """Refuse out-of-range hyperparameters before anything is built (``ConfigError``).
 
     Checks the counts (``n_envs``, ``n_steps``, ``batch_size``, ``n_epochs``,
     ``buffer_size``, ``learning_starts``), positive rates and clip ranges,
@@ -577,30 +566,30 @@ def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
     """
     for name, low in _MIN_INT.items():
         if name in hp and as_integer(name, hp[name]) < low:
-            raise CLIError(f"{name} must be >= {low}; got {hp[name]!r}")
+            raise ConfigError(f"{name} must be >= {low}; got {hp[name]!r}")
     if "batch_size" in hp:
         low = 2 if algo in ("ppo", "recurrent-ppo") else 1  # PPO normalises advantages per batch
         if as_integer("batch_size", hp["batch_size"]) < low:
-            raise CLIError(f"batch_size must be >= {low} for {algo}; got {hp['batch_size']!r}")
+            raise ConfigError(f"batch_size must be >= {low} for {algo}; got {hp['batch_size']!r}")
     for key, replacement in LEGACY_KEYS.items():
         if key in hp:
-            raise CLIError(
+            raise ConfigError(
                 f"{key} is no longer read in {algo} hyperparameters; got {key}: {hp[key]!r} "
                 f"(write {replacement})"
             )
     for name in _POSITIVE:
         if name in hp and hp[name] is not None and _number(name, hp[name]) <= 0:
-            raise CLIError(f"{name} must be > 0; got {hp[name]!r}")
+            raise ConfigError(f"{name} must be > 0; got {hp[name]!r}")
     for name in _UNIT:
         if name in hp and not 0.0 <= _number(name, hp[name]) <= 1.0:
-            raise CLIError(f"{name} must be in [0, 1]; got {hp[name]!r}")
+            raise ConfigError(f"{name} must be in [0, 1]; got {hp[name]!r}")
     ent = hp.get("ent_coef")
     if isinstance(ent, (int, float)) and not isinstance(ent, bool) and ent < 0:
-        raise CLIError(f"ent_coef must be >= 0; got {ent!r}")
+        raise ConfigError(f"ent_coef must be >= 0; got {ent!r}")
     if algo in ("ppo", "recurrent-ppo") and "n_steps" in hp:
         n = as_integer("n_steps", hp["n_steps"]) * as_integer("n_envs", hp.get("n_envs", 1))
         if n < 2:
-            raise CLIError(f"n_steps * n_envs must be >= 2 for {algo}; got {n}")
+            raise ConfigError(f"n_steps * n_envs must be >= 2 for {algo}; got {n}")
 
 
 def env_kwarg_names(env_id: str) -> list[str]:
@@ -632,13 +621,13 @@ def env_kwarg_names(env_id: str) -> list[str]:
 
 
 def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
-    """``CLIError`` naming the env and its valid keywords for an unknown one (``histroy=8``)."""
+    """``ConfigError`` naming the env and its valid keywords for an unknown one (``histroy=8``)."""
     valid = env_kwarg_names(env_id)
     for key in env_kwargs:
         if key not in valid:
             near = closest(key, valid)
             hint = f" (closest: {', '.join(near)})" if near else ""
-            raise CLIError(
+            raise ConfigError(
                 f"env_kwargs of {resolve_env_id(env_id)} must be among {', '.join(valid)}; "
                 f"got {key!r}{hint}"
             )

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from train.config import CLIError
+from train.errors import ConfigError
 
 __all__ = [
     "atomic_write",
@@ -118,35 +118,35 @@ def _check_creatable(p: Path, shown: str, name: str, what: str) -> None:
     while not ancestor.exists():
         ancestor = ancestor.parent
     if not ancestor.is_dir():
-        raise CLIError(f"{name} must be {what}; got {shown!r} ({ancestor} is a file)")
+        raise ConfigError(f"{name} must be {what}; got {shown!r} ({ancestor} is a file)")
     try:
         with tempfile.TemporaryFile(dir=ancestor):
             pass
     except OSError as err:
-        raise CLIError(
+        raise ConfigError(
             f"{name} must be {what}; got {shown!r} ({ancestor}: {err.strerror or err})"
         ) from None
 
 
 def check_writable_dir(path: str | Path, name: str) -> None:
-    """Raise ``CLIError`` unless ``path`` is, or can be created as, a writable folder.
+    """Raise ``ConfigError`` unless ``path`` is, or can be created as, a writable folder.
 
     Nothing is created: the nearest existing ancestor must be a folder in
     which a file can be made (probed with a temporary file, removed at once).
     """
     p = Path(path).absolute()
     if p.exists() and not p.is_dir():
-        raise CLIError(f"{name} must be a writable folder; got {str(path)!r}, which is a file")
+        raise ConfigError(f"{name} must be a writable folder; got {str(path)!r}, which is a file")
     _check_creatable(p, str(path), name, "a writable folder")
 
 
 def check_writable_file(path: str | Path, name: str) -> None:
-    """Raise ``CLIError`` unless a file can be written at ``path`` (nothing is created)."""
+    """Raise ``ConfigError`` unless a file can be written at ``path`` (nothing is created)."""
     p = Path(path).absolute()
     if p.is_dir():
-        raise CLIError(f"{name} must be a writable file path; got {str(path)!r}, a folder")
+        raise ConfigError(f"{name} must be a writable file path; got {str(path)!r}, a folder")
     if p.exists() and not os.access(p, os.W_OK):
-        raise CLIError(f"{name} must be a writable file path; got {str(path)!r} (read-only)")
+        raise ConfigError(f"{name} must be a writable file path; got {str(path)!r} (read-only)")
     _check_creatable(p.parent, str(path), name, "a writable file path")
 
 

@@ -18,7 +18,7 @@ from obsgym.plants import Plant
 from obsgym.reference import uncertain_estimators
 from obsgym.uncertain import NoiseScalePrior, Prior, SpringDamperPrior
 from train.evaluation.engine import Scores, score_id
-from train.evaluation.rollout import paired_db
+from train.sb3.rollout import paired_db
 
 
 @dataclass(frozen=True)

@@ -13,14 +13,8 @@ import yaml
 import obsgym
 from obsgym.registration import ENV_SPECS
 from train import cli
-from train.config import (
-    ALGOS,
-    CLIError,
-    UnknownEnvError,
-    hyperparams_path,
-    parse_assignments,
-    resolve_env_id,
-)
+from train.config import ALGOS, hyperparams_path, parse_assignments, resolve_env_id
+from train.errors import ConfigError, UnknownEnvError
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -147,11 +141,11 @@ def test_parse_assignments():
         "divergence_penalty": 1e10,
         "learning_rate": "lin_3e-4",
     }
-    with pytest.raises(CLIError, match="key=value"):
+    with pytest.raises(ConfigError, match="key=value"):
         parse_assignments(["gamma"])
-    with pytest.raises(CLIError, match="must be YAML"):
+    with pytest.raises(ConfigError, match="must be YAML"):
         parse_assignments(["net_arch=[1, 2"])
-    with pytest.raises(CLIError, match="inside a mapping"):
+    with pytest.raises(ConfigError, match="inside a mapping"):
         parse_assignments(["gamma=1", "gamma.x=2"])
 
 
@@ -334,11 +328,11 @@ def test_baseline_names_are_case_insensitive_and_suggestions_are_close(capsys):
 
     assert baseline_by_name("LTIGain-v0", "KALMAN_SS").name == "kalman_ss"
     with pytest.raises(
-        CLIError, match=r"unknown baseline 'kalmann'.*\(closest: kalman, kalman_ss\)$"
+        ConfigError, match=r"unknown baseline 'kalmann'.*\(closest: kalman, kalman_ss\)$"
     ):
         baseline_by_name("LTIGain-v0", "kalmann")
     with pytest.raises(
-        CLIError,
+        ConfigError,
         match=r"baseline 'mcv' does not apply to obsgym/LTIGain-v0; "
         r"it applies to obsgym/OutlierEstimate-v0",
     ):

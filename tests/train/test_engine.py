@@ -27,8 +27,8 @@ from train.evaluation.engine import (
     window_ratios,
 )
 from train.evaluation.render import score_table
-from train.evaluation.rollout import paired_db
 from train.evaluation.score import score
+from train.sb3.rollout import paired_db
 
 NOISE = "obsgym/NoiseShiftEstimate-v0"
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from train.config import CLIError
+from train.config import ConfigError
 from train.sb3.gym_wrappers import Chi2GateWrapper, InnovationLogWrapper, RewardTransformWrapper
 from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import make_training_wrappers
@@ -153,15 +153,15 @@ def test_chi2_gate_wrapper_without_down_weighting_is_robust_chi2():
 
 def test_wrapper_errors():
     message = "InnovationLogWrapper: obs_transform innovation_log needs a Gain env; got EstimateEnv"
-    with pytest.raises(CLIError, match=message):
+    with pytest.raises(ConfigError, match=message):
         InnovationLogWrapper(gym.make("obsgym/LTIEstimate-v0"))
-    with pytest.raises(CLIError, match="chi2_gate needs a Gain env"):
+    with pytest.raises(ConfigError, match="chi2_gate needs a Gain env"):
         Chi2GateWrapper(gym.make("obsgym/OutlierEstimate-v0"))
-    with pytest.raises(CLIError, match="dead_zone must be in"):
+    with pytest.raises(ConfigError, match="dead_zone must be in"):
         Chi2GateWrapper(gym.make("obsgym/OutlierGain-v0"), dead_zone=1.5)
-    with pytest.raises(CLIError, match="reward_transform type must be one of"):
+    with pytest.raises(ConfigError, match="reward_transform type must be one of"):
         RewardTransformWrapper(gym.make("obsgym/LTIGain-v0"), kind="sqrt")
-    with pytest.raises(CLIError, match="value must be a positive number; got -1"):
+    with pytest.raises(ConfigError, match="value must be a positive number; got -1"):
         RewardTransformWrapper(gym.make("obsgym/LTIGain-v0"), kind="clip", value=-1)
     with pytest.raises(RuntimeError, match="reset"):
         gym.make("obsgym/LTIGain-v0").unwrapped.observer_step()

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from train.evaluation.rollout import paired_db
+from train.sb3.rollout import paired_db
 
 
 def test_ratio_of_means_not_mean_of_ratios() -> None:

@@ -9,8 +9,8 @@ import pytest
 import obsgym  # noqa: F401
 from obsgym.reference import available_estimators
 from train.config import paired_estimate_id
-from train.evaluation.policies import BaselinePolicy
-from train.evaluation.rollout import paired_db, rollout, summarize
+from train.sb3.policies import BaselinePolicy
+from train.sb3.rollout import paired_db, rollout, summarize
 from train.sb3.vec_env import NativeVecEnv
 
 SEED = 321

@@ -26,7 +26,7 @@ from stable_baselines3.common.logger import TensorBoardOutputFormat
 import train.io
 from train import cli
 from train.config import MSE_CALLBACK
-from train.runs.files import RunFolderLinkError
+from train.errors import RunFolderError
 from train.runs.lock import run_folder_lock
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -108,13 +108,13 @@ def test_the_lock_refuses_links_by_itself(tmp_path):
     (tmp_path / "run").mkdir()
     (tmp_path / "run" / ".lock").symlink_to(target)
     with (
-        pytest.raises(RunFolderLinkError, match="symbolic link"),
+        pytest.raises(RunFolderError, match="symbolic link"),
         run_folder_lock(tmp_path / "run"),
     ):
         pass
     (tmp_path / "run" / ".lock").unlink()
     os.link(target, tmp_path / "run" / ".lock")
-    with pytest.raises(RunFolderLinkError, match="hard link"), run_folder_lock(tmp_path / "run"):
+    with pytest.raises(RunFolderError, match="hard link"), run_folder_lock(tmp_path / "run"):
         pass
     assert target.read_text() == _SECRET
 

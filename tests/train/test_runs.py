@@ -22,14 +22,13 @@ import yaml
 
 from train import cli
 from train.config import MSE_CALLBACK
+from train.errors import RunFolderError
 from train.evaluation.evaluate import evaluate_run, load_run, scan_runs
-from train.evaluation.report import NoRunReportedError, run_report
+from train.evaluation.report import run_report
 from train.io import atomic_write, write_json
 from train.runs.config import resolve_run_config, validate_config
-from train.runs.files import CheckpointError
 from train.runs.lifecycle import new_run_dir
 from train.sb3 import checkpoint
-from train.sb3.checkpoint import UntrustedRunError
 from train.sb3.train import make_training_env, train_run
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -167,7 +166,7 @@ def test_trust_pickle_reads_a_legacy_run_with_a_warning(tiny_run, run_copy):
     venv.close()
     for name in ("model.pt", "vecnormalize.npz"):
         (run_copy / name).unlink()
-    with pytest.raises(UntrustedRunError, match=r"pickle-based .*--trust-pickle"):
+    with pytest.raises(RunFolderError, match=r"pickle-based .*--trust-pickle"):
         load_run(run_copy)
     run = load_run(run_copy, trust_pickle=True)
     with pytest.warns(UserWarning, match=r"\(--trust-pickle\)") as record:
@@ -181,14 +180,14 @@ def test_trust_pickle_reads_a_legacy_run_with_a_warning(tiny_run, run_copy):
 def test_a_corrupted_weights_file_names_the_file(run_copy):
     data = (run_copy / "model.pt").read_bytes()
     (run_copy / "model.pt").write_bytes(data[: len(data) // 2])
-    with pytest.raises(CheckpointError, match=r"model\.pt is not a readable weights-only"):
+    with pytest.raises(RunFolderError, match=r"model\.pt is not a readable weights-only"):
         load_run(run_copy).load_model()
 
 
 def test_a_model_file_of_another_algorithm_is_refused(run_copy):
     data = yaml.safe_load((run_copy / "config.yml").read_text())
     config = validate_config({**data, "algo": "td3", "hyperparams": {"policy": "MlpPolicy"}})
-    with pytest.raises(CheckpointError, match=r"must be a TD3 .*got a 'PPO'"):
+    with pytest.raises(RunFolderError, match=r"must be a TD3 .*got a 'PPO'"):
         checkpoint.load_model(run_copy / "model.pt", config)
 
 
@@ -219,7 +218,7 @@ def test_report_skips_bad_runs_and_keeps_the_good_one(tiny_run, run_copy, tmp_pa
 
 def test_report_exits_non_zero_only_if_every_run_was_skipped(run_copy, tmp_path):
     (run_copy / "model.pt").write_bytes(b"not a model")
-    with pytest.raises(NoRunReportedError, match="every run was skipped"):
+    with pytest.raises(RunFolderError, match="every run was skipped"):
         run_report(runs_dir=tmp_path / "runs", out_dir=tmp_path / "r", n_episodes=2, progress=False)
     assert "## Skipped runs" in (tmp_path / "r" / "report.md").read_text()
 

@@ -30,13 +30,14 @@ from baselines.errors import DimensionError
 from baselines.protocol import Estimator
 from obsgym import datasets
 from train.cli import main
+from train.errors import ConfigError, RunFolderError
 from train.evaluation.evaluate import evaluate_run, find_runs, load_run
 from train.runs.config import resolve_run_config
-from train.runs.hyperparams import HyperparameterError, resolve_device
+from train.runs.hyperparams import resolve_device
 from train.runs.interrupts import TrainingInterrupted
 from train.supervised.data import EpisodeDataset, episode_loader
 from train.supervised.models import GRUFilter, KalmanNet, PlantModel
-from train.supervised.runner import WeightsError, load_estimator, load_weights
+from train.supervised.runner import load_estimator, load_weights
 from train.supervised.train import normalised_loss, train_run
 
 TINY = {"n_train_episodes": 16, "batch_size": 8, "eval_freq": 1600, "n_eval_episodes": 8}
@@ -200,15 +201,15 @@ def test_bad_hyperparameters_refused_before_any_folder(
     assert main([*argv, "--hyperparams", hp, "--no-progress"]) == 2
     assert message in capsys.readouterr().err
     assert not tmp_path.exists() or not any(tmp_path.iterdir())
-    with pytest.raises(HyperparameterError, match="hidden_mult must be a positive integer"):
+    with pytest.raises(ConfigError, match="hidden_mult must be a positive integer"):
         resolve_run_config("kalmannet", "LTIEstimate-v0", hyperparams={"hidden_mult": 0})
 
 
 def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    from train.config import CLIError
+    from train.config import ConfigError
 
-    with pytest.raises(CLIError, match="device must be a GPU torch can see for --device cuda"):
+    with pytest.raises(ConfigError, match="device must be a GPU torch can see for --device cuda"):
         resolve_device("cuda")
     assert resolve_device("auto") == "cpu"
     assert main(["train", "--algo", "kalmannet", "--device", "cuda", "--no-progress"]) == 2
@@ -228,12 +229,14 @@ def test_loading_refuses_a_pickled_payload(tmp_path: Path) -> None:
     marker = tmp_path / "executed"
     path = tmp_path / "model.pt"
     torch.save({"weight": torch.zeros(2), "evil": _Payload(marker)}, path)
-    with pytest.raises(WeightsError, match=re.escape(f"weights file {path} must be a state_dict")):
+    with pytest.raises(
+        RunFolderError, match=re.escape(f"weights file {path} must be a state_dict")
+    ):
         load_weights(path)
     assert not marker.exists()
     with open(path, "wb") as fh:  # a plain pickle, not even a torch file
         pickle.dump(_Payload(marker), fh, protocol=2)
-    with pytest.raises(WeightsError, match=re.escape(str(path))):
+    with pytest.raises(RunFolderError, match=re.escape(str(path))):
         load_weights(path)
     assert not marker.exists()
 
@@ -243,12 +246,14 @@ def test_corrupted_or_foreign_weights_name_the_file(tmp_path: Path) -> None:
     torch.save({"w": torch.ones(3)}, path)
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(WeightsError, match=re.escape(f"weights file {path} must be a state_dict")):
+    with pytest.raises(
+        RunFolderError, match=re.escape(f"weights file {path} must be a state_dict")
+    ):
         load_weights(path)
     torch.save([torch.ones(1)], path)
-    with pytest.raises(WeightsError, match="must hold a mapping of parameter names to tensors"):
+    with pytest.raises(RunFolderError, match="must hold a mapping of parameter names to tensors"):
         load_weights(path)
-    with pytest.raises(WeightsError, match="must exist"):
+    with pytest.raises(RunFolderError, match="must exist"):
         load_weights(tmp_path / "missing.pt")
 
 
@@ -256,7 +261,7 @@ def test_corrupted_or_foreign_weights_name_the_file(tmp_path: Path) -> None:
 def test_weights_that_do_not_fit_the_config_are_refused(tmp_path: Path) -> None:
     run = _tiny_run("gru", tmp_path)
     torch.save({"gru.weight_ih_l0": torch.zeros(3, 3)}, run.run_dir / "model.pt")
-    with pytest.raises(WeightsError, match=r"must fit the gru architecture of its config\.yml"):
+    with pytest.raises(RunFolderError, match=r"must fit the gru architecture of its config\.yml"):
         load_estimator(run.run_dir)
 
 

@@ -29,7 +29,7 @@ import torch
 
 from baselines.errors import DimensionError
 from obsgym import datasets
-from train.evaluation.rollout import rollout
+from train.sb3.rollout import rollout
 from train.supervised.models import GRUFilter, KalmanNet, PlantModel
 from train.supervised.policy import (
     EstimateGainPolicy,

@@ -21,8 +21,8 @@ from pathlib import Path
 import pytest
 import torch
 
+from train.errors import RunWriteError
 from train.runs.config import resolve_run_config
-from train.runs.files import RunWriteError
 from train.supervised.runner import load_weights
 from train.supervised.train import STATE_FILE, train_run
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from train.cli import build_parser, main
-from train.config import CLIError, parse_assignments
+from train.config import ConfigError, parse_assignments
 from train.sweep.grid import (
     SweepSpec,
     config_id,
@@ -41,7 +41,7 @@ def test_parse_seeds_ranges_and_errors() -> None:
     assert parse_seeds(["0-2", "7", 1]) == (0, 1, 2, 7)
     assert parse_seeds("5") == (5,)
     for bad in (["3-1"], ["-1"], ["x"], [1.5]):
-        with pytest.raises(CLIError, match=r"--seeds must be non-negative integers or ranges"):
+        with pytest.raises(ConfigError, match=r"--seeds must be non-negative integers or ranges"):
             parse_seeds(bad)
 
 
@@ -260,7 +260,7 @@ def test_supervised_algorithms_are_trials_too(tmp_path: Path) -> None:
     assert [t.algo for t in trials[::2]] == ["gru", "kalmannet", "ppo"]
     args = build_parser().parse_args(trials[0].train_argv())
     assert (args.algo, args.env, args.seed) == ("gru", "obsgym/LTIEstimate-v0", 0)
-    with pytest.raises(CLIError, match=r"algo must be one of ppo, sac, td3, recurrent-ppo, kal"):
+    with pytest.raises(ConfigError, match=r"algo must be one of ppo, sac, td3, recurrent-ppo, kal"):
         spec_from_flags(["LTIEstimate-v0"], ["lstm"], ["0"], runs_dir=str(tmp_path))
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from train.cli import main
-from train.config import CLIError
+from train.config import ConfigError
 from train.sweep.grid import SweepSpec, expand, spec_from_flags
 from train.sweep.records import DONE, SweepRecords
 
@@ -93,11 +93,11 @@ def test_the_grid_checks_are_the_trainers_own(tmp_path: Path) -> None:
         ["LTIGain-v0"], ["ppo"], ["0"], ["gamma=0.5|0.9"], runs_dir=str(tmp_path)
     )
     assert len(expand(good)) == 2
-    with pytest.raises(CLIError, match=r"gae_lambda must be in \[0, 1\]"):
+    with pytest.raises(ConfigError, match=r"gae_lambda must be in \[0, 1\]"):
         spec_from_flags(
             ["LTIGain-v0"], ["ppo"], ["0"], ["gae_lambda=0.9|1.5"], runs_dir=str(tmp_path)
         )
-    with pytest.raises(CLIError, match=r"env_kwargs of obsgym/LTIGain-v0 must be among"):
+    with pytest.raises(ConfigError, match=r"env_kwargs of obsgym/LTIGain-v0 must be among"):
         spec_from_flags(
             ["LTIGain-v0"], ["ppo"], ["0"], runs_dir=str(tmp_path), env_kwargs={"histroy": 8}
         )
@@ -198,7 +198,7 @@ def test_records_hold_paths_relative_to_the_sweep_folder(tmp_path: Path) -> None
         == (tmp_path / "b" / "runs" / "obsgym_LTIGain-v0" / "ppo_0_x").resolve()
     )
     assert copy.done_ids() == {trial.trial_id}
-    with pytest.raises(CLIError, match=r"runs_dir of a recorded spec must be absolute"):
+    with pytest.raises(ConfigError, match=r"runs_dir of a recorded spec must be absolute"):
         SweepSpec.from_dict(copy.spec["spec"])  # the raw record: relative to its folder
 
 
@@ -380,7 +380,7 @@ def test_trust_code_reaches_the_worker_through_its_config(
     reports: list[dict] = []
     monkeypatch.setattr(ray.tune, "report", reports.append)
     config = {"trial": asdict(trial), "sweep_dir": str(tmp_path / "sweeps" / "t")}
-    with pytest.raises(CLIError, match=rf"callback must name one of obsgym's.*got '{stop}'"):
+    with pytest.raises(ConfigError, match=rf"callback must name one of obsgym's.*got '{stop}'"):
         run_trial(config)
     assert reports == []
     run_trial({**config, "trust": True})

@@ -13,7 +13,7 @@ import yaml
 
 from train.config import MSE_CALLBACK, VALIDATION_SEED
 from train.evaluation.evaluate import find_runs, load_run
-from train.evaluation.rollout import rollout, summarize
+from train.sb3.rollout import rollout, summarize
 
 ROOT = Path(__file__).resolve().parents[2]
 

@@ -18,11 +18,11 @@ import torch
 import train.io
 from train import cli
 from train.config import MSE_CALLBACK
+from train.errors import RunFolderBusyError, RunWriteError
 from train.evaluation.evaluate import load_run
 from train.runs.config import resolve_run_config
-from train.runs.files import RunWriteError
 from train.runs.interrupts import TrainingInterrupted
-from train.runs.lock import RunFolderBusyError, run_folder_lock
+from train.runs.lock import run_folder_lock
 from train.sb3 import train as trainer
 from train.sb3.callbacks import MSEEvalCallback
 

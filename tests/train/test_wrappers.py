@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from train.config import CLIError
+from train.config import ConfigError
 from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import RewardTransform, make_reward_transform
 
@@ -53,11 +53,11 @@ def test_transforms_and_divergence_lump(kind, value):
 
 def test_bad_transform_is_a_clear_error():
     native = NativeVecEnv("obsgym/LTIGain-v0", 1, seed=0)
-    with pytest.raises(CLIError, match="type must be one of"):
+    with pytest.raises(ConfigError, match="type must be one of"):
         make_reward_transform(native, {"type": "sqrt"})
-    with pytest.raises(CLIError, match="positive number"):
+    with pytest.raises(ConfigError, match="positive number"):
         make_reward_transform(native, {"type": "clip", "value": -1})
-    with pytest.raises(CLIError, match="keys type and value"):
+    with pytest.raises(ConfigError, match="keys type and value"):
         make_reward_transform(native, {"type": "clip", "level": 1})
     assert make_reward_transform(native, None) is native
 
@@ -95,9 +95,9 @@ def test_innovation_log_transform_whitens_and_compresses_innovations():
         )
         previous = obs[:, :2].copy()
         obs, *_ = env.step(np.zeros((4, 6), dtype=np.float32))
-    with pytest.raises(CLIError, match="needs a Gain env"):
+    with pytest.raises(ConfigError, match="needs a Gain env"):
         make_obs_transform(NativeVecEnv("obsgym/LTIEstimate-v0", 1), "innovation_log")
-    with pytest.raises(CLIError, match="obs_transform must be one of"):
+    with pytest.raises(ConfigError, match="obs_transform must be one of"):
         make_obs_transform(native, "whiten")
 
 
@@ -133,11 +133,11 @@ def test_sensor_gate_scales_the_kalman_gain_columns(residual):
     assert np.all(np.abs(info["K"][:, :, 0]) <= 1e-6 * np.abs(K_ref[:, :, 0]).max())
     expected = K_ref[:, :, 1] + (core.gain_unit[:, 1] * 0.01 if residual else 0.0)
     np.testing.assert_allclose(info["K"][:, :, 1], 2.0 * expected, rtol=1e-5)
-    with pytest.raises(CLIError, match="residual=True"):
+    with pytest.raises(ConfigError, match="residual=True"):
         make_policy_io(
             NativeVecEnv("obsgym/OutlierGain-v0", 1), {"action_transform": "sensor_gate"}
         )
-    with pytest.raises(CLIError, match="sensor_gate"):
+    with pytest.raises(ConfigError, match="sensor_gate"):
         make_policy_io(native, {"action_transform": {"type": "sensor_gate", "width": 2}})
 
 
@@ -186,13 +186,13 @@ def test_baseline_gain_errors():
     from train.sb3.wrappers import make_policy_io
 
     native = NativeVecEnv("obsgym/LTIGain-v0", 1)
-    with pytest.raises(CLIError, match="baseline must be one of"):
+    with pytest.raises(ConfigError, match="baseline must be one of"):
         make_policy_io(native, {"action_transform": {"type": "baseline_gain", "baseline": "mcv"}})
-    with pytest.raises(CLIError, match="needs a Gain env"):
+    with pytest.raises(ConfigError, match="needs a Gain env"):
         make_policy_io(
             NativeVecEnv("obsgym/LTIEstimate-v0", 1), {"action_transform": "baseline_gain"}
         )
-    with pytest.raises(CLIError, match="needs gate: true"):
+    with pytest.raises(ConfigError, match="needs gate: true"):
         spec = {"type": "baseline_gain", "baseline": "kalman", "scale": 0}
         make_policy_io(native, {"action_transform": spec})
 
@@ -314,18 +314,18 @@ def test_chi2_gate_residual_reward_is_the_error_saved_over_robust_chi2():
 def test_chi2_gate_errors():
     from train.sb3.wrappers import make_policy_io
 
-    with pytest.raises(CLIError, match="needs a Gain env"):
+    with pytest.raises(ConfigError, match="needs a Gain env"):
         make_policy_io(
             NativeVecEnv("obsgym/OutlierEstimate-v0", 1), {"action_transform": "chi2_gate"}
         )
     native = NativeVecEnv("obsgym/OutlierGain-v0", 1)
-    with pytest.raises(CLIError, match="not a chi-square channel-gated"):
+    with pytest.raises(ConfigError, match="not a chi-square channel-gated"):
         make_policy_io(
             native, {"action_transform": {"type": "chi2_gate", "baseline": "robust_huber"}}
         )
-    with pytest.raises(CLIError, match="baseline must be one of"):
+    with pytest.raises(ConfigError, match="baseline must be one of"):
         make_policy_io(native, {"action_transform": {"type": "chi2_gate", "baseline": "hinf2"}})
-    with pytest.raises(CLIError, match="dead_zone"):
+    with pytest.raises(ConfigError, match="dead_zone"):
         make_policy_io(native, {"action_transform": {"type": "chi2_gate", "dead_zone": 1.0}})
-    with pytest.raises(CLIError, match="reward must be"):
+    with pytest.raises(ConfigError, match="reward must be"):
         make_policy_io(native, {"action_transform": {"type": "chi2_gate", "reward": "log"}})

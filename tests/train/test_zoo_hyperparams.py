@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 import obsgym
-from train.config import ALGOS, ZOO_ALGOS, CLIError, eval_settings, hyperparams_path, zoo_entries
+from train.config import ALGOS, ZOO_ALGOS, ConfigError, eval_settings, hyperparams_path, zoo_entries
 from train.runs.config import resolve_run_config
 from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 from train.sb3.zoo_callback import ZooMSEEvalCallback
@@ -179,23 +179,23 @@ def test_obsgym_train_refuses_the_older_entries_naming_the_replacement(env_id, t
     old_file = tmp_path / "ppo.yml"
     old_file.write_text(yaml.safe_dump({env_id: yaml.safe_load(LEGACY[env_id])}))
     resolve_run_config("ppo", env_id)  # the shipped, zoo-valid entry
-    with pytest.raises(CLIError, match=r" is no longer read in ppo hyperparameters; .*\(write "):
+    with pytest.raises(ConfigError, match=r" is no longer read in ppo hyperparameters; .*\(write "):
         resolve_run_config("ppo", env_id, hyperparams_file=old_file)
 
 
 def test_bad_zoo_entries_are_clear_errors(tmp_path):
-    with pytest.raises(CLIError, match="env_wrapper must be a dotted class name"):
+    with pytest.raises(ConfigError, match="env_wrapper must be a dotted class name"):
         zoo_entries([3], "env_wrapper")
-    with pytest.raises(CLIError, match="callback entries must map a dotted class name"):
+    with pytest.raises(ConfigError, match="callback entries must map a dotted class name"):
         zoo_entries([{"a.B": [1]}], "callback")
     file = tmp_path / "ppo.yml"
     file.write_text(yaml.safe_dump({"default": {"n_timesteps": 10, "env_wrapper": "my.Wrapper"}}))
-    with pytest.raises(CLIError, match=r"env_wrapper must name one of obsgym's.*'my\.Wrapper'"):
+    with pytest.raises(ConfigError, match=r"env_wrapper must name one of obsgym's.*'my\.Wrapper'"):
         resolve_run_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
     allowed = {"default": {"n_timesteps": 10, "env_wrapper": "gymnasium.wrappers.TimeLimit"}}
     file.write_text(yaml.safe_dump(allowed))
     config = resolve_run_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
-    with pytest.raises(CLIError, match="env_wrapper must name obsgym's wrappers"):
+    with pytest.raises(ConfigError, match="env_wrapper must name obsgym's wrappers"):
         make_training_env(config)
     file.write_text(
         yaml.safe_dump(
@@ -210,12 +210,12 @@ def test_bad_zoo_entries_are_clear_errors(tmp_path):
         )
     )
     config = resolve_run_config("ppo", "obsgym/LTIGain-v0", hyperparams_file=file)
-    with pytest.raises(CLIError, match="RewardTransformWrapper takes kind, value; got"):
+    with pytest.raises(ConfigError, match="RewardTransformWrapper takes kind, value; got"):
         make_training_env(config)
     hp = {"callback": [{"train.sb3.zoo_callback.ZooMSEEvalCallback": {"episodes": 3}}]}
-    with pytest.raises(CLIError, match="takes eval_freq, n_eval_episodes"):
+    with pytest.raises(ConfigError, match="takes eval_freq, n_eval_episodes"):
         eval_settings(hp)
     mse = "train.sb3.zoo_callback.ZooMSEEvalCallback"
-    with pytest.raises(CLIError, match="n_eval_episodes must be >= 2; got 0"):
+    with pytest.raises(ConfigError, match="n_eval_episodes must be >= 2; got 0"):
         eval_settings({"callback": {mse: {"n_eval_episodes": 0}}})
     assert eval_settings({"callback": {mse: {"eval_freq": 0}}}) == (0, 64)  # final one only

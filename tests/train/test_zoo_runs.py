@@ -11,13 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from train.evaluation.rollout import rollout, summarize
+from train.errors import RunFolderError
 from train.evaluation.runs import load_zoo_run
-from train.evaluation.zoo_runs import (
-    ZooRunError,
-    is_zoo_run,
-    read_zoo_yaml,
-)
+from train.evaluation.zoo_runs import is_zoo_run, read_zoo_yaml
+from train.sb3.rollout import rollout, summarize
 
 # Each module run trains three tiny zoo runs in-process (zoo's ExperimentManager).
 pytestmark = pytest.mark.slow
@@ -118,12 +115,12 @@ def test_recurrent_run_under_zoo_name_ppo_lstm(zoo_runs):
 def test_normalised_observations_need_trust_pickle(zoo_runs):
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from train.sb3.checkpoint import UntrustedRunError
+    from train.sb3.checkpoint import RunFolderError
     from train.sb3.vec_env import NativeVecEnv
 
     run = load_zoo_run(zoo_runs["normalized"])
     assert run.normalizer_path is not None and run.normalizer_path.name == "vecnormalize.pkl"
-    with pytest.raises(UntrustedRunError, match="pickled VecNormalize the model needs"):
+    with pytest.raises(RunFolderError, match="pickled VecNormalize the model needs"):
         run.normalizer()
     trusted = load_zoo_run(zoo_runs["normalized"], trust_pickle=True)
     env = NativeVecEnv(run.env_id, 1)
@@ -138,11 +135,11 @@ def test_malicious_yaml_is_refused_not_run(tmp_path):
     marker = tmp_path / "pwned"
     bad = tmp_path / "config.yml"
     bad.write_text(f'!!python/object/apply:os.system ["touch {marker}"]\n')
-    with pytest.raises(ZooRunError, match="must be plain YAML"):
+    with pytest.raises(RunFolderError, match="must be plain YAML"):
         read_zoo_yaml(bad)
     assert not marker.exists()
     bad.write_text("!!python/object/apply:collections.OrderedDict\n- 3\n")
-    with pytest.raises(ZooRunError, match="list of \\[key, value\\] pairs"):
+    with pytest.raises(RunFolderError, match="list of \\[key, value\\] pairs"):
         read_zoo_yaml(bad)
 
 
@@ -168,28 +165,28 @@ def test_malicious_weights_are_refused_not_run(zoo_runs, tmp_path):
             archive.writestr(name, data)
         archive.writestr("policy.pth", pickle.dumps({"weight": _Exploit(marker)}))
     run = load_zoo_run(run_dir)
-    with pytest.raises(ZooRunError, match="not a weights-only state dict"):
+    with pytest.raises(RunFolderError, match="not a weights-only state dict"):
         run.load_model()
     assert not marker.exists()
 
 
 def test_bad_zoo_folders_are_clear_errors(zoo_runs, tmp_path):
-    with pytest.raises(ZooRunError, match="not an rl-zoo3 run folder"):
+    with pytest.raises(RunFolderError, match="not an rl-zoo3 run folder"):
         load_zoo_run(tmp_path)
     other = tmp_path / "ppo" / "CartPole-v1_1"
     (other / "CartPole-v1").mkdir(parents=True)
     (other / "CartPole-v1" / "config.yml").write_text("n_envs: 1\n")
     (other / "CartPole-v1.zip").write_bytes(b"")
-    with pytest.raises(ZooRunError, match="not of an obsgym id"):
+    with pytest.raises(RunFolderError, match="not of an obsgym id"):
         load_zoo_run(other)
     code = tmp_path / "ppo" / "obsgym-OutlierGain-v0_5"
     shutil.copytree(zoo_runs["outlier"], code)
     (code / "obsgym-OutlierGain-v0" / "config.yml").write_text(
         "policy_kwargs: dict(net_arch=[64])\n"
     )
-    with pytest.raises(ZooRunError, match="policy_kwargs is Python code"):
+    with pytest.raises(RunFolderError, match="policy_kwargs is Python code"):
         load_zoo_run(code)
-    with pytest.raises(ZooRunError, match=r"best_model\.zip does not exist"):
+    with pytest.raises(RunFolderError, match=r"best_model\.zip does not exist"):
         load_zoo_run(zoo_runs["outlier"], "best")
 
 

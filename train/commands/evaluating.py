@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
     from train.evaluation.engine import check_episodes  # the train extra (torch, SB3)
     from train.evaluation.evaluate import baseline_by_name, evaluate_run, load_run, score_baselines
     from train.evaluation.memory import check_episode_memory
-    from train.evaluation.rollout import summarize
+    from train.sb3.rollout import summarize
 
     if args.json:
         check_writable_file(args.json, "--json")

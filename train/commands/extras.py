@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import importlib
 
-from train.config import CLIError
+from train.commands.options import CLIError
+from train.errors import MissingExtraError
 
-__all__ = ["EXTRA_MODULES", "CommandInterrupted", "MissingExtraError", "require_extra"]
+__all__ = ["EXTRA_MODULES", "CommandInterrupted", "require_extra"]
 
 #: The modules each extra provides that the commands import.
 EXTRA_MODULES: dict[str, tuple[str, ...]] = {
@@ -21,11 +22,6 @@ EXTRA_MODULES: dict[str, tuple[str, ...]] = {
     "sweep": ("ray", "torch", "stable_baselines3", "sb3_contrib", "matplotlib", "tqdm"),
 }
 
-
-class MissingExtraError(CLIError):
-    """A command needs an extra that is not installed (one line, exit status 1)."""
-
-    exit_status = 1
 
 
 class CommandInterrupted(CLIError):

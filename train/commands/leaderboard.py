@@ -15,8 +15,12 @@ from pathlib import Path
 from typing import Any
 
 from train.commands.extras import require_extra
-from train.commands.options import add_episode_options, add_progress_option, add_run_options
-from train.config import CLIError
+from train.commands.options import (
+    CLIError,
+    add_episode_options,
+    add_progress_option,
+    add_run_options,
+)
 from train.sweep.grid import check_name
 from train.sweep.records import DONE, SweepRecords
 

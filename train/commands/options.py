@@ -6,7 +6,9 @@
   is read);
 - :func:`add_progress_option`: ``--no-progress`` (with the old spellings as aliases);
 - :func:`integer_arg`: counts such as ``2e4``;
-- :class:`Parser`: argparse with one-line errors.
+- :class:`Parser`: argparse with one-line errors;
+- :class:`CLIError`: a command-line usage error (exit status 2), raised by the commands
+  only; the library raises the errors of :mod:`train.errors`.
 """
 
 from __future__ import annotations
@@ -15,18 +17,26 @@ import argparse
 from collections.abc import Callable
 from typing import NoReturn
 
+from baselines.errors import ObsGymError
 from train.config import REPORT_SEED
 
 __all__ = [
     "DEFAULT_ENV",
     "TRUST_CODE_HELP",
     "TRUST_PICKLE_HELP",
+    "CLIError",
     "Parser",
     "add_episode_options",
     "add_progress_option",
     "add_run_options",
     "integer_arg",
 ]
+
+
+class CLIError(ObsGymError):
+    """A command-line usage error: the one line ``obsgym`` prints (exit status 2)."""
+
+    exit_status = 2
 
 #: The id of ``obsgym train`` and ``obsgym evaluate`` when ``--env`` is not given.
 DEFAULT_ENV = "obsgym/LTIGain-v0"

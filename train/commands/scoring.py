@@ -17,8 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from train.commands.extras import require_extra
-from train.commands.options import integer_arg
-from train.config import REPORT_SEED, CLIError, resolve_env_id
+from train.commands.options import CLIError, integer_arg
+from train.config import REPORT_SEED, resolve_env_id
 
 __all__ = ["NAME", "add_parser", "load_estimator", "run"]
 

@@ -14,10 +14,11 @@ from train.commands.extras import CommandInterrupted, require_extra
 from train.commands.options import (
     DEFAULT_ENV,
     TRUST_CODE_HELP,
+    CLIError,
     add_progress_option,
     integer_arg,
 )
-from train.config import ALGOS, CLIError, parse_assignments
+from train.config import ALGOS, parse_assignments
 from train.io import check_writable_dir
 from train.runs.config import CHECKPOINT_EVERY_S, RunConfig, resolve_run_config
 from train.runs.hyperparams import SUPERVISED_ALGOS

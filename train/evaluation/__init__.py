@@ -4,8 +4,6 @@
   episodes -> :class:`~train.evaluation.engine.Scores`);
 - :mod:`train.evaluation.render`: its one renderer (Markdown, CSV, JSON, plots), escaper
   and number formatter;
-- :mod:`train.evaluation.rollout` and :mod:`train.evaluation.policies`: SB3's
-  ``evaluate_policy`` on seeded episodes, and the analytic baselines behind ``predict``;
 - the views: :mod:`~train.evaluation.evaluate` (``obsgym evaluate``),
   :mod:`~train.evaluation.report` (``obsgym report``), :mod:`~train.evaluation.score`
   (``obsgym score``), :mod:`~train.evaluation.leaderboard` (``obsgym leaderboard``),

@@ -10,12 +10,12 @@ How each row is scored:
 - ``baseline`` and ``bound`` rows (:func:`obsgym.reference.available_estimators`): on an id
   with per-episode unknowns ``theta`` at array level (``runner.filter`` on the episodes;
   ``kalman_oracle`` from the known ``theta``); on the other ids through the rollout code
-  (:func:`train.evaluation.rollout.rollout` with
-  :class:`train.evaluation.policies.BaselinePolicy` on the paired Estimate id), which is
+  (:func:`train.sb3.rollout.rollout` with
+  :class:`train.sb3.policies.BaselinePolicy` on the paired Estimate id), which is
   what the env scores. A row is a ``bound`` when it is not implementable (``kalman_oracle``)
   or is the Bayes bound of a score (:attr:`obsgym.reference.EstimatorSpec.bound_of`);
 - ``agent`` and ``yours`` rows are :class:`Candidate` objects: ``estimate(episodes)``
-  returns a :class:`~train.evaluation.rollout.Rollout` (a policy that acted on the env) or
+  returns a :class:`~train.sb3.rollout.Rollout` (a policy that acted on the env) or
   the estimates ``x_hat`` of shape ``(N, T, n)`` on :attr:`Episodes.data`.
 
 Each row keeps its per-episode ratios ``r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k
@@ -27,7 +27,7 @@ filter, on ids with unknowns the clairvoyant one):
 - ``MSE dB`` = ``10 log10(mean_i r_i)`` with a Student-t 95 % interval
   (:func:`baselines.metrics.db_summary`);
 - ``Δ vs kalman`` and ``Δ vs best baseline``: paired differences on the same episodes
-  (:func:`train.evaluation.rollout.paired_db`); the best baseline is the ``baseline`` row
+  (:func:`train.sb3.rollout.paired_db`); the best baseline is the ``baseline`` row
   of lowest MSE dB (bounds are never ranked);
 - ``gap closed`` (ids with unknowns only): ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``,
   the share of the nominal filter's gap to the clairvoyant bound ``kalman_oracle`` that a
@@ -64,10 +64,10 @@ from obsgym.reference import (
     training_episodes,
 )
 from obsgym.uncertain import UncertainScenario
-from train.config import REPORT_SEED, CLIError, paired_estimate_id, resolve_env_id
+from train.config import REPORT_SEED, paired_estimate_id, resolve_env_id
 from train.evaluation.memory import check_episode_memory
-from train.evaluation.policies import BaselinePolicy
-from train.evaluation.rollout import Rollout, paired_db, rollout, summarize
+from train.sb3.policies import BaselinePolicy
+from train.sb3.rollout import Rollout, paired_db, rollout, summarize
 
 __all__ = [
     "DEFAULT_EPISODES",
@@ -153,7 +153,7 @@ def check_episodes(n_episodes: Any, env_id: str) -> int:
     ------
     ValueError
         If it is not an integer >= 2 (an interval needs two episodes).
-    train.evaluation.memory.EpisodeMemoryError
+    train.evaluation.memory.InsufficientMemoryError
         If that many episodes of ``env_id`` do not fit in the available memory.
     """
     if (
@@ -204,7 +204,7 @@ class Candidate:
     name, kind, description, form : str
     estimate : callable
         ``estimate(episodes)`` with an :class:`Episodes`: a
-        :class:`~train.evaluation.rollout.Rollout` of those episodes (a policy acting on
+        :class:`~train.sb3.rollout.Rollout` of those episodes (a policy acting on
         the env) or ``x_hat`` of shape ``(N, T, n)`` on ``episodes.data``.
     time_s : float
         Training wall time (NaN if unknown).
@@ -234,7 +234,7 @@ class Row:
     summary : dict
         ``n_episodes``, ``mse_db``, ``ci_low_db``, ``ci_high_db``, ``mean_ratio``,
         ``diverged``; rows that acted on the env add every metric of
-        :func:`train.evaluation.rollout.summarize`.
+        :func:`train.sb3.rollout.summarize`.
     bound_of : {None, "mse", "abs_mse"}
         The score this row is the Bayes bound of.
     time_s : float
@@ -674,7 +674,7 @@ def score_id(
     for c in candidates:
         try:
             mine.append(_candidate_row(c, eps, steps))
-        except (CLIError, ObsGymError, ValueError, TypeError, RuntimeError, OSError) as err:
+        except (ObsGymError, ValueError, TypeError, RuntimeError, OSError) as err:
             if skip is None:
                 raise
             skip(c, str(err).strip().splitlines()[0] if str(err).strip() else repr(err))

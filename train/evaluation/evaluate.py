@@ -1,6 +1,6 @@
 """``obsgym evaluate``: a saved model or the baselines of an id, over seeded episodes.
 
-Models roll out through :func:`train.evaluation.rollout.rollout` (SB3's
+Models roll out through :func:`train.sb3.rollout.rollout` (SB3's
 ``evaluate_policy``; the supervised ones through :mod:`train.supervised.evaluate`);
 baselines are the engine's rows (:func:`train.evaluation.engine.score_id`), the numbers
 of ``obsgym report``. Episode ``i`` is seeded ``seed + i``; the default first seed
@@ -19,9 +19,9 @@ from typing import Any
 from baselines.errors import ObsGymError
 from obsgym.reference import EstimatorSpec
 from obsgym.registration import ENV_SPECS
-from train.config import REPORT_SEED, CLIError, closest, resolve_env_id
+from train.config import REPORT_SEED, closest, resolve_env_id
+from train.errors import ConfigError, RunFolderError
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, baseline_specs, score_id
-from train.evaluation.rollout import Rollout, rollout
 from train.evaluation.runs import (
     FiniteActions,
     SavedRun,
@@ -30,6 +30,7 @@ from train.evaluation.runs import (
     load_run,
     scan_runs,
 )
+from train.sb3.rollout import Rollout, rollout
 from train.supervised.evaluate import evaluate_supervised
 
 __all__ = [
@@ -58,7 +59,7 @@ def evaluate_run(
         return evaluate_supervised(run.path, n_episodes, seed, env_id, checkpoint)
     target = resolve_env_id(env_id) if env_id else run.env_id
     if target != run.env_id:
-        raise CLIError(
+        raise ConfigError(
             f"the model was trained on {run.env_id}; it cannot act on {target} (other spaces)"
         )
     return rollout(
@@ -107,7 +108,7 @@ def collect_runs(
             if where in runs:
                 continue
             run.check()
-        except (CLIError, ObsGymError, OSError, ValueError, TypeError) as err:
+        except (ConfigError, RunFolderError, ObsGymError, OSError, ValueError, TypeError) as err:
             skipped.append(SkippedRun(folder, str(err).splitlines()[0]))
             continue
         runs[where] = run
@@ -133,7 +134,7 @@ def agent_candidate(
 
 
 def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
-    """The named baseline of ``env_id`` (case-insensitive); ``CLIError`` explaining otherwise.
+    """The named baseline of ``env_id`` (case-insensitive); ``ConfigError`` explaining otherwise.
 
     The message lists the baselines of ``env_id`` and the close names among
     them; a baseline that exists but does not apply to ``env_id`` (``mcv``
@@ -151,13 +152,13 @@ def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
                 where.setdefault(other.lower(), []).append(spec.id)
     if name.lower() in where:
         ids = where[name.lower()]
-        raise CLIError(
+        raise ConfigError(
             f"baseline {name!r} does not apply to {env_id}; it applies to {', '.join(ids)} "
             f"({'and its Gain id' if len(ids) == 1 else 'and their Gain ids'}); "
             f"the baselines of {env_id} are {', '.join(specs)}"
         )
     close = closest(name, list(specs))
-    raise CLIError(
+    raise ConfigError(
         f"unknown baseline {name!r} for {env_id}; available: {', '.join(specs)}"
         + (f" (closest: {', '.join(close)})" if close else "")
     )

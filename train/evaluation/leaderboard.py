@@ -38,7 +38,8 @@ import numpy as np
 
 import obsgym
 from obsgym.envs import SCENARIO_KWARGS
-from train.config import REPORT_SEED, CLIError, resolve_env_id
+from train.config import REPORT_SEED, resolve_env_id
+from train.errors import ConfigError
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, check_episodes, score_id
 from train.evaluation.evaluate import agent_candidate, collect_runs
@@ -334,7 +335,7 @@ def build_leaderboard(
         Run folders the caller left out already, and why.
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 2:
-        raise CLIError(
+        raise ConfigError(
             f"episodes must be an integer >= 2 (an interval needs two); got {n_episodes!r}"
         )
     ids = (tuple(dict.fromkeys(resolve_env_id(e) for e in env_ids)) if env_ids
@@ -343,7 +344,7 @@ def build_leaderboard(
         check_episodes(n_episodes, env_id)
     for root in runs_dirs:
         if not Path(root).is_dir():
-            raise CLIError(f"--runs-dir must be an existing folder; got {str(root)!r}")
+            raise ConfigError(f"--runs-dir must be an existing folder; got {str(root)!r}")
     runs, bad = collect_runs(runs_dirs, run_folders, checkpoint=checkpoint,
                              trust_pickle=trust_pickle, trust=trust,
                              command="obsgym leaderboard")  # fmt: skip
@@ -456,7 +457,7 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
 
     Raises
     ------
-    CLIError
+    ConfigError
         One line naming the path if a file cannot be written.
     """
     out = Path(out_dir)
@@ -487,7 +488,7 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
         write_text(page, "\n".join(_page(board, name, charts)) + "\n")
     except OSError as err:
         where = err.filename or str(out)
-        raise CLIError(
+        raise ConfigError(
             f"the leaderboard must be writable at {where}; got {err.strerror or err}"
         ) from None
     return page

@@ -15,17 +15,14 @@ import os
 
 import numpy as np
 
-from baselines.errors import ObsGymError
+from obsgym import InsufficientMemoryError
 from train.sb3.vec_env import NativeVecEnv
 
-__all__ = ["EpisodeMemoryError", "available_memory", "check_episode_memory", "episode_bytes"]
+__all__ = [ "available_memory", "check_episode_memory", "episode_bytes"]
 
 #: The rollout's records of an episode hold about as much as the episode itself.
 RECORD_FACTOR = 2
 
-
-class EpisodeMemoryError(ObsGymError, MemoryError):
-    """More episodes asked for than fit in the available memory."""
 
 
 def episode_bytes(env_id: str) -> int:
@@ -75,7 +72,7 @@ def check_episode_memory(env_id: str, n_episodes: int, flag: str = "--episodes")
 
     Raises
     ------
-    EpisodeMemoryError
+    InsufficientMemoryError
         ``--episodes must fit in memory: 1000000000 episodes of obsgym/LTIGain-v0 need at
         least 29.8 TiB (32.0 KiB each); 5.1 GiB available``.
     """
@@ -85,7 +82,7 @@ def check_episode_memory(env_id: str, n_episodes: int, flag: str = "--episodes")
     per = RECORD_FACTOR * episode_bytes(env_id)
     need = per * n_episodes
     if need > free:
-        raise EpisodeMemoryError(
+        raise InsufficientMemoryError(
             f"{flag} must fit in memory: {n_episodes} episodes of {env_id} need at least "
             f"{_size(need)} ({_size(per)} each); {_size(free)} available"
         )

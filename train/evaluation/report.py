@@ -32,7 +32,8 @@ import numpy as np
 from tqdm import tqdm
 
 from obsgym.envs import SCENARIO_KWARGS
-from train.config import CLIError, env_info, paired_estimate_id, resolve_env_id
+from train.config import env_info, paired_estimate_id, resolve_env_id
+from train.errors import ConfigError, RunFolderError
 from train.evaluation.aggregate import (
     GROUP_FIELDS,
     SeedGroup,
@@ -55,18 +56,12 @@ from train.runs.config import resolve_run_config
 from train.runs.files import writing
 from train.sb3.train import train_run
 
-__all__ = ["DEFAULT_IDS", "QUICK_IDS", "NoRunReportedError", "quick_report", "run_report"]
+__all__ = ["DEFAULT_IDS", "QUICK_IDS", "quick_report", "run_report"]
 
 #: The ids of ``obsgym report --quick`` (the agent is trained on the first).
 QUICK_IDS = ("obsgym/LTIGain-v0", "obsgym/LTIEstimate-v0")
 
 DEFAULT_IDS = QUICK_IDS
-
-
-class NoRunReportedError(CLIError):
-    """Every run found was skipped: the report holds the baselines only (exit status 1)."""
-
-    exit_status = 1
 
 
 def _no_agent_note(env_id: str, ids: list[str], runs: list[SavedRun]) -> str:
@@ -209,13 +204,15 @@ def run_report(
 
     Raises
     ------
-    NoRunReportedError
+    RunFolderError
         After writing the report, if runs were found but every one was skipped.
-    EpisodeMemoryError
+    InsufficientMemoryError
         Before any work, if ``n_episodes`` episodes of an id do not fit in memory.
     """
     if n_episodes < 2:
-        raise CLIError(f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}")
+        raise ConfigError(
+            f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}"
+        )
     requested = [resolve_env_id(e) for e in env_ids] if env_ids else None
     for env_id in requested or []:
         check_episode_memory(env_id, n_episodes)
@@ -284,7 +281,7 @@ def run_report(
     }
     _write_files(out, tables, groups, meta, text)
     if bad and not any(r.kind == "agent" for s in tables for r in s.rows):
-        raise NoRunReportedError(
+        raise RunFolderError(
             f"every run was skipped ({len(bad)}; see the warnings above); "
             f"the baselines-only report is in {out / 'report.md'}"
         )

@@ -31,9 +31,8 @@ import numpy as np
 import torch
 
 from baselines.errors import ObsGymError
-from train.config import CLIError
+from train.errors import ConfigError, RunFolderError
 from train.evaluation.zoo_runs import (
-    ZooRunError,
     is_zoo_run,
     load_zoo_model,
     policy_spaces,
@@ -50,7 +49,6 @@ from train.sb3.checkpoint import (
     FORMAT,
     MODEL_FILE,
     NORMALIZER_FILE,
-    UntrustedRunError,
     load_arrays,
     load_legacy_model,
     load_legacy_normalizer,
@@ -62,7 +60,6 @@ from train.supervised.runner import load_estimator, load_weights
 
 __all__ = [
     "FiniteActions",
-    "RunFolderError",
     "SavedRun",
     "SkippedRun",
     "ZooRun",
@@ -77,7 +74,7 @@ _BOX_DTYPES = ("float16", "float32", "float64", "int8", "int16", "int32", "int64
 
 #: Errors of building a model or an env from a validated folder, reported as its cause.
 _BUILD_ERRORS = (
-    CLIError,
+    ConfigError,
     ObsGymError,
     OSError,
     TypeError,
@@ -89,9 +86,6 @@ _BUILD_ERRORS = (
     OverflowError,
 )
 
-
-class RunFolderError(ObsGymError, ValueError):
-    """A run folder outside the schema, or whose model cannot be built: one line, its cause."""
 
 
 def _first_line(err: BaseException) -> str:
@@ -292,7 +286,7 @@ class SavedRun:
     def load_model(self) -> Any:
         """The SB3 model (CPU), or a supervised run's estimator (runner protocol), loaded once.
 
-        Raises ``CheckpointError`` (SB3) or ``WeightsError`` (kalmannet, gru)
+        Raises ``RunFolderError`` (SB3) or ``RunFolderError`` (kalmannet, gru)
         naming a bad file; nothing is unpickled unless ``trust_pickle``.
         """
         if self._model is None:
@@ -324,7 +318,7 @@ class SavedRun:
         ------
         RunFolderError
             Naming the folder (or its file) and the cause.
-        UntrustedRunError
+        RunFolderError
             A pickle the run needs, without ``trust_pickle``.
         """
         try:
@@ -335,7 +329,7 @@ class SavedRun:
                 _check_spaces(self.path, model, self.config)
                 _check_normalizer_shape(self.normalizer_path, model)
             self.normalizer()
-        except (UntrustedRunError, RunFolderError):
+        except RunFolderError:
             raise
         except _BUILD_ERRORS as err:
             raise _in_folder(self.path, err) from None
@@ -404,11 +398,11 @@ class ZooRun(SavedRun):
             return None  # reward normalisation does not change the policy's actions
         path = self.normalizer_path
         if path is None:
-            raise ZooRunError(
+            raise RunFolderError(
                 f"{self.path}: the entry normalises observations but there is no vecnormalize.pkl"
             )
         if not self.trust_pickle:
-            raise UntrustedRunError(
+            raise RunFolderError(
                 f"{path} is a pickled VecNormalize the model needs (it normalises observations): "
                 "loading it could run code from the folder; pass --trust-pickle if you trust "
                 "its source"
@@ -418,7 +412,7 @@ class ZooRun(SavedRun):
 
 def _checkpoint(checkpoint: str) -> None:
     if checkpoint not in ("final", "best"):
-        raise CLIError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
+        raise RunFolderError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
 
 
 def load_zoo_run(
@@ -442,13 +436,13 @@ def load_zoo_run(
 
     Raises
     ------
-    ZooRunError
+    RunFolderError
         If the folder is not a zoo run of an obsgym id, or cannot be read safely.
     """
     p = Path(path)
     layout = zoo_layout(p)
     if layout is None:
-        raise ZooRunError(
+        raise RunFolderError(
             f"{p} is not an rl-zoo3 run folder (<algo>/<env>_N with <env>/config.yml)"
         )
     run_dir, env_name = layout
@@ -458,7 +452,7 @@ def load_zoo_run(
         _checkpoint(checkpoint)
         model_path = run_dir / (f"{env_name}.zip" if checkpoint == "final" else "best_model.zip")
     if not model_path.is_file():
-        raise ZooRunError(f"{model_path} does not exist")
+        raise RunFolderError(f"{model_path} does not exist")
     config = zoo_config(run_dir, env_name, trust=trust)
     norm = run_dir / env_name / "vecnormalize.pkl"
     result = {"timesteps": trained_steps(model_path)}
@@ -506,15 +500,15 @@ def load_run(
     ------
     RunFolderError
         If a file of the folder is missing or outside the schema.
-    UntrustedRunError
+    RunFolderError
         For a pickle-based run without ``trust_pickle``.
     """
     p = Path(path)
     if is_zoo_run(p):  # rl-zoo3's layout: <algo>/<env>_N/<env>.zip, <env>/config.yml
         try:
             return load_zoo_run(p, checkpoint, trust_pickle=trust_pickle, trust=trust)
-        except (ZooRunError, CLIError) as err:
-            if isinstance(err, UntrustedRunError):
+        except (RunFolderError, ConfigError) as err:
+            if isinstance(err, RunFolderError):
                 raise
             raise _in_folder(p, err) from None
     if p.suffix in (".pt", ".zip"):
@@ -526,7 +520,7 @@ def load_run(
         config = read_run_config(run_dir, trust=trust)
         result = read_result(run_dir)
         read_history(run_dir)
-    except CLIError as err:
+    except (ConfigError, RunFolderError) as err:
         raise _in_folder(run_dir, err) from None
     if not model_path.is_file():
         status = ""
@@ -544,7 +538,7 @@ def load_run(
         norm = None
     for legacy in (model_path, norm):
         if legacy is not None and legacy.suffix in (".zip", ".pkl") and not trust_pickle:
-            raise UntrustedRunError(
+            raise RunFolderError(
                 f"{legacy} is a pickle-based file: loading it could run code from the folder; "
                 "retrain the run, or pass --trust-pickle if you trust its source"
             )
@@ -612,7 +606,7 @@ def scan_runs(
                 continue
             if check_models:
                 run.check()
-        except _BUILD_ERRORS as err:  # RunFolderError, UntrustedRunError, WeightsError, ...
+        except _BUILD_ERRORS as err:  # RunFolderError, RunFolderError, RunFolderError, ...
             skipped.append(SkippedRun(cfg.parent, _first_line(err)))
             continue
         runs.append(run)

@@ -12,7 +12,7 @@
   ``(N, T, p)``, ``(N, T, m)``, ``(N, T, p)`` (the mask as 0/1), returning ``(N, T, n)``;
 - a Stable-Baselines3 model or policy (anything with SB3's ``predict``): it acts on the
   env of ``env_id`` (an Estimate or a Gain id) through
-  :func:`train.evaluation.rollout.rollout`, as ``obsgym evaluate`` runs agents.
+  :func:`train.sb3.rollout.rollout`, as ``obsgym evaluate`` runs agents.
 
 Episode ``i`` is the one ``reset(seed=seed + i)`` draws (default seed
 :data:`train.config.REPORT_SEED`, the report's episodes); ``y`` is 0 on unsampled
@@ -58,8 +58,8 @@ from train.evaluation.engine import (
     score_id,
 )
 from train.evaluation.render import FIELDS, records, score_table, write_csv
-from train.evaluation.rollout import rollout
 from train.io import write_json
+from train.sb3.rollout import rollout
 
 __all__ = ["EstimatorFormError", "ScoreTable", "estimator_form", "score"]
 

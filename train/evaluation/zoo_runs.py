@@ -37,8 +37,8 @@ import yaml
 
 import obsgym
 from train.config import DEFAULT_POLICY, ZOO_ALGOS
-from train.runs.config import RunConfig, RunConfigError, validate_config
-from train.runs.files import CheckpointError
+from train.errors import RunFolderError
+from train.runs.config import RunConfig, validate_config
 from train.runs.records import safe_yaml
 from train.sb3.algorithms import algo_class, build_algo_kwargs
 from train.sb3.vec_env import NativeVecEnv
@@ -46,7 +46,6 @@ from train.sb3.wrappers import make_policy_io
 
 __all__ = [
     "ZOO_TO_OBSGYM",
-    "ZooRunError",
     "is_zoo_run",
     "load_zoo_model",
     "policy_spaces",
@@ -61,10 +60,6 @@ ZOO_TO_OBSGYM = {"ppo": "ppo", "sac": "sac", "td3": "td3"} | {v: k for k, v in Z
 
 _ORDERED_DICT = "tag:yaml.org,2002:python/object/apply:collections.OrderedDict"
 _RUN_NAME = re.compile(r"^(?P<env>.+)_(?P<n>\d+)$")
-
-
-class ZooRunError(CheckpointError):
-    """An rl-zoo3 run folder that cannot be read safely or does not fit obsgym."""
 
 
 class _ZooLoader(yaml.SafeLoader):
@@ -98,18 +93,18 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
 
     Raises
     ------
-    ZooRunError
+    RunFolderError
         If the file is missing, not YAML, holds another Python tag, or is not a mapping.
     """
     path = Path(path)
     if not path.is_file():
-        raise ZooRunError(f"{path} does not exist")
+        raise RunFolderError(f"{path} does not exist")
     try:
         data = safe_yaml(path, _ZooLoader)
-    except RunConfigError as err:
-        raise ZooRunError(f"{err} (OrderedDict is the one Python tag read)") from None
+    except RunFolderError as err:
+        raise RunFolderError(f"{err} (OrderedDict is the one Python tag read)") from None
     if not isinstance(data, dict):
-        raise ZooRunError(f"{path} must hold a mapping; got {type(data).__name__}")
+        raise RunFolderError(f"{path} must hold a mapping; got {type(data).__name__}")
     return data
 
 
@@ -141,7 +136,7 @@ def _env_id(env_name: str, args: dict[str, Any]) -> str:
     for env_id in obsgym.env_ids():
         if env_id.replace("/", "-") == env_name:
             return env_id
-    raise ZooRunError(
+    raise RunFolderError(
         f"the zoo run of {env_name!r} is not of an obsgym id (its folder names obsgym/<Id> "
         "as obsgym-<Id>)"
     )
@@ -157,7 +152,7 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
 
     Raises
     ------
-    ZooRunError
+    RunFolderError
         Naming the file and the key outside the schema.
     """
     params = run_dir / env_name
@@ -165,14 +160,14 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
     args = read_zoo_yaml(params / "args.yml") if (params / "args.yml").is_file() else {}
     zoo_algo = str(args.get("algo") or run_dir.parent.name)
     if zoo_algo not in ZOO_TO_OBSGYM:
-        raise ZooRunError(
+        raise RunFolderError(
             f"{run_dir}: algo must be one of {', '.join(ZOO_TO_OBSGYM)} (zoo's names); "
             f"got {zoo_algo!r}"
         )
     algo = ZOO_TO_OBSGYM[zoo_algo]
     for key in ("policy_kwargs", "normalize"):
         if isinstance(hp.get(key), str):
-            raise ZooRunError(
+            raise RunFolderError(
                 f"{params / 'config.yml'}: {key} is Python code ({hp[key]!r}); obsgym does not "
                 "evaluate code from run folders: write it as a YAML mapping"
             )
@@ -191,8 +186,8 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
     }
     try:
         return validate_config(data, trust=trust, need_budget=False)
-    except RunConfigError as err:
-        raise ZooRunError(f"{params / 'config.yml'}: {err}") from None
+    except RunFolderError as err:
+        raise RunFolderError(f"{params / 'config.yml'}: {err}") from None
 
 
 def policy_spaces(config: RunConfig) -> tuple[Any, Any]:
@@ -214,7 +209,7 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
 
     Raises
     ------
-    ZooRunError
+    RunFolderError
         If the zip or its weights cannot be read, or do not fit the config's model.
     """
     zip_path = Path(zip_path)
@@ -223,14 +218,16 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
             raw = archive.read("policy.pth")
         state = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
     except (OSError, KeyError, zipfile.BadZipFile) as err:
-        raise ZooRunError(f"{zip_path} is not an SB3 model zip with policy.pth ({err})") from None
+        raise RunFolderError(
+            f"{zip_path} is not an SB3 model zip with policy.pth ({err})"
+        ) from None
     except Exception as err:  # torch: UnpicklingError for anything but tensors
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise ZooRunError(
+        raise RunFolderError(
             f"{zip_path}: policy.pth is not a weights-only state dict ({reason})"
         ) from None
     if not isinstance(state, dict):
-        raise ZooRunError(f"{zip_path}: policy.pth must hold a state dict")
+        raise RunFolderError(f"{zip_path}: policy.pth must hold a state dict")
     algo = config.algo
     obs_space, act_space = policy_spaces(config)
     hp = config.hyperparams
@@ -245,7 +242,7 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
         model.policy.load_state_dict(state)
     except (RuntimeError, KeyError) as err:
         reason = str(err).strip().splitlines()[0]
-        raise ZooRunError(
+        raise RunFolderError(
             f"{zip_path} does not fit the {cls.__name__} of its config.yml: {reason}"
         ) from None
     return model

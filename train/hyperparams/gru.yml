@@ -47,6 +47,22 @@ obsgym/RandomPlantEstimate-v1:
   hidden_size: 256
   num_layers: 1
 
+# Multirate sensors: the default budget stops short (+5 to +6.5 dB, still falling). The
+# Mismatch recipe (width 128, 32M steps over 16384 fixed training episodes, cosine schedule):
+# seed 0 reached +1.38 dB (95% CI +1.24, +1.52) in 362 s of CPU time (one torch thread, one
+# BLAS thread).
+obsgym/MultirateEstimate-v0:
+  n_timesteps: 32000000
+  learning_rate: 0.002
+  lr_schedule: cosine
+  batch_size: 32
+  n_train_episodes: 16384
+  fresh_data: false
+  eval_freq: 800000
+  n_eval_episodes: 256
+  patience: 10
+  hidden_size: 128
+  num_layers: 1
 # Uncertain model: model-free, so
 # it identifies the episode's plant in context from [y, mask, u]. Width 128, 32M steps over
 # a fixed set of 16384 training episodes (each seen 10 times; the validation MSE on the

@@ -24,7 +24,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from train.runs.files import CheckpointError, load_state, save_torch
+from train.errors import RunFolderError
+from train.runs.files import load_state, save_torch
 from train.runs.interrupts import Interrupts
 
 __all__ = ["STATE_FILE", "Checkpoints", "random_state", "read_state", "set_random_state"]
@@ -62,7 +63,7 @@ def set_random_state(state: dict[str, Any], path: Path) -> None:
         py = state["python"]
         random.setstate((py["version"], tuple(py["keys"]), py["gauss"]))
     except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as err:
-        raise CheckpointError(f"{path}: the random streams do not fit ({err})") from None
+        raise RunFolderError(f"{path}: the random streams do not fit ({err})") from None
 
 
 def read_state(run_dir: Path, state_format: str) -> dict[str, Any]:
@@ -70,13 +71,13 @@ def read_state(run_dir: Path, state_format: str) -> dict[str, Any]:
 
     Raises
     ------
-    CheckpointError
+    RunFolderError
         Naming the file: missing, unreadable, or of another format.
     """
     path = run_dir / STATE_FILE
     state = load_state(path)
     if state.get("format") != state_format:
-        raise CheckpointError(
+        raise RunFolderError(
             f"{path} must be a {state_format!r} training state; got {state.get('format')!r:.80}"
         )
     return state

@@ -27,14 +27,10 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
-from baselines.errors import ObsGymError
-from train.config import CLIError
+from train.errors import RunFolderError, RunWriteError
 from train.io import atomic_write
 
 __all__ = [
-    "CheckpointError",
-    "RunFolderLinkError",
-    "RunWriteError",
     "describe",
     "load_state",
     "probe_write",
@@ -47,16 +43,7 @@ __all__ = [
 MAX_ENTRIES = 100_000
 
 
-class RunWriteError(ObsGymError, OSError):
-    """A file (of a run folder, a report) could not be written: one line, the file and the cause."""
 
-
-class CheckpointError(CLIError, ValueError):
-    """A model, normaliser, buffer or training state file that cannot be read or does not fit."""
-
-
-class RunFolderLinkError(CLIError):
-    """A run folder that holds a link: a training would write through it."""
 
 
 def _os_cause(err: BaseException) -> OSError | None:
@@ -129,7 +116,7 @@ def probe_write(path: str | Path, n_bytes: int) -> None:
 
 
 def refuse_links(run_dir: str | Path) -> None:
-    """Raise :class:`RunFolderLinkError` if ``run_dir`` is, or holds, a symbolic or hard link.
+    """Raise :class:`RunFolderError` if ``run_dir`` is, or holds, a symbolic or hard link.
 
     A training rewrites files of its folder in place (the lock) and creates
     others in it (TensorBoard's logs): a link among them would send the write to
@@ -137,7 +124,7 @@ def refuse_links(run_dir: str | Path) -> None:
     """
     run_dir = Path(run_dir)
     if run_dir.is_symlink():
-        raise RunFolderLinkError(f"run folder {run_dir} must not be a symbolic link; it is one")
+        raise RunFolderError(f"run folder {run_dir} must not be a symbolic link; it is one")
     seen = 0
     for parent, dirs, files in os.walk(run_dir):
         for name in dirs + files:
@@ -146,12 +133,12 @@ def refuse_links(run_dir: str | Path) -> None:
             info = path.lstat()
             if stat.S_ISLNK(info.st_mode) or (stat.S_ISREG(info.st_mode) and info.st_nlink > 1):
                 kind = "symbolic" if stat.S_ISLNK(info.st_mode) else "hard"
-                raise RunFolderLinkError(
+                raise RunFolderError(
                     f"run folder {run_dir} must hold no links (a training would write through "
                     f"them); got a {kind} link {path}"
                 )
         if seen > MAX_ENTRIES:
-            raise RunFolderLinkError(
+            raise RunFolderError(
                 f"run folder {run_dir} must hold at most {MAX_ENTRIES} files; got more"
             )
 
@@ -161,7 +148,7 @@ def load_state(path: str | Path) -> dict[str, Any]:
 
     Raises
     ------
-    CheckpointError
+    RunFolderError
         Naming the file, if it is missing, truncated, not a torch file, or
         holds anything but tensors and primitive containers (a pickled object
         is refused, never executed).
@@ -170,14 +157,14 @@ def load_state(path: str | Path) -> dict[str, Any]:
 
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"{path} does not exist")
+        raise RunFolderError(f"{path} does not exist")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as err:  # torch raises UnpicklingError, RuntimeError, EOFError, ...
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CheckpointError(
+        raise RunFolderError(
             f"{path} is not a readable weights-only checkpoint ({type(err).__name__}: {reason})"
         ) from None
     if not isinstance(state, dict):
-        raise CheckpointError(f"{path} must hold a dict; got {type(state).__name__}")
+        raise RunFolderError(f"{path} must hold a dict; got {type(state).__name__}")
     return state

@@ -37,13 +37,13 @@ from typing import Any
 
 import yaml
 
-from train.config import HYPERPARAMS_DIR, CLIError, merge, numbers
+from train.config import HYPERPARAMS_DIR, merge, numbers
+from train.errors import ConfigError
 
 __all__ = [
     "DEFAULTS",
     "MAX_SIZES",
     "SUPERVISED_ALGOS",
-    "HyperparameterError",
     "check_hyperparams",
     "load_entry",
     "resolve_device",
@@ -99,25 +99,22 @@ _POSITIVE_FLOAT = ("learning_rate",)
 _NONNEGATIVE_FLOAT = ("weight_decay", "grad_clip")
 
 
-class HyperparameterError(CLIError, ValueError):
-    """A supervised hyperparameter out of range or unknown (reported before any run folder)."""
-
 
 def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
     """The complete, validated entry: defaults filled in, types and ranges checked.
 
     Raises
     ------
-    HyperparameterError
+    ConfigError
         ``"<key> must <expectation>; got <value>"`` for the first bad key, or
         the unknown keys with the known ones.
     """
     if algo not in DEFAULTS:
-        raise HyperparameterError(f"algo must be one of {', '.join(DEFAULTS)}; got {algo!r}")
+        raise ConfigError(f"algo must be one of {', '.join(DEFAULTS)}; got {algo!r}")
     known = DEFAULTS[algo]
     unknown = sorted(set(hyperparams) - set(known))
     if unknown:
-        raise HyperparameterError(
+        raise ConfigError(
             f"hyperparameters of {algo} must be among {', '.join(known)}; got unknown "
             f"{', '.join(unknown)}"
         )
@@ -131,9 +128,9 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
         minimum = 1 if key in _POSITIVE_INT else 0
         if isinstance(val, bool) or not isinstance(val, int) or val < minimum:
             what = "a positive integer" if minimum else "a non-negative integer"
-            raise HyperparameterError(f"{key} must be {what}; got {hp[key]!r}")
+            raise ConfigError(f"{key} must be {what}; got {hp[key]!r}")
         if key in MAX_SIZES and val > MAX_SIZES[key]:
-            raise HyperparameterError(f"{key} must be at most {MAX_SIZES[key]}; got {hp[key]!r}")
+            raise ConfigError(f"{key} must be at most {MAX_SIZES[key]}; got {hp[key]!r}")
         hp[key] = val
     for key in _POSITIVE_FLOAT + _NONNEGATIVE_FLOAT:
         val = hp[key]
@@ -141,17 +138,17 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
         positive = key in _POSITIVE_FLOAT
         if not ok or (val <= 0 if positive else val < 0):
             what = "a positive finite number" if positive else "a non-negative finite number"
-            raise HyperparameterError(f"{key} must be {what}; got {val!r}")
+            raise ConfigError(f"{key} must be {what}; got {val!r}")
         hp[key] = float(val)
     if hp["lr_schedule"] not in ("constant", "cosine"):
-        raise HyperparameterError(
+        raise ConfigError(
             f"lr_schedule must be 'constant' or 'cosine'; got {hp['lr_schedule']!r}"
         )
     for key in ("fresh_data", "squash"):
         if not isinstance(hp[key], bool):
-            raise HyperparameterError(f"{key} must be true or false; got {hp[key]!r}")
+            raise ConfigError(f"{key} must be true or false; got {hp[key]!r}")
     if not isinstance(hp["env_kwargs"], dict):
-        raise HyperparameterError(f"env_kwargs must be a mapping; got {hp['env_kwargs']!r}")
+        raise ConfigError(f"env_kwargs must be a mapping; got {hp['env_kwargs']!r}")
     return hp
 
 
@@ -164,18 +161,18 @@ def load_entry(algo: str, env_id: str, path: Path | None) -> tuple[dict[str, Any
     """The entry of ``env_id`` (or ``default``) in ``path`` (or the shipped file), and its key."""
     file = path or supervised_hyperparams_path(algo)
     if not file.is_file():
-        raise CLIError(f"hyperparameter file {file} does not exist")
+        raise ConfigError(f"hyperparameter file {file} does not exist")
     try:
         table = yaml.safe_load(file.read_bytes().decode("utf-8")) or {}
     except (UnicodeDecodeError, yaml.YAMLError) as err:
         reason = str(err).strip().splitlines()[0]
-        raise CLIError(f"hyperparameter file {file} must be UTF-8 YAML; {reason}") from None
+        raise ConfigError(f"hyperparameter file {file} must be UTF-8 YAML; {reason}") from None
     if not isinstance(table, dict):
-        raise CLIError(f"{file} must hold a mapping of env id -> hyperparameters")
+        raise ConfigError(f"{file} must hold a mapping of env id -> hyperparameters")
     key = env_id if env_id in table else "default"
     entry = table.get(key) or {}
     if not isinstance(entry, dict):
-        raise CLIError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
+        raise ConfigError(f"{file}: entry {key!r} must be a mapping; got {entry!r}")
     return numbers(copy.deepcopy(entry)), key
 
 
@@ -184,7 +181,7 @@ def resolve_device(device: str) -> str:
 
     Raises
     ------
-    CLIError
+    ConfigError
         For ``"cuda"`` when torch sees no GPU, or an unknown name.
     """
     import torch
@@ -195,9 +192,9 @@ def resolve_device(device: str) -> str:
         return "cpu"
     if device == "cuda":
         if not torch.cuda.is_available():
-            raise CLIError(
+            raise ConfigError(
                 "device must be a GPU torch can see for --device cuda; got none "
                 "(torch.cuda.is_available() is False): use --device auto or cpu"
             )
         return "cuda"
-    raise CLIError(f"device must be 'auto', 'cpu' or 'cuda'; got {device!r}")
+    raise ConfigError(f"device must be 'auto', 'cpu' or 'cuda'; got {device!r}")

@@ -54,18 +54,11 @@ from typing import Any, Protocol
 import torch
 
 from obsgym.threads import blas_threads, limit_blas_threads
-from train.config import CLIError
+from train.errors import RunFolderError, RunWriteError
 from train.io import slug, write_json, write_yaml
 from train.runs.checkpoint import STATE_FILE, Checkpoints, read_state
 from train.runs.config import RunConfig, read_run_config
-from train.runs.files import (
-    CheckpointError,
-    RunWriteError,
-    describe,
-    probe_write,
-    refuse_links,
-    writing,
-)
+from train.runs.files import describe, probe_write, refuse_links, writing
 from train.runs.interrupts import Interrupts, TrainingInterrupted
 from train.runs.lock import run_folder_lock
 from train.runs.records import read_result
@@ -113,7 +106,7 @@ class Trainer(Protocol):
         """The training state at this boundary: tensors and plain values only."""
 
     def restore(self, state: dict[str, Any], path: Path) -> None:
-        """Continue from ``state`` (read from ``path``); ``CheckpointError`` if it does not fit."""
+        """Continue from ``state`` (read from ``path``); ``RunFolderError`` if it does not fit."""
 
     def learn(self, boundary: Callable[[], None]) -> None:
         """Train to the budget, calling ``boundary()`` at each boundary."""
@@ -161,7 +154,7 @@ def blas_limit() -> contextlib.AbstractContextManager[None]:
     try:
         limit = blas_threads()
     except ValueError as err:
-        raise CLIError(str(err)) from None
+        raise RunFolderError(str(err)) from None
     return limit_blas_threads(limit)
 
 
@@ -186,7 +179,9 @@ def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
         except OSError as err:
             raise RunWriteError(f"cannot write {path}: {describe(err)}") from None
         return path
-    raise CLIError(f"runs-dir {base} holds 100000 runs named {name}*; choose another --runs-dir")
+    raise RunFolderError(
+        f"runs-dir {base} holds 100000 runs named {name}*; choose another --runs-dir"
+    )
 
 
 def _write_result(run_dir: Path, result: dict[str, Any]) -> None:
@@ -253,7 +248,7 @@ def train_run(
 ) -> RunResult:
     """Train ``build(config)`` in a new run folder under ``runs_root``.
 
-    The trainer is built first, so a bad setting raises ``CLIError`` before
+    The trainer is built first, so a bad setting raises ``ConfigError`` before
     any folder exists. ``on_start(run_dir)`` is called once the folder,
     ``config.yml`` and the state at step 0 are written, just before training.
     BLAS runs on :func:`obsgym.threads.blas_threads` threads.
@@ -306,22 +301,22 @@ def train_run(
 
 
 def _resumable(run_dir: Path, trust: bool, algos: tuple[str, ...]) -> RunConfig:
-    """The config of a run ``--resume`` can continue (``CLIError`` naming why not)."""
+    """The config of a run ``--resume`` can continue (``ConfigError`` naming why not)."""
     if not (run_dir / "config.yml").is_file():
-        raise CLIError(f"--resume must name a run folder; {run_dir} has no config.yml")
+        raise RunFolderError(f"--resume must name a run folder; {run_dir} has no config.yml")
     config = read_run_config(run_dir, trust=trust)
     if config.algo not in algos:
-        raise CLIError(
+        raise RunFolderError(
             f"--resume continues {', '.join(algos)} runs here; {run_dir} holds {config.algo!r}"
         )
     previous = read_result(run_dir)
     if previous.get("status", "interrupted") == "complete":
-        raise CLIError(
+        raise RunFolderError(
             f"--resume must name an interrupted run; {run_dir} is complete "
             f"({previous.get('timesteps')} of {config.n_timesteps} steps)"
         )
     if not (run_dir / STATE_FILE).is_file():
-        raise CLIError(
+        raise RunFolderError(
             f"--resume: {run_dir} has no training state ({STATE_FILE}): it stopped before "
             "its first checkpoint, or was written by an older obsgym"
         )
@@ -348,7 +343,7 @@ def resume_run(
 
     Raises
     ------
-    CLIError
+    ConfigError
         If ``run_dir`` is complete, holds no training state, a link, or files
         outside the schema.
     RunFolderBusyError
@@ -368,8 +363,8 @@ def resume_run(
             try:
                 state = read_state(run_dir, trainer.state_format)
                 trainer.restore(state, run_dir / STATE_FILE)
-            except CheckpointError as err:
-                raise CLIError(f"--resume: {err}") from None
+            except RunFolderError as err:
+                raise RunFolderError(f"--resume: {err}") from None
             checkpoints = Checkpoints(
                 run_dir, config.checkpoint_every_s, guard, trainer.state, lambda: trainer.timesteps
             )

@@ -23,16 +23,13 @@ import os
 from collections.abc import Iterator
 from pathlib import Path
 
-from train.config import CLIError
-from train.runs.files import RunFolderLinkError, writing
+from train.errors import RunFolderBusyError, RunFolderError
+from train.runs.files import writing
 
-__all__ = ["LOCK_FILE", "RunFolderBusyError", "run_folder_lock"]
+__all__ = ["LOCK_FILE", "run_folder_lock"]
 
 LOCK_FILE = ".lock"
 
-
-class RunFolderBusyError(CLIError):
-    """Another process trains in the run folder."""
 
 
 @contextlib.contextmanager
@@ -45,7 +42,7 @@ def run_folder_lock(run_dir: str | Path) -> Iterator[None]:
         At once (no waiting) if another process holds it.
     RunWriteError
         If the lock file cannot be made (a read-only folder).
-    RunFolderLinkError
+    RunFolderError
         If ``<run>/.lock`` is a symbolic or hard link.
     """
     path = Path(run_dir) / LOCK_FILE
@@ -53,14 +50,14 @@ def run_folder_lock(run_dir: str | Path) -> Iterator[None]:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
     except OSError as err:
         if err.errno == errno.ELOOP:
-            raise RunFolderLinkError(
+            raise RunFolderError(
                 f"run folder {run_dir} must hold no links; got a symbolic link {path}"
             ) from None
         with writing(path):
             raise
     try:
         if os.fstat(fd).st_nlink > 1:
-            raise RunFolderLinkError(
+            raise RunFolderError(
                 f"run folder {run_dir} must hold no links; got a hard link {path}"
             )
         try:

@@ -17,7 +17,8 @@ from sb3_contrib import RecurrentPPO
 from stable_baselines3 import PPO, SAC, TD3
 from stable_baselines3.common.noise import NormalActionNoise
 
-from train.config import ALGOS, TRAINER_KEYS, CLIError
+from train.config import ALGOS, TRAINER_KEYS
+from train.errors import ConfigError
 
 __all__ = ["LinearSchedule", "algo_class", "build_algo_kwargs", "schedule"]
 
@@ -36,7 +37,7 @@ _ACTIVATIONS = {
 def algo_class(algo: str) -> Any:
     """The SB3 / sb3-contrib class of an algorithm name (one of :data:`train.config.ALGOS`)."""
     if algo not in _CLASSES:
-        raise CLIError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
+        raise ConfigError(f"algo must be one of {', '.join(ALGOS)}; got {algo!r}")
     return _CLASSES[algo]
 
 
@@ -62,12 +63,12 @@ def schedule(name: str, value: Any) -> Any:
         try:
             return LinearSchedule(float(value[4:]))
         except ValueError as err:
-            raise CLIError(f"{name} must be a number or lin_<number>; got {value!r}") from err
+            raise ConfigError(f"{name} must be a number or lin_<number>; got {value!r}") from err
     if isinstance(value, str):
         try:
             return float(value)
         except ValueError as err:
-            raise CLIError(f"{name} must be a number or lin_<number>; got {value!r}") from err
+            raise ConfigError(f"{name} must be a number or lin_<number>; got {value!r}") from err
     return value
 
 
@@ -97,7 +98,7 @@ def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -
     act = policy_kwargs.get("activation_fn")
     if isinstance(act, str):
         if act not in _ACTIVATIONS:
-            raise CLIError(
+            raise ConfigError(
                 f"policy_kwargs.activation_fn must be one of {', '.join(_ACTIVATIONS)}; got {act!r}"
             )
         policy_kwargs["activation_fn"] = getattr(torch.nn, _ACTIVATIONS[act])
@@ -106,7 +107,7 @@ def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -
     noise = kwargs.get("action_noise")
     if isinstance(noise, dict):
         if noise.get("type", "normal") != "normal":
-            raise CLIError(f"action_noise type must be 'normal'; got {noise.get('type')!r}")
+            raise ConfigError(f"action_noise type must be 'normal'; got {noise.get('type')!r}")
         std = float(noise.get("std", 0.1))
         kwargs["action_noise"] = NormalActionNoise(np.zeros(action_dim), std * np.ones(action_dim))
     if isinstance(kwargs.get("train_freq"), list):

@@ -1,7 +1,7 @@
 """The evaluation callback: MSE in dB against ``mse_ref`` on held-out seeded episodes.
 
 SB3 style: one hook (``_on_step``) overridden. Every ``eval_freq`` calls it
-runs :func:`train.evaluation.rollout.rollout` (the code the reports use) on
+runs :func:`train.sb3.rollout.rollout` (the code the reports use) on
 ``n_episodes`` episodes seeded ``seed, seed + 1, ...`` (validation seeds,
 disjoint from the training and report seeds), logs ``eval/mse_db``,
 ``eval/mse_db_ci_low``, ``eval/mse_db_ci_high`` and ``eval/mean_reward`` to
@@ -22,11 +22,11 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.on_policy_algorithm import OnPolicyAlgorithm
 from stable_baselines3.common.vec_env import VecNormalize
 
-from train.evaluation.rollout import rollout, summarize
 from train.io import atomic_write
 from train.runs.files import writing
 from train.runs.records import write_history
 from train.sb3.checkpoint import BEST_FILE, BEST_NORMALIZER_FILE, save_model, save_normalizer
+from train.sb3.rollout import rollout, summarize
 
 __all__ = ["HISTORY_FIELDS", "MSEEvalCallback"]
 

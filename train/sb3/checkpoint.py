@@ -24,7 +24,7 @@ nothing in the folder decides which code runs. Every file is written through
 :func:`train.io.atomic_write`.
 
 Runs written before this format (``model.zip``, ``vecnormalize.pkl``) are
-refused with :class:`UntrustedRunError`; :func:`load_legacy_model` and
+refused with :class:`RunFolderError`; :func:`load_legacy_model` and
 :func:`load_legacy_normalizer` read them only when the caller opts in
 (``--trust-pickle``), with a warning.
 """
@@ -44,9 +44,10 @@ from stable_baselines3.common.save_util import recursive_getattr, recursive_seta
 from stable_baselines3.common.utils import check_for_correct_spaces
 from stable_baselines3.common.vec_env import VecNormalize
 
+from train.errors import RunFolderError
 from train.io import atomic_write
 from train.runs.config import RunConfig
-from train.runs.files import CheckpointError, load_state, save_torch, writing
+from train.runs.files import load_state, save_torch, writing
 from train.sb3.algorithms import algo_class, build_algo_kwargs
 
 __all__ = [
@@ -56,7 +57,6 @@ __all__ = [
     "LEGACY_FILES",
     "MODEL_FILE",
     "NORMALIZER_FILE",
-    "UntrustedRunError",
     "load_arrays",
     "load_legacy_model",
     "load_legacy_normalizer",
@@ -85,9 +85,6 @@ BEST_NORMALIZER_FILE = "best_vecnormalize.npz"
 LEGACY_FILES = ("model.zip", "best_model.zip", "vecnormalize.pkl")
 
 
-class UntrustedRunError(CheckpointError):
-    """A run that can only be read by unpickling its files (opt in with ``trust_pickle``)."""
-
 
 # ------------------------------------------------------------------------- low level
 def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
@@ -95,17 +92,17 @@ def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
 
     Raises
     ------
-    CheckpointError
+    RunFolderError
         Naming the file, if it is missing, unreadable or holds object arrays.
     """
     path = Path(path)
     if not path.is_file():
-        raise CheckpointError(f"{path} does not exist")
+        raise RunFolderError(f"{path} does not exist")
     try:
         with np.load(path, allow_pickle=False) as data:
             return {key: data[key] for key in data.files}
     except Exception as err:
-        raise CheckpointError(
+        raise RunFolderError(
             f"{path} is not a readable array file ({type(err).__name__}: {err})"
         ) from None
 
@@ -125,7 +122,7 @@ def _space_to_state(space: Any, what: str) -> dict[str, Any]:
 def _space_from_state(state: Any, path: Path, what: str) -> Any:
 
     if not isinstance(state, dict) or state.get("type") != "Box":
-        raise CheckpointError(f"{path}: {what} must be a saved Box; got {state!r}")
+        raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r}")
     dtype = np.dtype(str(state["dtype"]))
     return spaces.Box(low=state["low"].numpy(), high=state["high"].numpy(), dtype=dtype)  # type: ignore[arg-type]
 
@@ -193,7 +190,7 @@ def load_model(path: str | Path, config: RunConfig, *, env: Any = None, device: 
 
     Raises
     ------
-    CheckpointError
+    RunFolderError
         If the file is unreadable, holds anything but tensors and plain
         values, was saved by another algorithm, or does not fit the config.
     """
@@ -203,12 +200,12 @@ def load_model(path: str | Path, config: RunConfig, *, env: Any = None, device: 
 
 
 def _check_state(state: dict[str, Any], config: RunConfig, path: Path) -> tuple[Any, Any]:
-    """The saved spaces of a model state of ``config``'s algorithm (``CheckpointError`` if not)."""
+    """The saved spaces of a model state of ``config``'s algorithm (``RunFolderError`` if not)."""
     if state.get("format") != FORMAT:
-        raise CheckpointError(f"{path}: format must be {FORMAT!r}; got {state.get('format')!r}")
+        raise RunFolderError(f"{path}: format must be {FORMAT!r}; got {state.get('format')!r}")
     cls = algo_class(config.algo)
     if state.get("algo_class") != cls.__name__:
-        raise CheckpointError(
+        raise RunFolderError(
             f"{path}: the model must be a {cls.__name__} (config.yml says algo {config.algo!r}); "
             f"got a {state.get('algo_class')!r}"
         )
@@ -249,7 +246,7 @@ def load_model_state(
 
     Raises
     ------
-    CheckpointError
+    RunFolderError
         If ``state`` is not a model of ``config``'s algorithm and spaces.
     """
     obs_space, act_space = _check_state(state, config, path)
@@ -264,7 +261,7 @@ def load_model_state(
             recursive_setattr(model, f"{name}.data", value.to(device))
     except (KeyError, ValueError, RuntimeError, AttributeError, TypeError) as err:
         reason = str(err).strip().splitlines()[0]
-        raise CheckpointError(
+        raise RunFolderError(
             f"{path} does not fit the config's {type(model).__name__}: {reason}"
         ) from None
     model.num_timesteps = int(state.get("num_timesteps", 0))
@@ -300,12 +297,12 @@ def save_normalizer(normalizer: Any, path: str | Path) -> None:
 def _scalar(path: Path, value: np.ndarray, key: str, what: str, ok: Any) -> float:
     """``value`` as a float if it is a finite number scalar and ``ok(value)``, else one line."""
     if value.ndim != 0 or value.dtype.kind not in "fiu":
-        raise CheckpointError(
+        raise RunFolderError(
             f"{path}: {key} must be {what}; got an array of shape {value.shape} ({value.dtype})"
         )
     v = float(value)
     if not (math.isfinite(v) and ok(v)):
-        raise CheckpointError(f"{path}: {key} must be {what}; got {v}")
+        raise RunFolderError(f"{path}: {key} must be {what}; got {v}")
     return v
 
 
@@ -317,7 +314,7 @@ def normalizer_settings(path: str | Path, a: dict[str, np.ndarray]) -> dict[str,
 
     Raises
     ------
-    CheckpointError
+    RunFolderError
         Naming the file and the setting (a missing one included).
     """
     path = Path(path)
@@ -330,10 +327,10 @@ def normalizer_settings(path: str | Path, a: dict[str, np.ndarray]) -> dict[str,
         out["gamma"] = _scalar(path, a["gamma"], "gamma", in_01, lambda v: 0 <= v <= 1)
         for key in ("norm_obs", "norm_reward"):
             if a[key].ndim != 0:
-                raise CheckpointError(f"{path}: {key} must be a scalar; got shape {a[key].shape}")
+                raise RunFolderError(f"{path}: {key} must be a scalar; got shape {a[key].shape}")
             out[key] = bool(a[key])
     except KeyError as err:
-        raise CheckpointError(f"{path}: not VecNormalize statistics (no {err})") from None
+        raise RunFolderError(f"{path}: not VecNormalize statistics (no {err})") from None
     return out
 
 
@@ -357,7 +354,7 @@ def load_normalizer_stats(normalizer: Any, path: str | Path) -> None:
         normalizer.ret_rms.var = a["ret_var"].astype(np.float64)
         normalizer.ret_rms.count = float(a["ret_count"])
     except (KeyError, ValueError) as err:
-        raise CheckpointError(f"{path}: not VecNormalize statistics of this env ({err})") from None
+        raise RunFolderError(f"{path}: not VecNormalize statistics of this env ({err})") from None
 
 
 def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> Any:
@@ -382,7 +379,7 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
             epsilon=settings["epsilon"],
         )
     except (KeyError, ValueError) as err:
-        raise CheckpointError(f"{path}: not VecNormalize statistics ({err})") from None
+        raise RunFolderError(f"{path}: not VecNormalize statistics ({err})") from None
     load_normalizer_stats(normalizer, path)
     return normalizer
 
@@ -428,7 +425,7 @@ def load_replay_state(model: Any, state: dict[str, Any], path: Path) -> None:
                 )
             target[:size] = value
     except (KeyError, ValueError, TypeError, AttributeError) as err:
-        raise CheckpointError(f"{path}: not a replay buffer of this model ({err})") from None
+        raise RunFolderError(f"{path}: not a replay buffer of this model ({err})") from None
     buf.pos, buf.full = pos % buf.buffer_size, full or pos == buf.buffer_size
 
 
@@ -446,7 +443,7 @@ def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False
 
     path = Path(path)
     if not trust_pickle:
-        raise UntrustedRunError(
+        raise RunFolderError(
             f"{path} is a pickle-based SB3 file: loading it could run code from the folder; "
             "retrain the run, or pass --trust-pickle if you trust its source"
         )
@@ -459,7 +456,7 @@ def load_legacy_normalizer(path: str | Path, venv: Any, *, trust_pickle: bool = 
 
     path = Path(path)
     if not trust_pickle:
-        raise UntrustedRunError(
+        raise RunFolderError(
             f"{path} is a pickled VecNormalize: loading it could run code from the folder; "
             "retrain the run, or pass --trust-pickle if you trust its source"
         )

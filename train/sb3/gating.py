@@ -19,7 +19,7 @@ from baselines.kalman_filters import masked_update
 from baselines.robust import GATE_PROBABILITY, RobustKalmanFilter
 from obsgym.envs.observer import GainLayout, ObserverStep
 from obsgym.reference import available_estimators
-from train.config import CLIError
+from train.errors import ConfigError
 
 __all__ = [
     "REWARD_KINDS",
@@ -38,7 +38,7 @@ REWARD_KINDS = ("log", "clip", "scale")
 def check_reward_transform(kind: Any, value: Any) -> tuple[str, float]:
     """The validated ``(kind, value)`` of a reward transform."""
     if kind not in REWARD_KINDS:
-        raise CLIError(
+        raise ConfigError(
             f"reward_transform type must be one of {', '.join(REWARD_KINDS)}; got {kind!r}"
         )
     try:
@@ -46,7 +46,7 @@ def check_reward_transform(kind: Any, value: Any) -> tuple[str, float]:
     except (TypeError, ValueError):
         number = float("nan")
     if not (np.isfinite(number) and number > 0):
-        raise CLIError(f"reward_transform value must be a positive number; got {value!r}")
+        raise ConfigError(f"reward_transform value must be a positive number; got {value!r}")
     return str(kind), number
 
 
@@ -131,23 +131,23 @@ class Chi2GateFilter:
     ) -> None:
         specs = available_estimators(scenario)
         if baseline not in specs:
-            raise CLIError(
+            raise ConfigError(
                 f"action_transform chi2_gate: baseline must be one of {', '.join(specs)}; "
                 f"got {baseline!r}"
             )
         f = specs[baseline].build()
         if not (isinstance(f, RobustKalmanFilter) and f.method == "chi2" and f.gating == "channel"):
-            raise CLIError(
+            raise ConfigError(
                 f"action_transform chi2_gate: {baseline} is not a chi-square channel-gated "
                 "RobustKalmanFilter"
             )
         self.dead_zone = float(dead_zone)
         if not (0.0 <= self.dead_zone < 1.0):
-            raise CLIError(
+            raise ConfigError(
                 f"action_transform chi2_gate: dead_zone must be in [0, 1); got {dead_zone!r}"
             )
         if reward not in ("env", "residual"):
-            raise CLIError(
+            raise ConfigError(
                 f"action_transform chi2_gate: reward must be 'env' or 'residual'; got {reward!r}"
             )
         self.residual_reward = reward == "residual"

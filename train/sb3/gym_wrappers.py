@@ -28,7 +28,7 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
-from train.config import CLIError
+from train.errors import ConfigError, RunFolderError
 from train.sb3.transforms import Chi2GateT, GainRows, InnovationLogT, RewardTransformT, Transform
 
 __all__ = [
@@ -71,7 +71,7 @@ class ObsgymWrapper(gym.Wrapper[ObsType, Any, ObsType, Any]):
         allowed = [name for name in params if name not in ("self", "env")]
         unknown = sorted(set(kwargs) - set(allowed))
         if unknown:
-            raise CLIError(
+            raise ConfigError(
                 f"{cls.__qualname__} takes {', '.join(allowed) or 'no keyword arguments'}; "
                 f"got {unknown}"
             )
@@ -110,9 +110,11 @@ class TransformWrapper(ObsgymWrapper):
         rows = GainRows(base, single=True) if is_gain else None
         try:
             self.transform = self.transform_class(rows, 1, **kwargs)
-        except CLIError as err:
+        except (ConfigError, RunFolderError) as err:
             if rows is None:  # say which wrapper and which env
-                raise CLIError(f"{type(self).__name__}: {err}; got {type(base).__name__}") from None
+                raise ConfigError(
+                    f"{type(self).__name__}: {err}; got {type(base).__name__}"
+                ) from None
             raise
         self.observation_space = self.transform.observation_space(env.observation_space)
         self.action_space = self.transform.action_space(env.action_space)

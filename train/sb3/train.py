@@ -57,15 +57,14 @@ from train.config import (
     DEFAULT_POLICY,
     MSE_CALLBACK,
     VALIDATION_SEED,
-    CLIError,
     eval_settings,
     import_class,
     zoo_entries,
 )
+from train.errors import ConfigError, RunFolderError
 from train.runs import lifecycle
 from train.runs.checkpoint import random_state, set_random_state
 from train.runs.config import RunConfig
-from train.runs.files import CheckpointError
 from train.runs.interrupts import TrainingInterrupted
 from train.runs.lifecycle import RunResult, blas_limit, new_run_dir
 from train.sb3.algorithms import LinearSchedule, algo_class, build_algo_kwargs
@@ -160,7 +159,7 @@ def make_training_env(config: RunConfig) -> tuple[Any, Any]:
             config.env_id, n_envs=int(hp["n_envs"]), seed=config.seed, env_kwargs=config.env_kwargs
         )
     except (TypeError, ValueError) as err:
-        raise CLIError(f"env_kwargs of {config.env_id}: {err}") from err
+        raise ConfigError(f"env_kwargs of {config.env_id}: {err}") from err
     venv = VecMonitor(venv)
     venv = make_training_wrappers(venv, hp)  # the policy's wrappers, then reward transforms
     normalizer = None
@@ -272,7 +271,7 @@ def _other_callbacks(config: RunConfig) -> list[Any]:
 
 
 def _build_model(config: RunConfig, venv: Any, verbose: int) -> Any:
-    """The algorithm of ``config`` on ``venv``; a ``CLIError`` if SB3 refuses its arguments."""
+    """The algorithm of ``config`` on ``venv``; a ``ConfigError`` if SB3 refuses its arguments."""
     hp = config.hyperparams
     kwargs = build_algo_kwargs(config.algo, hp, int(np.prod(venv.action_space.shape)))
     try:
@@ -281,7 +280,7 @@ def _build_model(config: RunConfig, venv: Any, verbose: int) -> Any:
         )
     except (TypeError, ValueError, AssertionError, KeyError) as err:
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CLIError(f"hyperparameters of {config.algo}: {reason}") from None
+        raise ConfigError(f"hyperparameters of {config.algo}: {reason}") from None
 
 
 class SB3Trainer:
@@ -391,7 +390,7 @@ class SB3Trainer:
             self.resumes = int(state["resumes"]) + 1
             model.action_space.np_random.bit_generator.state = state["random"]["action_space"]
         except (KeyError, TypeError, ValueError, AttributeError, AssertionError) as err:
-            raise CheckpointError(f"{path} does not fit the run ({err!r:.200})") from None
+            raise RunFolderError(f"{path} does not fit the run ({err!r:.200})") from None
         set_random_state(state["random"], path)  # last: nothing draws from them after
         self._t0 = time.perf_counter()
 
@@ -492,7 +491,7 @@ def resume_run(
 
     Raises
     ------
-    CLIError
+    ConfigError
         If ``run_dir`` is not an unfinished SB3 run, or its files are outside the schema.
     RunFolderBusyError
         If another process trains in ``run_dir`` (its lock is held).

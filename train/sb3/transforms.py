@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from obsgym.envs.observer import GainLayout, ObserverStep
 from obsgym.reference import available_estimators
-from train.config import CLIError
+from train.errors import ConfigError
 from train.sb3.gating import (
     Chi2GateFilter,
     check_reward_transform,
@@ -86,7 +86,7 @@ class GainRows:
 
 def _require(rows: GainRows | None, what: str) -> GainRows:
     if rows is None:
-        raise CLIError(f"{what} needs a Gain env")
+        raise ConfigError(f"{what} needs a Gain env")
     return rows
 
 
@@ -196,7 +196,7 @@ class SensorGateT(Transform):
     def __init__(self, rows: GainRows | None, n_rows: int, residual: bool = False) -> None:
         super().__init__(rows, n_rows)
         if rows is None or not rows.layout.residual:
-            raise CLIError("action_transform sensor_gate needs a Gain env with residual=True")
+            raise ConfigError("action_transform sensor_gate needs a Gain env with residual=True")
         self.layout = rows.layout
         self.residual = bool(residual)
 
@@ -237,7 +237,9 @@ def runner_gain(runner: Any, k: int, mask: np.ndarray) -> np.ndarray:
         return np.asarray(runner.gain(k)) * np.asarray(mask, dtype=np.float64)[None, :]
     if hasattr(runner, "K") and hasattr(runner, "P"):
         return np.asarray(runner.K, dtype=np.float64)
-    raise CLIError(f"{type(runner).__name__} does not expose its gain; it cannot act in a Gain env")
+    raise ConfigError(
+        f"{type(runner).__name__} does not expose its gain; it cannot act in a Gain env"
+    )
 
 
 class BaselineGainT(Transform):
@@ -268,18 +270,18 @@ class BaselineGainT(Transform):
         rows = _require(rows, "action_transform baseline_gain")
         specs = available_estimators(rows.scenario)
         if baseline not in specs:
-            raise CLIError(
+            raise ConfigError(
                 "action_transform baseline_gain: baseline must be one of "
                 f"{', '.join(specs)}; got {baseline!r}"
             )
         self.scale = float(scale)
         if not (np.isfinite(self.scale) and self.scale >= 0):
-            raise CLIError(f"action_transform baseline_gain: scale must be >= 0; got {scale!r}")
+            raise ConfigError(f"action_transform baseline_gain: scale must be >= 0; got {scale!r}")
         self.layout = lay = rows.layout
         self.gate = bool(gate)
         self.size = (lay.n * lay.p if self.scale > 0 else 0) + (lay.p if self.gate else 0)
         if self.size == 0:
-            raise CLIError("action_transform baseline_gain: scale = 0 needs gate: true")
+            raise ConfigError("action_transform baseline_gain: scale = 0 needs gate: true")
         self.baseline = baseline
         self._templates: dict[int, Any] = {}
         self._spec = specs[baseline]

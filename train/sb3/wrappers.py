@@ -41,7 +41,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from obsgym.envs.vector import GainVectorEnv
-from train.config import CLIError, import_class, zoo_entries
+from train.config import import_class, zoo_entries
+from train.errors import ConfigError
 from train.sb3.gating import REWARD_KINDS
 from train.sb3.gym_wrappers import GYM_WRAPPERS
 from train.sb3.transforms import (
@@ -152,10 +153,10 @@ def make_reward_transform(venv: VecEnv, spec: Any) -> VecEnv:
     if isinstance(spec, str):
         spec = {"type": spec}
     if not isinstance(spec, dict) or "type" not in spec:
-        raise CLIError(f"reward_transform must be a mapping with a 'type'; got {spec!r}")
+        raise ConfigError(f"reward_transform must be a mapping with a 'type'; got {spec!r}")
     unknown = set(spec) - {"type", "value"}
     if unknown:
-        raise CLIError(f"reward_transform takes the keys type and value; got {sorted(unknown)}")
+        raise ConfigError(f"reward_transform takes the keys type and value; got {sorted(unknown)}")
     return RewardTransform(venv, spec["type"], spec.get("value", 1.0))
 
 
@@ -222,12 +223,12 @@ def _make(venv: VecEnv, spec: Any, table: dict[str, Any], what: str) -> VecEnv:
         return venv
     kind = spec.get("type") if isinstance(spec, dict) else spec
     if kind not in table:
-        raise CLIError(f"{what} must be one of {', '.join(table)}; got {spec!r}")
+        raise ConfigError(f"{what} must be one of {', '.join(table)}; got {spec!r}")
     options = {k: v for k, v in spec.items() if k != "type"} if isinstance(spec, dict) else {}
     try:
         return table[kind](venv, **options)
     except TypeError as err:
-        raise CLIError(f"{what} {kind}: {err}") from err
+        raise ConfigError(f"{what} {kind}: {err}") from err
 
 
 def make_obs_transform(venv: VecEnv, spec: Any) -> VecEnv:
@@ -248,7 +249,7 @@ def wrapper_chain(hyperparams: dict[str, Any] | None) -> list[tuple[str, Any]]:
     chain: list[tuple[str, Any]] = []
     for name, kwargs in zoo_entries(hp.get("env_wrapper"), "env_wrapper"):
         if name not in GYM_WRAPPERS:
-            raise CLIError(
+            raise ConfigError(
                 f"env_wrapper must name obsgym's wrappers ({', '.join(GYM_WRAPPERS)}) for "
                 f"obsgym's native vector env; got {name!r} (rl_zoo3.train runs any wrapper)"
             )

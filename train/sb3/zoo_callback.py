@@ -18,7 +18,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from train.config import N_EVAL_EPISODES, VALIDATION_SEED, CLIError
+from train.config import N_EVAL_EPISODES, VALIDATION_SEED
+from train.errors import ConfigError
 from train.sb3.callbacks import MSEEvalCallback
 
 __all__ = ["ZooMSEEvalCallback"]
@@ -66,16 +67,20 @@ class ZooMSEEvalCallback(MSEEvalCallback):
             verbose=verbose,
         )
         if eval_freq is not None and int(eval_freq) <= 0:
-            raise CLIError(f"eval_freq must be a positive number of env steps; got {eval_freq!r}")
+            raise ConfigError(
+                f"eval_freq must be a positive number of env steps; got {eval_freq!r}"
+            )
         if self.n_episodes <= 0:
-            raise CLIError(f"n_eval_episodes must be a positive integer; got {n_eval_episodes!r}")
+            raise ConfigError(
+                f"n_eval_episodes must be a positive integer; got {n_eval_episodes!r}"
+            )
         self.total_eval_freq = None if eval_freq is None else int(eval_freq)
 
     def _init_callback(self) -> None:
         env = self.training_env
         spec = env.get_attr("spec", [0])[0]
         if spec is None or not str(spec.id).startswith("obsgym/"):
-            raise CLIError(
+            raise ConfigError(
                 "ZooMSEEvalCallback evaluates obsgym ids; the training env is "
                 f"{getattr(spec, 'id', None)!r}"
             )

@@ -1,7 +1,7 @@
 """Scoring a supervised run like any estimator: its policy adapter through the one rollout.
 
 :func:`evaluate_supervised` rolls a trained model out through
-:func:`train.evaluation.rollout.rollout`. On an Estimate id, that is the id
+:func:`train.sb3.rollout.rollout`. On an Estimate id, that is the id
 itself, with :class:`~train.supervised.policy.LearnedPolicy`. On a **Gain** id
 the model drives that Gain env itself, so the env scores it like any gain
 agent: a ``kalmannet`` with its gain
@@ -21,8 +21,8 @@ from typing import Any
 
 from obsgym.envs import SCENARIO_KWARGS
 from train.config import resolve_env_id
-from train.evaluation.rollout import Rollout, rollout
 from train.runs.hyperparams import SUPERVISED_ALGOS
+from train.sb3.rollout import Rollout, rollout
 from train.supervised.policy import learned_policy
 from train.supervised.runner import load_estimator, read_config
 
@@ -47,7 +47,7 @@ def evaluate_supervised(
     ------
     DimensionError
         If ``env_id`` has other dimensions than the id the model was trained on.
-    WeightsError
+    RunFolderError
         If the weights are corrupted or do not fit the run's architecture.
     """
     config = read_config(run_dir)

@@ -2,7 +2,7 @@
 
 Two adapters, one per kind of env (:func:`learned_policy` picks the one the env needs):
 
-**Estimate envs.** :class:`LearnedPolicy` is :class:`train.evaluation.policies.BaselinePolicy`
+**Estimate envs.** :class:`LearnedPolicy` is :class:`train.sb3.policies.BaselinePolicy`
 (same decoding of observations, same encoding of estimates as actions, so the
 env scores exactly what the model outputs, up to the same float32 rounding and
 action clipping) with one change: instead of one runner per row stepped in a
@@ -49,7 +49,7 @@ from numpy.typing import NDArray
 
 from obsgym.envs import GainCore
 from obsgym.reference import EstimatorSpec
-from train.evaluation.policies import BaselinePolicy, as_rows, encode_rows, env_cores
+from train.sb3.policies import BaselinePolicy, as_rows, encode_rows, env_cores
 from train.supervised.models import KalmanNet
 from train.supervised.runner import LearnedEstimator
 

@@ -24,15 +24,15 @@ import torch
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
-from baselines.errors import DimensionError, ObsGymError
+from baselines.errors import DimensionError
 from baselines.protocol import as_episode_batch
 from obsgym.datasets import EpisodeSource
-from train.runs.files import CheckpointError, save_torch
+from train.errors import RunFolderError
+from train.runs.files import save_torch
 from train.supervised.models import PlantModel, build_model
 
 __all__ = [
     "LearnedEstimator",
-    "WeightsError",
     "load_estimator",
     "load_weights",
     "save_weights",
@@ -40,13 +40,6 @@ __all__ = [
 
 WEIGHTS = {"final": "model.pt", "best": "best_model.pt", "last": "last_model.pt"}
 
-
-class WeightsError(CheckpointError, ObsGymError):
-    """A weights file that cannot be read as a plain ``state_dict`` (corrupted, pickled, other).
-
-    A :class:`~train.runs.files.CheckpointError` (so run scans skip the run
-    and the command line reports one line) and a ``ValueError``.
-    """
 
 
 def save_weights(module: torch.nn.Module, path: str | Path) -> None:
@@ -59,25 +52,25 @@ def load_weights(path: str | Path) -> dict[str, torch.Tensor]:
 
     Raises
     ------
-    WeightsError
+    RunFolderError
         Naming the file, if it is missing, corrupted, holds a pickled object
         other than tensors, or is not a mapping of names to tensors.
     """
     path = Path(path)
     if not path.is_file():
-        raise WeightsError(f"weights file {path} must exist; got no such file")
+        raise RunFolderError(f"weights file {path} must exist; got no such file")
     try:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except (pickle.UnpicklingError, RuntimeError, EOFError, ValueError, OSError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise WeightsError(
+        raise RunFolderError(
             f"weights file {path} must be a state_dict readable with torch.load(weights_only=True) "
             f"(nothing is executed from it); got: {first}"
         ) from err
     if not isinstance(state, dict) or not all(
         isinstance(k, str) and isinstance(v, torch.Tensor) for k, v in state.items()
     ):
-        raise WeightsError(
+        raise RunFolderError(
             f"weights file {path} must hold a mapping of parameter names to tensors; "
             f"got {type(state).__name__}"
         )
@@ -160,11 +153,11 @@ def read_config(run_dir: str | Path) -> dict[str, Any]:
     """The ``config.yml`` of a supervised run folder."""
     cfg_path = Path(run_dir) / "config.yml"
     if not cfg_path.is_file():
-        raise WeightsError(f"run folder {run_dir} must hold a config.yml; got none")
+        raise RunFolderError(f"run folder {run_dir} must hold a config.yml; got none")
     with open(cfg_path, encoding="utf-8") as fh:
         config = yaml.safe_load(fh)
     if not isinstance(config, dict) or config.get("algo") not in ("kalmannet", "gru"):
-        raise WeightsError(f"{cfg_path} must describe a kalmannet or gru run; got {config!r:.80}")
+        raise RunFolderError(f"{cfg_path} must describe a kalmannet or gru run; got {config!r:.80}")
     return config
 
 
@@ -190,7 +183,7 @@ def load_estimator(
 
     Raises
     ------
-    WeightsError
+    RunFolderError
         Corrupted or unreadable weights (naming the file), or weights that do
         not fit the architecture of ``config.yml``.
     DimensionError
@@ -209,7 +202,7 @@ def load_estimator(
         module.load_state_dict(state, strict=True)
     except RuntimeError as err:
         first = str(err).strip().splitlines()
-        raise WeightsError(
+        raise RunFolderError(
             f"weights file {path} must fit the {config['algo']} architecture of its config.yml; "
             f"got: {' '.join(s.strip() for s in first[:3])}"
         ) from err

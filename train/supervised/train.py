@@ -46,12 +46,11 @@ from tqdm import tqdm
 
 from baselines.metrics import db_summary
 from obsgym.datasets import EpisodeData, EpisodeSource
-from train.config import CLIError
+from train.errors import ConfigError, RunFolderError
 from train.runs import lifecycle
 from train.runs.checkpoint import STATE_FILE, random_state, set_random_state
 from train.runs.config import RunConfig
-from train.runs.files import CheckpointError
-from train.runs.hyperparams import SUPERVISED_ALGOS, HyperparameterError
+from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.runs.lifecycle import RunResult
 from train.runs.records import write_history
 from train.supervised.data import EpisodeDataset
@@ -107,7 +106,7 @@ def validation_summary(module: Any, data: EpisodeDataset, batch: int = 256) -> d
 def _training_seeds(seed: int, epoch: int, n: int) -> np.ndarray:
     start = epoch * n
     if start + n > TRAIN_SEED:
-        raise HyperparameterError(
+        raise ConfigError(
             f"training episodes must stay below {TRAIN_SEED} per run seed; got epoch {epoch} "
             f"of {n} episodes (fewer epochs: lower n_timesteps or set fresh_data: false)"
         )
@@ -141,12 +140,12 @@ def _build(config: RunConfig) -> tuple[EpisodeSource, Any, int]:
     try:
         source = EpisodeSource(config.env_id, **config.env_kwargs)
     except (TypeError, ValueError) as err:
-        raise CLIError(f"env_kwargs of {config.env_id}: {err}") from err
+        raise ConfigError(f"env_kwargs of {config.env_id}: {err}") from err
     module = build_model(config.algo, PlantModel.from_problem(source.problem), hp)
     module = module.to(torch.device(config.device or "cpu"))
     n_train, B = hp["n_train_episodes"], hp["batch_size"]
     if B > n_train:
-        raise HyperparameterError(
+        raise ConfigError(
             f"batch_size must be at most n_train_episodes ({n_train}); got {B}"
         )
     n_epochs = math.ceil(hp["n_timesteps"] / (n_train * source.horizon))
@@ -294,7 +293,7 @@ class SupervisedTrainer:
             self.progress = _Progress(**state["progress"])
         except (KeyError, TypeError, ValueError, RuntimeError) as err:
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise CheckpointError(f"{path} does not fit the run: {first}") from None
+            raise RunFolderError(f"{path} does not fit the run: {first}") from None
         self.progress.resumes += 1
         self.progress.data_time += data_time
         self.best_state = dict(state["best"]) or None
@@ -435,7 +434,7 @@ def resume_run(
 
     Raises
     ------
-    CLIError
+    ConfigError
         If ``run_dir`` is not an unfinished supervised run.
     RunFolderBusyError
         If another process trains in ``run_dir``.

@@ -24,7 +24,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from train.config import ALGOS, CLIError, parse_assignments
+from train.config import ALGOS, parse_assignments
+from train.errors import ConfigError, RunFolderError
 from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.sweep.grid import (
     SEARCHERS,
@@ -179,8 +180,8 @@ def resumed_spec(records: SweepRecords, trust: bool, max_failures: int | None) -
         d["max_failures"] = max_failures
     try:
         return SweepSpec.from_dict(d, trust=trust)
-    except CLIError as err:
-        raise CLIError(f"--resume: {records.sweep_dir}: {err}") from None
+    except (ConfigError, RunFolderError) as err:
+        raise ConfigError(f"--resume: {records.sweep_dir}: {err}") from None
 
 
 def run(args: argparse.Namespace, require_extra: Callable[[], None]) -> int:
@@ -194,7 +195,7 @@ def run(args: argparse.Namespace, require_extra: Callable[[], None]) -> int:
         if args.sweep_yaml is not None:
             given.insert(0, args.sweep_yaml)
         if given:
-            raise CLIError(
+            raise ConfigError(
                 "--resume continues a sweep as recorded, so it takes no grid; "
                 f"got {' '.join(given)}"
             )

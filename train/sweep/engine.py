@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from obsgym.threads import blas_thread_env, blas_threads
-from train.config import CLIError
+from train.errors import ConfigError, RunFolderError
 from train.sweep.grid import SweepSpec, Trial, expand
 from train.sweep.records import DONE, ERROR, PENDING, RUNNING, SweepRecords
 from train.sweep.search import search_space
@@ -50,12 +50,12 @@ EXTRA_HINT = "pip install 'obsgym[sweep]'"
 
 
 def require_ray() -> Any:
-    """``ray.tune``, or a one-line :class:`CLIError` naming the extra to install."""
+    """``ray.tune``, or a one-line :class:`ConfigError` naming the extra to install."""
     try:
         import ray
         from ray import tune
     except ImportError as err:
-        raise CLIError(
+        raise ConfigError(
             f"obsgym sweep needs Ray Tune, which is not installed; install the extra: {EXTRA_HINT}"
         ) from err
     del ray
@@ -65,12 +65,12 @@ def require_ray() -> Any:
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit():
-        raise CLIError(f"--address must be HOST:PORT or auto; got {address!r}")
+        raise ConfigError(f"--address must be HOST:PORT or auto; got {address!r}")
     try:
         with socket.create_connection((host, int(port)), timeout=timeout):
             pass
     except OSError as err:
-        raise CLIError(
+        raise ConfigError(
             f"--address must be a reachable Ray cluster (`ray start --head` prints it); "
             f"got {address!r}: {err.strerror or err}"
         ) from err
@@ -91,15 +91,15 @@ def resolve_address(address: str) -> str:
             found = canonicalize_bootstrap_address("auto")
         except (ConnectionError, ValueError) as err:
             first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-            raise CLIError(
+            raise ConfigError(
                 f"--address auto must find a running Ray cluster; got none: {first}"
             ) from None
         if found is None:
-            raise CLIError("--address auto must find a running Ray cluster; got none")
+            raise ConfigError("--address auto must find a running Ray cluster; got none")
         try:
             _check_reachable(found)
-        except CLIError as err:
-            raise CLIError(
+        except (ConfigError, RunFolderError) as err:
+            raise ConfigError(
                 f"--address auto must find a running Ray cluster; the recorded one, {found}, "
                 f"does not answer ({str(err).rsplit(': ', 1)[-1]})"
             ) from None
@@ -116,7 +116,7 @@ def worker_env() -> dict[str, str]:
     try:
         limit = blas_threads()
     except ValueError as err:
-        raise CLIError(str(err)) from None
+        raise ConfigError(str(err)) from None
     return blas_thread_env(limit)
 
 
@@ -126,10 +126,10 @@ def check_connect(address: str | None = None, num_cpus: int | None = None) -> st
     if num_cpus is not None and (
         isinstance(num_cpus, bool) or not isinstance(num_cpus, int) or num_cpus < 1
     ):
-        raise CLIError(f"--num-cpus must be a positive integer; got {num_cpus!r}")
+        raise ConfigError(f"--num-cpus must be a positive integer; got {num_cpus!r}")
     if address is not None:
         if num_cpus is not None:
-            raise CLIError(
+            raise ConfigError(
                 f"--num-cpus applies to the embedded Ray only; got it with --address {address}"
             )
         address = resolve_address(address)
@@ -165,7 +165,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
         ray.init(address=address, **kwargs)
     except (ConnectionError, RuntimeError) as err:
         first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise CLIError(
+        raise ConfigError(
             f"--address must name a running Ray cluster (`ray start --head`); got {address!r}: "
             f"{first}"
         ) from err
@@ -173,7 +173,7 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
 
 
 def check_resources(spec: SweepSpec) -> None:
-    """One :class:`CLIError` if no node of the connected cluster can hold one trial.
+    """One :class:`ConfigError` if no node of the connected cluster can hold one trial.
 
     Tune would otherwise wait for ever for a trial's CPUs or GPUs.
     """
@@ -187,11 +187,11 @@ def check_resources(spec: SweepSpec) -> None:
     for key, flag in (("CPU", "cpus_per_trial"), ("GPU", "gpus_per_trial")):
         have = max((res.get(key, 0.0) for res in nodes), default=0.0)
         if need[key] > have:
-            raise CLIError(
+            raise ConfigError(
                 f"{flag} must be at most the {key}s of one Ray node ({have:g}; the cluster has "
                 f"{total.get(key, 0.0):g}); got {need[key]:g}"
             )
-    raise CLIError(
+    raise ConfigError(
         f"cpus_per_trial {need['CPU']:g} and gpus_per_trial {need['GPU']:g} must fit on one Ray "
         f"node together; no node has both"
     )

@@ -39,7 +39,6 @@ import yaml
 
 from train.config import (
     ALGOS,
-    CLIError,
     import_class,
     load_hyperparams,
     numbers,
@@ -48,6 +47,7 @@ from train.config import (
     set_dotted,
     zoo_entries,
 )
+from train.errors import ConfigError, RunFolderError
 from train.io import slug
 from train.runs.config import RunConfig, resolve_run_config
 from train.runs.hyperparams import SUPERVISED_ALGOS
@@ -141,18 +141,18 @@ class SweepSpec:
 
     @classmethod
     def from_dict(cls, d: Any, *, trust: bool = False) -> SweepSpec:
-        """The validated spec of a recorded dict (``sweep.json``); :class:`CLIError` if malformed.
+        """The validated spec of a recorded dict (``sweep.json``); :class:`ConfigError` if not.
 
         ``trust`` is passed on to :func:`validate` (names of callables in the records
         resolve from the allowlist of :func:`train.config.import_class` unless it is set).
         """
         if not isinstance(d, dict):
-            raise CLIError(f"the sweep spec must be a mapping; got {type(d).__name__}")
+            raise ConfigError(f"the sweep spec must be a mapping; got {type(d).__name__}")
         names = set(_SPEC_FIELDS)
         unknown = sorted(map(str, set(d) - names))
         missing = sorted(set(_REQUIRED) - set(d))
         if unknown or missing:
-            raise CLIError(
+            raise ConfigError(
                 f"the sweep spec must hold the keys {', '.join(_SPEC_FIELDS)}; got "
                 + (f"unknown {', '.join(map(repr, unknown))}" if unknown else "")
                 + (" and " if unknown and missing else "")
@@ -160,7 +160,7 @@ class SweepSpec:
             )
         runs_dir = d.get("runs_dir", "")
         if not isinstance(runs_dir, str) or not Path(runs_dir).is_absolute():
-            raise CLIError(
+            raise ConfigError(
                 "runs_dir of a recorded spec must be absolute (SweepRecords.spec_dict resolves "
                 f"the records' relative one); got {runs_dir!r}"
             )
@@ -168,7 +168,7 @@ class SweepSpec:
         for key in ("env_ids", "algos", "seeds", "hyperparams"):
             if key in d:
                 if not isinstance(d[key], (list, tuple)):
-                    raise CLIError(f"{key} must be a list; got {d[key]!r}")
+                    raise ConfigError(f"{key} must be a list; got {d[key]!r}")
                 d[key] = tuple(d[key])
         return validate(cls(**d), trust=trust)
 
@@ -242,12 +242,14 @@ def parse_seeds(items: Any, what: str = "--seeds") -> tuple[int, ...]:
     if isinstance(items, (int, str)):
         items = [items]
     if not isinstance(items, (list, tuple)):
-        raise CLIError(f"{what} must be a list of seeds or ranges like 0-3; got {items!r}")
+        raise ConfigError(f"{what} must be a list of seeds or ranges like 0-3; got {items!r}")
     seeds: list[int] = []
     for item in items:
         m = _SEED.match(str(item).strip())
         if isinstance(item, bool) or m is None or (m[2] is not None and int(m[2]) < int(m[1])):
-            raise CLIError(f"{what} must be non-negative integers or ranges like 0-3; got {item!r}")
+            raise ConfigError(
+                f"{what} must be non-negative integers or ranges like 0-3; got {item!r}"
+            )
         seeds += range(int(m[1]), int(m[2] or m[1]) + 1)
     return tuple(dict.fromkeys(seeds))
 
@@ -260,9 +262,9 @@ def grid_overrides(items: list[str] | None) -> tuple[dict[str, Any], ...]:
     for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key.strip():
-            raise CLIError(f"--hyperparams items must look like key=value; got {item!r}")
+            raise ConfigError(f"--hyperparams items must look like key=value; got {item!r}")
         if any(not alt.strip() for alt in text.split("|")):
-            raise CLIError(
+            raise ConfigError(
                 f"--hyperparams alternatives must be non-empty values separated by '|'; "
                 f"got {item!r}"
             )
@@ -309,28 +311,30 @@ def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> Swee
     """
     path = Path(path)
     if not path.is_file():
-        raise CLIError(f"sweep YAML must be an existing file; got {str(path)!r}")
+        raise ConfigError(f"sweep YAML must be an existing file; got {str(path)!r}")
     try:
         text = path.read_bytes().decode("utf-8")
     except UnicodeDecodeError as err:
-        raise CLIError(
+        raise ConfigError(
             f"sweep YAML {path} must be UTF-8 text; got byte {err.object[err.start]:#04x} "
             f"at offset {err.start}"
         ) from None
     except OSError as err:
-        raise CLIError(f"sweep YAML {path} must be readable; got {err.strerror or err}") from None
+        raise ConfigError(
+            f"sweep YAML {path} must be readable; got {err.strerror or err}"
+        ) from None
     try:
         raw = yaml.safe_load(text) or {}
     except yaml.YAMLError as err:
         where = getattr(err, "problem_mark", None)
         at = f" at line {where.line + 1}, column {where.column + 1}" if where is not None else ""
         problem = getattr(err, "problem", None) or str(err).splitlines()[0]
-        raise CLIError(f"sweep YAML {path} must be valid YAML; got {problem}{at}") from None
+        raise ConfigError(f"sweep YAML {path} must be valid YAML; got {problem}{at}") from None
     if not isinstance(raw, dict):
-        raise CLIError(f"sweep YAML {path} must hold a mapping; got {type(raw).__name__}")
+        raise ConfigError(f"sweep YAML {path} must hold a mapping; got {type(raw).__name__}")
     unknown = sorted(set(raw) - set(YAML_KEYS))
     if unknown:
-        raise CLIError(
+        raise ConfigError(
             f"sweep YAML {path} has unknown key(s) {', '.join(map(repr, unknown))}; "
             f"expected keys among {', '.join(YAML_KEYS)}"
         )
@@ -339,7 +343,7 @@ def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> Swee
     if isinstance(hp, dict):
         hp = [hp]
     if not isinstance(hp, list) or not all(isinstance(h, dict) for h in hp):
-        raise CLIError(f"sweep YAML {path}: hyperparams must be a list of mappings; got {hp!r}")
+        raise ConfigError(f"sweep YAML {path}: hyperparams must be a list of mappings; got {hp!r}")
     fields: dict[str, Any] = {
         "env_ids": _as_tuple(raw.get("env")),
         "algos": _as_tuple(raw.get("algo")),
@@ -355,7 +359,7 @@ def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> Swee
     try:
         spec = SweepSpec(**fields)
     except TypeError as err:
-        raise CLIError(f"sweep YAML {path}: {err}") from None
+        raise ConfigError(f"sweep YAML {path}: {err}") from None
     return validate(spec, trust=trust)
 
 
@@ -370,7 +374,7 @@ def _as_tuple(value: Any) -> tuple[Any, ...]:
 def _positive_int(name: str, value: Any, low: int = 1) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < low:
         adjective = "positive" if low == 1 else "non-negative"
-        raise CLIError(f"{name} must be a {adjective} integer; got {value!r}")
+        raise ConfigError(f"{name} must be a {adjective} integer; got {value!r}")
 
 
 def _number_at_least(name: str, value: Any, low: float, strict: bool) -> None:
@@ -378,11 +382,13 @@ def _number_at_least(name: str, value: Any, low: float, strict: bool) -> None:
     if ok and not (value > low if strict else value >= low):
         ok = False
     if not ok or value != value:  # NaN
-        raise CLIError(f"{name} must be a number {'>' if strict else '>='} {low:g}; got {value!r}")
+        raise ConfigError(
+            f"{name} must be a number {'>' if strict else '>='} {low:g}; got {value!r}"
+        )
 
 
 def check_name(name: Any) -> str:
-    """``name`` if it is a plain folder name (not ``.``, ``..``, no separator); else CLIError."""
+    """``name`` if it is a plain folder name (not ``.``, ``..``, no separator); else ConfigError."""
     text = name if isinstance(name, str) else None
     if (
         text is None
@@ -390,7 +396,7 @@ def check_name(name: Any) -> str:
         or any(c in text for c in "/\\\0")
         or any(ord(c) < 32 for c in text)
     ):
-        raise CLIError(
+        raise ConfigError(
             f"name must be a folder name (not '.' or '..', no '/', '\\' or control "
             f"characters); got {name!r}"
         )
@@ -398,32 +404,32 @@ def check_name(name: Any) -> str:
 
 
 def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
-    """The spec with ids resolved and paths absolute; :class:`CLIError` on any bad field.
+    """The spec with ids resolved and paths absolute; :class:`ConfigError` on any bad field.
 
     Every trial of the grid is resolved as its worker will resolve it
     (:func:`check_trials`), so a bad value costs one line before Ray starts.
     """
     if not spec.env_ids:
-        raise CLIError("the grid is empty: env must name at least one id; got none")
+        raise ConfigError("the grid is empty: env must name at least one id; got none")
     if not spec.algos:
-        raise CLIError("the grid is empty: algo must name at least one algorithm; got none")
+        raise ConfigError("the grid is empty: algo must name at least one algorithm; got none")
     if not spec.seeds:
-        raise CLIError("the grid is empty: seeds must hold at least one seed; got none")
+        raise ConfigError("the grid is empty: seeds must hold at least one seed; got none")
     if not spec.hyperparams:
-        raise CLIError("the grid is empty: hyperparams must hold at least one override set")
+        raise ConfigError("the grid is empty: hyperparams must hold at least one override set")
     for env_id in spec.env_ids:
         if not isinstance(env_id, str):
-            raise CLIError(f"env must name registered ids; got {env_id!r}")
+            raise ConfigError(f"env must name registered ids; got {env_id!r}")
     env_ids = tuple(dict.fromkeys(resolve_env_id(e) for e in spec.env_ids))
     known = ALGOS + SUPERVISED_ALGOS
     for algo in spec.algos:
         if not isinstance(algo, str) or algo not in known:
-            raise CLIError(f"algo must be one of {', '.join(known)}; got {algo!r}")
+            raise ConfigError(f"algo must be one of {', '.join(known)}; got {algo!r}")
     for seed in spec.seeds:
         _positive_int("seeds", seed, low=0)
     for hp in spec.hyperparams:
         if not isinstance(hp, dict):
-            raise CLIError(f"hyperparams must be a list of mappings; got {hp!r}")
+            raise ConfigError(f"hyperparams must be a list of mappings; got {hp!r}")
     for algo in spec.algos:
         for env_id in env_ids:
             if algo in SUPERVISED_ALGOS:
@@ -433,35 +439,35 @@ def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
     if spec.timesteps is not None:
         _positive_int("timesteps", spec.timesteps)
     if not isinstance(spec.env_kwargs, dict):
-        raise CLIError(f"env_kwargs must be a mapping; got {spec.env_kwargs!r}")
+        raise ConfigError(f"env_kwargs must be a mapping; got {spec.env_kwargs!r}")
     _positive_int("threads", spec.threads)
     _number_at_least("cpus_per_trial", spec.cpus_per_trial, 0.0, strict=True)
     _number_at_least("gpus_per_trial", spec.gpus_per_trial, 0.0, strict=False)
     _positive_int("max_failures", spec.max_failures, low=0)
     if not isinstance(spec.runs_dir, str) or not spec.runs_dir.strip():
-        raise CLIError(f"runs_dir must be a folder path; got {spec.runs_dir!r}")
+        raise ConfigError(f"runs_dir must be a folder path; got {spec.runs_dir!r}")
     if spec.search is not None:
         from train.sweep.search import SEARCH_SPACES
 
         if spec.search not in SEARCHERS:
-            raise CLIError(f"search must be one of {', '.join(SEARCHERS)}; got {spec.search!r}")
+            raise ConfigError(f"search must be one of {', '.join(SEARCHERS)}; got {spec.search!r}")
         if len(env_ids) != 1 or len(spec.algos) != 1:
-            raise CLIError(
+            raise ConfigError(
                 f"search needs exactly one env id and one algorithm; got {len(env_ids)} id(s) "
                 f"and {len(spec.algos)} algorithm(s)"
             )
         if spec.algos[0] not in SEARCH_SPACES:
-            raise CLIError(
+            raise ConfigError(
                 f"search algo must be one of {', '.join(SEARCH_SPACES)}; got {spec.algos[0]!r}"
             )
         if len(spec.hyperparams) != 1:
-            raise CLIError(
+            raise ConfigError(
                 f"search takes one fixed override set (the searcher adds the rest); "
                 f"got {len(spec.hyperparams)}"
             )
         _positive_int("trials (with search)", spec.trials)
     elif spec.trials:
-        raise CLIError(f"trials needs search (--search optuna); got trials={spec.trials!r}")
+        raise ConfigError(f"trials needs search (--search optuna); got trials={spec.trials!r}")
     check_name(spec.name)
     out = SweepSpec(
         **{
@@ -506,7 +512,7 @@ def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
 
 
 def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
-    """Resolve every trial of ``spec`` as its worker will; one :class:`CLIError` naming the trial.
+    """Resolve every trial of ``spec`` as its worker will (:class:`ConfigError` naming the trial).
 
     The checks are the trainer's own (:func:`train.runs.config.resolve_run_config`:
     hyperparameter ranges, env keywords, evaluation settings, and every wrapper and
@@ -515,9 +521,9 @@ def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
     for trial in expand(spec):
         try:
             trial_config(trial, trust=trust)
-        except CLIError as err:
+        except (ConfigError, RunFolderError) as err:
             flags = " ".join(_assignments(trial.hyperparams)) or "the shipped entry"
-            raise CLIError(f"trial {trial.trial_id} ({flags}): {err}") from None
+            raise ConfigError(f"trial {trial.trial_id} ({flags}): {err}") from None
 
 
 def expand(spec: SweepSpec) -> list[Trial]:

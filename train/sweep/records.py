@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from train.config import CLIError
+from train.errors import ConfigError
 from train.io import jsonable
 
 __all__ = [
@@ -95,10 +95,10 @@ class SweepRecords:
 
     @classmethod
     def load(cls, sweep_dir: Path) -> SweepRecords:
-        """The records of an existing sweep folder; one-line :class:`CLIError` if not one."""
+        """The records of an existing sweep folder; one-line :class:`ConfigError` if not one."""
         path = Path(sweep_dir)
         if not is_sweep_dir(path):
-            raise CLIError(
+            raise ConfigError(
                 f"--resume must name a sweep folder (one holding {SWEEP_FILE}, written by "
                 f"`obsgym sweep`); got {str(path)!r}"
             )
@@ -182,26 +182,30 @@ def _read_record(path: Path) -> Any:
         return json.loads(path.read_bytes().decode("utf-8"))
     except (ValueError, RecursionError) as err:  # not UTF-8, not JSON, too many digits or levels
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise CLIError(f"--resume: {path} must hold a sweep record (JSON); got {reason}") from None
+        raise ConfigError(
+            f"--resume: {path} must hold a sweep record (JSON); got {reason}"
+        ) from None
     except OSError as err:
-        raise CLIError(f"--resume: {path} must be readable; got {err.strerror or err}") from None
+        raise ConfigError(f"--resume: {path} must be readable; got {err.strerror or err}") from None
 
 
 def _check_spec_record(path: Path, record: Any) -> None:
     """``sweep.json``: ``{"spec": {...}, "created": <time>}`` with a relative ``runs_dir``."""
     if not isinstance(record, dict) or not isinstance(record.get("spec"), dict):
         got = list(record) if isinstance(record, dict) else type(record).__name__
-        raise CLIError(f"--resume: {path} must map 'spec' to the sweep's spec; got {got}")
+        raise ConfigError(f"--resume: {path} must map 'spec' to the sweep's spec; got {got}")
     created = record.get("created")
     if (
         isinstance(created, bool)
         or not isinstance(created, (int, float))
         or not math.isfinite(created)
     ):
-        raise CLIError(f"--resume: {path} must hold its creation time as a number; got {created!r}")
+        raise ConfigError(
+            f"--resume: {path} must hold its creation time as a number; got {created!r}"
+        )
     runs_dir = record["spec"].get("runs_dir")
     if not isinstance(runs_dir, str) or not runs_dir or os.path.isabs(runs_dir):
-        raise CLIError(
+        raise ConfigError(
             f"--resume: {path}: runs_dir must be a path relative to the sweep folder; "
             f"got {runs_dir!r}"
         )
@@ -210,7 +214,7 @@ def _check_spec_record(path: Path, record: Any) -> None:
 def _check_trials_record(path: Path, record: Any) -> None:
     """``trials.json``: trial id -> {state, attempts, failures, [run_dir]}."""
     if not isinstance(record, dict):
-        raise CLIError(
+        raise ConfigError(
             f"--resume: {path} must map trial ids to their records; got {type(record).__name__}"
         )
     for tid, t in record.items():
@@ -226,7 +230,7 @@ def _check_trials_record(path: Path, record: Any) -> None:
             )
         )
         if not ok:
-            raise CLIError(
+            raise ConfigError(
                 f"--resume: {path}: trial {tid!r} must hold state ({', '.join(STATES)}), "
                 f"attempts, failures and a run_dir relative to the sweep folder; got {t!r}"[:400]
             )

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from train.config import CLIError
+from train.errors import ConfigError
 
 __all__ = [
     "SEARCH_SPACES",
@@ -90,7 +90,7 @@ class SearchSpace:
 
     def __init__(self, algo: str, constants: dict[str, Any]) -> None:
         if algo not in SEARCH_SPACES:
-            raise CLIError(
+            raise ConfigError(
                 f"algo must be one of {', '.join(SEARCH_SPACES)} to search; got {algo!r}"
             )
         self.algo, self.constants = algo, dict(constants)

@@ -4,7 +4,7 @@
 one ``gym.make(env_id).reset(seed=seed + i)`` draws (sub-env ``i`` of a native
 vector env seeded ``seed``), with any object that has SB3's
 ``predict(observation, state, episode_start, deterministic)``: an SB3 model or
-a :class:`train.evaluation.policies.BaselinePolicy`. :class:`EpisodeRecorder` keeps, per
+a :class:`train.sb3.policies.BaselinePolicy`. :class:`EpisodeRecorder` keeps, per
 episode and step, the physical ``info`` the env reports (true state, scored
 estimate, ``mse_ref``, disturbance ``[w, v]``, outlier flags, masks), so every
 number of a report is computed from what the env scored.
