@@ -2,9 +2,9 @@
 
 Every error a user can fix carries a one-line message naming the argument, the file
 or the setting, what was expected and what was given; the ``obsgym`` command prints
-that line and exits with :attr:`exit_status` (2 for a setting, 1 for a failed
-command), never a traceback. Catch :class:`~baselines.errors.ObsGymError` to catch
-them all.
+that line and exits with its ``exit_status`` (2 for a setting, 1 for a failed
+command), never a traceback. Catch :class:`~baselines.errors.ObsGymError` to catch them
+all.
 
 - :class:`ConfigError`: a setting outside what is accepted (an argument, a
   hyperparameter, a sweep search space, an env id, a path, a name that would import

@@ -190,7 +190,7 @@ def test_a_hyperparameter_file_naming_other_code_needs_trust(tmp_path):
     file.write_text(
         yaml.safe_dump({"default": {"n_timesteps": 64, "callback": ["subprocess.Popen"]}})
     )
-    with pytest.raises(RunFolderError, match=r"callback .*'subprocess.Popen'"):
+    with pytest.raises(ConfigError, match=r"callback .*'subprocess.Popen'"):
         resolve_run_config("ppo", "LTIGain-v0", hyperparams_file=file)
     resolve_run_config("ppo", "LTIGain-v0", hyperparams_file=file, trust=True)
 
@@ -475,14 +475,14 @@ def test_a_1500_deep_runs_tree_is_scanned(deep_root, tmp_path, capsys, command):
 def test_each_fault_names_its_key(good_run, tmp_path, change, match):
     run = _copy(good_run, tmp_path, "bad")
     _edit_config(run, change)
-    with pytest.raises(RunFolderError, match=match):
+    with pytest.raises(ConfigError, match=match):
         read_run_config(run)
 
 
 def test_an_anchor_bomb_is_refused_before_it_expands(good_run, tmp_path):
     run = _copy(good_run, tmp_path, "bomb")
     (run / "config.yml").write_text(BILLION_LAUGHS)
-    with pytest.raises(RunFolderError, match="YAML aliases"):
+    with pytest.raises(ConfigError, match="YAML aliases"):
         read_run_config(run)
 
 
@@ -499,7 +499,7 @@ def test_the_config_round_trips_and_is_frozen(good_run):
     "key", ["action_transform", "obs_transform", "reward_transform", "eval_freq", "n_eval_episodes"]
 )
 def test_the_older_keys_are_refused_with_their_replacement(key):
-    with pytest.raises(RunFolderError, match=rf"{key} is no longer read .*\(write .+\)"):
+    with pytest.raises(ConfigError, match=rf"{key} is no longer read .*\(write .+\)"):
         resolve_run_config("ppo", "LTIGain-v0", hyperparams={key: 1})
 
 
@@ -515,5 +515,5 @@ def test_supervised_and_sb3_runs_share_one_resolver():
     assert type(sb3) is type(gru) is RunConfig
     assert gru.supervised and not sb3.supervised
     assert gru.device == "cpu" and "device" not in sb3.as_dict()
-    with pytest.raises(RunFolderError, match="env_kwargs of obsgym/LTIEstimate-v0 must be"):
+    with pytest.raises(ConfigError, match="env_kwargs of obsgym/LTIEstimate-v0 must be"):
         resolve_run_config("gru", "LTIEstimate-v0", env_kwargs={"histroy": 2}, device="cpu")

@@ -37,7 +37,7 @@ import yaml
 
 import obsgym
 from train.config import DEFAULT_POLICY, ZOO_ALGOS
-from train.errors import RunFolderError
+from train.errors import ConfigError, RunFolderError
 from train.runs.config import RunConfig, validate_config
 from train.runs.records import safe_yaml
 from train.sb3.algorithms import algo_class, build_algo_kwargs
@@ -101,7 +101,7 @@ def read_zoo_yaml(path: str | Path) -> dict[str, Any]:
         raise RunFolderError(f"{path} does not exist")
     try:
         data = safe_yaml(path, _ZooLoader)
-    except RunFolderError as err:
+    except ConfigError as err:
         raise RunFolderError(f"{err} (OrderedDict is the one Python tag read)") from None
     if not isinstance(data, dict):
         raise RunFolderError(f"{path} must hold a mapping; got {type(data).__name__}")
@@ -186,7 +186,7 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
     }
     try:
         return validate_config(data, trust=trust, need_budget=False)
-    except RunFolderError as err:
+    except ConfigError as err:
         raise RunFolderError(f"{params / 'config.yml'}: {err}") from None
 
 

@@ -44,7 +44,7 @@ from train.config import (
     resolve_env_id,
     validate_hyperparams,
 )
-from train.errors import ConfigError, RunFolderError
+from train.errors import ConfigError
 from train.runs.hyperparams import (
     SUPERVISED_ALGOS,
     check_hyperparams,
@@ -176,13 +176,13 @@ class RunConfig:
 # ------------------------------------------------------------------------ the schema
 def _integer(name: str, value: Any, minimum: int) -> int:
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise RunFolderError(f"{name} must be an integer >= {minimum}; got {value!r}")
+        raise ConfigError(f"{name} must be an integer >= {minimum}; got {value!r}")
     try:
         n = as_integer(name, value)
-    except (ConfigError, RunFolderError):
-        raise RunFolderError(f"{name} must be an integer >= {minimum}; got {value!r}") from None
+    except ConfigError:
+        raise ConfigError(f"{name} must be an integer >= {minimum}; got {value!r}") from None
     if n < minimum:
-        raise RunFolderError(f"{name} must be an integer >= {minimum}; got {value!r}")
+        raise ConfigError(f"{name} must be an integer >= {minimum}; got {value!r}")
     return n
 
 
@@ -190,7 +190,7 @@ def _mapping(name: str, value: Any) -> dict[str, Any]:
     if value is None:
         return {}
     if not isinstance(value, dict) or not all(isinstance(k, str) for k in value):
-        raise RunFolderError(f"{name} must be a mapping with string keys; got {value!r:.80}")
+        raise ConfigError(f"{name} must be a mapping with string keys; got {value!r:.80}")
     return dict(value)
 
 
@@ -200,7 +200,7 @@ def _env_id(value: Any) -> str:
         return value
     near = closest(str(value), ids, strip="obsgym/") if isinstance(value, str) else []
     hint = f" (closest: {', '.join(near)})" if near else ""
-    raise RunFolderError(f"env_id must be a registered obsgym id; got {value!r:.80}{hint}")
+    raise ConfigError(f"env_id must be a registered obsgym id; got {value!r:.80}{hint}")
 
 
 def _widths(name: str, value: Any) -> None:
@@ -208,11 +208,11 @@ def _widths(name: str, value: Any) -> None:
     if isinstance(value, dict):
         for key, sub in value.items():
             if key not in ("pi", "vf", "qf"):
-                raise RunFolderError(f"{name} keys must be among pi, vf, qf; got {key!r}")
+                raise ConfigError(f"{name} keys must be among pi, vf, qf; got {key!r}")
             _widths(f"{name}.{key}", sub)
         return
     if not isinstance(value, list) or len(value) > MAX_LAYERS:
-        raise RunFolderError(
+        raise ConfigError(
             f"{name} must be a list of at most {MAX_LAYERS} layer widths; got {value!r:.80}"
         )
     for width in value:
@@ -220,7 +220,7 @@ def _widths(name: str, value: Any) -> None:
             _widths(name, width)
             continue
         if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= MAX_UNITS:
-            raise RunFolderError(
+            raise ConfigError(
                 f"{name} widths must be integers in [1, {MAX_UNITS}]; got {width!r:.80}"
             )
 
@@ -228,7 +228,7 @@ def _widths(name: str, value: Any) -> None:
 def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
     policy = hp.get("policy")
     if policy not in POLICIES[algo]:
-        raise RunFolderError(
+        raise ConfigError(
             f"policy must be one of {', '.join(POLICIES[algo])} for {algo}; got {policy!r:.80}"
         )
     pk = _mapping("policy_kwargs", hp.get("policy_kwargs"))
@@ -239,25 +239,20 @@ def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
             top = MAX_UNITS if key == "lstm_hidden_size" else MAX_LAYERS
             width = pk[key]
             if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= top:
-                raise RunFolderError(
+                raise ConfigError(
                     f"policy_kwargs.{key} must be an integer in [1, {top}]; got {width!r:.80}"
                 )
     norm = hp.get("normalize")
     if norm is not None and not isinstance(norm, bool):
         unknown = sorted(set(_mapping("normalize", norm)) - set(NORMALIZE_KEYS))
         if unknown:
-            raise RunFolderError(
+            raise ConfigError(
                 f"normalize keys must be among VecNormalize's {', '.join(NORMALIZE_KEYS)}; "
                 f"got {', '.join(map(repr, unknown))}"
             )
-    try:
-        validate_hyperparams(algo, hp)
-        eval_settings(hp)
-        check_names(hp, trust=trust)
-    except RunFolderError:
-        raise
-    except ConfigError as err:
-        raise RunFolderError(str(err)) from None
+    validate_hyperparams(algo, hp)
+    eval_settings(hp)
+    check_names(hp, trust=trust)
 
 
 def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True) -> RunConfig:
@@ -274,20 +269,20 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
 
     Raises
     ------
-    RunFolderError
+    ConfigError
         ``"<key> must <expectation>; got <value>"`` for the first key outside the schema.
     """
     if not isinstance(data, dict):
-        raise RunFolderError(f"the run config must be a mapping; got {type(data).__name__}")
+        raise ConfigError(f"the run config must be a mapping; got {type(data).__name__}")
     algo = data.get("algo")
     if algo not in ALGOS + SUPERVISED_ALGOS:
-        raise RunFolderError(
+        raise ConfigError(
             f"algo must be one of {', '.join(ALGOS + SUPERVISED_ALGOS)}; got {algo!r:.80}"
         )
     env_id = _env_id(data.get("env_id"))
     seed = _integer("seed", data.get("seed", 0), 0)
     if "hyperparams" not in data or not isinstance(data["hyperparams"], dict):
-        raise RunFolderError(
+        raise ConfigError(
             f"hyperparams must be the mapping the run trains with; got "
             f"{'none' if data.get('hyperparams') is None else repr(data['hyperparams'])[:80]}"
         )
@@ -297,8 +292,8 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
     try:
         check_env_kwargs(env_id, env_kwargs)
         check_env_kwargs(env_id, hp["env_kwargs"])
-    except (ConfigError, RunFolderError) as err:
-        raise RunFolderError(str(err)) from None
+    except ConfigError as err:
+        raise ConfigError(str(err)) from None
     budget = data.get("n_timesteps", hp.get("n_timesteps"))
     if budget is None and not need_budget:
         budget = 0
@@ -307,7 +302,7 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
         try:
             hp = check_hyperparams(algo, hp)
         except ConfigError as err:
-            raise RunFolderError(str(err)) from None
+            raise ConfigError(str(err)) from None
     else:
         hp.setdefault("policy", DEFAULT_POLICY[algo])
         _check_sb3(algo, hp, trust=trust)
@@ -320,17 +315,17 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
         or not math.isfinite(every)
         or every < 0
     ):
-        raise RunFolderError(
+        raise ConfigError(
             f"checkpoint_every_s must be a number of seconds >= 0; got {every!r:.80}"
         )
     device = data.get("device")
     if device is not None and device not in ("cpu", "cuda"):
-        raise RunFolderError(f"device must be 'cpu' or 'cuda'; got {device!r:.80}")
+        raise ConfigError(f"device must be 'cpu' or 'cuda'; got {device!r:.80}")
     texts: dict[str, Any] = {}
     for key in ("hyperparams_file", "hyperparams_key", "timesteps_unit", "source", "zoo_algo"):
         value = data.get(key)
         if value is not None and not isinstance(value, str):
-            raise RunFolderError(f"{key} must be a string; got {value!r:.80}")
+            raise ConfigError(f"{key} must be a string; got {value!r:.80}")
         texts[key] = value
     for key in ("overrides", "sweep", "versions"):
         _mapping(key, data.get(key))
@@ -360,19 +355,19 @@ def read_run_config(run_dir: str | Path, *, trust: bool = False) -> RunConfig:
 
     Raises
     ------
-    RunFolderError
+    ConfigError
         ``"<folder>/config.yml: <key> must ...; got ..."``, or a missing / unreadable file.
     """
     path = Path(run_dir) / "config.yml"
     if not path.is_file():
-        raise RunFolderError(
+        raise ConfigError(
             f"{run_dir} is not a run folder (no config.yml); runs are written by `obsgym train`"
         )
     data = safe_yaml(path)
     try:
         return validate_config(data, trust=trust)
-    except RunFolderError as err:
-        raise RunFolderError(f"{path}: {err}") from None
+    except ConfigError as err:
+        raise ConfigError(f"{path}: {err}") from None
 
 
 # ----------------------------------------------------------------- the one resolver
@@ -425,14 +420,14 @@ def resolve_run_config(
         Anything outside the schema, before any run folder exists.
     """
     if algo not in ALGOS + SUPERVISED_ALGOS:
-        raise RunFolderError(
+        raise ConfigError(
             f"algo must be one of {', '.join(ALGOS + SUPERVISED_ALGOS)}; got {algo!r}"
         )
     env_id = resolve_env_id(env_id)
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise RunFolderError(f"seed must be an integer >= 0; got {seed!r}")
+        raise ConfigError(f"seed must be an integer >= 0; got {seed!r}")
     if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
-        raise RunFolderError(f"threads must be an integer >= 1; got {threads!r}")
+        raise ConfigError(f"threads must be an integer >= 1; got {threads!r}")
     supervised = algo in SUPERVISED_ALGOS
     if supervised:
         file = hyperparams_file or supervised_hyperparams_path(algo)
@@ -443,18 +438,18 @@ def resolve_run_config(
     hp = merge(entry, hyperparams or {})
     merged = merge(hp.get("env_kwargs") or {}, env_kwargs or {})
     if not isinstance(merged, dict):
-        raise RunFolderError(f"env_kwargs must be a mapping; got {merged!r}")
+        raise ConfigError(f"env_kwargs must be a mapping; got {merged!r}")
     hp["env_kwargs"] = merged
     if timesteps is not None:
         hp["n_timesteps"] = timesteps
     if not supervised:
         if "n_timesteps" not in hp:
-            raise RunFolderError(
+            raise ConfigError(
                 f"the hyperparameters of {env_id} ({key}) set no n_timesteps; pass --timesteps"
             )
         n = as_integer("timesteps", hp["n_timesteps"])
         if n <= 0:
-            raise RunFolderError(f"timesteps must be positive; got {n}")
+            raise ConfigError(f"timesteps must be positive; got {n}")
         hp["n_timesteps"] = n
         hp.setdefault("n_envs", 1)
         for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size"):
@@ -483,7 +478,7 @@ def resolve_run_config(
         data["device"] = resolve_device(device)
     else:
         if device != "auto":
-            raise RunFolderError(
+            raise ConfigError(
                 f"device applies to {', '.join(SUPERVISED_ALGOS)}; got {device!r} for {algo}"
             )
         data["validate_distributions"] = bool(validate_distributions)

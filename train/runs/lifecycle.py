@@ -54,7 +54,7 @@ from typing import Any, Protocol
 import torch
 
 from obsgym.threads import blas_threads, limit_blas_threads
-from train.errors import RunFolderError, RunWriteError
+from train.errors import ConfigError, RunFolderError, RunWriteError
 from train.io import slug, write_json, write_yaml
 from train.runs.checkpoint import STATE_FILE, Checkpoints, read_state
 from train.runs.config import RunConfig, read_run_config
@@ -154,7 +154,7 @@ def blas_limit() -> contextlib.AbstractContextManager[None]:
     try:
         limit = blas_threads()
     except ValueError as err:
-        raise RunFolderError(str(err)) from None
+        raise ConfigError(str(err)) from None
     return limit_blas_threads(limit)
 
 
@@ -179,7 +179,7 @@ def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
         except OSError as err:
             raise RunWriteError(f"cannot write {path}: {describe(err)}") from None
         return path
-    raise RunFolderError(
+    raise ConfigError(
         f"runs-dir {base} holds 100000 runs named {name}*; choose another --runs-dir"
     )
 
@@ -303,20 +303,20 @@ def train_run(
 def _resumable(run_dir: Path, trust: bool, algos: tuple[str, ...]) -> RunConfig:
     """The config of a run ``--resume`` can continue (``ConfigError`` naming why not)."""
     if not (run_dir / "config.yml").is_file():
-        raise RunFolderError(f"--resume must name a run folder; {run_dir} has no config.yml")
+        raise ConfigError(f"--resume must name a run folder; {run_dir} has no config.yml")
     config = read_run_config(run_dir, trust=trust)
     if config.algo not in algos:
-        raise RunFolderError(
+        raise ConfigError(
             f"--resume continues {', '.join(algos)} runs here; {run_dir} holds {config.algo!r}"
         )
     previous = read_result(run_dir)
     if previous.get("status", "interrupted") == "complete":
-        raise RunFolderError(
+        raise ConfigError(
             f"--resume must name an interrupted run; {run_dir} is complete "
             f"({previous.get('timesteps')} of {config.n_timesteps} steps)"
         )
     if not (run_dir / STATE_FILE).is_file():
-        raise RunFolderError(
+        raise ConfigError(
             f"--resume: {run_dir} has no training state ({STATE_FILE}): it stopped before "
             "its first checkpoint, or was written by an older obsgym"
         )
@@ -364,7 +364,7 @@ def resume_run(
                 state = read_state(run_dir, trainer.state_format)
                 trainer.restore(state, run_dir / STATE_FILE)
             except RunFolderError as err:
-                raise RunFolderError(f"--resume: {err}") from None
+                raise ConfigError(f"--resume: {err}") from None
             checkpoints = Checkpoints(
                 run_dir, config.checkpoint_every_s, guard, trainer.state, lambda: trainer.timesteps
             )
