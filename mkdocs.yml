@@ -61,6 +61,7 @@ nav:
   - Baselines: baselines.md
   - Score your own estimator: score.md
   - Learned estimators: learned.md
+  - Trained agents: agents.md
   - Examples: examples.md
   - SB3 and rl-zoo3: sb3-zoo.md
   - Sweeps: sweeps.md

@@ -229,6 +229,7 @@ def _run_page(
 ) -> str:
     """Run the blocks of ``page`` in order in one namespace, as a reader would; the output."""
     monkeypatch.syspath_prepend(str(folder))
+    monkeypatch.chdir(ROOT)  # the pages name files of the repository (agents/...)
     scope: dict[str, object] = {"__name__": "docs"}
     printed = []
     for _, title, code in (b for b in _python_blocks() if b[0] == page):
@@ -268,6 +269,23 @@ def test_score_tutorial_prints_its_claims(
     command = "obsgym score --estimator my_estimators.py:my_observer"
     assert module == "my_estimators.py" and command in (DOCS / "score.md").read_text()
     assert load_estimator(f"{tmp_path / module}:my_observer").__name__ == "my_observer"
+
+
+def test_agents_page_prints_what_it_says_and_what_evaluate_prints(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The plain-Python loading of a committed agent scores as the page and the CLI say."""
+    from train.evaluation.evaluate import evaluate_run
+    from train.evaluation.runs import load_run
+    from train.sb3.rollout import summarize
+
+    out = _run_page("agents.md", tmp_path, capsys, monkeypatch).split()
+    page = (DOCS / "agents.md").read_text(encoding="utf-8")
+    for printed in out[::2]:  # "<number> dB" lines
+        assert f"`{printed} dB`" in page, (printed, out)
+    run = load_run(ROOT / "agents/obsgym_LTIEstimate-v0/gru_0_20261225-063847")
+    cli = f"{summarize(evaluate_run(run, 100))['mse_db']:+.3f}"
+    assert cli == out[2] and f"MSE {cli} dB vs mse_ref" in page
 
 
 # ------------------------------------------------------------------ the site offline
