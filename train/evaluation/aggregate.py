@@ -1,20 +1,17 @@
 """Results across seeds: runs grouped by (id, algorithm, configuration), rliable statistics.
 
-One seed of one configuration says little about an RL estimator; the RL
-reporting standard (Agarwal et al., "Deep RL at the edge of the statistical
-precipice", NeurIPS 2021, and its library rliable) is several seeds with
-interval estimates. For every id of a report, the agent rows whose runs share
-the algorithm and the resolved configuration (the run's ``config.yml``
-hyperparameters, env kwargs and budget included; the seed excluded) form a
-group. Per group, over the runs' report MSE dB (each run scored on the same
-report episodes):
+One seed of one configuration says little about an RL estimator; the RL reporting standard (Agarwal
+et al., "Deep RL at the edge of the statistical precipice", NeurIPS 2021, and its library rliable)
+is several seeds with interval estimates. For every id of a report, the agent rows whose runs share
+the algorithm and the resolved configuration (the run's ``config.yml`` hyperparameters, env kwargs
+and budget included; the seed excluded) form a group. Per group, over the runs' report MSE dB (each
+run scored on the same report episodes):
 
-- the mean and the interquartile mean (IQM: the mean of the middle 50 % of the
-  runs, ``scipy.stats.trim_mean(x, 0.25)``, rliable's ``aggregate_iqm``), each with
-  a 95 % stratified-bootstrap confidence interval (:func:`stratified_bootstrap_ci`:
-  runs resampled with replacement within each task, here the group's one id;
-  percentile interval of the empirical bootstrap distribution, 2000 resamples,
-  fixed seed); no interval for a single seed;
+- the mean and the interquartile mean (IQM: the mean of the middle 50 % of the runs,
+  ``scipy.stats.trim_mean(x, 0.25)``, rliable's ``aggregate_iqm``), each with a 95 %
+  stratified-bootstrap confidence interval (:func:`stratified_bootstrap_ci`: runs resampled with
+  replacement within each task, here the group's one id; percentile interval of the empirical
+  bootstrap distribution, 2000 resamples, fixed seed); no interval for a single seed;
 - the number of seeds;
 - ``<id>_seeds.png``: each seed's point with the group's mean and IQM (with CIs);
 - ``<id>_learning_curves.png``: validation dB against training steps from each
@@ -33,6 +30,7 @@ from __future__ import annotations
 import hashlib
 import itertools
 import json
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -41,21 +39,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from train.evaluation.render import fmt, md, save_figure
+from train.evaluation.render import _plt, fmt, md, save_figure
 from train.io import jsonable, slug
 from train.runs.config import RunConfig
 
 __all__ = [
-    "BOOTSTRAP_REPS",
-    "SeedGroup",
-    "config_key",
-    "group_records",
-    "iqm",
-    "learning_curve",
-    "report_sections",
-    "seed_groups",
-    "stratified_bootstrap_ci",
-]
+    "BOOTSTRAP_REPS", "SeedGroup", "config_key", "group_records", "iqm", "learning_curve",
+    "report_sections", "seed_groups", "stratified_bootstrap_ci",
+]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
 
@@ -91,35 +82,25 @@ def iqm(scores: ArrayLike, axis: int | None = None) -> Any:
     return np.mean(x[..., cut : n - cut], axis=-1)
 
 
-def _mean(scores: FloatArray, axis: int | None = None) -> Any:
-    return np.mean(scores, axis=axis)
-
-
 def stratified_bootstrap_ci(
-    scores: ArrayLike,
-    statistic: Callable[..., Any] = iqm,
-    *,
-    reps: int = BOOTSTRAP_REPS,
-    confidence: float = 0.95,
-    seed: int = BOOTSTRAP_SEED,
-) -> tuple[float, float, FloatArray]:
+    scores: ArrayLike, statistic: Callable[..., Any] = iqm, *, reps: int = BOOTSTRAP_REPS,
+    confidence: float = 0.95, seed: int = BOOTSTRAP_SEED,
+) -> tuple[float, float, FloatArray]:  # fmt: skip
     """Percentile confidence interval of ``statistic`` by the stratified bootstrap (rliable).
 
-    Each resample draws, for every task (column) independently, ``n_runs``
-    runs with replacement from that task's runs, and evaluates ``statistic``
-    over the whole resampled ``(n_runs, n_tasks)`` matrix. The interval is the
-    ``(1 - confidence) / 2`` and ``(1 + confidence) / 2`` quantiles of the
-    bootstrap distribution (empirical quantiles: ``method="inverted_cdf"``, so
-    an infinite score, a diverged run, needs no interpolation).
+    Each resample draws, for every task (column) independently, ``n_runs`` runs with replacement
+    from that task's runs, and evaluates ``statistic`` over the whole resampled ``(n_runs,
+    n_tasks)`` matrix. The interval is the ``(1 - confidence) / 2`` and ``(1 + confidence) / 2``
+    quantiles of the bootstrap distribution (empirical quantiles: ``method="inverted_cdf"``, so an
+    infinite score, a diverged run, needs no interpolation).
 
     Parameters
     ----------
     scores : array_like, shape (n_runs,) or (n_runs, n_tasks)
         One score per run and task.
     statistic : callable
-        ``statistic(x, axis=1)`` on a stack of resamples of shape
-        ``(reps, n_runs * n_tasks)`` (flattened per resample) returns ``(reps,)``;
-        :func:`iqm` and ``np.mean`` qualify.
+        ``statistic(x, axis=1)`` on a stack of resamples of shape ``(reps, n_runs * n_tasks)``
+        (flattened per resample) returns ``(reps,)``; :func:`iqm` and ``np.mean`` qualify.
     reps : int
     confidence : float
         In (0, 1).
@@ -161,14 +142,13 @@ def config_key(config: RunConfig) -> str:
 def _describe(config: RunConfig) -> str:
     over = config.overrides.get("hyperparams") or {}
     env_kw = config.overrides.get("env_kwargs") or {}
-    parts = [f"{config.n_timesteps} steps"]
-    if over:
-        parts.append(" ".join(f"{k}={json.dumps(v)}" for k, v in sorted(over.items())))
-    if env_kw:
-        parts.append("env " + " ".join(f"{k}={json.dumps(v)}" for k, v in sorted(env_kw.items())))
-    if not over and not env_kw:
-        parts.append("shipped hyperparameters")
-    return "; ".join(parts)
+
+    def pairs(d: dict[str, Any]) -> str:
+        return " ".join(f"{k}={json.dumps(v)}" for k, v in sorted(d.items()))
+
+    parts = [f"{config.n_timesteps} steps", *([pairs(over)] if over else []),
+             *([f"env {pairs(env_kw)}"] if env_kw else [])]  # fmt: skip
+    return "; ".join(parts if over or env_kw else [*parts, "shipped hyperparameters"])
 
 
 @dataclass
@@ -197,16 +177,11 @@ class SeedGroup:
     def compute(self) -> None:
         """Fill :attr:`stats` (mean, IQM and their stratified-bootstrap 95 % CIs)."""
         x = self.scores_db
-        nan = float("nan")
         self.stats = {"mean_db": float(np.mean(x)), "iqm_db": float(iqm(x))}
-        if self.n_seeds >= 2:
-            lo, hi, _ = stratified_bootstrap_ci(x, _mean)
-            ilo, ihi, _ = stratified_bootstrap_ci(x, iqm)
-        else:
-            lo = hi = ilo = ihi = nan
-        self.stats.update(
-            mean_ci_low_db=lo, mean_ci_high_db=hi, iqm_ci_low_db=ilo, iqm_ci_high_db=ihi
-        )
+        several = self.n_seeds >= 2
+        for name, statistic in (("mean", np.mean), ("iqm", iqm)):
+            lo, hi = stratified_bootstrap_ci(x, statistic)[:2] if several else (math.nan,) * 2
+            self.stats.update({f"{name}_ci_low_db": lo, f"{name}_ci_high_db": hi})
 
 
 def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[SeedGroup]:
@@ -226,11 +201,9 @@ def seed_groups(env_id: str, rows: Sequence[Any], runs: Sequence[Any]) -> list[S
         if run is None:
             continue
         key = config_key(run.config)
-        g = groups.get((run.algo, key))
-        if g is None:
-            g = groups[(run.algo, key)] = SeedGroup(
-                env_id, run.algo, key, _describe(run.config), [], [], [], np.empty(0)
-            )
+        if (g := groups.get((run.algo, key))) is None:
+            g = groups[(run.algo, key)] = SeedGroup(env_id, run.algo, key, _describe(run.config),
+                                                    [], [], [], np.empty(0))  # fmt: skip
         g.labels.append(row.name)
         g.seeds.append(run.config.seed)
         g.run_dirs.append(Path(run.path))
@@ -262,13 +235,8 @@ def _history(run_dir: Path) -> dict[int, tuple[float, float, float]]:
     if not path.is_file():
         return {}
     rows = json.loads(path.read_text(encoding="utf-8"))
-    out: dict[int, tuple[float, float, float]] = {}
-    for r in rows:
-        out[int(r["timesteps"])] = (
-            _db(r.get("mse_db")),
-            _db(r.get("ci_low_db", "nan")),
-            _db(r.get("ci_high_db", "nan")),
-        )
+    out = {int(r["timesteps"]): (_db(r.get("mse_db")), _db(r.get("ci_low_db", "nan")),
+                                 _db(r.get("ci_high_db", "nan"))) for r in rows}  # fmt: skip
     steps = sorted(out)
     if steps:
         gap = MERGE_SHARE * steps[-1]
@@ -278,16 +246,13 @@ def _history(run_dir: Path) -> dict[int, tuple[float, float, float]]:
     return out
 
 
-def learning_curve(
-    run_dirs: Sequence[Path],
-) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+def learning_curve(run_dirs: Sequence[Path]) -> tuple[FloatArray, ...]:
     """Validation curve: steps, mean dB, and its 95 % band (low, high).
 
-    Only the steps every run evaluated at are kept (runs of one configuration
-    evaluate at the same steps). With several runs the band is the
-    stratified-bootstrap interval of the across-seed mean; with one run it is
-    each evaluation's own CI over its validation episodes (NaN where the history
-    does not record one: no band).
+    Only the steps every run evaluated at are kept (runs of one configuration evaluate at the same
+    steps). With several runs the band is the stratified-bootstrap interval of the across-seed
+    mean; with one run it is each evaluation's own CI over its validation episodes (NaN where the
+    history does not record one: no band).
 
     Returns
     -------
@@ -297,16 +262,14 @@ def learning_curve(
     common = sorted(set.intersection(*(set(h) for h in hist))) if hist else []
     steps = np.array(common, dtype=float)
     # (n_runs, n_steps, 3): mse_db, ci_low_db, ci_high_db
-    vals = np.array([[h[s] for s in common] for h in hist], dtype=float).reshape(
-        len(hist), len(common), 3
-    )
+    vals = np.array([[h[s] for s in common] for h in hist], dtype=float)
+    vals = vals.reshape(len(hist), len(common), 3)
     if vals.size == 0:
-        empty = np.empty(0)
-        return steps, empty, empty, empty
+        return steps, np.empty(0), np.empty(0), np.empty(0)
     mean = vals[:, :, 0].mean(axis=0)
     if len(hist) < 2:
         return steps, mean, vals[0, :, 1].copy(), vals[0, :, 2].copy()
-    band = np.array([stratified_bootstrap_ci(vals[:, j, 0], _mean)[:2] for j in range(len(common))])
+    band = np.array([stratified_bootstrap_ci(v, np.mean)[:2] for v in vals[:, :, 0].T])
     return steps, mean, band[:, 0], band[:, 1]
 
 
@@ -328,11 +291,7 @@ def _curve_title(env_id: str, curves: list[tuple[SeedGroup, Any]]) -> str:
 
 # -------------------------------------------------------------------- report
 def _plots(env_id: str, groups: list[SeedGroup], out_dir: Path) -> list[str]:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = _plt()
     base = slug(env_id)
     files = []
     fig, ax = plt.subplots(figsize=(9, 0.6 * len(groups) + 1.6))

@@ -41,6 +41,7 @@ filter, on ids with unknowns the clairvoyant one):
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -70,21 +71,10 @@ from train.sb3.policies import BaselinePolicy
 from train.sb3.rollout import Rollout, paired_db, rollout, summarize
 
 __all__ = [
-    "DEFAULT_EPISODES",
-    "GAP_MIN_DB",
-    "KINDS",
-    "Candidate",
-    "Episodes",
-    "Paired",
-    "Row",
-    "RowStats",
-    "Scores",
-    "baseline_specs",
-    "check_episodes",
-    "score_id",
-    "uncertain_scenario",
+    "DEFAULT_EPISODES", "GAP_MIN_DB", "KINDS", "Candidate", "Episodes", "Paired", "Row",
+    "RowStats", "Scores", "baseline_specs", "check_episodes", "score_id", "uncertain_scenario",
     "window_ratios",
-]
+]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
 
@@ -123,10 +113,8 @@ def window_ratios(
     """
     x, x_hat, mse_ref = (np.asarray(a, dtype=np.float64) for a in (x, x_hat, mse_ref))
     if x.ndim != 3 or x_hat.shape != x.shape or mse_ref.shape != x.shape[:2]:
-        raise ValueError(
-            f"x, x_hat must have one shape (N, T, n) and mse_ref (N, T); got {x.shape}, "
-            f"{x_hat.shape} and {mse_ref.shape}"
-        )
+        raise ValueError(f"x, x_hat must have one shape (N, T, n) and mse_ref (N, T); got "
+                         f"{x.shape}, {x_hat.shape} and {mse_ref.shape}")  # fmt: skip
     sl = _window(x.shape[1], steps)
     finite = np.all(np.isfinite(x_hat[:, sl]), axis=(1, 2))
     err = ((x[:, sl] - np.where(finite[:, None, None], x_hat[:, sl], 0.0)) ** 2).sum(axis=(1, 2))
@@ -135,14 +123,10 @@ def window_ratios(
 
 def _window(T: int, steps: tuple[int, int] | None) -> slice:
     start, stop = (0, T) if steps is None else steps
-    if not (
-        isinstance(start, (int, np.integer))
-        and isinstance(stop, (int, np.integer))
-        and 0 <= start < stop <= T
-    ):
-        raise ValueError(
-            f"steps must be (start, stop) with 0 <= start < stop <= {T}; got {steps!r}"
-        )
+    integers = isinstance(start, (int, np.integer)) and isinstance(stop, (int, np.integer))
+    if not (integers and 0 <= start < stop <= T):
+        raise ValueError(f"steps must be (start, stop) with 0 <= start < stop <= {T}; "
+                         f"got {steps!r}")  # fmt: skip
     return slice(int(start), int(stop))
 
 
@@ -156,11 +140,8 @@ def check_episodes(n_episodes: Any, env_id: str) -> int:
     train.evaluation.memory.InsufficientMemoryError
         If that many episodes of ``env_id`` do not fit in the available memory.
     """
-    if (
-        isinstance(n_episodes, bool)
-        or not isinstance(n_episodes, (int, np.integer))
-        or (n_episodes < 2)
-    ):
+    integer = isinstance(n_episodes, (int, np.integer)) and not isinstance(n_episodes, bool)
+    if not integer or n_episodes < 2:
         raise ValueError(f"n_episodes must be an integer >= 2; got {n_episodes!r}")
     check_episode_memory(env_id, int(n_episodes))
     return int(n_episodes)
@@ -232,9 +213,8 @@ class Row:
     abs_mse : ndarray, shape (N,)
         Per-episode mean squared error per state component.
     summary : dict
-        ``n_episodes``, ``mse_db``, ``ci_low_db``, ``ci_high_db``, ``mean_ratio``,
-        ``diverged``; rows that acted on the env add every metric of
-        :func:`train.sb3.rollout.summarize`.
+        ``n_episodes``, ``mse_db``, ``ci_low_db``, ``ci_high_db``, ``mean_ratio``, ``diverged``;
+        rows that acted on the env add every metric of :func:`train.sb3.rollout.summarize`.
     bound_of : {None, "mse", "abs_mse"}
         The score this row is the Bayes bound of.
     time_s : float
@@ -382,25 +362,24 @@ class Scores:
         """The derived columns of ``row`` (a row or its name)."""
         r = self.row(row) if isinstance(row, str) else row
         s = r.summary
-        kalman, best = self.find("kalman"), self.best()
-        gap = self.gap_closed(r.mse_db)
-        mse_bound, abs_bound = self.bound("mse"), self.bound("abs_mse")
+
+        def vs(other: Row | None, metric: str = "ratios") -> Paired | None:
+            if other is None or other is r:
+                return None
+            return Paired.of(getattr(r, metric), getattr(other, metric), other.name)
+
         finite = np.all(np.isfinite(r.abs_mse))
         return RowStats(
             mse_db=float(s["mse_db"]),
             ci_low_db=float(s["ci_low_db"]),
             ci_high_db=float(s["ci_high_db"]),
             diverged=int(s["diverged"]),
-            vs_kalman=None if kalman in (None, r) else Paired.of(r.ratios, kalman.ratios, "kalman"),
-            vs_best=None if best in (None, r) else Paired.of(r.ratios, best.ratios, best.name),
-            gap_closed=gap,
-            to_bound_mse=None
-            if mse_bound in (None, r)
-            else Paired.of(r.ratios, mse_bound.ratios, mse_bound.name),
+            vs_kalman=vs(self.find("kalman")),
+            vs_best=vs(self.best()),
+            gap_closed=self.gap_closed(r.mse_db),
+            to_bound_mse=vs(self.bound("mse")),
             abs_db=float(10 * np.log10(np.mean(r.abs_mse))) if finite else math.inf,
-            to_bound_abs=None
-            if abs_bound in (None, r)
-            else Paired.of(r.abs_mse, abs_bound.abs_mse, abs_bound.name),
+            to_bound_abs=vs(self.bound("abs_mse"), "abs_mse"),
         )
 
 
@@ -433,25 +412,20 @@ def baseline_specs(
     return est_id, available_estimators(_scenario(est_id, _scenario_kwargs(env_kwargs)))
 
 
-def _kind(spec: EstimatorSpec) -> str:
-    return "bound" if not spec.implementable or spec.bound_of is not None else "baseline"
+def _spec_fields(spec: EstimatorSpec, eps: Episodes, time_s: float) -> dict[str, Any]:
+    """The :class:`Row` fields of a baseline or bound, from its spec."""
+    kind = "bound" if not spec.implementable or spec.bound_of is not None else "baseline"
+    return {"name": spec.name, "kind": kind, "description": spec.description, "form": spec.form,
+            "bound_of": spec.bound_of, "time_s": time_s, "scored_on": eps.est_id}  # fmt: skip
 
 
 def _array_summary(ratios: FloatArray) -> dict[str, Any]:
-    n = len(ratios)
+    db = lo = hi = mean = math.inf
     if np.all(np.isfinite(ratios)):
         s = db_summary(ratios, 1.0)
         db, lo, hi, mean = s.mean_db, s.ci_low_db, s.ci_high_db, s.mean_ratio
-    else:
-        db = lo = hi = mean = math.inf
-    return {
-        "n_episodes": n,
-        "mse_db": db,
-        "ci_low_db": lo,
-        "ci_high_db": hi,
-        "mean_ratio": mean,
-        "diverged": int(np.sum(~np.isfinite(ratios))),
-    }
+    return {"n_episodes": len(ratios), "mse_db": db, "ci_low_db": lo, "ci_high_db": hi,
+            "mean_ratio": mean, "diverged": int(np.sum(~np.isfinite(ratios)))}  # fmt: skip
 
 
 def _abs_mse(x: FloatArray, x_hat: FloatArray, steps: tuple[int, int] | None) -> FloatArray:
@@ -462,76 +436,51 @@ def _abs_mse(x: FloatArray, x_hat: FloatArray, steps: tuple[int, int] | None) ->
 
 def _rollout_row(r: Rollout, steps: tuple[int, int] | None, **fields: Any) -> Row:
     if steps is None:
-        ratios = r.ratios()
-        summary = summarize(r)
+        ratios, summary = r.ratios(), summarize(r)
         abs_mse = np.where(r.diverged, np.inf, r.episode_mse())
     else:
         ratios = window_ratios(r.x, r.x_hat, r.mse_ref, steps)
-        summary = _array_summary(ratios)
-        abs_mse = _abs_mse(r.x, r.x_hat, steps)
-    return Row(
-        ratios=np.asarray(ratios, dtype=np.float64),
-        abs_mse=np.asarray(abs_mse, dtype=np.float64),
-        summary=summary,
-        first_x_hat=r.x_hat[0],
-        rollout=r,
-        **fields,
-    )
+        summary, abs_mse = _array_summary(ratios), _abs_mse(r.x, r.x_hat, steps)
+    return Row(ratios=np.asarray(ratios, dtype=np.float64),
+               abs_mse=np.asarray(abs_mse, dtype=np.float64), summary=summary,
+               first_x_hat=r.x_hat[0], rollout=r, **fields)  # fmt: skip
 
 
 def _array_row(
     x: FloatArray, x_hat: FloatArray, mse_ref: FloatArray, steps: Any, **fields: Any
 ) -> Row:
     ratios = window_ratios(x, x_hat, mse_ref, steps)
-    return Row(
-        ratios=ratios,
-        abs_mse=_abs_mse(x, x_hat, steps),
-        summary=_array_summary(ratios),
-        first_x_hat=x_hat[0],
-        **fields,
-    )
+    return Row(ratios=ratios, abs_mse=_abs_mse(x, x_hat, steps), summary=_array_summary(ratios),
+               first_x_hat=x_hat[0], **fields)  # fmt: skip
 
 
 def _unclipped_db(spec: EstimatorSpec, data: datasets.EpisodeData, period: int) -> float:
-    """A baseline's MSE dB from ``runner.filter`` on the episodes (no action clipping)."""
-    x_hat = _filter_by_phase(spec, data, period)
-    mse = np.mean((data.x - x_hat) ** 2, axis=(1, 2))
-    return float(db_summary(mse, data.mse_ref.mean(axis=1) / data.x.shape[2]).mean_db)
+    """A baseline's MSE dB from ``runner.filter`` on the episodes (no action clipping).
 
-
-def _filter_by_phase(spec: EstimatorSpec, data: datasets.EpisodeData, period: int) -> FloatArray:
-    """``runner.filter`` of ``spec`` on ``data``, one design per sampling phase of step 0."""
+    One design per sampling phase of step 0 (``spec.build(phase=...)``).
+    """
     phases = np.asarray(data.start) % period
     x_hat = np.empty_like(data.x)
     for phase in np.unique(phases):
         rows = np.flatnonzero(phases == phase)
         runner = spec.build(phase=int(phase))
         x_hat[rows] = runner.filter(data.y[rows], data.u[rows], data.mask[rows])
-    return x_hat
+    mse = np.mean((data.x - x_hat) ** 2, axis=(1, 2))
+    return float(db_summary(mse, data.mse_ref.mean(axis=1) / data.x.shape[2]).mean_db)
 
 
 def _rollout_baseline(spec: EstimatorSpec, eps: Episodes) -> Row:
     """A baseline acting on the Estimate env through :class:`BaselinePolicy`."""
-    holder: dict[str, BaselinePolicy] = {}
+    policies: list[BaselinePolicy] = []
 
     def make(env: Any) -> BaselinePolicy:
-        holder["policy"] = BaselinePolicy(spec, env)
-        return holder["policy"]
+        policies.append(BaselinePolicy(spec, env))
+        return policies[-1]
 
     t0 = time.perf_counter()
     r = rollout(make, eps.est_id, eps.n_episodes, eps.seed, _scenario_kwargs(eps.env_kwargs))
     r.wall_time = time.perf_counter() - t0
-    return _rollout_row(
-        r,
-        None,
-        name=spec.name,
-        kind=_kind(spec),
-        description=spec.description,
-        form=spec.form,
-        bound_of=spec.bound_of,
-        time_s=holder["policy"].design_time,
-        scored_on=eps.est_id,
-    )
+    return _rollout_row(r, None, **_spec_fields(spec, eps, policies[-1].design_time))
 
 
 def _plain_baselines(
@@ -546,17 +495,12 @@ def _plain_baselines(
         if row is None:
             row = _rollout_baseline(spec, eps)
             if outliers:
-                row = _replace(row, unclipped_db=_unclipped_db(spec, eps.data, sc.sensing.period))
+                unclipped = _unclipped_db(spec, eps.data, sc.sensing.period)
+                row = dataclasses.replace(row, unclipped_db=unclipped)
             if cache is not None:
                 cache[key] = row
         rows.append(row)
     return rows
-
-
-def _replace(row: Row, **changes: Any) -> Row:
-    import dataclasses
-
-    return dataclasses.replace(row, **changes)
 
 
 def _uncertain_baselines(
@@ -566,19 +510,15 @@ def _uncertain_baselines(
     refs = make_problem(sc).references(ep)
     _window(ep.x.shape[1], steps)  # a bad window fails before any run
     rows = []
-    for name, spec in specs.items():
+    for spec in specs.values():
         t0 = time.perf_counter()
         if spec.implementable:
             runner = spec.build()
             t1 = time.perf_counter()
             x_hat = runner.filter(ep.y, ep.u, ep.mask)
         else:
-            t1 = t0
-            x_hat = oracle_estimates(sc, ep)
-        fields = {"name": name, "kind": _kind(spec), "description": spec.description,
-                  "form": spec.form, "bound_of": spec.bound_of, "time_s": t1 - t0,
-                  "scored_on": eps.est_id}  # fmt: skip
-        rows.append(_array_row(ep.x, x_hat, refs.mse, steps, **fields))
+            t1, x_hat = t0, oracle_estimates(sc, ep)
+        rows.append(_array_row(ep.x, x_hat, refs.mse, steps, **_spec_fields(spec, eps, t1 - t0)))
     return rows, ep, refs.mse
 
 
@@ -596,7 +536,11 @@ class EpisodeMismatchError(ObsGymError, RuntimeError):
     """Two rows of one table did not see the same true states."""
 
 
-def _check_same(env_id: str, first_x: FloatArray, rows: Sequence[Row]) -> None:
+def _check_same(env_id: str, eps: Episodes, first_x: FloatArray, rows: Sequence[Row]) -> None:
+    """Every candidate row saw the baselines' true states (array rows: ``eps.data``)."""
+    for r in rows:
+        if r.rollout is None and not np.allclose(eps.data.x[0], first_x, rtol=1e-9, atol=1e-9):
+            raise EpisodeMismatchError(f"{env_id}: {r.name} did not see the baselines' episodes")
     for r in rows:
         if r.rollout is None:
             continue
@@ -610,17 +554,11 @@ def _check_same(env_id: str, first_x: FloatArray, rows: Sequence[Row]) -> None:
 
 
 def score_id(
-    env_id: str,
-    n_episodes: int = DEFAULT_EPISODES,
-    seed: int = REPORT_SEED,
-    *,
-    candidates: Sequence[Candidate] = (),
-    names: Sequence[str] | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-    steps: tuple[int, int] | None = None,
-    cache: dict[Any, Row] | None = None,
-    skip: Callable[[Candidate, str], None] | None = None,
-) -> Scores:
+    env_id: str, n_episodes: int = DEFAULT_EPISODES, seed: int = REPORT_SEED, *,
+    candidates: Sequence[Candidate] = (), names: Sequence[str] | None = None,
+    env_kwargs: dict[str, Any] | None = None, steps: tuple[int, int] | None = None,
+    cache: dict[Any, Row] | None = None, skip: Callable[[Candidate, str], None] | None = None,
+) -> Scores:  # fmt: skip
     """Score the candidates and every applicable baseline and bound of ``env_id``.
 
     Parameters
@@ -643,9 +581,8 @@ def score_id(
         Baseline rows scored by earlier calls given the same dict, reused (a Gain id shares
         its Estimate id's baseline rows: the same episodes).
     skip : callable, optional
-        ``skip(candidate, reason)``: a candidate that fails (a run that cannot act on the
-        id, a truncated model) is left out with its one-line reason; without it the error
-        propagates.
+        ``skip(candidate, reason)``: a candidate that fails (a run that cannot act on the id, a
+        truncated model) is left out with its one-line reason; without it the error propagates.
 
     Returns
     -------
@@ -662,14 +599,12 @@ def score_id(
     if uncertain:
         base, ep, mse_ref = _uncertain_baselines(sc, specs, eps, steps)
         first_x, first_ref, theta = ep.x[0], mse_ref[0], ep.theta
+    elif steps is not None:
+        raise ValueError("steps applies to ids with unknowns theta only")
     else:
-        if steps is not None:
-            raise ValueError("steps applies to ids with unknowns theta only")
         base = _plain_baselines(specs, eps, sc, cache)
-        if base:
-            first_x, first_ref = base[0].rollout.x[0], base[0].rollout.mse_ref[0]  # type: ignore[union-attr]
-        else:
-            first_x, first_ref = eps.data.x[0], eps.data.mse_ref[0]
+        first: Any = base[0].rollout if base else eps.data
+        first_x, first_ref = first.x[0], first.mse_ref[0]
     mine = []
     for c in candidates:
         try:
@@ -678,10 +613,7 @@ def score_id(
             if skip is None:
                 raise
             skip(c, str(err).strip().splitlines()[0] if str(err).strip() else repr(err))
-    for r in mine:
-        if r.rollout is None and not np.allclose(eps.data.x[0], first_x, rtol=1e-9, atol=1e-9):
-            raise EpisodeMismatchError(f"{env_id}: {r.name} did not see the baselines' episodes")
-    _check_same(env_id, first_x, mine)
+    _check_same(env_id, eps, first_x, mine)
     order = {k: i for i, k in enumerate(KINDS)}
     rows = sorted([*mine, *base], key=lambda r: order[r.kind])
     return Scores(env_id, n_episodes, int(seed), uncertain, tuple(rows), sc, steps, first_x,

@@ -1,11 +1,10 @@
 """``obsgym evaluate``: a saved model or the baselines of an id, over seeded episodes.
 
-Models roll out through :func:`train.sb3.rollout.rollout` (SB3's
-``evaluate_policy``; the supervised ones through :mod:`train.supervised.evaluate`);
-baselines are the engine's rows (:func:`train.evaluation.engine.score_id`), the numbers
-of ``obsgym report``. Episode ``i`` is seeded ``seed + i``; the default first seed
-:data:`REPORT_SEED` is disjoint from the training seeds and the validation seeds of the
-evaluation callback.
+Models roll out through :func:`train.sb3.rollout.rollout` (SB3's ``evaluate_policy``; the
+supervised ones through :mod:`train.supervised.evaluate`); baselines are the engine's rows
+(:func:`train.evaluation.engine.score_id`), the numbers of ``obsgym report``. Episode ``i`` is
+seeded ``seed + i``; the default first seed :data:`REPORT_SEED` is disjoint from the training seeds
+and the validation seeds of the evaluation callback.
 """
 
 from __future__ import annotations
@@ -34,20 +33,10 @@ from train.sb3.rollout import Rollout, rollout
 from train.supervised.evaluate import evaluate_supervised
 
 __all__ = [
-    "REPORT_SEED",
-    "BaselineScore",
-    "SavedRun",
-    "SkippedRun",
-    "agent_candidate",
-    "baseline_by_name",
-    "baseline_specs",
-    "collect_runs",
-    "evaluate_run",
-    "find_runs",
-    "load_run",
-    "scan_runs",
-    "score_baselines",
-]
+    "REPORT_SEED", "BaselineScore", "SavedRun", "SkippedRun", "agent_candidate",
+    "baseline_by_name", "baseline_specs", "collect_runs", "evaluate_run", "find_runs", "load_run",
+    "scan_runs", "score_baselines",
+]  # fmt: skip
 
 
 def evaluate_run(
@@ -59,27 +48,16 @@ def evaluate_run(
         return evaluate_supervised(run.path, n_episodes, seed, env_id, checkpoint)
     target = resolve_env_id(env_id) if env_id else run.env_id
     if target != run.env_id:
-        raise ConfigError(
-            f"the model was trained on {run.env_id}; it cannot act on {target} (other spaces)"
-        )
-    return rollout(
-        FiniteActions(run.load_model(), run.path),
-        target,
-        n_episodes,
-        seed,
-        run.env_kwargs,
-        normalizer=run.normalizer(),
-        policy_io=run.config.hyperparams,
-    )
+        raise ConfigError(f"the model was trained on {run.env_id}; it cannot act on {target} "
+                          "(other spaces)")  # fmt: skip
+    return rollout(FiniteActions(run.load_model(), run.path), target, n_episodes, seed,
+                   run.env_kwargs, normalizer=run.normalizer(),
+                   policy_io=run.config.hyperparams)  # fmt: skip
 
 
 def collect_runs(
-    runs_dirs: Sequence[str | Path] = (),
-    run_folders: Sequence[str | Path] = (),
-    *,
-    checkpoint: str = "final",
-    trust_pickle: bool = False,
-    trust: bool = False,
+    runs_dirs: Sequence[str | Path] = (), run_folders: Sequence[str | Path] = (), *,
+    checkpoint: str = "final", trust_pickle: bool = False, trust: bool = False,
     command: str = "obsgym",
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
     """The usable runs under ``runs_dirs`` and among ``run_folders`` (weights checked).
@@ -122,15 +100,11 @@ def agent_candidate(
     supervised = run.supervised  # kalmannet / gru (train.supervised)
     steps = run.result.get("timesteps", run.config.n_timesteps)
     kw = ", ".join(f"{k}={v}" for k, v in sorted(run.env_kwargs.items()))
-    return Candidate(
-        name or run.label,
-        "agent",
-        f"{run.algo} trained {steps} " + ("training sequence steps" if supervised else "steps")
-        + (f"; env kwargs {kw}" if kw else ""),
-        lambda eps: evaluate_run(run, eps.n_episodes, eps.seed, eps.env_id),
-        form="supervised" if supervised else "policy",
-        time_s=time_s,
-    )
+    what = ("training sequence steps" if supervised else "steps") + (
+        f"; env kwargs {kw}" if kw else "")  # fmt: skip
+    return Candidate(name or run.label, "agent", f"{run.algo} trained {steps} {what}",
+                     lambda eps: evaluate_run(run, eps.n_episodes, eps.seed, eps.env_id),
+                     form="supervised" if supervised else "policy", time_s=time_s)  # fmt: skip
 
 
 def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
@@ -150,8 +124,7 @@ def baseline_by_name(env_id: str, name: str) -> EstimatorSpec:
         if spec.kind == "estimate":
             for other in baseline_specs(spec.id)[1]:
                 where.setdefault(other.lower(), []).append(spec.id)
-    if name.lower() in where:
-        ids = where[name.lower()]
+    if ids := where.get(name.lower()):
         raise ConfigError(
             f"baseline {name!r} does not apply to {env_id}; it applies to {', '.join(ids)} "
             f"({'and its Gain id' if len(ids) == 1 else 'and their Gain ids'}); "
@@ -188,11 +161,9 @@ class BaselineScore:
 
 
 def score_baselines(
-    env_id: str,
-    n_episodes: int = DEFAULT_EPISODES,
-    seed: int = REPORT_SEED,
+    env_id: str, n_episodes: int = DEFAULT_EPISODES, seed: int = REPORT_SEED,
     names: list[str] | None = None,
-) -> list[BaselineScore]:
+) -> list[BaselineScore]:  # fmt: skip
     """Every applicable baseline of ``env_id`` (or those in ``names``) on the report episodes."""
     scores = score_id(env_id, n_episodes, seed, names=names)
     return [BaselineScore(r.name, r.kind, r.scored_on, r.time_s, r.summary) for r in scores.rows]

@@ -1,8 +1,7 @@
 """``obsgym leaderboard``: the results page, generated from run folders.
 
-Rows, for every requested id (default: every registered id), all from one table of the
-scoring engine (:func:`train.evaluation.engine.score_id`) on the id's seeded report
-episodes:
+Rows, for every requested id (default: every registered id), all from one table of the scoring
+engine (:func:`train.evaluation.engine.score_id`) on the id's seeded report episodes:
 
 - every applicable baseline and bound: the MSE dB with its Student-t 95 % CI over
   episodes (lower is better; 0 dB is the id's ``mse_ref``);
@@ -58,20 +57,18 @@ from train.evaluation.runs import SavedRun
 from train.io import jsonable, slug, write_json, write_text
 
 __all__ = [
-    "MAX_TRAIN_TIME_S",
-    "Entry",
-    "Leaderboard",
-    "Provenance",
-    "build_leaderboard",
-    "provenance",
+    "MAX_TRAIN_TIME_S", "Entry", "Leaderboard", "Provenance", "build_leaderboard", "provenance",
     "write_leaderboard",
-]
+]  # fmt: skip
 
-#: Kinds of rows.
-BASELINE, BOUND, LEARNED = "baseline", "bound", "learned"
+#: The kind of a learned entry (the others are the engine's ``baseline`` and ``bound``).
+LEARNED = "learned"
 
 #: Largest training time (seconds, about three years) the page takes from a ``result.json``.
 MAX_TRAIN_TIME_S = 1e8
+
+#: Why a run whose env kwargs change the scenario is left out.
+_CHANGES_SCENARIO = "its env kwargs change the scenario, so not the same episodes"
 
 #: Columns of the CSV file (the fields of :class:`Entry`).
 FIELDS = ("env_id", "entry", "kind", "statistic", "mse_db", "ci_low_db", "ci_high_db",
@@ -174,15 +171,13 @@ class Leaderboard:
 
 
 # ----------------------------------------------------------------- provenance
-def _git(where: Path, *args: str) -> str:
-    return subprocess.run(["git", "-C", str(where), *args], capture_output=True, text=True,
-                          timeout=10, check=True).stdout.strip()  # fmt: skip
-
-
 def _git_commit(where: Path) -> str:
+    def git(*args: str) -> str:
+        return subprocess.run(["git", "-C", str(where), *args], capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()  # fmt: skip
+
     try:
-        head = _git(where, "rev-parse", "HEAD")
-        dirty = _git(where, "status", "--porcelain", "--untracked-files=no")
+        head, dirty = git("rev-parse", "HEAD"), git("status", "--porcelain", "--untracked-files=no")
     except (OSError, subprocess.SubprocessError):
         return "unknown (not a git checkout)"
     return head + (" with uncommitted changes" if dirty else "")
@@ -206,12 +201,9 @@ def provenance(command: str) -> Provenance:
     return Provenance(
         commit=_git_commit(Path(__file__).resolve().parent),
         date=datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        machine=f"{platform.system()} {platform.machine()}",
-        cpu_model=_cpu_model(),
-        cores=int(cores or 0),
-        python=platform.python_version(),
-        command=command,
-    )
+        machine=f"{platform.system()} {platform.machine()}", cpu_model=_cpu_model(),
+        cores=int(cores or 0), python=platform.python_version(), command=command,
+    )  # fmt: skip
 
 
 # ---------------------------------------------------------------------- runs
@@ -232,35 +224,22 @@ def train_time(run: SavedRun) -> tuple[float, str]:
     v = run.result.get("train_time_s")
     if v is None:
         return math.nan, ""
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (
-        0 <= float(v) <= MAX_TRAIN_TIME_S
-    ):
+    seconds = isinstance(v, (int, float)) and not isinstance(v, bool)
+    if not seconds or not 0 <= float(v) <= MAX_TRAIN_TIME_S:
         shown = repr(v) if len(repr(v)) <= 40 else repr(v)[:40] + "..."
-        return math.nan, (
-            f"train_time_s of result.json must be seconds in [0, {MAX_TRAIN_TIME_S:g}]; "
-            f"got {shown}: shown as unknown"
-        )
+        return math.nan, (f"train_time_s of result.json must be seconds in "
+                          f"[0, {MAX_TRAIN_TIME_S:g}]; got {shown}: shown as unknown")  # fmt: skip
     return float(v), ""
 
 
 # ------------------------------------------------------------------- scoring
-def _seed_stats(scores: list[float]) -> tuple[float, float, float]:
-    """IQM of per-seed dB with its 95 % stratified-bootstrap interval (NaN for one seed)."""
-    x = np.asarray(scores, dtype=float)
-    centre = float(iqm(x))
-    if len(x) < 2:
-        return centre, math.nan, math.nan
-    lo, hi, _ = stratified_bootstrap_ci(x, iqm)
-    return centre, lo, hi
-
-
 def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float]) -> list[Entry]:
     """The baseline and bound rows of ``scores``, and its agents grouped into learned entries."""
     bound = scores.bound("mse")
     bound_db = bound.mse_db if bound is not None else math.nan
     out = []
     for r in scores.rows:
-        if r.kind in (BASELINE, BOUND):
+        if r.kind in ("baseline", "bound"):
             st = scores.stats(r)
             out.append(Entry(
                 env_id=scores.env_id, entry=r.name, kind=r.kind, statistic="mean over episodes",
@@ -279,7 +258,8 @@ def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float])
     for (algo, key), items in sorted(groups.items()):
         items.sort(key=lambda it: it[0].config.seed)
         dbs = [db for _, db, _ in items]
-        centre, lo, hi = _seed_stats(dbs)
+        centre = float(iqm(dbs))  # with its 95 % stratified-bootstrap interval (NaN: one seed)
+        lo, hi = stratified_bootstrap_ci(dbs, iqm)[:2] if len(dbs) > 1 else (math.nan, math.nan)
         secs = [times[str(it[0].path)] for it in items]
         steps = items[0][0].result.get("timesteps", items[0][0].config.n_timesteps)
         out.append(Entry(
@@ -296,19 +276,12 @@ def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float])
 
 
 def build_leaderboard(
-    env_ids: Sequence[str] | None = None,
-    runs_dirs: Sequence[str | Path] = (),
-    run_folders: Sequence[str | Path] = (),
-    *,
-    n_episodes: int = DEFAULT_EPISODES,
-    seed: int = REPORT_SEED,
-    checkpoint: str = "final",
-    trust_pickle: bool = False,
-    trust: bool = False,
-    command: str = "",
-    progress: Callable[[str], None] | None = None,
+    env_ids: Sequence[str] | None = None, runs_dirs: Sequence[str | Path] = (),
+    run_folders: Sequence[str | Path] = (), *, n_episodes: int = DEFAULT_EPISODES,
+    seed: int = REPORT_SEED, checkpoint: str = "final", trust_pickle: bool = False,
+    trust: bool = False, command: str = "", progress: Callable[[str], None] | None = None,
     skipped: Sequence[tuple[str, str]] = (),
-) -> Leaderboard:
+) -> Leaderboard:  # fmt: skip
     """Score every baseline, bound and learned entry on every id (see the module docstring).
 
     Parameters
@@ -335,9 +308,8 @@ def build_leaderboard(
         Run folders the caller left out already, and why.
     """
     if isinstance(n_episodes, bool) or not isinstance(n_episodes, int) or n_episodes < 2:
-        raise ConfigError(
-            f"episodes must be an integer >= 2 (an interval needs two); got {n_episodes!r}"
-        )
+        raise ConfigError(f"episodes must be an integer >= 2 (an interval needs two); "
+                          f"got {n_episodes!r}")  # fmt: skip
     ids = (tuple(dict.fromkeys(resolve_env_id(e) for e in env_ids)) if env_ids
            else tuple(obsgym.env_ids()))  # fmt: skip
     for env_id in ids:
@@ -349,12 +321,10 @@ def build_leaderboard(
                              trust_pickle=trust_pickle, trust=trust,
                              command="obsgym leaderboard")  # fmt: skip
     left = [*skipped, *((_shown(s.path), s.reason) for s in bad)]
-    notes = []
-    times = {}
+    notes, times = [], {}
     for run in runs:
         times[str(run.path)], why = train_time(run)
-        if why:
-            notes.append((_shown(run.path), why))
+        notes += [(_shown(run.path), why)] if why else []
     by_name = {str(run.path): run for run in runs}
 
     def skip(c: Candidate, reason: str) -> None:
@@ -364,22 +334,17 @@ def build_leaderboard(
     cache: dict[Any, Any] = {}
     for env_id in ids:
         mine = []
-        for run in runs:
-            if run.env_id != env_id:
-                continue
+        for run in (r for r in runs if r.env_id == env_id):
             if any(k in run.env_kwargs for k in ("scenario", *SCENARIO_KWARGS)):
-                why = "its env kwargs change the scenario, so not the same episodes"
-                left.append((_shown(run.path), why))
+                left.append((_shown(run.path), _CHANGES_SCENARIO))
             else:
                 mine.append(agent_candidate(run, name=str(run.path)))
         if progress is not None:
             progress(f"{env_id}: baselines and {len(mine)} run(s)")
         scores = score_id(env_id, n_episodes, seed, candidates=mine, cache=cache, skip=skip)
         rows += _entries(scores, by_name, times)
-    for run in runs:
-        if run.env_id not in ids:
-            left.append((_shown(run.path), f"its id {run.env_id} is not among the ids of the "
-                         "leaderboard"))  # fmt: skip
+    left += [(_shown(run.path), f"its id {run.env_id} is not among the ids of the leaderboard")
+             for run in runs if run.env_id not in ids]  # fmt: skip
     return Leaderboard(ids, tuple(rows), n_episodes, seed, provenance(command), tuple(left),
                        tuple(notes))  # fmt: skip
 
@@ -475,20 +440,17 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
                  for k, v in asdict(r).items()} for r in board.rows]  # fmt: skip
         write_csv(data / "leaderboard.csv", flat, FIELDS)
         doc: dict[str, Any] = {
-            "provenance": asdict(board.provenance),
-            "ids": list(board.ids),
-            "n_episodes": board.n_episodes,
-            "seed": board.seed,
+            "provenance": asdict(board.provenance), "ids": list(board.ids),
+            "n_episodes": board.n_episodes, "seed": board.seed,
             "rows": [asdict(r) for r in board.rows],
             "skipped": [{"path": p, "reason": why} for p, why in board.skipped],
             "notes": [{"path": p, "reason": why} for p, why in board.notes],
-        }
+        }  # fmt: skip
         write_json(data / "leaderboard.json", jsonable(doc))
         page = out / f"{name}.md"
         write_text(page, "\n".join(_page(board, name, charts)) + "\n")
     except OSError as err:
         where = err.filename or str(out)
-        raise ConfigError(
-            f"the leaderboard must be writable at {where}; got {err.strerror or err}"
-        ) from None
+        raise ConfigError(f"the leaderboard must be writable at {where}; "
+                          f"got {err.strerror or err}") from None  # fmt: skip
     return page

@@ -18,11 +18,10 @@ import numpy as np
 from obsgym import InsufficientMemoryError
 from train.sb3.vec_env import NativeVecEnv
 
-__all__ = [ "available_memory", "check_episode_memory", "episode_bytes"]
+__all__ = ["available_memory", "check_episode_memory", "episode_bytes"]
 
 #: The rollout's records of an episode hold about as much as the episode itself.
 RECORD_FACTOR = 2
-
 
 
 def episode_bytes(env_id: str) -> int:
@@ -30,14 +29,12 @@ def episode_bytes(env_id: str) -> int:
     venv = NativeVecEnv(env_id, n_envs=1, seed=0)
     try:
         venv.reset()
-        core = venv.venv.unwrapped.core
+        core = venv.venv.unwrapped.core  # type: ignore[attr-defined]
         total = 0
         for part in (core.ep, core.refs):
-            values = (
-                [getattr(part, f.name) for f in dataclasses.fields(part)]
-                if dataclasses.is_dataclass(part)
-                else list(vars(part).values())
-            )
+            dc = dataclasses.is_dataclass(part)
+            names = [f.name for f in dataclasses.fields(part)] if dc else list(vars(part))
+            values = [getattr(part, name) for name in names]
             total += sum(v.nbytes for v in values if isinstance(v, np.ndarray))
         return int(total)
     finally:
@@ -60,11 +57,11 @@ def available_memory() -> int | None:
 
 
 def _size(n: float) -> str:
-    for unit in ("B", "KiB", "MiB", "GiB", "TiB", "PiB"):
-        if n < 1024 or unit == "PiB":
-            return f"{n:.1f} {unit}"
+    units = ["B", "KiB", "MiB", "GiB", "TiB", "PiB"]
+    while n >= 1024 and len(units) > 1:
         n /= 1024
-    raise AssertionError("unreachable")
+        units.pop(0)
+    return f"{n:.1f} {units[0]}"
 
 
 def check_episode_memory(env_id: str, n_episodes: int, flag: str = "--episodes") -> None:

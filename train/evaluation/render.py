@@ -1,17 +1,15 @@
 """The one renderer of :class:`train.evaluation.engine.Scores`: Markdown, CSV, JSON and plots.
 
-- :func:`md` is the one Markdown escaper. Names, command lines and reasons come from
-  files and arguments the page does not control: :func:`md` writes control characters as
-  visible escapes (``\\n``), ``&``, ``<``, ``>`` and ``~`` as HTML entities (no tag can
-  open) and backslash-escapes the punctuation that would make markup, so a text is one
-  line of literal text in a paragraph or a table cell (CommonMark and python-markdown,
-  the site's, alike). :func:`fenced` puts a text into a code
-  block the same way (control characters visible, a fence longer than any backtick run of
-  the text), so nothing in it can close the fence;
+- :func:`md` is the one Markdown escaper. Names, command lines and reasons come from files and
+  arguments the page does not control: :func:`md` writes control characters as visible escapes
+  (``\\n``), ``&``, ``<``, ``>`` and ``~`` as HTML entities (no tag can open) and backslash-escapes
+  the punctuation that would make markup, so a text is one line of literal text in a paragraph or a
+  table cell (CommonMark and python-markdown, the site's, alike). :func:`fenced` puts a text into a
+  code block the same way (control characters visible, a fence longer than any backtick run of the
+  text), so nothing in it can close the fence;
 - :func:`fmt` is the one number formatter (``n/a`` for NaN, ``inf`` for a diverged score);
-- :func:`table` is the one score table; :func:`legend` says what it measures (lower is
-  better, and what 0 dB is); :func:`records` gives every number of a table as rows of a
-  CSV or JSON file;
+- :func:`table` is the one score table; :func:`legend` says what it measures (lower is better, and
+  what 0 dB is); :func:`records` gives every number of a table as rows of a CSV or JSON file;
 - :func:`id_plots`, :func:`theta_plot` and :func:`bar_chart` draw the figures.
 """
 
@@ -20,7 +18,7 @@ from __future__ import annotations
 import csv
 import math
 import re
-from collections.abc import Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -28,27 +26,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from train.evaluation.engine import Paired, Row, Scores
+from train.evaluation.engine import Paired, Scores
 from train.io import atomic_write, slug
 from train.runs.files import writing
 
 __all__ = [
-    "Bar",
-    "Trace",
-    "bar_chart",
-    "fenced",
-    "fmt",
-    "fmt_time",
-    "id_plots",
-    "legend",
-    "md",
-    "records",
-    "save_figure",
-    "score_table",
-    "table",
-    "theta_plot",
-    "write_csv",
-]
+    "Bar", "Trace", "bar_chart", "fenced", "fmt", "fmt_time", "id_plots", "legend", "md",
+    "records", "save_figure", "score_table", "table", "theta_plot", "write_csv",
+]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
 
@@ -59,13 +44,13 @@ _MARKUP = frozenset("\\`*|[]!#{}")
 _ENTITIES = {"&": "&amp;", "<": "&lt;", ">": "&gt;", "~": "&#126;"}
 
 
+#: Control characters written as their usual escapes; the others as ``\\xNN``.
+_ESCAPES = {"\n": "\\n", "\r": "\\r", "\t": "\\t"}
+
+
 def _visible(ch: str) -> str:
-    if ch == "\n":
-        return "\\n"
-    if ch == "\r":
-        return "\\r"
-    if ch == "\t":
-        return "\\t"
+    if ch in _ESCAPES:
+        return _ESCAPES[ch]
     if ord(ch) < 32 or ord(ch) == 127 or ch in "\u2028\u2029\x85":
         return f"\\x{ord(ch):02x}"
     return ch
@@ -124,9 +109,8 @@ def fmt_paired(p: Paired | None, against: bool = False) -> str:
     """``Δ [low, high]`` of a paired difference (``vs <name>`` with ``against``)."""
     if p is None:
         return ""
-    return f"{fmt(p.delta_db)} {fmt_interval(p.ci_low_db, p.ci_high_db)}" + (
-        f" vs {md(p.against)}" if against else ""
-    )
+    vs = f" vs {md(p.against)}" if against else ""
+    return f"{fmt(p.delta_db)} {fmt_interval(p.ci_low_db, p.ci_high_db)}{vs}"
 
 
 def fmt_time(s: float) -> str:
@@ -146,15 +130,11 @@ def fmt_percent(v: float) -> str:
 
 def legend(scores: Scores) -> str:
     """What the table measures: its episodes, lower is better, and what 0 dB is."""
-    zero = (
-        "the clairvoyant Kalman filter, which knows each episode's unknowns"
-        if scores.uncertain
-        else "the covariance-matched Kalman filter's analytic MSE (mse_ref)"
-    )
+    zero = ("the clairvoyant Kalman filter, which knows each episode's unknowns" if scores.uncertain
+            else "the covariance-matched Kalman filter's analytic MSE (mse_ref)")  # fmt: skip
     last = scores.seed + scores.n_episodes - 1
-    window = (
-        f", scored over steps {scores.steps[0]}..{scores.steps[1] - 1} only" if scores.steps else ""
-    )
+    steps = scores.steps
+    window = f", scored over steps {steps[0]}..{steps[1] - 1} only" if steps else ""
     return (
         f"{md(scores.env_id)}: MSE in dB against mse_ref, {scores.n_episodes} episodes "
         f"(episode i is reset(seed={scores.seed} + i), seeds {scores.seed}..{last}{window}). "
@@ -162,25 +142,24 @@ def legend(scores: Scores) -> str:
     )
 
 
-def _kind(scores: Scores, r: Row) -> str:
-    if r.bound_of == "mse":
-        return "bound (Bayes, of MSE dB)"
-    if r.bound_of == "abs_mse":
-        return "bound (Bayes, of abs MSE dB)"
-    return r.kind
+#: The kind column of a Bayes bound, by the score it bounds.
+_BOUND_KIND = {"mse": "bound (Bayes, of MSE dB)", "abs_mse": "bound (Bayes, of abs MSE dB)"}
 
 
 def table(scores: Scores, *, times: bool = True) -> list[str]:
     """The Markdown score table of ``scores``, one line per row.
 
-    Columns: estimator, kind, MSE dB and its 95 % CI, the paired Δ vs ``kalman`` and vs the
-    best baseline; on ids with unknowns the gap closed (where defined), the gap to the
-    Bayes bound of MSE dB, the absolute MSE dB and the gap to its Bayes bound; on ids with
-    outliers the unclipped dB and the peak error; on Robust ids the worst l2 gain; the
-    design or training time.
+    Columns: estimator, kind, MSE dB and its 95 % CI, the paired Δ vs ``kalman`` and vs the best
+    baseline; on ids with unknowns the gap closed (where defined), the gap to the Bayes bound of
+    MSE dB, the absolute MSE dB and the gap to its Bayes bound; on ids with outliers the unclipped
+    dB and the peak error; on Robust ids the worst l2 gain; the design or training time.
     """
+    from train.config import env_info
+
     best = scores.best()
-    robust = any("l2_gain_max" in r.summary for r in scores.rows) and _robust(scores)
+    robust = any("l2_gain_max" in r.summary for r in scores.rows) and (
+        env_info(scores.env_id).scenario == "robust"
+    )
     outliers = scores.has_outliers
     mse_bound, abs_bound = scores.bound("mse"), scores.bound("abs_mse")
     head = ["estimator", "kind", "MSE dB", "95% CI", "Δ vs kalman dB (95% CI)",
@@ -206,7 +185,7 @@ def table(scores: Scores, *, times: bool = True) -> list[str]:
         div = f" ({st.diverged} diverged)" if st.diverged else ""
         cells = [
             md(r.name),
-            md(_kind(scores, r)),
+            md(_BOUND_KIND.get(r.bound_of or "", r.kind)),
             fmt(st.mse_db) + div,
             fmt_interval(st.ci_low_db, st.ci_high_db),
             "reference row" if r.name == "kalman" else fmt_paired(st.vs_kalman),
@@ -221,24 +200,15 @@ def table(scores: Scores, *, times: bool = True) -> list[str]:
         if abs_bound is not None:
             cells.append("the bound" if r is abs_bound else fmt_paired(st.to_bound_abs))
         if outliers:
-            cells.append(fmt(r.unclipped_db))
-            cells.append(
-                f"{fmt(s['peak_error_mean'], '.2f')} / {fmt(s['peak_error_max'], '.2f')}"
-                if "peak_error_max" in s
-                else ""
-            )
+            peak = "peak_error_max" in s
+            cells += [fmt(r.unclipped_db), f"{fmt(s['peak_error_mean'], '.2f')} / "
+                      f"{fmt(s['peak_error_max'], '.2f')}" if peak else ""]  # fmt: skip
         if robust:
             cells.append(fmt(s.get("l2_gain_max"), ".3f"))
         if times:
             cells.append(fmt_time(r.time_s))
         lines.append("| " + " | ".join(cells) + " |")
     return lines
-
-
-def _robust(scores: Scores) -> bool:
-    from train.config import env_info
-
-    return env_info(scores.env_id).scenario == "robust"
 
 
 def score_table(scores: Scores) -> str:
@@ -262,10 +232,8 @@ FIELDS = (
 
 
 def _paired_fields(prefix: str, p: Paired | None) -> dict[str, Any]:
-    if p is None:
-        return {}
-    return {f"{prefix}_db": p.delta_db, f"{prefix}_low_db": p.ci_low_db,
-            f"{prefix}_high_db": p.ci_high_db}  # fmt: skip
+    vals = () if p is None else (p.delta_db, p.ci_low_db, p.ci_high_db)
+    return dict(zip((f"{prefix}_db", f"{prefix}_low_db", f"{prefix}_high_db"), vals))
 
 
 def records(scores: Scores) -> list[dict[str, Any]]:
@@ -275,21 +243,13 @@ def records(scores: Scores) -> list[dict[str, Any]]:
         st = scores.stats(r)
         s = r.summary
         finite = np.isfinite(r.ratios)
+        median = float(10 * np.log10(np.median(r.ratios))) if finite.any() else math.inf
         rec: dict[str, Any] = {
-            "env_id": scores.env_id,
-            "estimator": r.name,
-            "kind": r.kind,
-            "bound_of": r.bound_of or "",
-            "form": r.form,
-            "scored_on": r.scored_on,
-            "n_episodes": scores.n_episodes,
-            "seed": scores.seed,
-            "mse_db": st.mse_db,
-            "ci_low_db": st.ci_low_db,
-            "ci_high_db": st.ci_high_db,
-            "mean_ratio": s["mean_ratio"],
-            "median_db": float(10 * np.log10(np.median(r.ratios))) if finite.any() else math.inf,
-            "diverged": st.diverged,
+            "env_id": scores.env_id, "estimator": r.name, "kind": r.kind,
+            "bound_of": r.bound_of or "", "form": r.form, "scored_on": r.scored_on,
+            "n_episodes": scores.n_episodes, "seed": scores.seed, "mse_db": st.mse_db,
+            "ci_low_db": st.ci_low_db, "ci_high_db": st.ci_high_db,
+            "mean_ratio": s["mean_ratio"], "median_db": median, "diverged": st.diverged,
             **_paired_fields("delta_kalman", st.vs_kalman),
             "best_baseline": st.vs_best.against if st.vs_best else "",
             **_paired_fields("delta_best", st.vs_best),
@@ -299,31 +259,24 @@ def records(scores: Scores) -> list[dict[str, Any]]:
             "abs_mse_db": st.abs_db,
             "bayes_abs_mse": st.to_bound_abs.against if st.to_bound_abs else "",
             **_paired_fields("to_bayes_abs", st.to_bound_abs),
-            "unclipped_db": r.unclipped_db,
-            "time_s": r.time_s,
-            "rollout_wall_s": s.get("wall_time_s"),
-            "description": r.description,
-        }
-        for key in ("l2_gain_max", "l2_gain_mean", "peak_error_mean", "peak_error_max",
-                    "mean_return"):  # fmt: skip
-            rec[key] = s.get(key)
-        out.append(rec)
+            "unclipped_db": r.unclipped_db, "time_s": r.time_s,
+            "rollout_wall_s": s.get("wall_time_s"), "description": r.description,
+        }  # fmt: skip
+        keys = ("l2_gain_max", "l2_gain_mean", "peak_error_mean", "peak_error_max", "mean_return")
+        out.append(rec | {key: s.get(key) for key in keys})
     return out
 
 
-def write_csv(path: Path, rows: Sequence[dict[str, Any]], fields: Sequence[str]) -> None:
+def write_csv(path: Path, rows: Iterable[dict[str, Any]], fields: Sequence[str]) -> None:
     """One line per dict, the columns ``fields`` (missing values empty), written atomically.
 
     A failed write is a one-line :class:`~train.runs.files.RunWriteError` naming ``path``.
     """
-    with (
-        writing(path),
-        atomic_write(path) as tmp,
-        open(tmp, "w", newline="", encoding="utf-8") as fh,
-    ):
-        w = csv.DictWriter(fh, fieldnames=list(fields), restval="", extrasaction="ignore")
-        w.writeheader()
-        w.writerows(rows)
+    with writing(path), atomic_write(path) as tmp:
+        with open(tmp, "w", newline="", encoding="utf-8") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(fields), restval="", extrasaction="ignore")
+            w.writeheader()
+            w.writerows(rows)
 
 
 # ------------------------------------------------------------------------ plots

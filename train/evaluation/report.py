@@ -12,15 +12,13 @@ row saw the same true states). Written to the output folder:
   (:func:`train.evaluation.render.records`), and ``episodes.csv``: each row's per-episode
   ratio and absolute MSE.
 
-Baselines are estimators: on a Gain id they are scored on its paired Estimate id (same
-scenario and seeds, hence the same episodes). Names and text read from run folders are
-escaped (:func:`train.evaluation.render.md`): a folder name cannot add lines to
-``report.md``.
+Baselines are estimators: on a Gain id they are scored on its paired Estimate id (same scenario and
+seeds, hence the same episodes). Names and text read from run folders are escaped
+(:func:`train.evaluation.render.md`): a folder name cannot add lines to ``report.md``.
 """
 
 from __future__ import annotations
 
-import csv
 import datetime
 import json
 import sys
@@ -50,8 +48,8 @@ from train.evaluation.evaluate import (
     collect_runs,
 )
 from train.evaluation.memory import check_episode_memory
-from train.evaluation.render import FIELDS, fmt, id_plots, legend, md, records, table, write_csv
-from train.io import atomic_write, write_json, write_text
+from train.evaluation.render import FIELDS, fmt, id_plots, md, records, score_table, write_csv
+from train.io import slug, write_json, write_text
 from train.runs.config import resolve_run_config
 from train.runs.files import writing
 from train.sb3.train import train_run
@@ -68,18 +66,13 @@ def _no_agent_note(env_id: str, ids: list[str], runs: list[SavedRun]) -> str:
     """Why a table has baseline rows only."""
     gains = [i for i in ids if i != env_id and env_info(i).kind == "gain"
              and paired_estimate_id(i) == env_id and any(r.env_id == i for r in runs)]  # fmt: skip
-    if gains:
-        return (
-            f"No agent in this table: no run trained on `{env_id}` was included (an agent acts "
-            f"only in the env it was trained in). The table is here because the baselines of "
-            f"{', '.join(f'`{g}`' for g in gains)} are scored on this id's episodes (same "
-            "scenario and seeds): its rows are those baselines' numbers. "
-            f"`obsgym train --env {env_id}` trains an Estimate agent for it."
-        )
-    return (
-        f"No agent in this table: no run trained on `{env_id}` was included; "
-        f"`obsgym train --env {env_id}` trains one."
-    )
+    none = f"No agent in this table: no run trained on `{env_id}` was included"
+    if not gains:
+        return f"{none}; `obsgym train --env {env_id}` trains one."
+    return (f"{none} (an agent acts only in the env it was trained in). The table is here "
+            f"because the baselines of {', '.join(f'`{g}`' for g in gains)} are scored on this "
+            "id's episodes (same scenario and seeds): its rows are those baselines' numbers. "
+            f"`obsgym train --env {env_id}` trains an Estimate agent for it.")  # fmt: skip
 
 
 def _preamble(title: str, intro: list[str], no_runs: str | None, now: str, n: int,
@@ -148,11 +141,8 @@ def _id_notes(scores: Scores, ids: list[str], runs: list[SavedRun]) -> list[str]
 
 def _section(scores: Scores, ids: list[str], runs: list[SavedRun], out: Path
              ) -> tuple[list[str], list[SeedGroup]]:  # fmt: skip
-    lines = [*_id_notes(scores, ids, runs), legend(scores), "", *table(scores), ""]
-    lines += [f"- {md(r.name)}: {md(r.description)}" for r in scores.rows if r.description]
-    lines.append("")
-    lines += [f"![{f}]({f})" for f in id_plots(scores, out)]
-    lines.append("")
+    lines = [*_id_notes(scores, ids, runs), *score_table(scores).split("\n")]
+    lines += [*(f"![{f}]({f})" for f in id_plots(scores, out)), ""]
     groups = seed_groups(scores.env_id, scores.rows, runs)
     return lines + report_sections(scores.env_id, groups, out), groups
 
@@ -161,18 +151,10 @@ def _write_files(out: Path, tables: list[Scores], groups: list[SeedGroup], meta:
                  text: list[str]) -> None:  # fmt: skip
     recs = group_records([rec for s in tables for rec in records(s)], groups)
     write_csv(out / "results.csv", recs, (*FIELDS, *GROUP_FIELDS))
-    episodes = out / "episodes.csv"
-    with (
-        writing(episodes),
-        atomic_write(episodes) as tmp,
-        open(tmp, "w", newline="", encoding="utf-8") as fh,
-    ):
-        w = csv.writer(fh)
-        w.writerow(["env_id", "estimator", "seed", "ratio", "abs_mse"])
-        for s in tables:
-            for r in s.rows:
-                for i, (ratio, err) in enumerate(zip(r.ratios, r.abs_mse)):
-                    w.writerow([s.env_id, r.name, s.seed + i, float(ratio), float(err)])
+    episodes = ({"env_id": s.env_id, "estimator": r.name, "seed": s.seed + i, "ratio": float(ratio),
+                 "abs_mse": float(err)} for s in tables for r in s.rows
+                for i, (ratio, err) in enumerate(zip(r.ratios, r.abs_mse)))  # fmt: skip
+    write_csv(out / "episodes.csv", episodes, ("env_id", "estimator", "seed", "ratio", "abs_mse"))
     rows = [r for r in recs if r["kind"] != "group"]
     groups_ = [r for r in recs if r["kind"] == "group"]
     with writing(out / "results.json"):
@@ -182,19 +164,12 @@ def _write_files(out: Path, tables: list[Scores], groups: list[SeedGroup], meta:
 
 
 def run_report(
-    env_ids: list[str] | None = None,
-    runs_dir: Path | str = "runs",
-    models: list[str] | None = None,
-    out_dir: Path | str = "reports/latest",
-    n_episodes: int = DEFAULT_EPISODES,
-    seed: int = REPORT_SEED,
-    checkpoint: str = "final",
-    progress: bool = True,
-    title: str = "obsgym report",
-    intro: list[str] | None = None,
-    trust_pickle: bool = False,
-    trust: bool = False,
-) -> Path:
+    env_ids: list[str] | None = None, runs_dir: Path | str = "runs",
+    models: list[str] | None = None, out_dir: Path | str = "reports/latest",
+    n_episodes: int = DEFAULT_EPISODES, seed: int = REPORT_SEED, checkpoint: str = "final",
+    progress: bool = True, title: str = "obsgym report", intro: list[str] | None = None,
+    trust_pickle: bool = False, trust: bool = False,
+) -> Path:  # fmt: skip
     """Score baselines and models on ``env_ids``, write the report; returns ``report.md``.
 
     ``trust`` admits the wrapper and callback names of run folders outside
@@ -210,9 +185,8 @@ def run_report(
         Before any work, if ``n_episodes`` episodes of an id do not fit in memory.
     """
     if n_episodes < 2:
-        raise ConfigError(
-            f"episodes must be >= 2 (a confidence interval needs two); got {n_episodes}"
-        )
+        raise ConfigError(f"episodes must be >= 2 (a confidence interval needs two); "
+                          f"got {n_episodes}")  # fmt: skip
     requested = [resolve_env_id(e) for e in env_ids] if env_ids else None
     for env_id in requested or []:
         check_episode_memory(env_id, n_episodes)
@@ -221,10 +195,10 @@ def run_report(
                              command="obsgym report")  # fmt: skip
     for s in bad:
         print(f"obsgym report: warning: skipped run {s.path}: {s.reason}", file=sys.stderr)
-    where = "in the --model folders" if models else f"under {runs_dir}"
+    where = "in the --model folders" if models else "under {}"
     if not runs and not bad:
-        print(f"obsgym report: no trained runs found {where}; the report covers the baselines "
-              "only", file=sys.stderr)  # fmt: skip
+        print(f"obsgym report: no trained runs found {where.format(runs_dir)}; the report covers "
+              "the baselines only", file=sys.stderr)  # fmt: skip
     ids = requested or sorted({r.env_id for r in runs}) or list(DEFAULT_IDS)
     for env_id in ids if requested is None else []:
         check_episode_memory(env_id, n_episodes)
@@ -252,9 +226,7 @@ def run_report(
                                skip=skip))  # fmt: skip
     bar.close()
     now = datetime.datetime.now().strftime("%Y-%m-%d %H:%M:%S")
-    no_runs = None
-    if not runs and not bad:
-        no_runs = "in the --model folders" if models else f"under `{md(runs_dir)}`"
+    no_runs = where.format(f"`{md(runs_dir)}`") if not runs and not bad else None
     text = _preamble(title, intro or [], no_runs, now, n_episodes, seed)
     groups: list[SeedGroup] = []
     for scores in tables:
@@ -269,22 +241,14 @@ def run_report(
                  ""]  # fmt: skip
     text += ["Files: `results.csv` and `results.json` (every number above), `episodes.csv` "
              "(per-episode ratio and absolute MSE).", ""]  # fmt: skip
-    meta = {
-        "generated": now,
-        "n_episodes": n_episodes,
-        "seeds": [seed, seed + n_episodes - 1],
-        "ids": ids,
-        "runs": [str(r.path) for r in runs],
-        "skipped": left_out,
-        "skipped_runs": [{"path": str(s.path), "reason": s.reason} for s in bad],
-        "command": " ".join(sys.argv),
-    }
+    meta = {"generated": now, "n_episodes": n_episodes, "seeds": [seed, seed + n_episodes - 1],
+            "ids": ids, "runs": [str(r.path) for r in runs], "skipped": left_out,
+            "skipped_runs": [{"path": str(s.path), "reason": s.reason} for s in bad],
+            "command": " ".join(sys.argv)}  # fmt: skip
     _write_files(out, tables, groups, meta, text)
     if bad and not any(r.kind == "agent" for s in tables for r in s.rows):
-        raise RunFolderError(
-            f"every run was skipped ({len(bad)}; see the warnings above); "
-            f"the baselines-only report is in {out / 'report.md'}"
-        )
+        raise RunFolderError(f"every run was skipped ({len(bad)}; see the warnings above); "
+                             f"the baselines-only report is in {out / 'report.md'}")  # fmt: skip
     return out / "report.md"
 
 
@@ -305,10 +269,6 @@ def _duration(seconds: float) -> str:
 
 def _recorded_rate(runs_root: Path, env_id: str, algo: str) -> float | None:
     """The training steps/s the newest ``algo`` run of ``env_id`` under ``runs_root`` recorded."""
-    import json
-
-    from train.io import slug
-
     best: tuple[float, float] | None = None
     for path in (runs_root / slug(env_id)).glob(f"{algo}_*/result.json"):
         try:
@@ -329,33 +289,18 @@ def _quick_plan(config: Any, n_episodes: int, out: Path) -> tuple[str, float]:
     where = "as the last run here measured" if recorded else "a typical rate on one core"
     train_s = steps / rate
     score_s = n_episodes * QUICK_TYPICAL_SCORING_S_PER_EPISODE
-    text = "\n".join(
-        [
-            f"obsgym report --quick: the main job, {_duration(train_s + score_s)} in all:",
-            f"  1. train PPO on {QUICK_IDS[0]} for {steps} steps (train/hyperparams/ppo.yml, "
-            "1 torch thread):",
-            f"     {_duration(train_s)} at {rate:,.0f} steps/s ({where}); a line per validation "
-            "gives PPO's",
-            "     MSE in dB against the Kalman filter's (0 dB = optimal; lower is better);",
-            f"  2. score it and every applicable baseline on the same {n_episodes} seeded "
-            "episodes of",
-            f"     {' and '.join(QUICK_IDS)} into {out / 'report.md'}: {_duration(score_s)}.",
-        ]
+    text = (
+        f"obsgym report --quick: the main job, {_duration(train_s + score_s)} in all:\n"
+        f"  1. train PPO on {QUICK_IDS[0]} for {steps} steps (train/hyperparams/ppo.yml, "
+        "1 torch thread):\n"
+        f"     {_duration(train_s)} at {rate:,.0f} steps/s ({where}); a line per validation "
+        "gives PPO's\n"
+        "     MSE in dB against the Kalman filter's (0 dB = optimal; lower is better);\n"
+        f"  2. score it and every applicable baseline on the same {n_episodes} seeded "
+        "episodes of\n"
+        f"     {' and '.join(QUICK_IDS)} into {out / 'report.md'}: {_duration(score_s)}."
     )
     return text, rate
-
-
-def _validation_line(row: dict[str, Any], steps: int, rate: float, t0: float) -> str:
-    """One validation during training: where it is, its score and the time left."""
-    done = int(row["timesteps"])
-    elapsed = time.perf_counter() - t0
-    measured = done / elapsed if elapsed > 0 and done > 0 else rate
-    left_s = max(steps - done, 0) / measured
-    left = "training done" if done >= steps else f"{_duration(left_s)} left"
-    return (
-        f"  validation at {done}/{steps} steps ({100 * done / max(steps, 1):.0f} %): "
-        f"PPO {fmt(float(row['mse_db']))} dB; {elapsed:.0f} s in, {left}"
-    )
 
 
 def quick_headline(report: Path) -> str:
@@ -371,23 +316,15 @@ def quick_headline(report: Path) -> str:
     where = f"on {QUICK_IDS[0]} (0 dB = optimal; lower is better); report: {report}"
     if agent is None:
         return f"the Kalman filter {fmt(float(kalman['mse_db']))} dB {where}"
-    delta = (
-        f"paired Δ {fmt(float(agent['delta_kalman_db']))} "
-        f"[{fmt(float(agent['delta_kalman_low_db']))}, {fmt(float(agent['delta_kalman_high_db']))}]"
-    )
-    return (
-        f"PPO {fmt(float(agent['mse_db']))} dB vs the Kalman filter's "
-        f"{fmt(float(kalman['mse_db']))} dB ({delta}) {where}"
-    )
+    d = [fmt(float(agent[f"delta_kalman{end}_db"])) for end in ("", "_low", "_high")]
+    return (f"PPO {fmt(float(agent['mse_db']))} dB vs the Kalman filter's "
+            f"{fmt(float(kalman['mse_db']))} dB (paired Δ {d[0]} [{d[1]}, {d[2]}]) {where}")
 
 
 def quick_report(
-    out_dir: Path | str = "reports/quick",
-    n_episodes: int | None = None,
-    seed: int = REPORT_SEED,
-    timesteps: int | None = None,
-    progress: bool = True,
-) -> Path:
+    out_dir: Path | str = "reports/quick", n_episodes: int | None = None,
+    seed: int = REPORT_SEED, timesteps: int | None = None, progress: bool = True,
+) -> Path:  # fmt: skip
     """The main job: train PPO on ``obsgym/LTIGain-v0`` (shipped hyperparameters), then report.
 
     The run goes to ``<out_dir>/runs/``; the report covers :data:`QUICK_IDS`
@@ -407,15 +344,17 @@ def quick_report(
     t0 = time.perf_counter()
 
     def validation(row: dict[str, Any]) -> None:
-        print(_validation_line(row, steps, rate, t0), flush=True)
+        """One line per validation during training: where it is, its score, the time left."""
+        done = int(row["timesteps"])
+        elapsed = time.perf_counter() - t0
+        measured = done / elapsed if elapsed > 0 and done > 0 else rate
+        left = ("training done" if done >= steps
+                else f"{_duration(max(steps - done, 0) / measured)} left")  # fmt: skip
+        print(f"  validation at {done}/{steps} steps ({100 * done / max(steps, 1):.0f} %): "
+              f"PPO {fmt(float(row['mse_db']))} dB; {elapsed:.0f} s in, {left}", flush=True)
 
-    run = train_run(
-        config,
-        out / "runs",
-        progress=progress,
-        command="obsgym report --quick",
-        on_evaluation=validation,
-    )
+    run = train_run(config, out / "runs", progress=progress, command="obsgym report --quick",
+                    on_evaluation=validation)  # fmt: skip
     print(f"trained in {time.perf_counter() - t0:.1f} s; run saved in {run.run_dir}", flush=True)
     print(f"scoring on {n} episodes of {' and '.join(QUICK_IDS)} ...", flush=True)
     intro = [
@@ -424,13 +363,6 @@ def quick_report(
         f"run {md(run.run_dir)}) against every applicable analytic baseline.",
         "",
     ]
-    return run_report(
-        env_ids=list(QUICK_IDS),
-        models=[str(run.run_dir)],
-        out_dir=out,
-        n_episodes=n,
-        seed=seed,
-        progress=progress,
-        title="obsgym quick report",
-        intro=intro,
-    )
+    return run_report(env_ids=list(QUICK_IDS), models=[str(run.run_dir)], out_dir=out,
+                      n_episodes=n, seed=seed, progress=progress, title="obsgym quick report",
+                      intro=intro)  # fmt: skip

@@ -13,10 +13,9 @@ A run folder is validated against one schema before anything is built from it:
   the config, then the model itself.
 
 Anything outside it is a :class:`RunFolderError` naming the folder and the cause, so
-:func:`scan_runs` skips the run with one line and ``obsgym evaluate`` exits with one
-line. Loading never unpickles anything unless ``trust_pickle``: the model is rebuilt
-from ``config.yml`` and receives the tensors of ``model.pt`` / ``best_model.pt``
-(:mod:`train.sb3.checkpoint`).
+:func:`scan_runs` skips the run with one line and ``obsgym evaluate`` exits with one line. Loading
+never unpickles anything unless ``trust_pickle``: the model is rebuilt from ``config.yml`` and
+receives the tensors of ``model.pt`` / ``best_model.pt`` (:mod:`train.sb3.checkpoint`).
 """
 
 from __future__ import annotations
@@ -33,7 +32,6 @@ import torch
 from baselines.errors import ObsGymError
 from train.errors import ConfigError, RunFolderError
 from train.evaluation.zoo_runs import (
-    is_zoo_run,
     load_zoo_model,
     policy_spaces,
     trained_steps,
@@ -59,33 +57,16 @@ from train.sb3.checkpoint import (
 from train.supervised.runner import load_estimator, load_weights
 
 __all__ = [
-    "FiniteActions",
-    "SavedRun",
-    "SkippedRun",
-    "ZooRun",
-    "find_runs",
-    "load_run",
-    "load_zoo_run",
+    "FiniteActions", "SavedRun", "SkippedRun", "ZooRun", "find_runs", "load_run", "load_zoo_run",
     "scan_runs",
-]
+]  # fmt: skip
 
 #: dtypes a saved Box space may have.
 _BOX_DTYPES = ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8")
 
 #: Errors of building a model or an env from a validated folder, reported as its cause.
-_BUILD_ERRORS = (
-    ConfigError,
-    ObsGymError,
-    OSError,
-    TypeError,
-    ValueError,
-    KeyError,
-    AssertionError,
-    RuntimeError,
-    MemoryError,
-    OverflowError,
-)
-
+_BUILD_ERRORS = (ConfigError, ObsGymError, OSError, TypeError, ValueError, KeyError,
+                 AssertionError, RuntimeError, MemoryError, OverflowError)  # fmt: skip
 
 
 def _first_line(err: BaseException) -> str:
@@ -111,20 +92,16 @@ class FiniteActions:
         self.path = path
 
     def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
+        self, observation: Any, state: Any = None, episode_start: Any = None,
         deterministic: bool = False,
-    ) -> tuple[np.ndarray, Any]:
+    ) -> tuple[np.ndarray, Any]:  # fmt: skip
+        must = f"{self.path}: the model's actions must be finite; got"
         try:
             actions, state = self.model.predict(observation, state, episode_start, deterministic)
         except ValueError as err:  # torch.distributions: a NaN or inf mean
-            raise RunFolderError(
-                f"{self.path}: the model's actions must be finite; got {_first_line(err)}"
-            ) from None
+            raise RunFolderError(f"{must} {_first_line(err)}") from None
         if not np.all(np.isfinite(actions)):
-            raise RunFolderError(f"{self.path}: the model's actions must be finite; got NaN or inf")
+            raise RunFolderError(f"{must} NaN or inf")
         return actions, state
 
 
@@ -149,9 +126,8 @@ def _check_space(path: Path, what: str, state: Any) -> None:
         raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r:.80}")
     dtype = state.get("dtype")
     if dtype not in _BOX_DTYPES:
-        raise RunFolderError(
-            f"{path}: {what} dtype must be one of {', '.join(_BOX_DTYPES)}; got {dtype!r:.80}"
-        )
+        raise RunFolderError(f"{path}: {what} dtype must be one of {', '.join(_BOX_DTYPES)}; "
+                             f"got {dtype!r:.80}")  # fmt: skip
     low, high = state.get("low"), state.get("high")
     if not (isinstance(low, torch.Tensor) and isinstance(high, torch.Tensor)) or (
         low.shape != high.shape
@@ -173,9 +149,8 @@ def check_sb3_weights(path: Path) -> None:
         raise RunFolderError(f"{path}: format must be {FORMAT!r}; got {state.get('format')!r:.80}")
     params = state.get("params")
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
-        raise RunFolderError(
-            f"{path}: params must be a mapping of state dicts; got {type(params).__name__}"
-        )
+        raise RunFolderError(f"{path}: params must be a mapping of state dicts; "
+                             f"got {type(params).__name__}")  # fmt: skip
     _finite_tensors(path, "params", params)
     _finite_tensors(path, "variables", state.get("variables") or {})
     for what in ("observation_space", "action_space"):
@@ -201,36 +176,25 @@ def check_normalizer(path: Path) -> None:
             raise RunFolderError(f"{path}: {key} must be > 0; got {float(arrays[key])}")
 
 
-def _check_env(config: RunConfig) -> None:
-    """The env of the config can be made (its kwargs' values are the env's to check)."""
-    env = gym.make(config.env_id, **config.env_kwargs)
-    env.close()
-
-
-def _check_normalizer_shape(path: Path | None, model: Any) -> None:
-    """``vecnormalize.npz``'s observation statistics have the model's observation shape."""
-    if path is None or path.suffix != ".npz":
-        return
-    arrays = load_arrays(path)
-    if "obs_mean" in arrays and arrays["obs_mean"].shape != model.observation_space.shape:
-        raise RunFolderError(
-            f"{path}: the observation statistics must have the model's shape "
-            f"{model.observation_space.shape}; got {arrays['obs_mean'].shape}"
-        )
-
-
-def _check_spaces(path: Path, model: Any, config: RunConfig) -> None:
-    """The model's spaces are those of its env with the policy's wrappers (SB3 models)."""
+def _check_model(path: Path, model: Any, config: RunConfig, normalizer: Path | None) -> None:
+    """An SB3 model's spaces are its env's with the policy's wrappers, and the observation
+    statistics of ``vecnormalize.npz`` have its observation shape."""
     obs_space, act_space = policy_spaces(config)
-    for what, saved, env_space in (
-        ("observation", model.observation_space, obs_space),
-        ("action", model.action_space, act_space),
-    ):
+    for what, saved, env_space in (("observation", model.observation_space, obs_space),
+                                   ("action", model.action_space, act_space)):  # fmt: skip
         if saved.shape != env_space.shape:
             raise RunFolderError(
                 f"{path}: the model's {what} shape must be {env_space.shape} (its env's with "
                 f"config.yml's env_kwargs and wrappers); got {saved.shape}"
             )
+    if normalizer is None or normalizer.suffix != ".npz":
+        return
+    arrays = load_arrays(normalizer)
+    if "obs_mean" in arrays and arrays["obs_mean"].shape != model.observation_space.shape:
+        raise RunFolderError(
+            f"{normalizer}: the observation statistics must have the model's shape "
+            f"{model.observation_space.shape}; got {arrays['obs_mean'].shape}"
+        )
 
 
 # ------------------------------------------------------------------------ run folders
@@ -238,9 +202,7 @@ def _check_spaces(path: Path, model: Any, config: RunConfig) -> None:
 class SavedRun:
     """A run folder written by ``obsgym train`` (SB3 or supervised), its files checked.
 
-    Loading never unpickles anything unless ``trust_pickle`` is set: the
-    model is rebuilt from ``config.yml`` and receives the tensors of
-    ``model.pt`` / ``best_model.pt`` (:mod:`train.sb3.checkpoint`).
+    Loading never unpickles anything unless ``trust_pickle`` is set (see the module docstring).
     """
 
     path: Path
@@ -278,25 +240,18 @@ class SavedRun:
         """Whether the model is a pickle-based SB3 ``.zip`` (read only with ``trust_pickle``)."""
         return self.model_path.suffix == ".zip"
 
-    @property
-    def status(self) -> str:
-        """``complete``, ``interrupted`` or ``unknown`` (no ``result.json``)."""
-        return str(self.result.get("status", "complete" if self.result else "unknown"))
-
     def load_model(self) -> Any:
         """The SB3 model (CPU), or a supervised run's estimator (runner protocol), loaded once.
 
-        Raises ``RunFolderError`` (SB3) or ``RunFolderError`` (kalmannet, gru)
-        naming a bad file; nothing is unpickled unless ``trust_pickle``.
+        Raises ``RunFolderError`` naming a bad file; nothing is unpickled unless ``trust_pickle``.
         """
         if self._model is None:
             if self.supervised:
                 best = self.model_path.name.startswith("best")
                 self._model = load_estimator(self.path, "best" if best else "final")
             elif self.legacy:
-                self._model = load_legacy_model(
-                    self.model_path, self.algo, trust_pickle=self.trust_pickle
-                )
+                self._model = load_legacy_model(self.model_path, self.algo,
+                                                trust_pickle=self.trust_pickle)  # fmt: skip
             else:
                 self._model = load_model(self.model_path, self.config)
         return self._model
@@ -317,17 +272,15 @@ class SavedRun:
         Raises
         ------
         RunFolderError
-            Naming the folder (or its file) and the cause.
-        RunFolderError
-            A pickle the run needs, without ``trust_pickle``.
+            Naming the folder (or its file) and the cause; or a pickle the run needs, without
+            ``trust_pickle``.
         """
         try:
             self._check_files()
-            _check_env(self.config)
+            gym.make(self.config.env_id, **self.config.env_kwargs).close()  # the env's checks
             model = self.load_model()
             if not self.supervised:
-                _check_spaces(self.path, model, self.config)
-                _check_normalizer_shape(self.normalizer_path, model)
+                _check_model(self.path, model, self.config, self.normalizer_path)
             self.normalizer()
         except RunFolderError:
             raise
@@ -349,14 +302,9 @@ class ZooRun(SavedRun):
     """An rl-zoo3 run folder, as one of obsgym's own :class:`SavedRun` s.
 
     ``load_model`` rebuilds the model from weights
-    (:func:`train.evaluation.zoo_runs.load_zoo_model`); ``normalizer`` is None
-    unless the entry normalises observations, which needs the pickled
-    ``vecnormalize.pkl`` and so ``trust_pickle``.
+    (:func:`train.evaluation.zoo_runs.load_zoo_model`); ``normalizer`` is None unless the entry
+    normalises observations, which needs the pickled ``vecnormalize.pkl`` and so ``trust_pickle``.
     """
-
-    @property
-    def run_dir(self) -> Path:
-        return self.path
 
     @property
     def label(self) -> str:
@@ -373,15 +321,9 @@ class ZooRun(SavedRun):
         return False
 
     @property
-    def status(self) -> str:
-        return "complete"
-
-    @property
     def normalizes_observations(self) -> bool:
         norm = self.config.hyperparams.get("normalize")
-        if not norm:
-            return False
-        return bool(norm.get("norm_obs", True)) if isinstance(norm, dict) else True
+        return bool(norm) and (not isinstance(norm, dict) or bool(norm.get("norm_obs", True)))
 
     def load_model(self) -> Any:
         """The SB3 model (CPU), rebuilt from weights; loaded once."""
@@ -398,9 +340,8 @@ class ZooRun(SavedRun):
             return None  # reward normalisation does not change the policy's actions
         path = self.normalizer_path
         if path is None:
-            raise RunFolderError(
-                f"{self.path}: the entry normalises observations but there is no vecnormalize.pkl"
-            )
+            raise RunFolderError(f"{self.path}: the entry normalises observations but there is "
+                                 "no vecnormalize.pkl")  # fmt: skip
         if not self.trust_pickle:
             raise RunFolderError(
                 f"{path} is a pickled VecNormalize the model needs (it normalises observations): "
@@ -416,11 +357,7 @@ def _checkpoint(checkpoint: str) -> None:
 
 
 def load_zoo_run(
-    path: str | Path,
-    checkpoint: str = "final",
-    *,
-    trust_pickle: bool = False,
-    trust: bool = False,
+    path: str | Path, checkpoint: str = "final", *, trust_pickle: bool = False, trust: bool = False
 ) -> ZooRun:
     """An rl-zoo3 run from its folder (``<env>_N``) or a model zip inside it.
 
@@ -442,9 +379,8 @@ def load_zoo_run(
     p = Path(path)
     layout = zoo_layout(p)
     if layout is None:
-        raise RunFolderError(
-            f"{p} is not an rl-zoo3 run folder (<algo>/<env>_N with <env>/config.yml)"
-        )
+        raise RunFolderError(f"{p} is not an rl-zoo3 run folder (<algo>/<env>_N with "
+                             "<env>/config.yml)")  # fmt: skip
     run_dir, env_name = layout
     if p.suffix == ".zip":
         model_path = p
@@ -456,9 +392,8 @@ def load_zoo_run(
     config = zoo_config(run_dir, env_name, trust=trust)
     norm = run_dir / env_name / "vecnormalize.pkl"
     result = {"timesteps": trained_steps(model_path)}
-    return ZooRun(
-        run_dir, config, model_path, norm if norm.is_file() else None, result, trust_pickle
-    )
+    return ZooRun(run_dir, config, model_path, norm if norm.is_file() else None, result,
+                  trust_pickle)  # fmt: skip
 
 
 def _model_file(run_dir: Path, checkpoint: str) -> Path:
@@ -471,18 +406,13 @@ def _model_file(run_dir: Path, checkpoint: str) -> Path:
 
 
 def load_run(
-    path: str | Path,
-    checkpoint: str = "final",
-    *,
-    trust_pickle: bool = False,
-    trust: bool = False,
+    path: str | Path, checkpoint: str = "final", *, trust_pickle: bool = False, trust: bool = False
 ) -> SavedRun:
     """A run from its folder, or from a model file (``.pt``, legacy ``.zip``) inside it.
 
     rl-zoo3 run folders (``<algo>/<env>_N``, or their ``<env>.zip``) are read too
-    (:func:`load_zoo_run`: no unpickling). The folder's ``config.yml``,
-    ``result.json`` and ``eval_history.json`` are checked here; the weights with
-    :meth:`SavedRun.check`.
+    (:func:`load_zoo_run`: no unpickling). The folder's ``config.yml``, ``result.json`` and
+    ``eval_history.json`` are checked here; the weights with :meth:`SavedRun.check`.
 
     Parameters
     ----------
@@ -499,23 +429,17 @@ def load_run(
     Raises
     ------
     RunFolderError
-        If a file of the folder is missing or outside the schema.
-    RunFolderError
-        For a pickle-based run without ``trust_pickle``.
+        If a file of the folder is missing or outside the schema, or for a pickle-based run
+        without ``trust_pickle``.
     """
     p = Path(path)
-    if is_zoo_run(p):  # rl-zoo3's layout: <algo>/<env>_N/<env>.zip, <env>/config.yml
+    if zoo_layout(p) is not None:  # rl-zoo3's layout: <algo>/<env>_N/<env>.zip, <env>/config.yml
         try:
             return load_zoo_run(p, checkpoint, trust_pickle=trust_pickle, trust=trust)
-        except (RunFolderError, ConfigError) as err:
-            if isinstance(err, RunFolderError):
-                raise
+        except ConfigError as err:
             raise _in_folder(p, err) from None
-    if p.suffix in (".pt", ".zip"):
-        run_dir, model_path = p.parent, p
-    else:
-        run_dir = p
-        model_path = _model_file(p, checkpoint)
+    file = p.suffix in (".pt", ".zip")
+    run_dir, model_path = (p.parent, p) if file else (p, _model_file(p, checkpoint))
     try:
         config = read_run_config(run_dir, trust=trust)
         result = read_result(run_dir)
@@ -523,19 +447,14 @@ def load_run(
     except (ConfigError, RunFolderError) as err:
         raise _in_folder(run_dir, err) from None
     if not model_path.is_file():
-        status = ""
-        if checkpoint == "final" and (run_dir / BEST_FILE).is_file():
-            status = " (it has a best_model.pt: use --checkpoint best)"
-        raise RunFolderError(f"{model_path} does not exist{status}")
-    best = model_path.name.startswith("best_model")
-    candidates = (
-        [BEST_NORMALIZER_FILE, NORMALIZER_FILE, "vecnormalize.pkl"]
-        if best
-        else [NORMALIZER_FILE, "vecnormalize.pkl"]
-    )
-    norm = next((run_dir / c for c in candidates if (run_dir / c).is_file()), None)
-    if config.supervised:
-        norm = None
+        hint = checkpoint == "final" and (run_dir / BEST_FILE).is_file()
+        use = " (it has a best_model.pt: use --checkpoint best)" if hint else ""
+        raise RunFolderError(f"{model_path} does not exist{use}")
+    names = [NORMALIZER_FILE, "vecnormalize.pkl"]
+    if model_path.name.startswith("best_model"):
+        names.insert(0, BEST_NORMALIZER_FILE)
+    found = (run_dir / c for c in names if (run_dir / c).is_file())
+    norm = None if config.supervised else next(found, None)
     for legacy in (model_path, norm):
         if legacy is not None and legacy.suffix in (".zip", ".pkl") and not trust_pickle:
             raise RunFolderError(
@@ -578,21 +497,15 @@ def _config_files(root: Path) -> tuple[list[Path], list[SkippedRun]]:
 
 
 def scan_runs(
-    root: str | Path,
-    env_ids: list[str] | None = None,
-    *,
-    checkpoint: str = "final",
-    trust_pickle: bool = False,
-    trust: bool = False,
-    check_models: bool = True,
+    root: str | Path, env_ids: list[str] | None = None, *, checkpoint: str = "final",
+    trust_pickle: bool = False, trust: bool = False, check_models: bool = True,
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
     """Every usable run under ``root`` (a folder with ``config.yml``), and the ones skipped.
 
-    A run is usable if its files fit the schema (:func:`load_run`), it has the
-    model of ``checkpoint`` (``best`` also finds ``best_model.pt`` in runs that
-    never wrote a final model) and, with ``check_models``, its weights, env and
-    model check (:meth:`SavedRun.check`). Anything else is skipped with its
-    reason; nothing raises.
+    A run is usable if its files fit the schema (:func:`load_run`), it has the model of
+    ``checkpoint`` (``best`` also finds ``best_model.pt`` in runs that never wrote a final model)
+    and, with ``check_models``, its weights, env and model check (:meth:`SavedRun.check`). Anything
+    else is skipped with its reason; nothing raises.
     """
     root = Path(root)
     runs: list[SavedRun] = []
@@ -606,7 +519,7 @@ def scan_runs(
                 continue
             if check_models:
                 run.check()
-        except _BUILD_ERRORS as err:  # RunFolderError, RunFolderError, RunFolderError, ...
+        except _BUILD_ERRORS as err:
             skipped.append(SkippedRun(cfg.parent, _first_line(err)))
             continue
         runs.append(run)
@@ -614,19 +527,9 @@ def scan_runs(
 
 
 def find_runs(
-    root: str | Path,
-    env_ids: list[str] | None = None,
-    *,
-    checkpoint: str = "final",
-    trust_pickle: bool = False,
-    trust: bool = False,
-) -> list[SavedRun]:
+    root: str | Path, env_ids: list[str] | None = None, *, checkpoint: str = "final",
+    trust_pickle: bool = False, trust: bool = False,
+) -> list[SavedRun]:  # fmt: skip
     """The usable runs of :func:`scan_runs` (models not loaded yet; bad folders left out)."""
-    return scan_runs(
-        root,
-        env_ids,
-        checkpoint=checkpoint,
-        trust_pickle=trust_pickle,
-        trust=trust,
-        check_models=False,
-    )[0]
+    return scan_runs(root, env_ids, checkpoint=checkpoint, trust_pickle=trust_pickle, trust=trust,
+                     check_models=False)[0]  # fmt: skip

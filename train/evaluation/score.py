@@ -70,21 +70,23 @@ class EstimatorFormError(ObsGymError, TypeError):
     """An estimator that has none of the four forms :func:`score` takes."""
 
 
-def _is_sb3(estimator: Any) -> bool:
-    try:
-        from stable_baselines3.common.base_class import BaseAlgorithm
-        from stable_baselines3.common.policies import BasePolicy
-    except ImportError:  # without the train extra nothing can be an SB3 model
-        return False
-    return isinstance(estimator, (BaseAlgorithm, BasePolicy))
+#: The forms whose classes live in optional packages: ``(module, class name)`` pairs.
+_CLASSES = {
+    "sb3": (("stable_baselines3.common.base_class", "BaseAlgorithm"),
+            ("stable_baselines3.common.policies", "BasePolicy")),
+    "torch": (("torch.nn", "Module"),),
+}  # fmt: skip
 
 
-def _is_torch_module(estimator: Any) -> bool:
-    try:
-        import torch
+def _instance_of(estimator: Any, where: tuple[tuple[str, str], ...]) -> bool:
+    """Whether ``estimator`` is an instance of one of the classes; False without their package."""
+    import importlib
+
+    try:  # without the train extra nothing can be an SB3 model
+        classes = tuple(getattr(importlib.import_module(module), name) for module, name in where)
     except ImportError:
         return False
-    return isinstance(estimator, torch.nn.Module)
+    return isinstance(estimator, classes)
 
 
 def estimator_form(estimator: Any) -> str:
@@ -106,10 +108,9 @@ def estimator_form(estimator: Any) -> str:
     EstimatorFormError
         If it is none of them (a ``TypeError``).
     """
-    if _is_sb3(estimator):
-        return "sb3"
-    if _is_torch_module(estimator):
-        return "torch"
+    for form, where in _CLASSES.items():
+        if _instance_of(estimator, where):
+            return form
     if callable(getattr(estimator, "filter", None)):
         return "filter"
     if callable(estimator):
@@ -126,11 +127,9 @@ def _checked(what: str, x_hat: Any, shape: tuple[int, ...]) -> FloatArray:
     try:
         arr = np.asarray(x_hat, dtype=np.float64)
     except (ValueError, TypeError):  # strings, ragged lists, objects
-        kind = type(x_hat).__name__
-        raise DimensionError(
-            f"{what} must return x_hat as an array of numbers of shape {shape}; got a {kind} "
-            "that is not one (strings, ragged lists or objects)"
-        ) from None
+        raise DimensionError(f"{what} must return x_hat as an array of numbers of shape {shape}; "
+                             f"got a {type(x_hat).__name__} that is not one (strings, ragged "
+                             "lists or objects)") from None  # fmt: skip
     if arr.shape != shape:
         raise DimensionError(f"{what} must return x_hat of shape {shape}; got shape {arr.shape}")
     return arr
@@ -148,10 +147,8 @@ def _torch_estimates(module: Any, data: Any) -> FloatArray:
     finally:
         module.train(was_training)
     if not isinstance(out, torch.Tensor):
-        raise DimensionError(
-            f"the torch module must return one tensor x_hat of shape {data.x.shape}; "
-            f"got a {type(out).__name__}"
-        )
+        raise DimensionError(f"the torch module must return one tensor x_hat of shape "
+                             f"{data.x.shape}; got a {type(out).__name__}")  # fmt: skip
     return _checked("the torch module", out.detach().cpu().numpy(), data.x.shape)
 
 
@@ -206,21 +203,16 @@ class ScoreTable(Scores):
 
     def to_json(self, path: str | Path) -> Path:
         """Write the id, episodes, seed and every row's numbers as strict JSON; returns ``path``."""
-        doc = {"env_id": self.env_id, "n_episodes": self.n_episodes, "seed": self.seed,
-               "rows": records(self)}  # fmt: skip
-        write_json(Path(path), doc)
+        write_json(Path(path), {"env_id": self.env_id, "n_episodes": self.n_episodes,
+                                "seed": self.seed, "rows": records(self)})  # fmt: skip
         return Path(path)
 
 
 def score(
-    estimator: Any | None,
-    env_id: str = "obsgym/LTIEstimate-v0",
-    *,
-    n_episodes: int = DEFAULT_EPISODES,
-    seed: int = REPORT_SEED,
-    name: str = "yours",
+    estimator: Any | None, env_id: str = "obsgym/LTIEstimate-v0", *,
+    n_episodes: int = DEFAULT_EPISODES, seed: int = REPORT_SEED, name: str = "yours",
     env_kwargs: dict[str, Any] | None = None,
-) -> ScoreTable:
+) -> ScoreTable:  # fmt: skip
     """Score ``estimator`` and every applicable baseline and bound on the same episodes.
 
     Parameters
@@ -263,9 +255,8 @@ def score(
     if form is not None:
         taken = baseline_specs(env_id, env_kwargs)[1]
         if name in taken:
-            raise ValueError(
-                f"name must differ from the baselines' names ({', '.join(taken)}); got {name!r}"
-            )
+            raise ValueError(f"name must differ from the baselines' names ({', '.join(taken)}); "
+                             f"got {name!r}")  # fmt: skip
         candidates.append(_candidate(estimator, form, name, env_id))
     scores = score_id(env_id, n_episodes, seed, candidates=candidates, env_kwargs=env_kwargs)
     return ScoreTable(**{f.name: getattr(scores, f.name) for f in fields(scores) if f.init})

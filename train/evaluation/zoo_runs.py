@@ -12,14 +12,13 @@ rl-zoo3 saves a run as::
 with ``<env>`` the id with ``/`` replaced by ``-`` (``obsgym-LTIGain-v0``) and
 ``<algo>`` zoo's name (``ppo_lstm`` for obsgym's ``recurrent-ppo``).
 
-Nothing here unpickles or evaluates: the YAML files are read by a
-``SafeLoader`` that knows one Python tag, ``collections.OrderedDict``, built as
-a plain dict from its list of pairs (any other Python tag is an error); the
-model is rebuilt from ``config.yml`` (:func:`train.sb3.train.build_algo_kwargs`,
-the spaces of obsgym's env with the entry's wrappers) and receives the tensors
-of the zip's ``policy.pth``, read with ``torch.load(weights_only=True)``;
-``vecnormalize.pkl`` is needed only when the entry normalises observations,
-and is then read only with ``trust_pickle`` (it is a pickle).
+Nothing here unpickles or evaluates: the YAML files are read by a ``SafeLoader`` that knows one
+Python tag, ``collections.OrderedDict``, built as a plain dict from its list of pairs (any other
+Python tag is an error); the model is rebuilt from ``config.yml``
+(:func:`train.sb3.train.build_algo_kwargs`, the spaces of obsgym's env with the entry's wrappers)
+and receives the tensors of the zip's ``policy.pth``, read with ``torch.load(weights_only=True)``;
+``vecnormalize.pkl`` is needed only when the entry normalises observations, and is then read only
+with ``trust_pickle`` (it is a pickle).
 """
 
 from __future__ import annotations
@@ -45,15 +44,9 @@ from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import make_policy_io
 
 __all__ = [
-    "ZOO_TO_OBSGYM",
-    "is_zoo_run",
-    "load_zoo_model",
-    "policy_spaces",
-    "read_zoo_yaml",
-    "trained_steps",
-    "zoo_config",
-    "zoo_layout",
-]
+    "ZOO_TO_OBSGYM", "is_zoo_run", "load_zoo_model", "policy_spaces", "read_zoo_yaml",
+    "trained_steps", "zoo_config", "zoo_layout",
+]  # fmt: skip
 
 #: rl-zoo3's algorithm folder names -> obsgym's algorithm names.
 ZOO_TO_OBSGYM = {"ppo": "ppo", "sac": "sac", "td3": "td3"} | {v: k for k, v in ZOO_ALGOS.items()}
@@ -67,21 +60,16 @@ class _ZooLoader(yaml.SafeLoader):
 
 
 def _ordered_dict(loader: yaml.SafeLoader, node: yaml.Node) -> dict[Any, Any]:
+    def error(must: str) -> yaml.constructor.ConstructorError:
+        return yaml.constructor.ConstructorError(None, None, must, node.start_mark)
+
     if not isinstance(node, yaml.SequenceNode):
-        raise yaml.constructor.ConstructorError(
-            None, None, "an OrderedDict must be given as a list of pairs", node.start_mark
-        )
+        raise error("an OrderedDict must be given as a list of pairs")
     args = loader.construct_sequence(node, deep=True)
     pairs = args[0] if len(args) == 1 else args
-    if not (
-        isinstance(pairs, list) and all(isinstance(p, list | tuple) and len(p) == 2 for p in pairs)
-    ):
-        raise yaml.constructor.ConstructorError(
-            None,
-            None,
-            "an OrderedDict must be given as a list of [key, value] pairs",
-            node.start_mark,
-        )
+    if not (isinstance(pairs, list)
+            and all(isinstance(p, list | tuple) and len(p) == 2 for p in pairs)):  # fmt: skip
+        raise error("an OrderedDict must be given as a list of [key, value] pairs")
     return {k: v for k, v in pairs}
 
 
@@ -145,10 +133,9 @@ def _env_id(env_name: str, args: dict[str, Any]) -> str:
 def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfig:
     """The obsgym config of a zoo run (``source: rl-zoo3``), validated as obsgym's own.
 
-    ``algo`` is obsgym's name (``recurrent-ppo`` for ``ppo_lstm``); ``env_kwargs``
-    are the command line's (``--env-kwargs``) if given, else the entry's. The
-    names of wrappers and callbacks resolve from :data:`train.config.ALLOWED_NAMES`
-    only, unless ``trust``.
+    ``algo`` is obsgym's name (``recurrent-ppo`` for ``ppo_lstm``); ``env_kwargs`` are the command
+    line's (``--env-kwargs``) if given, else the entry's. The names of wrappers and callbacks
+    resolve from :data:`train.config.ALLOWED_NAMES` only, unless ``trust``.
 
     Raises
     ------
@@ -160,10 +147,8 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
     args = read_zoo_yaml(params / "args.yml") if (params / "args.yml").is_file() else {}
     zoo_algo = str(args.get("algo") or run_dir.parent.name)
     if zoo_algo not in ZOO_TO_OBSGYM:
-        raise RunFolderError(
-            f"{run_dir}: algo must be one of {', '.join(ZOO_TO_OBSGYM)} (zoo's names); "
-            f"got {zoo_algo!r}"
-        )
+        raise RunFolderError(f"{run_dir}: algo must be one of {', '.join(ZOO_TO_OBSGYM)} "
+                             f"(zoo's names); got {zoo_algo!r}")  # fmt: skip
     algo = ZOO_TO_OBSGYM[zoo_algo]
     for key in ("policy_kwargs", "normalize"):
         if isinstance(hp.get(key), str):
@@ -175,15 +160,9 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
     env_kwargs = args.get("env_kwargs") or hp.get("env_kwargs") or {}
     hp["env_kwargs"] = env_kwargs
     hp.setdefault("policy", DEFAULT_POLICY[algo])
-    data = {
-        "algo": algo,
-        "env_id": _env_id(env_name, args),
-        "seed": args.get("seed") or 0,
-        "hyperparams": hp,
-        "env_kwargs": env_kwargs,
-        "source": "rl-zoo3",
-        "zoo_algo": zoo_algo,
-    }
+    data = {"algo": algo, "env_id": _env_id(env_name, args), "seed": args.get("seed") or 0,
+            "hyperparams": hp, "env_kwargs": env_kwargs, "source": "rl-zoo3",
+            "zoo_algo": zoo_algo}  # fmt: skip
     try:
         return validate_config(data, trust=trust, need_budget=False)
     except RunFolderError as err:
@@ -192,9 +171,8 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
 
 def policy_spaces(config: RunConfig) -> tuple[Any, Any]:
     """The observation and action spaces of the run's env with its policy's wrappers."""
-    env = make_policy_io(
-        NativeVecEnv(config.env_id, 1, env_kwargs=config.env_kwargs), config.hyperparams
-    )
+    env = make_policy_io(NativeVecEnv(config.env_id, 1, env_kwargs=config.env_kwargs),
+                         config.hyperparams)  # fmt: skip
     try:
         return env.observation_space, env.action_space
     finally:
@@ -218,14 +196,12 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
             raw = archive.read("policy.pth")
         state = torch.load(io.BytesIO(raw), map_location=device, weights_only=True)
     except (OSError, KeyError, zipfile.BadZipFile) as err:
-        raise RunFolderError(
-            f"{zip_path} is not an SB3 model zip with policy.pth ({err})"
-        ) from None
+        raise RunFolderError(f"{zip_path} is not an SB3 model zip with policy.pth "
+                             f"({err})") from None  # fmt: skip
     except Exception as err:  # torch: UnpicklingError for anything but tensors
         reason = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
-        raise RunFolderError(
-            f"{zip_path}: policy.pth is not a weights-only state dict ({reason})"
-        ) from None
+        raise RunFolderError(f"{zip_path}: policy.pth is not a weights-only state dict "
+                             f"({reason})") from None  # fmt: skip
     if not isinstance(state, dict):
         raise RunFolderError(f"{zip_path}: policy.pth must hold a state dict")
     algo = config.algo
@@ -242,9 +218,8 @@ def load_zoo_model(zip_path: str | Path, config: RunConfig, device: str = "cpu")
         model.policy.load_state_dict(state)
     except (RuntimeError, KeyError) as err:
         reason = str(err).strip().splitlines()[0]
-        raise RunFolderError(
-            f"{zip_path} does not fit the {cls.__name__} of its config.yml: {reason}"
-        ) from None
+        raise RunFolderError(f"{zip_path} does not fit the {cls.__name__} of its config.yml: "
+                             f"{reason}") from None  # fmt: skip
     return model
 
 
