@@ -146,9 +146,10 @@ def _describe(config: RunConfig) -> str:
     def pairs(d: dict[str, Any]) -> str:
         return " ".join(f"{k}={json.dumps(v)}" for k, v in sorted(d.items()))
 
-    parts = [f"{config.n_timesteps} steps", *([pairs(over)] if over else []),
-             *([f"env {pairs(env_kw)}"] if env_kw else [])]  # fmt: skip
-    return "; ".join(parts if over or env_kw else [*parts, "shipped hyperparameters"])
+    parts = [f"{config.n_timesteps} steps"]
+    parts += [pairs(over)] if over else []
+    parts += [f"env {pairs(env_kw)}"] if env_kw else ["shipped hyperparameters"] if not over else []
+    return "; ".join(parts)
 
 
 @dataclass

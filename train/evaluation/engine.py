@@ -1,42 +1,41 @@
 """The one scoring engine: estimators x one id's seeded report episodes -> one :class:`Scores`.
 
-Every number ``obsgym evaluate``, ``report``, ``score`` and ``leaderboard`` prints, and
-the docs' score tables, comes from :func:`score_id`. Episode ``i`` is the one
-``reset(seed=seed + i)`` draws; every row of one :class:`Scores` is scored on the same
-episodes, at the seed the caller passes (candidates are called with it).
+Every number ``obsgym evaluate``, ``report``, ``score`` and ``leaderboard`` prints, and the docs'
+score tables, comes from :func:`score_id`. Episode ``i`` is the one ``reset(seed=seed + i)``
+draws; every row of one :class:`Scores` is scored on the same episodes, at the seed the caller
+passes (candidates are called with it).
 
 How each row is scored:
 
-- ``baseline`` and ``bound`` rows (:func:`obsgym.reference.available_estimators`): on an id
-  with per-episode unknowns ``theta`` at array level (``runner.filter`` on the episodes;
-  ``kalman_oracle`` from the known ``theta``); on the other ids through the rollout code
-  (:func:`train.sb3.rollout.rollout` with
-  :class:`train.sb3.policies.BaselinePolicy` on the paired Estimate id), which is
-  what the env scores. A row is a ``bound`` when it is not implementable (``kalman_oracle``)
-  or is the Bayes bound of a score (:attr:`obsgym.reference.EstimatorSpec.bound_of`);
-- ``agent`` and ``yours`` rows are :class:`Candidate` objects: ``estimate(episodes)``
-  returns a :class:`~train.sb3.rollout.Rollout` (a policy that acted on the env) or
-  the estimates ``x_hat`` of shape ``(N, T, n)`` on :attr:`Episodes.data`.
+- ``baseline`` and ``bound`` rows (:func:`obsgym.reference.available_estimators`): on an id with
+  per-episode unknowns ``theta`` at array level (``runner.filter`` on the episodes;
+  ``kalman_oracle`` from the known ``theta``); on the other ids as the env scores them, through
+  :func:`train.sb3.rollout.rollout` with :class:`train.sb3.policies.BaselinePolicy` on the paired
+  Estimate id. A row is a ``bound`` when it is not implementable (``kalman_oracle``) or is the
+  Bayes bound of a score (:attr:`obsgym.reference.EstimatorSpec.bound_of`);
+- ``agent`` and ``yours`` rows are :class:`Candidate` objects: ``estimate(episodes)`` returns a
+  :class:`~train.sb3.rollout.Rollout` (a policy that acted on the env) or the estimates ``x_hat``
+  of shape ``(N, T, n)`` on :attr:`Episodes.data`.
 
-Each row keeps its per-episode ratios ``r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k
-mse_ref[k]`` (``inf`` for a diverged episode) and its per-episode absolute errors
-``(1 / (T n)) sum_k ||x[k] - x_hat[k|k]||^2``. :meth:`Scores.stats` derives every column
-(lower is better everywhere; 0 dB is the id's ``mse_ref``: the covariance-matched Kalman
-filter, on ids with unknowns the clairvoyant one):
+Each row keeps its per-episode ratios ``r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]``
+(``inf`` for a diverged episode) and its per-episode absolute errors ``(1 / (T n)) sum_k ||x[k] -
+x_hat[k|k]||^2``. :meth:`Scores.stats` derives every column (lower is better everywhere; 0 dB is
+the id's ``mse_ref``: the covariance-matched Kalman filter, on ids with unknowns the clairvoyant
+one):
 
 - ``MSE dB`` = ``10 log10(mean_i r_i)`` with a Student-t 95 % interval
   (:func:`baselines.metrics.db_summary`);
 - ``Δ vs kalman`` and ``Δ vs best baseline``: paired differences on the same episodes
-  (:func:`train.sb3.rollout.paired_db`); the best baseline is the ``baseline`` row
-  of lowest MSE dB (bounds are never ranked);
-- ``gap closed`` (ids with unknowns only): ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``,
-  the share of the nominal filter's gap to the clairvoyant bound ``kalman_oracle`` that a
-  row closes. It is defined only where that gap is significant, the lower end of the
-  paired 95 % interval of ``kalman`` against ``kalman_oracle`` at least
-  :data:`GAP_MIN_DB`; elsewhere (the nominal filter is the clairvoyant one) it is NaN;
+  (:func:`train.sb3.rollout.paired_db`); the best baseline is the ``baseline`` row of lowest MSE
+  dB (bounds are never ranked);
+- ``gap closed`` (ids with unknowns only): ``(dB_kalman - dB) / (dB_kalman - dB_oracle)``, the
+  share of the nominal filter's gap to the clairvoyant bound ``kalman_oracle`` that a row closes;
+  defined only where that gap is significant (the lower end of the paired 95 % interval of
+  ``kalman`` against ``kalman_oracle`` at least :data:`GAP_MIN_DB`); elsewhere (the nominal filter
+  is the clairvoyant one) it is NaN;
 - ``gap to Bayes``: the paired difference to the Bayes bound of that column: the row with
-  ``bound_of == "mse"`` beside ``MSE dB``, the row with ``bound_of == "abs_mse"`` beside
-  ``abs MSE dB`` (``10 log10`` of the mean absolute error, in the state's units).
+  ``bound_of == "mse"`` beside ``MSE dB``, the one with ``bound_of == "abs_mse"`` beside ``abs MSE
+  dB`` (``10 log10`` of the mean absolute error, in the state's units).
 """
 
 from __future__ import annotations
@@ -184,9 +183,8 @@ class Candidate:
     ----------
     name, kind, description, form : str
     estimate : callable
-        ``estimate(episodes)`` with an :class:`Episodes`: a
-        :class:`~train.sb3.rollout.Rollout` of those episodes (a policy acting on
-        the env) or ``x_hat`` of shape ``(N, T, n)`` on ``episodes.data``.
+        ``estimate(episodes)`` with an :class:`Episodes`: a :class:`~train.sb3.rollout.Rollout`
+        of those episodes (a policy acting on the env) or ``x_hat`` (N, T, n) on ``episodes.data``.
     time_s : float
         Training wall time (NaN if unknown).
     """

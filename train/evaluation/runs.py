@@ -177,8 +177,7 @@ def check_normalizer(path: Path) -> None:
 
 
 def _check_model(path: Path, model: Any, config: RunConfig, normalizer: Path | None) -> None:
-    """An SB3 model's spaces are its env's with the policy's wrappers, and the observation
-    statistics of ``vecnormalize.npz`` have its observation shape."""
+    """An SB3 model's spaces and its ``vecnormalize.npz`` fit the run's env (policy wrappers on)."""
     obs_space, act_space = policy_spaces(config)
     for what, saved, env_space in (("observation", model.observation_space, obs_space),
                                    ("action", model.action_space, act_space)):  # fmt: skip
