@@ -18,7 +18,7 @@ from __future__ import annotations
 import csv
 import math
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from train.evaluation.engine import Paired, Scores
+from train.evaluation.engine import Paired, Row, RowStats, Scores
 from train.io import atomic_write, slug
 from train.runs.files import writing
 
@@ -157,57 +157,43 @@ def table(scores: Scores, *, times: bool = True) -> list[str]:
     from train.config import env_info
 
     best = scores.best()
+    mse_bound, abs_bound = scores.bound("mse"), scores.bound("abs_mse")
     robust = any("l2_gain_max" in r.summary for r in scores.rows) and (
         env_info(scores.env_id).scenario == "robust"
     )
-    outliers = scores.has_outliers
-    mse_bound, abs_bound = scores.bound("mse"), scores.bound("abs_mse")
-    head = ["estimator", "kind", "MSE dB", "95% CI", "Δ vs kalman dB (95% CI)",
-            "Δ vs best baseline dB (95% CI)"]  # fmt: skip
-    if scores.gap_defined:
-        head.append("gap closed")
-    if mse_bound is not None:
-        head.append("gap to Bayes (MSE) dB (95% CI)")
-    if scores.uncertain:
-        head.append("abs MSE dB")
-    if abs_bound is not None:
-        head.append("gap to Bayes (abs MSE) dB (95% CI)")
-    if outliers:
-        head += ["unclipped dB", "peak error (mean / max)"]
-    if robust:
-        head.append("l2 gain (max)")
-    if times:
-        head.append("design / training time")
-    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+
+    def peak(s: dict[str, Any]) -> str:
+        if "peak_error_max" not in s:
+            return ""
+        return f"{fmt(s['peak_error_mean'], '.2f')} / {fmt(s['peak_error_max'], '.2f')}"
+
+    # (header, shown, cell of a row and its stats)
+    columns: list[tuple[str, bool, Callable[[Row, RowStats], str]]] = [
+        ("estimator", True, lambda r, st: md(r.name)),
+        ("kind", True, lambda r, st: md(_BOUND_KIND.get(r.bound_of or "", r.kind))),
+        ("MSE dB", True, lambda r, st: fmt(st.mse_db)
+         + (f" ({st.diverged} diverged)" if st.diverged else "")),
+        ("95% CI", True, lambda r, st: fmt_interval(st.ci_low_db, st.ci_high_db)),
+        ("Δ vs kalman dB (95% CI)", True,
+         lambda r, st: "reference row" if r.name == "kalman" else fmt_paired(st.vs_kalman)),
+        ("Δ vs best baseline dB (95% CI)", True,
+         lambda r, st: "best baseline" if r is best else fmt_paired(st.vs_best, against=True)),
+        ("gap closed", scores.gap_defined, lambda r, st: fmt_percent(st.gap_closed)),
+        ("gap to Bayes (MSE) dB (95% CI)", mse_bound is not None,
+         lambda r, st: "the bound" if r is mse_bound else fmt_paired(st.to_bound_mse)),
+        ("abs MSE dB", scores.uncertain, lambda r, st: fmt(st.abs_db, "+.2f")),
+        ("gap to Bayes (abs MSE) dB (95% CI)", abs_bound is not None,
+         lambda r, st: "the bound" if r is abs_bound else fmt_paired(st.to_bound_abs)),
+        ("unclipped dB", scores.has_outliers, lambda r, st: fmt(r.unclipped_db)),
+        ("peak error (mean / max)", scores.has_outliers, lambda r, st: peak(r.summary)),
+        ("l2 gain (max)", robust, lambda r, st: fmt(r.summary.get("l2_gain_max"), ".3f")),
+        ("design / training time", times, lambda r, st: fmt_time(r.time_s)),
+    ]  # fmt: skip
+    shown = [(head, cell) for head, on, cell in columns if on]
+    lines = ["| " + " | ".join(h for h, _ in shown) + " |", "|" + "---|" * len(shown)]
     for r in scores.rows:
         st = scores.stats(r)
-        s = r.summary
-        div = f" ({st.diverged} diverged)" if st.diverged else ""
-        cells = [
-            md(r.name),
-            md(_BOUND_KIND.get(r.bound_of or "", r.kind)),
-            fmt(st.mse_db) + div,
-            fmt_interval(st.ci_low_db, st.ci_high_db),
-            "reference row" if r.name == "kalman" else fmt_paired(st.vs_kalman),
-            "best baseline" if r is best else fmt_paired(st.vs_best, against=True),
-        ]
-        if scores.gap_defined:
-            cells.append(fmt_percent(st.gap_closed))
-        if mse_bound is not None:
-            cells.append("the bound" if r is mse_bound else fmt_paired(st.to_bound_mse))
-        if scores.uncertain:
-            cells.append(fmt(st.abs_db, "+.2f"))
-        if abs_bound is not None:
-            cells.append("the bound" if r is abs_bound else fmt_paired(st.to_bound_abs))
-        if outliers:
-            peak = "peak_error_max" in s
-            cells += [fmt(r.unclipped_db), f"{fmt(s['peak_error_mean'], '.2f')} / "
-                      f"{fmt(s['peak_error_max'], '.2f')}" if peak else ""]  # fmt: skip
-        if robust:
-            cells.append(fmt(s.get("l2_gain_max"), ".3f"))
-        if times:
-            cells.append(fmt_time(r.time_s))
-        lines.append("| " + " | ".join(cells) + " |")
+        lines.append("| " + " | ".join(cell(r, st) for _, cell in shown) + " |")
     return lines
 
 
