@@ -1,10 +1,9 @@
 """The SB3 algorithms of ``obsgym train``: their classes and constructor arguments.
 
-An algorithm is built from a hyperparameter entry alone (``config.yml`` when a
-run is reloaded, :mod:`train.sb3.checkpoint`): :func:`algo_class` names the
-class, :func:`build_algo_kwargs` turns the entry's plain values (``lin_<x>``
-schedules, activation names, action-noise mappings, ``train_freq`` lists) into
-the constructor's arguments. Nothing here reads a run folder or builds an env.
+An algorithm is built from a hyperparameter entry alone (``config.yml`` when a run is
+reloaded): :func:`algo_class` names the class, :func:`build_algo_kwargs` turns the entry's
+plain values (``lin_<x>`` schedules, activation names, action-noise mappings,
+``train_freq`` lists) into constructor arguments. Nothing here reads a folder or builds an env.
 """
 
 from __future__ import annotations
@@ -59,17 +58,12 @@ def schedule(name: str, value: Any) -> Any:
 
     Numbers (and numeric strings) are returned as floats; ``name`` is used in the error.
     """
-    if isinstance(value, str) and value.startswith("lin_"):
-        try:
-            return LinearSchedule(float(value[4:]))
-        except ValueError as err:
-            raise ConfigError(f"{name} must be a number or lin_<number>; got {value!r}") from err
-    if isinstance(value, str):
-        try:
-            return float(value)
-        except ValueError as err:
-            raise ConfigError(f"{name} must be a number or lin_<number>; got {value!r}") from err
-    return value
+    if not isinstance(value, str):
+        return value
+    try:
+        return LinearSchedule(float(value[4:])) if value.startswith("lin_") else float(value)
+    except ValueError as err:
+        raise ConfigError(f"{name} must be a number or lin_<number>; got {value!r}") from err
 
 
 def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -> dict[str, Any]:
@@ -82,11 +76,10 @@ def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -
     Parameters
     ----------
     algo : str
-        Not used for the conversion (the same keys mean the same for every algorithm);
-        kept so a caller names what the arguments are for.
+        Not used (the keys mean the same for every algorithm); names what they are for.
     hyperparams : dict
-        A resolved entry; the trainer's own keys (:data:`train.config.TRAINER_KEYS`)
-        are left out.
+        A resolved entry; the trainer's own keys (:data:`train.config.TRAINER_KEYS`) are
+        left out.
     action_dim : int
         Size of the action space (the action noise's dimension).
     """

@@ -1,13 +1,11 @@
 """The evaluation callback: MSE in dB against ``mse_ref`` on held-out seeded episodes.
 
-SB3 style: one hook (``_on_step``) overridden. Every ``eval_freq`` calls it
-runs :func:`train.sb3.rollout.rollout` (the code the reports use) on
-``n_episodes`` episodes seeded ``seed, seed + 1, ...`` (validation seeds,
-disjoint from the training and report seeds), logs ``eval/mse_db``,
-``eval/mse_db_ci_low``, ``eval/mse_db_ci_high`` and ``eval/mean_reward`` to
-TensorBoard, appends a row to the history (``eval_history.csv`` and
-``.json``) and keeps the model of lowest MSE as ``best_model.pt`` (tensors only,
-:func:`train.sb3.checkpoint.save_model`, with its normaliser statistics in
+Every ``eval_freq`` calls :func:`train.sb3.rollout.rollout` (the reports' code) runs on
+``n_episodes`` episodes seeded ``seed, seed + 1, ...`` (validation seeds, disjoint from
+the training and report seeds); the callback logs ``eval/mse_db``, its interval,
+``eval/mean_reward`` and ``eval/diverged``, appends a row to ``eval_history.csv`` /
+``.json`` and keeps the model of lowest MSE as ``best_model.pt``
+(:func:`train.sb3.checkpoint.save_model`; normaliser statistics in
 ``best_vecnormalize.npz``), each file written atomically.
 """
 
@@ -42,6 +40,16 @@ HISTORY_FIELDS = (
 )
 
 
+#: TensorBoard tags of the summary's numbers, in the order they are recorded.
+_LOGGED = (
+    ("eval/mse_db", "mse_db"),
+    ("eval/mse_db_ci_low", "ci_low_db"),
+    ("eval/mse_db_ci_high", "ci_high_db"),
+    ("eval/mean_reward", "mean_return"),
+    ("eval/diverged", "diverged"),
+)
+
+
 class MSEEvalCallback(BaseCallback):
     """Evaluate the model's MSE in dB every ``eval_freq`` calls (one call = one step of every env).
 
@@ -71,15 +79,13 @@ class MSEEvalCallback(BaseCallback):
 
     Notes
     -----
-    On-policy algorithms (PPO, RecurrentPPO) update once per rollout, so a
-    periodic evaluation that falls due inside a rollout runs when the next
-    rollout starts: it scores the model updated on every step it is labelled
-    with. Off-policy algorithms update every few steps and are evaluated at once.
+    On-policy algorithms (PPO, RecurrentPPO) update once per rollout: an evaluation due
+    inside a rollout runs when the next one starts, scoring the model updated on every
+    step it is labelled with. Off-policy algorithms are evaluated at once.
     """
 
-    #: The file of the model of lowest MSE in ``run_dir``: ``.pt`` is obsgym's weights-only
-    #: format (:func:`train.sb3.checkpoint.save_model`, with the normaliser statistics in
-    #: ``best_vecnormalize.npz``); ``.zip`` is SB3's own ``model.save`` (rl-zoo3's layout).
+    #: The model of lowest MSE in ``run_dir``: ``.pt``, obsgym's weights-only format (with
+    #: ``best_vecnormalize.npz``); ``.zip``, SB3's own ``model.save`` (rl-zoo3's layout).
     best_model_name = BEST_FILE
 
     def __init__(
@@ -145,19 +151,11 @@ class MSEEvalCallback(BaseCallback):
         row = {
             "timesteps": int(self.model.num_timesteps),
             "wall_time_s": round(time.perf_counter() - self._t0, 3),
-            "mse_db": s["mse_db"],
-            "ci_low_db": s["ci_low_db"],
-            "ci_high_db": s["ci_high_db"],
-            "mean_return": s["mean_return"],
-            "diverged": s["diverged"],
-            "n_episodes": s["n_episodes"],
+            **{key: s[key] for key in HISTORY_FIELDS[2:]},
         }
         self.history.append(row)
-        self.logger.record("eval/mse_db", s["mse_db"])
-        self.logger.record("eval/mse_db_ci_low", s["ci_low_db"])
-        self.logger.record("eval/mse_db_ci_high", s["ci_high_db"])
-        self.logger.record("eval/mean_reward", s["mean_return"])
-        self.logger.record("eval/diverged", s["diverged"])
+        for tag, key in _LOGGED:
+            self.logger.record(tag, s[key])
         if self.verbose:
             print(
                 f"eval at {row['timesteps']} steps: {s['mse_db']:+.3f} dB "

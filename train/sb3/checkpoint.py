@@ -1,32 +1,24 @@
 """Saving and loading SB3 agents without pickle: tensors and arrays only, rebuilt from config.
 
-Stable-Baselines3's ``model.zip`` holds cloudpickled objects (the learning-rate
-schedule, the spaces, ...) and ``VecNormalize.save`` pickles the whole wrapper,
-so loading either runs whatever code the file names. A run folder of obsgym
-holds no pickle at all:
+SB3's ``model.zip`` holds cloudpickled objects (schedules, spaces, ...) and
+``VecNormalize.save`` pickles the wrapper, so loading either runs whatever code the
+file names. An obsgym run folder holds no pickle:
 
 ``model.pt`` / ``best_model.pt``
-    ``torch.save`` of a dict of plain values and tensors: the state dict of
-    the policy (:meth:`BaseAlgorithm.get_parameters` without the optimisers,
-    which only the training state ``train_state.pt`` holds), SB3's extra torch
-    variables (SAC's ``log_ent_coef``), the observation and action spaces as
-    bounds, and the step and update counters. It is read with
-    ``torch.load(weights_only=True)``, which refuses anything but tensors and
-    primitive containers.
+    ``torch.save`` of plain values and tensors, read with ``torch.load(weights_only=True)``:
+    the policy's state dict (:meth:`BaseAlgorithm.get_parameters` without the optimisers,
+    which only ``train_state.pt`` holds), SB3's extra torch variables (SAC's
+    ``log_ent_coef``), the spaces as bounds, the step and update counters.
 ``vecnormalize.npz``
-    The running mean, variance and count of ``VecNormalize`` and its settings,
-    read with ``numpy.load(allow_pickle=False)``.
+    ``VecNormalize``'s running mean, variance, count and settings, read with
+    ``numpy.load(allow_pickle=False)``.
 
-The algorithm itself is rebuilt from the run's ``config.yml``
-(:func:`train.sb3.algorithms.build_algo_kwargs`: algorithm, policy,
-``policy_kwargs``, schedules, action noise) and then receives the tensors, so
-nothing in the folder decides which code runs. Every file is written through
-:func:`train.io.atomic_write`.
-
-Runs written before this format (``model.zip``, ``vecnormalize.pkl``) are
-refused with :class:`RunFolderError`; :func:`load_legacy_model` and
-:func:`load_legacy_normalizer` read them only when the caller opts in
-(``--trust-pickle``), with a warning.
+The algorithm is rebuilt from the run's ``config.yml``
+(:func:`train.sb3.algorithms.build_algo_kwargs`) and then receives the tensors, so nothing
+in the folder decides which code runs. Files are written through :func:`train.io.atomic_write`.
+Pickle-based files (``model.zip``, ``vecnormalize.pkl``: older runs, rl-zoo, plain SB3)
+are refused with :class:`RunFolderError` unless the caller opts in (``--trust-pickle``,
+:func:`load_legacy_model`, :func:`load_legacy_normalizer`), with a warning.
 """
 
 from __future__ import annotations
@@ -85,7 +77,6 @@ BEST_NORMALIZER_FILE = "best_vecnormalize.npz"
 LEGACY_FILES = ("model.zip", "best_model.zip", "vecnormalize.pkl")
 
 
-
 # ------------------------------------------------------------------------- low level
 def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
     """The arrays of an ``.npz`` file, read with ``allow_pickle=False``.
@@ -108,7 +99,6 @@ def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _space_to_state(space: Any, what: str) -> dict[str, Any]:
-
     if not isinstance(space, spaces.Box):
         raise TypeError(f"{what} must be a Box to be saved without pickle; got {space}")
     return {
@@ -120,7 +110,6 @@ def _space_to_state(space: Any, what: str) -> dict[str, Any]:
 
 
 def _space_from_state(state: Any, path: Path, what: str) -> Any:
-
     if not isinstance(state, dict) or state.get("type") != "Box":
         raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r}")
     dtype = np.dtype(str(state["dtype"]))
@@ -194,7 +183,6 @@ def load_model(path: str | Path, config: RunConfig, *, env: Any = None, device: 
         If the file is unreadable, holds anything but tensors and plain
         values, was saved by another algorithm, or does not fit the config.
     """
-
     path = Path(path)
     return model_from_state(load_state(path), config, path, env=env, device=device)
 
@@ -272,7 +260,6 @@ def load_model_state(
 # ------------------------------------------------------------------------ normaliser
 def save_normalizer(normalizer: Any, path: str | Path) -> None:
     """Save ``VecNormalize`` statistics and settings as an ``.npz`` (atomic, no pickle)."""
-
     arrays: dict[str, Any] = {
         "norm_obs": np.bool_(normalizer.norm_obs),
         "norm_reward": np.bool_(normalizer.norm_reward),
@@ -363,7 +350,6 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
     ``training=False`` (evaluation): statistics frozen, rewards untouched.
     ``training=True``: statistics keep updating, rewards normalised as saved.
     """
-
     path = Path(path)
     a = load_arrays(path)
     settings = normalizer_settings(path, a)
@@ -430,7 +416,13 @@ def load_replay_state(model: Any, state: dict[str, Any], path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- legacy runs
-def _legacy_warning(path: Path) -> None:
+def _trust(path: Path, what: str, trust_pickle: bool) -> None:
+    """Refuse the pickle ``path`` (``what`` it is) unless ``trust_pickle``; else warn."""
+    if not trust_pickle:
+        raise RunFolderError(
+            f"{path} is {what}: loading it could run code from the folder; "
+            "retrain the run, or pass --trust-pickle if you trust its source"
+        )
     warnings.warn(
         f"unpickling {path} (--trust-pickle): this runs any code the file names; "
         "do it only for run folders from a source you trust",
@@ -440,27 +432,15 @@ def _legacy_warning(path: Path) -> None:
 
 def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False) -> Any:
     """An SB3 ``.zip`` model through SB3's own ``load`` (unpickles), only if ``trust_pickle``."""
-
     path = Path(path)
-    if not trust_pickle:
-        raise RunFolderError(
-            f"{path} is a pickle-based SB3 file: loading it could run code from the folder; "
-            "retrain the run, or pass --trust-pickle if you trust its source"
-        )
-    _legacy_warning(path)
+    _trust(path, "a pickle-based SB3 file", trust_pickle)
     return algo_class(algo).load(str(path), device="cpu")
 
 
 def load_legacy_normalizer(path: str | Path, venv: Any, *, trust_pickle: bool = False) -> Any:
     """A pickled ``VecNormalize`` (``vecnormalize.pkl``), frozen, only if ``trust_pickle``."""
-
     path = Path(path)
-    if not trust_pickle:
-        raise RunFolderError(
-            f"{path} is a pickled VecNormalize: loading it could run code from the folder; "
-            "retrain the run, or pass --trust-pickle if you trust its source"
-        )
-    _legacy_warning(path)
+    _trust(path, "a pickled VecNormalize", trust_pickle)
     normalizer = VecNormalize.load(str(path), venv)
     normalizer.training, normalizer.norm_reward = False, False
     return normalizer

@@ -1,10 +1,7 @@
-"""The arithmetic of obsgym's transforms, on batches of rows (:mod:`train.sb3.transforms`).
+"""The arithmetic of obsgym's transforms (:mod:`train.sb3.transforms`), on batches of rows.
 
-The transforms read the env through its public observer view
-(:mod:`obsgym.envs.observer`) and compute with the functions and the
-:class:`Chi2GateFilter` here; the same transform objects run on obsgym's native
-vector env (:mod:`train.sb3.wrappers`) and on one Gymnasium env
-(:mod:`train.sb3.gym_wrappers`).
+The transforms read the env's observer view (:mod:`obsgym.envs.observer`) and compute
+with the functions and the :class:`Chi2GateFilter` here.
 """
 
 from __future__ import annotations
@@ -67,10 +64,8 @@ def transform_rewards(
 ) -> NDArray[np.float32]:
     """Rewards (N,) through a monotone transform; a divergence lump per remaining step.
 
-    A Gain env ends a diverged episode with ``-penalty * (horizon - k)``: for
-    the rows flagged ``diverged`` (terminated with a negative reward) the
-    result is ``(horizon - k) * f(-penalty)``, so compressing the rewards never
-    makes diverging cheaper than it was.
+    A Gain env ends a diverged episode with ``-penalty * (horizon - k)``: rows flagged
+    ``diverged`` (terminated with a negative reward) get ``(horizon - k) * f(-penalty)``.
     """
     r = np.asarray(rewards, dtype=np.float64)
     out = _compress(kind, value, r)
@@ -103,11 +98,10 @@ def innovation_log(obs: Any, index: NDArray[np.int64], scale: FloatArray) -> NDA
 class Chi2GateFilter:
     """The covariance recursion and statistics of the chi-square gate, for ``N`` observers.
 
-    See :class:`train.sb3.wrappers.Chi2Gate` for the scheme. The observer's
-    estimate is the env's (read from :class:`~obsgym.envs.observer.ObserverStep`);
-    this object keeps the gated filter's covariance ``P`` (N, n, n), the gate of
-    the current step and, for the residual reward, a shadow ``robust_chi2``
-    (prior, covariance, posterior of the current step) that the actions never reach.
+    The scheme is :class:`train.sb3.transforms.Chi2GateT`'s. The estimate is the env's
+    (:class:`~obsgym.envs.observer.ObserverStep`); this object keeps the gated filter's
+    covariance ``P`` (N, n, n), the current step's gate and, for the residual reward, a
+    shadow ``robust_chi2`` (prior, covariance, posterior) the actions never reach.
 
     Parameters
     ----------

@@ -169,8 +169,8 @@ def register_with_zoo(algos: tuple[str, ...] = ("ppo",)) -> None:
         hyperparams_opt.HYPERPARAMS_CONVERTER[algo] = _zoo_convert
 
 
-def _zoo_convert(params: dict[str, Any]) -> dict[str, Any]:
-    out = convert_ppo_params(params)
+def _zoo_convert(sampled_params: dict[str, Any]) -> dict[str, Any]:
+    out = convert_ppo_params(sampled_params)
     out.pop("env_kwargs", None)
     return out
 

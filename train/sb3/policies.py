@@ -1,29 +1,20 @@
 """Analytic baselines behind SB3's policy interface, so one rollout code scores both.
 
-:class:`BaselinePolicy` gives a runner of :mod:`baselines` (through an
-:class:`obsgym.reference.EstimatorSpec`) the method SB3's
-``evaluate_policy`` calls::
+:class:`BaselinePolicy` gives a runner of :mod:`baselines` (an
+:class:`obsgym.reference.EstimatorSpec`) the ``predict(observation, state, episode_start,
+deterministic)`` of SB3's ``evaluate_policy``, on an **Estimate** env. From each
+observation's newest frame it decodes ``y = y_scale * obs[:p]``, the mask ``obs[p:2p]``
+and ``u = u_scale * obs[2p:2p+m]``, steps the runner (``runner.step(y, u, mask) ->
+x_hat[k|k]``) and encodes the estimate as the env's action (``core.encode``, clipped to
+the action box). Each episode gets a runner at ``episode_start``, for the sampling phase
+of the observation's phase one-hot.
 
-    actions, state = policy.predict(observation, state=None, episode_start=None, deterministic=True)
-
-It acts on an **Estimate** env. From the newest frame of each observation it
-decodes the physical measurement ``y = y_scale * obs[:p]``, the mask
-``obs[p:2p]`` and the input ``u = u_scale * obs[2p:2p+m]``, steps the runner
-(``runner.step(y, u, mask) -> x_hat[k|k]``) and encodes the estimate as the
-env's action (``core.encode``: ``x_hat / (action_scale * x_scale)``, clipped to
-the action box). A runner is built for every episode at ``episode_start``, with
-the sampling phase of step 0 read from the observation's phase one-hot.
-
-So the env scores exactly the baseline's own estimates, up to two things:
-the float32 rounding of ``y`` and ``u`` in the observation (relative 1e-7) and
-the env's clipping of estimates at ``action_scale * x_scale`` (6 state scales
-by default; it only bites under outliers). ``tests/train/test_policies.py``
-checks the adapter against ``runner.filter`` on the same seeded episodes.
-
-A baseline is an estimator, not a gain policy: on a **Gain** id it is scored
-on the paired Estimate id (same scenario, same seeds, hence the same episodes:
-the estimator's output never changes the plant); see
-:func:`train.config.paired_estimate_id`.
+The env so scores the baseline's own estimates, up to the float32 rounding of ``y`` and
+``u`` (relative 1e-7) and the env's clipping of estimates at ``action_scale * x_scale``
+(6 state scales by default; it only bites under outliers). On a **Gain** id a baseline
+(an estimator, not a gain policy) is scored on the paired Estimate id (same scenario,
+seeds and episodes: the estimate never changes the plant;
+:func:`train.config.paired_estimate_id`).
 """
 
 from __future__ import annotations
@@ -46,8 +37,7 @@ __all__ = ["BaselinePolicy", "as_rows", "encode_rows", "env_cores"]
 def as_rows(observation: Any) -> tuple[NDArray[np.float64], bool]:
     """``observation`` as rows (N, d) of float64, and whether it was one row (d,).
 
-    The shape handling of every ``predict`` here: SB3 passes one observation
-    (a single env) or a batch (a vector env).
+    SB3 passes one observation (a single env) or a batch (a vector env).
     """
     obs = np.asarray(observation, dtype=np.float64)
     single = obs.ndim == 1
@@ -57,8 +47,8 @@ def as_rows(observation: Any) -> tuple[NDArray[np.float64], bool]:
 def encode_rows(cores: list[EstimateCore | GainCore], values: Any) -> NDArray[np.float32]:
     """Actions for rows of ``values`` (estimates or gains), by the cores of their sub-envs.
 
-    One core holding every row (a native vector env, a single env) encodes
-    them at once; otherwise row ``i`` is the ``i``-th core's.
+    One core holding every row (a native vector env, a single env) encodes them at once;
+    otherwise row ``i`` is the ``i``-th core's.
     """
     if len(cores) == 1 and cores[0].num_envs == len(values):
         return cores[0].encode(values)
@@ -72,8 +62,8 @@ def encode_rows(cores: list[EstimateCore | GainCore], values: Any) -> NDArray[np
 def env_cores(env: Any) -> list[EstimateCore | GainCore]:
     """The batched cores behind an env: one core with ``N`` rows, or ``N`` cores of one row.
 
-    ``env`` is an obsgym ``gym.Env``, a native ``gym.vector.VectorEnv``, or an
-    SB3 ``VecEnv`` (possibly wrapped) over either of them.
+    ``env`` is an obsgym ``gym.Env``, a native ``gym.vector.VectorEnv``, or an SB3
+    ``VecEnv`` (possibly wrapped) over either.
     """
     if isinstance(env, VecEnv):
         inner = env.unwrapped
@@ -126,16 +116,13 @@ class BaselinePolicy:
         self._templates: dict[int, Any] = {}
         self._runners: list[Any] = []
 
-    def _template(self, phase: int) -> Any:
+    def new_runner(self, phase: int = 0) -> Any:
+        """A fresh runner (reset) for an episode whose step 0 has sampling phase ``phase``."""
         if phase not in self._templates:
             t0 = time.perf_counter()
             self._templates[phase] = self.spec.build(phase=phase)
             self.design_time += time.perf_counter() - t0
-        return self._templates[phase]
-
-    def new_runner(self, phase: int = 0) -> Any:
-        """A fresh runner (reset) for an episode whose step 0 has sampling phase ``phase``."""
-        runner = copy.deepcopy(self._template(phase))
+        runner = copy.deepcopy(self._templates[phase])
         runner.reset()
         return runner
 
@@ -172,19 +159,15 @@ class BaselinePolicy:
     ) -> tuple[NDArray[np.float32], Any]:
         """Step every row's runner on its observation; returns ``(actions, state)``.
 
-        A row starts a new episode (fresh runner) where ``episode_start`` is
-        True, on the first call, and after :meth:`reset`. ``deterministic`` is
-        accepted for SB3 compatibility (the estimators are deterministic).
+        A row starts a new episode (fresh runner) where ``episode_start`` is True, on the
+        first call and after :meth:`reset`; ``deterministic`` is accepted for SB3 (the
+        estimators are deterministic).
         """
         obs, single = as_rows(observation)
         N = len(obs)
         if len(self._runners) != N:
             self._runners = [None] * N
-        starts = (
-            np.zeros(N, dtype=bool)
-            if episode_start is None
-            else np.asarray(episode_start, dtype=bool)
-        )
+        starts = np.asarray(False if episode_start is None else episode_start, dtype=bool)
         starts = np.broadcast_to(starts, (N,))
         phases = self._phases(obs)
         y, u, mask = self.decode(obs)

@@ -1,28 +1,24 @@
 """One rollout code for every estimator: SB3's ``evaluate_policy`` on seeded episodes.
 
-:func:`rollout` runs ``n_episodes`` episodes of an id, episode ``i`` being the
-one ``gym.make(env_id).reset(seed=seed + i)`` draws (sub-env ``i`` of a native
-vector env seeded ``seed``), with any object that has SB3's
-``predict(observation, state, episode_start, deterministic)``: an SB3 model or
-a :class:`train.sb3.policies.BaselinePolicy`. :class:`EpisodeRecorder` keeps, per
-episode and step, the physical ``info`` the env reports (true state, scored
-estimate, ``mse_ref``, disturbance ``[w, v]``, outlier flags, masks), so every
-number of a report is computed from what the env scored.
+:func:`rollout` runs episodes ``i = 0 .. n_episodes - 1`` of an id, each the one
+``gym.make(env_id).reset(seed=seed + i)`` draws, with anything that has SB3's
+``predict(observation, state, episode_start, deterministic)`` (an SB3 model, a
+:class:`train.sb3.policies.BaselinePolicy`). :class:`EpisodeRecorder` keeps the physical
+``info`` of every step (true state, scored estimate, ``mse_ref``, disturbance ``[w, v]``,
+outlier flags, masks): every number of a report comes from what the env scored.
 
-Metric conventions (the same everywhere, :func:`baselines.metrics.db_summary`):
-an episode's MSE is ``mean_{k, i} (x[k, i] - x_hat[k, i])^2``
-(:func:`baselines.metrics.episode_mse`), its reference ``mean_k mse_ref[k] / n``,
-so the episode's ratio is ``sum_k ||e[k]||^2 / sum_k mse_ref[k]``; the summary
-is ``10 log10`` of the mean ratio over episodes with a Student-t 95% interval
-(0 dB = the analytic Kalman MMSE). An episode that diverged (a Gain env ends
-it early with a penalty) has an unbounded MSE: the summary is then ``+inf``.
+Metrics (:func:`baselines.metrics.db_summary`): an episode's MSE is
+``mean_{k, i} (x[k, i] - x_hat[k, i])^2``, its reference ``mean_k mse_ref[k] / n``, its
+ratio ``sum_k ||e[k]||^2 / sum_k mse_ref[k]``; the summary is ``10 log10`` of the mean
+ratio with a Student-t 95% interval (0 dB = the analytic Kalman MMSE), ``+inf`` if an
+episode diverged (a Gain env ends it early with a penalty).
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -48,9 +44,8 @@ RECORDED = ("state", "x_hat", "mse_ref", "disturbance", "outlier", "mask")
 class EpisodeRecorder(VecEnvWrapper):
     """Records the first episode of every sub-env of a :class:`~train.sb3.vec_env.NativeVecEnv`.
 
-    Wrap the native env directly (rewards are then the env's own). After
-    the rollout, :meth:`result` returns the arrays of shape ``(N, T, ...)``
-    (``T`` the horizon); steps after an episode's end hold NaN (False for flags).
+    Wrap the native env directly (rewards are then the env's own). :meth:`result` gives
+    arrays ``(N, T, ...)`` (``T`` the horizon), NaN (False for flags) after an episode's end.
     """
 
     def __init__(self, venv: VecEnv) -> None:
@@ -89,7 +84,8 @@ class EpisodeRecorder(VecEnvWrapper):
         if not self._steps:
             raise RuntimeError("nothing recorded: run episodes first")
         # Pad to the horizon (every episode ended early when all of them diverged).
-        T = max(int(self.native.venv.unwrapped.core.horizon), len(self._steps))
+        env: Any = self.native.venv.unwrapped
+        T = max(int(env.core.horizon), len(self._steps))
         pad = T - len(self._steps)
         steps = self._steps + [
             {key: np.zeros_like(val) for key, val in self._steps[-1].items()} for _ in range(pad)
@@ -147,7 +143,6 @@ class Rollout:
     length: NDArray[np.int64]
     diverged: NDArray[np.bool_]
     wall_time: float = 0.0
-    extra: dict[str, Any] = field(default_factory=dict)
 
     @property
     def n_episodes(self) -> int:
@@ -238,10 +233,9 @@ def summarize(r: Rollout, confidence: float = 0.95) -> dict[str, float]:
 def paired_db(a: FloatArray, b: FloatArray, confidence: float = 0.95) -> dict[str, float]:
     """``10 log10(mean a / mean b)`` for per-episode ratios on the *same* episodes, with a CI.
 
-    The interval is the delta-method (ratio estimator) interval
-    ``R +- t s_d / (b_bar sqrt(N))`` with ``d_i = a_i - R b_i``, mapped to dB.
-    Pairing removes the episode-to-episode variation both estimators share,
-    so it resolves differences far smaller than either absolute interval.
+    The delta-method (ratio estimator) interval ``R +- t s_d / (b_bar sqrt(N))``,
+    ``d_i = a_i - R b_i``, in dB. Pairing removes the episode-to-episode variation both
+    estimators share: it resolves differences far smaller than either absolute interval.
     """
     a = np.asarray(a, dtype=np.float64)
     b = np.asarray(b, dtype=np.float64)
@@ -287,22 +281,19 @@ def rollout(
     Parameters
     ----------
     policy : object with ``predict``, or callable
-        An SB3 model or a baseline adapter; a callable without ``predict`` is
-        called with the VecEnv and must return such an object (a baseline
-        adapter needs the env it acts on).
+        An SB3 model or a baseline adapter; a callable without ``predict`` is called with
+        the VecEnv and returns one (a baseline adapter needs the env it acts on).
     env_id : str
     n_episodes : int
         Episode ``i`` is seeded ``seed + i``.
     seed : int
     env_kwargs : dict, optional
     normalizer : VecNormalize, str or callable, optional
-        Observation normalisation of a model trained under ``VecNormalize``
-        (the object, a ``vecnormalize.npz`` of :mod:`train.sb3.checkpoint`, or
-        ``env -> VecNormalize``); applied frozen, rewards untouched.
+        Observation normalisation of a model trained under ``VecNormalize`` (the object,
+        a ``vecnormalize.npz`` or ``env -> VecNormalize``); frozen, rewards untouched.
     policy_io : dict, optional
-        The hyperparameters naming the wrappers the model was trained with
-        (``obs_transform``, ``action_transform``; :func:`train.sb3.wrappers.make_policy_io`),
-        applied inside ``normalizer``.
+        The hyperparameters naming the model's wrappers
+        (:func:`train.sb3.wrappers.make_policy_io`), applied inside ``normalizer``.
     deterministic : bool
         Deterministic actions (the mean of a stochastic policy).
     """

@@ -1,34 +1,25 @@
 """``obsgym train``: one SB3 agent on one obsgym id, saved with its exact config.
 
-Read top to bottom (CleanRL-plain):
+1. :func:`train.runs.config.resolve_run_config`: the id's hyperparameter entry
+   (``train/hyperparams/<algo>.yml``, else ``default``) with the command line's overrides;
+2. :func:`make_training_env`: the native vector env, ``VecMonitor``, the entry's wrappers,
+   ``VecNormalize`` if asked, and outermost :class:`ActionLog` (the actions stepped with);
+3. :class:`SB3Trainer`: the algorithm, the MSE evaluation callback and ``learn`` (progress
+   bar, TensorBoard), behind :mod:`train.runs.lifecycle` (run folder, checkpoints,
+   interrupts, resume); it adds ``model.pt``, ``best_model.pt`` (:mod:`train.sb3.checkpoint`)
+   and, if the entry normalises, ``vecnormalize.npz`` and ``best_vecnormalize.npz``.
 
-1. :func:`train.runs.config.resolve_run_config`: the :class:`~train.runs.config.RunConfig`,
-   the hyperparameter entry of the id (``train/hyperparams/<algo>.yml``, ``default`` if
-   the id has none) with the command line's overrides merged in;
-2. :func:`make_training_env`: the native vector env (:func:`train.sb3.vec_env.make_vec_env`),
-   ``VecMonitor``, then the optional reward transform and ``VecNormalize``, and outermost
-   :class:`ActionLog`, which records the actions the env is stepped with;
-3. :class:`SB3Trainer`: the algorithm, the MSE evaluation callback and ``learn`` with a
-   progress bar and TensorBoard logs, behind the run lifecycle of
-   :mod:`train.runs.lifecycle` (run folder, checkpoints, interrupts, resume). Its
-   files besides the lifecycle's: ``model.pt`` and ``best_model.pt`` (tensors only,
-   :mod:`train.sb3.checkpoint`), ``vecnormalize.npz`` and ``best_vecnormalize.npz``
-   if the entry normalises.
+A boundary is the start of a rollout, where the weights are those of the last update.
+The training state there holds the model with its optimisers, the random streams (torch,
+numpy, Python, the action space's), the callback's history, best MSE and counters, the
+replay buffer (off-policy), the LSTM states (RecurrentPPO) and the actions since the env's
+reset. A new env built from the config's seed is stepped through those actions, so its
+episodes, wrappers, ``VecMonitor`` and ``VecNormalize`` statistics come out as they were
+and a resumed run ends with the weights of the uninterrupted one.
 
-A boundary is the start of a rollout (``collect_rollouts``), where the weights are
-those of the last update. The training state there holds the model with its
-optimisers, the random streams (torch, numpy, Python, the action space's), the
-evaluation callback's history, best MSE and counters, the replay buffer
-(off-policy), the LSTM states (RecurrentPPO) and the actions the env was stepped
-with since its reset. The env is restored by stepping a new one, built from the
-config's seed, through those actions: its episodes, wrappers, ``VecMonitor`` and
-``VecNormalize`` statistics come out as they were, so a resumed run ends with
-the weights of the uninterrupted one.
-
-The budget is counted as SB3 counts it: training stops at the first update at or
-after ``n_timesteps`` steps, so PPO trains whole rollouts of ``n_steps * n_envs``
-steps and may end a little past the budget; the progress bar's total, the last
-evaluation and ``result.json`` all give that step.
+The budget is counted as SB3 counts it: training stops at the first update at or after
+``n_timesteps`` (PPO trains whole rollouts of ``n_steps * n_envs`` steps, so it may end a
+little past it); the progress bar, the last evaluation and ``result.json`` give that step.
 """
 
 from __future__ import annotations
@@ -54,7 +45,6 @@ from tqdm.rich import tqdm
 
 from train.config import (
     ALGOS,
-    DEFAULT_POLICY,
     MSE_CALLBACK,
     VALIDATION_SEED,
     eval_settings,
@@ -65,9 +55,8 @@ from train.errors import ConfigError, RunFolderError
 from train.runs import lifecycle
 from train.runs.checkpoint import random_state, set_random_state
 from train.runs.config import RunConfig
-from train.runs.interrupts import TrainingInterrupted
-from train.runs.lifecycle import RunResult, blas_limit, new_run_dir
-from train.sb3.algorithms import LinearSchedule, algo_class, build_algo_kwargs
+from train.runs.lifecycle import RunResult
+from train.sb3.algorithms import algo_class, build_algo_kwargs
 from train.sb3.callbacks import MSEEvalCallback
 from train.sb3.checkpoint import (
     MODEL_FILE,
@@ -84,18 +73,13 @@ from train.sb3.vec_env import make_vec_env
 from train.sb3.wrappers import make_training_wrappers
 
 __all__ = [
-    "DEFAULT_POLICY",
-    "VALIDATION_SEED",
     "ActionLog",
-    "LinearSchedule",
     "RunResult",
     "SB3Trainer",
-    "TrainingInterrupted",
     "algo_class",
-    "blas_limit",
     "build_algo_kwargs",
+    "distribution_validation",
     "make_training_env",
-    "new_run_dir",
     "planned_timesteps",
     "resume_run",
     "train_run",
@@ -176,11 +160,10 @@ def make_training_env(config: RunConfig) -> tuple[Any, Any]:
 def distribution_validation(enabled: bool) -> Iterator[None]:
     """Turn torch's argument validation of distributions on or off, restored on exit.
 
-    torch checks the parameters and samples of every distribution it builds
-    (``Distribution.set_default_validate_args``): for SB3's Gaussian policies a
-    few constraint checks per rollout step and minibatch. They catch NaN policy
-    outputs, which obsgym's envs reject with a ``ValueError`` of their own, so
-    training turns them off unless asked.
+    torch checks every distribution's parameters and samples (a few constraint checks per
+    rollout step and minibatch for SB3's Gaussian policies). They catch NaN policy
+    outputs, which obsgym's envs reject with a ``ValueError`` of their own, so training
+    turns them off unless asked.
     """
     previous = Distribution._validate_args
     Distribution.set_default_validate_args(enabled)
@@ -193,9 +176,9 @@ def distribution_validation(enabled: bool) -> Iterator[None]:
 def planned_timesteps(model: Any, budget: int) -> int:
     """The step at which ``model.learn`` stops for ``budget``, counted from its current step.
 
-    SB3 checks the budget between updates: an on-policy algorithm collects whole
-    rollouts of ``n_steps * n_envs`` steps, an off-policy one ``train_freq`` steps
-    of every env (one env step per ``n_envs`` steps if its frequency is in episodes).
+    SB3 checks the budget between updates: on-policy algorithms collect rollouts of
+    ``n_steps * n_envs`` steps, off-policy ones ``train_freq`` steps of every env (one
+    step of each if the frequency is in episodes).
     """
     start = int(model.num_timesteps)
     if start >= budget:

@@ -1,14 +1,12 @@
 """obsgym's transforms of observations, actions and rewards: one implementation, single or vector.
 
-Each transform works on ``N`` rows at once (the sub-envs of a vector env, or the
-one row of a single env) and reads the Gain env through its public observer
-view (:meth:`~obsgym.envs.gain.GainEnv.observer_step`, ``gain_layout``; both
-have a batch axis, of length 1 on a single env) wrapped as :class:`GainRows`.
-Two thin adapters run the same transform objects:
-:class:`train.sb3.wrappers.TransformVecEnv` (an SB3 ``VecEnvWrapper``: the
-native vector env of ``obsgym train``) and
-:class:`train.sb3.gym_wrappers.TransformWrapper` (a ``gym.Wrapper`` of one env:
-rl-zoo3's ``env_wrapper``, any VecEnv). The arithmetic is in :mod:`train.sb3.gating`.
+Each transform works on ``N`` rows at once (the sub-envs of a vector env, or the one
+row of a single env) and reads a Gain env through its public observer view
+(:meth:`~obsgym.envs.gain.GainEnv.observer_step`, ``gain_layout``, with a batch axis)
+as :class:`GainRows`. Two thin adapters run the same objects:
+:class:`train.sb3.wrappers.TransformVecEnv` (SB3 ``VecEnvWrapper`` of the native vector
+env) and :class:`train.sb3.gym_wrappers.TransformWrapper` (``gym.Wrapper`` of one env,
+rl-zoo3's ``env_wrapper``). The arithmetic is in :mod:`train.sb3.gating`.
 
 A transform's hooks, in the order an adapter calls them:
 
@@ -19,8 +17,8 @@ A transform's hooks, in the order an adapter calls them:
 ``reward(r, diverged, info)``   rewards (N,) after the step; ``info`` has the rows' ``state``
                                 (N, n) and ``mse_ref`` (N,) when :attr:`needs_info` is set
 
-Training only: :class:`RewardTransformT` (evaluations score ``info``, never
-rewards). The others belong to the policy (training and every evaluation).
+:class:`RewardTransformT` is training only (evaluations score ``info``, never rewards);
+the others belong to the policy (training and every evaluation).
 """
 
 from __future__ import annotations
@@ -100,8 +98,6 @@ class Transform:
     n_rows : int
     """
 
-    #: Evaluations leave it out (reward transforms).
-    training_only = False
     #: :meth:`reward` reads the rows' ``state`` and ``mse_ref`` after the step.
     needs_info = False
 
@@ -139,8 +135,6 @@ class RewardTransformT(Transform):
     rewards never makes diverging cheaper).
     """
 
-    training_only = True
-
     def __init__(
         self, rows: GainRows | None, n_rows: int, kind: str = "log", value: float = 1.0
     ) -> None:
@@ -155,14 +149,13 @@ class RewardTransformT(Transform):
 class InnovationLogT(Transform):
     """Gain envs: innovations in units of their Kalman standard deviation, log-compressed.
 
-    A Gain env's observation holds the innovation ``nu = y - C x_hat[k|k-1]``
-    divided by the output scale ``y_scale`` (the spread of ``y`` itself). On a
-    precise sensor a normal innovation is then ~1e-3 and an outlier ~10: a
-    policy network sees zeros on normal steps and needs enormous weights to
-    gate outliers. Each innovation entry (every history frame) becomes
-    ``sign(z) log(1 + |z|)`` with ``z = nu / sqrt(S_ii)``, ``S = C P C^T + R``
-    the steady-state Kalman innovation covariance (all channels sampled), so a
-    normal innovation is O(1) and an outlier of 1e3 standard deviations ~7.
+    The observation holds the innovation ``nu = y - C x_hat[k|k-1]`` over the output
+    scale ``y_scale`` (the spread of ``y``): on a precise sensor a normal innovation is
+    ~1e-3 and an outlier ~10, so a policy sees zeros on normal steps and needs enormous
+    weights to gate outliers. Each innovation entry (every history frame) becomes
+    ``sign(z) log(1 + |z|)``, ``z = nu / sqrt(S_ii)``, ``S = C P C^T + R`` the
+    steady-state Kalman innovation covariance (all channels sampled): a normal
+    innovation is O(1), an outlier of 1e3 standard deviations ~7.
     """
 
     def __init__(self, rows: GainRows | None, n_rows: int) -> None:
@@ -170,27 +163,23 @@ class InnovationLogT(Transform):
         layout = _require(rows, "obs_transform innovation_log").layout
         self.index = layout.innovation_index
         self.scale = innovation_scale(layout)
-        self.sigma = self.scale[: layout.p]  # innovation std in observation units
 
     def observe(self, obs: Any) -> Any:
         return innovation_log(obs, self.index, self.scale)
 
-    def terminal(self, obs: Any) -> Any:
-        return innovation_log(obs, self.index, self.scale)
+    terminal = observe
 
 
 class SensorGateT(Transform):
     """Gain envs with ``residual=True``: the policy gates the Kalman gain's columns, per sensor.
 
-    The policy's action is ``a`` in ``[-1, 1]^p``; the applied gain is
-    ``K = K_ref[k] diag(w)`` with ``w = 1 + a`` in ``[0, 2]``: ``a = 0`` is the
-    time-varying Kalman filter, ``a = -1`` (the edge of the box, reached
-    exactly by clipping) ignores the sensor's sample (to the float32 rounding
-    of the env's action: 1e-7 of the gain), ``a > 0`` trusts it more. With
-    ``residual: true`` the action has ``n p`` more entries ``A_r`` and
-    ``K = (K_ref[k] + gain_unit * A_r) diag(w)`` (the gate still zeroes a
-    column), so gains can also change across channels: residual learning
-    around the Kalman baseline in a ``p``-dimensional action space.
+    The action ``a`` in ``[-1, 1]^p`` applies ``K = K_ref[k] diag(w)``, ``w = 1 + a`` in
+    ``[0, 2]``: ``a = 0`` is the time-varying Kalman filter, ``a = -1`` (the box's edge,
+    reached exactly by clipping) ignores the sensor's sample (to the float32 rounding of
+    the env's action: 1e-7 of the gain), ``a > 0`` trusts it more. With ``residual: true``
+    the action has ``n p`` more entries ``A_r`` and ``K = (K_ref[k] + gain_unit * A_r)
+    diag(w)`` (the gate still zeroes a column): residual learning around the Kalman
+    baseline.
     """
 
     def __init__(self, rows: GainRows | None, n_rows: int, residual: bool = False) -> None:
@@ -227,11 +216,10 @@ class SensorGateT(Transform):
 def runner_gain(runner: Any, k: int, mask: np.ndarray) -> np.ndarray:
     """The filter-form gain (n, p) a baseline runner applied at its last ``step`` (step ``k``).
 
-    Kalman-family runners (``KalmanFilter``, ``RobustKalmanFilter``) store it in
-    ``K`` (zero columns for missing or rejected samples); constant or periodic
-    gain observers (``GainObserver`` and subclasses) give ``gain(k)``, masked.
-    Both update ``x_hat[k|k] = x_hat[k|k-1] + K (y[k] - C x_hat[k|k-1])`` and
-    predict ``A x_hat[k|k] + B u[k]``: the Gain env's observer.
+    Kalman-family runners (``KalmanFilter``, ``RobustKalmanFilter``) store it in ``K``
+    (zero columns for missing or rejected samples); gain observers (``GainObserver`` and
+    subclasses) give ``gain(k)``, masked. Both update ``x_hat[k|k] = x_hat[k|k-1] +
+    K (y[k] - C x_hat[k|k-1])`` and predict ``A x_hat[k|k] + B u[k]``, as the Gain env.
     """
     if hasattr(runner, "gains") and hasattr(runner, "gain"):
         return np.asarray(runner.gain(k)) * np.asarray(mask, dtype=np.float64)[None, :]
@@ -245,17 +233,15 @@ def runner_gain(runner: Any, k: int, mask: np.ndarray) -> np.ndarray:
 class BaselineGainT(Transform):
     """Gain envs: the policy corrects an analytic baseline's gain (residual learning around it).
 
-    The transform runs the baseline's runner (``obsgym.reference.available_estimators``,
-    e.g. ``robust_chi2``) on each row's measurements ``y[k]``, inputs ``u[k]``
-    and masks (read from the observer in physical units) and applies
-    ``K = K_base[k] + scale * gain_unit * A``, ``A`` in ``[-1, 1]^{n p}`` the
-    policy's action, on the channels the baseline used (a sample it rejected
-    stays rejected). With ``gate: true`` the action has ``p`` more entries ``g``
-    (first) and the columns are then scaled by ``1 + g`` in ``[0, 2]``
-    (``g = -1``: reject the sample, exactly); ``scale: 0`` leaves the gates only
-    (``p`` actions). With a zero action the Gain env runs exactly the baseline
-    (same prior, same gains), so a learned correction starts from the baseline.
-    The baseline keeps its own state (its prior equals the env's while ``a = 0``).
+    The baseline's runner (``obsgym.reference.available_estimators``, e.g.
+    ``robust_chi2``) steps on each row's ``y[k]``, ``u[k]`` and mask (physical units,
+    from the observer); the env applies ``K = K_base[k] + scale * gain_unit * A``, ``A``
+    in ``[-1, 1]^{n p}`` the action, on the channels the baseline used (a sample it
+    rejected stays rejected). With ``gate: true`` the action has ``p`` more entries ``g``
+    (first) scaling the columns by ``1 + g`` in ``[0, 2]`` (``g = -1`` rejects the sample
+    exactly); ``scale: 0`` leaves the gates only. A zero action runs exactly the baseline
+    (same prior, same gains; the runner keeps its own state, equal to the env's while
+    ``a = 0``), so a learned correction starts from it.
     """
 
     def __init__(
@@ -318,12 +304,9 @@ class BaselineGainT(Transform):
         """Step the baselines; the gains (N, n, p) the actions apply at the current step."""
         lay = self.layout
         a = np.clip(np.asarray(actions, dtype=np.float64).reshape(self.n_rows, -1), -1.0, 1.0)
-        K_base = self.base_gains()
-        # Corrections act on the channels the baseline used: a sample it rejected (an outlier
-        # 1e3 standard deviations away) stays rejected exactly, whatever the correction.
-        K = K_base
+        K = K_base = self.base_gains()
         if self.scale > 0:
-            used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p)
+            used = np.any(K_base != 0.0, axis=1, keepdims=True)  # (N, 1, p): rejected stay so
             A_r = a[:, -lay.n * lay.p :].reshape(-1, lay.n, lay.p)
             K = K_base + self.scale * lay.gain_unit * A_r * used
         if self.gate:
@@ -338,26 +321,22 @@ class BaselineGainT(Transform):
 class Chi2GateT(Transform):
     """Gain envs: the policy may only down-weight samples the chi-square gated filter accepts.
 
-    Residual learning around ``robust_chi2`` (:class:`baselines.robust.RobustKalmanFilter`
-    with ``method="chi2"``, channel gating) in which a zero action is that filter
-    and the policy can only remove information, never add a sample the gate rejected.
-    The transform runs the gated filter's covariance recursion on the env's own
-    estimate (:class:`~train.sb3.gating.Chi2GateFilter`, so it keeps no state of
-    its own that an action could corrupt): at step ``k``, with the env's prior
-    ``x_hat[k|k-1]``, the innovation ``nu = y[k] - C x_hat[k|k-1]`` and
-    ``S = C P C^T + R``, channel ``i`` passes the gate when
-    ``nu_i^2 / S_ii <= threshold``. The action ``a`` in ``[-1, 1]^p`` sets
-    per-sensor weights ``w_i = gate_i h(a_i)``,
-    ``h(a) = clip((1 + a) / (1 - dead_zone), 0, 1)`` (``h(-1) = 0``: the sample
-    is rejected exactly), and the env applies the Kalman gain of the update with
-    ``R_w = R^1/2 diag(1 / w) R^T/2``; ``P`` is updated with the same ``R_w``.
-    With ``h = 1`` everywhere the env runs ``robust_chi2``.
+    Residual learning around ``robust_chi2`` (:class:`baselines.robust.RobustKalmanFilter`,
+    ``method="chi2"``, channel gating): a zero action is that filter, and the policy can
+    only remove information, never add a sample the gate rejected. The gated filter's
+    covariance recursion (:class:`~train.sb3.gating.Chi2GateFilter`) runs on the env's
+    own estimate, so no state of its own can be corrupted by an action: at step ``k``,
+    with the env's prior ``x_hat[k|k-1]``, ``nu = y[k] - C x_hat[k|k-1]`` and
+    ``S = C P C^T + R``, channel ``i`` passes the gate when ``nu_i^2 / S_ii <= threshold``.
+    The action ``a`` in ``[-1, 1]^p`` sets weights ``w_i = gate_i h(a_i)``,
+    ``h(a) = clip((1 + a) / (1 - dead_zone), 0, 1)`` (``h(-1) = 0`` rejects exactly); the
+    env applies the gain of the update with ``R_w = R^1/2 diag(1 / w) R^T/2``, which also
+    updates ``P``. With ``h = 1`` everywhere the env runs ``robust_chi2``.
 
-    The observation gets ``2 p`` more entries, the filter's per-channel test
-    statistics at the current step, each as ``log(1 + |z|)``: the whitened
-    innovation ``z_i = nu_i / sqrt(S_ii)`` (the gate's statistic) and the
-    leave-one-out one (``nu_i`` after an update on the other gated channels,
-    whitened by its own variance); zero after an episode's last step.
+    The observation gets ``2 p`` entries, the per-channel test statistics as
+    ``log(1 + |z|)``: the whitened innovation ``z_i = nu_i / sqrt(S_ii)`` (the gate's) and
+    the leave-one-out one (``nu_i`` after an update on the other gated channels, whitened
+    by its own variance); zero after an episode's last step.
 
     Parameters
     ----------
@@ -370,10 +349,9 @@ class Chi2GateT(Transform):
     dead_zone : float
         In ``[0, 1)``: actions in ``[-dead_zone, 1]`` leave the sample's weight at 1.
     reward : {"env", "residual"}
-        ``"residual"`` (training only; evaluations score ``info``): the reward of a step
-        becomes ``(||e_chi2||^2 - ||e||^2) / mse_ref``, the env's reward plus that of
-        ``robust_chi2`` itself run on the same episode (a shadow filter the actions do
-        not reach): an action-independent shift, so the optimal policy is the same.
+        ``"residual"`` (training only): a step's reward becomes ``(||e_chi2||^2 - ||e||^2)
+        / mse_ref``, the env's plus that of ``robust_chi2`` run on the same episode (a
+        shadow filter the actions do not reach): an action-independent shift.
     """
 
     def __init__(
@@ -389,19 +367,6 @@ class Chi2GateT(Transform):
         self.gate_filter = Chi2GateFilter(rows.scenario, self.n_rows, baseline, dead_zone, reward)
         self.p = rows.layout.p
         self.needs_info = self.gate_filter.residual_reward
-
-    # The gated filter's design and state (Chi2GateFilter), for the tests and the curious.
-    @property
-    def filter(self) -> Any:
-        return self.gate_filter.filter
-
-    @property
-    def threshold(self) -> float:
-        return self.gate_filter.threshold
-
-    @property
-    def P(self) -> np.ndarray:
-        return self.gate_filter.P
 
     def observation_space(self, space: Any) -> Any:
         assert isinstance(space, spaces.Box)

@@ -1,12 +1,10 @@
 """The fast path into Stable-Baselines3: an SB3 ``VecEnv`` over obsgym's native vector env.
 
-SB3 expects same-step autoreset (the observation returned with ``done=True`` is
-already the first one of the next episode) and the last observation of the
-finished episode in ``info["terminal_observation"]``, with
-``info["TimeLimit.truncated"]`` for truncations. :class:`NativeVecEnv` runs the
-native vector env in ``SAME_STEP`` mode and translates its batched info into
-SB3's list of dicts, so training does not pay for ``DummyVecEnv``'s Python loop
-over sub-envs.
+SB3 expects same-step autoreset (the observation returned with ``done=True`` is the
+next episode's first) with the finished episode's last observation in
+``info["terminal_observation"]`` and ``info["TimeLimit.truncated"]``. :class:`NativeVecEnv`
+runs the native vector env in ``SAME_STEP`` mode and turns its batched info into SB3's
+list of dicts, without ``DummyVecEnv``'s Python loop over sub-envs.
 """
 
 from __future__ import annotations
@@ -33,22 +31,18 @@ SB3_INFO_KEYS = ("mse_ref", "error_sq")
 class NativeVecEnv(VecEnv):
     """SB3 ``VecEnv`` backed by an obsgym native vector env.
 
-    It answers as SB3's ``DummyVecEnv`` over ``gym.make`` of the same id does:
-    the same observations, rewards, dones, ``terminal_observation`` and
-    ``TimeLimit.truncated``, ``reset_infos`` (each sub-env's reset info, also
-    after an autoreset), and the per-sub-env attributes and methods of
-    :meth:`get_attr` / :meth:`env_method` (``spec``, ``metadata``, ``horizon``,
-    ``n``, ``scenario``, ``np_random_seed``, ``baselines()``, ``gain_to_action(K)`` /
-    ``estimate_to_action(x_hat)`` at each sub-env's current step, ...; see
-    :mod:`obsgym.envs.vector`). :meth:`set_attr` stores new attributes per
-    sub-env, as ``DummyVecEnv`` does, and refuses the ones the batched core
-    shares (``horizon``, ``scenario``, ...) instead of changing a copy that the
-    env does not use. :meth:`seed` and ``set_options`` are SB3's: the seeds go
-    to the next :meth:`reset`; options are accepted and, as the single envs
-    do, ignored. The native env holds no ``gym.Wrapper``: :meth:`env_is_wrapped`
-    is False for every class (``Monitor`` statistics come from ``VecMonitor``
-    around this env). With ``render_mode="rgb_array"`` in ``env_kwargs``,
-    :meth:`get_images` (and so SB3's ``render()``) gives each sub-env's frame.
+    It answers as SB3's ``DummyVecEnv`` over ``gym.make`` of the id: the same
+    observations, rewards, dones, ``terminal_observation``, ``TimeLimit.truncated`` and
+    ``reset_infos`` (also after an autoreset), and the per-sub-env attributes and methods
+    of :meth:`get_attr` / :meth:`env_method` (``spec``, ``horizon``, ``scenario``,
+    ``baselines()``, ``gain_to_action(K)`` at each sub-env's current step, ...; see
+    :mod:`obsgym.envs.vector`). :meth:`set_attr` stores new attributes per sub-env and
+    refuses the ones the batched core shares (``horizon``, ``scenario``, ...). The seeds
+    of SB3's :meth:`seed` go to the next :meth:`reset`; ``set_options`` is accepted and
+    ignored, as by the single envs. :meth:`env_is_wrapped` is False for every class (no
+    ``gym.Wrapper``; ``Monitor`` statistics come from ``VecMonitor``). With
+    ``render_mode="rgb_array"``, :meth:`get_images` (SB3's ``render()``) gives each
+    sub-env's frame.
 
     Parameters
     ----------
@@ -102,10 +96,8 @@ class NativeVecEnv(VecEnv):
     def reset_infos(self) -> list[dict[str, Any]]:  # type: ignore[override]
         """Each sub-env's last reset info (after :meth:`reset` or an autoreset), as in SB3.
 
-        Built when read: a step only keeps the batched reset info of the rows
-        that ended (training never reads it), so reading gives the same dicts
-        as ``DummyVecEnv`` keeps. Read it through this attribute: the list is
-        brought up to date when it is read.
+        A step only keeps the batched reset info of the rows that ended (training never
+        reads it); reading this attribute builds the same dicts ``DummyVecEnv`` keeps.
         """
         for i, pending in enumerate(self._pending_reset):
             if pending is not None:
@@ -195,8 +187,8 @@ class NativeVecEnv(VecEnv):
 def _row_infos(info: dict[str, Any], rows: NDArray[np.int64]) -> list[dict[str, Any]]:
     """Sub-envs ``rows``' parts of a batched (reset) info, as their single envs give them.
 
-    The keys each row's ``_key`` mask marks; scalars as Python scalars, arrays
-    as rows of a fresh array (one gather per key, not per row).
+    The keys each row's ``_key`` mask marks; scalars as Python scalars, arrays as rows of
+    a fresh array (one gather per key, not per row).
     """
     columns: list[tuple[str, NDArray[np.bool_], list[Any]]] = []
     for key, val in info.items():
@@ -215,9 +207,9 @@ def _row_infos(info: dict[str, Any], rows: NDArray[np.int64]) -> list[dict[str, 
 def _step_info(info: dict[str, Any], dones: NDArray[np.bool_]) -> dict[str, Any]:
     """The batched info of the step itself for every row (SAME_STEP info, masks dropped).
 
-    Rows that ended report their new episode's reset info at the top level;
-    their step is in ``final_info``, which is put back in its place (in
-    ``info``'s own arrays: read the reset info first).
+    Rows that ended report their new episode's reset info at the top level; their step,
+    in ``final_info``, is put back in its place (in ``info``'s own arrays: read the reset
+    info first).
     """
     out = {key: val for key, val in info.items() if not key.startswith(("_", "final"))}
     if not dones.any():
@@ -242,8 +234,7 @@ def make_vec_env(
 ) -> VecEnv:
     """An SB3 ``VecEnv`` of an obsgym id: native (default) or SB3's ``DummyVecEnv``.
 
-    Both give the same episodes for the same seed: sub-env ``i`` is seeded
-    ``seed + i``.
+    Both give the same episodes for the same seed: sub-env ``i`` is seeded ``seed + i``.
     """
     if native:
         return NativeVecEnv(env_id, n_envs, seed=seed, env_kwargs=env_kwargs)

@@ -1,35 +1,25 @@
 """obsgym's transforms on a vector env: :class:`TransformVecEnv` and what an entry asks for.
 
-The transforms themselves (:mod:`train.sb3.transforms`) are the ones the
-Gymnasium wrappers of :mod:`train.sb3.gym_wrappers` run on a single env; here
-they run on all rows of obsgym's native vector env at once. Reward transforms
-are training only, observation and action transforms belong to the policy.
+The transform objects of :mod:`train.sb3.transforms` (the ones the Gymnasium wrappers
+of :mod:`train.sb3.gym_wrappers` run on one env) run here on all rows of obsgym's native
+vector env at once. Reward transforms are training only (evaluations score the env's
+MSE from ``info``, never rewards); observation and action transforms belong to the policy.
 
-Evaluation always scores the env's own MSE from ``info``, never these rewards.
-
-Under outliers (``obsgym/Outlier*``) the per-step reward
-``-||e||^2 / mse_ref`` of an estimator that follows an outlier is of order
-``-1e6`` while a good step earns about ``-1``: value targets span six decades
-and PPO's value loss is dominated by a handful of samples. A hyperparameter
-entry can ask for (rl-zoo3's ``env_wrapper`` key naming
-:class:`train.sb3.gym_wrappers.RewardTransformWrapper`, which runs the same
-transform as :class:`RewardTransform`; the older ``reward_transform: {type: log}``
-is still read)
+Under outliers (``obsgym/Outlier*``) the reward ``-||e||^2 / mse_ref`` of an estimator
+that follows an outlier is of order ``-1e6`` while a good step earns about ``-1``: value
+targets span six decades and a handful of samples dominate PPO's value loss. An entry can
+compress them (:class:`train.sb3.gym_wrappers.RewardTransformWrapper`, run here as
+:class:`RewardTransform`)
 
 ``{kind: log}``              ``r -> -log(1 - r)`` (-1 -> -0.69, -1e6 -> -13.8)
 ``{kind: clip, value: c}``   ``r -> max(r, -c)``
 ``{kind: scale, value: c}``  ``r -> c r``
 
-or ``normalize: {norm_obs: false, norm_reward: true}`` (SB3's ``VecNormalize``:
-rewards divided by the running standard deviation of the discounted return,
-which keeps the objective, the MSE, unchanged up to scale).
-
-A Gain env ends a diverged episode with the lump reward
-``-divergence_penalty * (horizon - k)``; the transforms treat it as
-``horizon - k`` steps of ``-divergence_penalty`` each, so compressing the
-rewards never makes diverging cheaper than it was.
-The reports and the evaluation callback read ``info`` (physical units), never
-these rewards.
+or normalise them (``normalize: {norm_obs: false, norm_reward: true}``: SB3's
+``VecNormalize`` divides by the running standard deviation of the discounted return,
+which keeps the MSE objective up to scale). A Gain env's divergence lump
+``-divergence_penalty * (horizon - k)`` is transformed as ``horizon - k`` steps of
+``-divergence_penalty``, so compressing the rewards never makes diverging cheaper.
 """
 
 from __future__ import annotations
@@ -43,7 +33,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 from obsgym.envs.vector import GainVectorEnv
 from train.config import import_class, zoo_entries
 from train.errors import ConfigError
-from train.sb3.gating import REWARD_KINDS
 from train.sb3.gym_wrappers import GYM_WRAPPERS
 from train.sb3.transforms import (
     BaselineGainT,
@@ -53,7 +42,6 @@ from train.sb3.transforms import (
     RewardTransformT,
     SensorGateT,
     Transform,
-    runner_gain,
 )
 
 __all__ = [
@@ -67,35 +55,25 @@ __all__ = [
     "make_policy_io",
     "make_reward_transform",
     "make_training_wrappers",
-    "runner_gain",
     "wrapper_chain",
 ]
-
-KINDS = REWARD_KINDS
-
-
-def _native_gain_env(venv: VecEnv) -> GainVectorEnv | None:
-    """The native :class:`~obsgym.envs.vector.GainVectorEnv` under an SB3 ``NativeVecEnv``."""
-    native = getattr(venv.unwrapped, "venv", None)
-    env = getattr(native, "unwrapped", None)
-    return env if isinstance(env, GainVectorEnv) else None
 
 
 class TransformVecEnv(VecEnvWrapper):
     """A :class:`~train.sb3.transforms.Transform` on every sub-env of obsgym's native vector env.
 
-    Subclasses name the transform (:attr:`transform_class`); keyword arguments
-    go to it. ``transform`` is the transform object (its state: gate filters,
-    baseline runners).
+    Subclasses name the transform (:attr:`transform_class`); keyword arguments go to
+    it. ``transform`` is the transform object (its state: gate filters, baseline runners).
     """
 
     transform_class: type[Transform] = Transform
 
     def __init__(self, venv: VecEnv, **kwargs: Any) -> None:
-        env = _native_gain_env(venv)
-        rows = None if env is None else GainRows(env, single=False)
+        # The native GainVectorEnv under an SB3 NativeVecEnv, if that is what venv wraps.
+        self.native: Any = venv.unwrapped
+        env = getattr(getattr(self.native, "venv", None), "unwrapped", None)
+        rows = GainRows(env, single=False) if isinstance(env, GainVectorEnv) else None
         self.transform = self.transform_class(rows, venv.num_envs, **kwargs)
-        self.native = venv.unwrapped
         super().__init__(
             venv,
             observation_space=self.transform.observation_space(venv.observation_space),
@@ -146,6 +124,80 @@ class RewardTransform(TransformVecEnv):
         super().__init__(venv, kind=kind, value=value)
 
 
+class InnovationLogTransform(TransformVecEnv):
+    """Gain envs: whitened, log-compressed innovations (:class:`.transforms.InnovationLogT`).
+
+    Policy input: training and evaluation both apply it (the run's config records it).
+    """
+
+    transform_class = InnovationLogT
+
+
+class SensorGate(TransformVecEnv):
+    """Gain envs with ``residual=True``: per-sensor gates (:class:`.transforms.SensorGateT`).
+
+    Policy output: training and evaluation both apply it.
+    """
+
+    transform_class = SensorGateT
+
+
+class BaselineGain(TransformVecEnv):
+    """Gain envs: corrections of a baseline's gain (:class:`~train.sb3.transforms.BaselineGainT`).
+
+    Policy output: training and evaluation both apply it.
+    """
+
+    transform_class = BaselineGainT
+
+
+class Chi2Gate(TransformVecEnv):
+    """Gain envs: down-weights of the chi-square gate's samples (:class:`.transforms.Chi2GateT`).
+
+    Policy input and output: training and evaluation both apply it. ``filter``,
+    ``threshold`` and ``P`` are the gated filter's design and covariances (N, n, n).
+    """
+
+    transform_class = Chi2GateT
+
+    @property
+    def filter(self) -> Any:
+        return self.transform.gate_filter.filter  # type: ignore[attr-defined]
+
+    @property
+    def threshold(self) -> float:
+        return self.transform.gate_filter.threshold  # type: ignore[attr-defined, no-any-return]
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.transform.gate_filter.P  # type: ignore[attr-defined, no-any-return]
+
+
+_TRANSFORMS: dict[str, dict[str, type[TransformVecEnv]]] = {
+    "obs_transform": {"innovation_log": InnovationLogTransform},
+    "action_transform": {
+        "sensor_gate": SensorGate,
+        "baseline_gain": BaselineGain,
+        "chi2_gate": Chi2Gate,
+    },
+}
+
+
+def _make(venv: VecEnv, spec: Any, what: str) -> VecEnv:
+    """Wrap ``venv`` in the ``what`` (``obs_transform``, ``action_transform``) ``spec`` names."""
+    table = _TRANSFORMS[what]
+    if spec is None or spec is False:
+        return venv
+    kind = spec.get("type") if isinstance(spec, dict) else spec
+    if kind not in table:
+        raise ConfigError(f"{what} must be one of {', '.join(table)}; got {spec!r}")
+    options = {k: v for k, v in spec.items() if k != "type"} if isinstance(spec, dict) else {}
+    try:
+        return table[kind](venv, **options)
+    except TypeError as err:
+        raise ConfigError(f"{what} {kind}: {err}") from err
+
+
 def make_reward_transform(venv: VecEnv, spec: Any) -> VecEnv:
     """Wrap ``venv`` as a hyperparameter entry's ``reward_transform`` asks (None: unchanged)."""
     if spec is None or spec is False:
@@ -160,90 +212,19 @@ def make_reward_transform(venv: VecEnv, spec: Any) -> VecEnv:
     return RewardTransform(venv, spec["type"], spec.get("value", 1.0))
 
 
-class InnovationLogTransform(TransformVecEnv):
-    """Gain envs: whitened, log-compressed innovations (:class:`.transforms.InnovationLogT`).
-
-    Part of the policy's input: training and evaluation both apply it (the run's
-    config records it).
-    """
-
-    transform_class = InnovationLogT
-
-
-class SensorGate(TransformVecEnv):
-    """Gain envs with ``residual=True``: per-sensor gates (:class:`.transforms.SensorGateT`).
-
-    Part of the policy's output: training and evaluation both apply it.
-    """
-
-    transform_class = SensorGateT
-
-
-class BaselineGain(TransformVecEnv):
-    """Gain envs: corrections of a baseline's gain (:class:`~train.sb3.transforms.BaselineGainT`).
-
-    Part of the policy's output: training and evaluation both apply it.
-    """
-
-    transform_class = BaselineGainT
-
-
-class Chi2Gate(TransformVecEnv):
-    """Gain envs: down-weights of the chi-square gate's samples (:class:`.transforms.Chi2GateT`).
-
-    Part of the policy's input and output: training and evaluation both apply it.
-    """
-
-    transform_class = Chi2GateT
-
-    # The gated filter's design and state, for the tests and the curious.
-    @property
-    def filter(self) -> Any:
-        return self.transform.filter  # type: ignore[attr-defined]
-
-    @property
-    def threshold(self) -> float:
-        return self.transform.threshold  # type: ignore[attr-defined, no-any-return]
-
-    @property
-    def P(self) -> np.ndarray:
-        return self.transform.P  # type: ignore[attr-defined, no-any-return]
-
-
-OBS_TRANSFORMS = {"innovation_log": InnovationLogTransform}
-ACTION_TRANSFORMS = {
-    "sensor_gate": SensorGate,
-    "baseline_gain": BaselineGain,
-    "chi2_gate": Chi2Gate,
-}
-
-
-def _make(venv: VecEnv, spec: Any, table: dict[str, Any], what: str) -> VecEnv:
-    if spec is None or spec is False:
-        return venv
-    kind = spec.get("type") if isinstance(spec, dict) else spec
-    if kind not in table:
-        raise ConfigError(f"{what} must be one of {', '.join(table)}; got {spec!r}")
-    options = {k: v for k, v in spec.items() if k != "type"} if isinstance(spec, dict) else {}
-    try:
-        return table[kind](venv, **options)
-    except TypeError as err:
-        raise ConfigError(f"{what} {kind}: {err}") from err
-
-
 def make_obs_transform(venv: VecEnv, spec: Any) -> VecEnv:
     """Wrap ``venv`` as a hyperparameter entry's ``obs_transform`` asks (None: unchanged)."""
-    return _make(venv, spec, OBS_TRANSFORMS, "obs_transform")
+    return _make(venv, spec, "obs_transform")
 
 
 def wrapper_chain(hyperparams: dict[str, Any] | None) -> list[tuple[str, Any]]:
     """The wrappers of an entry as ``(slot, spec)`` pairs, innermost first.
 
-    ``env_wrapper`` entries (obsgym's Gymnasium wrappers, :data:`GYM_WRAPPERS`)
-    become their native counterparts: slot ``action_transform``,
-    ``obs_transform`` or ``reward_transform`` with the spec of
-    :func:`make_policy_io`'s old keys; then those old keys, in that order; then
-    ``vec_env_wrapper`` classes (slot ``vec_env_wrapper``, spec ``(class, kwargs)``).
+    ``env_wrapper`` entries (obsgym's Gymnasium wrappers, :data:`GYM_WRAPPERS`) become
+    their native counterparts: slot ``action_transform``, ``obs_transform`` or
+    ``reward_transform`` with the spec of those keys of an entry; then those keys, in
+    that order; then ``vec_env_wrapper`` classes (slot ``vec_env_wrapper``, spec
+    ``(class, kwargs)``).
     """
     hp = hyperparams or {}
     chain: list[tuple[str, Any]] = []
@@ -262,31 +243,26 @@ def wrapper_chain(hyperparams: dict[str, Any] | None) -> list[tuple[str, Any]]:
     return chain
 
 
-def _apply(venv: VecEnv, slot: str, spec: Any) -> VecEnv:
-    if slot == "action_transform":
-        return _make(venv, spec, ACTION_TRANSFORMS, "action_transform")
-    if slot == "obs_transform":
-        return make_obs_transform(venv, spec)
-    if slot == "reward_transform":
-        return make_reward_transform(venv, spec)
-    cls, kwargs = spec
-    return cls(venv, **kwargs)  # type: ignore[no-any-return]
+def _wrap(venv: VecEnv, hyperparams: dict[str, Any] | None, training: bool) -> VecEnv:
+    for slot, spec in wrapper_chain(hyperparams):
+        if slot == "vec_env_wrapper":
+            cls, kwargs = spec
+            venv = cls(venv, **kwargs)
+        elif slot == "reward_transform":
+            venv = make_reward_transform(venv, spec) if training else venv
+        else:
+            venv = _make(venv, spec, slot)
+    return venv
 
 
 def make_policy_io(venv: VecEnv, hyperparams: dict[str, Any] | None) -> VecEnv:
     """The wrappers that belong to the policy (all but the reward transforms) of an entry.
 
-    Training and every evaluation of the model apply the same ones
-    (:func:`wrapper_chain`, in its order).
+    Training and every evaluation of the model apply the same ones (:func:`wrapper_chain`).
     """
-    for slot, spec in wrapper_chain(hyperparams):
-        if slot != "reward_transform":
-            venv = _apply(venv, slot, spec)
-    return venv
+    return _wrap(venv, hyperparams, training=False)
 
 
 def make_training_wrappers(venv: VecEnv, hyperparams: dict[str, Any] | None) -> VecEnv:
     """Every wrapper of an entry, the training-only reward transforms included, in order."""
-    for slot, spec in wrapper_chain(hyperparams):
-        venv = _apply(venv, slot, spec)
-    return venv
+    return _wrap(venv, hyperparams, training=True)

@@ -1,17 +1,16 @@
 """The MSE-in-dB evaluation callback for rl-zoo3's ``callback:`` key.
 
-rl-zoo3 builds a callback from its dotted name and keyword arguments only,
-before the model exists::
+rl-zoo3 builds a callback from its dotted name and keyword arguments, before the model
+exists::
 
     callback:
       - train.sb3.zoo_callback.ZooMSEEvalCallback: {eval_freq: 20000, n_eval_episodes: 64}
 
-:class:`ZooMSEEvalCallback` reads the rest from the training env when training
-starts: the id and its kwargs (``spec``), obsgym's wrappers of the policy
-(:attr:`train.sb3.gym_wrappers.ObsgymWrapper.obsgym_wrappers`) and the model's
-``VecNormalize``, and then evaluates exactly as ``obsgym train`` does
-(:class:`train.sb3.callbacks.MSEEvalCallback`: validation seeds, obsgym's
-native vector env, ``eval/mse_db`` and its interval in the logger).
+:class:`ZooMSEEvalCallback` reads the rest from the training env when training starts
+(the id and kwargs of its ``spec``, the policy's obsgym wrappers,
+:attr:`train.sb3.gym_wrappers.ObsgymWrapper.obsgym_wrappers`, the model's
+``VecNormalize``) and evaluates as ``obsgym train`` does
+(:class:`train.sb3.callbacks.MSEEvalCallback`).
 """
 
 from __future__ import annotations
@@ -28,14 +27,14 @@ __all__ = ["ZooMSEEvalCallback"]
 class ZooMSEEvalCallback(MSEEvalCallback):
     """MSE evaluation of an rl-zoo3 (or any SB3) run on an obsgym id.
 
-    rl-zoo3 keeps its own ``best_model.zip`` (highest mean reward): the model of
-    lowest validation MSE is ``best_mse_model.pt`` in ``log_path``.
+    rl-zoo3 keeps its own ``best_model.zip`` (highest mean reward); the model of lowest
+    validation MSE is ``best_mse_model.pt`` in ``log_path``.
 
     Parameters
     ----------
     eval_freq : int, optional
-        Total env steps between evaluations (divided by the training env's
-        ``n_envs``); default a tenth of the budget, at least 10 000.
+        Total env steps between evaluations (divided by the training env's ``n_envs``);
+        default a tenth of the budget, at least 10 000.
     n_eval_episodes : int
         Validation episodes per evaluation (seeds ``seed, seed + 1, ...``).
     seed : int
