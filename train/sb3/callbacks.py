@@ -118,9 +118,6 @@ class MSEEvalCallback(BaseCallback):
     #: Defer an evaluation due inside an on-policy rollout to the next rollout's start.
     defer_to_rollout_start = True
 
-    def _defers(self) -> bool:
-        return self.defer_to_rollout_start and isinstance(self.model, OnPolicyAlgorithm)
-
     def _on_rollout_start(self) -> None:
         if self._due:
             self._due = False
@@ -130,7 +127,7 @@ class MSEEvalCallback(BaseCallback):
         if self.eval_freq > 0 and self.n_calls % self.eval_freq == 0:
             if self.budget is not None and self.model.num_timesteps >= self.budget:
                 return True  # the final evaluation scores this model
-            if self._defers():
+            if self.defer_to_rollout_start and isinstance(self.model, OnPolicyAlgorithm):
                 self._due = True
             else:
                 self.evaluate()

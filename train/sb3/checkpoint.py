@@ -258,25 +258,25 @@ def load_model_state(
 
 
 # ------------------------------------------------------------------------ normaliser
+#: The float settings of ``VecNormalize`` saved with its statistics.
+_SETTINGS = ("clip_obs", "clip_reward", "gamma", "epsilon")
+
+
 def save_normalizer(normalizer: Any, path: str | Path) -> None:
     """Save ``VecNormalize`` statistics and settings as an ``.npz`` (atomic, no pickle)."""
     arrays: dict[str, Any] = {
-        "norm_obs": np.bool_(normalizer.norm_obs),
-        "norm_reward": np.bool_(normalizer.norm_reward),
-        "clip_obs": np.float64(normalizer.clip_obs),
-        "clip_reward": np.float64(normalizer.clip_reward),
-        "gamma": np.float64(normalizer.gamma),
-        "epsilon": np.float64(normalizer.epsilon),
-        "ret_mean": np.asarray(normalizer.ret_rms.mean, dtype=np.float64),
-        "ret_var": np.asarray(normalizer.ret_rms.var, dtype=np.float64),
-        "ret_count": np.float64(normalizer.ret_rms.count),
+        **{key: np.bool_(getattr(normalizer, key)) for key in ("norm_obs", "norm_reward")},
+        **{key: np.float64(getattr(normalizer, key)) for key in _SETTINGS},
     }
+    stats = {"ret": normalizer.ret_rms}
     if normalizer.norm_obs:
         if not isinstance(normalizer.obs_rms, RunningMeanStd):
             raise TypeError("only Box observations can be normalised and saved without pickle")
-        arrays["obs_mean"] = np.asarray(normalizer.obs_rms.mean, dtype=np.float64)
-        arrays["obs_var"] = np.asarray(normalizer.obs_rms.var, dtype=np.float64)
-        arrays["obs_count"] = np.float64(normalizer.obs_rms.count)
+        stats["obs"] = normalizer.obs_rms
+    for prefix, rms in stats.items():
+        arrays[f"{prefix}_mean"] = np.asarray(rms.mean, dtype=np.float64)
+        arrays[f"{prefix}_var"] = np.asarray(rms.var, dtype=np.float64)
+        arrays[f"{prefix}_count"] = np.float64(rms.count)
     with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
@@ -334,12 +334,11 @@ def load_normalizer_stats(normalizer: Any, path: str | Path) -> None:
                     f"observation statistics must have shape {normalizer.obs_rms.mean.shape}; "
                     f"got {a['obs_mean'].shape}"
                 )
-            normalizer.obs_rms.mean = a["obs_mean"].astype(np.float64)
-            normalizer.obs_rms.var = a["obs_var"].astype(np.float64)
-            normalizer.obs_rms.count = float(a["obs_count"])
-        normalizer.ret_rms.mean = a["ret_mean"].astype(np.float64)
-        normalizer.ret_rms.var = a["ret_var"].astype(np.float64)
-        normalizer.ret_rms.count = float(a["ret_count"])
+        stats = [("obs", normalizer.obs_rms)] if normalizer.norm_obs else []
+        for prefix, rms in [*stats, ("ret", normalizer.ret_rms)]:
+            rms.mean = a[f"{prefix}_mean"].astype(np.float64)
+            rms.var = a[f"{prefix}_var"].astype(np.float64)
+            rms.count = float(a[f"{prefix}_count"])
     except (KeyError, ValueError) as err:
         raise RunFolderError(f"{path}: not VecNormalize statistics of this env ({err})") from None
 
@@ -359,10 +358,7 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
             training=training,
             norm_obs=settings["norm_obs"],
             norm_reward=settings["norm_reward"] and training,
-            clip_obs=settings["clip_obs"],
-            clip_reward=settings["clip_reward"],
-            gamma=settings["gamma"],
-            epsilon=settings["epsilon"],
+            **{key: settings[key] for key in _SETTINGS},
         )
     except (KeyError, ValueError) as err:
         raise RunFolderError(f"{path}: not VecNormalize statistics ({err})") from None

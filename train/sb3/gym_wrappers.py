@@ -1,22 +1,20 @@
 """obsgym's transforms as Gymnasium wrappers: any Gain env, any VecEnv, rl-zoo3's ``env_wrapper``.
 
-The transforms of :mod:`train.sb3.transforms` (the very objects that
-:mod:`train.sb3.wrappers` runs on obsgym's vector env) as ``gym.Wrapper`` s of one
-env (:class:`TransformWrapper`: a batch of one row), reading it through the
-public observer view :meth:`~obsgym.envs.gain.GainEnv.observer_step` /
-:attr:`~obsgym.envs.gain.GainEnv.gain_layout`. A hyperparameter entry names them
-with rl-zoo3's key, innermost first::
+The transforms of :mod:`train.sb3.transforms` (the objects :mod:`train.sb3.wrappers` runs
+on obsgym's vector env) as ``gym.Wrapper`` s of one env (:class:`TransformWrapper`: a
+batch of one row, read through :meth:`~obsgym.envs.gain.GainEnv.observer_step` and
+:attr:`~obsgym.envs.gain.GainEnv.gain_layout`). An entry names them with rl-zoo3's key,
+innermost first::
 
     env_wrapper:
       - train.sb3.gym_wrappers.Chi2GateWrapper: {baseline: robust_chi2, dead_zone: 0.2}
       - train.sb3.gym_wrappers.InnovationLogWrapper
       - train.sb3.gym_wrappers.RewardTransformWrapper: {kind: log}
 
-rl-zoo3 applies them to every sub-env (``make_vec_env(wrapper_class=...)``);
-``obsgym train`` runs the same transform on all rows of its own vector env
-(:meth:`ObsgymWrapper.native_spec` names it). ``RewardTransformWrapper`` is
-training-only (obsgym's evaluations skip it); the other two belong to the
-policy (training and evaluation).
+rl-zoo3 applies them to every sub-env (``make_vec_env(wrapper_class=...)``); ``obsgym
+train`` runs the same transform on all rows of its vector env
+(:meth:`ObsgymWrapper.native_spec`). ``RewardTransformWrapper`` is training-only
+(obsgym's evaluations skip it); the other two belong to the policy.
 """
 
 from __future__ import annotations
@@ -49,8 +47,10 @@ class ObsgymWrapper(gym.Wrapper[ObsType, Any, ObsType, Any]):
     Attributes
     ----------
     native : str
-        The :mod:`train.sb3.wrappers` spec this wrapper is on a native vector env
+        The :mod:`train.sb3.wrappers` slot of the native counterpart
         (``"action_transform"``, ``"obs_transform"`` or ``"reward_transform"``).
+    native_type : str
+        The counterpart's ``type`` in that slot (its spec: ``type`` and the kwargs).
     training_only : bool
         Evaluations leave it out (reward transforms).
     wrapper_kwargs : dict
@@ -58,6 +58,7 @@ class ObsgymWrapper(gym.Wrapper[ObsType, Any, ObsType, Any]):
     """
 
     native: ClassVar[str]
+    native_type: ClassVar[str]
     training_only: ClassVar[bool] = False
 
     def __init__(self, env: gym.Env[Any, Any], **kwargs: Any) -> None:
@@ -79,7 +80,7 @@ class ObsgymWrapper(gym.Wrapper[ObsType, Any, ObsType, Any]):
 
     @classmethod
     def _native_spec(cls, kwargs: dict[str, Any]) -> tuple[str, Any]:
-        raise NotImplementedError
+        return cls.native, {"type": cls.native_type, **kwargs}
 
     @property
     def obsgym_wrappers(self) -> list[dict[str, Any]]:
@@ -170,11 +171,8 @@ class InnovationLogWrapper(TransformWrapper):
     """Gain envs: whitened, log-compressed innovations (:class:`.transforms.InnovationLogT`)."""
 
     native = "obs_transform"
+    native_type = "innovation_log"
     transform_class = InnovationLogT
-
-    @classmethod
-    def _native_spec(cls, kwargs: dict[str, Any]) -> tuple[str, Any]:
-        return cls.native, "innovation_log"
 
     def __init__(self, env: gym.Env[Any, Any]) -> None:
         super().__init__(env)
@@ -190,11 +188,8 @@ class Chi2GateWrapper(TransformWrapper):
     """
 
     native = "action_transform"
+    native_type = "chi2_gate"
     transform_class = Chi2GateT
-
-    @classmethod
-    def _native_spec(cls, kwargs: dict[str, Any]) -> tuple[str, Any]:
-        return cls.native, {"type": "chi2_gate", **kwargs}
 
     def __init__(
         self,
@@ -204,10 +199,6 @@ class Chi2GateWrapper(TransformWrapper):
         reward: str = "env",
     ) -> None:
         super().__init__(env, baseline=baseline, dead_zone=dead_zone, reward=reward)
-
-    @property
-    def gate_filter(self) -> Any:
-        return self.transform.gate_filter  # type: ignore[attr-defined]
 
 
 #: The wrappers ``obsgym train`` maps to its native vector env, by class.

@@ -1,11 +1,10 @@
 """An Optuna search space for PPO on obsgym's ids (``obsgym sweep --search optuna``, rl-zoo3).
 
-rl-zoo3's own PPO sampler draws ``gamma`` in ``[0.97, 0.9999]`` and never
-``log_std_init``; on obsgym neither fits: an estimate's effect on future errors
-is short-lived (the shipped entries use ``gamma = 0.5``, and 0 for Estimate ids,
-where the action never changes the future) and SB3's default exploration
-(``log_std_init = 0``: gains of the size of the whole action box) learns
-nothing. This space:
+rl-zoo3's PPO sampler draws ``gamma`` in ``[0.97, 0.9999]`` and never ``log_std_init``;
+neither fits obsgym: an estimate's effect on future errors is short-lived (the shipped
+entries use ``gamma = 0.5``, 0 for Estimate ids, where the action never changes the
+future) and SB3's default exploration (``log_std_init = 0``: gains the size of the whole
+action box) learns nothing. This space:
 
 ===================  ==========================================  =====================
 raw parameter         distribution                                hyperparameter
@@ -28,22 +27,21 @@ raw parameter         distribution                                hyperparameter
 
 Three ways in:
 
-- :func:`sample_ppo_params` ``(trial, env_id=None) -> dict``: a hyperparameter
-  entry's keys in obsgym's form (``policy_kwargs``, ``env_kwargs``), merged into
-  the shipped entry by ``obsgym sweep --search optuna`` (and
-  :func:`train.runs.config.resolve_run_config`'s ``hyperparams``).
-- :func:`zoo_sample_ppo_params` and :func:`convert_ppo_params`: the signatures of
-  rl-zoo3's ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER`` registries;
-  :func:`register_with_zoo` puts them in place of zoo's PPO ones.
-- ``python -m train.sb3.optuna_space <rl_zoo3.train arguments>``: registers them
-  and runs rl-zoo3's training script, so ``-optimize`` searches this space::
+- :func:`sample_ppo_params` ``(trial, env_id=None) -> dict``: an entry's keys in obsgym's
+  form (``policy_kwargs``, ``env_kwargs``), merged into the shipped entry by ``obsgym
+  sweep --search optuna`` (:func:`train.runs.config.resolve_run_config`'s ``hyperparams``).
+- :func:`zoo_sample_ppo_params` and :func:`convert_ppo_params`, with the signatures of
+  rl-zoo3's ``HYPERPARAMS_SAMPLER`` / ``HYPERPARAMS_CONVERTER``; :func:`register_with_zoo`
+  puts them in place of zoo's PPO ones.
+- ``python -m train.sb3.optuna_space <rl_zoo3.train arguments>`` registers them and runs
+  rl-zoo3's training script, so ``-optimize`` searches this space::
 
       python -m train.sb3.optuna_space --algo ppo --env obsgym/LTIGain-v0 \\
           --gym-packages obsgym --conf-file train/hyperparams/ppo.yml \\
           -optimize --n-trials 20 -n 100000 --sampler tpe --pruner median
 
-rl-zoo3's objective passes a sample to the algorithm only, so under zoo the gain
-scale is not sampled; fix it with ``--env-kwargs gain_scale:4.0``.
+rl-zoo3's objective passes a sample to the algorithm only: under zoo fix the gain scale
+with ``--env-kwargs gain_scale:4.0``.
 """
 
 from __future__ import annotations
@@ -70,12 +68,6 @@ NET_ARCHS: dict[str, dict[str, list[int]]] = {
     "small": {"pi": [64, 64], "vf": [64, 64]},
     "medium": {"pi": [256, 256], "vf": [256, 256]},
 }
-
-
-def _is_gain_id(env_id: str | None) -> bool:
-    if env_id is None:
-        return True
-    return env_info(env_id).kind == "gain"
 
 
 def suggest_ppo_params(trial: Any, gain: bool = True) -> dict[str, Any]:
@@ -150,7 +142,8 @@ def sample_ppo_params(trial: Any, env_id: str | None = None) -> dict[str, Any]:
         (``log_std_init``, ``net_arch``) and, for Gain ids, ``env_kwargs.gain_scale``.
         Merge it into the entry (nested mappings key by key).
     """
-    return convert_ppo_params(suggest_ppo_params(trial, gain=_is_gain_id(env_id)))
+    gain = env_id is None or env_info(env_id).kind == "gain"
+    return convert_ppo_params(suggest_ppo_params(trial, gain=gain))
 
 
 def zoo_sample_ppo_params(

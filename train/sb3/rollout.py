@@ -94,11 +94,8 @@ class EpisodeRecorder(VecEnvWrapper):
         out: dict[str, NDArray[Any]] = {}
         for key in (*RECORDED, "reward"):
             arr = np.stack([s[key] for s in steps], axis=1)
-            if arr.dtype == bool:
-                arr = arr & active.reshape(active.shape + (1,) * (arr.ndim - 2))
-            else:
-                arr = np.where(active.reshape(active.shape + (1,) * (arr.ndim - 2)), arr, np.nan)
-            out[key] = arr
+            keep = active.reshape(active.shape + (1,) * (arr.ndim - 2))
+            out[key] = arr & keep if arr.dtype == bool else np.where(keep, arr, np.nan)
         out["length"] = active.sum(axis=1)
         out["diverged"] = np.any(
             np.stack([s["diverged"] & s["active"] for s in steps], axis=1), axis=1
