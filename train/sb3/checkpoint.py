@@ -1,32 +1,24 @@
 """Saving and loading SB3 agents without pickle: tensors and arrays only, rebuilt from config.
 
-Stable-Baselines3's ``model.zip`` holds cloudpickled objects (the learning-rate
-schedule, the spaces, ...) and ``VecNormalize.save`` pickles the whole wrapper,
-so loading either runs whatever code the file names. A run folder of obsgym
-holds no pickle at all:
+SB3's ``model.zip`` holds cloudpickled objects (schedules, spaces, ...) and
+``VecNormalize.save`` pickles the wrapper, so loading either runs whatever code the
+file names. An obsgym run folder holds no pickle:
 
 ``model.pt`` / ``best_model.pt``
-    ``torch.save`` of a dict of plain values and tensors: the state dict of
-    the policy (:meth:`BaseAlgorithm.get_parameters` without the optimisers,
-    which only the training state ``train_state.pt`` holds), SB3's extra torch
-    variables (SAC's ``log_ent_coef``), the observation and action spaces as
-    bounds, and the step and update counters. It is read with
-    ``torch.load(weights_only=True)``, which refuses anything but tensors and
-    primitive containers.
+    ``torch.save`` of plain values and tensors, read with ``torch.load(weights_only=True)``:
+    the policy's state dict (:meth:`BaseAlgorithm.get_parameters` without the optimisers,
+    which only ``train_state.pt`` holds), SB3's extra torch variables (SAC's
+    ``log_ent_coef``), the spaces as bounds, the step and update counters.
 ``vecnormalize.npz``
-    The running mean, variance and count of ``VecNormalize`` and its settings,
-    read with ``numpy.load(allow_pickle=False)``.
+    ``VecNormalize``'s running mean, variance, count and settings, read with
+    ``numpy.load(allow_pickle=False)``.
 
-The algorithm itself is rebuilt from the run's ``config.yml``
-(:func:`train.sb3.algorithms.build_algo_kwargs`: algorithm, policy,
-``policy_kwargs``, schedules, action noise) and then receives the tensors, so
-nothing in the folder decides which code runs. Every file is written through
-:func:`train.io.atomic_write`.
-
-Runs written before this format (``model.zip``, ``vecnormalize.pkl``) are
-refused with :class:`RunFolderError`; :func:`load_legacy_model` and
-:func:`load_legacy_normalizer` read them only when the caller opts in
-(``--trust-pickle``), with a warning.
+The algorithm is rebuilt from the run's ``config.yml``
+(:func:`train.sb3.algorithms.build_algo_kwargs`) and then receives the tensors, so nothing
+in the folder decides which code runs. Files are written through :func:`train.io.atomic_write`.
+Pickle-based files (``model.zip``, ``vecnormalize.pkl``: older runs, rl-zoo, plain SB3)
+are refused with :class:`RunFolderError` unless the caller opts in (``--trust-pickle``,
+:func:`load_legacy_model`, :func:`load_legacy_normalizer`), with a warning.
 """
 
 from __future__ import annotations
@@ -85,7 +77,6 @@ BEST_NORMALIZER_FILE = "best_vecnormalize.npz"
 LEGACY_FILES = ("model.zip", "best_model.zip", "vecnormalize.pkl")
 
 
-
 # ------------------------------------------------------------------------- low level
 def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
     """The arrays of an ``.npz`` file, read with ``allow_pickle=False``.
@@ -108,7 +99,6 @@ def load_arrays(path: str | Path) -> dict[str, np.ndarray]:
 
 
 def _space_to_state(space: Any, what: str) -> dict[str, Any]:
-
     if not isinstance(space, spaces.Box):
         raise TypeError(f"{what} must be a Box to be saved without pickle; got {space}")
     return {
@@ -120,7 +110,6 @@ def _space_to_state(space: Any, what: str) -> dict[str, Any]:
 
 
 def _space_from_state(state: Any, path: Path, what: str) -> Any:
-
     if not isinstance(state, dict) or state.get("type") != "Box":
         raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r}")
     dtype = np.dtype(str(state["dtype"]))
@@ -194,7 +183,6 @@ def load_model(path: str | Path, config: RunConfig, *, env: Any = None, device: 
         If the file is unreadable, holds anything but tensors and plain
         values, was saved by another algorithm, or does not fit the config.
     """
-
     path = Path(path)
     return model_from_state(load_state(path), config, path, env=env, device=device)
 
@@ -270,26 +258,25 @@ def load_model_state(
 
 
 # ------------------------------------------------------------------------ normaliser
+#: The float settings of ``VecNormalize`` saved with its statistics.
+_SETTINGS = ("clip_obs", "clip_reward", "gamma", "epsilon")
+
+
 def save_normalizer(normalizer: Any, path: str | Path) -> None:
     """Save ``VecNormalize`` statistics and settings as an ``.npz`` (atomic, no pickle)."""
-
     arrays: dict[str, Any] = {
-        "norm_obs": np.bool_(normalizer.norm_obs),
-        "norm_reward": np.bool_(normalizer.norm_reward),
-        "clip_obs": np.float64(normalizer.clip_obs),
-        "clip_reward": np.float64(normalizer.clip_reward),
-        "gamma": np.float64(normalizer.gamma),
-        "epsilon": np.float64(normalizer.epsilon),
-        "ret_mean": np.asarray(normalizer.ret_rms.mean, dtype=np.float64),
-        "ret_var": np.asarray(normalizer.ret_rms.var, dtype=np.float64),
-        "ret_count": np.float64(normalizer.ret_rms.count),
+        **{key: np.bool_(getattr(normalizer, key)) for key in ("norm_obs", "norm_reward")},
+        **{key: np.float64(getattr(normalizer, key)) for key in _SETTINGS},
     }
+    stats = {"ret": normalizer.ret_rms}
     if normalizer.norm_obs:
         if not isinstance(normalizer.obs_rms, RunningMeanStd):
             raise TypeError("only Box observations can be normalised and saved without pickle")
-        arrays["obs_mean"] = np.asarray(normalizer.obs_rms.mean, dtype=np.float64)
-        arrays["obs_var"] = np.asarray(normalizer.obs_rms.var, dtype=np.float64)
-        arrays["obs_count"] = np.float64(normalizer.obs_rms.count)
+        stats["obs"] = normalizer.obs_rms
+    for prefix, rms in stats.items():
+        arrays[f"{prefix}_mean"] = np.asarray(rms.mean, dtype=np.float64)
+        arrays[f"{prefix}_var"] = np.asarray(rms.var, dtype=np.float64)
+        arrays[f"{prefix}_count"] = np.float64(rms.count)
     with writing(path), atomic_write(path) as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
 
@@ -347,12 +334,11 @@ def load_normalizer_stats(normalizer: Any, path: str | Path) -> None:
                     f"observation statistics must have shape {normalizer.obs_rms.mean.shape}; "
                     f"got {a['obs_mean'].shape}"
                 )
-            normalizer.obs_rms.mean = a["obs_mean"].astype(np.float64)
-            normalizer.obs_rms.var = a["obs_var"].astype(np.float64)
-            normalizer.obs_rms.count = float(a["obs_count"])
-        normalizer.ret_rms.mean = a["ret_mean"].astype(np.float64)
-        normalizer.ret_rms.var = a["ret_var"].astype(np.float64)
-        normalizer.ret_rms.count = float(a["ret_count"])
+        stats = [("obs", normalizer.obs_rms)] if normalizer.norm_obs else []
+        for prefix, rms in [*stats, ("ret", normalizer.ret_rms)]:
+            rms.mean = a[f"{prefix}_mean"].astype(np.float64)
+            rms.var = a[f"{prefix}_var"].astype(np.float64)
+            rms.count = float(a[f"{prefix}_count"])
     except (KeyError, ValueError) as err:
         raise RunFolderError(f"{path}: not VecNormalize statistics of this env ({err})") from None
 
@@ -363,7 +349,6 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
     ``training=False`` (evaluation): statistics frozen, rewards untouched.
     ``training=True``: statistics keep updating, rewards normalised as saved.
     """
-
     path = Path(path)
     a = load_arrays(path)
     settings = normalizer_settings(path, a)
@@ -373,10 +358,7 @@ def load_normalizer(path: str | Path, venv: Any, *, training: bool = False) -> A
             training=training,
             norm_obs=settings["norm_obs"],
             norm_reward=settings["norm_reward"] and training,
-            clip_obs=settings["clip_obs"],
-            clip_reward=settings["clip_reward"],
-            gamma=settings["gamma"],
-            epsilon=settings["epsilon"],
+            **{key: settings[key] for key in _SETTINGS},
         )
     except (KeyError, ValueError) as err:
         raise RunFolderError(f"{path}: not VecNormalize statistics ({err})") from None
@@ -430,7 +412,13 @@ def load_replay_state(model: Any, state: dict[str, Any], path: Path) -> None:
 
 
 # ---------------------------------------------------------------------- legacy runs
-def _legacy_warning(path: Path) -> None:
+def _trust(path: Path, what: str, trust_pickle: bool) -> None:
+    """Refuse the pickle ``path`` (``what`` it is) unless ``trust_pickle``; else warn."""
+    if not trust_pickle:
+        raise RunFolderError(
+            f"{path} is {what}: loading it could run code from the folder; "
+            "retrain the run, or pass --trust-pickle if you trust its source"
+        )
     warnings.warn(
         f"unpickling {path} (--trust-pickle): this runs any code the file names; "
         "do it only for run folders from a source you trust",
@@ -440,27 +428,15 @@ def _legacy_warning(path: Path) -> None:
 
 def load_legacy_model(path: str | Path, algo: str, *, trust_pickle: bool = False) -> Any:
     """An SB3 ``.zip`` model through SB3's own ``load`` (unpickles), only if ``trust_pickle``."""
-
     path = Path(path)
-    if not trust_pickle:
-        raise RunFolderError(
-            f"{path} is a pickle-based SB3 file: loading it could run code from the folder; "
-            "retrain the run, or pass --trust-pickle if you trust its source"
-        )
-    _legacy_warning(path)
+    _trust(path, "a pickle-based SB3 file", trust_pickle)
     return algo_class(algo).load(str(path), device="cpu")
 
 
 def load_legacy_normalizer(path: str | Path, venv: Any, *, trust_pickle: bool = False) -> Any:
     """A pickled ``VecNormalize`` (``vecnormalize.pkl``), frozen, only if ``trust_pickle``."""
-
     path = Path(path)
-    if not trust_pickle:
-        raise RunFolderError(
-            f"{path} is a pickled VecNormalize: loading it could run code from the folder; "
-            "retrain the run, or pass --trust-pickle if you trust its source"
-        )
-    _legacy_warning(path)
+    _trust(path, "a pickled VecNormalize", trust_pickle)
     normalizer = VecNormalize.load(str(path), venv)
     normalizer.training, normalizer.norm_reward = False, False
     return normalizer
