@@ -21,8 +21,12 @@ import pytest
 import obsgym
 from train.cli import main
 from train.evaluation.aggregate import iqm, stratified_bootstrap_ci
+from train.evaluation.engine import score_id
+from train.evaluation.evaluate import agent_candidate
+from train.evaluation.improvement import verdict
 from train.evaluation.render import fmt
 from train.evaluation.report import run_report
+from train.evaluation.runs import load_run
 from train.io import slug
 from train.runs.config import resolve_run_config
 from train.sb3.train import train_run
@@ -146,6 +150,40 @@ def test_learned_rows_are_report_numbers_aggregated_over_seeds(tiny: dict[str, P
              for d in (tiny["ppo0"], tiny["ppo1"])]  # fmt: skip
     assert ppo["train_time_s"] == pytest.approx(float(np.mean(times)))
     assert math.isfinite(gru["train_time_s"])
+
+
+def test_the_answer_row_is_its_closed_form(tiny: dict[str, Path]) -> None:
+    """Bound, best classical, best learned and P(learned better) from the engine's rows."""
+    out = tiny["root"] / "docs"
+    data = json.loads((out / "leaderboard" / "leaderboard.json").read_text())
+    page = (out / "leaderboard.md").read_text(encoding="utf-8")
+    answers = {a["env_id"]: a for a in data["answers"]}
+    assert list(answers) == data["ids"]
+    a = answers["obsgym/LTIGain-v0"]
+    rows = [r for r in data["rows"] if r["env_id"] == "obsgym/LTIGain-v0"]
+    baselines = [r for r in rows if r["kind"] == "baseline"]
+    best = min(baselines, key=lambda r: r["mse_db"])
+    (ppo,) = [r for r in rows if r["kind"] == "learned"]
+    assert (a["classical"], a["classical_db"]) == (best["entry"], best["mse_db"])
+    assert (a["learned"], a["learned_db"], a["n_seeds"]) == (ppo["entry"], ppo["mse_db"], 2)
+    # P(learned better): the paired win rate of the two seeds' episodes, ties counted half
+    runs = [load_run(tiny["ppo0"]), load_run(tiny["ppo1"])]
+    scores = score_id("LTIGain-v0", EPISODES, candidates=[agent_candidate(r) for r in runs],
+                      names=[best["entry"]])  # fmt: skip
+    learned = np.stack([r.ratios for r in scores.rows if r.kind == "agent"])
+    classical = scores.find(best["entry"]).ratios
+    wins = (learned < classical) + 0.5 * (learned == classical)
+    assert a["p_improvement"] == pytest.approx(float(wins.mean()), abs=1e-12)
+    assert a["p_low"] <= a["p_improvement"] <= a["p_high"]
+    assert a["verdict"] == verdict(a["p_low"], a["p_high"])
+    assert a["bound"] == "mse_ref" or a["bound_db"] <= a["classical_db"]
+    assert answers["obsgym/LTIEstimate-v0"]["n_seeds"] == 1
+    assert answers["obsgym/OutlierGain-v0"]["verdict"] == "no learned entry"
+    # on the page: the summary table (one line per id) above the sections, and the profile
+    summary = page[page.index("## Does a learned estimator"):page.index("## obsgym/")]
+    assert all(f"| {env_id} |" in summary for env_id in data["ids"])
+    assert (out / "leaderboard" / "profile.png").stat().st_size > 1000
+    assert "](leaderboard/profile.png)" in summary
 
 
 def test_bad_inputs_are_one_line(tiny: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:

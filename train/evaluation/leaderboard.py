@@ -15,6 +15,12 @@ engine (:func:`train.evaluation.engine.score_id`) on the id's seeded report epis
 - on ids with unknowns, the gap closed of :meth:`train.evaluation.engine.Scores.gap_closed`
   (where defined) and the gap to the Bayes bound of MSE dB, where the id has one.
 
+Above the sections, one :class:`Answer` per id: the bound, the best implementable classical
+estimator, the best learned entry (IQM with its interval), the probability that the learned
+entry beats the classical one on a report episode with its interval and verdict
+(:mod:`train.evaluation.improvement`), and a performance profile across ids of the
+distance to each id's bound.
+
 :func:`build_leaderboard` computes a :class:`Leaderboard`; :func:`write_leaderboard`
 writes the Markdown page, its data (CSV and JSON, every number of the page) and one bar
 chart per id. The page names the commit, the machine, the date and the command that
@@ -34,6 +40,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+from numpy.typing import NDArray
 
 import obsgym
 from obsgym.envs import SCENARIO_KWARGS
@@ -42,8 +49,14 @@ from train.errors import ConfigError
 from train.evaluation.aggregate import config_key, iqm, stratified_bootstrap_ci
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, Scores, check_episodes, score_id
 from train.evaluation.evaluate import agent_candidate, collect_runs
+from train.evaluation.improvement import (
+    Improvement,
+    performance_profile,
+    probability_of_improvement,
+)
 from train.evaluation.render import (
     Bar,
+    _plt,
     bar_chart,
     fenced,
     fmt,
@@ -51,15 +64,18 @@ from train.evaluation.render import (
     fmt_percent,
     fmt_time,
     md,
+    save_figure,
     write_csv,
 )
 from train.evaluation.runs import SavedRun
 from train.io import jsonable, slug, write_json, write_text
 
 __all__ = [
-    "MAX_TRAIN_TIME_S", "Entry", "Leaderboard", "Provenance", "build_leaderboard", "provenance",
-    "write_leaderboard",
+    "MAX_TRAIN_TIME_S", "Answer", "Entry", "Leaderboard", "Provenance", "build_leaderboard",
+    "profile_figure", "provenance", "write_leaderboard",
 ]  # fmt: skip
+
+FloatArray = NDArray[np.float64]
 
 #: The kind of a learned entry (the others are the engine's ``baseline`` and ``bound``).
 LEARNED = "learned"
@@ -127,6 +143,49 @@ class Entry:
 
 
 @dataclass(frozen=True)
+class Answer:
+    """The summary row of one id: does its best learned entry beat its best classical one?
+
+    Attributes
+    ----------
+    env_id : str
+    bound, bound_db : str, float
+        The id's bound of MSE dB (its Bayes bound, else its best clairvoyant row, else the
+        reference ``mse_ref`` itself at 0 dB).
+    classical, classical_db : str, float
+        The best (lowest MSE dB) implementable baseline.
+    learned, learned_db, learned_low_db, learned_high_db : str, float, float, float
+        The best learned entry (IQM over seeds and its 95 % interval); ``""`` and NaN
+        where the id has none.
+    n_seeds : int
+    p_improvement, p_low, p_high : float
+        Probability that the learned entry's error is below the classical one's on a report
+        episode (paired episodes, all seeds), with its 95 % interval; NaN without an entry.
+    verdict : str
+        ``"learned better"``, ``"classical better"``, ``"no difference at 95 %"``, or
+        ``"no learned entry"``.
+    seed_to_bound_db : tuple of float
+        Each seed's MSE dB minus ``bound_db`` (the runs of the performance profile).
+    """
+
+    env_id: str
+    bound: str
+    bound_db: float
+    classical: str
+    classical_db: float
+    learned: str = ""
+    learned_db: float = math.nan
+    learned_low_db: float = math.nan
+    learned_high_db: float = math.nan
+    n_seeds: int = 0
+    p_improvement: float = math.nan
+    p_low: float = math.nan
+    p_high: float = math.nan
+    verdict: str = "no learned entry"
+    seed_to_bound_db: tuple[float, ...] = ()
+
+
+@dataclass(frozen=True)
 class Provenance:
     """Where and how a leaderboard was made."""
 
@@ -154,6 +213,8 @@ class Leaderboard:
         Run folders left out, and why.
     notes : tuple of (str, str)
         Run folders used with a value shown as unknown, and why.
+    answers : tuple of Answer
+        The summary row of each id, in the order of ``ids``.
     """
 
     ids: tuple[str, ...]
@@ -163,6 +224,7 @@ class Leaderboard:
     provenance: Provenance
     skipped: tuple[tuple[str, str], ...] = field(default=())
     notes: tuple[tuple[str, str], ...] = field(default=())
+    answers: tuple[Answer, ...] = field(default=())
 
     def rows_of(self, env_id: str) -> list[Entry]:
         """The rows of one id, best (lowest MSE dB) first."""
@@ -233,8 +295,13 @@ def train_time(run: SavedRun) -> tuple[float, str]:
 
 
 # ------------------------------------------------------------------- scoring
-def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float]) -> list[Entry]:
-    """The baseline and bound rows of ``scores``, and its agents grouped into learned entries."""
+def _entries(
+    scores: Scores, runs: dict[str, SavedRun], times: dict[str, float]
+) -> tuple[list[Entry], dict[str, FloatArray]]:
+    """The baseline and bound rows of ``scores``, and its agents grouped into learned entries.
+
+    Also returns each learned entry's per-episode ratios, shape ``(n_seeds, n_episodes)``.
+    """
     bound = scores.bound("mse")
     bound_db = bound.mse_db if bound is not None else math.nan
     out = []
@@ -248,16 +315,18 @@ def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float])
                 to_bayes_db=st.to_bound_mse.delta_db if st.to_bound_mse else math.nan,
                 scored_on=r.scored_on, description=r.description,
             ))  # fmt: skip
-    groups: dict[tuple[str, str], list[tuple[SavedRun, float, str]]] = {}
+    groups: dict[tuple[str, str], list[tuple[SavedRun, float, str, FloatArray]]] = {}
     for r in scores.rows:
         if r.kind == "agent":
             run = runs[r.name]
             groups.setdefault((run.algo, config_key(run.config)), []).append(
-                (run, r.mse_db, r.scored_on)
+                (run, r.mse_db, r.scored_on, r.ratios)
             )
+    ratios: dict[str, FloatArray] = {}
     for (algo, key), items in sorted(groups.items()):
         items.sort(key=lambda it: it[0].config.seed)
-        dbs = [db for _, db, _ in items]
+        dbs = [it[1] for it in items]
+        ratios[f"{algo} [{key}]"] = np.stack([it[3] for it in items])
         centre = float(iqm(dbs))  # with its 95 % stratified-bootstrap interval (NaN: one seed)
         lo, hi = stratified_bootstrap_ci(dbs, iqm)[:2] if len(dbs) > 1 else (math.nan, math.nan)
         secs = [times[str(it[0].path)] for it in items]
@@ -272,7 +341,37 @@ def _entries(scores: Scores, runs: dict[str, SavedRun], times: dict[str, float])
             scored_on=items[0][2], description=f"{algo}, {steps} training steps per seed",
             runs=tuple(_shown(it[0].path) for it in items),
         ))  # fmt: skip
-    return out
+    return out, ratios
+
+
+def _bound(scores: Scores) -> tuple[str, float]:
+    """The id's bound of MSE dB: its Bayes bound, else its best clairvoyant row, else 0 dB."""
+    bayes = scores.bound("mse")
+    if bayes is not None:
+        return bayes.name, scores.stats(bayes).mse_db
+    clairvoyant = [r for r in scores.rows if r.kind == "bound" and r.bound_of is None]
+    if clairvoyant:
+        best = min(clairvoyant, key=lambda r: scores.stats(r).mse_db)
+        return best.name, scores.stats(best).mse_db
+    return "mse_ref", 0.0
+
+
+def _answer(scores: Scores, entries: list[Entry], ratios: dict[str, FloatArray]) -> Answer:
+    """The summary row of one id (see :class:`Answer`)."""
+    bound, bound_db = _bound(scores)
+    implementable = [r for r in scores.rows if r.kind == "baseline"]
+    classical = min(implementable, key=lambda r: scores.stats(r).mse_db)
+    classical_db = scores.stats(classical).mse_db
+    learned = [e for e in entries if e.kind == LEARNED and math.isfinite(e.mse_db)]
+    if not learned:
+        return Answer(scores.env_id, bound, bound_db, classical.name, classical_db)
+    best = min(learned, key=lambda e: e.mse_db)
+    imp: Improvement = probability_of_improvement(ratios[best.entry], classical.ratios)
+    return Answer(
+        scores.env_id, bound, bound_db, classical.name, classical_db, best.entry, best.mse_db,
+        best.ci_low_db, best.ci_high_db, best.n_seeds, imp.p, imp.low, imp.high, imp.verdict,
+        tuple(db - bound_db for db in best.seed_mse_db),
+    )
 
 
 def build_leaderboard(
@@ -331,6 +430,7 @@ def build_leaderboard(
         left.append((_shown(c.name), reason))
 
     rows: list[Entry] = []
+    answers: list[Answer] = []
     cache: dict[Any, Any] = {}
     for env_id in ids:
         mine = []
@@ -342,11 +442,13 @@ def build_leaderboard(
         if progress is not None:
             progress(f"{env_id}: baselines and {len(mine)} run(s)")
         scores = score_id(env_id, n_episodes, seed, candidates=mine, cache=cache, skip=skip)
-        rows += _entries(scores, by_name, times)
+        entries, ratios = _entries(scores, by_name, times)
+        rows += entries
+        answers.append(_answer(scores, entries, ratios))
     left += [(_shown(run.path), f"its id {run.env_id} is not among the ids of the leaderboard")
              for run in runs if run.env_id not in ids]  # fmt: skip
     return Leaderboard(ids, tuple(rows), n_episodes, seed, provenance(command), tuple(left),
-                       tuple(notes))  # fmt: skip
+                       tuple(notes), tuple(answers))  # fmt: skip
 
 
 # ------------------------------------------------------------------- writing
@@ -356,7 +458,86 @@ def _interval(e: Entry) -> str:
     return fmt_interval(e.ci_low_db, e.ci_high_db)
 
 
-def _page(board: Leaderboard, data_dir: str, charts: dict[str, str]) -> list[str]:
+#: Thresholds of the performance profile, dB above the bound.
+PROFILE_TAU = np.linspace(0.0, 10.0, 201)
+
+
+def profile_figure(answers: Sequence[Answer], path: Path) -> str | None:
+    """The performance profile across ids of the best learned and best classical entries.
+
+    For each family, the fraction of runs within ``tau`` dB of their id's bound (each id
+    weighted equally; the classical estimator is one run per id), with its 95 %
+    stratified-bootstrap band; only ids with a learned entry. Returns the file name, or
+    None if no id has one.
+    """
+    shown = [a for a in answers if a.seed_to_bound_db]
+    if not shown:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(7, 4))
+    families = (
+        ("best learned entry", "tab:blue", [np.array(a.seed_to_bound_db) for a in shown]),
+        ("best classical estimator", "tab:orange",
+         [np.array([a.classical_db - a.bound_db]) for a in shown]),
+    )  # fmt: skip
+    for label, color, distances in families:
+        prof = performance_profile([np.where(np.isnan(d), np.inf, d) for d in distances],
+                                   PROFILE_TAU)  # fmt: skip
+        ax.plot(prof.tau, prof.fraction, color=color, label=label)
+        ax.fill_between(prof.tau, prof.low, prof.high, color=color, alpha=0.2, lw=0)
+    ax.set_xlabel("distance to the id's bound, dB (tau)")
+    ax.set_ylabel("fraction of runs within tau")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_title(f"Performance profile over {len(shown)} ids (bands: 95 % stratified bootstrap)",
+                 fontsize=10)  # fmt: skip
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def _answers(board: Leaderboard, profile: str | None) -> list[str]:
+    """The summary table: one row per id answering the page's question."""
+    lines = [
+        "## Does a learned estimator beat the observers?",
+        "",
+        "Per id: the bound of MSE dB (the Bayes bound on ids with unknowns where there is "
+        "one, else the clairvoyant filter), the best implementable classical estimator, the "
+        "best learned entry (IQM over seeds, 95 % stratified-bootstrap interval), and the "
+        "probability that the learned entry's error is below the classical one's on a report "
+        "episode (ties count half; 95 % stratified bootstrap over seeds and episodes). The "
+        "verdict reads that interval against 1/2. **Lower dB is better.**",
+        "",
+        "| id | bound dB | best classical dB | best learned dB (IQM) | seeds "
+        "| P(learned better) | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for a in board.answers:
+        bound = f"{fmt(a.bound_db)} ({md(a.bound)})"
+        classical = f"{fmt(a.classical_db)} ({md(a.classical)})"
+        if a.learned:
+            ci = (f" {fmt_interval(a.learned_low_db, a.learned_high_db)}"
+                  if math.isfinite(a.learned_low_db) else "")  # fmt: skip
+            learned = f"{fmt(a.learned_db)}{ci} ({md(a.learned.split(' [')[0])})"
+            p = f"{a.p_improvement:.2f} [{a.p_low:.2f}, {a.p_high:.2f}]"
+            seeds = str(a.n_seeds)
+        else:
+            learned, p, seeds = "none", "", ""
+        lines.append(f"| {md(a.env_id)} | {bound} | {classical} | {learned} | {seeds} | {p} "
+                     f"| {a.verdict} |")  # fmt: skip
+    if profile is not None:
+        lines += [
+            "",
+            "The performance profile: for each distance tau to the bound, the fraction of runs "
+            "within tau dB of their id's bound, each id weighted equally (higher is better).",
+            "",
+            f"![performance profile]({md(profile)})",
+        ]
+    return [*lines, ""]
+
+
+def _page(
+    board: Leaderboard, data_dir: str, charts: dict[str, str], profile: str | None = None
+) -> list[str]:
     p = board.provenance
     last = board.seed + board.n_episodes - 1
     lines = [
@@ -387,6 +568,7 @@ def _page(board: Leaderboard, data_dir: str, charts: dict[str, str]) -> list[str
         "`(dB_kalman - dB) / (dB_kalman - dB_kalman_oracle)`. Gap to Bayes: the MSE dB "
         "minus that of the Bayes bound of MSE dB.",
         "",
+        *(_answers(board, profile) if board.answers else []),
     ]
     for env_id in board.ids:
         rows = board.rows_of(env_id)
@@ -436,6 +618,8 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
             file = bar_chart(bars, f"{env_id} ({board.n_episodes} episodes)",
                              data / f"{slug(env_id)}.png")  # fmt: skip
             charts[env_id] = f"{name}/{file}"
+        drawn = profile_figure(board.answers, data / "profile.png")
+        profile = f"{name}/{drawn}" if drawn else None
         flat = [{k: " ".join(map(str, v)) if isinstance(v, tuple) else v
                  for k, v in asdict(r).items()} for r in board.rows]  # fmt: skip
         write_csv(data / "leaderboard.csv", flat, FIELDS)
@@ -445,10 +629,11 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
             "rows": [asdict(r) for r in board.rows],
             "skipped": [{"path": p, "reason": why} for p, why in board.skipped],
             "notes": [{"path": p, "reason": why} for p, why in board.notes],
+            "answers": [asdict(a) for a in board.answers],
         }  # fmt: skip
         write_json(data / "leaderboard.json", jsonable(doc))
         page = out / f"{name}.md"
-        write_text(page, "\n".join(_page(board, name, charts)) + "\n")
+        write_text(page, "\n".join(_page(board, name, charts, profile)) + "\n")
     except OSError as err:
         where = err.filename or str(out)
         raise ConfigError(f"the leaderboard must be writable at {where}; "
