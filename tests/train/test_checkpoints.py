@@ -22,7 +22,7 @@ import pytest
 import torch
 
 from train import cli
-from train.config import MSE_CALLBACK
+from train.names import MSE_CALLBACK
 from train.runs.checkpoint import STATE_FILE
 from train.runs.files import load_state
 

@@ -13,7 +13,8 @@ import yaml
 import obsgym
 from obsgym.registration import ENV_SPECS
 from train import cli
-from train.config import ALGOS, hyperparams_path, parse_assignments, resolve_env_id
+from train.assignments import parse_assignments
+from train.config import ALGOS, hyperparams_path, resolve_env_id
 from train.errors import ConfigError, UnknownEnvError
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -232,15 +233,6 @@ USER_ERRORS = {
     "negative-linear-schedule": (
         lambda t: ["train", "--algo", "sac", "--hyperparams", "learning_rate=lin_-1e-3"],
         r"learning_rate must be > 0; got 'lin_-1e-3'",
-    ),
-    "n-eval-episodes-0-in-file": (
-        lambda t: [
-            "train",
-            "--hyperparams-file",
-            _bad_file(t, b"default:\n  n_timesteps: 64\n  n_eval_episodes: 0\n"),
-        ],
-        r"n_eval_episodes is no longer read in ppo hyperparameters; got n_eval_episodes: 0 "
-        r"\(write callback: .*ZooMSEEvalCallback",
     ),
     "unwritable-runs-dir": (
         lambda t: ["train", "--runs-dir", _bad_file(t, b"x") + "/runs"],

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
 
-from train.config import ConfigError
+from train.errors import ConfigError
 from train.sb3.gym_wrappers import Chi2GateWrapper, InnovationLogWrapper, RewardTransformWrapper
 from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import make_training_wrappers

@@ -13,10 +13,10 @@ import torch
 import yaml
 
 from train import cli
-from train.config import ALLOWED_NAMES, MSE_CALLBACK, import_class
 from train.errors import ConfigError, RunFolderError
 from train.evaluation.evaluate import evaluate_run
 from train.evaluation.runs import load_run, scan_runs
+from train.names import ALLOWED_NAMES, MSE_CALLBACK, import_class
 from train.runs.config import RunConfig, read_run_config, resolve_run_config
 from train.sb3.rollout import summarize
 from train.sb3.train import train_run
@@ -99,7 +99,7 @@ def test_a_name_outside_the_allowlist_is_refused_before_any_import(monkeypatch):
     ):
         import_class("pydoc.pipepager", "vec_env_wrapper")
     assert imported == []
-    assert import_class.__module__ == "train.config"
+    assert import_class.__module__ == "train.names"
     assert "gymnasium.wrappers.TimeLimit" in ALLOWED_NAMES
     # No wrapper that writes files or takes a callable.
     for name in ("RecordVideo", "TransformObservation", "VecMonitor", "VecVideoRecorder"):
@@ -469,7 +469,6 @@ def test_a_1500_deep_runs_tree_is_scanned(deep_root, tmp_path, capsys, command):
             _set("hyperparams.policy_kwargs", {"net_arch": [10**9]}),
             r"net_arch widths must be integers in \[1, 4096\]",
         ),
-        (_set("hyperparams.eval_freq", 64), r"eval_freq is no longer read .*ZooMSEEvalCallback"),
     ],
 )
 def test_each_fault_names_its_key(good_run, tmp_path, change, match):
@@ -493,14 +492,6 @@ def test_the_config_round_trips_and_is_frozen(good_run):
     assert config.as_dict()["env_id"] == config.env_id == "obsgym/LTIGain-v0"
     with pytest.raises(AttributeError):
         config.seed = 2  # type: ignore[misc]
-
-
-@pytest.mark.parametrize(
-    "key", ["action_transform", "obs_transform", "reward_transform", "eval_freq", "n_eval_episodes"]
-)
-def test_the_older_keys_are_refused_with_their_replacement(key):
-    with pytest.raises(RunFolderError, match=rf"{key} is no longer read .*\(write .+\)"):
-        resolve_run_config("ppo", "LTIGain-v0", hyperparams={key: 1})
 
 
 def test_normalize_with_a_bogus_key_is_one_line(capsys, tmp_path):

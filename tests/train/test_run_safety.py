@@ -25,8 +25,8 @@ from stable_baselines3.common.logger import TensorBoardOutputFormat
 
 import train.io
 from train import cli
-from train.config import MSE_CALLBACK
 from train.errors import RunFolderError
+from train.names import MSE_CALLBACK
 from train.runs.lock import run_folder_lock
 
 ROOT = Path(__file__).resolve().parents[2]

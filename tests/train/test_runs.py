@@ -21,11 +21,11 @@ import torch
 import yaml
 
 from train import cli
-from train.config import MSE_CALLBACK
 from train.errors import RunFolderError
 from train.evaluation.evaluate import evaluate_run, load_run, scan_runs
 from train.evaluation.report import run_report
 from train.io import atomic_write, write_json
+from train.names import MSE_CALLBACK
 from train.runs.config import resolve_run_config, validate_config
 from train.runs.lifecycle import new_run_dir
 from train.sb3 import checkpoint

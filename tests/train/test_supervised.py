@@ -207,7 +207,7 @@ def test_bad_hyperparameters_refused_before_any_folder(
 
 def test_cuda_without_a_gpu_is_a_clear_error(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(torch.cuda, "is_available", lambda: False)
-    from train.config import ConfigError
+    from train.errors import ConfigError
 
     with pytest.raises(ConfigError, match="device must be a GPU torch can see for --device cuda"):
         resolve_device("cuda")

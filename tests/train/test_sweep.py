@@ -14,8 +14,9 @@ from pathlib import Path
 
 import pytest
 
+from train.assignments import parse_assignments
 from train.cli import build_parser, main
-from train.config import ConfigError, parse_assignments
+from train.errors import ConfigError
 from train.sweep.grid import (
     SweepSpec,
     config_id,

@@ -21,7 +21,7 @@ from pathlib import Path
 import pytest
 
 from train.cli import main
-from train.config import ConfigError
+from train.errors import ConfigError
 from train.sweep.grid import SweepSpec, expand, spec_from_flags
 from train.sweep.records import DONE, SweepRecords
 
@@ -32,7 +32,7 @@ POPEN = "{subprocess.Popen: {args: 'touch MARKER', shell: true}}"
 @pytest.fixture(autouse=True)
 def _no_admitted_names(monkeypatch: pytest.MonkeyPatch) -> None:
     """A trusted name is admitted for the rest of its process: each test starts without any."""
-    monkeypatch.setattr("train.config._ADMITTED", set())
+    monkeypatch.setattr("train.names._ADMITTED", set())
 
 
 def _sweep(capsys: pytest.CaptureFixture[str], *argv: str) -> tuple[int, str]:
@@ -365,7 +365,7 @@ def test_trust_code_reaches_the_worker_through_its_config(
     pytest.importorskip("ray.tune")
     import ray.tune
 
-    from train.config import ALLOWED_NAMES
+    from train.names import ALLOWED_NAMES
     from train.sweep.trial import run_trial
 
     stop = "stable_baselines3.common.callbacks.StopTrainingOnMaxEpisodes"
@@ -375,7 +375,7 @@ def test_trust_code_reaches_the_worker_through_its_config(
           "batch_size=64", "n_epochs=1"]  # fmt: skip
     spec = spec_from_flags(["LTIGain-v0"], ["ppo"], ["0"], hp, timesteps=256,
                            runs_dir=str(tmp_path), name="t", trust=True)  # fmt: skip
-    monkeypatch.setattr("train.config._ADMITTED", set())  # a new worker process admits nothing
+    monkeypatch.setattr("train.names._ADMITTED", set())  # a new worker process admits nothing
     (trial,) = expand(spec)
     reports: list[dict] = []
     monkeypatch.setattr(ray.tune, "report", reports.append)

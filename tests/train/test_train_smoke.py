@@ -11,8 +11,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from train.config import MSE_CALLBACK, VALIDATION_SEED
+from train.config import VALIDATION_SEED
 from train.evaluation.evaluate import find_runs, load_run
+from train.names import MSE_CALLBACK
 from train.sb3.rollout import rollout, summarize
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -17,9 +17,9 @@ import torch
 
 import train.io
 from train import cli
-from train.config import MSE_CALLBACK
 from train.errors import RunFolderBusyError, RunWriteError
 from train.evaluation.evaluate import load_run
+from train.names import MSE_CALLBACK
 from train.runs.config import resolve_run_config
 from train.runs.interrupts import TrainingInterrupted
 from train.runs.lock import run_folder_lock

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import VecEnvWrapper
 
-from train.config import ConfigError
+from train.errors import ConfigError
 from train.sb3.vec_env import NativeVecEnv
 from train.sb3.wrappers import RewardTransform, make_reward_transform
 

@@ -15,7 +15,10 @@ import pytest
 import yaml
 
 import obsgym
-from train.config import ALGOS, ZOO_ALGOS, ConfigError, eval_settings, hyperparams_path, zoo_entries
+from train.config import ALGOS, ZOO_ALGOS, hyperparams_path
+from train.entries import eval_settings
+from train.errors import ConfigError
+from train.names import zoo_entries
 from train.runs.config import resolve_run_config
 from train.sb3.train import algo_class, build_algo_kwargs, make_training_env
 from train.sb3.zoo_callback import ZooMSEEvalCallback
@@ -128,59 +131,12 @@ def test_shipped_files_use_only_keys_zoo_reads():
                 assert name.startswith("train.sb3.gym_wrappers."), name
 
 
-# Entries as the files held them before (obsgym's own keys): obsgym train refuses them.
-LEGACY = {
-    "obsgym/OutlierGain-v0": """
-n_envs: 8
-n_timesteps: !!float 1e6
-n_eval_episodes: 200
-policy: MlpPolicy
-env_kwargs: {history: 2, gain_scale: 10.0}
-normalize: {norm_obs: false, norm_reward: true}
-obs_transform: innovation_log
-action_transform: {type: chi2_gate, baseline: robust_chi2, dead_zone: 0.2, reward: residual}
-n_steps: 256
-batch_size: 256
-n_epochs: 10
-gamma: 0.5
-gae_lambda: 0.9
-learning_rate: !!float 1e-4
-ent_coef: 0.0
-policy_kwargs: {log_std_init: -2.0, net_arch: [64, 64]}
-""",
-    "obsgym/MultirateGain-v0": """
-n_envs: 8
-n_timesteps: !!float 3e6
-policy: MlpPolicy
-env_kwargs: {history: 4}
-reward_transform: {type: log}
-n_steps: 256
-batch_size: 256
-n_epochs: 10
-gamma: 0.5
-gae_lambda: 0.9
-learning_rate: !!float 3e-4
-ent_coef: 0.0
-policy_kwargs: {log_std_init: -2.5, net_arch: [64, 64]}
-""",
-}
-
-
 def _stack(venv) -> list[type]:
     out = []
     while hasattr(venv, "venv"):
         out.append(type(venv))
         venv = venv.venv
     return [*out, type(venv)]
-
-
-@pytest.mark.parametrize("env_id", sorted(LEGACY))
-def test_obsgym_train_refuses_the_older_entries_naming_the_replacement(env_id, tmp_path):
-    old_file = tmp_path / "ppo.yml"
-    old_file.write_text(yaml.safe_dump({env_id: yaml.safe_load(LEGACY[env_id])}))
-    resolve_run_config("ppo", env_id)  # the shipped, zoo-valid entry
-    with pytest.raises(ConfigError, match=r" is no longer read in ppo hyperparameters; .*\(write "):
-        resolve_run_config("ppo", env_id, hyperparams_file=old_file)
 
 
 def test_bad_zoo_entries_are_clear_errors(tmp_path):

@@ -10,6 +10,7 @@ import argparse
 from pathlib import Path
 from typing import Any
 
+from train.assignments import parse_assignments
 from train.commands.extras import CommandInterrupted, require_extra
 from train.commands.options import (
     DEFAULT_ENV,
@@ -18,7 +19,7 @@ from train.commands.options import (
     add_progress_option,
     integer_arg,
 )
-from train.config import ALGOS, parse_assignments
+from train.config import ALGOS
 from train.io import check_writable_dir
 from train.runs.config import CHECKPOINT_EVERY_S, RunConfig, resolve_run_config
 from train.runs.hyperparams import SUPERVISED_ALGOS

@@ -19,7 +19,7 @@ from typing import Any
 from baselines.errors import ObsGymError
 from obsgym.reference import EstimatorSpec
 from obsgym.registration import ENV_SPECS
-from train.config import REPORT_SEED, closest, resolve_env_id
+from train.config import REPORT_SEED, resolve_env_id
 from train.errors import ConfigError, RunFolderError
 from train.evaluation.engine import DEFAULT_EPISODES, Candidate, baseline_specs, score_id
 from train.evaluation.runs import (
@@ -30,6 +30,7 @@ from train.evaluation.runs import (
     load_run,
     scan_runs,
 )
+from train.names import closest
 from train.sb3.rollout import Rollout, rollout
 from train.supervised.evaluate import evaluate_supervised
 

@@ -198,7 +198,7 @@ def run_report(
     """Score baselines and models on ``env_ids``, write the report; returns ``report.md``.
 
     ``trust`` admits the wrapper and callback names of run folders outside
-    :data:`train.config.ALLOWED_NAMES` (``--trust-code``). A run that cannot be loaded or
+    :data:`train.names.ALLOWED_NAMES` (``--trust-code``). A run that cannot be loaded or
     evaluated is skipped with a one-line warning on stderr and listed in a "Skipped runs"
     section; the report is written all the same.
 

@@ -4,7 +4,7 @@ A run folder is validated against one schema before anything is built from it:
 
 - ``config.yml`` through :func:`train.runs.config.read_run_config` (the
   :class:`~train.runs.config.RunConfig` schema: ids, seeds, hyperparameters, the
-  names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` unless
+  names of wrappers and callbacks from :data:`train.names.ALLOWED_NAMES` unless
   ``trust``), read with a size and alias limit;
 - ``result.json`` and ``eval_history.json`` (:func:`train.runs.records.read_result`,
   :func:`~train.runs.records.read_history`);
@@ -432,7 +432,7 @@ def load_zoo_run(
     trust_pickle : bool
         Allow reading ``vecnormalize.pkl`` (only needed when observations are normalised).
     trust : bool
-        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`.
+        Admit wrapper and callback names outside :data:`train.names.ALLOWED_NAMES`.
 
     Raises
     ------
@@ -493,7 +493,7 @@ def load_run(
         Allow a pickle-based run (``model.zip``, ``vecnormalize.pkl``) to be
         read by unpickling, with a warning. Off: such a run is refused.
     trust : bool
-        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`
+        Admit wrapper and callback names outside :data:`train.names.ALLOWED_NAMES`
         (``--trust-code``). Off: such a name is refused before anything is imported.
 
     Raises

@@ -147,7 +147,7 @@ def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfi
 
     ``algo`` is obsgym's name (``recurrent-ppo`` for ``ppo_lstm``); ``env_kwargs``
     are the command line's (``--env-kwargs``) if given, else the entry's. The
-    names of wrappers and callbacks resolve from :data:`train.config.ALLOWED_NAMES`
+    names of wrappers and callbacks resolve from :data:`train.names.ALLOWED_NAMES`
     only, unless ``trust``.
 
     Raises

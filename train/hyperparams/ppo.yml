@@ -2,7 +2,7 @@
 # (python -m rl_zoo3.train --algo ppo --env obsgym/LTIGain-v0 --gym-packages obsgym
 #  --conf-file train/hyperparams/ppo.yml) and read by `obsgym train`.
 #
-# Besides PPO's own arguments an entry holds only keys rl-zoo3 reads (train/config.py):
+# Besides PPO's own arguments an entry holds only keys rl-zoo3 reads (train/entries.py):
 # n_envs, n_timesteps, policy, env_kwargs, normalize (VecNormalize arguments),
 # env_wrapper (obsgym's Gymnasium wrappers, train/sb3/gym_wrappers.py, innermost first:
 # rl-zoo3 wraps every sub-env with them, `obsgym train` runs their native counterparts)

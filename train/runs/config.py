@@ -15,7 +15,7 @@ The schema: ``algo`` one of :data:`train.config.ALGOS` or the supervised ones;
 mapping: for SB3 with a ``policy`` of the algorithm, ``policy_kwargs`` a mapping with
 layer widths in [1, :data:`MAX_UNITS`], ``normalize`` a bool or ``VecNormalize``'s
 keyword arguments, the ranges of :func:`train.config.validate_hyperparams` and the
-names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` (or
+names of wrappers and callbacks from :data:`train.names.ALLOWED_NAMES` (or
 ``trust``); for kalmannet and gru the keys and ranges of
 :func:`train.runs.hyperparams.check_hyperparams`.
 """
@@ -29,22 +29,18 @@ from pathlib import Path
 from typing import Any
 
 import obsgym
+from train.assignments import merge
 from train.config import (
     ALGOS,
     DEFAULT_POLICY,
     VALIDATION_SEED,
-    as_integer,
     check_env_kwargs,
-    check_names,
-    closest,
-    eval_settings,
     hyperparams_path,
-    load_hyperparams,
-    merge,
     resolve_env_id,
-    validate_hyperparams,
 )
+from train.entries import as_integer, eval_settings, load_hyperparams, validate_hyperparams
 from train.errors import ConfigError, RunFolderError
+from train.names import check_names, closest
 from train.runs.hyperparams import (
     SUPERVISED_ALGOS,
     check_hyperparams,
@@ -268,7 +264,7 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
     data : Any
         The mapping; keys outside :class:`RunConfig`'s fields are ignored.
     trust : bool
-        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`.
+        Admit wrapper and callback names outside :data:`train.names.ALLOWED_NAMES`.
     need_budget : bool
         Require ``n_timesteps`` (rl-zoo3 runs may leave it out: then 0).
 
@@ -416,7 +412,7 @@ def resolve_run_config(
     checkpoint_every : float
         Wall-clock seconds between two checkpoints (:data:`CHECKPOINT_EVERY_S`).
     trust : bool
-        Admit wrapper and callback names outside :data:`train.config.ALLOWED_NAMES`
+        Admit wrapper and callback names outside :data:`train.names.ALLOWED_NAMES`
         (``--trust-code``).
 
     Raises

@@ -37,7 +37,8 @@ from typing import Any
 
 import yaml
 
-from train.config import HYPERPARAMS_DIR, merge, numbers
+from train.assignments import merge, numbers
+from train.config import HYPERPARAMS_DIR
 from train.errors import ConfigError
 
 __all__ = [

@@ -52,16 +52,10 @@ from stable_baselines3.common.vec_env import VecEnvWrapper, VecMonitor, VecNorma
 from torch.distributions import Distribution
 from tqdm.rich import tqdm
 
-from train.config import (
-    ALGOS,
-    DEFAULT_POLICY,
-    MSE_CALLBACK,
-    VALIDATION_SEED,
-    eval_settings,
-    import_class,
-    zoo_entries,
-)
+from train.config import ALGOS, DEFAULT_POLICY, VALIDATION_SEED
+from train.entries import eval_settings
 from train.errors import ConfigError, RunFolderError
+from train.names import MSE_CALLBACK, import_class, zoo_entries
 from train.runs import lifecycle
 from train.runs.checkpoint import random_state, set_random_state
 from train.runs.config import RunConfig
@@ -487,7 +481,7 @@ def resume_run(
 
     The resumed run ends with the weights of the uninterrupted one; TensorBoard
     appends to the same log. ``trust`` admits wrapper and callback names outside
-    :data:`train.config.ALLOWED_NAMES` (``--trust-code``).
+    :data:`train.names.ALLOWED_NAMES` (``--trust-code``).
 
     Raises
     ------

@@ -41,8 +41,8 @@ from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvStepReturn
 
 from obsgym.envs.vector import GainVectorEnv
-from train.config import import_class, zoo_entries
 from train.errors import ConfigError
+from train.names import import_class, zoo_entries
 from train.sb3.gating import REWARD_KINDS
 from train.sb3.gym_wrappers import GYM_WRAPPERS
 from train.sb3.transforms import (

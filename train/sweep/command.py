@@ -8,7 +8,7 @@ names), the ``--resume`` folder, Ray being installed, ``--num-cpus`` and the
 Each gets one line naming it.
 
 Names of classes (callbacks, wrappers) resolve from the project's allowlist
-(:func:`train.config.import_class`) unless ``--trust-code`` is given: the
+(:func:`train.names.import_class`) unless ``--trust-code`` is given: the
 records of ``--resume`` are files, and a file never runs code by itself.
 
 The driver starts a watchdog (:mod:`train.sweep.reaper`) so that the
@@ -24,7 +24,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from train.config import ALGOS, parse_assignments
+from train.assignments import parse_assignments
+from train.config import ALGOS
 from train.errors import ConfigError, RunFolderError
 from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.sweep.grid import (

@@ -21,7 +21,7 @@ the configurations are their product (``gamma=0.5|0.9 n_epochs=5|10``: four).
 :func:`validate` resolves every trial of the grid as its worker will
 (:func:`check_trials`: the trainer's own checks of hyperparameters and env
 keywords, and every class the entry names through the allowlist of
-:func:`train.config.check_name`), so no bad trial reaches Ray.
+:func:`train.names.check_name`), so no bad trial reaches Ray.
 """
 
 from __future__ import annotations
@@ -37,18 +37,12 @@ from typing import Any
 
 import yaml
 
-from train.config import (
-    ALGOS,
-    import_class,
-    load_hyperparams,
-    numbers,
-    parse_assignments,
-    resolve_env_id,
-    set_dotted,
-    zoo_entries,
-)
+from train.assignments import numbers, parse_assignments, set_dotted
+from train.config import ALGOS, resolve_env_id
+from train.entries import load_hyperparams
 from train.errors import ConfigError, RunFolderError
 from train.io import slug
+from train.names import import_class, zoo_entries
 from train.runs.config import RunConfig, resolve_run_config
 from train.runs.hyperparams import SUPERVISED_ALGOS
 
@@ -144,7 +138,7 @@ class SweepSpec:
         """The validated spec of a recorded dict (``sweep.json``); :class:`ConfigError` if not.
 
         ``trust`` is passed on to :func:`validate` (names of callables in the records
-        resolve from the allowlist of :func:`train.config.import_class` unless it is set).
+        resolve from the allowlist of :func:`train.names.import_class` unless it is set).
         """
         if not isinstance(d, dict):
             raise ConfigError(f"the sweep spec must be a mapping; got {type(d).__name__}")
@@ -516,7 +510,7 @@ def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
 
     The checks are the trainer's own (:func:`train.runs.config.resolve_run_config`:
     hyperparameter ranges, env keywords, evaluation settings, and every wrapper and
-    callback name through the allowlist of :func:`train.config.check_name`).
+    callback name through the allowlist of :func:`train.names.check_name`).
     """
     for trial in expand(spec):
         try:

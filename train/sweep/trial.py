@@ -30,7 +30,7 @@ from typing import Any
 import yaml
 
 from obsgym.threads import BLAS_ENV_VARS
-from train.config import merge
+from train.assignments import merge
 from train.io import slug, write_json
 from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.sb3.train import train_run
