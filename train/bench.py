@@ -32,7 +32,8 @@ Examples
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+import functools
 import os
 import platform
 import statistics
@@ -51,19 +52,10 @@ from obsgym.envs import RESET_BATCH
 from train.errors import ConfigError
 
 __all__ = [
-    "BENCHMARKS",
-    "QUICK",
-    "Budget",
-    "EnvRate",
-    "add_arguments",
-    "draw_time",
-    "median_pairs",
-    "ratio_line",
-    "run",
-    "single_env_rate",
-    "single_target",
+    "BENCHMARKS", "QUICK", "Budget", "EnvRate", "draw_time", "median_pairs", "ratio_line",
+    "run_benchmarks", "run_single", "run_vector", "single_env_rate", "single_target",
     "vector_env_rate",
-]
+]  # fmt: skip
 
 BENCHMARKS = ("single", "vector")
 
@@ -81,7 +73,6 @@ class Budget:
 QUICK = Budget(single_steps=1_000, vector_envs=256, vector_steps=40, repeats=1)
 
 
-# ------------------------------------------------------------------------- measurements
 @dataclass(frozen=True)
 class EnvRate:
     """Throughput of an env under random actions, and where its time went.
@@ -118,9 +109,7 @@ def single_env_rate(env_id: str, steps: int, seed: int = 0) -> EnvRate:
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(steps)]
     env.reset(seed=seed)
-    episodes = 0
-    in_reset = 0.0
-    clock = time.perf_counter
+    episodes, in_reset, clock = 0, 0.0, time.perf_counter
     start = clock()
     for action in actions:
         _, _, terminated, truncated, _ = env.step(action)
@@ -179,58 +168,32 @@ def draw_time(env_id: str, episodes: int = RESET_BATCH, repeats: int = 5) -> flo
     episode, whatever else it does.
     """
     env = gym.make(env_id)
-    n_normal, n_uniform = env.unwrapped.scenario.n_draws()
+    unwrapped: Any = env.unwrapped
+    n_normal, n_uniform = unwrapped.scenario.n_draws()
     env.close()
-    rng = np.random.default_rng(0)
-    number = 50
-    best = min(
-        timeit.repeat(
-            lambda: draw(rng, episodes, n_normal, n_uniform), number=number, repeat=repeats
-        )
+    rng, number = np.random.default_rng(0), 50
+    times = timeit.repeat(
+        lambda: draw(rng, episodes, n_normal, n_uniform), number=number, repeat=repeats
     )
-    return best / (number * episodes)
-
-
-def _floor_clause(draw_s: float, mean_episode: float, yardstick_step_s: float) -> str:
-    """What the draws alone cost per env step, and the ratio they leave at most."""
-    per_step = draw_s / mean_episode
-    return (
-        f"; draws alone {draw_s * 1e6:.2f} us per episode = {per_step * 1e6:.3f} us per step "
-        f"vs CartPole's whole step {yardstick_step_s * 1e6:.3f} us: ratio <= "
-        f"{yardstick_step_s / per_step:.2f}"
-    )
-
-
-# ----------------------------------------------------------------------------- report
-def verdict(value: float, target: float) -> str:
-    return "met" if value >= target else "NOT met"
+    return min(times) / (number * episodes)
 
 
 def ratio_line(what: str, ratio: float, target: float, unit: str = "") -> str:
-    return f"{what}  ratio {ratio:.3f}{unit} (target >= {target:g}{unit}: {verdict(ratio, target)})"
+    """``<what>  ratio <ratio> (target >= <target>: met|NOT met)``."""
+    verdict = "met" if ratio >= target else "NOT met"
+    return f"{what}  ratio {ratio:.3f}{unit} (target >= {target:g}{unit}: {verdict})"
 
 
 def median_pairs(
     measure: Callable[[], float], yardstick: Callable[[], float], repeats: int
 ) -> tuple[float, float, float]:
     """Medians of ``measure``, ``yardstick`` (measured right before it) and their ratio."""
-    ours, refs, ratios = [], [], []
+    refs, ours = [], []
     for _ in range(repeats):
-        ref = yardstick()
-        val = measure()
-        ours.append(val)
-        refs.append(ref)
-        ratios.append(val / ref)
-    return statistics.median(ours), statistics.median(refs), statistics.median(ratios)
-
-
-def header(repeats: int, quick: bool) -> str:
-    load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
-    return (
-        f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
-        f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
-        f"repeats {repeats}{' (quick)' if quick else ''}"
-    )
+        refs.append(yardstick())
+        ours.append(measure())
+    med = statistics.median
+    return med(ours), med(refs), med(o / r for o, r in zip(ours, refs))
 
 
 def _rate_pairs(
@@ -240,15 +203,14 @@ def _rate_pairs(
     ours: list[EnvRate] = []
     refs: list[EnvRate] = []
 
-    def ours_rate() -> float:
-        ours.append(measure())
-        return ours[-1].steps_per_s
+    def timed(measure: Callable[[], EnvRate], into: list[EnvRate]) -> Callable[[], float]:
+        def rate() -> float:
+            into.append(measure())
+            return into[-1].steps_per_s
 
-    def ref_rate() -> float:
-        refs.append(yardstick())
-        return refs[-1].steps_per_s
+        return rate
 
-    _, _, ratio = median_pairs(ours_rate, ref_rate, repeats)
+    _, _, ratio = median_pairs(timed(measure, ours), timed(yardstick, refs), repeats)
     return ours, refs, ratio
 
 
@@ -263,8 +225,14 @@ def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
         f"  {f'mean episode {length:.0f} steps' if ended else 'no episode ended'}; "
         f"resets {100 * share:.0f}% of the time, steps alone ratio {alone:.2f}"
     )
-    if ended:  # the floor of the draws of the episodes it went through
-        text += _floor_clause(draw_time(env_id), length, 1.0 / med(r.steps_per_s for r in refs))
+    if ended:  # the floor: what the draws alone cost per env step, and the ratio they leave
+        draw_s, cartpole_s = draw_time(env_id), 1.0 / med(r.steps_per_s for r in refs)
+        per_step = draw_s / length
+        text += (
+            f"; draws alone {draw_s * 1e6:.2f} us per episode = {per_step * 1e6:.3f} us per step "
+            f"vs CartPole's whole step {cartpole_s * 1e6:.3f} us: ratio <= "
+            f"{cartpole_s / per_step:.2f}"
+        )
     return text
 
 
@@ -281,18 +249,14 @@ def single_target(env_id: str) -> float:
 
 
 def _run_rates(
-    tag: str,
-    ids: Sequence[str],
-    rate: Callable[[str], EnvRate],
-    budget: Budget,
-    out: Callable[[str], None],
-    unit: str = "steps/s",
-    target: Callable[[str], float] = lambda env_id: 1.0,
-) -> None:
+    tag: str, ids: Sequence[str], rate: Callable[[str], EnvRate], budget: Budget,
+    out: Callable[[str], None], unit: str = "steps/s",
+    target: Callable[[str], float] = lambda _: 1.0,
+) -> None:  # fmt: skip
     """One line per id: ``rate(id)`` against ``rate("CartPole-v1")``, ratio and time split."""
     for env_id in ids:
         ours, refs, ratio = _rate_pairs(
-            lambda env_id=env_id: rate(env_id), lambda: rate("CartPole-v1"), budget.repeats
+            functools.partial(rate, env_id), functools.partial(rate, "CartPole-v1"), budget.repeats
         )
         mine = statistics.median(r.steps_per_s for r in ours)
         ref = statistics.median(r.steps_per_s for r in refs)
@@ -301,79 +265,53 @@ def _run_rates(
 
 
 def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    def rate(env_id: str) -> EnvRate:
-        return single_env_rate(env_id, budget.single_steps, seed)
-
+    """The ``single`` lines of ``ids``."""
+    rate = functools.partial(single_env_rate, steps=budget.single_steps, seed=seed)
     _run_rates("single", ids, rate, budget, out, target=single_target)
 
 
 def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    def rate(env_id: str) -> EnvRate:
-        return vector_env_rate(env_id, budget.vector_envs, budget.vector_steps, seed)
-
+    """The ``vector`` lines of ``ids``."""
+    rate = functools.partial(
+        vector_env_rate, num_envs=budget.vector_envs, steps=budget.vector_steps, seed=seed
+    )
     _run_rates("vector", ids, rate, budget, out, f"steps/s ({budget.vector_envs} envs)")
 
 
-# ------------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``obsgym bench``."""
-    parser.add_argument(
-        "--only",
-        default=",".join(BENCHMARKS),
-        help=f"comma-separated benchmarks to run, from {', '.join(BENCHMARKS)} (default: all)",
-    )
-    parser.add_argument(
-        "--ids",
-        nargs="+",
-        default=None,
-        help="obsgym ids to measure (default: every registered id)",
-    )
-    parser.add_argument("--quick", action="store_true", help="tiny budgets (seconds in total)")
-    parser.add_argument(
-        "--repeats", type=int, default=None, help="repetitions; the median is printed"
-    )
-    parser.add_argument("--steps", type=int, default=None, help="single-env steps per measurement")
-    parser.add_argument(
-        "--vector-steps", type=int, default=None, help="vector-env steps per measurement"
-    )
-    parser.add_argument("--seed", type=int, default=0, help="seed of envs and actions")
+def run_benchmarks(
+    chosen: Sequence[str], ids: Sequence[str] | None, budget: Budget, seed: int, quick: bool
+) -> None:
+    """Print the header, the lines of the ``chosen`` benchmarks on ``ids`` (None: every id).
 
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run the benchmarks selected by ``args``; returns 0."""
-    chosen = [name.strip() for name in args.only.split(",") if name.strip()]
+    Raises
+    ------
+    ConfigError
+        An unknown benchmark, an id that is not registered, a budget below 1.
+    """
     unknown = [name for name in chosen if name not in BENCHMARKS]
     if unknown:
         raise ConfigError(
             f"--only must name benchmarks among {', '.join(BENCHMARKS)}; got {unknown}"
         )
-    ids = list(args.ids) if args.ids else list(obsgym.env_ids())
+    ids = list(ids) if ids else list(obsgym.env_ids())
     bad = [env_id for env_id in ids if env_id not in gym.registry]
     if bad:
         raise ConfigError(f"--ids must be registered ids; got {bad}")
-    base = QUICK if args.quick else Budget()
-    changes = {
-        key: val
-        for key, val in (
-            ("repeats", args.repeats),
-            ("single_steps", args.steps),
-            ("vector_steps", args.vector_steps),
-        )
-        if val is not None
-    }
-    budget = Budget(**{**base.__dict__, **changes})
-    if min(budget.__dict__.values()) < 1:
+    if min(dataclasses.astuple(budget)) < 1:
         raise ConfigError("--repeats and the step counts must be >= 1")
 
     def out(line: str) -> None:
         print(line, flush=True)
 
-    out(header(budget.repeats, args.quick))
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    out(
+        f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
+        f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
+        f"repeats {budget.repeats}{' (quick)' if quick else ''}"
+    )
     start = time.perf_counter()
     if "single" in chosen:
-        run_single(ids, budget, args.seed, out)
+        run_single(ids, budget, seed, out)
     if "vector" in chosen:
-        run_vector(ids, budget, args.seed, out)
+        run_vector(ids, budget, seed, out)
     out(f"done in {time.perf_counter() - start:.1f} s")
-    return 0

@@ -31,35 +31,34 @@ from obsgym.threads import blas_thread_env, blas_threads
 from train.errors import ConfigError, RunFolderError
 from train.sweep.grid import SweepSpec, Trial, expand
 from train.sweep.records import DONE, ERROR, PENDING, RUNNING, SweepRecords
-from train.sweep.search import search_space
+from train.sweep.search import SearchSpace
 from train.sweep.trial import run_trial, trial_of
 
 __all__ = [
-    "SweepMonitor",
-    "SweepOutcome",
-    "check_connect",
-    "check_resources",
-    "connect",
-    "require_ray",
-    "resolve_address",
-    "run_sweep",
-    "worker_env",
-]
+    "SweepMonitor", "SweepOutcome", "check_connect", "check_resources", "connect", "require_ray",
+    "resolve_address", "run_sweep", "worker_env",
+]  # fmt: skip
 
-EXTRA_HINT = "pip install 'obsgym[sweep]'"
+#: The Tune callback hooks :class:`SweepMonitor` answers.
+_HOOKS = ("on_trial_start", "on_trial_result", "on_trial_recover", "on_trial_error",
+          "on_trial_complete")  # fmt: skip
 
 
 def require_ray() -> Any:
     """``ray.tune``, or a one-line :class:`ConfigError` naming the extra to install."""
     try:
-        import ray
         from ray import tune
     except ImportError as err:
         raise ConfigError(
-            f"obsgym sweep needs Ray Tune, which is not installed; install the extra: {EXTRA_HINT}"
+            "obsgym sweep needs Ray Tune, which is not installed; install the extra: "
+            "pip install 'obsgym[sweep]'"
         ) from err
-    del ray
     return tune
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
@@ -90,9 +89,8 @@ def resolve_address(address: str) -> str:
         try:
             found = canonicalize_bootstrap_address("auto")
         except (ConnectionError, ValueError) as err:
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise ConfigError(
-                f"--address auto must find a running Ray cluster; got none: {first}"
+                f"--address auto must find a running Ray cluster; got none: {_first_line(err)}"
             ) from None
         if found is None:
             raise ConfigError("--address auto must find a running Ray cluster; got none")
@@ -150,12 +148,9 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     if ray.is_initialized():
         return False
     kwargs: dict[str, Any] = {
-        "include_dashboard": False,
-        "log_to_driver": False,
-        "logging_level": logging.WARNING,
-    }
-    if env:
-        kwargs["runtime_env"] = {"env_vars": env}
+        "include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING,
+        **({"runtime_env": {"env_vars": env}} if env else {}),
+    }  # fmt: skip
     if address is None:
         # "local": a new instance even if `ray start` left a cluster on this machine
         # (plain ray.init() would join the latest one).
@@ -164,10 +159,9 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     try:
         ray.init(address=address, **kwargs)
     except (ConnectionError, RuntimeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ConfigError(
             f"--address must name a running Ray cluster (`ray start --head`); got {address!r}: "
-            f"{first}"
+            f"{_first_line(err)}"
         ) from err
     return True
 
@@ -215,10 +209,6 @@ def _failure_reason(trial: Any) -> str:
     return lines[-1][:400]
 
 
-def _fmt_db(v: Any) -> str:
-    return f"{v:+.3f}" if isinstance(v, (int, float)) else ""
-
-
 class SweepMonitor:
     """Tune callback (driver side): records trial events and shows the progress table.
 
@@ -233,7 +223,6 @@ class SweepMonitor:
         self.t0 = time.perf_counter()
         self._live: Any = None
 
-    # ---------------------------------------------------------------- display
     def table(self) -> Any:
         from rich.table import Table
 
@@ -241,13 +230,9 @@ class SweepMonitor:
         for col in ("trial", "state", "attempts", "steps", "dB vs mse_ref"):
             table.add_column(col, justify="right" if col in ("attempts", "steps") else "left")
         for tid, t in self.records.trials.items():
-            table.add_row(
-                tid,
-                t["state"],
-                str(t.get("attempts", 0)),
-                str(t.get("timesteps", "")),
-                _fmt_db(t.get("mse_db")),
-            )
+            db = t.get("mse_db")
+            table.add_row(tid, t["state"], str(t.get("attempts", 0)), str(t.get("timesteps", "")),
+                          f"{db:+.3f}" if isinstance(db, (int, float)) else "")  # fmt: skip
         return table
 
     def start(self) -> None:
@@ -276,7 +261,7 @@ class SweepMonitor:
         else:
             print(f"[{time.perf_counter() - self.t0:7.1f} s] {text}", file=self.out, flush=True)
 
-    # ------------------------------------------------------------ Tune hooks
+    # Tune's hooks: (iteration, trials, trial, [result,] **info)
     def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
         tid = trial_of(trial.config).trial_id
         self.records.started(tid, tune_id=trial.trial_id, config=asdict(trial_of(trial.config)))
@@ -289,29 +274,25 @@ class SweepMonitor:
         fields: dict[str, Any] = {"mse_db": result["mse_db"], "timesteps": result["timesteps"]}
         if result.get("final"):
             fields.update(
-                state=DONE,
-                run_dir=result["run_dir"],
-                adopted=bool(result.get("adopted")),
-                ci_low_db=result["ci_low_db"],
-                ci_high_db=result["ci_high_db"],
-                train_time_s=result["train_time_s"],
-                finished=time.time(),
-            )
+                state=DONE, run_dir=result["run_dir"], adopted=bool(result.get("adopted")),
+                ci_low_db=result["ci_low_db"], ci_high_db=result["ci_high_db"],
+                train_time_s=result["train_time_s"], finished=time.time(),
+            )  # fmt: skip
         self.records.update(tid, **fields)
         what = "done" if result.get("final") else "eval"
         self._line(f"{tid}: {what} at {result['timesteps']} steps, {result['mse_db']:+.3f} dB")
 
     def on_trial_recover(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-        tid = trial_of(trial.config).trial_id
-        reason = _failure_reason(trial)
-        self.records.failed(tid, reason, final=False)
-        self._line(f"{tid}: failed ({reason}); retrying")
+        self._failed(trial, final=False)
 
     def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-        tid = trial_of(trial.config).trial_id
-        reason = _failure_reason(trial)
-        self.records.failed(tid, reason, final=True)
-        self._line(f"{tid}: failed for good ({reason})")
+        self._failed(trial, final=True)
+
+    def _failed(self, trial: Any, final: bool) -> None:
+        tid, reason = trial_of(trial.config).trial_id, _failure_reason(trial)
+        self.records.failed(tid, reason, final=final)
+        what = f"for good ({reason})" if final else f"({reason}); retrying"
+        self._line(f"{tid}: failed {what}")
 
     def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
         tid = trial_of(trial.config).trial_id
@@ -349,36 +330,19 @@ def _tune_callback(monitor: SweepMonitor) -> Any:
     """
     from ray import tune
 
-    class _Callback(tune.Callback):
-        def __init__(self, monitor: SweepMonitor) -> None:
-            self.monitor: SweepMonitor | None = monitor
-
-        def __getstate__(self) -> dict[str, Any]:
-            return {"monitor": None}
-
-        def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+    def forward(hook: str) -> Any:
+        def method(self: Any, *args: Any, **info: Any) -> None:
             if self.monitor is not None:
-                self.monitor.on_trial_start(iteration, trials, trial, **info)
+                getattr(self.monitor, hook)(*args, **info)
 
-        def on_trial_result(  # type: ignore[override]
-            self, iteration: int, trials: list, trial: Any, result: dict, **info: Any
-        ) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_result(iteration, trials, trial, result, **info)
+        return method
 
-        def on_trial_recover(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_recover(iteration, trials, trial, **info)
+    def init(self: Any, monitor: SweepMonitor) -> None:
+        self.monitor = monitor
 
-        def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_error(iteration, trials, trial, **info)
-
-        def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_complete(iteration, trials, trial, **info)
-
-    return _Callback(monitor)
+    namespace = {hook: forward(hook) for hook in _HOOKS}
+    namespace.update(__init__=init, __getstate__=lambda self: {"monitor": None})
+    return type("_Callback", (tune.Callback,), namespace)(monitor)
 
 
 @contextlib.contextmanager
@@ -417,9 +381,8 @@ def run_sweep(
     tune = require_ray()
     done_before = records.done_ids()
     sweep_dir = str(records.sweep_dir)
-    trainable = tune.with_resources(
-        run_trial, {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial}
-    )
+    resources = {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial}
+    trainable = tune.with_resources(run_trial, resources)
     tune_dir = records.sweep_dir / "tune"
     tune_dir.mkdir(exist_ok=True)
     name = f"run-{len(list(tune_dir.iterdir()))}"
@@ -431,10 +394,9 @@ def run_sweep(
         optuna.logging.set_verbosity(optuna.logging.WARNING)
 
         base = grid[0]
-        n_done = sum(1 for tid in done_before if tid in records.trials)
-        remaining = spec.trials - n_done
+        remaining = spec.trials - sum(1 for tid in done_before if tid in records.trials)
         searcher = OptunaSearch(
-            space=search_space(
+            space=SearchSpace(
                 base.algo, {"trial": asdict(base), "sweep_dir": sweep_dir, "trust": trust}
             ),
             metric="mse_db",
@@ -489,9 +451,4 @@ def run_sweep(
             records.update(tid, state=ERROR, reason="the sweep ended while it ran")
     done = tuple(tid for tid, t in records.trials.items() if t["state"] == DONE)
     failed = {tid: t.get("reason", "") for tid, t in records.trials.items() if t["state"] == ERROR}
-    return SweepOutcome(
-        sweep_dir=records.sweep_dir,
-        done=done,
-        failed=failed,
-        skipped=tuple(sorted(done_before)),
-    )
+    return SweepOutcome(records.sweep_dir, done, failed, tuple(sorted(done_before)))

@@ -26,6 +26,7 @@ keywords, and every class the entry names through the allowlist of
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -47,37 +48,16 @@ from train.runs.config import RunConfig, resolve_run_config
 from train.runs.hyperparams import SUPERVISED_ALGOS
 
 __all__ = [
-    "SEARCHERS",
-    "YAML_KEYS",
-    "SweepSpec",
-    "Trial",
-    "check_trials",
-    "config_id",
-    "expand",
-    "grid_overrides",
-    "parse_seeds",
-    "spec_from_flags",
-    "spec_from_yaml",
-    "trial_config",
-]
+    "SEARCHERS", "YAML_KEYS", "SweepSpec", "Trial", "check_trials", "config_id", "expand",
+    "grid_overrides", "parse_seeds", "spec_from_flags", "spec_from_yaml", "trial_config",
+    "trial_id",
+]  # fmt: skip
 
 #: Keys a sweep YAML may hold.
 YAML_KEYS = (
-    "env",
-    "algo",
-    "seeds",
-    "hyperparams",
-    "timesteps",
-    "env_kwargs",
-    "runs_dir",
-    "threads",
-    "cpus_per_trial",
-    "gpus_per_trial",
-    "max_failures",
-    "search",
-    "trials",
-    "name",
-)
+    "env", "algo", "seeds", "hyperparams", "timesteps", "env_kwargs", "runs_dir", "threads",
+    "cpus_per_trial", "gpus_per_trial", "max_failures", "search", "trials", "name",
+)  # fmt: skip
 
 _SEED = re.compile(r"^(\d+)(?:-(\d+))?$")
 
@@ -174,10 +154,7 @@ _REQUIRED = ("env_ids", "algos", "seeds")
 
 @dataclass(frozen=True)
 class Trial:
-    """One ``obsgym train`` run of a sweep.
-
-    ``trial_id`` is stable across resumes: ``<env>.<algo>.<config id>.s<seed>``.
-    """
+    """One ``obsgym train`` run of a sweep; ``trial_id`` is :func:`trial_id`'s."""
 
     trial_id: str
     env_id: str
@@ -204,6 +181,11 @@ class Trial:
     def command(self) -> str:
         """``obsgym train ...`` as a shell command line."""
         return "obsgym " + shlex.join(self.train_argv())
+
+
+def trial_id(env_id: str, algo: str, hyperparams: dict[str, Any], seed: int) -> str:
+    """``<env>.<algo>.<config id>.s<seed>``: a trial's id, stable across resumes."""
+    return f"{slug(env_id)}.{algo}.{config_id(hyperparams)}.s{seed}"
 
 
 def _assignments(d: dict[str, Any], prefix: str = "") -> list[str]:
@@ -338,31 +320,25 @@ def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> Swee
         hp = [hp]
     if not isinstance(hp, list) or not all(isinstance(h, dict) for h in hp):
         raise ConfigError(f"sweep YAML {path}: hyperparams must be a list of mappings; got {hp!r}")
+
+    def as_tuple(value: Any) -> tuple[Any, ...]:
+        if isinstance(value, (list, tuple)):
+            return tuple(value)
+        return () if value is None else (value,)
+
     fields: dict[str, Any] = {
-        "env_ids": _as_tuple(raw.get("env")),
-        "algos": _as_tuple(raw.get("algo")),
+        "env_ids": as_tuple(raw.get("env")),
+        "algos": as_tuple(raw.get("algo")),
         "seeds": parse_seeds(raw.get("seeds", [0]), f"sweep YAML {path}: seeds"),
         "hyperparams": tuple(hp) or ({},),
     }
-    for key in YAML_KEYS[4:]:
-        if key in raw:
-            fields[key] = raw[key]
-    for key, val in overrides.items():
-        if val is not None:
-            fields[key] = val
+    fields.update({key: raw[key] for key in YAML_KEYS[4:] if key in raw})
+    fields.update({key: val for key, val in overrides.items() if val is not None})
     try:
         spec = SweepSpec(**fields)
     except TypeError as err:
         raise ConfigError(f"sweep YAML {path}: {err}") from None
     return validate(spec, trust=trust)
-
-
-def _as_tuple(value: Any) -> tuple[Any, ...]:
-    if value is None:
-        return ()
-    if isinstance(value, (list, tuple)):
-        return tuple(value)
-    return (value,)
 
 
 def _positive_int(name: str, value: Any, low: int = 1) -> None:
@@ -373,9 +349,7 @@ def _positive_int(name: str, value: Any, low: int = 1) -> None:
 
 def _number_at_least(name: str, value: Any, low: float, strict: bool) -> None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if ok and not (value > low if strict else value >= low):
-        ok = False
-    if not ok or value != value:  # NaN
+    if not ok or not (value > low if strict else value >= low):  # NaN compares False
         raise ConfigError(
             f"{name} must be a number {'>' if strict else '>='} {low:g}; got {value!r}"
         )
@@ -403,14 +377,14 @@ def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
     Every trial of the grid is resolved as its worker will resolve it
     (:func:`check_trials`), so a bad value costs one line before Ray starts.
     """
-    if not spec.env_ids:
-        raise ConfigError("the grid is empty: env must name at least one id; got none")
-    if not spec.algos:
-        raise ConfigError("the grid is empty: algo must name at least one algorithm; got none")
-    if not spec.seeds:
-        raise ConfigError("the grid is empty: seeds must hold at least one seed; got none")
-    if not spec.hyperparams:
-        raise ConfigError("the grid is empty: hyperparams must hold at least one override set")
+    for empty, what in (
+        (spec.env_ids, "env must name at least one id; got none"),
+        (spec.algos, "algo must name at least one algorithm; got none"),
+        (spec.seeds, "seeds must hold at least one seed; got none"),
+        (spec.hyperparams, "hyperparams must hold at least one override set"),
+    ):
+        if not empty:
+            raise ConfigError(f"the grid is empty: {what}")
     for env_id in spec.env_ids:
         if not isinstance(env_id, str):
             raise ConfigError(f"env must name registered ids; got {env_id!r}")
@@ -463,22 +437,16 @@ def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
     elif spec.trials:
         raise ConfigError(f"trials needs search (--search optuna); got trials={spec.trials!r}")
     check_name(spec.name)
-    out = SweepSpec(
-        **{
-            **spec.to_dict(),
-            "env_ids": env_ids,
-            "algos": tuple(dict.fromkeys(spec.algos)),
-            "runs_dir": str(Path(spec.runs_dir).expanduser().resolve()),
-            "cpus_per_trial": float(spec.cpus_per_trial),
-            "gpus_per_trial": float(spec.gpus_per_trial),
-        }
+    out = dataclasses.replace(
+        spec,
+        env_ids=env_ids,
+        algos=tuple(dict.fromkeys(spec.algos)),
+        runs_dir=str(Path(spec.runs_dir).expanduser().resolve()),
+        cpus_per_trial=float(spec.cpus_per_trial),
+        gpus_per_trial=float(spec.gpus_per_trial),
     )
     check_trials(out, trust=trust)
     return out
-
-
-#: Keys of a hyperparameter entry that name classes (rl-zoo3's forms, :func:`zoo_entries`).
-NAME_KEYS = ("env_wrapper", "vec_env_wrapper", "callback")
 
 
 def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
@@ -489,17 +457,12 @@ def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
     so a name that does not resolve fails now, not in the worker.
     """
     cfg = resolve_run_config(
-        trial.algo,
-        trial.env_id,
-        timesteps=trial.timesteps,
-        seed=trial.seed,
-        hyperparams=trial.hyperparams,
-        env_kwargs=trial.env_kwargs,
-        threads=trial.threads,
+        trial.algo, trial.env_id, timesteps=trial.timesteps, seed=trial.seed,
+        hyperparams=trial.hyperparams, env_kwargs=trial.env_kwargs, threads=trial.threads,
         trust=trust,
-    )
+    )  # fmt: skip
     if trust:  # the allowlist's names exist; a trusted one is imported to see that it does
-        for key in NAME_KEYS:
+        for key in ("env_wrapper", "vec_env_wrapper", "callback"):
             for name, _ in zoo_entries(cfg.hyperparams.get(key), key):
                 import_class(name, key, trust=True)
     return cfg
@@ -527,21 +490,13 @@ def expand(spec: SweepSpec) -> list[Trial]:
     algorithm, the first seed); the searcher adds the hyperparameters.
     """
     seeds = spec.seeds[:1] if spec.search else spec.seeds
-    trials = []
-    for env_id, algo, hp, seed in itertools.product(
-        spec.env_ids, spec.algos, spec.hyperparams, seeds
-    ):
-        trials.append(
-            Trial(
-                trial_id=f"{slug(env_id)}.{algo}.{config_id(hp)}.s{seed}",
-                env_id=env_id,
-                algo=algo,
-                seed=int(seed),
-                hyperparams=hp,
-                timesteps=spec.timesteps,
-                env_kwargs=dict(spec.env_kwargs),
-                threads=spec.threads,
-                runs_dir=spec.runs_dir,
-            )
+    return [
+        Trial(
+            trial_id=trial_id(env_id, algo, hp, seed), env_id=env_id, algo=algo, seed=int(seed),
+            hyperparams=hp, timesteps=spec.timesteps, env_kwargs=dict(spec.env_kwargs),
+            threads=spec.threads, runs_dir=spec.runs_dir,
         )
-    return trials
+        for env_id, algo, hp, seed in itertools.product(
+            spec.env_ids, spec.algos, spec.hyperparams, seeds
+        )
+    ]

@@ -20,6 +20,7 @@ finds nothing to kill. Run as ``python -m train.sweep.reaper DRIVER_PID FD``.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import select
 import signal
@@ -80,10 +81,8 @@ def _kill_all(recorded: set[tuple[int, int]], rounds: int = 20) -> None:
             return
         recorded |= alive
         for pid, _start in alive:
-            try:
+            with contextlib.suppress(OSError):
                 os.kill(pid, signal.SIGKILL)
-            except OSError:
-                pass
         time.sleep(0.1)
 
 

@@ -31,28 +31,15 @@ from pathlib import Path
 from typing import Any
 
 from train.errors import ConfigError
-from train.io import jsonable
+from train.io import write_json
 
-__all__ = [
-    "DONE",
-    "ERROR",
-    "PENDING",
-    "RUNNING",
-    "SweepRecords",
-    "is_sweep_dir",
-]
+__all__ = ["DONE", "ERROR", "PENDING", "RUNNING", "SweepRecords", "is_sweep_dir"]
 
 PENDING, RUNNING, DONE, ERROR = "pending", "running", "done", "error"
 STATES = (PENDING, RUNNING, DONE, ERROR)
 
 SWEEP_FILE = "sweep.json"
 TRIALS_FILE = "trials.json"
-
-
-def _write_atomic(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(jsonable(obj), indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def is_sweep_dir(path: Path) -> bool:
@@ -72,7 +59,6 @@ class SweepRecords:
         self.spec = spec
         self.trials = trials
 
-    # ----------------------------------------------------------------- creation
     @classmethod
     def create(cls, sweep_dir: Path, spec: dict[str, Any]) -> SweepRecords:
         """A new sweep folder (a ``-<i>`` suffix keeps the name unique).
@@ -89,7 +75,7 @@ class SweepRecords:
             "spec": {**spec, "runs_dir": rec.relative(spec["runs_dir"])},
             "created": time.time(),
         }
-        _write_atomic(rec.sweep_dir / SWEEP_FILE, rec.spec)
+        write_json(rec.sweep_dir / SWEEP_FILE, rec.spec)
         rec.save()
         return rec
 
@@ -110,9 +96,8 @@ class SweepRecords:
         return cls(path, spec, trials)
 
     def save(self) -> None:
-        _write_atomic(self.sweep_dir / TRIALS_FILE, self.trials)
+        write_json(self.sweep_dir / TRIALS_FILE, self.trials)
 
-    # -------------------------------------------------------------------- paths
     def relative(self, path: str | Path) -> str:
         """``path`` relative to the sweep folder (how the records hold paths)."""
         return os.path.relpath(Path(path).resolve(), self.sweep_dir)
@@ -140,7 +125,6 @@ class SweepRecords:
             out["config"] = {**out["config"], "runs_dir": self.relative(out["config"]["runs_dir"])}
         return out
 
-    # ------------------------------------------------------------------- trials
     @property
     def created(self) -> float:
         return float(self.spec["created"])
@@ -150,12 +134,11 @@ class SweepRecords:
 
     def done_ids(self) -> set[str]:
         """Trials that finished (their run folder holds ``result.json``)."""
-        out = set()
-        for tid, t in self.trials.items():
-            run_dir = self.run_dir(tid)
-            if t["state"] == DONE and run_dir is not None and (run_dir / "result.json").is_file():
-                out.add(tid)
-        return out
+        return {
+            tid for tid, t in self.trials.items()
+            if t["state"] == DONE and (run := self.run_dir(tid)) is not None
+            and (run / "result.json").is_file()
+        }  # fmt: skip
 
     def update(self, trial_id: str, **fields: Any) -> None:
         self.trial(trial_id).update(self._portable(fields))
@@ -194,12 +177,9 @@ def _check_spec_record(path: Path, record: Any) -> None:
     if not isinstance(record, dict) or not isinstance(record.get("spec"), dict):
         got = list(record) if isinstance(record, dict) else type(record).__name__
         raise ConfigError(f"--resume: {path} must map 'spec' to the sweep's spec; got {got}")
-    created = record.get("created")
-    if (
-        isinstance(created, bool)
-        or not isinstance(created, (int, float))
-        or not math.isfinite(created)
-    ):
+    created: Any = record.get("created")
+    number = isinstance(created, (int, float)) and not isinstance(created, bool)
+    if not number or not math.isfinite(created):
         raise ConfigError(
             f"--resume: {path} must hold its creation time as a number; got {created!r}"
         )

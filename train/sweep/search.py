@@ -21,13 +21,9 @@ from typing import Any
 from train.errors import ConfigError
 
 __all__ = [
-    "SEARCH_SPACES",
-    "SearchSpace",
-    "sample_off_policy_params",
-    "sample_ppo_params",
+    "SEARCH_SPACES", "SearchSpace", "sample_off_policy_params", "sample_ppo_params",
     "sample_supervised_params",
-    "search_space",
-]
+]  # fmt: skip
 
 
 def sample_ppo_params(trial: Any) -> dict[str, Any]:
@@ -98,10 +94,8 @@ class SearchSpace:
         self._zoo = _zoo_ppo_sampler() if algo == "ppo" else None
 
     def __call__(self, trial: Any) -> dict[str, Any]:
-        zoo = self._zoo
-        if zoo is not None:
-            env_id = (self.constants.get("trial") or {}).get("env_id")
-            sampled = zoo(trial, env_id)
+        if self._zoo is not None:
+            sampled = self._zoo(trial, (self.constants.get("trial") or {}).get("env_id"))
         else:
             sampled = SEARCH_SPACES[self.algo](trial)
         return {**self.constants, "sampled": sampled}
@@ -115,7 +109,3 @@ def _zoo_ppo_sampler() -> Callable[[Any, str | None], dict[str, Any]] | None:
         return None
     return zoo  # type: ignore[no-any-return]
 
-
-def search_space(algo: str, constants: dict[str, Any]) -> SearchSpace:
-    """The :class:`SearchSpace` of ``algo`` with ``constants``."""
-    return SearchSpace(algo, constants)

@@ -35,7 +35,7 @@ from train.io import slug, write_json
 from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.sb3.train import train_run
 from train.supervised.train import train_run as train_supervised
-from train.sweep.grid import Trial, config_id, trial_config
+from train.sweep.grid import Trial, trial_config, trial_id
 
 __all__ = ["WORKERS_DIR", "find_attempts", "run_trial", "trial_of"]
 
@@ -50,21 +50,16 @@ def trial_of(config: dict[str, Any]) -> Trial:
     trial's override set, and the trial id names the merged set.
     """
     t = dict(config["trial"])
-    sampled = config.get("sampled")
-    if sampled:
-        t["hyperparams"] = merge(t["hyperparams"], sampled)
-        t["trial_id"] = (
-            f"{slug(t['env_id'])}.{t['algo']}.{config_id(t['hyperparams'])}.s{t['seed']}"
-        )
+    if config.get("sampled"):
+        t["hyperparams"] = merge(t["hyperparams"], config["sampled"])
+        t["trial_id"] = trial_id(t["env_id"], t["algo"], t["hyperparams"], t["seed"])
     return Trial(**t)
 
 
 def sweep_mark(trial: Trial, sweep_dir: str) -> dict[str, str]:
     """``sweep: {dir, trial}`` of a trial's ``config.yml`` (``dir`` relative to the runs folder)."""
-    return {
-        "dir": os.path.relpath(Path(sweep_dir).resolve(), trial.runs_dir),
-        "trial": trial.trial_id,
-    }
+    where = os.path.relpath(Path(sweep_dir).resolve(), trial.runs_dir)
+    return {"dir": where, "trial": trial.trial_id}
 
 
 def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]:
@@ -73,22 +68,13 @@ def find_attempts(trial: Trial, sweep_dir: str) -> tuple[list[Path], list[Path]]
     base = Path(trial.runs_dir) / slug(trial.env_id)
     finished: list[Path] = []
     unfinished: list[Path] = []
-    if not base.is_dir():
-        return finished, unfinished
-    for run_dir in sorted(base.glob(f"{trial.algo}_{trial.seed}_*")):
-        cfg_path = run_dir / "config.yml"
-        if not cfg_path.is_file():
-            continue
+    for run_dir in sorted(base.glob(f"{trial.algo}_{trial.seed}_*")) if base.is_dir() else []:
         try:
-            with open(cfg_path, encoding="utf-8") as fh:
-                cfg = yaml.safe_load(fh) or {}
-        except (OSError, ValueError, yaml.YAMLError):
+            cfg = yaml.safe_load((run_dir / "config.yml").read_text(encoding="utf-8")) or {}
+        except (OSError, ValueError, yaml.YAMLError):  # no config.yml, or not one
             continue
-        mark = cfg.get("sweep") if isinstance(cfg, dict) else None
-        if mark != mine:
-            continue
-        done = _complete(run_dir)
-        (finished if done else unfinished).append(run_dir)
+        if isinstance(cfg, dict) and cfg.get("sweep") == mine:
+            (finished if _complete(run_dir) else unfinished).append(run_dir)
     return finished, unfinished
 
 
@@ -105,47 +91,38 @@ def _complete(run_dir: Path) -> bool:
 
 def _metrics(row: dict[str, Any]) -> dict[str, Any]:
     return {
-        "mse_db": float(row["mse_db"]),
-        "ci_low_db": float(row["ci_low_db"]),
-        "ci_high_db": float(row["ci_high_db"]),
-        "timesteps": int(row["timesteps"]),
-    }
+        "mse_db": float(row["mse_db"]), "ci_low_db": float(row["ci_low_db"]),
+        "ci_high_db": float(row["ci_high_db"]), "timesteps": int(row["timesteps"]),
+    }  # fmt: skip
+
+
+def _final(result: dict[str, Any], run_dir: Path, adopted: bool) -> dict[str, Any]:
+    """The last report of a trial: its final validation and where its run folder is."""
+    return {
+        **_metrics({**result["final_validation"], "timesteps": result["timesteps"]}),
+        "final": True, "adopted": adopted, "run_dir": str(run_dir),
+        "train_time_s": float(result["train_time_s"]),
+    }  # fmt: skip
 
 
 def run_trial(config: dict[str, Any]) -> None:
     """The Tune trainable: train one trial (see the module docstring)."""
-
     trial = trial_of(config)
     sweep_dir = str(config["sweep_dir"])
     workers = Path(sweep_dir) / WORKERS_DIR
     workers.mkdir(parents=True, exist_ok=True)
-    write_json(
-        workers / f"{trial.trial_id}.json",
-        {
-            "pid": os.getpid(),
-            "host": socket.gethostname(),
-            "started": time.time(),
-            "blas_env": {name: os.environ.get(name) for name in BLAS_ENV_VARS},
-        },
-    )
+    write_json(workers / f"{trial.trial_id}.json", {
+        "pid": os.getpid(), "host": socket.gethostname(), "started": time.time(),
+        "blas_env": {name: os.environ.get(name) for name in BLAS_ENV_VARS},
+    })  # fmt: skip
     from ray import tune
 
     finished, unfinished = find_attempts(trial, sweep_dir)
     for run_dir in unfinished:
         shutil.rmtree(run_dir, ignore_errors=True)
     if finished:
-        run_dir = finished[-1]
-        result = json.loads((run_dir / "result.json").read_text(encoding="utf-8"))
-        final = result["final_validation"]
-        tune.report(
-            {
-                **_metrics({**final, "timesteps": result["timesteps"]}),
-                "final": True,
-                "adopted": True,
-                "run_dir": str(run_dir),
-                "train_time_s": float(result["train_time_s"]),
-            }
-        )
+        result = json.loads((finished[-1] / "result.json").read_text(encoding="utf-8"))
+        tune.report(_final(result, finished[-1], adopted=True))
         return
     run: Any  # train.sb3.train.RunResult or train.supervised.train.RunResult
     # the driver's --trust-code (never read from the records): admits the entry's names here too
@@ -156,19 +133,7 @@ def run_trial(config: dict[str, Any]) -> None:
         run = train_supervised(cfg, trial.runs_dir, progress=False, command=trial.command())
     else:
         run = train_run(
-            cfg,
-            trial.runs_dir,
-            progress=False,
-            command=trial.command(),
+            cfg, trial.runs_dir, progress=False, command=trial.command(),
             on_evaluation=lambda row: tune.report({**_metrics(row), "final": False}),
-        )
-    final = run.result["final_validation"]
-    tune.report(
-        {
-            **_metrics({**final, "timesteps": run.result["timesteps"]}),
-            "final": True,
-            "adopted": False,
-            "run_dir": str(run.run_dir),
-            "train_time_s": float(run.result["train_time_s"]),
-        }
-    )
+        )  # fmt: skip
+    tune.report(_final(run.result, run.run_dir, adopted=False))
