@@ -46,7 +46,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--env", default=None, help=f"env id (default: the model's, or {DEFAULT_ENV})")
     add_episode_options(p, default=1000, minimum=2, help_default="1000")
     add_run_options(p)
-    p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
+    p.add_argument("--json", help="also write the numbers to this JSON file")
     add_progress_option(p)
     return p
 
@@ -95,16 +95,10 @@ def run(args: argparse.Namespace) -> int:
             _print_summary(
                 b.name, env_id, b.summary, seeds, f"; design {b.design_time_s:.3f} s{note}{bound}"
             )
-            results.append(
-                {
-                    "estimator": b.name,
-                    "kind": b.kind,
-                    "env_id": env_id,
-                    "scored_on": b.scored_on,
-                    "design_time_s": b.design_time_s,
-                    **b.summary,
-                }
-            )
+            results.append({
+                "estimator": b.name, "kind": b.kind, "env_id": env_id, "scored_on": b.scored_on,
+                "design_time_s": b.design_time_s, **b.summary,
+            })  # fmt: skip
     zero = "the clairvoyant Kalman filter" if _uncertain(env_id) else "the Kalman reference"
     print(f"MSE dB vs mse_ref: lower is better; 0 dB = {zero} (mse_ref).")
     if args.json:

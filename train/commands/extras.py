@@ -23,7 +23,6 @@ EXTRA_MODULES: dict[str, tuple[str, ...]] = {
 }
 
 
-
 class CommandInterrupted(CLIError):
     """A command stopped by SIGINT or SIGTERM after saving its state (exit status 130)."""
 

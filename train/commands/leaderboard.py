@@ -91,18 +91,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"obsgym {NAME}: {line}", file=sys.stderr, flush=True)
 
     board = build_leaderboard(
-        args.env,
-        args.runs_dir,
-        folders,
-        n_episodes=args.episodes,
-        seed=args.seed,
-        checkpoint=args.checkpoint,
-        trust_pickle=args.trust_pickle,
-        trust=args.trust_code,
+        args.env, args.runs_dir, folders, n_episodes=args.episodes, seed=args.seed,
+        checkpoint=args.checkpoint, trust_pickle=args.trust_pickle, trust=args.trust_code,
         command="obsgym " + shlex.join(getattr(args, "argv", [NAME])),
-        progress=None if args.no_progress else progress,
-        skipped=left,
-    )
+        progress=None if args.no_progress else progress, skipped=left,
+    )  # fmt: skip
     for path, reason in board.skipped:
         print(f"obsgym {NAME}: warning: left out {path}: {reason}", file=sys.stderr)
     for path, reason in board.notes:

@@ -22,14 +22,9 @@ NAME = "list"
 
 #: Every column: (header, the field of the id's entry in the registry).
 WIDE = (
-    ("id", "id"),
-    ("action", "kind"),
-    ("scenario", "scenario"),
-    ("plant", "plant"),
-    ("sensing", "sensing"),
-    ("noise", "noise"),
-    ("reference", "reference"),
-)
+    ("id", "id"), ("action", "kind"), ("scenario", "scenario"), ("plant", "plant"),
+    ("sensing", "sensing"), ("noise", "noise"), ("reference", "reference"),
+)  # fmt: skip
 
 #: The columns of the default table (it fits 100 columns).
 SHORT = ("id", "action", "scenario", "sensing")
@@ -50,11 +45,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     )
     view = p.add_mutually_exclusive_group()
     view.add_argument(
-        "--format",
-        choices=("table", "csv", "json"),
-        default="table",
+        "--format", choices=("table", "csv", "json"), default="table",
         help="csv or json: every field of every id, registered kwargs included",
-    )
+    )  # fmt: skip
     view.add_argument("--markdown", action="store_true", help="print the docs' Markdown table")
     return p
 
@@ -70,10 +63,10 @@ def rows() -> list[dict[str, Any]]:
 def _table(records: list[dict[str, Any]], columns: tuple[str, ...]) -> list[str]:
     cells = [[str(r[c]) for c in columns] for r in records]
     widths = [max(len(row[i]) for row in ([*columns], *cells)) for i in range(len(columns))]
-    lines = []
-    for row in ([*columns], ["-" * w for w in widths], *cells):
-        lines.append("  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip())
-    return lines
+    return [
+        "  ".join(c.ljust(w) for c, w in zip(row, widths)).rstrip()
+        for row in ([*columns], ["-" * w for w in widths], *cells)
+    ]
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,7 +4,7 @@
   episodes: episode ``i`` is ``reset(seed=SEED + i)``);
 - :func:`add_run_options`: ``--checkpoint`` and ``--trust-pickle`` (how a run folder
   is read);
-- :func:`add_progress_option`: ``--no-progress`` (with the old spellings as aliases);
+- :func:`add_progress_option`: ``--no-progress``;
 - :func:`integer_arg`: counts such as ``2e4``;
 - :class:`Parser`: argparse with one-line errors;
 - :class:`CLIError`: a command-line usage error (exit status 2), raised by the commands
@@ -21,22 +21,16 @@ from baselines.errors import ObsGymError
 from train.config import REPORT_SEED
 
 __all__ = [
-    "DEFAULT_ENV",
-    "TRUST_CODE_HELP",
-    "TRUST_PICKLE_HELP",
-    "CLIError",
-    "Parser",
-    "add_episode_options",
-    "add_progress_option",
-    "add_run_options",
-    "integer_arg",
-]
+    "DEFAULT_ENV", "TRUST_CODE_HELP", "TRUST_PICKLE_HELP", "CLIError", "Parser",
+    "add_episode_options", "add_progress_option", "add_run_options", "integer_arg",
+]  # fmt: skip
 
 
 class CLIError(ObsGymError):
     """A command-line usage error: the one line ``obsgym`` prints (exit status 2)."""
 
     exit_status = 2
+
 
 #: The id of ``obsgym train`` and ``obsgym evaluate`` when ``--env`` is not given.
 DEFAULT_ENV = "obsgym/LTIGain-v0"
@@ -45,8 +39,6 @@ TRUST_PICKLE_HELP = (
     "also read pickle-based runs (model.zip, vecnormalize.pkl from older obsgym or plain SB3): "
     "unpickling runs any code the files name, so only for folders you trust (warns)"
 )
-
-
 TRUST_CODE_HELP = (
     "also import wrapper and callback classes that files name outside obsgym's, Gymnasium's "
     "and SB3's own (env_wrapper, vec_env_wrapper, callback): importing a module runs its code, "
@@ -81,38 +73,26 @@ def add_episode_options(
 ) -> None:
     """``--episodes`` (at least ``minimum``) and ``--seed`` (the first episode's seed)."""
     p.add_argument(
-        "--episodes",
-        type=integer_arg(minimum),
-        default=default,
+        "--episodes", type=integer_arg(minimum), default=default,
         help=f"number of episodes (default: {help_default})",
-    )
+    )  # fmt: skip
     p.add_argument(
-        "--seed",
-        type=integer_arg(0),
-        default=REPORT_SEED,
+        "--seed", type=integer_arg(0), default=REPORT_SEED,
         help=f"first episode seed (default: {REPORT_SEED})",
-    )
+    )  # fmt: skip
 
 
 def add_run_options(p: argparse.ArgumentParser) -> None:
     """``--checkpoint``, ``--trust-pickle``, ``--trust-code``: which model, read how."""
     p.add_argument(
-        "--checkpoint",
-        choices=("final", "best"),
-        default="final",
+        "--checkpoint", choices=("final", "best"), default="final",
         help="model.pt or best_model.pt of each run folder (best also finds runs that were "
         "interrupted before their final model; default: final)",
-    )
+    )  # fmt: skip
     p.add_argument("--trust-pickle", action="store_true", help=TRUST_PICKLE_HELP)
     p.add_argument("--trust-code", action="store_true", help=TRUST_CODE_HELP)
 
 
-def add_progress_option(p: argparse.ArgumentParser, *aliases: str) -> None:
-    """``--no-progress`` (and ``aliases``, older spellings): no progress bar or live table."""
-    p.add_argument(
-        "--no-progress",
-        *aliases,
-        dest="no_progress",
-        action="store_true",
-        help="no progress bar" + (f" ({', '.join(aliases)}: the same)" if aliases else ""),
-    )
+def add_progress_option(p: argparse.ArgumentParser) -> None:
+    """``--no-progress``: no progress bar."""
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")

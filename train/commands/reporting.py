@@ -37,34 +37,23 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "--quick", action="store_true", help="the main job: train PPO on LTIGain-v0, then report"
     )
     p.add_argument(
-        "--env",
-        nargs="+",
-        default=None,
+        "--env", nargs="+",
         help="ids to report on (default: the ids of the models found, "
         "else LTIGain-v0 and LTIEstimate-v0)",
-    )
+    )  # fmt: skip
     p.add_argument(
         "--runs-dir", default="runs", help="where to look for trained models (default: runs)"
     )
     p.add_argument(
-        "--model",
-        nargs="+",
-        default=None,
+        "--model", nargs="+",
         help="run folders to include (instead of scanning --runs-dir; rl-zoo3 run folders too)",
-    )
+    )  # fmt: skip
     add_episode_options(p, default=1000, minimum=2, help_default="1000")
     p.add_argument(
-        "--timesteps",
-        type=integer_arg(1),
-        default=None,
-        help="--quick: training budget (default: the YAML's)",
+        "--timesteps", type=integer_arg(1), help="--quick: training budget (default: the YAML's)"
     )
     add_run_options(p)
-    p.add_argument(
-        "--out",
-        default=None,
-        help="output folder (default: reports/latest, --quick: reports/quick)",
-    )
+    p.add_argument("--out", help="output folder (default: reports/latest, --quick: reports/quick)")
     add_progress_option(p)
     return p
 
@@ -77,26 +66,16 @@ def run(args: argparse.Namespace) -> int:
     check_writable_dir(out, "--out")
     if args.quick:
         path = quick_report(
-            out_dir=out,
-            n_episodes=args.episodes,
-            seed=args.seed,
-            timesteps=args.timesteps,
+            out_dir=out, n_episodes=args.episodes, seed=args.seed, timesteps=args.timesteps,
             progress=not args.no_progress,
-        )
+        )  # fmt: skip
         print(quick_headline(path))  # the last line: the result and where the report is
         return 0
     path = run_report(
-        env_ids=args.env,
-        runs_dir=Path(args.runs_dir),
-        models=args.model,
-        out_dir=out,
-        n_episodes=args.episodes,
-        seed=args.seed,
-        checkpoint=args.checkpoint,
-        progress=not args.no_progress,
-        trust_pickle=args.trust_pickle,
-        trust=args.trust_code,
-    )
+        env_ids=args.env, runs_dir=Path(args.runs_dir), models=args.model, out_dir=out,
+        n_episodes=args.episodes, seed=args.seed, checkpoint=args.checkpoint,
+        progress=not args.no_progress, trust_pickle=args.trust_pickle, trust=args.trust_code,
+    )  # fmt: skip
     print(
         f"report written to {path} (MSE dB vs mse_ref: lower is better; "
         "0 dB = the Kalman reference)"

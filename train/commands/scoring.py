@@ -49,11 +49,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=integer_arg(2), default=EPISODES,
                    help=f"number of episodes (default {EPISODES})")  # fmt: skip
     p.add_argument(
-        "--seed",
-        type=integer_arg(0),
-        default=REPORT_SEED,
+        "--seed", type=integer_arg(0), default=REPORT_SEED,
         help=f"episode i is reset(seed=SEED + i) (default {REPORT_SEED}, the report's)",
-    )
+    )  # fmt: skip
     p.add_argument("--name", default="yours", help="the estimator's row name")
     p.add_argument("--out", type=Path, help="also write score.md, score.csv, score.json here")
     return p

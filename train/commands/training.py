@@ -29,16 +29,9 @@ __all__ = ["NAME", "add_parser", "run"]
 
 NAME = "train"
 
-#: The flags that a resumed run takes from its own config.yml instead.
+#: The flags (their ``dest``) that a resumed run takes from its own config.yml instead.
 _NEW_RUN_FLAGS = (
-    ("--algo", "algo"),
-    ("--env", "env"),
-    ("--timesteps", "timesteps"),
-    ("--seed", "seed"),
-    ("--hyperparams", "hyperparams"),
-    ("--env-kwargs", "env_kwargs"),
-    ("--hyperparams-file", "hyperparams_file"),
-    ("--runs-dir", "runs_dir"),
+    "algo", "env", "timesteps", "seed", "hyperparams", "env_kwargs", "hyperparams_file", "runs_dir"
 )
 
 
@@ -52,76 +45,52 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
         "<runs-dir>/<env>/<algo>_<seed>_<timestamp>/.",
     )
     p.add_argument(
-        "--algo",
-        choices=ALGOS + SUPERVISED_ALGOS,
-        default=None,
+        "--algo", choices=ALGOS + SUPERVISED_ALGOS,
         help="algorithm (default: ppo); kalmannet and gru are trained by backpropagation "
         "on the id's episodes (train/supervised/)",
-    )
-    p.add_argument("--env", default=None, help=f"env id (default: {DEFAULT_ENV})")
+    )  # fmt: skip
+    p.add_argument("--env", help=f"env id (default: {DEFAULT_ENV})")
     p.add_argument(
-        "--timesteps",
-        type=integer_arg(1),
-        default=None,
+        "--timesteps", type=integer_arg(1),
         help="training budget, e.g. 20000 or 2e4 (default: the YAML's n_timesteps): env steps "
         "for the SB3 algorithms, training sequence steps for kalmannet and gru (every episode "
         "step through a forward and backward pass: a batch of B episodes of T steps is B*T)",
-    )
+    )  # fmt: skip
     p.add_argument(
-        "--seed",
-        type=integer_arg(0),
-        default=None,
+        "--seed", type=integer_arg(0),
         help="seed of the agent and the training episodes (default: 0)",
-    )
+    )  # fmt: skip
     p.add_argument(
-        "--resume",
-        metavar="RUN",
-        default=None,
+        "--resume", metavar="RUN",
         help="continue an unfinished run folder (interrupted, failed or killed) from its "
         "last checkpoint to its budget, with its own config.yml",
-    )
+    )  # fmt: skip
     p.add_argument(
-        "--checkpoint-every",
-        type=float,
-        metavar="SECONDS",
-        default=None,
+        "--checkpoint-every", type=float, metavar="SECONDS",
         help="wall-clock seconds between two checkpoints of the training state "
         f"(train_state.pt; default: {CHECKPOINT_EVERY_S:g}; 0: at every rollout or batch)",
-    )
+    )  # fmt: skip
     p.add_argument(
-        "--hyperparams",
-        nargs="+",
-        metavar="KEY=VALUE",
-        default=None,
+        "--hyperparams", nargs="+", metavar="KEY=VALUE",
         help="override hyperparameters (YAML values; dotted keys nest: "
         "policy_kwargs.log_std_init=-1)",
-    )
+    )  # fmt: skip
     p.add_argument(
-        "--env-kwargs",
-        nargs="+",
-        metavar="KEY=VALUE",
-        default=None,
+        "--env-kwargs", nargs="+", metavar="KEY=VALUE",
         help="override env keyword arguments (e.g. history=8 residual=true)",
-    )
+    )  # fmt: skip
+    p.add_argument("--hyperparams-file", help="a YAML file instead of the shipped one")
+    p.add_argument("--runs-dir", help="where runs are saved (default: runs)")
+    p.add_argument("--threads", type=integer_arg(1), help="torch threads (default: 1)")
     p.add_argument(
-        "--hyperparams-file", default=None, help="a YAML file instead of the shipped one"
-    )
-    p.add_argument("--runs-dir", default=None, help="where runs are saved (default: runs)")
-    p.add_argument(
-        "--threads", type=integer_arg(1), default=None, help="torch threads (default: 1)"
-    )
-    p.add_argument(
-        "--device",
-        choices=("auto", "cpu", "cuda"),
-        default="auto",
+        "--device", choices=("auto", "cpu", "cuda"), default="auto",
         help="kalmannet, gru: auto uses a GPU when torch sees one (default: auto)",
-    )
+    )  # fmt: skip
     p.add_argument(
-        "--validate-distributions",
-        action="store_true",
+        "--validate-distributions", action="store_true",
         help="keep torch's argument checks of the policy's distributions (off by default: "
         "slower, and NaN actions are rejected by the envs anyway)",
-    )
+    )  # fmt: skip
     p.add_argument("--trust-code", action="store_true", help=TRUST_CODE_HELP)
     add_progress_option(p)
     p.add_argument("--verbose", type=int, default=0, help="SB3 verbosity (default: 0)")
@@ -153,54 +122,38 @@ def _run(args: argparse.Namespace) -> int:
     if not supervised and args.device != "auto":
         raise CLIError(f"--device applies to {', '.join(SUPERVISED_ALGOS)}; got {args.algo}")
     config = resolve_run_config(
-        args.algo,
-        args.env,
-        timesteps=args.timesteps,
-        seed=args.seed,
+        args.algo, args.env, timesteps=args.timesteps, seed=args.seed,
         hyperparams=parse_assignments(args.hyperparams, "--hyperparams"),
         env_kwargs=parse_assignments(args.env_kwargs, "--env-kwargs"),
         hyperparams_file=Path(args.hyperparams_file) if args.hyperparams_file else None,
-        threads=args.threads,
-        device=args.device,
+        threads=args.threads, device=args.device,
         validate_distributions=args.validate_distributions,
-        checkpoint_every=CHECKPOINT_EVERY_S
-        if args.checkpoint_every is None
-        else args.checkpoint_every,
+        checkpoint_every=(
+            CHECKPOINT_EVERY_S if args.checkpoint_every is None else args.checkpoint_every
+        ),
         trust=args.trust_code,
-    )
-    command = "obsgym " + " ".join(args.argv)
+    )  # fmt: skip
+    options: dict[str, Any] = {
+        "progress": not args.no_progress, "command": "obsgym " + " ".join(args.argv),
+        "on_start": lambda run_dir: _announce(config, run_dir),
+    }  # fmt: skip
     if supervised:
         from train.supervised.train import train_run as train_supervised  # the train extra
 
-        run_ = train_supervised(
-            config,
-            args.runs_dir,
-            progress=not args.no_progress,
-            command=command,
-            on_start=lambda run_dir: _announce(config, run_dir),
-        )
+        run_ = train_supervised(config, args.runs_dir, **options)
     else:
         from train.sb3.train import train_run  # the train extra (torch, SB3)
 
-        run_ = train_run(
-            config,
-            args.runs_dir,
-            progress=not args.no_progress,
-            verbose=args.verbose,
-            command=command,
-            on_start=lambda run_dir: _announce(config, run_dir),
-        )
+        run_ = train_run(config, args.runs_dir, verbose=args.verbose, **options)
     _done(run_.result, run_.run_dir)
     return 0
 
 
 def _announce(config: RunConfig, run_dir: Path) -> None:
     """What is trained, with what, where: after every check, just before training."""
+    what, where = f"{config.n_timesteps} steps", ""
     if config.supervised:
-        what = f"{config.n_timesteps} training sequence steps"
-        where = f", device {config.device}"
-    else:
-        what, where = f"{config.n_timesteps} steps", ""
+        what, where = f"{config.n_timesteps} training sequence steps", f", device {config.device}"
     print(
         f"training {config.algo} on {config.env_id} for {what} (hyperparameters: "
         f"{Path(config.hyperparams_file or '').name} [{config.hyperparams_key}], seed "
@@ -210,7 +163,7 @@ def _announce(config: RunConfig, run_dir: Path) -> None:
 
 
 def _resume(args: argparse.Namespace) -> int:
-    given = [flag for flag, dest in _NEW_RUN_FLAGS if getattr(args, dest) is not None]
+    given = [f"--{f.replace('_', '-')}" for f in _NEW_RUN_FLAGS if getattr(args, f) is not None]
     if given:
         raise CLIError(
             f"--resume continues a run with its own config.yml; {', '.join(given)} "
@@ -222,12 +175,9 @@ def _resume(args: argparse.Namespace) -> int:
         print(f"resuming the run in {run_dir}", flush=True)
 
     options: dict[str, Any] = {
-        "progress": not args.no_progress,
-        "threads": args.threads,
-        "checkpoint_every": args.checkpoint_every,
-        "on_start": resumed,
-        "trust": args.trust_code,
-    }
+        "progress": not args.no_progress, "threads": args.threads,
+        "checkpoint_every": args.checkpoint_every, "on_start": resumed, "trust": args.trust_code,
+    }  # fmt: skip
     if run_algo(args.resume) in SUPERVISED_ALGOS:
         from train.supervised.train import resume_run as resume_supervised  # the train extra
 
@@ -242,12 +192,10 @@ def _resume(args: argparse.Namespace) -> int:
 
 def _done(result: dict[str, Any], run_dir: Path) -> None:
     final = result["final_validation"]
+    rate = "steps/s"
     if "data_time_s" in result:  # supervised
-        rate = f"sequence steps/s, data {result['data_time_s']:.2f} s" + (
-            ", stopped early" if result["stopped_early"] else ""
-        )
-    else:
-        rate = "steps/s"
+        early = ", stopped early" if result["stopped_early"] else ""
+        rate = f"sequence steps/s, data {result['data_time_s']:.2f} s{early}"
     print(
         f"done in {result['train_time_s']:.1f} s ({result['steps_per_s']:.0f} {rate}); "
         f"validation MSE {final['mse_db']:+.3f} dB "
