@@ -22,21 +22,10 @@ from train.errors import ConfigError, UnknownEnvError
 from train.names import closest
 
 __all__ = [
-    "ALGOS",
-    "DEFAULT_POLICY",
-    "HYPERPARAMS_DIR",
-    "N_EVAL_EPISODES",
-    "REPORT_SEED",
-    "TRAINER_KEYS",
-    "VALIDATION_SEED",
-    "ZOO_ALGOS",
-    "check_env_kwargs",
-    "env_info",
-    "env_kwarg_names",
-    "hyperparams_path",
-    "paired_estimate_id",
-    "resolve_env_id",
-]
+    "ALGOS", "DEFAULT_POLICY", "HYPERPARAMS_DIR", "N_EVAL_EPISODES", "REPORT_SEED", "TRAINER_KEYS",
+    "VALIDATION_SEED", "ZOO_ALGOS", "check_env_kwargs", "env_info", "env_kwarg_names",
+    "hyperparams_path", "paired_estimate_id", "resolve_env_id",
+]  # fmt: skip
 
 #: First seed of evaluation and report episodes (episode ``i`` is seeded ``REPORT_SEED + i``).
 REPORT_SEED = 10_000
@@ -53,10 +42,7 @@ ZOO_ALGOS = {"recurrent-ppo": "ppo_lstm"}
 
 #: The SB3 policy of each algorithm when the entry names none.
 DEFAULT_POLICY = {
-    "ppo": "MlpPolicy",
-    "sac": "MlpPolicy",
-    "td3": "MlpPolicy",
-    "recurrent-ppo": "MlpLstmPolicy",
+    "ppo": "MlpPolicy", "sac": "MlpPolicy", "td3": "MlpPolicy", "recurrent-ppo": "MlpLstmPolicy"
 }
 
 #: Keys of a hyperparameter entry that the trainer consumes (not passed to the algorithm;

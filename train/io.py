@@ -23,15 +23,9 @@ import yaml
 from train.errors import ConfigError
 
 __all__ = [
-    "atomic_write",
-    "check_writable_dir",
-    "check_writable_file",
-    "jsonable",
-    "slug",
-    "write_json",
-    "write_text",
-    "write_yaml",
-]
+    "atomic_write", "check_writable_dir", "check_writable_file", "jsonable", "slug", "write_json",
+    "write_text", "write_yaml",
+]  # fmt: skip
 
 
 @contextlib.contextmanager
@@ -79,11 +73,9 @@ def jsonable(obj: Any) -> Any:
         return int(obj)
     if isinstance(obj, (np.floating, float)):
         v = float(obj)
-        if math.isnan(v):
-            return None
         if math.isinf(v):
             return "inf" if v > 0 else "-inf"
-        return v
+        return None if math.isnan(v) else v
     if isinstance(obj, Path):
         return str(obj)
     return obj

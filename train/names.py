@@ -18,14 +18,9 @@ from typing import Any
 from train.errors import ConfigError
 
 __all__ = [
-    "ALLOWED_NAMES",
-    "MSE_CALLBACK",
-    "check_name",
-    "check_names",
-    "closest",
-    "import_class",
+    "ALLOWED_NAMES", "MSE_CALLBACK", "check_name", "check_names", "closest", "import_class",
     "zoo_entries",
-]
+]  # fmt: skip
 
 #: The dotted name of the MSE evaluation callback of rl-zoo3 entries.
 MSE_CALLBACK = "train.sb3.zoo_callback.ZooMSEEvalCallback"

@@ -246,24 +246,18 @@ def grid_overrides(items: list[str] | None) -> tuple[dict[str, Any], ...]:
             )
         keys.append(key.strip())
         choices.append([parse_assignments([f"k={alt}"])["k"] for alt in text.split("|")])
-    out = []
+    out: list[dict[str, Any]] = []
     for combo in itertools.product(*choices):
-        d: dict[str, Any] = {}
+        out.append({})
         for key, val in zip(keys, combo):
-            set_dotted(d, key, val)
-        out.append(d)
+            set_dotted(out[-1], key, val)
     return tuple(out)
 
 
 def spec_from_flags(
-    env: list[str] | None,
-    algo: list[str] | None,
-    seeds: list[str] | None,
-    hyperparams: list[str] | None = None,
-    *,
-    trust: bool = False,
-    **options: Any,
-) -> SweepSpec:
+    env: list[str] | None, algo: list[str] | None, seeds: list[str] | None,
+    hyperparams: list[str] | None = None, *, trust: bool = False, **options: Any,
+) -> SweepSpec:  # fmt: skip
     """The spec of ``obsgym sweep --env .. --algo .. --seeds .. --hyperparams ..``.
 
     ``trust``: names of callables may resolve outside the allowlist (:func:`trial_config`).
@@ -296,9 +290,8 @@ def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> Swee
             f"at offset {err.start}"
         ) from None
     except OSError as err:
-        raise ConfigError(
-            f"sweep YAML {path} must be readable; got {err.strerror or err}"
-        ) from None
+        reason = err.strerror or err
+        raise ConfigError(f"sweep YAML {path} must be readable; got {reason}") from None
     try:
         raw = yaml.safe_load(text) or {}
     except yaml.YAMLError as err:
