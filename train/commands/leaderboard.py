@@ -21,6 +21,7 @@ from train.commands.options import (
     add_progress_option,
     add_run_options,
 )
+from train.errors import ConfigError
 from train.sweep.grid import check_name
 from train.sweep.records import DONE, SweepRecords
 
@@ -65,7 +66,7 @@ def sweep_runs(sweeps: list[str]) -> tuple[list[Path], list[tuple[str, str]]]:
     for sweep in sweeps:
         try:
             records = SweepRecords.load(Path(sweep))
-        except CLIError as err:
+        except ConfigError as err:  # the records' reader names --resume
             raise CLIError(str(err).replace("--resume", "--sweep", 1)) from None
         root = records.sweep_dir.resolve().parent.parent
         for tid, t in sorted(records.trials.items()):

@@ -29,7 +29,7 @@ from typing import Any, TextIO
 
 from obsgym.threads import blas_thread_env, blas_threads
 from train.errors import ConfigError, RunFolderError
-from train.sweep.grid import SweepSpec, Trial, expand
+from train.sweep.grid import SweepSpec, expand
 from train.sweep.records import DONE, ERROR, PENDING, RUNNING, SweepRecords
 from train.sweep.search import SearchSpace
 from train.sweep.trial import run_trial, trial_of
@@ -364,13 +364,9 @@ def _quiet_tune() -> Any:
 
 
 def run_sweep(
-    spec: SweepSpec,
-    records: SweepRecords,
-    *,
-    out: TextIO | None = None,
-    live: bool | None = None,
-    trust: bool = False,
-) -> SweepOutcome:
+    spec: SweepSpec, records: SweepRecords, *, out: TextIO | None = None,
+    live: bool | None = None, trust: bool = False,
+) -> SweepOutcome:  # fmt: skip
     """Run the trials of ``spec`` not yet finished in ``records`` on the connected Ray.
 
     Call :func:`connect` first. Finished trials (``--resume``) are not
@@ -387,58 +383,50 @@ def run_sweep(
     tune_dir.mkdir(exist_ok=True)
     name = f"run-{len(list(tune_dir.iterdir()))}"
     grid = expand(spec)
+
+    def trial_name(tune_trial: Any) -> str:
+        return trial_of(tune_trial.config).trial_id
+
     if spec.search:
         import optuna
         from ray.tune.search.optuna import OptunaSearch
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)
-
         base = grid[0]
         remaining = spec.trials - sum(1 for tid in done_before if tid in records.trials)
         searcher = OptunaSearch(
             space=SearchSpace(
                 base.algo, {"trial": asdict(base), "sweep_dir": sweep_dir, "trust": trust}
             ),
-            metric="mse_db",
-            mode="min",
-            sampler=optuna.samplers.TPESampler(seed=base.seed),
+            metric="mse_db", mode="min", sampler=optuna.samplers.TPESampler(seed=base.seed),
             study_name=spec.name,
             storage=optuna.storages.RDBStorage(f"sqlite:///{records.sweep_dir / 'optuna.db'}"),
         )
         tune_config = tune.TuneConfig(
-            search_alg=searcher,
-            num_samples=max(remaining, 0),
-            trial_dirname_creator=lambda t: trial_of(t.config).trial_id,
+            search_alg=searcher, num_samples=max(remaining, 0), trial_dirname_creator=trial_name
         )
         param_space: dict[str, Any] = {}
-        todo: list[Trial] = []
     else:
         todo = [t for t in grid if t.trial_id not in done_before]
         for t in todo:
             records.update(t.trial_id, state=PENDING, config=asdict(t))
         remaining = len(todo)
         tune_config = tune.TuneConfig(
-            trial_dirname_creator=lambda t: trial_of(t.config).trial_id,
-            trial_name_creator=lambda t: trial_of(t.config).trial_id,
+            trial_dirname_creator=trial_name, trial_name_creator=trial_name
         )
         param_space = {
-            "trial": tune.grid_search([asdict(t) for t in todo]),
-            "sweep_dir": sweep_dir,
+            "trial": tune.grid_search([asdict(t) for t in todo]), "sweep_dir": sweep_dir,
             "trust": trust,
-        }
+        }  # fmt: skip
     monitor = SweepMonitor(records, out=out, live=live)
     if remaining > 0:
+        run_config = tune.RunConfig(
+            name=name, storage_path=str(tune_dir.resolve()), verbose=0,
+            failure_config=tune.FailureConfig(max_failures=spec.max_failures),
+            callbacks=[_tune_callback(monitor)],
+        )  # fmt: skip
         tuner = tune.Tuner(
-            trainable,
-            param_space=param_space,
-            tune_config=tune_config,
-            run_config=tune.RunConfig(
-                name=name,
-                storage_path=str(tune_dir.resolve()),
-                failure_config=tune.FailureConfig(max_failures=spec.max_failures),
-                callbacks=[_tune_callback(monitor)],
-                verbose=0,
-            ),
+            trainable, param_space=param_space, tune_config=tune_config, run_config=run_config
         )
         monitor.start()
         try:
