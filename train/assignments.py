@@ -1,8 +1,8 @@
 """``KEY=VALUE`` overrides: YAML values, dotted keys that nest, deep merges.
 
-``--hyperparams`` and ``--env-kwargs`` items are parsed here (:func:`parse_assignments`)
-and merged into an entry (:func:`merge`); :func:`numbers` reads the numeric strings
-YAML 1.1 leaves as strings (``1e10``, ``3e-4``) as floats.
+``--hyperparams`` and ``--env-kwargs`` items are parsed here (:func:`parse_assignments`) and merged
+into an entry (:func:`merge`); :func:`numbers` reads the numeric strings YAML 1.1 leaves as strings
+(``1e10``, ``3e-4``) as floats.
 """
 
 from __future__ import annotations

@@ -12,18 +12,17 @@ Two measurements, each side by side with its yardstick in the same run:
     sub-envs against ``gym.make_vec("CartPole-v1", 256,
     vectorization_mode="vector_entry_point")``. Target: ratio >= 1.
 
-Each measurement is repeated (``--repeats``) with the yardstick measured right
-before it, and the median is printed; every ratio line reads ``ratio <value>
-(target <target>: met|NOT met)``, followed by where the time went: the share
-spent in resets, the ratio the steps alone would give, and the *draw floor* (the
-random numbers of one episode drawn the cheapest way, :func:`draw_time`, per env
-step, against CartPole's whole step: any implementation that builds whole
-episodes from the env's generator pays that much). ``--quick`` shrinks the budgets
-to seconds (a smoke test, not figures). The header names the machine and its load.
+Each measurement is repeated (``--repeats``) with the yardstick measured right before it, and the
+median is printed; every ratio line reads ``ratio <value> (target <target>: met|NOT met)``, followed
+by where the time went: the share spent in resets, the ratio the steps alone would give, and the
+*draw floor* (the random numbers of one episode drawn the cheapest way, :func:`draw_time`, per env
+step, against CartPole's whole step: any implementation that builds whole episodes from the env's
+generator pays that much). ``--quick`` shrinks the budgets to seconds (a smoke test, not figures).
+The header names the machine and its load.
 
-The benchmarks of the project's internals (the Kalman filter against filterpy, the
-steady-state design against python-control, PPO's training throughput, memory)
-are in ``benchmarks/throughput.py`` of the repository.
+The benchmarks of the project's internals (the Kalman filter against filterpy, the steady-state
+design against python-control, PPO's training throughput, memory) are in
+``benchmarks/throughput.py`` of the repository.
 
 Examples
 --------
@@ -102,8 +101,8 @@ class EnvRate:
 def single_env_rate(env_id: str, steps: int, seed: int = 0) -> EnvRate:
     """Throughput of ``gym.make(env_id)`` under random actions.
 
-    Actions are sampled before the clock starts; the env is reset when an
-    episode ends (resets are part of the cost, and timed on their own too).
+    Actions are sampled before the clock starts; the env is reset when an episode ends (resets are
+    part of the cost, and timed on their own too).
     """
     env = gym.make(env_id)
     env.action_space.seed(seed)
@@ -128,8 +127,8 @@ def single_env_rate(env_id: str, steps: int, seed: int = 0) -> EnvRate:
 def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> EnvRate:
     """Throughput (``num_envs * steps / time``) of the native vector env under random actions.
 
-    For obsgym ids the time spent building new episodes (``core.reset_rows``,
-    the autoresets) is measured too.
+    For obsgym ids the time spent building new episodes (``core.reset_rows``, the autoresets) is
+    measured too.
     """
     venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
     venv.action_space.seed(seed)
@@ -161,11 +160,10 @@ def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> En
 def draw_time(env_id: str, episodes: int = RESET_BATCH, repeats: int = 5) -> float:
     """Seconds to draw the random numbers of one episode of ``env_id`` (best of ``repeats``).
 
-    Times :func:`obsgym.draws.draw` of ``episodes`` episodes at once (two
-    generator calls: the cheapest way to draw them, what a single env's batch
-    of episodes does) and divides by ``episodes``. Every implementation that
-    builds whole episodes from the env's ``np_random`` pays at least this per
-    episode, whatever else it does.
+    Times :func:`obsgym.draws.draw` of ``episodes`` episodes at once (two generator calls: the
+    cheapest way to draw them, what a single env's batch of episodes does) and divides by
+    ``episodes``. Every implementation that builds whole episodes from the env's ``np_random`` pays
+    at least this per episode, whatever else it does.
     """
     env = gym.make(env_id)
     unwrapped: Any = env.unwrapped
@@ -239,9 +237,8 @@ def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
 def single_target(env_id: str) -> float:
     """Target ratio of a single env against CartPole-v1.
 
-    Estimate envs >= 1; gain envs >= 0.5 (they run an observer and divergence
-    tests per step), the Outlier gain id >= 0.3 (random gains diverge within a
-    few steps there, so it is mostly resets).
+    Estimate envs >= 1; gain envs >= 0.5 (they run an observer and divergence tests per step), the
+    Outlier gain id >= 0.3 (random gains diverge within a few steps there, so it is mostly resets).
     """
     if "Gain" not in env_id:
         return 1.0

@@ -1,11 +1,11 @@
 """The ``obsgym`` command: ``list``, ``train``, ``evaluate``, ``report``, ``score``, ``sweep``,
 ``leaderboard``, ``bench``.
 
-Each command is a module of :mod:`train.commands` with its own builder; this module
-only dispatches. Run ``obsgym <command> --help`` for the options of each. Errors
-the user can fix print one line, never a traceback: a bad argument exits with
-status 2 (argparse's), a failed command with 1, an interrupt with 130. BLAS
-threads are limited to :func:`obsgym.threads.blas_threads` (``OBSGYM_BLAS_THREADS``).
+Each command is a module of :mod:`train.commands` with its own builder; this module only dispatches.
+Run ``obsgym <command> --help`` for the options of each. Errors the user can fix print one line,
+never a traceback: a bad argument exits with status 2 (argparse's), a failed command with 1, an
+interrupt with 130. BLAS threads are limited to :func:`obsgym.threads.blas_threads`
+(``OBSGYM_BLAS_THREADS``).
 """
 
 from __future__ import annotations

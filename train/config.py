@@ -1,9 +1,9 @@
 """Constants of training runs, and env ids: resolution, kinds, keyword arguments.
 
-The other modules of this layer, one job each: :mod:`train.entries` (the
-hyperparameter entries of the SB3 algorithms: loading, ranges), :mod:`train.names`
-(the allowlist of importable names, the closest names of a typo),
-:mod:`train.assignments` (``KEY=VALUE`` overrides) and :mod:`train.io` (files).
+The other modules of this layer, one job each: :mod:`train.entries` (the hyperparameter entries of
+the SB3 algorithms: loading, ranges), :mod:`train.names` (the allowlist of importable names, the
+closest names of a typo), :mod:`train.assignments` (``KEY=VALUE`` overrides) and :mod:`train.io`
+(files).
 """
 
 from __future__ import annotations
@@ -105,8 +105,8 @@ def env_info(env_id: str) -> EnvInfo:
 def paired_estimate_id(env_id: str) -> str:
     """The Estimate id with the scenario and defaults of ``env_id`` (itself for an Estimate id).
 
-    Its episodes are the Gain id's episodes for the same seeds: the scenario
-    draws them at reset and the estimator's outputs never change the plant.
+    Its episodes are the Gain id's episodes for the same seeds: the scenario draws them at reset and
+    the estimator's outputs never change the plant.
     """
     info = env_info(env_id)
     if info.kind == "estimate":
@@ -120,8 +120,8 @@ def paired_estimate_id(env_id: str) -> str:
 def env_kwarg_names(env_id: str) -> list[str]:
     """The keyword arguments the env of ``env_id`` accepts (from its class signatures).
 
-    Every named parameter of the env class's ``__init__`` methods up to Gymnasium's,
-    and the keyword-only ones of its core class's (``core_class``).
+    Every named parameter of the env class's ``__init__`` methods up to Gymnasium's, and the
+    keyword-only ones of its core class's (``core_class``).
     """
     spec = gym.spec(resolve_env_id(env_id))
     cls = spec.entry_point

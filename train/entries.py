@@ -1,10 +1,9 @@
 """rl-zoo-style hyperparameter entries of the SB3 algorithms: loading and valid ranges.
 
-Hyperparameters live in ``train/hyperparams/<algo>.yml`` (``ppo_lstm.yml`` for
-``recurrent-ppo``, rl-zoo3's name), one entry per env id plus a ``default``
-entry used for ids without their own (rl-zoo semantics: an entry is complete,
-entries are not merged). An entry holds the algorithm's constructor arguments
-plus these keys (:data:`train.config.TRAINER_KEYS`, every one a key rl-zoo3
+Hyperparameters live in ``train/hyperparams/<algo>.yml`` (``ppo_lstm.yml`` for ``recurrent-ppo``,
+rl-zoo3's name), one entry per env id plus a ``default`` entry used for ids without their own
+(rl-zoo semantics: an entry is complete, entries are not merged). An entry holds the algorithm's
+constructor arguments plus these keys (:data:`train.config.TRAINER_KEYS`, every one a key rl-zoo3
 reads), which the trainer consumes itself:
 
 ``n_envs``         parallel episodes of the training env (native vector env)
@@ -25,9 +24,9 @@ reads), which the trainer consumes itself:
                    builds its own MSE callback from them and instantiates the others
 
 Names of classes resolve only from the allowlist of :mod:`train.names`.
-``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...);
-``learning_rate: lin_3e-4`` is a linear schedule from 3e-4 to 0 (rl-zoo);
-``action_noise: {type: normal, std: 0.1}`` gives SAC/TD3 Gaussian action noise.
+``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...); ``learning_rate: lin_3e-4`` is
+a linear schedule from 3e-4 to 0 (rl-zoo); ``action_noise: {type: normal, std: 0.1}`` gives SAC/TD3
+Gaussian action noise.
 """
 
 from __future__ import annotations
@@ -56,8 +55,8 @@ _UNIT = ("gamma", "gae_lambda", "tau")
 def eval_settings(hyperparams: dict[str, Any]) -> tuple[int | None, int]:
     """``(eval_freq, n_eval_episodes)`` of an entry: its MSE callback's (or the defaults).
 
-    ``eval_freq`` is in total env steps (None: the trainer's default; <= 0: no periodic
-    evaluation, the final one only).
+    ``eval_freq`` is in total env steps (None: the trainer's default; <= 0: no periodic evaluation,
+    the final one only).
     """
     freq: Any = None
     episodes: Any = N_EVAL_EPISODES
@@ -149,10 +148,9 @@ def as_integer(name: str, value: Any) -> int:
 def validate_hyperparams(algo: str, hp: dict[str, Any]) -> None:
     """Refuse out-of-range hyperparameters before anything is built (``ConfigError``).
 
-    Checks the counts (``n_envs``, ``n_steps``, ``batch_size``, ``n_epochs``,
-    ``buffer_size``, ``learning_starts``), positive rates and clip ranges and
-    discount factors in [0, 1]. SB3 checks the rest when the model is built,
-    still before any run folder exists.
+    Checks the counts (``n_envs``, ``n_steps``, ``batch_size``, ``n_epochs``, ``buffer_size``,
+    ``learning_starts``), positive rates and clip ranges and discount factors in [0, 1]. SB3 checks
+    the rest when the model is built, still before any run folder exists.
     """
     on_policy = algo in ("ppo", "recurrent-ppo")
     low_batch = 2 if on_policy else 1  # PPO normalises advantages per batch

@@ -1,9 +1,8 @@
 """File helpers shared by the trainer and the reports: atomic writes, strict JSON, plain YAML.
 
-Every file of a run folder is written through :func:`atomic_write`: the bytes go
-to a temporary file in the same folder, which is then renamed over the target
-(``os.replace``, atomic on POSIX and Windows). A process killed during a save
-leaves the previous file intact, never a truncated one.
+Every file of a run folder is written through :func:`atomic_write`: the bytes go to a temporary file
+in the same folder, which is then renamed over the target (``os.replace``, atomic on POSIX and
+Windows). A process killed during a save leaves the previous file intact, never a truncated one.
 """
 
 from __future__ import annotations
@@ -32,8 +31,8 @@ __all__ = [
 def atomic_write(path: str | Path) -> Iterator[Path]:
     """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds.
 
-    The temporary file is removed if the block raises (``KeyboardInterrupt``
-    included), so ``path`` holds either its old content or the complete new one.
+    The temporary file is removed if the block raises (``KeyboardInterrupt`` included), so ``path``
+    holds either its old content or the complete new one.
 
     Examples
     --------
@@ -123,8 +122,8 @@ def _check_creatable(p: Path, shown: str, name: str, what: str) -> None:
 def check_writable_dir(path: str | Path, name: str) -> None:
     """Raise ``ConfigError`` unless ``path`` is, or can be created as, a writable folder.
 
-    Nothing is created: the nearest existing ancestor must be a folder in
-    which a file can be made (probed with a temporary file, removed at once).
+    Nothing is created: the nearest existing ancestor must be a folder in which a file can be made
+    (probed with a temporary file, removed at once).
     """
     p = Path(path).absolute()
     if p.exists() and not p.is_dir():

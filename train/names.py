@@ -1,12 +1,11 @@
 """Names: the closest ones to a typo, and the allowlist of names that may become code.
 
-Names of classes in hyperparameter entries (``env_wrapper``, ``vec_env_wrapper``,
-``callback``, rl-zoo3's forms: :func:`zoo_entries`) resolve only from
-:data:`ALLOWED_NAMES` (obsgym's own wrappers and callbacks, Gymnasium's and SB3's own
-wrappers), in the shipped files, the user's ``--hyperparams-file`` and every file read
-back from a run folder alike: importing any other module runs its code, so another name
-is refused, before anything is imported, unless the user passes ``--trust-code``
-(``trust=True``; :func:`import_class` is the one place where a name becomes code).
+Names of classes in hyperparameter entries (``env_wrapper``, ``vec_env_wrapper``, ``callback``,
+rl-zoo3's forms: :func:`zoo_entries`) resolve only from :data:`ALLOWED_NAMES` (obsgym's own wrappers
+and callbacks, Gymnasium's and SB3's own wrappers), in the shipped files, the user's
+``--hyperparams-file`` and every file read back from a run folder alike: importing any other module
+runs its code, so another name is refused, before anything is imported, unless the user passes
+``--trust-code`` (``trust=True``; :func:`import_class` is the one place where a name becomes code).
 """
 
 from __future__ import annotations
@@ -85,8 +84,8 @@ def closest(
 def zoo_entries(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
     """rl-zoo3's forms of a wrapper or callback key as ``[(dotted name, kwargs), ...]``.
 
-    ``value`` is None, a dotted name, a one-key mapping ``{name: kwargs}`` (kwargs a
-    mapping or None) or a list of those (``rl_zoo3.utils.get_wrapper_class``).
+    ``value`` is None, a dotted name, a one-key mapping ``{name: kwargs}`` (kwargs a mapping or
+    None) or a list of those (``rl_zoo3.utils.get_wrapper_class``).
 
     Examples
     --------
@@ -117,9 +116,9 @@ def zoo_entries(value: Any, key: str) -> list[tuple[str, dict[str, Any]]]:
 def check_name(name: Any, key: str, *, trust: bool = False) -> str:
     """``name`` if it may be imported; refused otherwise, before anything is imported.
 
-    A name is allowed if it is in :data:`ALLOWED_NAMES`, or if ``trust`` is given
-    (the user's ``--trust-code``), which admits it for the rest of the process
-    (so the wrappers and callbacks built later from the same entry resolve).
+    A name is allowed if it is in :data:`ALLOWED_NAMES`, or if ``trust`` is given (the user's
+    ``--trust-code``), which admits it for the rest of the process (so the wrappers and callbacks
+    built later from the same entry resolve).
 
     Raises
     ------
@@ -150,9 +149,8 @@ def check_names(hyperparams: dict[str, Any], *, trust: bool = False) -> None:
 def import_class(name: str, key: str, *, trust: bool = False) -> Any:
     """The class a dotted name of a hyperparameter entry names (rl-zoo3's convention).
 
-    The name is checked against :data:`ALLOWED_NAMES` (:func:`check_name`) before
-    its module is imported; this is the one place where a name read from a file
-    becomes code.
+    The name is checked against :data:`ALLOWED_NAMES` (:func:`check_name`) before its module is
+    imported; this is the one place where a name read from a file becomes code.
     """
     check_name(name, key, trust=trust)
     module, _, attr = name.rpartition(".")

@@ -1,8 +1,8 @@
 """``obsgym evaluate``: a saved model or the baselines of an id, over seeded episodes.
 
 Baselines are scored as ``obsgym report`` scores them
-(:func:`train.evaluation.evaluate.score_baselines`): the same episodes, the same
-numbers, bounds (``kalman_oracle``) marked as bounds.
+(:func:`train.evaluation.evaluate.score_baselines`): the same episodes, the same numbers, bounds
+(``kalman_oracle``) marked as bounds.
 """
 
 from __future__ import annotations

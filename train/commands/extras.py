@@ -1,9 +1,8 @@
 """Which ``pip`` extra a command needs, checked before the command imports it.
 
-The light core of obsgym (envs and baselines) needs no torch; ``obsgym train``,
-``evaluate`` and ``report`` need the ``train`` extra (``obsgym sweep`` checks its
-``sweep`` extra itself, after its grid). :func:`require_extra` turns the missing
-import into one line that names the extra to install.
+The light core of obsgym (envs and baselines) needs no torch; ``obsgym train``, ``evaluate`` and
+``report`` need the ``train`` extra (``obsgym sweep`` checks its ``sweep`` extra itself, after its
+grid). :func:`require_extra` turns the missing import into one line that names the extra to install.
 """
 
 from __future__ import annotations

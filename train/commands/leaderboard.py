@@ -1,9 +1,8 @@
 """``obsgym leaderboard``: the results page from run folders and sweep records.
 
-The page, its data and its charts are :mod:`train.evaluation.leaderboard`'s; this module
-reads the sweeps' records (:func:`sweep_runs`) and writes into the folder ``--out``
-(default ``leaderboard/`` in the working folder, so a checkout's ``docs/`` is only
-written when asked for).
+The page, its data and its charts are :mod:`train.evaluation.leaderboard`'s; this module reads the
+sweeps' records (:func:`sweep_runs`) and writes into the folder ``--out`` (default ``leaderboard/``
+in the working folder, so a checkout's ``docs/`` is only written when asked for).
 """
 
 from __future__ import annotations
@@ -59,8 +58,8 @@ def sweep_runs(sweeps: list[str]) -> tuple[list[Path], list[tuple[str, str]]]:
     """The run folders of the finished trials of ``sweeps``, and the trials left out, why.
 
     A sweep folder is ``<runs-dir>/sweeps/<name>``; its trials' run folders lie under that
-    ``<runs-dir>``. A trial whose recorded ``run_dir`` lies anywhere else (``../../..``) is
-    left out, never read.
+    ``<runs-dir>``. A trial whose recorded ``run_dir`` lies anywhere else (``../../..``) is left
+    out, never read.
     """
     folders, left = [], []
     for sweep in sweeps:

@@ -1,9 +1,8 @@
 """``obsgym list``: the registered ids (works with the light core: no torch needed).
 
-By default a table that fits 100 columns (id, action, scenario, sensing); ``--wide``
-adds the plant, the noise and the reference; ``--format csv`` and ``--format json``
-give every field, the registered keyword arguments included; ``--markdown`` is the
-table of the docs.
+By default a table that fits 100 columns (id, action, scenario, sensing); ``--wide`` adds the plant,
+the noise and the reference; ``--format csv`` and ``--format json`` give every field, the registered
+keyword arguments included; ``--markdown`` is the table of the docs.
 """
 
 from __future__ import annotations

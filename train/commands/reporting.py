@@ -1,7 +1,7 @@
 """``obsgym report``: every applicable baseline and every trained run, on the same episodes.
 
-``--quick`` is the main job: it trains a PPO agent on ``obsgym/LTIGain-v0`` first.
-The report itself is :func:`train.evaluation.report.run_report`.
+``--quick`` is the main job: it trains a PPO agent on ``obsgym/LTIGain-v0`` first. The report itself
+is :func:`train.evaluation.report.run_report`.
 """
 
 from __future__ import annotations

@@ -1,10 +1,10 @@
 """``obsgym score``: your estimator on an id's report episodes, next to every baseline.
 
-``--estimator module:attr`` (or ``path/to/file.py:attr``) names the estimator in one of
-the four forms of :func:`train.evaluation.score.score`; without it only the baselines
-and bounds are scored. The table is printed as Markdown; ``--out DIR`` also writes
-``score.md``, ``score.csv`` and ``score.json``. Every check (the episodes fit in memory,
-the name is not a baseline's, the estimator loads) runs before any episode is scored.
+``--estimator module:attr`` (or ``path/to/file.py:attr``) names the estimator in one of the four
+forms of :func:`train.evaluation.score.score`; without it only the baselines and bounds are scored.
+The table is printed as Markdown; ``--out DIR`` also writes ``score.md``, ``score.csv`` and
+``score.json``. Every check (the episodes fit in memory, the name is not a baseline's, the estimator
+loads) runs before any episode is scored.
 """
 
 from __future__ import annotations

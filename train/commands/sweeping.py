@@ -1,18 +1,17 @@
 """``obsgym sweep``: a grid of ``obsgym train`` runs (or an Optuna search) on Ray.
 
-Everything the user can get wrong is checked before Ray starts, in this order:
-the grid (ids, algorithms, seeds, overrides, or the sweep YAML's keys), every
-trial's resolved configuration (the trainer's own checks, and every class it
-names), the ``--resume`` folder, the ``sweep`` extra (Ray) being installed,
-``--num-cpus`` and the ``--address``; once Ray runs, that a node can hold one
+Everything the user can get wrong is checked before Ray starts, in this order: the grid (ids,
+algorithms, seeds, overrides, or the sweep YAML's keys), every trial's resolved configuration (the
+trainer's own checks, and every class it names), the ``--resume`` folder, the ``sweep`` extra (Ray)
+being installed, ``--num-cpus`` and the ``--address``; once Ray runs, that a node can hold one
 trial's CPUs and GPUs. Each gets one line naming it.
 
 Names of classes (callbacks, wrappers) resolve from the project's allowlist
-(:func:`train.names.import_class`) unless ``--trust-code`` is given: the
-records of ``--resume`` are files, and a file never runs code by itself.
+(:func:`train.names.import_class`) unless ``--trust-code`` is given: the records of ``--resume`` are
+files, and a file never runs code by itself.
 
-The driver starts a watchdog (:mod:`train.sweep.reaper`) so that the
-processes it starts, Ray's included, end with it even when it is killed.
+The driver starts a watchdog (:mod:`train.sweep.reaper`) so that the processes it starts, Ray's
+included, end with it even when it is killed.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """``obsgym train``: an SB3 agent (PPO, SAC, TD3, RecurrentPPO) or a supervised filter.
 
-SB3 runs go through :func:`train.sb3.train.train_run`, KalmanNet and the GRU filter
-through :func:`train.supervised.train.train_run`; both need the ``train`` extra.
+SB3 runs go through :func:`train.sb3.train.train_run`, KalmanNet and the GRU filter through
+:func:`train.supervised.train.train_run`; both need the ``train`` extra.
 """
 
 from __future__ import annotations

@@ -12,6 +12,6 @@
   run with its per-trial resources and retries, the live progress table;
 - :mod:`train.sweep.reaper`: the watchdog that ends a killed driver's processes.
 
-Ray is an optional dependency (``pip install 'obsgym[sweep]'``); only
-:mod:`train.sweep.engine` and :mod:`train.sweep.trial` import it, and only when a sweep runs.
+Ray is an optional dependency (``pip install 'obsgym[sweep]'``); only :mod:`train.sweep.engine` and
+:mod:`train.sweep.trial` import it, and only when a sweep runs.
 """

@@ -1,18 +1,15 @@
 """Ray and Ray Tune: where the trials of a sweep run, with what resources, how they retry.
 
-:func:`connect` starts an embedded local Ray (``ray.init()``: no server to set
-up, the command's own processes, gone when it exits) or joins an existing
-cluster (``--address HOST:PORT`` or ``auto``; the address is looked up and
-checked to answer before anything starts); the job's workers start with the
-BLAS thread limit of :mod:`obsgym.threads` in their environment.
-:func:`check_resources` refuses trial resources that no node holds (Tune
-would wait for them for ever). :func:`run_sweep` hands the pending trials of a sweep to a
-``tune.Tuner``: a grid search over the trials (or ``OptunaSearch`` with the
-final validation dB as objective), each trial reserving ``cpus_per_trial``
-CPUs and ``gpus_per_trial`` GPUs, retried up to ``max_failures`` times when
-it raises or its worker process dies. :class:`SweepMonitor`, a Tune callback
-on the driver, records every start, evaluation, failure and end in the sweep
-folder and draws the progress table.
+:func:`connect` starts an embedded local Ray (``ray.init()``: no server to set up, the command's own
+processes, gone when it exits) or joins an existing cluster (``--address HOST:PORT`` or ``auto``;
+the address is looked up and checked to answer before anything starts); the job's workers start with
+the BLAS thread limit of :mod:`obsgym.threads` in their environment. :func:`check_resources` refuses
+trial resources that no node holds (Tune would wait for them for ever). :func:`run_sweep` hands the
+pending trials of a sweep to a ``tune.Tuner``: a grid search over the trials (or ``OptunaSearch``
+with the final validation dB as objective), each trial reserving ``cpus_per_trial`` CPUs and
+``gpus_per_trial`` GPUs, retried up to ``max_failures`` times when it raises or its worker process
+dies. :class:`SweepMonitor`, a Tune callback on the driver, records every start, evaluation, failure
+and end in the sweep folder and draws the progress table.
 """
 
 from __future__ import annotations
@@ -78,10 +75,9 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
 def resolve_address(address: str) -> str:
     """``HOST:PORT`` of ``address``; ``auto`` is looked up as Ray does, and checked reachable.
 
-    ``auto`` reads ``RAY_ADDRESS``, then the address the last ``ray start`` on
-    this machine recorded, then a running GCS process. Ray's own ``ray.init``
-    waits minutes for a recorded cluster that is gone; this looks the address
-    up, then checks it answers within seconds.
+    ``auto`` reads ``RAY_ADDRESS``, then the address the last ``ray start`` on this machine
+    recorded, then a running GCS process. Ray's own ``ray.init`` waits minutes for a recorded
+    cluster that is gone; this looks the address up, then checks it answers within seconds.
     """
     if address == "auto":
         from ray._private.services import canonicalize_bootstrap_address
@@ -138,8 +134,8 @@ def check_connect(address: str | None = None, num_cpus: int | None = None) -> st
 def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     """Start (``address`` None) or join a Ray cluster; returns whether this call started Ray.
 
-    Nothing happens if Ray is already initialised in this process. The job's
-    workers get :func:`worker_env` (Ray's ``runtime_env``), set before they import numpy.
+    Nothing happens if Ray is already initialised in this process. The job's workers get
+    :func:`worker_env` (Ray's ``runtime_env``), set before they import numpy.
     """
     import ray
 
@@ -212,8 +208,8 @@ def _failure_reason(trial: Any) -> str:
 class SweepMonitor:
     """Tune callback (driver side): records trial events and shows the progress table.
 
-    The table (trial, state, attempts, steps, current dB) is a live
-    ``rich`` table on a terminal; elsewhere each event is one printed line.
+    The table (trial, state, attempts, steps, current dB) is a live ``rich`` table on a terminal;
+    elsewhere each event is one printed line.
     """
 
     def __init__(self, records: SweepRecords, out: TextIO | None = None, live: bool | None = None):
@@ -324,9 +320,9 @@ class SweepOutcome:
 def _tune_callback(monitor: SweepMonitor) -> Any:
     """A ``tune.Callback`` forwarding the trial events to ``monitor``.
 
-    Tune pickles its callbacks with the experiment state (for ``Tuner.restore``,
-    which sweeps do not use: ``--resume`` rebuilds from the records); the
-    monitor holds open streams, so it is left out of the pickle.
+    Tune pickles its callbacks with the experiment state (for ``Tuner.restore``, which sweeps do not
+    use: ``--resume`` rebuilds from the records); the monitor holds open streams, so it is left out
+    of the pickle.
     """
     from ray import tune
 
@@ -369,10 +365,9 @@ def run_sweep(
 ) -> SweepOutcome:  # fmt: skip
     """Run the trials of ``spec`` not yet finished in ``records`` on the connected Ray.
 
-    Call :func:`connect` first. Finished trials (``--resume``) are not
-    scheduled; every other trial is, and retried up to ``spec.max_failures``
-    times. ``trust`` (``--trust-code``) reaches the workers through the Tune
-    config, never through the records.
+    Call :func:`connect` first. Finished trials (``--resume``) are not scheduled; every other trial
+    is, and retried up to ``spec.max_failures`` times. ``trust`` (``--trust-code``) reaches the
+    workers through the Tune config, never through the records.
     """
     tune = require_ray()
     done_before = records.done_ids()

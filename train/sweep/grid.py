@@ -1,8 +1,8 @@
 """The sweep specification: env ids x algorithms x hyperparameter overrides x seeds.
 
-A :class:`SweepSpec` comes from the command line (:func:`spec_from_flags`) or
-from a sweep YAML (:func:`spec_from_yaml`); both are validated completely
-before Ray starts, so a typo costs one line, not a cluster job. A sweep YAML
+A :class:`SweepSpec` comes from the command line (:func:`spec_from_flags`) or from a sweep YAML
+(:func:`spec_from_yaml`); both are validated completely before Ray starts, so a typo costs one line,
+not a cluster job. A sweep YAML
 holds the same keys as the flags::
 
     env: [LTIGain-v0, LTIEstimate-v0]      # one id or a list
@@ -15,13 +15,12 @@ holds the same keys as the flags::
     env_kwargs: {history: 8}               # optional: for every trial
     runs_dir: runs
 
-On the command line, ``--hyperparams KEY=V1|V2 ...`` gives alternatives per key and
-the configurations are their product (``gamma=0.5|0.9 n_epochs=5|10``: four).
+On the command line, ``--hyperparams KEY=V1|V2 ...`` gives alternatives per key and the
+configurations are their product (``gamma=0.5|0.9 n_epochs=5|10``: four).
 
-:func:`validate` resolves every trial of the grid as its worker will
-(:func:`check_trials`: the trainer's own checks of hyperparameters and env
-keywords, and every class the entry names through the allowlist of
-:func:`train.names.check_name`), so no bad trial reaches Ray.
+:func:`validate` resolves every trial of the grid as its worker will (:func:`check_trials`: the
+trainer's own checks of hyperparameters and env keywords, and every class the entry names through
+the allowlist of :func:`train.names.check_name`), so no bad trial reaches Ray.
 """
 
 from __future__ import annotations
@@ -117,8 +116,8 @@ class SweepSpec:
     def from_dict(cls, d: Any, *, trust: bool = False) -> SweepSpec:
         """The validated spec of a recorded dict (``sweep.json``); :class:`ConfigError` if not.
 
-        ``trust`` is passed on to :func:`validate` (names of callables in the records
-        resolve from the allowlist of :func:`train.names.import_class` unless it is set).
+        ``trust`` is passed on to :func:`validate` (names of callables in the records resolve from
+        the allowlist of :func:`train.names.import_class` unless it is set).
         """
         if not isinstance(d, dict):
             raise ConfigError(f"the sweep spec must be a mapping; got {type(d).__name__}")
@@ -367,8 +366,8 @@ def check_name(name: Any) -> str:
 def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
     """The spec with ids resolved and paths absolute; :class:`ConfigError` on any bad field.
 
-    Every trial of the grid is resolved as its worker will resolve it
-    (:func:`check_trials`), so a bad value costs one line before Ray starts.
+    Every trial of the grid is resolved as its worker will resolve it (:func:`check_trials`), so a
+    bad value costs one line before Ray starts.
     """
     for empty, what in (
         (spec.env_ids, "env must name at least one id; got none"),
@@ -446,8 +445,8 @@ def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
     """The config ``obsgym train`` resolves for ``trial``'s flags (what its worker trains).
 
     ``trust`` admits names of wrappers and callbacks outside the allowlist
-    (:func:`train.runs.config.resolve_run_config`); they are then imported here,
-    so a name that does not resolve fails now, not in the worker.
+    (:func:`train.runs.config.resolve_run_config`); they are then imported here, so a name that does
+    not resolve fails now, not in the worker.
     """
     cfg = resolve_run_config(
         trial.algo, trial.env_id, timesteps=trial.timesteps, seed=trial.seed,
@@ -464,9 +463,9 @@ def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
 def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
     """Resolve every trial of ``spec`` as its worker will (:class:`ConfigError` naming the trial).
 
-    The checks are the trainer's own (:func:`train.runs.config.resolve_run_config`:
-    hyperparameter ranges, env keywords, evaluation settings, and every wrapper and
-    callback name through the allowlist of :func:`train.names.check_name`).
+    The checks are the trainer's own (:func:`train.runs.config.resolve_run_config`: hyperparameter
+    ranges, env keywords, evaluation settings, and every wrapper and callback name through the
+    allowlist of :func:`train.names.check_name`).
     """
     for trial in expand(spec):
         try:
@@ -479,8 +478,8 @@ def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
 def expand(spec: SweepSpec) -> list[Trial]:
     """The trials of a grid, in order env id, algorithm, override set, seed.
 
-    With ``spec.search`` the grid is the search's fixed part (one id, one
-    algorithm, the first seed); the searcher adds the hyperparameters.
+    With ``spec.search`` the grid is the search's fixed part (one id, one algorithm, the first
+    seed); the searcher adds the hyperparameters.
     """
     seeds = spec.seeds[:1] if spec.search else spec.seeds
     return [

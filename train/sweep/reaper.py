@@ -1,11 +1,10 @@
 """A watchdog that ends the processes a killed sweep driver leaves behind (Linux).
 
-The embedded Ray that ``obsgym sweep`` starts shares the driver's fate only in
-part: ``ray.init`` starts its GCS server and raylet with
-``prctl(PR_SET_PDEATHSIG)``, but what the raylet starts (the dashboard and
-runtime-env agents, the trial workers) outlives a driver killed with SIGKILL,
-and Ray's agents keep running for good. :func:`start_watchdog` starts one small
-process, detached from the driver by setsid(), that
+The embedded Ray that ``obsgym sweep`` starts shares the driver's fate only in part: ``ray.init``
+starts its GCS server and raylet with ``prctl(PR_SET_PDEATHSIG)``, but what the raylet starts (the
+dashboard and runtime-env agents, the trial workers) outlives a driver killed with SIGKILL, and
+Ray's agents keep running for good. :func:`start_watchdog` starts one small process, detached from
+the driver by setsid(), that
 
 - holds the read end of a pipe whose write end only the driver holds: when the
   driver dies, whatever the signal, the kernel closes it and the read returns;
@@ -14,8 +13,8 @@ process, detached from the driver by setsid(), that
 - then kills (SIGKILL) every recorded process still alive, and their own
   children, until none is left, and exits.
 
-A driver that exits normally has shut Ray down already; the watchdog then
-finds nothing to kill. Run as ``python -m train.sweep.reaper DRIVER_PID FD``.
+A driver that exits normally has shut Ray down already; the watchdog then finds nothing to kill. Run
+as ``python -m train.sweep.reaper DRIVER_PID FD``.
 """
 
 from __future__ import annotations

@@ -10,15 +10,13 @@
         workers/       per running trial, its worker's pid and host (written by the worker)
         tune/          Ray Tune's own experiment folder
 
-The trials' run folders are the usual ``<runs_dir>/<env>/<algo>_<seed>_<timestamp>/``
-of ``obsgym train``. The driver writes both JSON files (atomically: a write
-goes to a temporary file that replaces the old one), so a killed driver
-leaves the last complete state behind.
+The trials' run folders are the usual ``<runs_dir>/<env>/<algo>_<seed>_<timestamp>/`` of ``obsgym
+train``. The driver writes both JSON files (atomically: a write goes to a temporary file that
+replaces the old one), so a killed driver leaves the last complete state behind.
 
-Paths in the records (the spec's ``runs_dir``, each trial's ``run_dir``) are
-relative to the sweep folder, so a copied or moved runs folder resumes into
-itself. :meth:`SweepRecords.load` checks the records' shape before anything
-is read from them.
+Paths in the records (the spec's ``runs_dir``, each trial's ``run_dir``) are relative to the sweep
+folder, so a copied or moved runs folder resumes into itself. :meth:`SweepRecords.load` checks the
+records' shape before anything is read from them.
 """
 
 from __future__ import annotations
@@ -33,7 +31,7 @@ from typing import Any
 from train.errors import ConfigError
 from train.io import write_json
 
-__all__ = ["DONE", "ERROR", "PENDING", "RUNNING", "SweepRecords", "is_sweep_dir"]
+__all__ = ["DONE", "ERROR", "PENDING", "RUNNING", "SweepRecords"]
 
 PENDING, RUNNING, DONE, ERROR = "pending", "running", "done", "error"
 STATES = (PENDING, RUNNING, DONE, ERROR)
@@ -42,16 +40,11 @@ SWEEP_FILE = "sweep.json"
 TRIALS_FILE = "trials.json"
 
 
-def is_sweep_dir(path: Path) -> bool:
-    """Whether ``path`` is a sweep folder (holds ``sweep.json``)."""
-    return (Path(path) / SWEEP_FILE).is_file()
-
-
 class SweepRecords:
     """``sweep.json`` and ``trials.json`` of one sweep folder.
 
-    ``spec`` and ``trials`` hold the records as written: paths relative to
-    ``sweep_dir`` (:meth:`spec_dict` and :meth:`run_dir` give them absolute).
+    ``spec`` and ``trials`` hold the records as written: paths relative to ``sweep_dir``
+    (:meth:`spec_dict` and :meth:`run_dir` give them absolute).
     """
 
     def __init__(self, sweep_dir: Path, spec: dict[str, Any], trials: dict[str, Any]) -> None:
@@ -71,10 +64,8 @@ class SweepRecords:
             i += 1
         path.mkdir(parents=True)
         rec = cls(path, {}, {})
-        rec.spec = {
-            "spec": {**spec, "runs_dir": rec.relative(spec["runs_dir"])},
-            "created": time.time(),
-        }
+        recorded = {**spec, "runs_dir": rec.relative(spec["runs_dir"])}
+        rec.spec = {"spec": recorded, "created": time.time()}
         write_json(rec.sweep_dir / SWEEP_FILE, rec.spec)
         rec.save()
         return rec
@@ -83,7 +74,7 @@ class SweepRecords:
     def load(cls, sweep_dir: Path) -> SweepRecords:
         """The records of an existing sweep folder; one-line :class:`ConfigError` if not one."""
         path = Path(sweep_dir)
-        if not is_sweep_dir(path):
+        if not (path / SWEEP_FILE).is_file():
             raise ConfigError(
                 f"--resume must name a sweep folder (one holding {SWEEP_FILE}, written by "
                 f"`obsgym sweep`); got {str(path)!r}"
@@ -124,10 +115,6 @@ class SweepRecords:
         if isinstance(out.get("config"), dict) and out["config"].get("runs_dir"):
             out["config"] = {**out["config"], "runs_dir": self.relative(out["config"]["runs_dir"])}
         return out
-
-    @property
-    def created(self) -> float:
-        return float(self.spec["created"])
 
     def trial(self, trial_id: str) -> dict[str, Any]:
         return self.trials.setdefault(trial_id, {"state": PENDING, "attempts": 0, "failures": []})

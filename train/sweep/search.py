@@ -1,15 +1,14 @@
 """The Optuna search space of ``obsgym sweep --search optuna`` (define-by-run).
 
-For PPO the space is helper zoo's ``train.sb3.optuna_space.sample_ppo_params(trial,
-env_id)`` when that module is installed (it samples the gain scale of Gain ids
-too); until then, and for the other algorithms, the samplers below.
+For PPO the space is helper zoo's ``train.sb3.optuna_space.sample_ppo_params(trial, env_id)`` when
+that module is installed (it samples the gain scale of Gain ids too); until then, and for the other
+algorithms, the samplers below.
 
-rl-zoo's ``--optimize`` samples the algorithm's main hyperparameters with
-Optuna; these spaces follow its ``hyperparams_opt.py`` ranges, narrowed to what
-matters on obsgym's ids (the exploration scale ``log_std_init`` and the
-discount ``gamma``: see the comments of ``train/hyperparams/ppo.yml``). Each
-function takes an ``optuna.Trial``, samples with ``trial.suggest_*`` and
-returns the override set (nested like ``--hyperparams``), which Ray Tune's
+rl-zoo's ``--optimize`` samples the algorithm's main hyperparameters with Optuna; these spaces
+follow its ``hyperparams_opt.py`` ranges, narrowed to what matters on obsgym's ids (the exploration
+scale ``log_std_init`` and the discount ``gamma``: see the comments of
+``train/hyperparams/ppo.yml``). Each function takes an ``optuna.Trial``, samples with
+``trial.suggest_*`` and returns the override set (nested like ``--hyperparams``), which Ray Tune's
 ``OptunaSearch`` passes to the trial as constants under ``sampled``.
 """
 

@@ -1,19 +1,17 @@
 """What a Ray worker runs for one trial: ``obsgym train`` with the trial's flags.
 
-:func:`run_trial` is the Tune function trainable. It resolves the config
-exactly as ``obsgym train`` does (:func:`train.runs.config.resolve_run_config`), adds
-``sweep: {dir, trial}`` to it (recorded in the run's ``config.yml``; it changes
-nothing in training) and calls :func:`train.sb3.train.train_run`, reporting
-every evaluation of the run's ``MSEEvalCallback`` to Tune (``mse_db``,
-``timesteps``; the last report, ``final: True``, is the final validation and
+:func:`run_trial` is the Tune function trainable. It resolves the config exactly as ``obsgym train``
+does (:func:`train.runs.config.resolve_run_config`), adds ``sweep: {dir, trial}`` to it (recorded in
+the run's ``config.yml``; it changes nothing in training) and calls
+:func:`train.sb3.train.train_run`, reporting every evaluation of the run's ``MSEEvalCallback`` to
+Tune (``mse_db``, ``timesteps``; the last report, ``final: True``, is the final validation and
 carries the run folder).
 
-Before training it looks at the runs folder for earlier attempts of the same
-trial (same sweep folder, recorded relative to the runs folder, and trial id
-in ``config.yml``): a finished one
-(``result.json`` present) is adopted instead of trained again, so a driver
-killed between a trial's end and its record reruns nothing; unfinished ones
-(a killed worker's) are removed, so the report never sees them.
+Before training it looks at the runs folder for earlier attempts of the same trial (same sweep
+folder, recorded relative to the runs folder, and trial id in ``config.yml``): a finished one
+(``result.json`` present) is adopted instead of trained again, so a driver killed between a trial's
+end and its record reruns nothing; unfinished ones (a killed worker's) are removed, so the report
+never sees them.
 """
 
 from __future__ import annotations
@@ -46,8 +44,8 @@ WORKERS_DIR = "workers"
 def trial_of(config: dict[str, Any]) -> Trial:
     """The :class:`Trial` of a Tune config (``{"trial": ..., "sampled": ...}``).
 
-    A search's sampled hyperparameters (``sampled``) are merged into the
-    trial's override set, and the trial id names the merged set.
+    A search's sampled hyperparameters (``sampled``) are merged into the trial's override set, and
+    the trial id names the merged set.
     """
     t = dict(config["trial"])
     if config.get("sampled"):
