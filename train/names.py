@@ -32,11 +32,12 @@ _GYM_WRAPPERS = (
 )
 _SB3_WRAPPERS = "VecCheckNan VecExtractDictObs VecFrameStack VecNormalize VecTransposeImage"
 _OWN = (
-    "sb3.callbacks.MSEEvalCallback sb3.gym_wrappers.RewardTransformWrapper "
-    "sb3.gym_wrappers.InnovationLogWrapper sb3.gym_wrappers.Chi2GateWrapper "
-    "sb3.wrappers.RewardTransform sb3.wrappers.InnovationLogTransform sb3.wrappers.SensorGate "
-    "sb3.wrappers.BaselineGain sb3.wrappers.Chi2Gate"
-)
+    "train.sb3.callbacks.MSEEvalCallback", "train.sb3.gym_wrappers.RewardTransformWrapper",
+    "train.sb3.gym_wrappers.InnovationLogWrapper", "train.sb3.gym_wrappers.Chi2GateWrapper",
+    "train.sb3.wrappers.RewardTransform", "train.sb3.wrappers.InnovationLogTransform",
+    "train.sb3.wrappers.SensorGate", "train.sb3.wrappers.BaselineGain",
+    "train.sb3.wrappers.Chi2Gate",
+)  # fmt: skip
 
 #: The classes a name in a hyperparameter entry or a run folder may resolve to without
 #: ``trust``: obsgym's own wrappers and callbacks, and Gymnasium's, SB3's and
@@ -45,7 +46,7 @@ ALLOWED_NAMES: frozenset[str] = frozenset(
     [
         MSE_CALLBACK,
         "sb3_contrib.common.wrappers.TimeFeatureWrapper",
-        *(f"train.{name}" for name in _OWN.split()),
+        *_OWN,
         *(f"gymnasium.wrappers.{name}" for name in _GYM_WRAPPERS.split()),
         *(f"stable_baselines3.common.vec_env.{name}" for name in _SB3_WRAPPERS.split()),
     ]
