@@ -66,7 +66,7 @@ def _print_summary(
 
 def run(args: argparse.Namespace) -> int:
     require_extra(NAME, "train")
-    from train.evaluation.engine import check_episodes  # the train extra (torch, SB3)
+    from train.evaluation.engine import baseline_specs, check_episodes  # the train extra
     from train.evaluation.evaluate import baseline_by_name, evaluate_run, load_run, score_baselines
     from train.evaluation.memory import check_episode_memory
     from train.sb3.rollout import summarize
@@ -99,15 +99,10 @@ def run(args: argparse.Namespace) -> int:
                 "estimator": b.name, "kind": b.kind, "env_id": env_id, "scored_on": b.scored_on,
                 "design_time_s": b.design_time_s, **b.summary,
             })  # fmt: skip
-    zero = "the clairvoyant Kalman filter" if _uncertain(env_id) else "the Kalman reference"
+    uncertain = "kalman_oracle" in baseline_specs(env_id)[1]
+    zero = "the clairvoyant Kalman filter" if uncertain else "the Kalman reference"
     print(f"MSE dB vs mse_ref: lower is better; 0 dB = {zero} (mse_ref).")
     if args.json:
         with writing(args.json):  # a full disk: one line naming the file, no partial file
             write_json(Path(args.json), results)
     return 0
-
-
-def _uncertain(env_id: str) -> bool:
-    from train.evaluation.engine import baseline_specs
-
-    return "kalman_oracle" in baseline_specs(env_id)[1]

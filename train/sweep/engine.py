@@ -25,7 +25,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from obsgym.threads import blas_thread_env, blas_threads
-from train.errors import ConfigError, RunFolderError
+from train.errors import ConfigError
 from train.sweep.grid import SweepSpec, expand
 from train.sweep.records import DONE, ERROR, PENDING, RUNNING, SweepRecords
 from train.sweep.search import SearchSpace
@@ -92,7 +92,7 @@ def resolve_address(address: str) -> str:
             raise ConfigError("--address auto must find a running Ray cluster; got none")
         try:
             _check_reachable(found)
-        except (ConfigError, RunFolderError) as err:
+        except ConfigError as err:
             raise ConfigError(
                 f"--address auto must find a running Ray cluster; the recorded one, {found}, "
                 f"does not answer ({str(err).rsplit(': ', 1)[-1]})"

@@ -107,4 +107,3 @@ def _zoo_ppo_sampler() -> Callable[[Any, str | None], dict[str, Any]] | None:
     except ImportError:
         return None
     return zoo  # type: ignore[no-any-return]
-
