@@ -194,24 +194,6 @@ def median_pairs(
     return med(ours), med(refs), med(o / r for o, r in zip(ours, refs))
 
 
-def _rate_pairs(
-    measure: Callable[[], EnvRate], yardstick: Callable[[], EnvRate], repeats: int
-) -> tuple[list[EnvRate], list[EnvRate], float]:
-    """Every run of ``measure`` and ``yardstick`` (right before it), and the median ratio."""
-    ours: list[EnvRate] = []
-    refs: list[EnvRate] = []
-
-    def timed(measure: Callable[[], EnvRate], into: list[EnvRate]) -> Callable[[], float]:
-        def rate() -> float:
-            into.append(measure())
-            return into[-1].steps_per_s
-
-        return rate
-
-    _, _, ratio = median_pairs(timed(measure, ours), timed(yardstick, refs), repeats)
-    return ours, refs, ratio
-
-
 def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
     """Reset share, the ratio of the steps alone, and the draw floor (medians over runs)."""
     med = statistics.median
@@ -252,9 +234,12 @@ def _run_rates(
 ) -> None:  # fmt: skip
     """One line per id: ``rate(id)`` against ``rate("CartPole-v1")``, ratio and time split."""
     for env_id in ids:
-        ours, refs, ratio = _rate_pairs(
-            functools.partial(rate, env_id), functools.partial(rate, "CartPole-v1"), budget.repeats
-        )
+        ours: list[EnvRate] = []
+        refs: list[EnvRate] = []
+        for _ in range(budget.repeats):  # the yardstick right before each measurement
+            refs.append(rate("CartPole-v1"))
+            ours.append(rate(env_id))
+        ratio = statistics.median(o.steps_per_s / r.steps_per_s for o, r in zip(ours, refs))
         mine = statistics.median(r.steps_per_s for r in ours)
         ref = statistics.median(r.steps_per_s for r in refs)
         what = f"[{tag}] {env_id:28s} {mine:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} {unit}"
