@@ -12,18 +12,17 @@ Two measurements, each side by side with its yardstick in the same run:
     sub-envs against ``gym.make_vec("CartPole-v1", 256,
     vectorization_mode="vector_entry_point")``. Target: ratio >= 1.
 
-Each measurement is repeated (``--repeats``) with the yardstick measured right
-before it, and the median is printed; every ratio line reads ``ratio <value>
-(target <target>: met|NOT met)``, followed by where the time went: the share
-spent in resets, the ratio the steps alone would give, and the *draw floor* (the
-random numbers of one episode drawn the cheapest way, :func:`draw_time`, per env
-step, against CartPole's whole step: any implementation that builds whole
-episodes from the env's generator pays that much). ``--quick`` shrinks the budgets
-to seconds (a smoke test, not figures). The header names the machine and its load.
+Each measurement is repeated (``--repeats``) with the yardstick measured right before it, and the
+median is printed; every ratio line reads ``ratio <value> (target <target>: met|NOT met)``, followed
+by where the time went: the share spent in resets, the ratio the steps alone would give, and the
+*draw floor* (the random numbers of one episode drawn the cheapest way, :func:`draw_time`, per env
+step, against CartPole's whole step: any implementation that builds whole episodes from the env's
+generator pays that much). ``--quick`` shrinks the budgets to seconds (a smoke test, not figures).
+The header names the machine and its load.
 
-The benchmarks of the project's internals (the Kalman filter against filterpy, the
-steady-state design against python-control, PPO's training throughput, memory)
-are in ``benchmarks/throughput.py`` of the repository.
+The benchmarks of the project's internals (the Kalman filter against filterpy, the steady-state
+design against python-control, PPO's training throughput, memory) are in
+``benchmarks/throughput.py`` of the repository.
 
 Examples
 --------
@@ -32,7 +31,8 @@ Examples
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
+import functools
 import os
 import platform
 import statistics
@@ -51,19 +51,10 @@ from obsgym.envs import RESET_BATCH
 from train.errors import ConfigError
 
 __all__ = [
-    "BENCHMARKS",
-    "QUICK",
-    "Budget",
-    "EnvRate",
-    "add_arguments",
-    "draw_time",
-    "median_pairs",
-    "ratio_line",
-    "run",
-    "single_env_rate",
-    "single_target",
+    "BENCHMARKS", "QUICK", "Budget", "EnvRate", "draw_time", "median_pairs", "ratio_line",
+    "run_benchmarks", "run_single", "run_vector", "single_env_rate", "single_target",
     "vector_env_rate",
-]
+]  # fmt: skip
 
 BENCHMARKS = ("single", "vector")
 
@@ -81,7 +72,6 @@ class Budget:
 QUICK = Budget(single_steps=1_000, vector_envs=256, vector_steps=40, repeats=1)
 
 
-# ------------------------------------------------------------------------- measurements
 @dataclass(frozen=True)
 class EnvRate:
     """Throughput of an env under random actions, and where its time went.
@@ -111,16 +101,14 @@ class EnvRate:
 def single_env_rate(env_id: str, steps: int, seed: int = 0) -> EnvRate:
     """Throughput of ``gym.make(env_id)`` under random actions.
 
-    Actions are sampled before the clock starts; the env is reset when an
-    episode ends (resets are part of the cost, and timed on their own too).
+    Actions are sampled before the clock starts; the env is reset when an episode ends (resets are
+    part of the cost, and timed on their own too).
     """
     env = gym.make(env_id)
     env.action_space.seed(seed)
     actions = [env.action_space.sample() for _ in range(steps)]
     env.reset(seed=seed)
-    episodes = 0
-    in_reset = 0.0
-    clock = time.perf_counter
+    episodes, in_reset, clock = 0, 0.0, time.perf_counter
     start = clock()
     for action in actions:
         _, _, terminated, truncated, _ = env.step(action)
@@ -139,8 +127,8 @@ def single_env_rate(env_id: str, steps: int, seed: int = 0) -> EnvRate:
 def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> EnvRate:
     """Throughput (``num_envs * steps / time``) of the native vector env under random actions.
 
-    For obsgym ids the time spent building new episodes (``core.reset_rows``,
-    the autoresets) is measured too.
+    For obsgym ids the time spent building new episodes (``core.reset_rows``, the autoresets) is
+    measured too.
     """
     venv = gym.make_vec(env_id, num_envs=num_envs, vectorization_mode="vector_entry_point")
     venv.action_space.seed(seed)
@@ -172,84 +160,38 @@ def vector_env_rate(env_id: str, num_envs: int, steps: int, seed: int = 0) -> En
 def draw_time(env_id: str, episodes: int = RESET_BATCH, repeats: int = 5) -> float:
     """Seconds to draw the random numbers of one episode of ``env_id`` (best of ``repeats``).
 
-    Times :func:`obsgym.draws.draw` of ``episodes`` episodes at once (two
-    generator calls: the cheapest way to draw them, what a single env's batch
-    of episodes does) and divides by ``episodes``. Every implementation that
-    builds whole episodes from the env's ``np_random`` pays at least this per
-    episode, whatever else it does.
+    Times :func:`obsgym.draws.draw` of ``episodes`` episodes at once (two generator calls: the
+    cheapest way to draw them, what a single env's batch of episodes does) and divides by
+    ``episodes``. Every implementation that builds whole episodes from the env's ``np_random`` pays
+    at least this per episode, whatever else it does.
     """
     env = gym.make(env_id)
-    n_normal, n_uniform = env.unwrapped.scenario.n_draws()
+    unwrapped: Any = env.unwrapped
+    n_normal, n_uniform = unwrapped.scenario.n_draws()
     env.close()
-    rng = np.random.default_rng(0)
-    number = 50
-    best = min(
-        timeit.repeat(
-            lambda: draw(rng, episodes, n_normal, n_uniform), number=number, repeat=repeats
-        )
+    rng, number = np.random.default_rng(0), 50
+    times = timeit.repeat(
+        lambda: draw(rng, episodes, n_normal, n_uniform), number=number, repeat=repeats
     )
-    return best / (number * episodes)
-
-
-def _floor_clause(draw_s: float, mean_episode: float, yardstick_step_s: float) -> str:
-    """What the draws alone cost per env step, and the ratio they leave at most."""
-    per_step = draw_s / mean_episode
-    return (
-        f"; draws alone {draw_s * 1e6:.2f} us per episode = {per_step * 1e6:.3f} us per step "
-        f"vs CartPole's whole step {yardstick_step_s * 1e6:.3f} us: ratio <= "
-        f"{yardstick_step_s / per_step:.2f}"
-    )
-
-
-# ----------------------------------------------------------------------------- report
-def verdict(value: float, target: float) -> str:
-    return "met" if value >= target else "NOT met"
+    return min(times) / (number * episodes)
 
 
 def ratio_line(what: str, ratio: float, target: float, unit: str = "") -> str:
-    return f"{what}  ratio {ratio:.3f}{unit} (target >= {target:g}{unit}: {verdict(ratio, target)})"
+    """``<what>  ratio <ratio> (target >= <target>: met|NOT met)``."""
+    verdict = "met" if ratio >= target else "NOT met"
+    return f"{what}  ratio {ratio:.3f}{unit} (target >= {target:g}{unit}: {verdict})"
 
 
 def median_pairs(
     measure: Callable[[], float], yardstick: Callable[[], float], repeats: int
 ) -> tuple[float, float, float]:
     """Medians of ``measure``, ``yardstick`` (measured right before it) and their ratio."""
-    ours, refs, ratios = [], [], []
+    refs, ours = [], []
     for _ in range(repeats):
-        ref = yardstick()
-        val = measure()
-        ours.append(val)
-        refs.append(ref)
-        ratios.append(val / ref)
-    return statistics.median(ours), statistics.median(refs), statistics.median(ratios)
-
-
-def header(repeats: int, quick: bool) -> str:
-    load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
-    return (
-        f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
-        f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
-        f"repeats {repeats}{' (quick)' if quick else ''}"
-    )
-
-
-def _rate_pairs(
-    measure: Callable[[], EnvRate], yardstick: Callable[[], EnvRate], repeats: int
-) -> tuple[list[EnvRate], list[EnvRate], float]:
-    """Every run of ``measure`` and ``yardstick`` (right before it), and the median ratio."""
-    ours: list[EnvRate] = []
-    refs: list[EnvRate] = []
-
-    def ours_rate() -> float:
-        ours.append(measure())
-        return ours[-1].steps_per_s
-
-    def ref_rate() -> float:
         refs.append(yardstick())
-        return refs[-1].steps_per_s
-
-    _, _, ratio = median_pairs(ours_rate, ref_rate, repeats)
-    return ours, refs, ratio
+        ours.append(measure())
+    med = statistics.median
+    return med(ours), med(refs), med(o / r for o, r in zip(ours, refs))
 
 
 def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
@@ -263,17 +205,22 @@ def _analysis(env_id: str, ours: list[EnvRate], refs: list[EnvRate]) -> str:
         f"  {f'mean episode {length:.0f} steps' if ended else 'no episode ended'}; "
         f"resets {100 * share:.0f}% of the time, steps alone ratio {alone:.2f}"
     )
-    if ended:  # the floor of the draws of the episodes it went through
-        text += _floor_clause(draw_time(env_id), length, 1.0 / med(r.steps_per_s for r in refs))
+    if ended:  # the floor: what the draws alone cost per env step, and the ratio they leave
+        draw_s, cartpole_s = draw_time(env_id), 1.0 / med(r.steps_per_s for r in refs)
+        per_step = draw_s / length
+        text += (
+            f"; draws alone {draw_s * 1e6:.2f} us per episode = {per_step * 1e6:.3f} us per step "
+            f"vs CartPole's whole step {cartpole_s * 1e6:.3f} us: ratio <= "
+            f"{cartpole_s / per_step:.2f}"
+        )
     return text
 
 
 def single_target(env_id: str) -> float:
     """Target ratio of a single env against CartPole-v1.
 
-    Estimate envs >= 1; gain envs >= 0.5 (they run an observer and divergence
-    tests per step), the Outlier gain id >= 0.3 (random gains diverge within a
-    few steps there, so it is mostly resets).
+    Estimate envs >= 1; gain envs >= 0.5 (they run an observer and divergence tests per step), the
+    Outlier gain id >= 0.3 (random gains diverge within a few steps there, so it is mostly resets).
     """
     if "Gain" not in env_id:
         return 1.0
@@ -281,19 +228,18 @@ def single_target(env_id: str) -> float:
 
 
 def _run_rates(
-    tag: str,
-    ids: Sequence[str],
-    rate: Callable[[str], EnvRate],
-    budget: Budget,
-    out: Callable[[str], None],
-    unit: str = "steps/s",
-    target: Callable[[str], float] = lambda env_id: 1.0,
-) -> None:
+    tag: str, ids: Sequence[str], rate: Callable[[str], EnvRate], budget: Budget,
+    out: Callable[[str], None], unit: str = "steps/s",
+    target: Callable[[str], float] = lambda _: 1.0,
+) -> None:  # fmt: skip
     """One line per id: ``rate(id)`` against ``rate("CartPole-v1")``, ratio and time split."""
     for env_id in ids:
-        ours, refs, ratio = _rate_pairs(
-            lambda env_id=env_id: rate(env_id), lambda: rate("CartPole-v1"), budget.repeats
-        )
+        ours: list[EnvRate] = []
+        refs: list[EnvRate] = []
+        for _ in range(budget.repeats):  # the yardstick right before each measurement
+            refs.append(rate("CartPole-v1"))
+            ours.append(rate(env_id))
+        ratio = statistics.median(o.steps_per_s / r.steps_per_s for o, r in zip(ours, refs))
         mine = statistics.median(r.steps_per_s for r in ours)
         ref = statistics.median(r.steps_per_s for r in refs)
         what = f"[{tag}] {env_id:28s} {mine:12,.0f} steps/s vs CartPole-v1 {ref:12,.0f} {unit}"
@@ -301,79 +247,53 @@ def _run_rates(
 
 
 def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    def rate(env_id: str) -> EnvRate:
-        return single_env_rate(env_id, budget.single_steps, seed)
-
+    """The ``single`` lines of ``ids``."""
+    rate = functools.partial(single_env_rate, steps=budget.single_steps, seed=seed)
     _run_rates("single", ids, rate, budget, out, target=single_target)
 
 
 def run_vector(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
-    def rate(env_id: str) -> EnvRate:
-        return vector_env_rate(env_id, budget.vector_envs, budget.vector_steps, seed)
-
+    """The ``vector`` lines of ``ids``."""
+    rate = functools.partial(
+        vector_env_rate, num_envs=budget.vector_envs, steps=budget.vector_steps, seed=seed
+    )
     _run_rates("vector", ids, rate, budget, out, f"steps/s ({budget.vector_envs} envs)")
 
 
-# ------------------------------------------------------------------------------- CLI
-def add_arguments(parser: argparse.ArgumentParser) -> None:
-    """The options of ``obsgym bench``."""
-    parser.add_argument(
-        "--only",
-        default=",".join(BENCHMARKS),
-        help=f"comma-separated benchmarks to run, from {', '.join(BENCHMARKS)} (default: all)",
-    )
-    parser.add_argument(
-        "--ids",
-        nargs="+",
-        default=None,
-        help="obsgym ids to measure (default: every registered id)",
-    )
-    parser.add_argument("--quick", action="store_true", help="tiny budgets (seconds in total)")
-    parser.add_argument(
-        "--repeats", type=int, default=None, help="repetitions; the median is printed"
-    )
-    parser.add_argument("--steps", type=int, default=None, help="single-env steps per measurement")
-    parser.add_argument(
-        "--vector-steps", type=int, default=None, help="vector-env steps per measurement"
-    )
-    parser.add_argument("--seed", type=int, default=0, help="seed of envs and actions")
+def run_benchmarks(
+    chosen: Sequence[str], ids: Sequence[str] | None, budget: Budget, seed: int, quick: bool
+) -> None:
+    """Print the header, the lines of the ``chosen`` benchmarks on ``ids`` (None: every id).
 
-
-
-def run(args: argparse.Namespace) -> int:
-    """Run the benchmarks selected by ``args``; returns 0."""
-    chosen = [name.strip() for name in args.only.split(",") if name.strip()]
+    Raises
+    ------
+    ConfigError
+        An unknown benchmark, an id that is not registered, a budget below 1.
+    """
     unknown = [name for name in chosen if name not in BENCHMARKS]
     if unknown:
         raise ConfigError(
             f"--only must name benchmarks among {', '.join(BENCHMARKS)}; got {unknown}"
         )
-    ids = list(args.ids) if args.ids else list(obsgym.env_ids())
+    ids = list(ids) if ids else list(obsgym.env_ids())
     bad = [env_id for env_id in ids if env_id not in gym.registry]
     if bad:
         raise ConfigError(f"--ids must be registered ids; got {bad}")
-    base = QUICK if args.quick else Budget()
-    changes = {
-        key: val
-        for key, val in (
-            ("repeats", args.repeats),
-            ("single_steps", args.steps),
-            ("vector_steps", args.vector_steps),
-        )
-        if val is not None
-    }
-    budget = Budget(**{**base.__dict__, **changes})
-    if min(budget.__dict__.values()) < 1:
+    if min(dataclasses.astuple(budget)) < 1:
         raise ConfigError("--repeats and the step counts must be >= 1")
 
     def out(line: str) -> None:
         print(line, flush=True)
 
-    out(header(budget.repeats, args.quick))
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    out(
+        f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
+        f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
+        f"repeats {budget.repeats}{' (quick)' if quick else ''}"
+    )
     start = time.perf_counter()
     if "single" in chosen:
-        run_single(ids, budget, args.seed, out)
+        run_single(ids, budget, seed, out)
     if "vector" in chosen:
-        run_vector(ids, budget, args.seed, out)
+        run_vector(ids, budget, seed, out)
     out(f"done in {time.perf_counter() - start:.1f} s")
-    return 0

@@ -1,8 +1,8 @@
 """``obsgym evaluate``: a saved model or the baselines of an id, over seeded episodes.
 
 Baselines are scored as ``obsgym report`` scores them
-(:func:`train.evaluation.evaluate.score_baselines`): the same episodes, the same
-numbers, bounds (``kalman_oracle``) marked as bounds.
+(:func:`train.evaluation.evaluate.score_baselines`): the same episodes, the same numbers, bounds
+(``kalman_oracle``) marked as bounds.
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--env", default=None, help=f"env id (default: the model's, or {DEFAULT_ENV})")
     add_episode_options(p, default=1000, minimum=2, help_default="1000")
     add_run_options(p)
-    p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
+    p.add_argument("--json", help="also write the numbers to this JSON file")
     add_progress_option(p)
     return p
 
@@ -66,7 +66,7 @@ def _print_summary(
 
 def run(args: argparse.Namespace) -> int:
     require_extra(NAME, "train")
-    from train.evaluation.engine import check_episodes  # the train extra (torch, SB3)
+    from train.evaluation.engine import baseline_specs, check_episodes  # the train extra
     from train.evaluation.evaluate import baseline_by_name, evaluate_run, load_run, score_baselines
     from train.evaluation.memory import check_episode_memory
     from train.sb3.rollout import summarize
@@ -95,25 +95,14 @@ def run(args: argparse.Namespace) -> int:
             _print_summary(
                 b.name, env_id, b.summary, seeds, f"; design {b.design_time_s:.3f} s{note}{bound}"
             )
-            results.append(
-                {
-                    "estimator": b.name,
-                    "kind": b.kind,
-                    "env_id": env_id,
-                    "scored_on": b.scored_on,
-                    "design_time_s": b.design_time_s,
-                    **b.summary,
-                }
-            )
-    zero = "the clairvoyant Kalman filter" if _uncertain(env_id) else "the Kalman reference"
+            results.append({
+                "estimator": b.name, "kind": b.kind, "env_id": env_id, "scored_on": b.scored_on,
+                "design_time_s": b.design_time_s, **b.summary,
+            })  # fmt: skip
+    uncertain = "kalman_oracle" in baseline_specs(env_id)[1]
+    zero = "the clairvoyant Kalman filter" if uncertain else "the Kalman reference"
     print(f"MSE dB vs mse_ref: lower is better; 0 dB = {zero} (mse_ref).")
     if args.json:
         with writing(args.json):  # a full disk: one line naming the file, no partial file
             write_json(Path(args.json), results)
     return 0
-
-
-def _uncertain(env_id: str) -> bool:
-    from train.evaluation.engine import baseline_specs
-
-    return "kalman_oracle" in baseline_specs(env_id)[1]

@@ -1,9 +1,8 @@
 """``obsgym leaderboard``: the results page from run folders and sweep records.
 
-The page, its data and its charts are :mod:`train.evaluation.leaderboard`'s; this module
-reads the sweeps' records (:func:`sweep_runs`) and writes into the folder ``--out``
-(default ``leaderboard/`` in the working folder, so a checkout's ``docs/`` is only
-written when asked for).
+The page, its data and its charts are :mod:`train.evaluation.leaderboard`'s; this module reads the
+sweeps' records (:func:`sweep_runs`) and writes into the folder ``--out`` (default ``leaderboard/``
+in the working folder, so a checkout's ``docs/`` is only written when asked for).
 """
 
 from __future__ import annotations
@@ -21,6 +20,7 @@ from train.commands.options import (
     add_progress_option,
     add_run_options,
 )
+from train.errors import ConfigError
 from train.sweep.grid import check_name
 from train.sweep.records import DONE, SweepRecords
 
@@ -58,14 +58,14 @@ def sweep_runs(sweeps: list[str]) -> tuple[list[Path], list[tuple[str, str]]]:
     """The run folders of the finished trials of ``sweeps``, and the trials left out, why.
 
     A sweep folder is ``<runs-dir>/sweeps/<name>``; its trials' run folders lie under that
-    ``<runs-dir>``. A trial whose recorded ``run_dir`` lies anywhere else (``../../..``) is
-    left out, never read.
+    ``<runs-dir>``. A trial whose recorded ``run_dir`` lies anywhere else (``../../..``) is left
+    out, never read.
     """
     folders, left = [], []
     for sweep in sweeps:
         try:
             records = SweepRecords.load(Path(sweep))
-        except CLIError as err:
+        except ConfigError as err:  # the records' reader names --resume
             raise CLIError(str(err).replace("--resume", "--sweep", 1)) from None
         root = records.sweep_dir.resolve().parent.parent
         for tid, t in sorted(records.trials.items()):
@@ -91,18 +91,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"obsgym {NAME}: {line}", file=sys.stderr, flush=True)
 
     board = build_leaderboard(
-        args.env,
-        args.runs_dir,
-        folders,
-        n_episodes=args.episodes,
-        seed=args.seed,
-        checkpoint=args.checkpoint,
-        trust_pickle=args.trust_pickle,
-        trust=args.trust_code,
+        args.env, args.runs_dir, folders, n_episodes=args.episodes, seed=args.seed,
+        checkpoint=args.checkpoint, trust_pickle=args.trust_pickle, trust=args.trust_code,
         command="obsgym " + shlex.join(getattr(args, "argv", [NAME])),
-        progress=None if args.no_progress else progress,
-        skipped=left,
-    )
+        progress=None if args.no_progress else progress, skipped=left,
+    )  # fmt: skip
     for path, reason in board.skipped:
         print(f"obsgym {NAME}: warning: left out {path}: {reason}", file=sys.stderr)
     for path, reason in board.notes:

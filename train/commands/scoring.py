@@ -1,10 +1,10 @@
 """``obsgym score``: your estimator on an id's report episodes, next to every baseline.
 
-``--estimator module:attr`` (or ``path/to/file.py:attr``) names the estimator in one of
-the four forms of :func:`train.evaluation.score.score`; without it only the baselines
-and bounds are scored. The table is printed as Markdown; ``--out DIR`` also writes
-``score.md``, ``score.csv`` and ``score.json``. Every check (the episodes fit in memory,
-the name is not a baseline's, the estimator loads) runs before any episode is scored.
+``--estimator module:attr`` (or ``path/to/file.py:attr``) names the estimator in one of the four
+forms of :func:`train.evaluation.score.score`; without it only the baselines and bounds are scored.
+The table is printed as Markdown; ``--out DIR`` also writes ``score.md``, ``score.csv`` and
+``score.json``. Every check (the episodes fit in memory, the name is not a baseline's, the estimator
+loads) runs before any episode is scored.
 """
 
 from __future__ import annotations
@@ -49,11 +49,9 @@ def add_parser(sub: Any) -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=integer_arg(2), default=EPISODES,
                    help=f"number of episodes (default {EPISODES})")  # fmt: skip
     p.add_argument(
-        "--seed",
-        type=integer_arg(0),
-        default=REPORT_SEED,
+        "--seed", type=integer_arg(0), default=REPORT_SEED,
         help=f"episode i is reset(seed=SEED + i) (default {REPORT_SEED}, the report's)",
-    )
+    )  # fmt: skip
     p.add_argument("--name", default="yours", help="the estimator's row name")
     p.add_argument("--out", type=Path, help="also write score.md, score.csv, score.json here")
     return p

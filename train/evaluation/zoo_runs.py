@@ -133,9 +133,10 @@ def _env_id(env_name: str, args: dict[str, Any]) -> str:
 def zoo_config(run_dir: Path, env_name: str, *, trust: bool = False) -> RunConfig:
     """The obsgym config of a zoo run (``source: rl-zoo3``), validated as obsgym's own.
 
-    ``algo`` is obsgym's name (``recurrent-ppo`` for ``ppo_lstm``); ``env_kwargs`` are the command
-    line's (``--env-kwargs``) if given, else the entry's. The names of wrappers and callbacks
-    resolve from :data:`train.config.ALLOWED_NAMES` only, unless ``trust``.
+    ``algo`` is obsgym's name (``recurrent-ppo`` for ``ppo_lstm``); ``env_kwargs``
+    are the command line's (``--env-kwargs``) if given, else the entry's. The
+    names of wrappers and callbacks resolve from :data:`train.names.ALLOWED_NAMES`
+    only, unless ``trust``.
 
     Raises
     ------

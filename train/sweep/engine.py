@@ -1,18 +1,15 @@
 """Ray and Ray Tune: where the trials of a sweep run, with what resources, how they retry.
 
-:func:`connect` starts an embedded local Ray (``ray.init()``: no server to set
-up, the command's own processes, gone when it exits) or joins an existing
-cluster (``--address HOST:PORT`` or ``auto``; the address is looked up and
-checked to answer before anything starts); the job's workers start with the
-BLAS thread limit of :mod:`obsgym.threads` in their environment.
-:func:`check_resources` refuses trial resources that no node holds (Tune
-would wait for them for ever). :func:`run_sweep` hands the pending trials of a sweep to a
-``tune.Tuner``: a grid search over the trials (or ``OptunaSearch`` with the
-final validation dB as objective), each trial reserving ``cpus_per_trial``
-CPUs and ``gpus_per_trial`` GPUs, retried up to ``max_failures`` times when
-it raises or its worker process dies. :class:`SweepMonitor`, a Tune callback
-on the driver, records every start, evaluation, failure and end in the sweep
-folder and draws the progress table.
+:func:`connect` starts an embedded local Ray (``ray.init()``: no server to set up, the command's own
+processes, gone when it exits) or joins an existing cluster (``--address HOST:PORT`` or ``auto``;
+the address is looked up and checked to answer before anything starts); the job's workers start with
+the BLAS thread limit of :mod:`obsgym.threads` in their environment. :func:`check_resources` refuses
+trial resources that no node holds (Tune would wait for them for ever). :func:`run_sweep` hands the
+pending trials of a sweep to a ``tune.Tuner``: a grid search over the trials (or ``OptunaSearch``
+with the final validation dB as objective), each trial reserving ``cpus_per_trial`` CPUs and
+``gpus_per_trial`` GPUs, retried up to ``max_failures`` times when it raises or its worker process
+dies. :class:`SweepMonitor`, a Tune callback on the driver, records every start, evaluation, failure
+and end in the sweep folder and draws the progress table.
 """
 
 from __future__ import annotations
@@ -28,38 +25,37 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from obsgym.threads import blas_thread_env, blas_threads
-from train.errors import ConfigError, RunFolderError
-from train.sweep.grid import SweepSpec, Trial, expand
+from train.errors import ConfigError
+from train.sweep.grid import SweepSpec, expand
 from train.sweep.records import DONE, ERROR, PENDING, RUNNING, SweepRecords
-from train.sweep.search import search_space
+from train.sweep.search import SearchSpace
 from train.sweep.trial import run_trial, trial_of
 
 __all__ = [
-    "SweepMonitor",
-    "SweepOutcome",
-    "check_connect",
-    "check_resources",
-    "connect",
-    "require_ray",
-    "resolve_address",
-    "run_sweep",
-    "worker_env",
-]
+    "SweepMonitor", "SweepOutcome", "check_connect", "check_resources", "connect", "require_ray",
+    "resolve_address", "run_sweep", "worker_env",
+]  # fmt: skip
 
-EXTRA_HINT = "pip install 'obsgym[sweep]'"
+#: The Tune callback hooks :class:`SweepMonitor` answers.
+_HOOKS = ("on_trial_start", "on_trial_result", "on_trial_recover", "on_trial_error",
+          "on_trial_complete")  # fmt: skip
 
 
 def require_ray() -> Any:
     """``ray.tune``, or a one-line :class:`ConfigError` naming the extra to install."""
     try:
-        import ray
         from ray import tune
     except ImportError as err:
         raise ConfigError(
-            f"obsgym sweep needs Ray Tune, which is not installed; install the extra: {EXTRA_HINT}"
+            "obsgym sweep needs Ray Tune, which is not installed; install the extra: "
+            "pip install 'obsgym[sweep]'"
         ) from err
-    del ray
     return tune
+
+
+def _first_line(err: BaseException) -> str:
+    text = str(err).strip()
+    return text.splitlines()[0] if text else type(err).__name__
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
@@ -79,10 +75,9 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
 def resolve_address(address: str) -> str:
     """``HOST:PORT`` of ``address``; ``auto`` is looked up as Ray does, and checked reachable.
 
-    ``auto`` reads ``RAY_ADDRESS``, then the address the last ``ray start`` on
-    this machine recorded, then a running GCS process. Ray's own ``ray.init``
-    waits minutes for a recorded cluster that is gone; this looks the address
-    up, then checks it answers within seconds.
+    ``auto`` reads ``RAY_ADDRESS``, then the address the last ``ray start`` on this machine
+    recorded, then a running GCS process. Ray's own ``ray.init`` waits minutes for a recorded
+    cluster that is gone; this looks the address up, then checks it answers within seconds.
     """
     if address == "auto":
         from ray._private.services import canonicalize_bootstrap_address
@@ -90,15 +85,14 @@ def resolve_address(address: str) -> str:
         try:
             found = canonicalize_bootstrap_address("auto")
         except (ConnectionError, ValueError) as err:
-            first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
             raise ConfigError(
-                f"--address auto must find a running Ray cluster; got none: {first}"
+                f"--address auto must find a running Ray cluster; got none: {_first_line(err)}"
             ) from None
         if found is None:
             raise ConfigError("--address auto must find a running Ray cluster; got none")
         try:
             _check_reachable(found)
-        except (ConfigError, RunFolderError) as err:
+        except ConfigError as err:
             raise ConfigError(
                 f"--address auto must find a running Ray cluster; the recorded one, {found}, "
                 f"does not answer ({str(err).rsplit(': ', 1)[-1]})"
@@ -140,8 +134,8 @@ def check_connect(address: str | None = None, num_cpus: int | None = None) -> st
 def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     """Start (``address`` None) or join a Ray cluster; returns whether this call started Ray.
 
-    Nothing happens if Ray is already initialised in this process. The job's
-    workers get :func:`worker_env` (Ray's ``runtime_env``), set before they import numpy.
+    Nothing happens if Ray is already initialised in this process. The job's workers get
+    :func:`worker_env` (Ray's ``runtime_env``), set before they import numpy.
     """
     import ray
 
@@ -150,12 +144,9 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     if ray.is_initialized():
         return False
     kwargs: dict[str, Any] = {
-        "include_dashboard": False,
-        "log_to_driver": False,
-        "logging_level": logging.WARNING,
-    }
-    if env:
-        kwargs["runtime_env"] = {"env_vars": env}
+        "include_dashboard": False, "log_to_driver": False, "logging_level": logging.WARNING,
+        **({"runtime_env": {"env_vars": env}} if env else {}),
+    }  # fmt: skip
     if address is None:
         # "local": a new instance even if `ray start` left a cluster on this machine
         # (plain ray.init() would join the latest one).
@@ -164,10 +155,9 @@ def connect(address: str | None = None, num_cpus: int | None = None) -> bool:
     try:
         ray.init(address=address, **kwargs)
     except (ConnectionError, RuntimeError) as err:
-        first = str(err).strip().splitlines()[0] if str(err).strip() else type(err).__name__
         raise ConfigError(
             f"--address must name a running Ray cluster (`ray start --head`); got {address!r}: "
-            f"{first}"
+            f"{_first_line(err)}"
         ) from err
     return True
 
@@ -215,15 +205,11 @@ def _failure_reason(trial: Any) -> str:
     return lines[-1][:400]
 
 
-def _fmt_db(v: Any) -> str:
-    return f"{v:+.3f}" if isinstance(v, (int, float)) else ""
-
-
 class SweepMonitor:
     """Tune callback (driver side): records trial events and shows the progress table.
 
-    The table (trial, state, attempts, steps, current dB) is a live
-    ``rich`` table on a terminal; elsewhere each event is one printed line.
+    The table (trial, state, attempts, steps, current dB) is a live ``rich`` table on a terminal;
+    elsewhere each event is one printed line.
     """
 
     def __init__(self, records: SweepRecords, out: TextIO | None = None, live: bool | None = None):
@@ -233,7 +219,6 @@ class SweepMonitor:
         self.t0 = time.perf_counter()
         self._live: Any = None
 
-    # ---------------------------------------------------------------- display
     def table(self) -> Any:
         from rich.table import Table
 
@@ -241,13 +226,9 @@ class SweepMonitor:
         for col in ("trial", "state", "attempts", "steps", "dB vs mse_ref"):
             table.add_column(col, justify="right" if col in ("attempts", "steps") else "left")
         for tid, t in self.records.trials.items():
-            table.add_row(
-                tid,
-                t["state"],
-                str(t.get("attempts", 0)),
-                str(t.get("timesteps", "")),
-                _fmt_db(t.get("mse_db")),
-            )
+            db = t.get("mse_db")
+            table.add_row(tid, t["state"], str(t.get("attempts", 0)), str(t.get("timesteps", "")),
+                          f"{db:+.3f}" if isinstance(db, (int, float)) else "")  # fmt: skip
         return table
 
     def start(self) -> None:
@@ -276,7 +257,7 @@ class SweepMonitor:
         else:
             print(f"[{time.perf_counter() - self.t0:7.1f} s] {text}", file=self.out, flush=True)
 
-    # ------------------------------------------------------------ Tune hooks
+    # Tune's hooks: (iteration, trials, trial, [result,] **info)
     def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
         tid = trial_of(trial.config).trial_id
         self.records.started(tid, tune_id=trial.trial_id, config=asdict(trial_of(trial.config)))
@@ -289,29 +270,25 @@ class SweepMonitor:
         fields: dict[str, Any] = {"mse_db": result["mse_db"], "timesteps": result["timesteps"]}
         if result.get("final"):
             fields.update(
-                state=DONE,
-                run_dir=result["run_dir"],
-                adopted=bool(result.get("adopted")),
-                ci_low_db=result["ci_low_db"],
-                ci_high_db=result["ci_high_db"],
-                train_time_s=result["train_time_s"],
-                finished=time.time(),
-            )
+                state=DONE, run_dir=result["run_dir"], adopted=bool(result.get("adopted")),
+                ci_low_db=result["ci_low_db"], ci_high_db=result["ci_high_db"],
+                train_time_s=result["train_time_s"], finished=time.time(),
+            )  # fmt: skip
         self.records.update(tid, **fields)
         what = "done" if result.get("final") else "eval"
         self._line(f"{tid}: {what} at {result['timesteps']} steps, {result['mse_db']:+.3f} dB")
 
     def on_trial_recover(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-        tid = trial_of(trial.config).trial_id
-        reason = _failure_reason(trial)
-        self.records.failed(tid, reason, final=False)
-        self._line(f"{tid}: failed ({reason}); retrying")
+        self._failed(trial, final=False)
 
     def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-        tid = trial_of(trial.config).trial_id
-        reason = _failure_reason(trial)
-        self.records.failed(tid, reason, final=True)
-        self._line(f"{tid}: failed for good ({reason})")
+        self._failed(trial, final=True)
+
+    def _failed(self, trial: Any, final: bool) -> None:
+        tid, reason = trial_of(trial.config).trial_id, _failure_reason(trial)
+        self.records.failed(tid, reason, final=final)
+        what = f"for good ({reason})" if final else f"({reason}); retrying"
+        self._line(f"{tid}: failed {what}")
 
     def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
         tid = trial_of(trial.config).trial_id
@@ -343,42 +320,25 @@ class SweepOutcome:
 def _tune_callback(monitor: SweepMonitor) -> Any:
     """A ``tune.Callback`` forwarding the trial events to ``monitor``.
 
-    Tune pickles its callbacks with the experiment state (for ``Tuner.restore``,
-    which sweeps do not use: ``--resume`` rebuilds from the records); the
-    monitor holds open streams, so it is left out of the pickle.
+    Tune pickles its callbacks with the experiment state (for ``Tuner.restore``, which sweeps do not
+    use: ``--resume`` rebuilds from the records); the monitor holds open streams, so it is left out
+    of the pickle.
     """
     from ray import tune
 
-    class _Callback(tune.Callback):
-        def __init__(self, monitor: SweepMonitor) -> None:
-            self.monitor: SweepMonitor | None = monitor
-
-        def __getstate__(self) -> dict[str, Any]:
-            return {"monitor": None}
-
-        def on_trial_start(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
+    def forward(hook: str) -> Any:
+        def method(self: Any, *args: Any, **info: Any) -> None:
             if self.monitor is not None:
-                self.monitor.on_trial_start(iteration, trials, trial, **info)
+                getattr(self.monitor, hook)(*args, **info)
 
-        def on_trial_result(  # type: ignore[override]
-            self, iteration: int, trials: list, trial: Any, result: dict, **info: Any
-        ) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_result(iteration, trials, trial, result, **info)
+        return method
 
-        def on_trial_recover(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_recover(iteration, trials, trial, **info)
+    def init(self: Any, monitor: SweepMonitor) -> None:
+        self.monitor = monitor
 
-        def on_trial_error(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_error(iteration, trials, trial, **info)
-
-        def on_trial_complete(self, iteration: int, trials: list, trial: Any, **info: Any) -> None:
-            if self.monitor is not None:
-                self.monitor.on_trial_complete(iteration, trials, trial, **info)
-
-    return _Callback(monitor)
+    namespace = {hook: forward(hook) for hook in _HOOKS}
+    namespace.update(__init__=init, __getstate__=lambda self: {"monitor": None})
+    return type("_Callback", (tune.Callback,), namespace)(monitor)
 
 
 @contextlib.contextmanager
@@ -400,83 +360,68 @@ def _quiet_tune() -> Any:
 
 
 def run_sweep(
-    spec: SweepSpec,
-    records: SweepRecords,
-    *,
-    out: TextIO | None = None,
-    live: bool | None = None,
-    trust: bool = False,
-) -> SweepOutcome:
+    spec: SweepSpec, records: SweepRecords, *, out: TextIO | None = None,
+    live: bool | None = None, trust: bool = False,
+) -> SweepOutcome:  # fmt: skip
     """Run the trials of ``spec`` not yet finished in ``records`` on the connected Ray.
 
-    Call :func:`connect` first. Finished trials (``--resume``) are not
-    scheduled; every other trial is, and retried up to ``spec.max_failures``
-    times. ``trust`` (``--trust-code``) reaches the workers through the Tune
-    config, never through the records.
+    Call :func:`connect` first. Finished trials (``--resume``) are not scheduled; every other trial
+    is, and retried up to ``spec.max_failures`` times. ``trust`` (``--trust-code``) reaches the
+    workers through the Tune config, never through the records.
     """
     tune = require_ray()
     done_before = records.done_ids()
     sweep_dir = str(records.sweep_dir)
-    trainable = tune.with_resources(
-        run_trial, {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial}
-    )
+    resources = {"cpu": spec.cpus_per_trial, "gpu": spec.gpus_per_trial}
+    trainable = tune.with_resources(run_trial, resources)
     tune_dir = records.sweep_dir / "tune"
     tune_dir.mkdir(exist_ok=True)
     name = f"run-{len(list(tune_dir.iterdir()))}"
     grid = expand(spec)
+
+    def trial_name(tune_trial: Any) -> str:
+        return trial_of(tune_trial.config).trial_id
+
     if spec.search:
         import optuna
         from ray.tune.search.optuna import OptunaSearch
 
         optuna.logging.set_verbosity(optuna.logging.WARNING)
-
         base = grid[0]
-        n_done = sum(1 for tid in done_before if tid in records.trials)
-        remaining = spec.trials - n_done
+        remaining = spec.trials - sum(1 for tid in done_before if tid in records.trials)
         searcher = OptunaSearch(
-            space=search_space(
+            space=SearchSpace(
                 base.algo, {"trial": asdict(base), "sweep_dir": sweep_dir, "trust": trust}
             ),
-            metric="mse_db",
-            mode="min",
-            sampler=optuna.samplers.TPESampler(seed=base.seed),
+            metric="mse_db", mode="min", sampler=optuna.samplers.TPESampler(seed=base.seed),
             study_name=spec.name,
             storage=optuna.storages.RDBStorage(f"sqlite:///{records.sweep_dir / 'optuna.db'}"),
         )
         tune_config = tune.TuneConfig(
-            search_alg=searcher,
-            num_samples=max(remaining, 0),
-            trial_dirname_creator=lambda t: trial_of(t.config).trial_id,
+            search_alg=searcher, num_samples=max(remaining, 0), trial_dirname_creator=trial_name
         )
         param_space: dict[str, Any] = {}
-        todo: list[Trial] = []
     else:
         todo = [t for t in grid if t.trial_id not in done_before]
         for t in todo:
             records.update(t.trial_id, state=PENDING, config=asdict(t))
         remaining = len(todo)
         tune_config = tune.TuneConfig(
-            trial_dirname_creator=lambda t: trial_of(t.config).trial_id,
-            trial_name_creator=lambda t: trial_of(t.config).trial_id,
+            trial_dirname_creator=trial_name, trial_name_creator=trial_name
         )
         param_space = {
-            "trial": tune.grid_search([asdict(t) for t in todo]),
-            "sweep_dir": sweep_dir,
+            "trial": tune.grid_search([asdict(t) for t in todo]), "sweep_dir": sweep_dir,
             "trust": trust,
-        }
+        }  # fmt: skip
     monitor = SweepMonitor(records, out=out, live=live)
     if remaining > 0:
+        run_config = tune.RunConfig(
+            name=name, storage_path=str(tune_dir.resolve()), verbose=0,
+            failure_config=tune.FailureConfig(max_failures=spec.max_failures),
+            callbacks=[_tune_callback(monitor)],
+        )  # fmt: skip
         tuner = tune.Tuner(
-            trainable,
-            param_space=param_space,
-            tune_config=tune_config,
-            run_config=tune.RunConfig(
-                name=name,
-                storage_path=str(tune_dir.resolve()),
-                failure_config=tune.FailureConfig(max_failures=spec.max_failures),
-                callbacks=[_tune_callback(monitor)],
-                verbose=0,
-            ),
+            trainable, param_space=param_space, tune_config=tune_config, run_config=run_config
         )
         monitor.start()
         try:
@@ -489,9 +434,4 @@ def run_sweep(
             records.update(tid, state=ERROR, reason="the sweep ended while it ran")
     done = tuple(tid for tid, t in records.trials.items() if t["state"] == DONE)
     failed = {tid: t.get("reason", "") for tid, t in records.trials.items() if t["state"] == ERROR}
-    return SweepOutcome(
-        sweep_dir=records.sweep_dir,
-        done=done,
-        failed=failed,
-        skipped=tuple(sorted(done_before)),
-    )
+    return SweepOutcome(records.sweep_dir, done, failed, tuple(sorted(done_before)))

@@ -1,8 +1,8 @@
 """The sweep specification: env ids x algorithms x hyperparameter overrides x seeds.
 
-A :class:`SweepSpec` comes from the command line (:func:`spec_from_flags`) or
-from a sweep YAML (:func:`spec_from_yaml`); both are validated completely
-before Ray starts, so a typo costs one line, not a cluster job. A sweep YAML
+A :class:`SweepSpec` comes from the command line (:func:`spec_from_flags`) or from a sweep YAML
+(:func:`spec_from_yaml`); both are validated completely before Ray starts, so a typo costs one line,
+not a cluster job. A sweep YAML
 holds the same keys as the flags::
 
     env: [LTIGain-v0, LTIEstimate-v0]      # one id or a list
@@ -15,17 +15,17 @@ holds the same keys as the flags::
     env_kwargs: {history: 8}               # optional: for every trial
     runs_dir: runs
 
-On the command line, ``--hyperparams KEY=V1|V2 ...`` gives alternatives per key and
-the configurations are their product (``gamma=0.5|0.9 n_epochs=5|10``: four).
+On the command line, ``--hyperparams KEY=V1|V2 ...`` gives alternatives per key and the
+configurations are their product (``gamma=0.5|0.9 n_epochs=5|10``: four).
 
-:func:`validate` resolves every trial of the grid as its worker will
-(:func:`check_trials`: the trainer's own checks of hyperparameters and env
-keywords, and every class the entry names through the allowlist of
-:func:`train.config.check_name`), so no bad trial reaches Ray.
+:func:`validate` resolves every trial of the grid as its worker will (:func:`check_trials`: the
+trainer's own checks of hyperparameters and env keywords, and every class the entry names through
+the allowlist of :func:`train.names.check_name`), so no bad trial reaches Ray.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -37,53 +37,26 @@ from typing import Any
 
 import yaml
 
-from train.config import (
-    ALGOS,
-    import_class,
-    load_hyperparams,
-    numbers,
-    parse_assignments,
-    resolve_env_id,
-    set_dotted,
-    zoo_entries,
-)
+from train.assignments import numbers, parse_assignments, set_dotted
+from train.config import ALGOS, resolve_env_id
+from train.entries import load_hyperparams
 from train.errors import ConfigError, RunFolderError
 from train.io import slug
+from train.names import import_class, zoo_entries
 from train.runs.config import RunConfig, resolve_run_config
 from train.runs.hyperparams import SUPERVISED_ALGOS
 
 __all__ = [
-    "SEARCHERS",
-    "YAML_KEYS",
-    "SweepSpec",
-    "Trial",
-    "check_trials",
-    "config_id",
-    "expand",
-    "grid_overrides",
-    "parse_seeds",
-    "spec_from_flags",
-    "spec_from_yaml",
-    "trial_config",
-]
+    "SEARCHERS", "YAML_KEYS", "SweepSpec", "Trial", "check_trials", "config_id", "expand",
+    "grid_overrides", "parse_seeds", "spec_from_flags", "spec_from_yaml", "trial_config",
+    "trial_id",
+]  # fmt: skip
 
 #: Keys a sweep YAML may hold.
 YAML_KEYS = (
-    "env",
-    "algo",
-    "seeds",
-    "hyperparams",
-    "timesteps",
-    "env_kwargs",
-    "runs_dir",
-    "threads",
-    "cpus_per_trial",
-    "gpus_per_trial",
-    "max_failures",
-    "search",
-    "trials",
-    "name",
-)
+    "env", "algo", "seeds", "hyperparams", "timesteps", "env_kwargs", "runs_dir", "threads",
+    "cpus_per_trial", "gpus_per_trial", "max_failures", "search", "trials", "name",
+)  # fmt: skip
 
 _SEED = re.compile(r"^(\d+)(?:-(\d+))?$")
 
@@ -143,8 +116,8 @@ class SweepSpec:
     def from_dict(cls, d: Any, *, trust: bool = False) -> SweepSpec:
         """The validated spec of a recorded dict (``sweep.json``); :class:`ConfigError` if not.
 
-        ``trust`` is passed on to :func:`validate` (names of callables in the records
-        resolve from the allowlist of :func:`train.config.import_class` unless it is set).
+        ``trust`` is passed on to :func:`validate` (names of callables in the records resolve from
+        the allowlist of :func:`train.names.import_class` unless it is set).
         """
         if not isinstance(d, dict):
             raise ConfigError(f"the sweep spec must be a mapping; got {type(d).__name__}")
@@ -180,10 +153,7 @@ _REQUIRED = ("env_ids", "algos", "seeds")
 
 @dataclass(frozen=True)
 class Trial:
-    """One ``obsgym train`` run of a sweep.
-
-    ``trial_id`` is stable across resumes: ``<env>.<algo>.<config id>.s<seed>``.
-    """
+    """One ``obsgym train`` run of a sweep; ``trial_id`` is :func:`trial_id`'s."""
 
     trial_id: str
     env_id: str
@@ -210,6 +180,11 @@ class Trial:
     def command(self) -> str:
         """``obsgym train ...`` as a shell command line."""
         return "obsgym " + shlex.join(self.train_argv())
+
+
+def trial_id(env_id: str, algo: str, hyperparams: dict[str, Any], seed: int) -> str:
+    """``<env>.<algo>.<config id>.s<seed>``: a trial's id, stable across resumes."""
+    return f"{slug(env_id)}.{algo}.{config_id(hyperparams)}.s{seed}"
 
 
 def _assignments(d: dict[str, Any], prefix: str = "") -> list[str]:
@@ -270,24 +245,18 @@ def grid_overrides(items: list[str] | None) -> tuple[dict[str, Any], ...]:
             )
         keys.append(key.strip())
         choices.append([parse_assignments([f"k={alt}"])["k"] for alt in text.split("|")])
-    out = []
+    out: list[dict[str, Any]] = []
     for combo in itertools.product(*choices):
-        d: dict[str, Any] = {}
+        out.append({})
         for key, val in zip(keys, combo):
-            set_dotted(d, key, val)
-        out.append(d)
+            set_dotted(out[-1], key, val)
     return tuple(out)
 
 
 def spec_from_flags(
-    env: list[str] | None,
-    algo: list[str] | None,
-    seeds: list[str] | None,
-    hyperparams: list[str] | None = None,
-    *,
-    trust: bool = False,
-    **options: Any,
-) -> SweepSpec:
+    env: list[str] | None, algo: list[str] | None, seeds: list[str] | None,
+    hyperparams: list[str] | None = None, *, trust: bool = False, **options: Any,
+) -> SweepSpec:  # fmt: skip
     """The spec of ``obsgym sweep --env .. --algo .. --seeds .. --hyperparams ..``.
 
     ``trust``: names of callables may resolve outside the allowlist (:func:`trial_config`).
@@ -320,9 +289,8 @@ def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> Swee
             f"at offset {err.start}"
         ) from None
     except OSError as err:
-        raise ConfigError(
-            f"sweep YAML {path} must be readable; got {err.strerror or err}"
-        ) from None
+        reason = err.strerror or err
+        raise ConfigError(f"sweep YAML {path} must be readable; got {reason}") from None
     try:
         raw = yaml.safe_load(text) or {}
     except yaml.YAMLError as err:
@@ -344,31 +312,25 @@ def spec_from_yaml(path: Path, *, trust: bool = False, **overrides: Any) -> Swee
         hp = [hp]
     if not isinstance(hp, list) or not all(isinstance(h, dict) for h in hp):
         raise ConfigError(f"sweep YAML {path}: hyperparams must be a list of mappings; got {hp!r}")
+
+    def as_tuple(value: Any) -> tuple[Any, ...]:
+        if isinstance(value, (list, tuple)):
+            return tuple(value)
+        return () if value is None else (value,)
+
     fields: dict[str, Any] = {
-        "env_ids": _as_tuple(raw.get("env")),
-        "algos": _as_tuple(raw.get("algo")),
+        "env_ids": as_tuple(raw.get("env")),
+        "algos": as_tuple(raw.get("algo")),
         "seeds": parse_seeds(raw.get("seeds", [0]), f"sweep YAML {path}: seeds"),
         "hyperparams": tuple(hp) or ({},),
     }
-    for key in YAML_KEYS[4:]:
-        if key in raw:
-            fields[key] = raw[key]
-    for key, val in overrides.items():
-        if val is not None:
-            fields[key] = val
+    fields.update({key: raw[key] for key in YAML_KEYS[4:] if key in raw})
+    fields.update({key: val for key, val in overrides.items() if val is not None})
     try:
         spec = SweepSpec(**fields)
     except TypeError as err:
         raise ConfigError(f"sweep YAML {path}: {err}") from None
     return validate(spec, trust=trust)
-
-
-def _as_tuple(value: Any) -> tuple[Any, ...]:
-    if value is None:
-        return ()
-    if isinstance(value, (list, tuple)):
-        return tuple(value)
-    return (value,)
 
 
 def _positive_int(name: str, value: Any, low: int = 1) -> None:
@@ -379,9 +341,7 @@ def _positive_int(name: str, value: Any, low: int = 1) -> None:
 
 def _number_at_least(name: str, value: Any, low: float, strict: bool) -> None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if ok and not (value > low if strict else value >= low):
-        ok = False
-    if not ok or value != value:  # NaN
+    if not ok or not (value > low if strict else value >= low):  # NaN compares False
         raise ConfigError(
             f"{name} must be a number {'>' if strict else '>='} {low:g}; got {value!r}"
         )
@@ -406,17 +366,17 @@ def check_name(name: Any) -> str:
 def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
     """The spec with ids resolved and paths absolute; :class:`ConfigError` on any bad field.
 
-    Every trial of the grid is resolved as its worker will resolve it
-    (:func:`check_trials`), so a bad value costs one line before Ray starts.
+    Every trial of the grid is resolved as its worker will resolve it (:func:`check_trials`), so a
+    bad value costs one line before Ray starts.
     """
-    if not spec.env_ids:
-        raise ConfigError("the grid is empty: env must name at least one id; got none")
-    if not spec.algos:
-        raise ConfigError("the grid is empty: algo must name at least one algorithm; got none")
-    if not spec.seeds:
-        raise ConfigError("the grid is empty: seeds must hold at least one seed; got none")
-    if not spec.hyperparams:
-        raise ConfigError("the grid is empty: hyperparams must hold at least one override set")
+    for empty, what in (
+        (spec.env_ids, "env must name at least one id; got none"),
+        (spec.algos, "algo must name at least one algorithm; got none"),
+        (spec.seeds, "seeds must hold at least one seed; got none"),
+        (spec.hyperparams, "hyperparams must hold at least one override set"),
+    ):
+        if not empty:
+            raise ConfigError(f"the grid is empty: {what}")
     for env_id in spec.env_ids:
         if not isinstance(env_id, str):
             raise ConfigError(f"env must name registered ids; got {env_id!r}")
@@ -469,43 +429,32 @@ def validate(spec: SweepSpec, *, trust: bool = False) -> SweepSpec:
     elif spec.trials:
         raise ConfigError(f"trials needs search (--search optuna); got trials={spec.trials!r}")
     check_name(spec.name)
-    out = SweepSpec(
-        **{
-            **spec.to_dict(),
-            "env_ids": env_ids,
-            "algos": tuple(dict.fromkeys(spec.algos)),
-            "runs_dir": str(Path(spec.runs_dir).expanduser().resolve()),
-            "cpus_per_trial": float(spec.cpus_per_trial),
-            "gpus_per_trial": float(spec.gpus_per_trial),
-        }
+    out = dataclasses.replace(
+        spec,
+        env_ids=env_ids,
+        algos=tuple(dict.fromkeys(spec.algos)),
+        runs_dir=str(Path(spec.runs_dir).expanduser().resolve()),
+        cpus_per_trial=float(spec.cpus_per_trial),
+        gpus_per_trial=float(spec.gpus_per_trial),
     )
     check_trials(out, trust=trust)
     return out
-
-
-#: Keys of a hyperparameter entry that name classes (rl-zoo3's forms, :func:`zoo_entries`).
-NAME_KEYS = ("env_wrapper", "vec_env_wrapper", "callback")
 
 
 def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
     """The config ``obsgym train`` resolves for ``trial``'s flags (what its worker trains).
 
     ``trust`` admits names of wrappers and callbacks outside the allowlist
-    (:func:`train.runs.config.resolve_run_config`); they are then imported here,
-    so a name that does not resolve fails now, not in the worker.
+    (:func:`train.runs.config.resolve_run_config`); they are then imported here, so a name that does
+    not resolve fails now, not in the worker.
     """
     cfg = resolve_run_config(
-        trial.algo,
-        trial.env_id,
-        timesteps=trial.timesteps,
-        seed=trial.seed,
-        hyperparams=trial.hyperparams,
-        env_kwargs=trial.env_kwargs,
-        threads=trial.threads,
+        trial.algo, trial.env_id, timesteps=trial.timesteps, seed=trial.seed,
+        hyperparams=trial.hyperparams, env_kwargs=trial.env_kwargs, threads=trial.threads,
         trust=trust,
-    )
+    )  # fmt: skip
     if trust:  # the allowlist's names exist; a trusted one is imported to see that it does
-        for key in NAME_KEYS:
+        for key in ("env_wrapper", "vec_env_wrapper", "callback"):
             for name, _ in zoo_entries(cfg.hyperparams.get(key), key):
                 import_class(name, key, trust=True)
     return cfg
@@ -514,9 +463,9 @@ def trial_config(trial: Trial, *, trust: bool = False) -> RunConfig:
 def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
     """Resolve every trial of ``spec`` as its worker will (:class:`ConfigError` naming the trial).
 
-    The checks are the trainer's own (:func:`train.runs.config.resolve_run_config`:
-    hyperparameter ranges, env keywords, evaluation settings, and every wrapper and
-    callback name through the allowlist of :func:`train.config.check_name`).
+    The checks are the trainer's own (:func:`train.runs.config.resolve_run_config`: hyperparameter
+    ranges, env keywords, evaluation settings, and every wrapper and callback name through the
+    allowlist of :func:`train.names.check_name`).
     """
     for trial in expand(spec):
         try:
@@ -529,25 +478,17 @@ def check_trials(spec: SweepSpec, *, trust: bool = False) -> None:
 def expand(spec: SweepSpec) -> list[Trial]:
     """The trials of a grid, in order env id, algorithm, override set, seed.
 
-    With ``spec.search`` the grid is the search's fixed part (one id, one
-    algorithm, the first seed); the searcher adds the hyperparameters.
+    With ``spec.search`` the grid is the search's fixed part (one id, one algorithm, the first
+    seed); the searcher adds the hyperparameters.
     """
     seeds = spec.seeds[:1] if spec.search else spec.seeds
-    trials = []
-    for env_id, algo, hp, seed in itertools.product(
-        spec.env_ids, spec.algos, spec.hyperparams, seeds
-    ):
-        trials.append(
-            Trial(
-                trial_id=f"{slug(env_id)}.{algo}.{config_id(hp)}.s{seed}",
-                env_id=env_id,
-                algo=algo,
-                seed=int(seed),
-                hyperparams=hp,
-                timesteps=spec.timesteps,
-                env_kwargs=dict(spec.env_kwargs),
-                threads=spec.threads,
-                runs_dir=spec.runs_dir,
-            )
+    return [
+        Trial(
+            trial_id=trial_id(env_id, algo, hp, seed), env_id=env_id, algo=algo, seed=int(seed),
+            hyperparams=hp, timesteps=spec.timesteps, env_kwargs=dict(spec.env_kwargs),
+            threads=spec.threads, runs_dir=spec.runs_dir,
         )
-    return trials
+        for env_id, algo, hp, seed in itertools.product(
+            spec.env_ids, spec.algos, spec.hyperparams, seeds
+        )
+    ]

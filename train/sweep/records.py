@@ -10,15 +10,13 @@
         workers/       per running trial, its worker's pid and host (written by the worker)
         tune/          Ray Tune's own experiment folder
 
-The trials' run folders are the usual ``<runs_dir>/<env>/<algo>_<seed>_<timestamp>/``
-of ``obsgym train``. The driver writes both JSON files (atomically: a write
-goes to a temporary file that replaces the old one), so a killed driver
-leaves the last complete state behind.
+The trials' run folders are the usual ``<runs_dir>/<env>/<algo>_<seed>_<timestamp>/`` of ``obsgym
+train``. The driver writes both JSON files (atomically: a write goes to a temporary file that
+replaces the old one), so a killed driver leaves the last complete state behind.
 
-Paths in the records (the spec's ``runs_dir``, each trial's ``run_dir``) are
-relative to the sweep folder, so a copied or moved runs folder resumes into
-itself. :meth:`SweepRecords.load` checks the records' shape before anything
-is read from them.
+Paths in the records (the spec's ``runs_dir``, each trial's ``run_dir``) are relative to the sweep
+folder, so a copied or moved runs folder resumes into itself. :meth:`SweepRecords.load` checks the
+records' shape before anything is read from them.
 """
 
 from __future__ import annotations
@@ -31,16 +29,9 @@ from pathlib import Path
 from typing import Any
 
 from train.errors import ConfigError
-from train.io import jsonable
+from train.io import write_json
 
-__all__ = [
-    "DONE",
-    "ERROR",
-    "PENDING",
-    "RUNNING",
-    "SweepRecords",
-    "is_sweep_dir",
-]
+__all__ = ["DONE", "ERROR", "PENDING", "RUNNING", "SweepRecords"]
 
 PENDING, RUNNING, DONE, ERROR = "pending", "running", "done", "error"
 STATES = (PENDING, RUNNING, DONE, ERROR)
@@ -49,22 +40,11 @@ SWEEP_FILE = "sweep.json"
 TRIALS_FILE = "trials.json"
 
 
-def _write_atomic(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(jsonable(obj), indent=1, allow_nan=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
-
-
-def is_sweep_dir(path: Path) -> bool:
-    """Whether ``path`` is a sweep folder (holds ``sweep.json``)."""
-    return (Path(path) / SWEEP_FILE).is_file()
-
-
 class SweepRecords:
     """``sweep.json`` and ``trials.json`` of one sweep folder.
 
-    ``spec`` and ``trials`` hold the records as written: paths relative to
-    ``sweep_dir`` (:meth:`spec_dict` and :meth:`run_dir` give them absolute).
+    ``spec`` and ``trials`` hold the records as written: paths relative to ``sweep_dir``
+    (:meth:`spec_dict` and :meth:`run_dir` give them absolute).
     """
 
     def __init__(self, sweep_dir: Path, spec: dict[str, Any], trials: dict[str, Any]) -> None:
@@ -72,7 +52,6 @@ class SweepRecords:
         self.spec = spec
         self.trials = trials
 
-    # ----------------------------------------------------------------- creation
     @classmethod
     def create(cls, sweep_dir: Path, spec: dict[str, Any]) -> SweepRecords:
         """A new sweep folder (a ``-<i>`` suffix keeps the name unique).
@@ -85,11 +64,9 @@ class SweepRecords:
             i += 1
         path.mkdir(parents=True)
         rec = cls(path, {}, {})
-        rec.spec = {
-            "spec": {**spec, "runs_dir": rec.relative(spec["runs_dir"])},
-            "created": time.time(),
-        }
-        _write_atomic(rec.sweep_dir / SWEEP_FILE, rec.spec)
+        recorded = {**spec, "runs_dir": rec.relative(spec["runs_dir"])}
+        rec.spec = {"spec": recorded, "created": time.time()}
+        write_json(rec.sweep_dir / SWEEP_FILE, rec.spec)
         rec.save()
         return rec
 
@@ -97,7 +74,7 @@ class SweepRecords:
     def load(cls, sweep_dir: Path) -> SweepRecords:
         """The records of an existing sweep folder; one-line :class:`ConfigError` if not one."""
         path = Path(sweep_dir)
-        if not is_sweep_dir(path):
+        if not (path / SWEEP_FILE).is_file():
             raise ConfigError(
                 f"--resume must name a sweep folder (one holding {SWEEP_FILE}, written by "
                 f"`obsgym sweep`); got {str(path)!r}"
@@ -110,9 +87,8 @@ class SweepRecords:
         return cls(path, spec, trials)
 
     def save(self) -> None:
-        _write_atomic(self.sweep_dir / TRIALS_FILE, self.trials)
+        write_json(self.sweep_dir / TRIALS_FILE, self.trials)
 
-    # -------------------------------------------------------------------- paths
     def relative(self, path: str | Path) -> str:
         """``path`` relative to the sweep folder (how the records hold paths)."""
         return os.path.relpath(Path(path).resolve(), self.sweep_dir)
@@ -140,22 +116,16 @@ class SweepRecords:
             out["config"] = {**out["config"], "runs_dir": self.relative(out["config"]["runs_dir"])}
         return out
 
-    # ------------------------------------------------------------------- trials
-    @property
-    def created(self) -> float:
-        return float(self.spec["created"])
-
     def trial(self, trial_id: str) -> dict[str, Any]:
         return self.trials.setdefault(trial_id, {"state": PENDING, "attempts": 0, "failures": []})
 
     def done_ids(self) -> set[str]:
         """Trials that finished (their run folder holds ``result.json``)."""
-        out = set()
-        for tid, t in self.trials.items():
-            run_dir = self.run_dir(tid)
-            if t["state"] == DONE and run_dir is not None and (run_dir / "result.json").is_file():
-                out.add(tid)
-        return out
+        return {
+            tid for tid, t in self.trials.items()
+            if t["state"] == DONE and (run := self.run_dir(tid)) is not None
+            and (run / "result.json").is_file()
+        }  # fmt: skip
 
     def update(self, trial_id: str, **fields: Any) -> None:
         self.trial(trial_id).update(self._portable(fields))
@@ -194,12 +164,9 @@ def _check_spec_record(path: Path, record: Any) -> None:
     if not isinstance(record, dict) or not isinstance(record.get("spec"), dict):
         got = list(record) if isinstance(record, dict) else type(record).__name__
         raise ConfigError(f"--resume: {path} must map 'spec' to the sweep's spec; got {got}")
-    created = record.get("created")
-    if (
-        isinstance(created, bool)
-        or not isinstance(created, (int, float))
-        or not math.isfinite(created)
-    ):
+    created: Any = record.get("created")
+    number = isinstance(created, (int, float)) and not isinstance(created, bool)
+    if not number or not math.isfinite(created):
         raise ConfigError(
             f"--resume: {path} must hold its creation time as a number; got {created!r}"
         )

@@ -1,15 +1,14 @@
 """The Optuna search space of ``obsgym sweep --search optuna`` (define-by-run).
 
-For PPO the space is helper zoo's ``train.sb3.optuna_space.sample_ppo_params(trial,
-env_id)`` when that module is installed (it samples the gain scale of Gain ids
-too); until then, and for the other algorithms, the samplers below.
+For PPO the space is helper zoo's ``train.sb3.optuna_space.sample_ppo_params(trial, env_id)`` when
+that module is installed (it samples the gain scale of Gain ids too); until then, and for the other
+algorithms, the samplers below.
 
-rl-zoo's ``--optimize`` samples the algorithm's main hyperparameters with
-Optuna; these spaces follow its ``hyperparams_opt.py`` ranges, narrowed to what
-matters on obsgym's ids (the exploration scale ``log_std_init`` and the
-discount ``gamma``: see the comments of ``train/hyperparams/ppo.yml``). Each
-function takes an ``optuna.Trial``, samples with ``trial.suggest_*`` and
-returns the override set (nested like ``--hyperparams``), which Ray Tune's
+rl-zoo's ``--optimize`` samples the algorithm's main hyperparameters with Optuna; these spaces
+follow its ``hyperparams_opt.py`` ranges, narrowed to what matters on obsgym's ids (the exploration
+scale ``log_std_init`` and the discount ``gamma``: see the comments of
+``train/hyperparams/ppo.yml``). Each function takes an ``optuna.Trial``, samples with
+``trial.suggest_*`` and returns the override set (nested like ``--hyperparams``), which Ray Tune's
 ``OptunaSearch`` passes to the trial as constants under ``sampled``.
 """
 
@@ -21,13 +20,9 @@ from typing import Any
 from train.errors import ConfigError
 
 __all__ = [
-    "SEARCH_SPACES",
-    "SearchSpace",
-    "sample_off_policy_params",
-    "sample_ppo_params",
+    "SEARCH_SPACES", "SearchSpace", "sample_off_policy_params", "sample_ppo_params",
     "sample_supervised_params",
-    "search_space",
-]
+]  # fmt: skip
 
 
 def sample_ppo_params(trial: Any) -> dict[str, Any]:
@@ -98,10 +93,8 @@ class SearchSpace:
         self._zoo = _zoo_ppo_sampler() if algo == "ppo" else None
 
     def __call__(self, trial: Any) -> dict[str, Any]:
-        zoo = self._zoo
-        if zoo is not None:
-            env_id = (self.constants.get("trial") or {}).get("env_id")
-            sampled = zoo(trial, env_id)
+        if self._zoo is not None:
+            sampled = self._zoo(trial, (self.constants.get("trial") or {}).get("env_id"))
         else:
             sampled = SEARCH_SPACES[self.algo](trial)
         return {**self.constants, "sampled": sampled}
@@ -114,8 +107,3 @@ def _zoo_ppo_sampler() -> Callable[[Any, str | None], dict[str, Any]] | None:
     except ImportError:
         return None
     return zoo  # type: ignore[no-any-return]
-
-
-def search_space(algo: str, constants: dict[str, Any]) -> SearchSpace:
-    """The :class:`SearchSpace` of ``algo`` with ``constants``."""
-    return SearchSpace(algo, constants)
