@@ -42,6 +42,19 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
         "luenberger_gain",
         "predictor_to_filter_gain",
     ),
+    "baselines.consistency": (
+        "ChiSquareScore",
+        "CoverageScore",
+        "NLLComparison",
+        "NLLScore",
+        "anees",
+        "anis",
+        "coverage",
+        "gaussian_nll",
+        "nees",
+        "nis",
+        "nll_db",
+    ),
     "baselines.metrics": (
         "DbSummary",
         "db_summary",
@@ -80,7 +93,9 @@ _EXPORTS: dict[str, tuple[str, ...]] = {
 _MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
 
 __all__ = [
+    "ChiSquareScore",
     "CovarianceUnavailableError",
+    "CoverageScore",
     "CyclicSystem",
     "DbSummary",
     "DimensionError",
@@ -97,6 +112,8 @@ __all__ = [
     "MCVDesign",
     "MCVObserver",
     "MultirateDesign",
+    "NLLComparison",
+    "NLLScore",
     "NotDetectableError",
     "NotObservableError",
     "ObsGymError",
@@ -108,10 +125,14 @@ __all__ = [
     "Runner",
     "SteadyStateKalmanFilter",
     "UnknownNameError",
+    "anees",
+    "anis",
     "as_episode_batch",
+    "coverage",
     "cyclic_reformulation",
     "db_summary",
     "episode_mse",
+    "gaussian_nll",
     "hinf_filter",
     "hinf_norm",
     "is_detectable",
@@ -123,6 +144,9 @@ __all__ = [
     "mcv_design",
     "mse_db",
     "multirate_observer",
+    "nees",
+    "nis",
+    "nll_db",
     "observability_matrix",
     "outlier_move_fraction",
     "peak_error",
@@ -155,6 +179,19 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # the static view of the names resolved on first use
+    from baselines.consistency import (
+        ChiSquareScore,
+        CoverageScore,
+        NLLComparison,
+        NLLScore,
+        anees,
+        anis,
+        coverage,
+        gaussian_nll,
+        nees,
+        nis,
+        nll_db,
+    )
     from baselines.hinf import HinfDesign, HinfFilter, hinf_filter, hinf_norm, peak_frequency
     from baselines.kalman_designs import (
         KalmanDesign,
