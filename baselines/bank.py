@@ -192,11 +192,14 @@ class BankResult:
         model is the true one).
     K : ndarray, shape (N, T, n, p)
         Filter gains.
+    P_post : ndarray, shape (N, T, n, n), or None
+        ``P[k|k]`` (only with ``covariances=True``).
     """
 
     x_post: FloatArray
     mse: FloatArray
     K: FloatArray
+    P_post: FloatArray | None = None
 
 
 def bank_filter(
@@ -206,6 +209,8 @@ def bank_filter(
     ys: FloatArray,
     us: FloatArray,
     masks: BoolArray,
+    *,
+    covariances: bool = False,
 ) -> BankResult:
     """Time-varying Kalman filter of row ``i``'s data with row ``i``'s model, all rows at once.
 
@@ -224,6 +229,8 @@ def bank_filter(
     ys : ndarray, shape (N, T, p)
     us : ndarray, shape (N, T, m)
     masks : ndarray of bool, shape (N, T, p)
+    covariances : bool
+        Keep every ``P[k|k]`` (``BankResult.P_post``).
 
     Returns
     -------
@@ -245,14 +252,17 @@ def bank_filter(
     x_post = np.empty((N, T, n))
     mse = np.empty((N, T))
     K_all = np.empty((N, T, n, p))
+    P_all = np.empty((N, T, n, n)) if covariances else None
     x = np.broadcast_to(x0, (N, n)).copy()
     P = np.broadcast_to(P0, (N, n, n)).copy()
     for t in range(T):
         xp, Pp, K, _ = kalman_update(x, P, ys[:, t], masks[:, t], models.C, models.R)
         x_post[:, t], K_all[:, t] = xp, K
         mse[:, t] = np.trace(Pp, axis1=-2, axis2=-1)
+        if P_all is not None:
+            P_all[:, t] = Pp
         x, P = kalman_predict(xp, Pp, us[:, t], models.A, models.B, models.Q)
-    return BankResult(x_post=x_post, mse=mse, K=K_all)
+    return BankResult(x_post=x_post, mse=mse, K=K_all, P_post=P_all)
 
 
 def log_prior_weights(prior_weights: ArrayLike | None, M: int) -> FloatArray:

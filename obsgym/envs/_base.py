@@ -66,7 +66,7 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.render_mode = render_mode
         fields = ScenarioFields.pop(kwargs)
         self.scenario = fields.apply(scenario, require_unknowns=require_unknowns)
-        self.core = self.core_class(self.scenario, 1, **kwargs)
+        self.core = self.core_class.make(self.scenario, 1, **kwargs)
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon
         self.observation_space = spaces.Box(

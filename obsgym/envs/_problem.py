@@ -385,6 +385,17 @@ class EstimationProblem:
             x_hat[rows] = self.reference_estimate(mask, episode.y[rows], episode.u[rows])
         return References(x_hat=x_hat, mse=mse, K=K)
 
+    def posterior_covariances(self, episode: Episode) -> FloatArray:
+        """``P[k|k]`` (N, S, n, n) of the Kalman filter of ``mse_ref`` on a batch of episodes.
+
+        ``trace P[k|k] = mse_ref[k]``; like ``mse_ref`` it depends only on the masks.
+        """
+        N, S = episode.x.shape[:2]
+        out = np.empty((N, S, self.n, self.n))
+        for rows in _mask_groups(episode.mask):
+            out[rows] = self.kalman.covariance_sequence(episode.mask[rows[0]])[2]
+        return out
+
     def reference_estimate(
         self, mask: NDArray[np.bool_], y: FloatArray, u: FloatArray
     ) -> FloatArray:

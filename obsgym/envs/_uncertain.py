@@ -98,3 +98,17 @@ class UncertainProblem(EstimationProblem):
         for rows in _mask_groups(episode.mask):
             K[rows] = self.covariances(episode.mask[rows[0]])[1]
         return References(x_hat=res.x_post, mse=res.mse, K=K)
+
+    def posterior_covariances(self, episode: Episode) -> np.ndarray:
+        """``P[k|k]`` (N, S, n, n) of the clairvoyant filter (``trace = mse_ref``)."""
+        if not isinstance(episode, UncertainEpisode):
+            raise TypeError(
+                f"episode must be an UncertainEpisode (with theta); got {type(episode).__name__}"
+            )
+        plant = self.plant
+        models = self.scenario.models(episode.theta)
+        res = bank_filter(
+            models, plant.x0_mean, plant.P0, episode.y, episode.u, episode.mask, covariances=True
+        )
+        assert res.P_post is not None
+        return res.P_post

@@ -130,6 +130,20 @@ class EstimateEnv(SingleEnvBase):
 
     core_class = EstimateCore
 
-    def estimate_to_action(self, x_hat: Any) -> NDArray[np.float32]:
-        """The action that makes the env score ``x_hat`` (n,) at the current step."""
-        return self.core.encode(np.asarray(x_hat, dtype=np.float64)[None])[0]
+    def estimate_to_action(self, x_hat: Any, P: Any = None) -> NDArray[np.float32]:
+        """The action that makes the env score ``x_hat`` (n,) at the current step.
+
+        With ``covariance=True`` the action also reports the covariance ``P``
+        (n, n), required there and refused otherwise.
+        """
+        x = np.asarray(x_hat, dtype=np.float64)[None]
+        if P is None and not self.covariance:
+            return self.core.encode(x)[0]
+        if not self.covariance:
+            raise TypeError("P is only taken by an env made with covariance=True")
+        return self.core.encode(x, None if P is None else np.asarray(P, dtype=np.float64)[None])[0]
+
+    @property
+    def covariance(self) -> bool:
+        """Whether the actions carry the covariance (``covariance=True``)."""
+        return hasattr(self.core, "cov_action")

@@ -190,7 +190,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         if cap is not None and cap < sc.horizon:
             sc = sc.replace(horizon=cap)
         self.scenario = sc
-        self.core = self.core_class(sc, num_envs, **kwargs)
+        self.core = self.core_class.make(sc, num_envs, **kwargs)
         self.num_envs = self.core.num_envs
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon
@@ -494,7 +494,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
             "np_random": lambda: self._rngs[i],
             "np_random_seed": lambda: self._seeds[i],
             "baselines": lambda: self.baselines,
-            self.encoder_name: lambda: lambda values: self._encode(values)[i],
+            self.encoder_name: lambda: lambda *args, **kw: self._encode(*args, **kw)[i],
             "render": lambda: lambda: self._frame(i),
             **self._kind_attrs(i),
         }
@@ -573,16 +573,25 @@ class EstimateVectorEnv(_VectorEnvBase):
     core_class = EstimateCore
     encoder_name = "estimate_to_action"
 
-    def estimate_to_action(self, x_hat: Any) -> NDArray[np.float32]:
-        """Actions (num_envs, n) that make each sub-env score ``x_hat`` at its current step.
+    def estimate_to_action(self, x_hat: Any, P: Any = None) -> NDArray[np.float32]:
+        """Actions (num_envs, act_dim) that make each sub-env score ``x_hat`` at its current step.
 
-        ``x_hat`` is one estimate (n,) for every sub-env or one per sub-env (num_envs, n).
+        ``x_hat`` is one estimate (n,) for every sub-env or one per sub-env (num_envs, n);
+        with ``covariance=True`` the covariance ``P`` (n, n) or (num_envs, n, n) too
+        (required there and refused otherwise).
         """
-        return self._encode(x_hat)
+        return self._encode(x_hat, P)
 
-    def _encode(self, values: Any) -> NDArray[np.float32]:
+    def _encode(self, values: Any, P: Any = None) -> NDArray[np.float32]:
         x = np.broadcast_to(np.asarray(values, dtype=np.float64), (self.num_envs, self.n))
-        return self.core.encode(x)
+        covariance = hasattr(self.core, "cov_action")
+        if P is None and not covariance:
+            return self.core.encode(x)
+        if not covariance:
+            raise TypeError("P is only taken by an env made with covariance=True")
+        if P is not None:
+            P = np.broadcast_to(np.asarray(P, dtype=np.float64), (self.num_envs, self.n, self.n))
+        return self.core.encode(x, P)
 
 
 class GainVectorEnv(_VectorEnvBase):
