@@ -4,9 +4,12 @@
 action is ``[estimate (n), covariance entries (n (n + 1) / 2)]``
 (:mod:`obsgym.envs.covariance`), whose reward is the MSE reward or the Gaussian NLL
 reward (``reward="mse"`` / ``"nll"``), and whose ``info`` adds ``P_ref`` (the
-reference filter's ``P[k|k]``, every step and at reset) and ``P`` (the decoded
+reference filter's ``P[k|k]``, every step and at reset), ``P_ref_next`` and ``P`` (the decoded
 covariance, every step). Per episode it keeps ``P_ref`` (N, T, n, n) and its
-normalised log-determinant (N, T) beside the core's other tables.
+normalised log-determinant (N, T) beside the core's other tables. ``P_ref_next``
+is a reference-action key as ``x_hat_ref_next``: the ``P_ref`` of the step whose
+observation is returned (step 0 at reset), so ``estimate_to_action(info["x_hat_ref_next"],
+info["P_ref_next"])`` is the reference's next action.
 """
 
 from __future__ import annotations
@@ -100,12 +103,16 @@ class CovarianceEstimateCore(EstimateCore):
         flat_next: NDArray[np.int64] | None = None,
     ) -> dict[str, Any]:
         info = super()._info_at(flat, k, F, flat_next)
-        info["P_ref"] = self._P_ref.reshape(-1, self.n, self.n).take(flat, axis=0)
+        table = self._P_ref.reshape(-1, self.n, self.n)
+        info["P_ref"] = table.take(flat, axis=0)
+        info["P_ref_next"] = table.take(flat if flat_next is None else flat_next, axis=0)
         return info
 
     def _single_info(self, k: int, copy: bool = False) -> dict[str, Any]:
         info = super()._single_info(k, copy)
-        info["P_ref"] = self._row_P_ref[k].copy()
+        P = self._row_P_ref
+        info["P_ref"] = P[k].copy()
+        info["P_ref_next"] = P[k if copy else min(k + 1, len(P) - 1)].copy()
         return info
 
     # ------------------------------------------------------------- actions

@@ -33,6 +33,12 @@ class EstimateEnv(SingleEnvBase):
     infinite or non-real (complex) actions raise ``ValueError``, a wrong shape
     raises ``DimensionError``.
 
+    With ``covariance=True``: ``Box(-1, 1, (n + n (n + 1) / 2,), float32)``, the
+    estimate as above followed by the entries of the reported error covariance
+    ``P`` (log-spaced standard deviations, then bounded partial correlations, in
+    state-scale units; the map and its bounds: :mod:`obsgym.envs.covariance`).
+    Every action of the box gives a symmetric positive definite ``P``.
+
     ## Observation Space
 
     ``Box(-1000, 1000, (history * (2 p + m) + M' + n',), float32)``. For each of the
@@ -69,7 +75,8 @@ class EstimateEnv(SingleEnvBase):
     ``gym.make("obsgym/LTIEstimate-v0", scenario=None, plant=None, schedule=None,
     horizon=None, process_noise=None, measurement_noise=None, outliers=None,
     excitation=None, history=1, reference_in_obs=False, residual=False,
-    action_scale=6.0, render_mode=None)``
+    action_scale=6.0, covariance=False, reward="mse", std_min=1e-6, std_max=10.0,
+    corr_max=0.9999, render_mode=None)``
 
     - ``scenario``: an :class:`obsgym.scenarios.Scenario` or a preset name.
     - ``plant``, ``schedule``, ``horizon``, ``process_noise``,
@@ -80,6 +87,11 @@ class EstimateEnv(SingleEnvBase):
     - ``residual``: the action is a correction around the reference estimate.
     - ``action_scale``: half-width of the action box in state-scale units, at most
       ``1e6`` (so every reward is finite).
+    - ``covariance``: the action also reports the error covariance (Action Space).
+    - ``reward``: ``"mse"`` (the default) or ``"nll"`` (needs ``covariance=True``).
+    - ``std_min``, ``std_max``, ``corr_max``: bounds of the covariance entries (only
+      with ``covariance=True``): standard deviations in ``[std_min, std_max]`` state
+      scales, partial correlations in ``[-corr_max, corr_max]``.
     - ``horizon``: at most ``100_000`` steps (``obsgym.envs._problem.MAX_HORIZON``).
     - ``render_mode``: ``"rgb_array"`` (a frame of the episode so far: true state,
       the agent's and the reference estimate, samples and outliers; see
@@ -96,7 +108,12 @@ class EstimateEnv(SingleEnvBase):
     is the reference estimator's action). After the last step (truncation),
     whose returned observation repeats that of step ``T - 1``, they are those
     of step ``T - 1``. At reset every key describes step 0 (without
-    ``x_hat``, ``error_sq``).
+    ``x_hat``, ``error_sq``). With ``covariance=True`` also ``P_ref`` (the
+    reference filter's ``P[k|k]`` of step ``k``, ``trace = mse_ref``; at reset
+    too), ``P_ref_next`` (a reference-action key, as ``x_hat_ref_next``: the
+    ``P_ref`` of step ``k + 1``, step 0's at reset, so
+    ``estimate_to_action(info["x_hat_ref_next"], info["P_ref_next"])`` is the
+    reference's next action) and ``P`` (the decoded covariance; steps only).
 
     ## Version History
 

@@ -128,7 +128,10 @@ def test_the_reference_filter_earns_minus_one_in_expectation() -> None:
     rewards = []
     for k in range(core.horizon):
         x_ref, P_ref = core.refs.x_hat[core.rows, k], core._P_ref[core.rows, k]
-        _, r, _, truncated, info = venv.step(venv.unwrapped.estimate_to_action(x_ref, P_ref))
+        np.testing.assert_array_equal(info["P_ref_next"], P_ref)
+        np.testing.assert_array_equal(info["x_hat_ref_next"], x_ref)
+        a = venv.unwrapped.estimate_to_action(info["x_hat_ref_next"], info["P_ref_next"])
+        _, r, _, truncated, info = venv.step(a)
         np.testing.assert_array_equal(info["P_ref"], P_ref)  # the step's own
         rewards.append(r)
     assert truncated.all()
@@ -145,7 +148,8 @@ def test_mse_reward_and_reset_are_unchanged_by_the_covariance() -> None:
     obs_p, info_p = plain.reset(seed=5)
     obs_c, info_c = cov.reset(seed=5)
     np.testing.assert_array_equal(obs_p, obs_c)
-    assert set(info_c) - set(info_p) == {"P_ref"}
+    assert set(info_c) - set(info_p) == {"P_ref", "P_ref_next"}
+    np.testing.assert_array_equal(info_c["P_ref_next"], info_c["P_ref"])
     assert np.trace(info_c["P_ref"]) == pytest.approx(info_c["mse_ref"], rel=1e-12)
     rng = np.random.default_rng(2)
     for _ in range(30):
@@ -158,6 +162,8 @@ def test_mse_reward_and_reset_are_unchanged_by_the_covariance() -> None:
             info_c["P"], cov.unwrapped.core.cov_action.covariance(a[3:].astype(np.float64))
         )
         assert np.trace(info_c["P_ref"]) == pytest.approx(info_c["mse_ref"], rel=1e-12)
+        k = info_c["k"]
+        np.testing.assert_array_equal(info_c["P_ref_next"], cov.unwrapped.core._P_ref[0, k + 1])
 
 
 def test_residual_estimate_with_covariance() -> None:

@@ -15,6 +15,9 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 import obsgym
 from tests.conftest import ENV_IDS, ESTIMATE_IDS, GAIN_IDS
 
+#: The covariance variant of every Estimate id (``gym.make(id, **COVARIANCE)``).
+COVARIANCE = {"covariance": True, "reward": "nll"}
+
 
 def _rollout(env: gym.Env, seed: int, n_steps: int, action_seed: int = 123):
     """Obs, rewards, flags and infos of ``n_steps`` random actions (resetting when done)."""
@@ -76,6 +79,43 @@ def test_sb3_checker(env_id: str) -> None:
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         sb3_check_env(gym.make(env_id).unwrapped, warn=True)
+
+
+@pytest.mark.parametrize("env_id", ESTIMATE_IDS)
+def test_checkers_with_covariance(env_id: str) -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(gym.make(env_id, **COVARIANCE).unwrapped, skip_render_check=False)
+        sb3_check_env(gym.make(env_id, **COVARIANCE).unwrapped, warn=True)
+
+
+@pytest.mark.parametrize("env_id", ESTIMATE_IDS)
+def test_covariance_variant_is_deterministic_picklable_and_vectorises(
+    env_id: str, make_env
+) -> None:
+    env = make_env(env_id, **COVARIANCE)
+    n = env.unwrapped.n
+    assert env.action_space.shape == (n + n * (n + 1) // 2,)
+    horizon = env.unwrapped.horizon
+    a = _rollout(make_env(env_id, **COVARIANCE), seed=7, n_steps=horizon + 5)
+    _assert_same(a, _rollout(make_env(env_id, **COVARIANCE), seed=7, n_steps=horizon + 5))
+    assert all(np.isfinite(r) for _, r, *_ in a)
+    assert all("P_ref" in info for *_, info in a)
+    env.reset(seed=5)
+    for _ in range(3):
+        env.step(env.action_space.sample())
+    clone = pickle.loads(pickle.dumps(env))
+    action = env.action_space.sample()
+    x, y = env.step(action), clone.step(action)
+    assert x[0].tobytes() == y[0].tobytes() and x[1] == y[1]
+    np.testing.assert_array_equal(x[4]["P"], y[4]["P"])
+    vec = gym.make_vec(env_id, num_envs=2, vectorization_mode="sync", **COVARIANCE)
+    obs, info = vec.reset(seed=11)
+    for i in range(2):
+        o, inf = make_env(env_id, **COVARIANCE).reset(seed=11 + i)
+        np.testing.assert_array_equal(obs[i], o)
+        np.testing.assert_array_equal(info["P_ref"][i], inf["P_ref"])
+    vec.close()
 
 
 def test_spaces_and_dtypes(env_id: str, make_env) -> None:

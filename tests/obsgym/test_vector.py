@@ -33,7 +33,7 @@ from gymnasium.vector import AutoresetMode
 from obsgym import DimensionError, presets
 from obsgym.envs.vector import EstimateVectorEnv, GainVectorEnv
 from obsgym.reference import available_estimators
-from tests.conftest import ENV_IDS, GAIN_IDS
+from tests.conftest import ENV_IDS, ESTIMATE_IDS, GAIN_IDS
 
 N = 3
 HORIZON = 25
@@ -66,21 +66,29 @@ def _close(actual, expected, what: str, obs: bool = False) -> None:
         np.testing.assert_allclose(actual, expected, rtol=rtol, atol=atol, err_msg=what)
 
 
-def _native(env_id: str, mode: AutoresetMode):
+#: Every id as registered, then every Estimate id with covariance actions and NLL rewards.
+CASES = [(env_id, {}) for env_id in ENV_IDS] + [
+    (env_id, {"covariance": True, "reward": "nll"}) for env_id in ESTIMATE_IDS
+]
+CASE_IDS = [*ENV_IDS, *(f"{env_id}-covariance" for env_id in ESTIMATE_IDS)]
+
+
+def _native(env_id: str, mode: AutoresetMode, **kwargs):
     return gym.make_vec(
         env_id,
         num_envs=N,
         vectorization_mode="vector_entry_point",
         autoreset_mode=mode,
         horizon=HORIZON,
+        **kwargs,
     )
 
 
 class _SingleEnvs:
     """``N`` ``gym.make`` envs (sub-env ``i`` seeded ``SEED + i``) under Gymnasium's autoreset."""
 
-    def __init__(self, env_id: str, mode: AutoresetMode) -> None:
-        self.envs = [gym.make(env_id, horizon=HORIZON) for _ in range(N)]
+    def __init__(self, env_id: str, mode: AutoresetMode, **kwargs) -> None:
+        self.envs = [gym.make(env_id, horizon=HORIZON, **kwargs) for _ in range(N)]
         self.mode = mode
         self.ended = [False] * N
 
@@ -111,10 +119,12 @@ class _SingleEnvs:
 
 
 @pytest.mark.parametrize("mode", MODES, ids=lambda m: m.value)
-@pytest.mark.parametrize("env_id", ENV_IDS)
-def test_native_sub_env_i_is_the_single_env_seeded_seed_plus_i(env_id: str, mode) -> None:
-    venv = _native(env_id, mode)
-    singles = _SingleEnvs(env_id, mode)
+@pytest.mark.parametrize(("env_id", "kwargs"), CASES, ids=CASE_IDS)
+def test_native_sub_env_i_is_the_single_env_seeded_seed_plus_i(
+    env_id: str, kwargs: dict, mode
+) -> None:
+    venv = _native(env_id, mode, **kwargs)
+    singles = _SingleEnvs(env_id, mode, **kwargs)
     obs, info = venv.reset(seed=SEED)
     for i, (o, inf) in enumerate(singles.reset()):
         _close(obs[i], o, "reset obs", obs=True)
@@ -182,19 +192,20 @@ ALL_MODES = (*MODES, AutoresetMode.DISABLED)
 
 
 @pytest.mark.parametrize("mode", ALL_MODES, ids=lambda m: m.value)
-@pytest.mark.parametrize("env_id", ENV_IDS)
-def test_native_equals_make_vec_sync(env_id: str, mode) -> None:
+@pytest.mark.parametrize(("env_id", "kwargs"), CASES, ids=CASE_IDS)
+def test_native_equals_make_vec_sync(env_id: str, kwargs: dict, mode) -> None:
     """Step by step against ``SyncVectorEnv`` over ``gym.make``: every array and info key.
 
     With ``DISABLED`` both reset the ended rows with ``reset_mask`` after each step.
     """
-    venv = _native(env_id, mode)
+    venv = _native(env_id, mode, **kwargs)
     sync = gym.make_vec(
         env_id,
         num_envs=N,
         vectorization_mode="sync",
         vector_kwargs={"autoreset_mode": mode},
         horizon=HORIZON,
+        **kwargs,
     )
     obs, info = venv.reset(seed=SEED)
     obs_s, info_s = sync.reset(seed=SEED)
