@@ -59,6 +59,7 @@ nav:
       - RandomPlant: envs/randomplant.md
       - Canonical: envs/canonical.md
   - Baselines: baselines.md
+  - How sure is it?: consistency.md
   - Score your own estimator: score.md
   - Learned estimators: learned.md
   - Examples: examples.md
