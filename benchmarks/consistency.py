@@ -31,6 +31,7 @@ import numpy as np
 from baselines import consistency
 from baselines.kalman_filters import KalmanFilter
 from obsgym import datasets, reference
+from obsgym.envs.vector import EstimateVectorEnv
 from obsgym.threads import blas_threads, limit_blas_threads
 
 CASES = (
@@ -62,6 +63,7 @@ def _reference_reward(env_id: str, episodes: int, seed: int) -> tuple[float, flo
     )
     _, info = venv.reset(seed=seed)
     native = venv.unwrapped
+    assert isinstance(native, EstimateVectorEnv)
     total = np.zeros(episodes)
     for _ in range(native.horizon):
         action = native.estimate_to_action(info["x_hat_ref_next"], info["P_ref_next"])
@@ -94,9 +96,11 @@ def _table(episodes: int, seed: int) -> None:
         runs = {}
         for name in names:
             if name == "kalman_oracle":  # one filter per episode, of its own plant
+                assert data.theta is not None
+                theta = data.theta
                 out = [
                     rows[name]
-                    .build(theta=data.theta[i])
+                    .build(theta=theta[i])
                     .filter(data.y[i], data.u[i], data.mask[i], return_cov=True)
                     for i in range(len(data.y))
                 ]
