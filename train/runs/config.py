@@ -55,14 +55,9 @@ from train.runs.hyperparams import (
 from train.runs.records import safe_yaml
 
 __all__ = [
-    "CHECKPOINT_EVERY_S",
-    "MAX_UNITS",
-    "POLICIES",
-    "RunConfig",
-    "read_run_config",
-    "resolve_run_config",
-    "validate_config",
-]
+    "CHECKPOINT_EVERY_S", "MAX_UNITS", "POLICIES", "RunConfig", "read_run_config",
+    "resolve_run_config", "validate_config",
+]  # fmt: skip
 
 #: The SB3 policies each algorithm may name (SB3's own aliases; nothing is imported by name).
 POLICIES = {

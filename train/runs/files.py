@@ -30,20 +30,10 @@ from typing import Any
 from train.errors import RunFolderError, RunWriteError
 from train.io import atomic_write
 
-__all__ = [
-    "describe",
-    "load_state",
-    "probe_write",
-    "refuse_links",
-    "save_torch",
-    "writing",
-]
+__all__ = ["describe", "load_state", "probe_write", "refuse_links", "save_torch", "writing"]
 
 #: Most entries of a run folder :func:`refuse_links` looks at (a run writes a few dozen).
 MAX_ENTRIES = 100_000
-
-
-
 
 
 def _os_cause(err: BaseException) -> OSError | None:

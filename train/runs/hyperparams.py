@@ -41,14 +41,9 @@ from train.config import HYPERPARAMS_DIR, merge, numbers
 from train.errors import ConfigError
 
 __all__ = [
-    "DEFAULTS",
-    "MAX_SIZES",
-    "SUPERVISED_ALGOS",
-    "check_hyperparams",
-    "load_entry",
-    "resolve_device",
-    "supervised_hyperparams_path",
-]
+    "DEFAULTS", "MAX_SIZES", "SUPERVISED_ALGOS", "check_hyperparams", "load_entry",
+    "resolve_device", "supervised_hyperparams_path",
+]  # fmt: skip
 
 SUPERVISED_ALGOS = ("kalmannet", "gru")
 
@@ -97,7 +92,6 @@ MAX_SIZES = {
 }
 _POSITIVE_FLOAT = ("learning_rate",)
 _NONNEGATIVE_FLOAT = ("weight_decay", "grad_clip")
-
 
 
 def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:

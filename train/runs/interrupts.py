@@ -1,13 +1,12 @@
 """SIGINT and SIGTERM during a training: both stop it at a point where its state can be saved.
 
-Inside :class:`Interrupts` both signals raise ``KeyboardInterrupt`` (SIGTERM
-does not kill the process as its default action would), so a trainer has one
-``except KeyboardInterrupt`` that saves the run and raises
-:class:`TrainingInterrupted`. :meth:`Interrupts.held` marks a section that a
-signal must not cut in two (a save, one optimiser step): a signal that arrives
-there is remembered and raised when the section ends, or dropped with
-``raise_after=False`` (the save that follows an interrupt). Outside the main
-thread, where Python delivers no signal, the class changes nothing.
+Inside :class:`Interrupts` both signals raise ``KeyboardInterrupt`` (SIGTERM does not
+kill the process as its default action would), so a trainer has one ``except
+KeyboardInterrupt`` that saves the run and raises :class:`TrainingInterrupted`.
+:meth:`Interrupts.held` marks a section a signal must not cut in two (a save, one
+optimiser step): a signal that arrives there is raised when the section ends, or
+dropped with ``raise_after=False`` (the save that follows an interrupt). Outside the
+main thread, where Python delivers no signal, the class changes nothing.
 """
 
 from __future__ import annotations
@@ -17,7 +16,8 @@ import signal
 import threading
 from collections.abc import Iterator
 from pathlib import Path
-from types import FrameType, TracebackType
+from types import FrameType
+from typing import Any
 
 __all__ = ["Interrupts", "TrainingInterrupted"]
 
@@ -48,38 +48,31 @@ class TrainingInterrupted(Exception):
 class Interrupts:
     """Within ``with Interrupts() as guard:``, SIGINT and SIGTERM raise ``KeyboardInterrupt``.
 
-    The previous handlers are restored on exit. ``guard.held()`` holds a signal
-    until the end of a section; ``guard.signal`` is the last signal received
-    (its name, or None).
+    The previous handlers are restored on exit. ``guard.held()`` holds a signal until
+    the end of a section; ``guard.signal`` is the last signal received (its name, or None).
     """
 
     def __init__(self) -> None:
         self._depth = 0
         self._pending: str | None = None
-        self._previous: dict[int, object] = {}
+        self._previous: dict[int, Any] = {}
         self.signal: str | None = None
 
     def _handler(self, signum: int, frame: FrameType | None) -> None:
-        name = signal.Signals(signum).name
-        self.signal = name
+        self.signal = signal.Signals(signum).name
         if self._depth:
-            self._pending = name
+            self._pending = self.signal
             return
-        raise KeyboardInterrupt(name)
+        raise KeyboardInterrupt(self.signal)
 
     def __enter__(self) -> Interrupts:
         if threading.current_thread() is threading.main_thread():
             self._previous = {sig: signal.signal(sig, self._handler) for sig in _SIGNALS}
         return self
 
-    def __exit__(
-        self,
-        kind: type[BaseException] | None,
-        value: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         for sig, handler in self._previous.items():
-            signal.signal(sig, handler)  # type: ignore[arg-type]
+            signal.signal(sig, handler)
         self._previous = {}
 
     def take(self) -> str | None:
@@ -96,6 +89,6 @@ class Interrupts:
         finally:
             self._depth -= 1
         if self._depth == 0 and self._pending is not None:
-            name, self._pending = self._pending, None
+            name = self.take()
             if raise_after:
                 raise KeyboardInterrupt(name)

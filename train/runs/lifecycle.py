@@ -64,14 +64,8 @@ from train.runs.lock import run_folder_lock
 from train.runs.records import read_result
 
 __all__ = [
-    "RunResult",
-    "Trainer",
-    "blas_limit",
-    "new_run_dir",
-    "resume_run",
-    "train_run",
-    "versions",
-]
+    "RunResult", "Trainer", "blas_limit", "new_run_dir", "resume_run", "train_run", "versions",
+]  # fmt: skip
 
 
 class Trainer(Protocol):
@@ -238,6 +232,17 @@ def _run(trainer: Trainer, run_dir: Path, guard: Interrupts, checkpoints: Checkp
         ) from None
 
 
+def _start(trainer: Trainer, run_dir: Path, guard: Interrupts) -> Checkpoints:
+    """The trainer's checkpoints; its folder checked to take the state (held from signals)."""
+    checkpoints = Checkpoints(
+        run_dir, trainer.config.checkpoint_every_s, guard, trainer.state, lambda: trainer.timesteps
+    )
+    with guard.held():
+        probe_write(run_dir / STATE_FILE, trainer.state_bytes())
+        trainer.open(run_dir)
+    return checkpoints
+
+
 def train_run(
     build: Callable[[RunConfig], Trainer],
     config: RunConfig,
@@ -248,19 +253,19 @@ def train_run(
 ) -> RunResult:
     """Train ``build(config)`` in a new run folder under ``runs_root``.
 
-    The trainer is built first, so a bad setting raises ``ConfigError`` before
-    any folder exists. ``on_start(run_dir)`` is called once the folder,
-    ``config.yml`` and the state at step 0 are written, just before training.
-    BLAS runs on :func:`obsgym.threads.blas_threads` threads.
+    The trainer is built first, so a bad setting raises ``ConfigError`` before any
+    folder exists. ``on_start(run_dir)`` is called once the folder, ``config.yml``
+    and the state at step 0 are written, just before training. BLAS runs on
+    :func:`obsgym.threads.blas_threads` threads.
 
     Raises
     ------
     TrainingInterrupted
-        On SIGINT or SIGTERM, at the trainer's next boundary, once its state,
-        agent and ``result.json`` (``interrupted``) are saved.
+        On SIGINT or SIGTERM, at the trainer's next boundary, once its state, agent
+        and ``result.json`` (``interrupted``) are saved.
     RunWriteError
-        If a file of the run folder cannot be written (before training if the
-        folder cannot take the training state; the new folder is then removed).
+        If a file of the run folder cannot be written (before training if the folder
+        cannot take the training state; the new folder is then removed).
     """
     with blas_limit(), Interrupts() as guard:
         torch.set_num_threads(config.torch_threads)
@@ -275,19 +280,11 @@ def train_run(
                     run_dir=str(run_dir),
                     facts=trainer.facts() or None,
                 )
-                checkpoints = Checkpoints(
-                    run_dir,
-                    config.checkpoint_every_s,
-                    guard,
-                    trainer.state,
-                    lambda: trainer.timesteps,
-                )
                 try:
                     with guard.held():
                         with writing(run_dir / "config.yml"):
                             write_yaml(run_dir / "config.yml", config.as_dict())
-                        probe_write(run_dir / STATE_FILE, trainer.state_bytes())
-                        trainer.open(run_dir)
+                        checkpoints = _start(trainer, run_dir, guard)
                         checkpoints.save()
                 except RunWriteError as err:
                     shutil.rmtree(run_dir, ignore_errors=True)  # nothing trained in it
@@ -301,7 +298,7 @@ def train_run(
 
 
 def _resumable(run_dir: Path, trust: bool, algos: tuple[str, ...]) -> RunConfig:
-    """The config of a run ``--resume`` can continue (``ConfigError`` naming why not)."""
+    """The config of a run ``--resume`` can continue (``RunFolderError`` naming why not)."""
     if not (run_dir / "config.yml").is_file():
         raise RunFolderError(f"--resume must name a run folder; {run_dir} has no config.yml")
     config = read_run_config(run_dir, trust=trust)
@@ -336,16 +333,16 @@ def resume_run(
     """Continue the run of ``run_dir`` from its training state, to its budget.
 
     ``config.yml`` is read back through the run-folder schema
-    (:func:`train.runs.config.read_run_config`; ``trust`` as there) and must
-    name one of ``algos``; ``threads`` and ``checkpoint_every`` replace the
-    config's. A run whose training had ended (interrupted in its final
-    evaluation) is only saved and evaluated.
+    (:func:`train.runs.config.read_run_config`; ``trust`` as there) and must name
+    one of ``algos``; ``threads`` and ``checkpoint_every`` replace the config's. A
+    run whose training had ended (interrupted in its final evaluation) is only saved
+    and evaluated.
 
     Raises
     ------
-    ConfigError
-        If ``run_dir`` is complete, holds no training state, a link, or files
-        outside the schema.
+    RunFolderError
+        If ``run_dir`` is complete, holds no training state, a link, or files outside
+        the schema.
     RunFolderBusyError
         If another process trains in ``run_dir`` (its lock is held).
     """
@@ -365,13 +362,8 @@ def resume_run(
                 trainer.restore(state, run_dir / STATE_FILE)
             except RunFolderError as err:
                 raise RunFolderError(f"--resume: {err}") from None
-            checkpoints = Checkpoints(
-                run_dir, config.checkpoint_every_s, guard, trainer.state, lambda: trainer.timesteps
-            )
+            checkpoints = _start(trainer, run_dir, guard)
             checkpoints.saved_steps = trainer.timesteps
-            with guard.held():
-                probe_write(run_dir / STATE_FILE, trainer.state_bytes())
-                trainer.open(run_dir)
             if on_start is not None:
                 on_start(run_dir)
             result = _run(trainer, run_dir, guard, checkpoints)

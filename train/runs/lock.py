@@ -31,7 +31,6 @@ __all__ = ["LOCK_FILE", "run_folder_lock"]
 LOCK_FILE = ".lock"
 
 
-
 @contextlib.contextmanager
 def run_folder_lock(run_dir: str | Path) -> Iterator[None]:
     """Hold the exclusive lock of ``run_dir`` inside the block.

@@ -22,15 +22,9 @@ from train.io import write_json, write_text
 from train.runs.files import writing
 
 __all__ = [
-    "MAX_ALIASES",
-    "MAX_CONFIG_BYTES",
-    "read_history",
-    "read_json",
-    "read_result",
-    "run_algo",
-    "safe_yaml",
-    "write_history",
-]
+    "MAX_ALIASES", "MAX_CONFIG_BYTES", "read_history", "read_json", "read_result", "run_algo",
+    "safe_yaml", "write_history",
+]  # fmt: skip
 
 #: Largest ``config.yml`` read back (bytes), and most YAML aliases in it: 16 aliases expand
 #: a document at most a few hundred times, an alias bomb needs dozens (obsgym writes none).
@@ -38,8 +32,8 @@ MAX_CONFIG_BYTES = 1 << 20
 MAX_ALIASES = 16
 
 
-class RunFolderError(ConfigError, RunFolderError, ValueError):
-    """A run configuration or record outside its schema (``"<key> must ...; got ..."``)."""
+class RecordError(ConfigError, RunFolderError):
+    """A run record outside its schema (``"<key> must ...; got ..."``); exit status 2."""
 
 
 # ------------------------------------------------------------------ reading YAML back
@@ -65,12 +59,12 @@ def safe_yaml(path: Path, loader: type[yaml.SafeLoader] = yaml.SafeLoader) -> An
 
     Raises
     ------
-    RunFolderError
+    RecordError
         Too large, not UTF-8, not YAML, or too many aliases.
     """
     size = path.stat().st_size
     if size > MAX_CONFIG_BYTES:
-        raise RunFolderError(f"{path} must be at most {MAX_CONFIG_BYTES} bytes; got {size}")
+        raise RecordError(f"{path} must be at most {MAX_CONFIG_BYTES} bytes; got {size}")
 
     class Loader(_CountingLoader, loader):  # type: ignore[valid-type,misc]
         pass
@@ -79,7 +73,7 @@ def safe_yaml(path: Path, loader: type[yaml.SafeLoader] = yaml.SafeLoader) -> An
         return yaml.load(path.read_bytes().decode("utf-8"), Loader=Loader)
     except (UnicodeDecodeError, yaml.YAMLError) as err:
         reason = str(err).strip().splitlines()[0]
-        raise RunFolderError(f"{path} must be plain YAML (UTF-8, safe types); {reason}") from None
+        raise RecordError(f"{path} must be plain YAML (UTF-8, safe types); {reason}") from None
 
 
 def read_json(path: Path, expect: type, what: str) -> Any:
@@ -92,20 +86,28 @@ def read_json(path: Path, expect: type, what: str) -> Any:
     """
     size = path.stat().st_size
     if size > 16 * MAX_CONFIG_BYTES:
-        raise RunFolderError(f"{path} must be at most {16 * MAX_CONFIG_BYTES} bytes; got {size}")
+        raise RecordError(f"{path} must be at most {16 * MAX_CONFIG_BYTES} bytes; got {size}")
     try:
         data = json.loads(path.read_bytes().decode("utf-8"))
     except (ValueError, RecursionError) as err:  # not UTF-8, not JSON, too many digits or levels
         reason = str(err).splitlines()[0] if str(err) else type(err).__name__
-        raise RunFolderError(f"{path} must be UTF-8 JSON; {reason}") from None
+        raise RecordError(f"{path} must be UTF-8 JSON; {reason}") from None
     if not isinstance(data, expect):
-        raise RunFolderError(f"{path} must hold {what}; got {type(data).__name__}")
+        raise RecordError(f"{path} must hold {what}; got {type(data).__name__}")
     return data
 
 
 def _count(path: Path, key: str, value: Any) -> None:
     if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-        raise RunFolderError(f"{path}: {key} must be an integer >= 0; got {value!r:.80}")
+        raise RecordError(f"{path}: {key} must be an integer >= 0; got {value!r:.80}")
+
+
+def _number(path: Path, key: str, value: Any) -> None:
+    """``None``, ``"inf"``, ``"-inf"`` or a number (not a bool)."""
+    if value not in (None, "inf", "-inf") and (
+        isinstance(value, bool) or not isinstance(value, int | float)
+    ):
+        raise RecordError(f"{path}: {key} must be a number; got {value!r:.80}")
 
 
 def read_result(run_dir: str | Path) -> dict[str, Any]:
@@ -119,27 +121,21 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
         return {}
     result: dict[str, Any] = read_json(path, dict, "a mapping (status, timesteps, ...)")
     if "timesteps" not in result:
-        raise RunFolderError(f"{path} must hold timesteps (the steps trained); got none")
+        raise RecordError(f"{path} must hold timesteps (the steps trained); got none")
     _count(path, "timesteps", result["timesteps"])
     for key in ("n_timesteps", "resumes", "timesteps_discarded"):
         if key in result:
             _count(path, key, result[key])
     status = result.get("status", "complete")
     if status not in ("complete", "interrupted", "failed"):
-        raise RunFolderError(
+        raise RecordError(
             f"{path}: status must be complete, interrupted or failed; got {status!r:.80}"
         )
     for key in ("train_time_s", "steps_per_s", "best_validation_db", "data_time_s"):
-        value = result.get(key)
-        if (
-            value is not None
-            and value not in ("inf", "-inf")
-            and (isinstance(value, bool) or not isinstance(value, int | float))
-        ):
-            raise RunFolderError(f"{path}: {key} must be a number; got {value!r:.80}")
+        _number(path, key, result.get(key))
     final = result.get("final_validation")
     if final is not None and not isinstance(final, dict):
-        raise RunFolderError(f"{path}: final_validation must be a mapping; got {final!r:.80}")
+        raise RecordError(f"{path}: final_validation must be a mapping; got {final!r:.80}")
     return result
 
 
@@ -155,17 +151,11 @@ def read_history(run_dir: str | Path) -> list[dict[str, Any]]:
     rows: list[Any] = read_json(path, list, "a list of evaluations")
     for i, row in enumerate(rows):
         if not isinstance(row, dict):
-            raise RunFolderError(f"{path}: row {i} must be a mapping; got {row!r:.80}")
+            raise RecordError(f"{path}: row {i} must be a mapping; got {row!r:.80}")
         if "timesteps" not in row:
-            raise RunFolderError(f"{path}: row {i} must hold timesteps; got none")
+            raise RecordError(f"{path}: row {i} must hold timesteps; got none")
         _count(path, f"row {i} timesteps", row["timesteps"])
-        v = row.get("mse_db")
-        if (
-            v is not None
-            and v not in ("inf", "-inf")
-            and (isinstance(v, bool) or not isinstance(v, int | float))
-        ):
-            raise RunFolderError(f"{path}: row {i} mse_db must be a number; got {v!r:.80}")
+        _number(path, f"row {i} mse_db", row.get("mse_db"))
     return rows
 
 

@@ -87,31 +87,12 @@ class PlantModel:
     y_scale: NDArray[np.float64]
     u_scale: NDArray[np.float64]
 
-    @property
-    def n(self) -> int:
-        return int(self.A.shape[0])
-
-    @property
-    def m(self) -> int:
-        return int(self.B.shape[1])
-
-    @property
-    def p(self) -> int:
-        return int(self.C.shape[0])
-
     @classmethod
     def from_problem(cls, problem: Any) -> PlantModel:
         """From an :class:`~obsgym.envs._problem.EstimationProblem` (its nominal plant)."""
         plant, scales = problem.plant, problem.scales
-        return cls(
-            A=np.asarray(plant.A, dtype=np.float64),
-            B=np.asarray(plant.B, dtype=np.float64),
-            C=np.asarray(plant.C, dtype=np.float64),
-            x0=np.asarray(plant.x0_mean, dtype=np.float64),
-            x_scale=np.asarray(scales.x, dtype=np.float64),
-            y_scale=np.asarray(scales.y, dtype=np.float64),
-            u_scale=np.asarray(scales.u, dtype=np.float64),
-        )
+        values = (plant.A, plant.B, plant.C, plant.x0_mean, scales.x, scales.y, scales.u)
+        return cls(*(np.asarray(v, dtype=np.float64) for v in values))
 
 
 class _Base(nn.Module):
@@ -130,7 +111,7 @@ class _Base(nn.Module):
     def __init__(self, model: PlantModel) -> None:
         super().__init__()
         self.plant_model = model
-        self.n, self.m, self.p = model.n, model.m, model.p
+        self.n, self.m, self.p = model.A.shape[0], model.B.shape[1], model.C.shape[0]
 
     def _finish(self, dtype: torch.dtype) -> None:
         """Cast the layers to ``dtype``, then add the buffers (from float64, rounded once)."""
@@ -360,19 +341,10 @@ class GRUFilter(_Base):
 
 def build_model(algo: str, model: PlantModel, hyperparams: dict[str, Any]) -> _Base:
     """The module of ``algo`` (``"kalmannet"`` or ``"gru"``) with its architecture keys."""
+    hp, squash = hyperparams, bool(hyperparams.get("squash", False))
     if algo == "kalmannet":
-        return KalmanNet(
-            model,
-            in_mult=int(hyperparams["in_mult"]),
-            out_mult=int(hyperparams["out_mult"]),
-            hidden_mult=int(hyperparams["hidden_mult"]),
-            squash=bool(hyperparams.get("squash", False)),
-        )
+        sizes = int(hp["in_mult"]), int(hp["out_mult"]), int(hp["hidden_mult"])
+        return KalmanNet(model, *sizes, squash=squash)
     if algo == "gru":
-        return GRUFilter(
-            model,
-            hidden_size=int(hyperparams["hidden_size"]),
-            num_layers=int(hyperparams["num_layers"]),
-            squash=bool(hyperparams.get("squash", False)),
-        )
+        return GRUFilter(model, int(hp["hidden_size"]), int(hp["num_layers"]), squash=squash)
     raise ValueError(f"algo must be 'kalmannet' or 'gru'; got {algo!r}")

@@ -1,46 +1,42 @@
 """A trained supervised model behind SB3's ``predict``, batched over the env's rows.
 
-Two adapters, one per kind of env (:func:`learned_policy` picks the one the env needs):
+:func:`learned_policy` picks the adapter the env needs. Every adapter steps the model
+once per call on all rows, with a batched recurrent state; rows where
+``episode_start`` is True (and all rows on the first call and after ``reset``)
+restart from the model's initial state.
 
 **Estimate envs.** :class:`LearnedPolicy` is :class:`train.sb3.policies.BaselinePolicy`
-(same decoding of observations, same encoding of estimates as actions, so the
-env scores exactly what the model outputs, up to the same float32 rounding and
-action clipping) with one change: instead of one runner per row stepped in a
-Python loop, it steps the model once per call on all rows, keeping a batched
-recurrent state; rows where ``episode_start`` is True restart from the initial
-state. The result equals :meth:`LearnedEstimator.step` per row.
+(same decoding of observations and encoding of estimates as actions, so the env
+scores exactly what the model outputs, up to float32 rounding and action clipping)
+with the model stepped on all rows at once. The result equals
+:meth:`LearnedEstimator.step` per row.
 
-**Gain envs.** :class:`LearnedGainPolicy` drives a Gain env with KalmanNet's
-learned gain: the env's own observer (its nominal model: on an uncertain id, a
-known but wrong one) predicts and updates, KalmanNet only supplies ``K[k]``,
-which is exactly the split of KalmanNet (model-based predict and update,
-learned gain). From the newest frame of the observation, ``[innov / y_scale,
-mask, x_prior / x_scale, u / u_scale]``, it reads the env observer's prior and
+**Gain envs, KalmanNet.** :class:`LearnedGainPolicy`: the env's own observer (its
+nominal model: on an uncertain id, a known but wrong one) predicts and updates,
+KalmanNet only supplies ``K[k]``, exactly KalmanNet's split (model-based predict and
+update, learned gain). From the newest frame of the observation, ``[innov / y_scale,
+mask, x_prior / x_scale, u / u_scale]``, it reads the observer's prior and
 innovation, rebuilds the measurement ``y = innov + C x_prior`` of the sampled
 channels, runs :meth:`KalmanNet.update <train.supervised.models.KalmanNet.update>`
-on them and returns ``encode(K)``. Its memory (the previous posteriors and
-priors its features use) is updated with the gain the env will apply,
-``decode(encode(K))`` (float32 action, clipped to the box), so it follows the
-env's observer step for step. KalmanNet's model must be the env observer's
-model (checked).
+and returns ``encode(K)``. Its memory (the previous posteriors and priors of its
+features) is updated with the gain the env will apply, ``decode(encode(K))``
+(float32 action, clipped to the box), so it follows the env's observer step for
+step. KalmanNet's model must be the env observer's model (checked).
 
-A model-free estimator (``gru``) outputs an estimate, not a gain.
-:class:`EstimateGainPolicy` drives a Gain env with it through the only lever
-the env gives: at each step it rebuilds ``y`` and reads ``u`` from the newest
-frame, steps the estimator to ``x_hat[k|k]`` and returns the gain that moves the
-env observer's prior onto it, the minimum-norm ``K`` with ``K e = x_hat[k|k] -
-x_prior`` for the sampled innovation ``e``: ``K = (x_hat - x_prior) e^T /
-(e^T e)`` (0 where ``e = 0``). The action box clips that gain where ``|e|`` is
-small, and there the env's posterior falls short of the estimate; elsewhere the
-env scores exactly the estimator's output (to float32 rounding). The estimator
-sees only ``y``, ``u`` and the masks, so its estimates do not depend on the
-env's observer: this is the data-dependent gain that the clairvoyant linear
-gains cannot be (``research/gain_ceiling.py``).
+**Gain envs, model-free (gru).** :class:`EstimateGainPolicy` steps the estimator on
+``y`` and ``u`` of the newest frame to ``x_hat[k|k]`` and returns the gain that moves
+the env observer's prior onto it: the minimum-norm ``K`` with ``K e = x_hat[k|k] -
+x_prior`` for the sampled innovation ``e``, ``K = (x_hat - x_prior) e^T / (e^T e)``
+(0 where ``e = 0``). The action box clips that gain where ``|e|`` is small, and
+there the env's posterior falls short of the estimate; elsewhere the env scores
+exactly the estimator's output (to float32 rounding). The estimator sees only
+``y``, ``u`` and the masks, so its estimates do not depend on the env's observer:
+the data-dependent gain the clairvoyant linear gains cannot be
+(``research/gain_ceiling.py``).
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from typing import Any
 
 import numpy as np
@@ -54,12 +50,12 @@ from train.supervised.models import KalmanNet
 from train.supervised.runner import LearnedEstimator
 
 __all__ = [
-    "EstimateGainPolicy",
-    "LearnedGainPolicy",
-    "LearnedPolicy",
-    "estimator_spec",
+    "EstimateGainPolicy", "LearnedGainPolicy", "LearnedPolicy", "estimator_spec",
     "learned_policy",
-]
+]  # fmt: skip
+
+State = tuple[torch.Tensor, ...]
+Array = NDArray[np.float64]
 
 
 def estimator_spec(estimator: LearnedEstimator, description: str = "") -> EstimatorSpec:
@@ -69,6 +65,39 @@ def estimator_spec(estimator: LearnedEstimator, description: str = "") -> Estima
         return estimator
 
     return EstimatorSpec(estimator.name, estimator.form, description or estimator.name, build)
+
+
+def _restart(state: State | None, fresh: State, episode_start: Any, n_rows: int) -> State:
+    """``state`` with the rows where ``episode_start`` is True back at ``fresh``.
+
+    A state of another number of rows (or none) is ``fresh``; a state tensor is
+    (N, d), or (layers, N, d) for a GRU's ``h``.
+    """
+    if state is None or state[0].shape[-2 if state[0].dim() == 3 else 0] != n_rows:
+        return fresh
+    if episode_start is None:
+        return state
+    starts = torch.tensor(np.broadcast_to(np.asarray(episode_start, dtype=bool), (n_rows,)))
+    if not bool(starts.any()):
+        return state
+    return tuple(
+        torch.where(starts[None, :, None] if s.dim() == 3 else starts[:, None], f, s)
+        for s, f in zip(state, fresh)
+    )
+
+
+def _step(
+    est: LearnedEstimator, y: Array, u: Array, mask: NDArray[np.bool_], state: State
+) -> tuple[Array, State]:
+    """One step of ``est``'s module on every row: ``x_hat[k|k]`` (N, n) and the new state."""
+    with torch.no_grad():
+        x_hat, state = est.module(
+            est._tensor(y[:, None]),
+            est._tensor(u[:, None]),
+            est._tensor(mask[:, None], torch.bool),
+            state,
+        )
+    return np.asarray(x_hat[:, 0].double().cpu().numpy(), dtype=np.float64), state
 
 
 class LearnedPolicy(BaselinePolicy):
@@ -86,8 +115,7 @@ class LearnedPolicy(BaselinePolicy):
         core = self.cores[0]
         estimator.check_dims(core.n, core.m, core.p, "the env")
         self.estimator = estimator
-        self._state: tuple[torch.Tensor, ...] | None = None
-        self._n_rows = 0
+        self._state: State | None = None
 
     def reset(self) -> None:
         super().reset()
@@ -103,34 +131,12 @@ class LearnedPolicy(BaselinePolicy):
         """One step of the model on every row; returns ``(actions, state)``."""
         obs, single = as_rows(observation)
         N = len(obs)
-        est = self.estimator
-        module = est.module
-        fresh = module.initial_state(N)
-        if self._state is None or self._n_rows != N:
-            self._state, self._n_rows = fresh, N
-        elif episode_start is not None:
-            starts = torch.tensor(np.broadcast_to(np.asarray(episode_start, dtype=bool), (N,)))
-            if bool(starts.any()):
-                self._state = tuple(
-                    torch.where(_rows(starts, s), f, s) for s, f in zip(self._state, fresh)
-                )
+        fresh = self.estimator.module.initial_state(N)
+        self._state = _restart(self._state, fresh, episode_start, N)
         y, u, mask = self.decode(obs)
-        with torch.no_grad():
-            x_hat, self._state = module(
-                est._tensor(y[:, None]),
-                est._tensor(u[:, None]),
-                est._tensor(mask[:, None], torch.bool),
-                self._state,
-            )
-        actions = self.encode(np.asarray(x_hat[:, 0].cpu().numpy(), dtype=np.float64))
+        x_hat, self._state = _step(self.estimator, y, u, mask, self._state)
+        actions = self.encode(x_hat)
         return (actions[0] if single else actions), state
-
-
-def _rows(starts: torch.Tensor, like: torch.Tensor) -> torch.Tensor:
-    """``starts`` (N,) broadcast to a state tensor: (N, d), or (layers, N, d) for a GRU's ``h``."""
-    if like.dim() == 3:
-        return starts[None, :, None]
-    return starts[:, None]
 
 
 def learned_policy(
@@ -149,30 +155,13 @@ def learned_policy(
     return LearnedPolicy(estimator, env)
 
 
-def _restart(
-    state: tuple[torch.Tensor, ...] | None,
-    fresh: tuple[torch.Tensor, ...],
-    episode_start: Any,
-    n_rows: int,
-) -> tuple[torch.Tensor, ...]:
-    """``state`` with the rows where ``episode_start`` is True back at ``fresh``."""
-    if state is None or state[0].shape[-2 if state[0].dim() == 3 else 0] != n_rows:
-        return fresh
-    if episode_start is None:
-        return state
-    starts = torch.tensor(np.broadcast_to(np.asarray(episode_start, dtype=bool), (n_rows,)))
-    if not bool(starts.any()):
-        return state
-    return tuple(torch.where(_rows(starts, s), f, s) for s, f in zip(state, fresh))
-
-
-class _GainEnvAdapter(ABC):
+class _GainEnvAdapter:
     """What the Gain-env adapters share: the env's rows, dimensions, scales, frame and actions.
 
     Parameters
     ----------
     estimator : LearnedEstimator
-        Checked by :meth:`_check_estimator` (per adapter), then against the env's dimensions.
+        A KalmanNet if and only if the adapter's ``_kalmannet`` is True.
     env : gym.Env or VectorEnv or VecEnv
         A Gain env.
 
@@ -184,6 +173,9 @@ class _GainEnvAdapter(ABC):
         If the env's dimensions are not the model's.
     """
 
+    _kalmannet: bool
+    _wrong_estimator: str  # the TypeError of an estimator the adapter does not drive
+
     def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
         self.cores = env_cores(env)
         core = self.cores[0]
@@ -192,7 +184,8 @@ class _GainEnvAdapter(ABC):
                 f"env must be a Gain env for {type(self).__name__}; got a "
                 f"{type(core).__name__} (use LearnedPolicy on an Estimate env)"
             )
-        self._check_estimator(estimator)
+        if isinstance(estimator.module, KalmanNet) != self._kalmannet:
+            raise TypeError(self._wrong_estimator.format(name=estimator.name))
         estimator.check_dims(core.n, core.m, core.p, "the env")
         self.estimator = estimator
         self.name, self.form = estimator.name, "gain"
@@ -201,27 +194,19 @@ class _GainEnvAdapter(ABC):
         self.y_scale = np.asarray(core.y_scale, dtype=np.float64)
         self.u_scale = np.asarray(core.u_scale, dtype=np.float64)
         self._C = np.asarray(core.C, dtype=np.float64)
+        self._state: State | None = None
 
-    @abstractmethod
-    def _check_estimator(self, estimator: LearnedEstimator) -> None:
-        """Raise ``TypeError`` unless this adapter drives ``estimator``'s module."""
+    def reset(self) -> None:
+        """Forget every row's memory: the next ``predict`` starts new episodes."""
+        self._state = None
 
-    def decode_frame(
-        self, obs: NDArray[np.float64]
-    ) -> tuple[
-        NDArray[np.float64],
-        NDArray[np.float64],
-        NDArray[np.float64],
-        NDArray[np.float64],
-        NDArray[np.bool_],
-    ]:
+    def decode_frame(self, obs: Array) -> tuple[Array, Array, Array, Array, NDArray[np.bool_]]:
         """``(x_prior, e, y, u, mask)`` of every row, from the newest frame of ``obs``.
 
-        The frame is ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``:
-        the env observer's prior ``x_prior`` (N, n), the sampled innovation ``e``
-        (N, p), the measurement ``y = e + C x_prior`` (N, p), the input ``u``
-        (N, m) and the sampling ``mask`` (N, p); ``e`` and ``y`` are 0 on
-        unsampled channels (never used).
+        The frame is ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``: the env
+        observer's prior ``x_prior`` (N, n), the sampled innovation ``e`` (N, p), the
+        measurement ``y = e + C x_prior`` (N, p), the input ``u`` (N, m) and the sampling
+        ``mask`` (N, p); ``e`` and ``y`` are 0 on unsampled channels (never used).
         """
         n, m, p = self.n, self.m, self.p
         mask = obs[:, p : 2 * p] > 0.5
@@ -231,7 +216,7 @@ class _GainEnvAdapter(ABC):
         u = obs[:, 2 * p + n : 2 * p + n + m] * self.u_scale
         return x_prior, e, y, u, mask
 
-    def encode(self, K: NDArray[np.float64]) -> NDArray[np.float32]:
+    def encode(self, K: Array) -> NDArray[np.float32]:
         """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
         return encode_rows(self.cores, K)
 
@@ -239,8 +224,8 @@ class _GainEnvAdapter(ABC):
 class LearnedGainPolicy(_GainEnvAdapter):
     """SB3-style ``predict`` that drives an obsgym Gain env with KalmanNet's gain.
 
-    See the module docstring: the env's observer predicts and updates with its
-    nominal model; this policy outputs KalmanNet's gain ``K[k]`` as the action.
+    The env's observer predicts and updates with its nominal model; the action is
+    KalmanNet's gain ``K[k]`` (see the module docstring).
 
     Parameters
     ----------
@@ -259,32 +244,24 @@ class LearnedGainPolicy(_GainEnvAdapter):
         If the env's observer runs another model than the one KalmanNet was trained with.
     """
 
+    _kalmannet = True
+    _wrong_estimator = (
+        "estimator must output a gain (kalmannet) to drive a Gain env; got {name}: a "
+        "model-free estimator drives it through EstimateGainPolicy (learned_policy picks it)"
+    )
+
     def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
         super().__init__(estimator, env)
-        core = self.cores[0]
         for name in ("A", "B", "C"):
             mine = getattr(estimator.module, name).double().cpu().numpy()
-            theirs = np.asarray(getattr(core, name), dtype=np.float64)
+            theirs = np.asarray(getattr(self.cores[0], name), dtype=np.float64)
             if not np.allclose(mine, theirs, rtol=1e-6, atol=1e-12 * np.abs(theirs).max()):
                 raise ValueError(
                     f"the env's observer model must be the model KalmanNet was trained with; "
                     f"got {name} = {theirs.tolist()} in the env, {mine.tolist()} in the model"
                 )
-        self._memory: tuple[torch.Tensor, ...] | None = None
 
-    def _check_estimator(self, estimator: LearnedEstimator) -> None:
-        if not isinstance(estimator.module, KalmanNet):
-            raise TypeError(
-                f"estimator must output a gain (kalmannet) to drive a Gain env; got "
-                f"{estimator.name}: a model-free estimator drives it through "
-                "EstimateGainPolicy (learned_policy picks it)"
-            )
-
-    def reset(self) -> None:
-        """Forget every row's memory: the next :meth:`predict` starts new episodes."""
-        self._memory = None
-
-    def decode(self, actions: NDArray[np.float32]) -> NDArray[np.float64]:
+    def decode(self, actions: NDArray[np.float32]) -> Array:
         """The gains (N, n, p) the env applies for ``actions`` (N, n * p)."""
         a = np.asarray(actions, dtype=np.float64)
         if len(self.cores) == 1:
@@ -300,16 +277,13 @@ class LearnedGainPolicy(_GainEnvAdapter):
     ) -> tuple[NDArray[np.float32], Any]:
         """KalmanNet's gain for every row's current step; returns ``(actions, state)``.
 
-        Rows where ``episode_start`` is True (and every row on the first call
-        and after :meth:`reset`) start from KalmanNet's initial memory.
         ``deterministic`` is accepted for SB3 compatibility.
         """
         obs, single = as_rows(observation)
         N = len(obs)
         est = self.estimator
         module = est.module
-        fresh = module.initial_state(N)[1:]
-        self._memory = _restart(self._memory, fresh, episode_start, N)
+        self._state = _restart(self._state, module.initial_state(N)[1:], episode_start, N)
         x_prior, _, y, _, mask = self.decode_frame(obs)
         actions: list[NDArray[np.float32]] = []
 
@@ -318,11 +292,11 @@ class LearnedGainPolicy(_GainEnvAdapter):
             return est._tensor(self.decode(actions[-1]))
 
         with torch.no_grad():
-            _, _, self._memory = module.update(
+            _, _, self._state = module.update(
                 est._tensor(x_prior),
                 est._tensor(y),
                 est._tensor(mask, torch.bool),
-                self._memory,
+                self._state,
                 applied=applied,
             )
         return (actions[0][0] if single else actions[0]), state
@@ -331,11 +305,8 @@ class LearnedGainPolicy(_GainEnvAdapter):
 class EstimateGainPolicy(_GainEnvAdapter):
     """SB3-style ``predict`` that drives an obsgym Gain env with a model-free estimator.
 
-    See the module docstring: the action is the minimum-norm gain that moves the
-    env observer's prior ``x_prior`` onto the estimator's ``x_hat[k|k]``,
-    ``K = (x_hat - x_prior) e^T / (e^T e)`` with ``e`` the innovation of the
-    sampled channels (``K = 0`` where no channel is sampled or ``e = 0``),
-    clipped by the action box.
+    The action is the minimum-norm gain that moves the env observer's prior onto the
+    estimator's ``x_hat[k|k]``, clipped by the action box (see the module docstring).
 
     Parameters
     ----------
@@ -347,31 +318,20 @@ class EstimateGainPolicy(_GainEnvAdapter):
     Raises
     ------
     TypeError
-        If ``env`` is not a Gain env, or the estimator is a KalmanNet (it has a
-        gain of its own: :class:`LearnedGainPolicy`).
+        If ``env`` is not a Gain env, or the estimator is a KalmanNet (it has a gain of
+        its own: :class:`LearnedGainPolicy`).
     DimensionError
         If the env's dimensions are not the model's.
     """
 
-    def __init__(self, estimator: LearnedEstimator, env: Any) -> None:
-        super().__init__(estimator, env)
-        self._state: tuple[torch.Tensor, ...] | None = None
-
-    def _check_estimator(self, estimator: LearnedEstimator) -> None:
-        if isinstance(estimator.module, KalmanNet):
-            raise TypeError(
-                "estimator must be model-free for EstimateGainPolicy; got a kalmannet, which "
-                "outputs its own gain (use LearnedGainPolicy)"
-            )
-
-    def reset(self) -> None:
-        """Forget every row's memory: the next :meth:`predict` starts new episodes."""
-        self._state = None
+    _kalmannet = False
+    _wrong_estimator = (
+        "estimator must be model-free for EstimateGainPolicy; got a kalmannet, which "
+        "outputs its own gain (use LearnedGainPolicy)"
+    )
 
     @staticmethod
-    def gain(
-        x_hat: NDArray[np.float64], x_prior: NDArray[np.float64], e: NDArray[np.float64]
-    ) -> NDArray[np.float64]:
+    def gain(x_hat: Array, x_prior: Array, e: Array) -> Array:
         """Minimum-norm gains (N, n, p) with ``K e = x_hat - x_prior`` (0 where ``e = 0``).
 
         Parameters
@@ -394,23 +354,13 @@ class EstimateGainPolicy(_GainEnvAdapter):
     ) -> tuple[NDArray[np.float32], Any]:
         """The gain onto the estimator's ``x_hat[k|k]`` for every row; ``(actions, state)``.
 
-        Rows where ``episode_start`` is True (and every row on the first call
-        and after :meth:`reset`) start from the estimator's initial state.
         ``deterministic`` is accepted for SB3 compatibility.
         """
         obs, single = as_rows(observation)
         N = len(obs)
-        est = self.estimator
-        module = est.module
-        self._state = _restart(self._state, module.initial_state(N), episode_start, N)
+        fresh = self.estimator.module.initial_state(N)
+        self._state = _restart(self._state, fresh, episode_start, N)
         x_prior, e, y, u, mask = self.decode_frame(obs)
-        with torch.no_grad():
-            x_hat, self._state = module(
-                est._tensor(y[:, None]),
-                est._tensor(u[:, None]),
-                est._tensor(mask[:, None], torch.bool),
-                self._state,
-            )
-        x_hat_np = np.asarray(x_hat[:, 0].double().cpu().numpy(), dtype=np.float64)
-        actions = self.encode(self.gain(x_hat_np, x_prior, e))
+        x_hat, self._state = _step(self.estimator, y, u, mask, self._state)
+        actions = self.encode(self.gain(x_hat, x_prior, e))
         return (actions[0] if single else actions), state

@@ -31,15 +31,9 @@ from train.errors import RunFolderError
 from train.runs.files import save_torch
 from train.supervised.models import PlantModel, build_model
 
-__all__ = [
-    "LearnedEstimator",
-    "load_estimator",
-    "load_weights",
-    "save_weights",
-]
+__all__ = ["LearnedEstimator", "load_estimator", "load_weights", "save_weights"]
 
 WEIGHTS = {"final": "model.pt", "best": "best_model.pt", "last": "last_model.pt"}
-
 
 
 def save_weights(module: torch.nn.Module, path: str | Path) -> None:

@@ -1,31 +1,26 @@
 """``obsgym train --algo kalmannet|gru``: supervised training on an id's episodes.
 
-Read top to bottom:
+:func:`train.runs.config.resolve_run_config` validates everything (no folder yet);
+:class:`SupervisedTrainer` builds the episode source (:mod:`obsgym.datasets`), the model
+(:mod:`train.supervised.models`) and the validation episodes, and trains with Adam on
+the env's reward: the loss of a batch is ``mean_{i, k} ||x[k] - x_hat[k|k]||^2 /
+mse_ref[k]`` (minus the env's mean reward), with full or truncated BPTT. Every
+``eval_freq`` sequence steps it scores the validation episodes in the report's metric
+(``10 log10`` of the mean per-episode ratio ``sum_k ||e||^2 / sum_k mse_ref``), keeps
+the best weights and stops after ``patience`` validations without improvement.
 
-1. :func:`train.runs.config.resolve_run_config` validates everything (no folder yet);
-2. :class:`SupervisedTrainer` builds the episode source (:mod:`obsgym.datasets`),
-   the model (:mod:`train.supervised.models`) and the validation episodes, and
-   trains with Adam on the env's reward: the loss of a batch is
-   ``mean_{i, k} ||x[k] - x_hat[k|k]||^2 / mse_ref[k]`` (minus the env's mean
-   reward), with full or truncated BPTT. Every ``eval_freq`` sequence steps it
-   scores the validation episodes in the report's metric (``10 log10`` of the
-   mean per-episode ratio ``sum_k ||e||^2 / sum_k mse_ref``), keeps the best
-   weights and stops after ``patience`` validations without improvement.
+The run folder is the lifecycle's (:mod:`train.runs.lifecycle`), with ``model.pt`` the
+state_dict of the best validation weights (restored at the end; also
+``best_model.pt``) and ``last_model.pt`` the weights of the last step. A boundary is
+the end of a batch: the training state there (``train_state.pt``) holds the weights,
+Adam's state, the best weights, the batch order's random stream, the counters and the
+history, so a resumed run ends with the weights of the uninterrupted one.
 
-The run folder is the lifecycle's (:mod:`train.runs.lifecycle`), with
-``model.pt`` the state_dict of the best validation weights (restored at the
-end; also ``best_model.pt``) and ``last_model.pt`` the weights of the last step.
-A boundary is the end of a batch: the training state there (``train_state.pt``)
-holds the weights, Adam's state, the best weights, the batch order's random
-stream, the counters and the history, so a resumed run ends with the weights of
-the uninterrupted one.
-
-Seeds: training episodes of a run seeded ``s`` are ``reset(seed=TRAIN_SEED *
-(s + 1) + j)``, ``j = 0, 1, ...`` (``j < TRAIN_SEED``); validation episodes
-``VALIDATION_SEED + i`` (as the SB3 path); reports start at ``REPORT_SEED``
-(10 000): the three never overlap. The seed also fixes the initial weights and
-the order of the batches, and training runs on one torch thread by default, so
-a run is deterministic on a given machine.
+Seeds: training episodes of a run seeded ``s`` are ``reset(seed=TRAIN_SEED * (s + 1) +
+j)``, ``j = 0, 1, ...`` (``j < TRAIN_SEED``); validation episodes ``VALIDATION_SEED +
+i`` (as the SB3 path); reports start at ``REPORT_SEED`` (10 000): the three never
+overlap. The seed also fixes the initial weights and the order of the batches, and
+training runs on one torch thread by default, so a run is deterministic on a machine.
 """
 
 from __future__ import annotations
@@ -58,14 +53,9 @@ from train.supervised.models import PlantModel, build_model
 from train.supervised.runner import WEIGHTS, save_weights
 
 __all__ = [
-    "STATE_FILE",
-    "TRAIN_SEED",
-    "SupervisedTrainer",
-    "normalised_loss",
-    "resume_run",
-    "train_run",
-    "validation_summary",
-]
+    "STATE_FILE", "TRAIN_SEED", "SupervisedTrainer", "normalised_loss", "resume_run",
+    "train_run", "validation_summary",
+]  # fmt: skip
 
 #: Training episode seeds of a run seeded ``s``: ``TRAIN_SEED * (s + 1) + j``, ``j < TRAIN_SEED``.
 TRAIN_SEED = 1_000_000
@@ -134,7 +124,7 @@ class _Progress:
     resumes: int = 0
 
 
-def _build(config: RunConfig) -> tuple[EpisodeSource, Any, int]:
+def _build(config: RunConfig) -> tuple[EpisodeSource, Any]:
     """The episode source and the model of ``config`` (checked: nothing is written)."""
     hp = config.hyperparams
     try:
@@ -145,20 +135,11 @@ def _build(config: RunConfig) -> tuple[EpisodeSource, Any, int]:
     module = module.to(torch.device(config.device or "cpu"))
     n_train, B = hp["n_train_episodes"], hp["batch_size"]
     if B > n_train:
-        raise ConfigError(
-            f"batch_size must be at most n_train_episodes ({n_train}); got {B}"
-        )
-    n_epochs = math.ceil(hp["n_timesteps"] / (n_train * source.horizon))
-    if hp["fresh_data"]:
-        _training_seeds(config.seed, n_epochs - 1, n_train)  # fails now, not after hours
-    return source, module, n_epochs
-
-
-def _validation(config: RunConfig, source: EpisodeSource) -> tuple[EpisodeDataset, Any, float]:
-    t_data = time.perf_counter()
-    val_seeds = config.validation_seed + np.arange(config.hyperparams["n_eval_episodes"])
-    val = EpisodeDataset(source.episodes(val_seeds), device=torch.device(config.device or "cpu"))
-    return val, val_seeds, time.perf_counter() - t_data
+        raise ConfigError(f"batch_size must be at most n_train_episodes ({n_train}); got {B}")
+    if hp["fresh_data"]:  # the last epoch's seeds: fails now, not after hours
+        n_epochs = math.ceil(hp["n_timesteps"] / (n_train * source.horizon))
+        _training_seeds(config.seed, n_epochs - 1, n_train)
+    return source, module
 
 
 def _batch_step(
@@ -233,8 +214,13 @@ class SupervisedTrainer:
     def __init__(self, config: RunConfig, *, progress: bool = True) -> None:
         self.config, self.show_progress = config, progress
         torch.manual_seed(config.seed)
-        self.source, self.module, _ = _build(config)
-        self.val, self.val_seeds, data_time = _validation(config, self.source)
+        self.source, self.module = _build(config)
+        t_data = time.perf_counter()
+        self.val_seeds = config.validation_seed + np.arange(config.hyperparams["n_eval_episodes"])
+        self.val = EpisodeDataset(
+            self.source.episodes(self.val_seeds), device=torch.device(config.device or "cpu")
+        )
+        data_time = time.perf_counter() - t_data
         self.optimizer = torch.optim.Adam(
             self.module.parameters(),
             lr=config.hyperparams["learning_rate"],
@@ -316,6 +302,11 @@ class SupervisedTrainer:
         )
         t0, cpu0 = time.perf_counter(), time.process_time()
         time_before, cpu_before = pr.train_time, pr.cpu_time
+
+        def clock() -> None:
+            pr.train_time = time_before + time.perf_counter() - t0
+            pr.cpu_time = cpu_before + time.process_time() - cpu0
+
         dataset: EpisodeDataset | None = None
         try:
             while pr.steps < budget and not pr.stopped_early:
@@ -335,14 +326,12 @@ class SupervisedTrainer:
                         self, dataset.batch(order[pr.batch : pr.batch + B]), T, writer, bar, t0
                     )
                     pr.batch += B
-                    pr.train_time = time_before + time.perf_counter() - t0
-                    pr.cpu_time = cpu_before + time.process_time() - cpu0
+                    clock()
                     boundary()
                 pr.epoch, pr.order, pr.batch = pr.epoch + 1, None, 0  # as counted so far
                 boundary()
         finally:
-            pr.train_time = time_before + time.perf_counter() - t0
-            pr.cpu_time = cpu_before + time.process_time() - cpu0
+            clock()
             bar.close()
             writer.close()
 
@@ -428,24 +417,19 @@ def resume_run(
 ) -> RunResult:
     """Continue a supervised run from its training state (:func:`train.runs.lifecycle.resume_run`).
 
-    The weights, Adam's state, the batch order's random stream, the counters,
-    the validation history and the best weights are restored, so the resumed run
-    ends with the weights of the uninterrupted one.
+    The weights, Adam's state, the batch order's random stream, the counters, the
+    validation history and the best weights are restored, so the resumed run ends with
+    the weights of the uninterrupted one.
 
     Raises
     ------
-    ConfigError
+    RunFolderError
         If ``run_dir`` is not an unfinished supervised run.
     RunFolderBusyError
         If another process trains in ``run_dir``.
     """
     build = functools.partial(SupervisedTrainer, progress=progress)
     return lifecycle.resume_run(
-        build,
-        run_dir,
-        algos=SUPERVISED_ALGOS,
-        threads=threads,
-        checkpoint_every=checkpoint_every,
-        on_start=on_start,
-        trust=trust,
-    )
+        build, run_dir, algos=SUPERVISED_ALGOS, threads=threads,
+        checkpoint_every=checkpoint_every, on_start=on_start, trust=trust,
+    )  # fmt: skip
