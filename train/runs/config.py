@@ -22,6 +22,7 @@ names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` (or
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -76,6 +77,8 @@ NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma",
 #: Wall-clock seconds between two checkpoints of a training (``--checkpoint-every``).
 CHECKPOINT_EVERY_S = 300.0
 
+#: SB3 keys an entry may write as floats (``1e6`` in YAML), made integers.
+_SB3_INTEGERS = ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size", "learning_starts")
 _UNIT_SUPERVISED = "training sequence steps (episodes x steps through forward and backward)"
 
 
@@ -170,13 +173,11 @@ class RunConfig:
 
 # ------------------------------------------------------------------------ the schema
 def _integer(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise RunFolderError(f"{name} must be an integer >= {minimum}; got {value!r}")
-    try:
-        n = as_integer(name, value)
-    except (ConfigError, RunFolderError):
-        raise RunFolderError(f"{name} must be an integer >= {minimum}; got {value!r}") from None
-    if n < minimum:
+    n = None
+    if not isinstance(value, bool) and isinstance(value, int | float):
+        with contextlib.suppress(ConfigError, RunFolderError):
+            n = as_integer(name, value)
+    if n is None or n < minimum:
         raise RunFolderError(f"{name} must be an integer >= {minimum}; got {value!r}")
     return n
 
@@ -229,14 +230,12 @@ def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
     pk = _mapping("policy_kwargs", hp.get("policy_kwargs"))
     if "net_arch" in pk:
         _widths("policy_kwargs.net_arch", pk["net_arch"])
-    for key in ("lstm_hidden_size", "n_lstm_layers"):
-        if key in pk:
-            top = MAX_UNITS if key == "lstm_hidden_size" else MAX_LAYERS
-            width = pk[key]
-            if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= top:
-                raise RunFolderError(
-                    f"policy_kwargs.{key} must be an integer in [1, {top}]; got {width!r:.80}"
-                )
+    for key, top in (("lstm_hidden_size", MAX_UNITS), ("n_lstm_layers", MAX_LAYERS)):
+        width = pk.get(key, 1)
+        if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= top:
+            raise RunFolderError(
+                f"policy_kwargs.{key} must be an integer in [1, {top}]; got {width!r:.80}"
+            )
     norm = hp.get("normalize")
     if norm is not None and not isinstance(norm, bool):
         unknown = sorted(set(_mapping("normalize", norm)) - set(NORMALIZE_KEYS))
@@ -249,8 +248,6 @@ def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
         validate_hyperparams(algo, hp)
         eval_settings(hp)
         check_names(hp, trust=trust)
-    except RunFolderError:
-        raise
     except ConfigError as err:
         raise RunFolderError(str(err)) from None
 
@@ -452,11 +449,9 @@ def resolve_run_config(
             raise RunFolderError(f"timesteps must be positive; got {n}")
         hp["n_timesteps"] = n
         hp.setdefault("n_envs", 1)
-        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size"):
+        for name in _SB3_INTEGERS:
             if name in hp:
                 hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
-        if "learning_starts" in hp:
-            hp["learning_starts"] = as_integer("learning_starts", hp["learning_starts"])
     else:
         hp = check_hyperparams(algo, hp)
     data: dict[str, Any] = {

@@ -70,26 +70,12 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 _POSITIVE_INT = (
-    "n_timesteps",
-    "batch_size",
-    "n_train_episodes",
-    "eval_freq",
-    "n_eval_episodes",
-    "in_mult",
-    "out_mult",
-    "hidden_mult",
-    "hidden_size",
-    "num_layers",
-)
+    "n_timesteps", "batch_size", "n_train_episodes", "eval_freq", "n_eval_episodes",
+    "in_mult", "out_mult", "hidden_mult", "hidden_size", "num_layers",
+)  # fmt: skip
 _NONNEGATIVE_INT = ("tbptt", "patience")
 #: Largest architecture sizes (a wider model is refused, not allocated).
-MAX_SIZES = {
-    "hidden_size": 4096,
-    "num_layers": 16,
-    "in_mult": 256,
-    "out_mult": 256,
-    "hidden_mult": 64,
-}
+MAX_SIZES = dict(hidden_size=4096, num_layers=16, in_mult=256, out_mult=256, hidden_mult=64)
 _POSITIVE_FLOAT = ("learning_rate",)
 _NONNEGATIVE_FLOAT = ("weight_decay", "grad_clip")
 

@@ -1,37 +1,28 @@
 """Scoring a supervised run like any estimator: its policy adapter through the one rollout.
 
 :func:`evaluate_supervised` rolls a trained model out through
-:func:`train.sb3.rollout.rollout`. On an Estimate id, that is the id
-itself, with :class:`~train.supervised.policy.LearnedPolicy`. On a **Gain** id
-the model drives that Gain env itself, so the env scores it like any gain
-agent: a ``kalmannet`` with its gain
-(:class:`~train.supervised.policy.LearnedGainPolicy`: the env's nominal
-observer applies KalmanNet's gain), a ``gru`` with the gain that moves the
-observer's prior onto its estimate
-(:class:`~train.supervised.policy.EstimateGainPolicy`).
-``train.evaluation.evaluate.evaluate_run`` calls it for ``kalmannet`` and
-``gru`` runs, so ``obsgym evaluate --model RUN`` and ``obsgym report`` rank
-them as rows on the same episodes as the baselines and the SB3 agents.
+:func:`train.sb3.rollout.rollout`: on an Estimate id with
+:class:`~train.supervised.policy.LearnedPolicy`; on a **Gain** id the model drives that
+Gain env, which scores it like any gain agent: a ``kalmannet`` with its gain
+(:class:`~train.supervised.policy.LearnedGainPolicy`: the env's nominal observer
+applies KalmanNet's gain), a ``gru`` with the gain that moves the observer's prior onto
+its estimate (:class:`~train.supervised.policy.EstimateGainPolicy`).
+``train.evaluation.evaluate.evaluate_run`` calls it for ``kalmannet`` and ``gru`` runs,
+so ``obsgym evaluate --model RUN`` and ``obsgym report`` rank them on the same episodes
+as the baselines and the SB3 agents.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 from obsgym.envs import SCENARIO_KWARGS
 from train.config import resolve_env_id
-from train.runs.hyperparams import SUPERVISED_ALGOS
 from train.sb3.rollout import Rollout, rollout
 from train.supervised.policy import learned_policy
 from train.supervised.runner import load_estimator, read_config
 
-__all__ = ["SUPERVISED_ALGOS", "evaluate_supervised", "is_supervised_run"]
-
-
-def is_supervised_run(config: dict[str, Any]) -> bool:
-    """Whether a run's config is a supervised (kalmannet or gru) run."""
-    return config.get("algo") in SUPERVISED_ALGOS
+__all__ = ["evaluate_supervised"]
 
 
 def evaluate_supervised(

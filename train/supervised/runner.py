@@ -100,6 +100,17 @@ class LearnedEstimator:
     def _tensor(self, a: ArrayLike, dtype: torch.dtype | None = None) -> torch.Tensor:
         return torch.tensor(np.array(a), dtype=dtype or self._dtype, device=self._device)
 
+    def _run(
+        self, ys: ArrayLike, us: ArrayLike | None, masks: ArrayLike | None, state: Any
+    ) -> tuple[NDArray[np.float64], Any, bool]:
+        """``x_hat[k|k]`` (N, T, n) of episodes (T, .) or (N, T, .), the state after, batched."""
+        y, u, mask, batched = as_episode_batch(ys, us, masks, self.p, self.m)
+        with torch.no_grad():
+            x_hat, state = self.module(
+                self._tensor(y), self._tensor(u), self._tensor(mask, torch.bool), state
+            )
+        return np.asarray(x_hat.cpu().numpy(), dtype=np.float64), state, batched
+
     def reset(self) -> None:
         """Back to the initial condition (before the first sample)."""
         self._state = None
@@ -116,30 +127,20 @@ class LearnedEstimator:
         self, y: ArrayLike, u: ArrayLike | None = None, mask: ArrayLike | None = None
     ) -> NDArray[np.float64]:
         """Process ``y[k]`` (p,), ``u[k]`` (m,), ``mask[k]`` (p,); return ``x_hat[k|k]`` (n,)."""
-        # One step is an episode of length 1: (1, p) -> (1, 1, p).
-        ys, us, masks, _ = as_episode_batch(
+        # One step is an episode of length 1: (p,) -> (1, p).
+        x_hat, self._state, _ = self._run(
             np.asarray(y, dtype=np.float64)[None],
             None if u is None else np.asarray(u, dtype=np.float64)[None],
             None if mask is None else np.asarray(mask)[None],
-            self.p,
-            self.m,
+            self._state,
         )
-        with torch.no_grad():
-            x_hat, self._state = self.module(
-                self._tensor(ys), self._tensor(us), self._tensor(masks, torch.bool), self._state
-            )
-        return np.asarray(x_hat[0, 0].cpu().numpy(), dtype=np.float64)
+        return x_hat[0, 0]
 
     def filter(
         self, ys: ArrayLike, us: ArrayLike | None = None, masks: ArrayLike | None = None
     ) -> NDArray[np.float64]:
         """``x_hat[k|k]`` of one episode (T, n) or a batch (N, T, n); step state untouched."""
-        y, u, mask, batched = as_episode_batch(ys, us, masks, self.p, self.m)
-        with torch.no_grad():
-            x_hat, _ = self.module(
-                self._tensor(y), self._tensor(u), self._tensor(mask, torch.bool), None
-            )
-        out = np.asarray(x_hat.cpu().numpy(), dtype=np.float64)
+        out, _, batched = self._run(ys, us, masks, None)
         return out if batched else out[0]
 
 
