@@ -1,16 +1,15 @@
 """The training state of a run, ``train_state.pt``: written at boundaries, atomically, on a clock.
 
-A trainer's state at a boundary (an SB3 rollout, a supervised batch) is
-everything its continuation depends on: weights and optimiser states, counters,
-the random streams of torch, numpy and Python, and the trainer's own (the
-SB3 env's actions, the batch order's generator). :class:`Checkpoints` writes it
-to ``train_state.pt`` (``torch.save`` through :func:`train.io.atomic_write`,
-read back with ``weights_only=True``) when ``every_s`` wall-clock seconds have
-passed since the last write, and stops the training at a boundary when a signal
-came (:class:`~train.runs.interrupts.Interrupts`). A process killed at any
-moment (``kill -9`` included) leaves the last complete state, from which
-``obsgym train --resume`` continues: writing it reads the state and changes
-nothing, so a resumed run ends with the weights of an uninterrupted one.
+A trainer's state at a boundary (an SB3 rollout, a supervised batch) is everything its
+continuation depends on: weights and optimiser states, counters, the random streams of torch,
+numpy and Python, and the trainer's own (the SB3 env's actions, the batch order's generator).
+:class:`Checkpoints` writes it to ``train_state.pt`` (``torch.save`` through
+:func:`train.io.atomic_write`, read back with ``weights_only=True``) when ``every_s`` wall-clock
+seconds have passed since the last write, and stops the training at a boundary when a signal
+came (:class:`~train.runs.interrupts.Interrupts`). A process killed at any moment (``kill -9``
+included) leaves the last complete state, from which ``obsgym train --resume`` continues:
+writing it reads the state and changes nothing, so a resumed run ends with the weights of an
+uninterrupted one.
 """
 
 from __future__ import annotations
@@ -105,13 +104,9 @@ class Checkpoints:
     """
 
     def __init__(
-        self,
-        run_dir: Path,
-        every_s: float,
-        guard: Interrupts,
-        state: Callable[[], dict[str, Any]],
-        timesteps: Callable[[], int],
-    ) -> None:
+        self, run_dir: Path, every_s: float, guard: Interrupts,
+        state: Callable[[], dict[str, Any]], timesteps: Callable[[], int],
+    ) -> None:  # fmt: skip
         self.run_dir, self.every_s, self.guard = run_dir, float(every_s), guard
         self._state, self._timesteps = state, timesteps
         self.saved_steps: int | None = None
@@ -129,13 +124,11 @@ class Checkpoints:
         Raises
         ------
         KeyboardInterrupt
-            If a signal came since the last boundary (the trainer's state is that of
-            this boundary, which the lifecycle then saves).
+            If a signal came since the last boundary (the trainer's state is that of this
+            boundary, which the lifecycle then saves).
         """
         name = self.guard.take()
         if name is not None:
             raise KeyboardInterrupt(name)
-        if self._timesteps() == self.saved_steps:
-            return
-        if time.monotonic() - self._last >= self.every_s:
+        if self._timesteps() != self.saved_steps and time.monotonic() - self._last >= self.every_s:
             self.save()

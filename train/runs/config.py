@@ -1,22 +1,21 @@
 """The typed configuration of a run, for SB3 agents and supervised estimators alike.
 
-:class:`RunConfig` is what a run is trained from and what its folder's ``config.yml``
-holds. It comes out of one validation, :func:`validate_config`, on either path:
+:class:`RunConfig` is what a run is trained from and what its folder's ``config.yml`` holds. It
+comes out of one validation, :func:`validate_config`, on either path:
 
 - :func:`resolve_run_config`: the hyperparameter entry of an id (the shipped file or
   ``--hyperparams-file``) with the command line's overrides merged in;
-- :func:`read_run_config`: a ``config.yml`` read back (``evaluate``, ``report``,
-  ``train --resume``), so a run folder is checked against the same schema before
-  anything is built from it.
+- :func:`read_run_config`: a ``config.yml`` read back (``evaluate``, ``report``, ``train
+  --resume``), so a run folder is checked against the same schema before anything is built from
+  it.
 
-The schema: ``algo`` one of :data:`train.config.ALGOS` or the supervised ones;
-``env_id`` a registered id (exactly); ``seed`` and ``n_timesteps`` integers (>= 0,
-> 0); ``env_kwargs`` a mapping of the env's keyword arguments; ``hyperparams`` a
-mapping: for SB3 with a ``policy`` of the algorithm, ``policy_kwargs`` a mapping with
-layer widths in [1, :data:`MAX_UNITS`], ``normalize`` a bool or ``VecNormalize``'s
-keyword arguments, the ranges of :func:`train.config.validate_hyperparams` and the
-names of wrappers and callbacks from :data:`train.config.ALLOWED_NAMES` (or
-``trust``); for kalmannet and gru the keys and ranges of
+The schema: ``algo`` one of :data:`train.config.ALGOS` or the supervised ones; ``env_id`` a
+registered id (exactly); ``seed`` and ``n_timesteps`` integers (>= 0, > 0); ``env_kwargs`` a
+mapping of the env's keyword arguments; ``hyperparams`` a mapping: for SB3 with a ``policy`` of
+the algorithm, ``policy_kwargs`` a mapping with layer widths in [1, :data:`MAX_UNITS`],
+``normalize`` a bool or ``VecNormalize``'s keyword arguments, the ranges of
+:func:`train.config.validate_hyperparams` and the names of wrappers and callbacks from
+:data:`train.config.ALLOWED_NAMES` (or ``trust``); for kalmannet and gru the keys and ranges of
 :func:`train.runs.hyperparams.check_hyperparams`.
 """
 
@@ -112,8 +111,8 @@ class RunConfig:
     validate_distributions : bool
         SB3: torch's argument checks of the action distributions.
     checkpoint_every_s : float
-        Wall-clock seconds between two checkpoints (``train_state.pt``); 0: at every
-        boundary (an SB3 rollout, a supervised batch).
+        Wall-clock seconds between two checkpoints (``train_state.pt``); 0: at every boundary
+        (an SB3 rollout, a supervised batch).
     device : str or None
         Supervised: ``cpu`` or ``cuda``.
     timesteps_unit : str or None
@@ -125,8 +124,8 @@ class RunConfig:
     command, versions, run_dir
         Recorded when the run starts.
     facts : dict or None
-        What the trainer records about the run when it starts (supervised: the
-        dimensions and the training seeds).
+        What the trainer records about the run when it starts (supervised: the dimensions and
+        the training seeds).
     """
 
     algo: str

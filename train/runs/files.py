@@ -1,19 +1,17 @@
 """Reading and writing the files of a run folder: one error that names the file and why.
 
-A training writes its weights, statistics and records through
-:func:`train.io.atomic_write`, so a write that fails (a full disk, a file-size
-limit, a folder made read-only) leaves the previous file as it was. What
-:func:`writing` adds is the report: any ``OSError`` of the block, and the
-``RuntimeError`` that ``torch.save`` makes of one (``inline_container.cc ...
-unexpected pos``, which hides the cause), becomes a :class:`RunWriteError`
-whose message is ``cannot write <path>: <cause> (<errno name>)``.
-:func:`save_torch` writes through a Python file object, so that the cause of a
-failed ``torch.save`` is kept.
+A training writes its weights, statistics and records through :func:`train.io.atomic_write`, so
+a write that fails (a full disk, a file-size limit, a folder made read-only) leaves the previous
+file as it was. What :func:`writing` adds is the report: any ``OSError`` of the block, and the
+``RuntimeError`` that ``torch.save`` makes of one (``inline_container.cc ... unexpected pos``,
+which hides the cause), becomes a :class:`RunWriteError` whose message is ``cannot write <path>:
+<cause> (<errno name>)``. :func:`save_torch` writes through a Python file object, so that the
+cause of a failed ``torch.save`` is kept.
 
-A run folder may come from elsewhere (a download), so nothing here writes through
-a link: :func:`refuse_links` stops a training in a folder that holds a symbolic or
-hard link, :func:`probe_write` creates its file exclusively, and :func:`load_state`
-reads tensors and plain values only (``torch.load(weights_only=True)``).
+A run folder may come from elsewhere (a download), so nothing here writes through a link:
+:func:`refuse_links` stops a training in a folder that holds a symbolic or hard link,
+:func:`probe_write` creates its file exclusively, and :func:`load_state` reads tensors and plain
+values only (``torch.load(weights_only=True)``).
 """
 
 from __future__ import annotations
@@ -83,11 +81,10 @@ def save_torch(obj: Any, path: str | Path) -> None:
 def probe_write(path: str | Path, n_bytes: int) -> None:
     """Write ``n_bytes`` next to ``path`` in a new file, then remove it: the folder takes that.
 
-    Run before a training starts with the size of the largest file it will
-    write, so that a read-only folder, a full disk or a file-size limit
-    smaller than that stops it at once, not after hours of training. The file
-    is created exclusively under a fresh name: a link named ``path`` is never
-    written through.
+    Run before a training starts with the size of the largest file it will write, so that a
+    read-only folder, a full disk or a file-size limit smaller than that stops it at once, not
+    after hours of training. The file is created exclusively under a fresh name: a link named
+    ``path`` is never written through.
     """
     path = Path(path)
     chunk = bytes(1 << 20)
@@ -108,9 +105,9 @@ def probe_write(path: str | Path, n_bytes: int) -> None:
 def refuse_links(run_dir: str | Path) -> None:
     """Raise :class:`RunFolderError` if ``run_dir`` is, or holds, a symbolic or hard link.
 
-    A training rewrites files of its folder in place (the lock) and creates
-    others in it (TensorBoard's logs): a link among them would send the write to
-    any file the user can write. obsgym's trainers make neither kind of link.
+    A training rewrites files of its folder in place (the lock) and creates others in it
+    (TensorBoard's logs): a link among them would send the write to any file the user can write.
+    obsgym's trainers make neither kind of link.
     """
     run_dir = Path(run_dir)
     if run_dir.is_symlink():
@@ -139,9 +136,8 @@ def load_state(path: str | Path) -> dict[str, Any]:
     Raises
     ------
     RunFolderError
-        Naming the file, if it is missing, truncated, not a torch file, or
-        holds anything but tensors and primitive containers (a pickled object
-        is refused, never executed).
+        Naming the file, if it is missing, truncated, not a torch file, or holds anything but
+        tensors and primitive containers (a pickled object is refused, never executed).
     """
     import torch
 

@@ -1,14 +1,14 @@
 """Hyperparameters of the supervised estimators: shipped YAML, defaults and validation.
 
-``train/hyperparams/kalmannet.yml`` and ``gru.yml`` hold one entry per env id
-plus ``default`` (rl-zoo semantics, as for the SB3 algorithms: an entry is
-complete, the keys it leaves out take the values of :data:`DEFAULTS`).
+``train/hyperparams/kalmannet.yml`` and ``gru.yml`` hold one entry per env id plus ``default``
+(rl-zoo semantics, as for the SB3 algorithms: an entry is complete, the keys it leaves out take
+the values of :data:`DEFAULTS`).
 
 Training keys (both algorithms):
 
 ``n_timesteps``       budget in **training sequence steps**: every episode step that goes
-                      through a forward and backward pass counts once (a batch of ``B``
-                      episodes of ``T`` steps is ``B * T``); ``--timesteps`` overrides it
+                      through a forward and backward pass counts once (a batch of ``B`` episodes
+                      of ``T`` steps is ``B * T``); ``--timesteps`` overrides it
 ``learning_rate``     Adam's step size
 ``lr_schedule``       ``constant``, or ``cosine``: annealed to 0 over ``n_timesteps``
 ``weight_decay``      Adam's L2 penalty
@@ -24,8 +24,8 @@ Training keys (both algorithms):
 ``env_kwargs``        keyword arguments of the env (they may change the scenario)
 
 Architecture keys: ``in_mult``, ``out_mult``, ``hidden_mult`` (kalmannet, see
-:class:`train.supervised.models.KalmanNet`); ``hidden_size``, ``num_layers`` (gru);
-``squash`` (both: ``asinh`` of the scaled inputs, for ids with outliers).
+:class:`train.supervised.models.KalmanNet`); ``hidden_size``, ``num_layers`` (gru); ``squash``
+(both: ``asinh`` of the scaled inputs, for ids with outliers).
 """
 
 from __future__ import annotations
@@ -86,8 +86,8 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
     Raises
     ------
     ConfigError
-        ``"<key> must <expectation>; got <value>"`` for the first bad key, or
-        the unknown keys with the known ones.
+        ``"<key> must <expectation>; got <value>"`` for the first bad key, or the unknown keys
+        with the known ones.
     """
     if algo not in DEFAULTS:
         raise ConfigError(f"algo must be one of {', '.join(DEFAULTS)}; got {algo!r}")
@@ -121,9 +121,7 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
             raise ConfigError(f"{key} must be {what}; got {val!r}")
         hp[key] = float(val)
     if hp["lr_schedule"] not in ("constant", "cosine"):
-        raise ConfigError(
-            f"lr_schedule must be 'constant' or 'cosine'; got {hp['lr_schedule']!r}"
-        )
+        raise ConfigError(f"lr_schedule must be 'constant' or 'cosine'; got {hp['lr_schedule']!r}")
     for key in ("fresh_data", "squash"):
         if not isinstance(hp[key], bool):
             raise ConfigError(f"{key} must be true or false; got {hp[key]!r}")

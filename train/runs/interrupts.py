@@ -1,12 +1,11 @@
 """SIGINT and SIGTERM during a training: both stop it at a point where its state can be saved.
 
-Inside :class:`Interrupts` both signals raise ``KeyboardInterrupt`` (SIGTERM does not
-kill the process as its default action would), so a trainer has one ``except
-KeyboardInterrupt`` that saves the run and raises :class:`TrainingInterrupted`.
-:meth:`Interrupts.held` marks a section a signal must not cut in two (a save, one
-optimiser step): a signal that arrives there is raised when the section ends, or
-dropped with ``raise_after=False`` (the save that follows an interrupt). Outside the
-main thread, where Python delivers no signal, the class changes nothing.
+Inside :class:`Interrupts` both signals raise ``KeyboardInterrupt`` (SIGTERM does not kill the
+process as its default action would), so a trainer has one ``except KeyboardInterrupt`` that
+saves the run and raises :class:`TrainingInterrupted`. :meth:`Interrupts.held` marks a section a
+signal must not cut in two (a save, one optimiser step): a signal that arrives there is raised
+when the section ends, or dropped with ``raise_after=False`` (the save that follows an
+interrupt). Outside the main thread, where Python delivers no signal, the class changes nothing.
 """
 
 from __future__ import annotations
@@ -48,8 +47,8 @@ class TrainingInterrupted(Exception):
 class Interrupts:
     """Within ``with Interrupts() as guard:``, SIGINT and SIGTERM raise ``KeyboardInterrupt``.
 
-    The previous handlers are restored on exit. ``guard.held()`` holds a signal until
-    the end of a section; ``guard.signal`` is the last signal received (its name, or None).
+    The previous handlers are restored on exit. ``guard.held()`` holds a signal until the end of
+    a section; ``guard.signal`` is the last signal received (its name, or None).
     """
 
     def __init__(self) -> None:

@@ -1,8 +1,7 @@
 """One run lifecycle for every trainer: the run folder, checkpoints, interrupts, the end, resume.
 
-A :class:`Trainer` (SB3: :class:`train.sb3.train.SB3Trainer`; KalmanNet and the
-GRU: :class:`train.supervised.train.SupervisedTrainer`) trains; this module owns
-its run folder::
+A :class:`Trainer` (SB3: :class:`train.sb3.train.SB3Trainer`; KalmanNet and the GRU:
+:class:`train.supervised.train.SupervisedTrainer`) trains; this module owns its run folder::
 
     runs/<env>/<algo>_<seed>_<timestamp>/
         config.yml          the exact config (train.runs.config.RunConfig)
@@ -20,20 +19,18 @@ its run folder::
         .lock               held by the training that writes the folder (train.runs.lock)
 
 An agent ships as ``config.yml``, ``result.json``, the history and the weights;
-``train_state.pt`` and ``tb/`` are the training's own and can be left out.
-No file is a pickle, and every one is written atomically
-(:func:`train.io.atomic_write`).
+``train_state.pt`` and ``tb/`` are the training's own and can be left out. No file is a pickle,
+and every one is written atomically (:func:`train.io.atomic_write`).
 
-:func:`train_run` checks everything before the folder exists, then writes
-``config.yml``, checks that the folder takes the training state (a file of its
-final size, written and removed) and writes the state at step 0. Signals are held
-while the trainer learns and act at its next boundary: SIGINT or SIGTERM saves
-the state and the agent there and raises :class:`TrainingInterrupted`. A write
-that fails stops the run with one :class:`~train.runs.files.RunWriteError` and
-``result.json`` ``failed``; the last training state written stays.
-:func:`resume_run` continues a run from its training state, whether it was
-interrupted, failed or killed (``kill -9``), and ends with the weights of the
-uninterrupted run; its history restarts from the one of that state.
+:func:`train_run` checks everything before the folder exists, then writes ``config.yml``, checks
+that the folder takes the training state (a file of its final size, written and removed) and
+writes the state at step 0. Signals are held while the trainer learns and act at its next
+boundary: SIGINT or SIGTERM saves the state and the agent there and raises
+:class:`TrainingInterrupted`. A write that fails stops the run with one
+:class:`~train.runs.files.RunWriteError` and ``result.json`` ``failed``; the last training state
+written stays. :func:`resume_run` continues a run from its training state, whether it was
+interrupted, failed or killed (``kill -9``), and ends with the weights of the uninterrupted run;
+its history restarts from the one of that state.
 """
 
 from __future__ import annotations
@@ -71,8 +68,8 @@ __all__ = [
 class Trainer(Protocol):
     """What the lifecycle asks of a training (built from a :class:`RunConfig`, nothing written).
 
-    A *boundary* is a point between two steps of the trainer (an SB3 rollout,
-    a supervised batch) where :meth:`state` is all its continuation depends on.
+    A *boundary* is a point between two steps of the trainer (an SB3 rollout, a supervised
+    batch) where :meth:`state` is all its continuation depends on.
     """
 
     #: The format tag of the trainer's ``train_state.pt``.
@@ -142,8 +139,8 @@ def versions() -> dict[str, str]:
 def blas_limit() -> contextlib.AbstractContextManager[None]:
     """BLAS limited to :func:`obsgym.threads.blas_threads` threads (``OBSGYM_BLAS_THREADS``).
 
-    A training runs many small linear-algebra problems (the episodes' ``expm``,
-    the references' Riccati steps), for which one BLAS thread is the fast setting.
+    A training runs many small linear-algebra problems (the episodes' ``expm``, the references'
+    Riccati steps), for which one BLAS thread is the fast setting.
     """
     try:
         limit = blas_threads()
@@ -155,9 +152,9 @@ def blas_limit() -> contextlib.AbstractContextManager[None]:
 def new_run_dir(runs_root: Path, env_id: str, algo: str, seed: int) -> Path:
     """Create ``runs_root/<env>/<algo>_<seed>_<timestamp>`` atomically and return it.
 
-    ``os.mkdir`` either creates the folder or fails because it exists; on
-    ``FileExistsError`` the next suffix (``-1``, ``-2``, ...) is tried, so
-    simultaneous starts with the same name each get their own folder.
+    ``os.mkdir`` either creates the folder or fails because it exists; on ``FileExistsError``
+    the next suffix (``-1``, ``-2``, ...) is tried, so simultaneous starts with the same name
+    each get their own folder.
     """
     base = Path(runs_root) / slug(env_id)
     with writing(base):
@@ -253,19 +250,19 @@ def train_run(
 ) -> RunResult:
     """Train ``build(config)`` in a new run folder under ``runs_root``.
 
-    The trainer is built first, so a bad setting raises ``ConfigError`` before any
-    folder exists. ``on_start(run_dir)`` is called once the folder, ``config.yml``
-    and the state at step 0 are written, just before training. BLAS runs on
-    :func:`obsgym.threads.blas_threads` threads.
+    The trainer is built first, so a bad setting raises ``ConfigError`` before any folder
+    exists. ``on_start(run_dir)`` is called once the folder, ``config.yml`` and the state at
+    step 0 are written, just before training. BLAS runs on :func:`obsgym.threads.blas_threads`
+    threads.
 
     Raises
     ------
     TrainingInterrupted
-        On SIGINT or SIGTERM, at the trainer's next boundary, once its state, agent
-        and ``result.json`` (``interrupted``) are saved.
+        On SIGINT or SIGTERM, at the trainer's next boundary, once its state, agent and
+        ``result.json`` (``interrupted``) are saved.
     RunWriteError
-        If a file of the run folder cannot be written (before training if the folder
-        cannot take the training state; the new folder is then removed).
+        If a file of the run folder cannot be written (before training if the folder cannot take
+        the training state; the new folder is then removed).
     """
     with blas_limit(), Interrupts() as guard:
         torch.set_num_threads(config.torch_threads)
@@ -333,16 +330,15 @@ def resume_run(
     """Continue the run of ``run_dir`` from its training state, to its budget.
 
     ``config.yml`` is read back through the run-folder schema
-    (:func:`train.runs.config.read_run_config`; ``trust`` as there) and must name
-    one of ``algos``; ``threads`` and ``checkpoint_every`` replace the config's. A
-    run whose training had ended (interrupted in its final evaluation) is only saved
-    and evaluated.
+    (:func:`train.runs.config.read_run_config`; ``trust`` as there) and must name one of
+    ``algos``; ``threads`` and ``checkpoint_every`` replace the config's. A run whose training
+    had ended (interrupted in its final evaluation) is only saved and evaluated.
 
     Raises
     ------
     RunFolderError
-        If ``run_dir`` is complete, holds no training state, a link, or files outside
-        the schema.
+        If ``run_dir`` is complete, holds no training state, a link, or files outside the
+        schema.
     RunFolderBusyError
         If another process trains in ``run_dir`` (its lock is held).
     """

@@ -1,17 +1,15 @@
 """One training at a time per run folder: an exclusive ``flock`` on ``<run>/.lock``.
 
-``obsgym train`` holds the lock from the moment its run folder exists (a new
-run) or before it reads the folder (``--resume``) until it has written its
-last file. A second training of the same folder, a ``--resume`` started twice
-for instance, finds the lock taken and stops before it reads or writes
-anything, with one line that names the folder and the process holding it. The
-kernel releases the lock when the process ends, however it ends (``kill -9``
-included), so a stale lock never blocks a later resume. The file itself stays
-(removing it would let a third process lock a new file while a second still
-holds the old one). The file is opened without following a link
-(``O_NOFOLLOW``), and one with more than one name (a hard link) is refused.
-The process id is written for the message of a second training; on a full
-disk it is left out (the lock is the ``flock``, not the text).
+``obsgym train`` holds the lock from the moment its run folder exists (a new run) or before it
+reads the folder (``--resume``) until it has written its last file. A second training of the
+same folder, a ``--resume`` started twice for instance, finds the lock taken and stops before it
+reads or writes anything, with one line that names the folder and the process holding it. The
+kernel releases the lock when the process ends, however it ends (``kill -9`` included), so a
+stale lock never blocks a later resume. The file itself stays (removing it would let a third
+process lock a new file while a second still holds the old one). The file is opened without
+following a link (``O_NOFOLLOW``), and one with more than one name (a hard link) is refused. The
+process id is written for the message of a second training; on a full disk it is left out (the
+lock is the ``flock``, not the text).
 """
 
 from __future__ import annotations
@@ -56,9 +54,7 @@ def run_folder_lock(run_dir: str | Path) -> Iterator[None]:
             raise
     try:
         if os.fstat(fd).st_nlink > 1:
-            raise RunFolderError(
-                f"run folder {run_dir} must hold no links; got a hard link {path}"
-            )
+            raise RunFolderError(f"run folder {run_dir} must hold no links; got a hard link {path}")
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:

@@ -1,9 +1,9 @@
 """The records of a run folder read back: its YAML and JSON files, checked, and its history.
 
-Every file of a run folder may come from elsewhere (a download, a copy): it is
-read with a size limit and safe types only, and checked against its schema
-before anything is built from it. :func:`write_history` writes the evaluation
-history both trainers keep (``eval_history.csv`` and ``.json``).
+Every file of a run folder may come from elsewhere (a download, a copy): it is read with a size
+limit and safe types only, and checked against its schema before anything is built from it.
+:func:`write_history` writes the evaluation history both trainers keep (``eval_history.csv`` and
+``.json``).
 """
 
 from __future__ import annotations
@@ -113,8 +113,8 @@ def _number(path: Path, key: str, value: Any) -> None:
 def read_result(run_dir: str | Path) -> dict[str, Any]:
     """``result.json`` of a run folder (``{}`` if there is none), checked.
 
-    It must be a mapping with ``timesteps`` (an integer >= 0), ``status``
-    ``complete`` or ``interrupted`` if given, and numbers where numbers are written.
+    It must be a mapping with ``timesteps`` (an integer >= 0), ``status`` ``complete`` or
+    ``interrupted`` if given, and numbers where numbers are written.
     """
     path = Path(run_dir) / "result.json"
     if not path.is_file():
@@ -123,7 +123,7 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
     if "timesteps" not in result:
         raise RecordError(f"{path} must hold timesteps (the steps trained); got none")
     _count(path, "timesteps", result["timesteps"])
-    for key in ("n_timesteps", "resumes", "timesteps_discarded"):
+    for key in ("n_timesteps", "resumes"):
         if key in result:
             _count(path, key, result[key])
     status = result.get("status", "complete")
@@ -142,8 +142,8 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
 def read_history(run_dir: str | Path) -> list[dict[str, Any]]:
     """``eval_history.json`` of a run folder (``[]`` if there is none), checked.
 
-    A list of mappings, each with ``timesteps`` (an integer >= 0) and ``mse_db``
-    (a number, ``null`` or ``"inf"``).
+    A list of mappings, each with ``timesteps`` (an integer >= 0) and ``mse_db`` (a number,
+    ``null`` or ``"inf"``).
     """
     path = Path(run_dir) / "eval_history.json"
     if not path.is_file():

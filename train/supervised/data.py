@@ -1,9 +1,8 @@
 """torch ``Dataset`` / ``DataLoader`` over :class:`obsgym.datasets.EpisodeData`.
 
-An item is one whole episode as a dict of tensors: ``y`` (T, p), ``u`` (T, m),
-``mask`` (T, p, bool), ``x`` (T, n), ``x_hat_ref`` (T, n), ``mse_ref`` (T,)
-and ``theta`` where the scenario has one. The default collate stacks them to
-``(B, T, ...)``.
+An item is one whole episode as a dict of tensors: ``y`` (T, p), ``u`` (T, m), ``mask`` (T, p,
+bool), ``x`` (T, n), ``x_hat_ref`` (T, n), ``mse_ref`` (T,) and ``theta`` where the scenario has
+one. The default collate stacks them to ``(B, T, ...)``.
 
 Examples
 --------

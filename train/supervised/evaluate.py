@@ -1,15 +1,14 @@
 """Scoring a supervised run like any estimator: its policy adapter through the one rollout.
 
-:func:`evaluate_supervised` rolls a trained model out through
-:func:`train.sb3.rollout.rollout`: on an Estimate id with
-:class:`~train.supervised.policy.LearnedPolicy`; on a **Gain** id the model drives that
-Gain env, which scores it like any gain agent: a ``kalmannet`` with its gain
-(:class:`~train.supervised.policy.LearnedGainPolicy`: the env's nominal observer
-applies KalmanNet's gain), a ``gru`` with the gain that moves the observer's prior onto
-its estimate (:class:`~train.supervised.policy.EstimateGainPolicy`).
-``train.evaluation.evaluate.evaluate_run`` calls it for ``kalmannet`` and ``gru`` runs,
-so ``obsgym evaluate --model RUN`` and ``obsgym report`` rank them on the same episodes
-as the baselines and the SB3 agents.
+:func:`evaluate_supervised` rolls a trained model out through :func:`train.sb3.rollout.rollout`:
+on an Estimate id with :class:`~train.supervised.policy.LearnedPolicy`; on a **Gain** id the
+model drives that Gain env, which scores it like any gain agent: a ``kalmannet`` with its gain
+(:class:`~train.supervised.policy.LearnedGainPolicy`: the env's nominal observer applies
+KalmanNet's gain), a ``gru`` with the gain that moves the observer's prior onto its estimate
+(:class:`~train.supervised.policy.EstimateGainPolicy`).
+``train.evaluation.evaluate.evaluate_run`` calls it for ``kalmannet`` and ``gru`` runs, so
+``obsgym evaluate --model RUN`` and ``obsgym report`` rank them on the same episodes as the
+baselines and the SB3 agents.
 """
 
 from __future__ import annotations

@@ -1,52 +1,47 @@
 """The two learned estimators as torch modules: KalmanNet (architecture 2) and a GRU filter.
 
-Both map a batch of episodes to ``x_hat[k|k]`` with the runner protocol's
-timing (:mod:`baselines.protocol`): step ``k`` sees ``y[k]``, ``mask[k]`` and
-``u[k]``, returns ``x_hat[k|k]``, and ``u[k]`` only enters the prediction of
-step ``k + 1``. Each module has a recurrent state, so the same code runs a
-whole sequence (:meth:`forward` with ``state=None``), a truncated-BPTT chunk
-(``state`` carried over, detached) or a single step of many episodes
+Both map a batch of episodes to ``x_hat[k|k]`` with the runner protocol's timing
+(:mod:`baselines.protocol`): step ``k`` sees ``y[k]``, ``mask[k]`` and ``u[k]``, returns
+``x_hat[k|k]``, and ``u[k]`` only enters the prediction of step ``k + 1``. Each module has a
+recurrent state, so the same code runs a whole sequence (:meth:`forward` with ``state=None``), a
+truncated-BPTT chunk (``state`` carried over, detached) or a single step of many episodes
 (sequences of length 1): ``forward(y, u, mask, state) -> (x_hat, state)``.
 
 Physical units in and out; inside, signals are divided by the env's scales
-(:class:`obsgym.envs._problem.Scales`), so the networks see O(1) numbers on
-every id.
+(:class:`obsgym.envs._problem.Scales`), so the networks see O(1) numbers on every id.
 
-:class:`KalmanNet` (Revach et al., IEEE TSP 2022, architecture 2) keeps the
-Kalman filter's predict and update with the model ``(A, B, C, x0)``::
+:class:`KalmanNet` (Revach et al., IEEE TSP 2022, architecture 2) keeps the Kalman filter's
+predict and update with the model ``(A, B, C, x0)``::
 
     x_prior[k] = A x_post[k-1] + B u[k-1]        (x_prior[0] = x0)
     x_post[k]  = x_prior[k] + K[k] (mask[k] * (y[k] - C x_prior[k]))
 
-and computes ``K[k]`` with three GRUs (tracking what the paper calls Q, Sigma
-and S) and fully connected layers fed the four difference features
+and computes ``K[k]`` with three GRUs (tracking what the paper calls Q, Sigma and S) and fully
+connected layers fed the four difference features
 
     F1 = y[k] - y[k-1]                 (observation difference)
     F2 = y[k] - C x_prior[k]           (innovation)
     F3 = x_post[k-1] - x_post[k-2]     (forward evolution difference)
     F4 = x_post[k-1] - x_prior[k-1]    (forward update difference)
 
-wired as in the paper (F4 -> FC5 -> GRU_Q; [GRU_Q, FC6(F3)] -> GRU_Sigma;
-[FC1(Sigma), FC7([F1, F2])] -> GRU_S; [Sigma, S] -> FC2 -> K; the backward
-flow FC3, FC4 replaces Sigma's hidden state); the hidden states start at zero
-(the paper starts them at its priors of Q, Sigma and S). Two changes, both for
-obsgym's ids:
+wired as in the paper (F4 -> FC5 -> GRU_Q; [GRU_Q, FC6(F3)] -> GRU_Sigma; [FC1(Sigma), FC7([F1,
+F2])] -> GRU_S; [Sigma, S] -> FC2 -> K; the backward flow FC3, FC4 replaces Sigma's hidden
+state); the hidden states start at zero (the paper starts them at its priors of Q, Sigma and S).
+Two changes, both for obsgym's ids:
 
-- **masks**: an unsampled channel gets no update (its innovation is zeroed, so
-  its gain column does nothing), its F1 and F2 entries are zero, and
-  ``y[k-1]`` in F1 is the channel's last *sampled* value; so nothing the
-  network sees depends on the values of unsampled channels;
-- **feature scaling**: the paper L2-normalises each feature vector, which
-  discards its size; here F1, F2 are divided by the output scale and F3, F4
-  by the state scale, so the size of an innovation (an outlier) reaches the
-  gain. The gain is output in normalised units: ``K = (x_scale / y_scale^T) * G``.
-  With ``squash=True`` the scaled features go through ``asinh`` (linear near 0,
-  logarithmic beyond): an outlier hundreds of scales away then neither
-  saturates the GRUs nor dominates their inputs, and its size still shows.
+- **masks**: an unsampled channel gets no update (its innovation is zeroed, so its gain column
+  does nothing), its F1 and F2 entries are zero, and ``y[k-1]`` in F1 is the channel's last
+  *sampled* value; so nothing the network sees depends on the values of unsampled channels;
+- **feature scaling**: the paper L2-normalises each feature vector, which discards its size;
+  here F1, F2 are divided by the output scale and F3, F4 by the state scale, so the size of an
+  innovation (an outlier) reaches the gain. The gain is output in normalised units: ``K =
+  (x_scale / y_scale^T) * G``. With ``squash=True`` the scaled features go through ``asinh``
+  (linear near 0, logarithmic beyond): an outlier hundreds of scales away then neither saturates
+  the GRUs nor dominates their inputs, and its size still shows.
 
-:class:`GRUFilter` is model-free: a GRU over ``[mask * y / y_scale, mask,
-u / u_scale]`` (``asinh`` of the scaled measurement with ``squash=True``) and
-a linear read-out ``x_hat = x0 + x_scale * W h``.
+:class:`GRUFilter` is model-free: a GRU over ``[mask * y / y_scale, mask, u / u_scale]``
+(``asinh`` of the scaled measurement with ``squash=True``) and a linear read-out ``x_hat = x0 +
+x_scale * W h``.
 """
 
 from __future__ import annotations
@@ -152,8 +147,7 @@ class KalmanNet(_Base):
     out_mult : int
         Width of FC2's hidden layer per input (paper: 40).
     hidden_mult : int
-        GRU widths: ``hidden_mult * n^2`` (Q, Sigma) and ``hidden_mult * p^2`` (S)
-        (paper: 1).
+        GRU widths: ``hidden_mult * n^2`` (Q, Sigma) and ``hidden_mult * p^2`` (S) (paper: 1).
     squash : bool
         ``asinh`` of the scaled features (for ids with outliers).
     dtype : torch.dtype
@@ -222,8 +216,8 @@ class KalmanNet(_Base):
         Parameters
         ----------
         x_prior : Tensor, shape (B, n)
-            The prior of this step (from this module's own predict, or an
-            observer's: a Gain env's nominal observer).
+            The prior of this step (from this module's own predict, or an observer's: a Gain
+            env's nominal observer).
         y : Tensor, shape (B, p)
             Measurements (values of unsampled channels are never used).
         sampled : Tensor of bool, shape (B, p)
@@ -233,9 +227,9 @@ class KalmanNet(_Base):
         gain : Tensor, shape (B, n, p), optional
             Physical gain replacing the learned one.
         applied : callable, optional
-            ``K -> K_applied``: the gain an observer actually applies for the
-            gain this module asks for (a Gain env clips its action box); the
-            update and the memory use ``K_applied``.
+            ``K -> K_applied``: the gain an observer actually applies for the gain this module
+            asks for (a Gain env clips its action box); the update and the memory use
+            ``K_applied``.
 
         Returns
         -------
@@ -275,8 +269,8 @@ class KalmanNet(_Base):
     ) -> tuple[Tensor, tuple[Tensor, ...]]:
         """``x_hat[k|k]`` (B, T, n) of a batch (B, T, .) and the state after it.
 
-        ``gains`` (B, T, n, p), physical units, replaces the learned gain
-        (``gains = K_ref`` makes this the Kalman filter).
+        ``gains`` (B, T, n, p), physical units, replaces the learned gain (``gains = K_ref``
+        makes this the Kalman filter).
         """
         B, T, _ = y.shape
         if state is None:

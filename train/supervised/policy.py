@@ -1,37 +1,33 @@
 """A trained supervised model behind SB3's ``predict``, batched over the env's rows.
 
-:func:`learned_policy` picks the adapter the env needs. Every adapter steps the model
-once per call on all rows, with a batched recurrent state; rows where
-``episode_start`` is True (and all rows on the first call and after ``reset``)
-restart from the model's initial state.
+:func:`learned_policy` picks the adapter the env needs. Every adapter steps the model once per
+call on all rows, with a batched recurrent state; rows where ``episode_start`` is True (and all
+rows on the first call and after ``reset``) restart from the model's initial state.
 
-**Estimate envs.** :class:`LearnedPolicy` is :class:`train.sb3.policies.BaselinePolicy`
-(same decoding of observations and encoding of estimates as actions, so the env
-scores exactly what the model outputs, up to float32 rounding and action clipping)
-with the model stepped on all rows at once. The result equals
-:meth:`LearnedEstimator.step` per row.
+**Estimate envs.** :class:`LearnedPolicy` is :class:`train.sb3.policies.BaselinePolicy` (same
+decoding of observations and encoding of estimates as actions, so the env scores exactly what
+the model outputs, up to float32 rounding and action clipping) with the model stepped on all
+rows at once. The result equals :meth:`LearnedEstimator.step` per row.
 
-**Gain envs, KalmanNet.** :class:`LearnedGainPolicy`: the env's own observer (its
-nominal model: on an uncertain id, a known but wrong one) predicts and updates,
-KalmanNet only supplies ``K[k]``, exactly KalmanNet's split (model-based predict and
-update, learned gain). From the newest frame of the observation, ``[innov / y_scale,
-mask, x_prior / x_scale, u / u_scale]``, it reads the observer's prior and
-innovation, rebuilds the measurement ``y = innov + C x_prior`` of the sampled
-channels, runs :meth:`KalmanNet.update <train.supervised.models.KalmanNet.update>`
-and returns ``encode(K)``. Its memory (the previous posteriors and priors of its
-features) is updated with the gain the env will apply, ``decode(encode(K))``
-(float32 action, clipped to the box), so it follows the env's observer step for
-step. KalmanNet's model must be the env observer's model (checked).
+**Gain envs, KalmanNet.** :class:`LearnedGainPolicy`: the env's own observer (its nominal model:
+on an uncertain id, a known but wrong one) predicts and updates, KalmanNet only supplies
+``K[k]``, exactly KalmanNet's split (model-based predict and update, learned gain). From the
+newest frame of the observation, ``[innov / y_scale, mask, x_prior / x_scale, u / u_scale]``, it
+reads the observer's prior and innovation, rebuilds the measurement ``y = innov + C x_prior`` of
+the sampled channels, runs :meth:`KalmanNet.update <train.supervised.models.KalmanNet.update>`
+and returns ``encode(K)``. Its memory (the previous posteriors and priors of its features) is
+updated with the gain the env will apply, ``decode(encode(K))`` (float32 action, clipped to the
+box), so it follows the env's observer step for step. KalmanNet's model must be the env
+observer's model (checked).
 
-**Gain envs, model-free (gru).** :class:`EstimateGainPolicy` steps the estimator on
-``y`` and ``u`` of the newest frame to ``x_hat[k|k]`` and returns the gain that moves
-the env observer's prior onto it: the minimum-norm ``K`` with ``K e = x_hat[k|k] -
-x_prior`` for the sampled innovation ``e``, ``K = (x_hat - x_prior) e^T / (e^T e)``
-(0 where ``e = 0``). The action box clips that gain where ``|e|`` is small, and
-there the env's posterior falls short of the estimate; elsewhere the env scores
-exactly the estimator's output (to float32 rounding). The estimator sees only
-``y``, ``u`` and the masks, so its estimates do not depend on the env's observer:
-the data-dependent gain the clairvoyant linear gains cannot be
+**Gain envs, model-free (gru).** :class:`EstimateGainPolicy` steps the estimator on ``y`` and
+``u`` of the newest frame to ``x_hat[k|k]`` and returns the gain that moves the env observer's
+prior onto it: the minimum-norm ``K`` with ``K e = x_hat[k|k] - x_prior`` for the sampled
+innovation ``e``, ``K = (x_hat - x_prior) e^T / (e^T e)`` (0 where ``e = 0``). The action box
+clips that gain where ``|e|`` is small, and there the env's posterior falls short of the
+estimate; elsewhere the env scores exactly the estimator's output (to float32 rounding). The
+estimator sees only ``y``, ``u`` and the masks, so its estimates do not depend on the env's
+observer: the data-dependent gain the clairvoyant linear gains cannot be
 (``research/gain_ceiling.py``).
 """
 
@@ -70,8 +66,8 @@ def estimator_spec(estimator: LearnedEstimator, description: str = "") -> Estima
 def _restart(state: State | None, fresh: State, episode_start: Any, n_rows: int) -> State:
     """``state`` with the rows where ``episode_start`` is True back at ``fresh``.
 
-    A state of another number of rows (or none) is ``fresh``; a state tensor is
-    (N, d), or (layers, N, d) for a GRU's ``h``.
+    A state of another number of rows (or none) is ``fresh``; a state tensor is (N, d), or
+    (layers, N, d) for a GRU's ``h``.
     """
     if state is None or state[0].shape[-2 if state[0].dim() == 3 else 0] != n_rows:
         return fresh
@@ -156,22 +152,7 @@ def learned_policy(
 
 
 class _GainEnvAdapter:
-    """What the Gain-env adapters share: the env's rows, dimensions, scales, frame and actions.
-
-    Parameters
-    ----------
-    estimator : LearnedEstimator
-        A KalmanNet if and only if the adapter's ``_kalmannet`` is True.
-    env : gym.Env or VectorEnv or VecEnv
-        A Gain env.
-
-    Raises
-    ------
-    TypeError
-        If ``env`` is not a Gain env, or the estimator is not one the adapter drives.
-    DimensionError
-        If the env's dimensions are not the model's.
-    """
+    """What the Gain-env adapters share: the env's rows, dimensions, scales, frame, actions."""
 
     _kalmannet: bool
     _wrong_estimator: str  # the TypeError of an estimator the adapter does not drive
@@ -220,12 +201,30 @@ class _GainEnvAdapter:
         """Actions (N, n * p) that make the env apply the gains ``K`` (N, n, p) (clipped)."""
         return encode_rows(self.cores, K)
 
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[NDArray[np.float32], Any]:
+        """The gain of every row's current step; returns ``(actions, state)``.
+
+        ``deterministic`` is accepted for SB3 compatibility.
+        """
+        obs, single = as_rows(observation)
+        actions = self._actions(obs, episode_start)
+        return (actions[0] if single else actions), state
+
+    def _actions(self, obs: Array, episode_start: Any) -> NDArray[np.float32]:
+        raise NotImplementedError
+
 
 class LearnedGainPolicy(_GainEnvAdapter):
     """SB3-style ``predict`` that drives an obsgym Gain env with KalmanNet's gain.
 
-    The env's observer predicts and updates with its nominal model; the action is
-    KalmanNet's gain ``K[k]`` (see the module docstring).
+    The env's observer predicts and updates with its nominal model; the action is KalmanNet's
+    gain ``K[k]`` (see the module docstring).
 
     Parameters
     ----------
@@ -268,18 +267,8 @@ class LearnedGainPolicy(_GainEnvAdapter):
             return self.cores[0].decode(a)
         return np.concatenate([c.decode(a[i : i + 1]) for i, c in enumerate(self.cores)])
 
-    def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """KalmanNet's gain for every row's current step; returns ``(actions, state)``.
-
-        ``deterministic`` is accepted for SB3 compatibility.
-        """
-        obs, single = as_rows(observation)
+    def _actions(self, obs: Array, episode_start: Any) -> NDArray[np.float32]:
+        """KalmanNet's gain for every row (N, n * p), its memory kept for the next step."""
         N = len(obs)
         est = self.estimator
         module = est.module
@@ -299,14 +288,14 @@ class LearnedGainPolicy(_GainEnvAdapter):
                 self._state,
                 applied=applied,
             )
-        return (actions[0][0] if single else actions[0]), state
+        return actions[0]
 
 
 class EstimateGainPolicy(_GainEnvAdapter):
     """SB3-style ``predict`` that drives an obsgym Gain env with a model-free estimator.
 
-    The action is the minimum-norm gain that moves the env observer's prior onto the
-    estimator's ``x_hat[k|k]``, clipped by the action box (see the module docstring).
+    The action is the minimum-norm gain that moves the env observer's prior onto the estimator's
+    ``x_hat[k|k]``, clipped by the action box (see the module docstring).
 
     Parameters
     ----------
@@ -318,8 +307,8 @@ class EstimateGainPolicy(_GainEnvAdapter):
     Raises
     ------
     TypeError
-        If ``env`` is not a Gain env, or the estimator is a KalmanNet (it has a gain of
-        its own: :class:`LearnedGainPolicy`).
+        If ``env`` is not a Gain env, or the estimator is a KalmanNet (it has a gain of its own:
+        :class:`LearnedGainPolicy`).
     DimensionError
         If the env's dimensions are not the model's.
     """
@@ -345,22 +334,11 @@ class EstimateGainPolicy(_GainEnvAdapter):
         K = (x_hat - x_prior)[:, :, None] * e[:, None, :] / safe[:, None, None]
         return np.where((ee > 0)[:, None, None], K, 0.0)
 
-    def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[NDArray[np.float32], Any]:
-        """The gain onto the estimator's ``x_hat[k|k]`` for every row; ``(actions, state)``.
-
-        ``deterministic`` is accepted for SB3 compatibility.
-        """
-        obs, single = as_rows(observation)
+    def _actions(self, obs: Array, episode_start: Any) -> NDArray[np.float32]:
+        """The gain onto the estimator's ``x_hat[k|k]`` for every row (N, n * p)."""
         N = len(obs)
         fresh = self.estimator.module.initial_state(N)
         self._state = _restart(self._state, fresh, episode_start, N)
         x_prior, e, y, u, mask = self.decode_frame(obs)
         x_hat, self._state = _step(self.estimator, y, u, mask, self._state)
-        actions = self.encode(self.gain(x_hat, x_prior, e))
-        return (actions[0] if single else actions), state
+        return self.encode(self.gain(x_hat, x_prior, e))

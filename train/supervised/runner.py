@@ -1,16 +1,15 @@
 """Trained supervised models as baselines' runners, and their weights without pickle.
 
-Weights are a ``state_dict`` saved with ``torch.save`` (written to a temporary
-file, then renamed: never half a file) and read back with
-``torch.load(weights_only=True)``, whose unpickler only rebuilds tensors and
-plain containers: a payload that asks for anything else (a class, a function
-call) is refused before anything in it runs. The architecture comes from the
+Weights are a ``state_dict`` saved with ``torch.save`` (written to a temporary file, then
+renamed: never half a file) and read back with ``torch.load(weights_only=True)``, whose
+unpickler only rebuilds tensors and plain containers: a payload that asks for anything else (a
+class, a function call) is refused before anything in it runs. The architecture comes from the
 run's ``config.yml``, not from the weights file.
 
-:class:`LearnedEstimator` gives a module the runner protocol of
-:mod:`baselines.protocol` (``reset``, ``step(y, u, mask) -> x_hat[k|k]``,
-batch ``filter``), so it can be used exactly like a baseline from Python and
-:class:`train.supervised.policy.LearnedPolicy` puts it behind SB3's ``predict``.
+:class:`LearnedEstimator` gives a module the runner protocol of :mod:`baselines.protocol`
+(``reset``, ``step(y, u, mask) -> x_hat[k|k]``, batch ``filter``), so it can be used exactly
+like a baseline from Python and :class:`train.supervised.policy.LearnedPolicy` puts it behind
+SB3's ``predict``.
 """
 
 from __future__ import annotations
@@ -21,7 +20,6 @@ from typing import Any
 
 import numpy as np
 import torch
-import yaml
 from numpy.typing import ArrayLike, NDArray
 
 from baselines.errors import DimensionError
@@ -29,6 +27,7 @@ from baselines.protocol import as_episode_batch
 from obsgym.datasets import EpisodeSource
 from train.errors import RunFolderError
 from train.runs.files import save_torch
+from train.runs.records import safe_yaml
 from train.supervised.models import PlantModel, build_model
 
 __all__ = ["LearnedEstimator", "load_estimator", "load_weights", "save_weights"]
@@ -47,8 +46,8 @@ def load_weights(path: str | Path) -> dict[str, torch.Tensor]:
     Raises
     ------
     RunFolderError
-        Naming the file, if it is missing, corrupted, holds a pickled object
-        other than tensors, or is not a mapping of names to tensors.
+        Naming the file, if it is missing, corrupted, holds a pickled object other than tensors,
+        or is not a mapping of names to tensors.
     """
     path = Path(path)
     if not path.is_file():
@@ -145,12 +144,11 @@ class LearnedEstimator:
 
 
 def read_config(run_dir: str | Path) -> dict[str, Any]:
-    """The ``config.yml`` of a supervised run folder."""
+    """A supervised run folder's ``config.yml`` (read by :func:`train.runs.records.safe_yaml`)."""
     cfg_path = Path(run_dir) / "config.yml"
     if not cfg_path.is_file():
         raise RunFolderError(f"run folder {run_dir} must hold a config.yml; got none")
-    with open(cfg_path, encoding="utf-8") as fh:
-        config = yaml.safe_load(fh)
+    config = safe_yaml(cfg_path)
     if not isinstance(config, dict) or config.get("algo") not in ("kalmannet", "gru"):
         raise RunFolderError(f"{cfg_path} must describe a kalmannet or gru run; got {config!r:.80}")
     return config
@@ -171,16 +169,16 @@ def load_estimator(
         ``model.pt`` (best validation weights, restored at the end of training),
         ``best_model.pt`` (the same) or ``last_model.pt`` (the last step's).
     env_id : str, optional
-        An id to apply the model to (default: the one it was trained on); its
-        dimensions must match. KalmanNet keeps the model it was trained with.
+        An id to apply the model to (default: the one it was trained on); its dimensions must
+        match. KalmanNet keeps the model it was trained with.
     env_kwargs : dict, optional
         Of ``env_id`` (default: the run's, for its own id).
 
     Raises
     ------
     RunFolderError
-        Corrupted or unreadable weights (naming the file), or weights that do
-        not fit the architecture of ``config.yml``.
+        Corrupted or unreadable weights (naming the file), or weights that do not fit the
+        architecture of ``config.yml``.
     DimensionError
         If ``env_id`` has other dimensions than the training id.
     """

@@ -2,25 +2,25 @@
 
 :func:`train.runs.config.resolve_run_config` validates everything (no folder yet);
 :class:`SupervisedTrainer` builds the episode source (:mod:`obsgym.datasets`), the model
-(:mod:`train.supervised.models`) and the validation episodes, and trains with Adam on
-the env's reward: the loss of a batch is ``mean_{i, k} ||x[k] - x_hat[k|k]||^2 /
-mse_ref[k]`` (minus the env's mean reward), with full or truncated BPTT. Every
-``eval_freq`` sequence steps it scores the validation episodes in the report's metric
-(``10 log10`` of the mean per-episode ratio ``sum_k ||e||^2 / sum_k mse_ref``), keeps
-the best weights and stops after ``patience`` validations without improvement.
+(:mod:`train.supervised.models`) and the validation episodes, and trains with Adam on the env's
+reward: the loss of a batch is ``mean_{i, k} ||x[k] - x_hat[k|k]||^2 / mse_ref[k]`` (minus the
+env's mean reward), with full or truncated BPTT. Every ``eval_freq`` sequence steps it scores
+the validation episodes in the report's metric (``10 log10`` of the mean per-episode ratio
+``sum_k ||e||^2 / sum_k mse_ref``), keeps the best weights and stops after ``patience``
+validations without improvement.
 
 The run folder is the lifecycle's (:mod:`train.runs.lifecycle`), with ``model.pt`` the
-state_dict of the best validation weights (restored at the end; also
-``best_model.pt``) and ``last_model.pt`` the weights of the last step. A boundary is
-the end of a batch: the training state there (``train_state.pt``) holds the weights,
-Adam's state, the best weights, the batch order's random stream, the counters and the
-history, so a resumed run ends with the weights of the uninterrupted one.
+state_dict of the best validation weights (restored at the end; also ``best_model.pt``) and
+``last_model.pt`` the weights of the last step. A boundary is the end of a batch: the training
+state there (``train_state.pt``) holds the weights, Adam's state, the best weights, the batch
+order's random stream, the counters and the history, so a resumed run ends with the weights of
+the uninterrupted one.
 
-Seeds: training episodes of a run seeded ``s`` are ``reset(seed=TRAIN_SEED * (s + 1) +
-j)``, ``j = 0, 1, ...`` (``j < TRAIN_SEED``); validation episodes ``VALIDATION_SEED +
-i`` (as the SB3 path); reports start at ``REPORT_SEED`` (10 000): the three never
-overlap. The seed also fixes the initial weights and the order of the batches, and
-training runs on one torch thread by default, so a run is deterministic on a machine.
+Seeds: training episodes of a run seeded ``s`` are ``reset(seed=TRAIN_SEED * (s + 1) + j)``, ``j
+= 0, 1, ...`` (``j < TRAIN_SEED``); validation episodes ``VALIDATION_SEED + i`` (as the SB3
+path); reports start at ``REPORT_SEED`` (10 000): the three never overlap. The seed also fixes
+the initial weights and the order of the batches, and training runs on one torch thread by
+default, so a run is deterministic on a machine.
 """
 
 from __future__ import annotations
@@ -417,9 +417,9 @@ def resume_run(
 ) -> RunResult:
     """Continue a supervised run from its training state (:func:`train.runs.lifecycle.resume_run`).
 
-    The weights, Adam's state, the batch order's random stream, the counters, the
-    validation history and the best weights are restored, so the resumed run ends with
-    the weights of the uninterrupted one.
+    The weights, Adam's state, the batch order's random stream, the counters, the validation
+    history and the best weights are restored, so the resumed run ends with the weights of the
+    uninterrupted one.
 
     Raises
     ------
