@@ -305,12 +305,7 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
     threads = _integer("torch_threads", data.get("torch_threads", 1), 1)
     validation_seed = _integer("validation_seed", data.get("validation_seed", VALIDATION_SEED), 0)
     every = data.get("checkpoint_every_s", CHECKPOINT_EVERY_S)
-    if (
-        isinstance(every, bool)
-        or not isinstance(every, int | float)
-        or not math.isfinite(every)
-        or every < 0
-    ):
+    if isinstance(every, bool) or not isinstance(every, int | float) or not 0 <= every < math.inf:
         raise RunFolderError(
             f"checkpoint_every_s must be a number of seconds >= 0; got {every!r:.80}"
         )
