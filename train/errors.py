@@ -10,7 +10,10 @@ all.
   hyperparameter, a sweep search space, an env id, a path, a name that would import
   code without ``trust``);
 - :class:`RunFolderError`: a run folder (or a model, normaliser, buffer or training
-  state in it) that cannot be read, trusted, resumed or scored;
+  state in it) that cannot be read, trusted, resumed or scored (exit status 2; 1 for a
+  model that fails while it is scored);
+- :class:`UntrustedRunError`: a run folder that only unpickling could read, without
+  ``--trust-pickle``;
 - :class:`RunFolderBusyError`: a run folder another process is training;
 - :class:`RunWriteError`: a file that could not be written (the run keeps its last good
   checkpoint);
@@ -29,6 +32,7 @@ __all__ = [
     "RunFolderError",
     "RunWriteError",
     "UnknownEnvError",
+    "UntrustedRunError",
 ]
 
 
@@ -43,9 +47,26 @@ class UnknownEnvError(ConfigError):
 
 
 class RunFolderError(ObsGymError, ValueError):
-    """A run folder outside the schema, or whose files cannot be read, trusted or resumed."""
+    """A run folder outside the schema, or whose files cannot be read, trusted or resumed.
 
-    exit_status = 1
+    Parameters
+    ----------
+    message : str
+    failed : bool
+        The folder was read, but its model failed while it was checked or scored (exit
+        status 1, a failed command, instead of 2, an unusable folder).
+    """
+
+    exit_status = 2
+
+    def __init__(self, message: str, *, failed: bool = False) -> None:
+        super().__init__(message)
+        if failed:
+            self.exit_status = 1
+
+
+class UntrustedRunError(ConfigError):
+    """A run folder that can only be read by unpickling: pass ``--trust-pickle`` to read it."""
 
 
 class RunFolderBusyError(RunFolderError):

@@ -248,7 +248,8 @@ def run_report(
     _write_files(out, tables, groups, meta, text)
     if bad and not any(r.kind == "agent" for s in tables for r in s.rows):
         raise RunFolderError(f"every run was skipped ({len(bad)}; see the warnings above); "
-                             f"the baselines-only report is in {out / 'report.md'}")  # fmt: skip
+                             f"the baselines-only report is in {out / 'report.md'}",
+                             failed=True)  # fmt: skip
     return out / "report.md"
 
 

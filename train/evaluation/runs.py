@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from baselines.errors import ObsGymError
-from train.errors import ConfigError, RunFolderError
+from train.errors import ConfigError, RunFolderError, UntrustedRunError
 from train.evaluation.zoo_runs import (
     load_zoo_model,
     policy_spaces,
@@ -76,7 +76,7 @@ def _first_line(err: BaseException) -> str:
 
 def _in_folder(path: Path, err: BaseException) -> RunFolderError:
     reason = _first_line(err)
-    return RunFolderError(reason if str(path) in reason else f"{path}: {reason}")
+    return RunFolderError(reason if str(path) in reason else f"{path}: {reason}", failed=True)
 
 
 class FiniteActions:
@@ -99,9 +99,9 @@ class FiniteActions:
         try:
             actions, state = self.model.predict(observation, state, episode_start, deterministic)
         except ValueError as err:  # torch.distributions: a NaN or inf mean
-            raise RunFolderError(f"{must} {_first_line(err)}") from None
+            raise RunFolderError(f"{must} {_first_line(err)}", failed=True) from None
         if not np.all(np.isfinite(actions)):
-            raise RunFolderError(f"{must} NaN or inf")
+            raise RunFolderError(f"{must} NaN or inf", failed=True)
         return actions, state
 
 
@@ -116,23 +116,27 @@ def _finite_tensors(path: Path, what: str, value: Any) -> None:
             _finite_tensors(path, f"{what}[{i}]", sub)
     elif isinstance(value, torch.Tensor):
         if value.is_floating_point() and not bool(torch.isfinite(value).all()):
-            raise RunFolderError(f"{path}: {what} must be finite; got NaN or inf weights")
+            raise RunFolderError(
+                f"{path}: {what} must be finite; got NaN or inf weights", failed=True
+            )
     elif value is not None and not isinstance(value, int | float | str):
-        raise RunFolderError(f"{path}: {what} must be a tensor; got {type(value).__name__}")
+        raise RunFolderError(
+            f"{path}: {what} must be a tensor; got {type(value).__name__}", failed=True
+        )
 
 
 def _check_space(path: Path, what: str, state: Any) -> None:
     if not isinstance(state, dict) or state.get("type") != "Box":
-        raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r:.80}")
+        raise RunFolderError(f"{path}: {what} must be a saved Box; got {state!r:.80}", failed=True)
     dtype = state.get("dtype")
     if dtype not in _BOX_DTYPES:
         raise RunFolderError(f"{path}: {what} dtype must be one of {', '.join(_BOX_DTYPES)}; "
-                             f"got {dtype!r:.80}")  # fmt: skip
+                             f"got {dtype!r:.80}", failed=True)  # fmt: skip
     low, high = state.get("low"), state.get("high")
     if not (isinstance(low, torch.Tensor) and isinstance(high, torch.Tensor)) or (
         low.shape != high.shape
     ):
-        raise RunFolderError(f"{path}: {what} bounds must be two tensors of one shape")
+        raise RunFolderError(f"{path}: {what} bounds must be two tensors of one shape", failed=True)
 
 
 def check_sb3_weights(path: Path) -> None:
@@ -146,11 +150,13 @@ def check_sb3_weights(path: Path) -> None:
     """
     state = load_state(path)
     if state.get("format") != FORMAT:
-        raise RunFolderError(f"{path}: format must be {FORMAT!r}; got {state.get('format')!r:.80}")
+        raise RunFolderError(
+            f"{path}: format must be {FORMAT!r}; got {state.get('format')!r:.80}", failed=True
+        )
     params = state.get("params")
     if not isinstance(params, dict) or not all(isinstance(v, dict) for v in params.values()):
         raise RunFolderError(f"{path}: params must be a mapping of state dicts; "
-                             f"got {type(params).__name__}")  # fmt: skip
+                             f"got {type(params).__name__}", failed=True)  # fmt: skip
     _finite_tensors(path, "params", params)
     _finite_tensors(path, "variables", state.get("variables") or {})
     for what in ("observation_space", "action_space"):
@@ -158,7 +164,9 @@ def check_sb3_weights(path: Path) -> None:
     for key in ("num_timesteps", "n_updates", "episode_num"):
         value = state.get(key, 0)
         if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise RunFolderError(f"{path}: {key} must be an integer >= 0; got {value!r:.80}")
+            raise RunFolderError(
+                f"{path}: {key} must be an integer >= 0; got {value!r:.80}", failed=True
+            )
 
 
 def check_normalizer(path: Path) -> None:
@@ -167,13 +175,17 @@ def check_normalizer(path: Path) -> None:
     normalizer_settings(path, arrays)
     for key, value in arrays.items():
         if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
-            raise RunFolderError(f"{path}: {key} must be finite; got NaN or inf statistics")
+            raise RunFolderError(
+                f"{path}: {key} must be finite; got NaN or inf statistics", failed=True
+            )
     for key in ("obs_var", "ret_var"):
         if key in arrays and np.any(arrays[key] < 0):
-            raise RunFolderError(f"{path}: {key} must be >= 0")
+            raise RunFolderError(f"{path}: {key} must be >= 0", failed=True)
     for key in ("obs_count", "ret_count"):
         if key in arrays and not float(arrays[key]) > 0:
-            raise RunFolderError(f"{path}: {key} must be > 0; got {float(arrays[key])}")
+            raise RunFolderError(
+                f"{path}: {key} must be > 0; got {float(arrays[key])}", failed=True
+            )
 
 
 def _check_model(path: Path, model: Any, config: RunConfig, normalizer: Path | None) -> None:
@@ -184,7 +196,8 @@ def _check_model(path: Path, model: Any, config: RunConfig, normalizer: Path | N
         if saved.shape != env_space.shape:
             raise RunFolderError(
                 f"{path}: the model's {what} shape must be {env_space.shape} (its env's with "
-                f"config.yml's env_kwargs and wrappers); got {saved.shape}"
+                f"config.yml's env_kwargs and wrappers); got {saved.shape}",
+                failed=True,
             )
     if normalizer is None or normalizer.suffix != ".npz":
         return
@@ -192,7 +205,8 @@ def _check_model(path: Path, model: Any, config: RunConfig, normalizer: Path | N
     if "obs_mean" in arrays and arrays["obs_mean"].shape != model.observation_space.shape:
         raise RunFolderError(
             f"{normalizer}: the observation statistics must have the model's shape "
-            f"{model.observation_space.shape}; got {arrays['obs_mean'].shape}"
+            f"{model.observation_space.shape}; got {arrays['obs_mean'].shape}",
+            failed=True,
         )
 
 
@@ -281,8 +295,12 @@ class SavedRun:
             if not self.supervised:
                 _check_model(self.path, model, self.config, self.normalizer_path)
             self.normalizer()
-        except RunFolderError:
+        except UntrustedRunError:
             raise
+        except RunFolderError as err:
+            if err.exit_status == 1:  # raised here, with its folder named
+                raise
+            raise _in_folder(self.path, err) from None
         except _BUILD_ERRORS as err:
             raise _in_folder(self.path, err) from None
 
@@ -340,9 +358,9 @@ class ZooRun(SavedRun):
         path = self.normalizer_path
         if path is None:
             raise RunFolderError(f"{self.path}: the entry normalises observations but there is "
-                                 "no vecnormalize.pkl")  # fmt: skip
+                                 "no vecnormalize.pkl", failed=True)  # fmt: skip
         if not self.trust_pickle:
-            raise RunFolderError(
+            raise UntrustedRunError(
                 f"{path} is a pickled VecNormalize the model needs (it normalises observations): "
                 "loading it could run code from the folder; pass --trust-pickle if you trust "
                 "its source"
@@ -352,7 +370,7 @@ class ZooRun(SavedRun):
 
 def _checkpoint(checkpoint: str) -> None:
     if checkpoint not in ("final", "best"):
-        raise RunFolderError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
+        raise ConfigError(f"checkpoint must be 'final' or 'best'; got {checkpoint!r}")
 
 
 def load_zoo_run(
@@ -379,7 +397,7 @@ def load_zoo_run(
     layout = zoo_layout(p)
     if layout is None:
         raise RunFolderError(f"{p} is not an rl-zoo3 run folder (<algo>/<env>_N with "
-                             "<env>/config.yml)")  # fmt: skip
+                             "<env>/config.yml)", failed=True)  # fmt: skip
     run_dir, env_name = layout
     if p.suffix == ".zip":
         model_path = p
@@ -387,7 +405,7 @@ def load_zoo_run(
         _checkpoint(checkpoint)
         model_path = run_dir / (f"{env_name}.zip" if checkpoint == "final" else "best_model.zip")
     if not model_path.is_file():
-        raise RunFolderError(f"{model_path} does not exist")
+        raise RunFolderError(f"{model_path} does not exist", failed=True)
     config = zoo_config(run_dir, env_name, trust=trust)
     norm = run_dir / env_name / "vecnormalize.pkl"
     result = {"timesteps": trained_steps(model_path)}
@@ -435,7 +453,9 @@ def load_run(
     if zoo_layout(p) is not None:  # rl-zoo3's layout: <algo>/<env>_N/<env>.zip, <env>/config.yml
         try:
             return load_zoo_run(p, checkpoint, trust_pickle=trust_pickle, trust=trust)
-        except ConfigError as err:
+        except UntrustedRunError:
+            raise
+        except (ConfigError, RunFolderError) as err:
             raise _in_folder(p, err) from None
     file = p.suffix in (".pt", ".zip")
     run_dir, model_path = (p.parent, p) if file else (p, _model_file(p, checkpoint))
@@ -448,7 +468,7 @@ def load_run(
     if not model_path.is_file():
         hint = checkpoint == "final" and (run_dir / BEST_FILE).is_file()
         use = " (it has a best_model.pt: use --checkpoint best)" if hint else ""
-        raise RunFolderError(f"{model_path} does not exist{use}")
+        raise RunFolderError(f"{model_path} does not exist{use}", failed=True)
     names = [NORMALIZER_FILE, "vecnormalize.pkl"]
     if model_path.name.startswith("best_model"):
         names.insert(0, BEST_NORMALIZER_FILE)
@@ -458,7 +478,8 @@ def load_run(
         if legacy is not None and legacy.suffix in (".zip", ".pkl") and not trust_pickle:
             raise RunFolderError(
                 f"{legacy} is a pickle-based file: loading it could run code from the folder; "
-                "retrain the run, or pass --trust-pickle if you trust its source"
+                "retrain the run, or pass --trust-pickle if you trust its source",
+                failed=True,
             )
     return SavedRun(run_dir, config, model_path, norm, result, trust_pickle)
 
@@ -496,8 +517,13 @@ def _config_files(root: Path) -> tuple[list[Path], list[SkippedRun]]:
 
 
 def scan_runs(
-    root: str | Path, env_ids: list[str] | None = None, *, checkpoint: str = "final",
-    trust_pickle: bool = False, trust: bool = False, check_models: bool = True,
+    root: str | Path,
+    env_ids: list[str] | None = None,
+    *,
+    checkpoint: str = "final",
+    trust_pickle: bool = False,
+    trust: bool = False,
+    check_models: bool = True,
 ) -> tuple[list[SavedRun], list[SkippedRun]]:
     """Every usable run under ``root`` (a folder with ``config.yml``), and the ones skipped.
 

@@ -1,13 +1,13 @@
 """The typed configuration of a run, for SB3 agents and supervised estimators alike.
 
-:class:`RunConfig` is what a run is trained from and what its folder's ``config.yml``
-holds. It comes out of one validation, :func:`validate_config`, on either path:
+:class:`RunConfig` is what a run is trained from and what its folder's ``config.yml`` holds. It
+comes out of one validation, :func:`validate_config`, on either path:
 
 - :func:`resolve_run_config`: the hyperparameter entry of an id (the shipped file or
   ``--hyperparams-file``) with the command line's overrides merged in;
-- :func:`read_run_config`: a ``config.yml`` read back (``evaluate``, ``report``,
-  ``train --resume``), so a run folder is checked against the same schema before
-  anything is built from it.
+- :func:`read_run_config`: a ``config.yml`` read back (``evaluate``, ``report``, ``train
+  --resume``), so a run folder is checked against the same schema before anything is built from
+  it.
 
 The schema: ``algo`` one of :data:`train.config.ALGOS` or the supervised ones;
 ``env_id`` a registered id (exactly); ``seed`` and ``n_timesteps`` integers (>= 0,
@@ -22,6 +22,7 @@ names of wrappers and callbacks from :data:`train.names.ALLOWED_NAMES` (or
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -51,14 +52,9 @@ from train.runs.hyperparams import (
 from train.runs.records import safe_yaml
 
 __all__ = [
-    "CHECKPOINT_EVERY_S",
-    "MAX_UNITS",
-    "POLICIES",
-    "RunConfig",
-    "read_run_config",
-    "resolve_run_config",
-    "validate_config",
-]
+    "CHECKPOINT_EVERY_S", "MAX_UNITS", "POLICIES", "RunConfig", "read_run_config",
+    "resolve_run_config", "validate_config",
+]  # fmt: skip
 
 #: The SB3 policies each algorithm may name (SB3's own aliases; nothing is imported by name).
 POLICIES = {
@@ -77,6 +73,8 @@ NORMALIZE_KEYS = ("norm_obs", "norm_reward", "clip_obs", "clip_reward", "gamma",
 #: Wall-clock seconds between two checkpoints of a training (``--checkpoint-every``).
 CHECKPOINT_EVERY_S = 300.0
 
+#: SB3 keys an entry may write as floats (``1e6`` in YAML), made integers.
+_SB3_INTEGERS = ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size", "learning_starts")
 _UNIT_SUPERVISED = "training sequence steps (episodes x steps through forward and backward)"
 
 
@@ -110,8 +108,8 @@ class RunConfig:
     validate_distributions : bool
         SB3: torch's argument checks of the action distributions.
     checkpoint_every_s : float
-        Wall-clock seconds between two checkpoints (``train_state.pt``); 0: at every
-        boundary (an SB3 rollout, a supervised batch).
+        Wall-clock seconds between two checkpoints (``train_state.pt``); 0: at every boundary
+        (an SB3 rollout, a supervised batch).
     device : str or None
         Supervised: ``cpu`` or ``cuda``.
     timesteps_unit : str or None
@@ -123,8 +121,8 @@ class RunConfig:
     command, versions, run_dir
         Recorded when the run starts.
     facts : dict or None
-        What the trainer records about the run when it starts (supervised: the
-        dimensions and the training seeds).
+        What the trainer records about the run when it starts (supervised: the dimensions and
+        the training seeds).
     """
 
     algo: str
@@ -171,13 +169,11 @@ class RunConfig:
 
 # ------------------------------------------------------------------------ the schema
 def _integer(name: str, value: Any, minimum: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"{name} must be an integer >= {minimum}; got {value!r}")
-    try:
-        n = as_integer(name, value)
-    except ConfigError:
-        raise ConfigError(f"{name} must be an integer >= {minimum}; got {value!r}") from None
-    if n < minimum:
+    n = None
+    if not isinstance(value, bool) and isinstance(value, int | float):
+        with contextlib.suppress(ConfigError):
+            n = as_integer(name, value)
+    if n is None or n < minimum:
         raise ConfigError(f"{name} must be an integer >= {minimum}; got {value!r}")
     return n
 
@@ -230,14 +226,12 @@ def _check_sb3(algo: str, hp: dict[str, Any], *, trust: bool) -> None:
     pk = _mapping("policy_kwargs", hp.get("policy_kwargs"))
     if "net_arch" in pk:
         _widths("policy_kwargs.net_arch", pk["net_arch"])
-    for key in ("lstm_hidden_size", "n_lstm_layers"):
-        if key in pk:
-            top = MAX_UNITS if key == "lstm_hidden_size" else MAX_LAYERS
-            width = pk[key]
-            if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= top:
-                raise ConfigError(
-                    f"policy_kwargs.{key} must be an integer in [1, {top}]; got {width!r:.80}"
-                )
+    for key, top in (("lstm_hidden_size", MAX_UNITS), ("n_lstm_layers", MAX_LAYERS)):
+        width = pk.get(key, 1)
+        if isinstance(width, bool) or not isinstance(width, int) or not 1 <= width <= top:
+            raise ConfigError(
+                f"policy_kwargs.{key} must be an integer in [1, {top}]; got {width!r:.80}"
+            )
     norm = hp.get("normalize")
     if norm is not None and not isinstance(norm, bool):
         unknown = sorted(set(_mapping("normalize", norm)) - set(NORMALIZE_KEYS))
@@ -305,12 +299,7 @@ def validate_config(data: Any, *, trust: bool = False, need_budget: bool = True)
     threads = _integer("torch_threads", data.get("torch_threads", 1), 1)
     validation_seed = _integer("validation_seed", data.get("validation_seed", VALIDATION_SEED), 0)
     every = data.get("checkpoint_every_s", CHECKPOINT_EVERY_S)
-    if (
-        isinstance(every, bool)
-        or not isinstance(every, int | float)
-        or not math.isfinite(every)
-        or every < 0
-    ):
+    if isinstance(every, bool) or not isinstance(every, int | float) or not 0 <= every < math.inf:
         raise ConfigError(
             f"checkpoint_every_s must be a number of seconds >= 0; got {every!r:.80}"
         )
@@ -448,11 +437,9 @@ def resolve_run_config(
             raise ConfigError(f"timesteps must be positive; got {n}")
         hp["n_timesteps"] = n
         hp.setdefault("n_envs", 1)
-        for name in ("n_envs", "n_steps", "batch_size", "n_epochs", "buffer_size"):
+        for name in _SB3_INTEGERS:
             if name in hp:
                 hp[name] = as_integer(name, hp[name])  # 1e6 in YAML is a float
-        if "learning_starts" in hp:
-            hp["learning_starts"] = as_integer("learning_starts", hp["learning_starts"])
     else:
         hp = check_hyperparams(algo, hp)
     data: dict[str, Any] = {

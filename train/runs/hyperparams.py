@@ -1,14 +1,14 @@
 """Hyperparameters of the supervised estimators: shipped YAML, defaults and validation.
 
-``train/hyperparams/kalmannet.yml`` and ``gru.yml`` hold one entry per env id
-plus ``default`` (rl-zoo semantics, as for the SB3 algorithms: an entry is
-complete, the keys it leaves out take the values of :data:`DEFAULTS`).
+``train/hyperparams/kalmannet.yml`` and ``gru.yml`` hold one entry per env id plus ``default``
+(rl-zoo semantics, as for the SB3 algorithms: an entry is complete, the keys it leaves out take
+the values of :data:`DEFAULTS`).
 
 Training keys (both algorithms):
 
 ``n_timesteps``       budget in **training sequence steps**: every episode step that goes
-                      through a forward and backward pass counts once (a batch of ``B``
-                      episodes of ``T`` steps is ``B * T``); ``--timesteps`` overrides it
+                      through a forward and backward pass counts once (a batch of ``B`` episodes
+                      of ``T`` steps is ``B * T``); ``--timesteps`` overrides it
 ``learning_rate``     Adam's step size
 ``lr_schedule``       ``constant``, or ``cosine``: annealed to 0 over ``n_timesteps``
 ``weight_decay``      Adam's L2 penalty
@@ -24,8 +24,8 @@ Training keys (both algorithms):
 ``env_kwargs``        keyword arguments of the env (they may change the scenario)
 
 Architecture keys: ``in_mult``, ``out_mult``, ``hidden_mult`` (kalmannet, see
-:class:`train.supervised.models.KalmanNet`); ``hidden_size``, ``num_layers`` (gru);
-``squash`` (both: ``asinh`` of the scaled inputs, for ids with outliers).
+:class:`train.supervised.models.KalmanNet`); ``hidden_size``, ``num_layers`` (gru); ``squash``
+(both: ``asinh`` of the scaled inputs, for ids with outliers).
 """
 
 from __future__ import annotations
@@ -42,14 +42,9 @@ from train.config import HYPERPARAMS_DIR
 from train.errors import ConfigError
 
 __all__ = [
-    "DEFAULTS",
-    "MAX_SIZES",
-    "SUPERVISED_ALGOS",
-    "check_hyperparams",
-    "load_entry",
-    "resolve_device",
-    "supervised_hyperparams_path",
-]
+    "DEFAULTS", "MAX_SIZES", "SUPERVISED_ALGOS", "check_hyperparams", "load_entry",
+    "resolve_device", "supervised_hyperparams_path",
+]  # fmt: skip
 
 SUPERVISED_ALGOS = ("kalmannet", "gru")
 
@@ -76,29 +71,14 @@ DEFAULTS: dict[str, dict[str, Any]] = {
 }
 
 _POSITIVE_INT = (
-    "n_timesteps",
-    "batch_size",
-    "n_train_episodes",
-    "eval_freq",
-    "n_eval_episodes",
-    "in_mult",
-    "out_mult",
-    "hidden_mult",
-    "hidden_size",
-    "num_layers",
-)
+    "n_timesteps", "batch_size", "n_train_episodes", "eval_freq", "n_eval_episodes",
+    "in_mult", "out_mult", "hidden_mult", "hidden_size", "num_layers",
+)  # fmt: skip
 _NONNEGATIVE_INT = ("tbptt", "patience")
 #: Largest architecture sizes (a wider model is refused, not allocated).
-MAX_SIZES = {
-    "hidden_size": 4096,
-    "num_layers": 16,
-    "in_mult": 256,
-    "out_mult": 256,
-    "hidden_mult": 64,
-}
+MAX_SIZES = dict(hidden_size=4096, num_layers=16, in_mult=256, out_mult=256, hidden_mult=64)
 _POSITIVE_FLOAT = ("learning_rate",)
 _NONNEGATIVE_FLOAT = ("weight_decay", "grad_clip")
-
 
 
 def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
@@ -107,8 +87,8 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
     Raises
     ------
     ConfigError
-        ``"<key> must <expectation>; got <value>"`` for the first bad key, or
-        the unknown keys with the known ones.
+        ``"<key> must <expectation>; got <value>"`` for the first bad key, or the unknown keys
+        with the known ones.
     """
     if algo not in DEFAULTS:
         raise ConfigError(f"algo must be one of {', '.join(DEFAULTS)}; got {algo!r}")
@@ -142,9 +122,7 @@ def check_hyperparams(algo: str, hyperparams: dict[str, Any]) -> dict[str, Any]:
             raise ConfigError(f"{key} must be {what}; got {val!r}")
         hp[key] = float(val)
     if hp["lr_schedule"] not in ("constant", "cosine"):
-        raise ConfigError(
-            f"lr_schedule must be 'constant' or 'cosine'; got {hp['lr_schedule']!r}"
-        )
+        raise ConfigError(f"lr_schedule must be 'constant' or 'cosine'; got {hp['lr_schedule']!r}")
     for key in ("fresh_data", "squash"):
         if not isinstance(hp[key], bool):
             raise ConfigError(f"{key} must be true or false; got {hp[key]!r}")

@@ -1,9 +1,9 @@
 """The records of a run folder read back: its YAML and JSON files, checked, and its history.
 
-Every file of a run folder may come from elsewhere (a download, a copy): it is
-read with a size limit and safe types only, and checked against its schema
-before anything is built from it. :func:`write_history` writes the evaluation
-history both trainers keep (``eval_history.csv`` and ``.json``).
+Every file of a run folder may come from elsewhere (a download, a copy): it is read with a size
+limit and safe types only, and checked against its schema before anything is built from it.
+:func:`write_history` writes the evaluation history both trainers keep (``eval_history.csv`` and
+``.json``).
 """
 
 from __future__ import annotations
@@ -22,15 +22,9 @@ from train.io import write_json, write_text
 from train.runs.files import writing
 
 __all__ = [
-    "MAX_ALIASES",
-    "MAX_CONFIG_BYTES",
-    "read_history",
-    "read_json",
-    "read_result",
-    "run_algo",
-    "safe_yaml",
-    "write_history",
-]
+    "MAX_ALIASES", "MAX_CONFIG_BYTES", "read_history", "read_json", "read_result", "run_algo",
+    "safe_yaml", "write_history",
+]  # fmt: skip
 
 #: Largest ``config.yml`` read back (bytes), and most YAML aliases in it: 16 aliases expand
 #: a document at most a few hundred times, an alias bomb needs dozens (obsgym writes none).
@@ -104,11 +98,19 @@ def _count(path: Path, key: str, value: Any) -> None:
         raise ConfigError(f"{path}: {key} must be an integer >= 0; got {value!r:.80}")
 
 
+def _number(path: Path, key: str, value: Any) -> None:
+    """``None``, ``"inf"``, ``"-inf"`` or a number (not a bool)."""
+    if value not in (None, "inf", "-inf") and (
+        isinstance(value, bool) or not isinstance(value, int | float)
+    ):
+        raise ConfigError(f"{path}: {key} must be a number; got {value!r:.80}")
+
+
 def read_result(run_dir: str | Path) -> dict[str, Any]:
     """``result.json`` of a run folder (``{}`` if there is none), checked.
 
-    It must be a mapping with ``timesteps`` (an integer >= 0), ``status``
-    ``complete`` or ``interrupted`` if given, and numbers where numbers are written.
+    It must be a mapping with ``timesteps`` (an integer >= 0), ``status`` ``complete`` or
+    ``interrupted`` if given, and numbers where numbers are written.
     """
     path = Path(run_dir) / "result.json"
     if not path.is_file():
@@ -117,7 +119,7 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
     if "timesteps" not in result:
         raise ConfigError(f"{path} must hold timesteps (the steps trained); got none")
     _count(path, "timesteps", result["timesteps"])
-    for key in ("n_timesteps", "resumes", "timesteps_discarded"):
+    for key in ("n_timesteps", "resumes"):
         if key in result:
             _count(path, key, result[key])
     status = result.get("status", "complete")
@@ -126,13 +128,7 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
             f"{path}: status must be complete, interrupted or failed; got {status!r:.80}"
         )
     for key in ("train_time_s", "steps_per_s", "best_validation_db", "data_time_s"):
-        value = result.get(key)
-        if (
-            value is not None
-            and value not in ("inf", "-inf")
-            and (isinstance(value, bool) or not isinstance(value, int | float))
-        ):
-            raise ConfigError(f"{path}: {key} must be a number; got {value!r:.80}")
+        _number(path, key, result.get(key))
     final = result.get("final_validation")
     if final is not None and not isinstance(final, dict):
         raise ConfigError(f"{path}: final_validation must be a mapping; got {final!r:.80}")
@@ -142,8 +138,8 @@ def read_result(run_dir: str | Path) -> dict[str, Any]:
 def read_history(run_dir: str | Path) -> list[dict[str, Any]]:
     """``eval_history.json`` of a run folder (``[]`` if there is none), checked.
 
-    A list of mappings, each with ``timesteps`` (an integer >= 0) and ``mse_db``
-    (a number, ``null`` or ``"inf"``).
+    A list of mappings, each with ``timesteps`` (an integer >= 0) and ``mse_db`` (a number,
+    ``null`` or ``"inf"``).
     """
     path = Path(run_dir) / "eval_history.json"
     if not path.is_file():
@@ -155,13 +151,7 @@ def read_history(run_dir: str | Path) -> list[dict[str, Any]]:
         if "timesteps" not in row:
             raise ConfigError(f"{path}: row {i} must hold timesteps; got none")
         _count(path, f"row {i} timesteps", row["timesteps"])
-        v = row.get("mse_db")
-        if (
-            v is not None
-            and v not in ("inf", "-inf")
-            and (isinstance(v, bool) or not isinstance(v, int | float))
-        ):
-            raise ConfigError(f"{path}: row {i} mse_db must be a number; got {v!r:.80}")
+        _number(path, f"row {i} mse_db", row.get("mse_db"))
     return rows
 
 

@@ -36,7 +36,7 @@ from stable_baselines3.common.save_util import recursive_getattr, recursive_seta
 from stable_baselines3.common.utils import check_for_correct_spaces
 from stable_baselines3.common.vec_env import VecNormalize
 
-from train.errors import RunFolderError
+from train.errors import RunFolderError, UntrustedRunError
 from train.io import atomic_write
 from train.runs.config import RunConfig
 from train.runs.files import load_state, save_torch, writing
@@ -415,7 +415,7 @@ def load_replay_state(model: Any, state: dict[str, Any], path: Path) -> None:
 def _trust(path: Path, what: str, trust_pickle: bool) -> None:
     """Refuse the pickle ``path`` (``what`` it is) unless ``trust_pickle``; else warn."""
     if not trust_pickle:
-        raise RunFolderError(
+        raise UntrustedRunError(
             f"{path} is {what}: loading it could run code from the folder; "
             "retrain the run, or pass --trust-pickle if you trust its source"
         )
