@@ -200,3 +200,22 @@ def test_the_write_check_sizes_the_optimiser_state_of_a_large_network(tmp_path):
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert "File too large (EFBIG); nothing was trained" in err
     assert not any(tmp_path.rglob("config.yml"))
+
+
+def test_a_run_folder_nested_deeper_than_the_recursion_limit_is_walked_to_its_link(
+    tmp_path: Path,
+) -> None:
+    """refuse_links walks with its own stack: no RecursionError 1200 folders down."""
+    from train.errors import RunFolderError
+    from train.runs.files import refuse_links
+
+    run_dir = deep = tmp_path / "run"
+    run_dir.mkdir()
+    for _ in range(1200):  # deeper than the interpreter's recursion limit, within PATH_MAX
+        deep = deep / "d"
+        os.mkdir(deep)  # one level at a time (Path.mkdir(parents=True) itself recurses)
+    (deep / "file").write_text("x")
+    refuse_links(run_dir)  # no link: nothing raised
+    (deep / "link").symlink_to(tmp_path / "elsewhere")
+    with pytest.raises(RunFolderError, match=r"must hold no links .*a symbolic link .*/d/link$"):
+        refuse_links(run_dir)

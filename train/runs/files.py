@@ -113,21 +113,26 @@ def refuse_links(run_dir: str | Path) -> None:
     if run_dir.is_symlink():
         raise RunFolderError(f"run folder {run_dir} must not be a symbolic link; it is one")
     seen = 0
-    for parent, dirs, files in os.walk(run_dir):
-        for name in dirs + files:
-            seen += 1
-            path = Path(parent) / name
-            info = path.lstat()
-            if stat.S_ISLNK(info.st_mode) or (stat.S_ISREG(info.st_mode) and info.st_nlink > 1):
-                kind = "symbolic" if stat.S_ISLNK(info.st_mode) else "hard"
-                raise RunFolderError(
-                    f"run folder {run_dir} must hold no links (a training would write through "
-                    f"them); got a {kind} link {path}"
-                )
-        if seen > MAX_ENTRIES:
-            raise RunFolderError(
-                f"run folder {run_dir} must hold at most {MAX_ENTRIES} files; got more"
-            )
+    stack = [run_dir]  # iterative: a folder nested thousands deep is walked, not a recursion
+    while stack:
+        with os.scandir(stack.pop()) as entries:
+            for entry in entries:
+                seen += 1
+                if seen > MAX_ENTRIES:
+                    raise RunFolderError(
+                        f"run folder {run_dir} must hold at most {MAX_ENTRIES} files; got more"
+                    )
+                info = entry.stat(follow_symlinks=False)
+                if stat.S_ISLNK(info.st_mode) or (
+                    stat.S_ISREG(info.st_mode) and info.st_nlink > 1
+                ):
+                    kind = "symbolic" if stat.S_ISLNK(info.st_mode) else "hard"
+                    raise RunFolderError(
+                        f"run folder {run_dir} must hold no links (a training would write "
+                        f"through them); got a {kind} link {entry.path}"
+                    )
+                if stat.S_ISDIR(info.st_mode):
+                    stack.append(Path(entry.path))
 
 
 def load_state(path: str | Path) -> dict[str, Any]:
