@@ -51,7 +51,7 @@ from obsgym.envs import RESET_BATCH
 from train.errors import ConfigError
 
 __all__ = [
-    "BENCHMARKS", "QUICK", "Budget", "EnvRate", "draw_time", "median_pairs", "ratio_line",
+    "BENCHMARKS", "QUICK", "Budget", "EnvRate", "draw_time", "header", "median_pairs", "ratio_line",
     "run_benchmarks", "run_single", "run_vector", "single_env_rate", "single_target",
     "vector_env_rate",
 ]  # fmt: skip
@@ -246,6 +246,16 @@ def _run_rates(
         out(ratio_line(what, ratio, target(env_id)) + _analysis(env_id, ours, refs))
 
 
+def header(repeats: int, quick: bool) -> str:
+    """The first line of a benchmark run: versions, CPUs, load average and repeats."""
+    load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
+    return (
+        f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
+        f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
+        f"repeats {repeats}{' (quick)' if quick else ''}"
+    )
+
+
 def run_single(ids: Sequence[str], budget: Budget, seed: int, out: Callable[[str], None]) -> None:
     """The ``single`` lines of ``ids``."""
     rate = functools.partial(single_env_rate, steps=budget.single_steps, seed=seed)
@@ -285,12 +295,7 @@ def run_benchmarks(
     def out(line: str) -> None:
         print(line, flush=True)
 
-    load = " ".join(f"{x:.2f}" for x in os.getloadavg()) if hasattr(os, "getloadavg") else "n/a"
-    out(
-        f"obsgym bench: python {platform.python_version()}, numpy {np.__version__}, "
-        f"gymnasium {gym.__version__}; {os.cpu_count()} CPUs, load average {load}; "
-        f"repeats {budget.repeats}{' (quick)' if quick else ''}"
-    )
+    out(header(budget.repeats, quick))
     start = time.perf_counter()
     if "single" in chosen:
         run_single(ids, budget, seed, out)

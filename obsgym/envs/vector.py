@@ -573,6 +573,10 @@ class EstimateVectorEnv(_VectorEnvBase):
     core_class = EstimateCore
     encoder_name = "estimate_to_action"
 
+    def _kind_attrs(self, i: int) -> dict[str, Any]:
+        """``covariance``: whether the actions carry the covariance, as the single env says."""
+        return {"covariance": lambda: hasattr(self.core, "cov_action")}
+
     def estimate_to_action(self, x_hat: Any, P: Any = None) -> NDArray[np.float32]:
         """Actions (num_envs, act_dim) that make each sub-env score ``x_hat`` at its current step.
 

@@ -6,10 +6,8 @@ per-episode MSE ratios of the report episodes (lower is better):
 - :func:`probability_of_improvement`: the probability that, on a report episode drawn
   at random and a seed drawn at random, the learned entry's error is below the
   classical estimator's on the same episode,
-
-  .. math:: P = \\frac{1}{S N} \\sum_{s, i} \\Big( [\\ell_{s i} < c_i]
-     + \\tfrac12 [\\ell_{s i} = c_i] \\Big),
-
+  ``P = 1/(S N) sum_{s,i} ([l_si < c_i] + [l_si == c_i] / 2)`` for the ratios ``l_si`` of
+  seed ``s`` and ``c_i`` of the classical estimator on episode ``i``,
   with a 95 % interval from the stratified bootstrap over seeds and episodes (each
   resample draws the seeds with replacement and the episodes with replacement, the
   same episodes for both estimators, which keeps the pairing). The verdict is
