@@ -217,5 +217,12 @@ def test_a_run_folder_nested_deeper_than_the_recursion_limit_is_walked_to_its_li
     (deep / "file").write_text("x")
     refuse_links(run_dir)  # no link: nothing raised
     (deep / "link").symlink_to(tmp_path / "elsewhere")
-    with pytest.raises(RunFolderError, match=r"must hold no links .*a symbolic link .*/d/link$"):
-        refuse_links(run_dir)
+    try:
+        with pytest.raises(RunFolderError, match=r"must hold no links .*symbolic link .*/d/link$"):
+            refuse_links(run_dir)
+    finally:  # bottom up: pytest's own clean-up of old temporary folders recurses
+        (deep / "link").unlink()
+        (deep / "file").unlink()
+        while deep != tmp_path:
+            os.rmdir(deep)
+            deep = deep.parent

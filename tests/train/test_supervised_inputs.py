@@ -136,7 +136,7 @@ def test_the_trainer_is_fed_the_env_episodes_with_their_masks(tmp_path, monkeypa
         timesteps=2 * n_train * HORIZON,  # two epochs (fresh episodes in the second)
         seed=seed,
         hyperparams={"n_train_episodes": n_train, "batch_size": 3, "n_eval_episodes": 2,
-                     "hidden_size": 2},
+                     "hidden_size": 2, "fresh_data": True},
         env_kwargs={"horizon": HORIZON},
         device="cpu",
     )  # fmt: skip
