@@ -65,7 +65,7 @@ class RunFolderError(ObsGymError, ValueError):
             self.exit_status = 1
 
 
-class UntrustedRunError(ConfigError):
+class UntrustedRunError(RunFolderError):
     """A run folder that can only be read by unpickling: pass ``--trust-pickle`` to read it."""
 
 

@@ -312,21 +312,21 @@ def test_the_lock_is_released_when_its_holder_ends(tmp_path):
 _BLAS_PROBE = """
 import json, sys
 from threadpoolctl import threadpool_info
+import obsgym.datasets as datasets
 import train.sb3.train as trainer
-import train.supervised.train as sup
 
 def blas() -> int:
     return max(i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas")
 
 seen = {"outside": blas()}
-real_learn, real_validation = trainer.SB3Trainer.learn, sup._validation
+real_learn, real_episodes = trainer.SB3Trainer.learn, datasets.EpisodeSource.episodes
 def learn(*args, **kwargs):
     seen["sb3"] = blas()
     return real_learn(*args, **kwargs)
-def validation(*args, **kwargs):  # the supervised run's episode generation
+def episodes(*args, **kwargs):  # the supervised run's episode generation
     seen["supervised"] = blas()
-    return real_validation(*args, **kwargs)
-trainer.SB3Trainer.learn, sup._validation = learn, validation
+    return real_episodes(*args, **kwargs)
+trainer.SB3Trainer.learn, datasets.EpisodeSource.episodes = learn, episodes
 from train.cli import main
 root = sys.argv[1]
 assert main(["train", "--timesteps", "64", "--runs-dir", root, "--no-progress",

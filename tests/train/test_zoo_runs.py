@@ -115,12 +115,12 @@ def test_recurrent_run_under_zoo_name_ppo_lstm(zoo_runs):
 def test_normalised_observations_need_trust_pickle(zoo_runs):
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from train.sb3.checkpoint import RunFolderError
+    from train.errors import UntrustedRunError
     from train.sb3.vec_env import NativeVecEnv
 
     run = load_zoo_run(zoo_runs["normalized"])
     assert run.normalizer_path is not None and run.normalizer_path.name == "vecnormalize.pkl"
-    with pytest.raises(RunFolderError, match="pickled VecNormalize the model needs"):
+    with pytest.raises(UntrustedRunError, match="pickled VecNormalize the model needs"):
         run.normalizer()
     trusted = load_zoo_run(zoo_runs["normalized"], trust_pickle=True)
     env = NativeVecEnv(run.env_id, 1)
