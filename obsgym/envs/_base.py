@@ -48,6 +48,11 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
     metadata = {"render_modes": ["ansi", "rgb_array"], "render_fps": 10}  # noqa: RUF012
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
 
+    @classmethod
+    def _make_core(cls, scenario: Scenario, num_envs: int, **kwargs: Any) -> Any:
+        """The core of this kind for these keyword arguments (a kind may pick a variant)."""
+        return cls.core_class.make(scenario, num_envs, **kwargs)
+
     def __init__(
         self,
         scenario: Scenario | str | None = None,
@@ -66,7 +71,7 @@ class SingleEnvBase(gym.Env[NDArray[np.float32], NDArray[np.float32]]):
         self.render_mode = render_mode
         fields = ScenarioFields.pop(kwargs)
         self.scenario = fields.apply(scenario, require_unknowns=require_unknowns)
-        self.core = self.core_class.make(self.scenario, 1, **kwargs)
+        self.core = self._make_core(self.scenario, 1, **kwargs)
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon
         self.observation_space = spaces.Box(

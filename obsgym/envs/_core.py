@@ -29,11 +29,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.errors import DimensionError
-from baselines.validation import as_choice, as_positive_int
+from baselines.validation import as_positive_int
 from obsgym.envs._memory import require_memory
 from obsgym.envs._problem import EstimationProblem, References, require_horizon
 from obsgym.envs._uncertain import UncertainProblem
-from obsgym.envs.covariance import COVARIANCE_KWARGS, REWARDS
 from obsgym.scenarios import Episode, Scenario
 from obsgym.uncertain import UncertainScenario
 
@@ -689,36 +688,6 @@ class OneRowPath(_CoreBase):
 
 class EstimateCore(OneRowPath):
     """Batched estimate env: actions are normalised state estimates."""
-
-    @classmethod
-    def make(
-        cls,
-        scenario: Scenario,
-        num_envs: int,
-        *,
-        covariance: bool = False,
-        reward: str = "mse",
-        **kwargs: Any,
-    ) -> Any:
-        """This core, or :class:`~obsgym.envs._covariance_core.CovarianceEstimateCore`.
-
-        ``covariance=True`` makes the actions carry the covariance and allows
-        ``reward="nll"`` and the keywords of the parameterisation
-        (:mod:`obsgym.envs.covariance`).
-        """
-        if _check_flag("covariance", covariance):
-            from obsgym.envs._covariance_core import CovarianceEstimateCore
-
-            return CovarianceEstimateCore(scenario, num_envs, reward=reward, **kwargs)
-        if as_choice("reward", reward, REWARDS) != "mse":
-            raise ValueError(
-                f"reward={reward!r} needs covariance=True (the NLL scores the covariance the "
-                "action reports); got covariance=False"
-            )
-        extra = [name for name in COVARIANCE_KWARGS if name in kwargs]
-        if extra:
-            raise ValueError(f"{', '.join(extra)} need covariance=True; got covariance=False")
-        return cls(scenario, num_envs, **kwargs)
 
     def __init__(
         self, scenario: Scenario, num_envs: int, *, action_scale: float = 6.0, **kwargs: Any

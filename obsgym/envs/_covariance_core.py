@@ -20,10 +20,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from baselines.validation import as_choice
-from obsgym.envs._core import EstimateCore, OneRowPath
+from obsgym.envs._core import EstimateCore, OneRowPath, _check_flag
 from obsgym.envs._problem import References
 from obsgym.envs.covariance import (
     CORR_MAX,
+    COVARIANCE_KWARGS,
     REWARDS,
     STD_MAX,
     STD_MIN,
@@ -189,3 +190,30 @@ class CovarianceEstimateCore(EstimateCore):
         T = self.horizon
         obs = self._row_observations[k_next if k_next < T else T - 1].copy()
         return obs, reward, False, k_next >= T, info
+
+
+def make_estimate_core(
+    scenario: Scenario,
+    num_envs: int,
+    *,
+    covariance: bool = False,
+    reward: str = "mse",
+    **kwargs: Any,
+) -> EstimateCore:
+    """The core of an Estimate env: :class:`EstimateCore`, or :class:`CovarianceEstimateCore`.
+
+    ``covariance=True`` makes the actions carry the covariance and allows
+    ``reward="nll"`` and the keywords of the parameterisation
+    (:mod:`obsgym.envs.covariance`).
+    """
+    if _check_flag("covariance", covariance):
+        return CovarianceEstimateCore(scenario, num_envs, reward=reward, **kwargs)
+    if as_choice("reward", reward, REWARDS) != "mse":
+        raise ValueError(
+            f"reward={reward!r} needs covariance=True (the NLL scores the covariance the "
+            "action reports); got covariance=False"
+        )
+    extra = [name for name in COVARIANCE_KWARGS if name in kwargs]
+    if extra:
+        raise ValueError(f"{', '.join(extra)} need covariance=True; got covariance=False")
+    return EstimateCore(scenario, num_envs, **kwargs)

@@ -9,6 +9,8 @@ from numpy.typing import NDArray
 
 from obsgym.envs._base import SingleEnvBase
 from obsgym.envs._core import EstimateCore
+from obsgym.envs._covariance_core import make_estimate_core
+from obsgym.scenarios import Scenario
 
 __all__ = ["EstimateEnv"]
 
@@ -146,6 +148,11 @@ class EstimateEnv(SingleEnvBase):
     """
 
     core_class = EstimateCore
+
+    @classmethod
+    def _make_core(cls, scenario: Scenario, num_envs: int, **kwargs: Any) -> Any:
+        """:func:`~obsgym.envs._covariance_core.make_estimate_core` (``covariance=`` picks)."""
+        return make_estimate_core(scenario, num_envs, **kwargs)
 
     def estimate_to_action(self, x_hat: Any, P: Any = None) -> NDArray[np.float32]:
         """The action that makes the env score ``x_hat`` (n,) at the current step.

@@ -92,10 +92,12 @@ from baselines.errors import UnsupportedRenderModeError
 from baselines.validation import as_positive_int
 from obsgym.envs._base import SingleEnvBase, episode_trace
 from obsgym.envs._core import OBS_BOUND, EstimateCore, GainCore, check_action
+from obsgym.envs._covariance_core import make_estimate_core
 from obsgym.envs._problem import ScenarioFields
 from obsgym.envs.observer import GainLayout, ObserverStep, gain_layout, observer_step
 from obsgym.envs.render import blank_frame, draw_frame
 from obsgym.reference import available_estimators
+from obsgym.scenarios import Scenario
 
 __all__ = ["EstimateVectorEnv", "GainVectorEnv"]
 
@@ -157,6 +159,12 @@ def _sub_spec(spec: EnvSpec | None) -> EnvSpec | None:
 
 class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray[Any]]):
     core_class: ClassVar[type[EstimateCore] | type[GainCore]]
+
+    @classmethod
+    def _make_core(cls, scenario: Scenario, num_envs: int, **kwargs: Any) -> Any:
+        """The core of this kind for these keyword arguments (a kind may pick a variant)."""
+        return cls.core_class.make(scenario, num_envs, **kwargs)
+
     #: The per-row action encoder of the single env (``gain_to_action`` / ``estimate_to_action``).
     encoder_name: ClassVar[str]
 
@@ -190,7 +198,7 @@ class _VectorEnvBase(VectorEnv[NDArray[np.float32], NDArray[np.float32], NDArray
         if cap is not None and cap < sc.horizon:
             sc = sc.replace(horizon=cap)
         self.scenario = sc
-        self.core = self.core_class.make(sc, num_envs, **kwargs)
+        self.core = self._make_core(sc, num_envs, **kwargs)
         self.num_envs = self.core.num_envs
         self.n, self.m, self.p = self.core.n, self.core.m, self.core.p
         self.horizon = self.core.horizon
@@ -572,6 +580,11 @@ class EstimateVectorEnv(_VectorEnvBase):
 
     core_class = EstimateCore
     encoder_name = "estimate_to_action"
+
+    @classmethod
+    def _make_core(cls, scenario: Scenario, num_envs: int, **kwargs: Any) -> Any:
+        """:func:`~obsgym.envs._covariance_core.make_estimate_core` (``covariance=`` picks)."""
+        return make_estimate_core(scenario, num_envs, **kwargs)
 
     def _kind_attrs(self, i: int) -> dict[str, Any]:
         """``covariance``: whether the actions carry the covariance, as the single env says."""
