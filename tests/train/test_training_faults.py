@@ -358,9 +358,11 @@ def test_train_limits_blas_threads_unless_asked_otherwise(tmp_path, asked, expec
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     seen = json.loads(proc.stdout.strip().splitlines()[-1])
-    # OpenBLAS caps its pool at the machine's cores
-    assert seen["outside"] == min(2, os.cpu_count() or 1)
-    expected = min(expected, seen["outside"])
+    # OpenBLAS caps its pool at the cores this process may run on (its CPU affinity)
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert seen["outside"] == min(2, cores or 1)
+    # a limit obsgym sets applies up to the machine's cores (not only this process's affinity)
+    expected = min(expected, os.cpu_count() or 1)
     assert seen == {"outside": seen["outside"], "sb3": expected, "supervised": expected}
 
 

@@ -30,12 +30,13 @@ regenerates it; no number on it is typed by hand.
 from __future__ import annotations
 
 import datetime
+import json
 import math
 import os
 import platform
 import subprocess
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -71,8 +72,9 @@ from train.evaluation.runs import SavedRun
 from train.io import jsonable, slug, write_json, write_text
 
 __all__ = [
-    "MAX_TRAIN_TIME_S", "Answer", "Entry", "Leaderboard", "Provenance", "build_leaderboard",
-    "profile_figure", "provenance", "write_leaderboard",
+    "EPISODES_FILE", "MAX_TRAIN_TIME_S", "Answer", "Entry", "Leaderboard", "Provenance",
+    "build_leaderboard", "id_table", "learned_entries", "page_markdown", "profile_figure",
+    "provenance", "read_episodes", "read_leaderboard", "write_leaderboard",
 ]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
@@ -86,10 +88,14 @@ MAX_TRAIN_TIME_S = 1e8
 #: Why a run whose env kwargs change the scenario is left out.
 _CHANGES_SCENARIO = "its env kwargs change the scenario, so not the same episodes"
 
+#: The per-episode ratios of every row, beside ``leaderboard.json``: one array per id, shape
+#: ``(n_rows, n_episodes)``, its rows named in order by the JSON's ``episodes.rows``.
+EPISODES_FILE = "episodes.npz"
+
 #: Columns of the CSV file (the fields of :class:`Entry`).
 FIELDS = ("env_id", "entry", "kind", "statistic", "mse_db", "ci_low_db", "ci_high_db",
           "gap_closed", "to_bayes_db", "n_seeds", "seeds", "seed_mse_db", "train_time_s",
-          "scored_on", "description", "runs")  # fmt: skip
+          "scored_on", "description", "runs", "commands")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -122,6 +128,8 @@ class Entry:
     description : str
     runs : tuple of str
         The run folders of a learned entry.
+    commands : tuple of str
+        The ``obsgym train`` command of each run (its ``config.yml``), in the order of ``runs``.
     """
 
     env_id: str
@@ -140,6 +148,7 @@ class Entry:
     scored_on: str = ""
     description: str = ""
     runs: tuple[str, ...] = ()
+    commands: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -215,6 +224,9 @@ class Leaderboard:
         Run folders used with a value shown as unknown, and why.
     answers : tuple of Answer
         The summary row of each id, in the order of ``ids``.
+    episodes : tuple of (str, str, ndarray)
+        ``(env_id, row, ratios)``: each baseline's, bound's (by name) and run's (by folder)
+        per-episode ratios ``r_i``, shape ``(n_episodes,)``, that its row is computed from.
     """
 
     ids: tuple[str, ...]
@@ -225,6 +237,7 @@ class Leaderboard:
     skipped: tuple[tuple[str, str], ...] = field(default=())
     notes: tuple[tuple[str, str], ...] = field(default=())
     answers: tuple[Answer, ...] = field(default=())
+    episodes: tuple[tuple[str, str, FloatArray], ...] = field(default=(), repr=False)
 
     def rows_of(self, env_id: str) -> list[Entry]:
         """The rows of one id, best (lowest MSE dB) first."""
@@ -295,12 +308,27 @@ def train_time(run: SavedRun) -> tuple[float, str]:
 
 
 # ------------------------------------------------------------------- scoring
-def _entries(
+def learned_entries(
     scores: Scores, runs: dict[str, SavedRun], times: dict[str, float]
 ) -> tuple[list[Entry], dict[str, FloatArray]]:
     """The baseline and bound rows of ``scores``, and its agents grouped into learned entries.
 
-    Also returns each learned entry's per-episode ratios, shape ``(n_seeds, n_episodes)``.
+    Parameters
+    ----------
+    scores : Scores
+        One id's table; each ``agent`` row is named by its run folder.
+    runs : dict of str to SavedRun
+        The runs by folder (``algo``, ``config``, ``result``, ``path`` are read).
+    times : dict of str to float
+        Each run's training time (NaN: unknown).
+
+    Returns
+    -------
+    entries : list of Entry
+        The baseline and bound rows, then one learned row per (algorithm, configuration): the
+        IQM of its seeds' MSE dB with its stratified-bootstrap interval, and its gap closed.
+    ratios : dict of str to ndarray
+        Each learned entry's per-episode ratios, shape ``(n_seeds, n_episodes)``.
     """
     bound = scores.bound("mse")
     bound_db = bound.mse_db if bound is not None else math.nan
@@ -340,6 +368,7 @@ def _entries(
             train_time_s=float(np.mean(secs)) if all(map(math.isfinite, secs)) else math.nan,
             scored_on=items[0][2], description=f"{algo}, {steps} training steps per seed",
             runs=tuple(_shown(it[0].path) for it in items),
+            commands=tuple(it[0].config.command or "" for it in items),
         ))  # fmt: skip
     return out, ratios
 
@@ -431,6 +460,7 @@ def build_leaderboard(
 
     rows: list[Entry] = []
     answers: list[Answer] = []
+    episodes: list[tuple[str, str, FloatArray]] = []
     cache: dict[Any, Any] = {}
     for env_id in ids:
         mine = []
@@ -442,13 +472,15 @@ def build_leaderboard(
         if progress is not None:
             progress(f"{env_id}: baselines and {len(mine)} run(s)")
         scores = score_id(env_id, n_episodes, seed, candidates=mine, cache=cache, skip=skip)
-        entries, ratios = _entries(scores, by_name, times)
+        entries, ratios = learned_entries(scores, by_name, times)
         rows += entries
         answers.append(_answer(scores, entries, ratios))
+        episodes += [(env_id, r.name if r.kind != "agent" else _shown(r.name), r.ratios)
+                     for r in scores.rows if r.kind != "yours"]  # fmt: skip
     left += [(_shown(run.path), f"its id {run.env_id} is not among the ids of the leaderboard")
              for run in runs if run.env_id not in ids]  # fmt: skip
     return Leaderboard(ids, tuple(rows), n_episodes, seed, provenance(command), tuple(left),
-                       tuple(notes), tuple(answers))  # fmt: skip
+                       tuple(notes), tuple(answers), tuple(episodes))  # fmt: skip
 
 
 # ------------------------------------------------------------------- writing
@@ -535,6 +567,39 @@ def _answers(board: Leaderboard, profile: str | None) -> list[str]:
     return [*lines, ""]
 
 
+def id_table(board: Leaderboard, env_id: str) -> list[str]:
+    """The Markdown table of one id's rows, best first (the leaderboard's and the env pages')."""
+    rows = board.rows_of(env_id)
+    gap = any(math.isfinite(r.gap_closed) for r in rows)
+    bayes = any(math.isfinite(r.to_bayes_db) for r in rows)
+    head = ["entry", "kind", "MSE dB", "95 % interval"]
+    head += (["gap closed"] if gap else []) + (["gap to Bayes dB"] if bayes else [])
+    head += ["seeds", "training time"]
+    on = sorted({r.scored_on for r in rows if r.kind != LEARNED and r.scored_on != env_id})
+    lines = []
+    if on:
+        lines += [f"Baselines and bounds scored on {', '.join(md(o) for o in on)} (the same "
+                  "episodes).", ""]  # fmt: skip
+    lines += ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    for r in rows:
+        cells = [md(r.entry), r.kind, fmt(r.mse_db), _interval(r)]
+        cells += [fmt_percent(r.gap_closed)] if gap else []
+        cells += [fmt(r.to_bayes_db) if math.isfinite(r.to_bayes_db) else ""] if bayes else []
+        cells.append(str(r.n_seeds) if r.kind == LEARNED else "")
+        cells.append(fmt_time(r.train_time_s) if math.isfinite(r.train_time_s) else "")
+        lines.append("| " + " | ".join(cells) + " |")
+    learned = [r for r in rows if r.kind == LEARNED]
+    if not learned:
+        lines += ["", "No learned entry was found for this id."]
+    elif any(c for r in learned for c in r.commands):
+        lines += ["", "The learned entries' runs, each trained by its command:", ""]
+        blocks = [fenced(f"{c}  # {run}") for r in learned for run, c in zip(r.runs, r.commands)
+                  if c]  # fmt: skip
+        fence = max((b[0] for b in blocks), key=len)  # each line escaped; one fence for all
+        lines += [fence + "console", *(b[1] for b in blocks), fence]
+    return lines
+
+
 def _page(
     board: Leaderboard, data_dir: str, charts: dict[str, str], profile: str | None = None
 ) -> list[str]:
@@ -571,32 +636,24 @@ def _page(
         *(_answers(board, profile) if board.answers else []),
     ]
     for env_id in board.ids:
-        rows = board.rows_of(env_id)
-        gap = any(math.isfinite(r.gap_closed) for r in rows)
-        bayes = any(math.isfinite(r.to_bayes_db) for r in rows)
-        head = ["entry", "kind", "MSE dB", "95 % interval"]
-        head += (["gap closed"] if gap else []) + (["gap to Bayes dB"] if bayes else [])
-        head += ["seeds", "training time"]
-        on = sorted({r.scored_on for r in rows if r.kind != LEARNED and r.scored_on != env_id})
-        lines += [f"## {md(env_id)}", ""]
-        if on:
-            lines += [f"Baselines and bounds scored on {', '.join(md(o) for o in on)} (the same "
-                      "episodes).", ""]  # fmt: skip
-        lines += ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-        for r in rows:
-            cells = [md(r.entry), r.kind, fmt(r.mse_db), _interval(r)]
-            cells += [fmt_percent(r.gap_closed)] if gap else []
-            cells += [fmt(r.to_bayes_db) if math.isfinite(r.to_bayes_db) else ""] if bayes else []
-            cells.append(str(r.n_seeds) if r.kind == LEARNED else "")
-            cells.append(fmt_time(r.train_time_s) if math.isfinite(r.train_time_s) else "")
-            lines.append("| " + " | ".join(cells) + " |")
-        if not any(r.kind == LEARNED for r in rows):
-            lines += ["", "No learned entry was found for this id."]
-        lines += ["", f"![{md(env_id)}]({md(charts[env_id])})", ""]
+        lines += [f"## {md(env_id)}", "", *id_table(board, env_id), "",
+                  f"![{md(env_id)}]({md(charts[env_id])})", ""]  # fmt: skip
     for title, items in (("Runs left out", board.skipped), ("Notes", board.notes)):
         if items:
             lines += [f"## {title}", "", *(f"- {md(path)}: {md(why)}" for path, why in items), ""]
     return lines
+
+
+def page_markdown(board: Leaderboard, name: str = "leaderboard") -> str:
+    """The page :func:`write_leaderboard` writes as ``<name>.md``: a function of ``board`` only.
+
+    Its charts are ``<name>/<id slug>.png`` and, when an id has a learned entry,
+    ``<name>/profile.png``; so a board read back from its JSON (:func:`read_leaderboard`) gives
+    the committed page again, byte for byte.
+    """
+    charts = {env_id: f"{name}/{slug(env_id)}.png" for env_id in board.ids}
+    profile = f"{name}/profile.png" if any(a.seed_to_bound_db for a in board.answers) else None
+    return "\n".join(_page(board, name, charts, profile)) + "\n"
 
 
 def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "leaderboard") -> Path:
@@ -611,15 +668,12 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
     data = out / name
     try:
         data.mkdir(parents=True, exist_ok=True)
-        charts = {}
         for env_id in board.ids:
             bars = [Bar(r.entry, r.kind, r.mse_db, r.ci_low_db, r.ci_high_db)
                     for r in board.rows_of(env_id)]  # fmt: skip
-            file = bar_chart(bars, f"{env_id} ({board.n_episodes} episodes)",
-                             data / f"{slug(env_id)}.png")  # fmt: skip
-            charts[env_id] = f"{name}/{file}"
-        drawn = profile_figure(board.answers, data / "profile.png")
-        profile = f"{name}/{drawn}" if drawn else None
+            bar_chart(bars, f"{env_id} ({board.n_episodes} episodes)",
+                      data / f"{slug(env_id)}.png")  # fmt: skip
+        profile_figure(board.answers, data / "profile.png")
         flat = [{k: " ".join(map(str, v)) if isinstance(v, tuple) else v
                  for k, v in asdict(r).items()} for r in board.rows]  # fmt: skip
         write_csv(data / "leaderboard.csv", flat, FIELDS)
@@ -631,11 +685,125 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
             "notes": [{"path": p, "reason": why} for p, why in board.notes],
             "answers": [asdict(a) for a in board.answers],
         }  # fmt: skip
+        if board.episodes:
+            labels = {env_id: [row for e, row, _ in board.episodes if e == env_id]
+                      for env_id in board.ids}  # fmt: skip
+            doc["episodes"] = {"file": EPISODES_FILE, "rows": labels}
+            arrays: dict[str, Any] = {
+                slug(env_id): np.stack([r for e, _, r in board.episodes if e == env_id])
+                for env_id in board.ids if labels[env_id]
+            }  # fmt: skip
+            with open(data / EPISODES_FILE, "wb") as fh:
+                np.savez_compressed(fh, **arrays)
         write_json(data / "leaderboard.json", jsonable(doc))
         page = out / f"{name}.md"
-        write_text(page, "\n".join(_page(board, name, charts, profile)) + "\n")
+        write_text(page, page_markdown(board, name))
     except OSError as err:
         where = err.filename or str(out)
         raise ConfigError(f"the leaderboard must be writable at {where}; "
                           f"got {err.strerror or err}") from None  # fmt: skip
     return page
+
+
+# ------------------------------------------------------------------- reading
+def _number(v: Any) -> float:
+    """A float of the JSON file: ``None`` is NaN, ``"inf"`` and ``"-inf"`` infinities."""
+    if v is None:
+        return math.nan
+    if v in ("inf", "-inf") or (isinstance(v, (int, float)) and not isinstance(v, bool)):
+        return float(v)
+    raise TypeError(f"a number, null, 'inf' or '-inf'; got {v!r}")
+
+
+#: How a JSON value becomes a field of a given annotation.
+_CONVERT: dict[str, Callable[[Any], Any]] = {"float": _number, "int": int, "str": str}
+
+
+def _revive(cls: Any, item: Any, where: str) -> Any:
+    """An :class:`Entry`, :class:`Answer` or :class:`Provenance` from its JSON object."""
+    if not isinstance(item, dict):
+        raise ConfigError(f"{where} must be a JSON object; got {type(item).__name__}")
+    kw: dict[str, Any] = {}
+    for f in fields(cls):
+        if f.name not in item:
+            raise ConfigError(f"{where} must have the key {f.name!r}; it has "
+                              f"{', '.join(map(repr, item)) or 'none'}")  # fmt: skip
+        v, kind = item[f.name], str(f.type)
+        try:
+            if kind.startswith("tuple["):
+                each = _CONVERT[kind[6:].split(",")[0]]
+                kw[f.name] = tuple(each(x) for x in v)
+            else:
+                kw[f.name] = _CONVERT[kind](v)
+        except (TypeError, ValueError) as err:
+            raise ConfigError(f"{where}.{f.name} must be of type {kind}; got {v!r} ({err})") \
+                from None
+    return cls(**kw)
+
+
+def read_episodes(path: str | Path) -> dict[str, dict[str, FloatArray]]:
+    """The per-episode ratios saved beside ``leaderboard.json``: ``{env_id: {row: r_i}}``.
+
+    A row is a baseline's or bound's name or a run's folder; ``r_i`` has shape
+    ``(n_episodes,)``, episode ``i`` being ``reset(seed=seed + i)``.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file if it or its ratios are missing or do not match.
+    """
+    path = Path(path)
+    board = read_leaderboard(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+        labels = doc["episodes"]["rows"]
+        with np.load(path.parent / doc["episodes"]["file"], allow_pickle=False) as npz:
+            arrays = {env_id: npz[slug(env_id)] for env_id in board.ids if labels.get(env_id)}
+    except (OSError, ValueError, KeyError, TypeError) as err:
+        raise ConfigError(f"the per-episode ratios of {path} must be readable; got {err!r}") \
+            from None
+    out = {}
+    for env_id, a in arrays.items():
+        if a.shape != (len(labels[env_id]), board.n_episodes):
+            raise ConfigError(f"the ratios of {env_id} in {path.parent} must have shape "
+                              f"({len(labels[env_id])}, {board.n_episodes}); got {a.shape}")
+        out[env_id] = {row: a[i].astype(np.float64) for i, row in enumerate(labels[env_id])}
+    return out
+
+
+def read_leaderboard(path: str | Path) -> Leaderboard:
+    """The :class:`Leaderboard` a :func:`write_leaderboard` call saved as ``leaderboard.json``.
+
+    Parameters
+    ----------
+    path : path
+        ``<out>/<name>/leaderboard.json``.
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file if it is missing, not JSON, or not a leaderboard's data.
+    """
+    path = Path(path)
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as err:
+        raise ConfigError(f"the leaderboard data must be a readable JSON file at {path}; "
+                          f"got {err}") from None  # fmt: skip
+    if not isinstance(doc, dict):
+        raise ConfigError(f"{path} must hold a JSON object; got {type(doc).__name__}")
+    missing = [k for k in ("provenance", "ids", "n_episodes", "seed", "rows", "answers")
+               if k not in doc]  # fmt: skip
+    if missing:
+        raise ConfigError(f"{path} must have the keys {', '.join(missing)}: it is not the data "
+                          "of obsgym leaderboard")  # fmt: skip
+    return Leaderboard(
+        ids=tuple(str(i) for i in doc["ids"]),
+        rows=tuple(_revive(Entry, r, f"{path}: rows[{i}]") for i, r in enumerate(doc["rows"])),
+        n_episodes=int(doc["n_episodes"]), seed=int(doc["seed"]),
+        provenance=_revive(Provenance, doc["provenance"], f"{path}: provenance"),
+        skipped=tuple((str(d["path"]), str(d["reason"])) for d in doc.get("skipped", ())),
+        notes=tuple((str(d["path"]), str(d["reason"])) for d in doc.get("notes", ())),
+        answers=tuple(_revive(Answer, a, f"{path}: answers[{i}]")
+                      for i, a in enumerate(doc["answers"])),
+    )  # fmt: skip
