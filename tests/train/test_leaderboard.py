@@ -20,10 +20,12 @@ import pytest
 
 import obsgym
 from train.cli import main
+from train.errors import ConfigError
 from train.evaluation.aggregate import iqm, stratified_bootstrap_ci
 from train.evaluation.engine import score_id
 from train.evaluation.evaluate import agent_candidate
 from train.evaluation.improvement import verdict
+from train.evaluation.leaderboard import episode_ratios, page_markdown, read_leaderboard
 from train.evaluation.render import fmt
 from train.evaluation.report import run_report
 from train.evaluation.runs import load_run
@@ -184,6 +186,41 @@ def test_the_answer_row_is_its_closed_form(tiny: dict[str, Path]) -> None:
     assert all(f"| {env_id} |" in summary for env_id in data["ids"])
     assert (out / "leaderboard" / "profile.png").stat().st_size > 1000
     assert "](leaderboard/profile.png)" in summary
+
+
+def test_the_page_and_its_episodes_read_back_from_its_data(tiny: dict[str, Path]) -> None:
+    out = tiny["root"] / "docs"
+    data = out / "leaderboard" / "leaderboard.json"
+    board = read_leaderboard(data)
+    assert page_markdown(board) == (out / "leaderboard.md").read_text(encoding="utf-8")
+    ratios = episode_ratios(board)
+    assert set(ratios) == set(board.ids)
+    for r in board.rows:
+        got = [ratios[r.env_id][run] for run in r.runs] if r.runs else [ratios[r.env_id][r.entry]]
+        dbs = [10 * np.log10(np.mean(v)) if np.all(np.isfinite(v)) else np.inf for v in got]
+        assert all(v.shape == (EPISODES,) for v in got)
+        want = r.seed_mse_db if r.runs else (r.mse_db,)
+        assert dbs == pytest.approx(list(want), abs=1e-9), (r.env_id, r.entry)
+    # a damaged file is one line naming it and what is wrong
+    doc = json.loads(data.read_text(encoding="utf-8"))
+    for damage, message in (
+        (lambda d: d.pop("rows"), "must have the keys rows"),
+        (lambda d: d["rows"][0].pop("mse_db"), "must have the key 'mse_db'"),
+        (lambda d: d["rows"][0].update(mse_db="high"), "mse_db must be of type float"),
+        (lambda d: d["episodes"].update(file="gone.npz"), "per-episode ratios"),
+    ):
+        bad = json.loads(json.dumps(doc))
+        damage(bad)
+        copy = tiny["root"] / "damaged" / "leaderboard.json"
+        copy.parent.mkdir(exist_ok=True)
+        shutil.copy(data.parent / "episodes.npz", copy.parent / "episodes.npz")
+        copy.write_text(json.dumps(bad), encoding="utf-8")
+        with pytest.raises(ConfigError, match=re.escape(message)) as err:
+            read_leaderboard(copy)
+        assert "\n" not in str(err.value) and str(copy) in str(err.value)
+    (tiny["root"] / "damaged" / "leaderboard.json").write_text("{", encoding="utf-8")
+    with pytest.raises(ConfigError, match="readable JSON file"):
+        read_leaderboard(tiny["root"] / "damaged" / "leaderboard.json")
 
 
 def test_bad_inputs_are_one_line(tiny: dict[str, Path], capsys: pytest.CaptureFixture[str]) -> None:

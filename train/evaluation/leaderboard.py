@@ -73,8 +73,8 @@ from train.io import jsonable, slug, write_json, write_text
 
 __all__ = [
     "EPISODES_FILE", "MAX_TRAIN_TIME_S", "Answer", "Entry", "Leaderboard", "Provenance",
-    "build_leaderboard", "id_table", "learned_entries", "page_markdown", "profile_figure",
-    "provenance", "read_episodes", "read_leaderboard", "write_leaderboard",
+    "build_leaderboard", "episode_ratios", "id_table", "learned_entries", "page_markdown",
+    "profile_figure", "provenance", "read_leaderboard", "write_leaderboard",
 ]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
@@ -617,7 +617,10 @@ def _page(
         f"- machine: {md(p.machine)}, {p.cores} core(s), {md(p.cpu_model)}; Python {md(p.python)}",
         f"- date: {md(p.date)}",
         f"- data: [leaderboard.csv]({md(data_dir)}/leaderboard.csv), "
-        f"[leaderboard.json]({md(data_dir)}/leaderboard.json)",
+        f"[leaderboard.json]({md(data_dir)}/leaderboard.json)"
+        + (f", and every row's per-episode ratios `r_i`: [{EPISODES_FILE}]"
+           f"({md(data_dir)}/{EPISODES_FILE}) (one array per id, its rows named in the JSON's "
+           "`episodes`)" if board.episodes else ""),
         "",
         f"Every row of an id is scored on the same {board.n_episodes} report episodes "
         f"(episode i is `reset(seed={board.seed} + i)`, seeds {board.seed}..{last}) by the "
@@ -741,38 +744,39 @@ def _revive(cls: Any, item: Any, where: str) -> Any:
     return cls(**kw)
 
 
-def read_episodes(path: str | Path) -> dict[str, dict[str, FloatArray]]:
-    """The per-episode ratios saved beside ``leaderboard.json``: ``{env_id: {row: r_i}}``.
-
-    A row is a baseline's or bound's name or a run's folder; ``r_i`` has shape
-    ``(n_episodes,)``, episode ``i`` being ``reset(seed=seed + i)``.
-
-    Raises
-    ------
-    ConfigError
-        One line naming the file if it or its ratios are missing or do not match.
-    """
-    path = Path(path)
-    board = read_leaderboard(path)
+def _read_episodes(doc: dict[str, Any], path: Path, ids: tuple[str, ...], n_episodes: int
+                   ) -> tuple[tuple[str, str, FloatArray], ...]:  # fmt: skip
+    """The ``episodes`` of a :class:`Leaderboard` from the arrays saved beside its JSON."""
+    if "episodes" not in doc:
+        return ()
     try:
-        doc = json.loads(path.read_text(encoding="utf-8"))
-        labels = doc["episodes"]["rows"]
-        with np.load(path.parent / doc["episodes"]["file"], allow_pickle=False) as npz:
-            arrays = {env_id: npz[slug(env_id)] for env_id in board.ids if labels.get(env_id)}
-    except (OSError, ValueError, KeyError, TypeError) as err:
+        labels, file = doc["episodes"]["rows"], doc["episodes"]["file"]
+        with np.load(path.parent / Path(file).name, allow_pickle=False) as npz:
+            arrays = {env_id: npz[slug(env_id)] for env_id in ids if labels.get(env_id)}
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         raise ConfigError(f"the per-episode ratios of {path} must be readable; got {err!r}") \
             from None
-    out = {}
+    out = []
     for env_id, a in arrays.items():
-        if a.shape != (len(labels[env_id]), board.n_episodes):
-            raise ConfigError(f"the ratios of {env_id} in {path.parent} must have shape "
-                              f"({len(labels[env_id])}, {board.n_episodes}); got {a.shape}")
-        out[env_id] = {row: a[i].astype(np.float64) for i, row in enumerate(labels[env_id])}
+        if a.shape != (len(labels[env_id]), n_episodes):
+            raise ConfigError(f"the ratios of {env_id} beside {path} must have shape "
+                              f"({len(labels[env_id])}, {n_episodes}); got {a.shape}")
+        out += [(env_id, str(row), a[i].astype(np.float64)) for i, row in enumerate(labels[env_id])]
+    return tuple(out)
+
+
+def episode_ratios(board: Leaderboard) -> dict[str, dict[str, FloatArray]]:
+    """``{env_id: {row: r_i}}``: a baseline's or bound's name, or a run's folder, to its ratios."""
+    out: dict[str, dict[str, FloatArray]] = {}
+    for env_id, row, ratios in board.episodes:
+        out.setdefault(env_id, {})[row] = ratios
     return out
 
 
 def read_leaderboard(path: str | Path) -> Leaderboard:
     """The :class:`Leaderboard` a :func:`write_leaderboard` call saved as ``leaderboard.json``.
+
+    Its per-episode ratios (``episodes.npz`` beside it) come back as :attr:`Leaderboard.episodes`.
 
     Parameters
     ----------
@@ -797,13 +801,15 @@ def read_leaderboard(path: str | Path) -> Leaderboard:
     if missing:
         raise ConfigError(f"{path} must have the keys {', '.join(missing)}: it is not the data "
                           "of obsgym leaderboard")  # fmt: skip
+    ids, n_episodes = tuple(str(i) for i in doc["ids"]), int(doc["n_episodes"])
     return Leaderboard(
-        ids=tuple(str(i) for i in doc["ids"]),
+        ids=ids,
         rows=tuple(_revive(Entry, r, f"{path}: rows[{i}]") for i, r in enumerate(doc["rows"])),
-        n_episodes=int(doc["n_episodes"]), seed=int(doc["seed"]),
+        n_episodes=n_episodes, seed=int(doc["seed"]),
         provenance=_revive(Provenance, doc["provenance"], f"{path}: provenance"),
         skipped=tuple((str(d["path"]), str(d["reason"])) for d in doc.get("skipped", ())),
         notes=tuple((str(d["path"]), str(d["reason"])) for d in doc.get("notes", ())),
         answers=tuple(_revive(Answer, a, f"{path}: answers[{i}]")
                       for i, a in enumerate(doc["answers"])),
+        episodes=_read_episodes(doc, path, ids, n_episodes),
     )  # fmt: skip
