@@ -7,10 +7,14 @@ Markers in the Markdown sources are replaced when a page is built:
 - ``<!-- obsgym:model FAMILY -->``: the nominal model of the family's scenario;
 - ``<!-- obsgym:figure FAMILY -->``: one episode drawn from the env
   (``docs/gen_figures.py``), added to the site as ``envs/img/<family>.png``;
-- ``<!-- obsgym:scores FAMILY -->``: every applicable baseline and bound on the family's
-  Estimate id, as ``obsgym score --env ID --episodes N`` prints it (the table of the
-  scoring engine, :func:`train.evaluation.engine.score_id`);
-- ``<!-- obsgym:ids -->``: the table of every registered id (``obsgym list --markdown``).
+- ``<!-- obsgym:scores FAMILY -->``: per id of the family, its table of the committed
+  leaderboard data (``docs/leaderboard/leaderboard.json``, written by the command named on the
+  leaderboard page): every baseline, bound and learned entry, with the very numbers of the
+  leaderboard page; nothing is scored at build time;
+- ``<!-- obsgym:ids -->``: the table of every registered id (``obsgym list --markdown``);
+- ``<!-- obsgym:entries -->``: per learned entry of the committed leaderboard, its seeds, IQM,
+  budget, training time and how many of its seeds' learning curves converged
+  (:func:`converged`), from the run folders under ``agents/``.
 
 The leaderboard page ``docs/leaderboard.md`` (written by ``obsgym leaderboard``) joins
 the navigation when it exists. The site carries its own math renderer: MathJax 3's files,
@@ -19,16 +23,17 @@ are copied to ``assets/mathjax/``, so equations render without a network.
 
 Each generated figure and score table is logged as it is made (mkdocs' ``INFO`` lines).
 
-``OBSGYM_DOCS_EPISODES`` sets ``N`` (default 1000, the episodes of every command). A registered id
-whose family has no page, or a marker naming an unknown family, fails the build.
+A registered id whose family has no page or is missing from the leaderboard data, or a marker
+naming an unknown family, fails the build.
 """
 
 from __future__ import annotations
 
 import contextlib
 import io
+import json
 import logging
-import os
+import math
 import re
 import sys
 import time
@@ -39,7 +44,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 import gen_figures
 
-MARKER = re.compile(r"<!-- obsgym:(facts|model|figure|scores|ids)(?: (\w+))? -->")
+#: The repository: its committed agents (``agents/``) are the leaderboard's learned entries.
+REPO = Path(__file__).resolve().parents[1]
+
+#: The committed leaderboard data the env pages' score tables are read from.
+LEADERBOARD_DATA = REPO / "docs" / "leaderboard" / "leaderboard.json"
+
+MARKER = re.compile(r"<!-- obsgym:(facts|model|figure|scores|ids|entries)(?: (\w+))? -->")
 
 #: Where the site serves MathJax from (``extra_javascript`` of ``mkdocs.yml`` names its entry).
 MATHJAX_DIR = "assets/mathjax"
@@ -87,13 +98,6 @@ def mathjax_files() -> dict[str, Path]:
     return out
 
 
-def _episodes() -> int:
-    text = os.environ.get("OBSGYM_DOCS_EPISODES", "1000")
-    if not text.isdigit() or int(text) < 2:
-        raise ValueError(f"OBSGYM_DOCS_EPISODES must be an integer >= 2; got {text!r}")
-    return int(text)
-
-
 def _family(name: str | None) -> gen_figures.Family:
     for fam in gen_figures.FAMILIES:
         if fam.title == name:
@@ -112,24 +116,65 @@ def _ids_table() -> str:
 
 
 def _scores(fam: gen_figures.Family) -> str:
-    from train.evaluation.score import score
+    """The family's tables of the committed leaderboard data: the page's own numbers."""
+    from train.evaluation.leaderboard import id_table, read_leaderboard
 
-    n = _episodes()
-    parts = []
-    for env_id in gen_figures.family_ids(fam):
-        if "Estimate" not in env_id:
-            continue
-        t0 = time.perf_counter()
-        table = score(None, env_id, n_episodes=n)
-        log.info(
-            "obsgym: scored the baselines on %s (%d episodes) in %.1f s",
-            env_id,
-            n,
-            time.perf_counter() - t0,
-        )
-        command = f"obsgym score --env {env_id} --episodes {n}"
-        parts.append(f"```console\n{command}\n```\n\n{table.to_markdown()}\n")
+    board = read_leaderboard(LEADERBOARD_DATA)
+    ids = [env_id for env_id in gen_figures.family_ids(fam) if env_id in board.ids]
+    missing = sorted(set(gen_figures.family_ids(fam)) - set(ids))
+    if missing:
+        raise ValueError(f"{LEADERBOARD_DATA} must score every id of the {fam.title} family; "
+                         f"it lacks {', '.join(missing)}: regenerate the leaderboard")
+    last = board.seed + board.n_episodes - 1
+    parts = [
+        f"From the [leaderboard](../leaderboard.md), on {board.n_episodes} report episodes "
+        f"(seeds {board.seed}..{last}), by this command:\n\n```console\n"
+        f"{board.provenance.command}\n```\n"
+    ]
+    for env_id in ids:
+        parts.append(f"### {env_id}\n\n" + "\n".join(id_table(board, env_id)) + "\n")
+    log.info("obsgym: score tables of %s from %s", fam.title, LEADERBOARD_DATA.name)
     return "\n".join(parts)
+
+
+def converged(history: list[dict[str, Any]]) -> bool:
+    """A learning curve converged: its last validation lies in the previous one's 95 % CI."""
+    if len(history) < 2:
+        return False
+    def number(v: Any) -> float:  # the JSON writes NaN as null and infinities as "inf"
+        return math.nan if v is None else float(v)
+
+    last, before = history[-1], history[-2]
+    return number(before["ci_low_db"]) <= number(last["mse_db"]) <= number(before["ci_high_db"])
+
+
+def _entries() -> str:
+    """The evidence of every learned entry of the committed leaderboard, one row each."""
+    from train.evaluation.leaderboard import LEARNED, read_leaderboard
+    from train.evaluation.render import fmt, fmt_interval, fmt_time, md
+
+    board = read_leaderboard(LEADERBOARD_DATA)
+    lines = [
+        "| id | entry | seeds | MSE dB (IQM) | 95 % interval | steps per seed "
+        "| training time per seed | converged seeds |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in board.rows:
+        if r.kind != LEARNED:
+            continue
+        runs = [REPO / run for run in r.runs]
+        histories = [json.loads((run / "eval_history.json").read_text(encoding="utf-8"))
+                     for run in runs]  # fmt: skip
+        steps = sorted({json.loads((run / "result.json").read_text(encoding="utf-8"))["timesteps"]
+                        for run in runs})  # fmt: skip
+        shown_steps = f"{steps[0]:,}" if len(steps) == 1 else f"{steps[0]:,} to {steps[-1]:,}"
+        lines.append(
+            f"| {md(r.env_id)} | {md(r.entry)} | {r.n_seeds} | {fmt(r.mse_db)} "
+            f"| {fmt_interval(r.ci_low_db, r.ci_high_db)} | {shown_steps} "
+            f"| {fmt_time(r.train_time_s)} | {sum(map(converged, histories))} of {r.n_seeds} |"
+        )
+    log.info("obsgym: the learned entries' evidence from %s", LEADERBOARD_DATA.name)
+    return "\n".join(lines) + "\n"
 
 
 def _figure(fam: gen_figures.Family) -> str:
@@ -191,6 +236,8 @@ def on_page_markdown(markdown: str, page: Any, config: Any, files: Any) -> str:
         kind, name = match.group(1), match.group(2)
         if kind == "ids":
             return _ids_table()
+        if kind == "entries":
+            return _entries()
         fam = _family(name)
         if kind == "facts":
             return gen_figures.facts_table(fam)

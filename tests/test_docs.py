@@ -14,15 +14,19 @@ unless ``OBSGYM_REQUIRE_BROWSER=1`` (as CI sets it) makes them fail.
 from __future__ import annotations
 
 import importlib
+import json
+import math
 import os
 import re
 import subprocess
 import sys
+from html import escape as html_escape
 from pathlib import Path
 
 import pytest
 
 import obsgym
+from train.evaluation.render import fmt
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -47,7 +51,7 @@ def _pages() -> list[Path]:
 def built(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
     """The site built by ``mkdocs build --strict``, and what the build logged."""
     out = tmp_path_factory.mktemp("site")
-    env = {**os.environ, "OBSGYM_DOCS_EPISODES": "20", "MPLBACKEND": "Agg"}
+    env = {**os.environ, "MPLBACKEND": "Agg"}
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT), env.get("PYTHONPATH", "")])
     proc = subprocess.run(
         [sys.executable, "-m", "mkdocs", "build", "--strict", "--site-dir", str(out)],
@@ -76,8 +80,8 @@ def test_the_build_logs_each_figure_and_score_table_as_it_makes_them(
     at = [log.index(f"obsgym: figure {i}/{total} envs/img/{fam.slug}.png drawn in ")
           for i, fam in enumerate(gen_figures.FAMILIES, start=1)]  # fmt: skip
     assert at == sorted(at)
-    for env_id in (i for i in obsgym.env_ids() if "Estimate" in i):
-        assert f"obsgym: scored the baselines on {env_id} (20 episodes) in " in log, env_id
+    for fam in gen_figures.FAMILIES:
+        assert f"obsgym: score tables of {fam.title} from leaderboard.json" in log, fam.title
     assert "obsgym: MathJax 3 served from assets/mathjax/" in log
 
 
@@ -94,6 +98,19 @@ def test_the_site_builds_strictly_with_every_page(site: Path) -> None:
     assert not (site / "hooks.py").exists() and not (site / "gen_figures.py").exists()
 
 
+#: The committed leaderboard data the env pages' tables come from.
+BOARD = json.loads((DOCS / "leaderboard" / "leaderboard.json").read_text(encoding="utf-8"))
+
+
+def _anchor(env_id: str) -> str:
+    """The id mkdocs gives the heading ``### <env_id>``."""
+    return re.sub(r"[^\w\- ]", "", env_id.lower()).replace(" ", "-")
+
+
+def _number(v: object) -> float:
+    return math.nan if v is None else float(v)  # type: ignore[arg-type]
+
+
 @pytest.mark.slow
 def test_every_id_has_its_env_page_with_figure_and_scores(site: Path) -> None:
     for env_id in obsgym.env_ids():
@@ -103,8 +120,15 @@ def test_every_id_has_its_env_page_with_figure_and_scores(site: Path) -> None:
         png = site / "envs" / "img" / f"{fam.slug}.png"
         assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
         assert f"img/{fam.slug}.png" in html
-        if "Estimate" in env_id:
-            assert f"obsgym score --env {env_id} --episodes 20" in html
+        # its score table is the committed leaderboard's: every row with its number
+        section = html[html.index(f'id="{_anchor(env_id)}"'):]
+        section = section[: section.find("<h3", 1) if "<h3" in section[1:] else len(section)]
+        rows = [r for r in BOARD["rows"] if r["env_id"] == env_id]
+        assert any(r["kind"] == "baseline" for r in rows), env_id
+        for r in rows:
+            assert f"<td>{html_escape(r['entry'])}</td>" in section, (env_id, r["entry"])
+            assert f"<td>{fmt(_number(r['mse_db']))}</td>" in section, (env_id, r["entry"])
+        assert BOARD["provenance"]["command"] in html
         assert "kalman_oracle" in html if "Mismatch" in env_id else True
     for section in (
         "Action space",
@@ -169,6 +193,31 @@ def test_an_id_without_its_family_page_or_a_bad_marker_fails_the_build() -> None
         hooks.on_files(NoPages(), None)
     with pytest.raises(ValueError, match="an obsgym marker must name a family"):
         hooks.on_page_markdown("<!-- obsgym:figure Nope -->", None, None, None)
+
+
+def test_a_learning_curve_converged_when_its_last_point_is_in_the_one_before() -> None:
+    import hooks
+
+    def point(db: float, lo: float, hi: float) -> dict[str, float]:
+        return {"mse_db": db, "ci_low_db": lo, "ci_high_db": hi}
+
+    assert hooks.converged([point(3.0, 2.0, 4.0), point(1.0, 0.0, 2.0), point(0.9, 0.5, 1.3)])
+    assert not hooks.converged([point(1.0, 0.9, 1.1), point(0.5, 0.4, 0.6)])  # still falling
+    assert not hooks.converged([point(1.0, 0.0, 2.0)])  # one point is no curve
+    diverged = {"mse_db": "inf", "ci_low_db": "inf", "ci_high_db": "inf"}  # as the JSON has it
+    assert not hooks.converged([point(1.0, 0.0, 2.0), diverged])
+    assert not hooks.converged([diverged, point(1.0, 0.0, 2.0)])
+
+
+@pytest.mark.slow
+def test_the_learned_page_gives_every_entry_of_the_leaderboard(site: Path) -> None:
+    html = (site / "learned" / "index.html").read_text(encoding="utf-8")
+    learned = [r for r in BOARD["rows"] if r["kind"] == "learned"]
+    assert learned
+    for r in learned:
+        row = f"<td>{r['env_id']}</td>\n<td>{html_escape(r['entry'])}</td>\n<td>{r['n_seeds']}</td>"
+        assert row in html, r["entry"]
+        assert f"<td>{fmt(r['mse_db'])}</td>" in html
 
 
 def test_a_leaderboard_page_joins_the_navigation(tmp_path: Path) -> None:

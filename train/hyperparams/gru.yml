@@ -100,9 +100,10 @@ obsgym/MismatchGain-v0:
 
 # Unknown noise statistics on a correct model (the Q and R factors are drawn per episode):
 # the GRU infers the noise levels in context. The Mismatch recipe (width 128, 32M steps over
-# 16384 fixed training episodes, cosine schedule). Seed 0 on 1000 report episodes: +0.487 dB,
-# gap to the Bayes row -0.002 dB (95% CI -0.042, +0.037). Training: 662 s of CPU time
-# (one torch thread, one BLAS thread), 83 min of wall time on a machine shared with other jobs.
+# 16384 fixed training episodes, cosine schedule). Seeds 0-2 on the 1000 report episodes (the
+# leaderboard): IQM +0.498 dB (95 % CI +0.487, +0.505), +0.127 dB above the Bayes bound of MSE
+# dB (bayes_weighted, +0.371) and 0.040 dB below the best implementable estimator (mmae,
+# +0.538). Training: 681 s per seed (wall time, one torch thread, one BLAS thread).
 obsgym/NoiseShiftEstimate-v0:
   n_timesteps: 32000000
   learning_rate: 0.002
@@ -114,4 +115,31 @@ obsgym/NoiseShiftEstimate-v0:
   n_eval_episodes: 256
   patience: 10
   hidden_size: 128
+  num_layers: 1
+
+# The KalmanNet paper's canonical pair, model-free (the default recipe). Seeds 0-2 on the 1000
+# report episodes (the leaderboard): CanonicalEstimate-v0 IQM +1.014 dB (95 % CI +0.902,
+# +1.183) against the Kalman filter's +0.012; CanonicalRotatedEstimate-v0 +0.773 dB (+0.438,
+# +1.025) against the nominal filter's +8.658. One seed stops early (patience 10) at 3.4M
+# steps, the others run the 4M; about 60 s per seed (wall time, one torch thread).
+obsgym/CanonicalEstimate-v0:
+  n_timesteps: 4000000
+  learning_rate: 0.002
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 200000
+  n_eval_episodes: 256
+  patience: 10
+  hidden_size: 64
+  num_layers: 1
+
+obsgym/CanonicalRotatedEstimate-v0:
+  n_timesteps: 4000000
+  learning_rate: 0.002
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 200000
+  n_eval_episodes: 256
+  patience: 10
+  hidden_size: 64
   num_layers: 1

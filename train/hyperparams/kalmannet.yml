@@ -96,11 +96,11 @@ obsgym/MismatchGain-v0:
   hidden_mult: 1
 
 # Unknown noise statistics on a correct model (the Q and R factors are drawn per episode),
-# the setting KalmanNet was designed for. Seed 0 on 1000 report episodes: +1.743 dB, gap to
-# the Bayes row +1.253 dB (95% CI +1.155, +1.348): the validation MSE stays between +1.49 and
-# +1.68 dB from the first evaluation (300k steps) to the end (6M steps): it closes 27 % of the
-# nominal filter's gap (+2.381 dB) in the first epoch and no more after. Training: 509 s of CPU
-# time (one torch thread), 60 min of wall time on a machine shared with other jobs.
+# the setting KalmanNet was designed for. Seeds 0-2 on the 1000 report episodes (the
+# leaderboard): IQM +1.449 dB (95 % CI +1.092, +1.743), +1.078 dB above the Bayes bound of
+# MSE dB (bayes_weighted, +0.371); it closes 39 % of the nominal filter's gap (+2.381 dB).
+# Each seed's validation MSE is flat from its first evaluation (300k steps) to the end (6M
+# steps). Training: 389 s per seed (wall time, one torch thread, one training per core).
 obsgym/NoiseShiftEstimate-v0:
   n_timesteps: 6000000
   learning_rate: 0.001
@@ -109,6 +109,36 @@ obsgym/NoiseShiftEstimate-v0:
   n_train_episodes: 4096
   fresh_data: false
   eval_freq: 300000
+  n_eval_episodes: 256
+  patience: 10
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1
+
+# The KalmanNet paper's canonical pair (1/r^2 = 0 dB, nu = -20 dB, T = 100), the default
+# recipe. Seeds 0-2 on the 1000 report episodes (the leaderboard): CanonicalEstimate-v0 IQM
+# +0.135 dB (95 % CI +0.091, +0.166) against the Kalman filter's +0.012;
+# CanonicalRotatedEstimate-v0 +0.773 dB (+0.683, +0.868) against the nominal filter's +8.658
+# and the clairvoyant one's +0.016 (91 % of the gap closed). About 150 s per seed (wall time,
+# one torch thread, one training per core).
+obsgym/CanonicalEstimate-v0:
+  n_timesteps: 2000000
+  learning_rate: 0.001
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 100000
+  n_eval_episodes: 256
+  patience: 10
+  in_mult: 5
+  out_mult: 40
+  hidden_mult: 1
+
+obsgym/CanonicalRotatedEstimate-v0:
+  n_timesteps: 2000000
+  learning_rate: 0.001
+  batch_size: 32
+  n_train_episodes: 1024
+  eval_freq: 100000
   n_eval_episodes: 256
   patience: 10
   in_mult: 5
