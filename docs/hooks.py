@@ -118,18 +118,21 @@ def _ids_table() -> str:
 def _scores(fam: gen_figures.Family) -> str:
     """The family's tables of the committed leaderboard data: the page's own numbers."""
     from train.evaluation.leaderboard import id_table, read_leaderboard
+    from train.evaluation.render import fenced
 
     board = read_leaderboard(LEADERBOARD_DATA)
     ids = [env_id for env_id in gen_figures.family_ids(fam) if env_id in board.ids]
     missing = sorted(set(gen_figures.family_ids(fam)) - set(ids))
     if missing:
-        raise ValueError(f"{LEADERBOARD_DATA} must score every id of the {fam.title} family; "
-                         f"it lacks {', '.join(missing)}: regenerate the leaderboard")
+        raise ValueError(
+            f"{LEADERBOARD_DATA} must score every id of the {fam.title} family; "
+            f"it lacks {', '.join(missing)}: regenerate the leaderboard"
+        )
     last = board.seed + board.n_episodes - 1
+    command = "\n".join(fenced(board.provenance.command, "console"))
     parts = [
         f"From the [leaderboard](../leaderboard.md), on {board.n_episodes} report episodes "
-        f"(seeds {board.seed}..{last}), by this command:\n\n```console\n"
-        f"{board.provenance.command}\n```\n"
+        f"(seeds {board.seed}..{last}), by this command:\n\n{command}\n"
     ]
     for env_id in ids:
         parts.append(f"### {env_id}\n\n" + "\n".join(id_table(board, env_id)) + "\n")
@@ -137,15 +140,17 @@ def _scores(fam: gen_figures.Family) -> str:
     return "\n".join(parts)
 
 
+def _number(v: Any) -> float:
+    """A float of a run's JSON file: NaN is written as null, infinities as "inf"."""
+    return math.nan if v is None else float(v)
+
+
 def converged(history: list[dict[str, Any]]) -> bool:
     """A learning curve converged: its last validation lies in the previous one's 95 % CI."""
     if len(history) < 2:
         return False
-    def number(v: Any) -> float:  # the JSON writes NaN as null and infinities as "inf"
-        return math.nan if v is None else float(v)
-
     last, before = history[-1], history[-2]
-    return number(before["ci_low_db"]) <= number(last["mse_db"]) <= number(before["ci_high_db"])
+    return _number(before["ci_low_db"]) <= _number(last["mse_db"]) <= _number(before["ci_high_db"])
 
 
 def _entries() -> str:
