@@ -115,32 +115,36 @@ obsgym/NoiseShiftEstimate-v0:
   out_mult: 40
   hidden_mult: 1
 
-# The KalmanNet paper's canonical pair (1/r^2 = 0 dB, nu = -20 dB, T = 100), the default
-# recipe. Seeds 0-2 on the 1000 report episodes (the leaderboard): CanonicalEstimate-v0 IQM
-# +0.135 dB (95 % CI +0.091, +0.166) against the Kalman filter's +0.012;
-# CanonicalRotatedEstimate-v0 +0.773 dB (+0.683, +0.868) against the nominal filter's +8.658
-# and the clairvoyant one's +0.016 (91 % of the gap closed). About 150 s per seed (wall time,
-# one torch thread, one training per core).
+# The KalmanNet paper's canonical pair (1/r^2 = 0 dB, nu = -20 dB, T = 100). The default
+# budget (2M steps over 1024 episodes, constant rate) stops at +0.135 dB on
+# CanonicalEstimate-v0 (IQM of seeds 0-2, 1000 report episodes) against the Kalman filter's
+# +0.012, and at +0.773 dB on CanonicalRotatedEstimate-v0. Three times the steps over four
+# times the episodes with a cosine schedule reach +0.034, +0.042 and +0.044 dB on
+# CanonicalEstimate-v0 (seeds 0-2) and +0.389 dB on CanonicalRotatedEstimate-v0 (seed 0);
+# each seed's last two validations agree within their interval. About 370 s per seed (wall
+# time, one torch thread, one training per core).
 obsgym/CanonicalEstimate-v0:
-  n_timesteps: 2000000
+  n_timesteps: 6000000
   learning_rate: 0.001
+  lr_schedule: cosine
   batch_size: 32
-  n_train_episodes: 1024
-  eval_freq: 100000
+  n_train_episodes: 4096
+  eval_freq: 300000
   n_eval_episodes: 256
-  patience: 10
+  patience: 20
   in_mult: 5
   out_mult: 40
   hidden_mult: 1
 
 obsgym/CanonicalRotatedEstimate-v0:
-  n_timesteps: 2000000
+  n_timesteps: 6000000
   learning_rate: 0.001
+  lr_schedule: cosine
   batch_size: 32
-  n_train_episodes: 1024
-  eval_freq: 100000
+  n_train_episodes: 4096
+  eval_freq: 300000
   n_eval_episodes: 256
-  patience: 10
+  patience: 20
   in_mult: 5
   out_mult: 40
   hidden_mult: 1
