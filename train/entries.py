@@ -25,8 +25,8 @@ reads), which the trainer consumes itself:
 
 Names of classes resolve only from the allowlist of :mod:`train.names`.
 ``policy_kwargs.activation_fn`` is a name (``tanh``, ``relu``, ...); ``learning_rate: lin_3e-4`` is
-a linear schedule from 3e-4 to 0 (rl-zoo); ``action_noise: {type: normal, std: 0.1}`` gives SAC/TD3
-Gaussian action noise.
+a linear schedule from 3e-4 to 0 (rl-zoo); ``noise_type: normal`` with ``noise_std: 0.1`` (rl-zoo3's
+keys) or ``action_noise: {type: normal, std: 0.1}`` gives SAC/TD3 Gaussian action noise.
 """
 
 from __future__ import annotations

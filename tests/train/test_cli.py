@@ -200,6 +200,26 @@ def test_shipped_hyperparameters_build(algo):
         venv.close()
 
 
+def test_zoo_noise_keys_give_gaussian_action_noise():
+    """rl-zoo3's ``noise_type``/``noise_std`` (td3.yml's LTIGain entry) become SB3's noise."""
+    import numpy as np
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    from train.runs.config import resolve_run_config
+    from train.sb3.train import build_algo_kwargs
+
+    config = resolve_run_config("td3", "obsgym/LTIGain-v0")
+    assert config.hyperparams["noise_type"] == "normal"
+    kwargs = build_algo_kwargs("td3", config.hyperparams, 3)
+    noise = kwargs["action_noise"]
+    assert isinstance(noise, NormalActionNoise) and "noise_type" not in kwargs
+    np.testing.assert_array_equal(noise._sigma, np.full(3, 0.1))
+    with pytest.raises(ConfigError, match="not both"):
+        build_algo_kwargs("td3", {"noise_std": 0.2, "action_noise": {"std": 0.1}}, 3)
+    with pytest.raises(ConfigError, match="must be 'normal'"):
+        build_algo_kwargs("td3", {"noise_type": "ornstein-uhlenbeck"}, 3)
+
+
 # ---------------------------------------------------------------- user mistakes: one line each
 def _bad_file(tmp_path: Path, content: bytes) -> str:
     path = tmp_path / "hp.yml"

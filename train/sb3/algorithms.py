@@ -71,7 +71,8 @@ def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -
 
     Converts ``policy_kwargs.activation_fn`` names to torch classes,
     ``lin_<x>`` learning rates / clip ranges to schedules, ``action_noise``
-    mappings to SB3 action noise and ``train_freq`` lists to tuples.
+    mappings (or rl-zoo3's ``noise_type: normal`` and ``noise_std``) to SB3 action noise and
+    ``train_freq`` lists to tuples.
 
     Parameters
     ----------
@@ -98,6 +99,10 @@ def build_algo_kwargs(algo: str, hyperparams: dict[str, Any], action_dim: int) -
     if policy_kwargs:
         kwargs["policy_kwargs"] = policy_kwargs
     noise = kwargs.get("action_noise")
+    if "noise_type" in kwargs or "noise_std" in kwargs:  # rl-zoo3's spelling
+        if noise is not None:
+            raise ConfigError("give action_noise or noise_type/noise_std, not both")
+        noise = {"type": kwargs.pop("noise_type", "normal"), "std": kwargs.pop("noise_std", 0.1)}
     if isinstance(noise, dict):
         if noise.get("type", "normal") != "normal":
             raise ConfigError(f"action_noise type must be 'normal'; got {noise.get('type')!r}")
