@@ -201,14 +201,15 @@ def test_shipped_hyperparameters_build(algo):
 
 
 def test_zoo_noise_keys_give_gaussian_action_noise():
-    """rl-zoo3's ``noise_type``/``noise_std`` (td3.yml's LTIGain entry) become SB3's noise."""
+    """rl-zoo3's ``noise_type``/``noise_std`` become SB3's noise, as ``action_noise`` does."""
     import numpy as np
     from stable_baselines3.common.noise import NormalActionNoise
 
     from train.runs.config import resolve_run_config
     from train.sb3.train import build_algo_kwargs
 
-    config = resolve_run_config("td3", "obsgym/LTIGain-v0")
+    over = {"noise_type": "normal", "noise_std": 0.1}
+    config = resolve_run_config("td3", "obsgym/LTIGain-v0", hyperparams=over)
     assert config.hyperparams["noise_type"] == "normal"
     kwargs = build_algo_kwargs("td3", config.hyperparams, 3)
     noise = kwargs["action_noise"]
