@@ -320,6 +320,16 @@ def test_score_tutorial_prints_its_claims(
     assert load_estimator(f"{tmp_path / module}:my_observer").__name__ == "my_observer"
 
 
+def test_consistency_page_prints_what_it_says(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    out = _run_page("consistency.md", tmp_path, capsys, monkeypatch)
+    page = (DOCS / "consistency.md").read_text(encoding="utf-8")
+    for claim in re.findall(r"It prints `([^`]+)`", page):
+        assert claim in out, (claim, out)
+    assert "ANEES 9.93 (overconfident)" in out
+
+
 def test_agents_page_prints_what_it_says_and_what_evaluate_prints(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:

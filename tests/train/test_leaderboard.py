@@ -104,6 +104,20 @@ def test_leaderboard_names_every_id_and_every_row(
         entry = re.escape(r["entry"].replace("[", "\\[").replace("]", "\\]"))
         db = fmt(float(r["mse_db"]))
         assert re.search(rf"^\| {entry} \| {r['kind']} \| {re.escape(db)} \|", section, re.M), r
+    # every row with a covariance has its consistency line, and its id its NEES plot
+    for r in rows:
+        section = _section(page, r["env_id"])
+        entry = re.escape(r["entry"].replace("[", "\\[").replace("]", "\\]"))
+        line = re.search(rf"^\| {entry} \| [0-9.]+ \[[0-9.]+, [0-9.]+\] \|", section, re.M)
+        has = r["anees"] != "nan"
+        assert bool(line) == has, r
+        if has:
+            assert f"{float(r['anees']):.3f}" in line.group(0) and r["anees_verdict"] in section
+            chart = out / "leaderboard" / f"{slug(r['env_id'])}_nees.png"
+            assert chart.stat().st_size > 1000 and f"]({'leaderboard/' + chart.name})" in section
+    assert {r["entry"] for r in rows if r["anees"] != "nan"} >= {"kalman", "kalman_oracle"}
+    assert all(r["anees"] == "nan" for r in rows if r["kind"] == "learned" or
+               r["entry"] in ("mcv", "window_ls"))  # fmt: skip
     # the machine, the commit, the date and the exact command
     assert "obsgym " + " ".join(argv) in page
     assert re.search(r"- commit: `([0-9a-f]{40}|unknown)", page)
@@ -195,6 +209,14 @@ def test_the_page_and_its_episodes_read_back_from_its_data(tiny: dict[str, Path]
     assert page_markdown(board) == (out / "leaderboard.md").read_text(encoding="utf-8")
     ratios = episode_ratios(board)
     assert set(ratios) == set(board.ids)
+    # the NEES curves of the rows with a covariance come back with the board
+    with_cov = {(r.env_id, r.entry) for r in board.rows if r.has_covariance}
+    assert {(e, row) for e, row, _ in board.nees} == with_cov and with_cov
+    for env_id, row, curve in board.nees:
+        entry = next(r for r in board.rows if (r.env_id, r.entry) == (env_id, row))
+        assert curve.shape[0] == 3 and np.all(curve[1] <= curve[2])
+        # the ANEES is the mean of the per-step curve (every step has N n dof)
+        assert np.mean(curve[0]) == pytest.approx(entry.anees, rel=1e-9)
     for r in board.rows:
         got = [ratios[r.env_id][run] for run in r.runs] if r.runs else [ratios[r.env_id][r.entry]]
         dbs = [10 * np.log10(np.mean(v)) if np.all(np.isfinite(v)) else np.inf for v in got]
@@ -276,6 +298,8 @@ def test_crafted_sweep_trials_and_train_times_are_refused(
     (ppo,) = [r for r in data["rows"] if r["kind"] == "learned"]
     assert ppo["train_time_s"] is None and ppo["n_seeds"] == 1
     page = (out / "leaderboard.md").read_text()
-    table = [line for line in page.splitlines() if line.startswith("| ")]
+    # the training-time column: the last cell of each id table (the tables headed "| entry |")
+    tables = re.findall(r"^\| entry \|.*\n(?:\|.*\n)+", page, re.M)
+    table = [line for block in tables for line in block.splitlines()[2:]]
     assert table and not any(re.search(r"\d{20}|-\d", line.split(" | ")[-1]) for line in table)
     assert "shown as unknown" in page

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -44,9 +45,14 @@ def test_an_uncertain_id_draws_the_plots_of_every_id_and_its_theta_plot(gru_repo
         "obsgym_MismatchEstimate-v0_error.png",
         "obsgym_MismatchEstimate-v0_mse_db.png",
         "theta_MismatchEstimate-v0.png",
+        "obsgym_MismatchEstimate-v0_nees.png",
     ):
         assert f"![{name}]({name})" in text
         assert (path.parent / name).stat().st_size > 1000
+    # the rows with a covariance have their consistency line (the nominal filter: overconfident)
+    assert re.search(r"^\| kalman \| [0-9.]+ \[[0-9.]+, [0-9.]+\] \| .* \| overconfident \|",
+                     text, re.M)  # fmt: skip
+    assert re.search(r"^\| kalman_oracle \| [0-9.]+ \[", text, re.M)
 
 
 def _table(text: str) -> list[dict[str, str]]:

@@ -172,7 +172,8 @@ def test_a_torch_module_returning_a_tuple_is_one_clear_error() -> None:
         def forward(self, y, u, mask):  # type: ignore[no-untyped-def]
             return torch.zeros(y.shape[0], y.shape[1], 2), None
 
-    with pytest.raises(DimensionError, match=r"must return one tensor x_hat .* got a tuple"):
+    with pytest.raises(DimensionError, match=r"must return a tensor x_hat .* or the tuple "
+                       r"\(x_hat, P\); got a tuple"):  # fmt: skip
         score(Pair(), ENV, n_episodes=N)
 
 

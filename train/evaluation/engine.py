@@ -15,7 +15,8 @@ How each row is scored:
   Bayes bound of a score (:attr:`obsgym.reference.EstimatorSpec.bound_of`);
 - ``agent`` and ``yours`` rows are :class:`Candidate` objects: ``estimate(episodes)`` returns a
   :class:`~train.sb3.rollout.Rollout` (a policy that acted on the env) or the estimates ``x_hat``
-  of shape ``(N, T, n)`` on :attr:`Episodes.data`.
+  of shape ``(N, T, n)`` on :attr:`Episodes.data`, or ``(x_hat, P)`` with its error covariances
+  ``P[k|k]`` of shape ``(N, T, n, n)``.
 
 Each row keeps its per-episode ratios ``r_i = sum_k ||x[k] - x_hat[k|k]||^2 / sum_k mse_ref[k]``
 (``inf`` for a diverged episode) and its per-episode absolute errors ``(1 / (T n)) sum_k ||x[k] -
@@ -36,6 +37,14 @@ one):
 - ``gap to Bayes``: the paired difference to the Bayes bound of that column: the row with
   ``bound_of == "mse"`` beside ``MSE dB``, the one with ``bound_of == "abs_mse"`` beside ``abs MSE
   dB`` (``10 log10`` of the mean absolute error, in the state's units).
+
+A row whose estimator reports ``P[k|k]`` (a baseline with ``has_covariance``, a candidate that
+returns ``(x_hat, P)``) also gets its :class:`~train.evaluation.consistency.Consistency`:
+ANEES with its chi-square band and verdict, the coverage of the 95 % ellipsoids, and the NLL in
+dB against the id's reference filter (:func:`~train.evaluation.consistency.reference_nll` of the
+``kalman`` runner's ``P[k|k]``; on ids with unknowns, of the clairvoyant filter's). A baseline's
+consistency comes from ``runner.filter(..., return_cov=True)`` on the report episodes (its
+estimates with its covariances: on ids with outliers, before the env's action clipping).
 """
 
 from __future__ import annotations
@@ -52,19 +61,16 @@ import gymnasium as gym
 import numpy as np
 from numpy.typing import NDArray
 
+from baselines.bank import bank_filter
 from baselines.errors import ObsGymError
 from baselines.metrics import db_summary
 from obsgym import datasets
 from obsgym.envs import SCENARIO_KWARGS, make_problem
 from obsgym.outliers import NoOutliers
-from obsgym.reference import (
-    EstimatorSpec,
-    available_estimators,
-    oracle_estimates,
-    training_episodes,
-)
+from obsgym.reference import EstimatorSpec, available_estimators, training_episodes
 from obsgym.uncertain import UncertainScenario
 from train.config import REPORT_SEED, paired_estimate_id, resolve_env_id
+from train.evaluation.consistency import Consistency, consistency
 from train.evaluation.memory import check_episode_memory
 from train.sb3.policies import BaselinePolicy
 from train.sb3.rollout import Rollout, paired_db, rollout, summarize
@@ -184,7 +190,8 @@ class Candidate:
     name, kind, description, form : str
     estimate : callable
         ``estimate(episodes)`` with an :class:`Episodes`: a :class:`~train.sb3.rollout.Rollout`
-        of those episodes (a policy acting on the env) or ``x_hat`` (N, T, n) on ``episodes.data``.
+        of those episodes (a policy acting on the env), ``x_hat`` (N, T, n) on
+        ``episodes.data``, or ``(x_hat, P)`` with ``P[k|k]`` of shape (N, T, n, n).
     time_s : float
         Training wall time (NaN if unknown).
     """
@@ -192,7 +199,7 @@ class Candidate:
     name: str
     kind: str
     description: str
-    estimate: Callable[[Episodes], Rollout | FloatArray]
+    estimate: Callable[[Episodes], Rollout | FloatArray | tuple[FloatArray, FloatArray]]
     form: str = ""
     time_s: float = math.nan
 
@@ -225,6 +232,8 @@ class Row:
         Its estimates on the first episode (plots).
     rollout : Rollout or None
         The rollout, for rows that acted on the env.
+    consistency : Consistency or None
+        For rows that report a covariance ``P[k|k]`` (None: no covariance, or not finite).
     """
 
     name: str
@@ -240,6 +249,7 @@ class Row:
     unclipped_db: float | None = None
     first_x_hat: FloatArray | None = None
     rollout: Rollout | None = None
+    consistency: Consistency | None = None
 
     @property
     def mse_db(self) -> float:
@@ -452,19 +462,43 @@ def _array_row(
                first_x_hat=x_hat[0], **fields)  # fmt: skip
 
 
-def _unclipped_db(spec: EstimatorSpec, data: datasets.EpisodeData, period: int) -> float:
-    """A baseline's MSE dB from ``runner.filter`` on the episodes (no action clipping).
+def _array_filter(
+    spec: EstimatorSpec, data: datasets.EpisodeData, period: int, outliers: bool
+) -> tuple[FloatArray, FloatArray | None] | None:
+    """A baseline's ``runner.filter`` on the episodes (no action clipping) and its ``P[k|k]``.
 
-    One design per sampling phase of step 0 (``spec.build(phase=...)``).
+    One design per sampling phase of step 0 (``spec.build(phase=...)``). ``P`` is None for a
+    runner without a covariance (``has_covariance``); such a runner is not run at all (None)
+    unless the id has ``outliers`` (its unclipped MSE dB needs its estimates).
     """
     phases = np.asarray(data.start) % period
+    runners = {int(phase): spec.build(phase=int(phase)) for phase in np.unique(phases)}
+    with_cov = all(getattr(r, "has_covariance", False) for r in runners.values())
+    if not (with_cov or outliers):
+        return None
     x_hat = np.empty_like(data.x)
-    for phase in np.unique(phases):
+    P = np.empty((*data.x.shape, data.x.shape[-1])) if with_cov else None
+    for phase, runner in runners.items():
         rows = np.flatnonzero(phases == phase)
-        runner = spec.build(phase=int(phase))
-        x_hat[rows] = runner.filter(data.y[rows], data.u[rows], data.mask[rows])
+        args = (data.y[rows], data.u[rows], data.mask[rows])
+        if P is not None:
+            x_hat[rows], P[rows] = runner.filter(*args, return_cov=True)
+        else:
+            x_hat[rows] = runner.filter(*args)
+    return x_hat, P
+
+
+def _unclipped_db(x_hat: FloatArray, data: datasets.EpisodeData) -> float:
+    """The MSE dB of array-level estimates (a baseline's ``runner.filter``, no clipping)."""
     mse = np.mean((data.x - x_hat) ** 2, axis=(1, 2))
     return float(db_summary(mse, data.mse_ref.mean(axis=1) / data.x.shape[2]).mean_db)
+
+
+def _plain_reference(sc: Any, data: datasets.EpisodeData) -> FloatArray:
+    """``P[k|k]`` of the reference filter of an id without unknowns (its ``kalman`` runner)."""
+    out = _array_filter(available_estimators(sc)["kalman"], data, sc.sensing.period, False)
+    assert out is not None and out[1] is not None  # the Kalman filter has a covariance
+    return out[1]
 
 
 def _rollout_baseline(spec: EstimatorSpec, eps: Episodes) -> Row:
@@ -482,8 +516,9 @@ def _rollout_baseline(spec: EstimatorSpec, eps: Episodes) -> Row:
 
 
 def _plain_baselines(
-    specs: dict[str, EstimatorSpec], eps: Episodes, sc: Any, cache: dict[Any, Row] | None
-) -> list[Row]:
+    specs: dict[str, EstimatorSpec], eps: Episodes, sc: Any, cache: dict[Any, Row] | None,
+    P_ref: Callable[[], FloatArray],
+) -> list[Row]:  # fmt: skip
     outliers = not isinstance(sc.outliers, NoOutliers)
     rows = []
     for name, spec in specs.items():
@@ -492,9 +527,13 @@ def _plain_baselines(
         row = None if cache is None else cache.get(key)
         if row is None:
             row = _rollout_baseline(spec, eps)
-            if outliers:
-                unclipped = _unclipped_db(spec, eps.data, sc.sensing.period)
-                row = dataclasses.replace(row, unclipped_db=unclipped)
+            arrays = _array_filter(spec, eps.data, sc.sensing.period, outliers)
+            extra: dict[str, Any] = {}
+            if arrays is not None and outliers:
+                extra["unclipped_db"] = _unclipped_db(arrays[0], eps.data)
+            if arrays is not None and arrays[1] is not None:
+                extra["consistency"] = consistency(eps.data.x, arrays[0], arrays[1], P_ref())
+            row = dataclasses.replace(row, **extra)
             if cache is not None:
                 cache[key] = row
         rows.append(row)
@@ -503,31 +542,49 @@ def _plain_baselines(
 
 def _uncertain_baselines(
     sc: UncertainScenario, specs: dict[str, EstimatorSpec], eps: Episodes, steps: Any
-) -> tuple[list[Row], Any, FloatArray]:
+) -> tuple[list[Row], Any, FloatArray, FloatArray]:
     ep = training_episodes(sc, eps.n_episodes, eps.seed)
     refs = make_problem(sc).references(ep)
     _window(ep.x.shape[1], steps)  # a bad window fails before any run
+    plant = sc.plant
+    oracle = bank_filter(sc.models(ep.theta), plant.x0_mean, plant.P0, ep.y, ep.u, ep.mask,
+                         covariances=True)  # fmt: skip
+    assert oracle.P_post is not None
+    P_ref = oracle.P_post
     rows = []
     for spec in specs.values():
         t0 = time.perf_counter()
+        P: FloatArray | None = None
         if spec.implementable:
             runner = spec.build()
             t1 = time.perf_counter()
-            x_hat = runner.filter(ep.y, ep.u, ep.mask)
-        else:
-            t1, x_hat = t0, oracle_estimates(sc, ep)
-        rows.append(_array_row(ep.x, x_hat, refs.mse, steps, **_spec_fields(spec, eps, t1 - t0)))
-    return rows, ep, refs.mse
+            if getattr(runner, "has_covariance", False):
+                x_hat, P = runner.filter(ep.y, ep.u, ep.mask, return_cov=True)
+            else:
+                x_hat = runner.filter(ep.y, ep.u, ep.mask)
+        else:  # the clairvoyant filter, the id's reference
+            t1, x_hat, P = t0, oracle.x_post, P_ref
+        row = _array_row(ep.x, x_hat, refs.mse, steps, **_spec_fields(spec, eps, t1 - t0))
+        if P is not None:
+            row = dataclasses.replace(row, consistency=consistency(ep.x, x_hat, P, P_ref, steps))
+        rows.append(row)
+    return rows, ep, refs.mse, P_ref
 
 
-def _candidate_row(c: Candidate, eps: Episodes, steps: Any) -> Row:
+def _candidate_row(
+    c: Candidate, eps: Episodes, steps: Any, P_ref: Callable[[], FloatArray]
+) -> Row:
     fields = {"name": c.name, "kind": c.kind, "description": c.description, "form": c.form,
               "time_s": c.time_s}  # fmt: skip
     out = c.estimate(eps)
     if isinstance(out, Rollout):
         return _rollout_row(out, steps, scored_on=out.env_id, **fields)
     data = eps.data
-    return _array_row(data.x, out, data.mse_ref, steps, scored_on=eps.est_id, **fields)
+    x_hat, P = out if isinstance(out, tuple) else (out, None)
+    row = _array_row(data.x, x_hat, data.mse_ref, steps, scored_on=eps.est_id, **fields)
+    if P is None:
+        return row
+    return dataclasses.replace(row, consistency=consistency(data.x, x_hat, P, P_ref(), steps))
 
 
 class EpisodeMismatchError(ObsGymError, RuntimeError):
@@ -595,18 +652,20 @@ def score_id(
     uncertain = isinstance(sc, UncertainScenario)
     theta = None
     if uncertain:
-        base, ep, mse_ref = _uncertain_baselines(sc, specs, eps, steps)
+        base, ep, mse_ref, known = _uncertain_baselines(sc, specs, eps, steps)
         first_x, first_ref, theta = ep.x[0], mse_ref[0], ep.theta
+        P_ref: Callable[[], FloatArray] = functools.cache(lambda: known)
     elif steps is not None:
         raise ValueError("steps applies to ids with unknowns theta only")
     else:
-        base = _plain_baselines(specs, eps, sc, cache)
+        P_ref = functools.cache(lambda: _plain_reference(sc, eps.data))
+        base = _plain_baselines(specs, eps, sc, cache, P_ref)
         first: Any = base[0].rollout if base else eps.data
         first_x, first_ref = first.x[0], first.mse_ref[0]
     mine = []
     for c in candidates:
         try:
-            mine.append(_candidate_row(c, eps, steps))
+            mine.append(_candidate_row(c, eps, steps, P_ref))
         except (ObsGymError, ValueError, TypeError, RuntimeError, OSError) as err:
             if skip is None:
                 raise

@@ -59,12 +59,14 @@ from train.evaluation.render import (
     Bar,
     _plt,
     bar_chart,
+    consistency_lines,
     fenced,
     fmt,
     fmt_interval,
     fmt_percent,
     fmt_time,
     md,
+    nees_figure,
     save_figure,
     write_csv,
 )
@@ -95,7 +97,8 @@ EPISODES_FILE = "episodes.npz"
 #: Columns of the CSV file (the fields of :class:`Entry`).
 FIELDS = ("env_id", "entry", "kind", "statistic", "mse_db", "ci_low_db", "ci_high_db",
           "gap_closed", "to_bayes_db", "n_seeds", "seeds", "seed_mse_db", "train_time_s",
-          "scored_on", "description", "runs", "commands")  # fmt: skip
+          "scored_on", "description", "runs", "commands", "anees", "anees_lower", "anees_upper",
+          "anees_se", "anees_verdict", "coverage", "nll_db")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -130,6 +133,14 @@ class Entry:
         The run folders of a learned entry.
     commands : tuple of str
         The ``obsgym train`` command of each run (its ``config.yml``), in the order of ``runs``.
+    anees, anees_lower, anees_upper, anees_se, anees_verdict : float, float, float, float, str
+        For a row that reports ``P[k|k]``: its ANEES, the 95 % chi-square band, its standard
+        error from the episodes and the verdict (:mod:`train.evaluation.consistency`); NaN and
+        ``""`` otherwise.
+    coverage : float
+        The share of the steps inside its reported 95 % ellipsoids (NaN: no covariance).
+    nll_db : float
+        Its Gaussian NLL against the reference filter's, in dB (NaN: no covariance).
     """
 
     env_id: str
@@ -149,6 +160,17 @@ class Entry:
     description: str = ""
     runs: tuple[str, ...] = ()
     commands: tuple[str, ...] = ()
+    anees: float = math.nan
+    anees_lower: float = math.nan
+    anees_upper: float = math.nan
+    anees_se: float = math.nan
+    anees_verdict: str = ""
+    coverage: float = math.nan
+    nll_db: float = math.nan
+
+    @property
+    def has_covariance(self) -> bool:
+        return math.isfinite(self.anees)
 
 
 @dataclass(frozen=True)
@@ -227,6 +249,9 @@ class Leaderboard:
     episodes : tuple of (str, str, ndarray)
         ``(env_id, row, ratios)``: each baseline's, bound's (by name) and run's (by folder)
         per-episode ratios ``r_i``, shape ``(n_episodes,)``, that its row is computed from.
+    nees : tuple of (str, str, ndarray)
+        ``(env_id, row, curve)`` of each row that reports ``P[k|k]``: its average NEES per
+        state against ``k`` and that step's 95 % band, shape ``(3, T)`` (value, lower, upper).
     """
 
     ids: tuple[str, ...]
@@ -238,6 +263,7 @@ class Leaderboard:
     notes: tuple[tuple[str, str], ...] = field(default=())
     answers: tuple[Answer, ...] = field(default=())
     episodes: tuple[tuple[str, str, FloatArray], ...] = field(default=(), repr=False)
+    nees: tuple[tuple[str, str, FloatArray], ...] = field(default=(), repr=False)
 
     def rows_of(self, env_id: str) -> list[Entry]:
         """The rows of one id, best (lowest MSE dB) first."""
@@ -336,12 +362,18 @@ def learned_entries(
     for r in scores.rows:
         if r.kind in ("baseline", "bound"):
             st = scores.stats(r)
+            c = r.consistency
+            cov: dict[str, Any] = {} if c is None else {
+                "anees": c.anees.value, "anees_lower": c.anees.lower, "anees_upper": c.anees.upper,
+                "anees_se": c.anees.standard_error, "anees_verdict": c.anees.verdict,
+                "coverage": c.coverage.fraction,
+                "nll_db": c.nll_db}  # fmt: skip
             out.append(Entry(
                 env_id=scores.env_id, entry=r.name, kind=r.kind, statistic="mean over episodes",
                 mse_db=st.mse_db, ci_low_db=st.ci_low_db, ci_high_db=st.ci_high_db,
                 gap_closed=st.gap_closed,
                 to_bayes_db=st.to_bound_mse.delta_db if st.to_bound_mse else math.nan,
-                scored_on=r.scored_on, description=r.description,
+                scored_on=r.scored_on, description=r.description, **cov,
             ))  # fmt: skip
     groups: dict[tuple[str, str], list[tuple[SavedRun, float, str, FloatArray]]] = {}
     for r in scores.rows:
@@ -461,6 +493,7 @@ def build_leaderboard(
     rows: list[Entry] = []
     answers: list[Answer] = []
     episodes: list[tuple[str, str, FloatArray]] = []
+    nees: list[tuple[str, str, FloatArray]] = []
     cache: dict[Any, Any] = {}
     for env_id in ids:
         mine = []
@@ -477,10 +510,12 @@ def build_leaderboard(
         answers.append(_answer(scores, entries, ratios))
         episodes += [(env_id, r.name if r.kind != "agent" else _shown(r.name), r.ratios)
                      for r in scores.rows if r.kind != "yours"]  # fmt: skip
+        nees += [(env_id, r.name, r.consistency.nees_curve) for r in scores.rows
+                 if r.kind in ("baseline", "bound") and r.consistency is not None]  # fmt: skip
     left += [(_shown(run.path), f"its id {run.env_id} is not among the ids of the leaderboard")
              for run in runs if run.env_id not in ids]  # fmt: skip
     return Leaderboard(ids, tuple(rows), n_episodes, seed, provenance(command), tuple(left),
-                       tuple(notes), tuple(answers), tuple(episodes))  # fmt: skip
+                       tuple(notes), tuple(answers), tuple(episodes), tuple(nees))  # fmt: skip
 
 
 # ------------------------------------------------------------------- writing
@@ -588,6 +623,10 @@ def id_table(board: Leaderboard, env_id: str) -> list[str]:
         cells.append(str(r.n_seeds) if r.kind == LEARNED else "")
         cells.append(fmt_time(r.train_time_s) if math.isfinite(r.train_time_s) else "")
         lines.append("| " + " | ".join(cells) + " |")
+    cov = consistency_lines([(r.entry, r.anees, r.anees_lower, r.anees_upper, r.anees_se,
+                              r.anees_verdict, r.coverage, r.nll_db)
+                             for r in rows if r.has_covariance])  # fmt: skip
+    lines += ["", *cov] if cov else []
     learned = [r for r in rows if r.kind == LEARNED]
     if not learned:
         lines += ["", "No learned entry was found for this id."]
@@ -601,8 +640,9 @@ def id_table(board: Leaderboard, env_id: str) -> list[str]:
 
 
 def _page(
-    board: Leaderboard, data_dir: str, charts: dict[str, str], profile: str | None = None
-) -> list[str]:
+    board: Leaderboard, data_dir: str, charts: dict[str, str], profile: str | None = None,
+    nees: dict[str, str] | None = None,
+) -> list[str]:  # fmt: skip
     p = board.provenance
     last = board.seed + board.n_episodes - 1
     lines = [
@@ -641,6 +681,8 @@ def _page(
     for env_id in board.ids:
         lines += [f"## {md(env_id)}", "", *id_table(board, env_id), "",
                   f"![{md(env_id)}]({md(charts[env_id])})", ""]  # fmt: skip
+        if nees and env_id in nees:
+            lines += [f"![NEES of {md(env_id)}]({md(nees[env_id])})", ""]
     for title, items in (("Runs left out", board.skipped), ("Notes", board.notes)):
         if items:
             lines += [f"## {title}", "", *(f"- {md(path)}: {md(why)}" for path, why in items), ""]
@@ -656,7 +698,13 @@ def page_markdown(board: Leaderboard, name: str = "leaderboard") -> str:
     """
     charts = {env_id: f"{name}/{slug(env_id)}.png" for env_id in board.ids}
     profile = f"{name}/profile.png" if any(a.seed_to_bound_db for a in board.answers) else None
-    return "\n".join(_page(board, name, charts, profile)) + "\n"
+    return "\n".join(_page(board, name, charts, profile, _nees_charts(board, name))) + "\n"
+
+
+def _nees_charts(board: Leaderboard, name: str) -> dict[str, str]:
+    """The NEES figure of each id with a row that reports ``P[k|k]``."""
+    return {env_id: f"{name}/{slug(env_id)}_nees.png" for env_id in board.ids
+            if any(r.has_covariance for r in board.rows_of(env_id))}  # fmt: skip
 
 
 def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "leaderboard") -> Path:
@@ -677,6 +725,12 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
             bar_chart(bars, f"{env_id} ({board.n_episodes} episodes)",
                       data / f"{slug(env_id)}.png")  # fmt: skip
         profile_figure(board.answers, data / "profile.png")
+        for env_id, chart in _nees_charts(board, name).items():
+            kind = {r.entry: r.kind for r in board.rows_of(env_id)}
+            curves = [(row, kind.get(row, "baseline"), c) for e, row, c in board.nees
+                      if e == env_id]  # fmt: skip
+            nees_figure(curves, f"{env_id}: NEES over {board.n_episodes} episodes",
+                        out / chart)  # fmt: skip
         flat = [{k: " ".join(map(str, v)) if isinstance(v, tuple) else v
                  for k, v in asdict(r).items()} for r in board.rows]  # fmt: skip
         write_csv(data / "leaderboard.csv", flat, FIELDS)
@@ -696,6 +750,12 @@ def write_leaderboard(board: Leaderboard, out_dir: str | Path, name: str = "lead
                 slug(env_id): np.stack([r for e, _, r in board.episodes if e == env_id])
                 for env_id in board.ids if labels[env_id]
             }  # fmt: skip
+            nees_rows = {env_id: [row for e, row, _ in board.nees if e == env_id]
+                         for env_id in board.ids}  # fmt: skip
+            doc["episodes"]["nees_rows"] = {k: v for k, v in nees_rows.items() if v}
+            arrays |= {f"nees_{slug(env_id)}": np.stack([c for e, _, c in board.nees
+                                                         if e == env_id])
+                       for env_id in board.ids if nees_rows[env_id]}  # fmt: skip
             with open(data / EPISODES_FILE, "wb") as fh:
                 np.savez_compressed(fh, **arrays)
         write_json(data / "leaderboard.json", jsonable(doc))
@@ -744,15 +804,19 @@ def _revive(cls: Any, item: Any, where: str) -> Any:
     return cls(**kw)
 
 
-def _read_episodes(doc: dict[str, Any], path: Path, ids: tuple[str, ...], n_episodes: int
-                   ) -> tuple[tuple[str, str, FloatArray], ...]:  # fmt: skip
-    """The ``episodes`` of a :class:`Leaderboard` from the arrays saved beside its JSON."""
+def _read_episodes(
+    doc: dict[str, Any], path: Path, ids: tuple[str, ...], n_episodes: int
+) -> tuple[tuple[tuple[str, str, FloatArray], ...], tuple[tuple[str, str, FloatArray], ...]]:
+    """The ``episodes`` and ``nees`` of a :class:`Leaderboard` from the arrays beside its JSON."""
     if "episodes" not in doc:
-        return ()
+        return (), ()
     try:
         labels, file = doc["episodes"]["rows"], doc["episodes"]["file"]
+        nees_labels = doc["episodes"].get("nees_rows", {})
         with np.load(path.parent / Path(file).name, allow_pickle=False) as npz:
             arrays = {env_id: npz[slug(env_id)] for env_id in ids if labels.get(env_id)}
+            curves = {env_id: npz[f"nees_{slug(env_id)}"] for env_id in ids
+                      if nees_labels.get(env_id)}  # fmt: skip
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as err:
         raise ConfigError(f"the per-episode ratios of {path} must be readable; got {err!r}") \
             from None
@@ -762,7 +826,14 @@ def _read_episodes(doc: dict[str, Any], path: Path, ids: tuple[str, ...], n_epis
             raise ConfigError(f"the ratios of {env_id} beside {path} must have shape "
                               f"({len(labels[env_id])}, {n_episodes}); got {a.shape}")
         out += [(env_id, str(row), a[i].astype(np.float64)) for i, row in enumerate(labels[env_id])]
-    return tuple(out)
+    nees = []
+    for env_id, c in curves.items():
+        if c.ndim != 3 or c.shape[:2] != (len(nees_labels[env_id]), 3):
+            raise ConfigError(f"the NEES curves of {env_id} beside {path} must have shape "
+                              f"({len(nees_labels[env_id])}, 3, T); got {c.shape}")  # fmt: skip
+        nees += [(env_id, str(row), c[i].astype(np.float64))
+                 for i, row in enumerate(nees_labels[env_id])]  # fmt: skip
+    return tuple(out), tuple(nees)
 
 
 def episode_ratios(board: Leaderboard) -> dict[str, dict[str, FloatArray]]:
@@ -802,6 +873,7 @@ def read_leaderboard(path: str | Path) -> Leaderboard:
         raise ConfigError(f"{path} must have the keys {', '.join(missing)}: it is not the data "
                           "of obsgym leaderboard")  # fmt: skip
     ids, n_episodes = tuple(str(i) for i in doc["ids"]), int(doc["n_episodes"])
+    episodes, nees = _read_episodes(doc, path, ids, n_episodes)
     return Leaderboard(
         ids=ids,
         rows=tuple(_revive(Entry, r, f"{path}: rows[{i}]") for i, r in enumerate(doc["rows"])),
@@ -811,5 +883,5 @@ def read_leaderboard(path: str | Path) -> Leaderboard:
         notes=tuple((str(d["path"]), str(d["reason"])) for d in doc.get("notes", ())),
         answers=tuple(_revive(Answer, a, f"{path}: answers[{i}]")
                       for i, a in enumerate(doc["answers"])),
-        episodes=_read_episodes(doc, path, ids, n_episodes),
+        episodes=episodes, nees=nees,
     )  # fmt: skip

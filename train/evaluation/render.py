@@ -9,8 +9,9 @@
   text), so nothing in it can close the fence;
 - :func:`fmt` is the one number formatter (``n/a`` for NaN, ``inf`` for a diverged score);
 - :func:`table` is the one score table; :func:`legend` says what it measures (lower is better, and
-  what 0 dB is); :func:`records` gives every number of a table as rows of a CSV or JSON file;
-- :func:`id_plots`, :func:`theta_plot` and :func:`bar_chart` draw the figures.
+  what 0 dB is); :func:`consistency_table` gives the ANEES, coverage and NLL dB of the rows that
+  report a covariance; :func:`records` gives every number of a table as rows of a CSV or JSON file;
+- :func:`id_plots`, :func:`theta_plot`, :func:`nees_plot` and :func:`bar_chart` draw the figures.
 """
 
 from __future__ import annotations
@@ -31,8 +32,9 @@ from train.io import atomic_write, slug
 from train.runs.files import writing
 
 __all__ = [
-    "Bar", "Trace", "bar_chart", "fenced", "fmt", "fmt_time", "id_plots", "legend", "md",
-    "records", "save_figure", "score_table", "table", "theta_plot", "write_csv",
+    "Bar", "Trace", "bar_chart", "consistency_lines", "consistency_table", "fenced", "fmt",
+    "fmt_time", "id_plots", "legend", "md", "nees_figure", "nees_plot", "records", "save_figure",
+    "score_table", "table", "theta_plot", "write_csv",
 ]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
@@ -197,9 +199,55 @@ def table(scores: Scores, *, times: bool = True) -> list[str]:
     return lines
 
 
+def consistency_lines(
+    rows: Sequence[tuple[str, float, float, float, float, str, float, float]],
+) -> list[str]:
+    """The consistency table of ``(name, anees, lower, upper, se, verdict, coverage, nll_db)``.
+
+    ANEES with its 95 % chi-square band, its 95 % interval from the independent episodes
+    (``± 1.96 se``) and the verdict, the share of the steps inside the reported 95 % ellipsoids,
+    and the NLL dB against the reference filter (:mod:`train.evaluation.consistency`); [] without
+    rows.
+    """
+    if not rows:
+        return []
+    lines = [
+        "Rows that report their error covariance `P[k|k]`: ANEES `= sum e^T P^-1 e / (N T n)` "
+        "(1 when `P` is right) with its two-sided 95 % chi-square band for `N T n` degrees of "
+        "freedom (the verdict: above the band overconfident, below it underconfident); the band "
+        "treats the steps as independent, so beside it is the 95 % interval from the episodes "
+        "alone, which holds whatever the correlation in time. Then the share of the steps "
+        "inside the reported 95 % ellipsoids, and the Gaussian NLL in dB against the reference "
+        "filter's (0 dB; lower is better).",
+        "",
+        "| estimator | ANEES [95 % band] | 95 % interval (episodes) | verdict "
+        "| coverage of 95 % ellipsoids | NLL dB |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, value, lower, upper, se, verdict, cover, nll in rows:
+        ci = f"[{value - 1.96 * se:.3f}, {value + 1.96 * se:.3f}]" if math.isfinite(se) else "n/a"
+        lines.append(f"| {md(name)} | {value:.3f} [{lower:.3f}, {upper:.3f}] | {ci} "
+                     f"| {md(verdict)} | {100 * cover:.1f} % | {fmt(nll)} |")  # fmt: skip
+    return lines
+
+
+def consistency_table(scores: Scores) -> list[str]:
+    """:func:`consistency_lines` of the rows of ``scores`` that report ``P[k|k]``."""
+    rows = []
+    for r in scores.rows:
+        c = r.consistency
+        if c is not None:
+            a = c.anees
+            rows.append((r.name, a.value, a.lower, a.upper, a.standard_error, a.verdict,
+                         c.coverage.fraction, c.nll_db))  # fmt: skip
+    return consistency_lines(rows)
+
+
 def score_table(scores: Scores) -> str:
-    """The legend, the table and each row's description, as ``obsgym score`` prints them."""
+    """The legend, the tables and each row's description, as ``obsgym score`` prints them."""
     lines = [legend(scores), "", *table(scores), ""]
+    extra = consistency_table(scores)
+    lines += [*extra, ""] if extra else []
     lines += [f"- {md(r.name)}: {md(r.description)}" for r in scores.rows if r.description]
     return "\n".join(lines) + "\n"
 
@@ -213,7 +261,8 @@ FIELDS = (
     "gap_closed", "bayes_mse", "to_bayes_mse_db", "to_bayes_mse_low_db", "to_bayes_mse_high_db",
     "abs_mse_db", "bayes_abs_mse", "to_bayes_abs_db", "to_bayes_abs_low_db",
     "to_bayes_abs_high_db", "unclipped_db", "l2_gain_max", "l2_gain_mean", "peak_error_mean",
-    "peak_error_max", "mean_return", "time_s", "rollout_wall_s", "description",
+    "peak_error_max", "mean_return", "time_s", "rollout_wall_s", "anees", "anees_lower",
+    "anees_upper", "anees_se", "anees_verdict", "coverage", "nll_db", "description",
 )  # fmt: skip
 
 
@@ -249,6 +298,12 @@ def records(scores: Scores) -> list[dict[str, Any]]:
             "rollout_wall_s": s.get("wall_time_s"), "description": r.description,
         }  # fmt: skip
         keys = ("l2_gain_max", "l2_gain_mean", "peak_error_mean", "peak_error_max", "mean_return")
+        c = r.consistency
+        if c is not None:
+            rec |= {"anees": c.anees.value, "anees_lower": c.anees.lower,
+                    "anees_upper": c.anees.upper, "anees_se": c.anees.standard_error,
+                    "anees_verdict": c.anees.verdict,
+                    "coverage": c.coverage.fraction, "nll_db": c.nll_db}  # fmt: skip
         out.append(rec | {key: s.get(key) for key in keys})
     return out
 
@@ -407,7 +462,43 @@ def id_plots(scores: Scores, out_dir: Path) -> list[str]:
                            out_dir / f"{base}_mse_db.png"))  # fmt: skip
     if scores.uncertain:
         files.append(theta_plot(scores, out_dir))
-    return files
+    nees = nees_plot(scores, out_dir / f"{base}_nees.png")
+    return files + ([nees] if nees else [])
+
+
+def nees_figure(
+    curves: Sequence[tuple[str, str, FloatArray]], title: str, path: Path, k0: int = 0
+) -> str | None:
+    """The average NEES per state against ``k`` of each ``(name, kind, curve)``, with its band.
+
+    ``curve`` has shape ``(3, T)``: step ``k``'s ``sum_i e_ik^T P_ik^-1 e_ik / (N n)`` over the
+    episodes, and its two-sided 95 % chi-square band (``N n`` degrees of freedom), drawn grey.
+    ``k0`` is the first step shown. Returns the file name, or None without curves.
+    """
+    if not curves:
+        return None
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(9, 3.6))
+    k = np.arange(curves[0][2].shape[1]) + k0
+    ax.fill_between(k, curves[0][2][1], curves[0][2][2], color="0.85", lw=0, label="95 % band")
+    for i, (name, kind, curve) in enumerate(curves):
+        style = {"color": "0.3", "ls": ":"} if kind == "bound" else {"color": f"C{i % 10}"}
+        ax.semilogy(k, curve[0], lw=1.0, label=name, **style)
+    ax.axhline(1.0, color="black", lw=0.6)
+    ax.set_xlabel("step k")
+    ax.set_ylabel("average NEES per state")
+    ax.set_title(f"{title} (1 = consistent; above the band: overconfident)", fontsize=9)
+    ax.legend(fontsize=7, ncol=2)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def nees_plot(scores: Scores, path: Path) -> str | None:
+    """:func:`nees_figure` of the rows of ``scores`` that report ``P[k|k]``."""
+    curves = [(r.name, r.kind, r.consistency.nees_curve) for r in scores.rows
+              if r.consistency is not None]  # fmt: skip
+    title = f"{scores.env_id}: NEES over {scores.n_episodes} episodes"
+    return nees_figure(curves, title, path, scores.steps[0] if scores.steps else 0)
 
 
 def _coordinates(scores: Scores) -> list[tuple[str, FloatArray]]:

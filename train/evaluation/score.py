@@ -14,6 +14,12 @@
   env of ``env_id`` (an Estimate or a Gain id) through
   :func:`train.sb3.rollout.rollout`, as ``obsgym evaluate`` runs agents.
 
+An array-level estimator may also report its error covariance: it returns the tuple ``(x_hat,
+P)`` with ``P[k|k]`` of shape ``(N, T, n, n)`` (``(T, n, n)`` for one episode); a runner of the
+:mod:`baselines` protocol with ``has_covariance`` is called with ``return_cov=True``. Its row then
+gets the consistency columns (ANEES with its band and verdict, coverage, NLL dB:
+:mod:`train.evaluation.consistency`).
+
 Episode ``i`` is the one ``reset(seed=seed + i)`` draws (default seed
 :data:`train.config.REPORT_SEED`, the report's episodes); ``y`` is 0 on unsampled
 channels; ``u[k]`` is the known input applied at step ``k``. The table is the engine's
@@ -38,6 +44,7 @@ True
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable
 from dataclasses import dataclass, fields
 from pathlib import Path
@@ -135,7 +142,29 @@ def _checked(what: str, x_hat: Any, shape: tuple[int, ...]) -> FloatArray:
     return arr
 
 
-def _torch_estimates(module: Any, data: Any) -> FloatArray:
+Estimates = FloatArray | tuple[FloatArray, FloatArray]
+
+
+def _split(what: str, out: Any, shape: tuple[int, ...]) -> Estimates:
+    """``x_hat``, or ``(x_hat, P)`` when ``out`` is a tuple, checked against ``shape``."""
+    if not isinstance(out, tuple):
+        return _checked(what, out, shape)
+    if len(out) != 2:
+        raise DimensionError(f"{what} must return x_hat or the tuple (x_hat, P); got a tuple of "
+                             f"{len(out)} items")  # fmt: skip
+    x_hat = _checked(what, out[0], shape)
+    cov_shape = (*shape, shape[-1])
+    try:
+        P = np.asarray(out[1], dtype=np.float64)
+    except (ValueError, TypeError):
+        raise DimensionError(f"{what} must return P as an array of numbers of shape {cov_shape}; "
+                             f"got a {type(out[1]).__name__} that is not one") from None
+    if P.shape != cov_shape:
+        raise DimensionError(f"{what} must return P of shape {cov_shape}; got shape {P.shape}")
+    return x_hat, P
+
+
+def _torch_estimates(module: Any, data: Any) -> Estimates:
     import torch
 
     was_training = module.training
@@ -146,28 +175,42 @@ def _torch_estimates(module: Any, data: Any) -> FloatArray:
             out = module(*args)
     finally:
         module.train(was_training)
-    if not isinstance(out, torch.Tensor):
-        raise DimensionError(f"the torch module must return one tensor x_hat of shape "
-                             f"{data.x.shape}; got a {type(out).__name__}")  # fmt: skip
-    return _checked("the torch module", out.detach().cpu().numpy(), data.x.shape)
+    parts = out if isinstance(out, tuple) else (out,)
+    if len(parts) > 2 or not all(isinstance(a, torch.Tensor) for a in parts):
+        raise DimensionError(f"the torch module must return a tensor x_hat of shape "
+                             f"{data.x.shape} or the tuple (x_hat, P); got a "
+                             f"{type(out).__name__}")  # fmt: skip
+    arrays = tuple(a.detach().cpu().double().numpy() for a in parts)
+    return _split("the torch module", arrays if len(arrays) == 2 else arrays[0], data.x.shape)
 
 
-def _array_estimates(estimator: Any, form: str, data: Any) -> FloatArray:
-    """``x_hat[k|k]`` (N, T, n) of an array-level estimator on ``data``."""
+def _stack(items: list[Estimates]) -> Estimates:
+    """One episode's estimates (and covariances) after another, as a batch."""
+    if all(isinstance(it, tuple) for it in items):
+        return np.stack([it[0] for it in items]), np.stack([it[1] for it in items])
+    if any(isinstance(it, tuple) for it in items):
+        raise DimensionError("the estimator must return (x_hat, P) on every episode or on none")
+    return np.stack(items)  # type: ignore[arg-type]
+
+
+def _array_estimates(estimator: Any, form: str, data: Any) -> Estimates:
+    """``x_hat[k|k]`` (N, T, n) of an array-level estimator on ``data`` (and ``P``, if any)."""
     if form == "torch":
         return _torch_estimates(estimator, data)
     fn: Callable[..., Any] = estimator
     if form == "filter":
+        kw = {"return_cov": True} if getattr(estimator, "has_covariance", False) else {}
         try:
-            batched = np.asarray(estimator.filter(data.y, data.u, data.mask), dtype=np.float64)
+            batched = estimator.filter(data.y, data.u, data.mask, **kw)
         except (ValueError, TypeError, IndexError):  # one episode at a time only
             batched = None
-        if batched is not None and batched.shape == data.x.shape:
-            return batched
-        fn = estimator.filter
+        x_part = batched[0] if isinstance(batched, tuple) and batched else batched
+        if batched is not None and np.shape(x_part) == data.x.shape:  # the batched form
+            return _split("the estimator", batched, data.x.shape)
+        fn = functools.partial(estimator.filter, **kw)
     one = data.x.shape[1:]
-    return np.stack([_checked("the estimator", fn(data.y[i], data.u[i], data.mask[i]), one)
-                     for i in range(data.n_episodes)])  # fmt: skip
+    return _stack([_split("the estimator", fn(data.y[i], data.u[i], data.mask[i]), one)
+                   for i in range(data.n_episodes)])  # fmt: skip
 
 
 def _candidate(estimator: Any, form: str, name: str, env_id: str) -> Candidate:
