@@ -15,7 +15,7 @@ import math
 import numpy as np
 import pytest
 
-from baselines.consistency import DB_PER_NAT, anees, coverage
+from baselines.consistency import DB_PER_NAT, anees, anis, coverage
 from baselines.errors import DimensionError
 from obsgym import datasets
 from obsgym.reference import available_estimators
@@ -51,6 +51,10 @@ def test_the_kalman_filter_is_consistent_on_its_own_model(lti) -> None:  # type:
     for name in ("kalman_ss", "luenberger", "hinf"):
         other = lti.row(name).consistency
         assert other is not None and abs(other.anees.value - 1.0) <= 4 * other.anees.standard_error
+    # its innovations are white with the covariance it computes: ANIS 1 within its error
+    a = c.anis
+    assert a is not None and abs(a.value - 1.0) <= 3 * a.standard_error
+    assert lti.row("luenberger").consistency.anis is None  # no innovation covariance
     # a worse filter has a larger NLL: its error variance is larger, and its P says so
     assert lti.row("hinf").consistency.nll_db > lti.row("luenberger").consistency.nll_db > 0.1
 
@@ -67,6 +71,13 @@ def test_the_columns_are_the_baselines_scores_of_the_rows_own_filter(lti) -> Non
     # the per-step curve of the NEES plot: over the episodes at each step, N n dof
     np.testing.assert_allclose(c.nees_curve[0], want.per_step, rtol=1e-12)
     assert c.nees_curve.shape == (3, data.x.shape[1])
+    # the ANIS is the baselines' anis of nu = y - C x_hat[k|k-1], S = C P[k|k-1] C^T + R
+    kf = _kalman()
+    res = kf.filter(data.y, data.u, data.mask, return_covariances=True)
+    nu = np.where(data.mask, data.y - res.x_prior @ kf.C.T, 0.0)
+    want_anis = anis(nu, kf.C @ res.P_prior @ kf.C.T + kf.R, data.mask)
+    assert c.anis.value == pytest.approx(want_anis.value, rel=1e-12)
+    assert "ANIS [95 % band]" in score_table(lti)
 
 
 def test_a_scaled_covariance_is_flagged_and_scored_by_its_closed_form() -> None:
@@ -147,8 +158,10 @@ def test_an_id_with_unknowns_scores_against_the_clairvoyant_filter() -> None:
     oracle = table.row("kalman_oracle").consistency
     assert oracle is not None
     assert oracle.nll_db == pytest.approx(DB_PER_NAT * (oracle.anees.value - 1.0) / 2, abs=1e-9)
-    # the nominal filter's P is that of the nominal noise, not the episode's: overconfident
+    # the nominal filter's P is that of the nominal noise, not the episode's: overconfident,
+    # and its innovations, from the measurements alone, say so too
     assert table.row("kalman").consistency.anees.verdict == "overconfident"
+    assert table.row("kalman").consistency.anis.verdict == "overconfident"
     assert table.row("kalman").consistency.nll_db > table.row("mmae").consistency.nll_db
     assert table.row("bayes").consistency is not None
     assert table.row("window_ls").consistency is None  # no model, no covariance

@@ -8,6 +8,10 @@ claim on the report episodes (:mod:`baselines.consistency` defines each score):
   ``N T n`` degrees of freedom and a verdict (consistent, overconfident above the band,
   underconfident below it);
 - ``coverage``: the share of the steps whose true state lies in the reported 95 % ellipsoid;
+- ``ANIS`` (Kalman filters, which have an innovation): the average normalised innovation
+  squared ``nu^T S^-1 nu`` per sampled channel, ``nu[k] = y[k] - C x_hat[k|k-1]`` and ``S = C
+  P[k|k-1] C^T + R`` on the sampled channels, with its chi-square band and verdict
+  (:func:`kalman_innovations`): it tests the filter's model from the measurements alone;
 - ``NLL dB``: ``(20 / ln 10) (NLL - NLL_ref) / n``, the mean Gaussian negative log-likelihood
   per step against ``NLL_ref = mean_k (n + ln det(2 pi P_ref[k|k])) / 2``, the NLL the id's
   reference filter (the covariance-matched Kalman filter; on ids with unknowns the clairvoyant
@@ -31,11 +35,15 @@ from baselines.consistency import (
     CoverageScore,
     NLLComparison,
     anees,
+    anis,
     coverage,
     gaussian_nll,
 )
+from baselines.kalman_filters import KalmanFilter
 
-__all__ = ["Consistency", "consistency", "reference_nll"]
+__all__ = [
+    "Consistency", "consistency", "innovation_score", "kalman_innovations", "reference_nll",
+]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
 
@@ -54,11 +62,14 @@ class Consistency:
     coverage : CoverageScore
     nll : NLLComparison
         Against the id's reference filter (:func:`reference_nll`); ``nll.db`` is ``NLL dB``.
+    anis : ChiSquareScore or None
+        Of a Kalman filter's innovations (:func:`kalman_innovations`); None for others.
     """
 
     anees: ChiSquareScore
     coverage: CoverageScore
     nll: NLLComparison
+    anis: ChiSquareScore | None = None
 
     @property
     def nll_db(self) -> float:
@@ -84,6 +95,34 @@ def reference_nll(P_ref: FloatArray) -> float:
     if not np.all(sign > 0):
         raise ValueError("P_ref must be positive definite at every step")
     return float(0.5 * (n + n * math.log(2 * math.pi) + logdet.mean()))
+
+
+def kalman_innovations(
+    runner: object, ys: FloatArray, us: FloatArray, masks: NDArray[np.bool_]
+) -> tuple[FloatArray, FloatArray] | None:
+    """A :class:`~baselines.KalmanFilter`'s innovations and their covariances; None for others.
+
+    ``nu[k] = y[k] - C x_hat[k|k-1]`` (0 on unsampled channels) and ``S[k] = C P[k|k-1] C^T +
+    R``, of shapes ``(N, T, p)`` and ``(N, T, p, p)``. Only the exact class has them: a
+    subclass that gates or reweights its measurements does not use this ``S``.
+    """
+    if type(runner) is not KalmanFilter:
+        return None
+    res = runner.filter(ys, us, masks, return_covariances=True)
+    nu = np.where(masks, ys - res.x_prior @ runner.C.T, 0.0)
+    return nu, runner.C @ res.P_prior @ runner.C.T + runner.R
+
+
+def innovation_score(
+    nu: FloatArray, S: FloatArray, masks: NDArray[np.bool_], steps: tuple[int, int] | None = None
+) -> ChiSquareScore:
+    """The ANIS of innovations ``nu`` (N, T, p) with covariances ``S`` (N, T, p, p).
+
+    On the sampled channels (``masks``), over steps ``start <= k < stop`` if ``steps`` is given
+    (:func:`baselines.consistency.anis`).
+    """
+    sl = slice(None) if steps is None else slice(*steps)
+    return anis(nu[:, sl], S[:, sl], masks[:, sl], level=LEVEL)
 
 
 def consistency(

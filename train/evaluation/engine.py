@@ -70,7 +70,12 @@ from obsgym.outliers import NoOutliers
 from obsgym.reference import EstimatorSpec, available_estimators, training_episodes
 from obsgym.uncertain import UncertainScenario
 from train.config import REPORT_SEED, paired_estimate_id, resolve_env_id
-from train.evaluation.consistency import Consistency, consistency
+from train.evaluation.consistency import (
+    Consistency,
+    consistency,
+    innovation_score,
+    kalman_innovations,
+)
 from train.evaluation.memory import check_episode_memory
 from train.sb3.policies import BaselinePolicy
 from train.sb3.rollout import Rollout, paired_db, rollout, summarize
@@ -462,22 +467,37 @@ def _array_row(
                first_x_hat=x_hat[0], **fields)  # fmt: skip
 
 
+@dataclass(frozen=True)
+class _ArrayRun:
+    """A baseline's ``runner.filter`` on the episodes: ``x_hat``, ``P`` and innovations."""
+
+    x_hat: FloatArray
+    P: FloatArray | None
+    innovations: tuple[FloatArray, FloatArray] | None
+
+
 def _array_filter(
     spec: EstimatorSpec, data: datasets.EpisodeData, period: int, outliers: bool
-) -> tuple[FloatArray, FloatArray | None] | None:
+) -> _ArrayRun | None:
     """A baseline's ``runner.filter`` on the episodes (no action clipping) and its ``P[k|k]``.
 
     One design per sampling phase of step 0 (``spec.build(phase=...)``). ``P`` is None for a
     runner without a covariance (``has_covariance``); such a runner is not run at all (None)
-    unless the id has ``outliers`` (its unclipped MSE dB needs its estimates).
+    unless the id has ``outliers`` (its unclipped MSE dB needs its estimates). A Kalman
+    filter's innovations ``(nu, S)`` come along (:func:`~train.evaluation.consistency.
+    kalman_innovations`).
     """
     phases = np.asarray(data.start) % period
     runners = {int(phase): spec.build(phase=int(phase)) for phase in np.unique(phases)}
     with_cov = all(getattr(r, "has_covariance", False) for r in runners.values())
     if not (with_cov or outliers):
         return None
+    N, T, n = data.x.shape
     x_hat = np.empty_like(data.x)
-    P = np.empty((*data.x.shape, data.x.shape[-1])) if with_cov else None
+    P = np.empty((N, T, n, n)) if with_cov else None
+    p = data.y.shape[-1]
+    nu, S = np.zeros((N, T, p)), np.zeros((N, T, p, p))
+    kalman = True
     for phase, runner in runners.items():
         rows = np.flatnonzero(phases == phase)
         args = (data.y[rows], data.u[rows], data.mask[rows])
@@ -485,7 +505,11 @@ def _array_filter(
             x_hat[rows], P[rows] = runner.filter(*args, return_cov=True)
         else:
             x_hat[rows] = runner.filter(*args)
-    return x_hat, P
+        inn = kalman_innovations(runner, *args) if kalman else None
+        kalman = inn is not None
+        if inn is not None:
+            nu[rows], S[rows] = inn
+    return _ArrayRun(x_hat, P, (nu, S) if kalman else None)
 
 
 def _unclipped_db(x_hat: FloatArray, data: datasets.EpisodeData) -> float:
@@ -497,8 +521,8 @@ def _unclipped_db(x_hat: FloatArray, data: datasets.EpisodeData) -> float:
 def _plain_reference(sc: Any, data: datasets.EpisodeData) -> FloatArray:
     """``P[k|k]`` of the reference filter of an id without unknowns (its ``kalman`` runner)."""
     out = _array_filter(available_estimators(sc)["kalman"], data, sc.sensing.period, False)
-    assert out is not None and out[1] is not None  # the Kalman filter has a covariance
-    return out[1]
+    assert out is not None and out.P is not None  # the Kalman filter has a covariance
+    return out.P
 
 
 def _rollout_baseline(spec: EstimatorSpec, eps: Episodes) -> Row:
@@ -527,12 +551,16 @@ def _plain_baselines(
         row = None if cache is None else cache.get(key)
         if row is None:
             row = _rollout_baseline(spec, eps)
-            arrays = _array_filter(spec, eps.data, sc.sensing.period, outliers)
+            run = _array_filter(spec, eps.data, sc.sensing.period, outliers)
             extra: dict[str, Any] = {}
-            if arrays is not None and outliers:
-                extra["unclipped_db"] = _unclipped_db(arrays[0], eps.data)
-            if arrays is not None and arrays[1] is not None:
-                extra["consistency"] = consistency(eps.data.x, arrays[0], arrays[1], P_ref())
+            if run is not None and outliers:
+                extra["unclipped_db"] = _unclipped_db(run.x_hat, eps.data)
+            if run is not None and run.P is not None:
+                c = consistency(eps.data.x, run.x_hat, run.P, P_ref())
+                if c is not None and run.innovations is not None:
+                    c = dataclasses.replace(c, anis=innovation_score(*run.innovations,
+                                                                     eps.data.mask))  # fmt: skip
+                extra["consistency"] = c
             row = dataclasses.replace(row, **extra)
             if cache is not None:
                 cache[key] = row
@@ -565,9 +593,11 @@ def _uncertain_baselines(
         else:  # the clairvoyant filter, the id's reference
             t1, x_hat, P = t0, oracle.x_post, P_ref
         row = _array_row(ep.x, x_hat, refs.mse, steps, **_spec_fields(spec, eps, t1 - t0))
-        if P is not None:
-            row = dataclasses.replace(row, consistency=consistency(ep.x, x_hat, P, P_ref, steps))
-        rows.append(row)
+        c = None if P is None else consistency(ep.x, x_hat, P, P_ref, steps)
+        inn = kalman_innovations(runner, ep.y, ep.u, ep.mask) if spec.implementable else None
+        if c is not None and inn is not None:
+            c = dataclasses.replace(c, anis=innovation_score(*inn, ep.mask, steps))
+        rows.append(dataclasses.replace(row, consistency=c) if c is not None else row)
     return rows, ep, refs.mse, P_ref
 
 

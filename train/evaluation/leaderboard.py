@@ -62,6 +62,7 @@ from train.evaluation.render import (
     consistency_lines,
     fenced,
     fmt,
+    fmt_anis,
     fmt_interval,
     fmt_percent,
     fmt_time,
@@ -98,7 +99,8 @@ EPISODES_FILE = "episodes.npz"
 FIELDS = ("env_id", "entry", "kind", "statistic", "mse_db", "ci_low_db", "ci_high_db",
           "gap_closed", "to_bayes_db", "n_seeds", "seeds", "seed_mse_db", "train_time_s",
           "scored_on", "description", "runs", "commands", "anees", "anees_lower", "anees_upper",
-          "anees_se", "anees_verdict", "coverage", "nll_db")  # fmt: skip
+          "anees_se", "anees_verdict", "coverage", "nll_db", "anis", "anis_lower", "anis_upper",
+          "anis_verdict")  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -141,6 +143,8 @@ class Entry:
         The share of the steps inside its reported 95 % ellipsoids (NaN: no covariance).
     nll_db : float
         Its Gaussian NLL against the reference filter's, in dB (NaN: no covariance).
+    anis, anis_lower, anis_upper, anis_verdict : float, float, float, str
+        A Kalman filter's ANIS, its 95 % band and verdict; NaN and ``""`` for other rows.
     """
 
     env_id: str
@@ -167,6 +171,10 @@ class Entry:
     anees_verdict: str = ""
     coverage: float = math.nan
     nll_db: float = math.nan
+    anis: float = math.nan
+    anis_lower: float = math.nan
+    anis_upper: float = math.nan
+    anis_verdict: str = ""
 
     @property
     def has_covariance(self) -> bool:
@@ -366,8 +374,10 @@ def learned_entries(
             cov: dict[str, Any] = {} if c is None else {
                 "anees": c.anees.value, "anees_lower": c.anees.lower, "anees_upper": c.anees.upper,
                 "anees_se": c.anees.standard_error, "anees_verdict": c.anees.verdict,
-                "coverage": c.coverage.fraction,
-                "nll_db": c.nll_db}  # fmt: skip
+                "coverage": c.coverage.fraction, "nll_db": c.nll_db}  # fmt: skip
+            if c is not None and c.anis is not None:
+                cov |= {"anis": c.anis.value, "anis_lower": c.anis.lower,
+                        "anis_upper": c.anis.upper, "anis_verdict": c.anis.verdict}  # fmt: skip
             out.append(Entry(
                 env_id=scores.env_id, entry=r.name, kind=r.kind, statistic="mean over episodes",
                 mse_db=st.mse_db, ci_low_db=st.ci_low_db, ci_high_db=st.ci_high_db,
@@ -623,9 +633,10 @@ def id_table(board: Leaderboard, env_id: str) -> list[str]:
         cells.append(str(r.n_seeds) if r.kind == LEARNED else "")
         cells.append(fmt_time(r.train_time_s) if math.isfinite(r.train_time_s) else "")
         lines.append("| " + " | ".join(cells) + " |")
-    cov = consistency_lines([(r.entry, r.anees, r.anees_lower, r.anees_upper, r.anees_se,
-                              r.anees_verdict, r.coverage, r.nll_db)
-                             for r in rows if r.has_covariance])  # fmt: skip
+    cov = consistency_lines([
+        (r.entry, r.anees, r.anees_lower, r.anees_upper, r.anees_se, r.anees_verdict, r.coverage,
+         r.nll_db, fmt_anis(r.anis, r.anis_lower, r.anis_upper, r.anis_verdict))
+        for r in rows if r.has_covariance])  # fmt: skip
     lines += ["", *cov] if cov else []
     learned = [r for r in rows if r.kind == LEARNED]
     if not learned:

@@ -200,14 +200,15 @@ def table(scores: Scores, *, times: bool = True) -> list[str]:
 
 
 def consistency_lines(
-    rows: Sequence[tuple[str, float, float, float, float, str, float, float]],
+    rows: Sequence[tuple[str, float, float, float, float, str, float, float, str]],
 ) -> list[str]:
-    """The consistency table of ``(name, anees, lower, upper, se, verdict, coverage, nll_db)``.
+    """The consistency table of ``(name, anees, lower, upper, se, verdict, coverage, nll_db,
+    anis)`` rows.
 
     ANEES with its 95 % chi-square band, its 95 % interval from the independent episodes
     (``± 1.96 se``) and the verdict, the share of the steps inside the reported 95 % ellipsoids,
-    and the NLL dB against the reference filter (:mod:`train.evaluation.consistency`); [] without
-    rows.
+    the NLL dB against the reference filter, and the ANIS text of a Kalman filter (``""`` for
+    other rows; :mod:`train.evaluation.consistency`); [] without rows.
     """
     if not rows:
         return []
@@ -217,18 +218,28 @@ def consistency_lines(
         "freedom (the verdict: above the band overconfident, below it underconfident); the band "
         "treats the steps as independent, so beside it is the 95 % interval from the episodes "
         "alone, which holds whatever the correlation in time. Then the share of the steps "
-        "inside the reported 95 % ellipsoids, and the Gaussian NLL in dB against the reference "
-        "filter's (0 dB; lower is better).",
+        "inside the reported 95 % ellipsoids, the Gaussian NLL in dB against the reference "
+        "filter's (0 dB; lower is better), and for the Kalman filters the ANIS: the average "
+        "normalised innovation squared per sampled channel with its band and verdict, which "
+        "tests the filter's model from the measurements alone.",
         "",
         "| estimator | ANEES [95 % band] | 95 % interval (episodes) | verdict "
-        "| coverage of 95 % ellipsoids | NLL dB |",
-        "|---|---|---|---|---|---|",
+        "| coverage of 95 % ellipsoids | NLL dB | ANIS [95 % band] |",
+        "|---|---|---|---|---|---|---|",
     ]
-    for name, value, lower, upper, se, verdict, cover, nll in rows:
+    for name, value, lower, upper, se, verdict, cover, nll, anis in rows:
         ci = f"[{value - 1.96 * se:.3f}, {value + 1.96 * se:.3f}]" if math.isfinite(se) else "n/a"
         lines.append(f"| {md(name)} | {value:.3f} [{lower:.3f}, {upper:.3f}] | {ci} "
-                     f"| {md(verdict)} | {100 * cover:.1f} % | {fmt(nll)} |")  # fmt: skip
+                     f"| {md(verdict)} | {100 * cover:.1f} % | {fmt(nll)} "
+                     f"| {md(anis)} |")  # fmt: skip
     return lines
+
+
+def fmt_anis(value: float, lower: float, upper: float, verdict: str) -> str:
+    """``value [lower, upper] verdict`` of an ANIS; ``""`` without one (NaN)."""
+    if not math.isfinite(value):
+        return ""
+    return f"{value:.3f} [{lower:.3f}, {upper:.3f}] {verdict}"
 
 
 def consistency_table(scores: Scores) -> list[str]:
@@ -238,8 +249,10 @@ def consistency_table(scores: Scores) -> list[str]:
         c = r.consistency
         if c is not None:
             a = c.anees
+            i = c.anis
+            text = "" if i is None else fmt_anis(i.value, i.lower, i.upper, i.verdict)
             rows.append((r.name, a.value, a.lower, a.upper, a.standard_error, a.verdict,
-                         c.coverage.fraction, c.nll_db))  # fmt: skip
+                         c.coverage.fraction, c.nll_db, text))  # fmt: skip
     return consistency_lines(rows)
 
 
@@ -262,7 +275,8 @@ FIELDS = (
     "abs_mse_db", "bayes_abs_mse", "to_bayes_abs_db", "to_bayes_abs_low_db",
     "to_bayes_abs_high_db", "unclipped_db", "l2_gain_max", "l2_gain_mean", "peak_error_mean",
     "peak_error_max", "mean_return", "time_s", "rollout_wall_s", "anees", "anees_lower",
-    "anees_upper", "anees_se", "anees_verdict", "coverage", "nll_db", "description",
+    "anees_upper", "anees_se", "anees_verdict", "coverage", "nll_db", "anis", "anis_lower",
+    "anis_upper", "anis_verdict", "description",
 )  # fmt: skip
 
 
@@ -304,6 +318,9 @@ def records(scores: Scores) -> list[dict[str, Any]]:
                     "anees_upper": c.anees.upper, "anees_se": c.anees.standard_error,
                     "anees_verdict": c.anees.verdict,
                     "coverage": c.coverage.fraction, "nll_db": c.nll_db}  # fmt: skip
+            if c.anis is not None:
+                rec |= {"anis": c.anis.value, "anis_lower": c.anis.lower,
+                        "anis_upper": c.anis.upper, "anis_verdict": c.anis.verdict}  # fmt: skip
         out.append(rec | {key: s.get(key) for key in keys})
     return out
 
