@@ -227,11 +227,11 @@ def consistency_lines(
         "| coverage of 95 % ellipsoids | NLL dB | ANIS [95 % band] |",
         "|---|---|---|---|---|---|---|",
     ]
-    for name, value, lower, upper, se, verdict, cover, nll, anis in rows:
+    for name, value, lower, upper, se, verdict, cover, nll, anis in rows:  # anis: fmt_anis's
         ci = f"[{value - 1.96 * se:.3f}, {value + 1.96 * se:.3f}]" if math.isfinite(se) else "n/a"
         lines.append(f"| {md(name)} | {value:.3f} [{lower:.3f}, {upper:.3f}] | {ci} "
                      f"| {md(verdict)} | {100 * cover:.1f} % | {fmt(nll)} "
-                     f"| {md(anis)} |")  # fmt: skip
+                     f"| {anis} |")  # fmt: skip
     return lines
 
 
