@@ -113,6 +113,32 @@ def test_every_answer_row_names_rows_of_its_id(board) -> None:  # type: ignore[n
         assert a.seed_to_bound_db == pytest.approx(distances, abs=1e-12)
 
 
+def test_the_rows_with_a_covariance_have_their_consistency(board) -> None:  # type: ignore[no-untyped-def]
+    """ANEES, coverage, NLL dB and the NEES curve of every row that reports P[k|k]."""
+    verdicts = {"consistent", "overconfident", "underconfident"}
+    curves = {(e, row): c for e, row, c in board.nees}
+    with_cov = [r for r in board.rows if r.has_covariance]
+    assert {(r.env_id, r.entry) for r in with_cov} == set(curves)
+    for r in with_cov:
+        assert r.anees_lower < 1 < r.anees_upper and r.anees_verdict in verdicts, r.entry
+        assert 0 <= r.coverage <= 1 and math.isfinite(r.nll_db) and r.anees_se > 0
+        verdict = ("overconfident" if r.anees > r.anees_upper else
+                   "underconfident" if r.anees < r.anees_lower else "consistent")  # fmt: skip
+        assert r.anees_verdict == verdict
+        assert np.mean(curves[(r.env_id, r.entry)][0]) == pytest.approx(r.anees, rel=1e-9)
+    # every id has its reference filter's row; learned entries, MCV and least squares have none
+    assert {r.env_id for r in with_cov} == set(board.ids)
+    assert not any(r.kind == LEARNED or r.entry in ("mcv", "window_ls") for r in with_cov)
+    # where its model holds the Kalman filter is consistent within its error over the episodes
+    (kf,) = [r for r in board.rows if (r.env_id, r.entry) == ("obsgym/LTIEstimate-v0", "kalman")]
+    assert abs(kf.anees - 1) <= 3 * kf.anees_se and abs(kf.coverage - 0.95) < 0.005
+    assert abs(kf.anis - 1) < 0.02 and kf.anis_verdict in verdicts
+    # and the nominal filter is overconfident where every episode has its own plant
+    (nominal,) = [r for r in board.rows
+                  if (r.env_id, r.entry) == ("obsgym/MismatchEstimate-v0", "kalman")]  # fmt: skip
+    assert nominal.anees_verdict == "overconfident" and nominal.coverage < 0.9
+
+
 def _db(ratios: np.ndarray) -> float:
     return 10 * math.log10(float(np.mean(ratios))) if np.all(np.isfinite(ratios)) else math.inf
 
@@ -158,4 +184,4 @@ def test_a_committed_agent_of_each_algorithm_rescores_to_its_number(board) -> No
         assert np.array_equal(row.ratios, episodes[entry.env_id][entry.runs[i]])
         assert math.isfinite(row.mse_db)
         checked.append(entry.entry.split(" ")[0])
-    assert {"ppo", "gru", "kalmannet"} <= set(checked)
+    assert {"ppo", "recurrent-ppo", "gru", "kalmannet"} <= set(checked)

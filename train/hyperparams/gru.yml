@@ -117,11 +117,13 @@ obsgym/NoiseShiftEstimate-v0:
   hidden_size: 128
   num_layers: 1
 
-# The KalmanNet paper's canonical pair, model-free (the default recipe). Seeds 0-2 on the 1000
-# report episodes (the leaderboard): CanonicalEstimate-v0 IQM +1.014 dB (95 % CI +0.902,
-# +1.183) against the Kalman filter's +0.012; CanonicalRotatedEstimate-v0 +0.773 dB (+0.438,
-# +1.025) against the nominal filter's +8.658. One seed stops early (patience 10) at 3.4M
-# steps, the others run the 4M; about 60 s per seed (wall time, one torch thread).
+# The KalmanNet paper's canonical pair, model-free (the default recipe). Seeds 0-4 on the 1000
+# report episodes (the leaderboard): CanonicalEstimate-v0 IQM +0.852 dB (95 % CI +0.562,
+# +1.090; seeds +0.495 to +1.183) against the Kalman filter's +0.012;
+# CanonicalRotatedEstimate-v0 +0.836 dB (+0.577, +1.015) against the nominal filter's +8.658.
+# The budget is short of convergence: only 1 and 2 of the 5 curves end flat (the last
+# validation inside the interval of the one before). About 60 s per seed (wall time, one torch
+# thread).
 obsgym/CanonicalEstimate-v0:
   n_timesteps: 4000000
   learning_rate: 0.002

@@ -116,13 +116,15 @@ obsgym/NoiseShiftEstimate-v0:
   hidden_mult: 1
 
 # The KalmanNet paper's canonical pair (1/r^2 = 0 dB, nu = -20 dB, T = 100). The default
-# budget (2M steps over 1024 episodes, constant rate) stops at +0.135 dB on
-# CanonicalEstimate-v0 (IQM of seeds 0-2, 1000 report episodes) against the Kalman filter's
+# budget (2M steps over 1024 episodes, constant rate) stopped at +0.135 dB on
+# CanonicalEstimate-v0 (IQM of 3 seeds, 1000 report episodes) against the Kalman filter's
 # +0.012, and at +0.773 dB on CanonicalRotatedEstimate-v0. Three times the steps over four
-# times the episodes with a cosine schedule reach +0.034, +0.042 and +0.044 dB on
-# CanonicalEstimate-v0 (seeds 0-2) and +0.389 dB on CanonicalRotatedEstimate-v0 (seed 0);
-# each seed's last two validations agree within their interval. About 370 s per seed (wall
-# time, one torch thread, one training per core).
+# times the episodes with a cosine schedule, on the leaderboard (5 seeds each, 1000 report
+# episodes): CanonicalEstimate-v0 IQM +0.043 dB (seeds +0.034, +0.042, +0.044, +0.043; seed
+# 4 diverged in its first epoch, every later batch non-finite and skipped: +47.6 dB);
+# CanonicalRotatedEstimate-v0 IQM +0.398 dB (+0.386 to +0.426) against the clairvoyant
+# filter's +0.016 and the nominal one's +8.658. Every seed's last two validations agree within
+# their interval. About 400 s per seed (wall time, one torch thread, one training per core).
 obsgym/CanonicalEstimate-v0:
   n_timesteps: 6000000
   learning_rate: 0.001
