@@ -75,6 +75,20 @@ class Consistency:
     def nll_db(self) -> float:
         return float(self.nll.db)
 
+    def columns(self) -> dict[str, float | str]:
+        """The flat columns of the tables and data files (``anis*`` only for a Kalman filter)."""
+        a = self.anees
+        out: dict[str, float | str] = {
+            "anees": a.value, "anees_lower": a.lower, "anees_upper": a.upper,
+            "anees_se": a.standard_error, "anees_verdict": a.verdict,
+            "coverage": self.coverage.fraction, "nll_db": self.nll_db,
+        }  # fmt: skip
+        if self.anis is not None:
+            i = self.anis
+            out |= {"anis": i.value, "anis_lower": i.lower, "anis_upper": i.upper,
+                    "anis_verdict": i.verdict}  # fmt: skip
+        return out
+
     @property
     def nees_curve(self) -> FloatArray:
         """Shape (3, T): the average NEES per state of each step, and its 95 % band."""

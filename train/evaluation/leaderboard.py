@@ -370,14 +370,7 @@ def learned_entries(
     for r in scores.rows:
         if r.kind in ("baseline", "bound"):
             st = scores.stats(r)
-            c = r.consistency
-            cov: dict[str, Any] = {} if c is None else {
-                "anees": c.anees.value, "anees_lower": c.anees.lower, "anees_upper": c.anees.upper,
-                "anees_se": c.anees.standard_error, "anees_verdict": c.anees.verdict,
-                "coverage": c.coverage.fraction, "nll_db": c.nll_db}  # fmt: skip
-            if c is not None and c.anis is not None:
-                cov |= {"anis": c.anis.value, "anis_lower": c.anis.lower,
-                        "anis_upper": c.anis.upper, "anis_verdict": c.anis.verdict}  # fmt: skip
+            cov: dict[str, Any] = r.consistency.columns() if r.consistency else {}
             out.append(Entry(
                 env_id=scores.env_id, entry=r.name, kind=r.kind, statistic="mean over episodes",
                 mse_db=st.mse_db, ci_low_db=st.ci_low_db, ci_high_db=st.ci_high_db,

@@ -312,15 +312,7 @@ def records(scores: Scores) -> list[dict[str, Any]]:
             "rollout_wall_s": s.get("wall_time_s"), "description": r.description,
         }  # fmt: skip
         keys = ("l2_gain_max", "l2_gain_mean", "peak_error_mean", "peak_error_max", "mean_return")
-        c = r.consistency
-        if c is not None:
-            rec |= {"anees": c.anees.value, "anees_lower": c.anees.lower,
-                    "anees_upper": c.anees.upper, "anees_se": c.anees.standard_error,
-                    "anees_verdict": c.anees.verdict,
-                    "coverage": c.coverage.fraction, "nll_db": c.nll_db}  # fmt: skip
-            if c.anis is not None:
-                rec |= {"anis": c.anis.value, "anis_lower": c.anis.lower,
-                        "anis_upper": c.anis.upper, "anis_verdict": c.anis.verdict}  # fmt: skip
+        rec |= r.consistency.columns() if r.consistency else {}
         out.append(rec | {key: s.get(key) for key in keys})
     return out
 
